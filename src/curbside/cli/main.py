@@ -1,0 +1,58 @@
+"""``curbside`` entry point.
+
+Each sub-command lives in its own module ``curbside.cli.<name>`` with ``add_parser(subparsers)``
+and ``run(args) -> int``; they are imported only to build the parser, and their heavy imports
+happen inside ``run`` so ``curbside --help`` stays fast.
+"""
+from __future__ import annotations
+
+import argparse
+import importlib
+import logging
+import sys
+
+from .. import __version__
+from ..errors import CurbsideError
+
+COMMANDS = ["info", "convert", "simulate", "ground", "roads", "objects", "evaluate", "demo"]
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="curbside", description="Street LiDAR to maps people use.")
+    parser.add_argument("--version", action="version", version=f"curbside {__version__}")
+    parser.add_argument("-v", "--verbose", action="count", default=0, help="more log output (-vv for debug)")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    for name in COMMANDS:
+        try:
+            module = importlib.import_module(f"curbside.cli.{name}")
+        except ModuleNotFoundError as exc:
+            if exc.name == f"curbside.cli.{name}":
+                continue  # a workflow that has not landed yet
+            raise
+        module.add_parser(sub)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    logging.basicConfig(
+        level=logging.WARNING - 10 * min(args.verbose, 2), format="%(levelname)s %(name)s: %(message)s"
+    )
+    if not getattr(args, "run", None):
+        parser.print_help()
+        return 0
+    try:
+        return int(args.run(args) or 0)
+    except CurbsideError as exc:
+        print(f"curbside {args.command}: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(f"curbside {args.command}: interrupted", file=sys.stderr)
+        return 130
+    except BrokenPipeError:
+        return 0
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

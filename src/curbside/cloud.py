@@ -1,0 +1,178 @@
+"""The Cloud container: columns of equal length plus a CRS and metadata.
+
+Keep it boring: no processing logic lives here, only masking, concatenation, rigid
+transforms and validation of its own invariants.
+"""
+from __future__ import annotations
+
+from collections.abc import Iterable, Mapping
+from typing import Any
+
+import numpy as np
+
+from .errors import DataError
+
+# Standard columns and their dtypes; any other named column is an "extra" column.
+STANDARD_DTYPES: dict[str, np.dtype] = {
+    "intensity": np.dtype(np.uint16),
+    "rgb": np.dtype(np.uint16),
+    "classification": np.dtype(np.uint8),
+    "gps_time": np.dtype(np.float64),
+    "ring": np.dtype(np.uint16),
+    "return_number": np.dtype(np.uint8),
+    "number_of_returns": np.dtype(np.uint8),
+    "instance": np.dtype(np.int32),
+}
+
+
+class Cloud:
+    """Points as columns: ``xyz`` float64 (N,3) and any number of named columns of length N.
+
+    ``crs`` is a :class:`pyproj.CRS` or None; ``meta`` carries source name, sensor,
+    acquisition datetime and whatever a stage must pass along.
+    """
+
+    __slots__ = ("xyz", "columns", "crs", "meta")
+
+    def __init__(self, xyz, columns: Mapping[str, Any] | None = None, crs=None, meta: Mapping | None = None, **kw):
+        xyz = np.asarray(xyz, dtype=np.float64)
+        if xyz.ndim != 2 or xyz.shape[1] != 3:
+            if xyz.size == 0:
+                xyz = xyz.reshape(0, 3)
+            else:
+                raise DataError(f"xyz must have shape (N, 3); got {xyz.shape}")
+        self.xyz = np.ascontiguousarray(xyz)
+        self.columns: dict[str, np.ndarray] = {}
+        self.crs = _as_crs(crs)
+        self.meta: dict[str, Any] = dict(meta or {})
+        for name, values in {**(columns or {}), **kw}.items():
+            if values is not None:
+                self[name] = values
+
+    # -- columns ---------------------------------------------------------------
+    def __len__(self) -> int:
+        return self.xyz.shape[0]
+
+    def __contains__(self, name: str) -> bool:
+        return name == "xyz" or name in self.columns
+
+    def __getitem__(self, name: str) -> np.ndarray:
+        if name == "xyz":
+            return self.xyz
+        try:
+            return self.columns[name]
+        except KeyError:
+            from .errors import DataError as _D
+
+            raise _D(f"cloud has no {name!r} column; got columns {', '.join(self.column_names)}") from None
+
+    def __setitem__(self, name: str, values) -> None:
+        if name == "xyz":
+            self.xyz = np.ascontiguousarray(np.asarray(values, dtype=np.float64).reshape(-1, 3))
+            return
+        arr = np.asarray(values)
+        if name in STANDARD_DTYPES:
+            arr = arr.astype(STANDARD_DTYPES[name], copy=False)
+        if name == "rgb" and (arr.ndim != 2 or arr.shape[1] != 3):
+            raise DataError(f"rgb must have shape (N, 3); got {arr.shape}")
+        if arr.shape[0] != len(self):
+            raise DataError(f"column {name!r} has {arr.shape[0]} values for {len(self)} points")
+        self.columns[name] = arr
+
+    def get(self, name: str, default=None):
+        return self.columns.get(name, default)
+
+    @property
+    def column_names(self) -> list[str]:
+        return ["xyz", *self.columns]
+
+    @property
+    def x(self) -> np.ndarray:
+        return self.xyz[:, 0]
+
+    @property
+    def y(self) -> np.ndarray:
+        return self.xyz[:, 1]
+
+    @property
+    def z(self) -> np.ndarray:
+        return self.xyz[:, 2]
+
+    # -- selection and combination ---------------------------------------------
+    def subset(self, index) -> "Cloud":
+        """A new cloud of the points selected by a boolean mask or an index array."""
+        return Cloud(self.xyz[index], {k: v[index] for k, v in self.columns.items()}, self.crs, self.meta)
+
+    __call__ = subset
+
+    def copy(self) -> "Cloud":
+        return Cloud(self.xyz.copy(), {k: v.copy() for k, v in self.columns.items()}, self.crs, dict(self.meta))
+
+    @staticmethod
+    def concat(clouds: Iterable["Cloud"]) -> "Cloud":
+        """Concatenate clouds; columns present in only some clouds are filled with zeros."""
+        clouds = [c for c in clouds]
+        if not clouds:
+            return Cloud(np.empty((0, 3)))
+        names: dict[str, np.ndarray] = {}
+        for c in clouds:
+            for k, v in c.columns.items():
+                names.setdefault(k, v)
+        crs = clouds[0].crs
+        for c in clouds[1:]:
+            if (c.crs is None) != (crs is None) or (crs is not None and not c.crs.equals(crs)):
+                raise DataError("cannot concatenate clouds in different CRSs; reproject them first")
+        cols = {}
+        for k, proto in names.items():
+            parts = []
+            for c in clouds:
+                if k in c.columns:
+                    parts.append(c.columns[k])
+                else:
+                    parts.append(np.zeros((len(c),) + proto.shape[1:], dtype=proto.dtype))
+            cols[k] = np.concatenate(parts)
+        return Cloud(np.concatenate([c.xyz for c in clouds]), cols, crs, clouds[0].meta)
+
+    def transformed(self, rotation=None, translation=None, scale: float = 1.0) -> "Cloud":
+        """A copy under x' = scale * R x + t (a rigid or similarity transform)."""
+        R = np.eye(3) if rotation is None else np.asarray(rotation, dtype=np.float64)
+        t = np.zeros(3) if translation is None else np.asarray(translation, dtype=np.float64)
+        out = self.copy()
+        out.xyz = scale * self.xyz @ R.T + t
+        return out
+
+    # -- checks ----------------------------------------------------------------
+    def bounds(self) -> tuple[np.ndarray, np.ndarray]:
+        if len(self) == 0:
+            raise DataError("cloud is empty: it has no bounds")
+        return self.xyz.min(axis=0), self.xyz.max(axis=0)
+
+    def check_finite(self, source: str = "cloud") -> "Cloud":
+        """Raise a DataError naming how many coordinates are NaN or infinite."""
+        bad = ~np.isfinite(self.xyz).all(axis=1)
+        if bad.any():
+            raise DataError(
+                f"{source}: {int(bad.sum())} of {len(self)} points have NaN or infinite coordinates; "
+                "remove them first (e.g. cloud.subset(np.isfinite(cloud.xyz).all(axis=1)))"
+            )
+        return self
+
+    def __repr__(self) -> str:
+        crs = self.crs.to_string() if self.crs is not None else "no CRS"
+        return f"Cloud({len(self)} points, columns={self.column_names}, crs={crs})"
+
+
+def _as_crs(crs):
+    if crs is None:
+        return None
+    from pyproj import CRS
+    from pyproj.exceptions import CRSError as _PyprojCRSError
+
+    if isinstance(crs, CRS):
+        return crs
+    try:
+        return CRS.from_user_input(crs)
+    except _PyprojCRSError as exc:
+        from .errors import CRSError
+
+        raise CRSError(f"CRS {crs!r} is not one pyproj knows ({exc}); use e.g. EPSG:28992") from None

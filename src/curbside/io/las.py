@@ -1,0 +1,246 @@
+"""LAS/LAZ 1.2-1.4 through laspy + lazrs.
+
+Every standard dimension and every extra-bytes dimension becomes a Cloud column; scale,
+offset, point format and version ride along in ``cloud.meta`` so a round trip keeps them.
+Writing defaults to LAS 1.4 point format 6+ so classes >= 32 (curbside's own codes) survive,
+and adds the LAS 1.4 classification lookup naming those codes.
+"""
+from __future__ import annotations
+
+import struct
+from pathlib import Path
+
+import numpy as np
+
+from ..cloud import Cloud
+from ..errors import FormatError, InputFileError
+from .registry import Format
+
+# laspy dimension -> Cloud column, where the names differ or the column is shared (rgb).
+_RENAME = {"X": None, "Y": None, "Z": None, "red": None, "green": None, "blue": None}
+# Columns that always exist in laspy records but hold nothing unless set; dropped when all zero
+# so a KITTI -> LAS -> KITTI trip does not sprout empty columns.
+_OPTIONAL_STANDARD = {
+    "scan_angle_rank", "scan_angle", "user_data", "point_source_id", "scan_direction_flag",
+    "edge_of_flight_line", "synthetic", "key_point", "withheld", "overlap", "scanner_channel",
+    "gps_time", "intensity", "return_number", "number_of_returns", "classification", "nir",
+}
+
+
+def _wrap(path, exc) -> InputFileError:
+    return FormatError(f"{path}: not a readable LAS/LAZ file ({type(exc).__name__}: {exc}); the file may be truncated or corrupt")
+
+
+def _crs_of(header):
+    try:
+        return header.parse_crs()
+    except Exception:  # a broken CRS record must not hide the points
+        return None
+
+
+def _header_meta(header, path) -> dict:
+    return {
+        "source": str(path),
+        "las_version": str(header.version),
+        "las_point_format": int(header.point_format.id),
+        "las_scales": np.asarray(header.scales, dtype=np.float64).tolist(),
+        "las_offsets": np.asarray(header.offsets, dtype=np.float64).tolist(),
+        "las_extra_dims": list(header.point_format.extra_dimension_names),
+        "las_point_count": int(header.point_count),
+    }
+
+
+def record_to_cloud(points, header, path, keep_empty: bool = False) -> Cloud:
+    """Turn a laspy ScaleAwarePointRecord (or LasData) into a Cloud."""
+    xyz = np.column_stack([np.asarray(points.x), np.asarray(points.y), np.asarray(points.z)])
+    cols: dict[str, np.ndarray] = {}
+    names = list(points.point_format.dimension_names)
+    for name in names:
+        if name in _RENAME:
+            continue
+        values = np.asarray(points[name])
+        if name in _OPTIONAL_STANDARD and not keep_empty and name != "classification" and not values.any():
+            continue
+        if name in ("return_number", "number_of_returns", "classification"):
+            values = values.astype(np.uint8)
+        cols[name] = values.copy()
+    if "red" in names:
+        cols["rgb"] = np.column_stack([np.asarray(points.red), np.asarray(points.green), np.asarray(points.blue)]).astype(np.uint16)
+    for name in points.point_format.extra_dimension_names:
+        cols[name] = np.asarray(points[name]).copy()
+    cloud = Cloud(xyz, cols, crs=_crs_of(header), meta=_header_meta(header, path))
+    return cloud
+
+
+def read_las(path: Path, bounds=None) -> Cloud:
+    import laspy
+
+    try:
+        with laspy.open(path) as reader:
+            las = reader.read()
+            header = reader.header
+    except (laspy.errors.LaspyException, ValueError, OSError, RuntimeError, struct.error, EOFError) as exc:
+        raise _wrap(path, exc) from None
+    if len(las.points) != header.point_count:
+        raise FormatError(f"{path}: header says {header.point_count} points but only {len(las.points)} could be read; the file is truncated")
+    return record_to_cloud(las.points, header, path)
+
+
+def iter_las_chunks(path: Path, n_points: int):
+    import laspy
+
+    try:
+        reader = laspy.open(path)
+    except (laspy.errors.LaspyException, ValueError, OSError, struct.error) as exc:
+        raise _wrap(path, exc) from None
+    with reader:
+        seen = 0
+        try:
+            for chunk in reader.chunk_iterator(n_points):
+                seen += len(chunk)
+                yield record_to_cloud(chunk, reader.header, path, keep_empty=True)
+        except (laspy.errors.LaspyException, ValueError, OSError, RuntimeError, struct.error) as exc:
+            raise _wrap(path, exc) from None
+        if seen != reader.header.point_count:
+            raise FormatError(f"{path}: header says {reader.header.point_count} points but only {seen} could be read; the file is truncated")
+
+
+# -- writing -------------------------------------------------------------------------------
+_STANDARD_14 = None
+
+
+def _point_format_for(cloud: Cloud, requested: int | None) -> int:
+    if requested is not None:
+        return int(requested)
+    has_rgb = "rgb" in cloud
+    has_nir = "nir" in cloud
+    previous = cloud.meta.get("las_point_format")
+    if previous is not None and int(previous) >= 6:
+        pf = int(previous)
+    else:
+        pf = 6
+    if has_nir:
+        return max(pf, 8)
+    if has_rgb and pf == 6:
+        return 7
+    return pf
+
+
+def _classification_lookup_vlr():
+    """LAS 1.4 Classification Lookup VLR (LASF_Spec / record 0): 16-byte entries, code + 15-char name."""
+    import laspy
+
+    from .. import classes
+
+    payload = b"".join(
+        struct.pack("<B15s", code, classes.BY_CODE[code].description[:15].encode("ascii"))
+        for code in sorted(classes.BY_CODE)
+    )
+    return laspy.VLR(user_id="LASF_Spec", record_id=0, description="Classification Lookup", record_data=payload)
+
+
+def make_header(cloud: Cloud, point_format: int | None = None, scales=None, offsets=None, crs=None):
+    """A LAS 1.4 header for ``cloud``: point format 6+, scale/offset kept from the source."""
+    import laspy
+
+    pf = _point_format_for(cloud, point_format)
+    header = laspy.LasHeader(point_format=pf, version="1.4")
+    standard = set(header.point_format.dimension_names)
+    for name, values in cloud.columns.items():
+        if name in standard or name == "rgb" or name == "scan_angle_rank":
+            continue
+        values = np.asarray(values)
+        if values.ndim == 2:
+            for k in range(values.shape[1]):
+                header.add_extra_dim(laspy.ExtraBytesParams(name=f"{name}_{k}", type=values.dtype))
+        else:
+            header.add_extra_dim(laspy.ExtraBytesParams(name=name, type=values.dtype))
+    if scales is None:
+        scales = cloud.meta.get("las_scales") or [0.001, 0.001, 0.001]
+    if offsets is None:
+        offsets = cloud.meta.get("las_offsets")
+        if offsets is None:
+            offsets = np.floor(cloud.xyz.min(axis=0)) if len(cloud) else [0.0, 0.0, 0.0]
+    header.scales = np.asarray(scales, dtype=np.float64)
+    header.offsets = np.asarray(offsets, dtype=np.float64)
+    crs = cloud.crs if crs is None else crs
+    if crs is not None:
+        header.add_crs(crs)
+    header.vlrs.append(_classification_lookup_vlr())
+    return header
+
+
+def fill_record(points, cloud: Cloud) -> None:
+    """Copy a cloud's columns into a laspy record (scaled xyz, standard and extra dims)."""
+    _check_fits(cloud, points)
+    points.x = cloud.xyz[:, 0]
+    points.y = cloud.xyz[:, 1]
+    points.z = cloud.xyz[:, 2]
+    names = set(points.point_format.dimension_names)
+    for name, values in cloud.columns.items():
+        if name == "rgb":
+            points.red, points.green, points.blue = values[:, 0], values[:, 1], values[:, 2]
+        elif name == "scan_angle_rank" and "scan_angle" in names:
+            # LAS 1.4 scan_angle is in 0.006 degree units; scan_angle_rank in whole degrees
+            points.scan_angle = np.round(np.asarray(values, dtype=np.float64) / 0.006).astype(np.int16)
+        elif np.asarray(values).ndim == 2:
+            for k in range(values.shape[1]):
+                points[f"{name}_{k}"] = values[:, k]
+        elif name in names:
+            points[name] = values
+
+
+def _check_fits(cloud: Cloud, points) -> None:
+    cloud.check_finite(cloud.meta.get("source", "cloud"))
+    if len(cloud) == 0:
+        return
+    header_scales = np.asarray(points.scales)
+    header_offsets = np.asarray(points.offsets)
+    lo, hi = cloud.bounds()
+    ints_lo = (lo - header_offsets) / header_scales
+    ints_hi = (hi - header_offsets) / header_scales
+    if (np.minimum(ints_lo, ints_hi) < -(2**31)).any() or (np.maximum(ints_lo, ints_hi) > 2**31 - 1).any():
+        raise FormatError(
+            "coordinates do not fit the LAS scale/offset (int32 overflow); "
+            f"bounds {lo.round(3).tolist()} .. {hi.round(3).tolist()} with scales {header_scales.tolist()} "
+            f"and offsets {header_offsets.tolist()}: pass larger scales or other offsets"
+        )
+
+
+def write_las(cloud: Cloud, path: Path, point_format: int | None = None, scales=None, offsets=None) -> None:
+    import laspy
+
+    header = make_header(cloud, point_format, scales, offsets)
+    las = laspy.LasData(header)
+    las.points = laspy.ScaleAwarePointRecord.zeros(len(cloud), header=header)
+    fill_record(las.points, cloud)
+    las.write(str(path), do_compress=str(path).lower().endswith(".laz"))
+
+
+class LasStreamWriter:
+    """Append Clouds chunk by chunk to one LAS/LAZ file (bounded memory for big converts)."""
+
+    def __init__(self, path: Path, template: Cloud, point_format=None, scales=None, offsets=None, crs=None):
+        import laspy
+
+        self.header = make_header(template, point_format, scales, offsets, crs)
+        self._writer = laspy.open(str(path), mode="w", header=self.header, do_compress=str(path).lower().endswith(".laz"))
+
+    def write(self, cloud: Cloud) -> None:
+        import laspy
+
+        record = laspy.ScaleAwarePointRecord.zeros(len(cloud), header=self.header)
+        fill_record(record, cloud)
+        self._writer.write_points(record)
+
+    def close(self) -> None:
+        self._writer.close()
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+
+
+FORMAT = Format(name="las", read=read_las, write=write_las, iter_chunks=iter_las_chunks)
