@@ -163,16 +163,6 @@ class Cloud:
 
 
 def _as_crs(crs):
-    if crs is None:
-        return None
-    from pyproj import CRS
-    from pyproj.exceptions import CRSError as _PyprojCRSError
+    from .crs import parse_crs
 
-    if isinstance(crs, CRS):
-        return crs
-    try:
-        return CRS.from_user_input(crs)
-    except _PyprojCRSError as exc:
-        from .errors import CRSError
-
-        raise CRSError(f"CRS {crs!r} is not one pyproj knows ({exc}); use e.g. EPSG:28992") from None
+    return None if crs is None else parse_crs(crs)

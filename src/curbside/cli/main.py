@@ -39,6 +39,9 @@ def main(argv: list[str] | None = None) -> int:
     logging.basicConfig(
         level=logging.WARNING - 10 * min(args.verbose, 2), format="%(levelname)s %(name)s: %(message)s"
     )
+    if args.verbose < 2:
+        # laspy logs its own ERROR line before raising; curbside already reports the problem once
+        logging.getLogger("laspy").setLevel(logging.CRITICAL)
     if not getattr(args, "run", None):
         parser.print_help()
         return 0

@@ -127,16 +127,18 @@ def _point_format_for(cloud: Cloud, requested: int | None) -> int:
 
 
 def _classification_lookup_vlr():
-    """LAS 1.4 Classification Lookup VLR (LASF_Spec / record 0): 16-byte entries, code + 15-char name."""
-    import laspy
+    """LAS 1.4 Classification Lookup VLR naming every code curbside knows (15 ASCII chars each).
+
+    Names use spaces, not underscores: readers (laspy included) keep only letters, digits, spaces.
+    """
+    from laspy.vlrs.known import ClassificationLookupVlr
 
     from .. import classes
 
-    payload = b"".join(
-        struct.pack("<B15s", code, classes.BY_CODE[code].description[:15].encode("ascii"))
-        for code in sorted(classes.BY_CODE)
-    )
-    return laspy.VLR(user_id="LASF_Spec", record_id=0, description="Classification Lookup", record_data=payload)
+    lookup = ClassificationLookupVlr()
+    for code in sorted(classes.BY_CODE):
+        lookup[code] = classes.BY_CODE[code].name.replace("_", " ")[:15]
+    return lookup
 
 
 def make_header(cloud: Cloud, point_format: int | None = None, scales=None, offsets=None, crs=None):

@@ -1,0 +1,20 @@
+"""``curbside convert IN OUT [--crs EPSG:...] [--assign-crs EPSG:...]``."""
+from __future__ import annotations
+
+
+def add_parser(sub) -> None:
+    parser = sub.add_parser("convert", help="convert between point-cloud formats, optionally reprojecting")
+    parser.add_argument("input", help="input file (format from the extension)")
+    parser.add_argument("output", help="output file (format from the extension; .copc.laz for COPC)")
+    parser.add_argument("--crs", help="reproject to this CRS (e.g. EPSG:7415, compound CRSs included)")
+    parser.add_argument("--assign-crs", help="label a file that has no CRS record with this CRS")
+    parser.set_defaults(run=run)
+
+
+def run(args) -> int:
+    from ..io.convert import convert
+
+    report = convert(args.input, args.output, crs=args.crs, assign_crs=args.assign_crs)
+    how = "streamed" if report["streamed"] else "in memory"
+    print(f"wrote {report['points']} points to {args.output} ({how})")
+    return 0

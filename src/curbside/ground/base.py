@@ -1,0 +1,161 @@
+"""What every ground filter shares: the result type, the DTM grid and the checks at the door.
+
+A filter takes an (N, 3) float64 array of projected coordinates in metres and returns a
+:class:`GroundResult`: a boolean ground mask in input order, the surface it fitted (a
+:class:`DTMGrid`) where the method makes one, its name, its parameters and timings.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ..errors import CRSError, DataError, ParameterError
+
+MIN_POINTS = 3
+
+
+@dataclass(frozen=True)
+class DTMGrid:
+    """A node-registered height grid: ``heights[j, i]`` is the height at
+    ``(origin[0] + i * resolution, origin[1] + j * resolution)``; NaN where unknown.
+
+    Row 0 is the southern-most row (y grows with j), as in the cloth of CSF.
+    """
+
+    origin: tuple[float, float]
+    resolution: float
+    heights: np.ndarray
+    crs: Any = None
+
+    @property
+    def shape(self) -> tuple[int, int]:
+        return self.heights.shape
+
+    def node_coordinates(self) -> tuple[np.ndarray, np.ndarray]:
+        """x of every column and y of every row."""
+        ny, nx = self.heights.shape
+        return (self.origin[0] + self.resolution * np.arange(nx), self.origin[1] + self.resolution * np.arange(ny))
+
+    def sample(self, x, y) -> np.ndarray:
+        """Bilinear height at (x, y); positions outside the grid take the nearest edge value."""
+        x = np.asarray(x, dtype=np.float64)
+        y = np.asarray(y, dtype=np.float64)
+        ny, nx = self.heights.shape
+        fx = np.clip((x - self.origin[0]) / self.resolution, 0.0, nx - 1.0)
+        fy = np.clip((y - self.origin[1]) / self.resolution, 0.0, ny - 1.0)
+        i0 = np.minimum(fx.astype(np.int64), max(nx - 2, 0))
+        j0 = np.minimum(fy.astype(np.int64), max(ny - 2, 0))
+        i1 = np.minimum(i0 + 1, nx - 1)
+        j1 = np.minimum(j0 + 1, ny - 1)
+        tx = fx - i0
+        ty = fy - j0
+        h = self.heights
+        return (h[j0, i0] * (1 - tx) * (1 - ty) + h[j0, i1] * tx * (1 - ty)
+                + h[j1, i0] * (1 - tx) * ty + h[j1, i1] * tx * ty)
+
+    def write(self, path) -> Path:
+        """Write as ESRI ASCII grid (``.asc``, cell centres on the nodes) or ``.npz``."""
+        from ..io import atomic_output
+
+        path = Path(path)
+        suffix = path.suffix.lower()
+        if suffix == ".npz":
+            with atomic_output(path) as tmp:
+                with open(tmp, "wb") as fh:
+                    np.savez_compressed(fh, heights=self.heights, origin=np.asarray(self.origin),
+                                        resolution=np.float64(self.resolution),
+                                        crs=np.str_(self.crs.to_wkt() if self.crs is not None else ""))
+            return path
+        if suffix != ".asc":
+            raise ParameterError(f"{path}: DTM output must end in .asc (ESRI ASCII grid) or .npz; "
+                                 "GeoTIFF needs rasterio, which is not installed")
+        ny, nx = self.heights.shape
+        nodata = -9999.0
+        grid = np.where(np.isfinite(self.heights), self.heights, nodata)[::-1]  # ASC rows run north to south
+        with atomic_output(path) as tmp:
+            with open(tmp, "w") as fh:
+                fh.write(f"ncols {nx}\nnrows {ny}\nxllcenter {self.origin[0]:.6f}\nyllcenter {self.origin[1]:.6f}\n"
+                         f"cellsize {self.resolution:.6f}\nnodata_value {nodata:g}\n")
+                np.savetxt(fh, grid, fmt="%.3f")
+        if self.crs is not None:
+            with atomic_output(path.with_suffix(".prj")) as tmp:
+                Path(tmp).write_text(self.crs.to_wkt("WKT1_ESRI"))
+        return path
+
+    @staticmethod
+    def read(path) -> "DTMGrid":
+        """Read back a grid written by :meth:`write`."""
+        path = Path(path)
+        if path.suffix.lower() == ".npz":
+            with np.load(path) as data:
+                crs = str(data["crs"]) or None
+                return DTMGrid(tuple(float(v) for v in data["origin"]), float(data["resolution"]),
+                               data["heights"].copy(), crs=_crs_or_none(crs))
+        header = {}
+        with open(path) as fh:
+            for _ in range(6):
+                key, value = fh.readline().split()
+                header[key.lower()] = float(value)
+            grid = np.loadtxt(fh, ndmin=2)[::-1].copy()
+        grid[grid == header.get("nodata_value", -9999.0)] = np.nan
+        prj = path.with_suffix(".prj")
+        return DTMGrid((header["xllcenter"], header["yllcenter"]), header["cellsize"], grid,
+                       crs=_crs_or_none(prj.read_text()) if prj.exists() else None)
+
+
+def _crs_or_none(text):
+    if not text:
+        return None
+    from pyproj import CRS
+
+    return CRS.from_user_input(text)
+
+
+@dataclass
+class GroundResult:
+    """Output of a ground filter: ``mask[i]`` is True where input point i is ground."""
+
+    mask: np.ndarray
+    method: str
+    surface: DTMGrid | None = None
+    params: Any = None
+    timings: dict[str, float] = field(default_factory=dict)
+    info: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def n_ground(self) -> int:
+        return int(np.count_nonzero(self.mask))
+
+    @property
+    def ground_fraction(self) -> float:
+        return self.n_ground / max(len(self.mask), 1)
+
+    def summary(self) -> str:
+        total = sum(self.timings.values())
+        return (f"{self.method}: {self.n_ground} of {len(self.mask)} points ground "
+                f"({100 * self.ground_fraction:.1f} %) in {1000 * total:.1f} ms")
+
+
+def coordinates(cloud, stage: str) -> np.ndarray:
+    """The (N, 3) float64 coordinates of a Cloud or array, checked: enough points, finite, metres."""
+    from ..cloud import Cloud
+
+    if isinstance(cloud, Cloud):
+        if cloud.crs is not None and cloud.crs.is_geographic:
+            raise CRSError(f"{stage}: cloud is in geographic CRS {cloud.crs.name}; ground filters need a "
+                           "projected CRS in metres (reproject first, e.g. to UTM)")
+        xyz = cloud.xyz
+    else:
+        xyz = np.asarray(cloud, dtype=np.float64)
+        if xyz.ndim != 2 or xyz.shape[1] != 3:
+            raise DataError(f"{stage}: expected a Cloud or an (N, 3) array of x, y, z; got shape {xyz.shape}")
+    if xyz.shape[0] < MIN_POINTS:
+        raise DataError(f"{stage}: cloud has {xyz.shape[0]} points; ground filtering needs at least {MIN_POINTS}")
+    bad = ~np.isfinite(xyz).all(axis=1)
+    if bad.any():
+        raise DataError(f"{stage}: {int(bad.sum())} of {xyz.shape[0]} points have NaN or infinite coordinates; "
+                        "remove them first (e.g. cloud.subset(np.isfinite(cloud.xyz).all(axis=1)))")
+    return np.ascontiguousarray(xyz, dtype=np.float64)

@@ -1,0 +1,116 @@
+"""What ``curbside info`` reports about a file: counts, bounds, columns, CRS, classes, density.
+
+Reads every point (so a truncated file is noticed) chunk by chunk, in bounded memory.
+"""
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from .. import classes
+from .registry import detect_format, iter_chunks
+
+# Occupancy grid for the density estimate: 1 m cells, coarser for huge extents so memory stays bounded.
+_DENSITY_CELL = 1.0
+_MAX_CELLS = 50_000_000
+
+
+def summarize(path, chunk_points: int = 2_000_000) -> dict:
+    path = Path(path)
+    fmt = detect_format(path)
+    if fmt in ("pcap", "rosbag"):
+        return _summarize_frames(path, fmt)
+    n = 0
+    lo = np.full(3, np.inf)
+    hi = np.full(3, -np.inf)
+    hist = np.zeros(256, dtype=np.int64)
+    columns: dict[str, str] = {}
+    crs = None
+    meta: dict = {}
+    cells: list[np.ndarray] = []
+    nonfinite = 0
+    for chunk in iter_chunks(path, chunk_points):
+        crs = chunk.crs if crs is None else crs
+        meta = meta or dict(chunk.meta)
+        for name in chunk.column_names:
+            values = chunk[name]
+            columns.setdefault(name, f"{values.dtype}" + (f"[{values.shape[1]}]" if values.ndim == 2 else ""))
+        if len(chunk) == 0:
+            continue
+        finite = np.isfinite(chunk.xyz).all(axis=1)
+        nonfinite += int((~finite).sum())
+        xyz = chunk.xyz[finite]
+        n += len(chunk)
+        if len(xyz):
+            lo = np.minimum(lo, xyz.min(axis=0))
+            hi = np.maximum(hi, xyz.max(axis=0))
+            cells.append(np.unique(np.floor(xyz[:, :2] / _DENSITY_CELL).astype(np.int64), axis=0))
+        if "classification" in chunk:
+            hist += np.bincount(chunk["classification"].astype(np.int64), minlength=256)[:256]
+    result: dict = {
+        "file": str(path),
+        "format": fmt,
+        "points": n,
+        "columns": columns,
+        "crs": None if crs is None else {"name": crs.name, "epsg": crs.to_epsg(), "wkt": crs.to_wkt()},
+    }
+    for key in ("las_version", "las_point_format", "las_scales", "las_offsets"):
+        if key in meta:
+            result[key.removeprefix("las_")] = meta[key]
+    if nonfinite:
+        result["nonfinite_points"] = nonfinite
+    if n and np.isfinite(lo).all():
+        result["bounds"] = {"min": lo.tolist(), "max": hi.tolist()}
+        occupied = np.unique(np.concatenate(cells), axis=0).shape[0] if cells else 0
+        area = occupied * _DENSITY_CELL**2
+        if crs is not None and crs.is_geographic:
+            result["density_per_m2"] = "n/a (geographic CRS, degrees)"
+        elif area > 0:
+            density = n / area
+            result["density_per_m2"] = density
+            # ASPRS nominal point spacing: the side of the mean area per point
+            result["point_spacing_m"] = float(1.0 / np.sqrt(density))
+            result["occupied_area_m2"] = area
+    if hist.any():
+        result["classes"] = {
+            f"{code} {classes.name_of(code)}": int(count) for code, count in enumerate(hist) if count
+        }
+    return result
+
+
+def _summarize_frames(path: Path, fmt: str) -> dict:
+    if fmt == "pcap":
+        from . import pcap
+
+        info = pcap.pcap_summary(path)
+    else:
+        from . import rosbag
+
+        info = rosbag.bag_summary(path)
+    return {"file": str(path), "format": fmt, **info}
+
+
+def format_summary(info: dict) -> str:
+    """Human-readable lines, in the spirit of ``pdal info``."""
+    lines = [f"{info['file']}  ({info['format']})"]
+    for key, value in info.items():
+        if key in ("file", "format", "crs", "classes", "columns", "bounds"):
+            continue
+        if isinstance(value, float):
+            value = f"{value:.3f}"
+        lines.append(f"  {key:<18} {value}")
+    if "bounds" in info:
+        b = info["bounds"]
+        lines.append("  bounds min         " + "  ".join(f"{v:.3f}" for v in b["min"]))
+        lines.append("  bounds max         " + "  ".join(f"{v:.3f}" for v in b["max"]))
+    if "columns" in info:
+        lines.append("  dimensions         " + ", ".join(f"{k} ({v})" for k, v in info["columns"].items()))
+    if "crs" in info:
+        crs = info["crs"]
+        lines.append("  crs                " + ("none (no CRS record)" if crs is None else f"{crs['name']} (EPSG:{crs['epsg']})"))
+    if info.get("classes"):
+        lines.append("  classes")
+        for name, count in info["classes"].items():
+            lines.append(f"    {name:<24} {count}")
+    return "\n".join(lines)

@@ -1,0 +1,59 @@
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+import curbside
+from curbside import Cloud
+from curbside.cli.main import main
+
+
+def run_cli(*args):
+    """Run the real console entry in a subprocess: exit code, stdout, stderr."""
+    p = subprocess.run([sys.executable, "-m", "curbside.cli.main", *map(str, args)], capture_output=True, text=True)
+    return p.returncode, p.stdout, p.stderr
+
+
+@pytest.fixture
+def laz(tmp_path):
+    rng = np.random.default_rng(1)
+    c = Cloud(rng.uniform(0, 10, (1000, 3)) + [121000, 487000, 0], classification=np.repeat([2, 64], 500))
+    return curbside.write(c, tmp_path / "in.laz")
+
+
+def test_info_json(laz, capsys):
+    assert main(["info", str(laz), "--json"]) == 0
+    info = json.loads(capsys.readouterr().out)
+    assert info["points"] == 1000 and info["classes"] == {"2 ground": 500, "64 sidewalk": 500}
+    assert 5 < info["density_per_m2"] < 15  # 1000 points on 10 x 10 m (a few partial cells)
+    assert info["crs"] is None
+
+
+def test_convert_assign_then_reproject(laz, tmp_path):
+    out = tmp_path / "rd.laz"
+    assert main(["convert", str(laz), str(out), "--assign-crs", "EPSG:28992"]) == 0
+    assert curbside.read(out).crs.to_epsg() == 28992
+    out2 = tmp_path / "wgs.ply"
+    assert main(["convert", str(out), str(out2.with_suffix(".laz")), "--crs", "EPSG:4326"]) == 0
+    g = curbside.read(out2.with_suffix(".laz"))
+    assert g.crs.to_epsg() == 4326 and 4.8 < g.x.min() < 4.95
+
+
+def test_errors_are_one_line_exit_2(laz, tmp_path):
+    code, out, err = run_cli("info", tmp_path / "nope.laz")
+    assert code == 2 and err.strip().count("\n") == 0 and "no such file" in err and "Traceback" not in err
+    code, _, err = run_cli("convert", laz, laz)
+    assert code == 2 and "never overwrites its input" in err
+    code, _, err = run_cli("convert", laz, tmp_path / "o.laz", "--crs", "EPSG:bogus")
+    assert code == 2 and "not one pyproj knows" in err and not (tmp_path / "o.laz").exists()
+    code, _, err = run_cli("convert", laz, tmp_path / "o.laz", "--assign-crs", "EPSG:28992")
+    assert code == 0
+    code, _, err = run_cli("convert", tmp_path / "o.laz", tmp_path / "p.laz", "--assign-crs", "EPSG:4326")
+    assert code == 2 and "already has CRS" in err
+
+
+def test_version_and_fast_help():
+    code, out, _ = run_cli("--version")
+    assert code == 0 and out.startswith("curbside ")
