@@ -141,7 +141,7 @@ def _classification_lookup_vlr():
     return lookup
 
 
-def make_header(cloud: Cloud, point_format: int | None = None, scales=None, offsets=None, crs=None):
+def make_header(cloud: Cloud, point_format: int | None = None, scales=None, offsets=None, crs=None, bounds=None):
     """A LAS 1.4 header for ``cloud``: point format 6+, scale/offset kept from the source."""
     import laspy
 
@@ -162,7 +162,7 @@ def make_header(cloud: Cloud, point_format: int | None = None, scales=None, offs
     if offsets is None:
         offsets = cloud.meta.get("las_offsets")
         if offsets is None:
-            offsets = np.floor(cloud.xyz.min(axis=0)) if len(cloud) else [0.0, 0.0, 0.0]
+            offsets = np.floor((bounds or _finite_bounds(cloud))[0])
     header.scales = np.asarray(scales, dtype=np.float64)
     header.offsets = np.asarray(offsets, dtype=np.float64)
     crs = cloud.crs if crs is None else crs
@@ -172,9 +172,9 @@ def make_header(cloud: Cloud, point_format: int | None = None, scales=None, offs
     return header
 
 
-def fill_record(points, cloud: Cloud) -> None:
+def fill_record(points, cloud: Cloud, bounds=None) -> None:
     """Copy a cloud's columns into a laspy record (scaled xyz, standard and extra dims)."""
-    _check_fits(cloud, points)
+    _check_fits(cloud, points, bounds)
     points.x = cloud.xyz[:, 0]
     points.y = cloud.xyz[:, 1]
     points.z = cloud.xyz[:, 2]
@@ -192,13 +192,26 @@ def fill_record(points, cloud: Cloud) -> None:
             points[name] = values
 
 
-def _check_fits(cloud: Cloud, points) -> None:
-    cloud.check_finite(cloud.meta.get("source", "cloud"))
+def _finite_bounds(cloud: Cloud):
+    """(lo, hi) of xyz in one pass each, raising DataError on NaN/inf.
+
+    min/max propagate NaN and keep inf, so finite bounds prove every coordinate finite:
+    cheaper than np.isfinite over all N x 3 values on a 10 M-point write.
+    """
+    if len(cloud) == 0:
+        return np.zeros(3), np.zeros(3)
+    lo, hi = cloud.xyz.min(axis=0), cloud.xyz.max(axis=0)
+    if not (np.isfinite(lo).all() and np.isfinite(hi).all()):
+        cloud.check_finite(cloud.meta.get("source", "cloud"))
+    return lo, hi
+
+
+def _check_fits(cloud: Cloud, points, bounds=None) -> None:
     if len(cloud) == 0:
         return
+    lo, hi = _finite_bounds(cloud) if bounds is None else bounds
     header_scales = np.asarray(points.scales)
     header_offsets = np.asarray(points.offsets)
-    lo, hi = cloud.bounds()
     ints_lo = (lo - header_offsets) / header_scales
     ints_hi = (hi - header_offsets) / header_scales
     if (np.minimum(ints_lo, ints_hi) < -(2**31)).any() or (np.maximum(ints_lo, ints_hi) > 2**31 - 1).any():
@@ -212,10 +225,11 @@ def _check_fits(cloud: Cloud, points) -> None:
 def write_las(cloud: Cloud, path: Path, point_format: int | None = None, scales=None, offsets=None) -> None:
     import laspy
 
-    header = make_header(cloud, point_format, scales, offsets)
+    bounds = _finite_bounds(cloud)
+    header = make_header(cloud, point_format, scales, offsets, bounds=bounds)
     las = laspy.LasData(header)
     las.points = laspy.ScaleAwarePointRecord.zeros(len(cloud), header=header)
-    fill_record(las.points, cloud)
+    fill_record(las.points, cloud, bounds)
     las.write(str(path), do_compress=str(path).lower().endswith(".laz"))
 
 

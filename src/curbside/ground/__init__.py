@@ -1,0 +1,1 @@
+"""Ground filters (placeholder, replaced below)."""

@@ -1,0 +1,433 @@
+"""Cloth Simulation Filter (Zhang, Qi, Wan, Wang, Xie, Wang and Yan 2016, "An easy-to-use airborne
+LiDAR data filtering method based on cloth simulation", Remote Sensing 8(6) 501), in numba.
+
+The cloud is turned upside down, a cloth of particles ``cloth_resolution`` apart is dropped onto
+it under gravity (Verlet steps of ``time_step``), ``rigidness`` (1-3) sets how strongly each
+particle is pulled toward its 16 neighbours (1 and 2 cells away, axis and diagonal), and a
+particle that falls below the inverted surface is put back on it and pinned.  The inverted
+surface under a particle is the height of the point nearest to it (the original CSF's
+"intersection height"); particles with no point take the nearest value along their row or
+column.  The run stops after ``iterations`` steps or once no free particle moved more than
+``convergence_threshold``; ``slope_smooth`` then pins free patches that join the pinned cloth
+smoothly (steep slopes), and points within ``class_threshold`` of the cloth are ground.
+
+Why a native port instead of the ``cloth-simulation-filter`` C++ package:
+
+* per-frame use: a street frame of ~30k points is small; the C++ code spends much of its time
+  in OpenMP start-up and in per-particle objects (neighbour vectors, point lists), and it steps
+  every particle every iteration.  Here the cloth is flat arrays and only free particles are
+  stepped, so a frame takes milliseconds after compilation (``benchmarks/ground_bench.py``);
+* bounded memory: the cloth is exactly the bounding-box grid (plus the paper's 2-cell
+  margin) at ~30 bytes a particle instead of several hundred, and :func:`csf` can split a
+  large area into tiles with an overlap (``tile_size``), so memory follows the tile, not the area;
+* the cloth itself is returned, as a DTM grid (:class:`curbside.ground.base.DTMGrid`) users can
+  write to ``.asc``/``.npz``.
+
+Deviations from the C++ code, all deliberate: hole filling takes the *nearest* filled particle
+of the four scan directions (the C++ takes the first direction that has one, however far); a
+constraint between a free and a pinned particle is applied at the free particle's turn (twice,
+as the C++ applies it from both particles' neighbour lists), so pinned particles cost nothing.
+"""
+from __future__ import annotations
+
+import logging
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+from numba import njit
+
+from ..params import validate
+from .base import DTMGrid, GroundResult, coordinates
+
+log = logging.getLogger(__name__)
+
+# Constants of the original CSF (Particle.h, CSF.cpp, Cloth.h).
+DAMPING = 0.01
+GRAVITY = 0.2
+CLOTH_START_OFFSET = 0.05  # the cloth starts this far above the highest inverted point
+CLOTH_BUFFER_CELLS = 2
+MIN_COMPONENT_FOR_SLOPE_SMOOTH = 50
+# Fraction of the height difference a constraint corrects after `rigidness` passes, for one
+# free particle (single) or two free particles (double), as tabulated in the original.
+SINGLE_MOVE = np.array([0, 0.3, 0.51, 0.657, 0.7599, 0.83193, 0.88235, 0.91765, 0.94235, 0.95965,
+                        0.97175, 0.98023, 0.98616, 0.99031, 0.99322])
+DOUBLE_MOVE = np.array([0, 0.3, 0.42, 0.468, 0.4872, 0.4949, 0.498, 0.4992, 0.4997, 0.4999, 0.4999,
+                        0.5, 0.5, 0.5, 0.5])
+# Neighbour offsets (di, dj): 1 and 2 cells away along the axes and the diagonals.
+_NEIGHBOUR_DI = np.array([1, -1, 0, 0, 1, -1, 1, -1, 2, -2, 0, 0, 2, -2, 2, -2], dtype=np.int64)
+_NEIGHBOUR_DJ = np.array([0, 0, 1, -1, 1, -1, -1, 1, 0, 0, 2, -2, 2, -2, -2, 2], dtype=np.int64)
+
+
+@dataclass(frozen=True)
+class CSFParams:
+    """Cloth Simulation Filter (Zhang et al. 2016); defaults as in the paper and its C++ code."""
+
+    cloth_resolution: float = field(default=0.5, metadata={
+        "help": "horizontal spacing of the cloth particles, m", "range": (0, None)})
+    rigidness: int = field(default=3, metadata={
+        "help": "cloth stiffness: 1 steep or rugged terrain, 2 relief, 3 flat terrain", "range": (1, 3)})
+    time_step: float = field(default=0.65, metadata={
+        "help": "simulation time step (gravity displacement per step is 0.2 * time_step^2)", "range": (0, None)})
+    class_threshold: float = field(default=0.5, metadata={
+        "help": "points within this height of the cloth are ground, m", "range": (0, None)})
+    iterations: int = field(default=500, metadata={"help": "maximum simulation steps", "range": (1, None)})
+    slope_smooth: bool = field(default=True, metadata={
+        "help": "post-process steep slopes (pin free cloth patches that join the terrain smoothly)"})
+    height_diff_threshold: float = field(default=0.3, metadata={
+        "help": "slope_smooth: largest terrain step between neighbouring particles, m", "range": (0, None)})
+    convergence_threshold: float = field(default=0.005, metadata={
+        "help": "stop once no free particle moves more than this in one step, m", "range": (0, None)})
+    tile_size: float = field(default=0.0, metadata={
+        "help": "process areas larger than this (m) in square tiles with an overlap; 0 = one cloth",
+        "range": (0, None), "strict_lower": False})
+    tile_overlap: float = field(default=20.0, metadata={
+        "help": "overlap of neighbouring tiles, m (each point is classified by the tile it is central in)",
+        "range": (0, None), "strict_lower": False})
+
+    def __post_init__(self):
+        validate(self)
+
+
+# --------------------------------------------------------------------------- numba kernels
+@njit(cache=True)
+def _rasterize(x, y, h, x0, y0, res, nx, ny):
+    """Per particle: inverted height of the nearest point (-inf where none)."""
+    size = nx * ny
+    heights = np.full(size, -np.inf)
+    best = np.full(size, np.inf)
+    for k in range(x.shape[0]):
+        col = int((x[k] - x0) / res + 0.5)
+        row = int((y[k] - y0) / res + 0.5)
+        idx = row * nx + col
+        dx = x[k] - (x0 + col * res)
+        dy = y[k] - (y0 + row * res)
+        d = dx * dx + dy * dy
+        if d < best[idx]:
+            best[idx] = d
+            heights[idx] = h[k]
+    return heights
+
+
+@njit(cache=True)
+def _fill_holes(heights, nx, ny):
+    """Give empty particles the value of the nearest filled particle along their row or column;
+    particles whose row and column are both empty take a breadth-first nearest value."""
+    size = nx * ny
+    filled = np.isfinite(heights)
+    out = heights.copy()
+    best = np.full(size, np.int64(1) << 40)
+    # Along rows: nearest filled to the right (+x) then the left (-x).
+    for j in range(ny):
+        last = -1
+        for i in range(nx - 1, -1, -1):
+            p = j * nx + i
+            if filled[p]:
+                last = i
+            elif last >= 0:
+                best[p] = last - i
+                out[p] = heights[j * nx + last]
+        last = -1
+        for i in range(nx):
+            p = j * nx + i
+            if filled[p]:
+                last = i
+            elif last >= 0 and i - last < best[p]:
+                best[p] = i - last
+                out[p] = heights[j * nx + last]
+    # Along columns: -y then +y.
+    for i in range(nx):
+        last = -1
+        for j in range(ny):
+            p = j * nx + i
+            if filled[p]:
+                last = j
+            elif last >= 0 and j - last < best[p]:
+                best[p] = j - last
+                out[p] = heights[last * nx + i]
+        last = -1
+        for j in range(ny - 1, -1, -1):
+            p = j * nx + i
+            if filled[p]:
+                last = j
+            elif last >= 0 and last - j < best[p]:
+                best[p] = last - j
+                out[p] = heights[last * nx + i]
+    # Breadth-first from every particle that has a value now, for the rest.
+    queue = np.empty(size, dtype=np.int64)
+    head = 0
+    tail = 0
+    for p in range(size):
+        if np.isfinite(out[p]):
+            queue[tail] = p
+            tail += 1
+    while head < tail:
+        p = queue[head]
+        head += 1
+        i = p % nx
+        j = p // nx
+        for k in range(4):
+            ii = i + (1 if k == 0 else -1 if k == 1 else 0)
+            jj = j + (1 if k == 2 else -1 if k == 3 else 0)
+            if 0 <= ii < nx and 0 <= jj < ny:
+                q = jj * nx + ii
+                if not np.isfinite(out[q]):
+                    out[q] = out[p]
+                    queue[tail] = q
+                    tail += 1
+    return out
+
+
+@njit(cache=True)
+def _simulate(terrain, nx, ny, start, rigidness, time_step, iterations, convergence, di, dj, single, double):
+    """Drop the cloth onto the inverted terrain; returns positions, pinned flags, steps run."""
+    size = nx * ny
+    pos = np.full(size, start)
+    old = np.full(size, start)
+    movable = np.ones(size, dtype=np.bool_)
+    active = np.arange(size).astype(np.int64)
+    n_active = size
+    accel = -GRAVITY * time_step * time_step
+    sm = single[rigidness]
+    dm = double[rigidness]
+    keep = (1.0 - sm) * (1.0 - sm)  # a free-pinned constraint applied twice
+    n_nb = di.shape[0]
+    steps = 0
+    for _ in range(iterations):
+        steps += 1
+        for a in range(n_active):
+            p = active[a]
+            current = pos[p]
+            pos[p] = current + (current - old[p]) * (1.0 - DAMPING) + accel
+            old[p] = current
+        for a in range(n_active):
+            p = active[a]
+            i = p % nx
+            j = p // nx
+            for k in range(n_nb):
+                ii = i + di[k]
+                jj = j + dj[k]
+                if ii < 0 or ii >= nx or jj < 0 or jj >= ny:
+                    continue
+                q = jj * nx + ii
+                if movable[q]:
+                    c = (pos[q] - pos[p]) * dm
+                    pos[p] += c
+                    pos[q] -= c
+                else:
+                    pos[p] = pos[q] - (pos[q] - pos[p]) * keep
+        max_diff = 0.0
+        for a in range(n_active):
+            p = active[a]
+            d = abs(old[p] - pos[p])
+            if d > max_diff:
+                max_diff = d
+        w = 0
+        for a in range(n_active):
+            p = active[a]
+            if pos[p] < terrain[p]:
+                pos[p] = terrain[p]
+                movable[p] = False
+            else:
+                active[w] = p
+                w += 1
+        n_active = w
+        if n_active == 0 or (max_diff != 0.0 and max_diff < convergence):
+            break
+    return pos, movable, steps
+
+
+@njit(cache=True)
+def _slope_smooth(pos, movable, terrain, nx, ny, smooth_threshold, height_threshold, min_component):
+    """The original's post-processing: in each free patch larger than ``min_component``, pin
+    particles next to pinned cloth where the terrain steps less than ``smooth_threshold``, then
+    grow from them through the patch while the terrain stays smooth."""
+    size = nx * ny
+    component = np.full(size, -1, dtype=np.int64)
+    members = np.empty(size, dtype=np.int64)
+    queue = np.empty(size, dtype=np.int64)
+    visited = np.zeros(size, dtype=np.bool_)
+    n_component = 0
+    for start in range(size):
+        if not movable[start] or component[start] >= 0:
+            continue
+        # Collect the 4-connected free patch.
+        count = 0
+        component[start] = n_component
+        members[count] = start
+        count += 1
+        head = 0
+        while head < count:
+            p = members[head]
+            head += 1
+            i = p % nx
+            j = p // nx
+            for k in range(4):
+                ii = i + (-1 if k == 0 else 1 if k == 1 else 0)
+                jj = j + (-1 if k == 2 else 1 if k == 3 else 0)
+                if 0 <= ii < nx and 0 <= jj < ny:
+                    q = jj * nx + ii
+                    if movable[q] and component[q] < 0:
+                        component[q] = n_component
+                        members[count] = q
+                        count += 1
+        if count > min_component:
+            # Edge particles: next to pinned cloth over smooth terrain.
+            tail = 0
+            for m in range(count):
+                p = members[m]
+                i = p % nx
+                j = p // nx
+                for k in range(4):
+                    ii = i + (-1 if k == 0 else 1 if k == 1 else 0)
+                    jj = j + (-1 if k == 2 else 1 if k == 3 else 0)
+                    if 0 <= ii < nx and 0 <= jj < ny:
+                        q = jj * nx + ii
+                        if (not movable[q] and abs(terrain[p] - terrain[q]) < smooth_threshold
+                                and pos[p] - terrain[p] < height_threshold):
+                            pos[p] = terrain[p]
+                            movable[p] = False
+                            visited[p] = True
+                            queue[tail] = p
+                            tail += 1
+                            break
+            head = 0
+            while head < tail:
+                p = queue[head]
+                head += 1
+                i = p % nx
+                j = p // nx
+                for k in range(4):
+                    ii = i + (-1 if k == 0 else 1 if k == 1 else 0)
+                    jj = j + (-1 if k == 2 else 1 if k == 3 else 0)
+                    if 0 <= ii < nx and 0 <= jj < ny:
+                        q = jj * nx + ii
+                        if component[q] != n_component:
+                            continue
+                        if abs(terrain[p] - terrain[q]) < smooth_threshold and abs(pos[q] - terrain[q]) < height_threshold:
+                            if movable[q]:
+                                pos[q] = terrain[q]
+                                movable[q] = False
+                            if not visited[q]:
+                                visited[q] = True
+                                queue[tail] = q
+                                tail += 1
+        n_component += 1
+
+
+@njit(cache=True)
+def _classify(x, y, h, cloth, x0, y0, res, nx, threshold):
+    """Ground where the inverted point height is within ``threshold`` of the bilinear cloth."""
+    n = x.shape[0]
+    ground = np.empty(n, dtype=np.bool_)
+    for k in range(n):
+        fx = (x[k] - x0) / res
+        fy = (y[k] - y0) / res
+        i = int(fx)
+        j = int(fy)
+        tx = fx - i
+        ty = fy - j
+        p = j * nx + i
+        c = (cloth[p] * (1 - tx) * (1 - ty) + cloth[p + 1] * tx * (1 - ty)
+             + cloth[p + nx] * (1 - tx) * ty + cloth[p + nx + 1] * tx * ty)
+        ground[k] = abs(c - h[k]) < threshold
+    return ground
+
+
+# --------------------------------------------------------------------------- Python side
+def _cloth_grid(xy_min, xy_max, res):
+    x0 = xy_min[0] - CLOTH_BUFFER_CELLS * res
+    y0 = xy_min[1] - CLOTH_BUFFER_CELLS * res
+    nx = int(np.floor((xy_max[0] - xy_min[0]) / res)) + 2 * CLOTH_BUFFER_CELLS
+    ny = int(np.floor((xy_max[1] - xy_min[1]) / res)) + 2 * CLOTH_BUFFER_CELLS
+    return x0, y0, nx, ny
+
+
+def _run_cloth(xyz: np.ndarray, params: CSFParams, timings: dict):
+    """One cloth over the whole of ``xyz``: ground mask, cloth heights (ny, nx), origin, steps."""
+    res = float(params.cloth_resolution)
+    t = time.perf_counter()
+    x = xyz[:, 0]
+    y = xyz[:, 1]
+    inverted = -xyz[:, 2]
+    lo = xyz[:, :2].min(axis=0)
+    hi = xyz[:, :2].max(axis=0)
+    x0, y0, nx, ny = _cloth_grid(lo, hi, res)
+    terrain = _fill_holes(_rasterize(x, y, inverted, x0, y0, res, nx, ny), nx, ny)
+    t1 = time.perf_counter()
+    pos, movable, steps = _simulate(terrain, nx, ny, float(inverted.max() + CLOTH_START_OFFSET),
+                                    int(params.rigidness), float(params.time_step), int(params.iterations),
+                                    float(params.convergence_threshold), _NEIGHBOUR_DI, _NEIGHBOUR_DJ,
+                                    SINGLE_MOVE, DOUBLE_MOVE)
+    t2 = time.perf_counter()
+    if params.slope_smooth:
+        _slope_smooth(pos, movable, terrain, nx, ny, float(params.height_diff_threshold), 9999.0,
+                      MIN_COMPONENT_FOR_SLOPE_SMOOTH)
+    t3 = time.perf_counter()
+    mask = _classify(x, y, inverted, pos, x0, y0, res, nx, float(params.class_threshold))
+    t4 = time.perf_counter()
+    for key, dt in (("rasterize", t1 - t), ("simulate", t2 - t1), ("slope_smooth", t3 - t2), ("classify", t4 - t3)):
+        timings[key] = timings.get(key, 0.0) + dt
+    return mask, -pos.reshape(ny, nx), (x0, y0), steps
+
+
+def csf(cloud, params: CSFParams | None = None) -> GroundResult:
+    """Classify ground with the Cloth Simulation Filter; the result carries the cloth as a DTM."""
+    params = params or CSFParams()
+    xyz = coordinates(cloud, "CSF")
+    timings: dict[str, float] = {}
+    extent = xyz[:, :2].max(axis=0) - xyz[:, :2].min(axis=0)
+    crs = getattr(cloud, "crs", None)
+    if params.tile_size <= 0 or extent.max() <= params.tile_size:
+        mask, heights, origin, steps = _run_cloth(xyz, params, timings)
+        surface = DTMGrid(origin, params.cloth_resolution, heights, crs=crs)
+        return GroundResult(mask, "csf", surface, params, timings, {"steps": steps, "tiles": 1})
+    return _csf_tiled(xyz, params, timings, crs)
+
+
+def _csf_tiled(xyz, params: CSFParams, timings, crs) -> GroundResult:
+    """Tiles on a grid aligned with the cloth: each tile runs its own cloth over the tile plus
+    ``tile_overlap``; a point takes the label of the tile it falls in, the surface the tile's core."""
+    res = params.cloth_resolution
+    lo = xyz[:, :2].min(axis=0)
+    hi = xyz[:, :2].max(axis=0)
+    x0, y0, nx, ny = _cloth_grid(lo, hi, res)
+    heights = np.full((ny, nx), np.nan)
+    mask = np.zeros(len(xyz), dtype=bool)
+    core_cells = max(int(round(params.tile_size / res)), 1)
+    halo = params.tile_overlap
+    tile_i = np.floor((xyz[:, 0] - x0) / (core_cells * res)).astype(np.int64)
+    tile_j = np.floor((xyz[:, 1] - y0) / (core_cells * res)).astype(np.int64)
+    n_tiles = 0
+    steps = 0
+    for tj in range(int(tile_j.max()) + 1):
+        for ti in range(int(tile_i.max()) + 1):
+            core = (tile_i == ti) & (tile_j == tj)
+            if not core.any():
+                continue
+            cx0 = x0 + ti * core_cells * res
+            cy0 = y0 + tj * core_cells * res
+            cx1 = cx0 + core_cells * res
+            cy1 = cy0 + core_cells * res
+            inside = ((xyz[:, 0] >= cx0 - halo) & (xyz[:, 0] < cx1 + halo)
+                      & (xyz[:, 1] >= cy0 - halo) & (xyz[:, 1] < cy1 + halo))
+            idx = np.flatnonzero(inside)
+            if len(idx) < 3:
+                continue
+            tile_mask, tile_heights, (tx0, ty0), tile_steps = _run_cloth(xyz[idx], params, timings)
+            n_tiles += 1
+            steps = max(steps, tile_steps)
+            core_in_tile = core[idx]
+            mask[idx[core_in_tile]] = tile_mask[core_in_tile]
+            # Copy the tile's cloth into the global grid over the tile's core nodes.
+            surface = DTMGrid((tx0, ty0), res, tile_heights)
+            gi0 = ti * core_cells
+            gj0 = tj * core_cells
+            gi1 = min(gi0 + core_cells, nx)
+            gj1 = min(gj0 + core_cells, ny)
+            gx = x0 + res * np.arange(gi0, gi1)
+            gy = y0 + res * np.arange(gj0, gj1)
+            gxx, gyy = np.meshgrid(gx, gy)
+            heights[gj0:gj1, gi0:gi1] = surface.sample(gxx, gyy)
+    return GroundResult(mask, "csf", DTMGrid((x0, y0), res, heights, crs=crs), params, timings,
+                        {"steps": steps, "tiles": n_tiles})

@@ -1,0 +1,366 @@
+"""Object segmentation: ground removal, plan-view rasterisation, connected cells -> objects.
+
+The method of Song et al., "Classifying 3D objects in LiDAR point clouds with a back-propagation
+neural network" (seed 001): ground points are removed by a height-histogram threshold, the rest
+are projected onto the ground plane, rasterised into square cells, and 8-connected cells form
+objects, mapped back to the 3D points as instance ids.
+
+Beyond the paper (``split=True``, the default), each cell is cut into vertical layers at empty
+height gaps and two neighbouring (cell, layer) nodes join only if their height intervals meet and
+their tops are of similar height. That separates objects that touch in plan but not in profile
+(a pedestrian beside a pole, a car under a crown, a bush beside a trunk). Small fragments the rule
+cuts off are merged back into the neighbour they touch most. Long planar walls are then peeled
+off their component so a facade does not swallow a tree or pole in front of it.
+"""
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .. import params as _params
+from ..errors import DataError
+
+log = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class SegmentParams:
+    """Raster object segmentation (Song et al., BPNN object classification paper)."""
+
+    cell_size: float = field(default=0.2, metadata={"help": "plan raster cell size, m", "range": (0, 5.0)})
+    min_points: int = field(default=10, metadata={"help": "objects with fewer points are dropped (instance 0)", "range": (1, None)})
+    ground_tile: float = field(default=4.0, metadata={"help": "tile size of the height-histogram ground threshold, m", "range": (0, None)})
+    ground_bin: float = field(default=0.1, metadata={"help": "height-histogram bin, m", "range": (0, None)})
+    ground_tolerance: float = field(default=0.25, metadata={"help": "points less than this above the ground surface are ground, m", "range": (0, None)})
+    max_height: float = field(default=40.0, metadata={"help": "points higher above ground are not objects (wires, noise), m", "range": (0, None)})
+    split: bool = field(default=True, metadata={"help": "split objects that touch in plan by their height profile and peel walls (beyond the paper)"})
+    layer_gap: float = field(default=1.2, metadata={"help": "an empty height gap this tall cuts a cell into layers, m", "range": (0, None)})
+    height_jump: float = field(default=1.0, metadata={"help": "neighbouring cells whose tops differ by more than this ...", "range": (0, None)})
+    height_jump_ratio: float = field(default=0.35, metadata={"help": "... and by more than this fraction of the taller top are not joined", "range": (0, 1.0)})
+    min_fragment_points: int = field(default=40, metadata={"help": "pieces cut off with fewer points merge into their neighbour", "range": (0, None)})
+    wall_min_length: float = field(default=6.0, metadata={"help": "a straight vertical run this long in plan is a wall to peel, m", "range": (0, None)})
+    wall_thickness: float = field(default=0.6, metadata={"help": "plan thickness of a peeled wall, m", "range": (0, None)})
+
+    def __post_init__(self):
+        _params.validate(self)
+
+
+@dataclass
+class Segmentation:
+    """Per-point result: ``instance`` 1..n_objects (0 = ground or dropped), ground mask, height above ground."""
+
+    instance: np.ndarray
+    ground: np.ndarray
+    height_above_ground: np.ndarray
+    n_objects: int
+    params: SegmentParams
+
+    def object_sizes(self) -> np.ndarray:
+        """Points per object, index 0 = object 1."""
+        return np.bincount(self.instance, minlength=self.n_objects + 1)[1:]
+
+
+GROUND_CODES = (2, 11, 64, 65, 66)
+
+
+def segment_objects(cloud_or_xyz, params: SegmentParams | None = None, ground_mask=None) -> Segmentation:
+    """Segment a cloud (or an (N,3) array) into objects.
+
+    ``ground_mask`` (N,) bool, when given, replaces the histogram ground filter (e.g. the result of
+    any ``curbside.ground`` filter); the height above ground is then interpolated from those points.
+    """
+    params = params or SegmentParams()
+    xyz = getattr(cloud_or_xyz, "xyz", cloud_or_xyz)
+    xyz = np.asarray(xyz, dtype=np.float64)
+    if xyz.ndim != 2 or xyz.shape[1] != 3:
+        raise DataError(f"segmentation needs (N, 3) coordinates; got shape {xyz.shape}")
+    n = len(xyz)
+    if n and not np.isfinite(xyz).all():
+        bad = int((~np.isfinite(xyz).all(axis=1)).sum())
+        raise DataError(f"{bad} of {n} points have NaN or infinite coordinates; remove them before segmentation")
+    instance = np.zeros(n, dtype=np.int32)
+    if n == 0:
+        return Segmentation(instance, np.zeros(0, bool), np.zeros(0), 0, params)
+
+    if ground_mask is None:
+        ground_z = _histogram_ground_height(xyz, params.ground_tile, params.ground_bin)
+    else:
+        ground_mask = np.asarray(ground_mask, dtype=bool)
+        if ground_mask.shape != (n,):
+            raise DataError(f"ground_mask has shape {ground_mask.shape}; expected ({n},)")
+        ground_z = _ground_height_from_points(xyz, ground_mask, params.ground_tile)
+    hag = xyz[:, 2] - ground_z
+    ground = hag <= params.ground_tolerance if ground_mask is None else ground_mask | (hag <= params.ground_tolerance * 0.5)
+    candidate = ~ground & (hag <= params.max_height)
+    idx = np.flatnonzero(candidate)
+    if len(idx) == 0:
+        log.info("no non-ground points: no objects")
+        return Segmentation(instance, ground, hag, 0, params)
+
+    if params.split:
+        labels = _segment_layered(xyz[idx], hag[idx], params)
+    else:
+        labels = _segment_paper(xyz[idx], params.cell_size)
+
+    # Drop small objects, renumber 1..K in order of first appearance (deterministic).
+    counts = np.bincount(labels)
+    keep = counts >= params.min_points
+    new_id = np.zeros(len(counts), dtype=np.int32)
+    new_id[keep] = np.arange(1, int(keep.sum()) + 1, dtype=np.int32)
+    instance[idx] = new_id[labels]
+    return Segmentation(instance, ground, hag, int(keep.sum()), params)
+
+
+# -- ground: the paper's height-histogram threshold -----------------------------------------------
+def _histogram_ground_height(xyz: np.ndarray, tile: float, bin_size: float, min_fraction: float = 0.2,
+                             n_bins: int = 120) -> np.ndarray:
+    """Ground height under every point: per plan tile, the lowest well-populated height-histogram bin.
+
+    A tile that holds no ground (a car roof, a facade) gives a bump above its neighbours; a grey
+    opening over the tile raster removes such bumps before the heights are interpolated.
+    """
+    from scipy import ndimage
+
+    z = xyz[:, 2]
+    origin = xyz[:, :2].min(axis=0)
+    ij = np.floor((xyz[:, :2] - origin) / tile).astype(np.int64)
+    nx, ny = int(ij[:, 0].max()) + 1, int(ij[:, 1].max()) + 1
+    tile_id = ij[:, 0] * ny + ij[:, 1]
+    n_tiles = nx * ny
+    tile_min = np.full(n_tiles, np.inf)
+    np.minimum.at(tile_min, tile_id, z)
+    b = np.minimum(((z - tile_min[tile_id]) / bin_size).astype(np.int64), n_bins - 1)
+    flat = tile_id * n_bins + b
+    counts = np.bincount(flat, minlength=n_tiles * n_bins).reshape(n_tiles, n_bins)
+    zsum = np.bincount(flat, weights=z, minlength=n_tiles * n_bins).reshape(n_tiles, n_bins)
+    total = counts.sum(axis=1)
+    need = np.maximum(3, min_fraction * counts.max(axis=1))
+    significant = counts >= need[:, None]
+    first = significant.argmax(axis=1)
+    rows = np.arange(n_tiles)
+    nxt = np.minimum(first + 1, n_bins - 1)
+    c = counts[rows, first] + np.where(nxt != first, counts[rows, nxt], 0)
+    s = zsum[rows, first] + np.where(nxt != first, zsum[rows, nxt], 0)
+    height = np.where((total >= 3) & (c > 0), s / np.maximum(c, 1), np.nan).reshape(nx, ny)
+    height = _fill_nearest(height)
+    opened = ndimage.grey_opening(height, size=(3, 3), mode="nearest")
+    height = np.where(height - opened > 0.3, opened, height)
+    coords = ((xyz[:, :2] - origin) / tile - 0.5).T
+    return ndimage.map_coordinates(height, coords, order=1, mode="nearest")
+
+
+def _ground_height_from_points(xyz: np.ndarray, ground: np.ndarray, tile: float) -> np.ndarray:
+    """Ground height under every point from given ground points: tile medians, interpolated."""
+    from scipy import ndimage
+
+    if not ground.any():
+        return np.full(len(xyz), xyz[:, 2].min())
+    origin = xyz[:, :2].min(axis=0)
+    ij = np.floor((xyz[:, :2] - origin) / tile).astype(np.int64)
+    nx, ny = int(ij[:, 0].max()) + 1, int(ij[:, 1].max()) + 1
+    tid = (ij[:, 0] * ny + ij[:, 1])[ground]
+    s = np.bincount(tid, weights=xyz[ground, 2], minlength=nx * ny)
+    c = np.bincount(tid, minlength=nx * ny)
+    height = np.where(c > 0, s / np.maximum(c, 1), np.nan).reshape(nx, ny)
+    height = _fill_nearest(height)
+    coords = ((xyz[:, :2] - origin) / tile - 0.5).T
+    return ndimage.map_coordinates(height, coords, order=1, mode="nearest")
+
+
+def _fill_nearest(grid: np.ndarray) -> np.ndarray:
+    from scipy import ndimage
+
+    missing = np.isnan(grid)
+    if not missing.any():
+        return grid
+    if missing.all():
+        return np.zeros_like(grid)
+    _, (ii, jj) = ndimage.distance_transform_edt(missing, return_indices=True)
+    return grid[ii, jj]
+
+
+# -- the paper's segmentation: connected occupied cells ------------------------------------------
+def _segment_paper(xyz: np.ndarray, cell: float) -> np.ndarray:
+    """Component label (0..K-1) of every point: 8-connected occupied plan cells (scipy.ndimage.label)."""
+    from scipy import ndimage
+
+    ij = np.floor((xyz[:, :2] - xyz[:, :2].min(axis=0)) / cell).astype(np.int64)
+    shape = tuple(int(v) + 1 for v in ij.max(axis=0))
+    occupied = np.zeros(shape, dtype=bool)
+    occupied[ij[:, 0], ij[:, 1]] = True
+    labels, _ = ndimage.label(occupied, structure=np.ones((3, 3), dtype=bool))
+    return labels[ij[:, 0], ij[:, 1]].astype(np.int64) - 1
+
+
+# -- curbside's segmentation: layered cells, joined by height profile ----------------------------
+_OFFSETS = ((1, 0), (0, 1), (1, 1), (1, -1))
+
+
+def _segment_layered(xyz: np.ndarray, hag: np.ndarray, p: SegmentParams) -> np.ndarray:
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+
+    cell = p.cell_size
+    ij = np.floor((xyz[:, :2] - xyz[:, :2].min(axis=0)) / cell).astype(np.int64)
+    ny = int(ij[:, 1].max()) + 3  # a margin column so (j - 1) never wraps into another row
+    ij[:, 1] += 1
+    key = ij[:, 0] * ny + ij[:, 1]
+    order = np.lexsort((hag, key))
+    ks, hs = key[order], hag[order]
+    same_cell = ks[1:] == ks[:-1]
+    new_node = np.r_[True, ~same_cell | (np.diff(hs) > p.layer_gap)]
+    node_sorted = np.cumsum(new_node) - 1
+    starts = np.flatnonzero(new_node)
+    node_cell = ks[starts]
+    node_lo = hs[starts]
+    node_hi = np.maximum.reduceat(hs, starts)
+    node_n = np.diff(np.r_[starts, len(hs)])
+    n_nodes = len(starts)
+
+    # Cells -> their nodes (nodes are sorted by cell, so a cell's nodes are contiguous).
+    cell_start = np.flatnonzero(np.r_[True, node_cell[1:] != node_cell[:-1]])
+    cell_keys = node_cell[cell_start]
+    cell_count = np.diff(np.r_[cell_start, n_nodes])
+    max_layers = int(cell_count.max())
+
+    src_all, dst_all = [], []
+    for di, dj in _OFFSETS:
+        target = node_cell + di * ny + dj
+        pos = np.minimum(np.searchsorted(cell_keys, target), len(cell_keys) - 1)
+        found = cell_keys[pos] == target
+        a_base = np.flatnonzero(found)
+        for k in range(max_layers):
+            ok = cell_count[pos[a_base]] > k
+            a = a_base[ok]
+            src_all.append(a)
+            dst_all.append(cell_start[pos[a]] + k)
+    src = np.concatenate(src_all)
+    dst = np.concatenate(dst_all)
+
+    gap = np.maximum(node_lo[src], node_lo[dst]) - np.minimum(node_hi[src], node_hi[dst])
+    top = np.maximum(node_hi[src], node_hi[dst])
+    jump = np.abs(node_hi[src] - node_hi[dst])
+    join = (gap <= p.layer_gap) & (jump <= np.maximum(p.height_jump, p.height_jump_ratio * top))
+    graph = coo_matrix((np.ones(int(join.sum())), (src[join], dst[join])), shape=(n_nodes, n_nodes))
+    _, comp = connected_components(graph, directed=False)
+
+    comp = _merge_fragments(comp, node_n, src, dst, p.min_fragment_points)
+    if p.wall_min_length > 0:
+        comp = _peel_walls(comp, node_cell, node_n, ny, cell, src, dst, join, p)
+    comp = np.unique(comp, return_inverse=True)[1]
+
+    labels = np.empty(len(xyz), dtype=np.int64)
+    labels[order] = comp[node_sorted]
+    return labels
+
+
+def _merge_fragments(comp: np.ndarray, node_n: np.ndarray, src: np.ndarray, dst: np.ndarray,
+                     min_points: int, passes: int = 3) -> np.ndarray:
+    """Merge components with fewer than ``min_points`` into the touching component they share most edges with."""
+    comp = comp.copy()
+    src, dst = np.r_[src, dst], np.r_[dst, src]  # neighbour edges are stored one way
+    for _ in range(passes):
+        size = np.bincount(comp, weights=node_n)
+        ca, cb = comp[src], comp[dst]
+        small_a = (size[ca] < min_points) & (ca != cb) & (size[cb] >= size[ca])
+        if not small_a.any():
+            break
+        a, b = ca[small_a], cb[small_a]
+        # Symmetric edges appear once per direction; count (small, big) pairs and keep the best per small.
+        pair, count = np.unique(a * (comp.max() + 1) + b, return_counts=True)
+        pa, pb = pair // (comp.max() + 1), pair % (comp.max() + 1)
+        best = np.lexsort((-size[pb], -count, pa))
+        first = np.r_[True, pa[best][1:] != pa[best][:-1]]
+        target = np.arange(len(size))
+        target[pa[best][first]] = pb[best][first]
+        # Resolve chains a -> b -> c once per pass (b may itself be merging).
+        target = target[target]
+        comp = target[comp]
+    return comp
+
+
+def _peel_walls(comp: np.ndarray, node_cell: np.ndarray, node_n: np.ndarray, ny: int, cell: float,
+                src: np.ndarray, dst: np.ndarray, join: np.ndarray, p: SegmentParams) -> np.ndarray:
+    """Split long straight walls from what touches them (a tree or pole in front of a facade)."""
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+
+    ci = (node_cell // ny).astype(np.float64) * cell
+    cj = (node_cell % ny).astype(np.float64) * cell
+    size = np.bincount(comp, weights=node_n)
+    n_comp = len(size)
+    # Only components whose plan extent can hold a wall.
+    lo = np.full(n_comp, np.inf)
+    hi = np.full(n_comp, -np.inf)
+    np.minimum.at(lo, comp, ci)
+    np.maximum.at(hi, comp, ci)
+    span_i = hi - lo
+    lo[:] = np.inf
+    hi[:] = -np.inf
+    np.minimum.at(lo, comp, cj)
+    np.maximum.at(hi, comp, cj)
+    span = np.hypot(span_i, hi - lo)
+    big = np.flatnonzero((span >= p.wall_min_length) & (size >= 4 * p.min_fragment_points))
+    if len(big) == 0:
+        return comp
+    comp = comp.copy()
+    next_id = n_comp
+    rng = np.random.default_rng(0)
+    for c in big:
+        nodes = np.flatnonzero(comp == c)
+        pts = np.column_stack([ci[nodes], cj[nodes]])
+        w = node_n[nodes].astype(np.float64)
+        line = _ransac_line(pts, w, p.wall_thickness / 2 + cell / 2, rng)
+        if line is None:
+            continue
+        point, direction = line
+        rel = pts - point
+        dist = np.abs(rel[:, 0] * direction[1] - rel[:, 1] * direction[0])
+        along = rel @ direction
+        inlier = dist <= p.wall_thickness / 2 + cell / 2
+        if inlier.sum() < 3 or np.ptp(along[inlier]) < p.wall_min_length:
+            continue
+        # A wall: its inliers must hold most of the component's points, else it is e.g. a hedge row.
+        if w[inlier].sum() < 0.5 * w.sum() or w[~inlier].sum() < p.min_fragment_points:
+            continue
+        # Re-connect the rest without the wall cells; big pieces become their own objects.
+        rest = nodes[~inlier]
+        local = -np.ones(len(comp), dtype=np.int64)
+        local[rest] = np.arange(len(rest))
+        m = join & (local[src] >= 0) & (local[dst] >= 0)
+        g = coo_matrix((np.ones(int(m.sum())), (local[src[m]], local[dst[m]])), shape=(len(rest), len(rest)))
+        _, pieces = connected_components(g, directed=False)
+        piece_size = np.bincount(pieces, weights=node_n[rest])
+        for k in np.flatnonzero(piece_size >= p.min_fragment_points):
+            comp[rest[pieces == k]] = next_id
+            next_id += 1
+    return comp
+
+
+def _ransac_line(pts: np.ndarray, w: np.ndarray, tol: float, rng, iterations: int = 60):
+    """The plan line (point, unit direction) with the largest inlier weight."""
+    n = len(pts)
+    if n < 2:
+        return None
+    i = rng.integers(0, n, iterations)
+    j = rng.integers(0, n, iterations)
+    d = pts[j] - pts[i]
+    length = np.hypot(d[:, 0], d[:, 1])
+    ok = length > 1e-9
+    if not ok.any():
+        return None
+    i, d = i[ok], d[ok] / length[ok, None]
+    rel = pts[None, :, :] - pts[i][:, None, :]
+    dist = np.abs(rel[..., 0] * d[:, None, 1] - rel[..., 1] * d[:, None, 0])
+    score = ((dist <= tol) * w[None, :]).sum(axis=1)
+    best = int(np.argmax(score))
+    inl = dist[best] <= tol
+    # Refine by PCA of the inliers.
+    q = pts[inl]
+    centre = np.average(q, axis=0, weights=w[inl])
+    cov = np.cov((q - centre).T, aweights=w[inl]) if len(q) > 2 else np.outer(d[best], d[best])
+    vals, vecs = np.linalg.eigh(np.atleast_2d(cov))
+    direction = vecs[:, -1] if vals[-1] > 0 else d[best]
+    return centre, direction / np.linalg.norm(direction)
