@@ -141,6 +141,26 @@ class Cloud:
         out.xyz = scale * self.xyz @ R.T + t
         return out
 
+    # -- laspy -----------------------------------------------------------------
+    @staticmethod
+    def from_laspy(las) -> "Cloud":
+        """A Cloud from a ``laspy.LasData`` (every dimension, extra bytes, CRS, scale/offset)."""
+        from .io.las import record_to_cloud
+
+        return record_to_cloud(las.points, las.header, "laspy")
+
+    def to_laspy(self, point_format: int | None = None):
+        """A ``laspy.LasData`` (LAS 1.4, point format 6+) holding this cloud."""
+        import laspy
+
+        from .io.las import fill_record, make_header
+
+        header = make_header(self, point_format)
+        las = laspy.LasData(header)
+        las.points = laspy.ScaleAwarePointRecord.zeros(len(self), header=header)
+        fill_record(las.points, self)
+        return las
+
     # -- checks ----------------------------------------------------------------
     def bounds(self) -> tuple[np.ndarray, np.ndarray]:
         if len(self) == 0:

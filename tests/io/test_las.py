@@ -109,3 +109,11 @@ def test_nan_refused_and_nothing_half_written(tmp_path):
     with pytest.raises(DataError, match="NaN"):
         curbside.write(c, tmp_path / "n.laz")
     assert list(tmp_path.iterdir()) == []
+
+
+def test_laspy_interop():
+    c = _cloud(50)
+    las = c.to_laspy()
+    assert las.header.point_format.id == 7 and list(las.classification) == list(c["classification"])
+    back = Cloud.from_laspy(las)
+    assert np.abs(back.xyz - c.xyz).max() <= 0.0005 + 1e-9 and np.array_equal(back["ring"], c["ring"])
