@@ -1,7 +1,8 @@
 """``curbside demo``: the main job on the embedded default, no data needed.
 
 Each workflow contributes a step ``curbside.cli.demo_<step>.run_demo(out_dir, seed) -> list[str]``
-(summary lines); steps that have not landed are skipped and said so.
+(summary lines); steps that have not landed are skipped and said so. The summary lines and every
+PNG a step wrote are gathered into ``out_dir/index.html``.
 """
 from __future__ import annotations
 
@@ -20,9 +21,12 @@ def add_parser(sub) -> None:
 
 
 def run(args) -> int:
+    from ..report.html import Section, write_report
+
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     print(f"curbside demo -> {out}/")
+    sections = []
     for step in STEPS:
         try:
             module = importlib.import_module(f"curbside.cli.demo_{step}")
@@ -31,9 +35,15 @@ def run(args) -> int:
                 print(f"[{step}] not available yet")
                 continue
             raise
+        before = set(out.rglob("*.png"))
         t0 = time.perf_counter()
         lines = module.run_demo(out, args.seed)
-        print(f"[{step}] done in {time.perf_counter() - t0:.1f} s")
+        took = time.perf_counter() - t0
+        print(f"[{step}] done in {took:.1f} s")
         for line in lines:
             print(f"    {line}")
+        images = sorted(set(out.rglob("*.png")) - before)
+        sections.append(Section(f"{step} ({took:.1f} s)", list(lines), [p.relative_to(out) for p in images]))
+    report = write_report(out / "index.html", f"curbside demo (seed {args.seed})", sections)
+    print(f"report: {report}")
     return 0
