@@ -1,1 +1,81 @@
-"""Ground filters (placeholder, replaced below)."""
+"""Ground filters: which points are the terrain, and the terrain surface itself.
+
+    >>> result = classify_ground(cloud, "csf", CSFParams(cloth_resolution=0.5))
+    >>> result.mask, result.surface.write("dtm.asc")
+    >>> labelled = apply_ground(cloud, result)      # class 2 on ground, same points, same order
+
+Methods (each a module with a frozen parameter dataclass; defaults from its paper):
+
+* ``csf``: Cloth Simulation Filter (Zhang et al. 2016), numba, returns the cloth as a DTM;
+* ``histogram``: elevation-histogram peak + height threshold (seed 001);
+* ``plane``: RANSAC local planes per cell (seed 002), seeded;
+* ``smrf``: Simple Morphological Filter (Pingel et al. 2013), the strongest on airborne tiles.
+"""
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from ..errors import DataError, ParameterError
+from .base import DTMGrid, GroundResult
+from .csf import CSFParams, csf
+from .histogram import HistogramParams, histogram_threshold
+from .plane import PlaneParams, local_plane
+from .smrf import SMRFParams, smrf
+
+GROUND = 2
+UNCLASSIFIED = 1
+
+#: method name -> (parameter class, filter function)
+METHODS = {
+    "csf": (CSFParams, csf),
+    "histogram": (HistogramParams, histogram_threshold),
+    "plane": (PlaneParams, local_plane),
+    "smrf": (SMRFParams, smrf),
+}
+
+
+def classify_ground(cloud, method: str = "csf", params=None, *, require_ground: bool = True) -> GroundResult:
+    """Run one ground filter on a Cloud (or an (N, 3) array) and return its :class:`GroundResult`.
+
+    ``params`` is the method's parameter dataclass (defaults when None).  With
+    ``require_ground`` (the default) a result without a single ground point raises DataError:
+    the input is then not a scene with terrain, or the parameters do not suit it.
+    """
+    if method not in METHODS:
+        raise ParameterError(f"unknown ground method {method!r}; choose one of {', '.join(METHODS)}")
+    cls, run = METHODS[method]
+    if params is None:
+        params = cls()
+    elif not isinstance(params, cls):
+        raise ParameterError(f"method {method!r} takes {cls.__name__}, got {type(params).__name__}")
+    t0 = time.perf_counter()
+    result = run(cloud, params)
+    result.timings["total"] = time.perf_counter() - t0
+    if require_ground and result.n_ground == 0:
+        raise DataError(f"{method}: no ground found among {len(result.mask)} points; the cloud has no terrain "
+                        "the filter can see, or its parameters do not suit the data (see --help)")
+    return result
+
+
+def apply_ground(cloud, result: GroundResult):
+    """A copy of ``cloud`` whose ground points have class 2; other points keep their class, except
+    that points without a class (0) or wrongly marked ground (2) become unclassified (1)."""
+    if len(result.mask) != len(cloud):
+        raise DataError(f"ground result has {len(result.mask)} labels for a cloud of {len(cloud)} points")
+    out = cloud.copy()
+    previous = cloud.get("classification")
+    labels = np.zeros(len(cloud), dtype=np.uint8) if previous is None else previous.astype(np.uint8).copy()
+    mask = np.asarray(result.mask, dtype=bool)
+    labels[~mask & ((labels == 0) | (labels == GROUND))] = UNCLASSIFIED
+    labels[mask] = GROUND
+    out["classification"] = labels
+    return out
+
+
+__all__ = [
+    "classify_ground", "apply_ground", "GroundResult", "DTMGrid", "METHODS",
+    "CSFParams", "csf", "HistogramParams", "histogram_threshold", "PlaneParams", "local_plane",
+    "SMRFParams", "smrf",
+]

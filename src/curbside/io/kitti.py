@@ -17,7 +17,6 @@ height, yaw about +Z.
 """
 from __future__ import annotations
 
-import logging
 from pathlib import Path
 
 import numpy as np
@@ -25,8 +24,6 @@ import numpy as np
 from ..cloud import Cloud
 from ..errors import DataError, FormatError, InputFileError
 from .registry import Format, atomic_output, check_readable
-
-logger = logging.getLogger(__name__)
 
 _ROW = np.dtype([("x", "<f4"), ("y", "<f4"), ("z", "<f4"), ("reflectance", "<f4")])
 

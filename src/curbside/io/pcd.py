@@ -109,7 +109,7 @@ def read_pcd(path: Path) -> Cloud:
             n_points = int(header["POINTS"][0]) if "POINTS" in header else width * height
         except (ValueError, IndexError):
             raise FormatError(f"{path}: PCD WIDTH/HEIGHT/POINTS are not integers") from None
-        dtype = np.dtype([(name if count == 1 else name, code, (count,) if count > 1 else ()) for name, code, count in _uniq(fields)])
+        dtype = np.dtype([(name, code, (count,) if count > 1 else ()) for name, code, count in _uniq(fields)])
         mode = header["DATA"][0].lower()
         body = fh.read()
     if mode == "ascii":
@@ -157,14 +157,16 @@ def _uniq(fields):
 
 def _read_ascii(body: bytes, dtype: np.dtype, n_points: int, path: Path) -> np.ndarray:
     widths = [int(np.prod(dtype[n].shape)) or 1 for n in dtype.names]
+    if n_points == 0:
+        return np.zeros(0, dtype=dtype)
+    if not body.strip():
+        raise FormatError(f"{path}: header says {n_points} points but only 0 lines follow; the file is truncated")
     try:
         table = np.loadtxt(io.BytesIO(body), dtype=np.float64, ndmin=2, max_rows=n_points)
     except ValueError as exc:
         raise FormatError(f"{path}: unreadable PCD values ({str(exc).splitlines()[0]})") from None
     if len(table) < n_points:
         raise FormatError(f"{path}: header says {n_points} points but only {len(table)} lines follow; the file is truncated")
-    if n_points == 0:
-        return np.zeros(0, dtype=dtype)
     if table.shape[1] != sum(widths):
         raise FormatError(f"{path}: PCD lines have {table.shape[1]} values, header declares {sum(widths)}")
     out = np.empty(n_points, dtype=dtype)
@@ -237,7 +239,7 @@ def write_pcd(cloud: Cloud, path: Path, ascii: bool = False) -> None:
         table[name] = fields[name]
     viewpoint = cloud.meta.get("pcd_viewpoint", [0, 0, 0, 1, 0, 0, 0])
     width, height = len(cloud), 1
-    if cloud.meta.get("pcd_width", 0) * cloud.meta.get("pcd_height", 0) == len(cloud):
+    if len(cloud) and cloud.meta.get("pcd_width", 0) * cloud.meta.get("pcd_height", 0) == len(cloud):
         width, height = cloud.meta["pcd_width"], cloud.meta["pcd_height"]  # keep an organised cloud organised
     header = [
         "# .PCD v0.7 - Point Cloud Data file format (written by curbside)",

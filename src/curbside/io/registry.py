@@ -48,6 +48,8 @@ def detect_format(path, format: str | None = None) -> str:
         if format not in _FORMATS:
             raise InputFileError(f"unknown format {format!r}; known formats: {', '.join(_FORMATS)}")
         return format
+    if Path(path).is_dir() and (Path(path) / "metadata.yaml").exists():
+        return "rosbag"  # a ROS 2 bag is a folder with metadata.yaml beside its .db3/.mcap files
     name = Path(path).name.lower()
     best = None
     for fmt, (_, exts) in _FORMATS.items():
@@ -71,6 +73,8 @@ def check_readable(path) -> Path:
     p = Path(path)
     if not p.exists():
         raise InputFileError(f"{p}: no such file")
+    if p.is_dir() and (p / "metadata.yaml").exists():
+        return p  # ROS 2 bag folder
     if p.is_dir():
         raise InputFileError(f"{p}: is a folder, expected a point-cloud file")
     if p.stat().st_size == 0:

@@ -252,6 +252,8 @@ class _TextLayout:
             )
 
     def parse(self, block: str, first_line: int) -> dict[str, np.ndarray]:
+        if not block.strip():
+            return {name: np.zeros(0) for name in self.names}
         try:
             data = np.loadtxt(io.StringIO(block), delimiter=self.delimiter, ndmin=2, dtype=np.float64, comments=("#", "//"))
         except ValueError as exc:
@@ -305,8 +307,8 @@ def read_text(path: Path, columns=None) -> Cloud:
     path = Path(path)
     layout = _TextLayout(path, columns)
     parts = [layout.parse(block, line) for block, line in _iter_blocks(path, layout, 1_000_000)]
-    if not parts:
-        raise FormatError(f"{path}: header but no points")
+    if not parts:  # a header alone is an empty cloud (what writing an empty cloud gives)
+        parts = [layout.parse("", layout.skip + 1)]
     fields = {k: np.concatenate([p[k] for p in parts]) for k in layout.names}
     return _to_cloud(layout, fields, path)
 
@@ -325,7 +327,7 @@ def _fmt_for(values: np.ndarray, decimals: int) -> str:
         return "%d"
     if values.dtype == np.float32:
         return "%.9g"  # enough digits to give the same float32 back
-    return f"%.{decimals}f"
+    return "%.17g"  # and the same float64 back (only coordinates are rounded to `decimals`)
 
 
 def write_text(cloud: Cloud, path: Path, delimiter: str | None = None, decimals: int = 6) -> None:

@@ -243,12 +243,18 @@ def _segment_layered(xyz: np.ndarray, hag: np.ndarray, p: SegmentParams) -> np.n
     top = np.maximum(node_hi[src], node_hi[dst])
     jump = np.abs(node_hi[src] - node_hi[dst])
     join = (gap <= p.layer_gap) & (jump <= np.maximum(p.height_jump, p.height_jump_ratio * top))
+
+    if p.wall_min_length > 0:
+        # Walls first: their nodes join each other whatever their profile (windows, steps in the
+        # roof line) and never join what stands in front of them.
+        _, plain = connected_components(
+            coo_matrix((np.ones(len(src)), (src, dst)), shape=(n_nodes, n_nodes)), directed=False)
+        wall = _find_walls(plain, node_cell, node_n, node_hi, ny, cell, p)
+        join = np.where(wall[src] | wall[dst], wall[src] & wall[dst] & (gap <= p.layer_gap), join)
+
     graph = coo_matrix((np.ones(int(join.sum())), (src[join], dst[join])), shape=(n_nodes, n_nodes))
     _, comp = connected_components(graph, directed=False)
-
     comp = _merge_fragments(comp, node_n, src, dst, p.min_fragment_points)
-    if p.wall_min_length > 0:
-        comp = _peel_walls(comp, node_cell, node_n, ny, cell, src, dst, join, p)
     comp = np.unique(comp, return_inverse=True)[1]
 
     labels = np.empty(len(xyz), dtype=np.int64)
@@ -264,7 +270,7 @@ def _merge_fragments(comp: np.ndarray, node_n: np.ndarray, src: np.ndarray, dst:
     for _ in range(passes):
         size = np.bincount(comp, weights=node_n)
         ca, cb = comp[src], comp[dst]
-        small_a = (size[ca] < min_points) & (ca != cb) & (size[cb] >= size[ca])
+        small_a = (size[ca] < min_points) & (ca != cb) & ((size[cb] > size[ca]) | ((size[cb] == size[ca]) & (cb > ca)))
         if not small_a.any():
             break
         a, b = ca[small_a], cb[small_a]
@@ -281,62 +287,70 @@ def _merge_fragments(comp: np.ndarray, node_n: np.ndarray, src: np.ndarray, dst:
     return comp
 
 
-def _peel_walls(comp: np.ndarray, node_cell: np.ndarray, node_n: np.ndarray, ny: int, cell: float,
-                src: np.ndarray, dst: np.ndarray, join: np.ndarray, p: SegmentParams) -> np.ndarray:
-    """Split long straight walls from what touches them (a tree or pole in front of a facade)."""
-    from scipy.sparse import coo_matrix
-    from scipy.sparse.csgraph import connected_components
-
+def _find_walls(comp: np.ndarray, node_cell: np.ndarray, node_n: np.ndarray, node_hi: np.ndarray, ny: int,
+                cell: float, p: SegmentParams, max_walls: int = 4) -> np.ndarray:
+    """Nodes on long straight vertical runs (walls, facades, fences) of the plain components."""
+    wall = np.zeros(len(comp), dtype=bool)
     ci = (node_cell // ny).astype(np.float64) * cell
     cj = (node_cell % ny).astype(np.float64) * cell
     size = np.bincount(comp, weights=node_n)
-    n_comp = len(size)
-    # Only components whose plan extent can hold a wall.
-    lo = np.full(n_comp, np.inf)
-    hi = np.full(n_comp, -np.inf)
-    np.minimum.at(lo, comp, ci)
-    np.maximum.at(hi, comp, ci)
-    span_i = hi - lo
-    lo[:] = np.inf
-    hi[:] = -np.inf
-    np.minimum.at(lo, comp, cj)
-    np.maximum.at(hi, comp, cj)
-    span = np.hypot(span_i, hi - lo)
-    big = np.flatnonzero((span >= p.wall_min_length) & (size >= 4 * p.min_fragment_points))
-    if len(big) == 0:
-        return comp
-    comp = comp.copy()
-    next_id = n_comp
+    lo_i, hi_i = _group_extent(ci, comp, len(size))
+    lo_j, hi_j = _group_extent(cj, comp, len(size))
+    span = np.hypot(hi_i - lo_i, hi_j - lo_j)
+    big = np.flatnonzero((span >= p.wall_min_length) & (size >= 2 * p.min_fragment_points))
     rng = np.random.default_rng(0)
+    half = p.wall_thickness / 2 + cell / 2
+    order = np.argsort(comp, kind="stable")
+    bounds = np.r_[0, np.cumsum(np.bincount(comp, minlength=len(size)))]
     for c in big:
-        nodes = np.flatnonzero(comp == c)
-        pts = np.column_stack([ci[nodes], cj[nodes]])
-        w = node_n[nodes].astype(np.float64)
-        line = _ransac_line(pts, w, p.wall_thickness / 2 + cell / 2, rng)
-        if line is None:
-            continue
-        point, direction = line
-        rel = pts - point
-        dist = np.abs(rel[:, 0] * direction[1] - rel[:, 1] * direction[0])
-        along = rel @ direction
-        inlier = dist <= p.wall_thickness / 2 + cell / 2
-        if inlier.sum() < 3 or np.ptp(along[inlier]) < p.wall_min_length:
-            continue
-        # A wall: its inliers must hold most of the component's points, else it is e.g. a hedge row.
-        if w[inlier].sum() < 0.5 * w.sum() or w[~inlier].sum() < p.min_fragment_points:
-            continue
-        # Re-connect the rest without the wall cells; big pieces become their own objects.
-        rest = nodes[~inlier]
-        local = -np.ones(len(comp), dtype=np.int64)
-        local[rest] = np.arange(len(rest))
-        m = join & (local[src] >= 0) & (local[dst] >= 0)
-        g = coo_matrix((np.ones(int(m.sum())), (local[src[m]], local[dst[m]])), shape=(len(rest), len(rest)))
-        _, pieces = connected_components(g, directed=False)
-        piece_size = np.bincount(pieces, weights=node_n[rest])
-        for k in np.flatnonzero(piece_size >= p.min_fragment_points):
-            comp[rest[pieces == k]] = next_id
-            next_id += 1
-    return comp
+        nodes = order[bounds[c]:bounds[c + 1]]
+        for _ in range(max_walls):
+            free = nodes[~wall[nodes]]
+            if node_n[free].sum() < 2 * p.min_fragment_points:
+                break
+            pts = np.column_stack([ci[free], cj[free]])
+            w = node_n[free].astype(np.float64)
+            line = _ransac_line(pts, w, half, rng)
+            if line is None:
+                break
+            point, direction = line
+            rel = pts - point
+            dist = np.abs(rel[:, 0] * direction[1] - rel[:, 1] * direction[0])
+            along = rel @ direction
+            band = dist <= half
+            flank = (dist > half) & (dist <= half + 1.0)
+            # A wall is a thin band: its flanks hold far fewer points than the band itself.
+            if w[band].sum() < 2 * p.min_fragment_points or w[flank].sum() > 0.5 * w[band].sum():
+                break
+            run = _longest_run(along[band], cell, max_gap=1.0)
+            if run is None or run[1] - run[0] < p.wall_min_length:
+                break
+            in_run = band & (along >= run[0]) & (along <= run[1])
+            # A crown or lamp head above the wall top stays with its own object.
+            top = np.median(node_hi[free[in_run]])
+            in_run &= node_hi[free] <= top + max(p.height_jump, p.height_jump_ratio * top)
+            wall[free[in_run]] = True
+    return wall
+
+
+def _group_extent(x, comp, k):
+    lo = np.full(k, np.inf)
+    hi = np.full(k, -np.inf)
+    np.minimum.at(lo, comp, x)
+    np.maximum.at(hi, comp, x)
+    return lo, hi
+
+
+def _longest_run(positions: np.ndarray, step: float, max_gap: float):
+    """(start, end) of the longest stretch of ``positions`` without a gap longer than ``max_gap``."""
+    if len(positions) == 0:
+        return None
+    q = np.sort(positions)
+    breaks = np.flatnonzero(np.diff(q) > max_gap + step)
+    starts = np.r_[0, breaks + 1]
+    ends = np.r_[breaks, len(q) - 1]
+    k = int(np.argmax(q[ends] - q[starts]))
+    return q[starts[k]], q[ends[k]]
 
 
 def _ransac_line(pts: np.ndarray, w: np.ndarray, tol: float, rng, iterations: int = 60):

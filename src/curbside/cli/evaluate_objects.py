@@ -1,0 +1,109 @@
+"""``curbside evaluate objects``: the paper's experiment, segmentation quality, real-scan scores.
+
+    curbside evaluate objects [--dataset SET.npz | --sim-scenes 20] [--kitti SCAN.bin] [--out DIR]
+
+1. 1,000 objects in the paper's class mix (286 walls, 109 poles, 43 pedestrians, 416 trees,
+   146 bushes), 800 train / 200 test: accuracy per class and overall of BPNN, DT and SVM on the
+   paper's five features, and of curbside's best model on the extended features; confusion PNGs.
+2. Segmentation quality (over- and under-segmented objects) on the simulated scenes' instance truth.
+3. Per-class per-point recall and precision of a model (default: the shipped one) on a
+   SemanticKITTI scan.
+Everything goes to ``DIR/objects_evaluation.json`` and PNGs beside it.
+"""
+from __future__ import annotations
+
+from pathlib import Path
+
+
+def add_parser(sub) -> None:
+    parser = sub.add_parser("objects", help="object classification: the paper's BPNN/DT/SVM table and more")
+    parser.add_argument("--dataset", default=None, help="labelled object set (.npz/.csv) for the paper's experiment")
+    parser.add_argument("--sim-scenes", type=int, default=20, help="simulated streets to draw objects from (paper: 20 scans)")
+    parser.add_argument("--sim-seed", type=int, default=1000, help="seed of the first simulated street")
+    parser.add_argument("--length", type=float, default=100.0, help="length of each simulated street, m")
+    parser.add_argument("--kitti", default=None, metavar="SCAN.bin", help="SemanticKITTI scan to score per point")
+    parser.add_argument("--model", default=None, help="model for the real-scan scores (default: the shipped model)")
+    parser.add_argument("--out", default="evaluation_objects", help="output folder (default evaluation_objects)")
+    parser.add_argument("--seed", type=int, default=0, help="seed of the 800/200 draw and of training")
+    parser.add_argument("--bpnn-iterations", type=int, default=10_000, help="BPNN training iterations (paper: 10,000)")
+    parser.set_defaults(run=run)
+
+
+def run(args) -> int:
+    import json
+
+    import numpy as np
+
+    from ..errors import DataError
+    from ..evaluation import objects as ev
+    from ..io import atomic_output
+    from ..objects import dataset as ds
+    from ..objects.segment import SegmentParams, segment_objects
+
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    report: dict = {}
+    params = SegmentParams()
+
+    if args.dataset:
+        data = ds.ObjectDataset.load(args.dataset)
+        report["source"] = str(args.dataset)
+    else:
+        sets, quality = [], []
+        from ..progress import progress
+
+        seeds = range(args.sim_seed, args.sim_seed + args.sim_scenes)
+        for seed in progress(seeds, total=args.sim_scenes, description="simulated scenes"):
+            cloud = ds.simulated_scene(seed, args.length)
+            seg = segment_objects(cloud.xyz, params)
+            sets.append(ds.objects_from_cloud(cloud.xyz, cloud["classification"], params, f"sim{seed}", segmentation=seg))
+            if "instance" in cloud:
+                quality.append(ev.segmentation_quality(seg.instance, cloud["instance"], params.min_points))
+        data = ds.ObjectDataset.concat(sets)
+        report["source"] = f"{args.sim_scenes} simulated streets of {args.length:g} m, seeds {seeds.start}-{seeds.stop - 1}"
+        if quality:
+            total = {k: sum(q[k] for q in quality) for k in ("truth_objects", "predicted_objects", "matched",
+                                                             "over_segmented", "under_segmented_predictions", "missed")}
+            total["matched_rate"] = total["matched"] / max(total["truth_objects"], 1)
+            total["over_rate"] = total["over_segmented"] / max(total["truth_objects"], 1)
+            total["under_rate"] = total["under_segmented_predictions"] / max(total["predicted_objects"], 1)
+            report["segmentation"] = total
+            print(f"segmentation: {total['truth_objects']} truth objects, {100 * total['matched_rate']:.1f}% matched, "
+                  f"{100 * total['over_rate']:.1f}% over-segmented, {100 * total['under_rate']:.1f}% of predictions "
+                  f"under-segmented, {total['missed']} missed")
+    report["object_set"] = {ds._class_name(k): v for k, v in sorted(data.class_counts().items())}
+    try:
+        mix = ds.paper_mix(data, seed=args.seed)
+    except DataError as exc:
+        raise DataError(f"{exc} (have {report['object_set']})") from None
+    exp = ev.paper_experiment(mix, seed=args.seed, bpnn_iterations=args.bpnn_iterations)
+    report["paper_experiment"] = exp
+    print(f"paper experiment: {exp['n_train']} train / {exp['n_test']} test objects, mix {exp['class_mix']}")
+    for line in ev.format_table(exp):
+        print("  " + line)
+    best = [k for k in exp["results"] if k not in ev.PAPER_ACCURACY][0]
+    for key in ("bpnn", best):
+        ev.plot_confusion(exp["results"][key]["confusion"], exp["classes"], out / f"objects_confusion_{key}.png",
+                          title=f"{key}: {100 * exp['results'][key]['overall']:.1f}% on {exp['n_test']} test objects")
+
+    if args.kitti:
+        from ..objects.classify import DEFAULT_CLASSES, classify_cloud, load_model
+
+        xyz, semantic, _ = ds.read_semantickitti(args.kitti)
+        model = load_model(args.model)
+        result = classify_cloud(xyz, model, params)
+        truth = ds.truth_to_object_class(ds.semantickitti_to_curbside(semantic, result.segmentation.height_above_ground))
+        scores = ev.point_scores(truth, result.classification, DEFAULT_CLASSES[:-1])
+        trunk = semantic == 71
+        scores["trunk (as tree)"] = {"recall": float((result.classification[trunk] == 5).mean()) if trunk.any() else float("nan"),
+                                     "truth_points": int(trunk.sum())}
+        report["real_scan"] = {"scan": str(args.kitti), "points": int(len(xyz)), "objects": result.n_objects, "scores": scores}
+        print(f"real scan {args.kitti}: {len(xyz):,} points, {result.n_objects} objects")
+        for name, s in scores.items():
+            prec = f"precision {s['precision']:.3f}" if "precision" in s else ""
+            print(f"  {name:18s} recall {s['recall']:.3f} {prec}  ({s['truth_points']} points)")
+
+    with atomic_output(out / "objects_evaluation.json") as tmp:
+        tmp.write_text(json.dumps(report, indent=2, default=lambda o: o.item() if isinstance(o, np.generic) else str(o)))
+    print(f"-> {out / 'objects_evaluation.json'}")
+    return 0

@@ -1,0 +1,40 @@
+"""``curbside evaluate roads PRED TRUTH``: the bicycle paper's Tables 1-2 per side, point IoU, curb offset error."""
+from __future__ import annotations
+
+from pathlib import Path
+
+
+def add_parser(sub) -> None:
+    parser = sub.add_parser("roads", help="score a road split: frame confusion per side, point IoU, curb offset",
+                            description="PRED = OUT folder of `curbside roads` and TRUTH = simulator ride folder "
+                                        "(labels/, frame_truth.csv); or PRED = one classified cloud and TRUTH = a "
+                                        "truth cloud or .label file.")
+    parser.add_argument("pred", metavar="PRED")
+    parser.add_argument("truth", metavar="TRUTH")
+    parser.add_argument("--out", help="report prefix (writes PREFIX.json and PREFIX.png); default PRED/roads_eval "
+                                      "for folders, PRED's name + _eval for a cloud")
+    parser.add_argument("--labels", default="auto", choices=["auto", "curbside", "semantickitti"],
+                        help="truth label set of a single cloud")
+    parser.add_argument("--max-frames", type=int, default=None, help="score the points of at most this many frames")
+    parser.set_defaults(run=run)
+
+
+def run(args) -> int:
+    from ..errors import InputFileError
+    from ..evaluation import roads as ev
+
+    pred, truth = Path(args.pred), Path(args.truth)
+    for p in (pred, truth):
+        if not p.exists():
+            raise InputFileError(f"{p}: no such file or folder")
+    if pred.is_dir():
+        report = ev.evaluate_ride(pred, truth, args.max_frames)
+        prefix = Path(args.out) if args.out else pred / "roads_eval"
+    else:
+        report = ev.evaluate_cloud(pred, truth, args.labels)
+        prefix = Path(args.out) if args.out else pred.with_name(pred.name.split(".")[0] + "_eval")
+    paths = ev.write_report(report, prefix)
+    for line in ev.summary_lines(report):
+        print(line)
+    print("report: " + ", ".join(str(p) for p in paths))
+    return 0

@@ -1,0 +1,152 @@
+"""``curbside objects``: classify the objects of a scene, build labelled object sets, train models.
+
+    curbside objects SCENE OUT_DIR [--model M]         classified LAZ, inventory CSV + GeoJSON, top-view PNG
+    curbside objects dataset OUT.npz|OUT.csv [--sim-scenes N] [--kitti SCAN.bin] [--labelled SCENE.laz]
+    curbside objects train DATASET MODEL [--method M] [--feature-set paper|extended]
+"""
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+USAGE = """curbside objects SCENE OUT_DIR [--model MODEL] [segmentation options]
+       curbside objects dataset OUT.npz|OUT.csv [--sim-scenes N] [--sim-seed S] [--length M]
+                                [--kitti SCAN.bin ...] [--labelled SCENE.laz ...]
+       curbside objects train DATASET MODEL [--method METHOD] [--feature-set paper|extended] [--classes default|paper]"""
+
+
+def add_parser(sub) -> None:
+    from ..objects.segment import SegmentParams
+    from ..params import add_arguments
+
+    parser = sub.add_parser(
+        "objects", usage=USAGE, help="segment and classify objects (trees, bushes, poles, pedestrians, walls, vehicles)",
+        description="Object inventory from street LiDAR (Song et al. raster segmentation + BPNN, and beyond).",
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    parser.add_argument("target", metavar="SCENE|dataset|train", help="a point-cloud file, or the word dataset or train")
+    parser.add_argument("paths", nargs="*", metavar="PATH", help="OUT_DIR; or the object-set file; or DATASET MODEL")
+    parser.add_argument("--model", default=None, help="classifier file (default: the model shipped with curbside)")
+    d = parser.add_argument_group("dataset")
+    d.add_argument("--sim-scenes", type=int, default=0, help="number of simulated streets to draw objects from")
+    d.add_argument("--sim-seed", type=int, default=0, help="seed of the first simulated street")
+    d.add_argument("--length", type=float, default=100.0, help="length of each simulated street, m")
+    d.add_argument("--kitti", action="append", default=[], metavar="SCAN.bin",
+                   help="SemanticKITTI scan (labels/ beside velodyne/); repeatable")
+    d.add_argument("--labelled", action="append", default=[], metavar="SCENE",
+                   help="point cloud whose classification column holds curbside truth codes; repeatable")
+    d.add_argument("--min-purity", type=float, default=0.5, help="drop objects whose majority class holds less of their points")
+    t = parser.add_argument_group("train")
+    t.add_argument("--method", default="gradient_boosting",
+                   help="bpnn, decision_tree, svm, random_forest or gradient_boosting (default)")
+    t.add_argument("--feature-set", default=None, help="paper (5 features) or extended (default for all but bpnn/svm/dt)")
+    t.add_argument("--classes", default="default", choices=["default", "paper"],
+                   help="default: 5 paper classes + vehicle + other; paper: the paper's 5 classes only")
+    t.add_argument("--seed", type=int, default=0, help="training seed")
+    add_arguments(parser, SegmentParams)
+    parser.set_defaults(run=run)
+
+
+def run(args) -> int:
+    from ..errors import ParameterError
+
+    if args.target == "dataset":
+        if len(args.paths) != 1:
+            raise ParameterError("usage: curbside objects dataset OUT.npz|OUT.csv [sources]")
+        return _dataset(args, Path(args.paths[0]))
+    if args.target == "train":
+        if len(args.paths) != 2:
+            raise ParameterError("usage: curbside objects train DATASET MODEL")
+        return _train(args, Path(args.paths[0]), Path(args.paths[1]))
+    if len(args.paths) != 1:
+        raise ParameterError("usage: curbside objects SCENE OUT_DIR [--model MODEL]")
+    return _classify(args, Path(args.target), Path(args.paths[0]))
+
+
+def _seg_params(args):
+    from ..objects.segment import SegmentParams
+    from ..params import from_args
+
+    return from_args(SegmentParams, args)
+
+
+def _classify(args, scene: Path, out_dir: Path) -> int:
+    import time
+
+    from .. import io as cio
+    from ..objects.classify import classify_cloud, class_name, load_model
+    from ..objects.inventory import write_products
+
+    if out_dir.exists() and not out_dir.is_dir():
+        from ..errors import ParameterError
+
+        raise ParameterError(f"{out_dir}: exists and is not a folder; OUT_DIR is the folder for the products")
+    model = load_model(args.model)
+    cloud = cio.read(scene)
+    cloud.check_finite(str(scene))
+    t0 = time.perf_counter()
+    result = classify_cloud(cloud, model, _seg_params(args))
+    elapsed = time.perf_counter() - t0
+    stem = scene.name.split(".")[0]
+    paths = write_products(cloud, result, out_dir, stem)
+    import numpy as np
+
+    counts = dict(zip(*np.unique(result.object_class, return_counts=True))) if result.n_objects else {}
+    summary = ", ".join(f"{n} {class_name(c)}" for c, n in sorted(counts.items(), key=lambda kv: -kv[1])) or "none"
+    print(f"{scene}: {len(cloud):,} points, {result.n_objects} objects ({summary}) in {elapsed:.2f} s")
+    for kind, p in paths.items():
+        print(f"  {kind:8s} {p}")
+    return 0
+
+
+def _dataset(args, out: Path) -> int:
+    from .. import io as cio
+    from ..errors import ParameterError
+    from ..objects import dataset as ds
+
+    params = _seg_params(args)
+    sets = []
+    if args.sim_scenes:
+        seeds = range(args.sim_seed, args.sim_seed + args.sim_scenes)
+        sets.append(ds.from_simulation(seeds, args.length, params, args.min_purity, progress=True))
+    for scan in args.kitti:
+        sets.append(ds.from_semantickitti(scan, None, params, args.min_purity))
+    for path in args.labelled:
+        cloud = cio.read(path)
+        sets.append(ds.objects_from_cloud(cloud.xyz, cloud["classification"], params, Path(path).stem, args.min_purity))
+    if not sets:
+        raise ParameterError("no sources: give --sim-scenes N, --kitti SCAN.bin or --labelled SCENE")
+    data = ds.ObjectDataset.concat(sets)
+    data.save(out)
+    counts = ", ".join(f"{n} {ds._class_name(c)}" for c, n in sorted(data.class_counts().items()))
+    print(f"{out}: {len(data)} objects ({counts}), {len(data.feature_names)} features")
+    return 0
+
+
+def _train(args, dataset_path: Path, model_path: Path) -> int:
+    import numpy as np
+
+    from ..errors import DataError
+    from ..evaluation.objects import accuracy_table, stratified_split
+    from ..objects.classify import DEFAULT_CLASSES, PAPER_CLASSES, ObjectClassifier, save_model
+    from ..objects.dataset import ObjectDataset
+
+    data = ObjectDataset.load(dataset_path)
+    keep_classes = PAPER_CLASSES if args.classes == "paper" else DEFAULT_CLASSES
+    data = data.subset(np.isin(data.y, keep_classes))
+    if len(data) < 10:
+        raise DataError(f"{dataset_path}: only {len(data)} objects of the {args.classes} classes; need at least 10")
+    fset = args.feature_set or ("paper" if args.method in ("bpnn", "decision_tree", "svm") else "extended")
+    # Hold out a fifth to report an honest accuracy, then train on everything.
+    counts = np.bincount(np.unique(data.y, return_inverse=True)[1])
+    if counts.min() >= 2 and len(data) >= 25:
+        train, test = stratified_split(data.y, max(len(np.unique(data.y)), len(data) // 5), args.seed)
+        probe = ObjectClassifier(args.method, fset, random_state=args.seed).fit(data.matrix(fset)[train], data.y[train])
+        acc = accuracy_table(data.y[test], probe.predict(data.matrix(fset)[test]), keep_classes)
+        print(f"held-out accuracy {100 * acc['overall']:.1f}% on {len(test)} objects: "
+              + ", ".join(f"{k} {100 * v:.0f}%" for k, v in acc["per_class"].items() if v == v))
+    model = ObjectClassifier(args.method, fset, random_state=args.seed).fit(data.matrix(fset), data.y)
+    save_model(model, model_path, description=f"{args.method} on {fset} features from {dataset_path.name}, {len(data)} objects")
+    print(f"{model_path}: {args.method} on {len(model.feature_names_)} {fset} features, {len(data)} objects, "
+          f"classes {', '.join(str(c) for c in model.classes_)}")
+    return 0

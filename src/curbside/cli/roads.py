@@ -1,0 +1,60 @@
+"""``curbside roads IN OUT``: road / sidewalk / curb split of a frame, a folder of frames or a pcap."""
+from __future__ import annotations
+
+from pathlib import Path
+
+
+def add_parser(sub) -> None:
+    from ..params import add_arguments
+    from ..roads.split import RoadParams
+
+    parser = sub.add_parser("roads", help="split ground into road, sidewalk and curb; curb maps over a ride",
+                            description="IN a frame -> OUT classified cloud. IN a folder of frames or a .pcap -> OUT "
+                                        "folder: <frame>.laz + frames.csv; with --poses also ride.laz, curbs.geojson, "
+                                        "sidewalks.geojson, top_view.png, sidewalk_width.png.")
+    parser.add_argument("input", metavar="IN", help="frame file (.bin .las .laz .pcd .ply), folder of frames, or .pcap")
+    parser.add_argument("output", metavar="OUT", help="classified cloud (single frame) or output folder")
+    parser.add_argument("--poses", metavar="FILE", help="poses.csv (frame,time,x,y,z,roll,pitch,yaw) or a trajectory "
+                                                        "CSV (time,x,y,z,roll,pitch,yaw), radians")
+    parser.add_argument("--ground", default="csf", choices=["csf", "smrf", "column"],
+                        help="ground filter (column = use the input's classification)")
+    parser.add_argument("--crs", help="CRS of the poses' world frame (default: EPSG:28992 for simulator rides)")
+    add_arguments(parser, RoadParams)
+    parser.set_defaults(run=run)
+
+
+def run(args) -> int:
+    from ..errors import InputFileError
+    from ..params import from_args
+    from ..roads import ride
+    from ..roads.split import RoadParams, split_frame
+
+    params = from_args(RoadParams, args)
+    src = Path(args.input)
+    if not src.exists():
+        raise InputFileError(f"{src}: no such file or folder")
+    if src.is_dir() or src.suffix.lower() == ".pcap":
+        info = ride.run_ride(src, args.output, args.poses, params, ground=args.ground, crs=args.crs)
+        print(f"{info['frames']} frames -> {args.output}/ (frames.csv; status {info['status_counts']})")
+        for key in ("ride_laz", "curbs", "sidewalks", "top_view", "sidewalk_width"):
+            if key in info:
+                print(f"  {key}: {info[key]}")
+        return 0
+    if args.poses:
+        raise InputFileError("--poses needs a folder of frames or a .pcap, not a single frame")
+    out = Path(args.output)
+    if out.resolve() == src.resolve():
+        raise InputFileError(f"{out}: output would overwrite the input; pick another name")
+    from .. import write
+
+    cloud = ride.read_frame(src)
+    mask = ride.ground_function(args.ground)(cloud)
+    result = split_frame(cloud, mask, params)
+    cloud = result.apply(cloud)
+    cloud.columns.pop("semantic_label", None)
+    write(cloud, out)
+    print(f"{src.name}: {result.status}, {int(mask.sum())} ground of {len(cloud)} points -> {out}")
+    for side in result.sides.values():
+        extra = f", curb at {side.curb_offset:.2f} m, {side.curb_height:.2f} m high" if side.sidewalk else ""
+        print(f"  {side.side}: {side.status}, sidewalk {'yes' if side.sidewalk else 'no'}{extra}")
+    return 0

@@ -1,0 +1,1 @@
+"""Metrics for every task and the papers' tables."""

@@ -1,0 +1,232 @@
+"""Road / sidewalk evaluation in the layout of the bicycle paper's Tables 1 and 2 (Bhatia et al. 2025).
+
+Per side (left = near, right = far): frame counts of sidewalk presence (TP/FP/FN/TN with the
+positive class *sidewalk present*, plus the same table read the paper's way, positive = road only),
+per-point precision / recall / IoU of road and sidewalk, and the curb offset error.
+
+Truth road is road surface plus the markings painted on it (codes 11 and 66): a split of the
+ground cannot tell paint from asphalt, and the markings stage does. SemanticKITTI truth uses its
+own codes: road 40, sidewalk 48 (strict: parking 44 and lane marking 60 are not road).
+"""
+from __future__ import annotations
+
+import csv
+import json
+from pathlib import Path
+
+import numpy as np
+
+from .. import classes
+from ..errors import DataError, InputFileError
+from ..io import atomic_output
+
+SIDES = ("left", "right")
+TRUTH_SETS = {
+    "curbside": {"road": (classes.ROAD, classes.ROAD_MARKING), "sidewalk": (classes.SIDEWALK,)},
+    "semantickitti": {"road": (40,), "sidewalk": (48,)},
+}
+PRED_SETS = {"road": (classes.ROAD,), "sidewalk": (classes.SIDEWALK,)}
+
+
+# ---------------------------------------------------------------------------------------------
+# per frame
+
+
+def presence_table(pred: np.ndarray, truth: np.ndarray) -> dict:
+    """Confusion counts of sidewalk presence (positive = sidewalk) and the paper's reading (positive = road only)."""
+    pred = np.asarray(pred, bool)
+    truth = np.asarray(truth, bool)
+    tp = int(np.sum(pred & truth))
+    fp = int(np.sum(pred & ~truth))
+    fn = int(np.sum(~pred & truth))
+    tn = int(np.sum(~pred & ~truth))
+    out = {"tp": tp, "fp": fp, "fn": fn, "tn": tn, "frames": int(pred.size),
+           "precision": _ratio(tp, tp + fp), "recall": _ratio(tp, tp + fn),
+           "accuracy": _ratio(tp + tn, pred.size)}
+    # The paper's Tables 1-2 count "road" (no sidewalk) frames as positives.
+    out["paper_convention"] = {"tp": tn, "fn": fp, "fp": fn, "tn": tp,
+                               "precision": _ratio(tn, tn + fn), "recall": _ratio(tn, tn + fp)}
+    return out
+
+
+def _ratio(a, b) -> float:
+    return float(a) / float(b) if b else float("nan")
+
+
+def read_frames_csv(path) -> dict[tuple[int, str], dict]:
+    path = Path(path)
+    if not path.is_file():
+        raise InputFileError(f"{path}: no such file (expected frames.csv of curbside roads or frame_truth.csv)")
+    with open(path, newline="") as fh:
+        rows = list(csv.DictReader(fh))
+    if not rows or not {"frame", "side", "sidewalk"} <= set(rows[0]):
+        raise InputFileError(f"{path}: needs columns frame, side, sidewalk (and curb_offset)")
+    out = {}
+    for r in rows:
+        out[(int(float(r["frame"])), r["side"].strip())] = r
+    return out
+
+
+def _truthy(v) -> bool:
+    return str(v).strip().lower() in ("1", "true", "yes", "t")
+
+
+def _num(v) -> float:
+    try:
+        return float(v)
+    except (TypeError, ValueError):
+        return float("nan")
+
+
+def frame_metrics(pred_rows: dict, truth_rows: dict) -> dict:
+    """Per side: presence table over the frames both files list, curb offset errors, status counts."""
+    out = {}
+    for side in SIDES:
+        keys = sorted(k for k in truth_rows if k[1] == side and k in pred_rows)
+        if not keys:
+            raise DataError(f"no {side} frames in common between prediction and truth; are they the same ride?")
+        p = np.array([_truthy(pred_rows[k]["sidewalk"]) for k in keys])
+        t = np.array([_truthy(truth_rows[k]["sidewalk"]) for k in keys])
+        table = presence_table(p, t)
+        po = np.array([_num(pred_rows[k].get("curb_offset")) for k in keys])
+        to = np.array([_num(truth_rows[k].get("curb_offset")) for k in keys])
+        both = p & t & np.isfinite(po) & np.isfinite(to)
+        err = np.abs(po[both] - to[both])
+        table["curb_offset_error"] = {
+            "frames": int(both.sum()),
+            "median": float(np.median(err)) if err.size else float("nan"),
+            "p95": float(np.percentile(err, 95)) if err.size else float("nan"),
+        }
+        statuses = [pred_rows[k].get("status", "ok") for k in keys]
+        table["status"] = {s: statuses.count(s) for s in sorted(set(statuses))}
+        if "paper_sidewalk" in pred_rows[keys[0]]:
+            table["paper_rule"] = {k2: v for k2, v in presence_table(
+                np.array([_truthy(pred_rows[k]["paper_sidewalk"]) for k in keys]), t).items() if k2 != "paper_convention"}
+        if "transition" in truth_rows[keys[0]]:
+            by = {}
+            for kind in sorted({truth_rows[k]["transition"] for k in keys}):
+                sel = np.array([truth_rows[k]["transition"] == kind for k in keys])
+                by[kind] = {"frames": int(sel.sum()), "correct": int(np.sum(p[sel] == t[sel]))}
+            table["by_transition"] = by
+        out[side] = table
+    return out
+
+
+# ---------------------------------------------------------------------------------------------
+# per point
+
+
+class PointCounts:
+    """Accumulates per-class intersections and unions over frames."""
+
+    def __init__(self, truth_set: str = "curbside"):
+        self.truth_set = TRUTH_SETS[truth_set]
+        self.counts = {c: {"tp": 0, "fp": 0, "fn": 0} for c in PRED_SETS}
+
+    def add(self, pred_codes: np.ndarray, truth_codes: np.ndarray) -> None:
+        if len(pred_codes) != len(truth_codes):
+            raise DataError(f"prediction has {len(pred_codes)} points, truth {len(truth_codes)}: they are not the same cloud")
+        for c, codes in PRED_SETS.items():
+            p = np.isin(pred_codes, codes)
+            t = np.isin(truth_codes, self.truth_set[c])
+            self.counts[c]["tp"] += int(np.sum(p & t))
+            self.counts[c]["fp"] += int(np.sum(p & ~t))
+            self.counts[c]["fn"] += int(np.sum(~p & t))
+
+    def result(self) -> dict:
+        out = {}
+        for c, k in self.counts.items():
+            out[c] = {**k, "precision": _ratio(k["tp"], k["tp"] + k["fp"]), "recall": _ratio(k["tp"], k["tp"] + k["fn"]),
+                      "iou": _ratio(k["tp"], k["tp"] + k["fp"] + k["fn"])}
+        return out
+
+
+def read_truth_labels(path, n_points: int | None = None, label_set: str = "auto") -> tuple[np.ndarray, str]:
+    """Truth codes of a cloud: a .label file (low 16 bits) or a cloud file's classification; and the label set."""
+    path = Path(path)
+    if path.suffix.lower() == ".label":
+        raw = np.fromfile(path, dtype=np.uint32)
+        codes = (raw & 0xFFFF).astype(np.int64)
+    else:
+        from ..roads.ride import read_frame
+
+        cloud = read_frame(path)
+        codes = cloud.get("classification")
+        if codes is None:
+            raise DataError(f"{path}: truth cloud has no classification column")
+        codes = np.asarray(codes, np.int64)
+    if n_points is not None and len(codes) != n_points:
+        raise DataError(f"{path}: {len(codes)} truth labels for {n_points} predicted points; not the same cloud")
+    if label_set == "auto":
+        has_kitti = np.isin(codes, (40, 48)).any()
+        has_ours = np.isin(codes, (classes.ROAD, classes.SIDEWALK)).any()
+        label_set = "semantickitti" if has_kitti and not has_ours else "curbside"
+    return codes, label_set
+
+
+# ---------------------------------------------------------------------------------------------
+# whole evaluations
+
+
+def evaluate_ride(pred_dir, truth_dir, max_frames: int | None = None) -> dict:
+    """PRED = output folder of ``curbside roads``, TRUTH = simulator ride folder (labels/, frame_truth.csv)."""
+    from .. import read
+
+    pred_dir, truth_dir = Path(pred_dir), Path(truth_dir)
+    frames = frame_metrics(read_frames_csv(pred_dir / "frames.csv"), read_frames_csv(truth_dir / "frame_truth.csv"))
+    counts = PointCounts("curbside")
+    n = 0
+    label_dir = truth_dir / "labels"
+    if not label_dir.is_dir():
+        raise InputFileError(f"{label_dir}: no labels/ folder in the truth ride")
+    for label in sorted(label_dir.glob("*.label")):
+        pred = pred_dir / f"{label.stem}.laz"
+        if not pred.is_file():
+            continue
+        codes, _ = read_truth_labels(label)
+        cloud = read(pred)
+        counts.add(np.asarray(cloud["classification"]), codes)
+        n += 1
+        if max_frames and n >= max_frames:
+            break
+    if n == 0:
+        raise DataError(f"no predicted frame in {pred_dir} matches a label in {label_dir}")
+    return {"frames": frames, "points": counts.result(), "point_frames": n}
+
+
+def evaluate_cloud(pred_path, truth_path, label_set: str = "auto") -> dict:
+    from .. import read
+
+    cloud = read(pred_path)
+    codes, used = read_truth_labels(truth_path, len(cloud), label_set)
+    counts = PointCounts(used)
+    counts.add(np.asarray(cloud["classification"]), codes)
+    return {"points": counts.result(), "label_set": used}
+
+
+def write_report(report: dict, out_prefix) -> list[Path]:
+    """JSON of the figures and, where frames were scored, a PNG of the confusion matrices."""
+    out_prefix = Path(out_prefix)
+    paths = []
+    js = out_prefix.with_suffix(".json")
+    with atomic_output(js) as tmp:
+        Path(tmp).write_text(json.dumps(report, indent=2, default=float))
+    paths.append(js)
+    if "frames" in report:
+        from ..roads.plots import confusion_plot
+
+        png = out_prefix.with_suffix(".png")
+        confusion_plot(report["frames"], png)
+        paths.append(png)
+    return paths
+
+
+def summary_lines(report: dict) -> list[str]:
+    lines = []
+    for side, t in report.get("frames", {}).items():
+        e = t["curb_offset_error"]
+        lines.append(f"{side}: frames TP {t['tp']} FP {t['fp']} FN {t['fn']} TN {t['tn']}  precision {t['precision']:.3f} "
+                     f"recall {t['recall']:.3f}  curb offset error median {e['median']:.3f} m, p95 {e['p95']:.3f} m")
+    for c, m in report.get("points", {}).items():
+        lines.append(f"{c}: points precision {m['precision']:.3f} recall {m['recall']:.3f} IoU {m['iou']:.3f}")
+    return lines

@@ -1,0 +1,80 @@
+"""Height-histogram threshold (the ground removal of the object-classification paper, seed 001:
+"a histogram-based threshold in the x-z plane ... eliminating the ground points via a height
+threshold method").
+
+Seen from the side (the x-z plane), a street frame's ground is the densest band of heights:
+the peak of the elevation histogram is the ground level, and every point up to
+``height_threshold`` above it is ground.  The paper uses one histogram per frame
+(``cell_size = 0``); a positive ``cell_size`` takes one histogram per square cell, for
+sloped streets, falling back to the frame's peak where a cell has too few points.
+"""
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..params import validate
+from .base import DTMGrid, GroundResult, coordinates
+
+
+@dataclass(frozen=True)
+class HistogramParams:
+    """Elevation-histogram peak + height threshold (ground removal of the object paper, seed 001)."""
+
+    bin_size: float = field(default=0.1, metadata={"help": "histogram bin height, m", "range": (0, None)})
+    height_threshold: float = field(default=0.25, metadata={
+        "help": "points up to this far above the histogram peak are ground, m", "range": (0, None)})
+    cell_size: float = field(default=0.0, metadata={
+        "help": "one histogram per square cell of this size, m (0: one per cloud, as in the paper)",
+        "range": (0, None), "strict_lower": False})
+    min_points: int = field(default=30, metadata={
+        "help": "cells with fewer points use the whole cloud's peak", "range": (1, None)})
+
+    def __post_init__(self):
+        validate(self)
+
+
+def histogram_peak(z: np.ndarray, bin_size: float) -> float:
+    """Height of the densest band: centre of mass of the fullest histogram bin and its two neighbours."""
+    lo = float(z.min())
+    edges_n = max(int(np.ceil((float(z.max()) - lo) / bin_size)), 1)
+    bins = np.minimum(((z - lo) / bin_size).astype(np.int64), edges_n - 1)
+    counts = np.bincount(bins, minlength=edges_n)
+    peak = int(np.argmax(counts))
+    near = np.abs(bins - peak) <= 1
+    return float(z[near].mean())
+
+
+def histogram_threshold(cloud, params: HistogramParams | None = None) -> GroundResult:
+    """Classify ground as everything up to ``height_threshold`` above the histogram peak."""
+    params = params or HistogramParams()
+    xyz = coordinates(cloud, "histogram threshold")
+    t0 = time.perf_counter()
+    z = xyz[:, 2]
+    global_peak = histogram_peak(z, params.bin_size)
+    lo = xyz[:, :2].min(axis=0)
+    hi = xyz[:, :2].max(axis=0)
+    if params.cell_size <= 0:
+        mask = z <= global_peak + params.height_threshold
+        heights = np.full((2, 2), global_peak)
+        resolution = float(max(hi[0] - lo[0], hi[1] - lo[1], 1e-6))
+        surface = DTMGrid((float(lo[0]), float(lo[1])), resolution, heights, crs=getattr(cloud, "crs", None))
+    else:
+        c = params.cell_size
+        ix = np.floor((xyz[:, 0] - lo[0]) / c).astype(np.int64)
+        iy = np.floor((xyz[:, 1] - lo[1]) / c).astype(np.int64)
+        nx = int(ix.max()) + 1
+        ny = int(iy.max()) + 1
+        cell = iy * nx + ix
+        order = np.argsort(cell, kind="stable")
+        starts = np.searchsorted(cell[order], np.arange(nx * ny + 1))
+        peaks = np.full(nx * ny, global_peak)
+        for k in np.flatnonzero(np.diff(starts) >= params.min_points):
+            peaks[k] = histogram_peak(z[order[starts[k]:starts[k + 1]]], params.bin_size)
+        mask = z <= peaks[cell] + params.height_threshold
+        surface = DTMGrid((float(lo[0] + 0.5 * c), float(lo[1] + 0.5 * c)), c, peaks.reshape(ny, nx),
+                          crs=getattr(cloud, "crs", None))
+    return GroundResult(mask, "histogram", surface, params, {"histogram": time.perf_counter() - t0},
+                        {"peak": global_peak})

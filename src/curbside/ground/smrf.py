@@ -1,0 +1,192 @@
+"""Simple Morphological Filter, SMRF (Pingel, Clarke and McBride 2013, "An improved simple
+morphological filter for the terrain classification of airborne LIDAR data", ISPRS Journal of
+Photogrammetry and Remote Sensing 77, 21-30): the strongest of curbside's filters on airborne tiles.
+
+1. A minimum-elevation surface on a grid of ``cell`` metres; empty cells are filled by
+   interpolation.  Low outliers (cells far below all their neighbours) are dropped first.
+2. Progressive opening with disks of radius 1 .. ``window`` m: a cell whose height drops by more
+   than ``slope * radius`` under an opening is an object cell.
+3. The ground cells are interpolated into a provisional DTM.
+4. A point is ground when it lies within ``threshold + scalar * local slope of the DTM`` of it.
+
+Defaults are the paper's recommended single parameter set (as in PDAL's ``filters.smrf``).
+"""
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+from numba import njit
+from scipy import ndimage
+
+from ..errors import DataError
+
+from ..params import validate
+from .base import DTMGrid, GroundResult, coordinates
+
+
+@dataclass(frozen=True)
+class SMRFParams:
+    """Simple Morphological Filter (Pingel et al. 2013); defaults as in the paper."""
+
+    cell: float = field(default=1.0, metadata={"help": "grid cell size, m", "range": (0, None)})
+    slope: float = field(default=0.15, metadata={
+        "help": "terrain slope allowed by the opening (rise over run)", "range": (0, None)})
+    window: float = field(default=18.0, metadata={
+        "help": "largest opening radius, m (about half the largest building)", "range": (0, None)})
+    threshold: float = field(default=0.5, metadata={
+        "help": "elevation threshold above the provisional DTM, m", "range": (0, None)})
+    scalar: float = field(default=1.25, metadata={
+        "help": "threshold grows by this times the local DTM slope", "range": (0, None), "strict_lower": False})
+    low_outlier_depth: float = field(default=1.0, metadata={
+        "help": "a cell this far (m) below every neighbour is a low outlier, not terrain; 0 disables",
+        "range": (0, None), "strict_lower": False})
+
+    def __post_init__(self):
+        validate(self)
+
+
+def _disk(radius_cells: int) -> np.ndarray:
+    r = np.arange(-radius_cells, radius_cells + 1)
+    return (r[:, None] ** 2 + r[None, :] ** 2) <= radius_cells ** 2
+
+
+def _disk_filter(grid: np.ndarray, radius_cells: int, reduce) -> np.ndarray:
+    """Grey erosion (``reduce=np.minimum``) or dilation (``np.maximum``) with a disk, exactly.
+
+    The disk is the union of its rows; row ``a`` spans ``+-b(a)`` cells.  Horizontal extrema of
+    half-width b >= 2 come from half-width b-1 by one shifted ``reduce`` (window [x-b, x+b]
+    is [x-1-(b-1), x-1+(b-1)] U [x+1-(b-1), x+1+(b-1)]), so the cost is O(radius) array passes
+    instead of O(radius^2) per cell.  Edges repeat the border value (mode "nearest").
+    """
+    r = radius_cells
+    ny, nx = grid.shape
+    padded = np.pad(grid, r, mode="edge")
+    half_width = [int(np.floor(np.sqrt(r * r - a * a) + 1e-9)) for a in range(r + 1)]
+    out = None
+    h = padded
+    for b in range(r + 1):
+        if b == 1:
+            h = reduce(reduce(h[:, :-2], h[:, 1:-1]), h[:, 2:])
+        elif b > 1:
+            h = reduce(h[:, :-2], h[:, 2:])
+        for a in range(r + 1):
+            if half_width[a] != b:
+                continue
+            for shift in {a, -a}:
+                part = h[r + shift:r + shift + ny, r - b:r - b + nx]
+                out = part.copy() if out is None else reduce(out, part, out=out)
+    return out
+
+
+def _disk_opening(grid: np.ndarray, radius_cells: int) -> np.ndarray:
+    """Grey opening (erosion then dilation) with a disk of ``radius_cells``."""
+    return _disk_filter(_disk_filter(grid, radius_cells, np.minimum), radius_cells, np.maximum)
+
+
+@njit(cache=True)
+def _relax(grid, known, sweeps):
+    """Gauss-Seidel sweeps of Laplace's equation over the unknown cells (a membrane over holes)."""
+    ny, nx = grid.shape
+    for _ in range(sweeps):
+        for j in range(ny):
+            for i in range(nx):
+                if known[j, i]:
+                    continue
+                total = 0.0
+                count = 0
+                if i > 0:
+                    total += grid[j, i - 1]
+                    count += 1
+                if i < nx - 1:
+                    total += grid[j, i + 1]
+                    count += 1
+                if j > 0:
+                    total += grid[j - 1, i]
+                    count += 1
+                if j < ny - 1:
+                    total += grid[j + 1, i]
+                    count += 1
+                grid[j, i] = total / count
+
+
+def _fill(grid: np.ndarray, known: np.ndarray, sweeps: int = 8) -> np.ndarray:
+    """Fill unknown cells with a harmonic (Laplace) surface through the known ones, coarse to
+    fine: the unknown cells start from a half-resolution fill, then relax.  Pingel et al. fill
+    with the same membrane (inpainting); Delaunay on a regular grid is degenerate and slow."""
+    if known.all():
+        return grid.copy()
+    if not known.any():
+        raise DataError("SMRF: no grid cell has a point")
+    ny, nx = grid.shape
+    out = np.where(known, grid, 0.0)
+    if ny > 2 or nx > 2:
+        py, px = ny + ny % 2, nx + nx % 2
+        vals = np.zeros((py, px))
+        cnt = np.zeros((py, px))
+        vals[:ny, :nx] = out
+        cnt[:ny, :nx] = known
+        vals = vals.reshape(py // 2, 2, px // 2, 2).sum(axis=(1, 3))
+        cnt = cnt.reshape(py // 2, 2, px // 2, 2).sum(axis=(1, 3))
+        coarse_known = cnt > 0
+        coarse = _fill(np.where(coarse_known, vals / np.maximum(cnt, 1), 0.0), coarse_known, sweeps)
+        start = np.repeat(np.repeat(coarse, 2, axis=0), 2, axis=1)[:ny, :nx]
+        out = np.where(known, grid, start)
+    else:
+        out = np.where(known, grid, grid[known].mean())
+    _relax(out, known, sweeps)
+    return out
+
+
+def smrf(cloud, params: SMRFParams | None = None) -> GroundResult:
+    """Classify ground with SMRF; the result carries the provisional DTM."""
+    params = params or SMRFParams()
+    xyz = coordinates(cloud, "SMRF")
+    timings: dict[str, float] = {}
+    t0 = time.perf_counter()
+    c = params.cell
+    lo = xyz[:, :2].min(axis=0)
+    ix = np.floor((xyz[:, 0] - lo[0]) / c).astype(np.int64)
+    iy = np.floor((xyz[:, 1] - lo[1]) / c).astype(np.int64)
+    nx = int(ix.max()) + 1
+    ny = int(iy.max()) + 1
+    flat = iy * nx + ix
+    zmin = np.full(nx * ny, np.inf)
+    np.minimum.at(zmin, flat, xyz[:, 2])
+    zmin = zmin.reshape(ny, nx)
+    known = np.isfinite(zmin)
+    if params.low_outlier_depth > 0 and known.sum() > 8:
+        # A cell far below the lowest of its 8 neighbours is a low outlier (multipath, birds'
+        # undersides do not apply: those are high).
+        neighbours = np.where(known, zmin, np.inf)
+        ring = np.ones((3, 3), dtype=bool)
+        ring[1, 1] = False
+        lowest_neighbour = ndimage.minimum_filter(neighbours, footprint=ring, mode="constant", cval=np.inf)
+        with np.errstate(invalid="ignore"):
+            outlier = known & np.isfinite(lowest_neighbour) & (lowest_neighbour - zmin > params.low_outlier_depth)
+        known &= ~outlier
+    surface = _fill(zmin, known)
+    t1 = time.perf_counter()
+    objects = ~known
+    last = surface
+    for radius in range(1, max(int(np.ceil(params.window / c)), 1) + 1):
+        opened = _disk_opening(last, radius)
+        objects |= (last - opened) > params.slope * radius * c
+        last = opened
+    t2 = time.perf_counter()
+    ground_cells = ~objects
+    if not ground_cells.any():
+        ground_cells = known
+    dtm = _fill(surface, ground_cells)
+    gy, gx = np.gradient(dtm, c)
+    slope = np.hypot(gx, gy)
+    # Grid nodes sit at cell centres.
+    grid = DTMGrid((lo[0] + 0.5 * c, lo[1] + 0.5 * c), c, dtm, crs=getattr(cloud, "crs", None))
+    slope_grid = DTMGrid(grid.origin, c, slope)
+    ground_z = grid.sample(xyz[:, 0], xyz[:, 1])
+    allowed = params.threshold + params.scalar * slope_grid.sample(xyz[:, 0], xyz[:, 1])
+    mask = np.abs(xyz[:, 2] - ground_z) <= allowed
+    t3 = time.perf_counter()
+    timings.update(minimum_surface=t1 - t0, opening=t2 - t1, classify=t3 - t2)
+    return GroundResult(mask, "smrf", grid, params, timings, {"object_cells": int(objects.sum())})

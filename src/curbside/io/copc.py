@@ -1,0 +1,652 @@
+"""COPC 1.0 (Cloud Optimized Point Cloud, ``.copc.laz``): bounds queries in, octree LAZ out.
+
+Reading goes through laspy's :class:`laspy.CopcReader`, so a bounds query decompresses only the
+octree nodes that touch the box. Writing is curbside's own, on laspy (header, VLRs) and lazrs
+(compression). Why not copclib (installed)? Its Python API hands points over as per-point
+objects and leaves the octree to the caller, so it would add per-point Python cost and memory
+and still need everything below; lazrs compresses whole numpy buffers, one variable-size LAZ
+chunk per node, in parallel (``ParLasZipCompressor.compress_chunks``), and the file it writes
+is read back in the tests by laspy (and checked node by node against copclib's reader).
+
+File layout (COPC 1.0): LAS 1.4 header, point format 6/7/8; the ``copc``/1 info VLR first (its
+data at byte 429); WKT CRS VLR; the LASzip VLR with variable-size chunks; one LAZ chunk per
+octree node; the LAZ chunk table; one ``copc``/1000 hierarchy EVLR holding a single page.
+
+Octree: the root is a cube around the data bounds. Every node lays a ``grid_cells``^3 grid
+over itself; the first point (in input order) into each grid cell stays at that node, the rest
+go down to the child octant. A node whose points number at most ``max_points_per_node`` keeps
+them all (a leaf); a node that would keep more is thinned evenly to that many. So each node is
+a spatially uniform subsample, coarse levels give a quick overview, and no node is too big to
+fetch. Node keys are derived level by level (child = parent octant containing the point, with
+the same float arithmetic laspy uses for node bounds), so a point always lies inside the node
+laspy computes for it and a bounds query can never miss it.
+
+Out of core (:func:`write_copc_streaming`): the stream is read once; points are packed into
+LAS records and spilled into temporary files in the output folder, one per octree cell at a
+spill depth (deeper where a cell is still too big for memory); then each cell's subtree is
+built and compressed in memory, and its nodes are appended to the output. Nodes above the
+spill depth collect their (grid-sampled, hence few) points from every cell and are written
+last. Peak memory is set by ``points_in_memory``, not by the file size.
+
+Bounds queries (:func:`read_copc`) are inclusive on every side: a point exactly on an edge or
+face of the box is returned. Points come back in octree order (the format defines the order).
+"""
+from __future__ import annotations
+
+import contextlib
+import logging
+import math
+import os
+import shutil
+import struct
+import tempfile
+from collections.abc import Iterable, Iterator
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from .. import params as _params
+from ..cloud import Cloud
+from ..errors import DataError, FormatError, ParameterError
+from .las import fill_record, iter_las_chunks, make_header, record_to_cloud
+from .registry import Format, atomic_output
+
+log = logging.getLogger(__name__)
+
+_INFO_VLR_SIZE = 160  # COPC 1.0 info VLR payload
+_EVLR_HEADER = struct.Struct("<H16sHQ32s")  # 60 bytes
+_ENTRY = struct.Struct("<iiiiQii")  # VoxelKey (level, x, y, z), offset, byte size, point count
+_MAX_LEVEL = 20  # 3 x 20 bits of node key fit an int64 code
+
+
+@dataclass(frozen=True)
+class CopcParams:
+    """COPC octree layout: grid-per-level subsampling (the scheme of PDAL's writers.copc / untwine)."""
+
+    max_points_per_node: int = field(default=100_000, metadata={
+        "help": "most points one octree node holds; bigger nodes are split or thinned", "range": (1, None)})
+    grid_cells: int = field(default=128, metadata={
+        "help": "cells per side of the sampling grid each node lays over itself (power of two)", "range": (2, 1024)})
+    points_in_memory: int = field(default=6_000_000, metadata={
+        "help": "most points the streaming writer holds at once (sets the peak memory)", "range": (1000, None)})
+
+    def __post_init__(self):
+        _params.validate(self)
+        if self.grid_cells & (self.grid_cells - 1):
+            raise ParameterError(f"CopcParams.grid_cells = {self.grid_cells} must be a power of two (64, 128, 256 ...)")
+
+
+# -- reading ---------------------------------------------------------------------------------
+def _not_copc(path, exc) -> FormatError:
+    msg = str(exc)
+    if "COPC VLR" in msg:
+        return FormatError(f"{path}: not a COPC file ({msg.rstrip('.')}); if it is plain LAZ, name it .laz")
+    return FormatError(f"{path}: not a readable COPC file ({type(exc).__name__}: {exc}); the file may be truncated or corrupt")
+
+
+def _open_reader(path):
+    import laspy
+
+    try:
+        reader = laspy.CopcReader.open(str(path))
+    except (laspy.errors.LaspyException, ValueError, OSError, RuntimeError, struct.error, EOFError, IndexError) as exc:
+        raise _not_copc(path, exc) from None
+    info = reader.copc_info
+    size = os.path.getsize(path)
+    if info.hierarchy_root_offset + info.hierarchy_root_size > size or info.hierarchy_root_size % _ENTRY.size:
+        reader.source.close()
+        raise FormatError(f"{path}: COPC hierarchy lies past the end of the file ({size} bytes); the file is truncated")
+    return reader
+
+
+def _as_bounds(bounds):
+    """(xmin, ymin, xmax, ymax), (xmin, ymin, zmin, xmax, ymax, zmax), (mins, maxs) or laspy.Bounds."""
+    if hasattr(bounds, "mins") and hasattr(bounds, "maxs"):
+        mins, maxs = np.asarray(bounds.mins, float), np.asarray(bounds.maxs, float)
+    else:
+        arr = np.asarray(bounds, dtype=np.float64)
+        if arr.ndim == 2 and arr.shape[0] == 2 and arr.shape[1] in (2, 3):
+            mins, maxs = arr[0], arr[1]
+        elif arr.ndim == 1 and arr.size in (4, 6):
+            mins, maxs = arr[: arr.size // 2], arr[arr.size // 2:]
+        else:
+            raise ParameterError(
+                f"bounds must be (xmin, ymin, xmax, ymax) or (xmin, ymin, zmin, xmax, ymax, zmax); got {bounds!r}")
+    if not (np.isfinite(mins).all() and np.isfinite(maxs).all()) or (mins > maxs).any():
+        raise ParameterError(f"bounds need finite mins <= maxs; got mins {mins.tolist()}, maxs {maxs.tolist()}")
+    return mins, maxs
+
+
+def read_copc(path: Path, bounds=None, resolution: float | None = None) -> Cloud:
+    """Read a COPC file, or only the points inside ``bounds`` (inclusive on every side).
+
+    ``bounds``: ``(xmin, ymin, xmax, ymax)`` (all heights) or ``(xmin, ymin, zmin, xmax, ymax,
+    zmax)``, in the file's CRS. ``resolution`` (metres): read only the octree levels needed for
+    that point spacing (a uniform subsample), as laspy's ``CopcReader.query`` does.
+    """
+    import laspy
+
+    if resolution is not None and not resolution > 0:
+        raise ParameterError(f"resolution must be a positive spacing in metres; got {resolution!r}")
+    box = None if bounds is None else _as_bounds(bounds)
+    reader = _open_reader(path)
+    with reader:
+        try:
+            query = None if box is None else laspy.Bounds(box[0], box[1])
+            points = reader.query(bounds=query, resolution=resolution)
+        except (laspy.errors.LaspyException, ValueError, OSError, RuntimeError, struct.error, EOFError) as exc:
+            raise _not_copc(path, exc) from None
+        header = reader.header
+        if box is None and resolution is None and len(points) != header.point_count:
+            raise FormatError(f"{path}: header says {header.point_count} points but the octree holds {len(points)}; the file is damaged")
+        if box is not None:
+            # laspy rounds the box to the integer grid; filter again on the real coordinates so
+            # the answer is exactly "mins <= coordinate <= maxs".
+            keep = np.ones(len(points), dtype=bool)
+            for axis, name in enumerate("xyz"[: len(box[0])]):
+                values = np.asarray(getattr(points, name))
+                keep &= (values >= box[0][axis]) & (values <= box[1][axis])
+            if not keep.all():
+                points = points[keep]
+        cloud = record_to_cloud(points, header, path)
+        info = reader.copc_info
+        cloud.meta["copc"] = {"center": info.center.tolist(), "halfsize": float(info.halfsize), "spacing": float(info.spacing)}
+        return cloud
+
+
+def iter_copc_chunks(path: Path, n_points: int, bounds=None) -> Iterator[Cloud]:
+    """Clouds of at most ``n_points`` points; without ``bounds`` the file streams (it is valid LAZ)."""
+    if bounds is not None:
+        cloud = read_copc(path, bounds=bounds)
+        for start in range(0, len(cloud), n_points):
+            yield cloud.subset(slice(start, start + n_points))
+        return
+    _open_reader(path).source.close()  # a clear error for a plain LAZ or a truncated file
+    yield from iter_las_chunks(path, n_points)
+
+
+# -- octree geometry -------------------------------------------------------------------------
+@dataclass(frozen=True)
+class _Cube:
+    """The root cube, with the float arithmetic of laspy's ``VoxelKey.bounds``.
+
+    laspy puts node ``(level, i, j, k)`` at ``mins + key * side`` .. ``mins + (key + 1) * side``
+    with ``mins = center - halfsize`` and ``side = (maxs[0] - mins[0]) / 2**level`` on every axis.
+    """
+
+    center: np.ndarray
+    halfsize: float
+
+    @property
+    def mins(self) -> np.ndarray:
+        return self.center - self.halfsize
+
+    @property
+    def side0(self) -> float:
+        return float((self.center + self.halfsize)[0] - self.mins[0])
+
+    @property
+    def maxs(self) -> np.ndarray:
+        return self.mins + 1 * self.side0
+
+    def side(self, level: int) -> float:
+        return self.side0 / 2**level
+
+    @staticmethod
+    def around(mins, maxs, pad: float = 0.0) -> "_Cube":
+        """The cube anchored at ``mins`` (as PDAL's writer does) whose side is the longest extent.
+
+        Nudged by a few ulps where rounding would leave a bound point outside laspy's root box.
+        """
+        mins = np.asarray(mins, float) - pad
+        maxs = np.asarray(maxs, float) + pad
+        half = float((maxs - mins).max()) / 2 or 5e-4
+        center = mins + half
+        for _ in range(200):
+            cube = _Cube(center, half)
+            low = cube.mins > mins
+            if low.any():
+                center = np.where(low, np.nextafter(center, -np.inf), center)
+                continue
+            if (cube.maxs < maxs).any():
+                half = float(np.nextafter(half, np.inf))
+                continue
+            return cube
+        raise DataError(f"cannot fit an octree cube around bounds {mins.tolist()} .. {maxs.tolist()}")
+
+    def contains(self, p: np.ndarray) -> np.ndarray:
+        return ((p >= self.mins) & (p <= self.maxs)).all(axis=1)
+
+    def keys_at(self, p: np.ndarray, level: int) -> np.ndarray:
+        """Octree key (n, 3) of each point at ``level``, stepping down from the root."""
+        keys = np.zeros((len(p), 3), dtype=np.int64)
+        for lv in range(1, level + 1):
+            keys = self.step_down(p, keys, lv)
+        return keys
+
+    def step_down(self, p: np.ndarray, keys: np.ndarray, child_level: int) -> np.ndarray:
+        # child bounds nest exactly in the parent's in float (power-of-two sides), and the point
+        # is in the lower child iff it lies below the shared face
+        mid = self.mins + (2 * keys + 1) * self.side(child_level)
+        return 2 * keys + (p >= mid)
+
+
+def _max_level(cube: _Cube, scales, grid_cells: int) -> int:
+    """Deepest useful level: below it the sampling grid is finer than the coordinate quantum."""
+    ratio = cube.side0 / (grid_cells * float(np.min(scales)))
+    return int(min(_MAX_LEVEL, max(0, math.floor(math.log2(max(ratio, 1.0))))))
+
+
+def _assign_nodes(p: np.ndarray, cube: _Cube, params: CopcParams, first_ruled: int, max_level: int):
+    """Octree level and key of every point of ``p`` (all inside one cell at ``first_ruled``).
+
+    Above ``first_ruled`` the nodes also hold points of other cells, so there the leaf and
+    thinning rules (which need a node's whole population) are not applied: those levels keep
+    only the first point per grid cell.
+    """
+    n = len(p)
+    level = np.empty(n, dtype=np.int8)
+    key = np.empty((n, 3), dtype=np.int64)
+    grid = params.grid_cells
+    cap = params.max_points_per_node
+    remaining = np.arange(n)
+    cur = np.zeros((n, 3), dtype=np.int64)
+    lv = 0
+    while remaining.size:
+        pr = p[remaining]
+        side = cube.side(lv)
+        ruled = lv >= first_ruled
+        last = lv >= max_level
+        code = (cur[:, 0] << (2 * lv)) | (cur[:, 1] << lv) | cur[:, 2]
+        _, node, counts = np.unique(code, return_inverse=True, return_counts=True)
+        if last:
+            stay = np.ones(len(remaining), dtype=bool)
+        else:
+            stay = (counts <= cap)[node] if ruled else np.zeros(len(remaining), dtype=bool)
+            sample = np.flatnonzero(~stay)
+            if sample.size:
+                lo = cube.mins + cur[sample] * side
+                cell = np.clip(np.floor((pr[sample] - lo) / (side / grid)).astype(np.int64), 0, grid - 1)
+                cell_code = ((node[sample] * grid + cell[:, 0]) * grid + cell[:, 1]) * grid + cell[:, 2]
+                _, first = np.unique(cell_code, return_index=True)
+                kept = sample[first]
+                if ruled:
+                    kept = _thin(kept, node[kept], cap)
+                stay[kept] = True
+        idx = remaining[stay]
+        level[idx] = lv
+        key[idx] = cur[stay]
+        move = ~stay
+        remaining = remaining[move]
+        if remaining.size:
+            cur = cube.step_down(p[remaining], cur[move], lv + 1)
+        lv += 1
+    return level, key
+
+
+def _thin(kept: np.ndarray, node: np.ndarray, cap: int) -> np.ndarray:
+    """Keep at most ``cap`` of each node's sampled points, spread evenly over them."""
+    counts = np.bincount(node)
+    if counts.max() <= cap:
+        return kept
+    order = np.argsort(node, kind="stable")
+    kept, node = kept[order], node[order]
+    starts = np.concatenate([[0], np.cumsum(counts)[:-1]])
+    rank = np.arange(len(kept)) - starts[node]
+    total = counts[node]
+    take = (total <= cap) | ((rank * cap) // total != ((rank + 1) * cap) // total)
+    return kept[take]
+
+
+def _nodes_of(level: np.ndarray, key: np.ndarray):
+    """Group point indices by node: yields ((level, x, y, z), indices), coarse levels first."""
+    order = np.lexsort((key[:, 2], key[:, 1], key[:, 0], level))
+    lv, k = level[order], key[order]
+    change = np.flatnonzero((np.diff(lv) != 0) | (np.diff(k, axis=0) != 0).any(axis=1)) + 1
+    bounds = np.concatenate([[0], change, [len(order)]])
+    for a, b in zip(bounds[:-1], bounds[1:]):
+        yield (int(lv[a]), int(k[a, 0]), int(k[a, 1]), int(k[a, 2])), order[a:b]
+
+
+# -- the file --------------------------------------------------------------------------------
+class _CopcFile:
+    """Header + VLRs first, node chunks appended as they come, hierarchy and header last."""
+
+    def __init__(self, path: Path, header, cube: _Cube, params: CopcParams):
+        import laspy
+        import lazrs
+        from laspy.vlrs.known import LasZipVlr
+
+        self.header = header
+        self.cube = cube
+        self.params = params
+        self.laz_vlr = lazrs.LazVlr.new_for_compression(
+            header.point_format.id, header.point_format.num_extra_bytes, True)
+        self.info_vlr = laspy.VLR(user_id="copc", record_id=1, description="COPC info", record_data=bytes(_INFO_VLR_SIZE))
+        header.vlrs.insert(0, self.info_vlr)
+        header.vlrs.append(LasZipVlr(self.laz_vlr.record_data()))
+        header.are_points_compressed = True
+        header.generating_software = "curbside"
+        self.stream = open(path, "w+b")
+        header.write_to(self.stream)
+        self.compressor = lazrs.ParLasZipCompressor(self.stream, self.laz_vlr)
+        self.nodes: list[tuple[tuple[int, int, int, int], int]] = []
+
+    def write_nodes(self, nodes: list[tuple[tuple[int, int, int, int], np.ndarray]]) -> None:
+        if not nodes:
+            return
+        self.compressor.compress_chunks([np.frombuffer(rec.tobytes(), dtype=np.uint8) for _, rec in nodes])
+        self.nodes.extend((k, len(rec)) for k, rec in nodes)
+
+    def close(self, stats: "_Stats") -> None:
+        import lazrs
+
+        f = self.stream
+        header = self.header
+        self.compressor.done()
+        f.seek(header.offset_to_point_data)
+        table = lazrs.read_chunk_table(f, self.laz_vlr)
+        if len(table) != len(self.nodes) or any(c != n for (c, _), (_, n) in zip(table, self.nodes)):
+            raise FormatError("internal error: LAZ chunk table does not match the octree nodes")
+        offset = header.offset_to_point_data + 8
+        page = bytearray()
+        for ((lv, x, y, z), count), (_, nbytes) in zip(self.nodes, table):
+            page += _ENTRY.pack(lv, x, y, z, offset, nbytes, count)
+            offset += nbytes
+        f.seek(0, os.SEEK_END)
+        evlr_start = f.tell()
+        f.write(_EVLR_HEADER.pack(0, b"copc", 1000, len(page), b"EPT hierarchy"))
+        f.write(page)
+        gps_min, gps_max = (stats.gps_min, stats.gps_max) if stats.count else (0.0, 0.0)
+        self.info_vlr.record_data = struct.pack(
+            "<3dddQQdd11Q", *self.cube.center.tolist(), self.cube.halfsize,
+            self.cube.side0 / self.params.grid_cells, evlr_start + _EVLR_HEADER.size, len(page),
+            gps_min, gps_max, *([0] * 11))
+        header.point_count = stats.count
+        header.number_of_points_by_return = stats.by_return
+        if stats.count:
+            header.mins, header.maxs = stats.mins, stats.maxs
+        header.start_of_first_evlr = evlr_start
+        header.number_of_evlrs = 1
+        f.seek(0)
+        header.write_to(f, ensure_same_size=True)
+        f.close()
+
+    def abort(self) -> None:
+        with contextlib.suppress(Exception):
+            self.stream.close()
+
+
+class _Stats:
+    """Header figures gathered while the points stream past."""
+
+    def __init__(self):
+        self.count = 0
+        self.mins = np.full(3, np.inf)
+        self.maxs = np.full(3, -np.inf)
+        self.gps_min, self.gps_max = np.inf, -np.inf
+        self.by_return = np.zeros(15, dtype=np.uint64)
+
+    def add(self, record, p: np.ndarray) -> None:
+        if not len(p):
+            return
+        self.count += len(p)
+        self.mins = np.minimum(self.mins, p.min(axis=0))
+        self.maxs = np.maximum(self.maxs, p.max(axis=0))
+        gps = np.asarray(record.gps_time)
+        self.gps_min, self.gps_max = min(self.gps_min, float(gps.min())), max(self.gps_max, float(gps.max()))
+        returns = np.bincount(np.asarray(record.return_number), minlength=16)
+        self.by_return += returns[1:16].astype(np.uint64)
+
+
+def _coords(array: np.ndarray, header) -> np.ndarray:
+    """Real coordinates of packed records, computed as laspy computes ``points.x``."""
+    s, o = header.scales, header.offsets
+    return np.column_stack([array["X"] * s[0] + o[0], array["Y"] * s[1] + o[1], array["Z"] * s[2] + o[2]])
+
+
+# -- spilling --------------------------------------------------------------------------------
+class _Spill:
+    """Temporary files of packed records, one per octree cell, in a folder beside the output."""
+
+    def __init__(self, folder: Path, header, dtype: np.dtype):
+        self.folder = folder
+        self.header = header
+        self.dtype = dtype
+        self.counts: dict[tuple[int, int, int, int], int] = {}
+        self._files: dict[tuple[int, int, int, int], object] = {}
+
+    def path(self, cell) -> Path:
+        return self.folder / ("cell-%d-%d-%d-%d.bin" % cell)
+
+    def add(self, array: np.ndarray, level: int, keys: np.ndarray) -> None:
+        code = (keys[:, 0] << (2 * level)) | (keys[:, 1] << level) | keys[:, 2]
+        order = np.argsort(code, kind="stable")
+        code = code[order]
+        cut = np.flatnonzero(np.diff(code)) + 1
+        for a, b in zip(np.concatenate([[0], cut]), np.concatenate([cut, [len(code)]])):
+            i = order[a]
+            cell = (level, int(keys[i, 0]), int(keys[i, 1]), int(keys[i, 2]))
+            f = self._files.get(cell)
+            if f is None:
+                f = self._files[cell] = open(self.path(cell), "ab")
+            array[order[a:b]].tofile(f)
+            self.counts[cell] = self.counts.get(cell, 0) + (b - a)
+
+    def close_files(self) -> None:
+        for f in self._files.values():
+            f.close()
+        self._files.clear()
+
+    def load(self, cell, start: int = 0, count: int = -1) -> np.ndarray:
+        return np.fromfile(self.path(cell), dtype=self.dtype, count=count, offset=start * self.dtype.itemsize)
+
+    def remove(self, cell) -> None:
+        self.path(cell).unlink()
+        del self.counts[cell]
+
+
+def _split_depth(count: int, budget: int) -> int:
+    # street rides are corridors: occupied cells grow about 2x per level, so size by log2
+    return int(min(3, max(1, math.ceil(math.log2(max(count / budget, 1.0))))))
+
+
+def _resplit(spill: _Spill, cube: _Cube, budget: int, max_level: int) -> None:
+    """Split every spill file that is bigger than the memory budget into deeper cells."""
+    while True:
+        big = [c for c, n in spill.counts.items() if n > budget and c[0] < max_level]
+        if not big:
+            return
+        cell = big[0]
+        count = spill.counts[cell]
+        depth = min(max_level, cell[0] + _split_depth(count, budget))
+        log.debug("re-splitting COPC spill cell %s (%d points) to depth %d", cell, count, depth)
+        batch = max(1, budget // 2)
+        for start in range(0, count, batch):
+            array = spill.load(cell, start, min(batch, count - start))
+            spill.add(array, depth, cube.keys_at(_coords(array, spill.header), depth))
+        spill.close_files()
+        spill.remove(cell)
+
+
+# -- writing ---------------------------------------------------------------------------------
+def _prepare_header(template: Cloud, point_format, scales, offsets, crs):
+    if point_format is not None and int(point_format) not in (6, 7, 8):
+        raise ParameterError(f"COPC needs LAS point format 6, 7 or 8; got {point_format}")
+    header = make_header(template, point_format, scales, offsets, crs)
+    pf = header.point_format.id
+    if pf not in (6, 7, 8):
+        # waveform formats 9/10 carry nothing curbside reads beyond 6/8
+        return make_header(template, 8 if pf == 10 else 6, scales, offsets, crs)
+    return header
+
+
+def _pack(cloud: Cloud, header):
+    import laspy
+
+    record = laspy.ScaleAwarePointRecord.zeros(len(cloud), header=header)
+    fill_record(record, cloud)
+    return record
+
+
+def write_copc(cloud: Cloud, path: Path, point_format: int | None = None, scales=None, offsets=None,
+               params: CopcParams | None = None) -> None:
+    """Write one cloud as COPC (the registry's writer: ``curbside.write(cloud, "out.copc.laz")``).
+
+    Clouds larger than ``params.points_in_memory`` go through the same out-of-core path as
+    :func:`write_copc_streaming`, so the octree build never needs many copies of a big cloud.
+    """
+    params = params or CopcParams()
+    step = params.points_in_memory
+    chunks = (cloud.subset(slice(a, a + step)) for a in range(0, max(len(cloud), 1), step))
+    bounds = cloud.bounds() if len(cloud) else None
+    _write_stream(chunks, Path(path), cloud, bounds, None, point_format, scales, offsets, len(cloud), params)
+
+
+def write_copc_streaming(chunks: Iterable[Cloud], path, template: Cloud | None = None, bounds=None, crs=None, *,
+                         point_format: int | None = None, scales=None, offsets=None,
+                         point_count: int | None = None, params: CopcParams | None = None) -> dict:
+    """Write a stream of Clouds as one COPC file in bounded memory (the path for big converts).
+
+    ``chunks``: any iterable of Clouds with the same columns, e.g. ``curbside.iter_chunks("big.laz",
+    1_000_000)``; it is consumed once. ``template``: the Cloud that sets columns, scales/offsets
+    (``meta["las_scales"]``/``["las_offsets"]``) and CRS (default: the first chunk); a LAS
+    header's values can also be given as ``scales``/``offsets``/``crs``. ``bounds``: the data's
+    ``(mins, maxs)`` (e.g. the source LAS header's ``mins``, ``maxs``); without them the points
+    are spilled once more to find the bounds. ``point_count``: the expected total, used only to
+    size the spill. The file is written atomically (temporary file, then rename); temporary
+    spill files live in a hidden folder beside it and are removed.
+
+    Returns ``{"points": N, "nodes": number of octree nodes, "depth": deepest level}``.
+    """
+    params = params or CopcParams()
+    with atomic_output(path) as tmp:
+        return _write_stream(iter(chunks), tmp, template, bounds, crs, point_format, scales, offsets, point_count, params)
+
+
+def _write_stream(chunks, path: Path, template, bounds, crs, point_format, scales, offsets, point_count, params) -> dict:
+    chunks = iter(chunks)
+    first = next(chunks, None)
+    if template is None:
+        template = first if first is not None else Cloud(np.empty((0, 3)))
+    header = _prepare_header(template, point_format, scales, offsets, crs)
+    budget = params.points_in_memory
+
+    # small inputs never touch the disk: buffer up to the budget first
+    buffered: list[np.ndarray] = []
+    stats = _Stats()
+    held = 0
+    pending = first
+    exhausted = False
+    while held <= budget:
+        if pending is None:
+            pending = next(chunks, None)
+            if pending is None:
+                exhausted = True
+                break
+        record = _pack(pending, header)
+        stats.add(record, _coords(record.array, header))
+        buffered.append(record.array)
+        held += len(record.array)
+        pending = None
+
+    if exhausted:
+        array = np.concatenate(buffered) if buffered else np.zeros(0, dtype=header.point_format.dtype())
+        del buffered
+        p = _coords(array, header)
+        # all points in hand: the cube comes from their own bounds (any given bounds only size the spill)
+        cube = _Cube.around(stats.mins, stats.maxs) if stats.count else _Cube(np.zeros(3), 1.0)
+        out = _CopcFile(path, header, cube, params)
+        try:
+            summary = _write_cell(out, array, p, cube, params, 0, _max_level(cube, header.scales, params.grid_cells), {})
+            summary["nodes"] = len(out.nodes)
+            out.close(stats)
+        except BaseException:
+            out.abort()
+            raise
+        return summary
+
+    folder = Path(tempfile.mkdtemp(prefix=".copc-spill-", dir=Path(path).parent))
+    try:
+        return _write_spilled(chunks, buffered, path, header, bounds, stats, point_count, params, folder)
+    finally:
+        shutil.rmtree(folder, ignore_errors=True)
+
+
+def _check_inside(cube: _Cube, p: np.ndarray, bounds) -> None:
+    inside = cube.contains(p)
+    if not inside.all():
+        bad = p[~inside][0]
+        raise DataError(f"{int((~inside).sum())} points lie outside the bounds given to the COPC writer "
+                        f"({np.asarray(bounds).tolist()}), e.g. {bad.round(3).tolist()}; pass the data's true bounds or none")
+
+
+def _write_spilled(chunks, buffered, path, header, bounds, stats: _Stats, point_count, params, folder: Path) -> dict:
+    budget = params.points_in_memory
+    dtype = buffered[0].dtype
+    spill = _Spill(folder, header, dtype)
+
+    def stream():
+        yield from buffered
+        buffered.clear()
+        for cloud in chunks:
+            record = _pack(cloud, header)
+            stats.add(record, _coords(record.array, header))
+            yield record.array
+
+    if bounds is None:
+        # bounds unknown: one pass into a single file, then split it like an over-full cell
+        for array in stream():
+            spill.add(array, 0, np.zeros((len(array), 3), dtype=np.int64))
+        spill.close_files()
+        cube = _Cube.around(stats.mins, stats.maxs)
+    else:
+        mins, maxs = _as_bounds(bounds)
+        # one scale unit of slack: a header's bounds may be rounded off the stored points
+        cube = _Cube.around(mins, maxs, pad=float(np.max(header.scales)))
+        depth = _split_depth(point_count, budget) if point_count else 3
+        for array in stream():
+            p = _coords(array, header)
+            _check_inside(cube, p, bounds)
+            spill.add(array, depth, cube.keys_at(p, depth))
+        spill.close_files()
+    max_level = max(_max_level(cube, header.scales, params.grid_cells), max(c[0] for c in spill.counts))
+    _resplit(spill, cube, budget, max_level)
+
+    out = _CopcFile(path, header, cube, params)
+    try:
+        coarse: dict[tuple[int, int, int, int], list[np.ndarray]] = {}
+        deepest = 0
+        for cell in sorted(spill.counts):
+            array = spill.load(cell)
+            spill.path(cell).unlink()
+            summary = _write_cell(out, array, _coords(array, header), cube, params, cell[0], max_level, coarse)
+            deepest = max(deepest, summary["depth"])
+            del array
+        nodes = [(k, np.concatenate(parts)) for k, parts in sorted(coarse.items())]
+        out.write_nodes(nodes)
+        out.close(stats)
+    except BaseException:
+        out.abort()
+        raise
+    return {"points": stats.count, "nodes": len(out.nodes), "depth": deepest}
+
+
+def _write_cell(out: _CopcFile, array, p, cube, params, first_ruled: int, max_level: int, coarse: dict) -> dict:
+    """Build one cell's subtree; write its own nodes, keep those shared with other cells in ``coarse``."""
+    if not len(array):
+        return {"points": 0, "nodes": 0, "depth": 0}
+    level, key = _assign_nodes(p, cube, params, first_ruled, max_level)
+    del p
+    nodes = []
+    for k, idx in _nodes_of(level, key):
+        if k[0] < first_ruled:
+            coarse.setdefault(k, []).append(array[idx])
+        else:
+            nodes.append((k, array[idx]))
+    out.write_nodes(nodes)
+    return {"points": len(array), "nodes": len(nodes), "depth": int(level.max())}
+
+
+FORMAT = Format(name="copc", read=read_copc, write=write_copc, iter_chunks=iter_copc_chunks)

@@ -1,0 +1,143 @@
+"""Object inventory products: a classified LAZ, a CSV table, GeoJSON box footprints, a top-view PNG."""
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+
+from .. import classes as C
+from ..io import atomic_output
+
+COLUMNS = ("id", "class", "class_code", "probability", "cx", "cy", "cz", "length", "width", "height",
+           "yaw_deg", "top_above_ground", "point_count")
+
+
+def _name(code: int) -> str:
+    return "other" if int(code) == C.UNCLASSIFIED else C.name_of(int(code))
+
+
+def inventory_rows(result) -> list[dict]:
+    """One dict per object of an :class:`~curbside.objects.classify.ObjectResult` (yaw in degrees)."""
+    f = result.features
+    top = f.matrix(("top_above_ground",))[:, 0] if len(f) else np.zeros(0)
+    rows = []
+    for k in range(len(f)):
+        cx, cy, cz, length, width, height, yaw = f.box[k]
+        rows.append({
+            "id": int(f.ids[k]), "class": _name(result.object_class[k]), "class_code": int(result.object_class[k]),
+            "probability": round(float(result.probability[k]), 4),
+            "cx": round(float(cx), 3), "cy": round(float(cy), 3), "cz": round(float(cz), 3),
+            "length": round(float(length), 3), "width": round(float(width), 3), "height": round(float(height), 3),
+            "yaw_deg": round(float(np.degrees(yaw)), 2), "top_above_ground": round(float(top[k]), 3),
+            "point_count": int(f.point_count[k]),
+        })
+    return rows
+
+
+def write_csv(result, path) -> Path:
+    rows = inventory_rows(result)
+    with atomic_output(path) as tmp:
+        with open(tmp, "w", encoding="utf-8") as fh:
+            fh.write(",".join(COLUMNS) + "\n")
+            for r in rows:
+                fh.write(",".join(str(r[c]) for c in COLUMNS) + "\n")
+    return Path(path)
+
+
+def box_corners(box) -> np.ndarray:
+    """(4,2) plan corners of a (cx, cy, cz, length, width, height, yaw) box, counter-clockwise."""
+    cx, cy, _, length, width, _, yaw = box
+    c, s = np.cos(yaw), np.sin(yaw)
+    u = np.array([c, s]) * max(length, 0.05) / 2
+    v = np.array([-s, c]) * max(width, 0.05) / 2
+    centre = np.array([cx, cy])
+    return np.array([centre - u - v, centre + u - v, centre + u + v, centre - u + v])
+
+
+def write_geojson(result, path, crs=None) -> Path:
+    """Box footprints as polygons with the inventory attributes; a projected CRS is named in a ``crs`` member."""
+    features = []
+    for r, box in zip(inventory_rows(result), result.features.box):
+        ring = box_corners(box)
+        ring = np.vstack([ring, ring[:1]])
+        features.append({
+            "type": "Feature", "id": r["id"],
+            "geometry": {"type": "Polygon", "coordinates": [[[round(float(x), 3), round(float(y), 3)] for x, y in ring]]},
+            "properties": r,
+        })
+    doc = {"type": "FeatureCollection", "name": Path(path).stem, "features": features}
+    if crs is not None:
+        epsg = crs.to_epsg() if hasattr(crs, "to_epsg") else None
+        if epsg:
+            # Legacy GeoJSON 2008 member; QGIS and GDAL honour it for projected coordinates.
+            doc["crs"] = {"type": "name", "properties": {"name": f"urn:ogc:def:crs:EPSG::{epsg}"}}
+    with atomic_output(path) as tmp:
+        with open(tmp, "w", encoding="utf-8") as fh:
+            json.dump(doc, fh)
+    return Path(path)
+
+
+def plot_top_view(xyz, classification, result, path, max_points: int = 250_000, title: str = "") -> Path:
+    """Top view of the points coloured by class, with every object's box and class label."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    xyz = np.asarray(xyz)
+    n = len(xyz)
+    take = np.arange(n)
+    if n > max_points:
+        take = np.random.default_rng(0).choice(n, max_points, replace=False)
+    span = np.ptp(xyz[:, :2], axis=0) if n else np.array([10.0, 10.0])
+    aspect = float(np.clip(span[1] / max(span[0], 1e-6), 0.25, 4.0))
+    fig, ax = plt.subplots(figsize=(12, max(3.0, 12 * aspect)), dpi=110)
+    codes = np.asarray(classification)[take]
+    order = np.argsort(codes == C.GROUND, kind="stable")[::-1]  # ground drawn first, objects on top
+    ax.scatter(xyz[take[order], 0], xyz[take[order], 1], c=C.color_table(codes[order]), s=0.3, linewidths=0)
+    for box, code in zip(result.features.box, result.object_class):
+        ring = box_corners(box)
+        ring = np.vstack([ring, ring[:1]])
+        ax.plot(ring[:, 0], ring[:, 1], color=C.color_table([code])[0], lw=0.8)
+    present = sorted(set(int(c) for c in np.unique(codes)))
+    handles = [plt.Line2D([], [], ls="", marker="o", color=C.color_table([c])[0], label=_name(c)) for c in present]
+    ax.legend(handles=handles, loc="upper right", fontsize=8, markerscale=1.5)
+    ax.set_aspect("equal")
+    ax.set_xlabel("x (m)")
+    ax.set_ylabel("y (m)")
+    ax.set_title(title or f"{len(result.features)} objects")
+    with atomic_output(path) as tmp:
+        fig.savefig(tmp, format="png", bbox_inches="tight")
+    plt.close(fig)
+    return Path(path)
+
+
+def classified_cloud(cloud, result):
+    """A copy of ``cloud`` with the object classes and instances; earlier columns are kept as ``input_*``."""
+    out = cloud.copy()
+    for name in ("classification", "instance"):
+        if name in out.columns:
+            out[f"input_{name}"] = out.columns.pop(name)
+    out["classification"] = result.classification
+    out["instance"] = result.instance
+    return out
+
+
+def write_products(cloud, result, out_dir, stem: str = "scene") -> dict[str, Path]:
+    """Write ``<stem>_objects.laz``, ``.csv``, ``.geojson`` and ``_top.png`` into ``out_dir``."""
+    from .. import io as cio
+
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    paths = {
+        "laz": out_dir / f"{stem}_objects.laz",
+        "csv": out_dir / f"{stem}_objects.csv",
+        "geojson": out_dir / f"{stem}_objects.geojson",
+        "png": out_dir / f"{stem}_objects_top.png",
+    }
+    cio.write(classified_cloud(cloud, result), paths["laz"])
+    write_csv(result, paths["csv"])
+    write_geojson(result, paths["geojson"], crs=cloud.crs)
+    plot_top_view(cloud.xyz, result.classification, result, paths["png"], title=f"{stem}: {len(result.features)} objects")
+    return paths

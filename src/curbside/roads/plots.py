@@ -1,0 +1,92 @@
+"""Plots of a road split: top view coloured by class, sidewalk width along the ride (matplotlib Agg)."""
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from .. import classes
+from ..io import atomic_output
+
+
+def _pyplot():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def top_view(xyz: np.ndarray, codes: np.ndarray, path, curb_lines: dict | None = None, title: str = "",
+             max_points: int = 400_000, seed: int = 0) -> Path:
+    """Points from above coloured by class (ground family drawn over the rest), curb lines on top."""
+    plt = _pyplot()
+    n = len(xyz)
+    idx = np.arange(n)
+    if n > max_points:
+        idx = np.sort(np.random.default_rng(seed).choice(n, max_points, replace=False))
+    xyz, codes = xyz[idx], np.asarray(codes)[idx]
+    fam = np.isin(codes, (classes.GROUND, classes.ROAD, classes.SIDEWALK, classes.CURB))
+    fig, ax = plt.subplots(figsize=(10, 10))
+    for sel, size in ((~fam, 0.3), (fam, 0.6)):
+        if sel.any():
+            ax.scatter(xyz[sel, 0], xyz[sel, 1], s=size, c=classes.color_table(codes[sel]), linewidths=0, rasterized=True)
+    for side, runs in (curb_lines or {}).items():
+        for k, run in enumerate(runs):
+            ax.plot(run[:, 0], run[:, 1], "-", lw=1.5, color="tab:red" if side == "left" else "tab:blue",
+                    label=f"curb {side}" if k == 0 else None)
+    present = [c for c in (classes.ROAD, classes.SIDEWALK, classes.CURB, classes.GROUND) if (codes == c).any()]
+    for c in present:
+        ax.scatter([], [], s=20, color=classes.color_table([c])[0], label=classes.name_of(c))
+    ax.legend(loc="upper right", markerscale=1.5, fontsize=8)
+    ax.set_aspect("equal")
+    ax.set_xlabel("x (m)")
+    ax.set_ylabel("y (m)")
+    ax.set_title(title or "road / sidewalk split, top view")
+    return _save(fig, plt, path)
+
+
+def sidewalk_width_plot(arc: np.ndarray, widths: dict[str, np.ndarray], offsets: dict[str, np.ndarray], path,
+                        truth_offsets: dict[str, np.ndarray] | None = None) -> Path:
+    """Sidewalk width and curb offset along the ride, per side (gaps where no sidewalk was found)."""
+    plt = _pyplot()
+    fig, axes = plt.subplots(2, 1, figsize=(11, 6), sharex=True)
+    for side, color in (("left", "tab:red"), ("right", "tab:blue")):
+        axes[0].plot(arc, widths.get(side, np.full(len(arc), np.nan)), ".", ms=2, color=color, label=side)
+        axes[1].plot(arc, offsets.get(side, np.full(len(arc), np.nan)), ".", ms=2, color=color, label=f"{side}")
+        if truth_offsets and side in truth_offsets:
+            axes[1].plot(arc, truth_offsets[side], "-", lw=0.8, color=color, alpha=0.5, label=f"{side} truth")
+    axes[0].set_ylabel("sidewalk width (m)")
+    axes[1].set_ylabel("curb offset from sensor (m)")
+    axes[1].set_xlabel("distance along the ride (m)")
+    for a in axes:
+        a.grid(alpha=0.3)
+        a.legend(fontsize=8, loc="upper right")
+    return _save(fig, plt, path)
+
+
+def confusion_plot(tables: dict[str, dict], path, title: str = "sidewalk presence per frame") -> Path:
+    """One 2x2 confusion matrix per side in the paper's layout (rows actual, columns predicted)."""
+    plt = _pyplot()
+    fig, axes = plt.subplots(1, len(tables), figsize=(5 * max(len(tables), 1), 4.2))
+    axes = np.atleast_1d(axes)
+    for ax, (side, t) in zip(axes, tables.items()):
+        m = np.array([[t["tp"], t["fn"]], [t["fp"], t["tn"]]], dtype=float)
+        ax.imshow(m, cmap="Blues")
+        for (r, c), v in np.ndenumerate(m):
+            ax.text(c, r, f"{int(v)}", ha="center", va="center", color="black" if v < m.max() / 2 else "white")
+        ax.set_xticks([0, 1], ["pred. sidewalk", "pred. none"])
+        ax.set_yticks([0, 1], ["sidewalk", "none"])
+        ax.set_title(f"{side}: P {t['precision']:.3f}  R {t['recall']:.3f}", fontsize=10)
+    fig.suptitle(title)
+    return _save(fig, plt, path)
+
+
+def _save(fig, plt, path) -> Path:
+    path = Path(path)
+    fig.tight_layout()
+    with atomic_output(path) as tmp:
+        fig.savefig(tmp, dpi=110)
+    plt.close(fig)
+    return path

@@ -1,0 +1,585 @@
+"""A whole ride: ground + split per frame, georeferencing with poses, curbs followed frame to frame.
+
+With poses, each frame's lateral coordinate is measured from the trajectory itself (a curved road
+stays straight in those coordinates) and every frame's per-segment curb observations land on one
+arclength axis along the ride; a frame's sidewalk presence and curb offset are then fused from all
+frames that saw the ground at its position (the segments 6-12 m ahead and behind hold the densest
+ground returns, while the sensor's own position is never seen by a VLP-16's lowest beam).
+Products: per-frame LAZ, the classified ride (ride.laz), curb lines and sidewalk polygons with
+width (GeoJSON), frames.csv.
+"""
+from __future__ import annotations
+
+import csv
+import json
+import logging
+from collections.abc import Callable, Iterable
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from ..cloud import Cloud
+from ..errors import DataError, InputFileError
+from ..io import atomic_output
+from .split import SIDES, FrameSplit, RoadParams, split_frame
+
+log = logging.getLogger(__name__)
+
+FRAME_COLUMNS = ["frame", "side", "status", "sidewalk", "curb_offset", "curb_height", "sidewalk_width",
+                 "frame_sidewalk", "frame_curb_offset", "paper_sidewalk"]
+
+
+# ---------------------------------------------------------------------------------------------
+# poses
+
+
+@dataclass
+class Poses:
+    """Sensor-to-world poses: ``matrices`` (F,4,4), ``frame`` ids (or None), ``time`` (F,)."""
+
+    matrices: np.ndarray
+    time: np.ndarray
+    frame: np.ndarray | None = None
+
+    def for_frames(self, n_frames: int, frame_ids=None, times=None) -> np.ndarray:
+        """The (n_frames,4,4) poses of the frames, matched by frame id, else by time, else by count."""
+        if self.frame is not None and frame_ids is not None:
+            index = {int(f): i for i, f in enumerate(self.frame)}
+            missing = [f for f in frame_ids if int(f) not in index]
+            if missing:
+                raise DataError(f"poses file has no pose for frame(s) {missing[:5]}{' ...' if len(missing) > 5 else ''}; "
+                                f"it covers frames {int(self.frame.min())}-{int(self.frame.max())}: the poses do not belong to these frames")
+            return self.matrices[[index[int(f)] for f in frame_ids]]
+        if times is not None and np.all(np.isfinite(times)):
+            t = np.asarray(times, dtype=np.float64)
+            if t.min() < self.time.min() - 0.5 or t.max() > self.time.max() + 0.5:
+                raise DataError(f"frame times {t.min():.2f}-{t.max():.2f} s fall outside the trajectory's "
+                                f"{self.time.min():.2f}-{self.time.max():.2f} s: the poses do not belong to these frames")
+            return interpolate_poses(self, t)
+        if len(self.matrices) != n_frames:
+            raise DataError(f"poses file has {len(self.matrices)} poses for {n_frames} frames and no frame ids "
+                            "or times to match them: the poses do not belong to these frames")
+        return self.matrices
+
+
+def rotation_rpy(roll, pitch, yaw) -> np.ndarray:
+    """R = Rz(yaw) Ry(pitch) Rx(roll), shaped (..., 3, 3) (the GNSS/INS convention)."""
+    roll, pitch, yaw = (np.asarray(a, dtype=np.float64) for a in (roll, pitch, yaw))
+    cr, sr, cp, sp, cy, sy = np.cos(roll), np.sin(roll), np.cos(pitch), np.sin(pitch), np.cos(yaw), np.sin(yaw)
+    R = np.empty(np.shape(roll) + (3, 3))
+    R[..., 0, 0] = cy * cp
+    R[..., 0, 1] = cy * sp * sr - sy * cr
+    R[..., 0, 2] = cy * sp * cr + sy * sr
+    R[..., 1, 0] = sy * cp
+    R[..., 1, 1] = sy * sp * sr + cy * cr
+    R[..., 1, 2] = sy * sp * cr - cy * sr
+    R[..., 2, 0] = -sp
+    R[..., 2, 1] = cp * sr
+    R[..., 2, 2] = cp * cr
+    return R
+
+
+def read_poses(path) -> Poses:
+    """poses.csv (frame,time,x,y,z,roll,pitch,yaw) or a trajectory CSV (time,x,y,z,roll,pitch,yaw), radians."""
+    path = Path(path)
+    if not path.is_file():
+        raise InputFileError(f"{path}: no such poses file")
+    try:
+        with open(path, newline="") as fh:
+            rows = list(csv.DictReader(fh))
+    except (OSError, UnicodeDecodeError, csv.Error) as exc:
+        raise InputFileError(f"{path}: not a readable CSV ({exc})") from None
+    need = ["time", "x", "y", "z", "roll", "pitch", "yaw"]
+    if not rows:
+        raise InputFileError(f"{path}: poses file has no rows")
+    header = [h.strip() for h in rows[0].keys()]
+    lacking = [n for n in need if n not in header]
+    if lacking:
+        raise InputFileError(f"{path}: poses file lacks column(s) {', '.join(lacking)}; expected frame,time,x,y,z,roll,pitch,yaw "
+                             f"(radians); got {', '.join(header)}")
+    try:
+        vals = {n: np.array([float(r[n]) for r in rows]) for n in need}
+        frame = np.array([int(float(r["frame"])) for r in rows]) if "frame" in header else None
+    except (TypeError, ValueError) as exc:
+        raise InputFileError(f"{path}: a poses value is not a number ({exc})") from None
+    if not all(np.isfinite(v).all() for v in vals.values()):
+        raise DataError(f"{path}: poses contain NaN or infinite values")
+    M = np.tile(np.eye(4), (len(rows), 1, 1))
+    M[:, :3, :3] = rotation_rpy(vals["roll"], vals["pitch"], vals["yaw"])
+    M[:, :3, 3] = np.column_stack([vals["x"], vals["y"], vals["z"]])
+    return Poses(M, vals["time"], frame)
+
+
+def interpolate_poses(poses: Poses, times: np.ndarray) -> np.ndarray:
+    """Poses at ``times``: linear in position, yaw unwrapped; roll/pitch linear (small on a street)."""
+    order = np.argsort(poses.time)
+    t = poses.time[order]
+    M = poses.matrices[order]
+    out = np.tile(np.eye(4), (len(times), 1, 1))
+    for k in range(3):
+        out[:, k, 3] = np.interp(times, t, M[:, k, 3])
+    yaw = np.unwrap(np.arctan2(M[:, 1, 0], M[:, 0, 0]))
+    pitch = -np.arcsin(np.clip(M[:, 2, 0], -1, 1))
+    roll = np.arctan2(M[:, 2, 1], M[:, 2, 2])
+    out[:, :3, :3] = rotation_rpy(np.interp(times, t, roll), np.interp(times, t, pitch), np.interp(times, t, yaw))
+    return out
+
+
+def trajectory_axis(trajectory: np.ndarray, pose: np.ndarray, reach: float) -> np.ndarray | None:
+    """The trajectory (F,4,4) within ``reach`` metres (along it) of ``pose``, in that pose's sensor frame (M,2)."""
+    pos = trajectory[:, :3, 3]
+    step = np.linalg.norm(np.diff(pos[:, :2], axis=0), axis=1)
+    arc = np.concatenate([[0.0], np.cumsum(step)])
+    i = int(np.argmin(np.linalg.norm(pos[:, :2] - pose[:2, 3], axis=1)))
+    near = np.abs(arc - arc[i]) <= reach
+    if near.sum() < 2 or np.ptp(arc[near]) < 1.0:
+        return None
+    local = (pos[near] - pose[:3, 3]) @ pose[:3, :3]
+    return local[:, :2]
+
+
+# ---------------------------------------------------------------------------------------------
+# ground
+
+
+def ground_function(method: str = "csf", params=None) -> Callable[[Cloud], np.ndarray]:
+    """A function cloud -> boolean ground mask: 'csf', 'smrf' (curbside.ground) or 'column' (an existing
+    classification: codes 2, 11, 64, 65, 66 are ground)."""
+    if method == "column":
+        def from_column(cloud: Cloud) -> np.ndarray:
+            cls = cloud.get("classification")
+            if cls is None:
+                raise DataError("--ground column needs a classification column; the cloud has none")
+            return np.isin(cls, (2, 11, 64, 65, 66))
+        return from_column
+    try:
+        from ..ground import classify_ground  # type: ignore[attr-defined]
+    except ImportError:
+        classify_ground = None
+    if classify_ground is not None:
+        return lambda cloud: np.asarray(classify_ground(cloud, method=method, params=params).mask, bool)
+    if method == "csf":
+        from ..ground.csf import CSFParams, csf
+
+        p = params or street_csf_params()
+        return lambda cloud: np.asarray(csf(cloud, p).mask, bool)
+    from ..errors import ParameterError
+
+    raise ParameterError(f"unknown ground method {method!r}; use csf, smrf or column")
+
+
+def street_csf_params():
+    """CSF tuned for street frames as the paper did (flat cloth, a low threshold keeps car sills out)."""
+    from ..ground.csf import CSFParams
+
+    return CSFParams(cloth_resolution=0.5, rigidness=3, class_threshold=0.25)
+
+
+# ---------------------------------------------------------------------------------------------
+# the ride
+
+
+@dataclass
+class FrameRecord:
+    name: str
+    frame_id: int
+    split: FrameSplit
+    pose: np.ndarray | None
+    arc: float = float("nan")
+
+
+@dataclass
+class RideResult:
+    frames: list[FrameRecord]
+    fused: dict[str, dict[str, np.ndarray]] = field(default_factory=dict)  # side -> sidewalk, curb_offset, curb_height
+    arc: np.ndarray = field(default_factory=lambda: np.empty(0))
+    crs: object = None
+
+
+def _frame_id(name: str, index: int) -> int:
+    digits = "".join(ch for ch in Path(name).stem if ch.isdigit())
+    return int(digits) if digits else index
+
+
+def process_frames(frames: Iterable[tuple[str, Cloud]], ground: Callable[[Cloud], np.ndarray],
+                   params: RoadParams = RoadParams(), poses: Poses | None = None, n_frames: int | None = None,
+                   on_frame: Callable[[FrameRecord, Cloud], None] | None = None,
+                   names: list[str] | None = None) -> RideResult:
+    """Ground + split per frame; with ``poses`` the axis is the trajectory and curbs are fused over frames.
+
+    ``frames`` may be a generator (a folder read lazily, a pcap): each frame is handed to
+    ``on_frame(record, classified_cloud)`` and then dropped, so a ride never sits in memory.
+    Poses are matched to frames by frame id (``names`` known up front), else by count, else by time.
+    """
+    matched = None
+    if poses is not None:
+        if names is not None and poses.frame is not None:
+            matched = poses.for_frames(len(names), [_frame_id(n, i) for i, n in enumerate(names)])
+        elif n_frames is not None and len(poses.matrices) == n_frames and poses.frame is None:
+            matched = poses.matrices
+    records: list[FrameRecord] = []
+    from ..progress import progress
+
+    for i, (name, cloud) in enumerate(progress(frames, total=n_frames, description="roads")):
+        pose = None
+        if poses is not None:
+            if matched is not None:
+                if i >= len(matched):
+                    raise DataError(f"more frames than matched poses ({len(matched)}): the poses do not belong to these frames")
+                pose = matched[i]
+            elif poses.frame is not None:
+                pose = poses.for_frames(1, [_frame_id(name, i)])[0]
+            else:
+                t = _frame_time(cloud)
+                if not np.isfinite(t):
+                    raise DataError(f"frame {name} has no time and the trajectory has no frame ids: cannot match the poses")
+                pose = poses.for_frames(1, times=np.array([t]))[0]
+        mask = ground(cloud)
+        axis = trajectory_axis(poses.matrices, pose, params.max_along + 10.0) if pose is not None else None
+        fs = split_frame(cloud, mask, params, axis=axis)
+        rec = FrameRecord(name, _frame_id(name, i), fs, pose)
+        if on_frame is not None:
+            on_frame(rec, fs.apply(cloud))
+        # Keep the per-segment curb observations, drop the per-point arrays.
+        fs.s = fs.d = fs.classification = None  # type: ignore[assignment]
+        records.append(rec)
+    result = RideResult(records)
+    if poses is not None and records:
+        pos = np.array([r.pose[:3, 3] for r in records])
+        arc = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(pos[:, :2], axis=0), axis=1))])
+        for r, a in zip(records, arc):
+            r.arc = float(a)
+        result.arc = arc
+        result.fused = fuse_curbs(records, arc, params)
+    return result
+
+
+def _frame_time(cloud: Cloud) -> float:
+    t = cloud.get("gps_time")
+    if t is not None and len(t):
+        return float(np.median(t))
+    t = cloud.meta.get("time", cloud.meta.get("timestamp"))
+    return float(t) if t is not None else float("nan")
+
+
+def fuse_curbs(records: list[FrameRecord], arc: np.ndarray, params: RoadParams, radius: float = 2.0) -> dict:
+    """Each frame's sidewalk presence and curb offset from every frame's segment observations near it.
+
+    Segment observations are (arclength of the frame + segment centre, present, curb offset); a frame's
+    fused presence is the vote of observations within ``radius`` of its own arclength, weighted by how
+    close to their own sensor they were measured (nearer is denser).
+    """
+    fused = {}
+    for side in SIDES:
+        obs_s, obs_p, obs_c, obs_w, obs_h = [], [], [], [], []
+        for r in records:
+            fs = r.split
+            if fs.status != "ok" or fs.sides[side].status != "ok" or side not in fs.segment_observed:
+                continue
+            seen = fs.segment_observed[side]
+            centers = fs.segment_centers
+            obs_s.append(r.arc + centers[seen])
+            obs_p.append(fs.segment_present[side][seen])
+            obs_c.append(fs.segment_curb[side][seen])
+            obs_w.append(1.0 / (1.0 + (np.abs(centers[seen]) / 10.0) ** 2))
+            obs_h.append(np.full(seen.sum(), fs.sides[side].curb_height))
+        n = len(records)
+        out = {"sidewalk": np.zeros(n, bool), "curb_offset": np.full(n, np.nan), "curb_height": np.full(n, np.nan)}
+        if obs_s:
+            S = np.concatenate(obs_s)
+            P = np.concatenate(obs_p)
+            C = np.concatenate(obs_c)
+            W = np.concatenate(obs_w)
+            H = np.concatenate(obs_h)
+            order = np.argsort(S)
+            S, P, C, W, H = S[order], P[order], C[order], W[order], H[order]
+            lo = np.searchsorted(S, arc - radius)
+            hi = np.searchsorted(S, arc + radius)
+            for i in range(n):
+                a, b = lo[i], hi[i]
+                if b <= a:
+                    own = records[i].split.sides[side]
+                    out["sidewalk"][i] = own.sidewalk
+                    out["curb_offset"][i] = own.curb_offset
+                    out["curb_height"][i] = own.curb_height
+                    continue
+                w = W[a:b]
+                present = np.sum(w * P[a:b]) > 0.5 * np.sum(w)
+                out["sidewalk"][i] = present
+                if present:
+                    c = C[a:b]
+                    ok = np.isfinite(c) & (P[a:b] > 0.5)
+                    if ok.any():
+                        out["curb_offset"][i] = _weighted_median(c[ok], w[ok])
+                    hh = H[a:b][ok & np.isfinite(H[a:b])] if ok.any() else np.empty(0)
+                    out["curb_height"][i] = float(np.median(hh)) if hh.size else records[i].split.sides[side].curb_height
+        fused[side] = out
+    return fused
+
+
+def _weighted_median(values: np.ndarray, weights: np.ndarray) -> float:
+    order = np.argsort(values)
+    cw = np.cumsum(weights[order])
+    return float(values[order][np.searchsorted(cw, 0.5 * cw[-1])])
+
+
+# ---------------------------------------------------------------------------------------------
+# products
+
+
+def frame_rows(result: RideResult) -> list[dict]:
+    """Rows of frames.csv: one per frame and side; with poses, sidewalk/curb are the fused values."""
+    rows = []
+    for i, r in enumerate(result.frames):
+        for side in SIDES:
+            sres = r.split.sides[side]
+            fused = result.fused.get(side)
+            if fused is not None and sres.status == "ok":
+                sidewalk, offset, height = bool(fused["sidewalk"][i]), fused["curb_offset"][i], fused["curb_height"][i]
+            else:
+                sidewalk, offset, height = sres.sidewalk, sres.curb_offset, sres.curb_height
+            status = sres.status if r.split.status == "ok" else r.split.status
+            if status != "ok" and fused is None:
+                sidewalk, offset, height = False, float("nan"), float("nan")
+            rows.append({
+                "frame": r.frame_id, "side": side, "status": status, "sidewalk": int(sidewalk),
+                "curb_offset": _fmt(offset if sidewalk else float("nan")), "curb_height": _fmt(height if sidewalk else float("nan")),
+                "sidewalk_width": _fmt(sres.sidewalk_width if sidewalk else float("nan")),
+                "frame_sidewalk": int(sres.sidewalk), "frame_curb_offset": _fmt(sres.curb_offset),
+                "paper_sidewalk": int(sres.paper_sidewalk),
+            })
+    return rows
+
+
+def _fmt(v) -> str:
+    return "" if v is None or not np.isfinite(v) else f"{float(v):.4f}"
+
+
+def write_frames_csv(rows: list[dict], path) -> Path:
+    with atomic_output(path) as tmp:
+        with open(tmp, "w", newline="") as fh:
+            w = csv.DictWriter(fh, fieldnames=FRAME_COLUMNS)
+            w.writeheader()
+            w.writerows(rows)
+    return Path(path)
+
+
+def curb_lines(result: RideResult) -> dict[str, list[np.ndarray]]:
+    """Per side, runs of world-frame curb points (M,3) where a sidewalk was found (fused values)."""
+    lines: dict[str, list[np.ndarray]] = {}
+    for side in SIDES:
+        sign = 1.0 if side == "left" else -1.0
+        fused = result.fused[side]
+        runs, current = [], []
+        for i, r in enumerate(result.frames):
+            off = fused["curb_offset"][i]
+            if fused["sidewalk"][i] and np.isfinite(off) and r.pose is not None:
+                current.append(_lateral_point(r.pose, sign * off))
+            elif current:
+                runs.append(np.array(current))
+                current = []
+        if current:
+            runs.append(np.array(current))
+        lines[side] = [run for run in runs if len(run) >= 2]
+    return lines
+
+
+def _lateral_point(pose: np.ndarray, lateral: float) -> np.ndarray:
+    """World point ``lateral`` metres to the left of the sensor, in the horizontal plane of its heading."""
+    R = pose[:3, :3]
+    fwd = R[:, 0].copy()
+    fwd[2] = 0
+    fwd /= max(np.linalg.norm(fwd), 1e-12)
+    left = np.array([-fwd[1], fwd[0], 0.0])
+    return pose[:3, 3] + lateral * left
+
+
+def _geojson(features: list[dict], crs) -> dict:
+    out = {"type": "FeatureCollection", "features": features}
+    if crs is not None:
+        try:
+            epsg = crs.to_epsg()
+        except Exception:  # noqa: BLE001 - a CRS without an EPSG code is named by its WKT name
+            epsg = None
+        name = f"urn:ogc:def:crs:EPSG::{epsg}" if epsg else crs.name
+        out["crs"] = {"type": "name", "properties": {"name": name}}
+    return out
+
+
+def write_geojson(result: RideResult, out_dir: Path, crs=None) -> tuple[Path, Path]:
+    """curbs.geojson (LineString per side and run) and sidewalks.geojson (Polygon with width along it)."""
+    lines = curb_lines(result)
+    curb_features, walk_features = [], []
+    for side, runs in lines.items():
+        sign = 1.0 if side == "left" else -1.0
+        fused = result.fused[side]
+        for k, run in enumerate(runs):
+            curb_features.append({"type": "Feature", "properties": {"side": side, "run": k, "points": len(run)},
+                                  "geometry": {"type": "LineString", "coordinates": np.round(run, 3).tolist()}})
+        # Sidewalk polygons: curb line plus the outer edge at the frame's measured width.
+        inner, outer, widths, run_id = [], [], [], 0
+        for i, r in enumerate(result.frames):
+            w = r.split.sides[side].sidewalk_width
+            off = fused["curb_offset"][i]
+            ok = fused["sidewalk"][i] and np.isfinite(off) and r.pose is not None
+            if ok:
+                w = w if np.isfinite(w) and w > 0 else (widths[-1] if widths else 1.5)
+                inner.append(_lateral_point(r.pose, sign * off))
+                outer.append(_lateral_point(r.pose, sign * (off + w)))
+                widths.append(float(w))
+            if (not ok or i == len(result.frames) - 1) and len(inner) >= 2:
+                ring = np.vstack([inner, outer[::-1], inner[:1]])[:, :2]
+                walk_features.append({"type": "Feature", "properties": {
+                    "side": side, "run": run_id, "width_mean": round(float(np.mean(widths)), 3),
+                    "width_min": round(float(np.min(widths)), 3), "width_max": round(float(np.max(widths)), 3),
+                    "widths": [round(v, 3) for v in widths]},
+                    "geometry": {"type": "Polygon", "coordinates": [np.round(ring, 3).tolist()]}})
+                run_id += 1
+            if not ok:
+                inner, outer, widths = [], [], []
+    paths = []
+    for name, feats in (("curbs.geojson", curb_features), ("sidewalks.geojson", walk_features)):
+        p = Path(out_dir) / name
+        with atomic_output(p) as tmp:
+            Path(tmp).write_text(json.dumps(_geojson(feats, crs)))
+        paths.append(p)
+    return paths[0], paths[1]
+
+
+# ---------------------------------------------------------------------------------------------
+# files in, files out
+
+FRAME_EXTENSIONS = (".bin", ".las", ".laz", ".pcd", ".ply")
+
+
+def read_frame(path) -> Cloud:
+    """One frame; KITTI scans are read without their label files (those are the truth, not input)."""
+    path = Path(path)
+    if path.suffix.lower() == ".bin":
+        from ..io.kitti import read_bin
+
+        return read_bin(path, labels=False)
+    from .. import read
+
+    return read(path)
+
+
+def list_frames(folder) -> list[Path]:
+    """Frame files of a folder (or of its velodyne/ sub-folder, the simulator's and KITTI's layout), by name."""
+    folder = Path(folder)
+    if (folder / "velodyne").is_dir():
+        folder = folder / "velodyne"
+    files = sorted(p for p in folder.iterdir() if p.is_file() and p.suffix.lower() in FRAME_EXTENSIONS
+                   and not p.name.startswith("."))
+    if not files:
+        raise InputFileError(f"{folder}: no frames ({', '.join(FRAME_EXTENSIONS)} files) in this folder")
+    return files
+
+
+def iter_input_frames(path):
+    """(frames, count, names) of a folder of frames or a Velodyne .pcap (one frame per rotation)."""
+    path = Path(path)
+    if path.is_dir():
+        files = list_frames(path)
+        return ((f.stem, read_frame(f)) for f in files), len(files), [f.stem for f in files]
+    if path.suffix.lower() == ".pcap":
+        from ..io.pcap import read_frames
+
+        return ((f"{i:06d}", c) for i, c in enumerate(read_frames(path))), None, None
+    raise InputFileError(f"{path}: expected a folder of frames or a .pcap for a ride")
+
+
+def ride_crs(poses_path, crs=None):
+    """The CRS of a ride: the one given, else the simulator's scene.json beside the poses, else EPSG:28992
+    for simulator rides (poses.csv beside scene.json), else none."""
+    if crs is not None:
+        from ..cloud import _as_crs
+
+        return _as_crs(crs)
+    if poses_path is None:
+        return None
+    scene = Path(poses_path).parent / "scene.json"
+    if scene.is_file():
+        from ..cloud import _as_crs
+
+        try:
+            text = json.loads(scene.read_text()).get("crs")
+        except (OSError, ValueError):
+            text = None
+        return _as_crs(text or "EPSG:28992")
+    return None
+
+
+def run_ride(input_path, out_dir, poses_path=None, params: RoadParams = RoadParams(), ground: str = "csf",
+             crs=None, sample_per_frame: int = 1500, seed: int = 0) -> dict:
+    """``curbside roads`` on a folder or a pcap: per-frame LAZ, frames.csv; with poses the ride products too."""
+    from ..io.las import LasStreamWriter
+    from . import plots
+
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    frames, count, names = iter_input_frames(input_path)
+    poses = read_poses(poses_path) if poses_path is not None else None
+    crs = ride_crs(poses_path, crs)
+    ground_fn = ground_function(ground)
+    rng = np.random.default_rng(seed)
+    samples_xyz, samples_cls = [], []
+    ride_tmp = None
+    writer_ctx = None
+    writer = None
+
+    def on_frame(rec: FrameRecord, cloud: Cloud) -> None:
+        nonlocal writer, writer_ctx, ride_tmp
+        if rec.pose is not None:
+            cloud = cloud.transformed(rec.pose[:3, :3], rec.pose[:3, 3])
+            cloud.crs = crs
+        for drop in ("semantic_label",):
+            cloud.columns.pop(drop, None)
+        from .. import write
+
+        write(cloud, out_dir / f"{rec.name}.laz")
+        if rec.pose is not None:
+            if writer is None:
+                writer_ctx = atomic_output(out_dir / "ride.laz")
+                ride_tmp = writer_ctx.__enter__()
+                writer = LasStreamWriter(ride_tmp, cloud, crs=crs, offsets=np.floor(cloud.xyz.min(axis=0)),
+                                         scales=np.array([0.001, 0.001, 0.001]))
+            writer.write(cloud)
+        k = min(sample_per_frame, len(cloud))
+        if k:
+            pick = rng.choice(len(cloud), k, replace=False)
+            samples_xyz.append(cloud.xyz[pick])
+            samples_cls.append(cloud["classification"][pick])
+
+    try:
+        result = process_frames(frames, ground_fn, params, poses, count, on_frame, names)
+        if writer is not None:
+            writer.close()
+            writer_ctx.__exit__(None, None, None)
+            writer = None
+    except BaseException as exc:
+        if writer is not None:
+            writer.close()
+            writer_ctx.__exit__(type(exc), exc, exc.__traceback__)
+        raise
+    result.crs = crs
+    rows = frame_rows(result)
+    write_frames_csv(rows, out_dir / "frames.csv")
+    products = {"frames": len(result.frames), "frames_csv": str(out_dir / "frames.csv")}
+    statuses = [r["status"] for r in rows]
+    products["status_counts"] = {s: statuses.count(s) for s in sorted(set(statuses))}
+    if poses is not None and result.frames:
+        curbs, walks = write_geojson(result, out_dir, crs)
+        xyz = np.concatenate(samples_xyz) if samples_xyz else np.empty((0, 3))
+        cls = np.concatenate(samples_cls) if samples_cls else np.empty(0, np.uint8)
+        plots.top_view(xyz, cls, out_dir / "top_view.png", curb_lines(result), title="ride, top view")
+        widths = {}
+        for side in SIDES:
+            w = np.array([r.split.sides[side].sidewalk_width for r in result.frames])
+            widths[side] = np.where(result.fused[side]["sidewalk"], w, np.nan)
+        offsets = {side: np.where(result.fused[side]["sidewalk"], result.fused[side]["curb_offset"], np.nan) for side in SIDES}
+        plots.sidewalk_width_plot(result.arc, widths, offsets, out_dir / "sidewalk_width.png")
+        products.update({"ride_laz": str(out_dir / "ride.laz"), "curbs": str(curbs), "sidewalks": str(walks),
+                         "top_view": str(out_dir / "top_view.png"), "sidewalk_width": str(out_dir / "sidewalk_width.png")})
+    return products

@@ -1,0 +1,520 @@
+"""Per-frame road / sidewalk split: PCA road axis, lateral strips, transitions (Bhatia et al. 2025, 4.2).
+
+The paper: PCA of the ground points gives the road's main direction; each side (left = +y of the
+axis, right) is cut into strips of width Δs at increasing lateral distance; the PCA normal of each
+strip is compared with its neighbour's and an angle above a threshold marks the road-to-sidewalk
+transition.
+
+Where the paper failed (its section 7) this stage goes further:
+
+* smooth transitions (ramps, low curbs): the strip's height above the road surface extrapolated
+  from the strips already accepted as road is tested as well as the normal angle, and a rise has
+  to persist over several strips (a sidewalk is a plateau, not a bump);
+* cones and pedestrians left on the ground: each cell keeps only the points inside a robust band
+  around its median height, and cells dominated by outliers are skipped;
+* curved roads: the axis may be a polyline (the trajectory, from poses); without one, the strips are
+  also cut along the road into segments and the curb offsets of the segments are fitted with a
+  smooth curve, so a bend does not smear the step;
+* frames with no sidewalk, junctions: a side whose road surface runs on without a step is road up to
+  where the surface ends or turns rough (other ground).
+
+Codes written: road 11, sidewalk 64, curb 65 (points on the curb face), ground 2 (other ground);
+points that are not ground keep their class (ground-family codes become unclassified, 1).
+"""
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .. import classes
+from ..cloud import Cloud
+from ..errors import DataError
+from ..params import validate
+
+log = logging.getLogger(__name__)
+
+SIDES = ("left", "right")
+# Strip labels used inside the scan.
+_EMPTY, _ROAD, _WALK, _OTHER = 0, 1, 2, 3
+GROUND_FAMILY = (classes.GROUND, classes.ROAD, classes.SIDEWALK, classes.CURB)
+
+
+@dataclass(frozen=True)
+class RoadParams:
+    """Road / sidewalk split (Bhatia et al. 2025, ISPRS Archives XLVIII-G-2025, section 4.2).
+
+    The paper gives the method but not its numbers; the defaults below are those that resolve a
+    10-20 cm curb with a VLP-16 at 1-2 m height. Angles are in degrees (the user's edge).
+    """
+
+    strip_width: float = field(default=0.25, metadata={"help": "strip width Δs across the road, m", "range": (0, 2.0)})
+    angle_threshold: float = field(default=15.0, metadata={"help": "normal angle between adjacent strips that marks a transition, degrees", "range": (0, 90)})
+    min_step: float = field(default=0.05, metadata={"help": "height rise above the road that marks a sidewalk, m", "range": (0, 1.0)})
+    max_curb_height: float = field(default=0.40, metadata={"help": "a rise above this is an obstacle or wall, not a curb, m", "range": (0, 2.0)})
+    persist_strips: int = field(default=3, metadata={"help": "strips a new level must persist over (rejects cones, pedestrians)", "range": (1, 20)})
+    roughness_threshold: float = field(default=0.035, metadata={"help": "height spread of a strip above which it is rough terrain, m", "range": (0, 1.0)})
+    segment_length: float = field(default=4.0, metadata={"help": "length of the road segments the strips are cut into, m", "range": (0, 50.0)})
+    max_lateral: float = field(default=20.0, metadata={"help": "lateral extent analysed on each side, m", "range": (0, 100.0)})
+    max_along: float = field(default=50.0, metadata={"help": "extent analysed along the road, each way, m", "range": (0, 500.0)})
+    frame_window: float = field(default=12.0, metadata={"help": "along-road window that decides a frame's sidewalk presence, m", "range": (0, 100.0)})
+    min_strip_points: int = field(default=4, metadata={"help": "points a cell needs to count", "range": (1, 10000)})
+    outlier_k: float = field(default=3.0, metadata={"help": "inlier band in robust standard deviations", "range": (0, 20.0)})
+    min_band: float = field(default=0.03, metadata={"help": "narrowest inlier band around a cell's median height, m", "range": (0, 1.0)})
+    max_outlier_fraction: float = field(default=0.4, metadata={"help": "cells with more outliers than this are skipped", "range": (0, 1.0)})
+    seed_band: float = field(default=1.5, metadata={"help": "half-width around the axis assumed to be road for the surface fit, m", "range": (0, 20.0)})
+    max_cross_slope: float = field(default=0.06, metadata={"help": "steepest cross slope followed as the same surface", "range": (0, 1.0)})
+    curb_face_tolerance: float = field(default=0.15, metadata={"help": "lateral half-width of the curb face band, m", "range": (0, 1.0)})
+    obstacle_height: float = field(default=0.25, metadata={"help": "ground points this far above their surface are left unlabelled, m", "range": (0, 5.0)})
+    min_points: int = field(default=50, metadata={"help": "ground points a frame needs to be split", "range": (1, None)})
+
+    def __post_init__(self):
+        validate(self)
+
+
+@dataclass
+class SideResult:
+    """One side of one frame: what a row of frames.csv says."""
+
+    side: str
+    status: str  # ok | no_points | too_few_points | no_ground
+    sidewalk: bool = False
+    curb_offset: float = float("nan")  # lateral distance sensor -> curb line at the sensor, m
+    curb_height: float = float("nan")
+    road_width: float = float("nan")  # road surface extent from the axis on this side (if it ends), m
+    sidewalk_width: float = float("nan")
+    paper_sidewalk: bool = False  # the paper's normal-angle rule alone, for comparison
+    paper_offset: float = float("nan")
+
+
+@dataclass
+class FrameSplit:
+    """Result of :func:`split_frame`."""
+
+    classification: np.ndarray  # (N,) uint8 per input point, same order
+    status: str  # ok | no_ground | too_few_points
+    sides: dict[str, SideResult]
+    s: np.ndarray  # (N,) along-road coordinate (NaN off the analysed ground)
+    d: np.ndarray  # (N,) lateral coordinate, + left
+    axis_origin: np.ndarray
+    axis_direction: np.ndarray
+    segment_centers: np.ndarray = field(default_factory=lambda: np.empty(0))
+    segment_curb: dict[str, np.ndarray] = field(default_factory=dict)  # curb offset per segment (NaN = none)
+    segment_outer: dict[str, np.ndarray] = field(default_factory=dict)  # sidewalk outer edge per segment
+    segment_present: dict[str, np.ndarray] = field(default_factory=dict)  # sidewalk in the segment (smoothed)
+    segment_observed: dict[str, np.ndarray] = field(default_factory=dict)  # the segment held ground data
+    strip_angles: dict[str, np.ndarray] = field(default_factory=dict)  # the paper's adjacent-normal angles, rad
+
+    def apply(self, cloud: Cloud) -> Cloud:
+        """A copy of ``cloud`` with the new classification."""
+        out = cloud.copy()
+        out["classification"] = self.classification
+        return out
+
+
+# ---------------------------------------------------------------------------------------------
+# road axis and coordinates
+
+
+def pca_axis(xy: np.ndarray) -> np.ndarray:
+    """Main direction (unit 2-vector) of the points, oriented along +x of the sensor."""
+    c = xy - xy.mean(axis=0)
+    cov = c.T @ c / max(len(c) - 1, 1)
+    _, vecs = np.linalg.eigh(cov)
+    v = vecs[:, -1]
+    if v[0] < 0 or (v[0] == 0 and v[1] < 0):
+        v = -v
+    return v / np.linalg.norm(v)
+
+
+def road_coordinates(xy: np.ndarray, axis) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """(s, d, origin, direction) of points: along the axis and lateral (+ left), sensor at s = d = 0.
+
+    ``axis`` is a unit 2-vector through the sensor, or a polyline (M, 2|3) in the cloud's frame
+    (the trajectory near this frame); for a polyline, (s, d) are curvilinear.
+    """
+    axis = np.asarray(axis, dtype=np.float64)
+    if axis.ndim == 1:
+        t = axis[:2] / np.linalg.norm(axis[:2])
+        s = xy @ t
+        d = t[0] * xy[:, 1] - t[1] * xy[:, 0]
+        return s, d, np.zeros(2), t
+    line = _densify(axis[:, :2], 0.25)
+    seg = np.diff(line, axis=0)
+    length = np.linalg.norm(seg, axis=1)
+    tangent = seg / length[:, None]
+    tangent = np.vstack([tangent, tangent[-1:]])
+    arc = np.concatenate([[0.0], np.cumsum(length)])
+    from scipy.spatial import cKDTree
+
+    tree = cKDTree(line)
+    _, nearest = tree.query(xy)
+    rel = xy - line[nearest]
+    tn = tangent[nearest]
+    s = arc[nearest] + np.sum(rel * tn, axis=1)
+    d = tn[:, 0] * rel[:, 1] - tn[:, 1] * rel[:, 0]
+    _, n0 = tree.query(np.zeros((1, 2)))
+    rel0 = -line[n0[0]]
+    s0 = arc[n0[0]] + rel0 @ tangent[n0[0]]
+    d0 = tangent[n0[0], 0] * rel0[1] - tangent[n0[0], 1] * rel0[0]
+    return s - s0, d - d0, line[n0[0]], tangent[n0[0]]
+
+
+def _densify(line: np.ndarray, step: float) -> np.ndarray:
+    keep = np.concatenate([[True], np.linalg.norm(np.diff(line, axis=0), axis=1) > 1e-6])
+    line = line[keep]
+    if len(line) < 2:
+        raise DataError("the road axis polyline needs at least two distinct vertices")
+    arc = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(line, axis=0), axis=1))])
+    n = max(int(np.ceil(arc[-1] / step)) + 1, 2)
+    a = np.linspace(0.0, arc[-1], n)
+    return np.column_stack([np.interp(a, arc, line[:, 0]), np.interp(a, arc, line[:, 1])])
+
+
+# ---------------------------------------------------------------------------------------------
+# road surface reference
+
+
+def fit_road_surface(s: np.ndarray, d: np.ndarray, z: np.ndarray, seed_band: float) -> np.ndarray:
+    """Robust z = a + b s + c s^2 + e d fitted on the ground near the axis (trimmed least squares).
+
+    Near the axis is road for a sensor riding on it; the quadratic term follows a changing grade and
+    the lateral term the sensor's roll.
+    """
+    for band in (seed_band, 2 * seed_band, 4 * seed_band):
+        seed = np.abs(d) < band
+        if seed.sum() >= 30:
+            break
+    else:
+        seed = np.abs(d) <= np.quantile(np.abs(d), 0.3)
+    A = np.column_stack([np.ones(seed.sum()), s[seed], s[seed] ** 2, d[seed]])
+    zz = z[seed]
+    keep = np.ones(len(zz), dtype=bool)
+    coef = np.zeros(4)
+    for tol in (0.5, 0.15, 0.06, 0.04):
+        if keep.sum() < 4:
+            break
+        # The lowest surface wins ties: start from the low quantile so a sidewalk inside the band
+        # does not lift the road.
+        coef, *_ = np.linalg.lstsq(A[keep], zz[keep], rcond=None)
+        r = zz - A @ coef
+        keep = np.abs(r) < tol
+    if keep.sum() >= 4:
+        coef, *_ = np.linalg.lstsq(A[keep], zz[keep], rcond=None)
+    return coef
+
+
+def surface_height(coef: np.ndarray, s: np.ndarray, d: np.ndarray) -> np.ndarray:
+    return coef[0] + coef[1] * s + coef[2] * s * s + coef[3] * d
+
+
+# ---------------------------------------------------------------------------------------------
+# the stage
+
+
+def _check_inputs(cloud: Cloud, ground_mask) -> np.ndarray:
+    if not isinstance(cloud, Cloud):
+        raise DataError(f"split_frame needs a curbside Cloud; got {type(cloud).__name__}")
+    cloud.check_finite("road split input")
+    mask = np.asarray(ground_mask)
+    if mask.shape != (len(cloud),):
+        raise DataError(f"ground mask has shape {mask.shape} for a cloud of {len(cloud)} points; pass one boolean per point")
+    if mask.dtype != bool:
+        if not np.isin(mask, (0, 1)).all():
+            raise DataError("ground mask must be boolean (or 0/1); got other values")
+        mask = mask.astype(bool)
+    return mask
+
+
+def _base_classes(cloud: Cloud, ground: np.ndarray) -> np.ndarray:
+    """Non-ground points keep their class; this stage owns the ground family, so those reset."""
+    cls = cloud.get("classification")
+    out = np.full(len(cloud), classes.UNCLASSIFIED, np.uint8) if cls is None else np.asarray(cls, np.uint8).copy()
+    out[np.isin(out, GROUND_FAMILY) & ~ground] = classes.UNCLASSIFIED
+    out[ground] = classes.GROUND
+    return out
+
+
+def split_frame(cloud: Cloud, ground_mask, params: RoadParams = RoadParams(), axis=None) -> FrameSplit:
+    """Split one frame's ground into road, sidewalk, curb and other ground; per side, the curb.
+
+    ``cloud`` is in the sensor frame (x forward, y left, z up) or any frame where the sensor sits at
+    the origin; ``ground_mask`` marks its ground points (e.g. ``classify_ground(cloud).mask``);
+    ``axis`` is None (PCA of the ground, the paper), a direction 2-vector, or a polyline of the
+    trajectory near this frame in the same coordinates.
+    """
+    from .strips import adjacent_angles, cell_statistics, scan_profile  # numba: loaded on first use
+
+    ground = _check_inputs(cloud, ground_mask)
+    n = len(cloud)
+    labels = _base_classes(cloud, ground)
+    nan_n = np.full(n, np.nan)
+    gidx = np.flatnonzero(ground)
+    p = params
+
+    def unsplit(status: str, side_status: dict[str, str] | None = None) -> FrameSplit:
+        sides = {sd: SideResult(sd, (side_status or {}).get(sd, status)) for sd in SIDES}
+        return FrameSplit(labels, status, sides, nan_n, nan_n.copy(), np.zeros(2), np.array([1.0, 0.0]))
+
+    if gidx.size == 0:
+        return unsplit("no_ground")
+    if gidx.size < p.min_points:
+        return unsplit("too_few_points")
+    xyz = cloud.xyz[gidx]
+    if axis is None:
+        near = np.linalg.norm(xyz[:, :2], axis=1) < p.max_along
+        axis = pca_axis(xyz[near, :2] if near.sum() >= 2 else xyz[:, :2])
+    s, d, origin, direction = road_coordinates(xyz[:, :2], axis)
+    z = xyz[:, 2]
+    s_all = nan_n.copy()
+    d_all = nan_n.copy()
+    s_all[gidx] = s
+    d_all[gidx] = d
+
+    inside = (np.abs(s) < p.max_along) & (np.abs(d) < p.max_lateral)
+    side_of = np.where(d >= 0, 0, 1)
+    n_side = np.array([np.sum(inside & (side_of == 0)), np.sum(inside & (side_of == 1))])
+    side_status = {}
+    for i, sd in enumerate(SIDES):
+        side_status[sd] = "ok" if n_side[i] >= p.min_points else ("no_points" if n_side[i] == 0 else "too_few_points")
+    if all(v != "ok" for v in side_status.values()):
+        return unsplit("too_few_points", side_status)
+
+    coef = fit_road_surface(s[inside], d[inside], z[inside], p.seed_band)
+    h = z - surface_height(coef, s, d)
+
+    n_strip = int(np.ceil(p.max_lateral / p.strip_width))
+    n_seg = int(np.ceil(2 * p.max_along / p.segment_length))
+    strip = np.minimum((np.abs(d) / p.strip_width).astype(np.int64), n_strip - 1)
+    seg = np.clip(((s + p.max_along) / p.segment_length).astype(np.int64), 0, n_seg - 1)
+    cell = np.where(inside, (side_of * n_seg + seg) * n_strip + strip, -1)
+    stats = cell_statistics(cell, s, np.abs(d), h, (2, n_seg, n_strip), p.outlier_k, p.min_band,
+                            p.min_strip_points, p.max_outlier_fraction, min_plane_extent=1.0)
+    angles = adjacent_angles(stats.normal)
+    centers = (np.arange(n_strip) + 0.5) * p.strip_width
+    seg_centers = -p.max_along + (np.arange(n_seg) + 0.5) * p.segment_length
+    theta = np.deg2rad(p.angle_threshold)
+    window = max(int(round(2.0 / p.strip_width)), 3)
+    max_gap = max(int(round(1.0 / p.strip_width)), 1)
+
+    # The paper's strips: one lateral profile per side over the frame window, PCA normals, angles.
+    pooled_cell = np.where(inside & (np.abs(s) < p.frame_window), side_of * n_strip + strip, -1)
+    pooled = cell_statistics(pooled_cell, s, np.abs(d), h, (2, 1, n_strip), p.outlier_k, p.min_band,
+                             p.min_strip_points, p.max_outlier_fraction, min_plane_extent=1.0)
+    pooled_angles = adjacent_angles(pooled.normal)[:, 0, :]
+
+    strip_labels = np.zeros((2, n_seg, n_strip), np.int8)
+    seg_curb = np.full((2, n_seg), np.nan)
+    seg_curb_height = np.full((2, n_seg), np.nan)
+    seg_road_ref = np.full((2, n_seg), np.nan)
+    seg_walk_level = np.full((2, n_seg), np.nan)
+    seg_present = np.full((2, n_seg), np.nan)  # 1 sidewalk, 0 none, NaN unknown
+    seg_raised = np.zeros((2, n_seg), bool)
+    for side in range(2):
+        if side_status[SIDES[side]] != "ok":
+            continue
+        for g in range(n_seg):
+            valid = stats.valid[side, g]
+            if not valid.any():
+                continue
+            lab, curb_k, road_ref, walk_level, raised, after_gap = scan_profile(
+                valid, stats.level[side, g], stats.rough[side, g], np.nan_to_num(angles[side, g], nan=0.0), centers,
+                p.min_step, p.max_curb_height, p.roughness_threshold, theta, p.persist_strips, window, p.max_cross_slope,
+                max_gap)
+            strip_labels[side, g] = lab
+            seg_present[side, g] = 1.0 if (lab == _WALK).any() else 0.0
+            seg_raised[side, g] = raised
+            seg_walk_level[side, g] = walk_level
+            if curb_k >= 0 and not after_gap:
+                seg_road_ref[side, g] = road_ref
+                seg_curb_height[side, g] = walk_level - road_ref
+                seg_curb[side, g] = _refine_curb(stats, (side * n_seg + g) * n_strip, curb_k, valid,
+                                                 road_ref + 0.5 * (walk_level - road_ref), p.strip_width)
+
+    sides: dict[str, SideResult] = {}
+    curb_line = np.full((2, n_seg), np.nan)
+    present_line = np.zeros((2, n_seg), bool)
+    for side in range(2):
+        sd = SIDES[side]
+        res = SideResult(sd, side_status[sd])
+        # The paper's rule on the pooled strips, kept for comparison.
+        a = pooled_angles[side]
+        hit = np.flatnonzero(a > theta)
+        if hit.size:
+            res.paper_sidewalk = True
+            res.paper_offset = float(centers[hit[0]] - 0.5 * p.strip_width)
+        if side_status[sd] == "ok":
+            present = _smooth_presence(seg_present[side])
+            curve = _fit_curb_curve(seg_centers, seg_curb[side], present)
+            curb = seg_curb[side].copy()
+            if curve is not None:
+                fitted = np.polyval(curve, seg_centers)
+                bad = ~np.isfinite(curb) | (np.abs(curb - fitted) > 0.4)
+                curb[bad & present] = fitted[bad & present]
+            curb[~present] = np.nan
+            curb_line[side] = curb
+            present_line[side] = present
+            near = (np.abs(seg_centers) < p.frame_window) & np.isfinite(seg_present[side])
+            if near.any():
+                w = 1.0 / (1.0 + np.abs(seg_centers[near]) / 5.0)
+                res.sidewalk = bool(np.sum(w * present[near]) > 0.5 * np.sum(w))
+            if res.sidewalk:
+                if curve is not None:
+                    res.curb_offset = float(np.polyval(curve, 0.0))
+                else:
+                    vals = curb[near & np.isfinite(curb)]
+                    res.curb_offset = float(np.median(vals)) if vals.size else float("nan")
+                hs_ = seg_curb_height[side][near & np.isfinite(seg_curb_height[side])]
+                res.curb_height = float(np.median(hs_)) if hs_.size else float("nan")
+        sides[sd] = res
+
+    # Per-point labels from the strip labels, with each segment's curb replaced by the regularised line.
+    lab_pts = _label_points(s, d, h, side_of, seg, strip, inside, strip_labels, curb_line, present_line,
+                            seg_road_ref, seg_walk_level, p)
+    labels[gidx] = lab_pts
+    for side in range(2):
+        sd = SIDES[side]
+        res = sides[sd]
+        m = (side_of == side) & inside & (np.abs(s) < p.frame_window)
+        if res.sidewalk and np.isfinite(res.curb_offset):
+            walk = m & (lab_pts == classes.SIDEWALK)
+            if walk.any():
+                res.sidewalk_width = float(np.quantile(np.abs(d[walk]), 0.95) - res.curb_offset)
+            res.road_width = res.curb_offset
+        else:
+            other = m & (lab_pts == classes.GROUND) & (np.abs(d) > 1.0)
+            road = m & (lab_pts == classes.ROAD)
+            if other.any() and road.any():
+                res.road_width = float(np.quantile(np.abs(d[road]), 0.98))
+    return FrameSplit(labels, "ok", sides, s_all, d_all, origin, direction, seg_centers,
+                      {SIDES[i]: curb_line[i] for i in range(2)},
+                      {SIDES[i]: _outer_edges(strip_labels[i], centers, p.strip_width) for i in range(2)},
+                      {SIDES[i]: pooled_angles[i] for i in range(2)},
+                      {SIDES[i]: present_line[i].astype(float) for i in range(2)},
+                      {SIDES[i]: np.isfinite(seg_present[i]) for i in range(2)})
+
+
+def _refine_curb(stats, base: int, k: int, valid: np.ndarray, threshold: float, width: float) -> float:
+    """Sub-strip curb position from the share of raised points in the strip where it was found and the one before."""
+    from .strips import fraction_above
+
+    f_k = fraction_above(stats, base + k, threshold)
+    prev = k - 1
+    f_prev = fraction_above(stats, base + prev, threshold) if prev >= 0 and stats.starts[base + prev + 1] > stats.starts[base + prev] else 0.0
+    f_k = 1.0 if not np.isfinite(f_k) else f_k
+    f_prev = 0.0 if not np.isfinite(f_prev) else f_prev
+    return float(k * width + (1.0 - f_k) * width - f_prev * width)
+
+
+def _smooth_presence(present: np.ndarray) -> np.ndarray:
+    """Flip a lone known segment that disagrees with both known neighbours; fill unknowns from the nearest known."""
+    known = np.flatnonzero(np.isfinite(present))
+    out = np.zeros(present.shape, bool)
+    if known.size == 0:
+        return out
+    kv = present[known] > 0.5
+    if kv.size >= 3:
+        flip = (kv[1:-1] != kv[:-2]) & (kv[1:-1] != kv[2:])
+        kv[1:-1] = np.where(flip, ~kv[1:-1], kv[1:-1])
+    idx = np.arange(present.size)
+    right = np.clip(np.searchsorted(known, idx), 0, known.size - 1)
+    left = np.clip(right - 1, 0, known.size - 1)
+    pick = np.where(np.abs(known[left] - idx) < np.abs(known[right] - idx), left, right)
+    out[:] = kv[pick]
+    return out
+
+
+def _fit_curb_curve(centers: np.ndarray, curb: np.ndarray, present: np.ndarray):
+    """Robust polynomial d(s) through the segments' curb offsets.
+
+    Grown from the segments nearest the sensor (densest data): a line through those, then every
+    segment near that line, then a quadratic where the data span enough of the road to bend.
+    """
+    ok = np.isfinite(curb) & present
+    if ok.sum() == 0:
+        return None
+    x, y = centers[ok], curb[ok]
+    order = np.argsort(np.abs(x))
+    core = order[: max(3, min(5, x.size))]
+    med = np.median(y[core])
+    core = core[np.abs(y[core] - med) < 0.4]
+    if core.size == 0:
+        return None
+    coef = np.polyfit(x[core], y[core], 1) if core.size >= 3 and np.ptp(x[core]) > 5 else np.array([med])
+    keep = np.zeros(x.size, bool)
+    for _ in range(3):
+        r = np.abs(y - np.polyval(coef, x))
+        new = r < 0.3 + 0.02 * np.abs(x)  # a bend lets the curb drift from a line far from the sensor
+        if new.sum() == 0 or (new == keep).all():
+            break
+        keep = new
+        deg = 2 if keep.sum() >= 5 and np.ptp(x[keep]) > 20 else (1 if keep.sum() >= 3 and np.ptp(x[keep]) > 5 else 0)
+        coef = np.polyfit(x[keep], y[keep], deg)
+    return coef
+
+
+def _outer_edges(strip_labels: np.ndarray, centers: np.ndarray, width: float) -> np.ndarray:
+    """Lateral outer edge of the sidewalk per segment (NaN where none)."""
+    out = np.full(strip_labels.shape[0], np.nan)
+    for g in range(strip_labels.shape[0]):
+        w = np.flatnonzero(strip_labels[g] == _WALK)
+        if w.size:
+            out[g] = centers[w[-1]] + 0.5 * width
+    return out
+
+
+def _label_points(s, d, h, side_of, seg, strip, inside, strip_labels, curb_line, present_line,
+                  road_ref, walk_level, p: RoadParams) -> np.ndarray:
+    n = s.size
+    out = np.full(n, classes.GROUND, np.uint8)
+    ad = np.abs(d)
+    lab = np.zeros(n, np.int8)
+    lab[inside] = strip_labels[side_of[inside], seg[inside], strip[inside]]
+    # Empty cells take the label of the nearest labelled strip outward-first in their segment.
+    filled = _fill_empty(strip_labels)
+    lab[inside] = filled[side_of[inside], seg[inside], strip[inside]]
+    curb = np.full(n, np.nan)
+    curb[inside] = curb_line[side_of[inside], seg[inside]]
+    pres = np.zeros(n, bool)
+    pres[inside] = present_line[side_of[inside], seg[inside]]
+    # Road up to the curb line, sidewalk from it (where the segment has a sidewalk) to its outer edge.
+    has_curb = inside & pres & np.isfinite(curb)
+    road = inside & (lab == _ROAD)
+    walk = inside & (lab == _WALK)
+    road = (road & ~(has_curb & (ad >= curb))) | (has_curb & (ad < curb) & (lab != _OTHER))
+    walk = (walk & ~(has_curb & (ad < curb))) | (has_curb & (ad >= curb) & (lab == _ROAD) & (h > 0.5 * p.min_step))
+    walk &= ~road
+    out[road] = classes.ROAD
+    out[walk] = classes.SIDEWALK
+    # Curb face: near the curb line, between road and sidewalk levels.
+    rr = np.full(n, np.nan)
+    wl = np.full(n, np.nan)
+    rr[inside] = road_ref[side_of[inside], seg[inside]]
+    wl[inside] = walk_level[side_of[inside], seg[inside]]
+    rr = np.where(np.isfinite(rr), rr, 0.0)
+    with np.errstate(invalid="ignore"):
+        face = has_curb & (np.abs(ad - curb) < p.curb_face_tolerance) & np.isfinite(wl) & (wl - rr > p.min_step) & (
+            h > rr + 0.25 * (wl - rr)) & (h < wl - 0.25 * (wl - rr))
+    out[face] = classes.CURB
+    # Things standing on the surface that the ground filter let through stay unlabelled.
+    level = np.where(out == classes.SIDEWALK, np.where(np.isfinite(wl), wl, 0.0), rr)
+    tall = inside & (h - level > p.obstacle_height)
+    out[tall] = classes.UNCLASSIFIED
+    return out
+
+
+def _fill_empty(strip_labels: np.ndarray) -> np.ndarray:
+    """Empty strips take the label of the nearest labelled strip inward (then outward) in their segment."""
+    lab = strip_labels.copy()
+    K = lab.shape[-1]
+    flat = lab.reshape(-1, K)
+    for row in flat:
+        known = np.flatnonzero(row)
+        if known.size == 0 or known.size == K:
+            continue
+        idx = np.arange(K)
+        pos = np.searchsorted(known, idx, side="right") - 1
+        inward = np.where(pos >= 0, row[known[np.clip(pos, 0, None)]], row[known[0]])
+        row[:] = np.where(row == 0, inward, row)
+    return lab

@@ -1,0 +1,311 @@
+"""Airborne laser scanning of a simulated street, like the Dutch national AHN campaigns.
+
+Seed paper 002 (smartphone LiDAR + AHN), Table 1: AHN4 / AHN5 deliver 10 to 14 points per m2
+with 13 cm planimetric and 10 cm altimetric accuracy. The model flies parallel flight lines along
+the street with a fixed side overlap; an oscillating mirror sweeps each line in a zig-zag across
+track. Pulse rate and mirror frequency follow from the target density so that the points are
+about square-spaced on flat ground, and with the default 50 % overlap every spot lies in exactly
+two strips. Classes are written the way AHN codes them (2 ground including roads and sidewalks,
+6 building, 1 everything else; ``class_scheme="asprs"`` keeps bush 4 and tree 5), with the
+curbside truth kept in ``truth_class`` and ``instance``.
+
+Output (``ALSSurvey.write``): ``als.laz`` in EPSG:7415 (RD New + NAP) with ``gps_time`` in
+adjusted standard GPS time, ``return_number``/``number_of_returns``, ``point_source_id`` = flight
+line; ``flight_lines.csv``; ``meta.json``; ``README.md``.
+"""
+from __future__ import annotations
+
+import datetime as _dt
+import logging
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from .. import classes, params as _params
+from ..cloud import Cloud, _as_crs
+from ..errors import DataError, ParameterError
+from . import platforms_common as pc
+
+logger = logging.getLogger(__name__)
+
+_VEGETATION = (classes.TREE, classes.BUSH)
+
+
+@dataclass(frozen=True)
+class ALSParams:
+    """Airborne laser scanning (AHN4/AHN5 specification, seed paper 002, Table 1)."""
+
+    points_per_m2: float = field(default=12.0, metadata={"help": "target first-return density on open ground, all strips together, points/m2 (AHN: 10-14)", "range": (0.5, 200.0)})
+    altitude: float = field(default=400.0, metadata={"help": "flying height above the mean ground, m", "range": (50.0, 5000.0)})
+    speed: float = field(default=60.0, metadata={"help": "ground speed of the aircraft, m/s", "range": (0, 200.0)})
+    scan_angle_deg: float = field(default=20.0, metadata={"help": "half field of view of the oscillating mirror, degrees", "range": (1.0, 45.0)})
+    strip_overlap: float = field(default=0.5, metadata={"help": "side overlap of neighbouring strips, fraction of the swath", "range": (0.0, 0.9), "strict_lower": False})
+    margin: float = field(default=25.0, metadata={"help": "survey area beyond the street axis on each side, m", "range": (0.0, 500.0), "strict_lower": False})
+    range_noise: float = field(default=0.02, metadata={"help": "random range error (1 sigma), m", "range": (0.0, 1.0), "strict_lower": False})
+    strip_z_sigma: float = field(default=0.03, metadata={"help": "systematic height offset per strip (1 sigma), m", "range": (0.0, 1.0), "strict_lower": False})
+    roll_wobble_deg: float = field(default=0.3, metadata={"help": "amplitude of the aircraft roll oscillation, degrees", "range": (0.0, 5.0), "strict_lower": False})
+    canopy_pass: float = field(default=0.5, metadata={"help": "chance that a pulse hitting vegetation also gives a last return below it", "range": (0.0, 1.0), "strict_lower": False})
+    line_gap_s: float = field(default=90.0, metadata={"help": "time between the starts of consecutive flight lines (turns), s", "range": (0, 3600.0)})
+    class_scheme: str = field(default="ahn", metadata={"help": "class codes: 'ahn' (vegetation 1) or 'asprs' (bush 4, tree 5)"})
+    acquisition_date: str = field(default="2023-03-14", metadata={"help": "survey date (ISO), written to the LAS header and meta"})
+    with_rgb: bool = field(default=False, metadata={"help": "add scene colour as RGB (AHN6 colours its points from imagery)"})
+
+    def __post_init__(self):
+        _params.validate(self)
+        if self.class_scheme not in pc.CLASS_SCHEMES:
+            raise ParameterError(f"ALSParams.class_scheme = {self.class_scheme!r}; use one of {', '.join(pc.CLASS_SCHEMES)}")
+        pc.parse_date(self.acquisition_date)
+
+    # derived sensor settings -----------------------------------------------------------------
+    @property
+    def half_swath(self) -> float:
+        return self.altitude * np.tan(np.radians(self.scan_angle_deg))
+
+    @property
+    def line_spacing(self) -> float:
+        return 2.0 * self.half_swath * (1.0 - self.strip_overlap)
+
+    @property
+    def strip_density(self) -> float:
+        """Density one strip must give: on average a spot lies in 1 / (1 - overlap) strips."""
+        return self.points_per_m2 * (1.0 - self.strip_overlap)
+
+    @property
+    def pulse_rate(self) -> float:
+        return self.strip_density * self.speed * 2.0 * self.half_swath
+
+    @property
+    def scan_frequency(self) -> float:
+        """Mirror frequency (full periods/s) giving square spacing: v / 2f = swath * 2f / PRF."""
+        return float(np.sqrt(self.pulse_rate * self.speed / (4.0 * 2.0 * self.half_swath)))
+
+
+@dataclass
+class ALSSurvey:
+    """Result of :func:`simulate_als`: the point cloud (EPSG:7415), flight lines and metadata."""
+
+    cloud: Cloud
+    flight_lines: list[dict]
+    params: ALSParams
+    seed: int
+    area: dict
+
+    def open_ground_density(self, cell: float = 2.0) -> float:
+        """Median points/m2 over survey cells of pure open ground (the AHN density figure)."""
+        xyz = self.cloud.xyz
+        a = self.area
+        inner = (a["xmin"] + cell, a["ymin"] + cell, a["xmax"] - cell, a["ymax"] - cell) if a.get("axis_aligned") else None
+        return pc.open_ground_density(xyz, self.cloud["truth_class"], cell, inner)
+
+    def summary(self) -> list[str]:
+        c = self.cloud
+        n_last = int((c["return_number"] > 1).sum())
+        return [
+            f"ALS: {len(c):,} points in {len(self.flight_lines)} flight lines at {self.params.altitude:.0f} m, "
+            f"{self.params.scan_angle_deg:.0f} deg half-angle, {self.params.strip_overlap:.0%} overlap",
+            f"density on open ground {self.open_ground_density():.1f} points/m2 (target {self.params.points_per_m2:g}); "
+            f"{n_last:,} later returns below vegetation",
+            f"acquired {self.params.acquisition_date}, CRS EPSG:7415 (RD New + NAP), classes '{self.params.class_scheme}'",
+        ]
+
+    def write(self, out_dir) -> list[Path]:
+        out = Path(out_dir)
+        out.mkdir(parents=True, exist_ok=True)
+        date = pc.parse_date(self.params.acquisition_date)
+        paths = [pc.write_las_dated(self.cloud, out / "als.laz", date, standard_gps_time=True)]
+        header = ["line", "point_source_id", "direction", "start_x", "start_y", "end_x", "end_y", "z", "altitude_agl",
+                  "speed", "gps_time_start", "gps_time_end", "pulse_rate", "scan_frequency", "points"]
+        paths.append(pc.write_csv(out / "flight_lines.csv", header, ([fl[k] for k in header] for fl in self.flight_lines)))
+        paths.append(pc.write_json(out / "meta.json", self.meta()))
+        paths.append(pc.write_text(out / "README.md", README_TEXT))
+        return paths
+
+    def meta(self) -> dict:
+        return {
+            "platform": "als", "seed": self.seed, "crs": pc.NATIONAL_CRS, "acquisition_date": self.params.acquisition_date,
+            "gps_time": "adjusted standard GPS time (GPS seconds - 1e9)", "params": asdict(self.params),
+            "pulse_rate_hz": self.params.pulse_rate, "scan_frequency_hz": self.params.scan_frequency,
+            "points": len(self.cloud), "open_ground_density": self.open_ground_density(), "area": self.area,
+            "origin": self.cloud.meta.get("origin"), "flight_lines": len(self.flight_lines),
+            "class_scheme": self.params.class_scheme,
+        }
+
+
+def simulate_als(scene, seed: int, params: ALSParams | None = None, frames: int | None = None,
+                 length: float | None = None) -> ALSSurvey:
+    """Fly an ALS survey over ``scene``; ``length`` limits the surveyed street length (m, centred)."""
+    p = params or ALSParams()
+    rng = np.random.default_rng(seed)
+    axis = pc.road_axis(scene)
+    origin = pc.scene_origin(scene)
+    a_lo, a_hi = axis.along
+    if length is not None:
+        if length <= 0:
+            raise ParameterError(f"length must be positive; got {length}")
+        mid = 0.5 * (a_lo + a_hi)
+        a_lo, a_hi = max(a_lo, mid - length / 2), min(a_hi, mid + length / 2)
+    b_lo, b_hi = axis.across[0] - p.margin, axis.across[1] + p.margin
+
+    # flight height from the ground under the area; rays start just above the tallest object
+    grid_a, grid_b = np.meshgrid(np.linspace(a_lo, a_hi, 21), np.linspace(b_lo, b_hi, 11))
+    gxy = axis.centre + grid_a.ravel()[:, None] * axis.u + grid_b.ravel()[:, None] * axis.v
+    ground = np.asarray(scene.ground_height(gxy[:, 0], gxy[:, 1]), dtype=np.float64)
+    ground = ground[np.isfinite(ground)]
+    if ground.size == 0:
+        raise DataError("scene has no ground under the survey area; cannot fly an ALS survey over it")
+    z_ground, z_top = float(np.median(ground)), float(ground.max()) + 100.0
+    z_air = z_ground + p.altitude
+
+    W, S = p.half_swath, p.line_spacing
+    phase = rng.uniform(0.0, S) if S > 0 else 0.0
+    ks = np.arange(int(np.floor((b_lo - W - phase) / S)) - 1, int(np.ceil((b_hi + W - phase) / S)) + 2) if S > 0 else np.array([0])
+    offsets = [phase + k * S for k in ks if (phase + k * S) - W < b_hi and (phase + k * S) + W > b_lo]
+    if S == 0:
+        offsets = [0.5 * (b_lo + b_hi)] * max(1, int(round(1.0 / max(1e-9, 1 - p.strip_overlap))))
+
+    start = _dt.datetime.combine(pc.parse_date(p.acquisition_date), _dt.time(10, 0), tzinfo=_dt.timezone.utc)
+    t_survey0 = pc.adjusted_standard_gps_time(start)
+    theta_max = np.radians(p.scan_angle_deg)
+    clouds, lines = [], []
+    for line, offset in enumerate(offsets):
+        forward = line % 2 == 0
+        run_in = 30.0
+        a0, a1 = (a_lo - run_in, a_hi + run_in) if forward else (a_hi + run_in, a_lo - run_in)
+        duration = abs(a1 - a0) / p.speed
+        n = int(duration * p.pulse_rate)
+        t = np.arange(n) / p.pulse_rate
+        mirror_phase = rng.uniform()
+        mirror = (p.scan_frequency * t + mirror_phase) % 1.0
+        tri = 4.0 * np.abs(mirror - 0.5) - 1.0
+        step = p.scan_frequency / p.pulse_rate  # mirror phase advance per pulse
+        rising = mirror > 0.5
+        edge = (np.abs(mirror - 0.5) < step) | (mirror < step) | (mirror > 1.0 - step)
+        roll = np.radians(p.roll_wobble_deg) * np.sin(2 * np.pi * t / 7.0 + rng.uniform(0, 2 * np.pi))
+        theta = theta_max * tri + roll  # positive towards +v (left of the +u direction)
+        along = a0 + (1 if forward else -1) * p.speed * t
+        across_nominal = offset + p.altitude * np.tan(theta)
+        keep = (along >= a_lo - 2) & (along <= a_hi + 2) & (across_nominal >= b_lo - 2) & (across_nominal <= b_hi + 2)
+        idx = np.flatnonzero(keep)
+        t, theta, along, rising, edge = t[idx], theta[idx], along[idx], rising[idx], edge[idx]
+        sensor = np.column_stack([axis.centre + along[:, None] * axis.u + offset * axis.v, np.full(idx.size, z_air)])
+        direction = np.column_stack([np.sin(theta)[:, None] * axis.v, -np.cos(theta)])
+        skip = (z_air - z_top) / np.cos(theta)  # nothing is above z_top: start the rays there
+        hits = pc.cast(scene, sensor + skip[:, None] * direction, direction,
+                       max_range=(z_top - z_ground + 200.0) / np.cos(theta_max + 0.1), time=line * p.line_gap_s)
+        ray = hits.ray
+        rng_dist = hits.distance + skip[ray]
+        returns = [(hits, rng_dist, np.ones(len(hits), np.uint8))]
+        # a pulse through a crown also returns from below it (beam footprint > leaf gaps)
+        veg = np.isin(hits.classification, _VEGETATION) & (rng.uniform(size=len(hits)) < p.canopy_pass)
+        number = np.ones(len(hits), np.uint8)
+        if veg.any():
+            below, below_range = _below_canopy(scene, hits.subset(veg), direction[ray[veg]], rng_dist[veg], z_ground, line * p.line_gap_s)
+            if len(below):
+                # ``below.ray`` indexes the vegetation subset: map back to pulses and first returns
+                first_idx = np.flatnonzero(veg)[below.ray]
+                number[first_idx] = 2
+                below.ray = ray[first_idx]
+                returns.append((below, below_range, np.full(len(below), 2, np.uint8)))
+        parts = []
+        strip_dz = rng.normal(0.0, p.strip_z_sigma)
+        for k, (h, dist, rn) in enumerate(returns):
+            r, first_return = h.ray, k == 0
+            noise = rng.normal(0.0, p.range_noise, len(h))
+            xyz = h.point + noise[:, None] * direction[r] + [0.0, 0.0, strip_dz]
+            # a last return shares the pulse energy with the crown in front of it
+            refl = pc.reflectance(h.classification) * (1.0 if first_return else 0.5)
+            intensity = np.clip(refl * (p.altitude / dist) ** 2 * 0.8 * 65535 * rng.lognormal(0, 0.1, len(h)), 0, 65535)
+            cols = {
+                "intensity": intensity.astype(np.uint16),
+                "return_number": rn,
+                "number_of_returns": number if first_return else np.full(len(h), 2, np.uint8),
+                "classification": pc.national_class(h.classification, p.class_scheme),
+                "gps_time": t_survey0 + line * p.line_gap_s + t[r],
+                "point_source_id": np.full(len(h), line + 1, np.uint16),
+                # LAS scan angle: negative on the left of the flight direction
+                "scan_angle_rank": np.degrees(-theta[r] if forward else theta[r]),
+                "scan_direction_flag": rising[r].astype(np.uint8),
+                "edge_of_flight_line": edge[r].astype(np.uint8),
+                "truth_class": h.classification.astype(np.uint8),
+                "instance": h.instance.astype(np.int32),
+            }
+            if p.with_rgb:
+                cols["rgb"] = pc.rgb16(h.color)
+            parts.append((r, rn, Cloud(xyz + origin, cols)))
+        # one pulse's returns stay together, in pulse order
+        rays = np.concatenate([r for r, _, _ in parts])
+        rn_all = np.concatenate([rn for _, rn, _ in parts])
+        merged = Cloud.concat([c for _, _, c in parts])
+        order = np.lexsort((rn_all, rays))
+        strip = merged.subset(order)
+        clouds.append(strip)
+        s_xy = axis.centre + a0 * axis.u + offset * axis.v + origin[:2]
+        e_xy = axis.centre + a1 * axis.u + offset * axis.v + origin[:2]
+        lines.append({
+            "line": line, "point_source_id": line + 1, "direction": "+u" if forward else "-u",
+            "start_x": s_xy[0], "start_y": s_xy[1], "end_x": e_xy[0], "end_y": e_xy[1], "z": z_air + origin[2],
+            "altitude_agl": p.altitude, "speed": p.speed, "gps_time_start": t_survey0 + line * p.line_gap_s,
+            "gps_time_end": t_survey0 + line * p.line_gap_s + duration, "pulse_rate": p.pulse_rate,
+            "scan_frequency": p.scan_frequency, "points": len(strip),
+        })
+        logger.debug("ALS line %d: %d pulses cast, %d points", line, idx.size, len(strip))
+    cloud = Cloud.concat(clouds)
+    cloud.crs = _as_crs(pc.NATIONAL_CRS)
+    corners = np.array([axis.centre + a * axis.u + b * axis.v for a in (a_lo, a_hi) for b in (b_lo, b_hi)]) + origin[:2]
+    aligned = bool(abs(axis.u[0]) > 1 - 1e-9 or abs(axis.u[1]) > 1 - 1e-9)
+    area = {"xmin": float(corners[:, 0].min()), "ymin": float(corners[:, 1].min()), "xmax": float(corners[:, 0].max()),
+            "ymax": float(corners[:, 1].max()), "axis_aligned": aligned}
+    cloud.meta = {"sensor": "als", "acquisition_date": p.acquisition_date, "origin": origin.tolist(),
+                  "platform": "airborne laser scanner", "seed": seed}
+    return ALSSurvey(cloud, lines, p, seed, area)
+
+
+def _below_canopy(scene, first: pc.Hits, direction: np.ndarray, first_range: np.ndarray, z_ground: float, time: float):
+    """Continue pulses that hit vegetation: the last return from whatever lies below the crown.
+
+    The continuation starts 0.5 m past the first hit and skips further vegetation hits (the beam
+    passes through gaps), so the last return is the ground, a car or a wall under the tree.
+    """
+    origin = first.point + 0.5 * direction
+    remaining = first_range + 0.5
+    ray_ids = np.arange(len(first))
+    done = []
+    for _ in range(4):
+        if ray_ids.size == 0:
+            break
+        h = pc.cast(scene, origin, direction, max_range=300.0, time=time)
+        hit_ids = ray_ids[h.ray]
+        veg = np.isin(h.classification, _VEGETATION)
+        solid = h.subset(~veg)
+        solid.ray = hit_ids[~veg]
+        done.append((solid, remaining[h.ray[~veg]] + solid.distance))
+        # rays still in vegetation step on past that hit
+        keep = h.ray[veg]
+        origin = h.point[veg] + 0.5 * direction[keep]
+        remaining = remaining[keep] + h.distance[veg] + 0.5
+        direction = direction[keep]
+        ray_ids = ray_ids[keep]
+    if not done:
+        return pc.cast(scene, origin[:0], direction[:0], 1.0), np.zeros(0)
+    hits = pc.Hits(*(np.concatenate([getattr(d, f) for d, _ in done]) for f in
+                     ("ray", "distance", "point", "classification", "instance", "color")))
+    ranges = np.concatenate([r for _, r in done])
+    order = np.argsort(hits.ray, kind="stable")
+    return hits.subset(order), ranges[order]
+
+
+README_TEXT = """\
+## ALS (airborne laser scanning, AHN-like) - `curbside simulate als`
+
+| file | contents |
+|---|---|
+| `als.laz` | LAS 1.4 point format 6 (7 with `--with-rgb`), EPSG:7415 (RD New + NAP heights). Columns: `intensity`, `return_number`, `number_of_returns`, `classification` (AHN codes: 1 other incl. vegetation, 2 ground incl. road/sidewalk/curb/markings, 6 building; `asprs` scheme keeps 4 bush, 5 tree), `gps_time` (adjusted standard GPS time = GPS seconds - 1e9, global-encoding bit set), `point_source_id` (flight line, 1-based), `scan_angle` (0.006 deg units, negative left of the flight direction), `scan_direction_flag`, `edge_of_flight_line`, extra dims `truth_class` (curbside class code) and `instance` (object id, 0 = none). The header creation date is the acquisition date. |
+| `flight_lines.csv` | one row per flight line: id, direction, start/end (RD New), flying height (NAP), height above ground, speed, GPS time span, pulse rate, mirror frequency, points |
+| `meta.json` | seed, parameters, `acquisition_date`, CRS, measured open-ground density, survey area |
+
+Pattern: parallel flight lines along the street with the given side overlap (default 50 %: every
+spot lies in two strips), an oscillating mirror sweeping a zig-zag across track; pulse rate and
+mirror frequency follow from the target density (default 12 points/m2, the AHN range is 10-14).
+Pulses through tree crowns also give a last return from what lies below (return 2 of 2).
+"""

@@ -1,0 +1,447 @@
+"""Pieces shared by the airborne (ALS), handheld (phone) and UAV sensor models.
+
+Everything here works on the public scene interface only (``scene.raycast``, ``scene.centerline``,
+``scene.ground_height``, ``scene.agents``, ``scene.objects_truth()``, ``scene.markings``), so the
+platforms do not depend on how the scene is built.
+"""
+from __future__ import annotations
+
+import csv
+import datetime as _dt
+import io
+import json
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from .. import classes
+from ..errors import DataError
+from ..io import atomic_output
+
+# RD New + NAP height: the national frame of the Dutch AHN and of GNSS control points in the seed paper.
+NATIONAL_CRS = "EPSG:7415"
+# Where a scene in small local coordinates is placed in RD New when it does not say (central Amsterdam).
+DEFAULT_ORIGIN = (121000.0, 487000.0, 0.0)
+
+# Curbside truth class -> class code as AHN delivers it (AHN4/5: 1 other, 2 ground, 6 building, 9 water,
+# 26 civil structure). AHN does not split vegetation, so trees and bushes stay 1.
+_AHN = {
+    classes.GROUND: 2, classes.ROAD: 2, classes.SIDEWALK: 2, classes.CURB: 2, classes.ROAD_MARKING: 2,
+    3: 2,  # low vegetation is measured as ground surface in AHN
+    classes.BUILDING: 6, 9: 9, 17: 26,
+}
+# The same with ASPRS vegetation classes kept (AHN6-like products, other national programmes).
+_ASPRS = {**_AHN, classes.BUSH: 4, classes.TREE: 5, 3: 3}
+
+CLASS_SCHEMES = ("ahn", "asprs")
+
+# Near-infrared (1064 nm) reflectance per truth class, used for intensity where the scene gives none.
+# Asphalt is dark, paint and vegetation bright at 1064 nm.
+_REFLECTANCE = {
+    classes.GROUND: 0.30, 3: 0.45, classes.BUSH: 0.45, classes.TREE: 0.45, classes.BUILDING: 0.30, 9: 0.02,
+    classes.ROAD: 0.12, classes.SIDEWALK: 0.25, classes.CURB: 0.30, classes.ROAD_MARKING: 0.60,
+    classes.POLE: 0.35, classes.PEDESTRIAN: 0.30, classes.VEHICLE: 0.40, classes.WALL: 0.30, classes.CONE: 0.60,
+}
+
+# Box class names of the seed paper (UAV at 50 m) and KITTI.
+BOX_CLASS_NAMES = {classes.VEHICLE: "Car", classes.PEDESTRIAN: "Pedestrian", classes.CONE: "Cone"}
+
+
+def national_class(truth: np.ndarray, scheme: str = "ahn") -> np.ndarray:
+    """Map curbside truth codes to the codes a national ALS product uses (anything else becomes 1)."""
+    table = {"ahn": _AHN, "asprs": _ASPRS}.get(scheme)
+    if table is None:
+        from ..errors import ParameterError
+
+        raise ParameterError(f"unknown class scheme {scheme!r}; use one of {', '.join(CLASS_SCHEMES)}")
+    lut = np.ones(256, dtype=np.uint8)
+    for code, out in table.items():
+        lut[code] = out
+    return lut[np.asarray(truth, dtype=np.uint8)]
+
+
+def reflectance(truth: np.ndarray) -> np.ndarray:
+    """Near-infrared reflectance (0-1) of each truth class."""
+    lut = np.full(256, 0.25)
+    for code, value in _REFLECTANCE.items():
+        lut[code] = value
+    return lut[np.asarray(truth, dtype=np.uint8)]
+
+
+def scene_origin(scene) -> np.ndarray:
+    """Offset from scene coordinates to RD New / NAP (EPSG:7415).
+
+    A scene may say where it lies (``scene.origin``); a scene in small local coordinates is placed
+    at :data:`DEFAULT_ORIGIN`, one already in RD coordinates gets no offset.
+    """
+    origin = getattr(scene, "origin", None)
+    if origin is None:
+        params = getattr(scene, "params", None)
+        origin = getattr(params, "origin", None)
+    if origin is not None:
+        origin = np.asarray(origin, dtype=np.float64).ravel()
+        return np.concatenate([origin, np.zeros(3 - origin.size)]) if origin.size < 3 else origin[:3]
+    centre = np.asarray(scene.centerline, dtype=np.float64)[:, :2].mean(axis=0)
+    if np.all(np.abs(centre) > 1e4):
+        return np.zeros(3)
+    return np.asarray(DEFAULT_ORIGIN, dtype=np.float64)
+
+
+@dataclass
+class Hits:
+    """Ray hits, masked to the rays that hit something; ``ray`` indexes the rays cast."""
+
+    ray: np.ndarray
+    distance: np.ndarray
+    point: np.ndarray
+    classification: np.ndarray
+    instance: np.ndarray
+    color: np.ndarray
+
+    def __len__(self) -> int:
+        return self.ray.size
+
+    def subset(self, mask) -> "Hits":
+        return Hits(self.ray[mask], self.distance[mask], self.point[mask], self.classification[mask],
+                    self.instance[mask], self.color[mask])
+
+
+def cast(scene, origins, directions, max_range: float, time: float = 0.0, chunk: int = 250_000) -> Hits:
+    """``scene.raycast`` in chunks (bounded memory), keeping only the rays that hit."""
+    origins = np.asarray(origins, dtype=np.float64).reshape(-1, 3)
+    directions = np.asarray(directions, dtype=np.float64).reshape(-1, 3)
+    parts = []
+    for start in range(0, len(origins), chunk):
+        stop = min(start + chunk, len(origins))
+        res = scene.raycast(origins[start:stop], directions[start:stop], max_range=float(max_range), time=float(time))
+        hit = np.asarray(res.hit, dtype=bool) & np.isfinite(np.asarray(res.distance))
+        idx = np.flatnonzero(hit)
+        parts.append(Hits(
+            idx + start,
+            np.asarray(res.distance, dtype=np.float64)[idx],
+            np.asarray(res.point, dtype=np.float64)[idx],
+            np.asarray(res.classification, dtype=np.uint8)[idx],
+            np.asarray(res.instance, dtype=np.int32)[idx],
+            np.asarray(res.color, dtype=np.uint8).reshape(-1, 3)[idx],
+        ))
+    if not parts:
+        return Hits(np.zeros(0, np.int64), np.zeros(0), np.zeros((0, 3)), np.zeros(0, np.uint8),
+                    np.zeros(0, np.int32), np.zeros((0, 3), np.uint8))
+    return Hits(*(np.concatenate([getattr(p, f) for p in parts]) for f in
+                  ("ray", "distance", "point", "classification", "instance", "color")))
+
+
+@dataclass(frozen=True)
+class RoadAxis:
+    """The street's principal direction: centre, along-track unit u, across-track unit v (left of u)."""
+
+    centre: np.ndarray
+    u: np.ndarray
+    v: np.ndarray
+    along: tuple[float, float]
+    across: tuple[float, float]
+
+
+def road_axis(scene) -> RoadAxis:
+    """Principal axis of the centerline in plan, with the centerline's extent along and across it."""
+    xy = np.asarray(scene.centerline, dtype=np.float64)[:, :2]
+    if len(xy) < 2:
+        raise DataError("scene centerline has fewer than 2 vertices; cannot orient the survey")
+    centre = xy.mean(axis=0)
+    _, _, vt = np.linalg.svd(xy - centre, full_matrices=False)
+    u = vt[0] / np.linalg.norm(vt[0])
+    if np.dot(xy[-1] - xy[0], u) < 0:
+        u = -u
+    v = np.array([-u[1], u[0]])
+    a = (xy - centre) @ u
+    b = (xy - centre) @ v
+    return RoadAxis(centre, u, v, (float(a.min()), float(a.max())), (float(b.min()), float(b.max())))
+
+
+def rot_z(angle: float) -> np.ndarray:
+    c, s = np.cos(angle), np.sin(angle)
+    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+
+
+def rot_zyx(yaw, pitch, roll) -> np.ndarray:
+    """Rotation R = Rz(yaw) Ry(pitch) Rx(roll) (body to world, x forward, y left, z up)."""
+    cy, sy, cp, sp, cr, sr = np.cos(yaw), np.sin(yaw), np.cos(pitch), np.sin(pitch), np.cos(roll), np.sin(roll)
+    return np.array([
+        [cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr],
+        [sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr],
+        [-sp, cp * sr, cp * cr],
+    ])
+
+
+def homogeneous(rotation, translation) -> np.ndarray:
+    m = np.eye(4)
+    m[:3, :3] = rotation
+    m[:3, 3] = translation
+    return m
+
+
+def rgb16(color_u8: np.ndarray) -> np.ndarray:
+    """8-bit scene colour to the 16-bit LAS convention (255 -> 65535)."""
+    return np.asarray(color_u8, dtype=np.uint16) * np.uint16(257)
+
+
+def smooth_random_curve(rng: np.random.Generator, times: np.ndarray, correlation_s: float) -> np.ndarray:
+    """A smooth random function of time, 0 at the first sample, max |value| = 1 (all-zero if constant).
+
+    Integrated white noise smoothed with a Gaussian of ``correlation_s`` seconds: it wanders like
+    an inertial drift (grows from zero, no return to zero).
+    """
+    times = np.asarray(times, dtype=np.float64)
+    if times.size < 2:
+        return np.zeros(times.size)
+    step = np.diff(times, prepend=times[0])
+    walk = np.cumsum(rng.standard_normal(times.size) * np.sqrt(np.maximum(step, 1e-9)))
+    dt = max(float(np.median(np.diff(times))), 1e-6)
+    from scipy.ndimage import gaussian_filter1d
+
+    smooth = gaussian_filter1d(walk, sigma=max(correlation_s / dt, 1e-3), mode="nearest")
+    smooth = smooth - smooth[0]
+    peak = np.abs(smooth).max()
+    return smooth / peak if peak > 0 else smooth
+
+
+def grid_density(xy: np.ndarray, cell: float = 1.0, mask_cells=None) -> tuple[np.ndarray, np.ndarray]:
+    """Points per m2 in square cells: (cell indices (K,2), density (K,))."""
+    ij = np.floor(np.asarray(xy)[:, :2] / cell).astype(np.int64)
+    if ij.size == 0:
+        return np.zeros((0, 2), np.int64), np.zeros(0)
+    cells, counts = np.unique(ij, axis=0, return_counts=True)
+    return cells, counts / (cell * cell)
+
+
+def open_ground_density(xyz: np.ndarray, truth: np.ndarray, cell: float = 2.0, inner: tuple | None = None) -> float:
+    """Median points per m2 over cells whose every point is on open ground (road, sidewalk, terrain, marking).
+
+    Cells touched by any other class (a tree crown, a car, a wall) are left out, so the figure is
+    the sensor's ground sampling density, as the AHN specification states it. ``inner`` =
+    (xmin, ymin, xmax, ymax) keeps only cells fully inside (avoids partly covered edge cells).
+    """
+    ground = np.isin(truth, [classes.GROUND, classes.ROAD, classes.SIDEWALK, classes.ROAD_MARKING, 3])
+    ij = np.floor(xyz[:, :2] / cell).astype(np.int64)
+    if len(ij) == 0:
+        return 0.0
+    cells, inverse, counts = np.unique(ij, axis=0, return_inverse=True, return_counts=True)
+    inverse = inverse.ravel()
+    bad = np.zeros(len(cells), dtype=bool)
+    np.logical_or.at(bad, inverse, ~ground)
+    keep = ~bad
+    if inner is not None:
+        x0, y0, x1, y1 = inner
+        keep &= (cells[:, 0] * cell >= x0) & ((cells[:, 0] + 1) * cell <= x1)
+        keep &= (cells[:, 1] * cell >= y0) & ((cells[:, 1] + 1) * cell <= y1)
+    if not keep.any():
+        return 0.0
+    return float(np.median(counts[keep]) / (cell * cell))
+
+
+# -- boxes ------------------------------------------------------------------------------------
+def box_to_sensor(box, sensor_to_world: np.ndarray) -> np.ndarray:
+    """World box (cx, cy, cz, length, width, height, yaw) into a level sensor frame (yaw only).
+
+    The sensor is assumed gimbal-levelled (roll = pitch = 0), so boxes stay upright in its frame.
+    """
+    cx, cy, cz, length, width, height, yaw = (float(v) for v in box)
+    R = sensor_to_world[:3, :3]
+    centre = R.T @ (np.array([cx, cy, cz]) - sensor_to_world[:3, 3])
+    sensor_yaw = np.arctan2(R[1, 0], R[0, 0])
+    rel = (yaw - sensor_yaw + np.pi) % (2 * np.pi) - np.pi
+    return np.array([*centre, length, width, height, rel])
+
+
+def points_in_box(points: np.ndarray, box, margin: float = 0.0) -> np.ndarray:
+    """Boolean mask of points inside an upright box (cx, cy, cz, length, width, height, yaw)."""
+    cx, cy, cz, length, width, height, yaw = (float(v) for v in box)
+    d = np.asarray(points, dtype=np.float64) - [cx, cy, cz]
+    c, s = np.cos(yaw), np.sin(yaw)
+    a = d[:, 0] * c + d[:, 1] * s
+    b = -d[:, 0] * s + d[:, 1] * c
+    return (np.abs(a) <= length / 2 + margin) & (np.abs(b) <= width / 2 + margin) & (np.abs(d[:, 2]) <= height / 2 + margin)
+
+
+def seed_box_line(class_name: str, box) -> str:
+    """One line of the UAV seed paper's label text: ``<class> <w> <l> <h> <R> <x> <y> <z>`` (centre, radians)."""
+    x, y, z, length, width, height, yaw = (float(v) for v in box)
+    return f"{class_name} {width:.3f} {length:.3f} {height:.3f} {yaw:.5f} {x:.3f} {y:.3f} {z:.3f}"
+
+
+def parse_seed_box_line(line: str) -> tuple[str, np.ndarray]:
+    """Inverse of :func:`seed_box_line`: (class name, (x, y, z, length, width, height, yaw))."""
+    tokens = line.split()
+    if len(tokens) != 8:
+        from ..errors import FormatError
+
+        raise FormatError(f"a seed box line has 8 values <class> <w> <l> <h> <R> <x> <y> <z>; got {line.strip()!r}")
+    w, length, h, yaw, x, y, z = (float(t) for t in tokens[1:])
+    return tokens[0], np.array([x, y, z, length, w, h, yaw])
+
+
+# Sensor frame (x forward, y left, z up) -> KITTI camera axes (x right, y down, z forward).
+SENSOR_TO_KITTI_CAMERA = np.array([[0.0, -1.0, 0.0], [0.0, 0.0, -1.0], [1.0, 0.0, 0.0]])
+
+
+def kitti_box(class_name: str, box) -> dict:
+    """A sensor-frame box as a KITTI label_2 dict (camera axes from :data:`SENSOR_TO_KITTI_CAMERA`,
+    location = bottom centre, rotation_y = -yaw - pi/2), for :func:`curbside.io.kitti.write_kitti_boxes`."""
+    x, y, z, length, width, height, yaw = (float(v) for v in box)
+    bottom = SENSOR_TO_KITTI_CAMERA @ np.array([x, y, z - height / 2.0])
+    ry = (-yaw - np.pi / 2 + np.pi) % (2 * np.pi) - np.pi
+    return {"type": class_name, "truncated": 0.0, "occluded": 0, "alpha": -10.0, "bbox": [0.0, 0.0, 0.0, 0.0],
+            "dimensions": [height, width, length], "location": bottom.tolist(), "rotation_y": ry}
+
+
+def kitti_calib_text() -> str:
+    """calib.txt for :func:`curbside.io.kitti.read_calib`: identity projections, Tr_velo_to_cam the axis swap."""
+    p = " ".join(f"{v:.12e}" for v in np.hstack([np.eye(3), np.zeros((3, 1))]).ravel())
+    tr = " ".join(f"{v:.12e}" for v in np.hstack([SENSOR_TO_KITTI_CAMERA, np.zeros((3, 1))]).ravel())
+    r0 = " ".join(f"{v:.12e}" for v in np.eye(3).ravel())
+    lines = [f"P{k}: {p}" for k in range(4)] + [f"R0_rect: {r0}", f"Tr_velo_to_cam: {tr}", f"Tr_imu_to_velo: {p}"]
+    return "\n".join(lines) + "\n"
+
+
+# -- files ------------------------------------------------------------------------------------
+def write_text(path, text: str) -> Path:
+    with atomic_output(path) as tmp:
+        Path(tmp).write_text(text, encoding="utf-8")
+    return Path(path)
+
+
+def write_json(path, obj) -> Path:
+    return write_text(path, json.dumps(obj, indent=2, default=_json_default) + "\n")
+
+
+def write_csv(path, header: list[str], rows) -> Path:
+    buf = io.StringIO()
+    writer = csv.writer(buf, lineterminator="\n")
+    writer.writerow(header)
+    for row in rows:
+        writer.writerow([_csv_value(v) for v in row])
+    return write_text(path, buf.getvalue())
+
+
+def _csv_value(v):
+    if isinstance(v, (float, np.floating)):
+        return f"{float(v):.6f}".rstrip("0").rstrip(".") if np.isfinite(v) else str(float(v))
+    if isinstance(v, np.integer):
+        return int(v)
+    if isinstance(v, (bool, np.bool_)):
+        return int(v)
+    return v
+
+
+def _json_default(obj):
+    if isinstance(obj, np.ndarray):
+        return obj.tolist()
+    if isinstance(obj, (np.integer,)):
+        return int(obj)
+    if isinstance(obj, (np.floating,)):
+        return float(obj)
+    if isinstance(obj, (np.bool_,)):
+        return bool(obj)
+    if isinstance(obj, (_dt.date, _dt.datetime)):
+        return obj.isoformat()
+    raise TypeError(f"cannot write {type(obj).__name__} to JSON")
+
+
+def write_las_dated(cloud, path, acquisition_date: _dt.date | None = None, standard_gps_time: bool = False) -> Path:
+    """Write LAS/LAZ with curbside's LAS writer, stamping the acquisition date in the header.
+
+    ``standard_gps_time`` sets the LAS global-encoding bit for adjusted standard GPS time
+    (GPS seconds - 1e9), which airborne deliveries such as AHN use.
+    """
+    import laspy
+
+    from ..io.las import fill_record, make_header
+
+    header = make_header(cloud)
+    if acquisition_date is not None:
+        header.creation_date = acquisition_date
+    if standard_gps_time:
+        header.global_encoding.gps_time_type = laspy.header.GpsTimeType.STANDARD
+    las = laspy.LasData(header)
+    las.points = laspy.ScaleAwarePointRecord.zeros(len(cloud), header=header)
+    fill_record(las.points, cloud)
+    with atomic_output(path) as tmp:
+        las.write(str(tmp), do_compress=str(path).lower().endswith(".laz"))
+    return Path(path)
+
+
+GPS_EPOCH = _dt.datetime(1980, 1, 6, tzinfo=_dt.timezone.utc)
+GPS_LEAP_SECONDS = 18  # GPS - UTC since 2017-01-01
+
+
+def adjusted_standard_gps_time(when: _dt.datetime) -> float:
+    """Adjusted standard GPS time (GPS seconds since 1980-01-06 minus 1e9) of a UTC datetime."""
+    if when.tzinfo is None:
+        when = when.replace(tzinfo=_dt.timezone.utc)
+    return (when - GPS_EPOCH).total_seconds() + GPS_LEAP_SECONDS - 1e9
+
+
+def parse_date(text: str) -> _dt.date:
+    try:
+        return _dt.date.fromisoformat(str(text))
+    except ValueError:
+        from ..errors import ParameterError
+
+        raise ParameterError(f"acquisition date {text!r} is not an ISO date (YYYY-MM-DD)") from None
+
+
+# -- street geometry from the centerline --------------------------------------------------------
+@dataclass(frozen=True)
+class Polyline:
+    """A plan polyline with arclength: positions, unit tangents and left normals at any s."""
+
+    xy: np.ndarray
+    s: np.ndarray
+
+    @classmethod
+    def of(cls, points) -> "Polyline":
+        xy = np.asarray(points, dtype=np.float64)[:, :2]
+        keep = np.concatenate([[True], np.linalg.norm(np.diff(xy, axis=0), axis=1) > 1e-9])
+        xy = xy[keep]
+        if len(xy) < 2:
+            raise DataError("polyline needs at least 2 distinct vertices")
+        s = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(xy, axis=0), axis=1))])
+        return cls(xy, s)
+
+    @property
+    def length(self) -> float:
+        return float(self.s[-1])
+
+    def at(self, s) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(position (N,2), tangent (N,2), left normal (N,2)) at arclengths ``s`` (clamped)."""
+        s = np.clip(np.atleast_1d(np.asarray(s, dtype=np.float64)), 0.0, self.length)
+        seg = np.clip(np.searchsorted(self.s, s, side="right") - 1, 0, len(self.s) - 2)
+        d = self.xy[seg + 1] - self.xy[seg]
+        seg_len = self.s[seg + 1] - self.s[seg]
+        tangent = d / seg_len[:, None]
+        pos = self.xy[seg] + tangent * (s - self.s[seg])[:, None]
+        normal = np.column_stack([-tangent[:, 1], tangent[:, 0]])
+        return pos, tangent, normal
+
+    def to_world(self, s, offset) -> np.ndarray:
+        """Plan position ``offset`` metres left of the polyline at arclength ``s``."""
+        pos, _, normal = self.at(s)
+        return pos + normal * np.atleast_1d(np.asarray(offset, dtype=np.float64))[:, None]
+
+    def project(self, xy) -> tuple[np.ndarray, np.ndarray]:
+        """(arclength, signed left offset) of plan points, by nearest segment."""
+        xy = np.asarray(xy, dtype=np.float64).reshape(-1, 2)
+        a, b = self.xy[:-1], self.xy[1:]
+        d = b - a
+        L2 = (d ** 2).sum(axis=1)
+        w = np.clip(((xy[:, None, :] - a[None]) * d[None]).sum(axis=2) / L2[None], 0.0, 1.0)
+        foot = a[None] + w[..., None] * d[None]
+        dist2 = ((xy[:, None, :] - foot) ** 2).sum(axis=2)
+        k = dist2.argmin(axis=1)
+        rows = np.arange(len(xy))
+        s = self.s[k] + w[rows, k] * np.sqrt(L2[k])
+        t = d[k] / np.sqrt(L2[k])[:, None]
+        rel = xy - foot[rows, k]
+        offset = t[:, 0] * rel[:, 1] - t[:, 1] * rel[:, 0]
+        return s, offset

@@ -1,0 +1,674 @@
+"""Exact, vectorised ray casting against a street scene (numba kernels).
+
+Two kinds of geometry:
+
+* **Objects** are analytic primitives (oriented boxes, vertical cylinders, ellipsoids), each with
+  a class, an instance id and a material. Rays find them through a uniform 2D grid over the
+  primitives' plan footprints, walked cell by cell with a 2D DDA (Amanatides & Woo), so the cost
+  per ray depends on the few primitives along its path, not on the size of the scene.
+* **The ground** (road, sidewalk, curb, terrain) is a height field defined analytically along a
+  curved centerline: a point's station ``s`` and signed lateral offset ``d`` (left positive) give
+  the height through the cross-section profile (crossfall, curb step, ramp, sidewalk, terrain).
+  There is no closed-form ray intersection with such a surface (the station of a point along a
+  curved polyline is itself a nearest-segment search), so rays **march** it: each step is the
+  current height gap divided by the fastest rate at which the gap can close (the ray's descent
+  plus a bound ``slope_bound`` on the surface slope times its horizontal speed), which is safe on
+  the continuous parts and converges geometrically towards the surface; once a step ends below
+  the surface, **bisection** pins the crossing to well below a millimetre. Curbs are vertical
+  steps (no slope bound holds there): a step that jumps past a curb still ends below the sidewalk
+  and bisection then converges onto the discontinuity itself; such a hit, where the surface
+  height jumps across the final bracket, is a curb face (CURB). Per-segment planes would be exact
+  too but need a case per profile piece and per curved segment; marching handles every profile
+  with one code path and measured well under the frame budget.
+
+Every hit gets a class, an instance (0 for the ground) and a material; road hits are checked
+against the painted markings, which are rectangles in (s, d).
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit, prange
+
+# primitive types
+BOX, CYLINDER, ELLIPSOID = 0, 1, 2
+
+# class codes (mirrors curbside.classes; numba needs plain module constants)
+_GROUND, _ROAD, _SIDEWALK, _CURB, _MARKING = 2, 11, 64, 65, 66
+
+# materials (index into the tables in scene.py)
+M_NONE, M_ASPHALT, M_CONCRETE, M_CURBSTONE, M_GRASS, M_PAINT, M_WHITE = 0, 1, 2, 3, 4, 5, 6
+
+# section kinds along each side of the road
+VERGE, SIDEWALK, JUNCTION, RAMP = 0, 1, 2, 3
+
+# street scalars (index into the ``sc`` array)
+SC_HALF_WIDTH, SC_CROSSFALL, SC_SW_SLOPE, SC_TAPER, SC_TERRAIN_SLOPE, SC_UND_AMP, SC_UND_PHASE, \
+    SC_SLOPE_BOUND, SC_ZMAX, SC_ZMIN = range(10)
+N_SC = 10
+
+_TMIN = 1e-6
+_INF = np.inf
+
+
+# ---------------------------------------------------------------------------------------------
+# ground: centerline location and cross-section profile
+# ---------------------------------------------------------------------------------------------
+@njit(cache=True, inline="always")
+def _locate(cl, x, y, i):
+    """Station s, signed lateral offset d (left +), centerline height z and segment of (x, y).
+
+    ``i`` is a hint (the segment of a nearby point): the walk moves one way only, so it stops at
+    the first local minimum; rays call this with the segment of their previous sample.
+    cl columns: x, y, z, s, tx, ty, length, grade.
+    """
+    nseg = cl.shape[0] - 1
+    if i < 0:
+        i = 0
+    if i > nseg - 1:
+        i = nseg - 1
+    direction = 0
+    u = 0.0
+    for _ in range(nseg + 1):
+        u = (x - cl[i, 0]) * cl[i, 4] + (y - cl[i, 1]) * cl[i, 5]
+        if u < 0.0 and i > 0 and direction <= 0:
+            i -= 1
+            direction = -1
+            continue
+        if u > cl[i, 6] and i < nseg - 1 and direction >= 0:
+            i += 1
+            direction = 1
+            continue
+        break
+    tx = cl[i, 4]
+    ty = cl[i, 5]
+    rx = x - cl[i, 0]
+    ry = y - cl[i, 1]
+    cross = tx * ry - ty * rx
+    uc = u
+    # the street extends straight beyond both ends; inside, clamp to the segment
+    if i > 0 and uc < 0.0:
+        uc = 0.0
+    if i < nseg - 1 and uc > cl[i, 6]:
+        uc = cl[i, 6]
+    if uc != u:
+        px = rx - uc * tx
+        py = ry - uc * ty
+        d = math.sqrt(px * px + py * py)
+        if cross < 0.0:
+            d = -d
+    else:
+        d = cross
+    s = cl[i, 3] + uc
+    zc = cl[i, 2] + uc * cl[i, 7]
+    return s, d, zc, i
+
+
+@njit(cache=True, inline="always")
+def _section(sec_s, nsec, side, s):
+    """Index of the section of ``side`` containing station s (binary search, clamped)."""
+    lo = 0
+    hi = nsec[side] - 1
+    if s <= sec_s[side, 0]:
+        return 0
+    while lo < hi:
+        mid = (lo + hi + 1) >> 1
+        if sec_s[side, mid] <= s:
+            lo = mid
+        else:
+            hi = mid - 1
+    return lo
+
+
+@njit(cache=True, inline="always")
+def _terrain(sc, s, u):
+    """Terrain height above the outer edge of the cross-section at distance u beyond it."""
+    ramp_in = u * 0.5
+    if ramp_in > 1.0:
+        ramp_in = 1.0
+    uu = u
+    if uu > 12.0:
+        uu = 12.0
+    return sc[SC_TERRAIN_SLOPE] * uu + sc[SC_UND_AMP] * math.sin(0.13 * s + sc[SC_UND_PHASE]) * math.sin(0.7 * u) * ramp_in
+
+
+@njit(cache=True, inline="always")
+def _profile(sec_s, sec_v, nsec, sc, s, d):
+    """Height of the surface above the centerline height at (s, d), its class and material."""
+    a = abs(d)
+    half = sc[SC_HALF_WIDTH]
+    cf = sc[SC_CROSSFALL]
+    if a <= half:
+        return -cf * a, _ROAD, M_ASPHALT
+    side = 0 if d > 0.0 else 1
+    k = _section(sec_s, nsec, side, s)
+    kind = int(sec_v[side, k, 0])
+    edge = -cf * half
+    u = a - half
+    if kind == JUNCTION:
+        return edge - 0.005 * u, _ROAD, M_ASPHALT
+    if kind == VERGE:
+        return edge - 0.03 * min(u, 1.0) + _terrain(sc, s, u), _GROUND, M_GRASS
+    hc = sec_v[side, k, 1]
+    width = sec_v[side, k, 2]
+    if kind == RAMP:
+        # the curb step tapers to nothing inside the ramp; the rest of the rise is a smooth ramp
+        f = min(s - sec_s[side, k], sec_s[side, k + 1] - s) / sc[SC_TAPER]
+        if f < 0.0:
+            f = 0.0
+        if f > 1.0:
+            f = 1.0
+        step = hc * (1.0 - f)
+        r = u / sec_v[side, k, 3]
+        if r > 1.0:
+            r = 1.0
+        base = edge + step + (hc - step) * r * r * (3.0 - 2.0 * r)
+    else:
+        base = edge + hc
+    if u <= width:
+        return base + sc[SC_SW_SLOPE] * u, _SIDEWALK, M_CONCRETE
+    return base + sc[SC_SW_SLOPE] * width + _terrain(sc, s, u - width), _GROUND, M_GRASS
+
+
+@njit(cache=True, inline="always")
+def _height(cl, sec_s, sec_v, nsec, sc, x, y, i):
+    s, d, zc, i = _locate(cl, x, y, i)
+    h, cls, mat = _profile(sec_s, sec_v, nsec, sc, s, d)
+    return zc + h, cls, mat, i, s, d
+
+
+@njit(cache=True)
+def ground_height_kernel(cl, sec_s, sec_v, nsec, sc, x, y, hints, out_z, out_cls, out_s, out_d):
+    for k in range(x.shape[0]):
+        z, cls, mat, i, s, d = _height(cl, sec_s, sec_v, nsec, sc, x[k], y[k], hints[k])
+        out_z[k] = z
+        out_cls[k] = cls
+        out_s[k] = s
+        out_d[k] = d
+
+
+@njit(cache=True)
+def profile_kernel(sec_s, sec_v, nsec, sc, s, d, out_h, out_cls):
+    """Cross-section height and class at stations s and offsets d (no centerline needed)."""
+    for k in range(s.shape[0]):
+        h, cls, mat = _profile(sec_s, sec_v, nsec, sc, s[k], d[k])
+        out_h[k] = h
+        out_cls[k] = cls
+
+
+# ---------------------------------------------------------------------------------------------
+# markings: rectangles in (s, d), bucketed by station
+# ---------------------------------------------------------------------------------------------
+@njit(cache=True, inline="always")
+def _wear_hash(s, d):
+    # blotchy 5 cm cells: worn paint comes off in patches, not per point
+    qs = math.floor(s * 20.0)
+    qd = math.floor(d * 20.0)
+    v = math.sin(qs * 12.9898 + qd * 78.233) * 43758.5453
+    return v - math.floor(v)
+
+
+@njit(cache=True, inline="always")
+def _marking_at(mk, mk_start, mk_items, mk_meta, s, d):
+    """Index of the marking under (s, d) or -1. mk columns: s0, s1, d0, d1, is_marking, wear."""
+    b = int(math.floor((s - mk_meta[0]) / mk_meta[1]))
+    if b < 0 or b >= mk_start.shape[0] - 1:
+        return -1
+    for j in range(mk_start[b], mk_start[b + 1]):
+        m = mk_items[j]
+        if mk[m, 0] <= s <= mk[m, 1] and mk[m, 2] <= d <= mk[m, 3]:
+            return m
+    return -1
+
+
+# ---------------------------------------------------------------------------------------------
+# primitives
+# ---------------------------------------------------------------------------------------------
+@njit(cache=True, inline="always")
+def _hit_prim(pf, p, ox, oy, oz, dx, dy, dz):
+    """Nearest entry distance of the ray into primitive p (inf if none) and the surface normal.
+
+    pf columns: type, cx, cy, cz, ex, ey, ez, cos(yaw), sin(yaw). A ray that starts inside a
+    primitive ignores it (a sensor inside a passing car or a crown sees out, not a wall at 0 m).
+    """
+    typ = int(pf[p, 0])
+    c = pf[p, 7]
+    sn = pf[p, 8]
+    rx = ox - pf[p, 1]
+    ry = oy - pf[p, 2]
+    px = rx * c + ry * sn
+    py = -rx * sn + ry * c
+    pz = oz - pf[p, 3]
+    vx = dx * c + dy * sn
+    vy = -dx * sn + dy * c
+    vz = dz
+    ex = pf[p, 4]
+    ey = pf[p, 5]
+    ez = pf[p, 6]
+    if typ == BOX:
+        tnear = -_INF
+        tfar = _INF
+        axis = -1
+        sign = 0.0
+        # x slab
+        if abs(vx) < 1e-12:
+            if px < -ex or px > ex:
+                return _INF, 0.0, 0.0, 0.0
+        else:
+            t1 = (-ex - px) / vx
+            t2 = (ex - px) / vx
+            sg = -1.0
+            if t1 > t2:
+                t1, t2 = t2, t1
+                sg = 1.0
+            if t1 > tnear:
+                tnear = t1
+                axis = 0
+                sign = sg
+            if t2 < tfar:
+                tfar = t2
+        if abs(vy) < 1e-12:
+            if py < -ey or py > ey:
+                return _INF, 0.0, 0.0, 0.0
+        else:
+            t1 = (-ey - py) / vy
+            t2 = (ey - py) / vy
+            sg = -1.0
+            if t1 > t2:
+                t1, t2 = t2, t1
+                sg = 1.0
+            if t1 > tnear:
+                tnear = t1
+                axis = 1
+                sign = sg
+            if t2 < tfar:
+                tfar = t2
+        if abs(vz) < 1e-12:
+            if pz < -ez or pz > ez:
+                return _INF, 0.0, 0.0, 0.0
+        else:
+            t1 = (-ez - pz) / vz
+            t2 = (ez - pz) / vz
+            sg = -1.0
+            if t1 > t2:
+                t1, t2 = t2, t1
+                sg = 1.0
+            if t1 > tnear:
+                tnear = t1
+                axis = 2
+                sign = sg
+            if t2 < tfar:
+                tfar = t2
+        if tnear > tfar or tnear < _TMIN:
+            return _INF, 0.0, 0.0, 0.0
+        lx = 0.0
+        ly = 0.0
+        lz = 0.0
+        if axis == 0:
+            lx = sign
+        elif axis == 1:
+            ly = sign
+        else:
+            lz = sign
+        return tnear, lx * c - ly * sn, lx * sn + ly * c, lz
+    if typ == CYLINDER:
+        r = ex
+        best = _INF
+        nx = 0.0
+        ny = 0.0
+        nz = 0.0
+        if px * px + py * py <= r * r and abs(pz) <= ez:
+            return _INF, 0.0, 0.0, 0.0
+        a = vx * vx + vy * vy
+        if a > 1e-18:
+            b = px * vx + py * vy
+            cc = px * px + py * py - r * r
+            disc = b * b - a * cc
+            if disc >= 0.0:
+                t = (-b - math.sqrt(disc)) / a
+                if t > _TMIN:
+                    z = pz + t * vz
+                    if -ez <= z <= ez:
+                        best = t
+                        hx = (px + t * vx) / r
+                        hy = (py + t * vy) / r
+                        nx = hx * c - hy * sn
+                        ny = hx * sn + hy * c
+                        nz = 0.0
+        if abs(vz) > 1e-12:
+            for capz in (ez, -ez):
+                t = (capz - pz) / vz
+                if _TMIN < t < best:
+                    hx = px + t * vx
+                    hy = py + t * vy
+                    if hx * hx + hy * hy <= r * r:
+                        best = t
+                        nx = 0.0
+                        ny = 0.0
+                        nz = 1.0 if capz > 0.0 else -1.0
+        return best, nx, ny, nz
+    # ellipsoid: scale to the unit sphere
+    qx = px / ex
+    qy = py / ey
+    qz = pz / ez
+    wx = vx / ex
+    wy = vy / ey
+    wz = vz / ez
+    cc = qx * qx + qy * qy + qz * qz - 1.0
+    if cc <= 0.0:
+        return _INF, 0.0, 0.0, 0.0
+    a = wx * wx + wy * wy + wz * wz
+    b = qx * wx + qy * wy + qz * wz
+    disc = b * b - a * cc
+    if disc < 0.0:
+        return _INF, 0.0, 0.0, 0.0
+    t = (-b - math.sqrt(disc)) / a
+    if t < _TMIN:
+        return _INF, 0.0, 0.0, 0.0
+    gx = (qx + t * wx) / ex
+    gy = (qy + t * wy) / ey
+    gz = (qz + t * wz) / ez
+    norm = math.sqrt(gx * gx + gy * gy + gz * gz)
+    gx /= norm
+    gy /= norm
+    gz /= norm
+    return t, gx * c - gy * sn, gx * sn + gy * c, gz
+
+
+@njit(cache=True)
+def build_grid(pf, x0, y0, cell, nx, ny):
+    """CSR lists of the primitives whose plan bounding box overlaps each grid cell."""
+    n = pf.shape[0]
+    lo_x = np.empty(n, np.int64)
+    hi_x = np.empty(n, np.int64)
+    lo_y = np.empty(n, np.int64)
+    hi_y = np.empty(n, np.int64)
+    counts = np.zeros(nx * ny + 1, np.int64)
+    for p in range(n):
+        typ = int(pf[p, 0])
+        if typ == BOX:
+            rad_x = abs(pf[p, 4] * pf[p, 7]) + abs(pf[p, 5] * pf[p, 8])
+            rad_y = abs(pf[p, 4] * pf[p, 8]) + abs(pf[p, 5] * pf[p, 7])
+        elif typ == CYLINDER:
+            rad_x = pf[p, 4]
+            rad_y = pf[p, 4]
+        else:
+            rad_x = max(pf[p, 4], pf[p, 5])
+            rad_y = rad_x
+        a = int(math.floor((pf[p, 1] - rad_x - x0) / cell))
+        b = int(math.floor((pf[p, 1] + rad_x - x0) / cell))
+        c = int(math.floor((pf[p, 2] - rad_y - y0) / cell))
+        d = int(math.floor((pf[p, 2] + rad_y - y0) / cell))
+        lo_x[p] = max(a, 0)
+        hi_x[p] = min(b, nx - 1)
+        lo_y[p] = max(c, 0)
+        hi_y[p] = min(d, ny - 1)
+        for gy in range(lo_y[p], hi_y[p] + 1):
+            for gx in range(lo_x[p], hi_x[p] + 1):
+                counts[gy * nx + gx + 1] += 1
+    for k in range(nx * ny):
+        counts[k + 1] += counts[k]
+    items = np.empty(counts[nx * ny], np.int64)
+    fill = counts[:-1].copy()
+    for p in range(n):
+        for gy in range(lo_y[p], hi_y[p] + 1):
+            for gx in range(lo_x[p], hi_x[p] + 1):
+                k = gy * nx + gx
+                items[fill[k]] = p
+                fill[k] += 1
+    return counts, items
+
+
+@njit(cache=True, inline="always")
+def _objects(pf, grid_meta, cell_start, cell_items, ox, oy, oz, dx, dy, dz, t_limit):
+    """Nearest primitive along the ray within t_limit: (t, primitive, nx, ny, nz)."""
+    best = _INF
+    best_p = -1
+    bnx = 0.0
+    bny = 0.0
+    bnz = 0.0
+    if pf.shape[0] == 0:
+        return best, best_p, bnx, bny, bnz
+    x0 = grid_meta[0]
+    y0 = grid_meta[1]
+    cell = grid_meta[2]
+    nx = int(grid_meta[3])
+    ny = int(grid_meta[4])
+    x1 = x0 + nx * cell
+    y1 = y0 + ny * cell
+    # clip the ray to the grid rectangle
+    t0 = 0.0
+    t1 = t_limit
+    if abs(dx) < 1e-12:
+        if ox < x0 or ox > x1:
+            return best, best_p, bnx, bny, bnz
+    else:
+        ta = (x0 - ox) / dx
+        tb = (x1 - ox) / dx
+        if ta > tb:
+            ta, tb = tb, ta
+        t0 = max(t0, ta)
+        t1 = min(t1, tb)
+    if abs(dy) < 1e-12:
+        if oy < y0 or oy > y1:
+            return best, best_p, bnx, bny, bnz
+    else:
+        ta = (y0 - oy) / dy
+        tb = (y1 - oy) / dy
+        if ta > tb:
+            ta, tb = tb, ta
+        t0 = max(t0, ta)
+        t1 = min(t1, tb)
+    if t0 > t1:
+        return best, best_p, bnx, bny, bnz
+    ix = int((ox + t0 * dx - x0) / cell)
+    iy = int((oy + t0 * dy - y0) / cell)
+    ix = min(max(ix, 0), nx - 1)
+    iy = min(max(iy, 0), ny - 1)
+    if dx > 1e-12:
+        step_x = 1
+        t_max_x = ((ix + 1) * cell + x0 - ox) / dx
+        t_delta_x = cell / dx
+    elif dx < -1e-12:
+        step_x = -1
+        t_max_x = (ix * cell + x0 - ox) / dx
+        t_delta_x = -cell / dx
+    else:
+        step_x = 0
+        t_max_x = _INF
+        t_delta_x = _INF
+    if dy > 1e-12:
+        step_y = 1
+        t_max_y = ((iy + 1) * cell + y0 - oy) / dy
+        t_delta_y = cell / dy
+    elif dy < -1e-12:
+        step_y = -1
+        t_max_y = (iy * cell + y0 - oy) / dy
+        t_delta_y = -cell / dy
+    else:
+        step_y = 0
+        t_max_y = _INF
+        t_delta_y = _INF
+    while True:
+        k = iy * nx + ix
+        for j in range(cell_start[k], cell_start[k + 1]):
+            p = cell_items[j]
+            t, hx, hy, hz = _hit_prim(pf, p, ox, oy, oz, dx, dy, dz)
+            if t < best and t <= t_limit:
+                best = t
+                best_p = p
+                bnx = hx
+                bny = hy
+                bnz = hz
+        t_exit = min(t_max_x, t_max_y)
+        if best <= t_exit or t_exit > t1:
+            break
+        if t_max_x < t_max_y:
+            ix += step_x
+            if ix < 0 or ix >= nx:
+                break
+            t_max_x += t_delta_x
+        else:
+            iy += step_y
+            if iy < 0 or iy >= ny:
+                break
+            t_max_y += t_delta_y
+    return best, best_p, bnx, bny, bnz
+
+
+# ---------------------------------------------------------------------------------------------
+# the kernel
+# ---------------------------------------------------------------------------------------------
+@njit(cache=True, parallel=True)
+def raycast_kernel(origins, dirs, t_max, hints,
+                   cl, sec_s, sec_v, nsec, sc,
+                   mk, mk_start, mk_items, mk_meta,
+                   pf, pi, grid_meta, cell_start, cell_items,
+                   out_t, out_cls, out_inst, out_mat, out_prim, out_mark, out_normal):
+    n = origins.shape[0]
+    slope_bound = sc[SC_SLOPE_BOUND]
+    zmax = sc[SC_ZMAX]
+    zmin = sc[SC_ZMIN]
+    for r in prange(n):
+        ox = origins[r, 0]
+        oy = origins[r, 1]
+        oz = origins[r, 2]
+        dx = dirs[r, 0]
+        dy = dirs[r, 1]
+        dz = dirs[r, 2]
+        t_obj, prim, nx, ny, nz = _objects(pf, grid_meta, cell_start, cell_items, ox, oy, oz, dx, dy, dz, t_max)
+        t_end = min(t_obj, t_max)
+        # ground: only where the ray is inside the height band of the surface
+        t_start = 0.0
+        t_stop = t_end
+        if dz < 0.0:
+            if oz > zmax:
+                t_start = (oz - zmax) / -dz
+            if oz > zmin:
+                t_stop = min(t_stop, (oz - zmin) / -dz + 1e-6)
+            else:
+                t_stop = -1.0
+        elif dz > 0.0:
+            if oz > zmax:
+                t_stop = -1.0
+            else:
+                t_stop = min(t_stop, (zmax - oz) / dz + 1e-6)
+        else:
+            if oz > zmax or oz < zmin:
+                t_stop = -1.0
+        t_ground = _INF
+        g_cls = 0
+        g_mat = 0
+        g_s = 0.0
+        g_d = 0.0
+        face = False
+        if t_start < t_stop:
+            hl = math.sqrt(dx * dx + dy * dy)
+            rate = slope_bound * hl - dz
+            if rate < 1e-9:
+                rate = 1e-9
+            i = hints[r]
+            t = t_start
+            z_s, c_s, m_s, i, s_s, d_s = _height(cl, sec_s, sec_v, nsec, sc, ox + t * dx, oy + t * dy, i)
+            gap = oz + t * dz - z_s
+            if gap > 0.0:
+                while True:
+                    step = gap / rate
+                    if step < 0.05:
+                        step = 0.05
+                    elif step > 8.0:
+                        step = 8.0
+                    tn = t + step
+                    last = False
+                    if tn >= t_stop:
+                        tn = t_stop
+                        last = True
+                    z_n, c_n, m_n, i, s_n, d_n = _height(cl, sec_s, sec_v, nsec, sc, ox + tn * dx, oy + tn * dy, i)
+                    gap_n = oz + tn * dz - z_n
+                    if gap_n <= 0.0:
+                        lo = t
+                        hi = tn
+                        z_lo = z_s
+                        z_hi = z_n
+                        c_hi = c_n
+                        m_hi = m_n
+                        s_hi = s_n
+                        d_hi = d_n
+                        for _ in range(18):
+                            mid = 0.5 * (lo + hi)
+                            z_m, c_m, m_m, i, s_m, d_m = _height(cl, sec_s, sec_v, nsec, sc, ox + mid * dx, oy + mid * dy, i)
+                            if oz + mid * dz - z_m > 0.0:
+                                lo = mid
+                                z_lo = z_m
+                            else:
+                                hi = mid
+                                z_hi = z_m
+                                c_hi = c_m
+                                m_hi = m_m
+                                s_hi = s_m
+                                d_hi = d_m
+                            if hi - lo < 2e-4:
+                                break
+                        t_ground = 0.5 * (lo + hi)
+                        # a height jump across a sub-millimetre bracket is a vertical face
+                        face = (z_hi - z_lo) > 0.01 and c_hi != _ROAD
+                        g_cls = c_hi
+                        g_mat = m_hi
+                        g_s = s_hi
+                        g_d = d_hi
+                        break
+                    if last:
+                        break
+                    t = tn
+                    gap = gap_n
+                    z_s = z_n
+        out_mark[r] = -1
+        if t_ground < t_end:
+            out_t[r] = t_ground
+            out_inst[r] = 0
+            out_prim[r] = -1
+            if face:
+                out_cls[r] = _CURB
+                out_mat[r] = M_CURBSTONE
+                if hl > 1e-12:
+                    out_normal[r, 0] = -dx / hl
+                    out_normal[r, 1] = -dy / hl
+                else:
+                    out_normal[r, 0] = 0.0
+                    out_normal[r, 1] = 0.0
+                out_normal[r, 2] = 0.0
+            else:
+                out_cls[r] = g_cls
+                out_mat[r] = g_mat
+                out_normal[r, 0] = 0.0
+                out_normal[r, 1] = 0.0
+                out_normal[r, 2] = 1.0
+                if g_cls == _ROAD and mk.shape[0] > 0:
+                    m = _marking_at(mk, mk_start, mk_items, mk_meta, g_s, g_d)
+                    if m >= 0:
+                        out_mark[r] = m
+                        if mk[m, 4] > 0.5:
+                            if _wear_hash(g_s, g_d) >= mk[m, 5]:
+                                out_cls[r] = _MARKING
+                                out_mat[r] = M_PAINT
+                        else:
+                            out_mat[r] = M_WHITE
+        elif prim >= 0 and t_obj <= t_max:
+            out_t[r] = t_obj
+            out_cls[r] = pi[prim, 0]
+            out_inst[r] = pi[prim, 1]
+            out_mat[r] = pi[prim, 2]
+            out_prim[r] = prim
+            out_normal[r, 0] = nx
+            out_normal[r, 1] = ny
+            out_normal[r, 2] = nz
+        else:
+            out_t[r] = _INF
+            out_cls[r] = 0
+            out_inst[r] = 0
+            out_mat[r] = 0
+            out_prim[r] = -1
+            out_normal[r, 0] = 0.0
+            out_normal[r, 1] = 0.0
+            out_normal[r, 2] = 0.0

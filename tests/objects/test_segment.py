@@ -1,0 +1,111 @@
+"""Segmentation: known layouts in, known instances out."""
+import numpy as np
+import pytest
+
+from curbside import Cloud
+from curbside.errors import DataError, ParameterError
+from curbside.objects.segment import SegmentParams, segment_objects
+
+from . import shapes as S
+
+
+def _owner(seg, truth_instance, k):
+    """The predicted instance holding most of truth object k, and the share it holds."""
+    ids, counts = np.unique(seg.instance[truth_instance == k], return_counts=True)
+    counts = np.where(ids == 0, 0, counts)
+    return ids[np.argmax(counts)], counts.max() / (truth_instance == k).sum()
+
+
+def test_two_separated_boxes_are_two_instances():
+    rng = np.random.default_rng(0)
+    xyz, _, inst = S.scene(rng, [(S.box(rng, -3, 0, 2, 1.5, 0, 1.5, 2000), 1), (S.box(rng, 3, 0, 2, 1.5, 0, 1.5, 2000), 1)])
+    for split in (False, True):
+        seg = segment_objects(Cloud(xyz), SegmentParams(split=split))
+        assert seg.n_objects == 2
+        assert len(seg.instance) == len(xyz)
+        a, share_a = _owner(seg, inst, 1)
+        b, share_b = _owner(seg, inst, 2)
+        assert a != b and share_a > 0.85 and share_b > 0.85
+        assert not seg.instance[inst == 0].any()  # ground is not an object
+        assert seg.ground[inst == 0].mean() > 0.99
+
+
+def test_touching_pole_and_pedestrian_are_split():
+    rng = np.random.default_rng(3)
+    xyz, _, inst = S.scene(rng, [(S.pole(rng, 0, 0, n=600, height=6), 67), (S.pedestrian(rng, 0.32, 0.0), 68)])
+    paper = segment_objects(xyz, SegmentParams(split=False))
+    assert paper.n_objects == 1  # the paper's raster clustering joins them
+    seg = segment_objects(xyz, SegmentParams(split=True))
+    pole, share_pole = _owner(seg, inst, 1)
+    ped, share_ped = _owner(seg, inst, 2)
+    assert pole != ped
+    assert share_pole > 0.85 and share_ped > 0.7
+
+
+def test_bush_beside_tree_is_split():
+    rng = np.random.default_rng(4)
+    xyz, _, inst = S.scene(rng, [(S.tree(rng, 0, 0, trunk_height=2.5, crown_radius=2.0), 5), (S.bush(rng, 1.1, 0.3, radius=0.8), 4)])
+    seg = segment_objects(xyz)
+    tree, share_tree = _owner(seg, inst, 1)
+    bush, share_bush = _owner(seg, inst, 2)
+    assert tree != bush and share_tree > 0.85 and share_bush > 0.6
+
+
+def test_long_wall_does_not_swallow_a_tree_in_front():
+    rng = np.random.default_rng(5)
+    wall = S.wall(rng, -9, 9, 2.0, 3.0, 8000)
+    tree = S.tree(rng, 0, 0.5, n=4000, trunk_height=2.5, crown_radius=1.8)  # crown reaches through the wall plane
+    xyz, _, inst = S.scene(rng, [(wall, 70), (tree, 5)])
+    paper = segment_objects(xyz, SegmentParams(split=False))
+    assert paper.n_objects == 1
+    seg = segment_objects(xyz)
+    w, share_w = _owner(seg, inst, 1)
+    t, share_t = _owner(seg, inst, 2)
+    assert w != t and share_w > 0.85 and share_t > 0.7
+
+
+def test_scene_without_objects_and_tiny_objects():
+    rng = np.random.default_rng(1)
+    g = S.ground(rng)
+    seg = segment_objects(g)
+    assert seg.n_objects == 0 and not seg.instance.any() and seg.ground.mean() > 0.99
+    # Three stray points 1 m up: fewer than min_points, dropped (instance 0) but still in the output.
+    stray = np.array([[0.0, 0.0, 1.0], [0.05, 0.0, 1.1], [5.0, 5.0, 1.5]])
+    seg = segment_objects(np.vstack([g, stray]))
+    assert seg.n_objects == 0 and len(seg.instance) == len(g) + 3
+    seg = segment_objects(np.vstack([g, stray]), SegmentParams(min_points=1))
+    assert seg.n_objects == 2
+
+
+def test_empty_and_bad_input():
+    seg = segment_objects(np.zeros((0, 3)))
+    assert seg.n_objects == 0 and len(seg.instance) == 0
+    xyz = np.random.default_rng(0).normal(size=(100, 3))
+    xyz[5, 2] = np.nan
+    with pytest.raises(DataError, match="NaN"):
+        segment_objects(xyz)
+    with pytest.raises(DataError, match=r"\(N, 3\)"):
+        segment_objects(np.zeros((10, 2)))
+    with pytest.raises(ParameterError, match="cell_size"):
+        SegmentParams(cell_size=0)
+
+
+def test_sloped_ground_is_removed():
+    rng = np.random.default_rng(2)
+    g = S.ground(rng, n=30_000)
+    g[:, 2] += 0.08 * g[:, 0]  # an 8 % slope: 1.6 m over the patch
+    p = S.pole(rng, 5, 0, n=400, height=4)
+    p[:, 2] += 0.08 * 5
+    seg = segment_objects(np.vstack([g, p]))
+    assert seg.ground[: len(g)].mean() > 0.99
+    assert seg.n_objects == 1
+    assert abs(seg.height_above_ground[len(g):].max() - 4.0) < 0.2
+
+
+def test_given_ground_mask_is_used():
+    rng = np.random.default_rng(6)
+    xyz, cls, inst = S.scene(rng, [(S.pole(rng, 0, 0), 67)])
+    seg = segment_objects(xyz, ground_mask=cls == 2)
+    assert seg.n_objects == 1 and seg.ground[cls == 2].all()
+    with pytest.raises(DataError, match="ground_mask"):
+        segment_objects(xyz, ground_mask=np.ones(3, bool))
