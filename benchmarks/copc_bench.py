@@ -98,8 +98,10 @@ def check(src: Path, dst: Path, n: int) -> str:
     with laspy.CopcReader.open(str(dst)) as reader:
         assert reader.header.point_count == n, (reader.header.point_count, n)
         entries = list(reader.root_page.entries.values())
-    lo = np.array([431_000.0 + 2000.0, 5_411_000.0 + 400.0])
-    box = (lo[0], lo[1], lo[0] + 60.0, lo[1] + 300.0)
+    s0 = 2000.0  # a 60 m x 30 m box on the street, 2 km along it
+    heading = 0.3 * np.sin(s0 / 800.0)
+    cx, cy = 431_000.0 + s0 * np.cos(heading), 5_411_000.0 + s0 * np.sin(heading)
+    box = (cx - 30.0, cy - 15.0, cx + 30.0, cy + 15.0)
     import curbside
 
     t0 = time.perf_counter()
@@ -112,7 +114,7 @@ def check(src: Path, dst: Path, n: int) -> str:
             want += int(((x >= box[0]) & (x <= box[2]) & (y >= box[1]) & (y <= box[3])).sum())
     assert got == want, (got, want)
     return (f"check: {n} points in the COPC, {len(entries)} nodes, deepest level {max(e.key.level for e in entries)}, "
-            f"largest node {max(e.point_count for e in entries)} points; a 60 m x 300 m bounds query returns {got} points "
+            f"largest node {max(e.point_count for e in entries)} points; a 60 m x 30 m bounds query returns {got} points "
             f"(= brute force over the source) in {query_s:.2f} s")
 
 

@@ -25,7 +25,7 @@ def test_two_separated_boxes_are_two_instances():
         assert len(seg.instance) == len(xyz)
         a, share_a = _owner(seg, inst, 1)
         b, share_b = _owner(seg, inst, 2)
-        assert a != b and share_a > 0.85 and share_b > 0.85
+        assert a != b and share_a > 0.8 and share_b > 0.8  # the lowest 0.25 m are ground
         assert not seg.instance[inst == 0].any()  # ground is not an object
         assert seg.ground[inst == 0].mean() > 0.99
 

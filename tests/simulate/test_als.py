@@ -3,7 +3,6 @@ from __future__ import annotations
 
 import datetime as dt
 import json
-from types import SimpleNamespace
 
 import numpy as np
 import pytest
@@ -13,84 +12,14 @@ from curbside import classes
 from curbside.errors import ParameterError
 from curbside.simulate import platforms_common as pc
 from curbside.simulate.als import ALSParams, simulate_als
+from curbside.simulate.scene import StreetParams, generate_street
 
-# --- stand-in scene (until curbside.simulate.scene lands): flat ground, road |y| < 3.5 m, boxes ---
-class _Agent:
-    def __init__(self, track_id, cls, box0, vel):
-        self.track_id, self.cls, self.box0, self.vel = track_id, cls, np.array(box0, float), np.array(vel, float)
-
-    def box_at(self, t):
-        b = self.box0.copy()
-        b[:2] += self.vel * t
-        return tuple(b)
-
-
-class StandInScene:
-    """Implements the contract's scene interface on a flat plane with a few boxes."""
-
-    def __init__(self, length=60.0):
-        self.centerline = np.column_stack([np.linspace(0, length, 7), np.zeros(7), np.zeros(7)])
-        self.static = [  # cx cy cz l w h yaw cls instance colour
-            (length / 2, 14.0, 6.0, 30.0, 8.0, 12.0, 0.0, classes.BUILDING, 1, (180, 90, 70)),
-            (10.0, -9.0, 5.0, 4.0, 4.0, 4.0, 0.0, classes.TREE, 2, (40, 120, 40)),
-            (20.0, 4.5, 2.0, 0.2, 0.2, 4.0, 0.0, classes.POLE, 3, (90, 90, 90)),
-            (30.0, -2.0, 0.75, 4.5, 1.8, 1.5, 0.1, classes.VEHICLE, 4, (200, 30, 30)),
-        ]
-        self.agents = [_Agent(101, classes.VEHICLE, (15.0, 1.8, 0.75, 4.4, 1.8, 1.5, 0.0), (5.0, 0.0)),
-                       _Agent(102, classes.PEDESTRIAN, (35.0, 5.0, 0.9, 0.5, 0.5, 1.8, np.pi / 2), (0.0, -1.2))]
-        self.markings = [{"id": k, "corners": np.array([[x0, -0.075], [x0 + 3, -0.075], [x0 + 3, 0.075], [x0, 0.075]]),
-                          "kind": "dash", "is_marking": True, "worn": False}
-                         for k, x0 in enumerate(np.arange(2.0, length - 3, 12.0))]
-
-    def ground_height(self, x, y):
-        return np.zeros(np.asarray(x).shape)
-
-    def objects_truth(self):
-        return [dict(instance=b[8], cls=b[7], cx=b[0], cy=b[1], cz=b[2], length=b[3], width=b[4], height=b[5], yaw=b[6])
-                for b in self.static]
-
-    def raycast(self, origins, directions, max_range=100.0, time=0.0):
-        o, d = np.asarray(origins, float), np.asarray(directions, float)
-        n = len(o)
-        with np.errstate(divide="ignore", invalid="ignore"):
-            best = np.where(d[:, 2] < 0, -o[:, 2] / d[:, 2], np.inf)
-        best = np.where(best > 0, best, np.inf)
-        cls, inst, col = np.zeros(n, np.uint8), np.zeros(n, np.int32), np.zeros((n, 3), np.uint8)
-        boxes = list(self.static) + [tuple(a.box_at(time)) + (a.cls, a.track_id, (30, 30, 200)) for a in self.agents]
-        for cx, cy, cz, length, width, height, yaw, c, i, rgb in boxes:
-            cs, sn = np.cos(yaw), np.sin(yaw)
-            p = o - [cx, cy, cz]
-            axes = ((p[:, 0] * cs + p[:, 1] * sn, d[:, 0] * cs + d[:, 1] * sn, length / 2),
-                    (-p[:, 0] * sn + p[:, 1] * cs, -d[:, 0] * sn + d[:, 1] * cs, width / 2), (p[:, 2], d[:, 2], height / 2))
-            lo, hi = np.full(n, -np.inf), np.full(n, np.inf)
-            with np.errstate(divide="ignore", invalid="ignore"):
-                for pp, vv, e in axes:
-                    t1, t2 = (-e - pp) / vv, (e - pp) / vv
-                    inside = np.abs(pp) <= e
-                    flat = np.abs(vv) < 1e-12
-                    lo = np.maximum(lo, np.where(flat, np.where(inside, -np.inf, np.inf), np.minimum(t1, t2)))
-                    hi = np.minimum(hi, np.where(flat, np.where(inside, np.inf, -np.inf), np.maximum(t1, t2)))
-            t = np.where((lo <= hi) & (lo > 1e-6), lo, np.inf)  # a ray starting inside a box ignores it
-            better = t < best
-            best[better], cls[better], inst[better], col[better] = t[better], c, i, rgb
-        point = o + np.where(np.isfinite(best), best, 0.0)[:, None] * d
-        ground = np.isfinite(best) & (cls == 0)
-        x, y = point[:, 0], point[:, 1]
-        gc = np.where(np.abs(y) < 3.5, classes.ROAD, np.where(np.abs(y) < 6.0, classes.SIDEWALK, classes.GROUND)).astype(np.uint8)
-        for m in self.markings:
-            c = m["corners"]
-            on = (x >= c[:, 0].min()) & (x <= c[:, 0].max()) & (y >= c[:, 1].min()) & (y <= c[:, 1].max())
-            gc[on] = classes.ROAD_MARKING
-        cls[ground] = gc[ground]
-        col[ground] = np.where((gc == classes.ROAD_MARKING)[:, None], 250, 80)[ground]
-        hit = best <= max_range
-        return SimpleNamespace(distance=np.where(hit, best, np.inf), point=np.where(hit[:, None], point, np.nan),
-                               classification=cls, instance=inst, material=np.zeros(n, np.uint8), color=col, hit=hit)
 
 
 @pytest.fixture(scope="module")
 def scene():
-    return StandInScene(60.0)
+    # trees and buildings so that the class mapping and the crown returns are exercised
+    return generate_street(21, length=80.0, params=StreetParams(trees_per_100m=10.0, building_frontage=0.7))
 
 
 @pytest.fixture(scope="module")
@@ -98,11 +27,11 @@ def survey(scene):
     return simulate_als(scene, seed=11)
 
 
-def test_open_ground_density_is_in_the_ahn_range(survey):
+def test_open_ground_density_is_in_the_ahn_range(survey, scene):
     density = survey.open_ground_density(cell=2.0)
     assert 10.0 <= density <= 14.0
     # a thinner survey is thinner: the density follows the parameter, not a constant
-    thin = simulate_als(StandInScene(60.0), seed=11, params=ALSParams(points_per_m2=4.0))
+    thin = simulate_als(scene, seed=11, params=ALSParams(points_per_m2=4.0))
     assert 3.0 <= thin.open_ground_density(cell=2.0) <= 5.0
 
 

@@ -19,20 +19,20 @@ import numpy as np
 
 from ..errors import DataError, ParameterError
 from .base import DTMGrid, GroundResult
-from .csf import CSFParams, csf
+from .csf import CSFParams, cloth_simulation_filter
 from .histogram import HistogramParams, histogram_threshold
 from .plane import PlaneParams, local_plane
-from .smrf import SMRFParams, smrf
+from .smrf import SMRFParams, simple_morphological_filter
 
 GROUND = 2
 UNCLASSIFIED = 1
 
 #: method name -> (parameter class, filter function)
 METHODS = {
-    "csf": (CSFParams, csf),
+    "csf": (CSFParams, cloth_simulation_filter),
     "histogram": (HistogramParams, histogram_threshold),
     "plane": (PlaneParams, local_plane),
-    "smrf": (SMRFParams, smrf),
+    "smrf": (SMRFParams, simple_morphological_filter),
 }
 
 
@@ -76,6 +76,6 @@ def apply_ground(cloud, result: GroundResult):
 
 __all__ = [
     "classify_ground", "apply_ground", "GroundResult", "DTMGrid", "METHODS",
-    "CSFParams", "csf", "HistogramParams", "histogram_threshold", "PlaneParams", "local_plane",
-    "SMRFParams", "smrf",
+    "CSFParams", "cloth_simulation_filter", "HistogramParams", "histogram_threshold", "PlaneParams", "local_plane",
+    "SMRFParams", "simple_morphological_filter",
 ]

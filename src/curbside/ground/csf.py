@@ -18,7 +18,7 @@ Why a native port instead of the ``cloth-simulation-filter`` C++ package:
   every particle every iteration.  Here the cloth is flat arrays and only free particles are
   stepped, so a frame takes milliseconds after compilation (``benchmarks/ground_bench.py``);
 * bounded memory: the cloth is exactly the bounding-box grid (plus the paper's 2-cell
-  margin) at ~30 bytes a particle instead of several hundred, and :func:`csf` can split a
+  margin) at ~30 bytes a particle instead of several hundred, and :func:`cloth_simulation_filter` can split a
   large area into tiles with an overlap (``tile_size``), so memory follows the tile, not the area;
 * the cloth itself is returned, as a DTM grid (:class:`curbside.ground.base.DTMGrid`) users can
   write to ``.asc``/``.npz``.
@@ -35,10 +35,9 @@ import time
 from dataclasses import dataclass, field
 
 import numpy as np
-from numba import njit
 
 from ..params import validate
-from .base import DTMGrid, GroundResult, coordinates
+from .base import DTMGrid, GroundResult, coordinates, lazy_njit
 
 log = logging.getLogger(__name__)
 
@@ -63,7 +62,7 @@ _NEIGHBOUR_DJ = np.array([0, 0, 1, -1, 1, -1, -1, 1, 0, 0, 2, -2, 2, -2, -2, 2],
 class CSFParams:
     """Cloth Simulation Filter (Zhang et al. 2016); defaults as in the paper and its C++ code."""
 
-    cloth_resolution: float = field(default=0.5, metadata={
+    cloth_resolution: float = field(default=1.0, metadata={
         "help": "horizontal spacing of the cloth particles, m", "range": (0, None)})
     rigidness: int = field(default=3, metadata={
         "help": "cloth stiffness: 1 steep or rugged terrain, 2 relief, 3 flat terrain", "range": (1, 3)})
@@ -90,7 +89,7 @@ class CSFParams:
 
 
 # --------------------------------------------------------------------------- numba kernels
-@njit(cache=True)
+@lazy_njit
 def _rasterize(x, y, h, x0, y0, res, nx, ny):
     """Per particle: inverted height of the nearest point (-inf where none)."""
     size = nx * ny
@@ -109,7 +108,7 @@ def _rasterize(x, y, h, x0, y0, res, nx, ny):
     return heights
 
 
-@njit(cache=True)
+@lazy_njit
 def _fill_holes(heights, nx, ny):
     """Give empty particles the value of the nearest filled particle along their row or column;
     particles whose row and column are both empty take a breadth-first nearest value."""
@@ -178,20 +177,38 @@ def _fill_holes(heights, nx, ny):
     return out
 
 
-@njit(cache=True)
+FREE, PINNED, ABSENT = 1, 0, 2
+
+
+@lazy_njit
 def _simulate(terrain, nx, ny, start, rigidness, time_step, iterations, convergence, di, dj, single, double):
-    """Drop the cloth onto the inverted terrain; returns positions, pinned flags, steps run."""
-    size = nx * ny
+    """Drop the cloth onto the inverted terrain; returns positions, free flags, steps run.
+
+    The cloth lives in a grid padded by two absent particles on every side, so a neighbour is
+    one table offset away and needs no bounds test; only free particles are stepped.
+    """
+    pad = 2
+    wide = nx + 2 * pad
+    size = wide * (ny + 2 * pad)
+    state = np.full(size, ABSENT, dtype=np.int8)
     pos = np.full(size, start)
     old = np.full(size, start)
-    movable = np.ones(size, dtype=np.bool_)
-    active = np.arange(size).astype(np.int64)
-    n_active = size
+    ground = np.full(size, -np.inf)
+    active = np.empty(nx * ny, dtype=np.int64)
+    n_active = 0
+    for j in range(ny):
+        for i in range(nx):
+            p = (j + pad) * wide + i + pad
+            state[p] = FREE
+            ground[p] = terrain[j * nx + i]
+            active[n_active] = p
+            n_active += 1
+    offsets = dj * wide + di
+    n_nb = offsets.shape[0]
     accel = -GRAVITY * time_step * time_step
     sm = single[rigidness]
     dm = double[rigidness]
-    keep = (1.0 - sm) * (1.0 - sm)  # a free-pinned constraint applied twice
-    n_nb = di.shape[0]
+    keep = (1.0 - sm) * (1.0 - sm)  # a free-pinned constraint, applied from both of its ends
     steps = 0
     for _ in range(iterations):
         steps += 1
@@ -202,42 +219,44 @@ def _simulate(terrain, nx, ny, start, rigidness, time_step, iterations, converge
             old[p] = current
         for a in range(n_active):
             p = active[a]
-            i = p % nx
-            j = p // nx
+            here = pos[p]
             for k in range(n_nb):
-                ii = i + di[k]
-                jj = j + dj[k]
-                if ii < 0 or ii >= nx or jj < 0 or jj >= ny:
-                    continue
-                q = jj * nx + ii
-                if movable[q]:
-                    c = (pos[q] - pos[p]) * dm
-                    pos[p] += c
+                q = p + offsets[k]
+                s = state[q]
+                if s == FREE:
+                    c = (pos[q] - here) * dm
+                    here += c
                     pos[q] -= c
-                else:
-                    pos[p] = pos[q] - (pos[q] - pos[p]) * keep
+                elif s == PINNED:
+                    here = pos[q] - (pos[q] - here) * keep
+            pos[p] = here
         max_diff = 0.0
+        w = 0
         for a in range(n_active):
             p = active[a]
             d = abs(old[p] - pos[p])
             if d > max_diff:
                 max_diff = d
-        w = 0
-        for a in range(n_active):
-            p = active[a]
-            if pos[p] < terrain[p]:
-                pos[p] = terrain[p]
-                movable[p] = False
+            if pos[p] < ground[p]:
+                pos[p] = ground[p]
+                state[p] = PINNED
             else:
                 active[w] = p
                 w += 1
         n_active = w
         if n_active == 0 or (max_diff != 0.0 and max_diff < convergence):
             break
-    return pos, movable, steps
+    out_pos = np.empty(nx * ny)
+    out_free = np.empty(nx * ny, dtype=np.bool_)
+    for j in range(ny):
+        for i in range(nx):
+            p = (j + pad) * wide + i + pad
+            out_pos[j * nx + i] = pos[p]
+            out_free[j * nx + i] = state[p] == FREE
+    return out_pos, out_free, steps
 
 
-@njit(cache=True)
+@lazy_njit
 def _slope_smooth(pos, movable, terrain, nx, ny, smooth_threshold, height_threshold, min_component):
     """The original's post-processing: in each free patch larger than ``min_component``, pin
     particles next to pinned cloth where the terrain steps less than ``smooth_threshold``, then
@@ -315,7 +334,7 @@ def _slope_smooth(pos, movable, terrain, nx, ny, smooth_threshold, height_thresh
         n_component += 1
 
 
-@njit(cache=True)
+@lazy_njit
 def _classify(x, y, h, cloth, x0, y0, res, nx, threshold):
     """Ground where the inverted point height is within ``threshold`` of the bilinear cloth."""
     n = x.shape[0]
@@ -371,7 +390,7 @@ def _run_cloth(xyz: np.ndarray, params: CSFParams, timings: dict):
     return mask, -pos.reshape(ny, nx), (x0, y0), steps
 
 
-def csf(cloud, params: CSFParams | None = None) -> GroundResult:
+def cloth_simulation_filter(cloud, params: CSFParams | None = None) -> GroundResult:
     """Classify ground with the Cloth Simulation Filter; the result carries the cloth as a DTM."""
     params = params or CSFParams()
     xyz = coordinates(cloud, "CSF")

@@ -15,10 +15,9 @@ import time
 from dataclasses import dataclass, field
 
 import numpy as np
-from numba import njit
 
 from ..params import validate
-from .base import DTMGrid, GroundResult, coordinates
+from .base import DTMGrid, GroundResult, coordinates, lazy_njit
 
 
 @dataclass(frozen=True)
@@ -41,15 +40,7 @@ class PlaneParams:
         validate(self)
 
 
-@njit(cache=True)
-def _xorshift(state):
-    state ^= (state << np.uint64(13)) & np.uint64(0xFFFFFFFFFFFFFFFF)
-    state ^= state >> np.uint64(7)
-    state ^= (state << np.uint64(17)) & np.uint64(0xFFFFFFFFFFFFFFFF)
-    return state
-
-
-@njit(cache=True)
+@lazy_njit
 def _fit_cells(xyz, order, starts, seeds, iterations, threshold, min_nz, max_above, min_points, cx, cy):
     """Per cell: plane z = a x + b y + c (about the cell centre) and a fitted flag."""
     n_cells = starts.shape[0] - 1
@@ -71,13 +62,14 @@ def _fit_cells(xyz, order, starts, seeds, iterations, threshold, min_nz, max_abo
         ba = 0.0
         bb = 0.0
         bc = 0.0
+        pick = np.empty(3, dtype=np.int64)
         for _ in range(iterations):
-            state = _xorshift(state)
-            i1 = idx[int(state % np.uint64(n))]
-            state = _xorshift(state)
-            i2 = idx[int(state % np.uint64(n))]
-            state = _xorshift(state)
-            i3 = idx[int(state % np.uint64(n))]
+            for t in range(3):  # xorshift64: a small, seedable generator inside the kernel
+                state ^= state << np.uint64(13)
+                state ^= state >> np.uint64(7)
+                state ^= state << np.uint64(17)
+                pick[t] = idx[int(state % np.uint64(n))]
+            i1, i2, i3 = pick[0], pick[1], pick[2]
             ux = xyz[i2, 0] - xyz[i1, 0]
             uy = xyz[i2, 1] - xyz[i1, 1]
             uz = xyz[i2, 2] - xyz[i1, 2]

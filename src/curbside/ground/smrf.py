@@ -17,13 +17,10 @@ import time
 from dataclasses import dataclass, field
 
 import numpy as np
-from numba import njit
-from scipy import ndimage
-
 from ..errors import DataError
 
 from ..params import validate
-from .base import DTMGrid, GroundResult, coordinates
+from .base import DTMGrid, GroundResult, coordinates, lazy_njit
 
 
 @dataclass(frozen=True)
@@ -85,7 +82,7 @@ def _disk_opening(grid: np.ndarray, radius_cells: int) -> np.ndarray:
     return _disk_filter(_disk_filter(grid, radius_cells, np.minimum), radius_cells, np.maximum)
 
 
-@njit(cache=True)
+@lazy_njit
 def _relax(grid, known, sweeps):
     """Gauss-Seidel sweeps of Laplace's equation over the unknown cells (a membrane over holes)."""
     ny, nx = grid.shape
@@ -139,8 +136,10 @@ def _fill(grid: np.ndarray, known: np.ndarray, sweeps: int = 8) -> np.ndarray:
     return out
 
 
-def smrf(cloud, params: SMRFParams | None = None) -> GroundResult:
+def simple_morphological_filter(cloud, params: SMRFParams | None = None) -> GroundResult:
     """Classify ground with SMRF; the result carries the provisional DTM."""
+    from scipy import ndimage
+
     params = params or SMRFParams()
     xyz = coordinates(cloud, "SMRF")
     timings: dict[str, float] = {}

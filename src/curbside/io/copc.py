@@ -45,6 +45,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
+from numba import njit
 
 from .. import params as _params
 from ..cloud import Cloud
@@ -247,56 +248,122 @@ def _assign_nodes(p: np.ndarray, cube: _Cube, params: CopcParams, first_ruled: i
     """
     n = len(p)
     level = np.empty(n, dtype=np.int8)
-    key = np.empty((n, 3), dtype=np.int64)
-    grid = params.grid_cells
-    cap = params.max_points_per_node
-    remaining = np.arange(n)
-    cur = np.zeros((n, 3), dtype=np.int64)
-    lv = 0
-    while remaining.size:
-        pr = p[remaining]
-        side = cube.side(lv)
-        ruled = lv >= first_ruled
-        last = lv >= max_level
-        code = (cur[:, 0] << (2 * lv)) | (cur[:, 1] << lv) | cur[:, 2]
-        _, node, counts = np.unique(code, return_inverse=True, return_counts=True)
-        if last:
-            stay = np.ones(len(remaining), dtype=bool)
-        else:
-            stay = (counts <= cap)[node] if ruled else np.zeros(len(remaining), dtype=bool)
-            sample = np.flatnonzero(~stay)
-            if sample.size:
-                lo = cube.mins + cur[sample] * side
-                cell = np.clip(np.floor((pr[sample] - lo) / (side / grid)).astype(np.int64), 0, grid - 1)
-                cell_code = ((node[sample] * grid + cell[:, 0]) * grid + cell[:, 1]) * grid + cell[:, 2]
-                _, first = np.unique(cell_code, return_index=True)
-                kept = sample[first]
-                if ruled:
-                    kept = _thin(kept, node[kept], cap)
-                stay[kept] = True
-        idx = remaining[stay]
-        level[idx] = lv
-        key[idx] = cur[stay]
-        move = ~stay
-        remaining = remaining[move]
-        if remaining.size:
-            cur = cube.step_down(p[remaining], cur[move], lv + 1)
-        lv += 1
+    key = np.empty((n, 3), dtype=np.int32)
+    if n:
+        _octree_kernel(np.ascontiguousarray(p), np.ascontiguousarray(cube.mins), cube.side0, params.grid_cells,
+                       params.max_points_per_node, first_ruled, max_level, level, key)
     return level, key
 
 
-def _thin(kept: np.ndarray, node: np.ndarray, cap: int) -> np.ndarray:
-    """Keep at most ``cap`` of each node's sampled points, spread evenly over them."""
-    counts = np.bincount(node)
-    if counts.max() <= cap:
-        return kept
-    order = np.argsort(node, kind="stable")
-    kept, node = kept[order], node[order]
-    starts = np.concatenate([[0], np.cumsum(counts)[:-1]])
-    rank = np.arange(len(kept)) - starts[node]
-    total = counts[node]
-    take = (total <= cap) | ((rank * cap) // total != ((rank + 1) * cap) // total)
-    return kept[take]
+@njit(cache=True)
+def _slot(code, shift):
+    # Fibonacci hashing of an int64 code into a power-of-two table
+    return np.int64((np.uint64(code) * np.uint64(0x9E3779B97F4A7C15)) >> np.uint64(shift))
+
+
+@njit(cache=True)
+def _octree_kernel(p, mins, side0, grid, cap, first_ruled, max_level, level_out, key_out):
+    """Level by level: group the remaining points by node, keep leaves whole, keep the first
+    point per grid cell elsewhere (thinned evenly to ``cap``), send the rest to the child octant.
+    Hash tables instead of sorts keep each level O(n)."""
+    n = p.shape[0]
+    bits = 4
+    while (1 << bits) < n + n // 2:
+        bits += 1
+    size = 1 << bits
+    mask = size - 1
+    shift = 64 - bits
+    table_code = np.empty(size, np.int64)
+    table_id = np.empty(size, np.int32)
+    rem = np.arange(n)
+    cur = np.zeros((n, 3), np.int32)
+    node_of = np.empty(n, np.int32)
+    stay = np.empty(n, np.bool_)
+    counts = np.empty(n, np.int32)
+    kept = np.empty(n, np.int32)
+    m = n
+    lv = 0
+    while m > 0:
+        side = side0 / 2.0 ** lv
+        cell_side = side / grid
+        ruled = lv >= first_ruled
+        # group the remaining points by node
+        table_id[:] = -1
+        k = 0
+        for i in range(m):
+            code = (np.int64(cur[i, 0]) << (2 * lv)) | (np.int64(cur[i, 1]) << lv) | np.int64(cur[i, 2])
+            h = _slot(code, shift)
+            while True:
+                g = table_id[h]
+                if g == -1:
+                    table_code[h] = code
+                    table_id[h] = k
+                    node_of[i] = k
+                    counts[k] = 1
+                    k += 1
+                    break
+                if table_code[h] == code:
+                    node_of[i] = g
+                    counts[g] += 1
+                    break
+                h = (h + 1) & mask
+        if lv >= max_level:
+            stay[:m] = True
+        else:
+            table_id[:] = -1
+            kept[:k] = 0
+            for i in range(m):
+                g = node_of[i]
+                if ruled and counts[g] <= cap:
+                    stay[i] = True
+                    continue
+                j = rem[i]
+                code = np.int64(g)
+                for a in range(3):
+                    c = np.int64(np.floor((p[j, a] - (mins[a] + cur[i, a] * side)) / cell_side))
+                    c = min(max(c, 0), grid - 1)
+                    code = code * grid + c
+                h = _slot(code, shift)
+                stay[i] = False
+                while True:
+                    if table_id[h] == -1:
+                        table_code[h] = code
+                        table_id[h] = 0
+                        stay[i] = True
+                        kept[g] += 1
+                        break
+                    if table_code[h] == code:
+                        break
+                    h = (h + 1) & mask
+            if ruled:
+                # a sampled node keeping more than cap points: keep cap of them, evenly spread
+                counts[:k] = 0  # reused as the rank counter
+                for i in range(m):
+                    g = node_of[i]
+                    if stay[i] and kept[g] > cap:
+                        r = np.int64(counts[g])
+                        counts[g] += 1
+                        if (r * cap) // kept[g] == ((r + 1) * cap) // kept[g]:
+                            stay[i] = False
+        # record the stayers, step the others down one level (laspy's float arithmetic)
+        half = side / 2.0
+        w = 0
+        for i in range(m):
+            j = rem[i]
+            if stay[i]:
+                level_out[j] = lv
+                key_out[j, 0] = cur[i, 0]
+                key_out[j, 1] = cur[i, 1]
+                key_out[j, 2] = cur[i, 2]
+            else:
+                for a in range(3):
+                    kk = 2 * np.int64(cur[i, a])
+                    mid = mins[a] + (kk + 1) * half
+                    cur[w, a] = kk + 1 if p[j, a] >= mid else kk
+                rem[w] = j
+                w += 1
+        m = w
+        lv += 1
 
 
 def _nodes_of(level: np.ndarray, key: np.ndarray):
@@ -336,7 +403,7 @@ class _CopcFile:
     def write_nodes(self, nodes: list[tuple[tuple[int, int, int, int], np.ndarray]]) -> None:
         if not nodes:
             return
-        self.compressor.compress_chunks([np.frombuffer(rec.tobytes(), dtype=np.uint8) for _, rec in nodes])
+        self.compressor.compress_chunks([np.ascontiguousarray(rec).view(np.uint8) for _, rec in nodes])
         self.nodes.extend((k, len(rec)) for k, rec in nodes)
 
     def close(self, stats: "_Stats") -> None:
@@ -474,6 +541,10 @@ def _resplit(spill: _Spill, cube: _Cube, budget: int, max_level: int) -> None:
 def _prepare_header(template: Cloud, point_format, scales, offsets, crs):
     if point_format is not None and int(point_format) not in (6, 7, 8):
         raise ParameterError(f"COPC needs LAS point format 6, 7 or 8; got {point_format}")
+    if crs is not None:
+        from ..crs import parse_crs
+
+        crs = parse_crs(crs)
     header = make_header(template, point_format, scales, offsets, crs)
     pf = header.point_format.id
     if pf not in (6, 7, 8):

@@ -105,14 +105,14 @@ class ObjectClassifier(ClassifierMixin, BaseEstimator):
         return X
 
     def fit(self, X, y):
+        estimator = self._build()  # an unknown method fails before any data is looked at
         X = self._check_X(X, fitting=True)
         y = np.asarray(y).astype(np.int64)
         if len(y) != len(X):
             raise DataError(f"{len(X)} feature rows but {len(y)} labels")
         if len(np.unique(y)) < 2:
             raise DataError(f"training needs at least two classes; got only {np.unique(y).tolist()}")
-        estimator = self._build()
-        with warnings.catch_warnings():
+        with warnings.catch_warnings(), _one_thread():
             warnings.simplefilter("ignore", category=UserWarning)
             from sklearn.exceptions import ConvergenceWarning
 
@@ -135,7 +135,8 @@ class ObjectClassifier(ClassifierMixin, BaseEstimator):
         X = self._check_X(X)
         if len(X) == 0:
             return np.zeros(0, dtype=self.classes_.dtype)
-        return self.estimator_.predict(X)
+        with _one_thread():
+            return self.estimator_.predict(X)
 
     def predict_proba(self, X) -> np.ndarray:
         self._check_fitted()
@@ -143,12 +144,21 @@ class ObjectClassifier(ClassifierMixin, BaseEstimator):
         if len(X) == 0:
             return np.zeros((0, len(self.classes_)))
         if hasattr(self.estimator_, "predict_proba"):
-            return self.estimator_.predict_proba(X)
+            with _one_thread():
+                return self.estimator_.predict_proba(X)
         score = np.asarray(self.estimator_.decision_function(X), dtype=np.float64)
         if score.ndim == 1:  # two classes: the score of the second
             score = np.column_stack([-score, score])
         score = np.exp(score - score.max(axis=1, keepdims=True))
         return score / score.sum(axis=1, keepdims=True)
+
+
+def _one_thread():
+    """Object sets are small: OpenMP threads only cost here (spin-waits on a busy 2-core machine
+    made gradient boosting 30x slower), so the estimators run on one thread."""
+    from threadpoolctl import threadpool_limits
+
+    return threadpool_limits(limits=1, user_api="openmp")
 
 
 # -- persistence -----------------------------------------------------------------------------------

@@ -3,7 +3,7 @@
 The paper's five (Song et al., seed 001): the volume of the object's box (length x width x height
 of the plan-oriented box), the density (points per occupied raster cell) and the three eigenvalues
 of the covariance matrix H = X'X'^T / m. curbside adds shape descriptors that do not depend on the
-sensor's range as much: linearity, planarity, sphericity, verticality, height above ground, height
+sensor's range as much: linearity, planarity, sphericity, flatness, verticality, height above ground, height
 percentiles, horizontal spread per height band, footprint, box proportions, point count.
 """
 from __future__ import annotations
@@ -17,7 +17,7 @@ from ..errors import DataError
 PAPER_FEATURES: tuple[str, ...] = ("volume", "density", "eigenvalue_1", "eigenvalue_2", "eigenvalue_3")
 EXTENDED_FEATURES: tuple[str, ...] = PAPER_FEATURES + (
     "length", "width", "height", "top_above_ground", "bottom_above_ground",
-    "linearity", "planarity", "sphericity", "principal_verticality", "normal_verticality",
+    "linearity", "planarity", "sphericity", "flatness", "principal_verticality", "normal_verticality",
     "z10", "z25", "z50", "z75", "z90",
     "spread_low", "spread_mid", "spread_high", "spread_ratio",
     "footprint_area", "footprint_fill", "elongation", "slenderness", "log_point_count",
@@ -159,6 +159,8 @@ def object_features(xyz, instance, n_objects: int | None = None, cell_size: floa
     linearity = np.where(e1 > _EPS, (e1 - e2) / safe_e1, 0.0)
     planarity = np.where(e1 > _EPS, (e2 - e3) / safe_e1, 0.0)
     sphericity = np.where(e1 > _EPS, e3 / safe_e1, 0.0)
+    # Scale-free in the second direction: a long wall is flat though (e2 - e3) / e1 is small.
+    flatness = np.where(e2 > _EPS, 1.0 - e3 / np.maximum(e2, _EPS), 0.0)
     principal_vert = np.abs(vecs[:, 2, 0])
     normal_vert = 1.0 - np.abs(vecs[:, 2, 2])
     footprint = cells * cell_size**2
@@ -169,7 +171,7 @@ def object_features(xyz, instance, n_objects: int | None = None, cell_size: floa
     values = np.column_stack([
         volume, density, e1, e2, e3,
         length, width, height, top, bottom,
-        linearity, planarity, sphericity, principal_vert, normal_vert,
+        linearity, planarity, sphericity, flatness, principal_vert, normal_vert,
         *pct,
         spread[:, 0], spread[:, 1], spread[:, 2], spread_ratio,
         footprint, fill, elongation, slenderness, np.log10(count),

@@ -119,7 +119,7 @@ def _histogram_ground_height(xyz: np.ndarray, tile: float, bin_size: float, min_
     """Ground height under every point: per plan tile, the lowest well-populated height-histogram bin.
 
     A tile that holds no ground (a car roof, a facade) gives a bump above its neighbours; a grey
-    opening over the tile raster removes such bumps before the heights are interpolated.
+    median over the tile raster removes such bumps before the heights are interpolated.
     """
     from scipy import ndimage
 
@@ -145,10 +145,14 @@ def _histogram_ground_height(xyz: np.ndarray, tile: float, bin_size: float, min_
     s = zsum[rows, first] + np.where(nxt != first, zsum[rows, nxt], 0)
     height = np.where((total >= 3) & (c > 0), s / np.maximum(c, 1), np.nan).reshape(nx, ny)
     height = _fill_nearest(height)
-    opened = ndimage.grey_opening(height, size=(3, 3), mode="nearest")
-    height = np.where(height - opened > 0.3, opened, height)
+    # A median keeps a slope (an opening would cut the upper edge of a ramp).
+    reference = ndimage.median_filter(height, size=(3, 3), mode="nearest")
+    height = np.where(height - reference > 0.3, reference, height)
     coords = ((xyz[:, :2] - origin) / tile - 0.5).T
-    return ndimage.map_coordinates(height, coords, order=1, mode="nearest")
+    first_guess = ndimage.map_coordinates(height, coords, order=1, mode="nearest")
+    # The lowest bins sit below a tile's centre on a slope: re-centre on the points near the guess.
+    near = np.abs(z - first_guess) <= 2 * bin_size
+    return _ground_height_from_points(xyz, near, tile)
 
 
 def _ground_height_from_points(xyz: np.ndarray, ground: np.ndarray, tile: float) -> np.ndarray:
@@ -244,22 +248,34 @@ def _segment_layered(xyz: np.ndarray, hag: np.ndarray, p: SegmentParams) -> np.n
     jump = np.abs(node_hi[src] - node_hi[dst])
     join = (gap <= p.layer_gap) & (jump <= np.maximum(p.height_jump, p.height_jump_ratio * top))
 
+    line = np.full(n_nodes, -1, dtype=np.int64)
+    line_top = np.zeros(1)
     if p.wall_min_length > 0:
         # Walls first: their nodes join each other whatever their profile (windows, steps in the
         # roof line) and never join what stands in front of them.
         _, plain = connected_components(
             coo_matrix((np.ones(len(src)), (src, dst)), shape=(n_nodes, n_nodes)), directed=False)
-        wall = _find_walls(plain, node_cell, node_n, node_hi, ny, cell, p)
-        join = np.where(wall[src] | wall[dst], wall[src] & wall[dst] & (gap <= p.layer_gap), join)
+        line, line_top = _find_walls(plain, node_cell, node_n, node_hi, ny, cell, p)
+    on_line = line >= 0
+    # A node far above its wall's top holds a crown or lamp head as well: it stays with that object.
+    wall = on_line & (node_hi <= line_top[line] + max(p.height_jump, 0.3))
+    join = np.where(wall[src] | wall[dst], wall[src] & wall[dst] & (gap <= p.layer_gap), join)
 
     graph = coo_matrix((np.ones(int(join.sum())), (src[join], dst[join])), shape=(n_nodes, n_nodes))
     _, comp = connected_components(graph, directed=False)
     comp = _merge_fragments(comp, node_n, src, dst, p.min_fragment_points)
-    comp = np.unique(comp, return_inverse=True)[1]
+    base = int(comp.max()) + 1
+    comp[wall] = base + line[wall]  # one wall, one object, even across a gap a crown hides
 
     labels = np.empty(len(xyz), dtype=np.int64)
     labels[order] = comp[node_sorted]
-    return labels
+    if on_line.any():
+        # Points of a wall cell shared with a crown: up to the wall's top they are wall.
+        pl = line[node_sorted]
+        shared = pl >= 0
+        shared[shared] = hs[shared] <= line_top[pl[shared]] + 0.3
+        labels[order[shared]] = base + pl[shared]
+    return np.unique(labels, return_inverse=True)[1]
 
 
 def _merge_fragments(comp: np.ndarray, node_n: np.ndarray, src: np.ndarray, dst: np.ndarray,
@@ -288,9 +304,10 @@ def _merge_fragments(comp: np.ndarray, node_n: np.ndarray, src: np.ndarray, dst:
 
 
 def _find_walls(comp: np.ndarray, node_cell: np.ndarray, node_n: np.ndarray, node_hi: np.ndarray, ny: int,
-                cell: float, p: SegmentParams, max_walls: int = 4) -> np.ndarray:
-    """Nodes on long straight vertical runs (walls, facades, fences) of the plain components."""
-    wall = np.zeros(len(comp), dtype=bool)
+                cell: float, p: SegmentParams, max_walls: int = 4):
+    """Wall line of every node (-1 = none) and each line's top height: long straight vertical runs."""
+    line = np.full(len(comp), -1, dtype=np.int64)
+    tops: list[float] = []
     ci = (node_cell // ny).astype(np.float64) * cell
     cj = (node_cell % ny).astype(np.float64) * cell
     size = np.bincount(comp, weights=node_n)
@@ -305,15 +322,15 @@ def _find_walls(comp: np.ndarray, node_cell: np.ndarray, node_n: np.ndarray, nod
     for c in big:
         nodes = order[bounds[c]:bounds[c + 1]]
         for _ in range(max_walls):
-            free = nodes[~wall[nodes]]
+            free = nodes[line[nodes] < 0]
             if node_n[free].sum() < 2 * p.min_fragment_points:
                 break
             pts = np.column_stack([ci[free], cj[free]])
             w = node_n[free].astype(np.float64)
-            line = _ransac_line(pts, w, half, rng)
-            if line is None:
+            fit = _ransac_line(pts, w, half, rng)
+            if fit is None:
                 break
-            point, direction = line
+            point, direction = fit
             rel = pts - point
             dist = np.abs(rel[:, 0] * direction[1] - rel[:, 1] * direction[0])
             along = rel @ direction
@@ -326,11 +343,10 @@ def _find_walls(comp: np.ndarray, node_cell: np.ndarray, node_n: np.ndarray, nod
             if run is None or run[1] - run[0] < p.wall_min_length:
                 break
             in_run = band & (along >= run[0]) & (along <= run[1])
-            # A crown or lamp head above the wall top stays with its own object.
-            top = np.median(node_hi[free[in_run]])
-            in_run &= node_hi[free] <= top + max(p.height_jump, p.height_jump_ratio * top)
-            wall[free[in_run]] = True
-    return wall
+            line[free[in_run]] = len(tops)
+            # The wall's own top: the cells a crown or lamp head shares stand out above it.
+            tops.append(float(np.median(node_hi[free[in_run]])))
+    return line, np.asarray(tops + [0.0])
 
 
 def _group_extent(x, comp, k):

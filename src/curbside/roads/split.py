@@ -54,7 +54,7 @@ class RoadParams:
     min_step: float = field(default=0.05, metadata={"help": "height rise above the road that marks a sidewalk, m", "range": (0, 1.0)})
     max_curb_height: float = field(default=0.40, metadata={"help": "a rise above this is an obstacle or wall, not a curb, m", "range": (0, 2.0)})
     persist_strips: int = field(default=3, metadata={"help": "strips a new level must persist over (rejects cones, pedestrians)", "range": (1, 20)})
-    roughness_threshold: float = field(default=0.035, metadata={"help": "height spread of a strip above which it is rough terrain, m", "range": (0, 1.0)})
+    roughness_threshold: float = field(default=0.025, metadata={"help": "height spread of a strip above which it is rough terrain, m", "range": (0, 1.0)})
     segment_length: float = field(default=4.0, metadata={"help": "length of the road segments the strips are cut into, m", "range": (0, 50.0)})
     max_lateral: float = field(default=20.0, metadata={"help": "lateral extent analysed on each side, m", "range": (0, 100.0)})
     max_along: float = field(default=50.0, metadata={"help": "extent analysed along the road, each way, m", "range": (0, 500.0)})
@@ -388,11 +388,11 @@ def split_frame(cloud: Cloud, ground_mask, params: RoadParams = RoadParams(), ax
             if other.any() and road.any():
                 res.road_width = float(np.quantile(np.abs(d[road]), 0.98))
     return FrameSplit(labels, "ok", sides, s_all, d_all, origin, direction, seg_centers,
-                      {SIDES[i]: curb_line[i] for i in range(2)},
-                      {SIDES[i]: _outer_edges(strip_labels[i], centers, p.strip_width) for i in range(2)},
-                      {SIDES[i]: pooled_angles[i] for i in range(2)},
-                      {SIDES[i]: present_line[i].astype(float) for i in range(2)},
-                      {SIDES[i]: np.isfinite(seg_present[i]) for i in range(2)})
+                      segment_curb={SIDES[i]: curb_line[i] for i in range(2)},
+                      segment_outer={SIDES[i]: _outer_edges(strip_labels[i], centers, p.strip_width) for i in range(2)},
+                      segment_present={SIDES[i]: present_line[i].astype(float) for i in range(2)},
+                      segment_observed={SIDES[i]: np.isfinite(seg_present[i]) for i in range(2)},
+                      strip_angles={SIDES[i]: pooled_angles[i] for i in range(2)})
 
 
 def _refine_curb(stats, base: int, k: int, valid: np.ndarray, threshold: float, width: float) -> float:

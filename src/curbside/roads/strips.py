@@ -85,8 +85,17 @@ def cell_statistics(cell: np.ndarray, s: np.ndarray, d: np.ndarray, h: np.ndarra
     with np.errstate(invalid="ignore", divide="ignore"):
         cov /= np.maximum(n_in - 1, 1)[:, None, None]
         level = mean[:, 2]
-        rough = np.sqrt(np.maximum(cov[:, 2, 2], 0.0))
         outlier_fraction = 1.0 - n_in / np.maximum(counts, 1)
+    # Roughness is the height spread about the cell's own least-squares plane z = a + b s + c d, so a
+    # sloped but smooth surface is not rough; the small ridge term keeps a single-ring cell (no
+    # spread along s) well posed.
+    eps = 1e-4
+    a11, a12, a22 = cov[:, 0, 0] + eps, cov[:, 0, 1], cov[:, 1, 1] + eps
+    b1, b2 = cov[:, 0, 2], cov[:, 1, 2]
+    det = a11 * a22 - a12 * a12
+    with np.errstate(invalid="ignore", divide="ignore"):
+        explained = (a22 * b1 * b1 - 2 * a12 * b1 * b2 + a11 * b2 * b2) / det
+    rough = np.sqrt(np.maximum(np.nan_to_num(cov[:, 2, 2] - explained, nan=0.0), 0.0))
     valid = (counts >= min_points) & (n_in >= max(3, min_points // 2)) & (outlier_fraction <= max_outlier_fraction)
     # A plane needs spread along the road as well as across it: a single ring crossing a cell is a
     # line, and its "normal" would be arbitrary.
@@ -205,6 +214,7 @@ def scan_profile(valid, level, rough, angle, centers, min_step, max_curb, rough_
     road_ref = np.nan
     walk_level = np.nan
     raised_start = False
+    road_level = 0.0
     after_gap = False
     last_valid = -1
     big = 1e9
@@ -261,7 +271,9 @@ def scan_profile(valid, level, rough, angle, centers, min_step, max_curb, rough_
                 labels[k] = 3
                 continue
             labels[k] = 1
-            if abs(jump) <= min_step:
+            road_level = pred
+            # Only clearly level strips feed the road's extrapolation, so a ramp cannot drag it up.
+            if abs(jump) <= 0.5 * min_step:
                 bc[nb] = centers[k]
                 bl[nb] = level[k]
                 nb += 1
@@ -280,6 +292,17 @@ def scan_profile(valid, level, rough, angle, centers, min_step, max_curb, rough_
                 bl[nb] = level[k]
                 nb += 1
         else:
+            # Beyond a verge or sidewalk the road surface may come back (a junction, a side street):
+            # smooth ground at the road's level that persists is road again.
+            if abs(level[k] - road_level) < min_step and _persists(valid, level, rough, k, n_more, road_level - min_step,
+                                                                   road_level + min_step, rough_thr):
+                state = 1
+                nb = 0
+                labels[k] = 1
+                bc[nb] = centers[k]
+                bl[nb] = level[k]
+                nb += 1
+                continue
             labels[k] = 3
     return labels, curb_k, road_ref, walk_level, raised_start, after_gap
 

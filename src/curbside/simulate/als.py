@@ -92,11 +92,16 @@ class ALSSurvey:
     area: dict
 
     def open_ground_density(self, cell: float = 2.0) -> float:
-        """Median points/m2 over survey cells of pure open ground (the AHN density figure)."""
-        xyz = self.cloud.xyz
+        """Median points/m2 over survey cells of pure open ground (the AHN density figure).
+
+        Cells are laid out along the street axis and kept only when they lie inside the survey
+        area, so partly covered border cells do not pull the figure down.
+        """
         a = self.area
-        inner = (a["xmin"] + cell, a["ymin"] + cell, a["xmax"] - cell, a["ymax"] - cell) if a.get("axis_aligned") else None
-        return pc.open_ground_density(xyz, self.cloud["truth_class"], cell, inner)
+        rel = self.cloud.xyz[:, :2] - np.asarray(a["axis_centre"])
+        ab = np.column_stack([rel @ np.asarray(a["axis_u"]), rel @ np.asarray(a["axis_v"]), self.cloud.xyz[:, 2]])
+        inner = (a["along"][0], a["across"][0], a["along"][1], a["across"][1])
+        return pc.open_ground_density(ab, self.cloud["truth_class"], cell, inner)
 
     def summary(self) -> list[str]:
         c = self.cloud
@@ -213,9 +218,10 @@ def simulate_als(scene, seed: int, params: ALSParams | None = None, frames: int 
             r, first_return = h.ray, k == 0
             noise = rng.normal(0.0, p.range_noise, len(h))
             xyz = h.point + noise[:, None] * direction[r] + [0.0, 0.0, strip_dz]
-            # a last return shares the pulse energy with the crown in front of it
-            refl = pc.reflectance(h.classification) * (1.0 if first_return else 0.5)
-            intensity = np.clip(refl * (p.altitude / dist) ** 2 * 0.8 * 65535 * rng.lognormal(0, 0.1, len(h)), 0, 65535)
+            # radar equation for an extended target: reflectance x cos(incidence) / range^2, normalised
+            # at the flying height; a last return shares the pulse energy with the crown in front of it
+            energy = h.reflectance * h.incidence_cos(direction[r]) * (1.0 if first_return else 0.5)
+            intensity = np.clip(energy * (p.altitude / dist) ** 2 * 65535 * rng.lognormal(0, 0.1, len(h)), 0, 65535)
             cols = {
                 "intensity": intensity.astype(np.uint16),
                 "return_number": rn,
@@ -253,9 +259,9 @@ def simulate_als(scene, seed: int, params: ALSParams | None = None, frames: int 
     cloud = Cloud.concat(clouds)
     cloud.crs = _as_crs(pc.NATIONAL_CRS)
     corners = np.array([axis.centre + a * axis.u + b * axis.v for a in (a_lo, a_hi) for b in (b_lo, b_hi)]) + origin[:2]
-    aligned = bool(abs(axis.u[0]) > 1 - 1e-9 or abs(axis.u[1]) > 1 - 1e-9)
     area = {"xmin": float(corners[:, 0].min()), "ymin": float(corners[:, 1].min()), "xmax": float(corners[:, 0].max()),
-            "ymax": float(corners[:, 1].max()), "axis_aligned": aligned}
+            "ymax": float(corners[:, 1].max()), "axis_centre": (axis.centre + origin[:2]).tolist(),
+            "axis_u": axis.u.tolist(), "axis_v": axis.v.tolist(), "along": [a_lo, a_hi], "across": [b_lo, b_hi]}
     cloud.meta = {"sensor": "als", "acquisition_date": p.acquisition_date, "origin": origin.tolist(),
                   "platform": "airborne laser scanner", "seed": seed}
     return ALSSurvey(cloud, lines, p, seed, area)
@@ -286,11 +292,8 @@ def _below_canopy(scene, first: pc.Hits, direction: np.ndarray, first_range: np.
         remaining = remaining[keep] + h.distance[veg] + 0.5
         direction = direction[keep]
         ray_ids = ray_ids[keep]
-    if not done:
-        return pc.cast(scene, origin[:0], direction[:0], 1.0), np.zeros(0)
-    hits = pc.Hits(*(np.concatenate([getattr(d, f) for d, _ in done]) for f in
-                     ("ray", "distance", "point", "classification", "instance", "color")))
-    ranges = np.concatenate([r for _, r in done])
+    hits = pc.Hits.concat([d for d, _ in done])
+    ranges = np.concatenate([r for _, r in done]) if done else np.zeros(0)
     order = np.argsort(hits.ray, kind="stable")
     return hits.subset(order), ranges[order]
 

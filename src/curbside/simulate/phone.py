@@ -303,7 +303,7 @@ def _pick_segment(scene, line: pc.Polyline, length: float) -> tuple[float, float
     length = min(length, line.length)
     half = length / 2
     centres = np.arange(half, line.length - half + 1e-9, 1.0) if line.length > length else np.array([line.length / 2])
-    corners = [np.asarray(m["corners"], dtype=np.float64) for m in getattr(scene, "markings", []) or []]
+    corners = [np.asarray(m["corners"], dtype=np.float64) for m in _painted_markings(scene)]
     if corners:
         s, off = line.project(np.concatenate(corners))
         counts = np.array([np.sum((s >= c - half + 0.5) & (s <= c + half - 0.5)) for c in centres])
@@ -312,6 +312,11 @@ def _pick_segment(scene, line: pc.Polyline, length: float) -> tuple[float, float
     score = counts - 1e-3 * np.abs(centres - line.length / 2)
     c = float(centres[np.argmax(score)])
     return c - half, c + half
+
+
+def _painted_markings(scene) -> list[dict]:
+    """Markings that are painted on the road (not missing, not a white patch that is no marking)."""
+    return [m for m in getattr(scene, "markings", []) or [] if m.get("is_marking", True) and m.get("present", True)]
 
 
 def _cross_section(scene, line: pc.Polyline, s0: float, s1: float) -> dict:
@@ -346,8 +351,7 @@ def _cross_section(scene, line: pc.Polyline, s0: float, s1: float) -> dict:
     sidewalk = fraction([classes.SIDEWALK]) >= 0.5
     # where the markings run across the street: from the scene's marking list, else from the probes
     marking_offsets = offsets[(fraction([classes.ROAD_MARKING]) > 0) & road]
-    centroids = [np.asarray(m["corners"], dtype=np.float64).mean(axis=0) for m in getattr(scene, "markings", []) or []
-                 if m.get("is_marking", True)]
+    centroids = [np.asarray(m["corners"], dtype=np.float64).mean(axis=0) for m in _painted_markings(scene)]
     if centroids:
         ms, md = line.project(np.array(centroids))
         inside = (ms >= s0) & (ms <= s1) & (md >= right_edge) & (md <= left_edge)
@@ -442,12 +446,18 @@ def _control_points(scene, scan: PhoneScan, rng) -> list[dict]:
     m = scan.local_to_national
     true_local = scan.true_local_xyz()
     features = []  # (kind, feature id, corner, world xyz)
-    for mk in getattr(scene, "markings", []) or []:
-        if not mk.get("is_marking", True):
-            continue
+    painted = _painted_markings(scene)
+    all_corners = np.concatenate([np.asarray(mk["corners"], dtype=np.float64) for mk in painted]) if painted else np.zeros((0, 2))
+    owner = np.concatenate([np.full(len(mk["corners"]), k) for k, mk in enumerate(painted)]) if painted else np.zeros(0, int)
+    corner_tree = cKDTree(all_corners) if len(all_corners) else None
+    for k, mk in enumerate(painted):
         corners = np.asarray(mk["corners"], dtype=np.float64)
         z = np.asarray(scene.ground_height(corners[:, 0], corners[:, 1]), dtype=np.float64)
         for c in range(len(corners)):
+            # a corner shared with the next piece of a continuous line is no visible corner
+            near = corner_tree.query_ball_point(corners[c], r=0.05)
+            if any(owner[j] != k for j in near):
+                continue
             features.append(("marking_corner", int(mk["id"]), c, np.array([*corners[c], z[c]])))
     poles = [o for o in (scene.objects_truth() if hasattr(scene, "objects_truth") else []) if int(o["cls"]) == classes.POLE]
     for o in poles:

@@ -88,9 +88,16 @@ def scene_origin(scene) -> np.ndarray:
     return np.asarray(DEFAULT_ORIGIN, dtype=np.float64)
 
 
+_HIT_FIELDS = ("ray", "distance", "point", "classification", "instance", "color", "reflectance", "normal")
+
+
 @dataclass
 class Hits:
-    """Ray hits, masked to the rays that hit something; ``ray`` indexes the rays cast."""
+    """Ray hits, masked to the rays that hit something; ``ray`` indexes the rays cast.
+
+    ``reflectance`` is the scene material's near-infrared reflectance where the scene gives one
+    (else a per-class table); ``normal`` the surface normal (zeros where the scene gives none).
+    """
 
     ray: np.ndarray
     distance: np.ndarray
@@ -98,13 +105,27 @@ class Hits:
     classification: np.ndarray
     instance: np.ndarray
     color: np.ndarray
+    reflectance: np.ndarray
+    normal: np.ndarray
 
     def __len__(self) -> int:
         return self.ray.size
 
     def subset(self, mask) -> "Hits":
-        return Hits(self.ray[mask], self.distance[mask], self.point[mask], self.classification[mask],
-                    self.instance[mask], self.color[mask])
+        return Hits(*(getattr(self, f)[mask] for f in _HIT_FIELDS))
+
+    @staticmethod
+    def concat(parts: list["Hits"]) -> "Hits":
+        if not parts:
+            return Hits(np.zeros(0, np.int64), np.zeros(0), np.zeros((0, 3)), np.zeros(0, np.uint8),
+                        np.zeros(0, np.int32), np.zeros((0, 3), np.uint8), np.zeros(0), np.zeros((0, 3)))
+        return Hits(*(np.concatenate([getattr(p, f) for p in parts]) for f in _HIT_FIELDS))
+
+    def incidence_cos(self, directions: np.ndarray) -> np.ndarray:
+        """|cos| of the angle between each hit's ray (rows of ``directions``) and the surface normal (1 if unknown)."""
+        n = np.linalg.norm(self.normal, axis=1)
+        cos = np.abs((self.normal * directions).sum(axis=1)) / np.where(n > 0, n, 1.0)
+        return np.where(n > 0, cos, 1.0)
 
 
 def cast(scene, origins, directions, max_range: float, time: float = 0.0, chunk: int = 250_000) -> Hits:
@@ -117,19 +138,22 @@ def cast(scene, origins, directions, max_range: float, time: float = 0.0, chunk:
         res = scene.raycast(origins[start:stop], directions[start:stop], max_range=float(max_range), time=float(time))
         hit = np.asarray(res.hit, dtype=bool) & np.isfinite(np.asarray(res.distance))
         idx = np.flatnonzero(hit)
+        truth = np.asarray(res.classification, dtype=np.uint8)[idx]
+        refl = getattr(res, "reflectance", None)
+        refl = reflectance(truth) if refl is None else np.asarray(refl, dtype=np.float64)[idx]
+        normal = getattr(res, "normal", None)
+        normal = np.zeros((idx.size, 3)) if normal is None else np.asarray(normal, dtype=np.float64).reshape(-1, 3)[idx]
         parts.append(Hits(
             idx + start,
             np.asarray(res.distance, dtype=np.float64)[idx],
             np.asarray(res.point, dtype=np.float64)[idx],
-            np.asarray(res.classification, dtype=np.uint8)[idx],
+            truth,
             np.asarray(res.instance, dtype=np.int32)[idx],
             np.asarray(res.color, dtype=np.uint8).reshape(-1, 3)[idx],
+            refl,
+            normal,
         ))
-    if not parts:
-        return Hits(np.zeros(0, np.int64), np.zeros(0), np.zeros((0, 3)), np.zeros(0, np.uint8),
-                    np.zeros(0, np.int32), np.zeros((0, 3), np.uint8))
-    return Hits(*(np.concatenate([getattr(p, f) for p in parts]) for f in
-                  ("ray", "distance", "point", "classification", "instance", "color")))
+    return Hits.concat(parts)
 
 
 @dataclass(frozen=True)

@@ -147,7 +147,7 @@ def _profile(sec_s, sec_v, nsec, sc, s, d):
     edge = -cf * half
     u = a - half
     if kind == JUNCTION:
-        return edge - 0.005 * u, _ROAD, M_ASPHALT
+        return edge - 0.005 * min(u, 10.0), _ROAD, M_ASPHALT
     if kind == VERGE:
         return edge - 0.03 * min(u, 1.0) + _terrain(sc, s, u), _GROUND, M_GRASS
     hc = sec_v[side, k, 1]
@@ -575,8 +575,8 @@ def raycast_kernel(origins, dirs, t_max, hints,
             if gap > 0.0:
                 while True:
                     step = gap / rate
-                    if step < 0.05:
-                        step = 0.05
+                    if step < 0.1:
+                        step = 0.1
                     elif step > 8.0:
                         step = 8.0
                     tn = t + step
@@ -591,28 +591,58 @@ def raycast_kernel(origins, dirs, t_max, hints,
                         hi = tn
                         z_lo = z_s
                         z_hi = z_n
+                        g_lo = gap
+                        g_hi = gap_n
                         c_hi = c_n
                         m_hi = m_n
                         s_hi = s_n
                         d_hi = d_n
-                        for _ in range(18):
-                            mid = 0.5 * (lo + hi)
+                        # secant steps (one suffices on a plane) alternating with bisection
+                        # steps (which always shrink the bracket, and converge onto curb faces)
+                        converged = False
+                        for it in range(40):
+                            if (it & 1) == 0 and g_lo - g_hi > 0.0:
+                                mid = lo + (hi - lo) * g_lo / (g_lo - g_hi)
+                                margin = 1e-3 * (hi - lo)
+                                if mid < lo + margin:
+                                    mid = lo + margin
+                                elif mid > hi - margin:
+                                    mid = hi - margin
+                            else:
+                                mid = 0.5 * (lo + hi)
                             z_m, c_m, m_m, i, s_m, d_m = _height(cl, sec_s, sec_v, nsec, sc, ox + mid * dx, oy + mid * dy, i)
-                            if oz + mid * dz - z_m > 0.0:
+                            g_m = oz + mid * dz - z_m
+                            if abs(g_m) < 2e-5:
+                                converged = True
+                                lo = mid
+                                hi = mid
+                                c_hi = c_m
+                                m_hi = m_m
+                                s_hi = s_m
+                                d_hi = d_m
+                                break
+                            if g_m > 0.0:
                                 lo = mid
                                 z_lo = z_m
+                                g_lo = g_m
                             else:
                                 hi = mid
                                 z_hi = z_m
+                                g_hi = g_m
                                 c_hi = c_m
                                 m_hi = m_m
                                 s_hi = s_m
                                 d_hi = d_m
                             if hi - lo < 2e-4:
                                 break
-                        t_ground = 0.5 * (lo + hi)
                         # a height jump across a sub-millimetre bracket is a vertical face
-                        face = (z_hi - z_lo) > 0.01 and c_hi != _ROAD
+                        face = (not converged) and (z_hi - z_lo) > 0.01 and c_hi != _ROAD
+                        if converged:
+                            t_ground = lo
+                        elif face or g_lo - g_hi <= 0.0:
+                            t_ground = 0.5 * (lo + hi)
+                        else:
+                            t_ground = lo + (hi - lo) * g_lo / (g_lo - g_hi)
                         g_cls = c_hi
                         g_mat = m_hi
                         g_s = s_hi

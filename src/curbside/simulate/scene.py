@@ -393,6 +393,7 @@ class Scene:
         grid_meta = np.array([gx0, gy0, cell, nx, ny], dtype=np.float64)
         cell_start, cell_items = rc.build_grid(pf_k, gx0, gy0, cell, nx, ny)
         hints = self._hints(origins[:, :2])
+        sc = self._local_scalars(lo, hi, max_range)
         out_t = np.empty(n)
         out_cls = np.empty(n, np.int64)
         out_inst = np.empty(n, np.int64)
@@ -401,7 +402,7 @@ class Scene:
         out_mark = np.empty(n, np.int64)
         out_normal = np.empty((n, 3))
         rc.raycast_kernel(origins, dirs, float(max_range), hints,
-                          self._cl, self._sec_s, self._sec_v, self._nsec, self._sc,
+                          self._cl, self._sec_s, self._sec_v, self._nsec, sc,
                           self._mk, self._mk_start, self._mk_items, self._mk_meta,
                           pf_k, pi_k, grid_meta, cell_start, cell_items,
                           out_t, out_cls, out_inst, out_mat, out_prim, out_mark, out_normal)
@@ -415,6 +416,30 @@ class Scene:
         marking = np.where(out_mark >= 0, self._mk_ids[np.maximum(out_mark, 0)] if len(self._mk_ids) else -1, -1)
         return RayHits(out_t, point, out_cls.astype(np.uint8), out_inst.astype(np.int32), out_mat.astype(np.uint8),
                        color, hit, out_normal, marking)
+
+    def _local_scalars(self, lo, hi, reach):
+        """Street scalars with the ground height band narrowed to what rays from [lo, hi] can reach.
+
+        Rays skip the part of their path above the highest ground and stop below the lowest, so a
+        tight band saves most of the marching of near-horizontal and upward rays.
+        """
+        sc = self._sc.copy()
+        cl = self._cl
+        near = (cl[:, 0] >= lo[0]) & (cl[:, 0] <= hi[0]) & (cl[:, 1] >= lo[1]) & (cl[:, 1] <= hi[1])
+        if not near.any():
+            return sc
+        z = cl[near, 2]
+        z_hi, z_lo = float(z.max()), float(z.min())
+        # the street continues straight beyond its ends: include the extrapolated heights
+        if near[0]:
+            z_hi = max(z_hi, cl[0, 2] + abs(cl[0, 7]) * reach)
+            z_lo = min(z_lo, cl[0, 2] - abs(cl[0, 7]) * reach)
+        if near[-1]:
+            z_hi = max(z_hi, cl[-1, 2] + abs(cl[-1, 7]) * reach)
+            z_lo = min(z_lo, cl[-1, 2] - abs(cl[-1, 7]) * reach)
+        sc[rc.SC_ZMAX] = z_hi + self._rise_above
+        sc[rc.SC_ZMIN] = z_lo - self._drop_below
+        return sc
 
     # -- truth ---------------------------------------------------------------------------------
     def objects_truth(self) -> list[dict]:
@@ -480,6 +505,7 @@ def generate_street(seed: int, length: float = 200.0, params: StreetParams | Non
     p = (params or StreetParams()).resolved(rng)
     gen = _Generator(rng, float(length), p)
     scene = gen.build()
+    scene.seed = int(seed)
     if duration is None:
         duration = length / 2.5 + 60.0
     scene.agents = gen.agents(scene, float(duration))
@@ -1076,10 +1102,12 @@ class _Generator:
         # the steepest the continuous surface gets (grade + crossfall + sidewalk/terrain slopes)
         sc[rc.SC_SLOPE_BOUND] = 0.12 + p.max_grade
         rise = max_curb + p.sidewalk_slope * max_sw + max(p.terrain_slope, 0.0) * 12.0 + 0.06
+        drop = self.half * p.crossfall + 0.03 + abs(min(p.terrain_slope, 0.0)) * 12.0 + 0.06 + 0.05
         sc[rc.SC_ZMAX] = float(cl[:, 2].max()) + rise + 0.05 + p.max_grade * 100.0
-        sc[rc.SC_ZMIN] = float(cl[:, 2].min()) - p.crossfall * 60.0 - 0.03 - abs(min(p.terrain_slope, 0.0)) * 12.0 - 0.1 \
-            - p.max_grade * 100.0
+        sc[rc.SC_ZMIN] = float(cl[:, 2].min()) - drop - p.max_grade * 100.0
         scene = Scene(0, self.length, p, cl, secs, [], [], [], sc)
+        scene._rise_above = rise + 0.05
+        scene._drop_below = drop
         scene.junctions = self.junctions
         scene.markings = self.markings(scene)
         scene._pack_markings()

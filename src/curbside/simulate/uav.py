@@ -178,8 +178,9 @@ def simulate_uav(scene, seed: int, params: UAVParams | None = None, frames: int 
         noise = rng.normal(0.0, p.range_noise, len(hits))
         dist = hits.distance + noise
         sensor_xyz = d_sensor[hits.ray] * dist[:, None]
-        refl = pc.reflectance(hits.classification)
-        reflect = np.clip(refl * np.minimum(1.0, (p.altitude / np.maximum(dist, 1.0)) ** 2) * rng.lognormal(0, 0.1, len(hits)), 0, 1)
+        # reflectance x cos(incidence), falling off with range beyond the flying height
+        energy = hits.reflectance * hits.incidence_cos(d_world[hits.ray])
+        reflect = np.clip(energy * np.minimum(1.0, (p.altitude / np.maximum(dist, 1.0)) ** 2) * rng.lognormal(0, 0.1, len(hits)), 0, 1)
         cloud = Cloud(sensor_xyz, {
             "intensity": np.round(reflect * 65535).astype(np.uint16),
             "reflectance": reflect.astype(np.float32),
@@ -197,23 +198,29 @@ def _agent_instance(agent) -> int:
 
 
 def _busiest_station(scene, line: pc.Polyline, t0: float) -> float:
-    """Arclength on the road axis with the most agents within 30 m at ``t0`` (ties: a junction, then the middle)."""
+    """Arclength on the road axis with the most agents within 30 m at ``t0``; a junction nearby adds half an
+    agent, the middle of the street breaks ties."""
     agents = list(getattr(scene, "agents", []) or [])
     candidates = np.arange(0.0, line.length + 1e-9, 2.0)
     score = -1e-3 * np.abs(candidates - line.length / 2)
-    junction = getattr(scene, "junction", None)
-    if junction is not None:
-        try:
-            js, _ = line.project(np.asarray(junction, dtype=np.float64).ravel()[:2])
-            score = score - 1e-4 * np.abs(candidates - js[0]) + 0.5 * (np.abs(candidates - js[0]) < 2.0)
-        except Exception:  # a junction given in some other form only breaks ties
-            pass
+    for js in _junction_stations(scene):
+        score = score + 0.5 * (np.abs(candidates - js) < 10.0)
     if agents:
         centres = np.array([np.asarray(a.box_at(t0), dtype=np.float64)[:2] for a in agents])
         station_xy = line.to_world(candidates, np.zeros(candidates.size))
         d = np.linalg.norm(station_xy[:, None, :] - centres[None], axis=2)
         score = score + (d < 30.0).sum(axis=1)
     return float(candidates[np.argmax(score)])
+
+
+def _junction_stations(scene) -> list[float]:
+    """Stations of side-street junction mouths, where the scene lists its cross-section stretches."""
+    out = []
+    for side in getattr(scene, "sections", None) or []:
+        for sec in side if isinstance(side, (list, tuple)) else []:
+            if isinstance(sec, dict) and sec.get("section") == "junction":
+                out.append(0.5 * (float(sec["s0"]) + float(sec["s1"])))
+    return out
 
 
 def _frame_boxes(scene, cloud: Cloud, pose: np.ndarray, t: float, p: UAVParams) -> list[dict]:

@@ -1,0 +1,109 @@
+"""Per-frame road chain speed: ground (CSF, numba) + road split on ~29k-point VLP-16 frames.
+
+Prints frames/s for one process and for two worker processes (the 2-core target is >= 50 frames/s),
+and the ground stage beside the `cloth-simulation-filter` package (the paper's CSF) on the same frames.
+
+    .venv/bin/python benchmarks/roads_bench.py [--frames 200] [--workers 2]
+"""
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+
+def make_frames(n_unique: int):
+    try:  # the simulator's VLP-16 ride where it exists
+        from curbside.simulate.ride import simulate_ride
+        from curbside.simulate.scene import generate_street
+
+        ride = simulate_ride(generate_street(3, length=120.0), 3, n_frames=n_unique)
+        return list(ride.frames), "curbside.simulate ride"
+    except ImportError:
+        from tests.roads.synthetic import vlp16_frame
+
+        return [vlp16_frame(seed=i, left=3.0, right=4.0, n_azimuth=2900)[0] for i in range(n_unique)], "analytic street (tests/roads/synthetic.py)"
+
+
+def chain(cloud):
+    from curbside.roads.ride import ground_function
+    from curbside.roads.split import split_frame
+
+    global _GROUND
+    try:
+        g = _GROUND
+    except NameError:
+        g = _GROUND = ground_function("csf")
+    return split_frame(cloud, g(cloud)).status
+
+
+def run_chunk(frames):
+    return [chain(c) for c in frames]
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--frames", type=int, default=200)
+    ap.add_argument("--workers", type=int, default=2)
+    args = ap.parse_args()
+    unique, source = make_frames(8)
+    frames = [unique[i % len(unique)] for i in range(args.frames)]
+    print(f"frames: {args.frames} from {source}, {np.mean([len(c) for c in unique]):.0f} points each")
+    run_chunk(unique[:2])  # compile / load the numba cache
+    t0 = time.perf_counter()
+    run_chunk(frames)
+    t1 = time.perf_counter() - t0
+    print(f"curbside ground+split, 1 process: {args.frames / t1:.1f} frames/s")
+    if args.workers > 1:
+        from concurrent.futures import ProcessPoolExecutor
+
+        chunks = [frames[i:: args.workers] for i in range(args.workers)]
+        with ProcessPoolExecutor(args.workers) as pool:
+            list(pool.map(run_chunk, [unique[:2]] * args.workers))  # warm every worker
+            t0 = time.perf_counter()
+            list(pool.map(run_chunk, chunks))
+            tw = time.perf_counter() - t0
+        print(f"curbside ground+split, {args.workers} processes: {args.frames / tw:.1f} frames/s")
+    # Stages apart, and the peer CSF.
+    from curbside.roads.ride import ground_function
+    from curbside.roads.split import split_frame
+
+    g = ground_function("csf")
+    masks = [g(c) for c in unique]
+    t0 = time.perf_counter()
+    for i in range(args.frames):
+        g(frames[i])
+    tg = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    for i in range(args.frames):
+        split_frame(frames[i], masks[i % len(unique)])
+    ts = time.perf_counter() - t0
+    print(f"  ground (curbside CSF): {1000 * tg / args.frames:.1f} ms/frame; split: {1000 * ts / args.frames:.1f} ms/frame")
+    try:
+        import CSF  # the cloth-simulation-filter package
+
+        n = min(args.frames, 40)
+        t0 = time.perf_counter()
+        for i in range(n):
+            f = CSF.CSF()
+            f.params.cloth_resolution = 0.5
+            f.params.rigidness = 3
+            f.params.class_threshold = 0.25
+            f.setPointCloud(frames[i].xyz)
+            gi, ni = CSF.VecInt(), CSF.VecInt()
+            f.do_filtering(gi, ni, exportCloth=False)
+        tp = (time.perf_counter() - t0) / n
+        print(f"  ground (cloth-simulation-filter package): {1000 * tp:.1f} ms/frame; ratio peer/curbside {tp / (tg / args.frames):.1f}x")
+    except ImportError:
+        print("  cloth-simulation-filter not installed: no peer timing")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,51 @@
+"""``curbside evaluate ground PRED [TRUTH]``: type I, type II and total error (ISPRS convention).
+
+PRED is a classified cloud (class 2 = ground).  TRUTH is a second cloud of the same points in
+the same order whose classification is the truth (class 2 = ground, anything else object), or,
+with ``--truth-column NAME``, a column of PRED itself.  Writes PREFIX.json and PREFIX.png.
+"""
+from __future__ import annotations
+
+
+def add_parser(sub) -> None:
+    parser = sub.add_parser("ground", help="score a ground classification: type I, type II, total error (ISPRS)",
+                            description=__doc__.split("\n\n", 1)[1])
+    parser.add_argument("pred", metavar="PRED", help="classified cloud (class 2 = ground)")
+    parser.add_argument("truth", metavar="TRUTH", nargs="?", help="truth cloud, same points in the same order")
+    parser.add_argument("--truth-column", metavar="NAME",
+                        help="read the truth from this column of PRED (or of TRUTH) instead of its classification")
+    parser.add_argument("--out", metavar="PREFIX", help="report prefix (default: PRED's name + _ground_eval)")
+    parser.set_defaults(run=run)
+
+
+def run(args) -> int:
+    from pathlib import Path
+
+    import curbside
+    from ..errors import DataError, ParameterError
+    from ..evaluation.ground import ground_errors, plot_errors, write_json
+
+    pred_path = Path(args.pred)
+    pred = curbside.read(pred_path)
+    if args.truth is None and args.truth_column is None:
+        raise ParameterError("give a TRUTH cloud or --truth-column NAME (a truth column of PRED)")
+    truth_cloud = curbside.read(args.truth) if args.truth else pred
+    truth_name = args.truth_column or "classification"
+    if truth_name not in truth_cloud:
+        raise DataError(f"{args.truth or args.pred} has no {truth_name!r} column; got {', '.join(truth_cloud.column_names)}")
+    if "classification" not in pred:
+        raise DataError(f"{pred_path} has no classification column: run `curbside ground` on it first")
+    if len(truth_cloud) != len(pred):
+        raise DataError(f"PRED has {len(pred)} points and TRUTH {len(truth_cloud)}: they must be the same points, "
+                        "in the same order")
+    errors = ground_errors(pred["classification"], truth_cloud[truth_name])
+    errors["pred"] = str(pred_path)
+    errors["truth"] = str(args.truth or f"{pred_path}:{truth_name}")
+    prefix = Path(args.out) if args.out else pred_path.with_name(pred_path.name.split(".")[0] + "_ground_eval")
+    json_path = write_json(errors, prefix.with_name(prefix.name + ".json"))
+    png_path = plot_errors({pred_path.name.split(".")[0]: errors}, prefix.with_name(prefix.name + ".png"))
+    print(f"total error {errors['total_error']:.2f} %, type I {errors['type_i_error']:.2f} %, "
+          f"type II {errors['type_ii_error']:.2f} %, kappa {errors['kappa']:.1f} % "
+          f"({errors['points']} points, {errors['ground_points']} ground)")
+    print(f"report: {json_path}, {png_path}")
+    return 0

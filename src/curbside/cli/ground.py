@@ -1,0 +1,77 @@
+"""``curbside ground IN OUT [--method csf|histogram|plane|smrf] [--METHOD-PARAMETER ...] [--dtm DTM.asc]``.
+
+Writes OUT with class 2 on ground points; every input point is kept, in order.  Each method's
+parameters come from its dataclass, prefixed by the method name (``--csf-cloth-resolution``).
+"""
+from __future__ import annotations
+
+import dataclasses
+
+METHOD_NAMES = ["csf", "histogram", "plane", "smrf"]
+
+
+def _param_classes():
+    # Light imports only: the dataclasses live beside numba kernels, but the kernels compile lazily.
+    from ..ground import METHODS
+
+    return {name: METHODS[name][0] for name in METHOD_NAMES}
+
+
+def add_parser(sub) -> None:
+    from .. import params
+
+    parser = sub.add_parser(
+        "ground", help="classify ground points (CSF, histogram threshold, local plane, SMRF)",
+        description="Classify ground: OUT gets class 2 on ground points, every other point keeps its class "
+                    "(1 where it had none). Parameters of each method carry its name as prefix.")
+    parser.add_argument("input", metavar="IN", help="input point cloud")
+    parser.add_argument("output", metavar="OUT", help="output point cloud (format from the extension)")
+    parser.add_argument("--method", choices=METHOD_NAMES, default="csf",
+                        help="csf: cloth simulation (default); histogram: height threshold above the elevation "
+                             "peak; plane: RANSAC local planes; smrf: morphological, best on airborne tiles")
+    parser.add_argument("--dtm", metavar="DTM", help="also write the fitted surface as .asc (ESRI ASCII grid) or .npz")
+    for name, cls in _param_classes().items():
+        params.add_arguments(parser, cls, prefix=f"{name}_")
+    parser.set_defaults(run=run)
+
+
+def method_params(args):
+    """The chosen method's parameters; an option of another method that was changed is an error."""
+    from .. import params
+    from ..errors import ParameterError
+
+    chosen = None
+    for name, cls in _param_classes().items():
+        if name == args.method:
+            chosen = params.from_args(cls, args, prefix=f"{name}_")
+            continue
+        for f in dataclasses.fields(cls):
+            value = getattr(args, f"{name}_{f.name}", f.default)
+            if value != f.default:
+                raise ParameterError(f"--{name}-{f.name.replace('_', '-')} applies to --method {name}, "
+                                     f"not --method {args.method}")
+    return chosen
+
+
+def run(args) -> int:
+    from pathlib import Path
+
+    import curbside
+    from ..errors import InputFileError
+    from ..ground import apply_ground, classify_ground
+
+    params = method_params(args)
+    src, dst = Path(args.input), Path(args.output)
+    if dst.exists() and src.exists() and dst.resolve() == src.resolve():
+        raise InputFileError(f"{dst}: output would overwrite the input; choose another OUT")
+    cloud = curbside.read(src)
+    result = classify_ground(cloud, args.method, params)
+    curbside.write(apply_ground(cloud, result), dst)
+    print(f"{result.summary()}; wrote {dst}")
+    if args.dtm:
+        if result.surface is None:
+            raise InputFileError(f"method {args.method} makes no surface to write to {args.dtm}")
+        result.surface.write(args.dtm)
+        ny, nx = result.surface.shape
+        print(f"wrote the {nx} x {ny} surface at {result.surface.resolution:g} m to {args.dtm}")
+    return 0

@@ -1,0 +1,104 @@
+"""Cloth Simulation Filter: known geometry in, known answer out."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from curbside import Cloud
+from curbside.errors import DataError, ParameterError
+from curbside.ground import CSFParams, classify_ground
+from curbside.ground.csf import cloth_simulation_filter
+
+from .scenes import plane_with_boxes
+
+
+def test_flat_plane_is_ground_and_boxes_are_not():
+    xyz, truth = plane_with_boxes()
+    result = classify_ground(xyz, "csf", CSFParams(cloth_resolution=0.5))
+    assert result.mask[truth].mean() > 0.99
+    # Wall points within class_threshold of the ground are ground by definition; the rest is not.
+    high_object = ~truth & (xyz[:, 2] > 0.6)
+    assert not result.mask[high_object].any()
+    assert result.method == "csf" and result.info["steps"] >= 1
+
+
+def test_sloped_terrain_is_followed():
+    xyz, truth = plane_with_boxes(slope=0.15, boxes=((20.0, 20.0, 3.0, 4.0),))
+    result = classify_ground(xyz, "csf", CSFParams(cloth_resolution=0.5, rigidness=2))
+    assert result.mask[truth].mean() > 0.98
+    assert not result.mask[~truth & (xyz[:, 2] - 0.15 * xyz[:, 0] > 0.6)].any()
+
+
+def test_cloth_surface_height_at_known_locations():
+    xyz, _ = plane_with_boxes(slope=0.1, boxes=())
+    surface = classify_ground(xyz, "csf", CSFParams(cloth_resolution=1.0)).surface
+    assert surface.resolution == 1.0
+    for x, y in [(10.0, 10.0), (20.3, 31.7), (35.0, 5.0)]:
+        assert surface.sample(x, y) == pytest.approx(0.1 * x, abs=0.1)
+    # The grid covers the bounding box plus the paper's two-cell margin, no more.
+    ny, nx = surface.shape
+    assert surface.origin[0] == pytest.approx(xyz[:, 0].min() - 2.0)
+    assert nx == int(np.floor(np.ptp(xyz[:, 0]))) + 4 and ny == int(np.floor(np.ptp(xyz[:, 1]))) + 4
+
+
+def test_cloth_bridges_a_building_and_stays_under_its_roof():
+    xyz, truth = plane_with_boxes(boxes=((20.0, 20.0, 6.0, 10.0),))
+    surface = classify_ground(xyz, "csf").surface
+    assert surface.sample(20.0, 20.0) < 2.0  # rigid cloth spans the roof's inverted pit
+
+
+def test_tiles_agree_with_one_cloth():
+    xyz, truth = plane_with_boxes(size=60.0, boxes=((15.0, 15.0, 3.0, 3.0), (45.0, 40.0, 4.0, 5.0)))
+    one = classify_ground(xyz, "csf")
+    tiled = classify_ground(xyz, "csf", CSFParams(tile_size=25.0, tile_overlap=8.0))
+    assert tiled.info["tiles"] > 1
+    assert np.mean(one.mask == tiled.mask) > 0.99
+    assert np.isfinite(tiled.surface.heights).mean() > 0.9
+
+
+def test_same_input_same_output():
+    xyz, _ = plane_with_boxes()
+    a = cloth_simulation_filter(xyz)
+    b = cloth_simulation_filter(xyz)
+    assert np.array_equal(a.mask, b.mask) and np.array_equal(a.surface.heights, b.surface.heights)
+
+
+def test_slope_smooth_changes_only_free_particles():
+    xyz, truth = plane_with_boxes(slope=0.3, boxes=((20.0, 20.0, 3.0, 3.0),))
+    smooth = cloth_simulation_filter(xyz, CSFParams(slope_smooth=True, rigidness=3))
+    raw = cloth_simulation_filter(xyz, CSFParams(slope_smooth=False, rigidness=3))
+    assert smooth.mask[truth].mean() >= raw.mask[truth].mean()
+
+
+@pytest.mark.parametrize("kwargs, word", [
+    ({"cloth_resolution": -0.5}, "cloth_resolution"),
+    ({"cloth_resolution": 0.0}, "cloth_resolution"),
+    ({"rigidness": 4}, "rigidness"),
+    ({"rigidness": 0}, "rigidness"),
+    ({"time_step": 0.0}, "time_step"),
+    ({"iterations": 0}, "iterations"),
+    ({"class_threshold": -1.0}, "class_threshold"),
+])
+def test_bad_parameters_are_refused(kwargs, word):
+    with pytest.raises(ParameterError, match=word):
+        CSFParams(**kwargs)
+
+
+def test_nan_coordinates_are_refused():
+    xyz, _ = plane_with_boxes(boxes=())
+    xyz[5, 2] = np.nan
+    with pytest.raises(DataError, match="NaN"):
+        classify_ground(Cloud(xyz), "csf")
+
+
+def test_too_few_points_are_refused():
+    with pytest.raises(DataError, match="at least"):
+        classify_ground(np.zeros((2, 3)), "csf")
+
+
+def test_geographic_crs_is_refused():
+    from curbside.errors import CRSError
+
+    xyz, _ = plane_with_boxes(boxes=())
+    with pytest.raises(CRSError, match="projected"):
+        classify_ground(Cloud(xyz, crs="EPSG:4326"), "csf")

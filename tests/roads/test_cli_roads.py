@@ -1,0 +1,99 @@
+"""``curbside roads`` and ``curbside evaluate roads`` on small folders of synthetic frames."""
+from __future__ import annotations
+
+import csv
+import json
+
+import numpy as np
+import pytest
+
+import curbside
+from curbside import classes
+from curbside.cli.main import main
+from curbside.io.kitti import write_label
+
+from .synthetic import vlp16_frame
+
+N_FRAMES = 4
+
+
+@pytest.fixture(scope="module")
+def ride(tmp_path_factory):
+    """A straight street ridden 1 m per frame: frames (LAZ with a ground/building class), labels, truth, poses."""
+    root = tmp_path_factory.mktemp("ride")
+    (root / "velodyne").mkdir()
+    (root / "labels").mkdir()
+    truth_rows, pose_rows = [], []
+    for i in range(N_FRAMES):
+        cloud, truth, ground = vlp16_frame(seed=10 + i, left=3.0, right=None, n_azimuth=900)
+        cloud["classification"] = np.where(ground, classes.GROUND, classes.BUILDING).astype(np.uint8)
+        curbside.write(cloud, root / "velodyne" / f"{i:06d}.laz")
+        write_label(root / "labels" / f"{i:06d}.label", truth.astype(np.uint32))
+        truth_rows += [dict(frame=i, side="left", sidewalk=1, curb_offset=3.0, curb_height=0.12, transition="step"),
+                       dict(frame=i, side="right", sidewalk=0, curb_offset="", curb_height="", transition="none")]
+        pose_rows.append(dict(frame=i, time=0.1 * i, x=121000.0 + i, y=487000.0, z=0.0, roll=0.0, pitch=0.0, yaw=0.0))
+    for name, rows in (("frame_truth.csv", truth_rows), ("poses.csv", pose_rows)):
+        with open(root / name, "w", newline="") as fh:
+            w = csv.DictWriter(fh, fieldnames=list(rows[0]))
+            w.writeheader()
+            w.writerows(rows)
+    (root / "scene.json").write_text(json.dumps({"seed": 0}))
+    return root
+
+
+def test_folder_without_poses(ride, tmp_path):
+    out = tmp_path / "out"
+    assert main(["roads", str(ride), str(out), "--ground", "column"]) == 0
+    assert sorted(p.name for p in out.glob("*.laz")) == [f"{i:06d}.laz" for i in range(N_FRAMES)]
+    with open(out / "frames.csv") as fh:
+        rows = list(csv.DictReader(fh))
+    assert len(rows) == 2 * N_FRAMES
+    left = [r for r in rows if r["side"] == "left"]
+    assert all(r["status"] == "ok" and r["sidewalk"] == "1" for r in left)
+    assert all(abs(float(r["curb_offset"]) - 3.0) < 0.1 for r in left)
+    cloud = curbside.read(out / "000000.laz")
+    assert (cloud["classification"] == classes.SIDEWALK).any()
+
+
+def test_folder_with_poses_and_evaluation(ride, tmp_path):
+    out = tmp_path / "ride_out"
+    assert main(["roads", str(ride), str(out), "--ground", "column", "--poses", str(ride / "poses.csv")]) == 0
+    for name in ("ride.laz", "curbs.geojson", "sidewalks.geojson", "top_view.png", "sidewalk_width.png", "frames.csv"):
+        assert (out / name).is_file(), name
+    merged = curbside.read(out / "ride.laz")
+    assert merged.crs is not None and merged.crs.to_epsg() == 28992
+    assert merged.xyz[:, 0].min() > 120900
+    curbs = json.loads((out / "curbs.geojson").read_text())
+    left = [f for f in curbs["features"] if f["properties"]["side"] == "left"]
+    assert left, "a left curb line"
+    ys = np.array(left[0]["geometry"]["coordinates"])[:, 1]
+    assert np.all(np.abs(ys - (487000.0 + 3.0)) < 0.1)
+    walks = json.loads((out / "sidewalks.geojson").read_text())
+    assert walks["features"] and walks["features"][0]["properties"]["width_mean"] > 1.0
+
+    assert main(["evaluate", "roads", str(out), str(ride)]) == 0
+    report = json.loads((out / "roads_eval.json").read_text())
+    assert report["frames"]["left"]["tp"] == N_FRAMES and report["frames"]["right"]["tn"] == N_FRAMES
+    assert report["frames"]["left"]["curb_offset_error"]["median"] < 0.1
+    assert report["points"]["road"]["iou"] > 0.65
+    assert report["points"]["sidewalk"]["iou"] > 0.5
+    assert (out / "roads_eval.png").is_file()
+
+
+def test_poses_that_do_not_match_are_an_error(ride, tmp_path, capsys):
+    bad = tmp_path / "poses.csv"
+    bad.write_text("frame,time,x,y,z,roll,pitch,yaw\n100,0,0,0,0,0,0,0\n101,0.1,1,0,0,0,0,0\n")
+    assert main(["roads", str(ride), str(tmp_path / "o"), "--ground", "column", "--poses", str(bad)]) == 2
+    assert "do not belong" in capsys.readouterr().err
+    broken = tmp_path / "broken.csv"
+    broken.write_text("a,b\n1,2\n")
+    assert main(["roads", str(ride), str(tmp_path / "o2"), "--ground", "column", "--poses", str(broken)]) == 2
+    assert "lacks column" in capsys.readouterr().err
+
+
+def test_single_frame_and_missing_input(ride, tmp_path, capsys):
+    out = tmp_path / "one.laz"
+    assert main(["roads", str(ride / "velodyne" / "000000.laz"), str(out), "--ground", "column"]) == 0
+    assert len(curbside.read(out)) == len(curbside.read(ride / "velodyne" / "000000.laz"))
+    assert main(["roads", str(tmp_path / "nope.bin"), str(out)]) == 2
+    assert "no such" in capsys.readouterr().err

@@ -1,0 +1,126 @@
+"""Per-frame split on analytic streets: known curb in, known curb out."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from curbside import Cloud, classes
+from curbside.errors import DataError, ParameterError
+from curbside.roads import RoadParams, split_frame
+from curbside.roads.ride import Poses, rotation_rpy, trajectory_axis
+
+from .synthetic import vlp16_frame
+
+
+def _iou(pred, truth, code):
+    inter = np.sum((pred == code) & (truth == code))
+    union = np.sum((pred == code) | (truth == code))
+    return inter / union
+
+
+@pytest.fixture(scope="module")
+def step_frame():
+    return vlp16_frame(seed=1, left=3.0, right=None, height=0.12)
+
+
+def test_curb_step_known_offset_one_side(step_frame):
+    cloud, truth, ground = step_frame
+    res = split_frame(cloud, ground)
+    assert res.status == "ok"
+    left, right = res.sides["left"], res.sides["right"]
+    assert left.sidewalk and not right.sidewalk
+    assert abs(left.curb_offset - 3.0) < 0.05
+    assert 0.07 < left.curb_height < 0.17
+    assert len(res.classification) == len(cloud)
+    # Road near the sensor is road, the raised plateau beyond the curb on the left is sidewalk.
+    near = (np.abs(cloud.x) < 15) & ground
+    # Left of the axis, up to the curb: road.
+    assert np.mean(res.classification[near & (truth == classes.ROAD) & (cloud.y > 0)] == classes.ROAD) > 0.95
+    walk = near & (truth == classes.SIDEWALK)
+    assert np.mean(res.classification[walk] == classes.SIDEWALK) > 0.9
+    assert np.all(res.classification[near & (cloud.y < -0.5)] != classes.SIDEWALK)
+
+
+def test_non_ground_points_keep_their_class(step_frame):
+    cloud, truth, ground = step_frame
+    cloud = cloud.copy()
+    cloud["classification"] = np.where(ground, classes.ROAD, classes.BUILDING).astype(np.uint8)
+    res = split_frame(cloud, ground)
+    assert np.all(res.classification[~ground] == classes.BUILDING)
+    out = res.apply(cloud)
+    assert len(out) == len(cloud) and np.array_equal(out.xyz, cloud.xyz)
+
+
+def test_both_sides_and_point_iou():
+    cloud, truth, ground = vlp16_frame(seed=3, left=3.0, right=4.0)
+    res = split_frame(cloud, ground)
+    assert res.sides["left"].sidewalk and res.sides["right"].sidewalk
+    assert abs(res.sides["left"].curb_offset - 3.0) < 0.1
+    assert abs(res.sides["right"].curb_offset - 4.0) < 0.1
+    assert _iou(res.classification, truth, classes.ROAD) > 0.9
+
+
+def test_no_sidewalk_frame():
+    cloud, truth, ground = vlp16_frame(seed=2, left=None, right=None)
+    res = split_frame(cloud, ground)
+    assert not res.sides["left"].sidewalk and not res.sides["right"].sidewalk
+    near = np.abs(cloud.y) < 15
+    assert not np.any(res.classification[near] == classes.SIDEWALK)
+
+
+def test_ramp_transition_is_found():
+    # A smooth 0.8 m ramp: no sharp normal change, the paper's failure case.
+    cloud, truth, ground = vlp16_frame(seed=4, left=3.5, right=2.5, ramp=0.8)
+    res = split_frame(cloud, ground)
+    assert res.sides["left"].sidewalk and res.sides["right"].sidewalk
+    assert abs(res.sides["left"].curb_offset - 3.5) < 0.2
+    assert abs(res.sides["right"].curb_offset - 2.5) < 0.2
+
+
+def test_cones_left_on_the_ground_do_not_make_a_sidewalk():
+    cloud, truth, ground = vlp16_frame(seed=5, left=None, right=4.0, cones=6)
+    res = split_frame(cloud, ground)
+    assert not res.sides["left"].sidewalk
+    assert res.sides["right"].sidewalk and abs(res.sides["right"].curb_offset - 4.0) < 0.1
+
+
+def test_curved_road_with_trajectory_axis():
+    radius = 40.0
+    cloud, truth, ground = vlp16_frame(seed=6, left=3.0, right=4.0, radius=radius)
+    # Poses along the arc (sensor frame of the middle pose = this frame), heading along the tangent.
+    theta = np.linspace(-1.5, 1.5, 61)
+    M = np.tile(np.eye(4), (theta.size, 1, 1))
+    M[:, 0, 3] = radius * np.sin(theta)
+    M[:, 1, 3] = radius - radius * np.cos(theta)
+    M[:, :3, :3] = rotation_rpy(np.zeros_like(theta), np.zeros_like(theta), theta)
+    poses = Poses(M, np.arange(theta.size) * 0.1)
+    axis = trajectory_axis(poses.matrices, M[30], 60.0)
+    res = split_frame(cloud, ground, axis=axis)
+    assert res.sides["left"].sidewalk and res.sides["right"].sidewalk
+    assert abs(res.sides["left"].curb_offset - 3.0) < 0.1
+    assert abs(res.sides["right"].curb_offset - 4.0) < 0.1
+    assert _iou(res.classification, truth, classes.ROAD) > 0.85
+
+
+def test_frames_that_cannot_be_split_are_reported():
+    cloud, truth, ground = vlp16_frame(seed=1, left=3.0)
+    res = split_frame(cloud, np.zeros(len(cloud), bool))
+    assert res.status == "no_ground" and all(s.status == "no_ground" for s in res.sides.values())
+    few = np.zeros(len(cloud), bool)
+    few[:10] = True
+    assert split_frame(cloud, few).status == "too_few_points"
+    one_side = ground & (cloud.y > 0.5)
+    res = split_frame(cloud, one_side, axis=np.array([1.0, 0.0]))
+    assert res.sides["right"].status == "no_points" and not res.sides["right"].sidewalk
+    assert res.sides["left"].status == "ok"
+
+
+def test_bad_input_is_a_clear_error():
+    xyz = np.zeros((100, 3))
+    xyz[5, 2] = np.nan
+    with pytest.raises(DataError, match="NaN"):
+        split_frame(Cloud(xyz), np.ones(100, bool))
+    with pytest.raises(DataError, match="ground mask"):
+        split_frame(Cloud(np.zeros((10, 3))), np.ones(9, bool))
+    with pytest.raises(ParameterError):
+        RoadParams(strip_width=-1.0)
