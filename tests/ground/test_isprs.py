@@ -10,20 +10,21 @@ import pytest
 
 import curbside
 from curbside.evaluation.ground import ground_errors
-from curbside.ground import CSFParams, SMRFParams, classify_ground
+from curbside.ground import AIRBORNE_PARAMS, classify_ground
 
 from ..conftest import shared_file
 
-# One parameter set for every sample (see the report in benchmarks/ground_bench.py --isprs).
-ISPRS_CSF = CSFParams()
-ISPRS_SMRF = SMRFParams()
-# sample -> (CSF bound, SMRF bound), total error in percent: measured + margin.
+# One parameter set for every sample (benchmarks/ground_bench.py --isprs prints the table).
+ISPRS_CSF = AIRBORNE_PARAMS["csf"]
+ISPRS_SMRF = AIRBORNE_PARAMS["smrf"]
+# sample -> (CSF bound, SMRF bound), total error in percent: measured (CSF 13.89, 6.06, 7.50,
+# 5.60, 7.92, mean 8.19; SMRF 9.12, 1.94, 1.39, 3.75, 3.23, mean 3.89) plus a margin.
 BOUNDS = {
-    "samp11": (99.0, 99.0),
-    "samp21": (99.0, 99.0),
-    "samp31": (99.0, 99.0),
-    "samp51": (99.0, 99.0),
-    "samp61": (99.0, 99.0),
+    "samp11": (15.5, 10.0),
+    "samp21": (7.0, 2.5),
+    "samp31": (8.5, 2.0),
+    "samp51": (6.5, 4.5),
+    "samp61": (9.0, 4.0),
 }
 
 
@@ -36,3 +37,11 @@ def test_isprs_sample_total_error(sample):
     smrf = ground_errors(classify_ground(cloud, "smrf", ISPRS_SMRF).mask, truth)
     assert csf["total_error"] < csf_bound, csf
     assert smrf["total_error"] < smrf_bound, smrf
+
+
+def test_isprs_mean_total_error_of_smrf_is_below_four_percent():
+    errors = []
+    for sample in sorted(BOUNDS):
+        cloud = curbside.read(shared_file(f"isprs/{sample}-utm.laz"))
+        errors.append(ground_errors(classify_ground(cloud, "smrf", ISPRS_SMRF).mask, cloud["classification"])["total_error"])
+    assert np.mean(errors) < 4.0, errors

@@ -267,3 +267,14 @@ def test_bad_arguments(street_file):
         copc.CopcParams(grid_cells=100)
     with pytest.raises(ParameterError, match="point format 6, 7 or 8"):
         curbside.write(Cloud([[0.0, 0, 0]]), street_file.parent / "x.copc.laz", point_format=3)
+
+
+def test_compound_crs_and_crs_argument(tmp_path):
+    cloud = Cloud(np.round(np.random.default_rng(5).uniform(0, 50, (2_000, 3)), 3) + [121_000.0, 487_000.0, 0.0])
+    path = tmp_path / "rd.copc.laz"
+    copc.write_copc_streaming(iter([cloud]), path, crs="EPSG:7415")
+    back = curbside.read(path)
+    assert back.crs is not None and back.crs.is_compound and back.crs.to_epsg() == 7415
+    with pytest.raises(ParameterError, match="3-D bounds"):
+        copc.write_copc_streaming(iter([cloud] * 3), tmp_path / "b.copc.laz", bounds=(0, 0, 1, 1),
+                                  params=copc.CopcParams(points_in_memory=1_000))

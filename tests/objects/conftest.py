@@ -37,11 +37,11 @@ def synthetic_street(seed: int):
 
 @pytest.fixture(scope="session")
 def synthetic_objects():
-    """An ObjectDataset from 12 synthetic streets."""
+    """An ObjectDataset from 24 synthetic streets."""
     from curbside.objects.dataset import ObjectDataset, objects_from_cloud
 
     sets = []
-    for seed in range(12):
+    for seed in range(24):
         xyz, cls, _ = synthetic_street(seed)
         sets.append(objects_from_cloud(xyz, cls, source=f"syn{seed}"))
     return ObjectDataset.concat(sets)

@@ -40,7 +40,7 @@ def test_paper_bpnn_architecture(synthetic_objects):
                                           ("random_forest", "extended"), ("gradient_boosting", "extended")])
 def test_methods_learn_synthetic_objects(synthetic_objects, method, fset):
     d = synthetic_objects
-    train = np.isin(d.source, [f"syn{k}" for k in range(8)])
+    train = np.isin(d.source, [f"syn{k}" for k in range(16)])
     model = ObjectClassifier(method, fset, max_iter=(400 if method == "bpnn" else 40 if method == "gradient_boosting" else None))
     model.fit(d.matrix(fset)[train], d.y[train])
     pred = model.predict(d.matrix(fset)[~train])

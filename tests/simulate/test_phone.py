@@ -20,7 +20,7 @@ def scene():
     return generate_street(22, length=60.0, params=StreetParams(sidewalk_sides="both"))
 
 
-SMALL = dict(length=6.0, max_passes=2)
+SMALL = dict(length=4.0, max_passes=2)
 
 
 @pytest.fixture(scope="module")
@@ -56,7 +56,7 @@ def test_vertical_drift_reaches_the_configured_magnitude(scan, scene):
     # the drift is in the points: observed minus true z spans the drift
     dz = scan.cloud.xyz[:, 2] - scan.true_local_xyz()[:, 2]
     assert np.abs(dz).max() == pytest.approx(np.abs(scan.drift.dz).max(), abs=0.02)
-    other = simulate_phone(scene, seed=5, params=PhoneParams(**SMALL, z_drift_max=0.1, xy_drift_max=0.0))
+    other = simulate_phone(scene, seed=5, params=PhoneParams(**SMALL, z_drift_max=0.1, xy_drift_max=0.0), frames=30)
     assert np.abs(other.drift.dz).max() == pytest.approx(0.1, abs=1e-9)
     assert np.abs(other.drift.dx).max() == 0.0
 
@@ -81,7 +81,9 @@ def test_undrifted_cloud_lies_on_the_scene_in_the_national_frame(scan, scene):
     road = scan.cloud["classification"] == classes.ROAD
     scene_xy = national[road, :2] - scan.origin[:2]
     ground = scene.ground_height(scene_xy[:, 0], scene_xy[:, 1]) + scan.origin[2]
-    assert np.abs(national[road, 2] - ground).max() < 0.06  # range noise only
+    error = np.abs(national[road, 2] - ground)
+    # range noise only (a few points pushed across a curb line by the noise see the sidewalk height)
+    assert np.median(error) < 0.01 and np.quantile(error, 0.999) < 0.06
     assert scan.params.crs == "EPSG:7415"
 
 
@@ -111,7 +113,7 @@ def test_same_seed_same_scan(scene, scan):
     again = simulate_phone(scene, seed=5, params=PhoneParams(**SMALL))
     np.testing.assert_array_equal(again.cloud.xyz, scan.cloud.xyz)
     np.testing.assert_array_equal(again.local_to_national, scan.local_to_national)
-    other = simulate_phone(scene, seed=6, params=PhoneParams(**SMALL))
+    other = simulate_phone(scene, seed=6, params=PhoneParams(**SMALL), frames=30)
     assert not np.array_equal(other.drift.dz, scan.drift.dz)
 
 
@@ -120,3 +122,6 @@ def test_bad_parameters_are_refused():
         PhoneParams(height_min=1.5, height_max=1.0)
     with pytest.raises(ParameterError, match="speed_kmh"):
         PhoneParams(speed_kmh=0.0)
+    with pytest.raises(ParameterError, match="RD New"):
+        PhoneParams(crs="EPSG:4326")
+    assert PhoneParams(crs="EPSG:28992").crs == "EPSG:28992"

@@ -100,13 +100,10 @@ def synthetic_terrain(seed: int = 0, size: float = 60.0, density: float = 4.0):
     n_buildings = int(size * size / 1800.0)
     for _ in range(max(n_buildings - 2, 0)):
         buildings.append((*rng.uniform(10, size - 10, 2), rng.uniform(4, 12), rng.uniform(4, 20)))
-    cell = np.floor(x / 25.0).astype(np.int64) * 100000 + np.floor(y / 25.0).astype(np.int64)
-    order = np.argsort(cell, kind="stable")
     for cx, cy, half, h in buildings:
         inside = (np.abs(x - cx) < half) & (np.abs(y - cy) < half)
         z[inside] = terrain(cx, cy) + h + rng.normal(0, 0.03, inside.sum())
         ground[inside] = False
-    del order, cell
     for _ in range(max(int(size * size / 450.0), 8)):
         cx, cy = rng.uniform(5, size - 5, 2)
         radius = rng.uniform(1.5, 4.0)
@@ -118,37 +115,54 @@ def synthetic_terrain(seed: int = 0, size: float = 60.0, density: float = 4.0):
     return np.column_stack([x, y, z]), ground
 
 
-def run_demo(out_dir: Path, seed: int) -> list[str]:
-    import curbside
-    from curbside.evaluation.ground import ground_errors
-    from curbside.ground import CSFParams, apply_ground, classify_ground
+#: Truth classes that are terrain for a ground filter (ground, road, sidewalk, curb, marking).
+GROUND_TRUTH_CLASSES = (2, 11, 64, 65, 66)
 
-    out_dir = Path(out_dir)
+
+def simulated_frame(seed: int):
+    """Frame 1 of a simulated VLP-16 bicycle ride (``curbside.simulate``): (cloud, is_ground, source)
+    with the truth classes removed from the cloud; None when the simulator is not available."""
+    try:
+        from curbside.simulate.ride import simulate_ride
+        from curbside.simulate.scene import generate_street
+    except ImportError:
+        return None
+    frame = simulate_ride(generate_street(seed), seed, n_frames=2).frames[1]
+    truth = np.isin(frame["classification"], GROUND_TRUTH_CLASSES)
     from curbside.cloud import Cloud
 
-    xyz, truth, ring = synthetic_street_frame(seed)
-    cloud, source = Cloud(xyz, ring=ring), "synthetic VLP-16 street frame"
-    try:
-        from curbside import simulate
+    cloud = Cloud(frame.xyz, {k: v for k, v in frame.columns.items() if k not in ("classification", "instance")},
+                  crs=frame.crs, meta=frame.meta)
+    return cloud, truth, "simulated VLP-16 bicycle frame (curbside.simulate)"
 
-        frame = getattr(simulate, "demo_frame", None)
-        if callable(frame):
-            cloud, truth = frame(seed)
-            source = "curbside.simulate frame"
-    except Exception:  # noqa: BLE001 - the synthetic frame stands in
-        pass
-    params = CSFParams(cloth_resolution=0.5, rigidness=3, class_threshold=0.3)
+
+def run_demo(out_dir: Path, seed: int) -> list[str]:
+    import curbside
+    from curbside.cloud import Cloud
+    from curbside.evaluation.ground import ground_errors, plot_errors, write_json
+    from curbside.ground import STREET_FRAME_PARAMS, apply_ground, classify_ground
+
+    out_dir = Path(out_dir)
+    frame = simulated_frame(seed)
+    if frame is None:
+        xyz, truth, ring = synthetic_street_frame(seed)
+        frame = Cloud(xyz, ring=ring), truth, "synthetic VLP-16 street frame"
+    cloud, truth, source = frame
+    params = STREET_FRAME_PARAMS["csf"]
     classify_ground(cloud, "csf", params)  # compile (cached on disk after the first run)
     t0 = time.perf_counter()
     result = classify_ground(cloud, "csf", params)
     elapsed = time.perf_counter() - t0
-    labelled = apply_ground(cloud, result)
-    curbside.write(labelled, out_dir / "ground.laz")
+    curbside.write(apply_ground(cloud, result), out_dir / "ground.laz")
     result.surface.write(out_dir / "ground_dtm.asc")
     errors = ground_errors(result.mask, truth)
+    write_json(errors, out_dir / "ground_eval.json")
+    plot_errors({"CSF": errors}, out_dir / "ground_eval.png", title=f"CSF on a {source.split(' (')[0]}")
+    ny, nx = result.surface.shape
     return [
-        f"{source}: {len(cloud)} points, CSF {1000 * elapsed:.1f} ms, {result.n_ground} ground",
-        f"errors vs truth: total {errors['total_error']:.2f} %, type I {errors['type_i_error']:.2f} %, "
-        f"type II {errors['type_ii_error']:.2f} %",
-        f"wrote {out_dir / 'ground.laz'} and the cloth DTM {out_dir / 'ground_dtm.asc'}",
+        f"{source}: {len(cloud)} points; CSF {1000 * elapsed:.1f} ms, {result.n_ground} ground "
+        f"({100 * result.ground_fraction:.0f} %), cloth {nx} x {ny} at {params.cloth_resolution:g} m",
+        f"errors vs truth (ISPRS convention): total {errors['total_error']:.2f} %, "
+        f"type I {errors['type_i_error']:.2f} %, type II {errors['type_ii_error']:.2f} %",
+        f"wrote {out_dir / 'ground.laz'}, the cloth DTM {out_dir / 'ground_dtm.asc'}, ground_eval.json/.png",
     ]

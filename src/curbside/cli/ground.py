@@ -29,6 +29,9 @@ def add_parser(sub) -> None:
     parser.add_argument("--method", choices=METHOD_NAMES, default="csf",
                         help="csf: cloth simulation (default); histogram: height threshold above the elevation "
                              "peak; plane: RANSAC local planes; smrf: morphological, best on airborne tiles")
+    parser.add_argument("--preset", choices=["airborne", "street-frame"],
+                        help="start from a measured parameter set: airborne (ISPRS samples; csf, smrf) or "
+                             "street-frame (VLP-16 frames; csf); options given explicitly still win")
     parser.add_argument("--dtm", metavar="DTM", help="also write the fitted surface as .asc (ESRI ASCII grid) or .npz")
     for name, cls in _param_classes().items():
         params.add_arguments(parser, cls, prefix=f"{name}_")
@@ -44,6 +47,17 @@ def method_params(args):
     for name, cls in _param_classes().items():
         if name == args.method:
             chosen = params.from_args(cls, args, prefix=f"{name}_")
+            preset = getattr(args, "preset", None)
+            if preset:
+                from ..ground import PRESETS
+
+                if name not in PRESETS[preset]:
+                    raise ParameterError(f"preset {preset!r} has no parameters for --method {name}; it covers "
+                                         f"{', '.join(PRESETS[preset])}")
+                base = PRESETS[preset][name]
+                changed = {f.name: getattr(chosen, f.name) for f in dataclasses.fields(cls)
+                           if getattr(chosen, f.name) != f.default}
+                chosen = dataclasses.replace(base, **changed)
             continue
         for f in dataclasses.fields(cls):
             value = getattr(args, f"{name}_{f.name}", f.default)

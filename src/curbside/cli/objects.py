@@ -81,6 +81,9 @@ def _classify(args, scene: Path, out_dir: Path) -> int:
         from ..errors import ParameterError
 
         raise ParameterError(f"{out_dir}: exists and is not a folder; OUT_DIR is the folder for the products")
+    from ..io.registry import check_readable
+
+    check_readable(scene)  # a missing scene is reported before a model is loaded
     model = load_model(args.model)
     cloud = cio.read(scene)
     cloud.check_finite(str(scene))

@@ -35,6 +35,20 @@ METHODS = {
     "smrf": (SMRFParams, simple_morphological_filter),
 }
 
+#: One parameter set per method for airborne tiles, chosen on the five ISPRS reference samples in
+#: ../shared/data/isprs (same set for every sample; tests/ground/test_isprs.py holds the errors).
+AIRBORNE_PARAMS = {
+    "csf": CSFParams(slope_scalar=1.0),
+    "smrf": SMRFParams(slope=0.1),
+}
+#: CSF for single VLP-16 street frames, chosen on simulated bicycle frames (curbside.simulate) and
+#: synthetic street canyons: a 2 m cloth is enough for a road and 4-8x faster than 1 m.
+STREET_FRAME_PARAMS = {
+    "csf": CSFParams(cloth_resolution=2.0, class_threshold=0.3),
+}
+#: Named parameter sets (``curbside ground --preset NAME``).
+PRESETS = {"airborne": AIRBORNE_PARAMS, "street-frame": STREET_FRAME_PARAMS}
+
 
 def classify_ground(cloud, method: str = "csf", params=None, *, require_ground: bool = True) -> GroundResult:
     """Run one ground filter on a Cloud (or an (N, 3) array) and return its :class:`GroundResult`.
@@ -75,7 +89,7 @@ def apply_ground(cloud, result: GroundResult):
 
 
 __all__ = [
-    "classify_ground", "apply_ground", "GroundResult", "DTMGrid", "METHODS",
+    "classify_ground", "apply_ground", "GroundResult", "DTMGrid", "METHODS", "AIRBORNE_PARAMS", "STREET_FRAME_PARAMS", "PRESETS",
     "CSFParams", "cloth_simulation_filter", "HistogramParams", "histogram_threshold", "PlaneParams", "local_plane",
     "SMRFParams", "simple_morphological_filter",
 ]

@@ -36,6 +36,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from ..errors import ParameterError
 from ..params import validate
 from .base import DTMGrid, GroundResult, coordinates, lazy_njit
 
@@ -77,6 +78,12 @@ class CSFParams:
         "help": "slope_smooth: largest terrain step between neighbouring particles, m", "range": (0, None)})
     convergence_threshold: float = field(default=0.005, metadata={
         "help": "stop once no free particle moves more than this in one step, m", "range": (0, None)})
+    collision_height: str = field(default="nearest", metadata={
+        "help": "terrain under a particle: 'nearest' point (the original CSF) or 'lowest' point of its cell "
+                "(empty cells then take the lowest of their row/column neighbours)"})
+    slope_scalar: float = field(default=0.0, metadata={
+        "help": "curbside extension: class_threshold grows by this times the cloth's local slope "
+                "(as SMRF's scalar); 0 = the paper's fixed threshold", "range": (0, None), "strict_lower": False})
     tile_size: float = field(default=0.0, metadata={
         "help": "process areas larger than this (m) in square tiles with an overlap; 0 = one cloth",
         "range": (0, None), "strict_lower": False})
@@ -86,12 +93,15 @@ class CSFParams:
 
     def __post_init__(self):
         validate(self)
+        if self.collision_height not in ("nearest", "lowest"):
+            raise ParameterError(f"CSFParams.collision_height = {self.collision_height!r}: use 'nearest' or 'lowest'")
 
 
 # --------------------------------------------------------------------------- numba kernels
 @lazy_njit
-def _rasterize(x, y, h, x0, y0, res, nx, ny):
-    """Per particle: inverted height of the nearest point (-inf where none)."""
+def _rasterize(x, y, h, x0, y0, res, nx, ny, lowest):
+    """Per particle: inverted height of the nearest point, or with ``lowest`` of the lowest
+    point (highest inverted) among the points nearest to it; -inf where none."""
     size = nx * ny
     heights = np.full(size, -np.inf)
     best = np.full(size, np.inf)
@@ -99,6 +109,10 @@ def _rasterize(x, y, h, x0, y0, res, nx, ny):
         col = int((x[k] - x0) / res + 0.5)
         row = int((y[k] - y0) / res + 0.5)
         idx = row * nx + col
+        if lowest:
+            if h[k] > heights[idx]:
+                heights[idx] = h[k]
+            continue
         dx = x[k] - (x0 + col * res)
         dy = y[k] - (y0 + row * res)
         d = dx * dx + dy * dy
@@ -109,49 +123,53 @@ def _rasterize(x, y, h, x0, y0, res, nx, ny):
 
 
 @lazy_njit
-def _fill_holes(heights, nx, ny):
-    """Give empty particles the value of the nearest filled particle along their row or column;
+def _fill_holes(heights, nx, ny, lowest):
+    """Give empty particles the value of the nearest filled particle along their row or column
+    (with ``lowest``: the lowest terrain, i.e. highest inverted value, of the four directions);
     particles whose row and column are both empty take a breadth-first nearest value."""
     size = nx * ny
     filled = np.isfinite(heights)
     out = heights.copy()
     best = np.full(size, np.int64(1) << 40)
-    # Along rows: nearest filled to the right (+x) then the left (-x).
+
+    def take(p, dist, value):
+        if lowest:
+            if value > out[p] or not np.isfinite(out[p]):
+                out[p] = value
+        elif dist < best[p]:
+            best[p] = dist
+            out[p] = value
+
     for j in range(ny):
         last = -1
-        for i in range(nx - 1, -1, -1):
+        for i in range(nx - 1, -1, -1):  # nearest filled to the right (+x)
             p = j * nx + i
             if filled[p]:
                 last = i
             elif last >= 0:
-                best[p] = last - i
-                out[p] = heights[j * nx + last]
+                take(p, last - i, heights[j * nx + last])
         last = -1
-        for i in range(nx):
+        for i in range(nx):  # to the left
             p = j * nx + i
             if filled[p]:
                 last = i
-            elif last >= 0 and i - last < best[p]:
-                best[p] = i - last
-                out[p] = heights[j * nx + last]
-    # Along columns: -y then +y.
+            elif last >= 0:
+                take(p, i - last, heights[j * nx + last])
     for i in range(nx):
         last = -1
-        for j in range(ny):
+        for j in range(ny):  # below (-y)
             p = j * nx + i
             if filled[p]:
                 last = j
-            elif last >= 0 and j - last < best[p]:
-                best[p] = j - last
-                out[p] = heights[last * nx + i]
+            elif last >= 0:
+                take(p, j - last, heights[last * nx + i])
         last = -1
-        for j in range(ny - 1, -1, -1):
+        for j in range(ny - 1, -1, -1):  # above
             p = j * nx + i
             if filled[p]:
                 last = j
-            elif last >= 0 and last - j < best[p]:
-                best[p] = last - j
-                out[p] = heights[last * nx + i]
+            elif last >= 0:
+                take(p, last - j, heights[last * nx + i])
     # Breadth-first from every particle that has a value now, for the rest.
     queue = np.empty(size, dtype=np.int64)
     head = 0
@@ -185,7 +203,10 @@ def _simulate(terrain, nx, ny, start, rigidness, time_step, iterations, converge
     """Drop the cloth onto the inverted terrain; returns positions, free flags, steps run.
 
     The cloth lives in a grid padded by two absent particles on every side, so a neighbour is
-    one table offset away and needs no bounds test; only free particles are stepped.
+    one table offset away and needs no bounds test, and a constraint is branch-free: particle p
+    moves by ``d * pull_self[state[q]]`` and q by ``-d * pull_other[state[q]]`` (d = q - p), with
+    the original's factors for a free or a pinned q and zero for an absent one.  Only free
+    particles are stepped.
     """
     pad = 2
     wide = nx + 2 * pad
@@ -208,7 +229,12 @@ def _simulate(terrain, nx, ny, start, rigidness, time_step, iterations, converge
     accel = -GRAVITY * time_step * time_step
     sm = single[rigidness]
     dm = double[rigidness]
-    keep = (1.0 - sm) * (1.0 - sm)  # a free-pinned constraint, applied from both of its ends
+    pull_self = np.zeros(3)
+    pull_other = np.zeros(3)
+    pull_self[FREE] = dm
+    pull_other[FREE] = dm
+    # A free-pinned constraint is applied from both of its ends in the original: twice.
+    pull_self[PINNED] = 1.0 - (1.0 - sm) * (1.0 - sm)
     steps = 0
     for _ in range(iterations):
         steps += 1
@@ -223,12 +249,9 @@ def _simulate(terrain, nx, ny, start, rigidness, time_step, iterations, converge
             for k in range(n_nb):
                 q = p + offsets[k]
                 s = state[q]
-                if s == FREE:
-                    c = (pos[q] - here) * dm
-                    here += c
-                    pos[q] -= c
-                elif s == PINNED:
-                    here = pos[q] - (pos[q] - here) * keep
+                d = pos[q] - here
+                here += d * pull_self[s]
+                pos[q] -= d * pull_other[s]
             pos[p] = here
         max_diff = 0.0
         w = 0
@@ -372,7 +395,8 @@ def _run_cloth(xyz: np.ndarray, params: CSFParams, timings: dict):
     lo = xyz[:, :2].min(axis=0)
     hi = xyz[:, :2].max(axis=0)
     x0, y0, nx, ny = _cloth_grid(lo, hi, res)
-    terrain = _fill_holes(_rasterize(x, y, inverted, x0, y0, res, nx, ny), nx, ny)
+    lowest = params.collision_height == "lowest"
+    terrain = _fill_holes(_rasterize(x, y, inverted, x0, y0, res, nx, ny, lowest), nx, ny, lowest)
     t1 = time.perf_counter()
     pos, movable, steps = _simulate(terrain, nx, ny, float(inverted.max() + CLOTH_START_OFFSET),
                                     int(params.rigidness), float(params.time_step), int(params.iterations),
@@ -384,6 +408,13 @@ def _run_cloth(xyz: np.ndarray, params: CSFParams, timings: dict):
                       MIN_COMPONENT_FOR_SLOPE_SMOOTH)
     t3 = time.perf_counter()
     mask = _classify(x, y, inverted, pos, x0, y0, res, nx, float(params.class_threshold))
+    if params.slope_scalar > 0:
+        # Steep terrain: the cloth lags behind the slope, so allow more distance where it is steep.
+        cloth = pos.reshape(ny, nx)
+        gy, gx = np.gradient(cloth, res)
+        slope = DTMGrid((x0, y0), res, np.hypot(gx, gy)).sample(x, y)
+        heights = DTMGrid((x0, y0), res, cloth).sample(x, y)
+        mask = np.abs(heights - inverted) < params.class_threshold + params.slope_scalar * slope
     t4 = time.perf_counter()
     for key, dt in (("rasterize", t1 - t), ("simulate", t2 - t1), ("slope_smooth", t3 - t2), ("classify", t4 - t3)):
         timings[key] = timings.get(key, 0.0) + dt

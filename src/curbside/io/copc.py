@@ -58,7 +58,7 @@ log = logging.getLogger(__name__)
 _INFO_VLR_SIZE = 160  # COPC 1.0 info VLR payload
 _EVLR_HEADER = struct.Struct("<H16sHQ32s")  # 60 bytes
 _ENTRY = struct.Struct("<iiiiQii")  # VoxelKey (level, x, y, z), offset, byte size, point count
-_MAX_LEVEL = 20  # 3 x 20 bits of node key fit an int64 code
+_MAX_LEVEL = 19  # 3 x 19 bits of node key and 5 of level fit an int64 code
 
 
 @dataclass(frozen=True)
@@ -216,21 +216,80 @@ class _Cube:
             return cube
         raise DataError(f"cannot fit an octree cube around bounds {mins.tolist()} .. {maxs.tolist()}")
 
+    def contains_all(self, p: np.ndarray) -> bool:
+        lo, hi = _minmax(p)
+        return bool((lo >= self.mins).all() and (hi <= self.maxs).all())
+
     def contains(self, p: np.ndarray) -> np.ndarray:
         return ((p >= self.mins) & (p <= self.maxs)).all(axis=1)
 
-    def keys_at(self, p: np.ndarray, level: int) -> np.ndarray:
-        """Octree key (n, 3) of each point at ``level``, stepping down from the root."""
-        keys = np.zeros((len(p), 3), dtype=np.int64)
-        for lv in range(1, level + 1):
-            keys = self.step_down(p, keys, lv)
-        return keys
+    def cell_codes(self, p: np.ndarray, level: int) -> np.ndarray:
+        """Octree cell of each point at ``level`` as ``(x << 2 level) | (y << level) | z``."""
+        return _cell_codes(np.ascontiguousarray(p), np.ascontiguousarray(self.mins), self.side0, level)
 
-    def step_down(self, p: np.ndarray, keys: np.ndarray, child_level: int) -> np.ndarray:
-        # child bounds nest exactly in the parent's in float (power-of-two sides), and the point
-        # is in the lower child iff it lies below the shared face
-        mid = self.mins + (2 * keys + 1) * self.side(child_level)
-        return 2 * keys + (p >= mid)
+
+def _decode(code: int, level: int) -> tuple[int, int, int, int]:
+    mask = (1 << level) - 1
+    return level, code >> (2 * level), (code >> level) & mask, code & mask
+
+
+@njit(cache=True)
+def _cell_codes(p, mins, side0, level):
+    # step down from the root with the octree kernel's (and laspy's) arithmetic
+    out = np.empty(p.shape[0], np.int64)
+    for i in range(p.shape[0]):
+        code = np.int64(0)
+        for a in range(3):
+            k = np.int64(0)
+            for lv in range(1, level + 1):
+                kk = 2 * k
+                mid = mins[a] + (kk + 1) * (side0 / 2.0 ** lv)
+                k = kk + 1 if p[i, a] >= mid else kk
+            code = (code << level) | k
+        out[i] = code
+    return out
+
+
+@njit(cache=True)
+def _group_order(codes):
+    """Counting sort by code: (order, group starts, group codes), groups in first-seen order."""
+    n = codes.shape[0]
+    bits = 4
+    while (1 << bits) < 2 * n:
+        bits += 1
+    mask = (1 << bits) - 1
+    shift = 64 - bits
+    table_code = np.empty(1 << bits, np.int64)
+    table_id = np.full(1 << bits, -1, np.int32)
+    group = np.empty(n, np.int32)
+    uniq = np.empty(n, np.int64)
+    counts = np.zeros(n + 1, np.int64)
+    k = 0
+    for i in range(n):
+        code = codes[i]
+        h = _slot(code, shift)
+        while True:
+            g = table_id[h]
+            if g == -1:
+                table_code[h] = code
+                table_id[h] = k
+                uniq[k] = code
+                g = k
+                k += 1
+                break
+            if table_code[h] == code:
+                break
+            h = (h + 1) & mask
+        group[i] = g
+        counts[g + 1] += 1
+    starts = np.cumsum(counts[: k + 1])
+    fill = starts[:k].copy()
+    order = np.empty(n, np.int64)
+    for i in range(n):
+        g = group[i]
+        order[fill[g]] = i
+        fill[g] += 1
+    return order, starts, uniq[:k]
 
 
 def _max_level(cube: _Cube, scales, grid_cells: int) -> int:
@@ -368,12 +427,14 @@ def _octree_kernel(p, mins, side0, grid, cap, first_ruled, max_level, level_out,
 
 def _nodes_of(level: np.ndarray, key: np.ndarray):
     """Group point indices by node: yields ((level, x, y, z), indices), coarse levels first."""
-    order = np.lexsort((key[:, 2], key[:, 1], key[:, 0], level))
-    lv, k = level[order], key[order]
-    change = np.flatnonzero((np.diff(lv) != 0) | (np.diff(k, axis=0) != 0).any(axis=1)) + 1
-    bounds = np.concatenate([[0], change, [len(order)]])
-    for a, b in zip(bounds[:-1], bounds[1:]):
-        yield (int(lv[a]), int(k[a, 0]), int(k[a, 1]), int(k[a, 2])), order[a:b]
+    lv = level.astype(np.int64)
+    k = key.astype(np.int64)
+    code = (((k[:, 0] << (2 * lv)) | (k[:, 1] << lv) | k[:, 2]) << 5) | lv  # 3 x 19 + 5 bits
+    order, starts, uniq = _group_order(code)
+    group_level = uniq & 31
+    for g in np.lexsort((uniq, group_level)).tolist():
+        node = _decode(int(uniq[g]) >> 5, int(group_level[g]))
+        yield node, order[starts[g]:starts[g + 1]]
 
 
 # -- the file --------------------------------------------------------------------------------
@@ -459,18 +520,43 @@ class _Stats:
         if not len(p):
             return
         self.count += len(p)
-        self.mins = np.minimum(self.mins, p.min(axis=0))
-        self.maxs = np.maximum(self.maxs, p.max(axis=0))
+        lo, hi = _minmax(p)
+        self.mins = np.minimum(self.mins, lo)
+        self.maxs = np.maximum(self.maxs, hi)
         gps = np.asarray(record.gps_time)
         self.gps_min, self.gps_max = min(self.gps_min, float(gps.min())), max(self.gps_max, float(gps.max()))
         returns = np.bincount(np.asarray(record.return_number), minlength=16)
         self.by_return += returns[1:16].astype(np.uint64)
 
 
+@njit(cache=True)
+def _minmax(p):
+    # one pass over the rows; numpy's axis-0 reductions stride badly on (n, 3)
+    lo = p[0].copy()
+    hi = p[0].copy()
+    for i in range(1, p.shape[0]):
+        for a in range(3):
+            v = p[i, a]
+            if v < lo[a]:
+                lo[a] = v
+            elif v > hi[a]:
+                hi[a] = v
+    return lo, hi
+
+
+def _take(array: np.ndarray, index: np.ndarray) -> np.ndarray:
+    """``array[index]`` for packed records, through an opaque view (numpy copies those 20x faster)."""
+    raw = array.view(f"V{array.dtype.itemsize}")
+    return np.take(raw, index).view(array.dtype)
+
+
 def _coords(array: np.ndarray, header) -> np.ndarray:
     """Real coordinates of packed records, computed as laspy computes ``points.x``."""
-    s, o = header.scales, header.offsets
-    return np.column_stack([array["X"] * s[0] + o[0], array["Y"] * s[1] + o[1], array["Z"] * s[2] + o[2]])
+    p = np.empty((len(array), 3))
+    for axis, name in enumerate("XYZ"):
+        np.multiply(array[name], header.scales[axis], out=p[:, axis])
+        p[:, axis] += header.offsets[axis]
+    return p
 
 
 # -- spilling --------------------------------------------------------------------------------
@@ -487,19 +573,15 @@ class _Spill:
     def path(self, cell) -> Path:
         return self.folder / ("cell-%d-%d-%d-%d.bin" % cell)
 
-    def add(self, array: np.ndarray, level: int, keys: np.ndarray) -> None:
-        code = (keys[:, 0] << (2 * level)) | (keys[:, 1] << level) | keys[:, 2]
-        order = np.argsort(code, kind="stable")
-        code = code[order]
-        cut = np.flatnonzero(np.diff(code)) + 1
-        for a, b in zip(np.concatenate([[0], cut]), np.concatenate([cut, [len(code)]])):
-            i = order[a]
-            cell = (level, int(keys[i, 0]), int(keys[i, 1]), int(keys[i, 2]))
+    def add(self, array: np.ndarray, level: int, codes: np.ndarray) -> None:
+        order, starts, uniq = _group_order(codes)
+        for g, code in enumerate(uniq.tolist()):
+            cell = _decode(code, level)
             f = self._files.get(cell)
             if f is None:
                 f = self._files[cell] = open(self.path(cell), "ab")
-            array[order[a:b]].tofile(f)
-            self.counts[cell] = self.counts.get(cell, 0) + (b - a)
+            _take(array, order[starts[g]:starts[g + 1]]).tofile(f)
+            self.counts[cell] = self.counts.get(cell, 0) + int(starts[g + 1] - starts[g])
 
     def close_files(self) -> None:
         for f in self._files.values():
@@ -532,7 +614,7 @@ def _resplit(spill: _Spill, cube: _Cube, budget: int, max_level: int) -> None:
         batch = max(1, budget // 2)
         for start in range(0, count, batch):
             array = spill.load(cell, start, min(batch, count - start))
-            spill.add(array, depth, cube.keys_at(_coords(array, spill.header), depth))
+            spill.add(array, depth, cube.cell_codes(_coords(array, spill.header), depth))
         spill.close_files()
         spill.remove(cell)
 
@@ -639,13 +721,17 @@ def _write_stream(chunks, path: Path, template, bounds, crs, point_format, scale
         return summary
 
     folder = Path(tempfile.mkdtemp(prefix=".copc-spill-", dir=Path(path).parent))
+    spill = _Spill(folder, header, buffered[0].dtype)
     try:
-        return _write_spilled(chunks, buffered, path, header, bounds, stats, point_count, params, folder)
+        return _write_spilled(chunks, buffered, path, header, bounds, stats, point_count, params, spill)
     finally:
+        spill.close_files()
         shutil.rmtree(folder, ignore_errors=True)
 
 
 def _check_inside(cube: _Cube, p: np.ndarray, bounds) -> None:
+    if not len(p) or cube.contains_all(p):
+        return
     inside = cube.contains(p)
     if not inside.all():
         bad = p[~inside][0]
@@ -653,34 +739,35 @@ def _check_inside(cube: _Cube, p: np.ndarray, bounds) -> None:
                         f"({np.asarray(bounds).tolist()}), e.g. {bad.round(3).tolist()}; pass the data's true bounds or none")
 
 
-def _write_spilled(chunks, buffered, path, header, bounds, stats: _Stats, point_count, params, folder: Path) -> dict:
+def _write_spilled(chunks, buffered, path, header, bounds, stats: _Stats, point_count, params, spill: _Spill) -> dict:
     budget = params.points_in_memory
-    dtype = buffered[0].dtype
-    spill = _Spill(folder, header, dtype)
 
     def stream():
-        yield from buffered
-        buffered.clear()
+        while buffered:
+            array = buffered.pop(0)
+            yield array, _coords(array, header)
         for cloud in chunks:
             record = _pack(cloud, header)
-            stats.add(record, _coords(record.array, header))
-            yield record.array
+            p = _coords(record.array, header)
+            stats.add(record, p)
+            yield record.array, p
 
     if bounds is None:
         # bounds unknown: one pass into a single file, then split it like an over-full cell
-        for array in stream():
-            spill.add(array, 0, np.zeros((len(array), 3), dtype=np.int64))
+        for array, _ in stream():
+            spill.add(array, 0, np.zeros(len(array), dtype=np.int64))
         spill.close_files()
         cube = _Cube.around(stats.mins, stats.maxs)
     else:
         mins, maxs = _as_bounds(bounds)
+        if mins.size != 3:
+            raise ParameterError(f"the COPC writer needs 3-D bounds (mins, maxs); got {bounds!r}")
         # one scale unit of slack: a header's bounds may be rounded off the stored points
         cube = _Cube.around(mins, maxs, pad=float(np.max(header.scales)))
         depth = _split_depth(point_count, budget) if point_count else 3
-        for array in stream():
-            p = _coords(array, header)
+        for array, p in stream():
             _check_inside(cube, p, bounds)
-            spill.add(array, depth, cube.keys_at(p, depth))
+            spill.add(array, depth, cube.cell_codes(p, depth))
         spill.close_files()
     max_level = max(_max_level(cube, header.scales, params.grid_cells), max(c[0] for c in spill.counts))
     _resplit(spill, cube, budget, max_level)
@@ -713,9 +800,9 @@ def _write_cell(out: _CopcFile, array, p, cube, params, first_ruled: int, max_le
     nodes = []
     for k, idx in _nodes_of(level, key):
         if k[0] < first_ruled:
-            coarse.setdefault(k, []).append(array[idx])
+            coarse.setdefault(k, []).append(_take(array, idx))
         else:
-            nodes.append((k, array[idx]))
+            nodes.append((k, _take(array, idx)))
     out.write_nodes(nodes)
     return {"points": len(array), "nodes": len(nodes), "depth": int(level.max())}
 

@@ -234,13 +234,71 @@ def from_semantickitti(bin_path, label_path=None, params: SegmentParams | None =
 
 
 # -- simulated streets ------------------------------------------------------------------------------
-def simulated_scene(seed: int, length: float = 100.0):
-    """A simulated street scan (``curbside.simulate.scan.street_scan``) as a Cloud with truth columns."""
+def simulated_scene(seed: int, length: float = 100.0, sensor: str = "varied"):
+    """A simulated street scan as a Cloud with ``classification`` and ``instance`` truth columns.
+
+    ``sensor="street_scan"`` uses ``curbside.simulate.scan.street_scan`` (the simulator's own merged
+    ride); ``"varied"`` (the default, for training and evaluation) scans the simulated street with a
+    rotating multi-beam scanner whose beams, field of view, height and stand-off are drawn per seed,
+    from dense mobile mapping to a single KITTI-like HDL-64 sweep, so a model learns objects rather
+    than one sensor's sampling.
+    """
+    if sensor == "street_scan":
+        try:
+            from ..simulate.scan import street_scan
+        except ImportError:
+            sensor = "varied"
+        else:
+            return street_scan(seed, length=length)
+    if sensor != "varied":
+        from ..errors import ParameterError
+
+        raise ParameterError(f"unknown sensor {sensor!r}; use 'varied' or 'street_scan'")
     try:
-        from ..simulate.scan import street_scan
+        from ..simulate.scene import generate_street
     except ImportError as exc:
         raise DataError(f"the street simulator is not available ({exc}); build object sets from labelled scans") from None
-    return street_scan(seed, length=length)
+    from ..simulate.scene import StreetParams
+
+    rng = np.random.default_rng([seed, 17])
+    # A busy street: more objects per scan than the simulator's defaults, so object sets fill fast.
+    busy = StreetParams(trees_per_100m=float(rng.uniform(6, 16)), bushes_per_100m=float(rng.uniform(4, 12)),
+                        poles_per_100m=float(rng.uniform(5, 12)), pedestrians_per_100m=float(rng.uniform(4, 12)),
+                        parked_per_100m=float(rng.uniform(2, 8)))
+    return _varied_scan(generate_street(seed, length=length, params=busy), seed)
+
+
+def _varied_scan(scene, seed: int):
+    from ..cloud import Cloud
+
+    rng = np.random.default_rng([seed, 4242])
+    rings = int(rng.choice([16, 32, 64]))
+    top = float(rng.choice([2.0, 10.0, 15.0]))  # 2 deg: an HDL-64 that cuts tall objects, as in KITTI
+    bottom = float(rng.uniform(-25.0, -15.0))
+    spacing = float(rng.choice([1.5, 3.0, 6.0, 15.0]))
+    height = float(rng.uniform(1.7, 2.5))
+    az_step = float(rng.choice([0.2, 0.4])) if rings <= 32 else 0.4
+    lateral = float(rng.uniform(-1.5, 1.5))
+    s = np.arange(rng.uniform(0, spacing), scene.length, spacing)
+    pos, _, normal = scene.road_frame(s)
+    origins = pos + np.column_stack([lateral * normal, np.full(len(s), height)])
+    el = np.radians(np.linspace(bottom, top, rings))
+    az = np.radians(np.arange(0.0, 360.0, az_step))
+    E, A = np.meshgrid(el, az, indexing="ij")
+    d = np.column_stack([(np.cos(E) * np.cos(A)).ravel(), (np.cos(E) * np.sin(A)).ravel(), np.sin(E).ravel()])
+    parts = []
+    for k in range(0, len(origins), 8):  # bounded memory per batch of positions
+        o = origins[k:k + 8]
+        hits = scene.raycast(np.repeat(o, len(d), axis=0), np.tile(d, (len(o), 1)), max_range=50.0)
+        h = hits.hit
+        noise = rng.normal(0.0, 0.015, (int(h.sum()), 3))
+        parts.append((hits.point[h] + noise, hits.classification[h], hits.instance[h]))
+    xyz = np.concatenate([p[0] for p in parts])
+    return Cloud(xyz, {"classification": np.concatenate([p[1] for p in parts]),
+                       "instance": np.concatenate([p[2] for p in parts])},
+                 crs=getattr(scene, "crs", None),
+                 meta={"source": f"simulated street seed {seed}", "sensor": f"{rings} beams {bottom:.0f}..{top:.0f} deg, "
+                       f"every {spacing} m, {height:.1f} m high"})
 
 
 def from_simulation(seeds, length: float = 100.0, params: SegmentParams | None = None,

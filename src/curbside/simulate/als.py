@@ -90,6 +90,7 @@ class ALSSurvey:
     params: ALSParams
     seed: int
     area: dict
+    scene_json: dict | None = None
 
     def open_ground_density(self, cell: float = 2.0) -> float:
         """Median points/m2 over survey cells of pure open ground (the AHN density figure).
@@ -123,7 +124,9 @@ class ALSSurvey:
                   "speed", "gps_time_start", "gps_time_end", "pulse_rate", "scan_frequency", "points"]
         paths.append(pc.write_csv(out / "flight_lines.csv", header, ([fl[k] for k in header] for fl in self.flight_lines)))
         paths.append(pc.write_json(out / "meta.json", self.meta()))
-        paths.append(pc.write_text(out / "README.md", README_TEXT))
+        if self.scene_json is not None:
+            paths.append(pc.write_json(out / "scene.json", self.scene_json))
+        paths.append(pc.write_text(out / "README.md", pc.readme("Simulated airborne laser scan (AHN-like)", self.seed, self.summary(), README_TEXT)))
         return paths
 
     def meta(self) -> dict:
@@ -264,7 +267,7 @@ def simulate_als(scene, seed: int, params: ALSParams | None = None, frames: int 
             "axis_u": axis.u.tolist(), "axis_v": axis.v.tolist(), "along": [a_lo, a_hi], "across": [b_lo, b_hi]}
     cloud.meta = {"sensor": "als", "acquisition_date": p.acquisition_date, "origin": origin.tolist(),
                   "platform": "airborne laser scanner", "seed": seed}
-    return ALSSurvey(cloud, lines, p, seed, area)
+    return ALSSurvey(cloud, lines, p, seed, area, pc.scene_json(scene))
 
 
 def _below_canopy(scene, first: pc.Hits, direction: np.ndarray, first_range: np.ndarray, z_ground: float, time: float):
@@ -306,6 +309,7 @@ README_TEXT = """\
 | `als.laz` | LAS 1.4 point format 6 (7 with `--with-rgb`), EPSG:7415 (RD New + NAP heights). Columns: `intensity`, `return_number`, `number_of_returns`, `classification` (AHN codes: 1 other incl. vegetation, 2 ground incl. road/sidewalk/curb/markings, 6 building; `asprs` scheme keeps 4 bush, 5 tree), `gps_time` (adjusted standard GPS time = GPS seconds - 1e9, global-encoding bit set), `point_source_id` (flight line, 1-based), `scan_angle` (0.006 deg units, negative left of the flight direction), `scan_direction_flag`, `edge_of_flight_line`, extra dims `truth_class` (curbside class code) and `instance` (object id, 0 = none). The header creation date is the acquisition date. |
 | `flight_lines.csv` | one row per flight line: id, direction, start/end (RD New), flying height (NAP), height above ground, speed, GPS time span, pulse rate, mirror frequency, points |
 | `meta.json` | seed, parameters, `acquisition_date`, CRS, measured open-ground density, survey area |
+| `scene.json` | the simulated street: parameters, objects, markings (with corners), agents (as the ride writes it) |
 
 Pattern: parallel flight lines along the street with the given side overlap (default 50 %: every
 spot lies in two strips), an oscillating mirror sweeping a zig-zag across track; pulse rate and

@@ -16,7 +16,6 @@ corners and pole feet with their true and drifted local coordinates.
 """
 from __future__ import annotations
 
-import datetime as _dt
 import logging
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -67,7 +66,12 @@ class PhoneParams:
         if self.height_min > self.height_max:
             raise ParameterError(f"PhoneParams.height_min = {self.height_min} is above height_max = {self.height_max}")
         pc.parse_date(self.acquisition_date)
-        _as_crs(self.crs)
+        crs = _as_crs(self.crs)
+        horizontal = crs.sub_crs_list[0] if crs.is_compound else crs
+        if horizontal.to_epsg() != 28992:
+            # the scene is laid out in RD New: another CRS would need a non-rigid reprojection
+            raise ParameterError(f"PhoneParams.crs = {self.crs!r}: the national frame must be RD New based "
+                                 "(EPSG:7415 = RD New + NAP, or EPSG:28992)")
 
     @property
     def speed(self) -> float:
@@ -130,6 +134,7 @@ class PhoneScan:
     params: PhoneParams
     seed: int
     origin: np.ndarray
+    scene_json: dict | None = None
 
     def true_local_xyz(self) -> np.ndarray:
         """The cloud's coordinates with the drift removed (true local frame)."""
@@ -189,7 +194,9 @@ class PhoneScan:
             "params": asdict(self.params), "points": len(self.cloud), "passes": self.passes,
             "density_near_walker": self.density_near_walker(), "origin": self.origin,
         }))
-        paths.append(pc.write_text(out / "README.md", README_TEXT))
+        if self.scene_json is not None:
+            paths.append(pc.write_json(out / "scene.json", self.scene_json))
+        paths.append(pc.write_text(out / "README.md", pc.readme("Simulated smartphone LiDAR walk", self.seed, self.summary(), README_TEXT)))
         return paths
 
 
@@ -222,9 +229,9 @@ def simulate_phone(scene, seed: int, params: PhoneParams | None = None, frames: 
     route_xy = axis_line.to_world(route_sl[:, 0], route_sl[:, 1])
     leg_len = np.linalg.norm(np.diff(route_xy, axis=0), axis=1)
     cum = np.concatenate([[0.0], np.cumsum(leg_len)])
+    # the whole walk is planned (and its drift drawn) even when ``frames`` keeps only its start,
+    # so a short run is the beginning of the full one
     n_frames = int(cum[-1] / p.speed * p.frame_rate_hz) + 1
-    if frames is not None:
-        n_frames = max(1, min(n_frames, int(frames)))
     t = np.arange(n_frames) / p.frame_rate_hz
     walked = np.minimum(p.speed * t, cum[-1])
     leg = np.clip(np.searchsorted(cum, walked, side="right") - 1, 0, len(leg_len) - 1)
@@ -250,11 +257,14 @@ def simulate_phone(scene, seed: int, params: PhoneParams | None = None, frames: 
     local_dirs = np.column_stack([np.ones(gx.size), -np.tan(gx.ravel()), np.tan(gy.ravel())])
     local_dirs /= np.linalg.norm(local_dirs, axis=1, keepdims=True)
 
+    drift = _make_drift(rng, t, p)
+    if frames is not None:
+        n_frames = max(1, min(n_frames, int(frames)))
+        t, position, yaw, pitch, roll, height, leg = (a[:n_frames] for a in (t, position, yaw, pitch, roll, height, leg))
     R0 = pc.rot_z(yaw[0])
     pos0 = position[0]
     to_national = pc.homogeneous(R0, pos0 + origin)
     times = t
-    drift = _make_drift(rng, times, p)
 
     clouds = []
     batch = max(1, int(round(0.5 * p.frame_rate_hz)))  # agents move between ray batches of 0.5 s
@@ -293,7 +303,7 @@ def simulate_phone(scene, seed: int, params: PhoneParams | None = None, frames: 
         "national": position + origin, "yaw": yaw - yaw[0], "pitch": pitch, "height": height,
         "pass": np.asarray(pass_of_leg)[leg], "on_road": on_road,
     }
-    scan = PhoneScan(cloud, to_national, drift, [], trajectory, passes, p, seed, origin)
+    scan = PhoneScan(cloud, to_national, drift, [], trajectory, passes, p, seed, origin, pc.scene_json(scene))
     scan.control_points = _control_points(scene, scan, rng)
     return scan
 
@@ -302,11 +312,11 @@ def _pick_segment(scene, line: pc.Polyline, length: float) -> tuple[float, float
     """The stretch of street to walk: the one holding most road-marking corners, nearest the middle."""
     length = min(length, line.length)
     half = length / 2
-    centres = np.arange(half, line.length - half + 1e-9, 1.0) if line.length > length else np.array([line.length / 2])
-    corners = [np.asarray(m["corners"], dtype=np.float64) for m in _painted_markings(scene)]
+    centres = np.arange(half, line.length - half + 1e-9, 0.5) if line.length > length else np.array([line.length / 2])
+    corners = [xy for _, _, xy in _distinct_corners(scene)]
     if corners:
-        s, off = line.project(np.concatenate(corners))
-        counts = np.array([np.sum((s >= c - half + 0.5) & (s <= c + half - 0.5)) for c in centres])
+        s, off = line.project(np.array(corners))
+        counts = np.array([np.sum((s >= c - half + 0.3) & (s <= c + half - 0.3)) for c in centres])
     else:
         counts = np.zeros(len(centres))
     score = counts - 1e-3 * np.abs(centres - line.length / 2)
@@ -317,6 +327,29 @@ def _pick_segment(scene, line: pc.Polyline, length: float) -> tuple[float, float
 def _painted_markings(scene) -> list[dict]:
     """Markings that are painted on the road (not missing, not a white patch that is no marking)."""
     return [m for m in getattr(scene, "markings", []) or [] if m.get("is_marking", True) and m.get("present", True)]
+
+
+def _distinct_corners(scene) -> list[tuple[int, int, np.ndarray]]:
+    """(marking id, corner index, plan xy) of painted corners a surveyor can point at.
+
+    A corner shared with the next piece of a continuous line (edge lines come in pieces) is no
+    visible corner and is left out.
+    """
+    from scipy.spatial import cKDTree
+
+    painted = _painted_markings(scene)
+    if not painted:
+        return []
+    corners = [np.asarray(mk["corners"], dtype=np.float64)[:, :2] for mk in painted]
+    all_corners = np.concatenate(corners)
+    owner = np.concatenate([np.full(len(c), k) for k, c in enumerate(corners)])
+    tree = cKDTree(all_corners)
+    out = []
+    for k, (mk, cs) in enumerate(zip(painted, corners)):
+        for c in range(len(cs)):
+            if all(owner[j] == k for j in tree.query_ball_point(cs[c], r=0.05)):
+                out.append((int(mk["id"]), c, cs[c]))
+    return out
 
 
 def _cross_section(scene, line: pc.Polyline, s0: float, s1: float) -> dict:
@@ -351,9 +384,9 @@ def _cross_section(scene, line: pc.Polyline, s0: float, s1: float) -> dict:
     sidewalk = fraction([classes.SIDEWALK]) >= 0.5
     # where the markings run across the street: from the scene's marking list, else from the probes
     marking_offsets = offsets[(fraction([classes.ROAD_MARKING]) > 0) & road]
-    centroids = [np.asarray(m["corners"], dtype=np.float64).mean(axis=0) for m in _painted_markings(scene)]
-    if centroids:
-        ms, md = line.project(np.array(centroids))
+    corners = [xy for _, _, xy in _distinct_corners(scene)]
+    if corners:
+        ms, md = line.project(np.array(corners))
         inside = (ms >= s0) & (ms <= s1) & (md >= right_edge) & (md <= left_edge)
         if inside.any():
             marking_offsets = md[inside]
@@ -385,12 +418,12 @@ def _plan_passes(layout: dict, p: PhoneParams) -> list[dict]:
         a, b = layout["sidewalk_left"]
         passes.append({"offset": 0.5 * (a + b), "surface": "sidewalk_left"})
     if p.max_passes:
-        # keep the road passes nearest the markings first: they are what the control points need
-        marks = layout.get("marking_offsets")
-        marks = np.asarray(marks if marks is not None and len(marks) else [0.5 * (lo + hi)])
+        # keep the road passes that see most marking corners first: the control points need them
+        marks = np.asarray(layout.get("marking_offsets", []), dtype=np.float64)
 
         def rank(k):
-            return (passes[k]["surface"] != "road", float(np.min(np.abs(marks - passes[k]["offset"]))), k)
+            near = int(np.sum(np.abs(marks - passes[k]["offset"]) < 1.5))
+            return (passes[k]["surface"] != "road", -near, abs(passes[k]["offset"] - 0.5 * (lo + hi)), k)
 
         passes = [passes[k] for k in sorted(sorted(range(len(passes)), key=rank)[: p.max_passes])]
     for k, ps in enumerate(passes):
@@ -446,19 +479,9 @@ def _control_points(scene, scan: PhoneScan, rng) -> list[dict]:
     m = scan.local_to_national
     true_local = scan.true_local_xyz()
     features = []  # (kind, feature id, corner, world xyz)
-    painted = _painted_markings(scene)
-    all_corners = np.concatenate([np.asarray(mk["corners"], dtype=np.float64) for mk in painted]) if painted else np.zeros((0, 2))
-    owner = np.concatenate([np.full(len(mk["corners"]), k) for k, mk in enumerate(painted)]) if painted else np.zeros(0, int)
-    corner_tree = cKDTree(all_corners) if len(all_corners) else None
-    for k, mk in enumerate(painted):
-        corners = np.asarray(mk["corners"], dtype=np.float64)
-        z = np.asarray(scene.ground_height(corners[:, 0], corners[:, 1]), dtype=np.float64)
-        for c in range(len(corners)):
-            # a corner shared with the next piece of a continuous line is no visible corner
-            near = corner_tree.query_ball_point(corners[c], r=0.05)
-            if any(owner[j] != k for j in near):
-                continue
-            features.append(("marking_corner", int(mk["id"]), c, np.array([*corners[c], z[c]])))
+    for fid, c, xy in _distinct_corners(scene):
+        z = float(np.asarray(scene.ground_height(np.array([xy[0]]), np.array([xy[1]])))[0])
+        features.append(("marking_corner", fid, c, np.array([xy[0], xy[1], z])))
     poles = [o for o in (scene.objects_truth() if hasattr(scene, "objects_truth") else []) if int(o["cls"]) == classes.POLE]
     for o in poles:
         z = float(np.asarray(scene.ground_height(np.array([o["cx"]]), np.array([o["cy"]])))[0])
@@ -510,6 +533,7 @@ README_TEXT = """\
 | `control_points.csv` | GNSS control points on road-marking corners and pole feet the phone saw: `x y z` true national coordinates, `gnss_x y z` with RTK noise, `local_x y z` true local frame (M @ local = national exactly), `observed_x y z` where the feature appears in `phone.laz` (drift at `time`, the median time it was seen), `points_seen`. |
 | `trajectory.csv` | per depth frame: time, true local device position, yaw (relative to the first heading), pitch (down), height above ground, observed (drifted) position, national position, pass number |
 | `meta.json` | seed, parameters, acquisition date, passes walked (offset from the street axis, surface), measured density |
+| `scene.json` | the simulated street in scene coordinates (RD New; add `origin` from `meta.json` where it is not zero): parameters, objects, markings (with corners), agents |
 
 Pattern: push-broom passes at 3 km/h, one per sidewalk and per lane, turning at the end of the
 stretch and crossing the street to the next; the phone 0.8-1.3 m above the ground, tilted down and

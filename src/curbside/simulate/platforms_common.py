@@ -328,6 +328,21 @@ def kitti_calib_text() -> str:
     return "\n".join(lines) + "\n"
 
 
+def readme(title: str, seed: int, summary: list[str], body: str) -> str:
+    """README.md of one platform run: what was generated (the run's summary), then the file table."""
+    from .. import __version__
+
+    lines = [f"# {title} (curbside {__version__})", "", f"Seed {seed}.", ""]
+    lines += [f"- {line}" for line in summary]
+    return "\n".join(lines) + "\n\n" + body
+
+
+def scene_json(scene) -> dict | None:
+    """The scene's own description (``scene.to_json()``) where it has one, for ``scene.json``."""
+    to_json = getattr(scene, "to_json", None)
+    return to_json() if callable(to_json) else None
+
+
 # -- files ------------------------------------------------------------------------------------
 def write_text(path, text: str) -> Path:
     with atomic_output(path) as tmp:

@@ -55,7 +55,7 @@ _INF = np.inf
 # ---------------------------------------------------------------------------------------------
 # ground: centerline location and cross-section profile
 # ---------------------------------------------------------------------------------------------
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _locate(cl, x, y, i):
     """Station s, signed lateral offset d (left +), centerline height z and segment of (x, y).
 
@@ -105,7 +105,7 @@ def _locate(cl, x, y, i):
     return s, d, zc, i
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _section(sec_s, nsec, side, s):
     """Index of the section of ``side`` containing station s (binary search, clamped)."""
     lo = 0
@@ -121,7 +121,7 @@ def _section(sec_s, nsec, side, s):
     return lo
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _terrain(sc, s, u):
     """Terrain height above the outer edge of the cross-section at distance u beyond it."""
     ramp_in = u * 0.5
@@ -133,7 +133,7 @@ def _terrain(sc, s, u):
     return sc[SC_TERRAIN_SLOPE] * uu + sc[SC_UND_AMP] * math.sin(0.13 * s + sc[SC_UND_PHASE]) * math.sin(0.7 * u) * ramp_in
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _profile(sec_s, sec_v, nsec, sc, s, d):
     """Height of the surface above the centerline height at (s, d), its class and material."""
     a = abs(d)
@@ -171,7 +171,7 @@ def _profile(sec_s, sec_v, nsec, sc, s, d):
     return base + sc[SC_SW_SLOPE] * width + _terrain(sc, s, u - width), _GROUND, M_GRASS
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _height(cl, sec_s, sec_v, nsec, sc, x, y, i):
     s, d, zc, i = _locate(cl, x, y, i)
     h, cls, mat = _profile(sec_s, sec_v, nsec, sc, s, d)
@@ -200,7 +200,7 @@ def profile_kernel(sec_s, sec_v, nsec, sc, s, d, out_h, out_cls):
 # ---------------------------------------------------------------------------------------------
 # markings: rectangles in (s, d), bucketed by station
 # ---------------------------------------------------------------------------------------------
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _wear_hash(s, d):
     # blotchy 5 cm cells: worn paint comes off in patches, not per point
     qs = math.floor(s * 20.0)
@@ -209,7 +209,7 @@ def _wear_hash(s, d):
     return v - math.floor(v)
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _marking_at(mk, mk_start, mk_items, mk_meta, s, d):
     """Index of the marking under (s, d) or -1. mk columns: s0, s1, d0, d1, is_marking, wear."""
     b = int(math.floor((s - mk_meta[0]) / mk_meta[1]))
@@ -225,7 +225,7 @@ def _marking_at(mk, mk_start, mk_items, mk_meta, s, d):
 # ---------------------------------------------------------------------------------------------
 # primitives
 # ---------------------------------------------------------------------------------------------
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _hit_prim(pf, p, ox, oy, oz, dx, dy, dz):
     """Nearest entry distance of the ray into primitive p (inf if none) and the surface normal.
 
@@ -407,6 +407,22 @@ def build_grid(pf, x0, y0, cell, nx, ny):
         for gy in range(lo_y[p], hi_y[p] + 1):
             for gx in range(lo_x[p], hi_x[p] + 1):
                 counts[gy * nx + gx + 1] += 1
+    zlo = np.full(nx * ny, np.inf)
+    zhi = np.full(nx * ny, -np.inf)
+    for p in range(n):
+        typ = int(pf[p, 0])
+        if typ == BOX:
+            # a yawed box is upright: its z extent is ez
+            bot = pf[p, 3] - pf[p, 6]
+            top = pf[p, 3] + pf[p, 6]
+        else:
+            bot = pf[p, 3] - pf[p, 6]
+            top = pf[p, 3] + pf[p, 6]
+        for gy in range(lo_y[p], hi_y[p] + 1):
+            for gx in range(lo_x[p], hi_x[p] + 1):
+                k = gy * nx + gx
+                zlo[k] = min(zlo[k], bot)
+                zhi[k] = max(zhi[k], top)
     for k in range(nx * ny):
         counts[k + 1] += counts[k]
     items = np.empty(counts[nx * ny], np.int64)
@@ -417,11 +433,11 @@ def build_grid(pf, x0, y0, cell, nx, ny):
                 k = gy * nx + gx
                 items[fill[k]] = p
                 fill[k] += 1
-    return counts, items
+    return counts, items, zlo, zhi
 
 
-@njit(cache=True, inline="always")
-def _objects(pf, grid_meta, cell_start, cell_items, ox, oy, oz, dx, dy, dz, t_limit):
+@njit(cache=True)
+def _objects(pf, grid_meta, cell_start, cell_items, cell_zlo, cell_zhi, ox, oy, oz, dx, dy, dz, t_limit):
     """Nearest primitive along the ray within t_limit: (t, primitive, nx, ny, nz)."""
     best = _INF
     best_p = -1
@@ -490,20 +506,33 @@ def _objects(pf, grid_meta, cell_start, cell_items, ox, oy, oz, dx, dy, dz, t_li
         step_y = 0
         t_max_y = _INF
         t_delta_y = _INF
+    z_top = grid_meta[5]
+    t_in = t0
     while True:
         k = iy * nx + ix
-        for j in range(cell_start[k], cell_start[k + 1]):
-            p = cell_items[j]
-            t, hx, hy, hz = _hit_prim(pf, p, ox, oy, oz, dx, dy, dz)
-            if t < best and t <= t_limit:
-                best = t
-                best_p = p
-                bnx = hx
-                bny = hy
-                bnz = hz
         t_exit = min(t_max_x, t_max_y)
+        # skip cells whose primitives lie wholly above or below the ray's pass through them
+        za = oz + t_in * dz
+        zb = oz + min(t_exit, t1) * dz
+        if za > zb:
+            za, zb = zb, za
+        if zb < cell_zlo[k] or za > cell_zhi[k]:
+            pass
+        else:
+            for j in range(cell_start[k], cell_start[k + 1]):
+                p = cell_items[j]
+                t, hx, hy, hz = _hit_prim(pf, p, ox, oy, oz, dx, dy, dz)
+                if t < best and t <= t_limit:
+                    best = t
+                    best_p = p
+                    bnx = hx
+                    bny = hy
+                    bnz = hz
         if best <= t_exit or t_exit > t1:
             break
+        if dz > 0.0 and oz + t_exit * dz > z_top:
+            break
+        t_in = t_exit
         if t_max_x < t_max_y:
             ix += step_x
             if ix < 0 or ix >= nx:
@@ -520,14 +549,120 @@ def _objects(pf, grid_meta, cell_start, cell_items, ox, oy, oz, dx, dy, dz, t_li
 # ---------------------------------------------------------------------------------------------
 # the kernel
 # ---------------------------------------------------------------------------------------------
+@njit(cache=True)
+def _ground(cl, sec_s, sec_v, nsec, sc, ox, oy, oz, dx, dy, dz, hint, t_start, t_stop):
+    """March the ray over the ground height field in [t_start, t_stop], then pin the crossing.
+
+    Returns (t, class, material, s, d, face); t is inf where the ray stays above the ground.
+    """
+    slope_bound = sc[SC_SLOPE_BOUND]
+    t_ground = _INF
+    g_cls = 0
+    g_mat = 0
+    g_s = 0.0
+    g_d = 0.0
+    face = False
+    i = hint
+    if t_start < t_stop:
+        hl = math.sqrt(dx * dx + dy * dy)
+        rate = slope_bound * hl - dz
+        if rate < 1e-9:
+            rate = 1e-9
+
+        t = t_start
+        z_s, c_s, m_s, i, s_s, d_s = _height(cl, sec_s, sec_v, nsec, sc, ox + t * dx, oy + t * dy, i)
+        gap = oz + t * dz - z_s
+        if gap > 0.0:
+            while True:
+                step = gap / rate
+                if step < 0.1:
+                    step = 0.1
+                elif step > 8.0:
+                    step = 8.0
+                tn = t + step
+                last = False
+                if tn >= t_stop:
+                    tn = t_stop
+                    last = True
+                z_n, c_n, m_n, i, s_n, d_n = _height(cl, sec_s, sec_v, nsec, sc, ox + tn * dx, oy + tn * dy, i)
+                gap_n = oz + tn * dz - z_n
+                if gap_n <= 0.0:
+                    lo = t
+                    hi = tn
+                    z_lo = z_s
+                    z_hi = z_n
+                    g_lo = gap
+                    g_hi = gap_n
+                    c_hi = c_n
+                    m_hi = m_n
+                    s_hi = s_n
+                    d_hi = d_n
+                    # secant steps (one suffices on a plane) alternating with bisection
+                    # steps (which always shrink the bracket, and converge onto curb faces)
+                    converged = False
+                    for it in range(40):
+                        if (it & 1) == 0 and g_lo - g_hi > 0.0:
+                            mid = lo + (hi - lo) * g_lo / (g_lo - g_hi)
+                            margin = 1e-3 * (hi - lo)
+                            if mid < lo + margin:
+                                mid = lo + margin
+                            elif mid > hi - margin:
+                                mid = hi - margin
+                        else:
+                            mid = 0.5 * (lo + hi)
+                        z_m, c_m, m_m, i, s_m, d_m = _height(cl, sec_s, sec_v, nsec, sc, ox + mid * dx, oy + mid * dy, i)
+                        g_m = oz + mid * dz - z_m
+                        if abs(g_m) < 2e-5:
+                            converged = True
+                            lo = mid
+                            hi = mid
+                            c_hi = c_m
+                            m_hi = m_m
+                            s_hi = s_m
+                            d_hi = d_m
+                            break
+                        if g_m > 0.0:
+                            lo = mid
+                            z_lo = z_m
+                            g_lo = g_m
+                        else:
+                            hi = mid
+                            z_hi = z_m
+                            g_hi = g_m
+                            c_hi = c_m
+                            m_hi = m_m
+                            s_hi = s_m
+                            d_hi = d_m
+                        if hi - lo < 2e-4:
+                            break
+                    # a height jump across a sub-millimetre bracket is a vertical face
+                    face = (not converged) and (z_hi - z_lo) > 0.01 and c_hi != _ROAD
+                    if converged:
+                        t_ground = lo
+                    elif face or g_lo - g_hi <= 0.0:
+                        t_ground = 0.5 * (lo + hi)
+                    else:
+                        t_ground = lo + (hi - lo) * g_lo / (g_lo - g_hi)
+                    g_cls = c_hi
+                    g_mat = m_hi
+                    g_s = s_hi
+                    g_d = d_hi
+                    break
+                if last:
+                    break
+                t = tn
+                gap = gap_n
+                z_s = z_n
+    return t_ground, g_cls, g_mat, g_s, g_d, face
+
+
 @njit(cache=True, parallel=True)
 def raycast_kernel(origins, dirs, t_max, hints,
                    cl, sec_s, sec_v, nsec, sc,
                    mk, mk_start, mk_items, mk_meta,
-                   pf, pi, grid_meta, cell_start, cell_items,
+                   pf, pi, grid_meta, cell_start, cell_items, cell_zlo, cell_zhi,
                    out_t, out_cls, out_inst, out_mat, out_prim, out_mark, out_normal):
     n = origins.shape[0]
-    slope_bound = sc[SC_SLOPE_BOUND]
     zmax = sc[SC_ZMAX]
     zmin = sc[SC_ZMIN]
     for r in prange(n):
@@ -537,122 +672,48 @@ def raycast_kernel(origins, dirs, t_max, hints,
         dx = dirs[r, 0]
         dy = dirs[r, 1]
         dz = dirs[r, 2]
-        t_obj, prim, nx, ny, nz = _objects(pf, grid_meta, cell_start, cell_items, ox, oy, oz, dx, dy, dz, t_max)
-        t_end = min(t_obj, t_max)
-        # ground: only where the ray is inside the height band of the surface
+        hl = math.sqrt(dx * dx + dy * dy)
+        # the ground lies within [zmin, zmax]: march only where the ray is inside that band
         t_start = 0.0
-        t_stop = t_end
+        t_stop = t_max
         if dz < 0.0:
             if oz > zmax:
                 t_start = (oz - zmax) / -dz
-            if oz > zmin:
-                t_stop = min(t_stop, (oz - zmin) / -dz + 1e-6)
-            else:
-                t_stop = -1.0
+            t_stop = min(t_stop, (oz - zmin) / -dz + 1e-6) if oz > zmin else -1.0
         elif dz > 0.0:
-            if oz > zmax:
-                t_stop = -1.0
-            else:
-                t_stop = min(t_stop, (zmax - oz) / dz + 1e-6)
+            t_stop = -1.0 if oz > zmax else min(t_stop, (zmax - oz) / dz + 1e-6)
+        elif oz > zmax or oz < zmin:
+            t_stop = -1.0
+        # a descending ray usually ends on the ground: find that first and walk the object grid
+        # only up to it; a rising ray can only meet the ground beyond the objects in its way
+        if dz < 0.0:
+            t_ground = _INF
+            g_cls = 0
+            g_mat = 0
+            g_s = 0.0
+            g_d = 0.0
+            face = False
+            if t_start < t_stop:
+                t_ground, g_cls, g_mat, g_s, g_d, face = _ground(cl, sec_s, sec_v, nsec, sc, ox, oy, oz, dx, dy, dz,
+                                                                 hints[r], t_start, t_stop)
+            t_lim = min(t_max, t_ground, max(t_stop, 0.0))
+            t_obj, prim, nx, ny, nz = _objects(pf, grid_meta, cell_start, cell_items, cell_zlo, cell_zhi,
+                                               ox, oy, oz, dx, dy, dz, t_lim)
+            t_end = min(t_obj, t_max)
         else:
-            if oz > zmax or oz < zmin:
-                t_stop = -1.0
-        t_ground = _INF
-        g_cls = 0
-        g_mat = 0
-        g_s = 0.0
-        g_d = 0.0
-        face = False
-        if t_start < t_stop:
-            hl = math.sqrt(dx * dx + dy * dy)
-            rate = slope_bound * hl - dz
-            if rate < 1e-9:
-                rate = 1e-9
-            i = hints[r]
-            t = t_start
-            z_s, c_s, m_s, i, s_s, d_s = _height(cl, sec_s, sec_v, nsec, sc, ox + t * dx, oy + t * dy, i)
-            gap = oz + t * dz - z_s
-            if gap > 0.0:
-                while True:
-                    step = gap / rate
-                    if step < 0.1:
-                        step = 0.1
-                    elif step > 8.0:
-                        step = 8.0
-                    tn = t + step
-                    last = False
-                    if tn >= t_stop:
-                        tn = t_stop
-                        last = True
-                    z_n, c_n, m_n, i, s_n, d_n = _height(cl, sec_s, sec_v, nsec, sc, ox + tn * dx, oy + tn * dy, i)
-                    gap_n = oz + tn * dz - z_n
-                    if gap_n <= 0.0:
-                        lo = t
-                        hi = tn
-                        z_lo = z_s
-                        z_hi = z_n
-                        g_lo = gap
-                        g_hi = gap_n
-                        c_hi = c_n
-                        m_hi = m_n
-                        s_hi = s_n
-                        d_hi = d_n
-                        # secant steps (one suffices on a plane) alternating with bisection
-                        # steps (which always shrink the bracket, and converge onto curb faces)
-                        converged = False
-                        for it in range(40):
-                            if (it & 1) == 0 and g_lo - g_hi > 0.0:
-                                mid = lo + (hi - lo) * g_lo / (g_lo - g_hi)
-                                margin = 1e-3 * (hi - lo)
-                                if mid < lo + margin:
-                                    mid = lo + margin
-                                elif mid > hi - margin:
-                                    mid = hi - margin
-                            else:
-                                mid = 0.5 * (lo + hi)
-                            z_m, c_m, m_m, i, s_m, d_m = _height(cl, sec_s, sec_v, nsec, sc, ox + mid * dx, oy + mid * dy, i)
-                            g_m = oz + mid * dz - z_m
-                            if abs(g_m) < 2e-5:
-                                converged = True
-                                lo = mid
-                                hi = mid
-                                c_hi = c_m
-                                m_hi = m_m
-                                s_hi = s_m
-                                d_hi = d_m
-                                break
-                            if g_m > 0.0:
-                                lo = mid
-                                z_lo = z_m
-                                g_lo = g_m
-                            else:
-                                hi = mid
-                                z_hi = z_m
-                                g_hi = g_m
-                                c_hi = c_m
-                                m_hi = m_m
-                                s_hi = s_m
-                                d_hi = d_m
-                            if hi - lo < 2e-4:
-                                break
-                        # a height jump across a sub-millimetre bracket is a vertical face
-                        face = (not converged) and (z_hi - z_lo) > 0.01 and c_hi != _ROAD
-                        if converged:
-                            t_ground = lo
-                        elif face or g_lo - g_hi <= 0.0:
-                            t_ground = 0.5 * (lo + hi)
-                        else:
-                            t_ground = lo + (hi - lo) * g_lo / (g_lo - g_hi)
-                        g_cls = c_hi
-                        g_mat = m_hi
-                        g_s = s_hi
-                        g_d = d_hi
-                        break
-                    if last:
-                        break
-                    t = tn
-                    gap = gap_n
-                    z_s = z_n
+            t_obj, prim, nx, ny, nz = _objects(pf, grid_meta, cell_start, cell_items, cell_zlo, cell_zhi,
+                                               ox, oy, oz, dx, dy, dz, t_max)
+            t_end = min(t_obj, t_max)
+            t_ground = _INF
+            g_cls = 0
+            g_mat = 0
+            g_s = 0.0
+            g_d = 0.0
+            face = False
+            t_stop = min(t_stop, t_end)
+            if t_start < t_stop:
+                t_ground, g_cls, g_mat, g_s, g_d, face = _ground(cl, sec_s, sec_v, nsec, sc, ox, oy, oz, dx, dy, dz,
+                                                                 hints[r], t_start, t_stop)
         out_mark[r] = -1
         if t_ground < t_end:
             out_t[r] = t_ground

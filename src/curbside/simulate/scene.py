@@ -390,32 +390,34 @@ class Scene:
         else:
             gx0 = gy0 = 0.0
             nx = ny = 1
-        grid_meta = np.array([gx0, gy0, cell, nx, ny], dtype=np.float64)
-        cell_start, cell_items = rc.build_grid(pf_k, gx0, gy0, cell, nx, ny)
+        z_top = float((pf_k[:, 3] + pf_k[:, 6]).max()) if len(keep) else -np.inf
+        grid_meta = np.array([gx0, gy0, cell, nx, ny, z_top], dtype=np.float64)
+        cell_start, cell_items, cell_zlo, cell_zhi = rc.build_grid(pf_k, gx0, gy0, cell, nx, ny)
         hints = self._hints(origins[:, :2])
         sc = self._local_scalars(lo, hi, max_range)
         out_t = np.empty(n)
-        out_cls = np.empty(n, np.int64)
-        out_inst = np.empty(n, np.int64)
-        out_mat = np.empty(n, np.int64)
+        out_cls = np.empty(n, np.uint8)
+        out_inst = np.empty(n, np.int32)
+        out_mat = np.empty(n, np.uint8)
         out_prim = np.empty(n, np.int64)
         out_mark = np.empty(n, np.int64)
         out_normal = np.empty((n, 3))
         rc.raycast_kernel(origins, dirs, float(max_range), hints,
                           self._cl, self._sec_s, self._sec_v, self._nsec, sc,
                           self._mk, self._mk_start, self._mk_items, self._mk_meta,
-                          pf_k, pi_k, grid_meta, cell_start, cell_items,
+                          pf_k, pi_k, grid_meta, cell_start, cell_items, cell_zlo, cell_zhi,
                           out_t, out_cls, out_inst, out_mat, out_prim, out_mark, out_normal)
         hit = np.isfinite(out_t)
-        point = origins + np.where(hit, out_t, 0.0)[:, None] * dirs
-        point[~hit] = np.nan
+        point = origins + np.where(hit, out_t, np.nan)[:, None] * dirs
         color = MATERIAL_RGB[out_mat]
-        on_prim = out_prim >= 0
-        if on_prim.any():
+        on_prim = np.flatnonzero(out_prim >= 0)
+        if on_prim.size:
             color[on_prim] = col[keep][out_prim[on_prim]]
-        marking = np.where(out_mark >= 0, self._mk_ids[np.maximum(out_mark, 0)] if len(self._mk_ids) else -1, -1)
-        return RayHits(out_t, point, out_cls.astype(np.uint8), out_inst.astype(np.int32), out_mat.astype(np.uint8),
-                       color, hit, out_normal, marking)
+        marking = out_mark
+        if len(self._mk_ids):
+            has = np.flatnonzero(out_mark >= 0)
+            marking[has] = self._mk_ids[out_mark[has]]
+        return RayHits(out_t, point, out_cls, out_inst, out_mat, color, hit, out_normal, marking)
 
     def _local_scalars(self, lo, hi, reach):
         """Street scalars with the ground height band narrowed to what rays from [lo, hi] can reach.
@@ -1100,7 +1102,7 @@ class _Generator:
         sc[rc.SC_UND_AMP] = 0.05
         sc[rc.SC_UND_PHASE] = self.rng.uniform(0, 2 * math.pi)
         # the steepest the continuous surface gets (grade + crossfall + sidewalk/terrain slopes)
-        sc[rc.SC_SLOPE_BOUND] = 0.12 + p.max_grade
+        sc[rc.SC_SLOPE_BOUND] = 0.08 + p.max_grade
         rise = max_curb + p.sidewalk_slope * max_sw + max(p.terrain_slope, 0.0) * 12.0 + 0.06
         drop = self.half * p.crossfall + 0.03 + abs(min(p.terrain_slope, 0.0)) * 12.0 + 0.06 + 0.05
         sc[rc.SC_ZMAX] = float(cl[:, 2].max()) + rise + 0.05 + p.max_grade * 100.0

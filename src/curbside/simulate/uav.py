@@ -27,6 +27,7 @@ from . import platforms_common as pc
 logger = logging.getLogger(__name__)
 
 _BOX_CLASSES = (classes.VEHICLE, classes.PEDESTRIAN)
+_PATH_HORIZON_S = 60.0  # the flight path is drawn over at least this long, so shorter flights are its prefix
 
 
 @dataclass(frozen=True)
@@ -74,6 +75,7 @@ class UAVFlight:
     params: UAVParams
     seed: int
     origin: np.ndarray
+    scene_json: dict | None = None
 
     @property
     def poses(self) -> np.ndarray:
@@ -126,7 +128,9 @@ class UAVFlight:
             "points_per_frame": [len(f.cloud) for f in self.frames],
             "sensor_frame": "x forward (drone heading), y left, z up; gimbal-levelled",
         }))
-        paths.append(pc.write_text(out / "README.md", README_TEXT))
+        if self.scene_json is not None:
+            paths.append(pc.write_json(out / "scene.json", self.scene_json))
+        paths.append(pc.write_text(out / "README.md", pc.readme("Simulated UAV LiDAR flight over traffic", self.seed, self.summary(), README_TEXT)))
         return paths
 
 
@@ -137,17 +141,20 @@ def simulate_uav(scene, seed: int, params: UAVParams | None = None, frames: int 
     n_frames = 20 if frames is None else int(frames)
     if n_frames < 1:
         raise ParameterError(f"frames must be at least 1; got {frames}")
-    rng = np.random.default_rng(seed)
+    # separate streams for the flight path, the scanner and each frame's noise, and the path drawn
+    # over a fixed horizon: the first frames of a longer flight are the frames of a shorter one
+    path_rng, scan_rng = (np.random.default_rng(s) for s in np.random.SeedSequence(seed).spawn(2))
     origin = pc.scene_origin(scene)
     line = pc.Polyline.of(scene.centerline)
-    times = p.start_time + np.arange(n_frames) / p.frame_rate_hz
+    horizon = max(n_frames, int(np.ceil(_PATH_HORIZON_S * p.frame_rate_hz)))
+    times = p.start_time + np.arange(horizon) / p.frame_rate_hz
 
     # station over the stretch with most traffic at the start; drift follows the road from there
     s_station = _busiest_station(scene, line, times[0])
     _, tangent, _ = line.at([s_station])
-    travel = p.drift_speed * (times - times[0]) if p.mode == "drift" else np.zeros(n_frames)
-    xy = line.to_world(s_station + travel, np.zeros(n_frames))
-    wander = np.column_stack([pc.smooth_random_curve(rng, times, 2.0), pc.smooth_random_curve(rng, times, 2.0)])
+    travel = p.drift_speed * (times - times[0]) if p.mode == "drift" else np.zeros(horizon)
+    xy = line.to_world(s_station + travel, np.zeros(horizon))
+    wander = np.column_stack([pc.smooth_random_curve(path_rng, times, 2.0), pc.smooth_random_curve(path_rng, times, 2.0)])
     norm = np.linalg.norm(wander, axis=1).max()
     xy = xy + (p.hover_wander / norm if norm > 0 else 0.0) * wander
     ground = np.asarray(scene.ground_height(xy[:, 0], xy[:, 1]), dtype=np.float64)
@@ -155,14 +162,15 @@ def simulate_uav(scene, seed: int, params: UAVParams | None = None, frames: int 
         raise DataError("scene has no ground under the UAV station")
     z = ground + p.altitude
     heading = np.arctan2(tangent[0, 1], tangent[0, 0])
-    yaw = heading + np.radians(p.yaw_wander_deg) * pc.smooth_random_curve(rng, times, 3.0)
+    yaw = heading + np.radians(p.yaw_wander_deg) * pc.smooth_random_curve(path_rng, times, 3.0)
+    times, xy, z, yaw = times[:n_frames], xy[:n_frames], z[:n_frames], yaw[:n_frames]
 
     # rosette: the beam's deviation from nadir is the sum of two counter-rotating prism deflections
     half = np.radians(p.fov_deg) / 2
     f1, f2 = p.prism_hz
-    phase1, phase2 = rng.uniform(0, 2 * np.pi, 2)
+    phase1, phase2 = scan_rng.uniform(0, 2 * np.pi, 2)
     shot_dt = 1.0 / (p.rays_per_frame * p.frame_rate_hz)
-    jitter = rng.uniform(0, 1, 2)
+    jitter = scan_rng.uniform(0, 1, 2)
 
     frames_out = []
     for k, t in enumerate(times):
@@ -175,6 +183,7 @@ def simulate_uav(scene, seed: int, params: UAVParams | None = None, frames: int 
         pose = pc.homogeneous(R, [xy[k, 0], xy[k, 1], z[k]])
         d_world = d_sensor @ R.T
         hits = pc.cast(scene, np.broadcast_to(pose[:3, 3], d_world.shape), d_world, max_range=p.max_range, time=float(t))
+        rng = np.random.default_rng([seed, 1, k])  # this frame's noise
         noise = rng.normal(0.0, p.range_noise, len(hits))
         dist = hits.distance + noise
         sensor_xyz = d_sensor[hits.ray] * dist[:, None]
@@ -190,7 +199,7 @@ def simulate_uav(scene, seed: int, params: UAVParams | None = None, frames: int 
         }, meta={"sensor": "uav lidar", "frame": k, "time": float(t)})
         boxes = _frame_boxes(scene, cloud, pose, float(t), p)
         frames_out.append(UAVFrame(k, float(t), cloud, pose, boxes))
-    return UAVFlight(frames_out, p, seed, origin)
+    return UAVFlight(frames_out, p, seed, origin, pc.scene_json(scene))
 
 
 def _agent_instance(agent) -> int:
@@ -262,6 +271,7 @@ README_TEXT = """\
 | `poses.csv` | frame, time (scene s), sensor position in EPSG:7415 (RD New + NAP), roll, pitch, yaw (rad) |
 | `tracks.csv` | per frame and box: track id, class, world box (EPSG:7415 centre, length, width, height, yaw), sensor-frame centre and yaw, points inside, moving (agent) or parked |
 | `meta.json` | seed, parameters, points per frame |
+| `scene.json` | the simulated street: parameters, static objects, markings, agents |
 
 A frame is a snapshot: all rays of a frame are cast at its time. The scanner is a Risley-prism
 rosette over the lower hemisphere (180 degree field of view); the pattern does not repeat between

@@ -1,0 +1,98 @@
+"""``curbside simulate PLATFORM --seed N --out DIR [--length M] [--frames N]``.
+
+PLATFORM is ``ride`` (VLP-16 on a bicycle, seed paper 000), ``als`` (airborne, AHN-like),
+``phone`` (handheld LiDAR) or ``uav`` (LiDAR at 50 m, seed paper 003). Every platform scans the
+same kind of generated street (``--street-*`` options fix its parameters; unset ones are drawn
+from the seed) and writes its files and a README.md into DIR.
+"""
+from __future__ import annotations
+
+PLATFORMS = ("ride", "als", "phone", "uav")
+
+
+def add_parser(sub) -> None:
+    from .. import params
+    from ..simulate.ride import RideParams
+    from ..simulate.scene import StreetParams
+
+    parser = sub.add_parser("simulate", help="simulate a street and scan it (bicycle VLP-16, ALS, phone, UAV)",
+                            description=__doc__.split("\n\n")[1] if __doc__ else None)
+    parser.add_argument("platform", choices=PLATFORMS, help="which sensor platform scans the street")
+    parser.add_argument("--seed", type=int, default=0, help="random seed of street and sensor (default 0)")
+    parser.add_argument("--out", required=True, help="output folder")
+    parser.add_argument("--length", type=float, default=None,
+                        help="street length, m (default 200, or what --frames needs for a ride)")
+    parser.add_argument("--frames", type=int, default=None,
+                        help="number of frames (ride: VLP-16 rotations; default: ride the whole street)")
+    params.add_arguments(parser, RideParams)
+    params.add_arguments(parser, StreetParams, prefix="street_")
+    parser.set_defaults(run=run)
+
+
+def platform_module(platform: str):
+    """The module of an airborne / phone / UAV platform, or a clear error when it is not installed."""
+    import importlib
+
+    from ..errors import ParameterError
+
+    if platform not in PLATFORMS:
+        raise ParameterError(f"unknown platform {platform!r}; choose one of {', '.join(PLATFORMS)}")
+    try:
+        return importlib.import_module(f"curbside.simulate.{platform}")
+    except ModuleNotFoundError as exc:
+        if exc.name == f"curbside.simulate.{platform}":
+            raise ParameterError(f"platform {platform!r} is not available in this installation "
+                                 f"(no module curbside.simulate.{platform}); available: ride") from None
+        raise
+
+
+def ride_length(frames: int, params) -> float:
+    """Street length that fits a ride of ``frames`` frames at the fastest speed, with room at both ends."""
+    return max(40.0, params.start_station + frames * params.speed_max / params.frame_rate + 15.0)
+
+
+def run(args) -> int:
+    import inspect
+    import time
+    from pathlib import Path
+
+    from .. import params
+    from ..errors import ParameterError
+    from ..simulate.ride import RideParams, simulate_ride
+    from ..simulate.scene import StreetParams, generate_street
+
+    if args.frames is not None and args.frames < 1:
+        raise ParameterError(f"--frames must be at least 1; got {args.frames}")
+    if args.length is not None and args.length < 10:
+        raise ParameterError(f"--length must be at least 10 m; got {args.length}")
+    out = Path(args.out)
+    ride_params = params.from_args(RideParams, args)
+    street_params = params.from_args(StreetParams, args, prefix="street_")
+    t0 = time.perf_counter()
+    if args.platform == "ride":
+        length = args.length if args.length is not None else (
+            ride_length(args.frames, ride_params) if args.frames is not None else 200.0)
+        scene = generate_street(args.seed, length, street_params)
+        ride = simulate_ride(scene, args.seed, ride_params, n_frames=args.frames)
+        ride.write(out)
+        lines = ride.summary()
+    else:
+        module = platform_module(args.platform)
+        scene = generate_street(args.seed, args.length if args.length is not None else 200.0, street_params)
+        simulate = getattr(module, f"simulate_{args.platform}", None)
+        if simulate is None:
+            raise ParameterError(f"platform {args.platform!r} is not available: curbside.simulate.{args.platform} "
+                                 f"has no simulate_{args.platform}()")
+        accepted = inspect.signature(simulate).parameters
+        kwargs = {}
+        for name in ("frames", "n_frames"):
+            if name in accepted and args.frames is not None:
+                kwargs[name] = args.frames
+        result = simulate(scene, args.seed, **kwargs)
+        result.write(out)
+        lines = list(result.summary()) if hasattr(result, "summary") else []
+    print(f"curbside simulate {args.platform}: seed {args.seed}, street {scene.length:.0f} m -> {out}/ "
+          f"({time.perf_counter() - t0:.1f} s)")
+    for line in lines:
+        print(f"  {line}")
+    return 0

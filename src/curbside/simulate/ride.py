@@ -1,0 +1,402 @@
+"""A bicycle ride with a Velodyne VLP-16 through a simulated street (seed paper 000).
+
+Seed paper 000 (Bhatia, Goel, Medury 2025, "Low-cost LiDAR mapping on bicycles") mounts a VLP-16
+on a bicycle with an APX-15 GNSS/INS and rides 5 km in about 25 minutes (~3.3 m/s), 12,780 frames.
+The sensor model follows the VLP-16 data sheet: 16 channels from -15 to +15 degrees, 2 degrees
+apart; 0.2 degree azimuth steps at 10 Hz (1800 columns); 100 m range; about 3 cm range noise;
+intensity from the material's reflectance and the incidence angle (paint bright, asphalt dark).
+
+The bicycle rides near the right road edge (or in the right lane), swerves around obstacles on the
+road, wobbles in roll and pitch, leans into curves, and pitches with the road grade. Frames are in
+the sensor frame (x forward, y left, z up); each frame has its true pose and, optionally, a noisy
+pose as a GNSS/INS would report it. Frames are computed on demand (``ride.frames`` is a lazy
+sequence) and streamed to disk by :meth:`Ride.write`, so a 5 km ride never sits in memory.
+"""
+from __future__ import annotations
+
+import logging
+import math
+from collections.abc import Iterator, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from .. import classes, params as _params
+from ..cloud import Cloud
+from ..errors import ParameterError
+from . import raycast as rc
+from .scene import REFLECTANCE, Scene
+
+logger = logging.getLogger(__name__)
+
+VLP16_ELEVATIONS_DEG = np.arange(-15.0, 16.0, 2.0)  # ring 0 (lowest) .. 15 (highest)
+
+
+@dataclass(frozen=True)
+class RideParams:
+    """VLP-16 on a bicycle (seed paper 000; VLP-16 data sheet). Angles in degrees at this edge."""
+
+    speed_min: float = field(default=3.0, metadata={"help": "slowest riding speed, m/s", "range": (0.1, 20.0)})
+    speed_max: float = field(default=6.0, metadata={"help": "fastest riding speed, m/s", "range": (0.1, 20.0)})
+    mount_height: float = field(default=None, metadata={"help": "sensor height above the road, m (unset: drawn 1.2-1.5)", "range": (0.3, 5.0)})
+    position: str = field(default=None, metadata={"help": "'edge' (near the right road edge) or 'road' (right lane); unset: drawn"})
+    edge_distance: float = field(default=0.8, metadata={"help": "distance from the right road edge when riding the edge, m", "range": (0.2, 3.0)})
+    lateral_wander: float = field(default=0.15, metadata={"help": "amplitude of the slow lateral wander, m", "range": (0.0, 2.0), "strict_lower": False})
+    roll_wobble_deg: float = field(default=2.0, metadata={"help": "roll wobble amplitude, degrees", "range": (0.0, 20.0), "strict_lower": False})
+    pitch_wobble_deg: float = field(default=0.8, metadata={"help": "pitch wobble amplitude, degrees", "range": (0.0, 20.0), "strict_lower": False})
+    wobble_hz: float = field(default=0.8, metadata={"help": "main wobble frequency, Hz", "range": (0.01, 10.0)})
+    frame_rate: float = field(default=10.0, metadata={"help": "rotation rate = frames per second, Hz (VLP-16: 5-20)", "range": (1.0, 20.0)})
+    azimuth_step_deg: float = field(default=0.2, metadata={"help": "azimuth resolution, degrees (VLP-16: 0.2 at 10 Hz)", "range": (0.01, 5.0)})
+    max_range: float = field(default=100.0, metadata={"help": "maximum range, m", "range": (1.0, 1000.0)})
+    min_range: float = field(default=0.4, metadata={"help": "minimum range, m (closer returns are dropped)", "range": (0.0, 10.0), "strict_lower": False})
+    range_noise: float = field(default=0.03, metadata={"help": "range noise (1 sigma), m", "range": (0.0, 1.0), "strict_lower": False})
+    dropout: float = field(default=0.02, metadata={"help": "share of returns randomly lost", "range": (0.0, 1.0), "strict_lower": False})
+    noisy_poses: bool = field(default=True, metadata={"help": "also give poses with GNSS/INS errors (poses_noisy.csv)"})
+    gnss_sigma_xy: float = field(default=0.02, metadata={"help": "GNSS/INS horizontal position error (1 sigma), m", "range": (0.0, 100.0), "strict_lower": False})
+    gnss_sigma_z: float = field(default=0.04, metadata={"help": "GNSS/INS vertical position error (1 sigma), m", "range": (0.0, 100.0), "strict_lower": False})
+    attitude_sigma_deg: float = field(default=0.05, metadata={"help": "INS roll/pitch error (1 sigma), degrees", "range": (0.0, 10.0), "strict_lower": False})
+    heading_sigma_deg: float = field(default=0.2, metadata={"help": "INS heading error (1 sigma), degrees", "range": (0.0, 10.0), "strict_lower": False})
+    motion_distortion: bool = field(default=False, metadata={"help": "move the sensor during the sweep (points stay in the frame-start sensor frame)"})
+    start_station: float = field(default=5.0, metadata={"help": "station where the ride starts, m", "range": (-1000.0, 1e6)})
+    ideal: bool = field(default=False, metadata={"help": "no noise, no dropouts, no wobble (geometry tests)"})
+
+    def __post_init__(self):
+        _params.validate(self)
+        if self.speed_min > self.speed_max:
+            raise ParameterError(f"RideParams.speed_min {self.speed_min} exceeds speed_max {self.speed_max}")
+        if self.position not in (None, "edge", "road"):
+            raise ParameterError(f"RideParams.position = {self.position!r}; use 'edge' or 'road'")
+
+    @property
+    def columns(self) -> int:
+        return int(round(360.0 / self.azimuth_step_deg))
+
+
+def vlp16_directions(azimuth_step_deg: float = 0.2) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Unit beam directions in the sensor frame, (columns*16, 3), with ring and azimuth per ray.
+
+    Column-major like the sensor fires: all 16 channels of one azimuth, then the next azimuth.
+    The head spins clockwise seen from above, starting behind the sensor (azimuth pi).
+    """
+    columns = int(round(360.0 / azimuth_step_deg))
+    az = math.pi - np.arange(columns) * math.radians(azimuth_step_deg)
+    az = (az + math.pi) % (2 * math.pi) - math.pi
+    el = np.radians(VLP16_ELEVATIONS_DEG)
+    A, E = np.meshgrid(az, el, indexing="ij")
+    dirs = np.stack([np.cos(E) * np.cos(A), np.cos(E) * np.sin(A), np.sin(E)], axis=-1).reshape(-1, 3)
+    ring = np.tile(np.arange(16, dtype=np.uint16), columns)
+    column = np.repeat(np.arange(columns), 16)
+    return dirs, ring, column
+
+
+def rotation_zyx(yaw, pitch, roll) -> np.ndarray:
+    """R = Rz(yaw) Ry(pitch) Rx(roll), sensor to world; arrays give (N,3,3)."""
+    yaw, pitch, roll = np.broadcast_arrays(np.asarray(yaw, float), np.asarray(pitch, float), np.asarray(roll, float))
+    cy, sy, cp, sp, cr, sr = np.cos(yaw), np.sin(yaw), np.cos(pitch), np.sin(pitch), np.cos(roll), np.sin(roll)
+    R = np.empty(yaw.shape + (3, 3))
+    R[..., 0, 0] = cy * cp
+    R[..., 0, 1] = cy * sp * sr - sy * cr
+    R[..., 0, 2] = cy * sp * cr + sy * sr
+    R[..., 1, 0] = sy * cp
+    R[..., 1, 1] = sy * sp * sr + cy * cr
+    R[..., 1, 2] = sy * sp * cr - cy * sr
+    R[..., 2, 0] = -sp
+    R[..., 2, 1] = cp * sr
+    R[..., 2, 2] = cp * cr
+    return R
+
+
+POSE_DTYPE = np.dtype([("frame", "<i8"), ("time", "<f8"), ("x", "<f8"), ("y", "<f8"), ("z", "<f8"),
+                       ("roll", "<f8"), ("pitch", "<f8"), ("yaw", "<f8")])
+
+
+def _pose_table(times, xyz, rpy) -> np.ndarray:
+    table = np.zeros(len(times), dtype=POSE_DTYPE)
+    table["frame"] = np.arange(len(times))
+    table["time"] = times
+    table["x"], table["y"], table["z"] = xyz.T
+    table["roll"], table["pitch"], table["yaw"] = rpy.T
+    return table
+
+
+def _poses(xyz, rpy) -> np.ndarray:
+    m = np.zeros((len(xyz), 4, 4))
+    m[:, :3, :3] = rotation_zyx(rpy[:, 2], rpy[:, 1], rpy[:, 0])
+    m[:, :3, 3] = xyz
+    m[:, 3, 3] = 1.0
+    return m
+
+
+class FrameSequence(Sequence):
+    """The ride's frames, each computed when asked for (deterministic per frame index)."""
+
+    def __init__(self, ride: "Ride"):
+        self._ride = ride
+
+    def __len__(self) -> int:
+        return self._ride.n_frames
+
+    def __getitem__(self, k):
+        if isinstance(k, slice):
+            return [self._ride.frame(j) for j in range(*k.indices(len(self)))]
+        k = int(k)
+        if k < 0:
+            k += len(self)
+        if not 0 <= k < len(self):
+            raise IndexError(f"frame {k} out of range 0..{len(self) - 1}")
+        return self._ride.frame(k)
+
+    def __iter__(self) -> Iterator[Cloud]:
+        for k in range(len(self)):
+            yield self._ride.frame(k)
+
+
+class Ride:
+    """A simulated VLP-16 bicycle ride: poses and truth up front, frames on demand."""
+
+    def __init__(self, scene: Scene, seed: int, params: RideParams, times, stations, offsets, xyz, rpy, xyz_noisy,
+                 rpy_noisy, mount_height, position):
+        self.scene = scene
+        self.seed = int(seed)
+        self.params = params
+        self.times = times
+        self.stations = stations
+        self.offsets = offsets
+        self.mount_height = float(mount_height)
+        self.position = position
+        self.poses = _poses(xyz, rpy)
+        self.pose_table = _pose_table(times, xyz, rpy)
+        self.poses_noisy = _poses(xyz_noisy, rpy_noisy) if xyz_noisy is not None else None
+        self.pose_table_noisy = _pose_table(times, xyz_noisy, rpy_noisy) if xyz_noisy is not None else None
+        self._dirs, self._ring, self._column = vlp16_directions(params.azimuth_step_deg)
+        self._azimuth = np.arctan2(self._dirs[:, 1], self._dirs[:, 0]).astype(np.float32)
+        self.frame_truth = self._frame_truth()
+
+    @property
+    def n_frames(self) -> int:
+        return len(self.times)
+
+    @property
+    def frames(self) -> FrameSequence:
+        return FrameSequence(self)
+
+    @property
+    def crs(self) -> str:
+        return self.scene.crs
+
+    # -- truth -----------------------------------------------------------------------------------
+    def _frame_truth(self) -> list[dict]:
+        scene = self.scene
+        half = scene.half_width
+        out = []
+        for k, (s, d) in enumerate(zip(self.stations, self.offsets)):
+            for side in ("left", "right"):
+                sec = scene.section_at(side, s)
+                kind = sec["kind"]
+                hc = sec["curb_height"]
+                if kind == rc.RAMP:
+                    f = min(s - sec["s0"], sec["s1"] - s) / float(scene._sc[rc.SC_TAPER])
+                    step = hc * (1.0 - min(max(f, 0.0), 1.0))
+                    transition = "ramp"
+                elif kind == rc.SIDEWALK:
+                    step = hc
+                    transition = "step" if hc > 0 else "ramp"
+                else:
+                    step = 0.0
+                    transition = "none"
+                offset = half - d if side == "left" else half + d
+                out.append({"frame": k, "side": side, "sidewalk": kind in (rc.SIDEWALK, rc.RAMP),
+                            "curb_offset": float(offset), "curb_height": float(step), "transition": transition,
+                            "rise": float(hc) if kind in (rc.SIDEWALK, rc.RAMP) else 0.0,
+                            "section": sec["section"], "station": float(s)})
+        return out
+
+    def agent_boxes(self, k: int, radius: float | None = None) -> list[dict]:
+        """World boxes of the agents within ``radius`` (default max range) of the sensor in frame k."""
+        radius = self.params.max_range if radius is None else radius
+        t = float(self.times[k])
+        pos = self.poses[k, :3, 3]
+        out = []
+        for a in self.scene.agents:
+            cx, cy, cz, length, width, height, yaw = a.box_at(t)
+            if math.hypot(cx - pos[0], cy - pos[1]) <= radius:
+                out.append({"frame": k, "track_id": a.track_id, "cls": a.cls, "cx": cx, "cy": cy, "cz": cz,
+                            "length": length, "width": width, "height": height, "yaw": yaw})
+        return out
+
+    # -- frames -----------------------------------------------------------------------------------
+    def frame(self, k: int) -> Cloud:
+        """Frame k in the sensor frame, with truth labels (computed now, same result every time)."""
+        p = self.params
+        rng = np.random.default_rng([self.seed, 7919, int(k)])
+        t0 = float(self.times[k])
+        pose = self.poses[k]
+        R, origin = pose[:3, :3], pose[:3, 3]
+        n_col = p.columns
+        col_time = t0 + (np.arange(n_col) / n_col) / p.frame_rate
+        if p.motion_distortion and self.n_frames > 1:
+            # the head turns while the bicycle moves: each column fires from its own pose
+            xyz = np.column_stack([self.pose_table[c] for c in ("x", "y", "z")])
+            rpy = np.column_stack([self.pose_table[c] for c in ("roll", "pitch", "yaw")])
+            col_xyz = np.column_stack([np.interp(col_time, self.times, xyz[:, j]) for j in range(3)])
+            col_rpy = np.column_stack([np.interp(col_time, self.times, np.unwrap(rpy[:, j])) for j in range(3)])
+            col_R = rotation_zyx(col_rpy[:, 2], col_rpy[:, 1], col_rpy[:, 0])
+            R_ray = col_R[self._column]
+            dirs_w = np.einsum("nij,nj->ni", R_ray, self._dirs)
+            origins = col_xyz[self._column]
+        else:
+            dirs_w = self._dirs @ R.T
+            origins = np.broadcast_to(origin, dirs_w.shape)
+        hits = self.scene.raycast(origins, dirs_w, max_range=p.max_range, time=t0)
+        idx = np.flatnonzero(hits.distance >= p.min_range)  # inf (no hit) passes; dropped below
+        idx = idx[np.isfinite(hits.distance[idx])]
+        r = hits.distance[idx]
+        refl = REFLECTANCE[hits.material[idx]]
+        if not p.ideal:
+            # weak returns fade out at long range (a 10 % target is seen to about 100 m)
+            ok = (refl * (p.max_range / np.maximum(r, 1e-3)) ** 2 >= 0.1) & (rng.uniform(size=idx.size) >= p.dropout)
+            idx, r, refl = idx[ok], r[ok], refl[ok]
+        if not p.ideal and p.range_noise > 0:
+            r = r + rng.normal(0.0, p.range_noise, idx.size)
+        if p.motion_distortion and self.n_frames > 1:
+            world = origins[idx] + r[:, None] * dirs_w[idx]
+            xyz = (world - origin) @ R
+        else:
+            xyz = self._dirs[idx] * r[:, None]
+        cos_inc = np.abs(np.einsum("ij,ij->i", hits.normal[idx], dirs_w[idx]))
+        gain = 0.35 + 0.65 * cos_inc
+        if not p.ideal:
+            gain = gain * rng.lognormal(0.0, 0.08, idx.size)
+        intensity = np.clip(np.round(255.0 * refl * gain), 0, 255).astype(np.uint16)
+        cloud = Cloud(xyz, {
+            "intensity": intensity,
+            "reflectance": (intensity / 255.0).astype(np.float32),
+            "ring": self._ring[idx],
+            "azimuth": self._azimuth[idx],
+            "gps_time": col_time[self._column[idx]],
+            "classification": hits.classification[idx],
+            "instance": hits.instance[idx],
+        }, meta={"sensor": "velodyne_vlp16", "frame": int(k), "time": t0, "pose": pose.tolist(),
+                 "frame_of_reference": "sensor (x forward, y left, z up)", "world_crs": self.scene.crs})
+        return cloud
+
+    def world_frame(self, k: int, noisy: bool = False) -> Cloud:
+        """Frame k transformed into world coordinates with its true (or noisy) pose."""
+        cloud = self.frame(k)
+        pose = (self.poses_noisy if noisy and self.poses_noisy is not None else self.poses)[k]
+        out = cloud.transformed(pose[:3, :3], pose[:3, 3])
+        out.crs = self.scene.crs
+        return out
+
+    # -- output -----------------------------------------------------------------------------------
+    def write(self, out_dir, frames: Sequence[int] | None = None) -> list[Path]:
+        """Write the on-disk layout (velodyne/, labels/, poses, truth, scene.json, README.md)."""
+        from . import truth
+
+        return truth.write_ride(self, Path(out_dir), frames)
+
+    def summary(self) -> list[str]:
+        dist = float(self.stations[-1] - self.stations[0]) if self.n_frames else 0.0
+        return [f"{self.n_frames} VLP-16 frames over {dist:.0f} m at {self.params.frame_rate:g} Hz, "
+                f"sensor {self.mount_height:.2f} m high, riding the {self.position}"]
+
+
+def simulate_ride(scene: Scene, seed: int, params: RideParams | None = None, n_frames: int | None = None) -> Ride:
+    """Ride the street from ``params.start_station`` to 5 m before its end (or for ``n_frames``)."""
+    p = params or RideParams()
+    rng = np.random.default_rng([int(seed), 1009])
+    mount = p.mount_height if p.mount_height is not None else float(rng.uniform(1.2, 1.5))
+    position = p.position or ("edge" if rng.uniform() < 0.7 else "road")
+    dt = 1.0 / p.frame_rate
+    s_end = scene.length - 5.0
+    if n_frames is not None and n_frames < 1:
+        raise ParameterError(f"n_frames must be at least 1; got {n_frames}")
+    if n_frames is None and s_end <= p.start_station:
+        raise ParameterError(f"the street ({scene.length:.0f} m) is too short to ride from station {p.start_station} m")
+    # speed: smooth random variation between the limits
+    mid, amp = (p.speed_min + p.speed_max) / 2, (p.speed_max - p.speed_min) / 2
+    t1, t2 = rng.uniform(20.0, 60.0), rng.uniform(6.0, 15.0)
+    ph = rng.uniform(0, 2 * math.pi, 8)
+    horizon = n_frames if n_frames is not None else int((s_end - p.start_station) / max(p.speed_min, 0.1) / dt) + 2
+    times = np.arange(horizon) * dt
+    speed = mid + amp * (0.6 * np.sin(2 * math.pi * times / t1 + ph[0]) + 0.4 * np.sin(2 * math.pi * times / t2 + ph[1]))
+    stations = p.start_station + np.concatenate([[0.0], np.cumsum(speed[:-1] * dt)])
+    if n_frames is None:
+        count = int(np.searchsorted(stations, s_end))
+        times, speed, stations = times[:count], speed[:count], stations[:count]
+    if len(times) == 0:
+        raise ParameterError("the ride has no frames; give a longer street or n_frames")
+    half = scene.half_width
+    if position == "edge":
+        lane = -(half - p.edge_distance)
+    else:
+        lane = -half / 2
+    wobble = 0.0 if p.ideal else 1.0
+    wander = p.lateral_wander * wobble * (0.7 * np.sin(2 * math.pi * times / rng.uniform(8, 20) + ph[2])
+                                          + 0.3 * np.sin(2 * math.pi * times / rng.uniform(3, 6) + ph[3]))
+    offsets = _avoid_obstacles(scene, stations, np.full(len(times), lane) + wander, half)
+    xy = scene.to_world(stations, offsets)
+    z = scene.surface_height(stations, offsets) + mount
+    heading = scene.heading(stations)
+    dd = np.gradient(offsets, stations) if len(times) > 2 else np.zeros(len(times))
+    yaw = np.unwrap(heading + np.arctan(dd))
+    # lean into curves and pitch with the road, plus wobble
+    kappa = np.gradient(np.unwrap(heading), stations) if len(times) > 2 else np.zeros(len(times))
+    grade = np.gradient(scene.surface_height(stations, np.zeros(len(times))), stations) if len(times) > 2 else np.zeros(len(times))
+    f = p.wobble_hz
+    roll = -np.arctan(speed ** 2 * kappa / 9.81) + wobble * math.radians(p.roll_wobble_deg) * (
+        0.8 * np.sin(2 * math.pi * f * times + ph[4]) + 0.2 * np.sin(2 * math.pi * 2.3 * f * times + ph[5]))
+    pitch = -np.arctan(grade) + wobble * math.radians(p.pitch_wobble_deg) * np.sin(2 * math.pi * 1.7 * f * times + ph[6])
+    if p.ideal:
+        roll = np.zeros(len(times))
+        pitch = np.zeros(len(times))
+    xyz = np.column_stack([xy, z])
+    rpy = np.column_stack([roll, pitch, yaw])
+    xyz_n = rpy_n = None
+    if p.noisy_poses:
+        nrng = np.random.default_rng([int(seed), 2003])
+        sig = np.array([p.gnss_sigma_xy, p.gnss_sigma_xy, p.gnss_sigma_z])
+        xyz_n = xyz + _smooth_noise(nrng, times, 3) * sig + nrng.normal(0, 1, (len(times), 3)) * sig * 0.3
+        asig = np.radians([p.attitude_sigma_deg, p.attitude_sigma_deg, p.heading_sigma_deg])
+        rpy_n = rpy + _smooth_noise(nrng, times, 3) * asig
+    return Ride(scene, seed, p, times, stations, offsets, xyz, rpy, xyz_n, rpy_n, mount, position)
+
+
+def _smooth_noise(rng, times, dims) -> np.ndarray:
+    """Slowly drifting errors with unit standard deviation (sum of random sinusoids, periods 5-120 s)."""
+    out = np.zeros((len(times), dims))
+    for j in range(dims):
+        periods = rng.uniform(5.0, 120.0, 4)
+        phases = rng.uniform(0, 2 * math.pi, 4)
+        weights = rng.uniform(0.5, 1.0, 4)
+        w = weights / np.sqrt(np.sum(weights ** 2) / 2)
+        out[:, j] = sum(w[i] * np.sin(2 * math.pi * times / periods[i] + phases[i]) for i in range(4))
+    return out
+
+
+def _avoid_obstacles(scene: Scene, stations, offsets, half) -> np.ndarray:
+    """Swerve left around parked cars, cones and people on the road (1 m clear), smoothly."""
+    offsets = offsets.copy()
+    obstacles = [o for o in scene.objects if o["cls"] in (classes.VEHICLE, classes.CONE, classes.PEDESTRIAN)]
+    if not obstacles or len(stations) == 0:
+        return offsets
+    centres = np.array([o["box"][:2] for o in obstacles])
+    s_o, d_o = scene.station(centres[:, 0], centres[:, 1])
+    reach = np.array([max(o["box"][3], o["box"][4]) / 2 for o in obstacles])
+    on_road = np.abs(d_o) - reach < half
+    target = offsets.copy()
+    for s, d, r in zip(s_o[on_road], d_o[on_road], reach[on_road]):
+        near = np.abs(stations - s) < r + 3.0
+        blocked = near & (np.abs(target - d) < r + 0.9)
+        target[blocked] = np.minimum(d + r + 1.0, half - 0.3)
+    if np.any(target != offsets) and len(stations) > 3:
+        # ease in and out over about 6 m of riding
+        k = max(3, int(6.0 / max(float(np.median(np.diff(stations))), 1e-3)) | 1)
+        kernel = np.hanning(k + 2)[1:-1]
+        kernel /= kernel.sum()
+        pad = np.pad(target - offsets, k, mode="edge")
+        smooth = np.convolve(pad, kernel, mode="same")[k:-k]
+        # never less clearance than the hard target where blocked
+        offsets = offsets + np.maximum(smooth, (target - offsets) * 0.999)
+    return offsets

@@ -1,0 +1,95 @@
+"""``curbside ground`` and ``curbside evaluate ground`` end to end on small files."""
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+import curbside
+from curbside import Cloud
+from curbside.cli.main import main
+from curbside.ground import DTMGrid
+
+from .scenes import plane_with_boxes
+
+
+@pytest.fixture()
+def scene_files(tmp_path):
+    xyz, truth = plane_with_boxes(boxes=((10.0, 10.0, 3.0, 2.0), (28.0, 25.0, 4.0, 6.0)))
+    xyz = xyz + np.array([121000.0, 487000.0, 0.0])
+    labels = np.where(truth, 2, 0).astype(np.uint8)
+    src = tmp_path / "scene.laz"
+    curbside.write(Cloud(xyz, crs="EPSG:28992"), src)
+    reference = tmp_path / "truth.laz"
+    curbside.write(Cloud(xyz, classification=labels, crs="EPSG:28992"), reference)
+    return src, reference, truth
+
+
+@pytest.mark.parametrize("method", ["csf", "smrf", "plane", "histogram"])
+def test_ground_command_writes_classes_and_dtm(scene_files, tmp_path, method, capsys):
+    src, _, truth = scene_files
+    out = tmp_path / f"out_{method}.laz"
+    dtm = tmp_path / f"dtm_{method}.asc"
+    assert main(["ground", str(src), str(out), "--method", method, "--dtm", str(dtm)]) == 0
+    result = curbside.read(out)
+    assert len(result) == len(truth)
+    assert np.array_equal(result.xyz.round(2), curbside.read(src).xyz.round(2))
+    labels = result["classification"]
+    assert set(np.unique(labels)) <= {1, 2}
+    assert np.mean((labels == 2) == truth) > 0.9
+    assert np.isfinite(DTMGrid.read(dtm).heights).any()
+    assert "wrote" in capsys.readouterr().out
+
+
+def test_ground_parameters_from_the_command_line(scene_files, tmp_path):
+    src, _, _ = scene_files
+    out = tmp_path / "out.laz"
+    assert main(["ground", str(src), str(out), "--csf-cloth-resolution", "0.5", "--no-csf-slope-smooth",
+                 "--dtm", str(tmp_path / "d.npz")]) == 0
+    assert DTMGrid.read(tmp_path / "d.npz").resolution == 0.5
+
+
+@pytest.mark.parametrize("extra, message", [
+    (["--csf-rigidness", "4"], "rigidness"),
+    (["--csf-cloth-resolution", "-1"], "cloth_resolution"),
+    (["--smrf-window", "5"], "--method smrf"),
+    (["--dtm", "x.tif"], ".asc"),
+])
+def test_bad_options_give_one_line_errors(scene_files, tmp_path, extra, message, capsys):
+    src, _, _ = scene_files
+    extra = [str(tmp_path / e) if e.endswith(".tif") else e for e in extra]
+    assert main(["ground", str(src), str(tmp_path / "o.laz"), *extra]) == 2
+    err = capsys.readouterr().err.strip()
+    assert message in err and len(err.splitlines()) == 1
+
+
+def test_frame_with_no_ground_is_an_error(tmp_path, capsys):
+    rng = np.random.default_rng(0)
+    wall = np.column_stack([rng.uniform(0, 20, 400), np.zeros(400), rng.uniform(0, 10, 400)])
+    src = tmp_path / "wall.laz"
+    curbside.write(Cloud(wall), src)
+    assert main(["ground", str(src), str(tmp_path / "o.laz"), "--method", "plane"]) == 2
+    assert "no ground" in capsys.readouterr().err
+
+
+def test_output_may_not_overwrite_input(scene_files):
+    src, _, _ = scene_files
+    assert main(["ground", str(src), str(src)]) == 2
+
+
+def test_evaluate_ground_writes_json_and_png(scene_files, tmp_path, capsys):
+    src, reference, truth = scene_files
+    out = tmp_path / "out.laz"
+    assert main(["ground", str(src), str(out)]) == 0
+    prefix = tmp_path / "report"
+    assert main(["evaluate", "ground", str(out), str(reference), "--out", str(prefix)]) == 0
+    report = json.loads((tmp_path / "report.json").read_text())
+    assert report["points"] == len(truth) and report["ground_points"] == int(truth.sum())
+    assert report["total_error"] < 10.0
+    assert (tmp_path / "report.png").read_bytes()[:4] == b"\x89PNG"
+    assert "type I" in capsys.readouterr().out
+    # The truth must describe the same points.
+    short = tmp_path / "short.laz"
+    curbside.write(curbside.read(reference).subset(np.arange(10)), short)
+    assert main(["evaluate", "ground", str(out), str(short)]) == 2

@@ -1,0 +1,90 @@
+"""The object commands on a small synthetic scene: products, same points same order, clear errors."""
+import json
+
+import numpy as np
+import pytest
+
+import curbside
+from curbside import Cloud
+from curbside.cli.main import main
+
+from .conftest import synthetic_street
+
+
+@pytest.fixture(scope="module")
+def scene_file(tmp_path_factory):
+    xyz, cls, inst = synthetic_street(123)
+    xyz = xyz + [121000.0, 487000.0, 1.0]
+    path = tmp_path_factory.mktemp("scene") / "street.laz"
+    curbside.write(Cloud(xyz, classification=cls.astype(np.uint8), instance=inst.astype(np.int32),
+                         intensity=np.arange(len(xyz)) % 65535, crs="EPSG:28992"), path)
+    return path
+
+
+def test_objects_command_writes_products(scene_file, model_file, tmp_path, capsys):
+    out = tmp_path / "out"
+    assert main(["objects", str(scene_file), str(out), "--model", str(model_file)]) == 0
+    assert "objects (" in capsys.readouterr().out
+    src = curbside.read(scene_file)
+    res = curbside.read(out / "street_objects.laz")
+    assert len(res) == len(src)
+    assert np.allclose(res.xyz, src.xyz, atol=1e-3)  # same points, same order
+    assert np.array_equal(res["intensity"], src["intensity"])
+    assert np.array_equal(res["input_classification"], src["classification"])  # the input labels are kept
+    codes = set(np.unique(res["classification"]).tolist())
+    assert codes <= {1, 2, 4, 5, 67, 68, 69, 70} and 2 in codes and 70 in codes
+    rows = (out / "street_objects.csv").read_text().strip().splitlines()
+    header = rows[0].split(",")
+    assert header[:4] == ["id", "class", "class_code", "probability"]
+    ids = {int(r.split(",")[0]) for r in rows[1:]}
+    assert ids == set(np.unique(res["instance"][res["instance"] > 0]).tolist())
+    geo = json.loads((out / "street_objects.geojson").read_text())
+    assert len(geo["features"]) == len(rows) - 1
+    assert geo["crs"]["properties"]["name"].endswith("28992")
+    ring = np.array(geo["features"][0]["geometry"]["coordinates"][0])
+    assert ring.shape == (5, 2) and 120_900 < ring[0, 0] < 121_100
+    assert (out / "street_objects_top.png").read_bytes()[:4] == b"\x89PNG"
+
+
+def test_dataset_and_train_commands(scene_file, tmp_path, capsys):
+    data = tmp_path / "set.npz"
+    assert main(["objects", "dataset", str(data), "--labelled", str(scene_file), "--labelled", str(scene_file)]) == 0
+    from curbside.objects.dataset import ObjectDataset
+
+    d = ObjectDataset.load(data)
+    assert len(d) >= 16 and {5, 67, 70} <= set(d.y.tolist())
+    model = tmp_path / "m.joblib"
+    assert main(["objects", "train", str(data), str(model), "--method", "decision_tree"]) == 0
+    assert "decision_tree on 5 paper features" in capsys.readouterr().out
+    from curbside.objects.classify import load_model
+
+    assert load_model(model).method == "decision_tree"
+
+
+def test_bad_input_gives_one_line_errors(scene_file, tmp_path, capsys):
+    bad_model = tmp_path / "old.joblib"
+    bad_model.write_bytes(b"garbage")
+    assert main(["objects", str(scene_file), str(tmp_path / "o"), "--model", str(bad_model)]) == 2
+    err = capsys.readouterr().err
+    assert "error:" in err and "not a loadable curbside object model" in err and "Traceback" not in err
+    assert main(["objects", str(tmp_path / "missing.laz"), str(tmp_path / "o")]) == 2
+    assert "no such file" in capsys.readouterr().err
+    assert main(["objects", "train", str(tmp_path / "nothing.npz")]) == 2
+    assert "usage" in capsys.readouterr().err
+    assert main(["objects", "dataset", str(tmp_path / "d.npz")]) == 2
+    assert "no sources" in capsys.readouterr().err
+
+
+def test_scene_with_nan_and_scene_without_objects(model_file, tmp_path, capsys):
+    rng = np.random.default_rng(0)
+    flat = np.column_stack([rng.uniform(0, 20, 5000), rng.uniform(0, 20, 5000), rng.normal(0, 0.01, 5000)])
+    path = tmp_path / "flat.laz"
+    curbside.write(Cloud(flat), path)
+    assert main(["objects", str(path), str(tmp_path / "flat_out"), "--model", str(model_file)]) == 0
+    assert "0 objects (none)" in capsys.readouterr().out
+    rows = (tmp_path / "flat_out" / "flat_objects.csv").read_text().strip().splitlines()
+    assert len(rows) == 1  # the header only
+    text = tmp_path / "nan.xyz"
+    text.write_text("0 0 0\n1 1 nan\n2 2 1\n")
+    code = main(["objects", str(text), str(tmp_path / "nan_out"), "--model", str(model_file)])
+    assert code == 2 and "NaN" in capsys.readouterr().err
