@@ -16,7 +16,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import resource
 import subprocess
 import sys
 import time
@@ -89,7 +88,8 @@ def run_child(code: str, src: Path, dst: Path) -> dict:
     out, err = proc.stdout.read().decode(), proc.stderr.read().decode()
     if os.waitstatus_to_exitcode(status) != 0:
         raise SystemExit(f"child failed:\n{err}")
-    return {"seconds": wall, "peak_rss_mib": usage.ru_maxrss / 1024, "out": json.loads(out.strip().splitlines()[-1])}
+    return {"seconds": wall, "cpu_seconds": usage.ru_utime + usage.ru_stime, "peak_rss_mib": usage.ru_maxrss / 1024,
+            "out": json.loads(out.strip().splitlines()[-1])}
 
 
 def check(src: Path, dst: Path, n: int) -> str:
@@ -134,10 +134,11 @@ def main() -> None:
         print(f"generated {args.points:,} points, {src.stat().st_size / 2**20:.0f} MiB LAZ in {time.perf_counter() - t0:.0f} s")
         ours = run_child(CURBSIDE, src, dst)
         base = run_child(PEER, src, peer)
-        print(f"curbside LAZ -> COPC (streamed): {ours['seconds']:.1f} s, peak RSS {ours['peak_rss_mib']:.0f} MiB, "
+        print(f"curbside LAZ -> COPC (streamed): {ours['seconds']:.1f} s wall, {ours['cpu_seconds']:.1f} s CPU, peak RSS {ours['peak_rss_mib']:.0f} MiB, "
               f"{dst.stat().st_size / 2**20:.0f} MiB, {ours['out']}")
-        print(f"laspy LAZ -> LAZ copy (peer baseline): {base['seconds']:.1f} s, peak RSS {base['peak_rss_mib']:.0f} MiB")
-        print(f"ratio curbside / baseline: time {ours['seconds'] / base['seconds']:.2f}x, "
+        print(f"laspy LAZ -> LAZ copy (peer baseline): {base['seconds']:.1f} s wall, {base['cpu_seconds']:.1f} s CPU, peak RSS {base['peak_rss_mib']:.0f} MiB")
+        print(f"ratio curbside / baseline: wall {ours['seconds'] / base['seconds']:.2f}x, "
+              f"CPU {ours['cpu_seconds'] / base['cpu_seconds']:.2f}x, "
               f"memory {ours['peak_rss_mib'] / base['peak_rss_mib']:.2f}x")
         print(f"throughput: {args.points / ours['seconds'] / 1e6:.2f} M points/s; cpu cores {os.cpu_count()}")
         if not args.no_check:

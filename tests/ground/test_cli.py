@@ -93,3 +93,18 @@ def test_evaluate_ground_writes_json_and_png(scene_files, tmp_path, capsys):
     short = tmp_path / "short.laz"
     curbside.write(curbside.read(reference).subset(np.arange(10)), short)
     assert main(["evaluate", "ground", str(out), str(short)]) == 2
+
+
+def test_preset_sets_parameters_and_explicit_options_win(scene_files, tmp_path):
+    from curbside.cli import ground as cli
+    from curbside.cli.main import build_parser
+
+    src, _, _ = scene_files
+    args = build_parser().parse_args(["ground", str(src), "o.laz", "--preset", "street-frame"])
+    assert cli.method_params(args).cloth_resolution == 2.0
+    args = build_parser().parse_args(["ground", str(src), "o.laz", "--preset", "street-frame",
+                                      "--csf-class-threshold", "0.2"])
+    p = cli.method_params(args)
+    assert (p.cloth_resolution, p.class_threshold) == (2.0, 0.2)
+    assert main(["ground", str(src), str(tmp_path / "o.laz"), "--preset", "street-frame",
+                 "--method", "plane"]) == 2

@@ -102,3 +102,23 @@ def test_geographic_crs_is_refused():
     xyz, _ = plane_with_boxes(boxes=())
     with pytest.raises(CRSError, match="projected"):
         classify_ground(Cloud(xyz, crs="EPSG:4326"), "csf")
+
+
+def test_lowest_collision_height_and_bad_choice():
+    xyz, truth = plane_with_boxes()
+    result = classify_ground(xyz, "csf", CSFParams(collision_height="lowest"))
+    assert result.mask[truth].mean() > 0.99 and not result.mask[~truth & (xyz[:, 2] > 0.6)].any()
+    with pytest.raises(ParameterError, match="collision_height"):
+        CSFParams(collision_height="highest")
+
+
+def test_slope_scalar_widens_the_threshold_only_on_slopes():
+    xyz, truth = plane_with_boxes(slope=0.4, boxes=((20.0, 20.0, 3.0, 4.0),))
+    plain = cloth_simulation_filter(xyz, CSFParams(rigidness=3, slope_smooth=False))
+    scaled = cloth_simulation_filter(xyz, CSFParams(rigidness=3, slope_smooth=False, slope_scalar=1.0))
+    assert scaled.mask[truth].mean() >= plain.mask[truth].mean()
+    assert np.all(scaled.mask[plain.mask])  # a wider threshold only adds points
+    flat, _ = plane_with_boxes(boxes=())
+    a = cloth_simulation_filter(flat, CSFParams(slope_scalar=1.0))
+    b = cloth_simulation_filter(flat)
+    assert np.mean(a.mask == b.mask) > 0.999

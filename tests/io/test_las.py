@@ -117,3 +117,13 @@ def test_laspy_interop():
     assert las.header.point_format.id == 7 and list(las.classification) == list(c["classification"])
     back = Cloud.from_laspy(las)
     assert np.abs(back.xyz - c.xyz).max() <= 0.0005 + 1e-9 and np.array_equal(back["ring"], c["ring"])
+
+
+def test_acquisition_date_and_gps_time_type_round_trip(tmp_path):
+    c = _cloud(20)
+    c.meta.update(acquisition_date="2023-03-14", gps_time_type="standard")
+    d = curbside.read(curbside.write(c, tmp_path / "d.laz"))
+    assert d.meta["acquisition_date"] == "2023-03-14" and d.meta["gps_time_type"] == "standard"
+    c.meta["acquisition_date"] = "14/03/2023"
+    with pytest.raises(FormatError, match="not an ISO date"):
+        curbside.write(c, tmp_path / "e.laz")

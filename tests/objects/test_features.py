@@ -66,7 +66,7 @@ def test_vectorised_equals_per_object_loop():
         assert f.centroid[k] == pytest.approx(p.mean(axis=0))
         z = p[:, 2]
         if len(p) > 1:
-            assert f.matrix(("z50",))[k, 0] == pytest.approx((np.sort(z)[round(0.5 * (len(z) - 1))] - z.min()) / np.ptp(z))
+            assert f.matrix(("z50",))[k, 0] == pytest.approx((np.sort(z)[int(0.5 * (len(z) - 1) + 0.5)] - z.min()) / np.ptp(z))
     assert np.isfinite(f.values).all()  # a one-point object has finite features
 
 

@@ -118,6 +118,21 @@ def test_same_seed_same_survey_other_seed_other_survey(scene, survey):
     assert len(other.cloud) != len(survey.cloud) or not np.array_equal(other.cloud.xyz, survey.cloud.xyz)
 
 
+def test_written_files_are_byte_identical_for_the_same_seed(scene, survey, tmp_path):
+    survey.write(tmp_path / "a")
+    simulate_als(scene, seed=11).write(tmp_path / "b")
+    for name in ("als.laz", "flight_lines.csv", "meta.json"):
+        assert (tmp_path / "a" / name).read_bytes() == (tmp_path / "b" / name).read_bytes()
+
+
+def test_length_limits_the_surveyed_stretch(scene):
+    short = simulate_als(scene, seed=11, length=30.0)
+    along = short.area["along"]
+    assert along[1] - along[0] == pytest.approx(30.0)
+    a = (short.cloud.xyz[:, :2] - short.area["axis_centre"]) @ np.asarray(short.area["axis_u"])
+    assert a.min() > along[0] - 15.0 and a.max() < along[1] + 15.0  # tall objects lean a little beyond
+
+
 def test_bad_parameters_are_refused():
     with pytest.raises(ParameterError, match="points_per_m2"):
         ALSParams(points_per_m2=0.0)

@@ -4,15 +4,20 @@ Reading goes through laspy's :class:`laspy.CopcReader`, so a bounds query decomp
 octree nodes that touch the box. Writing is curbside's own, on laspy (header, VLRs) and lazrs
 (compression). Why not copclib (installed)? Its Python API hands points over as per-point
 objects and leaves the octree to the caller, so it would add per-point Python cost and memory
-and still need everything below; lazrs compresses whole numpy buffers, one variable-size LAZ
-chunk per node, in parallel (``ParLasZipCompressor.compress_chunks``), and the file it writes
-is read back in the tests by laspy (and checked node by node against copclib's reader).
+and still need everything below. Here points stay packed LAS records in numpy from input to
+file; lazrs compresses whole buffers, one variable-size LAZ chunk per node, in parallel
+(``ParLasZipCompressor.compress_chunks``); the octree is built by a numba kernel with hash
+tables (O(n) per level). Correctness is checked in the tests by reading back with laspy's
+CopcReader and with copclib's reader (its own node-bounds validation). Measured (2 shared
+cores): 50 M points LAZ -> COPC streamed in 136 s, peak RSS 1.05 GiB (benchmarks/copc_bench.py).
 
 File layout (COPC 1.0): LAS 1.4 header, point format 6/7/8; the ``copc``/1 info VLR first (its
 data at byte 429); WKT CRS VLR; the LASzip VLR with variable-size chunks; one LAZ chunk per
 octree node; the LAZ chunk table; one ``copc``/1000 hierarchy EVLR holding a single page.
 
-Octree: the root is a cube around the data bounds. Every node lays a ``grid_cells``^3 grid
+Octree: the root is a cube anchored at the data minimum with the longest extent as side (as
+PDAL's writer does, so readers that derive node boxes from the LAS header, like copclib, agree
+with those that use the info VLR, like laspy and PDAL). Every node lays a ``grid_cells``^3 grid
 over itself; the first point (in input order) into each grid cell stays at that node, the rest
 go down to the child octant. A node whose points number at most ``max_points_per_node`` keeps
 them all (a leaf); a node that would keep more is thinned evenly to that many. So each node is
@@ -26,7 +31,9 @@ LAS records and spilled into temporary files in the output folder, one per octre
 spill depth (deeper where a cell is still too big for memory); then each cell's subtree is
 built and compressed in memory, and its nodes are appended to the output. Nodes above the
 spill depth collect their (grid-sampled, hence few) points from every cell and are written
-last. Peak memory is set by ``points_in_memory``, not by the file size.
+last; they are not thinned to ``max_points_per_node`` (the grid bounds them: about
+``grid_cells``^2 points for street-like 2.5-D data). Peak memory is set by
+``points_in_memory`` (and the record size), not by the file size.
 
 Bounds queries (:func:`read_copc`) are inclusive on every side: a point exactly on an edge or
 face of the box is returned. Points come back in octree order (the format defines the order).

@@ -39,7 +39,13 @@ def _crs_of(header):
 
 
 def _header_meta(header, path) -> dict:
+    extra = {}
+    if header.creation_date is not None:
+        extra["acquisition_date"] = header.creation_date.isoformat()
+    if int(header.global_encoding.gps_time_type) == 1:
+        extra["gps_time_type"] = "standard"  # adjusted standard GPS time (GPS seconds - 1e9)
     return {
+        **extra,
         "source": str(path),
         "las_version": str(header.version),
         "las_point_format": int(header.point_format.id),
@@ -168,8 +174,25 @@ def make_header(cloud: Cloud, point_format: int | None = None, scales=None, offs
     crs = cloud.crs if crs is None else crs
     if crs is not None:
         header.add_crs(crs)
+    _stamp_acquisition(header, cloud.meta)
     header.vlrs.append(_classification_lookup_vlr())
     return header
+
+
+def _stamp_acquisition(header, meta: dict) -> None:
+    """Acquisition date -> the header's creation date (day of year), GPS time type -> global encoding."""
+    import datetime as dt
+
+    import laspy
+
+    when = meta.get("acquisition_date")
+    if when is not None:
+        try:
+            header.creation_date = when if isinstance(when, dt.date) else dt.date.fromisoformat(str(when)[:10])
+        except ValueError:
+            raise FormatError(f"meta['acquisition_date'] = {when!r} is not an ISO date (YYYY-MM-DD)") from None
+    if meta.get("gps_time_type") == "standard":
+        header.global_encoding.gps_time_type = laspy.header.GpsTimeType.STANDARD
 
 
 def fill_record(points, cloud: Cloud, bounds=None) -> None:

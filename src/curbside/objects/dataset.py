@@ -258,14 +258,44 @@ def simulated_scene(seed: int, length: float = 100.0, sensor: str = "varied"):
         from ..simulate.scene import generate_street
     except ImportError as exc:
         raise DataError(f"the street simulator is not available ({exc}); build object sets from labelled scans") from None
+    return _varied_scan(generate_street(seed, length=length, params=_busy_params(seed)), seed)
+
+
+def simulated_sweeps(seed: int, length: float = 100.0, spacing: float = 20.0) -> list:
+    """Single KITTI-like sweeps (HDL-64 beam layout, -24.3..+2 deg, 1.6-2.0 m high) along a simulated street.
+
+    Each sweep is its own cloud, so objects appear as one sweep sees them: one-sided, sparse with
+    range, and cut at the top where the beams end.
+    """
+    from ..cloud import Cloud
+    from ..simulate.scene import generate_street
+
+    scene = generate_street(seed, length=length, params=_busy_params(seed))
+    rng = np.random.default_rng([seed, 777])
+    el = np.radians(np.r_[np.linspace(-24.33, -8.53, 32), np.linspace(-8.33, 2.0, 32)])
+    az = np.radians(np.arange(0.0, 360.0, 0.17))
+    E, A = np.meshgrid(el, az, indexing="ij")
+    d = np.column_stack([(np.cos(E) * np.cos(A)).ravel(), (np.cos(E) * np.sin(A)).ravel(), np.sin(E).ravel()])
+    out = []
+    for s in np.arange(rng.uniform(0, spacing), length, spacing):
+        pos, _, normal = scene.road_frame([s])
+        origin = pos[0] + np.r_[rng.uniform(-1.5, 1.5) * normal[0], rng.uniform(1.6, 2.0)]
+        hits = scene.raycast(np.broadcast_to(origin, d.shape), d, max_range=80.0, time=float(rng.uniform(0, 5)))
+        h = hits.hit
+        xyz = hits.point[h] + rng.normal(0.0, 0.02, (int(h.sum()), 3))
+        out.append(Cloud(xyz, {"classification": hits.classification[h], "instance": hits.instance[h]},
+                         crs=getattr(scene, "crs", None), meta={"source": f"simulated sweep seed {seed} s={s:.0f} m"}))
+    return out
+
+
+def _busy_params(seed: int):
     from ..simulate.scene import StreetParams
 
     rng = np.random.default_rng([seed, 17])
     # A busy street: more objects per scan than the simulator's defaults, so object sets fill fast.
-    busy = StreetParams(trees_per_100m=float(rng.uniform(6, 16)), bushes_per_100m=float(rng.uniform(4, 12)),
+    return StreetParams(trees_per_100m=float(rng.uniform(6, 16)), bushes_per_100m=float(rng.uniform(4, 12)),
                         poles_per_100m=float(rng.uniform(5, 12)), pedestrians_per_100m=float(rng.uniform(4, 12)),
                         parked_per_100m=float(rng.uniform(2, 8)))
-    return _varied_scan(generate_street(seed, length=length, params=busy), seed)
 
 
 def _varied_scan(scene, seed: int):
@@ -302,8 +332,9 @@ def _varied_scan(scene, seed: int):
 
 
 def from_simulation(seeds, length: float = 100.0, params: SegmentParams | None = None,
-                    min_purity: float = 0.5, progress: bool = False) -> ObjectDataset:
-    """Objects of simulated streets, one scene per seed, labelled by the simulator's truth."""
+                    min_purity: float = 0.5, progress: bool = False, sweeps: bool = True) -> ObjectDataset:
+    """Objects of simulated streets labelled by the simulator's truth: per seed, one merged scan
+    of varied sensor and (``sweeps``) single KITTI-like sweeps every 20 m."""
     seeds = list(seeds)
     it = seeds
     if progress:
@@ -315,6 +346,10 @@ def from_simulation(seeds, length: float = 100.0, params: SegmentParams | None =
         cloud = simulated_scene(int(seed), length)
         sets.append(objects_from_cloud(cloud.xyz, cloud["classification"], params, source=f"sim{seed}",
                                        min_purity=min_purity))
+        if sweeps:
+            for k, sweep in enumerate(simulated_sweeps(int(seed), length)):
+                sets.append(objects_from_cloud(sweep.xyz, sweep["classification"], params, source=f"sim{seed}s{k}",
+                                               min_purity=min_purity))
     return ObjectDataset.concat(sets)
 
 

@@ -11,6 +11,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
 
 from ..errors import DataError
 
@@ -88,6 +89,8 @@ def object_features(xyz, instance, n_objects: int | None = None, cell_size: floa
     origin = p.min(axis=0)
     p = p - origin  # keeps sums precise with projected coordinates (1e5-1e6 m)
     raw = instance[sel].astype(np.int64) - 1
+    if raw.max() >= n_objects:
+        raise DataError(f"instance ids go up to {int(raw.max()) + 1} but n_objects is {n_objects}")
     counts_all = np.bincount(raw, minlength=n_objects)
     present = np.flatnonzero(counts_all > 0)
     remap = np.full(n_objects, -1, dtype=np.int64)
@@ -95,65 +98,28 @@ def object_features(xyz, instance, n_objects: int | None = None, cell_size: floa
     ids = remap[raw]
     K = len(present)
     count = counts_all[present].astype(np.float64)
+    hag = (np.asarray(height_above_ground, dtype=np.float64)[sel] if height_above_ground is not None
+           else np.full(len(p), np.nan))
 
-    def per_object_sum(w):
-        return np.bincount(ids, weights=w, minlength=K)
-
-    mean = np.column_stack([per_object_sum(p[:, k]) for k in range(3)]) / count[:, None]
-    d = p - mean[ids]
-    cov = np.empty((K, 3, 3))
-    for a in range(3):
-        for b in range(a, 3):
-            cov[:, a, b] = cov[:, b, a] = per_object_sum(d[:, a] * d[:, b]) / count
-    vals, vecs = np.linalg.eigh(cov)  # ascending
-    vals = np.clip(vals[:, ::-1], 0.0, None)
-    vecs = vecs[:, :, ::-1]
-    e1, e2, e3 = vals[:, 0], vals[:, 1], vals[:, 2]
-
-    # Plan-oriented box: long axis from the 2-D covariance of x, y.
-    theta = 0.5 * np.arctan2(2 * cov[:, 0, 1], cov[:, 0, 0] - cov[:, 1, 1])
-    c, s = np.cos(theta)[ids], np.sin(theta)[ids]
-    u = d[:, 0] * c + d[:, 1] * s
-    v = -d[:, 0] * s + d[:, 1] * c
-    umin, umax = _group_min(u, ids, K), _group_max(u, ids, K)
-    vmin, vmax = _group_min(v, ids, K), _group_max(v, ids, K)
-    zmin, zmax = _group_min(p[:, 2], ids, K), _group_max(p[:, 2], ids, K)
+    # One pass per object over its points, grouped by a counting sort (numba).
+    starts = np.r_[0, np.cumsum(counts_all[present])].astype(np.int64)
+    order = _group_order(ids, starts)
+    raw_out = np.empty((K, _N_RAW))
+    _object_kernel(p[order], hag[order], starts, float(cell_size), raw_out)
+    (mx, my, mz, e1, e2, e3, v1z, v3z, theta, umin, umax, vmin, vmax, zmin, zmax, hmin, hmax, cells,
+     q10, q25, q50, q75, q90, s_low, s_mid, s_high) = raw_out.T
+    mean = np.column_stack([mx, my, mz])
     length, width, height = umax - umin, vmax - vmin, zmax - zmin
     volume = length * width * height
-
-    # Density: points per occupied plan cell.
-    cij = np.floor(p[:, :2] / cell_size).astype(np.int64)
-    ncy = int(cij[:, 1].max()) + 1
-    ncx = int(cij[:, 0].max()) + 1
-    key = (ids * ncx + cij[:, 0]) * ncy + cij[:, 1]
-    cell_keys = np.unique(key)
-    cells = np.bincount(cell_keys // (ncx * ncy), minlength=K).astype(np.float64)
-    density = count / cells
-
+    density = count / np.maximum(cells, 1)
     if height_above_ground is not None:
-        hag = np.asarray(height_above_ground, dtype=np.float64)[sel]
-        top = _group_max(hag, ids, K)
-        bottom = _group_min(hag, ids, K)
+        top, bottom = hmax, hmin
     else:
         top, bottom = height, np.zeros(K)
-
-    # Height percentiles, relative to the object's bottom and its height.
-    order = np.lexsort((p[:, 2], ids))
-    zs = p[order, 2]
-    first = np.r_[0, np.cumsum(count.astype(np.int64))[:-1]]
-    pct = []
-    for q in (0.10, 0.25, 0.50, 0.75, 0.90):
-        at = first + np.round(q * (count - 1)).astype(np.int64)
-        pct.append((zs[at] - zmin) / np.maximum(height, _EPS))
-
-    # Horizontal spread (rms distance to the plan centroid) in the low, middle and high third.
-    band = np.minimum((3 * (p[:, 2] - zmin[ids]) / np.maximum(height[ids], _EPS)).astype(np.int64), 2)
-    r2 = d[:, 0] ** 2 + d[:, 1] ** 2
-    bk = ids * 3 + band
-    band_n = np.bincount(bk, minlength=3 * K).reshape(K, 3)
-    band_r2 = np.bincount(bk, weights=r2, minlength=3 * K).reshape(K, 3)
-    spread = np.sqrt(band_r2 / np.maximum(band_n, 1))
+    pct = [q10, q25, q50, q75, q90]
+    spread = np.column_stack([s_low, s_mid, s_high])
     spread_ratio = spread[:, 2] / (spread[:, 0] + 0.05)
+    vecs_z = (v1z, v3z)
 
     safe_e1 = np.maximum(e1, _EPS)
     linearity = np.where(e1 > _EPS, (e1 - e2) / safe_e1, 0.0)
@@ -161,8 +127,8 @@ def object_features(xyz, instance, n_objects: int | None = None, cell_size: floa
     sphericity = np.where(e1 > _EPS, e3 / safe_e1, 0.0)
     # Scale-free in the second direction: a long wall is flat though (e2 - e3) / e1 is small.
     flatness = np.where(e2 > _EPS, 1.0 - e3 / np.maximum(e2, _EPS), 0.0)
-    principal_vert = np.abs(vecs[:, 2, 0])
-    normal_vert = 1.0 - np.abs(vecs[:, 2, 2])
+    principal_vert = np.abs(vecs_z[0])
+    normal_vert = 1.0 - np.abs(vecs_z[1])
     footprint = cells * cell_size**2
     fill = footprint / np.maximum((length + cell_size) * (width + cell_size), _EPS)
     elongation = width / np.maximum(length, cell_size)
@@ -187,13 +153,123 @@ def object_features(xyz, instance, n_objects: int | None = None, cell_size: floa
     )
 
 
-def _group_min(x, ids, K):
-    out = np.full(K, np.inf)
-    np.minimum.at(out, ids, x)
-    return out
+_N_RAW = 26
 
 
-def _group_max(x, ids, K):
-    out = np.full(K, -np.inf)
-    np.maximum.at(out, ids, x)
-    return out
+@njit(cache=True)
+def _group_order(ids, starts):
+    """Counting sort: point indices grouped by object (stable), objects in id order."""
+    fill = starts[:-1].copy()
+    order = np.empty(len(ids), dtype=np.int64)
+    for i in range(len(ids)):
+        k = ids[i]
+        order[fill[k]] = i
+        fill[k] += 1
+    return order
+
+
+@njit(cache=True)
+def _object_kernel(p, hag, starts, cell, out):
+    """Raw per-object statistics; ``p`` and ``hag`` grouped by object, object k at starts[k]:starts[k+1]."""
+    K = len(starts) - 1
+    for k in range(K):
+        a = starts[k]
+        b = starts[k + 1]
+        n = b - a
+        mx = 0.0
+        my = 0.0
+        mz = 0.0
+        for i in range(a, b):
+            mx += p[i, 0]
+            my += p[i, 1]
+            mz += p[i, 2]
+        mx /= n
+        my /= n
+        mz /= n
+        cov = np.zeros((3, 3))
+        zmin = np.inf
+        zmax = -np.inf
+        hmin = np.inf
+        hmax = -np.inf
+        for i in range(a, b):
+            dx = p[i, 0] - mx
+            dy = p[i, 1] - my
+            dz = p[i, 2] - mz
+            cov[0, 0] += dx * dx
+            cov[0, 1] += dx * dy
+            cov[0, 2] += dx * dz
+            cov[1, 1] += dy * dy
+            cov[1, 2] += dy * dz
+            cov[2, 2] += dz * dz
+            zmin = min(zmin, p[i, 2])
+            zmax = max(zmax, p[i, 2])
+            hmin = min(hmin, hag[i])
+            hmax = max(hmax, hag[i])
+        for r in range(3):
+            for c in range(r, 3):
+                cov[r, c] /= n
+                cov[c, r] = cov[r, c]
+        vals, vecs = np.linalg.eigh(cov)  # ascending
+        theta = 0.5 * np.arctan2(2.0 * cov[0, 1], cov[0, 0] - cov[1, 1])
+        ct = np.cos(theta)
+        st = np.sin(theta)
+        umin = np.inf
+        umax = -np.inf
+        vmin = np.inf
+        vmax = -np.inf
+        height = zmax - zmin
+        hb = 3.0 / height if height > 1e-12 else 0.0
+        bn = np.zeros(3)
+        br = np.zeros(3)
+        keys = np.empty(n, dtype=np.int64)
+        xmin = np.inf
+        ymin = np.inf
+        for i in range(a, b):
+            xmin = min(xmin, p[i, 0])
+            ymin = min(ymin, p[i, 1])
+        zs = np.empty(n)
+        for i in range(a, b):
+            dx = p[i, 0] - mx
+            dy = p[i, 1] - my
+            u = dx * ct + dy * st
+            v = -dx * st + dy * ct
+            umin = min(umin, u)
+            umax = max(umax, u)
+            vmin = min(vmin, v)
+            vmax = max(vmax, v)
+            band = min(int((p[i, 2] - zmin) * hb), 2)
+            bn[band] += 1.0
+            br[band] += dx * dx + dy * dy
+            keys[i - a] = int((p[i, 0] - xmin) / cell) * 1_000_003 + int((p[i, 1] - ymin) / cell)
+            zs[i - a] = p[i, 2]
+        keys.sort()
+        cells = 1
+        for i in range(1, n):
+            if keys[i] != keys[i - 1]:
+                cells += 1
+        zs.sort()
+        o = out[k]
+        o[0] = mx
+        o[1] = my
+        o[2] = mz
+        o[3] = max(vals[2], 0.0)
+        o[4] = max(vals[1], 0.0)
+        o[5] = max(vals[0], 0.0)
+        o[6] = vecs[2, 2]
+        o[7] = vecs[2, 0]
+        o[8] = theta
+        o[9] = umin
+        o[10] = umax
+        o[11] = vmin
+        o[12] = vmax
+        o[13] = zmin
+        o[14] = zmax
+        o[15] = hmin
+        o[16] = hmax
+        o[17] = cells
+        qs = (0.10, 0.25, 0.50, 0.75, 0.90)
+        for j in range(5):
+            at = int(qs[j] * (n - 1) + 0.5)
+            o[18 + j] = (zs[at] - zmin) / height if height > 1e-12 else 0.0
+        for j in range(3):
+            o[23 + j] = np.sqrt(br[j] / bn[j]) if bn[j] > 0 else 0.0

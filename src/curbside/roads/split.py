@@ -188,19 +188,31 @@ def fit_road_surface(s: np.ndarray, d: np.ndarray, z: np.ndarray, seed_band: flo
             break
     else:
         seed = np.abs(d) <= np.quantile(np.abs(d), 0.3)
+    seed &= np.abs(s) < 30.0
+    if seed.sum() < 30:
+        seed = np.abs(d) <= np.quantile(np.abs(d), 0.3)
     A = np.column_stack([np.ones(seed.sum()), s[seed], s[seed] ** 2, d[seed]])
     zz = z[seed]
-    keep = np.ones(len(zz), dtype=bool)
+    ss, dd = s[seed], d[seed]
+    # Start from the lower envelope: per 2 m x 0.5 m cell the 20th percentile of height, a plane
+    # through those. A rider 0.8 m from the curb has the sidewalk inside the band; it is always
+    # above the road, so a fit that starts low and keeps points in an asymmetric band stays on the road.
+    key = np.floor(ss / 2.0).astype(np.int64) * 1000 + np.floor(dd / 0.5).astype(np.int64)
+    order = np.lexsort((zz, key))
+    ks = key[order]
+    starts = np.flatnonzero(np.r_[True, ks[1:] != ks[:-1]])
+    ends = np.r_[starts[1:], ks.size]
+    low = order[starts + ((ends - starts - 1) * 0.2).astype(np.int64)]
     coef = np.zeros(4)
-    for tol in (0.5, 0.15, 0.06, 0.04):
+    if low.size >= 4:
+        coef, *_ = np.linalg.lstsq(A[low], zz[low], rcond=None)
+    else:
+        coef[0] = np.quantile(zz, 0.2)
+    for lo, hi in ((-0.15, 0.06), (-0.08, 0.04), (-0.06, 0.035)):
+        r = zz - A @ coef
+        keep = (r > lo) & (r < hi)
         if keep.sum() < 4:
             break
-        # The lowest surface wins ties: start from the low quantile so a sidewalk inside the band
-        # does not lift the road.
-        coef, *_ = np.linalg.lstsq(A[keep], zz[keep], rcond=None)
-        r = zz - A @ coef
-        keep = np.abs(r) < tol
-    if keep.sum() >= 4:
         coef, *_ = np.linalg.lstsq(A[keep], zz[keep], rcond=None)
     return coef
 

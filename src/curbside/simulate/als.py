@@ -23,8 +23,10 @@ from pathlib import Path
 import numpy as np
 
 from .. import classes, params as _params
-from ..cloud import Cloud, _as_crs
+from ..cloud import Cloud
+from ..crs import parse_crs as _as_crs
 from ..errors import DataError, ParameterError
+from ..io import write
 from . import platforms_common as pc
 
 logger = logging.getLogger(__name__)
@@ -119,7 +121,8 @@ class ALSSurvey:
         out = Path(out_dir)
         out.mkdir(parents=True, exist_ok=True)
         date = pc.parse_date(self.params.acquisition_date)
-        paths = [pc.write_las_dated(self.cloud, out / "als.laz", date, standard_gps_time=True)]
+        self.cloud.meta.update(acquisition_date=date.isoformat(), gps_time_type="standard")
+        paths = [write(self.cloud, out / "als.laz")]
         header = ["line", "point_source_id", "direction", "start_x", "start_y", "end_x", "end_y", "z", "altitude_agl",
                   "speed", "gps_time_start", "gps_time_end", "pulse_rate", "scan_frequency", "points"]
         paths.append(pc.write_csv(out / "flight_lines.csv", header, ([fl[k] for k in header] for fl in self.flight_lines)))

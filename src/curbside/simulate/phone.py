@@ -23,8 +23,10 @@ from pathlib import Path
 import numpy as np
 
 from .. import classes, params as _params
-from ..cloud import Cloud, _as_crs
+from ..cloud import Cloud
+from ..crs import parse_crs as _as_crs
 from ..errors import DataError, ParameterError
+from ..io import write
 from . import platforms_common as pc
 
 logger = logging.getLogger(__name__)
@@ -146,10 +148,13 @@ class PhoneScan:
         return self.true_local_xyz() @ m[:3, :3].T + m[:3, 3]
 
     def density_near_walker(self, radius: float = 0.75, cell: float = 0.25) -> float:
-        """Median points/m2 on the road in cells within ``radius`` (plan) of the walked road passes."""
+        """Median points/m2 on the road in cells within ``radius`` (plan) of the walked road passes
+        (of the sidewalk passes where no road pass was walked)."""
         xyz = self.true_local_xyz()
-        road = np.isin(self.cloud["classification"], _ROAD_CODES)
-        track = self.trajectory["true_local"][:, :2][self.trajectory["on_road"]]
+        on_road = self.trajectory["on_road"]
+        codes = _ROAD_CODES if on_road.any() else (classes.SIDEWALK,)
+        road = np.isin(self.cloud["classification"], codes)
+        track = self.trajectory["true_local"][:, :2][on_road if on_road.any() else slice(None)]
         if not road.any() or len(track) == 0:
             return 0.0
         from scipy.spatial import cKDTree
@@ -160,12 +165,15 @@ class PhoneScan:
         return float(np.median(dens[near])) if near.any() else 0.0
 
     def summary(self) -> list[str]:
-        dz = np.abs(self.drift.dz).max() if self.drift.dz.size else 0.0
+        d, _ = self.drift.at(self.trajectory["time"])  # over the frames walked
+        dz, dxy = np.abs(d[:, 2]).max(), np.hypot(d[:, 0], d[:, 1]).max()
+        walked = len(np.unique(self.trajectory["pass"]))
         return [
-            f"phone: {len(self.cloud):,} points, {len(self.passes)} passes over {self.params.length:g} m of street "
+            f"phone: {len(self.cloud):,} points, {walked} of {len(self.passes)} passes over {self.params.length:g} m of street "
             f"at {self.params.speed_kmh:g} km/h, {self.trajectory['time'][-1]:.0f} s of walking",
-            f"density on the road near the walker {self.density_near_walker():,.0f} points/m2; RGB, no intensity",
-            f"IMU drift up to {dz:.2f} m vertical, {np.hypot(self.drift.dx, self.drift.dy).max():.3f} m horizontal; "
+            f"density {'on the road' if self.trajectory['on_road'].any() else 'on the sidewalk'} near the walker "
+            f"{self.density_near_walker():,.0f} points/m2; RGB, no intensity",
+            f"IMU drift up to {dz:.2f} m vertical, {dxy:.3f} m horizontal; "
             f"{len(self.control_points)} GNSS control points in {self.params.crs}",
         ]
 
@@ -173,7 +181,8 @@ class PhoneScan:
         out = Path(out_dir)
         out.mkdir(parents=True, exist_ok=True)
         date = pc.parse_date(self.params.acquisition_date)
-        paths = [pc.write_las_dated(self.cloud, out / "phone.laz", date)]
+        self.cloud.meta["acquisition_date"] = date.isoformat()
+        paths = [write(self.cloud, out / "phone.laz")]
         cp_header = ["id", "kind", "feature", "corner", "x", "y", "z", "gnss_x", "gnss_y", "gnss_z",
                      "local_x", "local_y", "local_z", "observed_x", "observed_y", "observed_z", "time", "points_seen"]
         paths.append(pc.write_csv(out / "control_points.csv", cp_header, ([cp[k] for k in cp_header] for cp in self.control_points)))

@@ -387,29 +387,6 @@ def _json_default(obj):
     raise TypeError(f"cannot write {type(obj).__name__} to JSON")
 
 
-def write_las_dated(cloud, path, acquisition_date: _dt.date | None = None, standard_gps_time: bool = False) -> Path:
-    """Write LAS/LAZ with curbside's LAS writer, stamping the acquisition date in the header.
-
-    ``standard_gps_time`` sets the LAS global-encoding bit for adjusted standard GPS time
-    (GPS seconds - 1e9), which airborne deliveries such as AHN use.
-    """
-    import laspy
-
-    from ..io.las import fill_record, make_header
-
-    header = make_header(cloud)
-    if acquisition_date is not None:
-        header.creation_date = acquisition_date
-    if standard_gps_time:
-        header.global_encoding.gps_time_type = laspy.header.GpsTimeType.STANDARD
-    las = laspy.LasData(header)
-    las.points = laspy.ScaleAwarePointRecord.zeros(len(cloud), header=header)
-    fill_record(las.points, cloud)
-    with atomic_output(path) as tmp:
-        las.write(str(tmp), do_compress=str(path).lower().endswith(".laz"))
-    return Path(path)
-
-
 GPS_EPOCH = _dt.datetime(1980, 1, 6, tzinfo=_dt.timezone.utc)
 GPS_LEAP_SECONDS = 18  # GPS - UTC since 2017-01-01
 

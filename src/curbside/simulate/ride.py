@@ -25,7 +25,7 @@ import numpy as np
 from .. import classes, params as _params
 from ..cloud import Cloud
 from ..errors import ParameterError
-from . import raycast as rc
+from . import geometry as rc
 from .scene import REFLECTANCE, Scene
 
 logger = logging.getLogger(__name__)

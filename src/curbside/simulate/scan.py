@@ -94,7 +94,7 @@ def _colour(cloud: Cloud, scene: Scene) -> Cloud:
         rgb[has] = lut[inv] * 257
     ground = ~has
     if ground.any():
-        from .raycast import M_ASPHALT, M_CONCRETE, M_CURBSTONE, M_GRASS, M_PAINT
+        from .geometry import M_ASPHALT, M_CONCRETE, M_CURBSTONE, M_GRASS, M_PAINT
         cls = cloud["classification"][ground]
         mat = np.select([cls == 11, cls == 64, cls == 65, cls == 66], [M_ASPHALT, M_CONCRETE, M_CURBSTONE, M_PAINT], M_GRASS)
         rgb[ground] = MATERIAL_RGB[mat].astype(np.uint16) * 257

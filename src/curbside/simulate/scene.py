@@ -31,7 +31,7 @@ import numpy as np
 
 from .. import classes, params as _params
 from ..errors import ParameterError
-from . import raycast as rc
+from . import geometry as rc
 
 logger = logging.getLogger(__name__)
 
@@ -60,6 +60,13 @@ MATERIALS = [
 MATERIAL_ID = {name: k for k, (name, _, _) in enumerate(MATERIALS)}
 REFLECTANCE = np.array([m[1] for m in MATERIALS])
 MATERIAL_RGB = np.array([m[2] for m in MATERIALS], dtype=np.uint8)
+
+def _kernels():
+    """The numba kernels, imported on first use (keeps ``import curbside.simulate.scene`` light)."""
+    from . import raycast
+
+    return raycast
+
 
 SECTION_NAMES = {rc.VERGE: "verge", rc.SIDEWALK: "sidewalk", rc.JUNCTION: "junction", rc.RAMP: "ramp"}
 
@@ -295,7 +302,7 @@ class Scene:
         d = np.broadcast_to(np.asarray(d, dtype=np.float64), s.shape).copy()
         h = np.empty(s.shape[0])
         c = np.empty(s.shape[0], np.int64)
-        rc.profile_kernel(self._sec_s, self._sec_v, self._nsec, self._sc, s, d, h, c)
+        _kernels().profile_kernel(self._sec_s, self._sec_v, self._nsec, self._sc, s, d, h, c)
         pos, _, _ = self.road_frame(s)
         return pos[:, 2] + h
 
@@ -304,7 +311,7 @@ class Scene:
         d = np.broadcast_to(np.asarray(d, dtype=np.float64), s.shape).copy()
         h = np.empty(s.shape[0])
         c = np.empty(s.shape[0], np.int64)
-        rc.profile_kernel(self._sec_s, self._sec_v, self._nsec, self._sc, s, d, h, c)
+        _kernels().profile_kernel(self._sec_s, self._sec_v, self._nsec, self._sc, s, d, h, c)
         return c.astype(np.uint8)
 
     def _ground(self, x, y):
@@ -315,7 +322,7 @@ class Scene:
         cls = np.empty(x.shape[0], np.int64)
         s = np.empty(x.shape[0])
         d = np.empty(x.shape[0])
-        rc.ground_height_kernel(self._cl, self._sec_s, self._sec_v, self._nsec, self._sc, x, y, hints, z, cls, s, d)
+        _kernels().ground_height_kernel(self._cl, self._sec_s, self._sec_v, self._nsec, self._sc, x, y, hints, z, cls, s, d)
         return z, cls, s, d
 
     def ground_height(self, x, y) -> np.ndarray:
@@ -392,7 +399,7 @@ class Scene:
             nx = ny = 1
         z_top = float((pf_k[:, 3] + pf_k[:, 6]).max()) if len(keep) else -np.inf
         grid_meta = np.array([gx0, gy0, cell, nx, ny, z_top], dtype=np.float64)
-        cell_start, cell_items, cell_zlo, cell_zhi = rc.build_grid(pf_k, gx0, gy0, cell, nx, ny)
+        cell_start, cell_items, cell_zlo, cell_zhi = _kernels().build_grid(pf_k, gx0, gy0, cell, nx, ny)
         hints = self._hints(origins[:, :2])
         sc = self._local_scalars(lo, hi, max_range)
         out_t = np.empty(n)
@@ -402,7 +409,7 @@ class Scene:
         out_prim = np.empty(n, np.int64)
         out_mark = np.empty(n, np.int64)
         out_normal = np.empty((n, 3))
-        rc.raycast_kernel(origins, dirs, float(max_range), hints,
+        _kernels().raycast_kernel(origins, dirs, float(max_range), hints,
                           self._cl, self._sec_s, self._sec_v, self._nsec, sc,
                           self._mk, self._mk_start, self._mk_items, self._mk_meta,
                           pf_k, pi_k, grid_meta, cell_start, cell_items, cell_zlo, cell_zhi,
@@ -903,7 +910,7 @@ class _Generator:
             h = height + (zg - z0)
             prims = [(rc.BOX, x, y, z0 + h / 2, length / 2, width / 2, h / 2, yaw, mat, rgb)]
             self._occupy(x, y, length / 2)
-            self._add("hedge", classes.BUSH, prims, (x, y, zg + height / 2, length, width, height, yaw))
+            self._add("hedge", classes.BUSH, prims, (x, y, z0 + h / 2, length, width, h, yaw))
             return
         ra, rb, rz = rng.uniform(0.5, 1.5), rng.uniform(0.5, 1.2), rng.uniform(0.4, 1.0)
         r = max(ra, rb)
@@ -931,7 +938,7 @@ class _Generator:
             prims = [(rc.CYLINDER, x, y, (z0 + zg + h) / 2, r, r, (zg + h - z0) / 2, 0.0, metal, rgb),
                      (rc.BOX, x + inward[0] * arm / 2, y + inward[1] * arm / 2, zg + h - 0.1, arm / 2, 0.05, 0.05, face_yaw, metal, rgb),
                      (rc.BOX, x + inward[0] * arm, y + inward[1] * arm, zg + h - 0.2, 0.3, 0.15, 0.08, face_yaw, metal, rgb)]
-            cx, cy = x + inward[0] * (arm + 0.3) / 2, y + inward[1] * (arm + 0.3) / 2
+            cx, cy = x + inward[0] * (arm + 0.3 - r) / 2, y + inward[1] * (arm + 0.3 - r) / 2
             box = (cx, cy, zg + h / 2, arm + 0.3 + r, 0.3, h, face_yaw)
             kind = "lamp"
         else:
@@ -1008,15 +1015,15 @@ class _Generator:
                     t_next[redraw] = t + rng.uniform(3.0, 8.0, redraw.sum())
                 target = np.where(turning, 5.0, v_target)
                 v = np.clip(v + np.clip(0.8 * (target - v), -3.0, 2.0) * dt, 5.0, 15.0)
-                # straight driving along the lane
+                # straight along the lane, or on along the U-turn's half circle (arc speed v)
                 s = np.where(turning, s, s + direction * v * dt)
+                phi = np.where(turning, phi + v * dt / lane, 0.0)
                 start = ~turning & (((direction > 0) & (s > s_hi)) | ((direction < 0) & (s < s_lo)))
                 s_turn = np.where(start, s, s_turn)
                 turning |= start
-                phi = np.where(turning, phi + v * dt / lane, 0.0)
                 done = turning & (phi >= math.pi)
                 direction = np.where(done, -direction, direction)
-                s = np.where(done, s_turn, s)
+                s = np.where(done, s_turn + direction * (phi - math.pi) * lane, s)  # carry the overshoot on
                 turning &= ~done
                 phi = np.where(done, 0.0, phi)
                 base = np.where(direction > 0, 0.0, math.pi)

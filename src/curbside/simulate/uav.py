@@ -111,8 +111,8 @@ class UAVFlight:
             paths.append(write_kitti_boxes([pc.kitti_box(b["class"], b["sensor_box"]) for b in f.boxes], out / "label_2" / f"{name}.txt"))
             for b in f.boxes:
                 wb, sb = b["world_box"], b["sensor_box"]
-                track_rows.append([f.index, f.time, b["track_id"], b["class"], *(wb[:3] + self.origin), *wb[3:], *sb[:3], sb[6],
-                                   b["points"], int(b["moving"])])
+                track_rows.append([f.index, f.time, b["track_id"], b["class"], b["kind"], *(wb[:3] + self.origin), *wb[3:],
+                                   *sb[:3], sb[6], b["points"], int(b["moving"])])
         paths.append(pc.write_text(out / "calib.txt", pc.kitti_calib_text()))
         pose_rows = []
         for f in self.frames:
@@ -120,7 +120,7 @@ class UAVFlight:
             pose_rows.append([f.index, f.time, *t, 0.0, 0.0, float(np.arctan2(R[1, 0], R[0, 0]))])
         paths.append(pc.write_csv(out / "poses.csv", ["frame", "time", "x", "y", "z", "roll", "pitch", "yaw"], pose_rows))
         paths.append(pc.write_csv(out / "tracks.csv",
-                                  ["frame", "time", "track_id", "class", "x", "y", "z", "length", "width", "height", "yaw",
+                                  ["frame", "time", "track_id", "class", "kind", "x", "y", "z", "length", "width", "height", "yaw",
                                    "sensor_x", "sensor_y", "sensor_z", "sensor_yaw", "points", "moving"], track_rows))
         paths.append(pc.write_json(out / "meta.json", {
             "platform": "uav", "seed": self.seed, "crs": pc.NATIONAL_CRS, "origin": self.origin,
@@ -239,22 +239,24 @@ def _frame_boxes(scene, cloud: Cloud, pose: np.ndarray, t: float, p: UAVParams) 
     count_of = dict(zip(present.tolist(), counts.tolist()))
     items = []
     for a in getattr(scene, "agents", []) or []:
-        items.append((int(a.track_id), _agent_instance(a), int(a.cls), np.asarray(a.box_at(t), dtype=np.float64), True))
-    agent_instances = {i for _, i, _, _, _ in items}
+        items.append((int(a.track_id), _agent_instance(a), int(a.cls), np.asarray(a.box_at(t), dtype=np.float64), True,
+                      str(getattr(a, "kind", ""))))
+    agent_instances = {i for _, i, _, _, _, _ in items}
     if hasattr(scene, "objects_truth"):
         for o in scene.objects_truth():
             if int(o["cls"]) in _BOX_CLASSES and int(o["instance"]) not in agent_instances:
                 box = np.array([o[k] for k in ("cx", "cy", "cz", "length", "width", "height", "yaw")], dtype=np.float64)
-                items.append((int(o["instance"]), int(o["instance"]), int(o["cls"]), box, False))
+                items.append((int(o["instance"]), int(o["instance"]), int(o["cls"]), box, False, str(o.get("kind", ""))))
     boxes = []
-    for track_id, instance, cls, world_box, moving in items:
+    for track_id, instance, cls, world_box, moving, kind in items:
         if cls not in _BOX_CLASSES:
             continue
         n = count_of.get(instance, 0)
         if n < max(p.min_box_points, 1 if p.min_box_points else 0):
             continue
         boxes.append({"track_id": track_id, "instance": instance, "class": pc.BOX_CLASS_NAMES[cls], "cls": cls,
-                      "world_box": world_box, "sensor_box": pc.box_to_sensor(world_box, pose), "points": n, "moving": moving})
+                      "world_box": world_box, "sensor_box": pc.box_to_sensor(world_box, pose), "points": n, "moving": moving,
+                      "kind": kind})
     boxes.sort(key=lambda b: b["track_id"])
     return boxes
 
@@ -269,7 +271,7 @@ README_TEXT = """\
 | `boxes/NNNNNN.txt` | seed paper 003 format, one box per line: `<class> <w> <l> <h> <R> <x> <y> <z>`: class `Car` / `Pedestrian`, width, length, height (m), yaw R about sensor +z (rad, 0 = along sensor x), box CENTRE in the sensor frame |
 | `label_2/NNNNNN.txt` | the same boxes as KITTI object labels `type 0 0 -10 0 0 0 0 h w l x y z rotation_y`, in KITTI camera axes of the sensor frame (x_cam = -y, y_cam = -z, z_cam = x; location = bottom centre; rotation_y = -yaw - pi/2); `calib.txt` holds that axis swap as `Tr_velo_to_cam`, so `curbside.io.kitti.boxes_to_velo(read_kitti_boxes(f), read_calib("calib.txt"))` gives the sensor-frame boxes back |
 | `poses.csv` | frame, time (scene s), sensor position in EPSG:7415 (RD New + NAP), roll, pitch, yaw (rad) |
-| `tracks.csv` | per frame and box: track id, class, world box (EPSG:7415 centre, length, width, height, yaw), sensor-frame centre and yaw, points inside, moving (agent) or parked |
+| `tracks.csv` | per frame and box: track id, class, kind (car / van / pedestrian as the scene names it), world box (EPSG:7415 centre, length, width, height, yaw), sensor-frame centre and yaw, points inside, moving (agent) or parked |
 | `meta.json` | seed, parameters, points per frame |
 | `scene.json` | the simulated street: parameters, static objects, markings, agents |
 
