@@ -163,6 +163,15 @@ def test_streaming_writer_spills_and_keeps_every_point_once(street, tmp_path):
     assert len(levels) >= 3
 
 
+def test_streaming_bounds_rounded_inside_the_stored_points(street, tmp_path):
+    # bounds taken before quantisation can sit up to half a unit inside the stored extremes
+    lo, hi = street.bounds()
+    chunks = (street.subset(slice(a, a + 9_000)) for a in range(0, len(street), 9_000))
+    path = tmp_path / "inside.copc.laz"
+    copc.write_copc_streaming(chunks, path, bounds=(lo + 0.0004, hi - 0.0004), params=SPILLY)
+    np.testing.assert_array_equal(np.sort(curbside.read(path)["ident"]), street["ident"])
+
+
 def test_streaming_without_bounds_finds_them(street, tmp_path):
     chunks = (street.subset(slice(a, a + 9_000)) for a in range(0, len(street), 9_000))
     path = tmp_path / "nobounds.copc.laz"
@@ -217,6 +226,8 @@ def test_autzen_to_copc_and_query(tmp_path):
                                         bounds=(laspy.open(src).header.mins, laspy.open(src).header.maxs),
                                         point_count=len(original), params=SPILLY)
     assert summary["points"] == len(original) == 110_000
+    copclib = pytest.importorskip("copclib")
+    assert copclib.FileReader(str(path)).ValidateSpatialBounds(False)  # same cube from header and info VLR
     back = curbside.read(path)
     assert back.meta["las_point_format"] == 7 and back.crs is not None and back.crs.equals(original.crs)
 

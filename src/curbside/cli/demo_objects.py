@@ -15,7 +15,7 @@ def run_demo(out_dir: Path, seed: int) -> list[str]:
     from ..objects.inventory import write_products
 
     out = Path(out_dir) / "objects"
-    cloud = simulated_scene(seed, length=80.0)
+    cloud = simulated_scene(seed, length=60.0)
     model = load_model()
     t0 = time.perf_counter()
     result = classify_cloud(cloud, model)

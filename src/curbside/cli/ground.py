@@ -71,10 +71,13 @@ def run(args) -> int:
     from pathlib import Path
 
     import curbside
-    from ..errors import InputFileError
+    from ..errors import InputFileError, ParameterError
     from ..ground import apply_ground, classify_ground
 
     params = method_params(args)
+    if args.dtm and Path(args.dtm).suffix.lower() not in (".asc", ".npz"):
+        raise ParameterError(f"--dtm {args.dtm}: the DTM is written as .asc (ESRI ASCII grid) or .npz; "
+                             "GeoTIFF needs rasterio, which is not installed")
     src, dst = Path(args.input), Path(args.output)
     if dst.exists() and src.exists() and dst.resolve() == src.resolve():
         raise InputFileError(f"{dst}: output would overwrite the input; choose another OUT")

@@ -174,6 +174,8 @@ def coordinates(cloud, stage: str) -> np.ndarray:
             raise DataError(f"{stage}: expected a Cloud or an (N, 3) array of x, y, z; got shape {xyz.shape}")
     if xyz.shape[0] < MIN_POINTS:
         raise DataError(f"{stage}: cloud has {xyz.shape[0]} points; ground filtering needs at least {MIN_POINTS}")
+    if np.isfinite(xyz.sum()):  # fast path: a NaN or inf anywhere makes the sum non-finite
+        return np.ascontiguousarray(xyz, dtype=np.float64)
     bad = ~np.isfinite(xyz).all(axis=1)
     if bad.any():
         raise DataError(f"{stage}: {int(bad.sum())} of {xyz.shape[0]} points have NaN or infinite coordinates; "

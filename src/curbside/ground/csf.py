@@ -104,6 +104,24 @@ class CSFParams:
 
 # --------------------------------------------------------------------------- numba kernels
 @lazy_njit
+def _bounds(xyz):
+    """xmin, ymin, xmax, ymax, zmin in one pass (numpy's strided column reductions cost more
+    than the whole cloth on a street frame)."""
+    xmin = ymin = zmin = np.inf
+    xmax = ymax = -np.inf
+    for k in range(xyz.shape[0]):
+        x = xyz[k, 0]
+        y = xyz[k, 1]
+        z = xyz[k, 2]
+        xmin = min(xmin, x)
+        xmax = max(xmax, x)
+        ymin = min(ymin, y)
+        ymax = max(ymax, y)
+        zmin = min(zmin, z)
+    return xmin, ymin, xmax, ymax, zmin
+
+
+@lazy_njit
 def _rasterize(x, y, h, x0, y0, res, nx, ny, lowest):
     """Per particle: inverted height of the nearest point, or with ``lowest`` of the lowest
     point (highest inverted) among the points nearest to it; -inf where none."""
@@ -397,13 +415,12 @@ def _run_cloth(xyz: np.ndarray, params: CSFParams, timings: dict):
     x = xyz[:, 0]
     y = xyz[:, 1]
     inverted = -xyz[:, 2]
-    lo = xyz[:, :2].min(axis=0)
-    hi = xyz[:, :2].max(axis=0)
-    x0, y0, nx, ny = _cloth_grid(lo, hi, res)
+    xmin, ymin, xmax, ymax, zmin = _bounds(xyz)
+    x0, y0, nx, ny = _cloth_grid((xmin, ymin), (xmax, ymax), res)
     lowest = params.collision_height == "lowest"
     terrain = _fill_holes(_rasterize(x, y, inverted, x0, y0, res, nx, ny, lowest), nx, ny, lowest)
     t1 = time.perf_counter()
-    pos, movable, steps = _simulate(terrain, nx, ny, float(inverted.max() + CLOTH_START_OFFSET),
+    pos, movable, steps = _simulate(terrain, nx, ny, float(-zmin + CLOTH_START_OFFSET),
                                     int(params.rigidness), float(params.time_step), int(params.iterations),
                                     float(params.convergence_threshold), _NEIGHBOUR_DI, _NEIGHBOUR_DJ,
                                     SINGLE_MOVE, DOUBLE_MOVE)
@@ -421,6 +438,8 @@ def _run_cloth(xyz: np.ndarray, params: CSFParams, timings: dict):
         heights = DTMGrid((x0, y0), res, cloth).sample(x, y)
         mask = np.abs(heights - inverted) < params.class_threshold + params.slope_scalar * slope
     t4 = time.perf_counter()
+    log.debug("CSF: %d points, %d x %d cloth at %g m, %d steps, %d particles free", len(xyz), nx, ny, res, steps,
+              int(movable.sum()))
     for key, dt in (("rasterize", t1 - t), ("simulate", t2 - t1), ("slope_smooth", t3 - t2), ("classify", t4 - t3)):
         timings[key] = timings.get(key, 0.0) + dt
     return mask, -pos.reshape(ny, nx), (x0, y0), steps
@@ -431,9 +450,9 @@ def cloth_simulation_filter(cloud, params: CSFParams | None = None) -> GroundRes
     params = params or CSFParams()
     xyz = coordinates(cloud, "CSF")
     timings: dict[str, float] = {}
-    extent = xyz[:, :2].max(axis=0) - xyz[:, :2].min(axis=0)
     crs = getattr(cloud, "crs", None)
-    if params.tile_size <= 0 or extent.max() <= params.tile_size:
+    xmin, ymin, xmax, ymax, _ = _bounds(xyz)
+    if params.tile_size <= 0 or max(xmax - xmin, ymax - ymin) <= params.tile_size:
         mask, heights, origin, steps = _run_cloth(xyz, params, timings)
         surface = DTMGrid(origin, params.cloth_resolution, heights, crs=crs)
         return GroundResult(mask, "csf", surface, params, timings, {"steps": steps, "tiles": 1})

@@ -202,13 +202,13 @@ class _Cube:
         return self.side0 / 2**level
 
     @staticmethod
-    def around(mins, maxs, pad: float = 0.0) -> "_Cube":
+    def around(mins, maxs) -> "_Cube":
         """The cube anchored at ``mins`` (as PDAL's writer does) whose side is the longest extent.
 
         Nudged by a few ulps where rounding would leave a bound point outside laspy's root box.
         """
-        mins = np.asarray(mins, float) - pad
-        maxs = np.asarray(maxs, float) + pad
+        mins = np.asarray(mins, float)
+        maxs = np.asarray(maxs, float)
         half = float((maxs - mins).max()) / 2 or 5e-4
         center = mins + half
         for _ in range(200):
@@ -736,6 +736,19 @@ def _write_stream(chunks, path: Path, template, bounds, crs, point_format, scale
         shutil.rmtree(folder, ignore_errors=True)
 
 
+def _snap_outward(mins, maxs, header):
+    """Given bounds moved out to the coordinate grid, computed as stored points are.
+
+    A LAS header's bounds are usually exact stored coordinates (then nothing moves and the cube
+    is the one readers derive from the output header); bounds taken before quantisation may
+    lie up to half a unit inside the stored extremes, and the snap covers those.
+    """
+    s, o = np.asarray(header.scales, float), np.asarray(header.offsets, float)
+    lo = np.floor((np.asarray(mins, float) - o) / s + 1e-7) * s + o
+    hi = np.ceil((np.asarray(maxs, float) - o) / s - 1e-7) * s + o
+    return lo, hi
+
+
 def _check_inside(cube: _Cube, p: np.ndarray, bounds) -> None:
     if not len(p) or cube.contains_all(p):
         return
@@ -769,8 +782,7 @@ def _write_spilled(chunks, buffered, path, header, bounds, stats: _Stats, point_
         mins, maxs = _as_bounds(bounds)
         if mins.size != 3:
             raise ParameterError(f"the COPC writer needs 3-D bounds (mins, maxs); got {bounds!r}")
-        # one scale unit of slack: a header's bounds may be rounded off the stored points
-        cube = _Cube.around(mins, maxs, pad=float(np.max(header.scales)))
+        cube = _Cube.around(*_snap_outward(mins, maxs, header))
         depth = _split_depth(point_count, budget) if point_count else 3
         for array, p in stream():
             _check_inside(cube, p, bounds)

@@ -83,12 +83,8 @@ def object_features(xyz, instance, n_objects: int | None = None, cell_size: floa
                            np.zeros((0, 3)), np.zeros((0, 7)), np.zeros(0, np.int64))
     if not sel.any() or n_objects == 0:
         return empty
-    p = xyz[sel]
-    if not np.isfinite(p).all():
-        raise DataError("object points have NaN or infinite coordinates; remove them before computing features")
-    origin = p.min(axis=0)
-    p = p - origin  # keeps sums precise with projected coordinates (1e5-1e6 m)
-    raw = instance[sel].astype(np.int64) - 1
+    idx = np.flatnonzero(sel)
+    raw = instance[idx].astype(np.int64) - 1
     if raw.max() >= n_objects:
         raise DataError(f"instance ids go up to {int(raw.max()) + 1} but n_objects is {n_objects}")
     counts_all = np.bincount(raw, minlength=n_objects)
@@ -98,14 +94,19 @@ def object_features(xyz, instance, n_objects: int | None = None, cell_size: floa
     ids = remap[raw]
     K = len(present)
     count = counts_all[present].astype(np.float64)
-    hag = (np.asarray(height_above_ground, dtype=np.float64)[sel] if height_above_ground is not None
-           else np.full(len(p), np.nan))
 
-    # One pass per object over its points, grouped by a counting sort (numba).
+    # One pass per object over its points, grouped by a counting sort (numba): a single gather.
     starts = np.r_[0, np.cumsum(counts_all[present])].astype(np.int64)
-    order = _group_order(ids, starts)
+    take = idx[_group_order(ids, starts)]
+    p = np.take(xyz, take, axis=0)
+    if not np.isfinite(p).all():
+        raise DataError("object points have NaN or infinite coordinates; remove them before computing features")
+    origin = p.min(axis=0)
+    p -= origin  # keeps sums precise with projected coordinates (1e5-1e6 m)
+    hag = (np.asarray(height_above_ground, dtype=np.float64)[take] if height_above_ground is not None
+           else np.zeros(len(p)))
     raw_out = np.empty((K, _N_RAW))
-    _object_kernel(p[order], hag[order], starts, float(cell_size), raw_out)
+    _object_kernel(p, hag, starts, float(cell_size), raw_out)
     (mx, my, mz, e1, e2, e3, v1z, v3z, theta, umin, umax, vmin, vmax, zmin, zmax, hmin, hmax, cells,
      q10, q25, q50, q75, q90, s_low, s_mid, s_high) = raw_out.T
     mean = np.column_stack([mx, my, mz])

@@ -67,6 +67,8 @@ class RoadParams:
     max_cross_slope: float = field(default=0.06, metadata={"help": "steepest cross slope followed as the same surface", "range": (0, 1.0)})
     curb_face_tolerance: float = field(default=0.15, metadata={"help": "lateral half-width of the curb face band, m", "range": (0, 1.0)})
     obstacle_height: float = field(default=0.25, metadata={"help": "ground points this far above their surface are left unlabelled, m", "range": (0, 5.0)})
+    road_intensity_ratio: float = field(default=2.0, metadata={"help": "a strip this many times brighter than the road's asphalt (lower-quartile intensity) is not road; 0 = ignore intensity", "range": (0, 100.0)})
+    material_change: float = field(default=0.05, metadata={"help": "relative change of intensity that ends a sidewalk (paving to grass at the same height); 0 = ignore", "range": (0, 10.0)})
     min_points: int = field(default=50, metadata={"help": "ground points a frame needs to be split", "range": (1, None)})
 
     def __post_init__(self):
@@ -140,25 +142,14 @@ def road_coordinates(xy: np.ndarray, axis) -> tuple[np.ndarray, np.ndarray, np.n
         s = xy @ t
         d = t[0] * xy[:, 1] - t[1] * xy[:, 0]
         return s, d, np.zeros(2), t
-    line = _densify(axis[:, :2], 0.25)
-    seg = np.diff(line, axis=0)
-    length = np.linalg.norm(seg, axis=1)
-    tangent = seg / length[:, None]
-    tangent = np.vstack([tangent, tangent[-1:]])
-    arc = np.concatenate([[0.0], np.cumsum(length)])
-    from scipy.spatial import cKDTree
+    line = _densify(axis[:, :2], 0.5)
+    from .strips import project_to_polyline
 
-    tree = cKDTree(line)
-    _, nearest = tree.query(xy)
-    rel = xy - line[nearest]
-    tn = tangent[nearest]
-    s = arc[nearest] + np.sum(rel * tn, axis=1)
-    d = tn[:, 0] * rel[:, 1] - tn[:, 1] * rel[:, 0]
-    _, n0 = tree.query(np.zeros((1, 2)))
-    rel0 = -line[n0[0]]
-    s0 = arc[n0[0]] + rel0 @ tangent[n0[0]]
-    d0 = tangent[n0[0], 0] * rel0[1] - tangent[n0[0], 1] * rel0[0]
-    return s - s0, d - d0, line[n0[0]], tangent[n0[0]]
+    s, d, k0 = project_to_polyline(np.ascontiguousarray(xy, np.float64), line)
+    s0, d0, n0 = project_to_polyline(np.zeros((1, 2)), line)
+    seg = np.diff(line, axis=0)
+    t0 = seg[min(int(n0[0]), len(seg) - 1)]
+    return s - s0[0], d - d0[0], line[int(n0[0])], t0 / np.linalg.norm(t0)
 
 
 def _densify(line: np.ndarray, step: float) -> np.ndarray:
@@ -256,7 +247,7 @@ def split_frame(cloud: Cloud, ground_mask, params: RoadParams = RoadParams(), ax
     ``axis`` is None (PCA of the ground, the paper), a direction 2-vector, or a polyline of the
     trajectory near this frame in the same coordinates.
     """
-    from .strips import adjacent_angles, cell_statistics, scan_profile  # numba: loaded on first use
+    from .strips import adjacent_angles, cell_statistics, scan_all  # numba: loaded on first use
 
     ground = _check_inputs(cloud, ground_mask)
     n = len(cloud)
@@ -301,8 +292,11 @@ def split_frame(cloud: Cloud, ground_mask, params: RoadParams = RoadParams(), ax
     strip = np.minimum((np.abs(d) / p.strip_width).astype(np.int64), n_strip - 1)
     seg = np.clip(((s + p.max_along) / p.segment_length).astype(np.int64), 0, n_seg - 1)
     cell = np.where(inside, (side_of * n_seg + seg) * n_strip + strip, -1)
+    inten = _intensity(cloud, gidx)
     stats = cell_statistics(cell, s, np.abs(d), h, (2, n_seg, n_strip), p.outlier_k, p.min_band,
-                            p.min_strip_points, p.max_outlier_fraction, min_plane_extent=1.0)
+                            p.min_strip_points, p.max_outlier_fraction, min_plane_extent=1.0, intensity=inten)
+    bright = _bright_cells(stats, centers_of(n_strip, p.strip_width), p)
+    ramp_strips = max(int(round(1.5 / p.strip_width)), 1)
     angles = adjacent_angles(stats.normal)
     centers = (np.arange(n_strip) + 0.5) * p.strip_width
     seg_centers = -p.max_along + (np.arange(n_seg) + 0.5) * p.segment_length
@@ -316,33 +310,24 @@ def split_frame(cloud: Cloud, ground_mask, params: RoadParams = RoadParams(), ax
                              p.min_strip_points, p.max_outlier_fraction, min_plane_extent=1.0)
     pooled_angles = adjacent_angles(pooled.normal)[:, 0, :]
 
-    strip_labels = np.zeros((2, n_seg, n_strip), np.int8)
     seg_curb = np.full((2, n_seg), np.nan)
     seg_curb_height = np.full((2, n_seg), np.nan)
     seg_road_ref = np.full((2, n_seg), np.nan)
     seg_walk_level = np.full((2, n_seg), np.nan)
     seg_present = np.full((2, n_seg), np.nan)  # 1 sidewalk, 0 none, NaN unknown
-    seg_raised = np.zeros((2, n_seg), bool)
-    for side in range(2):
-        if side_status[SIDES[side]] != "ok":
-            continue
-        for g in range(n_seg):
-            valid = stats.valid[side, g]
-            if not valid.any():
-                continue
-            lab, curb_k, road_ref, walk_level, raised, after_gap = scan_profile(
-                valid, stats.level[side, g], stats.rough[side, g], np.nan_to_num(angles[side, g], nan=0.0), centers,
-                p.min_step, p.max_curb_height, p.roughness_threshold, theta, p.persist_strips, window, p.max_cross_slope,
-                max_gap)
-            strip_labels[side, g] = lab
-            seg_present[side, g] = 1.0 if (lab == _WALK).any() else 0.0
-            seg_raised[side, g] = raised
-            seg_walk_level[side, g] = walk_level
-            if curb_k >= 0 and not after_gap:
-                seg_road_ref[side, g] = road_ref
-                seg_curb_height[side, g] = walk_level - road_ref
-                seg_curb[side, g] = _refine_curb(stats, (side * n_seg + g) * n_strip, curb_k, valid,
-                                                 road_ref + 0.5 * (walk_level - road_ref), p.strip_width)
+    side_ok = np.array([side_status[sd] == "ok" for sd in SIDES])
+    (strip_labels, curb_k, road_ref, walk_level, seg_raised, after_gap, seen) = scan_all(
+        side_ok, stats.valid, stats.level, stats.rough, np.nan_to_num(angles, nan=0.0), centers, p.min_step,
+        p.max_curb_height, p.roughness_threshold, theta, p.persist_strips, window, p.max_cross_slope, max_gap, bright,
+        ramp_strips, stats.intensity, p.material_change)
+    seg_present[seen] = np.where((strip_labels == _WALK).any(axis=-1), 1.0, 0.0)[seen]
+    seg_walk_level[seen] = walk_level[seen]
+    found = seen & (curb_k >= 0) & ~after_gap
+    seg_road_ref[found] = road_ref[found]
+    seg_curb_height[found] = walk_level[found] - road_ref[found]
+    for side, g in zip(*np.nonzero(found)):
+        seg_curb[side, g] = _refine_curb(stats, (side * n_seg + g) * n_strip, int(curb_k[side, g]), None,
+                                         road_ref[side, g] + 0.5 * (walk_level[side, g] - road_ref[side, g]), p.strip_width)
 
     sides: dict[str, SideResult] = {}
     curb_line = np.full((2, n_seg), np.nan)
@@ -405,6 +390,41 @@ def split_frame(cloud: Cloud, ground_mask, params: RoadParams = RoadParams(), ax
                       segment_present={SIDES[i]: present_line[i].astype(float) for i in range(2)},
                       segment_observed={SIDES[i]: np.isfinite(seg_present[i]) for i in range(2)},
                       strip_angles={SIDES[i]: pooled_angles[i] for i in range(2)})
+
+
+def centers_of(n_strip: int, width: float) -> np.ndarray:
+    return (np.arange(n_strip) + 0.5) * width
+
+
+def _intensity(cloud: Cloud, gidx: np.ndarray) -> np.ndarray | None:
+    """Return intensity of the ground points as float (reflectance if the cloud has it), None if absent."""
+    for name in ("reflectance", "intensity"):
+        v = cloud.get(name)
+        if v is not None:
+            v = np.asarray(v, np.float64)[gidx]
+            return v if np.isfinite(v).all() and np.ptp(v) > 0 else None
+    return None
+
+
+def _bright_cells(stats, centers: np.ndarray, p: RoadParams) -> np.ndarray:
+    """Cells whose lower-quartile intensity is well above the road's (asphalt is dark; grass, gravel are not).
+
+    The road's intensity is the median over the level cells within ``seed_band`` of the axis; with no
+    intensity, or too few road cells to know it, no cell is bright.
+    """
+    q = stats.intensity
+    out = np.zeros(q.shape, bool)
+    if p.road_intensity_ratio <= 0 or not np.isfinite(q).any():
+        return out
+    near = (centers < p.seed_band)[None, None, :] & stats.valid & (np.abs(stats.level) < p.min_step) & np.isfinite(q)
+    if near.sum() < 5:
+        return out
+    ref = float(np.median(q[near]))
+    if ref <= 0:
+        return out
+    with np.errstate(invalid="ignore"):
+        out = stats.valid & (q > p.road_intensity_ratio * ref)
+    return out
 
 
 def _refine_curb(stats, base: int, k: int, valid: np.ndarray, threshold: float, width: float) -> float:
@@ -518,15 +538,7 @@ def _label_points(s, d, h, side_of, seg, strip, inside, strip_labels, curb_line,
 
 def _fill_empty(strip_labels: np.ndarray) -> np.ndarray:
     """Empty strips take the label of the nearest labelled strip inward (then outward) in their segment."""
-    lab = strip_labels.copy()
-    K = lab.shape[-1]
-    flat = lab.reshape(-1, K)
-    for row in flat:
-        known = np.flatnonzero(row)
-        if known.size == 0 or known.size == K:
-            continue
-        idx = np.arange(K)
-        pos = np.searchsorted(known, idx, side="right") - 1
-        inward = np.where(pos >= 0, row[known[np.clip(pos, 0, None)]], row[known[0]])
-        row[:] = np.where(row == 0, inward, row)
-    return lab
+    from .strips import fill_empty_inward
+
+    K = strip_labels.shape[-1]
+    return fill_empty_inward(np.ascontiguousarray(strip_labels).reshape(-1, K)).reshape(strip_labels.shape)

@@ -10,6 +10,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import math
+
 import numpy as np
 from numba import njit
 
@@ -35,82 +37,204 @@ class CellStats:
     order: np.ndarray  # point indices sorted by (cell, h)
     starts: np.ndarray  # (2*S*K + 1,) slice bounds of each cell in ``order``
     sorted_h: np.ndarray  # h[order]
+    intensity: np.ndarray  # lower quartile of intensity per cell (NaN without intensity)
 
 
 def cell_statistics(cell: np.ndarray, s: np.ndarray, d: np.ndarray, h: np.ndarray, shape: tuple[int, int, int],
                     outlier_k: float, min_band: float, min_points: int, max_outlier_fraction: float,
-                    min_plane_extent: float) -> CellStats:
-    """Robust per-cell statistics; ``cell`` is the flat cell index of each point (``-1`` = outside)."""
+                    min_plane_extent: float, intensity: np.ndarray | None = None) -> CellStats:
+    """Robust per-cell statistics; ``cell`` is the flat cell index of each point (``-1`` = outside).
+
+    One compiled pass (:func:`_cell_kernel`): a counting sort by cell, then per cell the median and
+    quartiles of height, the inliers, their mean and covariance, the plane normal and the lower
+    quartile of intensity.
+    """
     n_cells = int(np.prod(shape))
-    inside = cell >= 0
-    idx = np.flatnonzero(inside)
-    c = cell[idx]
-    order_local = np.lexsort((h[idx], c))
-    order = idx[order_local]
-    cs = c[order_local]
-    hs = h[order]
-    counts = np.bincount(cs, minlength=n_cells)
-    starts = np.zeros(n_cells + 1, dtype=np.int64)
-    np.cumsum(counts, out=starts[1:])
-    has = counts > 0
-    last = np.maximum(counts - 1, 0)
-    base = starts[:-1]
-    med = np.full(n_cells, np.nan)
-    q25 = np.full(n_cells, np.nan)
-    q75 = np.full(n_cells, np.nan)
-    if hs.size:
-        med[has] = 0.5 * (hs[(base + last // 2)[has]] + hs[(base + (last + 1) // 2)[has]])
-        q25[has] = hs[(base + (last * 1) // 4)[has]]
-        q75[has] = hs[(base + (last * 3 + 3) // 4)[has]]
-    sigma = (q75 - q25) / 1.349
-    band = np.maximum(outlier_k * np.nan_to_num(sigma, nan=0.0), min_band)
-    # Inlier test per point against its own cell's median and band.
-    point_med = med[cs]
-    inl = np.abs(hs - point_med) <= band[cs]
-    w = inl.astype(np.float64)
-    n_in = np.bincount(cs, weights=w, minlength=n_cells)
-    ss = s[order]
-    dd = d[order]
-    sums = [np.bincount(cs, weights=w * v, minlength=n_cells) for v in (ss, dd, hs)]
-    with np.errstate(invalid="ignore", divide="ignore"):
-        mean = np.stack(sums, axis=-1) / n_in[:, None]
-    # Centred second moments of the inliers (centring per point first keeps float64 precise).
-    cen = np.stack([ss, dd, hs], axis=-1) - mean[cs]
-    cov = np.zeros((n_cells, 3, 3))
-    for i in range(3):
-        for j in range(i, 3):
-            m = np.bincount(cs, weights=w * cen[:, i] * cen[:, j], minlength=n_cells)
-            cov[:, i, j] = m
-            cov[:, j, i] = m
-    with np.errstate(invalid="ignore", divide="ignore"):
-        cov /= np.maximum(n_in - 1, 1)[:, None, None]
-        level = mean[:, 2]
-        outlier_fraction = 1.0 - n_in / np.maximum(counts, 1)
-    # Roughness is the height spread about the cell's own least-squares plane z = a + b s + c d, so a
-    # sloped but smooth surface is not rough; the small ridge term keeps a single-ring cell (no
-    # spread along s) well posed.
-    eps = 1e-4
-    a11, a12, a22 = cov[:, 0, 0] + eps, cov[:, 0, 1], cov[:, 1, 1] + eps
-    b1, b2 = cov[:, 0, 2], cov[:, 1, 2]
-    det = a11 * a22 - a12 * a12
-    with np.errstate(invalid="ignore", divide="ignore"):
-        explained = (a22 * b1 * b1 - 2 * a12 * b1 * b2 + a11 * b2 * b2) / det
-    rough = np.sqrt(np.maximum(np.nan_to_num(cov[:, 2, 2] - explained, nan=0.0), 0.0))
-    valid = (counts >= min_points) & (n_in >= max(3, min_points // 2)) & (outlier_fraction <= max_outlier_fraction)
-    # A plane needs spread along the road as well as across it: a single ring crossing a cell is a
-    # line, and its "normal" would be arbitrary.
-    normal = np.full((n_cells, 3), np.nan)
-    plane_ok = valid & (np.sqrt(np.maximum(cov[:, 0, 0], 0)) * 2.0 >= min_plane_extent)
-    if plane_ok.any():
-        _, vecs = np.linalg.eigh(cov[plane_ok])
-        nrm = vecs[:, :, 0]
-        nrm *= np.where(nrm[:, 2:3] < 0, -1.0, 1.0)
-        normal[plane_ok] = nrm
+    inten = np.full(0, np.nan) if intensity is None else np.ascontiguousarray(intensity, np.float64)
+    (counts, starts, order, sorted_h, n_in, level, rough, out_frac, valid, normal, int_q) = _cell_kernel(
+        np.ascontiguousarray(cell, np.int64), np.ascontiguousarray(s, np.float64), np.ascontiguousarray(d, np.float64),
+        np.ascontiguousarray(h, np.float64), inten, n_cells, float(outlier_k), float(min_band), int(min_points),
+        float(max_outlier_fraction), float(min_plane_extent))
     return CellStats(
         count=counts.reshape(shape), inliers=n_in.reshape(shape), level=level.reshape(shape),
-        rough=rough.reshape(shape), outlier_fraction=outlier_fraction.reshape(shape), valid=valid.reshape(shape),
-        normal=normal.reshape(shape + (3,)), order=order, starts=starts, sorted_h=hs,
+        rough=rough.reshape(shape), outlier_fraction=out_frac.reshape(shape), valid=valid.reshape(shape),
+        normal=normal.reshape(shape + (3,)), order=order, starts=starts, sorted_h=sorted_h,
+        intensity=int_q.reshape(shape),
     )
+
+
+@njit(cache=True)
+def _cell_kernel(cell, s, d, h, inten, n_cells, outlier_k, min_band, min_points, max_out, min_extent):
+    n = cell.shape[0]
+    counts = np.zeros(n_cells, np.int64)
+    for i in range(n):
+        if cell[i] >= 0:
+            counts[cell[i]] += 1
+    starts = np.zeros(n_cells + 1, np.int64)
+    for c in range(n_cells):
+        starts[c + 1] = starts[c] + counts[c]
+    fill = starts[:-1].copy()
+    order = np.empty(starts[n_cells], np.int64)
+    for i in range(n):
+        c = cell[i]
+        if c >= 0:
+            order[fill[c]] = i
+            fill[c] += 1
+    sorted_h = np.empty(order.shape[0])
+    n_in = np.zeros(n_cells)
+    level = np.full(n_cells, np.nan)
+    rough = np.zeros(n_cells)
+    out_frac = np.zeros(n_cells)
+    valid = np.zeros(n_cells, np.bool_)
+    normal = np.full((n_cells, 3), np.nan)
+    int_q = np.full(n_cells, np.nan)
+    has_int = inten.shape[0] == n
+    cov = np.zeros((3, 3))
+    for c in range(n_cells):
+        a, b = starts[c], starts[c + 1]
+        m = b - a
+        if m == 0:
+            continue
+        idx = order[a:b]
+        hv = h[idx]
+        srt = np.argsort(hv)
+        idx = idx[srt]
+        order[a:b] = idx
+        hv = hv[srt]
+        sorted_h[a:b] = hv
+        last = m - 1
+        med = 0.5 * (hv[last // 2] + hv[(last + 1) // 2])
+        sigma = (hv[(last * 3 + 3) // 4] - hv[last // 4]) / 1.349
+        band = max(outlier_k * sigma, min_band)
+        ms = 0.0
+        md = 0.0
+        mh = 0.0
+        k = 0
+        for j in range(m):
+            if abs(hv[j] - med) <= band:
+                p = idx[j]
+                ms += s[p]
+                md += d[p]
+                mh += hv[j]
+                k += 1
+        n_in[c] = k
+        out_frac[c] = 1.0 - k / m
+        if has_int:
+            iv = np.sort(inten[idx])
+            int_q[c] = iv[last // 4]
+        if k == 0:
+            continue
+        ms /= k
+        md /= k
+        mh /= k
+        level[c] = mh
+        cov[:, :] = 0.0
+        for j in range(m):
+            if abs(hv[j] - med) <= band:
+                p = idx[j]
+                v0 = s[p] - ms
+                v1 = d[p] - md
+                v2 = hv[j] - mh
+                cov[0, 0] += v0 * v0
+                cov[0, 1] += v0 * v1
+                cov[0, 2] += v0 * v2
+                cov[1, 1] += v1 * v1
+                cov[1, 2] += v1 * v2
+                cov[2, 2] += v2 * v2
+        den = max(k - 1, 1)
+        for r in range(3):
+            for q in range(r, 3):
+                cov[r, q] /= den
+                cov[q, r] = cov[r, q]
+        # Roughness: height spread about the cell's own plane z = a + b s + c d (a sloped but smooth
+        # surface is not rough); the small ridge keeps a single-ring cell (no spread along s) posed.
+        eps = 1e-4
+        a11 = cov[0, 0] + eps
+        a22 = cov[1, 1] + eps
+        a12 = cov[0, 1]
+        b1 = cov[0, 2]
+        b2 = cov[1, 2]
+        det = a11 * a22 - a12 * a12
+        explained = (a22 * b1 * b1 - 2 * a12 * b1 * b2 + a11 * b2 * b2) / det if det > 0 else 0.0
+        rough[c] = math.sqrt(max(cov[2, 2] - explained, 0.0))
+        valid[c] = m >= min_points and k >= max(3, min_points // 2) and out_frac[c] <= max_out
+        # A plane needs spread along the road as well as across it: one ring crossing a cell is a line.
+        if valid[c] and 2.0 * math.sqrt(max(cov[0, 0], 0.0)) >= min_extent:
+            w, vecs = np.linalg.eigh(cov)
+            sign = -1.0 if vecs[2, 0] < 0 else 1.0
+            for r in range(3):
+                normal[c, r] = sign * vecs[r, 0]
+    return counts, starts, order, sorted_h, n_in, level, rough, out_frac, valid, normal, int_q
+
+
+@njit(cache=True)
+def project_to_polyline(xy, line):
+    """(arclength, signed lateral offset (+ left), segment index) of points on a polyline (M, 2).
+
+    The nearest segment is found by a walk from a first guess (the vertex nearest in x where the line
+    runs monotone in x, as the trajectory does in its own sensor frame), checked against every
+    segment only when the walk's answer is far from the point.
+    """
+    M = line.shape[0]
+    nseg = M - 1
+    arc = np.zeros(M)
+    for i in range(nseg):
+        arc[i + 1] = arc[i] + math.hypot(line[i + 1, 0] - line[i, 0], line[i + 1, 1] - line[i, 1])
+    mono = True
+    for i in range(nseg):
+        if line[i + 1, 0] <= line[i, 0]:
+            mono = False
+            break
+    n = xy.shape[0]
+    s = np.empty(n)
+    d = np.empty(n)
+    which = np.empty(n, np.int64)
+    for p in range(n):
+        px, py = xy[p, 0], xy[p, 1]
+        if mono:
+            g = np.searchsorted(line[:, 0], px) - 1
+            g = min(max(g, 0), nseg - 1)
+        else:
+            g = 0
+        best = _seg_dist2(line, g, px, py)
+        moved = True
+        while moved:
+            moved = False
+            if g > 0:
+                v = _seg_dist2(line, g - 1, px, py)
+                if v < best:
+                    best, g, moved = v, g - 1, True
+                    continue
+            if g < nseg - 1:
+                v = _seg_dist2(line, g + 1, px, py)
+                if v < best:
+                    best, g, moved = v, g + 1, True
+        if not mono or best > 400.0:
+            for j in range(nseg):
+                v = _seg_dist2(line, j, px, py)
+                if v < best:
+                    best, g = v, j
+        ax, ay = line[g, 0], line[g, 1]
+        tx, ty = line[g + 1, 0] - ax, line[g + 1, 1] - ay
+        L = math.hypot(tx, ty)
+        tx /= L
+        ty /= L
+        rx, ry = px - ax, py - ay
+        s[p] = arc[g] + rx * tx + ry * ty
+        d[p] = tx * ry - ty * rx
+        which[p] = g
+    return s, d, which
+
+
+@njit(cache=True)
+def _seg_dist2(line, g, px, py):
+    ax, ay = line[g, 0], line[g, 1]
+    tx, ty = line[g + 1, 0] - ax, line[g + 1, 1] - ay
+    L2 = tx * tx + ty * ty
+    u = ((px - ax) * tx + (py - ay) * ty) / L2 if L2 > 0 else 0.0
+    u = min(max(u, 0.0), 1.0)
+    ex, ey = ax + u * tx - px, ay + u * ty - py
+    return ex * ex + ey * ey
 
 
 def adjacent_angles(normal: np.ndarray) -> np.ndarray:
@@ -180,6 +304,47 @@ def _persists(valid, level, rough, k, n_more, lo, hi, rough_max):
 
 
 @njit(cache=True)
+def _material_changes(valid, inten, ref_vals, n_ref, k, n_more, window, thr):
+    """True if strip k and the next ``n_more`` valid strips differ in intensity from the median of the
+    last ``window`` reference strips by more than ``thr`` (relative), all in the same direction."""
+    if n_ref < 2 or not np.isfinite(inten[k]):
+        return False
+    lo = max(0, n_ref - window)
+    ref = np.median(ref_vals[lo:n_ref])
+    if ref <= 0:
+        return False
+    rel = inten[k] / ref - 1.0
+    if abs(rel) <= thr:
+        return False
+    K = inten.shape[0]
+    seen = 0
+    j = k + 1
+    while j < K and seen < n_more:
+        if valid[j] and np.isfinite(inten[j]):
+            r = inten[j] / ref - 1.0
+            if abs(r) <= thr or r * rel < 0:
+                return False
+            seen += 1
+        j += 1
+    return seen >= 1
+
+
+@njit(cache=True)
+def _flag_persists(valid, flag, k, n_more):
+    """True if strip k and the next ``n_more`` valid strips are all flagged (fewer ahead: the data end)."""
+    K = flag.shape[0]
+    seen = 0
+    j = k + 1
+    while j < K and seen < n_more:
+        if valid[j]:
+            if not flag[j]:
+                return False
+            seen += 1
+        j += 1
+    return True
+
+
+@njit(cache=True)
 def _rough_persists(valid, rough, k, n_more, thr):
     K = rough.shape[0]
     if rough[k] <= thr:
@@ -197,7 +362,7 @@ def _rough_persists(valid, rough, k, n_more, thr):
 
 @njit(cache=True)
 def scan_profile(valid, level, rough, angle, centers, min_step, max_curb, rough_thr, theta, persist, window, max_slope,
-                 max_gap):
+                 max_gap, bright, ramp_strips, inten, material_change):
     """Walk a lateral profile outward from the axis.
 
     Returns (labels, curb_k, road_ref, walk_level, raised_start, curb_after_gap); labels per strip:
@@ -219,6 +384,8 @@ def scan_profile(valid, level, rough, angle, centers, min_step, max_curb, rough_
     last_valid = -1
     big = 1e9
     n_more = persist - 1
+    bc_i = np.empty(K)
+    ni = 0
     for k in range(K):
         if not valid[k]:
             continue
@@ -256,6 +423,7 @@ def scan_profile(valid, level, rough, angle, centers, min_step, max_curb, rough_
                     j += 1
                 walk_level = np.median(vals[:m])
                 nb = 0
+                ni = 0
                 labels[k] = 2
                 continue
             if up and jump >= max_curb and _persists(valid, level, rough, k, n_more, pred + max_curb, big, big):
@@ -267,6 +435,37 @@ def scan_profile(valid, level, rough, angle, centers, min_step, max_curb, rough_
                 labels[k] = 3
                 continue
             if _rough_persists(valid, rough, k, n_more, rough_thr):
+                state = 3
+                labels[k] = 3
+                continue
+            if bright[k] and _flag_persists(valid, bright, k, n_more):
+                # Not asphalt any more: a ramp up to a sidewalk, or the end of the road.
+                rise_at = -1
+                j = k
+                while j < K and j <= k + ramp_strips:
+                    if valid[j] and level[j] - pred > min_step and level[j] - pred < max_curb and _persists(
+                            valid, level, rough, j, n_more, pred + 0.8 * min_step, pred + max_curb, big):
+                        rise_at = j
+                        break
+                    j += 1
+                if rise_at >= 0:
+                    state = 2
+                    curb_k = k
+                    after_gap = gap
+                    road_ref = pred
+                    vals = np.empty(persist)
+                    m = 0
+                    j = rise_at
+                    while j < K and m < persist:
+                        if valid[j]:
+                            vals[m] = level[j]
+                            m += 1
+                        j += 1
+                    walk_level = np.median(vals[:m])
+                    nb = 0
+                    ni = 0
+                    labels[k] = 2
+                    continue
                 state = 3
                 labels[k] = 3
                 continue
@@ -282,11 +481,16 @@ def scan_profile(valid, level, rough, angle, centers, min_step, max_curb, rough_
             jump = level[k] - pred
             if (jump < -min_step and _persists(valid, level, rough, k, n_more, -big, pred - min_step, big)) or (
                 jump > 2.0 * min_step and _persists(valid, level, rough, k, n_more, pred + 2.0 * min_step, big, big)
-            ) or _rough_persists(valid, rough, k, n_more, rough_thr):
+            ) or _rough_persists(valid, rough, k, n_more, rough_thr) or (
+                material_change > 0 and _material_changes(valid, inten, bc_i, ni, k, n_more, window, material_change)
+            ):
                 state = 3
                 labels[k] = 3
                 continue
             labels[k] = 2
+            if np.isfinite(inten[k]):
+                bc_i[ni] = inten[k]
+                ni += 1
             if abs(jump) <= 2.0 * min_step:
                 bc[nb] = centers[k]
                 bl[nb] = level[k]
@@ -307,3 +511,61 @@ def scan_profile(valid, level, rough, angle, centers, min_step, max_curb, rough_
     return labels, curb_k, road_ref, walk_level, raised_start, after_gap
 
 
+
+
+@njit(cache=True)
+def scan_all(side_ok, valid, level, rough, angle, centers, min_step, max_curb, rough_thr, theta, persist, window,
+             max_slope, max_gap, bright, ramp_strips, inten, material_change):
+    """:func:`scan_profile` over every (side, segment) of the grid (arrays shaped (2, S, K)) in one call.
+
+    Returns strip labels (2, S, K) and per (side, segment): curb strip (-1 none), road reference and
+    sidewalk level, raised start, curb after a gap, and whether the segment held any valid strip.
+    """
+    n_side, S, K = level.shape
+    labels = np.zeros((n_side, S, K), np.int8)
+    curb_k = np.full((n_side, S), -1, np.int64)
+    road_ref = np.full((n_side, S), np.nan)
+    walk_level = np.full((n_side, S), np.nan)
+    raised = np.zeros((n_side, S), np.bool_)
+    after_gap = np.zeros((n_side, S), np.bool_)
+    seen = np.zeros((n_side, S), np.bool_)
+    for side in range(n_side):
+        if not side_ok[side]:
+            continue
+        for g in range(S):
+            if not valid[side, g].any():
+                continue
+            seen[side, g] = True
+            lab, ck, rr, wl, rs, ag = scan_profile(
+                valid[side, g], level[side, g], rough[side, g], angle[side, g], centers, min_step, max_curb, rough_thr,
+                theta, persist, window, max_slope, max_gap, bright[side, g], ramp_strips, inten[side, g],
+                material_change)
+            labels[side, g] = lab
+            curb_k[side, g] = ck
+            road_ref[side, g] = rr
+            walk_level[side, g] = wl
+            raised[side, g] = rs
+            after_gap[side, g] = ag
+    return labels, curb_k, road_ref, walk_level, raised, after_gap, seen
+
+
+@njit(cache=True)
+def fill_empty_inward(rows):
+    """Per row, empty (0) entries take the nearest non-empty entry before them (else the first after)."""
+    out = rows.copy()
+    R, K = rows.shape
+    for r in range(R):
+        first = 0
+        for k in range(K):
+            if rows[r, k] != 0:
+                first = rows[r, k]
+                break
+        if first == 0:
+            continue
+        cur = first
+        for k in range(K):
+            if rows[r, k] != 0:
+                cur = rows[r, k]
+            else:
+                out[r, k] = cur
+    return out

@@ -19,7 +19,7 @@ Two kinds of geometry:
   and bisection then converges onto the discontinuity itself; such a hit, where the surface
   height jumps across the final bracket, is a curb face (CURB). Per-segment planes would be exact
   too but need a case per profile piece and per curved segment; marching handles every profile
-  with one code path and measured well under the frame budget.
+  with one code path (``benchmarks/simulate_bench.py`` times it).
 
 Every hit gets a class, an instance (0 for the ground) and a material; road hits are checked
 against the painted markings, which are rectangles in (s, d).
@@ -44,7 +44,7 @@ _INF = np.inf
 # ---------------------------------------------------------------------------------------------
 # ground: centerline location and cross-section profile
 # ---------------------------------------------------------------------------------------------
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _locate(cl, x, y, i):
     """Station s, signed lateral offset d (left +), centerline height z and segment of (x, y).
 
@@ -94,7 +94,7 @@ def _locate(cl, x, y, i):
     return s, d, zc, i
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _section(sec_s, nsec, side, s):
     """Index of the section of ``side`` containing station s (binary search, clamped)."""
     lo = 0
@@ -110,7 +110,7 @@ def _section(sec_s, nsec, side, s):
     return lo
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _terrain(sc, s, u):
     """Terrain height above the outer edge of the cross-section at distance u beyond it."""
     ramp_in = u * 0.5
@@ -122,7 +122,7 @@ def _terrain(sc, s, u):
     return sc[SC_TERRAIN_SLOPE] * uu + sc[SC_UND_AMP] * math.sin(0.13 * s + sc[SC_UND_PHASE]) * math.sin(0.7 * u) * ramp_in
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _profile(sec_s, sec_v, nsec, sc, s, d):
     """Height of the surface above the centerline height at (s, d), its class and material."""
     a = abs(d)
@@ -160,7 +160,7 @@ def _profile(sec_s, sec_v, nsec, sc, s, d):
     return base + sc[SC_SW_SLOPE] * width + _terrain(sc, s, u - width), _GROUND, M_GRASS
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _height(cl, sec_s, sec_v, nsec, sc, x, y, i):
     s, d, zc, i = _locate(cl, x, y, i)
     h, cls, mat = _profile(sec_s, sec_v, nsec, sc, s, d)
@@ -189,7 +189,7 @@ def profile_kernel(sec_s, sec_v, nsec, sc, s, d, out_h, out_cls):
 # ---------------------------------------------------------------------------------------------
 # markings: rectangles in (s, d), bucketed by station
 # ---------------------------------------------------------------------------------------------
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _wear_hash(s, d):
     # blotchy 5 cm cells: worn paint comes off in patches, not per point
     qs = math.floor(s * 20.0)
@@ -198,7 +198,7 @@ def _wear_hash(s, d):
     return v - math.floor(v)
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _marking_at(mk, mk_start, mk_items, mk_meta, s, d):
     """Index of the marking under (s, d) or -1. mk columns: s0, s1, d0, d1, is_marking, wear."""
     b = int(math.floor((s - mk_meta[0]) / mk_meta[1]))

@@ -22,19 +22,30 @@ from .scene import Scene, StreetParams, generate_street
 logger = logging.getLogger(__name__)
 
 
+# object-rich streets for classifier training (per 100 m)
+TRAINING_STREET = StreetParams(trees_per_100m=10.0, bushes_per_100m=10.0, poles_per_100m=8.0, parked_per_100m=8.0,
+                               pedestrians_per_100m=10.0, walls_per_100m=5.0, cones_per_100m=4.0,
+                               moving_cars_per_100m=1.5, walkers_per_100m=4.0)
+
+
 def street_scan(seed: int, length: float = 100.0, params: StreetParams | None = None, scene: Scene | None = None,
-                frame_step: int = 2, voxel: float = 0.05, tilt_deg: float = 20.0, height: float = 2.2) -> Cloud:
+                frame_step: int = 3, voxel: float = 0.05, tilt_deg: float = 20.0, height: float = 2.2,
+                keep_range: float = 30.0) -> Cloud:
     """Scan a street of ``length`` m (generated from ``seed`` unless ``scene`` is given).
 
-    ``frame_step`` keeps every n-th frame of each pass; ``voxel`` (m) keeps one point per voxel
-    (0 keeps every point); ``tilt_deg`` pitches the sensor down so it also sees object tops.
+    ``params`` defaults to :data:`TRAINING_STREET` (many objects of every class). ``frame_step``
+    keeps every n-th frame of each pass; ``keep_range`` (m) drops the sparse far returns of each
+    frame; ``voxel`` (m) keeps one point per voxel (0 keeps every point); ``tilt_deg`` pitches the
+    sensor down so that its rings also reach object tops.
     """
     if frame_step < 1:
         raise ParameterError(f"frame_step must be at least 1; got {frame_step}")
-    scene = scene if scene is not None else generate_street(seed, length, params)
+    if voxel < 0 or keep_range <= 0:
+        raise ParameterError(f"voxel must be >= 0 and keep_range > 0; got {voxel}, {keep_range}")
+    scene = scene if scene is not None else generate_street(seed, length, params or TRAINING_STREET)
     parts = []
     for k, position in enumerate(("edge", "road")):
-        rp = RideParams(position=position, mount_height=height, speed_min=2.0, speed_max=2.5, dropout=0.0,
+        rp = RideParams(position=position, mount_height=height, speed_min=2.5, speed_max=3.5, dropout=0.0,
                         noisy_poses=False, roll_wobble_deg=0.0, pitch_wobble_deg=0.0, lateral_wander=0.3,
                         edge_distance=1.0, start_station=1.0)
         ride = simulate_ride(scene, seed + 101 * (k + 1), rp)
@@ -45,6 +56,7 @@ def street_scan(seed: int, length: float = 100.0, params: StreetParams | None = 
             _mirror_pass(ride, scene)
         for f in range(0, ride.n_frames, frame_step):
             frame = ride.frame(f)
+            frame = frame.subset(np.einsum("ij,ij->i", frame.xyz, frame.xyz) <= keep_range ** 2)
             pose = ride.poses[f]
             world = frame.transformed(pose[:3, :3], pose[:3, 3])
             world["rgb"] = np.zeros((len(world), 3), np.uint16)
@@ -53,8 +65,10 @@ def street_scan(seed: int, length: float = 100.0, params: StreetParams | None = 
     cloud.crs = scene.crs
     cloud = _colour(cloud, scene)
     if voxel > 0 and len(cloud):
-        key = np.floor((cloud.xyz - cloud.xyz.min(axis=0)) / voxel).astype(np.int64)
-        _, first = np.unique(key, axis=0, return_index=True)
+        ijk = np.floor((cloud.xyz - cloud.xyz.min(axis=0)) / voxel).astype(np.int64)
+        dims = ijk.max(axis=0) + 1
+        key = (ijk[:, 0] * dims[1] + ijk[:, 1]) * dims[2] + ijk[:, 2]
+        _, first = np.unique(key, return_index=True)
         cloud = cloud.subset(np.sort(first))
     cloud.meta = {"source": "curbside.simulate.scan.street_scan", "seed": int(seed), "length": scene.length,
                   "sensor": "velodyne_vlp16 (mobile mapping, tilted)", "voxel": voxel, "crs": scene.crs}

@@ -354,13 +354,31 @@ class Scene:
         return float(self._sc[rc.SC_HALF_WIDTH])
 
     # -- primitives at a time ------------------------------------------------------------------
-    def primitives_at(self, time: float):
-        """All primitives (static + agents at ``time``): (pf (P,9), pi (P,3), colour (P,3))."""
+    def _agent_states(self, time: float) -> np.ndarray:
+        """(A, 4) x, y, ground z, yaw of every agent at ``time`` (one vectorised interpolation)."""
+        if getattr(self, "_agent_stack", None) is None or self._agent_stack[0] is not self.agents:
+            same = all(a.times is self.agents[0].times or np.array_equal(a.times, self.agents[0].times) for a in self.agents)
+            stack = np.stack([np.stack([a.x, a.y, a.z, a.yaw], axis=1) for a in self.agents]) if same else None
+            self._agent_stack = (self.agents, self.agents[0].times, stack)
+        _, times, stack = self._agent_stack
+        if stack is None:
+            return np.array([a.state_at(time) for a in self.agents])
+        k = int(np.clip(np.searchsorted(times, time, side="right") - 1, 0, len(times) - 2))
+        w = float(np.clip((time - times[k]) / (times[k + 1] - times[k]), 0.0, 1.0))
+        return stack[:, k] * (1.0 - w) + stack[:, k + 1] * w
+
+    def primitives_at(self, time: float, bounds=None):
+        """All primitives (static + agents at ``time``): (pf (P,9), pi (P,3), colour (P,3)).
+
+        ``bounds`` = (lo (2,), hi (2,)) leaves out agents whose centre is farther than 10 m outside.
+        """
         if not self.agents:
             return self._pf, self._pi, self._pcol
         pf, pi, col = [self._pf], [self._pi], [self._pcol]
-        for a in self.agents:
-            x, y, z, yaw = a.state_at(time)
+        states = self._agent_states(time)
+        for a, (x, y, z, yaw) in zip(self.agents, states):
+            if bounds is not None and not (bounds[0][0] - 10 <= x <= bounds[1][0] + 10 and bounds[0][1] - 10 <= y <= bounds[1][1] + 10):
+                continue
             for typ, cx, cy, cz, ex, ey, ez, yaw_p, mat, rgb in _agent_prims(a, x, y, z, yaw):
                 pf.append(np.array([[typ, cx, cy, cz, ex, ey, ez, math.cos(yaw_p), math.sin(yaw_p)]]))
                 pi.append(np.array([[a.cls, a.track_id, mat]], dtype=np.int64))
@@ -376,10 +394,10 @@ class Scene:
         if max_range <= 0:
             raise ParameterError(f"max_range must be positive; got {max_range}")
         n = origins.shape[0]
-        pf, pi, col = self.primitives_at(time)
         # cull to the primitives that rays can reach, then grid them
         lo = origins[:, :2].min(axis=0) - max_range if n else np.zeros(2)
         hi = origins[:, :2].max(axis=0) + max_range if n else np.zeros(2)
+        pf, pi, col = self.primitives_at(time, (lo, hi))
         rad = _plan_radius(pf)
         keep = np.flatnonzero((pf[:, 1] + rad >= lo[0]) & (pf[:, 1] - rad <= hi[0]) &
                               (pf[:, 2] + rad >= lo[1]) & (pf[:, 2] - rad <= hi[1]))
@@ -804,10 +822,12 @@ class _Generator:
             length, width, height = ((rng.uniform(4.8, 6.0), rng.uniform(1.9, 2.1), rng.uniform(1.9, 2.5)) if van else
                                      (rng.uniform(3.8, 4.8), rng.uniform(1.7, 1.9), rng.uniform(1.4, 1.6)))
             sec = self._side_layout(s, sign)
-            if p.road_width >= 7.0:
-                a = half - width / 2 - rng.uniform(0.15, 0.35)
+            if p.road_width >= 7.0 and rng.uniform() < 0.7:
+                a = half - width / 2 - rng.uniform(0.15, 0.35)  # on the road, along the edge
             elif sec["kind"] == rc.VERGE:
-                a = half + width / 2 + rng.uniform(0.3, 1.0)
+                a = half + width / 2 + rng.uniform(0.3, 1.0)  # on the verge
+            elif sec["kind"] == rc.SIDEWALK:
+                a = half + sec["sidewalk_width"] + width / 2 + rng.uniform(0.5, 1.0)  # parking strip behind the sidewalk
             else:
                 continue
             self._vehicle(scene, s, sign * a, length, width, height, van, flip=rng.uniform() < 0.3)
@@ -990,7 +1010,7 @@ class _Generator:
     # -- agents ---------------------------------------------------------------------------------
     def agents(self, scene: Scene, duration: float) -> list[Agent]:
         rng, p, L, half = self.rng, self.p, self.length, self.half
-        dt = 0.1
+        dt = 0.2  # agents are sampled at 5 Hz and interpolated (a car moves at most 3 m per sample)
         times = np.arange(0.0, duration + dt, dt)
         agents = []
         n_cars = rng.poisson(p.moving_cars_per_100m * L / 100.0)
@@ -1014,7 +1034,7 @@ class _Generator:
                     v_target[redraw] = rng.uniform(5.0, 15.0, redraw.sum())
                     t_next[redraw] = t + rng.uniform(3.0, 8.0, redraw.sum())
                 target = np.where(turning, 5.0, v_target)
-                v = np.clip(v + np.clip(0.8 * (target - v), -3.0, 2.0) * dt, 5.0, 15.0)
+                v = np.minimum(np.maximum(v + np.minimum(np.maximum(0.8 * (target - v), -3.0), 2.0) * dt, 5.0), 15.0)
                 # straight along the lane, or on along the U-turn's half circle (arc speed v)
                 s = np.where(turning, s, s + direction * v * dt)
                 phi = np.where(turning, phi + v * dt / lane, 0.0)
@@ -1072,10 +1092,10 @@ class _Generator:
                 d = d + speed * np.sin(psi) * dt
                 out_d = (d < d_lo) | (d > d_hi)
                 psi = np.where(out_d, -psi, psi)
-                d = np.clip(d, d_lo, d_hi)
+                d = np.minimum(np.maximum(d, d_lo), d_hi)
                 out_s = (s < s_min) | (s > s_max)
                 psi = np.where(out_s, math.pi - psi, psi)
-                s = np.clip(s, s_min, s_max)
+                s = np.minimum(np.maximum(s, s_min), s_max)
                 S[k], D[k], Y[k] = s, d, psi
             for w in range(n_walk):
                 dims = (0.45, 0.45, float(rng.uniform(1.55, 1.95)))

@@ -1,0 +1,138 @@
+"""Simulator speed: one VLP-16 frame against a >= 200-object street, and a whole 1 km ride.
+
+Peer: the same rays cast by brute force in vectorised numpy (every ray against every primitive,
+no grid; the ground by the same marching kernel), so the ratio shows what the grid and the
+numba kernels buy. Goals: a frame under 20 ms, a 1 km ride (2500 frames) under a minute.
+
+    .venv/bin/python benchmarks/simulate_bench.py [--ride-length 1000] [--no-ride] [--threads N]
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import tempfile
+import time
+
+import numpy as np
+
+
+def brute_force_objects(pf, origins, dirs):
+    """Nearest primitive hit per ray, testing all primitives (numpy, chunked over primitives)."""
+    best = np.full(len(origins), np.inf)
+    for p in pf:
+        typ, cx, cy, cz, ex, ey, ez, c, s = p
+        r = origins - [cx, cy, cz]
+        px, py, pz = r[:, 0] * c + r[:, 1] * s, -r[:, 0] * s + r[:, 1] * c, r[:, 2]
+        vx, vy, vz = dirs[:, 0] * c + dirs[:, 1] * s, -dirs[:, 0] * s + dirs[:, 1] * c, dirs[:, 2]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            if typ == 0:
+                t1 = np.stack([(-ex - px) / vx, (-ey - py) / vy, (-ez - pz) / vz])
+                t2 = np.stack([(ex - px) / vx, (ey - py) / vy, (ez - pz) / vz])
+                tn = np.nanmax(np.minimum(t1, t2), axis=0)
+                tf = np.nanmin(np.maximum(t1, t2), axis=0)
+                t = np.where((tn <= tf) & (tn > 1e-6), tn, np.inf)
+            elif typ == 1:
+                a = vx * vx + vy * vy
+                b = px * vx + py * vy
+                cc = px * px + py * py - ex * ex
+                disc = b * b - a * cc
+                t = (-b - np.sqrt(np.maximum(disc, 0))) / a
+                z = pz + t * vz
+                t = np.where((disc >= 0) & (t > 1e-6) & (np.abs(z) <= ez), t, np.inf)
+                for cap in (ez, -ez):  # the flat ends
+                    tc = (cap - pz) / vz
+                    hx, hy = px + tc * vx, py + tc * vy
+                    t = np.minimum(t, np.where((tc > 1e-6) & (hx * hx + hy * hy <= ex * ex), tc, np.inf))
+            else:
+                qx, qy, qz, wx, wy, wz = px / ex, py / ey, pz / ez, vx / ex, vy / ey, vz / ez
+                a = wx * wx + wy * wy + wz * wz
+                b = qx * wx + qy * wy + qz * wz
+                cc = qx * qx + qy * qy + qz * qz - 1
+                disc = b * b - a * cc
+                t = (-b - np.sqrt(np.maximum(disc, 0))) / a
+                t = np.where((disc >= 0) & (t > 1e-6) & (cc > 0), t, np.inf)
+        best = np.minimum(best, t)
+    return best
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--ride-length", type=float, default=1000.0, help="length of the timed ride, m (default 1000)")
+    ap.add_argument("--no-ride", action="store_true", help="time the single frame only")
+    ap.add_argument("--threads", type=int, default=None, help="numba threads (default: all cores)")
+    ap.add_argument("--repeat", type=int, default=30)
+    args = ap.parse_args()
+
+    import numba
+
+    from curbside.simulate.ride import RideParams, simulate_ride, vlp16_directions
+    from curbside.simulate.scan import TRAINING_STREET
+    from curbside.simulate.scene import generate_street
+
+    if args.threads:
+        numba.set_num_threads(args.threads)
+    print(f"machine: {os.cpu_count()} cores, numba threads {numba.get_num_threads()}, load {os.getloadavg()[0]:.1f}")
+    scene = generate_street(1, 420.0, TRAINING_STREET)
+    n_obj = len(scene.objects) + len(scene.agents)
+    print(f"scene: {scene.length:.0f} m, {len(scene.objects)} static objects + {len(scene.agents)} agents = {n_obj} objects, "
+          f"{scene._pf.shape[0]} static primitives")
+    ride = simulate_ride(scene, 1, RideParams(), n_frames=3)
+    pose = ride.poses[1]
+    dirs_s, _, _ = vlp16_directions(0.2)
+    dirs = np.ascontiguousarray(dirs_s @ pose[:3, :3].T)
+    origins = np.ascontiguousarray(np.broadcast_to(pose[:3, 3], dirs.shape))
+    scene.raycast(origins, dirs, time=0.1)  # compile / load cache
+    ts = []
+    for _ in range(args.repeat):
+        t0 = time.perf_counter()
+        hits = scene.raycast(origins, dirs, time=0.1)
+        ts.append(time.perf_counter() - t0)
+    t_frame = float(np.median(ts))
+    print(f"one VLP-16 frame ({len(dirs)} rays, {hits.hit.mean() * 100:.0f} % hit): "
+          f"median {t_frame * 1e3:.1f} ms, best {min(ts) * 1e3:.1f} ms wall (goal < 20 ms)")
+    # CPU time on one thread is steadier than wall time on a shared machine
+    threads = numba.get_num_threads()
+    numba.set_num_threads(1)
+    cpu = []
+    for _ in range(max(5, args.repeat // 3)):
+        t0 = time.process_time()
+        scene.raycast(origins, dirs, time=0.1)
+        cpu.append(time.process_time() - t0)
+    numba.set_num_threads(threads)
+    print(f"  the same on one thread: best {min(cpu) * 1e3:.1f} ms CPU time")
+    ts_frame = []
+    for k in range(3):
+        t0 = time.perf_counter()
+        ride.frame(k)
+        ts_frame.append(time.perf_counter() - t0)
+    print(f"one full frame (ray cast + noise + labels + Cloud): {np.median(ts_frame) * 1e3:.1f} ms")
+
+    pf, _, _ = scene.primitives_at(0.1)
+    t0 = time.perf_counter()
+    ref = brute_force_objects(pf, origins, dirs)
+    t_brute = time.perf_counter() - t0
+    obj = hits.instance > 0
+    agree = np.allclose(hits.distance[obj], ref[obj], atol=1e-6)
+    print(f"peer, brute-force numpy over {len(pf)} primitives (objects only, no ground): {t_brute * 1e3:.0f} ms; "
+          f"curbside is {t_brute / t_frame:.0f}x faster (object hits agree: {agree})")
+
+    if args.no_ride:
+        return
+    params = RideParams(speed_min=4.0, speed_max=4.0)
+    t0 = time.perf_counter()
+    big = generate_street(2, args.ride_length + 10.0)
+    t_scene = time.perf_counter() - t0
+    ride = simulate_ride(big, 2, params)
+    with tempfile.TemporaryDirectory() as tmp:
+        t0 = time.perf_counter()
+        ride.write(tmp)
+        t_ride = time.perf_counter() - t0
+        size = sum(os.path.getsize(os.path.join(d, f)) for d, _, fs in os.walk(tmp) for f in fs)
+    dist = ride.stations[-1] - ride.stations[0]
+    print(f"ride: {ride.n_frames} frames over {dist:.0f} m at 4 m/s, 10 Hz: street generated in {t_scene:.1f} s, "
+          f"frames simulated and written in {t_ride:.1f} s ({t_ride / ride.n_frames * 1e3:.1f} ms/frame, "
+          f"{size / 1e6:.0f} MB) (goal: 1 km < 60 s)")
+
+
+if __name__ == "__main__":
+    main()
