@@ -125,9 +125,10 @@ def main() -> None:
     ap.add_argument("--keep", action="store_true", help="keep the generated files")
     ap.add_argument("--no-check", action="store_true")
     args = ap.parse_args()
-    src = args.tmp / f"copc_bench_{args.points}.laz"
-    dst = args.tmp / f"copc_bench_{args.points}.copc.laz"
-    peer = args.tmp / f"copc_bench_{args.points}.peer.laz"
+    stem = f"copc_bench_{args.points}_{os.getpid()}"  # two runs never share files
+    src = args.tmp / f"{stem}.laz"
+    dst = args.tmp / f"{stem}.copc.laz"
+    peer = args.tmp / f"{stem}.peer.laz"
     try:
         t0 = time.perf_counter()
         generate(src, args.points)

@@ -18,12 +18,19 @@ from pathlib import Path
 SCAN = Path(__file__).resolve().parents[2] / "shared" / "data" / "semantickitti" / "sequences" / "00" / "velodyne" / "000000.bin"
 
 
+CPU = {}
+
+
 def best_of(fn, repeat=5):
-    times = []
+    """Best wall time of ``repeat`` runs (and, in CPU[fn], its process CPU time: on a busy machine
+    the wall time also counts other programs' turns)."""
+    times, cpus = [], []
     for _ in range(repeat):
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         out = fn()
         times.append(time.perf_counter() - t0)
+        cpus.append(time.process_time() - c0)
+    CPU[fn.__name__ if fn.__name__ != "<lambda>" else id(fn)] = min(cpus)
     return min(times), out
 
 
@@ -51,11 +58,16 @@ def main() -> None:
         source = "synthetic plane"
     model = load_model()
     classify_cloud(xyz, model, params)  # warm-up: imports, numba caches
-    t_all, result = best_of(lambda: classify_cloud(xyz, model, params))
+    def whole():
+        return classify_cloud(xyz, model, params)
+
+    t_all, result = best_of(whole)
     t_seg, seg = best_of(lambda: segment_objects(xyz, params))
     t_feat, feats = best_of(lambda: object_features(xyz, seg.instance, seg.n_objects, params.cell_size, seg.height_above_ground))
-    print(f"scan {source}: {len(xyz):,} points, {result.n_objects} objects, {args.threads} threads")
-    print(f"  curbside segmentation + features + classification: {1000 * t_all:7.1f} ms (target < 300 ms)")
+    print(f"scan {source}: {len(xyz):,} points, {result.n_objects} objects, {args.threads} threads, "
+          f"load average {os.getloadavg()[0]:.1f}")
+    print(f"  curbside segmentation + features + classification: {1000 * t_all:7.1f} ms wall, "
+          f"{1000 * CPU['whole']:.1f} ms CPU (target < 300 ms)")
     print(f"    segmentation {1000 * t_seg:.1f} ms, features {1000 * t_feat:.1f} ms")
 
     from sklearn.cluster import DBSCAN
@@ -80,7 +92,10 @@ def main() -> None:
             k += 1
     P = np.vstack(pieces)
     I = np.concatenate(inst)
-    t_f, f = best_of(lambda: object_features(P, I, 1000, params.cell_size))
+    def features_1000():
+        return object_features(P, I, 1000, params.cell_size)
+
+    t_f, f = best_of(features_1000)
 
     def loop():
         out = []
@@ -93,7 +108,8 @@ def main() -> None:
         return out
 
     t_loop, _ = best_of(loop, repeat=3)
-    print(f"  features of 1,000 objects ({len(P):,} points): curbside {1000 * t_f:.1f} ms (target < 50 ms, "
+    print(f"  features of 1,000 objects ({len(P):,} points): curbside {1000 * t_f:.1f} ms wall, "
+          f"{1000 * CPU['features_1000']:.1f} ms CPU (target < 50 ms, "
           f"{len(f.names)} features); per-object numpy loop (eigenvalues only) {1000 * t_loop:.1f} ms, "
           f"ratio {t_loop / t_f:.1f}x")
 

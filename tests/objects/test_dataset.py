@@ -60,3 +60,14 @@ def test_paper_mix(synthetic_objects):
         ds.paper_mix(synthetic_objects)
     small = ds.paper_mix(synthetic_objects, total=50)
     assert small.class_counts() == {C.WALL: 14, C.POLE: 5, C.PEDESTRIAN: 2, C.TREE: 21, C.BUSH: 7}
+
+
+def test_simulated_sweep_gives_labelled_objects():
+    pytest.importorskip("curbside.simulate.scene")
+    sweeps = ds.simulated_sweeps(3, length=40.0, spacing=40.0)
+    assert len(sweeps) == 1
+    cloud = sweeps[0]
+    assert "classification" in cloud and "instance" in cloud and len(cloud) > 50_000
+    data = ds.objects_from_cloud(cloud.xyz, cloud["classification"], source="s")
+    assert len(data) >= 3 and (data.purity >= 0.5).all()
+    assert set(data.class_counts()) <= {1, 4, 5, 67, 68, 69, 70}

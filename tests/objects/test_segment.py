@@ -109,3 +109,11 @@ def test_given_ground_mask_is_used():
     assert seg.n_objects == 1 and seg.ground[cls == 2].all()
     with pytest.raises(DataError, match="ground_mask"):
         segment_objects(xyz, ground_mask=np.ones(3, bool))
+
+
+def test_curbside_ground_filter_can_replace_the_built_in_one():
+    pytest.importorskip("curbside.ground")
+    rng = np.random.default_rng(7)
+    xyz, cls, inst = S.scene(rng, [(S.pole(rng, 0, 0), 67), (S.box(rng, 5, 5, 2, 2, 0, 1.5, 2000), 1)])
+    seg = segment_objects(xyz, SegmentParams(ground_method="histogram"))
+    assert seg.n_objects == 2 and seg.ground[cls == 2].mean() > 0.95

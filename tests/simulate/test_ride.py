@@ -139,3 +139,17 @@ def test_written_frames_read_back(tmp_path, scene):
     assert (tmp_path / "frame_truth.csv").read_text().splitlines()[0].startswith(
         "frame,side,sidewalk,curb_offset,curb_height,transition")
     assert (tmp_path / "poses_noisy.csv").exists() and (tmp_path / "README.md").exists()
+
+
+def test_street_scan_is_georeferenced_and_labelled():
+    from curbside.simulate.scan import street_scan
+
+    cloud = street_scan(2, 40.0, frame_step=8)
+    assert cloud.crs is not None and cloud.crs.to_epsg() == 28992
+    assert 110_000 < cloud.x.mean() < 130_000 and 480_000 < cloud.y.mean() < 495_000
+    cls = set(np.unique(cloud["classification"]))
+    assert {classes.ROAD, classes.BUILDING} <= cls and len(cls) >= 6
+    assert (cloud["instance"] > 0).mean() > 0.2 and "rgb" in cloud
+    # thinned to about one point per 5 cm voxel
+    key = np.floor((cloud.xyz - cloud.xyz.min(axis=0)) / 0.05).astype(np.int64)
+    assert len(np.unique(key, axis=0)) >= 0.95 * len(cloud)

@@ -8,19 +8,25 @@
 2. Segmentation quality (over- and under-segmented objects) on the simulated scenes' instance truth.
 3. Per-class per-point recall and precision of a model (default: the shipped one) on a
    SemanticKITTI scan.
-Everything goes to ``DIR/objects_evaluation.json`` and PNGs beside it.
+Everything goes to ``DIR/objects_evaluation.json`` and PNGs beside it; the simulated object set to
+``DIR/objects_set.npz`` (``--dataset`` reruns the experiment on it).
 """
 from __future__ import annotations
 
+import argparse
 from pathlib import Path
 
 
 def add_parser(sub) -> None:
     parser = sub.add_parser("objects", help="object classification: the paper's BPNN/DT/SVM table and more")
     parser.add_argument("--dataset", default=None, help="labelled object set (.npz/.csv) for the paper's experiment")
-    parser.add_argument("--sim-scenes", type=int, default=20, help="simulated streets to draw objects from (paper: 20 scans)")
+    parser.add_argument("--sim-scenes", type=int, default=60,
+                        help="simulated streets to draw objects from (60 give the paper's 416 trees; with --sweeps 20 do)")
     parser.add_argument("--sim-seed", type=int, default=1000, help="seed of the first simulated street")
     parser.add_argument("--length", type=float, default=100.0, help="length of each simulated street, m")
+    parser.add_argument("--sweeps", action=argparse.BooleanOptionalAction, default=False,
+                        help="also take objects from single KITTI-like sweeps every 20 m of each street: sparse, "
+                             "one-sided objects, the harder setting (default off)")
     parser.add_argument("--kitti", default=None, metavar="SCAN.bin", help="SemanticKITTI scan to score per point")
     parser.add_argument("--model", default=None, help="model for the real-scan scores (default: the shipped model)")
     parser.add_argument("--out", default="evaluation_objects", help="output folder (default evaluation_objects)")
@@ -54,13 +60,18 @@ def run(args) -> int:
 
         seeds = range(args.sim_seed, args.sim_seed + args.sim_scenes)
         for seed in progress(seeds, total=args.sim_scenes, description="simulated scenes"):
-            cloud = ds.simulated_scene(seed, args.length)
-            seg = segment_objects(cloud.xyz, params)
-            sets.append(ds.objects_from_cloud(cloud.xyz, cloud["classification"], params, f"sim{seed}", segmentation=seg))
-            if "instance" in cloud:
-                quality.append(ev.segmentation_quality(seg.instance, cloud["instance"], params.min_points))
+            clouds = [(f"sim{seed}", ds.simulated_scene(seed, args.length))]
+            if args.sweeps:
+                clouds += [(f"sim{seed}s{k}", c) for k, c in enumerate(ds.simulated_sweeps(seed, args.length))]
+            for name, cloud in clouds:
+                seg = segment_objects(cloud.xyz, params)
+                sets.append(ds.objects_from_cloud(cloud.xyz, cloud["classification"], params, name, segmentation=seg))
+                if "instance" in cloud:
+                    quality.append(ev.segmentation_quality(seg.instance, cloud["instance"], params.min_points))
         data = ds.ObjectDataset.concat(sets)
-        report["source"] = f"{args.sim_scenes} simulated streets of {args.length:g} m, seeds {seeds.start}-{seeds.stop - 1}"
+        data.save(out / "objects_set.npz")  # rerun the experiment on it with --dataset
+        report["source"] = (f"{args.sim_scenes} simulated streets of {args.length:g} m, seeds {seeds.start}-{seeds.stop - 1}"
+                            + (", each scanned once merged and in single sweeps every 20 m" if args.sweeps else ""))
         if quality:
             total = {k: sum(q[k] for q in quality) for k in ("truth_objects", "predicted_objects", "matched",
                                                              "over_segmented", "under_segmented_predictions", "missed")}

@@ -31,6 +31,11 @@ def add_parser(sub) -> None:
     d.add_argument("--sim-scenes", type=int, default=0, help="number of simulated streets to draw objects from")
     d.add_argument("--sim-seed", type=int, default=0, help="seed of the first simulated street")
     d.add_argument("--length", type=float, default=100.0, help="length of each simulated street, m")
+    d.add_argument("--sim-sensor", default="varied", choices=["varied", "street_scan"],
+                   help="varied: a multi-beam scanner drawn per seed (default); street_scan: the simulator's own "
+                        "mobile-mapping pass (slow)")
+    d.add_argument("--no-sweeps", dest="sweeps", action="store_false",
+                   help="skip the single KITTI-like sweeps taken every 20 m of each simulated street")
     d.add_argument("--kitti", action="append", default=[], metavar="SCAN.bin",
                    help="SemanticKITTI scan (labels/ beside velodyne/); repeatable")
     d.add_argument("--labelled", action="append", default=[], metavar="SCENE",
@@ -111,7 +116,8 @@ def _dataset(args, out: Path) -> int:
     sets = []
     if args.sim_scenes:
         seeds = range(args.sim_seed, args.sim_seed + args.sim_scenes)
-        sets.append(ds.from_simulation(seeds, args.length, params, args.min_purity, progress=True))
+        sets.append(ds.from_simulation(seeds, args.length, params, args.min_purity, progress=True,
+                                       sweeps=args.sweeps, sensor=args.sim_sensor))
     for scan in args.kitti:
         sets.append(ds.from_semantickitti(scan, None, params, args.min_purity))
     for path in args.labelled:

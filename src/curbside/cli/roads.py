@@ -18,6 +18,7 @@ def add_parser(sub) -> None:
                                                         "CSV (time,x,y,z,roll,pitch,yaw), radians")
     parser.add_argument("--ground", default="csf", choices=["csf", "smrf", "column"],
                         help="ground filter (column = use the input's classification)")
+    parser.add_argument("--workers", type=int, default=2, help="worker processes for a folder or pcap (default 2)")
     parser.add_argument("--crs", help="CRS of the poses' world frame (default: EPSG:28992 for simulator rides)")
     add_arguments(parser, RoadParams)
     parser.set_defaults(run=run)
@@ -34,7 +35,11 @@ def run(args) -> int:
     if not src.exists():
         raise InputFileError(f"{src}: no such file or folder")
     if src.is_dir() or src.suffix.lower() == ".pcap":
-        info = ride.run_ride(src, args.output, args.poses, params, ground=args.ground, crs=args.crs)
+        if args.workers < 1:
+            from ..errors import ParameterError
+
+            raise ParameterError(f"--workers must be at least 1; got {args.workers}")
+        info = ride.run_ride(src, args.output, args.poses, params, ground=args.ground, crs=args.crs, workers=args.workers)
         print(f"{info['frames']} frames -> {args.output}/ (frames.csv; status {info['status_counts']})")
         for key in ("ride_laz", "curbs", "sidewalks", "top_view", "sidewalk_width"):
             if key in info:

@@ -6,7 +6,8 @@ per-point precision / recall / IoU of road and sidewalk, and the curb offset err
 
 Truth road is road surface plus the markings painted on it (codes 11 and 66): a split of the
 ground cannot tell paint from asphalt, and the markings stage does. SemanticKITTI truth uses its
-own codes: road 40, sidewalk 48 (strict: parking 44 and lane marking 60 are not road).
+own codes: road 40 + lane marking 60, sidewalk 48; parking 44 is its own class (strict), and a
+second reading counts it as road.
 """
 from __future__ import annotations
 
@@ -23,7 +24,8 @@ from ..io import atomic_output
 SIDES = ("left", "right")
 TRUTH_SETS = {
     "curbside": {"road": (classes.ROAD, classes.ROAD_MARKING), "sidewalk": (classes.SIDEWALK,)},
-    "semantickitti": {"road": (40,), "sidewalk": (48,)},
+    "semantickitti": {"road": (40, 60), "sidewalk": (48,)},
+    "semantickitti_parking_as_road": {"road": (40, 44, 60), "sidewalk": (48,)},
 }
 PRED_SETS = {"road": (classes.ROAD,), "sidewalk": (classes.SIDEWALK,)}
 
@@ -123,9 +125,11 @@ class PointCounts:
         self.truth_set = TRUTH_SETS[truth_set]
         self.counts = {c: {"tp": 0, "fp": 0, "fn": 0} for c in PRED_SETS}
 
-    def add(self, pred_codes: np.ndarray, truth_codes: np.ndarray) -> None:
+    def add(self, pred_codes: np.ndarray, truth_codes: np.ndarray, where: np.ndarray | None = None) -> None:
         if len(pred_codes) != len(truth_codes):
             raise DataError(f"prediction has {len(pred_codes)} points, truth {len(truth_codes)}: they are not the same cloud")
+        if where is not None:
+            pred_codes, truth_codes = pred_codes[where], truth_codes[where]
         for c, codes in PRED_SETS.items():
             p = np.isin(pred_codes, codes)
             t = np.isin(truth_codes, self.truth_set[c])
@@ -175,6 +179,7 @@ def evaluate_ride(pred_dir, truth_dir, max_frames: int | None = None) -> dict:
     pred_dir, truth_dir = Path(pred_dir), Path(truth_dir)
     frames = frame_metrics(read_frames_csv(pred_dir / "frames.csv"), read_frames_csv(truth_dir / "frame_truth.csv"))
     counts = PointCounts("curbside")
+    near = PointCounts("curbside")
     n = 0
     label_dir = truth_dir / "labels"
     if not label_dir.is_dir():
@@ -185,13 +190,52 @@ def evaluate_ride(pred_dir, truth_dir, max_frames: int | None = None) -> dict:
             continue
         codes, _ = read_truth_labels(label)
         cloud = read(pred)
-        counts.add(np.asarray(cloud["classification"]), codes)
+        pred_codes = np.asarray(cloud["classification"])
+        counts.add(pred_codes, codes)
+        sensor = _sensor_xy(truth_dir, label.stem, cloud)
+        if sensor is not None:
+            near.add(pred_codes, codes, in_claimed_range(sensor, pred_codes, codes))
         n += 1
         if max_frames and n >= max_frames:
             break
     if n == 0:
         raise DataError(f"no predicted frame in {pred_dir} matches a label in {label_dir}")
-    return {"frames": frames, "points": counts.result(), "point_frames": n}
+    out = {"frames": frames, "points": counts.result(), "point_frames": n, "truth_mapping": truth_mapping("curbside")}
+    if near.counts["road"]["tp"] + near.counts["road"]["fn"] > 0:
+        out["points_in_range"] = near.result()
+        out["range"] = RANGE_NOTE
+    return out
+
+
+# The split claims the ground near the sensor: per-point figures are also given for ground points
+# (truth or prediction in the ground family) within these bounds of the sensor, in its own frame.
+MAX_LATERAL = 15.0
+MAX_LONGITUDINAL = 20.0
+RANGE_NOTE = (f"ground points (truth in 2, 11, 64, 65, 66 or predicted 2, 11, 64, 65) with |y| <= {MAX_LATERAL:g} m and "
+              f"|x| <= {MAX_LONGITUDINAL:g} m in the sensor frame; 'points' is every point of every frame")
+
+
+def in_claimed_range(sensor_xy: np.ndarray, pred_codes: np.ndarray, truth_codes: np.ndarray) -> np.ndarray:
+    ground = np.isin(truth_codes, (classes.GROUND, classes.ROAD, classes.SIDEWALK, classes.CURB, classes.ROAD_MARKING)) | np.isin(
+        pred_codes, (classes.GROUND, classes.ROAD, classes.SIDEWALK, classes.CURB))
+    return ground & (np.abs(sensor_xy[:, 1]) <= MAX_LATERAL) & (np.abs(sensor_xy[:, 0]) <= MAX_LONGITUDINAL)
+
+
+def _sensor_xy(truth_dir: Path, stem: str, pred_cloud) -> np.ndarray | None:
+    """Sensor-frame x, y of a frame's points: the truth ride's scan (predictions may be georeferenced)."""
+    scan = truth_dir / "velodyne" / f"{stem}.bin"
+    if scan.is_file():
+        raw = np.fromfile(scan, dtype=np.float32).reshape(-1, 4)
+        if len(raw) == len(pred_cloud):
+            return raw[:, :2].astype(np.float64)
+    return None
+
+
+def truth_mapping(label_set: str) -> dict:
+    """Which truth codes count as road and sidewalk (stated in every report)."""
+    t = TRUTH_SETS[label_set]
+    return {"label_set": label_set, "road": list(t["road"]), "sidewalk": list(t["sidewalk"]),
+            "predicted_road": list(PRED_SETS["road"]), "predicted_sidewalk": list(PRED_SETS["sidewalk"])}
 
 
 def evaluate_cloud(pred_path, truth_path, label_set: str = "auto") -> dict:
@@ -200,8 +244,15 @@ def evaluate_cloud(pred_path, truth_path, label_set: str = "auto") -> dict:
     cloud = read(pred_path)
     codes, used = read_truth_labels(truth_path, len(cloud), label_set)
     counts = PointCounts(used)
-    counts.add(np.asarray(cloud["classification"]), codes)
-    return {"points": counts.result(), "label_set": used}
+    pred_codes = np.asarray(cloud["classification"])
+    counts.add(pred_codes, codes)
+    out = {"points": counts.result(), "label_set": used, "truth_mapping": truth_mapping(used)}
+    if used == "semantickitti":
+        loose = PointCounts("semantickitti_parking_as_road")
+        loose.add(pred_codes, codes)
+        out["points_parking_as_road"] = loose.result()
+        out["truth_mapping_parking_as_road"] = truth_mapping("semantickitti_parking_as_road")
+    return out
 
 
 def write_report(report: dict, out_prefix) -> list[Path]:
@@ -227,6 +278,9 @@ def summary_lines(report: dict) -> list[str]:
         e = t["curb_offset_error"]
         lines.append(f"{side}: frames TP {t['tp']} FP {t['fp']} FN {t['fn']} TN {t['tn']}  precision {t['precision']:.3f} "
                      f"recall {t['recall']:.3f}  curb offset error median {e['median']:.3f} m, p95 {e['p95']:.3f} m")
-    for c, m in report.get("points", {}).items():
-        lines.append(f"{c}: points precision {m['precision']:.3f} recall {m['recall']:.3f} IoU {m['iou']:.3f}")
+    for key, label in (("points", "all points"), ("points_in_range", "in range"), ("points_parking_as_road", "parking as road")):
+        for c, m in report.get(key, {}).items():
+            lines.append(f"{c}: {label}: precision {m['precision']:.3f} recall {m['recall']:.3f} IoU {m['iou']:.3f}")
+    if "range" in report:
+        lines.append(f"range: {report['range']}")
     return lines

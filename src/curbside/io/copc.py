@@ -8,8 +8,9 @@ and still need everything below. Here points stay packed LAS records in numpy fr
 file; lazrs compresses whole buffers, one variable-size LAZ chunk per node, in parallel
 (``ParLasZipCompressor.compress_chunks``); the octree is built by a numba kernel with hash
 tables (O(n) per level). Correctness is checked in the tests by reading back with laspy's
-CopcReader and with copclib's reader (its own node-bounds validation). Measured (2 shared
-cores): 50 M points LAZ -> COPC streamed in 136 s, peak RSS 1.05 GiB (benchmarks/copc_bench.py).
+CopcReader and with copclib's reader (its own node-bounds validation). Measured on 2 busy
+cores: 50 M points LAZ -> COPC streamed in 128 s wall / 77 s CPU, peak RSS 1.0 GiB
+(a plain laspy LAZ -> LAZ copy: 60 s / 32 s, 0.35 GiB); see benchmarks/copc_bench.py.
 
 File layout (COPC 1.0): LAS 1.4 header, point format 6/7/8; the ``copc``/1 info VLR first (its
 data at byte 429); WKT CRS VLR; the LASzip VLR with variable-size chunks; one LAZ chunk per

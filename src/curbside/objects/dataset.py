@@ -332,7 +332,8 @@ def _varied_scan(scene, seed: int):
 
 
 def from_simulation(seeds, length: float = 100.0, params: SegmentParams | None = None,
-                    min_purity: float = 0.5, progress: bool = False, sweeps: bool = True) -> ObjectDataset:
+                    min_purity: float = 0.5, progress: bool = False, sweeps: bool = True,
+                    sensor: str = "varied") -> ObjectDataset:
     """Objects of simulated streets labelled by the simulator's truth: per seed, one merged scan
     of varied sensor and (``sweeps``) single KITTI-like sweeps every 20 m."""
     seeds = list(seeds)
@@ -343,7 +344,7 @@ def from_simulation(seeds, length: float = 100.0, params: SegmentParams | None =
         it = _progress(seeds, total=len(seeds), description="simulated scenes")
     sets = []
     for seed in it:
-        cloud = simulated_scene(int(seed), length)
+        cloud = simulated_scene(int(seed), length, sensor)
         sets.append(objects_from_cloud(cloud.xyz, cloud["classification"], params, source=f"sim{seed}",
                                        min_purity=min_purity))
         if sweeps:

@@ -29,6 +29,9 @@ log = logging.getLogger(__name__)
 class SegmentParams:
     """Raster object segmentation (Song et al., BPNN object classification paper)."""
 
+    ground_method: str = field(default="tiles", metadata={
+        "help": "ground removal: 'tiles' (this paper's height-histogram threshold per plan tile, built in) or any "
+                "curbside.ground method ('csf', 'histogram', ...)"})
     cell_size: float = field(default=0.2, metadata={"help": "plan raster cell size, m", "range": (0, 5.0)})
     min_points: int = field(default=10, metadata={"help": "objects with fewer points are dropped (instance 0)", "range": (1, None)})
     ground_tile: float = field(default=4.0, metadata={"help": "tile size of the height-histogram ground threshold, m", "range": (0, None)})
@@ -40,7 +43,8 @@ class SegmentParams:
     height_jump: float = field(default=1.0, metadata={"help": "neighbouring cells whose tops differ by more than this ...", "range": (0, None)})
     height_jump_ratio: float = field(default=0.35, metadata={"help": "... and by more than this fraction of the taller top are not joined", "range": (0, 1.0)})
     min_fragment_points: int = field(default=40, metadata={"help": "pieces cut off with fewer points merge into their neighbour", "range": (0, None)})
-    wall_min_length: float = field(default=6.0, metadata={"help": "a straight vertical run this long in plan is a wall to peel, m", "range": (0, None)})
+    wall_min_length: float = field(default=6.0, metadata={"help": "a straight vertical run this long in plan is a wall to peel, m (0: no wall peeling)",
+                                                          "range": (0, None), "strict_lower": False})
     wall_thickness: float = field(default=0.6, metadata={"help": "plan thickness of a peeled wall, m", "range": (0, None)})
 
     def __post_init__(self):
@@ -84,6 +88,10 @@ def segment_objects(cloud_or_xyz, params: SegmentParams | None = None, ground_ma
     if n == 0:
         return Segmentation(instance, np.zeros(0, bool), np.zeros(0), 0, params)
 
+    if ground_mask is None and params.ground_method != "tiles":
+        from ..ground import classify_ground
+
+        ground_mask = classify_ground(xyz, method=params.ground_method, require_ground=False).mask
     if ground_mask is None:
         ground_z = _histogram_ground_height(xyz, params.ground_tile, params.ground_bin)
     else:

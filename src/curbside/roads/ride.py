@@ -202,15 +202,32 @@ def _frame_id(name: str, index: int) -> int:
     return int(digits) if digits else index
 
 
-def process_frames(frames: Iterable[tuple[str, Cloud]], ground: Callable[[Cloud], np.ndarray],
+_GROUND_CACHE: dict = {}
+
+
+def _split_job(job) -> FrameSplit:
+    """Ground + split of one frame (runs in a worker process when the ride uses a pool)."""
+    cloud, ground, params, axis = job
+    if isinstance(ground, str):
+        if ground not in _GROUND_CACHE:
+            _GROUND_CACHE[ground] = ground_function(ground)
+        ground = _GROUND_CACHE[ground]
+    fs = split_frame(cloud, ground(cloud), params, axis=axis)
+    fs.s = fs.d = None  # type: ignore[assignment]  # per-point coordinates are not needed downstream
+    return fs
+
+
+def process_frames(frames: Iterable[tuple[str, Cloud]], ground: Callable[[Cloud], np.ndarray] | str,
                    params: RoadParams = RoadParams(), poses: Poses | None = None, n_frames: int | None = None,
                    on_frame: Callable[[FrameRecord, Cloud], None] | None = None,
-                   names: list[str] | None = None) -> RideResult:
+                   names: list[str] | None = None, workers: int = 1) -> RideResult:
     """Ground + split per frame; with ``poses`` the axis is the trajectory and curbs are fused over frames.
 
     ``frames`` may be a generator (a folder read lazily, a pcap): each frame is handed to
     ``on_frame(record, classified_cloud)`` and then dropped, so a ride never sits in memory.
     Poses are matched to frames by frame id (``names`` known up front), else by count, else by time.
+    ``ground`` is a mask function, or a method name for :func:`ground_function`; with ``workers`` > 1
+    (a method name needed) frames are split in a process pool, a few frames in flight, in order.
     """
     matched = None
     if poses is not None:
@@ -221,29 +238,51 @@ def process_frames(frames: Iterable[tuple[str, Cloud]], ground: Callable[[Cloud]
     records: list[FrameRecord] = []
     from ..progress import progress
 
-    for i, (name, cloud) in enumerate(progress(frames, total=n_frames, description="roads")):
-        pose = None
-        if poses is not None:
-            if matched is not None:
-                if i >= len(matched):
-                    raise DataError(f"more frames than matched poses ({len(matched)}): the poses do not belong to these frames")
-                pose = matched[i]
-            elif poses.frame is not None:
-                pose = poses.for_frames(1, [_frame_id(name, i)])[0]
-            else:
-                t = _frame_time(cloud)
-                if not np.isfinite(t):
-                    raise DataError(f"frame {name} has no time and the trajectory has no frame ids: cannot match the poses")
-                pose = poses.for_frames(1, times=np.array([t]))[0]
-        mask = ground(cloud)
-        axis = trajectory_axis(poses.matrices, pose, params.max_along + 10.0) if pose is not None else None
-        fs = split_frame(cloud, mask, params, axis=axis)
+    if workers > 1 and not isinstance(ground, str):
+        raise DataError("a process pool needs the ground method by name (csf, smrf, column), not a function")
+    pool = None
+    if workers > 1:
+        from concurrent.futures import ProcessPoolExecutor
+
+        pool = ProcessPoolExecutor(workers)
+    pending: list = []
+
+    def finish(name, i, cloud, pose, fs: FrameSplit) -> None:
         rec = FrameRecord(name, _frame_id(name, i), fs, pose)
         if on_frame is not None:
             on_frame(rec, fs.apply(cloud))
         # Keep the per-segment curb observations, drop the per-point arrays.
         fs.s = fs.d = fs.classification = None  # type: ignore[assignment]
         records.append(rec)
+
+    try:
+        for i, (name, cloud) in enumerate(progress(frames, total=n_frames, description="roads")):
+            pose = None
+            if poses is not None:
+                if matched is not None:
+                    if i >= len(matched):
+                        raise DataError(f"more frames than matched poses ({len(matched)}): the poses do not belong to these frames")
+                    pose = matched[i]
+                elif poses.frame is not None:
+                    pose = poses.for_frames(1, [_frame_id(name, i)])[0]
+                else:
+                    t = _frame_time(cloud)
+                    if not np.isfinite(t):
+                        raise DataError(f"frame {name} has no time and the trajectory has no frame ids: cannot match the poses")
+                    pose = poses.for_frames(1, times=np.array([t]))[0]
+            axis = trajectory_axis(poses.matrices, pose, params.max_along + 10.0) if pose is not None else None
+            if pool is None:
+                finish(name, i, cloud, pose, _split_job((cloud, ground, params, axis)))
+            else:
+                pending.append((name, i, cloud, pose, pool.submit(_split_job, (cloud, ground, params, axis))))
+                while len(pending) > 4 * workers:
+                    name0, i0, cloud0, pose0, fut = pending.pop(0)
+                    finish(name0, i0, cloud0, pose0, fut.result())
+        for name0, i0, cloud0, pose0, fut in pending:
+            finish(name0, i0, cloud0, pose0, fut.result())
+    finally:
+        if pool is not None:
+            pool.shutdown(cancel_futures=True)
     result = RideResult(records)
     if poses is not None and records:
         pos = np.array([r.pose[:3, 3] for r in records])
@@ -512,7 +551,7 @@ def ride_crs(poses_path, crs=None):
 
 
 def run_ride(input_path, out_dir, poses_path=None, params: RoadParams = RoadParams(), ground: str = "csf",
-             crs=None, sample_per_frame: int = 1500, seed: int = 0) -> dict:
+             crs=None, sample_per_frame: int = 1500, seed: int = 0, workers: int = 2) -> dict:
     """``curbside roads`` on a folder or a pcap: per-frame LAZ, frames.csv; with poses the ride products too."""
     from ..io.las import LasStreamWriter
     from . import plots
@@ -522,7 +561,7 @@ def run_ride(input_path, out_dir, poses_path=None, params: RoadParams = RoadPara
     frames, count, names = iter_input_frames(input_path)
     poses = read_poses(poses_path) if poses_path is not None else None
     crs = ride_crs(poses_path, crs)
-    ground_fn = ground_function(ground)
+    ground_function(ground)  # an unknown method fails here, before any frame is read
     rng = np.random.default_rng(seed)
     samples_xyz, samples_cls = [], []
     ride_tmp = None
@@ -553,7 +592,8 @@ def run_ride(input_path, out_dir, poses_path=None, params: RoadParams = RoadPara
             samples_cls.append(cloud["classification"][pick])
 
     try:
-        result = process_frames(frames, ground_fn, params, poses, count, on_frame, names)
+        result = process_frames(frames, ground, params, poses, count, on_frame, names,
+                                workers=workers if count is None or count > 4 else 1)
         if writer is not None:
             writer.close()
             writer_ctx.__exit__(None, None, None)

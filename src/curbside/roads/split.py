@@ -67,8 +67,8 @@ class RoadParams:
     max_cross_slope: float = field(default=0.06, metadata={"help": "steepest cross slope followed as the same surface", "range": (0, 1.0)})
     curb_face_tolerance: float = field(default=0.15, metadata={"help": "lateral half-width of the curb face band, m", "range": (0, 1.0)})
     obstacle_height: float = field(default=0.25, metadata={"help": "ground points this far above their surface are left unlabelled, m", "range": (0, 5.0)})
-    road_intensity_ratio: float = field(default=2.0, metadata={"help": "a strip this many times brighter than the road's asphalt (lower-quartile intensity) is not road; 0 = ignore intensity", "range": (0, 100.0)})
-    material_change: float = field(default=0.05, metadata={"help": "relative change of intensity that ends a sidewalk (paving to grass at the same height); 0 = ignore", "range": (0, 10.0)})
+    road_intensity_ratio: float = field(default=2.0, metadata={"help": "a strip this many times brighter than the road's asphalt (lower-quartile intensity) is not road; 0 = ignore intensity", "range": (0, 100.0), "strict_lower": False})
+    material_change: float = field(default=0.05, metadata={"help": "relative change of intensity that ends a sidewalk (paving to grass at the same height); 0 = ignore", "range": (0, 10.0), "strict_lower": False})
     min_points: int = field(default=50, metadata={"help": "ground points a frame needs to be split", "range": (1, None)})
 
     def __post_init__(self):
@@ -295,7 +295,9 @@ def split_frame(cloud: Cloud, ground_mask, params: RoadParams = RoadParams(), ax
     inten = _intensity(cloud, gidx)
     stats = cell_statistics(cell, s, np.abs(d), h, (2, n_seg, n_strip), p.outlier_k, p.min_band,
                             p.min_strip_points, p.max_outlier_fraction, min_plane_extent=1.0, intensity=inten)
-    bright = _bright_cells(stats, centers_of(n_strip, p.strip_width), p)
+    noise = _intensity_noise(stats)
+    bright = _bright_cells(stats, centers_of(n_strip, p.strip_width), p, noise)
+    material_change = p.material_change if noise < 2.0 * p.material_change else 0.0
     ramp_strips = max(int(round(1.5 / p.strip_width)), 1)
     angles = adjacent_angles(stats.normal)
     centers = (np.arange(n_strip) + 0.5) * p.strip_width
@@ -319,14 +321,14 @@ def split_frame(cloud: Cloud, ground_mask, params: RoadParams = RoadParams(), ax
     (strip_labels, curb_k, road_ref, walk_level, seg_raised, after_gap, seen) = scan_all(
         side_ok, stats.valid, stats.level, stats.rough, np.nan_to_num(angles, nan=0.0), centers, p.min_step,
         p.max_curb_height, p.roughness_threshold, theta, p.persist_strips, window, p.max_cross_slope, max_gap, bright,
-        ramp_strips, stats.intensity, p.material_change)
+        ramp_strips, stats.intensity, material_change)
     seg_present[seen] = np.where((strip_labels == _WALK).any(axis=-1), 1.0, 0.0)[seen]
     seg_walk_level[seen] = walk_level[seen]
     found = seen & (curb_k >= 0) & ~after_gap
     seg_road_ref[found] = road_ref[found]
     seg_curb_height[found] = walk_level[found] - road_ref[found]
     for side, g in zip(*np.nonzero(found)):
-        seg_curb[side, g] = _refine_curb(stats, (side * n_seg + g) * n_strip, int(curb_k[side, g]), None,
+        seg_curb[side, g] = _refine_curb(stats, (side * n_seg + g) * n_strip, int(curb_k[side, g]), np.abs(d),
                                          road_ref[side, g] + 0.5 * (walk_level[side, g] - road_ref[side, g]), p.strip_width)
 
     sides: dict[str, SideResult] = {}
@@ -343,7 +345,7 @@ def split_frame(cloud: Cloud, ground_mask, params: RoadParams = RoadParams(), ax
             res.paper_offset = float(centers[hit[0]] - 0.5 * p.strip_width)
         if side_status[sd] == "ok":
             present = _smooth_presence(seg_present[side])
-            curve = _fit_curb_curve(seg_centers, seg_curb[side], present)
+            curve = _fit_curb_curve(seg_centers, seg_curb[side], present, follows_road=np.ndim(axis) == 2)
             curb = seg_curb[side].copy()
             if curve is not None:
                 fitted = np.polyval(curve, seg_centers)
@@ -406,7 +408,24 @@ def _intensity(cloud: Cloud, gidx: np.ndarray) -> np.ndarray | None:
     return None
 
 
-def _bright_cells(stats, centers: np.ndarray, p: RoadParams) -> np.ndarray:
+def _intensity_noise(stats) -> float:
+    """Typical relative intensity difference between neighbouring strips of the same level (inf if unknown).
+
+    A calibrated sensor gives a few per cent on one surface; an uncalibrated or random channel gives
+    tens of per cent, and then intensity cannot show where a material changes.
+    """
+    q = stats.intensity
+    if not np.isfinite(q).any():
+        return float("inf")
+    ok = stats.valid[..., 1:] & stats.valid[..., :-1] & np.isfinite(q[..., 1:]) & np.isfinite(q[..., :-1]) & (
+        q[..., :-1] > 0) & (np.abs(stats.level[..., 1:] - stats.level[..., :-1]) < 0.02)
+    if ok.sum() < 10:
+        return float("inf")
+    rel = np.abs(q[..., 1:][ok] - q[..., :-1][ok]) / q[..., :-1][ok]
+    return float(np.median(rel))
+
+
+def _bright_cells(stats, centers: np.ndarray, p: RoadParams, noise: float = 0.0) -> np.ndarray:
     """Cells whose lower-quartile intensity is well above the road's (asphalt is dark; grass, gravel are not).
 
     The road's intensity is the median over the level cells within ``seed_band`` of the axis; with no
@@ -414,7 +433,7 @@ def _bright_cells(stats, centers: np.ndarray, p: RoadParams) -> np.ndarray:
     """
     q = stats.intensity
     out = np.zeros(q.shape, bool)
-    if p.road_intensity_ratio <= 0 or not np.isfinite(q).any():
+    if p.road_intensity_ratio <= 0 or not np.isfinite(q).any() or noise > 0.25 * (p.road_intensity_ratio - 1.0):
         return out
     near = (centers < p.seed_band)[None, None, :] & stats.valid & (np.abs(stats.level) < p.min_step) & np.isfinite(q)
     if near.sum() < 5:
@@ -427,16 +446,21 @@ def _bright_cells(stats, centers: np.ndarray, p: RoadParams) -> np.ndarray:
     return out
 
 
-def _refine_curb(stats, base: int, k: int, valid: np.ndarray, threshold: float, width: float) -> float:
-    """Sub-strip curb position from the share of raised points in the strip where it was found and the one before."""
-    from .strips import fraction_above
-
-    f_k = fraction_above(stats, base + k, threshold)
-    prev = k - 1
-    f_prev = fraction_above(stats, base + prev, threshold) if prev >= 0 and stats.starts[base + prev + 1] > stats.starts[base + prev] else 0.0
-    f_k = 1.0 if not np.isfinite(f_k) else f_k
-    f_prev = 0.0 if not np.isfinite(f_prev) else f_prev
-    return float(k * width + (1.0 - f_k) * width - f_prev * width)
+def _refine_curb(stats, base: int, k: int, ad: np.ndarray, threshold: float, width: float) -> float:
+    """Curb position inside strips k-1..k: midway between the outermost low points and the innermost raised
+    points there (each ring crosses the step at its own place, so the pair brackets the face)."""
+    lo_cell = base + max(k - 1, 0)
+    a, b = stats.starts[lo_cell], stats.starts[base + k + 1]
+    if b <= a:
+        return float(k * width)
+    idx = stats.order[a:b]
+    h = stats.sorted_h[a:b]
+    dd = ad[idx]
+    low, high = dd[h < threshold], dd[h >= threshold]
+    if low.size < 3 or high.size < 3:
+        return float(k * width + 0.5 * width)
+    edge = 0.5 * (np.quantile(low, 0.95) + np.quantile(high, 0.05))
+    return float(np.clip(edge, max(k - 1, 0) * width, (k + 1) * width))
 
 
 def _smooth_presence(present: np.ndarray) -> np.ndarray:
@@ -457,7 +481,7 @@ def _smooth_presence(present: np.ndarray) -> np.ndarray:
     return out
 
 
-def _fit_curb_curve(centers: np.ndarray, curb: np.ndarray, present: np.ndarray):
+def _fit_curb_curve(centers: np.ndarray, curb: np.ndarray, present: np.ndarray, follows_road: bool = False):
     """Robust polynomial d(s) through the segments' curb offsets.
 
     Grown from the segments nearest the sensor (densest data): a line through those, then every
@@ -477,11 +501,13 @@ def _fit_curb_curve(centers: np.ndarray, curb: np.ndarray, present: np.ndarray):
     keep = np.zeros(x.size, bool)
     for _ in range(3):
         r = np.abs(y - np.polyval(coef, x))
-        new = r < 0.3 + 0.02 * np.abs(x)  # a bend lets the curb drift from a line far from the sensor
+        # A bend lets the curb drift from a straight axis far from the sensor; along the trajectory
+        # (curvilinear coordinates) it stays put, and a far outlier must not bend the fit.
+        new = r < (0.15 + 0.005 * np.abs(x) if follows_road else 0.3 + 0.02 * np.abs(x))
         if new.sum() == 0 or (new == keep).all():
             break
         keep = new
-        deg = 2 if keep.sum() >= 5 and np.ptp(x[keep]) > 20 else (1 if keep.sum() >= 3 and np.ptp(x[keep]) > 5 else 0)
+        deg = 2 if keep.sum() >= 5 and np.ptp(x[keep]) > 20 and not follows_road else (1 if keep.sum() >= 3 and np.ptp(x[keep]) > 5 else 0)
         coef = np.polyfit(x[keep], y[keep], deg)
     return coef
 

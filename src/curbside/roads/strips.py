@@ -310,9 +310,12 @@ def _material_changes(valid, inten, ref_vals, n_ref, k, n_more, window, thr):
     if n_ref < 2 or not np.isfinite(inten[k]):
         return False
     lo = max(0, n_ref - window)
-    ref = np.median(ref_vals[lo:n_ref])
+    window_vals = ref_vals[lo:n_ref]
+    ref = np.median(window_vals)
     if ref <= 0:
         return False
+    # Noisy intensity (strips that scatter among themselves) cannot show a change of material.
+    thr = max(thr, 3.0 * np.median(np.abs(window_vals - ref)) / ref)
     rel = inten[k] / ref - 1.0
     if abs(rel) <= thr:
         return False

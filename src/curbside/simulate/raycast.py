@@ -554,18 +554,25 @@ def _ground(cl, sec_s, sec_v, nsec, sc, ox, oy, oz, dx, dy, dz, hint, t_start, t
     i = hint
     if t_start < t_stop:
         hl = math.sqrt(dx * dx + dy * dy)
+        # the fastest the gap between ray and ground can close
         rate = slope_bound * hl - dz
-        if rate < 1e-9:
+        climbing = rate <= 1e-9
+        if climbing:
             rate = 1e-9
 
         t = t_start
         z_s, c_s, m_s, i, s_s, d_s = _height(cl, sec_s, sec_v, nsec, sc, ox + t * dx, oy + t * dy, i)
         gap = oz + t * dz - z_s
+        # a ray climbing faster than the ground can rise, from higher than any curb, never meets it
+        if climbing and gap > 0.3:
+            gap = -1.0
         if gap > 0.0:
             while True:
+                # a long minimum step is safe here: overshooting past a curb still ends below the
+                # sidewalk (a descending ray only gets lower), and the bracket is then pinned exactly
                 step = gap / rate
-                if step < 0.1:
-                    step = 0.1
+                if step < 0.5:
+                    step = 0.5
                 elif step > 8.0:
                     step = 8.0
                 tn = t + step
@@ -649,8 +656,8 @@ def _ground(cl, sec_s, sec_v, nsec, sc, ox, oy, oz, dx, dy, dz, hint, t_start, t
 def raycast_kernel(origins, dirs, t_max, hints,
                    cl, sec_s, sec_v, nsec, sc,
                    mk, mk_start, mk_items, mk_meta,
-                   pf, pi, grid_meta, cell_start, cell_items, cell_zlo, cell_zhi,
-                   out_t, out_cls, out_inst, out_mat, out_prim, out_mark, out_normal):
+                   pf, pi, grid_meta, cell_start, cell_items, cell_zlo, cell_zhi, pcol, mat_rgb,
+                   out_t, out_cls, out_inst, out_mat, out_prim, out_mark, out_normal, out_point, out_color):
     n = origins.shape[0]
     zmax = sc[SC_ZMAX]
     zmin = sc[SC_ZMIN]
@@ -752,3 +759,15 @@ def raycast_kernel(origins, dirs, t_max, hints,
             out_normal[r, 0] = 0.0
             out_normal[r, 1] = 0.0
             out_normal[r, 2] = 0.0
+        tr = out_t[r]
+        if tr < _INF:
+            out_point[r, 0] = ox + tr * dx
+            out_point[r, 1] = oy + tr * dy
+            out_point[r, 2] = oz + tr * dz
+        else:
+            out_point[r, 0] = np.nan
+            out_point[r, 1] = np.nan
+            out_point[r, 2] = np.nan
+        pr = out_prim[r]
+        for c in range(3):
+            out_color[r, c] = pcol[pr, c] if pr >= 0 else mat_rgb[out_mat[r], c]

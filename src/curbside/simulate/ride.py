@@ -14,6 +14,7 @@ sequence) and streamed to disk by :meth:`Ride.write`, so a 5 km ride never sits 
 """
 from __future__ import annotations
 
+import functools
 import logging
 import math
 from collections.abc import Iterator, Sequence
@@ -217,12 +218,18 @@ class Ride:
         radius = self.params.max_range if radius is None else radius
         t = float(self.times[k])
         pos = self.poses[k, :3, 3]
+        agents = self.scene.agents
+        if not agents:
+            return []
+        states = self.scene._agent_states(t)
+        near = np.flatnonzero(np.hypot(states[:, 0] - pos[0], states[:, 1] - pos[1]) <= radius)
         out = []
-        for a in self.scene.agents:
-            cx, cy, cz, length, width, height, yaw = a.box_at(t)
-            if math.hypot(cx - pos[0], cy - pos[1]) <= radius:
-                out.append({"frame": k, "track_id": a.track_id, "cls": a.cls, "cx": cx, "cy": cy, "cz": cz,
-                            "length": length, "width": width, "height": height, "yaw": yaw})
+        for j in near:
+            a = agents[j]
+            x, y, z, yaw = (float(v) for v in states[j])
+            out.append({"frame": k, "track_id": a.track_id, "cls": a.cls, "cx": x, "cy": y, "cz": z + a.height / 2,
+                        "length": a.length, "width": a.width, "height": a.height,
+                        "yaw": (yaw + math.pi) % (2 * math.pi) - math.pi})
         return out
 
     # -- frames -----------------------------------------------------------------------------------
@@ -286,8 +293,7 @@ class Ride:
         cloud = self.frame(k)
         pose = (self.poses_noisy if noisy and self.poses_noisy is not None else self.poses)[k]
         out = cloud.transformed(pose[:3, :3], pose[:3, 3])
-        out.crs = self.scene.crs
-        return out
+        return Cloud(out.xyz, out.columns, crs=_crs(self.scene.crs), meta=out.meta)
 
     # -- output -----------------------------------------------------------------------------------
     def write(self, out_dir, frames: Sequence[int] | None = None) -> list[Path]:
@@ -300,6 +306,13 @@ class Ride:
         dist = float(self.stations[-1] - self.stations[0]) if self.n_frames else 0.0
         return [f"{self.n_frames} VLP-16 frames over {dist:.0f} m at {self.params.frame_rate:g} Hz, "
                 f"sensor {self.mount_height:.2f} m high, riding the {self.position}"]
+
+
+@functools.lru_cache(maxsize=4)
+def _crs(name: str):
+    from pyproj import CRS
+
+    return CRS.from_user_input(name)
 
 
 def simulate_ride(scene: Scene, seed: int, params: RideParams | None = None, n_frames: int | None = None) -> Ride:

@@ -16,7 +16,7 @@ import numpy as np
 
 from ..cloud import Cloud
 from ..errors import ParameterError
-from .ride import RideParams, rotation_zyx, simulate_ride
+from .ride import RideParams, _crs, rotation_zyx, simulate_ride
 from .scene import Scene, StreetParams, generate_street
 
 logger = logging.getLogger(__name__)
@@ -62,7 +62,7 @@ def street_scan(seed: int, length: float = 100.0, params: StreetParams | None = 
             world["rgb"] = np.zeros((len(world), 3), np.uint16)
             parts.append(world)
     cloud = Cloud.concat(parts)
-    cloud.crs = scene.crs
+    cloud = Cloud(cloud.xyz, cloud.columns, crs=_crs(scene.crs), meta=cloud.meta)
     cloud = _colour(cloud, scene)
     if voxel > 0 and len(cloud):
         ijk = np.floor((cloud.xyz - cloud.xyz.min(axis=0)) / voxel).astype(np.int64)

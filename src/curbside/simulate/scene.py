@@ -427,22 +427,20 @@ class Scene:
         out_prim = np.empty(n, np.int64)
         out_mark = np.empty(n, np.int64)
         out_normal = np.empty((n, 3))
+        out_point = np.empty((n, 3))
+        out_color = np.empty((n, 3), np.uint8)
+        pcol_k = np.ascontiguousarray(col[keep]) if len(keep) else np.zeros((1, 3), np.uint8)
         _kernels().raycast_kernel(origins, dirs, float(max_range), hints,
                           self._cl, self._sec_s, self._sec_v, self._nsec, sc,
                           self._mk, self._mk_start, self._mk_items, self._mk_meta,
-                          pf_k, pi_k, grid_meta, cell_start, cell_items, cell_zlo, cell_zhi,
-                          out_t, out_cls, out_inst, out_mat, out_prim, out_mark, out_normal)
-        hit = np.isfinite(out_t)
-        point = origins + np.where(hit, out_t, np.nan)[:, None] * dirs
-        color = MATERIAL_RGB[out_mat]
-        on_prim = np.flatnonzero(out_prim >= 0)
-        if on_prim.size:
-            color[on_prim] = col[keep][out_prim[on_prim]]
+                          pf_k, pi_k, grid_meta, cell_start, cell_items, cell_zlo, cell_zhi, pcol_k, MATERIAL_RGB,
+                          out_t, out_cls, out_inst, out_mat, out_prim, out_mark, out_normal, out_point, out_color)
+        hit = out_t < np.inf
         marking = out_mark
         if len(self._mk_ids):
             has = np.flatnonzero(out_mark >= 0)
             marking[has] = self._mk_ids[out_mark[has]]
-        return RayHits(out_t, point, out_cls, out_inst, out_mat, color, hit, out_normal, marking)
+        return RayHits(out_t, out_point, out_cls, out_inst, out_mat, out_color, hit, out_normal, marking)
 
     def _local_scalars(self, lo, hi, reach):
         """Street scalars with the ground height band narrowed to what rays from [lo, hi] can reach.
