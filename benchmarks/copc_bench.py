@@ -31,8 +31,8 @@ import curbside
 from curbside.io.copc import write_copc_streaming
 src, dst = sys.argv[1], sys.argv[2]
 h = laspy.open(src).header
-s = write_copc_streaming(curbside.iter_chunks(src, 1_000_000), dst, bounds=(h.mins, h.maxs), point_count=h.point_count)
-print(json.dumps(s))
+n = write_copc_streaming(curbside.iter_chunks(src, 1_000_000), dst, bounds=(h.mins, h.maxs), point_count=h.point_count)
+print(json.dumps({"points": n}))
 """
 
 PEER = """

@@ -57,3 +57,16 @@ def test_errors_are_one_line_exit_2(laz, tmp_path):
 def test_version_and_fast_help():
     code, out, _ = run_cli("--version")
     assert code == 0 and out.startswith("curbside ")
+
+
+def test_convert_to_copc_streams_and_queries(laz, tmp_path):
+    out = tmp_path / "in.copc.laz"
+    assert main(["convert", str(laz), str(out), "--assign-crs", "EPSG:7415"]) == 0
+    whole = curbside.read(out)
+    assert len(whole) == 1000 and whole.crs.to_epsg() == 7415
+    box = (121002.0, 487002.0, 121005.0, 487006.0)
+    part = curbside.read(out, bounds=box)
+    src = curbside.read(laz)
+    inside = (src.x >= box[0]) & (src.x <= box[2]) & (src.y >= box[1]) & (src.y <= box[3])
+    assert len(part) == int(inside.sum()) > 0
+    assert oct(out.stat().st_mode & 0o777) != oct(0o600)  # not left private by the temp file

@@ -147,8 +147,8 @@ def test_resolution_reads_a_uniform_subset(street, street_file):
 def test_streaming_writer_spills_and_keeps_every_point_once(street, tmp_path):
     chunks = (street.subset(slice(a, a + 7_000)) for a in range(0, len(street), 7_000))
     path = tmp_path / "spilled.copc.laz"
-    summary = copc.write_copc_streaming(chunks, path, bounds=street.bounds(), point_count=len(street), params=SPILLY)
-    assert summary["points"] == len(street) and summary["nodes"] > 8
+    written = copc.write_copc_streaming(chunks, path, bounds=street.bounds(), point_count=len(street), params=SPILLY)
+    assert written == len(street)
     assert not [p for p in tmp_path.iterdir() if p.name.startswith(".")]  # spill folder and temp file gone
     back = curbside.read(path)
     np.testing.assert_array_equal(np.sort(back["ident"]), street["ident"])
@@ -159,8 +159,8 @@ def test_streaming_writer_spills_and_keeps_every_point_once(street, tmp_path):
     got = curbside.read(path, bounds=box)
     np.testing.assert_array_equal(np.sort(got["ident"]), np.flatnonzero(_box_mask(street.xyz, box)))
     with laspy.CopcReader.open(str(path)) as reader:
-        levels = {e.key.level for e in reader.root_page.entries.values()}
-    assert len(levels) >= 3
+        entries = list(reader.root_page.entries.values())
+    assert len(entries) > 8 and len({e.key.level for e in entries}) >= 3
 
 
 def test_streaming_bounds_rounded_inside_the_stored_points(street, tmp_path):
@@ -222,10 +222,10 @@ def test_autzen_to_copc_and_query(tmp_path):
     src = shared_file("pdal/autzen_trim.laz")
     original = curbside.read(src)
     path = tmp_path / "autzen.copc.laz"
-    summary = copc.write_copc_streaming(curbside.iter_chunks(src, 30_000), path,
+    written = copc.write_copc_streaming(curbside.iter_chunks(src, 30_000), path,
                                         bounds=(laspy.open(src).header.mins, laspy.open(src).header.maxs),
                                         point_count=len(original), params=SPILLY)
-    assert summary["points"] == len(original) == 110_000
+    assert written == len(original) == 110_000
     copclib = pytest.importorskip("copclib")
     assert copclib.FileReader(str(path)).ValidateSpatialBounds(False)  # same cube from header and info VLR
     back = curbside.read(path)

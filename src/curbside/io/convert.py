@@ -48,19 +48,26 @@ def convert(src, dst, crs=None, assign_crs=None, chunk_points: int = CHUNK_POINT
         return cloud
 
     if in_fmt in STREAMING_INPUTS and out_fmt in ("las", "copc"):
-        return _convert_streaming(src, dst, out_fmt, prepare, chunk_points)
+        return _convert_streaming(src, dst, out_fmt, prepare, chunk_points, reprojected=target is not None)
     cloud = prepare(read(src))
     write(cloud, dst)
     return {"points": len(cloud), "streamed": False}
 
 
-def _convert_streaming(src: Path, dst: Path, out_fmt: str, prepare, chunk_points: int) -> dict:
+def _convert_streaming(src: Path, dst: Path, out_fmt: str, prepare, chunk_points: int, reprojected: bool) -> dict:
     chunks = (prepare(c) for c in iter_chunks(src, chunk_points))
     if out_fmt == "copc":
+        import laspy
+
         from .copc import write_copc_streaming
 
-        with atomic_output(dst) as tmp:
-            n = write_copc_streaming(chunks, tmp)
+        known = {}
+        if not reprojected:
+            # the source header knows the bounds and count: saves the writer a pass over its spill
+            with laspy.open(src) as reader:
+                h = reader.header
+                known = {"bounds": (h.mins, h.maxs), "point_count": h.point_count}
+        n = write_copc_streaming(chunks, dst, **known)  # writes atomically itself
         return {"points": int(n), "streamed": True}
     from .las import LasStreamWriter
 

@@ -667,7 +667,7 @@ def write_copc(cloud: Cloud, path: Path, point_format: int | None = None, scales
 
 def write_copc_streaming(chunks: Iterable[Cloud], path, template: Cloud | None = None, bounds=None, crs=None, *,
                          point_format: int | None = None, scales=None, offsets=None,
-                         point_count: int | None = None, params: CopcParams | None = None) -> dict:
+                         point_count: int | None = None, params: CopcParams | None = None) -> int:
     """Write a stream of Clouds as one COPC file in bounded memory (the path for big converts).
 
     ``chunks``: any iterable of Clouds with the same columns, e.g. ``curbside.iter_chunks("big.laz",
@@ -679,11 +679,14 @@ def write_copc_streaming(chunks: Iterable[Cloud], path, template: Cloud | None =
     size the spill. The file is written atomically (temporary file, then rename); temporary
     spill files live in a hidden folder beside it and are removed.
 
-    Returns ``{"points": N, "nodes": number of octree nodes, "depth": deepest level}``.
+    Returns the number of points written (every input point, once). Pass ``bounds`` as they are
+    after any reprojection, or None.
     """
     params = params or CopcParams()
     with atomic_output(path) as tmp:
-        return _write_stream(iter(chunks), tmp, template, bounds, crs, point_format, scales, offsets, point_count, params)
+        summary = _write_stream(iter(chunks), tmp, template, bounds, crs, point_format, scales, offsets, point_count, params)
+    log.info("wrote %s: %d points in %d octree nodes, deepest level %d", path, summary["points"], summary["nodes"], summary["depth"])
+    return summary["points"]
 
 
 def _write_stream(chunks, path: Path, template, bounds, crs, point_format, scales, offsets, point_count, params) -> dict:

@@ -87,11 +87,9 @@ def _mirror_pass(ride, scene: Scene) -> None:
 
 
 def _colour(cloud: Cloud, scene: Scene) -> Cloud:
-    """Scene colour of each point, by re-casting a short ray onto it (exact surface colour)."""
+    """Scene colour of each point: its object's colour, or its ground class's material colour."""
     if len(cloud) == 0:
         return cloud
-    # a ray from 5 cm above each point straight down finds the surface the point lies on for ground;
-    # for objects, use the primitive colour of the instance
     from .scene import MATERIAL_RGB
 
     rgb = np.zeros((len(cloud), 3), np.uint16)

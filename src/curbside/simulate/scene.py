@@ -233,8 +233,6 @@ class Scene:
         self._sec_s, self._sec_v, self._nsec = sec_s, sec_v, nsec
 
     def _pack_markings(self, bin_size: float = 5.0):
-        n = len(self.markings)
-        mk = np.zeros((n, 6))
         present = [m for m in self.markings if m["present"]]
         rows = []
         for m in present:
@@ -870,8 +868,6 @@ class _Generator:
             _, n = scene.road_frame([s_mid])[1:]
             x += sign * n[0, 0] * (deficit + 0.05)
             y += sign * n[0, 1] * (deficit + 0.05)
-        if not self._free(x, y, 0.0):
-            pass
         z0 = self._ground_min(scene, x, y, length, depth, yaw) - 0.3
         h = height + 0.3
         material = MATERIAL_ID["brick"] if rng.uniform() < 0.6 else MATERIAL_ID["plaster"]
