@@ -46,3 +46,11 @@ def test_paper_experiment_layout(synthetic_objects, tmp_path):
     assert lines[-1].startswith("paper") and "91.5%" in lines[-1]
     png = ev.plot_confusion(exp["results"]["bpnn"]["confusion"], exp["classes"], tmp_path / "cm.png")
     assert png.stat().st_size > 1000
+
+
+def test_repeated_experiment_averages_draws(synthetic_objects):
+    exp = ev.repeated_paper_experiment(synthetic_objects, seeds=(0, 1), n_test=10, bpnn_iterations=50, mix_total=50)
+    r = exp["results"]["decision_tree"]
+    assert len(r["overall_per_draw"]) == 2
+    assert r["overall"] == pytest.approx(np.mean(r["overall_per_draw"]))
+    assert np.asarray(r["confusion"]).sum() == 20 and r["n_test"] == 20

@@ -32,6 +32,8 @@ def add_parser(sub) -> None:
     parser.add_argument("--out", default="evaluation_objects", help="output folder (default evaluation_objects)")
     parser.add_argument("--seed", type=int, default=0, help="seed of the 800/200 draw and of training")
     parser.add_argument("--bpnn-iterations", type=int, default=10_000, help="BPNN training iterations (paper: 10,000)")
+    parser.add_argument("--repeats", type=int, default=5,
+                        help="draws of the 1,000 objects and the 800/200 split; accuracies are averaged (default 5)")
     parser.set_defaults(run=run)
 
 
@@ -84,18 +86,21 @@ def run(args) -> int:
                   f"under-segmented, {total['missed']} missed")
     report["object_set"] = {ds._class_name(k): v for k, v in sorted(data.class_counts().items())}
     try:
-        mix = ds.paper_mix(data, seed=args.seed)
+        ds.paper_mix(data, seed=args.seed)
     except DataError as exc:
         raise DataError(f"{exc} (have {report['object_set']})") from None
-    exp = ev.paper_experiment(mix, seed=args.seed, bpnn_iterations=args.bpnn_iterations)
+    seeds = range(args.seed, args.seed + max(1, args.repeats))
+    exp = ev.repeated_paper_experiment(data, seeds, bpnn_iterations=args.bpnn_iterations)
     report["paper_experiment"] = exp
-    print(f"paper experiment: {exp['n_train']} train / {exp['n_test']} test objects, mix {exp['class_mix']}")
+    print(f"paper experiment: {exp['n_train']} train / {exp['n_test']} test objects, mix {exp['class_mix']}, "
+          f"mean of {len(seeds)} draws")
     for line in ev.format_table(exp):
         print("  " + line)
     best = [k for k in exp["results"] if k not in ev.PAPER_ACCURACY][0]
     for key in ("bpnn", best):
-        ev.plot_confusion(exp["results"][key]["confusion"], exp["classes"], out / f"objects_confusion_{key}.png",
-                          title=f"{key}: {100 * exp['results'][key]['overall']:.1f}% on {exp['n_test']} test objects")
+        r = exp["results"][key]
+        ev.plot_confusion(r["confusion"], exp["classes"], out / f"objects_confusion_{key}.png",
+                          title=f"{key}: {100 * r['overall']:.1f}% (mean of {len(seeds)} draws of {exp['n_test']} test objects)")
 
     if args.kitti:
         from ..objects.classify import DEFAULT_CLASSES, classify_cloud, load_model

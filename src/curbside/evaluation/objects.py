@@ -161,3 +161,35 @@ def plot_confusion(cm, classes, path, title: str = "") -> Path:
         fig.savefig(tmp, format="png", bbox_inches="tight")
     plt.close(fig)
     return Path(path)
+
+
+def repeated_paper_experiment(dataset, seeds=(0, 1, 2, 3, 4), n_test: int = 200, bpnn_iterations: int = 10_000,
+                              mix_total: int = 1000) -> dict:
+    """The paper's experiment over several draws of the 1,000 objects and of the 800/200 split.
+
+    The paper averages its accuracy over 20 scans; one 200-object test set moves the overall
+    accuracy by a few points from draw to draw, so curbside reports the mean (and each draw).
+    Confusion matrices are summed over the draws.
+    """
+    from ..objects.dataset import paper_mix
+
+    runs = [paper_experiment(paper_mix(dataset, seed=int(s), total=mix_total), seed=int(s), n_test=n_test,
+                             bpnn_iterations=bpnn_iterations) for s in seeds]
+    first = runs[0]
+    results = {}
+    for key in first["results"]:
+        per = [r["results"][key] for r in runs]
+        results[key] = {
+            "overall": float(np.mean([p["overall"] for p in per])),
+            "overall_per_draw": [p["overall"] for p in per],
+            "per_class": {c: _mean_of_known([p["per_class"][c] for p in per]) for c in first["classes"]},
+            "confusion": np.sum([np.asarray(p["confusion"]) for p in per], axis=0).tolist(),
+            "features": per[0]["features"], "n_test": int(sum(p["n_test"] for p in per)),
+        }
+    return {**{k: v for k, v in first.items() if k != "results"}, "draws": [int(s) for s in seeds], "results": results}
+
+
+def _mean_of_known(values) -> float:
+    """Mean of the values that are not NaN (a class absent from a draw's test set); NaN if none."""
+    known = [v for v in values if v == v]
+    return float(np.mean(known)) if known else float("nan")

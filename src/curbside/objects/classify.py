@@ -1,8 +1,9 @@
 """Object classifiers (scikit-learn estimators), persistence, and the whole-scene classification.
 
 ``ObjectClassifier(method="bpnn")`` is the paper's back-propagation network (Song et al., seed 001):
-5 standardised inputs, 20 sigmoid hidden neurons, one output per class, trained by stochastic
-gradient descent with back-propagation for 10,000 iterations (epochs). scikit-learn's MLP minimises
+5 standardised inputs (after a log1p: volumes and eigenvalues span decades), 20 sigmoid hidden
+neurons, one output per class, trained by stochastic gradient descent with momentum and
+back-propagation for 10,000 iterations (epochs). scikit-learn's MLP minimises
 cross-entropy rather than the paper's squared error E = 1/2 sum (Y - Y')^2; the network is otherwise
 the paper's. ``"decision_tree"`` and ``"svm"`` are its baselines; ``"gradient_boosting"`` on the
 extended features is curbside's best model (``"random_forest"`` is also available).
