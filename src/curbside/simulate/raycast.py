@@ -119,7 +119,10 @@ def _terrain(sc, s, u):
     uu = u
     if uu > 12.0:
         uu = 12.0
-    return sc[SC_TERRAIN_SLOPE] * uu + sc[SC_UND_AMP] * math.sin(0.13 * s + sc[SC_UND_PHASE]) * math.sin(0.7 * u) * ramp_in
+    # grass is not paved: a centimetre-scale tussock texture (smooth enough for the secant search)
+    texture = 0.012 * math.sin(5.3 * s + 1.7 * u) * math.sin(4.1 * u - 2.3 * s) * min(u * 4.0, 1.0)
+    return (sc[SC_TERRAIN_SLOPE] * uu + sc[SC_UND_AMP] * math.sin(0.13 * s + sc[SC_UND_PHASE]) * math.sin(0.7 * u) * ramp_in
+            + texture)
 
 
 @njit(cache=True, inline="always")

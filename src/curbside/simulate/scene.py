@@ -44,7 +44,8 @@ MATERIALS = [
     ("asphalt", 0.09, (62, 62, 66)),
     ("concrete", 0.28, (172, 166, 156)),
     ("curbstone", 0.33, (190, 188, 182)),
-    ("grass", 0.30, (82, 128, 58)),
+    # green vegetation is bright in the near infrared (~0.5 at 905 nm), well above concrete
+    ("grass", 0.50, (82, 128, 58)),
     ("paint", 0.80, (242, 242, 238)),
     ("white_plastic", 0.60, (236, 236, 232)),
     ("brick", 0.30, (150, 72, 52)),
