@@ -26,6 +26,7 @@ import numpy as np
 from .. import classes, params as _params
 from ..cloud import Cloud
 from ..errors import ParameterError
+from ..transforms import rotation_rpy
 from . import geometry as rc
 from .scene import REFLECTANCE, Scene
 
@@ -92,20 +93,8 @@ def vlp16_directions(azimuth_step_deg: float = 0.2) -> tuple[np.ndarray, np.ndar
 
 
 def rotation_zyx(yaw, pitch, roll) -> np.ndarray:
-    """R = Rz(yaw) Ry(pitch) Rx(roll), sensor to world; arrays give (N,3,3)."""
-    yaw, pitch, roll = np.broadcast_arrays(np.asarray(yaw, float), np.asarray(pitch, float), np.asarray(roll, float))
-    cy, sy, cp, sp, cr, sr = np.cos(yaw), np.sin(yaw), np.cos(pitch), np.sin(pitch), np.cos(roll), np.sin(roll)
-    R = np.empty(yaw.shape + (3, 3))
-    R[..., 0, 0] = cy * cp
-    R[..., 0, 1] = cy * sp * sr - sy * cr
-    R[..., 0, 2] = cy * sp * cr + sy * sr
-    R[..., 1, 0] = sy * cp
-    R[..., 1, 1] = sy * sp * sr + cy * cr
-    R[..., 1, 2] = sy * sp * cr - cy * sr
-    R[..., 2, 0] = -sp
-    R[..., 2, 1] = cp * sr
-    R[..., 2, 2] = cp * cr
-    return R
+    """R = Rz(yaw) Ry(pitch) Rx(roll), sensor to world (the one convention in curbside.transforms)."""
+    return rotation_rpy(roll, pitch, yaw)
 
 
 POSE_DTYPE = np.dtype([("frame", "<i8"), ("time", "<f8"), ("x", "<f8"), ("y", "<f8"), ("z", "<f8"),
