@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import math
 from typing import Any
 
 from .errors import ParameterError
@@ -26,6 +27,8 @@ def validate(params) -> None:
         value = getattr(params, f.name)
         if value is None:
             continue
+        if isinstance(value, float) and not math.isfinite(value):
+            raise ParameterError(f"{type(params).__name__}.{f.name} = {value!r}: must be a finite number")
         lo, hi = rng
         strict_lo = f.metadata.get("strict_lower", lo == 0)
         if lo is not None and (value < lo or (strict_lo and value == lo)):

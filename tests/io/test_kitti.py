@@ -6,7 +6,7 @@ import pytest
 
 import curbside
 from curbside import Cloud
-from curbside.errors import FormatError, InputFileError
+from curbside.errors import DataError, FormatError, InputFileError
 from curbside.io import kitti
 from tests.conftest import shared_file
 
@@ -32,13 +32,16 @@ def test_bin_round_trip_is_byte_exact(tmp_path):
     assert out.read_bytes() == src.read_bytes()
 
 
-def test_bin_from_intensity_only_and_nan_allowed(tmp_path):
-    cloud = Cloud([[1.0, 2.0, 3.0], [np.nan, 0.0, 0.0]], intensity=[65535, 0])
+def test_bin_from_intensity_only_and_nan_refused(tmp_path):
+    cloud = Cloud([[1.0, 2.0, 3.0], [4.0, 0.0, 0.0]], intensity=[65535, 0])
     curbside.write(cloud, tmp_path / "c.bin")
     back = curbside.read(tmp_path / "c.bin")
-    assert np.isnan(back.xyz[1, 0])
     np.testing.assert_array_equal(back["reflectance"], [1.0, 0.0])
     np.testing.assert_array_equal(back["intensity"], [65535, 0])
+    # NaN coordinates are bad input for every writer: refused, nothing written
+    with pytest.raises(DataError, match="NaN"):
+        curbside.write(Cloud([[1.0, 2.0, 3.0], [np.nan, 0.0, 0.0]]), tmp_path / "n.bin")
+    assert not (tmp_path / "n.bin").exists()
 
 
 def test_bin_size_not_multiple_of_16(tmp_path):

@@ -73,6 +73,7 @@ def run(args) -> int:
     import curbside
     from ..errors import InputFileError, ParameterError
     from ..ground import apply_ground, classify_ground
+    from ..io.registry import check_writable
 
     params = method_params(args)
     if args.dtm and Path(args.dtm).suffix.lower() not in (".asc", ".npz"):
@@ -81,6 +82,9 @@ def run(args) -> int:
     src, dst = Path(args.input), Path(args.output)
     if dst.exists() and src.exists() and dst.resolve() == src.resolve():
         raise InputFileError(f"{dst}: output would overwrite the input; choose another OUT")
+    check_writable(dst)
+    if args.dtm:
+        check_writable(args.dtm)
     cloud = curbside.read(src)
     result = classify_ground(cloud, args.method, params)
     curbside.write(apply_ground(cloud, result), dst)

@@ -181,3 +181,23 @@ def coordinates(cloud, stage: str) -> np.ndarray:
         raise DataError(f"{stage}: {int(bad.sum())} of {xyz.shape[0]} points have NaN or infinite coordinates; "
                         "remove them first (e.g. cloud.subset(np.isfinite(cloud.xyz).all(axis=1)))")
     return np.ascontiguousarray(xyz, dtype=np.float64)
+
+
+# A grid beyond this many cells is a parameter mistake (a 1 mm cell over a street), not a job:
+# refuse it with a message instead of asking the allocator for terabytes.
+MAX_GRID_CELLS = 200_000_000
+
+
+def grid_index(xyz: np.ndarray, cell: float, stage: str, origin=None):
+    """Square-cell indices of points: (ix, iy, nx, ny, origin); ParameterError when the grid is absurd."""
+    lo = xyz[:, :2].min(axis=0) if origin is None else np.asarray(origin, dtype=np.float64)
+    extent = xyz[:, :2].max(axis=0) - lo
+    nx, ny = (int(v) + 1 for v in np.floor(extent / cell))
+    if nx * ny > MAX_GRID_CELLS:
+        raise ParameterError(
+            f"{stage}: a {cell:g} m cell over {extent[0]:.0f} x {extent[1]:.0f} m gives {nx} x {ny} cells; "
+            "use a larger cell (or tile the area)"
+        )
+    ix = np.floor((xyz[:, 0] - lo[0]) / cell).astype(np.int64)
+    iy = np.floor((xyz[:, 1] - lo[1]) / cell).astype(np.int64)
+    return ix, iy, nx, ny, lo

@@ -43,7 +43,7 @@ import numpy as np
 
 from ..errors import ParameterError
 from ..params import validate
-from .base import DTMGrid, GroundResult, coordinates, lazy_njit
+from .base import MAX_GRID_CELLS, DTMGrid, GroundResult, coordinates, lazy_njit
 
 log = logging.getLogger(__name__)
 
@@ -405,6 +405,9 @@ def _cloth_grid(xy_min, xy_max, res):
     y0 = xy_min[1] - CLOTH_BUFFER_CELLS * res
     nx = int(np.floor((xy_max[0] - xy_min[0]) / res)) + 2 * CLOTH_BUFFER_CELLS
     ny = int(np.floor((xy_max[1] - xy_min[1]) / res)) + 2 * CLOTH_BUFFER_CELLS
+    if nx * ny > MAX_GRID_CELLS:
+        raise ParameterError(f"CSF: a {res:g} m cloth over this area needs {nx} x {ny} particles; "
+                             "use a larger cloth_resolution or tile_size")
     return x0, y0, nx, ny
 
 

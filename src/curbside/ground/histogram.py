@@ -16,7 +16,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..params import validate
-from .base import DTMGrid, GroundResult, coordinates
+from .base import DTMGrid, GroundResult, coordinates, grid_index
 
 
 @dataclass(frozen=True)
@@ -63,10 +63,7 @@ def histogram_threshold(cloud, params: HistogramParams | None = None) -> GroundR
         surface = DTMGrid((float(lo[0]), float(lo[1])), resolution, heights, crs=getattr(cloud, "crs", None))
     else:
         c = params.cell_size
-        ix = np.floor((xyz[:, 0] - lo[0]) / c).astype(np.int64)
-        iy = np.floor((xyz[:, 1] - lo[1]) / c).astype(np.int64)
-        nx = int(ix.max()) + 1
-        ny = int(iy.max()) + 1
+        ix, iy, nx, ny, _ = grid_index(xyz, c, "height histogram", origin=lo[:2])
         cell = iy * nx + ix
         order = np.argsort(cell, kind="stable")
         starts = np.searchsorted(cell[order], np.arange(nx * ny + 1))

@@ -17,7 +17,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..params import validate
-from .base import DTMGrid, GroundResult, coordinates, lazy_njit
+from .base import DTMGrid, GroundResult, coordinates, grid_index, lazy_njit
 
 
 @dataclass(frozen=True)
@@ -136,11 +136,7 @@ def local_plane(cloud, params: PlaneParams | None = None) -> GroundResult:
     xyz = coordinates(cloud, "local plane")
     t0 = time.perf_counter()
     c = params.cell_size
-    lo = xyz[:, :2].min(axis=0)
-    ix = np.floor((xyz[:, 0] - lo[0]) / c).astype(np.int64)
-    iy = np.floor((xyz[:, 1] - lo[1]) / c).astype(np.int64)
-    nx = int(ix.max()) + 1
-    ny = int(iy.max()) + 1
+    ix, iy, nx, ny, lo = grid_index(xyz, c, "local plane")
     cell = iy * nx + ix
     order = np.argsort(cell, kind="stable")
     starts = np.searchsorted(cell[order], np.arange(nx * ny + 1))

@@ -20,7 +20,7 @@ import numpy as np
 from ..errors import DataError
 
 from ..params import validate
-from .base import DTMGrid, GroundResult, coordinates, lazy_njit
+from .base import DTMGrid, GroundResult, coordinates, grid_index, lazy_njit
 
 
 @dataclass(frozen=True)
@@ -145,11 +145,7 @@ def simple_morphological_filter(cloud, params: SMRFParams | None = None) -> Grou
     timings: dict[str, float] = {}
     t0 = time.perf_counter()
     c = params.cell
-    lo = xyz[:, :2].min(axis=0)
-    ix = np.floor((xyz[:, 0] - lo[0]) / c).astype(np.int64)
-    iy = np.floor((xyz[:, 1] - lo[1]) / c).astype(np.int64)
-    nx = int(ix.max()) + 1
-    ny = int(iy.max()) + 1
+    ix, iy, nx, ny, lo = grid_index(xyz, c, "SMRF")
     flat = iy * nx + ix
     zmin = np.full(nx * ny, np.inf)
     np.minimum.at(zmin, flat, xyz[:, 2])
@@ -169,7 +165,8 @@ def simple_morphological_filter(cloud, params: SMRFParams | None = None) -> Grou
     t1 = time.perf_counter()
     objects = ~known
     last = surface
-    for radius in range(1, max(int(np.ceil(params.window / c)), 1) + 1):
+    # a window wider than the grid opens nothing more: cap the radius there
+    for radius in range(1, min(max(int(np.ceil(params.window / c)), 1), max(nx, ny)) + 1):
         opened = _disk_opening(last, radius)
         objects |= (last - opened) > params.slope * radius * c
         last = opened

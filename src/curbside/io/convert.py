@@ -5,7 +5,7 @@ import logging
 from pathlib import Path
 
 from ..errors import CRSError, InputFileError
-from .registry import atomic_output, check_readable, detect_format, iter_chunks, read, write
+from .registry import atomic_output, check_readable, check_writable, detect_format, iter_chunks, read, write
 
 log = logging.getLogger(__name__)
 
@@ -32,6 +32,7 @@ def convert(src, dst, crs=None, assign_crs=None, chunk_points: int = CHUNK_POINT
     if _same_file(src, dst):
         raise InputFileError(f"{dst}: output is the input file; curbside never overwrites its input, pick another name")
     in_fmt, out_fmt = detect_format(src), detect_format(dst)
+    check_writable(dst)  # fail before the work, not after it
     target = parse_crs(crs) if crs is not None else None
     assigned = parse_crs(assign_crs) if assign_crs is not None else None
 
@@ -48,26 +49,21 @@ def convert(src, dst, crs=None, assign_crs=None, chunk_points: int = CHUNK_POINT
         return cloud
 
     if in_fmt in STREAMING_INPUTS and out_fmt in ("las", "copc"):
-        return _convert_streaming(src, dst, out_fmt, prepare, chunk_points, reprojected=target is not None)
+        return _convert_streaming(src, dst, out_fmt, prepare, chunk_points)
     cloud = prepare(read(src))
     write(cloud, dst)
     return {"points": len(cloud), "streamed": False}
 
 
-def _convert_streaming(src: Path, dst: Path, out_fmt: str, prepare, chunk_points: int, reprojected: bool) -> dict:
+def _convert_streaming(src: Path, dst: Path, out_fmt: str, prepare, chunk_points: int) -> dict:
     chunks = (prepare(c) for c in iter_chunks(src, chunk_points))
     if out_fmt == "copc":
-        import laspy
 
         from .copc import write_copc_streaming
 
-        known = {}
-        if not reprojected:
-            # the source header knows the bounds and count: saves the writer a pass over its spill
-            with laspy.open(src) as reader:
-                h = reader.header
-                known = {"bounds": (h.mins, h.maxs), "point_count": h.point_count}
-        n = write_copc_streaming(chunks, dst, **known)  # writes atomically itself
+        # header bounds are not passed on: stale headers are common, and the writer finds the
+        # true bounds from its own spill at the cost of one pass
+        n = write_copc_streaming(chunks, dst)  # writes atomically itself
         return {"points": int(n), "streamed": True}
     from .las import LasStreamWriter
 

@@ -15,6 +15,7 @@ E57 has no NaN coordinates: a cloud with NaN/inf coordinates raises DataError.
 """
 from __future__ import annotations
 
+import logging
 from pathlib import Path
 
 import numpy as np
@@ -128,6 +129,9 @@ def _intensity(values: np.ndarray, header) -> dict[str, np.ndarray]:
     return {"intensity": np.round(np.clip((values - lo) / span, 0, 1) * 65535).astype(np.uint16), "intensity_raw": values}
 
 
+_E57_COLUMNS = ("scan", "reflectance", "intensity", "intensity_raw", "rgb", "row", "column")
+
+
 def write_e57(cloud: Cloud, path: Path) -> None:
     """Write one scan per cloud, or one per value of the ``scan`` column; each scan centred in its pose."""
     import pye57
@@ -136,6 +140,10 @@ def write_e57(cloud: Cloud, path: Path) -> None:
     if len(cloud) == 0:
         raise DataError("cloud is empty: an E57 scan needs at least one point")
     scan_ids = np.asarray(cloud["scan"]) if "scan" in cloud else np.zeros(len(cloud), dtype=np.uint16)
+    lost = [c for c in cloud.columns if c not in _E57_COLUMNS]
+    if lost:
+        logging.getLogger(__name__).warning("%s: E57 has no field for %s; not written (use .las/.laz to keep them)",
+                                            path, ", ".join(lost))
     names = [s.get("name") for s in cloud.meta.get("e57_scans", [])]
     e57 = pye57.E57(str(path), mode="w")
     try:

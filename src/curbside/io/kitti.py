@@ -78,8 +78,19 @@ def read_bin(path, labels: bool | str | Path = True) -> Cloud:
     return cloud
 
 
+# float32 spacing reaches 2 mm (1 mm rounding) at 2**14 m
+_FLOAT32_MM_LIMIT = 2.0**14
+
+
 def write_bin(cloud: Cloud, path, **_ignored) -> None:
     """Write float32 x y z reflectance; reflectance from the ``reflectance`` column, else intensity / 65535."""
+    cloud.check_finite(f"{path} (KITTI .bin cannot hold NaN coordinates)")
+    reach = float(np.abs(cloud.xyz).max()) if len(cloud) else 0.0
+    if reach > _FLOAT32_MM_LIMIT:
+        raise DataError(
+            f"{path}: coordinates reach {reach:.0f} m; float32 would lose more than 1 mm. KITTI scans are in the "
+            "sensor frame: subtract an origin first (cloud.transformed(translation=-origin))"
+        )
     rows = np.empty(len(cloud), dtype=_ROW)
     rows["x"], rows["y"], rows["z"] = cloud.xyz[:, 0], cloud.xyz[:, 1], cloud.xyz[:, 2]
     if "reflectance" in cloud:

@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import contextlib
 import importlib
+import logging
 import os
 import tempfile
 from collections.abc import Callable, Iterator
@@ -27,6 +28,12 @@ _FORMATS: dict[str, tuple[str, tuple[str, ...]]] = {
     "pcap": ("curbside.io.pcap", (".pcap",)),
     "rosbag": ("curbside.io.rosbag", (".bag", ".db3", ".mcap")),
 }
+
+
+log = logging.getLogger(__name__)
+
+# formats whose files carry a CRS record (the rest get a warning when a CRS would be lost)
+_HOLDS_CRS = ("las", "copc")
 
 
 @dataclass(frozen=True)
@@ -82,6 +89,27 @@ def check_readable(path) -> Path:
     return p
 
 
+def check_writable(path) -> Path:
+    """Raise a one-line error when ``path`` cannot become a file; create its folder if needed.
+
+    Commands call this before long work so a bad output path fails at once, not after it.
+    """
+    path = Path(path)
+    if path.is_dir():
+        raise InputFileError(f"{path}: is a folder; give a file name for the output")
+    parent = path.parent
+    for up in (parent, *parent.parents):
+        if up.exists():
+            if not up.is_dir():
+                raise InputFileError(f"{path}: cannot write there ({up} is a file, not a folder)")
+            break
+    try:
+        parent.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise InputFileError(f"{path}: cannot create its folder ({exc.strerror})") from None
+    return path
+
+
 def read(path, format: str | None = None, **kwargs):
     """Read a whole point cloud into a :class:`~curbside.cloud.Cloud`."""
     fmt = get_format(path, format)
@@ -96,6 +124,9 @@ def write(cloud, path, format: str | None = None, **kwargs) -> Path:
     fmt = get_format(path, format)
     if fmt.write is None:
         raise InputFileError(f"{path}: curbside reads {fmt.name} but does not write it; pick another extension")
+    if cloud.crs is not None and fmt.name not in _HOLDS_CRS:
+        log.warning("%s: %s files cannot hold a CRS; %s is not written (use .las/.laz/.copc.laz to keep it)",
+                    path, fmt.name, cloud.crs.name)
     with atomic_output(path) as tmp:
         fmt.write(cloud, tmp, **kwargs)
     return Path(path)
@@ -123,11 +154,12 @@ def atomic_output(path):
 
     Keeps the suffix so writers that pick compression by extension still work.
     """
-    path = Path(path)
-    if path.parent and not path.parent.exists():
-        path.parent.mkdir(parents=True, exist_ok=True)
+    path = check_writable(path)
     suffix = "".join(path.suffixes[-2:]) if path.name.lower().endswith(".copc.laz") else path.suffix
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=".tmp" + suffix, dir=path.parent)
+    try:
+        fd, tmp = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=".tmp" + suffix, dir=path.parent)
+    except OSError as exc:
+        raise InputFileError(f"{path}: cannot write there ({exc.strerror})") from None
     os.close(fd)
     tmp = Path(tmp)
     try:
@@ -137,7 +169,10 @@ def atomic_output(path):
         os.umask(umask)
         if tmp.exists():
             os.chmod(tmp, 0o666 & ~umask)
-        os.replace(tmp, path)
+        try:
+            os.replace(tmp, path)
+        except OSError as exc:
+            raise InputFileError(f"{path}: cannot write there ({exc.strerror})") from None
     except BaseException:
         with contextlib.suppress(FileNotFoundError):
             tmp.unlink()

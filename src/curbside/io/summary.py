@@ -11,9 +11,8 @@ import numpy as np
 from .. import classes
 from .registry import detect_format, iter_chunks
 
-# Occupancy grid for the density estimate: 1 m cells, coarser for huge extents so memory stays bounded.
+# Occupancy grid for the density estimate: 1 m cells (the set of occupied cells is kept, not a raster).
 _DENSITY_CELL = 1.0
-_MAX_CELLS = 50_000_000
 
 
 def summarize(path, chunk_points: int = 2_000_000) -> dict:
@@ -46,6 +45,8 @@ def summarize(path, chunk_points: int = 2_000_000) -> dict:
             lo = np.minimum(lo, xyz.min(axis=0))
             hi = np.maximum(hi, xyz.max(axis=0))
             cells.append(np.unique(np.floor(xyz[:, :2] / _DENSITY_CELL).astype(np.int64), axis=0))
+            if len(cells) > 8:  # merge now and then: memory follows the occupied area, not the file size
+                cells = [np.unique(np.concatenate(cells), axis=0)]
         if "classification" in chunk:
             hist += np.bincount(chunk["classification"].astype(np.int64), minlength=256)[:256]
     result: dict = {

@@ -53,6 +53,10 @@ def canonical_name(name: str) -> str:
 def _colour_to_u16(channels: list[np.ndarray]) -> tuple[np.ndarray, str]:
     """Stack r, g, b to 16-bit colour; returns the array and the depth found ('8', '16', 'float')."""
     stacked = np.column_stack(channels)
+    if stacked.dtype == np.uint16:
+        return stacked.copy(), "16"  # a typed 16-bit field (PLY ushort, PCD U2): never guess from the values
+    if stacked.dtype == np.uint8:
+        return stacked.astype(np.uint16) * 257, "8"
     if stacked.dtype.kind == "f":
         finite = stacked[np.isfinite(stacked)]
         if finite.size and finite.min() >= 0 and finite.max() <= 1.0:
@@ -317,8 +321,12 @@ def iter_text_chunks(path: Path, n_points: int, columns=None):
     """Yield Clouds of at most ``n_points`` lines; memory stays bounded by the chunk."""
     path = Path(path)
     layout = _TextLayout(path, columns)
+    empty = True
     for block, line in _iter_blocks(path, layout, n_points):
+        empty = False
         yield _to_cloud(layout, layout.parse(block, line), path)
+    if empty:  # a header alone: one empty chunk, checked like read_text checks it
+        yield _to_cloud(layout, layout.parse("", layout.skip + 1), path)
 
 
 # -- writing ----------------------------------------------------------------------------------
