@@ -99,9 +99,11 @@ def streamed_convert_memory(n: int, tmp: Path):
     make_big_laz(n, src)
     print(f"\nmade a {n:,}-point LAZ ({src.stat().st_size / 2**20:.0f} MiB) in {time.perf_counter() - t0:.0f} s")
     dst = tmp / "big_out.laz"
-    code = ("import resource,time,sys; from curbside.io.convert import convert; t=time.perf_counter(); "
+    # VmHWM of the child's own address space: ru_maxrss of a forked child starts at the parent's peak
+    code = ("import time,re; from curbside.io.convert import convert; t=time.perf_counter(); "
             f"r=convert({str(src)!r}, {str(dst)!r}); "
-            "print(r['points'], time.perf_counter()-t, resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)")
+            "hwm=re.search(r'VmHWM:\\s+(\\d+)', open('/proc/self/status').read()).group(1); "
+            "print(r['points'], time.perf_counter()-t, hwm)")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout.split()
     points, seconds, rss_kib = int(out[0]), float(out[1]), int(out[2])
     print(f"streamed LAZ -> LAZ convert: {points:,} points in {seconds:.0f} s, peak RSS {rss_kib / 2**20:.2f} GiB (goal < 1 GiB)")
