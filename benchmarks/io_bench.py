@@ -64,7 +64,7 @@ def throughput(n: int, tmp: Path):
     rows = []
     for ext in (".las", ".laz"):
         p_lp, p_cs = tmp / f"laspy{ext}", tmp / f"curbside{ext}"
-        repeat = 3 if ext == ".las" else 1
+        repeat = 3
         w_lp = best_of(lambda: laspy_write(cloud, p_lp), repeat)
         w_cs = best_of(lambda: curbside.write(cloud, p_cs), repeat)
         r_lp = best_of(lambda: laspy_read(p_cs), repeat)

@@ -57,8 +57,18 @@ def _header_meta(header, path) -> dict:
 
 
 def record_to_cloud(points, header, path, keep_empty: bool = False) -> Cloud:
-    """Turn a laspy ScaleAwarePointRecord (or LasData) into a Cloud."""
-    xyz = np.column_stack([np.asarray(points.x), np.asarray(points.y), np.asarray(points.z)])
+    """Turn a laspy ScaleAwarePointRecord (or LasData) into a Cloud.
+
+    Scaled coordinates are written straight into one (N, 3) array and plain dimensions are kept
+    as views of the record (as laspy itself hands them out): one copy fewer per dimension, which
+    is what keeps curbside.read near laspy's own speed (benchmarks/io_bench.py).
+    """
+    n = len(points)
+    xyz = np.empty((n, 3), dtype=np.float64)
+    scales, offsets = np.asarray(points.scales), np.asarray(points.offsets)
+    for k, raw in enumerate(("X", "Y", "Z")):
+        np.multiply(np.asarray(points[raw]), scales[k], out=xyz[:, k])
+        xyz[:, k] += offsets[k]
     cols: dict[str, np.ndarray] = {}
     names = list(points.point_format.dimension_names)
     for name in names:
@@ -68,14 +78,15 @@ def record_to_cloud(points, header, path, keep_empty: bool = False) -> Cloud:
         if name in _OPTIONAL_STANDARD and not keep_empty and name != "classification" and not values.any():
             continue
         if name in ("return_number", "number_of_returns", "classification"):
-            values = values.astype(np.uint8)
-        cols[name] = values.copy()
+            values = values.astype(np.uint8, copy=False)
+        cols[name] = values
     if "red" in names:
-        cols["rgb"] = np.column_stack([np.asarray(points.red), np.asarray(points.green), np.asarray(points.blue)]).astype(np.uint16)
+        rgb = np.empty((n, 3), dtype=np.uint16)
+        rgb[:, 0], rgb[:, 1], rgb[:, 2] = points["red"], points["green"], points["blue"]
+        cols["rgb"] = rgb
     for name in points.point_format.extra_dimension_names:
-        cols[name] = np.asarray(points[name]).copy()
-    cloud = Cloud(xyz, cols, crs=_crs_of(header), meta=_header_meta(header, path))
-    return cloud
+        cols[name] = np.asarray(points[name])
+    return Cloud(xyz, cols, crs=_crs_of(header), meta=_header_meta(header, path))
 
 
 def read_las(path: Path, bounds=None) -> Cloud:
