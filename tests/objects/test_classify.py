@@ -129,3 +129,20 @@ def test_classify_scene_without_objects(trained_model):
     assert set(np.unique(result.classification)) <= {C.GROUND, C.UNCLASSIFIED}
     result = classify_cloud(np.vstack([g, [[0, 0, 1.0], [0.1, 0, 1.1]]]), trained_model)  # 2 stray points
     assert result.n_objects == 0 and result.classification[-1] == C.UNCLASSIFIED
+
+
+def test_bpnn_input_scaling_keeps_small_eigenvalues_apart():
+    # A pole's e2 (1e-3 m^2) and a bush's (1e-1): log1p would map both to about 0; the BPNN's log does not.
+    scaled = K._log_inputs(np.array([[1e-3, 1e-1, 0.0, 100.0]]))
+    assert scaled[0, 1] - scaled[0, 0] == pytest.approx(np.log10(0.1001 / 0.0011), rel=1e-9)
+    assert np.isfinite(scaled).all() and scaled[0, 2] == pytest.approx(-4.0)
+
+
+def test_fitted_model_keeps_its_feature_list(synthetic_objects):
+    d = synthetic_objects
+    model = ObjectClassifier("decision_tree", "extended").fit(d.matrix("extended"), d.y)
+    model.feature_names_ = model.feature_names_[:-1]  # as if trained before a feature was added
+    model.estimator_.fit(d.matrix(model.feature_names_), d.y)
+    assert len(model.predict(d.matrix(model.feature_names_))) == len(d.y)
+    with pytest.raises(DataError, match="columns"):
+        model.predict(d.matrix("extended"))

@@ -90,3 +90,29 @@ def test_no_objects_and_bad_input():
     xyz[0, 0] = np.nan
     with pytest.raises(DataError, match="NaN"):
         object_features(xyz, np.ones(5, np.int32))
+
+
+def test_thin_vertical_core_of_a_sign_pole_and_of_a_tree():
+    rng = np.random.default_rng(5)
+    shaft = S.pole(rng, 0, 0, n=400, height=3.0, radius=0.05)
+    plate = S.box(rng, 0.3, 0.0, 0.6, 0.02, 2.4, 3.0, 300)  # a sign beside the shaft's top
+    v, _ = _one(np.vstack([shaft, plate]))
+    assert v["core_share"] >= 400 / 700 - 1e-9  # the shaft, and nothing of a crown
+    assert v["core_height"] == pytest.approx(1.0, abs=0.02)  # the shaft spans the whole height
+    t, _ = _one(S.tree(rng, 0, 0, n=4000))
+    assert t["core_share"] < 0.25  # a crown spreads its points over metres
+
+
+def test_core_of_a_point_column_by_hand():
+    xyz = np.array([[0.05, 0.05, z] for z in np.linspace(0, 2, 11)] + [[1.05, 0.05, 2.0], [1.05, 0.15, 2.0]])
+    v, _ = _one(xyz)
+    assert v["core_share"] == pytest.approx(11 / 13)
+    assert v["core_height"] == pytest.approx(1.0)
+
+
+def test_core_width_tells_a_thin_shaft_from_a_trunk():
+    rng = np.random.default_rng(6)
+    thin, _ = _one(S.cylinder(rng, 0, 0, 0.05, 0.0, 3.0, 600))
+    thick, _ = _one(S.cylinder(rng, 0, 0, 0.2, 0.0, 3.0, 600))
+    assert thin["core_width"] == pytest.approx(0.05, abs=0.01)  # points on a circle of radius r: RMS radius r
+    assert thick["core_width"] > 2.5 * thin["core_width"]

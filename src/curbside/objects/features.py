@@ -4,7 +4,10 @@ The paper's five (Song et al., seed 001): the volume of the object's box (length
 of the plan-oriented box), the density (points per occupied raster cell) and the three eigenvalues
 of the covariance matrix H = X'X'^T / m. curbside adds shape descriptors that do not depend on the
 sensor's range as much: linearity, planarity, sphericity, flatness, verticality, height above ground, height
-percentiles, horizontal spread per height band, footprint, box proportions, point count.
+percentiles, horizontal spread per height band, footprint, box proportions, point count, and the
+thin vertical core (share of points within 0.25 m in plan of the most populated cell, and the height
+that core spans, over the object's height, and its plan RMS radius): a pole carrying a sign or lamp
+head keeps a tall thin core, a tree crown or bush does not, a trunk's core is thicker.
 """
 from __future__ import annotations
 
@@ -22,7 +25,10 @@ EXTENDED_FEATURES: tuple[str, ...] = PAPER_FEATURES + (
     "z10", "z25", "z50", "z75", "z90",
     "spread_low", "spread_mid", "spread_high", "spread_ratio",
     "footprint_area", "footprint_fill", "elongation", "slenderness", "log_point_count",
+    "core_share", "core_height", "core_width",
 )
+# A thin vertical core: points within this plan radius of the object's most populated cell.
+CORE_RADIUS = 0.25
 FEATURE_SETS = {"paper": PAPER_FEATURES, "extended": EXTENDED_FEATURES}
 _EPS = 1e-12
 
@@ -99,16 +105,16 @@ def object_features(xyz, instance, n_objects: int | None = None, cell_size: floa
     starts = np.r_[0, np.cumsum(counts_all[present])].astype(np.int64)
     take = idx[_group_order(ids, starts)]
     p = np.take(xyz, take, axis=0)
-    if not np.isfinite(p).all():
+    origin = _column_min(p)  # NaN when any coordinate is not finite
+    if not np.isfinite(origin).all():
         raise DataError("object points have NaN or infinite coordinates; remove them before computing features")
-    origin = p.min(axis=0)
     p -= origin  # keeps sums precise with projected coordinates (1e5-1e6 m)
     hag = (np.asarray(height_above_ground, dtype=np.float64)[take] if height_above_ground is not None
            else np.zeros(len(p)))
     raw_out = np.empty((K, _N_RAW))
     _object_kernel(p, hag, starts, float(cell_size), raw_out)
     (mx, my, mz, e1, e2, e3, v1z, v3z, theta, umin, umax, vmin, vmax, zmin, zmax, hmin, hmax, cells,
-     q10, q25, q50, q75, q90, s_low, s_mid, s_high) = raw_out.T
+     q10, q25, q50, q75, q90, s_low, s_mid, s_high, core_n, core_z, core_w) = raw_out.T
     mean = np.column_stack([mx, my, mz])
     length, width, height = umax - umin, vmax - vmin, zmax - zmin
     volume = length * width * height
@@ -142,6 +148,7 @@ def object_features(xyz, instance, n_objects: int | None = None, cell_size: floa
         *pct,
         spread[:, 0], spread[:, 1], spread[:, 2], spread_ratio,
         footprint, fill, elongation, slenderness, np.log10(count),
+        core_n / count, np.where(height > _EPS, core_z / np.maximum(height, _EPS), 0.0), core_w,
     ])
     yaw = theta
     box_c_uv = np.column_stack([(umin + umax) / 2, (vmin + vmax) / 2])
@@ -154,7 +161,22 @@ def object_features(xyz, instance, n_objects: int | None = None, cell_size: floa
     )
 
 
-_N_RAW = 26
+_N_RAW = 29
+
+
+@njit(cache=True)
+def _column_min(p):
+    """Per-column minimum of an (N,3) array in one pass; NaN if any value is NaN or infinite."""
+    out = np.full(3, np.inf)
+    for i in range(len(p)):
+        for c in range(3):
+            v = p[i, c]
+            if not np.isfinite(v):
+                out[:] = np.nan
+                return out
+            if v < out[c]:
+                out[c] = v
+    return out
 
 
 @njit(cache=True)
@@ -171,7 +193,9 @@ def _group_order(ids, starts):
 
 @njit(cache=True)
 def _object_kernel(p, hag, starts, cell, out):
-    """Raw per-object statistics; ``p`` and ``hag`` grouped by object, object k at starts[k]:starts[k+1]."""
+    """Raw per-object statistics; ``p`` and ``hag`` grouped by object, object k at starts[k]:starts[k+1].
+
+    One thread: a prange over objects cost 50 % more CPU and lost wall time on a busy 2-core machine."""
     K = len(starts) - 1
     for k in range(K):
         a = starts[k]
@@ -245,9 +269,38 @@ def _object_kernel(p, hag, starts, cell, out):
             zs[i - a] = p[i, 2]
         keys.sort()
         cells = 1
+        run = 1
+        best_run = 1
+        best_key = keys[0]
         for i in range(1, n):
             if keys[i] != keys[i - 1]:
                 cells += 1
+                run = 1
+            else:
+                run += 1
+            if run > best_run:
+                best_run = run
+                best_key = keys[i]
+        # The most populated cell's centre; a pole's shaft (with or without a sign or lamp head) is there.
+        px = xmin + (best_key // 1_000_003 + 0.5) * cell
+        py = ymin + (best_key % 1_000_003 + 0.5) * cell
+        r2 = CORE_RADIUS * CORE_RADIUS
+        core_n = 0
+        csx = 0.0
+        csy = 0.0
+        css = 0.0
+        core_lo = np.inf
+        core_hi = -np.inf
+        for i in range(a, b):
+            ddx = p[i, 0] - px
+            ddy = p[i, 1] - py
+            if ddx * ddx + ddy * ddy <= r2:
+                core_n += 1
+                csx += ddx
+                csy += ddy
+                css += ddx * ddx + ddy * ddy
+                core_lo = min(core_lo, p[i, 2])
+                core_hi = max(core_hi, p[i, 2])
         zs.sort()
         o = out[k]
         o[0] = mx
@@ -274,3 +327,7 @@ def _object_kernel(p, hag, starts, cell, out):
             o[18 + j] = (zs[at] - zmin) / height if height > 1e-12 else 0.0
         for j in range(3):
             o[23 + j] = np.sqrt(br[j] / bn[j]) if bn[j] > 0 else 0.0
+        o[26] = core_n
+        o[27] = core_hi - core_lo if core_n > 0 else 0.0
+        # Plan RMS radius of the core about its own centre: a pole's shaft is thinner than a trunk.
+        o[28] = np.sqrt(max(css / core_n - (csx / core_n) ** 2 - (csy / core_n) ** 2, 0.0)) if core_n > 0 else 0.0

@@ -90,22 +90,30 @@ def plot_top_view(xyz, classification, result, path, max_points: int = 250_000, 
     take = np.arange(n)
     if n > max_points:
         take = np.random.default_rng(0).choice(n, max_points, replace=False)
-    span = np.ptp(xyz[:, :2], axis=0) if n else np.array([10.0, 10.0])
+    # Plot in metres from a round origin: national coordinates make unreadable tick labels.
+    origin = np.floor(xyz[:, :2].min(axis=0) / 10.0) * 10.0 if n else np.zeros(2)
+    plan = xyz[:, :2] - origin
+    span = np.ptp(plan, axis=0) if n else np.array([10.0, 10.0])
     aspect = float(np.clip(span[1] / max(span[0], 1e-6), 0.25, 4.0))
     fig, ax = plt.subplots(figsize=(12, max(3.0, 12 * aspect)), dpi=110)
     codes = np.asarray(classification)[take]
-    order = np.argsort(codes == C.GROUND, kind="stable")[::-1]  # ground drawn first, objects on top
-    ax.scatter(xyz[take[order], 0], xyz[take[order], 1], c=C.color_table(codes[order]), s=0.3, linewidths=0)
+    # Ground as a pale backdrop, objects drawn over it in their class colours.
+    ground = codes == C.GROUND
+    ax.scatter(plan[take[ground], 0], plan[take[ground], 1], c="#d4d4d4", s=0.2, linewidths=0, rasterized=True)
+    obj = take[~ground]
+    ax.scatter(plan[obj, 0], plan[obj, 1], c=C.color_table(codes[~ground]), s=1.2, linewidths=0, rasterized=True)
     for box, code in zip(result.features.box, result.object_class):
-        ring = box_corners(box)
+        ring = box_corners(box)[:, :2] - origin
         ring = np.vstack([ring, ring[:1]])
-        ax.plot(ring[:, 0], ring[:, 1], color=C.color_table([code])[0], lw=0.8)
+        ax.plot(ring[:, 0], ring[:, 1], color=C.color_table([code])[0], lw=0.9)
     present = sorted(set(int(c) for c in np.unique(codes)))
-    handles = [plt.Line2D([], [], ls="", marker="o", color=C.color_table([c])[0], label=_name(c)) for c in present]
-    ax.legend(handles=handles, loc="upper right", fontsize=8, markerscale=1.5)
+    handles = [plt.Line2D([], [], ls="", marker="o", color="#d4d4d4" if c == C.GROUND else C.color_table([c])[0],
+                          label=_name(c)) for c in present]
+    ax.legend(handles=handles, loc="upper right", fontsize=8, markerscale=1.5, framealpha=0.9)
     ax.set_aspect("equal")
-    ax.set_xlabel("x (m)")
-    ax.set_ylabel("y (m)")
+    ax.set_xlabel(f"x - {origin[0]:.0f} (m)")
+    ax.set_ylabel(f"y - {origin[1]:.0f} (m)")
+    ax.grid(True, lw=0.3, alpha=0.5)
     ax.set_title(title or f"{len(result.features)} objects")
     with atomic_output(path) as tmp:
         fig.savefig(tmp, format="png", bbox_inches="tight")
