@@ -4,6 +4,12 @@ Prints frames/s for one process and for two worker processes (the 2-core target 
 and the ground stage beside the `cloth-simulation-filter` package (the paper's CSF) on the same frames.
 
     .venv/bin/python benchmarks/roads_bench.py [--frames 200] [--workers 2]
+
+It also compares ground options on the same frames (ms/frame and ground error against the
+simulator's truth, 2/11/64/65/66 = ground): CSF defaults, ``curbside.ground.STREET_FRAME_PARAMS``
+(cloth 2.0 m, threshold 0.3 m), and CSF on the road corridor only (|x| <= 25 m, |y| <= 20 m) with
+the points outside classified by a coarse CSF pass (cloth 4 m), so every point keeps a class
+(``curbside.roads.ride.corridor_ground``, the roads default).
 """
 from __future__ import annotations
 
@@ -29,6 +35,38 @@ def make_frames(n_unique: int):
         from tests.roads.synthetic import vlp16_frame
 
         return [vlp16_frame(seed=i, left=3.0, right=4.0, n_azimuth=2900)[0] for i in range(n_unique)], "analytic street (tests/roads/synthetic.py)"
+
+
+TRUTH_GROUND = (2, 11, 64, 65, 66)
+
+
+def ground_options():
+    """name -> cloud -> ground mask."""
+    from curbside.ground import STREET_FRAME_PARAMS, classify_ground
+    from curbside.roads.ride import corridor_ground
+
+    street = STREET_FRAME_PARAMS["csf"]
+
+    def csf(params):
+        return lambda cloud: np.asarray(classify_ground(cloud, "csf", params, require_ground=False).mask, bool)
+
+    return {"csf default": csf(None), "street-frame": csf(street),
+            "corridor default (roads' csf)": corridor_ground(), "corridor street-frame": corridor_ground(street)}
+
+
+def compare_ground(frames) -> None:
+    truth_ok = [c.get("classification") is not None for c in frames]
+    for name, fn in ground_options().items():
+        fn(frames[0])  # warm
+        t0 = time.perf_counter()
+        masks = [fn(c) for c in frames]
+        ms = 1000 * (time.perf_counter() - t0) / len(frames)
+        if all(truth_ok):
+            err = np.mean(np.concatenate([m != np.isin(c["classification"], TRUTH_GROUND) for m, c in zip(masks, frames)]))
+            tail = f"ground error {100 * err:.2f} % of points"
+        else:
+            tail = "no truth"
+        print(f"  ground option {name:30s}: {ms:6.1f} ms/frame, {tail}")
 
 
 def chain(cloud):
@@ -70,6 +108,7 @@ def main() -> int:
             list(pool.map(run_chunk, chunks))
             tw = time.perf_counter() - t0
         print(f"curbside ground+split, {args.workers} processes: {args.frames / tw:.1f} frames/s")
+    compare_ground(frames[: min(len(frames), 40)])
     # Stages apart, and the peer CSF.
     from curbside.roads.ride import ground_function
     from curbside.roads.split import split_frame
@@ -84,11 +123,11 @@ def main() -> int:
     for i in range(args.frames):
         split_frame(frames[i], masks[i % len(unique)])
     ts = time.perf_counter() - t0
-    print(f"  ground (curbside CSF): {1000 * tg / args.frames:.1f} ms/frame; split: {1000 * ts / args.frames:.1f} ms/frame")
+    print(f"  ground (curbside roads csf: corridor): {1000 * tg / args.frames:.1f} ms/frame; split: {1000 * ts / args.frames:.1f} ms/frame")
     try:
         import CSF  # the cloth-simulation-filter package
 
-        n = min(args.frames, 40)
+        n = min(args.frames, 5)  # seconds per frame: a few are enough
         t0 = time.perf_counter()
         for i in range(n):
             f = CSF.CSF()

@@ -97,3 +97,22 @@ def test_single_frame_and_missing_input(ride, tmp_path, capsys):
     assert len(curbside.read(out)) == len(curbside.read(ride / "velodyne" / "000000.laz"))
     assert main(["roads", str(tmp_path / "nope.bin"), str(out)]) == 2
     assert "no such" in capsys.readouterr().err
+
+
+def test_pooled_evaluation_sums_the_rides(ride, tmp_path, capsys):
+    out = tmp_path / "pooled_out"
+    assert main(["roads", str(ride), str(out), "--ground", "column", "--poses", str(ride / "poses.csv")]) == 0
+    assert main(["evaluate", "roads", str(out), str(ride), "--out", str(tmp_path / "one")]) == 0
+    one = json.loads((tmp_path / "one.json").read_text())
+    assert main(["evaluate", "roads", "--pair", str(out), str(ride), "--pair", str(out), str(ride),
+                 "--out", str(tmp_path / "two")]) == 0
+    two = json.loads((tmp_path / "two.json").read_text())
+    assert two["rides"] == 2 and len(two["per_ride"]) == 2
+    for side in ("left", "right"):
+        for k in ("tp", "fp", "fn", "tn"):
+            assert two["frames"][side][k] == 2 * one["frames"][side][k]
+    assert two["points"]["road"]["tp"] == 2 * one["points"]["road"]["tp"]
+    assert abs(two["points"]["road"]["iou"] - one["points"]["road"]["iou"]) < 1e-12
+    capsys.readouterr()
+    assert main(["evaluate", "roads", "--pair", str(out), str(ride)]) == 2
+    assert "--out" in capsys.readouterr().err

@@ -124,3 +124,24 @@ def test_bad_input_is_a_clear_error():
         split_frame(Cloud(np.zeros((10, 3))), np.ones(9, bool))
     with pytest.raises(ParameterError):
         RoadParams(strip_width=-1.0)
+
+
+def test_grass_at_sidewalk_level_ends_the_sidewalk_by_intensity():
+    # Smooth grass beyond the sidewalk at its own height: only the material (NIR intensity:
+    # asphalt dark, paving mid, grass bright) shows where the sidewalk ends.
+    cloud, truth, ground = vlp16_frame(seed=4, left=3.0, right=None, height=0.12, walk_width=2.5, terrain_rough=0.003)
+    reflect = {classes.ROAD: 0.09, classes.SIDEWALK: 0.28, classes.CURB: 0.33, classes.GROUND: 0.50}
+    rng = np.random.default_rng(0)
+    r = np.array([reflect.get(int(c), 0.2) for c in truth]) * rng.uniform(0.9, 1.1, len(truth))
+    cloud["intensity"] = np.round(255 * r).astype(np.uint16)
+    res = split_frame(cloud, ground)
+    near = (np.abs(cloud.x) < 15) & ground & (cloud.y > 0)
+    grass = near & (truth == classes.GROUND)
+    walk = near & (truth == classes.SIDEWALK)
+    assert grass.sum() > 100 and walk.sum() > 100
+    assert np.mean(res.classification[grass] != classes.SIDEWALK) > 0.9
+    assert np.mean(res.classification[walk] == classes.SIDEWALK) > 0.9
+    assert res.sides["left"].sidewalk and abs(res.sides["left"].curb_offset - 3.0) < 0.05
+    # The same frame with uninformative (random) intensity still finds the curb from geometry.
+    cloud["intensity"] = rng.integers(0, 255, len(cloud)).astype(np.uint16)
+    assert abs(split_frame(cloud, ground).sides["left"].curb_offset - 3.0) < 0.05

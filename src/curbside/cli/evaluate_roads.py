@@ -9,8 +9,11 @@ def add_parser(sub) -> None:
                             description="PRED = OUT folder of `curbside roads` and TRUTH = simulator ride folder "
                                         "(labels/, frame_truth.csv); or PRED = one classified cloud and TRUTH = a "
                                         "truth cloud or .label file.")
-    parser.add_argument("pred", metavar="PRED")
-    parser.add_argument("truth", metavar="TRUTH")
+    parser.add_argument("pred", metavar="PRED", nargs="?")
+    parser.add_argument("truth", metavar="TRUTH", nargs="?")
+    parser.add_argument("--pair", nargs=2, action="append", metavar=("PRED", "TRUTH"), default=[],
+                        help="a ride pair (PRED folder, TRUTH simulator folder); repeat it to pool several rides into "
+                             "one table (with --out)")
     parser.add_argument("--out", help="report prefix (writes PREFIX.json and PREFIX.png); default PRED/roads_eval "
                                       "for folders, PRED's name + _eval for a cloud")
     parser.add_argument("--labels", default="auto", choices=["auto", "curbside", "semantickitti"],
@@ -23,6 +26,25 @@ def run(args) -> int:
     from ..errors import InputFileError
     from ..evaluation import roads as ev
 
+    if args.pair or (args.pred is None) != (args.truth is None):
+        if args.pred is not None or args.truth is not None:
+            if args.pred is None or args.truth is None:
+                raise InputFileError("give PRED and TRUTH together, or ride pairs with --pair PRED TRUTH")
+            args.pair.insert(0, [args.pred, args.truth])
+        if not args.out:
+            raise InputFileError("pooling rides (--pair) needs --out PREFIX for the report")
+        for pred, truth in args.pair:
+            for p in (Path(pred), Path(truth)):
+                if not p.is_dir():
+                    raise InputFileError(f"{p}: not a folder; --pair takes a `curbside roads` output folder and a simulator ride folder")
+        report = ev.evaluate_rides([(Path(a), Path(b)) for a, b in args.pair])
+        paths = ev.write_report(report, Path(args.out))
+        for line in ev.summary_lines(report):
+            print(line)
+        print("report: " + ", ".join(str(p) for p in paths))
+        return 0
+    if args.pred is None:
+        raise InputFileError("nothing to score: give PRED TRUTH, or --pair PRED TRUTH (repeatable)")
     pred, truth = Path(args.pred), Path(args.truth)
     for p in (pred, truth):
         if not p.exists():

@@ -17,7 +17,7 @@ def add_parser(sub) -> None:
     parser.add_argument("--poses", metavar="FILE", help="poses.csv (frame,time,x,y,z,roll,pitch,yaw) or a trajectory "
                                                         "CSV (time,x,y,z,roll,pitch,yaw), radians")
     parser.add_argument("--ground", default="csf", choices=["csf", "smrf", "column"],
-                        help="ground filter (column = use the input's classification)")
+                        help="ground filter (csf: CSF on the road corridor, a coarse cloth outside; column = use the input's classification)")
     parser.add_argument("--workers", type=int, default=2, help="worker processes for a folder or pcap (default 2)")
     parser.add_argument("--crs", help="CRS of the poses' world frame (default: EPSG:28992 for simulator rides)")
     add_arguments(parser, RoadParams)

@@ -114,6 +114,20 @@ def frame_metrics(pred_rows: dict, truth_rows: dict) -> dict:
     return out
 
 
+def _curb_errors(pred_rows: dict, truth_rows: dict) -> dict[str, np.ndarray]:
+    """Per side, |predicted - true| curb offset of the frames where both say sidewalk."""
+    out = {}
+    for side in SIDES:
+        keys = sorted(k for k in truth_rows if k[1] == side and k in pred_rows)
+        p = np.array([_truthy(pred_rows[k]["sidewalk"]) for k in keys], bool)
+        t = np.array([_truthy(truth_rows[k]["sidewalk"]) for k in keys], bool)
+        po = np.array([_num(pred_rows[k].get("curb_offset")) for k in keys])
+        to = np.array([_num(truth_rows[k].get("curb_offset")) for k in keys])
+        both = p & t & np.isfinite(po) & np.isfinite(to)
+        out[side] = np.abs(po[both] - to[both])
+    return out
+
+
 # ---------------------------------------------------------------------------------------------
 # per point
 
@@ -172,7 +186,7 @@ def read_truth_labels(path, n_points: int | None = None, label_set: str = "auto"
 # whole evaluations
 
 
-def evaluate_ride(pred_dir, truth_dir, max_frames: int | None = None) -> dict:
+def evaluate_ride(pred_dir, truth_dir, max_frames: int | None = None, _keep: bool = False) -> dict:
     """PRED = output folder of ``curbside roads``, TRUTH = simulator ride folder (labels/, frame_truth.csv)."""
     from .. import read
 
@@ -201,6 +215,48 @@ def evaluate_ride(pred_dir, truth_dir, max_frames: int | None = None) -> dict:
     if n == 0:
         raise DataError(f"no predicted frame in {pred_dir} matches a label in {label_dir}")
     out = {"frames": frames, "points": counts.result(), "point_frames": n, "truth_mapping": truth_mapping("curbside")}
+    if _keep:  # raw material for pooling several rides (evaluate_rides), not part of a report
+        out["_counts"], out["_near"] = counts, near
+        out["_curb_errors"] = _curb_errors(read_frames_csv(pred_dir / "frames.csv"), read_frames_csv(truth_dir / "frame_truth.csv"))
+    if near.counts["road"]["tp"] + near.counts["road"]["fn"] > 0:
+        out["points_in_range"] = near.result()
+        out["range"] = RANGE_NOTE
+    return out
+
+
+def evaluate_rides(pairs) -> dict:
+    """Several (PRED, TRUTH) ride pairs pooled into one report: frame counts and point counts are
+    summed over the rides (curb offset errors pooled frame by frame); ``per_ride`` keeps each one."""
+    per_ride, pooled_frames, errors = [], {}, {s: [] for s in SIDES}
+    counts, near = PointCounts("curbside"), PointCounts("curbside")
+    n_points = 0
+    for pred_dir, truth_dir in pairs:
+        report = evaluate_ride(pred_dir, truth_dir, _keep=True)
+        per_ride.append({"pred": str(pred_dir), "truth": str(truth_dir),
+                         **{k: report[k] for k in ("frames", "points", "points_in_range") if k in report}})
+        for side in SIDES:
+            t = report["frames"][side]
+            acc = pooled_frames.setdefault(side, {"tp": 0, "fp": 0, "fn": 0, "tn": 0})
+            for k in acc:
+                acc[k] += t[k]
+            errors[side].append(report["_curb_errors"][side])
+        for mine, theirs in ((counts, report["_counts"]), (near, report["_near"])):
+            for c in mine.counts:
+                for k in mine.counts[c]:
+                    mine.counts[c][k] += theirs.counts[c][k]
+        n_points += report["point_frames"]
+    frames = {}
+    for side, acc in pooled_frames.items():
+        tp, fp, fn, tn = acc["tp"], acc["fp"], acc["fn"], acc["tn"]
+        table = presence_table(np.r_[np.ones(tp + fp, bool), np.zeros(fn + tn, bool)],
+                               np.r_[np.ones(tp, bool), np.zeros(fp, bool), np.ones(fn, bool), np.zeros(tn, bool)])
+        err = np.concatenate(errors[side]) if errors[side] else np.empty(0)
+        table["curb_offset_error"] = {"frames": int(err.size),
+                                      "median": float(np.median(err)) if err.size else float("nan"),
+                                      "p95": float(np.percentile(err, 95)) if err.size else float("nan")}
+        frames[side] = table
+    out = {"frames": frames, "points": counts.result(), "point_frames": n_points, "rides": len(per_ride),
+           "per_ride": per_ride, "truth_mapping": truth_mapping("curbside")}
     if near.counts["road"]["tp"] + near.counts["road"]["fn"] > 0:
         out["points_in_range"] = near.result()
         out["range"] = RANGE_NOTE
@@ -274,6 +330,14 @@ def write_report(report: dict, out_prefix) -> list[Path]:
 
 def summary_lines(report: dict) -> list[str]:
     lines = []
+    if "per_ride" in report:
+        for r in report["per_ride"]:
+            f = r["frames"]
+            pts = r.get("points_in_range", {})
+            lines.append(f"ride {r['truth']}: left P {f['left']['precision']:.3f} R {f['left']['recall']:.3f}, right P "
+                         f"{f['right']['precision']:.3f} R {f['right']['recall']:.3f}; in range road IoU "
+                         f"{pts.get('road', {}).get('iou', float('nan')):.3f} sidewalk IoU {pts.get('sidewalk', {}).get('iou', float('nan')):.3f}")
+        lines.append(f"pooled over {report['rides']} rides:")
     for side, t in report.get("frames", {}).items():
         e = t["curb_offset_error"]
         lines.append(f"{side}: frames TP {t['tp']} FP {t['fp']} FN {t['fn']} TN {t['tn']}  precision {t['precision']:.3f} "

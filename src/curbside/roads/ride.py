@@ -145,7 +145,8 @@ def trajectory_axis(trajectory: np.ndarray, pose: np.ndarray, reach: float) -> n
 
 def ground_function(method: str = "csf", params=None) -> Callable[[Cloud], np.ndarray]:
     """A function cloud -> boolean ground mask: 'csf', 'smrf' (curbside.ground) or 'column' (an existing
-    classification: codes 2, 11, 64, 65, 66 are ground)."""
+    classification: codes 2, 11, 64, 65, 66 are ground). 'csf' without ``params``: CSF on the road
+    corridor only (:func:`corridor_ground`), a coarse cloth outside."""
     if method == "column":
         def from_column(cloud: Cloud) -> np.ndarray:
             cls = cloud.get("classification")
@@ -153,27 +154,47 @@ def ground_function(method: str = "csf", params=None) -> Callable[[Cloud], np.nd
                 raise DataError("--ground column needs a classification column; the cloud has none")
             return np.isin(cls, (2, 11, 64, 65, 66))
         return from_column
-    try:
-        from ..ground import classify_ground  # type: ignore[attr-defined]
-    except ImportError:
-        classify_ground = None
-    if classify_ground is not None:
-        return lambda cloud: np.asarray(classify_ground(cloud, method=method, params=params).mask, bool)
-    if method == "csf":
-        from ..ground.csf import CSFParams, csf
-
-        p = params or street_csf_params()
-        return lambda cloud: np.asarray(csf(cloud, p).mask, bool)
+    from ..ground import METHODS, classify_ground
     from ..errors import ParameterError
 
-    raise ParameterError(f"unknown ground method {method!r}; use csf, smrf or column")
+    if method not in METHODS:
+        raise ParameterError(f"unknown ground method {method!r}; use {', '.join(METHODS)} or column")
+    if method == "csf" and params is None:
+        return corridor_ground()
+    return lambda cloud: np.asarray(classify_ground(cloud, method=method, params=params).mask, bool)
 
 
-def street_csf_params():
-    """CSF tuned for street frames as the paper did (flat cloth, a low threshold keeps car sills out)."""
-    from ..ground.csf import CSFParams
+#: The corridor of a frame the road split reads (sensor frame, m); beyond it a coarse cloth will do.
+CORRIDOR = (25.0, 20.0)
 
-    return CSFParams(cloth_resolution=0.5, rigidness=3, class_threshold=0.25)
+
+def corridor_ground(params=None, coarse=None, corridor: tuple[float, float] = CORRIDOR) -> Callable[[Cloud], np.ndarray]:
+    """CSF (``params``, the defaults when None) on the frame's road corridor |x| <= 25 m, |y| <= 20 m,
+    and a coarse cloth (4 m, threshold 0.3 m) on the points outside it, so every point keeps a class.
+
+    The cloth's cost grows with the area it covers: a VLP-16 frame spans some 200 m, the split reads
+    the corridor only; this is 9x faster than CSF on the whole frame with the same ground inside
+    (benchmarks/roads_bench.py).
+    """
+    from ..ground import CSFParams, classify_ground
+
+    params = CSFParams() if params is None else params
+    coarse = CSFParams(cloth_resolution=4.0, class_threshold=0.3) if coarse is None else coarse
+
+    def run(cloud: Cloud) -> np.ndarray:
+        xyz = cloud.xyz
+        inside = (np.abs(xyz[:, 0]) <= corridor[0]) & (np.abs(xyz[:, 1]) <= corridor[1])
+        if inside.sum() < 0.2 * len(xyz):
+            inside[:] = True  # not a sensor-centred frame (a georeferenced tile): the full cloth
+        mask = np.zeros(len(xyz), bool)
+        for sel, prm in ((inside, params), (~inside, coarse)):
+            if sel.sum() >= 10:
+                mask[sel] = classify_ground(xyz[sel], "csf", prm, require_ground=False).mask
+        if not mask.any():
+            raise DataError("the ground filter found no ground in this frame: it is not a street scene with terrain")
+        return mask
+
+    return run
 
 
 # ---------------------------------------------------------------------------------------------
@@ -302,39 +323,50 @@ def _frame_time(cloud: Cloud) -> float:
     return float(t) if t is not None else float("nan")
 
 
-def fuse_curbs(records: list[FrameRecord], arc: np.ndarray, params: RoadParams, radius: float = 2.0) -> dict:
-    """Each frame's sidewalk presence and curb offset from every frame's segment observations near it.
+def fuse_curbs(records: list[FrameRecord], arc: np.ndarray, params: RoadParams, margin: float = 0.25) -> dict:
+    """Each frame's sidewalk presence and curb offset from every frame's segment observations at its station.
 
-    Segment observations are (arclength of the frame + segment centre, present, curb offset); a frame's
-    fused presence is the vote of observations within ``radius`` of its own arclength, weighted by how
-    close to their own sensor they were measured (nearer is denser).
+    A segment observation covers its stretch of the ride (frame arclength + segment bounds). A frame's
+    station is voted on by every observation covering it, weighted by how close to its own sensor it
+    was measured (nearer is denser): a segment says "sidewalk here" only within the along-road extent
+    of its sidewalk points (plus ``margin``), so where a sidewalk starts or ends inside a segment the
+    rest of that segment votes "none" - the start is a real edge, not smeared over the segment.
     """
+    half = 0.5 * params.segment_length
     fused = {}
     for side in SIDES:
-        obs_s, obs_p, obs_c, obs_w, obs_h = [], [], [], [], []
+        obs_s, obs_p, obs_e0, obs_e1, obs_c, obs_w, obs_h = [], [], [], [], [], [], []
         for r in records:
             fs = r.split
             if fs.status != "ok" or fs.sides[side].status != "ok" or side not in fs.segment_observed:
                 continue
             seen = fs.segment_observed[side]
-            centers = fs.segment_centers
-            obs_s.append(r.arc + centers[seen])
-            obs_p.append(fs.segment_present[side][seen])
+            present = fs.segment_present[side] > 0.5
+            all_centers = fs.segment_centers
+            extent = fs.segment_walk_extent.get(side, np.full((len(all_centers), 2), np.nan))
+            # Where the sidewalk starts (ends) inside a segment - its neighbour behind (ahead) was seen
+            # without one - it covers only from its first (to its last) sidewalk point; elsewhere the
+            # whole segment (sparse rings leave gaps between sidewalk points that are no edge).
+            none_behind = np.concatenate([[False], seen[:-1] & ~present[:-1]])
+            none_ahead = np.concatenate([seen[1:] & ~present[1:], [False]])
+            e0 = np.where(none_behind & np.isfinite(extent[:, 0]), extent[:, 0] - margin, all_centers - half)[seen]
+            e1 = np.where(none_ahead & np.isfinite(extent[:, 1]), extent[:, 1] + margin, all_centers + half)[seen]
+            centers = all_centers[seen]
+            obs_s.append(r.arc + centers)
+            obs_p.append(present[seen])
+            obs_e0.append(r.arc + e0)
+            obs_e1.append(r.arc + e1)
             obs_c.append(fs.segment_curb[side][seen])
-            obs_w.append(1.0 / (1.0 + (np.abs(centers[seen]) / 10.0) ** 2))
+            obs_w.append(1.0 / (1.0 + (np.abs(centers) / 10.0) ** 2))
             obs_h.append(np.full(seen.sum(), fs.sides[side].curb_height))
         n = len(records)
         out = {"sidewalk": np.zeros(n, bool), "curb_offset": np.full(n, np.nan), "curb_height": np.full(n, np.nan)}
         if obs_s:
-            S = np.concatenate(obs_s)
-            P = np.concatenate(obs_p)
-            C = np.concatenate(obs_c)
-            W = np.concatenate(obs_w)
-            H = np.concatenate(obs_h)
+            S, P, E0, E1, C, W, H = (np.concatenate(v) for v in (obs_s, obs_p, obs_e0, obs_e1, obs_c, obs_w, obs_h))
             order = np.argsort(S)
-            S, P, C, W, H = S[order], P[order], C[order], W[order], H[order]
-            lo = np.searchsorted(S, arc - radius)
-            hi = np.searchsorted(S, arc + radius)
+            S, P, E0, E1, C, W, H = S[order], P[order], E0[order], E1[order], C[order], W[order], H[order]
+            lo = np.searchsorted(S, arc - half)
+            hi = np.searchsorted(S, arc + half)
             for i in range(n):
                 a, b = lo[i], hi[i]
                 if b <= a:
@@ -344,11 +376,12 @@ def fuse_curbs(records: list[FrameRecord], arc: np.ndarray, params: RoadParams, 
                     out["curb_height"][i] = own.curb_height
                     continue
                 w = W[a:b]
-                present = np.sum(w * P[a:b]) > 0.5 * np.sum(w)
+                here = P[a:b] & (E0[a:b] <= arc[i]) & (E1[a:b] >= arc[i])
+                present = np.sum(w * here) > 0.5 * np.sum(w)
                 out["sidewalk"][i] = present
                 if present:
                     c = C[a:b]
-                    ok = np.isfinite(c) & (P[a:b] > 0.5)
+                    ok = np.isfinite(c) & here
                     if ok.any():
                         out["curb_offset"][i] = _weighted_median(c[ok], w[ok])
                     hh = H[a:b][ok & np.isfinite(H[a:b])] if ok.any() else np.empty(0)

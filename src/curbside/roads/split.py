@@ -39,6 +39,7 @@ SIDES = ("left", "right")
 # Strip labels used inside the scan.
 _EMPTY, _ROAD, _WALK, _OTHER = 0, 1, 2, 3
 GROUND_FAMILY = (classes.GROUND, classes.ROAD, classes.SIDEWALK, classes.CURB)
+INTENSITY_NOISE_MAX = 0.10
 
 
 @dataclass(frozen=True)
@@ -68,7 +69,8 @@ class RoadParams:
     curb_face_tolerance: float = field(default=0.15, metadata={"help": "lateral half-width of the curb face band, m", "range": (0, 1.0)})
     obstacle_height: float = field(default=0.25, metadata={"help": "ground points this far above their surface are left unlabelled, m", "range": (0, 5.0)})
     road_intensity_ratio: float = field(default=2.0, metadata={"help": "a strip this many times brighter than the road's asphalt (lower-quartile intensity) is not road; 0 = ignore intensity", "range": (0, 100.0), "strict_lower": False})
-    material_change: float = field(default=0.05, metadata={"help": "relative change of intensity that ends a sidewalk (paving to grass at the same height); 0 = ignore", "range": (0, 10.0), "strict_lower": False})
+    material_change: float = field(default=0.25, metadata={"help": "relative change of intensity that ends a sidewalk (paving to grass at the same height); 0 = ignore. Above the 8-bit step of a dark surface (1/255 of 0.13 is 3 %)", "range": (0, 10.0), "strict_lower": False})
+    grass_contrast: float = field(default=0.3, metadata={"help": "a sidewalk cell or point this much brighter (relative) than the frame's paving (the cells just behind its curbs) is other ground (grass); 0 = ignore", "range": (0, 10.0), "strict_lower": False})
     min_points: int = field(default=50, metadata={"help": "ground points a frame needs to be split", "range": (1, None)})
 
     def __post_init__(self):
@@ -106,6 +108,9 @@ class FrameSplit:
     segment_outer: dict[str, np.ndarray] = field(default_factory=dict)  # sidewalk outer edge per segment
     segment_present: dict[str, np.ndarray] = field(default_factory=dict)  # sidewalk in the segment (smoothed)
     segment_observed: dict[str, np.ndarray] = field(default_factory=dict)  # the segment held ground data
+    # Along-road extent (s0, s1) of the sidewalk points of each segment (NaN = none): where in the
+    # segment a sidewalk starts or ends, finer than the segment itself.
+    segment_walk_extent: dict[str, np.ndarray] = field(default_factory=dict)
     strip_angles: dict[str, np.ndarray] = field(default_factory=dict)  # the paper's adjacent-normal angles, rad
 
     def apply(self, cloud: Cloud) -> Cloud:
@@ -197,6 +202,16 @@ def fit_road_surface(s: np.ndarray, d: np.ndarray, z: np.ndarray, seed_band: flo
     coef = np.zeros(4)
     if low.size >= 4:
         coef, *_ = np.linalg.lstsq(A[low], zz[low], rcond=None)
+        # Cells under a pedestrian or a car the ground filter let through are high outliers: drop
+        # the cells far from the plane (robust scale) and refit, so one object cannot tilt it.
+        for _ in range(3):
+            r = zz[low] - A[low] @ coef
+            med = np.median(r)
+            keep = np.abs(r - med) < max(0.03, 3.0 * 1.4826 * np.median(np.abs(r - med)))
+            if keep.all() or keep.sum() < 4:
+                break
+            low = low[keep]
+            coef, *_ = np.linalg.lstsq(A[low], zz[low], rcond=None)
     else:
         coef[0] = np.quantile(zz, 0.2)
     for lo, hi in ((-0.15, 0.06), (-0.08, 0.04), (-0.06, 0.035)):
@@ -297,7 +312,9 @@ def split_frame(cloud: Cloud, ground_mask, params: RoadParams = RoadParams(), ax
                             p.min_strip_points, p.max_outlier_fraction, min_plane_extent=1.0, intensity=inten)
     noise = _intensity_noise(stats)
     bright = _bright_cells(stats, centers_of(n_strip, p.strip_width), p, noise)
-    material_change = p.material_change if noise < 2.0 * p.material_change else 0.0
+    # Intensity whose neighbouring strips of one surface scatter by more than 10 % (uncalibrated,
+    # random) cannot show where a material changes.
+    material_change = p.material_change if noise < INTENSITY_NOISE_MAX else 0.0
     ramp_strips = max(int(round(1.5 / p.strip_width)), 1)
     angles = adjacent_angles(stats.normal)
     centers = (np.arange(n_strip) + 0.5) * p.strip_width
@@ -322,7 +339,15 @@ def split_frame(cloud: Cloud, ground_mask, params: RoadParams = RoadParams(), ax
         side_ok, stats.valid, stats.level, stats.rough, np.nan_to_num(angles, nan=0.0), centers, p.min_step,
         p.max_curb_height, p.roughness_threshold, theta, p.persist_strips, window, p.max_cross_slope, max_gap, bright,
         ramp_strips, stats.intensity, material_change)
+    # Materials: with intensity that tells asphalt from paving, a "sidewalk" as bright as grass is
+    # grass (the first surface a segment sees may be the terrain beyond a sidewalk), and the
+    # per-point labels below use the same references.
+    materials = _material_refs(stats, strip_labels, curb_k, seen, centers, p, noise)
+    if materials is not None and p.grass_contrast > 0:
+        grass = stats.valid & np.isfinite(stats.intensity) & (stats.intensity > materials[1] * (1.0 + p.grass_contrast))
+        strip_labels, curb_k = _end_walk_at(strip_labels, grass, stats.valid, curb_k)
     seg_present[seen] = np.where((strip_labels == _WALK).any(axis=-1), 1.0, 0.0)[seen]
+    seg_present[_ended_in_gap(strip_labels, stats.valid, seen, max_gap)] = np.nan
     seg_walk_level[seen] = walk_level[seen]
     found = seen & (curb_k >= 0) & ~after_gap
     seg_road_ref[found] = road_ref[found]
@@ -370,8 +395,9 @@ def split_frame(cloud: Cloud, ground_mask, params: RoadParams = RoadParams(), ax
 
     # Per-point labels from the strip labels, with each segment's curb replaced by the regularised line.
     lab_pts = _label_points(s, d, h, side_of, seg, strip, inside, strip_labels, curb_line, present_line,
-                            seg_road_ref, seg_walk_level, p)
+                            seg_road_ref, seg_walk_level, p, inten if materials is not None else None, materials)
     labels[gidx] = lab_pts
+    walk_extent = _walk_extent(s, side_of, seg, inside & (lab_pts == classes.SIDEWALK), n_seg)
     for side in range(2):
         sd = SIDES[side]
         res = sides[sd]
@@ -391,7 +417,40 @@ def split_frame(cloud: Cloud, ground_mask, params: RoadParams = RoadParams(), ax
                       segment_outer={SIDES[i]: _outer_edges(strip_labels[i], centers, p.strip_width) for i in range(2)},
                       segment_present={SIDES[i]: present_line[i].astype(float) for i in range(2)},
                       segment_observed={SIDES[i]: np.isfinite(seg_present[i]) for i in range(2)},
+                      segment_walk_extent={SIDES[i]: walk_extent[i] for i in range(2)},
                       strip_angles={SIDES[i]: pooled_angles[i] for i in range(2)})
+
+
+def _ended_in_gap(strip_labels: np.ndarray, valid: np.ndarray, seen: np.ndarray, max_gap: int) -> np.ndarray:
+    """(side, segment) whose road ended at other ground seen only after more than ``max_gap`` unseen
+    strips: the ring gaps of a far side hide whatever lies there (often the curb and the sidewalk),
+    so the segment cannot tell "no sidewalk" and its presence is unknown."""
+    out = np.zeros(seen.shape, bool)
+    K = strip_labels.shape[-1]
+    idx = np.arange(K)
+    for side, g in zip(*np.nonzero(seen & ~(strip_labels == _WALK).any(axis=-1))):
+        row, ok = strip_labels[side, g], valid[side, g]
+        other = np.flatnonzero(ok & (row == _OTHER))
+        if other.size == 0:
+            continue
+        before = idx[ok & (idx < other[0])]
+        out[side, g] = before.size > 0 and other[0] - before[-1] - 1 > max_gap
+    return out
+
+
+def _walk_extent(s: np.ndarray, side_of: np.ndarray, seg: np.ndarray, walk: np.ndarray, n_seg: int) -> np.ndarray:
+    """(2, n_seg, 2) along-road min and max of the sidewalk points per side and segment (NaN = none)."""
+    out = np.full((2 * n_seg, 2), np.nan)
+    key = side_of[walk] * n_seg + seg[walk]
+    if key.size:
+        lo = np.full(2 * n_seg, np.inf)
+        hi = np.full(2 * n_seg, -np.inf)
+        np.minimum.at(lo, key, s[walk])
+        np.maximum.at(hi, key, s[walk])
+        has = np.isfinite(lo)
+        out[has, 0] = lo[has]
+        out[has, 1] = hi[has]
+    return out.reshape(2, n_seg, 2)
 
 
 def centers_of(n_strip: int, width: float) -> np.ndarray:
@@ -522,8 +581,63 @@ def _outer_edges(strip_labels: np.ndarray, centers: np.ndarray, width: float) ->
     return out
 
 
+def _material_refs(stats, strip_labels, curb_k, seen, centers, p: RoadParams, noise: float):
+    """(asphalt, paving) intensity of this frame, or None where intensity cannot tell them apart.
+
+    Asphalt: the level cells near the axis; paving: the sidewalk cells just behind a found curb
+    (lower-quartile intensities). Both must be known and the paving clearly brighter than the road
+    (``road_intensity_ratio``), else intensity is noise or uncalibrated and is not used.
+    """
+    q = stats.intensity
+    if p.road_intensity_ratio <= 0 or not np.isfinite(q).any() or noise > INTENSITY_NOISE_MAX:
+        return None
+    near = (centers < p.seed_band)[None, None, :] & stats.valid & (np.abs(stats.level) < p.min_step) & np.isfinite(q)
+    if near.sum() < 5:
+        return None
+    road = float(np.median(q[near]))
+    K = strip_labels.shape[-1]
+    k = np.arange(K)[None, None, :]
+    ck = curb_k[..., None]
+    behind = seen[..., None] & (ck >= 0) & (k > ck) & (k <= ck + 4) & (strip_labels == _WALK) & stats.valid & np.isfinite(q)
+    if behind.sum() < 3:
+        return None
+    walk = float(np.median(q[behind]))
+    if road <= 0 or walk < p.road_intensity_ratio * road:
+        return None
+    return road, walk
+
+
+def _end_walk_at(strip_labels: np.ndarray, grass: np.ndarray, valid: np.ndarray, curb_k: np.ndarray):
+    """Per (side, segment), a sidewalk run ends (other ground) at its first grass-bright strip that the
+    next valid strip confirms; the curb strip itself is skipped (curbstone is bright).
+
+    A run with grass right behind its curb and no paving between them was never a sidewalk: a grass
+    verge rising from the road edge looks like a ramp up to one. Its curb strip goes too, and its
+    curb is dropped.
+    Returns (labels, curb_k).
+    """
+    out = strip_labels.copy()
+    curb_out = curb_k.copy()
+    for side, g in zip(*np.nonzero((out == _WALK).any(axis=-1))):
+        row, ok = out[side, g], np.flatnonzero(valid[side, g])
+        ck = curb_k[side, g]
+        flags = grass[side, g, ok] & (ok > ck)
+        confirmed = flags & np.r_[flags[1:], True]
+        hit = ok[confirmed & (row[ok] == _WALK)]
+        if hit.size:
+            paving = ok[(ok > ck) & (ok < hit[0]) & (row[ok] == _WALK)]
+            # Only grass right behind the curb counts: unseen strips between curb and grass may be paving.
+            if ck >= 0 and paving.size == 0 and hit[0] - ck <= 2:
+                row[row == _WALK] = _OTHER
+                curb_out[side, g] = -1
+                continue
+            tail = np.arange(row.size) >= hit[0]
+            row[tail & (row == _WALK)] = _OTHER
+    return out, curb_out
+
+
 def _label_points(s, d, h, side_of, seg, strip, inside, strip_labels, curb_line, present_line,
-                  road_ref, walk_level, p: RoadParams) -> np.ndarray:
+                  road_ref, walk_level, p: RoadParams, intensity=None, materials=None) -> np.ndarray:
     n = s.size
     out = np.full(n, classes.GROUND, np.uint8)
     ad = np.abs(d)
@@ -543,6 +657,22 @@ def _label_points(s, d, h, side_of, seg, strip, inside, strip_labels, curb_line,
     road = (road & ~(has_curb & (ad >= curb))) | (has_curb & (ad < curb) & (lab != _OTHER))
     walk = (walk & ~(has_curb & (ad < curb))) | (has_curb & (ad >= curb) & (lab == _ROAD) & (h > 0.5 * p.min_step))
     walk &= ~road
+    rr0 = np.full(n, np.nan)
+    rr0[inside] = road_ref[side_of[inside], seg[inside]]
+    if intensity is not None and materials is not None:
+        # Per point, the material decides where geometry cannot: dark asphalt at road level is road
+        # (a junction mouth, a side street beyond a rough corner cell), grass-bright paving is grass.
+        asphalt, paving = materials
+        dark = intensity < p.road_intensity_ratio * asphalt
+        base = np.where(np.isfinite(rr0), rr0, 0.0)
+        low = (h - base < 0.5 * p.max_curb_height) & (h - base > -p.max_curb_height)
+        to_road = inside & dark & low & ~road
+        road |= to_road
+        walk &= ~to_road
+        if p.grass_contrast > 0:
+            bright = intensity > paving * (1.0 + p.grass_contrast)
+            off_curb = ~(has_curb & (np.abs(ad - curb) < p.curb_face_tolerance + 0.1))
+            walk &= ~(bright & off_curb)
     out[road] = classes.ROAD
     out[walk] = classes.SIDEWALK
     # Curb face: near the curb line, between road and sidewalk levels.

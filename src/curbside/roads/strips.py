@@ -395,6 +395,9 @@ def scan_profile(valid, level, rough, angle, centers, min_step, max_curb, rough_
         gap = last_valid >= 0 and k - last_valid - 1 > max_gap
         last_valid = k
         if state == 0:
+            # An obstacle the ground filter let through (far above any curb) is not the first surface.
+            if level[k] > max_curb:
+                continue
             # The first surface seen: road unless it persists clearly raised above the road fit.
             if level[k] > min_step and _persists(valid, level, rough, k, n_more, min_step, max_curb, rough_thr):
                 state = 2

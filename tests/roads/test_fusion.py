@@ -1,0 +1,50 @@
+"""Fusing per-segment sidewalk observations along a ride: a sidewalk's start is a real edge."""
+from __future__ import annotations
+
+import numpy as np
+
+from curbside.roads.ride import FrameRecord, fuse_curbs
+from curbside.roads.split import SIDES, FrameSplit, RoadParams, SideResult
+
+START = 20.0  # the sidewalk (right side) starts at this arclength of the ride
+CURB = 1.2
+
+
+def _record(i: int, arc: float, p: RoadParams) -> FrameRecord:
+    """A frame at ``arc`` whose segments see the sidewalk exactly where it is (points every 0.1 m)."""
+    n_seg = int(np.ceil(2 * p.max_along / p.segment_length))
+    centers = -p.max_along + (np.arange(n_seg) + 0.5) * p.segment_length
+    lo, hi = arc + centers - p.segment_length / 2, arc + centers + p.segment_length / 2
+    observed = np.abs(centers) < 14.0  # what a VLP-16 sees of the ground
+    present = (hi > START).astype(float)
+    extent = np.full((n_seg, 2), np.nan)
+    walk = hi > START
+    extent[walk, 0] = np.maximum(lo[walk], START) - arc  # frame coordinates: s of the sidewalk points
+    extent[walk, 1] = hi[walk] - 0.05 - arc
+    sides = {sd: SideResult(sd, "ok") for sd in SIDES}
+    sides["right"].sidewalk = bool(arc > START - 2.0)  # the frame's own (smeared) answer
+    empty = np.zeros(n_seg)
+    fs = FrameSplit(np.zeros(0, np.uint8), "ok", sides, np.zeros(0), np.zeros(0), np.zeros(2), np.array([1.0, 0.0]),
+                    centers,
+                    segment_curb={"left": np.full(n_seg, np.nan), "right": np.where(present > 0, CURB, np.nan)},
+                    segment_outer={sd: empty.copy() for sd in SIDES},
+                    segment_present={"left": empty.copy(), "right": present},
+                    segment_observed={sd: observed.copy() for sd in SIDES},
+                    segment_walk_extent={"left": np.full((n_seg, 2), np.nan), "right": extent})
+    return FrameRecord(f"{i:06d}", i, fs, np.eye(4), arc)
+
+
+def test_sidewalk_start_is_not_spread_over_the_segment():
+    p = RoadParams()
+    arc = np.arange(0.0, 40.0, 0.45)
+    records = [_record(i, a, p) for i, a in enumerate(arc)]
+    fused = fuse_curbs(records, arc, p)
+    right = fused["right"]["sidewalk"]
+    truth = arc >= START
+    # Only frames within the margin (0.25 m) of the start may disagree; a 4 m segment holding the
+    # start must not make the 4 m before it "sidewalk".
+    wrong = right != truth
+    assert not np.any(wrong & (np.abs(arc - START) > 0.5)), arc[wrong]
+    assert not fused["left"]["sidewalk"].any()
+    assert np.allclose(fused["right"]["curb_offset"][truth], CURB)
+    assert np.all(np.isnan(fused["right"]["curb_offset"][~right]))
