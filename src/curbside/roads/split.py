@@ -69,8 +69,11 @@ class RoadParams:
     curb_face_tolerance: float = field(default=0.15, metadata={"help": "lateral half-width of the curb face band, m", "range": (0, 1.0)})
     obstacle_height: float = field(default=0.25, metadata={"help": "ground points this far above their surface are left unlabelled, m", "range": (0, 5.0)})
     road_intensity_ratio: float = field(default=2.0, metadata={"help": "a strip this many times brighter than the road's asphalt (lower-quartile intensity) is not road; 0 = ignore intensity", "range": (0, 100.0), "strict_lower": False})
-    material_change: float = field(default=0.25, metadata={"help": "relative change of intensity that ends a sidewalk (paving to grass at the same height); 0 = ignore. Above the 8-bit step of a dark surface (1/255 of 0.13 is 3 %)", "range": (0, 10.0), "strict_lower": False})
+    material_change: float = field(default=0.25, metadata={"help": "relative change of intensity that ends a sidewalk (paving to grass at the same height); 0 = ignore. Above the 8-bit step of a dark surface (1/255 of 0.13 is 3 percent)", "range": (0, 10.0), "strict_lower": False})
     grass_contrast: float = field(default=0.3, metadata={"help": "a sidewalk cell or point this much brighter (relative) than the frame's paving (the cells just behind its curbs) is other ground (grass); 0 = ignore", "range": (0, 10.0), "strict_lower": False})
+    branch_step: float = field(default=10.0, metadata={"help": "without a given axis, angle between the candidate axes tried for side roads of a junction, degrees; 0 = one PCA axis (the paper)", "range": (0, 90.0), "strict_lower": False})
+    branch_reach: float = field(default=20.0, metadata={"help": "distance from the sensor a candidate axis must stay on road over to count as a side road, m", "range": (0, 200.0)})
+    branch_leftover: float = field(default=0.1, metadata={"help": "side roads are searched when more than this fraction of the ground is left as other ground by the main axis", "range": (0, 1.0), "strict_lower": False})
     min_points: int = field(default=50, metadata={"help": "ground points a frame needs to be split", "range": (1, None)})
 
     def __post_init__(self):
@@ -112,6 +115,7 @@ class FrameSplit:
     # segment a sidewalk starts or ends, finer than the segment itself.
     segment_walk_extent: dict[str, np.ndarray] = field(default_factory=dict)
     strip_angles: dict[str, np.ndarray] = field(default_factory=dict)  # the paper's adjacent-normal angles, rad
+    branches: list[float] = field(default_factory=list)  # side-road axis directions found (rad, sensor frame)
 
     def apply(self, cloud: Cloud) -> Cloud:
         """A copy of ``cloud`` with the new classification."""
@@ -261,7 +265,178 @@ def split_frame(cloud: Cloud, ground_mask, params: RoadParams = RoadParams(), ax
     the origin; ``ground_mask`` marks its ground points (e.g. ``classify_ground(cloud).mask``);
     ``axis`` is None (PCA of the ground, the paper), a direction 2-vector, or a polyline of the
     trajectory near this frame in the same coordinates.
+
+    With ``axis`` None the frame may be a junction, where one axis leaves the side roads as other
+    ground; then the side roads are searched (:func:`_add_branches`). The sides, curbs and segments
+    reported stay those of the main axis.
     """
+    main = _split_axis(cloud, ground_mask, params, axis)
+    if axis is None and params.branch_step > 0 and main.status == "ok":
+        _add_branches(cloud, np.asarray(ground_mask, bool), params, main)
+    return main
+
+
+def _segment_on_road(fs: FrameSplit, ground: np.ndarray, p: RoadParams):
+    """Per segment of a split, whether its axis runs on road (most ground within ``seed_band`` of it is road);
+    also each point's segment (-1 off the analysed ground)."""
+    n_seg = int(np.ceil(2 * p.max_along / p.segment_length))
+    with np.errstate(invalid="ignore"):
+        ok = ground & np.isfinite(fs.s) & (np.abs(fs.s) < p.max_along)
+    seg = np.full(fs.s.size, -1, np.int64)
+    seg[ok] = np.clip(((fs.s[ok] + p.max_along) / p.segment_length).astype(np.int64), 0, n_seg - 1)
+    near = ok & (np.abs(fs.d) < p.seed_band)
+    total = np.bincount(seg[near], minlength=n_seg)
+    road = np.bincount(seg[near], fs.classification[near] == classes.ROAD, minlength=n_seg)
+    on = np.where(total >= 10, road >= 0.7 * total, np.nan)  # NaN: too few points to tell
+    return on, seg
+
+
+def _smooth_segments(fs: FrameSplit, seg: np.ndarray, z: np.ndarray, p: RoadParams) -> np.ndarray:
+    """Per segment, whether the ground within ``seed_band`` of the axis is a smooth surface: the robust
+    spread of its heights about a plane fitted there below ``roughness_threshold``."""
+    n_seg = int(np.ceil(2 * p.max_along / p.segment_length))
+    out = np.zeros(n_seg, bool)
+    near = (seg >= 0) & (np.abs(np.nan_to_num(fs.d, nan=np.inf)) < p.seed_band)
+    idx = np.flatnonzero(near)
+    order = idx[np.argsort(seg[idx], kind="stable")]
+    bounds = np.searchsorted(seg[order], np.arange(n_seg + 1))
+    for g in range(n_seg):
+        k = order[bounds[g]:bounds[g + 1]]
+        if k.size < 10:
+            continue
+        A = np.column_stack([np.ones(k.size), fs.s[k], fs.d[k]])
+        coef, *_ = np.linalg.lstsq(A, z[k], rcond=None)
+        r = z[k] - A @ coef
+        out[g] = 1.4826 * np.median(np.abs(r - np.median(r))) < p.roughness_threshold
+    return out
+
+
+def _main_along(fs: FrameSplit, seg: np.ndarray, main_cls: np.ndarray, p: RoadParams):
+    """Per segment of a candidate axis, what the main axis found along it: sidewalk or curb (a plateau
+    beside the main road is smooth too, and a run along it would call it road), or mostly road."""
+    n_seg = int(np.ceil(2 * p.max_along / p.segment_length))
+    near = (seg >= 0) & (np.abs(np.nan_to_num(fs.d, nan=np.inf)) < p.seed_band)
+    total = np.maximum(np.bincount(seg[near], minlength=n_seg), 1)
+    raised = np.bincount(seg[near], np.isin(main_cls[near], (classes.SIDEWALK, classes.CURB)), minlength=n_seg)
+    road = np.bincount(seg[near], main_cls[near] == classes.ROAD, minlength=n_seg)
+    return raised > 0.3 * total, road > 0.5 * total
+
+
+def _meets_main_road(xyz, fs: FrameSplit, seg: np.ndarray, main_cls: np.ndarray, angle: float, sign: float,
+                     p: RoadParams) -> bool:
+    """Whether a candidate axis starts at the main road's level: its first seen segment on that side,
+    against the main road's points at the same range and within 30 degrees of its direction (a plateau
+    at sidewalk height beyond the main road is smooth too, but raised)."""
+    n_seg = int(np.ceil(2 * p.max_along / p.segment_length))
+    near = (seg >= 0) & (np.abs(np.nan_to_num(fs.d, nan=np.inf)) < p.seed_band) & (sign * np.nan_to_num(fs.s) > 0)
+    if near.sum() < 10:
+        return False
+    order = range(n_seg // 2, n_seg) if sign > 0 else range(n_seg // 2 - 1, -1, -1)
+    for g in order:
+        first = near & (seg == g)
+        if first.sum() >= 10:
+            break
+    else:
+        return False
+    r = np.hypot(xyz[:, 0], xyz[:, 1])
+    lo, hi = r[first].min(), r[first].max()
+    az = np.arctan2(xyz[:, 1], xyz[:, 0])
+    road = (main_cls == classes.ROAD) & (r >= lo - 1.0) & (r <= hi + 1.0) & (np.abs(np.angle(np.exp(1j * (az - angle)))) < np.deg2rad(30))
+    if road.sum() < 10:
+        return False
+    return abs(float(np.median(xyz[first, 2]) - np.median(xyz[road, 2]))) < p.min_step
+
+
+def _reach(on_road: np.ndarray, p: RoadParams) -> tuple[float, float]:
+    """How far from the sensor an axis stays on road, forward (+s) and backward (-s). ``on_road`` is 1,
+    0 or NaN (unseen: the blind circle under the sensor, a car); up to two unseen segments and, after
+    the first road segment, one off-road segment are passed over."""
+    n_seg = on_road.size
+    mid = n_seg // 2
+    out = []
+    for idx in (range(mid, n_seg), range(mid - 1, -1, -1)):
+        reach, miss, unseen = 0.0, 0, 0
+        for k, g in enumerate(idx):
+            if not np.isfinite(on_road[g]):
+                unseen += 1
+                if unseen > 2:
+                    break
+                continue
+            unseen = 0
+            if on_road[g] > 0.5:
+                reach, miss = (k + 1) * p.segment_length, 0
+            else:
+                miss += 1
+                if miss > 1 or reach == 0.0:
+                    break
+        out.append(reach)
+    return out[0], out[1]
+
+
+def _add_branches(cloud: Cloud, ground: np.ndarray, p: RoadParams, main: FrameSplit) -> None:
+    """Side roads of a junction: axes through the sensor every ``branch_step``; one whose axis stays on
+    road for ``branch_reach`` (and is the best within 2.5 steps of the others) is a side road. Ground
+    the main axis left as other ground, or read from a segment whose axis is off the road, takes the
+    label of the side road whose direction is nearest its azimuth. Updates ``main`` in place."""
+    cls = main.classification
+    left = ground & (cls == classes.GROUND)
+    if left.sum() <= p.branch_leftover * ground.sum():
+        return
+    a0 = float(np.arctan2(main.axis_direction[1], main.axis_direction[0]))
+    on0, seg0 = _segment_on_road(main, ground, p)
+    trusted = (seg0 >= 0) & (on0[np.maximum(seg0, 0)] > 0.5)
+    rays, runs = [], {}
+    for k, delta in enumerate(np.deg2rad(np.arange(p.branch_step, 180.0 - 1e-9, p.branch_step))):
+        a = a0 + delta
+        run = _split_axis(cloud, ground, p, np.array([np.cos(a), np.sin(a)]))
+        if run.status != "ok":
+            continue
+        runs[k] = run
+        on, seg = _segment_on_road(run, ground, p)
+        # The run calls whatever lies along its axis road; a side road must also be smooth there
+        # (asphalt, not the rough terrain or grass beside the main road).
+        raised, main_road = _main_along(run, seg, cls, p)
+        good = main_road | (_smooth_segments(run, seg, cloud.xyz[:, 2], p) & ~raised)
+        fwd, back = _reach(np.where(np.isfinite(on), (on > 0.5) & good, np.nan), p)
+        for ang, reach, sign in ((a, fwd, 1.0), (a + np.pi, back, -1.0)):
+            meets = reach >= p.branch_reach and _meets_main_road(cloud.xyz, run, seg, cls, ang, sign, p)
+            rays.append((ang, reach, k, meets))
+    # A side road must leave the main axis at an angle; a main direction that runs off the road soon
+    # (the far side of a junction) owns no points.
+    chosen = [(a0, None), (a0 + np.pi, None)]
+    n_main = len(chosen)
+    main_owns = [r >= p.branch_reach for r in _reach(on0, p)]
+    sep = 2.5 * np.deg2rad(p.branch_step)
+    # Rank by the reach with half the neighbours' reach added: the axis nearest a side road's centre
+    # line wins over one that grazes its corner.
+    angles = np.array([x[0] for x in rays])
+    reach = np.array([x[1] for x in rays])
+    score = reach.copy()
+    step = np.deg2rad(p.branch_step)
+    for i, a in enumerate(angles):
+        gap = np.abs(np.angle(np.exp(1j * (angles - a))))
+        score[i] += 0.5 * reach[(gap > 0.5 * step) & (gap < 1.5 * step)].sum()
+    for i in np.lexsort((-reach, -score)):
+        a, r, k, meets = rays[i]
+        if not meets:
+            continue
+        if all(abs(np.angle(np.exp(1j * (a - c)))) > sep for c, _ in chosen):
+            chosen.append((a, k))
+    if len(chosen) == n_main:
+        return
+    az = np.arctan2(cloud.xyz[:, 1], cloud.xyz[:, 0])
+    gaps = np.array([np.abs(np.angle(np.exp(1j * (az - c)))) for c, _ in chosen])
+    gaps[:n_main][~np.asarray(main_owns)] = np.inf
+    owner = np.argmin(gaps, axis=0)
+    take = left | (ground & ~trusted)
+    for i, (a, k) in enumerate(chosen[n_main:], start=n_main):
+        m = take & (owner == i)
+        cls[m] = runs[k].classification[m]
+        main.branches.append(float(np.angle(np.exp(1j * a))))
+
+
+def _split_axis(cloud: Cloud, ground_mask, params: RoadParams, axis) -> FrameSplit:
+    """:func:`split_frame` along one axis."""
     from .strips import adjacent_angles, cell_statistics, scan_all  # numba: loaded on first use
 
     ground = _check_inputs(cloud, ground_mask)
@@ -664,13 +839,20 @@ def _label_points(s, d, h, side_of, seg, strip, inside, strip_labels, curb_line,
         # (a junction mouth, a side street beyond a rough corner cell), grass-bright paving is grass.
         asphalt, paving = materials
         dark = intensity < p.road_intensity_ratio * asphalt
+        bright = intensity > paving * (1.0 + p.grass_contrast)
+        # A point's intensity scatters more than its cell's (a 64-beam scanner's lasers differ in
+        # gain): the per-point grass rule holds only where it leaves the paving behind the curbs alone.
+        with np.errstate(invalid="ignore"):
+            behind = walk & has_curb & (ad - curb > 0.3) & (ad - curb < 1.5)
+        bright_ok = behind.sum() < 20 or bright[behind].mean() < 0.1
+        log.debug("per-point grass rule %s (%.2f of the paving grass-bright)", "on" if bright_ok else "off",
+                  bright[behind].mean() if behind.any() else 0.0)
         base = np.where(np.isfinite(rr0), rr0, 0.0)
         low = (h - base < 0.5 * p.max_curb_height) & (h - base > -p.max_curb_height)
         to_road = inside & dark & low & ~road
         road |= to_road
         walk &= ~to_road
-        if p.grass_contrast > 0:
-            bright = intensity > paving * (1.0 + p.grass_contrast)
+        if bright_ok and p.grass_contrast > 0:
             off_curb = ~(has_curb & (np.abs(ad - curb) < p.curb_face_tolerance + 0.1))
             walk &= ~(bright & off_curb)
     out[road] = classes.ROAD
