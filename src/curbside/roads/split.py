@@ -386,7 +386,11 @@ def _add_branches(cloud: Cloud, ground: np.ndarray, p: RoadParams, main: FrameSp
     on0, seg0 = _segment_on_road(main, ground, p)
     trusted = (seg0 >= 0) & (on0[np.maximum(seg0, 0)] > 0.5)
     rays, runs = [], {}
-    for k, delta in enumerate(np.deg2rad(np.arange(p.branch_step, 180.0 - 1e-9, p.branch_step))):
+    deltas = np.deg2rad(np.arange(p.branch_step, 180.0 - 1e-9, p.branch_step))
+    worth = _road_like_axes(cloud.xyz, cloud.get("intensity"), left, cls == classes.ROAD, a0 + deltas, p) > 0
+    for k, delta in enumerate(deltas):
+        if not worth[k]:
+            continue  # no smooth ground at road level along this axis: a full split would find nothing
         a = a0 + delta
         run = _split_axis(cloud, ground, p, np.array([np.cos(a), np.sin(a)]))
         if run.status != "ok":
@@ -433,6 +437,49 @@ def _add_branches(cloud: Cloud, ground: np.ndarray, p: RoadParams, main: FrameSp
         m = take & (owner == i)
         cls[m] = runs[k].classification[m]
         main.branches.append(float(np.angle(np.exp(1j * a))))
+
+
+def _road_like_axes(xyz: np.ndarray, intensity, left: np.ndarray, road: np.ndarray, angles: np.ndarray,
+                    p: RoadParams) -> np.ndarray:
+    """Cheap screen before the full split per candidate axis (each costs a whole split): the
+    number of road-like points supporting each axis (0 = not worth a split).
+
+    An axis is worth splitting along when, in either direction, the ground the main axis left
+    over forms a band at the main road's level that is smooth and, where intensity exists, not
+    much brighter than the main road: what a side road looks like. Terrain a curb-height above
+    the road, rough ground and bright grass verges are screened out.
+    """
+    out = np.zeros(len(angles), dtype=np.int64)
+    near_road = road & (np.hypot(xyz[:, 0], xyz[:, 1]) < 15.0)
+    if near_road.sum() < 10 or left.sum() < 10:
+        return out
+    z_road = float(np.median(xyz[near_road, 2]))
+    bright = None
+    if intensity is not None:
+        road_intensity = float(np.median(intensity[near_road]))
+        if road_intensity > 0:
+            bright = intensity[left].astype(np.float64) / road_intensity
+    pts = xyz[left]
+    r = np.hypot(pts[:, 0], pts[:, 1])
+    az = np.arctan2(pts[:, 1], pts[:, 0])
+    level = max(2.0 * p.min_step, 0.1)
+    for k, a in enumerate(angles):
+        for direction in (a, a + np.pi):
+            off = az - direction
+            t, perp = r * np.cos(off), r * np.sin(off)
+            band = (np.abs(perp) < 1.5) & (t > 3.0) & (t < p.branch_reach + 10.0)
+            if band.sum() < 20:
+                continue
+            if bright is not None and float(np.median(bright[band])) > 1.5:
+                continue  # much brighter than the road: grass or paving, not asphalt
+            z, tt = pts[band, 2], t[band]
+            if abs(float(np.median(z)) - z_road) > level + 0.02 * float(np.median(tt)):  # allow a 2 % grade
+                continue
+            slope, icept = np.polyfit(tt, z, 1)
+            resid = z - (slope * tt + icept)
+            if 1.4826 * float(np.median(np.abs(resid - np.median(resid)))) < 2.0 * p.roughness_threshold:
+                out[k] = max(out[k], int(band.sum()))
+    return out
 
 
 def _split_axis(cloud: Cloud, ground_mask, params: RoadParams, axis) -> FrameSplit:
