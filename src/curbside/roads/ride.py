@@ -21,6 +21,7 @@ import numpy as np
 
 from ..cloud import Cloud
 from ..errors import DataError, InputFileError
+from ..transforms import rotation_rpy
 from ..io import atomic_output
 from .split import SIDES, FrameSplit, RoadParams, split_frame
 
@@ -61,23 +62,6 @@ class Poses:
             raise DataError(f"poses file has {len(self.matrices)} poses for {n_frames} frames and no frame ids "
                             "or times to match them: the poses do not belong to these frames")
         return self.matrices
-
-
-def rotation_rpy(roll, pitch, yaw) -> np.ndarray:
-    """R = Rz(yaw) Ry(pitch) Rx(roll), shaped (..., 3, 3) (the GNSS/INS convention)."""
-    roll, pitch, yaw = (np.asarray(a, dtype=np.float64) for a in (roll, pitch, yaw))
-    cr, sr, cp, sp, cy, sy = np.cos(roll), np.sin(roll), np.cos(pitch), np.sin(pitch), np.cos(yaw), np.sin(yaw)
-    R = np.empty(np.shape(roll) + (3, 3))
-    R[..., 0, 0] = cy * cp
-    R[..., 0, 1] = cy * sp * sr - sy * cr
-    R[..., 0, 2] = cy * sp * cr + sy * sr
-    R[..., 1, 0] = sy * cp
-    R[..., 1, 1] = sy * sp * sr + cy * cr
-    R[..., 1, 2] = sy * sp * cr - cy * sr
-    R[..., 2, 0] = -sp
-    R[..., 2, 1] = cp * sr
-    R[..., 2, 2] = cp * cr
-    return R
 
 
 def read_poses(path) -> Poses:
