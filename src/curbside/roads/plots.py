@@ -27,6 +27,10 @@ def top_view(xyz: np.ndarray, codes: np.ndarray, path, curb_lines: dict | None =
     if n > max_points:
         idx = np.sort(np.random.default_rng(seed).choice(n, max_points, replace=False))
     xyz, codes = xyz[idx], np.asarray(codes)[idx]
+    # national coordinates make unreadable ticks: plot relative to a round origin, said on the axes
+    origin = np.floor(xyz[:, :2].min(axis=0) / 100.0) * 100.0 if n else np.zeros(2)
+    xyz = xyz - np.array([origin[0], origin[1], 0.0])
+    curb_lines = {side: [np.asarray(r)[:, :2] - origin for r in runs] for side, runs in (curb_lines or {}).items()}
     fam = np.isin(codes, (classes.GROUND, classes.ROAD, classes.SIDEWALK, classes.CURB))
     fig, ax = plt.subplots(figsize=(10, 10))
     for sel, size in ((~fam, 0.3), (fam, 0.6)):
@@ -40,9 +44,17 @@ def top_view(xyz: np.ndarray, codes: np.ndarray, path, curb_lines: dict | None =
     for c in present:
         ax.scatter([], [], s=20, color=classes.color_table([c])[0], label=classes.name_of(c))
     ax.legend(loc="upper right", markerscale=1.5, fontsize=8)
+    street = np.isin(codes, (classes.ROAD, classes.SIDEWALK, classes.CURB))
+    if street.sum() > 100:
+        # frame the street, not the far terrain the scanner also saw
+        lo, hi = np.percentile(xyz[street, :2], [0.5, 99.5], axis=0)
+        pad = 10.0 + 0.05 * float((hi - lo).max())
+        ax.set_xlim(lo[0] - pad, hi[0] + pad)
+        ax.set_ylim(lo[1] - pad, hi[1] + pad)
     ax.set_aspect("equal")
-    ax.set_xlabel("x (m)")
-    ax.set_ylabel("y (m)")
+    ax.set_xlabel(f"x - {origin[0]:.0f} (m)" if origin[0] else "x (m)")
+    ax.set_ylabel(f"y - {origin[1]:.0f} (m)" if origin[1] else "y (m)")
+    ax.grid(alpha=0.25)
     ax.set_title(title or "road / sidewalk split, top view")
     return _save(fig, plt, path)
 
