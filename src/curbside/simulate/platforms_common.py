@@ -6,10 +6,7 @@ platforms do not depend on how the scene is built.
 """
 from __future__ import annotations
 
-import csv
 import datetime as _dt
-import io
-import json
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -17,7 +14,8 @@ import numpy as np
 
 from .. import classes
 from ..errors import DataError
-from ..io import atomic_output
+from . import truth
+from .truth import write_text  # noqa: F401 - platforms write text through pc.write_text
 
 # RD New + NAP height: the national frame of the Dutch AHN and of GNSS control points in the seed paper.
 NATIONAL_CRS = "EPSG:7415"
@@ -344,23 +342,13 @@ def scene_json(scene) -> dict | None:
 
 
 # -- files ------------------------------------------------------------------------------------
-def write_text(path, text: str) -> Path:
-    with atomic_output(path) as tmp:
-        Path(tmp).write_text(text, encoding="utf-8")
-    return Path(path)
-
-
 def write_json(path, obj) -> Path:
-    return write_text(path, json.dumps(obj, indent=2, default=_json_default) + "\n")
+    return truth.write_json(path, obj, indent=2)
 
 
 def write_csv(path, header: list[str], rows) -> Path:
-    buf = io.StringIO()
-    writer = csv.writer(buf, lineterminator="\n")
-    writer.writerow(header)
-    for row in rows:
-        writer.writerow([_csv_value(v) for v in row])
-    return write_text(path, buf.getvalue())
+    """The simulator's CSV writer, with trailing zeros trimmed (control points, flight lines)."""
+    return truth.write_csv(path, header, rows, fmt=_csv_value)
 
 
 def _csv_value(v):
@@ -371,20 +359,6 @@ def _csv_value(v):
     if isinstance(v, (bool, np.bool_)):
         return int(v)
     return v
-
-
-def _json_default(obj):
-    if isinstance(obj, np.ndarray):
-        return obj.tolist()
-    if isinstance(obj, (np.integer,)):
-        return int(obj)
-    if isinstance(obj, (np.floating,)):
-        return float(obj)
-    if isinstance(obj, (np.bool_,)):
-        return bool(obj)
-    if isinstance(obj, (_dt.date, _dt.datetime)):
-        return obj.isoformat()
-    raise TypeError(f"cannot write {type(obj).__name__} to JSON")
 
 
 GPS_EPOCH = _dt.datetime(1980, 1, 6, tzinfo=_dt.timezone.utc)

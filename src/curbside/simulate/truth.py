@@ -7,6 +7,7 @@ and dropped before the next.
 from __future__ import annotations
 
 import csv
+import datetime as dt
 import io
 import json
 import logging
@@ -42,12 +43,13 @@ def _fmt(v):
     return v
 
 
-def write_csv(path, header, rows) -> Path:
+def write_csv(path, header, rows, fmt=_fmt) -> Path:
+    """CSV with a header; ``fmt`` turns each value into what the file holds."""
     buf = io.StringIO()
     w = csv.writer(buf, lineterminator="\n")
     w.writerow(header)
     for row in rows:
-        w.writerow([_fmt(v) for v in row])
+        w.writerow([fmt(v) for v in row])
     return write_text(path, buf.getvalue())
 
 
@@ -60,11 +62,13 @@ def _json_default(obj):
         return float(obj)
     if isinstance(obj, np.bool_):
         return bool(obj)
+    if isinstance(obj, (dt.date, dt.datetime)):
+        return obj.isoformat()
     raise TypeError(f"cannot write {type(obj).__name__} to JSON")
 
 
-def write_json(path, obj) -> Path:
-    return write_text(path, json.dumps(obj, indent=1, default=_json_default) + "\n")
+def write_json(path, obj, indent: int = 1) -> Path:
+    return write_text(path, json.dumps(obj, indent=indent, default=_json_default) + "\n")
 
 
 def write_poses(path, table) -> Path:
