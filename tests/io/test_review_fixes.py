@@ -58,3 +58,12 @@ def test_nan_and_absurd_ground_parameters():
         classify_ground(cloud, "smrf", SMRFParams(cell=1e-5))
     with pytest.raises(ParameterError, match="cloth_resolution"):
         classify_ground(cloud, "csf", CSFParams(cloth_resolution=1e-4))
+
+
+def test_output_that_is_the_input_is_refused_even_through_a_link(tmp_path):
+    src = curbside.write(Cloud(np.zeros((2, 3))), tmp_path / "a.laz")
+    (tmp_path / "link.laz").symlink_to(src)
+    for out in (src, tmp_path / "link.laz"):
+        with pytest.raises(InputFileError, match="never overwrites its input"):
+            check_writable(out, inputs=[src])
+    assert check_writable(tmp_path / "b.laz", inputs=[src]) == tmp_path / "b.laz"

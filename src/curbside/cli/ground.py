@@ -80,11 +80,9 @@ def run(args) -> int:
         raise ParameterError(f"--dtm {args.dtm}: the DTM is written as .asc (ESRI ASCII grid) or .npz; "
                              "GeoTIFF needs rasterio, which is not installed")
     src, dst = Path(args.input), Path(args.output)
-    if dst.exists() and src.exists() and dst.resolve() == src.resolve():
-        raise InputFileError(f"{dst}: output would overwrite the input; choose another OUT")
-    check_writable(dst)
+    check_writable(dst, inputs=[src])
     if args.dtm:
-        check_writable(args.dtm)
+        check_writable(args.dtm, inputs=[src])
     cloud = curbside.read(src)
     result = classify_ground(cloud, args.method, params)
     curbside.write(apply_ground(cloud, result), dst)

@@ -48,9 +48,10 @@ def run(args) -> int:
     if args.poses:
         raise InputFileError("--poses needs a folder of frames or a .pcap, not a single frame")
     out = Path(args.output)
-    if out.resolve() == src.resolve():
-        raise InputFileError(f"{out}: output would overwrite the input; pick another name")
     from .. import write
+    from ..io.registry import check_writable
+
+    check_writable(out, inputs=[src])
 
     cloud = ride.read_frame(src)
     mask = ride.ground_function(args.ground)(cloud)

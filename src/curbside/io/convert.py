@@ -13,13 +13,6 @@ STREAMING_INPUTS = ("las", "copc")
 CHUNK_POINTS = 2_000_000
 
 
-def _same_file(a: Path, b: Path) -> bool:
-    try:
-        return a.resolve() == b.resolve() or (b.exists() and a.samefile(b))
-    except OSError:
-        return False
-
-
 def convert(src, dst, crs=None, assign_crs=None, chunk_points: int = CHUNK_POINTS) -> dict:
     """Convert ``src`` to ``dst`` (formats from the extensions); returns a small report.
 
@@ -29,10 +22,8 @@ def convert(src, dst, crs=None, assign_crs=None, chunk_points: int = CHUNK_POINT
 
     src, dst = Path(src), Path(dst)
     check_readable(src)
-    if _same_file(src, dst):
-        raise InputFileError(f"{dst}: output is the input file; curbside never overwrites its input, pick another name")
     in_fmt, out_fmt = detect_format(src), detect_format(dst)
-    check_writable(dst)  # fail before the work, not after it
+    check_writable(dst, inputs=[src])  # fail before the work, not after it
     target = parse_crs(crs) if crs is not None else None
     assigned = parse_crs(assign_crs) if assign_crs is not None else None
 

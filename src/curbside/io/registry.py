@@ -89,12 +89,16 @@ def check_readable(path) -> Path:
     return p
 
 
-def check_writable(path) -> Path:
-    """Raise a one-line error when ``path`` cannot become a file; create its folder if needed.
+def check_writable(path, inputs=()) -> Path:
+    """Raise a one-line error when ``path`` cannot become a file or is one of ``inputs``;
+    create its folder if needed.
 
     Commands call this before long work so a bad output path fails at once, not after it.
     """
     path = Path(path)
+    for src in inputs:
+        if _same_file(Path(src), path):
+            raise InputFileError(f"{path}: output is the input file; curbside never overwrites its input, pick another name")
     if path.is_dir():
         raise InputFileError(f"{path}: is a folder; give a file name for the output")
     parent = path.parent
@@ -108,6 +112,13 @@ def check_writable(path) -> Path:
     except OSError as exc:
         raise InputFileError(f"{path}: cannot create its folder ({exc.strerror})") from None
     return path
+
+
+def _same_file(a: Path, b: Path) -> bool:
+    try:
+        return a.resolve() == b.resolve() or (a.exists() and b.exists() and a.samefile(b))
+    except OSError:
+        return False
 
 
 def read(path, format: str | None = None, **kwargs):
