@@ -74,6 +74,7 @@ class RoadParams:
     branch_step: float = field(default=10.0, metadata={"help": "without a given axis, angle between the candidate axes tried for side roads of a junction, degrees; 0 = one PCA axis (the paper)", "range": (0, 90.0), "strict_lower": False})
     branch_reach: float = field(default=20.0, metadata={"help": "distance from the sensor a candidate axis must stay on road over to count as a side road, m", "range": (0, 200.0)})
     branch_leftover: float = field(default=0.1, metadata={"help": "side roads are searched when more than this fraction of the ground is left as other ground by the main axis", "range": (0, 1.0), "strict_lower": False})
+    open_road: float = field(default=12.0, metadata={"help": "a side whose road runs this far without an edge has no sidewalk; short of it with no edge seen, presence is unknown, m", "range": (0, 100.0)})
     min_points: int = field(default=50, metadata={"help": "ground points a frame needs to be split", "range": (1, None)})
 
     def __post_init__(self):
@@ -326,6 +327,8 @@ def _split_axis(cloud: Cloud, ground_mask, params: RoadParams, axis) -> FrameSpl
     seg = np.clip(((s + p.max_along) / p.segment_length).astype(np.int64), 0, n_seg - 1)
     cell = np.where(inside, (side_of * n_seg + seg) * n_strip + strip, -1)
     inten = _intensity(cloud, gidx)
+    if inten is not None:
+        inten = _per_asphalt(inten, np.hypot(xyz[:, 0], xyz[:, 1]), inside & (np.abs(d) < p.seed_band) & (np.abs(h) < 0.5 * p.min_step))
     stats = cell_statistics(cell, s, np.abs(d), h, (2, n_seg, n_strip), p.outlier_k, p.min_band,
                             p.min_strip_points, p.max_outlier_fraction, min_plane_extent=1.0, intensity=inten)
     noise = _intensity_noise(stats)
@@ -353,19 +356,20 @@ def _split_axis(cloud: Cloud, ground_mask, params: RoadParams, axis) -> FrameSpl
     seg_walk_level = np.full((2, n_seg), np.nan)
     seg_present = np.full((2, n_seg), np.nan)  # 1 sidewalk, 0 none, NaN unknown
     side_ok = np.array([side_status[sd] == "ok" for sd in SIDES])
-    (strip_labels, curb_k, road_ref, walk_level, seg_raised, after_gap, seen) = scan_all(
+    (strip_labels, curb_k, road_ref, walk_level, seg_raised, after_gap, seen, end_kind, road_end, by_step) = scan_all(
         side_ok, stats.valid, stats.level, stats.rough, np.nan_to_num(angles, nan=0.0), centers, p.min_step,
         p.max_curb_height, p.roughness_threshold, theta, p.persist_strips, window, p.max_cross_slope, max_gap, bright,
         ramp_strips, stats.intensity, material_change)
     # Materials: with intensity that tells asphalt from paving, a "sidewalk" as bright as grass is
     # grass (the first surface a segment sees may be the terrain beyond a sidewalk), and the
     # per-point labels below use the same references.
-    materials = _material_refs(stats, strip_labels, curb_k, seen, centers, p, noise)
+    materials = _material_refs(stats, strip_labels, np.where(by_step, curb_k, -1), seen, centers, p, noise)
     if materials is not None and p.grass_contrast > 0:
         grass = stats.valid & np.isfinite(stats.intensity) & (stats.intensity > materials[1] * (1.0 + p.grass_contrast))
         strip_labels, curb_k = _end_walk_at(strip_labels, grass, stats.valid, curb_k)
     seg_present[seen] = np.where((strip_labels == _WALK).any(axis=-1), 1.0, 0.0)[seen]
     seg_present[_ended_in_gap(strip_labels, stats.valid, seen, max_gap)] = np.nan
+    seg_present[_hidden_edge(strip_labels, seen, end_kind, road_end, p)] = np.nan
     seg_walk_level[seen] = walk_level[seen]
     found = seen & (curb_k >= 0) & ~after_gap
     seg_road_ref[found] = road_ref[found]
@@ -456,6 +460,18 @@ def _ended_in_gap(strip_labels: np.ndarray, valid: np.ndarray, seen: np.ndarray,
     return out
 
 
+def _hidden_edge(strip_labels: np.ndarray, seen: np.ndarray, end_kind: np.ndarray, road_end: np.ndarray,
+                 p: RoadParams) -> np.ndarray:
+    """(side, segment) seen without a sidewalk whose road edge was never seen: the road ended at
+    something taller than a curb (a parked or passing car, a wall: a sidewalk may lie behind it), or
+    the data ran out while still on the road short of ``open_road`` metres. Their presence is unknown,
+    not "none"; neighbouring segments and frames decide."""
+    from .strips import END_NONE, END_OBSTACLE
+
+    none = seen & ~(strip_labels == _WALK).any(axis=-1)
+    return none & ((end_kind == END_OBSTACLE) | ((end_kind == END_NONE) & (road_end < p.open_road)))
+
+
 def _walk_extent(s: np.ndarray, side_of: np.ndarray, seg: np.ndarray, walk: np.ndarray, n_seg: int) -> np.ndarray:
     """(2, n_seg, 2) along-road min and max of the sidewalk points per side and segment (NaN = none)."""
     out = np.full((2 * n_seg, 2), np.nan)
@@ -483,6 +499,36 @@ def _intensity(cloud: Cloud, gidx: np.ndarray) -> np.ndarray | None:
             v = np.asarray(v, np.float64)[gidx]
             return v if np.isfinite(v).all() and np.ptp(v) > 0 else None
     return None
+
+
+def _per_asphalt(intensity: np.ndarray, r: np.ndarray, road: np.ndarray, bin_width: float = 2.0) -> np.ndarray:
+    """Intensity as a multiple of the road surface's at the same range.
+
+    Returned energy falls with range and incidence (grazing on flat ground far away), so raw
+    intensity mixes material with distance: concrete seen at 7 m and grass at 3 m can return the
+    same value. The road near the axis is seen at every range, so its median per range bin is the
+    sensor's own fall-off curve; dividing by it leaves the material (asphalt about 1, concrete and
+    grass several times brighter) whatever the sensor's gain model. Unchanged where the road is seen
+    at too few ranges to draw the curve.
+    """
+    ok = road & np.isfinite(intensity) & (intensity > 0)
+    if ok.sum() < 50:
+        return intensity
+    b = np.floor(r[ok] / bin_width).astype(np.int64)
+    n_bins = int(b.max()) + 1
+    order = np.argsort(b, kind="stable")
+    bounds = np.searchsorted(b[order], np.arange(n_bins + 1))
+    vals = intensity[ok][order]
+    centers, medians = [], []
+    for k in range(n_bins):
+        chunk = vals[bounds[k]:bounds[k + 1]]
+        if chunk.size >= 20:
+            centers.append((k + 0.5) * bin_width)
+            medians.append(np.median(chunk))
+    if len(centers) < 3 or min(medians) <= 0:
+        return intensity
+    curve = np.interp(r, np.array(centers), np.array(medians))
+    return intensity / curve
 
 
 def _intensity_noise(stats) -> float:
@@ -602,8 +648,9 @@ def _outer_edges(strip_labels: np.ndarray, centers: np.ndarray, width: float) ->
 def _material_refs(stats, strip_labels, curb_k, seen, centers, p: RoadParams, noise: float):
     """(asphalt, paving) intensity of this frame, or None where intensity cannot tell them apart.
 
-    Asphalt: the level cells near the axis; paving: the sidewalk cells just behind a found curb
-    (lower-quartile intensities). Both must be known and the paving clearly brighter than the road
+    Asphalt: the level cells near the axis; paving: the sidewalk cells just behind a curb found by
+    its height step (lower-quartile intensities; a "curb" found where the surface turned bright may
+    be a grass verge rising from the road, so it cannot say what paving looks like). Both must be known and the paving clearly brighter than the road
     (``road_intensity_ratio``), else intensity is noise or uncalibrated and is not used.
     """
     q = stats.intensity

@@ -364,13 +364,36 @@ def _rough_persists(valid, rough, k, n_more, thr):
 
 
 @njit(cache=True)
+def _obstacle_ahead(valid, level, k, n_look, max_curb):
+    """True if one of strip k and the next ``n_look`` valid strips stands higher than any curb."""
+    K = level.shape[0]
+    seen = 0
+    j = k
+    while j < K and seen <= n_look:
+        if valid[j]:
+            if level[j] > max_curb:
+                return True
+            seen += 1
+        j += 1
+    return False
+
+
+#: Why a lateral profile's road ended: it did not (data ran out on the road), at terrain (a drop,
+#: rough or grass-bright ground), or at something taller than a curb (a wall, a parked car).
+END_NONE, END_TERRAIN, END_OBSTACLE = 0, 1, 2
+
+
+@njit(cache=True)
 def scan_profile(valid, level, rough, angle, centers, min_step, max_curb, rough_thr, theta, persist, window, max_slope,
                  max_gap, bright, ramp_strips, inten, material_change):
     """Walk a lateral profile outward from the axis.
 
-    Returns (labels, curb_k, road_ref, walk_level, raised_start, curb_after_gap); labels per strip:
-    0 empty, 1 road, 2 sidewalk, 3 other ground. A curb found just after more than ``max_gap``
-    empty strips is real but its position is somewhere in the gap (``curb_after_gap``).
+    Returns (labels, curb_k, road_ref, walk_level, raised_start, curb_after_gap, end_kind, road_end);
+    labels per strip: 0 empty, 1 road, 2 sidewalk, 3 other ground. A curb found just after more
+    than ``max_gap`` empty strips is real but its position is somewhere in the gap
+    (``curb_after_gap``). ``end_kind`` says why the road ended without a sidewalk (END_*),
+    ``road_end`` is the outer edge of the last road strip (m; -1 without road), ``by_step`` whether
+    the curb was found by a height step (not by a bright ramp).
     """
     K = level.shape[0]
     labels = np.zeros(K, np.int8)
@@ -389,6 +412,10 @@ def scan_profile(valid, level, rough, angle, centers, min_step, max_curb, rough_
     n_more = persist - 1
     bc_i = np.empty(K)
     ni = 0
+    end_kind = END_NONE
+    by_step = False
+    ended = False
+    road_end = -1.0
     for k in range(K):
         if not valid[k]:
             continue
@@ -406,6 +433,9 @@ def scan_profile(valid, level, rough, angle, centers, min_step, max_curb, rough_
                 road_ref = 0.0
             elif _rough_persists(valid, rough, k, n_more, rough_thr):
                 state = 3
+                if not ended:
+                    ended = True
+                    end_kind = END_OBSTACLE if _obstacle_ahead(valid, level, k, persist, max_curb) else END_TERRAIN
             else:
                 state = 1
             nb = 0
@@ -417,6 +447,7 @@ def scan_profile(valid, level, rough, angle, centers, min_step, max_curb, rough_
                 state = 2
                 curb_k = k
                 after_gap = gap
+                by_step = True
                 road_ref = pred
                 # The sidewalk's level: the median of the plateau ahead (a ramp keeps rising for a while).
                 vals = np.empty(persist)
@@ -435,14 +466,23 @@ def scan_profile(valid, level, rough, angle, centers, min_step, max_curb, rough_
             if up and jump >= max_curb and _persists(valid, level, rough, k, n_more, pred + max_curb, big, big):
                 state = 3
                 labels[k] = 3
+                if not ended:
+                    ended = True
+                    end_kind = END_OBSTACLE
                 continue
             if jump < -min_step and _persists(valid, level, rough, k, n_more, -big, pred - min_step, big):
                 state = 3
                 labels[k] = 3
+                if not ended:
+                    ended = True
+                    end_kind = END_TERRAIN
                 continue
             if _rough_persists(valid, rough, k, n_more, rough_thr):
                 state = 3
                 labels[k] = 3
+                if not ended:
+                    ended = True
+                    end_kind = END_OBSTACLE if _obstacle_ahead(valid, level, k, persist, max_curb) else END_TERRAIN
                 continue
             if bright[k] and _flag_persists(valid, bright, k, n_more):
                 # Not asphalt any more: a ramp up to a sidewalk, or the end of the road.
@@ -458,6 +498,7 @@ def scan_profile(valid, level, rough, angle, centers, min_step, max_curb, rough_
                     state = 2
                     curb_k = k
                     after_gap = gap
+                    by_step = False
                     road_ref = pred
                     vals = np.empty(persist)
                     m = 0
@@ -474,8 +515,12 @@ def scan_profile(valid, level, rough, angle, centers, min_step, max_curb, rough_
                     continue
                 state = 3
                 labels[k] = 3
+                if not ended:
+                    ended = True
+                    end_kind = END_OBSTACLE if _obstacle_ahead(valid, level, k, persist, max_curb) else END_TERRAIN
                 continue
             labels[k] = 1
+            road_end = centers[k] + 0.5 * (centers[1] - centers[0]) if K > 1 else centers[k]
             road_level = pred
             # Only clearly level strips feed the road's extrapolation, so a ramp cannot drag it up.
             if abs(jump) <= 0.5 * min_step:
@@ -514,7 +559,7 @@ def scan_profile(valid, level, rough, angle, centers, min_step, max_curb, rough_
                 nb += 1
                 continue
             labels[k] = 3
-    return labels, curb_k, road_ref, walk_level, raised_start, after_gap
+    return labels, curb_k, road_ref, walk_level, raised_start, after_gap, end_kind, road_end, by_step
 
 
 
@@ -525,7 +570,8 @@ def scan_all(side_ok, valid, level, rough, angle, centers, min_step, max_curb, r
     """:func:`scan_profile` over every (side, segment) of the grid (arrays shaped (2, S, K)) in one call.
 
     Returns strip labels (2, S, K) and per (side, segment): curb strip (-1 none), road reference and
-    sidewalk level, raised start, curb after a gap, and whether the segment held any valid strip.
+    sidewalk level, raised start, curb after a gap, whether the segment held any valid strip, why
+    its road ended (END_*) and where (m), and whether its curb is a height step.
     """
     n_side, S, K = level.shape
     labels = np.zeros((n_side, S, K), np.int8)
@@ -535,6 +581,9 @@ def scan_all(side_ok, valid, level, rough, angle, centers, min_step, max_curb, r
     raised = np.zeros((n_side, S), np.bool_)
     after_gap = np.zeros((n_side, S), np.bool_)
     seen = np.zeros((n_side, S), np.bool_)
+    end_kind = np.zeros((n_side, S), np.int64)
+    road_end = np.full((n_side, S), -1.0)
+    by_step = np.zeros((n_side, S), np.bool_)
     for side in range(n_side):
         if not side_ok[side]:
             continue
@@ -542,7 +591,7 @@ def scan_all(side_ok, valid, level, rough, angle, centers, min_step, max_curb, r
             if not valid[side, g].any():
                 continue
             seen[side, g] = True
-            lab, ck, rr, wl, rs, ag = scan_profile(
+            lab, ck, rr, wl, rs, ag, ek, re, st = scan_profile(
                 valid[side, g], level[side, g], rough[side, g], angle[side, g], centers, min_step, max_curb, rough_thr,
                 theta, persist, window, max_slope, max_gap, bright[side, g], ramp_strips, inten[side, g],
                 material_change)
@@ -552,7 +601,10 @@ def scan_all(side_ok, valid, level, rough, angle, centers, min_step, max_curb, r
             walk_level[side, g] = wl
             raised[side, g] = rs
             after_gap[side, g] = ag
-    return labels, curb_k, road_ref, walk_level, raised, after_gap, seen
+            end_kind[side, g] = ek
+            road_end[side, g] = re
+            by_step[side, g] = st
+    return labels, curb_k, road_ref, walk_level, raised, after_gap, seen, end_kind, road_end, by_step
 
 
 @njit(cache=True)
