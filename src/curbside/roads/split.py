@@ -396,7 +396,7 @@ def _split_axis(cloud: Cloud, ground_mask, params: RoadParams, axis) -> FrameSpl
             curb = seg_curb[side].copy()
             if curve is not None:
                 fitted = np.polyval(curve, seg_centers)
-                bad = ~np.isfinite(curb) | (np.abs(curb - fitted) > 0.4)
+                bad = (~np.isfinite(curb) | (np.abs(curb - fitted) > 0.4)) & ~_consistent_curb_runs(curb)
                 curb[bad & present] = fitted[bad & present]
             curb[~present] = np.nan
             curb_line[side] = curb
@@ -601,6 +601,30 @@ def _smooth_presence(present: np.ndarray) -> np.ndarray:
     left = np.clip(right - 1, 0, known.size - 1)
     pick = np.where(np.abs(known[left] - idx) < np.abs(known[right] - idx), left, right)
     out[:] = kv[pick]
+    return out
+
+
+def _consistent_curb_runs(curb: np.ndarray, min_run: int = 3, tolerance: float = 0.4) -> np.ndarray:
+    """Segments whose own curb agrees (within ``tolerance``) with its neighbours' over a run of at least
+    ``min_run`` consecutive segments.
+
+    Such a run is a real change of the road's edge (a junction's side road, a widening, a parking
+    bay), not a noisy segment: the fitted curb line must not move it. At a junction a straight axis
+    runs down one road ahead and into another behind, and the fit follows whichever holds the segments
+    nearest the sensor.
+    """
+    out = np.zeros(curb.size, bool)
+    g = 0
+    while g < curb.size:
+        if not np.isfinite(curb[g]):
+            g += 1
+            continue
+        end = g + 1
+        while end < curb.size and np.isfinite(curb[end]) and abs(curb[end] - curb[end - 1]) < tolerance:
+            end += 1
+        if end - g >= min_run:
+            out[g:end] = True
+        g = end
     return out
 
 

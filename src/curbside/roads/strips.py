@@ -416,6 +416,8 @@ def scan_profile(valid, level, rough, angle, centers, min_step, max_curb, rough_
     by_step = False
     ended = False
     road_end = -1.0
+    resume_walk = False  # the sidewalk was interrupted (rough patch, obstacle), not ended
+    walk_resume_level = 0.0
     for k in range(K):
         if not valid[k]:
             continue
@@ -530,11 +532,20 @@ def scan_profile(valid, level, rough, angle, centers, min_step, max_curb, rough_
         elif state == 2:
             pred = _predict(bc, bl, nb, centers[k], window, max_slope, walk_level)
             jump = level[k] - pred
-            if (jump < -min_step and _persists(valid, level, rough, k, n_more, -big, pred - min_step, big)) or (
-                jump > 2.0 * min_step and _persists(valid, level, rough, k, n_more, pred + 2.0 * min_step, big, big)
-            ) or _rough_persists(valid, rough, k, n_more, rough_thr) or (
-                material_change > 0 and _material_changes(valid, inten, bc_i, ni, k, n_more, window, material_change)
-            ):
+            if jump < -min_step and _persists(valid, level, rough, k, n_more, -big, pred - min_step, big):
+                state = 3
+                labels[k] = 3
+                continue
+            if (jump > 2.0 * min_step and _persists(valid, level, rough, k, n_more, pred + 2.0 * min_step, big, big)
+                    ) or _rough_persists(valid, rough, k, n_more, rough_thr):
+                # Something standing on the sidewalk or a rough patch in it (a tree pit, a bike rack,
+                # a parked car's shadow): the paving may resume behind it at its own level.
+                state = 3
+                resume_walk = True
+                walk_resume_level = pred
+                labels[k] = 3
+                continue
+            if material_change > 0 and _material_changes(valid, inten, bc_i, ni, k, n_more, window, material_change):
                 state = 3
                 labels[k] = 3
                 continue
@@ -547,11 +558,23 @@ def scan_profile(valid, level, rough, angle, centers, min_step, max_curb, rough_
                 bl[nb] = level[k]
                 nb += 1
         else:
+            # The same sidewalk resumed behind an interruption: smooth, at its level, same material.
+            if resume_walk and abs(level[k] - walk_resume_level) < min_step and _persists(
+                    valid, level, rough, k, n_more, walk_resume_level - min_step, walk_resume_level + min_step,
+                    rough_thr) and not (material_change > 0 and _material_changes(
+                        valid, inten, bc_i, ni, k, n_more, window, material_change)):
+                state = 2
+                labels[k] = 2
+                if np.isfinite(inten[k]):
+                    bc_i[ni] = inten[k]
+                    ni += 1
+                continue
             # Beyond a verge or sidewalk the road surface may come back (a junction, a side street):
             # smooth ground at the road's level that persists is road again.
             if abs(level[k] - road_level) < min_step and _persists(valid, level, rough, k, n_more, road_level - min_step,
                                                                    road_level + min_step, rough_thr):
                 state = 1
+                resume_walk = False
                 nb = 0
                 labels[k] = 1
                 bc[nb] = centers[k]
