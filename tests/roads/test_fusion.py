@@ -48,3 +48,40 @@ def test_sidewalk_start_is_not_spread_over_the_segment():
     assert not fused["left"]["sidewalk"].any()
     assert np.allclose(fused["right"]["curb_offset"][truth], CURB)
     assert np.all(np.isnan(fused["right"]["curb_offset"][~right]))
+
+
+def _far_curb_records(p: RoadParams, short_reach: float, n_none: int):
+    """Frames along a street with a far curb at 9 m: one in three segments sees it; the others end
+    their road early (a passing car, the rings' reach) at ``short_reach`` and say "none"."""
+    n_seg = int(np.ceil(2 * p.max_along / p.segment_length))
+    centers = -p.max_along + (np.arange(n_seg) + 0.5) * p.segment_length
+    records = []
+    arc = np.arange(0.0, 40.0, 0.5)
+    for i, a in enumerate(arc):
+        observed = np.abs(centers) < 14.0
+        sees = (np.arange(n_seg) + i) % (n_none + 1) == 0
+        present = sees.astype(float)
+        sides = {sd: SideResult(sd, "ok") for sd in SIDES}
+        fs = FrameSplit(np.zeros(0, np.uint8), "ok", sides, np.zeros(0), np.zeros(0), np.zeros(2), np.array([1.0, 0.0]),
+                        centers,
+                        segment_curb={"left": np.where(sees, 9.0, np.nan), "right": np.full(n_seg, np.nan)},
+                        segment_outer={sd: np.zeros(n_seg) for sd in SIDES},
+                        segment_present={"left": present, "right": np.zeros(n_seg)},
+                        segment_observed={sd: observed.copy() for sd in SIDES},
+                        segment_walk_extent={sd: np.full((n_seg, 2), np.nan) for sd in SIDES},
+                        segment_road_end={"left": np.where(sees, 8.9, short_reach), "right": np.full(n_seg, 3.0)},
+                        segment_end_kind={sd: np.ones(n_seg, np.int64) for sd in SIDES})
+        records.append(FrameRecord(f"{i:06d}", i, fs, np.eye(4), a))
+    return records, arc
+
+
+def test_a_none_that_saw_too_little_does_not_vote():
+    p = RoadParams()
+    records, arc = _far_curb_records(p, short_reach=4.5, n_none=2)
+    fused = fuse_curbs(records, arc, p)
+    assert fused["left"]["sidewalk"].mean() > 0.9
+    assert np.nanmedian(fused["left"]["curb_offset"]) == 9.0
+    # The same "none" observations, but their road ran on to where the curb should be: they saw
+    # that there is none, and outvote the one segment in three.
+    records, arc = _far_curb_records(p, short_reach=8.8, n_none=2)
+    assert fuse_curbs(records, arc, p)["left"]["sidewalk"].mean() < 0.1

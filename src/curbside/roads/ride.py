@@ -24,6 +24,7 @@ from ..errors import DataError, InputFileError
 from ..transforms import rotation_rpy
 from ..io import atomic_output
 from .split import SIDES, FrameSplit, RoadParams, split_frame
+from .strips import END_TERRAIN
 
 log = logging.getLogger(__name__)
 
@@ -307,7 +308,8 @@ def _frame_time(cloud: Cloud) -> float:
     return float(t) if t is not None else float("nan")
 
 
-def fuse_curbs(records: list[FrameRecord], arc: np.ndarray, params: RoadParams, margin: float = 0.25) -> dict:
+def fuse_curbs(records: list[FrameRecord], arc: np.ndarray, params: RoadParams, margin: float = 0.25,
+               short_by: float = 1.0) -> dict:
     """Each frame's sidewalk presence and curb offset from every frame's segment observations at its station.
 
     A segment observation covers its stretch of the ride (frame arclength + segment bounds). A frame's
@@ -319,7 +321,7 @@ def fuse_curbs(records: list[FrameRecord], arc: np.ndarray, params: RoadParams, 
     half = 0.5 * params.segment_length
     fused = {}
     for side in SIDES:
-        obs_s, obs_p, obs_e0, obs_e1, obs_c, obs_w, obs_h = [], [], [], [], [], [], []
+        obs_s, obs_p, obs_e0, obs_e1, obs_c, obs_w, obs_h, obs_r = [], [], [], [], [], [], [], []
         for r in records:
             fs = r.split
             if fs.status != "ok" or fs.sides[side].status != "ok" or side not in fs.segment_observed:
@@ -343,12 +345,20 @@ def fuse_curbs(records: list[FrameRecord], arc: np.ndarray, params: RoadParams, 
             obs_c.append(fs.segment_curb[side][seen])
             obs_w.append(1.0 / (1.0 + (np.abs(centers) / 10.0) ** 2))
             obs_h.append(np.full(seen.sum(), fs.sides[side].curb_height))
+            road_end = fs.segment_road_end.get(side, np.full(len(all_centers), np.nan))
+            obs_r.append(road_end[seen])
+            # A sidewalk found only after the road had ended at terrain (grass, rough ground) and come
+            # back is beyond that terrain, not behind this road's curb: it does not vote.
+            kind = fs.segment_end_kind.get(side, np.zeros(len(all_centers), np.int64))
+            with np.errstate(invalid="ignore"):
+                beyond = present & (kind == END_TERRAIN) & (fs.segment_curb[side] - road_end > short_by)
+            obs_w[-1] = np.where(beyond[seen], 0.0, obs_w[-1])
         n = len(records)
         out = {"sidewalk": np.zeros(n, bool), "curb_offset": np.full(n, np.nan), "curb_height": np.full(n, np.nan)}
         if obs_s:
-            S, P, E0, E1, C, W, H = (np.concatenate(v) for v in (obs_s, obs_p, obs_e0, obs_e1, obs_c, obs_w, obs_h))
+            S, P, E0, E1, C, W, H, R = (np.concatenate(v) for v in (obs_s, obs_p, obs_e0, obs_e1, obs_c, obs_w, obs_h, obs_r))
             order = np.argsort(S)
-            S, P, E0, E1, C, W, H = S[order], P[order], E0[order], E1[order], C[order], W[order], H[order]
+            S, P, E0, E1, C, W, H, R = S[order], P[order], E0[order], E1[order], C[order], W[order], H[order], R[order]
             lo = np.searchsorted(S, arc - half)
             hi = np.searchsorted(S, arc + half)
             for i in range(n):
@@ -361,6 +371,14 @@ def fuse_curbs(records: list[FrameRecord], arc: np.ndarray, params: RoadParams, 
                     continue
                 w = W[a:b]
                 here = P[a:b] & (E0[a:b] <= arc[i]) & (E1[a:b] >= arc[i])
+                # A "none" whose road ended well short of the curb the others see (a car, the
+                # rings' reach) did not see that far: it does not vote.
+                c_here = C[a:b][here & np.isfinite(C[a:b])]
+                if c_here.size:
+                    reach = R[a:b]
+                    with np.errstate(invalid="ignore"):
+                        short = ~P[a:b] & np.isfinite(reach) & (reach < np.median(c_here) - short_by)
+                    w = np.where(short, 0.0, w)
                 present = np.sum(w * here) > 0.5 * np.sum(w)
                 out["sidewalk"][i] = present
                 if present:

@@ -115,6 +115,11 @@ class FrameSplit:
     # Along-road extent (s0, s1) of the sidewalk points of each segment (NaN = none): where in the
     # segment a sidewalk starts or ends, finer than the segment itself.
     segment_walk_extent: dict[str, np.ndarray] = field(default_factory=dict)
+    # How far out the road was followed in each segment before it ended (m; NaN = no road seen): a
+    # segment without a sidewalk whose road ended short of where other frames see the curb saw too
+    # little to say "none" there.
+    segment_road_end: dict[str, np.ndarray] = field(default_factory=dict)
+    segment_end_kind: dict[str, np.ndarray] = field(default_factory=dict)  # why that road ended (strips.END_*)
     strip_angles: dict[str, np.ndarray] = field(default_factory=dict)  # the paper's adjacent-normal angles, rad
     branches: list[float] = field(default_factory=list)  # side-road axis directions found (rad, sensor frame)
 
@@ -440,6 +445,8 @@ def _split_axis(cloud: Cloud, ground_mask, params: RoadParams, axis) -> FrameSpl
                       segment_present={SIDES[i]: present_line[i].astype(float) for i in range(2)},
                       segment_observed={SIDES[i]: np.isfinite(seg_present[i]) for i in range(2)},
                       segment_walk_extent={SIDES[i]: walk_extent[i] for i in range(2)},
+                      segment_road_end={SIDES[i]: np.where(road_end[i] >= 0, road_end[i], np.nan) for i in range(2)},
+                      segment_end_kind={SIDES[i]: end_kind[i] for i in range(2)},
                       strip_angles={SIDES[i]: pooled_angles[i] for i in range(2)})
 
 

@@ -392,7 +392,8 @@ def scan_profile(valid, level, rough, angle, centers, min_step, max_curb, rough_
     labels per strip: 0 empty, 1 road, 2 sidewalk, 3 other ground. A curb found just after more
     than ``max_gap`` empty strips is real but its position is somewhere in the gap
     (``curb_after_gap``). ``end_kind`` says why the road ended without a sidewalk (END_*),
-    ``road_end`` is the outer edge of the last road strip (m; -1 without road), ``by_step`` whether
+    ``road_end`` is the outer edge of the road's first run, before anything ended it (m; -1
+    without road), ``by_step`` whether
     the curb was found by a height step (not by a bright ramp).
     """
     K = level.shape[0]
@@ -522,7 +523,8 @@ def scan_profile(valid, level, rough, angle, centers, min_step, max_curb, rough_
                     end_kind = END_OBSTACLE if _obstacle_ahead(valid, level, k, persist, max_curb) else END_TERRAIN
                 continue
             labels[k] = 1
-            road_end = centers[k] + 0.5 * (centers[1] - centers[0]) if K > 1 else centers[k]
+            if not ended:  # how far the road ran before anything first ended it
+                road_end = centers[k] + 0.5 * (centers[1] - centers[0]) if K > 1 else centers[k]
             road_level = pred
             # Only clearly level strips feed the road's extrapolation, so a ramp cannot drag it up.
             if abs(jump) <= 0.5 * min_step:

@@ -1,0 +1,73 @@
+"""Why a lateral profile's road ended: the difference between "no sidewalk" and "not seen"."""
+from __future__ import annotations
+
+import numpy as np
+
+from curbside.roads.strips import END_NONE, END_OBSTACLE, END_TERRAIN, scan_profile
+
+K = 40
+W = 0.25
+CENTERS = (np.arange(K) + 0.5) * W
+
+
+def _scan(level, rough=None, valid=None, bright=None):
+    level = np.asarray(level, float)
+    rough = np.zeros(K) if rough is None else np.asarray(rough, float)
+    valid = np.ones(K, bool) if valid is None else np.asarray(valid, bool)
+    bright = np.zeros(K, bool) if bright is None else np.asarray(bright, bool)
+    return scan_profile(valid, level, rough, np.zeros(K), CENTERS, 0.05, 0.40, 0.025, np.deg2rad(15.0), 3, 8, 0.06,
+                        4, bright, 6, np.full(K, np.nan), 0.0)
+
+
+def test_road_ending_at_a_car_is_an_obstacle():
+    level = np.zeros(K)
+    level[16:24] = 0.9  # a car's flank 4-6 m out
+    labels, curb_k, *_rest = _scan(level)
+    end_kind, road_end = _rest[4], _rest[5]
+    assert curb_k == -1
+    assert end_kind == END_OBSTACLE
+    assert abs(road_end - 4.0) < 1e-9
+
+
+def test_road_ending_at_rough_terrain_is_terrain():
+    rough = np.zeros(K)
+    rough[20:] = 0.08
+    *_head, end_kind, road_end, by_step = _scan(np.zeros(K), rough=rough)
+    assert end_kind == END_TERRAIN
+    assert abs(road_end - 5.0) < 1e-9
+    assert not by_step
+
+
+def test_road_running_out_of_data_did_not_end():
+    valid = np.zeros(K, bool)
+    valid[:18] = True
+    *_head, end_kind, road_end, _by_step = _scan(np.zeros(K), valid=valid)
+    assert end_kind == END_NONE
+    assert abs(road_end - 4.5) < 1e-9
+
+
+def test_a_kerb_step_is_found_by_its_step():
+    level = np.zeros(K)
+    level[12:] = 0.12
+    labels, curb_k, *_rest = _scan(level)
+    assert curb_k == 12
+    assert _rest[-1]  # by_step
+    assert (labels[12:] == 2).all() and (labels[:12] == 1).all()
+    assert abs(_rest[-2] - 3.0) < 1e-9  # the road ran to the kerb
+
+
+def test_intensity_per_asphalt_removes_the_range_fall_off():
+    from curbside.roads.split import _per_asphalt
+
+    rng = np.random.default_rng(0)
+    r = rng.uniform(3.0, 30.0, 4000)
+    fall = 1.0 / (1.0 + 0.1 * r)  # the sensor's fall-off with range and incidence
+    road = np.arange(r.size) % 2 == 0
+    material = np.where(road, 0.1, 0.3)  # asphalt, concrete three times brighter
+    out = _per_asphalt(material * fall, r, road)
+    assert np.allclose(np.median(out[road]), 1.0, atol=0.03)
+    assert np.allclose(out[~road], 3.0, rtol=0.1)
+    # Too little road to draw the curve: unchanged.
+    few = np.zeros(r.size, bool)
+    few[:10] = True
+    assert np.array_equal(_per_asphalt(material * fall, r, few), material * fall)
