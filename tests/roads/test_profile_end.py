@@ -10,13 +10,14 @@ W = 0.25
 CENTERS = (np.arange(K) + 0.5) * W
 
 
-def _scan(level, rough=None, valid=None, bright=None):
+def _scan(level, rough=None, valid=None, bright=None, vegetation=None):
     level = np.asarray(level, float)
+    vegetation = np.zeros(K, bool) if vegetation is None else np.asarray(vegetation, bool)
     rough = np.zeros(K) if rough is None else np.asarray(rough, float)
     valid = np.ones(K, bool) if valid is None else np.asarray(valid, bool)
     bright = np.zeros(K, bool) if bright is None else np.asarray(bright, bool)
     return scan_profile(valid, level, rough, np.zeros(K), CENTERS, 0.05, 0.40, 0.025, np.deg2rad(15.0), 3, 8, 0.06,
-                        4, bright, 6, np.full(K, np.nan), 0.0)
+                        4, bright, 6, np.full(K, np.nan), 0.0, vegetation)
 
 
 def test_road_ending_at_a_car_is_an_obstacle():
@@ -71,3 +72,14 @@ def test_intensity_per_asphalt_removes_the_range_fall_off():
     few = np.zeros(r.size, bool)
     few[:10] = True
     assert np.array_equal(_per_asphalt(material * fall, r, few), material * fall)
+
+
+def test_level_ground_beyond_a_rough_patch_is_road_again_unless_vegetation():
+    rough = np.zeros(K)
+    rough[12:16] = 0.08  # a rough strip (a drain, a kerb corner) 3-4 m out
+    labels, *_ = _scan(np.zeros(K), rough=rough)
+    assert (labels[16:] == 1).all()  # asphalt at road level behind it: the road goes on
+    grass = np.zeros(K, bool)
+    grass[16:] = True
+    labels, *_ = _scan(np.zeros(K), rough=rough, bright=grass, vegetation=grass)
+    assert (labels[16:] == 3).all()  # a grass verge at road level is other ground

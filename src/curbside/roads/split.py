@@ -24,7 +24,7 @@ points that are not ground keep their class (ground-family codes become unclassi
 from __future__ import annotations
 
 import logging
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -338,6 +338,9 @@ def _split_axis(cloud: Cloud, ground_mask, params: RoadParams, axis) -> FrameSpl
                             p.min_strip_points, p.max_outlier_fraction, min_plane_extent=1.0, intensity=inten)
     noise = _intensity_noise(stats)
     bright = _bright_cells(stats, centers_of(n_strip, p.strip_width), p, noise)
+    # Twice as bright again: vegetation (grass is some five times as bright as asphalt in the near
+    # infrared, paving two to three times), which never turns back into road.
+    vegetation = _bright_cells(stats, centers_of(n_strip, p.strip_width), replace(p, road_intensity_ratio=2.0 * p.road_intensity_ratio), noise)
     # Intensity whose neighbouring strips of one surface scatter by more than 10 % (uncalibrated,
     # random) cannot show where a material changes.
     material_change = p.material_change if noise < INTENSITY_NOISE_MAX else 0.0
@@ -364,7 +367,7 @@ def _split_axis(cloud: Cloud, ground_mask, params: RoadParams, axis) -> FrameSpl
     (strip_labels, curb_k, road_ref, walk_level, seg_raised, after_gap, seen, end_kind, road_end, by_step) = scan_all(
         side_ok, stats.valid, stats.level, stats.rough, np.nan_to_num(angles, nan=0.0), centers, p.min_step,
         p.max_curb_height, p.roughness_threshold, theta, p.persist_strips, window, p.max_cross_slope, max_gap, bright,
-        ramp_strips, stats.intensity, material_change)
+        ramp_strips, stats.intensity, material_change, vegetation)
     # Materials: with intensity that tells asphalt from paving, a "sidewalk" as bright as grass is
     # grass (the first surface a segment sees may be the terrain beyond a sidewalk), and the
     # per-point labels below use the same references.

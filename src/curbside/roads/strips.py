@@ -348,6 +348,23 @@ def _flag_persists(valid, flag, k, n_more):
 
 
 @njit(cache=True)
+def _any_flagged(valid, flag, k, n_more):
+    """True if strip k or one of the next ``n_more`` valid strips is flagged."""
+    K = flag.shape[0]
+    if flag[k]:
+        return True
+    seen = 0
+    j = k + 1
+    while j < K and seen < n_more:
+        if valid[j]:
+            if flag[j]:
+                return True
+            seen += 1
+        j += 1
+    return False
+
+
+@njit(cache=True)
 def _rough_persists(valid, rough, k, n_more, thr):
     K = rough.shape[0]
     if rough[k] <= thr:
@@ -385,7 +402,7 @@ END_NONE, END_TERRAIN, END_OBSTACLE = 0, 1, 2
 
 @njit(cache=True)
 def scan_profile(valid, level, rough, angle, centers, min_step, max_curb, rough_thr, theta, persist, window, max_slope,
-                 max_gap, bright, ramp_strips, inten, material_change):
+                 max_gap, bright, ramp_strips, inten, material_change, vegetation):
     """Walk a lateral profile outward from the axis.
 
     Returns (labels, curb_k, road_ref, walk_level, raised_start, curb_after_gap, end_kind, road_end);
@@ -572,9 +589,11 @@ def scan_profile(valid, level, rough, angle, centers, min_step, max_curb, rough_
                     ni += 1
                 continue
             # Beyond a verge or sidewalk the road surface may come back (a junction, a side street):
-            # smooth ground at the road's level that persists is road again.
+            # smooth ground at the road's level that persists, and is not as bright as vegetation
+            # (a grass verge is level and smooth too), is road again.
             if abs(level[k] - road_level) < min_step and _persists(valid, level, rough, k, n_more, road_level - min_step,
-                                                                   road_level + min_step, rough_thr):
+                                                                   road_level + min_step, rough_thr) and not _any_flagged(
+                                                                       valid, vegetation, k, n_more):
                 state = 1
                 resume_walk = False
                 nb = 0
@@ -591,7 +610,7 @@ def scan_profile(valid, level, rough, angle, centers, min_step, max_curb, rough_
 
 @njit(cache=True)
 def scan_all(side_ok, valid, level, rough, angle, centers, min_step, max_curb, rough_thr, theta, persist, window,
-             max_slope, max_gap, bright, ramp_strips, inten, material_change):
+             max_slope, max_gap, bright, ramp_strips, inten, material_change, vegetation):
     """:func:`scan_profile` over every (side, segment) of the grid (arrays shaped (2, S, K)) in one call.
 
     Returns strip labels (2, S, K) and per (side, segment): curb strip (-1 none), road reference and
@@ -619,7 +638,7 @@ def scan_all(side_ok, valid, level, rough, angle, centers, min_step, max_curb, r
             lab, ck, rr, wl, rs, ag, ek, re, st = scan_profile(
                 valid[side, g], level[side, g], rough[side, g], angle[side, g], centers, min_step, max_curb, rough_thr,
                 theta, persist, window, max_slope, max_gap, bright[side, g], ramp_strips, inten[side, g],
-                material_change)
+                material_change, vegetation[side, g])
             labels[side, g] = lab
             curb_k[side, g] = ck
             road_ref[side, g] = rr
