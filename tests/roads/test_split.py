@@ -145,3 +145,22 @@ def test_grass_at_sidewalk_level_ends_the_sidewalk_by_intensity():
     # The same frame with uninformative (random) intensity still finds the curb from geometry.
     cloud["intensity"] = rng.integers(0, 255, len(cloud)).astype(np.uint16)
     assert abs(split_frame(cloud, ground).sides["left"].curb_offset - 3.0) < 0.05
+
+
+def test_road_surface_seen_on_one_side_only_is_not_bent():
+    """A van right behind the bicycle hides the road there: the fit must not curve into a bowl."""
+    from curbside.roads.split import fit_road_surface, surface_height
+
+    rng = np.random.default_rng(3)
+    s = rng.uniform(2.0, 30.0, 3000)  # road ahead of the sensor only
+    d = rng.uniform(-3.0, 3.0, s.size)
+    z = -1.5 + 0.03 * s - 0.02 * np.abs(d) + rng.normal(0, 0.01, s.size)  # 3 % grade, crossfall
+    coef = fit_road_surface(s, d, z, seed_band=1.5)
+    assert coef[2] == 0.0
+    behind = surface_height(coef, np.array([-15.0]), np.array([0.0]))[0]
+    assert abs(behind - (-1.5 - 0.45)) < 0.1  # the grade carried on, not a bowl
+    # Seen both ways, a real change of grade is still followed.
+    s2 = rng.uniform(-30.0, 30.0, 3000)
+    z2 = -1.5 + 0.001 * s2 ** 2 + rng.normal(0, 0.01, s2.size)
+    coef2 = fit_road_surface(s2, d, z2, seed_band=1.5)
+    assert abs(coef2[2] - 0.001) < 2e-4

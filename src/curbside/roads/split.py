@@ -197,7 +197,10 @@ def fit_road_surface(s: np.ndarray, d: np.ndarray, z: np.ndarray, seed_band: flo
     seed &= np.abs(s) < 30.0
     if seed.sum() < 30:
         seed = np.abs(d) <= np.quantile(np.abs(d), 0.3)
-    A = np.column_stack([np.ones(seed.sum()), s[seed], s[seed] ** 2, d[seed]])
+    # The grade's change (s^2) only where the road is seen on both sides of the sensor: fitted on
+    # one side (a van right behind the bicycle), it extrapolates to the other as a steep bowl.
+    both_ways = (s[seed] < -5.0).sum() >= 30 and (s[seed] > 5.0).sum() >= 30
+    A = np.column_stack([np.ones(seed.sum()), s[seed], s[seed] ** 2 * both_ways, d[seed]])
     zz = z[seed]
     ss, dd = s[seed], d[seed]
     # Start from the lower envelope: per 2 m x 0.5 m cell the 20th percentile of height, a plane
