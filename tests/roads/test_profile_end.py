@@ -83,3 +83,19 @@ def test_level_ground_beyond_a_rough_patch_is_road_again_unless_vegetation():
     grass[16:] = True
     labels, *_ = _scan(np.zeros(K), rough=rough, bright=grass, vegetation=grass)
     assert (labels[16:] == 3).all()  # a grass verge at road level is other ground
+
+
+def test_a_run_as_bright_as_grass_kerb_strip_too_is_a_verge():
+    from curbside.roads.split import _end_walk_at
+
+    labels = np.zeros((2, 1, K), np.int8)
+    labels[..., :10] = 1
+    labels[..., 10:20] = 2
+    valid = np.ones((2, 1, K), bool)
+    grass = np.zeros((2, 1, K), bool)
+    grass[0, 0, 10:20] = True  # left: kerb strip and everything behind it grass-bright
+    grass[1, 0, 14:20] = True  # right: paving 10-13, then grass
+    curb_k = np.full((2, 1), 10)
+    out, curb = _end_walk_at(labels, grass, valid, curb_k)
+    assert (out[0, 0, 10:20] == 3).all() and curb[0, 0] == -1
+    assert (out[1, 0, 10:14] == 2).all() and (out[1, 0, 14:20] == 3).all() and curb[1, 0] == 10

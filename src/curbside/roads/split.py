@@ -723,6 +723,12 @@ def _end_walk_at(strip_labels: np.ndarray, grass: np.ndarray, valid: np.ndarray,
     for side, g in zip(*np.nonzero((out == _WALK).any(axis=-1))):
         row, ok = out[side, g], np.flatnonzero(valid[side, g])
         ck = curb_k[side, g]
+        walk_ok = ok[row[ok] == _WALK]
+        if walk_ok.size and grass[side, g, walk_ok].all():
+            # Every strip of the run, its kerb strip too, as bright as grass: a verge, no sidewalk.
+            row[row == _WALK] = _OTHER
+            curb_out[side, g] = -1
+            continue
         flags = grass[side, g, ok] & (ok > ck)
         confirmed = flags & np.r_[flags[1:], True]
         hit = ok[confirmed & (row[ok] == _WALK)]
