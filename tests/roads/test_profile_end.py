@@ -16,8 +16,9 @@ def _scan(level, rough=None, valid=None, bright=None, vegetation=None):
     rough = np.zeros(K) if rough is None else np.asarray(rough, float)
     valid = np.ones(K, bool) if valid is None else np.asarray(valid, bool)
     bright = np.zeros(K, bool) if bright is None else np.asarray(bright, bool)
-    return scan_profile(valid, level, rough, np.zeros(K), CENTERS, 0.05, 0.40, 0.025, np.deg2rad(15.0), 3, 8, 0.06,
-                        4, bright, 6, np.full(K, np.nan), 0.0, vegetation)
+    out = scan_profile(valid, level, rough, np.zeros(K), CENTERS, 0.05, 0.40, 0.025, np.deg2rad(15.0), 3, 8, 0.06,
+                       4, bright, 6, np.full(K, np.nan), 0.0, vegetation)
+    return out[:-1]  # all but face_k
 
 
 def test_road_ending_at_a_car_is_an_obstacle():

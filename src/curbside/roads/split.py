@@ -367,7 +367,8 @@ def _split_axis(cloud: Cloud, ground_mask, params: RoadParams, axis) -> FrameSpl
     seg_walk_level = np.full((2, n_seg), np.nan)
     seg_present = np.full((2, n_seg), np.nan)  # 1 sidewalk, 0 none, NaN unknown
     side_ok = np.array([side_status[sd] == "ok" for sd in SIDES])
-    (strip_labels, curb_k, road_ref, walk_level, seg_raised, after_gap, seen, end_kind, road_end, by_step) = scan_all(
+    (strip_labels, curb_k, road_ref, walk_level, seg_raised, after_gap, seen, end_kind, road_end, by_step,
+     face_k) = scan_all(
         side_ok, stats.valid, stats.level, stats.rough, np.nan_to_num(angles, nan=0.0), centers, p.min_step,
         p.max_curb_height, p.roughness_threshold, theta, p.persist_strips, window, p.max_cross_slope, max_gap, bright,
         ramp_strips, stats.intensity, material_change, vegetation)
@@ -386,7 +387,7 @@ def _split_axis(cloud: Cloud, ground_mask, params: RoadParams, axis) -> FrameSpl
     seg_road_ref[found] = road_ref[found]
     seg_curb_height[found] = walk_level[found] - road_ref[found]
     for side, g in zip(*np.nonzero(found)):
-        seg_curb[side, g] = _refine_curb(stats, (side * n_seg + g) * n_strip, int(curb_k[side, g]), np.abs(d),
+        seg_curb[side, g] = _refine_curb(stats, (side * n_seg + g) * n_strip, int(max(face_k[side, g], 0)), np.abs(d),
                                          road_ref[side, g] + 0.5 * (walk_level[side, g] - road_ref[side, g]), p.strip_width)
 
     sides: dict[str, SideResult] = {}

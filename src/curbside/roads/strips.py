@@ -395,6 +395,33 @@ def _obstacle_ahead(valid, level, k, n_look, max_curb):
     return False
 
 
+@njit(cache=True)
+def _kerb_foot(valid, level, labels, k, max_back, min_rise):
+    """The gutter before a kerb found at strip k: walking inward from k while each valid road strip
+    is at least ``min_rise`` below the one outside it (the face, or cells it crosses, still rising),
+    the lowest strip reached (at most ``max_back`` back); -1 where the strip just inside k is it
+    already (a sharp step found at its face).
+
+    A crowned road falls to its gutter faster than the road's extrapolation (fed by level strips
+    only) follows, and a kerb curving through a cell spreads its rise over several strips: the step
+    is then found part-way up the face. The gutter is where the face starts and its level is the
+    road's there (the kerb's upstand is measured from it).
+    """
+    j = k
+    foot = -1
+    back = 0
+    i = k - 1
+    while i >= 0 and back < max_back:
+        if valid[i]:
+            if labels[i] != 1 or level[i] > level[j] - min_rise:
+                break
+            foot = i
+            j = i
+            back += 1
+        i -= 1
+    return foot if 0 <= foot < k - 1 else -1
+
+
 #: Why a lateral profile's road ended: it did not (data ran out on the road), at terrain (a drop,
 #: rough or grass-bright ground), or at something taller than a curb (a wall, a parked car).
 END_NONE, END_TERRAIN, END_OBSTACLE = 0, 1, 2
@@ -410,8 +437,9 @@ def scan_profile(valid, level, rough, angle, centers, min_step, max_curb, rough_
     than ``max_gap`` empty strips is real but its position is somewhere in the gap
     (``curb_after_gap``). ``end_kind`` says why the road ended without a sidewalk (END_*),
     ``road_end`` is the outer edge of the road's first run, before anything ended it (m; -1
-    without road), ``by_step`` whether
-    the curb was found by a height step (not by a bright ramp).
+    without road), ``by_step`` whether the curb was found by a height step (not by a bright ramp),
+    ``face_k`` the first strip of the curb face (its foot found inward of ``curb_k`` on a road
+    falling to its gutter; -1 without curb).
     """
     K = level.shape[0]
     labels = np.zeros(K, np.int8)
@@ -435,6 +463,7 @@ def scan_profile(valid, level, rough, angle, centers, min_step, max_curb, rough_
     ended = False
     road_end = -1.0
     resume_walk = False  # the sidewalk was interrupted (rough patch, obstacle), not ended
+    face_k = -1  # first strip of the curb face (curb_k is where the raised level was found)
     walk_resume_level = 0.0
     for k in range(K):
         if not valid[k]:
@@ -479,6 +508,17 @@ def scan_profile(valid, level, rough, angle, centers, min_step, max_curb, rough_
                         m += 1
                     j += 1
                 walk_level = np.median(vals[:m])
+                # The kerb rises from its foot (the gutter): where the step is found only once the rise
+                # clears the road extrapolated from strips back, the foot lies inward.
+                foot = _kerb_foot(valid, level, labels, k, ramp_strips, 0.25 * min_step)
+                face_k = k
+                if foot >= 0:
+                    road_ref = min(road_ref, level[foot])
+                    j = foot + 1
+                    while not valid[j]:
+                        j += 1
+                    face_k = j
+                    labels[j:k] = 2
                 nb = 0
                 ni = 0
                 labels[k] = 2
@@ -517,6 +557,7 @@ def scan_profile(valid, level, rough, angle, centers, min_step, max_curb, rough_
                 if rise_at >= 0:
                     state = 2
                     curb_k = k
+                    face_k = k
                     after_gap = gap
                     by_step = False
                     road_ref = pred
@@ -603,7 +644,7 @@ def scan_profile(valid, level, rough, angle, centers, min_step, max_curb, rough_
                 nb += 1
                 continue
             labels[k] = 3
-    return labels, curb_k, road_ref, walk_level, raised_start, after_gap, end_kind, road_end, by_step
+    return labels, curb_k, road_ref, walk_level, raised_start, after_gap, end_kind, road_end, by_step, face_k
 
 
 
@@ -615,7 +656,8 @@ def scan_all(side_ok, valid, level, rough, angle, centers, min_step, max_curb, r
 
     Returns strip labels (2, S, K) and per (side, segment): curb strip (-1 none), road reference and
     sidewalk level, raised start, curb after a gap, whether the segment held any valid strip, why
-    its road ended (END_*) and where (m), and whether its curb is a height step.
+    its road ended (END_*) and where (m), whether its curb is a height step, and the first strip of
+    its curb face.
     """
     n_side, S, K = level.shape
     labels = np.zeros((n_side, S, K), np.int8)
@@ -628,6 +670,7 @@ def scan_all(side_ok, valid, level, rough, angle, centers, min_step, max_curb, r
     end_kind = np.zeros((n_side, S), np.int64)
     road_end = np.full((n_side, S), -1.0)
     by_step = np.zeros((n_side, S), np.bool_)
+    face_k = np.full((n_side, S), -1, np.int64)
     for side in range(n_side):
         if not side_ok[side]:
             continue
@@ -635,7 +678,7 @@ def scan_all(side_ok, valid, level, rough, angle, centers, min_step, max_curb, r
             if not valid[side, g].any():
                 continue
             seen[side, g] = True
-            lab, ck, rr, wl, rs, ag, ek, re, st = scan_profile(
+            lab, ck, rr, wl, rs, ag, ek, re, st, fk = scan_profile(
                 valid[side, g], level[side, g], rough[side, g], angle[side, g], centers, min_step, max_curb, rough_thr,
                 theta, persist, window, max_slope, max_gap, bright[side, g], ramp_strips, inten[side, g],
                 material_change, vegetation[side, g])
@@ -648,7 +691,8 @@ def scan_all(side_ok, valid, level, rough, angle, centers, min_step, max_curb, r
             end_kind[side, g] = ek
             road_end[side, g] = re
             by_step[side, g] = st
-    return labels, curb_k, road_ref, walk_level, raised, after_gap, seen, end_kind, road_end, by_step
+            face_k[side, g] = fk
+    return labels, curb_k, road_ref, walk_level, raised, after_gap, seen, end_kind, road_end, by_step, face_k
 
 
 @njit(cache=True)
