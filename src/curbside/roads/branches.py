@@ -2,11 +2,13 @@
 
 One PCA axis follows the main road; at a junction it leaves the side roads as other ground. Candidate
 axes through the sensor every ``branch_step`` are screened cheaply (:func:`_road_like_axes`), the
-promising ones split in full, and an axis that stays on road for ``branch_reach`` in a direction of
-its own relabels the ground in that direction.
+promising ones ranked on an estimate of how far each stays on road (:class:`_Axes`) and only the
+best split in full; an axis that stays on road for ``branch_reach`` in a direction of its own
+relabels the ground in that direction.
 """
 from __future__ import annotations
 
+import logging
 from collections.abc import Callable
 
 import numpy as np
@@ -14,75 +16,62 @@ import numpy as np
 from .. import classes
 from ..cloud import Cloud
 
-def _segment_on_road(fs, ground: np.ndarray, p):
-    """Per segment of a split, whether its axis runs on road (most ground within ``seed_band`` of it is road);
-    also each point's segment (-1 off the analysed ground)."""
-    n_seg = int(np.ceil(2 * p.max_along / p.segment_length))
+log = logging.getLogger(__name__)
+
+def _n_segments(p) -> int:
+    return int(np.ceil(2 * p.max_along / p.segment_length))
+
+
+def _segments(s: np.ndarray, d: np.ndarray, p):
+    """Each point's segment along an axis (-1 off the analysed extent), and whether it lies within
+    ``seed_band`` of the axis."""
+    n_seg = _n_segments(p)
     with np.errstate(invalid="ignore"):
-        ok = ground & np.isfinite(fs.s) & (np.abs(fs.s) < p.max_along)
-    seg = np.full(fs.s.size, -1, np.int64)
-    seg[ok] = np.clip(((fs.s[ok] + p.max_along) / p.segment_length).astype(np.int64), 0, n_seg - 1)
-    near = ok & (np.abs(fs.d) < p.seed_band)
+        ok = np.isfinite(s) & (np.abs(s) < p.max_along)
+        near = ok & (np.abs(d) < p.seed_band)
+    seg = np.full(s.size, -1, np.int64)
+    seg[ok] = np.clip(((s[ok] + p.max_along) / p.segment_length).astype(np.int64), 0, n_seg - 1)
+    return seg, near
+
+
+def _segment_on_road(seg: np.ndarray, near: np.ndarray, cls: np.ndarray, p) -> np.ndarray:
+    """Per segment of a split, whether its axis runs on road: most ground within ``seed_band`` of it
+    is road (NaN: too few points to tell)."""
+    n_seg = _n_segments(p)
     total = np.bincount(seg[near], minlength=n_seg)
-    road = np.bincount(seg[near], fs.classification[near] == classes.ROAD, minlength=n_seg)
-    on = np.where(total >= 10, road >= 0.7 * total, np.nan)  # NaN: too few points to tell
-    return on, seg
+    road = np.bincount(seg[near], cls[near] == classes.ROAD, minlength=n_seg)
+    return np.where(total >= 10, road >= 0.7 * total, np.nan)
 
 
-def _smooth_segments(fs, seg: np.ndarray, z: np.ndarray, p) -> np.ndarray:
-    """Per segment, whether the ground within ``seed_band`` of the axis is a smooth surface: the robust
-    spread of its heights about a plane fitted there below ``roughness_threshold``."""
-    n_seg = int(np.ceil(2 * p.max_along / p.segment_length))
+def _smooth_segments(s: np.ndarray, d: np.ndarray, z: np.ndarray, seg: np.ndarray, near: np.ndarray,
+                     wanted: np.ndarray, p) -> np.ndarray:
+    """Per segment (those ``wanted`` only), whether the ground within ``seed_band`` of the axis is a
+    smooth surface: the robust spread of its heights about a plane fitted there below
+    ``roughness_threshold``."""
+    n_seg = _n_segments(p)
     out = np.zeros(n_seg, bool)
-    near = (seg >= 0) & (np.abs(np.nan_to_num(fs.d, nan=np.inf)) < p.seed_band)
-    idx = np.flatnonzero(near)
+    idx = np.flatnonzero(near & wanted[np.maximum(seg, 0)])
     order = idx[np.argsort(seg[idx], kind="stable")]
     bounds = np.searchsorted(seg[order], np.arange(n_seg + 1))
-    for g in range(n_seg):
+    for g in np.flatnonzero(wanted):
         k = order[bounds[g]:bounds[g + 1]]
         if k.size < 10:
             continue
-        A = np.column_stack([np.ones(k.size), fs.s[k], fs.d[k]])
+        A = np.column_stack([np.ones(k.size), s[k], d[k]])
         coef, *_ = np.linalg.lstsq(A, z[k], rcond=None)
         r = z[k] - A @ coef
         out[g] = 1.4826 * np.median(np.abs(r - np.median(r))) < p.roughness_threshold
     return out
 
 
-def _main_along(fs, seg: np.ndarray, main_cls: np.ndarray, p):
+def _main_along(seg: np.ndarray, near: np.ndarray, main_cls: np.ndarray, p):
     """Per segment of a candidate axis, what the main axis found along it: sidewalk or curb (a plateau
     beside the main road is smooth too, and a run along it would call it road), or mostly road."""
-    n_seg = int(np.ceil(2 * p.max_along / p.segment_length))
-    near = (seg >= 0) & (np.abs(np.nan_to_num(fs.d, nan=np.inf)) < p.seed_band)
+    n_seg = _n_segments(p)
     total = np.maximum(np.bincount(seg[near], minlength=n_seg), 1)
     raised = np.bincount(seg[near], np.isin(main_cls[near], (classes.SIDEWALK, classes.CURB)), minlength=n_seg)
     road = np.bincount(seg[near], main_cls[near] == classes.ROAD, minlength=n_seg)
     return raised > 0.3 * total, road > 0.5 * total
-
-
-def _meets_main_road(xyz, fs, seg: np.ndarray, main_cls: np.ndarray, angle: float, sign: float,
-                     p) -> bool:
-    """Whether a candidate axis starts at the main road's level: its first seen segment on that side,
-    against the main road's points at the same range and within 30 degrees of its direction (a plateau
-    at sidewalk height beyond the main road is smooth too, but raised)."""
-    n_seg = int(np.ceil(2 * p.max_along / p.segment_length))
-    near = (seg >= 0) & (np.abs(np.nan_to_num(fs.d, nan=np.inf)) < p.seed_band) & (sign * np.nan_to_num(fs.s) > 0)
-    if near.sum() < 10:
-        return False
-    order = range(n_seg // 2, n_seg) if sign > 0 else range(n_seg // 2 - 1, -1, -1)
-    for g in order:
-        first = near & (seg == g)
-        if first.sum() >= 10:
-            break
-    else:
-        return False
-    r = np.hypot(xyz[:, 0], xyz[:, 1])
-    lo, hi = r[first].min(), r[first].max()
-    az = np.arctan2(xyz[:, 1], xyz[:, 0])
-    road = (main_cls == classes.ROAD) & (r >= lo - 1.0) & (r <= hi + 1.0) & (np.abs(np.angle(np.exp(1j * (az - angle)))) < np.deg2rad(30))
-    if road.sum() < 10:
-        return False
-    return abs(float(np.median(xyz[first, 2]) - np.median(xyz[road, 2]))) < p.min_step
 
 
 def _reach(on_road: np.ndarray, p) -> tuple[float, float]:
@@ -111,76 +100,318 @@ def _reach(on_road: np.ndarray, p) -> tuple[float, float]:
     return out[0], out[1]
 
 
+def _reached_segments(on_road: np.ndarray) -> np.ndarray:
+    """Segments :func:`_reach` may look at: those up to the third unseen or second off-road one in a
+    row on each side of the sensor (a superset is fine: it only decides what to compute)."""
+    n_seg = on_road.size
+    mid = n_seg // 2
+    out = np.zeros(n_seg, bool)
+    for idx in (range(mid, n_seg), range(mid - 1, -1, -1)):
+        unseen = miss = 0
+        for g in idx:
+            out[g] = True
+            if not np.isfinite(on_road[g]):
+                unseen += 1
+                if unseen > 2:
+                    break
+                continue
+            unseen = 0
+            if on_road[g] > 0.5:
+                miss = 0
+            else:
+                miss += 1
+                if miss > 1:
+                    break
+    return out
+
+
+def _clear_of(angle: float, chosen, sep: float) -> bool:
+    """Whether a ray's direction is more than ``sep`` from every chosen ray's."""
+    return all(abs(np.angle(np.exp(1j * (angle - c)))) > sep for c, _ in chosen)
+
+
 def add_branches(cloud: Cloud, ground: np.ndarray, p, main, split_axis: Callable) -> None:
     """Side roads of a junction: axes through the sensor every ``branch_step``; one whose axis stays on
     road for ``branch_reach`` (and is the best within 2.5 steps of the others) is a side road. Ground
-    the main axis left as other ground, or read from a segment whose axis is off the road, takes the
-    label of the side road whose direction is nearest its azimuth. Updates ``main`` in place."""
+    the main axis left as other ground, or read from a segment whose axis is off the road, is
+    relabelled from the side roads' splits (:func:`merge_branches`). Updates ``main`` in place.
+
+    How far an axis stays on road is what a split along it calls road near it; a full split per
+    candidate costs as much as the frame's own, so the candidates are ranked on an estimate
+    (:class:`_Axes`, which errs high) and only the best are split, their reach then replacing the
+    estimate, until each side road chosen has been split and wins against its rivals within 2.5
+    steps on measured reach (its own and, where they could turn the choice, its neighbours'): the
+    choice of splitting every candidate, at 1-13 splits a junction frame instead of up to 17.
+    """
     cls = main.classification
     left = ground & (cls == classes.GROUND)
     if left.sum() <= p.branch_leftover * ground.sum():
         return
     a0 = float(np.arctan2(main.axis_direction[1], main.axis_direction[0]))
-    on0, seg0 = _segment_on_road(main, ground, p)
+    seg0, near0 = _segments(main.s, main.d, p)
+    near0 &= ground
+    seg0[~ground] = -1
+    on0 = _segment_on_road(seg0, near0, cls, p)
     trusted = (seg0 >= 0) & (on0[np.maximum(seg0, 0)] > 0.5)
-    rays, runs = [], {}
     deltas = np.deg2rad(np.arange(p.branch_step, 180.0 - 1e-9, p.branch_step))
-    worth = _road_like_axes(cloud.xyz, cloud.get("intensity"), left, cls == classes.ROAD, a0 + deltas, p) > 0
-    for k, delta in enumerate(deltas):
-        if not worth[k]:
-            continue  # no smooth ground at road level along this axis: a full split would find nothing
-        a = a0 + delta
-        run = split_axis(cloud, ground, p, np.array([np.cos(a), np.sin(a)]))
-        if run.status != "ok":
+    road = cls == classes.ROAD
+    worth = _road_like_axes(cloud.xyz, cloud.get("intensity"), left, road, a0 + deltas, p) > 0
+    if not worth.any():
+        return
+    axes = _Axes(cloud, ground, cls, p)
+    main_road = _MainRoad(cloud.xyz[road])
+    # Per candidate axis: what does not depend on a split along it (where it runs smooth and clear of
+    # the main road's sidewalks, whether it starts at the main road's level), and the estimate.
+    cand = {}
+    for k in np.flatnonzero(worth):
+        a = a0 + deltas[k]
+        s, d, seg, near = axes.along(np.array([np.cos(a), np.sin(a)]))
+        if near.sum() < 10:
             continue
-        runs[k] = run
-        on, seg = _segment_on_road(run, ground, p)
-        # The run calls whatever lies along its axis road; a side road must also be smooth there
+        # The split calls whatever lies along its axis road; a side road must also be smooth there
         # (asphalt, not the rough terrain or grass beside the main road).
-        raised, main_road = _main_along(run, seg, cls, p)
-        good = main_road | (_smooth_segments(run, seg, cloud.xyz[:, 2], p) & ~raised)
-        fwd, back = _reach(np.where(np.isfinite(on), (on > 0.5) & good, np.nan), p)
-        for ang, reach, sign in ((a, fwd, 1.0), (a + np.pi, back, -1.0)):
-            meets = reach >= p.branch_reach and _meets_main_road(cloud.xyz, run, seg, cls, ang, sign, p)
-            rays.append((ang, reach, k, meets))
-    # A side road must leave the main axis at an angle; a main direction that runs off the road soon
-    # (the far side of a junction) owns no points.
-    chosen = [(a0, None), (a0 + np.pi, None)]
-    n_main = len(chosen)
-    main_owns = [r >= p.branch_reach for r in _reach(on0, p)]
-    sep = 2.5 * np.deg2rad(p.branch_step)
-    # Rank by the reach with half the neighbours' reach added: the axis nearest a side road's centre
-    # line wins over one that grazes its corner.
-    angles = np.array([x[0] for x in rays])
-    reach = np.array([x[1] for x in rays])
-    score = reach.copy()
+        raised, main_along = _main_along(seg, near, axes.main_cls, p)
+        on = axes.likely_road(s, d, seg, near)
+        wanted = _reached_segments(on) & ~main_along & ~raised
+        smooth = _smooth_segments(s, d, axes.xyz[:, 2], seg, near, wanted, p)
+        good = main_along | (smooth & ~raised)
+        cand[k] = {"s": s, "d": d, "seg": seg, "near": near, "good": good, "wanted": wanted, "raised": raised,
+                   "meets": [None, None], "split": None,
+                   "reach": _reach(np.where(np.isfinite(on), (on > 0.5) & good, np.nan), p)}
+    if not cand:
+        return
+    ks = list(cand)
+    angles = np.array([a0 + deltas[k] + off for k in ks for off in (0.0, np.pi)])
     step = np.deg2rad(p.branch_step)
-    for i, a in enumerate(angles):
-        gap = np.abs(np.angle(np.exp(1j * (angles - a))))
-        score[i] += 0.5 * reach[(gap > 0.5 * step) & (gap < 1.5 * step)].sum()
-    for i in np.lexsort((-reach, -score)):
-        a, r, k, meets = rays[i]
-        if not meets:
+    sep = 2.5 * step
+    gap = np.abs(np.angle(np.exp(1j * (angles[:, None] - angles[None, :]))))
+    neighbour = (gap > 0.5 * step) & (gap < 1.5 * step)
+    main_owns = [r >= p.branch_reach for r in _reach(on0, p)]
+    n_main = 2
+    while True:
+        reach = np.array([cand[k]["reach"][j] for k in ks for j in (0, 1)])
+        meets = np.zeros(reach.size, bool)
+        for i in np.flatnonzero(reach >= p.branch_reach):  # asked only of rays long enough: it costs
+            c = cand[ks[i // 2]]
+            if c["meets"][i % 2] is None:
+                sign = 1.0 if i % 2 == 0 else -1.0
+                c["meets"][i % 2] = main_road.meets(axes.xyz, c["s"], c["seg"], c["near"], angles[i], sign, p)
+            meets[i] = c["meets"][i % 2]
+        # Rank by the reach with half the neighbours' reach added: the axis nearest a side road's
+        # centre line wins over one that grazes its corner. Unsplit rays count with their estimate
+        # (``score``, an upper bound: the estimate errs high) or with nothing (``low``).
+        split = np.array([cand[k]["split"] is not None for k in ks for _ in (0, 1)])
+        score = reach + 0.5 * (neighbour * reach[None, :]).sum(axis=1)
+        low = reach + 0.5 * (neighbour * np.where(split, reach, 0.0)[None, :]).sum(axis=1)
+        exact = split & ~(neighbour & ~split[None, :] & (reach[None, :] > 0)).any(axis=1)
+        # A side road must leave the main axis at an angle; a main direction that runs off the road
+        # soon (the far side of a junction) owns no points.
+        chosen = [(a0, None), (a0 + np.pi, None)]
+        estimated = None
+        order = np.lexsort((-reach, -score))
+        for n, i in enumerate(order):
+            if not meets[i] or not _clear_of(angles[i], chosen, sep):
+                continue
+            if not split[i]:
+                estimated = ks[i // 2]
+                break
+            # The rays it competes with (ranked below it, within ``sep``, not yet shut out): it wins
+            # once its score, counting unsplit neighbours as nothing, beats theirs on estimates, or
+            # both are exact. Otherwise split what is still estimated in either, largest first.
+            rivals = [j for j in order[n + 1:] if meets[j] and not (exact[i] and exact[j]) and low[i] <= score[j]
+                      and abs(np.angle(np.exp(1j * (angles[j] - angles[i])))) <= sep and _clear_of(angles[j], chosen, sep)]
+            if rivals:
+                unknown = [j for j in range(len(angles)) if not split[j] and reach[j] > 0 and (
+                    j in rivals or neighbour[i, j] or any(neighbour[r, j] for r in rivals))]
+                estimated = ks[max(unknown, key=lambda j: reach[j]) // 2]
+                break
+            chosen.append((angles[i], ks[i // 2]))
+        if estimated is None:
+            break
+        # Split along the best candidate still estimated; its own reach replaces the estimate.
+        c = cand[estimated]
+        a = a0 + deltas[estimated]
+        c["split"] = split_axis(cloud, ground, p, np.array([np.cos(a), np.sin(a)]))
+        if c["split"].status != "ok":
+            c["reach"] = (0.0, 0.0)
             continue
-        if all(abs(np.angle(np.exp(1j * (a - c)))) > sep for c, _ in chosen):
-            chosen.append((a, k))
+        on = _segment_on_road(c["seg"], c["near"], c["split"].classification[axes.gidx], p)
+        # Smoothness was only computed where the estimate reached; the split may reach farther.
+        more = _reached_segments(on) & ~c["wanted"] & ~c["good"] & ~c["raised"]
+        if more.any():
+            c["good"] |= _smooth_segments(c["s"], c["d"], axes.xyz[:, 2], c["seg"], c["near"], more, p)
+        c["reach"] = _reach(np.where(np.isfinite(on), (on > 0.5) & c["good"], np.nan), p)
+    log.debug("side-road rays (deg, reach m, meets, split): %s",
+              [(round(float(np.rad2deg(angles[i])), 1), reach[i], bool(meets[i]), cand[ks[i // 2]]["split"] is not None)
+               for i in range(len(angles))])
     if len(chosen) == n_main:
         return
-    az = np.arctan2(cloud.xyz[:, 1], cloud.xyz[:, 0])
-    gaps = np.array([np.abs(np.angle(np.exp(1j * (az - c)))) for c, _ in chosen])
-    gaps[:n_main][~np.asarray(main_owns)] = np.inf
+    runs = [main, main] + [cand[k]["split"] for _, k in chosen[n_main:]]
+    owns = np.array(main_owns + [True] * (len(chosen) - n_main))
+    merge_branches(cloud.xyz, ground, cls, left | (ground & ~trusted), [a for a, _ in chosen], runs, owns, n_main, p)
+    main.branches.extend(float(np.angle(np.exp(1j * a))) for a, _ in chosen[n_main:])
+
+
+# How far behind a run's curb its sidewalk is believed where the run owning the point saw only other
+# ground there: about a sidewalk's width (a plateau that far behind a curb found along the run's own
+# axis is that road's sidewalk; farther out it may be a lawn or a plaza at the same height).
+WALK_BEHIND_CURB = 4.0
+
+
+def band_distance(run, sign: float, p) -> np.ndarray:
+    """Per point, its lateral distance outside a run's road band: |d| beyond the run's curb offset on
+    that side at the point's segment (0 inside the road; the axis itself where no curb was found);
+    inf behind the ray (``sign * s <= 0``) and off the run's analysed ground."""
+    s, d = run.s, run.d
+    n_seg = _n_segments(p)
+    seg, _ = _segments(s, d, p)
+    width = np.zeros(s.size)
+    for side, on_side in (("left", d >= 0), ("right", d < 0)):
+        curb = np.abs(np.asarray(run.segment_curb.get(side, ()), np.float64))
+        if curb.size == n_seg:
+            width = np.where(on_side & (seg >= 0), np.nan_to_num(curb, nan=0.0)[np.maximum(seg, 0)], width)
+    with np.errstate(invalid="ignore"):
+        out = np.maximum(np.abs(d) - width, 0.0)
+        return np.where(np.isfinite(out) & (sign * s > 0), out, np.inf)
+
+
+def merge_branches(xyz: np.ndarray, ground: np.ndarray, cls: np.ndarray, take: np.ndarray, angles, runs, owns,
+                   n_main: int, p) -> np.ndarray:
+    """Relabel the ``take`` points of ``cls`` (in place) from the side roads' runs; returns each point's
+    owner (index into ``angles``).
+
+    ``angles[i]`` is ray i's direction and ``runs[i]`` the split along it (the first ``n_main`` are the
+    main axis's two directions; ``owns`` says whether each ray may own points). A point takes the
+    label of the ray nearest its azimuth. Where that run saw only other ground, a sidewalk is kept
+    that the run whose road band the point lies nearest (:func:`band_distance`) found, or any run
+    found within ``WALK_BEHIND_CURB`` of its own road band: the run along the road a sidewalk
+    borders sees its curb, a run crossing it at an angle does not. (Owning the points by road band
+    outright, labels and all, gained more sidewalk on SemanticKITTI but, on the simulator's
+    junctions, gave sidewalk and curb points to runs that called them road: a curb found too far
+    out puts them inside that run's road band.)
+    """
+    az = np.arctan2(xyz[:, 1], xyz[:, 0])
+    owns = np.asarray(owns, bool)
+    gaps = np.array([np.abs(np.angle(np.exp(1j * (az - a)))) for a in angles])
+    gaps[~owns] = np.inf
+    dist = np.full(gaps.shape, np.inf)
+    for i, run in enumerate(runs):
+        if owns[i]:
+            # A ray looks along +s of its run's axis or (the axis's other direction) along -s.
+            sign = 1.0 if np.cos(angles[i]) * run.axis_direction[0] + np.sin(angles[i]) * run.axis_direction[1] > 0 else -1.0
+            dist[i] = band_distance(run, sign, p)
     owner = np.argmin(gaps, axis=0)
-    take = left | (ground & ~trusted)
-    for i, (a, k) in enumerate(chosen[n_main:], start=n_main):
+    for i in range(n_main, len(runs)):
         m = take & (owner == i)
-        cls[m] = runs[k].classification[m]
-        main.branches.append(float(np.angle(np.exp(1j * a))))
+        cls[m] = runs[i].classification[m]
+    band_owner = np.where(np.isfinite(dist.min(axis=0)), np.argmin(dist + 1e-3 * gaps, axis=0), owner)
+    walk = np.zeros(cls.size, bool)
+    for i, run in enumerate(runs):
+        if owns[i]:
+            walk |= (run.classification == classes.SIDEWALK) & ((band_owner == i) | (dist[i] < WALK_BEHIND_CURB))
+    cls[take & ground & (cls == classes.GROUND) & walk] = classes.SIDEWALK
+    return owner
+
+
+class _Axes:
+    """One frame's ground seen along candidate axes through the sensor.
+
+    What a full split along an axis would call road within ``seed_band`` of it is estimated per
+    segment (:meth:`likely_road`): ground at the level of the surface under the axis (a lower
+    envelope fitted along it, as the split's road surface is). The estimate ranks the axes and
+    must err high (the verify loop leaves an axis unsplit only when its estimate is already too
+    short), so intensity is not used: the split's bright-cell rule normalises by range, pools its
+    reference and noise over the whole frame, and a local copy of it called road near the sensor
+    bright that the split keeps (SemanticKITTI and simulated junctions lost side roads that way).
+    """
+
+    def __init__(self, cloud: Cloud, ground: np.ndarray, main_cls: np.ndarray, p):
+        self.p = p
+        self.gidx = np.flatnonzero(ground)
+        self.xyz = cloud.xyz[self.gidx]
+        self.main_cls = main_cls[self.gidx]
+
+    def along(self, direction: np.ndarray):
+        """(s, d, segment, near the axis) of the ground points along an axis."""
+        x, y = self.xyz[:, 0], self.xyz[:, 1]
+        s = x * direction[0] + y * direction[1]
+        d = direction[0] * y - direction[1] * x
+        seg, near = _segments(s, d, self.p)
+        return s, d, seg, near
+
+    def likely_road(self, s: np.ndarray, d: np.ndarray, seg: np.ndarray, near: np.ndarray) -> np.ndarray:
+        """Per segment, the estimate of :func:`_segment_on_road` for a split along the axis: cells of
+        ``segment_length`` by 0.5 m whose median height is at the split's road surface. Cells of a
+        few points count as road: the estimate errs on the side of a split, which then decides."""
+        from .split import fit_road_surface, surface_height
+
+        p = self.p
+        idx = np.flatnonzero(near)
+        if idx.size < 30:
+            return np.full(_n_segments(p), np.nan)
+        ss, dd = s[idx], d[idx]
+        h = self.xyz[idx, 2] - surface_height(fit_road_surface(ss, dd, self.xyz[idx, 2], p.seed_band), ss, dd)
+        n_lat = max(int(np.ceil(2 * p.seed_band / 0.5)), 1)
+        cell = seg[idx] * n_lat + np.clip(((dd + p.seed_band) / 0.5).astype(np.int64), 0, n_lat - 1)
+        n_cell = _n_segments(p) * n_lat
+        count = np.bincount(cell, minlength=n_cell)
+        med = _cell_quantile(cell, h, 0.5, n_cell)
+        # Up to half a curb above the surface: the split's per-point rule calls dark ground that
+        # low road, so a lower bar would miss side roads a split finds.
+        level = (count < p.min_strip_points) | ((med < max(p.min_step, 0.5 * p.max_curb_height)) & (med > -p.max_curb_height))
+        cls = np.zeros(s.size, np.uint8)
+        cls[idx[level[cell]]] = classes.ROAD
+        return _segment_on_road(seg, near, cls, p)
+
+
+def _cell_quantile(cell: np.ndarray, v: np.ndarray, q: float, n_cell: int) -> np.ndarray:
+    """Per cell, the ``q`` quantile (lower order statistic) of ``v`` (NaN for empty cells)."""
+    out = np.full(n_cell, np.nan)
+    order = np.lexsort((v, cell))
+    cs = cell[order]
+    starts = np.flatnonzero(np.r_[True, cs[1:] != cs[:-1]])
+    ends = np.r_[starts[1:], cs.size]
+    out[cs[starts]] = v[order[starts + ((ends - starts - 1) * q).astype(np.int64)]]
+    return out
+
+
+class _MainRoad:
+    """The main axis's road points in polar form, for :meth:`meets`."""
+
+    def __init__(self, road_xyz: np.ndarray):
+        self.r = np.hypot(road_xyz[:, 0], road_xyz[:, 1])
+        self.az = np.arctan2(road_xyz[:, 1], road_xyz[:, 0])
+        self.z = road_xyz[:, 2]
+
+    def meets(self, xyz: np.ndarray, s: np.ndarray, seg: np.ndarray, near: np.ndarray, angle: float,
+              sign: float, p) -> bool:
+        """Whether a candidate axis starts at the main road's level: its first seen segment on that side
+        (points ``xyz`` with along-axis ``s``), against the main road's points at the same range and
+        within 30 degrees of its direction (a plateau at sidewalk height beyond the main road is
+        smooth too, but raised)."""
+        n_seg = _n_segments(p)
+        near = near & (sign * np.nan_to_num(s) > 0)
+        if near.sum() < 10:
+            return False
+        counts = np.bincount(seg[near], minlength=n_seg)
+        order = np.arange(n_seg // 2, n_seg) if sign > 0 else np.arange(n_seg // 2 - 1, -1, -1)
+        hit = order[counts[order] >= 10]
+        if hit.size == 0:
+            return False
+        first = near & (seg == hit[0])
+        r = np.hypot(xyz[first, 0], xyz[first, 1])
+        lo, hi = r.min(), r.max()
+        road = (self.r >= lo - 1.0) & (self.r <= hi + 1.0) & (
+            np.abs(np.angle(np.exp(1j * (self.az - angle)))) < np.deg2rad(30))
+        if road.sum() < 10:
+            return False
+        return abs(float(np.median(xyz[first, 2]) - np.median(self.z[road]))) < p.min_step
 
 
 def _road_like_axes(xyz: np.ndarray, intensity, left: np.ndarray, road: np.ndarray, angles: np.ndarray,
                     p) -> np.ndarray:
-    """Cheap screen before the full split per candidate axis (each costs a whole split): the
-    number of road-like points supporting each axis (0 = not worth a split).
+    """Cheap screen before the split per candidate axis: the number of road-like points supporting
+    each axis (0 = not worth a split).
 
     An axis is worth splitting along when, in either direction, the ground the main axis left
     over forms a band at the main road's level that is smooth and, where intensity exists, not
@@ -198,14 +429,20 @@ def _road_like_axes(xyz: np.ndarray, intensity, left: np.ndarray, road: np.ndarr
         if road_intensity > 0:
             bright = intensity[left].astype(np.float64) / road_intensity
     pts = xyz[left]
+    # Only points that can fall in some band (|perp| < 1.5 m, 3 m < t < branch_reach + 10 m).
     r = np.hypot(pts[:, 0], pts[:, 1])
-    az = np.arctan2(pts[:, 1], pts[:, 0])
+    keep = (r > 3.0) & (r < np.hypot(p.branch_reach + 10.0, 1.5))
+    pts, r = pts[keep], r[keep]
+    if bright is not None:
+        bright = bright[keep]
     level = max(2.0 * p.min_step, 0.1)
     for k, a in enumerate(angles):
-        for direction in (a, a + np.pi):
-            off = az - direction
-            t, perp = r * np.cos(off), r * np.sin(off)
-            band = (np.abs(perp) < 1.5) & (t > 3.0) & (t < p.branch_reach + 10.0)
+        c, s_ = np.cos(a), np.sin(a)
+        t_axis = pts[:, 0] * c + pts[:, 1] * s_
+        across = np.abs(pts[:, 1] * c - pts[:, 0] * s_) < 1.5
+        for sign in (1.0, -1.0):
+            t = sign * t_axis
+            band = across & (t > 3.0) & (t < p.branch_reach + 10.0)
             if band.sum() < 20:
                 continue
             if bright is not None and float(np.median(bright[band])) > 1.5:

@@ -1,0 +1,191 @@
+"""Side-road search (curbside.roads.branches): the cheap reach estimate, the verify loop that splits
+only the best candidates, and the merge of the side roads' labels, on synthetic geometry."""
+from __future__ import annotations
+
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+
+from curbside import Cloud, classes
+from curbside.roads import branches
+from curbside.roads.split import RoadParams, _split_axis
+
+from .test_junction import SIDE_ANGLE, _side_road, junction_frame
+
+P = RoadParams()
+
+
+@pytest.fixture(scope="module")
+def junction():
+    cloud, truth = junction_frame()
+    ground = np.ones(len(cloud), bool)
+    return cloud, truth, ground, _split_axis(cloud, ground, P, None)
+
+
+def _direction(a):
+    return np.array([np.cos(a), np.sin(a)])
+
+
+def _estimated_and_split_reach(cloud, ground, main, angle):
+    """(estimated, split) on-road reach along ``angle``, both ways, before the smoothness screen."""
+    axes = branches._Axes(cloud, ground, main.classification, P)
+    s, d, seg, near = axes.along(_direction(angle))
+    est = branches._reach(axes.likely_road(s, d, seg, near), P)
+    run = _split_axis(cloud, ground, P, _direction(angle))
+    on = branches._segment_on_road(seg, near, run.classification[axes.gidx], P)
+    return est, branches._reach(on, P)
+
+
+def test_estimate_follows_the_side_road_as_far_as_a_split(junction):
+    cloud, _, ground, main = junction
+    (est_fwd, _), (split_fwd, _) = _estimated_and_split_reach(cloud, ground, main, SIDE_ANGLE)
+    # The side road runs out to the scan's edge (40 m): both see it far beyond branch_reach.
+    assert split_fwd >= P.branch_reach
+    assert est_fwd >= split_fwd
+
+
+@pytest.mark.parametrize("offset_deg", [45.0, 90.0, 130.0])
+def test_estimate_errs_high_not_low(junction, offset_deg):
+    # Axes off the side road: the verify loop leaves a candidate unsplit only when its estimate is
+    # already too short to be chosen, so an estimate below the split's reach would lose side roads.
+    cloud, _, ground, main = junction
+    est, split = _estimated_and_split_reach(cloud, ground, main, SIDE_ANGLE + np.deg2rad(offset_deg))
+    assert est[0] >= split[0] and est[1] >= split[1]
+
+
+def test_side_road_is_found_where_intensity_falls_with_range(junction):
+    # Returns fall with range, so the asphalt near the sensor is several times brighter than the
+    # asphalt far out; the split compares intensity at the same range and keeps it road. An estimate
+    # that called it bright would rank the side road's axis short and never split along it.
+    cloud, truth, ground, _ = junction
+    r = np.hypot(cloud.x, cloud.y)
+    lit = Cloud(cloud.xyz, intensity=(4000.0 / np.maximum(r, 1.0)).astype(np.uint16))
+    run = _split_axis(lit, ground, P, None)
+    branches.add_branches(lit, ground, P, run, _split_axis)
+    assert any(abs(np.angle(np.exp(1j * (b - SIDE_ANGLE)))) < np.deg2rad(15) for b in run.branches)
+    side = _side_road(lit) & (truth == classes.ROAD)
+    assert np.mean(run.classification[side] == classes.ROAD) > 0.88
+
+
+def _search(cloud, ground, main, monkeypatch=None, estimate=None):
+    """(branch directions, classification, axes split) of add_branches on a copy of ``main``."""
+    if estimate is not None:
+        monkeypatch.setattr(branches._Axes, "likely_road", estimate)
+    run = _split_axis(cloud, ground, P, None)
+    calls = []
+
+    def split_axis(c, g, p, axis):
+        calls.append(np.arctan2(axis[1], axis[0]))
+        return _split_axis(c, g, p, axis)
+
+    branches.add_branches(cloud, ground, P, run, split_axis)
+    return run.branches, run.classification, calls
+
+
+def test_verify_loop_splits_few_and_finds_the_side_road(junction):
+    cloud, _, ground, main = junction
+    found, _, calls = _search(cloud, ground, main)
+    assert len(found) == 1
+    assert abs(np.angle(np.exp(1j * (found[0] - SIDE_ANGLE)))) < np.deg2rad(15)
+    n_candidates = int(np.arange(P.branch_step, 180.0 - 1e-9, P.branch_step).size)
+    assert 1 <= len(calls) < n_candidates
+
+
+def test_an_optimistic_estimate_costs_splits_not_the_choice(junction, monkeypatch):
+    # With every segment estimated as road, every ray looks long; the loop must split until the
+    # chosen rays and the neighbours scored with them are measured, and choose what it chose with
+    # the real estimate (that is what splitting every candidate the screen passes would choose).
+    cloud, _, ground, main = junction
+    found, cls, calls = _search(cloud, ground, main)
+    n_seg = branches._n_segments(P)
+    found_hi, cls_hi, calls_hi = _search(cloud, ground, main, monkeypatch,
+                                         lambda self, s, d, seg, near: np.ones(n_seg))
+    assert len(calls_hi) >= len(calls)
+    assert np.allclose(found_hi, found)
+    assert np.array_equal(cls_hi, cls)
+
+
+def test_a_neighbour_estimate_does_not_turn_the_choice(junction, monkeypatch):
+    # Estimates that flatter one neighbour of the side road's best ray: scored on estimates, its
+    # other neighbour would win; once the neighbours are split the choice is the real one.
+    cloud, _, ground, main = junction
+    found, cls, _ = _search(cloud, ground, main)
+    real = branches._Axes.likely_road
+    target = np.array([np.cos(found[0] + np.deg2rad(20)), np.sin(found[0] + np.deg2rad(20))])
+
+    def flatter(self, s, d, seg, near):
+        on = real(self, s, d, seg, near)
+        # s, d are the axis's coordinates: recover its direction from one point.
+        i = np.flatnonzero(near)[0]
+        x, y = self.xyz[i, 0], self.xyz[i, 1]
+        a = np.arctan2(s[i] * y - d[i] * x, s[i] * x + d[i] * y)
+        if min(abs(np.angle(np.exp(1j * (a - b)))) for b in (np.arctan2(target[1], target[0]),
+                                                              np.arctan2(-target[1], -target[0]))) < 1e-3:
+            return np.ones_like(on)
+        return on
+
+    found_f, cls_f, _ = _search(cloud, ground, main, monkeypatch, flatter)
+    assert np.allclose(found_f, found)
+    assert np.array_equal(cls_f, cls)
+
+
+def _fake_run(s, d, cls, left_curb=np.nan, right_curb=np.nan, direction=(1.0, 0.0)):
+    n_seg = branches._n_segments(P)
+    return SimpleNamespace(s=s, d=d, classification=cls, axis_direction=np.asarray(direction),
+                           segment_curb={"left": np.full(n_seg, left_curb), "right": np.full(n_seg, right_curb)})
+
+
+def test_band_distance_is_measured_from_the_curb_on_each_side():
+    s = np.array([10.0, 10.0, 10.0, 10.0, -10.0, np.nan])
+    d = np.array([2.0, 5.0, -1.0, -4.5, 5.0, 0.0])
+    run = _fake_run(s, d, np.zeros(6, np.uint8), left_curb=3.0, right_curb=-2.5)
+    out = branches.band_distance(run, 1.0, P)
+    assert np.allclose(out[:4], [0.0, 2.0, 0.0, 2.0])
+    assert np.isinf(out[4]) and np.isinf(out[5])  # behind the ray; off the analysed ground
+    back = branches.band_distance(run, -1.0, P)
+    assert np.allclose(back[4], 2.0) and np.isinf(back[0])
+    # No curb found on a side: distance from the axis itself.
+    assert np.allclose(branches.band_distance(_fake_run(s, d, np.zeros(6, np.uint8)), 1.0, P)[:4], [2, 5, 1, 4.5])
+
+
+def test_merge_keeps_the_sidewalk_of_the_road_whose_band_is_nearest():
+    # Main road along x (rays 0 and 180 degrees), curbs at 4 m; a wider side road along +y (90
+    # degrees), curbs at 8 m. A point at (9, 7) is 38 degrees from the main ray and 52 from the side
+    # road's: the main run owns it, but saw other ground there. It lies 1 m behind the side road's
+    # curb and 3 m behind the main road's, and the side run found sidewalk: sidewalk. At (12, 5.5)
+    # the side run says road, which does not override the owner's other ground.
+    xy = np.array([[9.0, 7.0], [30.0, 1.0], [-3.0, 20.0], [-6.0, 5.0], [12.0, 5.5]])
+    xyz = np.column_stack([xy, np.zeros(len(xy))])
+    main_cls = np.full(len(xy), classes.GROUND, np.uint8)
+    main = _fake_run(xy[:, 0], xy[:, 1], main_cls, left_curb=4.0, right_curb=4.0)
+    side_cls = np.array([classes.SIDEWALK, classes.GROUND, classes.ROAD, classes.SIDEWALK, classes.ROAD], np.uint8)
+    side = _fake_run(xy[:, 1], -xy[:, 0], side_cls, left_curb=8.0, right_curb=8.0, direction=(0.0, 1.0))
+    cls = main_cls.copy()
+    take = np.ones(len(xy), bool)
+    owner = branches.merge_branches(xyz, take, cls, take, [0.0, np.pi, np.pi / 2], [main, main, side],
+                                    [True, False, True], 2, P)
+    assert owner.tolist() == [0, 0, 2, 2, 0]
+    assert cls.tolist() == [classes.SIDEWALK, classes.GROUND, classes.ROAD, classes.SIDEWALK, classes.GROUND]
+    # Points the merge may not take keep their label.
+    cls = main_cls.copy()
+    branches.merge_branches(xyz, take, cls, np.zeros(len(xy), bool), [0.0, np.pi, np.pi / 2], [main, main, side],
+                            [True, False, True], 2, P)
+    assert (cls == classes.GROUND).all()
+
+
+def test_merge_keeps_a_sidewalk_seen_behind_a_curb_where_the_owner_saw_other_ground():
+    # Both points are nearest the main ray in azimuth and nearer the main road's band (0 m and 13 m
+    # beyond its curb at 5 m) than the side run's (1 m and 14 m beyond its curb at 4 m), and the
+    # main run called them other ground. The side run found sidewalk at both: 1 m behind its curb
+    # that is believed, 14 m behind it (a lawn or plaza at paving height, perhaps) it is not.
+    xyz = np.array([[20.0, 5.0, 0.0], [30.0, 18.0, 0.0]])
+    main = _fake_run(xyz[:, 0], xyz[:, 1], np.full(2, classes.GROUND, np.uint8), left_curb=5.0, right_curb=5.0)
+    side = _fake_run(np.array([6.0, 6.0]), np.array([5.0, 18.0]), np.full(2, classes.SIDEWALK, np.uint8),
+                     left_curb=4.0, right_curb=4.0, direction=(np.cos(1.5), np.sin(1.5)))
+    cls = main.classification.copy()
+    take = np.ones(2, bool)
+    owner = branches.merge_branches(xyz, take, cls, take, [0.0, np.pi, 1.5], [main, main, side],
+                                    [True, False, True], 2, P)
+    assert owner.tolist() == [0, 0]
+    assert cls.tolist() == [classes.SIDEWALK, classes.GROUND]
