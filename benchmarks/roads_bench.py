@@ -3,7 +3,7 @@
 Prints frames/s for one process and for two worker processes (the 2-core target is >= 50 frames/s),
 and the ground stage beside the `cloth-simulation-filter` package (the paper's CSF) on the same frames.
 
-    .venv/bin/python benchmarks/roads_bench.py [--frames 200] [--workers 2]
+    .venv/bin/python benchmarks/roads_bench.py [--frames 200] [--workers 2] [--unique 100]
 
 It also compares ground options on the same frames (ms/frame and ground error against the
 simulator's truth, 2/11/64/65/66 = ground): CSF defaults, ``curbside.ground.STREET_FRAME_PARAMS``
@@ -29,7 +29,7 @@ def make_frames(n_unique: int):
         from curbside.simulate.ride import simulate_ride
         from curbside.simulate.scene import generate_street
 
-        ride = simulate_ride(generate_street(3, length=120.0), 3, n_frames=n_unique)
+        ride = simulate_ride(generate_street(3, length=max(120.0, 0.6 * n_unique)), 3, n_frames=n_unique)
         return list(ride.frames), "curbside.simulate ride"
     except ImportError:
         from tests.roads.synthetic import vlp16_frame
@@ -89,10 +89,13 @@ def main() -> int:
     ap = argparse.ArgumentParser()
     ap.add_argument("--frames", type=int, default=200)
     ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--unique", type=int, default=100,
+                    help="distinct frames (consecutive, from the ride's start): 100 is 40 m of street with its "
+                         "junction; 8 is the junction alone, the side-road search's worst case")
     args = ap.parse_args()
-    unique, source = make_frames(8)
+    unique, source = make_frames(args.unique)
     frames = [unique[i % len(unique)] for i in range(args.frames)]
-    print(f"frames: {args.frames} from {source}, {np.mean([len(c) for c in unique]):.0f} points each")
+    print(f"frames: {args.frames} ({len(unique)} distinct) from {source}, {np.mean([len(c) for c in unique]):.0f} points each")
     run_chunk(unique[:2])  # compile / load the numba cache
     t0 = time.perf_counter()
     run_chunk(frames)
