@@ -449,7 +449,7 @@ def _split_axis(cloud: Cloud, ground_mask, params: RoadParams, axis) -> FrameSpl
     return FrameSplit(labels, "ok", sides, s_all, d_all, origin, direction, seg_centers,
                       segment_curb={SIDES[i]: curb_line[i] for i in range(2)},
                       segment_outer={SIDES[i]: _outer_edges(strip_labels[i], centers, p.strip_width) for i in range(2)},
-                      segment_present={SIDES[i]: present_line[i].astype(float) for i in range(2)},
+                      segment_present={SIDES[i]: np.maximum(np.nan_to_num(seg_present[i]), present_line[i]) for i in range(2)},
                       segment_observed={SIDES[i]: np.isfinite(seg_present[i]) for i in range(2)},
                       segment_walk_extent={SIDES[i]: walk_extent[i] for i in range(2)},
                       segment_road_end={SIDES[i]: np.where(road_end[i] >= 0, road_end[i], np.nan) for i in range(2)},
