@@ -16,7 +16,14 @@ Where the paper failed (its section 7) this stage goes further:
   also cut along the road into segments and the curb offsets of the segments are fitted with a
   smooth curve, so a bend does not smear the step;
 * frames with no sidewalk, junctions: a side whose road surface runs on without a step is road up to
-  where the surface ends or turns rough (other ground).
+  where the surface ends or turns rough (other ground);
+* what was not seen is not "none": a segment whose road ended at something taller than a kerb (a
+  parked or passing car) or ran out of data short of ``open_road`` says nothing about a sidewalk, and
+  with poses the ride's fusion (curbside.roads.ride) ignores "none" votes whose road ended well short
+  of the kerb other frames see;
+* materials: intensity is divided by the road's own at the same range (the return falls with range
+  and incidence), so asphalt, paving and grass keep their ratios across the frame; grass-bright
+  "sidewalks" are verges.
 
 Codes written: road 11, sidewalk 64, curb 65 (points on the curb face), ground 2 (other ground);
 points that are not ground keep their class (ground-family codes become unclassified, 1).
