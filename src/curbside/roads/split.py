@@ -632,7 +632,8 @@ def _consistent_curb_runs(curb: np.ndarray, min_run: int = 3, tolerance: float =
     Such a run is a real change of the road's edge (a junction's side road, a widening, a parking
     bay), not a noisy segment: the fitted curb line must not move it. At a junction a straight axis
     runs down one road ahead and into another behind, and the fit follows whichever holds the segments
-    nearest the sensor.
+    nearest the sensor. A kerb that drifts steadily across the axis (a road skewed to it, a taper)
+    is a run too: each curb continues the step of the two before it.
     """
     out = np.zeros(curb.size, bool)
     g = 0
@@ -641,7 +642,14 @@ def _consistent_curb_runs(curb: np.ndarray, min_run: int = 3, tolerance: float =
             g += 1
             continue
         end = g + 1
-        while end < curb.size and np.isfinite(curb[end]) and abs(curb[end] - curb[end - 1]) < tolerance:
+        while end < curb.size and np.isfinite(curb[end]):
+            step = abs(curb[end] - curb[end - 1]) < tolerance
+            # A drift's three curbs: the two before this one, or (its first step) this one's two neighbours.
+            lo = end - 2 if end - g >= 2 else end - 1
+            hi = lo + 2
+            drift = hi < curb.size and np.isfinite(curb[hi]) and abs(curb[hi] - 2.0 * curb[lo + 1] + curb[lo]) < 0.5 * tolerance
+            if not (step or drift):
+                break
             end += 1
         if end - g >= min_run:
             out[g:end] = True
