@@ -121,3 +121,13 @@ def vlp16_frame(seed=0, sensor_height=1.8, n_azimuth=1800, noise=0.01, cones=0, 
         ring = np.concatenate([ring, np.zeros(len(pts) - n_ground, int)])
     cloud = Cloud(pts, intensity=rng.integers(0, 255, len(pts)).astype(np.uint16), ring=ring.astype(np.uint16))
     return cloud, cls, ground
+
+
+def jittered_grid(x0, x1, y0, y1, step, seed=0):
+    """Ground sample positions on a regular grid, each moved up to 30 % of a step: (x, y, rng)."""
+    rng = np.random.default_rng(seed)
+    x, y = np.meshgrid(np.arange(x0, x1, step), np.arange(y0, y1, step), indexing="ij")
+    x, y = x.ravel(), y.ravel()
+    x = x + rng.uniform(-0.3, 0.3, x.size) * step
+    y = y + rng.uniform(-0.3, 0.3, y.size) * step
+    return x, y, rng

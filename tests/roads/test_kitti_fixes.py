@@ -13,14 +13,11 @@ import numpy as np
 from curbside import Cloud, classes
 from curbside.roads.split import RoadParams, _consistent_curb_runs, split_frame
 
+from .synthetic import jittered_grid
+
 
 def _grid(x0=-40.0, x1=40.0, y0=-12.0, y1=12.0, step=0.15, seed=0):
-    rng = np.random.default_rng(seed)
-    x, y = np.meshgrid(np.arange(x0, x1, step), np.arange(y0, y1, step), indexing="ij")
-    x, y = x.ravel(), y.ravel()
-    x = x + rng.uniform(-0.3, 0.3, x.size) * step
-    y = y + rng.uniform(-0.3, 0.3, y.size) * step
-    return x, y, rng
+    return jittered_grid(x0, x1, y0, y1, step, seed)
 
 
 def _split(x, y, z):

@@ -15,6 +15,8 @@ from curbside import Cloud
 from curbside.roads.split import RoadParams, split_frame
 from curbside.roads.strips import scan_profile
 
+from .synthetic import jittered_grid
+
 WIDTH = 0.25
 
 
@@ -63,12 +65,7 @@ def test_ramp_up_a_road_is_not_a_kerb_walked_back():
 
 
 def _grid(x0=-30.0, x1=30.0, y0=-10.0, y1=10.0, step=0.12, seed=0):
-    rng = np.random.default_rng(seed)
-    x, y = np.meshgrid(np.arange(x0, x1, step), np.arange(y0, y1, step), indexing="ij")
-    x, y = x.ravel(), y.ravel()
-    x = x + rng.uniform(-0.3, 0.3, x.size) * step
-    y = y + rng.uniform(-0.3, 0.3, y.size) * step
-    return x, y, rng
+    return jittered_grid(x0, x1, y0, y1, step, seed)
 
 
 def test_crowned_road_with_channels_finds_both_kerbs():

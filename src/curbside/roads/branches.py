@@ -78,38 +78,28 @@ def _reach(on_road: np.ndarray, p) -> tuple[float, float]:
     """How far from the sensor an axis stays on road, forward (+s) and backward (-s). ``on_road`` is 1,
     0 or NaN (unseen: the blind circle under the sensor, a car); up to two unseen segments and, after
     the first road segment, one off-road segment are passed over."""
-    n_seg = on_road.size
-    mid = n_seg // 2
-    out = []
-    for idx in (range(mid, n_seg), range(mid - 1, -1, -1)):
-        reach, miss, unseen = 0.0, 0, 0
-        for k, g in enumerate(idx):
-            if not np.isfinite(on_road[g]):
-                unseen += 1
-                if unseen > 2:
-                    break
-                continue
-            unseen = 0
-            if on_road[g] > 0.5:
-                reach, miss = (k + 1) * p.segment_length, 0
-            else:
-                miss += 1
-                if miss > 1 or reach == 0.0:
-                    break
-        out.append(reach)
-    return out[0], out[1]
+    return tuple(reach * p.segment_length for _, reach in _walk_out(on_road, stop_at_first_miss=True))
 
 
 def _reached_segments(on_road: np.ndarray) -> np.ndarray:
     """Segments :func:`_reach` may look at: those up to the third unseen or second off-road one in a
     row on each side of the sensor (a superset is fine: it only decides what to compute)."""
+    out = np.zeros(on_road.size, bool)
+    for visited, _ in _walk_out(on_road, stop_at_first_miss=False):
+        out[visited] = True
+    return out
+
+
+def _walk_out(on_road: np.ndarray, stop_at_first_miss: bool):
+    """Forward then backward from the sensor: the segments visited and the reach (in segments) of
+    the walk that passes up to two unseen segments and, after the first road segment (or from the
+    start, unless ``stop_at_first_miss``), one off-road segment."""
     n_seg = on_road.size
     mid = n_seg // 2
-    out = np.zeros(n_seg, bool)
     for idx in (range(mid, n_seg), range(mid - 1, -1, -1)):
-        unseen = miss = 0
-        for g in idx:
-            out[g] = True
+        visited, reach, miss, unseen = [], 0, 0, 0
+        for k, g in enumerate(idx):
+            visited.append(g)
             if not np.isfinite(on_road[g]):
                 unseen += 1
                 if unseen > 2:
@@ -117,12 +107,12 @@ def _reached_segments(on_road: np.ndarray) -> np.ndarray:
                 continue
             unseen = 0
             if on_road[g] > 0.5:
-                miss = 0
+                reach, miss = k + 1, 0
             else:
                 miss += 1
-                if miss > 1:
+                if miss > 1 or (stop_at_first_miss and reach == 0):
                     break
-    return out
+        yield visited, reach
 
 
 def _clear_of(angle: float, chosen, sep: float) -> bool:
