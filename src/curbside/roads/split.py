@@ -781,6 +781,22 @@ def _label_points(s, d, h, side_of, seg, strip, inside, strip_labels, curb_line,
     road = (road & ~(has_curb & (ad >= curb))) | (has_curb & (ad < curb) & (lab != _OTHER))
     walk = (walk & ~(has_curb & (ad < curb))) | (has_curb & (ad >= curb) & (lab == _ROAD) & (h > 0.5 * p.min_step))
     walk &= ~road
+    # A segment that the regularised curb line says has a sidewalk but whose own scan found none
+    # because it never saw its road reach the kerb (the sensor's blind circle hides the road there,
+    # so the scan starts on the paving): ground behind the curb at its neighbours' sidewalk level,
+    # out to their outer edge, is sidewalk. It must stand above the middle of their kerb, and a
+    # segment whose road runs on past the curb line (a side road) keeps its own labels.
+    nb_walk, nb_road, nb_outer = _neighbour_walk(strip_labels, walk_level, road_ref, curb_line, p.strip_width)
+    lvl = np.full(n, np.nan)
+    low = np.full(n, np.nan)
+    outer = np.full(n, np.nan)
+    lvl[inside] = nb_walk[side_of[inside], seg[inside]]
+    low[inside] = nb_road[side_of[inside], seg[inside]]
+    outer[inside] = nb_outer[side_of[inside], seg[inside]]
+    with np.errstate(invalid="ignore"):
+        borrowed = has_curb & ~road & ~walk & (ad >= curb) & (ad <= outer) & (np.abs(h - lvl) < p.min_step) & (
+            h > 0.5 * (lvl + low))
+    walk |= borrowed
     rr0 = np.full(n, np.nan)
     rr0[inside] = road_ref[side_of[inside], seg[inside]]
     if intensity is not None and materials is not None:
@@ -821,6 +837,42 @@ def _label_points(s, d, h, side_of, seg, strip, inside, strip_labels, curb_line,
     tall = inside & (h - level > p.obstacle_height)
     out[tall] = classes.UNCLASSIFIED
     return out
+
+
+def _neighbour_walk(strip_labels: np.ndarray, walk_level: np.ndarray, road_ref: np.ndarray, curb_line: np.ndarray,
+                    width: float, reach: int = 2) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Per (side, segment) without a sidewalk strip of its own and whose first road run (from the
+    axis, over unseen strips) stops short of its curb line: the median sidewalk and road levels and
+    the largest outer edge of the segments within ``reach`` that found a sidewalk behind a curb (NaN
+    where none did, and for every other segment)."""
+    n_side, n_seg, K = strip_labels.shape
+    skip = (strip_labels == _WALK).any(axis=-1)
+    for side in range(n_side):
+        for g in range(n_seg):
+            if skip[side, g] or not np.isfinite(curb_line[side, g]):
+                continue
+            row = strip_labels[side, g]
+            labelled = np.flatnonzero(row != _EMPTY)
+            if labelled.size == 0:
+                continue
+            other = labelled[row[labelled] != _ROAD]
+            run_end = (other[0] if other.size else K) * width
+            # A road seen running on past the curb line: the line is wrong here (a side road, a mouth).
+            skip[side, g] = row[labelled[0]] == _ROAD and run_end > curb_line[side, g] + width
+    has = (strip_labels == _WALK).any(axis=-1) & np.isfinite(walk_level) & np.isfinite(road_ref)
+    outer = np.stack([_outer_edges(strip_labels[i], centers_of(K, width), width) for i in range(n_side)])
+    level = np.full((n_side, n_seg), np.nan)
+    road = np.full((n_side, n_seg), np.nan)
+    edge = np.full((n_side, n_seg), np.nan)
+    for side in range(n_side):
+        for g in np.flatnonzero(~skip[side]):
+            lo, hi = max(g - reach, 0), min(g + reach + 1, n_seg)
+            nb = np.flatnonzero(has[side, lo:hi]) + lo
+            if nb.size:
+                level[side, g] = np.median(walk_level[side, nb])
+                road[side, g] = np.median(road_ref[side, nb])
+                edge[side, g] = np.max(outer[side, nb])
+    return level, road, edge
 
 
 def _fill_empty(strip_labels: np.ndarray) -> np.ndarray:

@@ -593,6 +593,21 @@ def scan_profile(valid, level, rough, angle, centers, min_step, max_curb, rough_
             pred = _predict(bc, bl, nb, centers[k], window, max_slope, walk_level)
             jump = level[k] - pred
             if jump < -min_step and _persists(valid, level, rough, k, n_more, -big, pred - min_step, big):
+                # Smooth ground of the sidewalk's own material still clearly above the road: the same
+                # paving, whose level was set by something standing on it (a pedestrian, a pole's
+                # base by the kerb) or which steps down; its level restarts here.
+                if (material_change > 0 and ni >= 2 and _persists(valid, level, rough, k, n_more, road_ref + max(
+                            min_step, 0.5 * (walk_level - road_ref)), pred - min_step, rough_thr)
+                        and not _material_changes(valid, inten, bc_i, ni, k, n_more, window, material_change)):
+                    labels[k] = 2
+                    if np.isfinite(inten[k]):
+                        bc_i[ni] = inten[k]
+                        ni += 1
+                    nb = 0
+                    bc[nb] = centers[k]
+                    bl[nb] = level[k]
+                    nb += 1
+                    continue
                 state = 3
                 labels[k] = 3
                 continue
