@@ -85,3 +85,16 @@ def test_a_none_that_saw_too_little_does_not_vote():
     # that there is none, and outvote the one segment in three.
     records, arc = _far_curb_records(p, short_reach=8.8, n_none=2)
     assert fuse_curbs(records, arc, p)["left"]["sidewalk"].mean() < 0.1
+
+
+def test_curb_offset_running_median_removes_a_one_frame_hook_and_keeps_a_step():
+    from curbside.roads.ride import _running_median
+
+    arc = np.arange(0.0, 20.0, 0.4)
+    offset = np.where(arc < 10.0, 3.0, 4.5)  # the kerb steps out by 1.5 m at 10 m
+    offset[5] = 6.0  # one frame's outlier
+    present = np.ones(arc.size, bool)
+    out = _running_median(offset, present, arc, 1.0)
+    assert out[5] == 3.0
+    assert np.all(out[arc < 9.0] == 3.0) and np.all(out[arc > 11.0] == 4.5)
+    assert np.array_equal(_running_median(offset, present, arc, 0.0), offset)

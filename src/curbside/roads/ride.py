@@ -388,8 +388,28 @@ def fuse_curbs(records: list[FrameRecord], arc: np.ndarray, params: RoadParams, 
                         out["curb_offset"][i] = _weighted_median(c[ok], w[ok])
                     hh = H[a:b][ok & np.isfinite(H[a:b])] if ok.any() else np.empty(0)
                     out["curb_height"][i] = float(np.median(hh)) if hh.size else records[i].split.sides[side].curb_height
+        out["curb_offset"] = _running_median(out["curb_offset"], out["sidewalk"], arc, params.curb_smoothing)
         fused[side] = out
     return fused
+
+
+def _running_median(offset: np.ndarray, present: np.ndarray, arc: np.ndarray, half_window: float) -> np.ndarray:
+    """Median of each frame's curb offset over the frames within ``half_window`` metres of ride
+    (where a sidewalk is present): one frame's outlier does not make a hook in the curb line, while a
+    real change of the kerb's position over more than the window is kept."""
+    if half_window <= 0:
+        return offset
+    out = offset.copy()
+    ok = present & np.isfinite(offset)
+    idx = np.flatnonzero(ok)
+    if idx.size < 3:
+        return out
+    a = arc[idx]
+    lo = np.searchsorted(a, a - half_window)
+    hi = np.searchsorted(a, a + half_window, side="right")
+    vals = offset[idx]
+    out[idx] = [np.median(vals[l:h]) for l, h in zip(lo, hi)]
+    return out
 
 
 def _weighted_median(values: np.ndarray, weights: np.ndarray) -> float:
@@ -446,10 +466,11 @@ def curb_lines(result: RideResult) -> dict[str, list[np.ndarray]]:
         sign = 1.0 if side == "left" else -1.0
         fused = result.fused[side]
         runs, current = [], []
+        left = _left_normals(result)
         for i, r in enumerate(result.frames):
             off = fused["curb_offset"][i]
             if fused["sidewalk"][i] and np.isfinite(off) and r.pose is not None:
-                current.append(_lateral_point(r.pose, sign * off))
+                current.append(_lateral_point(r.pose, sign * off, left[i]))
             elif current:
                 runs.append(np.array(current))
                 current = []
@@ -459,13 +480,34 @@ def curb_lines(result: RideResult) -> dict[str, list[np.ndarray]]:
     return lines
 
 
-def _lateral_point(pose: np.ndarray, lateral: float) -> np.ndarray:
-    """World point ``lateral`` metres to the left of the sensor, in the horizontal plane of its heading."""
-    R = pose[:3, :3]
-    fwd = R[:, 0].copy()
-    fwd[2] = 0
-    fwd /= max(np.linalg.norm(fwd), 1e-12)
-    left = np.array([-fwd[1], fwd[0], 0.0])
+def _left_normals(result: RideResult, reach: float = 1.0) -> np.ndarray:
+    """(F, 3) horizontal unit vectors to the left of the trajectory at each frame.
+
+    Lateral offsets are measured across the trajectory (the split's curvilinear axis), so they are
+    laid out along its normal, from the positions ``reach`` metres either side, not along each
+    frame's heading: a bicycle's yaw wobbles by degrees, which at 10 m swings a curb point by half
+    a metre and draws hooks in the line. Frames without a pose (or a ride too short) fall back to
+    their heading.
+    """
+    n = len(result.frames)
+    out = np.zeros((n, 3))
+    pos = np.array([r.pose[:3, 3] if r.pose is not None else np.full(3, np.nan) for r in result.frames]).reshape(n, 3)
+    arc = result.arc if len(result.arc) == n else np.arange(n, dtype=float)
+    for i, r in enumerate(result.frames):
+        lo = int(np.searchsorted(arc, arc[i] - reach))
+        hi = min(int(np.searchsorted(arc, arc[i] + reach, side="right")) - 1, n - 1)
+        t = pos[hi, :2] - pos[lo, :2] if hi > lo else np.full(2, np.nan)
+        if not np.all(np.isfinite(t)) or np.linalg.norm(t) < 1e-6:
+            if r.pose is None:
+                continue
+            t = r.pose[:2, 0].copy()
+        t = t / max(np.linalg.norm(t), 1e-12)
+        out[i] = (-t[1], t[0], 0.0)
+    return out
+
+
+def _lateral_point(pose: np.ndarray, lateral: float, left: np.ndarray) -> np.ndarray:
+    """World point ``lateral`` metres along ``left`` (a horizontal unit vector) from the sensor."""
     return pose[:3, 3] + lateral * left
 
 
@@ -493,14 +535,15 @@ def write_geojson(result: RideResult, out_dir: Path, crs=None) -> tuple[Path, Pa
                                   "geometry": {"type": "LineString", "coordinates": np.round(run, 3).tolist()}})
         # Sidewalk polygons: curb line plus the outer edge at the frame's measured width.
         inner, outer, widths, run_id = [], [], [], 0
+        left = _left_normals(result)
         for i, r in enumerate(result.frames):
             w = r.split.sides[side].sidewalk_width
             off = fused["curb_offset"][i]
             ok = fused["sidewalk"][i] and np.isfinite(off) and r.pose is not None
             if ok:
                 w = w if np.isfinite(w) and w > 0 else (widths[-1] if widths else 1.5)
-                inner.append(_lateral_point(r.pose, sign * off))
-                outer.append(_lateral_point(r.pose, sign * (off + w)))
+                inner.append(_lateral_point(r.pose, sign * off, left[i]))
+                outer.append(_lateral_point(r.pose, sign * (off + w), left[i]))
                 widths.append(float(w))
             if (not ok or i == len(result.frames) - 1) and len(inner) >= 2:
                 ring = np.vstack([inner, outer[::-1], inner[:1]])[:, :2]

@@ -82,6 +82,7 @@ class RoadParams:
     branch_reach: float = field(default=20.0, metadata={"help": "distance from the sensor a candidate axis must stay on road over to count as a side road, m", "range": (0, 200.0)})
     branch_leftover: float = field(default=0.1, metadata={"help": "side roads are searched when more than this fraction of the ground is left as other ground by the main axis", "range": (0, 1.0), "strict_lower": False})
     open_road: float = field(default=12.0, metadata={"help": "a side whose road runs this far without an edge has no sidewalk; short of it with no edge seen, presence is unknown, m", "range": (0, 100.0)})
+    curb_smoothing: float = field(default=1.0, metadata={"help": "with poses, half-length of ride over which each frame's fused curb offset is a running median (removes one-frame hooks), m; 0 = none", "range": (0, 50.0), "strict_lower": False})
     min_points: int = field(default=50, metadata={"help": "ground points a frame needs to be split", "range": (1, None)})
 
     def __post_init__(self):
