@@ -248,6 +248,58 @@ def surface_height(coef: np.ndarray, s: np.ndarray, d: np.ndarray) -> np.ndarray
     return coef[0] + coef[1] * s + coef[2] * s * s + coef[3] * d
 
 
+def crown_fall(level: np.ndarray, valid: np.ndarray, centers: np.ndarray, seed_band: float, min_step: float,
+               max_slope: float, max_gap: int, persist: int = 3, grass: np.ndarray | None = None, min_strips: int = 4):
+    """(d0, d1, slope) of the road's cross-fall beyond a crown on one side's lateral profile, or None.
+
+    ``level`` is the profile above the surface fit (zero near the axis by construction). The road
+    is the run of strips outward from the axis up to the first rise of more than half ``min_step``
+    over the lowest of the metre before it that holds over ``persist`` strips (a kerb); without a kerb
+    before a gap of more than ``max_gap`` strips or the profile's end, None. On the run a hinge, 0 inward of d0 and ``slope`` per metre outward, is fitted by least squares over the
+    candidate d0. The hinge holds from d0 to d1, the run's outer edge. None when the run is short,
+    ends at a rise onto ``grass`` (a verge), rises, falls too little to matter (under ``min_step``
+    over the run: the scan's drop test cannot fire on it) or steeper than ``max_slope`` (not a road's crossfall).
+    """
+    ks = []
+    last = -1
+    seen = np.flatnonzero(valid)
+    kerb = False
+    for i, k in enumerate(seen):
+        if last >= 0 and k - last - 1 > max_gap:
+            break
+        back = [level[j] for j in ks if centers[k] - centers[j] <= 1.0]
+        # a rise that holds over the next strips too (one odd strip, a lane line, a tussock of a
+        # verge is not a kerb)
+        ahead = seen[i:i + persist]
+        if back and min(level[ahead]) - min(back) > 0.5 * min_step:
+            kerb = ahead.size == persist and (grass is None or not grass[ahead].any())
+            break
+        ks.append(k)
+        last = k
+    ks = np.asarray(ks, np.int64)
+    # Only a road that runs up to a kerb: without one the run's outer part may be a verge or terrain
+    # falling away, whose fall is no crossfall.
+    if not kerb or ks.size < min_strips:
+        return None
+    dd, ll = centers[ks], level[ks]
+    d1 = float(dd[-1] + 0.5 * (centers[1] - centers[0]))  # the outer edge of the run's last strip
+    best = None
+    for d0 in dd[(dd >= seed_band) & (dd <= d1 - min_strips * (centers[1] - centers[0]))]:
+        x = np.maximum(dd - d0, 0.0)
+        slope = float(x @ ll / (x @ x))
+        sse = float(np.sum((ll - slope * x) ** 2))
+        if best is None or sse < best[0]:
+            best = (sse, float(d0), slope)
+    if best is None:
+        return None
+    _, d0, slope = best
+    # A crown falls to the gutter; a profile rising to its kerb is a sidewalk's corner seen obliquely
+    # (a junction), not a crossfall.
+    if slope >= 0 or -slope * (d1 - d0) < min_step or -slope > max_slope:
+        return None
+    return d0, d1, slope
+
+
 # ---------------------------------------------------------------------------------------------
 # the stage
 
@@ -340,11 +392,28 @@ def _split_axis(cloud: Cloud, ground_mask, params: RoadParams, axis) -> FrameSpl
     n_strip = int(np.ceil(p.max_lateral / p.strip_width))
     n_seg = int(np.ceil(2 * p.max_along / p.segment_length))
     strip = np.minimum((np.abs(d) / p.strip_width).astype(np.int64), n_strip - 1)
-    seg = np.clip(((s + p.max_along) / p.segment_length).astype(np.int64), 0, n_seg - 1)
-    cell = np.where(inside, (side_of * n_seg + seg) * n_strip + strip, -1)
+    centers = (np.arange(n_strip) + 0.5) * p.strip_width
+    # The fit's lateral term is the road's slope near the axis; a crowned road falls the other way
+    # beyond its crown, so the far side's road drifts below the reference until the scan takes it
+    # for a drop. Per side, the road's own cross-fall beyond the crown (from the frame window's
+    # pooled profile, up to its first rise) is taken out of the heights.
+    # A rise onto grass as bright as vegetation is a verge's terrain, not a kerb.
     inten = _intensity(cloud, gidx)
     if inten is not None:
         inten = _per_asphalt(inten, np.hypot(xyz[:, 0], xyz[:, 1]), inside & (np.abs(d) < p.seed_band) & (np.abs(h) < 0.5 * p.min_step))
+    pooled_cell = np.where(inside & (np.abs(s) < p.frame_window), side_of * n_strip + strip, -1)
+    pooled = cell_statistics(pooled_cell, s, np.abs(d), h, (2, 1, n_strip), p.outlier_k, p.min_band,
+                             p.min_strip_points, p.max_outlier_fraction, min_plane_extent=1.0, intensity=inten)
+    grassy = _bright_cells(pooled, centers, replace(p, road_intensity_ratio=2.0 * p.road_intensity_ratio), _intensity_noise(pooled))
+    for side in range(2):
+        hinge = crown_fall(pooled.level[side, 0], pooled.valid[side, 0], centers, p.seed_band, p.min_step,
+                           p.max_cross_slope, max(int(round(1.0 / p.strip_width)), 1), p.persist_strips, grassy[side, 0])
+        if hinge is not None:
+            d0, d1, fall = hinge
+            on = side_of == side
+            h[on] -= fall * np.clip(np.abs(d[on]) - d0, 0.0, d1 - d0)
+    seg = np.clip(((s + p.max_along) / p.segment_length).astype(np.int64), 0, n_seg - 1)
+    cell = np.where(inside, (side_of * n_seg + seg) * n_strip + strip, -1)
     stats = cell_statistics(cell, s, np.abs(d), h, (2, n_seg, n_strip), p.outlier_k, p.min_band,
                             p.min_strip_points, p.max_outlier_fraction, min_plane_extent=1.0, intensity=inten)
     noise = _intensity_noise(stats)
@@ -357,7 +426,6 @@ def _split_axis(cloud: Cloud, ground_mask, params: RoadParams, axis) -> FrameSpl
     material_change = p.material_change if noise < INTENSITY_NOISE_MAX else 0.0
     ramp_strips = max(int(round(1.5 / p.strip_width)), 1)
     angles = adjacent_angles(stats.normal)
-    centers = (np.arange(n_strip) + 0.5) * p.strip_width
     seg_centers = -p.max_along + (np.arange(n_seg) + 0.5) * p.segment_length
     theta = np.deg2rad(p.angle_threshold)
     window = max(int(round(2.0 / p.strip_width)), 3)
