@@ -100,3 +100,19 @@ def test_a_run_as_bright_as_grass_kerb_strip_too_is_a_verge():
     out, curb = _end_walk_at(labels, grass, valid, curb_k)
     assert (out[0, 0, 10:20] == 3).all() and curb[0, 0] == -1
     assert (out[1, 0, 10:14] == 2).all() and (out[1, 0, 14:20] == 3).all() and curb[1, 0] == 10
+
+
+def test_a_sidewalk_as_dark_as_the_asphalt_is_road():
+    from types import SimpleNamespace
+
+    from curbside.roads.split import _asphalt_walks_are_road
+
+    labels = np.zeros((2, 1, K), np.int8)
+    labels[..., :8] = 1
+    labels[..., 8:20] = 2
+    intensity = np.full((2, 1, K), 1.0)  # per asphalt: the road is 1
+    intensity[1, 0, 8:20] = 2.8  # right: real paving
+    stats = SimpleNamespace(valid=np.ones((2, 1, K), bool), intensity=intensity)
+    out, curb = _asphalt_walks_are_road(labels, stats, np.full((2, 1), 8), dark=2.0)
+    assert (out[0, 0, 8:20] == 1).all() and curb[0, 0] == -1  # left: asphalt raised only by the fit
+    assert (out[1, 0, 8:20] == 2).all() and curb[1, 0] == 8

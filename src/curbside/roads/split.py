@@ -455,6 +455,7 @@ def _split_axis(cloud: Cloud, ground_mask, params: RoadParams, axis) -> FrameSpl
     if materials is not None and p.grass_contrast > 0:
         grass = stats.valid & np.isfinite(stats.intensity) & (stats.intensity > materials[1] * (1.0 + p.grass_contrast))
         strip_labels, curb_k = _end_walk_at(strip_labels, grass, stats.valid, curb_k)
+        strip_labels, curb_k = _asphalt_walks_are_road(strip_labels, stats, curb_k, materials[0] * p.road_intensity_ratio)
     seg_present[seen] = np.where((strip_labels == _WALK).any(axis=-1), 1.0, 0.0)[seen]
     seg_present[_ended_in_gap(strip_labels, stats.valid, seen, max_gap)] = np.nan
     seg_present[_hidden_edge(strip_labels, seen, end_kind, road_end, p)] = np.nan
@@ -792,6 +793,22 @@ def _material_refs(stats, strip_labels, curb_k, seen, centers, p: RoadParams, no
     if road <= 0 or walk < p.road_intensity_ratio * road:
         return None
     return road, walk
+
+
+def _asphalt_walks_are_road(strip_labels: np.ndarray, stats, curb_k: np.ndarray, dark: float):
+    """Where this frame's paving is clearly brighter than its asphalt, a "sidewalk" run whose cells are
+    as dark as the asphalt is the road itself, raised only against a surface fit that a crowned or
+    banked road leaves behind. Returns (labels, curb_k)."""
+    out = strip_labels.copy()
+    curb_out = curb_k.copy()
+    q = stats.intensity
+    for side, g in zip(*np.nonzero((out == _WALK).any(axis=-1))):
+        row = out[side, g]
+        cells = (row == _WALK) & stats.valid[side, g] & np.isfinite(q[side, g])
+        if cells.sum() >= 3 and np.median(q[side, g][cells]) < dark:
+            row[row == _WALK] = _ROAD
+            curb_out[side, g] = -1
+    return out, curb_out
 
 
 def _end_walk_at(strip_labels: np.ndarray, grass: np.ndarray, valid: np.ndarray, curb_k: np.ndarray):
