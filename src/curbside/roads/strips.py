@@ -422,6 +422,22 @@ def _kerb_foot(valid, level, labels, k, max_back, min_rise):
     return foot if 0 <= foot < k - 1 else -1
 
 
+@njit(cache=True)
+def _plateau_level(valid, level, start, n):
+    """Median level of the first ``n`` valid strips from ``start``: a sidewalk's level, read on the
+    plateau ahead of its kerb (a ramp keeps rising for a while)."""
+    K = level.shape[0]
+    vals = np.empty(n)
+    m = 0
+    j = start
+    while j < K and m < n:
+        if valid[j]:
+            vals[m] = level[j]
+            m += 1
+        j += 1
+    return np.median(vals[:m])
+
+
 #: Why a lateral profile's road ended: it did not (data ran out on the road), at terrain (a drop,
 #: rough or grass-bright ground), or at something taller than a curb (a wall, a parked car).
 END_NONE, END_TERRAIN, END_OBSTACLE = 0, 1, 2
@@ -460,7 +476,6 @@ def scan_profile(valid, level, rough, angle, centers, min_step, max_curb, rough_
     ni = 0
     end_kind = END_NONE
     by_step = False
-    ended = False
     road_end = -1.0
     resume_walk = False  # the sidewalk was interrupted (rough patch, obstacle), not ended
     face_k = -1  # first strip of the curb face (curb_k is where the raised level was found)
@@ -482,8 +497,7 @@ def scan_profile(valid, level, rough, angle, centers, min_step, max_curb, rough_
                 road_ref = 0.0
             elif _rough_persists(valid, rough, k, n_more, rough_thr):
                 state = 3
-                if not ended:
-                    ended = True
+                if end_kind == END_NONE:
                     end_kind = END_OBSTACLE if _obstacle_ahead(valid, level, k, persist, max_curb) else END_TERRAIN
             else:
                 state = 1
@@ -498,16 +512,7 @@ def scan_profile(valid, level, rough, angle, centers, min_step, max_curb, rough_
                 after_gap = gap
                 by_step = True
                 road_ref = pred
-                # The sidewalk's level: the median of the plateau ahead (a ramp keeps rising for a while).
-                vals = np.empty(persist)
-                m = 0
-                j = k
-                while j < K and m < persist:
-                    if valid[j]:
-                        vals[m] = level[j]
-                        m += 1
-                    j += 1
-                walk_level = np.median(vals[:m])
+                walk_level = _plateau_level(valid, level, k, persist)
                 # The kerb rises from its foot (the gutter): where the step is found only once the rise
                 # clears the road extrapolated from strips back, the foot lies inward.
                 foot = _kerb_foot(valid, level, labels, k, ramp_strips, 0.25 * min_step)
@@ -526,22 +531,19 @@ def scan_profile(valid, level, rough, angle, centers, min_step, max_curb, rough_
             if up and jump >= max_curb and _persists(valid, level, rough, k, n_more, pred + max_curb, big, big):
                 state = 3
                 labels[k] = 3
-                if not ended:
-                    ended = True
+                if end_kind == END_NONE:
                     end_kind = END_OBSTACLE
                 continue
             if jump < -min_step and _persists(valid, level, rough, k, n_more, -big, pred - min_step, big):
                 state = 3
                 labels[k] = 3
-                if not ended:
-                    ended = True
+                if end_kind == END_NONE:
                     end_kind = END_TERRAIN
                 continue
             if _rough_persists(valid, rough, k, n_more, rough_thr):
                 state = 3
                 labels[k] = 3
-                if not ended:
-                    ended = True
+                if end_kind == END_NONE:
                     end_kind = END_OBSTACLE if _obstacle_ahead(valid, level, k, persist, max_curb) else END_TERRAIN
                 continue
             if bright[k] and _flag_persists(valid, bright, k, n_more):
@@ -561,27 +563,18 @@ def scan_profile(valid, level, rough, angle, centers, min_step, max_curb, rough_
                     after_gap = gap
                     by_step = False
                     road_ref = pred
-                    vals = np.empty(persist)
-                    m = 0
-                    j = rise_at
-                    while j < K and m < persist:
-                        if valid[j]:
-                            vals[m] = level[j]
-                            m += 1
-                        j += 1
-                    walk_level = np.median(vals[:m])
+                    walk_level = _plateau_level(valid, level, rise_at, persist)
                     nb = 0
                     ni = 0
                     labels[k] = 2
                     continue
                 state = 3
                 labels[k] = 3
-                if not ended:
-                    ended = True
+                if end_kind == END_NONE:
                     end_kind = END_OBSTACLE if _obstacle_ahead(valid, level, k, persist, max_curb) else END_TERRAIN
                 continue
             labels[k] = 1
-            if not ended:  # how far the road ran before anything first ended it
+            if end_kind == END_NONE:  # how far the road ran before anything first ended it
                 road_end = centers[k] + 0.5 * (centers[1] - centers[0]) if K > 1 else centers[k]
             road_level = pred
             # Only clearly level strips feed the road's extrapolation, so a ramp cannot drag it up.
