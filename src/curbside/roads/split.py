@@ -392,7 +392,11 @@ def _split_axis(cloud: Cloud, ground_mask, params: RoadParams, axis) -> FrameSpl
     n_strip = int(np.ceil(p.max_lateral / p.strip_width))
     n_seg = int(np.ceil(2 * p.max_along / p.segment_length))
     strip = np.minimum((np.abs(d) / p.strip_width).astype(np.int64), n_strip - 1)
-    centers = (np.arange(n_strip) + 0.5) * p.strip_width
+    centers = centers_of(n_strip, p.strip_width)
+    max_gap = max(int(round(1.0 / p.strip_width)), 1)
+    # Twice as bright again as road_intensity_ratio: vegetation (grass is some five times as bright
+    # as asphalt in the near infrared, paving two to three times).
+    vegetation_params = replace(p, road_intensity_ratio=2.0 * p.road_intensity_ratio)
     # The fit's lateral term is the road's slope near the axis; a crowned road falls the other way
     # beyond its crown, so the far side's road drifts below the reference until the scan takes it
     # for a drop. Per side, the road's own cross-fall beyond the crown (from the frame window's
@@ -404,10 +408,10 @@ def _split_axis(cloud: Cloud, ground_mask, params: RoadParams, axis) -> FrameSpl
     pooled_cell = np.where(inside & (np.abs(s) < p.frame_window), side_of * n_strip + strip, -1)
     pooled = cell_statistics(pooled_cell, s, np.abs(d), h, (2, 1, n_strip), p.outlier_k, p.min_band,
                              p.min_strip_points, p.max_outlier_fraction, min_plane_extent=1.0, intensity=inten)
-    grassy = _bright_cells(pooled, centers, replace(p, road_intensity_ratio=2.0 * p.road_intensity_ratio), _intensity_noise(pooled))
+    grassy = _bright_cells(pooled, centers, vegetation_params, _intensity_noise(pooled))
     for side in range(2):
         hinge = crown_fall(pooled.level[side, 0], pooled.valid[side, 0], centers, p.seed_band, p.min_step,
-                           p.max_cross_slope, max(int(round(1.0 / p.strip_width)), 1), p.persist_strips, grassy[side, 0])
+                           p.max_cross_slope, max_gap, p.persist_strips, grassy[side, 0])
         if hinge is not None:
             d0, d1, fall = hinge
             on = side_of == side
@@ -417,10 +421,8 @@ def _split_axis(cloud: Cloud, ground_mask, params: RoadParams, axis) -> FrameSpl
     stats = cell_statistics(cell, s, np.abs(d), h, (2, n_seg, n_strip), p.outlier_k, p.min_band,
                             p.min_strip_points, p.max_outlier_fraction, min_plane_extent=1.0, intensity=inten)
     noise = _intensity_noise(stats)
-    bright = _bright_cells(stats, centers_of(n_strip, p.strip_width), p, noise)
-    # Twice as bright again: vegetation (grass is some five times as bright as asphalt in the near
-    # infrared, paving two to three times), which never turns back into road.
-    vegetation = _bright_cells(stats, centers_of(n_strip, p.strip_width), replace(p, road_intensity_ratio=2.0 * p.road_intensity_ratio), noise)
+    bright = _bright_cells(stats, centers, p, noise)
+    vegetation = _bright_cells(stats, centers, vegetation_params, noise)  # never turns back into road
     # Intensity whose neighbouring strips of one surface scatter by more than 10 % (uncalibrated,
     # random) cannot show where a material changes.
     material_change = p.material_change if noise < INTENSITY_NOISE_MAX else 0.0
@@ -429,10 +431,9 @@ def _split_axis(cloud: Cloud, ground_mask, params: RoadParams, axis) -> FrameSpl
     seg_centers = -p.max_along + (np.arange(n_seg) + 0.5) * p.segment_length
     theta = np.deg2rad(p.angle_threshold)
     window = max(int(round(2.0 / p.strip_width)), 3)
-    max_gap = max(int(round(1.0 / p.strip_width)), 1)
 
-    # The paper's strips: one lateral profile per side over the frame window, PCA normals, angles.
-    pooled_cell = np.where(inside & (np.abs(s) < p.frame_window), side_of * n_strip + strip, -1)
+    # The paper's strips: one lateral profile per side over the frame window, PCA normals, angles
+    # (again, on the heights with the crown's fall taken out).
     pooled = cell_statistics(pooled_cell, s, np.abs(d), h, (2, 1, n_strip), p.outlier_k, p.min_band,
                              p.min_strip_points, p.max_outlier_fraction, min_plane_extent=1.0)
     pooled_angles = adjacent_angles(pooled.normal)[:, 0, :]
@@ -773,8 +774,9 @@ def _material_refs(stats, strip_labels, curb_k, seen, centers, p: RoadParams, no
 
     Asphalt: the level cells near the axis; paving: the sidewalk cells just behind a curb found by
     its height step (lower-quartile intensities; a "curb" found where the surface turned bright may
-    be a grass verge rising from the road, so it cannot say what paving looks like). Both must be known and the paving clearly brighter than the road
-    (``road_intensity_ratio``), else intensity is noise or uncalibrated and is not used.
+    be a grass verge rising from the road, so it cannot say what paving looks like). Both must be
+    known and the paving clearly brighter than the road (``road_intensity_ratio``), else intensity
+    is noise or uncalibrated and is not used.
     """
     q = stats.intensity
     if p.road_intensity_ratio <= 0 or not np.isfinite(q).any() or noise > INTENSITY_NOISE_MAX:
