@@ -349,7 +349,7 @@ def split_frame(cloud: Cloud, ground_mask, params: RoadParams = RoadParams(), ax
 
 def _split_axis(cloud: Cloud, ground_mask, params: RoadParams, axis) -> FrameSplit:
     """:func:`split_frame` along one axis."""
-    from .strips import adjacent_angles, cell_statistics, scan_all  # numba: loaded on first use
+    from .strips import END_NONE, END_TERRAIN, adjacent_angles, cell_statistics, scan_all  # numba: loaded on first use
 
     ground = _check_inputs(cloud, ground_mask)
     n = len(cloud)
@@ -455,7 +455,12 @@ def _split_axis(cloud: Cloud, ground_mask, params: RoadParams, axis) -> FrameSpl
     materials = _material_refs(stats, strip_labels, np.where(by_step, curb_k, -1), seen, centers, p, noise)
     if materials is not None and p.grass_contrast > 0:
         grass = stats.valid & np.isfinite(stats.intensity) & (stats.intensity > materials[1] * (1.0 + p.grass_contrast))
+        had_walk = (strip_labels == _WALK).any(axis=-1)
         strip_labels, curb_k = _end_walk_at(strip_labels, grass, stats.valid, curb_k)
+        # A run that was a grass verge: the road ended at terrain there, not at an unseen edge, so the
+        # segment says "no sidewalk" rather than "unknown".
+        verge = had_walk & ~(strip_labels == _WALK).any(axis=-1) & (end_kind == END_NONE)
+        end_kind = np.where(verge, END_TERRAIN, end_kind)
         strip_labels, curb_k = _asphalt_walks_are_road(strip_labels, stats, curb_k, materials[0] * p.road_intensity_ratio)
     seg_present[seen] = np.where((strip_labels == _WALK).any(axis=-1), 1.0, 0.0)[seen]
     seg_present[_ended_in_gap(strip_labels, stats.valid, seen, max_gap)] = np.nan
