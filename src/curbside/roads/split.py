@@ -403,8 +403,11 @@ def _split_axis(cloud: Cloud, ground_mask, params: RoadParams, axis) -> FrameSpl
     # pooled profile, up to its first rise) is taken out of the heights.
     # A rise onto grass as bright as vegetation is a verge's terrain, not a kerb.
     inten = _intensity(cloud, gidx)
+    road_median = np.nan  # the road's median point intensity (1 once normalised per range)
     if inten is not None:
-        inten = _per_asphalt(inten, np.hypot(xyz[:, 0], xyz[:, 1]), inside & (np.abs(d) < p.seed_band) & (np.abs(h) < 0.5 * p.min_step))
+        near_road = inside & (np.abs(d) < p.seed_band) & (np.abs(h) < 0.5 * p.min_step)
+        inten = _per_asphalt(inten, np.hypot(xyz[:, 0], xyz[:, 1]), near_road)
+        road_median = float(np.median(inten[near_road])) if near_road.any() else np.nan
     pooled_cell = np.where(inside & (np.abs(s) < p.frame_window), side_of * n_strip + strip, -1)
     pooled = cell_statistics(pooled_cell, s, np.abs(d), h, (2, 1, n_strip), p.outlier_k, p.min_band,
                              p.min_strip_points, p.max_outlier_fraction, min_plane_extent=1.0, intensity=inten)
@@ -452,7 +455,8 @@ def _split_axis(cloud: Cloud, ground_mask, params: RoadParams, axis) -> FrameSpl
     # Materials: with intensity that tells asphalt from paving, a "sidewalk" as bright as grass is
     # grass (the first surface a segment sees may be the terrain beyond a sidewalk), and the
     # per-point labels below use the same references.
-    materials = _material_refs(stats, strip_labels, np.where(by_step, curb_k, -1), seen, centers, p, noise)
+    materials = _material_refs(stats, strip_labels, np.where(by_step, curb_k, -1), seen, centers, p, noise,
+                               road_median)
     if materials is not None and p.grass_contrast > 0:
         grass = stats.valid & np.isfinite(stats.intensity) & (stats.intensity > materials[1] * (1.0 + p.grass_contrast))
         had_walk = (strip_labels == _WALK).any(axis=-1)
@@ -774,14 +778,16 @@ def _outer_edges(strip_labels: np.ndarray, centers: np.ndarray, width: float) ->
     return out
 
 
-def _material_refs(stats, strip_labels, curb_k, seen, centers, p: RoadParams, noise: float):
+def _material_refs(stats, strip_labels, curb_k, seen, centers, p: RoadParams, noise: float, road_median: float):
     """(asphalt, paving) intensity of this frame, or None where intensity cannot tell them apart.
 
     Asphalt: the level cells near the axis; paving: the sidewalk cells just behind a curb found by
     its height step (lower-quartile intensities; a "curb" found where the surface turned bright may
     be a grass verge rising from the road, so it cannot say what paving looks like). Both must be
     known and the paving clearly brighter than the road (``road_intensity_ratio``), else intensity
-    is noise or uncalibrated and is not used.
+    is noise or uncalibrated and is not used. So is an intensity whose road cells' lower quartile is
+    under half the road's median point intensity (``road_median``): one surface then spreads over
+    more than the factor between materials (a 64-beam scanner's lasers differ in gain).
     """
     q = stats.intensity
     if p.road_intensity_ratio <= 0 or not np.isfinite(q).any() or noise > INTENSITY_NOISE_MAX:
@@ -790,6 +796,8 @@ def _material_refs(stats, strip_labels, curb_k, seen, centers, p: RoadParams, no
     if near.sum() < 5:
         return None
     road = float(np.median(q[near]))
+    if not road >= 0.5 * road_median:
+        return None
     K = strip_labels.shape[-1]
     k = np.arange(K)[None, None, :]
     ck = curb_k[..., None]
