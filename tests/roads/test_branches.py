@@ -189,3 +189,121 @@ def test_merge_keeps_a_sidewalk_seen_behind_a_curb_where_the_owner_saw_other_gro
                                     [True, False, True], 2, P)
     assert owner.tolist() == [0, 0]
     assert cls.tolist() == [classes.SIDEWALK, classes.GROUND]
+
+
+# ---------------------------------------------------------------------------------------------
+# the compiled kernels against the plain numpy rules they replace
+
+
+def test_axes_along_matches_segments():
+    rng = np.random.default_rng(0)
+    xyz = np.column_stack([rng.uniform(-70, 70, 3000), rng.uniform(-30, 30, 3000), rng.normal(0, 0.05, 3000)])
+    cloud = Cloud(xyz)
+    ground = rng.random(3000) < 0.8
+    axes = branches._Axes(cloud, ground, np.full(3000, classes.GROUND, np.uint8), P)
+    t = _direction(0.7)
+    s, d, seg, near = axes.along(t)
+    x, y = axes.xyz[:, 0], axes.xyz[:, 1]
+    assert np.allclose(s, x * t[0] + y * t[1]) and np.allclose(d, t[0] * y - t[1] * x)
+    ref_seg, ref_near = branches._segments(s, d, P)
+    assert np.array_equal(seg, ref_seg) and np.array_equal(near, ref_near)
+    assert (seg[np.abs(s) >= P.max_along] == -1).all() and near.any()
+
+
+def _likely_road_reference(seg, dd, h, p):
+    """The per-cell rule of likely_road in plain numpy (lexsort per cell, lower median)."""
+    n_lat = max(int(np.ceil(2 * p.seed_band / 0.5)), 1)
+    n_seg = branches._n_segments(p)
+    cell = seg * n_lat + np.clip(((dd + p.seed_band) / 0.5).astype(np.int64), 0, n_lat - 1)
+    n_cell = n_seg * n_lat
+    count = np.bincount(cell, minlength=n_cell)
+    med = np.full(n_cell, np.nan)
+    order = np.lexsort((h, cell))
+    cs = cell[order]
+    starts = np.flatnonzero(np.r_[True, cs[1:] != cs[:-1]])
+    ends = np.r_[starts[1:], cs.size]
+    med[cs[starts]] = h[order[starts + (ends - starts - 1) // 2]]
+    level = (count < p.min_strip_points) | ((med < max(p.min_step, 0.5 * p.max_curb_height)) & (med > -p.max_curb_height))
+    cls = np.where(level[cell], classes.ROAD, classes.GROUND).astype(np.uint8)
+    return branches._segment_on_road(seg, np.ones(seg.size, bool), cls, p)
+
+
+def test_likely_road_kernel_matches_the_numpy_rule():
+    rng = np.random.default_rng(1)
+    n_seg = branches._n_segments(P)
+    n = 4000
+    seg = rng.integers(0, n_seg, n)
+    dd = rng.uniform(-P.seed_band + 1e-6, P.seed_band - 1e-6, n)
+    # Segments at road level, raised (a sidewalk), sunk, and a mix near the 70 % line.
+    offset = np.array([0.0, 0.15, -0.5, 0.3, 0.0] * (n_seg // 5 + 1))[:n_seg]
+    h = offset[seg] + rng.normal(0, 0.03, n)
+    h[rng.random(n) < 0.2] += 0.5
+    n_lat = max(int(np.ceil(2 * P.seed_band / 0.5)), 1)
+    out = branches._likely_road_kernel(seg, dd, h, n_seg, n_lat, P.seed_band, P.min_strip_points,
+                                       max(P.min_step, 0.5 * P.max_curb_height), P.max_curb_height)
+    ref = _likely_road_reference(seg, dd, h, P)
+    assert np.array_equal(out, ref, equal_nan=True)
+    assert np.nansum(out) > 0 and np.nansum(out) < np.isfinite(out).sum()
+
+
+def test_smooth_segments_tells_a_plane_from_rough_ground():
+    rng = np.random.default_rng(2)
+    n_seg = branches._n_segments(P)
+    n = 3000
+    seg = rng.integers(0, n_seg, n)
+    s = -P.max_along + (seg + rng.random(n)) * P.segment_length
+    d = rng.uniform(-1.4, 1.4, n)
+    z = 0.02 * s - 0.03 * d + rng.normal(0, 0.004, n)  # a tilted plane: smooth
+    rough_seg = seg % 3 == 1
+    z[rough_seg] += rng.normal(0, 0.08, rough_seg.sum())
+    near = np.ones(n, bool)
+    near[(seg == 4) & (np.arange(n) % 50 != 0)] = False  # segment 4: too few points near the axis
+    wanted = np.ones(n_seg, bool)
+    wanted[7] = False
+    out = branches._smooth_segments(s, d, z, seg, near, wanted, P)
+    g = np.arange(n_seg)
+    assert out[(g % 3 != 1) & wanted & (g != 4)].all()
+    assert not out[g % 3 == 1].any()
+    assert not out[4] and not out[7]
+    assert not branches._smooth_segments(s, d, z, seg, near, np.zeros(n_seg, bool), P).any()
+
+
+def test_road_like_axes_supports_a_level_smooth_dark_band_only():
+    rng = np.random.default_rng(3)
+    # The main road along x (ROAD), a side road along +y at its level, a raised plateau along -y,
+    # and rough ground along 45 degrees.
+    road_xy = np.column_stack([rng.uniform(-14, 14, 2000), rng.uniform(-3, 3, 2000)])
+    side_xy = np.column_stack([rng.uniform(-1.4, 1.4, 800), rng.uniform(4, 28, 800)])
+    walk_xy = np.column_stack([rng.uniform(-1.4, 1.4, 800), rng.uniform(-28, -4, 800)])
+    t = rng.uniform(4, 28, 800)
+    rough_xy = np.column_stack([t, t]) / np.sqrt(2) + rng.uniform(-1, 1, (800, 2))
+    xy = np.vstack([road_xy, side_xy, walk_xy, rough_xy])
+    z = np.concatenate([rng.normal(0, 0.005, 2000), rng.normal(0, 0.005, 800), 0.3 + rng.normal(0, 0.005, 800),
+                        rng.normal(0, 0.2, 800)])
+    xyz = np.column_stack([xy, z])
+    road = np.r_[np.ones(2000, bool), np.zeros(2400, bool)]
+    angles = np.deg2rad([90.0, 45.0, 0.0])
+    support = branches._road_like_axes(xyz, None, ~road, road, angles, P)
+    assert support[0] > 500  # the side road, one way; the plateau the other way is too high
+    assert support[1] == 0 and support[2] == 0  # rough; nothing left over along the main road
+    # Much brighter than the main road's asphalt: grass, not a side road.
+    intensity = np.where(np.arange(len(xy)) < 2000, 100, 400).astype(np.uint16)
+    assert branches._road_like_axes(xyz, intensity, ~road, road, angles, P)[0] == 0
+
+
+def test_owners_match_the_nearest_azimuth_and_band():
+    rng = np.random.default_rng(4)
+    n = 500
+    az = rng.uniform(-np.pi, np.pi, n)
+    angles = np.array([0.3, 0.3 + np.pi, 1.9, -2.0])
+    owns = np.array([True, False, True, True])
+    dist = rng.uniform(0, 10, (4, n))
+    dist[rng.random((4, n)) < 0.5] = np.inf
+    dist[~owns] = np.inf
+    owner, band_owner = branches._owners(az, angles, owns, dist)
+    gaps = np.array([np.abs(np.angle(np.exp(1j * (az - a)))) for a in angles])
+    gaps[~owns] = np.inf
+    ref_owner = np.argmin(gaps, axis=0)
+    ref_band = np.where(np.isfinite(dist.min(axis=0)), np.argmin(dist + 1e-3 * gaps, axis=0), ref_owner)
+    assert np.array_equal(owner, ref_owner) and np.array_equal(band_owner, ref_band)
+    assert (owner != 1).all()

@@ -9,9 +9,11 @@ relabels the ground in that direction.
 from __future__ import annotations
 
 import logging
+import math
 from collections.abc import Callable
 
 import numpy as np
+from numba import njit
 
 from .. import classes
 from ..cloud import Cloud
@@ -48,30 +50,11 @@ def _smooth_segments(s: np.ndarray, d: np.ndarray, z: np.ndarray, seg: np.ndarra
     """Per segment (those ``wanted`` only), whether the ground within ``seed_band`` of the axis is a
     smooth surface: the robust spread of its heights about a plane fitted there below
     ``roughness_threshold``."""
-    n_seg = _n_segments(p)
-    out = np.zeros(n_seg, bool)
-    idx = np.flatnonzero(near & wanted[np.maximum(seg, 0)])
-    order = idx[np.argsort(seg[idx], kind="stable")]
-    bounds = np.searchsorted(seg[order], np.arange(n_seg + 1))
-    for g in np.flatnonzero(wanted):
-        k = order[bounds[g]:bounds[g + 1]]
-        if k.size < 10:
-            continue
-        A = np.column_stack([np.ones(k.size), s[k], d[k]])
-        coef, *_ = np.linalg.lstsq(A, z[k], rcond=None)
-        r = z[k] - A @ coef
-        out[g] = 1.4826 * np.median(np.abs(r - np.median(r))) < p.roughness_threshold
-    return out
-
-
-def _main_along(seg: np.ndarray, near: np.ndarray, main_cls: np.ndarray, p):
-    """Per segment of a candidate axis, what the main axis found along it: sidewalk or curb (a plateau
-    beside the main road is smooth too, and a run along it would call it road), or mostly road."""
-    n_seg = _n_segments(p)
-    total = np.maximum(np.bincount(seg[near], minlength=n_seg), 1)
-    raised = np.bincount(seg[near], np.isin(main_cls[near], (classes.SIDEWALK, classes.CURB)), minlength=n_seg)
-    road = np.bincount(seg[near], main_cls[near] == classes.ROAD, minlength=n_seg)
-    return raised > 0.3 * total, road > 0.5 * total
+    wanted = np.asarray(wanted, bool)
+    if not wanted.any():
+        return np.zeros(_n_segments(p), bool)
+    return _smooth_kernel(np.ascontiguousarray(s, np.float64), np.ascontiguousarray(d, np.float64),
+                          np.ascontiguousarray(z, np.float64), seg, near, wanted, float(p.roughness_threshold))
 
 
 def _reach(on_road: np.ndarray, p) -> tuple[float, float]:
@@ -160,7 +143,7 @@ def add_branches(cloud: Cloud, ground: np.ndarray, p, main, split_axis: Callable
             continue
         # The split calls whatever lies along its axis road; a side road must also be smooth there
         # (asphalt, not the rough terrain or grass beside the main road).
-        raised, main_along = _main_along(seg, near, axes.main_cls, p)
+        raised, main_along = axes.main_along(seg, near)
         on = axes.likely_road(s, d, seg, near)
         wanted = _reached_segments(on) & ~main_along & ~raised
         smooth = _smooth_segments(s, d, axes.xyz[:, 2], seg, near, wanted, p)
@@ -282,19 +265,16 @@ def merge_branches(xyz: np.ndarray, ground: np.ndarray, cls: np.ndarray, take: n
     """
     az = np.arctan2(xyz[:, 1], xyz[:, 0])
     owns = np.asarray(owns, bool)
-    gaps = np.array([np.abs(np.angle(np.exp(1j * (az - a)))) for a in angles])
-    gaps[~owns] = np.inf
-    dist = np.full(gaps.shape, np.inf)
+    dist = np.full((len(angles), az.size), np.inf)
     for i, run in enumerate(runs):
         if owns[i]:
             # A ray looks along +s of its run's axis or (the axis's other direction) along -s.
             sign = 1.0 if np.cos(angles[i]) * run.axis_direction[0] + np.sin(angles[i]) * run.axis_direction[1] > 0 else -1.0
             dist[i] = band_distance(run, sign, p)
-    owner = np.argmin(gaps, axis=0)
+    owner, band_owner = _owners(az, np.asarray(angles, np.float64), owns, dist)
     for i in range(n_main, len(runs)):
         m = take & (owner == i)
         cls[m] = runs[i].classification[m]
-    band_owner = np.where(np.isfinite(dist.min(axis=0)), np.argmin(dist + 1e-3 * gaps, axis=0), owner)
     walk = np.zeros(cls.size, bool)
     for i, run in enumerate(runs):
         if owns[i]:
@@ -320,14 +300,22 @@ class _Axes:
         self.gidx = np.flatnonzero(ground)
         self.xyz = cloud.xyz[self.gidx]
         self.main_cls = main_cls[self.gidx]
+        self._x, self._y, self._z = (np.ascontiguousarray(self.xyz[:, i], np.float64) for i in range(3))
+        self._raised = np.isin(self.main_cls, (classes.SIDEWALK, classes.CURB))
+        self._road = self.main_cls == classes.ROAD
 
     def along(self, direction: np.ndarray):
-        """(s, d, segment, near the axis) of the ground points along an axis."""
-        x, y = self.xyz[:, 0], self.xyz[:, 1]
-        s = x * direction[0] + y * direction[1]
-        d = direction[0] * y - direction[1] * x
-        seg, near = _segments(s, d, self.p)
-        return s, d, seg, near
+        """(s, d, segment, near the axis) of the ground points along an axis (as :func:`_segments`)."""
+        p = self.p
+        return _along_kernel(self._x, self._y, float(direction[0]), float(direction[1]), float(p.max_along),
+                             float(p.segment_length), _n_segments(p), float(p.seed_band))
+
+    def main_along(self, seg: np.ndarray, near: np.ndarray):
+        """Per segment of an axis, what the main axis found along it: sidewalk or curb (a plateau
+        beside the main road is smooth too, and a run along it would call it road), or mostly road."""
+        total, raised, road = _near_counts(seg, near, self._raised, self._road, _n_segments(self.p))
+        total = np.maximum(total, 1)
+        return raised > 0.3 * total, road > 0.5 * total
 
     def likely_road(self, s: np.ndarray, d: np.ndarray, seg: np.ndarray, near: np.ndarray) -> np.ndarray:
         """Per segment, the estimate of :func:`_segment_on_road` for a split along the axis: cells of
@@ -339,30 +327,14 @@ class _Axes:
         idx = np.flatnonzero(near)
         if idx.size < 30:
             return np.full(_n_segments(p), np.nan)
-        ss, dd = s[idx], d[idx]
-        h = self.xyz[idx, 2] - surface_height(fit_road_surface(ss, dd, self.xyz[idx, 2], p.seed_band), ss, dd)
+        ss, dd, zz = s[idx], d[idx], self._z[idx]
+        h = zz - surface_height(fit_road_surface(ss, dd, zz, p.seed_band), ss, dd)
         n_lat = max(int(np.ceil(2 * p.seed_band / 0.5)), 1)
-        cell = seg[idx] * n_lat + np.clip(((dd + p.seed_band) / 0.5).astype(np.int64), 0, n_lat - 1)
-        n_cell = _n_segments(p) * n_lat
-        count = np.bincount(cell, minlength=n_cell)
-        med = _cell_quantile(cell, h, 0.5, n_cell)
         # Up to half a curb above the surface: the split's per-point rule calls dark ground that
         # low road, so a lower bar would miss side roads a split finds.
-        level = (count < p.min_strip_points) | ((med < max(p.min_step, 0.5 * p.max_curb_height)) & (med > -p.max_curb_height))
-        cls = np.zeros(s.size, np.uint8)
-        cls[idx[level[cell]]] = classes.ROAD
-        return _segment_on_road(seg, near, cls, p)
-
-
-def _cell_quantile(cell: np.ndarray, v: np.ndarray, q: float, n_cell: int) -> np.ndarray:
-    """Per cell, the ``q`` quantile (lower order statistic) of ``v`` (NaN for empty cells)."""
-    out = np.full(n_cell, np.nan)
-    order = np.lexsort((v, cell))
-    cs = cell[order]
-    starts = np.flatnonzero(np.r_[True, cs[1:] != cs[:-1]])
-    ends = np.r_[starts[1:], cs.size]
-    out[cs[starts]] = v[order[starts + ((ends - starts - 1) * q).astype(np.int64)]]
-    return out
+        return _likely_road_kernel(seg[idx], np.ascontiguousarray(dd, np.float64), np.ascontiguousarray(h, np.float64),
+                                   _n_segments(p), n_lat, float(p.seed_band), int(p.min_strip_points),
+                                   float(max(p.min_step, 0.5 * p.max_curb_height)), float(p.max_curb_height))
 
 
 class _MainRoad:
@@ -371,7 +343,7 @@ class _MainRoad:
     def __init__(self, road_xyz: np.ndarray):
         self.r = np.hypot(road_xyz[:, 0], road_xyz[:, 1])
         self.az = np.arctan2(road_xyz[:, 1], road_xyz[:, 0])
-        self.z = road_xyz[:, 2]
+        self.z = np.ascontiguousarray(road_xyz[:, 2], np.float64)
 
     def meets(self, xyz: np.ndarray, s: np.ndarray, seg: np.ndarray, near: np.ndarray, angle: float,
               sign: float, p) -> bool:
@@ -379,20 +351,12 @@ class _MainRoad:
         (points ``xyz`` with along-axis ``s``), against the main road's points at the same range and
         within 30 degrees of its direction (a plateau at sidewalk height beyond the main road is
         smooth too, but raised)."""
-        n_seg = _n_segments(p)
-        near = near & (sign * np.nan_to_num(s) > 0)
-        if near.sum() < 10:
+        first = _first_segment(s, seg, near, float(sign), _n_segments(p))
+        if first.size == 0:
             return False
-        counts = np.bincount(seg[near], minlength=n_seg)
-        order = np.arange(n_seg // 2, n_seg) if sign > 0 else np.arange(n_seg // 2 - 1, -1, -1)
-        hit = order[counts[order] >= 10]
-        if hit.size == 0:
-            return False
-        first = near & (seg == hit[0])
         r = np.hypot(xyz[first, 0], xyz[first, 1])
         lo, hi = r.min(), r.max()
-        road = (self.r >= lo - 1.0) & (self.r <= hi + 1.0) & (
-            np.abs(np.angle(np.exp(1j * (self.az - angle)))) < np.deg2rad(30))
+        road = (self.r >= lo - 1.0) & (self.r <= hi + 1.0) & (_angle_gap(self.az, angle) < np.deg2rad(30))
         if road.sum() < 10:
             return False
         return abs(float(np.median(xyz[first, 2]) - np.median(self.z[road]))) < p.min_step
@@ -426,22 +390,249 @@ def _road_like_axes(xyz: np.ndarray, intensity, left: np.ndarray, road: np.ndarr
     if bright is not None:
         bright = bright[keep]
     level = max(2.0 * p.min_step, 0.1)
-    for k, a in enumerate(angles):
-        c, s_ = np.cos(a), np.sin(a)
-        t_axis = pts[:, 0] * c + pts[:, 1] * s_
-        across = np.abs(pts[:, 1] * c - pts[:, 0] * s_) < 1.5
+    angles = np.asarray(angles, np.float64)
+    return _band_support(np.ascontiguousarray(pts[:, 0], np.float64), np.ascontiguousarray(pts[:, 1], np.float64),
+                         np.ascontiguousarray(pts[:, 2], np.float64),
+                         np.empty(0) if bright is None else np.ascontiguousarray(bright, np.float64),
+                         np.cos(angles), np.sin(angles), float(p.branch_reach), z_road, float(level),
+                         float(p.roughness_threshold))
+
+
+# ---------------------------------------------------------------------------------------------
+# compiled kernels
+
+
+def _angle_gap(az: np.ndarray, angle: float) -> np.ndarray:
+    """|az - angle| wrapped to [0, pi]."""
+    return np.abs(np.remainder(az - angle + np.pi, 2.0 * np.pi) - np.pi)
+
+
+@njit(cache=True)
+def _owners(az, angles, owns, dist):
+    """Per point, the owning ray nearest its azimuth, and the ray whose road band (``dist``, rays x
+    points) it lies nearest (azimuth breaking ties; the azimuth owner where no band is finite)."""
+    n_ray, n = dist.shape
+    owner = np.zeros(n, np.int64)
+    band_owner = np.zeros(n, np.int64)
+    two_pi = 2.0 * np.pi
+    for q in range(n):
+        best_gap = np.inf
+        best_band = np.inf
+        finite = False
+        for i in range(n_ray):
+            gap = abs((az[q] - angles[i] + np.pi) % two_pi - np.pi) if owns[i] else np.inf
+            if gap < best_gap:
+                best_gap = gap
+                owner[q] = i
+            if dist[i, q] < np.inf:
+                finite = True
+            v = dist[i, q] + 1e-3 * gap
+            if v < best_band:
+                best_band = v
+                band_owner[q] = i
+        if not finite:
+            band_owner[q] = owner[q]
+    return owner, band_owner
+
+
+@njit(cache=True)
+def _along_kernel(x, y, c, sn, max_along, seg_len, n_seg, seed_band):
+    """(s, d, segment, near) of points along the axis (c, sn) through the sensor, as :func:`_segments`."""
+    n = x.shape[0]
+    s = np.empty(n)
+    d = np.empty(n)
+    seg = np.full(n, -1, np.int64)
+    near = np.zeros(n, np.bool_)
+    for i in range(n):
+        si = x[i] * c + y[i] * sn
+        di = c * y[i] - sn * x[i]
+        s[i] = si
+        d[i] = di
+        if abs(si) < max_along:
+            seg[i] = min(max(int((si + max_along) / seg_len), 0), n_seg - 1)
+            near[i] = abs(di) < seed_band
+    return s, d, seg, near
+
+
+@njit(cache=True)
+def _near_counts(seg, near, flag_a, flag_b, n_seg):
+    """Per segment, the points near the axis, and those of them flagged ``flag_a`` / ``flag_b``."""
+    total = np.zeros(n_seg, np.int64)
+    a = np.zeros(n_seg, np.int64)
+    b = np.zeros(n_seg, np.int64)
+    for i in range(seg.shape[0]):
+        if near[i]:
+            g = seg[i]
+            total[g] += 1
+            a[g] += flag_a[i]
+            b[g] += flag_b[i]
+    return total, a, b
+
+
+@njit(cache=True)
+def _likely_road_kernel(seg, dd, h, n_seg, n_lat, seed_band, min_points, hi, max_curb):
+    """:meth:`_Axes.likely_road` after the surface fit: per segment x 0.5 m cell, the lower median of
+    ``h``; cells of fewer than ``min_points`` or with -max_curb < median < hi are road; per segment,
+    road when 70 % of its (at least 10) points are (NaN: fewer)."""
+    m = seg.shape[0]
+    n_cell = n_seg * n_lat
+    cell = np.empty(m, np.int64)
+    count = np.zeros(n_cell, np.int64)
+    for i in range(m):
+        lat = min(max(int((dd[i] + seed_band) / 0.5), 0), n_lat - 1)
+        cell[i] = seg[i] * n_lat + lat
+        count[cell[i]] += 1
+    start = np.zeros(n_cell + 1, np.int64)
+    for c in range(n_cell):
+        start[c + 1] = start[c] + count[c]
+    fill = start[:-1].copy()
+    vals = np.empty(m)
+    for i in range(m):
+        vals[fill[cell[i]]] = h[i]
+        fill[cell[i]] += 1
+    level = np.ones(n_cell, np.bool_)
+    for c in range(n_cell):
+        k = count[c]
+        if k >= min_points:
+            v = vals[start[c]:start[c + 1]]
+            med = np.partition(v, (k - 1) // 2)[(k - 1) // 2]
+            level[c] = med < hi and med > -max_curb
+    total = np.zeros(n_seg, np.int64)
+    road = np.zeros(n_seg, np.int64)
+    for i in range(m):
+        total[seg[i]] += 1
+        road[seg[i]] += level[cell[i]]
+    out = np.full(n_seg, np.nan)
+    for g in range(n_seg):
+        if total[g] >= 10:
+            out[g] = 1.0 if road[g] >= 0.7 * total[g] else 0.0
+    return out
+
+
+@njit(cache=True)
+def _smooth_kernel(s, d, z, seg, near, wanted, rough_max):
+    """:func:`_smooth_segments`: per wanted segment of 10 points or more near the axis, whether the
+    robust spread of their heights about a least-squares plane z = a + b s + c d is below ``rough_max``."""
+    n_seg = wanted.shape[0]
+    count = np.zeros(n_seg, np.int64)
+    for i in range(seg.shape[0]):
+        if near[i] and wanted[seg[i]]:
+            count[seg[i]] += 1
+    start = np.zeros(n_seg + 1, np.int64)
+    for g in range(n_seg):
+        start[g + 1] = start[g] + count[g]
+    fill = start[:-1].copy()
+    members = np.empty(start[n_seg], np.int64)
+    for i in range(seg.shape[0]):
+        if near[i] and wanted[seg[i]]:
+            members[fill[seg[i]]] = i
+            fill[seg[i]] += 1
+    out = np.zeros(n_seg, np.bool_)
+    eps = np.finfo(np.float64).eps
+    for g in range(n_seg):
+        k = count[g]
+        if not wanted[g] or k < 10:
+            continue
+        A = np.empty((k, 3))
+        b = np.empty(k)
+        for j in range(k):
+            i = members[start[g] + j]
+            A[j, 0] = 1.0
+            A[j, 1] = s[i]
+            A[j, 2] = d[i]
+            b[j] = z[i]
+        coef = np.linalg.lstsq(A, b, rcond=eps * max(k, 3))[0]
+        r = b - A @ coef
+        med = np.median(r)
+        out[g] = 1.4826 * np.median(np.abs(r - med)) < rough_max
+    return out
+
+
+@njit(cache=True)
+def _first_segment(s, seg, near, sign, n_seg):
+    """Indices of the points near the axis in the first segment outward from the sensor (``sign``: +s
+    or -s) that holds 10 of them; empty where there is none (or fewer than 10 such points in all)."""
+    counts = np.zeros(n_seg, np.int64)
+    n_on = 0
+    for i in range(seg.shape[0]):
+        if near[i] and sign * (s[i] if math.isfinite(s[i]) else 0.0) > 0:
+            counts[seg[i]] += 1
+            n_on += 1
+    hit = -1
+    if n_on >= 10:
+        mid = n_seg // 2
+        if sign > 0:
+            for g in range(mid, n_seg):
+                if counts[g] >= 10:
+                    hit = g
+                    break
+        else:
+            for g in range(mid - 1, -1, -1):
+                if counts[g] >= 10:
+                    hit = g
+                    break
+    if hit < 0:
+        return np.empty(0, np.int64)
+    out = np.empty(counts[hit], np.int64)
+    k = 0
+    for i in range(seg.shape[0]):
+        if near[i] and seg[i] == hit and sign * (s[i] if math.isfinite(s[i]) else 0.0) > 0:
+            out[k] = i
+            k += 1
+    return out
+
+
+@njit(cache=True)
+def _band_support(x, y, z, bright, cos_a, sin_a, reach, z_road, level, rough_max):
+    """:func:`_road_like_axes` per candidate axis: the largest band (either way along it) of points
+    within 1.5 m of the axis, 3 m to ``reach`` + 10 m out, at the road's level (a 2 % grade allowed),
+    not much brighter than the road (``bright``, relative; empty: no intensity) and smooth about a
+    line along it; 0 where none."""
+    n = x.shape[0]
+    out = np.zeros(cos_a.shape[0], np.int64)
+    has_bright = bright.shape[0] == n
+    t_band = np.empty(n)
+    z_band = np.empty(n)
+    b_band = np.empty(n)
+    for k in range(cos_a.shape[0]):
+        c, sn = cos_a[k], sin_a[k]
         for sign in (1.0, -1.0):
-            t = sign * t_axis
-            band = across & (t > 3.0) & (t < p.branch_reach + 10.0)
-            if band.sum() < 20:
+            m = 0
+            for i in range(n):
+                t = sign * (x[i] * c + y[i] * sn)
+                if abs(y[i] * c - x[i] * sn) < 1.5 and t > 3.0 and t < reach + 10.0:
+                    t_band[m] = t
+                    z_band[m] = z[i]
+                    if has_bright:
+                        b_band[m] = bright[i]
+                    m += 1
+            if m < 20:
                 continue
-            if bright is not None and float(np.median(bright[band])) > 1.5:
+            if has_bright and np.median(b_band[:m]) > 1.5:
                 continue  # much brighter than the road: grass or paving, not asphalt
-            z, tt = pts[band, 2], t[band]
-            if abs(float(np.median(z)) - z_road) > level + 0.02 * float(np.median(tt)):  # allow a 2 % grade
+            tt = t_band[:m]
+            zz = z_band[:m]
+            if abs(np.median(zz) - z_road) > level + 0.02 * np.median(tt):  # allow a 2 % grade
                 continue
-            slope, icept = np.polyfit(tt, z, 1)
-            resid = z - (slope * tt + icept)
-            if 1.4826 * float(np.median(np.abs(resid - np.median(resid)))) < 2.0 * p.roughness_threshold:
-                out[k] = max(out[k], int(band.sum()))
+            # A line z = slope t + icept by least squares (as numpy.polyfit: scaled columns).
+            A = np.empty((m, 2))
+            s0 = 0.0
+            for j in range(m):
+                A[j, 0] = tt[j]
+                A[j, 1] = 1.0
+                s0 += tt[j] * tt[j]
+            s0 = math.sqrt(s0)
+            s1 = math.sqrt(float(m))
+            for j in range(m):
+                A[j, 0] /= s0
+                A[j, 1] /= s1
+            coef = np.linalg.lstsq(A, zz, rcond=m * np.finfo(np.float64).eps)[0]
+            slope = coef[0] / s0
+            icept = coef[1] / s1
+            resid = np.empty(m)
+            for j in range(m):
+                resid[j] = zz[j] - (slope * tt[j] + icept)
+            med = np.median(resid)
+            if 1.4826 * np.median(np.abs(resid - med)) < 2.0 * rough_max:
+                out[k] = max(out[k], m)
     return out

@@ -90,18 +90,17 @@ def _cell_kernel(cell, s, d, h, inten, n_cells, outlier_k, min_band, min_points,
     int_q = np.full(n_cells, np.nan)
     has_int = inten.shape[0] == n
     cov = np.zeros((3, 3))
+    scratch = np.empty(counts.max() if n_cells > 0 else 0)
     for c in range(n_cells):
         a, b = starts[c], starts[c + 1]
         m = b - a
         if m == 0:
             continue
+        _sort_by_key(order, h, a, b)
+        for j in range(a, b):
+            sorted_h[j] = h[order[j]]
         idx = order[a:b]
-        hv = h[idx]
-        srt = np.argsort(hv)
-        idx = idx[srt]
-        order[a:b] = idx
-        hv = hv[srt]
-        sorted_h[a:b] = hv
+        hv = sorted_h[a:b]
         last = m - 1
         med = 0.5 * (hv[last // 2] + hv[(last + 1) // 2])
         sigma = (hv[(last * 3 + 3) // 4] - hv[last // 4]) / 1.349
@@ -120,8 +119,9 @@ def _cell_kernel(cell, s, d, h, inten, n_cells, outlier_k, min_band, min_points,
         n_in[c] = k
         out_frac[c] = 1.0 - k / m
         if has_int:
-            iv = np.sort(inten[idx])
-            int_q[c] = iv[last // 4]
+            for j in range(m):
+                scratch[j] = inten[idx[j]]
+            int_q[c] = _kth_smallest(scratch[:m], last // 4)
         if k == 0:
             continue
         ms /= k
@@ -165,6 +165,53 @@ def _cell_kernel(cell, s, d, h, inten, n_cells, outlier_k, min_band, min_points,
             for r in range(3):
                 normal[c, r] = sign * vecs[r, 0]
     return counts, starts, order, sorted_h, n_in, level, rough, out_frac, valid, normal, int_q
+
+
+# Cells of a few points are most cells: an insertion sort in place (no allocation) for those. It is
+# the permutation np.argsort gives them (numba's quicksort insertion-sorts fewer than 16 items,
+# stably), so the statistics summed in that order come out bit for bit the same.
+_SMALL_SORT = 15
+
+
+@njit(cache=True)
+def _lt(a, b):
+    """numba's sort order for floats: NaN last."""
+    return a < b or (math.isnan(b) and not math.isnan(a))
+
+
+@njit(cache=True)
+def _sort_by_key(order, key, a, b):
+    """Sort ``order[a:b]`` by ``key[order]`` in place, as ``order[a:b][np.argsort(key[order[a:b]])]``."""
+    if b - a <= _SMALL_SORT:
+        for i in range(a + 1, b):
+            k = order[i]
+            v = key[k]
+            j = i
+            while j > a and _lt(v, key[order[j - 1]]):
+                order[j] = order[j - 1]
+                j -= 1
+            order[j] = k
+    else:
+        idx = order[a:b].copy()
+        srt = np.argsort(key[idx])
+        for j in range(b - a):
+            order[a + j] = idx[srt[j]]
+
+
+@njit(cache=True)
+def _kth_smallest(v, k):
+    """The k-th smallest entry of ``v`` (reordered in place)."""
+    m = v.shape[0]
+    if m <= _SMALL_SORT:
+        for i in range(1, m):
+            x = v[i]
+            j = i
+            while j > 0 and _lt(x, v[j - 1]):
+                v[j] = v[j - 1]
+                j -= 1
+            v[j] = x
+        return v[k]
+    return np.partition(v, k)[k]
 
 
 @njit(cache=True)
