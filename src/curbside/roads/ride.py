@@ -300,6 +300,43 @@ def process_frames(frames: Iterable[tuple[str, Cloud]], ground: Callable[[Cloud]
     return result
 
 
+def relabel_frames(result: RideResult, out_dir: Path, params: RoadParams,
+                   on_frame: Callable[[FrameRecord, Cloud], None] | None = None) -> int:
+    """Second pass over a ride's written frames (``out_dir/<frame>.laz``, world coordinates): each
+    frame's other ground behind the fused curb becomes sidewalk (:mod:`curbside.roads.ride_labels`),
+    the frame is rewritten and handed to ``on_frame``. One frame in memory at a time. Returns the
+    number of points relabelled."""
+    from .. import read, write
+    from ..progress import progress
+    from .ride_labels import relabel_behind_curbs, walk_bands
+    from .strips import project_to_polyline
+
+    bands = walk_bands(result)
+    trajectory = np.array([r.pose for r in result.frames])
+    changed = 0
+    for rec in progress(result.frames, total=len(result.frames), description="curbs onto frames"):
+        path = out_dir / f"{rec.name}.laz"
+        cloud = read(path)
+        line = trajectory_axis(trajectory, rec.pose, params.max_along + 10.0)
+        if line is not None and len(cloud):
+            local = (cloud.xyz - rec.pose[:3, 3]) @ rec.pose[:3, :3]
+            line = np.ascontiguousarray(line, np.float64)
+            s, d, _ = project_to_polyline(np.ascontiguousarray(local[:, :2]), line)
+            s0, _, _ = project_to_polyline(np.zeros((1, 2)), line)
+            old = cloud["classification"]
+            new = relabel_behind_curbs(local, old, cloud.get("intensity"), rec.arc + s - s0[0], d, result.arc,
+                                       bands, params)
+            n = int(np.count_nonzero(new != old))
+            if n:
+                cloud["classification"] = new
+                write(cloud, path)
+                changed += n
+        if on_frame is not None:
+            on_frame(rec, cloud)
+    log.info("%d points of other ground behind the ride's curbs relabelled sidewalk", changed)
+    return changed
+
+
 def _frame_time(cloud: Cloud) -> float:
     t = cloud.get("gps_time")
     if t is not None and len(t):
@@ -647,7 +684,6 @@ def run_ride(input_path, out_dir, poses_path=None, params: RoadParams = RoadPara
     writer = None
 
     def on_frame(rec: FrameRecord, cloud: Cloud) -> None:
-        nonlocal writer, writer_ctx, ride_tmp
         if rec.pose is not None:
             cloud = cloud.transformed(rec.pose[:3, :3], rec.pose[:3, 3])
             cloud.crs = crs
@@ -656,6 +692,13 @@ def run_ride(input_path, out_dir, poses_path=None, params: RoadParams = RoadPara
         from .. import write
 
         write(cloud, out_dir / f"{rec.name}.laz")
+        if rec.pose is None:
+            keep(rec, cloud)
+        # With poses the frame is labelled again once the ride's curbs are fused (second pass).
+
+    def keep(rec: FrameRecord, cloud: Cloud) -> None:
+        """The ride's products from a finished frame: the streamed ride.laz and the top view's sample."""
+        nonlocal writer, writer_ctx, ride_tmp
         if rec.pose is not None:
             if writer is None:
                 writer_ctx = atomic_output(out_dir / "ride.laz")
@@ -672,6 +715,8 @@ def run_ride(input_path, out_dir, poses_path=None, params: RoadParams = RoadPara
     try:
         result = process_frames(frames, ground, params, poses, count, on_frame, names,
                                 workers=workers if count is None or count > 4 else 1)
+        if poses is not None and result.frames:
+            relabel_frames(result, out_dir, params, keep)
         if writer is not None:
             writer.close()
             writer_ctx.__exit__(None, None, None)

@@ -1,0 +1,119 @@
+"""A ride's fused curbs back onto its frames' points: ground behind the curb at paving level is sidewalk.
+
+A frame's own split labels a point sidewalk only where that frame saw the kerb: beside the bicycle
+(the VLP-16's blind circle), behind a pedestrian or a parked car, or where a sidewalk starts inside
+a 4 m segment, the paving it did see stays "other ground". The ride knows better: its fused curb
+(:func:`curbside.roads.ride.fuse_curbs`) says, at every station, whether a sidewalk is there, where
+its curb is and how high. A frame's other-ground point is sidewalk when, at its station along the
+ride and on its side,
+
+* the ride has a sidewalk, and the point lies behind its curb (beyond the curb face band) and
+  within the sidewalk's width there;
+* it is above the road's edge (the frame's road points just inside the curb, per metre of ride)
+  and below ``max_curb_height`` over it (higher is an obstacle's foot);
+* its intensity is paving's, not grass's: below ``1 + grass_contrast`` times the frame's own
+  sidewalk points' median. Where the frame's sidewalk is not clearly brighter than its road
+  (``road_intensity_ratio``), or the cloud has no intensity, nothing is relabelled: height alone
+  cannot tell paving from a verge behind it.
+
+Only other ground (class 2) changes; road, curb and every non-ground point keep their labels.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from .. import classes
+from .split import SIDES, RoadParams
+
+ROAD_EDGE_BAND = 1.5  # m inside the curb whose road points give the road's edge level
+DEFAULT_WIDTH = 3.0  # m of sidewalk behind the curb where no frame near the station measured one
+WIDTH_WINDOW = 10.0  # m of ride either side of a station over which frames' sidewalk widths are pooled
+
+
+def walk_bands(result) -> dict[str, dict[str, np.ndarray]]:
+    """Per side, per frame station: sidewalk present, curb offset, curb height and sidewalk width.
+
+    The width is the median of the widths measured by the frames within ``WIDTH_WINDOW`` of the
+    station that had a sidewalk themselves (a frame that missed it has none), else ``DEFAULT_WIDTH``.
+    """
+    arc = np.asarray(result.arc, float)
+    bands = {}
+    for side in SIDES:
+        fused = result.fused[side]
+        width = np.array([r.split.sides[side].sidewalk_width for r in result.frames], float)
+        width = np.where(fused["sidewalk"] & np.isfinite(width) & (width > 0), width, np.nan)
+        lo = np.searchsorted(arc, arc - WIDTH_WINDOW)
+        hi = np.searchsorted(arc, arc + WIDTH_WINDOW, side="right")
+        pooled = np.full(arc.size, DEFAULT_WIDTH)
+        for i, (a, b) in enumerate(zip(lo, hi)):
+            w = width[a:b][np.isfinite(width[a:b])]
+            if w.size:
+                pooled[i] = float(np.median(w))
+        bands[side] = {"sidewalk": np.asarray(fused["sidewalk"], bool), "curb_offset": np.asarray(fused["curb_offset"], float),
+                       "curb_height": np.asarray(fused["curb_height"], float), "width": pooled}
+    return bands
+
+
+def relabel_behind_curbs(local_xyz: np.ndarray, classification: np.ndarray, intensity: np.ndarray | None,
+                         station: np.ndarray, lateral: np.ndarray, arc: np.ndarray, bands: dict,
+                         params: RoadParams = RoadParams()) -> np.ndarray:
+    """New classification of one frame (points in its sensor frame, ``local_xyz``).
+
+    ``station`` is each point's arclength along the ride and ``lateral`` its signed offset from the
+    trajectory (+ left); ``arc`` the stations of the ride's frames and ``bands`` from
+    :func:`walk_bands`. Returns a copy; only other-ground points may become sidewalk.
+    """
+    cls = np.asarray(classification).copy()
+    if intensity is None or len(cls) == 0:
+        return cls
+    inten = np.asarray(intensity, float)
+    walk, road = cls == classes.SIDEWALK, cls == classes.ROAD
+    if walk.sum() < 50 or road.sum() < 50:
+        return cls
+    paving, asphalt = float(np.median(inten[walk])), float(np.median(inten[road]))
+    if params.road_intensity_ratio <= 0 or paving <= params.road_intensity_ratio * asphalt:
+        return cls
+    paving_like = inten < (1.0 + params.grass_contrast) * paving
+    # Each point takes the ride's sidewalk at the nearest frame station.
+    j = np.clip(np.searchsorted(arc, station), 1, len(arc) - 1)
+    j = np.where(np.abs(arc[j - 1] - station) < np.abs(arc[j] - station), j - 1, j)
+    metre = np.floor(station).astype(np.int64)
+    metre -= metre.min()
+    z = local_xyz[:, 2]
+    ad = np.abs(lateral)
+    for side, sign in zip(SIDES, (1.0, -1.0)):
+        band = bands[side]
+        curb, height, width = band["curb_offset"][j], band["curb_height"][j], band["width"][j]
+        on = (sign * lateral > 0) & band["sidewalk"][j] & np.isfinite(curb)
+        if not on.any():
+            continue
+        with np.errstate(invalid="ignore"):
+            edge = on & road & (ad >= curb - ROAD_EDGE_BAND) & (ad < curb)
+            candidate = on & (cls == classes.GROUND) & paving_like & (ad >= curb + params.curb_face_tolerance) & (ad <= curb + width)
+        if not candidate.any() or edge.sum() < 3:
+            continue
+        edge_z = _per_metre_median(metre, z, edge)
+        rise = z - edge_z[metre]
+        cls[candidate & (rise > 0.0) & (rise < np.where(np.isfinite(height), height, 0.0) + params.max_curb_height)] = classes.SIDEWALK
+    return cls
+
+
+def _per_metre_median(metre: np.ndarray, z: np.ndarray, mask: np.ndarray, min_points: int = 3) -> np.ndarray:
+    """Median of ``z[mask]`` per metre bin; bins with fewer than ``min_points`` take the nearest bin's."""
+    n = int(metre.max()) + 1
+    out = np.full(n, np.nan)
+    k = metre[mask]
+    order = np.argsort(k, kind="stable")
+    ks, zs = k[order], z[mask][order]
+    starts = np.searchsorted(ks, np.arange(n))
+    ends = np.searchsorted(ks, np.arange(n), side="right")
+    for b in np.flatnonzero(ends - starts >= min_points):
+        out[b] = np.median(zs[starts[b]:ends[b]])
+    known = np.flatnonzero(np.isfinite(out))
+    if known.size:
+        idx = np.arange(n)
+        right = np.clip(np.searchsorted(known, idx), 0, known.size - 1)
+        left = np.clip(right - 1, 0, known.size - 1)
+        nearest = np.where(np.abs(known[left] - idx) <= np.abs(known[right] - idx), known[left], known[right])
+        out = out[nearest]
+    return out
