@@ -34,7 +34,7 @@ def _bands(present=True):
 def test_paving_behind_the_ride_curb_becomes_sidewalk_and_grass_does_not():
     xyz, cls, inten = _frame()
     arc, bands = _bands()
-    out = relabel_behind_curbs(xyz, cls, inten, xyz[:, 0], xyz[:, 1], arc, bands)
+    out = relabel_behind_curbs(xyz[:, 2], cls, inten, xyz[:, 0], xyz[:, 1], arc, bands)
     y = xyz[:, 1]
     paving = (y >= CURB + 0.2) & (y < 6.0)
     assert np.mean(out[paving] == classes.SIDEWALK) > 0.98
@@ -46,12 +46,12 @@ def test_paving_behind_the_ride_curb_becomes_sidewalk_and_grass_does_not():
 def test_nothing_changes_without_a_ride_sidewalk_or_without_intensity():
     xyz, cls, inten = _frame()
     arc, bands = _bands(present=False)
-    assert (relabel_behind_curbs(xyz, cls, inten, xyz[:, 0], xyz[:, 1], arc, bands) == cls).all()
+    assert (relabel_behind_curbs(xyz[:, 2], cls, inten, xyz[:, 0], xyz[:, 1], arc, bands) == cls).all()
     arc, bands = _bands()
-    assert (relabel_behind_curbs(xyz, cls, None, xyz[:, 0], xyz[:, 1], arc, bands) == cls).all()
+    assert (relabel_behind_curbs(xyz[:, 2], cls, None, xyz[:, 0], xyz[:, 1], arc, bands) == cls).all()
     # Intensity that does not tell paving from asphalt: height alone cannot tell paving from a verge.
     flat = np.full(len(cls), 50.0)
-    assert (relabel_behind_curbs(xyz, cls, flat, xyz[:, 0], xyz[:, 1], arc, bands) == cls).all()
+    assert (relabel_behind_curbs(xyz[:, 2], cls, flat, xyz[:, 0], xyz[:, 1], arc, bands) == cls).all()
 
 
 def test_an_obstacle_foot_behind_the_curb_stays():
@@ -59,5 +59,5 @@ def test_an_obstacle_foot_behind_the_curb_stays():
     box = (xyz[:, 1] > 4.0) & (xyz[:, 1] < 5.0) & (xyz[:, 0] > 2.0) & (xyz[:, 0] < 3.0)
     xyz[box, 2] = 0.8  # a low wall's foot the ground filter kept
     arc, bands = _bands()
-    out = relabel_behind_curbs(xyz, cls, inten, xyz[:, 0], xyz[:, 1], arc, bands)
+    out = relabel_behind_curbs(xyz[:, 2], cls, inten, xyz[:, 0], xyz[:, 1], arc, bands)
     assert (out[box] == classes.GROUND).all()

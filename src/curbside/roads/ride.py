@@ -324,7 +324,7 @@ def relabel_frames(result: RideResult, out_dir: Path, params: RoadParams,
             s, d, _ = project_to_polyline(np.ascontiguousarray(local[:, :2]), line)
             s0, _, _ = project_to_polyline(np.zeros((1, 2)), line)
             old = cloud["classification"]
-            new = relabel_behind_curbs(local, old, cloud.get("intensity"), rec.arc + s - s0[0], d, result.arc,
+            new = relabel_behind_curbs(cloud.xyz[:, 2], old, cloud.get("intensity"), rec.arc + s - s0[0], d, result.arc,
                                        bands, params)
             n = int(np.count_nonzero(new != old))
             if n:

@@ -54,13 +54,14 @@ def walk_bands(result) -> dict[str, dict[str, np.ndarray]]:
     return bands
 
 
-def relabel_behind_curbs(local_xyz: np.ndarray, classification: np.ndarray, intensity: np.ndarray | None,
+def relabel_behind_curbs(z: np.ndarray, classification: np.ndarray, intensity: np.ndarray | None,
                          station: np.ndarray, lateral: np.ndarray, arc: np.ndarray, bands: dict,
                          params: RoadParams = RoadParams()) -> np.ndarray:
-    """New classification of one frame (points in its sensor frame, ``local_xyz``).
+    """New classification of one frame.
 
-    ``station`` is each point's arclength along the ride and ``lateral`` its signed offset from the
-    trajectory (+ left); ``arc`` the stations of the ride's frames and ``bands`` from
+    ``z`` is each point's height (vertical: world coordinates, not the sensor frame, which rolls
+    with the bicycle), ``station`` its arclength along the ride and ``lateral`` its signed offset
+    from the trajectory (+ left); ``arc`` the stations of the ride's frames and ``bands`` from
     :func:`walk_bands`. Returns a copy; only other-ground points may become sidewalk.
     """
     cls = np.asarray(classification).copy()
@@ -79,7 +80,7 @@ def relabel_behind_curbs(local_xyz: np.ndarray, classification: np.ndarray, inte
     j = np.where(np.abs(arc[j - 1] - station) < np.abs(arc[j] - station), j - 1, j)
     metre = np.floor(station).astype(np.int64)
     metre -= metre.min()
-    z = local_xyz[:, 2]
+    z = np.asarray(z, float)
     ad = np.abs(lateral)
     for side, sign in zip(SIDES, (1.0, -1.0)):
         band = bands[side]
