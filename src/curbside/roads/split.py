@@ -534,7 +534,7 @@ def _split_axis(cloud: Cloud, ground_mask, params: RoadParams, axis) -> FrameSpl
             if other.any() and road.any():
                 res.road_width = float(np.quantile(np.abs(d[road]), 0.98))
     return FrameSplit(labels, "ok", sides, s_all, d_all, origin, direction, seg_centers,
-                      segment_curb={SIDES[i]: curb_line[i] for i in range(2)},
+                      segment_curb={SIDES[i]: np.where(np.isfinite(seg_curb[i]) & present_line[i], seg_curb[i], curb_line[i]) for i in range(2)},
                       segment_outer={SIDES[i]: _outer_edges(strip_labels[i], centers, p.strip_width) for i in range(2)},
                       segment_present={SIDES[i]: np.maximum(np.nan_to_num(seg_present[i]), present_line[i]) for i in range(2)},
                       segment_observed={SIDES[i]: np.isfinite(seg_present[i]) for i in range(2)},
