@@ -40,7 +40,7 @@ def test_paving_behind_the_ride_curb_becomes_sidewalk_and_grass_does_not():
     assert np.mean(out[paving] == classes.SIDEWALK) > 0.98
     assert (out[y >= 6.1] == classes.GROUND).all()  # grass-bright: a verge, not paving
     assert (out[y < CURB] == classes.ROAD).all()  # only other ground changes
-    assert ((out != cls) <= (cls == classes.GROUND)).all()
+    assert ((out != cls) <= (cls == classes.GROUND)).all()  # the road here is asphalt-dark
 
 
 def test_nothing_changes_without_a_ride_sidewalk_or_without_intensity():
@@ -61,3 +61,16 @@ def test_an_obstacle_foot_behind_the_curb_stays():
     arc, bands = _bands()
     out = relabel_behind_curbs(xyz[:, 2], cls, inten, xyz[:, 0], xyz[:, 1], arc, bands)
     assert (out[box] == classes.GROUND).all()
+
+
+def test_paving_the_frame_called_road_behind_the_ride_curb_becomes_sidewalk():
+    # For x > 5 the frame's own curb was 1 m too far out: its paving 3-4 m was called road.
+    xyz, cls, inten = _frame()
+    x, y = xyz[:, 0], xyz[:, 1]
+    wrong = (x > 5.0) & (y >= CURB) & (y < CURB + 1.0)
+    cls[wrong] = classes.ROAD
+    arc, bands = _bands()
+    out = relabel_behind_curbs(xyz[:, 2], cls, inten, x, y, arc, bands)
+    inner = wrong & (y >= CURB + 0.2)
+    assert np.mean(out[inner] == classes.SIDEWALK) > 0.98
+    assert (out[y < CURB] == classes.ROAD).all()  # the asphalt in front of the curb stays road

@@ -16,7 +16,8 @@ ride and on its side,
   (``road_intensity_ratio``), or the cloud has no intensity, nothing is relabelled: height alone
   cannot tell paving from a verge behind it.
 
-Only other ground (class 2) changes; road, curb and every non-ground point keep their labels.
+Only other ground (class 2), and road as bright as paving, change; curb and every non-ground point
+keep their labels.
 """
 from __future__ import annotations
 
@@ -62,7 +63,7 @@ def relabel_behind_curbs(z: np.ndarray, classification: np.ndarray, intensity: n
     ``z`` is each point's height (vertical: world coordinates, not the sensor frame, which rolls
     with the bicycle), ``station`` its arclength along the ride and ``lateral`` its signed offset
     from the trajectory (+ left); ``arc`` the stations of the ride's frames and ``bands`` from
-    :func:`walk_bands`. Returns a copy; only other-ground points may become sidewalk.
+    :func:`walk_bands`. Returns a copy; only other ground and paving-bright road may become sidewalk.
     """
     cls = np.asarray(classification).copy()
     if intensity is None or len(cls) == 0:
@@ -75,6 +76,9 @@ def relabel_behind_curbs(z: np.ndarray, classification: np.ndarray, intensity: n
     if params.road_intensity_ratio <= 0 or paving <= params.road_intensity_ratio * asphalt:
         return cls
     paving_like = inten < (1.0 + params.grass_contrast) * paving
+    # Road behind the ride's curb that is as bright as paving, not asphalt: the frame's own curb was
+    # too near (a narrowing it saw as one constant curb per segment).
+    relabel = (cls == classes.GROUND) | (road & (inten > params.road_intensity_ratio * asphalt))
     # Each point takes the ride's sidewalk at the nearest frame station.
     j = np.clip(np.searchsorted(arc, station), 1, len(arc) - 1)
     j = np.where(np.abs(arc[j - 1] - station) < np.abs(arc[j] - station), j - 1, j)
@@ -90,7 +94,7 @@ def relabel_behind_curbs(z: np.ndarray, classification: np.ndarray, intensity: n
             continue
         with np.errstate(invalid="ignore"):
             edge = on & road & (ad >= curb - ROAD_EDGE_BAND) & (ad < curb)
-            candidate = on & (cls == classes.GROUND) & paving_like & (ad >= curb + params.curb_face_tolerance) & (ad <= curb + width)
+            candidate = on & relabel & paving_like & (ad >= curb + params.curb_face_tolerance) & (ad <= curb + width)
         if not candidate.any() or edge.sum() < 3:
             continue
         edge_z = _per_metre_median(metre, z, edge)
