@@ -27,7 +27,7 @@ from .. import classes
 from .split import SIDES, RoadParams
 
 ROAD_EDGE_BAND = 1.5  # m inside the curb whose road points give the road's edge level
-DEFAULT_WIDTH = 3.0  # m of sidewalk behind the curb where no frame near the station measured one
+DEFAULT_WIDTH = 3.0  # m of sidewalk behind the curb at least (and where no frame near the station measured one)
 WIDTH_WINDOW = 10.0  # m of ride either side of a station over which frames' sidewalk widths are pooled
 
 
@@ -35,7 +35,9 @@ def walk_bands(result) -> dict[str, dict[str, np.ndarray]]:
     """Per side, per frame station: sidewalk present, curb offset, curb height and sidewalk width.
 
     The width is the median of the widths measured by the frames within ``WIDTH_WINDOW`` of the
-    station that had a sidewalk themselves (a frame that missed it has none), else ``DEFAULT_WIDTH``.
+    station that had a sidewalk themselves (a frame that missed it has none) plus a metre, since a
+    frame measures only the part it saw, and at least ``DEFAULT_WIDTH``: what lies beyond a
+    sidewalk is a wall (not ground) or a verge, which the intensity test rejects.
     """
     arc = np.asarray(result.arc, float)
     bands = {}
@@ -49,7 +51,7 @@ def walk_bands(result) -> dict[str, dict[str, np.ndarray]]:
         for i, (a, b) in enumerate(zip(lo, hi)):
             w = width[a:b][np.isfinite(width[a:b])]
             if w.size:
-                pooled[i] = float(np.median(w))
+                pooled[i] = max(float(np.median(w)) + 1.0, DEFAULT_WIDTH)
         bands[side] = {"sidewalk": np.asarray(fused["sidewalk"], bool), "curb_offset": np.asarray(fused["curb_offset"], float),
                        "curb_height": np.asarray(fused["curb_height"], float), "width": pooled}
     return bands
