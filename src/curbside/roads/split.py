@@ -32,6 +32,7 @@ from __future__ import annotations
 
 import logging
 from dataclasses import dataclass, field, replace
+from functools import partial
 
 import numpy as np
 
@@ -46,6 +47,7 @@ SIDES = ("left", "right")
 # Strip labels used inside the scan.
 _EMPTY, _ROAD, _WALK, _OTHER = 0, 1, 2, 3
 GROUND_FAMILY = (classes.GROUND, classes.ROAD, classes.SIDEWALK, classes.CURB)
+_IS_GROUND_FAMILY = np.isin(np.arange(256), GROUND_FAMILY)  # lookup by uint8 class code
 INTENSITY_NOISE_MAX = 0.10
 
 
@@ -196,6 +198,8 @@ def fit_road_surface(s: np.ndarray, d: np.ndarray, z: np.ndarray, seed_band: flo
     Near the axis is road for a sensor riding on it; the quadratic term follows a changing grade and
     the lateral term the sensor's roll.
     """
+    from .strips import median
+
     for band in (seed_band, 2 * seed_band, 4 * seed_band):
         seed = np.abs(d) < band
         if seed.sum() >= 30:
@@ -207,18 +211,17 @@ def fit_road_surface(s: np.ndarray, d: np.ndarray, z: np.ndarray, seed_band: flo
         seed = np.abs(d) <= np.quantile(np.abs(d), 0.3)
     # The grade's change (s^2) only where the road is seen on both sides of the sensor: fitted on
     # one side (a van right behind the bicycle), it extrapolates to the other as a steep bowl.
-    both_ways = (s[seed] < -5.0).sum() >= 30 and (s[seed] > 5.0).sum() >= 30
-    A = np.column_stack([np.ones(seed.sum()), s[seed], s[seed] ** 2 * both_ways, d[seed]])
-    zz = z[seed]
-    ss, dd = s[seed], d[seed]
+    ss, dd, zz = s[seed], d[seed], z[seed]
+    both_ways = (ss < -5.0).sum() >= 30 and (ss > 5.0).sum() >= 30
+    A = np.column_stack([np.ones(ss.size), ss, ss ** 2 * both_ways, dd])
     # Start from the lower envelope: per 2 m x 0.5 m cell the 20th percentile of height, a plane
     # through those. A rider 0.8 m from the curb has the sidewalk inside the band; it is always
     # above the road, so a fit that starts low and keeps points in an asymmetric band stays on the road.
     key = np.floor(ss / 2.0).astype(np.int64) * 1000 + np.floor(dd / 0.5).astype(np.int64)
     order = np.lexsort((zz, key))
     ks = key[order]
-    starts = np.flatnonzero(np.r_[True, ks[1:] != ks[:-1]])
-    ends = np.r_[starts[1:], ks.size]
+    starts = np.flatnonzero(np.concatenate([[True], ks[1:] != ks[:-1]]))
+    ends = np.append(starts[1:], ks.size)
     low = order[starts + ((ends - starts - 1) * 0.2).astype(np.int64)]
     coef = np.zeros(4)
     if low.size >= 4:
@@ -227,8 +230,8 @@ def fit_road_surface(s: np.ndarray, d: np.ndarray, z: np.ndarray, seed_band: flo
         # the cells far from the plane (robust scale) and refit, so one object cannot tilt it.
         for _ in range(3):
             r = zz[low] - A[low] @ coef
-            med = np.median(r)
-            keep = np.abs(r - med) < max(0.03, 3.0 * 1.4826 * np.median(np.abs(r - med)))
+            med = median(r)
+            keep = np.abs(r - med) < max(0.03, 3.0 * 1.4826 * median(np.abs(r - med)))
             if keep.all() or keep.sum() < 4:
                 break
             low = low[keep]
@@ -240,7 +243,8 @@ def fit_road_surface(s: np.ndarray, d: np.ndarray, z: np.ndarray, seed_band: flo
         keep = (r > lo) & (r < hi)
         if keep.sum() < 4:
             break
-        coef, *_ = np.linalg.lstsq(A[keep], zz[keep], rcond=None)
+        # np.compress: the rows of A[keep], without boolean indexing's per-row cost
+        coef, *_ = np.linalg.lstsq(np.compress(keep, A, axis=0), zz[keep], rcond=None)
     return coef
 
 
@@ -260,23 +264,13 @@ def crown_fall(level: np.ndarray, valid: np.ndarray, centers: np.ndarray, seed_b
     ends at a rise onto ``grass`` (a verge), rises, falls too little to matter (under ``min_step``
     over the run: the scan's drop test cannot fire on it) or steeper than ``max_slope`` (not a road's crossfall).
     """
-    ks = []
-    last = -1
-    seen = np.flatnonzero(valid)
-    kerb = False
-    for i, k in enumerate(seen):
-        if last >= 0 and k - last - 1 > max_gap:
-            break
-        back = [level[j] for j in ks if centers[k] - centers[j] <= 1.0]
-        # a rise that holds over the next strips too (one odd strip, a lane line, a tussock of a
-        # verge is not a kerb)
-        ahead = seen[i:i + persist]
-        if back and min(level[ahead]) - min(back) > 0.5 * min_step:
-            kerb = ahead.size == persist and (grass is None or not grass[ahead].any())
-            break
-        ks.append(k)
-        last = k
-    ks = np.asarray(ks, np.int64)
+    from .strips import road_run_to_kerb
+
+    # A rise counts as a kerb only if it holds over the next strips too (one odd strip, a lane line,
+    # a tussock of a verge is not a kerb).
+    ks, kerb = road_run_to_kerb(np.ascontiguousarray(level, np.float64), np.ascontiguousarray(valid, bool),
+                                np.ascontiguousarray(centers, np.float64), float(min_step), int(max_gap), int(persist),
+                                np.zeros(level.shape, bool) if grass is None else np.ascontiguousarray(grass, bool))
     # Only a road that runs up to a kerb: without one the run's outer part may be a verge or terrain
     # falling away, whose fall is no crossfall.
     if not kerb or ks.size < min_strips:
@@ -318,11 +312,32 @@ def _check_inputs(cloud: Cloud, ground_mask) -> np.ndarray:
     return mask
 
 
+@dataclass
+class _FrameInput:
+    """What every split of one frame shares (the main axis and each side road's): inputs checked, the
+    ground picked and its intensity read once per frame, not once per axis."""
+
+    ground: np.ndarray  # (N,) bool
+    labels: np.ndarray  # (N,) uint8 classes before the split (copied by each split)
+    gidx: np.ndarray
+    xyz: np.ndarray  # ground points
+    intensity: np.ndarray | None  # ground points' raw intensity (None if absent)
+    range_xy: np.ndarray  # ground points' horizontal distance from the sensor
+
+
+def _frame_input(cloud: Cloud, ground_mask) -> _FrameInput:
+    ground = _check_inputs(cloud, ground_mask)
+    gidx = np.flatnonzero(ground)
+    xyz = cloud.xyz[gidx]
+    return _FrameInput(ground, _base_classes(cloud, ground), gidx, xyz, _intensity(cloud, gidx) if gidx.size else None,
+                       np.hypot(xyz[:, 0], xyz[:, 1]))
+
+
 def _base_classes(cloud: Cloud, ground: np.ndarray) -> np.ndarray:
     """Non-ground points keep their class; this stage owns the ground family, so those reset."""
     cls = cloud.get("classification")
     out = np.full(len(cloud), classes.UNCLASSIFIED, np.uint8) if cls is None else np.asarray(cls, np.uint8).copy()
-    out[np.isin(out, GROUND_FAMILY) & ~ground] = classes.UNCLASSIFIED
+    out[_IS_GROUND_FAMILY[out] & ~ground] = classes.UNCLASSIFIED
     out[ground] = classes.GROUND
     return out
 
@@ -339,23 +354,26 @@ def split_frame(cloud: Cloud, ground_mask, params: RoadParams = RoadParams(), ax
     ground; then the side roads are searched (:func:`curbside.roads.branches.add_branches`). The sides, curbs and segments
     reported stay those of the main axis.
     """
-    main = _split_axis(cloud, ground_mask, params, axis)
+    frame = _frame_input(cloud, ground_mask)
+    main = _split_axis(cloud, ground_mask, params, axis, frame)
     if axis is None and params.branch_step > 0 and main.status == "ok":
         from .branches import add_branches
 
-        add_branches(cloud, np.asarray(ground_mask, bool), params, main, _split_axis)
+        add_branches(cloud, frame.ground, params, main, partial(_split_axis, frame=frame))
     return main
 
 
-def _split_axis(cloud: Cloud, ground_mask, params: RoadParams, axis) -> FrameSplit:
-    """:func:`split_frame` along one axis."""
-    from .strips import END_NONE, END_TERRAIN, adjacent_angles, cell_statistics, scan_all  # numba: loaded on first use
+def _split_axis(cloud: Cloud, ground_mask, params: RoadParams, axis, frame: _FrameInput | None = None) -> FrameSplit:
+    """:func:`split_frame` along one axis; ``frame`` is the frame's checked input, when already made."""
+    from .strips import (END_NONE, END_TERRAIN, adjacent_angles, cell_statistics, refine_curbs,  # numba: loaded on first use
+                         scan_all, walk_extents)
 
-    ground = _check_inputs(cloud, ground_mask)
+    if frame is None:
+        frame = _frame_input(cloud, ground_mask)
     n = len(cloud)
-    labels = _base_classes(cloud, ground)
+    labels = frame.labels.copy()
     nan_n = np.full(n, np.nan)
-    gidx = np.flatnonzero(ground)
+    gidx = frame.gidx
     p = params
 
     def unsplit(status: str, side_status: dict[str, str] | None = None) -> FrameSplit:
@@ -366,10 +384,10 @@ def _split_axis(cloud: Cloud, ground_mask, params: RoadParams, axis) -> FrameSpl
         return unsplit("no_ground")
     if gidx.size < p.min_points:
         return unsplit("too_few_points")
-    xyz = cloud.xyz[gidx]
+    xyz = frame.xyz
     if axis is None:
-        near = np.linalg.norm(xyz[:, :2], axis=1) < p.max_along
-        axis = pca_axis(xyz[near, :2] if near.sum() >= 2 else xyz[:, :2])
+        near = np.sqrt(xyz[:, 0] * xyz[:, 0] + xyz[:, 1] * xyz[:, 1]) < p.max_along  # np.linalg.norm's sum, cheaper
+        axis = pca_axis(np.compress(near, xyz[:, :2], axis=0) if near.sum() >= 2 else xyz[:, :2])  # = xyz[near, :2]
     s, d, origin, direction = road_coordinates(xyz[:, :2], axis)
     z = xyz[:, 2]
     s_all = nan_n.copy()
@@ -377,7 +395,8 @@ def _split_axis(cloud: Cloud, ground_mask, params: RoadParams, axis) -> FrameSpl
     s_all[gidx] = s
     d_all[gidx] = d
 
-    inside = (np.abs(s) < p.max_along) & (np.abs(d) < p.max_lateral)
+    ad = np.abs(d)
+    inside = (np.abs(s) < p.max_along) & (ad < p.max_lateral)
     side_of = np.where(d >= 0, 0, 1)
     n_side = np.array([np.sum(inside & (side_of == 0)), np.sum(inside & (side_of == 1))])
     side_status = {}
@@ -391,7 +410,7 @@ def _split_axis(cloud: Cloud, ground_mask, params: RoadParams, axis) -> FrameSpl
 
     n_strip = int(np.ceil(p.max_lateral / p.strip_width))
     n_seg = int(np.ceil(2 * p.max_along / p.segment_length))
-    strip = np.minimum((np.abs(d) / p.strip_width).astype(np.int64), n_strip - 1)
+    strip = np.minimum((ad / p.strip_width).astype(np.int64), n_strip - 1)
     centers = centers_of(n_strip, p.strip_width)
     max_gap = max(int(round(1.0 / p.strip_width)), 1)
     # Twice as bright again as road_intensity_ratio: vegetation (grass is some five times as bright
@@ -402,16 +421,17 @@ def _split_axis(cloud: Cloud, ground_mask, params: RoadParams, axis) -> FrameSpl
     # for a drop. Per side, the road's own cross-fall beyond the crown (from the frame window's
     # pooled profile, up to its first rise) is taken out of the heights.
     # A rise onto grass as bright as vegetation is a verge's terrain, not a kerb.
-    inten = _intensity(cloud, gidx)
+    inten = frame.intensity
     road_median = np.nan  # the road's median point intensity (1 once normalised per range)
     if inten is not None:
-        near_road = inside & (np.abs(d) < p.seed_band) & (np.abs(h) < 0.5 * p.min_step)
-        inten = _per_asphalt(inten, np.hypot(xyz[:, 0], xyz[:, 1]), near_road)
+        near_road = inside & (ad < p.seed_band) & (np.abs(h) < 0.5 * p.min_step)
+        inten = _per_asphalt(inten, frame.range_xy, near_road)
         road_median = float(np.median(inten[near_road])) if near_road.any() else np.nan
     pooled_cell = np.where(inside & (np.abs(s) < p.frame_window), side_of * n_strip + strip, -1)
-    pooled = cell_statistics(pooled_cell, s, np.abs(d), h, (2, 1, n_strip), p.outlier_k, p.min_band,
+    pooled = cell_statistics(pooled_cell, s, ad, h, (2, 1, n_strip), p.outlier_k, p.min_band,
                              p.min_strip_points, p.max_outlier_fraction, min_plane_extent=1.0, intensity=inten)
     grassy = _bright_cells(pooled, centers, vegetation_params, _intensity_noise(pooled))
+    hinged = np.zeros(2, bool)
     for side in range(2):
         hinge = crown_fall(pooled.level[side, 0], pooled.valid[side, 0], centers, p.seed_band, p.min_step,
                            p.max_cross_slope, max_gap, p.persist_strips, grassy[side, 0])
@@ -419,9 +439,10 @@ def _split_axis(cloud: Cloud, ground_mask, params: RoadParams, axis) -> FrameSpl
             d0, d1, fall = hinge
             on = side_of == side
             h[on] -= fall * np.clip(np.abs(d[on]) - d0, 0.0, d1 - d0)
+            hinged[side] = True
     seg = np.clip(((s + p.max_along) / p.segment_length).astype(np.int64), 0, n_seg - 1)
     cell = np.where(inside, (side_of * n_seg + seg) * n_strip + strip, -1)
-    stats = cell_statistics(cell, s, np.abs(d), h, (2, n_seg, n_strip), p.outlier_k, p.min_band,
+    stats = cell_statistics(cell, s, ad, h, (2, n_seg, n_strip), p.outlier_k, p.min_band,
                             p.min_strip_points, p.max_outlier_fraction, min_plane_extent=1.0, intensity=inten)
     noise = _intensity_noise(stats)
     bright = _bright_cells(stats, centers, p, noise)
@@ -437,9 +458,14 @@ def _split_axis(cloud: Cloud, ground_mask, params: RoadParams, axis) -> FrameSpl
 
     # The paper's strips: one lateral profile per side over the frame window, PCA normals, angles
     # (again, on the heights with the crown's fall taken out).
-    pooled = cell_statistics(pooled_cell, s, np.abs(d), h, (2, 1, n_strip), p.outlier_k, p.min_band,
-                             p.min_strip_points, p.max_outlier_fraction, min_plane_extent=1.0)
-    pooled_angles = adjacent_angles(pooled.normal)[:, 0, :]
+    # Each cell's statistics depend on its own points only, so only a side whose heights the crown's
+    # fall changed needs its cells again (normals do not depend on intensity).
+    pooled_normal = pooled.normal
+    if hinged.any():
+        again = cell_statistics(np.where(hinged[side_of], pooled_cell, -1), s, ad, h, (2, 1, n_strip),
+                                p.outlier_k, p.min_band, p.min_strip_points, p.max_outlier_fraction, min_plane_extent=1.0)
+        pooled_normal = np.where(hinged[:, None, None, None], again.normal, pooled.normal)
+    pooled_angles = adjacent_angles(pooled_normal)[:, 0, :]
 
     seg_curb = np.full((2, n_seg), np.nan)
     seg_curb_height = np.full((2, n_seg), np.nan)
@@ -473,9 +499,9 @@ def _split_axis(cloud: Cloud, ground_mask, params: RoadParams, axis) -> FrameSpl
     found = seen & (curb_k >= 0) & ~after_gap
     seg_road_ref[found] = road_ref[found]
     seg_curb_height[found] = walk_level[found] - road_ref[found]
-    for side, g in zip(*np.nonzero(found)):
-        seg_curb[side, g] = _refine_curb(stats, (side * n_seg + g) * n_strip, int(max(face_k[side, g], 0)), np.abs(d),
-                                         road_ref[side, g] + 0.5 * (walk_level[side, g] - road_ref[side, g]), p.strip_width)
+    seg_curb[found] = refine_curbs(stats.starts, stats.order, stats.sorted_h, ad, np.flatnonzero(found) * n_strip,
+                                   np.maximum(face_k[found], 0), road_ref[found] + 0.5 * (walk_level[found] - road_ref[found]),
+                                   p.strip_width)
 
     sides: dict[str, SideResult] = {}
     curb_line = np.full((2, n_seg), np.nan)
@@ -518,7 +544,7 @@ def _split_axis(cloud: Cloud, ground_mask, params: RoadParams, axis) -> FrameSpl
     lab_pts = _label_points(s, d, h, side_of, seg, strip, inside, strip_labels, curb_line, present_line,
                             seg_road_ref, seg_walk_level, p, inten if materials is not None else None, materials)
     labels[gidx] = lab_pts
-    walk_extent = _walk_extent(s, side_of, seg, inside & (lab_pts == classes.SIDEWALK), n_seg)
+    walk_extent = walk_extents(s, side_of * n_seg + seg, inside & (lab_pts == classes.SIDEWALK), 2 * n_seg).reshape(2, n_seg, 2)
     for side in range(2):
         sd = SIDES[side]
         res = sides[sd]
@@ -529,7 +555,7 @@ def _split_axis(cloud: Cloud, ground_mask, params: RoadParams, axis) -> FrameSpl
                 res.sidewalk_width = float(np.quantile(np.abs(d[walk]), 0.95) - res.curb_offset)
             res.road_width = res.curb_offset
         else:
-            other = m & (lab_pts == classes.GROUND) & (np.abs(d) > 1.0)
+            other = m & (lab_pts == classes.GROUND) & (ad > 1.0)
             road = m & (lab_pts == classes.ROAD)
             if other.any() and road.any():
                 res.road_width = float(np.quantile(np.abs(d[road]), 0.98))
@@ -573,21 +599,6 @@ def _hidden_edge(strip_labels: np.ndarray, seen: np.ndarray, end_kind: np.ndarra
     return none & ((end_kind == END_OBSTACLE) | ((end_kind == END_NONE) & (road_end < p.open_road)))
 
 
-def _walk_extent(s: np.ndarray, side_of: np.ndarray, seg: np.ndarray, walk: np.ndarray, n_seg: int) -> np.ndarray:
-    """(2, n_seg, 2) along-road min and max of the sidewalk points per side and segment (NaN = none)."""
-    out = np.full((2 * n_seg, 2), np.nan)
-    key = side_of[walk] * n_seg + seg[walk]
-    if key.size:
-        lo = np.full(2 * n_seg, np.inf)
-        hi = np.full(2 * n_seg, -np.inf)
-        np.minimum.at(lo, key, s[walk])
-        np.maximum.at(hi, key, s[walk])
-        has = np.isfinite(lo)
-        out[has, 0] = lo[has]
-        out[has, 1] = hi[has]
-    return out.reshape(2, n_seg, 2)
-
-
 def centers_of(n_strip: int, width: float) -> np.ndarray:
     return (np.arange(n_strip) + 0.5) * width
 
@@ -597,7 +608,7 @@ def _intensity(cloud: Cloud, gidx: np.ndarray) -> np.ndarray | None:
     for name in ("reflectance", "intensity"):
         v = cloud.get(name)
         if v is not None:
-            v = np.asarray(v, np.float64)[gidx]
+            v = np.asarray(np.asarray(v)[gidx], np.float64)  # the ground's only, then as float
             return v if np.isfinite(v).all() and np.ptp(v) > 0 else None
     return None
 
@@ -615,20 +626,14 @@ def _per_asphalt(intensity: np.ndarray, r: np.ndarray, road: np.ndarray, bin_wid
     ok = road & np.isfinite(intensity) & (intensity > 0)
     if ok.sum() < 50:
         return intensity
+    from .strips import binned_medians
+
     b = np.floor(r[ok] / bin_width).astype(np.int64)
-    n_bins = int(b.max()) + 1
-    order = np.argsort(b, kind="stable")
-    bounds = np.searchsorted(b[order], np.arange(n_bins + 1))
-    vals = intensity[ok][order]
-    centers, medians = [], []
-    for k in range(n_bins):
-        chunk = vals[bounds[k]:bounds[k + 1]]
-        if chunk.size >= 20:
-            centers.append((k + 0.5) * bin_width)
-            medians.append(np.median(chunk))
-    if len(centers) < 3 or min(medians) <= 0:
+    medians = binned_medians(b, np.ascontiguousarray(intensity[ok], np.float64), int(b.max()) + 1, 20)
+    seen = np.flatnonzero(np.isfinite(medians))  # range bins of at least 20 road points
+    if seen.size < 3 or medians[seen].min() <= 0:
         return intensity
-    curve = np.interp(r, np.array(centers), np.array(medians))
+    curve = np.interp(r, (seen + 0.5) * bin_width, medians[seen])
     return intensity / curve
 
 
@@ -638,15 +643,23 @@ def _intensity_noise(stats) -> float:
     A calibrated sensor gives a few per cent on one surface; an uncalibrated or random channel gives
     tens of per cent, and then intensity cannot show where a material changes.
     """
+    from .strips import neighbour_intensity_noise
+
     q = stats.intensity
     if not np.isfinite(q).any():
         return float("inf")
-    ok = stats.valid[..., 1:] & stats.valid[..., :-1] & np.isfinite(q[..., 1:]) & np.isfinite(q[..., :-1]) & (
-        q[..., :-1] > 0) & (np.abs(stats.level[..., 1:] - stats.level[..., :-1]) < 0.02)
-    if ok.sum() < 10:
-        return float("inf")
-    rel = np.abs(q[..., 1:][ok] - q[..., :-1][ok]) / q[..., :-1][ok]
-    return float(np.median(rel))
+    K = q.shape[-1]
+    pairs, noise = neighbour_intensity_noise(stats.valid.reshape(-1, K), stats.level.reshape(-1, K), q.reshape(-1, K))
+    return float("inf") if pairs < 10 else float(noise)
+
+
+def _road_intensity(stats, centers: np.ndarray, p: RoadParams) -> tuple[int, float]:
+    """(cells, median lower-quartile intensity) of the level cells within ``seed_band`` of the axis."""
+    from .strips import road_cell_intensity
+
+    K = stats.intensity.shape[-1]
+    return road_cell_intensity(stats.valid.reshape(-1, K), stats.level.reshape(-1, K), stats.intensity.reshape(-1, K),
+                               centers < p.seed_band, p.min_step)
 
 
 def _bright_cells(stats, centers: np.ndarray, p: RoadParams, noise: float = 0.0) -> np.ndarray:
@@ -659,32 +672,15 @@ def _bright_cells(stats, centers: np.ndarray, p: RoadParams, noise: float = 0.0)
     out = np.zeros(q.shape, bool)
     if p.road_intensity_ratio <= 0 or not np.isfinite(q).any() or noise > 0.25 * (p.road_intensity_ratio - 1.0):
         return out
-    near = (centers < p.seed_band)[None, None, :] & stats.valid & (np.abs(stats.level) < p.min_step) & np.isfinite(q)
-    if near.sum() < 5:
+    cells, ref = _road_intensity(stats, centers, p)
+    if cells < 5:
         return out
-    ref = float(np.median(q[near]))
+    ref = float(ref)
     if ref <= 0:
         return out
     with np.errstate(invalid="ignore"):
         out = stats.valid & (q > p.road_intensity_ratio * ref)
     return out
-
-
-def _refine_curb(stats, base: int, k: int, ad: np.ndarray, threshold: float, width: float) -> float:
-    """Curb position inside strips k-1..k: midway between the outermost low points and the innermost raised
-    points there (each ring crosses the step at its own place, so the pair brackets the face)."""
-    lo_cell = base + max(k - 1, 0)
-    a, b = stats.starts[lo_cell], stats.starts[base + k + 1]
-    if b <= a:
-        return float(k * width)
-    idx = stats.order[a:b]
-    h = stats.sorted_h[a:b]
-    dd = ad[idx]
-    low, high = dd[h < threshold], dd[h >= threshold]
-    if low.size < 3 or high.size < 3:
-        return float(k * width + 0.5 * width)
-    edge = 0.5 * (np.quantile(low, 0.95) + np.quantile(high, 0.05))
-    return float(np.clip(edge, max(k - 1, 0) * width, (k + 1) * width))
 
 
 def _smooth_presence(present: np.ndarray) -> np.ndarray:
@@ -769,13 +765,10 @@ def _fit_curb_curve(centers: np.ndarray, curb: np.ndarray, present: np.ndarray, 
 
 
 def _outer_edges(strip_labels: np.ndarray, centers: np.ndarray, width: float) -> np.ndarray:
-    """Lateral outer edge of the sidewalk per segment (NaN where none)."""
-    out = np.full(strip_labels.shape[0], np.nan)
-    for g in range(strip_labels.shape[0]):
-        w = np.flatnonzero(strip_labels[g] == _WALK)
-        if w.size:
-            out[g] = centers[w[-1]] + 0.5 * width
-    return out
+    """Lateral outer edge of the sidewalk per segment (NaN where none), over the last axis of the labels."""
+    walk = strip_labels == _WALK
+    last = walk.shape[-1] - 1 - np.argmax(walk[..., ::-1], axis=-1)
+    return np.where(walk.any(axis=-1), centers[last] + 0.5 * width, np.nan)
 
 
 def _material_refs(stats, strip_labels, curb_k, seen, centers, p: RoadParams, noise: float, road_median: float):
@@ -792,10 +785,10 @@ def _material_refs(stats, strip_labels, curb_k, seen, centers, p: RoadParams, no
     q = stats.intensity
     if p.road_intensity_ratio <= 0 or not np.isfinite(q).any() or noise > INTENSITY_NOISE_MAX:
         return None
-    near = (centers < p.seed_band)[None, None, :] & stats.valid & (np.abs(stats.level) < p.min_step) & np.isfinite(q)
-    if near.sum() < 5:
+    cells, road = _road_intensity(stats, centers, p)
+    if cells < 5:
         return None
-    road = float(np.median(q[near]))
+    road = float(road)
     if not road >= 0.5 * road_median:
         return None
     K = strip_labels.shape[-1]
@@ -814,16 +807,9 @@ def _asphalt_walks_are_road(strip_labels: np.ndarray, stats, curb_k: np.ndarray,
     """Where this frame's paving is clearly brighter than its asphalt, a "sidewalk" run whose cells are
     as dark as the asphalt is the road itself, raised only against a surface fit that a crowned or
     banked road leaves behind. Returns (labels, curb_k)."""
-    out = strip_labels.copy()
-    curb_out = curb_k.copy()
-    q = stats.intensity
-    for side, g in zip(*np.nonzero((out == _WALK).any(axis=-1))):
-        row = out[side, g]
-        cells = (row == _WALK) & stats.valid[side, g] & np.isfinite(q[side, g])
-        if cells.sum() >= 3 and np.median(q[side, g][cells]) < dark:
-            row[row == _WALK] = _ROAD
-            curb_out[side, g] = -1
-    return out, curb_out
+    from .strips import dark_walks_to_road
+
+    return dark_walks_to_road(strip_labels, stats.valid, stats.intensity, curb_k, dark, _WALK, _ROAD)
 
 
 def _end_walk_at(strip_labels: np.ndarray, grass: np.ndarray, valid: np.ndarray, curb_k: np.ndarray):
@@ -835,108 +821,45 @@ def _end_walk_at(strip_labels: np.ndarray, grass: np.ndarray, valid: np.ndarray,
     curb is dropped.
     Returns (labels, curb_k).
     """
-    out = strip_labels.copy()
-    curb_out = curb_k.copy()
-    for side, g in zip(*np.nonzero((out == _WALK).any(axis=-1))):
-        row, ok = out[side, g], np.flatnonzero(valid[side, g])
-        ck = curb_k[side, g]
-        walk_ok = ok[row[ok] == _WALK]
-        if walk_ok.size and grass[side, g, walk_ok].all():
-            # Every strip of the run, its kerb strip too, as bright as grass: a verge, no sidewalk.
-            row[row == _WALK] = _OTHER
-            curb_out[side, g] = -1
-            continue
-        flags = grass[side, g, ok] & (ok > ck)
-        confirmed = flags & np.r_[flags[1:], True]
-        hit = ok[confirmed & (row[ok] == _WALK)]
-        if hit.size:
-            paving = ok[(ok > ck) & (ok < hit[0]) & (row[ok] == _WALK)]
-            # Only grass right behind the curb counts: unseen strips between curb and grass may be paving.
-            if ck >= 0 and paving.size == 0 and hit[0] - ck <= 2:
-                row[row == _WALK] = _OTHER
-                curb_out[side, g] = -1
-                continue
-            tail = np.arange(row.size) >= hit[0]
-            row[tail & (row == _WALK)] = _OTHER
-    return out, curb_out
+    from .strips import end_walks_at_grass
+
+    return end_walks_at_grass(strip_labels, grass, valid, curb_k, _WALK, _OTHER)
 
 
 def _label_points(s, d, h, side_of, seg, strip, inside, strip_labels, curb_line, present_line,
                   road_ref, walk_level, p: RoadParams, intensity=None, materials=None) -> np.ndarray:
-    n = s.size
-    out = np.full(n, classes.GROUND, np.uint8)
-    ad = np.abs(d)
-    lab = np.zeros(n, np.int8)
-    lab[inside] = strip_labels[side_of[inside], seg[inside], strip[inside]]
+    """Per-point classes from the strip labels, with each segment's curb replaced by the regularised
+    line (:func:`curbside.roads.strips.label_points` has the rules)."""
+    from .strips import label_points
+
+    n_seg, K = strip_labels.shape[1:]
+    # Each point inside reads its (side, segment)'s values through one flat index.
+    at_seg = np.where(inside, side_of * n_seg + seg, -1)
     # Empty cells take the label of the nearest labelled strip outward-first in their segment.
-    filled = _fill_empty(strip_labels)
-    lab[inside] = filled[side_of[inside], seg[inside], strip[inside]]
-    curb = np.full(n, np.nan)
-    curb[inside] = curb_line[side_of[inside], seg[inside]]
-    pres = np.zeros(n, bool)
-    pres[inside] = present_line[side_of[inside], seg[inside]]
-    # Road up to the curb line, sidewalk from it (where the segment has a sidewalk) to its outer edge.
-    has_curb = inside & pres & np.isfinite(curb)
-    road = inside & (lab == _ROAD)
-    walk = inside & (lab == _WALK)
-    road = (road & ~(has_curb & (ad >= curb))) | (has_curb & (ad < curb) & (lab != _OTHER))
-    walk = (walk & ~(has_curb & (ad < curb))) | (has_curb & (ad >= curb) & (lab == _ROAD) & (h > 0.5 * p.min_step))
-    walk &= ~road
+    lab = _fill_empty(strip_labels).reshape(-1)[np.where(inside, at_seg * K + strip, 0)]
     # A segment that the regularised curb line says has a sidewalk but whose own scan found none
     # because it never saw its road reach the kerb (the sensor's blind circle hides the road there,
     # so the scan starts on the paving): ground behind the curb at its neighbours' sidewalk level,
     # out to their outer edge, is sidewalk. It must stand above the middle of their kerb, and a
     # segment whose road runs on past the curb line (a side road) keeps its own labels.
     nb_walk, nb_road, nb_outer = _neighbour_walk(strip_labels, walk_level, road_ref, curb_line, p.strip_width)
-    lvl = np.full(n, np.nan)
-    low = np.full(n, np.nan)
-    outer = np.full(n, np.nan)
-    lvl[inside] = nb_walk[side_of[inside], seg[inside]]
-    low[inside] = nb_road[side_of[inside], seg[inside]]
-    outer[inside] = nb_outer[side_of[inside], seg[inside]]
-    with np.errstate(invalid="ignore"):
-        borrowed = has_curb & ~road & ~walk & (ad >= curb) & (ad <= outer) & (np.abs(h - lvl) < p.min_step) & (
-            h > 0.5 * (lvl + low))
-    walk |= borrowed
-    rr0 = np.full(n, np.nan)
-    rr0[inside] = road_ref[side_of[inside], seg[inside]]
-    if intensity is not None and materials is not None:
-        # Per point, the material decides where geometry cannot: dark asphalt at road level is road
-        # (a junction mouth, a side street beyond a rough corner cell), grass-bright paving is grass.
-        asphalt, paving = materials
-        dark = intensity < p.road_intensity_ratio * asphalt
-        bright = intensity > paving * (1.0 + p.grass_contrast)
-        # A point's intensity scatters more than its cell's (a 64-beam scanner's lasers differ in
-        # gain): the per-point grass rule holds only where it leaves the paving behind the curbs alone.
-        with np.errstate(invalid="ignore"):
-            behind = walk & has_curb & (ad - curb > 0.3) & (ad - curb < 1.5)
-        bright_ok = behind.sum() < 20 or bright[behind].mean() < 0.1
-        log.debug("per-point grass rule %s (%.2f of the paving grass-bright)", "on" if bright_ok else "off",
-                  bright[behind].mean() if behind.any() else 0.0)
-        base = np.where(np.isfinite(rr0), rr0, 0.0)
-        low = (h - base < 0.5 * p.max_curb_height) & (h - base > -p.max_curb_height)
-        to_road = inside & dark & low & ~road
-        road |= to_road
-        walk &= ~to_road
-        if bright_ok and p.grass_contrast > 0:
-            off_curb = ~(has_curb & (np.abs(ad - curb) < p.curb_face_tolerance + 0.1))
-            walk &= ~(bright & off_curb)
-    out[road] = classes.ROAD
-    out[walk] = classes.SIDEWALK
-    # Curb face: near the curb line, between road and sidewalk levels.
-    rr = np.full(n, np.nan)
-    wl = np.full(n, np.nan)
-    rr[inside] = road_ref[side_of[inside], seg[inside]]
-    wl[inside] = walk_level[side_of[inside], seg[inside]]
-    rr = np.where(np.isfinite(rr), rr, 0.0)
-    with np.errstate(invalid="ignore"):
-        face = has_curb & (np.abs(ad - curb) < p.curb_face_tolerance) & np.isfinite(wl) & (wl - rr > p.min_step) & (
-            h > rr + 0.25 * (wl - rr)) & (h < wl - 0.25 * (wl - rr))
-    out[face] = classes.CURB
-    # Things standing on the surface that the ground filter let through stay unlabelled.
-    level = np.where(out == classes.SIDEWALK, np.where(np.isfinite(wl), wl, 0.0), rr)
-    tall = inside & (h - level > p.obstacle_height)
-    out[tall] = classes.UNCLASSIFIED
+    use_int = intensity is not None and materials is not None
+    # Per point, the material decides where geometry cannot: dark asphalt at road level is road
+    # (a junction mouth, a side street beyond a rough corner cell), grass-bright paving is grass.
+    asphalt, paving = materials if use_int else (np.nan, np.nan)
+
+    def flat(grid, dtype=np.float64):
+        return np.ascontiguousarray(grid, dtype).reshape(-1)
+
+    out, n_behind, n_bright = label_points(
+        np.abs(np.asarray(d, np.float64)), np.ascontiguousarray(h, np.float64), at_seg, lab, flat(curb_line),
+        flat(present_line, bool), flat(nb_walk), flat(nb_road), flat(nb_outer), flat(road_ref), flat(walk_level),
+        p.min_step, p.max_curb_height, p.curb_face_tolerance, p.obstacle_height,
+        np.ascontiguousarray(intensity, np.float64) if use_int else np.empty(0),
+        p.road_intensity_ratio * asphalt, paving * (1.0 + p.grass_contrast), p.grass_contrast > 0)
+    if use_int:
+        log.debug("per-point grass rule %s (%.2f of the paving grass-bright)",
+                  "on" if n_behind < 20 or n_bright / n_behind < 0.1 else "off", n_bright / max(n_behind, 1))
     return out
 
 
@@ -946,34 +869,22 @@ def _neighbour_walk(strip_labels: np.ndarray, walk_level: np.ndarray, road_ref: 
     axis, over unseen strips) stops short of its curb line: the median sidewalk and road levels and
     the largest outer edge of the segments within ``reach`` that found a sidewalk behind a curb (NaN
     where none did, and for every other segment)."""
-    n_side, n_seg, K = strip_labels.shape
-    skip = (strip_labels == _WALK).any(axis=-1)
-    for side in range(n_side):
-        for g in range(n_seg):
-            if skip[side, g] or not np.isfinite(curb_line[side, g]):
-                continue
-            row = strip_labels[side, g]
-            labelled = np.flatnonzero(row != _EMPTY)
-            if labelled.size == 0:
-                continue
-            other = labelled[row[labelled] != _ROAD]
-            run_end = (other[0] if other.size else K) * width
-            # A road seen running on past the curb line: the line is wrong here (a side road, a mouth).
-            skip[side, g] = row[labelled[0]] == _ROAD and run_end > curb_line[side, g] + width
-    has = (strip_labels == _WALK).any(axis=-1) & np.isfinite(walk_level) & np.isfinite(road_ref)
-    outer = np.stack([_outer_edges(strip_labels[i], centers_of(K, width), width) for i in range(n_side)])
-    level = np.full((n_side, n_seg), np.nan)
-    road = np.full((n_side, n_seg), np.nan)
-    edge = np.full((n_side, n_seg), np.nan)
-    for side in range(n_side):
-        for g in np.flatnonzero(~skip[side]):
-            lo, hi = max(g - reach, 0), min(g + reach + 1, n_seg)
-            nb = np.flatnonzero(has[side, lo:hi]) + lo
-            if nb.size:
-                level[side, g] = np.median(walk_level[side, nb])
-                road[side, g] = np.median(road_ref[side, nb])
-                edge[side, g] = np.max(outer[side, nb])
-    return level, road, edge
+    from .strips import neighbour_medians
+
+    K = strip_labels.shape[-1]
+    has_walk = (strip_labels == _WALK).any(axis=-1)
+    labelled = strip_labels != _EMPTY
+    first = np.take_along_axis(strip_labels, np.argmax(labelled, axis=-1)[..., None], axis=-1)[..., 0]
+    other = labelled & (strip_labels != _ROAD)
+    run_end = np.where(other.any(axis=-1), np.argmax(other, axis=-1), K) * width
+    # A road seen running on past the curb line: the line is wrong here (a side road, a mouth).
+    with np.errstate(invalid="ignore"):
+        mouth = labelled.any(axis=-1) & (first == _ROAD) & (run_end > curb_line + width)
+    skip = has_walk | (np.isfinite(curb_line) & mouth)
+    has = has_walk & np.isfinite(walk_level) & np.isfinite(road_ref)
+    outer = _outer_edges(strip_labels, centers_of(K, width), width)
+    return neighbour_medians(has, skip, np.ascontiguousarray(walk_level, np.float64),
+                             np.ascontiguousarray(road_ref, np.float64), outer, reach)
 
 
 def _fill_empty(strip_labels: np.ndarray) -> np.ndarray:

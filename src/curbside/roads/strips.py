@@ -15,6 +15,8 @@ import math
 import numpy as np
 from numba import njit
 
+from .. import classes
+
 
 @dataclass
 class CellStats:
@@ -211,7 +213,27 @@ def _kth_smallest(v, k):
                 j -= 1
             v[j] = x
         return v[k]
-    return np.partition(v, k)[k]
+    # Quickselect in place (np.partition would copy the cell twice); the k-th value is the same.
+    lo, hi = 0, m - 1
+    while lo < hi:
+        pivot = v[(lo + hi) // 2]
+        i, j = lo, hi
+        while i <= j:
+            while _lt(v[i], pivot):
+                i += 1
+            while _lt(pivot, v[j]):
+                j -= 1
+            if i <= j:
+                v[i], v[j] = v[j], v[i]
+                i += 1
+                j -= 1
+        if k <= j:
+            hi = j
+        elif k >= i:
+            lo = i
+        else:
+            return v[k]
+    return v[k]
 
 
 @njit(cache=True)
@@ -770,3 +792,350 @@ def fill_empty_inward(rows):
             else:
                 out[r, k] = cur
     return out
+
+
+# ---------------------------------------------------------------------------------------------
+# per-segment rules of curbside.roads.split, compiled (each gives what its numpy rule gave, bit for bit)
+
+
+@njit(cache=True)
+def _quantile_sorted(v, q):
+    """``np.quantile(v, q)`` (linear method) of a sorted, NaN-free ``v``, with numpy's own arithmetic."""
+    n = v.shape[0]
+    virtual = (n - 1) * q
+    if virtual >= n - 1:
+        return v[n - 1]
+    prev = int(math.floor(virtual))
+    a, b = v[prev], v[prev + 1]
+    t = virtual - prev
+    diff = b - a
+    # numpy's lerp: from the upper neighbour when the weight is past one half
+    return b - diff * (1.0 - t) if t >= 0.5 else a + diff * t
+
+
+@njit(cache=True)
+def refine_curbs(starts, order, sorted_h, ad, base, face_k, threshold, width):
+    """Curb position per found segment (``split._refine_curb``'s rule): in strips k-1..k of the cell row
+    starting at flat cell ``base``, midway between the 95th percentile lateral distance of the points
+    below ``threshold`` and the 5th of those at or above it."""
+    out = np.empty(base.shape[0])
+    for i in range(base.shape[0]):
+        k = face_k[i]
+        a = starts[base[i] + max(k - 1, 0)]
+        b = starts[base[i] + k + 1]
+        if b <= a:
+            out[i] = k * width
+            continue
+        low = np.empty(b - a)
+        high = np.empty(b - a)
+        n_low = 0
+        n_high = 0
+        for j in range(a, b):
+            if sorted_h[j] < threshold[i]:
+                low[n_low] = ad[order[j]]
+                n_low += 1
+            else:
+                high[n_high] = ad[order[j]]
+                n_high += 1
+        if n_low < 3 or n_high < 3:
+            out[i] = k * width + 0.5 * width
+            continue
+        edge = 0.5 * (_quantile_sorted(np.sort(low[:n_low]), 0.95) + _quantile_sorted(np.sort(high[:n_high]), 0.05))
+        out[i] = min(max(edge, max(k - 1, 0) * width), (k + 1) * width)
+    return out
+
+
+@njit(cache=True)
+def neighbour_medians(has, skip, walk_level, road_ref, outer, reach):
+    """Per (side, segment) not skipped, the median walk level and road reference and the largest outer
+    edge over the segments within ``reach`` that ``has`` a sidewalk (NaN where none does)."""
+    n_side, n_seg = has.shape
+    level = np.full((n_side, n_seg), np.nan)
+    road = np.full((n_side, n_seg), np.nan)
+    edge = np.full((n_side, n_seg), np.nan)
+    wl = np.empty(2 * reach + 1)
+    rr = np.empty(2 * reach + 1)
+    for side in range(n_side):
+        for g in range(n_seg):
+            if skip[side, g]:
+                continue
+            m = 0
+            top = -np.inf
+            for j in range(max(g - reach, 0), min(g + reach + 1, n_seg)):
+                if has[side, j]:
+                    wl[m] = walk_level[side, j]
+                    rr[m] = road_ref[side, j]
+                    top = max(top, outer[side, j])
+                    m += 1
+            if m:
+                level[side, g] = np.median(wl[:m])
+                road[side, g] = np.median(rr[:m])
+                edge[side, g] = top
+    return level, road, edge
+
+
+@njit(cache=True)
+def walk_extents(s, key, walk, n_keys):
+    """(n_keys, 2) smallest and largest ``s`` of the ``walk`` points per key (side and segment; NaN = none)."""
+    out = np.full((n_keys, 2), np.nan)
+    for i in range(s.shape[0]):
+        if walk[i]:
+            c = key[i]
+            if not out[c, 0] <= s[i]:  # NaN (none yet) or larger
+                out[c, 0] = s[i]
+            if not out[c, 1] >= s[i]:
+                out[c, 1] = s[i]
+    return out
+
+
+@njit(cache=True)
+def dark_walks_to_road(labels, valid, inten, curb_k, dark, walk, road):
+    """``split._asphalt_walks_are_road``'s rule: a (side, segment)'s sidewalk run whose valid cells (at
+    least 3) have a median intensity under ``dark`` becomes road and loses its curb."""
+    out = labels.copy()
+    curb_out = curb_k.copy()
+    n_side, S, K = labels.shape
+    vals = np.empty(K)
+    for side in range(n_side):
+        for g in range(S):
+            m = 0
+            for k in range(K):
+                if labels[side, g, k] == walk and valid[side, g, k] and np.isfinite(inten[side, g, k]):
+                    vals[m] = inten[side, g, k]
+                    m += 1
+            if m >= 3 and np.median(vals[:m]) < dark:
+                for k in range(K):
+                    if out[side, g, k] == walk:
+                        out[side, g, k] = road
+                curb_out[side, g] = -1
+    return out, curb_out
+
+
+@njit(cache=True)
+def end_walks_at_grass(labels, grass, valid, curb_k, walk, other):
+    """``split._end_walk_at``'s rule: per (side, segment), the sidewalk run ends (``other``) at its first
+    grass strip beyond the curb that the next valid strip confirms; a run all grass, or with grass
+    within two strips of its curb and no paving between, was a verge and loses its curb too."""
+    out = labels.copy()
+    curb_out = curb_k.copy()
+    n_side, S, K = labels.shape
+    ok = np.empty(K, np.int64)
+    for side in range(n_side):
+        for g in range(S):
+            row = out[side, g]
+            m = 0
+            n_walk = 0
+            all_grass = True
+            for k in range(K):
+                if valid[side, g, k]:
+                    ok[m] = k
+                    m += 1
+                    if row[k] == walk:
+                        n_walk += 1
+                        all_grass = all_grass and grass[side, g, k]
+            has_walk = False
+            for k in range(K):
+                has_walk = has_walk or row[k] == walk
+            if not has_walk:
+                continue
+            ck = curb_k[side, g]
+            verge = n_walk > 0 and all_grass
+            hit = -1
+            if not verge:
+                for i in range(m):
+                    k = ok[i]
+                    confirmed = i == m - 1 or (grass[side, g, ok[i + 1]] and ok[i + 1] > ck)
+                    if grass[side, g, k] and k > ck and confirmed and row[k] == walk:
+                        hit = k
+                        break
+                if hit >= 0 and ck >= 0 and hit - ck <= 2:
+                    paving = False
+                    for i in range(m):
+                        k = ok[i]
+                        paving = paving or (ck < k < hit and row[k] == walk)
+                    verge = not paving
+            if verge:
+                for k in range(K):
+                    if row[k] == walk:
+                        row[k] = other
+                curb_out[side, g] = -1
+            elif hit >= 0:
+                for k in range(hit, K):
+                    if row[k] == walk:
+                        row[k] = other
+    return out, curb_out
+
+
+# Point classes written by label_points (curbside.classes; plain ints for the compiled code).
+_UNCLASSIFIED, _GROUND, _ROAD_PT, _SIDEWALK_PT, _CURB_PT = (classes.UNCLASSIFIED, classes.GROUND, classes.ROAD,
+                                                            classes.SIDEWALK, classes.CURB)
+
+
+@njit(cache=True)
+def label_points(ad, h, at_seg, lab, curb_line, present_line, nb_walk, nb_road, nb_outer, road_ref, walk_level,
+                 min_step, max_curb, face_tol, obstacle, intensity, dark_below, bright_above, grass_rule):
+    """Per-point classes from the strip labels (``lab``: each point's strip label, empty strips filled)
+    and its (side, segment)'s curb line and levels (flat index ``at_seg``, -1 outside the grid).
+
+    Road up to the curb line, sidewalk from it where the segment has a sidewalk; ground behind the
+    curb at the neighbours' sidewalk level out to their outer edge is sidewalk (``nb_*``: a segment
+    blind to its own kerb); with intensity (``intensity`` non-empty), dark asphalt at road level is
+    road and (``grass_rule``) grass-bright points off the curb are not sidewalk, unless that rule
+    would take the paving just behind the curbs too; then the curb face, and points standing above
+    their surface are unclassified. Returns (classes, points just behind a curb, of them bright).
+    """
+    n = ad.shape[0]
+    out = np.full(n, _GROUND, np.uint8)
+    road = np.zeros(n, np.bool_)
+    walk = np.zeros(n, np.bool_)
+    has_int = intensity.shape[0] == n
+    n_behind = 0
+    n_bright = 0
+    for i in range(n):
+        g = at_seg[i]
+        if g < 0:
+            continue
+        curb = curb_line[g]
+        has_curb = present_line[g] and np.isfinite(curb)
+        li = lab[i]
+        r = (li == 1 and not (has_curb and ad[i] >= curb)) or (has_curb and ad[i] < curb and li != 3)
+        w = (li == 2 and not (has_curb and ad[i] < curb)) or (has_curb and ad[i] >= curb and li == 1 and h[i] > 0.5 * min_step)
+        w = w and not r
+        lvl = nb_walk[g]
+        if (has_curb and not r and not w and ad[i] >= curb and ad[i] <= nb_outer[g] and abs(h[i] - lvl) < min_step
+                and h[i] > 0.5 * (lvl + nb_road[g])):
+            w = True
+        road[i] = r
+        walk[i] = w
+        if has_int and w and has_curb and ad[i] - curb > 0.3 and ad[i] - curb < 1.5:
+            n_behind += 1
+            n_bright += intensity[i] > bright_above
+    # A point's intensity scatters more than its cell's (a 64-beam scanner's lasers differ in gain).
+    grass_ok = grass_rule and (n_behind < 20 or n_bright / n_behind < 0.1)
+    for i in range(n):
+        g = at_seg[i]
+        if g < 0:
+            continue
+        curb = curb_line[g]
+        has_curb = present_line[g] and np.isfinite(curb)
+        rr = road_ref[g] if np.isfinite(road_ref[g]) else 0.0
+        r = road[i]
+        w = walk[i]
+        if has_int:
+            if intensity[i] < dark_below and h[i] - rr < 0.5 * max_curb and h[i] - rr > -max_curb and not r:
+                r = True
+                w = False
+            if grass_ok and intensity[i] > bright_above and not (has_curb and abs(ad[i] - curb) < face_tol + 0.1):
+                w = False
+        if r:
+            out[i] = _ROAD_PT
+        if w:
+            out[i] = _SIDEWALK_PT
+        wl = walk_level[g]
+        if (has_curb and abs(ad[i] - curb) < face_tol and np.isfinite(wl) and wl - rr > min_step
+                and h[i] > rr + 0.25 * (wl - rr) and h[i] < wl - 0.25 * (wl - rr)):
+            out[i] = _CURB_PT
+        level = (wl if np.isfinite(wl) else 0.0) if out[i] == _SIDEWALK_PT else rr
+        if h[i] - level > obstacle:
+            out[i] = _UNCLASSIFIED
+    return out, n_behind, n_bright
+
+
+@njit(cache=True)
+def binned_medians(key, vals, n_bins, min_count):
+    """Median of ``vals`` per bin ``key`` (0..n_bins-1); NaN for bins of fewer than ``min_count``."""
+    counts = np.zeros(n_bins, np.int64)
+    for i in range(key.shape[0]):
+        counts[key[i]] += 1
+    starts = np.zeros(n_bins + 1, np.int64)
+    for k in range(n_bins):
+        starts[k + 1] = starts[k] + counts[k]
+    fill = starts[:-1].copy()
+    grouped = np.empty(key.shape[0])
+    for i in range(key.shape[0]):
+        grouped[fill[key[i]]] = vals[i]
+        fill[key[i]] += 1
+    out = np.full(n_bins, np.nan)
+    for k in range(n_bins):
+        if counts[k] >= min_count:
+            out[k] = np.median(grouped[starts[k]:starts[k + 1]])
+    return out
+
+
+@njit(cache=True)
+def road_run_to_kerb(level, valid, centers, min_step, max_gap, persist, grass):
+    """``split.crown_fall``'s road run: the valid strips outward from the axis up to the first rise of
+    more than half ``min_step`` over the lowest of the metre before it that holds over the next
+    ``persist`` valid strips, stopping at a gap of more than ``max_gap`` strips. Returns (run strips,
+    whether it ended at a kerb: a rise over ``persist`` strips none of which is ``grass``)."""
+    K = level.shape[0]
+    seen = np.empty(K, np.int64)
+    n_seen = 0
+    for k in range(K):
+        if valid[k]:
+            seen[n_seen] = k
+            n_seen += 1
+    ks = np.empty(K, np.int64)
+    n = 0
+    last = -1
+    kerb = False
+    for i in range(n_seen):
+        k = seen[i]
+        if last >= 0 and k - last - 1 > max_gap:
+            break
+        low_back = np.inf
+        for j in range(n):
+            if centers[k] - centers[ks[j]] <= 1.0:
+                low_back = min(low_back, level[ks[j]])
+        n_ahead = min(persist, n_seen - i)
+        low_ahead = np.inf
+        for j in range(i, i + n_ahead):
+            low_ahead = min(low_ahead, level[seen[j]])
+        if low_back < np.inf and low_ahead - low_back > 0.5 * min_step:
+            kerb = n_ahead == persist
+            for j in range(i, i + n_ahead):
+                kerb = kerb and not grass[seen[j]]
+            break
+        ks[n] = k
+        n += 1
+        last = k
+    return ks[:n].copy(), kerb
+
+
+@njit(cache=True)
+def median(v):
+    """``np.median`` of a NaN-free 1-D array (the same value: the middle one, or the mean of the two
+    middle ones), without numpy's per-call overhead on the small arrays of the robust fits."""
+    return np.median(v)
+
+
+@njit(cache=True)
+def neighbour_intensity_noise(valid, level, inten):
+    """``split._intensity_noise``'s rule on rows of strips (R, K): (pairs, median) of the relative
+    intensity difference between neighbouring valid strips of the same level (within 2 cm)."""
+    R, K = inten.shape
+    rel = np.empty(R * max(K - 1, 0))
+    m = 0
+    for r in range(R):
+        for k in range(1, K):
+            a, b = inten[r, k - 1], inten[r, k]
+            if (valid[r, k] and valid[r, k - 1] and np.isfinite(b) and np.isfinite(a) and a > 0
+                    and abs(level[r, k] - level[r, k - 1]) < 0.02):
+                rel[m] = abs(b - a) / a
+                m += 1
+    return m, np.median(rel[:m]) if m else np.nan
+
+
+@njit(cache=True)
+def road_cell_intensity(valid, level, inten, near_axis, min_step):
+    """(cells, median intensity) of the level cells (|level| < ``min_step``) of strips ``near_axis``:
+    the road's own intensity (``split._bright_cells`` and ``split._material_refs``); rows (R, K)."""
+    R, K = inten.shape
+    vals = np.empty(R * K)
+    m = 0
+    for r in range(R):
+        for k in range(K):
+            if near_axis[k] and valid[r, k] and abs(level[r, k]) < min_step and np.isfinite(inten[r, k]):
+                vals[m] = inten[r, k]
+                m += 1
+    return m, np.median(vals[:m]) if m else np.nan
