@@ -9,6 +9,7 @@ import pytest
 from curbside import classes
 from curbside.roads import split, strips
 from curbside.roads.split import _EMPTY, _OTHER, _ROAD, _WALK
+from curbside.roads.strips import FACE_MARGIN
 
 W = 0.25
 
@@ -184,7 +185,7 @@ def _ref_label_points(s, d, h, side_of, seg, strip, inside, strip_labels, curb_l
     wl = per_point(walk_level)
     with np.errstate(invalid="ignore"):
         face = has_curb & (np.abs(ad - curb) < p.curb_face_tolerance) & np.isfinite(wl) & (wl - rr > p.min_step) & (
-            h > rr + 0.25 * (wl - rr)) & (h < wl - 0.25 * (wl - rr))
+            h > rr + FACE_MARGIN * (wl - rr)) & (h < wl - FACE_MARGIN * (wl - rr))
     out[face] = classes.CURB
     # Things standing on the surface that the ground filter let through stay unlabelled.
     level = np.where(out == classes.SIDEWALK, np.where(np.isfinite(wl), wl, 0.0), rr)

@@ -560,7 +560,7 @@ def _split_axis(cloud: Cloud, ground_mask, params: RoadParams, axis, frame: _Fra
             if other.any() and road.any():
                 res.road_width = float(np.quantile(np.abs(d[road]), 0.98))
     return FrameSplit(labels, "ok", sides, s_all, d_all, origin, direction, seg_centers,
-                      segment_curb={SIDES[i]: np.where(np.isfinite(seg_curb[i]) & present_line[i], seg_curb[i], curb_line[i]) for i in range(2)},
+                      segment_curb={SIDES[i]: _own_curbs(seg_curb[i], curb_line[i], present_line[i]) for i in range(2)},
                       segment_outer={SIDES[i]: _outer_edges(strip_labels[i], centers, p.strip_width) for i in range(2)},
                       segment_present={SIDES[i]: np.maximum(np.nan_to_num(seg_present[i]), present_line[i]) for i in range(2)},
                       segment_observed={SIDES[i]: np.isfinite(seg_present[i]) for i in range(2)},
@@ -568,6 +568,17 @@ def _split_axis(cloud: Cloud, ground_mask, params: RoadParams, axis, frame: _Fra
                       segment_road_end={SIDES[i]: np.where(road_end[i] >= 0, road_end[i], np.nan) for i in range(2)},
                       segment_end_kind={SIDES[i]: end_kind[i] for i in range(2)},
                       strip_angles={SIDES[i]: pooled_angles[i] for i in range(2)})
+
+
+def _own_curbs(raw: np.ndarray, line: np.ndarray, present: np.ndarray, tolerance: float = 0.4) -> np.ndarray:
+    """Per segment, the curb a ride's fusion takes: the segment's own where a neighbouring segment's
+    own agrees with it (within ``tolerance``), else the frame's regularised line. The line's fit
+    smooths over a narrowing the frame sees in only two or three segments ahead, where the fusion
+    over many frames needs the segments' own curbs; a lone outlier keeps the line's."""
+    with np.errstate(invalid="ignore"):
+        prev = np.abs(raw - np.r_[np.nan, raw[:-1]]) <= tolerance
+        nxt = np.abs(raw - np.r_[raw[1:], np.nan]) <= tolerance
+    return np.where(np.isfinite(raw) & present & (prev | nxt), raw, line)
 
 
 def _ended_in_gap(strip_labels: np.ndarray, valid: np.ndarray, seen: np.ndarray, max_gap: int) -> np.ndarray:

@@ -510,6 +510,9 @@ def _plateau_level(valid, level, start, n):
 #: Why a lateral profile's road ended: it did not (data ran out on the road), at terrain (a drop,
 #: rough or grass-bright ground), or at something taller than a curb (a wall, a parked car).
 END_NONE, END_TERRAIN, END_OBSTACLE = 0, 1, 2
+# A kerb face spans the whole step: a point near the curb line between the road's and the
+# sidewalk's levels is on it, all but the step's top and bottom tenth (the flat surfaces' noise).
+FACE_MARGIN = 0.1
 
 
 @njit(cache=True)
@@ -1033,7 +1036,7 @@ def label_points(ad, h, at_seg, lab, curb_line, present_line, nb_walk, nb_road, 
             out[i] = _SIDEWALK_PT
         wl = walk_level[g]
         if (has_curb and abs(ad[i] - curb) < face_tol and np.isfinite(wl) and wl - rr > min_step
-                and h[i] > rr + 0.25 * (wl - rr) and h[i] < wl - 0.25 * (wl - rr)):
+                and h[i] > rr + FACE_MARGIN * (wl - rr) and h[i] < wl - FACE_MARGIN * (wl - rr)):
             out[i] = _CURB_PT
         level = (wl if np.isfinite(wl) else 0.0) if out[i] == _SIDEWALK_PT else rr
         if h[i] - level > obstacle:
