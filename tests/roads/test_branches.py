@@ -191,6 +191,44 @@ def test_merge_keeps_a_sidewalk_seen_behind_a_curb_where_the_owner_saw_other_gro
     assert cls.tolist() == [classes.SIDEWALK, classes.GROUND]
 
 
+def test_in_its_own_sector_the_side_run_decides_road_against_a_raised_label():
+    # Main road along x, side road along +y. Main called three points sidewalk or curb in segments it
+    # trusts (not ``take``); the side run, looking along its road, calls them road. At (1, 15) and
+    # (-1, 25) (near 90 degrees: the side ray's sector) the side run decides: road. At (20, 6) (the
+    # main ray's sector) main's sidewalk stays, and a point main called road stays road.
+    xy = np.array([[1.0, 15.0], [-1.0, 25.0], [20.0, 6.0], [15.0, 0.5]])
+    xyz = np.column_stack([xy, np.zeros(len(xy))])
+    main_cls = np.array([classes.SIDEWALK, classes.CURB, classes.SIDEWALK, classes.ROAD], np.uint8)
+    main = _fake_run(xy[:, 0], xy[:, 1], main_cls, left_curb=4.0, right_curb=4.0)
+    side = _fake_run(xy[:, 1], -xy[:, 0], np.full(len(xy), classes.ROAD, np.uint8), left_curb=4.0,
+                     right_curb=4.0, direction=(0.0, 1.0))
+    cls = main_cls.copy()
+    owner = branches.merge_branches(xyz, np.ones(len(xy), bool), cls, np.zeros(len(xy), bool),
+                                    [0.0, np.pi, np.pi / 2], [main, main, side], [True, False, True], 2, P)
+    assert owner.tolist() == [2, 2, 0, 0]
+    assert cls.tolist() == [classes.ROAD, classes.ROAD, classes.SIDEWALK, classes.ROAD]
+
+
+@pytest.mark.parametrize("seed", [1, 2])
+def test_thinning_the_ground_keeps_the_side_road_and_its_labels(junction, seed):
+    # Known junction in; 0.4 % of the ground removed at random: the same side road is found and the
+    # road found stays road.
+    cloud, truth, ground, _ = junction
+    found, cls, _ = _search(cloud, ground, _split_axis(cloud, ground, P, None))
+    thin = ground.copy()
+    rng = np.random.default_rng(seed)
+    thin[rng.choice(np.flatnonzero(ground), int(0.004 * ground.sum()), replace=False)] = False
+    found_t, cls_t, _ = _search(cloud, thin, _split_axis(cloud, thin, P, None))
+    assert len(found_t) == len(found) == 1
+    # (the candidate rays turn with the PCA main axis, which a thinning moves by a fraction of a degree)
+    assert abs(np.angle(np.exp(1j * (found_t[0] - found[0])))) < np.deg2rad(1.0)
+    # The road found stays the road (the split's own sidewalk/curb/other-ground calls beside it may
+    # move more: that is the split's, not the search's).
+    road = truth == classes.ROAD
+    recall, recall_t = np.mean(cls[road] == classes.ROAD), np.mean(cls_t[thin & road] == classes.ROAD)
+    assert recall > 0.9 and abs(recall_t - recall) < 0.03
+
+
 # ---------------------------------------------------------------------------------------------
 # the compiled kernels against the plain numpy rules they replace
 

@@ -255,7 +255,8 @@ def merge_branches(xyz: np.ndarray, ground: np.ndarray, cls: np.ndarray, take: n
 
     ``angles[i]`` is ray i's direction and ``runs[i]`` the split along it (the first ``n_main`` are the
     main axis's two directions; ``owns`` says whether each ray may own points). A point takes the
-    label of the ray nearest its azimuth. Where that run saw only other ground, a sidewalk is kept
+    label of the ray nearest its azimuth; in a side ray's sector its run's road also replaces a
+    sidewalk or curb label outside ``take``. Where that run saw only other ground, a sidewalk is kept
     that the run whose road band the point lies nearest (:func:`band_distance`) found, or any run
     found within ``WALK_BEHIND_CURB`` of its own road band: the run along the road a sidewalk
     borders sees its curb, a run crossing it at an angle does not. (Owning the points by road band
@@ -275,6 +276,11 @@ def merge_branches(xyz: np.ndarray, ground: np.ndarray, cls: np.ndarray, take: n
     for i in range(n_main, len(runs)):
         m = take & (owner == i)
         cls[m] = runs[i].classification[m]
+        # In a side road's own sector its run, which looks along it, decides between road and a
+        # raised edge: the main axis crosses that road at an angle, and whether it calls its surface
+        # a raised plateau (sidewalk, curb) turns on a few points of its per-segment fits.
+        flip = ground & (owner == i) & np.isin(cls, (classes.SIDEWALK, classes.CURB)) & (runs[i].classification == classes.ROAD)
+        cls[flip] = classes.ROAD
     walk = np.zeros(cls.size, bool)
     for i, run in enumerate(runs):
         if owns[i]:

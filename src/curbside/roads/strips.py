@@ -510,9 +510,11 @@ def _plateau_level(valid, level, start, n):
 #: Why a lateral profile's road ended: it did not (data ran out on the road), at terrain (a drop,
 #: rough or grass-bright ground), or at something taller than a curb (a wall, a parked car).
 END_NONE, END_TERRAIN, END_OBSTACLE = 0, 1, 2
-# A kerb face spans the whole step: a point near the curb line between the road's and the
-# sidewalk's levels is on it, all but the step's top and bottom tenth (the flat surfaces' noise).
-FACE_MARGIN = 0.1
+# A point near the curb line between the road's and the sidewalk's levels is on the kerb face, all
+# but the step's top and bottom quarter, which are left to the flat surfaces (their noise, and on a
+# 64-beam scan a thinner face band moves which side-road run owns the corner: 0.1 was +0.002 road
+# IoU on the simulated rides but -0.03 to -0.05 on perturbed SemanticKITTI ground).
+FACE_MARGIN = 0.25
 
 
 @njit(cache=True)
