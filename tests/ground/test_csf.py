@@ -122,3 +122,20 @@ def test_slope_scalar_widens_the_threshold_only_on_slopes():
     a = cloth_simulation_filter(flat, CSFParams(slope_scalar=1.0))
     b = cloth_simulation_filter(flat)
     assert np.mean(a.mask == b.mask) > 0.999
+
+
+def test_cloth_does_not_sag_at_the_foot_of_a_wall():
+    # Flat ground and a 3 m wall at x = 7.5 m: the particles next to the wall take the wall's points
+    # as their surface and never pin; they must not hang below their pinned neighbours, or wall
+    # points just above class_threshold (0.5 m) are taken for ground.
+    rng = np.random.default_rng(0)
+    x, y = np.meshgrid(np.arange(-10, 7.5, 0.1), np.arange(-10, 10, 0.1))
+    ground = np.column_stack([x.ravel(), y.ravel(), rng.normal(0, 0.005, x.size)])
+    wy, wz = np.meshgrid(np.arange(-10, 10, 0.05), np.arange(0.0, 3.0, 0.02))
+    wall = np.column_stack([7.5 + rng.normal(0, 0.005, wy.size), wy.ravel(), wz.ravel()])
+    res = cloth_simulation_filter(np.vstack([ground, wall]), CSFParams())
+    foot = res.surface.sample(np.full(9, 7.4), np.linspace(-8, 8, 9))
+    assert np.mean(foot) < 0.005, foot
+    assert res.mask[: len(ground)].all()
+    just_above = (wall[:, 2] > 0.51) & (wall[:, 2] < 0.55)
+    assert np.mean(res.mask[len(ground):][just_above]) < 0.1

@@ -29,7 +29,9 @@ of the four scan directions (the C++ takes the first direction that has one, how
 instead of 9.1 % mean total error on the ISPRS samples); a constraint between a free and a pinned
 particle is applied at the free particle's turn (twice, as the C++ applies it from both
 particles' neighbour lists), so pinned particles cost nothing; the constraint passes run in
-particle order (the C++ runs them in OpenMP threads that race).  Two opt-in extensions:
+particle order (the C++ runs them in OpenMP threads that race); after the drop, the free
+particles at the foot of a face (a wall, a car) relax without gravity, so the cloth does not sag
+there and take the face's foot for ground.  Two opt-in extensions:
 ``collision_height="lowest"`` and ``slope_scalar`` (a threshold that grows with the cloth's
 slope, as in SMRF).
 """
@@ -222,7 +224,8 @@ FREE, PINNED, ABSENT = 1, 0, 2
 
 
 @lazy_njit
-def _simulate(terrain, nx, ny, start, rigidness, time_step, iterations, convergence, di, dj, single, double):
+def _simulate(terrain, nx, ny, start, rigidness, time_step, iterations, convergence, di, dj, single, double,
+              face_step):
     """Drop the cloth onto the inverted terrain; returns positions, free flags, steps run.
 
     The cloth lives in a grid padded by two absent particles on every side, so a neighbour is
@@ -292,6 +295,53 @@ def _simulate(terrain, nx, ny, start, rigidness, time_step, iterations, converge
         n_active = w
         if n_active == 0 or (max_diff != 0.0 and max_diff < convergence):
             break
+    # After the drop, ``rigidness`` constraint passes without gravity for the free particles beside a
+    # face. A free particle whose inverted terrain steps by more than ``face_step`` (the class
+    # threshold) to an axis neighbour sits at the foot of a face (a wall, a car's flank): its nearest
+    # point is on the face, so it never pins and hangs off its pinned neighbours, sagged by the last
+    # gravity steps, and points of the face's foot just above the threshold are taken for ground.
+    # Relaxing only these particles pulls the sag out. Elsewhere free cloth follows a slope or
+    # bridges a pit, and the same relaxation would lower it onto the slope or the objects, so the
+    # rest is held in place (street frame 8.89 -> 8.64 % total error, ISPRS airborne mean 8.19 ->
+    # 8.10 %: benchmarks/ground_bench.py).
+    n_move = 0
+    held = np.empty(n_active, dtype=np.int64)
+    n_held = 0
+    for a in range(n_active):
+        p = active[a]
+        step = 0.0
+        for k in range(4):  # the axis neighbours (the first four offsets)
+            q = p + offsets[k]
+            if state[q] != ABSENT:
+                step = max(step, abs(ground[q] - ground[p]))
+        if step > face_step:
+            active[n_move] = p
+            n_move += 1
+        else:  # held: a pinned neighbour for the passes, free again after them
+            state[p] = PINNED
+            held[n_held] = p
+            n_held += 1
+    for _ in range(rigidness):
+        w = 0
+        for a in range(n_move):
+            p = active[a]
+            here = pos[p]
+            for k in range(offsets.shape[0]):
+                q = p + offsets[k]
+                s = state[q]
+                d = pos[q] - here
+                here += d * pull_self[s]
+                pos[q] -= d * pull_other[s]
+            if here < ground[p]:
+                here = ground[p]
+                state[p] = PINNED
+            else:
+                active[w] = p
+                w += 1
+            pos[p] = here
+        n_move = w
+    for a in range(n_held):
+        state[held[a]] = FREE
     out_pos = np.empty(nx * ny)
     out_free = np.empty(nx * ny, dtype=np.bool_)
     for j in range(ny):
@@ -426,7 +476,7 @@ def _run_cloth(xyz: np.ndarray, params: CSFParams, timings: dict):
     pos, movable, steps = _simulate(terrain, nx, ny, float(-zmin + CLOTH_START_OFFSET),
                                     int(params.rigidness), float(params.time_step), int(params.iterations),
                                     float(params.convergence_threshold), _NEIGHBOUR_DI, _NEIGHBOUR_DJ,
-                                    SINGLE_MOVE, DOUBLE_MOVE)
+                                    SINGLE_MOVE, DOUBLE_MOVE, float(params.class_threshold))
     t2 = time.perf_counter()
     if params.slope_smooth:
         _slope_smooth(pos, movable, terrain, nx, ny, float(params.height_diff_threshold), 9999.0,
