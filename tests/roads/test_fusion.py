@@ -98,3 +98,40 @@ def test_curb_offset_running_median_removes_a_one_frame_hook_and_keeps_a_step():
     assert out[5] == 3.0
     assert np.all(out[arc < 9.0] == 3.0) and np.all(out[arc > 11.0] == 4.5)
     assert np.array_equal(_running_median(offset, present, arc, 0.0), offset)
+
+
+def _one_frame(p: RoadParams, arc: float, observed_segments: dict) -> FrameRecord:
+    """A frame at ``arc`` that observed only the given right-side segments: centre -> (present, extent)."""
+    n_seg = int(np.ceil(2 * p.max_along / p.segment_length))
+    centers = -p.max_along + (np.arange(n_seg) + 0.5) * p.segment_length
+    observed, present = np.zeros(n_seg, bool), np.zeros(n_seg)
+    extent = np.full((n_seg, 2), np.nan)
+    for c, (pres, ext) in observed_segments.items():
+        g = int(np.argmin(np.abs(centers - c)))
+        observed[g], present[g] = True, float(pres)
+        if ext is not None:
+            extent[g] = ext
+    sides = {sd: SideResult(sd, "ok") for sd in SIDES}
+    fs = FrameSplit(np.zeros(0, np.uint8), "ok", sides, np.zeros(0), np.zeros(0), np.zeros(2), np.array([1.0, 0.0]),
+                    centers,
+                    segment_curb={"left": np.full(n_seg, np.nan), "right": np.where(present > 0, CURB, np.nan)},
+                    segment_outer={sd: np.zeros(n_seg) for sd in SIDES},
+                    segment_present={"left": np.zeros(n_seg), "right": present},
+                    segment_observed={"left": np.zeros(n_seg, bool), "right": observed},
+                    segment_walk_extent={sd: extent.copy() for sd in SIDES})
+    return FrameRecord("f", 0, fs, np.eye(4), arc)
+
+
+def test_a_none_beside_a_sidewalk_segment_leaves_their_boundary_to_it():
+    # The sidewalk starts right at the start of the segment ahead (its points from 2 m); the sensor's
+    # own segment (mostly verge) says "none" and outweighs it (nearer the sensor). A station 0.2 m
+    # before their boundary is the sidewalk segment's to decide.
+    p = RoadParams()
+    seen = _one_frame(p, 0.0, {0.0: (False, None), 4.0: (True, (2.0, 6.0))})
+    station = _one_frame(p, 1.8, {})
+    arc = np.array([0.0, 1.8])
+    assert fuse_curbs([seen, station], arc, p)["right"]["sidewalk"][1]
+    assert not fuse_curbs([seen, station], arc, p, none_margin=0.0)["right"]["sidewalk"][1]
+    # Well inside the none segment the none decides.
+    near = _one_frame(p, 0.5, {})
+    assert not fuse_curbs([seen, near], np.array([0.0, 0.5]), p)["right"]["sidewalk"][1]

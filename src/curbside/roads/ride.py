@@ -346,7 +346,7 @@ def _frame_time(cloud: Cloud) -> float:
 
 
 def fuse_curbs(records: list[FrameRecord], arc: np.ndarray, params: RoadParams, margin: float = 0.25,
-               short_by: float = 1.0) -> dict:
+               short_by: float = 1.0, none_margin: float = 0.5) -> dict:
     """Each frame's sidewalk presence and curb offset from every frame's segment observations at its station.
 
     A segment observation covers its stretch of the ride (frame arclength + segment bounds). A frame's
@@ -372,8 +372,15 @@ def fuse_curbs(records: list[FrameRecord], arc: np.ndarray, params: RoadParams, 
             # whole segment (sparse rings leave gaps between sidewalk points that are no edge).
             none_behind = np.concatenate([[False], seen[:-1] & ~present[:-1]])
             none_ahead = np.concatenate([seen[1:] & ~present[1:], [False]])
-            e0 = np.where(none_behind & np.isfinite(extent[:, 0]), extent[:, 0] - margin, all_centers - half)[seen]
-            e1 = np.where(none_ahead & np.isfinite(extent[:, 1]), extent[:, 1] + margin, all_centers + half)[seen]
+            e0 = np.where(none_behind & np.isfinite(extent[:, 0]), extent[:, 0] - margin, all_centers - half)
+            e1 = np.where(none_ahead & np.isfinite(extent[:, 1]), extent[:, 1] + margin, all_centers + half)
+            # Likewise a "none" beside a segment with a sidewalk covers only from ``none_margin`` past
+            # their boundary: a 4 m cell whose intensity and levels are the verge's or the junction
+            # mouth's may still begin (end) with the last of the sidewalk.
+            walk_behind = np.concatenate([[False], seen[:-1] & present[:-1]])
+            walk_ahead = np.concatenate([seen[1:] & present[1:], [False]])
+            e0 = np.where(~present & walk_behind, e0 + none_margin, e0)[seen]
+            e1 = np.where(~present & walk_ahead, e1 - none_margin, e1)[seen]
             centers = all_centers[seen]
             obs_s.append(r.arc + centers)
             obs_p.append(present[seen])
@@ -396,8 +403,8 @@ def fuse_curbs(records: list[FrameRecord], arc: np.ndarray, params: RoadParams, 
             S, P, E0, E1, C, W, H, R = (np.concatenate(v) for v in (obs_s, obs_p, obs_e0, obs_e1, obs_c, obs_w, obs_h, obs_r))
             order = np.argsort(S)
             S, P, E0, E1, C, W, H, R = S[order], P[order], E0[order], E1[order], C[order], W[order], H[order], R[order]
-            lo = np.searchsorted(S, arc - half)
-            hi = np.searchsorted(S, arc + half)
+            lo = np.searchsorted(S, arc - half - margin)  # a sidewalk extent may reach its margin past the segment
+            hi = np.searchsorted(S, arc + half + margin)
             for i in range(n):
                 a, b = lo[i], hi[i]
                 if b <= a:
@@ -406,8 +413,9 @@ def fuse_curbs(records: list[FrameRecord], arc: np.ndarray, params: RoadParams, 
                     out["curb_offset"][i] = own.curb_offset
                     out["curb_height"][i] = own.curb_height
                     continue
-                w = W[a:b]
-                here = P[a:b] & (E0[a:b] <= arc[i]) & (E1[a:b] >= arc[i])
+                covers = (E0[a:b] <= arc[i]) & (E1[a:b] >= arc[i])
+                w = W[a:b] * covers
+                here = P[a:b] & covers
                 # A "none" whose road ended well short of the curb the others see (a car, the
                 # rings' reach) did not see that far: it does not vote.
                 c_here = C[a:b][here & np.isfinite(C[a:b])]
