@@ -74,3 +74,16 @@ def test_paving_the_frame_called_road_behind_the_ride_curb_becomes_sidewalk():
     inner = wrong & (y >= CURB + 0.2)
     assert np.mean(out[inner] == classes.SIDEWALK) > 0.98
     assert (out[y < CURB] == classes.ROAD).all()  # the asphalt in front of the curb stays road
+
+
+def test_unclassified_paving_at_sidewalk_level_becomes_sidewalk_and_objects_stay():
+    xyz, cls, inten = _frame()
+    x, y = xyz[:, 0], xyz[:, 1]
+    hidden = (x > 6.0) & (y >= CURB + 0.5) & (y < 6.0)
+    cls[hidden] = classes.UNCLASSIFIED  # the split's obstacle rule, fooled by a bad road fit
+    thing = hidden & (x > 8.0)
+    xyz[thing, 2] = 0.6  # but these stand above the sidewalk: an object's points
+    arc, bands = _bands()
+    out = relabel_behind_curbs(xyz[:, 2], cls, inten, x, y, arc, bands)
+    assert np.mean(out[hidden & ~thing] == classes.SIDEWALK) > 0.98
+    assert (out[thing] == classes.UNCLASSIFIED).all()

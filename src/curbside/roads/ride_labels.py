@@ -16,8 +16,10 @@ ride and on its side,
   (``road_intensity_ratio``), or the cloud has no intensity, nothing is relabelled: height alone
   cannot tell paving from a verge behind it.
 
-Only other ground (class 2), and road as bright as paving, change; curb and every non-ground point
-keep their labels.
+Only other ground (class 2), road as bright as paving, and unclassified points at the sidewalk's
+own level (the curb's height over the road's edge, within ``min_step``: the split's obstacle rule
+had measured them against a road fit that a parked car hid) change; curb and everything standing
+above the sidewalk keep their labels.
 """
 from __future__ import annotations
 
@@ -102,6 +104,13 @@ def relabel_behind_curbs(z: np.ndarray, classification: np.ndarray, intensity: n
         edge_z = _per_metre_median(metre, z, edge)
         rise = z - edge_z[metre]
         cls[candidate & (rise > 0.0) & (rise < np.where(np.isfinite(height), height, 0.0) + params.max_curb_height)] = classes.SIDEWALK
+        # Unclassified points at the sidewalk's own level (within min_step of the curb's height above
+        # the road's edge): the split's obstacle rule measured them against a road surface fit that a
+        # parked car had hidden; objects stand above that level.
+        with np.errstate(invalid="ignore"):
+            lifted = on & (cls == classes.UNCLASSIFIED) & paving_like & (ad >= curb + params.curb_face_tolerance) & (
+                ad <= curb + width) & np.isfinite(height) & (np.abs(rise - height) < params.min_step)
+        cls[lifted] = classes.SIDEWALK
     return cls
 
 
