@@ -248,9 +248,7 @@ def process_frames(frames: Iterable[tuple[str, Cloud]], ground: Callable[[Cloud]
         raise DataError("a process pool needs the ground method by name (csf, smrf, column), not a function")
     pool = None
     if workers > 1:
-        from concurrent.futures import ProcessPoolExecutor
-
-        pool = ProcessPoolExecutor(workers)
+        pool = _worker_pool(workers)
     pending: list = []
 
     def finish(name, i, cloud, pose, fs: FrameSplit) -> None:
@@ -301,40 +299,82 @@ def process_frames(frames: Iterable[tuple[str, Cloud]], ground: Callable[[Cloud]
 
 
 def relabel_frames(result: RideResult, out_dir: Path, params: RoadParams,
-                   on_frame: Callable[[FrameRecord, Cloud], None] | None = None) -> int:
+                   on_frame: Callable[[FrameRecord, Cloud], None] | None = None, workers: int = 1) -> int:
     """Second pass over a ride's written frames (``out_dir/<frame>.laz``, world coordinates): each
     frame's other ground behind the fused curb becomes sidewalk (:mod:`curbside.roads.ride_labels`),
-    the frame is rewritten and handed to ``on_frame``. One frame in memory at a time. Returns the
-    number of points relabelled."""
-    from .. import read, write
+    the frame is rewritten and handed to ``on_frame``, in ride order. A few frames in memory at a
+    time; with ``workers`` > 1 they are read, relabelled and written in a process pool (the LAZ
+    decoding and encoding are most of the pass). Returns the number of points relabelled."""
     from ..progress import progress
-    from .ride_labels import relabel_behind_curbs, walk_bands
-    from .strips import project_to_polyline
+    from .ride_labels import walk_bands
 
     bands = walk_bands(result)
     trajectory = np.array([r.pose for r in result.frames])
+    jobs = ((out_dir / f"{rec.name}.laz", rec.pose, trajectory_axis(trajectory, rec.pose, params.max_along + 10.0),
+             rec.arc, result.arc, bands, params) for rec in result.frames)
+    pool = None
+    if workers > 1:
+        pool = _worker_pool(workers)
     changed = 0
-    for rec in progress(result.frames, total=len(result.frames), description="curbs onto frames"):
-        path = out_dir / f"{rec.name}.laz"
-        cloud = read(path)
-        line = trajectory_axis(trajectory, rec.pose, params.max_along + 10.0)
-        if line is not None and len(cloud):
-            local = (cloud.xyz - rec.pose[:3, 3]) @ rec.pose[:3, :3]
-            line = np.ascontiguousarray(line, np.float64)
-            s, d, _ = project_to_polyline(np.ascontiguousarray(local[:, :2]), line)
-            s0, _, _ = project_to_polyline(np.zeros((1, 2)), line)
-            old = cloud["classification"]
-            new = relabel_behind_curbs(cloud.xyz[:, 2], old, cloud.get("intensity"), rec.arc + s - s0[0], d, result.arc,
-                                       bands, params)
-            n = int(np.count_nonzero(new != old))
-            if n:
-                cloud["classification"] = new
-                write(cloud, path)
-                changed += n
-        if on_frame is not None:
-            on_frame(rec, cloud)
-    log.info("%d points of other ground behind the ride's curbs relabelled sidewalk", changed)
+    pending: list = []
+    try:
+        records = iter(progress(result.frames, total=len(result.frames), description="curbs onto frames"))
+
+        def finish(rec, outcome) -> None:
+            nonlocal changed
+            n, cloud = outcome
+            changed += n
+            if on_frame is not None:
+                on_frame(rec, cloud)
+
+        for rec, job in zip(records, jobs):
+            if pool is None:
+                finish(rec, _relabel_frame(job))
+                continue
+            pending.append((rec, pool.submit(_relabel_frame, job)))
+            while len(pending) > 4 * workers:
+                rec0, fut = pending.pop(0)
+                finish(rec0, fut.result())
+        for rec0, fut in pending:
+            finish(rec0, fut.result())
+    finally:
+        if pool is not None:
+            pool.shutdown(cancel_futures=True)
+    log.info("%d points behind the ride's curbs relabelled sidewalk", changed)
     return changed
+
+
+def _worker_pool(workers: int):
+    """A process pool whose workers start from a fresh server process, not a fork of this one: a
+    fork copies the LAZ codec's and numba's thread pools in whatever state their locks are, and a
+    worker that then reads a LAZ file can hang for ever (seen under pytest)."""
+    import multiprocessing
+    from concurrent.futures import ProcessPoolExecutor
+
+    return ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("forkserver"))
+
+
+def _relabel_frame(job) -> tuple[int, Cloud]:
+    """One frame of :func:`relabel_frames` (runs in a worker process when the pass uses a pool)."""
+    from .. import read, write
+    from .ride_labels import relabel_behind_curbs
+    from .strips import project_to_polyline
+
+    path, pose, line, station_arc, arc, bands, params = job
+    cloud = read(path)
+    if line is None or not len(cloud):
+        return 0, cloud
+    local = (cloud.xyz - pose[:3, 3]) @ pose[:3, :3]
+    line = np.ascontiguousarray(line, np.float64)
+    s, d, _ = project_to_polyline(np.ascontiguousarray(local[:, :2]), line)
+    s0, _, _ = project_to_polyline(np.zeros((1, 2)), line)
+    old = cloud["classification"]
+    new = relabel_behind_curbs(cloud.xyz[:, 2], old, cloud.get("intensity"), station_arc + s - s0[0], d, arc, bands, params)
+    n = int(np.count_nonzero(new != old))
+    if n:
+        cloud["classification"] = new
+        write(cloud, path)
+    return n, cloud
 
 
 def _frame_time(cloud: Cloud) -> float:
@@ -724,7 +764,7 @@ def run_ride(input_path, out_dir, poses_path=None, params: RoadParams = RoadPara
         result = process_frames(frames, ground, params, poses, count, on_frame, names,
                                 workers=workers if count is None or count > 4 else 1)
         if poses is not None and result.frames:
-            relabel_frames(result, out_dir, params, keep)
+            relabel_frames(result, out_dir, params, keep, workers=workers if len(result.frames) > 4 else 1)
         if writer is not None:
             writer.close()
             writer_ctx.__exit__(None, None, None)
