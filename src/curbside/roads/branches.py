@@ -17,6 +17,7 @@ from numba import njit
 
 from .. import classes
 from ..cloud import Cloud
+from .strips import bucket_order
 
 log = logging.getLogger(__name__)
 
@@ -520,19 +521,12 @@ def _smooth_kernel(s, d, z, seg, near, wanted, rough_max):
     """:func:`_smooth_segments`: per wanted segment of 10 points or more near the axis, whether the
     robust spread of their heights about a least-squares plane z = a + b s + c d is below ``rough_max``."""
     n_seg = wanted.shape[0]
-    count = np.zeros(n_seg, np.int64)
+    key = np.full(seg.shape[0], -1, np.int64)
     for i in range(seg.shape[0]):
         if near[i] and wanted[seg[i]]:
-            count[seg[i]] += 1
-    start = np.zeros(n_seg + 1, np.int64)
-    for g in range(n_seg):
-        start[g + 1] = start[g] + count[g]
-    fill = start[:-1].copy()
-    members = np.empty(start[n_seg], np.int64)
-    for i in range(seg.shape[0]):
-        if near[i] and wanted[seg[i]]:
-            members[fill[seg[i]]] = i
-            fill[seg[i]] += 1
+            key[i] = seg[i]
+    start, members = bucket_order(key, n_seg)
+    count = start[1:] - start[:-1]
     out = np.zeros(n_seg, np.bool_)
     eps = np.finfo(np.float64).eps
     for g in range(n_seg):

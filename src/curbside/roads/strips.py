@@ -66,22 +66,31 @@ def cell_statistics(cell: np.ndarray, s: np.ndarray, d: np.ndarray, h: np.ndarra
 
 
 @njit(cache=True)
-def _cell_kernel(cell, s, d, h, inten, n_cells, outlier_k, min_band, min_points, max_out, min_extent):
-    n = cell.shape[0]
-    counts = np.zeros(n_cells, np.int64)
-    for i in range(n):
-        if cell[i] >= 0:
-            counts[cell[i]] += 1
-    starts = np.zeros(n_cells + 1, np.int64)
-    for c in range(n_cells):
+def bucket_order(key, n_keys):
+    """Counting sort of the indices whose ``key`` is >= 0: (starts (n_keys + 1), order), the indices
+    of key k being ``order[starts[k]:starts[k + 1]]`` in increasing order."""
+    counts = np.zeros(n_keys, np.int64)
+    for i in range(key.shape[0]):
+        if key[i] >= 0:
+            counts[key[i]] += 1
+    starts = np.zeros(n_keys + 1, np.int64)
+    for c in range(n_keys):
         starts[c + 1] = starts[c] + counts[c]
     fill = starts[:-1].copy()
-    order = np.empty(starts[n_cells], np.int64)
-    for i in range(n):
-        c = cell[i]
+    order = np.empty(starts[n_keys], np.int64)
+    for i in range(key.shape[0]):
+        c = key[i]
         if c >= 0:
             order[fill[c]] = i
             fill[c] += 1
+    return starts, order
+
+
+@njit(cache=True)
+def _cell_kernel(cell, s, d, h, inten, n_cells, outlier_k, min_band, min_points, max_out, min_extent):
+    n = cell.shape[0]
+    starts, order = bucket_order(cell, n_cells)
+    counts = starts[1:] - starts[:-1]
     sorted_h = np.empty(order.shape[0])
     n_in = np.zeros(n_cells)
     level = np.full(n_cells, np.nan)
