@@ -5,6 +5,7 @@ stays straight in those coordinates) and every frame's per-segment curb observat
 arclength axis along the ride; a frame's sidewalk presence and curb offset are then fused from all
 frames that saw the ground at its position (the segments 6-12 m ahead and behind hold the densest
 ground returns, while the sensor's own position is never seen by a VLP-16's lowest beam).
+A second pass then puts the fused curbs back onto each frame's points (:mod:`.ride_labels`).
 Products: per-frame LAZ, the classified ride (ride.laz), curb lines and sidewalk polygons with
 width (GeoJSON), frames.csv.
 """
