@@ -36,7 +36,7 @@ def test_paving_behind_the_ride_curb_becomes_sidewalk_and_grass_does_not():
     arc, bands = _bands()
     out = relabel_behind_curbs(xyz[:, 2], cls, inten, xyz[:, 0], xyz[:, 1], arc, bands)
     y = xyz[:, 1]
-    paving = (y >= CURB + 0.2) & (y < 6.0)
+    paving = (y >= CURB + 0.02) & (y < 6.0)  # right behind the kerb too
     assert np.mean(out[paving] == classes.SIDEWALK) > 0.98
     assert (out[y >= 6.1] == classes.GROUND).all()  # grass-bright: a verge, not paving
     assert (out[y < CURB] == classes.ROAD).all()  # only other ground changes

@@ -7,8 +7,8 @@ a 4 m segment, the paving it did see stays "other ground". The ride knows better
 its curb is and how high. A frame's other-ground point is sidewalk when, at its station along the
 ride and on its side,
 
-* the ride has a sidewalk, and the point lies behind its curb (beyond the curb face band) and
-  within the sidewalk's width there;
+* the ride has a sidewalk, and the point lies behind its curb (the kerb face itself is curb, not a
+  candidate) and within the sidewalk's width there;
 * it is above the road's edge (the frame's road points just inside the curb, per metre of ride)
   and below ``max_curb_height`` over it (higher is an obstacle's foot);
 * its intensity is paving's, not grass's: below ``1 + grass_contrast`` times the frame's own
@@ -98,7 +98,7 @@ def relabel_behind_curbs(z: np.ndarray, classification: np.ndarray, intensity: n
             continue
         with np.errstate(invalid="ignore"):
             edge = on & road & (ad >= curb - ROAD_EDGE_BAND) & (ad < curb)
-            candidate = on & relabel & paving_like & (ad >= curb + params.curb_face_tolerance) & (ad <= curb + width)
+            candidate = on & relabel & paving_like & (ad >= curb) & (ad <= curb + width)
         if not candidate.any() or edge.sum() < 3:
             continue
         edge_z = _per_metre_median(metre, z, edge)
@@ -108,7 +108,7 @@ def relabel_behind_curbs(z: np.ndarray, classification: np.ndarray, intensity: n
         # the road's edge): the split's obstacle rule measured them against a road surface fit that a
         # parked car had hidden; objects stand above that level.
         with np.errstate(invalid="ignore"):
-            lifted = on & (cls == classes.UNCLASSIFIED) & paving_like & (ad >= curb + params.curb_face_tolerance) & (
+            lifted = on & (cls == classes.UNCLASSIFIED) & paving_like & (ad >= curb) & (
                 ad <= curb + width) & np.isfinite(height) & (np.abs(rise - height) < params.min_step)
         cls[lifted] = classes.SIDEWALK
     return cls
