@@ -98,7 +98,8 @@ def relabel_behind_curbs(z: np.ndarray, classification: np.ndarray, intensity: n
             continue
         with np.errstate(invalid="ignore"):
             edge = on & road & (ad >= curb - ROAD_EDGE_BAND) & (ad < curb)
-            candidate = on & relabel & paving_like & (ad >= curb) & (ad <= curb + width)
+            behind = on & paving_like & (ad >= curb) & (ad <= curb + width)
+        candidate = behind & relabel
         if not candidate.any() or edge.sum() < 3:
             continue
         edge_z = _per_metre_median(metre, z, edge)
@@ -108,23 +109,17 @@ def relabel_behind_curbs(z: np.ndarray, classification: np.ndarray, intensity: n
         # the road's edge): the split's obstacle rule measured them against a road surface fit that a
         # parked car had hidden; objects stand above that level.
         with np.errstate(invalid="ignore"):
-            lifted = on & (cls == classes.UNCLASSIFIED) & paving_like & (ad >= curb) & (
-                ad <= curb + width) & np.isfinite(height) & (np.abs(rise - height) < params.min_step)
+            lifted = behind & (cls == classes.UNCLASSIFIED) & (np.abs(rise - height) < params.min_step)
         cls[lifted] = classes.SIDEWALK
     return cls
 
 
 def _per_metre_median(metre: np.ndarray, z: np.ndarray, mask: np.ndarray, min_points: int = 3) -> np.ndarray:
     """Median of ``z[mask]`` per metre bin; bins with fewer than ``min_points`` take the nearest bin's."""
+    from .strips import binned_medians
+
     n = int(metre.max()) + 1
-    out = np.full(n, np.nan)
-    k = metre[mask]
-    order = np.argsort(k, kind="stable")
-    ks, zs = k[order], z[mask][order]
-    starts = np.searchsorted(ks, np.arange(n))
-    ends = np.searchsorted(ks, np.arange(n), side="right")
-    for b in np.flatnonzero(ends - starts >= min_points):
-        out[b] = np.median(zs[starts[b]:ends[b]])
+    out = binned_medians(np.where(mask, metre, -1), np.ascontiguousarray(z, np.float64), n, min_points)
     known = np.flatnonzero(np.isfinite(out))
     if known.size:
         idx = np.arange(n)

@@ -1057,22 +1057,12 @@ def label_points(ad, h, at_seg, lab, curb_line, present_line, nb_walk, nb_road, 
 
 @njit(cache=True)
 def binned_medians(key, vals, n_bins, min_count):
-    """Median of ``vals`` per bin ``key`` (0..n_bins-1); NaN for bins of fewer than ``min_count``."""
-    counts = np.zeros(n_bins, np.int64)
-    for i in range(key.shape[0]):
-        counts[key[i]] += 1
-    starts = np.zeros(n_bins + 1, np.int64)
-    for k in range(n_bins):
-        starts[k + 1] = starts[k] + counts[k]
-    fill = starts[:-1].copy()
-    grouped = np.empty(key.shape[0])
-    for i in range(key.shape[0]):
-        grouped[fill[key[i]]] = vals[i]
-        fill[key[i]] += 1
+    """Median of ``vals`` per bin ``key`` (0..n_bins-1, -1 = none); NaN for bins of fewer than ``min_count``."""
+    starts, order = bucket_order(key, n_bins)
     out = np.full(n_bins, np.nan)
     for k in range(n_bins):
-        if counts[k] >= min_count:
-            out[k] = np.median(grouped[starts[k]:starts[k + 1]])
+        if starts[k + 1] - starts[k] >= min_count:
+            out[k] = np.median(vals[order[starts[k]:starts[k + 1]]])
     return out
 
 
