@@ -14,7 +14,9 @@ from __future__ import annotations
 import csv
 import json
 import logging
+from collections import deque
 from collections.abc import Callable, Iterable
+from contextlib import closing
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -247,20 +249,8 @@ def process_frames(frames: Iterable[tuple[str, Cloud]], ground: Callable[[Cloud]
 
     if workers > 1 and not isinstance(ground, str):
         raise DataError("a process pool needs the ground method by name (csf, smrf, column), not a function")
-    pool = None
-    if workers > 1:
-        pool = _worker_pool(workers)
-    pending: list = []
 
-    def finish(name, i, cloud, pose, fs: FrameSplit) -> None:
-        rec = FrameRecord(name, _frame_id(name, i), fs, pose)
-        if on_frame is not None:
-            on_frame(rec, fs.apply(cloud))
-        # Keep the per-segment curb observations, drop the per-point arrays.
-        fs.s = fs.d = fs.classification = None  # type: ignore[assignment]
-        records.append(rec)
-
-    try:
+    def jobs():
         for i, (name, cloud) in enumerate(progress(frames, total=n_frames, description="roads")):
             pose = None
             if poses is not None:
@@ -276,18 +266,16 @@ def process_frames(frames: Iterable[tuple[str, Cloud]], ground: Callable[[Cloud]
                         raise DataError(f"frame {name} has no time and the trajectory has no frame ids: cannot match the poses")
                     pose = poses.for_frames(1, times=np.array([t]))[0]
             axis = trajectory_axis(poses.matrices, pose, params.max_along + 10.0) if pose is not None else None
-            if pool is None:
-                finish(name, i, cloud, pose, _split_job((cloud, ground, params, axis)))
-            else:
-                pending.append((name, i, cloud, pose, pool.submit(_split_job, (cloud, ground, params, axis))))
-                while len(pending) > 4 * workers:
-                    name0, i0, cloud0, pose0, fut = pending.pop(0)
-                    finish(name0, i0, cloud0, pose0, fut.result())
-        for name0, i0, cloud0, pose0, fut in pending:
-            finish(name0, i0, cloud0, pose0, fut.result())
-    finally:
-        if pool is not None:
-            pool.shutdown(cancel_futures=True)
+            yield (name, i, cloud, pose), (cloud, ground, params, axis)
+
+    with closing(_in_order(_split_job, jobs(), workers)) as done:
+        for (name, i, cloud, pose), fs in done:
+            rec = FrameRecord(name, _frame_id(name, i), fs, pose)
+            if on_frame is not None:
+                on_frame(rec, fs.apply(cloud))
+            # Keep the per-segment curb observations, drop the per-point arrays.
+            fs.s = fs.d = fs.classification = None  # type: ignore[assignment]
+            records.append(rec)
     result = RideResult(records)
     if poses is not None and records:
         pos = np.array([r.pose[:3, 3] for r in records])
@@ -311,38 +299,40 @@ def relabel_frames(result: RideResult, out_dir: Path, params: RoadParams,
 
     bands = walk_bands(result)
     trajectory = np.array([r.pose for r in result.frames])
-    jobs = ((out_dir / f"{rec.name}.laz", rec.pose, trajectory_axis(trajectory, rec.pose, params.max_along + 10.0),
-             rec.arc, result.arc, bands, params) for rec in result.frames)
-    pool = None
-    if workers > 1:
-        pool = _worker_pool(workers)
+    jobs = ((rec, (out_dir / f"{rec.name}.laz", rec.pose, trajectory_axis(trajectory, rec.pose, params.max_along + 10.0),
+                   rec.arc, result.arc, bands, params))
+            for rec in progress(result.frames, total=len(result.frames), description="curbs onto frames"))
     changed = 0
-    pending: list = []
-    try:
-        records = iter(progress(result.frames, total=len(result.frames), description="curbs onto frames"))
-
-        def finish(rec, outcome) -> None:
-            nonlocal changed
-            n, cloud = outcome
+    with closing(_in_order(_relabel_frame, jobs, workers)) as done:
+        for rec, (n, cloud) in done:
             changed += n
             if on_frame is not None:
                 on_frame(rec, cloud)
-
-        for rec, job in zip(records, jobs):
-            if pool is None:
-                finish(rec, _relabel_frame(job))
-                continue
-            pending.append((rec, pool.submit(_relabel_frame, job)))
-            while len(pending) > 4 * workers:
-                rec0, fut = pending.pop(0)
-                finish(rec0, fut.result())
-        for rec0, fut in pending:
-            finish(rec0, fut.result())
-    finally:
-        if pool is not None:
-            pool.shutdown(cancel_futures=True)
     log.info("%d points behind the ride's curbs relabelled sidewalk", changed)
     return changed
+
+
+def _in_order(function: Callable, jobs: Iterable[tuple], workers: int = 1):
+    """Yield ``(context, function(job))`` for each ``(context, job)`` of ``jobs``, in order; with
+    ``workers`` > 1 from a process pool with a few jobs in flight, so a long ride never sits in
+    memory (``jobs`` is read lazily either way)."""
+    if workers <= 1:
+        for context, job in jobs:
+            yield context, function(job)
+        return
+    pool = _worker_pool(workers)
+    pending: deque = deque()
+    try:
+        for context, job in jobs:
+            pending.append((context, pool.submit(function, job)))
+            if len(pending) > 4 * workers:
+                context0, future = pending.popleft()
+                yield context0, future.result()
+        while pending:
+            context0, future = pending.popleft()
+            yield context0, future.result()
+    finally:
+        pool.shutdown(cancel_futures=True)
 
 
 def _worker_pool(workers: int):
@@ -548,11 +538,11 @@ def write_frames_csv(rows: list[dict], path) -> Path:
 def curb_lines(result: RideResult) -> dict[str, list[np.ndarray]]:
     """Per side, runs of world-frame curb points (M,3) where a sidewalk was found (fused values)."""
     lines: dict[str, list[np.ndarray]] = {}
+    left = _left_normals(result)
     for side in SIDES:
         sign = 1.0 if side == "left" else -1.0
         fused = result.fused[side]
         runs, current = [], []
-        left = _left_normals(result)
         for i, r in enumerate(result.frames):
             off = fused["curb_offset"][i]
             if fused["sidewalk"][i] and np.isfinite(off) and r.pose is not None:
@@ -612,6 +602,7 @@ def _geojson(features: list[dict], crs) -> dict:
 def write_geojson(result: RideResult, out_dir: Path, crs=None) -> tuple[Path, Path]:
     """curbs.geojson (LineString per side and run) and sidewalks.geojson (Polygon with width along it)."""
     lines = curb_lines(result)
+    left = _left_normals(result)
     curb_features, walk_features = [], []
     for side, runs in lines.items():
         sign = 1.0 if side == "left" else -1.0
@@ -621,7 +612,6 @@ def write_geojson(result: RideResult, out_dir: Path, crs=None) -> tuple[Path, Pa
                                   "geometry": {"type": "LineString", "coordinates": np.round(run, 3).tolist()}})
         # Sidewalk polygons: curb line plus the outer edge at the frame's measured width.
         inner, outer, widths, run_id = [], [], [], 0
-        left = _left_normals(result)
         for i, r in enumerate(result.frames):
             w = r.split.sides[side].sidewalk_width
             off = fused["curb_offset"][i]
