@@ -302,8 +302,8 @@ def _simulate(terrain, nx, ny, start, rigidness, time_step, iterations, converge
     # gravity steps, and points of the face's foot just above the threshold are taken for ground.
     # Relaxing only these particles pulls the sag out. Elsewhere free cloth follows a slope or
     # bridges a pit, and the same relaxation would lower it onto the slope or the objects, so the
-    # rest is held in place (street frame 8.89 -> 8.64 % total error, ISPRS airborne mean 8.19 ->
-    # 8.10 %: benchmarks/ground_bench.py).
+    # rest is held in place (street frame 8.89 -> 8.64 % total error, ISPRS mean 9.09 -> 9.00 % with
+    # the paper's defaults and 8.19 -> 8.01 % with the airborne set: benchmarks/ground_bench.py).
     n_move = 0
     held = np.empty(n_active, dtype=np.int64)
     n_held = 0
