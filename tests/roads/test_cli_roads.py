@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import csv
 import json
+import shutil
 
 import numpy as np
 import pytest
@@ -116,3 +117,15 @@ def test_pooled_evaluation_sums_the_rides(ride, tmp_path, capsys):
     capsys.readouterr()
     assert main(["evaluate", "roads", "--pair", str(out), str(ride)]) == 2
     assert "--out" in capsys.readouterr().err
+
+
+def test_output_folder_over_the_input_frames_is_refused(ride, tmp_path, capsys):
+    # OUT/<frame>.laz would overwrite the input frames (written, and with poses rewritten, there).
+    frames = tmp_path / "frames"
+    frames.mkdir()
+    for p in (ride / "velodyne").glob("00000[01].laz"):
+        shutil.copy(p, frames / p.name)
+    before = {p.name: p.read_bytes() for p in frames.iterdir()}
+    assert main(["roads", str(frames), str(frames), "--ground", "column"]) == 2
+    assert "never overwrites its input" in capsys.readouterr().err
+    assert {p.name: p.read_bytes() for p in frames.iterdir()} == before

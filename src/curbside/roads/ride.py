@@ -710,8 +710,14 @@ def run_ride(input_path, out_dir, poses_path=None, params: RoadParams = RoadPara
     from ..io.las import LasStreamWriter
     from . import plots
 
+    from ..io.registry import check_writable
+
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
+    if Path(input_path).is_dir():
+        # Each frame is written (and, with poses, rewritten) as OUT/<frame>.laz: never over an input frame.
+        for f in list_frames(input_path):
+            check_writable(out_dir / f"{f.stem}.laz", inputs=[f])
     frames, count, names = iter_input_frames(input_path)
     poses = read_poses(poses_path) if poses_path is not None else None
     crs = ride_crs(poses_path, crs)
