@@ -114,16 +114,77 @@ def interpolate_poses(poses: Poses, times: np.ndarray) -> np.ndarray:
     return out
 
 
-def trajectory_axis(trajectory: np.ndarray, pose: np.ndarray, reach: float) -> np.ndarray | None:
-    """The trajectory (F,4,4) within ``reach`` metres (along it) of ``pose``, in that pose's sensor frame (M,2)."""
+# Half-window (m of ride) of the running median of the trajectory's heading that shapes each
+# frame's axis: a rider's swerve around a parked car (about 15 m, heading out and back) fills less
+# than half of it and is gone, while a curve or a corner (heading changing one way) is kept.
+TRACK_HALF_WINDOW = 15.0
+
+
+def road_track(trajectory: np.ndarray, half_window: float = TRACK_HALF_WINDOW) -> tuple[np.ndarray, np.ndarray]:
+    """(F,3) the trajectory re-drawn from its running-median heading: the road's course without the
+    rider's swerves and wander. Each step keeps its rise and its length along that heading, the
+    median of the headings of the steps within ``half_window`` metres (weighted by step length, so a
+    stop's jitter does not vote). The median passes a monotone change of heading (a curve, a corner)
+    unchanged and drops an excursion that goes out and comes back within less than half the window.
+    Only the local shape is used (:func:`trajectory_axis` anchors it at each frame's own pose), so
+    its slow drift from the trajectory over a long ride does not matter.
+
+    Also returns (F,) each pose's lateral position across that course (+ left, from the first pose):
+    the sideways parts of the steps, summed. Frames' axes through their own sensors are parallel, so
+    a curb seen from one frame is ``lateral[j] - lateral[i]`` further left from another."""
+    pos = np.asarray(trajectory, float)[:, :3, 3]
+    step = np.diff(pos, axis=0)
+    length = np.hypot(step[:, 0], step[:, 1])
+    track = np.zeros_like(pos)
+    lateral = np.zeros(len(pos))
+    if length.size == 0 or half_window <= 0:
+        return pos.copy(), lateral
+    moving = length > 1e-6
+    if not moving.any():
+        return pos.copy(), lateral
+    heading = np.where(moving, np.arctan2(step[:, 1], step[:, 0]), np.nan)
+    # A standing step takes the heading before it (after it at the start), then unwrap.
+    idx = np.where(moving, np.arange(heading.size), 0)
+    np.maximum.accumulate(idx, out=idx)
+    heading = heading[idx]
+    first = int(np.argmax(moving))
+    heading[:first] = heading[first]
+    heading = np.unwrap(heading)
+    mid = np.concatenate([[0.0], np.cumsum(length)])[:-1] + 0.5 * length  # arc at each step's middle
+    # Centred windows, narrower near the ride's ends: a one-sided window would lag a curve there.
+    reach = np.minimum(half_window, np.minimum(mid, mid[-1] - mid))
+    lo = np.searchsorted(mid, mid - reach)
+    hi = np.maximum(np.searchsorted(mid, mid + reach, side="right"), lo + 1)
+    smooth = np.array([_weighted_median(heading[a:b], length[a:b]) if length[a:b].sum() > 0 else heading[k]
+                       for k, (a, b) in enumerate(zip(lo, hi))])
+    # Each step's part along the road's course: a sideways step (the swerve itself) adds no length.
+    along = np.maximum(step[:, 0] * np.cos(smooth) + step[:, 1] * np.sin(smooth), 0.0)
+    track[1:, 0] = np.cumsum(along * np.cos(smooth))
+    track[1:, 1] = np.cumsum(along * np.sin(smooth))
+    track[1:, 2] = np.cumsum(step[:, 2])
+    lateral[1:] = np.cumsum(step[:, 1] * np.cos(smooth) - step[:, 0] * np.sin(smooth))
+    return track + pos[0], lateral
+
+
+def track_arc(track: np.ndarray) -> np.ndarray:
+    """Distance along a :func:`road_track` (or any (F,3) path) from its first point, m."""
+    return np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(track[:, :2], axis=0), axis=1))])
+
+
+def trajectory_axis(trajectory: np.ndarray, pose: np.ndarray, reach: float,
+                    track: np.ndarray | None = None) -> np.ndarray | None:
+    """The trajectory (F,4,4) within ``reach`` metres (along it) of ``pose``, in that pose's sensor frame (M,2).
+
+    With ``track`` (:func:`road_track` of the trajectory) the axis has the track's shape, laid
+    through the trajectory point nearest the pose: parallel to the road through a swerve."""
     pos = trajectory[:, :3, 3]
-    step = np.linalg.norm(np.diff(pos[:, :2], axis=0), axis=1)
-    arc = np.concatenate([[0.0], np.cumsum(step)])
+    arc = track_arc(pos if track is None else track)
     i = int(np.argmin(np.linalg.norm(pos[:, :2] - pose[:2, 3], axis=1)))
     near = np.abs(arc - arc[i]) <= reach
     if near.sum() < 2 or np.ptp(arc[near]) < 1.0:
         return None
-    local = (pos[near] - pose[:3, 3]) @ pose[:3, :3]
+    points = pos[near] if track is None else pos[i] + track[near] - track[i]
+    local = (points - pose[:3, 3]) @ pose[:3, :3]
     return local[:, :2]
 
 
@@ -204,6 +265,9 @@ class RideResult:
     fused: dict[str, dict[str, np.ndarray]] = field(default_factory=dict)  # side -> sidewalk, curb_offset, curb_height
     arc: np.ndarray = field(default_factory=lambda: np.empty(0))
     crs: object = None
+    trajectory: np.ndarray | None = None  # (T,4,4) the poses the axes were drawn from
+    track: np.ndarray | None = None  # (T,3) their road_track
+    lateral: np.ndarray | None = None  # (F,) each frame's lateral position on the road (road_track)
 
 
 def _frame_id(name: str, index: int) -> int:
@@ -247,6 +311,8 @@ def process_frames(frames: Iterable[tuple[str, Cloud]], ground: Callable[[Cloud]
     records: list[FrameRecord] = []
     from ..progress import progress
 
+    track = road_track(poses.matrices)[0] if poses is not None else None
+
     if workers > 1 and not isinstance(ground, str):
         raise DataError("a process pool needs the ground method by name (csf, smrf, column), not a function")
 
@@ -265,7 +331,7 @@ def process_frames(frames: Iterable[tuple[str, Cloud]], ground: Callable[[Cloud]
                     if not np.isfinite(t):
                         raise DataError(f"frame {name} has no time and the trajectory has no frame ids: cannot match the poses")
                     pose = poses.for_frames(1, times=np.array([t]))[0]
-            axis = trajectory_axis(poses.matrices, pose, params.max_along + 10.0) if pose is not None else None
+            axis = trajectory_axis(poses.matrices, pose, params.max_along + 10.0, track) if pose is not None else None
             yield (name, i, cloud, pose), (cloud, ground, params, axis)
 
     with closing(_in_order(_split_job, jobs(), workers)) as done:
@@ -277,13 +343,16 @@ def process_frames(frames: Iterable[tuple[str, Cloud]], ground: Callable[[Cloud]
             fs.s = fs.d = fs.classification = None  # type: ignore[assignment]
             records.append(rec)
     result = RideResult(records)
+    if poses is not None:
+        result.trajectory, result.track = poses.matrices, track
     if poses is not None and records:
-        pos = np.array([r.pose[:3, 3] for r in records])
-        arc = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(pos[:, :2], axis=0), axis=1))])
+        # Stations along the road's course, not the rider's path: a swerve adds no length.
+        course, lateral = road_track(np.array([r.pose for r in records]))
+        arc = track_arc(course)
         for r, a in zip(records, arc):
             r.arc = float(a)
-        result.arc = arc
-        result.fused = fuse_curbs(records, arc, params)
+        result.arc, result.lateral = arc, lateral
+        result.fused = fuse_curbs(records, arc, params, lateral=lateral)
     return result
 
 
@@ -298,10 +367,11 @@ def relabel_frames(result: RideResult, out_dir: Path, params: RoadParams,
     from .ride_labels import walk_bands
 
     bands = walk_bands(result)
-    trajectory = np.array([r.pose for r in result.frames])
-    jobs = ((rec, (out_dir / f"{rec.name}.laz", rec.pose, trajectory_axis(trajectory, rec.pose, params.max_along + 10.0),
-                   rec.arc, result.arc, bands, params))
-            for rec in progress(result.frames, total=len(result.frames), description="curbs onto frames"))
+    trajectory, track = _ride_track(result)
+    jobs = ((rec, (out_dir / f"{rec.name}.laz", rec.pose, trajectory_axis(trajectory, rec.pose, params.max_along + 10.0, track),
+                   rec.arc, result.arc, bands, params, result.lateral, lateral))
+            for rec, lateral in zip(progress(result.frames, total=len(result.frames), description="curbs onto frames"),
+                                    result.lateral if result.lateral is not None else np.zeros(len(result.frames))))
     changed = 0
     with closing(_in_order(_relabel_frame, jobs, workers)) as done:
         for rec, (n, cloud) in done:
@@ -351,7 +421,7 @@ def _relabel_frame(job) -> tuple[int, Cloud]:
     from .ride_labels import relabel_behind_curbs
     from .strips import project_to_polyline
 
-    path, pose, line, station_arc, arc, bands, params = job
+    path, pose, line, station_arc, arc, bands, params, frame_lateral, own_lateral = job
     cloud = read(path)
     if line is None or not len(cloud):
         return 0, cloud
@@ -360,7 +430,8 @@ def _relabel_frame(job) -> tuple[int, Cloud]:
     s, d, _ = project_to_polyline(np.ascontiguousarray(local[:, :2]), line)
     s0, _, _ = project_to_polyline(np.zeros((1, 2)), line)
     old = cloud["classification"]
-    new = relabel_behind_curbs(cloud.xyz[:, 2], old, cloud.get("intensity"), station_arc + s - s0[0], d, arc, bands, params)
+    new = relabel_behind_curbs(cloud.xyz[:, 2], old, cloud.get("intensity"), station_arc + s - s0[0], d, arc, bands, params,
+                               frame_lateral, own_lateral)
     n = int(np.count_nonzero(new != old))
     if n:
         cloud["classification"] = new
@@ -377,7 +448,7 @@ def _frame_time(cloud: Cloud) -> float:
 
 
 def fuse_curbs(records: list[FrameRecord], arc: np.ndarray, params: RoadParams, margin: float = 0.25,
-               short_by: float = 1.0, none_margin: float = 0.5) -> dict:
+               short_by: float = 1.0, none_margin: float = 0.5, lateral: np.ndarray | None = None) -> dict:
     """Each frame's sidewalk presence and curb offset from every frame's segment observations at its station.
 
     A segment observation covers its stretch of the ride (frame arclength + segment bounds). A frame's
@@ -385,12 +456,16 @@ def fuse_curbs(records: list[FrameRecord], arc: np.ndarray, params: RoadParams, 
     was measured (nearer is denser): a segment says "sidewalk here" only within the along-road extent
     of its sidewalk points (plus ``margin``), so where a sidewalk starts or ends inside a segment the
     rest of that segment votes "none" - the start is a real edge, not smeared over the segment.
+    With ``lateral`` (each frame's lateral position on the road, :func:`road_track`) the offsets are
+    pooled across the road's course, not from each observing frame's own sensor: a rider who drifts
+    or swerves between two frames sees the same curb nearer from one than from the other.
     """
     half = 0.5 * params.segment_length
     fused = {}
-    for side in SIDES:
+    lateral = np.zeros(len(records)) if lateral is None else np.asarray(lateral, float)
+    for side, sign in zip(SIDES, (1.0, -1.0)):
         obs_s, obs_p, obs_e0, obs_e1, obs_c, obs_w, obs_h, obs_r = [], [], [], [], [], [], [], []
-        for r in records:
+        for r, shift in zip(records, sign * lateral):
             fs = r.split
             if fs.status != "ok" or fs.sides[side].status != "ok" or side not in fs.segment_observed:
                 continue
@@ -417,11 +492,11 @@ def fuse_curbs(records: list[FrameRecord], arc: np.ndarray, params: RoadParams, 
             obs_p.append(present[seen])
             obs_e0.append(r.arc + e0)
             obs_e1.append(r.arc + e1)
-            obs_c.append(fs.segment_curb[side][seen])
+            obs_c.append(fs.segment_curb[side][seen] + shift)
             obs_w.append(1.0 / (1.0 + (np.abs(centers) / 10.0) ** 2))
             obs_h.append(np.full(seen.sum(), fs.sides[side].curb_height))
             road_end = fs.segment_road_end.get(side, np.full(len(all_centers), np.nan))
-            obs_r.append(road_end[seen])
+            obs_r.append(road_end[seen] + shift)
             # A sidewalk found only after the road had ended at terrain (grass, rough ground) and come
             # back is beyond that terrain, not behind this road's curb: it does not vote.
             kind = fs.segment_end_kind.get(side, np.zeros(len(all_centers), np.int64))
@@ -441,7 +516,7 @@ def fuse_curbs(records: list[FrameRecord], arc: np.ndarray, params: RoadParams, 
                 if b <= a:
                     own = records[i].split.sides[side]
                     out["sidewalk"][i] = own.sidewalk
-                    out["curb_offset"][i] = own.curb_offset
+                    out["curb_offset"][i] = own.curb_offset + sign * lateral[i]
                     out["curb_height"][i] = own.curb_height
                     continue
                 covers = (E0[a:b] <= arc[i]) & (E1[a:b] >= arc[i])
@@ -464,7 +539,8 @@ def fuse_curbs(records: list[FrameRecord], arc: np.ndarray, params: RoadParams, 
                         out["curb_offset"][i] = _weighted_median(c[ok], w[ok])
                     hh = H[a:b][ok & np.isfinite(H[a:b])] if ok.any() else np.empty(0)
                     out["curb_height"][i] = float(np.median(hh)) if hh.size else records[i].split.sides[side].curb_height
-        out["curb_offset"] = _running_median(out["curb_offset"], out["sidewalk"], arc, params.curb_smoothing)
+        # Smoothed across the road's course, then back to each frame's own sensor.
+        out["curb_offset"] = _running_median(out["curb_offset"], out["sidewalk"], arc, params.curb_smoothing) - sign * lateral
         fused[side] = out
     return fused
 
@@ -556,26 +632,44 @@ def curb_lines(result: RideResult) -> dict[str, list[np.ndarray]]:
     return lines
 
 
-def _left_normals(result: RideResult, reach: float = 1.0) -> np.ndarray:
-    """(F, 3) horizontal unit vectors to the left of the trajectory at each frame.
+def _ride_track(result: RideResult) -> tuple[np.ndarray, np.ndarray]:
+    """The poses the ride's axes were drawn from and their :func:`road_track` (the frames' own poses
+    where the result does not carry them)."""
+    if result.trajectory is not None and result.track is not None:
+        return result.trajectory, result.track
+    trajectory = np.array([r.pose for r in result.frames if r.pose is not None]).reshape(-1, 4, 4)
+    return trajectory, road_track(trajectory)[0]
 
-    Lateral offsets are measured across the trajectory (the split's curvilinear axis), so they are
-    laid out along its normal, from the positions ``reach`` metres either side, not along each
-    frame's heading: a bicycle's yaw wobbles by degrees, which at 10 m swings a curb point by half
-    a metre and draws hooks in the line. Frames without a pose (or a ride too short) fall back to
-    their heading.
+
+def _left_normals(result: RideResult, reach: float = 1.0) -> np.ndarray:
+    """(F, 3) horizontal unit vectors to the left of the road's course at each frame.
+
+    Lateral offsets are measured across each frame's axis, which has the shape of the road track
+    (:func:`road_track`), so they are laid out along the track's normal (from its points ``reach``
+    metres either side), not along each frame's heading nor the raw trajectory's: a bicycle's yaw
+    wobbles by degrees and a swerve turns it by tens, which at 10 m swings a curb point by metres
+    and draws hooks in the line. Frames without a pose (or a ride too short) fall back to their
+    heading.
     """
+    from scipy.spatial import cKDTree
+
     n = len(result.frames)
     out = np.zeros((n, 3))
-    pos = np.array([r.pose[:3, 3] if r.pose is not None else np.full(3, np.nan) for r in result.frames]).reshape(n, 3)
-    arc = result.arc if len(result.arc) == n else np.arange(n, dtype=float)
+    trajectory, track = _ride_track(result)
+    if len(trajectory) >= 2:
+        arc = track_arc(track)
+        tree = cKDTree(trajectory[:, :2, 3])
     for i, r in enumerate(result.frames):
-        lo = int(np.searchsorted(arc, arc[i] - reach))
-        hi = min(int(np.searchsorted(arc, arc[i] + reach, side="right")) - 1, n - 1)
-        t = pos[hi, :2] - pos[lo, :2] if hi > lo else np.full(2, np.nan)
+        if r.pose is None:
+            continue
+        t = np.full(2, np.nan)
+        if len(trajectory) >= 2:
+            k = int(tree.query(r.pose[:2, 3])[1])
+            lo = int(np.searchsorted(arc, arc[k] - reach))
+            hi = min(int(np.searchsorted(arc, arc[k] + reach, side="right")) - 1, len(arc) - 1)
+            if hi > lo:
+                t = track[hi, :2] - track[lo, :2]
         if not np.all(np.isfinite(t)) or np.linalg.norm(t) < 1e-6:
-            if r.pose is None:
-                continue
             t = r.pose[:2, 0].copy()
         t = t / max(np.linalg.norm(t), 1e-12)
         out[i] = (-t[1], t[0], 0.0)

@@ -61,13 +61,16 @@ def walk_bands(result) -> dict[str, dict[str, np.ndarray]]:
 
 def relabel_behind_curbs(z: np.ndarray, classification: np.ndarray, intensity: np.ndarray | None,
                          station: np.ndarray, lateral: np.ndarray, arc: np.ndarray, bands: dict,
-                         params: RoadParams = RoadParams()) -> np.ndarray:
+                         params: RoadParams = RoadParams(), frame_lateral: np.ndarray | None = None,
+                         own_lateral: float = 0.0) -> np.ndarray:
     """New classification of one frame.
 
     ``z`` is each point's height (vertical: world coordinates, not the sensor frame, which rolls
     with the bicycle), ``station`` its arclength along the ride and ``lateral`` its signed offset
     from the trajectory (+ left); ``arc`` the stations of the ride's frames and ``bands`` from
-    :func:`walk_bands`. Returns a copy; only other ground and paving-bright road may become sidewalk.
+    :func:`walk_bands`. With ``frame_lateral`` (each ride frame's lateral position on the road) and
+    ``own_lateral`` (this frame's), a point's offset is taken from the frame at its station, whose
+    curb the band holds. Returns a copy; only other ground and paving-bright road may become sidewalk.
     """
     cls = np.asarray(classification).copy()
     if intensity is None or len(cls) == 0:
@@ -89,6 +92,8 @@ def relabel_behind_curbs(z: np.ndarray, classification: np.ndarray, intensity: n
     metre = np.floor(station).astype(np.int64)
     metre -= metre.min()
     z = np.asarray(z, float)
+    if frame_lateral is not None:
+        lateral = lateral + own_lateral - np.asarray(frame_lateral, float)[j]
     ad = np.abs(lateral)
     for side, sign in zip(SIDES, (1.0, -1.0)):
         band = bands[side]

@@ -1,0 +1,117 @@
+"""The road's course from a rider's trajectory: swerves removed, curves and corners kept, and the
+rider's lateral position on the road carried into the fusion of curbs."""
+from __future__ import annotations
+
+import numpy as np
+
+from curbside.roads.ride import FrameRecord, fuse_curbs, road_track, track_arc, trajectory_axis
+from curbside.roads.split import SIDES, FrameSplit, RoadParams, SideResult, split_frame
+from curbside.transforms import rotation_rpy
+
+from .synthetic import vlp16_frame
+
+
+def _poses(xy: np.ndarray) -> np.ndarray:
+    """(F,4,4) poses along a path, heading along it."""
+    d = np.gradient(xy, axis=0)
+    yaw = np.arctan2(d[:, 1], d[:, 0])
+    M = np.tile(np.eye(4), (len(xy), 1, 1))
+    M[:, :3, :3] = rotation_rpy(np.zeros(len(xy)), np.zeros(len(xy)), yaw)
+    M[:, :2, 3] = xy
+    return M
+
+
+def _swerve(x: np.ndarray, at: float = 0.0, amount: float = 3.0) -> np.ndarray:
+    """A rider 'amount' metres left for 10 m around ``at`` (abrupt out, eased back over 3 m)."""
+    y = np.zeros_like(x)
+    y[(x >= at - 5.0) & (x <= at + 5.0)] = amount
+    back = (x > at + 5.0) & (x < at + 8.0)
+    y[back] = amount * (1.0 - (x[back] - at - 5.0) / 3.0)
+    return y
+
+
+def test_a_swerve_leaves_the_axis_straight_and_the_lateral_position_on_the_road():
+    x = np.arange(-60.0, 60.0, 0.45)
+    M = _poses(np.column_stack([x, _swerve(x)]))
+    track, lateral = road_track(M)
+    k = int(np.argmin(np.abs(x - 1.0)))  # a frame in the middle of the swerve
+    raw = trajectory_axis(M, M[k], 30.0)
+    axis = trajectory_axis(M, M[k], 30.0, track)
+    assert np.ptp(raw[:, 1]) > 2.5  # the rider's path bends by the swerve
+    assert np.max(np.abs(axis[:, 1])) < 0.05  # the road's course through the sensor does not
+    assert np.ptp(axis[:, 0]) > 55.0
+    assert abs(lateral[k] - 3.0) < 0.05 and abs(lateral[0]) < 1e-9 and abs(lateral[-1]) < 0.05
+    # Distance along the course: the sideways steps add nothing.
+    assert abs(track_arc(track)[-1] - (x[-1] - x[0])) < 0.1
+
+
+def test_curves_and_corners_are_kept():
+    # A 40 m radius curve: the course follows the rider's path.
+    theta = np.linspace(-1.2, 1.2, 200)
+    M = _poses(np.column_stack([40 * np.sin(theta), 40 - 40 * np.cos(theta)]))
+    track, lateral = road_track(M)
+    for k in (50, 100, 150):
+        assert np.max(np.abs(trajectory_axis(M, M[k], 30.0, track) - trajectory_axis(M, M[k], 30.0))) < 0.1
+    assert np.max(np.abs(lateral)) < 0.1
+    # A right-angle corner (straight, quarter circle of 8 m radius, straight): heading changes one way only.
+    a = np.linspace(0, np.pi / 2, 30)
+    leg = np.arange(0.45, 40.0, 0.45)
+    xy = np.vstack([np.column_stack([-leg[::-1], np.full(leg.size, 8.0)]),
+                    np.column_stack([8 * np.sin(a), 8 * np.cos(a)]),
+                    np.column_stack([np.full(leg.size, 8.0), -leg])])
+    M = _poses(xy)
+    track, _ = road_track(M)
+    k = leg.size + 15  # in the corner
+    err = np.linalg.norm(trajectory_axis(M, M[k], 20.0, track) - trajectory_axis(M, M[k], 20.0), axis=1)
+    assert err.max() < 0.05
+
+
+def test_the_split_at_a_swerve_measures_curbs_from_the_sensor():
+    # The frame is taken 3 m left of the rider's usual line (the sensor's own street has curbs
+    # 3 m left and 4 m right of it); the ride's raw path bends back 5 m behind.
+    cloud, truth, ground = vlp16_frame(seed=3, left=3.0, right=4.0)
+    x = np.arange(-60.0, 60.0, 0.45)
+    y = _swerve(x) - 3.0  # the sensor (x ~ 0) sits at y = 0, the rest of the ride 3 m to the right
+    M = _poses(np.column_stack([x, y]))
+    k = int(np.argmin(np.abs(x)))
+    pose = M[k].copy()
+    pose[:2, 3] = (0.0, 0.0)
+    track, _ = road_track(M)
+    bent = split_frame(cloud, ground, axis=trajectory_axis(M, pose, 40.0))
+    straight = split_frame(cloud, ground, axis=trajectory_axis(M, pose, 40.0, track))
+    assert abs(straight.sides["left"].curb_offset - 3.0) < 0.1
+    assert abs(straight.sides["right"].curb_offset - 4.0) < 0.1
+    wrong = lambda fs: np.mean((fs.classification == 64) != (truth == 64))  # noqa: E731
+    assert wrong(straight) < 0.6 * wrong(bent)
+
+
+def _record(i: int, arc: float, curb: float, p: RoadParams) -> FrameRecord:
+    """A frame whose every segment sees a right-side curb ``curb`` metres from its own sensor."""
+    n_seg = int(np.ceil(2 * p.max_along / p.segment_length))
+    centers = -p.max_along + (np.arange(n_seg) + 0.5) * p.segment_length
+    observed = np.abs(centers) < 14.0
+    sides = {sd: SideResult(sd, "ok") for sd in SIDES}
+    sides["right"].sidewalk, sides["right"].curb_offset = True, curb
+    ones, nan = np.ones(n_seg), np.full(n_seg, np.nan)
+    fs = FrameSplit(np.zeros(0, np.uint8), "ok", sides, np.zeros(0), np.zeros(0), np.zeros(2), np.array([1.0, 0.0]),
+                    centers, segment_curb={"left": nan.copy(), "right": np.full(n_seg, curb)},
+                    segment_outer={sd: np.zeros(n_seg) for sd in SIDES},
+                    segment_present={"left": np.zeros(n_seg), "right": ones},
+                    segment_observed={sd: observed.copy() for sd in SIDES},
+                    segment_walk_extent={"left": np.full((n_seg, 2), np.nan), "right": np.full((n_seg, 2), np.nan)})
+    return FrameRecord(f"{i:06d}", i, fs, np.eye(4), arc)
+
+
+def test_fused_curbs_follow_the_rider_across_the_road():
+    # A straight kerb 4 m right of the rider's usual line; frames 40-59 ride 2 m further left, so
+    # they see it 6 m away. Each fused offset is from the frame's own sensor.
+    p = RoadParams()
+    arc = np.arange(100) * 0.45
+    lateral = np.where((np.arange(100) >= 40) & (np.arange(100) < 60), 2.0, 0.0)
+    records = [_record(i, a, 4.0 + lat, p) for i, (a, lat) in enumerate(zip(arc, lateral))]
+    fused = fuse_curbs(records, arc, p, lateral=lateral)["right"]
+    assert fused["sidewalk"].all()
+    np.testing.assert_allclose(fused["curb_offset"], 4.0 + lateral, atol=1e-9)
+    # Without the lateral positions the frames beside the swerve take a mixture.
+    blind = fuse_curbs(records, arc, p)["right"]["curb_offset"]
+    assert np.max(np.abs(blind - (4.0 + lateral))) > 1.0
