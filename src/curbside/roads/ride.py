@@ -1,8 +1,10 @@
 """A whole ride: ground + split per frame, georeferencing with poses, curbs followed frame to frame.
 
-With poses, each frame's lateral coordinate is measured from the trajectory itself (a curved road
-stays straight in those coordinates) and every frame's per-segment curb observations land on one
-arclength axis along the ride; a frame's sidewalk presence and curb offset are then fused from all
+With poses, each frame's lateral coordinate is measured from the road's course drawn from the
+trajectory (:func:`road_track`: curves and corners kept, the rider's swerves around parked cars
+left out) laid through the frame's sensor, so a curved road stays straight in those coordinates;
+every frame's per-segment curb observations land on one arclength axis along that course, across
+the rider's lateral position on the road; a frame's sidewalk presence and curb offset are then fused from all
 frames that saw the ground at its position (the segments 6-12 m ahead and behind hold the densest
 ground returns, while the sensor's own position is never seen by a VLP-16's lowest beam).
 A second pass then puts the fused curbs back onto each frame's points (:mod:`.ride_labels`).
