@@ -102,13 +102,19 @@ def main() -> int:
     t1 = time.perf_counter() - t0
     print(f"curbside ground+split, 1 process: {args.frames / t1:.1f} frames/s")
     if args.workers > 1:
-        from concurrent.futures import ProcessPoolExecutor
+        from curbside.roads.ride import _split_job, _worker_pool
+        from curbside.roads.split import RoadParams
 
-        chunks = [frames[i:: args.workers] for i in range(args.workers)]
-        with ProcessPoolExecutor(args.workers) as pool:
-            list(pool.map(run_chunk, [unique[:2]] * args.workers))  # warm every worker
+        # The pool and the job a ride uses (curbside.roads.ride.process_frames): one frame a job, so
+        # a worker takes the next frame when it is done (a fixed share of the frames each left one
+        # worker idle while the other split the costly junction frames), the result pickled back.
+        def jobs(clouds):
+            return [(c, "csf", RoadParams(), None) for c in clouds]
+
+        with _worker_pool(args.workers) as pool:
+            list(pool.map(_split_job, jobs(unique[:1] * 2 * args.workers)))  # start and warm the workers
             t0 = time.perf_counter()
-            list(pool.map(run_chunk, chunks))
+            list(pool.map(_split_job, jobs(frames)))
             tw = time.perf_counter() - t0
         print(f"curbside ground+split, {args.workers} processes: {args.frames / tw:.1f} frames/s")
     compare_ground(frames[: min(len(frames), 40)])

@@ -395,3 +395,67 @@ def test_cell_intensity_rules_match_their_numpy_rules(seed):
     assert split._intensity_noise(stats) == _ref_intensity_noise(stats)
     got, want = split._road_intensity(stats, centers, p), _ref_road_intensity(stats, centers, p)
     assert got[0] == want[0] and (got[1] == want[1] or (np.isnan(got[1]) and np.isnan(want[1])))
+
+
+def _ref_lower_envelope(ss, dd, zz, frac):
+    key = np.floor(ss / 2.0).astype(np.int64) * 1000 + np.floor(dd / 0.5).astype(np.int64)
+    order = np.lexsort((zz, key))
+    ks = key[order]
+    starts = np.flatnonzero(np.concatenate([[True], ks[1:] != ks[:-1]]))
+    ends = np.append(starts[1:], ks.size)
+    return order[starts + ((ends - starts - 1) * frac).astype(np.int64)]
+
+
+@pytest.mark.parametrize("seed", range(12))
+def test_lower_envelope_matches_lexsort(seed):
+    rng = np.random.default_rng(500 + seed)
+    n = int(rng.integers(1, 6000))
+    spread = 30.0 if seed % 3 else 5e5  # a wide key range takes the merge sort instead of the counting sort
+    ss, dd = rng.uniform(-spread, spread, n), rng.uniform(-6.0, 6.0, n)
+    zz = rng.normal(0.0, 0.1, n)
+    if seed % 2:
+        zz = np.round(zz, 2)  # ties in height: the lower index first, as the stable lexsort
+    for frac in (0.0, 0.2, 0.5, 1.0):
+        assert np.array_equal(strips.lower_envelope(ss, dd, zz, frac), _ref_lower_envelope(ss, dd, zz, frac))
+
+
+def _random_cells(rng, S=8, K=40):
+    """Points on tilted strips with steps of about a curb's height: rises between half a step and a
+    step with steep normals, so the scan asks for its angles."""
+    n = int(rng.integers(2000, 8000))
+    s = rng.uniform(-16.0, 16.0, n)
+    d = rng.uniform(-K * W, K * W, n)
+    strip = np.minimum((np.abs(d) / W).astype(np.int64), K - 1)
+    step = rng.uniform(0.0, 0.06, K)  # per strip: a rise of up to a step
+    tilt = np.where(rng.random(K) < 0.3, rng.uniform(-0.5, 0.5, K), 0.0)  # steep cells: large normal angles
+    h = np.cumsum(step)[strip] * (rng.random() < 0.5) + tilt[strip] * (np.abs(d) - strip * W) + rng.normal(0, 0.005, n)
+    side_of = np.where(d >= 0, 0, 1)
+    seg = np.clip(((s + 16.0) / 4.0).astype(np.int64), 0, S - 1)
+    cell = (side_of * S + seg) * K + strip
+    cell[rng.random(n) < 0.05] = -1
+    return cell, s, np.abs(d), h, (2, S, K)
+
+
+@pytest.mark.parametrize("seed", range(12))
+def test_lazy_normals_give_the_scan_of_all_normals(seed):
+    rng = np.random.default_rng(600 + seed)
+    cell, s, ad, h, shape = _random_cells(rng)
+    full = strips.cell_statistics(cell, s, ad, h, shape, 3.0, 0.03, 4, 0.4, 1.0)
+    lazy = strips.cell_statistics(cell, s, ad, h, shape, 3.0, 0.03, 4, 0.4, 1.0, lazy_normals=True)
+    for name in ("count", "inliers", "level", "rough", "valid", "order", "sorted_h"):
+        assert np.array_equal(getattr(full, name), getattr(lazy, name), equal_nan=True)
+    assert np.array_equal(lazy.plane, np.isfinite(full.normal[..., 0])) and np.isnan(lazy.normal).all()
+    K = shape[-1]
+    centers = split.centers_of(K, W)
+    bright = rng.random(shape) < 0.05
+    vegetation = bright & (rng.random(shape) < 0.5)
+    rules = (0.05, 0.40, 0.025, np.deg2rad(15.0), 3, 8, 0.06, 4)  # min_step .. max_gap
+    want = strips.scan_all(np.ones(2, bool), full.valid, full.level, full.rough,
+                           np.nan_to_num(strips.adjacent_angles(full.normal), nan=0.0), centers, *rules, bright,
+                           6, full.intensity, 0.25, vegetation)
+    got = split._scan_with_normals(lazy, np.ones(2, bool), bright, vegetation, centers, *rules, 6, 0.25)
+    assert all(np.array_equal(a, b, equal_nan=True) for a, b in zip(want, got))
+    computed = np.isfinite(lazy.normal[..., 0])
+    assert np.array_equal(lazy.normal[computed], full.normal[computed])  # the same eigenvectors, bit for bit
+    strips.settle_normals(lazy, np.arange(lazy.plane.size))
+    assert np.array_equal(lazy.normal, full.normal, equal_nan=True)

@@ -32,7 +32,7 @@ from __future__ import annotations
 
 import logging
 from dataclasses import dataclass, field, replace
-from functools import partial
+from functools import lru_cache, partial
 
 import numpy as np
 
@@ -198,7 +198,7 @@ def fit_road_surface(s: np.ndarray, d: np.ndarray, z: np.ndarray, seed_band: flo
     Near the axis is road for a sensor riding on it; the quadratic term follows a changing grade and
     the lateral term the sensor's roll.
     """
-    from .strips import median
+    from .strips import lower_envelope, median
 
     for band in (seed_band, 2 * seed_band, 4 * seed_band):
         seed = np.abs(d) < band
@@ -217,12 +217,9 @@ def fit_road_surface(s: np.ndarray, d: np.ndarray, z: np.ndarray, seed_band: flo
     # Start from the lower envelope: per 2 m x 0.5 m cell the 20th percentile of height, a plane
     # through those. A rider 0.8 m from the curb has the sidewalk inside the band; it is always
     # above the road, so a fit that starts low and keeps points in an asymmetric band stays on the road.
-    key = np.floor(ss / 2.0).astype(np.int64) * 1000 + np.floor(dd / 0.5).astype(np.int64)
-    order = np.lexsort((zz, key))
-    ks = key[order]
-    starts = np.flatnonzero(np.concatenate([[True], ks[1:] != ks[:-1]]))
-    ends = np.append(starts[1:], ks.size)
-    low = order[starts + ((ends - starts - 1) * 0.2).astype(np.int64)]
+    # (strips.lower_envelope: np.lexsort's order by cell then height, compiled; the same indices)
+    low = lower_envelope(np.ascontiguousarray(ss, np.float64), np.ascontiguousarray(dd, np.float64),
+                         np.ascontiguousarray(zz, np.float64), 0.2)
     coef = np.zeros(4)
     if low.size >= 4:
         coef, *_ = np.linalg.lstsq(A[low], zz[low], rcond=None)
@@ -359,14 +356,20 @@ def split_frame(cloud: Cloud, ground_mask, params: RoadParams = RoadParams(), ax
     if axis is None and params.branch_step > 0 and main.status == "ok":
         from .branches import add_branches
 
-        add_branches(cloud, frame.ground, params, main, partial(_split_axis, frame=frame))
+        add_branches(cloud, frame.ground, params, main, partial(_split_axis, frame=frame, side_road=True))
     return main
 
 
-def _split_axis(cloud: Cloud, ground_mask, params: RoadParams, axis, frame: _FrameInput | None = None) -> FrameSplit:
-    """:func:`split_frame` along one axis; ``frame`` is the frame's checked input, when already made."""
+def _split_axis(cloud: Cloud, ground_mask, params: RoadParams, axis, frame: _FrameInput | None = None,
+                side_road: bool = False) -> FrameSplit:
+    """:func:`split_frame` along one axis; ``frame`` is the frame's checked input, when already made.
+
+    ``side_road``: a candidate side road's split for the junction search, which reads only its labels,
+    coordinates, axis and per-segment curbs (:func:`curbside.roads.branches.merge_branches`): the
+    paper's pooled angles, sidewalk widths and the other per-segment outputs are left out (empty).
+    """
     from .strips import (END_NONE, END_TERRAIN, adjacent_angles, cell_statistics, refine_curbs,  # numba: loaded on first use
-                         scan_all, walk_extents)
+                         walk_extents)
 
     if frame is None:
         frame = _frame_input(cloud, ground_mask)
@@ -415,7 +418,7 @@ def _split_axis(cloud: Cloud, ground_mask, params: RoadParams, axis, frame: _Fra
     max_gap = max(int(round(1.0 / p.strip_width)), 1)
     # Twice as bright again as road_intensity_ratio: vegetation (grass is some five times as bright
     # as asphalt in the near infrared, paving two to three times).
-    vegetation_params = replace(p, road_intensity_ratio=2.0 * p.road_intensity_ratio)
+    vegetation_params = _vegetation_params(p)
     # The fit's lateral term is the road's slope near the axis; a crowned road falls the other way
     # beyond its crown, so the far side's road drifts below the reference until the scan takes it
     # for a drop. Per side, the road's own cross-fall beyond the crown (from the frame window's
@@ -429,7 +432,8 @@ def _split_axis(cloud: Cloud, ground_mask, params: RoadParams, axis, frame: _Fra
         road_median = float(np.median(inten[near_road])) if near_road.any() else np.nan
     pooled_cell = np.where(inside & (np.abs(s) < p.frame_window), side_of * n_strip + strip, -1)
     pooled = cell_statistics(pooled_cell, s, ad, h, (2, 1, n_strip), p.outlier_k, p.min_band,
-                             p.min_strip_points, p.max_outlier_fraction, min_plane_extent=1.0, intensity=inten)
+                             p.min_strip_points, p.max_outlier_fraction, min_plane_extent=1.0, intensity=inten,
+                             lazy_normals=side_road)  # its normals: the paper's angles only
     grassy = _bright_cells(pooled, centers, vegetation_params, _intensity_noise(pooled))
     hinged = np.zeros(2, bool)
     for side in range(2):
@@ -443,7 +447,8 @@ def _split_axis(cloud: Cloud, ground_mask, params: RoadParams, axis, frame: _Fra
     seg = np.clip(((s + p.max_along) / p.segment_length).astype(np.int64), 0, n_seg - 1)
     cell = np.where(inside, (side_of * n_seg + seg) * n_strip + strip, -1)
     stats = cell_statistics(cell, s, ad, h, (2, n_seg, n_strip), p.outlier_k, p.min_band,
-                            p.min_strip_points, p.max_outlier_fraction, min_plane_extent=1.0, intensity=inten)
+                            p.min_strip_points, p.max_outlier_fraction, min_plane_extent=1.0, intensity=inten,
+                            lazy_normals=True)
     noise = _intensity_noise(stats)
     bright = _bright_cells(stats, centers, p, noise)
     vegetation = _bright_cells(stats, centers, vegetation_params, noise)  # never turns back into road
@@ -451,7 +456,6 @@ def _split_axis(cloud: Cloud, ground_mask, params: RoadParams, axis, frame: _Fra
     # random) cannot show where a material changes.
     material_change = p.material_change if noise < INTENSITY_NOISE_MAX else 0.0
     ramp_strips = max(int(round(1.5 / p.strip_width)), 1)
-    angles = adjacent_angles(stats.normal)
     seg_centers = -p.max_along + (np.arange(n_seg) + 0.5) * p.segment_length
     theta = np.deg2rad(p.angle_threshold)
     window = max(int(round(2.0 / p.strip_width)), 3)
@@ -461,11 +465,11 @@ def _split_axis(cloud: Cloud, ground_mask, params: RoadParams, axis, frame: _Fra
     # Each cell's statistics depend on its own points only, so only a side whose heights the crown's
     # fall changed needs its cells again (normals do not depend on intensity).
     pooled_normal = pooled.normal
-    if hinged.any():
+    if hinged.any() and not side_road:
         again = cell_statistics(np.where(hinged[side_of], pooled_cell, -1), s, ad, h, (2, 1, n_strip),
                                 p.outlier_k, p.min_band, p.min_strip_points, p.max_outlier_fraction, min_plane_extent=1.0)
         pooled_normal = np.where(hinged[:, None, None, None], again.normal, pooled.normal)
-    pooled_angles = adjacent_angles(pooled_normal)[:, 0, :]
+    pooled_angles = adjacent_angles(pooled_normal)[:, 0, :] if not side_road else None
 
     seg_curb = np.full((2, n_seg), np.nan)
     seg_curb_height = np.full((2, n_seg), np.nan)
@@ -474,10 +478,9 @@ def _split_axis(cloud: Cloud, ground_mask, params: RoadParams, axis, frame: _Fra
     seg_present = np.full((2, n_seg), np.nan)  # 1 sidewalk, 0 none, NaN unknown
     side_ok = np.array([side_status[sd] == "ok" for sd in SIDES])
     (strip_labels, curb_k, road_ref, walk_level, seg_raised, after_gap, seen, end_kind, road_end, by_step,
-     face_k) = scan_all(
-        side_ok, stats.valid, stats.level, stats.rough, np.nan_to_num(angles, nan=0.0), centers, p.min_step,
-        p.max_curb_height, p.roughness_threshold, theta, p.persist_strips, window, p.max_cross_slope, max_gap, bright,
-        ramp_strips, stats.intensity, material_change, vegetation)
+     face_k) = _scan_with_normals(
+        stats, side_ok, bright, vegetation, centers, p.min_step, p.max_curb_height, p.roughness_threshold, theta,
+        p.persist_strips, window, p.max_cross_slope, max_gap, ramp_strips, material_change)
     # Materials: with intensity that tells asphalt from paving, a "sidewalk" as bright as grass is
     # grass (the first surface a segment sees may be the terrain beyond a sidewalk), and the
     # per-point labels below use the same references.
@@ -510,9 +513,8 @@ def _split_axis(cloud: Cloud, ground_mask, params: RoadParams, axis, frame: _Fra
         sd = SIDES[side]
         res = SideResult(sd, side_status[sd])
         # The paper's rule on the pooled strips, kept for comparison.
-        a = pooled_angles[side]
-        hit = np.flatnonzero(a > theta)
-        if hit.size:
+        hit = np.flatnonzero(pooled_angles[side] > theta) if not side_road else ()
+        if len(hit):
             res.paper_sidewalk = True
             res.paper_offset = float(centers[hit[0]] - 0.5 * p.strip_width)
         if side_status[sd] == "ok":
@@ -544,6 +546,9 @@ def _split_axis(cloud: Cloud, ground_mask, params: RoadParams, axis, frame: _Fra
     lab_pts = _label_points(s, d, h, side_of, seg, strip, inside, strip_labels, curb_line, present_line,
                             seg_road_ref, seg_walk_level, p, inten if materials is not None else None, materials)
     labels[gidx] = lab_pts
+    if side_road:
+        return FrameSplit(labels, "ok", sides, s_all, d_all, origin, direction, seg_centers,
+                          segment_curb={SIDES[i]: _own_curbs(seg_curb[i], curb_line[i], present_line[i]) for i in range(2)})
     walk_extent = walk_extents(s, side_of * n_seg + seg, inside & (lab_pts == classes.SIDEWALK), 2 * n_seg).reshape(2, n_seg, 2)
     for side in range(2):
         sd = SIDES[side]
@@ -568,6 +573,58 @@ def _split_axis(cloud: Cloud, ground_mask, params: RoadParams, axis, frame: _Fra
                       segment_road_end={SIDES[i]: np.where(road_end[i] >= 0, road_end[i], np.nan) for i in range(2)},
                       segment_end_kind={SIDES[i]: end_kind[i] for i in range(2)},
                       strip_angles={SIDES[i]: pooled_angles[i] for i in range(2)})
+
+
+def _scan_with_normals(stats, side_ok, bright, vegetation, centers, min_step, max_curb, rough_thr, theta, persist,
+                       window, max_slope, max_gap, ramp_strips, material_change):
+    """:func:`curbside.roads.strips.scan_all` on the cells of ``stats`` (made with lazy normals).
+
+    The walk reads a strip's normal angle only for a rise between half a step and a step, so the
+    normals (an eigen-decomposition per cell) are computed only for the cells some walk asks about,
+    and the walks that asked are redone until none asks for one not computed: the angles read are
+    those of all normals computed at once (adjacent_angles on the same array), so are the labels.
+    """
+    from .strips import adjacent_angles, scan_all, settle_normals
+
+    def scan(side_ok, valid, level, rough, angle, bright, intensity, vegetation, need):
+        return scan_all(side_ok, valid, level, rough, angle, centers, min_step, max_curb, rough_thr, theta, persist,
+                        window, max_slope, max_gap, bright, ramp_strips, intensity, material_change, vegetation, need)
+
+    settled = ~stats.plane  # no plane: the normal stays NaN (the angle 0)
+    out = rows = None
+    while True:
+        known = settled.copy()
+        known[..., 1:] &= settled[..., :-1]  # a strip's angle is to the strip inward of it
+        known[..., 0] = True
+        angle = np.where(known, np.nan_to_num(adjacent_angles(stats.normal), nan=0.0), np.nan)
+        grids = (stats.valid, stats.level, stats.rough, angle, bright, stats.intensity, vegetation)
+        need = np.zeros(known.shape, bool)
+        if rows is None:
+            out = scan(side_ok, *grids, need)
+        else:
+            # A walk depends on its own (side, segment) only: redo just those that asked, as one side
+            # of as many segments.
+            sel = np.nonzero(rows)
+            part_need = np.zeros((1, sel[0].size, known.shape[-1]), bool)
+            part = scan(np.ones(1, bool), *[g[sel][None] for g in grids], part_need)
+            for whole, new in zip(out, part):
+                whole[sel] = new[0]
+            need[sel] = part_need[0]
+        if not need.any():
+            return out
+        rows = need.any(axis=-1)
+        ask = need.copy()
+        ask[..., :-1] |= need[..., 1:]
+        ask &= ~settled
+        settle_normals(stats, np.flatnonzero(ask))
+        settled |= ask
+
+
+@lru_cache(maxsize=8)
+def _vegetation_params(p: RoadParams) -> RoadParams:
+    """``p`` with twice the road intensity ratio, made once per parameter set (``replace`` validates
+    every field again, a measurable cost at several splits a frame)."""
+    return replace(p, road_intensity_ratio=2.0 * p.road_intensity_ratio)
 
 
 def _own_curbs(raw: np.ndarray, line: np.ndarray, present: np.ndarray, tolerance: float = 0.4) -> np.ndarray:

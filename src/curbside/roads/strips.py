@@ -40,29 +40,58 @@ class CellStats:
     starts: np.ndarray  # (2*S*K + 1,) slice bounds of each cell in ``order``
     sorted_h: np.ndarray  # h[order]
     intensity: np.ndarray  # lower quartile of intensity per cell (NaN without intensity)
+    # With ``lazy_normals``: the cells that define a plane, their inlier covariance (xx xy xz yy yz zz)
+    # and ``normal`` left NaN until :func:`settle_normals` computes it.
+    plane: np.ndarray | None = None
+    plane_cov: np.ndarray | None = None
 
 
 def cell_statistics(cell: np.ndarray, s: np.ndarray, d: np.ndarray, h: np.ndarray, shape: tuple[int, int, int],
                     outlier_k: float, min_band: float, min_points: int, max_outlier_fraction: float,
-                    min_plane_extent: float, intensity: np.ndarray | None = None) -> CellStats:
+                    min_plane_extent: float, intensity: np.ndarray | None = None, lazy_normals: bool = False) -> CellStats:
     """Robust per-cell statistics; ``cell`` is the flat cell index of each point (``-1`` = outside).
 
     One compiled pass (:func:`_cell_kernel`): a counting sort by cell, then per cell the median and
     quartiles of height, the inliers, their mean and covariance, the plane normal and the lower
-    quartile of intensity.
+    quartile of intensity. ``lazy_normals``: the normals are left to :func:`settle_normals` (an
+    eigen-decomposition per cell was a third of the pass, and the scan reads few of them).
     """
     n_cells = int(np.prod(shape))
     inten = np.full(0, np.nan) if intensity is None else np.ascontiguousarray(intensity, np.float64)
-    (counts, starts, order, sorted_h, n_in, level, rough, out_frac, valid, normal, int_q) = _cell_kernel(
+    (counts, starts, order, sorted_h, n_in, level, rough, out_frac, valid, normal, int_q, plane, plane_cov) = _cell_kernel(
         np.ascontiguousarray(cell, np.int64), np.ascontiguousarray(s, np.float64), np.ascontiguousarray(d, np.float64),
         np.ascontiguousarray(h, np.float64), inten, n_cells, float(outlier_k), float(min_band), int(min_points),
-        float(max_outlier_fraction), float(min_plane_extent))
+        float(max_outlier_fraction), float(min_plane_extent), bool(lazy_normals))
     return CellStats(
         count=counts.reshape(shape), inliers=n_in.reshape(shape), level=level.reshape(shape),
         rough=rough.reshape(shape), outlier_fraction=out_frac.reshape(shape), valid=valid.reshape(shape),
         normal=normal.reshape(shape + (3,)), order=order, starts=starts, sorted_h=sorted_h,
-        intensity=int_q.reshape(shape),
+        intensity=int_q.reshape(shape), plane=plane.reshape(shape) if lazy_normals else None,
+        plane_cov=plane_cov if lazy_normals else None,
     )
+
+
+def settle_normals(stats: CellStats, cells: np.ndarray) -> None:
+    """Compute the lazy normals of the flat ``cells`` (those without a plane stay NaN), in place."""
+    cells = np.ascontiguousarray(cells, np.int64)
+    _plane_normals(stats.plane_cov, stats.plane.reshape(-1), cells, stats.normal.reshape(-1, 3))
+
+
+@njit(cache=True)
+def _plane_normals(plane_cov, plane, cells, normal):
+    """The normals :func:`_cell_kernel` computes, from the stored covariances (the same matrix, so the
+    same eigenvectors bit for bit)."""
+    cov = np.empty((3, 3))
+    for c in cells:
+        if not plane[c]:
+            continue
+        cov[0, 0], cov[0, 1], cov[0, 2] = plane_cov[c, 0], plane_cov[c, 1], plane_cov[c, 2]
+        cov[1, 1], cov[1, 2], cov[2, 2] = plane_cov[c, 3], plane_cov[c, 4], plane_cov[c, 5]
+        cov[1, 0], cov[2, 0], cov[2, 1] = cov[0, 1], cov[0, 2], cov[1, 2]
+        _, vecs = np.linalg.eigh(cov)
+        sign = -1.0 if vecs[2, 0] < 0 else 1.0
+        for r in range(3):
+            normal[c, r] = sign * vecs[r, 0]
 
 
 @njit(cache=True)
@@ -87,7 +116,7 @@ def bucket_order(key, n_keys):
 
 
 @njit(cache=True)
-def _cell_kernel(cell, s, d, h, inten, n_cells, outlier_k, min_band, min_points, max_out, min_extent):
+def _cell_kernel(cell, s, d, h, inten, n_cells, outlier_k, min_band, min_points, max_out, min_extent, lazy):
     n = cell.shape[0]
     starts, order = bucket_order(cell, n_cells)
     counts = starts[1:] - starts[:-1]
@@ -99,6 +128,8 @@ def _cell_kernel(cell, s, d, h, inten, n_cells, outlier_k, min_band, min_points,
     valid = np.zeros(n_cells, np.bool_)
     normal = np.full((n_cells, 3), np.nan)
     int_q = np.full(n_cells, np.nan)
+    plane = np.zeros(n_cells, np.bool_)
+    plane_cov = np.empty((n_cells if lazy else 0, 6))
     has_int = inten.shape[0] == n
     cov = np.zeros((3, 3))
     scratch = np.empty(counts.max() if n_cells > 0 else 0)
@@ -171,11 +202,16 @@ def _cell_kernel(cell, s, d, h, inten, n_cells, outlier_k, min_band, min_points,
         valid[c] = m >= min_points and k >= max(3, min_points // 2) and out_frac[c] <= max_out
         # A plane needs spread along the road as well as across it: one ring crossing a cell is a line.
         if valid[c] and 2.0 * math.sqrt(max(cov[0, 0], 0.0)) >= min_extent:
+            plane[c] = True
+            if lazy:
+                plane_cov[c, 0], plane_cov[c, 1], plane_cov[c, 2] = cov[0, 0], cov[0, 1], cov[0, 2]
+                plane_cov[c, 3], plane_cov[c, 4], plane_cov[c, 5] = cov[1, 1], cov[1, 2], cov[2, 2]
+                continue
             w, vecs = np.linalg.eigh(cov)
             sign = -1.0 if vecs[2, 0] < 0 else 1.0
             for r in range(3):
                 normal[c, r] = sign * vecs[r, 0]
-    return counts, starts, order, sorted_h, n_in, level, rough, out_frac, valid, normal, int_q
+    return counts, starts, order, sorted_h, n_in, level, rough, out_frac, valid, normal, int_q, plane, plane_cov
 
 
 # Cells of a few points are most cells: an insertion sort in place (no allocation) for those. It is
@@ -528,8 +564,11 @@ FACE_MARGIN = 0.25
 
 @njit(cache=True)
 def scan_profile(valid, level, rough, angle, centers, min_step, max_curb, rough_thr, theta, persist, window, max_slope,
-                 max_gap, bright, ramp_strips, inten, material_change, vegetation):
+                 max_gap, bright, ramp_strips, inten, material_change, vegetation, need=None):
     """Walk a lateral profile outward from the axis.
+
+    An ``angle`` of NaN is one not computed yet: where the walk asks for it, ``need[k]`` is set (when
+    given), the walk goes on as if it were below ``theta`` and its result is to be redone.
 
     Returns (labels, curb_k, road_ref, walk_level, raised_start, curb_after_gap, end_kind, road_end);
     labels per strip: 0 empty, 1 road, 2 sidewalk, 3 other ground. A curb found just after more
@@ -589,6 +628,8 @@ def scan_profile(valid, level, rough, angle, centers, min_step, max_curb, rough_
             pred = _predict(bc, bl, nb, centers[k], window, max_slope, 0.0)
             jump = level[k] - pred
             up = jump > min_step or (angle[k] > theta and jump > 0.5 * min_step)
+            if need is not None and not up and jump > 0.5 * min_step and math.isnan(angle[k]):
+                need[k] = True
             if up and jump < max_curb and _persists(valid, level, rough, k, n_more, pred + 0.8 * min_step, pred + max_curb, big):
                 state = 2
                 curb_k = k
@@ -742,8 +783,9 @@ def scan_profile(valid, level, rough, angle, centers, min_step, max_curb, rough_
 
 @njit(cache=True)
 def scan_all(side_ok, valid, level, rough, angle, centers, min_step, max_curb, rough_thr, theta, persist, window,
-             max_slope, max_gap, bright, ramp_strips, inten, material_change, vegetation):
+             max_slope, max_gap, bright, ramp_strips, inten, material_change, vegetation, need=None):
     """:func:`scan_profile` over every (side, segment) of the grid (arrays shaped (2, S, K)) in one call.
+    ``need`` (2, S, K): where a walk asked for an angle not computed yet (NaN), see :func:`scan_profile`.
 
     Returns strip labels (2, S, K) and per (side, segment): curb strip (-1 none), road reference and
     sidewalk level, raised start, curb after a gap, whether the segment held any valid strip, why
@@ -769,10 +811,16 @@ def scan_all(side_ok, valid, level, rough, angle, centers, min_step, max_curb, r
             if not valid[side, g].any():
                 continue
             seen[side, g] = True
-            lab, ck, rr, wl, rs, ag, ek, re, st, fk = scan_profile(
-                valid[side, g], level[side, g], rough[side, g], angle[side, g], centers, min_step, max_curb, rough_thr,
-                theta, persist, window, max_slope, max_gap, bright[side, g], ramp_strips, inten[side, g],
-                material_change, vegetation[side, g])
+            if need is None:
+                lab, ck, rr, wl, rs, ag, ek, re, st, fk = scan_profile(
+                    valid[side, g], level[side, g], rough[side, g], angle[side, g], centers, min_step, max_curb, rough_thr,
+                    theta, persist, window, max_slope, max_gap, bright[side, g], ramp_strips, inten[side, g],
+                    material_change, vegetation[side, g])
+            else:
+                lab, ck, rr, wl, rs, ag, ek, re, st, fk = scan_profile(
+                    valid[side, g], level[side, g], rough[side, g], angle[side, g], centers, min_step, max_curb, rough_thr,
+                    theta, persist, window, max_slope, max_gap, bright[side, g], ramp_strips, inten[side, g],
+                    material_change, vegetation[side, g], need[side, g])
             labels[side, g] = lab
             curb_k[side, g] = ck
             road_ref[side, g] = rr
@@ -1104,6 +1152,55 @@ def road_run_to_kerb(level, valid, centers, min_step, max_gap, persist, grass):
         n += 1
         last = k
     return ks[:n].copy(), kerb
+
+
+@njit(cache=True)
+def lower_envelope(s, d, z, frac):
+    """Per 2 m x 0.5 m cell of (s, d) (key ``floor(s / 2) * 1000 + floor(d / 0.5)``), in increasing key
+    order, the index of its point of rank ``int((count - 1) * frac)`` by height, ties by index:
+    ``order[starts + ((ends - starts - 1) * frac)]`` of ``order = np.lexsort((z, key))`` (a stable sort
+    by cell, then height), without sorting the whole seed (counting sort by key; a cell's few
+    points in order by height)."""
+    n = s.shape[0]
+    key = np.empty(n, np.int64)
+    for i in range(n):
+        key[i] = np.int64(math.floor(s[i] / 2.0)) * 1000 + np.int64(math.floor(d[i] / 0.5))
+    if n == 0:
+        return np.empty(0, np.int64)
+    lo, hi = key.min(), key.max()
+    if hi - lo <= 4 * n + 100000:
+        # Counting sort by key (stable: the indices of one key stay increasing).
+        starts, order = bucket_order(key - lo, hi - lo + 1)
+    else:
+        order = np.argsort(key, kind="mergesort")  # stable
+        ks = key[order]
+        m = 1
+        for j in range(1, n):
+            m += ks[j] != ks[j - 1]
+        starts = np.empty(m + 1, np.int64)
+        starts[0] = 0
+        c = 1
+        for j in range(1, n):
+            if ks[j] != ks[j - 1]:
+                starts[c] = j
+                c += 1
+        starts[m] = n
+    out = np.empty(starts.shape[0] - 1, np.int64)
+    m = 0
+    for c in range(starts.shape[0] - 1):
+        a, b = starts[c], starts[c + 1]
+        if b == a:
+            continue
+        # Rank r of the cell by (height, index): stable sort of its indices (already increasing) by height.
+        r = int((b - a - 1) * frac)
+        if b - a <= _SMALL_SORT:
+            _sort_by_key(order, z, a, b)  # insertion sort: stable
+            out[m] = order[a + r]
+        else:
+            idx = order[a:b]
+            out[m] = idx[np.argsort(z[idx], kind="mergesort")[r]]
+        m += 1
+    return out[:m].copy()
 
 
 @njit(cache=True)
