@@ -75,9 +75,9 @@ def _search(cloud, ground, main, monkeypatch=None, estimate=None):
     run = _split_axis(cloud, ground, P, None)
     calls = []
 
-    def split_axis(c, g, p, axis):
+    def split_axis(c, g, p, axis, **kw):
         calls.append(np.arctan2(axis[1], axis[0]))
-        return _split_axis(c, g, p, axis)
+        return _split_axis(c, g, p, axis, **kw)
 
     branches.add_branches(cloud, ground, P, run, split_axis)
     return run.branches, run.classification, calls

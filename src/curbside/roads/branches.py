@@ -205,7 +205,7 @@ def add_branches(cloud: Cloud, ground: np.ndarray, p, main, split_axis: Callable
         # Split along the best candidate still estimated; its own reach replaces the estimate.
         c = cand[estimated]
         a = a0 + deltas[estimated]
-        c["split"] = split_axis(cloud, ground, p, np.array([np.cos(a), np.sin(a)]))
+        c["split"] = split_axis(cloud, ground, p, np.array([np.cos(a), np.sin(a)]), side_road=True)
         if c["split"].status != "ok":
             c["reach"] = (0.0, 0.0)
             continue

@@ -364,9 +364,10 @@ def _split_axis(cloud: Cloud, ground_mask, params: RoadParams, axis, frame: _Fra
                 side_road: bool = False) -> FrameSplit:
     """:func:`split_frame` along one axis; ``frame`` is the frame's checked input, when already made.
 
-    ``side_road``: a candidate side road's split for the junction search, which reads only its labels,
-    coordinates, axis and per-segment curbs (:func:`curbside.roads.branches.merge_branches`): the
-    paper's pooled angles, sidewalk widths and the other per-segment outputs are left out (empty).
+    ``side_road``: a candidate side road's split for the junction search, through the sensor at an
+    angle to that road, so off its crown (the lateral scan's ``off_crown`` rules). It reads only its
+    labels, coordinates, axis and per-segment curbs (:func:`curbside.roads.branches.merge_branches`):
+    the paper's pooled angles, sidewalk widths and the other per-segment outputs are left out (empty).
     """
     from .strips import (END_NONE, END_TERRAIN, adjacent_angles, cell_statistics, refine_curbs,  # numba: loaded on first use
                          walk_extents)
@@ -480,7 +481,7 @@ def _split_axis(cloud: Cloud, ground_mask, params: RoadParams, axis, frame: _Fra
     (strip_labels, curb_k, road_ref, walk_level, seg_raised, after_gap, seen, end_kind, road_end, by_step,
      face_k) = _scan_with_normals(
         stats, side_ok, bright, vegetation, centers, p.min_step, p.max_curb_height, p.roughness_threshold, theta,
-        p.persist_strips, window, p.max_cross_slope, max_gap, ramp_strips, material_change)
+        p.persist_strips, window, p.max_cross_slope, max_gap, ramp_strips, material_change, side_road)
     # Materials: with intensity that tells asphalt from paving, a "sidewalk" as bright as grass is
     # grass (the first surface a segment sees may be the terrain beyond a sidewalk), and the
     # per-point labels below use the same references.
@@ -576,7 +577,7 @@ def _split_axis(cloud: Cloud, ground_mask, params: RoadParams, axis, frame: _Fra
 
 
 def _scan_with_normals(stats, side_ok, bright, vegetation, centers, min_step, max_curb, rough_thr, theta, persist,
-                       window, max_slope, max_gap, ramp_strips, material_change):
+                       window, max_slope, max_gap, ramp_strips, material_change, off_crown=False):
     """:func:`curbside.roads.strips.scan_all` on the cells of ``stats`` (made with lazy normals).
 
     The walk reads a strip's normal angle only for a rise between half a step and a step, so the
@@ -588,7 +589,8 @@ def _scan_with_normals(stats, side_ok, bright, vegetation, centers, min_step, ma
 
     def scan(side_ok, valid, level, rough, angle, bright, intensity, vegetation, need):
         return scan_all(side_ok, valid, level, rough, angle, centers, min_step, max_curb, rough_thr, theta, persist,
-                        window, max_slope, max_gap, bright, ramp_strips, intensity, material_change, vegetation, need)
+                        window, max_slope, max_gap, bright, ramp_strips, intensity, material_change, vegetation, off_crown,
+                        need)
 
     settled = ~stats.plane  # no plane: the normal stays NaN (the angle 0)
     out = rows = None

@@ -552,6 +552,73 @@ def _plateau_level(valid, level, start, n):
     return np.median(vals[:m])
 
 
+#: Widest bright lane of the road's own surface followed out to its kerb (m).
+BRIGHT_LANE = 4.0
+
+
+@njit(cache=True)
+def _kerb_beyond_bright(valid, level, rough, bright, centers, k, pred, slope, min_step, max_curb, rough_thr, n_more):
+    """Where a bright run starting at strip k is still the road: the strip of the kerb that ends it, or
+    the first of ``n_more`` + 1 dark strips that end it at the road's level, found within
+    ``BRIGHT_LANE`` over smooth strips that stay on the road's surface
+    (``pred`` at strip k, falling at most ``slope`` per metre beyond it, to a crown's gutter); -1
+    where neither is (the bright ground is the end of the road).
+
+    The kerb is a rise of more than ``min_step`` (and under ``max_curb``) over the lowest strip of the
+    run (the gutter) that persists over the next ``n_more`` strips, as the scan's own step. Asphalt
+    patched or relaid in one lane, a concrete gutter: a bright surface at the road's level that a
+    kerb or the road's dark asphalt ends is road (SemanticKITTI 00/000000's side road is bright over
+    its far half; its cells are as bright as the vegetation rule's bar, so that rule is not used here).
+    """
+    K = level.shape[0]
+    width = centers[1] - centers[0] if K > 1 else 1.0
+    low = level[k]
+    slope = min(slope, 0.0)
+    j = k
+    while j < K and centers[j] - centers[k] <= BRIGHT_LANE:
+        if valid[j]:
+            if rough[j] > rough_thr:
+                return -1
+            if level[j] < pred + slope * (centers[j] - centers[k]) - min_step - 0.5 * width * abs(slope):
+                return -1  # a drop off the road's surface: terrain
+            if level[j] - low > max_curb:
+                return -1  # a wall, a car: not a kerb
+            if level[j] - low > min_step and _persists(valid, level, rough, j, n_more, low + 0.8 * min_step,
+                                                        low + max_curb, 1e9):
+                return j if j > k else -1
+            if not bright[j] and level[j] - low < 0.5 * min_step and _dark_persists(valid, level, bright, j, n_more,
+                                                                                    low + 0.5 * min_step):
+                return j
+            low = min(low, level[j])
+        j += 1
+    return -1
+
+
+@njit(cache=True)
+def _dark_persists(valid, level, bright, k, n_more, hi):
+    """True if strip k and the next ``n_more`` valid strips are all not bright and below ``hi``."""
+    K = level.shape[0]
+    seen = 0
+    j = k
+    while j < K and seen <= n_more:
+        if valid[j]:
+            if bright[j] or level[j] >= hi:
+                return False
+            seen += 1
+        j += 1
+    return seen >= 1
+
+
+@njit(cache=True)
+def _lowest_valid(valid, level, k0, k1):
+    """Lowest level of the valid strips k0 <= k < k1."""
+    low = np.inf
+    for k in range(k0, k1):
+        if valid[k] and level[k] < low:
+            low = level[k]
+    return low
+
+
 #: Why a lateral profile's road ended: it did not (data ran out on the road), at terrain (a drop,
 #: rough or grass-bright ground), or at something taller than a curb (a wall, a parked car).
 END_NONE, END_TERRAIN, END_OBSTACLE = 0, 1, 2
@@ -564,7 +631,7 @@ FACE_MARGIN = 0.25
 
 @njit(cache=True)
 def scan_profile(valid, level, rough, angle, centers, min_step, max_curb, rough_thr, theta, persist, window, max_slope,
-                 max_gap, bright, ramp_strips, inten, material_change, vegetation, need=None):
+                 max_gap, bright, ramp_strips, inten, material_change, vegetation, off_crown=False, need=None):
     """Walk a lateral profile outward from the axis.
 
     An ``angle`` of NaN is one not computed yet: where the walk asks for it, ``need[k]`` is set (when
@@ -578,6 +645,12 @@ def scan_profile(valid, level, rough, angle, centers, min_step, max_curb, rough_
     without road), ``by_step`` whether the curb was found by a height step (not by a bright ramp),
     ``face_k`` the first strip of the curb face (its foot found inward of ``curb_k`` on a road
     falling to its gutter; -1 without curb).
+
+    ``off_crown``: the axis need not follow the road's crown (a side road's axis, through the
+    sensor at an angle to the road): the road may rise to a crown and fall beyond it, and a lane
+    of it may be bright (relaid asphalt, a concrete gutter) up to its kerb. Along the main axis or
+    the trajectory the crown's fall is taken out of the heights beforehand, and on the simulated
+    rides these two rules cost frame precision (a verge at road level read as a bright lane).
     """
     K = level.shape[0]
     labels = np.zeros(K, np.int8)
@@ -602,6 +675,11 @@ def scan_profile(valid, level, rough, angle, centers, min_step, max_curb, rough_
     resume_walk = False  # the sidewalk was interrupted (rough patch, obstacle), not ended
     face_k = -1  # first strip of the curb face (curb_k is where the raised level was found)
     walk_resume_level = 0.0
+    bright_until = -1  # strips before this are a bright lane of the road (see _kerb_beyond_bright)
+    lane_low = 0.0
+    lane_kerb = False
+    last_road_k = -1  # the last strip labelled road, and its level
+    last_road_level = 0.0
     for k in range(K):
         if not valid[k]:
             continue
@@ -627,6 +705,33 @@ def scan_profile(valid, level, rough, angle, centers, min_step, max_curb, rough_
         if state == 1:
             pred = _predict(bc, bl, nb, centers[k], window, max_slope, 0.0)
             jump = level[k] - pred
+            if k < bright_until:
+                # The bright lane up to its kerb or its end (:func:`_kerb_beyond_bright`) is road; its
+                # level strips feed the extrapolation (a crown's gutter flattening does not).
+                labels[k] = 1
+                last_road_k = k
+                last_road_level = level[k]
+                if end_kind == END_NONE:
+                    road_end = centers[k] + 0.5 * (centers[1] - centers[0]) if K > 1 else centers[k]
+                if abs(jump) <= 0.5 * min_step:
+                    bc[nb] = centers[k]
+                    bl[nb] = level[k]
+                    nb += 1
+                continue
+            if k == bright_until and lane_kerb:
+                pred = lane_low  # the kerb rises from the lane's gutter
+                jump = level[k] - pred
+            # A crown: the road rose and now falls, smoothly from the last road strip and no steeper
+            # than a cross-fall. The extrapolation (still rising) restarts there instead of reading
+            # the fall as a drop to terrain (an axis off the crown: a side road's).
+            if (off_crown and nb >= 3 and last_road_k >= 0 and jump < -0.5 * min_step and rough[k] < rough_thr
+                    and pred > _predict(bc, bl, nb, centers[k] - 1.0, window, max_slope, 0.0)
+                    and 0.0 <= last_road_level - level[k] <= max_slope * (centers[k] - centers[last_road_k]) + 0.25 * min_step):
+                bc[0] = centers[last_road_k]
+                bl[0] = last_road_level
+                nb = 1
+                pred = last_road_level
+                jump = level[k] - pred
             up = jump > min_step or (angle[k] > theta and jump > 0.5 * min_step)
             if need is not None and not up and jump > 0.5 * min_step and math.isnan(angle[k]):
                 need[k] = True
@@ -670,7 +775,7 @@ def scan_profile(valid, level, rough, angle, centers, min_step, max_curb, rough_
                 if end_kind == END_NONE:
                     end_kind = END_OBSTACLE if _obstacle_ahead(valid, level, k, persist, max_curb) else END_TERRAIN
                 continue
-            if bright[k] and _flag_persists(valid, bright, k, n_more):
+            if bright[k] and k >= bright_until and _flag_persists(valid, bright, k, n_more):
                 # Not asphalt any more: a ramp up to a sidewalk, or the end of the road.
                 rise_at = -1
                 j = k
@@ -692,12 +797,25 @@ def scan_profile(valid, level, rough, angle, centers, min_step, max_curb, rough_
                     ni = 0
                     labels[k] = 2
                     continue
-                state = 3
-                labels[k] = 3
-                if end_kind == END_NONE:
-                    end_kind = END_OBSTACLE if _obstacle_ahead(valid, level, k, persist, max_curb) else END_TERRAIN
-                continue
+                # Bright but still the road's own surface (a patched or concrete lane, a gutter strip)
+                # running on to a kerb: road up to that kerb, which the scan then finds as usual.
+                lane_end = -1
+                if off_crown:
+                    lane_end = _kerb_beyond_bright(valid, level, rough, bright, centers, k, pred,
+                                                   _predict(bc, bl, nb, centers[k] + 1.0, window, max_slope, 0.0) - pred,
+                                                   min_step, max_curb, rough_thr, n_more)
+                lane_kerb = lane_end >= 0 and bright[lane_end]
+                if lane_end < 0:
+                    state = 3
+                    labels[k] = 3
+                    if end_kind == END_NONE:
+                        end_kind = END_OBSTACLE if _obstacle_ahead(valid, level, k, persist, max_curb) else END_TERRAIN
+                    continue
+                bright_until = lane_end
+                lane_low = _lowest_valid(valid, level, k, lane_end)
             labels[k] = 1
+            last_road_k = k
+            last_road_level = level[k]
             if end_kind == END_NONE:  # how far the road ran before anything first ended it
                 road_end = centers[k] + 0.5 * (centers[1] - centers[0]) if K > 1 else centers[k]
             road_level = pred
@@ -783,7 +901,7 @@ def scan_profile(valid, level, rough, angle, centers, min_step, max_curb, rough_
 
 @njit(cache=True)
 def scan_all(side_ok, valid, level, rough, angle, centers, min_step, max_curb, rough_thr, theta, persist, window,
-             max_slope, max_gap, bright, ramp_strips, inten, material_change, vegetation, need=None):
+             max_slope, max_gap, bright, ramp_strips, inten, material_change, vegetation, off_crown=False, need=None):
     """:func:`scan_profile` over every (side, segment) of the grid (arrays shaped (2, S, K)) in one call.
     ``need`` (2, S, K): where a walk asked for an angle not computed yet (NaN), see :func:`scan_profile`.
 
@@ -815,12 +933,12 @@ def scan_all(side_ok, valid, level, rough, angle, centers, min_step, max_curb, r
                 lab, ck, rr, wl, rs, ag, ek, re, st, fk = scan_profile(
                     valid[side, g], level[side, g], rough[side, g], angle[side, g], centers, min_step, max_curb, rough_thr,
                     theta, persist, window, max_slope, max_gap, bright[side, g], ramp_strips, inten[side, g],
-                    material_change, vegetation[side, g])
+                    material_change, vegetation[side, g], off_crown)
             else:
                 lab, ck, rr, wl, rs, ag, ek, re, st, fk = scan_profile(
                     valid[side, g], level[side, g], rough[side, g], angle[side, g], centers, min_step, max_curb, rough_thr,
                     theta, persist, window, max_slope, max_gap, bright[side, g], ramp_strips, inten[side, g],
-                    material_change, vegetation[side, g], need[side, g])
+                    material_change, vegetation[side, g], off_crown, need[side, g])
             labels[side, g] = lab
             curb_k[side, g] = ck
             road_ref[side, g] = rr
