@@ -115,3 +115,20 @@ def test_fused_curbs_follow_the_rider_across_the_road():
     # Without the lateral positions the frames beside the swerve take a mixture.
     blind = fuse_curbs(records, arc, p)["right"]["curb_offset"]
     assert np.max(np.abs(blind - (4.0 + lateral))) > 1.0
+
+
+def test_a_dense_noisy_trajectory_and_a_stop():
+    # 100 Hz at 5 m/s with 2 cm of position noise (each 5 cm step turned by up to tens of degrees),
+    # and a 30 s stop in the middle, jittering in place.
+    rng = np.random.default_rng(0)
+    x = np.concatenate([np.arange(1500) * 0.05, np.full(3000, 75.0), 75.0 + np.arange(1, 1501) * 0.05])
+    M = np.tile(np.eye(4), (x.size, 1, 1))
+    M[:, 0, 3] = x
+    M[:, 1, 3] = rng.normal(0.0, 0.02, x.size)
+    track, lateral = road_track(M)
+    assert abs(track_arc(track)[-1] - 150.0) < 1.0  # the stop adds no length
+    for k in (700, 3000, 5200):
+        axis = trajectory_axis(M, M[k], 20.0, track)
+        assert np.max(np.abs(axis[:, 1] + M[k, 1, 3])) < 0.15  # the road's line (y = 0) in the sensor frame
+    near = slice(2000, 4000)
+    assert np.max(np.abs(lateral[near] - lateral[2000] - (M[near, 1, 3] - M[2000, 1, 3]))) < 0.15

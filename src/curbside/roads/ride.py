@@ -120,52 +120,66 @@ def interpolate_poses(poses: Poses, times: np.ndarray) -> np.ndarray:
 # frame's axis: a rider's swerve around a parked car (about 15 m, heading out and back) fills less
 # than half of it and is gone, while a curve or a corner (heading changing one way) is kept.
 TRACK_HALF_WINDOW = 15.0
+# Shortest chord whose heading votes (m): a 2 cm position noise turns a 5 cm step by 20 degrees.
+TRACK_CHORD = 1.0
 
 
 def road_track(trajectory: np.ndarray, half_window: float = TRACK_HALF_WINDOW) -> tuple[np.ndarray, np.ndarray]:
     """(F,3) the trajectory re-drawn from its running-median heading: the road's course without the
-    rider's swerves and wander. Each step keeps its rise and its length along that heading, the
-    median of the headings of the steps within ``half_window`` metres (weighted by step length, so a
-    stop's jitter does not vote). The median passes a monotone change of heading (a curve, a corner)
-    unchanged and drops an excursion that goes out and comes back within less than half the window.
-    Only the local shape is used (:func:`trajectory_axis` anchors it at each frame's own pose), so
-    its slow drift from the trajectory over a long ride does not matter.
+    rider's swerves and wander. The heading is that of chords of at least ``TRACK_CHORD`` between
+    knots on the trajectory (a stop's jitter makes no chord, and a chord's direction is not the noise
+    of two positions a few centimetres apart); each chord takes the median of the chord headings
+    within ``half_window`` metres (weighted by length). The median passes a monotone change of
+    heading (a curve, a corner) unchanged and drops an excursion that goes out and comes back within
+    less than half the window. A pose lies on the course at its knot's point plus its offset from
+    that knot along the chord's heading. Only the local shape is used (:func:`trajectory_axis`
+    anchors it at each frame's own pose), so its slow drift from the trajectory over a long ride
+    does not matter.
 
     Also returns (F,) each pose's lateral position across that course (+ left, from the first pose):
-    the sideways parts of the steps, summed. Frames' axes through their own sensors are parallel, so
-    a curb seen from one frame is ``lateral[j] - lateral[i]`` further left from another."""
+    the sideways parts of the chords, summed. Frames' axes through their own sensors are parallel,
+    so a curb seen from one frame is ``lateral[j] - lateral[i]`` further left from another."""
     pos = np.asarray(trajectory, float)[:, :3, 3]
-    step = np.diff(pos, axis=0)
-    length = np.hypot(step[:, 0], step[:, 1])
-    track = np.zeros_like(pos)
-    lateral = np.zeros(len(pos))
-    if length.size == 0 or half_window <= 0:
-        return pos.copy(), lateral
-    moving = length > 1e-6
-    if not moving.any():
-        return pos.copy(), lateral
-    heading = np.where(moving, np.arctan2(step[:, 1], step[:, 0]), np.nan)
-    # A standing step takes the heading before it (after it at the start), then unwrap.
-    idx = np.where(moving, np.arange(heading.size), 0)
-    np.maximum.accumulate(idx, out=idx)
-    heading = heading[idx]
-    first = int(np.argmax(moving))
-    heading[:first] = heading[first]
-    heading = np.unwrap(heading)
-    mid = np.concatenate([[0.0], np.cumsum(length)])[:-1] + 0.5 * length  # arc at each step's middle
+    n = len(pos)
+    knots = _track_knots(pos[:, :2], TRACK_CHORD)
+    if n < 2 or knots.size < 2 or half_window <= 0:
+        return pos.copy(), np.zeros(n)
+    chord = np.diff(pos[knots, :2], axis=0)
+    length = np.hypot(chord[:, 0], chord[:, 1])
+    heading = np.unwrap(np.arctan2(chord[:, 1], chord[:, 0]))
+    mid = np.concatenate([[0.0], np.cumsum(length)])[:-1] + 0.5 * length  # arc at each chord's middle
     # Centred windows, narrower near the ride's ends: a one-sided window would lag a curve there.
     reach = np.minimum(half_window, np.minimum(mid, mid[-1] - mid))
     lo = np.searchsorted(mid, mid - reach)
     hi = np.maximum(np.searchsorted(mid, mid + reach, side="right"), lo + 1)
-    smooth = np.array([_weighted_median(heading[a:b], length[a:b]) if length[a:b].sum() > 0 else heading[k]
-                       for k, (a, b) in enumerate(zip(lo, hi))])
-    # Each step's part along the road's course: a sideways step (the swerve itself) adds no length.
-    along = np.maximum(step[:, 0] * np.cos(smooth) + step[:, 1] * np.sin(smooth), 0.0)
-    track[1:, 0] = np.cumsum(along * np.cos(smooth))
-    track[1:, 1] = np.cumsum(along * np.sin(smooth))
-    track[1:, 2] = np.cumsum(step[:, 2])
-    lateral[1:] = np.cumsum(step[:, 1] * np.cos(smooth) - step[:, 0] * np.sin(smooth))
-    return track + pos[0], lateral
+    smooth = np.array([_weighted_median(heading[a:b], length[a:b]) for a, b in zip(lo, hi)])
+    u = np.column_stack([np.cos(smooth), np.sin(smooth)])
+    # Each chord's part along the road's course (a sideways chord, the swerve itself, adds no
+    # length) and across it.
+    along = np.maximum(np.sum(chord * u, axis=1), 0.0)
+    across = chord[:, 1] * u[:, 0] - chord[:, 0] * u[:, 1]
+    knot_xy = pos[knots[0], :2] + np.vstack([[0.0, 0.0], np.cumsum(along[:, None] * u, axis=0)])
+    knot_lat = np.concatenate([[0.0], np.cumsum(across)])
+    # Every pose from the knot at or before it, along that knot's chord heading.
+    m = np.clip(np.searchsorted(knots, np.arange(n), side="right") - 1, 0, knots.size - 2)
+    offset = pos[:, :2] - pos[knots[m], :2]
+    um = u[m]
+    track = pos.copy()
+    track[:, :2] = knot_xy[m] + np.sum(offset * um, axis=1)[:, None] * um
+    lateral = knot_lat[m] + offset[:, 1] * um[:, 0] - offset[:, 0] * um[:, 1]
+    return track, lateral - lateral[0]
+
+
+def _track_knots(xy: np.ndarray, chord: float) -> np.ndarray:
+    """Indices of poses each at least ``chord`` from the one before (the first pose is one)."""
+    knots = [0]
+    kx, ky = float(xy[0, 0]), float(xy[0, 1])
+    for k in range(1, len(xy)):
+        x, y = float(xy[k, 0]), float(xy[k, 1])
+        if (x - kx) ** 2 + (y - ky) ** 2 >= chord * chord:
+            knots.append(k)
+            kx, ky = x, y
+    return np.asarray(knots, np.int64)
 
 
 def track_arc(track: np.ndarray) -> np.ndarray:
