@@ -345,3 +345,38 @@ def test_owners_match_the_nearest_azimuth_and_band():
     ref_band = np.where(np.isfinite(dist.min(axis=0)), np.argmin(dist + 1e-3 * gaps, axis=0), ref_owner)
     assert np.array_equal(owner, ref_owner) and np.array_equal(band_owner, ref_band)
     assert (owner != 1).all()
+
+
+def _axis_ground(z_of_s):
+    """(s, d, z, segment, near) of a dense ground grid along an axis through the sensor."""
+    s, d = np.meshgrid(np.arange(-49.9, 50.0, 0.2), np.arange(-1.4, 1.45, 0.2), indexing="ij")
+    s, d = s.ravel(), d.ravel()
+    z = z_of_s(s) + np.random.default_rng(0).normal(0, 0.005, s.size)
+    seg, near = branches._segments(s, d, P)
+    return s, d, z, seg, near
+
+
+def _walk_input():
+    # Road segments from the sensor (12) out to 14 and from 16 on; segment 15 (s 10-14 m) off road.
+    on = np.ones(branches._n_segments(P))
+    on[15] = 0.0
+    return on
+
+
+def test_reach_stops_where_the_axis_climbs_a_kerb_onto_a_plateau():
+    # Known step in: road at 0 up to s = 12 m, a plateau 12 cm up beyond (a split along the axis may
+    # call the plateau road). The walk passes the off-road segment only where the road runs on at
+    # its level on both sides of it.
+    s, d, z, seg, near = _axis_ground(lambda s: np.where(s < 12.0, 0.0, 0.12))
+    joins = branches._Joins(s, d, z, seg, near, P)
+    to_edge = (branches._n_segments(P) - branches._n_segments(P) // 2) * P.segment_length
+    assert branches._reach(_walk_input(), P)[0] == to_edge  # without the check: on across the kerb
+    assert branches._reach(_walk_input(), P, joins)[0] == 12.0  # up to the last road segment before it
+
+
+def test_reach_passes_an_off_road_segment_on_a_graded_road():
+    # A side road climbing at 3 %: the planes either side of the skipped segment meet at its middle.
+    s, d, z, seg, near = _axis_ground(lambda s: 0.03 * s)
+    joins = branches._Joins(s, d, z, seg, near, P)
+    to_edge = (branches._n_segments(P) - branches._n_segments(P) // 2) * P.segment_length
+    assert branches._reach(_walk_input(), P, joins)[0] == to_edge

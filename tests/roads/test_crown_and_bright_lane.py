@@ -70,3 +70,22 @@ def test_along_the_main_axis_the_crown_and_lane_rules_are_off():
     labels, curb_k, *_ = _scan(level, CENTERS > 4.5, off_crown=False)
     assert labels[np.argmax(CENTERS > 4.5)] == OTHER
 
+
+
+def test_off_the_crown_the_first_road_strip_sets_the_level():
+    # The fit sits 4 cm under the road out here and the road falls to its kerb at 0.8 %: read against
+    # the fit, the strip at 5.5 cm would be a kerb; from the first strip's own level it is road.
+    level = np.where(CENTERS < 6.0, 0.04 + 0.008 * CENTERS, 0.04 + 0.008 * 6.0 + 0.12)
+    labels, curb_k, *_ = _scan(level)
+    assert (labels[CENTERS < 5.9] == ROAD).all()
+    assert abs(CENTERS[curb_k] - 6.0) <= W
+    labels, curb_k, *_ = _scan(level, off_crown=False)
+    assert CENTERS[curb_k] < 2.0  # along the main axis the fit is the road's level, as before
+
+
+def test_a_first_strip_a_kerb_above_the_fit_does_not_set_the_level():
+    # A kerb's top seen first (12 cm over the fit), then rough ground: not a road level to extrapolate.
+    level = np.where(CENTERS < 0.5, 0.12, 0.30)
+    rough = np.where(CENTERS < 0.5, 0.005, 0.16)
+    labels, *_ = _scan(level, rough=rough)
+    assert labels[0] != ROAD

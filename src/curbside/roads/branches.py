@@ -58,11 +58,12 @@ def _smooth_segments(s: np.ndarray, d: np.ndarray, z: np.ndarray, seg: np.ndarra
                           np.ascontiguousarray(z, np.float64), seg, near, wanted, float(p.roughness_threshold))
 
 
-def _reach(on_road: np.ndarray, p) -> tuple[float, float]:
+def _reach(on_road: np.ndarray, p, joins: Callable | None = None) -> tuple[float, float]:
     """How far from the sensor an axis stays on road, forward (+s) and backward (-s). ``on_road`` is 1,
     0 or NaN (unseen: the blind circle under the sensor, a car); up to two unseen segments and, after
-    the first road segment, one off-road segment are passed over."""
-    return tuple(reach * p.segment_length for _, reach in _walk_out(on_road, stop_at_first_miss=True))
+    the first road segment, one off-road segment are passed over, where ``joins(a, b, gap)`` (if
+    given) says the road segments a and b either side of the off-road one ``gap`` are one surface."""
+    return tuple(reach * p.segment_length for _, reach in _walk_out(on_road, stop_at_first_miss=True, joins=joins))
 
 
 def _reached_segments(on_road: np.ndarray) -> np.ndarray:
@@ -74,14 +75,16 @@ def _reached_segments(on_road: np.ndarray) -> np.ndarray:
     return out
 
 
-def _walk_out(on_road: np.ndarray, stop_at_first_miss: bool):
+def _walk_out(on_road: np.ndarray, stop_at_first_miss: bool, joins: Callable | None = None):
     """Forward then backward from the sensor: the segments visited and the reach (in segments) of
     the walk that passes up to two unseen segments and, after the first road segment (or from the
-    start, unless ``stop_at_first_miss``), one off-road segment."""
+    start, unless ``stop_at_first_miss``), one off-road segment (across which the road must
+    ``joins``, see :func:`_reach`)."""
     n_seg = on_road.size
     mid = n_seg // 2
     for idx in (range(mid, n_seg), range(mid - 1, -1, -1)):
         visited, reach, miss, unseen = [], 0, 0, 0
+        last_road = gap = -1
         for k, g in enumerate(idx):
             visited.append(g)
             if not np.isfinite(on_road[g]):
@@ -91,12 +94,43 @@ def _walk_out(on_road: np.ndarray, stop_at_first_miss: bool):
                 continue
             unseen = 0
             if on_road[g] > 0.5:
-                reach, miss = k + 1, 0
+                if joins is not None and miss and last_road >= 0 and not joins(last_road, g, gap):
+                    break
+                reach, miss, last_road = k + 1, 0, g
             else:
                 miss += 1
+                gap = g
                 if miss > 1 or (stop_at_first_miss and reach == 0):
                     break
         yield visited, reach
+
+
+class _Joins:
+    """:func:`_reach`'s ``joins`` along one axis: whether the road's planes either side of a segment
+    passed over meet at its middle within ``min_step``. A road leaving the main one runs on at its
+    level (or its grade); an axis that leaves the main road up a kerb onto a plateau passes the kerb
+    in the segment skipped, and a split along it may fit its surface to the plateau and call that
+    road (a plateau the main axis left as other ground)."""
+
+    def __init__(self, s, d, z, seg, near, p):
+        self.args = (np.ascontiguousarray(s, np.float64), np.ascontiguousarray(d, np.float64),
+                     np.ascontiguousarray(z, np.float64), seg, near)
+        self.p = p
+        self.planes = {}
+
+    def _height(self, g: int, at: float) -> float:
+        if g not in self.planes:
+            wanted = np.zeros(_n_segments(self.p), bool)
+            wanted[g] = True
+            self.planes[g] = _plane_kernel(*self.args, wanted)[g]
+        a, b, _ = self.planes[g]
+        return a + b * at
+
+    def __call__(self, a: int, b: int, gap: int) -> bool:
+        p = self.p
+        mid = -p.max_along + (gap + 0.5) * p.segment_length
+        step = abs(self._height(a, mid) - self._height(b, mid))
+        return not step > p.min_step  # NaN (too few points to fit): no evidence of a step
 
 
 def _clear_of(angle: float, chosen, sep: float) -> bool:
@@ -214,7 +248,8 @@ def add_branches(cloud: Cloud, ground: np.ndarray, p, main, split_axis: Callable
         more = _reached_segments(on) & ~c["wanted"] & ~c["good"] & ~c["raised"]
         if more.any():
             c["good"] |= _smooth_segments(c["s"], c["d"], axes.xyz[:, 2], c["seg"], c["near"], more, p)
-        c["reach"] = _reach(np.where(np.isfinite(on), (on > 0.5) & c["good"], np.nan), p)
+        c["reach"] = _reach(np.where(np.isfinite(on), (on > 0.5) & c["good"], np.nan), p,
+                            joins=_Joins(c["s"], c["d"], axes.xyz[:, 2], c["seg"], c["near"], p))
     log.debug("side-road rays (deg, reach m, meets, split): %s",
               [(round(float(np.rad2deg(angles[i])), 1), reach[i], bool(meets[i]), cand[ks[i // 2]]["split"] is not None)
                for i in range(len(angles))])
@@ -545,6 +580,43 @@ def _smooth_kernel(s, d, z, seg, near, wanted, rough_max):
         r = b - A @ coef
         med = np.median(r)
         out[g] = 1.4826 * np.median(np.abs(r - med)) < rough_max
+    return out
+
+
+@njit(cache=True)
+def _plane_kernel(s, d, z, seg, near, wanted):
+    """Per wanted segment of 10 points or more near the axis, the plane z = a + b s + c d fitted to
+    them by least squares and refitted to those within 2.5 robust sigmas (at least 2 cm) of it, so
+    that a strip of kerb or verge in the band does not tilt it; NaN elsewhere."""
+    n_seg = wanted.shape[0]
+    out = np.full((n_seg, 3), np.nan)
+    key = np.full(seg.shape[0], -1, np.int64)
+    for i in range(seg.shape[0]):
+        if near[i] and wanted[seg[i]]:
+            key[i] = seg[i]
+    start, members = bucket_order(key, n_seg)
+    eps = np.finfo(np.float64).eps
+    for g in range(n_seg):
+        k = start[g + 1] - start[g]
+        if not wanted[g] or k < 10:
+            continue
+        A = np.empty((k, 3))
+        b = np.empty(k)
+        for j in range(k):
+            i = members[start[g] + j]
+            A[j, 0] = 1.0
+            A[j, 1] = s[i]
+            A[j, 2] = d[i]
+            b[j] = z[i]
+        coef = np.linalg.lstsq(A, b, rcond=eps * max(k, 3))[0]
+        r = b - A @ coef
+        med = np.median(r)
+        tol = max(2.5 * 1.4826 * np.median(np.abs(r - med)), 0.02)
+        keep = np.abs(r - med) <= tol
+        m = int(keep.sum())
+        if m >= 10 and m < k:
+            coef = np.linalg.lstsq(A[keep], b[keep], rcond=eps * max(m, 3))[0]
+        out[g, 0], out[g, 1], out[g, 2] = coef[0], coef[1], coef[2]
     return out
 
 

@@ -701,6 +701,19 @@ def scan_profile(valid, level, rough, angle, centers, min_step, max_curb, rough_
                     end_kind = END_OBSTACLE if _obstacle_ahead(valid, level, k, persist, max_curb) else END_TERRAIN
             else:
                 state = 1
+                if off_crown and abs(level[k]) <= min_step:
+                    # Off the crown the fit may sit a few cm off the road out here: its first strip
+                    # sets the level, so a strip just over min_step above the fit is no kerb by itself
+                    # (a first strip farther off is read against the fit: a kerb's top, a ramp).
+                    bc[0] = centers[k]
+                    bl[0] = level[k]
+                    nb = 1
+                    labels[k] = 1
+                    last_road_k = k
+                    last_road_level = level[k]
+                    road_end = centers[k] + 0.5 * (centers[1] - centers[0]) if K > 1 else centers[k]
+                    road_level = level[k]
+                    continue
             nb = 0
         if state == 1:
             pred = _predict(bc, bl, nb, centers[k], window, max_slope, 0.0)
