@@ -49,6 +49,9 @@ _EMPTY, _ROAD, _WALK, _OTHER = 0, 1, 2, 3
 GROUND_FAMILY = (classes.GROUND, classes.ROAD, classes.SIDEWALK, classes.CURB)
 _IS_GROUND_FAMILY = np.isin(np.arange(256), GROUND_FAMILY)  # lookup by uint8 class code
 INTENSITY_NOISE_MAX = 0.10
+# Neighbouring segments' curbs closer than this are one kerb (read between them), farther apart a
+# change of the road's edge (as in _own_curbs and _consistent_curb_runs), m.
+CURB_TOLERANCE = 0.4
 
 
 @dataclass(frozen=True)
@@ -370,7 +373,7 @@ def _split_axis(cloud: Cloud, ground_mask, params: RoadParams, axis, frame: _Fra
     the paper's pooled angles, sidewalk widths and the other per-segment outputs are left out (empty).
     """
     from .strips import (END_NONE, END_TERRAIN, adjacent_angles, cell_statistics, refine_curbs,  # numba: loaded on first use
-                         walk_extents)
+                         walk_behind_obstacles, walk_extents)
 
     if frame is None:
         frame = _frame_input(cloud, ground_mask)
@@ -543,9 +546,16 @@ def _split_axis(cloud: Cloud, ground_mask, params: RoadParams, axis, frame: _Fra
                 res.curb_height = float(np.median(hs_)) if hs_.size else float("nan")
         sides[sd] = res
 
-    # Per-point labels from the strip labels, with each segment's curb replaced by the regularised line.
+    # Per-point labels from the strip labels, with each segment's curb replaced by the regularised line;
+    # the paving a sidewalk run was interrupted by (a parked car, a hedge) runs on under and behind it.
+    behind = walk_behind_obstacles(strip_labels, stats.valid, stats.level, stats.rough, stats.intensity, stats.starts,
+                                   stats.sorted_h, centers, p.min_step, p.roughness_threshold, p.max_cross_slope,
+                                   window, max_gap, material_change, p.persist_strips, _WALK, _OTHER)
+    # Each point reads the curb line where it lies along its segment, not the segment's one value.
+    frac = (s + p.max_along) / p.segment_length - seg - 0.5
     lab_pts = _label_points(s, d, h, side_of, seg, strip, inside, strip_labels, curb_line, present_line,
-                            seg_road_ref, seg_walk_level, p, inten if materials is not None else None, materials)
+                            seg_road_ref, seg_walk_level, p, inten if materials is not None else None, materials, behind,
+                            frac)
     labels[gidx] = lab_pts
     if side_road:
         return FrameSplit(labels, "ok", sides, s_all, d_all, origin, direction, seg_centers,
@@ -897,7 +907,8 @@ def _end_walk_at(strip_labels: np.ndarray, grass: np.ndarray, valid: np.ndarray,
 
 
 def _label_points(s, d, h, side_of, seg, strip, inside, strip_labels, curb_line, present_line,
-                  road_ref, walk_level, p: RoadParams, intensity=None, materials=None) -> np.ndarray:
+                  road_ref, walk_level, p: RoadParams, intensity=None, materials=None, behind=None,
+                  frac=None) -> np.ndarray:
     """Per-point classes from the strip labels, with each segment's curb replaced by the regularised
     line (:func:`curbside.roads.strips.label_points` has the rules)."""
     from .strips import label_points
@@ -926,7 +937,10 @@ def _label_points(s, d, h, side_of, seg, strip, inside, strip_labels, curb_line,
         flat(present_line, bool), flat(nb_walk), flat(nb_road), flat(nb_outer), flat(road_ref), flat(walk_level),
         p.min_step, p.max_curb_height, p.curb_face_tolerance, p.obstacle_height,
         np.ascontiguousarray(intensity, np.float64) if use_int else np.empty(0),
-        p.road_intensity_ratio * asphalt, paving * (1.0 + p.grass_contrast), p.grass_contrast > 0)
+        p.road_intensity_ratio * asphalt, paving * (1.0 + p.grass_contrast), p.grass_contrast > 0,
+        np.full((strip_labels.shape[0] * n_seg, 4), np.nan) if behind is None
+        else np.ascontiguousarray(behind, np.float64).reshape(-1, 4),
+        np.empty(0) if frac is None else np.ascontiguousarray(frac, np.float64), n_seg, CURB_TOLERANCE)
     if use_int:
         log.debug("per-point grass rule %s (%.2f of the paving grass-bright)",
                   "on" if n_behind < 20 or n_bright / n_behind < 0.1 else "off", n_bright / max(n_behind, 1))

@@ -1159,14 +1159,132 @@ def end_walks_at_grass(labels, grass, valid, curb_k, walk, other):
     return out, curb_out
 
 
+@njit(cache=True)
+def walk_behind_obstacles(labels, valid, level, rough, inten, starts, sorted_h, centers, min_step, rough_thr, max_slope,
+                          window, max_gap, material_change, persist, walk, other):
+    """Per (side, segment), where the sidewalk's own surface runs on behind whatever interrupted its
+    run (a car parked on it, a hedge or a bike rack standing on it): (from, to, level at ``from``,
+    slope per metre) of the lateral band beyond the run's last sidewalk strip (NaN where none).
+
+    The scan ends a sidewalk run at such an obstacle (rough cells, or cells raised well above the
+    sidewalk) and resumes it only at the run's flat level, so a sidewalk that keeps rising or falling
+    away from its kerb is lost behind it; and a cell shared by the obstacle and the paving it stands
+    on is rough as a whole though most of its points lie on the paving. The band is the run's
+    surface extrapolated outward (its last ``window`` strips' median and slope, as the scan's own
+    extrapolation) over the ``other`` strips behind it while each is an obstruction (rough, or
+    raised more than two steps, with fewer than half as many of its points (``starts``,
+    ``sorted_h``: the cells' heights in order) half a step below the surface as above it) or,
+    once one was passed, smooth paving at the extrapolated level
+    (within ``min_step``; with ``material_change`` > 0, of the run's intensity within it). It ends
+    at the first strip that is neither (a drop to terrain, a step to another level, another
+    material: the sidewalk's real end), at a gap of more than ``max_gap`` strips, or at a strip the
+    scan labelled otherwise. A run that no obstruction follows gets no band: the scan saw its end;
+    nor does a run of fewer than ``persist`` valid strips (a kerb's face, not a surface to follow).
+    """
+    n_side, S, K = labels.shape
+    out = np.full((n_side, S, 4), np.nan)
+    bc = np.empty(K)
+    bl = np.empty(K)
+    bi = np.empty(K)
+    width = centers[1] - centers[0] if K > 1 else 1.0
+    for side in range(n_side):
+        for g in range(S):
+            row = labels[side, g]
+            last = -1
+            for k in range(K):
+                if row[k] == walk:
+                    last = k
+            if last < 0:
+                continue
+            # The run's valid strips inward of its last one, up to the first non-sidewalk strip.
+            nb = 0
+            first = last
+            while first > 0 and (row[first - 1] == walk or not valid[side, g, first - 1]):
+                first -= 1
+            ni = 0
+            for k in range(first, last + 1):
+                if valid[side, g, k] and row[k] == walk:
+                    bc[nb] = centers[k]
+                    bl[nb] = level[side, g, k]
+                    nb += 1
+                    if np.isfinite(inten[side, g, k]):
+                        bi[ni] = inten[side, g, k]
+                        ni += 1
+            if nb < persist:
+                continue  # a surface the scan itself would not have taken for a level
+            ref_i = np.median(bi[:ni]) if ni >= 2 else np.nan
+            at = centers[last] + 0.5 * width
+            p0 = _predict(bc, bl, nb, at, window, max_slope, bl[nb - 1])
+            slope = _predict(bc, bl, nb, at + 1.0, window, max_slope, bl[nb - 1]) - p0
+            obstructed = False
+            reach = -1
+            prev = last
+            for k in range(last + 1, K):
+                if not valid[side, g, k]:
+                    continue
+                if k - prev - 1 > max_gap or row[k] != other:
+                    break
+                prev = k
+                pred = p0 + slope * (centers[k] - at)
+                if rough[side, g, k] > rough_thr or level[side, g, k] - pred > 2.0 * min_step:
+                    # Something standing on the paving leaves nothing below it; rough ground (a lawn,
+                    # gravel at the paving's height) scatters as far below its level as above.
+                    a, b = starts[(side * S + g) * K + k], starts[(side * S + g) * K + k + 1]
+                    cell = sorted_h[a:b]
+                    below = np.searchsorted(cell, pred - 0.5 * min_step)
+                    above = b - a - np.searchsorted(cell, pred + 0.5 * min_step, side="right")
+                    if below > 0.5 * above:
+                        break
+                    obstructed = True
+                    reach = k
+                    continue
+                same = abs(level[side, g, k] - pred) < min_step
+                if same and material_change > 0 and np.isfinite(ref_i) and ref_i > 0 and np.isfinite(inten[side, g, k]):
+                    same = abs(inten[side, g, k] / ref_i - 1.0) <= material_change
+                if not (same and obstructed):
+                    break
+                reach = k
+            if obstructed and reach > last:
+                out[side, g, 0] = at
+                out[side, g, 1] = centers[reach] + 0.5 * width
+                out[side, g, 2] = p0
+                out[side, g, 3] = slope
+    return out
+
+
 # Point classes written by label_points (curbside.classes; plain ints for the compiled code).
 _UNCLASSIFIED, _GROUND, _ROAD_PT, _SIDEWALK_PT, _CURB_PT = (classes.UNCLASSIFIED, classes.GROUND, classes.ROAD,
                                                             classes.SIDEWALK, classes.CURB)
 
 
 @njit(cache=True)
+def _curb_at(curb_line, present_line, g, n_seg, frac, tol):
+    """The curb line at a point ``frac`` segment lengths from its segment's centre (-0.5..0.5):
+    linear between this segment's curb and the neighbour's on that side where the neighbour has one
+    within ``tol`` (an oblique or curving kerb), else the segment's own (a step in the line is a
+    real change of the edge: a mouth, a parking bay, where a sidewalk starts)."""
+    c = curb_line[g]
+    if frac == 0.0 or not np.isfinite(c):
+        return c
+    seg = g % n_seg
+    if frac > 0.0:
+        if seg + 1 >= n_seg:
+            return c
+        j = g + 1
+    else:
+        if seg == 0:
+            return c
+        j = g - 1
+    nb = curb_line[j]
+    if present_line[j] and np.isfinite(nb) and abs(nb - c) < tol:
+        return c + abs(frac) * (nb - c)
+    return c
+
+
+@njit(cache=True)
 def label_points(ad, h, at_seg, lab, curb_line, present_line, nb_walk, nb_road, nb_outer, road_ref, walk_level,
-                 min_step, max_curb, face_tol, obstacle, intensity, dark_below, bright_above, grass_rule):
+                 min_step, max_curb, face_tol, obstacle, intensity, dark_below, bright_above, grass_rule, behind,
+                 frac, n_seg, curb_tol):
     """Per-point classes from the strip labels (``lab``: each point's strip label, empty strips filled)
     and its (side, segment)'s curb line and levels (flat index ``at_seg``, -1 outside the grid).
 
@@ -1175,20 +1293,29 @@ def label_points(ad, h, at_seg, lab, curb_line, present_line, nb_walk, nb_road, 
     blind to its own kerb); with intensity (``intensity`` non-empty), dark asphalt at road level is
     road and (``grass_rule``) grass-bright points off the curb are not sidewalk, unless that rule
     would take the paving just behind the curbs too; then the curb face, and points standing above
-    their surface are unclassified. Returns (classes, points just behind a curb, of them bright).
+    their surface are unclassified. ``behind`` (per (side, segment): from, to, level, slope; NaN =
+    none, :func:`walk_behind_obstacles`): other-ground points in that band within half a step of
+    the sidewalk's extrapolated surface are its paving, seen between the legs of what stands on it.
+    ``frac`` (per point, empty = none): its position along its segment, for the curb line read
+    between segment centres (:func:`_curb_at`, ``n_seg`` segments a side, ``curb_tol``).
+    Returns (classes, points just behind a curb, of them bright).
     """
     n = ad.shape[0]
     out = np.full(n, _GROUND, np.uint8)
     road = np.zeros(n, np.bool_)
     walk = np.zeros(n, np.bool_)
+    on_paving = np.zeros(n, np.bool_)
     has_int = intensity.shape[0] == n
+    has_frac = frac.shape[0] == n
     n_behind = 0
     n_bright = 0
+    point_curb = np.full(n, np.nan)
     for i in range(n):
         g = at_seg[i]
         if g < 0:
             continue
-        curb = curb_line[g]
+        curb = _curb_at(curb_line, present_line, g, n_seg, frac[i], curb_tol) if has_frac else curb_line[g]
+        point_curb[i] = curb
         has_curb = present_line[g] and np.isfinite(curb)
         li = lab[i]
         r = (li == 1 and not (has_curb and ad[i] >= curb)) or (has_curb and ad[i] < curb and li != 3)
@@ -1198,6 +1325,10 @@ def label_points(ad, h, at_seg, lab, curb_line, present_line, nb_walk, nb_road, 
         if (has_curb and not r and not w and ad[i] >= curb and ad[i] <= nb_outer[g] and abs(h[i] - lvl) < min_step
                 and h[i] > 0.5 * (lvl + nb_road[g])):
             w = True
+        if (not r and not w and li == 3 and ad[i] > behind[g, 0] and ad[i] <= behind[g, 1]
+                and abs(h[i] - behind[g, 2] - behind[g, 3] * (ad[i] - behind[g, 0])) < 0.5 * min_step):
+            w = True
+            on_paving[i] = True
         road[i] = r
         walk[i] = w
         if has_int and w and has_curb and ad[i] - curb > 0.3 and ad[i] - curb < 1.5:
@@ -1209,7 +1340,7 @@ def label_points(ad, h, at_seg, lab, curb_line, present_line, nb_walk, nb_road, 
         g = at_seg[i]
         if g < 0:
             continue
-        curb = curb_line[g]
+        curb = point_curb[i]
         has_curb = present_line[g] and np.isfinite(curb)
         rr = road_ref[g] if np.isfinite(road_ref[g]) else 0.0
         r = road[i]
@@ -1229,7 +1360,7 @@ def label_points(ad, h, at_seg, lab, curb_line, present_line, nb_walk, nb_road, 
                 and h[i] > rr + FACE_MARGIN * (wl - rr) and h[i] < wl - FACE_MARGIN * (wl - rr)):
             out[i] = _CURB_PT
         level = (wl if np.isfinite(wl) else 0.0) if out[i] == _SIDEWALK_PT else rr
-        if h[i] - level > obstacle:
+        if h[i] - level > obstacle and not (on_paving[i] and out[i] == _SIDEWALK_PT):
             out[i] = _UNCLASSIFIED
     return out, n_behind, n_bright
 
