@@ -2,7 +2,7 @@
 segment by segment, not pulled onto the fitted line."""
 import numpy as np
 
-from curbside.roads.split import _consistent_curb_runs, _fit_curb_curve
+from curbside.roads.split import _consistent_curb_runs, _fit_curb_curve, _side_road_curbs
 
 CENTERS = -48.0 + 4.0 * np.arange(25)
 
@@ -22,3 +22,23 @@ def test_skewed_kerb_keeps_its_segment_curbs():
     fitted = np.polyval(_fit_curb_curve(CENTERS, curb, present), CENTERS)
     bad = (~np.isfinite(curb) | (np.abs(curb - fitted) > 0.4)) & ~_consistent_curb_runs(curb)
     assert not (bad & present).any()
+
+
+def test_side_road_curb_outside_the_line_moves_in_to_the_tolerance_only():
+    # Line at 3 m. A mouth's flare found at 4 m stops at 3.4 m (line + tolerance); a curb found inside
+    # the line (2 m) and a segment without one take the line; one outside within the tolerance (3.3 m)
+    # keeps its own; segments not to replace keep theirs.
+    line = np.full(6, 3.0)
+    own = np.array([4.0, 3.1, np.nan, 2.0, 3.2, 3.3])
+    replace = np.array([True, False, True, True, False, True])
+    out = _side_road_curbs(own, line, replace)
+    assert np.allclose(out, [3.4, 3.1, 3.0, 3.0, 3.2, 3.3])
+    assert np.isnan(own[2]) and own[0] == 4.0  # its input is left as it was
+
+
+def test_side_road_curbs_follow_a_sloped_line():
+    # The tolerance band is measured from the line at each segment, so a drifting line moves with it.
+    line = 2.0 + 0.1 * np.arange(5)
+    own = line + np.array([1.0, 0.2, -1.0, 5.0, 0.0])
+    out = _side_road_curbs(own, line, np.ones(5, bool), tolerance=0.5)
+    assert np.allclose(out, line + np.array([0.5, 0.2, 0.0, 0.5, 0.0]))

@@ -528,7 +528,10 @@ def _split_axis(cloud: Cloud, ground_mask, params: RoadParams, axis, frame: _Fra
             if curve is not None:
                 fitted = np.polyval(curve, seg_centers)
                 bad = (~np.isfinite(curb) | (np.abs(curb - fitted) > 0.4)) & ~_consistent_curb_runs(curb)
-                curb[bad & present] = fitted[bad & present]
+                if side_road:
+                    curb = _side_road_curbs(curb, fitted, bad & present)
+                else:
+                    curb[bad & present] = fitted[bad & present]
             curb[~present] = np.nan
             curb_line[side] = curb
             present_line[side] = present
@@ -810,6 +813,24 @@ def _consistent_curb_runs(curb: np.ndarray, min_run: int = 3, tolerance: float =
         if end - g >= min_run:
             out[g:end] = True
         g = end
+    return out
+
+
+def _side_road_curbs(curb: np.ndarray, fitted: np.ndarray, replace: np.ndarray, tolerance: float = 0.4) -> np.ndarray:
+    """A side road's curbs: the ``replace`` segments take the fitted line, except that one whose own
+    curb lies outside the line keeps it up to ``tolerance`` beyond the line (the line moves it in to
+    the edge of its tolerance, not onto the line).
+
+    A side road's mouth flares where it meets the main road, so the segment next to the junction
+    finds its curb outside a line through the segments farther along; and the line itself, fitted
+    through few segments, moves by a metre there with whether a segment near the sensor found its
+    curb (a few points less, SemanticKITTI). Cutting the mouth to the line lost its road; keeping the
+    own curb outright kept road too far out where a segment found its curb beyond the sidewalk."""
+    out = curb.copy()
+    with np.errstate(invalid="ignore"):
+        outside = replace & np.isfinite(curb) & (curb > fitted)
+    out[replace] = fitted[replace]
+    out[outside] = np.minimum(curb[outside], fitted[outside] + tolerance)
     return out
 
 
