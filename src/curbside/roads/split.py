@@ -558,7 +558,7 @@ def _split_axis(cloud: Cloud, ground_mask, params: RoadParams, axis, frame: _Fra
     frac = (s + p.max_along) / p.segment_length - seg - 0.5
     lab_pts = _label_points(s, d, h, side_of, seg, strip, inside, strip_labels, curb_line, present_line,
                             seg_road_ref, seg_walk_level, p, inten if materials is not None else None, materials, behind,
-                            frac)
+                            frac, stats)
     labels[gidx] = lab_pts
     if side_road:
         return FrameSplit(labels, "ok", sides, s_all, d_all, origin, direction, seg_centers,
@@ -929,9 +929,10 @@ def _end_walk_at(strip_labels: np.ndarray, grass: np.ndarray, valid: np.ndarray,
 
 def _label_points(s, d, h, side_of, seg, strip, inside, strip_labels, curb_line, present_line,
                   road_ref, walk_level, p: RoadParams, intensity=None, materials=None, behind=None,
-                  frac=None) -> np.ndarray:
+                  frac=None, cells=None) -> np.ndarray:
     """Per-point classes from the strip labels, with each segment's curb replaced by the regularised
-    line (:func:`curbside.roads.strips.label_points` has the rules)."""
+    line (:func:`curbside.roads.strips.label_points` has the rules); ``cells``: the cells' statistics
+    (valid, level, rough), for the paving under rough sidewalk cells."""
     from .strips import label_points
 
     n_seg, K = strip_labels.shape[1:]
@@ -939,6 +940,14 @@ def _label_points(s, d, h, side_of, seg, strip, inside, strip_labels, curb_line,
     at_seg = np.where(inside, side_of * n_seg + seg, -1)
     # Empty cells take the label of the nearest labelled strip outward-first in their segment.
     lab = _fill_empty(strip_labels).reshape(-1)[np.where(inside, at_seg * K + strip, 0)]
+    # A rough cell a sidewalk run kept (a hedge's base, a cell shared with the road or a parking bay):
+    # its points sidewalk only at the level of the run's smooth paving beside it.
+    walk_surface = np.empty(0)
+    if cells is not None:
+        from .strips import rough_walk_surface
+
+        surface = rough_walk_surface(strip_labels, cells.valid, cells.level, cells.rough, p.roughness_threshold, _WALK)
+        walk_surface = np.where(inside, surface.reshape(-1)[np.where(inside, at_seg * K + strip, 0)], np.nan)
     # A segment that the regularised curb line says has a sidewalk but whose own scan found none
     # because it never saw its road reach the kerb (the sensor's blind circle hides the road there,
     # so the scan starts on the paving): ground behind the curb at its neighbours' sidewalk level,
@@ -961,7 +970,8 @@ def _label_points(s, d, h, side_of, seg, strip, inside, strip_labels, curb_line,
         p.road_intensity_ratio * asphalt, paving * (1.0 + p.grass_contrast), p.grass_contrast > 0,
         np.full((strip_labels.shape[0] * n_seg, 4), np.nan) if behind is None
         else np.ascontiguousarray(behind, np.float64).reshape(-1, 4),
-        np.empty(0) if frac is None else np.ascontiguousarray(frac, np.float64), n_seg, CURB_TOLERANCE)
+        np.empty(0) if frac is None else np.ascontiguousarray(frac, np.float64), n_seg, CURB_TOLERANCE,
+        np.ascontiguousarray(walk_surface, np.float64))
     if use_int:
         log.debug("per-point grass rule %s (%.2f of the paving grass-bright)",
                   "on" if n_behind < 20 or n_bright / n_behind < 0.1 else "off", n_bright / max(n_behind, 1))

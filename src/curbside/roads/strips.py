@@ -1252,6 +1252,45 @@ def walk_behind_obstacles(labels, valid, level, rough, inten, starts, sorted_h, 
     return out
 
 
+@njit(cache=True)
+def rough_walk_surface(labels, valid, level, rough, rough_thr, walk):
+    """Per (side, segment, strip), the paving's own level under a rough sidewalk cell (NaN elsewhere):
+    its run's smooth sidewalk strips' levels interpolated across it (held flat beyond the first or
+    last), where the row has at least two.
+
+    A sidewalk run that passes over a hedge's base or a kerb-side cell shared with a lower surface
+    keeps that cell, whose median is not the paving's: the points a step above the paving stand on
+    it, those a step below lie on the surface beside it (the road, a parking bay).
+    """
+    n_side, S, K = labels.shape
+    out = np.full((n_side, S, K), np.nan)
+    ks = np.empty(K, np.int64)
+    for side in range(n_side):
+        for g in range(S):
+            n = 0
+            for k in range(K):
+                if labels[side, g, k] == walk and valid[side, g, k] and rough[side, g, k] <= rough_thr:
+                    ks[n] = k
+                    n += 1
+            if n < 2:
+                continue
+            for k in range(K):
+                if not (labels[side, g, k] == walk and valid[side, g, k] and rough[side, g, k] > rough_thr):
+                    continue
+                j = 0
+                while j < n and ks[j] < k:
+                    j += 1
+                if j == 0:
+                    out[side, g, k] = level[side, g, ks[0]]
+                elif j == n:
+                    out[side, g, k] = level[side, g, ks[n - 1]]
+                else:
+                    a, b = ks[j - 1], ks[j]
+                    t = (k - a) / (b - a)
+                    out[side, g, k] = (1.0 - t) * level[side, g, a] + t * level[side, g, b]
+    return out
+
+
 # Point classes written by label_points (curbside.classes; plain ints for the compiled code).
 _UNCLASSIFIED, _GROUND, _ROAD_PT, _SIDEWALK_PT, _CURB_PT = (classes.UNCLASSIFIED, classes.GROUND, classes.ROAD,
                                                             classes.SIDEWALK, classes.CURB)
@@ -1284,7 +1323,7 @@ def _curb_at(curb_line, present_line, g, n_seg, frac, tol):
 @njit(cache=True)
 def label_points(ad, h, at_seg, lab, curb_line, present_line, nb_walk, nb_road, nb_outer, road_ref, walk_level,
                  min_step, max_curb, face_tol, obstacle, intensity, dark_below, bright_above, grass_rule, behind,
-                 frac, n_seg, curb_tol):
+                 frac, n_seg, curb_tol, paving):
     """Per-point classes from the strip labels (``lab``: each point's strip label, empty strips filled)
     and its (side, segment)'s curb line and levels (flat index ``at_seg``, -1 outside the grid).
 
@@ -1298,6 +1337,8 @@ def label_points(ad, h, at_seg, lab, curb_line, present_line, nb_walk, nb_road, 
     the sidewalk's extrapolated surface are its paving, seen between the legs of what stands on it.
     ``frac`` (per point, empty = none): its position along its segment, for the curb line read
     between segment centres (:func:`_curb_at`, ``n_seg`` segments a side, ``curb_tol``).
+    ``paving`` (per point, empty = none; NaN off rough sidewalk cells, :func:`rough_walk_surface`):
+    in a rough sidewalk strip, only points within ``min_step`` of the paving's level are sidewalk.
     Returns (classes, points just behind a curb, of them bright).
     """
     n = ad.shape[0]
@@ -1307,6 +1348,7 @@ def label_points(ad, h, at_seg, lab, curb_line, present_line, nb_walk, nb_road, 
     on_paving = np.zeros(n, np.bool_)
     has_int = intensity.shape[0] == n
     has_frac = frac.shape[0] == n
+    has_paving = paving.shape[0] == n
     n_behind = 0
     n_bright = 0
     point_curb = np.full(n, np.nan)
@@ -1321,6 +1363,8 @@ def label_points(ad, h, at_seg, lab, curb_line, present_line, nb_walk, nb_road, 
         r = (li == 1 and not (has_curb and ad[i] >= curb)) or (has_curb and ad[i] < curb and li != 3)
         w = (li == 2 and not (has_curb and ad[i] < curb)) or (has_curb and ad[i] >= curb and li == 1 and h[i] > 0.5 * min_step)
         w = w and not r
+        if w and li == 2 and has_paving and np.isfinite(paving[i]) and abs(h[i] - paving[i]) >= min_step:
+            w = False
         lvl = nb_walk[g]
         if (has_curb and not r and not w and ad[i] >= curb and ad[i] <= nb_outer[g] and abs(h[i] - lvl) < min_step
                 and h[i] > 0.5 * (lvl + nb_road[g])):
