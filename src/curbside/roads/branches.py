@@ -552,33 +552,51 @@ def _likely_road_kernel(seg, dd, h, n_seg, n_lat, seed_band, min_points, hi, max
 
 
 @njit(cache=True)
-def _smooth_kernel(s, d, z, seg, near, wanted, rough_max):
-    """:func:`_smooth_segments`: per wanted segment of 10 points or more near the axis, whether the
-    robust spread of their heights about a least-squares plane z = a + b s + c d is below ``rough_max``."""
+def _segment_buckets(seg, near, wanted):
+    """(start, members) of the points near the axis in each wanted segment (counting sort by segment)."""
     n_seg = wanted.shape[0]
     key = np.full(seg.shape[0], -1, np.int64)
     for i in range(seg.shape[0]):
         if near[i] and wanted[seg[i]]:
             key[i] = seg[i]
-    start, members = bucket_order(key, n_seg)
-    count = start[1:] - start[:-1]
+    return bucket_order(key, n_seg)
+
+
+@njit(cache=True)
+def _plane_rows(s, d, z, members, lo, hi):
+    """Design matrix [1, s, d] and heights of the points ``members[lo:hi]``, for a plane z = a + b s + c d."""
+    k = hi - lo
+    A = np.empty((k, 3))
+    b = np.empty(k)
+    for j in range(k):
+        i = members[lo + j]
+        A[j, 0] = 1.0
+        A[j, 1] = s[i]
+        A[j, 2] = d[i]
+        b[j] = z[i]
+    return A, b
+
+
+@njit(cache=True)
+def _segment_plane(s, d, z, members, start, g):
+    """Least-squares plane of segment g's points: (rows, heights, coefficients, residuals, median residual)."""
+    A, b = _plane_rows(s, d, z, members, start[g], start[g + 1])
+    coef = np.linalg.lstsq(A, b, rcond=np.finfo(np.float64).eps * max(b.shape[0], 3))[0]
+    r = b - A @ coef
+    return A, b, coef, r, np.median(r)
+
+
+@njit(cache=True)
+def _smooth_kernel(s, d, z, seg, near, wanted, rough_max):
+    """:func:`_smooth_segments`: per wanted segment of 10 points or more near the axis, whether the
+    robust spread of their heights about a least-squares plane z = a + b s + c d is below ``rough_max``."""
+    n_seg = wanted.shape[0]
+    start, members = _segment_buckets(seg, near, wanted)
     out = np.zeros(n_seg, np.bool_)
-    eps = np.finfo(np.float64).eps
     for g in range(n_seg):
-        k = count[g]
-        if not wanted[g] or k < 10:
+        if not wanted[g] or start[g + 1] - start[g] < 10:
             continue
-        A = np.empty((k, 3))
-        b = np.empty(k)
-        for j in range(k):
-            i = members[start[g] + j]
-            A[j, 0] = 1.0
-            A[j, 1] = s[i]
-            A[j, 2] = d[i]
-            b[j] = z[i]
-        coef = np.linalg.lstsq(A, b, rcond=eps * max(k, 3))[0]
-        r = b - A @ coef
-        med = np.median(r)
+        _, _, _, r, med = _segment_plane(s, d, z, members, start, g)
         out[g] = 1.4826 * np.median(np.abs(r - med)) < rough_max
     return out
 
@@ -590,27 +608,13 @@ def _plane_kernel(s, d, z, seg, near, wanted):
     that a strip of kerb or verge in the band does not tilt it; NaN elsewhere."""
     n_seg = wanted.shape[0]
     out = np.full((n_seg, 3), np.nan)
-    key = np.full(seg.shape[0], -1, np.int64)
-    for i in range(seg.shape[0]):
-        if near[i] and wanted[seg[i]]:
-            key[i] = seg[i]
-    start, members = bucket_order(key, n_seg)
+    start, members = _segment_buckets(seg, near, wanted)
     eps = np.finfo(np.float64).eps
     for g in range(n_seg):
         k = start[g + 1] - start[g]
         if not wanted[g] or k < 10:
             continue
-        A = np.empty((k, 3))
-        b = np.empty(k)
-        for j in range(k):
-            i = members[start[g] + j]
-            A[j, 0] = 1.0
-            A[j, 1] = s[i]
-            A[j, 2] = d[i]
-            b[j] = z[i]
-        coef = np.linalg.lstsq(A, b, rcond=eps * max(k, 3))[0]
-        r = b - A @ coef
-        med = np.median(r)
+        A, b, coef, r, med = _segment_plane(s, d, z, members, start, g)
         tol = max(2.5 * 1.4826 * np.median(np.abs(r - med)), 0.02)
         keep = np.abs(r - med) <= tol
         m = int(keep.sum())
