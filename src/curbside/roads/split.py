@@ -52,6 +52,14 @@ INTENSITY_NOISE_MAX = 0.10
 # Neighbouring segments' curbs closer than this are one kerb (read between them), farther apart a
 # change of the road's edge (as in _own_curbs and _consistent_curb_runs), m.
 CURB_TOLERANCE = 0.4
+# A segment's kerb fitted as a line along it (strips.curb_lines): points within LINE_REACH of its
+# curb, edges in LINE_BINS pieces of its length, none off the line by LINE_RESIDUAL. Where it drifts
+# OBLIQUE_SLOPE or more across the segment toward a neighbour whose curb steps farther than
+# CURB_TOLERANCE (under twice the drift), the curb is still read between their centres (strips._curb_at).
+LINE_REACH = 1.0
+LINE_BINS = 4
+LINE_RESIDUAL = 0.15
+OBLIQUE_SLOPE = 0.4
 
 
 @dataclass(frozen=True)
@@ -372,8 +380,8 @@ def _split_axis(cloud: Cloud, ground_mask, params: RoadParams, axis, frame: _Fra
     labels, coordinates, axis and per-segment curbs (:func:`curbside.roads.branches.merge_branches`):
     the paper's pooled angles, sidewalk widths and the other per-segment outputs are left out (empty).
     """
-    from .strips import (END_NONE, END_TERRAIN, adjacent_angles, cell_statistics, refine_curbs,  # numba: loaded on first use
-                         walk_behind_obstacles, walk_extents)
+    from .strips import (END_NONE, END_TERRAIN, adjacent_angles, cell_statistics, curb_lines,  # numba: loaded on first use
+                         refine_curbs, walk_behind_obstacles, walk_extents)
 
     if frame is None:
         frame = _frame_input(cloud, ground_mask)
@@ -556,9 +564,24 @@ def _split_axis(cloud: Cloud, ground_mask, params: RoadParams, axis, frame: _Fra
                                    window, max_gap, material_change, p.persist_strips, _WALK, _OTHER)
     # Each point reads the curb line where it lies along its segment, not the segment's one value.
     frac = (s + p.max_along) / p.segment_length - seg - 0.5
+    # A kerb running obliquely across its segment (where the road widens or narrows, at a corner)
+    # steps between segment centres by more than the tolerance: where the line steps, fit the
+    # segment's own kerb as a line along it, to tell that from a change of the edge.
+    with np.errstate(invalid="ignore"):
+        step = np.abs(np.diff(curb_line, axis=1)) >= CURB_TOLERANCE
+    stepped = np.zeros((2, n_seg), bool)
+    stepped[:, 1:] |= step
+    stepped[:, :-1] |= step
+    fit = np.flatnonzero(found & stepped & np.isfinite(seg_curb))
+    seg_line = np.full((2, n_seg, 2), np.nan)
+    if fit.size:
+        seg_line.reshape(-1, 2)[fit] = curb_lines(
+            stats.starts, stats.order, stats.sorted_h, ad, frac, fit * n_strip, n_strip,
+            (road_ref + 0.5 * (walk_level - road_ref)).reshape(-1)[fit], seg_curb.reshape(-1)[fit], p.strip_width,
+            LINE_REACH, LINE_BINS, LINE_RESIDUAL)
     lab_pts = _label_points(s, d, h, side_of, seg, strip, inside, strip_labels, curb_line, present_line,
                             seg_road_ref, seg_walk_level, p, inten if materials is not None else None, materials, behind,
-                            frac, stats)
+                            frac, stats, seg_line)
     labels[gidx] = lab_pts
     if side_road:
         return FrameSplit(labels, "ok", sides, s_all, d_all, origin, direction, seg_centers,
@@ -929,7 +952,7 @@ def _end_walk_at(strip_labels: np.ndarray, grass: np.ndarray, valid: np.ndarray,
 
 def _label_points(s, d, h, side_of, seg, strip, inside, strip_labels, curb_line, present_line,
                   road_ref, walk_level, p: RoadParams, intensity=None, materials=None, behind=None,
-                  frac=None, cells=None) -> np.ndarray:
+                  frac=None, cells=None, curb_line_fit=None) -> np.ndarray:
     """Per-point classes from the strip labels, with each segment's curb replaced by the regularised
     line (:func:`curbside.roads.strips.label_points` has the rules); ``cells``: the cells' statistics
     (valid, level, rough), for the paving under rough sidewalk cells."""
@@ -971,7 +994,9 @@ def _label_points(s, d, h, side_of, seg, strip, inside, strip_labels, curb_line,
         np.full((strip_labels.shape[0] * n_seg, 4), np.nan) if behind is None
         else np.ascontiguousarray(behind, np.float64).reshape(-1, 4),
         np.empty(0) if frac is None else np.ascontiguousarray(frac, np.float64), n_seg, CURB_TOLERANCE,
-        np.ascontiguousarray(walk_surface, np.float64))
+        np.ascontiguousarray(walk_surface, np.float64),
+        np.full((strip_labels.shape[0] * n_seg, 2), np.nan) if curb_line_fit is None
+        else np.ascontiguousarray(curb_line_fit, np.float64).reshape(-1, 2), OBLIQUE_SLOPE)
     if use_int:
         log.debug("per-point grass rule %s (%.2f of the paving grass-bright)",
                   "on" if n_behind < 20 or n_bright / n_behind < 0.1 else "off", n_bright / max(n_behind, 1))

@@ -1039,6 +1039,68 @@ def refine_curbs(starts, order, sorted_h, ad, base, face_k, threshold, width):
 
 
 @njit(cache=True)
+def curb_lines(starts, order, sorted_h, ad, frac, base, n_strip, threshold, curb, width, reach, n_bins, max_resid):
+    """Per found segment, its curb as a line across the segment: (intercept, slope per segment length)
+    at ``frac`` (each point's position along its segment, -0.5..0.5), NaN where none fits. The
+    segment is cut into ``n_bins`` along its length; in each, within ``reach`` of the segment's curb
+    ``curb`` in the cell row starting at flat cell ``base``, the edge is midway between the 95th
+    percentile lateral distance of the points below ``threshold`` and the 5th of those at or above
+    it (:func:`refine_curbs`' rule, on a wider window: an oblique kerb crosses more strips than its
+    face's two). A line through at least n_bins - 1 edges, none off it by ``max_resid``, is kept."""
+    n = base.shape[0]
+    out = np.full((n, 2), np.nan)
+    for i in range(n):
+        c = curb[i]
+        if not np.isfinite(c):
+            continue
+        k0 = max(int((c - reach) / width), 0)
+        k1 = min(int((c + reach) / width), n_strip - 1)
+        a = starts[base[i] + k0]
+        b = starts[base[i] + k1 + 1]
+        if b - a < 6 * n_bins:
+            continue
+        m = b - a
+        low = np.empty((n_bins, m))
+        high = np.empty((n_bins, m))
+        n_low = np.zeros(n_bins, np.int64)
+        n_high = np.zeros(n_bins, np.int64)
+        for j in range(a, b):
+            p = order[j]
+            x = ad[p]
+            if abs(x - c) > reach:
+                continue
+            q = min(max(int((frac[p] + 0.5) * n_bins), 0), n_bins - 1)
+            if sorted_h[j] < threshold[i]:
+                low[q, n_low[q]] = x
+                n_low[q] += 1
+            else:
+                high[q, n_high[q]] = x
+                n_high[q] += 1
+        xs = np.empty(n_bins)
+        ys = np.empty(n_bins)
+        nv = 0
+        for q in range(n_bins):
+            if n_low[q] < 3 or n_high[q] < 3:
+                continue
+            xs[nv] = (q + 0.5) / n_bins - 0.5
+            ys[nv] = 0.5 * (_quantile_sorted(np.sort(low[q, :n_low[q]]), 0.95)
+                            + _quantile_sorted(np.sort(high[q, :n_high[q]]), 0.05))
+            nv += 1
+        if nv < max(n_bins - 1, 2):
+            continue
+        mx = np.mean(xs[:nv])
+        my = np.mean(ys[:nv])
+        sxx = np.sum((xs[:nv] - mx) ** 2)
+        slope = np.sum((xs[:nv] - mx) * (ys[:nv] - my)) / sxx
+        icpt = my - slope * mx
+        if np.max(np.abs(ys[:nv] - icpt - slope * xs[:nv])) > max_resid:
+            continue
+        out[i, 0] = icpt
+        out[i, 1] = slope
+    return out
+
+
+@njit(cache=True)
 def neighbour_medians(has, skip, walk_level, road_ref, outer, reach):
     """Per (side, segment) not skipped, the median walk level and road reference and the largest outer
     edge over the segments within ``reach`` that ``has`` a sidewalk (NaN where none does)."""
@@ -1297,11 +1359,14 @@ _UNCLASSIFIED, _GROUND, _ROAD_PT, _SIDEWALK_PT, _CURB_PT = (classes.UNCLASSIFIED
 
 
 @njit(cache=True)
-def _curb_at(curb_line, present_line, g, n_seg, frac, tol):
+def _curb_at(curb_line, present_line, g, n_seg, frac, tol, slope=np.nan, min_slope=np.inf):
     """The curb line at a point ``frac`` segment lengths from its segment's centre (-0.5..0.5):
     linear between this segment's curb and the neighbour's on that side where the neighbour has one
-    within ``tol`` (an oblique or curving kerb), else the segment's own (a step in the line is a
-    real change of the edge: a mouth, a parking bay, where a sidewalk starts)."""
+    within ``tol`` (an oblique or curving kerb), or farther off but the segment's own kerb line
+    (``slope``, per segment length, :func:`curb_lines`; NaN = none) drifts toward it by ``min_slope``
+    or more and the step is under twice that drift (a kerb running obliquely into the neighbour's), else
+    the segment's own (a step in the line is a real change of the edge: a mouth, a parking bay,
+    where a sidewalk starts)."""
     c = curb_line[g]
     if frac == 0.0 or not np.isfinite(c):
         return c
@@ -1315,15 +1380,19 @@ def _curb_at(curb_line, present_line, g, n_seg, frac, tol):
             return c
         j = g - 1
     nb = curb_line[j]
-    if present_line[j] and np.isfinite(nb) and abs(nb - c) < tol:
-        return c + abs(frac) * (nb - c)
+    if not (present_line[j] and np.isfinite(nb)):
+        return c
+    step = nb - c
+    toward = np.isfinite(slope) and abs(slope) >= min_slope and (slope > 0.0) == ((step > 0.0) == (frac > 0.0))
+    if abs(step) < tol or (toward and abs(step) < 2.0 * abs(slope)):
+        return c + abs(frac) * step
     return c
 
 
 @njit(cache=True)
 def label_points(ad, h, at_seg, lab, curb_line, present_line, nb_walk, nb_road, nb_outer, road_ref, walk_level,
                  min_step, max_curb, face_tol, obstacle, intensity, dark_below, bright_above, grass_rule, behind,
-                 frac, n_seg, curb_tol, paving):
+                 frac, n_seg, curb_tol, paving, line, min_slope):
     """Per-point classes from the strip labels (``lab``: each point's strip label, empty strips filled)
     and its (side, segment)'s curb line and levels (flat index ``at_seg``, -1 outside the grid).
 
@@ -1339,6 +1408,9 @@ def label_points(ad, h, at_seg, lab, curb_line, present_line, nb_walk, nb_road, 
     between segment centres (:func:`_curb_at`, ``n_seg`` segments a side, ``curb_tol``).
     ``paving`` (per point, empty = none; NaN off rough sidewalk cells, :func:`rough_walk_surface`):
     in a rough sidewalk strip, only points within ``min_step`` of the paving's level are sidewalk.
+    ``line`` (per (side, segment): intercept, slope per segment length; NaN = none, :func:`curb_lines`):
+    where the segment's own kerb drifts by ``min_slope`` or more toward a neighbour whose curb steps
+    farther than ``curb_tol``, the curb is still read between their centres (:func:`_curb_at`).
     Returns (classes, points just behind a curb, of them bright).
     """
     n = ad.shape[0]
@@ -1356,7 +1428,7 @@ def label_points(ad, h, at_seg, lab, curb_line, present_line, nb_walk, nb_road, 
         g = at_seg[i]
         if g < 0:
             continue
-        curb = _curb_at(curb_line, present_line, g, n_seg, frac[i], curb_tol) if has_frac else curb_line[g]
+        curb = _curb_at(curb_line, present_line, g, n_seg, frac[i], curb_tol, line[g, 1], min_slope) if has_frac else curb_line[g]
         point_curb[i] = curb
         has_curb = present_line[g] and np.isfinite(curb)
         li = lab[i]
