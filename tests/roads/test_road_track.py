@@ -132,3 +132,15 @@ def test_a_dense_noisy_trajectory_and_a_stop():
         assert np.max(np.abs(axis[:, 1] + M[k, 1, 3])) < 0.15  # the road's line (y = 0) in the sensor frame
     near = slice(2000, 4000)
     assert np.max(np.abs(lateral[near] - lateral[2000] - (M[near, 1, 3] - M[2000, 1, 3]))) < 0.15
+
+
+def test_a_swerve_at_the_end_of_the_ride_is_left_out_too():
+    # Within a half-window of the ride's end the centred window has narrowed to a few chords; the
+    # heading there is continued from the full windows instead.
+    x = np.arange(-60.0, 60.0, 0.45)
+    M = _poses(np.column_stack([x, _swerve(x, at=50.0)]))
+    track, lateral = road_track(M)
+    for at in (44.0, 50.0, 54.0):
+        k = int(np.argmin(np.abs(x - at)))
+        assert np.max(np.abs(trajectory_axis(M, M[k], 30.0, track)[:, 1])) < 0.05  # straight through the sensor
+    assert abs(lateral[int(np.argmin(np.abs(x - 50.0)))] - 3.0) < 0.05

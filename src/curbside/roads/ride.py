@@ -148,11 +148,13 @@ def road_track(trajectory: np.ndarray, half_window: float = TRACK_HALF_WINDOW) -
     length = np.hypot(chord[:, 0], chord[:, 1])
     heading = np.unwrap(np.arctan2(chord[:, 1], chord[:, 0]))
     mid = np.concatenate([[0.0], np.cumsum(length)])[:-1] + 0.5 * length  # arc at each chord's middle
-    # Centred windows, narrower near the ride's ends: a one-sided window would lag a curve there.
+    # Centred windows; near the ride's ends they narrow (a one-sided window would lag a curve) and
+    # the heading there is continued from the full windows.
     reach = np.minimum(half_window, np.minimum(mid, mid[-1] - mid))
     lo = np.searchsorted(mid, mid - reach)
     hi = np.maximum(np.searchsorted(mid, mid + reach, side="right"), lo + 1)
     smooth = np.array([_weighted_median(heading[a:b], length[a:b]) for a, b in zip(lo, hi)])
+    smooth = _extend_to_ends(smooth, mid, reach >= half_window, half_window)
     u = np.column_stack([np.cos(smooth), np.sin(smooth)])
     # Each chord's part along the road's course (a sideways chord, the swerve itself, adds no
     # length) and across it.
@@ -168,6 +170,26 @@ def road_track(trajectory: np.ndarray, half_window: float = TRACK_HALF_WINDOW) -
     track[:, :2] = knot_xy[m] + np.sum(offset * um, axis=1)[:, None] * um
     lateral = knot_lat[m] + offset[:, 1] * um[:, 0] - offset[:, 0] * um[:, 1]
     return track, lateral - lateral[0]
+
+
+def _extend_to_ends(heading: np.ndarray, mid: np.ndarray, full: np.ndarray, span: float) -> np.ndarray:
+    """Headings within a half-window of the ride's ends, where the centred window has narrowed to a
+    few chords (and follows a swerve again), continued from the nearest ``span`` metres of full
+    windows by a straight-line fit of heading on arc: a constant curve is continued exactly."""
+    idx = np.flatnonzero(full)
+    if idx.size < 2:
+        return heading
+    out = heading.copy()
+    for near, far in ((idx[0], slice(0, idx[0])), (idx[-1], slice(idx[-1] + 1, heading.size))):
+        if far.start == far.stop:
+            continue
+        fit = idx[np.abs(mid[idx] - mid[near]) <= span]
+        if fit.size >= 2 and np.ptp(mid[fit]) > 0:
+            slope, icept = np.polyfit(mid[fit], heading[fit], 1)
+            out[far] = icept + slope * mid[far]
+        else:
+            out[far] = heading[near]
+    return out
 
 
 def _track_knots(xy: np.ndarray, chord: float) -> np.ndarray:
