@@ -966,11 +966,13 @@ def _label_points(s, d, h, side_of, seg, strip, inside, strip_labels, curb_line,
     # A rough cell a sidewalk run kept (a hedge's base, a cell shared with the road or a parking bay):
     # its points sidewalk only at the level of the run's smooth paving beside it.
     walk_surface = np.empty(0)
+    smooth_cell = np.empty(0, np.bool_)
     if cells is not None:
         from .strips import rough_walk_surface
 
         surface = rough_walk_surface(strip_labels, cells.valid, cells.level, cells.rough, p.roughness_threshold, _WALK)
         walk_surface = np.where(inside, surface.reshape(-1)[np.where(inside, at_seg * K + strip, 0)], np.nan)
+        smooth_cell = inside & (cells.rough.reshape(-1)[np.where(inside, at_seg * K + strip, 0)] <= p.roughness_threshold)
     # A segment that the regularised curb line says has a sidewalk but whose own scan found none
     # because it never saw its road reach the kerb (the sensor's blind circle hides the road there,
     # so the scan starts on the paving): ground behind the curb at its neighbours' sidewalk level,
@@ -996,7 +998,7 @@ def _label_points(s, d, h, side_of, seg, strip, inside, strip_labels, curb_line,
         np.empty(0) if frac is None else np.ascontiguousarray(frac, np.float64), n_seg, CURB_TOLERANCE,
         np.ascontiguousarray(walk_surface, np.float64),
         np.full((strip_labels.shape[0] * n_seg, 2), np.nan) if curb_line_fit is None
-        else np.ascontiguousarray(curb_line_fit, np.float64).reshape(-1, 2), OBLIQUE_SLOPE)
+        else np.ascontiguousarray(curb_line_fit, np.float64).reshape(-1, 2), OBLIQUE_SLOPE, smooth_cell)
     if use_int:
         log.debug("per-point grass rule %s (%.2f of the paving grass-bright)",
                   "on" if n_behind < 20 or n_bright / n_behind < 0.1 else "off", n_bright / max(n_behind, 1))

@@ -627,6 +627,11 @@ END_NONE, END_TERRAIN, END_OBSTACLE = 0, 1, 2
 # 64-beam scan a thinner face band moves which side-road run owns the corner: 0.1 was +0.002 road
 # IoU on the simulated rides but -0.03 to -0.05 on perturbed SemanticKITTI ground).
 FACE_MARGIN = 0.25
+# How far past the end of a sidewalk's band behind an obstacle (``walk_behind_obstacles``, which
+# stops at the first mixed cell: a car's wheel on a parking bay's edge) a point in a smooth cell
+# within a step of the band's extrapolated surface is still that paving, m (SemanticKITTI 00/0:
+# sidewalk IoU 0.741 -> 0.747; rough cells too: 0.758, but lawn at the paving's level came with it).
+BEHIND_REACH = 2.0
 
 
 @njit(cache=True)
@@ -1392,7 +1397,7 @@ def _curb_at(curb_line, present_line, g, n_seg, frac, tol, slope=np.nan, min_slo
 @njit(cache=True)
 def label_points(ad, h, at_seg, lab, curb_line, present_line, nb_walk, nb_road, nb_outer, road_ref, walk_level,
                  min_step, max_curb, face_tol, obstacle, intensity, dark_below, bright_above, grass_rule, behind,
-                 frac, n_seg, curb_tol, paving, line, min_slope):
+                 frac, n_seg, curb_tol, paving, line, min_slope, smooth):
     """Per-point classes from the strip labels (``lab``: each point's strip label, empty strips filled)
     and its (side, segment)'s curb line and levels (flat index ``at_seg``, -1 outside the grid).
 
@@ -1403,7 +1408,9 @@ def label_points(ad, h, at_seg, lab, curb_line, present_line, nb_walk, nb_road, 
     would take the paving just behind the curbs too; then the curb face, and points standing above
     their surface are unclassified. ``behind`` (per (side, segment): from, to, level, slope; NaN =
     none, :func:`walk_behind_obstacles`): other-ground points in that band within half a step of
-    the sidewalk's extrapolated surface are its paving, seen between the legs of what stands on it.
+    the sidewalk's extrapolated surface are its paving, seen between the legs of what stands on it,
+    and up to ``BEHIND_REACH`` past the band's end within a step of it where ``smooth`` (per point,
+    empty = none: its cell is smooth).
     ``frac`` (per point, empty = none): its position along its segment, for the curb line read
     between segment centres (:func:`_curb_at`, ``n_seg`` segments a side, ``curb_tol``).
     ``paving`` (per point, empty = none; NaN off rough sidewalk cells, :func:`rough_walk_surface`):
@@ -1421,6 +1428,7 @@ def label_points(ad, h, at_seg, lab, curb_line, present_line, nb_walk, nb_road, 
     has_int = intensity.shape[0] == n
     has_frac = frac.shape[0] == n
     has_paving = paving.shape[0] == n
+    has_smooth = smooth.shape[0] == n
     n_behind = 0
     n_bright = 0
     point_curb = np.full(n, np.nan)
@@ -1441,8 +1449,11 @@ def label_points(ad, h, at_seg, lab, curb_line, present_line, nb_walk, nb_road, 
         if (has_curb and not r and not w and ad[i] >= curb and ad[i] <= nb_outer[g] and abs(h[i] - lvl) < min_step
                 and h[i] > 0.5 * (lvl + nb_road[g])):
             w = True
-        if (not r and not w and li == 3 and ad[i] > behind[g, 0] and ad[i] <= behind[g, 1]
-                and abs(h[i] - behind[g, 2] - behind[g, 3] * (ad[i] - behind[g, 0])) < 0.5 * min_step):
+        # Past the band's end only in a smooth cell: rough ground there is terrain (a lawn) at its level.
+        past = ad[i] > behind[g, 1]
+        if (not r and not w and li == 3 and ad[i] > behind[g, 0] and ad[i] <= behind[g, 1] + BEHIND_REACH
+                and (not past or (has_smooth and smooth[i]))
+                and abs(h[i] - behind[g, 2] - behind[g, 3] * (ad[i] - behind[g, 0])) < (1.0 if past else 0.5) * min_step):
             w = True
             on_paving[i] = True
         road[i] = r
