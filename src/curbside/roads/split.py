@@ -50,7 +50,7 @@ GROUND_FAMILY = (classes.GROUND, classes.ROAD, classes.SIDEWALK, classes.CURB)
 _IS_GROUND_FAMILY = np.isin(np.arange(256), GROUND_FAMILY)  # lookup by uint8 class code
 INTENSITY_NOISE_MAX = 0.10
 # Neighbouring segments' curbs closer than this are one kerb (read between them), farther apart a
-# change of the road's edge (as in _own_curbs and _consistent_curb_runs), m.
+# change of the road's edge; also how far a segment's curb may lie off the fitted curb line, m.
 CURB_TOLERANCE = 0.4
 # A segment's kerb fitted as a line along it (strips.curb_lines): points within LINE_REACH of its
 # curb, edges in LINE_BINS pieces of its length, none off the line by LINE_RESIDUAL. Where it drifts
@@ -514,9 +514,9 @@ def _split_axis(cloud: Cloud, ground_mask, params: RoadParams, axis, frame: _Fra
     found = seen & (curb_k >= 0) & ~after_gap
     seg_road_ref[found] = road_ref[found]
     seg_curb_height[found] = walk_level[found] - road_ref[found]
+    face_middle = road_ref + 0.5 * (walk_level - road_ref)  # the height that parts a kerb's foot from its top
     seg_curb[found] = refine_curbs(stats.starts, stats.order, stats.sorted_h, ad, np.flatnonzero(found) * n_strip,
-                                   np.maximum(face_k[found], 0), road_ref[found] + 0.5 * (walk_level[found] - road_ref[found]),
-                                   p.strip_width)
+                                   np.maximum(face_k[found], 0), face_middle[found], p.strip_width)
 
     sides: dict[str, SideResult] = {}
     curb_line = np.full((2, n_seg), np.nan)
@@ -535,7 +535,7 @@ def _split_axis(cloud: Cloud, ground_mask, params: RoadParams, axis, frame: _Fra
             curb = seg_curb[side].copy()
             if curve is not None:
                 fitted = np.polyval(curve, seg_centers)
-                bad = (~np.isfinite(curb) | (np.abs(curb - fitted) > 0.4)) & ~_consistent_curb_runs(curb)
+                bad = (~np.isfinite(curb) | (np.abs(curb - fitted) > CURB_TOLERANCE)) & ~_consistent_curb_runs(curb)
                 if side_road:
                     curb = _side_road_curbs(curb, fitted, bad & present)
                 else:
@@ -577,7 +577,7 @@ def _split_axis(cloud: Cloud, ground_mask, params: RoadParams, axis, frame: _Fra
     if fit.size:
         seg_line.reshape(-1, 2)[fit] = curb_lines(
             stats.starts, stats.order, stats.sorted_h, ad, frac, fit * n_strip, n_strip,
-            (road_ref + 0.5 * (walk_level - road_ref)).reshape(-1)[fit], seg_curb.reshape(-1)[fit], p.strip_width,
+            face_middle.reshape(-1)[fit], seg_curb.reshape(-1)[fit], p.strip_width,
             LINE_REACH, LINE_BINS, LINE_RESIDUAL)
     lab_pts = _label_points(s, d, h, side_of, seg, strip, inside, strip_labels, curb_line, present_line,
                             seg_road_ref, seg_walk_level, p, inten if materials is not None else None, materials, behind,
@@ -665,7 +665,7 @@ def _vegetation_params(p: RoadParams) -> RoadParams:
     return replace(p, road_intensity_ratio=2.0 * p.road_intensity_ratio)
 
 
-def _own_curbs(raw: np.ndarray, line: np.ndarray, present: np.ndarray, tolerance: float = 0.4) -> np.ndarray:
+def _own_curbs(raw: np.ndarray, line: np.ndarray, present: np.ndarray, tolerance: float = CURB_TOLERANCE) -> np.ndarray:
     """Per segment, the curb a ride's fusion takes: the segment's own where a neighbouring segment's
     own agrees with it (within ``tolerance``), else the frame's regularised line. The line's fit
     smooths over a narrowing the frame sees in only two or three segments ahead, where the fusion
@@ -807,7 +807,7 @@ def _smooth_presence(present: np.ndarray) -> np.ndarray:
     return out
 
 
-def _consistent_curb_runs(curb: np.ndarray, min_run: int = 3, tolerance: float = 0.4) -> np.ndarray:
+def _consistent_curb_runs(curb: np.ndarray, min_run: int = 3, tolerance: float = CURB_TOLERANCE) -> np.ndarray:
     """Segments whose own curb agrees (within ``tolerance``) with its neighbours' over a run of at least
     ``min_run`` consecutive segments.
 
@@ -839,7 +839,8 @@ def _consistent_curb_runs(curb: np.ndarray, min_run: int = 3, tolerance: float =
     return out
 
 
-def _side_road_curbs(curb: np.ndarray, fitted: np.ndarray, replace: np.ndarray, tolerance: float = 0.4) -> np.ndarray:
+def _side_road_curbs(curb: np.ndarray, fitted: np.ndarray, replace: np.ndarray,
+                     tolerance: float = CURB_TOLERANCE) -> np.ndarray:
     """A side road's curbs: the ``replace`` segments take the fitted line, except that one whose own
     curb lies outside the line keeps it up to ``tolerance`` beyond the line (the line moves it in to
     the edge of its tolerance, not onto the line).
@@ -962,7 +963,8 @@ def _label_points(s, d, h, side_of, seg, strip, inside, strip_labels, curb_line,
     # Each point inside reads its (side, segment)'s values through one flat index.
     at_seg = np.where(inside, side_of * n_seg + seg, -1)
     # Empty cells take the label of the nearest labelled strip outward-first in their segment.
-    lab = _fill_empty(strip_labels).reshape(-1)[np.where(inside, at_seg * K + strip, 0)]
+    cell_of = np.where(inside, at_seg * K + strip, 0)  # each point's flat cell (0 outside: masked by at_seg)
+    lab = _fill_empty(strip_labels).reshape(-1)[cell_of]
     # A rough cell a sidewalk run kept (a hedge's base, a cell shared with the road or a parking bay):
     # its points sidewalk only at the level of the run's smooth paving beside it.
     walk_surface = np.empty(0)
@@ -971,8 +973,8 @@ def _label_points(s, d, h, side_of, seg, strip, inside, strip_labels, curb_line,
         from .strips import rough_walk_surface
 
         surface = rough_walk_surface(strip_labels, cells.valid, cells.level, cells.rough, p.roughness_threshold, _WALK)
-        walk_surface = np.where(inside, surface.reshape(-1)[np.where(inside, at_seg * K + strip, 0)], np.nan)
-        smooth_cell = inside & (cells.rough.reshape(-1)[np.where(inside, at_seg * K + strip, 0)] <= p.roughness_threshold)
+        walk_surface = np.where(inside, surface.reshape(-1)[cell_of], np.nan)
+        smooth_cell = inside & (cells.rough.reshape(-1)[cell_of] <= p.roughness_threshold)
     # A segment that the regularised curb line says has a sidewalk but whose own scan found none
     # because it never saw its road reach the kerb (the sensor's blind circle hides the road there,
     # so the scan starts on the paving): ground behind the curb at its neighbours' sidewalk level,

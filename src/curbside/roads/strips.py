@@ -1012,6 +1012,14 @@ def _quantile_sorted(v, q):
 
 
 @njit(cache=True)
+def _kerb_edge(low, n_low, high, n_high):
+    """Midway between the 95th percentile lateral distance of the ``n_low`` points below a kerb's
+    middle height and the 5th of the ``n_high`` at or above it (each ring crosses the step at its own
+    place, so the pair brackets the face)."""
+    return 0.5 * (_quantile_sorted(np.sort(low[:n_low]), 0.95) + _quantile_sorted(np.sort(high[:n_high]), 0.05))
+
+
+@njit(cache=True)
 def refine_curbs(starts, order, sorted_h, ad, base, face_k, threshold, width):
     """Curb position per found segment (``split._refine_curb``'s rule): in strips k-1..k of the cell row
     starting at flat cell ``base``, midway between the 95th percentile lateral distance of the points
@@ -1038,7 +1046,7 @@ def refine_curbs(starts, order, sorted_h, ad, base, face_k, threshold, width):
         if n_low < 3 or n_high < 3:
             out[i] = k * width + 0.5 * width
             continue
-        edge = 0.5 * (_quantile_sorted(np.sort(low[:n_low]), 0.95) + _quantile_sorted(np.sort(high[:n_high]), 0.05))
+        edge = _kerb_edge(low, n_low, high, n_high)
         out[i] = min(max(edge, max(k - 1, 0) * width), (k + 1) * width)
     return out
 
@@ -1088,8 +1096,7 @@ def curb_lines(starts, order, sorted_h, ad, frac, base, n_strip, threshold, curb
             if n_low[q] < 3 or n_high[q] < 3:
                 continue
             xs[nv] = (q + 0.5) / n_bins - 0.5
-            ys[nv] = 0.5 * (_quantile_sorted(np.sort(low[q, :n_low[q]]), 0.95)
-                            + _quantile_sorted(np.sort(high[q, :n_high[q]]), 0.05))
+            ys[nv] = _kerb_edge(low[q], n_low[q], high[q], n_high[q])
             nv += 1
         if nv < max(n_bins - 1, 2):
             continue
