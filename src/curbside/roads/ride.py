@@ -132,7 +132,7 @@ def road_track(trajectory: np.ndarray, half_window: float = TRACK_HALF_WINDOW) -
     within ``half_window`` metres (weighted by length). The median passes a monotone change of
     heading (a curve, a corner) unchanged and drops an excursion that goes out and comes back within
     less than half the window. A pose lies on the course at its knot's point plus its offset from
-    that knot along the chord's heading. Only the local shape is used (:func:`trajectory_axis`
+    that knot along the chord's heading. Only the local shape is used (:meth:`RoadAxes.axis`
     anchors it at each frame's own pose), so its slow drift from the trajectory over a long ride
     does not matter.
 
@@ -209,21 +209,45 @@ def track_arc(track: np.ndarray) -> np.ndarray:
     return np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(track[:, :2], axis=0), axis=1))])
 
 
+class RoadAxes:
+    """Each frame's axis from one trajectory (F,4,4) and, optionally, its :func:`road_track`: the
+    distance along it and the nearest-pose lookup are made once per ride, not once per frame (with
+    a 100 Hz trajectory that was some 5 ms a frame, half a split)."""
+
+    def __init__(self, trajectory: np.ndarray, track: np.ndarray | None = None):
+        from scipy.spatial import cKDTree
+
+        self.pos = np.asarray(trajectory)[:, :3, 3]
+        self.track = track
+        self.arc = track_arc(self.pos if track is None else track)  # non-decreasing
+        self.tree = cKDTree(self.pos[:, :2]) if len(self.pos) else None
+
+    def nearest(self, pose: np.ndarray) -> int:
+        """Index of the trajectory pose nearest ``pose`` (horizontally)."""
+        return int(self.tree.query(pose[:2, 3])[1])
+
+    def axis(self, pose: np.ndarray, reach: float) -> np.ndarray | None:
+        """The trajectory within ``reach`` metres (along it) of ``pose``, in that pose's sensor frame (M,2).
+
+        With a track the axis has the track's shape, laid through the trajectory point nearest the
+        pose: parallel to the road through a swerve."""
+        if self.tree is None:
+            return None
+        i = self.nearest(pose)
+        lo = int(np.searchsorted(self.arc, self.arc[i] - reach, side="left"))
+        hi = int(np.searchsorted(self.arc, self.arc[i] + reach, side="right"))
+        if hi - lo < 2 or self.arc[hi - 1] - self.arc[lo] < 1.0:
+            return None
+        near = slice(lo, hi)
+        points = self.pos[near] if self.track is None else self.pos[i] + self.track[near] - self.track[i]
+        local = (points - pose[:3, 3]) @ pose[:3, :3]
+        return local[:, :2]
+
+
 def trajectory_axis(trajectory: np.ndarray, pose: np.ndarray, reach: float,
                     track: np.ndarray | None = None) -> np.ndarray | None:
-    """The trajectory (F,4,4) within ``reach`` metres (along it) of ``pose``, in that pose's sensor frame (M,2).
-
-    With ``track`` (:func:`road_track` of the trajectory) the axis has the track's shape, laid
-    through the trajectory point nearest the pose: parallel to the road through a swerve."""
-    pos = trajectory[:, :3, 3]
-    arc = track_arc(pos if track is None else track)
-    i = int(np.argmin(np.linalg.norm(pos[:, :2] - pose[:2, 3], axis=1)))
-    near = np.abs(arc - arc[i]) <= reach
-    if near.sum() < 2 or np.ptp(arc[near]) < 1.0:
-        return None
-    points = pos[near] if track is None else pos[i] + track[near] - track[i]
-    local = (points - pose[:3, 3]) @ pose[:3, :3]
-    return local[:, :2]
+    """:meth:`RoadAxes.axis` for one pose (a ride makes one :class:`RoadAxes` for all its frames)."""
+    return RoadAxes(trajectory, track).axis(pose, reach)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -350,6 +374,7 @@ def process_frames(frames: Iterable[tuple[str, Cloud]], ground: Callable[[Cloud]
     from ..progress import progress
 
     track = road_track(poses.matrices)[0] if poses is not None else None
+    axes = RoadAxes(poses.matrices, track) if poses is not None else None
 
     if workers > 1 and not isinstance(ground, str):
         raise DataError("a process pool needs the ground method by name (csf, smrf, column), not a function")
@@ -369,7 +394,7 @@ def process_frames(frames: Iterable[tuple[str, Cloud]], ground: Callable[[Cloud]
                     if not np.isfinite(t):
                         raise DataError(f"frame {name} has no time and the trajectory has no frame ids: cannot match the poses")
                     pose = poses.for_frames(1, times=np.array([t]))[0]
-            axis = trajectory_axis(poses.matrices, pose, params.max_along + 10.0, track) if pose is not None else None
+            axis = axes.axis(pose, params.max_along + 10.0) if pose is not None else None
             yield (name, i, cloud, pose), (cloud, ground, params, axis)
 
     with closing(_in_order(_split_job, jobs(), workers)) as done:
@@ -405,8 +430,8 @@ def relabel_frames(result: RideResult, out_dir: Path, params: RoadParams,
     from .ride_labels import walk_bands
 
     bands = walk_bands(result)
-    trajectory, track = _ride_track(result)
-    jobs = ((rec, (out_dir / f"{rec.name}.laz", rec.pose, trajectory_axis(trajectory, rec.pose, params.max_along + 10.0, track),
+    axes = RoadAxes(*_ride_track(result))
+    jobs = ((rec, (out_dir / f"{rec.name}.laz", rec.pose, axes.axis(rec.pose, params.max_along + 10.0),
                    rec.arc, result.arc, bands, params, result.lateral, lateral))
             for rec, lateral in zip(progress(result.frames, total=len(result.frames), description="curbs onto frames"),
                                     result.lateral if result.lateral is not None else np.zeros(len(result.frames))))
@@ -689,20 +714,16 @@ def _left_normals(result: RideResult, reach: float = 1.0) -> np.ndarray:
     and draws hooks in the line. Frames without a pose (or a ride too short) fall back to their
     heading.
     """
-    from scipy.spatial import cKDTree
-
     n = len(result.frames)
     out = np.zeros((n, 3))
-    trajectory, track = _ride_track(result)
-    if len(trajectory) >= 2:
-        arc = track_arc(track)
-        tree = cKDTree(trajectory[:, :2, 3])
+    axes = RoadAxes(*_ride_track(result))
+    arc, track = axes.arc, axes.track
     for i, r in enumerate(result.frames):
         if r.pose is None:
             continue
         t = np.full(2, np.nan)
-        if len(trajectory) >= 2:
-            k = int(tree.query(r.pose[:2, 3])[1])
+        if len(arc) >= 2:
+            k = axes.nearest(r.pose)
             lo = int(np.searchsorted(arc, arc[k] - reach))
             hi = min(int(np.searchsorted(arc, arc[k] + reach, side="right")) - 1, len(arc) - 1)
             if hi > lo:
