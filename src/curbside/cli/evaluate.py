@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import importlib
 
-TASKS = ["ground", "roads", "objects"]
+TASKS = ["ground", "roads", "objects", "harmonise", "detection", "tracking"]
 
 
 def add_parser(sub) -> None:

@@ -14,7 +14,8 @@ import sys
 from .. import __version__
 from ..errors import CurbsideError
 
-COMMANDS = ["info", "convert", "simulate", "ground", "roads", "objects", "evaluate", "demo"]
+COMMANDS = ["info", "convert", "simulate", "ground", "roads", "objects", "markings", "register", "harmonise", "dtm",
+            "detect", "track", "monitor", "evaluate", "demo"]
 
 
 class _Parser(argparse.ArgumentParser):
