@@ -1,0 +1,223 @@
+"""Tracking evaluation: CLEAR MOT (MOTA, MOTP, ID switches) and IDF1 with motmetrics, HOTA with
+TrackEval, on bird's-eye centre distance (a match within ``max_distance``, 2 m); the issue's
+real-motion protocol (KITTI tracking labels turned into noisy detections); simulated UAV truth.
+
+Frames are scored per class: truth boxes of the class against reported boxes of the class.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from .. import params as _params
+from ..errors import DataError, InputFileError
+from ..io.kitti_tracking import TrackingTable, camera_to_tracker, table_from_boxes
+
+EVAL_CLASSES = ("Car", "Pedestrian")
+
+
+# -- noisy detections from truth (the issue's real-motion protocol) ----------------------------------
+@dataclass(frozen=True)
+class NoiseProtocol:
+    """Truth boxes -> detections: the issue's protocol (camera frame: x, z ground plane, y down)."""
+
+    sigma_xz: float = field(default=0.2, metadata={"help": "position noise in x and z, m", "range": (0.0, 10.0), "strict_lower": False})
+    sigma_y: float = field(default=0.05, metadata={"help": "position noise in y (vertical), m", "range": (0.0, 10.0), "strict_lower": False})
+    size: float = field(default=0.03, metadata={"help": "relative size noise (1 sigma)", "range": (0.0, 1.0), "strict_lower": False})
+    heading: float = field(default=0.1, metadata={"help": "heading noise, rad", "range": (0.0, 3.2), "strict_lower": False})
+    miss: float = field(default=0.15, metadata={"help": "fraction of boxes missed", "range": (0.0, 1.0), "strict_lower": False})
+    fp_rate: float = field(default=0.5, metadata={"help": "false positives per frame (Poisson mean)", "range": (0.0, 100.0), "strict_lower": False})
+    fp_x: tuple = (-20.0, 20.0)
+    fp_z: tuple = (5.0, 50.0)
+    fp_car: float = field(default=0.7, metadata={"help": "share of false positives that are cars", "range": (0.0, 1.0), "strict_lower": False})
+    score_true: tuple = (0.4, 1.0)
+    score_false: tuple = (0.1, 0.6)
+
+    def __post_init__(self):
+        _params.validate(self)
+
+
+# typical KITTI sizes (h, w, l) for false positives
+_FP_SIZE = {"Car": (1.53, 1.63, 3.88), "Pedestrian": (1.76, 0.66, 0.84)}
+
+
+def noisy_detections(truth: TrackingTable, seed: int, protocol: NoiseProtocol | None = None,
+                     classes=EVAL_CLASSES, n_frames: int | None = None) -> TrackingTable:
+    """Detections from truth boxes of ``classes``, ids removed (-1), with the protocol's noise,
+    misses, false positives and scores; frames 0 .. ``n_frames`` - 1 (default: the truth's)."""
+    p = protocol or NoiseProtocol()
+    rng = np.random.default_rng(seed)
+    t = truth.subset(np.isin(truth.type.astype(str), classes))
+    n_frames = n_frames or (int(truth.frame.max()) + 1 if len(truth) else 0)
+    keep = rng.random(len(t)) >= p.miss
+    t = t.subset(keep)
+    v = t.values.copy()
+    n = len(t)
+    v[:, 10] += rng.normal(0, p.sigma_xz, n)
+    v[:, 11] += rng.normal(0, p.sigma_y, n)
+    v[:, 12] += rng.normal(0, p.sigma_xz, n)
+    v[:, 7:10] *= 1.0 + rng.normal(0, p.size, (n, 3))
+    v[:, 13] = (v[:, 13] + rng.normal(0, p.heading, n) + np.pi) % (2 * np.pi) - np.pi
+    score = rng.uniform(*p.score_true, n)
+    ground_y = float(np.median(v[:, 11])) if n else 1.7
+    counts = rng.poisson(p.fp_rate, n_frames)
+    m = int(counts.sum())
+    fp_frame = np.repeat(np.arange(n_frames), counts)
+    fp_type = np.where(rng.random(m) < p.fp_car, "Car", "Pedestrian").astype(object)
+    hwl = np.array([_FP_SIZE[c] for c in fp_type]).reshape(-1, 3) * (1.0 + rng.normal(0, 0.08, (m, 3)))
+    fp_vals = np.zeros((m, 14))
+    fp_vals[:, 2] = -10.0
+    fp_vals[:, 7:10] = hwl
+    fp_vals[:, 10] = rng.uniform(*p.fp_x, m)
+    fp_vals[:, 11] = ground_y + rng.normal(0, 0.1, m)
+    fp_vals[:, 12] = rng.uniform(*p.fp_z, m)
+    fp_vals[:, 13] = rng.uniform(-np.pi, np.pi, m)
+    frame = np.concatenate([t.frame, fp_frame])
+    order = np.argsort(frame, kind="stable")
+    return TrackingTable(frame[order], -np.ones(len(frame), np.int64),
+                         np.concatenate([t.type, fp_type])[order], np.vstack([v, fp_vals])[order],
+                         np.concatenate([score, rng.uniform(*p.score_false, m)])[order], f"{truth.source} + noise seed {seed}",
+                         n_frames)
+
+
+# -- metrics ------------------------------------------------------------------------------------------
+def _frame_arrays(table: TrackingTable, cls: str, n_frames: int):
+    """Per frame: (ids, ground-plane centres (m, 2)) of boxes of class ``cls``."""
+    t = table.subset(table.type.astype(str) == cls)
+    xy = camera_to_tracker(t.values[:, 10:13], t.values[:, 7:10], t.values[:, 13])[:, :2]
+    starts = np.searchsorted(t.frame, np.arange(n_frames + 1))
+    return [(t.track_id[starts[f]:starts[f + 1]], xy[starts[f]:starts[f + 1]]) for f in range(n_frames)]
+
+
+def _distances(a, b) -> np.ndarray:
+    return np.hypot(a[:, None, 0] - b[None, :, 0], a[:, None, 1] - b[None, :, 1])
+
+
+def accumulate(truth: TrackingTable, hyp: TrackingTable, cls: str, max_distance: float = 2.0, n_frames: int | None = None):
+    """A motmetrics accumulator of one sequence and class (distances beyond ``max_distance`` cannot match)."""
+    import motmetrics as mm
+
+    n = n_frames or int(max(truth.frame.max() if len(truth) else -1, hyp.frame.max() if len(hyp) else -1)) + 1
+    acc = mm.MOTAccumulator(auto_id=True)
+    for (gid, gxy), (hid, hxy) in zip(_frame_arrays(truth, cls, n), _frame_arrays(hyp, cls, n)):
+        d = _distances(gxy, hxy)
+        d[d > max_distance] = np.nan
+        acc.update(gid.tolist(), hid.tolist(), d)
+    return acc
+
+
+def hota_sequence(truth: TrackingTable, hyp: TrackingTable, cls: str, max_distance: float = 2.0, n_frames: int | None = None) -> dict:
+    """TrackEval's HOTA of one sequence and class, similarity ``max(0, 1 - d / max_distance)``."""
+    from trackeval.metrics import HOTA
+
+    n = n_frames or int(max(truth.frame.max() if len(truth) else -1, hyp.frame.max() if len(hyp) else -1)) + 1
+    gt, tr = _frame_arrays(truth, cls, n), _frame_arrays(hyp, cls, n)
+    gmap = {v: k for k, v in enumerate(np.unique(np.concatenate([g[0] for g in gt] + [np.empty(0, np.int64)])))}
+    tmap = {v: k for k, v in enumerate(np.unique(np.concatenate([h[0] for h in tr] + [np.empty(0, np.int64)])))}
+    data = {
+        "num_gt_dets": sum(len(g[0]) for g in gt), "num_tracker_dets": sum(len(h[0]) for h in tr),
+        "num_gt_ids": len(gmap), "num_tracker_ids": len(tmap),
+        "gt_ids": [np.array([gmap[i] for i in g[0]], dtype=int) for g in gt],
+        "tracker_ids": [np.array([tmap[i] for i in h[0]], dtype=int) for h in tr],
+        "similarity_scores": [np.clip(1.0 - _distances(g[1], h[1]) / max_distance, 0.0, 1.0) for g, h in zip(gt, tr)],
+    }
+    return HOTA().eval_sequence(data)
+
+
+def score_sequences(pairs, cls: str, max_distance: float = 2.0) -> dict:
+    """CLEAR MOT, IDF1 and HOTA of a class over sequences: ``pairs`` of (truth, hyp, n_frames)."""
+    import motmetrics as mm
+    from trackeval.metrics import HOTA
+
+    accs, hotas = [], []
+    for truth, hyp, n in pairs:
+        if not np.any(truth.type.astype(str) == cls):
+            continue
+        accs.append(accumulate(truth, hyp, cls, max_distance, n))
+        hotas.append(hota_sequence(truth, hyp, cls, max_distance, n))
+    if not accs:
+        return {"sequences": 0}
+    mh = mm.metrics.create()
+    names = [f"s{k}" for k in range(len(accs))]
+    summary = mh.compute_many(accs, names=names, generate_overall=True,
+                              metrics=["mota", "motp", "num_switches", "idf1", "num_false_positives", "num_misses", "num_objects",
+                                       "num_unique_objects"])
+    row = summary.loc["OVERALL"]
+    hota = HOTA().combine_sequences(dict(zip(names, hotas)))
+    return {"sequences": len(accs), "MOTA": float(row["mota"]), "MOTP_m": float(row["motp"]), "IDSW": int(row["num_switches"]),
+            "IDF1": float(row["idf1"]), "FP": int(row["num_false_positives"]), "FN": int(row["num_misses"]),
+            "GT": int(row["num_objects"]), "GT_tracks": int(row["num_unique_objects"]),
+            "HOTA": float(np.mean(hota["HOTA"])), "DetA": float(np.mean(hota["DetA"])), "AssA": float(np.mean(hota["AssA"]))}
+
+
+def quick_mota(truth: TrackingTable, hyp: TrackingTable, cls: str, max_distance: float = 2.0, n_frames: int | None = None):
+    """(misses, false positives, ID switches, truth boxes) by the CLEAR MOT rules (Bernardin & Stiefelhagen
+    2008), with no per-frame bookkeeping: the same counts as motmetrics (tests check it), fast enough
+    to tune the tracker on."""
+    from scipy.optimize import linear_sum_assignment
+
+    n = n_frames or int(max(truth.frame.max() if len(truth) else -1, hyp.frame.max() if len(hyp) else -1)) + 1
+    last: dict[int, int] = {}  # truth id -> hypothesis id it was last matched to
+    fn = fp = sw = gt_total = 0
+    for (gid, gxy), (hid, hxy) in zip(_frame_arrays(truth, cls, n), _frame_arrays(hyp, cls, n)):
+        gt_total += len(gid)
+        d = _distances(gxy, hxy)
+        ok = d <= max_distance
+        matched_g, matched_h = set(), set()
+        pos = {int(h): j for j, h in enumerate(hid)}
+        for i, g in enumerate(gid):  # keep last frame's pairs that are still close
+            j = pos.get(last.get(int(g), -10**9))
+            if j is not None and ok[i, j] and j not in matched_h:
+                matched_g.add(i)
+                matched_h.add(j)
+        free_g = [i for i in range(len(gid)) if i not in matched_g]
+        free_h = [j for j in range(len(hid)) if j not in matched_h]
+        if free_g and free_h:
+            sub = d[np.ix_(free_g, free_h)]
+            r, c = linear_sum_assignment(np.where(sub <= max_distance, sub, 1e9))
+            for a, b in zip(r, c):
+                if sub[a, b] <= max_distance:
+                    i, j = free_g[a], free_h[b]
+                    g, h = int(gid[i]), int(hid[j])
+                    if g in last and last[g] != h:
+                        sw += 1
+                    matched_g.add(i)
+                    matched_h.add(j)
+                    last[g] = h
+        fn += len(gid) - len(matched_g)
+        fp += len(hid) - len(matched_h)
+    return fn, fp, sw, gt_total
+
+
+# -- tables of tracker output ---------------------------------------------------------------------------
+def records_table(records, source: str = "") -> TrackingTable:
+    """Tracker records as a KITTI tracking table (camera frame)."""
+    if not records:
+        return table_from_boxes(np.empty(0), np.empty(0), np.empty(0, dtype=object), np.empty((0, 7)), np.empty(0), source)
+    return table_from_boxes([r.frame for r in records], [r.track_id for r in records], [r.cls for r in records],
+                            np.array([r.box for r in records]), [r.score for r in records], source)
+
+
+def read_uav_truth(folder) -> TrackingTable:
+    """Truth tracks of a ``curbside simulate uav`` folder (tracks.csv, sensor-frame boxes) as a KITTI
+    tracking table in the camera axes of its calib.txt (the simulator's fixed axis swap)."""
+    import csv
+
+    path = Path(folder) / "tracks.csv"
+    if not path.is_file():
+        raise InputFileError(f"{folder}: no tracks.csv; give a `curbside simulate uav` output folder")
+    with open(path, newline="", encoding="utf-8") as fh:
+        rows = list(csv.DictReader(fh))
+    if not rows:
+        return table_from_boxes(np.empty(0), np.empty(0), np.empty(0, dtype=object), np.empty((0, 7)), None, str(path))
+    try:
+        boxes = np.array([[float(r[k]) for k in ("sensor_x", "sensor_y", "sensor_z", "sensor_yaw", "length", "width", "height")] for r in rows])
+        frame = np.array([int(r["frame"]) for r in rows])
+        ids = np.array([int(r["track_id"]) for r in rows])
+    except (KeyError, ValueError) as exc:
+        raise DataError(f"{path}: not a UAV tracks.csv ({exc})") from None
+    order = np.argsort(frame, kind="stable")
+    return table_from_boxes(frame[order], ids[order], np.array([r["class"] for r in rows], dtype=object)[order], boxes[order],
+                            None, str(path))

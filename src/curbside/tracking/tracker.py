@@ -1,0 +1,236 @@
+"""Multi-object box tracker: batched filters, gated Hungarian assignment, birth, confirmation,
+coasting and deletion (seed paper 003, section IV: Munkres assignment on a t x d cost matrix).
+
+All live tracks are held in arrays (state, covariance, counters) and advanced together by one of
+the filters in :mod:`curbside.tracking.filters`. Per frame:
+
+1. predict every track to the frame time;
+2. cost matrix tracks x detections, bird's-eye centre distance (or 1 - BEV IoU), infinite across
+   classes and beyond the class's gate; Hungarian assignment (scipy) on it;
+3. update the matched tracks; unmatched tracks coast (their prediction stands) and are deleted
+   after ``max_age`` frames without a detection (tentative ones after ``max_age_tentative``);
+4. unmatched detections scoring at least ``birth_score`` start tentative tracks, confirmed after
+   ``min_hits`` detections; only confirmed tracks are reported, and with ``backfill`` a track's
+   tentative frames are reported once it is confirmed (offline use), plus up to ``output_coast``
+   predicted frames after its last detection.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.optimize import linear_sum_assignment
+
+from .. import params as _params
+from ..errors import DataError, ParameterError
+from .filters import FilterParams, make_filter
+
+PEDESTRIAN_CLASSES = ("Pedestrian", "Person_sitting", "Person")
+_FAR = 1e9
+
+
+@dataclass(frozen=True)
+class TrackerParams:
+    """Track management and assignment (seed paper 003's UKF tracker with Hungarian matching)."""
+
+    filter: str = field(default="ukf", metadata={"help": "motion filter: ukf (13-D, paper), ekf (13-D) or kf (10-D constant velocity, AB3DMOT)"})
+    cost: str = field(default="distance", metadata={"help": "assignment cost: distance (bird's-eye centre distance) or iou (1 - BEV IoU)"})
+    gate_car: float = field(default=2.0, metadata={"help": "largest centre distance for a match, vehicles and other classes, m", "range": (0, 50.0)})
+    gate_pedestrian: float = field(default=1.0, metadata={"help": "largest centre distance for a match, pedestrians, m", "range": (0, 50.0)})
+    min_iou: float = field(default=0.01, metadata={"help": "smallest BEV IoU for a match with --cost iou", "range": (0, 1.0)})
+    min_hits: int = field(default=3, metadata={"help": "detections before a track is confirmed (reported)", "range": (1, 100)})
+    max_age: int = field(default=3, metadata={"help": "frames a confirmed track coasts without a detection before it is deleted", "range": (0, 1000), "strict_lower": False})
+    max_age_tentative: int = field(default=1, metadata={"help": "frames a tentative track may miss before it is deleted", "range": (0, 100), "strict_lower": False})
+    output_coast: int = field(default=2, metadata={"help": "coasted (predicted) frames still reported after a track's last detection", "range": (0, 1000), "strict_lower": False})
+    birth_score: float = field(default=0.5, metadata={"help": "smallest detection score that starts a track (any score may update one)", "range": (0.0, 1.0), "strict_lower": False})
+    backfill: bool = field(default=True, metadata={"help": "report a confirmed track's tentative frames too (offline tracking)"})
+    frame_period: float = field(default=0.1, metadata={"help": "seconds between frames (KITTI and the UAV simulator: 10 Hz)", "range": (0, 100.0)})
+
+    def __post_init__(self):
+        _params.validate(self)
+        if self.filter not in ("ukf", "ekf", "kf"):
+            raise ParameterError(f"TrackerParams.filter = {self.filter!r}; use ukf, ekf or kf")
+        if self.cost not in ("distance", "iou"):
+            raise ParameterError(f"TrackerParams.cost = {self.cost!r}; use distance or iou")
+        if self.output_coast > self.max_age:
+            raise ParameterError(f"TrackerParams.output_coast = {self.output_coast} is out of range: must be <= max_age ({self.max_age})")
+
+
+@dataclass
+class TrackRecord:
+    """One reported box of one track: frame, id, class, box (x y z theta l w h), velocity, score."""
+
+    frame: int
+    track_id: int
+    cls: str
+    box: np.ndarray
+    velocity: np.ndarray
+    score: float
+    detected: bool
+
+
+def assign(cost, gate) -> tuple[np.ndarray, np.ndarray]:
+    """Hungarian assignment (scipy) on ``cost`` (t, d); pairs whose cost exceeds ``gate`` (scalar or
+    per-row) or is infinite are dropped. Returns matched (rows, cols)."""
+    if cost.size == 0:
+        return np.empty(0, int), np.empty(0, int)
+    gate = np.broadcast_to(np.asarray(gate, dtype=np.float64).reshape(-1, 1), cost.shape)
+    allowed = np.isfinite(cost) & (cost <= gate)
+    rows, cols = linear_sum_assignment(np.where(allowed, cost, _FAR))
+    keep = allowed[rows, cols]
+    return rows[keep], cols[keep]
+
+
+class Tracker:
+    """Online multi-object tracker; feed frames in order with :meth:`step`, read :attr:`records`."""
+
+    def __init__(self, params: TrackerParams | None = None, filter_params: FilterParams | None = None):
+        self.params = params or TrackerParams()
+        self.filter = make_filter(self.params.filter, filter_params)
+        d = self.filter.dim_x
+        self.x = np.zeros((0, d))
+        self.P = np.zeros((0, d, d))
+        self.cls = np.zeros(0, dtype=np.int64)
+        self.hits = np.zeros(0, dtype=np.int64)
+        self.misses = np.zeros(0, dtype=np.int64)
+        self.out_id = np.zeros(0, dtype=np.int64)  # -1 while tentative
+        self.score_sum = np.zeros(0)
+        self.pending: dict[int, list[TrackRecord]] = {}  # tentative tracks' frames, by internal key
+        self.key = np.zeros(0, dtype=np.int64)
+        self._class_names: list[str] = []
+        self._class_gate: list[float] = []
+        self._next_key = 0
+        self._next_id = 1
+        self.last_frame: int | None = None
+        self.records: list[TrackRecord] = []
+
+    def _class_codes(self, names) -> np.ndarray:
+        codes = np.empty(len(names), dtype=np.int64)
+        for k, name in enumerate(names):
+            if name not in self._class_names:
+                self._class_names.append(name)
+                self._class_gate.append(self.params.gate_pedestrian if name in PEDESTRIAN_CLASSES else self.params.gate_car)
+            codes[k] = self._class_names.index(name)
+        return codes
+
+    def _cost(self, boxes, det_cls) -> tuple[np.ndarray, np.ndarray]:
+        pred = self.filter.boxes(self.x)
+        if self.params.cost == "distance":
+            cost = np.hypot(pred[:, None, 0] - boxes[None, :, 0], pred[:, None, 1] - boxes[None, :, 1])
+            gate = np.asarray(self._class_gate)[self.cls]
+        else:
+            from .iou import iou_bev
+
+            cost = 1.0 - iou_bev(pred, boxes)
+            gate = np.full(len(pred), 1.0 - self.params.min_iou)
+        cost[self.cls[:, None] != det_cls[None, :]] = np.inf
+        return cost, gate
+
+    def step(self, frame: int, boxes, classes, scores=None) -> None:
+        """Advance to ``frame`` (an integer after the last one) with its detections.
+
+        Parameters
+        ----------
+        frame : frame number; gaps are allowed (tracks coast through them).
+        boxes : (m, 7) detections ``x y z theta l w h`` in the tracker's frame; m may be 0.
+        classes : m class names.
+        scores : m detection scores (default 1).
+        """
+        boxes = np.asarray(boxes, dtype=np.float64).reshape(-1, 7)
+        scores = np.ones(len(boxes)) if scores is None else np.asarray(scores, dtype=np.float64).reshape(-1)
+        if len(classes) != len(boxes) or len(scores) != len(boxes):
+            raise DataError(f"frame {frame}: {len(boxes)} boxes, {len(classes)} classes and {len(scores)} scores; they must match")
+        if self.last_frame is not None and frame <= self.last_frame:
+            raise DataError(f"frame {frame} comes after frame {self.last_frame}: frames must be in increasing order")
+        det_cls = self._class_codes(classes)
+        if len(self.x):
+            steps = 1 if self.last_frame is None else frame - self.last_frame
+            self.x, self.P = self.filter.predict(self.x, self.P, steps * self.params.frame_period)
+        cost, gate = self._cost(boxes, det_cls) if len(self.x) and len(boxes) else (np.zeros((len(self.x), len(boxes))), 0.0)
+        rows, cols = assign(cost, gate)
+        if len(rows):
+            self.x[rows], self.P[rows] = self.filter.update(self.x[rows], self.P[rows], boxes[cols])
+        matched = np.zeros(len(self.x), bool)
+        matched[rows] = True
+        self.hits[rows] += 1
+        self.misses[rows] = 0
+        self.score_sum[rows] += scores[cols]
+        self.misses[~matched] += 1
+        self.last_frame = frame
+        self._confirm_and_report(frame, matched, rows, cols, scores)
+        self._delete()
+        born = np.setdiff1d(np.arange(len(boxes)), cols)
+        self._birth(frame, boxes[born], det_cls[born], scores[born])
+
+    def _confirm_and_report(self, frame, matched, rows, cols, scores) -> None:
+        p = self.params
+        det_score = np.full(len(self.x), np.nan)
+        det_score[rows] = scores[cols]
+        newly = (self.out_id < 0) & (self.hits >= p.min_hits)
+        for k in np.flatnonzero(newly):
+            self.out_id[k] = self._next_id
+            self._next_id += 1
+            for rec in self.pending.pop(int(self.key[k]), []) if p.backfill else []:
+                rec.track_id = int(self.out_id[k])
+                self.records.append(rec)
+            self.pending.pop(int(self.key[k]), None)
+        report = matched | ((self.out_id >= 0) & (self.misses <= p.output_coast))
+        boxes = self.filter.boxes(self.x)
+        for k in np.flatnonzero(report):
+            score = det_score[k] if matched[k] else self.score_sum[k] / max(self.hits[k], 1)
+            rec = TrackRecord(frame, int(self.out_id[k]), self._class_names[self.cls[k]], boxes[k].copy(),
+                              self.x[k, 7:10].copy(), float(score), bool(matched[k]))
+            if self.out_id[k] >= 0:
+                self.records.append(rec)
+            elif p.backfill:
+                self.pending.setdefault(int(self.key[k]), []).append(rec)
+
+    def _delete(self) -> None:
+        p = self.params
+        confirmed = self.out_id >= 0
+        keep = np.where(confirmed, self.misses <= p.max_age, self.misses <= p.max_age_tentative)
+        if keep.all():
+            return
+        for k in np.flatnonzero(~keep & ~confirmed):
+            self.pending.pop(int(self.key[k]), None)
+        for name in ("x", "P", "cls", "hits", "misses", "out_id", "score_sum", "key"):
+            setattr(self, name, getattr(self, name)[keep])
+
+    def _birth(self, frame, boxes, det_cls, scores) -> None:
+        new = scores >= self.params.birth_score
+        if not new.any():
+            return
+        boxes, det_cls, scores = boxes[new], det_cls[new], scores[new]
+        x, P = self.filter.initiate(boxes)
+        n = len(boxes)
+        keys = np.arange(self._next_key, self._next_key + n)
+        self._next_key += n
+        self.x = np.concatenate([self.x, x])
+        self.P = np.concatenate([self.P, P])
+        self.cls = np.concatenate([self.cls, det_cls])
+        self.hits = np.concatenate([self.hits, np.ones(n, np.int64)])
+        self.misses = np.concatenate([self.misses, np.zeros(n, np.int64)])
+        self.out_id = np.concatenate([self.out_id, -np.ones(n, np.int64)])
+        self.score_sum = np.concatenate([self.score_sum, scores])
+        self.key = np.concatenate([self.key, keys])
+        first = self.params.min_hits <= 1
+        for k in range(len(self.x) - n, len(self.x)):
+            if first:
+                self.out_id[k] = self._next_id
+                self._next_id += 1
+            rec = TrackRecord(frame, int(self.out_id[k]), self._class_names[self.cls[k]], self.x[k, :7].copy(),
+                              np.zeros(3), float(self.score_sum[k]), True)
+            if first:
+                self.records.append(rec)
+            elif self.params.backfill:
+                self.pending.setdefault(int(self.key[k]), []).append(rec)
+
+
+def track_frames(frames, params: TrackerParams | None = None, filter_params: FilterParams | None = None) -> list[TrackRecord]:
+    """Track a sequence: ``frames`` yields (frame, boxes (m, 7), classes, scores) in frame order.
+
+    Returns the reported boxes sorted by frame, then track id."""
+    tracker = Tracker(params, filter_params)
+    for frame, boxes, classes, scores in frames:
+        tracker.step(int(frame), boxes, classes, scores)
+    return sorted(tracker.records, key=lambda r: (r.frame, r.track_id))
