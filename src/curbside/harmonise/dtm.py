@@ -1,0 +1,300 @@
+"""A 0.5 m DTM GeoTIFF from ground points (seed paper 002: "a digital terrain model at a 0.5 m grid size").
+
+Each pixel's height is a least-squares plane through the ground points that fall in it, taken
+at the pixel centre; a pixel with fewer than ``min_points`` points (ALS: 10-20 points/m2 is 2-5
+per 0.25 m2 pixel) uses the 3 x 3 pixels around it, and the plane keeps a slope from biasing the
+height where the points are unevenly spread; where the points are collinear the mean is used.
+Pixels without points within ``max_gap`` of data are filled with the mean of their filled
+neighbours, pass by pass (as GDAL's FillNodata grows inwards); farther ones stay nodata.
+
+Streaming: points are added chunk by chunk; per pixel only the nine plane moments are kept, in
+256 x 256-pixel blocks created where ground points fall, so memory follows the area covered.
+Pixels are aligned to multiples of the resolution in the CRS (as AHN's own 0.5 m DTM is).
+
+The GeoTIFF is written with rasterio's COG driver (tiled 256 x 256, DEFLATE with floating-point
+predictor, internal overviews): float32 heights, nodata -9999, the CRS as WKT.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from .. import params as _params
+from ..errors import DataError, InputFileError, ParameterError
+
+_BLOCK = 256
+_NMOM = 9  # n, sx, sy, sz, sxx, sxy, syy, sxz, syz (coordinates relative to the pixel centre)
+
+
+@dataclass(frozen=True)
+class DTMParams:
+    """DTM from ground points (seed paper 002: 0.5 m grid)."""
+
+    resolution: float = field(default=0.5, metadata={"help": "pixel size, m", "range": (0.01, 1000.0)})
+    ground_classes: str = field(default="2,11,64,65,66", metadata={
+        "help": "classes taken as ground, comma-separated (2 ground, 11 road, 64 sidewalk, 65 curb, 66 marking)"})
+    min_points: int = field(default=8, metadata={
+        "help": "a pixel with at least this many points is fitted on its own; fewer: with its 8 neighbours",
+        "range": (1, 10_000)})
+    max_gap: float = field(default=1.0, metadata={
+        "help": "empty pixels up to this far from data are filled, m (0: none)", "range": (0.0, 1000.0), "strict_lower": False})
+    nodata: float = field(default=-9999.0, metadata={"help": "value of pixels without a height"})
+
+    def __post_init__(self):
+        _params.validate(self)
+        self.classes()
+
+    def classes(self) -> np.ndarray:
+        try:
+            codes = [int(c) for c in str(self.ground_classes).split(",") if c.strip()]
+        except ValueError:
+            raise ParameterError(f"--ground-classes {self.ground_classes!r}: give class codes like 2,11,64") from None
+        if not codes or any(c < 0 or c > 255 for c in codes):
+            raise ParameterError(f"--ground-classes {self.ground_classes!r}: give class codes 0-255 like 2,11,64")
+        return np.asarray(codes, dtype=np.uint8)
+
+
+@dataclass
+class Raster:
+    """A north-up height grid: ``heights[row, col]`` covers x0 + col*res .. +res, y_top - row*res .. -res."""
+
+    heights: np.ndarray
+    x0: float
+    y_top: float
+    resolution: float
+    crs: object = None
+    nodata: float = -9999.0
+
+    @property
+    def shape(self) -> tuple[int, int]:
+        return self.heights.shape
+
+    def transform(self):
+        from rasterio.transform import from_origin
+
+        return from_origin(self.x0, self.y_top, self.resolution, self.resolution)
+
+    def valid(self) -> np.ndarray:
+        return np.isfinite(self.heights) & (self.heights != self.nodata)
+
+    def sample(self, x, y) -> np.ndarray:
+        """Bilinear height between pixel centres at (x, y); NaN where a needed pixel is nodata or outside."""
+        x, y = np.asarray(x, np.float64), np.asarray(y, np.float64)
+        h = np.where(self.valid(), self.heights, np.nan).astype(np.float64)
+        ny, nx = h.shape
+        fc = (x - self.x0) / self.resolution - 0.5
+        fr = (self.y_top - y) / self.resolution - 0.5
+        c0 = np.floor(fc).astype(np.int64)
+        r0 = np.floor(fr).astype(np.int64)
+        tc, tr = fc - c0, fr - r0
+        c0c, c1c = np.clip(c0, 0, nx - 1), np.clip(c0 + 1, 0, nx - 1)
+        r0c, r1c = np.clip(r0, 0, ny - 1), np.clip(r0 + 1, 0, ny - 1)
+        out = (h[r0c, c0c] * (1 - tc) * (1 - tr) + h[r0c, c1c] * tc * (1 - tr)
+               + h[r1c, c0c] * (1 - tc) * tr + h[r1c, c1c] * tc * tr)
+        inside = (fc >= -0.5) & (fr >= -0.5) & (fc <= nx - 0.5) & (fr <= ny - 0.5)
+        return np.where(inside, out, np.nan)
+
+
+class DTMBuilder:
+    """Add ground points chunk by chunk (:meth:`add`), then :meth:`finish` for the :class:`Raster`."""
+
+    def __init__(self, params: DTMParams | None = None, crs=None):
+        self.params = params or DTMParams()
+        self.crs = crs
+        self.blocks: dict[tuple[int, int], np.ndarray] = {}
+        self.z_ref: float | None = None  # heights are summed relative to it (float64 precision)
+        self.points = 0
+
+    def add(self, xyz: np.ndarray) -> None:
+        xyz = np.asarray(xyz, dtype=np.float64).reshape(-1, 3)
+        if len(xyz) == 0:
+            return
+        if self.z_ref is None:
+            self.z_ref = float(np.median(xyz[:, 2]))
+        res = self.params.resolution
+        i = np.floor(xyz[:, 0] / res).astype(np.int64)
+        j = np.floor(xyz[:, 1] / res).astype(np.int64)
+        dx, dy, dz = xyz[:, 0] - (i + 0.5) * res, xyz[:, 1] - (j + 0.5) * res, xyz[:, 2] - self.z_ref
+        bi, bj = i // _BLOCK, j // _BLOCK
+        local = (j - bj * _BLOCK) * _BLOCK + (i - bi * _BLOCK)
+        block_key = (bi << 32) ^ (bj & 0xFFFFFFFF)
+        order = np.argsort(block_key, kind="stable")
+        keys, starts = np.unique(block_key[order], return_index=True)
+        bounds = np.append(starts, len(order))
+        moments = (None, dx, dy, dz, dx * dx, dx * dy, dy * dy, dx * dz, dy * dz)
+        for k, key in enumerate(keys):
+            sel = order[bounds[k]:bounds[k + 1]]
+            ident = (int(bi[sel[0]]), int(bj[sel[0]]))
+            block = self.blocks.setdefault(ident, np.zeros((_NMOM, _BLOCK * _BLOCK)))
+            for m, w in enumerate(moments):
+                block[m] += np.bincount(local[sel], weights=None if w is None else w[sel], minlength=_BLOCK * _BLOCK)
+        self.points += len(xyz)
+
+    def finish(self) -> "Raster":
+        """Fit every pixel, fill small gaps and return the north-up raster."""
+        if not self.blocks:
+            raise DataError("no ground points to build a DTM from; classify ground first (curbside ground IN OUT)")
+        mom, i0, j0 = self._dense()
+        heights = _fit_pixels(mom, self.params.resolution, self.params.min_points) + self.z_ref
+        heights = _fill_gaps(heights, int(math.ceil(self.params.max_gap / self.params.resolution - 1e-9)))
+        res = self.params.resolution
+        ny = heights.shape[0]
+        north_up = heights[::-1].astype(np.float32)
+        north_up[~np.isfinite(north_up)] = self.params.nodata
+        return Raster(north_up, i0 * res, (j0 + ny) * res, res, self.crs, self.params.nodata)
+
+    def _dense(self):
+        """The blocks' moments on one grid over their extent: (9, ny, nx), first column, first row."""
+        bis = [b[0] for b in self.blocks]
+        bjs = [b[1] for b in self.blocks]
+        bi0, bj0 = min(bis), min(bjs)
+        nbx, nby = max(bis) - bi0 + 1, max(bjs) - bj0 + 1
+        dense = np.zeros((_NMOM, nby * _BLOCK, nbx * _BLOCK))
+        for (bi, bj), block in self.blocks.items():
+            r, c = (bj - bj0) * _BLOCK, (bi - bi0) * _BLOCK
+            dense[:, r:r + _BLOCK, c:c + _BLOCK] = block.reshape(_NMOM, _BLOCK, _BLOCK)
+        # crop to the pixels holding points, plus the gap-fill margin
+        rows = np.flatnonzero(dense[0].any(axis=1))
+        cols = np.flatnonzero(dense[0].any(axis=0))
+        pad = int(math.ceil(self.params.max_gap / self.params.resolution)) + 1
+        r0, r1 = max(rows[0] - pad, 0), min(rows[-1] + pad + 1, dense.shape[1])
+        c0, c1 = max(cols[0] - pad, 0), min(cols[-1] + pad + 1, dense.shape[2])
+        return dense[:, r0:r1, c0:c1], bi0 * _BLOCK + c0, bj0 * _BLOCK + r0
+
+
+def _shifted(mom: np.ndarray, ox: float, oy: float) -> np.ndarray:
+    """Moments of a neighbour pixel re-expressed about a centre (ox, oy) metres away from its own."""
+    n, sx, sy, sz, sxx, sxy, syy, sxz, syz = mom
+    return np.stack([n, sx + n * ox, sy + n * oy, sz, sxx + 2 * ox * sx + n * ox * ox,
+                     sxy + ox * sy + oy * sx + n * ox * oy, syy + 2 * oy * sy + n * oy * oy,
+                     sxz + ox * sz, syz + oy * sz])
+
+
+def _window(mom: np.ndarray, res: float) -> np.ndarray:
+    """Sum of the 3 x 3 neighbours' moments about each pixel's centre."""
+    padded = np.pad(mom, ((0, 0), (1, 1), (1, 1)))
+    ny, nx = mom.shape[1:]
+    total = np.zeros_like(mom)
+    for dr in (-1, 0, 1):
+        for dc in (-1, 0, 1):
+            neighbour = padded[:, 1 + dr:1 + dr + ny, 1 + dc:1 + dc + nx]
+            # the neighbour's centre lies (dc, dr) pixels away: its points sit that much further off
+            total += _shifted(neighbour, dc * res, dr * res)
+    return total
+
+
+def _fit_pixels(mom: np.ndarray, res: float, min_points: int) -> np.ndarray:
+    """Plane height at every pixel centre (relative to z_ref); NaN where no point is near."""
+    use = np.where(mom[0] >= min_points, mom, _window(mom, res))
+    n, sx, sy, sz, sxx, sxy, syy, sxz, syz = use
+    out = np.full(n.shape, np.nan)
+    has = n > 0
+    out[has] = sz[has] / n[has]
+    a = np.stack([np.stack([n, sx, sy], -1), np.stack([sx, sxx, sxy], -1), np.stack([sy, sxy, syy], -1)], -2)
+    b = np.stack([sz, sxz, syz], -1)
+    # a well-spread set of points: the 3 x 3 system is far from singular (relative to its scale)
+    det = np.linalg.det(a)
+    scale = np.maximum(n, 1) ** 3 * (res * res / 12.0) ** 2
+    ok = (n >= 3) & (np.abs(det) > 1e-3 * scale)
+    if ok.any():
+        out[ok] = np.linalg.solve(a[ok], b[ok][..., None])[:, 0, 0]
+    return out
+
+
+def _fill_gaps(heights: np.ndarray, passes: int) -> np.ndarray:
+    """Grow the heights into empty pixels: each pass, an empty pixel with filled 8-neighbours takes their mean."""
+    h = heights.copy()
+    for _ in range(max(passes, 0)):
+        empty = ~np.isfinite(h)
+        if not empty.any():
+            break
+        padded = np.pad(h, 1, constant_values=np.nan)
+        total = np.zeros_like(h)
+        count = np.zeros_like(h)
+        ny, nx = h.shape
+        for dr in (-1, 0, 1):
+            for dc in (-1, 0, 1):
+                if dr == dc == 0:
+                    continue
+                v = padded[1 + dr:1 + dr + ny, 1 + dc:1 + dc + nx]
+                good = np.isfinite(v)
+                total[good] += v[good]
+                count[good] += 1
+        grow = empty & (count > 0)
+        h[grow] = total[grow] / count[grow]
+    return h
+
+
+def ground_mask(cloud, params: DTMParams) -> np.ndarray:
+    """Points whose class is one of ``params.ground_classes`` (none when the cloud has no classes)."""
+    if "classification" not in cloud:
+        return np.zeros(len(cloud), dtype=bool)
+    return np.isin(cloud["classification"], params.classes())
+
+
+def build_dtm(cloud, params: DTMParams | None = None, crs=None) -> Raster:
+    """The DTM of a Cloud's ground points (its classes ``params.ground_classes``)."""
+    params = params or DTMParams()
+    builder = DTMBuilder(params, crs if crs is not None else getattr(cloud, "crs", None))
+    mask = ground_mask(cloud, params)
+    if not mask.any():
+        raise DataError(f"no point has a ground class ({params.ground_classes}); classify ground first "
+                        "(curbside ground IN OUT) or name the classes with --ground-classes")
+    builder.add(cloud.xyz[mask])
+    return builder.finish()
+
+
+def write_geotiff(raster: Raster, path) -> Path:
+    """Write the raster as a Cloud Optimized GeoTIFF (float32, nodata, CRS, tiled, overviews), atomically."""
+    import rasterio.shutil
+    from rasterio.io import MemoryFile
+
+    from ..io import atomic_output
+
+    path = Path(path)
+    if path.suffix.lower() not in (".tif", ".tiff"):
+        raise ParameterError(f"{path}: the DTM is a GeoTIFF; name it .tif")
+    ny, nx = raster.shape
+    profile = {"driver": "GTiff", "width": nx, "height": ny, "count": 1, "dtype": "float32", "nodata": raster.nodata,
+               "transform": raster.transform(), "crs": _rasterio_crs(raster.crs)}
+    with atomic_output(path) as tmp, MemoryFile() as mem:
+        with mem.open(**profile) as ds:
+            ds.write(raster.heights.astype(np.float32), 1)
+            ds.update_tags(AREA_OR_POINT="Area", SOURCE="curbside harmonise dtm")
+        with mem.open() as src:
+            rasterio.shutil.copy(src, tmp, driver="COG", compress="DEFLATE", predictor="FLOATING_POINT",
+                                 blocksize=_BLOCK, overview_resampling="average")
+    return path
+
+
+def _rasterio_crs(crs):
+    if crs is None:
+        return None
+    from rasterio.crs import CRS
+
+    from ..crs import parse_crs
+
+    crs = parse_crs(crs)
+    epsg = crs.to_epsg()
+    # by code where there is one: GDAL's WKT import renames NAP's datum (it read back as "Ibiza")
+    return CRS.from_epsg(epsg) if epsg else CRS.from_wkt(crs.to_wkt())
+
+
+def read_geotiff(path) -> Raster:
+    """Read a single-band GeoTIFF DTM back as a :class:`Raster` (its CRS as a pyproj CRS or None)."""
+    import rasterio
+
+    try:
+        with rasterio.open(path) as ds:
+            heights = ds.read(1)
+            t = ds.transform
+            crs = ds.crs
+            nodata = ds.nodata if ds.nodata is not None else -9999.0
+    except rasterio.errors.RasterioIOError as exc:
+        raise InputFileError(f"{path}: not a readable GeoTIFF ({exc})") from None
+    from pyproj import CRS
+
+    return Raster(heights, t.c, t.f, t.a, CRS.from_wkt(crs.to_wkt()) if crs else None, nodata)

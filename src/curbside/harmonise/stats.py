@@ -1,0 +1,70 @@
+"""Table 3 of seed paper 002: points, mean 2-D density and average point spacing per source.
+
+The paper's density is "determined per 2D grid": points per m2 over the occupied cells of a plan
+grid (so a wall or a tree, many points over one cell, raises it), and its spacing is
+``1 / sqrt(density)`` (S1: 11916.4 points/m2 -> 0.009 m; AHN4: 92.1 -> 0.104 m). Cells are
+counted streaming: memory grows with the area covered, not with the points.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+
+class DensityStats:
+    """Points and occupied plan cells of a cloud seen chunk by chunk."""
+
+    def __init__(self, cell: float = 1.0):
+        self.cell = float(cell)
+        self.points = 0
+        self.cells = np.zeros(0, np.int64)
+
+    def cell_keys(self, xy: np.ndarray) -> np.ndarray:
+        ij = np.floor(np.asarray(xy)[:, :2] / self.cell).astype(np.int64)
+        return (ij[:, 0] << 32) ^ (ij[:, 1] & 0xFFFFFFFF)
+
+    def add(self, xyz: np.ndarray) -> None:
+        if len(xyz) == 0:
+            return
+        self.points += len(xyz)
+        self.cells = np.union1d(self.cells, np.unique(self.cell_keys(xyz)))
+
+    @property
+    def area(self) -> float:
+        """Occupied plan area, m2."""
+        return float(len(self.cells)) * self.cell * self.cell
+
+    @property
+    def density(self) -> float:
+        """Mean points per m2 over the occupied cells (NaN when empty)."""
+        return self.points / self.area if self.area else float("nan")
+
+    @property
+    def spacing(self) -> float:
+        """Average point spacing, m: 1 / sqrt(density) (inf when empty)."""
+        d = self.density
+        return float(1.0 / np.sqrt(d)) if d and np.isfinite(d) and d > 0 else float("inf")
+
+    def inside(self, xyz: np.ndarray) -> np.ndarray:
+        """Mask of the points that fall in cells this cloud occupies (its footprint)."""
+        keys = self.cell_keys(xyz)
+        pos = np.minimum(np.searchsorted(self.cells, keys), max(len(self.cells) - 1, 0))
+        return (self.cells[pos] == keys) if len(self.cells) else np.zeros(len(keys), bool)
+
+    def row(self, name: str) -> dict:
+        """One row of Table 3."""
+        return {"source": name, "points": int(self.points), "area_m2": self.area,
+                "mean_2d_density": self.density, "average_spacing": self.spacing}
+
+
+def table3(clouds: dict, cell: float = 1.0, footprint: DensityStats | None = None) -> list[dict]:
+    """Table 3 rows for named (N, 3) arrays; with ``footprint``, points outside it are left out
+    (the national tile clipped to the scan's area, as the paper compares them)."""
+    rows = []
+    for name, xyz in clouds.items():
+        xyz = np.asarray(xyz, dtype=np.float64).reshape(-1, 3)
+        if footprint is not None:
+            xyz = xyz[footprint.inside(xyz)]
+        stats = DensityStats(cell)
+        stats.add(xyz)
+        rows.append(stats.row(name))
+    return rows

@@ -1,0 +1,158 @@
+"""The common voxel grid both sources are cut into (seed paper 002, section 3.6: 0.025 m).
+
+A voxel is named by one int64 key packing its three integer indices (21 bits each, offset so
+that negative indices pack too), counted from an anchor that is a multiple of the voxel size: two
+clouds voxelised with the same :class:`VoxelGrid` share keys exactly where they share voxels,
+whatever order or chunks their points arrive in. 21 bits per axis span 52 km at 0.025 m.
+
+Grouping points by key is a numba hash table (O(n), first-seen order) instead of ``np.unique``
+(a sort, O(n log n)): it is the inner step of the voxel down-sampling timed against Open3D in
+``benchmarks/harmonise_bench.py``.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numba import njit
+
+from ..errors import DataError, ParameterError
+
+_BITS = 21
+_HALF = 1 << (_BITS - 1)
+_MASK = (1 << _BITS) - 1
+
+
+@dataclass(frozen=True)
+class VoxelGrid:
+    """A cubic voxel grid of side ``size`` (m) anchored at ``anchor`` (a multiple of ``size``)."""
+
+    size: float
+    anchor: tuple[float, float, float]
+
+    def __post_init__(self):
+        if not (np.isfinite(self.size) and self.size > 0):
+            raise ParameterError(f"voxel size must be a positive number of metres; got {self.size!r}")
+
+    @staticmethod
+    def around(xyz: np.ndarray, size: float) -> "VoxelGrid":
+        """The grid of side ``size`` anchored at the multiple of ``size`` nearest the points' centre."""
+        xyz = np.asarray(xyz, dtype=np.float64).reshape(-1, 3)
+        if len(xyz) == 0:
+            raise DataError("cannot anchor a voxel grid on an empty cloud")
+        centre = 0.5 * (xyz.min(axis=0) + xyz.max(axis=0))
+        return VoxelGrid(float(size), tuple(float(v) for v in np.round(centre / size) * size))
+
+    def indices(self, xyz: np.ndarray) -> np.ndarray:
+        """(N, 3) int64 voxel indices relative to the anchor."""
+        xyz = np.asarray(xyz, dtype=np.float64).reshape(-1, 3)
+        return np.floor((xyz - np.asarray(self.anchor)) / self.size).astype(np.int64)
+
+    def keys(self, xyz: np.ndarray) -> np.ndarray:
+        """One int64 key per point; DataError when a point lies beyond the grid's 2^21-voxel span."""
+        xyz = np.ascontiguousarray(np.asarray(xyz, dtype=np.float64).reshape(-1, 3))
+        out = np.empty(len(xyz), dtype=np.int64)
+        bad = _pack_keys(xyz, np.asarray(self.anchor, dtype=np.float64), float(self.size), out)
+        if bad:
+            span = self.size * _HALF
+            raise DataError(f"{bad} points lie more than {span:,.0f} m from the voxel grid's anchor {self.anchor}; "
+                            "the clouds are not in one projected CRS, or use a larger voxel size")
+        return out
+
+    def centres(self, keys: np.ndarray) -> np.ndarray:
+        """(K, 3) centres of the voxels named by ``keys``."""
+        k = np.asarray(keys, dtype=np.int64)
+        idx = np.column_stack([((k >> (2 * _BITS)) & _MASK), ((k >> _BITS) & _MASK), (k & _MASK)]) - _HALF
+        return np.asarray(self.anchor) + (idx + 0.5) * self.size
+
+
+@njit(cache=True)
+def _pack_keys(xyz, anchor, size, out):
+    bad = 0
+    for i in range(xyz.shape[0]):
+        code = np.int64(0)
+        for a in range(3):
+            v = np.int64(np.floor((xyz[i, a] - anchor[a]) / size)) + _HALF
+            if v < 0 or v > _MASK:
+                bad += 1
+                v = 0
+            code = (code << _BITS) | v
+        out[i] = code
+    return bad
+
+
+@njit(cache=True)
+def _hash_groups(keys):
+    """Group id of every key (0..G-1, first-seen order) and the key of each group."""
+    n = keys.shape[0]
+    bits = 4
+    while (1 << bits) < 2 * n:
+        bits += 1
+    mask = (1 << bits) - 1
+    shift = np.uint64(64 - bits)
+    table_key = np.empty(1 << bits, np.int64)
+    table_id = np.full(1 << bits, -1, np.int64)
+    group = np.empty(n, np.int64)
+    uniq = np.empty(n, np.int64)
+    g_count = 0
+    for i in range(n):
+        k = keys[i]
+        h = np.int64((np.uint64(k) * np.uint64(0x9E3779B97F4A7C15)) >> shift)
+        while True:
+            g = table_id[h]
+            if g == -1:
+                table_key[h] = k
+                table_id[h] = g_count
+                uniq[g_count] = k
+                group[i] = g_count
+                g_count += 1
+                break
+            if table_key[h] == k:
+                group[i] = g
+                break
+            h = (h + 1) & mask
+    return group, uniq[:g_count].copy()
+
+
+def group_by_voxel(keys: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(group id per point, key per group) with groups in first-seen order."""
+    keys = np.ascontiguousarray(np.asarray(keys, dtype=np.int64))
+    if keys.size == 0:
+        return np.zeros(0, np.int64), np.zeros(0, np.int64)
+    return _hash_groups(keys)
+
+
+def voxel_downsample(xyz: np.ndarray, size: float, grid: VoxelGrid | None = None) -> np.ndarray:
+    """The centroid of the points in each occupied voxel (what Open3D's ``voxel_down_sample`` returns).
+
+    Parameters
+    ----------
+    xyz : (N, 3) float array
+    size : voxel side, m
+    grid : the grid to use (default: anchored near the points' centre)
+
+    Returns
+    -------
+    (G, 3) float64 centroids, one per occupied voxel, in first-seen order.
+    """
+    xyz = np.asarray(xyz, dtype=np.float64).reshape(-1, 3)
+    if len(xyz) == 0:
+        return np.zeros((0, 3))
+    grid = grid or VoxelGrid.around(xyz, size)
+    group, uniq = group_by_voxel(grid.keys(xyz))
+    counts = np.bincount(group, minlength=len(uniq)).astype(np.float64)
+    out = np.empty((len(uniq), 3))
+    for a in range(3):
+        out[:, a] = np.bincount(group, weights=xyz[:, a], minlength=len(uniq)) / counts
+    return out
+
+
+def first_per_voxel(keys: np.ndarray) -> np.ndarray:
+    """Boolean mask of the first point (in input order) of every voxel."""
+    group, uniq = group_by_voxel(keys)
+    first = np.zeros(len(keys), dtype=bool)
+    seen = np.full(len(uniq), -1, dtype=np.int64)
+    # the first index of each group: reversed assignment leaves the smallest index in place
+    seen[group[::-1]] = np.arange(len(keys))[::-1]
+    first[seen] = True
+    return first
