@@ -1,0 +1,247 @@
+"""White pixels and candidate rectangles (seed paper 002, section 3.4: "white pixels can be
+extracted and, using Canny edge detection, boundaries can be drawn ... corners ... using the
+Douglas-Peucker method ... a marking can have only one centroid and four corner points").
+
+White is judged against the local background, not by a fixed colour: a pixel is white where its
+brightness (HSV value) is at least ``min_contrast`` times the local background brightness (a grey
+morphological opening over ``background_window``, wider than any marking, so the background is the
+road beside it) and its saturation is low.  A shadow or a change of light multiplies paint and road
+alike, so the ratio holds in the shade.  Each white blob gives one candidate: its best-fit
+rectangle (from the blob's moments, see :func:`_rect`), its Douglas-Peucker vertex count, its
+rectangularity (intersection over union of blob and rectangle) and its edge support (the share of the rectangle's
+outline that Canny edges of the brightness image confirm).  Lines longer than
+``solid_piece_length`` (edge lines, which curve with the road) are cut into pieces along their
+axis, one rectangle each.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .params import MarkingParams
+from .raster import TopDownRaster
+
+
+@dataclass
+class Candidate:
+    """A white blob's best-fit rectangle, in plan (x, y) and raster pixels."""
+
+    centre: np.ndarray          # (2,) plan x, y
+    length: float
+    width: float
+    heading: float              # long axis, (-pi/2, pi/2]
+    area: float                 # blob area, m2
+    rectangularity: float
+    vertices: int               # Douglas-Peucker vertices of the blob outline
+    edge_support: float
+    truncated: bool             # touches unscanned pixels or the raster's edge
+    pixels: np.ndarray          # (K, 2) column, row of the blob's pixels (its piece)
+    piece_of_long_line: bool = False
+
+    def corners_xy(self) -> np.ndarray:
+        u = np.array([np.cos(self.heading), np.sin(self.heading)])
+        v = np.array([-u[1], u[0]])
+        hl, hw = self.length / 2, self.width / 2
+        return np.array([self.centre - hl * u - hw * v, self.centre + hl * u - hw * v,
+                         self.centre + hl * u + hw * v, self.centre - hl * u + hw * v])
+
+
+def _fill(image: np.ndarray, valid: np.ndarray, size: int) -> np.ndarray:
+    """Empty pixels take the mean of their valid neighbours within ``size`` (normalised box filter)."""
+    import cv2
+
+    img = np.where(valid, image, 0).astype(np.float32)
+    w = valid.astype(np.float32)
+    num = cv2.boxFilter(img, -1, (size, size), normalize=False, borderType=cv2.BORDER_CONSTANT)
+    den = cv2.boxFilter(w, -1, (size, size), normalize=False, borderType=cv2.BORDER_CONSTANT)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        filled = np.where(valid, image, num / den)
+    return np.nan_to_num(filled, nan=0.0).astype(np.float32), valid | (den > 0)
+
+
+def _background(bright: np.ndarray, valid: np.ndarray, window_px: int) -> np.ndarray:
+    """Local background brightness: a grey opening (erode, then dilate) wider than any marking."""
+    import cv2
+
+    # holes take the surrounding brightness first, so an unscanned hole does not darken the background
+    filled, _ = _fill(bright, valid, max(3, window_px | 1))
+    med = float(np.median(bright[valid])) if valid.any() else 0.0
+    filled = np.where(filled > 0, filled, med).astype(np.float32)
+    kernel = cv2.getStructuringElement(cv2.MORPH_RECT, (window_px, window_px))
+    return cv2.morphologyEx(filled, cv2.MORPH_OPEN, kernel, borderType=cv2.BORDER_REPLICATE)
+
+
+def _clean_mask(white: np.ndarray, close_px: int) -> np.ndarray:
+    import cv2
+
+    mask = white.astype(np.uint8)
+    if close_px >= 2:
+        k = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (close_px | 1, close_px | 1))
+        mask = cv2.morphologyEx(mask, cv2.MORPH_CLOSE, k)
+    return cv2.morphologyEx(mask, cv2.MORPH_OPEN, np.ones((3, 3), np.uint8))
+
+
+def white_mask_rgb(raster: TopDownRaster, p: MarkingParams):
+    """(white mask uint8, brightness ratio, scanned-pixel mask) of an RGB raster."""
+    rgb = raster.values[..., :3]
+    valid = raster.valid
+    scale = 65535.0 if np.nanmax(rgb) > 255.5 else 255.0  # LAS stores 16-bit colour, some writers 8-bit
+    rgb = np.nan_to_num(rgb / scale, nan=0.0)
+    value = rgb.max(axis=2)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        saturation = np.where(value > 0, (value - rgb.min(axis=2)) / value, 0.0)
+    value, covered = _fill(value, valid, 3)
+    saturation, _ = _fill(saturation, valid, 3)
+    ratio = _ratio(value, valid, p.background_window, raster.resolution)
+    white = covered & (ratio >= p.min_contrast) & (saturation <= p.max_saturation)
+    return _clean_mask(white, int(round(p.close_size / raster.resolution))), ratio, covered
+
+
+def white_mask_intensity(raster: TopDownRaster, p: MarkingParams, close_size: float | None = None):
+    """(bright mask uint8, intensity ratio, scanned-pixel mask) of an intensity raster."""
+    valid = raster.valid
+    value, covered = _fill(np.nan_to_num(raster.values[..., 0], nan=0.0), valid, 3)
+    ratio = _ratio(value, valid, p.background_window, raster.resolution)
+    bright = covered & (ratio >= p.intensity_min_contrast)
+    close = p.close_size if close_size is None else close_size
+    return _clean_mask(bright, int(round(close / raster.resolution))), ratio, covered
+
+
+def _ratio(value, valid, window_m: float, resolution: float) -> np.ndarray:
+    window = max(3, int(round(window_m / resolution)) | 1)
+    background = _background(value, valid, window)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return np.where(background > 1e-6, value / background, 0.0).astype(np.float32)
+
+
+def _rect(points: np.ndarray):
+    """Best-fit rectangle of a blob's pixel centres, by moments: (centre col,row, length px, width
+    px, heading, rectangularity).
+
+    A filled L x W rectangle has variances L^2/12 and W^2/12 along its axes (each pixel adds 1/12 of
+    its own extent), so the sides come out unbiased by the staircase of a slanted edge, which
+    inflates a hull-based rectangle (cv2.minAreaRect) by about a pixel.  Rectangularity is the
+    intersection over union of the blob and that rectangle: 1 for a clean rectangle, lower for a
+    blotch, an arrow or an ellipse.
+    """
+    pts = points.astype(np.float64)
+    centre = pts.mean(axis=0)
+    d = pts - centre
+    cov = d.T @ d / max(len(pts), 1) + np.eye(2) / 12.0
+    evals, evecs = np.linalg.eigh(cov)
+    u = evecs[:, 1]
+    length, width = np.sqrt(12.0 * evals[1]), np.sqrt(12.0 * evals[0])
+    theta = float(np.arctan2(u[1], u[0]))
+    theta = (theta + np.pi / 2) % np.pi - np.pi / 2
+    a, b = d @ u, d @ np.array([-u[1], u[0]])
+    inside = np.count_nonzero((np.abs(a) <= length / 2) & (np.abs(b) <= width / 2))
+    union = len(pts) + length * width - inside
+    return centre, float(length), float(width), theta, float(inside / union) if union > 0 else 0.0
+
+
+def _dp_vertices(mask_crop: np.ndarray, epsilon_px: float) -> int:
+    """Vertices of the blob's outer outline after Douglas-Peucker (cv2.approxPolyDP)."""
+    import cv2
+
+    contours, _ = cv2.findContours(mask_crop, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
+    if not contours:
+        return 0
+    c = max(contours, key=cv2.contourArea)
+    return int(len(cv2.approxPolyDP(c, epsilon_px, True)))
+
+
+def _edge_support(edges: np.ndarray, corners_px: np.ndarray) -> float:
+    """Share of points along the rectangle's outline with a Canny edge within 2 pixels."""
+    pts = []
+    for a, b in zip(corners_px, np.roll(corners_px, -1, axis=0)):
+        n = max(2, int(np.hypot(*(b - a))))
+        pts.append(a + (b - a) * np.linspace(0, 1, n, endpoint=False)[:, None])
+    pts = np.rint(np.concatenate(pts)).astype(np.int64)
+    ny, nx = edges.shape
+    inside = (pts[:, 0] >= 0) & (pts[:, 0] < nx) & (pts[:, 1] >= 0) & (pts[:, 1] < ny)
+    if not inside.any():
+        return 0.0
+    return float(edges[pts[inside, 1], pts[inside, 0]].mean())
+
+
+def _pieces(pix: np.ndarray, piece_px: float):
+    """Cut a long blob into pieces of about ``piece_px`` along its principal axis."""
+    centre = pix.mean(axis=0)
+    _, _, vt = np.linalg.svd(pix - centre, full_matrices=False)
+    along = (pix - centre) @ vt[0]
+    span = along.max() - along.min()
+    n = max(1, int(round(span / piece_px)))
+    if n == 1:
+        return [pix]
+    edges = np.linspace(along.min(), along.max() + 1e-9, n + 1)
+    part = np.clip(np.searchsorted(edges, along, side="right") - 1, 0, n - 1)
+    return [pix[part == k] for k in range(n) if np.count_nonzero(part == k) >= 3]
+
+
+def _refine(labels, lab, ratio, idx, box, close_px, pad=3):
+    """The blob's pixels at its own mid level: brighter than halfway between the background (ratio
+    1) and the blob's paint (its 90th-percentile ratio), inside the blob grown by ``pad`` pixels.
+
+    The detection threshold is low so that worn or shaded paint is found; the edge of a marking
+    lies where a pixel is half covered, so the rectangle is measured at the blob's own mid level.
+    Returns (pixels (K, 2) column, row, the refined blob as a uint8 crop).
+    """
+    import cv2
+
+    nx = labels.shape[1]
+    core = float(np.percentile(ratio.ravel()[idx], 90))
+    level = 1.0 + 0.5 * (core - 1.0)
+    x0, y0, w, h = box
+    ya, yb = max(0, y0 - pad), min(labels.shape[0], y0 + h + pad)
+    xa, xb = max(0, x0 - pad), min(nx, x0 + w + pad)
+    own = cv2.dilate((labels[ya:yb, xa:xb] == lab).astype(np.uint8), np.ones((2 * pad + 1, 2 * pad + 1), np.uint8))
+    blob = ((ratio[ya:yb, xa:xb] >= level) & (own > 0)).astype(np.uint8)
+    if close_px >= 2:
+        k = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (close_px | 1, close_px | 1))
+        blob = cv2.morphologyEx(blob, cv2.MORPH_CLOSE, k) & own
+    rows, cols = np.nonzero(blob)
+    return np.column_stack([cols + xa, rows + ya]), blob
+
+
+def find_candidates(mask: np.ndarray, ratio: np.ndarray, covered: np.ndarray, raster: TopDownRaster,
+                    p: MarkingParams) -> list[Candidate]:
+    """One :class:`Candidate` per white blob (or per piece of a long line)."""
+    import cv2
+
+    res = raster.resolution
+    n, labels, stats, _ = cv2.connectedComponentsWithStats(mask, connectivity=8)
+    grey = np.clip(ratio / max(2.0 * p.min_contrast, 1e-6) * 255.0, 0, 255).astype(np.uint8)
+    edges = cv2.dilate(cv2.Canny(cv2.GaussianBlur(grey, (3, 3), 0), 40, 120), np.ones((5, 5), np.uint8)) > 0
+    # unscanned pixels (and the raster's border) near a blob mean the scan cut it
+    unscanned = cv2.dilate((~covered).astype(np.uint8), np.ones((5, 5), np.uint8), borderType=cv2.BORDER_CONSTANT,
+                           borderValue=1) > 0
+    flat = labels.ravel()
+    order = np.argsort(flat, kind="stable")
+    bounds = np.searchsorted(flat[order], np.arange(n + 1))
+    ny, nx = mask.shape
+    out = []
+    min_px = p.min_area / res ** 2
+    close_px = int(round(p.close_size / res))
+    for lab in range(1, n):
+        if stats[lab, cv2.CC_STAT_AREA] < min_px:
+            continue
+        idx = order[bounds[lab]:bounds[lab + 1]]
+        truncated = bool(unscanned.ravel()[idx].any())
+        box = tuple(int(stats[lab, k]) for k in (cv2.CC_STAT_LEFT, cv2.CC_STAT_TOP, cv2.CC_STAT_WIDTH, cv2.CC_STAT_HEIGHT))
+        pix, blob = _refine(labels, lab, ratio, idx, box, close_px)
+        if len(pix) < min_px:
+            continue
+        vertices = _dp_vertices(blob, max(1.5, 0.02 * (box[2] + box[3])))
+        _, length_px, _, _, _ = _rect(pix)
+        long_line = length_px * res > 1.2 * p.solid_piece_length
+        parts = _pieces(pix, p.solid_piece_length / res) if long_line else [pix]
+        for part in parts:
+            centre_px, l_px, w_px, heading, rectangularity = _rect(part)
+            cand = Candidate(raster.to_xy([centre_px[0]], [centre_px[1]])[0], l_px * res, w_px * res, heading,
+                             len(part) * res ** 2, rectangularity, vertices, 0.0,
+                             bool(unscanned[part[:, 1], part[:, 0]].any()) if long_line else truncated, part,
+                             long_line)
+            cand.edge_support = _edge_support(edges, raster.to_pixel(cand.corners_xy()))
+            out.append(cand)
+    return out

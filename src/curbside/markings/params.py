@@ -1,0 +1,89 @@
+"""Marking parameters and the national marking standards the pattern check knows."""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+from ..errors import ParameterError
+from ..params import validate
+
+
+@dataclass(frozen=True)
+class MarkingStandard:
+    """Geometry of a national lane-marking standard, m."""
+
+    name: str
+    dash_length: float      # broken-line stripe
+    gap_length: float       # gap between stripes
+    line_width: float       # broken and solid lines
+    zebra_width: float      # zebra-crossing bar
+    zebra_gap: float        # between zebra bars
+    source: str
+
+    @property
+    def period(self) -> float:
+        return self.dash_length + self.gap_length
+
+
+#: Presets.  nl is the seed paper's (section 3.3: 3 m dashes, 9 m gaps, 0.15 m lines; CROW).
+STANDARDS = {
+    "nl": MarkingStandard("nl", 3.0, 9.0, 0.15, 0.5, 0.5,
+                          "CROW / RVV 1990 (NL): broken line 3 m + 9 m, 0.15 m wide; zebra bars 0.5 m"),
+    "nl-short": MarkingStandard("nl-short", 1.0, 3.0, 0.10, 0.5, 0.5,
+                                "CROW (NL) urban broken line 1 m + 3 m, 0.10 m wide"),
+    "de": MarkingStandard("de", 6.0, 12.0, 0.15, 0.5, 0.5,
+                          "RMS (DE) Leitlinie on motorways 6 m + 12 m, 0.15 m wide"),
+    "us": MarkingStandard("us", 3.048, 9.144, 0.15, 0.6, 0.6,
+                          "MUTCD 3A (US): broken line 10 ft + 30 ft, 4-6 in wide"),
+}
+
+
+def _f(default, help_, rng=None, **extra):
+    meta = {"help": help_}
+    if rng is not None:
+        meta["range"] = rng
+    meta.update(extra)
+    return field(default=default, metadata=meta)
+
+
+@dataclass(frozen=True)
+class MarkingParams:
+    """Road-marking extraction from a top-down raster (seed paper 002, section 3.4)."""
+
+    standard: str = _f("nl", "marking standard of the pattern check: " + ", ".join(STANDARDS))
+    source: str = _f("auto", "auto (RGB where the cloud has it, else intensity), rgb or intensity")
+    resolution: float = _f(0.02, "raster pixel size, m (paper: 0.02)", (0, 1.0))
+    road_surface: bool = _f(True, "restrict the search to the carriageway (local RANSAC planes)")
+    background_window: float = _f(1.0, "side of the window of the local background brightness, m (wider than "
+                                       "any marking is wide)", (0, 20.0))
+    min_contrast: float = _f(1.8, "white: brightness at least this many times the local background (shadow-proof: "
+                                  "a shadow darkens paint and road alike)", (1.0, 100.0))
+    max_saturation: float = _f(0.25, "white: HSV saturation at most this (paint is grey-white)", (0, 1.0))
+    intensity_min_contrast: float = _f(1.5, "intensity path: intensity at least this many times the local "
+                                            "background", (1.0, 100.0))
+    close_size: float = _f(0.08, "morphological closing of the white mask (bridges worn paint), m", (0, 1.0),
+                           strict_lower=False)
+    min_area: float = _f(0.02, "smallest white blob considered, m2", (0, 100.0))
+    length_tolerance: float = _f(0.45, "dash length within this of the standard's, m", (0, 10.0))
+    width_tolerance: float = _f(0.05, "line width within this of the standard's, m", (0, 1.0))
+    min_rectangularity: float = _f(0.80, "blob area over its best-fit rectangle's area, at least", (0, 1.0))
+    solid_min_length: float = _f(5.0, "a line of the standard's width at least this long is a solid line, m", (0, 1000.0))
+    solid_piece_length: float = _f(5.0, "long lines are cut into rectangles about this long (curves), m", (0.5, 1000.0))
+    heading_tolerance_deg: float = _f(4.0, "dashes of one line: heading agreement, degrees", (0, 45.0))
+    lateral_tolerance: float = _f(0.15, "dashes of one line: offset across the line, m", (0, 5.0))
+    phase_tolerance: float = _f(0.6, "dashes of one line: spacing within this of a whole number of periods, m",
+                                (0, 20.0))
+    min_radius: float = _f(40.0, "tightest road curve the pattern check allows, m", (1.0, 1e6))
+    lane_separation: float = _f(2.0, "a dash this close across a dash line but off its pattern is false, m", (0, 20.0))
+    min_coverage: float = _f(0.8, "a missing dash is predicted only where the scan covers this share of it",
+                             (0, 1.0))
+
+    def __post_init__(self):
+        validate(self)
+        if self.standard not in STANDARDS:
+            raise ParameterError(f"MarkingParams.standard = {self.standard!r}: use one of {', '.join(STANDARDS)}")
+        if self.source not in ("auto", "rgb", "intensity"):
+            raise ParameterError(f"MarkingParams.source = {self.source!r}: use auto, rgb or intensity")
+
+    @property
+    def pattern(self) -> MarkingStandard:
+        return STANDARDS[self.standard]

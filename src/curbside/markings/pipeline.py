@@ -1,0 +1,153 @@
+"""extract_markings: the Markings stage from a cloud to accepted, rejected and missing rectangles."""
+from __future__ import annotations
+
+import logging
+import time
+
+import numpy as np
+
+from ..errors import DataError
+from . import pattern
+from .extract import Candidate, find_candidates, white_mask_rgb
+from .params import MarkingParams
+from .raster import TopDownRaster, rasterize
+from .result import Marking, MarkingResult
+
+logger = logging.getLogger(__name__)
+
+NEEDS = "marking extraction needs colour (RGB) or LiDAR intensity"
+
+
+def pick_source(cloud, wanted: str = "auto") -> str:
+    """'rgb' or 'intensity' for ``cloud``; DataError naming what is missing."""
+    names = list(getattr(cloud, "column_names", []))
+    has_rgb = "rgb" in names and np.any(cloud["rgb"])
+    has_int = "intensity" in names and np.any(cloud["intensity"])
+    if wanted == "rgb" and not has_rgb:
+        raise DataError(f"cloud has no rgb column (or all zero): {NEEDS}; got columns {', '.join(names)}")
+    if wanted == "intensity" and not has_int:
+        raise DataError(f"cloud has no intensity column (or all zero): {NEEDS}; got columns {', '.join(names)}")
+    if wanted != "auto":
+        return wanted
+    if has_rgb:
+        return "rgb"
+    if has_int:
+        return "intensity"
+    raise DataError(f"cloud has no rgb or intensity column: {NEEDS}; got columns {', '.join(names) or 'none'}")
+
+
+def _heights(raster: TopDownRaster, pix: np.ndarray, xy: np.ndarray) -> np.ndarray:
+    """z at plan points ``xy`` from a plane fitted to the raster heights of pixels ``pix``."""
+    z = raster.height[pix[:, 1], pix[:, 0]]
+    ok = np.isfinite(z)
+    if ok.sum() < 3:
+        finite = raster.height[np.isfinite(raster.height)]
+        return np.full(len(xy), float(np.median(z[ok])) if ok.any() else float(np.median(finite)))
+    p_xy = raster.to_xy(pix[ok, 0], pix[ok, 1])
+    centre = p_xy.mean(axis=0)
+    a = np.column_stack([p_xy - centre, np.ones(ok.sum())])
+    coef, *_ = np.linalg.lstsq(a, z[ok].astype(np.float64), rcond=None)
+    return (xy - centre) @ coef[:2] + coef[2]
+
+
+def _marking(c: Candidate, raster, kind, status, source, reason="") -> Marking:
+    xy = np.vstack([c.corners_xy(), c.centre[None]])
+    z = _heights(raster, c.pixels, xy)
+    pts = np.column_stack([xy, z])
+    return Marking(pts[:4], pts[4], float(c.length), float(c.width), float(c.heading), kind, status, source,
+                   reason, float(c.rectangularity), float(c.edge_support), bool(c.truncated))
+
+
+def _rect_pixels(raster, centre, heading, length, width, step=0.05):
+    u = np.array([np.cos(heading), np.sin(heading)])
+    v = np.array([-u[1], u[0]])
+    a, b = np.meshgrid(np.arange(-length / 2, length / 2 + 1e-9, step), np.arange(-width / 2, width / 2 + 1e-9, step))
+    xy = centre + a.ravel()[:, None] * u + b.ravel()[:, None] * v
+    px = np.rint(raster.to_pixel(xy)).astype(np.int64)
+    ny, nx = raster.shape
+    inside = (px[:, 0] >= 0) & (px[:, 0] < nx) & (px[:, 1] >= 0) & (px[:, 1] < ny)
+    return px, inside
+
+
+def _missing_markings(lines, raster, covered, accepted_dashes, std, p, source) -> list[Marking]:
+    """Dashes the pattern predicts where none was accepted (inside the scanned area)."""
+
+    def covered_share(centre, heading):
+        px, inside = _rect_pixels(raster, centre, heading, std.dash_length, std.line_width)
+        return float(covered[px[inside, 1], px[inside, 0]].sum()) / max(len(px), 1)
+
+    def occupied(centre):
+        return any(np.hypot(*(d.centre - centre)) < std.dash_length / 2 for d in accepted_dashes)
+
+    out = []
+    for line in lines:
+        for centre, heading in pattern.predict_missing(line, std, p, covered_share, occupied):
+            px, inside = _rect_pixels(raster, centre, heading, std.dash_length, std.line_width)
+            pix = px[inside]
+            fake = Candidate(np.asarray(centre), std.dash_length, std.line_width, heading, 0.0, float("nan"), 0,
+                             float("nan"), False, pix)
+            out.append(_marking(fake, raster, "dash", "missing", source, "predicted by the dash pattern"))
+    return out
+
+
+def classify_candidates(cands: list[Candidate], raster, covered, p: MarkingParams, source: str) -> list[Marking]:
+    """Shape and pattern checks over all candidates; the missing dashes appended."""
+    std = p.pattern
+    kinds = [pattern.shape_class(c, std, p) for c in cands]
+    dash_idx = [i for i, (k, r) in enumerate(kinds) if k == "dash" and not r]
+    zebra_idx = [i for i, (k, _) in enumerate(kinds) if k == "zebra"]
+    verdict, lines = pattern.validate_dashes([cands[i] for i in dash_idx], std, p)
+    zebra_ok = pattern.zebra_rows([cands[i] for i in zebra_idx], std, p)
+    status = {}
+    for k, i in enumerate(dash_idx):
+        status[i] = ("accepted", "") if verdict[k][0] else ("rejected", verdict[k][1])
+    for k, i in enumerate(zebra_idx):
+        status[i] = ("accepted", "zebra bar") if zebra_ok[k] else ("rejected", "a lone bar: no zebra row")
+    out = []
+    for i, (c, (kind, reason)) in enumerate(zip(cands, kinds)):
+        st, why = status.get(i, ("accepted", "") if not reason else ("rejected", reason))
+        out.append(_marking(c, raster, "other" if kind == "zebra" else kind, st, source, why))
+    accepted_dashes = [cands[dash_idx[k]] for k in range(len(dash_idx)) if verdict[k][0]]
+    dash_lines = [[cands[dash_idx[k]] for k in g] for g in lines]
+    out += _missing_markings(dash_lines, raster, covered, accepted_dashes, std, p, source)
+    return out
+
+
+def extract_markings(cloud, params: MarkingParams | None = None) -> MarkingResult:
+    """Road markings of ``cloud`` as best-fit rectangles with a status.
+
+    RGB is used where the cloud has colour, else LiDAR intensity (``params.source`` forces one);
+    without either a DataError names what is needed.  Corners are in the cloud's own frame.
+    """
+    p = params or MarkingParams()
+    source = pick_source(cloud, p.source)
+    timings = {}
+    t0 = time.perf_counter()
+    mask = None
+    if p.road_surface:
+        from ..clean import road_surface
+
+        mask = road_surface(cloud)
+        timings["road_surface"] = time.perf_counter() - t0
+    if source == "intensity":
+        from .intensity import intensity_candidates
+
+        raster, covered, cands, p = intensity_candidates(cloud, mask, p, timings)
+    else:
+        t = time.perf_counter()
+        raster = rasterize(cloud.xyz, cloud["rgb"], p.resolution, mask)
+        timings["raster"] = time.perf_counter() - t
+        t = time.perf_counter()
+        white, ratio, covered = white_mask_rgb(raster, p)
+        cands = find_candidates(white, ratio, covered, raster, p)
+        timings["extract"] = time.perf_counter() - t
+    t = time.perf_counter()
+    markings = classify_candidates(cands, raster, covered, p, source)
+    timings["pattern"] = time.perf_counter() - t
+    timings["total"] = time.perf_counter() - t0
+    crs = getattr(cloud, "crs", None)
+    result = MarkingResult(markings, source, p.standard, "local" if crs is None else "crs", crs, timings,
+                           {"candidates": len(cands), "raster_shape": list(raster.shape),
+                            "resolution": raster.resolution})
+    logger.info("%s in %.2f s", result.summary(), timings["total"])
+    return result

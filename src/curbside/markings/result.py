@@ -1,0 +1,105 @@
+"""Markings as results: rectangles with a kind and a status, and their GeoJSON."""
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+KINDS = ("dash", "solid", "other")
+STATUSES = ("accepted", "rejected", "missing")
+SOURCES = ("rgb", "intensity")
+
+
+@dataclass(frozen=True, eq=False)
+class Marking:
+    """One marking: a best-fit rectangle in the cloud's frame.
+
+    ``corners`` (4, 3) run counter-clockwise in plan, starting at the rear right corner (heading
+    points from the rear edge to the front edge); ``heading`` is the long axis' direction in
+    (-pi/2, pi/2], rad; ``status`` says whether the pattern check accepted it, rejected it (false
+    white patch, wrong shape, cut by the scan's edge) or predicts it where no marking was found.
+    """
+
+    corners: np.ndarray
+    centroid: np.ndarray
+    length: float
+    width: float
+    heading: float
+    kind: str
+    status: str
+    source: str
+    reason: str = ""
+    rectangularity: float = float("nan")
+    edge_support: float = float("nan")
+    truncated: bool = False
+
+    def with_status(self, status: str, reason: str = "", kind: str | None = None) -> "Marking":
+        from dataclasses import replace
+
+        return replace(self, status=status, reason=reason, kind=kind or self.kind)
+
+
+@dataclass
+class MarkingResult:
+    """All markings found (accepted and rejected) plus the predicted missing ones."""
+
+    markings: list[Marking]
+    source: str
+    standard: str
+    frame: str = "cloud"            # "local" when the cloud has no CRS (the sensor's own frame)
+    crs: object = None
+    timings: dict = field(default_factory=dict)
+    stats: dict = field(default_factory=dict)
+
+    def by_status(self, status: str) -> list[Marking]:
+        return [m for m in self.markings if m.status == status]
+
+    @property
+    def accepted(self) -> list[Marking]:
+        return self.by_status("accepted")
+
+    def summary(self) -> str:
+        counts = {s: len(self.by_status(s)) for s in STATUSES}
+        return (f"markings ({self.source}, {self.standard}): {counts['accepted']} accepted, "
+                f"{counts['rejected']} rejected, {counts['missing']} missing")
+
+    def to_geojson(self, crs=None) -> dict:
+        """FeatureCollection of Polygons (the rectangles, closed, counter-clockwise) with properties
+        status, kind, length, width, heading, source, reason; each polygon carries its corner
+        heights as a third coordinate.  Without a CRS the frame is said to be local."""
+        from ..crs import parse_crs
+
+        crs = parse_crs(crs) if isinstance(crs, str) else (crs if crs is not None else self.crs)
+        features = []
+        for k, m in enumerate(self.markings):
+            ring = np.vstack([m.corners, m.corners[:1]])
+            props = {"id": k, "status": m.status, "kind": m.kind, "length": round(float(m.length), 3),
+                     "width": round(float(m.width), 3), "heading_deg": round(float(np.degrees(m.heading)), 2),
+                     "source": m.source, "centroid": np.round(m.centroid, 4).tolist()}
+            if m.reason:
+                props["reason"] = m.reason
+            if np.isfinite(m.rectangularity):
+                props["rectangularity"] = round(float(m.rectangularity), 3)
+            if crs is None:
+                props["frame"] = "local"
+            features.append({"type": "Feature", "properties": props,
+                             "geometry": {"type": "Polygon", "coordinates": [np.round(ring, 4).tolist()]}})
+        out = {"type": "FeatureCollection", "features": features,
+               "properties": {"source": self.source, "standard": self.standard,
+                              "frame": "local (the scan's own frame, no CRS)" if crs is None else "crs"}}
+        if crs is not None:
+            epsg = crs.to_epsg()
+            out["crs"] = {"type": "name", "properties": {"name": f"urn:ogc:def:crs:EPSG::{epsg}" if epsg else crs.name}}
+        return out
+
+
+def write_geojson(result: MarkingResult, path, crs=None) -> Path:
+    """Write ``result.to_geojson(crs)`` to ``path`` atomically (temporary file, then rename)."""
+    from ..io.registry import atomic_output
+
+    path = Path(path)
+    with atomic_output(path) as tmp:
+        Path(tmp).write_text(json.dumps(result.to_geojson(crs)), encoding="utf-8")
+    return path
