@@ -98,8 +98,9 @@ class BoxFilter:
     dim_x = 13
     name = "base"
 
-    def __init__(self, params: FilterParams | None = None):
+    def __init__(self, params: FilterParams | None = None, numba: bool = True):
         self.params = params or FilterParams()
+        self.numba = numba  # compiled kernels (:mod:`curbside.tracking.kernels`); False: the numpy reference
         p = self.params
         self.R = np.diag([p.sigma_position**2, p.sigma_position**2, p.sigma_height**2, p.sigma_heading**2,
                           p.sigma_size**2, p.sigma_size**2, p.sigma_size**2])
@@ -134,6 +135,16 @@ class BoxFilter:
         return Q
 
     def update(self, x, P, z) -> tuple[np.ndarray, np.ndarray]:
+        """Correct states ``x`` (n, d), ``P`` (n, d, d) with measured boxes ``z`` (n, 7), row by row;
+        see :meth:`update_numpy` for the maths (the compiled kernel does the same)."""
+        if self.numba:
+            from .kernels import kernel
+
+            z = np.ascontiguousarray(z, dtype=np.float64).reshape(-1, N_MEAS)
+            return kernel("kalman_update")(np.array(x, dtype=np.float64), np.array(P, dtype=np.float64), z, self.R)
+        return self.update_numpy(x, P, z)
+
+    def update_numpy(self, x, P, z) -> tuple[np.ndarray, np.ndarray]:
         """Correct states ``x`` (n, d), ``P`` (n, d, d) with measured boxes ``z`` (n, 7), row by row.
 
         The measurement is linear (the box is the state's first seven entries), so the update is the
@@ -187,8 +198,8 @@ class KF(BoxFilter):
     dim_x = 10
     name = "kf"
 
-    def __init__(self, params: FilterParams | None = None):
-        super().__init__(params)
+    def __init__(self, params: FilterParams | None = None, numba: bool = True):
+        super().__init__(params, numba)
         self._F_cache: dict[float, np.ndarray] = {}
 
     def F(self, dt: float) -> np.ndarray:
@@ -236,8 +247,8 @@ class UKF(BoxFilter):
 
     name = "ukf"
 
-    def __init__(self, params: FilterParams | None = None):
-        super().__init__(params)
+    def __init__(self, params: FilterParams | None = None, numba: bool = True):
+        super().__init__(params, numba)
         p, d = self.params, self.dim_x
         self.lam = p.ukf_alpha**2 * (d + p.ukf_kappa) - d
         wm = np.full(2 * d + 1, 0.5 / (d + self.lam))
@@ -255,6 +266,18 @@ class UKF(BoxFilter):
         return pts
 
     def predict(self, x, P, dt: float):
+        """Propagate states and covariances by ``dt`` seconds through the sigma points (see
+        :meth:`predict_numpy`; the compiled kernel does the same)."""
+        if self.numba:
+            from .kernels import kernel
+
+            if not len(x):
+                return x.copy(), P.copy()
+            return kernel("ukf_predict")(np.ascontiguousarray(x, np.float64), np.ascontiguousarray(P, np.float64), self.Q(dt),
+                                         self.wm, self.wc, self.dim_x + self.lam, float(dt), self.params.turn_speed)
+        return self.predict_numpy(x, P, dt)
+
+    def predict_numpy(self, x, P, dt: float):
         """Propagate states and covariances by ``dt`` seconds through the sigma points."""
         Y = ca_turn_model(self.sigma_points(x, P), dt, self.params.turn_speed)
         mean = np.einsum("k,nkd->nd", self.wm, Y)
@@ -269,10 +292,10 @@ class UKF(BoxFilter):
 FILTERS = {"ukf": UKF, "ekf": EKF, "kf": KF}
 
 
-def make_filter(name: str, params: FilterParams | None = None) -> BoxFilter:
-    """The filter called ``name`` (ukf, ekf or kf)."""
+def make_filter(name: str, params: FilterParams | None = None, numba: bool = True) -> BoxFilter:
+    """The filter called ``name`` (ukf, ekf or kf); ``numba=False`` runs the numpy reference."""
     from ..errors import ParameterError
 
     if name not in FILTERS:
         raise ParameterError(f"unknown filter {name!r}; use one of {', '.join(FILTERS)}")
-    return FILTERS[name](params)
+    return FILTERS[name](params, numba)

@@ -95,14 +95,14 @@ class Tracker:
         self.misses = np.zeros(0, dtype=np.int64)
         self.out_id = np.zeros(0, dtype=np.int64)  # -1 while tentative
         self.score_sum = np.zeros(0)
-        self.pending: dict[int, list[TrackRecord]] = {}  # tentative tracks' frames, by internal key
         self.key = np.zeros(0, dtype=np.int64)
         self._class_names: list[str] = []
         self._class_gate: list[float] = []
         self._next_key = 0
         self._next_id = 1
         self.last_frame: int | None = None
-        self.records: list[TrackRecord] = []
+        self._rows: list[tuple] = []  # per frame: arrays of what was reported (see :attr:`records`)
+        self._id_of_key: dict[int, int] = {}  # internal key -> reported id, once confirmed
 
     def _class_codes(self, names) -> np.ndarray:
         codes = np.empty(len(names), dtype=np.int64)
@@ -164,26 +164,29 @@ class Tracker:
 
     def _confirm_and_report(self, frame, matched, rows, cols, scores) -> None:
         p = self.params
-        det_score = np.full(len(self.x), np.nan)
-        det_score[rows] = scores[cols]
         newly = (self.out_id < 0) & (self.hits >= p.min_hits)
         for k in np.flatnonzero(newly):
             self.out_id[k] = self._next_id
+            self._id_of_key[int(self.key[k])] = self._next_id
             self._next_id += 1
-            for rec in self.pending.pop(int(self.key[k]), []) if p.backfill else []:
-                rec.track_id = int(self.out_id[k])
-                self.records.append(rec)
-            self.pending.pop(int(self.key[k]), None)
-        report = matched | ((self.out_id >= 0) & (self.misses <= p.output_coast))
-        boxes = self.filter.boxes(self.x)
-        for k in np.flatnonzero(report):
-            score = det_score[k] if matched[k] else self.score_sum[k] / max(self.hits[k], 1)
-            rec = TrackRecord(frame, int(self.out_id[k]), self._class_names[self.cls[k]], boxes[k].copy(),
-                              self.x[k, 7:10].copy(), float(score), bool(matched[k]))
-            if self.out_id[k] >= 0:
-                self.records.append(rec)
-            elif p.backfill:
-                self.pending.setdefault(int(self.key[k]), []).append(rec)
+        report = np.flatnonzero(matched | ((self.out_id >= 0) & (self.misses <= p.output_coast)))
+        det_score = np.full(len(self.x), np.nan)
+        det_score[rows] = scores[cols]
+        # a coasted box carries its track's mean detection score
+        score = np.where(matched[report], det_score[report], self.score_sum[report] / np.maximum(self.hits[report], 1))
+        self._rows.append((np.full(len(report), frame), self.key[report], self.out_id[report] >= 0, matched[report],
+                           self.cls[report], self.x[report, :7], self.x[report, 7:10], score))
+
+    @property
+    def records(self) -> list[TrackRecord]:
+        """Reported boxes so far: confirmed tracks' frames (and, with ``backfill``, their tentative ones)."""
+        if not self._rows:
+            return []
+        frame, key, confirmed, detected, cls, box, vel, score = (np.concatenate(c) for c in zip(*self._rows))
+        out_id = np.array([self._id_of_key.get(int(k), -1) for k in key], dtype=np.int64)
+        keep = confirmed | (self.params.backfill & (out_id >= 0) & detected)
+        return [TrackRecord(int(frame[k]), int(out_id[k]), self._class_names[cls[k]], box[k].copy(), vel[k].copy(),
+                            float(score[k]), bool(detected[k])) for k in np.flatnonzero(keep)]
 
     def _delete(self) -> None:
         p = self.params
@@ -191,8 +194,6 @@ class Tracker:
         keep = np.where(confirmed, self.misses <= p.max_age, self.misses <= p.max_age_tentative)
         if keep.all():
             return
-        for k in np.flatnonzero(~keep & ~confirmed):
-            self.pending.pop(int(self.key[k]), None)
         for name in ("x", "P", "cls", "hits", "misses", "out_id", "score_sum", "key"):
             setattr(self, name, getattr(self, name)[keep])
 
@@ -213,17 +214,13 @@ class Tracker:
         self.out_id = np.concatenate([self.out_id, -np.ones(n, np.int64)])
         self.score_sum = np.concatenate([self.score_sum, scores])
         self.key = np.concatenate([self.key, keys])
-        first = self.params.min_hits <= 1
-        for k in range(len(self.x) - n, len(self.x)):
-            if first:
+        self._rows.append((np.full(n, frame), keys, np.full(n, self.params.min_hits <= 1), np.ones(n, bool), det_cls, x[:, :7],
+                           np.zeros((n, 3)), scores.copy()))
+        if self.params.min_hits <= 1:  # confirmed at birth
+            for k in range(len(self.x) - n, len(self.x)):
                 self.out_id[k] = self._next_id
+                self._id_of_key[int(self.key[k])] = self._next_id
                 self._next_id += 1
-            rec = TrackRecord(frame, int(self.out_id[k]), self._class_names[self.cls[k]], self.x[k, :7].copy(),
-                              np.zeros(3), float(self.score_sum[k]), True)
-            if first:
-                self.records.append(rec)
-            elif self.params.backfill:
-                self.pending.setdefault(int(self.key[k]), []).append(rec)
 
 
 def track_frames(frames, params: TrackerParams | None = None, filter_params: FilterParams | None = None) -> list[TrackRecord]:

@@ -1,0 +1,76 @@
+"""Tracker speed: curbside's batched trackers (UKF, EKF, KF) against the AB3DMOT-style per-track
+loop (one filterpy KalmanFilter object per track, AB3DMOT's own code shape), on the same input:
+25 objects per frame moving on curved paths, detections with the issue's noise, 1,000 frames.
+
+    .venv/bin/python benchmarks/tracking_bench.py [--frames 1000] [--objects 25]
+
+Prints frames per second of each and the ratio to the peer. The target is >= 1,000 frames/s.
+"""
+from __future__ import annotations
+
+import argparse
+import time
+
+import numpy as np
+
+
+def synthetic_frames(n_frames: int, n_objects: int, seed: int = 0):
+    """Detections of ``n_objects`` cars and pedestrians on smooth curved paths, 0.1 s apart."""
+    rng = np.random.default_rng(seed)
+    start = rng.uniform([-40, -40], [40, 40], (n_objects, 2))
+    speed = rng.uniform(1, 12, n_objects)
+    heading0 = rng.uniform(-np.pi, np.pi, n_objects)
+    turn = rng.normal(0, 0.1, n_objects)
+    size = np.where(rng.random(n_objects)[:, None] < 0.6, [4.0, 1.8, 1.5], [0.8, 0.7, 1.75])
+    classes = ["Car" if s[0] > 2 else "Pedestrian" for s in size]
+    frames = []
+    t = np.arange(n_frames) * 0.1
+    for k in range(n_frames):
+        head = heading0 + turn * t[k]
+        # position: integral of speed along the turning heading
+        x = start[:, 0] + np.where(np.abs(turn) > 1e-6, speed / np.where(turn == 0, 1, turn) * (np.sin(head) - np.sin(heading0)), speed * np.cos(head) * t[k])
+        y = start[:, 1] + np.where(np.abs(turn) > 1e-6, -speed / np.where(turn == 0, 1, turn) * (np.cos(head) - np.cos(heading0)), speed * np.sin(head) * t[k])
+        boxes = np.column_stack([x, y, np.full(n_objects, 0.8), head, size])
+        boxes[:, :2] += rng.normal(0, 0.2, (n_objects, 2))
+        boxes[:, 3] += rng.normal(0, 0.1, n_objects)
+        frames.append((k, boxes, classes, rng.uniform(0.4, 1.0, n_objects)))
+    return frames
+
+
+def time_run(fn, frames, repeat: int = 3) -> float:
+    best = np.inf
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        fn(frames)
+        best = min(best, time.perf_counter() - t0)
+    return len(frames) / best
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--frames", type=int, default=1000)
+    parser.add_argument("--objects", type=int, default=25)
+    args = parser.parse_args()
+    from curbside.tracking.baseline import run_ab3dmot
+    from curbside.tracking.tracker import TrackerParams, track_frames
+
+    frames = synthetic_frames(args.frames, args.objects)
+    track_frames(frames[:20], TrackerParams(filter="ukf"))  # compile the kernels before timing
+    results = {}
+    for name in ("ukf", "ekf", "kf"):
+        results[f"curbside {name} (batched)"] = time_run(lambda f, n=name: track_frames(f, TrackerParams(filter=n)), frames)
+    try:
+        import filterpy  # noqa: F401
+
+        peer = "AB3DMOT-style per-track filterpy KF (3D IoU)"
+        results[peer] = time_run(lambda f: run_ab3dmot(f, use_filterpy=True), frames, repeat=1)
+    except ImportError:
+        peer = "AB3DMOT-style per-track numpy KF (3D IoU)"
+        results[peer] = time_run(lambda f: run_ab3dmot(f), frames, repeat=1)
+    print(f"{args.frames} frames, {args.objects} objects per frame")
+    for name, fps in results.items():
+        print(f"  {name:48s} {fps:8.0f} frames/s   x{fps / results[peer]:.1f} vs peer")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,119 @@
+"""``curbside track DETS OUT [--filter ukf|ekf|kf]``: multi-object tracking of 3D boxes.
+
+DETS is a KITTI tracking text file (``frame track_id type truncated occluded alpha x1 y1 x2 y2 h w
+l x y z ry [score]``, camera frame, ground plane x-z; the input track ids are ignored) or a
+``curbside detect`` output folder (``label_2/NNNNNN.txt`` per frame, score last). OUT is the same
+KITTI tracking format with the tracker's ids. Beside OUT go ``tracks.csv`` (one row per track:
+frames, speeds, path length) and, where a ``poses.csv`` places the frames in the world (the UAV
+simulator's, found beside DETS or one folder up, or given with ``--poses``), the tracking runs in
+the world frame and ``trajectories.geojson`` and ``trajectories.png`` are written too.
+"""
+from __future__ import annotations
+
+
+def add_parser(sub) -> None:
+    from .. import params
+    from ..tracking.filters import FilterParams
+    from ..tracking.tracker import TrackerParams
+
+    parser = sub.add_parser("track", help="track 3D boxes over frames (UKF / EKF / KF + Hungarian matching)",
+                            description=__doc__.split("\n\n", 1)[1])
+    parser.add_argument("dets", metavar="DETS", help="KITTI tracking text file or `curbside detect` output folder")
+    parser.add_argument("output", metavar="OUT", help="output KITTI tracking text file")
+    parser.add_argument("--poses", metavar="POSES", help="poses.csv placing the frames in the world (default: found beside DETS)")
+    parser.add_argument("--no-poses", action="store_true", help="ignore any poses.csv: track in the sensor frame")
+    params.add_arguments(parser, TrackerParams)
+    params.add_arguments(parser, FilterParams, prefix="f_")
+    for action in parser._actions:  # the declaration's free-text options get their choices here
+        if action.dest == "filter":
+            action.choices = ["ukf", "ekf", "kf"]
+        elif action.dest == "cost":
+            action.choices = ["distance", "iou"]
+    parser.set_defaults(run=run)
+
+
+def prepare_frames(table, poses=None):
+    """(frames iterator, origin) for the tracker: boxes in the world frame (relative to the first
+    pose) where poses are given, in the sensor frame otherwise."""
+    import numpy as np
+
+    if poses is None:
+        return table.frames(), None
+    origin = poses.position[0].copy()
+    boxes = table.boxes()
+    world = poses.to_world(table.frame, boxes, origin) if len(table) else boxes
+    scores = table.score if table.score is not None else np.ones(len(table))
+    last = max(int(table.frame.max()) + 1 if len(table) else 0, table.n_frames or 0)
+    starts = np.searchsorted(table.frame, np.arange(last + 1))
+
+    def gen():
+        for f in range(last):
+            sl = slice(starts[f], starts[f + 1])
+            yield f, world[sl], list(table.type[sl]), scores[sl]
+
+    return gen(), origin
+
+
+def run_tracking(table, tracker_params, filter_params, poses=None):
+    """Track a table; returns (records in the sensor frame, world (x, y) per record or None)."""
+    import numpy as np
+
+    from ..tracking.tracker import track_frames
+
+    frames, origin = prepare_frames(table, poses)
+    records = track_frames(frames, tracker_params, filter_params)
+    if poses is None or not records:
+        return records, None
+    world = np.array([r.box for r in records])
+    sensor = poses.to_sensor(np.array([r.frame for r in records]), world, origin)
+    k = poses.index(np.array([r.frame for r in records]))
+    for r, box, rot in zip(records, sensor, poses.rotation[k]):
+        r.box = box
+        r.velocity = rot.T @ r.velocity  # reported in the sensor frame, like the box
+    return records, world[:, :2] + origin[:2]
+
+
+def run(args) -> int:
+    from pathlib import Path
+
+    import numpy as np
+
+    from .. import params
+    from ..errors import FormatError
+    from ..evaluation.tracking import records_table
+    from ..io.kitti_tracking import read_detections, write_tracking
+    from ..io.registry import check_writable
+    from ..tracking import products
+    from ..tracking.filters import FilterParams
+    from ..tracking.tracker import TrackerParams
+
+    tracker_params = params.from_args(TrackerParams, args)
+    filter_params = params.from_args(FilterParams, args, prefix="f_")
+    dets_path, out = Path(args.dets), Path(args.output)
+    check_writable(out, inputs=[dets_path] if dets_path.is_file() else [])
+    table = read_detections(dets_path)
+    table = table.subset(table.type.astype(str) != "DontCare")
+    bad = np.flatnonzero(np.any(table.values[:, 7:10] <= 0, axis=1))
+    if len(bad):
+        raise FormatError(f"{dets_path}: box of frame {int(table.frame[bad[0]])} has a size <= 0 (h w l = "
+                          f"{' '.join(f'{v:g}' for v in table.values[bad[0], 7:10])}); drop it or fix it")
+    pose_path = None if args.no_poses else (Path(args.poses) if args.poses else products.find_poses(dets_path))
+    poses = products.read_poses(pose_path) if pose_path else None
+    records, world_xy = run_tracking(table, tracker_params, filter_params, poses)
+    write_tracking(records_table(records, str(out)), out)
+    summaries = products.track_summaries(records, tracker_params.frame_period,
+                                         None if world_xy is None else list(world_xy))
+    written = [out, products.write_csv(summaries, out.with_name("tracks.csv"))]
+    if world_xy is not None:
+        written.append(products.write_geojson(records, world_xy, summaries, out.with_name("trajectories.geojson"), poses.crs))
+        written.append(products.plot_trajectories(records, world_xy, out.with_name("trajectories.png"),
+                                                  f"{len(summaries)} tracks ({tracker_params.filter.upper()})"))
+    n_frames = max(int(table.frame.max()) + 1 if len(table) else 0, table.n_frames or 0)
+    classes = {}
+    for row in summaries:
+        classes[row["class"]] = classes.get(row["class"], 0) + 1
+    print(f"{len(table)} detections in {n_frames} frames -> {len(summaries)} tracks "
+          f"({', '.join(f'{v} {k}' for k, v in sorted(classes.items())) or 'none'}), {len(records)} boxes"
+          f"{'; world frame from ' + str(pose_path) if poses else ''}")
+    print("wrote " + ", ".join(str(p) for p in written))
+    return 0

@@ -1,0 +1,199 @@
+"""Products of a tracking run: per-track summary (tracks.csv), trajectories as GeoJSON and a
+top-view plot, and the sensor poses that place frames in the world (the UAV simulator's
+``poses.csv``: frame, time, x, y, z, roll, pitch, yaw of the sensor in a projected CRS).
+"""
+from __future__ import annotations
+
+import csv
+import json
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import FormatError, InputFileError
+from ..io.registry import atomic_output
+
+
+@dataclass
+class Poses:
+    """Sensor-to-world poses by frame: rotation (n, 3, 3), position (n, 3), and the CRS name if known."""
+
+    frames: np.ndarray
+    rotation: np.ndarray
+    position: np.ndarray
+    crs: str | None = None
+
+    def index(self, frames) -> np.ndarray:
+        """Row of each frame number; an error naming the first frame without a pose."""
+        pos = np.searchsorted(self.frames, frames)
+        bad = (pos >= len(self.frames)) | (self.frames[np.minimum(pos, len(self.frames) - 1)] != frames)
+        if np.any(bad):
+            raise FormatError(f"no pose for frame {int(np.asarray(frames)[bad][0])} in poses.csv; its frames run "
+                              f"{int(self.frames[0])}-{int(self.frames[-1])}")
+        return pos
+
+    def to_world(self, frames, boxes, origin) -> np.ndarray:
+        """Tracker-frame boxes (n, 7) seen in ``frames`` -> world boxes relative to ``origin`` (upright sensor)."""
+        k = self.index(frames)
+        out = boxes.copy()
+        out[:, :3] = np.einsum("nij,nj->ni", self.rotation[k], boxes[:, :3]) + self.position[k] - origin
+        yaw = np.arctan2(self.rotation[k, 1, 0], self.rotation[k, 0, 0])
+        out[:, 3] = (boxes[:, 3] + yaw + np.pi) % (2 * np.pi) - np.pi
+        return out
+
+    def to_sensor(self, frames, boxes, origin) -> np.ndarray:
+        """Inverse of :meth:`to_world`."""
+        k = self.index(frames)
+        out = boxes.copy()
+        out[:, :3] = np.einsum("nji,nj->ni", self.rotation[k], boxes[:, :3] + origin - self.position[k])
+        yaw = np.arctan2(self.rotation[k, 1, 0], self.rotation[k, 0, 0])
+        out[:, 3] = (boxes[:, 3] - yaw + np.pi) % (2 * np.pi) - np.pi
+        return out
+
+
+def _rotation(roll, pitch, yaw) -> np.ndarray:
+    cr, sr, cp, sp, cy, sy = np.cos(roll), np.sin(roll), np.cos(pitch), np.sin(pitch), np.cos(yaw), np.sin(yaw)
+    one, zero = np.ones_like(roll), np.zeros_like(roll)
+    Rz = np.stack([np.stack([cy, -sy, zero], -1), np.stack([sy, cy, zero], -1), np.stack([zero, zero, one], -1)], -2)
+    Ry = np.stack([np.stack([cp, zero, sp], -1), np.stack([zero, one, zero], -1), np.stack([-sp, zero, cp], -1)], -2)
+    Rx = np.stack([np.stack([one, zero, zero], -1), np.stack([zero, cr, -sr], -1), np.stack([zero, sr, cr], -1)], -2)
+    return Rz @ Ry @ Rx
+
+
+def read_poses(path) -> Poses:
+    """Read a ``poses.csv`` (frame, time, x, y, z, roll, pitch, yaw); the CRS from a ``meta.json`` beside it."""
+    path = Path(path)
+    if not path.is_file():
+        raise InputFileError(f"{path}: no such file")
+    with open(path, newline="", encoding="utf-8") as fh:
+        rows = list(csv.DictReader(fh))
+    try:
+        vals = np.array([[float(r[k]) for k in ("frame", "x", "y", "z", "roll", "pitch", "yaw")] for r in rows]).reshape(-1, 7)
+    except (KeyError, ValueError, TypeError):
+        raise FormatError(f"{path}: a poses file has columns frame, time, x, y, z, roll, pitch, yaw") from None
+    if not len(vals) or not np.all(np.isfinite(vals)):
+        raise FormatError(f"{path}: no poses, or NaN in them")
+    order = np.argsort(vals[:, 0])
+    vals = vals[order]
+    crs = None
+    meta = path.with_name("meta.json")
+    if meta.is_file():
+        try:
+            crs = json.loads(meta.read_text(encoding="utf-8")).get("crs")
+        except (OSError, ValueError):
+            crs = None
+    return Poses(vals[:, 0].astype(np.int64), _rotation(vals[:, 4], vals[:, 5], vals[:, 6]), vals[:, 1:4], crs)
+
+
+def find_poses(dets_path) -> Path | None:
+    """``poses.csv`` beside the detections (in a detections folder, beside a file, or one folder up)."""
+    p = Path(dets_path)
+    base = p if p.is_dir() else p.parent
+    for folder in (base, base.parent):
+        if (folder / "poses.csv").is_file():
+            return folder / "poses.csv"
+    return None
+
+
+def track_summaries(records, frame_period: float, world=None) -> list[dict]:
+    """One row per track: class, frames, detections, speeds, path length, start and end.
+
+    ``world``: per record, (x, y) in the world (when poses place the frames); else the tracker's frame."""
+    by_id: dict[int, list[int]] = {}
+    for k, r in enumerate(records):
+        by_id.setdefault(r.track_id, []).append(k)
+    rows = []
+    for tid, idx in sorted(by_id.items()):
+        recs = [records[k] for k in idx]
+        xy = np.array([world[k] for k in idx]) if world is not None else np.array([r.box[:2] for r in recs])
+        speed = np.array([np.hypot(*r.velocity[:2]) for r in recs])
+        rows.append({
+            "track_id": tid, "class": recs[0].cls, "first_frame": recs[0].frame, "last_frame": recs[-1].frame,
+            "frames": len(recs), "detected_frames": int(sum(r.detected for r in recs)),
+            "duration_s": round((recs[-1].frame - recs[0].frame) * frame_period, 3),
+            "mean_speed_mps": round(float(speed.mean()), 3), "max_speed_mps": round(float(speed.max()), 3),
+            "path_length_m": round(float(np.sum(np.hypot(*np.diff(xy, axis=0).T))) if len(xy) > 1 else 0.0, 3),
+            "start_x": round(float(xy[0, 0]), 3), "start_y": round(float(xy[0, 1]), 3),
+            "end_x": round(float(xy[-1, 0]), 3), "end_y": round(float(xy[-1, 1]), 3),
+            "mean_score": round(float(np.mean([r.score for r in recs])), 4),
+        })
+    return rows
+
+
+def write_csv(rows, path, columns=None) -> Path:
+    """Write dict rows as CSV (atomic)."""
+    columns = columns or (list(rows[0]) if rows else ["track_id"])
+    with atomic_output(path) as tmp:
+        with open(tmp, "w", newline="", encoding="utf-8") as fh:
+            writer = csv.DictWriter(fh, fieldnames=columns)
+            writer.writeheader()
+            writer.writerows(rows)
+    return Path(path)
+
+
+def _horizontal_epsg(crs_name):
+    if not crs_name:
+        return None
+    try:
+        from pyproj import CRS
+
+        crs = CRS.from_user_input(crs_name)
+        if crs.is_compound:
+            crs = crs.sub_crs_list[0]
+        return crs.to_epsg()
+    except Exception:  # an unreadable CRS name only costs the GeoJSON its crs member
+        return None
+
+
+def write_geojson(records, world_xy, summaries, path, crs_name=None) -> Path:
+    """Trajectories as GeoJSON LineStrings (one per track, properties from :func:`track_summaries`)
+    in the poses' projected CRS (named in a ``crs`` member, as curbside's other GeoJSON)."""
+    by_id: dict[int, list] = {}
+    for r, xy in zip(records, world_xy):
+        by_id.setdefault(r.track_id, []).append([round(float(xy[0]), 3), round(float(xy[1]), 3)])
+    props = {row["track_id"]: row for row in summaries}
+    features = []
+    for tid, coords in sorted(by_id.items()):
+        geom = {"type": "LineString", "coordinates": coords} if len(coords) > 1 else {"type": "Point", "coordinates": coords[0]}
+        features.append({"type": "Feature", "geometry": geom, "properties": props.get(tid, {"track_id": tid})})
+    doc = {"type": "FeatureCollection", "features": features}
+    epsg = _horizontal_epsg(crs_name)
+    if epsg:
+        doc["crs"] = {"type": "name", "properties": {"name": f"urn:ogc:def:crs:EPSG::{epsg}"}}
+    with atomic_output(path) as tmp:
+        Path(tmp).write_text(json.dumps(doc), encoding="utf-8")
+    return Path(path)
+
+
+def plot_trajectories(records, world_xy, path, title: str = "") -> Path:
+    """Top view of the trajectories, one colour per class, the track id at each track's end."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    colours = {"Car": "tab:blue", "Pedestrian": "tab:red"}
+    fig, ax = plt.subplots(figsize=(8, 8))
+    by_id: dict[int, list] = {}
+    cls = {}
+    for r, xy in zip(records, world_xy):
+        by_id.setdefault(r.track_id, []).append(xy)
+        cls[r.track_id] = r.cls
+    x0 = np.array([xy[0] for v in by_id.values() for xy in v[:1]]).min() if by_id else 0.0
+    y0 = np.array([xy[1] for v in by_id.values() for xy in v[:1]]).min() if by_id else 0.0
+    for tid, pts in by_id.items():
+        pts = np.array(pts)
+        ax.plot(pts[:, 0] - x0, pts[:, 1] - y0, "-", lw=1.2, color=colours.get(cls[tid], "tab:grey"))
+        ax.annotate(str(tid), (pts[-1, 0] - x0, pts[-1, 1] - y0), fontsize=7)
+    for name, c in colours.items():
+        ax.plot([], [], color=c, label=name)
+    ax.legend(loc="best")
+    ax.set_aspect("equal")
+    ax.set_xlabel(f"x - {x0:.0f} (m)")
+    ax.set_ylabel(f"y - {y0:.0f} (m)")
+    ax.set_title(title or f"{len(by_id)} tracks")
+    with atomic_output(path) as tmp:
+        fig.savefig(tmp, dpi=110, bbox_inches="tight")
+    plt.close(fig)
+    return Path(path)

@@ -1,0 +1,96 @@
+"""The seed paper's two single-target scenarios (section IV-d, Figs. 4 and 5) and the position
+RMSE of a filter on them.
+
+- a pedestrian at a fixed walking speed (1.4 m/s) that walks straight, turns left on a 6 m radius
+  through 120 degrees, walks straight, turns right through 90 degrees and walks on (Fig. 4: the
+  paper's EKF "continued to follow a linear line" in the turn);
+- a car at 10 mph along x; after x = 75 m its speed keeps swinging by -5 and +5 mph (a sine of
+  5 mph amplitude and 4 s period) until x = 150 m (Fig. 5).
+
+Detections are the truth with the issue's noise (position 0.2 m in the ground plane, 0.05 m
+vertical, 3 % size, 0.1 rad heading) every 0.1 s; every filter sees the same detections.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from .filters import FilterParams, make_filter, wrap
+
+MPH = 0.44704
+DT = 0.1
+
+
+def pedestrian_turn(dt: float = DT) -> np.ndarray:
+    """(T, 7) truth boxes of the turning pedestrian (x y z theta l w h)."""
+    speed = 1.4
+    legs = [(0.0, 8.0), (1.0 / 6.0, np.radians(120) / (speed / 6.0)), (0.0, 6.0), (-1.0 / 5.0, np.radians(90) / (speed / 5.0)), (0.0, 8.0)]
+    heading, pos, rows = 0.0, np.zeros(2), []
+    for curvature, duration in legs:
+        for _ in range(int(round(duration / dt))):
+            rows.append([pos[0], pos[1], 0.875, heading])
+            heading += curvature * speed * dt
+            pos = pos + speed * dt * np.array([np.cos(heading - curvature * speed * dt / 2), np.sin(heading - curvature * speed * dt / 2)])
+    rows = np.array(rows)
+    return np.column_stack([rows, np.tile([0.8, 0.65, 1.75], (len(rows), 1))])
+
+
+def car_speed_changes(dt: float = DT) -> np.ndarray:
+    """(T, 7) truth boxes of the car at 10 mph with +-5 mph swings after x = 75 m."""
+    x, t, rows, t75 = 0.0, 0.0, [], None
+    while x < 150.0:
+        if x >= 75.0 and t75 is None:
+            t75 = t
+        v = 10 * MPH + (5 * MPH * np.sin(2 * np.pi * (t - t75) / 4.0) if t75 is not None else 0.0)
+        rows.append([x, 0.0, 0.75, 0.0])
+        x += v * dt
+        t += dt
+    rows = np.array(rows)
+    return np.column_stack([rows, np.tile([4.2, 1.8, 1.5], (len(rows), 1))])
+
+
+def noisy(truth, seed: int) -> np.ndarray:
+    """Detections of ``truth``: the issue's noise (0.2 m, 0.05 m vertical, 3 % size, 0.1 rad)."""
+    rng = np.random.default_rng(seed)
+    z = truth.copy()
+    z[:, :2] += rng.normal(0, 0.2, (len(z), 2))
+    z[:, 2] += rng.normal(0, 0.05, len(z))
+    z[:, 3] = wrap(z[:, 3] + rng.normal(0, 0.1, len(z)))
+    z[:, 4:7] *= 1 + rng.normal(0, 0.03, (len(z), 3))
+    return z
+
+
+def filter_track(name: str, detections, params: FilterParams | None = None, dt: float = DT) -> np.ndarray:
+    """(T, 7) filtered boxes of one target: initiate on the first detection, predict + update on each next."""
+    f = make_filter(name, params)
+    x, P = f.initiate(detections[:1])
+    out = [x[0, :7].copy()]
+    for z in detections[1:]:
+        x, P = f.predict(x, P, dt)
+        x, P = f.update(x, P, z[None])
+        out.append(x[0, :7].copy())
+    return np.array(out)
+
+
+def position_rmse(name: str, truth, seeds, params: FilterParams | None = None, skip: int = 10) -> float:
+    """Ground-plane position RMSE of filter ``name`` over noise ``seeds`` (the first ``skip`` frames,
+    where every filter is still converging from rest, left out)."""
+    errs = []
+    for seed in seeds:
+        est = filter_track(name, noisy(truth, seed), params)
+        errs.append(np.sum((est[skip:, :2] - truth[skip:, :2]) ** 2, axis=1))
+    return float(np.sqrt(np.mean(np.concatenate(errs))))
+
+
+SCENARIOS = {"pedestrian_turn": pedestrian_turn, "car_speed_changes": car_speed_changes}
+
+
+def scenario_table(seeds=range(20), params: FilterParams | None = None) -> dict:
+    """{scenario: {filter: position RMSE (m)}} for ukf, ekf and kf, plus the raw detections' RMSE."""
+    table = {}
+    for name, make in SCENARIOS.items():
+        truth = make()
+        row = {f: position_rmse(f, truth, seeds, params) for f in ("ukf", "ekf", "kf")}
+        raw = [np.sum((noisy(truth, s)[10:, :2] - truth[10:, :2]) ** 2, axis=1) for s in seeds]
+        row["detections"] = float(np.sqrt(np.mean(np.concatenate(raw))))
+        table[name] = row
+    return table
