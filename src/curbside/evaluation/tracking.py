@@ -221,3 +221,195 @@ def read_uav_truth(folder) -> TrackingTable:
     order = np.argsort(frame, kind="stable")
     return table_from_boxes(frame[order], ids[order], np.array([r["class"] for r in rows], dtype=object)[order], boxes[order],
                             None, str(path))
+
+
+# -- tuning on KITTI sequences (coordinate descent), leave-one-sequence-out ---------------------------
+TUNING_GRID = {
+    "gate_car": (1.0, 1.5, 2.0, 3.0, 4.0),
+    "gate_pedestrian": (0.6, 0.8, 1.0, 1.5, 2.0),
+    "min_hits": (1, 2, 3, 4),
+    "max_age_tentative": (0, 1, 2),
+    "max_age": (2, 3, 5, 8),
+    "output_coast": (0, 1, 2, 3, 5),
+    "birth_score": (0.3, 0.45, 0.55, 0.65),
+    "f_jerk": (0.5, 2.0, 8.0, 32.0),
+    "f_init_velocity": (3.0, 8.0, 15.0),
+}
+
+
+def split_params(config: dict):
+    """(TrackerParams, FilterParams) from a flat dict (filter fields prefixed ``f_``)."""
+    from ..tracking.filters import FilterParams
+    from ..tracking.tracker import TrackerParams
+
+    tp = {k: v for k, v in config.items() if not k.startswith("f_")}
+    if "output_coast" in tp and "max_age" in tp:
+        tp["output_coast"] = min(tp["output_coast"], tp["max_age"])
+    fp = {k[2:]: v for k, v in config.items() if k.startswith("f_")}
+    return TrackerParams(**tp), FilterParams(**fp)
+
+
+class SequenceSet:
+    """KITTI tracking sequences with their noisy detections per seed, and a cache of tracker counts."""
+
+    def __init__(self, truths: dict, seeds, protocol: NoiseProtocol | None = None):
+        self.truths = truths
+        self.n_frames = {s: int(t.frame.max()) + 1 for s, t in truths.items()}
+        self.dets = {(s, seed): noisy_detections(t, seed, protocol) for s, t in truths.items() for seed in seeds}
+        self.seeds = list(seeds)
+        self._cache: dict = {}
+
+    def counts(self, config: dict, seq: str) -> dict:
+        """{class: (fn, fp, idsw, gt)} summed over the seeds, for the tracker with ``config``."""
+        from ..tracking.tracker import track_frames
+
+        key = (tuple(sorted(config.items())), seq)
+        if key not in self._cache:
+            tp, fp = split_params(config)
+            total = {c: np.zeros(4, np.int64) for c in EVAL_CLASSES}
+            for seed in self.seeds:
+                hyp = records_table(track_frames(self.dets[(seq, seed)].frames(), tp, fp))
+                for c in EVAL_CLASSES:
+                    total[c] += quick_mota(self.truths[seq], hyp, c, 2.0, self.n_frames[seq])
+            self._cache[key] = total
+        return self._cache[key]
+
+    def objective(self, config: dict, seqs) -> float:
+        """Mean over classes of MOTA over ``seqs`` (classes without truth there left out)."""
+        motas = []
+        for c in EVAL_CLASSES:
+            tot = sum(self.counts(config, s)[c] for s in seqs)
+            if tot[3] > 0:
+                motas.append(1.0 - (tot[0] + tot[1] + tot[2]) / tot[3])
+        return float(np.mean(motas))
+
+
+def tune(data: SequenceSet, seqs, start: dict, grid: dict | None = None, passes: int = 2, log=None) -> tuple[dict, float]:
+    """Coordinate descent over ``grid`` from ``start``, maximising :meth:`SequenceSet.objective` on ``seqs``."""
+    grid = grid or TUNING_GRID
+    best = dict(start)
+    best_score = data.objective(best, seqs)
+    for _ in range(passes):
+        improved = False
+        for name, values in grid.items():
+            for v in values:
+                if best.get(name) == v:
+                    continue
+                trial = {**best, name: v}
+                score = data.objective(trial, seqs)
+                if score > best_score + 1e-9:
+                    best, best_score, improved = trial, score, True
+            if log:
+                log(f"tuned on {','.join(seqs)}: {name} = {best[name]} (objective {best_score:.4f})")
+        if not improved:
+            break
+    return best, best_score
+
+
+def default_config(grid: dict | None = None) -> dict:
+    """The declared defaults of the tuned parameters."""
+    import dataclasses
+
+    from ..tracking.filters import FilterParams
+    from ..tracking.tracker import TrackerParams
+
+    defaults = {f.name: f.default for f in dataclasses.fields(TrackerParams)}
+    defaults.update({"f_" + f.name: f.default for f in dataclasses.fields(FilterParams)})
+    return {k: defaults[k] for k in (grid or TUNING_GRID)}
+
+
+def read_kitti_sequences(label_dir, names=None) -> dict:
+    """{sequence: TrackingTable} of the ``SSSS.txt`` files in a KITTI ``label_02`` folder."""
+    from ..io.kitti_tracking import read_tracking
+
+    folder = Path(label_dir)
+    files = sorted(folder.glob("*.txt"))
+    if names:
+        files = [f for f in files if f.stem in names]
+    if not files:
+        raise InputFileError(f"{folder}: no KITTI tracking label files (SSSS.txt)")
+    return {f.stem: read_tracking(f) for f in files}
+
+
+def _score_runs(truths, dets, run, seqs, seeds):
+    """{class: score_sequences dict} of ``run(detections) -> records`` over sequences x seeds, and its frames/s."""
+    import time
+
+    pairs, frames, seconds = [], 0, 0.0
+    for s in seqs:
+        n = int(truths[s].frame.max()) + 1
+        for seed in seeds:
+            t0 = time.perf_counter()
+            recs = run(s, dets[(s, seed)])
+            seconds += time.perf_counter() - t0
+            frames += n
+            pairs.append((truths[s], records_table(recs), n))
+    return pairs, frames / max(seconds, 1e-9)
+
+
+def kitti_protocol(label_dir, tune_seeds=(0, 1), eval_seeds=(10, 11, 12), passes: int = 2, log=None) -> dict:
+    """The issue's real-motion protocol: noisy detections from the KITTI labels; the tracker tuned
+    leave-one-sequence-out (tune on the others, score the held-out one, for each) and tuned on all;
+    the AB3DMOT-style baseline (its published settings, not tuned) on the same detections.
+
+    Tuning uses noise seeds ``tune_seeds``; every figure is measured on ``eval_seeds``."""
+    from ..tracking.baseline import run_ab3dmot
+    from ..tracking.tracker import track_frames
+
+    truths = read_kitti_sequences(label_dir)
+    seqs = sorted(truths)
+    tuning = SequenceSet(truths, tune_seeds)
+    evaluation = {(s, seed): noisy_detections(truths[s], seed) for s in seqs for seed in eval_seeds}
+    start = default_config()
+    configs = {}
+    for held in seqs:
+        configs[held], _ = tune(tuning, [s for s in seqs if s != held], start, passes=passes, log=log)
+    configs["all"], _ = tune(tuning, seqs, start, passes=passes, log=log)
+
+    def ours(config):
+        tp, fp = split_params(config)
+        return lambda s, d: track_frames(d.frames(), tp, fp)
+
+    result = {"tune_seeds": list(tune_seeds), "eval_seeds": list(eval_seeds), "sequences": seqs,
+              "configs": {k: v for k, v in configs.items()}, "loso": {}, "tuned_on_all": {}, "ab3dmot": {}, "ab3dmot_distance": {}}
+    loso_pairs = []
+    for held in seqs:
+        pairs, _ = _score_runs(truths, evaluation, ours(configs[held]), [held], eval_seeds)
+        loso_pairs += pairs
+        result["loso"][held] = {c: score_sequences(pairs, c) for c in EVAL_CLASSES}
+    result["loso"]["overall"] = {c: score_sequences(loso_pairs, c) for c in EVAL_CLASSES}
+    pairs, fps = _score_runs(truths, evaluation, ours(configs["all"]), seqs, eval_seeds)
+    result["tuned_on_all"] = {c: score_sequences(pairs, c) for c in EVAL_CLASSES}
+    result["tuned_on_all"]["frames_per_s"] = fps
+    pairs, fps = _score_runs(truths, evaluation, lambda s, d: run_ab3dmot(d.frames()), seqs, eval_seeds)
+    result["ab3dmot"] = {c: score_sequences(pairs, c) for c in EVAL_CLASSES}
+    result["ab3dmot"]["frames_per_s"] = fps
+    pairs, fps = _score_runs(truths, evaluation, lambda s, d: run_ab3dmot(d.frames(), cost="distance"), seqs, eval_seeds)
+    result["ab3dmot_distance"] = {c: score_sequences(pairs, c) for c in EVAL_CLASSES}
+    result["ab3dmot_distance"]["frames_per_s"] = fps
+    return result
+
+
+def uav_protocol(folders, config: dict | None = None, seeds=(0, 1, 2), filters=("ukf", "ekf", "kf")) -> dict:
+    """Simulated UAV frames: truth boxes (tracks.csv) -> noisy detections (the issue's noise, false
+    positives spread over the whole +-50 m view) -> tracker, per filter; CLEAR MOT/IDF1/HOTA per class."""
+    from ..tracking.tracker import track_frames
+
+    protocol = NoiseProtocol(fp_x=(-50.0, 50.0), fp_z=(-50.0, 50.0))
+    truths = {str(f): read_uav_truth(f) for f in folders}
+    n_frames = {}
+    for f in folders:
+        meta = Path(f) / "meta.json"
+        import json
+
+        n_frames[str(f)] = int(json.loads(meta.read_text())["frames"]) if meta.is_file() else int(truths[str(f)].frame.max()) + 1
+    out = {"folders": [str(f) for f in folders], "seeds": list(seeds), "config": config or default_config()}
+    for name in filters:
+        tp, fp = split_params({**(config or default_config()), "filter": name})
+        pairs = []
+        for f, truth in truths.items():
+            for seed in seeds:
+                dets = noisy_detections(truth, seed, protocol, n_frames=n_frames[f])
+                pairs.append((truth, records_table(track_frames(dets.frames(), tp, fp)), n_frames[f]))
+        out[name] = {c: score_sequences(pairs, c) for c in EVAL_CLASSES}
+    return out

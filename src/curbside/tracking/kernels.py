@@ -1,196 +1,246 @@
-"""numba kernels of the filters' hot loops (UKF prediction, the Kalman update), one track per
+"""numba kernels of the filters' hot loops (UKF prediction, the Kalman update) and of the BEV
+polygon clipping (:mod:`curbside.tracking.iou`), one track per
 loop pass over small dense matrices: numpy's batched calls cost more in call overhead than in
 arithmetic at 13 x 13. The numpy versions in :mod:`curbside.tracking.filters` define the same
-maths (tests check that both agree). Compiled on first use, cached on disk.
+maths (tests check that both agree). Compiled on first call, cached on disk; this module is
+imported only when a filter first runs, so ``import curbside.tracking`` stays light.
 """
 from __future__ import annotations
 
+import numba
 import numpy as np
 
-_K = {}
+njit = numba.njit(cache=True)
 
 
-def _compile():
-    import numba
+@njit
+def wrap1(a):  # pragma: no cover - compiled
+    # branches first: the angles here are rarely more than one turn off, and fmod is slow
+    if -np.pi <= a < np.pi:
+        return a
+    if np.pi <= a < 3 * np.pi:
+        return a - 2 * np.pi
+    if -3 * np.pi <= a < -np.pi:
+        return a + 2 * np.pi
+    return (a + np.pi) % (2 * np.pi) - np.pi
 
-    njit = numba.njit(cache=True, fastmath=False)
 
-    @njit
-    def wrap1(a):  # pragma: no cover - compiled
-        # branches first: the angles here are rarely more than one turn off, and fmod is slow
-        if -np.pi <= a < np.pi:
-            return a
-        if np.pi <= a < 3 * np.pi:
-            return a - 2 * np.pi
-        if -3 * np.pi <= a < -np.pi:
-            return a + 2 * np.pi
-        return (a + np.pi) % (2 * np.pi) - np.pi
+@njit
+def cholesky_lower(A, L, floor):  # pragma: no cover - compiled
+    # Cholesky with a floor on the pivots: a covariance that rounding made indefinite is repaired
+    d = A.shape[0]
+    for i in range(d):
+        for j in range(d):
+            L[i, j] = 0.0
+    for j in range(d):
+        s = A[j, j]
+        for k in range(j):
+            s -= L[j, k] * L[j, k]
+        if s < floor:
+            s = floor
+        L[j, j] = np.sqrt(s)
+        for i in range(j + 1, d):
+            s = A[i, j]
+            for k in range(j):
+                s -= L[i, k] * L[j, k]
+            L[i, j] = s / L[j, j]
 
-    @njit
-    def cholesky_lower(A, L, floor):  # pragma: no cover - compiled
-        # Cholesky with a floor on the pivots: a covariance that rounding made indefinite is repaired
-        d = A.shape[0]
+
+@njit
+def model(s, out, dt, v0):  # pragma: no cover - compiled
+    # filters.ca_turn_model for one state
+    for i in range(13):
+        out[i] = s[i]
+    for a in range(3):
+        out[a] = s[a] + s[7 + a] * dt + 0.5 * s[10 + a] * dt * dt
+        out[7 + a] = s[7 + a] + s[10 + a] * dt
+    vx, vy, ax, ay = s[7], s[8], s[10], s[11]
+    omega = (vx * ay - vy * ax) / (vx * vx + vy * vy + v0 * v0)
+    c, sn = np.cos(omega * dt), np.sin(omega * dt)
+    out[10] = c * ax - sn * ay
+    out[11] = sn * ax + c * ay
+    out[3] = wrap1(s[3])
+
+
+@njit
+def ukf_predict(x, P, Q, wm, wc, scale, dt, v0):  # pragma: no cover - compiled
+    n, d = x.shape
+    m = 2 * d + 1
+    xo = np.empty_like(x)
+    Po = np.empty_like(P)
+    A = np.empty((d, d))
+    L = np.empty((d, d))
+    sig = np.empty((m, d))
+    Y = np.empty((m, d))
+    for t in range(n):
         for i in range(d):
             for j in range(d):
-                L[i, j] = 0.0
-        for j in range(d):
-            s = A[j, j]
-            for k in range(j):
-                s -= L[j, k] * L[j, k]
-            if s < floor:
-                s = floor
-            L[j, j] = np.sqrt(s)
-            for i in range(j + 1, d):
-                s = A[i, j]
-                for k in range(j):
-                    s -= L[i, k] * L[j, k]
-                L[i, j] = s / L[j, j]
-
-    @njit
-    def model(s, out, dt, v0):  # pragma: no cover - compiled
-        # filters.ca_turn_model for one state
-        for i in range(13):
-            out[i] = s[i]
-        for a in range(3):
-            out[a] = s[a] + s[7 + a] * dt + 0.5 * s[10 + a] * dt * dt
-            out[7 + a] = s[7 + a] + s[10 + a] * dt
-        vx, vy, ax, ay = s[7], s[8], s[10], s[11]
-        omega = (vx * ay - vy * ax) / (vx * vx + vy * vy + v0 * v0)
-        c, sn = np.cos(omega * dt), np.sin(omega * dt)
-        out[10] = c * ax - sn * ay
-        out[11] = sn * ax + c * ay
-        out[3] = wrap1(s[3])
-
-    @njit
-    def ukf_predict(x, P, Q, wm, wc, scale, dt, v0):  # pragma: no cover - compiled
-        n, d = x.shape
-        m = 2 * d + 1
-        xo = np.empty_like(x)
-        Po = np.empty_like(P)
-        A = np.empty((d, d))
-        L = np.empty((d, d))
-        sig = np.empty((m, d))
-        Y = np.empty((m, d))
-        for t in range(n):
+                A[i, j] = 0.5 * scale * (P[t, i, j] + P[t, j, i])
+        cholesky_lower(A, L, 1e-12)
+        for i in range(d):
+            sig[0, i] = x[t, i]
+        for k in range(d):
             for i in range(d):
-                for j in range(d):
-                    A[i, j] = 0.5 * scale * (P[t, i, j] + P[t, j, i])
-            cholesky_lower(A, L, 1e-12)
+                sig[1 + k, i] = x[t, i] + L[i, k]
+                sig[1 + d + k, i] = x[t, i] - L[i, k]
+        for k in range(m):
+            sig[k, 3] = wrap1(sig[k, 3])
+            model(sig[k], Y[k], dt, v0)
+        sn = 0.0
+        cs = 0.0
+        for i in range(d):
+            xo[t, i] = 0.0
+        for k in range(m):
             for i in range(d):
-                sig[0, i] = x[t, i]
-            for k in range(d):
-                for i in range(d):
-                    sig[1 + k, i] = x[t, i] + L[i, k]
-                    sig[1 + d + k, i] = x[t, i] - L[i, k]
-            for k in range(m):
-                sig[k, 3] = wrap1(sig[k, 3])
-                model(sig[k], Y[k], dt, v0)
+                xo[t, i] += wm[k] * Y[k, i]
+            if abs(wrap1(Y[k, 3] - Y[0, 3])) > 0.5:  # the circular mean is only needed for wide spreads
+                cs = 1.0
+        if cs > 0:
             sn = 0.0
             cs = 0.0
-            for i in range(d):
-                xo[t, i] = 0.0
             for k in range(m):
-                for i in range(d):
-                    xo[t, i] += wm[k] * Y[k, i]
-                if abs(wrap1(Y[k, 3] - Y[0, 3])) > 0.5:  # the circular mean is only needed for wide spreads
-                    cs = 1.0
-            if cs > 0:
-                sn = 0.0
-                cs = 0.0
-                for k in range(m):
-                    sn += wm[k] * np.sin(Y[k, 3])
-                    cs += wm[k] * np.cos(Y[k, 3])
-                xo[t, 3] = np.arctan2(sn, cs)  # circular mean of the heading
-            else:
-                # spread small: mean of the offsets from the centre point (equal to the circular mean to O(spread^3))
-                sn = 0.0
-                for k in range(m):
-                    sn += wm[k] * wrap1(Y[k, 3] - Y[0, 3])
-                xo[t, 3] = wrap1(Y[0, 3] + sn)
+                sn += wm[k] * np.sin(Y[k, 3])
+                cs += wm[k] * np.cos(Y[k, 3])
+            xo[t, 3] = np.arctan2(sn, cs)  # circular mean of the heading
+        else:
+            # spread small: mean of the offsets from the centre point (equal to the circular mean to O(spread^3))
+            sn = 0.0
             for k in range(m):
-                for i in range(d):
-                    Y[k, i] -= xo[t, i]
-                Y[k, 3] = wrap1(Y[k, 3])
+                sn += wm[k] * wrap1(Y[k, 3] - Y[0, 3])
+            xo[t, 3] = wrap1(Y[0, 3] + sn)
+        for k in range(m):
             for i in range(d):
-                for j in range(i, d):
-                    s = Q[i, j]
-                    for k in range(m):
-                        s += wc[k] * Y[k, i] * Y[k, j]
-                    Po[t, i, j] = s
-                    Po[t, j, i] = s
-        return xo, Po
+                Y[k, i] -= xo[t, i]
+            Y[k, 3] = wrap1(Y[k, 3])
+        for i in range(d):
+            for j in range(i, d):
+                s = Q[i, j]
+                for k in range(m):
+                    s += wc[k] * Y[k, i] * Y[k, j]
+                Po[t, i, j] = s
+                Po[t, j, i] = s
+    return xo, Po
 
-    @njit
-    def kalman_update(x, P, z, R):  # pragma: no cover - compiled
-        # linear measurement H = [I_7 0]; Joseph form; heading innovation wrapped, flipped by pi if backwards
-        n, d = x.shape
-        q = z.shape[1]
-        S = np.empty((q, q))
-        Ls = np.empty((q, q))
-        K = np.empty((d, q))
-        A = np.empty((d, d))
-        T = np.empty((d, d))
-        y = np.empty(q)
-        for t in range(n):
+
+@njit
+def kalman_update(x, P, z, R):  # pragma: no cover - compiled
+    # linear measurement H = [I_7 0]; Joseph form; heading innovation wrapped, flipped by pi if backwards
+    n, d = x.shape
+    q = z.shape[1]
+    S = np.empty((q, q))
+    Ls = np.empty((q, q))
+    K = np.empty((d, q))
+    A = np.empty((d, d))
+    T = np.empty((d, d))
+    y = np.empty(q)
+    for t in range(n):
+        for i in range(q):
+            y[i] = z[t, i] - x[t, i]
+        y[3] = wrap1(y[3])
+        if abs(y[3]) > np.pi / 2:
+            y[3] = wrap1(y[3] + np.pi)
+        for i in range(q):
+            for j in range(q):
+                S[i, j] = P[t, i, j] + R[i, j]
+        cholesky_lower(S, Ls, 1e-15)
+        # K = P H^T S^-1: solve S K^T = H P row by row with the Cholesky factor
+        b = np.empty(q)
+        for r in range(d):
             for i in range(q):
-                y[i] = z[t, i] - x[t, i]
-            y[3] = wrap1(y[3])
-            if abs(y[3]) > np.pi / 2:
-                y[3] = wrap1(y[3] + np.pi)
+                s = P[t, r, i]
+                for k in range(i):
+                    s -= Ls[i, k] * b[k]
+                b[i] = s / Ls[i, i]
+            for i in range(q - 1, -1, -1):
+                s = b[i]
+                for k in range(i + 1, q):
+                    s -= Ls[k, i] * b[k]
+                b[i] = s / Ls[i, i]
             for i in range(q):
-                for j in range(q):
-                    S[i, j] = P[t, i, j] + R[i, j]
-            cholesky_lower(S, Ls, 1e-15)
-            # K = P H^T S^-1: solve S K^T = H P row by row with the Cholesky factor
-            b = np.empty(q)
-            for r in range(d):
-                for i in range(q):
-                    s = P[t, r, i]
-                    for k in range(i):
-                        s -= Ls[i, k] * b[k]
-                    b[i] = s / Ls[i, i]
-                for i in range(q - 1, -1, -1):
-                    s = b[i]
-                    for k in range(i + 1, q):
-                        s -= Ls[k, i] * b[k]
-                    b[i] = s / Ls[i, i]
-                for i in range(q):
-                    K[r, i] = b[i]
-            for i in range(d):
-                s = 0.0
+                K[r, i] = b[i]
+        for i in range(d):
+            s = 0.0
+            for k in range(q):
+                s += K[i, k] * y[k]
+            x[t, i] += s
+        x[t, 3] = wrap1(x[t, 3])
+        # Joseph form with H = [I 0]: A = I - K H, P' = A P A^T + K R K^T, written out so that only
+        # the first q columns of A differ from I
+        for i in range(d):  # T = A P = P - K P[:q, :]
+            for j in range(d):
+                s = P[t, i, j]
                 for k in range(q):
-                    s += K[i, k] * y[k]
-                x[t, i] += s
-            x[t, 3] = wrap1(x[t, 3])
-            # Joseph form with H = [I 0]: A = I - K H, P' = A P A^T + K R K^T, written out so that only
-            # the first q columns of A differ from I
-            for i in range(d):  # T = A P = P - K P[:q, :]
-                for j in range(d):
-                    s = P[t, i, j]
-                    for k in range(q):
-                        s -= K[i, k] * P[t, k, j]
-                    T[i, j] = s
-            for i in range(d):  # KR = K R
-                for a in range(q):
-                    s = 0.0
-                    for b2 in range(q):
-                        s += K[i, b2] * R[b2, a]
-                    A[i, a] = s
-            for i in range(d):  # P' = T A^T + K R K^T = T - T[:, :q] K^T + (K R) K^T
-                for j in range(i, d):
-                    s = T[i, j]
-                    for k in range(q):
-                        s += (A[i, k] - T[i, k]) * K[j, k]
-                    P[t, i, j] = s
-                    P[t, j, i] = s
-        return x, P
+                    s -= K[i, k] * P[t, k, j]
+                T[i, j] = s
+        for i in range(d):  # KR = K R
+            for a in range(q):
+                s = 0.0
+                for b2 in range(q):
+                    s += K[i, b2] * R[b2, a]
+                A[i, a] = s
+        for i in range(d):  # P' = T A^T + K R K^T = T - T[:, :q] K^T + (K R) K^T
+            for j in range(i, d):
+                s = T[i, j]
+                for k in range(q):
+                    s += (A[i, k] - T[i, k]) * K[j, k]
+                P[t, i, j] = s
+                P[t, j, i] = s
+    return x, P
 
-    _K["ukf_predict"] = ukf_predict
-    _K["kalman_update"] = kalman_update
+
+@njit
+def clip_area(p, q):  # pragma: no cover - compiled
+    # clip polygon p (4, 2) by convex polygon q (4, 2), both counter-clockwise
+    poly = np.empty((16, 2))
+    out = np.empty((16, 2))
+    n = 4
+    for i in range(4):
+        poly[i, 0] = p[i, 0]
+        poly[i, 1] = p[i, 1]
+    for e in range(4):
+        ax, ay = q[e, 0], q[e, 1]
+        bx, by = q[(e + 1) % 4, 0], q[(e + 1) % 4, 1]
+        m = 0
+        for i in range(n):
+            cx, cy = poly[i, 0], poly[i, 1]
+            dx, dy = poly[(i + 1) % n, 0], poly[(i + 1) % n, 1]
+            sc = (bx - ax) * (cy - ay) - (by - ay) * (cx - ax)
+            sd = (bx - ax) * (dy - ay) - (by - ay) * (dx - ax)
+            if sc >= 0:
+                out[m, 0] = cx
+                out[m, 1] = cy
+                m += 1
+            if (sc >= 0) != (sd >= 0):
+                t = sc / (sc - sd)
+                out[m, 0] = cx + t * (dx - cx)
+                out[m, 1] = cy + t * (dy - cy)
+                m += 1
+        n = m
+        for i in range(n):
+            poly[i, 0] = out[i, 0]
+            poly[i, 1] = out[i, 1]
+        if n == 0:
+            return 0.0
+    area = 0.0
+    for i in range(n):
+        j = (i + 1) % n
+        area += poly[i, 0] * poly[j, 1] - poly[j, 0] * poly[i, 1]
+    return abs(area) / 2.0
+
+@njit
+def pairwise(ca, cb, ra, rb):  # pragma: no cover - compiled
+    out = np.zeros((ca.shape[0], cb.shape[0]))
+    for i in range(ca.shape[0]):
+        for j in range(cb.shape[0]):
+            # bounding circles apart: no overlap, skip the clipping
+            dx = ca[i, :, 0].mean() - cb[j, :, 0].mean()
+            dy = ca[i, :, 1].mean() - cb[j, :, 1].mean()
+            if dx * dx + dy * dy > (ra[i] + rb[j]) ** 2:
+                continue
+            out[i, j] = clip_area(ca[i], cb[j])
+    return out
 
 
 def kernel(name: str):
-    """The compiled kernel ``name`` (ukf_predict, kalman_update)."""
-    if not _K:
-        _compile()
-    return _K[name]
+    """The compiled kernel ``name`` (ukf_predict, kalman_update, bev_intersections)."""
+    return {"ukf_predict": ukf_predict, "kalman_update": kalman_update, "bev_intersections": pairwise}[name]

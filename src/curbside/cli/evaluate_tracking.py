@@ -1,0 +1,104 @@
+"""``curbside evaluate tracking ...``: tracking scores (CLEAR MOT: MOTA, MOTP, ID switches; IDF1 by
+motmetrics; HOTA by TrackEval), bird's-eye centre distance, matched within 2 m, per class.
+
+    curbside evaluate tracking PRED TRUTH             score a `curbside track` output against KITTI tracking labels
+    curbside evaluate tracking --kitti LABEL_DIR      the real-motion protocol: noisy detections from the labels,
+                                                      tracker tuned leave-one-sequence-out and on all, vs AB3DMOT
+    curbside evaluate tracking --scenarios            the seed paper's two scenarios: position RMSE of UKF, EKF, KF
+    curbside evaluate tracking --uav DIR [DIR ...]    simulated UAV truth -> noisy detections -> tracker (UKF, EKF, KF)
+
+Writes PREFIX.json (``--out``, default ``tracking_eval``) and prints the table.
+"""
+from __future__ import annotations
+
+
+def add_parser(sub) -> None:
+    parser = sub.add_parser("tracking", help="score tracking: MOTA, MOTP, ID switches, IDF1, HOTA; the paper's scenarios",
+                            description=__doc__.split("\n\n", 1)[1], formatter_class=__import__("argparse").RawDescriptionHelpFormatter)
+    parser.add_argument("pred", metavar="PRED", nargs="?", help="tracker output, KITTI tracking text file")
+    parser.add_argument("truth", metavar="TRUTH", nargs="?", help="truth, KITTI tracking label file (or a simulate uav folder)")
+    mode = parser.add_mutually_exclusive_group()
+    mode.add_argument("--kitti", metavar="LABEL_DIR", help="KITTI tracking label_02 folder: run the real-motion protocol")
+    mode.add_argument("--scenarios", action="store_true", help="the seed paper's pedestrian-turn and car-speed scenarios")
+    mode.add_argument("--uav", metavar="DIR", nargs="+", help="`curbside simulate uav` folders: simulated tracking")
+    parser.add_argument("--seeds", type=int, nargs="+", help="noise seeds the figures are measured on "
+                        "(default: 10 11 12 for --kitti, 0-19 for --scenarios, 0 1 2 for --uav)")
+    parser.add_argument("--tune-seeds", type=int, nargs="+", default=[0], help="--kitti: noise seeds the tuning uses (default 0)")
+    parser.add_argument("--passes", type=int, default=2, help="--kitti: coordinate-descent passes of the tuning (default 2)")
+    parser.add_argument("--config", metavar="JSON", help="--uav: tracker parameters as a JSON object (e.g. a --kitti run's configs.all)")
+    parser.add_argument("--max-distance", type=float, default=2.0, help="largest centre distance of a match, m (default 2)")
+    parser.add_argument("--out", metavar="PREFIX", default="tracking_eval", help="report prefix (default tracking_eval)")
+    parser.set_defaults(run=run)
+
+
+def _row(name, s) -> str:
+    if not s.get("sequences"):
+        return f"  {name:34s} (no truth of this class)"
+    return (f"  {name:34s} MOTA {s['MOTA']:.3f}  MOTP {s['MOTP_m']:.3f} m  IDSW {s['IDSW']:4d}  IDF1 {s['IDF1']:.3f}  "
+            f"HOTA {s['HOTA']:.3f}  FP {s['FP']:5d}  FN {s['FN']:5d}  GT {s['GT']}")
+
+
+def _print_kitti(res) -> None:
+    from ..evaluation.tracking import EVAL_CLASSES
+
+    print(f"KITTI tracking {', '.join(res['sequences'])}: figures on noise seeds {res['eval_seeds']}, "
+          f"tuning on seeds {res['tune_seeds']}")
+    for c in EVAL_CLASSES:
+        print(f"{c}:")
+        for held in res["sequences"]:
+            print(_row(f"UKF tracker, held-out {held}", res["loso"][held][c]))
+        print(_row("UKF tracker, leave-one-out overall", res["loso"]["overall"][c]))
+        print(_row("UKF tracker, tuned on all", res["tuned_on_all"][c]))
+        print(_row("AB3DMOT-style (3D IoU)", res["ab3dmot"][c]))
+        print(_row("AB3DMOT-style (centre distance)", res["ab3dmot_distance"][c]))
+    print(f"frames/s: tracker {res['tuned_on_all']['frames_per_s']:.0f}, AB3DMOT-style {res['ab3dmot']['frames_per_s']:.0f}")
+
+
+def run(args) -> int:
+    import json
+    import logging
+    from pathlib import Path
+
+    from ..errors import ParameterError
+    from ..evaluation import tracking as ev
+    from ..io.registry import atomic_output
+
+    log = logging.getLogger("curbside.evaluate.tracking")
+    if args.kitti:
+        res = ev.kitti_protocol(args.kitti, tuple(args.tune_seeds), tuple(args.seeds or (10, 11, 12)), args.passes, log=log.info)
+        _print_kitti(res)
+    elif args.scenarios:
+        from ..tracking.scenarios import scenario_table
+
+        seeds = args.seeds or list(range(20))
+        res = {"seeds": seeds, "position_rmse_m": scenario_table(seeds)}
+        for name, row in res["position_rmse_m"].items():
+            print(f"{name}: position RMSE " + ", ".join(f"{k} {v:.3f} m" for k, v in row.items()))
+    elif args.uav:
+        config = None
+        if args.config:
+            try:
+                config = json.loads(Path(args.config).read_text()) if Path(args.config).is_file() else json.loads(args.config)
+            except ValueError as exc:
+                raise ParameterError(f"--config {args.config}: not a JSON object ({exc})") from None
+        res = ev.uav_protocol(args.uav, config, tuple(args.seeds or (0, 1, 2)))
+        for name in ("ukf", "ekf", "kf"):
+            for c in ev.EVAL_CLASSES:
+                print(_row(f"{name.upper()} {c}", res[name][c]))
+    else:
+        if not (args.pred and args.truth):
+            raise ParameterError("give PRED and TRUTH, or one of --kitti, --scenarios, --uav")
+        from ..io.kitti_tracking import read_tracking
+
+        pred = read_tracking(args.pred)
+        truth = ev.read_uav_truth(args.truth) if Path(args.truth).is_dir() else read_tracking(args.truth)
+        n = int(max(truth.frame.max() if len(truth) else -1, pred.frame.max() if len(pred) else -1)) + 1
+        res = {"pred": args.pred, "truth": args.truth}
+        for c in ev.EVAL_CLASSES:
+            res[c] = ev.score_sequences([(truth, pred, n)], c, args.max_distance)
+            print(_row(c, res[c]))
+    out = Path(args.out).with_suffix(".json") if not str(args.out).endswith(".json") else Path(args.out)
+    with atomic_output(out) as tmp:
+        Path(tmp).write_text(json.dumps(res, indent=2, default=float), encoding="utf-8")
+    print(f"report: {out}")
+    return 0
