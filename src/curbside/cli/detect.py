@@ -1,0 +1,99 @@
+"""``curbside detect``: 3D boxes of cars and pedestrians in UAV (or KITTI) LiDAR frames.
+
+    curbside detect FRAMES OUT [--model baseline|pvrcnn|pointrcnn] [--weights W.pt]
+    curbside detect train DATASET OUT.pt [--model pvrcnn|pointrcnn] [--steps N] [--no-augment]
+
+FRAMES holds ``velodyne/*.bin`` and ``calib.txt`` (as ``curbside simulate uav`` writes it) or is a
+KITTI object folder (``velodyne/`` + ``calib/``). Per frame, OUT gets ``label_2/NNNNNN.txt`` (KITTI
+object format with the score last, camera frame of the calibration) and ``boxes/NNNNNN.txt`` (the
+seed paper's ``<class> <w> <l> <h> <R> <x> <y> <z>`` plus the score, sensor frame).
+"""
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from .args import positive, seed
+
+USAGE = """curbside detect FRAMES OUT [--model baseline|pvrcnn|pointrcnn] [--weights W.pt]
+       curbside detect train DATASET OUT.pt [--model pvrcnn|pointrcnn] [--steps N] [--no-augment] [--seed S]"""
+
+
+def add_parser(sub) -> None:
+    parser = sub.add_parser(
+        "detect", usage=USAGE, help="3D boxes of cars and pedestrians in LiDAR frames (baseline, PV-RCNN, PointRCNN)",
+        description=__doc__.split("\n\n", 1)[1], formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("target", metavar="FRAMES|train", help="a folder of frames, or the word train")
+    parser.add_argument("paths", nargs="*", metavar="PATH", help="OUT; or DATASET OUT.pt")
+    parser.add_argument("--model", default=None,
+                        help="baseline (training-free, default for detection), pvrcnn or pointrcnn (default for train: pvrcnn)")
+    parser.add_argument("--weights", default=None, help="weights file of a learned model (default: the packaged ones)")
+    t = parser.add_argument_group("train")
+    t.add_argument("--steps", type=positive, default=6000, help="training steps (default 6000)")
+    t.add_argument("--no-augment", dest="augment", action="store_false",
+                   help="train without the paper's augmentation (scaling, translation, rotation)")
+    t.add_argument("--seed", type=seed, default=0, help="training seed (default 0)")
+    t.add_argument("--threads", type=positive, default=1, help="torch threads (default 1)")
+    t.add_argument("--limit", type=positive, default=None, help="use only the first N frames of each folder (quick runs)")
+    parser.set_defaults(run=run)
+
+
+def run(args) -> int:
+    from ..errors import ParameterError
+
+    if args.target == "train":
+        if len(args.paths) != 2:
+            raise ParameterError("usage: curbside detect train DATASET OUT.pt [--model pvrcnn|pointrcnn]")
+        return _train(args, Path(args.paths[0]), Path(args.paths[1]))
+    if len(args.paths) != 1:
+        raise ParameterError("usage: curbside detect FRAMES OUT [--model baseline|pvrcnn|pointrcnn]")
+    return _detect(args, Path(args.target), Path(args.paths[0]))
+
+
+def _detect(args, frames: Path, out: Path) -> int:
+    from ..detection.base import get_detector
+    from ..detection.frames import detect_frames, find_frames
+    from ..errors import ParameterError
+    from ..io.registry import check_folder_writable, folder_lock, output_transaction
+
+    model = args.model or "baseline"
+    find_frames(frames)  # a folder without scans or calibration is refused before a model is loaded
+    detector = get_detector(model, args.weights)
+    if out.exists() and not out.is_dir():
+        raise ParameterError(f"{out}: exists and is not a folder; OUT is the folder for label_2/ and boxes/")
+    check_folder_writable(out)
+    with output_transaction(folders=[out]):
+        out.mkdir(parents=True, exist_ok=True)
+        with folder_lock(out):
+            summary = detect_frames(frames, out, detector, progress=True)
+    n, s = summary["frames"], summary["detector_seconds"]
+    boxes = summary["boxes"]
+    print(f"curbside detect ({model}): {n} frames, {boxes['Car']} Car and {boxes['Pedestrian']} Pedestrian boxes, "
+          f"{n / s if s > 0 else float('inf'):.1f} frames/s -> {out}/label_2, {out}/boxes")
+    return 0
+
+
+def _train(args, dataset: Path, out_pt: Path) -> int:
+    import time
+
+    from ..errors import ParameterError
+    from ..io.registry import check_writable, output_transaction
+
+    model = args.model or "pvrcnn"
+    if model not in ("pvrcnn", "pointrcnn"):
+        if model == "baseline":
+            raise ParameterError("the baseline detector is training-free; train --model pvrcnn or pointrcnn")
+        raise ParameterError(f"unknown model name {model!r}; choose baseline, pvrcnn or pointrcnn")
+    if not dataset.is_dir():
+        raise ParameterError(f"{dataset}: no such folder; DATASET is a folder of 'curbside simulate uav' outputs "
+                             "(e.g. /work/data/uav/train)")
+    check_writable(out_pt)
+    from ..detection import learned
+
+    t0 = time.perf_counter()
+    with output_transaction(files=[out_pt]):
+        path = learned.train(dataset, out_pt, model=model, steps=args.steps, augment=args.augment, seed=args.seed,
+                             threads=args.threads, limit=args.limit)
+    print(f"curbside detect train ({model}, {'with' if args.augment else 'without'} augmentation): "
+          f"{args.steps} steps in {time.perf_counter() - t0:.0f} s -> {path}")
+    return 0

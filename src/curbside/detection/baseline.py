@@ -1,0 +1,248 @@
+"""Training-free car / pedestrian detector for UAV frames: ground, clusters, oriented boxes, rules.
+
+1. **Ground**: the lowest point per ``ground_cell`` cell, then a grey opening (minimum then
+   maximum filter) over ``ground_window`` cells: bumps narrower than the window (cars, people)
+   go, planar slopes and curb steps stay; points more than ``min_height`` above it are objects.
+2. **Clusters**: object points below ``max_height`` rasterised on a ``cluster_cell`` grid,
+   8-connected components (scipy.ndimage.label), as the object stage of seed 001 does.
+3. **Boxes**: a rectangle fit by search over headings (Zhang et al. 2017, "Efficient L-Shape
+   Fitting for Vehicle Detection Using Laser Scanners", with its area criterion, which suits
+   roofs seen from above), grown by ``extent_margin`` because sparse points fall inside the
+   outline; height from the ground to the highest point.
+4. **Class from size and shape**: footprint, height and point count against car and pedestrian
+   ranges; a pedestrian's box takes the class's prior footprint (its points are a head and
+   shoulders) centred on its highest points. Scores fall with the distance of size and height
+   from the class's typical values and rise with the point count.
+
+Everything is numpy / scipy on one core; about 10 ms for a 38k-point frame.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .. import params as _params
+from ..errors import ParameterError
+from .base import Detections, Detector
+from .boxes import wrap_angle
+
+
+def _p(default, help, lo=None, hi=None, strict=True):
+    return field(default=default, metadata={"help": help, "range": (lo, hi), "strict_lower": strict})
+
+
+@dataclass(frozen=True)
+class BaselineParams:
+    """Training-free baseline: ground opening, grid clusters, rectangle fit, size rules."""
+
+    max_range: float = _p(60.0, "detect within this horizontal distance of the sensor, m", 0.0)
+    ground_cell: float = _p(1.0, "cell of the lowest-point ground grid, m", 0.0, 10.0)
+    ground_window: int = _p(9, "opening window of the ground grid, cells (wider than a van)", 1, 101)
+    min_height: float = _p(0.3, "points this far above the ground are object points, m", 0.0, 5.0)
+    max_height: float = _p(3.0, "a cluster reaching higher (buildings, trees, poles) is neither, m", 0.0, 50.0)
+    cluster_cell: float = _p(0.5, "cell of the clustering grid, m", 0.0, 5.0)
+    far_range: float = _p(20.0, "beyond this (and twice it) clusters bridge one more cell (sparser points), m; 0: never",
+                          0.0, 500.0, False)
+    extent_margin: float = _p(0.0, "a fitted rectangle grows by this in length and width, m", 0.0, 2.0, False)
+    extent_margin_per_m: float = _p(0.006, "... and by this per metre of horizontal range (points thin out), m/m",
+                                    0.0, 0.1, False)
+    car_length: tuple = field(default=(2.5, 7.0), metadata={"help": "car / van length range, m"})
+    car_width: tuple = field(default=(1.2, 2.8), metadata={"help": "car / van width range, m"})
+    car_height: tuple = field(default=(1.0, 3.0), metadata={"help": "car / van height range, m"})
+    car_prior_width: float = _p(1.8, "width given to a car seen as a narrow strip (one or two scan lines across it), m",
+                                0.0, 5.0)
+    cut_tall: bool = field(default=False, metadata={"help": "cluster only points up to max_height (a car under a tree "
+                                                           "stays a car); people near taller points are dropped"})
+    car_min_points: int = _p(8, "fewest points of a car", 1, None, False)
+    ped_max_extent: float = _p(1.0, "largest footprint side of a pedestrian, m", 0.0, 5.0)
+    ped_height: tuple = field(default=(0.7, 2.2), metadata={"help": "height range of a pedestrian's highest point, m"})
+    ped_size: tuple = field(default=(0.45, 0.45, 1.75), metadata={"help": "pedestrian box length, width and least height, m"})
+    ped_radius: float = _p(0.2, "a body point below the shoulders lies this far in front of the body's axis, m", 0.0, 1.0, False)
+    ped_min_points: int = _p(1, "fewest points of a pedestrian", 1, None, False)
+    ped_isolation: float = _p(1.2, "a pedestrian has no other object points within this distance, m", 0.0, 10.0, False)
+    headings: int = _p(90, "headings searched by the rectangle fit over 90 degrees", 4, 3600)
+
+    def __post_init__(self):
+        _params.validate(self)
+        for name in ("car_length", "car_width", "car_height", "ped_height"):
+            v = getattr(self, name)
+            if len(v) != 2 or not (0 < v[0] <= v[1]):
+                raise ParameterError(f"BaselineParams.{name} = {v!r}: give (low, high) with 0 < low <= high")
+        if len(self.ped_size) != 3 or min(self.ped_size) <= 0:
+            raise ParameterError(f"BaselineParams.ped_size = {self.ped_size!r}: give length, width, height > 0")
+
+
+def ground_height(points: np.ndarray, cell: float, window: int) -> np.ndarray:
+    """Ground height under each point: lowest point per cell, grey opening, empty cells filled from the nearest."""
+    from scipy import ndimage
+
+    ij = np.floor(points[:, :2] / cell).astype(np.int64)
+    lo = ij.min(axis=0)
+    ij -= lo
+    shape = tuple(ij.max(axis=0) + 1)
+    flat = ij[:, 0] * shape[1] + ij[:, 1]
+    grid = np.full(shape[0] * shape[1], np.inf)
+    order = np.argsort(flat, kind="stable")  # a sort and reduceat: np.minimum.at is several times slower
+    sorted_cells = flat[order]
+    starts = np.flatnonzero(np.r_[True, sorted_cells[1:] != sorted_cells[:-1]])
+    grid[sorted_cells[starts]] = np.minimum.reduceat(points[order, 2], starts)
+    grid = grid.reshape(shape)
+    empty = ~np.isfinite(grid)
+    if empty.any():
+        # nearest occupied cell: the opening must not see +inf holes
+        idx = ndimage.distance_transform_edt(empty, return_distances=False, return_indices=True)
+        grid = grid[tuple(idx)]
+    opened = ndimage.grey_opening(grid, size=(window, window))
+    return opened.ravel()[flat]
+
+
+def cluster_labels(xy: np.ndarray, cell: float, far_range: float, marks=None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """8-connected clusters of ``xy`` on a ``cell`` grid: (cluster id 0..K-1 per point, label grid, cell per point).
+
+    Points thin out away from the nadir, so cells beyond ``far_range`` (and again beyond twice it)
+    are grown by one cell before labelling: gaps of up to two (three) cells still connect there.
+    The cells of ``marks`` (M, 2) points are set to -1 in the returned grid after labelling."""
+    from scipy import ndimage
+
+    marks = np.zeros((0, 2)) if marks is None else marks
+    ij_all = np.floor(np.vstack([xy, marks]) / cell).astype(np.int64)
+    offset = ij_all.min(axis=0) - 3
+    ij_all -= offset
+    ij, ij_marks = ij_all[:len(xy)], ij_all[len(xy):]
+    shape = tuple(ij_all.max(axis=0) + 4)
+    occ = np.zeros(shape, dtype=bool)
+    occ[ij[:, 0], ij[:, 1]] = True
+    if far_range > 0:
+        gx = (np.arange(shape[0]) + offset[0] + 0.5) * cell
+        gy = (np.arange(shape[1]) + offset[1] + 0.5) * cell
+        r = np.hypot(gx[:, None], gy[None, :])
+        grown = occ.copy()
+        for k in (1, 2):
+            grown |= ndimage.binary_dilation(occ & (r > k * far_range))
+        occ = grown
+    grid, _ = ndimage.label(occ, structure=np.ones((3, 3), dtype=bool))
+    labels = grid[ij[:, 0], ij[:, 1]] - 1
+    grid[ij_marks[:, 0], ij_marks[:, 1]] = -1
+    return labels, grid, ij
+
+
+def fit_rectangle(xy: np.ndarray, headings: int) -> tuple[float, float, float, float, float]:
+    """(cx, cy, length, width, yaw) of the smallest-area rectangle over ``headings`` trial angles in [0, pi/2).
+
+    Zhang et al.'s search-based fit with the area criterion; length is the longer side."""
+    theta = np.arange(headings) * (np.pi / 2 / headings)
+    c, s = np.cos(theta), np.sin(theta)
+    u = xy[:, 0:1] * c + xy[:, 1:2] * s      # (n, headings) along the heading
+    v = -xy[:, 0:1] * s + xy[:, 1:2] * c     # across it
+    du, dv = u.max(0) - u.min(0), v.max(0) - v.min(0)
+    k = int(np.argmin(du * dv))
+    cu, cv = (u[:, k].max() + u[:, k].min()) / 2, (v[:, k].max() + v[:, k].min()) / 2
+    cx, cy = cu * c[k] - cv * s[k], cu * s[k] + cv * c[k]
+    if du[k] >= dv[k]:
+        return cx, cy, du[k], dv[k], theta[k]
+    return cx, cy, dv[k], du[k], theta[k] + np.pi / 2
+
+
+def _closeness(value: float, lo: float, hi: float) -> float:
+    """1 in the middle of [lo, hi], falling linearly to 0.5 at its ends."""
+    mid, half = (lo + hi) / 2, max((hi - lo) / 2, 1e-9)
+    return float(max(0.0, 1.0 - 0.5 * abs(value - mid) / half))
+
+
+class BaselineDetector(Detector):
+    """Training-free detector (see the module docstring); ``predict(points) -> Detections``."""
+
+    name = "baseline"
+
+    def __init__(self, params: BaselineParams | None = None):
+        self.params = params or BaselineParams()
+
+    def _predict(self, points: np.ndarray) -> Detections:
+        p = self.params
+        pts = points[np.hypot(points[:, 0], points[:, 1]) <= p.max_range + 10.0]
+        if len(pts) == 0:
+            return Detections()
+        ground = ground_height(pts, p.ground_cell, p.ground_window)
+        h = pts[:, 2] - ground
+        tall_xy = pts[h > p.max_height, :2] if p.cut_tall else np.zeros((0, 2))
+        obj = (h > p.min_height) & ((h <= p.max_height) | (not p.cut_tall))
+        pts, h, ground = pts[obj], h[obj], ground[obj]
+        if len(pts) == 0:
+            return Detections()
+        # tall points are not clustered, but their cells are not free space for the isolation test
+        lab, grid, cells = cluster_labels(pts[:, :2], p.cluster_cell, p.far_range, marks=tall_xy)
+        order = np.argsort(lab, kind="stable")
+        starts = np.flatnonzero(np.r_[True, np.diff(lab[order]) != 0])
+        ends = np.r_[starts[1:], len(order)]
+        found = []
+        for a, b in self._candidates(pts[order], h[order], starts, ends):
+            members = order[a:b]
+            one = self._classify(pts[members], h[members], ground[members])
+            if one is not None and (one[2] != "Pedestrian" or self._isolated(grid, cells[members[0]], lab[members[0]] + 1)):
+                found.append(one)
+        if not found:
+            return Detections()
+        boxes = np.array([f[0] for f in found])
+        keep = np.hypot(boxes[:, 0], boxes[:, 1]) <= p.max_range
+        return Detections(boxes[keep], np.array([f[1] for f in found])[keep], np.array([f[2] for f in found])[keep])
+
+    def _candidates(self, pts: np.ndarray, h: np.ndarray, starts: np.ndarray, ends: np.ndarray):
+        """(start, end) of the clusters whose height and footprint fit a car or a pedestrian (all at once:
+        a frame holds hundreds of clusters of trees, buildings and bushes)."""
+        p = self.params
+        top = np.maximum.reduceat(h, starts)
+        ext = np.maximum(np.maximum.reduceat(pts[:, 0], starts) - np.minimum.reduceat(pts[:, 0], starts),
+                         np.maximum.reduceat(pts[:, 1], starts) - np.minimum.reduceat(pts[:, 1], starts))
+        n = ends - starts
+        ped = (ext <= p.ped_max_extent) & (top >= p.ped_height[0]) & (top <= p.ped_height[1]) & (n >= p.ped_min_points)
+        car = ((n >= p.car_min_points) & (top >= p.car_height[0]) & (top <= min(p.car_height[1], p.max_height))
+               & (ext <= 1.5 * p.car_length[1]))
+        keep = np.flatnonzero(ped | car)
+        return zip(starts[keep], ends[keep])
+
+    def _isolated(self, grid: np.ndarray, cell: np.ndarray, own: int) -> bool:
+        """No other cluster within ``ped_isolation`` of a cell (a person stands apart; fence and car fragments do not)."""
+        k = int(np.ceil(self.params.ped_isolation / self.params.cluster_cell))
+        i, j = int(cell[0]), int(cell[1])
+        window = grid[max(i - k, 0):i + k + 1, max(j - k, 0):j + k + 1]
+        return bool(np.all((window == 0) | (window == own)))
+
+    def _classify(self, pts: np.ndarray, h: np.ndarray, ground: np.ndarray):
+        """(box, score, label) of one cluster, or None when it is neither a car nor a pedestrian."""
+        p = self.params
+        n = len(pts)
+        top = float(h.max())
+        if top > p.max_height:
+            return None
+        base = float(np.median(ground))
+        ext = pts[:, :2].max(axis=0) - pts[:, :2].min(axis=0)
+        if ext.max() <= p.ped_max_extent and p.ped_height[0] <= top <= p.ped_height[1] and n >= p.ped_min_points:
+            return self._pedestrian(pts, h, base, top)
+        if n < p.car_min_points or not (p.car_height[0] <= top <= p.car_height[1]) or ext.max() > 1.5 * p.car_length[1]:
+            return None
+        cx, cy, length, width, yaw = fit_rectangle(pts[:, :2], p.headings)
+        grow = p.extent_margin + p.extent_margin_per_m * float(np.hypot(cx, cy))
+        length, width = length + grow, width + grow
+        narrow = width < p.car_width[0]
+        if narrow:
+            width = p.car_prior_width
+        if not (p.car_length[0] <= length <= p.car_length[1] and p.car_width[0] <= width <= p.car_width[1]):
+            return None
+        score = (_closeness(length, *p.car_length) * _closeness(width, *p.car_width) * _closeness(top, *p.car_height)
+                 * (1 - np.exp(-n / 30.0)) * (0.6 if narrow else 1.0))
+        box = [cx, cy, base + top / 2, length, width, top, float(wrap_angle(yaw))]
+        return box, float(score), "Car"
+
+    def _pedestrian(self, pts: np.ndarray, h: np.ndarray, base: float, top: float):
+        """A person's box: prior footprint, centre from its points (body-side hits moved back onto the axis)."""
+        p = self.params
+        height = max(top, p.ped_size[2])
+        xy = pts[:, :2].copy()
+        r = np.hypot(xy[:, 0], xy[:, 1])
+        # below the shoulders a point lies on the side of the body that faces the sensor
+        side = (h < 0.8 * height) & (r > 0.5)
+        xy[side] += p.ped_radius * xy[side] / r[side, None]
+        cx, cy = xy.mean(axis=0)
+        score = _closeness(top, *p.ped_height) * (1 - 0.5 ** len(pts))
+        return [cx, cy, base + height / 2, p.ped_size[0], p.ped_size[1], height, 0.0], float(score), "Pedestrian"

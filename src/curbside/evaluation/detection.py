@@ -1,0 +1,162 @@
+"""KITTI-style average precision for 3D boxes (seed paper 003, Table I).
+
+Per class and IoU threshold: detections of all frames are ranked by score; in its frame each one
+takes the unmatched truth box of its class with the highest 3D IoU (exact, rotated) at or above
+the threshold (a true positive), else it is a false positive. Truth boxes flagged ``ignore``
+(outside the scored region, or with fewer points than a difficulty level asks) are KITTI's
+DontCare: a detection on one of them counts neither way, and missing one costs nothing; so do
+detections whose centre lies outside the region. Precision is interpolated as KITTI does (the
+highest precision at any recall >= r) and averaged over 11 recall points (0, 0.1, ..., 1: the
+paper's "11 recall positions") or 40 (1/40, ..., 1: KITTI's R40 since 2019).
+
+Thresholds: car 0.7 and pedestrian 0.55 (the paper), and KITTI's 0.5 for pedestrians; the mAP is
+the mean of the car and pedestrian APs at the paper's thresholds.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .. import params as _params
+from ..detection.boxes import as_boxes, iou_3d, points_in_boxes
+from ..errors import DataError
+
+#: (class, IoU threshold) pairs scored; the first of each class is the paper's
+THRESHOLDS = (("Car", 0.7), ("Pedestrian", 0.55), ("Pedestrian", 0.5))
+
+
+@dataclass(frozen=True)
+class DetectionEvalParams:
+    """What is scored: the region around the sensor and the fewest points a truth box must hold."""
+
+    max_range: float = field(default=50.0, metadata={
+        "help": "score boxes whose centre lies within this horizontal distance of the sensor, m (50 m at 50 m "
+                "altitude: 45 degrees off nadir); 0 scores the whole frame", "range": (0.0, None), "strict_lower": False})
+    min_points: int = field(default=1, metadata={
+        "help": "a truth box with fewer points is ignored (DontCare), as Waymo's levels do", "range": (0, None),
+        "strict_lower": False})
+
+    def __post_init__(self):
+        _params.validate(self)
+
+
+@dataclass
+class FrameResult:
+    """Truth and detections of one frame (sensor frame boxes)."""
+
+    gt_boxes: np.ndarray
+    gt_labels: np.ndarray
+    det_boxes: np.ndarray
+    det_labels: np.ndarray
+    det_scores: np.ndarray
+    gt_points: np.ndarray | None = None  # points inside each truth box, when the scan is at hand
+
+    def __post_init__(self):
+        self.gt_boxes = as_boxes(self.gt_boxes, "truth boxes")
+        self.det_boxes = as_boxes(self.det_boxes, "detected boxes")
+        self.gt_labels = np.asarray(self.gt_labels, dtype=str).reshape(-1)
+        self.det_labels = np.asarray(self.det_labels, dtype=str).reshape(-1)
+        self.det_scores = np.asarray(self.det_scores, dtype=np.float64).reshape(-1)
+        if len(self.gt_labels) != len(self.gt_boxes):
+            raise DataError(f"{len(self.gt_boxes)} truth boxes but {len(self.gt_labels)} labels")
+        if not (len(self.det_boxes) == len(self.det_labels) == len(self.det_scores)):
+            raise DataError(f"{len(self.det_boxes)} detections, {len(self.det_labels)} labels, {len(self.det_scores)} scores")
+        if not np.all(np.isfinite(self.det_scores)):
+            raise DataError("detection scores must be finite numbers")
+
+
+def count_points(points, boxes) -> np.ndarray:
+    """Points of a scan inside each box (closed box)."""
+    b = as_boxes(boxes)
+    if len(b) == 0:
+        return np.zeros(0, dtype=np.int64)
+    return points_in_boxes(np.asarray(points)[:, :3], b).sum(axis=0)
+
+
+def _in_region(boxes: np.ndarray, max_range: float) -> np.ndarray:
+    if max_range <= 0:
+        return np.ones(len(boxes), dtype=bool)
+    return np.hypot(boxes[:, 0], boxes[:, 1]) <= max_range
+
+
+def match_frame(frame: FrameResult, cls: str, threshold: float, params: DetectionEvalParams):
+    """(scores, is_tp, n_truth) of one frame and class; ignored detections are left out."""
+    g = frame.gt_labels == cls
+    d = frame.det_labels == cls
+    gt, det, scores = frame.gt_boxes[g], frame.det_boxes[d], frame.det_scores[d]
+    ignore = ~_in_region(gt, params.max_range)
+    if frame.gt_points is not None and params.min_points > 0:
+        ignore |= np.asarray(frame.gt_points)[g] < params.min_points
+    order = np.argsort(-scores, kind="stable")
+    det, scores = det[order], scores[order]
+    iou = iou_3d(det, gt) if len(det) and len(gt) else np.zeros((len(det), len(gt)))
+    taken = np.zeros(len(gt), dtype=bool)
+    keep = _in_region(det, params.max_range)
+    is_tp = np.zeros(len(det), dtype=bool)
+    for i in range(len(det)):
+        cand = np.where(~taken & ~ignore & (iou[i] >= threshold), iou[i], -1.0)
+        j = int(np.argmax(cand)) if len(gt) else -1
+        if j >= 0 and cand[j] >= 0:
+            taken[j] = True
+            is_tp[i] = True
+            keep[i] = True
+        elif len(gt) and np.any(ignore & (iou[i] >= threshold)):
+            keep[i] = False  # on a DontCare box: neither a hit nor a false alarm
+    return scores[keep], is_tp[keep], int((~ignore).sum())
+
+
+def precision_recall(scores, is_tp, n_truth: int) -> tuple[np.ndarray, np.ndarray]:
+    """Precision and recall after each detection, ranked by score."""
+    order = np.argsort(-np.asarray(scores), kind="stable")
+    tp = np.cumsum(np.asarray(is_tp)[order])
+    fp = np.cumsum(~np.asarray(is_tp)[order])
+    recall = tp / max(n_truth, 1)
+    precision = tp / np.maximum(tp + fp, 1)
+    return precision, recall
+
+
+def interpolated_ap(precision, recall, points: int) -> float:
+    """KITTI's AP: mean over ``points`` recall positions of the best precision at recall >= r (11: 0..1, 40: 1/40..1)."""
+    if points == 11:
+        positions = np.linspace(0.0, 1.0, 11)
+    elif points == 40:
+        positions = np.linspace(1.0 / 40, 1.0, 40)
+    else:
+        raise DataError(f"AP over {points} recall points: use 11 or 40")
+    precision, recall = np.asarray(precision), np.asarray(recall)
+    if precision.size == 0:
+        return 0.0
+    best_after = np.maximum.accumulate(precision[::-1])[::-1]
+    idx = np.searchsorted(recall, positions, side="left")
+    vals = np.where(idx < len(recall), best_after[np.minimum(idx, len(recall) - 1)], 0.0)
+    return float(100.0 * vals.mean())
+
+
+def average_precision(frames: list[FrameResult], cls: str, threshold: float,
+                      params: DetectionEvalParams | None = None) -> dict:
+    """AP (11 and 40 recall points, percent) of one class at one 3D IoU threshold over many frames."""
+    p = params or DetectionEvalParams()
+    scores, tps, n_truth = [], [], 0
+    for f in frames:
+        s, t, n = match_frame(f, cls, threshold, p)
+        scores.append(s)
+        tps.append(t)
+        n_truth += n
+    scores = np.concatenate(scores) if scores else np.zeros(0)
+    tps = np.concatenate(tps) if tps else np.zeros(0, dtype=bool)
+    precision, recall = precision_recall(scores, tps, n_truth)
+    return {"class": cls, "iou": threshold, "truth": n_truth, "detections": int(len(scores)), "tp": int(tps.sum()),
+            "ap11": interpolated_ap(precision, recall, 11), "ap40": interpolated_ap(precision, recall, 40),
+            "max_recall": float(recall[-1]) if len(recall) else 0.0}
+
+
+def detection_table(frames: list[FrameResult], params: DetectionEvalParams | None = None) -> dict:
+    """The paper's Table I row: AP car @0.7, pedestrian @0.55 (and @0.5), mAP; 11-point and R40."""
+    if not frames:
+        raise DataError("no frames to evaluate")
+    rows = [average_precision(frames, cls, thr, params) for cls, thr in THRESHOLDS]
+    out = {"frames": len(frames), "rows": rows}
+    for key in ("ap11", "ap40"):
+        out[f"map_{key}"] = float(np.mean([rows[0][key], rows[1][key]]))
+    return out
