@@ -160,3 +160,54 @@ def detection_table(frames: list[FrameResult], params: DetectionEvalParams | Non
     for key in ("ap11", "ap40"):
         out[f"map_{key}"] = float(np.mean([rows[0][key], rows[1][key]]))
     return out
+
+
+# -- running detectors over labelled frames -------------------------------------------------
+def labelled_frames(source, split: str = "test", limit: int | None = None):
+    """(name, points (N, 4), truth boxes, truth labels) of a data set split (a folder with index.csv,
+    :mod:`curbside.detection.dataset`) or of one simulator output folder (velodyne/ + boxes/)."""
+    from pathlib import Path
+
+    from ..detection.boxes import read_seed_boxes
+    from ..detection.dataset import load_frame, load_index
+    from ..detection.frames import find_frames, read_points
+    from ..errors import InputFileError
+
+    root = Path(source)
+    if (root / "index.csv").is_file():
+        records = load_index(root, split)[:limit]
+        if not records:
+            raise DataError(f"{root}: no {split} frames in index.csv")
+        for rec in records:
+            points, boxes, labels = load_frame(rec)
+            yield f"{rec.split}/seed_{rec.seed:05d}/{rec.frame:06d}", points, boxes, labels
+        return
+    for f in find_frames(root)[:limit]:
+        truth = f.velodyne.parent.parent / "boxes" / f"{f.stem}.txt"
+        if not truth.is_file():
+            raise InputFileError(f"{truth}: no truth boxes for {f.velodyne}; a folder to score needs boxes/ "
+                                 "(as 'curbside simulate uav' writes it)")
+        boxes, labels, _ = read_seed_boxes(truth)
+        yield f.stem, read_points(f.velodyne), boxes, labels
+
+
+def run_detector(detector, frames, augment_seed: int | None = None) -> tuple[list[FrameResult], dict]:
+    """Run ``detector`` over ``frames`` (from :func:`labelled_frames`): the FrameResults and timing.
+
+    ``augment_seed``: score on the paper's augmentation of each test frame (one draw per frame from
+    that seed), which says how a detector copes with scaled, shifted and turned scenes."""
+    import time
+
+    from ..detection.augment import augment_frame
+
+    results, cpu, wall = [], 0.0, 0.0
+    for k, (_, points, boxes, labels) in enumerate(frames):
+        if augment_seed is not None:
+            points, boxes, _ = augment_frame(points, boxes, np.random.default_rng([augment_seed, k]))
+        w0, c0 = time.perf_counter(), time.process_time()
+        dets = detector.predict(points)
+        wall += time.perf_counter() - w0
+        cpu += time.process_time() - c0
+        results.append(FrameResult(boxes, labels, dets.boxes, dets.labels, dets.scores, count_points(points, boxes)))
+    n = max(len(results), 1)
+    return results, {"frames": len(results), "wall_ms_per_frame": 1000 * wall / n, "cpu_ms_per_frame": 1000 * cpu / n}

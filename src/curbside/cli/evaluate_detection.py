@@ -1,0 +1,87 @@
+"""``curbside evaluate detection DATASET [--detector SPEC ...]``: the seed paper's Table I.
+
+DATASET is a data set folder with ``index.csv`` (``python -m curbside.detection.dataset``; its
+``--split``, default ``test``, is scored) or one ``curbside simulate uav`` output (velodyne/ +
+boxes/). Each ``--detector`` is ``baseline``, ``pvrcnn`` or ``pointrcnn`` (packaged weights), or
+``LABEL=MODEL:WEIGHTS.pt`` (e.g. ``"PV-RCNN w/o DA=pvrcnn:pvrcnn_noaug.pt"``). Per detector: AP
+car at 3D IoU 0.7, pedestrian at 0.55 and 0.5, mAP, over 11 recall points and R40, and frames/s;
+``--augmented-test`` adds the same scores on the paper's augmentation of the test frames.
+Writes PREFIX.json.
+"""
+from __future__ import annotations
+
+import argparse
+
+from .args import positive
+
+
+def add_parser(sub) -> None:
+    from .. import params
+    from ..evaluation.detection import DetectionEvalParams
+
+    parser = sub.add_parser("detection", help="AP of 3D detectors on simulated UAV frames (paper Table I)",
+                            description=__doc__.split("\n\n", 1)[1], formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("dataset", metavar="DATASET", help="data set folder (index.csv) or one simulated flight")
+    parser.add_argument("--split", default="test", choices=["test", "train"], help="split to score (default test)")
+    parser.add_argument("--detector", action="append", default=None, metavar="SPEC",
+                        help="baseline | pvrcnn | pointrcnn | LABEL=MODEL:WEIGHTS.pt; repeatable (default: baseline)")
+    parser.add_argument("--limit", type=positive, default=None, help="score only the first N frames")
+    parser.add_argument("--augmented-test", action="store_true",
+                        help="also score on the paper's augmentation of each test frame (seeded)")
+    parser.add_argument("--out", metavar="PREFIX", default=None, help="report prefix (default: detection_eval)")
+    params.add_arguments(parser, DetectionEvalParams)
+    parser.set_defaults(run=run)
+
+
+def parse_spec(spec: str) -> tuple[str, str, str | None]:
+    """(label, model, weights or None) of a ``--detector`` value."""
+    from ..errors import ParameterError
+
+    label, _, rest = spec.rpartition("=") if "=" in spec else (spec, "", spec)
+    model, _, weights = rest.partition(":")
+    model = model.strip()
+    if model not in ("baseline", "pvrcnn", "pointrcnn"):
+        raise ParameterError(f"--detector {spec!r}: unknown model name {model!r}; choose baseline, pvrcnn or pointrcnn")
+    return (label or model), model, (weights or None)
+
+
+def run(args) -> int:
+    import dataclasses
+    import json
+    from pathlib import Path
+
+    from .. import params
+    from ..detection.base import get_detector
+    from ..evaluation.detection import DetectionEvalParams, detection_table, labelled_frames, run_detector
+    from ..io.registry import atomic_output, check_writable
+
+    eval_params = params.from_args(DetectionEvalParams, args)
+    specs = [parse_spec(s) for s in (args.detector or ["baseline"])]
+    out = Path(args.out or "detection_eval").with_suffix(".json")
+    check_writable(out)
+    frames = list(labelled_frames(args.dataset, args.split, args.limit))
+    report = {"dataset": str(args.dataset), "split": args.split, "params": dataclasses.asdict(eval_params), "detectors": []}
+    print(f"{len(frames)} {args.split} frames of {args.dataset}; boxes within {eval_params.max_range:g} m, "
+          f"truth with >= {eval_params.min_points} points")
+    print(f"{'detector':28s} {'test':10s} {'AP car':>7s} {'AP ped':>7s} {'mAP':>7s} | {'R40 car':>7s} {'ped':>6s} {'mAP':>6s} | "
+          f"{'ped@0.5':>7s} | {'frames/s':>8s}")
+    for label, model, weights in specs:
+        detector = get_detector(model, weights)
+        for augmented in ([False, True] if args.augmented_test else [False]):
+            results, timing = run_detector(detector, frames, augment_seed=2024 if augmented else None)
+            table = detection_table(results, eval_params)
+            entry = {"label": label, "model": model, "weights": weights, "augmented_test": augmented, **timing, **table}
+            report["detectors"].append(entry)
+            _print_row(label, augmented, entry)
+    with atomic_output(out) as tmp:
+        Path(tmp).write_text(json.dumps(report, indent=2), encoding="utf-8")
+    print(f"-> {out}")
+    return 0
+
+
+def _print_row(label: str, augmented: bool, entry: dict) -> None:
+    car, ped, ped50 = entry["rows"]
+    fps = 1000.0 / entry["cpu_ms_per_frame"] if entry["cpu_ms_per_frame"] > 0 else float("inf")
+    print(f"{label[:28]:28s} {'augmented' if augmented else 'as is':10s} {car['ap11']:7.2f} {ped['ap11']:7.2f} "
+          f"{entry['map_ap11']:7.2f} | {car['ap40']:7.2f} {ped['ap40']:6.2f} {entry['map_ap40']:6.2f} | "
+          f"{ped50['ap11']:7.2f} | {fps:8.1f}")
