@@ -1,0 +1,177 @@
+"""Learned 3D detectors for UAV LiDAR frames, in PyTorch on a CPU (seed paper 003).
+
+* ``pvrcnn``: two-stage point-voxel detector after PV-RCNN (:mod:`.pvrcnn`);
+* ``pointrcnn``: point-based comparison after PointRCNN (:mod:`.pointrcnn`).
+
+    from curbside.detection.learned import train, load
+    train("/data/uav/train", "pvrcnn.pt", model="pvrcnn", steps=6000, augment=True, seed=0)
+    dets = load("pvrcnn").predict(points)        # packaged weights, or a path to a .pt file
+
+A weights file records the curbside version, the model, its configuration, the point features
+and the classes; :func:`load` refuses a file made by another version or for another layout with a
+one-line :class:`~curbside.errors.ModelError`.
+"""
+from __future__ import annotations
+
+import logging
+from importlib import resources
+from pathlib import Path
+
+import numpy as np
+
+from ... import __version__
+from ...errors import ModelError, ParameterError
+from ..base import Detections, Detector
+from .config import CLASS_NAMES, POINT_FEATURES, LearnedConfig
+
+logger = logging.getLogger(__name__)
+
+MODEL_NAMES = ("pvrcnn", "pointrcnn")
+FILE_FORMAT = "curbside-learned-detector/1"
+
+
+def build(name: str, cfg: LearnedConfig | None = None):
+    """A fresh (untrained) network ``name``."""
+    if name == "pvrcnn":
+        from .pvrcnn import PVRCNN
+
+        return PVRCNN(cfg)
+    if name == "pointrcnn":
+        from .pointrcnn import PointRCNN
+
+        return PointRCNN(cfg)
+    raise ParameterError(f"unknown model name {name!r}; choose {' or '.join(MODEL_NAMES)}")
+
+
+def _loss_fn(name: str):
+    if name == "pvrcnn":
+        from .pvrcnn import pvrcnn_losses
+
+        return pvrcnn_losses
+    from .pointrcnn import pointrcnn_losses
+
+    return pointrcnn_losses
+
+
+class LearnedDetector(Detector):
+    """A trained network behind the :class:`~curbside.detection.base.Detector` interface."""
+
+    def __init__(self, network, record: dict | None = None, threads: int | None = None):
+        self.network = network.eval()
+        self.name = network.name
+        self.record = record or {}
+        self.threads = threads
+
+    def _predict(self, points: np.ndarray) -> Detections:
+        import torch
+
+        if self.threads:
+            torch.set_num_threads(self.threads)
+        boxes, scores, labels = self.network.detect(torch.as_tensor(points, dtype=torch.float32))
+        return Detections(boxes.double().numpy(), scores.double().numpy(), np.array(CLASS_NAMES)[labels.numpy()])
+
+
+def save(network, path, training: dict | None = None) -> Path:
+    """Write ``network``'s weights with the record :func:`load` checks (atomic)."""
+    import torch
+
+    from ...io.registry import atomic_output
+
+    record = {
+        "format": FILE_FORMAT, "curbside_version": __version__, "model": network.name,
+        "config": network.cfg.as_dict(), "point_features": list(POINT_FEATURES), "classes": list(CLASS_NAMES),
+        "training": dict(training or {}),
+        "state_dict": {k: v.detach().clone() for k, v in network.state_dict().items()},
+    }
+    with atomic_output(path) as tmp:
+        torch.save(record, tmp)
+    return Path(path)
+
+
+def packaged_weights(name: str) -> Path:
+    """Path of the weights shipped in ``curbside/detection/models/<name>.pt``."""
+    return Path(str(resources.files("curbside.detection").joinpath("models", f"{name}.pt")))
+
+
+def _check_record(record, path) -> None:
+    if not isinstance(record, dict) or record.get("format") != FILE_FORMAT:
+        raise ModelError(f"{path}: not a curbside learned-detector weights file")
+    if record.get("curbside_version") != __version__:
+        raise ModelError(f"{path}: weights from curbside {record.get('curbside_version')}, this is {__version__}; "
+                         f"retrain with 'curbside detect train' or use weights of this version")
+    if record.get("model") not in MODEL_NAMES:
+        raise ModelError(f"{path}: unknown model {record.get('model')!r} in the weights file")
+    if list(record.get("point_features", [])) != list(POINT_FEATURES) or list(record.get("classes", [])) != list(CLASS_NAMES):
+        raise ModelError(f"{path}: weights read features {record.get('point_features')} / classes {record.get('classes')}, "
+                         f"this library gives {list(POINT_FEATURES)} / {list(CLASS_NAMES)}; retrain them")
+    known = set(LearnedConfig().as_dict())
+    if set(record.get("config", {})) != known:
+        raise ModelError(f"{path}: the weights' configuration has fields {sorted(record.get('config', {}))}, "
+                         f"this library's has {sorted(known)}; retrain them")
+
+
+def load(name_or_path, threads: int | None = None) -> LearnedDetector:
+    """A :class:`LearnedDetector` from packaged weights (``'pvrcnn'``, ``'pointrcnn'``) or a ``.pt`` path."""
+    import torch
+
+    path = packaged_weights(name_or_path) if name_or_path in MODEL_NAMES else Path(name_or_path)
+    if not path.is_file():
+        where = "no packaged weights" if name_or_path in MODEL_NAMES else "no such weights file"
+        raise ModelError(f"{path}: {where}; train them with 'curbside detect train'")
+    try:
+        record = torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as exc:  # torch raises several kinds for a corrupt or foreign file
+        raise ModelError(f"{path}: cannot read the weights file ({type(exc).__name__}); it is not a torch file of curbside") from None
+    _check_record(record, path)
+    network = build(record["model"], LearnedConfig(**{k: (tuple(v) if isinstance(v, list) else v) for k, v in record["config"].items()}))
+    try:
+        network.load_state_dict(record["state_dict"])
+    except RuntimeError as exc:
+        raise ModelError(f"{path}: the weights do not fit the {record['model']} network of this library "
+                         f"({str(exc).splitlines()[0]})") from None
+    return LearnedDetector(network, record, threads)
+
+
+def load_detector(name: str, weights=None, threads: int | None = None, **options) -> LearnedDetector:
+    """Entry point of :func:`curbside.detection.get_detector`: model ``name`` from ``weights`` (or packaged)."""
+    if options:
+        raise ParameterError(f"the {name} detector takes no options {sorted(options)}")
+    det = load(name if weights is None else weights, threads)
+    if det.name != name:
+        raise ModelError(f"{weights}: holds {det.name} weights, not {name}")
+    return det
+
+
+def train(dataset_dir, out_path, model: str = "pvrcnn", steps: int = 6000, augment: bool = True, seed: int = 0,
+          threads: int = 1, config: LearnedConfig | None = None, limit: int | None = None) -> Path:
+    """Train ``model`` on the frames under ``dataset_dir`` and write its weights to ``out_path``.
+
+    Parameters
+    ----------
+    dataset_dir : folder (or list of folders) of ``curbside simulate uav`` outputs (velodyne/*.bin + boxes/*.txt)
+    out_path : the weights file to write (``.pt``)
+    model : 'pvrcnn' or 'pointrcnn'
+    steps, augment, seed, threads : see :class:`.train.TrainParams`
+    config : grid and network sizes (default :class:`LearnedConfig`)
+    limit : use only the first ``limit`` frames (quick runs)
+
+    Returns
+    -------
+    Path of the weights written.
+    """
+    import time
+
+    import torch
+
+    from .data import load_frames
+    from .train import TrainParams, fit
+
+    tp = TrainParams(steps=steps, augment=augment, seed=seed, threads=threads)
+    torch.manual_seed(seed)
+    network = build(model, config)
+    frames = load_frames(dataset_dir, network.cfg, limit)
+    t0 = time.time()
+    history = fit(network, frames, tp, _loss_fn(model))
+    training = {"dataset": [str(d) for d in ([dataset_dir] if isinstance(dataset_dir, (str, Path)) else dataset_dir)], "limit": limit, "frames": len(frames), "steps": steps, "augment": augment, "seed": seed,
+                "seconds": round(time.time() - t0, 1), "final_loss": float(np.mean(history[-100:])) if history else None}
+    return save(network, out_path, training)
