@@ -30,3 +30,20 @@ class DataError(CurbsideError, ValueError):
 
 class ModelError(CurbsideError):
     """A persisted model cannot be loaded (other version, other features, corrupt)."""
+
+
+class OutputError(CurbsideError):
+    """An output cannot be written: no space left, a read-only folder, no permission, a folder busy
+    with another run."""
+
+
+class RunBudgetError(ParameterError):
+    """A run would need more memory (or work) than its limit allows; the message gives the estimate."""
+
+
+class Interrupted(KeyboardInterrupt):
+    """The run was stopped by a signal (SIGINT as Ctrl-C, or SIGTERM); ``signum`` names it."""
+
+    def __init__(self, signum: int = 2):
+        super().__init__(signum)
+        self.signum = signum

@@ -1,6 +1,8 @@
 """``curbside convert IN OUT [--crs EPSG:...] [--assign-crs EPSG:...]``."""
 from __future__ import annotations
 
+from .args import add_max_memory, apply_max_memory
+
 
 def add_parser(sub) -> None:
     parser = sub.add_parser("convert", help="convert between point-cloud formats, optionally reprojecting")
@@ -8,13 +10,17 @@ def add_parser(sub) -> None:
     parser.add_argument("output", help="output file (format from the extension; .copc.laz for COPC)")
     parser.add_argument("--crs", help="reproject to this CRS (e.g. EPSG:7415, compound CRSs included)")
     parser.add_argument("--assign-crs", help="label a file that has no CRS record with this CRS")
+    add_max_memory(parser)
     parser.set_defaults(run=run)
 
 
 def run(args) -> int:
     from ..io.convert import convert
+    from ..io.registry import output_transaction
 
-    report = convert(args.input, args.output, crs=args.crs, assign_crs=args.assign_crs)
+    apply_max_memory(args)
+    with output_transaction(files=[args.output]):  # a failed or interrupted run leaves no file or new folder
+        report = convert(args.input, args.output, crs=args.crs, assign_crs=args.assign_crs)
     how = "streamed" if report["streamed"] else "in memory"
     print(f"wrote {report['points']} points to {args.output} ({how})")
     return 0

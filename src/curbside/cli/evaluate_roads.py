@@ -25,6 +25,44 @@ def add_parser(sub) -> None:
 
 
 def run(args) -> int:
+    from ..io.registry import output_transaction
+
+    prefix = _report_prefix(args)
+    # the JSON and the PNG appear together or not at all (a full disk while the PNG is drawn)
+    with output_transaction(files=[prefix.with_suffix(".json")] if prefix is not None else []):
+        return _evaluate(args)
+
+
+def _report_prefix(args) -> Path | None:
+    """Where the report goes, as :func:`_evaluate` decides it (None where it cannot tell yet)."""
+    if args.out:
+        return Path(args.out)
+    if args.pred is None:
+        return None
+    pred = Path(args.pred)
+    return pred / "roads_eval" if pred.is_dir() else pred.with_name(pred.name.split(".")[0] + "_eval")
+
+
+def check_truth_covers(pred: Path, truth: Path, max_frames: int | None = None) -> None:
+    """Refuse a truth ride that lacks the label of a predicted frame: scoring the others without a
+    word would report a figure over fewer frames than the user asked for."""
+    from ..errors import DataError
+
+    ride_products = {"ride"}
+    frames = sorted(p.name[:-4] for p in pred.glob("*.laz") if p.name[:-4] not in ride_products)
+    if max_frames:
+        frames = frames[:max_frames]
+    labels = truth / "labels"
+    if not labels.is_dir():
+        return  # evaluate_ride names the missing folder
+    missing = [f for f in frames if not (labels / f"{f}.label").is_file()]
+    if missing:
+        raise DataError(f"{labels}: no truth label for {len(missing)} of {len(frames)} predicted frames "
+                        f"({', '.join(missing[:3])}{' ...' if len(missing) > 3 else ''}); give the truth ride these "
+                        "frames came from, or score fewer with --max-frames")
+
+
+def _evaluate(args) -> int:
     from ..errors import InputFileError
     from ..evaluation import roads as ev
 
@@ -39,6 +77,7 @@ def run(args) -> int:
             for p in (Path(pred), Path(truth)):
                 if not p.is_dir():
                     raise InputFileError(f"{p}: not a folder; --pair takes a `curbside roads` output folder and a simulator ride folder")
+            check_truth_covers(Path(pred), Path(truth))
         report = ev.evaluate_rides([(Path(a), Path(b)) for a, b in args.pair])
         paths = ev.write_report(report, Path(args.out))
         for line in ev.summary_lines(report):
@@ -52,6 +91,7 @@ def run(args) -> int:
         if not p.exists():
             raise InputFileError(f"{p}: no such file or folder")
     if pred.is_dir():
+        check_truth_covers(pred, truth, args.max_frames)
         report = ev.evaluate_ride(pred, truth, args.max_frames)
         prefix = Path(args.out) if args.out else pred / "roads_eval"
     else:

@@ -7,6 +7,8 @@ from __future__ import annotations
 
 import dataclasses
 
+from .args import add_max_memory, apply_max_memory
+
 METHOD_NAMES = ["csf", "histogram", "plane", "smrf"]
 
 
@@ -33,6 +35,7 @@ def add_parser(sub) -> None:
                         help="start from a measured parameter set: airborne (ISPRS samples; csf, smrf) or "
                              "street-frame (VLP-16 frames; csf); options given explicitly still win")
     parser.add_argument("--dtm", metavar="DTM", help="also write the fitted surface as .asc (ESRI ASCII grid) or .npz")
+    add_max_memory(parser)
     for name, cls in _param_classes().items():
         params.add_arguments(parser, cls, prefix=f"{name}_", only_given=True)  # a preset yields to what is given
     parser.set_defaults(run=run)
@@ -71,8 +74,9 @@ def run(args) -> int:
     import curbside
     from ..errors import InputFileError, ParameterError
     from ..ground import apply_ground, classify_ground
-    from ..io.registry import check_writable
+    from ..io.registry import check_writable, output_transaction
 
+    apply_max_memory(args)
     params = method_params(args)
     if args.dtm and Path(args.dtm).suffix.lower() not in (".asc", ".npz"):
         raise ParameterError(f"--dtm {args.dtm}: the DTM is written as .asc (ESRI ASCII grid) or .npz; "
@@ -81,14 +85,17 @@ def run(args) -> int:
     check_writable(dst, inputs=[src])
     if args.dtm:
         check_writable(args.dtm, inputs=[src])
-    cloud = curbside.read(src)
-    result = classify_ground(cloud, args.method, params)
-    curbside.write(apply_ground(cloud, result), dst)
+    # OUT and the DTM appear together or not at all (a full disk while writing the DTM removes OUT)
+    with output_transaction(files=[dst] + ([Path(args.dtm)] if args.dtm else [])):
+        cloud = curbside.read(src)
+        result = classify_ground(cloud, args.method, params)
+        if args.dtm and result.surface is None:
+            raise InputFileError(f"method {args.method} makes no surface to write to {args.dtm}")
+        curbside.write(apply_ground(cloud, result), dst)
+        if args.dtm:
+            result.surface.write(args.dtm)
     print(f"{result.summary()}; wrote {dst}")
     if args.dtm:
-        if result.surface is None:
-            raise InputFileError(f"method {args.method} makes no surface to write to {args.dtm}")
-        result.surface.write(args.dtm)
         ny, nx = result.surface.shape
         print(f"wrote the {nx} x {ny} surface at {result.surface.resolution:g} m to {args.dtm}")
     return 0

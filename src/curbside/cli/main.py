@@ -12,7 +12,7 @@ import logging
 import sys
 
 from .. import __version__
-from ..errors import CurbsideError
+from ..errors import CurbsideError, Interrupted
 
 COMMANDS = ["info", "convert", "simulate", "ground", "roads", "objects", "markings", "register", "harmonise", "dtm",
             "detect", "track", "monitor", "evaluate", "demo"]
@@ -42,6 +42,45 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+_STOPPED_BY: list[int] = []  # the signal that stopped this run, once one has
+
+
+def _on_signal(signum, frame):
+    """SIGINT and SIGTERM stop the run the same way: an :class:`Interrupted` raised where the run is,
+    so every temporary file is removed on the way out. Only the first signal raises: a second one
+    must not cut the clean-up short."""
+    if _STOPPED_BY:
+        return
+    _STOPPED_BY.append(signum)
+    raise Interrupted(signum)
+
+
+def _install_signal_handlers() -> dict:
+    """Route SIGINT and SIGTERM to :func:`_on_signal`; return the handlers they had."""
+    import signal
+    import threading
+
+    _STOPPED_BY.clear()
+    if threading.current_thread() is not threading.main_thread():
+        return {}  # main() called from a thread (a test harness): signals stay as they are
+    return {signum: signal.signal(signum, _on_signal) for signum in (signal.SIGINT, signal.SIGTERM)}
+
+
+def _restore_signal_handlers(previous: dict) -> None:
+    import signal
+
+    for signum, handler in previous.items():
+        signal.signal(signum, handler)
+
+
+def _interrupted_exit(command: str) -> int:
+    import signal
+
+    signum = _STOPPED_BY[0] if _STOPPED_BY else signal.SIGINT
+    print(f"curbside {command}: interrupted", file=sys.stderr)
+    return 128 + int(signum)  # 130 for SIGINT (Ctrl-C), 143 for SIGTERM, as a shell reports them
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     try:
@@ -57,16 +96,29 @@ def main(argv: list[str] | None = None) -> int:
     if not getattr(args, "run", None):
         parser.print_help()
         return 0
+    previous = _install_signal_handlers()
+    try:
+        return _run(args)
+    finally:
+        _restore_signal_handlers(previous)  # main() called in-process (tests) hands the signals back
+
+
+def _run(args) -> int:
     try:
         return int(args.run(args) or 0)
     except CurbsideError as exc:
+        if _STOPPED_BY:  # a library that wrapped the interrupt in its own error (lazrs) still says "interrupted"
+            return _interrupted_exit(args.command)
         print(f"curbside {args.command}: error: {exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
-        print(f"curbside {args.command}: interrupted", file=sys.stderr)
-        return 130
+        return _interrupted_exit(args.command)
     except BrokenPipeError:
         return 0
+    except Exception:
+        if _STOPPED_BY:  # lazrs turns the interrupt raised inside its write callback into a LazrsError
+            return _interrupted_exit(args.command)
+        raise
 
 
 if __name__ == "__main__":  # pragma: no cover

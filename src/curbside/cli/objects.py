@@ -9,7 +9,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from .args import count, seed
+from .args import add_max_memory, apply_max_memory, count, seed
 
 USAGE = """curbside objects SCENE OUT_DIR [--model MODEL] [segmentation options]
        curbside objects dataset OUT.npz|OUT.csv [--sim-scenes N] [--sim-seed S] [--length M]
@@ -50,6 +50,7 @@ def add_parser(sub) -> None:
     t.add_argument("--classes", default="default", choices=["default", "paper"],
                    help="default: 5 paper classes + vehicle + other; paper: the paper's 5 classes only")
     t.add_argument("--seed", type=seed, default=0, help="training seed")
+    add_max_memory(parser)
     add_arguments(parser, SegmentParams)
     parser.set_defaults(run=run)
 
@@ -57,17 +58,34 @@ def add_parser(sub) -> None:
 def run(args) -> int:
     from ..errors import ParameterError
 
+    apply_max_memory(args)
     if args.target == "dataset":
         if len(args.paths) != 1:
             raise ParameterError("usage: curbside objects dataset OUT.npz|OUT.csv [sources]")
-        return _dataset(args, Path(args.paths[0]))
+        from ..io.registry import output_transaction
+
+        with output_transaction(files=[Path(args.paths[0])]):
+            return _dataset(args, Path(args.paths[0]))
     if args.target == "train":
         if len(args.paths) != 2:
             raise ParameterError("usage: curbside objects train DATASET MODEL")
-        return _train(args, Path(args.paths[0]), Path(args.paths[1]))
+        from ..io.registry import output_transaction
+
+        with output_transaction(files=[Path(args.paths[1])]):
+            return _train(args, Path(args.paths[0]), Path(args.paths[1]))
     if len(args.paths) != 1:
         raise ParameterError("usage: curbside objects SCENE OUT_DIR [--model MODEL]")
-    return _classify(args, Path(args.target), Path(args.paths[0]))
+    from ..io.registry import check_folder_writable, folder_lock, output_transaction
+
+    out_dir = Path(args.paths[0])
+    if out_dir.exists() and not out_dir.is_dir():
+        raise ParameterError(f"{out_dir}: exists and is not a folder; OUT_DIR is the folder for the products")
+    check_folder_writable(out_dir)
+    # the products appear together or not at all; one run at a time into OUT_DIR
+    with output_transaction(folders=[out_dir]):
+        out_dir.mkdir(parents=True, exist_ok=True)
+        with folder_lock(out_dir):
+            return _classify(args, Path(args.target), out_dir)
 
 
 def _seg_params(args):

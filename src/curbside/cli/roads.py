@@ -3,7 +3,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from .args import positive
+from .args import add_max_memory, apply_max_memory, workers
 
 
 def add_parser(sub) -> None:
@@ -20,8 +20,10 @@ def add_parser(sub) -> None:
                                                         "CSV (time,x,y,z,roll,pitch,yaw), radians")
     parser.add_argument("--ground", default="csf", choices=["csf", "smrf", "column"],
                         help="ground filter (csf: CSF on the road corridor, a coarse cloth outside; column = use the input's classification)")
-    parser.add_argument("--workers", type=positive, default=2, help="worker processes for a folder or pcap (default 2)")
+    parser.add_argument("--workers", type=workers, default=2,
+                        help="worker processes for a folder or pcap (default 2; never more than the CPU cores)")
     parser.add_argument("--crs", help="CRS of the poses' world frame (default: EPSG:28992 for simulator rides)")
+    add_max_memory(parser)
     add_arguments(parser, RoadParams)
     parser.set_defaults(run=run)
 
@@ -29,29 +31,57 @@ def add_parser(sub) -> None:
 def run(args) -> int:
     from ..errors import InputFileError
     from ..params import from_args
-    from ..roads import ride
-    from ..roads.split import RoadParams, split_frame
+    from ..roads.split import RoadParams
 
+    apply_max_memory(args)
     params = from_args(RoadParams, args)
     src = Path(args.input)
     if not src.exists():
         raise InputFileError(f"{src}: no such file or folder")
     _say_if_compiling()
     if src.is_dir() or src.suffix.lower() == ".pcap":
-        info = ride.run_ride(src, args.output, args.poses, params, ground=args.ground, crs=args.crs, workers=args.workers)
-        print(f"{info['frames']} frames -> {args.output}/ (frames.csv; frame sides by status {info['status_counts']})")
-        for key in ("ride_laz", "curbs", "sidewalks", "top_view", "sidewalk_width"):
-            if key in info:
-                print(f"  {key}: {info[key]}")
-        return 0
+        return _run_ride(args, src, params)
     if args.poses:
         raise InputFileError("--poses needs a folder of frames or a .pcap, not a single frame")
+    from ..io.registry import output_transaction
+
+    with output_transaction(files=[Path(args.output)]):
+        return _run_frame(args, src, params)
+
+
+def _run_ride(args, src: Path, params) -> int:
+    """A folder of frames or a pcap into OUT: one run at a time per OUT (a lock), and a run that fails
+    or is interrupted leaves OUT as it was (the frames it wrote are removed, earlier ones restored)."""
+    from ..errors import InputFileError
+    from ..io.registry import check_folder_writable, folder_lock, output_transaction
+    from ..roads import ride
+
     out = Path(args.output)
+    if out.exists() and not out.is_dir():
+        raise InputFileError(f"{out}: is a file; for a folder of frames or a .pcap, OUT is the folder for the "
+                             "per-frame results: give a folder name")
+    check_folder_writable(out)
+    with output_transaction(folders=[out]):
+        out.mkdir(parents=True, exist_ok=True)
+        with folder_lock(out):
+            info = ride.run_ride(src, out, args.poses, params, ground=args.ground, crs=args.crs, workers=args.workers)
+    print(f"{info['frames']} frames -> {args.output}/ (frames.csv; frame sides by status {info['status_counts']})")
+    for key in ("ride_laz", "curbs", "sidewalks", "top_view", "sidewalk_width"):
+        if key in info:
+            print(f"  {key}: {info[key]}")
+    return 0
+
+
+def _run_frame(args, src: Path, params) -> int:
+    """One frame into one classified cloud."""
+    from ..roads import ride
+    from ..roads.split import split_frame
+
     from .. import write
     from ..io.registry import check_writable
 
+    out = Path(args.output)
     check_writable(out, inputs=[src])
-
     cloud = ride.read_frame(src)
     cloud.check_finite(str(src))  # counted over the whole scan, before the ground filter takes its corridor
     mask = ride.ground_function(args.ground)(cloud)

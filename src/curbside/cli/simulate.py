@@ -7,9 +7,10 @@ from the seed) and writes its files and a README.md into DIR.
 """
 from __future__ import annotations
 
-from .args import positive, seed
+from .args import add_max_memory, apply_max_memory, positive, seed
 
 PLATFORMS = ("ride", "als", "phone", "uav")
+MAX_LENGTH = 20_000.0  # m of street; the memory a platform's run needs is estimated on top of this
 
 
 def add_parser(sub) -> None:
@@ -26,6 +27,7 @@ def add_parser(sub) -> None:
                         help="street length, m (default 200, or what --frames needs for a ride; the phone walks 20 m of it)")
     parser.add_argument("--frames", type=positive, default=None,
                         help="number of frames (ride: VLP-16 rotations; default: ride the whole street)")
+    add_max_memory(parser)
     params.add_arguments(parser, RideParams)
     params.add_arguments(parser, StreetParams, prefix="street_")
     parser.set_defaults(run=run)
@@ -54,9 +56,26 @@ def ride_length(frames: int, params) -> float:
 
 
 def run(args) -> int:
+    from pathlib import Path
+
+    from ..errors import InputFileError
+    from ..io.registry import check_folder_writable, folder_lock, output_transaction
+
+    apply_max_memory(args)
+    out = Path(args.out)
+    if out.exists() and not out.is_dir():
+        raise InputFileError(f"{out}: is a file; --out is the folder the simulated files go into: give a folder name")
+    check_folder_writable(out)
+    # every file of the simulation (frames, truth, README) appears, or none; one run at a time into DIR
+    with output_transaction(folders=[out]):
+        out.mkdir(parents=True, exist_ok=True)
+        with folder_lock(out):
+            return _simulate(args, out)
+
+
+def _simulate(args, out) -> int:
     import inspect
     import time
-    from pathlib import Path
 
     from .. import params
     from ..errors import ParameterError
@@ -65,9 +84,9 @@ def run(args) -> int:
 
     if args.frames is not None and args.frames < 1:
         raise ParameterError(f"--frames must be at least 1; got {args.frames}")
-    if args.length is not None and args.length < 10:
-        raise ParameterError(f"--length must be at least 10 m; got {args.length}")
-    out = Path(args.out)
+    if args.length is not None and not 10 <= args.length <= MAX_LENGTH:
+        raise ParameterError(f"--length {args.length:g} is out of range: use 10 to {MAX_LENGTH:g} m "
+                             "(simulate a longer street as several seeds)")
     ride_params = params.from_args(RideParams, args)
     street_params = params.from_args(StreetParams, args, prefix="street_")
     t0 = time.perf_counter()

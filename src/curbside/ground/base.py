@@ -193,6 +193,11 @@ def grid_index(xyz: np.ndarray, cell: float, stage: str, origin=None):
     lo = xyz[:, :2].min(axis=0) if origin is None else np.asarray(origin, dtype=np.float64)
     extent = xyz[:, :2].max(axis=0) - lo
     nx, ny = (int(v) + 1 for v in np.floor(extent / cell))
+    from ..params import check_memory
+
+    # cell index, order and start per point; a few arrays of 8 bytes per cell (starts, values, seeds)
+    check_memory(24.0 * len(xyz) + 40.0 * nx * ny, f"{stage}: a {cell:g} m cell over {extent[0]:.0f} x {extent[1]:.0f} m "
+                 f"({nx} x {ny} cells)", "use a larger cell (or tile the area)")
     if nx * ny > MAX_GRID_CELLS:
         raise ParameterError(
             f"{stage}: a {cell:g} m cell over {extent[0]:.0f} x {extent[1]:.0f} m gives {nx} x {ny} cells; "

@@ -78,7 +78,7 @@ class CSFParams:
         "help": "simulation time step (gravity displacement per step is 0.2 * time_step^2)", "range": (0, None)})
     class_threshold: float = field(default=0.5, metadata={
         "help": "points within this height of the cloth are ground, m", "range": (0, None)})
-    iterations: int = field(default=500, metadata={"help": "maximum simulation steps", "range": (1, None)})
+    iterations: int = field(default=500, metadata={"help": "maximum simulation steps", "range": (1, 100_000)})
     slope_smooth: bool = field(default=True, metadata={
         "help": "post-process steep slopes (pin free cloth patches that join the terrain smoothly)"})
     height_diff_threshold: float = field(default=0.3, metadata={
@@ -455,6 +455,11 @@ def _cloth_grid(xy_min, xy_max, res):
     y0 = xy_min[1] - CLOTH_BUFFER_CELLS * res
     nx = int(np.floor((xy_max[0] - xy_min[0]) / res)) + 2 * CLOTH_BUFFER_CELLS
     ny = int(np.floor((xy_max[1] - xy_min[1]) / res)) + 2 * CLOTH_BUFFER_CELLS
+    from ..params import check_memory
+
+    # per particle: position, old position, terrain, ground height, state, queues (about 60 bytes)
+    check_memory(60.0 * nx * ny, f"CSF: a {res:g} m cloth over {xy_max[0] - xy_min[0]:.0f} x {xy_max[1] - xy_min[1]:.0f} m "
+                 f"({nx} x {ny} particles)", "use a larger cloth_resolution (--csf-cloth-resolution) or tile_size")
     if nx * ny > MAX_GRID_CELLS:
         raise ParameterError(f"CSF: a {res:g} m cloth over this area needs {nx} x {ny} particles; "
                              "use a larger cloth_resolution or tile_size")

@@ -16,6 +16,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..params import validate
+from ..params import check_memory
 from .base import DTMGrid, GroundResult, coordinates, grid_index
 
 
@@ -23,7 +24,7 @@ from .base import DTMGrid, GroundResult, coordinates, grid_index
 class HistogramParams:
     """Elevation-histogram peak + height threshold (ground removal of the object paper, seed 001)."""
 
-    bin_size: float = field(default=0.1, metadata={"help": "histogram bin height, m", "range": (0, None)})
+    bin_size: float = field(default=0.1, metadata={"help": "histogram bin height, m", "range": (0.001, None)})
     height_threshold: float = field(default=0.25, metadata={
         "help": "points up to this far above the histogram peak are ground, m", "range": (0, None)})
     cell_size: float = field(default=0.0, metadata={
@@ -39,7 +40,12 @@ class HistogramParams:
 def histogram_peak(z: np.ndarray, bin_size: float) -> float:
     """Height of the densest band: centre of mass of the fullest histogram bin and its two neighbours."""
     lo = float(z.min())
-    edges_n = max(int(np.ceil((float(z.max()) - lo) / bin_size)), 1)
+    span = float(z.max()) - lo
+    bins_needed = span / bin_size
+    # the counts (int64) and each point's bin index (int64): refuse before numpy asks for them
+    check_memory(8.0 * (bins_needed + len(z)), f"height histogram: a {bin_size:g} m bin over {span:.1f} m of height "
+                 f"({bins_needed:.1e} bins)", "use a larger bin (--histogram-bin-size)")
+    edges_n = max(int(np.ceil(bins_needed)), 1)
     bins = np.minimum(((z - lo) / bin_size).astype(np.int64), edges_n - 1)
     counts = np.bincount(bins, minlength=edges_n)
     peak = int(np.argmax(counts))

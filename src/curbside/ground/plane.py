@@ -17,6 +17,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..params import validate
+from ..params import check_work
 from .base import DTMGrid, GroundResult, coordinates, grid_index, lazy_njit
 
 
@@ -27,14 +28,15 @@ class PlaneParams:
     cell_size: float = field(default=5.0, metadata={"help": "side of the square cells, m", "range": (0, None)})
     distance_threshold: float = field(default=0.15, metadata={
         "help": "points within this distance of the cell's plane are ground, m", "range": (0, None)})
-    iterations: int = field(default=100, metadata={"help": "RANSAC triples tried per cell", "range": (1, None)})
+    iterations: int = field(default=100, metadata={"help": "RANSAC triples tried per cell", "range": (1, 100_000)})
     max_slope_deg: float = field(default=20.0, metadata={
         "help": "steepest plane accepted as ground, degrees", "range": (0, 90)})
     max_height_above_low: float = field(default=0.5, metadata={
         "help": "the plane must pass within this height of the cell's 5th-percentile point, m",
         "range": (0, None)})
     min_points: int = field(default=10, metadata={"help": "fewest points to fit a cell's plane", "range": (3, None)})
-    seed: int = field(default=0, metadata={"help": "random seed of RANSAC"})
+    seed: int = field(default=0, metadata={"help": "random seed of RANSAC (0 to 2**32 - 1)", "range": (0, 2 ** 32 - 1),
+                                           "strict_lower": False})
 
     def __post_init__(self):
         validate(self)
@@ -136,6 +138,9 @@ def local_plane(cloud, params: PlaneParams | None = None) -> GroundResult:
     xyz = coordinates(cloud, "local plane")
     t0 = time.perf_counter()
     c = params.cell_size
+    # each triple is tested against every point of its cell: iterations x points steps in all
+    check_work(float(params.iterations) * len(xyz), f"local plane: {params.iterations} RANSAC triples per cell over "
+               f"{len(xyz)} points", "use fewer iterations (--plane-iterations) or tile the cloud")
     ix, iy, nx, ny, lo = grid_index(xyz, c, "local plane")
     cell = iy * nx + ix
     order = np.argsort(cell, kind="stable")

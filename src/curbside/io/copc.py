@@ -731,7 +731,8 @@ def _write_stream(chunks, path: Path, template, bounds, crs, point_format, scale
             raise
         return summary
 
-    folder = Path(tempfile.mkdtemp(prefix=".copc-spill-", dir=Path(path).parent))
+    # the writer's process id in the name: a later run removes the folder of a killed one
+    folder = Path(tempfile.mkdtemp(prefix=f".copc-spill-p{os.getpid()}_", dir=Path(path).parent))
     spill = _Spill(folder, header, buffered[0].dtype)
     try:
         return _write_spilled(chunks, buffered, path, header, bounds, stats, point_count, params, spill)

@@ -6,15 +6,17 @@ and a missing optional reader never breaks the others.
 from __future__ import annotations
 
 import contextlib
+import errno
 import importlib
 import logging
 import os
+import re
 import tempfile
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
-from ..errors import InputFileError
+from ..errors import InputFileError, OutputError
 
 # format name -> (module, extensions). Longest extension wins (".copc.laz" before ".laz").
 _FORMATS: dict[str, tuple[str, tuple[str, ...]]] = {
@@ -90,10 +92,11 @@ def check_readable(path) -> Path:
 
 
 def check_writable(path, inputs=()) -> Path:
-    """Raise a one-line error when ``path`` cannot become a file or is one of ``inputs``;
-    create its folder if needed.
+    """Raise a one-line error when ``path`` cannot become a file or is one of ``inputs``.
 
-    Commands call this before long work so a bad output path fails at once, not after it.
+    Commands call this before long work so a bad output path fails at once, not after it. The
+    folder is not made here (a run that fails must leave no new folders behind): the writer makes
+    it, inside the run's :func:`output_transaction` where one is open.
     """
     path = Path(path)
     for src in inputs:
@@ -101,17 +104,32 @@ def check_writable(path, inputs=()) -> Path:
             raise InputFileError(f"{path}: output is the input file; curbside never overwrites its input, pick another name")
     if path.is_dir():
         raise InputFileError(f"{path}: is a folder; give a file name for the output")
-    parent = path.parent
-    for up in (parent, *parent.parents):
+    check_folder_writable(path.parent, path)
+    return path
+
+
+def check_folder_writable(folder, target=None) -> Path:
+    """Raise a one-line error when ``folder`` cannot be made or written into (a file in the way,
+    a read-only file system, no permission); ``target`` is the output named in the message."""
+    folder = Path(folder)
+    target = Path(target) if target is not None else folder
+    for up in (folder, *folder.parents):
         if up.exists():
             if not up.is_dir():
-                raise InputFileError(f"{path}: cannot write there ({up} is a file, not a folder)")
+                raise InputFileError(f"{target}: cannot write there ({up} is a file, not a folder)")
+            if _read_only(up):
+                raise OutputError(f"{target}: cannot write there ({up} is on a read-only file system); choose another folder")
+            if not os.access(up, os.W_OK | os.X_OK):
+                raise OutputError(f"{target}: cannot write there (no permission to write into {up}); choose another folder")
             break
+    return folder
+
+
+def _read_only(folder: Path) -> bool:
     try:
-        parent.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise InputFileError(f"{path}: cannot create its folder ({exc.strerror})") from None
-    return path
+        return bool(os.statvfs(folder).f_flag & os.ST_RDONLY)
+    except (OSError, AttributeError):
+        return False
 
 
 def _same_file(a: Path, b: Path) -> bool:
@@ -178,31 +196,242 @@ def output_name(path) -> Path:
     return path.with_name(m["stem"] + m["suffix"]) if m else path
 
 
+# Temporary names carry the writer's process id (``.a.p1234_x1y2.tmp.laz``), so a later run can tell
+# the leftovers of a killed run (its process is gone) from the files of a run still writing.
+_LEFTOVER = re.compile(r"^\..+\.p(?P<pid>\d+)_[A-Za-z0-9_]+\.tmp(\..*)?$")
+_SPILL_LEFTOVER = re.compile(r"^\.copc-spill-p(?P<pid>\d+)_[A-Za-z0-9_]+$")
+
+
+def temp_prefix(stem: str) -> str:
+    """The prefix of a temporary file or folder for ``stem`` written by this process."""
+    return f".{stem}.p{os.getpid()}_"
+
+
+def _pid_alive(pid: int) -> bool:
+    if pid == os.getpid():
+        return True
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except OSError:
+        return True  # someone else's live process
+    return True
+
+
+def clean_leftovers(folder) -> list[Path]:
+    """Remove the temporary files and COPC spill folders a killed curbside run left in ``folder``
+    (their process is gone), with a warning naming them; return what was removed."""
+    import shutil
+
+    folder = Path(folder)
+    removed = []
+    try:
+        entries = list(os.scandir(folder))
+    except OSError:
+        return removed
+    for entry in entries:
+        m = _LEFTOVER.match(entry.name) or _SPILL_LEFTOVER.match(entry.name)
+        if m is None or _pid_alive(int(m["pid"])):
+            continue
+        path = Path(entry.path)
+        with contextlib.suppress(OSError):
+            if entry.is_dir(follow_symlinks=False):
+                shutil.rmtree(path)
+            else:
+                path.unlink()
+            removed.append(path)
+    if removed:
+        log.warning("%s: removed %d leftover(s) of an earlier run that was killed (%s)", folder, len(removed),
+                    ", ".join(p.name for p in removed[:3]) + (" ..." if len(removed) > 3 else ""))
+    return removed
+
+
+def _write_error(exc: BaseException, path) -> OutputError | None:
+    """The one-line error for a failed write of ``path``: no space, read-only, no permission. lazrs
+    wraps the OSError of a full disk in its own error, so the chain and the text are both read."""
+    seen = set()
+    while exc is not None and id(exc) not in seen:
+        seen.add(id(exc))
+        code = getattr(exc, "errno", None)
+        text = str(exc)
+        if code in (errno.ENOSPC, errno.EDQUOT) or "No space left on device" in text or "Disk quota exceeded" in text:
+            return OutputError(f"no space left on device writing {path}: free space or choose another folder")
+        if code == errno.EROFS or "Read-only file system" in text:
+            return OutputError(f"cannot write {path}: read-only file system; choose another folder")
+        if code in (errno.EACCES, errno.EPERM) and isinstance(exc, OSError):
+            return OutputError(f"cannot write {path}: permission denied; choose another folder")
+        exc = exc.__cause__ or exc.__context__
+    return None
+
+
+class _Transaction:
+    """The files one command run writes: on failure they are removed (a replaced file gets its old
+    contents back) together with the folders the run made, so a failed run leaves nothing behind."""
+
+    def __init__(self, files=(), folders=()):
+        self.created: list[Path] = []     # final paths that did not exist before this run
+        self.backups: dict[Path, Path] = {}  # final path -> hard link to its old contents
+        self.new_dirs: list[Path] = []    # folders (and their missing parents) the outputs need
+        self.dir_snapshots: dict[Path, set[str]] = {}
+        for path in files:
+            self._note_missing(Path(path).parent)
+        for folder in folders:
+            folder = Path(folder)
+            if folder.is_dir():
+                self.dir_snapshots[folder] = {d for d, _, _ in os.walk(folder)}
+            self._note_missing(folder)
+
+    def _note_missing(self, folder: Path) -> None:
+        for up in (folder, *folder.parents):
+            if up.exists() or up in self.new_dirs:
+                break
+            self.new_dirs.append(up)
+
+    def replacing(self, path: Path) -> None:
+        """Called before a temporary file is renamed onto ``path``."""
+        if path in self.backups or path in self.created:
+            return
+        if not path.exists():
+            self.created.append(path)
+            return
+        backup = Path(tempfile.mktemp(prefix=temp_prefix(path.name), suffix=".tmp.bak", dir=path.parent))
+        try:
+            os.link(path, backup)
+        except OSError:
+            return  # no hard links here: the old file cannot be kept, the new one simply replaces it
+        self.backups[path] = backup
+
+    def commit(self) -> None:
+        for backup in self.backups.values():
+            with contextlib.suppress(OSError):
+                backup.unlink()
+
+    def rollback(self) -> None:
+        import shutil
+
+        for path in reversed(self.created):
+            with contextlib.suppress(OSError):
+                path.unlink()
+        for path, backup in self.backups.items():
+            with contextlib.suppress(OSError):
+                os.replace(backup, path)
+        for root, before in self.dir_snapshots.items():
+            for d, _, _ in sorted(os.walk(root), key=lambda w: -len(w[0])):
+                if d not in before:
+                    with contextlib.suppress(OSError):
+                        os.rmdir(d)
+        for d in self.new_dirs:  # deepest first: they were collected from the output upwards
+            if d.is_dir():
+                shutil.rmtree(d, ignore_errors=True)
+
+
+_TRANSACTIONS: list[_Transaction] = []
+
+
+@contextlib.contextmanager
+def output_transaction(files=(), folders=()):
+    """All outputs of one run appear whole or not at all: inside it, a failure (an error, Ctrl-C,
+    SIGTERM) removes what the run wrote, restores the files it replaced and removes the folders it
+    made for its output ``files`` and ``folders``. Leftovers of killed runs in those folders are
+    cleaned first."""
+    for path in files:
+        clean_leftovers(Path(path).parent)
+    for folder in folders:
+        clean_leftovers(folder)
+    transaction = _Transaction(files, folders)
+    _TRANSACTIONS.append(transaction)
+    try:
+        yield transaction
+    except BaseException:
+        transaction.rollback()
+        raise
+    else:
+        transaction.commit()
+    finally:
+        _TRANSACTIONS.remove(transaction)
+
+
+@contextlib.contextmanager
+def folder_lock(folder):
+    """Hold ``folder/.curbside.lock`` for one run: a second run into the same folder is refused at
+    once (two runs would mix their frames); the lock goes with the process, even when it is killed."""
+    import fcntl
+
+    folder = Path(folder)
+    path = folder / ".curbside.lock"
+    while True:
+        try:
+            fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o644)
+        except OSError as exc:
+            raise _write_error(exc, path) or OutputError(f"{folder}: cannot lock the folder ({exc.strerror})") from None
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            holder = os.pread(fd, 32, 0).decode(errors="replace").strip() or "?"
+            os.close(fd)
+            raise OutputError(f"{folder}: another curbside run (process {holder}) is writing into this folder; "
+                              "wait for it to finish or choose another folder") from None
+        try:  # the file may have been removed by the run that held it, between open and lock
+            if os.fstat(fd).st_ino == os.stat(path).st_ino:
+                break
+        except FileNotFoundError:
+            pass
+        os.close(fd)
+    try:
+        os.ftruncate(fd, 0)
+        os.pwrite(fd, str(os.getpid()).encode(), 0)
+        yield path
+    finally:
+        with contextlib.suppress(OSError):
+            path.unlink()
+        os.close(fd)
+
+
+def _make_folder(folder: Path, target: Path) -> None:
+    check_folder_writable(folder, target)
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise _write_error(exc, target) or InputFileError(f"{target}: cannot create its folder ({exc.strerror})") from None
+
+
 @contextlib.contextmanager
 def atomic_output(path):
     """Yield a temporary path beside ``path`` (same suffix); rename it onto ``path`` on success.
 
-    Keeps the suffix so writers that pick compression by extension still work.
+    Keeps the suffix so writers that pick compression by extension still work. A full disk, a
+    read-only folder or missing permission becomes a one-line :class:`OutputError`; the temporary
+    file never outlives a failure (an error, Ctrl-C, SIGTERM).
     """
     path = check_writable(path)
+    _make_folder(path.parent, path)
     suffix = "".join(path.suffixes[-2:]) if path.name.lower().endswith(".copc.laz") else path.suffix
     try:
-        fd, tmp = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=".tmp" + suffix, dir=path.parent)
+        fd, tmp = tempfile.mkstemp(prefix=temp_prefix(path.stem), suffix=".tmp" + suffix, dir=path.parent)
     except OSError as exc:
-        raise InputFileError(f"{path}: cannot write there ({exc.strerror})") from None
+        raise _write_error(exc, path) or InputFileError(f"{path}: cannot write there ({exc.strerror})") from None
     os.close(fd)
     tmp = Path(tmp)
     try:
-        yield tmp
+        try:
+            yield tmp
+        except Exception as exc:
+            error = _write_error(exc, path)
+            if error is not None:
+                raise error from None
+            raise
         # mkstemp creates 0600 files; give the output the permissions a plain open() would
         umask = os.umask(0)
         os.umask(umask)
         if tmp.exists():
             os.chmod(tmp, 0o666 & ~umask)
+        if _TRANSACTIONS:
+            _TRANSACTIONS[-1].replacing(path)
         try:
             os.replace(tmp, path)
         except OSError as exc:
-            raise InputFileError(f"{path}: cannot write there ({exc.strerror})") from None
+            raise _write_error(exc, path) or InputFileError(f"{path}: cannot write there ({exc.strerror})") from None
     except BaseException:
         with contextlib.suppress(FileNotFoundError):
             tmp.unlink()

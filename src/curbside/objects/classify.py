@@ -282,6 +282,10 @@ def classify_cloud(cloud, model: ObjectClassifier | str | Path | None = None,
     if not isinstance(model, ObjectClassifier):
         model = load_model(model)
     params = params or SegmentParams()
+    if getattr(cloud, "crs", None) is not None:
+        from ..crs import require_projected
+
+        require_projected(cloud, "object classification")  # cells, heights and features are in metres
     xyz = getattr(cloud, "xyz", cloud)
     seg = segment_objects(xyz, params, ground_mask=ground_mask)
     feats = object_features(xyz, seg.instance, seg.n_objects, params.cell_size, seg.height_above_ground)

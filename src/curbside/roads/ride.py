@@ -96,10 +96,34 @@ def read_poses(path) -> Poses:
         raise InputFileError(f"{path}: a poses value is not a number ({exc})") from None
     if not all(np.isfinite(v).all() for v in vals.values()):
         raise DataError(f"{path}: poses contain NaN or infinite values")
+    order = _pose_order(path, vals["time"], frame)
+    vals = {n: v[order] for n, v in vals.items()}
+    frame = frame[order] if frame is not None else None
     M = np.tile(np.eye(4), (len(rows), 1, 1))
     M[:, :3, :3] = rotation_rpy(vals["roll"], vals["pitch"], vals["yaw"])
     M[:, :3, 3] = np.column_stack([vals["x"], vals["y"], vals["z"]])
     return Poses(M, vals["time"], frame)
+
+
+def _pose_order(path, time: np.ndarray, frame: np.ndarray | None) -> np.ndarray:
+    """Row order of a poses file: by frame id where it has them, else by time, so shuffled rows give
+    the same ride as sorted ones. Frames whose times run backwards (or repeat) are refused: the
+    trajectory would double back on itself."""
+    if frame is not None:
+        order = np.argsort(frame, kind="stable")
+        f = frame[order]
+        if len(f) > 1 and (np.diff(f) == 0).any():
+            k = int(np.flatnonzero(np.diff(f) == 0)[0])
+            raise DataError(f"{path}: frame {int(f[k])} has two poses; keep one row per frame")
+    else:
+        order = np.argsort(time, kind="stable")
+    t = time[order]
+    if len(t) > 1 and (np.diff(t) <= 0).any():
+        k = int(np.flatnonzero(np.diff(t) <= 0)[0])
+        where = f"frame {int(frame[order][k + 1])}" if frame is not None else f"row {int(order[k + 1]) + 2}"
+        raise DataError(f"{path}: time does not increase at {where} ({t[k + 1]:.3f} s after {t[k]:.3f} s); "
+                        "give each pose a later time than the one before")
+    return order
 
 
 def interpolate_poses(poses: Poses, times: np.ndarray) -> np.ndarray:
@@ -463,6 +487,11 @@ def _in_order(function: Callable, jobs: Iterable[tuple], workers: int = 1):
     """Yield ``(context, function(job))`` for each ``(context, job)`` of ``jobs``, in order; with
     ``workers`` > 1 from a process pool with a few jobs in flight, so a long ride never sits in
     memory (``jobs`` is read lazily either way)."""
+    import os
+
+    # more processes than cores run no faster, and each one (and each job in flight, 4 a worker)
+    # holds a frame's arrays: --workers 1000000000 must not read the whole ride ahead
+    workers = max(1, min(int(workers), os.cpu_count() or 1))
     if workers <= 1:
         for context, job in jobs:
             yield context, function(job)

@@ -31,6 +31,7 @@ points that are not ground keep their class (ground-family codes become unclassi
 from __future__ import annotations
 
 import logging
+import math
 from dataclasses import dataclass, field, replace
 from functools import lru_cache, partial
 
@@ -81,13 +82,13 @@ class RoadParams:
     10-20 cm curb with a VLP-16 at 1-2 m height. Angles are in degrees (the user's edge).
     """
 
-    strip_width: float = field(default=0.25, metadata={"help": "strip width Δs across the road, m", "range": (0, 2.0)})
+    strip_width: float = field(default=0.25, metadata={"help": "strip width Δs across the road, m", "range": (0.01, 2.0)})
     angle_threshold: float = field(default=15.0, metadata={"help": "normal angle between adjacent strips that marks a transition, degrees", "range": (0, 90)})
     min_step: float = field(default=0.05, metadata={"help": "height rise above the road that marks a sidewalk, m", "range": (0, 1.0)})
     max_curb_height: float = field(default=0.40, metadata={"help": "a rise above this is an obstacle or wall, not a curb, m", "range": (0, 2.0)})
     persist_strips: int = field(default=3, metadata={"help": "strips a new level must persist over (rejects cones, pedestrians)", "range": (1, 20)})
     roughness_threshold: float = field(default=0.025, metadata={"help": "height spread of a strip above which it is rough terrain, m", "range": (0, 1.0)})
-    segment_length: float = field(default=4.0, metadata={"help": "length of the road segments the strips are cut into, m", "range": (0, 50.0)})
+    segment_length: float = field(default=4.0, metadata={"help": "length of the road segments the strips are cut into, m", "range": (0.1, 50.0)})
     max_lateral: float = field(default=20.0, metadata={"help": "lateral extent analysed on each side, m", "range": (0, 100.0)})
     max_along: float = field(default=50.0, metadata={"help": "extent analysed along the road, each way, m", "range": (0, 500.0)})
     frame_window: float = field(default=12.0, metadata={"help": "along-road window that decides a frame's sidewalk presence, m", "range": (0, 100.0)})
@@ -115,9 +116,24 @@ class RoadParams:
             # Each candidate axis may cost a split: 0.01 degrees would be 18,000 of them a frame.
             raise ParameterError(f"RoadParams.branch_step = {self.branch_step!r} is out of range: must be 0 (off) "
                                  f"or >= {MIN_BRANCH_STEP:g} degrees")
+        self._check_budget()
+
+    def _check_budget(self) -> None:
+        """Refuse a strip-by-segment grid that would not fit in memory (a 1 um strip), before a frame is read."""
+        from ..params import check_memory
+
+        strips = math.ceil(self.max_lateral / self.strip_width)
+        segments = math.ceil(2 * self.max_along / self.segment_length)
+        cells = 2 * strips * segments
+        check_memory(BYTES_PER_CELL * cells, f"the road split: {strips} strips (--strip-width {self.strip_width:g}) x "
+                     f"{segments} segments (--segment-length {self.segment_length:g}) a side",
+                     "use wider strips, longer segments or a smaller --max-lateral / --max-along")
 
 
 MIN_BRANCH_STEP = 2.0  # degrees between side-road candidate axes, at the finest
+# Memory per strip-by-segment cell and side: a few dozen float64 / int64 per-cell arrays (heights,
+# counts, bands, labels, the surface fit's grids) with their temporaries.
+BYTES_PER_CELL = 400
 
 
 @dataclass

@@ -143,6 +143,29 @@ class ALSSurvey:
         }
 
 
+# Memory of one simulated point while the survey is built and written: its columns (about 55
+# bytes), the concatenation of the strips and the LAS record buffer; measured on a 200 m street.
+BYTES_PER_POINT = 200
+BYTES_PER_PULSE = 150  # one flight line's pulse arrays (times, mirror phase, angles, rays) at once
+RETURNS_PER_PULSE = 1.25  # last returns below vegetation (canopy_pass of the crowns' pulses)
+
+
+def estimated_points(p: ALSParams, along: float, across: float) -> float:
+    """Points a survey of ``along`` x ``across`` m gives (first returns at the target density, all
+    strips together, plus the later returns below vegetation)."""
+    return (along + 4.0) * (across + 4.0) * p.points_per_m2 * RETURNS_PER_PULSE
+
+
+def _check_survey_size(p: ALSParams, along: float, across: float, n_lines: int) -> None:
+    """Refuse a survey that would not fit in memory before a pulse is cast, with its size."""
+    points = estimated_points(p, along, across)
+    line_pulses = (along + 60.0) / p.speed * p.pulse_rate  # each line runs in and out 30 m
+    _params.check_memory(points * BYTES_PER_POINT + line_pulses * BYTES_PER_PULSE,
+                         f"an ALS survey of {along:.0f} x {across:.0f} m at {p.points_per_m2:g} points/m2 "
+                         f"({points:.2e} points in {n_lines} flight lines)",
+                         "survey a shorter street (--length) or simulate it as several seeds")
+
+
 def simulate_als(scene, seed: int, params: ALSParams | None = None, frames: int | None = None,
                  length: float | None = None) -> ALSSurvey:
     """Fly an ALS survey over ``scene``; ``length`` limits the surveyed street length (m, centred)."""
@@ -175,6 +198,7 @@ def simulate_als(scene, seed: int, params: ALSParams | None = None, frames: int 
     if S == 0:
         offsets = [0.5 * (b_lo + b_hi)] * max(1, int(round(1.0 / max(1e-9, 1 - p.strip_overlap))))
 
+    _check_survey_size(p, a_hi - a_lo, b_hi - b_lo, len(offsets))
     start = _dt.datetime.combine(pc.parse_date(p.acquisition_date), _dt.time(10, 0), tzinfo=_dt.timezone.utc)
     t_survey0 = pc.adjusted_standard_gps_time(start)
     theta_max = np.radians(p.scan_angle_deg)
