@@ -1,0 +1,84 @@
+"""Tracking metrics: a hand-computed HOTA / MOTA case, the fast CLEAR MOT equals motmetrics, the
+noise protocol, the paper's scenarios."""
+import numpy as np
+import pytest
+
+from curbside.evaluation.tracking import (NoiseProtocol, noisy_detections, quick_mota, records_table,
+                                          score_sequences)
+from curbside.io.kitti_tracking import table_from_boxes
+from curbside.tracking.scenarios import noisy, pedestrian_turn, position_rmse
+from curbside.tracking.tracker import TrackerParams, track_frames
+
+
+def _table(frames, ids, xs, cls="Car"):
+    boxes = np.array([[x, 0.0, 0.8, 0.0, 4.0, 1.8, 1.5] for x in xs])
+    return table_from_boxes(frames, ids, [cls] * len(frames), boxes, None)
+
+
+def test_hand_computed_case():
+    # one truth track over 4 frames; the tracker reports it perfectly placed but with id 7 in frames
+    # 0-1 and id 8 in frames 2-3, plus one false box far away in frame 3.
+    truth = _table([0, 1, 2, 3], [1, 1, 1, 1], [0, 1, 2, 3])
+    hyp = _table([0, 1, 2, 3, 3], [7, 7, 8, 8, 9], [0, 1, 2, 3, 30])
+    s = score_sequences([(truth, hyp, 4)], "Car")
+    # CLEAR MOT: 0 misses, 1 false positive, 1 switch over 4 truth boxes -> MOTA 0.5
+    assert (s["FN"], s["FP"], s["IDSW"], s["GT"]) == (0, 1, 1, 4)
+    assert s["MOTA"] == pytest.approx(0.5)
+    assert s["MOTP_m"] == pytest.approx(0.0)
+    # IDF1: best id 7 (or 8) covers 2 of 4 truth boxes; IDTP 2, IDFN 2, IDFP 3 -> 4 / 11
+    assert s["IDF1"] == pytest.approx(2 * 2 / (2 * 2 + 2 + 3))
+    # HOTA (Luiten et al. 2021), similarity 1 at every alpha: DetA = 4 / (4 + 0 + 1) = 0.8; each TP's
+    # association: TPA 2, FNA 2, FPA 0 -> 0.5; HOTA = sqrt(0.8 * 0.5)
+    assert s["DetA"] == pytest.approx(0.8)
+    assert s["AssA"] == pytest.approx(0.5)
+    assert s["HOTA"] == pytest.approx(np.sqrt(0.4))
+
+
+def test_quick_mota_equals_motmetrics():
+    rng = np.random.default_rng(4)
+    n = 40
+    frames, ids, xs = [], [], []
+    for k in range(n):
+        for tid in range(5):
+            frames.append(k)
+            ids.append(tid)
+            xs.append(tid * 3.0 + 0.05 * k)
+    truth = _table(frames, ids, xs)
+    keep = rng.random(len(frames)) > 0.2
+    hyp_ids = np.array(ids) + 10 + (rng.random(len(ids)) < 0.05) * 100  # some id swaps
+    hyp = _table(np.array(frames)[keep], hyp_ids[keep], (np.array(xs) + rng.normal(0, 0.8, len(xs)))[keep])
+    s = score_sequences([(truth, hyp, n)], "Car")
+    fn, fp, sw, gt = quick_mota(truth, hyp, "Car", 2.0, n)
+    assert (fn, fp, sw, gt) == (s["FN"], s["FP"], s["IDSW"], s["GT"])
+
+
+def test_noise_protocol_rates():
+    truth = _table(np.repeat(np.arange(400), 5), np.tile(np.arange(5), 400), np.tile(np.arange(5) * 5.0, 400))
+    dets = noisy_detections(truth, seed=1)
+    true = dets.score >= 0.6
+    assert np.mean(dets.score[dets.score > 0.6] > 0) == 1
+    n_fp_expected = 0.5 * 400
+    n_true_expected = 0.85 * 2000
+    assert abs(len(dets) - n_true_expected - n_fp_expected) < 80
+    assert np.all(np.diff(dets.frame) >= 0) and np.all(dets.track_id == -1)
+    again = noisy_detections(truth, seed=1)
+    np.testing.assert_array_equal(again.values, dets.values)
+    assert true.sum() > 0
+    zero = noisy_detections(truth, 2, NoiseProtocol(miss=0.0, fp_rate=0.0, sigma_xz=0.0, sigma_y=0.0, size=0.0, heading=0.0))
+    np.testing.assert_allclose(zero.boxes(), truth.boxes(), atol=1e-9)
+
+
+def test_tracker_scores_well_on_noisy_truth():
+    truth = _table(np.repeat(np.arange(100), 4), np.tile(np.arange(4), 100),
+                   np.concatenate([np.arange(4) * 6.0 + 0.5 * k for k in range(100)]))
+    dets = noisy_detections(truth, seed=3)
+    recs = track_frames(dets.frames(), TrackerParams())
+    s = score_sequences([(truth, records_table(recs), 100)], "Car")
+    assert s["MOTA"] > 0.9 and s["IDSW"] <= 2
+
+
+def test_scenario_filters_beat_raw_detections():
+    truth = pedestrian_turn()
+    raw = np.sqrt(np.mean(np.sum((noisy(truth, 0)[10:, :2] - truth[10:, :2]) ** 2, axis=1)))
+    for name in ("ukf", "kf"):
+        assert position_rmse(name, truth, [0]) < raw

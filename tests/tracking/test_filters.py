@@ -1,0 +1,81 @@
+"""Batched filters: compiled kernels equal the numpy reference, covariances stay SPD, headings wrap,
+the 13-D model turns its acceleration with the velocity, and the filters converge."""
+import numpy as np
+import pytest
+
+from curbside.errors import ParameterError
+from curbside.tracking.filters import FilterParams, ca_turn_model, make_filter, wrap
+
+
+def _states(f, n=6, seed=0):
+    rng = np.random.default_rng(seed)
+    x, P = f.initiate(rng.normal(0, 1, (n, 7)) + [0, 0, 0, 0, 4, 2, 1.5])
+    x[:, 7:] = rng.normal(0, 2, (n, f.dim_x - 7))
+    x[0, 3] = np.pi - 0.01  # a heading at the wrap
+    return x, P, rng
+
+
+@pytest.mark.parametrize("name", ["ukf", "ekf", "kf"])
+def test_kernels_match_numpy(name):
+    fast, ref = make_filter(name), make_filter(name, numba=False)
+    x, P, rng = _states(fast)
+    z = x[:, :7] + rng.normal(0, 0.2, (len(x), 7))
+    z[1, 3] += np.pi  # a detection facing backwards is flipped
+    xa, Pa = fast.predict(x, P, 0.1)
+    xb, Pb = ref.predict(x, P, 0.1)
+    np.testing.assert_allclose(xa, xb, atol=1e-9)
+    np.testing.assert_allclose(Pa, Pb, atol=1e-9)
+    ua, Ua = fast.update(xa, Pa, z)
+    ub, Ub = ref.update(xb, Pb, z)
+    np.testing.assert_allclose(ua, ub, atol=1e-9)
+    np.testing.assert_allclose(Ua, Ub, atol=1e-9)
+
+
+@pytest.mark.parametrize("name", ["ukf", "ekf", "kf"])
+def test_covariance_spd_and_heading_wrapped(name):
+    f = make_filter(name)
+    x, P, rng = _states(f)
+    for k in range(60):
+        x, P = f.predict(x, P, 0.1)
+        z = x[:, :7] + rng.normal(0, 0.2, (len(x), 7))
+        z[:, 3] = wrap(z[:, 3] + 0.05)  # headings keep turning through +-pi
+        x, P = f.update(x, P, z)
+        assert np.all((x[:, 3] >= -np.pi) & (x[:, 3] < np.pi))
+    np.testing.assert_allclose(P, np.swapaxes(P, 1, 2), atol=1e-12)
+    assert np.all(np.linalg.eigvalsh(P) > 0)
+
+
+def test_model_keeps_a_turn_on_its_circle():
+    # 2 m/s on a 10 m circle: centripetal acceleration 0.4 m/s^2 towards the centre (0, 10)
+    s = np.zeros(13)
+    s[7], s[11] = 2.0, 0.4
+    pts = [s[:2].copy()]
+    for _ in range(int(np.pi * 10 / 2 / 0.01)):  # half a turn in 1 cm steps
+        s = ca_turn_model(s, 0.01, 0.0)
+        pts.append(s[:2].copy())
+    radius = np.hypot(np.array(pts)[:, 0], np.array(pts)[:, 1] - 10.0)
+    assert np.abs(radius - 10.0).max() < 0.1
+    assert s[1] == pytest.approx(20.0, abs=0.2)
+
+
+@pytest.mark.parametrize("name", ["ukf", "ekf", "kf"])
+def test_constant_velocity_target_converges(name):
+    f = make_filter(name)
+    rng = np.random.default_rng(1)
+    truth = np.array([0.0, 0.0, 0.8, 0.3, 4.0, 1.8, 1.5])
+    v = np.array([5.0, -2.0])
+    x, P = f.initiate(truth[None] + rng.normal(0, 0.1, 7))
+    for k in range(1, 80):
+        box = truth.copy()
+        box[:2] += v * 0.1 * k
+        x, P = f.predict(x, P, 0.1)
+        x, P = f.update(x, P, box[None] + rng.normal(0, 0.05, 7) * [4, 4, 1, 1, 1, 1, 1])
+    np.testing.assert_allclose(x[0, 7:9], v, atol=0.5)
+    np.testing.assert_allclose(x[0, :2], box[:2], atol=0.3)
+
+
+def test_bad_parameters():
+    with pytest.raises(ParameterError, match="unknown filter"):
+        make_filter("pf")
+    with pytest.raises(ParameterError, match="sigma_position"):
+        FilterParams(sigma_position=-1.0)

@@ -1,0 +1,90 @@
+"""Tracker: ids kept through crossings and empty frames, confirmation, deletion, classes, errors."""
+import numpy as np
+import pytest
+
+from curbside.errors import DataError, ParameterError
+from curbside.tracking.baseline import run_ab3dmot
+from curbside.tracking.tracker import TrackerParams, assign, track_frames
+
+
+def _crossing(n=30, gap=()):
+    """Two cars crossing at right angles (x-axis and y-axis, 5 m/s), detected every frame but ``gap``."""
+    frames = []
+    for k in range(n):
+        t = k * 0.1
+        boxes = np.array([[-7.5 + 5 * t, 0.0, 0.8, 0.0, 4.0, 1.8, 1.5], [0.0, -7.5 + 5 * t, 0.8, np.pi / 2, 4.0, 1.8, 1.5]])
+        frames.append((k, boxes[:0] if k in gap else boxes, [] if k in gap else ["Car", "Car"], None))
+    return frames
+
+
+def _ids_by_truth(records):
+    # truth 0 moves along x (y ~ 0), truth 1 along y
+    return {int(abs(r.box[1]) > abs(r.box[0]) + 0.5): r.track_id for r in records if max(abs(r.box[0]), abs(r.box[1])) > 3}
+
+
+@pytest.mark.parametrize("name", ["ukf", "ekf", "kf"])
+def test_crossing_keeps_ids(name):
+    recs = track_frames(_crossing(), TrackerParams(filter=name, min_hits=2))
+    assert len({r.track_id for r in recs}) == 2
+    by_id = {}
+    for r in recs:
+        by_id.setdefault(r.track_id, []).append(r.box[:2])
+    for pts in by_id.values():  # each id stays on one straight line
+        pts = np.array(pts)
+        assert min(np.ptp(pts[:, 0]), np.ptp(pts[:, 1])) < 0.5
+
+
+def test_coasts_through_empty_frames():
+    recs = track_frames(_crossing(gap=(12, 13)), TrackerParams(max_age=3, output_coast=2, min_hits=2))
+    assert len({r.track_id for r in recs}) == 2
+    coasted = [r for r in recs if r.frame in (12, 13)]
+    assert len(coasted) == 4 and not any(r.detected for r in coasted)
+    # the coasted boxes are predictions along the path, 0.5 m per frame
+    x_car = [r.box[0] for r in coasted if abs(r.box[1]) < 0.5]
+    np.testing.assert_allclose(sorted(x_car), [-7.5 + 5 * 1.2, -7.5 + 5 * 1.3], atol=0.2)
+
+
+def test_confirmation_backfill_and_deletion():
+    frames = [(k, np.array([[10.0, 0, 0.8, 0, 4, 1.8, 1.5]]), ["Car"], [0.9]) for k in range(5)]
+    frames += [(k, np.empty((0, 7)), [], []) for k in range(5, 12)]
+    recs = track_frames(frames, TrackerParams(min_hits=3, max_age=3, output_coast=1, backfill=False))
+    assert [r.frame for r in recs] == [2, 3, 4, 5]  # confirmed at its third hit, one coasted frame
+    recs = track_frames(frames, TrackerParams(min_hits=3, max_age=3, output_coast=1))
+    assert [r.frame for r in recs] == [0, 1, 2, 3, 4, 5]  # backfill reports the tentative frames too
+    # a lone detection never becomes a track, nor does a low-scoring one start one
+    assert track_frames([(0, frames[0][1], ["Car"], [0.9])], TrackerParams(min_hits=2)) == []
+    assert track_frames(frames[:5], TrackerParams(birth_score=0.95)) == []
+
+
+def test_classes_do_not_match_each_other():
+    frames = []
+    for k in range(10):
+        cls = "Car" if k < 5 else "Pedestrian"  # same place, class changes: a new track
+        frames.append((k, np.array([[5.0, 5.0, 0.8, 0, 1, 1, 1.7]]), [cls], None))
+    recs = track_frames(frames, TrackerParams(min_hits=2, max_age=1, output_coast=0))
+    assert {(r.cls, r.track_id) for r in recs} == {("Car", 1), ("Pedestrian", 2)}
+
+
+def test_iou_cost_tracks_too():
+    recs = track_frames(_crossing(), TrackerParams(cost="iou", min_hits=2))
+    assert len({r.track_id for r in recs}) == 2
+
+
+def test_errors():
+    with pytest.raises(DataError, match="increasing order"):
+        track_frames([(3, np.empty((0, 7)), [], None), (2, np.empty((0, 7)), [], None)])
+    with pytest.raises(DataError, match="must match"):
+        track_frames([(0, np.zeros((2, 7)), ["Car"], None)])
+    with pytest.raises(ParameterError, match="output_coast"):
+        TrackerParams(max_age=1, output_coast=2)
+
+
+def test_assign_gates():
+    cost = np.array([[0.5, 3.0], [2.9, 0.4], [np.inf, 9.0]])
+    rows, cols = assign(cost, 1.0)
+    assert sorted(zip(rows.tolist(), cols.tolist())) == [(0, 0), (1, 1)]
+
+
+def test_baseline_tracks_the_crossing():
+    recs = run_ab3dmot(_crossing())
+    assert len({r.track_id for r in recs}) == 2
