@@ -1,60 +1,39 @@
-"""Exact rotated IoU of upright boxes in the tracker's frame (bird's-eye view and 3D).
+"""Exact rotated IoU of upright boxes in the tracker's state order.
 
-Boxes are rows ``(x, y, z, theta, l, w, h)``: centre, heading about +z (radians, 0 = along +x),
-length along the heading, width, height; the tracker's state order (seed paper 003).
-
-The BEV intersection is Sutherland-Hodgman clipping of one rectangle by the other (both convex,
-so the clipped polygon is exact); a small numba kernel, because the pairs are few but per-pair
-polygon work is branchy and does not vectorise in numpy.
+Tracker boxes are rows ``(x, y, z, theta, l, w, h)``: centre, heading about +z (radians,
+0 = along +x), length along the heading, width, height (seed paper 003's state order). The
+geometry is :mod:`curbside.detection.boxes` (exact Sutherland-Hodgman clipping, numba), whose
+convention is ``x y z l w h yaw``; this module only reorders the columns.
 """
 from __future__ import annotations
 
 import numpy as np
 
+# tracker order (x y z theta l w h) -> detection order (x y z l w h yaw)
+_TO_DETECTION = [0, 1, 2, 4, 5, 6, 3]
+
+
+def to_detection_boxes(boxes) -> np.ndarray:
+    """(N, 7) tracker boxes as :mod:`curbside.detection.boxes` boxes."""
+    return np.asarray(boxes, dtype=np.float64).reshape(-1, 7)[:, _TO_DETECTION]
+
+
 def bev_corners(boxes) -> np.ndarray:
     """(N, 4, 2) BEV corners, counter-clockwise."""
-    b = np.asarray(boxes, dtype=np.float64).reshape(-1, 7)
-    c, s = np.cos(b[:, 3]), np.sin(b[:, 3])
-    hl, hw = b[:, 4] / 2, b[:, 5] / 2
-    local = np.array([[1, -1], [1, 1], [-1, 1], [-1, -1]], dtype=np.float64)
-    dx = local[None, :, 0] * hl[:, None]
-    dy = local[None, :, 1] * hw[:, None]
-    x = b[:, None, 0] + c[:, None] * dx - s[:, None] * dy
-    y = b[:, None, 1] + s[:, None] * dx + c[:, None] * dy
-    return np.stack([x, y], axis=-1)
+    from ..detection.boxes import bev_corners as corners
 
-
-def intersection_bev(a, b) -> np.ndarray:
-    """(N, M) area of the BEV intersection of boxes ``a`` (N, 7) and ``b`` (M, 7), m^2."""
-    a = np.asarray(a, dtype=np.float64).reshape(-1, 7)
-    b = np.asarray(b, dtype=np.float64).reshape(-1, 7)
-    if len(a) == 0 or len(b) == 0:
-        return np.zeros((len(a), len(b)))
-    ra = np.hypot(a[:, 4], a[:, 5]) / 2
-    rb = np.hypot(b[:, 4], b[:, 5]) / 2
-    from .kernels import kernel
-
-    return kernel("bev_intersections")(bev_corners(a), bev_corners(b), ra, rb)
+    return corners(to_detection_boxes(boxes))
 
 
 def iou_bev(a, b) -> np.ndarray:
     """(N, M) exact bird's-eye-view IoU of rotated boxes."""
-    a = np.asarray(a, dtype=np.float64).reshape(-1, 7)
-    b = np.asarray(b, dtype=np.float64).reshape(-1, 7)
-    inter = intersection_bev(a, b)
-    union = (a[:, 4] * a[:, 5])[:, None] + (b[:, 4] * b[:, 5])[None, :] - inter
-    return np.where(union > 0, inter / np.maximum(union, 1e-12), 0.0)
+    from ..detection.boxes import iou_bev as iou
+
+    return iou(to_detection_boxes(a), to_detection_boxes(b))
 
 
 def iou_3d(a, b) -> np.ndarray:
     """(N, M) exact 3D IoU of upright rotated boxes (BEV intersection x height overlap over the union)."""
-    a = np.asarray(a, dtype=np.float64).reshape(-1, 7)
-    b = np.asarray(b, dtype=np.float64).reshape(-1, 7)
-    inter = intersection_bev(a, b)
-    top = np.minimum(a[:, None, 2] + a[:, None, 6] / 2, b[None, :, 2] + b[None, :, 6] / 2)
-    bottom = np.maximum(a[:, None, 2] - a[:, None, 6] / 2, b[None, :, 2] - b[None, :, 6] / 2)
-    vol_i = inter * np.clip(top - bottom, 0, None)
-    vol_a = a[:, 4] * a[:, 5] * a[:, 6]
-    vol_b = b[:, 4] * b[:, 5] * b[:, 6]
-    union = vol_a[:, None] + vol_b[None, :] - vol_i
-    return np.where(union > 0, vol_i / np.maximum(union, 1e-12), 0.0)
+    from ..detection.boxes import iou_3d as iou
+
+    return iou(to_detection_boxes(a), to_detection_boxes(b))

@@ -1,5 +1,4 @@
-"""numba kernels of the filters' hot loops (UKF prediction, the Kalman update) and of the BEV
-polygon clipping (:mod:`curbside.tracking.iou`), one track per
+"""numba kernels of the filters' hot loops (UKF prediction, the Kalman update), one track per
 loop pass over small dense matrices: numpy's batched calls cost more in call overhead than in
 arithmetic at 13 x 13. The numpy versions in :mod:`curbside.tracking.filters` define the same
 maths (tests check that both agree). Compiled on first call, cached on disk; this module is
@@ -188,59 +187,6 @@ def kalman_update(x, P, z, R):  # pragma: no cover - compiled
     return x, P
 
 
-@njit
-def clip_area(p, q):  # pragma: no cover - compiled
-    # clip polygon p (4, 2) by convex polygon q (4, 2), both counter-clockwise
-    poly = np.empty((16, 2))
-    out = np.empty((16, 2))
-    n = 4
-    for i in range(4):
-        poly[i, 0] = p[i, 0]
-        poly[i, 1] = p[i, 1]
-    for e in range(4):
-        ax, ay = q[e, 0], q[e, 1]
-        bx, by = q[(e + 1) % 4, 0], q[(e + 1) % 4, 1]
-        m = 0
-        for i in range(n):
-            cx, cy = poly[i, 0], poly[i, 1]
-            dx, dy = poly[(i + 1) % n, 0], poly[(i + 1) % n, 1]
-            sc = (bx - ax) * (cy - ay) - (by - ay) * (cx - ax)
-            sd = (bx - ax) * (dy - ay) - (by - ay) * (dx - ax)
-            if sc >= 0:
-                out[m, 0] = cx
-                out[m, 1] = cy
-                m += 1
-            if (sc >= 0) != (sd >= 0):
-                t = sc / (sc - sd)
-                out[m, 0] = cx + t * (dx - cx)
-                out[m, 1] = cy + t * (dy - cy)
-                m += 1
-        n = m
-        for i in range(n):
-            poly[i, 0] = out[i, 0]
-            poly[i, 1] = out[i, 1]
-        if n == 0:
-            return 0.0
-    area = 0.0
-    for i in range(n):
-        j = (i + 1) % n
-        area += poly[i, 0] * poly[j, 1] - poly[j, 0] * poly[i, 1]
-    return abs(area) / 2.0
-
-@njit
-def pairwise(ca, cb, ra, rb):  # pragma: no cover - compiled
-    out = np.zeros((ca.shape[0], cb.shape[0]))
-    for i in range(ca.shape[0]):
-        for j in range(cb.shape[0]):
-            # bounding circles apart: no overlap, skip the clipping
-            dx = ca[i, :, 0].mean() - cb[j, :, 0].mean()
-            dy = ca[i, :, 1].mean() - cb[j, :, 1].mean()
-            if dx * dx + dy * dy > (ra[i] + rb[j]) ** 2:
-                continue
-            out[i, j] = clip_area(ca[i], cb[j])
-    return out
-
-
 def kernel(name: str):
-    """The compiled kernel ``name`` (ukf_predict, kalman_update, bev_intersections)."""
-    return {"ukf_predict": ukf_predict, "kalman_update": kalman_update, "bev_intersections": pairwise}[name]
+    """The compiled kernel ``name`` (ukf_predict, kalman_update)."""
+    return {"ukf_predict": ukf_predict, "kalman_update": kalman_update}[name]
