@@ -16,7 +16,7 @@ from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
-from ..errors import InputFileError, OutputError
+from ..errors import CurbsideError, InputFileError, OutputError
 
 # format name -> (module, extensions). Longest extension wins (".copc.laz" before ".laz").
 _FORMATS: dict[str, tuple[str, tuple[str, ...]]] = {
@@ -265,6 +265,20 @@ def _write_error(exc: BaseException, path) -> OutputError | None:
     return None
 
 
+def _probe_write(tmp: Path, path) -> OutputError | None:
+    """Why a writer failed where its error does not say: lazrs reports a full disk as "Failed to call
+    seek" and numpy's tofile as "N requested and 0 written", both without the errno. Writing a few
+    pages more to the temporary file (removed anyway) asks the file system itself."""
+    try:
+        with open(tmp, "ab") as fh:
+            fh.write(b"\0" * 65536)
+            fh.flush()
+            os.fsync(fh.fileno())
+    except OSError as exc:
+        return _write_error(exc, path)
+    return None
+
+
 class _Transaction:
     """The files one command run writes: on failure they are removed (a replaced file gets its old
     contents back) together with the folders the run made, so a failed run leaves nothing behind."""
@@ -378,9 +392,10 @@ def folder_lock(folder):
         except FileNotFoundError:
             pass
         os.close(fd)
-    try:
+    with contextlib.suppress(OSError):  # the process id only names the holder; a full disk must not stop the run here
         os.ftruncate(fd, 0)
         os.pwrite(fd, str(os.getpid()).encode(), 0)
+    try:
         yield path
     finally:
         with contextlib.suppress(OSError):
@@ -418,6 +433,8 @@ def atomic_output(path):
             yield tmp
         except Exception as exc:
             error = _write_error(exc, path)
+            if error is None and not isinstance(exc, CurbsideError):
+                error = _probe_write(tmp, path)
             if error is not None:
                 raise error from None
             raise
