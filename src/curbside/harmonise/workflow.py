@@ -36,8 +36,12 @@ class HarmoniseResult:
     extra: dict = field(default_factory=dict)
 
     def to_json(self) -> dict:
-        return {"sources": [s.to_json() for s in self.sources], "points": self.counts, "voxels": self.voxels,
-                "table3": self.table3, **self.extra}
+        voxels = dict(self.voxels)
+        for key in ("won", "mean_score"):
+            if key in voxels:
+                voxels[key] = {str(k): v for k, v in voxels[key].items()}
+        return {"sources": [s.to_json() for s in self.sources], "points": {str(k): v for k, v in self.counts.items()},
+                "voxels": voxels, "table3": self.table3, **self.extra}
 
 
 def area_box(bounds: tuple[np.ndarray, np.ndarray], margin: float) -> np.ndarray:
@@ -176,3 +180,76 @@ def table3_rows(harm: VoxelHarmoniser) -> list[dict]:
         clipped.add(cloud.xyz[footprint.inside(cloud.xyz)])
         rows.append(clipped.row(src.name))
     return rows
+
+
+# -- files ------------------------------------------------------------------------------------
+@dataclass
+class _Peek:
+    """A file's first points (columns, metadata, CRS) and its header's bounds and count where it has them."""
+
+    path: Path
+    first: Cloud
+    bounds: tuple | None
+    count: int | None
+
+
+def peek(path) -> _Peek:
+    """Read a few points and, for LAS/LAZ/COPC, the header's bounds and point count."""
+    import laspy
+
+    from ..io.registry import check_readable, detect_format, iter_chunks
+
+    path = check_readable(path)
+    first = next(iter_chunks(path, 1000), None)
+    if first is None or len(first) == 0:
+        raise DataError(f"{path} has no points")
+    bounds = count = None
+    if detect_format(path) in ("las", "copc"):
+        with laspy.open(str(path)) as reader:
+            h = reader.header
+            bounds, count = (np.asarray(h.mins, float), np.asarray(h.maxs, float)), int(h.point_count)
+    return _Peek(Path(path), first, bounds, count)
+
+
+def national_in_area(path, box: np.ndarray, chunk_points: int) -> Cloud:
+    """The points of a national file inside plan box ``box``, with their file index as ``_index``."""
+    from ..io.registry import iter_chunks
+
+    parts, seen = [], 0
+    for chunk in iter_chunks(path, chunk_points):
+        sel = in_box(chunk.xyz, box)
+        if sel.any():
+            part = chunk.subset(sel)
+            part["_index"] = np.flatnonzero(sel) + seen
+            parts.append(part)
+        seen += len(chunk)
+    if not parts:
+        return Cloud(np.zeros((0, 3)))
+    out = Cloud.concat(parts)
+    out.meta = parts[0].meta
+    return out
+
+
+def national_outside(path, box: np.ndarray, chunk_points: int, schema: Schema, source_id: int) -> Iterator[Cloud]:
+    """The points of a national file outside ``box``, untouched (decision 0), streamed."""
+    from ..io.registry import iter_chunks
+
+    seen = 0
+    for chunk in iter_chunks(path, chunk_points):
+        sel = ~in_box(chunk.xyz, box)
+        if sel.any():
+            yield schema.conform(chunk.subset(sel), source_id, 0, np.flatnonzero(sel) + seen)
+        seen += len(chunk)
+
+
+def registered_chunks(path, chunk_points: int, registration, crs) -> Iterator[Cloud]:
+    """The scan's chunks in the national CRS (through ``registration`` where one is given)."""
+    from ..io.registry import iter_chunks
+
+    for chunk in iter_chunks(path, chunk_points):
+        if registration is not None:
+            t = chunk.get("gps_time") if getattr(registration, "drift", None) is not None else None
+            chunk = Cloud(registration.apply(chunk.xyz, t), chunk.columns, crs=crs, meta=chunk.meta)
+        elif crs is not None:
+            chunk.crs = crs
+        yield chunk
