@@ -74,3 +74,24 @@ def test_evaluate_tracking_scores_an_output(tmp_path, capsys):
     report = json.loads((tmp_path / "ev.json").read_text())
     assert report["Car"]["MOTA"] > 0.95 and report["Pedestrian"]["IDSW"] == 0
     assert "MOTA" in capsys.readouterr().out
+
+
+def test_monitor_counts_tracks_on_a_simulated_flight(tmp_path, capsys):
+    frames = tmp_path / "flight"
+    assert main(["simulate", "uav", "--seed", "1", "--frames", "4", "--out", str(frames)]) == 0
+    out = tmp_path / "monitor"
+    assert main(["monitor", str(frames), str(out), "--min-hits", "2"]) == 0
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["frames"] == 4 and summary["world_frame"].endswith("poses.csv")
+    assert sum(summary["detections"].values()) > 0
+    assert (out / "detections" / "label_2" / "000003.txt").is_file()
+    table = read_tracking(out / "tracks.txt")
+    assert len(table) > 0 and sum(c["tracks"] for c in summary["classes"].values()) == len(set(table.track_id))
+    assert (out / "trajectories.geojson").is_file() and (out / "tracks.csv").is_file()
+
+
+def test_monitor_frames_without_calibration(tmp_path, capsys):
+    (tmp_path / "f" / "velodyne").mkdir(parents=True)
+    np.zeros((10, 4), np.float32).tofile(tmp_path / "f" / "velodyne" / "000000.bin")
+    assert main(["monitor", str(tmp_path / "f"), str(tmp_path / "o")]) == 2
+    assert "calibration" in capsys.readouterr().err

@@ -32,47 +32,6 @@ def add_parser(sub) -> None:
     parser.set_defaults(run=run)
 
 
-def prepare_frames(table, poses=None):
-    """(frames iterator, origin) for the tracker: boxes in the world frame (relative to the first
-    pose) where poses are given, in the sensor frame otherwise."""
-    import numpy as np
-
-    if poses is None:
-        return table.frames(), None
-    origin = poses.position[0].copy()
-    boxes = table.boxes()
-    world = poses.to_world(table.frame, boxes, origin) if len(table) else boxes
-    scores = table.score if table.score is not None else np.ones(len(table))
-    last = max(int(table.frame.max()) + 1 if len(table) else 0, table.n_frames or 0)
-    starts = np.searchsorted(table.frame, np.arange(last + 1))
-
-    def gen():
-        for f in range(last):
-            sl = slice(starts[f], starts[f + 1])
-            yield f, world[sl], list(table.type[sl]), scores[sl]
-
-    return gen(), origin
-
-
-def run_tracking(table, tracker_params, filter_params, poses=None):
-    """Track a table; returns (records in the sensor frame, world (x, y) per record or None)."""
-    import numpy as np
-
-    from ..tracking.tracker import track_frames
-
-    frames, origin = prepare_frames(table, poses)
-    records = track_frames(frames, tracker_params, filter_params)
-    if poses is None or not records:
-        return records, None
-    world = np.array([r.box for r in records])
-    sensor = poses.to_sensor(np.array([r.frame for r in records]), world, origin)
-    k = poses.index(np.array([r.frame for r in records]))
-    for r, box, rot in zip(records, sensor, poses.rotation[k]):
-        r.box = box
-        r.velocity = rot.T @ r.velocity  # reported in the sensor frame, like the box
-    return records, world[:, :2] + origin[:2]
-
-
 def run(args) -> int:
     from pathlib import Path
 
@@ -99,7 +58,7 @@ def run(args) -> int:
                           f"{' '.join(f'{v:g}' for v in table.values[bad[0], 7:10])}); drop it or fix it")
     pose_path = None if args.no_poses else (Path(args.poses) if args.poses else products.find_poses(dets_path))
     poses = products.read_poses(pose_path) if pose_path else None
-    records, world_xy = run_tracking(table, tracker_params, filter_params, poses)
+    records, world_xy = products.track_table(table, tracker_params, filter_params, poses)
     write_tracking(records_table(records, str(out)), out)
     summaries = products.track_summaries(records, tracker_params.frame_period,
                                          None if world_xy is None else list(world_xy))

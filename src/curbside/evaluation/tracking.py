@@ -200,9 +200,14 @@ def records_table(records, source: str = "") -> TrackingTable:
                             np.array([r.box for r in records]), [r.score for r in records], source)
 
 
-def read_uav_truth(folder) -> TrackingTable:
+def read_uav_truth(folder, fill_gaps: int = 0) -> TrackingTable:
     """Truth tracks of a ``curbside simulate uav`` folder (tracks.csv, sensor-frame boxes) as a KITTI
-    tracking table in the camera axes of its calib.txt (the simulator's fixed axis swap)."""
+    tracking table in the camera axes of its calib.txt (the simulator's fixed axis swap).
+
+    A box is labelled only in frames where the scan hit it, and the rosette's sparse far field
+    makes far and small objects blink. ``fill_gaps`` > 0 fills a track's gaps of up to that many
+    frames by linear interpolation (the object is there, unseen): the truth a tracker that coasts
+    through blinks is scored against. Longer gaps split the track's truth."""
     import csv
 
     path = Path(folder) / "tracks.csv"
@@ -218,9 +223,31 @@ def read_uav_truth(folder) -> TrackingTable:
         ids = np.array([int(r["track_id"]) for r in rows])
     except (KeyError, ValueError) as exc:
         raise DataError(f"{path}: not a UAV tracks.csv ({exc})") from None
-    order = np.argsort(frame, kind="stable")
-    return table_from_boxes(frame[order], ids[order], np.array([r["class"] for r in rows], dtype=object)[order], boxes[order],
-                            None, str(path))
+    types = np.array([r["class"] for r in rows], dtype=object)
+    if fill_gaps > 0:
+        frame, ids, types, boxes = _fill_gaps(frame, ids, types, boxes, fill_gaps)
+    order = np.lexsort((ids, frame))
+    return table_from_boxes(frame[order], ids[order], types[order], boxes[order], None, str(path))
+
+
+def _fill_gaps(frame, ids, types, boxes, max_gap):
+    """Add linearly interpolated boxes in each track's gaps of at most ``max_gap`` frames."""
+    add_f, add_i, add_t, add_b = [frame], [ids], [types], [boxes]
+    for tid in np.unique(ids):
+        k = np.flatnonzero(ids == tid)
+        k = k[np.argsort(frame[k])]
+        for a, b in zip(k[:-1], k[1:]):
+            gap = frame[b] - frame[a]
+            if 1 < gap <= max_gap + 1:
+                w = (np.arange(frame[a] + 1, frame[b]) - frame[a])[:, None] / gap
+                box = boxes[a] + w * (boxes[b] - boxes[a])
+                d_yaw = (boxes[b, 3] - boxes[a, 3] + np.pi) % (2 * np.pi) - np.pi
+                box[:, 3] = (boxes[a, 3] + w[:, 0] * d_yaw + np.pi) % (2 * np.pi) - np.pi
+                add_f.append(np.arange(frame[a] + 1, frame[b]))
+                add_i.append(np.full(gap - 1, tid))
+                add_t.append(np.full(gap - 1, types[a], dtype=object))
+                add_b.append(box)
+    return np.concatenate(add_f), np.concatenate(add_i), np.concatenate(add_t), np.vstack(add_b)
 
 
 # -- tuning on KITTI sequences (coordinate descent), leave-one-sequence-out ---------------------------
@@ -390,26 +417,44 @@ def kitti_protocol(label_dir, tune_seeds=(0, 1), eval_seeds=(10, 11, 12), passes
     return result
 
 
-def uav_protocol(folders, config: dict | None = None, seeds=(0, 1, 2), filters=("ukf", "ekf", "kf")) -> dict:
-    """Simulated UAV frames: truth boxes (tracks.csv) -> noisy detections (the issue's noise, false
-    positives spread over the whole +-50 m view) -> tracker, per filter; CLEAR MOT/IDF1/HOTA per class."""
+def within_radius(table: TrackingTable, radius: float | None) -> TrackingTable:
+    """Boxes whose ground-plane centre lies within ``radius`` of the sensor (all when None)."""
+    if radius is None:
+        return table
+    return table.subset(np.hypot(table.values[:, 10], table.values[:, 12]) <= radius)
+
+
+def uav_protocol(folders, config: dict | None = None, seeds=(0, 1, 2), filters=("ukf", "ekf", "kf"),
+                 fill_gaps: int = 10, radius: float | None = None) -> dict:
+    """Simulated UAV frames: the labelled truth boxes (tracks.csv) -> noisy detections (the issue's
+    noise, false positives spread over the whole +-50 m view) -> tracker, per filter; CLEAR
+    MOT/IDF1/HOTA per class against the truth tracks with their blinks of up to ``fill_gaps`` frames
+    filled (:func:`read_uav_truth`). ``radius``: score only boxes (truth and reported) within that
+    ground distance of the sensor (the zone it monitors; tracking still sees every detection)."""
     from ..tracking.tracker import track_frames
 
     protocol = NoiseProtocol(fp_x=(-50.0, 50.0), fp_z=(-50.0, 50.0))
-    truths = {str(f): read_uav_truth(f) for f in folders}
+    from ..tracking.products import find_poses, read_poses, track_table
+
+    seen = {str(f): read_uav_truth(f) for f in folders}
+    poses = {str(f): read_poses(find_poses(Path(f) / "label_2")) if find_poses(Path(f) / "label_2") else None for f in folders}
+    truths = {str(f): read_uav_truth(f, fill_gaps) for f in folders}
     n_frames = {}
     for f in folders:
         meta = Path(f) / "meta.json"
         import json
 
         n_frames[str(f)] = int(json.loads(meta.read_text())["frames"]) if meta.is_file() else int(truths[str(f)].frame.max()) + 1
-    out = {"folders": [str(f) for f in folders], "seeds": list(seeds), "config": config or default_config()}
+    out = {"folders": [str(f) for f in folders], "seeds": list(seeds), "config": config or default_config(), "fill_gaps": fill_gaps,
+           "radius_m": radius}
     for name in filters:
         tp, fp = split_params({**(config or default_config()), "filter": name})
         pairs = []
         for f, truth in truths.items():
             for seed in seeds:
-                dets = noisy_detections(truth, seed, protocol, n_frames=n_frames[f])
-                pairs.append((truth, records_table(track_frames(dets.frames(), tp, fp)), n_frames[f]))
+                dets = noisy_detections(seen[f], seed, protocol, n_frames=n_frames[f])
+                # the drone wanders and yaws: tracked in the world frame its poses give, as `curbside track` does
+                hyp = records_table(track_table(dets, tp, fp, poses[f])[0])
+                pairs.append((within_radius(truth, radius), within_radius(hyp, radius), n_frames[f]))
         out[name] = {c: score_sequences(pairs, c) for c in EVAL_CLASSES}
     return out

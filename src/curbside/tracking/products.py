@@ -197,3 +197,45 @@ def plot_trajectories(records, world_xy, path, title: str = "") -> Path:
         fig.savefig(tmp, dpi=110, bbox_inches="tight")
     plt.close(fig)
     return Path(path)
+
+
+def prepare_frames(table, poses=None):
+    """(frames iterator, origin) for the tracker: boxes in the world frame (relative to the first
+    pose) where poses are given, in the sensor frame otherwise."""
+    import numpy as np
+
+    if poses is None:
+        return table.frames(), None
+    origin = poses.position[0].copy()
+    boxes = table.boxes()
+    world = poses.to_world(table.frame, boxes, origin) if len(table) else boxes
+    scores = table.score if table.score is not None else np.ones(len(table))
+    last = max(int(table.frame.max()) + 1 if len(table) else 0, table.n_frames or 0)
+    starts = np.searchsorted(table.frame, np.arange(last + 1))
+
+    def gen():
+        for f in range(last):
+            sl = slice(starts[f], starts[f + 1])
+            yield f, world[sl], list(table.type[sl]), scores[sl]
+
+    return gen(), origin
+
+
+def track_table(table, tracker_params=None, filter_params=None, poses=None):
+    """Track a :class:`~curbside.io.kitti_tracking.TrackingTable`, in the world frame where ``poses`` are
+    given; returns (records in each frame's sensor frame, world (x, y) per record or None)."""
+    import numpy as np
+
+    from .tracker import track_frames
+
+    frames, origin = prepare_frames(table, poses)
+    records = track_frames(frames, tracker_params, filter_params)
+    if poses is None or not records:
+        return records, None
+    world = np.array([r.box for r in records])
+    sensor = poses.to_sensor(np.array([r.frame for r in records]), world, origin)
+    k = poses.index(np.array([r.frame for r in records]))
+    for r, box, rot in zip(records, sensor, poses.rotation[k]):
+        r.box = box
+        r.velocity = rot.T @ r.velocity  # reported in the sensor frame, like the box
+    return records, world[:, :2] + origin[:2]

@@ -1,0 +1,97 @@
+"""``curbside monitor FRAMES OUT [--model baseline|pvrcnn|pointrcnn]``: traffic monitoring end to end.
+
+Detects cars and pedestrians in every frame of FRAMES (a ``curbside simulate uav`` folder:
+``velodyne/*.bin`` + ``calib.txt``, or the KITTI object layout), tracks them, and writes into OUT:
+
+- ``detections/label_2/NNNNNN.txt`` (and ``boxes/``): what ``curbside detect`` writes;
+- ``tracks.txt``: the tracked boxes, KITTI tracking format with the tracker's ids;
+- ``tracks.csv``: one row per track: class, frames, speeds (mean, max), path length, start, end;
+- ``summary.json``: tracks counted per class, their speeds, frames, detector and tracker time;
+- where ``poses.csv`` places the frames (the simulator's): ``trajectories.geojson`` and ``trajectories.png``.
+"""
+from __future__ import annotations
+
+
+def add_parser(sub) -> None:
+    from .. import params
+    from ..tracking.filters import FilterParams
+    from ..tracking.tracker import TrackerParams
+
+    parser = sub.add_parser("monitor", help="detect and track road users: per-class counts, speeds, trajectories",
+                            description=__doc__.split("\n\n", 1)[1])
+    parser.add_argument("frames", metavar="FRAMES", help="frames folder (velodyne/*.bin + calib.txt)")
+    parser.add_argument("output", metavar="OUT", help="output folder")
+    parser.add_argument("--model", default="baseline", help="detector: baseline (default), pvrcnn or pointrcnn")
+    parser.add_argument("--weights", metavar="FILE", help="weights of a learned detector (default: the packaged ones)")
+    params.add_arguments(parser, TrackerParams)
+    params.add_arguments(parser, FilterParams, prefix="f_")
+    for action in parser._actions:
+        if action.dest == "filter":
+            action.choices = ["ukf", "ekf", "kf"]
+        elif action.dest == "cost":
+            action.choices = ["distance", "iou"]
+    parser.set_defaults(run=run)
+
+
+def _summary(summaries, n_frames, detect_info, track_seconds, pose_path) -> dict:
+    import numpy as np
+
+    per_class = {}
+    for row in summaries:
+        per_class.setdefault(row["class"], []).append(row)
+    classes = {}
+    for name, rows in sorted(per_class.items()):
+        speeds = np.array([r["mean_speed_mps"] for r in rows])
+        classes[name] = {"tracks": len(rows), "moving_tracks": int(np.sum(speeds > 0.5)),
+                         "mean_speed_mps": round(float(speeds.mean()), 3),
+                         "max_speed_mps": round(float(max(r["max_speed_mps"] for r in rows)), 3)}
+    return {"frames": n_frames, "classes": classes, "detections": detect_info["boxes"],
+            "detector_seconds": round(detect_info["detector_seconds"], 3), "tracker_seconds": round(track_seconds, 3),
+            "world_frame": str(pose_path) if pose_path else None}
+
+
+def run(args) -> int:
+    import json
+    import time
+    from pathlib import Path
+
+    from .. import params
+    from ..detection.base import get_detector
+    from ..detection.frames import detect_frames, find_frames
+    from ..evaluation.tracking import records_table
+    from ..io.kitti_tracking import read_detection_folder, write_tracking
+    from ..io.registry import atomic_output, check_writable
+    from ..tracking import products
+    from ..tracking.filters import FilterParams
+    from ..tracking.tracker import TrackerParams
+
+    tracker_params = params.from_args(TrackerParams, args)
+    filter_params = params.from_args(FilterParams, args, prefix="f_")
+    frames_dir, out = Path(args.frames), Path(args.output)
+    find_frames(frames_dir)  # missing scans or calibration: a clear error before any work
+    check_writable(out / "tracks.txt")
+    detector = get_detector(args.model, args.weights)
+    info = detect_frames(frames_dir, out / "detections", detector, progress=True)
+    table = read_detection_folder(out / "detections")
+    pose_path = products.find_poses(frames_dir / "velodyne")
+    poses = products.read_poses(pose_path) if pose_path else None
+    t0 = time.perf_counter()
+    records, world_xy = products.track_table(table, tracker_params, filter_params, poses)
+    track_seconds = time.perf_counter() - t0
+    written = [write_tracking(records_table(records, str(out / "tracks.txt")), out / "tracks.txt")]
+    summaries = products.track_summaries(records, tracker_params.frame_period, None if world_xy is None else list(world_xy))
+    written.append(products.write_csv(summaries, out / "tracks.csv"))
+    if world_xy is not None:
+        written.append(products.write_geojson(records, world_xy, summaries, out / "trajectories.geojson", poses.crs))
+        written.append(products.plot_trajectories(records, world_xy, out / "trajectories.png",
+                                                  f"{len(summaries)} tracks, {info['frames']} frames ({args.model} + "
+                                                  f"{tracker_params.filter.upper()})"))
+    summary = _summary(summaries, info["frames"], info, track_seconds, pose_path)
+    with atomic_output(out / "summary.json") as tmp:
+        Path(tmp).write_text(json.dumps(summary, indent=2), encoding="utf-8")
+    written.append(out / "summary.json")
+    counts = ", ".join(f"{v['tracks']} {k} ({v['moving_tracks']} moving, mean {v['mean_speed_mps']:.1f} m/s)"
+                       for k, v in summary["classes"].items()) or "no tracks"
+    print(f"{info['frames']} frames, {sum(info['boxes'].values())} detections ({args.model}) -> {counts}")
+    print("wrote " + ", ".join(str(p) for p in written))
+    return 0
