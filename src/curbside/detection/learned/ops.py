@@ -8,6 +8,9 @@ about +Z (the convention of :mod:`curbside.detection.boxes`).
 """
 from __future__ import annotations
 
+import functools
+
+import numpy as np
 import torch
 import torch.nn.functional as F
 
@@ -15,38 +18,75 @@ import torch.nn.functional as F
 def farthest_point_sample(xyz: torch.Tensor, count: int, start: int = 0) -> torch.Tensor:
     """Indices of ``count`` points of ``xyz`` (N, 3) chosen by farthest point sampling.
 
-    The first index is ``start``; each next one is the point farthest from all chosen so far.
-    With ``count >= N`` all indices come back (in FPS order)."""
+    The first index is ``start``; each next one is the point farthest from all chosen so far (the
+    first such point on a tie). With ``count >= N`` all indices come back (in FPS order). The loop
+    is sequential by nature; it runs compiled (numba), as PointNet++'s CUDA kernel does on a GPU."""
     n = xyz.shape[0]
     count = min(int(count), n)
-    out = torch.empty(count, dtype=torch.long)
     if count == 0:
+        return torch.empty(0, dtype=torch.long)
+    pts = np.ascontiguousarray(xyz.detach().to(torch.float32).numpy())
+    return torch.from_numpy(_fps_kernel()(pts, count, int(start)))
+
+
+@functools.lru_cache(maxsize=1)
+def _fps_kernel():
+    import numba
+
+    @numba.njit(cache=True, nogil=True)
+    def fps(pts, count, start):
+        n = pts.shape[0]
+        out = np.empty(count, dtype=np.int64)
+        dist = np.full(n, np.inf, dtype=np.float32)
+        idx = start
+        for k in range(count):
+            out[k] = idx
+            px, py, pz = pts[idx, 0], pts[idx, 1], pts[idx, 2]
+            best, best_i = np.float32(-1.0), 0
+            for i in range(n):
+                dx, dy, dz = pts[i, 0] - px, pts[i, 1] - py, pts[i, 2] - pz
+                d = dx * dx + dy * dy + dz * dz
+                if d < dist[i]:
+                    dist[i] = d
+                if dist[i] > best:
+                    best, best_i = dist[i], i
+            idx = best_i
         return out
-    dist = torch.full((n,), float("inf"), dtype=xyz.dtype)
-    idx = int(start)
-    for k in range(count):
-        out[k] = idx
-        d = ((xyz - xyz[idx]) ** 2).sum(dim=1)
-        dist = torch.minimum(dist, d)
-        idx = int(torch.argmax(dist))
-    return out
+
+    return fps
 
 
 def ball_query(centres: torch.Tensor, points: torch.Tensor, radius: float, samples: int) -> tuple[torch.Tensor, torch.Tensor]:
     """For each centre (M, 3), up to ``samples`` indices of ``points`` (N, 3) within ``radius``.
 
-    Returns ``(idx (M, samples) long, valid (M, samples) bool)``; the nearest neighbours within the
-    radius are kept (the CUDA kernel keeps the first found; nearest is order-independent)."""
+    Returns ``(idx (M, samples) long, valid (M, samples) bool)``; where more than ``samples`` lie
+    within the radius the nearest are kept (the CUDA kernel keeps the first found; nearest does not
+    depend on the points' order)."""
     m = centres.shape[0]
     if points.shape[0] == 0 or m == 0:
         return torch.zeros(m, samples, dtype=torch.long), torch.zeros(m, samples, dtype=torch.bool)
-    d2 = squared_distances(centres, points)
-    k = min(samples, points.shape[0])
-    d_near, idx = torch.topk(d2, k, dim=1, largest=False)
-    valid = d_near <= radius * radius
-    if k < samples:
-        idx = F.pad(idx, (0, samples - k))
-        valid = F.pad(valid, (0, samples - k), value=False)
+    within = squared_distances(centres, points) <= radius * radius
+    rows, cols = torch.nonzero(within, as_tuple=True)
+    counts = torch.bincount(rows, minlength=m)
+    rank = torch.arange(rows.numel()) - (torch.cumsum(counts, 0) - counts)[rows]
+    idx = torch.zeros(m, samples, dtype=torch.long)
+    valid = torch.zeros(m, samples, dtype=torch.bool)
+    few = counts[rows] <= samples  # all of a centre's neighbours fit: no ranking by distance needed
+    idx[rows[few], rank[few]] = cols[few]
+    valid[rows[few], rank[few]] = True
+    crowded = torch.nonzero(counts > samples).flatten()
+    if crowded.numel():
+        # the nearest ``samples`` of the neighbours, among the crowded centres' neighbours only
+        sub = torch.isin(rows, crowded)
+        r_sub, c_sub = rows[sub], cols[sub]
+        d2 = ((centres[r_sub] - points[c_sub]) ** 2).sum(dim=1)
+        order = torch.argsort(r_sub.double() * (radius * radius + 1.0) + d2.double())
+        r_sub, c_sub = r_sub[order], c_sub[order]
+        sub_counts = torch.bincount(r_sub, minlength=m)
+        rank_sub = torch.arange(r_sub.numel()) - (torch.cumsum(sub_counts, 0) - sub_counts)[r_sub]
+        keep = rank_sub < samples
+        idx[r_sub[keep], rank_sub[keep]] = c_sub[keep]
+        valid[r_sub[keep], rank_sub[keep]] = True
     return idx, valid
 
 

@@ -1,0 +1,74 @@
+"""Inference speed of the learned detectors (PV-RCNN / PointRCNN style) on 38k-point UAV frames.
+
+    python benchmarks/learned_detector_bench.py                              # packaged weights, /work/data/uav test
+    python benchmarks/learned_detector_bench.py --frames DIR --threads 2 --weights-pvrcnn w.pt
+
+Runs each detector over the same frames (a warm-up frame first), with ``torch.set_num_threads``
+= --threads, and prints per detector: wall time per frame, frames/s, and CPU seconds per frame
+(process time; on a shared machine wall time also counts other people's jobs, CPU time does not:
+CPU seconds / threads is the wall time on idle cores when the threads are kept busy). The peer in
+the same run is curbside's training-free baseline; the ratio is learned / baseline wall time.
+The issue's target: >= 5 frames/s on 2 CPU cores.
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import time
+from pathlib import Path
+
+import numpy as np
+
+
+def frame_paths(folder: Path, count: int) -> list[Path]:
+    paths = sorted(folder.rglob("velodyne/*.bin"))
+    if not paths:
+        raise SystemExit(f"{folder}: no velodyne/*.bin below it")
+    return paths[:count]
+
+
+def time_detector(det, frames: list[np.ndarray]) -> dict:
+    det.predict(frames[0])  # warm-up: allocator, oneDNN kernels
+    wall, cpu, found = [], [], 0
+    for pts in frames:
+        t, c = time.perf_counter(), time.process_time()
+        found += len(det.predict(pts))
+        wall.append(time.perf_counter() - t)
+        cpu.append(time.process_time() - c)
+    return {"wall": float(np.mean(wall)), "cpu": float(np.mean(cpu)), "boxes": found / len(frames)}
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--frames", type=Path, default=Path("/work/data/uav/test"), help="folder with velodyne/*.bin below it")
+    ap.add_argument("--count", type=int, default=20, help="frames timed")
+    ap.add_argument("--threads", type=int, default=2, help="torch threads (the target is on 2 cores)")
+    ap.add_argument("--weights-pvrcnn", default=None, help="weights file (default: packaged)")
+    ap.add_argument("--weights-pointrcnn", default=None, help="weights file (default: packaged)")
+    args = ap.parse_args()
+
+    import torch
+
+    from curbside.detection import get_detector
+
+    torch.set_num_threads(args.threads)
+    frames = [np.fromfile(p, dtype=np.float32).reshape(-1, 4).astype(np.float64) for p in frame_paths(args.frames, args.count)]
+    print(f"{len(frames)} frames from {args.frames}, {np.mean([len(f) for f in frames]):,.0f} points each; "
+          f"torch threads {args.threads}; load average {os.getloadavg()[0]:.1f}")
+    results = {"baseline": time_detector(get_detector("baseline"), frames)}
+    for name, weights in (("pvrcnn", args.weights_pvrcnn), ("pointrcnn", args.weights_pointrcnn)):
+        try:
+            det = get_detector(name, weights=weights, threads=args.threads)
+        except Exception as exc:  # no packaged weights yet: say so and time the others
+            print(f"{name}: skipped ({exc})")
+            continue
+        results[name] = time_detector(det, frames)
+    base = results["baseline"]["wall"]
+    for name, r in results.items():
+        print(f"{name:10s} {1000 * r['wall']:7.1f} ms/frame  {1 / r['wall']:6.2f} frames/s  CPU {1000 * r['cpu']:7.1f} ms/frame "
+              f"(CPU / threads: {1 / (r['cpu'] / args.threads):6.2f} frames/s)  {r['boxes']:.1f} boxes/frame  "
+              f"wall ratio vs baseline {r['wall'] / base:5.2f}")
+
+
+if __name__ == "__main__":
+    main()
