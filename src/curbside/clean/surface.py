@@ -97,7 +97,9 @@ def _score_sample(cell: np.ndarray, n_cells: int, cap: int, rng):
 def _ransac_planes(xyz, cell, centres, p: RoadSurfaceParams):
     """Best plane per cell as z = a (x - cx) + b (y - cy) + c, refitted to its inliers, and which
     cells have one (RANSAC on a random sample of each cell's points)."""
-    rng = np.random.default_rng(p.seed)
+    # a stream of its own: data simulated with numpy's generator and the same seed would otherwise
+    # draw the very numbers that placed the points
+    rng = np.random.default_rng((p.seed, 0x5A3F))
     n_cells = len(centres)
     sample, s_cell, n_s, s_start, counts = _score_sample(cell, n_cells, p.score_points, rng)
     fit = (counts >= p.min_points) & (n_s >= 3)

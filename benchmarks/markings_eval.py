@@ -1,0 +1,70 @@
+"""Dash validation on simulated phone scans (issue 12: >= 95 % of false white patches rejected, <= 2 %
+of real dashes missed), clean and with light, shadows, noise and false white paint added
+(``curbside.evaluation.markings.perturb``).  Also the plan corner error of the accepted dashes.
+
+    .venv/bin/python benchmarks/markings_eval.py --seeds 11 12 13 14 15 [--data /work/data/markings] [--json OUT.json]
+
+Scans are read from DATA/seedN (``curbside simulate phone --seed N --out DATA/seedN``; simulated
+when missing).  Tuned on seeds 1-3; report on seeds the tuning never saw.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+
+def main() -> int:
+    import curbside
+    from curbside.evaluation import markings as ev
+    from curbside.markings import MarkingParams, extract_markings
+
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--seeds", type=int, nargs="+", default=[11, 12, 13, 14, 15])
+    ap.add_argument("--data", default="/work/data/markings")
+    ap.add_argument("--fakes", type=int, default=12, help="false white patches painted per perturbed scan")
+    ap.add_argument("--json", help="write every figure here")
+    args = ap.parse_args()
+    rows = {"clean": [], "perturbed": []}
+    for seed in args.seeds:
+        scan = Path(args.data) / f"seed{seed}"
+        if not (scan / "scene.json").is_file():
+            subprocess.run([sys.executable, "-m", "curbside.cli.main", "simulate", "phone", "--seed", str(seed),
+                            "--out", str(scan)], check=True, stdout=subprocess.DEVNULL)
+        cloud = curbside.read(scan / "phone.laz")
+        truth = ev.load_truth(scan, cloud)
+        hard, fakes = ev.perturb(cloud, truth, seed=1000 + seed, n_fakes=args.fakes)
+        for name, c, f in (("clean", cloud, []), ("perturbed", hard, fakes)):
+            t0 = time.process_time()
+            result = extract_markings(c, MarkingParams())
+            s = ev.score(result, truth, f)
+            s.update(seed=seed, cpu_s=time.process_time() - t0, summary=result.summary())
+            rows[name].append(s)
+            print(f"seed {seed} {name:9s}: dashes {s['real_dashes_found']}/{s['real_dashes']}, false rejected "
+                  f"{s['false_patches_rejected']}/{s['false_patches']} {s['false_accepted_kinds']}, accepted on no "
+                  f"marking {s['accepted_on_no_marking']}, corner rms {s['corner_error_rms_m']}, "
+                  f"control points {s['control_point_error']}, {s['cpu_s']:.1f} s CPU; {s['summary']}", flush=True)
+    out = {name: {"per_scan": r, "total": ev.summarise(r)} for name, r in rows.items()}
+    for name in rows:
+        tot = out[name]["total"]
+        print(f"{name}: false patches rejected {tot['false_patches_rejected']}/{tot['false_patches']} "
+              f"({_pct(tot['false_rejected_share'])}), real dashes missed {tot['real_dashes'] - tot['real_dashes_found']}"
+              f"/{tot['real_dashes']} ({_pct(tot['real_missed_share'])}), accepted on no marking "
+              f"{tot['accepted_on_no_marking']}, unpainted dashes predicted missing {tot['unpainted_predicted_missing']}"
+              f"/{tot['unpainted_dashes']}, corner rms {tot['corner_error_rms_m']} p95 {tot['corner_error_p95_m']}")
+    if args.json:
+        Path(args.json).write_text(json.dumps(out, indent=1, default=float))
+    return 0
+
+
+def _pct(v):
+    return "n/a" if v is None else f"{100 * v:.1f} %"
+
+
+if __name__ == "__main__":
+    sys.exit(main())
