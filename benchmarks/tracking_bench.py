@@ -37,13 +37,15 @@ def synthetic_frames(n_frames: int, n_objects: int, seed: int = 0):
     return frames
 
 
-def time_run(fn, frames, repeat: int = 3) -> float:
-    best = np.inf
+def time_run(fn, frames, repeat: int = 3) -> tuple[float, float]:
+    """(frames/s of wall time, frames/s of this process's CPU time), best of ``repeat`` runs: on a
+    shared host the CPU time is the steadier figure."""
+    wall = cpu = np.inf
     for _ in range(repeat):
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         fn(frames)
-        best = min(best, time.perf_counter() - t0)
-    return len(frames) / best
+        wall, cpu = min(wall, time.perf_counter() - t0), min(cpu, time.process_time() - c0)
+    return len(frames) / wall, len(frames) / cpu
 
 
 def main() -> None:
@@ -55,7 +57,8 @@ def main() -> None:
     from curbside.tracking.tracker import TrackerParams, track_frames
 
     frames = synthetic_frames(args.frames, args.objects)
-    track_frames(frames[:20], TrackerParams(filter="ukf"))  # compile the kernels before timing
+    for name in ("ukf", "ekf", "kf"):
+        track_frames(frames[:20], TrackerParams(filter=name))  # load the compiled kernels before timing
     results = {}
     for name in ("ukf", "ekf", "kf"):
         results[f"curbside {name} (batched)"] = time_run(lambda f, n=name: track_frames(f, TrackerParams(filter=n)), frames)
@@ -67,9 +70,10 @@ def main() -> None:
     except ImportError:
         peer = "AB3DMOT-style per-track numpy KF (3D IoU)"
         results[peer] = time_run(lambda f: run_ab3dmot(f), frames, repeat=1)
-    print(f"{args.frames} frames, {args.objects} objects per frame")
-    for name, fps in results.items():
-        print(f"  {name:48s} {fps:8.0f} frames/s   x{fps / results[peer]:.1f} vs peer")
+    print(f"{args.frames} frames, {args.objects} objects per frame (wall time; CPU time of this process)")
+    for name, (fps, cpu_fps) in results.items():
+        print(f"  {name:48s} {fps:8.0f} frames/s ({cpu_fps:6.0f} CPU)   x{fps / results[peer][0]:.1f} vs peer "
+              f"(x{cpu_fps / results[peer][1]:.1f} CPU)")
 
 
 if __name__ == "__main__":

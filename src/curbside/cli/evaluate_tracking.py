@@ -25,7 +25,10 @@ def add_parser(sub) -> None:
                         "(default: 10 11 12 for --kitti, 0-19 for --scenarios, 0 1 2 for --uav)")
     parser.add_argument("--tune-seeds", type=int, nargs="+", default=[0], help="--kitti: noise seeds the tuning uses (default 0)")
     parser.add_argument("--passes", type=int, default=2, help="--kitti: coordinate-descent passes of the tuning (default 2)")
-    parser.add_argument("--config", metavar="JSON", help="--uav: tracker parameters as a JSON object (e.g. a --kitti run's configs.all)")
+    parser.add_argument("--config", metavar="JSON", help="--uav: tracker parameters as a JSON object (default: the declared, KITTI-tuned ones)")
+    parser.add_argument("--tune-on", metavar="DIR", nargs="+", help="--uav: also tune on these flights (other seeds) and score with that")
+    parser.add_argument("--fill-gaps", type=int, default=10, help="--uav: truth blinks of up to this many frames are filled (default 10)")
+    parser.add_argument("--radius", type=float, help="--uav: score only boxes within this ground distance of the sensor, m")
     parser.add_argument("--max-distance", type=float, default=2.0, help="largest centre distance of a match, m (default 2)")
     parser.add_argument("--out", metavar="PREFIX", default="tracking_eval", help="report prefix (default tracking_eval)")
     parser.set_defaults(run=run)
@@ -81,10 +84,14 @@ def run(args) -> int:
                 config = json.loads(Path(args.config).read_text()) if Path(args.config).is_file() else json.loads(args.config)
             except ValueError as exc:
                 raise ParameterError(f"--config {args.config}: not a JSON object ({exc})") from None
-        res = ev.uav_protocol(args.uav, config, tuple(args.seeds or (0, 1, 2)))
+        res = ev.uav_protocol(args.uav, config, tuple(args.seeds or (0, 1, 2)), fill_gaps=args.fill_gaps,
+                              radius=args.radius, tune_folders=args.tune_on or (), tune_seeds=tuple(args.tune_seeds), log=log.info)
         for name in ("ukf", "ekf", "kf"):
             for c in ev.EVAL_CLASSES:
                 print(_row(f"{name.upper()} {c}", res[name][c]))
+        if "tuned_on_uav" in res:
+            for c in ev.EVAL_CLASSES:
+                print(_row(f"UKF tuned on {len(res['tuned_on_uav']['folders'])} other flights, {c}", res["tuned_on_uav"]["ukf"][c]))
     else:
         if not (args.pred and args.truth):
             raise ParameterError("give PRED and TRUTH, or one of --kitti, --scenarios, --uav")

@@ -264,6 +264,16 @@ TUNING_GRID = {
 }
 
 
+# the simulated flights' blinking boxes (see read_uav_truth) call for longer coasting than KITTI
+UAV_TUNING_GRID = {**TUNING_GRID, "max_age_tentative": (1, 2, 4, 8), "max_age": (3, 5, 8, 12, 16),
+                   "output_coast": (2, 5, 8, 12)}
+
+# where the KITTI tuning starts: the tracker's defaults before any tuning (the declared defaults
+# are now the result of tuning on all four sequences, so a re-run starts from the same place)
+TUNING_START = {"gate_car": 2.0, "gate_pedestrian": 1.0, "min_hits": 3, "max_age_tentative": 1, "max_age": 3,
+                "output_coast": 2, "birth_score": 0.5, "f_jerk": 4.0, "f_init_velocity": 8.0}
+
+
 def split_params(config: dict):
     """(TrackerParams, FilterParams) from a flat dict (filter fields prefixed ``f_``)."""
     from ..tracking.filters import FilterParams
@@ -279,10 +289,14 @@ def split_params(config: dict):
 class SequenceSet:
     """KITTI tracking sequences with their noisy detections per seed, and a cache of tracker counts."""
 
-    def __init__(self, truths: dict, seeds, protocol: NoiseProtocol | None = None):
+    def __init__(self, truths: dict, seeds, protocol: NoiseProtocol | None = None, sources: dict | None = None,
+                 n_frames: dict | None = None):
+        # ``sources``: per sequence, the boxes detections are made from (default: the truth itself)
         self.truths = truths
-        self.n_frames = {s: int(t.frame.max()) + 1 for s, t in truths.items()}
-        self.dets = {(s, seed): noisy_detections(t, seed, protocol) for s, t in truths.items() for seed in seeds}
+        self.n_frames = n_frames or {s: int(t.frame.max()) + 1 for s, t in truths.items()}
+        sources = sources or truths
+        self.dets = {(s, seed): noisy_detections(sources[s], seed, protocol, n_frames=self.n_frames[s])
+                     for s in truths for seed in seeds}
         self.seeds = list(seeds)
         self._cache: dict = {}
 
@@ -387,7 +401,7 @@ def kitti_protocol(label_dir, tune_seeds=(0, 1), eval_seeds=(10, 11, 12), passes
     seqs = sorted(truths)
     tuning = SequenceSet(truths, tune_seeds)
     evaluation = {(s, seed): noisy_detections(truths[s], seed) for s in seqs for seed in eval_seeds}
-    start = default_config()
+    start = dict(TUNING_START)
     configs = {}
     for held in seqs:
         configs[held], _ = tune(tuning, [s for s in seqs if s != held], start, passes=passes, log=log)
@@ -424,37 +438,56 @@ def within_radius(table: TrackingTable, radius: float | None) -> TrackingTable:
     return table.subset(np.hypot(table.values[:, 10], table.values[:, 12]) <= radius)
 
 
+UAV_NOISE = NoiseProtocol(fp_x=(-50.0, 50.0), fp_z=(-50.0, 50.0))
+
+
+def _uav_sets(folders, fill_gaps: int):
+    """(seen truth, filled truth, frame counts) per folder."""
+    import json
+
+    seen = {str(f): read_uav_truth(f) for f in folders}
+    filled = {str(f): read_uav_truth(f, fill_gaps) for f in folders}
+    n_frames = {}
+    for f in folders:
+        meta = Path(f) / "meta.json"
+        n_frames[str(f)] = int(json.loads(meta.read_text())["frames"]) if meta.is_file() else int(seen[str(f)].frame.max()) + 1
+    return seen, filled, n_frames
+
+
 def uav_protocol(folders, config: dict | None = None, seeds=(0, 1, 2), filters=("ukf", "ekf", "kf"),
-                 fill_gaps: int = 10, radius: float | None = None) -> dict:
+                 fill_gaps: int = 10, radius: float | None = None, tune_folders=(), tune_seeds=(0,), log=None) -> dict:
     """Simulated UAV frames: the labelled truth boxes (tracks.csv) -> noisy detections (the issue's
     noise, false positives spread over the whole +-50 m view) -> tracker, per filter; CLEAR
     MOT/IDF1/HOTA per class against the truth tracks with their blinks of up to ``fill_gaps`` frames
     filled (:func:`read_uav_truth`). ``radius``: score only boxes (truth and reported) within that
-    ground distance of the sensor (the zone it monitors; tracking still sees every detection)."""
-    from ..tracking.tracker import track_frames
-
-    protocol = NoiseProtocol(fp_x=(-50.0, 50.0), fp_z=(-50.0, 50.0))
+    ground distance of the sensor (tracking still sees every detection). With ``tune_folders`` the
+    tracker is also tuned on those flights (other seeds) and scored on ``folders`` with that
+    configuration too (``tuned_on_uav``)."""
     from ..tracking.products import find_poses, read_poses, track_table
 
-    seen = {str(f): read_uav_truth(f) for f in folders}
+    seen, truths, n_frames = _uav_sets(folders, fill_gaps)
     poses = {str(f): read_poses(find_poses(Path(f) / "label_2")) if find_poses(Path(f) / "label_2") else None for f in folders}
-    truths = {str(f): read_uav_truth(f, fill_gaps) for f in folders}
-    n_frames = {}
-    for f in folders:
-        meta = Path(f) / "meta.json"
-        import json
-
-        n_frames[str(f)] = int(json.loads(meta.read_text())["frames"]) if meta.is_file() else int(truths[str(f)].frame.max()) + 1
-    out = {"folders": [str(f) for f in folders], "seeds": list(seeds), "config": config or default_config(), "fill_gaps": fill_gaps,
+    base = config or default_config()
+    out = {"folders": [str(f) for f in folders], "seeds": list(seeds), "config": base, "fill_gaps": fill_gaps,
            "radius_m": radius}
-    for name in filters:
-        tp, fp = split_params({**(config or default_config()), "filter": name})
+
+    def score(cfg):
+        tp, fp = split_params(cfg)
         pairs = []
         for f, truth in truths.items():
             for seed in seeds:
-                dets = noisy_detections(seen[f], seed, protocol, n_frames=n_frames[f])
+                dets = noisy_detections(seen[f], seed, UAV_NOISE, n_frames=n_frames[f])
                 # the drone wanders and yaws: tracked in the world frame its poses give, as `curbside track` does
                 hyp = records_table(track_table(dets, tp, fp, poses[f])[0])
                 pairs.append((within_radius(truth, radius), within_radius(hyp, radius), n_frames[f]))
-        out[name] = {c: score_sequences(pairs, c) for c in EVAL_CLASSES}
+        return {c: score_sequences(pairs, c) for c in EVAL_CLASSES}
+
+    for name in filters:
+        out[name] = score({**base, "filter": name})
+    if tune_folders:
+        t_seen, t_truths, t_frames = _uav_sets(tune_folders, fill_gaps)
+        data = SequenceSet(t_truths, tune_seeds, UAV_NOISE, sources=t_seen, n_frames=t_frames)
+        tuned, _ = tune(data, sorted(t_truths), base, grid=UAV_TUNING_GRID, log=log)
+        out["tuned_on_uav"] = {"folders": [str(f) for f in tune_folders], "tune_seeds": list(tune_seeds), "config": tuned,
+                               "ukf": score({**tuned, "filter": "ukf"})}
     return out

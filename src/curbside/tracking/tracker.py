@@ -31,18 +31,21 @@ _FAR = 1e9
 
 @dataclass(frozen=True)
 class TrackerParams:
-    """Track management and assignment (seed paper 003's UKF tracker with Hungarian matching)."""
+    """Track management and assignment (seed paper 003's UKF tracker with Hungarian matching).
+
+    The defaults are the values tuned on KITTI tracking sequences 0000-0003 under the issue's
+    noise protocol (``curbside evaluate tracking --kitti``: noise seed 0, all four sequences)."""
 
     filter: str = field(default="ukf", metadata={"help": "motion filter: ukf (13-D, paper), ekf (13-D) or kf (10-D constant velocity, AB3DMOT)"})
     cost: str = field(default="distance", metadata={"help": "assignment cost: distance (bird's-eye centre distance) or iou (1 - BEV IoU)"})
-    gate_car: float = field(default=2.0, metadata={"help": "largest centre distance for a match, vehicles and other classes, m", "range": (0, 50.0)})
-    gate_pedestrian: float = field(default=1.0, metadata={"help": "largest centre distance for a match, pedestrians, m", "range": (0, 50.0)})
+    gate_car: float = field(default=3.0, metadata={"help": "largest centre distance for a match, vehicles and other classes, m", "range": (0, 50.0)})
+    gate_pedestrian: float = field(default=1.5, metadata={"help": "largest centre distance for a match, pedestrians, m", "range": (0, 50.0)})
     min_iou: float = field(default=0.01, metadata={"help": "smallest BEV IoU for a match with --cost iou", "range": (0, 1.0)})
-    min_hits: int = field(default=3, metadata={"help": "detections before a track is confirmed (reported)", "range": (1, 100)})
-    max_age: int = field(default=3, metadata={"help": "frames a confirmed track coasts without a detection before it is deleted", "range": (0, 1000), "strict_lower": False})
+    min_hits: int = field(default=2, metadata={"help": "detections before a track is confirmed (reported)", "range": (1, 100)})
+    max_age: int = field(default=5, metadata={"help": "frames a confirmed track coasts without a detection before it is deleted", "range": (0, 1000), "strict_lower": False})
     max_age_tentative: int = field(default=1, metadata={"help": "frames a tentative track may miss before it is deleted", "range": (0, 100), "strict_lower": False})
     output_coast: int = field(default=2, metadata={"help": "coasted (predicted) frames still reported after a track's last detection", "range": (0, 1000), "strict_lower": False})
-    birth_score: float = field(default=0.5, metadata={"help": "smallest detection score that starts a track (any score may update one)", "range": (0.0, 1.0), "strict_lower": False})
+    birth_score: float = field(default=0.3, metadata={"help": "smallest detection score that starts a track (any score may update one)", "range": (0.0, 1.0), "strict_lower": False})
     backfill: bool = field(default=True, metadata={"help": "report a confirmed track's tentative frames too (offline tracking)"})
     frame_period: float = field(default=0.1, metadata={"help": "seconds between frames (KITTI and the UAV simulator: 10 Hz)", "range": (0, 100.0)})
 
