@@ -82,3 +82,29 @@ def test_scenario_filters_beat_raw_detections():
     raw = np.sqrt(np.mean(np.sum((noisy(truth, 0)[10:, :2] - truth[10:, :2]) ** 2, axis=1)))
     for name in ("ukf", "kf"):
         assert position_rmse(name, truth, [0]) < raw
+
+
+def test_uav_truth_blinks_filled(tmp_path):
+    from curbside.evaluation.tracking import read_uav_truth
+
+    head = "frame,time,track_id,class,kind,x,y,z,length,width,height,yaw,sensor_x,sensor_y,sensor_z,sensor_yaw,points,moving\n"
+    rows = [(0, 10.0), (3, 13.0), (20, 30.0)]  # a gap of 2 frames (filled) and one of 16 (not)
+    text = head + "".join(f"{f},{f / 10},7,Pedestrian,pedestrian,0,0,0,0.8,0.6,1.7,0,{x},2.0,-49.0,0.5,9,1\n" for f, x in rows)
+    (tmp_path / "tracks.csv").write_text(text)
+    seen, filled = read_uav_truth(tmp_path), read_uav_truth(tmp_path, fill_gaps=10)
+    assert seen.frame.tolist() == [0, 3, 20]
+    assert filled.frame.tolist() == [0, 1, 2, 3, 20]
+    np.testing.assert_allclose(filled.boxes()[:4, 0], [10, 11, 12, 13])
+    np.testing.assert_allclose(filled.boxes()[:, 1], 2.0)
+
+
+def test_tuning_never_worsens_the_objective():
+    from curbside.evaluation.tracking import SequenceSet, tune
+
+    truth = _table(np.repeat(np.arange(60), 3), np.tile(np.arange(3), 60),
+                   np.concatenate([np.arange(3) * 8.0 + 0.4 * k for k in range(60)]))
+    data = SequenceSet({"a": truth}, seeds=(0,))
+    start = {"min_hits": 4, "max_age": 1, "output_coast": 0}
+    best, score = tune(data, ["a"], start, grid={"min_hits": (1, 2, 4), "output_coast": (0, 1)}, passes=1)
+    assert score >= data.objective(start, ["a"])
+    assert set(best) == set(start)
