@@ -54,3 +54,16 @@ def test_evaluate_detection_table(tmp_path, capsys):
     report = json.loads(out.with_suffix(".json").read_text())
     car = report["detectors"][0]["rows"][0]
     assert car["class"] == "Car" and car["ap11"] == 100.0 and car["truth"] == 2
+
+
+def test_weights_from_another_version_are_refused(tmp_path, capsys):
+    torch = __import__("pytest").importorskip("torch")
+    from curbside.detection import learned
+
+    frames = write_frames(tmp_path / "frames", n=1)
+    old = tmp_path / "old.pt"
+    torch.save({"format": learned.FILE_FORMAT, "curbside_version": "0.0.1", "model": "pvrcnn"}, old)
+    assert main(["detect", str(frames), str(tmp_path / "out"), "--model", "pvrcnn", "--weights", str(old)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "0.0.1" in err and len(err.splitlines()) == 1
+    assert not (tmp_path / "out").exists()

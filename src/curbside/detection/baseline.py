@@ -42,7 +42,7 @@ class BaselineParams:
     min_height: float = _p(0.3, "points this far above the ground are object points, m", 0.0, 5.0)
     max_height: float = _p(3.0, "a cluster reaching higher (buildings, trees, poles) is neither, m", 0.0, 50.0)
     cluster_cell: float = _p(0.5, "cell of the clustering grid, m", 0.0, 5.0)
-    far_range: float = _p(20.0, "beyond this (and twice it) clusters bridge one more cell (sparser points), m; 0: never",
+    far_range: float = _p(15.0, "beyond this (and twice it) clusters bridge one more cell (sparser points), m; 0: never",
                           0.0, 500.0, False)
     extent_margin: float = _p(0.0, "a fitted rectangle grows by this in length and width, m", 0.0, 2.0, False)
     extent_margin_per_m: float = _p(0.006, "... and by this per metre of horizontal range (points thin out), m/m",
@@ -56,11 +56,13 @@ class BaselineParams:
                                                            "stays a car); people near taller points are dropped"})
     car_min_points: int = _p(8, "fewest points of a car", 1, None, False)
     ped_max_extent: float = _p(1.0, "largest footprint side of a pedestrian, m", 0.0, 5.0)
-    ped_height: tuple = field(default=(0.7, 2.2), metadata={"help": "height range of a pedestrian's highest point, m"})
+    ped_height: tuple = field(default=(1.0, 2.2), metadata={"help": "height range of a pedestrian's highest point, m"})
     ped_size: tuple = field(default=(0.45, 0.45, 1.75), metadata={"help": "pedestrian box length, width and least height, m"})
     ped_radius: float = _p(0.2, "a body point below the shoulders lies this far in front of the body's axis, m", 0.0, 1.0, False)
     ped_min_points: int = _p(1, "fewest points of a pedestrian", 1, None, False)
     ped_isolation: float = _p(1.2, "a pedestrian has no other object points within this distance, m", 0.0, 10.0, False)
+    car_score_points: float = _p(30.0, "a car's score rises as 1 - exp(-points / this)", 0.0, 1e4)
+    ped_score_points: float = _p(10.0, "a pedestrian's score rises as 1 - exp(-points / this)", 0.0, 1e4)
     headings: int = _p(90, "headings searched by the rectangle fit over 90 degrees", 4, 3600)
 
     def __post_init__(self):
@@ -230,7 +232,7 @@ class BaselineDetector(Detector):
         if not (p.car_length[0] <= length <= p.car_length[1] and p.car_width[0] <= width <= p.car_width[1]):
             return None
         score = (_closeness(length, *p.car_length) * _closeness(width, *p.car_width) * _closeness(top, *p.car_height)
-                 * (1 - np.exp(-n / 30.0)) * (0.6 if narrow else 1.0))
+                 * (1 - np.exp(-n / p.car_score_points)) * (0.6 if narrow else 1.0))
         box = [cx, cy, base + top / 2, length, width, top, float(wrap_angle(yaw))]
         return box, float(score), "Car"
 
@@ -244,5 +246,5 @@ class BaselineDetector(Detector):
         side = (h < 0.8 * height) & (r > 0.5)
         xy[side] += p.ped_radius * xy[side] / r[side, None]
         cx, cy = xy.mean(axis=0)
-        score = _closeness(top, *p.ped_height) * (1 - 0.5 ** len(pts))
+        score = _closeness(top, *p.ped_height) * (1 - np.exp(-len(pts) / p.ped_score_points))
         return [cx, cy, base + height / 2, p.ped_size[0], p.ped_size[1], height, 0.0], float(score), "Pedestrian"
