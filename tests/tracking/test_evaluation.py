@@ -16,6 +16,7 @@ def _table(frames, ids, xs, cls="Car"):
 
 
 def test_hand_computed_case():
+    pytest.importorskip("trackeval", reason="HOTA comes from TrackEval (pip install trackeval)")
     # one truth track over 4 frames; the tracker reports it perfectly placed but with id 7 in frames
     # 0-1 and id 8 in frames 2-3, plus one false box far away in frame 3.
     truth = _table([0, 1, 2, 3], [1, 1, 1, 1], [0, 1, 2, 3])

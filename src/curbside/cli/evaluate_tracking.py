@@ -38,7 +38,7 @@ def _row(name, s) -> str:
     if not s.get("sequences"):
         return f"  {name:34s} (no truth of this class)"
     return (f"  {name:34s} MOTA {s['MOTA']:.3f}  MOTP {s['MOTP_m']:.3f} m  IDSW {s['IDSW']:4d}  IDF1 {s['IDF1']:.3f}  "
-            f"HOTA {s['HOTA']:.3f}  FP {s['FP']:5d}  FN {s['FN']:5d}  GT {s['GT']}")
+            f"HOTA {s['HOTA'] if s['HOTA'] is None else format(s['HOTA'], '.3f')}  FP {s['FP']:5d}  FN {s['FN']:5d}  GT {s['GT']}")
 
 
 def _print_kitti(res) -> None:

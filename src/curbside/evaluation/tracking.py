@@ -9,6 +9,8 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from pathlib import Path
 
+import logging
+
 import numpy as np
 
 from .. import params as _params
@@ -16,6 +18,7 @@ from ..errors import DataError, InputFileError
 from ..io.kitti_tracking import TrackingTable, camera_to_tracker, table_from_boxes
 
 EVAL_CLASSES = ("Car", "Pedestrian")
+logger = logging.getLogger(__name__)
 
 
 # -- noisy detections from truth (the issue's real-motion protocol) ----------------------------------
@@ -129,14 +132,19 @@ def hota_sequence(truth: TrackingTable, hyp: TrackingTable, cls: str, max_distan
 def score_sequences(pairs, cls: str, max_distance: float = 2.0) -> dict:
     """CLEAR MOT, IDF1 and HOTA of a class over sequences: ``pairs`` of (truth, hyp, n_frames)."""
     import motmetrics as mm
-    from trackeval.metrics import HOTA
 
+    try:
+        from trackeval.metrics import HOTA
+    except ImportError:  # HOTA is left out (None) where TrackEval is not installed
+        HOTA = None
+        logger.warning("TrackEval is not installed (pip install trackeval): HOTA is not computed")
     accs, hotas = [], []
     for truth, hyp, n in pairs:
         if not np.any(truth.type.astype(str) == cls):
             continue
         accs.append(accumulate(truth, hyp, cls, max_distance, n))
-        hotas.append(hota_sequence(truth, hyp, cls, max_distance, n))
+        if HOTA is not None:
+            hotas.append(hota_sequence(truth, hyp, cls, max_distance, n))
     if not accs:
         return {"sequences": 0}
     mh = mm.metrics.create()
@@ -145,11 +153,11 @@ def score_sequences(pairs, cls: str, max_distance: float = 2.0) -> dict:
                               metrics=["mota", "motp", "num_switches", "idf1", "num_false_positives", "num_misses", "num_objects",
                                        "num_unique_objects"])
     row = summary.loc["OVERALL"]
-    hota = HOTA().combine_sequences(dict(zip(names, hotas)))
+    hota = HOTA().combine_sequences(dict(zip(names, hotas))) if HOTA is not None else {}
     return {"sequences": len(accs), "MOTA": float(row["mota"]), "MOTP_m": float(row["motp"]), "IDSW": int(row["num_switches"]),
             "IDF1": float(row["idf1"]), "FP": int(row["num_false_positives"]), "FN": int(row["num_misses"]),
             "GT": int(row["num_objects"]), "GT_tracks": int(row["num_unique_objects"]),
-            "HOTA": float(np.mean(hota["HOTA"])), "DetA": float(np.mean(hota["DetA"])), "AssA": float(np.mean(hota["AssA"]))}
+            **{k: (float(np.mean(hota[k])) if hota else None) for k in ("HOTA", "DetA", "AssA")}}
 
 
 def quick_mota(truth: TrackingTable, hyp: TrackingTable, cls: str, max_distance: float = 2.0, n_frames: int | None = None):
