@@ -6,7 +6,7 @@ boxes/). Each ``--detector`` is ``baseline``, ``pvrcnn`` or ``pointrcnn`` (packa
 ``LABEL=MODEL:WEIGHTS.pt`` (e.g. ``"PV-RCNN w/o DA=pvrcnn:pvrcnn_noaug.pt"``). Per detector: AP
 car at 3D IoU 0.7, pedestrian at 0.55 and 0.5, mAP, over 11 recall points and R40, and frames/s;
 ``--augmented-test`` adds the same scores on the paper's augmentation of the test frames.
-Writes PREFIX.json.
+Writes PREFIX.json and PREFIX.png (precision-recall curves).
 """
 from __future__ import annotations
 
@@ -52,7 +52,8 @@ def run(args) -> int:
 
     from .. import params
     from ..detection.base import get_detector
-    from ..evaluation.detection import DetectionEvalParams, detection_table, labelled_frames, run_detector
+    from ..evaluation.detection import (DetectionEvalParams, detection_table, labelled_frames, plot_pr_curves,
+                                        run_detector)
     from ..io.registry import atomic_output, check_writable
 
     eval_params = params.from_args(DetectionEvalParams, args)
@@ -75,7 +76,8 @@ def run(args) -> int:
             _print_row(label, augmented, entry)
     with atomic_output(out) as tmp:
         Path(tmp).write_text(json.dumps(report, indent=2), encoding="utf-8")
-    print(f"-> {out}")
+    png = plot_pr_curves(report["detectors"], out.with_suffix(".png"))
+    print(f"-> {out}, {png}")
     return 0
 
 

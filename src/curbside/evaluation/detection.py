@@ -146,9 +146,17 @@ def average_precision(frames: list[FrameResult], cls: str, threshold: float,
     scores = np.concatenate(scores) if scores else np.zeros(0)
     tps = np.concatenate(tps) if tps else np.zeros(0, dtype=bool)
     precision, recall = precision_recall(scores, tps, n_truth)
-    return {"class": cls, "iou": threshold, "truth": n_truth, "detections": int(len(scores)), "tp": int(tps.sum()),
-            "ap11": interpolated_ap(precision, recall, 11), "ap40": interpolated_ap(precision, recall, 40),
-            "max_recall": float(recall[-1]) if len(recall) else 0.0}
+    out = {"class": cls, "iou": threshold, "truth": n_truth, "detections": int(len(scores)), "tp": int(tps.sum()),
+           "ap11": interpolated_ap(precision, recall, 11), "ap40": interpolated_ap(precision, recall, 40),
+           "max_recall": float(recall[-1]) if len(recall) else 0.0}
+    # the curve at 41 recall steps, for plots (the full curve runs to one point per detection)
+    steps = np.linspace(0.0, 1.0, 41)
+    best_after = np.maximum.accumulate(precision[::-1])[::-1] if len(precision) else np.zeros(0)
+    idx = np.searchsorted(recall, steps, side="left")
+    out["curve"] = {"recall": steps.tolist(),
+                    "precision": np.where(idx < len(recall), best_after[np.minimum(idx, max(len(recall) - 1, 0))]
+                                          if len(recall) else 0.0, 0.0).tolist()}
+    return out
 
 
 def detection_table(frames: list[FrameResult], params: DetectionEvalParams | None = None) -> dict:
@@ -211,3 +219,34 @@ def run_detector(detector, frames, augment_seed: int | None = None) -> tuple[lis
         results.append(FrameResult(boxes, labels, dets.boxes, dets.labels, dets.scores, count_points(points, boxes)))
     n = max(len(results), 1)
     return results, {"frames": len(results), "wall_ms_per_frame": 1000 * wall / n, "cpu_ms_per_frame": 1000 * cpu / n}
+
+
+def plot_pr_curves(entries: list[dict], path) -> Path:
+    """Interpolated precision-recall curves, one panel per (class, IoU), one line per detector entry."""
+    from pathlib import Path
+
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from ..io.registry import atomic_output
+
+    fig, axes = plt.subplots(1, len(THRESHOLDS), figsize=(4.2 * len(THRESHOLDS), 3.8), sharey=True)
+    for ax, (k, (cls, thr)) in zip(np.atleast_1d(axes), enumerate(THRESHOLDS)):
+        for e in entries:
+            row = e["rows"][k]
+            name = e["label"] + (" (augmented test)" if e.get("augmented_test") else "")
+            ax.plot(row["curve"]["recall"], row["curve"]["precision"], label=f"{name}: {row['ap11']:.1f}")
+        ax.set_title(f"{cls}, 3D IoU {thr:g}")
+        ax.set_xlabel("recall")
+        ax.set_xlim(0, 1)
+        ax.set_ylim(0, 1.02)
+        ax.legend(fontsize=7, title="AP11", title_fontsize=7)
+    np.atleast_1d(axes)[0].set_ylabel("precision (interpolated)")
+    fig.tight_layout()
+    path = Path(path)
+    with atomic_output(path) as tmp:
+        fig.savefig(tmp, dpi=110, format="png")
+    plt.close(fig)
+    return path
