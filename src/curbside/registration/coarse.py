@@ -1,0 +1,143 @@
+"""Correspondence-free coarse matching of marking corners (local frame) to GNSS control points.
+
+Which corner each control point lies on is unknown. The phone's frame is gravity aligned, so the
+local -> national map is a turn about Z and a translation. Two control points and two corners
+whose plan distances agree fix it; RANSAC draws control-point pairs (seeded), tries every corner
+pair of the same length (within the drift tolerance), and keeps the hypothesis that puts most
+control points on a corner. The consensus is refitted on its inliers.
+"""
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from ..errors import DataError
+from .icp import apply_transform, rigid_fit
+
+logger = logging.getLogger(__name__)
+
+
+@dataclass
+class CoarseMatch:
+    """Coarse fit: ``transform`` (4x4 local -> national), ``pairs`` (K,2) rows (control index,
+    corner index), plan residuals (m) of the pairs and the hypotheses tried."""
+
+    transform: np.ndarray
+    pairs: np.ndarray
+    residual_xy: np.ndarray
+    hypotheses: int
+
+
+def _yaw_from_pairs(a0, a1, b0, b1):
+    """Turn angle and translation (2D) mapping segment a0->a1 onto b0->b1; vectorised over rows."""
+    va, vb = a1 - a0, b1 - b0
+    th = np.arctan2(vb[..., 1], vb[..., 0]) - np.arctan2(va[..., 1], va[..., 0])
+    c, s = np.cos(th), np.sin(th)
+    ma, mb = 0.5 * (a0 + a1), 0.5 * (b0 + b1)
+    t = mb - np.stack([c * ma[..., 0] - s * ma[..., 1], s * ma[..., 0] + c * ma[..., 1]], axis=-1)
+    return th, t
+
+
+def _score(th, t, corners_xy, gcp_xy, tol_xy):
+    """For each hypothesis: inlier count and summed clipped residual of control points vs nearest corner."""
+    c, s = np.cos(th)[:, None], np.sin(th)[:, None]
+    x = c * corners_xy[None, :, 0] - s * corners_xy[None, :, 1] + t[:, None, 0]
+    y = s * corners_xy[None, :, 0] + c * corners_xy[None, :, 1] + t[:, None, 1]
+    d = np.hypot(x[:, None, :] - gcp_xy[None, :, 0, None], y[:, None, :] - gcp_xy[None, :, 1, None]).min(axis=2)
+    inl = d < tol_xy
+    return inl.sum(axis=1), np.minimum(d, tol_xy).sum(axis=1)
+
+
+def coarse_match(corners, control_xyz, tolerance_xy: float = 0.25, tolerance_z: float = 1.0, iterations: int = 2000,
+                 min_baseline: float = 1.0, seed: int = 0) -> CoarseMatch:
+    """RANSAC over control-point pairs and corner pairs of equal plan length.
+
+    Parameters
+    ----------
+    corners : (M, 3) array
+        Marking corners in the local frame.
+    control_xyz : (N, 3) array
+        Control points in the national CRS.
+    tolerance_xy : float
+        Plan distance within which a control point counts as lying on a corner, m (covers drift).
+    tolerance_z : float
+        Height disagreement allowed around the median offset, m (vertical drift reaches 0.4 m).
+    iterations : int
+        Control-point pairs drawn at most (all pairs when there are fewer).
+    min_baseline : float
+        Control-point pairs closer than this are not drawn (their turn angle is ill defined), m.
+    seed : int
+        Seed of the draw.
+
+    Returns
+    -------
+    CoarseMatch
+    """
+    corners = np.asarray(corners, dtype=np.float64).reshape(-1, 3)
+    gcp = np.asarray(control_xyz, dtype=np.float64).reshape(-1, 3)
+    if len(corners) < 2:
+        raise DataError(f"{len(corners)} marking corner(s) found; the coarse fit needs at least 2 (no markings found?)")
+    centre = gcp.mean(axis=0)  # work near the origin: national coordinates are 1e5 m
+    g = gcp - centre
+    dg = np.linalg.norm(g[:, None, :2] - g[None, :, :2], axis=2)
+    gi, gj = np.nonzero(np.triu(dg >= min_baseline, 1))
+    if len(gi) == 0:
+        raise DataError(f"the control points lie within {min_baseline} m of each other; the coarse fit needs a longer baseline")
+    rng = np.random.default_rng(seed)
+    order = rng.permutation(len(gi))[:iterations]
+    cxy = corners[:, :2]
+    dc = np.linalg.norm(cxy[:, None] - cxy[None], axis=2)
+    ca, cb = np.nonzero(dc > 0)
+    dc_pairs = dc[ca, cb]
+    sort = np.argsort(dc_pairs)
+    ca, cb, dc_pairs = ca[sort], cb[sort], dc_pairs[sort]
+    best = (-1, np.inf, None)
+    tried = 0
+    for k in order:
+        i, j = gi[k], gj[k]
+        lo, hi = np.searchsorted(dc_pairs, [dg[i, j] - tolerance_xy, dg[i, j] + tolerance_xy])
+        if hi <= lo:
+            continue
+        a, b = ca[lo:hi], cb[lo:hi]
+        th, t = _yaw_from_pairs(cxy[a], cxy[b], g[i, :2][None], g[j, :2][None])
+        n_in, cost = _score(th, t, cxy, g[:, :2], tolerance_xy)
+        tried += len(a)
+        m = int(np.lexsort((cost, -n_in))[0])
+        if n_in[m] > best[0] or (n_in[m] == best[0] and cost[m] < best[1]):
+            best = (int(n_in[m]), float(cost[m]), (th[m], t[m]))
+        if best[0] == len(g):
+            break
+    if best[2] is None or best[0] < 2:
+        raise DataError("no pair of control points matches a pair of marking corners: the control points do not lie "
+                        "on the scan's markings (wrong CRS, another site, or markings not found)")
+    th, t = best[2]
+    T = np.eye(4)
+    T[:2, :2] = [[np.cos(th), -np.sin(th)], [np.sin(th), np.cos(th)]]
+    T[:2, 3] = t
+    pairs = _assign(apply_transform(T, corners), g, tolerance_xy, tolerance_z)
+    if len(pairs) >= 2:
+        T = rigid_fit(corners[pairs[:, 1]], g[pairs[:, 0]], yaw_only=True)
+        pairs = _assign(apply_transform(T, corners), g, tolerance_xy, tolerance_z)
+    T[:3, 3] += centre
+    moved = apply_transform(T, corners)
+    res = np.linalg.norm(moved[pairs[:, 1], :2] - gcp[pairs[:, 0], :2], axis=1) if len(pairs) else np.zeros(0)
+    logger.info("coarse fit: %d of %d control points on a corner (%d hypotheses)", len(pairs), len(gcp), tried)
+    return CoarseMatch(T, pairs, res, tried)
+
+
+def _assign(moved, gcp, tol_xy, tol_z) -> np.ndarray:
+    """Mutual-nearest (plan) control point <-> corner pairs within ``tol_xy``; Z within ``tol_z``
+    of the median offset (set by the inliers: the coarse Z offset is free)."""
+    if len(moved) == 0:
+        return np.zeros((0, 2), int)
+    d, j = cKDTree(moved[:, :2]).query(gcp[:, :2])
+    back = cKDTree(gcp[:, :2]).query(moved[:, :2])[1]
+    ok = (d < tol_xy) & (back[j] == np.arange(len(gcp)))
+    pairs = np.column_stack([np.flatnonzero(ok), j[ok]])
+    if len(pairs):
+        dz = gcp[pairs[:, 0], 2] - moved[pairs[:, 1], 2]
+        pairs = pairs[np.abs(dz - np.median(dz)) < tol_z]
+    return pairs.astype(int)

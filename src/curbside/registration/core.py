@@ -1,0 +1,298 @@
+"""``register_scan``: a phone scan in its drifting local frame -> the control points' national CRS.
+
+Seed paper 002, section 3.5: marking corners are matched to GNSS control points (RANSAC for the
+coarse fit, ICP to refine it), then the IMU drift the paper reports (+-0.4 m, passes disagreeing)
+is fitted in time to the control points and to the overlap between passes (:mod:`.drift`).
+"""
+from __future__ import annotations
+
+import json
+import logging
+from dataclasses import asdict, dataclass, field
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from .. import params as _params
+from ..errors import DataError
+from .coarse import coarse_match
+from .control import ControlPoints
+from .datum import check_in_area, national_crs
+from .drift import DriftModel, apply_corrected, fit_drift
+from .icp import apply_transform, icp_point_to_point, rigid_fit
+from .residuals import leave_one_out, residual_table
+
+logger = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class RegistrationParams:
+    """Marking corners to GNSS, RANSAC + ICP, drift fitted in time (seed paper 002, section 3.5)."""
+
+    seed: int = field(default=0, metadata={"help": "seed of the RANSAC draw and the subsamples", "range": (0, None), "strict_lower": False})
+    coarse_tolerance: float = field(default=0.3, metadata={"help": "plan distance within which a control point lies on a corner in the coarse fit, m", "range": (0, 5.0)})
+    coarse_tolerance_z: float = field(default=1.0, metadata={"help": "height disagreement allowed in the coarse fit (vertical drift), m", "range": (0, 10.0)})
+    ransac_iterations: int = field(default=2000, metadata={"help": "control-point pairs drawn at most by the coarse RANSAC", "range": (1, 10_000_000)})
+    icp_distance: float = field(default=0.6, metadata={"help": "correspondence distance of the corner-to-control-point ICP, m", "range": (0, 10.0)})
+    far_distance: float = field(default=0.5, metadata={"help": "median plan residual after the coarse fit above which the control points are called off-site (wrong CRS), m", "range": (0, 100.0)})
+    gnss_sigma_xy: float = field(default=0.015, metadata={"help": "horizontal error of the control points (1 sigma), m", "range": (0, 1.0)})
+    gnss_sigma_z: float = field(default=0.02, metadata={"help": "vertical error of the control points (1 sigma), m", "range": (0, 1.0)})
+    corner_radius: float = field(default=0.1, metadata={"help": "plan radius of the points that give a corner its height and time, m", "range": (0, 1.0)})
+    drift: bool = field(default=True, metadata={"help": "fit the IMU drift in time (needs gps_time); --no-drift: one rigid transform"})
+    knot_spacing: float = field(default=2.0, metadata={"help": "seconds between the knots of the drift correction", "range": (0, 3600.0)})
+    smoothness: float = field(default=0.003, metadata={"help": "expected second difference of the drift between knots (1 sigma), m", "range": (0, 10.0)})
+    smoothness_xy: float = field(default=0.0005, metadata={"help": "expected second difference of the plan and heading drift between knots (1 sigma; heading in m at 10 m), m", "range": (0, 10.0)})
+    min_pass_gap: float = field(default=5.0, metadata={"help": "points seen this many seconds apart count as different passes, s", "range": (0, 3600.0)})
+    overlap_radius: float = field(default=0.1, metadata={"help": "pairing radius of points of different passes, m", "range": (0, 1.0)})
+    overlap_sigma: float = field(default=0.01, metadata={"help": "point-to-plane error of an overlap pair (1 sigma), m", "range": (0, 1.0)})
+    fit_points: int = field(default=300_000, metadata={"help": "points subsampled for the drift fit", "range": (1000, 100_000_000)})
+    drift_iterations: int = field(default=6, metadata={"help": "Gauss-Newton steps of the drift fit", "range": (1, 100)})
+    colour_lift: float = field(default=0.1, metadata={"help": "relief given to lightness (0..1) when pairing passes, so paint and kerb edges hold them together in plan, m (0: geometry only)", "range": (0, 1.0), "strict_lower": False})
+    max_flatness: float = field(default=0.05, metadata={"help": "overlap pairs need a target neighbourhood this planar (smallest / middle eigenvalue)", "range": (0, 1.0)})
+    prior_xy: float = field(default=0.1, metadata={"help": "1-sigma prior of the plan drift about the rigid fit, m", "range": (0, 10.0)})
+    prior_yaw_deg: float = field(default=0.3, metadata={"help": "1-sigma prior of the heading drift about the rigid fit, degrees", "range": (0, 45.0)})
+
+    def __post_init__(self):
+        _params.validate(self)
+
+
+@dataclass
+class Registration:
+    """Local (drifting) frame -> national CRS: ``transform`` (4x4) after the drift correction.
+
+    ``apply(xyz, gps_time)`` maps points; ``residuals`` / ``loo_residuals`` are (N, 3) per control
+    point (national minus GNSS, NaN where the point matched no corner), ``control_ids`` names them.
+    """
+
+    transform: np.ndarray
+    drift: DriftModel | None
+    crs: object
+    control_ids: list
+    residuals: np.ndarray
+    loo_residuals: np.ndarray
+    rigid_transform: np.ndarray
+    rigid_residuals: np.ndarray
+    rigid_loo_residuals: np.ndarray
+    matches: list = field(default_factory=list)
+    stats: dict = field(default_factory=dict)
+
+    def apply(self, xyz, gps_time=None) -> np.ndarray:
+        """National coordinates of local points ``xyz`` seen at ``gps_time`` (drift removed)."""
+        xyz = np.asarray(xyz, dtype=np.float64).reshape(-1, 3)
+        if self.drift is None:
+            return apply_transform(self.transform, xyz)
+        if gps_time is None:
+            raise DataError("this registration corrects drift in time: give the points' gps_time")
+        return apply_corrected(self.transform, self.drift, xyz, gps_time)
+
+    def apply_cloud(self, cloud):
+        """A copy of ``cloud`` in the national CRS, every point kept in order."""
+        out = cloud.copy()
+        out.xyz = self.apply(cloud.xyz, cloud["gps_time"] if self.drift is not None else None)
+        out.crs = self.crs
+        for key in ("las_offsets", "las_scales"):
+            out.meta.pop(key, None)
+        return out
+
+    def summary(self) -> dict:
+        def rms(a):
+            a = a[np.isfinite(a).all(axis=1)]
+            return float(np.sqrt(np.mean(np.sum(a ** 2, axis=1)))) if len(a) else None
+
+        return {"control_points": len(self.control_ids), "matched": int(np.isfinite(self.residuals).all(axis=1).sum()),
+                "rmse_3d_m": rms(self.residuals), "loo_rmse_3d_m": rms(self.loo_residuals),
+                "rigid_rmse_3d_m": rms(self.rigid_residuals), "rigid_loo_rmse_3d_m": rms(self.rigid_loo_residuals)}
+
+    def to_json(self) -> dict:
+        return {
+            "crs": self.crs.to_wkt() if self.crs is not None else None,
+            "crs_name": self.crs.name if self.crs is not None else None,
+            "epsg": self.crs.to_epsg() if self.crs is not None else None,
+            "model": "national = transform @ corrected(local, gps_time) (see drift.model)",
+            "transform": self.transform.tolist(), "rigid_transform": self.rigid_transform.tolist(),
+            "drift": self.drift.to_json() if self.drift is not None else None,
+            "summary": self.summary(),
+            "control_points": residual_table(self.control_ids, self.residuals, self.loo_residuals,
+                                             self.rigid_residuals, self.rigid_loo_residuals, self.matches),
+            "stats": self.stats,
+        }
+
+    @classmethod
+    def from_json(cls, obj: dict) -> "Registration":
+        from ..crs import parse_crs
+
+        def arr(key):
+            return np.array([[np.nan if v is None else v for v in row[key]] for row in obj["control_points"]],
+                            dtype=np.float64).reshape(-1, 3)
+
+        return cls(np.asarray(obj["transform"]), DriftModel.from_json(obj["drift"]) if obj.get("drift") else None,
+                   parse_crs(obj["crs"]) if obj.get("crs") else None, [r["id"] for r in obj["control_points"]],
+                   arr("residual"), arr("loo_residual"), np.asarray(obj["rigid_transform"]), arr("rigid_residual"),
+                   arr("rigid_loo_residual"), [r.get("corner") for r in obj["control_points"]], obj.get("stats", {}))
+
+    def save(self, path):
+        from ..io.registry import atomic_output
+
+        with atomic_output(path) as tmp:
+            tmp.write_text(json.dumps(self.to_json(), indent=1), encoding="utf-8")
+        return path
+
+
+def marking_corners(cloud) -> np.ndarray:
+    """Corners (M, 3) of the markings ``curbside.markings`` accepts in ``cloud`` (its frame)."""
+    from ..markings import extract_markings
+
+    result = extract_markings(cloud)
+    corners = [np.asarray(m.corners, dtype=np.float64).reshape(-1, 3) for m in result.markings
+               if getattr(m, "status", "accepted") == "accepted"]
+    if not corners:
+        raise DataError("no markings found in the scan: registration matches marking corners to the control points "
+                        "(the scan needs visible road markings in its RGB)")
+    return np.concatenate(corners)
+
+
+def corner_observations(cloud, corners: np.ndarray, radius: float, min_gap: float):
+    """Height and time of each corner from the scan points within ``radius`` (plan) of it: where
+    several passes saw it (their heights disagree by the drift), the pass with most points speaks.
+    Returns (corners with that height (M,3), time (M,), points used (M,))."""
+    xyz = cloud.xyz
+    t = cloud["gps_time"] if "gps_time" in cloud else np.zeros(len(cloud))
+    d, owner = cKDTree(corners[:, :2]).query(xyz[:, :2], distance_upper_bound=radius, workers=-1)
+    near = np.flatnonzero(np.isfinite(d))
+    owner = owner[near]
+    order = np.argsort(owner, kind="stable")
+    near, owner = near[order], owner[order]
+    bounds = np.searchsorted(owner, np.arange(len(corners) + 1))
+    out = corners.copy()
+    times = np.full(len(corners), np.nan)
+    counts = np.zeros(len(corners), dtype=np.int64)
+    for k in range(len(corners)):
+        idx = near[bounds[k]:bounds[k + 1]]
+        if len(idx) == 0:
+            continue
+        tk = t[idx]
+        s = np.argsort(tk)
+        groups = np.split(idx[s], np.flatnonzero(np.diff(tk[s]) > min_gap) + 1)
+        best = max(groups, key=len)
+        out[k, 2] = float(np.median(xyz[best, 2]))
+        times[k] = float(np.median(t[best]))
+        counts[k] = len(best)
+    return out, times, counts
+
+
+def _check_inputs(cloud, control: ControlPoints) -> None:
+    if len(cloud) == 0:
+        raise DataError("the scan holds no points")
+    if not np.isfinite(cloud.xyz).all():
+        raise DataError("the scan holds NaN or infinite coordinates; clean it first")
+    if len(control) < 3:
+        raise DataError(f"{len(control)} control point(s) given: registration needs at least 3 usable control points")
+
+
+def register_scan(cloud, control: ControlPoints, params: RegistrationParams | None = None, corners=None,
+                  national=None) -> Registration:
+    """Register a scan in its local frame to GNSS control points on its road markings.
+
+    Parameters
+    ----------
+    cloud : Cloud
+        The scan (local frame); ``gps_time`` drives the drift correction.
+    control : ControlPoints
+        GNSS points on marking corners, in their national CRS; which corner each lies on is unknown.
+    params : RegistrationParams, optional
+    corners : (M, 3) array, optional
+        Marking corners in the scan's frame; by default those :func:`curbside.markings.extract_markings` accepts.
+    national : Cloud, optional
+        An ALS tile in the control points' CRS: its ground anchors the heights between control points.
+
+    Returns
+    -------
+    Registration
+    """
+    p = params or RegistrationParams()
+    _check_inputs(cloud, control)
+    crs = national_crs(control.crs)
+    check_in_area(control.xyz, crs)
+    corners = marking_corners(cloud) if corners is None else np.asarray(corners, dtype=np.float64).reshape(-1, 3)
+    if len(corners) == 0:
+        raise DataError("no markings found: registration needs marking corners to match to the control points")
+    has_time = "gps_time" in cloud and float(np.ptp(cloud["gps_time"])) > 0
+    obs, corner_t, seen = corner_observations(cloud, corners, p.corner_radius, p.min_pass_gap)
+    keep = seen > 0
+    if not keep.any():
+        raise DataError("no scan points lie at the marking corners given: are they in the scan's frame?")
+    obs, corner_t, corner_index = obs[keep], corner_t[keep], np.flatnonzero(keep)
+    g = control.xyz
+    coarse = coarse_match(obs, g, p.coarse_tolerance, p.coarse_tolerance_z, p.ransac_iterations, seed=p.seed)
+    _check_far(coarse, control, p)
+    T0, icp_stats = icp_point_to_point(obs, g, init=coarse.transform, max_distance=p.icp_distance, yaw_only=True)
+    from .coarse import _assign
+
+    centre = g.mean(axis=0)
+    pairs = _assign(apply_transform(T0, obs) - centre, g - centre, p.coarse_tolerance, p.coarse_tolerance_z)
+    if len(pairs) < 3:
+        raise DataError(f"only {len(pairs)} of {len(control)} control points lie on a marking corner of the scan: "
+                        "registration needs at least 3 usable control points")
+    gi, ci = pairs[:, 0], pairs[:, 1]
+    T_rigid = rigid_fit(obs[ci], g[gi], yaw_only=True)
+    rigid_res = apply_transform(T_rigid, obs[ci]) - g[gi]
+    from .residuals import rigid_leave_one_out
+
+    rigid_loo = rigid_leave_one_out(obs[ci], g[gi])
+    stats = {"corners": int(len(corners)), "corners_seen": int(keep.sum()), "coarse_hypotheses": coarse.hypotheses,
+             "corner_times": corner_t[ci].tolist(),
+             "coarse_matched": int(len(coarse.pairs)), "icp": icp_stats.to_json(), "matched": int(len(pairs))}
+    drift = None
+    T = T_rigid
+    res, loo = rigid_res, rigid_loo
+    if p.drift and has_time:
+        drift, res, loo, stats["drift_fit"] = _fit_drift(cloud, p, T_rigid, obs[ci], corner_t[ci], g[gi])
+    elif p.drift:
+        logger.warning("the scan has no gps_time: drift cannot be corrected, one rigid transform is fitted")
+    N = len(control)
+    full = [np.full((N, 3), np.nan) for _ in range(4)]
+    for arr, vals in zip(full, (res, loo, rigid_res, rigid_loo)):
+        arr[gi] = vals
+    matches = [None] * N
+    for a, b in zip(gi, ci):
+        matches[a] = int(corner_index[b])
+    return Registration(T, drift, crs, list(control.ids), full[0], full[1], T_rigid, full[2], full[3], matches, stats)
+
+
+def _check_far(coarse, control, p) -> None:
+    from ..errors import CRSError
+
+    if len(coarse.pairs) < 3 or float(np.median(coarse.residual_xy)) > p.far_distance:
+        med = float(np.median(coarse.residual_xy)) if len(coarse.residual_xy) else float("nan")
+        if len(coarse.pairs) < 3:
+            raise DataError(f"only {len(coarse.pairs)} of {len(control)} control points lie on a marking corner after the "
+                            "coarse fit: registration needs at least 3 usable control points (are they in "
+                            f"{control.crs.name}, on this site's markings?)")
+        raise CRSError(f"the control points sit {med:.2f} m (median) from the scan's marking corners after the coarse fit: "
+                       f"they are not in {control.crs.name} as declared, or not on this site; give their CRS with --crs")
+
+
+def _fit_drift(cloud, p, T, corners, corner_t, gcp):
+    from .residuals import leave_one_out
+
+    rng = np.random.default_rng(p.seed)
+    n = len(cloud)
+    idx = np.sort(rng.choice(n, p.fit_points, replace=False)) if n > p.fit_points else np.arange(n)
+    inv = np.linalg.inv(T)
+    targets = apply_transform(inv, gcp)
+    fit = fit_drift(cloud.xyz[idx], cloud["gps_time"][idx], corners, corner_t, targets, p.gnss_sigma_xy, p.gnss_sigma_z,
+                    p.knot_spacing, p.smoothness, smoothness_xy=p.smoothness_xy, iterations=p.drift_iterations, min_dt=p.min_pass_gap,
+                    radius=p.overlap_radius, sigma_overlap=p.overlap_sigma, lift=_lift(cloud, idx, p.colour_lift),
+                    prior_xy=p.prior_xy, prior_yaw=np.radians(p.prior_yaw_deg), max_flatness=p.max_flatness, seed=p.seed)
+    res = apply_corrected(T, fit.model, corners, corner_t) - gcp
+    loo = leave_one_out(fit, T, corners, corner_t, gcp)
+    return fit.model, res, loo, {"points": int(len(idx)), "knots": int(len(fit.model.coeffs)), "steps": fit.iterations}
+
+
+def _lift(cloud, idx, height: float):
+    """Lightness (0..1, mean of R, G, B) times ``height`` for the subsample, or None without colour."""
+    if height <= 0 or "rgb" not in cloud:
+        return None
+    rgb = cloud["rgb"][idx].astype(np.float64)
+    top = max(float(rgb.max()), 1.0)
+    return height * rgb.mean(axis=1) / (65535.0 if top > 255 else 255.0)

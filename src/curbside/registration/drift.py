@@ -1,0 +1,330 @@
+"""IMU drift mitigation (seed paper 002, sections 4.2 and 5, done rather than discussed).
+
+The phone's frame drifts in time: a point seen at time t lies at ``Rz(yaw(t)) p + d(t)`` instead of
+``p``; passes over the same spot disagree by up to +-0.4 m. The correction
+
+    corrected(p, t) = Rz(-yaw(t)) (p - d(t)),   d = (dx, dy, dz)
+
+is a piecewise-linear function of time on uniform knots (``knot_spacing`` seconds), fitted by
+Gauss-Newton to three kinds of evidence at once:
+
+* control points: each matched marking corner, corrected, must land on its GNSS point (mapped to
+  the local frame by the coarse fit), weighted by the GNSS sigma;
+* overlap between passes: points seen at least ``min_dt`` seconds apart that lie together must lie
+  on one surface (point-to-plane, normal from the neighbours seen at the same time; Tukey
+  weights with a shrinking cut-off reject moving objects and the first gross mismatches);
+* smoothness: the second difference of each function across knots (first difference, weakly,
+  so a stretch no evidence covers is held level rather than extrapolated).
+
+Constant corrections are the rigid transform itself, so the coarse fit only needs to be close.
+"""
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+logger = logging.getLogger(__name__)
+
+COMPONENTS = ("dx", "dy", "dz", "dyaw")
+
+
+@dataclass
+class DriftModel:
+    """Piecewise-linear drift on uniform knots ``t0 + k * step``: ``coeffs`` (K, 4) = dx, dy, dz (m),
+    dyaw (rad). Outside the knots the end values hold."""
+
+    t0: float
+    step: float
+    coeffs: np.ndarray
+
+    @classmethod
+    def zero(cls, t_min: float, t_max: float, step: float) -> "DriftModel":
+        n = max(2, int(np.ceil((t_max - t_min) / step)) + 1)
+        return cls(float(t_min), float(step), np.zeros((n, 4)))
+
+    @property
+    def times(self) -> np.ndarray:
+        return self.t0 + self.step * np.arange(len(self.coeffs))
+
+    def basis(self, t) -> tuple[np.ndarray, np.ndarray]:
+        """(knot index k (N,), weight of knot k+1 (N,)); value = (1-f) c[k] + f c[k+1]."""
+        u = (np.asarray(t, dtype=np.float64) - self.t0) / self.step
+        k = np.clip(np.floor(u).astype(np.int64), 0, len(self.coeffs) - 2)
+        return k, np.clip(u - k, 0.0, 1.0)
+
+    def at(self, t) -> np.ndarray:
+        """(N, 4) drift at times ``t``."""
+        k, f = self.basis(t)
+        return (1 - f)[:, None] * self.coeffs[k] + f[:, None] * self.coeffs[k + 1]
+
+    def correct(self, xyz, t) -> np.ndarray:
+        """Drifted local coordinates -> corrected local coordinates."""
+        return apply_corrected(np.eye(4), self, xyz, t)
+
+    def to_json(self) -> dict:
+        return {"model": "corrected = Rz(-dyaw(t)) (p - [dx, dy, dz](t)); piecewise linear in t on knots t0 + k*step",
+                "t0": self.t0, "step": self.step, **{c: self.coeffs[:, i].tolist() for i, c in enumerate(COMPONENTS)}}
+
+    @classmethod
+    def from_json(cls, obj: dict) -> "DriftModel":
+        return cls(float(obj["t0"]), float(obj["step"]), np.column_stack([np.asarray(obj[c], float) for c in COMPONENTS]))
+
+
+# -- the per-point kernel (numba: one pass over the points, in parallel) -----------------------
+def _apply_kernel(xyz, t, t0, step, coeffs, M, out):  # pragma: no cover - compiled by numba
+    n = xyz.shape[0]
+    last = coeffs.shape[0] - 2
+    for i in _prange(n):
+        u = (t[i] - t0) / step
+        k = int(np.floor(u))
+        if k < 0:
+            k = 0
+        elif k > last:
+            k = last
+        f = u - k
+        if f < 0.0:
+            f = 0.0
+        elif f > 1.0:
+            f = 1.0
+        g = 1.0 - f
+        qx = xyz[i, 0] - (g * coeffs[k, 0] + f * coeffs[k + 1, 0])
+        qy = xyz[i, 1] - (g * coeffs[k, 1] + f * coeffs[k + 1, 1])
+        qz = xyz[i, 2] - (g * coeffs[k, 2] + f * coeffs[k + 1, 2])
+        yaw = g * coeffs[k, 3] + f * coeffs[k + 1, 3]
+        c, s = np.cos(yaw), np.sin(yaw)
+        px, py = c * qx + s * qy, -s * qx + c * qy
+        out[i, 0] = M[0, 0] * px + M[0, 1] * py + M[0, 2] * qz + M[0, 3]
+        out[i, 1] = M[1, 0] * px + M[1, 1] * py + M[1, 2] * qz + M[1, 3]
+        out[i, 2] = M[2, 0] * px + M[2, 1] * py + M[2, 2] * qz + M[2, 3]
+
+
+_prange = range  # numba swaps in prange when it compiles the kernel
+_KERNEL = None
+
+
+def _kernel():
+    """The kernel compiled at first use (``cache=True``: later processes load it from disk), so
+    importing this module does not import numba."""
+    global _KERNEL, _prange
+    if _KERNEL is None:
+        from numba import njit, prange
+
+        _prange = prange
+        _KERNEL = njit(parallel=True, cache=True)(_apply_kernel)
+    return _KERNEL
+
+
+def apply_corrected(M: np.ndarray, drift: DriftModel, xyz, t, out=None) -> np.ndarray:
+    """``M @ corrected(xyz, t)`` for every row (numba, parallel): drift removed, then the 4x4 ``M``."""
+    xyz = np.require(np.asarray(xyz, dtype=np.float64).reshape(-1, 3), requirements=("C", "W"))
+    t = np.asarray(t, dtype=np.float64)
+    t = np.full(len(xyz), float(t)) if t.ndim == 0 else np.require(t.reshape(-1), requirements=("C", "W"))
+    if len(t) != len(xyz):
+        from ..errors import DataError
+
+        raise DataError(f"{len(t)} gps_time values for {len(xyz)} points")
+    out = np.empty_like(xyz) if out is None else out
+    _kernel()(xyz, t, float(drift.t0), float(drift.step), np.ascontiguousarray(drift.coeffs, dtype=np.float64),
+              np.ascontiguousarray(M, dtype=np.float64), out)
+    return out
+
+
+# -- fitting ------------------------------------------------------------------------------------
+@dataclass
+class DriftEvidence:
+    """The linear system of the last Gauss-Newton step, kept for leave-one-out refits."""
+
+    normal: np.ndarray                       # A^T A of every row
+    rhs: np.ndarray                          # A^T b of every row
+    control_rows: list = field(default_factory=list)  # per control point: (A_k dense (3, P), b_k (3,))
+
+
+@dataclass
+class DriftFit:
+    """Result of :func:`fit_drift`: the model, the final linear system and per-iteration statistics."""
+
+    model: DriftModel
+    evidence: DriftEvidence
+    iterations: list
+
+
+def _rows_for(model: DriftModel, t, vectors, lever) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Jacobian entries of ``-(n . (delta d(t) + delta yaw(t) z x p))`` per row: (cols, values) for the 8
+    unknowns a row touches (2 knots x 4 components); ``vectors`` are the n (N,3), ``lever`` n . (z x p)."""
+    k, f = model.basis(t)
+    per = np.column_stack([vectors, lever])             # (N, 4): derivative wrt dx, dy, dz, dyaw
+    cols = np.concatenate([4 * k[:, None] + np.arange(4), 4 * (k + 1)[:, None] + np.arange(4)], axis=1)
+    vals = -np.concatenate([(1 - f)[:, None] * per, f[:, None] * per], axis=1)
+    return cols, vals, k
+
+
+def _z_cross(p: np.ndarray) -> np.ndarray:
+    return np.column_stack([-p[:, 1], p[:, 0], np.zeros(len(p))])
+
+
+def time_normals(xyz: np.ndarray, t: np.ndarray, k: int = 16, time_scale: float = 0.05) -> tuple[np.ndarray, np.ndarray]:
+    """Normals from neighbours seen at about the same time: PCA in (x, y, z, time_scale * t), so a
+    drifted second pass a few decimetres off does not tilt them. Returns (normals (N,3), planarity
+    (N,): smallest / middle eigenvalue, small on planes)."""
+    lifted = np.column_stack([xyz, time_scale * t])
+    tree = cKDTree(lifted)
+    normals = np.empty_like(xyz)
+    flatness = np.empty(len(xyz))
+    for start in range(0, len(xyz), 100_000):
+        _, idx = tree.query(lifted[start:start + 100_000], k=k, workers=-1)
+        nb = xyz[idx]
+        nb = nb - nb.mean(axis=1, keepdims=True)
+        vals, vecs = np.linalg.eigh(np.einsum("nki,nkj->nij", nb, nb))
+        normals[start:start + len(idx)] = vecs[:, :, 0]
+        flatness[start:start + len(idx)] = vals[:, 0] / np.maximum(vals[:, 1], 1e-12)
+    normals[normals[:, 2] < 0] *= -1
+    return normals, flatness
+
+
+def overlap_pairs(p: np.ndarray, t: np.ndarray, min_dt: float, radius: float, plan: bool, query=None, k: int = 10):
+    """For each point of ``query`` (indices; all by default), its nearest neighbour seen at least
+    ``min_dt`` seconds apart within ``radius`` (in plan when ``plan``: passes a few decimetres apart
+    in height still pair up). Returns (i, j) index arrays."""
+    q = p[:, :2] if plan else p
+    query = np.arange(len(p)) if query is None else np.asarray(query)
+    tree = cKDTree(q)
+    dist, idx = tree.query(q[query], k=k, distance_upper_bound=radius, workers=-1)
+    valid = np.isfinite(dist)
+    idx_safe = np.where(valid, idx, 0)
+    valid &= np.abs(t[idx_safe] - t[query, None]) >= min_dt
+    has = valid.any(axis=1)
+    first = np.argmax(valid, axis=1)
+    rows = np.flatnonzero(has)
+    return query[rows], idx_safe[rows, first[rows]]
+
+
+def fit_drift(xyz, t, corners, corner_t, targets, sigma_xy: float, sigma_z: float, knot_spacing: float,
+              smoothness: float, smoothness_xy: float | None = None, iterations: int = 6, min_dt: float = 5.0, radius: float = 0.1,
+              sigma_overlap: float = 0.01, lever: float = 10.0, max_pairs: int = 150_000, lift=None,
+              prior_xy: float = 0.1, prior_yaw: float = 0.005, max_flatness: float = 0.05, seed: int = 0) -> DriftFit:
+    """Fit the drift correction to control points, overlap between passes and smoothness.
+
+    Parameters
+    ----------
+    xyz, t : (N, 3), (N,)
+        A subsample of the scan (local, drifted) and its times.
+    corners, corner_t, targets : (K, 3), (K,), (K, 3)
+        Matched marking corners (local, drifted), the time each was seen, and their control points
+        mapped into the local frame by the coarse fit.
+    sigma_xy, sigma_z : float
+        GNSS errors (1 sigma) weighting the control points, m.
+    knot_spacing : float
+        Seconds between knots.
+    smoothness, smoothness_xy : float
+        Expected second difference of the height drift between knots (1 sigma), m; of the plan drift
+        (and of yaw, in m at ``lever``), ``smoothness`` where None.
+    iterations, min_dt, radius, sigma_overlap, lever, max_pairs, seed :
+        Gauss-Newton steps; pass separation (s); pairing radius (m); overlap point-to-plane sigma (m);
+        lever arm that converts yaw to metres (m); points that seek a partner per step; seed of that draw.
+    lift : (N,) array, optional
+        Height added to each point for pairing and normals only (colour as relief: paint, curb and
+        sidewalk edges become steps whose tilted normals hold the passes together in plan too).
+    max_flatness : float
+        Overlap pairs need a target neighbourhood this planar (smallest / middle eigenvalue).
+    prior_xy, prior_yaw : float
+        1-sigma prior of the plan drift (m) and the heading drift (rad) about the rigid fit: the
+        overlap of a flat road says little in plan, and the control points are few.
+
+    Returns
+    -------
+    DriftFit
+    """
+    t = np.asarray(t, dtype=np.float64)
+    model = DriftModel.zero(min(t.min(), corner_t.min() if len(corner_t) else t.min()),
+                            max(t.max(), corner_t.max() if len(corner_t) else t.max()), knot_spacing)
+    lifted_offset = np.zeros((len(xyz), 3))
+    if lift is not None:
+        lifted_offset[:, 2] = lift
+    normals, flatness = time_normals(xyz + lifted_offset, t)
+    rng = np.random.default_rng(seed)
+    cuts = np.geomspace(0.6, 0.04, max(iterations - 2, 1)).tolist() + [0.04, 0.04]
+    stats, evidence = [], None
+    for it in range(iterations):
+        cut = cuts[min(it, len(cuts) - 1)]
+        p = model.correct(xyz, t)
+        query = rng.choice(len(xyz), max_pairs, replace=False) if len(xyz) > max_pairs else None
+        i, j = overlap_pairs(p + lifted_offset, t, min_dt, radius, plan=cut > 0.1, query=query)
+        keep = flatness[j] < max_flatness  # the target neighbourhood must be a surface
+        i, j = i[keep], j[keep]
+        n = normals[j]
+        r = np.einsum("ij,ij->i", n, p[i] + lifted_offset[i] - p[j] - lifted_offset[j])
+        w = np.where(np.abs(r) < cut, 1 - (r / cut) ** 2, 0.0) / sigma_overlap  # sqrt of Tukey's weight, per row
+        used = w > 0
+        i, j, n, r, w = i[used], j[used], n[used], r[used], w[used]
+        evidence = _assemble(model, p, t, i, j, n, r, w, corners, corner_t, targets, sigma_xy, sigma_z,
+                             (smoothness, smoothness_xy or smoothness), lever, prior_xy, prior_yaw)
+        delta = np.linalg.solve(evidence.normal, evidence.rhs)
+        model.coeffs += delta.reshape(-1, 4)
+        stats.append({"iteration": it + 1, "cut_m": cut, "pairs": int(len(i)),
+                      "overlap_rms_m": float(np.sqrt(np.mean(r ** 2))) if len(r) else None,
+                      "plan_pairs": int(np.sum(np.abs(n[:, 2]) < 0.9)),
+                      "step_max_m": float(np.abs(delta.reshape(-1, 4)[:, :3]).max())})
+        logger.info("drift step %d: %d pairs, overlap rms %.4f m", it + 1, len(i), stats[-1]["overlap_rms_m"] or 0)
+    # the evidence at the solution (for leave-one-out): one more assembly, no step
+    p = model.correct(xyz, t)
+    r = np.einsum("ij,ij->i", n, p[i] + lifted_offset[i] - p[j] - lifted_offset[j])
+    evidence = _assemble(model, p, t, i, j, n, r, w, corners, corner_t, targets, sigma_xy, sigma_z,
+                         (smoothness, smoothness_xy or smoothness), lever, prior_xy, prior_yaw)
+    return DriftFit(model, evidence, stats)
+
+
+def _assemble(model, p, t, i, j, n, r, w, corners, corner_t, targets, sigma_xy, sigma_z, smoothness, lever,
+              prior_xy, prior_yaw) -> DriftEvidence:
+    """Normal equations of one Gauss-Newton step (unknowns: the increments of every coefficient)."""
+    P = model.coeffs.size
+    # overlap rows: n . (corr_i - corr_j), each end moving by -(delta d + delta yaw z x p); each row
+    # touches 16 unknowns, so A^T A is summed with bincount instead of a sparse product
+    ci, vi, _ = _rows_for(model, t[i], n, np.einsum("ij,ij->i", n, _z_cross(p[i])))
+    cj, vj, _ = _rows_for(model, t[j], n, np.einsum("ij,ij->i", n, _z_cross(p[j])))
+    cols = np.concatenate([ci, cj], axis=1)
+    vals = np.concatenate([vi, -vj], axis=1) * w[:, None]
+    normal = np.bincount((cols[:, :, None] * P + cols[:, None, :]).ravel(),
+                         weights=(vals[:, :, None] * vals[:, None, :]).ravel(), minlength=P * P).reshape(P, P)
+    rhs = np.bincount(cols.ravel(), weights=(vals * (-w * r)[:, None]).ravel(), minlength=P)
+    # control rows, one per axis
+    control_rows = []
+    pc = model.correct(corners, corner_t) if len(corners) else np.zeros((0, 3))
+    for k in range(len(corners)):
+        Ak = np.zeros((3, P))
+        bk = np.zeros(3)
+        for axis, sigma in enumerate((sigma_xy, sigma_xy, sigma_z)):
+            e = np.zeros((1, 3))
+            e[0, axis] = 1.0
+            c, v, _ = _rows_for(model, corner_t[k:k + 1], e, _z_cross(pc[k:k + 1]) @ e[0])
+            np.add.at(Ak[axis], c[0], v[0] / sigma)
+            bk[axis] = -(pc[k, axis] - targets[k, axis]) / sigma
+        control_rows.append((Ak, bk))
+        normal += Ak.T @ Ak
+        rhs += Ak.T @ bk
+    R = _regulariser(len(model.coeffs), smoothness, lever, prior_xy, prior_yaw)
+    normal += R
+    rhs -= R @ model.coeffs.ravel()
+    return DriftEvidence(normal, rhs, control_rows)
+
+
+def _regulariser(K: int, smoothness, lever, prior_xy, prior_yaw) -> np.ndarray:
+    """R^T R of the smoothness rows (second and, weakly, first differences of each component) and
+    of the priors about the rigid fit (plan and heading drift small, height free within 1 m)."""
+    P = 4 * K
+    smooth_z, smooth_xy = smoothness
+    scale = np.array([1.0, 1.0, 1.0, lever])
+    out = np.diag(np.tile([1 / prior_xy, 1 / prior_xy, 1.0, 1 / prior_yaw], K) ** 2)
+    for order, factor in ((2, 1.0), (1, 20.0)):
+        if K <= order:
+            continue
+        D = np.eye(K)
+        for _ in range(order):
+            D = D[1:] - D[:-1]
+        DtD = D.T @ D
+        for comp in range(4):
+            sigma = factor * (smooth_z if comp == 2 else smooth_xy)
+            out[comp::4, comp::4] += DtD * (scale[comp] / sigma) ** 2
+    return out
