@@ -88,3 +88,18 @@ def test_assign_gates():
 def test_baseline_tracks_the_crossing():
     recs = run_ab3dmot(_crossing())
     assert len({r.track_id for r in recs}) == 2
+
+
+def test_interpolate_fills_inner_gaps_only():
+    frames = []
+    for k in range(20):
+        seen = k not in (6, 7, 8) and k < 15  # a three-frame gap, then the car is gone
+        box = np.array([[2.0 + 0.5 * k, 0, 0.8, 0, 4, 1.8, 1.5]])
+        frames.append((k, box if seen else box[:0], ["Car"] if seen else [], [0.9] if seen else []))
+    recs = track_frames(frames, TrackerParams(min_hits=2, max_age=5, output_coast=0, interpolate=True))
+    assert [r.frame for r in recs] == list(range(15))  # the gap filled, nothing after the last detection
+    gap = {r.frame: r.box[0] for r in recs if r.frame in (6, 7, 8)}
+    np.testing.assert_allclose([gap[6], gap[7], gap[8]], [5.0, 5.5, 6.0], atol=0.1)
+    assert not any(r.detected for r in recs if r.frame in (6, 7, 8))
+    online = track_frames(frames, TrackerParams(min_hits=2, max_age=5, output_coast=2))
+    assert [r.frame for r in online] == [f for f in range(17) if f != 8]  # predictions: two frames into each gap

@@ -269,17 +269,18 @@ TUNING_GRID = {
     "birth_score": (0.3, 0.45, 0.55, 0.65),
     "f_jerk": (0.5, 2.0, 8.0, 32.0),
     "f_init_velocity": (3.0, 8.0, 15.0),
+    "interpolate": (False, True),
 }
 
 
 # the simulated flights' blinking boxes (see read_uav_truth) call for longer coasting than KITTI
 UAV_TUNING_GRID = {**TUNING_GRID, "max_age_tentative": (1, 2, 4, 8), "max_age": (3, 5, 8, 12, 16),
-                   "output_coast": (2, 5, 8, 12)}
+                   "output_coast": (0, 2, 5, 8, 12)}
 
 # where the KITTI tuning starts: the tracker's defaults before any tuning (the declared defaults
 # are now the result of tuning on all four sequences, so a re-run starts from the same place)
 TUNING_START = {"gate_car": 2.0, "gate_pedestrian": 1.0, "min_hits": 3, "max_age_tentative": 1, "max_age": 3,
-                "output_coast": 2, "birth_score": 0.5, "f_jerk": 4.0, "f_init_velocity": 8.0}
+                "output_coast": 2, "birth_score": 0.5, "f_jerk": 4.0, "f_init_velocity": 8.0, "interpolate": False}
 
 
 def split_params(config: dict):

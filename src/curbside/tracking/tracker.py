@@ -47,6 +47,8 @@ class TrackerParams:
     output_coast: int = field(default=2, metadata={"help": "coasted (predicted) frames still reported after a track's last detection", "range": (0, 1000), "strict_lower": False})
     birth_score: float = field(default=0.3, metadata={"help": "smallest detection score that starts a track (any score may update one)", "range": (0.0, 1.0), "strict_lower": False})
     backfill: bool = field(default=True, metadata={"help": "report a confirmed track's tentative frames too (offline tracking)"})
+    interpolate: bool = field(default=False, metadata={"help": "offline: a track's missed frames between two detections are reported, "
+                                                               "interpolated between them (else only output_coast predicted ones)"})
     frame_period: float = field(default=0.1, metadata={"help": "seconds between frames (KITTI and the UAV simulator: 10 Hz)", "range": (0, 100.0)})
 
     def __post_init__(self):
@@ -172,7 +174,10 @@ class Tracker:
             self.out_id[k] = self._next_id
             self._id_of_key[int(self.key[k])] = self._next_id
             self._next_id += 1
-        report = np.flatnonzero(matched | ((self.out_id >= 0) & (self.misses <= p.output_coast)))
+        if p.interpolate:  # every live track: which of its missed frames lie inside the track is known at the end
+            report = np.arange(len(self.x))
+        else:
+            report = np.flatnonzero(matched | ((self.out_id >= 0) & (self.misses <= p.output_coast)))
         det_score = np.full(len(self.x), np.nan)
         det_score[rows] = scores[cols]
         # a coasted box carries its track's mean detection score
@@ -182,14 +187,46 @@ class Tracker:
 
     @property
     def records(self) -> list[TrackRecord]:
-        """Reported boxes so far: confirmed tracks' frames (and, with ``backfill``, their tentative ones)."""
+        """Reported boxes so far: confirmed tracks' frames (and, with ``backfill``, their tentative
+        ones); with ``interpolate``, the missed frames inside each track too."""
         if not self._rows:
             return []
         frame, key, confirmed, detected, cls, box, vel, score = (np.concatenate(c) for c in zip(*self._rows))
         out_id = np.array([self._id_of_key.get(int(k), -1) for k in key], dtype=np.int64)
-        keep = confirmed | (self.params.backfill & (out_id >= 0) & detected)
+        p = self.params
+        if p.interpolate:
+            keep = self._interpolate(frame, key, confirmed, detected, box, vel, out_id)
+        else:
+            keep = confirmed | (p.backfill & (out_id >= 0) & detected)
         return [TrackRecord(int(frame[k]), int(out_id[k]), self._class_names[cls[k]], box[k].copy(), vel[k].copy(),
                             float(score[k]), bool(detected[k])) for k in np.flatnonzero(keep)]
+
+    def _interpolate(self, frame, key, confirmed, detected, box, vel, out_id) -> np.ndarray:
+        """Rows kept in ``interpolate`` mode; the boxes of missed frames inside a track are replaced
+        (in place) by linear interpolation between the detections around them."""
+        p = self.params
+        keep = np.zeros(len(frame), bool)
+        order = np.lexsort((frame, key))
+        bounds = np.flatnonzero(np.diff(key[order])) + 1
+        for idx in np.split(order, bounds):
+            if out_id[idx[0]] < 0:
+                continue
+            det = idx[detected[idx]]
+            last = frame[det].max()
+            shown = confirmed[idx] | p.backfill
+            inside = frame[idx] < last
+            trailing = ~detected[idx] & ~inside & confirmed[idx] & (frame[idx] - last <= p.output_coast)
+            keep[idx] = (detected[idx] & shown) | (~detected[idx] & inside & shown) | trailing
+            gaps = idx[~detected[idx] & inside]
+            if len(gaps):
+                after = np.searchsorted(frame[det], frame[gaps])
+                a, b = det[after - 1], det[after]
+                w = ((frame[gaps] - frame[a]) / (frame[b] - frame[a]))[:, None]
+                turn = (box[b, 3] - box[a, 3] + np.pi) % (2 * np.pi) - np.pi
+                box[gaps] = box[a] + w * (box[b] - box[a])
+                box[gaps, 3] = (box[a, 3] + w[:, 0] * turn + np.pi) % (2 * np.pi) - np.pi
+                vel[gaps] = vel[a] + w * (vel[b] - vel[a])
+        return keep
 
     def _delete(self) -> None:
         p = self.params
