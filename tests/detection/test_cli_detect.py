@@ -67,3 +67,16 @@ def test_weights_from_another_version_are_refused(tmp_path, capsys):
     err = capsys.readouterr().err.strip()
     assert "0.0.1" in err and len(err.splitlines()) == 1
     assert not (tmp_path / "out").exists()
+
+
+def test_detect_on_the_kitti_object_layout(tmp_path):
+    from tests.conftest import shared_file
+
+    calib_path = shared_file("kitti_object/training/calib/000000.txt")
+    assert main(["detect", str(calib_path.parent.parent), str(tmp_path / "out")]) == 0
+    calib = read_calib(calib_path)
+    boxes, labels, _ = read_seed_boxes(tmp_path / "out" / "boxes" / "000000.txt")
+    kitti, kitti_labels, _ = read_kitti_label(tmp_path / "out" / "label_2" / "000000.txt", calib)
+    # KITTI's own calibration (not axis-aligned): label_2 maps back onto the sensor-frame boxes
+    assert kitti_labels == labels
+    assert np.allclose(kitti[:, :3], boxes[:, :3], atol=0.02)
