@@ -5,7 +5,15 @@ The CLI catches CurbsideError, prints its one-line message and exits with code 2
 
 
 class CurbsideError(Exception):
-    """Base class: the message names the problem and, where possible, the fix."""
+    """Base class: the message names the problem and, where possible, the fix.
+
+    The message is one line: a library's multi-line reason quoted in it (a ROS bag reader's) is
+    joined, so the command line's error stays one line."""
+
+    def __init__(self, *args):
+        if len(args) == 1 and isinstance(args[0], str) and ("\n" in args[0] or "\r" in args[0]):
+            args = (" ".join(args[0].split()),)
+        super().__init__(*args)
 
 
 class InputFileError(CurbsideError):

@@ -82,6 +82,17 @@ def _interrupted_exit(command: str) -> int:
 
 
 def main(argv: list[str] | None = None) -> int:
+    previous = _install_signal_handlers()  # first: building the parser imports every command
+    try:
+        return _main(argv)
+    except KeyboardInterrupt:  # stopped while the parser was built, before any command ran
+        print("curbside: interrupted", file=sys.stderr)
+        return 128 + int(_STOPPED_BY[0] if _STOPPED_BY else 2)
+    finally:
+        _restore_signal_handlers(previous)  # main() called in-process (tests) hands the signals back
+
+
+def _main(argv: list[str] | None) -> int:
     parser = build_parser()
     try:
         args = parser.parse_args(argv)
@@ -96,11 +107,7 @@ def main(argv: list[str] | None = None) -> int:
     if not getattr(args, "run", None):
         parser.print_help()
         return 0
-    previous = _install_signal_handlers()
-    try:
-        return _run(args)
-    finally:
-        _restore_signal_handlers(previous)  # main() called in-process (tests) hands the signals back
+    return _run(args)
 
 
 def _run(args) -> int:

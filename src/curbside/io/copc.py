@@ -97,10 +97,16 @@ def _not_copc(path, exc) -> FormatError:
 def _open_reader(path):
     import laspy
 
+    from .las import check_header
+
+    check_header(Path(path), whole=False)  # a VLR count or offsets no file could hold
     try:
         reader = laspy.CopcReader.open(str(path))
-    except (laspy.errors.LaspyException, ValueError, OSError, RuntimeError, struct.error, EOFError, IndexError) as exc:
+    except (laspy.errors.LaspyException, ValueError, OSError, RuntimeError, struct.error, EOFError, IndexError,
+            OverflowError) as exc:
         raise _not_copc(path, exc) from None
+    except MemoryError:  # a corrupt hierarchy size asks laspy for terabytes
+        raise FormatError(f"{path}: its COPC records ask for more memory than there is; the file is corrupt") from None
     info = reader.copc_info
     size = os.path.getsize(path)
     if info.hierarchy_root_offset + info.hierarchy_root_size > size or info.hierarchy_root_size % _ENTRY.size:
@@ -222,6 +228,16 @@ class _Cube:
                 half = float(np.nextafter(half, np.inf))
                 continue
             return cube
+        # Rounding of centre +- half can stay a few ulps short for ever (bounds far from 0 with a
+        # small extent): widen by doubling steps instead, from one part in 1e15 of the coordinates.
+        step = float(np.abs(np.concatenate([mins, maxs])).max()) * 1e-15 or 1e-15
+        for _ in range(200):
+            cube = _Cube(center, half)
+            if (cube.mins <= mins).all() and (cube.maxs >= maxs).all():
+                return cube
+            center = np.where(cube.mins > mins, center - step, center)
+            half += step
+            step *= 2
         raise DataError(f"cannot fit an octree cube around bounds {mins.tolist()} .. {maxs.tolist()}")
 
     def contains_all(self, p: np.ndarray) -> bool:

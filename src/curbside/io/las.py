@@ -7,6 +7,7 @@ and adds the LAS 1.4 classification lookup naming those codes.
 """
 from __future__ import annotations
 
+import os
 import struct
 from pathlib import Path
 
@@ -102,15 +103,78 @@ def record_to_cloud(points, header, path, keep_empty: bool = False) -> Cloud:
     return Cloud(xyz, cols, crs=_crs_of(header), meta=_header_meta(header, path))
 
 
+def check_header(path: Path, whole: bool = True) -> None:
+    """Check the public header block against the file before laspy trusts it: a VLR count no file
+    could hold made laspy loop for ever, and a huge point count made it ask for terabytes.
+    ``whole``: the points will be read at once, so their memory is checked against the limit."""
+    size = os.path.getsize(path)
+    with open(path, "rb") as fh:
+        head = fh.read(375)
+    if len(head) < 227 or head[:4] != b"LASF":
+        return  # not LAS at all: laspy's own error says so
+    minor = head[25]
+    header_size, offset, n_vlrs = struct.unpack_from("<HII", head, 94)
+    point_format, record_length, legacy_count = head[104], *struct.unpack_from("<HI", head, 105)
+    count = struct.unpack_from("<Q", head, 247)[0] if minor >= 4 and len(head) >= 255 else 0
+    count = count or legacy_count
+    if not 227 <= header_size <= offset <= size:
+        raise FormatError(f"{path}: header size {header_size} and point offset {offset} do not fit a file of {size} "
+                          "bytes; the file is truncated or corrupt")
+    if n_vlrs * 54 > offset - header_size:  # a VLR header alone is 54 bytes
+        raise FormatError(f"{path}: header says {n_vlrs} VLRs but only {offset - header_size} bytes lie before the "
+                          "points; the file is corrupt")
+    if minor >= 4 and len(head) >= 247:
+        first_evlr, n_evlrs = struct.unpack_from("<QI", head, 235)
+        if n_evlrs and (first_evlr > size or n_evlrs * 60 > size - first_evlr):  # an EVLR header is 60 bytes
+            raise FormatError(f"{path}: header says {n_evlrs} extended VLRs from byte {first_evlr}, more than a file "
+                              f"of {size} bytes holds; the file is truncated or corrupt")
+    compressed = bool(point_format & 0xC0)
+    if compressed:
+        _check_chunk_table(path, offset, size, count)
+    if not compressed and count * record_length > size - offset:
+        raise FormatError(f"{path}: header says {count} points but the file holds room for "
+                          f"{(size - offset) // max(record_length, 1)}; the file is truncated")
+    if whole:
+        from ..params import check_memory
+
+        # the records and the Cloud's columns made from them (coordinates as float64 and the rest)
+        check_memory(count * (record_length + 64.0), f"reading {path.name}: {count} points",
+                     "stream it instead (curbside convert streams LAS/LAZ/COPC), or the header's point count is corrupt")
+
+
+def _check_chunk_table(path: Path, offset: int, size: int, count: int) -> None:
+    """A LAZ file's chunk table (where the point data begin) must lie inside the file and count no
+    more chunks than points: lazrs allocates what it says, and a failed allocation in its Rust
+    code aborts the whole process instead of raising."""
+    with open(path, "rb") as fh:
+        fh.seek(offset)
+        raw = fh.read(8)
+        if len(raw) < 8:
+            raise FormatError(f"{path}: the compressed points end before their chunk table offset; the file is truncated")
+        (table,) = struct.unpack("<q", raw)
+        if table == -1:
+            return  # written by a streaming writer that did not go back: lazrs scans the chunks itself
+        if not offset + 8 <= table <= size - 8:
+            raise FormatError(f"{path}: LAZ chunk table offset {table} lies outside the file ({size} bytes); "
+                              "the file is truncated or corrupt")
+        fh.seek(table)
+        version, chunks = struct.unpack("<II", fh.read(8))
+    if version != 0 or chunks > max(count, 1) or chunks > size:
+        raise FormatError(f"{path}: LAZ chunk table says {chunks} chunks for {count} points; the file is corrupt")
+
+
 def read_las(path: Path, bounds=None) -> Cloud:
     import laspy
 
+    check_header(path)
     try:
         with laspy.open(path) as reader:
             las = reader.read()
             header = reader.header
-    except (laspy.errors.LaspyException, ValueError, OSError, RuntimeError, struct.error, EOFError) as exc:
+    except (laspy.errors.LaspyException, ValueError, OSError, RuntimeError, struct.error, EOFError, OverflowError) as exc:
         raise _wrap(path, exc) from None
+    except MemoryError:
+        raise FormatError(f"{path}: its header asks for more memory than there is; the file is corrupt") from None
     if len(las.points) != header.point_count:
         raise FormatError(f"{path}: header says {header.point_count} points but only {len(las.points)} could be read; the file is truncated")
     return record_to_cloud(las.points, header, path)
@@ -119,17 +183,20 @@ def read_las(path: Path, bounds=None) -> Cloud:
 def iter_las_chunks(path: Path, n_points: int):
     import laspy
 
+    check_header(path, whole=False)
     try:
         reader = laspy.open(path)
-    except (laspy.errors.LaspyException, ValueError, OSError, struct.error) as exc:
+    except (laspy.errors.LaspyException, ValueError, OSError, struct.error, OverflowError) as exc:
         raise _wrap(path, exc) from None
+    except MemoryError:
+        raise FormatError(f"{path}: its header asks for more memory than there is; the file is corrupt") from None
     with reader:
         seen = 0
         try:
             for chunk in reader.chunk_iterator(n_points):
                 seen += len(chunk)
                 yield record_to_cloud(chunk, reader.header, path, keep_empty=True)
-        except (laspy.errors.LaspyException, ValueError, OSError, RuntimeError, struct.error) as exc:
+        except (laspy.errors.LaspyException, ValueError, OSError, RuntimeError, struct.error, OverflowError) as exc:
             raise _wrap(path, exc) from None
         if seen != reader.header.point_count:
             raise FormatError(f"{path}: header says {reader.header.point_count} points but only {seen} could be read; the file is truncated")

@@ -56,7 +56,11 @@ def _field_dtypes(header: dict, path: Path) -> list[tuple[str, str, int]]:
         code = {"F": "f", "I": "i", "U": "u"}.get(typ.upper())
         if code is None or size not in ("1", "2", "4", "8") or (code == "f" and size not in ("4", "8")):
             raise FormatError(f"{path}: PCD field {name!r} has unsupported TYPE {typ} SIZE {size}")
-        out.append((name, f"<{code}{size}", int(count)))
+        try:
+            n = int(count)
+        except ValueError:
+            raise FormatError(f"{path}: PCD field {name!r} has COUNT {count[:20]!r}, not a whole number; the header is corrupt") from None
+        out.append((name, f"<{code}{size}", n))
     return out
 
 
@@ -138,7 +142,11 @@ def read_pcd(path: Path) -> Cloud:
         else:
             columns[name] = values
     types = {name: code for name, code, _ in fields}
-    viewpoint = [float(v) for v in header.get("VIEWPOINT", [0, 0, 0, 1, 0, 0, 0])]
+    try:
+        viewpoint = [float(v) for v in header.get("VIEWPOINT", [0, 0, 0, 1, 0, 0, 0])]
+    except ValueError:
+        raise FormatError(f"{path}: VIEWPOINT {' '.join(map(str, header['VIEWPOINT']))[:40]!r} is not seven numbers; "
+                          "the header is corrupt") from None
     meta = {"source": str(path), "pcd_types": types, "pcd_width": width, "pcd_height": height, "pcd_viewpoint": viewpoint,
             "pcd_data": mode}
     cloud = fields_to_cloud(columns, path, meta)

@@ -88,7 +88,10 @@ def read_ply(path: Path) -> Cloud:
         if lists:
             raise FormatError(f"{path}: vertex list properties ({', '.join(lists)}) are not supported")
         order = "<" if fmt != "binary_big_endian" else ">"
-        dtype = np.dtype([(n, order + t) for n, t in vertex.properties])
+        try:
+            dtype = np.dtype([(n, order + t) for n, t in vertex.properties])
+        except (ValueError, TypeError) as exc:  # a property named twice, a name numpy refuses
+            raise FormatError(f"{path}: PLY vertex properties are not a valid record ({exc}); the header is corrupt") from None
         if fmt == "ascii":
             data = _read_ascii_vertices(fh, vertex, dtype, path)
         else:

@@ -11,6 +11,7 @@ A ROS 2 storage file is opened with its folder when the folder holds metadata.ya
 from __future__ import annotations
 
 import sqlite3
+import struct
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -42,7 +43,10 @@ def _open(path: Path):
     from rosbags.typesys import Stores, get_typestore
 
     paths = _bag_paths(path)
-    errors = (AnyReaderError, sqlite3.DatabaseError, OSError, ValueError, KeyError, EOFError)
+    # a corrupt bag reaches rosbags' deserialisers, which fail with whatever their parsing hits
+    # (an assert, an index or struct error on short bytes, an overflow on a huge length)
+    errors = (AnyReaderError, sqlite3.DatabaseError, OSError, ValueError, KeyError, EOFError, AssertionError,
+              IndexError, struct.error, TypeError, OverflowError)
     try:
         from rosbags.rosbag1 import ReaderError as Reader1Error
         from rosbags.rosbag2 import ReaderError as Reader2Error
