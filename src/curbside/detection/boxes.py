@@ -88,99 +88,12 @@ def points_in_boxes(points, boxes, margin: float = 0.0) -> np.ndarray:
 
 
 # -- exact rotated IoU ------------------------------------------------------------------------
-def _numba():
-    from numba import njit
-
-    return njit
-
-
-_KERNELS = {}
-
-
 def _kernels():
-    """Compile the clipping kernels on first use (keeps ``import curbside.detection`` light)."""
-    if _KERNELS:
-        return _KERNELS
-    njit = _numba()
+    """The numba clipping kernels (:mod:`._iou_kernels`), imported on first use: ``import curbside.detection``
+    stays light, and module-level kernels are cached on disk by numba."""
+    from . import _iou_kernels
 
-    @njit(cache=True)
-    def poly_area(px, py, n):
-        a = 0.0
-        for i in range(n):
-            j = (i + 1) % n
-            a += px[i] * py[j] - px[j] * py[i]
-        return 0.5 * abs(a)
-
-    @njit(cache=True)
-    def clip_area(ca, cb):
-        """Area of the intersection of two convex counter-clockwise quads (4, 2)."""
-        # up to 8 vertices after four clips; 16 leaves room
-        px = np.empty(16)
-        py = np.empty(16)
-        qx = np.empty(16)
-        qy = np.empty(16)
-        n = 4
-        for i in range(4):
-            px[i] = ca[i, 0]
-            py[i] = ca[i, 1]
-        for e in range(4):
-            ax, ay = cb[e, 0], cb[e, 1]
-            bx, by = cb[(e + 1) % 4, 0], cb[(e + 1) % 4, 1]
-            ex, ey = bx - ax, by - ay
-            m = 0
-            for i in range(n):
-                j = (i + 1) % n
-                si = ex * (py[i] - ay) - ey * (px[i] - ax)  # >= 0: inside (left of a ccw edge)
-                sj = ex * (py[j] - ay) - ey * (px[j] - ax)
-                if si >= 0:
-                    qx[m] = px[i]
-                    qy[m] = py[i]
-                    m += 1
-                if (si >= 0) != (sj >= 0):
-                    t = si / (si - sj)
-                    qx[m] = px[i] + t * (px[j] - px[i])
-                    qy[m] = py[i] + t * (py[j] - py[i])
-                    m += 1
-            n = m
-            for i in range(n):
-                px[i] = qx[i]
-                py[i] = qy[i]
-            if n < 3:
-                return 0.0
-        return poly_area(px, py, n)
-
-    @njit(cache=True)
-    def pairwise(ca, cb, za, zb, area_a, area_b, va, vb, rad_a, rad_b, xya, xyb, mode):
-        """mode 0: BEV IoU, 1: 3D IoU, 2: BEV intersection area, 3: 3D intersection volume."""
-        na, nb = ca.shape[0], cb.shape[0]
-        out = np.zeros((na, nb))
-        for i in range(na):
-            for j in range(nb):
-                dx = xya[i, 0] - xyb[j, 0]
-                dy = xya[i, 1] - xyb[j, 1]
-                r = rad_a[i] + rad_b[j]
-                if dx * dx + dy * dy >= r * r:
-                    continue
-                dz = min(za[i, 1], zb[j, 1]) - max(za[i, 0], zb[j, 0])
-                if mode % 2 == 1 and dz <= 0:
-                    continue
-                area = clip_area(ca[i], cb[j])
-                if area <= 0:
-                    continue
-                if mode == 2:
-                    out[i, j] = area
-                elif mode == 0:
-                    out[i, j] = area / (area_a[i] + area_b[j] - area)
-                else:
-                    inter = area * dz
-                    if mode == 3:
-                        out[i, j] = inter
-                    else:
-                        out[i, j] = inter / (va[i] + vb[j] - inter)
-        return out
-
-    _KERNELS.update(pairwise=pairwise, clip_area=clip_area)
-    return _KERNELS
+    return _iou_kernels
 
 
 def _pairwise(a, b, mode: int) -> np.ndarray:
@@ -197,7 +110,7 @@ def _pairwise(a, b, mode: int) -> np.ndarray:
 
     ca, za, aa, va, ra, xa = parts(a)
     cb, zb, ab, vb, rb, xb = parts(b)
-    return k["pairwise"](ca, cb, za, zb, aa, ab, va, vb, ra, rb, xa, xb, mode)
+    return k.pairwise(ca, cb, za, zb, aa, ab, va, vb, ra, rb, xa, xb, mode)
 
 
 def iou_bev(a, b) -> np.ndarray:
