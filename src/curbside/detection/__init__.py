@@ -7,8 +7,8 @@
 Boxes are (N, 7) float64 ``x y z length width height yaw`` in the sensor frame (:mod:`boxes`).
 Modules: :mod:`boxes` (convention, text formats, exact IoU, NMS), :mod:`augment` (the paper's
 scaling / translation / rotation), :mod:`base` (the detector interface), :mod:`baseline`
-(training-free), :mod:`dataset` (the simulated UAV data set), :mod:`learned` (PV-RCNN- and
-PointRCNN-style PyTorch detectors). Names are imported lazily (no numba / torch on import).
+(training-free), :mod:`frames` (frames folders in, label_2 / paper boxes out), :mod:`dataset`
+(the simulated UAV data set), :mod:`learned` (PV-RCNN- and PointRCNN-style PyTorch detectors). Names are imported lazily (no numba / torch on import).
 """
 from __future__ import annotations
 
@@ -21,6 +21,8 @@ _EXPORTS = {
     "AugmentParams": "augment", "augment_frame": "augment",
     "Detections": "base", "Detector": "base", "get_detector": "base", "check_points": "base", "MODELS": "base",
     "BaselineDetector": "baseline", "BaselineParams": "baseline",
+    "find_frames": "frames", "read_points": "frames", "detect_frames": "frames", "write_frame": "frames",
+    "load_index": "dataset", "load_frame": "dataset", "build_dataset": "dataset", "DatasetParams": "dataset",
 }
 __all__ = list(_EXPORTS)
 
