@@ -1,0 +1,37 @@
+"""Determinism: the same input and seed give byte-identical outputs across runs and across worker
+counts (convert, ground, roads on a folder with poses, objects, simulate)."""
+from __future__ import annotations
+
+from .conftest import digest, run_cli
+
+
+def _drop_volatile(files: dict[str, str]) -> dict[str, str]:
+    return {k: v for k, v in files.items() if not k.startswith(".")}
+
+
+def test_roads_ride_same_across_runs_and_workers(capsys, ride, ride_out, tmp_path):
+    """One worker (the session's ride_out), two workers, and one worker again: byte-identical folders."""
+    outs = {}
+    for name, workers in (("two", "2"), ("one", "1")):
+        code, _, err = run_cli(capsys, "roads", ride / "velodyne", tmp_path / name, "--poses", ride / "poses.csv",
+                               "--workers", workers)
+        assert code == 0, err
+        outs[name] = _drop_volatile(digest(tmp_path / name))
+    reference = _drop_volatile(digest(ride_out))
+    assert outs["two"] == reference and outs["one"] == reference
+
+
+def test_convert_ground_objects_simulate_same_across_runs(capsys, inputs, tmp_path):
+    runs = []
+    for k in range(2):
+        out = tmp_path / f"run{k}"
+        for argv in (["convert", inputs / "tile.laz", out / "c.copc.laz"],
+                     ["ground", inputs / "tile.laz", out / "g.laz", "--dtm", out / "g.asc"],
+                     ["ground", inputs / "tile.laz", out / "p.laz", "--method", "plane", "--plane-seed", "7"],
+                     ["objects", inputs / "tile.laz", out / "objects"],
+                     ["simulate", "ride", "--frames", "2", "--seed", "4", "--out", out / "sim"]):
+            code, _, err = run_cli(capsys, *argv)
+            assert code == 0, err
+        runs.append(_drop_volatile(digest(out)))
+    assert runs[0] == runs[1]
+    assert len(runs[0]) >= 8
