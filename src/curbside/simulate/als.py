@@ -144,8 +144,10 @@ class ALSSurvey:
 
 
 # Memory of one simulated point while the survey is built and written: its columns (about 55
-# bytes), the concatenation of the strips and the LAS record buffer; measured on a 200 m street.
-BYTES_PER_POINT = 200
+# bytes), the strips and their concatenation, the LAS record buffer. A 5.8 km survey held 15.8 GB
+# at 90 M points (175 bytes a point) before it was done; the estimate below undercounts a curving
+# street's points by up to 2x, hence the margin.
+BYTES_PER_POINT = 300
 BYTES_PER_PULSE = 150  # one flight line's pulse arrays (times, mirror phase, angles, rays) at once
 RETURNS_PER_PULSE = 1.25  # last returns below vegetation (canopy_pass of the crowns' pulses)
 
