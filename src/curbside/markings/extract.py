@@ -3,9 +3,9 @@ extracted and, using Canny edge detection, boundaries can be drawn ... corners .
 Douglas-Peucker method ... a marking can have only one centroid and four corner points").
 
 White is judged against the local background, not by a fixed colour: a pixel is white where its
-brightness (HSV value) is at least ``min_contrast`` times the local background brightness (a grey
-morphological opening over ``background_window``, wider than any marking, so the background is the
-road beside it) and its saturation is low.  A shadow or a change of light multiplies paint and road
+brightness (HSV value) is at least ``min_contrast`` times the local background brightness (the darker of a
+grey morphological opening over ``background_window``, wider than any marking, and a median over
+half of it, which follows shadow edges; see :func:`_background`) and its saturation is low.  A shadow or a change of light multiplies paint and road
 alike, so the ratio holds in the shade.  Each white blob gives one candidate: its best-fit
 rectangle (from the blob's moments, see :func:`_rect`), its Douglas-Peucker vertex count, its
 rectangularity (intersection over union of blob and rectangle) and its edge support (the share of the rectangle's
@@ -69,7 +69,16 @@ def _background(bright: np.ndarray, valid: np.ndarray, window_px: int) -> np.nda
     med = float(np.median(bright[valid])) if valid.any() else 0.0
     filled = np.where(filled > 0, filled, med).astype(np.float32)
     kernel = cv2.getStructuringElement(cv2.MORPH_RECT, (window_px, window_px))
-    return cv2.morphologyEx(filled, cv2.MORPH_OPEN, kernel, borderType=cv2.BORDER_REPLICATE)
+    opened = cv2.morphologyEx(filled, cv2.MORPH_OPEN, kernel, borderType=cv2.BORDER_REPLICATE)
+    # The opening takes the brightest window that fits under a pixel: where a shadow edge runs beside a
+    # marking, that window lies in the sunlit road and the shaded paint looks dull against it.  A
+    # median over half the window follows the shadow (paint covers well under half of it), so the
+    # darker of the two is the road's brightness under the same light.
+    half = max(3, (window_px // 2) | 1)
+    top = float(filled.max()) if filled.size else 1.0
+    scale = 255.0 / top if top > 0 else 1.0
+    median = cv2.medianBlur(np.clip(filled * scale, 0, 255).astype(np.uint8), half).astype(np.float32) / scale
+    return np.minimum(opened, np.maximum(median, 0.5 / scale))
 
 
 def _clean_mask(white: np.ndarray, close_px: int) -> np.ndarray:
@@ -242,6 +251,54 @@ def find_candidates(mask: np.ndarray, ratio: np.ndarray, covered: np.ndarray, ra
                              len(part) * res ** 2, rectangularity, vertices, 0.0,
                              bool(unscanned[part[:, 1], part[:, 0]].any()) if long_line else truncated, part,
                              long_line)
-            cand.edge_support = _edge_support(edges, raster.to_pixel(cand.corners_xy()))
             out.append(cand)
+    out = merge_fragments(out, raster, p)
+    for cand in out:
+        cand.edge_support = _edge_support(edges, raster.to_pixel(cand.corners_xy()))
     return out
+
+
+def _fragments_of_one_line(a: Candidate, b: Candidate, p: MarkingParams) -> bool:
+    """Two thin pieces in line, end to end within ``max_gap``: one marking that a shadow sliver,
+    worn paint or an occlusion cut in two."""
+    max_gap, max_width = 0.35, 0.35
+    if a.piece_of_long_line or b.piece_of_long_line or max(a.width, b.width) > max_width:
+        return False
+    if abs(a.width - b.width) > p.width_tolerance:
+        return False
+    if b.length > a.length:
+        a, b = b, a  # the longer piece gives the line; a short piece's own heading is unreliable
+    dh = abs((b.heading - a.heading + np.pi / 2) % np.pi - np.pi / 2)
+    if b.length >= 1.0 and dh > np.radians(3.0):
+        return False
+    u = np.array([np.cos(a.heading), np.sin(a.heading)])
+    d = b.centre - a.centre
+    across = abs(float(d @ np.array([-u[1], u[0]])))
+    gap = abs(float(d @ u)) - (a.length + b.length) / 2
+    return across <= 0.5 * max(a.width, b.width) and -0.05 <= gap <= max_gap
+
+
+def merge_fragments(cands: list[Candidate], raster: TopDownRaster, p: MarkingParams) -> list[Candidate]:
+    """Join thin pieces in line (see :func:`_fragments_of_one_line`) into one candidate, refitted."""
+    res = raster.resolution
+    cands = list(cands)
+    merged = True
+    while merged:
+        merged = False
+        for i in range(len(cands)):
+            for j in range(i + 1, len(cands)):
+                a, b = cands[i], cands[j]
+                if not _fragments_of_one_line(a, b, p):
+                    continue
+                pix = np.vstack([a.pixels, b.pixels])
+                centre_px, l_px, w_px, heading, _ = _rect(pix)
+                # the pieces with their gap: the rectangle's rectangularity is that of the pieces
+                rect = (a.rectangularity * a.area + b.rectangularity * b.area) / (a.area + b.area)
+                cands[i] = Candidate(raster.to_xy([centre_px[0]], [centre_px[1]])[0], l_px * res, w_px * res, heading,
+                                     a.area + b.area, rect, a.vertices + b.vertices, 0.0, a.truncated or b.truncated, pix)
+                del cands[j]
+                merged = True
+                break
+            if merged:
+                break
+    return cands

@@ -90,21 +90,35 @@ def _conflicts(a: Candidate, b: Candidate, std, p) -> bool:
     return parallel and abs(across) < p.lane_separation and abs(along) < 2 * std.period
 
 
-def validate_dashes(dashes: list[Candidate], std: MarkingStandard, p: MarkingParams):
-    """Per dash: (accepted, reason), and the dash lines (lists of indices) that were accepted."""
+def validate_dashes(dashes: list[Candidate], std: MarkingStandard, p: MarkingParams, empty_neighbours=None):
+    """Per dash: (accepted, reason), and the dash lines (lists of indices) whose dashes were accepted.
+
+    In a conflict (a dash beside another line, off its pattern) the dash of the longer line wins;
+    between lines of equal length, the one whose pattern is contradicted less by the scan wins:
+    ``empty_neighbours(i)`` counts the places one period before and after dash ``i`` that the scan
+    covers and where no dash was found.  A tie rejects both.
+    """
     groups = _lines(dashes, std, p)
     group_of = {i: g for g in groups for i in g}
+
+    def penalty(group):
+        return sum(empty_neighbours(i) for i in group) if empty_neighbours else 0
+
     verdict = [(True, "")] * len(dashes)
     for i, a in enumerate(dashes):
         for j, b in enumerate(dashes):
             if i == j or group_of[i] is group_of[j]:
                 continue
             if _conflicts(b, a, std, p) or _conflicts(a, b, std, p):
-                size_i, size_j = len(group_of[i]), len(group_of[j])
-                if size_j > size_i:
+                gi, gj = group_of[i], group_of[j]
+                if len(gj) > len(gi):
                     verdict[i] = (False, "off the pattern of the dash line beside it")
-                elif size_j == size_i:
-                    verdict[i] = (False, "ambiguous: another dash off its pattern lies beside it")
+                elif len(gj) == len(gi):
+                    pi, pj = penalty(gi), penalty(gj)
+                    if pi > pj:
+                        verdict[i] = (False, "off the pattern: the scan shows no dash where its pattern needs one")
+                    elif pi == pj:
+                        verdict[i] = (False, "ambiguous: another dash off its pattern lies beside it")
     accepted_lines = [g for g in groups if all(verdict[i][0] for i in g)]
     return verdict, accepted_lines
 

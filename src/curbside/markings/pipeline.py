@@ -36,6 +36,21 @@ def pick_source(cloud, wanted: str = "auto") -> str:
     raise DataError(f"cloud has no rgb or intensity column: {NEEDS}; got columns {', '.join(names) or 'none'}")
 
 
+def surface_params(cloud, source: str):
+    """Road-surface parameters for the source: the phone defaults for RGB; for intensity (airborne or
+    mobile laser scanning, georeferenced, no IMU drift between passes to separate) plan cells only,
+    large enough to hold about 150 points at the cloud's density."""
+    from ..clean import RoadSurfaceParams
+    from .intensity import point_spacing
+
+    if source == "rgb":
+        return RoadSurfaceParams()
+    spacing = point_spacing(cloud.xyz[:, :2])
+    # airborne heights scatter by some centimetres (AHN: 5 cm): a wider band than the phone's
+    return RoadSurfaceParams(time_slice=0.0, cell_size=float(np.clip(spacing * np.sqrt(150.0), 1.0, 10.0)),
+                             distance_threshold=0.10, max_height_above_low=0.2)
+
+
 def _heights(raster: TopDownRaster, pix: np.ndarray, xy: np.ndarray) -> np.ndarray:
     """z at plan points ``xy`` from a plane fitted to the raster heights of pixels ``pix``."""
     z = raster.height[pix[:, 1], pix[:, 0]]
@@ -90,13 +105,43 @@ def _missing_markings(lines, raster, covered, accepted_dashes, std, p, source) -
     return out
 
 
+def _empty_neighbours(dashes, cands, raster, covered, std, p):
+    """A function of dash index: how many of the two places one period before and after it the
+    scan covers with no white candidate on them (evidence against its pattern)."""
+
+    memo: dict[int, int] = {}
+
+    def count(i):
+        if i in memo:
+            return memo[i]
+        d = dashes[i]
+        u = np.array([np.cos(d.heading), np.sin(d.heading)])
+        n = 0
+        for sign in (-1.0, 1.0):
+            centre = d.centre + sign * std.period * u
+            px, inside = _rect_pixels(raster, centre, d.heading, std.dash_length, std.line_width)
+            share = float(covered[px[inside, 1], px[inside, 0]].sum()) / max(len(px), 1)
+            if share >= p.min_coverage and not any(np.hypot(*(c.centre - centre)) < std.dash_length for c in cands):
+                n += 1
+        memo[i] = n
+        return n
+
+    return count
+
+
 def classify_candidates(cands: list[Candidate], raster, covered, p: MarkingParams, source: str) -> list[Marking]:
     """Shape and pattern checks over all candidates; the missing dashes appended."""
     std = p.pattern
     kinds = [pattern.shape_class(c, std, p) for c in cands]
     dash_idx = [i for i, (k, r) in enumerate(kinds) if k == "dash" and not r]
     zebra_idx = [i for i, (k, _) in enumerate(kinds) if k == "zebra"]
-    verdict, lines = pattern.validate_dashes([cands[i] for i in dash_idx], std, p)
+    dashes = [cands[i] for i in dash_idx]
+    empty = _empty_neighbours(dashes, cands, raster, covered, std, p)
+    verdict, lines = pattern.validate_dashes(dashes, std, p, empty)
+    for g in [g for g in lines if len(g) == 1 and empty(g[0]) > 0]:
+        # a dash without a partner where the scan covers a place its pattern needs one, and shows none
+        verdict[g[0]] = (False, "no dash one period away, where the scan covers the road")
+        lines.remove(g)
     zebra_ok = pattern.zebra_rows([cands[i] for i in zebra_idx], std, p)
     status = {}
     for k, i in enumerate(dash_idx):
@@ -127,7 +172,7 @@ def extract_markings(cloud, params: MarkingParams | None = None) -> MarkingResul
     if p.road_surface:
         from ..clean import road_surface
 
-        mask = road_surface(cloud)
+        mask = road_surface(cloud, surface_params(cloud, source))
         timings["road_surface"] = time.perf_counter() - t0
     if source == "intensity":
         from .intensity import intensity_candidates
