@@ -101,5 +101,5 @@ def test_interpolate_fills_inner_gaps_only():
     gap = {r.frame: r.box[0] for r in recs if r.frame in (6, 7, 8)}
     np.testing.assert_allclose([gap[6], gap[7], gap[8]], [5.0, 5.5, 6.0], atol=0.1)
     assert not any(r.detected for r in recs if r.frame in (6, 7, 8))
-    online = track_frames(frames, TrackerParams(min_hits=2, max_age=5, output_coast=2))
+    online = track_frames(frames, TrackerParams(min_hits=2, max_age=5, output_coast=2, interpolate=False))
     assert [r.frame for r in online] == [f for f in range(17) if f != 8]  # predictions: two frames into each gap

@@ -44,10 +44,10 @@ class TrackerParams:
     min_hits: int = field(default=2, metadata={"help": "detections before a track is confirmed (reported)", "range": (1, 100)})
     max_age: int = field(default=5, metadata={"help": "frames a confirmed track coasts without a detection before it is deleted", "range": (0, 1000), "strict_lower": False})
     max_age_tentative: int = field(default=1, metadata={"help": "frames a tentative track may miss before it is deleted", "range": (0, 100), "strict_lower": False})
-    output_coast: int = field(default=2, metadata={"help": "coasted (predicted) frames still reported after a track's last detection", "range": (0, 1000), "strict_lower": False})
+    output_coast: int = field(default=0, metadata={"help": "coasted (predicted) frames still reported after a track's last detection", "range": (0, 1000), "strict_lower": False})
     birth_score: float = field(default=0.3, metadata={"help": "smallest detection score that starts a track (any score may update one)", "range": (0.0, 1.0), "strict_lower": False})
     backfill: bool = field(default=True, metadata={"help": "report a confirmed track's tentative frames too (offline tracking)"})
-    interpolate: bool = field(default=False, metadata={"help": "offline: a track's missed frames between two detections are reported, "
+    interpolate: bool = field(default=True, metadata={"help": "offline: a track's missed frames between two detections are reported, "
                                                                "interpolated between them (else only output_coast predicted ones)"})
     frame_period: float = field(default=0.1, metadata={"help": "seconds between frames (KITTI and the UAV simulator: 10 Hz)", "range": (0, 100.0)})
 
@@ -209,7 +209,7 @@ class Tracker:
         order = np.lexsort((frame, key))
         bounds = np.flatnonzero(np.diff(key[order])) + 1
         for idx in np.split(order, bounds):
-            if out_id[idx[0]] < 0:
+            if not len(idx) or out_id[idx[0]] < 0:
                 continue
             det = idx[detected[idx]]
             last = frame[det].max()
