@@ -98,3 +98,26 @@ def test_a_cloud_without_colour_or_intensity_is_a_clear_error():
         extract_markings(cloud)
     with pytest.raises(DataError, match="no rgb column"):
         extract_markings(Cloud(cloud.xyz, {"intensity": np.ones(1000, np.uint16)}), MarkingParams(source="rgb"))
+
+
+def test_a_dash_cut_by_a_narrow_shadow_is_joined_again():
+    xy, z, u, v = road(length=24.0, heading=HEADING)
+    o = np.array([100.0, 50.0])
+    dashes = [rect(o + 6 * u, HEADING, 3.0, 0.15), rect(o + 18 * u, HEADING, 3.0, 0.15)]
+    pole_shadow = rect(o + 6.6 * u, HEADING + np.pi / 2, 3.0, 0.15)  # a pole's shadow across the first dash
+    result = extract_markings(painted_cloud(xy, z, dashes, shadow=pole_shadow, shadow_factor=0.15))
+    m = _match(result, dashes[0])
+    assert m.kind == "dash" and abs(m.length - 3.0) < 0.05
+
+
+def test_real_ahn_tile_intensity_noise_is_not_taken_for_markings():
+    """The AHN sample (about 0.28 m between points) does not resolve 0.15 m lines; its intensity
+    blotches must come out rejected, not as dashes."""
+    import curbside
+    from ..conftest import shared_file
+
+    cloud = curbside.read(shared_file("ahn/ahn_2386_9702.laz"))
+    result = extract_markings(cloud)
+    assert result.source == "intensity"
+    assert result.stats["resolution"] > 0.2  # the pixel follows the point spacing
+    assert not [m for m in result.accepted if m.kind == "dash"]
