@@ -61,7 +61,8 @@ def run(args) -> int:
     out = Path(args.out or "detection_eval").with_suffix(".json")
     check_writable(out)
     frames = list(labelled_frames(args.dataset, args.split, args.limit))
-    report = {"dataset": str(args.dataset), "split": args.split, "params": dataclasses.asdict(eval_params), "detectors": []}
+    report = {"dataset": str(args.dataset), "split": args.split, "params": dataclasses.asdict(eval_params),
+              "frames_scored": [name for name, *_ in frames], "detectors": []}
     print(f"{len(frames)} {args.split} frames of {args.dataset}; boxes within {eval_params.max_range:g} m, "
           f"truth with >= {eval_params.min_points} points")
     print(f"{'detector':28s} {'test':10s} {'AP car':>7s} {'AP ped':>7s} {'mAP':>7s} | {'R40 car':>7s} {'ped':>6s} {'mAP':>6s} | "

@@ -55,7 +55,7 @@ class BaselineParams:
     cut_tall: bool = field(default=False, metadata={"help": "cluster only points up to max_height (a car under a tree "
                                                            "stays a car); people near taller points are dropped"})
     car_min_points: int = _p(8, "fewest points of a car", 1, None, False)
-    ped_max_extent: float = _p(1.0, "largest footprint side of a pedestrian, m", 0.0, 5.0)
+    ped_max_extent: float = _p(0.8, "largest footprint side of a pedestrian, m", 0.0, 5.0)
     ped_height: tuple = field(default=(1.0, 2.2), metadata={"help": "height range of a pedestrian's highest point, m"})
     ped_size: tuple = field(default=(0.45, 0.45, 1.75), metadata={"help": "pedestrian box length, width and least height, m"})
     ped_radius: float = _p(0.2, "a body point below the shoulders lies this far in front of the body's axis, m", 0.0, 1.0, False)
