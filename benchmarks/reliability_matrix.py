@@ -346,7 +346,7 @@ def signal_cases(m: Matrix, p: dict, ride: Path, seed: int = 18):
         "simulate": ["simulate", "ride", "--frames", "2", "--out", "{OUT}/s"],
     }
     rng = np.random.default_rng(seed)
-    env = {**os.environ, "PYTHONPATH": str(ROOT / "src")}
+    env = {**os.environ, "PYTHONPATH": str(Path(curbside.__file__).resolve().parents[1])}  # the curbside this runs
     for name, argv in commands.items():
         ref = m.work / f"sig_ref_{name.replace(' ', '_')}"
         t0 = time.perf_counter()

@@ -1,0 +1,54 @@
+"""The run budget: sizes, the memory limit (option, environment, default share of RAM), estimates."""
+from __future__ import annotations
+
+import pytest
+
+from curbside import params
+from curbside.errors import ParameterError, RunBudgetError
+
+
+@pytest.mark.parametrize("text, value", [("8G", 8 * 2 ** 30), ("512M", 512 * 2 ** 20), ("2.5GiB", int(2.5 * 2 ** 30)),
+                                         ("1000000", 1_000_000), ("64kb", 64 * 2 ** 10)])
+def test_parse_size(text, value):
+    assert params.parse_size(text) == value
+
+
+@pytest.mark.parametrize("text", ["", "lots", "-1G", "0", "nanG"])
+def test_parse_size_refuses(text):
+    with pytest.raises(ParameterError):
+        params.parse_size(text)
+
+
+def test_memory_limit_sources(monkeypatch):
+    monkeypatch.delenv("CURBSIDE_MAX_MEMORY", raising=False)
+    params.set_memory_limit(None)
+    assert params.memory_limit() == int(params.MEMORY_SHARE * params.physical_memory())
+    monkeypatch.setenv("CURBSIDE_MAX_MEMORY", "3G")
+    assert params.memory_limit() == 3 * 2 ** 30
+    try:
+        params.set_memory_limit("1G")  # --max-memory wins over the environment
+        assert params.memory_limit() == 2 ** 30
+        params.check_memory(2 ** 29, "half of it", "nothing")
+        with pytest.raises(RunBudgetError, match=r"needs about 2.0 GiB, more than the memory limit of 1.0 GiB"):
+            params.check_memory(2 ** 31, "twice the limit", "shrink it")
+    finally:
+        params.set_memory_limit(None)
+
+
+def test_work_estimate_says_how_long():
+    with pytest.raises(RunBudgetError, match="hours"):
+        params.check_work(1e13, "a huge job", "do less")
+    params.check_work(1e6, "a small job", "nothing")
+
+
+def test_road_grid_estimate_is_central():
+    """RoadParams refuses a strip grid past the limit when it is made, before any frame is read."""
+    from curbside.roads.split import RoadParams
+
+    try:
+        params.set_memory_limit("1M")
+        with pytest.raises(RunBudgetError, match="strips"):
+            RoadParams(strip_width=0.05)
+    finally:
+        params.set_memory_limit(None)
+    RoadParams(strip_width=0.05)
