@@ -284,8 +284,9 @@ def score(result, truth: ScanTruth, fakes: list[TruthMarking] = (), min_covered:
 
 def _control_point_errors(result, truth: ScanTruth) -> dict:
     """Plan and height distance from each marking-corner control point (observed position in the
-    scan) to the nearest accepted corner within 0.3 m; how many control points have one."""
-    corners = np.concatenate([m.corners for m in result.markings if m.status == "accepted"] or [np.zeros((0, 3))])
+    scan) to the nearest painted corner of an accepted marking within 0.3 m; how many have one."""
+    corners = np.concatenate([m.corners[m.painted_corners] for m in result.markings if m.status == "accepted"]
+                             or [np.zeros((0, 3))])
     if not truth.control_points or not len(corners):
         return {"control_points": len(truth.control_points), "matched": 0}
     cp = np.array([[float(r["observed_x"]), float(r["observed_y"]), float(r["observed_z"])] for r in truth.control_points])

@@ -15,7 +15,7 @@ axis, one rectangle each.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -38,6 +38,7 @@ class Candidate:
     truncated: bool             # touches unscanned pixels or the raster's edge
     pixels: np.ndarray          # (K, 2) column, row of the blob's pixels (its piece)
     piece_of_long_line: bool = False
+    painted_corners: np.ndarray = field(default_factory=lambda: np.ones(4, dtype=bool))
 
     def corners_xy(self) -> np.ndarray:
         u = np.array([np.cos(self.heading), np.sin(self.heading)])
@@ -175,17 +176,19 @@ def _edge_support(edges: np.ndarray, corners_px: np.ndarray) -> float:
 
 
 def _pieces(pix: np.ndarray, piece_px: float):
-    """Cut a long blob into pieces of about ``piece_px`` along its principal axis."""
+    """Cut a long blob into pieces of about ``piece_px`` along its principal axis: (pieces, (centre,
+    axis, lowest and highest position along it)), the last to tell a line's painted ends from cuts."""
     centre = pix.mean(axis=0)
     _, _, vt = np.linalg.svd(pix - centre, full_matrices=False)
     along = (pix - centre) @ vt[0]
     span = along.max() - along.min()
     n = max(1, int(round(span / piece_px)))
+    ends = (centre, vt[0], along.min(), along.max())
     if n == 1:
-        return [pix]
+        return [pix], ends
     edges = np.linspace(along.min(), along.max() + 1e-9, n + 1)
     part = np.clip(np.searchsorted(edges, along, side="right") - 1, 0, n - 1)
-    return [pix[part == k] for k in range(n) if np.count_nonzero(part == k) >= 3]
+    return [pix[part == k] for k in range(n) if np.count_nonzero(part == k) >= 3], ends
 
 
 def _refine(labels, lab, ratio, idx, box, close_px, pad=3):
@@ -244,13 +247,20 @@ def find_candidates(mask: np.ndarray, ratio: np.ndarray, covered: np.ndarray, ra
         vertices = _dp_vertices(blob, max(1.5, 0.02 * (box[2] + box[3])))
         _, length_px, _, _, _ = _rect(pix)
         long_line = length_px * res > 1.2 * p.solid_piece_length
-        parts = _pieces(pix, p.solid_piece_length / res) if long_line else [pix]
+        parts, ends = _pieces(pix, p.solid_piece_length / res) if long_line else ([pix], None)
         for part in parts:
             centre_px, l_px, w_px, heading, rectangularity = _rect(part)
             cand = Candidate(raster.to_xy([centre_px[0]], [centre_px[1]])[0], l_px * res, w_px * res, heading,
                              len(part) * res ** 2, rectangularity, vertices, 0.0,
                              bool(unscanned[part[:, 1], part[:, 0]].any()) if long_line else truncated, part,
                              long_line)
+            if ends is not None:
+                # a corner is painted where the line ends, not where it was cut into pieces
+                centre0, axis, lo, hi = ends
+                along = (raster.to_pixel(cand.corners_xy()) - centre0) @ axis
+                cand.painted_corners = (np.minimum(np.abs(along - lo), np.abs(along - hi)) <= 0.15 / res) & ~cand.truncated
+            elif cand.truncated:
+                cand.painted_corners = np.zeros(4, dtype=bool)
             out.append(cand)
     out = merge_fragments(out, raster, p)
     for cand in out:
@@ -296,6 +306,7 @@ def merge_fragments(cands: list[Candidate], raster: TopDownRaster, p: MarkingPar
                 rect = (a.rectangularity * a.area + b.rectangularity * b.area) / (a.area + b.area)
                 cands[i] = Candidate(raster.to_xy([centre_px[0]], [centre_px[1]])[0], l_px * res, w_px * res, heading,
                                      a.area + b.area, rect, a.vertices + b.vertices, 0.0, a.truncated or b.truncated, pix)
+                cands[i].painted_corners = np.full(4, not cands[i].truncated)
                 del cands[j]
                 merged = True
                 break

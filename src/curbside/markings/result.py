@@ -17,7 +17,9 @@ class Marking:
     """One marking: a best-fit rectangle in the cloud's frame.
 
     ``corners`` (4, 3) run counter-clockwise in plan, starting at the rear right corner (heading
-    points from the rear edge to the front edge); ``heading`` is the long axis' direction in
+    points from the rear edge to the front edge); ``painted_corners`` (4,) says which corners are
+    painted ones (False where a long line was cut into pieces or the scan cut the marking, and for
+    predicted missing dashes): only those are fit for matching to surveyed corners; ``heading`` is the long axis' direction in
     (-pi/2, pi/2], rad; ``status`` says whether the pattern check accepted it, rejected it (false
     white patch, wrong shape, cut by the scan's edge) or predicts it where no marking was found.
     """
@@ -34,6 +36,7 @@ class Marking:
     rectangularity: float = float("nan")
     edge_support: float = float("nan")
     truncated: bool = False
+    painted_corners: np.ndarray = field(default_factory=lambda: np.ones(4, dtype=bool))
 
     def with_status(self, status: str, reason: str = "", kind: str | None = None) -> "Marking":
         from dataclasses import replace
@@ -80,6 +83,7 @@ class MarkingResult:
                      "source": m.source, "centroid": np.round(m.centroid, 4).tolist()}
             if m.reason:
                 props["reason"] = m.reason
+            props["painted_corners"] = [bool(v) for v in m.painted_corners]
             if np.isfinite(m.rectangularity):
                 props["rectangularity"] = round(float(m.rectangularity), 3)
             if crs is None:
