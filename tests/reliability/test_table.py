@@ -42,10 +42,18 @@ def test_ground_absurd_parameters(capsys, inputs, tmp_path, options, words):
 
 def test_histogram_bin_estimate_passes_the_memory_limit(capsys, inputs, tmp_path):
     """In range, but the histogram's bins would not fit the limit: the estimate is refused before numpy allocates."""
-    code, _, err = run_cli(capsys, "ground", inputs / "tile.laz", tmp_path / "o.laz", "--method", "histogram",
-                           "--histogram-bin-size", "0.001", "--max-memory", "20K")
+    import curbside
+
+    from .conftest import tile_cloud
+
+    tall = tile_cloud()
+    tall.xyz[-1, 2] += 10_000.0  # one return 10 km up: 1e7 bins of 1 mm, 80 MB of counts
+    src = tmp_path / "tall.laz"
+    curbside.write(tall, src)
+    code, _, err = run_cli(capsys, "ground", src, tmp_path / "o.laz", "--method", "histogram",
+                           "--histogram-bin-size", "0.001", "--max-memory", "10M")
     assert_clean_error(code, err, "bins", "memory limit", "--max-memory", "--histogram-bin-size")
-    assert listing(tmp_path) == []
+    assert listing(tmp_path) == ["tall.laz"]
 
 
 def test_plane_work_is_bounded(capsys, inputs, tmp_path):
