@@ -284,7 +284,7 @@ def score(result, truth: ScanTruth, fakes: list[TruthMarking] = (), min_covered:
 
 def _control_point_errors(result, truth: ScanTruth) -> dict:
     """Plan and height distance from each marking-corner control point (observed position in the
-    scan) to the nearest painted corner of an accepted marking within 0.3 m; how many have one."""
+    scan) to the nearest painted corner of an accepted marking within 0.2 m; how many have one."""
     corners = np.concatenate([m.corners[m.painted_corners] for m in result.markings if m.status == "accepted"]
                              or [np.zeros((0, 3))])
     if not truth.control_points or not len(corners):
@@ -293,7 +293,7 @@ def _control_point_errors(result, truth: ScanTruth) -> dict:
     d = np.linalg.norm(cp[:, None, :2] - corners[None, :, :2], axis=2)
     j = d.argmin(axis=1)
     dist = d[np.arange(len(cp)), j]
-    ok = dist < 0.3
+    ok = dist < 0.2
     dz = cp[ok, 2] - corners[j[ok], 2]
     return {"control_points": len(cp), "matched": int(ok.sum()),
             "plan_rms_m": float(np.sqrt(np.mean(dist[ok] ** 2))) if ok.any() else None,
