@@ -52,3 +52,16 @@ def test_road_grid_estimate_is_central():
     finally:
         params.set_memory_limit(None)
     RoadParams(strip_width=0.05)
+
+
+@pytest.mark.parametrize("method, options", [("csf", {"iterations": 100_000, "cloth_resolution": 0.1}),
+                                             ("smrf", {"cell": 0.05, "window": 400.0})])
+def test_ground_work_bounded(method, options):
+    """Iterations (CSF) and opening windows (SMRF) in range but absurd together with the grid: refused with a time."""
+    import numpy as np
+
+    from curbside.ground import METHODS, classify_ground
+
+    xyz = np.random.default_rng(0).uniform(0, 100, (500, 3))
+    with pytest.raises(RunBudgetError, match="steps .*(minutes|hours)"):
+        classify_ground(xyz, method, METHODS[method][0](**options))

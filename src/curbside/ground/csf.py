@@ -475,6 +475,11 @@ def _run_cloth(xyz: np.ndarray, params: CSFParams, timings: dict):
     inverted = -xyz[:, 2]
     xmin, ymin, xmax, ymax, zmin = _bounds(xyz)
     x0, y0, nx, ny = _cloth_grid((xmin, ymin), (xmax, ymax), res)
+    from ..params import check_work
+
+    # at worst (no convergence) every particle moves in every step
+    check_work(float(nx) * ny * params.iterations, f"CSF: {params.iterations} steps of a {nx} x {ny} cloth",
+               "use fewer iterations (--csf-iterations) or a coarser cloth (--csf-cloth-resolution)")
     lowest = params.collision_height == "lowest"
     terrain = _fill_holes(_rasterize(x, y, inverted, x0, y0, res, nx, ny, lowest), nx, ny, lowest)
     t1 = time.perf_counter()

@@ -19,7 +19,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from ..errors import DataError, ParameterError
 
-from ..params import validate
+from ..params import check_work, validate
 from .base import DTMGrid, GroundResult, coordinates, grid_index, lazy_njit
 
 
@@ -170,7 +170,11 @@ def simple_morphological_filter(cloud, params: SMRFParams | None = None) -> Grou
     objects = ~known
     last = surface
     # a window wider than the grid opens nothing more: cap the radius there
-    for radius in range(1, min(max(int(np.ceil(params.window / c)), 1), max(nx, ny)) + 1):
+    largest = min(max(int(np.ceil(params.window / c)), 1), max(nx, ny))
+    # radius r costs about 4 r passes over the grid (erosion and dilation by rows): 2 R^2 in all
+    check_work(2.0 * nx * ny * largest * largest, f"SMRF: openings up to {largest} cells over {nx} x {ny} cells",
+               "use a smaller window (--smrf-window) or a larger cell (--smrf-cell)")
+    for radius in range(1, largest + 1):
         opened = _disk_opening(last, radius)
         objects |= (last - opened) > params.slope * radius * c
         last = opened
