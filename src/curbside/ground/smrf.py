@@ -146,6 +146,11 @@ def simple_morphological_filter(cloud, params: SMRFParams | None = None) -> Grou
     t0 = time.perf_counter()
     c = params.cell
     ix, iy, nx, ny, lo = grid_index(xyz, c, "SMRF")
+    # opening radius r costs about 4 r passes over the grid (erosion and dilation by rows): 2 R^2 in all,
+    # R capped at the grid's size as below
+    radius_cells = min(max(int(np.ceil(params.window / c)), 1), max(nx, ny))
+    check_work(2.0 * nx * ny * radius_cells ** 2, f"SMRF: openings up to {radius_cells} cells over {nx} x {ny} cells",
+               "use a smaller window (--smrf-window) or a larger cell (--smrf-cell)")
     if nx < 3 or ny < 3:
         span = xyz[:, :2].max(axis=0) - xyz[:, :2].min(axis=0)
         raise ParameterError(f"SMRF cell {c:g} m leaves a {nx} x {ny} grid over the cloud's {span[0]:.0f} x {span[1]:.0f} m: "
@@ -171,9 +176,6 @@ def simple_morphological_filter(cloud, params: SMRFParams | None = None) -> Grou
     last = surface
     # a window wider than the grid opens nothing more: cap the radius there
     largest = min(max(int(np.ceil(params.window / c)), 1), max(nx, ny))
-    # radius r costs about 4 r passes over the grid (erosion and dilation by rows): 2 R^2 in all
-    check_work(2.0 * nx * ny * largest * largest, f"SMRF: openings up to {largest} cells over {nx} x {ny} cells",
-               "use a smaller window (--smrf-window) or a larger cell (--smrf-cell)")
     for radius in range(1, largest + 1):
         opened = _disk_opening(last, radius)
         objects |= (last - opened) > params.slope * radius * c
