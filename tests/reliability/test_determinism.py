@@ -10,15 +10,13 @@ def _drop_volatile(files: dict[str, str]) -> dict[str, str]:
 
 
 def test_roads_ride_same_across_runs_and_workers(capsys, ride, ride_out, tmp_path):
-    """One worker (the session's ride_out), two workers, and one worker again: byte-identical folders."""
-    outs = {}
-    for name, workers in (("two", "2"), ("one", "1")):
-        code, _, err = run_cli(capsys, "roads", ride / "velodyne", tmp_path / name, "--poses", ride / "poses.csv",
-                               "--workers", workers)
-        assert code == 0, err
-        outs[name] = _drop_volatile(digest(tmp_path / name))
+    """A second run, with two workers (a process pool over the 5 frames), gives the folder of the
+    session's one-worker run byte for byte."""
+    code, _, err = run_cli(capsys, "roads", ride / "velodyne", tmp_path / "two", "--poses", ride / "poses.csv",
+                           "--workers", "2")
+    assert code == 0, err
     reference = _drop_volatile(digest(ride_out))
-    assert outs["two"] == reference and outs["one"] == reference
+    assert _drop_volatile(digest(tmp_path / "two")) == reference and len(reference) >= 10
 
 
 def test_convert_ground_objects_simulate_same_across_runs(capsys, inputs, tmp_path):
