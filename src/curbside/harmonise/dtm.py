@@ -198,7 +198,8 @@ def _fit_pixels(mom: np.ndarray, res: float, min_points: int) -> np.ndarray:
     # a well-spread set of points: the 3 x 3 system is far from singular (relative to its scale)
     det = np.linalg.det(a)
     scale = np.maximum(n, 1) ** 3 * (res * res / 12.0) ** 2
-    ok = (n >= 3) & (np.abs(det) > 1e-3 * scale)
+    # fewer than 6 points: a plane through noisy points tilts wildly at the edge of the data; use the mean
+    ok = (n >= 6) & (np.abs(det) > 1e-3 * scale)
     if ok.any():
         out[ok] = np.linalg.solve(a[ok], b[ok][..., None])[:, 0, 0]
     return out

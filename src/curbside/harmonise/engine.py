@@ -18,8 +18,9 @@ tiles in the order given), ``harmonise_decision`` (0 = only its source populated
 its source won the vote) and ``source_index`` (its index in its source file).
 
 Density matching (optional, the paper's "same spatial distribution as the national dataset"):
-the scan's kept points are thinned to one per cell of a 3-D grid whose side is the national
-average point spacing (first point in scan order), so the scan adds detail where it is new
+the scan's kept points are thinned to one per cell whose plan side is the national average
+point spacing and whose height is 1 m (first point in scan order): a road gets the national
+points/m2, a wall or a pole one point per cell and metre of height, so the scan adds what is new
 without outweighing the national sampling.
 """
 from __future__ import annotations
@@ -42,6 +43,7 @@ log = logging.getLogger(__name__)
 
 SOURCE_ID, DECISION, SOURCE_INDEX = "source_id", "harmonise_decision", "source_index"
 ONE_SOURCE, WON_VOTE = 0, 1
+THIN_LAYER = 1.0  # height of the density-matching cells, m
 
 
 @dataclass(frozen=True)
@@ -191,9 +193,14 @@ class VoxelHarmoniser:
         return self.schema.conform(cloud, 0, decision, index)
 
     def _thin(self, xyz: np.ndarray) -> np.ndarray:
+        # cells of the national spacing in plan and THIN_LAYER metres high (2.5-D): a road keeps the
+        # national points/m2 even where it crosses a cell's top, a wall or a pole one point per layer
         if self._thin_grid is None:
-            self._thin_grid = VoxelGrid(self.national_spacing(), self.grid.anchor)
-        keys = self._thin_grid.keys(xyz)
+            spacing = self.national_spacing()
+            self._thin_scale = spacing / max(THIN_LAYER, spacing)
+            self._thin_grid = VoxelGrid(spacing, (self.grid.anchor[0], self.grid.anchor[1], 0.0))
+        scaled = np.column_stack([xyz[:, 0], xyz[:, 1], xyz[:, 2] * self._thin_scale])
+        keys = self._thin_grid.keys(scaled)
         first = first_per_voxel(keys)
         first &= ~np.isin(keys, self._thin_keys, assume_unique=False)
         self._thin_keys = np.union1d(self._thin_keys, keys[first])
@@ -207,6 +214,13 @@ class VoxelHarmoniser:
         if merged.points == 0:
             raise DataError("density matching needs national points over the scan's area; there are none")
         return merged.spacing
+
+    def pass_through(self, cloud: Cloud, source_id: int) -> Cloud:
+        """Count national points beyond the scan's area, emitted untouched (they meet no scan point)."""
+        c = self.counts[source_id]
+        c["points"] += len(cloud)
+        c["kept"] += len(cloud)
+        return cloud
 
     # -- the vote ---------------------------------------------------------------------------
     def finish(self) -> Iterator[Cloud]:

@@ -137,7 +137,8 @@ def harmonise_files(inputs: FileInputs, out_dir, registration=None, params: Harm
 
     def outside():
         for src, p in zip(nat_srcs, nats):
-            yield from national_outside(p.path, box, params.chunk_points, schema, src.source_id)
+            for part in national_outside(p.path, box, params.chunk_points, schema, src.source_id):
+                yield harm.pass_through(part, src.source_id)
 
     meta = _output_meta([scan_src] + nat_srcs, gps_std)
     out_dir.mkdir(parents=True, exist_ok=True)

@@ -51,14 +51,15 @@ def read_sample(path, budget: int, chunk_points: int = 2_000_000) -> Cloud:
 
 def find_markings(sample: Cloud, required: bool):
     """MarkingResult of the sample, or None where the scan shows none and none are required."""
+    from ..errors import CurbsideError
     from ..markings import extract_markings
 
     try:
         return extract_markings(sample)
-    except DataError:
+    except CurbsideError as exc:
         if required:
             raise
-        log.warning("no markings extracted from the scan; markings.geojson is not written", exc_info=False)
+        log.warning("no markings from the scan (%s); markings.geojson is not written", exc)
         return None
 
 

@@ -158,7 +158,7 @@ def harmonise(scan: Cloud, nationals: list[Cloud], params: HarmoniseParams | Non
 
     def outside_points():
         for sid, cloud, index in outside:
-            yield schema.conform(cloud, sid, 0, index)
+            yield harm.pass_through(schema.conform(cloud, sid, 0, index), sid)
 
     step = params.chunk_points
     chunks = (scan.subset(slice(a, a + step)) for a in range(0, len(scan), step))

@@ -1,0 +1,73 @@
+import numpy as np
+import pytest
+
+from curbside import Cloud
+from curbside.errors import DataError, ParameterError
+from curbside.harmonise.dtm import DTMBuilder, DTMParams, build_dtm, read_geotiff, write_geotiff
+
+
+def _plane_points(n=20000, seed=0, hole=None):
+    rng = np.random.default_rng(seed)
+    xy = rng.uniform(0, 20, (n, 2)) + [121000.0, 487000.0]
+    if hole is not None:
+        (x0, y0, x1, y1) = hole
+        inside = (xy[:, 0] > x0) & (xy[:, 0] < x1) & (xy[:, 1] > y0) & (xy[:, 1] < y1)
+        xy = xy[~inside]
+    z = 3.0 + 0.1 * (xy[:, 0] - 121000) + 0.05 * (xy[:, 1] - 487000)
+    return np.column_stack([xy, z])
+
+
+def _height(x, y):
+    return 3.0 + 0.1 * (x - 121000) + 0.05 * (y - 487000)
+
+
+@pytest.mark.parametrize("n", [20000, 1500])  # dense pixels fitted alone; sparse ones (~1 point) with neighbours
+def test_a_sloped_plane_comes_back_exactly(n):
+    pts = _plane_points(n)
+    builder = DTMBuilder(DTMParams(resolution=0.5))
+    for part in np.array_split(pts, 3):  # streamed in chunks
+        builder.add(part)
+    r = builder.finish()
+    assert r.resolution == 0.5 and r.x0 % 0.5 == 0 and r.y_top % 0.5 == 0
+    rng = np.random.default_rng(1)
+    q = rng.uniform(1, 19, (500, 2)) + [121000.0, 487000.0]
+    z = r.sample(q[:, 0], q[:, 1])
+    err = np.abs(z - _height(q[:, 0], q[:, 1]))
+    assert np.nanmedian(err) < 1e-4  # a plane fit is exact on a plane (float32 heights)
+    # a window too sparse or collinear for a plane falls back to its mean: off by at most slope x spread
+    assert np.nanmax(err) < (1e-4 if n > 10000 else 0.08)
+    assert np.isfinite(z).mean() > 0.99
+
+
+def test_gaps_filled_near_data_nodata_far_from_it():
+    pts = _plane_points(hole=(121005.0, 487005.0, 121012.0, 487012.0))
+    r = DTMBuilder(DTMParams(resolution=0.5, max_gap=1.0))
+    r.add(pts)
+    raster = r.finish()
+    z = raster.sample(np.array([121005.3, 121008.5]), np.array([487008.5, 487008.5]))
+    assert np.isfinite(z[0]) and abs(z[0] - _height(121005.3, 487008.5)) < 0.05  # 0.3 m into the hole: filled
+    assert np.isnan(z[1])  # 3.5 m into it: nodata
+    assert (raster.heights == raster.nodata).any()
+
+
+def test_geotiff_round_trip_keeps_crs_nodata_and_tiles(tmp_path):
+    import rasterio
+
+    cloud = Cloud(_plane_points(), classification=np.full(20000, 2, np.uint8), crs="EPSG:7415")
+    r = build_dtm(cloud)
+    path = write_geotiff(r, tmp_path / "dtm.tif")
+    back = read_geotiff(path)
+    assert back.crs.to_epsg() == 7415 and back.nodata == -9999.0 and back.resolution == 0.5
+    assert np.array_equal(back.heights, r.heights)
+    with rasterio.open(path) as ds:
+        assert ds.profile["tiled"] and ds.profile["blockxsize"] == 256 and ds.dtypes[0] == "float32"
+        assert ds.tags(ns="IMAGE_STRUCTURE").get("LAYOUT") == "COG"
+
+
+def test_bad_input():
+    with pytest.raises(DataError, match="classify ground first"):
+        build_dtm(Cloud(_plane_points(100), classification=np.full(100, 6, np.uint8)))
+    with pytest.raises(ParameterError, match="ground-classes"):
+        DTMParams(ground_classes="2,road")
+    with pytest.raises(ParameterError, match="out of range"):
+        DTMParams(resolution=0.0)
