@@ -54,7 +54,8 @@ def main() -> int:
         tot = out[name]["total"]
         print(f"{name}: false patches rejected {tot['false_patches_rejected']}/{tot['false_patches']} "
               f"({_pct(tot['false_rejected_share'])}), real dashes missed {tot['real_dashes'] - tot['real_dashes_found']}"
-              f"/{tot['real_dashes']} ({_pct(tot['real_missed_share'])}), accepted on no marking "
+              f"/{tot['real_dashes']} ({_pct(tot['real_missed_share'])}; {tot['real_dashes_fused']} painted into another "
+              f"marking, of the others {_pct(tot['real_missed_share_not_fused'])}), accepted on no marking "
               f"{tot['accepted_on_no_marking']}, unpainted dashes predicted missing {tot['unpainted_predicted_missing']}"
               f"/{tot['unpainted_dashes']}, corner rms {tot['corner_error_rms_m']} p95 {tot['corner_error_p95_m']}")
     if args.json:

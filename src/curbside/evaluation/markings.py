@@ -249,12 +249,17 @@ def score(result, truth: ScanTruth, fakes: list[TruthMarking] = (), min_covered:
     acc_dash = [m for m in accepted if m.kind == "dash"]
     missing = [m for m in result.markings if m.status == "missing"]
     real = [t for t in truth.markings if t.kind == "dash" and t.is_marking and t.present and t.covered >= min_covered]
-    found, corner_err = 0, []
+    found, corner_err, fused, fused_found = 0, [], 0, 0
+    others = [_rect_samples(o.corners, 0.05) for o in truth.markings if o.is_marking and o.present and o.kind != "dash"]
     for t in real:
         c = t.corners.mean(axis=0)
         hit = [m for m in acc_dash if np.hypot(*(m.centroid[:2] - c)) < 0.5]
+        # a dash the simulator painted into another marking (a zebra bar) is one white blob with it
+        is_fused = any(_inside(o, t.corners).any() for o in others)
+        fused += is_fused
         if hit:
             found += 1
+            fused_found += is_fused
             corner_err.append(_corner_errors(hit[0], t.corners))
     false = [t for t in truth.markings if not t.is_marking and t.covered >= 0.5] + list(fakes)
     false_accepted = []
@@ -270,6 +275,7 @@ def score(result, truth: ScanTruth, fakes: list[TruthMarking] = (), min_covered:
     ce = np.concatenate(corner_err) if corner_err else np.zeros(0)
     return {
         "real_dashes": len(real), "real_dashes_found": found,
+        "real_dashes_fused": int(fused), "real_dashes_fused_found": int(fused_found),
         "false_patches": len(false), "false_patches_rejected": len(false) - len(false_accepted),
         "false_accepted_kinds": false_accepted,
         "accepted": len(accepted), "accepted_on_no_marking": int(spurious),
@@ -303,12 +309,16 @@ def _control_point_errors(result, truth: ScanTruth) -> dict:
 
 def summarise(per_scan: list[dict]) -> dict:
     """Totals over scans: share of false patches rejected, of real dashes missed, corner errors."""
-    tot = {k: sum(s[k] for s in per_scan) for k in ("real_dashes", "real_dashes_found", "false_patches",
+    tot = {k: sum(s[k] for s in per_scan) for k in ("real_dashes", "real_dashes_found", "real_dashes_fused",
+                                                    "real_dashes_fused_found", "false_patches",
                                                     "false_patches_rejected", "accepted_on_no_marking",
                                                     "unpainted_dashes", "unpainted_predicted_missing")}
     ce = np.concatenate([np.asarray(s["corner_errors"]) for s in per_scan]) if per_scan else np.zeros(0)
     tot["false_rejected_share"] = tot["false_patches_rejected"] / tot["false_patches"] if tot["false_patches"] else None
     tot["real_missed_share"] = 1 - tot["real_dashes_found"] / tot["real_dashes"] if tot["real_dashes"] else None
+    apart = tot["real_dashes"] - tot["real_dashes_fused"]
+    tot["real_missed_share_not_fused"] = (1 - (tot["real_dashes_found"] - tot["real_dashes_fused_found"]) / apart
+                                          if apart else None)
     tot["corner_error_rms_m"] = float(np.sqrt(np.mean(ce ** 2))) if ce.size else None
     tot["corner_error_p95_m"] = float(np.percentile(ce, 95)) if ce.size else None
     return tot

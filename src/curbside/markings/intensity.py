@@ -36,7 +36,7 @@ def intensity_params(p: MarkingParams, spacing: float) -> MarkingParams:
 
 
 def intensity_candidates(cloud, mask, p: MarkingParams, timings: dict):
-    """(raster, scanned-pixel mask, candidates, effective params) of the intensity path."""
+    """(raster, scanned-pixel mask, bright mask, candidates, effective params) of the intensity path."""
     t = time.perf_counter()
     xy = cloud.xyz[:, :2] if mask is None else cloud.xyz[mask, :2]
     q = intensity_params(p, point_spacing(xy)) if len(xy) else p
@@ -46,4 +46,4 @@ def intensity_candidates(cloud, mask, p: MarkingParams, timings: dict):
     bright, ratio, covered = white_mask_intensity(raster, q)
     cands = find_candidates(bright, ratio, covered, raster, q)
     timings["extract"] = time.perf_counter() - t
-    return raster, covered, cands, q
+    return raster, covered, bright, cands, q

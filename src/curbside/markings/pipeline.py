@@ -106,10 +106,10 @@ def _missing_markings(lines, raster, covered, accepted_dashes, std, p, source) -
     return out
 
 
-def _empty_neighbours(dashes, cands, raster, covered, std, p):
+def _empty_neighbours(dashes, cands, raster, covered, std, p, white=None):
     """A function of dash index: how many of the two places one period before and after it the
-    scan covers with no white candidate on them (evidence against its pattern)."""
-
+    scan covers and shows no paint on (under half of the dash's rectangle white; without a white
+    mask: no candidate centred within the phase tolerance): evidence against its pattern."""
     memo: dict[int, int] = {}
 
     def count(i):
@@ -121,23 +121,30 @@ def _empty_neighbours(dashes, cands, raster, covered, std, p):
         for sign in (-1.0, 1.0):
             centre = d.centre + sign * std.period * u
             px, inside = _rect_pixels(raster, centre, d.heading, std.dash_length, std.line_width)
-            share = float(covered[px[inside, 1], px[inside, 0]].sum()) / max(len(px), 1)
-            if share >= p.min_coverage and not any(np.hypot(*(c.centre - centre)) < std.dash_length for c in cands):
-                n += 1
+            seen = px[inside]
+            share = float(covered[seen[:, 1], seen[:, 0]].sum()) / max(len(px), 1)
+            if share < p.min_coverage:
+                continue
+            if white is not None:
+                painted = float(white[seen[:, 1], seen[:, 0]].astype(bool).mean()) >= 0.5
+            else:
+                painted = any(np.hypot(*(c.centre - centre)) <= p.phase_tolerance for c in cands)
+            n += not painted
         memo[i] = n
         return n
 
     return count
 
 
-def classify_candidates(cands: list[Candidate], raster, covered, p: MarkingParams, source: str) -> list[Marking]:
+def classify_candidates(cands: list[Candidate], raster, covered, p: MarkingParams, source: str,
+                        white=None) -> list[Marking]:
     """Shape and pattern checks over all candidates; the missing dashes appended."""
     std = p.pattern
     kinds = [pattern.shape_class(c, std, p) for c in cands]
     dash_idx = [i for i, (k, r) in enumerate(kinds) if k == "dash" and not r]
     zebra_idx = [i for i, (k, _) in enumerate(kinds) if k == "zebra"]
     dashes = [cands[i] for i in dash_idx]
-    empty = _empty_neighbours(dashes, cands, raster, covered, std, p)
+    empty = _empty_neighbours(dashes, cands, raster, covered, std, p, white)
     verdict, lines = pattern.validate_dashes(dashes, std, p, empty)
     for g in [g for g in lines if len(g) == 1 and empty(g[0]) > 0]:
         # a dash without a partner where the scan covers a place its pattern needs one, and shows none
@@ -178,7 +185,7 @@ def extract_markings(cloud, params: MarkingParams | None = None) -> MarkingResul
     if source == "intensity":
         from .intensity import intensity_candidates
 
-        raster, covered, cands, p = intensity_candidates(cloud, mask, p, timings)
+        raster, covered, white, cands, p = intensity_candidates(cloud, mask, p, timings)
     else:
         t = time.perf_counter()
         raster = rasterize(cloud.xyz, cloud["rgb"], p.resolution, mask)
@@ -188,7 +195,7 @@ def extract_markings(cloud, params: MarkingParams | None = None) -> MarkingResul
         cands = find_candidates(white, ratio, covered, raster, p)
         timings["extract"] = time.perf_counter() - t
     t = time.perf_counter()
-    markings = classify_candidates(cands, raster, covered, p, source)
+    markings = classify_candidates(cands, raster, covered, p, source, white)
     timings["pattern"] = time.perf_counter() - t
     timings["total"] = time.perf_counter() - t0
     crs = getattr(cloud, "crs", None)
