@@ -19,10 +19,10 @@ def _height(x, y):
 
 
 def _paint(x, y):
-    """1 on the dashes (3 m long, 0.15 m wide, 6 m period, on lines y = 1.5 and 4.5, the second
+    """1 on the dashes (3 m long, 0.15 m wide, 9 m period, on lines y = 1.5 and 4.5, the second
     shifted by 1 m and a dash shorter so the layout has no symmetry), else 0."""
-    first = (np.abs(y - 1.5) < 0.075) & (np.mod(x, 6.0) < 3.0)
-    second = (np.abs(y - 4.5) < 0.075) & (np.mod(x - 1.0, 6.0) < 3.0) & (x < 16.0)
+    first = (np.abs(y - 1.5) < 0.075) & (np.mod(x, 9.0) < 3.0)
+    second = (np.abs(y - 4.5) < 0.075) & (np.mod(x - 1.0, 9.0) < 3.0) & (x < 16.0)
     return (first | second).astype(float)
 
 
@@ -30,7 +30,7 @@ def dash_corners() -> np.ndarray:
     """True local corners (K, 3) of the dashes inside the walked stretch."""
     out = []
     for yc, phase in ((1.5, 0.0), (4.5, 1.0)):
-        for x0 in np.arange(phase, 21.0 if yc < 3 else 16.0, 6.0):
+        for x0 in np.arange(phase, 22.0 if yc < 3 else 16.0, 9.0):
             for cx, cy in ((x0, yc - 0.075), (x0 + 3, yc - 0.075), (x0 + 3, yc + 0.075), (x0, yc + 0.075)):
                 out.append((cx, cy, _height(cx, cy)))
     return np.array(out)

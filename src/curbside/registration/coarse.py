@@ -95,6 +95,7 @@ def coarse_match(corners, control_xyz, tolerance_xy: float = 0.25, tolerance_z: 
     sort = np.argsort(dc_pairs)
     ca, cb, dc_pairs = ca[sort], cb[sort], dc_pairs[sort]
     best = (-1, np.inf, None)
+    contenders = []  # (inliers, cost, angle, shift) of each GCP pair's best hypothesis
     tried = 0
     for k in order:
         i, j = gi[k], gj[k]
@@ -108,12 +109,15 @@ def coarse_match(corners, control_xyz, tolerance_xy: float = 0.25, tolerance_z: 
         m = int(np.lexsort((cost, -n_in))[0])
         if n_in[m] > best[0] or (n_in[m] == best[0] and cost[m] < best[1]):
             best = (int(n_in[m]), float(cost[m]), (th[m], t[m]))
-        if best[0] == len(g):
+        top = n_in >= max(best[0], 2)
+        contenders += [(int(n_in[q]), th[q], t[q]) for q in np.flatnonzero(top)]
+        if best[0] == len(g) and len(contenders) > 50:
             break
     if best[2] is None or best[0] < 2:
         raise DataError("no pair of control points matches a pair of marking corners: the control points do not lie "
                         "on the scan's markings (wrong CRS, another site, or markings not found)")
     th, t = best[2]
+    _refuse_ambiguous(best[0], th, t, contenders, g[:, :2], tolerance_xy, len(g))
     T = np.eye(4)
     T[:2, :2] = [[np.cos(th), -np.sin(th)], [np.sin(th), np.cos(th)]]
     T[:2, 3] = t
@@ -141,3 +145,20 @@ def _assign(moved, gcp, tol_xy, tol_z) -> np.ndarray:
         dz = gcp[pairs[:, 0], 2] - moved[pairs[:, 1], 2]
         pairs = pairs[np.abs(dz - np.median(dz)) < tol_z]
     return pairs.astype(int)
+
+
+def _refuse_ambiguous(n_best, th, t, contenders, gcp_xy, tol, n_gcp) -> None:
+    """Raise when another hypothesis puts as many control points on corners somewhere else: a
+    repeating marking pattern (dashes every 12 m, two lines alike) matched by too few points."""
+    c, s = np.cos(th), np.sin(th)
+    R = np.array([[c, -s], [s, c]])
+    local_best = (gcp_xy - t) @ R  # the control points pulled back into the scan's frame
+    for n_in, th2, t2 in contenders:
+        if n_in < n_best:
+            continue
+        c2, s2 = np.cos(th2), np.sin(th2)
+        local = (gcp_xy - t2) @ np.array([[c2, -s2], [s2, c2]])
+        if np.abs(local - local_best).max() > 4 * tol:
+            raise DataError(f"the {n_gcp} control points fit the marking corners in more than one place ({n_best} on "
+                            "corners either way): the pattern repeats; give more control points, spread over "
+                            "the site, so registration can tell the places apart")

@@ -49,8 +49,10 @@ class RegistrationParams:
     drift_iterations: int = field(default=6, metadata={"help": "Gauss-Newton steps of the drift fit", "range": (1, 100)})
     colour_lift: float = field(default=0.1, metadata={"help": "relief given to lightness (0..1) when pairing passes, so paint and kerb edges hold them together in plan, m (0: geometry only)", "range": (0, 1.0), "strict_lower": False})
     max_flatness: float = field(default=0.05, metadata={"help": "overlap pairs need a target neighbourhood this planar (smallest / middle eigenvalue)", "range": (0, 1.0)})
-    prior_xy: float = field(default=0.1, metadata={"help": "1-sigma prior of the plan drift about the rigid fit, m", "range": (0, 10.0)})
-    prior_yaw_deg: float = field(default=0.3, metadata={"help": "1-sigma prior of the heading drift about the rigid fit, degrees", "range": (0, 45.0)})
+    plan_drift: bool = field(default=False, metadata={"help": "also fit plan drift (dx, dy, heading) in time; off: heights are fitted in time, plan stays rigid (on simulated seeds 1-3 the few control points and a flat road's overlap misled the plan fit)"})
+    national_sigma: float = field(default=0.05, metadata={"help": "height error of the national tile's ground (1 sigma) when one anchors the fit, m", "range": (0, 1.0)})
+    prior_xy: float = field(default=0.1, metadata={"help": "with --plan-drift: 1-sigma prior of the plan drift about the rigid fit, m", "range": (0, 10.0)})
+    prior_yaw_deg: float = field(default=0.3, metadata={"help": "with --plan-drift: 1-sigma prior of the heading drift about the rigid fit, degrees", "range": (0, 45.0)})
 
     def __post_init__(self):
         _params.validate(self)
@@ -245,8 +247,10 @@ def register_scan(cloud, control: ControlPoints, params: RegistrationParams | No
     drift = None
     T = T_rigid
     res, loo = rigid_res, rigid_loo
+    anchor = _national_ground(national, crs, T_rigid, cloud) if national is not None else None
     if p.drift and has_time:
-        drift, res, loo, stats["drift_fit"] = _fit_drift(cloud, p, T_rigid, obs[ci], corner_t[ci], g[gi])
+        drift, res, loo, stats["drift_fit"] = _fit_drift(cloud, p, T_rigid, obs[ci], corner_t[ci], g[gi], anchor)
+        stats["drift_fit"]["national_ground_points"] = 0 if anchor is None else int(len(anchor))
     elif p.drift:
         logger.warning("the scan has no gps_time: drift cannot be corrected, one rigid transform is fitted")
     N = len(control)
@@ -272,7 +276,25 @@ def _check_far(coarse, control, p) -> None:
                        f"they are not in {control.crs.name} as declared, or not on this site; give their CRS with --crs")
 
 
-def _fit_drift(cloud, p, T, corners, corner_t, gcp):
+def _national_ground(national, crs, T, cloud) -> np.ndarray:
+    """Ground points (class 2, or all where unclassified) of a national tile, mapped into the scan's
+    local frame by the rigid fit and cropped to the scan (+1 m)."""
+    from .datum import reproject_points
+
+    xyz = national.xyz
+    if "classification" in national and np.any(national["classification"] == 2):
+        xyz = xyz[national["classification"] == 2]
+    if national.crs is not None and not national.crs.equals(crs):
+        xyz = reproject_points(xyz, national.crs, crs)
+    local = apply_transform(np.linalg.inv(T), xyz)
+    lo, hi = cloud.xyz[:, :2].min(axis=0) - 1.0, cloud.xyz[:, :2].max(axis=0) + 1.0
+    inside = np.all((local[:, :2] >= lo) & (local[:, :2] <= hi), axis=1)
+    if inside.sum() < 3:
+        raise DataError("the national tile does not overlap the scan: give the tile that covers the control points")
+    return local[inside]
+
+
+def _fit_drift(cloud, p, T, corners, corner_t, gcp, anchor=None):
     from .residuals import leave_one_out
 
     rng = np.random.default_rng(p.seed)
@@ -283,7 +305,9 @@ def _fit_drift(cloud, p, T, corners, corner_t, gcp):
     fit = fit_drift(cloud.xyz[idx], cloud["gps_time"][idx], corners, corner_t, targets, p.gnss_sigma_xy, p.gnss_sigma_z,
                     p.knot_spacing, p.smoothness, smoothness_xy=p.smoothness_xy, iterations=p.drift_iterations, min_dt=p.min_pass_gap,
                     radius=p.overlap_radius, sigma_overlap=p.overlap_sigma, lift=_lift(cloud, idx, p.colour_lift),
-                    prior_xy=p.prior_xy, prior_yaw=np.radians(p.prior_yaw_deg), max_flatness=p.max_flatness, seed=p.seed)
+                    prior_xy=p.prior_xy if p.plan_drift else 1e-5,
+                    prior_yaw=np.radians(p.prior_yaw_deg) if p.plan_drift else 1e-7, max_flatness=p.max_flatness, anchor=anchor,
+                    sigma_anchor=p.national_sigma, seed=p.seed)
     res = apply_corrected(T, fit.model, corners, corner_t) - gcp
     loo = leave_one_out(fit, T, corners, corner_t, gcp)
     return fit.model, res, loo, {"points": int(len(idx)), "knots": int(len(fit.model.coeffs)), "steps": fit.iterations}

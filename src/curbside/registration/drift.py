@@ -165,14 +165,21 @@ def _z_cross(p: np.ndarray) -> np.ndarray:
     return np.column_stack([-p[:, 1], p[:, 0], np.zeros(len(p))])
 
 
-def time_normals(xyz: np.ndarray, t: np.ndarray, k: int = 16, time_scale: float = 0.05) -> tuple[np.ndarray, np.ndarray]:
+def time_normals(xyz: np.ndarray, t: np.ndarray, k: int = 16, time_scale: float = 0.05, lift=None):
     """Normals from neighbours seen at about the same time: PCA in (x, y, z, time_scale * t), so a
-    drifted second pass a few decimetres off does not tilt them. Returns (normals (N,3), planarity
-    (N,): smallest / middle eigenvalue, small on planes)."""
+    drifted second pass a few decimetres off does not tilt them. ``lift`` (N,), optional, is
+    averaged over the same neighbours (a colour step becomes a ramp the normals follow) and added
+    to z first. Returns (normals (N,3), planarity (N,): smallest / middle eigenvalue, small on
+    planes, lifted z (N,))."""
     lifted = np.column_stack([xyz, time_scale * t])
     tree = cKDTree(lifted)
     normals = np.empty_like(xyz)
     flatness = np.empty(len(xyz))
+    z = xyz[:, 2].copy()
+    if lift is not None:
+        _, idx = tree.query(lifted, k=k, workers=-1)
+        z += np.asarray(lift)[idx].mean(axis=1)
+    xyz = np.column_stack([xyz[:, :2], z])
     for start in range(0, len(xyz), 100_000):
         _, idx = tree.query(lifted[start:start + 100_000], k=k, workers=-1)
         nb = xyz[idx]
@@ -181,7 +188,7 @@ def time_normals(xyz: np.ndarray, t: np.ndarray, k: int = 16, time_scale: float 
         normals[start:start + len(idx)] = vecs[:, :, 0]
         flatness[start:start + len(idx)] = vals[:, 0] / np.maximum(vals[:, 1], 1e-12)
     normals[normals[:, 2] < 0] *= -1
-    return normals, flatness
+    return normals, flatness, z
 
 
 def overlap_pairs(p: np.ndarray, t: np.ndarray, min_dt: float, radius: float, plan: bool, query=None, k: int = 10):
@@ -203,8 +210,9 @@ def overlap_pairs(p: np.ndarray, t: np.ndarray, min_dt: float, radius: float, pl
 
 def fit_drift(xyz, t, corners, corner_t, targets, sigma_xy: float, sigma_z: float, knot_spacing: float,
               smoothness: float, smoothness_xy: float | None = None, iterations: int = 6, min_dt: float = 5.0, radius: float = 0.1,
-              sigma_overlap: float = 0.01, lever: float = 10.0, max_pairs: int = 150_000, lift=None,
-              prior_xy: float = 0.1, prior_yaw: float = 0.005, max_flatness: float = 0.05, seed: int = 0) -> DriftFit:
+              sigma_overlap: float = 0.01, lever: float = 10.0, max_pairs: int = 150_000, max_rows: int = 40_000, lift=None,
+              prior_xy: float = 0.1, prior_yaw: float = 0.005, max_flatness: float = 0.05, anchor=None,
+              sigma_anchor: float = 0.05, seed: int = 0) -> DriftFit:
     """Fit the drift correction to control points, overlap between passes and smoothness.
 
     Parameters
@@ -224,11 +232,17 @@ def fit_drift(xyz, t, corners, corner_t, targets, sigma_xy: float, sigma_z: floa
     iterations, min_dt, radius, sigma_overlap, lever, max_pairs, seed :
         Gauss-Newton steps; pass separation (s); pairing radius (m); overlap point-to-plane sigma (m);
         lever arm that converts yaw to metres (m); points that seek a partner per step; seed of that draw.
+    max_rows : int
+        Level (ground) pairs kept per step; pairs with a plan component are all kept.
     lift : (N,) array, optional
         Height added to each point for pairing and normals only (colour as relief: paint, curb and
         sidewalk edges become steps whose tilted normals hold the passes together in plan too).
     max_flatness : float
         Overlap pairs need a target neighbourhood this planar (smallest / middle eigenvalue).
+    anchor : (A, 3) array, optional
+        Ground points of a national (ALS) tile mapped into the local frame by the coarse fit: every
+        scan point over it is drawn onto its plane (point-to-plane, normals from the tile),
+        weighted by ``sigma_anchor`` (m), which fixes the height between control points too.
     prior_xy, prior_yaw : float
         1-sigma prior of the plan drift (m) and the heading drift (rad) about the rigid fit: the
         overlap of a flat road says little in plan, and the control points are few.
@@ -240,20 +254,36 @@ def fit_drift(xyz, t, corners, corner_t, targets, sigma_xy: float, sigma_z: floa
     t = np.asarray(t, dtype=np.float64)
     model = DriftModel.zero(min(t.min(), corner_t.min() if len(corner_t) else t.min()),
                             max(t.max(), corner_t.max() if len(corner_t) else t.max()), knot_spacing)
+    anchor_tree = anchor_normals = None
+    if anchor is not None and len(anchor) >= 3:
+        from .icp import estimate_normals
+
+        anchor = np.asarray(anchor, dtype=np.float64)
+        anchor_tree = cKDTree(anchor[:, :2])
+        anchor_normals = estimate_normals(anchor, k=8)
+    normals, flatness, lifted_z = time_normals(xyz, t, lift=lift)
     lifted_offset = np.zeros((len(xyz), 3))
-    if lift is not None:
-        lifted_offset[:, 2] = lift
-    normals, flatness = time_normals(xyz + lifted_offset, t)
+    lifted_offset[:, 2] = lifted_z - xyz[:, 2]
+    # points on a slope of the (lifted) surface carry the plan evidence: all of them seek partners
+    edge = np.flatnonzero(np.abs(normals[:, 2]) < 0.9)
+    level = np.flatnonzero(np.abs(normals[:, 2]) >= 0.9)
     rng = np.random.default_rng(seed)
     cuts = np.geomspace(0.6, 0.04, max(iterations - 2, 1)).tolist() + [0.04, 0.04]
     stats, evidence = [], None
     for it in range(iterations):
         cut = cuts[min(it, len(cuts) - 1)]
         p = model.correct(xyz, t)
-        query = rng.choice(len(xyz), max_pairs, replace=False) if len(xyz) > max_pairs else None
+        query = np.concatenate([edge, rng.choice(level, min(max_pairs, len(level)), replace=False)])
         i, j = overlap_pairs(p + lifted_offset, t, min_dt, radius, plan=cut > 0.1, query=query)
-        keep = flatness[j] < max_flatness  # the target neighbourhood must be a surface
+        # the target neighbourhood must be a surface (slopes of the lifted surface are ramps: kept)
+        keep = (flatness[j] < max_flatness) | (np.abs(normals[j, 2]) < 0.9)
         i, j = i[keep], j[keep]
+        plan = np.abs(normals[j, 2]) < 0.9
+        if (~plan).sum() > max_rows:
+            # level pairs are many and alike; every pair with a plan component is kept (they are rare)
+            level = np.flatnonzero(~plan)
+            sel = np.sort(np.concatenate([np.flatnonzero(plan), rng.choice(level, max_rows, replace=False)]))
+            i, j = i[sel], j[sel]
         n = normals[j]
         r = np.einsum("ij,ij->i", n, p[i] + lifted_offset[i] - p[j] - lifted_offset[j])
         w = np.where(np.abs(r) < cut, 1 - (r / cut) ** 2, 0.0) / sigma_overlap  # sqrt of Tukey's weight, per row
@@ -261,6 +291,8 @@ def fit_drift(xyz, t, corners, corner_t, targets, sigma_xy: float, sigma_z: floa
         i, j, n, r, w = i[used], j[used], n[used], r[used], w[used]
         evidence = _assemble(model, p, t, i, j, n, r, w, corners, corner_t, targets, sigma_xy, sigma_z,
                              (smoothness, smoothness_xy or smoothness), lever, prior_xy, prior_yaw)
+        if anchor_tree is not None:
+            _add_anchor(evidence, model, p, t, anchor, anchor_normals, anchor_tree, cut, sigma_anchor)
         delta = np.linalg.solve(evidence.normal, evidence.rhs)
         model.coeffs += delta.reshape(-1, 4)
         stats.append({"iteration": it + 1, "cut_m": cut, "pairs": int(len(i)),
@@ -273,6 +305,8 @@ def fit_drift(xyz, t, corners, corner_t, targets, sigma_xy: float, sigma_z: floa
     r = np.einsum("ij,ij->i", n, p[i] + lifted_offset[i] - p[j] - lifted_offset[j])
     evidence = _assemble(model, p, t, i, j, n, r, w, corners, corner_t, targets, sigma_xy, sigma_z,
                          (smoothness, smoothness_xy or smoothness), lever, prior_xy, prior_yaw)
+    if anchor_tree is not None:
+        _add_anchor(evidence, model, p, t, anchor, anchor_normals, anchor_tree, cuts[-1], sigma_anchor)
     return DriftFit(model, evidence, stats)
 
 
@@ -287,8 +321,8 @@ def _assemble(model, p, t, i, j, n, r, w, corners, corner_t, targets, sigma_xy, 
     cols = np.concatenate([ci, cj], axis=1)
     vals = np.concatenate([vi, -vj], axis=1) * w[:, None]
     normal = np.bincount((cols[:, :, None] * P + cols[:, None, :]).ravel(),
-                         weights=(vals[:, :, None] * vals[:, None, :]).ravel(), minlength=P * P).reshape(P, P)
-    rhs = np.bincount(cols.ravel(), weights=(vals * (-w * r)[:, None]).ravel(), minlength=P)
+                         weights=(vals[:, :, None] * vals[:, None, :]).ravel(), minlength=P * P).astype(np.float64).reshape(P, P)
+    rhs = np.bincount(cols.ravel(), weights=(vals * (-w * r)[:, None]).ravel(), minlength=P).astype(np.float64)
     # control rows, one per axis
     control_rows = []
     pc = model.correct(corners, corner_t) if len(corners) else np.zeros((0, 3))
@@ -328,3 +362,23 @@ def _regulariser(K: int, smoothness, lever, prior_xy, prior_yaw) -> np.ndarray:
             sigma = factor * (smooth_z if comp == 2 else smooth_xy)
             out[comp::4, comp::4] += DtD * (scale[comp] / sigma) ** 2
     return out
+
+
+def _add_anchor(evidence, model, p, t, anchor, anchor_normals, tree, cut, sigma) -> None:
+    """Add point-to-plane rows of scan points onto the nearest (plan, within 0.5 m) national
+    ground point: n_a . (corrected p - a) = 0, Tukey-weighted with the step's cut-off."""
+    dist, j = tree.query(p[:, :2], distance_upper_bound=0.5, workers=-1)
+    i = np.flatnonzero(np.isfinite(dist))
+    if len(i) == 0:
+        return
+    j = j[i]
+    n = anchor_normals[j]
+    r = np.einsum("ij,ij->i", n, p[i] - anchor[j])
+    cut = max(cut, 3 * sigma)
+    w = np.where(np.abs(r) < cut, 1 - (r / cut) ** 2, 0.0) / sigma / np.sqrt(max(len(i) / 2000.0, 1.0))
+    cols, vals, _ = _rows_for(model, t[i], n, np.einsum("ij,ij->i", n, _z_cross(p[i])))
+    vals = vals * w[:, None]
+    P = model.coeffs.size
+    evidence.normal += np.bincount((cols[:, :, None] * P + cols[:, None, :]).ravel(),
+                                   weights=(vals[:, :, None] * vals[:, None, :]).ravel(), minlength=P * P).astype(np.float64).reshape(P, P)
+    evidence.rhs += np.bincount(cols.ravel(), weights=(vals * (-w * r)[:, None]).ravel(), minlength=P).astype(np.float64)

@@ -1,0 +1,99 @@
+"""Speed of applying a registration (drift-corrected, per point in time) and of ICP, with peers.
+
+    python benchmarks/registration_bench.py [--points 6000000] [--icp-points 100000]
+
+Applying: curbside's numba kernel (drift removed per point, then the 4x4) against NumPy doing the
+same arithmetic (np.interp per component, then the rotation), and against Open3D's
+``PointCloud.transform`` applying a single 4x4 (no drift: less work, the floor). ICP: curbside's
+point-to-point and point-to-plane against Open3D's ``registration_icp`` on the same clouds.
+Prints points per second and the ratios. Open3D is optional (skipped when absent).
+"""
+from __future__ import annotations
+
+import argparse
+import time
+
+import numpy as np
+
+from curbside.registration import DriftModel, apply_corrected, estimate_normals, icp_point_to_plane, icp_point_to_point
+
+
+def _best(fn, repeat=3):
+    best = np.inf
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        fn()
+        best = min(best, time.perf_counter() - t0)
+    return best
+
+
+def numpy_apply(M, drift, xyz, t):
+    """The same correction in plain NumPy (the peer an analyst would write)."""
+    d = np.column_stack([np.interp(t, drift.times, drift.coeffs[:, k]) for k in range(4)])
+    q = xyz - d[:, :3]
+    c, s = np.cos(d[:, 3]), np.sin(d[:, 3])
+    p = np.column_stack([c * q[:, 0] + s * q[:, 1], -s * q[:, 0] + c * q[:, 1], q[:, 2]])
+    return p @ M[:3, :3].T + M[:3, 3]
+
+
+def bench_apply(n: int, rng) -> None:
+    xyz = rng.uniform(-20, 20, (n, 3))
+    t = np.sort(rng.uniform(0, 200, n))
+    drift = DriftModel(0.0, 2.0, rng.normal(0, [0.02, 0.02, 0.2, 0.002], (101, 4)))
+    M = np.eye(4)
+    M[:3, 3] = [121000.0, 487000.0, 2.0]
+    out = np.empty_like(xyz)
+    apply_corrected(M, drift, xyz[:1000], t[:1000])  # compile / load the cached kernel
+    ours = _best(lambda: apply_corrected(M, drift, xyz, t, out=out))
+    ref = numpy_apply(M, drift, xyz, t)
+    assert np.allclose(out, ref, atol=1e-9)
+    peer = _best(lambda: numpy_apply(M, drift, xyz, t))
+    print(f"apply registration, {n:,} points: curbside {n / ours / 1e6:.1f} M points/s ({ours:.3f} s); "
+          f"numpy {n / peer / 1e6:.1f} M points/s ({peer:.3f} s); ratio {peer / ours:.1f}x")
+    try:
+        import open3d as o3d
+    except ImportError:
+        print("open3d not installed: its transform is not timed")
+        return
+    pc = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(xyz))
+    o3 = _best(lambda: pc.transform(M))
+    print(f"open3d PointCloud.transform (one 4x4, no drift), {n:,} points: {n / o3 / 1e6:.1f} M points/s ({o3:.3f} s); "
+          f"curbside with drift / open3d without: {o3 / ours:.2f}x")
+
+
+def bench_icp(n: int, rng) -> None:
+    x, y = rng.uniform(-10, 10, n), rng.uniform(-10, 10, n)
+    dst = np.column_stack([x, y, 0.3 * np.sin(0.5 * x) + 0.2 * np.cos(0.4 * y)])
+    a = 0.03
+    T = np.array([[np.cos(a), -np.sin(a), 0, 0.15], [np.sin(a), np.cos(a), 0, -0.1], [0, 0, 1, 0.05], [0, 0, 0, 1]])
+    src = (dst - T[:3, 3]) @ T[:3, :3]
+    normals = estimate_normals(dst, k=16)
+    t_pp = _best(lambda: icp_point_to_point(src, dst, max_distance=0.5, max_iterations=30), 1)
+    t_pl = _best(lambda: icp_point_to_plane(src, dst, normals, max_distance=0.5, max_iterations=30), 1)
+    print(f"ICP on {n:,} points: curbside point-to-point {t_pp:.3f} s, point-to-plane {t_pl:.3f} s")
+    try:
+        import open3d as o3d
+    except ImportError:
+        return
+    s, d = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(src)), o3d.geometry.PointCloud(o3d.utility.Vector3dVector(dst))
+    d.normals = o3d.utility.Vector3dVector(normals)
+    reg = o3d.pipelines.registration
+    crit = reg.ICPConvergenceCriteria(max_iteration=30)
+    o_pp = _best(lambda: reg.registration_icp(s, d, 0.5, np.eye(4), reg.TransformationEstimationPointToPoint(), crit), 1)
+    o_pl = _best(lambda: reg.registration_icp(s, d, 0.5, np.eye(4), reg.TransformationEstimationPointToPlane(), crit), 1)
+    print(f"open3d point-to-point {o_pp:.3f} s, point-to-plane {o_pl:.3f} s; ratio curbside/open3d "
+          f"{t_pp / o_pp:.2f}x and {t_pl / o_pl:.2f}x")
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--points", type=int, default=6_000_000)
+    ap.add_argument("--icp-points", type=int, default=100_000)
+    args = ap.parse_args()
+    rng = np.random.default_rng(0)
+    bench_apply(args.points, rng)
+    bench_icp(args.icp_points, rng)
+
+
+if __name__ == "__main__":
+    main()

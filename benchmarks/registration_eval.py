@@ -1,0 +1,99 @@
+"""Registration accuracy on simulated phone scans (``curbside simulate phone``), every point scored.
+
+    python benchmarks/registration_eval.py SIM_DIR [SIM_DIR ...] [--json OUT.json] [--truth-corners]
+
+For each folder: the GNSS columns of control_points.csv (``gnss_x, gnss_y, gnss_z``, with the
+simulated RTK error) become the control points (id,x,y,z; the truth columns are not shown to the
+registration), marking corners come from ``curbside.markings.extract_markings`` (``--truth-corners``:
+from the simulator's scene instead, for development), ``register_scan`` runs with its defaults,
+and every point of the scan is compared with its true national position. Prints a table per
+folder and the mean: RMSE 3D of all points (drift corrected, and the rigid transform alone), the
+control-point residuals (fit and leave-one-out, against the GNSS and against the truth).
+Tuned on seeds 1-3; report seeds 11-15.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from pathlib import Path
+
+import numpy as np
+
+
+def truth_corners(sim: Path, cloud) -> np.ndarray:
+    """Marking corners in the drifted frame from the simulator's scene (development only)."""
+    from scipy.spatial import cKDTree
+
+    from curbside.simulate.phone import load_transform
+
+    M, drift, _ = load_transform(sim / "transform.json")
+    scene = json.loads((sim / "scene.json").read_text())
+    origin = np.asarray(json.loads((sim / "meta.json").read_text())["origin"])
+    true_local = drift.remove(cloud.xyz, cloud["gps_time"])
+    paint = cloud["classification"] == 66
+    tree, tp = cKDTree(true_local[paint, :2]), cloud["gps_time"][paint]
+    inv = np.linalg.inv(M)
+    out = []
+    for m in scene["markings"]:
+        if not (m.get("is_marking", True) and m.get("present", True)):
+            continue
+        for xy in m["corners"]:
+            local = inv[:3, :3] @ np.array([xy[0] + origin[0], xy[1] + origin[1], 0.0]) + inv[:3, 3]
+            near = tree.query_ball_point(local[:2], 0.05)
+            if len(near) >= 3:
+                local[2] = np.median(true_local[paint][near, 2])
+                out.append(drift.apply(local, np.median(tp[near]))[0])
+    return np.array(out)
+
+
+def evaluate(sim: Path, use_truth_corners: bool) -> dict:
+    import curbside
+    from curbside.evaluation.registration import score_simulated
+    from curbside.registration import ControlPoints, read_control_points, register_scan
+
+    gnss = read_control_points(sim / "control_points.csv", columns=("gnss_x", "gnss_y", "gnss_z"))
+    control = ControlPoints(gnss.ids, gnss.xyz, gnss.crs)
+    cloud = curbside.read(sim / "phone.laz")
+    corners = truth_corners(sim, cloud) if use_truth_corners else None
+    t0 = time.perf_counter()
+    reg = register_scan(cloud, control, corners=corners)
+    fit_s = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    reg.apply(cloud.xyz, cloud["gps_time"])
+    apply_s = time.perf_counter() - t0
+    score = score_simulated(reg, sim, control)
+    score.update({"sim": str(sim), "fit_s": fit_s, "apply_s": apply_s, "apply_mpts_per_s": len(cloud) / apply_s / 1e6,
+                  "corners": "truth" if use_truth_corners else "extracted", "stats": {k: v for k, v in reg.stats.items()
+                                                                                      if k != "corner_times"}})
+    return score
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("sims", nargs="+", type=Path)
+    ap.add_argument("--json", type=Path)
+    ap.add_argument("--truth-corners", action="store_true")
+    args = ap.parse_args()
+    rows = []
+    print(f"{'scan':>8} {'points':>10} {'RMSE3D':>7} {'xy':>6} {'z':>6} {'rigid':>6} {'GCP':>3} {'fit':>6} {'LOO':>6} "
+          f"{'LOO-true':>8} {'GNSS':>6} {'fit s':>6} {'Mpt/s':>6}")
+    for sim in args.sims:
+        s = evaluate(sim, args.truth_corners)
+        rows.append(s)
+        r, g, c = s["registered"], s["rigid_only"], s["control"]
+        print(f"{sim.name:>8} {s['points']:>10,} {r['rmse_3d_m']:7.4f} {r['rmse_xy_m']:6.4f} {r['rmse_z_m']:6.4f} "
+              f"{g['rmse_3d_m']:6.4f} {c['matched']:>3} {c['rmse_3d_m']:6.4f} {c['loo_rmse_3d_m']:6.4f} "
+              f"{c['loo_vs_truth_rmse_3d_m']:8.4f} {c['gnss_error_rmse_3d_m']:6.4f} {s['fit_s']:6.1f} {s['apply_mpts_per_s']:6.1f}",
+              flush=True)
+    mean = {k: float(np.mean([f(s) for s in rows])) for k, f in {
+        "rmse_3d_m": lambda s: s["registered"]["rmse_3d_m"], "rigid_rmse_3d_m": lambda s: s["rigid_only"]["rmse_3d_m"],
+        "loo_rmse_3d_m": lambda s: s["control"]["loo_rmse_3d_m"],
+        "loo_vs_truth_rmse_3d_m": lambda s: s["control"]["loo_vs_truth_rmse_3d_m"]}.items()}
+    print("mean: " + ", ".join(f"{k} {v:.4f}" for k, v in mean.items()))
+    if args.json:
+        args.json.write_text(json.dumps({"scans": rows, "mean": mean}, indent=1))
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,128 @@
+"""register_scan on a small synthetic walk with known drift: the drift is undone, residuals and
+leave-one-out residuals are reported, bad control points are refused in one line."""
+import numpy as np
+import pytest
+
+from curbside.cloud import Cloud
+from curbside.errors import CRSError, DataError
+from curbside.registration import ControlPoints, Registration, RegistrationParams, coarse_match, register_scan
+
+from . import synthetic as S
+
+FAST = RegistrationParams(fit_points=40_000, drift_iterations=5)
+
+
+@pytest.fixture(scope="module")
+def walk():
+    cloud, true = S.walk(points_per_frame=120)
+    corners = S.dash_corners()
+    gcp_idx = np.arange(0, len(corners), 3)
+    rng = np.random.default_rng(1)
+    gnss = S.to_national(corners[gcp_idx]) + rng.normal(0, 0.005, (len(gcp_idx), 3))
+    control = ControlPoints([f"g{i}" for i in range(len(gcp_idx))], gnss, "EPSG:7415")
+    observed = S.observed_corners(cloud, true, corners)
+    return cloud, true, control, observed
+
+
+@pytest.fixture(scope="module")
+def registered(walk):
+    cloud, _, control, observed = walk
+    return register_scan(cloud, control, FAST, corners=observed)
+
+
+def _rmse(e):
+    return float(np.sqrt(np.mean(np.sum(e ** 2, axis=1))))
+
+
+def test_drift_is_corrected_far_below_a_rigid_fit(walk, registered):
+    cloud, true, _, _ = walk
+    truth = S.to_national(true)
+    fitted = _rmse(registered.apply(cloud.xyz, cloud["gps_time"]) - truth)
+    rigid = _rmse(cloud.xyz @ registered.rigid_transform[:3, :3].T + registered.rigid_transform[:3, 3] - truth)
+    assert rigid > 0.1       # the 0.3 m vertical drift a rigid transform cannot absorb
+    assert fitted < 0.02
+
+
+def test_residuals_and_leave_one_out(registered, walk):
+    control = walk[2]
+    assert registered.residuals.shape == (len(control), 3)
+    s = registered.summary()
+    assert s["matched"] == len(control)
+    assert s["loo_rmse_3d_m"] >= s["rmse_3d_m"] * 0.9   # held-out points are predicted, not fitted
+    assert s["loo_rmse_3d_m"] < 0.04 < s["rigid_loo_rmse_3d_m"]
+    assert registered.crs.to_epsg() == 7415
+
+
+def test_json_round_trip_maps_points_the_same(registered, walk):
+    cloud = walk[0]
+    back = Registration.from_json(registered.to_json())
+    xyz, t = cloud.xyz[:1000], cloud["gps_time"][:1000]
+    assert np.allclose(back.apply(xyz, t), registered.apply(xyz, t), atol=1e-9)
+    assert back.crs.equals(registered.crs)
+
+
+def test_coarse_match_finds_the_corners_without_correspondences():
+    corners = S.dash_corners()
+    rng = np.random.default_rng(3)
+    pick = rng.permutation(len(corners))[:8]
+    gcp = np.vstack([S.to_national(corners[pick]), S.to_national([[10.0, 30.0, 0.0]])])  # + one point on no corner
+    observed = S.apply_drift(corners, np.full(len(corners), 40.0))
+    match = coarse_match(observed, gcp, seed=1)
+    found = dict(zip(match.pairs[:, 0], match.pairs[:, 1]))
+    assert len(found) == 8 and all(found[k] == pick[k] for k in range(8))
+
+
+def test_fewer_than_three_control_points(walk):
+    cloud, _, control, observed = walk
+    with pytest.raises(DataError, match="at least 3 usable control points"):
+        register_scan(cloud, control.subset([0, 1]), FAST, corners=observed)
+
+
+def test_control_points_elsewhere_or_in_another_crs(walk):
+    cloud, _, control, observed = walk
+    centre = control.xyz.mean(axis=0)
+    elsewhere = ControlPoints(control.ids, centre + 1.7 * (control.xyz - centre), "EPSG:7415")  # another layout
+    with pytest.raises(DataError, match="control points"):
+        register_scan(cloud, elsewhere, FAST, corners=observed)
+    utm = ControlPoints(control.ids, control.xyz + [480000, 5260000, 0], "EPSG:7415")
+    with pytest.raises(CRSError, match="as declared"):
+        register_scan(cloud, utm, FAST, corners=observed)
+
+
+def test_no_markings(walk):
+    cloud, _, control, _ = walk
+    with pytest.raises(DataError, match="no markings"):
+        register_scan(cloud, control, FAST, corners=np.zeros((0, 3)))
+
+
+def test_without_gps_time_one_rigid_transform(walk):
+    cloud, _, control, observed = walk
+    plain = cloud.copy()
+    del plain.columns["gps_time"]
+    reg = register_scan(plain, control, FAST, corners=observed)
+    assert reg.drift is None
+    assert np.allclose(reg.apply(plain.xyz[:10]), plain.xyz[:10] @ reg.transform[:3, :3].T + reg.transform[:3, 3])
+
+
+def test_national_ground_anchors_the_heights(walk):
+    cloud, true, control, observed = walk
+    rng = np.random.default_rng(5)
+    x, y = rng.uniform(-1, 25, 3000), rng.uniform(-1, 7, 3000)
+    ground = np.column_stack([x, y, S._height(x, y)])
+    als = Cloud(S.to_national(ground), {"classification": np.full(len(x), 2, np.uint8)}, crs="EPSG:7415")
+    reg = register_scan(cloud, control, FAST, corners=observed, national=als)
+    e = reg.apply(cloud.xyz, cloud["gps_time"]) - S.to_national(true)
+    assert np.sqrt(np.mean(e[:, 2] ** 2)) < 0.01
+    assert reg.stats["drift_fit"]["national_ground_points"] > 1000
+    far = Cloud(als.xyz + [500.0, 0, 0], crs="EPSG:7415")
+    with pytest.raises(DataError, match="does not overlap"):
+        register_scan(cloud, control, FAST, corners=observed, national=far)
+
+
+def test_too_few_control_points_on_a_repeating_pattern_are_ambiguous():
+    corners = S.dash_corners()
+    line = corners[np.abs(corners[:, 1] - 1.5) < 0.1]            # one dashed line: every 6 m the same
+    gcp = S.to_national(line[[4, 5]])                              # two corners of one dash
+    gcp = np.vstack([gcp, S.to_national(line[[6]])])
+    with pytest.raises(DataError, match="more than one place"):
+        coarse_match(line, gcp)
