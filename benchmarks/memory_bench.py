@@ -53,6 +53,8 @@ def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--sizes", type=int, nargs="+", default=[100_000, 400_000, 1_600_000])
     parser.add_argument("--frames", type=int, nargs="+", default=[4, 8, 16])
+    parser.add_argument("--commands", nargs="+", default=None,
+                        help="only these (info convert peer ground objects roads); default all")
     parser.add_argument("--work", default=None)
     args = parser.parse_args()
     work = Path(args.work or tempfile.mkdtemp(prefix="curbside_memory_"))
@@ -63,7 +65,7 @@ def main() -> int:
     for n in args.sizes:
         tile = work / f"tile_{n}.laz"
         if not tile.exists():
-            make_tile(tile, n)
+            make_tile(tile, n)  # generated in memory here (this process), then written once
         runs = {
             "info": cli + ["info", str(tile)],
             "convert": cli + ["convert", str(tile), str(work / f"c_{n}.laz")],
@@ -72,10 +74,12 @@ def main() -> int:
             "objects": cli + ["objects", str(tile), str(work / f"o_{n}")],
         }
         for name, argv in runs.items():
+            if args.commands and name.split()[0] not in args.commands and not ("peer" in name and "peer" in args.commands):
+                continue
             mb, s, code = peak_rss(argv)
             rows.append((name, n, mb, s, code))
             print(f"{name:26s} {n:>10,d} points  {mb:8.0f} MB  {s:6.1f} s  exit {code}", flush=True)
-    for frames in args.frames:
+    for frames in (args.frames if not args.commands or "roads" in args.commands else []):
         ride = work / f"ride_{frames}"
         if not (ride / "poses.csv").exists():
             subprocess.run(cli + ["simulate", "ride", "--frames", str(frames), "--seed", "2", "--out", str(ride)],
