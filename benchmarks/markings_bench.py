@@ -61,13 +61,14 @@ def main() -> int:
           f"{r.shape[1]} x {r.shape[0]} px")
     from scipy.stats import binned_statistic_2d
 
-    bins = [np.arange(r.origin[0], r.origin[0] + (r.shape[1] + 1) * 0.02 - 1e-9, 0.02),
-            np.arange(r.origin[1], r.origin[1] + (r.shape[0] + 1) * 0.02 - 1e-9, 0.02)]
+    ny, nx = r.shape
+    span = [[r.origin[0], r.origin[0] + nx * 0.02], [r.origin[1], r.origin[1] + ny * 0.02]]
     peer, w2, c2 = _timed(lambda: binned_statistic_2d(xyz[:, 0], xyz[:, 1], [rgb[:, 0], rgb[:, 1], rgb[:, 2], xyz[:, 2]],
-                                                      "mean", bins=bins))
-    same = np.allclose(np.nan_to_num(peer.statistic[0].T), np.nan_to_num(r.values[..., 0]), atol=0.5)
+                                                      "mean", bins=[nx, ny], range=span))
+    a, b = np.nan_to_num(peer.statistic[0].T), np.nan_to_num(r.values[..., 0])
+    same = float(np.mean(np.abs(a - b) <= 1.0))  # points on a pixel edge may fall either side
     print(f"raster 0.02 m  scipy binned_statistic_2d: {w2:6.2f} s wall {c2:6.2f} s CPU  ratio {c2 / c:.1f}x "
-          f"(same means: {same})")
+          f"(same mean red on {same:.2%} of the pixels)")
     _, w3, c3 = _timed(lambda: _add_at_raster(xyz, rgb, 0.02))
     print(f"raster 0.02 m  np.add.at          : {w3:6.2f} s wall {c3:6.2f} s CPU  ratio {c3 / c:.1f}x")
 
