@@ -172,8 +172,11 @@ def extract_markings(cloud, params: MarkingParams | None = None) -> MarkingResul
     RGB is used where the cloud has colour, else LiDAR intensity (``params.source`` forces one);
     without either a DataError names what is needed.  Corners are in the cloud's own frame.
     """
+    from ..crs import require_projected
+
     p = params or MarkingParams()
     source = pick_source(cloud, p.source)
+    require_projected(cloud, "marking extraction (a 0.02 m raster and marking sizes in metres)")
     timings = {}
     t0 = time.perf_counter()
     mask = None
