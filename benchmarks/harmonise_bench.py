@@ -1,0 +1,268 @@
+"""Speed and memory of the smartphone workflow (seed paper 002), peers in the same run.
+
+    .venv/bin/python benchmarks/harmonise_bench.py --phone-dir DIR --als DIR/als.laz [--points 100000000]
+
+1. harmonise end to end: a big phone scan (a simulated scan already in EPSG:7415, replicated with
+   plan offsets to ``--points``) against the ALS tile (replicated with the same offsets): read
+   LAZ, vote, write COPC + DTM, in a fresh process; wall and CPU time, points/s, peak RSS. Beside
+   it, in the same run, a plain laspy LAZ -> LAZ copy of the same scan (the I/O floor) and the
+   harmonisation without the COPC writer (the output thrown away), so the stages can be told apart.
+2. register: ``Registration.apply`` (rigid transform + the drift correction in time) over the
+   scan's points, points/s; the registration is a real fit (``register_scan``) on the phone scan.
+3. voxel grid 0.1 m (1 M points), statistical outlier filter (1 M points, k 20, 2 sigma),
+   point-to-plane ICP (100 k points, normals given): curbside against Open3D on the same arrays.
+
+The machine is shared: wall times swing with the load, CPU times less; both are printed.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import multiprocessing as mp
+import os
+import resource
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+
+def _timed(fn, *args):
+    t0, c0 = time.perf_counter(), time.process_time()
+    out = fn(*args)
+    return out, time.perf_counter() - t0, time.process_time() - c0
+
+
+def _in_child(queue, name, args):
+    """Run one measurement in a fresh process so its peak RSS is its own."""
+    fn = globals()[name]
+    result, wall, cpu = _timed(fn, *args)
+    queue.put({"result": result, "wall_s": wall, "cpu_s": cpu, "peak_rss_gib": _peak_rss_gib()})
+
+
+def _peak_rss_gib() -> float:
+    """This process's own peak RSS (VmHWM): getrusage's ru_maxrss survives exec, so a spawned child
+    would report its parent's peak."""
+    try:
+        for line in Path("/proc/self/status").read_text().splitlines():
+            if line.startswith("VmHWM:"):
+                return int(line.split()[1]) / 2**20
+    except OSError:
+        pass
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 2**20
+
+
+def fresh(name, *args) -> dict:
+    ctx = mp.get_context("spawn")
+    queue = ctx.Queue()
+    proc = ctx.Process(target=_in_child, args=(queue, name, args))
+    proc.start()
+    out = queue.get()
+    proc.join()
+    return out
+
+
+# -- inputs --------------------------------------------------------------------------------------
+def national_phone(phone_dir: Path, dst: Path) -> Path:
+    """The simulated phone scan in EPSG:7415 through the simulator's true transform (drift removed)."""
+    import curbside
+    from curbside.simulate.phone import load_transform
+
+    if dst.exists():
+        return dst
+    ph = curbside.read(phone_dir / "phone.laz")
+    m, drift, crs = load_transform(phone_dir / "transform.json")
+    ph.xyz = drift.remove(ph.xyz, ph["gps_time"]) @ m[:3, :3].T + m[:3, 3]
+    ph.crs = curbside.cloud._as_crs(crs)
+    ph.meta.pop("las_offsets", None)
+    curbside.write(ph, dst)
+    return dst
+
+
+def replicate(src: Path, dst: Path, copies: int, step: float, limit: int | None = None, box=None) -> Path:
+    """``copies`` copies of a file side by side (x offsets of ``step`` m), streamed; at most ``limit`` points."""
+    import laspy
+
+    if dst.exists():
+        return dst
+    with laspy.open(str(src)) as reader:
+        header = reader.header
+        las = reader.read()
+    if box is not None:
+        keep = (las.x >= box[0]) & (las.y >= box[1]) & (las.x <= box[2]) & (las.y <= box[3])
+        las.points = las.points[np.asarray(keep)]
+    n = len(las.points)
+    header.offsets = np.array([np.floor(header.offsets[0]), header.offsets[1], header.offsets[2]])
+    tmp = dst.with_suffix(".tmp.laz")
+    written = 0
+    with laspy.open(str(tmp), mode="w", header=header) as out:
+        for k in range(copies):
+            pts = las.points.copy()
+            pts.x = np.asarray(las.x) + k * step
+            take = n if limit is None else min(n, limit - written)
+            if take <= 0:
+                break
+            out.write_points(pts[:take])
+            written += take
+    os.replace(tmp, dst)
+    return dst
+
+
+# -- measurements (run in fresh processes) -------------------------------------------------------
+def run_harmonise(scan: str, als: str, out: str, write: bool) -> dict:
+    from curbside.harmonise.pipeline import FileInputs, harmonise_files
+
+    if write:
+        r = harmonise_files(FileInputs(Path(scan), [Path(als)]), out, sample_points=50_000)
+        return {"points_in": sum(v["points"] for v in r.counts.values()), "written": r.extra["points_written"],
+                "scan_points": r.counts[0]["points"]}
+    return harmonise_no_copc(scan, als)
+
+
+def harmonise_no_copc(scan: str, als: str) -> dict:
+    """The same harmonisation with the output stream consumed and dropped (no COPC, no DTM)."""
+    import curbside
+    from curbside.harmonise import HarmoniseParams, Weights
+    from curbside.harmonise.engine import Schema, VoxelHarmoniser
+    from curbside.harmonise.sources import source_for
+    from curbside.harmonise.voxel import VoxelGrid
+    from curbside.harmonise.workflow import _run, area_box, national_in_area, peek
+
+    p = HarmoniseParams()
+    s = peek(scan)
+    box = area_box(s.bounds, p.area_margin)
+    nat = national_in_area(als, box, p.chunk_points)
+    nat_src = source_for(nat, 1, als, "national")
+    harm = VoxelHarmoniser(source_for(s.first, 0, scan, "scan"), [(nat_src, nat)], Schema([s.first, nat]), p, Weights(),
+                           VoxelGrid(p.voxel_size, tuple(np.round(s.bounds[0] / p.voxel_size) * p.voxel_size)), True)
+    n = 0
+    for out in _run(harm, curbside.iter_chunks(scan, p.chunk_points), lambda: iter(())):
+        n += len(out)
+    return {"points_out": n, "scan_points": harm.counts[0]["points"]}
+
+
+def laz_copy(src: str, dst: str) -> dict:
+    import laspy
+
+    n = 0
+    with laspy.open(src) as reader, laspy.open(dst, mode="w", header=reader.header) as writer:
+        for chunk in reader.chunk_iterator(2_000_000):
+            writer.write_points(chunk)
+            n += len(chunk)
+    return {"points": n}
+
+
+def register_apply(registration_json: str, scan: str) -> dict:
+    """Registration.apply over every point of ``scan`` (read first; only the apply is timed)."""
+    import curbside
+    from curbside.registration import Registration
+
+    reg = Registration.from_json(json.loads(Path(registration_json).read_text())["registration"])
+    cloud = curbside.read(scan)
+    t = cloud["gps_time"]
+    _, wall, cpu = _timed(lambda: [reg.apply(cloud.xyz[a:a + 2_000_000], t[a:a + 2_000_000])
+                                   for a in range(0, len(cloud), 2_000_000)])
+    return {"points": len(cloud), "apply_wall_s": wall, "apply_cpu_s": cpu}
+
+
+# -- against Open3D --------------------------------------------------------------------------------
+def peers(xyz: np.ndarray) -> list[dict]:
+    import open3d as o3d
+
+    from curbside.clean import OutlierParams, remove_outliers
+    from curbside.harmonise.voxel import voxel_downsample
+    from curbside.registration import apply_transform, estimate_normals, icp_point_to_plane
+
+    rng = np.random.default_rng(0)
+    rows = []
+    one_m = xyz[rng.choice(len(xyz), 1_000_000, replace=False)]
+    local = one_m - one_m.mean(axis=0)
+    pc = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(local))
+    voxel_downsample(local[:1000], 0.1)  # compile the numba kernels outside the timing
+    ours, w_ours, c_ours = _timed(voxel_downsample, local, 0.1)
+    theirs, w_o3d, c_o3d = _timed(pc.voxel_down_sample, 0.1)
+    rows.append(_row("voxel grid 0.1 m, 1 M points", w_ours, c_ours, w_o3d, c_o3d, f"{len(ours)} vs {len(theirs.points)} voxels"))
+    params = OutlierParams(method="statistical", k=20, std_ratio=2.0)
+    keep, w_ours, c_ours = _timed(remove_outliers, local, params)
+    (_, idx), w_o3d, c_o3d = _timed(pc.remove_statistical_outlier, 20, 2.0)
+    rows.append(_row("statistical outlier filter k 20, 2 sigma, 1 M points", w_ours, c_ours, w_o3d, c_o3d,
+                     f"{int((~keep).sum())} vs {len(local) - len(idx)} removed"))
+    dst = local[rng.choice(len(local), 100_000, replace=False)]
+    normals = estimate_normals(dst)
+    angle = np.radians(1.0)
+    T_true = np.array([[np.cos(angle), -np.sin(angle), 0, 0.05], [np.sin(angle), np.cos(angle), 0, -0.03],
+                       [0, 0, 1, 0.02], [0, 0, 0, 1]])
+    src = apply_transform(np.linalg.inv(T_true), dst) + rng.normal(0, 0.003, dst.shape)
+    (T_ours, _), w_ours, c_ours = _timed(icp_point_to_plane, src, dst, normals, None, 0.2, 30)
+    target = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(dst))
+    target.normals = o3d.utility.Vector3dVector(normals)
+    source = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(src))
+    est = o3d.pipelines.registration.TransformationEstimationPointToPlane()
+    crit = o3d.pipelines.registration.ICPConvergenceCriteria(max_iteration=30)
+    res, w_o3d, c_o3d = _timed(o3d.pipelines.registration.registration_icp, source, target, 0.2, np.eye(4), est, crit)
+    err_ours = np.abs(T_ours[:3, 3] - T_true[:3, 3]).max()
+    err_o3d = np.abs(np.asarray(res.transformation)[:3, 3] - T_true[:3, 3]).max()
+    rows.append(_row("point-to-plane ICP, 100 k points (normals given)", w_ours, c_ours, w_o3d, c_o3d,
+                     f"translation error {err_ours * 1000:.2f} vs {err_o3d * 1000:.2f} mm"))
+    return rows
+
+
+def _row(name, w_ours, c_ours, w_o3d, c_o3d, note) -> dict:
+    return {"task": name, "curbside_wall_s": w_ours, "curbside_cpu_s": c_ours, "open3d_wall_s": w_o3d,
+            "open3d_cpu_s": c_o3d, "ratio_wall": w_ours / w_o3d, "note": note}
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--phone-dir", type=Path, required=True, help="a `curbside simulate phone` folder")
+    ap.add_argument("--als", type=Path, required=True, help="the ALS tile of the same seed (`curbside simulate als`)")
+    ap.add_argument("--registration", type=Path, help="a harmonise report.json with a registration (for the apply rate)")
+    ap.add_argument("--points", type=int, default=20_000_000, help="scan points to harmonise (default 20 M)")
+    ap.add_argument("--work", type=Path, default=Path("/tmp/harmonise_bench"), help="folder for the big inputs")
+    ap.add_argument("--skip", nargs="*", default=[], choices=["harmonise", "register", "peers"])
+    args = ap.parse_args(argv)
+    args.work.mkdir(parents=True, exist_ok=True)
+    import curbside
+
+    base = national_phone(args.phone_dir, args.work / "phone_national.laz")
+    import laspy
+
+    with laspy.open(str(base)) as r:
+        n0, lo, hi = r.header.point_count, r.header.mins, r.header.maxs
+    copies = int(np.ceil(args.points / n0))
+    step = float(np.ceil(hi[0] - lo[0]) + 10.0)
+    scan = replicate(base, args.work / f"phone_{args.points}.laz", copies, step, args.points)
+    box = (lo[0] - 5, lo[1] - 5, hi[0] + 5, hi[1] + 5)
+    als = replicate(args.als, args.work / f"als_x{copies}.laz", copies, step, box=box)
+    report = {"machine": f"{os.cpu_count()} CPUs, load {os.getloadavg()[0]:.1f}", "points": args.points}
+    if "harmonise" not in args.skip:
+        full = fresh("run_harmonise", str(scan), str(als), str(args.work / "out"), True)
+        core = fresh("run_harmonise", str(scan), str(als), "", False)
+        copy = fresh("laz_copy", str(scan), str(args.work / "copy.laz"))
+        n = full["result"]["scan_points"]
+        for name, r in (("harmonise end to end (COPC + DTM)", full), ("harmonise, output dropped", core),
+                        ("laspy LAZ -> LAZ copy (I/O floor)", copy)):
+            print(f"{name}: {n:,} scan points, wall {r['wall_s']:.1f} s ({n / r['wall_s'] / 1e6:.2f} M points/s), "
+                  f"CPU {r['cpu_s']:.1f} s ({n / r['cpu_s'] / 1e6:.2f} M points/s), peak RSS {r['peak_rss_gib']:.2f} GiB")
+        report["harmonise"] = {"end_to_end": full, "no_copc": core, "laz_copy": copy}
+    if "register" not in args.skip and args.registration:
+        r = fresh("register_apply", str(args.registration), str(scan))
+        res = r["result"]
+        print(f"register (Registration.apply, drift in time): {res['points']:,} points, "
+              f"{res['points'] / res['apply_wall_s'] / 1e6:.1f} M points/s wall, "
+              f"{res['points'] / res['apply_cpu_s'] / 1e6:.1f} M points/s CPU")
+        report["register"] = r
+    if "peers" not in args.skip:
+        rows = peers(curbside.read(base).xyz)
+        for row in rows:
+            print(f"{row['task']}: curbside {row['curbside_wall_s']:.3f} s (CPU {row['curbside_cpu_s']:.3f}), Open3D "
+                  f"{row['open3d_wall_s']:.3f} s (CPU {row['open3d_cpu_s']:.3f}), ratio {row['ratio_wall']:.2f}; {row['note']}")
+        report["peers"] = rows
+    (args.work / "harmonise_bench.json").write_text(json.dumps(report, indent=1, default=str))
+    print(f"machine: {report['machine']}; report {args.work / 'harmonise_bench.json'}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
