@@ -13,6 +13,9 @@ $(BIN)/python:
 
 $(STAMP): $(BIN)/python pyproject.toml
 	$(BIN)/pip install -q -e .
+	# TrackEval (HOTA) asks for opencv-python, which would replace opencv-python-headless: its other
+	# requirements are declared in pyproject.toml, so it is installed without its own.
+	$(BIN)/pip install -q --no-deps trackeval==1.3.0
 	touch $@
 
 $(TESTSTAMP): $(STAMP)
