@@ -14,9 +14,9 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from numba import njit
 
 from ..errors import DataError, ParameterError
+from ..ground.base import lazy_njit  # numba is imported at the first call: `curbside --help` stays fast
 
 _BITS = 21
 _HALF = 1 << (_BITS - 1)
@@ -66,7 +66,7 @@ class VoxelGrid:
         return np.asarray(self.anchor) + (idx + 0.5) * self.size
 
 
-@njit(cache=True)
+@lazy_njit
 def _pack_keys(xyz, anchor, size, out):
     bad = 0
     for i in range(xyz.shape[0]):
@@ -81,7 +81,7 @@ def _pack_keys(xyz, anchor, size, out):
     return bad
 
 
-@njit(cache=True)
+@lazy_njit
 def _hash_groups(keys):
     """Group id of every key (0..G-1, first-seen order) and the key of each group."""
     n = keys.shape[0]
