@@ -105,5 +105,33 @@ def fit(model, frames: list[Frame], tp: TrainParams, loss_fn, log_every: int = 5
             parts = " ".join(f"{k} {v / log_every:.3f}" for k, v in running.items())
             logger.info("step %d/%d  %s  (%.2f s/step)", step + 1, tp.steps, parts, (time.time() - t0) / (step + 1))
             running = {}
+    recalibrate_batchnorm(model, frames, seed=tp.seed)
     model.eval()
     return history
+
+
+@torch.no_grad()
+def recalibrate_batchnorm(model, frames: list[Frame], count: int = 120, seed: int = 0) -> int:
+    """Re-estimate the BatchNorm statistics on whole, unaugmented training frames ("precise BN", as
+    fvcore's ``update_bn_stats``): training saw one augmented window per step, and the running averages of
+    those batch statistics leave the inference-time features (a whole frame, as recorded) off scale.
+    Returns the number of frames used (0 when the model has no BatchNorm)."""
+    norms = [m for m in model.modules() if isinstance(m, torch.nn.modules.batchnorm._BatchNorm)]
+    stage1 = getattr(model, "stage1", None)
+    if not norms or stage1 is None:
+        return 0
+    from .bev import full_grid
+
+    saved = [m.momentum for m in norms]
+    for m in norms:
+        m.reset_running_stats()
+        m.momentum = None  # cumulative average over the frames below
+    model.train()
+    order = np.random.default_rng(seed).permutation(len(frames))[:count]
+    for k in order:
+        stage1(torch.as_tensor(frames[k].points, dtype=torch.float32), full_grid(model.cfg))
+    for m, mom in zip(norms, saved):
+        m.momentum = mom
+    model.eval()
+    logger.info("BatchNorm statistics re-estimated on %d whole training frames", len(order))
+    return len(order)
