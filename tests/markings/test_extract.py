@@ -121,3 +121,9 @@ def test_real_ahn_tile_intensity_noise_is_not_taken_for_markings():
     assert result.source == "intensity"
     assert result.stats["resolution"] > 0.2  # the pixel follows the point spacing
     assert not [m for m in result.accepted if m.kind == "dash"]
+
+
+def test_a_clean_dash_outline_simplifies_to_four_corners():
+    cloud, dashes, _, _ = _dash_scene([6.0, 18.0], length=24.0)
+    m = _match(extract_markings(cloud), dashes[0])
+    assert m.dp_vertices == 4 and m.painted_corners.all()

@@ -305,7 +305,7 @@ def merge_fragments(cands: list[Candidate], raster: TopDownRaster, p: MarkingPar
                 # the pieces with their gap: the rectangle's rectangularity is that of the pieces
                 rect = (a.rectangularity * a.area + b.rectangularity * b.area) / (a.area + b.area)
                 cands[i] = Candidate(raster.to_xy([centre_px[0]], [centre_px[1]])[0], l_px * res, w_px * res, heading,
-                                     a.area + b.area, rect, a.vertices + b.vertices, 0.0, a.truncated or b.truncated, pix)
+                                     a.area + b.area, rect, 0, 0.0, a.truncated or b.truncated, pix)
                 cands[i].painted_corners = np.full(4, not cands[i].truncated)
                 del cands[j]
                 merged = True

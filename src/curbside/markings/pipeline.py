@@ -71,7 +71,7 @@ def _marking(c: Candidate, raster, kind, status, source, reason="") -> Marking:
     pts = np.column_stack([xy, z])
     painted = np.zeros(4, dtype=bool) if status == "missing" else np.asarray(c.painted_corners, dtype=bool)
     return Marking(pts[:4], pts[4], float(c.length), float(c.width), float(c.heading), kind, status, source,
-                   reason, float(c.rectangularity), float(c.edge_support), bool(c.truncated), painted)
+                   reason, float(c.rectangularity), float(c.edge_support), bool(c.truncated), painted, int(c.vertices))
 
 
 def _rect_pixels(raster, centre, heading, length, width, step=0.05):

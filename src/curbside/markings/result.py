@@ -37,6 +37,7 @@ class Marking:
     edge_support: float = float("nan")
     truncated: bool = False
     painted_corners: np.ndarray = field(default_factory=lambda: np.ones(4, dtype=bool))
+    dp_vertices: int = 0     # vertices of the blob's outline after Douglas-Peucker (4 for a clean rectangle)
 
     def with_status(self, status: str, reason: str = "", kind: str | None = None) -> "Marking":
         from dataclasses import replace
@@ -84,6 +85,8 @@ class MarkingResult:
             if m.reason:
                 props["reason"] = m.reason
             props["painted_corners"] = [bool(v) for v in m.painted_corners]
+            if m.dp_vertices:
+                props["dp_vertices"] = int(m.dp_vertices)
             if np.isfinite(m.rectangularity):
                 props["rectangularity"] = round(float(m.rectangularity), 3)
             if crs is None:
