@@ -22,6 +22,9 @@ def add_parser(sub) -> None:
                         "point held out once)")
     parser.add_argument("--seed", type=int, default=0, help="seed of the hold-out draw (default 0)")
     parser.add_argument("--crs", help="CRS of --dtm-holdout's cloud where its file names none")
+    parser.add_argument("--truth-c2c", nargs=2, action="append", default=[], metavar=("PHONE_DIR", "ALS"),
+                        help="C2C (before/after ICP) of a simulated phone scan at its true position against the ALS "
+                             "ground: the floor a perfect registration reaches (repeatable)")
     parser.add_argument("--out", metavar="PREFIX", help="report prefix (default: harmonise_eval in the first run's folder)")
     parser.set_defaults(run=run)
 
@@ -34,8 +37,8 @@ def run(args) -> int:
     from ..evaluation.harmonise import dtm_holdout, evaluate_run, plot_table4, table4_line
     from ..harmonise.pipeline import write_report
 
-    if not args.runs and not args.dtm_holdout:
-        raise ParameterError("give harmonise RUN_DIR folders and/or --dtm-holdout CLOUD")
+    if not args.runs and not args.dtm_holdout and not args.truth_c2c:
+        raise ParameterError("give harmonise RUN_DIR folders, --truth-c2c PHONE_DIR ALS and/or --dtm-holdout CLOUD")
     if args.truth and len(args.truth) != len(args.runs):
         raise ParameterError(f"--truth given {len(args.truth)} times for {len(args.runs)} runs: give it once per run")
     if not 2 <= args.folds <= 1000:
@@ -47,6 +50,13 @@ def run(args) -> int:
             print(f"  Table 3 {Path(row['run']).name}: {Path(t3['source']).name}: {t3['points']:,} points, "
                   f"{t3['mean_2d_density']:.1f} points/m2, spacing {t3['average_spacing']:.3f} m")
         print("  Table 4 " + table4_line(row))
+    if args.truth_c2c:
+        from ..evaluation.harmonise import truth_c2c
+
+        result["truth_c2c"] = [truth_c2c(phone, als, seed=args.seed) for phone, als in args.truth_c2c]
+        for r in result["truth_c2c"]:
+            print(f"  C2C at the true position {Path(r['phone']).name}: {r['after_icp']['mean']:.3f} m after ICP "
+                  f"({r['before_icp']['mean']:.3f} m before, signed {r['before_icp']['signed_mean']:+.3f} m)")
     if args.dtm_holdout:
         cloud = curbside.read(args.dtm_holdout)
         if cloud.crs is None and args.crs:
@@ -55,7 +65,8 @@ def run(args) -> int:
         d = result["dtm_holdout"]
         print(f"  DTM {d['resolution']:g} m, {d['folds']}-fold hold-out over {d['ground_points']:,} ground points: RMSE "
               f"{d['rmse']:.3f} m ({d['covered']:.1%} covered); TIN of the same points {d['tin_rmse']:.3f} m")
-    first = Path(args.runs[0]) if args.runs else Path(args.dtm_holdout).parent
+    first = Path(args.runs[0]) if args.runs else Path((args.dtm_holdout or args.truth_c2c[0][0]))
+    first = first if first.is_dir() else first.parent
     prefix = Path(args.out) if args.out else first / "harmonise_eval"
     json_path = write_report(result, prefix.with_name(prefix.name + ".json"))
     outputs = [str(json_path)]

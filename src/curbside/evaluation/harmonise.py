@@ -126,6 +126,23 @@ def evaluate_run(run_dir, truth_dir=None) -> dict:
     return row
 
 
+def truth_c2c(phone_dir, als_path, seed: int = 0) -> dict:
+    """ICP C2C of a simulated phone scan at its TRUE national position against the ALS ground.
+
+    What a perfect registration would give: it separates the sensors' disagreement (phone range
+    noise, ALS noise and strip offsets) from the registration's error.
+    """
+    import curbside
+
+    scan = curbside.read(Path(phone_dir) / "phone.laz")
+    truth = truth_positions(scan, phone_dir)
+    if truth is None:
+        raise InputFileError(f"{phone_dir}: no transform.json; give a `curbside simulate phone` folder")
+    ground = np.isin(scan["classification"], GROUND_FAMILY)
+    national = _national_ground([als_path], truth)
+    return {"phone": str(phone_dir), "als": str(als_path), **icp_c2c(truth[ground], national, seed=seed)}
+
+
 def _national_ground(paths, near_xyz: np.ndarray) -> np.ndarray:
     import curbside
     from ..harmonise.workflow import in_box
