@@ -2,7 +2,8 @@
 
     nice -n 10 .venv/bin/python benchmarks/memory_bench.py [--sizes 100000 400000 1600000] [--frames 4 8 16]
 
-Each run is a fresh ``curbside`` process; its peak RSS comes from the kernel (``wait4``). Inputs are
+Each run is a fresh ``curbside`` process; its peak RSS comes from the kernel (``wait4``, from a
+small launcher process). Inputs are
 generated tiles (a ground plane with boxes, EPSG:28992) of growing point counts, and simulated
 VLP-16 rides of growing frame counts for ``roads`` on a folder. The peer for reading and writing is
 laspy itself (``laspy.read`` + ``write``, what a script without streaming does). Prints one row per
@@ -25,14 +26,19 @@ ROOT = Path(__file__).resolve().parents[1]
 
 
 def peak_rss(argv: list[str]) -> tuple[float, float, int]:
-    """(peak RSS in MB, wall seconds, exit code) of a child process."""
+    """(peak RSS in MB, wall seconds, exit code) of a child process.
+
+    The command runs under a small launcher (a fresh ``python -c``) that forks it: Linux counts a
+    forked child's pre-exec pages (a copy of its parent) in its peak, so a child forked straight
+    from this process, which holds the generated tiles, would read as big as this process."""
+    launcher = ("import os, subprocess, sys; p = subprocess.Popen(sys.argv[1:], stdout=subprocess.DEVNULL); "
+                "_, st, ru = os.wait4(p.pid, 0); print(ru.ru_maxrss); sys.exit(os.waitstatus_to_exitcode(st))")
     t0 = time.perf_counter()
-    proc = subprocess.Popen(argv, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
-    _, status, usage = os.wait4(proc.pid, 0)
-    proc.returncode = os.waitstatus_to_exitcode(status)
-    if proc.returncode:
-        print("   ", proc.stderr.read().decode().strip()[-200:], file=sys.stderr)
-    return usage.ru_maxrss / 1024.0, time.perf_counter() - t0, proc.returncode
+    done = subprocess.run([sys.executable, "-c", launcher, *argv], capture_output=True, text=True)
+    if done.returncode:
+        print("   ", done.stderr.strip()[-200:], file=sys.stderr)
+    kb = float(done.stdout.strip().splitlines()[-1]) if done.stdout.strip() else float("nan")
+    return kb / 1024.0, time.perf_counter() - t0, done.returncode
 
 
 def make_tile(path: Path, n: int) -> None:
