@@ -1,6 +1,6 @@
 """Registration accuracy on simulated phone scans (``curbside simulate phone``), every point scored.
 
-    python benchmarks/registration_eval.py SIM_DIR [SIM_DIR ...] [--json OUT.json] [--truth-corners]
+    python benchmarks/registration_eval.py SIM_DIR [SIM_DIR ...] [--json OUT.json] [--truth-corners] [--set NAME=VALUE]
 
 For each folder: the GNSS columns of control_points.csv (``gnss_x, gnss_y, gnss_z``, with the
 simulated RTK error) become the control points (id,x,y,z; the truth columns are not shown to the
@@ -47,7 +47,7 @@ def truth_corners(sim: Path, cloud) -> np.ndarray:
     return np.array(out)
 
 
-def evaluate(sim: Path, use_truth_corners: bool) -> dict:
+def evaluate(sim: Path, use_truth_corners: bool, params=None) -> dict:
     import curbside
     from curbside.evaluation.registration import score_simulated
     from curbside.registration import ControlPoints, read_control_points, register_scan
@@ -57,7 +57,7 @@ def evaluate(sim: Path, use_truth_corners: bool) -> dict:
     cloud = curbside.read(sim / "phone.laz")
     corners = truth_corners(sim, cloud) if use_truth_corners else None
     t0 = time.perf_counter()
-    reg = register_scan(cloud, control, corners=corners)
+    reg = register_scan(cloud, control, params, corners=corners)
     fit_s = time.perf_counter() - t0
     t0 = time.perf_counter()
     reg.apply(cloud.xyz, cloud["gps_time"])
@@ -74,23 +74,45 @@ def main() -> None:
     ap.add_argument("sims", nargs="+", type=Path)
     ap.add_argument("--json", type=Path)
     ap.add_argument("--truth-corners", action="store_true")
+    ap.add_argument("--set", action="append", default=[], metavar="NAME=VALUE",
+                    help="a RegistrationParams field other than its default (repeatable)")
     args = ap.parse_args()
+    import dataclasses
+
+    from curbside.registration import RegistrationParams
+
+    base = RegistrationParams()
+    changes = {}
+    for item in args.set:
+        name, value = item.split("=", 1)
+        kind = type(getattr(base, name))
+        changes[name] = value.lower() in ("1", "true", "yes") if kind is bool else kind(value)
+    params = dataclasses.replace(base, **changes)
     rows = []
     print(f"{'scan':>8} {'points':>10} {'RMSE3D':>7} {'xy':>6} {'z':>6} {'rigid':>6} {'GCP':>3} {'fit':>6} {'LOO':>6} "
           f"{'LOO-true':>8} {'GNSS':>6} {'fit s':>6} {'Mpt/s':>6}")
+    from curbside.errors import CurbsideError
+
     for sim in args.sims:
-        s = evaluate(sim, args.truth_corners)
+        try:
+            s = evaluate(sim, args.truth_corners, params)
+        except CurbsideError as exc:  # a refusal is a result too: it is counted, not hidden
+            print(f"{sim.name:>8} refused: {exc}", flush=True)
+            rows.append({"sim": str(sim), "refused": str(exc)})
+            continue
         rows.append(s)
         r, g, c = s["registered"], s["rigid_only"], s["control"]
         print(f"{sim.name:>8} {s['points']:>10,} {r['rmse_3d_m']:7.4f} {r['rmse_xy_m']:6.4f} {r['rmse_z_m']:6.4f} "
               f"{g['rmse_3d_m']:6.4f} {c['matched']:>3} {c['rmse_3d_m']:6.4f} {c['loo_rmse_3d_m']:6.4f} "
               f"{c['loo_vs_truth_rmse_3d_m']:8.4f} {c['gnss_error_rmse_3d_m']:6.4f} {s['fit_s']:6.1f} {s['apply_mpts_per_s']:6.1f}",
               flush=True)
-    mean = {k: float(np.mean([f(s) for s in rows])) for k, f in {
+    scored = [s for s in rows if "refused" not in s]
+    print(f"scored {len(scored)} of {len(rows)} scans ({len(rows) - len(scored)} refused)")
+    mean = {k: float(np.mean([f(s) for s in scored])) if scored else None for k, f in {
         "rmse_3d_m": lambda s: s["registered"]["rmse_3d_m"], "rigid_rmse_3d_m": lambda s: s["rigid_only"]["rmse_3d_m"],
         "loo_rmse_3d_m": lambda s: s["control"]["loo_rmse_3d_m"],
         "loo_vs_truth_rmse_3d_m": lambda s: s["control"]["loo_vs_truth_rmse_3d_m"]}.items()}
-    print("mean: " + ", ".join(f"{k} {v:.4f}" for k, v in mean.items()))
+    print("mean over the scored: " + ", ".join(f"{k} {v:.4f}" for k, v in mean.items() if v is not None))
     if args.json:
         args.json.write_text(json.dumps({"scans": rows, "mean": mean}, indent=1))
 

@@ -51,7 +51,7 @@ def _score(th, t, corners_xy, gcp_xy, tol_xy):
     return inl.sum(axis=1), np.minimum(d, tol_xy).sum(axis=1)
 
 
-def coarse_match(corners, control_xyz, tolerance_xy: float = 0.25, tolerance_z: float = 1.0, iterations: int = 2000,
+def coarse_match(corners, control_xyz, tolerance_xy: float = 0.15, tolerance_z: float = 1.0, iterations: int = 2000,
                  min_baseline: float = 1.0, seed: int = 0) -> CoarseMatch:
     """RANSAC over control-point pairs and corner pairs of equal plan length.
 

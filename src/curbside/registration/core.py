@@ -30,7 +30,7 @@ class RegistrationParams:
     """Marking corners to GNSS, RANSAC + ICP, drift fitted in time (seed paper 002, section 3.5)."""
 
     seed: int = field(default=0, metadata={"help": "seed of the RANSAC draw and the subsamples", "range": (0, None), "strict_lower": False})
-    coarse_tolerance: float = field(default=0.3, metadata={"help": "plan distance within which a control point lies on a corner in the coarse fit, m", "range": (0, 5.0)})
+    coarse_tolerance: float = field(default=0.15, metadata={"help": "plan distance within which a control point lies on a corner in the coarse fit, m", "range": (0, 5.0)})
     coarse_tolerance_z: float = field(default=1.0, metadata={"help": "height disagreement allowed in the coarse fit (vertical drift), m", "range": (0, 10.0)})
     ransac_iterations: int = field(default=2000, metadata={"help": "control-point pairs drawn at most by the coarse RANSAC", "range": (1, 10_000_000)})
     icp_distance: float = field(default=0.6, metadata={"help": "correspondence distance of the corner-to-control-point ICP, m", "range": (0, 10.0)})
