@@ -42,22 +42,26 @@ def shapely_iou_bev(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return inter / union
 
 
+def best_of(fn, repeat: int):
+    """(result, shortest wall time of ``repeat`` runs): the least disturbed run on a shared host."""
+    best, out = float("inf"), None
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        out = fn()
+        best = min(best, time.perf_counter() - t0)
+    return out, best
+
+
 def bench_iou(n: int) -> None:
     rng = np.random.default_rng(0)
     a, b = random_boxes(n, rng)
-    iou_bev(a[:2], b[:2])  # compile
-    t0 = time.perf_counter()
-    mine = iou_bev(a, b)
-    t_mine = time.perf_counter() - t0
-    t0 = time.perf_counter()
-    peer = shapely_iou_bev(a, b)
-    t_peer = time.perf_counter() - t0
-    t0 = time.perf_counter()
-    iou_3d(a, b)
-    t_3d = time.perf_counter() - t0
+    iou_bev(a[:2], b[:2])  # compile (or load numba's cache)
+    mine, t_mine = best_of(lambda: iou_bev(a, b), 7)
+    peer, t_peer = best_of(lambda: shapely_iou_bev(a, b), 3)
+    _, t_3d = best_of(lambda: iou_3d(a, b), 7)
     print(f"rotated BEV IoU, {n} x {n} boxes: curbside {t_mine * 1e3:.1f} ms, shapely {t_peer * 1e3:.1f} ms, "
           f"ratio {t_peer / t_mine:.1f}x; largest difference {np.abs(mine - peer).max():.2e}; "
-          f"3D IoU {t_3d * 1e3:.1f} ms")
+          f"3D IoU {t_3d * 1e3:.1f} ms (best of 7 / 3 runs)")
 
 
 def load_frames(data: Path, count: int) -> list[np.ndarray]:
