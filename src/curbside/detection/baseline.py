@@ -76,7 +76,7 @@ class BaselineParams:
 
 
 def ground_height(points: np.ndarray, cell: float, window: int) -> np.ndarray:
-    """Ground height under each point: lowest point per cell, grey opening, empty cells filled from the nearest."""
+    """Ground height under each point: lowest point per cell, then a grey opening over ``window`` cells."""
     from scipy import ndimage
 
     ij = np.floor(points[:, :2] / cell).astype(np.int64)
@@ -89,13 +89,11 @@ def ground_height(points: np.ndarray, cell: float, window: int) -> np.ndarray:
     sorted_cells = flat[order]
     starts = np.flatnonzero(np.r_[True, sorted_cells[1:] != sorted_cells[:-1]])
     grid[sorted_cells[starts]] = np.minimum.reduceat(points[order, 2], starts)
-    grid = grid.reshape(shape)
-    empty = ~np.isfinite(grid)
-    if empty.any():
-        # nearest occupied cell: the opening must not see +inf holes
-        idx = ndimage.distance_transform_edt(empty, return_distances=False, return_indices=True)
-        grid = grid[tuple(idx)]
-    opened = ndimage.grey_opening(grid, size=(window, window))
+    # the opening by hand: empty cells are +inf to the minimum filter and -inf to the maximum
+    # filter, so they take part in neither (no fill is needed; a point's own cell is never empty)
+    eroded = ndimage.minimum_filter(grid.reshape(shape), size=(window, window))
+    eroded[~np.isfinite(eroded)] = -np.inf
+    opened = ndimage.maximum_filter(eroded, size=(window, window))
     return opened.ravel()[flat]
 
 
