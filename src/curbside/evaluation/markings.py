@@ -40,6 +40,7 @@ class TruthMarking:
 class ScanTruth:
     markings: list[TruthMarking]
     control_points: list[dict] = field(default_factory=list)
+    drift: object = None      # curbside.simulate.phone.Drift of the scan
 
 
 def _rect_samples(poly: np.ndarray, step: float = 0.04) -> np.ndarray:
@@ -93,7 +94,7 @@ def load_truth(scan_dir, cloud) -> ScanTruth:
     if cp_path.exists():
         with cp_path.open() as f:
             cps = [row for row in csv.DictReader(f) if row["kind"] == "marking_corner"]
-    return ScanTruth(out, cps)
+    return ScanTruth(out, cps, drift)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -289,18 +290,26 @@ def score(result, truth: ScanTruth, fakes: list[TruthMarking] = (), min_covered:
 
 
 def _control_point_errors(result, truth: ScanTruth) -> dict:
-    """Plan and height distance from each marking-corner control point (observed position in the
-    scan) to the nearest painted corner of an accepted marking within 0.2 m; how many have one."""
-    corners = np.concatenate([m.corners[m.painted_corners] for m in result.markings if m.status == "accepted"]
-                             or [np.zeros((0, 3))])
+    """Plan distance from each marking-corner control point (where it appears in the scan) to the
+    nearest painted corner of an accepted marking within 0.2 m, how many have one, and the height
+    error of those corners: a corner's height is that of the pass it was taken from, so it is
+    compared with the true height plus the drift at the corner's own time (``corner_times``)."""
+    acc = [m for m in result.markings if m.status == "accepted"]
+    corners = np.concatenate([m.corners[m.painted_corners] for m in acc] or [np.zeros((0, 3))])
+    times = np.concatenate([m.corner_times[m.painted_corners] for m in acc] or [np.zeros(0)])
     if not truth.control_points or not len(corners):
         return {"control_points": len(truth.control_points), "matched": 0}
-    cp = np.array([[float(r["observed_x"]), float(r["observed_y"]), float(r["observed_z"])] for r in truth.control_points])
+    cp = np.array([[float(r[k]) for k in ("observed_x", "observed_y", "observed_z", "local_z")] for r in truth.control_points])
     d = np.linalg.norm(cp[:, None, :2] - corners[None, :, :2], axis=2)
     j = d.argmin(axis=1)
     dist = d[np.arange(len(cp)), j]
     ok = dist < 0.2
-    dz = cp[ok, 2] - corners[j[ok], 2]
+    expected = cp[ok, 2].copy()
+    t = times[j[ok]]
+    if truth.drift is not None and np.isfinite(t).any():
+        has = np.isfinite(t)
+        expected[has] = cp[ok, 3][has] + truth.drift.at(t[has])[0][:, 2]
+    dz = expected - corners[j[ok], 2]
     return {"control_points": len(cp), "matched": int(ok.sum()),
             "plan_rms_m": float(np.sqrt(np.mean(dist[ok] ** 2))) if ok.any() else None,
             "plan_p95_m": float(np.percentile(dist[ok], 95)) if ok.any() else None,

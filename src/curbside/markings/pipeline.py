@@ -36,6 +36,76 @@ def pick_source(cloud, wanted: str = "auto") -> str:
     raise DataError(f"cloud has no rgb or intensity column: {NEEDS}; got columns {', '.join(names) or 'none'}")
 
 
+def _points_on_candidates(cloud, mask, raster: TopDownRaster, cands, chunk: int = 4_000_000):
+    """(candidate index, x, y, z, time) of the points that fall on each candidate's pixels, one
+    chunked pass over the cloud."""
+    ny, nx = raster.shape
+    label = np.full(ny * nx, -1, dtype=np.int32)
+    for k, c in enumerate(cands):
+        label[c.pixels[:, 1] * nx + c.pixels[:, 0]] = k
+    parts = []
+    times = cloud["gps_time"]
+    for start in range(0, len(cloud), chunk):
+        xyz, t = cloud.xyz[start:start + chunk], times[start:start + chunk]
+        if mask is not None:
+            keep = mask[start:start + chunk]
+            xyz, t = xyz[keep], t[keep]
+        ij = np.floor((xyz[:, :2] - raster.origin) / raster.resolution).astype(np.int64)
+        ok = (ij[:, 0] >= 0) & (ij[:, 0] < nx) & (ij[:, 1] >= 0) & (ij[:, 1] < ny)
+        lab = np.full(len(xyz), -1, dtype=np.int32)
+        lab[ok] = label[ij[ok, 1] * nx + ij[ok, 0]]
+        on = lab >= 0
+        parts.append(np.column_stack([lab[on], xyz[on], t[on]]))
+    return np.concatenate(parts) if parts else np.zeros((0, 5))
+
+
+def _plane_z(g: np.ndarray, xy: np.ndarray) -> np.ndarray:
+    """z at ``xy`` of the least-squares plane through the points ``g`` (columns label, x, y, z, t)."""
+    centre = g[:, 1:3].mean(axis=0)
+    a = np.column_stack([g[:, 1:3] - centre, np.ones(len(g))])
+    coef, *_ = np.linalg.lstsq(a, g[:, 3], rcond=None)
+    return (xy - centre) @ coef[:2] + coef[2]
+
+
+def _one_pass_heights(cloud, mask, raster, cands, markings, window: float = 2.0, near: float = 0.2):
+    """Corner heights and times of each found marking as one pass registered them.
+
+    A phone's passes over a marking sit at different heights (IMU drift), and the raster's mean
+    height blends them.  Each corner takes the median time of the marking's points within ``near``
+    of it, and its height from the plane through the marking's points within ``window`` seconds of
+    that time; ``corner_times`` pairs each corner with that time, so a drift correction in time can
+    move it with its pass.  The marking's ``time`` is the median time of all its points.
+    """
+    from dataclasses import replace
+
+    pts = _points_on_candidates(cloud, mask, raster, cands)
+    if not len(pts):
+        return markings
+    pts = pts[np.argsort(pts[:, 0], kind="stable")]
+    bounds = np.searchsorted(pts[:, 0], np.arange(len(cands) + 1))
+    out = list(markings)
+    for k in range(len(cands)):
+        g = pts[bounds[k]:bounds[k + 1]]
+        if len(g) < 5:
+            continue
+        m = out[k]
+        z, times = m.corners[:, 2].copy(), np.full(4, np.nan)
+        for c in range(4):
+            close = np.hypot(g[:, 1] - m.corners[c, 0], g[:, 2] - m.corners[c, 1]) <= near
+            if close.sum() < 5:
+                continue
+            times[c] = float(np.median(g[close, 4]))
+            same_pass = g[np.abs(g[:, 4] - times[c]) <= window]
+            if len(same_pass) >= 5:
+                z[c] = _plane_z(same_pass, m.corners[c:c + 1, :2])[0]
+        t_med = float(np.median(g[:, 4]))
+        same_pass = g[np.abs(g[:, 4] - t_med) <= window]
+        zc = _plane_z(same_pass, m.centroid[None, :2])[0] if len(same_pass) >= 5 else m.centroid[2]
+        out[k] = replace(m, corners=np.column_stack([m.corners[:, :2], z]),
+                         centroid=np.array([m.centroid[0], m.centroid[1], zc]), time=t_med, corner_times=times)
+    return out
+
+
 def surface_params(cloud, source: str):
     """Road-surface parameters for the source: the phone defaults for RGB; for intensity (airborne or
     mobile laser scanning, georeferenced, no IMU drift between passes to separate) plan cells only,
@@ -200,6 +270,10 @@ def extract_markings(cloud, params: MarkingParams | None = None) -> MarkingResul
     t = time.perf_counter()
     markings = classify_candidates(cands, raster, covered, p, source, white)
     timings["pattern"] = time.perf_counter() - t
+    if "gps_time" in cloud and cands:
+        t = time.perf_counter()
+        markings = _one_pass_heights(cloud, mask, raster, cands, markings)
+        timings["heights"] = time.perf_counter() - t
     timings["total"] = time.perf_counter() - t0
     crs = getattr(cloud, "crs", None)
     result = MarkingResult(markings, source, p.standard, "local" if crs is None else "crs", crs, timings,

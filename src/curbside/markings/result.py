@@ -38,6 +38,8 @@ class Marking:
     truncated: bool = False
     painted_corners: np.ndarray = field(default_factory=lambda: np.ones(4, dtype=bool))
     dp_vertices: int = 0     # vertices of the blob's outline after Douglas-Peucker (4 for a clean rectangle)
+    time: float = float("nan")  # median gps_time of the marking's points (NaN without gps_time)
+    corner_times: np.ndarray = field(default_factory=lambda: np.full(4, np.nan))  # gps_time each corner's height is from
 
     def with_status(self, status: str, reason: str = "", kind: str | None = None) -> "Marking":
         from dataclasses import replace
@@ -85,6 +87,9 @@ class MarkingResult:
             if m.reason:
                 props["reason"] = m.reason
             props["painted_corners"] = [bool(v) for v in m.painted_corners]
+            if np.isfinite(m.time):
+                props["time"] = round(float(m.time), 3)
+                props["corner_times"] = [round(float(v), 3) if np.isfinite(v) else None for v in m.corner_times]
             if m.dp_vertices:
                 props["dp_vertices"] = int(m.dp_vertices)
             if np.isfinite(m.rectangularity):
