@@ -94,3 +94,18 @@ def load_untrained():
     from curbside.detection.learned import LearnedDetector
 
     return LearnedDetector(build("pvrcnn", SMALL))
+
+
+def test_batchnorm_statistics_are_re_estimated_on_whole_frames():
+    from curbside.detection.learned.data import Frame
+    from curbside.detection.learned.train import recalibrate_batchnorm
+
+    model = build("pvrcnn", SMALL)
+    points, boxes, labels = scene()
+    frames = [Frame("a", points, boxes, labels), Frame("b", scene(1)[0], boxes, labels)]
+    bn = model.stage1.encoder.mlp[1]
+    assert torch.all(bn.running_mean == 0)
+    assert recalibrate_batchnorm(model, frames, count=2) == 2
+    assert not model.training and int(bn.num_batches_tracked) == 2
+    assert bn.momentum == 0.1 and torch.all(bn.running_var > 0) and bool(bn.running_mean.abs().sum() > 0)
+    assert recalibrate_batchnorm(build("pointrcnn", SMALL), frames) == 0  # no BatchNorm there
