@@ -127,3 +127,25 @@ def test_a_clean_dash_outline_simplifies_to_four_corners():
     cloud, dashes, _, _ = _dash_scene([6.0, 18.0], length=24.0)
     m = _match(extract_markings(cloud), dashes[0])
     assert m.dp_vertices == 4 and m.painted_corners.all()
+
+
+def test_a_worn_dash_where_the_pattern_needs_one_is_confirmed():
+    xy, z, u, v = road(length=27.0, heading=HEADING)
+    o = np.array([100.0, 50.0])
+    dashes = [rect(o + s * u, HEADING, 3.0, 0.15) for s in (1.6, 13.6, 25.6)]
+    cloud = painted_cloud(xy, z, dashes)
+    # wear: paint comes off the middle dash in 5 cm blotches (as the simulator wears it)
+    rng = np.random.default_rng(4)
+    from .scenes import ASPHALT, inside
+
+    worn = inside(cloud.xyz[:, :2], dashes[1])
+    cells = np.floor(cloud.xyz[worn, :2] / 0.05).astype(np.int64)
+    _, cell_id = np.unique(cells, axis=0, return_inverse=True)
+    gone = rng.uniform(size=cell_id.max() + 1) < 0.6
+    rgb = cloud["rgb"].copy()
+    rgb[np.flatnonzero(worn)[gone[cell_id.ravel()]]] = ASPHALT
+    cloud["rgb"] = rgb
+    result = extract_markings(cloud)
+    m = _match(result, dashes[1])
+    assert m.kind == "dash"
+    assert not [x for x in result.markings if x.status == "missing"]

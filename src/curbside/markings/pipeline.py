@@ -233,6 +233,27 @@ def classify_candidates(cands: list[Candidate], raster, covered, p: MarkingParam
     accepted_dashes = [cands[dash_idx[k]] for k in range(len(dash_idx)) if verdict[k][0]]
     dash_lines = [[cands[dash_idx[k]] for k in g] for g in lines]
     out += _missing_markings(dash_lines, raster, covered, accepted_dashes, std, p, source)
+    return _confirm_worn(out, std, p)
+
+
+def _confirm_worn(markings: list[Marking], std, p: MarkingParams) -> list[Marking]:
+    """A rejected candidate of a dash's length and width (it failed on rectangularity only: worn
+    paint) standing where the dash pattern predicts a missing dash is that dash: accepted, and the
+    prediction dropped."""
+    out = list(markings)
+    for miss in [m for m in out if m.status == "missing"]:
+        best, best_d = None, p.phase_tolerance
+        for k, m in enumerate(out):
+            if m.status != "rejected" or m.truncated:
+                continue
+            if abs(m.length - std.dash_length) > p.length_tolerance or abs(m.width - std.line_width) > p.width_tolerance:
+                continue
+            d = float(np.hypot(*(m.centroid[:2] - miss.centroid[:2])))
+            if d <= best_d:
+                best, best_d = k, d
+        if best is not None:
+            out[best] = out[best].with_status("accepted", "worn paint, confirmed by the dash pattern", kind="dash")
+            out.remove(miss)
     return out
 
 
