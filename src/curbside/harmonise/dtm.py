@@ -147,7 +147,7 @@ class DTMBuilder:
             raise DataError("no ground points to build a DTM from; classify ground first (curbside ground IN OUT)")
         mom, i0, j0 = self._dense()
         res = self.params.resolution
-        heights, fitted = _fit_pixels(mom, res, self.params.min_points)
+        heights, fitted = _fit_in_bands(mom, res, self.params.min_points)
         if self.params.sparse == "tin":
             heights = _tin_fill(heights, fitted, mom, res, self.params.max_gap)
         else:
@@ -196,6 +196,21 @@ def _window(mom: np.ndarray, res: float) -> np.ndarray:
             # the neighbour's centre lies (dc, dr) pixels away: its points sit that much further off
             total += _shifted(neighbour, dc * res, dr * res)
     return total
+
+
+def _fit_in_bands(mom: np.ndarray, res: float, min_points: int, band: int = 64):
+    """:func:`_fit_pixels` over bands of rows (with a one-row halo): the 3 x 3 window sums and the
+    per-pixel systems are a few arrays of a band each, not of the whole raster (a 2 km street's
+    raster held 1 GiB of them at once)."""
+    ny = mom.shape[1]
+    heights = np.full(mom.shape[1:], np.nan)
+    fitted = np.zeros(mom.shape[1:], dtype=bool)
+    for r0 in range(0, ny, band):
+        r1 = min(r0 + band, ny)
+        a, b = max(r0 - 1, 0), min(r1 + 1, ny)
+        h, ok = _fit_pixels(mom[:, a:b], res, min_points)
+        heights[r0:r1], fitted[r0:r1] = h[r0 - a:r1 - a], ok[r0 - a:r1 - a]
+    return heights, fitted
 
 
 def _fit_pixels(mom: np.ndarray, res: float, min_points: int) -> np.ndarray:

@@ -28,6 +28,7 @@ from .workflow import (HarmoniseResult, _output_meta, _run, area_box, check_over
 log = logging.getLogger(__name__)
 
 COPC_NAME, DTM_NAME = "harmonised.copc.laz", "dtm.tif"
+COPC_POINTS_IN_MEMORY = 3_000_000
 
 
 class Sampler:
@@ -171,7 +172,9 @@ def copc_layout(bounds_list: list, margin: float, expected: int):
     hi = np.max([np.asarray(b[1], float) for b in bounds_list], axis=0) + margin
     side = 2.0 * np.ceil((float((hi - lo).max()) + 2.0) / 2.0)
     mins = np.floor(lo) - 1.0
-    default = CopcParams().points_in_memory
+    # 3 M records in the writer's memory (its default is 6 M): the harmonised output then stays under
+    # 2 GiB peak with the vote's own state (benchmarks/harmonise_bench.py)
+    default = min(CopcParams().points_in_memory, COPC_POINTS_IN_MEMORY)
     budget = default if expected > default else max(1000, expected // 2)
     return (mins, mins + side), CopcParams(points_in_memory=budget)
 
