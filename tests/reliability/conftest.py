@@ -35,11 +35,16 @@ def run_cli(capsys, *argv) -> tuple[int, str, str]:
     return code, out, err
 
 
+def error_lines(err: str) -> list[str]:
+    """stderr's lines but the progress notice a first run prints while numba compiles (a cold cache, as
+    on a fresh clone): that notice is not part of the error."""
+    return [line for line in err.splitlines() if line.strip() and "on first use" not in line]
+
+
 def assert_clean_error(code: int, err: str, *words: str) -> None:
     """Exit 2 with one line on stderr, no traceback, naming ``words``."""
     assert code == 2, err
-    lines = [line for line in err.splitlines() if line.strip()]
-    assert len(lines) == 1, err
+    assert len(error_lines(err)) == 1, err
     assert "Traceback" not in err
     for word in words:
         assert word.lower() in err.lower(), (word, err)

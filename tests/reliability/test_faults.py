@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from .conftest import digest, listing, run_cli
+from .conftest import digest, error_lines, listing, run_cli
 
 SEED = 18
 STARTUP = 1.5  # s a fresh interpreter takes to import curbside before a command starts
@@ -111,7 +111,7 @@ def test_second_run_into_a_locked_folder_is_refused(capsys, ride, tmp_path):
     out.mkdir()
     with folder_lock(out):
         code, _, err = run_cli(capsys, "roads", ride / "velodyne", out, "--workers", "1")
-    assert code == 2 and "another curbside run" in err and len(err.strip().splitlines()) == 1
+    assert code == 2 and "another curbside run" in err and len(error_lines(err)) == 1
     assert listing(out) == []
 
 

@@ -8,7 +8,7 @@ import shutil
 import numpy as np
 import pytest
 
-from .conftest import assert_clean_error, digest, listing, run_cli
+from .conftest import assert_clean_error, digest, error_lines, listing, run_cli
 
 
 def test_roads_folder_into_an_existing_file(capsys, ride, tmp_path):
@@ -200,7 +200,7 @@ def test_garbage_frame_restores_an_earlier_run(capsys, ride, ride_out, tmp_path)
 
 def test_workers_bounded(capsys, ride, tmp_path):
     code, _, err = run_cli(capsys, "roads", ride / "velodyne", tmp_path / "OUT", "--workers", "1000000000")
-    assert code == 2 and "--workers" in err and "1 to 256" in err and len(err.strip().splitlines()) == 1
+    assert code == 2 and "--workers" in err and "1 to 256" in err and len(error_lines(err)) == 1
     assert listing(tmp_path) == []
 
 

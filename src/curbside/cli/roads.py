@@ -38,13 +38,13 @@ def run(args) -> int:
     src = Path(args.input)
     if not src.exists():
         raise InputFileError(f"{src}: no such file or folder")
-    _say_if_compiling()
     if src.is_dir() or src.suffix.lower() == ".pcap":
         return _run_ride(args, src, params)
     if args.poses:
         raise InputFileError("--poses needs a folder of frames or a .pcap, not a single frame")
     from ..io.registry import output_transaction
 
+    _say_if_compiling()
     with output_transaction(files=[Path(args.output)]):
         return _run_frame(args, src, params)
 
@@ -64,6 +64,7 @@ def _run_ride(args, src: Path, params) -> int:
     with output_transaction(folders=[out]):
         out.mkdir(parents=True, exist_ok=True)
         with folder_lock(out):
+            _say_if_compiling()  # only once the folder is ours: a refused run says nothing else
             info = ride.run_ride(src, out, args.poses, params, ground=args.ground, crs=args.crs, workers=args.workers)
     print(f"{info['frames']} frames -> {args.output}/ (frames.csv; frame sides by status {info['status_counts']})")
     for key in ("ride_laz", "curbs", "sidewalks", "top_view", "sidewalk_width"):
