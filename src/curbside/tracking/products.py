@@ -75,7 +75,7 @@ def read_poses(path) -> Poses:
     if not len(vals) or not np.all(np.isfinite(vals)):
         raise FormatError(f"{path}: no poses, or NaN in them")
     order = np.argsort(vals[:, 0])
-    vals = vals[order]
+    vals = _fill_frame_gaps(vals[order])
     crs = None
     meta = path.with_name("meta.json")
     if meta.is_file():
@@ -84,6 +84,21 @@ def read_poses(path) -> Poses:
         except (OSError, ValueError):
             crs = None
     return Poses(vals[:, 0].astype(np.int64), _rotation(vals[:, 4], vals[:, 5], vals[:, 6]), vals[:, 1:4], crs)
+
+
+def _fill_frame_gaps(vals: np.ndarray) -> np.ndarray:
+    """Poses for the frame numbers missing between the first and the last (a data set that dropped
+    frames, as the detection set does): interpolated linearly, yaw unwrapped. Tracks coast and are
+    interpolated through such frames, so their boxes need a pose there; none is made up outside the
+    recorded range."""
+    frames = vals[:, 0].astype(np.int64)
+    every = np.arange(frames[0], frames[-1] + 1)
+    if len(every) == len(frames):
+        return vals
+    angles = np.unwrap(vals[:, 4:7], axis=0)
+    cols = [every.astype(float)] + [np.interp(every, frames, vals[:, k]) for k in (1, 2, 3)]
+    cols += [np.interp(every, frames, angles[:, k]) for k in range(3)]
+    return np.stack(cols, axis=1)
 
 
 def find_poses(dets_path) -> Path | None:
