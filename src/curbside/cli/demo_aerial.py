@@ -1,0 +1,89 @@
+"""Demo step ``aerial``: a short simulated UAV flight, detected (baseline), tracked and scored against its truth.
+
+The flight (``curbside simulate uav``), the detections and tracks (what ``curbside monitor`` writes)
+and the scores (``curbside evaluate detection`` / ``evaluate tracking``) are all computed here, on
+the simulator's own truth boxes and tracks.
+"""
+from __future__ import annotations
+
+from pathlib import Path
+
+FRAMES = 25  # 2.5 s at 10 Hz: enough for tracks to form, a few seconds of baseline detection
+
+
+def _detection_scores(flight: Path, detections: Path) -> dict:
+    """Table I row (AP car @0.7, pedestrian @0.55) of the written detections against the truth boxes."""
+    import numpy as np
+
+    from ..detection.boxes import read_seed_boxes
+    from ..detection.frames import find_frames, read_points
+    from ..evaluation.detection import FrameResult, count_points, detection_table
+
+    results = []
+    for f in find_frames(flight):
+        gt_boxes, gt_labels, _ = read_seed_boxes(flight / "boxes" / f"{f.stem}.txt")
+        boxes, labels, scores = read_seed_boxes(detections / "boxes" / f"{f.stem}.txt")
+        scores = np.ones(len(boxes)) if scores is None else scores
+        results.append(FrameResult(gt_boxes, gt_labels, boxes, labels, scores,
+                                   count_points(read_points(f.velodyne), gt_boxes)))
+    return detection_table(results)
+
+
+def _track(flight: Path, out: Path, info: dict) -> tuple[list, Path | None]:
+    """Track the detections in the world frame of the flight's poses; write tracks.txt and the trajectory PNG."""
+    from ..evaluation.tracking import records_table
+    from ..io.kitti_tracking import read_detection_folder, write_tracking
+    from ..tracking import products
+    from ..tracking.tracker import TrackerParams
+
+    params = TrackerParams()
+    table = read_detection_folder(out / "detections")
+    pose_path = products.find_poses(flight / "velodyne")
+    poses = products.read_poses(pose_path) if pose_path else None
+    records, world_xy = products.track_table(table, params, None, poses)
+    write_tracking(records_table(records, str(out / "tracks.txt")), out / "tracks.txt")
+    png = None
+    if world_xy is not None:
+        title = f"{len({r.track_id for r in records})} tracks, {info['frames']} frames (baseline + {params.filter.upper()})"
+        png = products.plot_trajectories(records, world_xy, out / "trajectories.png", title)
+    return records, png
+
+
+def run_demo(out_dir: Path, seed: int) -> list[str]:
+    import time
+
+    from ..detection.base import get_detector
+    from ..detection.frames import detect_frames
+    from ..evaluation.tracking import EVAL_CLASSES, read_uav_truth, score_sequences
+    from ..io.kitti_tracking import read_tracking
+    from ..simulate.scene import generate_street
+    from ..simulate.uav import simulate_uav
+
+    out = Path(out_dir) / "aerial"
+    flight_dir, monitor_dir = out / "flight", out / "monitor"
+    t0 = time.perf_counter()
+    flight = simulate_uav(generate_street(seed, 200.0), seed, frames=FRAMES)
+    flight.write(flight_dir)
+    t_sim = time.perf_counter() - t0
+    info = detect_frames(flight_dir, monitor_dir / "detections", get_detector("baseline", None))
+    records, png = _track(flight_dir, monitor_dir, info)
+    det = _detection_scores(flight_dir, monitor_dir / "detections")
+    truth = read_uav_truth(flight_dir, fill_gaps=10)
+    pred = read_tracking(monitor_dir / "tracks.txt")
+    n = int(max(truth.frame.max() if len(truth) else -1, pred.frame.max() if len(pred) else -1)) + 1
+    fps = info["frames"] / info["detector_seconds"] if info["detector_seconds"] > 0 else float("inf")
+    car, ped = det["rows"][0], det["rows"][1]
+    lines = [f"UAV flight, seed {seed}: {info['frames']} frames simulated in {t_sim:.1f} s -> {flight_dir}",
+             f"baseline detector: {info['boxes'].get('Car', 0)} Car, {info['boxes'].get('Pedestrian', 0)} Pedestrian "
+             f"boxes, {fps:.1f} frames/s",
+             f"detection vs simulator truth (11-point AP, %): car @0.7 {car['ap11']:.2f}, pedestrian @0.55 "
+             f"{ped['ap11']:.2f}, mAP {det['map_ap11']:.2f} (R40 mAP {det['map_ap40']:.2f})"]
+    for cls in EVAL_CLASSES:
+        s = score_sequences([(truth, pred, n)], cls)
+        if s.get("sequences"):
+            lines.append(f"tracking {cls} vs simulator truth: MOTA {s['MOTA']:.2f}, IDF1 {s['IDF1']:.2f}, "
+                         f"IDSW {s['IDSW']}, FP {s['FP']}, FN {s['FN']} of {s['GT']} truth boxes")
+        else:
+            lines.append(f"tracking {cls}: no {cls} in the truth of this flight")
+    lines.append(f"tracks: {monitor_dir / 'tracks.txt'}" + (f", trajectories: {png}" if png else ""))
+    return lines
