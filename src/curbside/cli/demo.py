@@ -12,7 +12,7 @@ from pathlib import Path
 
 from .args import seed
 
-STEPS = ["simulate", "ground", "roads", "objects"]
+STEPS = ["simulate", "ground", "roads", "objects", "smartphone", "aerial"]
 
 
 def add_parser(sub) -> None:
