@@ -50,3 +50,16 @@ def test_another_crs_than_declared_is_detected():
 def test_geographic_crs_is_refused():
     with pytest.raises(CRSError, match="projected"):
         national_crs("EPSG:4326")
+
+
+def test_a_simulated_file_read_by_its_true_columns_is_warned_about(tmp_path, caplog):
+    p = tmp_path / "control_points.csv"
+    p.write_text("id,x,y,z,gnss_x,gnss_y,gnss_z\n0,100.0,200.0,1.0,100.01,199.99,1.02\n")
+    with caplog.at_level("WARNING", logger="curbside.registration.control"):
+        truth = read_control_points(p)
+    assert "true positions" in caplog.text and "gnss_x,gnss_y,gnss_z" in caplog.text
+    caplog.clear()
+    with caplog.at_level("WARNING", logger="curbside.registration.control"):
+        gnss = read_control_points(p, columns=("gnss_x", "gnss_y", "gnss_z"))
+    assert caplog.text == ""
+    np.testing.assert_allclose(gnss.xyz - truth.xyz, [[0.01, -0.01, 0.02]], atol=1e-12)

@@ -6,6 +6,7 @@ carries truth columns for evaluation, and registration must not see them).
 from __future__ import annotations
 
 import csv
+import logging
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -15,6 +16,8 @@ from ..crs import parse_crs
 from ..errors import DataError, FormatError, InputFileError
 
 REQUIRED = ("id", "x", "y", "z")
+
+logger = logging.getLogger(__name__)
 
 
 @dataclass
@@ -75,6 +78,10 @@ def read_control_points(path, crs="EPSG:7415", columns=("x", "y", "z")) -> Contr
     if missing:
         raise FormatError(f"{p}: header lacks {', '.join(missing)}; expected a header with columns id,x,y,z "
                           f"(got {','.join(header)})")
+    if tuple(columns) == ("x", "y", "z") and {"gnss_x", "gnss_y", "gnss_z"} <= set(header):
+        # a curbside simulator file: its x,y,z are the TRUE positions, and a fit to them measures nothing
+        logger.warning("%s: x,y,z of a simulated control-point file are the true positions; the GNSS "
+                       "observations are gnss_x,gnss_y,gnss_z (register --control-columns gnss_x,gnss_y,gnss_z)", p)
     cols = [header.index(c) for c in need]
     ids, xyz = [], []
     for lineno, row in enumerate(rows[1:], start=2):
