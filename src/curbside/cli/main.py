@@ -43,13 +43,14 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 _STOPPED_BY: list[int] = []  # the signal that stopped this run, once one has
+_FINISHED: list[bool] = []  # set once the run has returned: a signal then has nothing to stop
 
 
 def _on_signal(signum, frame):
     """SIGINT and SIGTERM stop the run the same way: an :class:`Interrupted` raised where the run is,
     so every temporary file is removed on the way out. Only the first signal raises: a second one
     must not cut the clean-up short."""
-    if _STOPPED_BY:
+    if _STOPPED_BY or _FINISHED:
         return
     _STOPPED_BY.append(signum)
     raise Interrupted(signum)
@@ -61,6 +62,7 @@ def _install_signal_handlers() -> dict:
     import threading
 
     _STOPPED_BY.clear()
+    _FINISHED.clear()
     if threading.current_thread() is not threading.main_thread():
         return {}  # main() called from a thread (a test harness): signals stay as they are
     return {signum: signal.signal(signum, _on_signal) for signum in (signal.SIGINT, signal.SIGTERM)}
@@ -81,7 +83,9 @@ def _interrupted_exit(command: str) -> int:
     return 128 + int(signum)  # 130 for SIGINT (Ctrl-C), 143 for SIGTERM, as a shell reports them
 
 
-def main(argv: list[str] | None = None) -> int:
+def main(argv: list[str] | None = None, restore_signals: bool = True) -> int:
+    """Run ``curbside ARGV``; return the exit code. ``restore_signals=False`` (the executable) keeps
+    curbside's handlers after the run, so a signal while the interpreter shuts down does nothing."""
     previous = _install_signal_handlers()  # first: building the parser imports every command
     try:
         return _main(argv)
@@ -89,7 +93,15 @@ def main(argv: list[str] | None = None) -> int:
         print("curbside: interrupted", file=sys.stderr)
         return 128 + int(_STOPPED_BY[0] if _STOPPED_BY else 2)
     finally:
-        _restore_signal_handlers(previous)  # main() called in-process (tests) hands the signals back
+        _FINISHED.append(True)
+        if restore_signals:
+            _restore_signal_handlers(previous)  # main() called in-process (tests) hands the signals back
+
+
+def console_main() -> None:
+    """The ``curbside`` executable. A Ctrl-C that lands after the run has returned (while Python shuts
+    down) must not print Python's traceback over a run that finished whole: the handlers stay."""
+    sys.exit(main(restore_signals=False))
 
 
 def _main(argv: list[str] | None) -> int:
@@ -129,4 +141,4 @@ def _run(args) -> int:
 
 
 if __name__ == "__main__":  # pragma: no cover
-    sys.exit(main())
+    console_main()

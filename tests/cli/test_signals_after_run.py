@@ -1,0 +1,25 @@
+"""The executable keeps curbside's signal handlers after a run: a Ctrl-C that lands while Python shuts
+down (the run already whole on disk) prints no traceback and does not turn the exit into a crash."""
+import os
+import signal
+
+from curbside.cli import main as cli_main
+
+
+def test_a_signal_after_the_run_has_returned_does_nothing():
+    before = signal.getsignal(signal.SIGINT), signal.getsignal(signal.SIGTERM)
+    try:
+        code = cli_main.main(["--version"], restore_signals=False)
+        assert code == 0
+        assert signal.getsignal(signal.SIGINT) is cli_main._on_signal
+        os.kill(os.getpid(), signal.SIGINT)  # would raise Interrupted (or KeyboardInterrupt) if it stopped anything
+        os.kill(os.getpid(), signal.SIGTERM)
+    finally:
+        signal.signal(signal.SIGINT, before[0])
+        signal.signal(signal.SIGTERM, before[1])
+
+
+def test_in_process_calls_hand_the_signals_back():
+    before = signal.getsignal(signal.SIGINT)
+    assert cli_main.main(["--version"]) == 0
+    assert signal.getsignal(signal.SIGINT) is before
