@@ -52,8 +52,24 @@ def _on_signal(signum, frame):
     must not cut the clean-up short."""
     if _STOPPED_BY or _FINISHED:
         return
+    if _in_llvm(frame):
+        # Inside numba's compiler the exception would be raised in a ctypes callback, where ctypes
+        # prints it as "Exception ignored" and the run goes on: ask again in 50 ms, outside it.
+        import _thread
+        import threading
+
+        threading.Timer(0.05, _thread.interrupt_main, args=(signum,)).start()
+        return
     _STOPPED_BY.append(signum)
     raise Interrupted(signum)
+
+
+def _in_llvm(frame) -> bool:
+    while frame is not None:
+        if "llvmlite" in frame.f_code.co_filename:
+            return True
+        frame = frame.f_back
+    return False
 
 
 def _install_signal_handlers() -> dict:
