@@ -145,13 +145,7 @@ def _fault_cases(inputs, ride, tmp: Path):
     }
 
 
-ROADS_KNOWN = pytest.mark.xfail(
-    reason="known defect (issue 18 open): a ride's first pass writes each frame under its final name and the "
-           "second pass (sidewalk behind the fused curbs) rewrites it, so a SIGKILL between the passes leaves "
-           "whole first-pass frames that differ from a finished run's", strict=False)
-
-
-@pytest.mark.parametrize("name", ["convert", "ground", pytest.param("roads", marks=ROADS_KNOWN), "objects", "simulate"])
+@pytest.mark.parametrize("name", ["convert", "ground", "roads", "objects", "simulate"])
 def test_random_sigint_and_sigkill(capsys, inputs, ride, tmp_path, name):
     """The reference run gives the outputs and their time; a SIGINT and a SIGKILL land at seeded random
     points of it; whatever is under a final name afterwards equals the reference; a re-run succeeds."""
@@ -187,3 +181,23 @@ def test_random_sigint_and_sigkill(capsys, inputs, ride, tmp_path, name):
     assert code == 0, err
     assert _final_files(out) == reference
     assert [n for n in listing(out) if Path(n).name.startswith(".")] == []  # the killed run's leftovers are gone
+
+
+def test_ride_frames_wait_under_temporary_names_between_passes(ride, tmp_path, monkeypatch):
+    """A ride with poses keeps its first-pass frames under temporary names (a SIGKILL between the passes
+    must leave no first-pass frame under a final name); a failure in the second pass removes them."""
+    from curbside.roads import ride as ride_module
+
+    seen = {}
+
+    def second_pass_fails(result, out_dir, *args, **kwargs):
+        seen["final"] = sorted(p.name for p in out_dir.glob("[!.]*.laz"))
+        seen["waiting"] = sorted(p.name for p in out_dir.glob(".*firstpass.tmp.laz"))
+        raise RuntimeError("second pass failed")
+
+    monkeypatch.setattr(ride_module, "relabel_frames", second_pass_fails)
+    out = tmp_path / "out"
+    with pytest.raises(RuntimeError, match="second pass failed"):
+        ride_module.run_ride(ride / "velodyne", out, ride / "poses.csv", workers=1)
+    assert seen["final"] == [] and len(seen["waiting"]) > 0
+    assert not out.exists() or [p.name for p in out.iterdir() if "firstpass" in p.name] == []

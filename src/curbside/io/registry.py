@@ -411,6 +411,20 @@ def _make_folder(folder: Path, target: Path) -> None:
         raise _write_error(exc, target) or InputFileError(f"{target}: cannot create its folder ({exc.strerror})") from None
 
 
+def publish(tmp, path) -> Path:
+    """Rename a finished temporary file (one written under a :func:`temp_prefix` name in the same
+    folder) onto ``path``, as :func:`atomic_output` does: the running output transaction learns of
+    ``path``, so a failed run still removes it (or restores the file it replaced)."""
+    path = Path(path)
+    if _TRANSACTIONS:
+        _TRANSACTIONS[-1].replacing(path)
+    try:
+        os.replace(tmp, path)
+    except OSError as exc:
+        raise _write_error(exc, path) or InputFileError(f"{path}: cannot write there ({exc.strerror})") from None
+    return path
+
+
 @contextlib.contextmanager
 def atomic_output(path):
     """Yield a temporary path beside ``path`` (same suffix); rename it onto ``path`` on success.

@@ -457,11 +457,19 @@ def process_frames(frames: Iterable[tuple[str, Cloud]], ground: Callable[[Cloud]
     return result
 
 
+def first_pass_path(out_dir: Path, name: str) -> Path:
+    """Where a frame of a ride with poses waits between the two passes: a temporary name of this
+    process (``.NAME.pPID_firstpass.tmp.laz``), which a later run removes if this one is killed."""
+    from ..io.registry import temp_prefix
+
+    return Path(out_dir) / f"{temp_prefix(name)}firstpass.tmp.laz"
+
+
 def relabel_frames(result: RideResult, out_dir: Path, params: RoadParams,
                    on_frame: Callable[[FrameRecord, Cloud], None] | None = None, workers: int = 1) -> int:
-    """Second pass over a ride's written frames (``out_dir/<frame>.laz``, world coordinates): each
+    """Second pass over a ride's first-pass frames (:func:`first_pass_path`, world coordinates): each
     frame's other ground behind the fused curb becomes sidewalk (:mod:`curbside.roads.ride_labels`),
-    the frame is rewritten and handed to ``on_frame``, in ride order. A few frames in memory at a
+    the frame is renamed to ``out_dir/<frame>.laz`` and handed to ``on_frame``, in ride order. A few frames in memory at a
     time; with ``workers`` > 1 they are read, relabelled and written in a process pool (the LAZ
     decoding and encoding are most of the pass). Returns the number of points relabelled."""
     from ..progress import progress
@@ -469,7 +477,9 @@ def relabel_frames(result: RideResult, out_dir: Path, params: RoadParams,
 
     bands = walk_bands(result)
     axes = RoadAxes(*_ride_track(result))
-    jobs = ((rec, (out_dir / f"{rec.name}.laz", rec.pose, axes.axis(rec.pose, params.max_along + 10.0),
+    from ..io.registry import publish
+
+    jobs = ((rec, (first_pass_path(out_dir, rec.name), rec.pose, axes.axis(rec.pose, params.max_along + 10.0),
                    rec.arc, result.arc, bands, params, result.lateral, lateral))
             for rec, lateral in zip(progress(result.frames, total=len(result.frames), description="curbs onto frames"),
                                     result.lateral if result.lateral is not None else np.zeros(len(result.frames))))
@@ -477,6 +487,7 @@ def relabel_frames(result: RideResult, out_dir: Path, params: RoadParams,
     with closing(_in_order(_relabel_frame, jobs, workers)) as done:
         for rec, (n, cloud) in done:
             changed += n
+            publish(first_pass_path(out_dir, rec.name), out_dir / f"{rec.name}.laz")
             if on_frame is not None:
                 on_frame(rec, cloud)
     log.info("%d points behind the ride's curbs relabelled sidewalk", changed)
@@ -989,6 +1000,7 @@ def _run_ride(input_path, out_dir, poses_path, params, ground, crs, sample_per_f
     rng = np.random.default_rng(seed)
     samples_xyz, samples_cls = [], []
     written: set[str] = set()  # names in out_dir this run wrote (the manifest)
+    first_pass: list[Path] = []  # frames waiting for the second pass, under temporary names
     ride_tmp = None
     writer_ctx = None
     writer = None
@@ -1003,11 +1015,15 @@ def _run_ride(input_path, out_dir, poses_path, params, ground, crs, sample_per_f
         cloud["point_source_id"] = np.full(len(cloud), rec.frame_id % 65536, np.uint16)
         from .. import write
 
-        write(cloud, out_dir / f"{rec.name}.laz")
-        written.add(f"{rec.name}.laz")
         if rec.pose is None:
+            write(cloud, out_dir / f"{rec.name}.laz")
             keep(rec, cloud)
-        # With poses the frame is labelled again once the ride's curbs are fused (second pass).
+        else:
+            # With poses the frame is labelled again once the ride's curbs are fused (second pass);
+            # until then it lies under a temporary name, so a run killed between the passes leaves
+            # no first-pass frame under a final name (the next run removes the temporary one).
+            first_pass.append(write(cloud, first_pass_path(out_dir, rec.name)))
+        written.add(f"{rec.name}.laz")
 
     def keep(rec: FrameRecord, cloud: Cloud) -> None:
         """The ride's products from a finished frame: the streamed ride.laz and the top view's sample."""
@@ -1038,6 +1054,8 @@ def _run_ride(input_path, out_dir, poses_path, params, ground, crs, sample_per_f
         if writer is not None:
             writer.close()
             writer_ctx.__exit__(type(exc), exc, exc.__traceback__)
+        for path in first_pass:  # an output transaction would also remove them; a library call has none
+            path.unlink(missing_ok=True)
         raise
     result.crs = crs
     rows = frame_rows(result)
