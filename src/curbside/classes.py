@@ -59,6 +59,14 @@ VEHICLE = 69
 WALL = 70
 CONE = 71
 
+# Class families: the one place each is stated; import them, never repeat the codes.
+# The ground surface in all its kinds (what a ground filter's "ground" means to every stage).
+GROUND_FAMILY = (GROUND, ROAD, SIDEWALK, CURB, ROAD_MARKING)
+# The kinds of ground the road split itself writes (road markings come from the markings stage).
+SPLIT_GROUND_FAMILY = (GROUND, ROAD, SIDEWALK, CURB)
+# Noise, dropped before any geometry is fitted.
+NOISE_FAMILY = (LOW_NOISE, HIGH_NOISE)
+
 # Codes curbside writes into the LAS 1.4 classification lookup (user-defined range).
 CURBSIDE_CODES = tuple(c.code for c in _CLASSES if c.code >= 64)
 
