@@ -1,5 +1,11 @@
 """curbside: street LiDAR to maps people use."""
+import logging
+
 __version__ = "0.1.0"
+
+# A library logs, it does not configure logging: without a handler of the application's, nothing
+# is printed (the CLI installs its own).
+logging.getLogger(__name__).addHandler(logging.NullHandler())
 
 from .cloud import Cloud  # noqa: E402
 from .errors import CurbsideError  # noqa: E402
