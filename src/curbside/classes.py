@@ -72,8 +72,86 @@ CURBSIDE_CODES = tuple(c.code for c in _CLASSES if c.code >= 64)
 
 
 def name_of(code: int) -> str:
+    """curbside's own short name of a code it assigns ("bush", "curb"), for its stages and models.
+
+    To name the classes of a file (``info``, reports, legends) use :func:`class_name`, which
+    follows the ASPRS table and the file's own classification lookup.
+    """
     c = BY_CODE.get(int(code))
     return c.name if c else f"class_{int(code)}"
+
+
+# ASPRS LAS 1.4 R15 standard point classes (table 17, point formats 6-10), 0-63.
+ASPRS_NAMES: dict[int, str] = {
+    0: "created, never classified", 1: "unclassified", 2: "ground", 3: "low vegetation",
+    4: "medium vegetation", 5: "high vegetation", 6: "building", 7: "low point (noise)",
+    9: "water", 10: "rail", 11: "road surface", 13: "wire guard (shield)",
+    14: "wire conductor (phase)", 15: "transmission tower", 16: "wire-structure connector",
+    17: "bridge deck", 18: "high noise", 19: "overhead structure", 20: "ignored ground",
+    21: "snow", 22: "temporal exclusion",
+}
+# Point formats 0-5 (LAS 1.1-1.3, table 9 of 1.4): 8 and 12 meant these there. Their other codes
+# take the 1.4 names, as producers of LAS 1.2 files (wire, tower, bridge classes) use them.
+_LEGACY_NAMES: dict[int, str] = {8: "model key-point", 12: "overlap"}
+
+
+def class_name(code: int, lookup=None, *, curbside: bool = False, point_format: int | None = None) -> str:
+    """The name of class ``code`` in a file, as a GIS user should read it.
+
+    Parameters
+    ----------
+    code : int
+        The class code (0-255).
+    lookup : dict[int, str] or laspy ClassificationLookupVlr, optional
+        The file's LAS classification lookup (``cloud.meta["las_class_lookup"]``, or the VLR).
+        It names user-definable classes (64-255) in the producer's own words.
+    curbside : bool
+        The file says curbside wrote its classes (curbside's provenance VLR, or a cloud a
+        curbside stage classified): codes 64+ the lookup does not name get curbside's names.
+    point_format : int, optional
+        The LAS point format; 0-5 name 8 and 12 as their table did (model key-point, overlap).
+
+    Returns
+    -------
+    str
+        The ASPRS name for 0-63 ("medium vegetation", "wire conductor (phase)", "reserved 23");
+        for 64-255 the lookup's name, else curbside's name when ``curbside``, else "user class 65".
+    """
+    code = int(code)
+    legacy = point_format is not None and int(point_format) < 6
+    if legacy and code in _LEGACY_NAMES:
+        return _LEGACY_NAMES[code]
+    if code < 64:
+        return ASPRS_NAMES.get(code, f"reserved {code}")
+    named = _lookup_dict(lookup).get(code)
+    if named:
+        return named
+    if curbside and code in BY_CODE:
+        return BY_CODE[code].name.replace("_", " ")
+    return f"user class {code}"
+
+
+def class_names(codes, lookup=None, *, curbside: bool = False, point_format: int | None = None) -> dict[int, str]:
+    """``{code: class_name(code, ...)}`` for every distinct code in ``codes``."""
+    return {int(c): class_name(c, lookup, curbside=curbside, point_format=point_format) for c in sorted({int(c) for c in codes})}
+
+
+def file_class_names(codes, meta: dict) -> dict[int, str]:
+    """Names for the classes of a read cloud, from its ``meta`` (what ``curbside.read`` filled).
+
+    Uses the file's classification lookup, its point format, and whether curbside classified it
+    (its provenance VLR, ``meta["curbside_provenance"]``, or ``meta["classes_by"] == "curbside"``).
+    """
+    by_curbside = bool(meta.get("curbside_provenance")) or meta.get("classes_by") == "curbside"
+    return class_names(codes, meta.get("las_class_lookup"), curbside=by_curbside,
+                       point_format=meta.get("las_point_format"))
+
+
+def _lookup_dict(lookup) -> dict[int, str]:
+    if lookup is None:
+        return {}
+    items = getattr(lookup, "lookups", lookup)  # a laspy ClassificationLookupVlr or a plain dict
+    return {int(k): str(v).strip() for k, v in dict(items).items() if str(v).strip()}
 
 
 def code_of(name: str) -> int:

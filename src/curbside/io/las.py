@@ -245,7 +245,9 @@ def _classification_lookup_for(cloud: Cloud):
         for code, name in sorted(source.items()):
             lookup[int(code)] = str(name)[:15]
         return lookup
-    for code in sorted(classes.BY_CODE):
+    # Only the user-definable codes (64+): 0-63 are ASPRS's and named by the spec, and curbside's
+    # short names there ("bush" for medium vegetation) would contradict it.
+    for code in classes.CURBSIDE_CODES:
         lookup[code] = classes.BY_CODE[code].name.replace("_", " ")[:15]
     return lookup
 
