@@ -26,10 +26,10 @@ from pathlib import Path
 
 import numpy as np
 
+from ..classes import GROUND_FAMILY, ROAD, ROAD_MARKING
 from ..errors import DataError, InputFileError
 
-GROUND_FAMILY = (2, 11, 64, 65, 66)
-CARRIAGEWAY = (11, 66)
+CARRIAGEWAY = (ROAD, ROAD_MARKING)
 
 
 def load_report(run_dir) -> dict:
