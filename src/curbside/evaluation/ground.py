@@ -16,9 +16,8 @@ from pathlib import Path
 
 import numpy as np
 
+from ..classes import GROUND
 from ..errors import DataError
-
-GROUND = 2
 
 
 def ground_errors(predicted, truth) -> dict:
