@@ -11,6 +11,8 @@ from pathlib import Path
 
 import numpy as np
 
+from ..classes import GROUND_FAMILY
+
 # VLP-16: 16 lasers from -15 to +15 degrees, 2 degrees apart; 0.2 degree azimuth steps at 10 Hz.
 VLP16_ELEVATIONS_DEG = np.arange(-15.0, 16.0, 2.0)
 ROAD_HALF_WIDTH = 3.5
@@ -116,7 +118,7 @@ def synthetic_terrain(seed: int = 0, size: float = 60.0, density: float = 4.0):
 
 
 #: Truth classes that are terrain for a ground filter (ground, road, sidewalk, curb, marking).
-GROUND_TRUTH_CLASSES = (2, 11, 64, 65, 66)
+GROUND_TRUTH_CLASSES = GROUND_FAMILY
 
 
 def simulated_frame(seed: int):
