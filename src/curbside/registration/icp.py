@@ -102,6 +102,19 @@ def icp_point_to_point(src, dst, init=None, max_distance: float = 1.0, max_itera
         ``T`` maps ``src`` onto ``dst``.
     """
     src, dst = _check(src, dst)
+
+    def step(p, j):
+        q = dst[j]
+        fit = rigid_fit(p, q, yaw_only=yaw_only)
+        return fit, float(np.sqrt(np.mean(np.sum((apply_transform(fit, p) - q) ** 2, axis=1))))
+
+    return _iterate(src, dst, step, 2 if yaw_only else 3, init, max_distance, max_iterations, tolerance, tree)
+
+
+def _iterate(src, dst, step, min_pairs: int, init, max_distance: float, max_iterations: int, tolerance: float, tree):
+    """The loop both ICP variants share: match ``src`` (moved by the current transform) to its nearest
+    ``dst`` points within ``max_distance``, let ``step(moved_inliers, dst_index)`` return the
+    incremental transform and its RMSE, compose, and stop when the RMSE settles."""
     tree = tree if tree is not None else cKDTree(dst)
     T = np.eye(4) if init is None else np.asarray(init, dtype=np.float64).copy()
     prev, rmse, n, it, converged = np.inf, np.inf, 0, 0, False
@@ -110,11 +123,10 @@ def icp_point_to_point(src, dst, init=None, max_distance: float = 1.0, max_itera
         dist, j = tree.query(moved, distance_upper_bound=max_distance, workers=-1)
         ok = np.isfinite(dist)
         n = int(ok.sum())
-        if n < (2 if yaw_only else 3):
+        if n < min_pairs:
             break
-        step = rigid_fit(moved[ok], dst[j[ok]], yaw_only=yaw_only)
-        T = step @ T
-        rmse = float(np.sqrt(np.mean(np.sum((apply_transform(step, moved[ok]) - dst[j[ok]]) ** 2, axis=1))))
+        increment, rmse = step(moved[ok], j[ok])
+        T = increment @ T
         if abs(prev - rmse) < tolerance:
             converged = True
             break
@@ -182,30 +194,17 @@ def icp_point_to_plane(src, dst, dst_normals, init=None, max_distance: float = 1
     normals = np.asarray(dst_normals, dtype=np.float64).reshape(-1, 3)
     if len(normals) != len(dst):
         raise DataError(f"{len(normals)} normals for {len(dst)} target points")
-    tree = tree if tree is not None else cKDTree(dst)
-    T = np.eye(4) if init is None else np.asarray(init, dtype=np.float64).copy()
-    prev, rmse, n, it, converged = np.inf, np.inf, 0, 0, False
-    for it in range(1, max_iterations + 1):
-        moved = apply_transform(T, src)
-        dist, j = tree.query(moved, distance_upper_bound=max_distance, workers=-1)
-        ok = np.isfinite(dist)
-        n = int(ok.sum())
-        if n < 6:
-            break
-        p, q, nv = moved[ok], dst[j[ok]], normals[j[ok]]
+    def step(p, j):
+        q, nv = dst[j], normals[j]
         c = p.mean(axis=0)  # linearise about the centroid: national coordinates (1e5 m) would swamp the rotation
         A = np.hstack([np.cross(p - c, nv), nv])
         b = np.einsum("ij,ij->i", nv, q - p)
         x, *_ = np.linalg.lstsq(A, b, rcond=None)
         R = _small_rotation(*x[:3])
-        step = np.eye(4)
-        step[:3, :3] = R
-        step[:3, 3] = c + x[3:] - R @ c
-        T = step @ T
-        res = np.einsum("ij,ij->i", nv, apply_transform(step, p) - q)
-        rmse = float(np.sqrt(np.mean(res ** 2)))
-        if abs(prev - rmse) < tolerance:
-            converged = True
-            break
-        prev = rmse
-    return T, ICPStats(it, rmse, n / len(src), n, converged)
+        increment = np.eye(4)
+        increment[:3, :3] = R
+        increment[:3, 3] = c + x[3:] - R @ c
+        res = np.einsum("ij,ij->i", nv, apply_transform(increment, p) - q)
+        return increment, float(np.sqrt(np.mean(res ** 2)))
+
+    return _iterate(src, dst, step, 6, init, max_distance, max_iterations, tolerance, tree)
