@@ -218,6 +218,16 @@ def nms_rotated(boxes: torch.Tensor, scores: torch.Tensor, iou_threshold: float)
     return order[keep]
 
 
+def nms_per_class(boxes: torch.Tensor, scores: torch.Tensor, labels: torch.Tensor, iou_threshold: float) -> torch.Tensor:
+    """:func:`nms_rotated` within each class (a car never suppresses a pedestrian): indices kept,
+    grouped by class in the order ``labels.unique()`` gives, by falling score within a class."""
+    keep = [torch.zeros(0, dtype=torch.long)]
+    for c in labels.unique():
+        idx = torch.nonzero(labels == c).flatten()
+        keep.append(idx[nms_rotated(boxes[idx], scores[idx], iou_threshold)])
+    return torch.cat(keep)
+
+
 def points_in_boxes(xyz: torch.Tensor, boxes: torch.Tensor, margin: float = 0.0) -> torch.Tensor:
     """Index of the box (M, 7) holding each point (N, 3), -1 for none: (N,) long (first box wins)."""
     n = xyz.shape[0]

@@ -17,7 +17,7 @@ import torch.nn.functional as F
 
 from .bev import Grid, full_grid, ground_map, sample_ground
 from .config import CLASS_SIZES, YAW_PERIOD_FACTOR, LearnedConfig
-from .ops import farthest_point_sample, nms_rotated, three_nn_interpolate, to_box_frame
+from .ops import farthest_point_sample, nms_per_class, three_nn_interpolate, to_box_frame
 from .pvrcnn import GroupedMLP
 from .targets import decode_residuals
 
@@ -109,11 +109,7 @@ class PointRCNN(nn.Module):
             return xyz.new_zeros(0, 7), xyz.new_zeros(0), labels[:0]
         fg = fg[torch.argsort(score[fg], descending=True)[:512]]
         boxes = self.decode(xyz[fg], code[fg], labels[fg])
-        keep = []
-        for c in labels[fg].unique():
-            idx = torch.nonzero(labels[fg] == c).flatten()
-            keep.append(idx[nms_rotated(boxes[idx], score[fg][idx], 0.3)])
-        keep = torch.cat(keep)
+        keep = nms_per_class(boxes, score[fg], labels[fg], 0.3)
         keep = keep[torch.argsort(score[fg][keep], descending=True)[:count]]
         return boxes[keep], score[fg][keep], labels[fg][keep]
 
@@ -149,11 +145,7 @@ class PointRCNN(nn.Module):
             return rois, roi_scores, labels
         conf, boxes, _ = self.refine_rois(rois, xyz, hr, feats, torch.sigmoid(logits).max(dim=1).values)
         scores = torch.sqrt(roi_scores * torch.sigmoid(conf))
-        keep = []
-        for c in labels.unique():
-            idx = torch.nonzero(labels == c).flatten()
-            keep.append(idx[nms_rotated(boxes[idx], scores[idx], cfg.nms_iou)])
-        keep = torch.cat(keep)
+        keep = nms_per_class(boxes, scores, labels, cfg.nms_iou)
         return boxes[keep], scores[keep], labels[keep]
 
 

@@ -19,7 +19,7 @@ import torch.nn as nn
 
 from .bev import BEV_CHANNELS, PILLAR_CHANNELS, Encoded, Grid, Stage1, proposals
 from .config import LearnedConfig
-from .ops import ball_query, bev_sample, farthest_point_sample, group, masked_max, nms_rotated, points_in_boxes
+from .ops import ball_query, bev_sample, farthest_point_sample, group, masked_max, nms_per_class, points_in_boxes
 from .targets import decode_residuals
 
 KEYPOINT_CHANNELS = 64
@@ -161,11 +161,7 @@ class PVRCNN(nn.Module):
             return rois, roi_scores, labels
         conf, boxes, _, _, _ = self.roi_head(enc, rois)
         scores = torch.sqrt(roi_scores * torch.sigmoid(conf))
-        keep = []
-        for c in labels.unique():
-            idx = torch.nonzero(labels == c).flatten()
-            keep.append(idx[nms_rotated(boxes[idx], scores[idx], cfg.nms_iou)])
-        keep = torch.cat(keep)
+        keep = nms_per_class(boxes, scores, labels, cfg.nms_iou)
         return boxes[keep], scores[keep], labels[keep]
 
 
