@@ -26,7 +26,9 @@ def laz(tmp_path):
 def test_info_json(laz, capsys):
     assert main(["info", str(laz), "--json"]) == 0
     info = json.loads(capsys.readouterr().out)
-    assert info["points"] == 1000 and info["classes"] == {"2 ground": 500, "64 sidewalk": 500}
+    assert info["command"] == "info" and info["exit_code"] == 0
+    assert info["points"] == 1000
+    assert info["classes"] == {"2": {"name": "ground", "count": 500}, "64": {"name": "sidewalk", "count": 500}}
     assert 5 < info["density_per_m2"] < 15  # 1000 points on 10 x 10 m (a few partial cells)
     assert info["crs"] is None
 

@@ -27,9 +27,11 @@ class _Parser(argparse.ArgumentParser):
 
 
 def build_parser() -> argparse.ArgumentParser:
+    from .args import add_common_options
+
     parser = _Parser(prog="curbside", description="Street LiDAR to maps people use.")
     parser.add_argument("--version", action="version", version=f"curbside {__version__}")
-    parser.add_argument("-v", "--verbose", action="count", default=0, help="more log output (-vv for debug)")
+    add_common_options(parser, top=True)
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     for name in COMMANDS:
         try:
@@ -39,7 +41,25 @@ def build_parser() -> argparse.ArgumentParser:
                 continue  # a workflow that has not landed yet
             raise
         module.add_parser(sub)
+    _add_common_to_commands(parser, [])
     return parser
+
+
+def _add_common_to_commands(parser: argparse.ArgumentParser, path: list[str]) -> None:
+    """Give every (nested) sub-command the common options, after its module has added its own (a
+    command's own option of the same name wins), and record which command a namespace ran."""
+    from .args import add_common_options
+
+    if path:
+        add_common_options(parser)
+        parser.set_defaults(_cli_command=" ".join(path), _cli_parser=parser)  # the deepest command's wins
+    for action in parser._actions:
+        if isinstance(action, argparse._SubParsersAction):
+            seen: set[int] = set()
+            for name, child in action.choices.items():
+                if id(child) not in seen:  # an alias names the same parser twice
+                    seen.add(id(child))
+                    _add_common_to_commands(child, path + [name])
 
 
 _STOPPED_BY: list[int] = []  # the signal that stopped this run, once one has
@@ -121,38 +141,141 @@ def console_main() -> None:
 
 
 def _main(argv: list[str] | None) -> int:
+    from .args import merge_common
+
     parser = build_parser()
     try:
         args = parser.parse_args(argv)
+        merge_common(args)
+        if args.config_file and getattr(args, "_cli_parser", None) is not None:
+            args = _with_config(parser, args, argv)
     except SystemExit as exc:  # --help, --version, a usage error: argparse has printed its line
         return int(exc.code or 0)
-    logging.basicConfig(
-        level=logging.WARNING - 10 * min(args.verbose, 2), format="%(levelname)s %(name)s: %(message)s"
-    )
-    if args.verbose < 2:
-        # laspy logs its own ERROR line before raising; curbside already reports the problem once
-        logging.getLogger("laspy").setLevel(logging.CRITICAL)
+    except CurbsideError as exc:  # a --config file that does not fit the command
+        print(f"curbside: error: {exc}", file=sys.stderr)
+        return 2
+    _configure_logging(args)
     if not getattr(args, "run", None):
         parser.print_help()
         return 0
-    return _run(args)
+    if args.json:
+        return _run_json(args)
+    code, _ = _run(args)
+    return code
 
 
-def _run(args) -> int:
+def _with_config(parser, args, argv):
+    """Parse again with the --config file's values as the command's defaults (the command line wins)."""
+    from .args import apply_config, load_config, merge_common
+
+    apply_config(args._cli_parser, load_config(args.config_file), args.config_file)
+    args = parser.parse_args(argv)
+    merge_common(args)
+    return args
+
+
+def _configure_logging(args) -> None:
+    level = logging.ERROR if args.quiet else logging.WARNING - 10 * min(args.verbose, 2)
+    logging.basicConfig(level=level, format="%(levelname)s %(name)s: %(message)s")
+    # Progress lines of a run whose stderr is not a terminal (curbside.progress) show unless --quiet.
+    logging.getLogger("curbside.progress").setLevel(logging.ERROR if args.quiet else min(level, logging.INFO))
+    if args.verbose < 2:
+        # laspy logs its own ERROR line before raising; curbside already reports the problem once
+        logging.getLogger("laspy").setLevel(logging.CRITICAL)
+
+
+def _run(args) -> tuple[int, str | None]:
+    """Run the command, then its --report; return the exit code and the error line, if any."""
+    code, error = _guarded(args.run, args)
+    if code == 0 and args.report:
+        code, error = _guarded(_build_report, args)
+    return code, error
+
+
+def _run_json(args) -> int:
+    """--json: the command's own lines go to stderr; stdout gets one JSON object, whatever the
+    command (its summary where it passes one to ``emit_summary``, else what main() knows)."""
+    import contextlib
+    import json
+
+    from .args import json_default, summary_of, written_outputs
+
+    stdout = sys.stdout
+    lines = _Tee(sys.stderr)
+    with contextlib.redirect_stdout(lines):
+        code, error = _run(args)
+    result = {"command": getattr(args, "_cli_command", args.command), "exit_code": code}
+    if error:
+        result["error"] = error
+    result["outputs"] = written_outputs(args) if code == 0 else []  # a failed run leaves none (atomic outputs)
+    summary = summary_of(args)
+    if not summary and lines.lines():
+        summary = {"lines": lines.lines()}  # a command that passes no summary: what it printed
+    result.update(summary)
     try:
-        return int(args.run(args) or 0)
+        print(json.dumps(result, indent=2, default=json_default), file=stdout, flush=True)
+    except BrokenPipeError:
+        pass
+    return code
+
+
+class _Tee:
+    """A text stream that writes through to ``target`` and keeps what was written."""
+
+    def __init__(self, target):
+        self.target, self.parts = target, []
+
+    def write(self, text: str) -> int:
+        self.parts.append(text)
+        return self.target.write(text)
+
+    def flush(self) -> None:
+        self.target.flush()
+
+    def isatty(self) -> bool:
+        return False
+
+    def lines(self) -> list[str]:
+        return [line for line in "".join(self.parts).splitlines() if line.strip()]
+
+
+def _build_report(args) -> int:
+    """--report: the HTML report of the command's output, once the run has succeeded."""
+    from pathlib import Path
+
+    from ..errors import ParameterError
+    from .args import declared_outputs, emit_summary
+
+    outputs = [p for p in declared_outputs(args) if Path(p).exists()]
+    if not outputs:
+        raise ParameterError(f"--report: curbside {args._cli_command} wrote no output to build a report of")
+    try:
+        from ..report import build_report
+    except ImportError:
+        raise ParameterError(f"--report: this curbside has no report builder yet (curbside.report.build_report); "
+                             f"{outputs[0]} was written, leave out --report") from None
+    page = build_report(outputs[0])
+    emit_summary(args, {"report": str(page)}, f"report: {page}")
+    return 0
+
+
+def _guarded(func, args) -> tuple[int, str | None]:
+    """Run ``func(args)``; a CurbsideError is one line on stderr and exit 2, an interrupt 128 + signal."""
+    command = getattr(args, "_cli_command", args.command)
+    try:
+        return int(func(args) or 0), None
     except CurbsideError as exc:
         if _STOPPED_BY:  # a library that wrapped the interrupt in its own error (lazrs) still says "interrupted"
-            return _interrupted_exit(args.command)
-        print(f"curbside {args.command}: error: {exc}", file=sys.stderr)
-        return 2
+            return _interrupted_exit(command), "interrupted"
+        print(f"curbside {command}: error: {exc}", file=sys.stderr)
+        return 2, str(exc)
     except KeyboardInterrupt:
-        return _interrupted_exit(args.command)
+        return _interrupted_exit(command), "interrupted"
     except BrokenPipeError:
-        return 0
+        return 0, None
     except Exception:
         if _STOPPED_BY:  # lazrs turns the interrupt raised inside its write callback into a LazrsError
-            return _interrupted_exit(args.command)
+            return _interrupted_exit(command), "interrupted"
         raise
 
 

@@ -15,9 +15,24 @@ from .registry import detect_format, iter_chunks
 _DENSITY_CELL = 1.0
 
 
-def summarize(path, chunk_points: int = 2_000_000) -> dict:
+def resolve_format(name: str | None) -> str | None:
+    """A format's registry name from what a user types: a format (``las``, ``copc``) or an
+    extension (``laz``, ``.bin``, ``copc.laz``)."""
+    if name is None:
+        return None
+    from .registry import format_names
+
+    name = name.strip().lower().lstrip(".")
+    if name in format_names():
+        return name
+    return detect_format(Path(f"input.{name}"))
+
+
+def summarize(path, chunk_points: int = 2_000_000, format: str | None = None) -> dict:
+    """Describe the point-cloud file ``path`` (see the module docstring); ``format`` names its
+    format where the extension does not (``las``, ``laz``, ``copc``, ``kitti``, ...)."""
     path = Path(path)
-    fmt = detect_format(path)
+    fmt = detect_format(path, resolve_format(format))
     if fmt in ("pcap", "rosbag"):
         return _summarize_frames(path, fmt)
     n = 0
@@ -29,7 +44,7 @@ def summarize(path, chunk_points: int = 2_000_000) -> dict:
     meta: dict = {}
     cells: list[np.ndarray] = []
     nonfinite = 0
-    for chunk in iter_chunks(path, chunk_points):
+    for chunk in iter_chunks(path, chunk_points, format=fmt):
         crs = chunk.crs if crs is None else crs
         meta = meta or dict(chunk.meta)
         for name in chunk.column_names:
@@ -74,10 +89,46 @@ def summarize(path, chunk_points: int = 2_000_000) -> dict:
             result["point_spacing_m"] = float(1.0 / np.sqrt(density))
             result["occupied_area_m2"] = area
     if hist.any():
-        result["classes"] = {
-            f"{code} {classes.name_of(code)}": int(count) for code, count in enumerate(hist) if count
-        }
+        codes = np.flatnonzero(hist)
+        names = _class_names(codes, meta)
+        # numeric keys (JSON writes them as "2"), the name beside the count
+        result["classes"] = {int(code): {"name": names[int(code)], "count": int(hist[code])} for code in codes}
     return result
+
+
+def _class_names(codes, meta: dict) -> dict[int, str]:
+    """The ASPRS names (0-63) and the file's own (its classification lookup) for its codes."""
+    named = getattr(classes, "file_class_names", None)
+    if named is not None:
+        return named(codes, meta)
+    return {int(c): classes.name_of(int(c)) for c in codes}  # a curbside without the ASPRS table
+
+
+def summarize_stdin(stream, format: str | None, chunk_points: int = 2_000_000) -> dict:
+    """Describe a point-cloud file read from ``stream`` (standard input), whose ``format`` is named.
+
+    The bytes are spooled to a temporary file first: LAZ keeps its chunk table at the end and the
+    readers seek, which a pipe cannot."""
+    import shutil
+    import tempfile
+
+    from ..errors import InputFileError
+
+    if not format:
+        raise InputFileError("reading a point cloud from standard input (-) needs its format: add --format "
+                             "(las, laz, copc, ply, pcd, xyz, kitti, ...)")
+    fmt = resolve_format(format)
+    if fmt == "rosbag":
+        raise InputFileError("a ROS bag is a folder (or several files); it cannot come on standard input: name it")
+    with tempfile.TemporaryDirectory(prefix="curbside-stdin-") as folder:
+        spooled = Path(folder) / "stdin"
+        with open(spooled, "wb") as out:
+            shutil.copyfileobj(stream, out, 1 << 20)
+        if spooled.stat().st_size == 0:
+            raise InputFileError("standard input is empty: pipe a point-cloud file into curbside info -")
+        info = summarize(spooled, chunk_points, format=fmt)
+    info["file"] = "-"
+    return info
 
 
 def _summarize_frames(path: Path, fmt: str) -> dict:
@@ -118,6 +169,7 @@ def format_summary(info: dict) -> str:
         lines.append("  crs                " + crs_text)
     if info.get("classes"):
         lines.append("  classes")
-        for name, count in info["classes"].items():
-            lines.append(f"    {name:<24} {count}")
+        for code, entry in info["classes"].items():
+            label = f"{code} {entry['name']}"
+            lines.append(f"    {label:<28} {entry['count']}")
     return "\n".join(lines)
