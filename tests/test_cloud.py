@@ -56,3 +56,35 @@ def test_finite_check_counts_infinities_and_passes_coordinates_whose_sum_overflo
         Cloud(np.array([[0, 0, np.inf], [1, -np.inf, 1], [2, 2, 2.0]])).check_finite()
     huge = Cloud(np.full((4, 3), 1e308))  # the sum overflows to inf; every value is finite
     assert huge.check_finite() is huge
+
+
+def test_mask_index_and_slice_select_points_with_every_column():
+    c = make(classification=np.arange(10), intensity=np.arange(10) * 10, crs="EPSG:28992")
+    c.meta["source"] = "a.laz"
+    picked = c[c["classification"] >= 7]
+    assert isinstance(picked, Cloud) and len(picked) == 3
+    assert picked["intensity"].tolist() == [70, 80, 90] and picked.crs.to_epsg() == 28992
+    assert picked.meta["source"] == "a.laz"
+    assert c[[4, 0]]["classification"].tolist() == [4, 0]
+    assert c[np.array([9])].xyz.tolist() == [[27.0, 28.0, 29.0]]
+    assert c[2:4]["classification"].tolist() == [2, 3]
+
+
+def test_x_y_z_columns_read_the_coordinates():
+    c = make()
+    assert c["x"].tolist() == c.xyz[:, 0].tolist() and c["z"].tolist() == list(np.arange(2, 30, 3.0))
+    assert "y" in c and "rgb" not in c
+    masked = c[c["x"] > 20]
+    assert masked["x"].min() > 20 and len(masked) == 3
+
+
+def test_bad_selections_are_data_errors():
+    c = make()
+    with pytest.raises(DataError, match="one value per point"):
+        c[np.ones(3, bool)]
+    with pytest.raises(DataError, match=r"cloud\[\[3\]\] for one point"):
+        c[3]
+    with pytest.raises(DataError, match="out of range for 10 points"):
+        c[[12]]
+    with pytest.raises(DataError, match="array of float64"):
+        c[np.array([0.5])]

@@ -54,17 +54,38 @@ class Cloud:
         return self.xyz.shape[0]
 
     def __contains__(self, name: str) -> bool:
-        return name == "xyz" or name in self.columns
+        return name in ("xyz", "x", "y", "z") or name in self.columns
 
-    def __getitem__(self, name: str) -> np.ndarray:
+    def __getitem__(self, key):
+        """``cloud["classification"]``: a column (``"x"``, ``"y"``, ``"z"``: a coordinate of ``xyz``);
+        ``cloud[mask]``, ``cloud[indices]``, ``cloud[a:b]``: a new Cloud of those points, as
+        :meth:`subset` (every column, the CRS and meta kept)."""
+        if isinstance(key, str):
+            return self._column(key)
+        if isinstance(key, (int, np.integer)):
+            raise DataError(f"cloud[{key}]: select points with a mask, an index array or a slice "
+                            f"(cloud[[{key}]] for one point), or name a column")
+        index = key if isinstance(key, slice) else np.asarray(key)
+        if isinstance(index, np.ndarray):
+            if index.dtype == bool and index.shape != (len(self),):
+                raise DataError(f"a boolean mask of shape {index.shape} cannot select from {len(self)} points; "
+                                f"it needs one value per point")
+            if index.dtype != bool and not np.issubdtype(index.dtype, np.integer):
+                raise DataError(f"cannot select points with an array of {index.dtype}: use a boolean mask, "
+                                "integer indices or a column name")
+        try:
+            return self.subset(index)
+        except IndexError as exc:
+            raise DataError(f"point index out of range for {len(self)} points ({exc})") from None
+
+    def _column(self, name: str) -> np.ndarray:
         if name == "xyz":
             return self.xyz
-        try:
+        if name in self.columns:
             return self.columns[name]
-        except KeyError:
-            from .errors import DataError as _D
-
-            raise _D(f"cloud has no {name!r} column; got columns {', '.join(self.column_names)}") from None
+        if name in ("x", "y", "z"):
+            return self.xyz[:, "xyz".index(name)]
+        raise DataError(f"cloud has no {name!r} column; got columns {', '.join(self.column_names)} (and x, y, z)")
 
     def __setitem__(self, name: str, values) -> None:
         if name == "xyz":
