@@ -1,0 +1,267 @@
+"""The report's interactive figures as plotly.js specifications (plain JSON, no plotly.py needed).
+
+Point arrays travel as base64 typed arrays (``{"b64": ..., "dtype": "f4"}``) that the page decodes
+into Float32Array/Uint8Array before handing them to plotly.js: a quarter of the size of numbers
+written as text, and coordinates are stored from a round origin so float32 keeps millimetres.
+"""
+from __future__ import annotations
+
+import base64
+import io
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .. import classes
+from .layers import CloudLayer, Frame, VectorLayer
+
+# Ground-family classes are drawn over the rest in a top view, as in the roads plots: a map of
+# the street surface, not of tree crowns over it.
+_SURFACE = set(classes.GROUND_FAMILY)
+_VECTOR_COLOURS = {"curb": "#d62728", "sidewalk": "#8c564b", "marking": "#e377c2", "object": "#1f77b4",
+                   "track": "#ff7f0e", "trajector": "#ff7f0e", "pose": "#2ca02c"}
+_PALETTE = ["#9467bd", "#17becf", "#bcbd22", "#7f7f7f", "#2ca02c", "#e377c2"]
+
+
+def typed(values, dtype: str) -> dict:
+    """A numpy array as a base64 typed-array record the page decodes (little-endian)."""
+    arr = np.ascontiguousarray(np.asarray(values, dtype=np.dtype(dtype).newbyteorder("<")))
+    return {"b64": base64.b64encode(arr.tobytes()).decode("ascii"), "dtype": dtype}
+
+
+def round_origin(xy: np.ndarray) -> np.ndarray:
+    """A round (100 m) origin below the data: ticks stay readable, float32 keeps millimetres."""
+    return np.floor(np.asarray(xy)[:, :2].min(axis=0) / 100.0) * 100.0 if len(xy) else np.zeros(2)
+
+
+def axis_title(name: str, origin: float) -> str:
+    shift = round(float(origin))
+    return f"{name} (m)" if shift == 0 else f"{name} {'-' if shift > 0 else '+'} {abs(shift)} (m)"
+
+
+def class_colour(code: int) -> str:
+    r, g, b = classes.color_of(code) if code in classes.BY_CODE else (128, 128, 128)
+    return f"rgb({r},{g},{b})"
+
+
+def cloud_3d(layer: CloudLayer, max_points: int, seed: int = 0) -> dict:
+    """A 3D view of ``layer``: one trace per class (legend clicks toggle them), colour modes.
+
+    Returns a record with plotly ``data``/``layout`` and per-trace colour arrays for the page's
+    colour switch (class, intensity, RGB where the file has them).
+    """
+    n = len(layer.xyz)
+    pick = np.sort(np.random.default_rng(seed).choice(n, max_points, replace=False)) if n > max_points else np.arange(n)
+    xyz = layer.xyz[pick]
+    origin = np.r_[round_origin(xyz), 0.0]
+    rel = (xyz - origin).astype(np.float32)
+    codes = layer.classification[pick] if layer.classification is not None else np.zeros(len(pick), np.uint8)
+    intensity = _unit_intensity(layer.intensity[pick]) if layer.intensity is not None else None
+    rgb = layer.rgb[pick] if layer.rgb is not None else None
+    traces, modes = [], {"class": [], "intensity": [] if intensity is not None else None,
+                         "rgb": [] if rgb is not None else None}
+    for code in np.unique(codes):
+        sel = codes == code
+        name = f"{int(code)} {layer.class_names.get(int(code), classes.name_of(int(code)))} ({int(sel.sum()):,})" \
+            if layer.classification is not None else f"points ({int(sel.sum()):,})"
+        colour = class_colour(int(code)) if layer.classification is not None else "rgb(90,90,90)"
+        traces.append({"type": "scatter3d", "mode": "markers", "name": name, "hoverinfo": "name",
+                       "x": typed(rel[sel, 0], "f4"), "y": typed(rel[sel, 1], "f4"), "z": typed(rel[sel, 2], "f4"),
+                       "marker": {"size": 1.5, "color": colour, "line": {"width": 0}}})
+        modes["class"].append(colour)
+        if intensity is not None:
+            modes["intensity"].append(typed(np.round(intensity[sel] * 255), "u1"))
+        if rgb is not None:
+            modes["rgb"].append(typed(rgb[sel].reshape(-1), "u1"))
+    layout = {"margin": {"l": 0, "r": 0, "t": 30, "b": 0}, "height": 620, "uirevision": "keep",
+              "legend": {"itemsizing": "constant", "title": {"text": "class (click to hide)"}},
+              "scene": {"aspectmode": "data",
+                        "xaxis": {"title": {"text": axis_title("x", origin[0])}},
+                        "yaxis": {"title": {"text": axis_title("y", origin[1])}},
+                        "zaxis": {"title": {"text": "z (m)"}}},
+              "title": {"text": f"{len(pick):,} of {layer.n_points:,} points (random sample) · {layer.frame.label}",
+                        "font": {"size": 12}}}
+    return {"data": traces, "layout": layout, "colours": {k: v for k, v in modes.items() if v is not None}}
+
+
+def _unit_intensity(values) -> np.ndarray:
+    values = np.asarray(values, dtype=float)
+    lo, hi = np.percentile(values, [1, 99]) if len(values) else (0.0, 1.0)
+    return np.clip((values - lo) / max(hi - lo, 1e-9), 0.0, 1.0)
+
+
+@dataclass
+class MapGroup:
+    """Products drawn on one map: one frame, and close enough together to be one place."""
+
+    frame: Frame
+    clouds: list[CloudLayer] = field(default_factory=list)
+    vectors: list[VectorLayer] = field(default_factory=list)
+    notes: list[str] = field(default_factory=list)
+
+    @property
+    def bounds(self) -> np.ndarray:
+        boxes = np.array([layer.bounds for layer in (*self.clouds, *self.vectors)])
+        return np.r_[boxes[:, :2].min(axis=0), boxes[:, 2:].max(axis=0)]
+
+
+def _gap(a: np.ndarray, b: np.ndarray) -> float:
+    """Distance between two (xmin, ymin, xmax, ymax) boxes; 0 where they overlap."""
+    dx = max(a[0] - b[2], b[0] - a[2], 0.0)
+    dy = max(a[1] - b[3], b[1] - a[3], 0.0)
+    return float(np.hypot(dx, dy))
+
+
+def group_layers(clouds: list[CloudLayer], vectors: list[VectorLayer], root=None) -> list[MapGroup]:
+    """Maps to draw: products grouped by frame, and within a frame by place.
+
+    Two products in the same frame whose extents lie further apart than the larger of 50 m and
+    the group's own size are drawn on separate maps, with a note giving the distance: without a
+    CRS they are most likely in different frames (a sensor frame and a world frame), and with one,
+    one map would shrink both to specks.
+    """
+    groups: list[MapGroup] = []
+    for layer in [*clouds, *vectors]:
+        if not _has_extent(layer):
+            continue
+        home = None
+        nearest = None
+        for g in groups:
+            if g.frame.key != layer.frame.key:
+                continue
+            gb = g.bounds
+            gap = _gap(gb, layer.bounds)
+            size = max(gb[2] - gb[0], gb[3] - gb[1])
+            if gap <= max(50.0, size):
+                home = g
+                break
+            nearest = (g, gap) if nearest is None or gap < nearest[1] else nearest
+        if home is None:
+            home = MapGroup(layer.frame)
+            if nearest is not None:
+                first = _name(nearest[0], root)
+                home.notes.append(f"{_rel(layer.path, root)} lies {nearest[1]:,.0f} m from {first}, in the same "
+                                  f"frame ({layer.frame.label}): drawn on its own map"
+                                  + ("; without a CRS the two are probably in different frames (sensor vs world)"
+                                     if not layer.frame.has_crs else ""))
+            groups.append(home)
+        (home.clouds if isinstance(layer, CloudLayer) else home.vectors).append(layer)
+    return groups
+
+
+def _has_extent(layer) -> bool:
+    if isinstance(layer, CloudLayer):
+        return len(layer.xyz) > 0
+    return bool(layer.lines) or len(layer.points) > 0
+
+
+def _rel(path, root) -> str:
+    try:
+        return str(path.relative_to(root)) if root is not None else str(path)
+    except ValueError:
+        return str(path)
+
+
+def _name(group: MapGroup, root) -> str:
+    first = (group.clouds or group.vectors)[0]
+    return _rel(first.path, root)
+
+
+def top_view_image(clouds: list[CloudLayer], origin: np.ndarray, bounds: np.ndarray, max_pixels: int = 1400) -> dict | None:
+    """The group's clouds from above as a PNG data URI, placed in the map's coordinates."""
+    xy_all = [c.xyz[:, :2] for c in clouds if len(c.xyz)]
+    if not xy_all:
+        return None
+    width, height = bounds[2] - bounds[0], bounds[3] - bounds[1]
+    pixel = max(width, height, 1.0) / max_pixels
+    pixel = max(pixel, 0.05)
+    nx, ny = int(np.ceil(width / pixel)) + 1, int(np.ceil(height / pixel)) + 1
+    img = np.zeros((ny, nx, 4), np.uint8)
+    for c in clouds:
+        colours = _top_colours(c)
+        order = _draw_order(c)
+        col = ((c.xyz[order, 0] - bounds[0]) / pixel).astype(int).clip(0, nx - 1)
+        row = ((bounds[3] - c.xyz[order, 1]) / pixel).astype(int).clip(0, ny - 1)
+        img[row, col, :3] = colours[order]
+        img[row, col, 3] = 255
+    import matplotlib.image as mpimg
+
+    buf = io.BytesIO()
+    mpimg.imsave(buf, img, format="png")
+    uri = "data:image/png;base64," + base64.b64encode(buf.getvalue()).decode("ascii")
+    return {"source": uri, "xref": "x", "yref": "y", "x": float(bounds[0] - origin[0]), "y": float(bounds[3] - origin[1]),
+            "sizex": float(nx * pixel), "sizey": float(ny * pixel), "sizing": "stretch", "layer": "below",
+            "xanchor": "left", "yanchor": "top"}
+
+
+def _top_colours(c: CloudLayer) -> np.ndarray:
+    if c.classification is not None:
+        return np.round(np.asarray(classes.color_table(c.classification)) * 255).astype(np.uint8)
+    if c.rgb is not None:
+        return c.rgb
+    grey = np.round(_unit_intensity(c.intensity) * 255).astype(np.uint8) if c.intensity is not None \
+        else np.full(len(c.xyz), 90, np.uint8)
+    return np.repeat(grey[:, None], 3, axis=1)
+
+
+def _draw_order(c: CloudLayer) -> np.ndarray:
+    """Points in the order they are painted: by height, then the street surface over the rest."""
+    order = np.argsort(c.xyz[:, 2], kind="stable")
+    if c.classification is not None:
+        surface = np.isin(c.classification[order], list(_SURFACE))
+        order = np.r_[order[~surface], order[surface]]
+    return order
+
+
+def vector_colour(name: str, k: int) -> str:
+    low = name.lower()
+    for key, colour in _VECTOR_COLOURS.items():
+        if key in low:
+            return colour
+    return _PALETTE[k % len(_PALETTE)]
+
+
+def map_2d(group: MapGroup, root=None) -> dict:
+    """A top-view map of one group: the clouds as a picture below, each vector layer a trace."""
+    bounds = group.bounds
+    origin = round_origin(bounds.reshape(2, 2))
+    traces = []
+    classes_drawn: dict[int, str] = {}
+    for c in group.clouds:
+        if c.classification is not None:
+            classes_drawn.update({k: v for k, v in c.class_names.items()})
+    # the picture's colours in the legend (legend-only traces: the picture itself is one image)
+    for code, name in sorted(classes_drawn.items()):
+        traces.append({"type": "scatter", "mode": "markers", "x": [None], "y": [None], "name": f"{code} {name}",
+                       "legendgroup": "cloud", "legendgrouptitle": {"text": "cloud (picture)"},
+                       "marker": {"color": class_colour(code), "size": 9, "symbol": "square"},
+                       "hoverinfo": "skip", "showlegend": True})
+    for k, v in enumerate(group.vectors):
+        label = _rel(v.path, root) + (f" [{v.name}]" if v.name else "")
+        colour = vector_colour(label, k)
+        if v.lines:
+            xs, ys = [], []
+            for line in v.lines:
+                xs += [*(line[:, 0] - origin[0]).round(3).tolist(), None]
+                ys += [*(line[:, 1] - origin[1]).round(3).tolist(), None]
+            traces.append({"type": "scatter", "mode": "lines", "x": xs, "y": ys, "name": f"{label} ({v.n_features})",
+                           "legendgroup": label, "line": {"color": colour, "width": 2}, "hoverinfo": "name"})
+        if len(v.points):
+            traces.append({"type": "scatter", "mode": "markers", "x": (v.points[:, 0] - origin[0]).round(3).tolist(),
+                           "y": (v.points[:, 1] - origin[1]).round(3).tolist(), "text": v.labels,
+                           "name": f"{label} ({v.n_features})" if not v.lines else f"{label}: labels",
+                           "legendgroup": label, "showlegend": not v.lines,
+                           "marker": {"color": colour, "size": 6 if not v.lines else 4}, "hoverinfo": "text+name"})
+    image = top_view_image(group.clouds, origin, bounds)
+    north = ("N ↑ (grid north of the CRS)" if group.frame.has_crs else "no CRS: north unknown")
+    layout = {"height": 640, "margin": {"l": 60, "r": 10, "t": 40, "b": 50}, "uirevision": "keep",
+              "xaxis": {"title": {"text": axis_title("x", origin[0])}, "showgrid": True, "zeroline": False},
+              "yaxis": {"title": {"text": axis_title("y", origin[1])}, "scaleanchor": "x", "scaleratio": 1,
+                        "showgrid": True, "zeroline": False},
+              "images": [image] if image else [],
+              "legend": {"title": {"text": "layers (click to hide)"}},
+              "title": {"text": f"top view · {group.frame.label}", "font": {"size": 12}},
+              "annotations": [{"text": north, "xref": "paper", "yref": "paper", "x": 0.01, "y": 0.99,
+                               "showarrow": False, "xanchor": "left", "yanchor": "top",
+                               "bgcolor": "rgba(255,255,255,0.8)", "font": {"size": 11}}]}
+    return {"data": traces, "layout": layout, "notes": group.notes, "frame": group.frame.label}
