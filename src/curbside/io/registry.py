@@ -457,12 +457,7 @@ def atomic_output(path):
         os.umask(umask)
         if tmp.exists():
             os.chmod(tmp, 0o666 & ~umask)
-        if _TRANSACTIONS:
-            _TRANSACTIONS[-1].replacing(path)
-        try:
-            os.replace(tmp, path)
-        except OSError as exc:
-            raise _write_error(exc, path) or InputFileError(f"{path}: cannot write there ({exc.strerror})") from None
+        publish(tmp, path)
     except BaseException:
         with contextlib.suppress(FileNotFoundError):
             tmp.unlink()
