@@ -87,9 +87,10 @@ def _run_frame(args, src: Path, params) -> int:
     cloud.check_finite(str(src))  # counted over the whole scan, before the ground filter takes its corridor
     mask = ride.ground_function(args.ground)(cloud)
     if args.ground == "column" and not mask.any():
+        from .. import classes
         from ..errors import DataError
 
-        raise DataError(f"{src}: --ground column found no ground classes (2, 11, 64, 65, 66) in its classification; "
+        raise DataError(f"{src}: --ground column found no ground classes {classes.GROUND_FAMILY} in its classification; "
                         "classify it first (curbside ground) or use --ground csf")
     result = split_frame(cloud, mask, params)
     cloud = result.apply(cloud)

@@ -18,6 +18,7 @@ from numba import njit
 from .. import classes
 from ..cloud import Cloud
 from .strips import bucket_order
+from .surface import fit_road_surface, surface_height
 
 log = logging.getLogger(__name__)
 
@@ -363,8 +364,6 @@ class _Axes:
         """Per segment, the estimate of :func:`_segment_on_road` for a split along the axis: cells of
         ``segment_length`` by 0.5 m whose median height is at the split's road surface. Cells of a
         few points count as road: the estimate errs on the side of a split, which then decides."""
-        from .split import fit_road_surface, surface_height
-
         p = self.p
         idx = np.flatnonzero(near)
         if idx.size < 30:
