@@ -1,7 +1,7 @@
-"""Object inventory products: a classified LAZ, a CSV table, GeoJSON box footprints, a top-view PNG."""
+"""Object inventory products: a classified LAZ, a CSV table, box footprints (GeoPackage or RFC 7946
+GeoJSON, through :mod:`curbside.io.vector`), a top-view PNG."""
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 import numpy as np
@@ -55,27 +55,23 @@ def box_corners(box) -> np.ndarray:
     return np.array([centre - u - v, centre + u - v, centre + u + v, centre - u + v])
 
 
-def write_geojson(result, path, crs=None) -> Path:
-    """Box footprints as polygons with the inventory attributes; a projected CRS is named in a ``crs`` member."""
+def footprint_features(result) -> list[dict]:
+    """GeoJSON-like features: each object's box footprint (a closed polygon) with its inventory row."""
     features = []
     for r, box in zip(inventory_rows(result), result.features.box):
         ring = box_corners(box)
         ring = np.vstack([ring, ring[:1]])
-        features.append({
-            "type": "Feature", "id": r["id"],
-            "geometry": {"type": "Polygon", "coordinates": [[[round(float(x), 3), round(float(y), 3)] for x, y in ring]]},
-            "properties": r,
-        })
-    doc = {"type": "FeatureCollection", "name": Path(path).stem, "features": features}
-    if crs is not None:
-        epsg = crs.to_epsg() if hasattr(crs, "to_epsg") else None
-        if epsg:
-            # Legacy GeoJSON 2008 member; QGIS and GDAL honour it for projected coordinates.
-            doc["crs"] = {"type": "name", "properties": {"name": f"urn:ogc:def:crs:EPSG::{epsg}"}}
-    with atomic_output(path) as tmp:
-        with open(tmp, "w", encoding="utf-8") as fh:
-            json.dump(doc, fh)
-    return Path(path)
+        features.append({"type": "Feature", "id": r["id"], "properties": r, "geometry": {
+            "type": "Polygon", "coordinates": [[[round(float(x), 3), round(float(y), 3)] for x, y in ring]]}})
+    return features
+
+
+def write_footprints(result, path, crs=None) -> Path:
+    """Box footprints with the inventory attributes as a GeoPackage (``.gpkg``, the CRS stored) or
+    RFC 7946 GeoJSON (``.geojson``, WGS 84; refused without a CRS): see :mod:`curbside.io.vector`."""
+    from ..io.vector import write_vector
+
+    return write_vector(footprint_features(result), path, crs=crs, layer="objects")
 
 
 def plot_top_view(xyz, classification, result, path, max_points: int = 250_000, title: str = "") -> Path:
@@ -137,20 +133,26 @@ def classified_cloud(cloud, result):
     return out
 
 
-def write_products(cloud, result, out_dir, stem: str = "scene") -> dict[str, Path]:
-    """Write ``<stem>_objects.laz``, ``.csv``, ``.geojson`` and ``_top.png`` into ``out_dir``."""
+def write_products(cloud, result, out_dir, stem: str = "scene", vector_format: str = "gpkg") -> dict[str, Path]:
+    """Write ``<stem>_objects.laz``, ``.csv``, ``.gpkg`` (or ``.geojson``) and ``_top.png`` into ``out_dir``.
+
+    ``vector_format``: "gpkg" (GeoPackage with the cloud's CRS; a cloud with no CRS gives sensor-frame
+    footprints marked ``frame: "sensor"``) or "geojson" (RFC 7946, WGS 84; needs a CRS)."""
     from .. import io as cio
+    from ..io.vector import check_placeable, vector_path
 
     out_dir = Path(out_dir)
+    vector = vector_path(out_dir, f"{stem}_objects", vector_format)
+    check_placeable(vector, cloud.crs)  # before anything is written
     out_dir.mkdir(parents=True, exist_ok=True)
     paths = {
         "laz": out_dir / f"{stem}_objects.laz",
         "csv": out_dir / f"{stem}_objects.csv",
-        "geojson": out_dir / f"{stem}_objects.geojson",
+        vector_format: vector,
         "png": out_dir / f"{stem}_objects_top.png",
     }
     cio.write(classified_cloud(cloud, result), paths["laz"])
     write_csv(result, paths["csv"])
-    write_geojson(result, paths["geojson"], crs=cloud.crs)
+    write_footprints(result, vector, crs=cloud.crs)
     plot_top_view(cloud.xyz, result.classification, result, paths["png"], title=f"{stem}: {len(result.features)} objects")
     return paths
