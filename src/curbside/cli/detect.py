@@ -13,7 +13,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from .args import positive, seed
+from .args import positive, seed, emit_summary
 
 USAGE = """curbside detect FRAMES OUT [--model baseline|pvrcnn|pointrcnn] [--weights W.pt]
        curbside detect train DATASET OUT.pt [--model pvrcnn|pointrcnn] [--steps N] [--no-augment] [--seed S]"""
@@ -68,8 +68,9 @@ def _detect(args, frames: Path, out: Path) -> int:
             summary = detect_frames(frames, out, detector, progress=True)
     n, s = summary["frames"], summary["detector_seconds"]
     boxes = summary["boxes"]
-    print(f"curbside detect ({model}): {n} frames, {boxes['Car']} Car and {boxes['Pedestrian']} Pedestrian boxes, "
-          f"{n / s if s > 0 else float('inf'):.1f} frames/s -> {out}/label_2, {out}/boxes")
+    emit_summary(args, {"model": model, "frames": n, "boxes": boxes, "detector_seconds": s, "output": str(out)},
+                 f"curbside detect ({model}): {n} frames, {boxes['Car']} Car and {boxes['Pedestrian']} Pedestrian boxes, "
+                 f"{n / s if s > 0 else float('inf'):.1f} frames/s -> {out}/label_2, {out}/boxes")
     return 0
 
 
@@ -94,6 +95,9 @@ def _train(args, dataset: Path, out_pt: Path) -> int:
     with output_transaction(files=[out_pt]):
         path = learned.train(dataset, out_pt, model=model, steps=args.steps, augment=args.augment, seed=args.seed,
                              threads=args.threads, limit=args.limit)
-    print(f"curbside detect train ({model}, {'with' if args.augment else 'without'} augmentation): "
-          f"{args.steps} steps in {time.perf_counter() - t0:.0f} s -> {path}")
+    seconds = time.perf_counter() - t0
+    emit_summary(args, {"model": model, "augment": args.augment, "steps": args.steps, "seconds": round(seconds, 1),
+                        "output": str(path)},
+                 f"curbside detect train ({model}, {'with' if args.augment else 'without'} augmentation): "
+                 f"{args.steps} steps in {seconds:.0f} s -> {path}")
     return 0

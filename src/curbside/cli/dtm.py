@@ -6,6 +6,8 @@ ground points (through its 3 x 3 neighbourhood where they are few), small gaps f
 """
 from __future__ import annotations
 
+from .args import emit_summary
+
 
 def add_parser(sub) -> None:
     from .. import params
@@ -58,6 +60,9 @@ def run(args) -> int:
     write_geotiff(raster, dst)
     ny, nx = raster.shape
     filled = int(raster.valid().sum())
-    print(f"{builder.points:,} ground points of {points:,} -> {nx} x {ny} pixels at {raster.resolution:g} m "
-          f"({filled:,} with a height), {crs.name}; wrote {dst}")
+    emit_summary(args, {"ground_points": int(builder.points), "points": int(points), "width": int(nx), "height": int(ny),
+                        "resolution_m": float(raster.resolution), "filled_pixels": filled, "crs": crs.name,
+                        "output": str(dst)},
+                 f"{builder.points:,} ground points of {points:,} -> {nx} x {ny} pixels at {raster.resolution:g} m "
+                 f"({filled:,} with a height), {crs.name}; wrote {dst}")
     return 0

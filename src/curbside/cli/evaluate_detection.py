@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import argparse
 
-from .args import positive
+from .args import positive, emit_summary
 
 
 def add_parser(sub) -> None:
@@ -78,7 +78,7 @@ def run(args) -> int:
     with atomic_output(out) as tmp:
         Path(tmp).write_text(json.dumps(report, indent=2), encoding="utf-8")
     png = plot_pr_curves(report["detectors"], out.with_suffix(".png"))
-    print(f"-> {out}, {png}")
+    emit_summary(args, {"report": str(out), "plot": str(png), "results": report}, f"-> {out}, {png}")
     return 0
 
 

@@ -10,6 +10,8 @@ of a DTM, fold by fold (10 folds: every ground point once), and reports the DTM'
 """
 from __future__ import annotations
 
+from .args import emit_summary
+
 
 def add_parser(sub) -> None:
     parser = sub.add_parser("harmonise", help="Tables 3 and 4 of the smartphone paper for harmonise runs; DTM hold-out RMSE",
@@ -72,5 +74,5 @@ def run(args) -> int:
     outputs = [str(json_path)]
     if rows:
         outputs.append(str(plot_table4(rows, prefix.with_name(prefix.name + ".png"))))
-    print("report: " + ", ".join(outputs))
+    emit_summary(args, {"report": outputs[0], "files": outputs, "results": result}, "report: " + ", ".join(outputs))
     return 0

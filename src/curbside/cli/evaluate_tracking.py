@@ -11,6 +11,8 @@ Writes PREFIX.json (``--out``, default ``tracking_eval``) and prints the table.
 """
 from __future__ import annotations
 
+from .args import emit_summary
+
 
 def add_parser(sub) -> None:
     parser = sub.add_parser("tracking", help="score tracking: MOTA, MOTP, ID switches, IDF1, HOTA; the paper's scenarios",
@@ -107,5 +109,5 @@ def run(args) -> int:
     out = Path(args.out).with_suffix(".json") if not str(args.out).endswith(".json") else Path(args.out)
     with atomic_output(out) as tmp:
         Path(tmp).write_text(json.dumps(res, indent=2, default=float), encoding="utf-8")
-    print(f"report: {out}")
+    emit_summary(args, {"report": str(out), "results": res}, f"report: {out}")
     return 0

@@ -9,6 +9,8 @@ cross-profiles, residual vectors).
 """
 from __future__ import annotations
 
+from .args import emit_summary
+
 
 def add_parser(sub) -> None:
     from .. import params
@@ -73,15 +75,18 @@ def run(args) -> int:
     pts = report["points"]
     kept = sum(v["kept"] for v in pts.values())
     vox = report["voxels"]
-    print(f"harmonised {kept:,} points ({pts['0']['kept']:,} of {pts['0']['points']:,} scan points kept); "
-          f"{vox['contested']:,} of {vox['national_voxels']:,} national voxels contested, weights {report['weights']}")
+    lines = [f"harmonised {kept:,} points ({pts['0']['kept']:,} of {pts['0']['points']:,} scan points kept); "
+             f"{vox['contested']:,} of {vox['national_voxels']:,} national voxels contested, weights {report['weights']}"]
     if "registration" in report:
         s = report["registration"]["summary"]
         loo = s.get("loo_rmse_3d_m")
-        print(f"registration: {s['matched']} of {s['control_points']} control points, RMSE 3D {s['rmse_3d_m']:.3f} m"
-              + (f", leave-one-out {loo:.3f} m" if loo is not None else ""))
+        lines.append(f"registration: {s['matched']} of {s['control_points']} control points, RMSE 3D {s['rmse_3d_m']:.3f} m"
+                     + (f", leave-one-out {loo:.3f} m" if loo is not None else ""))
     c2c = report.get("quality", {}).get("c2c_to_national", {})
     if "mean" in c2c:
-        print(f"cloud-to-cloud to the national points: mean {c2c['mean']:.3f} m over {c2c['points']:,} sampled points")
-    print(f"wrote {out}/: " + ", ".join(Path(p).name for p in report["outputs"].values() if p))
+        lines.append(f"cloud-to-cloud to the national points: mean {c2c['mean']:.3f} m over {c2c['points']:,} sampled points")
+    lines.append(f"wrote {out}/: " + ", ".join(Path(p).name for p in report["outputs"].values() if p))
+    emit_summary(args, {"points_kept": kept, "points": pts, "voxels": vox, "weights": report["weights"],
+                        "registration": report.get("registration", {}).get("summary"), "c2c_to_national": c2c or None,
+                        "files": report["outputs"]}, "\n".join(lines))
     return 0

@@ -6,6 +6,8 @@ come from :class:`curbside.markings.MarkingParams` (``--standard``, ``--min-cont
 """
 from __future__ import annotations
 
+from .args import emit_summary
+
 
 def add_parser(sub) -> None:
     from .. import params
@@ -46,5 +48,8 @@ def run(args) -> int:
                         if found else f"no markings found in {src}: nothing on the road is brighter than "
                         f"{p.min_contrast:g} x its surroundings ({result.source})")
     write_geojson(result, dst)
-    print(f"{result.summary()} in {result.timings['total']:.1f} s; wrote {dst}")
+    emit_summary(args, {"source": result.source, "standard": result.standard,
+                        **{status: len(result.by_status(status)) for status in ("accepted", "rejected", "missing")},
+                        "seconds": round(float(result.timings["total"]), 3), "output": str(dst)},
+                 f"{result.summary()} in {result.timings['total']:.1f} s; wrote {dst}")
     return 0

@@ -11,6 +11,8 @@ Detects cars and pedestrians in every frame of FRAMES (a ``curbside simulate uav
 """
 from __future__ import annotations
 
+from .args import emit_summary
+
 
 def add_parser(sub) -> None:
     from .. import params
@@ -92,6 +94,8 @@ def run(args) -> int:
     written.append(out / "summary.json")
     counts = ", ".join(f"{v['tracks']} {k} ({v['moving_tracks']} moving, mean {v['mean_speed_mps']:.1f} m/s)"
                        for k, v in summary["classes"].items()) or "no tracks"
-    print(f"{info['frames']} frames, {sum(info['boxes'].values())} detections ({args.model}) -> {counts}")
-    print("wrote " + ", ".join(str(p) for p in written))
+    emit_summary(args, {"frames": info["frames"], "detections": sum(info["boxes"].values()), "model": args.model,
+                        "classes": summary["classes"], "files": [str(p) for p in written]},
+                 f"{info['frames']} frames, {sum(info['boxes'].values())} detections ({args.model}) -> {counts}\n"
+                 "wrote " + ", ".join(str(p) for p in written))
     return 0

@@ -9,6 +9,8 @@ residuals per control point (fit and leave-one-out) and the fitted transform and
 """
 from __future__ import annotations
 
+from .args import emit_summary
+
 
 def add_parser(sub) -> None:
     from .. import params
@@ -63,7 +65,9 @@ def run(args) -> int:
         plot_residuals(registration, control, png_path)
     s = registration.summary()
     drift = "drift corrected" if registration.drift is not None else "rigid (no gps_time)"
-    print(f"registered {len(out):,} points to {registration.crs.name} ({drift}); {s['matched']} of {s['control_points']} "
+    emit_summary(args, {"points": len(out), "crs": registration.crs.name, "drift_corrected": registration.drift is not None,
+                        **s, "output": str(dst), "report": str(json_path), "residuals_png": str(png_path)},
+                 f"registered {len(out):,} points to {registration.crs.name} ({drift}); {s['matched']} of {s['control_points']} "
           f"control points on a marking corner: RMSE 3D {s['rmse_3d_m']:.3f} m, leave-one-out {s['loo_rmse_3d_m']:.3f} m "
-          f"(rigid alone {s['rigid_loo_rmse_3d_m']:.3f} m); wrote {dst}, {json_path.name}, {png_path.name}")
+                 f"(rigid alone {s['rigid_loo_rmse_3d_m']:.3f} m); wrote {dst}, {json_path.name}, {png_path.name}")
     return 0

@@ -7,7 +7,7 @@ from the seed) and writes its files and a README.md into DIR.
 """
 from __future__ import annotations
 
-from .args import add_max_memory, apply_max_memory, positive, seed
+from .args import add_max_memory, apply_max_memory, positive, seed, emit_summary
 
 PLATFORMS = ("ride", "als", "phone", "uav")
 MAX_LENGTH = 20_000.0  # m of street; the memory a platform's run needs is estimated on top of this
@@ -112,8 +112,10 @@ def _simulate(args, out) -> int:
         result = simulate(scene, args.seed, **kwargs)
         result.write(out)
         lines = list(result.summary()) if hasattr(result, "summary") else []
-    print(f"curbside simulate {args.platform}: seed {args.seed}, street {scene.length:.0f} m -> {out}/ "
-          f"({time.perf_counter() - t0:.1f} s)")
-    for line in lines:
-        print(f"  {line}")
+    seconds = time.perf_counter() - t0
+    text = (f"curbside simulate {args.platform}: seed {args.seed}, street {scene.length:.0f} m -> {out}/ "
+            f"({seconds:.1f} s)")
+    emit_summary(args, {"platform": args.platform, "seed": args.seed, "street_length_m": float(scene.length),
+                        "out": str(out), "seconds": round(seconds, 3), "summary": lines},
+                 "\n".join([text] + [f"  {line}" for line in lines]))
     return 0

@@ -10,6 +10,8 @@ the world frame and ``trajectories.geojson`` and ``trajectories.png`` are writte
 """
 from __future__ import annotations
 
+from .args import emit_summary
+
 
 def add_parser(sub) -> None:
     from .. import params
@@ -71,8 +73,11 @@ def run(args) -> int:
     classes = {}
     for row in summaries:
         classes[row["class"]] = classes.get(row["class"], 0) + 1
-    print(f"{len(table)} detections in {n_frames} frames -> {len(summaries)} tracks "
-          f"({', '.join(f'{v} {k}' for k, v in sorted(classes.items())) or 'none'}), {len(records)} boxes"
-          f"{'; world frame from ' + str(pose_path) if poses else ''}")
-    print("wrote " + ", ".join(str(p) for p in written))
+    emit_summary(args, {"detections": len(table), "frames": n_frames, "tracks": len(summaries), "tracks_by_class": classes,
+                        "boxes": len(records), "poses": str(pose_path) if poses else None,
+                        "files": [str(p) for p in written]},
+                 f"{len(table)} detections in {n_frames} frames -> {len(summaries)} tracks "
+                 f"({', '.join(f'{v} {k}' for k, v in sorted(classes.items())) or 'none'}), {len(records)} boxes"
+                 f"{'; world frame from ' + str(pose_path) if poses else ''}\n"
+                 "wrote " + ", ".join(str(p) for p in written))
     return 0
