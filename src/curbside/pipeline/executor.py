@@ -1,0 +1,157 @@
+"""Where tiles run: in this process, on a local process pool (the default), or on a Dask
+distributed cluster.  All three take the same jobs and the same function and hand back, per job,
+its result or the exception it ended with, so a failed tile never hides the others.
+
+Dask is imported only here, inside functions, so ``curbside --help`` does not pay for it.
+"""
+from __future__ import annotations
+
+import logging
+import os
+from collections.abc import Callable, Iterable, Iterator
+
+from ..errors import CurbsideError, ParameterError
+
+log = logging.getLogger(__name__)
+
+# A tile whose worker died (killed, out of memory) is run again this many times before it is
+# reported as failed.
+RETRIES = 1
+
+
+class WorkerLost(CurbsideError):
+    """A worker process died while it ran a job (killed, out of memory)."""
+
+
+class SchedulerUnreachable(CurbsideError):
+    """The Dask scheduler named by --scheduler / DASK_SCHEDULER_ADDRESS does not answer."""
+
+
+def worker_pool(workers: int):
+    """A process pool whose workers start from a fresh server process, not a fork of this one: a
+    fork copies the LAZ codec's and numba's thread pools in whatever state their locks are, and a
+    worker that then reads a LAZ file can hang for ever (seen under pytest; see roads/ride.py)."""
+    import multiprocessing
+    from concurrent.futures import ProcessPoolExecutor
+
+    return ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("forkserver"))
+
+
+class InProcess:
+    """Run jobs one after the other in this process (``--workers 1``)."""
+
+    name = "in-process"
+
+    def map(self, function: Callable, jobs: list) -> Iterator[tuple[int, object, BaseException | None]]:
+        for k, job in enumerate(jobs):
+            try:
+                yield k, function(job), None
+            except (KeyboardInterrupt, SystemExit):
+                raise
+            except Exception as exc:  # reported per job: one bad tile must not stop the others
+                yield k, None, exc
+
+    def close(self) -> None:
+        pass
+
+
+class LocalPool:
+    """A local process pool of ``workers`` processes; a job whose worker died is retried in a new pool."""
+
+    def __init__(self, workers: int):
+        self.workers = workers
+        self.name = f"local pool of {workers} processes"
+
+    def map(self, function: Callable, jobs: list) -> Iterator[tuple[int, object, BaseException | None]]:
+        from concurrent.futures import as_completed
+        from concurrent.futures.process import BrokenProcessPool
+
+        pending = list(range(len(jobs)))
+        for attempt in range(RETRIES + 1):
+            pool = worker_pool(min(self.workers, max(len(pending), 1)))
+            lost: list[int] = []
+            try:
+                futures = {pool.submit(function, jobs[k]): k for k in pending}
+                for future in as_completed(futures):
+                    k = futures[future]
+                    try:
+                        yield k, future.result(), None
+                    except BrokenProcessPool:
+                        lost.append(k)  # the pool broke: every job still in it is run again
+                    except Exception as exc:
+                        yield k, None, exc
+            finally:
+                pool.shutdown(wait=True, cancel_futures=True)
+            if not lost:
+                return
+            log.warning("a worker died; %d jobs are run again (attempt %d)", len(lost), attempt + 2)
+            pending = sorted(lost)
+        for k in pending:
+            yield k, None, WorkerLost(f"its worker died {RETRIES + 1} times (killed or out of memory)")
+
+    def close(self) -> None:
+        pass
+
+
+class DaskCluster:
+    """Jobs on a Dask distributed scheduler (``tcp://host:port``); Dask reruns a job whose worker died
+    (``retries``) and reports it as KilledWorker when it keeps dying."""
+
+    def __init__(self, address: str, timeout: float = 10.0):
+        try:
+            from distributed import Client
+        except ImportError:
+            raise ParameterError("--scheduler needs Dask distributed: pip install 'dask[distributed]'") from None
+        self.address = address
+        try:
+            self.client = Client(address, timeout=timeout, set_as_default=False)
+        except (OSError, TimeoutError) as exc:
+            raise SchedulerUnreachable(f"cannot reach the Dask scheduler at {address} within {timeout:g} s ({type(exc).__name__}); "
+                                       "start it (dask scheduler) or fix --scheduler / DASK_SCHEDULER_ADDRESS") from None
+        n = len(self.client.scheduler_info().get("workers", {}))
+        self.name = f"Dask scheduler {address} ({n} workers)"
+
+    def map(self, function: Callable, jobs: list) -> Iterator[tuple[int, object, BaseException | None]]:
+        from distributed import as_completed
+
+        if not jobs:
+            return
+        futures = self.client.map(function, jobs, pure=False, retries=RETRIES)
+        index = {f.key: k for k, f in enumerate(futures)}
+        for future in as_completed(futures):
+            k = index[future.key]
+            try:
+                yield k, future.result(), None
+            except Exception as exc:
+                if type(exc).__name__ == "KilledWorker":
+                    exc = WorkerLost(f"its Dask worker died {RETRIES + 1} times (killed or out of memory)")
+                yield k, None, exc
+            finally:
+                future.release()
+
+    def close(self) -> None:
+        self.client.close()
+
+
+def make_executor(workers: int = 1, scheduler: str | None = None):
+    """The executor a run asks for: Dask when a scheduler is named (or DASK_SCHEDULER_ADDRESS is
+    set), else a local pool of ``workers`` processes (in this process for 1)."""
+    address = scheduler or os.environ.get("DASK_SCHEDULER_ADDRESS")
+    if address:
+        return DaskCluster(address)
+    cores = os.cpu_count() or 1
+    if workers < 1:
+        raise ParameterError(f"--workers {workers}: use at least 1")
+    if workers > cores:
+        log.info("--workers %d is more than the %d cores; using %d", workers, cores, cores)
+        workers = cores
+    return InProcess() if workers == 1 else LocalPool(workers)
+
+
+def run_all(executor, function: Callable, jobs: Iterable) -> list[tuple[object, BaseException | None]]:
+    """(result, error) per job, in the jobs' order."""
+    jobs = list(jobs)
+    out: list = [None] * len(jobs)
+    for k, result, error in executor.map(function, jobs):
+        out[k] = (result, error)
+    return out

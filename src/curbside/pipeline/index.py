@@ -1,0 +1,193 @@
+"""The input catalogue of a tiled run: which files, where they lie, how many points, in which CRS.
+
+Indexing reads LAS/LAZ headers only (laspy's ``open`` reads the header, not the points) and, for a
+COPC file, its root hierarchy: nothing here decompresses a point.  Like lidR's ``LAScatalog``, the
+catalogue is what the tile plan is laid over.
+
+    >>> catalog = index_inputs(["tiles/*.laz"])
+    >>> catalog.bounds, catalog.point_count, catalog.crs
+"""
+from __future__ import annotations
+
+import glob
+import logging
+from dataclasses import dataclass
+from pathlib import Path
+
+from ..errors import CRSError, InputFileError
+
+log = logging.getLogger(__name__)
+
+POINT_SUFFIXES = (".las", ".laz")
+# Two inputs whose footprints share more than this area (m2) overlap: a tile would see their
+# common points twice.  AHN sheets touch along an edge (zero area) and pass.
+OVERLAP_TOLERANCE_M2 = 1.0
+
+
+@dataclass(frozen=True)
+class InputFile:
+    """One input file as its header describes it (no point read)."""
+
+    path: str
+    bounds: tuple[float, float, float, float, float, float]  # xmin, ymin, zmin, xmax, ymax, zmax
+    point_count: int
+    crs_wkt: str | None
+    point_format: int
+    is_copc: bool
+    size: int
+    mtime_ns: int
+
+    @property
+    def footprint(self) -> tuple[float, float, float, float]:
+        """(xmin, ymin, xmax, ymax)."""
+        b = self.bounds
+        return (b[0], b[1], b[3], b[4])
+
+
+@dataclass(frozen=True)
+class Catalog:
+    """Indexed inputs of a run, sorted by path (the order every tile reads them in)."""
+
+    files: tuple[InputFile, ...]
+    crs_wkt: str | None
+
+    @property
+    def bounds(self) -> tuple[float, float, float, float]:
+        """(xmin, ymin, xmax, ymax) over every file."""
+        fps = [f.footprint for f in self.files]
+        return (min(b[0] for b in fps), min(b[1] for b in fps), max(b[2] for b in fps), max(b[3] for b in fps))
+
+    @property
+    def point_count(self) -> int:
+        return sum(f.point_count for f in self.files)
+
+    @property
+    def crs(self):
+        if self.crs_wkt is None:
+            return None
+        from pyproj import CRS
+
+        return CRS.from_wkt(self.crs_wkt)
+
+    def files_in(self, box) -> list[int]:
+        """Indices of the files whose footprint meets ``box`` = (xmin, ymin, xmax, ymax), closed."""
+        return [k for k, f in enumerate(self.files)
+                if f.footprint[0] <= box[2] and f.footprint[2] >= box[0] and f.footprint[1] <= box[3] and f.footprint[3] >= box[1]]
+
+
+def expand_inputs(inputs) -> list[Path]:
+    """The point files named by ``inputs``: paths, folders (their .las/.laz files) or glob patterns."""
+    if isinstance(inputs, (str, Path)):
+        inputs = [inputs]
+    found: list[Path] = []
+    for item in inputs:
+        text = str(item)
+        path = Path(text)
+        if any(ch in text for ch in "*?["):
+            matches = sorted(Path(p) for p in glob.glob(text, recursive=True))
+            matches = [p for p in matches if p.suffix.lower() in POINT_SUFFIXES]
+            if not matches:
+                raise InputFileError(f"{text}: the pattern matches no .las/.laz file")
+            found += matches
+        elif path.is_dir():
+            matches = sorted(p for p in path.iterdir() if p.suffix.lower() in POINT_SUFFIXES and not p.name.startswith("."))
+            if not matches:
+                raise InputFileError(f"{path}: the folder holds no .las/.laz file")
+            found += matches
+        elif path.is_file():
+            found.append(path)
+        else:
+            raise InputFileError(f"{path}: no such file, folder or pattern")
+    unique = sorted({p.resolve(): p for p in found}.items())
+    return [p for _, p in unique]
+
+
+def _is_copc(header) -> bool:
+    return any(getattr(v, "user_id", "") == "copc" for v in header.vlrs)
+
+
+def index_file(path: Path) -> InputFile:
+    """Header facts of one LAS/LAZ/COPC file; InputFileError naming the file when it is unreadable."""
+    import laspy
+
+    from ..io.las import check_header
+
+    path = Path(path)
+    if path.suffix.lower() not in POINT_SUFFIXES:
+        raise InputFileError(f"{path}: tiled runs read LAS/LAZ/COPC files; convert it first (curbside convert)")
+    check_header(path, whole=False)
+    try:
+        with laspy.open(path) as reader:
+            header = reader.header
+            try:
+                crs = header.parse_crs()
+            except Exception:  # a broken CRS record must not hide the file; it is compared as 'none'
+                crs = None
+            mins, maxs = header.mins, header.maxs
+            copc = _is_copc(header)
+            count, pf = int(header.point_count), int(header.point_format.id)
+    except (laspy.errors.LaspyException, ValueError, OSError) as exc:
+        raise InputFileError(f"{path}: not a readable LAS/LAZ header ({exc})") from None
+    stat = path.stat()
+    bounds = tuple(float(v) for v in (*mins, *maxs))
+    return InputFile(str(path), bounds, count, None if crs is None else crs.to_wkt(), pf, copc, stat.st_size, stat.st_mtime_ns)
+
+
+def _check_crs(files: list[InputFile]) -> str | None:
+    """The common CRS of all files; CRSError naming the first file that differs."""
+    from pyproj import CRS
+
+    first = files[0]
+    ref = None if first.crs_wkt is None else CRS.from_wkt(first.crs_wkt)
+    for f in files[1:]:
+        other = None if f.crs_wkt is None else CRS.from_wkt(f.crs_wkt)
+        same = (ref is None and other is None) or (ref is not None and other is not None and ref.equals(other))
+        if not same:
+            def name(c):
+                return "no CRS" if c is None else (c.name or "an unnamed CRS")
+            raise CRSError(f"{f.path}: its CRS ({name(other)}) differs from {first.path}'s ({name(ref)}); "
+                           "tiles of one run must share a CRS: reproject it first (curbside convert --crs)")
+    return first.crs_wkt
+
+
+def _check_overlaps(files: list[InputFile]) -> None:
+    """InputFileError naming two inputs whose footprints overlap (sweep over x, so O(n log n) for sheets)."""
+    order = sorted(range(len(files)), key=lambda k: files[k].footprint[0])
+    active: list[int] = []
+    for k in order:
+        a = files[k].footprint
+        active = [j for j in active if files[j].footprint[2] > a[0]]
+        for j in active:
+            b = files[j].footprint
+            w = min(a[2], b[2]) - max(a[0], b[0])
+            h = min(a[3], b[3]) - max(a[1], b[1])
+            if w > 0 and h > 0 and w * h > OVERLAP_TOLERANCE_M2:
+                first, second = sorted((files[j].path, files[k].path))
+                raise InputFileError(f"{second}: overlaps {first} by {w:.1f} x {h:.1f} m; a tiled run needs inputs that "
+                                     "do not overlap (the common points would be counted twice): merge or crop them first")
+        active.append(k)
+
+
+def index_inputs(inputs, allow_overlap: bool = False) -> Catalog:
+    """Index ``inputs`` (files, folders, globs) from their headers; check one CRS and no overlaps.
+
+    Parameters
+    ----------
+    inputs : str, Path or list of them
+        Files, folders (their .las/.laz files) or glob patterns.
+    allow_overlap : bool
+        Accept inputs whose footprints overlap (flight strips of one block); every point is then
+        still read once per tile it lies in, and duplicates stay duplicates.
+
+    Returns
+    -------
+    Catalog
+    """
+    paths = expand_inputs(inputs)
+    files = [index_file(p) for p in paths]
+    files = [f for f in files if f.point_count > 0] or files
+    crs = _check_crs(files)
+    if not allow_overlap and len(files) > 1:
+        _check_overlaps(files)
+    log.info("indexed %d files, %d points", len(files), sum(f.point_count for f in files))
+    return Catalog(tuple(files), crs)

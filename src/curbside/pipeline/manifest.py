@@ -1,0 +1,61 @@
+"""The run manifest: which tiles of a run are done, with each output's size and SHA-256.
+
+A re-run of the same command (same inputs, stage, parameters and tile plan: the manifest's ``key``)
+skips every tile whose output is still there with the recorded size and hash, and runs the rest.
+The manifest is rewritten atomically after every finished tile, so a run killed at any moment
+resumes from the last tile it finished.
+"""
+from __future__ import annotations
+
+import hashlib
+import json
+from pathlib import Path
+
+from ..io.registry import atomic_output
+
+MANIFEST_NAME = "manifest.json"
+
+
+def run_key(catalog, stage, plan) -> str:
+    """A hash of everything that decides the tiles' outputs (inputs by path, size and mtime)."""
+    facts = {
+        "files": [[f.path, f.size, f.mtime_ns] for f in catalog.files],
+        "stage": stage.describe(),
+        "plan": [plan.origin, plan.tile_size, plan.buffer],
+    }
+    return hashlib.sha256(json.dumps(facts, sort_keys=True, default=str).encode()).hexdigest()
+
+
+class Manifest:
+    """Tiles done so far in one work folder; ``tiles[name]`` = the worker's outcome as a dict."""
+
+    def __init__(self, folder, key: str):
+        self.path = Path(folder) / MANIFEST_NAME
+        self.key = key
+        self.tiles: dict[str, dict] = {}
+        if self.path.exists():
+            try:
+                saved = json.loads(self.path.read_text())
+            except (OSError, ValueError):
+                saved = {}
+            if saved.get("key") == key:  # another command's manifest says nothing about this run
+                self.tiles = dict(saved.get("tiles", {}))
+
+    def is_done(self, name: str, output: Path) -> bool:
+        """The tile finished before and its output is whole (same size and hash), or it was empty."""
+        from .worker import file_digest
+
+        entry = self.tiles.get(name)
+        if entry is None:
+            return False
+        if entry["points"] == 0:
+            return True
+        return output.exists() and output.stat().st_size == entry["size"] and file_digest(output) == entry["sha256"]
+
+    def record(self, name: str, outcome: dict) -> None:
+        self.tiles[name] = outcome
+        self.save()
+
+    def save(self) -> None:
+        with atomic_output(self.path) as tmp:
+            Path(tmp).write_text(json.dumps({"key": self.key, "tiles": self.tiles}, indent=1, sort_keys=True))

@@ -1,0 +1,231 @@
+"""A tiled run from end to end: index -> plan -> (resume) -> bucket -> tiles -> merge -> provenance.
+
+    >>> report = run_tiled(["ahn/*.laz"], make_stage("ground.smrf"), "out/", tile_size=500, workers=2)
+    >>> report.failed          # [] when every tile finished
+
+``output`` ending in ``.las``/``.laz`` gets one merged file (streamed tile by tile, in tile order);
+any other ``output`` is a folder with one ``tile_CCCC_RRRR.laz`` per tile (lidR's output template).
+Either way the work folder holds ``manifest.json``; a re-run skips the tiles it records as done.
+"""
+from __future__ import annotations
+
+import logging
+import shutil
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from ..errors import CurbsideError, ParameterError
+from .executor import make_executor, run_all
+from .index import index_inputs
+from .manifest import Manifest, run_key
+from .spill import bucket_file, spill_path
+from .tiles import plan_tiles
+from .worker import TileJob, process_tile
+
+log = logging.getLogger(__name__)
+
+DEFAULT_TILE_SIZE = 512.0
+
+
+@dataclass
+class TileFailure:
+    """A tile that did not finish: its name, bounds, the files it reads and why."""
+
+    tile: str
+    bounds: tuple
+    files: list
+    reason: str
+
+    def message(self) -> str:
+        x0, y0, x1, y1 = self.bounds
+        return (f"{self.tile} [{x0:.2f}, {y0:.2f}] - [{x1:.2f}, {y1:.2f}] (from {', '.join(self.files)}) failed: "
+                f"{self.reason}")
+
+
+@dataclass
+class RunReport:
+    """What a tiled run did."""
+
+    stage: dict
+    executor: str
+    tiles: int
+    skipped: int = 0
+    done: int = 0
+    points: int = 0
+    classes: dict = field(default_factory=dict)
+    failed: list = field(default_factory=list)
+    outputs: list = field(default_factory=list)
+    seconds: dict = field(default_factory=dict)
+    peak_rss: int = 0
+    buffer: float = 0.0
+    tile_size: float = 0.0
+
+
+def resolve_buffer(stage, buffer: float | None, first_file: str) -> float:
+    """The buffer to use: the stage's own when None; ParameterError when a given one is too small."""
+    need = stage.required_buffer()
+    if buffer is None:
+        return need
+    if buffer + 1e-9 < need:
+        raise ParameterError(f"{first_file}: --buffer {buffer:g} m is smaller than {stage.name} needs ({need:g} m: "
+                             f"{stage.reach_reason()}); tiles would differ from an untiled run at their borders: "
+                             f"use --buffer {need:g} or more")
+    return float(buffer)
+
+
+def _layout(output) -> tuple[Path, Path | None]:
+    """(work folder holding the tiles and manifest, merged file or None)."""
+    out = Path(output)
+    if out.suffix.lower() in (".las", ".laz"):
+        return out.with_name(out.name + ".tiles"), out
+    return out, None
+
+
+def plan_run(inputs, stage, output, tile_size: float = DEFAULT_TILE_SIZE, buffer: float | None = None):
+    """(catalog, plan, work folder, merged file) of a run, validated, before anything is read."""
+    catalog = index_inputs(inputs)
+    buffer = resolve_buffer(stage, buffer, catalog.files[0].path)
+    plan = plan_tiles(catalog, tile_size, buffer, align=stage.grid_align())
+    work, merged = _layout(output)
+    inputs_resolved = {Path(f.path).resolve() for f in catalog.files}
+    for target in filter(None, (merged, work)):
+        if target.resolve() in inputs_resolved:
+            raise ParameterError(f"{target}: is an input of this run; an input is never overwritten")
+    return catalog, plan, work, merged
+
+
+def run_tiled(inputs, stage, output, tile_size: float = DEFAULT_TILE_SIZE, buffer: float | None = None,
+              workers: int = 1, scheduler: str | None = None, executor=None) -> RunReport:
+    """Run ``stage`` tile by tile over ``inputs`` into ``output``.
+
+    Parameters
+    ----------
+    inputs : str, Path or list
+        Files, folders or glob patterns (LAS/LAZ/COPC).
+    stage : GroundStage
+        From :func:`curbside.pipeline.stages.make_stage`.
+    output : str or Path
+        A ``.las``/``.laz`` file (merged) or a folder (one file per tile).
+    tile_size, buffer : float
+        Core side and halo, m; the buffer defaults to what the stage declares.
+    workers : int
+        Local processes (1: this process).
+    scheduler : str, optional
+        A Dask scheduler address; DASK_SCHEDULER_ADDRESS is used when unset.
+    executor : optional
+        An executor object (tests); overrides workers and scheduler.
+
+    Returns
+    -------
+    RunReport
+        ``failed`` lists the tiles that did not finish (the others did); the merged file is only
+        written when none failed.
+    """
+    t0 = time.perf_counter()
+    catalog, plan, work, merged = plan_run(inputs, stage, output, tile_size, buffer)
+    work.mkdir(parents=True, exist_ok=True)
+    manifest = Manifest(work, run_key(catalog, stage, plan))
+    pending = [t for t in plan.tiles if not manifest.is_done(t.name, work / f"{t.name}.laz")]
+    report = RunReport(stage.describe(), "", len(plan), skipped=len(plan) - len(pending), buffer=plan.buffer,
+                       tile_size=plan.tile_size)
+    own = executor is None
+    executor = executor or make_executor(workers, scheduler)
+    report.executor = executor.name
+    try:
+        spill_dir = work / ".spill"
+        _bucket(catalog, plan, pending, spill_dir, executor, report)
+        t1 = time.perf_counter()
+        _run_tiles(catalog, plan, pending, work, spill_dir, stage, executor, manifest, report)
+        shutil.rmtree(spill_dir, ignore_errors=True)
+        t2 = time.perf_counter()
+    finally:
+        if own:
+            executor.close()
+    for t in plan.tiles:
+        entry = manifest.tiles.get(t.name)
+        if entry:
+            report.points += entry["points"]
+            for code, n in entry["classes"].items():
+                report.classes[int(code)] = report.classes.get(int(code), 0) + n
+    parts = [work / f"{t.name}.laz" for t in plan.tiles if manifest.tiles.get(t.name, {}).get("points")]
+    if merged is not None and not report.failed:
+        merge_tiles(parts, merged)
+        report.outputs = [str(merged)]
+    else:
+        report.outputs = [str(p) for p in parts]
+    report.seconds = {"bucket": t1 - t0, "tiles": t2 - t1, "merge": time.perf_counter() - t2, "total": time.perf_counter() - t0}
+    _write_provenance(report, merged or work)
+    return report
+
+
+def _bucket(catalog, plan, pending, spill_dir, executor, report) -> None:
+    """Stream each non-COPC file once into the spill files of the pending tiles it feeds."""
+    jobs = []
+    for k, f in enumerate(catalog.files):
+        if f.is_copc:
+            continue
+        wanted = {(t.col, t.row): t.name for t in pending if k in t.files}
+        if wanted:
+            jobs.append((k, f.path, plan.origin, plan.tile_size, plan.buffer, wanted, str(spill_dir)))
+    shutil.rmtree(spill_dir, ignore_errors=True)  # a killed run's spill is not trusted
+    for job, (result, error) in zip(jobs, run_all(executor, bucket_file, jobs)):
+        if error is not None:
+            raise _as_error(error, f"{job[1]}: could not be read")
+
+
+def _as_error(error: BaseException, what: str) -> CurbsideError:
+    if isinstance(error, CurbsideError):
+        return type(error)(f"{what}: {error}") if what not in str(error) else error
+    return CurbsideError(f"{what}: {type(error).__name__}: {error}")
+
+
+def _run_tiles(catalog, plan, pending, work, spill_dir, stage, executor, manifest, report) -> None:
+    jobs = []
+    for t in pending:
+        sources = tuple((catalog.files[k].path, catalog.files[k].is_copc,
+                         None if catalog.files[k].is_copc else str(spill_path(spill_dir, t.name, k))) for k in t.files)
+        jobs.append(TileJob(t, stage, sources, str(work / f"{t.name}.laz"), plan.origin))
+    for k, result, error in executor.map(process_tile, jobs):
+        tile = jobs[k].tile
+        if error is not None:
+            reason = str(error) or type(error).__name__
+            failure = TileFailure(tile.name, tile.core, [catalog.files[i].path for i in tile.files], reason)
+            log.error("%s", failure.message())
+            report.failed.append(failure)
+            continue
+        outcome = {"points": result.points, "buffer_points": result.buffer_points, "classes": result.classes,
+                   "size": result.size, "sha256": result.sha256, "seconds": round(result.seconds, 3), "host": result.host}
+        manifest.record(tile.name, outcome)
+        report.done += 1
+        report.peak_rss = max(report.peak_rss, result.peak_rss)
+
+
+def merge_tiles(parts, path, chunk: int = 2_000_000) -> Path:
+    """Stream the tile outputs, in order, into one LAS/LAZ file (bounded memory; atomic)."""
+    from ..io import iter_chunks
+    from ..io.las import LasStreamWriter
+    from ..io.registry import atomic_output
+
+    if not parts:
+        raise CurbsideError(f"{path}: no tile holds a point; nothing to merge")
+    first = next(iter_chunks(parts[0], 1))
+    with atomic_output(path) as tmp:
+        with LasStreamWriter(tmp, first) as writer:
+            for part in parts:
+                for cloud in iter_chunks(part, chunk):
+                    writer.write(cloud)
+    return Path(path)
+
+
+def _write_provenance(report: RunReport, target: Path) -> None:
+    """A JSON sidecar beside the product: the run's stage, parameters, tiles and timings."""
+    from .. import provenance
+
+    doc = {"product": str(target), "stage": report.stage, "tile_size_m": report.tile_size, "buffer_m": report.buffer,
+           "tiles": report.tiles, "tiles_run": report.done, "tiles_skipped": report.skipped,
+           "failed": [f.message() for f in report.failed], "points": report.points,
+           "classes": {str(k): v for k, v in sorted(report.classes.items())}, "executor": report.executor,
+           "seconds": report.seconds, "classes_by": "curbside"}
+    side = target.with_name(target.name + ".provenance.json") if target.suffix else target / "provenance.json"
+    provenance.write_sidecar(doc, side)

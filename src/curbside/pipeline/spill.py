@@ -1,0 +1,112 @@
+"""Reading a tile's points in bounded memory.
+
+A LAS/LAZ file has no spatial index, so a tile cannot ask it for a box.  Reading the whole file once
+per tile would decompress a city's worth of points per tile; instead each input file is streamed
+once in chunks (laspy's ``chunk_iterator``) and every chunk's raw point records are appended to the
+spill file of each tile whose buffered box holds them (a point near a border goes to up to four
+tiles).  A tile then reads only its own records.  COPC inputs skip this: their octree answers a
+bounds query directly (:func:`curbside.io.copc.read_copc`).
+
+Spill files hold the file's own record layout (``header.point_format.dtype()``), so nothing is
+converted twice; they live in the run's work folder and are removed when the run finishes.
+"""
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+
+from ..cloud import Cloud
+
+CHUNK_POINTS = 1_000_000
+
+
+def spill_path(spill_dir, tile_name: str, file_index: int) -> Path:
+    return Path(spill_dir) / tile_name / f"{file_index:06d}.bin"
+
+
+def _tile_keys(x, y, origin, size: float, buffer: float):
+    """(col, row) pairs of every tile whose buffered box [c*S - B, (c+1)*S + B) holds each point.
+
+    Yields (point indices, col, row) per offset; a point lies in floor((u-B)/S) .. floor((u+B)/S).
+    """
+    u, v = x - origin[0], y - origin[1]
+    c_lo = np.floor((u - buffer) / size).astype(np.int64)
+    r_lo = np.floor((v - buffer) / size).astype(np.int64)
+    c_hi = np.floor((u + buffer) / size).astype(np.int64)
+    r_hi = np.floor((v + buffer) / size).astype(np.int64)
+    span = int(math.ceil(2 * buffer / size)) + 1
+    for dc in range(span):
+        for dr in range(span):
+            c, r = c_lo + dc, r_lo + dr
+            ok = np.flatnonzero((c <= c_hi) & (r <= r_hi))
+            if ok.size:
+                yield ok, c[ok], r[ok]
+
+
+def _chunk_tiles(x, y, origin, size, buffer, wanted):
+    """(tile name, sorted point indices) for every wanted tile that holds points of this chunk; the
+    indices are in file order, so a tile's spill keeps its points in the order of the file."""
+    parts: dict[str, list] = {}
+    for idx, cols, rows in _tile_keys(x, y, origin, size, buffer):
+        key = (rows.astype(np.int64) << 32) + cols  # group one offset's points per tile in one sort
+        order = np.argsort(key, kind="stable")
+        uniq, starts = np.unique(key[order], return_index=True)
+        ends = np.append(starts[1:], len(order))
+        for value, s0, s1 in zip(uniq, starts, ends):
+            name = wanted.get((int(value & 0xFFFFFFFF), int(value >> 32)))
+            if name is not None:
+                parts.setdefault(name, []).append(idx[order[s0:s1]])
+    for name, pieces in parts.items():
+        yield name, np.sort(np.concatenate(pieces))
+
+
+def bucket_file(job) -> dict:
+    """Stream one input file once and append its records to the spill file of every wanted tile.
+
+    ``job`` = (file_index, path, origin, tile_size, buffer, wanted {(col, row): tile name}, spill_dir).
+    Returns {tile name: points written}.  Runs in a worker process.
+    """
+    import laspy
+
+    file_index, path, origin, size, buffer, wanted, spill_dir = job
+    counts: dict[str, int] = {}
+    handles: dict[str, object] = {}
+    try:
+        with laspy.open(path) as reader:
+            for chunk in reader.chunk_iterator(CHUNK_POINTS):
+                raw = chunk.array
+                for name, sel in _chunk_tiles(np.asarray(chunk.x), np.asarray(chunk.y), origin, size, buffer, wanted):
+                    fh = handles.get(name)
+                    if fh is None:
+                        target = spill_path(spill_dir, name, file_index)
+                        target.parent.mkdir(parents=True, exist_ok=True)
+                        fh = handles[name] = open(target, "wb")
+                    fh.write(raw[sel].tobytes())
+                    counts[name] = counts.get(name, 0) + len(sel)
+    finally:
+        for fh in handles.values():
+            fh.close()
+    return counts
+
+
+def read_spilled(path, spill_file) -> Cloud:
+    """The records one file spilled for one tile, as a Cloud with every column of the file."""
+    import laspy
+
+    from ..io.las import record_to_cloud
+
+    with laspy.open(path) as reader:
+        header = reader.header
+    dtype = header.point_format.dtype()
+    array = np.fromfile(spill_file, dtype=dtype) if Path(spill_file).exists() else np.zeros(0, dtype=dtype)
+    record = laspy.ScaleAwarePointRecord(array, header.point_format, header.scales, header.offsets)
+    return record_to_cloud(record, header, path, keep_empty=True)
+
+
+def read_copc_box(path, box) -> Cloud:
+    """The points of a COPC file in ``box`` (xmin, ymin, xmax, ymax), from its octree."""
+    from ..io.copc import read_copc
+
+    return read_copc(Path(path), bounds=box)

@@ -1,0 +1,106 @@
+"""The tile plan: square tiles of a chosen size over a catalogue, each with a buffer (halo).
+
+Tiles are anchored at the catalogue's minimum corner (the same corner an untiled run's grids start
+from), so every grid a stage lays over a tile lines up with the grid of the untiled run.  Each
+point belongs to the *core* of exactly one tile (half-open boxes ``[x0, x1) x [y0, y1)``); the
+buffer around a core is read, used by the stage and dropped, as lidR's ``LAScatalog`` does.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..errors import ParameterError
+
+
+@dataclass(frozen=True)
+class Tile:
+    """One tile: its grid position, its core box and its buffered box (xmin, ymin, xmax, ymax)."""
+
+    col: int
+    row: int
+    core: tuple[float, float, float, float]
+    buffered: tuple[float, float, float, float]
+    files: tuple[int, ...]  # catalogue indices of the files its buffered box meets
+
+    @property
+    def name(self) -> str:
+        return f"tile_{self.col:04d}_{self.row:04d}"
+
+    def core_mask(self, xy: np.ndarray) -> np.ndarray:
+        """True for the points of ``xy`` in this tile's core (half-open, so no point is in two cores)."""
+        x0, y0, x1, y1 = self.core
+        return (xy[:, 0] >= x0) & (xy[:, 0] < x1) & (xy[:, 1] >= y0) & (xy[:, 1] < y1)
+
+    def buffered_mask(self, xy: np.ndarray) -> np.ndarray:
+        x0, y0, x1, y1 = self.buffered
+        return (xy[:, 0] >= x0) & (xy[:, 0] < x1) & (xy[:, 1] >= y0) & (xy[:, 1] < y1)
+
+    def describe(self) -> str:
+        x0, y0, x1, y1 = self.core
+        return f"{self.name} [{x0:.2f}, {y0:.2f}] - [{x1:.2f}, {y1:.2f}]"
+
+
+@dataclass(frozen=True)
+class TilePlan:
+    """All tiles of a run; ``origin`` is the corner the tile grid (and every stage grid) starts at."""
+
+    origin: tuple[float, float]
+    tile_size: float
+    buffer: float
+    tiles: tuple[Tile, ...]
+
+    def __len__(self) -> int:
+        return len(self.tiles)
+
+
+def round_up(value: float, step: float) -> float:
+    """``value`` rounded up to a whole number of ``step`` (step <= 0: unchanged)."""
+    if step <= 0:
+        return value
+    return math.ceil(value / step - 1e-9) * step
+
+
+def plan_tiles(catalog, tile_size: float, buffer: float, align: float = 0.0) -> TilePlan:
+    """Lay square tiles of ``tile_size`` m with a ``buffer`` m halo over the catalogue.
+
+    Parameters
+    ----------
+    catalog : Catalog
+        The indexed inputs.
+    tile_size, buffer : float
+        Core side and halo width, m.
+    align : float
+        The stage's grid alignment, m: tile size and buffer are rounded up to whole multiples so
+        the stage's grid on a tile lines up with its grid on the whole area.
+
+    Returns
+    -------
+    TilePlan
+        Tiles in row-major order (south to north, west to east); tiles whose core meets no input
+        file are left out.
+    """
+    if not tile_size > 0 or not math.isfinite(tile_size):
+        raise ParameterError(f"tile size must be a positive number of metres; got {tile_size!r}")
+    if not buffer >= 0 or not math.isfinite(buffer):
+        raise ParameterError(f"buffer must be a number of metres >= 0; got {buffer!r}")
+    tile_size, buffer = round_up(tile_size, align), round_up(buffer, align)
+    xmin, ymin, xmax, ymax = catalog.bounds
+    ncols = int(math.floor((xmax - xmin) / tile_size)) + 1
+    nrows = int(math.floor((ymax - ymin) / tile_size)) + 1
+    if ncols * nrows > 10_000_000:
+        raise ParameterError(f"a {tile_size:g} m tile over {xmax - xmin:.0f} x {ymax - ymin:.0f} m gives {ncols} x {nrows} "
+                             "tiles; use a larger --tile-size")
+    tiles = []
+    for row in range(nrows):
+        for col in range(ncols):
+            x0, y0 = xmin + col * tile_size, ymin + row * tile_size
+            core = (x0, y0, x0 + tile_size, y0 + tile_size)
+            if not catalog.files_in((core[0], core[1], core[2] - 1e-9, core[3] - 1e-9)):
+                continue
+            buffered = (x0 - buffer, y0 - buffer, core[2] + buffer, core[3] + buffer)
+            files = tuple(catalog.files_in(buffered))
+            tiles.append(Tile(col, row, core, buffered, files))
+    return TilePlan((xmin, ymin), tile_size, buffer, tuple(tiles))

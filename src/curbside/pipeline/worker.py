@@ -1,0 +1,94 @@
+"""One tile's work, as a worker process (local pool or Dask) runs it: read the buffered points, run
+the stage, keep the core, write the tile's output.  Everything it needs travels in its job, so the
+same function runs on any machine that sees the files."""
+from __future__ import annotations
+
+import hashlib
+import os
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class TileJob:
+    """What a worker needs for one tile (picklable)."""
+
+    tile: object            # pipeline.tiles.Tile
+    stage: object           # pipeline.stages.GroundStage
+    sources: tuple          # per file of the tile: (path, is_copc, spill file or None)
+    output: str             # the tile's LAS/LAZ output
+    origin: tuple           # the untiled grid's origin
+
+
+@dataclass(frozen=True)
+class TileOutcome:
+    """What a worker reports for one finished tile."""
+
+    name: str
+    points: int             # core points written
+    buffer_points: int      # halo points read, used and dropped
+    classes: dict           # class code -> count in the core
+    size: int
+    sha256: str
+    seconds: float
+    peak_rss: int           # bytes, the worker's peak resident memory so far
+    host: str
+
+
+def file_digest(path) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as fh:
+        for block in iter(lambda: fh.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
+
+
+def _peak_rss() -> int:
+    import resource
+
+    return int(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss) * 1024  # Linux reports KiB
+
+
+def read_tile(job: TileJob):
+    """The buffered tile's points (every file meeting it, in catalogue order) as one Cloud."""
+    from ..cloud import Cloud
+    from .spill import read_copc_box, read_spilled
+
+    parts = []
+    for path, is_copc, spill in job.sources:
+        cloud = read_copc_box(path, job.tile.buffered) if is_copc else read_spilled(path, spill)
+        if is_copc and len(cloud):
+            cloud = cloud.subset(job.tile.buffered_mask(cloud.xyz))  # the box query is closed; tiles are half-open
+        if len(cloud):
+            parts.append(cloud)
+    if not parts:
+        return Cloud(np.empty((0, 3)))
+    return parts[0] if len(parts) == 1 else Cloud.concat(parts)
+
+
+def process_tile(job: TileJob) -> TileOutcome:
+    """Run ``job.stage`` on one buffered tile and write the core's labelled points to ``job.output``."""
+    from .. import write
+
+    t0 = time.perf_counter()
+    cloud = read_tile(job)
+    core = job.tile.core_mask(cloud.xyz) if len(cloud) else np.zeros(0, bool)
+    n_core = int(core.sum())
+    out = Path(job.output)
+    if n_core:
+        labels = job.stage.label(cloud, job.origin) if len(cloud) >= 3 else cloud["classification"]
+        kept = cloud.subset(core)
+        kept["classification"] = np.asarray(labels)[core].astype(np.uint8)
+        kept.meta["classes_by"] = "curbside"
+        kept.meta["pipeline_tile"] = job.tile.name
+        write(kept, out)  # atomic: a killed worker leaves no half tile under the final name
+        codes, counts = np.unique(kept["classification"], return_counts=True)
+        classes = {int(c): int(n) for c, n in zip(codes, counts)}
+    else:
+        classes = {}  # only halo points: nothing to write, and the manifest records the tile as empty
+    size, digest = (out.stat().st_size, file_digest(out)) if n_core else (0, "")
+    return TileOutcome(job.tile.name, n_core, len(cloud) - n_core, classes, size, digest,
+                       time.perf_counter() - t0, _peak_rss(), os.uname().nodename)
