@@ -138,3 +138,41 @@ def make_stage(name: str, options: dict | None = None):
         raise ParameterError(f"unknown stage {name!r}; tiled stages are {', '.join(sorted(STAGES))} "
                              f"(PDAL names {', '.join(sorted(ALIASES))} also work)")
     return STAGES[key](dict(options or {}))
+
+
+@dataclass(frozen=True)
+class StageChain:
+    """Stages run one after the other on each tile (a pipeline's filters).
+
+    The reach of a chain is the sum of its stages' reaches: the second stage's neighbourhood looks
+    at labels the first stage made from its own neighbourhood."""
+
+    stages: tuple
+
+    @property
+    def name(self) -> str:
+        return " -> ".join(s.name for s in self.stages)
+
+    def required_buffer(self) -> float:
+        return sum(s.required_buffer() for s in self.stages)
+
+    def reach_reason(self) -> str:
+        return " + ".join(f"{s.name}: {s.reach_reason()}" for s in self.stages)
+
+    def grid_align(self) -> float:
+        return max(s.grid_align() for s in self.stages)
+
+    def label(self, cloud, origin) -> np.ndarray:
+        labels = None
+        for stage in self.stages:
+            if labels is not None:
+                cloud = cloud.copy()
+                cloud["classification"] = labels
+            labels = stage.label(cloud, origin)
+        return labels
+
+    def describe(self) -> dict:
+        parts = [s.describe() for s in self.stages]
+        if len(parts) == 1:
+            return parts[0]
+        return {"stage": self.name, "stages": parts, "buffer_m": self.required_buffer()}

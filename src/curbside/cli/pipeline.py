@@ -1,0 +1,86 @@
+"""``curbside pipeline run PIPELINE.json|yaml [--dry-run]`` and ``curbside pipeline show PIPELINE``.
+
+A pipeline chains stages PDAL-style (``["in/*.laz", {"type": "ground.smrf"}, "out.laz"]``) and runs
+them tile by tile with buffers, on a local process pool (``--workers N``) or a Dask cluster
+(``--scheduler tcp://HOST:PORT`` or DASK_SCHEDULER_ADDRESS).  The whole pipeline is checked
+(stages, options, inputs' headers, CRSs, overlaps, buffer) before a point is read; a re-run skips
+the tiles already done.
+"""
+from __future__ import annotations
+
+from .args import workers as _workers
+
+
+def add_parser(sub) -> None:
+    parser = sub.add_parser("pipeline", help="run stages tile by tile over many files (local pool or Dask)",
+                            description="Pipelines of stages over tiles with buffers; see 'pipeline show' for what one does.")
+    actions = parser.add_subparsers(dest="pipeline_action", metavar="ACTION")
+    run_p = actions.add_parser("run", help="run a pipeline file (JSON or YAML)",
+                               description="Run a pipeline: inputs, stages and output PDAL-style; tiles with buffers.")
+    run_p.add_argument("pipeline", metavar="PIPELINE", help="pipeline file (.json, .yaml or .yml)")
+    run_p.add_argument("--dry-run", action="store_true", help="check everything and print the plan; read and write nothing")
+    _add_run_options(run_p)
+    run_p.set_defaults(run=run)
+    show_p = actions.add_parser("show", help="print what a pipeline would do (stages, options, tiles)",
+                                description="Validate a pipeline and print its inputs, stages, tiles and output.")
+    show_p.add_argument("pipeline", metavar="PIPELINE", help="pipeline file (.json, .yaml or .yml)")
+    _add_run_options(show_p)
+    show_p.set_defaults(run=show)
+    parser.set_defaults(run=lambda args: (parser.print_help(), 2)[1])
+
+
+def _add_run_options(parser) -> None:
+    parser.add_argument("--workers", type=_workers, help="local worker processes (overrides the file's; default 1)")
+    parser.add_argument("--scheduler", metavar="ADDRESS",
+                        help="Dask scheduler, tcp://HOST:PORT (default: DASK_SCHEDULER_ADDRESS, else the local pool)")
+    parser.add_argument("--tile-size", type=float, metavar="M", help="tile side, m (overrides the file's; default 512)")
+    parser.add_argument("--buffer", type=float, metavar="M", help="tile buffer, m (default: what the stages declare)")
+
+
+def _spec(args):
+    import dataclasses
+
+    from ..pipeline.spec import load_pipeline
+
+    spec = load_pipeline(args.pipeline)
+    changes = {k: getattr(args, k) for k in ("workers", "scheduler", "tile_size", "buffer") if getattr(args, k, None) is not None}
+    return dataclasses.replace(spec, **changes) if changes else spec
+
+
+def _plan(spec):
+    from ..pipeline.run import plan_run
+
+    catalog, plan, _, _ = plan_run(spec.inputs, spec.stages, spec.output, spec.tile_size, spec.buffer)
+    return catalog, plan
+
+
+def show(args) -> int:
+    from ..pipeline.spec import describe
+
+    spec = _spec(args)
+    catalog, plan = _plan(spec)
+    print("\n".join(describe(spec, plan, catalog)))
+    return 0
+
+
+def run(args) -> int:
+    from ..pipeline.run import run_tiled
+    from ..pipeline.spec import describe
+    from .args import emit_summary
+
+    spec = _spec(args)
+    catalog, plan = _plan(spec)
+    if args.dry_run:
+        print("\n".join(describe(spec, plan, catalog)))
+        print("dry run: nothing read or written")
+        return 0
+    report = run_tiled(spec.inputs, spec.stages, spec.output, spec.tile_size, spec.buffer, spec.workers, spec.scheduler)
+    total = report.seconds.get("total", 0.0)
+    lines = [f"{spec.stages.name}: {report.points:,} points in {report.tiles} tiles ({report.done} run, {report.skipped} "
+             f"already done) on {report.executor} in {total:.1f} s ({report.points / max(total, 1e-9) / 1e6:.2f} M points/s)"]
+    lines += [f"  FAILED {f.message()}" for f in report.failed]
+    lines.append(f"wrote {report.outputs[0] if len(report.outputs) == 1 else f'{len(report.outputs)} tiles to {spec.output}'}")
+    emit_summary(args, {"points": report.points, "tiles": report.tiles, "tiles_run": report.done, "skipped": report.skipped,
+                        "failed": [f.message() for f in report.failed], "seconds": report.seconds,
+                        "classes": report.classes, "executor": report.executor}, "\n".join(lines))
+    return 1 if report.failed else 0

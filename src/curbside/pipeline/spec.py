@@ -1,0 +1,173 @@
+"""Pipeline files (JSON or YAML), PDAL-style: readers and writers inferred from file names.
+
+    ["tiles/*.laz", {"type": "ground.smrf", "slope": 0.1}, "ground.laz"]
+
+or, with the run's tiling::
+
+    {"pipeline": ["tiles/", {"type": "filters.csf", "cloth_resolution": 1.0}, "out/"],
+     "tile_size": 512, "buffer": null, "workers": 2, "scheduler": null}
+
+* strings before the first stage are inputs (files, folders, globs; ``.las``/``.laz``/``.copc.laz``),
+  or ``{"type": "readers.las", "filename": ...}``;
+* the string after the last stage is the output (a ``.las``/``.laz`` file: merged; anything else:
+  a folder of tiles), or ``{"type": "writers.las", "filename": ...}``;
+* a stage is ``{"type": NAME, OPTION: VALUE ...}``; its options are the fields of its parameter
+  dataclass (``curbside pipeline show`` lists them), checked before anything runs.
+
+Relative paths are taken relative to the pipeline file's folder, as PDAL does.
+"""
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from pathlib import Path
+
+from ..errors import InputFileError, ParameterError
+from .stages import ALIASES, STAGES, StageChain, make_stage
+
+RUN_KEYS = {"pipeline", "tile_size", "buffer", "workers", "scheduler"}
+READERS = {"readers.las", "readers.copc", "readers.laz"}
+WRITERS = {"writers.las", "writers.copc", "writers.laz"}
+
+
+@dataclass(frozen=True)
+class PipelineSpec:
+    """A validated pipeline: inputs, the stage chain, the output and the run's tiling."""
+
+    source: str
+    inputs: tuple[str, ...]
+    stages: StageChain
+    output: str
+    tile_size: float
+    buffer: float | None
+    workers: int
+    scheduler: str | None
+
+
+def load_pipeline(path) -> PipelineSpec:
+    """Read and validate a pipeline file (.json, .yaml or .yml)."""
+    path = Path(path)
+    if not path.is_file():
+        raise InputFileError(f"{path}: no such pipeline file")
+    text = path.read_text(encoding="utf-8")
+    try:
+        if path.suffix.lower() in (".yaml", ".yml"):
+            import yaml
+
+            doc = yaml.safe_load(text)
+        elif path.suffix.lower() == ".json":
+            doc = json.loads(text)
+        else:
+            raise InputFileError(f"{path}: a pipeline file ends in .json, .yaml or .yml")
+    except (ValueError, ImportError) as exc:
+        raise InputFileError(f"{path}: not a readable pipeline ({type(exc).__name__}: {' '.join(str(exc).split())})") from None
+    except Exception as exc:  # yaml.YAMLError and its kin
+        if type(exc).__module__.startswith("yaml"):
+            raise InputFileError(f"{path}: not valid YAML ({' '.join(str(exc).split())})") from None
+        raise
+    return parse_pipeline(doc, base=path.parent, source=str(path))
+
+
+def _resolve(name: str, base: Path) -> str:
+    p = Path(name).expanduser()
+    return str(p if p.is_absolute() else base / p)
+
+
+def _filename(item: dict, where: str) -> str:
+    if "filename" not in item:
+        raise ParameterError(f"{where}: {item['type']} needs a 'filename'")
+    extra = sorted(set(item) - {"type", "filename"})
+    if extra:
+        raise ParameterError(f"{where}: {item['type']} has no option {extra[0]!r} (only 'filename')")
+    return str(item["filename"])
+
+
+def parse_pipeline(doc, base=".", source: str = "<pipeline>") -> PipelineSpec:
+    """Validate a pipeline document (a list, or a dict with ``pipeline``); ParameterError naming what is wrong."""
+    base = Path(base)
+    run = {}
+    if isinstance(doc, dict):
+        unknown = sorted(set(doc) - RUN_KEYS)
+        if unknown:
+            raise ParameterError(f"{source}: unknown key {unknown[0]!r}; a pipeline has {', '.join(sorted(RUN_KEYS))}")
+        run, doc = doc, doc.get("pipeline")
+    if not isinstance(doc, list) or not doc:
+        raise ParameterError(f"{source}: a pipeline is a non-empty list of file names and stages")
+    inputs, stages, outputs = [], [], []
+    for k, item in enumerate(doc):
+        where = f"{source}, item {k + 1}"
+        if isinstance(item, str):
+            (outputs if stages else inputs).append(item)
+            continue
+        if not isinstance(item, dict) or "type" not in item:
+            raise ParameterError(f"{where}: expected a file name or a stage {{'type': ...}}; got {item!r}")
+        kind = str(item["type"])
+        if kind in READERS:
+            inputs.append(_filename(item, where))
+        elif kind in WRITERS:
+            outputs.append(_filename(item, where))
+        else:
+            options = {key: value for key, value in item.items() if key != "type"}
+            try:
+                stages.append(make_stage(kind, options))
+            except ParameterError as exc:
+                raise ParameterError(f"{where}: {exc}") from None
+            except TypeError as exc:  # a value of the wrong type reached the dataclass's range check
+                raise ParameterError(f"{where}: stage {kind}: an option has a value of the wrong type ({exc})") from None
+    if not inputs:
+        raise ParameterError(f"{source}: the pipeline names no input file before its first stage")
+    if not stages:
+        raise ParameterError(f"{source}: the pipeline has no stage; stages are {', '.join(sorted(STAGES))} "
+                             f"(or {', '.join(sorted(ALIASES))})")
+    if len(outputs) != 1:
+        raise ParameterError(f"{source}: the pipeline needs exactly one output after its last stage; got {len(outputs)}")
+    return PipelineSpec(source, tuple(_resolve(i, base) for i in inputs), StageChain(tuple(stages)),
+                        _resolve(outputs[0], base), *_run_options(run, source))
+
+
+def _run_options(run: dict, source: str):
+    from .run import DEFAULT_TILE_SIZE
+
+    def number(key, default, kind=float, lo=0.0):
+        value = run.get(key, default)
+        if value is None:
+            return None
+        try:
+            value = kind(value)
+        except (TypeError, ValueError):
+            raise ParameterError(f"{source}: {key} = {run[key]!r} is not a number") from None
+        if not value > lo - (kind is int):
+            raise ParameterError(f"{source}: {key} = {value!r} must be > {lo:g}")
+        return value
+
+    tile = number("tile_size", DEFAULT_TILE_SIZE)
+    buffer = number("buffer", None, lo=-1e-12)
+    workers = number("workers", 1, kind=int, lo=1)
+    scheduler = run.get("scheduler")
+    return tile, buffer, workers, None if scheduler is None else str(scheduler)
+
+
+def describe(spec: PipelineSpec, plan=None, catalog=None) -> list[str]:
+    """What the pipeline would do, line by line (``curbside pipeline show`` / ``run --dry-run``)."""
+    lines = [f"pipeline {spec.source}"]
+    if catalog is not None:
+        lines.append(f"  read   {len(catalog.files)} files, {catalog.point_count:,} points (headers only)"
+                     + (f", CRS {catalog.crs.name}" if catalog.crs is not None else ", no CRS"))
+        for f in catalog.files[:5]:
+            lines.append(f"           {f.path} ({f.point_count:,} points{', COPC' if f.is_copc else ''})")
+        if len(catalog.files) > 5:
+            lines.append(f"           ... and {len(catalog.files) - 5} more")
+    else:
+        lines += [f"  read   {i}" for i in spec.inputs]
+    for stage in spec.stages.stages:
+        d = stage.describe()
+        options = ", ".join(f"{k}={v}" for k, v in d["params"].items())
+        lines.append(f"  stage  {d['stage']} (buffer {d['buffer_m']:g} m): {options}")
+    if plan is not None:
+        lines.append(f"  tiles  {len(plan)} of {plan.tile_size:g} m with a {plan.buffer:g} m buffer "
+                     f"(origin {plan.origin[0]:.2f}, {plan.origin[1]:.2f})")
+    where = f"Dask scheduler {spec.scheduler}" if spec.scheduler else f"{spec.workers} local worker(s)"
+    lines.append(f"  run    on {where}")
+    merged = Path(spec.output).suffix.lower() in (".las", ".laz")
+    lines.append(f"  write  {spec.output} ({'one merged file' if merged else 'one file per tile'}, provenance sidecar)")
+    return lines
