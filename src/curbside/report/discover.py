@@ -35,6 +35,12 @@ class Products:
     others: list[Path] = field(default_factory=list)
     frame_folders: dict[Path, int] = field(default_factory=dict)
 
+    def exclude(self, path) -> None:
+        """Drop ``path`` (the page being written) from every list."""
+        target = Path(path).resolve()
+        for name in ("clouds", "vectors", "tables", "metrics", "images", "rasters", "poses", "others"):
+            setattr(self, name, [p for p in getattr(self, name) if p.resolve() != target])
+
     def all_files(self) -> list[Path]:
         groups = (self.clouds, self.vectors, self.tables, self.metrics, self.images, self.rasters,
                   self.poses, self.others)

@@ -13,11 +13,13 @@ import csv
 import html
 import json
 import logging
+import os
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from importlib import resources
 from pathlib import Path
 
+from .. import params
 from ..io.registry import atomic_output
 from .discover import Products, find_products, read_json
 from .figures import cloud_3d, group_layers, map_2d
@@ -32,12 +34,22 @@ PLOTLY_ASSET = "plotly-gl3d.min.js"
 class ReportLimits:
     """How much of a folder a page holds (its size grows with each)."""
 
-    points_3d: int = 200_000        # points in all 3D views together
-    points_map: int = 1_000_000     # points read per cloud for the top-view pictures
-    max_clouds: int = 4             # 3D views (each is a WebGL context; browsers allow ~16)
-    table_rows: int = 40            # rows of each CSV shown (the file is linked)
-    embed_images_mb: float = 20.0   # pictures larger than this in total are linked, not embedded
-    seed: int = 0
+    points_3d: int = field(default=200_000, metadata={
+        "help": "points drawn in all 3D views together (a random sample)", "range": (1, 5_000_000)})
+    points_map: int = field(default=1_000_000, metadata={
+        "help": "points read per cloud for the top-view map pictures", "range": (1, 50_000_000)})
+    max_clouds: int = field(default=4, metadata={
+        "help": "clouds given a 3D view (each is a WebGL context; browsers allow about 16)", "range": (0, 12), "strict_lower": False})
+    table_rows: int = field(default=40, metadata={"help": "rows shown of each CSV table (the file is linked)",
+                                                  "range": (1, 100_000)})
+    embed_images_mb: float = field(default=20.0, metadata={
+        "help": "pictures up to this many MB in total are embedded in the page; more are linked",
+        "range": (0, None), "strict_lower": False})
+    seed: int = field(default=0, metadata={"help": "seed of the random point samples", "range": (0, None),
+                                      "strict_lower": False})
+
+    def __post_init__(self):
+        params.validate(self)
 
 
 def plotly_js() -> str:
@@ -45,7 +57,8 @@ def plotly_js() -> str:
     return resources.files("curbside.report").joinpath("assets", PLOTLY_ASSET).read_text(encoding="utf-8")
 
 
-def build_report(out_path_or_dir, title: str | None = None, limits: ReportLimits | None = None) -> Path:
+def build_report(out_path_or_dir, title: str | None = None, limits: ReportLimits | None = None,
+                 output=None) -> Path:
     """Write ``report.html`` for the products in a folder, or next to an output file.
 
     Parameters
@@ -57,14 +70,18 @@ def build_report(out_path_or_dir, title: str | None = None, limits: ReportLimits
         The page's title (default: "curbside report: <folder name>").
     limits : ReportLimits, optional
         Points drawn, rows shown, pictures embedded.
+    output : str or Path, optional
+        Where the page goes instead of ``<folder>/report.html`` (its links are relative to it).
 
     Returns
     -------
     Path
-        The written page, ``<folder>/report.html``.
+        The written page.
     """
     products = find_products(out_path_or_dir)
-    return write_page(products, products.root / "report.html", title or f"curbside report: {products.root.name}", limits)
+    path = Path(output) if output is not None else products.root / "report.html"
+    products.exclude(path)
+    return write_page(products, path, title or f"curbside report: {products.root.resolve().name}", limits)
 
 
 def write_page(products: Products, path, title: str, limits: ReportLimits | None = None) -> Path:
@@ -129,8 +146,13 @@ def _rel(p: Path, root: Path) -> str:
         return str(p)
 
 
+def _href(p: Path, page_dir: Path) -> str:
+    """``p`` relative to the page's folder (``../x`` where the page is written elsewhere)."""
+    return Path(os.path.relpath(Path(p).resolve(), Path(page_dir).resolve())).as_posix()
+
+
 def _link(p: Path, page_dir: Path) -> str:
-    rel = _rel(p, page_dir)
+    rel = _href(p, page_dir)
     return f"<a href='{html.escape(rel)}'>{html.escape(rel)}</a>"
 
 
@@ -239,7 +261,7 @@ def _section_images(products: Products, page_dir: Path, limits: ReportLimits) ->
     embed = total <= limits.embed_images_mb * 1e6
     parts.append("<div class='grid'>")
     for p in products.images:
-        rel = _rel(p, page_dir)
+        rel = _href(p, page_dir)
         src = ("data:image/png;base64," + base64.b64encode(p.read_bytes()).decode("ascii")) if embed else rel
         parts.append(f"<figure><a href='{html.escape(rel)}'><img src='{html.escape(src)}' alt='{html.escape(rel)}'></a>"
                      f"<figcaption>{html.escape(rel)}</figcaption></figure>")
@@ -258,9 +280,14 @@ def _size(n: int) -> str:
 def _section_products(products: Products, page_dir: Path) -> str:
     rows = "".join(f"<tr><td>{_link(p, page_dir)}</td><td class='num'>{_size(p.stat().st_size)}</td></tr>"
                    for p in products.all_files())
-    rows += "".join(f"<tr><td>{_link(d, page_dir)}/</td><td class='num'>{n} files</td></tr>"
+    rows += "".join(f"<tr><td>{_link(d, page_dir)}/ ({n} frame {'clouds' if _has_frame_clouds(d) else 'files'}, "
+                    f"each in its sensor frame)</td><td class='num'>{n} files</td></tr>"
                     for d, n in sorted(products.frame_folders.items()))
     return f"<h2 id='products'>Products</h2><table>{rows}</table>"
+
+
+def _has_frame_clouds(folder: Path) -> bool:
+    return any(p.name.split(".")[0].isdigit() and p.name.lower().endswith((".las", ".laz")) for p in folder.iterdir())
 
 
 _STYLE = """
