@@ -105,7 +105,8 @@ def add_common_options(parser, top: bool = False) -> None:
 
     add("-v", "--verbose", action="count", default=0, dest="verbose" if top else "verbose_after",
         help="more log output (-vv for debug)")
-    add("-q", "--quiet", action="store_true", default=False, help="errors only: no warnings, no progress lines")
+    add("-q", "--quiet", action="store_true", default=False,
+        help="log errors only: no warnings, no progress lines (the summary still prints)")
     add("--json", action="store_true", default=False,
         help="print the summary as one JSON object on stdout (the human lines go to stderr)")
     add("--report", action="store_true", default=False,

@@ -15,7 +15,7 @@ from .. import __version__
 from ..errors import CurbsideError, Interrupted
 
 COMMANDS = ["info", "convert", "simulate", "ground", "roads", "objects", "markings", "register", "harmonise", "dtm",
-            "detect", "track", "monitor", "evaluate", "demo"]
+            "detect", "track", "monitor", "evaluate", "report", "pipeline", "demo"]
 
 
 class _Parser(argparse.ArgumentParser):
@@ -158,10 +158,16 @@ def _main(argv: list[str] | None) -> int:
     if not getattr(args, "run", None):
         parser.print_help()
         return 0
-    if args.json:
-        return _run_json(args)
-    code, _ = _run(args)
-    return code
+    from .. import provenance
+
+    # The run's record (curbside's version, the command, its options) that writers put into the products
+    provenance.begin(argv if argv is not None else sys.argv[1:], args)
+    try:
+        if args.json:
+            return _run_json(args)
+        return _run(args)[0]
+    finally:
+        provenance.end()
 
 
 def _with_config(parser, args, argv):
