@@ -23,8 +23,13 @@ def _origin(xy: np.ndarray) -> np.ndarray:
 
 
 def plot_plane_deviation(deviation: dict, path, title: str = "", limit: float = 0.4, corners=None,
-                         max_points: int = 300_000, seed: int = 0) -> Path:
-    """Top view of the scan coloured by its vertical deviation from the marking-corner plane (Figure 5)."""
+                         max_points: int = 300_000, seed: int = 0, crs=None) -> Path:
+    """Top view of the scan coloured by its vertical deviation from the marking-corner plane (Figure 5).
+
+    Map furniture: scale bar, north arrow and the CRS (``crs``, the national CRS of the scan).
+    """
+    from ..report.furniture import add_map_furniture
+
     plt = _pyplot()
     xy, dev = np.asarray(deviation["xy"]), np.asarray(deviation["deviation"])
     if len(dev) > max_points:
@@ -44,6 +49,7 @@ def plot_plane_deviation(deviation: dict, path, title: str = "", limit: float = 
     lo, hi = deviation["range"]
     ax.set_title(title or f"vertical deviation from the marking-corner plane: RMS {deviation['rmse']:.3f} m, "
                           f"p1..p99 {lo:+.3f}..{hi:+.3f} m", fontsize=9)
+    add_map_furniture(ax, crs, origin=o)
     fig.tight_layout()
     with atomic_output(path) as tmp:
         fig.savefig(tmp, dpi=110)

@@ -82,7 +82,11 @@ def plot_residuals(registration, control, path, scale: float | None = None):
     ax.set_xlabel(f"x - {x0:.0f} (m)")
     ax.set_ylabel(f"y - {y0:.0f} (m)")
     ax.set_title(f"plan residuals, arrows x{scale:.0f}")
-    ax.legend(fontsize=8)
+    ax.legend(fontsize=8, loc="upper right")
+    from ..report.furniture import add_map_furniture
+
+    crs = getattr(registration, "crs", None) or getattr(control, "crs", None)
+    add_map_furniture(ax, crs, origin=(x0, y0))
     k = np.flatnonzero(ok)
     bx.bar(np.arange(len(k)) - 0.2, res[k, 2] * 100, width=0.4, label="fit", color="tab:blue")
     bx.bar(np.arange(len(k)) + 0.2, loo[k, 2] * 100, width=0.4, label="leave-one-out", color="tab:red")

@@ -27,8 +27,14 @@ def _pyplot():
 
 
 def top_view(xyz: np.ndarray, codes: np.ndarray, path, curb_lines: dict | None = None, title: str = "",
-             max_points: int = 400_000, seed: int = 0) -> Path:
-    """Points from above coloured by class (ground family drawn over the rest), curb lines on top."""
+             max_points: int = 400_000, seed: int = 0, crs=None, frame: str | None = None) -> Path:
+    """Points from above coloured by class (ground family drawn over the rest), curb lines on top.
+
+    The map carries a scale bar, a north arrow (where ``crs`` gives one), the CRS (or ``frame``:
+    "sensor" for sensor-frame points) and a legend entry for every class drawn.
+    """
+    from ..report.furniture import add_map_furniture
+
     plt = _pyplot()
     n = len(xyz)
     idx = np.arange(n)
@@ -48,9 +54,12 @@ def top_view(xyz: np.ndarray, codes: np.ndarray, path, curb_lines: dict | None =
         for k, run in enumerate(runs):
             ax.plot(run[:, 0], run[:, 1], "-", lw=1.5, color="tab:red" if side == "left" else "tab:blue",
                     label=f"curb {side}" if k == 0 else None)
-    present = [c for c in (classes.ROAD, classes.SIDEWALK, classes.CURB, classes.GROUND) if (codes == c).any()]
-    for c in present:
-        ax.scatter([], [], s=20, color=classes.color_table([c])[0], label=classes.name_of(c))
+    # every class drawn gets its legend entry, the street's first, then the rest by frequency
+    street_first = [c for c in (classes.ROAD, classes.SIDEWALK, classes.CURB, classes.GROUND) if (codes == c).any()]
+    drawn, counts = np.unique(codes, return_counts=True)
+    rest = [int(c) for c in drawn[np.argsort(-counts, kind="stable")] if int(c) not in street_first]
+    for c in [*street_first, *rest]:
+        ax.scatter([], [], s=20, color=classes.color_table([c])[0], label=f"{c} {classes.name_of(c)}")
     ax.legend(loc="upper right", markerscale=1.5, fontsize=8)
     street = np.isin(codes, (classes.ROAD, classes.SIDEWALK, classes.CURB))
     if street.sum() > 100:
@@ -64,6 +73,7 @@ def top_view(xyz: np.ndarray, codes: np.ndarray, path, curb_lines: dict | None =
     ax.set_ylabel(axis_label("y", origin[1]))
     ax.grid(alpha=0.25)
     ax.set_title(title or "road / sidewalk split, top view")
+    add_map_furniture(ax, crs, frame, origin)
     return _save(fig, plt, path)
 
 

@@ -181,14 +181,24 @@ def write_geojson(records, world_xy, summaries, path, crs_name=None) -> Path:
     return Path(path)
 
 
-def plot_trajectories(records, world_xy, path, title: str = "") -> Path:
-    """Top view of the trajectories, one colour per class, the track id at each track's end."""
+def plot_trajectories(records, world_xy, path, title: str = "", crs=None, frame: str | None = None) -> Path:
+    """Top view of the trajectories, one colour per class, the track id at each track's end.
+
+    Map furniture: scale bar, north arrow where ``crs`` (the poses' CRS) gives one, the CRS or
+    ``frame`` ("sensor" when there were no poses), and a legend entry for every class drawn.
+    """
+    from ..report.furniture import add_map_furniture
+
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
     colours = {"Car": "tab:blue", "Pedestrian": "tab:red"}
+    # other classes get their own colour each, so every colour drawn has its legend entry
+    others = sorted({r.cls for r in records} - set(colours), key=str)
+    spare = ["tab:green", "tab:orange", "tab:purple", "tab:brown", "tab:pink", "tab:olive", "tab:cyan", "tab:grey"]
+    colours.update({name: spare[k % len(spare)] for k, name in enumerate(others)})
     fig, ax = plt.subplots(figsize=(8, 8))
     by_id: dict[int, list] = {}
     cls = {}
@@ -199,15 +209,18 @@ def plot_trajectories(records, world_xy, path, title: str = "") -> Path:
     y0 = np.array([xy[1] for v in by_id.values() for xy in v[:1]]).min() if by_id else 0.0
     for tid, pts in by_id.items():
         pts = np.array(pts)
-        ax.plot(pts[:, 0] - x0, pts[:, 1] - y0, "-", lw=1.2, color=colours.get(cls[tid], "tab:grey"))
+        ax.plot(pts[:, 0] - x0, pts[:, 1] - y0, "-", lw=1.2, color=colours[cls[tid]])
         ax.annotate(str(tid), (pts[-1, 0] - x0, pts[-1, 1] - y0), fontsize=7)
-    for name, c in colours.items():
-        ax.plot([], [], color=c, label=name)
-    ax.legend(loc="best")
+    drawn = sorted(set(cls.values()), key=str)
+    for name in drawn:
+        ax.plot([], [], color=colours[name], label=str(name))
+    if drawn:
+        ax.legend(loc="upper right")
     ax.set_aspect("equal")
     ax.set_xlabel(f"x - {x0:.0f} (m)")
     ax.set_ylabel(f"y - {y0:.0f} (m)")
     ax.set_title(title or f"{len(by_id)} tracks")
+    add_map_furniture(ax, crs, frame, origin=(x0, y0))
     with atomic_output(path) as tmp:
         fig.savefig(tmp, dpi=110, bbox_inches="tight")
     plt.close(fig)
