@@ -105,7 +105,8 @@ def run(args) -> int:
     for key in ("bpnn", best):
         r = exp["results"][key]
         ev.plot_confusion(r["confusion"], exp["classes"], out / f"objects_confusion_{key}.png",
-                          title=f"{key}: {100 * r['overall']:.1f}% (mean of {len(seeds)} draws of {exp['n_test']} test objects)")
+                          title=f"{key}: overall {100 * r['overall']:.1f}% (mean of {len(seeds)} draws of {exp['n_test']} test objects)",
+                          draws=len(seeds))
 
     if args.kitti:
         from ..objects.classify import DEFAULT_CLASSES, classify_cloud, load_model

@@ -137,7 +137,12 @@ def format_table(experiment: dict) -> list[str]:
     return lines
 
 
-def plot_confusion(cm, classes, path, title: str = "") -> Path:
+def plot_confusion(cm, classes, path, title: str = "", draws: int | None = None) -> Path:
+    """The confusion matrix as counts with each truth row's share, saying what the cells add up to.
+
+    ``cm`` may be summed over several draws (``repeated_paper_experiment``); ``draws`` says how many,
+    so the picture reads "1,000 test objects = 5 draws x 200" rather than a mean that does not add up.
+    """
     import matplotlib
 
     matplotlib.use("Agg")
@@ -147,16 +152,21 @@ def plot_confusion(cm, classes, path, title: str = "") -> Path:
 
     cm = np.asarray(cm)
     norm = cm / np.maximum(cm.sum(axis=1, keepdims=True), 1)
-    fig, ax = plt.subplots(figsize=(1.1 * len(classes) + 2, 1.0 * len(classes) + 1.5), dpi=110)
+    fig, ax = plt.subplots(figsize=(1.1 * len(classes) + 2, 1.0 * len(classes) + 1.8), dpi=110)
     ax.imshow(norm, cmap="Blues", vmin=0, vmax=1)
     for i in range(cm.shape[0]):
         for j in range(cm.shape[1]):
-            ax.text(j, i, str(cm[i, j]), ha="center", va="center", color="white" if norm[i, j] > 0.5 else "black")
+            ax.text(j, i, f"{cm[i, j]}\n{100 * norm[i, j]:.0f}%", ha="center", va="center", fontsize=8,
+                    color="white" if norm[i, j] > 0.5 else "black")
     ax.set_xticks(range(len(classes)), classes, rotation=45, ha="right")
     ax.set_yticks(range(len(classes)), classes)
     ax.set_xlabel("predicted")
     ax.set_ylabel("truth")
-    ax.set_title(title)
+    total = int(cm.sum())
+    cells = f"cells: test objects, {total:,} in all"
+    if draws and draws > 1:
+        cells += f" (summed over {draws} draws of {total // draws:,})"
+    ax.set_title(f"{title}\n{cells}; % of the truth row" if title else f"{cells}; % of the truth row", fontsize=9)
     with atomic_output(path) as tmp:
         fig.savefig(tmp, format="png", bbox_inches="tight")
     plt.close(fig)
