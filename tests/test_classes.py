@@ -43,6 +43,8 @@ def test_lookup_vlr_and_file_meta():
     vlr = ClassificationLookupVlr()
     vlr[65] = "kerb"
     assert classes.class_name(65, vlr) == "kerb"
-    meta = {"las_class_lookup": None, "las_point_format": 6, "curbside_provenance": {"software": "curbside"}}
+    meta = {"las_class_lookup": None, "las_point_format": 6, "curbside_provenance": {"software": "curbside", "classes_by": "curbside"}}
     assert classes.file_class_names([2, 65, 65, 14], meta) == {2: "ground", 14: "wire conductor (phase)", 65: "curb"}
     assert classes.file_class_names([65], {"las_class_lookup": None})[65] == "user class 65"
+    converted = {"las_class_lookup": None, "curbside_provenance": {"software": "curbside", "classes_by": "source"}}
+    assert classes.file_class_names([65], converted)[65] == "user class 65"  # curbside only converted it

@@ -139,10 +139,12 @@ def class_names(codes, lookup=None, *, curbside: bool = False, point_format: int
 def file_class_names(codes, meta: dict) -> dict[int, str]:
     """Names for the classes of a read cloud, from its ``meta`` (what ``curbside.read`` filled).
 
-    Uses the file's classification lookup, its point format, and whether curbside classified it
-    (its provenance VLR, ``meta["curbside_provenance"]``, or ``meta["classes_by"] == "curbside"``).
+    Uses the file's classification lookup, its point format, and whether curbside assigned its classes
+    (its provenance VLR, ``meta["curbside_provenance"]["classes_by"] == "curbside"``, or a cloud's
+    ``meta["classes_by"] == "curbside"``; a file curbside only converted keeps its producer's meaning).
     """
-    by_curbside = bool(meta.get("curbside_provenance")) or meta.get("classes_by") == "curbside"
+    recorded = meta.get("curbside_provenance") or {}
+    by_curbside = recorded.get("classes_by") == "curbside" or meta.get("classes_by") == "curbside"
     return class_names(codes, meta.get("las_class_lookup"), curbside=by_curbside,
                        point_format=meta.get("las_point_format"))
 

@@ -479,7 +479,9 @@ class _CopcFile:
         header.vlrs.insert(0, self.info_vlr)
         header.vlrs.append(LasZipVlr(self.laz_vlr.record_data()))
         header.are_points_compressed = True
-        header.generating_software = "curbside"
+        from .. import provenance
+
+        header.generating_software = provenance.software()
         self.stream = open(path, "w+b")
         header.write_to(self.stream)
         self.compressor = lazrs.ParLasZipCompressor(self.stream, self.laz_vlr)
@@ -651,12 +653,9 @@ def _prepare_header(template: Cloud, point_format, scales, offsets, crs):
         from ..crs import parse_crs
 
         crs = parse_crs(crs)
-    header = make_header(template, point_format, scales, offsets, crs)
-    pf = header.point_format.id
-    if pf not in (6, 7, 8):
-        # waveform formats 9/10 carry nothing curbside reads beyond 6/8
-        return make_header(template, 8 if pf == 10 else 6, scales, offsets, crs)
-    return header
+    # COPC is LAS 1.4 format 6/7/8 whatever the input was (legacy and waveform formats map to the
+    # 6/7/8 with the same fields); make_header sets the WKT bit copclib and the LAS 1.4 spec require
+    return make_header(template, point_format, scales, offsets, crs, copc=True)
 
 
 def _pack(cloud: Cloud, header):

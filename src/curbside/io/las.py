@@ -2,11 +2,18 @@
 
 Every standard dimension and every extra-bytes dimension becomes a Cloud column; scale,
 offset, point format and version ride along in ``cloud.meta`` so a round trip keeps them.
-Writing defaults to LAS 1.4 point format 6+ so classes >= 32 (curbside's own codes) survive,
-and adds the LAS 1.4 classification lookup naming those codes.
+Writing keeps the input's LAS version and point format where the data fit (a LAS 1.2 format 1
+file comes back 1.2 format 1, new columns as extra bytes); classes over 31 (curbside's own codes)
+need format 6+, so such a cloud is written LAS 1.4 format 6/7/8 with an info log saying why.
+``--las-version`` / ``--point-format`` (:func:`add_las_options`, :func:`las_output`) choose.
+A cloud from no LAS file is written LAS 1.4 format 6+. Every file gets the classification lookup
+naming curbside's codes where curbside assigned them, curbside's provenance VLR
+(:mod:`curbside.provenance`) and "curbside X.Y.Z" as generating software.
 """
 from __future__ import annotations
 
+import contextlib
+import logging
 import os
 import struct
 from pathlib import Path
@@ -14,8 +21,10 @@ from pathlib import Path
 import numpy as np
 
 from ..cloud import Cloud
-from ..errors import FormatError, InputFileError
+from ..errors import FormatError, InputFileError, ParameterError
 from .registry import Format
+
+log = logging.getLogger(__name__)
 
 # laspy dimension -> Cloud column, where the names differ or the column is shared (rgb).
 _RENAME = {"X": None, "Y": None, "Z": None, "red": None, "green": None, "blue": None}
@@ -58,7 +67,33 @@ def _header_meta(header, path) -> dict:
         "las_point_count": int(header.point_count),
         # The producer's own names of its classes (None: it named none); see _classification_lookup_for.
         "las_class_lookup": _source_class_lookup(header),
+        # the record curbside wrote (None: another producer's file); says who assigned the classes
+        "curbside_provenance": _provenance_of(header),
+        # the source's CRS records (GeoTIFF keys, and WKT where it had both, as autzen), rewritten as they
+        # were while the CRS stays (point formats 0-5: pyproj cannot make GeoTIFF keys for a CRS
+        # without an EPSG code, and laspy reads such a CRS only from the WKT beside them)
+        "las_geotiff_keys": _geotiff_keys(header),
     }
+
+
+_GEOTIFF_IDS = (34735, 34736, 34737)
+_WKT_ID = 2112
+
+
+def _geotiff_keys(header) -> dict | None:
+    if not any(v.user_id == "LASF_Projection" and v.record_id in _GEOTIFF_IDS for v in header.vlrs):
+        return None
+    vlrs = [v for v in header.vlrs if v.user_id == "LASF_Projection" and v.record_id in (*_GEOTIFF_IDS, _WKT_ID)]
+    crs = _crs_of(header)
+    if crs is None:
+        return None
+    return {"wkt": crs.to_wkt(), "vlrs": [[v.record_id, v.description, v.record_data_bytes().hex()] for v in vlrs]}
+
+
+def _provenance_of(header) -> dict | None:
+    from .. import provenance
+
+    return provenance.from_las_header(header)
 
 
 def _source_class_lookup(header) -> dict[int, str] | None:
@@ -202,25 +237,117 @@ def iter_las_chunks(path: Path, n_points: int):
             raise FormatError(f"{path}: header says {reader.header.point_count} points but only {seen} could be read; the file is truncated")
 
 
-# -- writing -------------------------------------------------------------------------------
-_STANDARD_14 = None
+# -- writing: version and point format ------------------------------------------------------
+# Point formats laspy writes per LAS version (1.0 files are written as 1.1, the oldest laspy writes).
+_FORMATS_OF_VERSION = {"1.1": (0, 1), "1.2": (0, 1, 2, 3), "1.3": tuple(range(6)), "1.4": tuple(range(11))}
+_HAS_RGB = {2, 3, 5, 7, 8, 10}
+_HAS_GPS = {1, 3, 4, 5, 6, 7, 8, 9, 10}
+_HAS_NIR = {8, 10}
+# a legacy format's 1.4 counterpart (same fields, wider classes and returns); COPC takes 6/7/8 only
+_MODERN_OF = {0: 6, 1: 6, 2: 7, 3: 7, 4: 9, 5: 10}
+_COPC_OF = {0: 6, 1: 6, 2: 7, 3: 7, 4: 6, 5: 7, 6: 6, 7: 7, 8: 8, 9: 6, 10: 8}
+
+_OUTPUT: list[dict] = []  # the CLI's --las-version / --point-format for this run (las_output)
 
 
-def _point_format_for(cloud: Cloud, requested: int | None) -> int:
-    if requested is not None:
-        return int(requested)
-    has_rgb = "rgb" in cloud
-    has_nir = "nir" in cloud
-    previous = cloud.meta.get("las_point_format")
-    if previous is not None and int(previous) >= 6:
-        pf = int(previous)
-    else:
-        pf = 6
+def add_las_options(parser) -> None:
+    """Add ``--las-version`` and ``--point-format`` to a command's parser; pass the parsed values to
+    :func:`las_output` around the command's writes (``with las_output(args.las_version, args.point_format):``)."""
+    group = parser.add_argument_group("LAS output (default: the input's version and point format where the data fit)")
+    group.add_argument("--las-version", choices=sorted(_FORMATS_OF_VERSION), default=None,
+                       help="LAS version of LAS/LAZ outputs (COPC is always 1.4)")
+    group.add_argument("--point-format", type=int, choices=range(11), default=None, metavar="0-10",
+                       help="LAS point data record format of LAS/LAZ outputs (COPC: 6, 7 or 8)")
+
+
+@contextlib.contextmanager
+def las_output(version: str | None = None, point_format: int | None = None):
+    """Within the block, LAS/LAZ writers use this version / point format unless a call names its own."""
+    if version is not None and str(version) not in _FORMATS_OF_VERSION:
+        raise ParameterError(f"--las-version {version}: laspy writes LAS {', '.join(_FORMATS_OF_VERSION)}")
+    if version is not None and point_format is not None and int(point_format) not in _FORMATS_OF_VERSION[str(version)]:
+        raise ParameterError(f"--point-format {point_format} does not exist in LAS {version} (it has "
+                             f"{', '.join(map(str, _FORMATS_OF_VERSION[str(version)]))})")
+    _OUTPUT.append({"version": version, "point_format": point_format})
+    try:
+        yield
+    finally:
+        _OUTPUT.pop()
+
+
+def _needs_modern(cloud: Cloud) -> str | None:
+    """Why the cloud needs point format 6+ (classes over 31, more than 7 returns), or None."""
+    for name, limit, what in (("classification", 31, "classes"), ("return_number", 7, "return numbers"),
+                              ("number_of_returns", 7, "return counts")):
+        if name in cloud and len(cloud):
+            top = int(np.max(cloud[name]))
+            if top > limit:
+                return f"{what} up to {top} (point formats 0-5 hold {limit} at most)"
+    return None
+
+
+def _fitted(pf: int, cloud: Cloud) -> int:
+    """``pf`` widened to carry the cloud's colour, GPS time and NIR (a format with those fields)."""
+    has_rgb, has_gps, has_nir = "rgb" in cloud, "gps_time" in cloud, "nir" in cloud
+    if pf >= 6:
+        if has_nir and pf not in _HAS_NIR:
+            return 8 if pf in (6, 7) else 10
+        if has_rgb and pf not in _HAS_RGB:
+            return 7 if pf == 6 else 8 if pf == 9 else pf
+        return pf
     if has_nir:
-        return max(pf, 8)
-    if has_rgb and pf == 6:
-        return 7
+        return 10 if pf in (4, 5) else 8
+    if has_rgb and pf not in _HAS_RGB:
+        pf = {0: 2, 1: 3, 4: 5}[pf]
+    if has_gps and pf not in _HAS_GPS:
+        pf = {0: 1, 2: 3}[pf]
     return pf
+
+
+def choose_format(cloud: Cloud, point_format: int | None = None, version: str | None = None,
+                  copc: bool = False) -> tuple[int, str]:
+    """The (point format, LAS version) a write of ``cloud`` gets.
+
+    Requested values (arguments, else :func:`las_output`) win and are checked against the data; otherwise
+    the input's own version and format (``meta["las_version"]``, ``["las_point_format"]``) are kept, widened
+    where the cloud gained colour, GPS time or NIR, and moved to LAS 1.4 format 6+ (with an info log saying
+    why) where its classes or returns no longer fit formats 0-5. A cloud from no LAS file gets 1.4 / 6+.
+    COPC is always LAS 1.4 format 6, 7 or 8.
+    """
+    asked = _OUTPUT[-1] if _OUTPUT else {}
+    requested_pf = point_format if point_format is not None else (None if copc else asked.get("point_format"))
+    requested_v = version if version is not None else (None if copc else asked.get("version"))
+    why_modern = _needs_modern(cloud)
+    if requested_pf is not None:
+        pf = int(requested_pf)
+        if pf < 6 and why_modern:
+            raise ParameterError(f"--point-format {pf} cannot hold this cloud's {why_modern}: use --point-format 6 or more")
+    else:
+        source = cloud.meta.get("las_point_format")
+        pf = _fitted(int(source) if source is not None else 6, cloud)
+        if requested_v is not None and str(requested_v) != "1.4" and pf >= 6:
+            pf = _fitted(1 if "gps_time" in cloud else 0, cloud)  # the legacy format with the same fields
+            if why_modern:
+                raise ParameterError(f"--las-version {requested_v} cannot hold this cloud's {why_modern}: use --las-version 1.4")
+        elif pf < 6 and why_modern:
+            log.info("writing LAS 1.4 point format %d instead of the input's format %d: the cloud has %s",
+                     _MODERN_OF[pf], pf, why_modern)
+            pf = _MODERN_OF[pf]
+    if copc:
+        return _COPC_OF[pf], "1.4"
+    return pf, _version_for(pf, requested_v, cloud.meta.get("las_version"))
+
+
+def _version_for(pf: int, requested: str | None, source: str | None) -> str:
+    if requested is not None:
+        if pf not in _FORMATS_OF_VERSION[str(requested)]:
+            raise ParameterError(f"point format {pf} does not exist in LAS {requested} (it has "
+                                 f"{', '.join(map(str, _FORMATS_OF_VERSION[str(requested)]))}): choose --point-format too")
+        return str(requested)
+    source = "1.1" if source == "1.0" else source  # laspy writes 1.1 and later
+    if source in _FORMATS_OF_VERSION and pf in _FORMATS_OF_VERSION[source]:
+        return source
+    return next(v for v in ("1.2", "1.3", "1.4") if pf in _FORMATS_OF_VERSION[v])
 
 
 def _classification_lookup_for(cloud: Cloud):
@@ -252,25 +379,40 @@ def _classification_lookup_for(cloud: Cloud):
     return lookup
 
 
-def make_header(cloud: Cloud, point_format: int | None = None, scales=None, offsets=None, crs=None, bounds=None):
-    """A LAS 1.4 header for ``cloud``: point format 6+, scale/offset kept from the source."""
+def make_header(cloud: Cloud, point_format: int | None = None, scales=None, offsets=None, crs=None, bounds=None,
+                version: str | None = None, copc: bool = False):
+    """A LAS header for ``cloud``: version and point format from :func:`choose_format`, scale/offset kept
+    from the source, the CRS (WKT for formats 6+, GeoTIFF keys for 0-5), the classification lookup and
+    curbside's provenance VLR; the generating software says "curbside X.Y.Z".
+
+    Parameters
+    ----------
+    cloud : Cloud
+        The points to write (or the first chunk of a stream).
+    point_format, version : optional
+        Requested point format / LAS version (else :func:`las_output`'s, else the input's).
+    scales, offsets : array-like, optional
+        Default: the source's, else 1 mm and the floored minimum.
+    crs : pyproj.CRS, optional
+        Default: ``cloud.crs``.
+    bounds : (mins, maxs), optional
+        The data's bounds, when known (saves a pass).
+    copc : bool
+        A COPC header: LAS 1.4, point format 6, 7 or 8.
+
+    Returns
+    -------
+    laspy.LasHeader
+    """
     import laspy
 
-    pf = _point_format_for(cloud, point_format)
-    header = laspy.LasHeader(point_format=pf, version="1.4")
-    standard = set(header.point_format.dimension_names)
-    described = cloud.meta.get("las_extra_descriptions") or {}  # the source's words for its extra bytes
-    for name, values in cloud.columns.items():
-        if name in standard or name == "rgb" or name == "scan_angle_rank":
-            continue
-        values = np.asarray(values)
-        if values.ndim == 2:
-            for k in range(values.shape[1]):
-                header.add_extra_dim(laspy.ExtraBytesParams(name=f"{name}_{k}", type=values.dtype,
-                                                            description=str(described.get(f"{name}_{k}", ""))[:31]))
-        else:
-            header.add_extra_dim(laspy.ExtraBytesParams(name=name, type=values.dtype,
-                                                        description=str(described.get(name, ""))[:31]))
+    from .. import provenance
+
+    asked_version = version
+    pf, version = choose_format(cloud, point_format, version, copc=copc)
+    header = laspy.LasHeader(point_format=pf, version=version)
+    header.generating_software = provenance.software()
+    _add_extra_dims(header, cloud)
     if scales is None:
         scales = cloud.meta.get("las_scales") or [0.001, 0.001, 0.001]
     if offsets is None:
@@ -280,13 +422,70 @@ def make_header(cloud: Cloud, point_format: int | None = None, scales=None, offs
     header.scales = np.asarray(scales, dtype=np.float64)
     header.offsets = np.asarray(offsets, dtype=np.float64)
     crs = cloud.crs if crs is None else crs
-    if crs is not None:
-        header.add_crs(crs)
+    if crs is not None and not _add_crs(header, crs, cloud.meta.get("las_geotiff_keys")):
+        if version_asked(asked_version):
+            raise FormatError(f"the CRS {crs.name} has no GeoTIFF-key form (no EPSG code), which LAS {version} needs; "
+                              "write LAS 1.4 (--las-version 1.4), where it is stored as WKT")
+        log.info("writing LAS 1.4 point format %d instead of LAS %s: the CRS %s has no GeoTIFF-key form (no EPSG code), "
+                 "LAS 1.4 stores it as WKT", pf, version, crs.name)
+        return make_header(cloud, pf, scales, offsets, crs, bounds, version="1.4", copc=copc)
+    if pf >= 6:
+        # LAS 1.4: formats 6-10 must use WKT, so the bit is set even when the CRS is unknown (no WKT
+        # VLR then: there is no CRS to write); copclib refuses a COPC file without it
+        header.global_encoding.wkt = True
     _stamp_acquisition(header, cloud.meta)
     lookup = _classification_lookup_for(cloud)
     if lookup is not None:
         header.vlrs.append(lookup)
+    header.vlrs.append(provenance.las_vlr(provenance.for_output(cloud.meta.get("classes_by"))))
     return header
+
+
+def _add_extra_dims(header, cloud: Cloud) -> None:
+    """Every column the point format has no field for becomes an extra-bytes dimension."""
+    import laspy
+
+    standard = set(header.point_format.dimension_names)
+    described = cloud.meta.get("las_extra_descriptions") or {}  # the source's words for its extra bytes
+    for name, values in cloud.columns.items():
+        if name in standard or name == "rgb" or name in _SCAN_ANGLES and (_SCAN_ANGLES & standard):
+            continue
+        values = np.asarray(values)
+        if values.ndim == 2:
+            for k in range(values.shape[1]):
+                header.add_extra_dim(laspy.ExtraBytesParams(name=f"{name}_{k}", type=values.dtype,
+                                                            description=str(described.get(f"{name}_{k}", ""))[:31]))
+        else:
+            header.add_extra_dim(laspy.ExtraBytesParams(name=name, type=values.dtype,
+                                                        description=str(described.get(name, ""))[:31]))
+
+
+_SCAN_ANGLES = {"scan_angle", "scan_angle_rank"}  # one field in two units: converted, never an extra dim
+
+
+def _add_crs(header, crs, source_keys: dict | None) -> bool:
+    """Write the CRS: WKT for formats 6+ (the spec's rule); GeoTIFF keys for 0-5 (what LAS 1.2 readers
+    understand): the source's own while the CRS is the source's, else pyproj's; in a LAS 1.4 file WKT
+    where there is no GeoTIFF form. False: a LAS 1.1-1.3 file cannot hold this CRS."""
+    import laspy
+
+    if header.point_format.id < 6 and source_keys and crs.to_wkt() == source_keys["wkt"]:
+        for record_id, description, data in source_keys["vlrs"]:
+            header.vlrs.append(laspy.VLR("LASF_Projection", int(record_id), str(description), bytes.fromhex(data)))
+        return True
+    try:
+        header.add_crs(crs)
+    except Exception:  # pyproj has no GeoTIFF keys for it (a CRS without an EPSG code)
+        if str(header.version) != "1.4":
+            return False
+        header.add_crs(crs, keep_compatibility=False)
+        header.global_encoding.wkt = True
+    return True
+
+
+def version_asked(version: str | None) -> bool:
+    """Whether the LAS version was chosen by the caller or ``--las-version`` (not kept from the input)."""
+    return version is not None or bool(_OUTPUT and _OUTPUT[-1].get("version"))
 
 
 def _stamp_acquisition(header, meta: dict) -> None:
@@ -318,11 +517,29 @@ def fill_record(points, cloud: Cloud, bounds=None) -> None:
         elif name == "scan_angle_rank" and "scan_angle" in names:
             # LAS 1.4 scan_angle is in 0.006 degree units; scan_angle_rank in whole degrees
             points.scan_angle = np.round(np.asarray(values, dtype=np.float64) / 0.006).astype(np.int16)
+        elif name == "scan_angle" and "scan_angle_rank" in names:
+            rank = np.round(np.asarray(values, dtype=np.float64) * 0.006)
+            points.scan_angle_rank = np.clip(rank, -90, 90).astype(np.int8)
+        elif name in _LEGACY_BITS and name in names and points.point_format.id < 6:
+            _fill_bits(points, name, values)
         elif np.asarray(values).ndim == 2:
             for k in range(values.shape[1]):
                 points[f"{name}_{k}"] = values[:, k]
         elif name in names:
             points[name] = values
+
+
+_LEGACY_BITS = {"classification": 31, "return_number": 7, "number_of_returns": 7}
+
+
+def _fill_bits(points, name: str, values) -> None:
+    """A point format 0-5 bit field: a value it cannot hold is a one-line error, not laspy's overflow."""
+    values = np.asarray(values)
+    limit = _LEGACY_BITS[name]
+    if len(values) and int(values.max()) > limit:
+        raise FormatError(f"{name} {int(values.max())} does not fit point format {points.point_format.id} "
+                          f"(0-{limit}): write point format 6 or more (--point-format 6, LAS 1.4)")
+    points[name] = values
 
 
 def _finite_bounds(cloud: Cloud):
@@ -355,11 +572,13 @@ def _check_fits(cloud: Cloud, points, bounds=None) -> None:
         )
 
 
-def write_las(cloud: Cloud, path: Path, point_format: int | None = None, scales=None, offsets=None) -> None:
+def write_las(cloud: Cloud, path: Path, point_format: int | None = None, scales=None, offsets=None,
+              version: str | None = None) -> None:
+    """Write ``cloud`` as LAS/LAZ (compressed by the ``.laz`` extension); see :func:`make_header`."""
     import laspy
 
     bounds = _finite_bounds(cloud)
-    header = make_header(cloud, point_format, scales, offsets, bounds=bounds)
+    header = make_header(cloud, point_format, scales, offsets, bounds=bounds, version=version)
     las = laspy.LasData(header)
     las.points = laspy.ScaleAwarePointRecord.zeros(len(cloud), header=header)
     fill_record(las.points, cloud, bounds)
@@ -369,10 +588,11 @@ def write_las(cloud: Cloud, path: Path, point_format: int | None = None, scales=
 class LasStreamWriter:
     """Append Clouds chunk by chunk to one LAS/LAZ file (bounded memory for big converts)."""
 
-    def __init__(self, path: Path, template: Cloud, point_format=None, scales=None, offsets=None, crs=None):
+    def __init__(self, path: Path, template: Cloud, point_format=None, scales=None, offsets=None, crs=None,
+                 version: str | None = None):
         import laspy
 
-        self.header = make_header(template, point_format, scales, offsets, crs)
+        self.header = make_header(template, point_format, scales, offsets, crs, version=version)
         self._writer = laspy.open(str(path), mode="w", header=self.header, do_compress=str(path).lower().endswith(".laz"))
 
     def write(self, cloud: Cloud) -> None:
