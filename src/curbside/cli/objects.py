@@ -29,6 +29,9 @@ def add_parser(sub) -> None:
     parser.add_argument("target", metavar="SCENE|dataset|train", help="a point-cloud file, or the word dataset or train")
     parser.add_argument("paths", nargs="*", metavar="PATH", help="OUT_DIR; or the object-set file; or DATASET MODEL")
     parser.add_argument("--model", default=None, help="classifier file (default: the model shipped with curbside)")
+    parser.add_argument("--data-kind", default="auto", choices=["auto", "airborne_tile", "street_frame", "ground_scan"],
+                        help="what SCENE is (default: measured from the points); on an airborne tile the producer's "
+                             "buildings (class 6) are kept and only the other points are classified")
     d = parser.add_argument_group("dataset")
     d.add_argument("--sim-scenes", type=count, default=0, help="number of simulated streets to draw objects from")
     d.add_argument("--sim-seed", type=seed, default=0, help="seed of the first simulated street")
@@ -112,8 +115,15 @@ def _classify(args, scene: Path, out_dir: Path) -> int:
     model = load_model(args.model)
     cloud = cio.read(scene)
     cloud.check_finite(str(scene))
+    from ..datakind import require_metres
+
+    require_metres(cloud, "objects", scene)  # cells, heights and features are metres
+    buildings = _airborne_buildings(cloud, scene, args.data_kind)
     t0 = time.perf_counter()
-    result = classify_cloud(cloud, model, _seg_params(args))
+    if buildings is None:
+        result = classify_cloud(cloud, model, _seg_params(args))
+    else:
+        result = _keep_buildings(classify_cloud(cloud.subset(~buildings), model, _seg_params(args)), buildings)
     elapsed = time.perf_counter() - t0
     stem = scene.name.split(".")[0]
     paths = write_products(cloud, result, out_dir, stem)
@@ -125,6 +135,58 @@ def _classify(args, scene: Path, out_dir: Path) -> int:
     for kind, p in paths.items():
         print(f"  {kind:8s} {p}")
     return 0
+
+
+def _airborne_buildings(cloud, scene: Path, given: str):
+    """None for a street scan; on an airborne tile, the mask of the producer's building points.
+
+    The classifier learnt street objects seen from the side: from above a roof is a wide crown,
+    and 7,738 of the 11,992 building points of the AHN tile became tree.  So on an airborne tile
+    the producer's buildings (class 6) keep their class and are left out of the segmentation; a
+    tile without them is refused (DataKindError) naming why."""
+    import logging
+
+    import numpy as np
+
+    from .. import classes
+    from ..datakind import AIRBORNE_TILE, DataKindError, resolve
+
+    kind = resolve(cloud, given)
+    if kind.kind != AIRBORNE_TILE:
+        return None
+    codes = cloud.get("classification")
+    buildings = np.zeros(len(cloud), bool) if codes is None else np.asarray(codes) == classes.BUILDING
+    if not buildings.any():
+        raise DataKindError(
+            f"{scene}: objects classifies street objects seen from the side, and this is {kind.summary()}; from above "
+            "its roofs look like tree crowns and it has no building class (6) to keep: classify its buildings first "
+            "(class 6), give a street scan, or --data-kind ground_scan to classify it anyway")
+    logging.getLogger(__name__).warning(
+        "%s: %s; its %d building points (class 6) keep their class and only the other points are classified "
+        "(the classifier learnt street objects seen from the side)", scene, kind.summary(), int(buildings.sum()))
+    return buildings
+
+
+def _keep_buildings(result, buildings):
+    """The result for the non-building points spread over the whole cloud: buildings class 6, instance 0."""
+    import numpy as np
+
+    from .. import classes
+    from ..objects.classify import ObjectResult
+    from ..objects.segment import Segmentation
+
+    n, rest = len(buildings), ~buildings
+
+    def spread(values, fill):
+        out = np.full(n, fill, dtype=values.dtype)
+        out[rest] = values
+        return out
+
+    seg = result.segmentation
+    full = Segmentation(spread(seg.instance, 0), spread(seg.ground, False),
+                        spread(seg.height_above_ground.astype(np.float64), np.nan), seg.n_objects, seg.params)
+    return ObjectResult(spread(result.classification, classes.BUILDING), full.instance, full, result.features,
+                        result.object_class, result.probability)
 
 
 def _dataset(args, out: Path) -> int:

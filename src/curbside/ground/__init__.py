@@ -37,9 +37,12 @@ METHODS = {
 
 #: One parameter set per method for airborne tiles, chosen on the five ISPRS reference samples in
 #: ../shared/data/isprs (same set for every sample; tests/ground/test_isprs.py holds the errors).
+#: SMRF's slope is the one setting tuned: benchmarks/ground_loo.py chooses it leave-one-out
+#: (each sample scored with the slope best on the other four) and the value here is the one best
+#: on all five.
 AIRBORNE_PARAMS = {
     "csf": CSFParams(slope_scalar=1.0),
-    "smrf": SMRFParams(slope=0.1),
+    "smrf": SMRFParams(slope=0.125),
 }
 #: CSF for single VLP-16 street frames, chosen on simulated bicycle frames (curbside.simulate) and
 #: synthetic street canyons: a 2 m cloth is enough for a road and 4-8x faster than 1 m.
@@ -48,6 +51,26 @@ STREET_FRAME_PARAMS = {
 }
 #: Named parameter sets (``curbside ground --preset NAME``).
 PRESETS = {"airborne": AIRBORNE_PARAMS, "street-frame": STREET_FRAME_PARAMS}
+
+
+def choose_method(kind) -> tuple[str, object, str]:
+    """The method and parameters ``--method auto`` runs on data of this
+    :class:`curbside.datakind.DataKind`, and a sentence saying why.
+
+    * an airborne tile: SMRF with the airborne settings (on the ISPRS samples SMRF beats CSF at its
+      best single setting: 3.8 % against 8.2 % mean total error; benchmarks/ground_loo.py);
+    * a frame from a sensor at the origin: the street-frame CSF (the bicycle paper's filter, a 2 m
+      cloth chosen on simulated VLP-16 frames);
+    * a scan from the ground in world coordinates, or too little data to tell: CSF with the
+      paper's defaults (a 1 m cloth follows a street's kerbs and ramps without a sensor model).
+    """
+    from ..datakind import AIRBORNE_TILE, STREET_FRAME
+
+    if kind.kind == AIRBORNE_TILE:
+        return "smrf", AIRBORNE_PARAMS["smrf"], "airborne tile -> SMRF with the airborne settings (chosen on the ISPRS samples)"
+    if kind.kind == STREET_FRAME:
+        return "csf", STREET_FRAME_PARAMS["csf"], "frame from a sensor at the origin -> the street-frame CSF (2 m cloth)"
+    return "csf", CSFParams(), f"{kind.words} -> CSF with the paper's defaults"
 
 
 def classify_ground(cloud, method: str = "csf", params=None, *, require_ground: bool = True) -> GroundResult:
@@ -90,7 +113,7 @@ def apply_ground(cloud, result: GroundResult):
 
 
 __all__ = [
-    "classify_ground", "apply_ground", "GroundResult", "DTMGrid", "METHODS", "AIRBORNE_PARAMS", "STREET_FRAME_PARAMS", "PRESETS",
+    "classify_ground", "apply_ground", "choose_method", "GroundResult", "DTMGrid", "METHODS", "AIRBORNE_PARAMS", "STREET_FRAME_PARAMS", "PRESETS",
     "CSFParams", "cloth_simulation_filter", "HistogramParams", "histogram_threshold", "PlaneParams", "local_plane",
     "SMRFParams", "simple_morphological_filter",
 ]

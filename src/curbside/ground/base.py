@@ -76,12 +76,30 @@ class DTMGrid:
         return (h[j0, i0] * (1 - tx) * (1 - ty) + h[j0, i1] * tx * (1 - ty)
                 + h[j1, i0] * (1 - tx) * ty + h[j1, i1] * tx * ty)
 
+    def to_raster(self):
+        """The grid as a north-up :class:`curbside.harmonise.dtm.Raster` (cells centred on the
+        nodes, row 0 the northern-most, NaN as nodata)."""
+        from ..harmonise.dtm import Raster
+
+        ny, _ = self.heights.shape
+        r = self.resolution
+        nodata = -9999.0
+        heights = np.where(np.isfinite(self.heights), self.heights, nodata)[::-1]
+        return Raster(np.ascontiguousarray(heights), self.origin[0] - 0.5 * r,
+                      self.origin[1] + (ny - 1) * r + 0.5 * r, r, self.crs, nodata)
+
     def write(self, path) -> Path:
-        """Write as ESRI ASCII grid (``.asc``, cell centres on the nodes) or ``.npz``."""
+        """Write as a Cloud Optimized GeoTIFF (``.tif``: float32, CRS, nodata -9999, tiled, through
+        :func:`curbside.harmonise.dtm.write_geotiff`), ESRI ASCII grid (``.asc``, cell centres on
+        the nodes, CRS in a ``.prj``) or ``.npz``."""
         from ..io import atomic_output
 
         path = Path(path)
         suffix = path.suffix.lower()
+        if suffix in (".tif", ".tiff"):
+            from ..harmonise.dtm import write_geotiff
+
+            return write_geotiff(self.to_raster(), path)
         if suffix == ".npz":
             with atomic_output(path) as tmp:
                 with open(tmp, "wb") as fh:
@@ -90,8 +108,7 @@ class DTMGrid:
                                         crs=np.str_(self.crs.to_wkt() if self.crs is not None else ""))
             return path
         if suffix != ".asc":
-            raise ParameterError(f"{path}: DTM output must end in .asc (ESRI ASCII grid) or .npz; "
-                                 "GeoTIFF needs rasterio, which is not installed")
+            raise ParameterError(f"{path}: name the DTM .tif (GeoTIFF), .asc (ESRI ASCII grid) or .npz")
         ny, nx = self.heights.shape
         nodata = -9999.0
         grid = np.where(np.isfinite(self.heights), self.heights, nodata)[::-1]  # ASC rows run north to south
@@ -109,6 +126,14 @@ class DTMGrid:
     def read(path) -> "DTMGrid":
         """Read back a grid written by :meth:`write`."""
         path = Path(path)
+        if path.suffix.lower() in (".tif", ".tiff"):
+            from ..harmonise.dtm import read_geotiff
+
+            raster = read_geotiff(path)
+            r = raster.resolution
+            heights = np.where(raster.valid(), raster.heights, np.nan).astype(np.float64)[::-1].copy()
+            ny = heights.shape[0]
+            return DTMGrid((raster.x0 + 0.5 * r, raster.y_top - (ny - 1) * r - 0.5 * r), r, heights, crs=raster.crs)
         if path.suffix.lower() == ".npz":
             with np.load(path) as data:
                 crs = str(data["crs"]) or None

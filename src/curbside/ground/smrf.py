@@ -138,12 +138,27 @@ def _fill(grid: np.ndarray, known: np.ndarray, sweeps: int = 8) -> np.ndarray:
 
 def simple_morphological_filter(cloud, params: SMRFParams | None = None) -> GroundResult:
     """Classify ground with SMRF; the result carries the provisional DTM."""
-    from scipy import ndimage
-
     params = params or SMRFParams()
     xyz = coordinates(cloud, "SMRF")
-    timings: dict[str, float] = {}
     t0 = time.perf_counter()
+    surface, known, lo = minimum_surface(xyz, params)
+    t1 = time.perf_counter()
+    c = params.cell
+    objects = ~known | (opening_slopes(surface, c, params.window)[-1] > params.slope)
+    t2 = time.perf_counter()
+    grid, mask = classify_against_dtm(xyz, surface, known, objects, lo, params, getattr(cloud, "crs", None))
+    t3 = time.perf_counter()
+    timings = {"minimum_surface": t1 - t0, "opening": t2 - t1, "classify": t3 - t2}
+    return GroundResult(mask, "smrf", grid, params, timings, {"object_cells": int(objects.sum())})
+
+
+def minimum_surface(xyz: np.ndarray, params: SMRFParams):
+    """Step 1: the lowest point per cell, low outliers dropped, empty cells filled.
+
+    Returns (surface, known, lo): the filled (ny, nx) grid, which cells hold a (kept) point, and
+    the grid's lower-left corner."""
+    from scipy import ndimage
+
     c = params.cell
     ix, iy, nx, ny, lo = grid_index(xyz, c, "SMRF")
     # opening radius r costs about 4 r passes over the grid (erosion and dilation by rows): 2 R^2 in all,
@@ -155,14 +170,12 @@ def simple_morphological_filter(cloud, params: SMRFParams | None = None) -> Grou
         span = xyz[:, :2].max(axis=0) - xyz[:, :2].min(axis=0)
         raise ParameterError(f"SMRF cell {c:g} m leaves a {nx} x {ny} grid over the cloud's {span[0]:.0f} x {span[1]:.0f} m: "
                              "a slope needs at least 3 x 3 cells; use a smaller --smrf-cell (default 1 m)")
-    flat = iy * nx + ix
     zmin = np.full(nx * ny, np.inf)
-    np.minimum.at(zmin, flat, xyz[:, 2])
+    np.minimum.at(zmin, iy * nx + ix, xyz[:, 2])
     zmin = zmin.reshape(ny, nx)
     known = np.isfinite(zmin)
     if params.low_outlier_depth > 0 and known.sum() > 8:
-        # A cell far below the lowest of its 8 neighbours is a low outlier (multipath, birds'
-        # undersides do not apply: those are high).
+        # A cell far below the lowest of its 8 neighbours is a low outlier (multipath), not terrain.
         neighbours = np.where(known, zmin, np.inf)
         ring = np.ones((3, 3), dtype=bool)
         ring[1, 1] = False
@@ -170,29 +183,51 @@ def simple_morphological_filter(cloud, params: SMRFParams | None = None) -> Grou
         with np.errstate(invalid="ignore"):
             outlier = known & np.isfinite(lowest_neighbour) & (lowest_neighbour - zmin > params.low_outlier_depth)
         known &= ~outlier
-    surface = _fill(zmin, known)
-    t1 = time.perf_counter()
-    objects = ~known
-    last = surface
+    return _fill(zmin, known), known, lo
+
+
+def opening_slopes(surface: np.ndarray, cell: float, window: float) -> np.ndarray:
+    """Step 2: progressive openings with disks of radius 1 .. ``window`` m.
+
+    Returns an (R, ny, nx) array whose slice r-1 is, per cell, the largest drop-over-radius
+    (rise over run) seen under the openings of radius 1 .. r cells: a cell is an object cell for
+    ``slope`` and a window of r cells where that value exceeds ``slope`` (the paper's test
+    ``drop > slope * radius``, taken for every slope at once)."""
+    ny, nx = surface.shape
     # a window wider than the grid opens nothing more: cap the radius there
-    largest = min(max(int(np.ceil(params.window / c)), 1), max(nx, ny))
+    largest = min(max(int(np.ceil(window / cell)), 1), max(nx, ny))
+    out = np.empty((largest,) + surface.shape)
+    last = surface
+    need = np.zeros(surface.shape)
     for radius in range(1, largest + 1):
         opened = _disk_opening(last, radius)
-        objects |= (last - opened) > params.slope * radius * c
+        np.maximum(need, (last - opened) / (radius * cell), out=need)
+        out[radius - 1] = need
         last = opened
-    t2 = time.perf_counter()
+    return out
+
+
+def classify_against_dtm(xyz, surface, known, objects, lo, params: SMRFParams, crs=None):
+    """Steps 3-4: the provisional DTM through the ground cells, and the points within
+    ``threshold + scalar * slope`` of it.  Returns (DTMGrid, ground mask)."""
+    grid, slope_grid = provisional_dtm(surface, known, objects, lo, params.cell, crs)
+    return grid, points_near_dtm(xyz, grid, slope_grid, params.threshold, params.scalar)
+
+
+def provisional_dtm(surface, known, objects, lo, cell: float, crs=None):
+    """Step 3: the ground cells' surface filled under the object cells, and its slope, as DTMGrids."""
     ground_cells = ~objects
     if not ground_cells.any():
         ground_cells = known
     dtm = _fill(surface, ground_cells)
-    gy, gx = np.gradient(dtm, c)
-    slope = np.hypot(gx, gy)
+    gy, gx = np.gradient(dtm, cell)
     # Grid nodes sit at cell centres.
-    grid = DTMGrid((lo[0] + 0.5 * c, lo[1] + 0.5 * c), c, dtm, crs=getattr(cloud, "crs", None))
-    slope_grid = DTMGrid(grid.origin, c, slope)
+    grid = DTMGrid((lo[0] + 0.5 * cell, lo[1] + 0.5 * cell), cell, dtm, crs=crs)
+    return grid, DTMGrid(grid.origin, cell, np.hypot(gx, gy))
+
+
+def points_near_dtm(xyz, grid: DTMGrid, slope_grid: DTMGrid, threshold: float, scalar: float) -> np.ndarray:
+    """Step 4: points within ``threshold + scalar * local slope`` of the DTM are ground."""
     ground_z = grid.sample(xyz[:, 0], xyz[:, 1])
-    allowed = params.threshold + params.scalar * slope_grid.sample(xyz[:, 0], xyz[:, 1])
-    mask = np.abs(xyz[:, 2] - ground_z) <= allowed
-    t3 = time.perf_counter()
-    timings.update(minimum_surface=t1 - t0, opening=t2 - t1, classify=t3 - t2)
-    return GroundResult(mask, "smrf", grid, params, timings, {"object_cells": int(objects.sum())})
+    allowed = threshold + scalar * slope_grid.sample(xyz[:, 0], xyz[:, 1])
+    return np.abs(xyz[:, 2] - ground_z) <= allowed

@@ -1,0 +1,127 @@
+"""Leave-one-out choice of the airborne ground filter's settings on the ISPRS samples.
+
+The five ISPRS filter-test samples in ../shared/data/isprs (samp11, 21, 31, 51, 61; Sithole &
+Vosselman 2004) are each scored with the SMRF settings that give the lowest mean total error on
+the other four (a grid of cell, window, slope, threshold and scalar); the script prints the
+settings chosen per fold, the held-out total error per sample and the mean, then the same
+samples through ``curbside ground`` with its defaults (``--method auto``), whose airborne
+settings were chosen on all five samples (so that last figure is not held out).
+
+    python benchmarks/ground_loo.py [--quick] [--cache /work/data/NAME/ground_loo.npz]
+
+The per-sample error tables are kept in the cache file, so a rerun only re-prints.
+"""
+from __future__ import annotations
+
+import argparse
+import itertools
+import time
+from pathlib import Path
+
+import numpy as np
+
+import curbside
+from curbside.evaluation.ground import ground_errors
+from curbside.ground import SMRFParams, classify_ground
+from curbside.ground.smrf import minimum_surface, opening_slopes, points_near_dtm, provisional_dtm
+
+SHARED = Path(__file__).resolve().parents[2] / "shared" / "data"
+SAMPLES = ("samp11", "samp21", "samp31", "samp51", "samp61")
+GRID = {
+    "cell": (0.5, 1.0, 1.5, 2.0),
+    "window": (6.0, 10.0, 14.0, 18.0, 24.0, 30.0),
+    "slope": (0.05, 0.075, 0.1, 0.125, 0.15, 0.2, 0.25, 0.3, 0.4),
+    "threshold": (0.2, 0.3, 0.4, 0.5, 0.65, 0.8, 1.0),
+    "scalar": (0.0, 0.5, 1.0, 1.25, 1.75, 2.5),
+}
+QUICK = dict(GRID, cell=(1.0,), window=(10.0, 18.0), threshold=(0.3, 0.5, 0.8), scalar=(0.5, 1.25, 2.5))
+
+
+def sample_errors(xyz: np.ndarray, truth: np.ndarray, grid: dict) -> np.ndarray:
+    """Total error (%) of SMRF for every combination of ``grid``, in itertools.product order."""
+    shape = tuple(len(v) for v in grid.values())
+    out = np.full(shape, np.nan)
+    for ci, cell in enumerate(grid["cell"]):
+        base = SMRFParams(cell=cell, window=max(grid["window"]))
+        surface, known, lo = minimum_surface(xyz, base)
+        need = opening_slopes(surface, cell, max(grid["window"]))
+        for wi, window in enumerate(grid["window"]):
+            level = need[min(int(np.ceil(window / cell)), len(need)) - 1]
+            for si, slope in enumerate(grid["slope"]):
+                dtm, slope_grid = provisional_dtm(surface, known, ~known | (level > slope), lo, cell)
+                # sampled once per surface: the thresholds only compare against these
+                offset = np.abs(xyz[:, 2] - dtm.sample(xyz[:, 0], xyz[:, 1]))
+                local_slope = slope_grid.sample(xyz[:, 0], xyz[:, 1])
+                for (ti, threshold), (ki, scalar) in itertools.product(enumerate(grid["threshold"]),
+                                                                      enumerate(grid["scalar"])):
+                    mask = offset <= threshold + scalar * local_slope
+                    out[ci, wi, si, ti, ki] = 100.0 * np.count_nonzero(mask != truth) / len(truth)
+    return out
+
+
+def settings(grid: dict, flat_index: int) -> dict:
+    idx = np.unravel_index(flat_index, tuple(len(v) for v in grid.values()))
+    return {name: values[i] for (name, values), i in zip(grid.items(), idx)}
+
+
+def leave_one_out(tables: dict[str, np.ndarray], grid: dict):
+    """Per held-out sample: the settings with the lowest mean error on the others, and its error there."""
+    rows = {}
+    for held in tables:
+        others = np.mean([t for name, t in tables.items() if name != held], axis=0)
+        best = int(np.nanargmin(others))
+        rows[held] = (settings(grid, best), float(tables[held].ravel()[best]), float(others.ravel()[best]))
+    return rows
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--quick", action="store_true", help="a small grid (a minute)")
+    ap.add_argument("--cache", type=Path, default=None, help="npz file keeping the per-sample tables")
+    args = ap.parse_args()
+    grid = QUICK if args.quick else GRID
+    clouds = {s: curbside.read(SHARED / "isprs" / f"{s}-utm.laz") for s in SAMPLES}
+    cached = np.load(args.cache) if args.cache and args.cache.exists() else {}
+    tables = {}
+    for name, cloud in clouds.items():
+        key = name + ("_quick" if args.quick else "")
+        if key in cached and cached[key].shape == tuple(len(v) for v in grid.values()):
+            tables[name] = cached[key]
+            continue
+        t0 = time.perf_counter()
+        tables[name] = sample_errors(cloud.xyz, cloud["classification"] == 2, grid)
+        print(f"{name}: {tables[name].size} settings in {time.perf_counter() - t0:.0f} s", flush=True)
+    if args.cache:
+        keep = {k: cached[k] for k in cached} if cached else {}
+        keep.update({n + ("_quick" if args.quick else ""): t for n, t in tables.items()})
+        np.savez(args.cache, **keep)
+
+    print("\nSMRF, leave one sample out (settings chosen on the other four):")
+    print(f"{'held out':9s} {'total error %':>13s} {'(others)':>9s}  settings")
+    rows = leave_one_out(tables, grid)
+    for name, (chosen, held, others) in rows.items():
+        print(f"{name:9s} {held:13.2f} {others:9.2f}  " + ", ".join(f"{k} {v:g}" for k, v in chosen.items()))
+    print(f"{'mean':9s} {np.mean([r[1] for r in rows.values()]):13.2f}")
+    allmean = np.mean(list(tables.values()), axis=0)
+    best = int(np.nanargmin(allmean))
+    print(f"\nchosen on all five: " + ", ".join(f"{k} {v:g}" for k, v in settings(grid, best).items())
+          + f" -> mean {allmean.ravel()[best]:.2f} % (in-sample)")
+
+    print("\ncurbside ground defaults (--method auto) on the same samples (in-sample: set on all five):")
+    from curbside.datakind import describe
+    from curbside.ground import choose_method
+
+    errors = []
+    for name, cloud in clouds.items():
+        kind = describe(cloud)
+        method, params, why = choose_method(kind)
+        e = ground_errors(classify_ground(cloud, method, params).mask, cloud["classification"])
+        errors.append(e["total_error"])
+        print(f"{name:9s} {e['total_error']:6.2f} % (type I {e['type_i_error']:.2f}, II {e['type_ii_error']:.2f})  "
+              f"{kind.kind} -> {method}")
+    print(f"{'mean':9s} {np.mean(errors):6.2f} %")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
