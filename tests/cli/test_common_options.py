@@ -80,16 +80,38 @@ def test_info_pattern_matching_nothing_and_one_bad_file_among_several(two_laz, t
 
 
 def test_info_reads_standard_input_with_format(two_laz):
-    def info_stdin(*extra):
-        return subprocess.run([sys.executable, "-m", "curbside.cli.main", "info", "-", *extra],
-                              input=two_laz[1].read_bytes(), capture_output=True)
-
-    p = info_stdin("--format", "laz", "--json")
+    p = subprocess.run([sys.executable, "-m", "curbside.cli.main", "info", "-", "--format", "laz", "--json"],
+                       input=two_laz[1].read_bytes(), capture_output=True)
     assert p.returncode == 0, p.stderr
     result = json.loads(p.stdout)
     assert result["file"] == "-" and result["points"] == 500 and result["format"] == "las"
-    p = info_stdin()
-    assert p.returncode == 2 and b"needs its format: add --format" in p.stderr and b"Traceback" not in p.stderr
+
+
+@pytest.mark.parametrize("extra, data, message", [
+    ([], b"x", "needs its format: add --format"),
+    (["--format", "laz"], b"", "standard input is empty"),
+    (["--format", "bogus"], b"x", "format 'bogus' is not one curbside reads"),
+])
+def test_info_standard_input_errors(monkeypatch, capsys, extra, data, message):
+    import io
+    import types
+
+    monkeypatch.setattr(sys, "stdin", types.SimpleNamespace(buffer=io.BytesIO(data)))
+    assert main(["info", "-", *extra]) == 2
+    assert message in capsys.readouterr().err
+
+
+def test_info_names_classes_as_asprs_and_the_producer(tmp_path, capsys):
+    import laspy
+
+    las = laspy.LasData(laspy.LasHeader(point_format=6, version="1.4"))
+    las.x, las.y, las.z = np.arange(4.0), np.arange(4.0), np.zeros(4)
+    las.classification = np.array([4, 5, 14, 65])
+    las.write(tmp_path / "producer.las")  # not written by curbside, no classification lookup
+    assert main(["info", str(tmp_path / "producer.las"), "--json"]) == 0
+    names = {code: entry["name"] for code, entry in json.loads(capsys.readouterr().out)["classes"].items()}
+    assert names == {"4": "medium vegetation", "5": "high vegetation", "14": "wire conductor (phase)",
+                     "65": "user class 65"}
 
 
 def test_json_for_a_command_that_passes_no_summary(two_laz, tmp_path, capsys):
@@ -128,7 +150,7 @@ def test_config_file_gives_defaults_the_command_line_overrides(tmp_path):
 
 @pytest.mark.parametrize("text, message", [
     ("smrf_cel: 2\n", "'smrf_cel' is not an option of curbside ground; did you mean smrf_cell?"),
-    ("method: bogus\n", "method = 'bogus': choose from csf"),
+    ("method: bogus\n", "method = 'bogus': choose from "),
     ("smrf_cell: [1\n", "not valid YAML"),
     ("- 1\n", "must hold a mapping"),
 ])

@@ -3,6 +3,7 @@ before any work starts or any folder is made."""
 from __future__ import annotations
 
 import argparse
+import contextlib
 
 MAX_SEED = 2 ** 32 - 1  # numpy's SeedSequence and scikit-learn's random_state take 0 .. 2**32 - 1
 
@@ -262,3 +263,49 @@ def _config_value(action, value, source, key):
     if action.choices is not None and value not in action.choices:
         raise ParameterError(f"--config {source}: {key} = {value!r}: choose from {', '.join(map(str, action.choices))}")
     return value
+
+
+# ---------------------------------------------------------------------------------------------
+# "-" as an input: the file comes on standard input, its format named by --format
+
+
+def input_format(name: str | None) -> str | None:
+    """The registry's format for what a user types after --format: a format (``las``, ``copc``)
+    or an extension (``laz``, ``.bin``, ``copc.laz``)."""
+    from ..io.summary import resolve_format
+
+    return resolve_format(name)
+
+
+@contextlib.contextmanager
+def input_path(name: str, format: str | None = None, stream=None):
+    """Yield ``(path, format)`` to read the input argument ``name``.
+
+    ``-`` copies standard input (``stream``, default ``sys.stdin.buffer``) to a temporary file,
+    removed on the way out, and needs ``format``: the readers seek (LAZ keeps its chunk table
+    at the end), which a pipe cannot. Any other name is yielded as it is. For a command that
+    reads one file: ``with input_path(args.input, args.format) as (path, fmt): curbside.read(path, fmt)``."""
+    import shutil
+    import sys
+    import tempfile
+    from pathlib import Path
+
+    from ..errors import InputFileError
+
+    fmt = input_format(format)
+    if name != "-":
+        yield Path(name), fmt
+        return
+    if fmt is None:
+        raise InputFileError("reading a point cloud from standard input (-) needs its format: add --format "
+                             "(las, laz, copc, ply, pcd, xyz, kitti, ...)")
+    if fmt == "rosbag":
+        raise InputFileError("a ROS bag is a folder (or several files); it cannot come on standard input: name it")
+    stream = sys.stdin.buffer if stream is None else stream
+    with tempfile.TemporaryDirectory(prefix="curbside-stdin-") as folder:
+        spooled = Path(folder) / "stdin"
+        with open(spooled, "wb") as out:
+            shutil.copyfileobj(stream, out, 1 << 20)
+        if spooled.stat().st_size == 0:
+            raise InputFileError("standard input is empty: pipe a point-cloud file into the command (... | curbside info -)")
+        yield spooled, fmt

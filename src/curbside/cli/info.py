@@ -5,7 +5,7 @@ described one after the other; ``-`` reads the file from standard input, named b
 """
 from __future__ import annotations
 
-from .args import emit_summary
+from .args import emit_summary, input_path
 
 
 def add_parser(sub) -> None:
@@ -44,13 +44,15 @@ def run(args) -> int:
     import sys
 
     from ..errors import CurbsideError
-    from ..io.summary import format_summary, summarize, summarize_stdin
+    from ..io.summary import format_summary, summarize
 
     files = expand_inputs(args.files)
     infos, errors = [], []
     for name in files:
         try:
-            info = summarize_stdin(sys.stdin.buffer, args.format) if name == "-" else summarize(name, format=args.format)
+            with input_path(name, args.format) as (path, fmt):
+                info = summarize(path, format=fmt)
+            info["file"] = name  # "-" for standard input, not the temporary copy
         except CurbsideError as exc:
             if len(files) == 1:
                 raise

@@ -22,10 +22,16 @@ def resolve_format(name: str | None) -> str | None:
         return None
     from .registry import format_names
 
-    name = name.strip().lower().lstrip(".")
-    if name in format_names():
-        return name
-    return detect_format(Path(f"input.{name}"))
+    from ..errors import InputFileError
+
+    text = name.strip().lower().lstrip(".")
+    if text in format_names():
+        return text
+    try:
+        return detect_format(Path(f"input.{text}"))
+    except InputFileError:
+        raise InputFileError(f"format {name!r} is not one curbside reads; name a format ({', '.join(format_names())}) "
+                             "or an extension (laz, bin, txt, ...)") from None
 
 
 def summarize(path, chunk_points: int = 2_000_000, format: str | None = None) -> dict:
@@ -102,33 +108,6 @@ def _class_names(codes, meta: dict) -> dict[int, str]:
     if named is not None:
         return named(codes, meta)
     return {int(c): classes.name_of(int(c)) for c in codes}  # a curbside without the ASPRS table
-
-
-def summarize_stdin(stream, format: str | None, chunk_points: int = 2_000_000) -> dict:
-    """Describe a point-cloud file read from ``stream`` (standard input), whose ``format`` is named.
-
-    The bytes are spooled to a temporary file first: LAZ keeps its chunk table at the end and the
-    readers seek, which a pipe cannot."""
-    import shutil
-    import tempfile
-
-    from ..errors import InputFileError
-
-    if not format:
-        raise InputFileError("reading a point cloud from standard input (-) needs its format: add --format "
-                             "(las, laz, copc, ply, pcd, xyz, kitti, ...)")
-    fmt = resolve_format(format)
-    if fmt == "rosbag":
-        raise InputFileError("a ROS bag is a folder (or several files); it cannot come on standard input: name it")
-    with tempfile.TemporaryDirectory(prefix="curbside-stdin-") as folder:
-        spooled = Path(folder) / "stdin"
-        with open(spooled, "wb") as out:
-            shutil.copyfileobj(stream, out, 1 << 20)
-        if spooled.stat().st_size == 0:
-            raise InputFileError("standard input is empty: pipe a point-cloud file into curbside info -")
-        info = summarize(spooled, chunk_points, format=fmt)
-    info["file"] = "-"
-    return info
 
 
 def _summarize_frames(path: Path, fmt: str) -> dict:
