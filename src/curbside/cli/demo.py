@@ -2,7 +2,8 @@
 
 Each workflow contributes a step ``curbside.cli.demo_<step>.run_demo(out_dir, seed) -> list[str]``
 (summary lines); steps that have not landed are skipped and said so. The summary lines and every
-PNG a step wrote are gathered into ``out_dir/index.html``.
+PNG a step wrote are gathered into ``out_dir/index.html``; ``out_dir/report.html`` is the interactive
+page of every product (3D clouds, maps per frame, metrics, tables, pictures), linked from the index.
 """
 from __future__ import annotations
 
@@ -54,6 +55,12 @@ def run(args) -> int:
         images = sorted(p for p in out.rglob("*.png") if p.stat().st_mtime_ns >= started and p not in claimed)
         claimed.update(images)
         sections.append(Section(f"{step} ({took:.1f} s)", list(lines), [p.relative_to(out) for p in images]))
+    t0 = time.perf_counter()
+    from ..report import build_report
+
+    page = build_report(out, f"curbside demo (seed {args.seed}): every product")
+    print(f"[report] {page} ({page.stat().st_size / 1e6:.1f} MB) in {time.perf_counter() - t0:.1f} s")
+    sections.insert(0, Section("interactive report", [f"3D views, maps, metrics and every product: {page.name}"]))
     report = write_report(out / "index.html", f"curbside demo (seed {args.seed})", sections)
     print(f"report: {report}")
     return 0

@@ -15,7 +15,7 @@ TABLE_SUFFIXES = (".csv",)
 IMAGE_SUFFIXES = (".png",)
 # Folders of raw frames (a ride's velodyne/*.bin, labels/*.label): inputs, not products; listed
 # as one line each instead of thousands.
-_FRAME_FOLDERS = {"velodyne", "labels", "image_2", "calib", "label_2", "frames"}
+_FRAME_FOLDERS = {"velodyne", "labels", "image_2", "calib", "label_2", "frames", "boxes"}
 # What a report itself writes: never a product of the run.
 _OWN_NAMES = {"report.html", "index.html"}
 

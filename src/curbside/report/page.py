@@ -92,7 +92,7 @@ def write_page(products: Products, path, title: str, limits: ReportLimits | None
     clouds, cloud_errors = _read_clouds(products, limits)
     vectors, vector_errors = _read_all_vectors(products)
     spec = {"clouds3d": [], "maps": []}
-    shown = clouds[: limits.max_clouds]
+    shown = pick_3d(clouds, products.root, limits.max_clouds)
     per_cloud = limits.points_3d // max(len(shown), 1)
     for layer in shown:
         fig = cloud_3d(layer, per_cloud, limits.seed)
@@ -115,6 +115,22 @@ def write_page(products: Products, path, title: str, limits: ReportLimits | None
     log.info("report %s: %d clouds, %d vector layers, %d maps in %.1f s", path, len(clouds), len(vectors),
              len(spec["maps"]), time.perf_counter() - t0)
     return path
+
+
+def pick_3d(clouds: list, root: Path, n: int) -> list:
+    """The clouds given a 3D view: the richest of each top-level folder first (most classes, then most
+    points: a classified product over its raw input), then the next richest; in file order."""
+    def richness(c):
+        return (len(c.class_names), c.n_points)
+
+    by_folder: dict[str, list] = {}
+    for c in clouds:
+        rel = Path(_rel(c.path, root))
+        by_folder.setdefault(rel.parts[0] if len(rel.parts) > 1 else "", []).append(c)
+    first = [max(group, key=richness) for group in by_folder.values()]
+    rest = sorted((c for c in clouds if all(c is not f for f in first)), key=richness, reverse=True)
+    chosen = (sorted(first, key=richness, reverse=True) + rest)[:n]
+    return [c for c in clouds if any(c is k for k in chosen)]
 
 
 def _read_clouds(products: Products, limits: ReportLimits):
