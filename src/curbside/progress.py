@@ -19,7 +19,7 @@ T = TypeVar("T")
 log = logging.getLogger("curbside.progress")
 
 INTERVAL_S = 20.0  # at least one line this often while a long run goes on
-QUIET_START_S = 5.0  # a loop done sooner prints nothing at all
+QUIET_START_S = 10.0  # a loop done sooner prints nothing at all
 STEP_FRACTION = 0.1  # and one line at each further 10 % (after QUIET_START_S)
 
 
