@@ -202,15 +202,18 @@ def load_config(path) -> dict:
         text = path.read_text()
     except OSError as exc:
         raise ParameterError(f"--config {path}: cannot read it ({exc.strerror or exc})") from None
-    try:
-        if path.suffix.lower() in (".yaml", ".yml"):
+    is_yaml = path.suffix.lower() in (".yaml", ".yml")
+    if is_yaml:
+        try:
             import yaml
-
-            data = yaml.safe_load(text)
-        else:
-            data = json.loads(text)
-    except Exception as exc:  # yaml.YAMLError or json.JSONDecodeError: the file's syntax
-        kind = "YAML" if path.suffix.lower() in (".yaml", ".yml") else "JSON"
+        except ImportError:
+            raise ParameterError(f"--config {path}: reading YAML needs PyYAML (pip install pyyaml); "
+                                 "or write the options as a .json file") from None
+    syntax_errors = (ValueError, yaml.YAMLError) if is_yaml else (ValueError,)  # JSONDecodeError is a ValueError
+    try:
+        data = yaml.safe_load(text) if is_yaml else json.loads(text)
+    except syntax_errors as exc:
+        kind = "YAML" if is_yaml else "JSON"
         first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
         raise ParameterError(f"--config {path}: not valid {kind} ({first})") from None
     if data is None:
