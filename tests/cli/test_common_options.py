@@ -169,7 +169,18 @@ def test_report_builds_from_the_output_or_says_why_not(two_laz, tmp_path, capsys
                         raising=False)
     out = tmp_path / "copy.laz"
     assert main(["convert", str(two_laz[0]), str(out), "--report", "--json"]) == 0
-    assert built == [str(out)] and json.loads(capsys.readouterr().out)["report"] == str(tmp_path / "report.html")
+    assert built == [str(out)] and json.loads(capsys.readouterr().out)["report_html"] == str(tmp_path / "report.html")
     monkeypatch.delattr(report, "build_report")
     assert main(["convert", str(two_laz[0]), str(tmp_path / "again.laz"), "--report"]) == 2
     assert "no report builder yet" in capsys.readouterr().err and (tmp_path / "again.laz").exists()
+
+
+def test_json_carries_an_adopted_command_s_figures(tmp_path, capsys):
+    rng = np.random.default_rng(5)
+    xyz = np.column_stack([rng.uniform(0, 20, 2000), rng.uniform(0, 10, 2000), np.zeros(2000)]) + [121000, 487000, 1]
+    tile = curbside.write(Cloud(xyz, classification=np.full(2000, 2), crs="EPSG:28992"), tmp_path / "flat.laz")
+    out = tmp_path / "dtm.tif"
+    assert main(["dtm", str(tile), str(out), "--json"]) == 0
+    result = json.loads(capsys.readouterr().out)
+    assert result["outputs"] == [str(out)] and result["ground_points"] == result["points"] == 2000
+    assert result["width"] >= 20 / result["resolution_m"] and "lines" not in result

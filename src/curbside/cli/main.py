@@ -261,7 +261,7 @@ def _build_report(args) -> int:
         raise ParameterError(f"--report: this curbside has no report builder yet (curbside.report.build_report); "
                              f"{outputs[0]} was written, leave out --report") from None
     page = build_report(outputs[0])
-    emit_summary(args, {"report": str(page)}, f"report: {page}")
+    emit_summary(args, {"report_html": str(page)}, f"report: {page}")
     return 0
 
 
