@@ -56,7 +56,12 @@ class InProcess:
 
 
 class LocalPool:
-    """A local process pool of ``workers`` processes; a job whose worker died is retried in a new pool."""
+    """A local process pool of ``workers`` processes.
+
+    A worker that dies (killed, out of memory) breaks the whole pool, so every job in flight is
+    lost with it, not only the one that killed it.  Lost jobs are then run one at a time in a
+    one-process pool, where a death names its job exactly; a job whose worker dies ``RETRIES + 1``
+    times in all is reported as :class:`WorkerLost`, the others finish."""
 
     def __init__(self, workers: int):
         self.workers = workers
@@ -66,28 +71,54 @@ class LocalPool:
         from concurrent.futures import as_completed
         from concurrent.futures.process import BrokenProcessPool
 
-        pending = list(range(len(jobs)))
-        for attempt in range(RETRIES + 1):
-            pool = worker_pool(min(self.workers, max(len(pending), 1)))
-            lost: list[int] = []
-            try:
-                futures = {pool.submit(function, jobs[k]): k for k in pending}
-                for future in as_completed(futures):
-                    k = futures[future]
-                    try:
-                        yield k, future.result(), None
-                    except BrokenProcessPool:
-                        lost.append(k)  # the pool broke: every job still in it is run again
-                    except Exception as exc:
-                        yield k, None, exc
-            finally:
-                pool.shutdown(wait=True, cancel_futures=True)
-            if not lost:
-                return
-            log.warning("a worker died; %d jobs are run again (attempt %d)", len(lost), attempt + 2)
-            pending = sorted(lost)
-        for k in pending:
-            yield k, None, WorkerLost(f"its worker died {RETRIES + 1} times (killed or out of memory)")
+        lost: list[int] = []
+        pool = worker_pool(min(self.workers, max(len(jobs), 1)))
+        try:
+            futures = {pool.submit(function, job): k for k, job in enumerate(jobs)}
+            for future in as_completed(futures):
+                k = futures[future]
+                try:
+                    yield k, future.result(), None
+                except BrokenProcessPool:
+                    lost.append(k)
+                except Exception as exc:
+                    yield k, None, exc
+        finally:
+            pool.shutdown(wait=True, cancel_futures=True)
+        if lost:
+            log.warning("a worker died; %d jobs that were in its pool are run again one at a time", len(lost))
+            yield from self._one_at_a_time(function, jobs, sorted(lost))
+
+    @staticmethod
+    def _one_at_a_time(function: Callable, jobs: list, pending: list[int]):
+        from concurrent.futures.process import BrokenProcessPool
+
+        deaths = {k: 1 for k in pending}  # the first pool's death is charged to every job it held
+        pool = None
+        try:
+            while pending:
+                k = pending[0]
+                pool = pool or worker_pool(1)
+                try:
+                    result = pool.submit(function, jobs[k]).result()
+                except BrokenProcessPool:
+                    pool.shutdown(wait=True)
+                    pool = None
+                    deaths[k] += 1
+                    if deaths[k] > RETRIES:
+                        pending.pop(0)
+                        yield k, None, WorkerLost(f"its worker died {deaths[k]} times (killed or out of memory)")
+                    continue
+                except Exception as exc:
+                    result, exc_ = None, exc
+                    pending.pop(0)
+                    yield k, None, exc_
+                    continue
+                pending.pop(0)
+                yield k, result, None
+        finally:
+            if pool is not None:
+                pool.shutdown(wait=True)
 
     def close(self) -> None:
         pass
@@ -112,14 +143,12 @@ class DaskCluster:
         self.name = f"Dask scheduler {address} ({n} workers)"
 
     def map(self, function: Callable, jobs: list) -> Iterator[tuple[int, object, BaseException | None]]:
-        from distributed import as_completed
-
         if not jobs:
             return
         futures = self.client.map(function, jobs, pure=False, retries=RETRIES)
-        index = {f.key: k for k, f in enumerate(futures)}
-        for future in as_completed(futures):
-            k = index[future.key]
+        # collected in submission order: the jobs run in parallel all the same, and one that fails
+        # is still reported on its own
+        for k, future in enumerate(futures):
             try:
                 yield k, future.result(), None
             except Exception as exc:

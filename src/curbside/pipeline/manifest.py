@@ -33,6 +33,7 @@ class Manifest:
         self.path = Path(folder) / MANIFEST_NAME
         self.key = key
         self.tiles: dict[str, dict] = {}
+        self.provenance: dict | None = None
         if self.path.exists():
             try:
                 saved = json.loads(self.path.read_text())
@@ -40,6 +41,14 @@ class Manifest:
                 saved = {}
             if saved.get("key") == key:  # another command's manifest says nothing about this run
                 self.tiles = dict(saved.get("tiles", {}))
+                self.provenance = saved.get("provenance")
+
+    def ensure_provenance(self, record: dict) -> None:
+        """Keep the first run's provenance record: a resumed run stamps its tiles with the same one."""
+        if self.provenance is None:
+            # in the key order the manifest stores it, so the first run stamps what a resumed run reads back
+            self.provenance = json.loads(json.dumps(record, sort_keys=True, default=str))
+            self.save()
 
     def is_done(self, name: str, output: Path) -> bool:
         """The tile finished before and its output is whole (same size and hash), or it was empty."""
@@ -58,4 +67,4 @@ class Manifest:
 
     def save(self) -> None:
         with atomic_output(self.path) as tmp:
-            Path(tmp).write_text(json.dumps({"key": self.key, "tiles": self.tiles}, indent=1, sort_keys=True))
+            Path(tmp).write_text(json.dumps({"key": self.key, "provenance": self.provenance, "tiles": self.tiles}, indent=1, sort_keys=True))

@@ -21,7 +21,7 @@ from .index import index_inputs
 from .manifest import Manifest, run_key
 from .spill import bucket_file, spill_path
 from .tiles import plan_tiles
-from .worker import TileJob, process_tile
+from .worker import TileJob, process_tile, run_provenance
 
 log = logging.getLogger(__name__)
 
@@ -96,7 +96,7 @@ def plan_run(inputs, stage, output, tile_size: float = DEFAULT_TILE_SIZE, buffer
 
 
 def run_tiled(inputs, stage, output, tile_size: float = DEFAULT_TILE_SIZE, buffer: float | None = None,
-              workers: int = 1, scheduler: str | None = None, executor=None) -> RunReport:
+              workers: int = 1, scheduler: str | None = None, executor=None, provenance: dict | None = None) -> RunReport:
     """Run ``stage`` tile by tile over ``inputs`` into ``output``.
 
     Parameters
@@ -115,6 +115,9 @@ def run_tiled(inputs, stage, output, tile_size: float = DEFAULT_TILE_SIZE, buffe
         A Dask scheduler address; DASK_SCHEDULER_ADDRESS is used when unset.
     executor : optional
         An executor object (tests); overrides workers and scheduler.
+    provenance : dict, optional
+        The record stamped into every output (default: the current CLI run's, kept in the manifest
+        so a resumed run stamps the same); two runs given the same record write the same bytes.
 
     Returns
     -------
@@ -126,6 +129,7 @@ def run_tiled(inputs, stage, output, tile_size: float = DEFAULT_TILE_SIZE, buffe
     catalog, plan, work, merged = plan_run(inputs, stage, output, tile_size, buffer)
     work.mkdir(parents=True, exist_ok=True)
     manifest = Manifest(work, run_key(catalog, stage, plan))
+    manifest.ensure_provenance(provenance or _provenance_record(stage, plan))
     pending = [t for t in plan.tiles if not manifest.is_done(t.name, work / f"{t.name}.laz")]
     report = RunReport(stage.describe(), "", len(plan), skipped=len(plan) - len(pending), buffer=plan.buffer,
                        tile_size=plan.tile_size)
@@ -150,13 +154,24 @@ def run_tiled(inputs, stage, output, tile_size: float = DEFAULT_TILE_SIZE, buffe
                 report.classes[int(code)] = report.classes.get(int(code), 0) + n
     parts = [work / f"{t.name}.laz" for t in plan.tiles if manifest.tiles.get(t.name, {}).get("points")]
     if merged is not None and not report.failed:
-        merge_tiles(parts, merged)
+        with run_provenance(manifest.provenance):
+            merge_tiles(parts, merged)
         report.outputs = [str(merged)]
     else:
         report.outputs = [str(p) for p in parts]
     report.seconds = {"bucket": t1 - t0, "tiles": t2 - t1, "merge": time.perf_counter() - t2, "total": time.perf_counter() - t0}
     _write_provenance(report, merged or work)
     return report
+
+
+def _provenance_record(stage, plan) -> dict:
+    """The run's provenance: the CLI's record (command, options) or a library one, plus the stages."""
+    from .. import provenance
+
+    record = provenance.current() or provenance.record(["pipeline"], None)
+    record.setdefault("parameters", {})["pipeline"] = {**stage.describe(), "tile_size_m": plan.tile_size,
+                                                        "buffer_m": plan.buffer}
+    return record
 
 
 def _bucket(catalog, plan, pending, spill_dir, executor, report) -> None:
@@ -185,7 +200,7 @@ def _run_tiles(catalog, plan, pending, work, spill_dir, stage, executor, manifes
     for t in pending:
         sources = tuple((catalog.files[k].path, catalog.files[k].is_copc,
                          None if catalog.files[k].is_copc else str(spill_path(spill_dir, t.name, k))) for k in t.files)
-        jobs.append(TileJob(t, stage, sources, str(work / f"{t.name}.laz"), plan.origin))
+        jobs.append(TileJob(t, stage, sources, str(work / f"{t.name}.laz"), plan.origin, manifest.provenance))
     for k, result, error in executor.map(process_tile, jobs):
         tile = jobs[k].tile
         if error is not None:

@@ -3,6 +3,7 @@ the stage, keep the core, write the tile's output.  Everything it needs travels 
 same function runs on any machine that sees the files."""
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import os
 import time
@@ -21,6 +22,7 @@ class TileJob:
     sources: tuple          # per file of the tile: (path, is_copc, spill file or None)
     output: str             # the tile's LAS/LAZ output
     origin: tuple           # the untiled grid's origin
+    provenance: dict | None = None  # the run's record, stamped into the output (same bytes on any worker)
 
 
 @dataclass(frozen=True)
@@ -69,8 +71,36 @@ def read_tile(job: TileJob):
     return parts[0] if len(parts) == 1 else Cloud.concat(parts)
 
 
+@contextlib.contextmanager
+def run_provenance(record: dict | None):
+    """Make ``record`` the current provenance while a tile is written, then restore what was there.
+
+    Why: writers stamp :func:`curbside.provenance.current` (with its creation time) into every
+    LAS file; a worker process has none of its own, and a record made per worker or per retry would
+    make the same tile's bytes differ between the local pool, Dask and a resumed run."""
+    from .. import provenance
+
+    if record is None:
+        yield
+        return
+    previous = provenance.current()
+    provenance.begin(record.get("argv", [])).update(record)  # begin() returns the record it keeps
+    try:
+        yield
+    finally:
+        if previous is None:
+            provenance.end()
+        else:
+            provenance.begin(previous.get("argv", [])).update(previous)
+
+
 def process_tile(job: TileJob) -> TileOutcome:
     """Run ``job.stage`` on one buffered tile and write the core's labelled points to ``job.output``."""
+    with run_provenance(job.provenance):
+        return _process_tile(job)
+
+
+def _process_tile(job: TileJob) -> TileOutcome:
     from .. import write
 
     t0 = time.perf_counter()

@@ -1,0 +1,127 @@
+"""Where tiles run: local pool, Dask LocalCluster (same bytes), resumable runs, failed and killed tiles."""
+from __future__ import annotations
+
+import hashlib
+import os
+import signal
+from dataclasses import dataclass
+from pathlib import Path
+
+import pytest
+
+from curbside.pipeline import make_stage, run_tiled
+from curbside.pipeline.executor import DaskCluster, LocalPool, SchedulerUnreachable
+
+SMRF = {"cell": 0.5, "window": 3.0, "slope": 0.15}
+
+
+def _hashes(folder: Path) -> dict:
+    return {p.name: hashlib.sha256(p.read_bytes()).hexdigest() for p in sorted(folder.glob("tile_*.laz"))}
+
+
+@dataclass(frozen=True)
+class FlakyStage:
+    """SMRF, except on tiles whose buffered points all lie east of ``bad_x``: raise, or SIGKILL the worker process
+    (once when ``marker`` names a file that does not exist yet, else every time)."""
+
+    inner: object
+    bad_x: float
+    how: str = "raise"
+    marker: str | None = None
+
+    name = "ground.smrf"
+
+    def required_buffer(self):
+        return self.inner.required_buffer()
+
+    def reach_reason(self):
+        return self.inner.reach_reason()
+
+    def grid_align(self):
+        return self.inner.grid_align()
+
+    def describe(self):
+        return self.inner.describe()
+
+    def label(self, cloud, origin):
+        if cloud.xyz[:, 0].min() > self.bad_x:  # the eastern column of tiles (their buffer starts past bad_x)
+            if self.how == "raise":
+                raise RuntimeError("simulated fault")
+            if self.marker is None or not os.path.exists(self.marker):
+                if self.marker:
+                    Path(self.marker).write_text("died once")
+                os.kill(os.getpid(), signal.SIGKILL)
+        return self.inner.label(cloud, origin)
+
+
+@dataclass(frozen=True)
+class TwoFaults(FlakyStage):
+    """Kills its worker once on the eastern tile of row 0, every time on the eastern tile of row 1."""
+
+    def label(self, cloud, origin):
+        if cloud.xyz[:, 1].min() > 485_000.0 + 20.0:  # row 1 (its buffer starts at y = 32)
+            return FlakyStage(self.inner, self.bad_x, "kill").label(cloud, origin)
+        return FlakyStage.label(self, cloud, origin)
+
+
+def test_rerun_skips_finished_tiles_and_redoes_a_damaged_one(sheets, tmp_path):
+    folder, _ = sheets
+    stage = make_stage("ground.smrf", SMRF)
+    first = run_tiled(folder, stage, tmp_path / "out", tile_size=64.0)
+    assert first.done == first.tiles and first.skipped == 0
+    before = _hashes(tmp_path / "out")
+    again = run_tiled(folder, stage, tmp_path / "out", tile_size=64.0)
+    assert again.done == 0 and again.skipped == first.tiles
+    damaged = sorted((tmp_path / "out").glob("tile_*.laz"))[1]
+    damaged.write_bytes(damaged.read_bytes()[:-100])  # a truncated output is not 'done'
+    third = run_tiled(folder, stage, tmp_path / "out", tile_size=64.0)
+    assert third.done == 1 and _hashes(tmp_path / "out") == before
+    other = run_tiled(folder, make_stage("ground.smrf", {**SMRF, "slope": 0.3}), tmp_path / "out", tile_size=64.0)
+    assert other.skipped == 0  # other parameters: nothing of the old run counts
+
+
+def test_a_failed_tile_is_reported_with_file_and_bounds_and_the_others_finish(sheets, tmp_path):
+    folder, _ = sheets
+    x_east = 120_000.0 + 90.0
+    stage = FlakyStage(make_stage("ground.smrf", SMRF), bad_x=x_east)
+    report = run_tiled(folder, stage, tmp_path / "out.laz", tile_size=64.0)
+    assert report.failed and report.done == report.tiles - len(report.failed)
+    message = report.failed[0].message()
+    assert "tile_0002_0000 [120128.00, 485000.00] - [120192.00, 485064.00]" in message
+    assert "sheet_2_0.laz" in message and "simulated fault" in message
+    assert not (tmp_path / "out.laz").exists()  # no merged file with a hole in it
+    fixed = run_tiled(folder, make_stage("ground.smrf", SMRF), tmp_path / "out.laz", tile_size=64.0)
+    assert fixed.done == len(report.failed) and not fixed.failed and (tmp_path / "out.laz").exists()
+
+
+def test_a_worker_killed_mid_tile_is_retried_or_reported(sheets, tmp_path):
+    folder, _ = sheets
+
+    stage = TwoFaults(make_stage("ground.smrf", SMRF), 120_000.0 + 90.0, "kill", str(tmp_path / "died"))
+    report = run_tiled(folder, stage, tmp_path / "out", tile_size=64.0, executor=LocalPool(2))
+    assert (tmp_path / "died").exists()
+    assert [f.tile for f in report.failed] == ["tile_0002_0001"]  # died twice: reported, not missing
+    assert "worker died 2 times" in report.failed[0].message() and "sheet_2_1.laz" in report.failed[0].message()
+    assert report.done == report.tiles - 1 and (tmp_path / "out" / "tile_0002_0000.laz").exists()  # died once: retried
+
+
+def test_dask_local_cluster_gives_the_same_bytes_as_the_local_pool(sheets, tmp_path):
+    distributed = pytest.importorskip("distributed")
+    folder, _ = sheets
+    from curbside import provenance
+
+    stage = make_stage("ground.smrf", SMRF)
+    record = provenance.record(["pipeline", "run", "p.json"], stage.params)  # one record: its time is in the bytes
+    run_tiled(folder, stage, tmp_path / "local", tile_size=64.0, provenance=record)
+    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=False, protocol="tcp://",
+                                  dashboard_address=None) as cluster:
+        report = run_tiled(folder, stage, tmp_path / "dask", tile_size=64.0, scheduler=cluster.scheduler_address,
+                           provenance=record)
+    assert report.executor.startswith("Dask scheduler tcp://") and not report.failed
+    assert _hashes(tmp_path / "dask") == _hashes(tmp_path / "local") and len(_hashes(tmp_path / "local")) == report.tiles
+
+
+def test_an_unreachable_scheduler_is_a_clear_error():
+    pytest.importorskip("distributed")
+    with pytest.raises(SchedulerUnreachable, match=r"cannot reach the Dask scheduler at tcp://127\.0\.0\.1:9 within 2 s"):
+        DaskCluster("tcp://127.0.0.1:9", timeout=2)
