@@ -247,12 +247,10 @@ class _Tee:
 
 def _build_report(args) -> int:
     """--report: the HTML report of the command's output, once the run has succeeded."""
-    from pathlib import Path
-
     from ..errors import ParameterError
-    from .args import declared_outputs, emit_summary
+    from .args import emit_summary, written_outputs
 
-    outputs = [p for p in declared_outputs(args) if Path(p).exists()]
+    outputs = written_outputs(args)  # OUT, --out DIR, or the PREFIX.json of a --out PREFIX
     if not outputs:
         raise ParameterError(f"--report: curbside {args._cli_command} wrote no output to build a report of")
     try:
