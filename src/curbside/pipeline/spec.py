@@ -136,7 +136,9 @@ def _run_options(run: dict, source: str):
             value = kind(value)
         except (TypeError, ValueError):
             raise ParameterError(f"{source}: {key} = {run[key]!r} is not a number") from None
-        if not value > lo - (kind is int):
+        if kind is int and value < lo:
+            raise ParameterError(f"{source}: {key} = {value!r} must be >= {lo:g}")
+        if kind is float and not value > lo:
             raise ParameterError(f"{source}: {key} = {value!r} must be > {lo:g}")
         return value
 
