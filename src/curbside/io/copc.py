@@ -14,7 +14,10 @@ cores: 50 M points LAZ -> COPC streamed in 128 s wall / 77 s CPU, peak RSS 1.0 G
 
 File layout (COPC 1.0): LAS 1.4 header, point format 6/7/8; the ``copc``/1 info VLR first (its
 data at byte 429); WKT CRS VLR; the LASzip VLR with variable-size chunks; one LAZ chunk per
-octree node; the LAZ chunk table; one ``copc``/1000 hierarchy EVLR holding a single page.
+octree node; the LAZ chunk table; one ``copc``/1000 hierarchy EVLR holding a single page, and
+the WKT again as an EVLR (copclib reads the CRS from EVLRs only). The WKT bit is set even when
+the CRS is unknown (LAS 1.4 formats 6-10 must use WKT; copclib refuses the file otherwise); no
+WKT record is written then, as there is no CRS to state.
 
 Octree: the root is a cube anchored at the data minimum with the longest extent as side (as
 PDAL's writer does, so readers that derive node boxes from the LAS header, like copclib, agree
@@ -109,10 +112,34 @@ def _open_reader(path):
         raise FormatError(f"{path}: its COPC records ask for more memory than there is; the file is corrupt") from None
     info = reader.copc_info
     size = os.path.getsize(path)
+    _attach_wkt_evlr(reader.header, path, size)
     if info.hierarchy_root_offset + info.hierarchy_root_size > size or info.hierarchy_root_size % _ENTRY.size:
         reader.source.close()
         raise FormatError(f"{path}: COPC hierarchy lies past the end of the file ({size} bytes); the file is truncated")
     return reader
+
+
+def _attach_wkt_evlr(header, path, size: int) -> None:
+    """Give a CopcReader's header the file's WKT EVLR (laspy's CopcReader reads no EVLRs), so the CRS
+    of a COPC file that keeps it there, as copclib, PDAL and curbside write it, is found."""
+    from laspy.vlrs.known import WktCoordinateSystemVlr
+    from laspy.vlrs.vlrlist import VLRList
+
+    if header.evlrs or not header.number_of_evlrs or header.parse_crs() is not None:
+        return
+    found = []
+    at = int(header.start_of_first_evlr)
+    with open(path, "rb") as fh:
+        for _ in range(min(int(header.number_of_evlrs), 64)):
+            if at + _EVLR_HEADER.size > size:
+                break
+            fh.seek(at)
+            _, user, record_id, length, _ = _EVLR_HEADER.unpack(fh.read(_EVLR_HEADER.size))
+            if user.rstrip(b"\0") == b"LASF_Projection" and record_id == 2112 and at + _EVLR_HEADER.size + length <= size:
+                found.append(WktCoordinateSystemVlr(fh.read(length).rstrip(b"\0").decode("utf-8", "replace")))
+            at += _EVLR_HEADER.size + length
+    if found:
+        header.evlrs = VLRList(found)
 
 
 def _as_bounds(bounds):
@@ -476,6 +503,15 @@ class _CopcFile:
         self.laz_vlr = lazrs.LazVlr.new_for_compression(
             header.point_format.id, header.point_format.num_extra_bytes, True)
         self.info_vlr = laspy.VLR(user_id="copc", record_id=1, description="COPC info", record_data=bytes(_INFO_VLR_SIZE))
+        # The WKT goes into an EVLR after the hierarchy, as copclib's own writer puts it: copclib reads
+        # the CRS from EVLRs only (a WKT VLR comes out 6 bytes off, the EVLR header size, and it takes
+        # the first record it finds, so a copy in each place does not help). laspy.open and PDAL read
+        # EVLRs; laspy's CopcReader does not, so read_copc reads this EVLR itself (_attach_wkt_evlr).
+        self.wkt = None
+        for vlr in list(header.vlrs):
+            if vlr.user_id == "LASF_Projection" and vlr.record_id == 2112:
+                self.wkt = vlr.record_data_bytes()
+                header.vlrs.remove(vlr)
         header.vlrs.insert(0, self.info_vlr)
         header.vlrs.append(LasZipVlr(self.laz_vlr.record_data()))
         header.are_points_compressed = True
@@ -512,6 +548,9 @@ class _CopcFile:
         evlr_start = f.tell()
         f.write(_EVLR_HEADER.pack(0, b"copc", 1000, len(page), b"EPT hierarchy"))
         f.write(page)
+        if self.wkt is not None:
+            f.write(_EVLR_HEADER.pack(0, b"LASF_Projection", 2112, len(self.wkt), b"OGC WKT coordinate system"))
+            f.write(self.wkt)
         gps_min, gps_max = (stats.gps_min, stats.gps_max) if stats.count else (0.0, 0.0)
         self.info_vlr.record_data = struct.pack(
             "<3dddQQdd11Q", *self.cube.center.tolist(), self.cube.halfsize,
@@ -522,7 +561,7 @@ class _CopcFile:
         if stats.count:
             header.mins, header.maxs = stats.mins, stats.maxs
         header.start_of_first_evlr = evlr_start
-        header.number_of_evlrs = 1
+        header.number_of_evlrs = 1 if self.wkt is None else 2
         f.seek(0)
         header.write_to(f, ensure_same_size=True)
         f.close()
