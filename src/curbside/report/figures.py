@@ -9,6 +9,7 @@ from __future__ import annotations
 import base64
 import io
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import numpy as np
 
@@ -121,13 +122,15 @@ def group_layers(clouds: list[CloudLayer], vectors: list[VectorLayer], root=None
     one map would shrink both to specks.
     """
     groups: list[MapGroup] = []
+    keys: dict[int, str] = {}
     for layer in [*clouds, *vectors]:
         if not _has_extent(layer):
             continue
+        key = _frame_key(layer)
         home = None
         nearest = None
         for g in groups:
-            if g.frame.key != layer.frame.key:
+            if keys[id(g)] != key:
                 continue
             gb = g.bounds
             gap = _gap(gb, layer.bounds)
@@ -138,6 +141,10 @@ def group_layers(clouds: list[CloudLayer], vectors: list[VectorLayer], root=None
             nearest = (g, gap) if nearest is None or gap < nearest[1] else nearest
         if home is None:
             home = MapGroup(layer.frame)
+            keys[id(home)] = key
+            if not layer.frame.has_crs:
+                home.notes.append(f"no CRS: the products of {_rel(layer.path.parent, root) if root else layer.path.parent}/ "
+                                  "only; other folders' products without a CRS are not known to share their frame")
             if nearest is not None:
                 first = _name(nearest[0], root)
                 home.notes.append(f"{_rel(layer.path, root)} lies {nearest[1]:,.0f} m from {first}, in the same "
@@ -147,6 +154,14 @@ def group_layers(clouds: list[CloudLayer], vectors: list[VectorLayer], root=None
             groups.append(home)
         (home.clouds if isinstance(layer, CloudLayer) else home.vectors).append(layer)
     return groups
+
+
+def _frame_key(layer) -> str:
+    """Products with a CRS share a map by CRS; without one, only with the products of their own folder
+    (one command's outputs): two folders' "no CRS" may be a sensor frame and a phone's local frame."""
+    if layer.frame.has_crs:
+        return layer.frame.key
+    return f"{layer.frame.key}:{Path(str(layer.path).split('#')[0]).parent.resolve()}"
 
 
 def _has_extent(layer) -> bool:
@@ -253,11 +268,15 @@ def map_2d(group: MapGroup, root=None) -> dict:
                            "legendgroup": label, "showlegend": not v.lines,
                            "marker": {"color": colour, "size": 6 if not v.lines else 4}, "hoverinfo": "text+name"})
     image = top_view_image(group.clouds, origin, bounds)
+    pad = 0.03 * float(max(bounds[2] - bounds[0], bounds[3] - bounds[1], 1.0))
     north = ("N ↑ (grid north of the CRS)" if group.frame.has_crs else "no CRS: north unknown")
     layout = {"height": 640, "margin": {"l": 60, "r": 10, "t": 40, "b": 50}, "uirevision": "keep",
-              "xaxis": {"title": {"text": axis_title("x", origin[0])}, "showgrid": True, "zeroline": False},
+              # the picture does not take part in autorange: the axes span the whole group
+              "xaxis": {"title": {"text": axis_title("x", origin[0])}, "showgrid": True, "zeroline": False,
+                        "range": [float(bounds[0] - origin[0] - pad), float(bounds[2] - origin[0] + pad)]},
               "yaxis": {"title": {"text": axis_title("y", origin[1])}, "scaleanchor": "x", "scaleratio": 1,
-                        "showgrid": True, "zeroline": False},
+                        "showgrid": True, "zeroline": False,
+                        "range": [float(bounds[1] - origin[1] - pad), float(bounds[3] - origin[1] + pad)]},
               "images": [image] if image else [],
               "legend": {"title": {"text": "layers (click to hide)"}},
               "title": {"text": f"top view · {group.frame.label}", "font": {"size": 12}},

@@ -1,0 +1,76 @@
+"""What the report draws where: samples of clouds, frames of vector files, maps per frame and place."""
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from curbside.report.figures import group_layers, map_2d
+from curbside.report.layers import NO_CRS, SENSOR, CloudLayer, VectorLayer, frame_of_crs, read_cloud_sample, read_geojson
+
+
+def test_cloud_sample_is_capped_and_keeps_crs_and_class_names(run_folder):
+    layer = read_cloud_sample(run_folder / "scan.laz", max_points=1000, seed=3)
+    assert layer.n_points == 6000 and len(layer.xyz) == 1000
+    assert layer.frame.key == "EPSG:28992"
+    assert layer.class_names == {6: "building", 11: "road surface"}
+    # a uniform draw: both classes (half the points each) near half the sample
+    assert 400 < (layer.classification == 6).sum() < 600
+    again = read_cloud_sample(run_folder / "scan.laz", max_points=1000, seed=3)
+    assert np.array_equal(again.xyz, layer.xyz)
+
+
+def _write(path: Path, doc: dict) -> Path:
+    path.write_text(json.dumps(doc), encoding="utf-8")
+    return path
+
+
+def test_geojson_frames(tmp_path):
+    pts = [{"type": "Feature", "geometry": {"type": "Point", "coordinates": [1.0, 2.0]}, "properties": {"class": "pole"}}]
+    named = _write(tmp_path / "a.geojson", {"type": "FeatureCollection", "features": pts,
+                                             "crs": {"type": "name", "properties": {"name": "urn:ogc:def:crs:EPSG::28992"}}})
+    sensor = _write(tmp_path / "b.geojson", {"type": "FeatureCollection",
+                                              "features": [{**pts[0], "properties": {"frame": "sensor"}}]})
+    bare = _write(tmp_path / "c.geojson", {"type": "FeatureCollection", "features": pts})
+    assert read_geojson(named).frame.key == "EPSG:28992"
+    assert read_geojson(sensor).frame.label == SENSOR
+    layer = read_geojson(bare)
+    assert layer.frame.label == NO_CRS and layer.labels == ["class pole"] and layer.points.tolist() == [[1.0, 2.0]]
+
+
+def _cloud(path, xy, crs=None) -> CloudLayer:
+    xyz = np.c_[np.asarray(xy, float), np.zeros(len(xy))]
+    return CloudLayer(Path(path), frame_of_crs(crs), len(xyz), xyz)
+
+
+def _vector(path, xy, crs=None) -> VectorLayer:
+    return VectorLayer(Path(path), frame_of_crs(crs), [np.asarray(xy, float)], np.zeros((0, 2)), [], 1)
+
+
+def test_products_without_crs_share_a_map_only_within_their_folder(tmp_path):
+    from pyproj import CRS
+
+    a = _cloud(tmp_path / "ground.laz", [[0, 0], [50, 50]])
+    b = _vector(tmp_path / "objects.geojson", [[10, 10], [20, 20]])
+    c = _cloud(tmp_path / "phone" / "phone.laz", [[0, 0], [10, 5]])  # overlaps a, but another frame
+    groups = group_layers([a, c], [b], tmp_path)
+    assert [[x.path.name for x in (*g.clouds, *g.vectors)] for g in groups] == [["ground.laz", "objects.geojson"],
+                                                                                 ["phone.laz"]]
+    assert all("no CRS" in g.notes[0] for g in groups)
+    rd = CRS.from_epsg(28992)
+    near = _cloud(tmp_path / "ride.laz", [[121_000, 487_000], [121_100, 487_100]], rd)
+    far = _vector(tmp_path / "objs.geojson", [[122_400, 486_100], [122_450, 486_150]], rd)
+    groups = group_layers([near], [far], tmp_path)  # boxes 1,300 m apart in x, 850 m in y
+    assert len(groups) == 2 and "lies 1,553 m from ride.laz" in groups[1].notes[0]
+
+
+def test_map_axes_span_the_cloud_not_only_the_vectors(tmp_path):
+    a = _cloud(tmp_path / "scan.laz", [[0, 0], [200, 100]])
+    b = _vector(tmp_path / "curb.geojson", [[10, 10], [20, 10]])
+    (group,) = group_layers([a], [b], tmp_path)
+    layout = map_2d(group, tmp_path)["layout"]
+    lo, hi = layout["xaxis"]["range"]
+    assert lo < 0 and hi > 200
+    assert layout["images"] and layout["images"][0]["sizex"] >= 200
