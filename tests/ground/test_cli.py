@@ -53,15 +53,45 @@ def test_ground_parameters_from_the_command_line(scene_files, tmp_path):
 @pytest.mark.parametrize("extra, message", [
     (["--csf-rigidness", "4"], "rigidness"),
     (["--csf-cloth-resolution", "-1"], "--csf-cloth-resolution -1.0 is out of range"),
-    (["--smrf-window", "5"], "--method smrf"),
-    (["--dtm", "x.tif"], ".asc"),
+    (["--method", "csf", "--smrf-window", "5"], "--method smrf"),
+    (["--smrf-window", "5", "--csf-rigidness", "2"], "several methods"),
+    (["--dtm", "x.png"], ".tif (GeoTIFF)"),
 ])
 def test_bad_options_give_one_line_errors(scene_files, tmp_path, extra, message, capsys):
     src, _, _ = scene_files
-    extra = [str(tmp_path / e) if e.endswith(".tif") else e for e in extra]
+    extra = [str(tmp_path / e) if e.endswith(".png") else e for e in extra]
     assert main(["ground", str(src), str(tmp_path / "o.laz"), *extra]) == 2
     err = capsys.readouterr().err.strip()
     assert message in err and len(err.splitlines()) == 1
+
+
+def test_dtm_is_a_cloud_optimized_geotiff(scene_files, tmp_path):
+    import rasterio
+
+    src, _, _ = scene_files
+    tif, npz = tmp_path / "dtm.tif", tmp_path / "dtm.npz"
+    assert main(["ground", str(src), str(tmp_path / "o.laz"), "--method", "smrf", "--dtm", str(tif)]) == 0
+    assert main(["ground", str(src), str(tmp_path / "o2.laz"), "--method", "smrf", "--dtm", str(npz)]) == 0
+    grid = DTMGrid.read(npz)  # the same surface, node-registered, row 0 south
+    ny, nx = grid.shape
+    with rasterio.open(tif) as ds:
+        assert ds.crs.to_epsg() == 28992
+        assert ds.nodata == -9999.0 and ds.dtypes[0] == "float32"
+        assert ds.block_shapes[0] == (256, 256) or (ds.width < 256 and ds.height < 256)
+        assert ds.tags(ns="IMAGE_STRUCTURE").get("LAYOUT") == "COG" or ds.profile.get("tiled")
+        r = grid.resolution
+        # pixel centres on the grid's nodes: the top-left pixel's centre is the north-west node
+        assert ds.transform.a == r and ds.transform.e == -r
+        assert ds.transform.c == pytest.approx(grid.origin[0] - r / 2)
+        assert ds.transform.f == pytest.approx(grid.origin[1] + (ny - 1) * r + r / 2)
+        band = ds.read(1)
+        for j, i in ((0, 0), (ny // 2, nx // 3), (ny - 1, nx - 1)):
+            x, y = grid.origin[0] + i * r, grid.origin[1] + j * r
+            row, col = ds.index(x, y)
+            assert band[row, col] == pytest.approx(grid.heights[j, i], abs=1e-4)
+    back = DTMGrid.read(tif)
+    assert back.origin == pytest.approx(grid.origin) and np.allclose(back.heights, grid.heights, atol=1e-4)
+    assert back.crs.to_epsg() == 28992
 
 
 def test_frame_with_no_ground_is_an_error(tmp_path, capsys):

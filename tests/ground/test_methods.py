@@ -120,10 +120,10 @@ def test_dtm_round_trip(tmp_path):
 
     xyz, _ = plane_with_boxes(slope=0.1, boxes=())
     surface = classify_ground(Cloud(xyz, crs="EPSG:28992"), "csf").surface
-    for name in ("dtm.asc", "dtm.npz"):
+    for name in ("dtm.asc", "dtm.npz", "dtm.tif"):
         back = DTMGrid.read(surface.write(tmp_path / name))
         assert back.origin == pytest.approx(surface.origin) and back.resolution == surface.resolution
         assert np.allclose(back.heights, surface.heights, atol=1e-3)
         assert back.crs is not None and back.crs.to_epsg() == 28992
-    with pytest.raises(ParameterError, match="asc"):
-        surface.write(tmp_path / "dtm.tif")
+    with pytest.raises(ParameterError, match=r"\.tif \(GeoTIFF\), \.asc"):
+        surface.write(tmp_path / "dtm.png")

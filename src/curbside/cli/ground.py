@@ -57,7 +57,7 @@ def method_params(args, method: str | None = None, why: str = ""):
     from .. import params
     from ..errors import ParameterError
 
-    method = method or args.method
+    method = method or (args.method if args.method != "auto" else implied_method(args))
     chosen = None
     for name, cls in _param_classes().items():
         if name == method:
@@ -81,21 +81,49 @@ def method_params(args, method: str | None = None, why: str = ""):
     return chosen
 
 
+def implied_method(args) -> str | None:
+    """Under --method auto, the method the options name: the only one whose options were given, or
+    the only one a --preset covers; None where the data must decide."""
+    from ..errors import ParameterError
+
+    given = [name for name, cls in _param_classes().items()
+             if any(hasattr(args, f"{name}_{f.name}") for f in dataclasses.fields(cls))]
+    if len(given) > 1:
+        raise ParameterError(f"options of several methods given ({', '.join(given)}); give --method and its options only")
+    preset = getattr(args, "preset", None)
+    if preset:
+        from ..ground import PRESETS
+
+        covered = list(PRESETS[preset])
+        if given and given[0] not in covered:
+            raise ParameterError(f"preset {preset!r} has no parameters for --method {given[0]}; it covers {', '.join(covered)}")
+        if len(covered) == 1:
+            return covered[0]
+    return given[0] if given else None
+
+
 def pick(args, cloud):
     """(method, params, why): the explicit --method with its options, or what auto picks for the data."""
     if args.method != "auto":
         return args.method, method_params(args), f"--method {args.method}"
+    implied = implied_method(args)
+    if implied:
+        return implied, method_params(args, implied), f"--method auto: {implied}, the method the options given name"
     from ..datakind import resolve
     from ..ground import choose_method
 
     kind = resolve(cloud, args.data_kind)
-    method, auto_params, why = choose_method(kind)
-    given = method_params(args, method, why)
-    # the auto settings, overridden by any option of the picked method given on the command line
-    names = [f.name for f in dataclasses.fields(type(given)) if hasattr(args, f"{method}_{f.name}")]
-    if not getattr(args, "preset", None):
-        given = dataclasses.replace(auto_params, **{n: getattr(given, n) for n in names})
-    return method, given, f"{why} ({kind.summary()})"
+    method, params, why = choose_method(kind)
+    preset = getattr(args, "preset", None)
+    if preset:  # the preset's settings for the method the data asks for
+        from ..errors import ParameterError
+        from ..ground import PRESETS
+
+        if method not in PRESETS[preset]:
+            raise ParameterError(f"--method auto picked {method} ({why}), which preset {preset!r} does not cover; "
+                                 "give --method")
+        params = method_params(args, method, why)
+    return method, params, f"{why} ({kind.summary()})"
 
 
 def run(args) -> int:
@@ -110,8 +138,7 @@ def run(args) -> int:
     from .args import emit_summary
 
     apply_max_memory(args)
-    if args.method != "auto":
-        method_params(args)  # a bad option is reported before the input is read
+    method_params(args) if args.method != "auto" else implied_method(args)  # bad options before the input is read
     if args.dtm and Path(args.dtm).suffix.lower() not in DTM_SUFFIXES:
         raise ParameterError(f"--dtm {args.dtm}: name the DTM .tif (GeoTIFF), .asc (ESRI ASCII grid) or .npz")
     src, dst = Path(args.input), Path(args.output)
