@@ -74,3 +74,21 @@ def test_map_axes_span_the_cloud_not_only_the_vectors(tmp_path):
     lo, hi = layout["xaxis"]["range"]
     assert lo < 0 and hi > 200
     assert layout["images"] and layout["images"][0]["sizex"] >= 200
+
+
+def test_track_csv_becomes_one_line_per_track_in_the_folders_crs(tmp_path):
+    from curbside.report.layers import read_csv_layer
+
+    (tmp_path / "meta.json").write_text(json.dumps({"crs": "EPSG:28992"}), encoding="utf-8")
+    csv_path = tmp_path / "tracks.csv"
+    csv_path.write_text("frame,track_id,x,y\n1,7,10,0\n0,7,0,0\n2,7,20,0\n0,9,5,5\n", encoding="utf-8")
+    layer = read_csv_layer(csv_path)
+    assert layer.frame.key == "EPSG:28992" and layer.n_features == 2
+    assert layer.lines[0][:, 0].tolist() == [0.0, 10.0, 20.0]  # in frame order
+    assert layer.labels == ["track 7", "track 9"]
+    # a folder that says its coordinates are a local frame gives its CSVs no CRS
+    (tmp_path / "meta.json").write_text(json.dumps({"crs": "EPSG:28992", "local_frame": "walker"}), encoding="utf-8")
+    assert not read_csv_layer(csv_path).frame.has_crs
+    inventory = tmp_path / "objects.csv"
+    inventory.write_text("id,class,cx,cy\n1,pole,3,4\n", encoding="utf-8")
+    assert read_csv_layer(inventory) is None

@@ -48,8 +48,10 @@ def test_3d_view_has_one_toggleable_trace_per_class(page):
 def test_layers_in_different_frames_get_different_maps(page):
     spec = _spec(page[1])
     frames = [m["frame"] for m in spec["maps"]]
-    assert frames == ["Amersfoort / RD New (EPSG:28992)", "sensor frame, no CRS"]
-    world, sensor = spec["maps"]
+    assert frames == ["Amersfoort / RD New (EPSG:28992)", "sensor frame, no CRS",
+                      "no CRS stated (coordinates as written in the file)"]
+    world, sensor, bare = spec["maps"]
+    assert [t["name"] for t in bare["data"]] == ["tracks.csv (1)", "tracks.csv: labels"]
     names = " ".join(t["name"] for t in world["data"])
     assert "curbs.geojson (1)" in names and "objects.geojson" not in names
     assert any("objects.geojson" in t["name"] for t in sensor["data"])

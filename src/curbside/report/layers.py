@@ -262,3 +262,61 @@ def read_vectors(path) -> list[VectorLayer]:
     if path.suffix.lower() == ".gpkg":
         return read_geopackage(path)
     return [read_geojson(path)]
+
+
+# -- tracks and trajectories in CSV -----------------------------------------------------------------------
+
+_XY_COLUMNS = (("national_x", "national_y"), ("x", "y"), ("cx", "cy"))
+
+
+def _sibling_crs(folder: Path, national: bool):
+    """The CRS a simulator or sensor folder states in its meta.json / scene.json, for CSVs beside it.
+
+    A folder whose JSON says its coordinates are a local frame (a phone walk) gives none, unless
+    the CSV has national columns."""
+    from ..crs import parse_crs
+
+    for name in ("meta.json", "scene.json"):
+        try:
+            doc = json.loads((folder / name).read_text(encoding="utf-8"))
+        except (OSError, ValueError):
+            continue
+        if not isinstance(doc, dict) or not doc.get("crs"):
+            continue
+        if doc.get("local_frame") and not national:
+            return None
+        try:
+            return parse_crs(doc["crs"])
+        except Exception:  # an unreadable crs: no CRS rather than a guess
+            return None
+    return None
+
+
+def read_csv_layer(path) -> VectorLayer | None:
+    """Tracks (``track_id`` + x, y: one line per track, in frame order) or a trajectory
+    (``poses.csv`` / ``trajectory.csv``: one line) from a CSV; None when it holds neither."""
+    import csv
+
+    path = Path(path)
+    with open(path, newline="", encoding="utf-8") as fh:
+        reader = csv.DictReader(fh)
+        columns = reader.fieldnames or []
+        xy_cols = next(((a, b) for a, b in _XY_COLUMNS if a in columns and b in columns), None)
+        id_col = "track_id" if "track_id" in columns else None  # not "id": object inventories have one
+        is_path = path.name in ("poses.csv", "trajectory.csv")
+        if xy_cols is None or (id_col is None and not is_path):
+            return None
+        rows = [(r.get(id_col, "path") if id_col and not is_path else "path", float(r.get("frame") or k),
+                 float(r[xy_cols[0]]), float(r[xy_cols[1]])) for k, r in enumerate(reader)]
+    by_track: dict[str, list] = {}
+    for track, frame, x, y in rows:
+        by_track.setdefault(track, []).append((frame, x, y))
+    lines, points, labels = [], [], []
+    for track, pts in by_track.items():
+        arr = np.array(sorted(pts))[:, 1:]
+        if len(arr) > 1:
+            lines.append(arr)
+        points.append(arr[-1])
+        labels.append(f"track {track}" if track != "path" else path.stem)
+    crs = _sibling_crs(path.parent, national=xy_cols[0] == "national_x")
+    return VectorLayer(path, frame_of_crs(crs), lines, np.asarray(points, float).reshape(-1, 2), labels, len(by_track))

@@ -23,7 +23,7 @@ from .. import params
 from ..io.registry import atomic_output
 from .discover import Products, find_products, read_json
 from .figures import cloud_3d, group_layers, map_2d
-from .layers import read_cloud_sample, read_vectors
+from .layers import read_cloud_sample, read_csv_layer, read_vectors
 
 log = logging.getLogger(__name__)
 
@@ -152,6 +152,14 @@ def _read_all_vectors(products: Products):
             errors.append(f"{_rel(p, products.root)}: not drawn ({exc.name or exc} is not installed)")
         except Exception as exc:  # as above: named on the page, not fatal
             errors.append(f"{_rel(p, products.root)}: not drawn ({type(exc).__name__}: {exc})")
+    for p in [*products.tables, *products.poses]:
+        try:
+            layer = read_csv_layer(p)
+        except (OSError, ValueError, UnicodeDecodeError) as exc:
+            errors.append(f"{_rel(p, products.root)}: tracks not drawn ({type(exc).__name__}: {exc})")
+            continue
+        if layer is not None:
+            layers.append(layer)
     return layers, errors
 
 
