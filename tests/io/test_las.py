@@ -40,6 +40,7 @@ def test_classification_lookup_vlr_names_curbside_codes(tmp_path):
     with laspy.open(path) as r:
         vlr = next(v for v in r.header.vlrs if v.user_id == "LASF_Spec" and v.record_id == 0)
     assert vlr[64] == "sidewalk" and vlr[65] == "curb" and vlr[66] == "road marking" and vlr[71] == "cone"
+    assert min(vlr.lookups) >= 64  # 0-63 are ASPRS's: curbside's "bush" would contradict "medium vegetation"
 
 
 def test_scale_offset_preserved_from_source(tmp_path):

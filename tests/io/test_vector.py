@@ -93,3 +93,22 @@ def test_bad_extension_and_bad_feature(tmp_path):
         write_vector([_curb()], tmp_path / "c.shp", crs="EPSG:28992")
     with pytest.raises(FormatError, match="Feature"):
         write_vector([[1, 2]], tmp_path / "c.gpkg", crs="EPSG:28992")
+
+
+def test_objects_on_a_kitti_scan_writes_a_sensor_frame_geopackage(tmp_path, caplog):
+    """The issue's command: `curbside objects .../velodyne/000000.bin OUT` (a scan with no CRS)."""
+    from curbside.cli.main import main
+    from tests.conftest import shared_file
+
+    scan = shared_file("semantickitti/sequences/00/velodyne/000000.bin")
+    with caplog.at_level(logging.WARNING):
+        assert main(["objects", str(scan), str(tmp_path)]) == 0
+    assert "sensor-frame metres" in caplog.text and "--crs" in caplog.text
+    gpd = pytest.importorskip("geopandas")
+    df = gpd.read_file(tmp_path / "000000_objects.gpkg")
+    rows = (tmp_path / "000000_objects.csv").read_text().strip().splitlines()
+    assert df.crs is None and len(df) == len(rows) - 1 > 0 and set(df["frame"]) == {"sensor"}
+    centre = np.array(df.geometry[0].exterior.coords)[:4].mean(axis=0)
+    first = rows[1].split(",")
+    assert np.allclose(centre, [float(first[4]), float(first[5])], atol=0.01)  # footprint around the box centre
+    assert not (tmp_path / "000000_objects.geojson").exists()

@@ -229,25 +229,40 @@ def _to_wgs84(features: list[dict], crs, name: str) -> list[dict]:
 
         # 2D on purpose (the heights are not written), so no vertical-datum check applies
         transformer = Transformer.from_crs(crs, _WGS84, always_xy=True)
-    return [{"geometry": _reproject_geometry(f["geometry"], transformer, keep_z, name), "properties": f["properties"]}
-            for f in features]
+    positions = [p for f in features if f["geometry"] for p in _flatten(f["geometry"])]
+    if not positions:
+        return features
+    xyz = np.array([(p[0], p[1], p[2] if len(p) > 2 else 0.0) for p in positions], dtype=np.float64)
+    lon, lat, h = transformer.transform(xyz[:, 0], xyz[:, 1], xyz[:, 2])  # one call for every vertex
+    bad = ~(np.isfinite(lon) & np.isfinite(lat))
+    if bad.any():
+        x, y = xyz[np.argmax(bad), :2]
+        raise CRSError(f"{name}: {int(bad.sum())} positions (the first at {x:.3f}, {y:.3f}) lie outside the area "
+                       f"of {crs.name}; check the input's CRS")
+    moved = iter(zip(lon.tolist(), lat.tolist(), np.asarray(h).tolist()))
+    return [{"geometry": _rebuild(f["geometry"], moved, keep_z), "properties": f["properties"]} for f in features]
 
 
 def _first_position(features):
     for f in features:
-        coords = np.asarray(_flatten(f["geometry"]), dtype=np.float64) if f["geometry"] else np.zeros((0, 3))
-        if len(coords) and coords.shape[1] == 3:
+        coords = _flatten(f["geometry"]) if f["geometry"] else []
+        if coords and len(coords[0]) == 3:
             return coords[0]
     return None
 
 
+def _is_position(c) -> bool:
+    return bool(c) and isinstance(c[0], (int, float, np.number))
+
+
 def _flatten(geometry) -> list:
+    """Every position of a GeoJSON geometry, in document order."""
     if geometry["type"] == "GeometryCollection":
         return [p for g in geometry["geometries"] for p in _flatten(g)]
     out: list = []
 
     def walk(c):
-        if c and isinstance(c[0], (int, float, np.number)):
+        if _is_position(c):
             out.append(list(c))
         else:
             for sub in c:
@@ -257,19 +272,16 @@ def _flatten(geometry) -> list:
     return out
 
 
-def _reproject_geometry(geometry, transformer, keep_z: bool, name: str):
+def _rebuild(geometry, moved, keep_z: bool):
+    """``geometry`` with its positions taken in document order from ``moved`` (lon, lat, h)."""
     if geometry is None:
         return None
     if geometry["type"] == "GeometryCollection":
-        return {"type": "GeometryCollection",
-                "geometries": [_reproject_geometry(g, transformer, keep_z, name) for g in geometry["geometries"]]}
+        return {"type": "GeometryCollection", "geometries": [_rebuild(g, moved, keep_z) for g in geometry["geometries"]]}
 
     def walk(c):
-        if c and isinstance(c[0], (int, float, np.number)):
-            z = float(c[2]) if len(c) > 2 else 0.0
-            lon, lat, h = transformer.transform(float(c[0]), float(c[1]), z)
-            if not (np.isfinite(lon) and np.isfinite(lat)):
-                raise CRSError(f"{name}: a position ({c[0]}, {c[1]}) lies outside the area of its CRS; check --crs")
+        if _is_position(c):
+            lon, lat, h = next(moved)
             return [lon, lat, h] if keep_z and len(c) > 2 else [lon, lat]
         return [walk(sub) for sub in c]
 
