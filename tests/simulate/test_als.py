@@ -119,8 +119,14 @@ def test_same_seed_same_survey_other_seed_other_survey(scene, survey):
 
 
 def test_written_files_are_byte_identical_for_the_same_seed(scene, survey, tmp_path):
-    survey.write(tmp_path / "a")
-    simulate_als(scene, seed=11).write(tmp_path / "b")
+    from curbside import provenance
+
+    provenance.begin(["simulate", "als", "--seed", "11"])  # one run's record: its creation time is in the bytes
+    try:
+        survey.write(tmp_path / "a")  # written from the cloud in memory
+        simulate_als(scene, seed=11).write(tmp_path / "b")  # flown while it is written
+    finally:
+        provenance.end()
     for name in ("als.laz", "flight_lines.csv", "meta.json"):
         assert (tmp_path / "a" / name).read_bytes() == (tmp_path / "b" / name).read_bytes()
 

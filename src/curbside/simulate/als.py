@@ -83,16 +83,54 @@ class ALSParams:
         return float(np.sqrt(self.pulse_rate * self.speed / (4.0 * 2.0 * self.half_swath)))
 
 
-@dataclass
 class ALSSurvey:
-    """Result of :func:`simulate_als`: the point cloud (EPSG:7415), flight lines and metadata."""
+    """Result of :func:`simulate_als`: the point cloud (EPSG:7415), flight lines and metadata.
 
-    cloud: Cloud
-    flight_lines: list[dict]
-    params: ALSParams
-    seed: int
-    area: dict
-    scene_json: dict | None = None
+    The survey is flown lazily: :meth:`write` streams it to ``als.laz`` segment by segment (memory
+    bounded by :data:`SEGMENT_PULSES`, whatever the area), while :attr:`cloud` flies it into memory
+    (refused past the memory limit, with the estimate).  Both give the same points for a seed.
+    """
+
+    def __init__(self, plan: "_SurveyPlan", params: ALSParams, seed: int, area: dict, scene_json: dict | None = None):
+        self.plan, self.params, self.seed, self.area, self.scene_json = plan, params, seed, area, scene_json
+        self._cloud: Cloud | None = None
+        self._lines: list[dict] | None = None
+        self._stats: dict | None = None
+        self._segments: list[int] = []  # points of each flown segment, so a write of the cloud streams the same
+
+    # -- the points ---------------------------------------------------------------------------
+    @property
+    def cloud(self) -> Cloud:
+        """The whole survey in memory (flown on first use)."""
+        if self._cloud is None:
+            _check_survey_size(self.params, *self.plan.extent, len(self.plan.offsets), whole=True)
+            parts, lines = [], []
+            for segment, line in _fly(self.plan, self.params, self.seed):
+                if segment is not None and len(segment):
+                    parts.append(segment)
+                if line is not None:
+                    lines.append(line)
+            self._segments = [len(c) for c in parts]
+            cloud = Cloud.concat(parts)
+            cloud.crs = _as_crs(pc.NATIONAL_CRS)
+            cloud.meta = _cloud_meta(self.params, self.plan, self.seed)
+            self._cloud, self._lines = cloud, lines
+        return self._cloud
+
+    @property
+    def flight_lines(self) -> list[dict]:
+        if self._lines is None:
+            self.cloud  # noqa: B018 - flying the survey fills the lines
+        return self._lines
+
+    def _inner(self):
+        a = self.area
+        return (a["along"][0], a["across"][0], a["along"][1], a["across"][1])
+
+    def _axis_frame(self, xy: np.ndarray) -> np.ndarray:
+        a = self.area
+        rel = xy - np.asarray(a["axis_centre"])
+        return np.column_stack([rel @ np.asarray(a["axis_u"]), rel @ np.asarray(a["axis_v"])])
 
     def open_ground_density(self, cell: float = 2.0) -> float:
         """Median points/m2 over survey cells of pure open ground (the AHN density figure).
@@ -100,29 +138,35 @@ class ALSSurvey:
         Cells are laid out along the street axis and kept only when they lie inside the survey
         area, so partly covered border cells do not pull the figure down.
         """
-        a = self.area
-        rel = self.cloud.xyz[:, :2] - np.asarray(a["axis_centre"])
-        ab = np.column_stack([rel @ np.asarray(a["axis_u"]), rel @ np.asarray(a["axis_v"]), self.cloud.xyz[:, 2]])
-        inner = (a["along"][0], a["across"][0], a["along"][1], a["across"][1])
-        return pc.open_ground_density(ab, self.cloud["truth_class"], cell, inner)
+        if self._cloud is None and self._stats is not None and cell == self._stats["density_cell"]:
+            return self._stats["density"]
+        acc = pc.GroundDensity(self._inner(), cell)
+        acc.add(self._axis_frame(self.cloud.xyz[:, :2]), self.cloud["truth_class"])
+        return acc.density()
+
+    def _counts(self) -> tuple[int, int]:
+        if self._cloud is None and self._stats is not None:
+            return self._stats["points"], self._stats["later_returns"]
+        return len(self.cloud), int((self.cloud["return_number"] > 1).sum())
 
     def summary(self) -> list[str]:
-        c = self.cloud
-        n_last = int((c["return_number"] > 1).sum())
+        n, n_last = self._counts()
         return [
-            f"ALS: {len(c):,} points in {len(self.flight_lines)} flight lines at {self.params.altitude:.0f} m, "
+            f"ALS: {n:,} points in {len(self.flight_lines)} flight lines at {self.params.altitude:.0f} m, "
             f"{self.params.scan_angle_deg:.0f} deg half-angle, {self.params.strip_overlap:.0%} overlap",
             f"density on open ground {self.open_ground_density():.1f} points/m2 (target {self.params.points_per_m2:g}); "
             f"{n_last:,} later returns below vegetation",
             f"acquired {self.params.acquisition_date}, CRS EPSG:7415 (RD New + NAP), classes '{self.params.class_scheme}'",
         ]
 
+    # -- files --------------------------------------------------------------------------------
     def write(self, out_dir) -> list[Path]:
         out = Path(out_dir)
         out.mkdir(parents=True, exist_ok=True)
         date = pc.parse_date(self.params.acquisition_date)
-        self.cloud.meta.update(acquisition_date=date.isoformat(), gps_time_type="standard")
-        paths = [write(self.cloud, out / "als.laz")]
+        if self._cloud is not None:
+            self._cloud.meta.update(acquisition_date=date.isoformat(), gps_time_type="standard")
+        paths = [self._stream(out / "als.laz")]
         header = ["line", "point_source_id", "direction", "start_x", "start_y", "end_x", "end_y", "z", "altitude_agl",
                   "speed", "gps_time_start", "gps_time_end", "pulse_rate", "scan_frequency", "points"]
         paths.append(pc.write_csv(out / "flight_lines.csv", header, ([fl[k] for k in header] for fl in self.flight_lines)))
@@ -132,13 +176,61 @@ class ALSSurvey:
         paths.append(pc.write_text(out / "README.md", pc.readme("Simulated airborne laser scan (AHN-like)", self.seed, self.summary(), README_TEXT)))
         return paths
 
+    def _flown(self):
+        """(segment, finished line) as :func:`_fly` yields them: from the cloud when it is in memory."""
+        if self._cloud is None:
+            yield from _fly(self.plan, self.params, self.seed)
+            return
+        start = 0
+        for size in self._segments:
+            yield self._cloud.subset(slice(start, start + size)), None
+            start += size
+        for line in self._lines:
+            yield None, line
+
+    def _stream(self, path: Path) -> Path:
+        """Write the survey segment by segment into ``path`` (atomic), gathering the summary's figures;
+        a survey not in memory is flown as it is written."""
+        from ..io.las import LasStreamWriter
+        from ..io.registry import atomic_output
+
+        _check_survey_size(self.params, *self.plan.extent, len(self.plan.offsets), whole=False)
+        in_memory = self._cloud is not None
+        density = pc.GroundDensity(self._inner(), 2.0)
+        lines, n, n_last, writer = [], 0, 0, None
+        meta = {**_cloud_meta(self.params, self.plan, self.seed), "gps_time_type": "standard",
+                "acquisition_date": pc.parse_date(self.params.acquisition_date).isoformat()}
+        with atomic_output(path) as tmp:
+            try:
+                for segment, line in self._flown():
+                    if line is not None:
+                        lines.append(line)
+                    if segment is None or not len(segment):
+                        continue
+                    segment = Cloud(segment.xyz, segment.columns, _as_crs(pc.NATIONAL_CRS), meta)
+                    if writer is None:
+                        writer = LasStreamWriter(tmp, segment, offsets=self.plan.las_offsets)
+                    writer.write(segment)
+                    n += len(segment)
+                    n_last += int((segment["return_number"] > 1).sum())
+                    density.add(self._axis_frame(segment.xyz[:, :2]), segment["truth_class"])
+            finally:
+                if writer is not None:
+                    writer.close()
+            if writer is None:
+                raise DataError("the ALS survey hit nothing: no point to write")
+        self._lines = self._lines if in_memory else lines
+        self._stats = {"points": n, "later_returns": n_last, "density": density.density(), "density_cell": 2.0}
+        return path
+
     def meta(self) -> dict:
+        n, _ = self._counts()
         return {
             "platform": "als", "seed": self.seed, "crs": pc.NATIONAL_CRS, "acquisition_date": self.params.acquisition_date,
             "gps_time": "adjusted standard GPS time (GPS seconds - 1e9)", "params": asdict(self.params),
             "pulse_rate_hz": self.params.pulse_rate, "scan_frequency_hz": self.params.scan_frequency,
-            "points": len(self.cloud), "open_ground_density": self.open_ground_density(), "area": self.area,
-            "origin": self.cloud.meta.get("origin"), "flight_lines": len(self.flight_lines),
+            "points": n, "open_ground_density": self.open_ground_density(), "area": self.area,
+            "origin": self.plan.origin.tolist(), "flight_lines": len(self.flight_lines),
             "class_scheme": self.params.class_scheme,
         }
 
@@ -148,8 +240,12 @@ class ALSSurvey:
 # at 90 M points (175 bytes a point) before it was done; the estimate below undercounts a curving
 # street's points by up to 2x, hence the margin.
 BYTES_PER_POINT = 300
-BYTES_PER_PULSE = 150  # one flight line's pulse arrays (times, mirror phase, angles, rays) at once
+BYTES_PER_PULSE = 150  # one segment's pulse arrays (times, mirror phase, angles, rays) at once
 RETURNS_PER_PULSE = 1.25  # last returns below vegetation (canopy_pass of the crowns' pulses)
+# Pulses flown at once: a written survey holds one segment's pulses and points, whatever its area
+# (about 0.5 GB); a line of the default 800 m street is one segment, so short surveys are flown
+# exactly as before streaming.
+SEGMENT_PULSES = 2_000_000
 
 
 def estimated_points(p: ALSParams, along: float, across: float) -> float:
@@ -158,21 +254,47 @@ def estimated_points(p: ALSParams, along: float, across: float) -> float:
     return (along + 4.0) * (across + 4.0) * p.points_per_m2 * RETURNS_PER_PULSE
 
 
-def _check_survey_size(p: ALSParams, along: float, across: float, n_lines: int) -> None:
-    """Refuse a survey that would not fit in memory before a pulse is cast, with its size."""
+def _check_survey_size(p: ALSParams, along: float, across: float, n_lines: int, whole: bool = True) -> None:
+    """Refuse a survey that would not fit in memory before a pulse is cast, with its size: the
+    whole survey for :attr:`ALSSurvey.cloud`, one segment when it is streamed to disk."""
     points = estimated_points(p, along, across)
     line_pulses = (along + 60.0) / p.speed * p.pulse_rate  # each line runs in and out 30 m
-    _params.check_memory(points * BYTES_PER_POINT + line_pulses * BYTES_PER_PULSE,
+    segment = min(line_pulses, SEGMENT_PULSES)
+    held = points if whole else min(points, segment * RETURNS_PER_PULSE)
+    _params.check_memory(held * BYTES_PER_POINT + segment * BYTES_PER_PULSE,
                          f"an ALS survey of {along:.0f} x {across:.0f} m at {p.points_per_m2:g} points/m2 "
-                         f"({points:.2e} points in {n_lines} flight lines)",
+                         f"({points:.2e} points in {n_lines} flight lines{'' if whole else ', streamed'})",
                          "survey a shorter street (--length) or simulate it as several seeds")
 
 
-def simulate_als(scene, seed: int, params: ALSParams | None = None, frames: int | None = None,
-                 length: float | None = None) -> ALSSurvey:
-    """Fly an ALS survey over ``scene``; ``length`` limits the surveyed street length (m, centred)."""
-    p = params or ALSParams()
-    rng = np.random.default_rng(seed)
+@dataclass(frozen=True)
+class _SurveyPlan:
+    """Where the survey flies: the area in the street's axis frame, the lines' offsets, the heights."""
+
+    scene: object
+    axis: object
+    origin: np.ndarray
+    along: tuple[float, float]
+    across: tuple[float, float]
+    offsets: tuple[float, ...]
+    z_ground: float
+    z_top: float
+
+    @property
+    def extent(self) -> tuple[float, float]:
+        return self.along[1] - self.along[0], self.across[1] - self.across[0]
+
+    @property
+    def las_offsets(self) -> list[float]:
+        """LAS offsets fixed by the area (not by the first segment written), so a streamed and an
+        in-memory write store the same integers."""
+        c = self.axis
+        corners = np.array([c.centre + a * c.u + b * c.v for a in self.along for b in self.across]) + self.origin[:2]
+        return [float(np.floor(corners[:, 0].min())), float(np.floor(corners[:, 1].min())),
+                float(np.floor(self.z_ground + self.origin[2]) - 100.0)]
+
+
+def _plan_survey(scene, rng, p: ALSParams, length: float | None) -> _SurveyPlan:
     axis = pc.road_axis(scene)
     origin = pc.scene_origin(scene)
     a_lo, a_hi = axis.along
@@ -182,7 +304,6 @@ def simulate_als(scene, seed: int, params: ALSParams | None = None, frames: int 
         mid = 0.5 * (a_lo + a_hi)
         a_lo, a_hi = max(a_lo, mid - length / 2), min(a_hi, mid + length / 2)
     b_lo, b_hi = axis.across[0] - p.margin, axis.across[1] + p.margin
-
     # flight height from the ground under the area; rays start just above the tallest object
     grid_a, grid_b = np.meshgrid(np.linspace(a_lo, a_hi, 21), np.linspace(b_lo, b_hi, 11))
     gxy = axis.centre + grid_a.ravel()[:, None] * axis.u + grid_b.ravel()[:, None] * axis.v
@@ -190,113 +311,177 @@ def simulate_als(scene, seed: int, params: ALSParams | None = None, frames: int 
     ground = ground[np.isfinite(ground)]
     if ground.size == 0:
         raise DataError("scene has no ground under the survey area; cannot fly an ALS survey over it")
-    z_ground, z_top = float(np.median(ground)), float(ground.max()) + 100.0
-    z_air = z_ground + p.altitude
-
     W, S = p.half_swath, p.line_spacing
     phase = rng.uniform(0.0, S) if S > 0 else 0.0
     ks = np.arange(int(np.floor((b_lo - W - phase) / S)) - 1, int(np.ceil((b_hi + W - phase) / S)) + 2) if S > 0 else np.array([0])
     offsets = [phase + k * S for k in ks if (phase + k * S) - W < b_hi and (phase + k * S) + W > b_lo]
     if S == 0:
         offsets = [0.5 * (b_lo + b_hi)] * max(1, int(round(1.0 / max(1e-9, 1 - p.strip_overlap))))
+    return _SurveyPlan(scene, axis, origin, (a_lo, a_hi), (b_lo, b_hi), tuple(offsets), float(np.median(ground)),
+                       float(ground.max()) + 100.0)
 
-    _check_survey_size(p, a_hi - a_lo, b_hi - b_lo, len(offsets))
-    start = _dt.datetime.combine(pc.parse_date(p.acquisition_date), _dt.time(10, 0), tzinfo=_dt.timezone.utc)
-    t_survey0 = pc.adjusted_standard_gps_time(start)
-    theta_max = np.radians(p.scan_angle_deg)
-    clouds, lines = [], []
-    for line, offset in enumerate(offsets):
-        forward = line % 2 == 0
-        run_in = 30.0
-        a0, a1 = (a_lo - run_in, a_hi + run_in) if forward else (a_hi + run_in, a_lo - run_in)
-        duration = abs(a1 - a0) / p.speed
-        n = int(duration * p.pulse_rate)
-        t = np.arange(n) / p.pulse_rate
-        mirror_phase = rng.uniform()
-        mirror = (p.scan_frequency * t + mirror_phase) % 1.0
-        tri = 4.0 * np.abs(mirror - 0.5) - 1.0
-        step = p.scan_frequency / p.pulse_rate  # mirror phase advance per pulse
-        rising = mirror > 0.5
-        edge = (np.abs(mirror - 0.5) < step) | (mirror < step) | (mirror > 1.0 - step)
-        roll = np.radians(p.roll_wobble_deg) * np.sin(2 * np.pi * t / 7.0 + rng.uniform(0, 2 * np.pi))
-        theta = theta_max * tri + roll  # positive towards +v (left of the +u direction)
-        along = a0 + (1 if forward else -1) * p.speed * t
-        across_nominal = offset + p.altitude * np.tan(theta)
-        keep = (along >= a_lo - 2) & (along <= a_hi + 2) & (across_nominal >= b_lo - 2) & (across_nominal <= b_hi + 2)
-        idx = np.flatnonzero(keep)
-        t, theta, along, rising, edge = t[idx], theta[idx], along[idx], rising[idx], edge[idx]
-        sensor = np.column_stack([axis.centre + along[:, None] * axis.u + offset * axis.v, np.full(idx.size, z_air)])
-        direction = np.column_stack([np.sin(theta)[:, None] * axis.v, -np.cos(theta)])
-        skip = (z_air - z_top) / np.cos(theta)  # nothing is above z_top: start the rays there
-        hits = pc.cast(scene, sensor + skip[:, None] * direction, direction,
-                       max_range=(z_top - z_ground + 200.0) / np.cos(theta_max + 0.1), time=line * p.line_gap_s)
-        ray = hits.ray
-        rng_dist = hits.distance + skip[ray]
-        returns = [(hits, rng_dist, np.ones(len(hits), np.uint8))]
-        # a pulse through a crown also returns from below it (beam footprint > leaf gaps)
-        veg = np.isin(hits.classification, _VEGETATION) & (rng.uniform(size=len(hits)) < p.canopy_pass)
-        number = np.ones(len(hits), np.uint8)
-        if veg.any():
-            below, below_range = _below_canopy(scene, hits.subset(veg), direction[ray[veg]], rng_dist[veg], z_ground, line * p.line_gap_s)
-            if len(below):
-                # ``below.ray`` indexes the vegetation subset: map back to pulses and first returns
-                first_idx = np.flatnonzero(veg)[below.ray]
-                number[first_idx] = 2
-                below.ray = ray[first_idx]
-                returns.append((below, below_range, np.full(len(below), 2, np.uint8)))
-        parts = []
-        strip_dz = rng.normal(0.0, p.strip_z_sigma)
-        for k, (h, dist, rn) in enumerate(returns):
-            r, first_return = h.ray, k == 0
-            noise = rng.normal(0.0, p.range_noise, len(h))
-            xyz = h.point + noise[:, None] * direction[r] + [0.0, 0.0, strip_dz]
-            # radar equation for an extended target: reflectance x cos(incidence) / range^2, normalised
-            # at the flying height; a last return shares the pulse energy with the crown in front of it
-            energy = h.reflectance * h.incidence_cos(direction[r]) * (1.0 if first_return else 0.5)
-            intensity = np.clip(energy * (p.altitude / dist) ** 2 * 65535 * rng.lognormal(0, 0.1, len(h)), 0, 65535)
-            cols = {
-                "intensity": intensity.astype(np.uint16),
-                "return_number": rn,
-                "number_of_returns": number if first_return else np.full(len(h), 2, np.uint8),
-                "classification": pc.national_class(h.classification, p.class_scheme),
-                "gps_time": t_survey0 + line * p.line_gap_s + t[r],
-                "point_source_id": np.full(len(h), line + 1, np.uint16),
-                # LAS scan angle: negative on the left of the flight direction
-                "scan_angle_rank": np.degrees(-theta[r] if forward else theta[r]),
-                "scan_direction_flag": rising[r].astype(np.uint8),
-                "edge_of_flight_line": edge[r].astype(np.uint8),
-                "truth_class": h.classification.astype(np.uint8),
-                "instance": h.instance.astype(np.int32),
-            }
-            if p.with_rgb:
-                cols["rgb"] = pc.rgb16(h.color)
-            parts.append((r, rn, Cloud(xyz + origin, cols)))
-        # one pulse's returns stay together, in pulse order
-        rays = np.concatenate([r for r, _, _ in parts])
-        rn_all = np.concatenate([rn for _, rn, _ in parts])
-        merged = Cloud.concat([c for _, _, c in parts])
-        order = np.lexsort((rn_all, rays))
-        strip = merged.subset(order)
-        clouds.append(strip)
-        s_xy = axis.centre + a0 * axis.u + offset * axis.v + origin[:2]
-        e_xy = axis.centre + a1 * axis.u + offset * axis.v + origin[:2]
-        lines.append({
-            "line": line, "point_source_id": line + 1, "direction": "+u" if forward else "-u",
-            "start_x": s_xy[0], "start_y": s_xy[1], "end_x": e_xy[0], "end_y": e_xy[1], "z": z_air + origin[2],
-            "altitude_agl": p.altitude, "speed": p.speed, "gps_time_start": t_survey0 + line * p.line_gap_s,
-            "gps_time_end": t_survey0 + line * p.line_gap_s + duration, "pulse_rate": p.pulse_rate,
-            "scan_frequency": p.scan_frequency, "points": len(strip),
-        })
-        logger.debug("ALS line %d: %d pulses cast, %d points", line, idx.size, len(strip))
-    cloud = Cloud.concat(clouds)
-    cloud.crs = _as_crs(pc.NATIONAL_CRS)
-    corners = np.array([axis.centre + a * axis.u + b * axis.v for a in (a_lo, a_hi) for b in (b_lo, b_hi)]) + origin[:2]
+
+def _cloud_meta(p: ALSParams, plan: _SurveyPlan, seed: int) -> dict:
+    return {"sensor": "als", "acquisition_date": p.acquisition_date, "origin": plan.origin.tolist(),
+            "platform": "airborne laser scanner", "seed": seed}
+
+
+def simulate_als(scene, seed: int, params: ALSParams | None = None, frames: int | None = None,
+                 length: float | None = None) -> ALSSurvey:
+    """Plan an ALS survey over ``scene``; ``length`` limits the surveyed street length (m, centred).
+
+    Nothing is flown yet: :meth:`ALSSurvey.write` streams the survey to disk in bounded memory and
+    :attr:`ALSSurvey.cloud` flies it into memory; a seed gives the same points either way.
+    """
+    p = params or ALSParams()
+    plan = _plan_survey(scene, np.random.default_rng(seed), p, length)
+    _check_survey_size(p, *plan.extent, len(plan.offsets), whole=False)
+    axis, origin = plan.axis, plan.origin
+    corners = np.array([axis.centre + a * axis.u + b * axis.v for a in plan.along for b in plan.across]) + origin[:2]
     area = {"xmin": float(corners[:, 0].min()), "ymin": float(corners[:, 1].min()), "xmax": float(corners[:, 0].max()),
             "ymax": float(corners[:, 1].max()), "axis_centre": (axis.centre + origin[:2]).tolist(),
-            "axis_u": axis.u.tolist(), "axis_v": axis.v.tolist(), "along": [a_lo, a_hi], "across": [b_lo, b_hi]}
-    cloud.meta = {"sensor": "als", "acquisition_date": p.acquisition_date, "origin": origin.tolist(),
-                  "platform": "airborne laser scanner", "seed": seed}
-    return ALSSurvey(cloud, lines, p, seed, area, pc.scene_json(scene))
+            "axis_u": axis.u.tolist(), "axis_v": axis.v.tolist(), "along": list(plan.along), "across": list(plan.across)}
+    return ALSSurvey(plan, p, seed, area, pc.scene_json(scene))
+
+
+def _fly(plan: _SurveyPlan, p: ALSParams, seed: int):
+    """Yield (segment Cloud or None, finished line's record or None), line by line, segment by segment.
+
+    The random stream is drawn in the order of the in-memory survey before streaming, so a line of
+    one segment gets the same points as it did then."""
+    rng = np.random.default_rng(seed)
+    if p.line_spacing > 0:
+        rng.uniform(0.0, p.line_spacing)  # the phase, drawn again as the plan drew it
+    start = _dt.datetime.combine(pc.parse_date(p.acquisition_date), _dt.time(10, 0), tzinfo=_dt.timezone.utc)
+    t_survey0 = pc.adjusted_standard_gps_time(start)
+    for line, offset in enumerate(plan.offsets):
+        yield from _fly_line(plan, p, rng, line, offset, t_survey0)
+
+
+def _fly_line(plan: _SurveyPlan, p: ALSParams, rng, line: int, offset: float, t_survey0: float):
+    axis, origin = plan.axis, plan.origin
+    a_lo, a_hi = plan.along
+    forward = line % 2 == 0
+    run_in = 30.0
+    a0, a1 = (a_lo - run_in, a_hi + run_in) if forward else (a_hi + run_in, a_lo - run_in)
+    duration = abs(a1 - a0) / p.speed
+    n = int(duration * p.pulse_rate)
+    mirror_phase = rng.uniform()
+    roll_phase = rng.uniform(0, 2 * np.pi)
+    strip_dz, points = None, 0
+    for s0 in range(0, max(n, 1), SEGMENT_PULSES):
+        pulses = _pulses(plan, p, line, offset, np.arange(s0, min(s0 + SEGMENT_PULSES, n)), mirror_phase, roll_phase, a0, forward)
+        if pulses is None:
+            continue
+        hits, returns = _cast_pulses(plan, p, rng, line, pulses)
+        if strip_dz is None:
+            strip_dz = rng.normal(0.0, p.strip_z_sigma)  # one systematic offset per strip
+        segment = _returns_cloud(p, rng, line, pulses, returns, strip_dz, forward, t_survey0, origin)
+        points += len(segment)
+        yield segment, None
+    if strip_dz is None:
+        rng.normal(0.0, p.strip_z_sigma)  # a line that saw nothing still draws its offset, as before
+    logger.debug("ALS line %d: %d pulses, %d points", line, n, points)
+    s_xy = axis.centre + a0 * axis.u + offset * axis.v + origin[:2]
+    e_xy = axis.centre + a1 * axis.u + offset * axis.v + origin[:2]
+    z_air = plan.z_ground + p.altitude
+    yield None, {
+        "line": line, "point_source_id": line + 1, "direction": "+u" if forward else "-u",
+        "start_x": s_xy[0], "start_y": s_xy[1], "end_x": e_xy[0], "end_y": e_xy[1], "z": z_air + origin[2],
+        "altitude_agl": p.altitude, "speed": p.speed, "gps_time_start": t_survey0 + line * p.line_gap_s,
+        "gps_time_end": t_survey0 + line * p.line_gap_s + duration, "pulse_rate": p.pulse_rate,
+        "scan_frequency": p.scan_frequency, "points": points,
+    }
+
+
+def _pulses(plan, p: ALSParams, line: int, offset: float, k: np.ndarray, mirror_phase: float, roll_phase: float,
+            a0: float, forward: bool) -> dict | None:
+    """The pulses ``k`` of one line that land in the survey area: time, angle, sensor, direction."""
+    a_lo, a_hi = plan.along
+    b_lo, b_hi = plan.across
+    t = k / p.pulse_rate
+    mirror = (p.scan_frequency * t + mirror_phase) % 1.0
+    tri = 4.0 * np.abs(mirror - 0.5) - 1.0
+    step = p.scan_frequency / p.pulse_rate  # mirror phase advance per pulse
+    rising = mirror > 0.5
+    edge = (np.abs(mirror - 0.5) < step) | (mirror < step) | (mirror > 1.0 - step)
+    roll = np.radians(p.roll_wobble_deg) * np.sin(2 * np.pi * t / 7.0 + roll_phase)
+    theta = np.radians(p.scan_angle_deg) * tri + roll  # positive towards +v (left of the +u direction)
+    along = a0 + (1 if forward else -1) * p.speed * t
+    across_nominal = offset + p.altitude * np.tan(theta)
+    keep = (along >= a_lo - 2) & (along <= a_hi + 2) & (across_nominal >= b_lo - 2) & (across_nominal <= b_hi + 2)
+    idx = np.flatnonzero(keep)
+    if idx.size == 0:
+        return None
+    t, theta, along, rising, edge = t[idx], theta[idx], along[idx], rising[idx], edge[idx]
+    z_air = plan.z_ground + p.altitude
+    axis = plan.axis
+    sensor = np.column_stack([axis.centre + along[:, None] * axis.u + offset * axis.v, np.full(idx.size, z_air)])
+    direction = np.column_stack([np.sin(theta)[:, None] * axis.v, -np.cos(theta)])
+    return {"t": t, "theta": theta, "rising": rising, "edge": edge, "sensor": sensor, "direction": direction}
+
+
+def _cast_pulses(plan, p: ALSParams, rng, line: int, pulses: dict):
+    """First returns of the pulses, plus last returns below the crowns they passed through."""
+    theta, direction = pulses["theta"], pulses["direction"]
+    z_air = plan.z_ground + p.altitude
+    skip = (z_air - plan.z_top) / np.cos(theta)  # nothing is above z_top: start the rays there
+    theta_max = np.radians(p.scan_angle_deg)
+    hits = pc.cast(plan.scene, pulses["sensor"] + skip[:, None] * direction, direction,
+                   max_range=(plan.z_top - plan.z_ground + 200.0) / np.cos(theta_max + 0.1), time=line * p.line_gap_s)
+    ray = hits.ray
+    rng_dist = hits.distance + skip[ray]
+    returns = [(hits, rng_dist, np.ones(len(hits), np.uint8))]
+    # a pulse through a crown also returns from below it (beam footprint > leaf gaps)
+    veg = np.isin(hits.classification, _VEGETATION) & (rng.uniform(size=len(hits)) < p.canopy_pass)
+    number = np.ones(len(hits), np.uint8)
+    if veg.any():
+        below, below_range = _below_canopy(plan.scene, hits.subset(veg), direction[ray[veg]], rng_dist[veg],
+                                           plan.z_ground, line * p.line_gap_s)
+        if len(below):
+            # ``below.ray`` indexes the vegetation subset: map back to pulses and first returns
+            first_idx = np.flatnonzero(veg)[below.ray]
+            number[first_idx] = 2
+            below.ray = ray[first_idx]
+            returns.append((below, below_range, np.full(len(below), 2, np.uint8)))
+    pulses["number"] = number
+    return hits, returns
+
+
+def _returns_cloud(p: ALSParams, rng, line: int, pulses: dict, returns, strip_dz: float, forward: bool,
+                   t_survey0: float, origin: np.ndarray) -> Cloud:
+    """One segment's returns as LAS-ready columns, a pulse's returns together, in pulse order."""
+    t, theta, direction, number = pulses["t"], pulses["theta"], pulses["direction"], pulses["number"]
+    parts = []
+    for k, (h, dist, rn) in enumerate(returns):
+        r, first_return = h.ray, k == 0
+        noise = rng.normal(0.0, p.range_noise, len(h))
+        xyz = h.point + noise[:, None] * direction[r] + [0.0, 0.0, strip_dz]
+        # radar equation for an extended target: reflectance x cos(incidence) / range^2, normalised
+        # at the flying height; a last return shares the pulse energy with the crown in front of it
+        energy = h.reflectance * h.incidence_cos(direction[r]) * (1.0 if first_return else 0.5)
+        intensity = np.clip(energy * (p.altitude / dist) ** 2 * 65535 * rng.lognormal(0, 0.1, len(h)), 0, 65535)
+        cols = {
+            "intensity": intensity.astype(np.uint16),
+            "return_number": rn,
+            "number_of_returns": number if first_return else np.full(len(h), 2, np.uint8),
+            "classification": pc.national_class(h.classification, p.class_scheme),
+            "gps_time": t_survey0 + line * p.line_gap_s + t[r],
+            "point_source_id": np.full(len(h), line + 1, np.uint16),
+            # LAS scan angle: negative on the left of the flight direction
+            "scan_angle_rank": np.degrees(-theta[r] if forward else theta[r]),
+            "scan_direction_flag": pulses["rising"][r].astype(np.uint8),
+            "edge_of_flight_line": pulses["edge"][r].astype(np.uint8),
+            "truth_class": h.classification.astype(np.uint8),
+            "instance": h.instance.astype(np.int32),
+        }
+        if p.with_rgb:
+            cols["rgb"] = pc.rgb16(h.color)
+        parts.append((r, rn, Cloud(xyz + origin, cols)))
+    rays = np.concatenate([r for r, _, _ in parts])
+    rn_all = np.concatenate([rn for _, rn, _ in parts])
+    merged = Cloud.concat([c for _, _, c in parts])
+    return merged.subset(np.lexsort((rn_all, rays)))
 
 
 def _below_canopy(scene, first: pc.Hits, direction: np.ndarray, first_range: np.ndarray, z_ground: float, time: float):

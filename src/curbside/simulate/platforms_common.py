@@ -237,6 +237,40 @@ def grid_density(xy: np.ndarray, cell: float = 1.0, mask_cells=None) -> tuple[np
     return cells, counts / (cell * cell)
 
 
+class GroundDensity:
+    """Open-ground density accumulated chunk by chunk (a streamed survey never holds all its points).
+
+    Cells of ``cell`` m on the grid aligned to 0, kept only when they lie fully inside ``inner`` =
+    (xmin, ymin, xmax, ymax); a cell touched by any point not on open ground (road, sidewalk,
+    terrain, marking) is left out, so the figure is the sensor's ground sampling density, as the
+    AHN specification states it.  Memory is two arrays over the inner cells.
+    """
+
+    def __init__(self, inner: tuple, cell: float = 2.0):
+        x0, y0, x1, y1 = inner
+        self.cell = cell
+        self.i0, self.j0 = int(np.ceil(x0 / cell - 1e-9)), int(np.ceil(y0 / cell - 1e-9))
+        self.nx = max(int(np.floor(x1 / cell + 1e-9)) - self.i0, 0)
+        self.ny = max(int(np.floor(y1 / cell + 1e-9)) - self.j0, 0)
+        self.counts = np.zeros(self.nx * self.ny, np.int64)
+        self.bad = np.zeros(self.nx * self.ny, bool)
+
+    def add(self, xy: np.ndarray, truth: np.ndarray) -> None:
+        if not len(xy) or not self.counts.size:
+            return
+        i = np.floor(xy[:, 0] / self.cell).astype(np.int64) - self.i0
+        j = np.floor(xy[:, 1] / self.cell).astype(np.int64) - self.j0
+        ok = (i >= 0) & (i < self.nx) & (j >= 0) & (j < self.ny)
+        flat = j[ok] * self.nx + i[ok]
+        self.counts += np.bincount(flat, minlength=self.counts.size)
+        ground = np.isin(truth[ok], [classes.GROUND, classes.ROAD, classes.SIDEWALK, classes.ROAD_MARKING, 3])
+        self.bad[flat[~ground]] = True
+
+    def density(self) -> float:
+        keep = (self.counts > 0) & ~self.bad
+        return float(np.median(self.counts[keep]) / (self.cell * self.cell)) if keep.any() else 0.0
+
+
 def open_ground_density(xyz: np.ndarray, truth: np.ndarray, cell: float = 2.0, inner: tuple | None = None) -> float:
     """Median points per m2 over cells whose every point is on open ground (road, sidewalk, terrain, marking).
 
@@ -244,22 +278,15 @@ def open_ground_density(xyz: np.ndarray, truth: np.ndarray, cell: float = 2.0, i
     the sensor's ground sampling density, as the AHN specification states it. ``inner`` =
     (xmin, ymin, xmax, ymax) keeps only cells fully inside (avoids partly covered edge cells).
     """
-    ground = np.isin(truth, [classes.GROUND, classes.ROAD, classes.SIDEWALK, classes.ROAD_MARKING, 3])
-    ij = np.floor(xyz[:, :2] / cell).astype(np.int64)
-    if len(ij) == 0:
+    if len(xyz) == 0:
         return 0.0
-    cells, inverse, counts = np.unique(ij, axis=0, return_inverse=True, return_counts=True)
-    inverse = inverse.ravel()
-    bad = np.zeros(len(cells), dtype=bool)
-    np.logical_or.at(bad, inverse, ~ground)
-    keep = ~bad
-    if inner is not None:
-        x0, y0, x1, y1 = inner
-        keep &= (cells[:, 0] * cell >= x0) & ((cells[:, 0] + 1) * cell <= x1)
-        keep &= (cells[:, 1] * cell >= y0) & ((cells[:, 1] + 1) * cell <= y1)
-    if not keep.any():
-        return 0.0
-    return float(np.median(counts[keep]) / (cell * cell))
+    if inner is None:
+        lo, hi = xyz[:, :2].min(axis=0), xyz[:, :2].max(axis=0)
+        inner = (np.floor(lo[0] / cell) * cell, np.floor(lo[1] / cell) * cell,
+                 (np.floor(hi[0] / cell) + 1) * cell, (np.floor(hi[1] / cell) + 1) * cell)
+    acc = GroundDensity(inner, cell)
+    acc.add(xyz[:, :2], truth)
+    return acc.density()
 
 
 # -- boxes ------------------------------------------------------------------------------------
