@@ -92,3 +92,15 @@ def test_track_csv_becomes_one_line_per_track_in_the_folders_crs(tmp_path):
     inventory = tmp_path / "objects.csv"
     inventory.write_text("id,class,cx,cy\n1,pole,3,4\n", encoding="utf-8")
     assert read_csv_layer(inventory) is None
+
+
+def test_map_picture_fills_only_empty_neighbours_without_wrapping():
+    from curbside.report.figures import _grow_into_empty
+
+    img = np.zeros((3, 4, 4), np.uint8)
+    img[0, 0] = [10, 20, 30, 255]
+    img[2, 2] = [1, 2, 3, 255]
+    out = _grow_into_empty(img)
+    assert out[0, 1].tolist() == [10, 20, 30, 255] and out[1, 0].tolist() == [10, 20, 30, 255]
+    assert out[0, 3, 3] == 0 and out[2, 0, 3] == 0  # the far edges stay empty: no wrap-around
+    assert out[2, 2].tolist() == [1, 2, 3, 255] and out[1, 1, 3] == 0

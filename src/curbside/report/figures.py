@@ -199,6 +199,7 @@ def top_view_image(clouds: list[CloudLayer], origin: np.ndarray, bounds: np.ndar
         row = ((bounds[3] - c.xyz[order, 1]) / pixel).astype(int).clip(0, ny - 1)
         img[row, col, :3] = colours[order]
         img[row, col, 3] = 255
+    img = _grow_into_empty(img)
     import matplotlib.image as mpimg
 
     buf = io.BytesIO()
@@ -207,6 +208,19 @@ def top_view_image(clouds: list[CloudLayer], origin: np.ndarray, bounds: np.ndar
     return {"source": uri, "xref": "x", "yref": "y", "x": float(bounds[0] - origin[0]), "y": float(bounds[3] - origin[1]),
             "sizex": float(nx * pixel), "sizey": float(ny * pixel), "sizing": "stretch", "layer": "below",
             "xanchor": "left", "yanchor": "top"}
+
+
+def _grow_into_empty(img: np.ndarray) -> np.ndarray:
+    """Empty pixels next to a drawn one take its colour (once): a sampled cloud reads as a surface,
+    not as dust, and no pixel already drawn changes."""
+    out = img.copy()
+    padded = np.pad(img, ((1, 1), (1, 1), (0, 0)))  # no wrap-around at the edges
+    ny, nx = img.shape[:2]
+    for dy, dx in ((0, 1), (0, -1), (1, 0), (-1, 0)):
+        shifted = padded[1 + dy:1 + dy + ny, 1 + dx:1 + dx + nx]
+        fill = (out[..., 3] == 0) & (shifted[..., 3] > 0)
+        out[fill] = shifted[fill]
+    return out
 
 
 def _top_colours(c: CloudLayer) -> np.ndarray:
