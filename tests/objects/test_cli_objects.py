@@ -38,11 +38,12 @@ def test_objects_command_writes_products(scene_file, model_file, tmp_path, capsy
     assert header[:4] == ["id", "class", "class_code", "probability"]
     ids = {int(r.split(",")[0]) for r in rows[1:]}
     assert ids == set(np.unique(res["instance"][res["instance"] > 0]).tolist())
-    geo = json.loads((out / "street_objects.geojson").read_text())
-    assert len(geo["features"]) == len(rows) - 1
-    assert geo["crs"]["properties"]["name"].endswith("28992")
-    ring = np.array(geo["features"][0]["geometry"]["coordinates"][0])
-    assert ring.shape == (5, 2) and 120_900 < ring[0, 0] < 121_100
+    import pyogrio
+
+    info = pyogrio.read_info(out / "street_objects.gpkg")
+    assert info["features"] == len(rows) - 1 and info["crs"].endswith("28992")
+    bounds = pyogrio.read_bounds(out / "street_objects.gpkg")[1]
+    assert 120_900 < bounds[0].min() and bounds[2].max() < 121_100
     assert (out / "street_objects_top.png").read_bytes()[:4] == b"\x89PNG"
 
 
@@ -80,7 +81,9 @@ def test_scene_with_nan_and_scene_without_objects(model_file, tmp_path, capsys):
     flat = np.column_stack([rng.uniform(0, 20, 5000), rng.uniform(0, 20, 5000), rng.normal(0, 0.01, 5000)])
     path = tmp_path / "flat.laz"
     curbside.write(Cloud(flat), path)
-    assert main(["objects", str(path), str(tmp_path / "flat_out"), "--model", str(model_file)]) == 0
+    # a bare plane is as much an airborne tile as a street's ground: say which
+    assert main(["objects", str(path), str(tmp_path / "flat_out"), "--model", str(model_file),
+                 "--data-kind", "ground_scan"]) == 0
     assert "0 objects (none)" in capsys.readouterr().out
     rows = (tmp_path / "flat_out" / "flat_objects.csv").read_text().strip().splitlines()
     assert len(rows) == 1  # the header only
@@ -88,3 +91,45 @@ def test_scene_with_nan_and_scene_without_objects(model_file, tmp_path, capsys):
     text.write_text("0 0 0\n1 1 nan\n2 2 1\n")
     code = main(["objects", str(text), str(tmp_path / "nan_out"), "--model", str(model_file)])
     assert code == 2 and "NaN" in capsys.readouterr().err
+
+
+def _kitti_scan(folder, seed=123):
+    """A synthetic street written as a SemanticKITTI scan: velodyne/000000.bin + labels/000000.label."""
+    from curbside import classes as C
+
+    xyz, cls, _ = synthetic_street(seed)
+    to_kitti = {C.GROUND: 40, C.TREE: 70, C.BUSH: 70, C.POLE: 80, C.PEDESTRIAN: 30, C.VEHICLE: 10, C.WALL: 50}
+    labels = np.array([to_kitti.get(int(c), 0) for c in cls], dtype=np.uint32)
+    (folder / "velodyne").mkdir(parents=True)
+    (folder / "labels").mkdir()
+    scan = folder / "velodyne" / "000000.bin"
+    np.column_stack([xyz, np.zeros(len(xyz))]).astype(np.float32).tofile(scan)
+    labels.tofile(folder / "labels" / "000000.label")
+    return scan
+
+
+def test_evaluate_objects_on_a_real_scan_simulates_nothing(tmp_path, capsys, monkeypatch):
+    from curbside.objects import dataset as ds
+
+    def no_simulation(*args, **kwargs):
+        raise AssertionError("evaluate objects --kitti simulated a street")
+
+    monkeypatch.setattr(ds, "simulated_scene", no_simulation)
+    scan = _kitti_scan(tmp_path / "seq")
+    out = tmp_path / "ev"
+    assert main(["evaluate", "objects", "--kitti", str(scan), "--out", str(out)]) == 0
+    report = json.loads((out / "objects_evaluation.json").read_text())
+    assert "paper_experiment" not in report and not (out / "objects_set.npz").exists()
+    (scored,) = report["real_scans"]
+    assert scored["scan"] == str(scan) and scored["model"].endswith("default.joblib")
+    assert scored["scores"]["pole"]["truth_points"] > 0 and 0.0 <= scored["scores"]["wall"]["recall"] <= 1.0
+    assert "shipped" in capsys.readouterr().out
+
+
+def test_evaluate_objects_names_a_missing_label_file_before_any_work(tmp_path, capsys):
+    scan = _kitti_scan(tmp_path / "seq")
+    (tmp_path / "seq" / "labels" / "000000.label").unlink()
+    assert main(["evaluate", "objects", "--kitti", str(scan), "--out", str(tmp_path / "ev")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "no label file" in err and len(err.splitlines()) == 1
+    assert not (tmp_path / "ev").exists()
