@@ -1,14 +1,15 @@
 """``curbside roads IN OUT``: road / sidewalk / curb split of a frame, a folder of frames or a pcap."""
 from __future__ import annotations
 
+import contextlib
+import sys
 from pathlib import Path
 
 from .args import add_max_memory, apply_max_memory, workers
 
 
 def add_parser(sub) -> None:
-    from ..params import add_arguments
-    from ..roads.split import RoadParams
+    from ..roads import params as road_params  # light: no numba at start-up
 
     parser = sub.add_parser("roads", help="split ground into road, sidewalk and curb; curb maps over a ride",
                             description="IN a frame -> OUT classified cloud. IN a folder of frames or a .pcap -> OUT "
@@ -24,17 +25,16 @@ def add_parser(sub) -> None:
                         help="worker processes for a folder or pcap (default 2; never more than the CPU cores)")
     parser.add_argument("--crs", help="CRS of the poses' world frame (default: EPSG:28992 for simulator rides)")
     add_max_memory(parser)
-    add_arguments(parser, RoadParams)
+    road_params.add_arguments(parser)
     parser.set_defaults(run=run)
 
 
 def run(args) -> int:
     from ..errors import InputFileError
-    from ..params import from_args
-    from ..roads.split import RoadParams
+    from ..roads import params as road_params
 
     apply_max_memory(args)
-    params = from_args(RoadParams, args)
+    params = road_params.from_args(args)
     src = Path(args.input)
     if not src.exists():
         raise InputFileError(f"{src}: no such file or folder")
@@ -44,8 +44,7 @@ def run(args) -> int:
         raise InputFileError("--poses needs a folder of frames or a .pcap, not a single frame")
     from ..io.registry import output_transaction
 
-    _say_if_compiling()
-    with output_transaction(files=[Path(args.output)]):
+    with output_transaction(files=[Path(args.output)]), _notice_on_compile():
         return _run_frame(args, src, params)
 
 
@@ -63,8 +62,7 @@ def _run_ride(args, src: Path, params) -> int:
     check_folder_writable(out)
     with output_transaction(folders=[out]):
         out.mkdir(parents=True, exist_ok=True)
-        with folder_lock(out):
-            _say_if_compiling()  # only once the folder is ours: a refused run says nothing else
+        with folder_lock(out), _notice_on_compile():  # once the folder is ours: a refused run says nothing else
             info = ride.run_ride(src, out, args.poses, params, ground=args.ground, crs=args.crs, workers=args.workers)
     print(f"{info['frames']} frames -> {args.output}/ (frames.csv; frame sides by status {info['status_counts']})")
     for key in ("ride_laz", "curbs", "sidewalks", "top_view", "sidewalk_width"):
@@ -92,7 +90,7 @@ def _run_frame(args, src: Path, params) -> int:
 
         raise DataError(f"{src}: --ground column found no ground classes {classes.GROUND_FAMILY} in its classification; "
                         "classify it first (curbside ground) or use --ground csf")
-    result = split_frame(cloud, mask, params)
+    result = split_frame(cloud, mask, params.split, branch=params.branch)
     cloud = result.apply(cloud)
     cloud.columns.pop("semantic_label", None)
     write(cloud, out)
@@ -103,17 +101,27 @@ def _run_frame(args, src: Path, params) -> int:
     return 0
 
 
-def _say_if_compiling() -> None:
-    """The split's compiled kernels are built on first use and cached (numba): say so, or a first run
-    sits silent for most of a minute."""
-    import os
-    import sys
+@contextlib.contextmanager
+def _notice_on_compile():
+    """Say so when numba starts compiling in this process (the split's kernels are compiled on first
+    use and cached), or a first run sits silent for most of a minute.
 
-    from ..roads import strips
+    numba's event API (``numba.core.event``, "numba:compile") reports real compilations only, not
+    kernels loaded from its cache. Compilations in a ride's worker processes are not seen here.
+    """
+    from numba.core import event
 
-    if os.environ.get("NUMBA_CACHE_DIR"):
-        return  # a cache elsewhere: this check cannot see it
-    cache = Path(strips.__file__).parent / "__pycache__"
-    if not any(cache.glob("strips.*.nbi")):
-        print("curbside roads: compiling the road split's kernels on first use (about a minute, once; cached after)",
-              file=sys.stderr, flush=True)
+    class _Once(event.Listener):
+        said = False
+
+        def on_start(self, ev):
+            if not self.said:
+                self.said = True
+                print("curbside roads: compiling the road split's kernels on first use (about a minute, once; "
+                      "cached after)", file=sys.stderr, flush=True)
+
+        def on_end(self, ev):
+            pass
+
+    with event.install_listener("numba:compile", _Once()):
+        yield

@@ -1,7 +1,7 @@
 """Side roads of a junction, for a frame split without a given axis (curbside.roads.split).
 
 One PCA axis follows the main road; at a junction it leaves the side roads as other ground. Candidate
-axes through the sensor every ``branch_step`` are screened cheaply (:func:`_road_like_axes`), the
+axes through the sensor every ``branch_step_deg`` are screened cheaply (:func:`_road_like_axes`), the
 promising ones ranked on an estimate of how far each stays on road (:class:`_Axes`) and only the
 best split in full; an axis that stays on road for ``branch_reach`` in a direction of its own
 relabels the ground in that direction.
@@ -11,6 +11,8 @@ from __future__ import annotations
 import logging
 import math
 from collections.abc import Callable
+from dataclasses import replace
+from typing import NamedTuple
 
 import numpy as np
 from numba import njit
@@ -139,11 +141,40 @@ def _clear_of(angle: float, chosen, sep: float) -> bool:
     return all(abs(np.angle(np.exp(1j * (angle - c)))) > sep for c, _ in chosen)
 
 
-def add_branches(cloud: Cloud, ground: np.ndarray, p, main, split_axis: Callable) -> None:
-    """Side roads of a junction: axes through the sensor every ``branch_step``; one whose axis stays on
-    road for ``branch_reach`` (and is the best within 2.5 steps of the others) is a side road. Ground
+class SideRoads(NamedTuple):
+    """What :func:`side_roads` found: the frame's classification relabelled from the side roads'
+    splits, and the side roads' axis directions (rad, sensor frame)."""
+
+    classification: np.ndarray
+    angles: tuple[float, ...]
+
+
+def side_roads(cloud: Cloud, ground: np.ndarray, p, b, main, split_along: Callable) -> SideRoads | None:
+    """Side roads of a junction: axes through the sensor every ``branch_step_deg``; one whose axis stays
+    on road for ``branch_reach`` (and is the best within 2.5 steps of the others) is a side road. Ground
     the main axis left as other ground, or read from a segment whose axis is off the road, is
-    relabelled from the side roads' splits (:func:`merge_branches`). Updates ``main`` in place.
+    relabelled from the side roads' splits (:func:`merge_branches`).
+
+    Parameters
+    ----------
+    cloud : Cloud
+        The frame, sensor at the origin.
+    ground : array of bool (N,)
+        Its ground points.
+    p : SplitParams
+        The split's parameters (the segments, the surface fit, the steps).
+    b : BranchParams
+        The search's.
+    main : FrameSplit
+        The split along the main axis (not changed).
+    split_along : callable
+        ``split_along(p, direction)``: a side road's split along a unit 2-vector
+        (:func:`curbside.roads.split.split_side_road` of the frame).
+
+    Returns
+    -------
+    SideRoads or None
+        None where no side road was found (or none was searched: little ground left over).
 
     How far an axis stays on road is what a split along it calls road near it; a full split per
     candidate costs as much as the frame's own, so the candidates are ranked on an estimate
@@ -152,19 +183,19 @@ def add_branches(cloud: Cloud, ground: np.ndarray, p, main, split_axis: Callable
     steps on measured reach (its own and, where they could turn the choice, its neighbours'): the
     choice of splitting every candidate, at 1-13 splits a junction frame instead of up to 17.
     """
-    cls = main.classification
+    cls = main.classification.copy()
     left = ground & (cls == classes.GROUND)
-    if left.sum() <= p.branch_leftover * ground.sum():
-        return
+    if left.sum() <= b.branch_leftover * ground.sum():
+        return None
     a0 = float(np.arctan2(main.axis_direction[1], main.axis_direction[0]))
     seg0, near0 = _segments(main.s, main.d, p)
     near0 &= ground
     seg0[~ground] = -1
     on0 = _segment_on_road(seg0, near0, cls, p)
     trusted = (seg0 >= 0) & (on0[np.maximum(seg0, 0)] > 0.5)
-    deltas = np.deg2rad(np.arange(p.branch_step, 180.0 - 1e-9, p.branch_step))
+    deltas = np.deg2rad(np.arange(b.branch_step_deg, 180.0 - 1e-9, b.branch_step_deg))
     road = cls == classes.ROAD
-    worth = _road_like_axes(cloud.xyz, cloud.get("intensity"), left, road, a0 + deltas, p) > 0
+    worth = _road_like_axes(cloud.xyz, cloud.get("intensity"), left, road, a0 + deltas, p, b.branch_reach) > 0
     if not worth.any():
         return
     axes = _Axes(cloud, ground, cls, p)
@@ -191,16 +222,16 @@ def add_branches(cloud: Cloud, ground: np.ndarray, p, main, split_axis: Callable
         return
     ks = list(cand)
     angles = np.array([a0 + deltas[k] + off for k in ks for off in (0.0, np.pi)])
-    step = np.deg2rad(p.branch_step)
+    step = np.deg2rad(b.branch_step_deg)
     sep = 2.5 * step
     gap = np.abs(np.angle(np.exp(1j * (angles[:, None] - angles[None, :]))))
     neighbour = (gap > 0.5 * step) & (gap < 1.5 * step)
-    main_owns = [r >= p.branch_reach for r in _reach(on0, p)]
+    main_owns = [r >= b.branch_reach for r in _reach(on0, p)]
     n_main = 2
     while True:
         reach = np.array([cand[k]["reach"][j] for k in ks for j in (0, 1)])
         meets = np.zeros(reach.size, bool)
-        for i in np.flatnonzero(reach >= p.branch_reach):  # asked only of rays long enough: it costs
+        for i in np.flatnonzero(reach >= b.branch_reach):  # asked only of rays long enough: it costs
             c = cand[ks[i // 2]]
             if c["meets"][i % 2] is None:
                 sign = 1.0 if i % 2 == 0 else -1.0
@@ -240,7 +271,7 @@ def add_branches(cloud: Cloud, ground: np.ndarray, p, main, split_axis: Callable
         # Split along the best candidate still estimated; its own reach replaces the estimate.
         c = cand[estimated]
         a = a0 + deltas[estimated]
-        c["split"] = split_axis(cloud, ground, p, np.array([np.cos(a), np.sin(a)]), side_road=True)
+        c["split"] = split_along(p, np.array([np.cos(a), np.sin(a)]))
         if c["split"].status != "ok":
             c["reach"] = (0.0, 0.0)
             continue
@@ -255,11 +286,14 @@ def add_branches(cloud: Cloud, ground: np.ndarray, p, main, split_axis: Callable
               [(round(float(np.rad2deg(angles[i])), 1), reach[i], bool(meets[i]), cand[ks[i // 2]]["split"] is not None)
                for i in range(len(angles))])
     if len(chosen) == n_main:
-        return
+        return None
+    # The main axis's runs read the labels as merge_branches relabels them (its sidewalk rule reads
+    # them after the side roads' sectors are relabelled).
+    main = replace(main, classification=cls)
     runs = [main, main] + [cand[k]["split"] for _, k in chosen[n_main:]]
     owns = np.array(main_owns + [True] * (len(chosen) - n_main))
     merge_branches(cloud.xyz, ground, cls, left | (ground & ~trusted), [a for a, _ in chosen], runs, owns, n_main, p)
-    main.branches.extend(float(np.angle(np.exp(1j * a))) for a, _ in chosen[n_main:])
+    return SideRoads(cls, tuple(float(np.angle(np.exp(1j * a))) for a, _ in chosen[n_main:]))
 
 
 # How far behind a run's curb its sidewalk is believed where the run owning the point saw only other
@@ -404,7 +438,7 @@ class _MainRoad:
 
 
 def _road_like_axes(xyz: np.ndarray, intensity, left: np.ndarray, road: np.ndarray, angles: np.ndarray,
-                    p) -> np.ndarray:
+                    p, reach: float) -> np.ndarray:
     """Cheap screen before the split per candidate axis: the number of road-like points supporting
     each axis (0 = not worth a split).
 
@@ -426,7 +460,7 @@ def _road_like_axes(xyz: np.ndarray, intensity, left: np.ndarray, road: np.ndarr
     pts = xyz[left]
     # Only points that can fall in some band (|perp| < 1.5 m, 3 m < t < branch_reach + 10 m).
     r = np.hypot(pts[:, 0], pts[:, 1])
-    keep = (r > 3.0) & (r < np.hypot(p.branch_reach + 10.0, 1.5))
+    keep = (r > 3.0) & (r < np.hypot(reach + 10.0, 1.5))
     pts, r = pts[keep], r[keep]
     if bright is not None:
         bright = bright[keep]
@@ -435,7 +469,7 @@ def _road_like_axes(xyz: np.ndarray, intensity, left: np.ndarray, road: np.ndarr
     return _band_support(np.ascontiguousarray(pts[:, 0], np.float64), np.ascontiguousarray(pts[:, 1], np.float64),
                          np.ascontiguousarray(pts[:, 2], np.float64),
                          np.empty(0) if bright is None else np.ascontiguousarray(bright, np.float64),
-                         np.cos(angles), np.sin(angles), float(p.branch_reach), z_road, float(level),
+                         np.cos(angles), np.sin(angles), float(reach), z_road, float(level),
                          float(p.roughness_threshold))
 
 

@@ -27,30 +27,43 @@ Where the paper failed (its section 7) this stage goes further:
 
 Codes written: road 11, sidewalk 64, curb 65 (points on the curb face), ground 2 (other ground);
 points that are not ground keep their class (ground-family codes become unclassified, 1).
+
+The split is a pipeline of steps over one frame's grid (:class:`FrameGrid`): the road surface
+(:mod:`curbside.roads.surface`) -> cell statistics -> the lateral scan (:func:`curbside.roads.strips.scan_all`)
+-> materials -> curb regularisation -> point labels -> a :class:`FrameSplit`. :func:`split_main_axis`
+and :func:`split_side_road` (a junction's candidate side road) are built from the same steps.
 """
 from __future__ import annotations
 
 import logging
-import math
 from dataclasses import dataclass, field, replace
-from functools import lru_cache, partial
+from functools import partial
+from typing import NamedTuple
 
 import numpy as np
 
 from .. import classes
 from ..cloud import Cloud
-from ..errors import DataError, ParameterError
-from ..params import validate
+from ..crs import require_projected
+from ..errors import DataError
+from .branches import side_roads
+from .params import BranchParams, RoadParams, SplitParams
+from .strips import (CellStats, LateralScan, PointRules, RoadEnd, ScanCells, ScanSettings, StripLabel,
+                     adjacent_angles, binned_medians, cell_statistics, curb_lines, dark_walks_to_road,
+                     end_walks_at_grass, fill_empty_inward, label_points, neighbour_intensity_noise, neighbour_medians,
+                     point_inputs, project_to_polyline, refine_curbs, road_cell_intensity, rough_after_walk,
+                     rough_walk_surface, scan_all, segment_levels, settle_normals, walk_behind_obstacles, walk_extents)
 from .surface import crown_fall, fit_road_surface, surface_design, surface_height  # noqa: F401 (surface_design: re-exported)
 
 log = logging.getLogger(__name__)
 
 SIDES = ("left", "right")
-# Strip labels used inside the scan.
-_EMPTY, _ROAD, _WALK, _OTHER = 0, 1, 2, 3
 # The ground family this split writes (it resets those codes off the ground), by uint8 class code.
 _IS_GROUND_FAMILY = np.isin(np.arange(256), classes.SPLIT_GROUND_FAMILY)
 INTENSITY_NOISE_MAX = 0.10
+# Vegetation: twice as bright again as road_intensity_ratio (grass is some five times as bright as
+# asphalt in the near infrared, paving two to three times).
+VEGETATION_RATIO = 2.0
 # Neighbouring segments' curbs closer than this are one kerb (read between them), farther apart a
 # change of the road's edge; also how far a segment's curb may lie off the fitted curb line, m.
 CURB_TOLERANCE = 0.4
@@ -76,68 +89,6 @@ GROUND_ABOVE_SENSOR = 0.5
 
 
 @dataclass(frozen=True)
-class RoadParams:
-    """Road / sidewalk split (Bhatia et al. 2025, ISPRS Archives XLVIII-G-2025, section 4.2).
-
-    The paper gives the method but not its numbers; the defaults below are those that resolve a
-    10-20 cm curb with a VLP-16 at 1-2 m height. Angles are in degrees (the user's edge).
-    """
-
-    strip_width: float = field(default=0.25, metadata={"help": "strip width Δs across the road, m", "range": (0.01, 2.0)})
-    angle_threshold: float = field(default=15.0, metadata={"help": "normal angle between adjacent strips that marks a transition, degrees", "range": (0, 90)})
-    min_step: float = field(default=0.05, metadata={"help": "height rise above the road that marks a sidewalk, m", "range": (0, 1.0)})
-    max_curb_height: float = field(default=0.40, metadata={"help": "a rise above this is an obstacle or wall, not a curb, m", "range": (0, 2.0)})
-    persist_strips: int = field(default=3, metadata={"help": "strips a new level must persist over (rejects cones, pedestrians)", "range": (1, 20)})
-    roughness_threshold: float = field(default=0.025, metadata={"help": "height spread of a strip above which it is rough terrain, m", "range": (0, 1.0)})
-    segment_length: float = field(default=4.0, metadata={"help": "length of the road segments the strips are cut into, m", "range": (0.1, 50.0)})
-    max_lateral: float = field(default=20.0, metadata={"help": "lateral extent analysed on each side, m", "range": (0, 100.0)})
-    max_along: float = field(default=50.0, metadata={"help": "extent analysed along the road, each way, m", "range": (0, 500.0)})
-    frame_window: float = field(default=12.0, metadata={"help": "along-road window that decides a frame's sidewalk presence, m", "range": (0, 100.0)})
-    min_strip_points: int = field(default=4, metadata={"help": "points a cell needs to count", "range": (1, 10000)})
-    outlier_k: float = field(default=3.0, metadata={"help": "inlier band in robust standard deviations", "range": (0, 20.0)})
-    min_band: float = field(default=0.03, metadata={"help": "narrowest inlier band around a cell's median height, m", "range": (0, 1.0)})
-    max_outlier_fraction: float = field(default=0.4, metadata={"help": "cells with more outliers than this are skipped", "range": (0, 1.0)})
-    seed_band: float = field(default=1.5, metadata={"help": "half-width around the axis assumed to be road for the surface fit, m", "range": (0, 20.0)})
-    max_cross_slope: float = field(default=0.06, metadata={"help": "steepest cross slope followed as the same surface", "range": (0, 1.0)})
-    curb_face_tolerance: float = field(default=0.15, metadata={"help": "lateral half-width of the curb face band, m", "range": (0, 1.0)})
-    obstacle_height: float = field(default=0.25, metadata={"help": "ground points this far above their surface are left unlabelled, m", "range": (0, 5.0)})
-    road_intensity_ratio: float = field(default=2.0, metadata={"help": "a strip this many times brighter than the road's asphalt (lower-quartile intensity) is not road; 0 = ignore intensity", "range": (0, 100.0), "strict_lower": False})
-    material_change: float = field(default=0.25, metadata={"help": "relative change of intensity that ends a sidewalk (paving to grass at the same height); 0 = ignore. Above the 8-bit step of a dark surface (1/255 of 0.13 is 3 percent)", "range": (0, 10.0), "strict_lower": False})
-    grass_contrast: float = field(default=0.3, metadata={"help": "a sidewalk cell or point this much brighter (relative) than the frame's paving (the cells just behind its curbs) is other ground (grass); 0 = ignore", "range": (0, 10.0), "strict_lower": False})
-    branch_step: float = field(default=10.0, metadata={"help": "without a given axis, angle between the candidate axes tried for side roads of a junction, degrees; 0 = one PCA axis (the paper)", "range": (0, 90.0), "strict_lower": False})
-    branch_reach: float = field(default=20.0, metadata={"help": "distance from the sensor a candidate axis must stay on road over to count as a side road, m", "range": (0, 200.0)})
-    branch_leftover: float = field(default=0.1, metadata={"help": "side roads are searched when more than this fraction of the ground is left as other ground by the main axis", "range": (0, 1.0), "strict_lower": False})
-    open_road: float = field(default=12.0, metadata={"help": "a side whose road runs this far without an edge has no sidewalk; short of it with no edge seen, presence is unknown, m", "range": (0, 100.0)})
-    curb_smoothing: float = field(default=1.0, metadata={"help": "with poses, half-length of ride over which each frame's fused curb offset is a running median (removes one-frame hooks), m; 0 = none", "range": (0, 50.0), "strict_lower": False})
-    min_points: int = field(default=50, metadata={"help": "ground points a frame needs to be split", "range": (1, None)})
-
-    def __post_init__(self):
-        validate(self)
-        if 0 < self.branch_step < MIN_BRANCH_STEP:
-            # Each candidate axis may cost a split: 0.01 degrees would be 18,000 of them a frame.
-            raise ParameterError(f"RoadParams.branch_step = {self.branch_step!r} is out of range: must be 0 (off) "
-                                 f"or >= {MIN_BRANCH_STEP:g} degrees")
-        self._check_budget()
-
-    def _check_budget(self) -> None:
-        """Refuse a strip-by-segment grid that would not fit in memory (a 1 um strip), before a frame is read."""
-        from ..params import check_memory
-
-        strips = math.ceil(self.max_lateral / self.strip_width)
-        segments = math.ceil(2 * self.max_along / self.segment_length)
-        cells = 2 * strips * segments
-        check_memory(BYTES_PER_CELL * cells, f"the road split: {strips} strips (--strip-width {self.strip_width:g}) x "
-                     f"{segments} segments (--segment-length {self.segment_length:g}) a side",
-                     "use wider strips, longer segments or a smaller --max-lateral / --max-along")
-
-
-MIN_BRANCH_STEP = 2.0  # degrees between side-road candidate axes, at the finest
-# Memory per strip-by-segment cell and side: a few dozen float64 / int64 per-cell arrays (heights,
-# counts, bands, labels, the surface fit's grids) with their temporaries.
-BYTES_PER_CELL = 400
-
-
-@dataclass
 class SideResult:
     """One side of one frame: what a row of frames.csv says."""
 
@@ -152,9 +103,9 @@ class SideResult:
     paper_offset: float = float("nan")
 
 
-@dataclass
+@dataclass(frozen=True)
 class FrameSplit:
-    """Result of :func:`split_frame`."""
+    """Result of :func:`split_frame` (immutable: derive a changed one with ``dataclasses.replace``)."""
 
     classification: np.ndarray  # (N,) uint8 per input point, same order
     status: str  # ok | no_ground | too_few_points
@@ -175,9 +126,9 @@ class FrameSplit:
     # segment without a sidewalk whose road ended short of where other frames see the curb saw too
     # little to say "none" there.
     segment_road_end: dict[str, np.ndarray] = field(default_factory=dict)
-    segment_end_kind: dict[str, np.ndarray] = field(default_factory=dict)  # why that road ended (strips.END_*)
+    segment_end_kind: dict[str, np.ndarray] = field(default_factory=dict)  # why that road ended (strips.RoadEnd)
     strip_angles: dict[str, np.ndarray] = field(default_factory=dict)  # the paper's adjacent-normal angles, rad
-    branches: list[float] = field(default_factory=list)  # side-road axis directions found (rad, sensor frame)
+    branches: tuple[float, ...] = ()  # side-road axis directions found (rad, sensor frame)
 
     def apply(self, cloud: Cloud) -> Cloud:
         """A copy of ``cloud`` with the new classification."""
@@ -185,6 +136,18 @@ class FrameSplit:
         out["classification"] = self.classification
         out.meta["classes_by"] = "curbside"  # the written file names the classes as curbside does
         return out
+
+
+@dataclass(frozen=True)
+class SideRoadSplit:
+    """What the junction search (:mod:`curbside.roads.branches`) reads of a candidate side road's split."""
+
+    status: str
+    classification: np.ndarray
+    s: np.ndarray | None = None
+    d: np.ndarray | None = None
+    axis_direction: np.ndarray | None = None
+    segment_curb: dict[str, np.ndarray] = field(default_factory=dict)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -215,8 +178,6 @@ def road_coordinates(xy: np.ndarray, axis) -> tuple[np.ndarray, np.ndarray, np.n
         d = t[0] * xy[:, 1] - t[1] * xy[:, 0]
         return s, d, np.zeros(2), t
     line = _densify(axis[:, :2], 0.5)
-    from .strips import project_to_polyline
-
     s, d, k0 = project_to_polyline(np.ascontiguousarray(xy, np.float64), line)
     s0, d0, n0 = project_to_polyline(np.zeros((1, 2)), line)
     seg = np.diff(line, axis=0)
@@ -225,6 +186,7 @@ def road_coordinates(xy: np.ndarray, axis) -> tuple[np.ndarray, np.ndarray, np.n
 
 
 def _densify(line: np.ndarray, step: float) -> np.ndarray:
+    """The polyline resampled every ``step`` along it (duplicate vertices dropped)."""
     keep = np.concatenate([[True], np.linalg.norm(np.diff(line, axis=0), axis=1) > 1e-6])
     line = line[keep]
     if len(line) < 2:
@@ -239,12 +201,16 @@ def _densify(line: np.ndarray, step: float) -> np.ndarray:
 # the stage
 
 
+
+# ---------------------------------------------------------------------------------------------
+# the frame's input
+
+
 def _check_inputs(cloud: Cloud, ground_mask) -> np.ndarray:
+    """The ground mask as bool, after checking the cloud (finite, projected) and the mask's shape and values."""
     if not isinstance(cloud, Cloud):
         raise DataError(f"split_frame needs a curbside Cloud; got {type(cloud).__name__}")
     cloud.check_finite("road split input")
-    from ..crs import require_projected
-
     require_projected(cloud, "the road split")  # strips, steps and offsets are in metres
     mask = np.asarray(ground_mask)
     if mask.shape != (len(cloud),):
@@ -256,7 +222,7 @@ def _check_inputs(cloud: Cloud, ground_mask) -> np.ndarray:
     return mask
 
 
-@dataclass
+@dataclass(frozen=True)
 class _FrameInput:
     """What every split of one frame shares (the main axis and each side road's): inputs checked, the
     ground picked and its intensity read once per frame, not once per axis."""
@@ -271,6 +237,7 @@ class _FrameInput:
 
 
 def _frame_input(cloud: Cloud, ground_mask) -> _FrameInput:
+    """What every split of the frame shares, made once (checked inputs, the ground, its intensity)."""
     ground = _check_inputs(cloud, ground_mask)
     gidx = np.flatnonzero(ground)
     xyz = cloud.xyz[gidx]
@@ -296,363 +263,343 @@ def _base_classes(cloud: Cloud, ground: np.ndarray) -> np.ndarray:
     return out
 
 
-def split_frame(cloud: Cloud, ground_mask, params: RoadParams = RoadParams(), axis=None) -> FrameSplit:
+def split_frame(cloud: Cloud, ground_mask, params: SplitParams | RoadParams = SplitParams(), axis=None,
+                branch: BranchParams | None = None) -> FrameSplit:
     """Split one frame's ground into road, sidewalk, curb and other ground; per side, the curb.
 
-    ``cloud`` is in the sensor frame (x forward, y left, z up) or any frame where the sensor sits at
-    the origin; ``ground_mask`` marks its ground points (e.g. ``classify_ground(cloud).mask``);
-    ``axis`` is None (PCA of the ground, the paper), a direction 2-vector, or a polyline of the
-    trajectory near this frame in the same coordinates.
+    Parameters
+    ----------
+    cloud : Cloud
+        In the sensor frame (x forward, y left, z up) or any frame where the sensor sits at the origin.
+    ground_mask : array of bool, (N,)
+        Its ground points (e.g. ``classify_ground(cloud).mask``).
+    params : SplitParams or RoadParams
+        The split's parameters; of a :class:`~curbside.roads.params.RoadParams`, its ``split`` part
+        (and its ``branch`` part where ``branch`` is None).
+    axis : None, (2,) or (M, 2|3) array
+        None (PCA of the ground, the paper), a direction 2-vector, or a polyline of the trajectory
+        near this frame in the same coordinates.
+    branch : BranchParams or None
+        The junction search (default :class:`~curbside.roads.params.BranchParams`).
 
-    With ``axis`` None the frame may be a junction, where one axis leaves the side roads as other
-    ground; then the side roads are searched (:func:`curbside.roads.branches.add_branches`). The sides, curbs and segments
-    reported stay those of the main axis.
+    Returns
+    -------
+    FrameSplit
+        With ``axis`` None the frame may be a junction, where one axis leaves the side roads as other
+        ground; then the side roads are searched (:func:`curbside.roads.branches.side_roads`) and
+        relabel that ground. The sides, curbs and segments reported stay those of the main axis.
     """
+    if isinstance(params, RoadParams):
+        params, branch = params.split, params.branch if branch is None else branch
+    branch = BranchParams() if branch is None else branch
     frame = _frame_input(cloud, ground_mask)
-    main = _split_axis(cloud, ground_mask, params, axis, frame)
-    if axis is None and params.branch_step > 0 and main.status == "ok":
-        from .branches import add_branches
-
-        add_branches(cloud, frame.ground, params, main, partial(_split_axis, frame=frame, side_road=True))
+    main = split_main_axis(frame, params, axis)
+    if axis is None and branch.branch_step_deg > 0 and main.status == "ok":
+        found = side_roads(cloud, frame.ground, params, branch, main, partial(split_side_road, frame))
+        if found is not None:
+            main = replace(main, classification=found.classification, branches=found.angles)
     return main
 
 
-def _split_axis(cloud: Cloud, ground_mask, params: RoadParams, axis, frame: _FrameInput | None = None,
-                side_road: bool = False) -> FrameSplit:
-    """:func:`split_frame` along one axis; ``frame`` is the frame's checked input, when already made.
+# ---------------------------------------------------------------------------------------------
+# the frame's grid
 
-    ``side_road``: a candidate side road's split for the junction search, through the sensor at an
-    angle to that road, so off its crown (the lateral scan's ``off_crown`` rules). It reads only its
-    labels, coordinates, axis and per-segment curbs (:func:`curbside.roads.branches.merge_branches`):
-    the paper's pooled angles, sidewalk widths and the other per-segment outputs are left out (empty).
+
+@dataclass(frozen=True)
+class FrameGrid:
+    """One frame's ground in road coordinates, cut into cells: side (0 left, 1 right) x segment along
+    the road (``n_seg`` of ``segment_length``) x strip across it (``n_strip`` of ``strip_width``).
+
+    Per ground point: ``s`` along the road, ``d`` lateral (+ left), ``ad`` = |d|, ``z``, ``side``,
+    ``seg``, ``strip``, ``inside`` (within the analysed extent) and ``frac``, its position along its
+    segment (-0.5..0.5 from the segment's centre). ``max_gap``, ``window`` and ``ramp_strips`` are
+    the scan's lengths in strips (1 m, 2 m, 1.5 m).
     """
-    from .strips import (END_NONE, END_TERRAIN, adjacent_angles, cell_statistics, curb_lines,  # numba: loaded on first use
-                         refine_curbs, walk_behind_obstacles, walk_extents)
 
-    if frame is None:
-        frame = _frame_input(cloud, ground_mask)
-    n = len(cloud)
-    labels = frame.labels.copy()
-    nan_n = np.full(n, np.nan)
-    gidx = frame.gidx
-    p = params
+    s: np.ndarray
+    d: np.ndarray
+    ad: np.ndarray
+    z: np.ndarray
+    side: np.ndarray
+    seg: np.ndarray
+    strip: np.ndarray
+    inside: np.ndarray
+    frac: np.ndarray
+    origin: np.ndarray
+    direction: np.ndarray
+    n_seg: int
+    n_strip: int
+    centers: np.ndarray
+    seg_centers: np.ndarray
+    side_status: tuple[str, str]
+    follows_road: bool  # the axis is the trajectory (curvilinear coordinates)
+    max_gap: int
+    window: int
+    ramp_strips: int
 
-    def unsplit(status: str, side_status: dict[str, str] | None = None) -> FrameSplit:
-        sides = {sd: SideResult(sd, (side_status or {}).get(sd, status)) for sd in SIDES}
-        return FrameSplit(labels, status, sides, nan_n, nan_n.copy(), np.zeros(2), np.array([1.0, 0.0]))
+    @property
+    def points(self) -> GridPoints:
+        """Where each ground point lies in the grid."""
+        return GridPoints(self.ad, self.side, self.seg, self.strip, self.inside, self.frac)
 
-    if gidx.size == 0:
-        return unsplit("no_ground")
-    if gidx.size < p.min_points:
-        return unsplit("too_few_points")
+    @property
+    def side_ok(self) -> np.ndarray:
+        return np.array([st == "ok" for st in self.side_status])
+
+    @property
+    def shape(self) -> tuple[int, int, int]:
+        return (2, self.n_seg, self.n_strip)
+
+
+class GridPoints(NamedTuple):
+    """Where each ground point lies in a frame's grid (:class:`FrameGrid`): ``ad`` its lateral distance
+    from the axis, ``side`` (0 left, 1 right), ``seg``, ``strip``, ``inside`` the analysed extent, and
+    ``frac`` its position along its segment (-0.5..0.5; None: read each segment's curb at its centre)."""
+
+    ad: np.ndarray
+    side: np.ndarray
+    seg: np.ndarray
+    strip: np.ndarray
+    inside: np.ndarray
+    frac: np.ndarray | None = None
+
+
+class SegmentLines(NamedTuple):
+    """Per (side, segment) what the point labels read: the regularised curb line (NaN = none), whether
+    the segment has a sidewalk, and its road reference and sidewalk level (NaN = unknown)."""
+
+    curb: np.ndarray
+    present: np.ndarray
+    road_ref: np.ndarray
+    walk_level: np.ndarray
+
+
+class _Unsplit(NamedTuple):
+    status: str
+    side_status: tuple[str, str] | None = None
+
+
+def _frame_grid(frame: _FrameInput, p: SplitParams, axis) -> FrameGrid | _Unsplit:
+    """The frame's ground in road coordinates along ``axis`` (PCA of the ground within ``max_along``
+    when None), or why the frame cannot be split."""
+    if frame.gidx.size == 0:
+        return _Unsplit("no_ground")
+    if frame.gidx.size < p.min_points:
+        return _Unsplit("too_few_points")
     xyz = frame.xyz
     if frame.ground_above_sensor:
-        return unsplit("no_ground")
+        return _Unsplit("no_ground")
     if axis is None:
         near = np.sqrt(xyz[:, 0] * xyz[:, 0] + xyz[:, 1] * xyz[:, 1]) < p.max_along  # np.linalg.norm's sum, cheaper
         axis = pca_axis(np.compress(near, xyz[:, :2], axis=0) if near.sum() >= 2 else xyz[:, :2])  # = xyz[near, :2]
     s, d, origin, direction = road_coordinates(xyz[:, :2], axis)
-    z = xyz[:, 2]
-    s_all = nan_n.copy()
-    d_all = nan_n.copy()
-    s_all[gidx] = s
-    d_all[gidx] = d
-
     ad = np.abs(d)
     inside = (np.abs(s) < p.max_along) & (ad < p.max_lateral)
-    side_of = np.where(d >= 0, 0, 1)
-    n_side = np.array([np.sum(inside & (side_of == 0)), np.sum(inside & (side_of == 1))])
-    side_status = {}
-    for i, sd in enumerate(SIDES):
-        # A side that holds a sliver of the frame's ground (the scan cut, occluded, or the axis tilted
-        # toward a one-sided cloud) cannot show a road and what lies beyond it.
-        few = n_side[i] < max(p.min_points, ONE_SIDED_FRACTION * n_side.sum())
-        side_status[sd] = "ok" if not few else ("no_points" if n_side[i] == 0 else "too_few_points")
-    if all(v != "ok" for v in side_status.values()):
-        return unsplit("too_few_points", side_status)
-
-    coef = fit_road_surface(s[inside], d[inside], z[inside], p.seed_band)
-    h = z - surface_height(coef, s, d)
-
+    side = np.where(d >= 0, 0, 1)
+    n_side = np.array([np.sum(inside & (side == 0)), np.sum(inside & (side == 1))])
+    # A side that holds a sliver of the frame's ground (the scan cut, occluded, or the axis tilted
+    # toward a one-sided cloud) cannot show a road and what lies beyond it.
+    few = n_side < max(p.min_points, ONE_SIDED_FRACTION * n_side.sum())
+    side_status = tuple("ok" if not few[i] else ("no_points" if n_side[i] == 0 else "too_few_points") for i in range(2))
+    if all(v != "ok" for v in side_status):
+        return _Unsplit("too_few_points", side_status)
     n_strip = int(np.ceil(p.max_lateral / p.strip_width))
     n_seg = int(np.ceil(2 * p.max_along / p.segment_length))
-    strip = np.minimum((ad / p.strip_width).astype(np.int64), n_strip - 1)
-    centers = centers_of(n_strip, p.strip_width)
-    max_gap = max(int(round(1.0 / p.strip_width)), 1)
-    # Twice as bright again as road_intensity_ratio: vegetation (grass is some five times as bright
-    # as asphalt in the near infrared, paving two to three times).
-    vegetation_params = _vegetation_params(p)
-    # The fit's lateral term is the road's slope near the axis; a crowned road falls the other way
-    # beyond its crown, so the far side's road drifts below the reference until the scan takes it
-    # for a drop. Per side, the road's own cross-fall beyond the crown (from the frame window's
-    # pooled profile, up to its first rise) is taken out of the heights.
-    # A rise onto grass as bright as vegetation is a verge's terrain, not a kerb.
+    seg = np.clip(((s + p.max_along) / p.segment_length).astype(np.int64), 0, n_seg - 1)
+    return FrameGrid(
+        s=s, d=d, ad=ad, z=xyz[:, 2], side=side, seg=seg,
+        strip=np.minimum((ad / p.strip_width).astype(np.int64), n_strip - 1), inside=inside,
+        frac=(s + p.max_along) / p.segment_length - seg - 0.5, origin=origin, direction=direction,
+        n_seg=n_seg, n_strip=n_strip, centers=centers_of(n_strip, p.strip_width),
+        seg_centers=-p.max_along + (np.arange(n_seg) + 0.5) * p.segment_length, side_status=side_status,
+        follows_road=np.ndim(axis) == 2, max_gap=max(int(round(1.0 / p.strip_width)), 1),
+        window=max(int(round(2.0 / p.strip_width)), 3), ramp_strips=max(int(round(1.5 / p.strip_width)), 1))
+
+
+def _unsplit(frame: _FrameInput, n: int, why: _Unsplit) -> FrameSplit:
+    sides = {sd: SideResult(sd, (why.side_status and why.side_status[i]) or why.status) for i, sd in enumerate(SIDES)}
+    nan_n = np.full(n, np.nan)
+    return FrameSplit(frame.labels.copy(), why.status, sides, nan_n, nan_n.copy(), np.zeros(2), np.array([1.0, 0.0]))
+
+
+def _point_coordinates(frame: _FrameInput, grid: FrameGrid, n: int) -> tuple[np.ndarray, np.ndarray]:
+    """(s, d) of every input point (NaN off the ground)."""
+    s_all = np.full(n, np.nan)
+    d_all = np.full(n, np.nan)
+    s_all[frame.gidx] = grid.s
+    d_all[frame.gidx] = grid.d
+    return s_all, d_all
+
+
+# ---------------------------------------------------------------------------------------------
+# the pipeline: surface -> cell statistics -> lateral scan -> materials -> curbs -> point labels
+
+
+def split_main_axis(frame: _FrameInput, p: SplitParams, axis) -> FrameSplit:
+    """The split along the frame's main axis (``axis`` as :func:`split_frame` takes it)."""
+    n = len(frame.labels)
+    grid = _frame_grid(frame, p, axis)
+    if isinstance(grid, _Unsplit):
+        return _unsplit(frame, n, grid)
+    h, inten, road_median = _surface_heights(frame, grid, p)
+    pooled, pooled_cell = _pooled_profile(grid, h, inten, p, with_normals=True)
+    h, hinged = _without_crown_fall(grid, h, pooled, p)
+    angles = _paper_angles(grid, h, pooled, pooled_cell, hinged, p)
+    cells = _cell_statistics(grid, h, inten, p)
+    settings = _scan_settings(grid, p, cells.material_change, off_crown=False)
+    scan, materials = _with_materials(cells, _lateral_scan(cells, grid, settings), grid, p, road_median)
+    segs = _segment_curbs(cells, scan, grid, p)
+    lines = _regularised_curbs(grid, segs, confirmed_core=True, onto_line=_onto_line)
+    labels = _point_labels(grid, h, inten, cells, scan, segs, lines, materials, p, settings)
+    classification = frame.labels.copy()
+    classification[frame.gidx] = labels
+    s_all, d_all = _point_coordinates(frame, grid, n)
+    walk_extent = walk_extents(grid.s, grid.side * grid.n_seg + grid.seg, grid.inside & (labels == classes.SIDEWALK),
+                               2 * grid.n_seg).reshape(2, grid.n_seg, 2)
+    sides = {SIDES[i]: _side_result(i, grid, segs, lines, angles[i], labels, p) for i in range(2)}
+    return FrameSplit(
+        classification, "ok", sides, s_all, d_all, grid.origin, grid.direction, grid.seg_centers,
+        segment_curb={SIDES[i]: _own_curbs(segs.curb[i], lines.curb[i], lines.present[i]) for i in range(2)},
+        segment_outer={SIDES[i]: _outer_edges(scan.labels[i], grid.centers, p.strip_width) for i in range(2)},
+        segment_present={SIDES[i]: np.maximum(np.nan_to_num(segs.present[i]), lines.present[i]) for i in range(2)},
+        segment_observed={SIDES[i]: np.isfinite(segs.present[i]) for i in range(2)},
+        segment_walk_extent={SIDES[i]: walk_extent[i] for i in range(2)},
+        segment_road_end={SIDES[i]: np.where(scan.road_end[i] >= 0, scan.road_end[i], np.nan) for i in range(2)},
+        segment_end_kind={SIDES[i]: scan.end_kind[i] for i in range(2)},
+        strip_angles={SIDES[i]: angles[i] for i in range(2)})
+
+
+def split_side_road(frame: _FrameInput, p: SplitParams, direction: np.ndarray) -> SideRoadSplit:
+    """A candidate side road's split for the junction search, along ``direction`` through the sensor.
+
+    The same steps as :func:`split_main_axis`, but the axis crosses that road at an angle, so off its
+    crown: the lateral scan's ``off_crown`` rules, the crown's fall is not taken out for the paper's
+    angles (none are computed), and its curbs keep what lies outside a line fitted through few
+    segments (:func:`_side_road_curbs`). Only what the search reads is kept.
+    """
+    grid = _frame_grid(frame, p, direction)
+    if isinstance(grid, _Unsplit):
+        return SideRoadSplit(grid.status, frame.labels.copy())
+    h, inten, road_median = _surface_heights(frame, grid, p)
+    pooled, _ = _pooled_profile(grid, h, inten, p, with_normals=False)
+    h, _ = _without_crown_fall(grid, h, pooled, p)
+    cells = _cell_statistics(grid, h, inten, p)
+    settings = _scan_settings(grid, p, cells.material_change, off_crown=True)
+    scan, materials = _with_materials(cells, _lateral_scan(cells, grid, settings), grid, p, road_median)
+    segs = _segment_curbs(cells, scan, grid, p)
+    lines = _regularised_curbs(grid, segs, confirmed_core=False, onto_line=_side_road_curbs)
+    labels = _point_labels(grid, h, inten, cells, scan, segs, lines, materials, p, settings)
+    classification = frame.labels.copy()
+    classification[frame.gidx] = labels
+    s_all, d_all = _point_coordinates(frame, grid, len(classification))
+    return SideRoadSplit("ok", classification, s_all, d_all, grid.direction,
+                         {SIDES[i]: _own_curbs(segs.curb[i], lines.curb[i], lines.present[i]) for i in range(2)})
+
+
+# ---- surface
+
+
+def _surface_heights(frame: _FrameInput, grid: FrameGrid, p: SplitParams):
+    """(heights above the road surface, intensity per asphalt or None, the road's median intensity)."""
+    inside = grid.inside
+    coef = fit_road_surface(grid.s[inside], grid.d[inside], grid.z[inside], p.seed_band)
+    h = grid.z - surface_height(coef, grid.s, grid.d)
     inten = frame.intensity
     road_median = np.nan  # the road's median point intensity (1 once normalised per range)
     if inten is not None:
-        near_road = inside & (ad < p.seed_band) & (np.abs(h) < 0.5 * p.min_step)
+        near_road = inside & (grid.ad < p.seed_band) & (np.abs(h) < 0.5 * p.min_step)
         inten = _per_asphalt(inten, frame.range_xy, near_road)
         road_median = float(np.median(inten[near_road])) if near_road.any() else np.nan
-    pooled_cell = np.where(inside & (np.abs(s) < p.frame_window), side_of * n_strip + strip, -1)
-    pooled = cell_statistics(pooled_cell, s, ad, h, (2, 1, n_strip), p.outlier_k, p.min_band,
+    return h, inten, road_median
+
+
+def _pooled_profile(grid: FrameGrid, h: np.ndarray, inten, p: SplitParams, with_normals: bool):
+    """The paper's strips: one lateral profile a side over the frame window (cells (2, 1, n_strip)),
+    and each point's pooled cell (-1 outside). ``with_normals``: their PCA normals now (the paper's
+    angles), else left lazy."""
+    pooled_cell = np.where(grid.inside & (np.abs(grid.s) < p.frame_window), grid.side * grid.n_strip + grid.strip, -1)
+    pooled = cell_statistics(pooled_cell, grid.s, grid.ad, h, (2, 1, grid.n_strip), p.outlier_k, p.min_band,
                              p.min_strip_points, p.max_outlier_fraction, min_plane_extent=1.0, intensity=inten,
-                             lazy_normals=side_road, sort_cells=False)  # its normals: the paper's angles only
-    grassy = _bright_cells(pooled, centers, vegetation_params, _intensity_noise(pooled))
+                             lazy_normals=not with_normals, sort_cells=False)
+    return pooled, pooled_cell
+
+
+def _without_crown_fall(grid: FrameGrid, h: np.ndarray, pooled: CellStats, p: SplitParams):
+    """(heights, per side whether changed): the road's own cross-fall beyond its crown taken out.
+
+    The fit's lateral term is the road's slope near the axis; a crowned road falls the other way
+    beyond its crown, so the far side's road drifts below the reference until the scan takes it for
+    a drop. Per side, the cross-fall of the pooled profile up to its first rise (:func:`crown_fall`)
+    comes off the heights; a rise onto grass as bright as vegetation is a verge's terrain, not a kerb.
+    """
+    grassy = _bright_cells(pooled, grid.centers, p, VEGETATION_RATIO * p.road_intensity_ratio, _intensity_noise(pooled))
     hinged = np.zeros(2, bool)
     for side in range(2):
-        hinge = crown_fall(pooled.level[side, 0], pooled.valid[side, 0], centers, p.seed_band, p.min_step,
-                           p.max_cross_slope, max_gap, p.persist_strips, grassy[side, 0])
+        hinge = crown_fall(pooled.level[side, 0], pooled.valid[side, 0], grid.centers, p.seed_band, p.min_step,
+                           p.max_cross_slope, grid.max_gap, p.persist_strips, grassy[side, 0])
         if hinge is not None:
             d0, d1, fall = hinge
-            on = side_of == side
-            h[on] -= fall * np.clip(np.abs(d[on]) - d0, 0.0, d1 - d0)
+            on = grid.side == side
+            h[on] -= fall * np.clip(np.abs(grid.d[on]) - d0, 0.0, d1 - d0)
             hinged[side] = True
-    seg = np.clip(((s + p.max_along) / p.segment_length).astype(np.int64), 0, n_seg - 1)
-    cell = np.where(inside, (side_of * n_seg + seg) * n_strip + strip, -1)
-    stats = cell_statistics(cell, s, ad, h, (2, n_seg, n_strip), p.outlier_k, p.min_band,
+    return h, hinged
+
+
+def _paper_angles(grid: FrameGrid, h: np.ndarray, pooled: CellStats, pooled_cell: np.ndarray, hinged: np.ndarray,
+                  p: SplitParams) -> np.ndarray:
+    """The paper's adjacent-normal angles of the pooled strips (2, n_strip), rad, on the heights with
+    the crown's fall taken out. A cell's statistics depend on its own points only, so only a side whose
+    heights the fall changed needs its cells again (normals do not depend on intensity)."""
+    normal = pooled.normal
+    if hinged.any():
+        again = cell_statistics(np.where(hinged[grid.side], pooled_cell, -1), grid.s, grid.ad, h, (2, 1, grid.n_strip),
+                                p.outlier_k, p.min_band, p.min_strip_points, p.max_outlier_fraction, min_plane_extent=1.0,
+                                sort_cells=False)
+        normal = np.where(hinged[:, None, None, None], again.normal, pooled.normal)
+    return adjacent_angles(normal)[:, 0, :]
+
+
+# ---- cell statistics
+
+
+class Cells(NamedTuple):
+    """The cells' statistics and what intensity says of them."""
+
+    stats: CellStats
+    noise: float  # relative intensity scatter between neighbouring strips of one surface (inf: unknown)
+    bright: np.ndarray  # brighter than road_intensity_ratio times the road's asphalt
+    vegetation: np.ndarray  # brighter still (VEGETATION_RATIO): never turns back into road
+    material_change: float  # the scan's material rule, 0 where intensity is too noisy to show one
+
+
+def _cell_statistics(grid: FrameGrid, h: np.ndarray, inten, p: SplitParams) -> Cells:
+    cell = np.where(grid.inside, (grid.side * grid.n_seg + grid.seg) * grid.n_strip + grid.strip, -1)
+    stats = cell_statistics(cell, grid.s, grid.ad, h, grid.shape, p.outlier_k, p.min_band,
                             p.min_strip_points, p.max_outlier_fraction, min_plane_extent=1.0, intensity=inten,
                             lazy_normals=True)
     noise = _intensity_noise(stats)
-    bright = _bright_cells(stats, centers, p, noise)
-    vegetation = _bright_cells(stats, centers, vegetation_params, noise)  # never turns back into road
     # Intensity whose neighbouring strips of one surface scatter by more than 10 % (uncalibrated,
     # random) cannot show where a material changes.
-    material_change = p.material_change if noise < INTENSITY_NOISE_MAX else 0.0
-    ramp_strips = max(int(round(1.5 / p.strip_width)), 1)
-    seg_centers = -p.max_along + (np.arange(n_seg) + 0.5) * p.segment_length
-    theta = np.deg2rad(p.angle_threshold)
-    window = max(int(round(2.0 / p.strip_width)), 3)
-
-    # The paper's strips: one lateral profile per side over the frame window, PCA normals, angles
-    # (again, on the heights with the crown's fall taken out).
-    # Each cell's statistics depend on its own points only, so only a side whose heights the crown's
-    # fall changed needs its cells again (normals do not depend on intensity).
-    pooled_normal = pooled.normal
-    if hinged.any() and not side_road:
-        again = cell_statistics(np.where(hinged[side_of], pooled_cell, -1), s, ad, h, (2, 1, n_strip),
-                                p.outlier_k, p.min_band, p.min_strip_points, p.max_outlier_fraction, min_plane_extent=1.0,
-                                sort_cells=False)
-        pooled_normal = np.where(hinged[:, None, None, None], again.normal, pooled.normal)
-    pooled_angles = adjacent_angles(pooled_normal)[:, 0, :] if not side_road else None
-
-    seg_curb = np.full((2, n_seg), np.nan)
-    seg_curb_height = np.full((2, n_seg), np.nan)
-    seg_road_ref = np.full((2, n_seg), np.nan)
-    seg_walk_level = np.full((2, n_seg), np.nan)
-    seg_present = np.full((2, n_seg), np.nan)  # 1 sidewalk, 0 none, NaN unknown
-    side_ok = np.array([side_status[sd] == "ok" for sd in SIDES])
-
-    def scan(cells, sides_ok, bright_cells, vegetation_cells):
-        """The lateral scan with this split's settings (its own cells, and the half-cells rescanned below)."""
-        return _scan_with_normals(cells, sides_ok, bright_cells, vegetation_cells, centers, p.min_step, p.max_curb_height,
-                                  p.roughness_threshold, theta, p.persist_strips, window, p.max_cross_slope, max_gap,
-                                  ramp_strips, material_change, side_road)
-
-    (strip_labels, curb_k, road_ref, walk_level, seg_raised, after_gap, seen, end_kind, road_end, by_step,
-     face_k) = scan(stats, side_ok, bright, vegetation)
-    # Materials: with intensity that tells asphalt from paving, a "sidewalk" as bright as grass is
-    # grass (the first surface a segment sees may be the terrain beyond a sidewalk), and the
-    # per-point labels below use the same references.
-    materials = _material_refs(stats, strip_labels, np.where(by_step, curb_k, -1), seen, centers, p, noise,
-                               road_median)
-    if materials is not None and p.grass_contrast > 0:
-        grass = stats.valid & np.isfinite(stats.intensity) & (stats.intensity > materials[1] * (1.0 + p.grass_contrast))
-        had_walk = (strip_labels == _WALK).any(axis=-1)
-        strip_labels, curb_k = _end_walk_at(strip_labels, grass, stats.valid, curb_k)
-        # A run that was a grass verge: the road ended at terrain there, not at an unseen edge, so the
-        # segment says "no sidewalk" rather than "unknown".
-        verge = had_walk & ~(strip_labels == _WALK).any(axis=-1) & (end_kind == END_NONE)
-        end_kind = np.where(verge, END_TERRAIN, end_kind)
-        strip_labels, curb_k = _asphalt_walks_are_road(strip_labels, stats, curb_k, materials[0] * p.road_intensity_ratio)
-    seg_present[seen] = np.where((strip_labels == _WALK).any(axis=-1), 1.0, 0.0)[seen]
-    seg_present[_ended_in_gap(strip_labels, stats.valid, seen, max_gap)] = np.nan
-    seg_present[_hidden_edge(strip_labels, seen, end_kind, road_end, p)] = np.nan
-    seg_walk_level[seen] = walk_level[seen]
-    found = seen & (curb_k >= 0) & ~after_gap
-    seg_road_ref[found] = road_ref[found]
-    seg_curb_height[found] = walk_level[found] - road_ref[found]
-    face_middle = road_ref + 0.5 * (walk_level - road_ref)  # the height that parts a kerb's foot from its top
-    seg_curb[found] = refine_curbs(stats.starts, stats.order, stats.sorted_h, ad, np.flatnonzero(found) * n_strip,
-                                   np.maximum(face_k[found], 0), face_middle[found], p.strip_width)
-
-    sides: dict[str, SideResult] = {}
-    curb_line = np.full((2, n_seg), np.nan)
-    present_line = np.zeros((2, n_seg), bool)
-    for side in range(2):
-        sd = SIDES[side]
-        res = SideResult(sd, side_status[sd])
-        # The paper's rule on the pooled strips, kept for comparison.
-        hit = np.flatnonzero(pooled_angles[side] > theta) if not side_road else ()
-        if len(hit):
-            res.paper_sidewalk = True
-            res.paper_offset = float(centers[hit[0]] - 0.5 * p.strip_width)
-        if side_status[sd] == "ok":
-            present = _smooth_presence(seg_present[side])
-            curve = _fit_curb_curve(seg_centers, seg_curb[side], present, follows_road=np.ndim(axis) == 2,
-                                   confirmed_core=not side_road)
-            curb = seg_curb[side].copy()
-            if curve is not None:
-                fitted = _curve_along(curve, seg_centers, seg_curb[side], present)
-                bad = (~np.isfinite(curb) | (np.abs(curb - fitted) > CURB_TOLERANCE)) & ~_consistent_curb_runs(curb)
-                if side_road:
-                    curb = _side_road_curbs(curb, fitted, bad & present)
-                else:
-                    curb[bad & present] = fitted[bad & present]
-            curb[~present] = np.nan
-            curb_line[side] = curb
-            present_line[side] = present
-            near = (np.abs(seg_centers) < p.frame_window) & np.isfinite(seg_present[side])
-            if near.any():
-                w = 1.0 / (1.0 + np.abs(seg_centers[near]) / 5.0)
-                res.sidewalk = bool(np.sum(w * present[near]) > 0.5 * np.sum(w))
-            if res.sidewalk:
-                if curve is not None:
-                    res.curb_offset = float(np.polyval(curve, 0.0))
-                else:
-                    vals = curb[near & np.isfinite(curb)]
-                    res.curb_offset = float(np.median(vals)) if vals.size else float("nan")
-                hs_ = seg_curb_height[side][near & np.isfinite(seg_curb_height[side])]
-                res.curb_height = float(np.median(hs_)) if hs_.size else float("nan")
-        sides[sd] = res
-
-    # Per-point labels from the strip labels, with each segment's curb replaced by the regularised line;
-    # the paving a sidewalk run was interrupted by (a parked car, a hedge) runs on under and behind it.
-    behind = walk_behind_obstacles(strip_labels, stats.valid, stats.level, stats.rough, stats.intensity, stats.starts,
-                                   stats.sorted_h, centers, p.min_step, p.roughness_threshold, p.max_cross_slope,
-                                   window, max_gap, material_change, p.persist_strips, _WALK, _OTHER)
-    # Each point reads the curb line where it lies along its segment, not the segment's one value.
-    frac = (s + p.max_along) / p.segment_length - seg - 0.5
-    # A kerb running obliquely across its segment (where the road widens or narrows, at a corner)
-    # steps between segment centres by more than the tolerance: where the line steps, fit the
-    # segment's own kerb as a line along it, to tell that from a change of the edge.
-    with np.errstate(invalid="ignore"):
-        step = np.abs(np.diff(curb_line, axis=1)) >= CURB_TOLERANCE
-    stepped = np.zeros((2, n_seg), bool)
-    stepped[:, 1:] |= step
-    stepped[:, :-1] |= step
-    fit = np.flatnonzero(found & stepped & np.isfinite(seg_curb))
-    seg_line = np.full((2, n_seg, 2), np.nan)
-    if fit.size:
-        seg_line.reshape(-1, 2)[fit] = curb_lines(
-            stats.starts, stats.order, stats.sorted_h, ad, frac, fit * n_strip, n_strip,
-            face_middle.reshape(-1)[fit], seg_curb.reshape(-1)[fit], p.strip_width,
-            LINE_REACH, LINE_BINS, LINE_RESIDUAL)
-    # Rough cells right behind a sidewalk run whose roughness is two surfaces one after the other along
-    # the road (the paving, then a lower parking bay or a parked car's edge in the same 4 m): the run's
-    # row again in half-segments, where the paving's half is smooth.
-    halves = _half_segment_walk(strip_labels, stats, s, ad, h, inten, strip, frac, side_ok, centers, p, noise, scan, window)
-    lab_pts = _label_points(s, d, h, side_of, seg, strip, inside, strip_labels, curb_line, present_line,
-                            seg_road_ref, seg_walk_level, p, inten if materials is not None else None, materials, behind,
-                            frac, stats, seg_line, halves)
-    labels[gidx] = lab_pts
-    if side_road:
-        return FrameSplit(labels, "ok", sides, s_all, d_all, origin, direction, seg_centers,
-                          segment_curb={SIDES[i]: _own_curbs(seg_curb[i], curb_line[i], present_line[i]) for i in range(2)})
-    walk_extent = walk_extents(s, side_of * n_seg + seg, inside & (lab_pts == classes.SIDEWALK), 2 * n_seg).reshape(2, n_seg, 2)
-    for side in range(2):
-        sd = SIDES[side]
-        res = sides[sd]
-        m = (side_of == side) & inside & (np.abs(s) < p.frame_window)
-        if res.sidewalk and np.isfinite(res.curb_offset):
-            walk = m & (lab_pts == classes.SIDEWALK)
-            if walk.any():
-                res.sidewalk_width = float(np.quantile(np.abs(d[walk]), 0.95) - res.curb_offset)
-            res.road_width = res.curb_offset
-        else:
-            other = m & (lab_pts == classes.GROUND) & (ad > 1.0)
-            road = m & (lab_pts == classes.ROAD)
-            if other.any() and road.any():
-                res.road_width = float(np.quantile(np.abs(d[road]), 0.98))
-    return FrameSplit(labels, "ok", sides, s_all, d_all, origin, direction, seg_centers,
-                      segment_curb={SIDES[i]: _own_curbs(seg_curb[i], curb_line[i], present_line[i]) for i in range(2)},
-                      segment_outer={SIDES[i]: _outer_edges(strip_labels[i], centers, p.strip_width) for i in range(2)},
-                      segment_present={SIDES[i]: np.maximum(np.nan_to_num(seg_present[i]), present_line[i]) for i in range(2)},
-                      segment_observed={SIDES[i]: np.isfinite(seg_present[i]) for i in range(2)},
-                      segment_walk_extent={SIDES[i]: walk_extent[i] for i in range(2)},
-                      segment_road_end={SIDES[i]: np.where(road_end[i] >= 0, road_end[i], np.nan) for i in range(2)},
-                      segment_end_kind={SIDES[i]: end_kind[i] for i in range(2)},
-                      strip_angles={SIDES[i]: pooled_angles[i] for i in range(2)})
+    return Cells(stats, noise, _bright_cells(stats, grid.centers, p, p.road_intensity_ratio, noise),
+                 _bright_cells(stats, grid.centers, p, VEGETATION_RATIO * p.road_intensity_ratio, noise),
+                 p.material_change if noise < INTENSITY_NOISE_MAX else 0.0)
 
 
-def _half_segment_walk(strip_labels, stats, s, ad, h, inten, strip, frac, side_ok, centers, p: RoadParams,
-                       noise: float, scan, window: int):
-    """Points (bool per ground point, or None) of the rough other-ground cells right behind a sidewalk
-    run (:func:`curbside.roads.strips.rough_after_walk`) whose half-cell the run's row, scanned again
-    in half-segments, calls sidewalk, where that half is paving and the cell two surfaces.
-
-    A 4 m cell that holds the paving in one half and a parking bay or a parked car's edge in the other
-    is rough as a whole, so the scan ends the sidewalk at it; cut in two along the road, the paving's
-    half is a smooth level of its own. Paving: a spread under ``PAVING_SPREAD`` of the roughness
-    threshold over at least twice ``min_strip_points`` inliers. Two surfaces: the other half's level
-    more than ``SURFACES_APART`` steps off, or that half rough beyond twice the threshold (terrain rough
-    all over, a lawn, gives halves both rougher than paving at one level). Only the rows where a
-    sidewalk run meets a rough cell are scanned again (the cells' own statistics, angles and bright
-    flags at half length; the asphalt's intensity is the frame's) by ``scan``, the split's own lateral
-    scan; ``window`` its look-ahead in strips.
-    """
-    from .strips import cell_statistics, rough_after_walk
-
-    K = strip_labels.shape[-1]
-    target = rough_after_walk(strip_labels, stats.valid, stats.rough, p.roughness_threshold, _WALK, _OTHER)
-    target &= np.asarray(side_ok, bool)[:, None, None]
-    if not target.any():
-        return None
-    # The points of a run of cells: stats.order sorted by flat cell, stats.starts its slice bounds.
-    def points_of(first, stop):
-        return np.concatenate([stats.order[stats.starts[a]:stats.starts[b]] for a, b in zip(first, stop)])
-
-    # First the rough cells' own halves: only rows where one holds a candidate paving half are scanned.
-    t_cells = np.flatnonzero(target.reshape(-1))
-    own = points_of(t_cells, t_cells + 1)
-    t_id = np.repeat(np.arange(t_cells.size), stats.starts[t_cells + 1] - stats.starts[t_cells])
-    halves = cell_statistics(t_id * 2 + (frac[own] >= 0.0), s[own], ad[own], h[own], (1, t_cells.size, 2),
-                             p.outlier_k, p.min_band, p.min_strip_points, p.max_outlier_fraction,
-                             min_plane_extent=1.0, lazy_normals=True)
-    paving = _paving_halves(halves.level[0], halves.rough[0], halves.valid[0], halves.inliers[0], p)  # (cells, 2)
-    target.reshape(-1)[t_cells[~paving.any(axis=1)]] = False
-    rows = target.any(axis=-1)
-    n_rows = int(rows.sum())
-    if n_rows == 0:
-        return None
-    # The rows scanned again, compacted: half-cell (row, half, strip) of a grid (1, 2 * n_rows, K), out
-    # to the row's last rough cell and the walk's look-ahead (its persist and window strips) beyond.
-    row_cells = np.flatnonzero(rows.reshape(-1)) * K
-    last = (K - 1 - np.argmax(target[..., ::-1], axis=-1)).reshape(-1)[np.flatnonzero(rows.reshape(-1))]
-    reach = np.minimum(last + p.persist_strips + window, K - 1)
-    pts = points_of(row_cells, row_cells + reach + 1)
-    rid = np.repeat(np.arange(n_rows), stats.starts[row_cells + reach + 1] - stats.starts[row_cells])
-    sub_cell = (rid * 2 + (frac[pts] >= 0.0)) * K + strip[pts]
-    sub = cell_statistics(sub_cell, s[pts], ad[pts], h[pts], (1, 2 * n_rows, K), p.outlier_k, p.min_band,
-                          p.min_strip_points, p.max_outlier_fraction, min_plane_extent=1.0,
-                          intensity=None if inten is None else inten[pts], lazy_normals=True)
-    road = _road_intensity(stats, centers, p) if np.isfinite(stats.intensity).any() else None
-    bright = _bright_cells(sub, centers, p, noise, road=road)
-    vegetation = _bright_cells(sub, centers, _vegetation_params(p), noise, road=road)
-    labels = scan(sub, np.ones(1, bool), bright, vegetation)[0].reshape(n_rows, 2, K)
-    # The half-cells: sidewalk where the rescan says so and the half is paving of a two-surface cell.
-    ok = np.zeros(target.shape + (2,), bool)
-    ok.reshape(-1, 2)[t_cells] = paving
-    ok = ok.reshape(-1, K, 2)[np.flatnonzero(rows)].transpose(0, 2, 1)  # (rows, half, strip)
-    walk = ((labels == _WALK) & sub.valid.reshape(n_rows, 2, K) & ok).reshape(-1)
-    hit = np.zeros(s.shape, bool)
-    hit[pts] = walk[sub_cell]
-    return hit if hit.any() else None
+# ---- lateral scan
 
 
-def _paving_halves(level, rough, valid, inliers, p: RoadParams) -> np.ndarray:
-    """Per cell (rows) and half (columns), whether the half is paving of a cell that holds two surfaces
-    one after the other: the half's spread under ``PAVING_SPREAD`` of the roughness threshold over at
-    least twice ``min_strip_points`` inliers (a spread from a handful of points says little), and the
-    other half's level more than ``SURFACES_APART`` steps off or that half rough beyond twice the
-    threshold (terrain rough all over, a lawn, gives halves both rougher than paving at one level)."""
-    with np.errstate(invalid="ignore"):
-        apart = valid.all(axis=1)[:, None] & ((np.abs(level - level[:, ::-1]) > SURFACES_APART * p.min_step)
-                                              | (rough[:, ::-1] > 2.0 * p.roughness_threshold))
-    return (rough <= PAVING_SPREAD * p.roughness_threshold) & apart & (inliers >= 2 * p.min_strip_points)
+def _scan_settings(grid: FrameGrid, p: SplitParams, material_change: float, off_crown: bool) -> ScanSettings:
+    return ScanSettings(min_step=p.min_step, max_curb=p.max_curb_height, rough_thr=p.roughness_threshold,
+                        theta=np.deg2rad(p.angle_threshold_deg), persist=p.persist_strips, window=grid.window,
+                        max_slope=p.max_cross_slope, max_gap=grid.max_gap, ramp_strips=grid.ramp_strips,
+                        material_change=material_change, off_crown=off_crown)
 
 
-def _scan_with_normals(stats, side_ok, bright, vegetation, centers, min_step, max_curb, rough_thr, theta, persist,
-                       window, max_slope, max_gap, ramp_strips, material_change, off_crown=False):
+def _lateral_scan(cells: Cells, grid: FrameGrid, settings: ScanSettings) -> LateralScan:
+    return _scan_with_normals(cells.stats, grid.side_ok, cells.bright, cells.vegetation, grid.centers, settings)
+
+
+def _scan_with_normals(stats: CellStats, side_ok, bright, vegetation, centers, settings: ScanSettings) -> LateralScan:
     """:func:`curbside.roads.strips.scan_all` on the cells of ``stats`` (made with lazy normals).
 
     The walk reads a strip's normal angle only for a rise between half a step and a step, so the
@@ -660,13 +607,6 @@ def _scan_with_normals(stats, side_ok, bright, vegetation, centers, min_step, ma
     and the walks that asked are redone until none asks for one not computed: the angles read are
     those of all normals computed at once (adjacent_angles on the same array), so are the labels.
     """
-    from .strips import adjacent_angles, scan_all, settle_normals
-
-    def scan(side_ok, valid, level, rough, angle, bright, intensity, vegetation, need):
-        return scan_all(side_ok, valid, level, rough, angle, centers, min_step, max_curb, rough_thr, theta, persist,
-                        window, max_slope, max_gap, bright, ramp_strips, intensity, material_change, vegetation, off_crown,
-                        need)
-
     settled = ~stats.plane  # no plane: the normal stays NaN (the angle 0)
     out = rows = None
     while True:
@@ -674,16 +614,16 @@ def _scan_with_normals(stats, side_ok, bright, vegetation, centers, min_step, ma
         known[..., 1:] &= settled[..., :-1]  # a strip's angle is to the strip inward of it
         known[..., 0] = True
         angle = np.where(known, np.nan_to_num(adjacent_angles(stats.normal), nan=0.0), np.nan)
-        grids = (stats.valid, stats.level, stats.rough, angle, bright, stats.intensity, vegetation)
+        grid = ScanCells(stats.valid, stats.level, stats.rough, angle, bright, stats.intensity, vegetation)
         need = np.zeros(known.shape, bool)
         if rows is None:
-            out = scan(side_ok, *grids, need)
+            out = LateralScan(*scan_all(side_ok, grid, centers, settings, need))
         else:
             # A walk depends on its own (side, segment) only: redo just those that asked, as one side
             # of as many segments.
             sel = np.nonzero(rows)
             part_need = np.zeros((1, sel[0].size, known.shape[-1]), bool)
-            part = scan(np.ones(1, bool), *[g[sel][None] for g in grids], part_need)
+            part = scan_all(np.ones(1, bool), ScanCells(*[g[sel][None] for g in grid]), centers, settings, part_need)
             for whole, new in zip(out, part):
                 whole[sel] = new[0]
             need[sel] = part_need[0]
@@ -697,11 +637,355 @@ def _scan_with_normals(stats, side_ok, bright, vegetation, centers, min_step, ma
         settled |= ask
 
 
-@lru_cache(maxsize=8)
-def _vegetation_params(p: RoadParams) -> RoadParams:
-    """``p`` with twice the road intensity ratio, made once per parameter set (``replace`` validates
-    every field again, a measurable cost at several splits a frame)."""
-    return replace(p, road_intensity_ratio=2.0 * p.road_intensity_ratio)
+# ---- materials
+
+
+def _with_materials(cells: Cells, scan: LateralScan, grid: FrameGrid, p: SplitParams, road_median: float):
+    """(scan, (asphalt, paving) intensity or None): with intensity that tells asphalt from paving, a
+    "sidewalk" as bright as grass is grass (the first surface a segment sees may be the terrain beyond
+    a sidewalk), and one as dark as the asphalt is road; the per-point labels use the same references."""
+    stats = cells.stats
+    materials = _material_refs(stats, scan.labels, np.where(scan.by_step, scan.curb_k, -1), scan.seen, grid.centers, p,
+                               cells.noise, road_median)
+    if materials is None or p.grass_contrast <= 0:
+        return scan, materials
+    grass = stats.valid & np.isfinite(stats.intensity) & (stats.intensity > materials[1] * (1.0 + p.grass_contrast))
+    had_walk = (scan.labels == StripLabel.WALK).any(axis=-1)
+    labels, curb_k = end_walks_at_grass(scan.labels, grass, stats.valid, scan.curb_k)
+    # A run that was a grass verge: the road ended at terrain there, not at an unseen edge, so the
+    # segment says "no sidewalk" rather than "unknown".
+    verge = had_walk & ~(labels == StripLabel.WALK).any(axis=-1) & (scan.end_kind == RoadEnd.NONE)
+    end_kind = np.where(verge, RoadEnd.TERRAIN, scan.end_kind)
+    labels, curb_k = dark_walks_to_road(labels, stats.valid, stats.intensity, curb_k,
+                                        materials[0] * p.road_intensity_ratio)
+    return scan._replace(labels=labels, curb_k=curb_k, end_kind=end_kind), materials
+
+
+# ---- curbs
+
+
+class SegmentCurbs(NamedTuple):
+    """Per (side, segment): what its scan found (NaN where nothing)."""
+
+    present: np.ndarray  # 1 sidewalk, 0 none, NaN unknown
+    walk_level: np.ndarray
+    road_ref: np.ndarray  # where a curb was found
+    curb_height: np.ndarray
+    curb: np.ndarray  # the curb's offset, refined on the points
+    found: np.ndarray  # a curb found, not just after a gap
+    face_middle: np.ndarray  # the height that parts a kerb's foot from its top
+
+
+def _segment_curbs(cells: Cells, scan: LateralScan, grid: FrameGrid, p: SplitParams) -> SegmentCurbs:
+    stats, seen = cells.stats, scan.seen
+    shape = (2, grid.n_seg)
+    present, walk_level, road_ref, curb_height, curb = (np.full(shape, np.nan) for _ in range(5))
+    present[seen] = np.where((scan.labels == StripLabel.WALK).any(axis=-1), 1.0, 0.0)[seen]
+    present[_ended_in_gap(scan.labels, stats.valid, seen, grid.max_gap)] = np.nan
+    present[_hidden_edge(scan.labels, seen, scan.end_kind, scan.road_end, p)] = np.nan
+    walk_level[seen] = scan.walk_level[seen]
+    found = seen & (scan.curb_k >= 0) & ~scan.after_gap
+    road_ref[found] = scan.road_ref[found]
+    curb_height[found] = scan.walk_level[found] - scan.road_ref[found]
+    face_middle = scan.road_ref + 0.5 * (scan.walk_level - scan.road_ref)
+    curb[found] = refine_curbs(stats.starts, stats.order, stats.sorted_h, grid.ad, np.flatnonzero(found) * grid.n_strip,
+                               np.maximum(scan.face_k[found], 0), face_middle[found], p.strip_width)
+    return SegmentCurbs(present, walk_level, road_ref, curb_height, curb, found, face_middle)
+
+
+class CurbLines(NamedTuple):
+    """Per (side, segment): the regularised curb line (NaN where no sidewalk) and sidewalk presence
+    (smoothed); per side the fitted curve (polynomial coefficients of d(s), or None)."""
+
+    curb: np.ndarray
+    present: np.ndarray
+    curves: tuple
+
+
+def _onto_line(curb: np.ndarray, fitted: np.ndarray, bad: np.ndarray) -> np.ndarray:
+    """The main axis's curbs: a segment off the fitted line (and not part of a consistent run) takes the line."""
+    curb[bad] = fitted[bad]
+    return curb
+
+
+def _regularised_curbs(grid: FrameGrid, segs: SegmentCurbs, confirmed_core: bool, onto_line) -> CurbLines:
+    """Each side's segment curbs regularised by a robust curve along the road (:func:`_fit_curb_curve`);
+    ``onto_line(curb, fitted, bad)`` moves the present segments off the line (:func:`_onto_line`,
+    :func:`_side_road_curbs`)."""
+    curb_line = np.full((2, grid.n_seg), np.nan)
+    present_line = np.zeros((2, grid.n_seg), bool)
+    curves = [None, None]
+    for side in range(2):
+        if grid.side_status[side] != "ok":
+            continue
+        present = _smooth_presence(segs.present[side])
+        curve = _fit_curb_curve(grid.seg_centers, segs.curb[side], present, follows_road=grid.follows_road,
+                                confirmed_core=confirmed_core)
+        curb = segs.curb[side].copy()
+        if curve is not None:
+            fitted = _curve_along(curve, grid.seg_centers, segs.curb[side], present)
+            bad = (~np.isfinite(curb) | (np.abs(curb - fitted) > CURB_TOLERANCE)) & ~_consistent_curb_runs(curb)
+            curb = onto_line(curb, fitted, bad & present)
+        curb[~present] = np.nan
+        curb_line[side] = curb
+        present_line[side] = present
+        curves[side] = curve
+    return CurbLines(curb_line, present_line, tuple(curves))
+
+
+def _side_result(side: int, grid: FrameGrid, segs: SegmentCurbs, lines: CurbLines, angles: np.ndarray,
+                 labels: np.ndarray, p: SplitParams) -> SideResult:
+    """One side of the main split: the paper's rule on the pooled strips (kept for comparison), the
+    sidewalk's presence over the frame window, the curb at the sensor and the widths."""
+    out = {}
+    hit = np.flatnonzero(angles > np.deg2rad(p.angle_threshold_deg))
+    if len(hit):
+        out.update(paper_sidewalk=True, paper_offset=float(grid.centers[hit[0]] - 0.5 * p.strip_width))
+    if grid.side_status[side] == "ok":
+        out.update(_sidewalk_at_sensor(side, grid, segs, lines, p))
+    return SideResult(SIDES[side], grid.side_status[side], **out, **_widths(side, grid, labels, out, p))
+
+
+def _sidewalk_at_sensor(side: int, grid: FrameGrid, segs: SegmentCurbs, lines: CurbLines, p: SplitParams) -> dict:
+    """Whether the side has a sidewalk near the sensor (segments weighted by distance), the curb's
+    offset at the sensor (the fitted curve's, else the median segment's) and its median height."""
+    out = {}
+    centers, present, curve = grid.seg_centers, lines.present[side], lines.curves[side]
+    near = (np.abs(centers) < p.frame_window) & np.isfinite(segs.present[side])
+    if near.any():
+        w = 1.0 / (1.0 + np.abs(centers[near]) / 5.0)
+        out["sidewalk"] = bool(np.sum(w * present[near]) > 0.5 * np.sum(w))
+    if out.get("sidewalk"):
+        if curve is not None:
+            out["curb_offset"] = float(np.polyval(curve, 0.0))
+        else:
+            vals = lines.curb[side][near & np.isfinite(lines.curb[side])]
+            out["curb_offset"] = float(np.median(vals)) if vals.size else float("nan")
+        heights = segs.curb_height[side][near & np.isfinite(segs.curb_height[side])]
+        out["curb_height"] = float(np.median(heights)) if heights.size else float("nan")
+    return out
+
+
+def _widths(side: int, grid: FrameGrid, labels: np.ndarray, found: dict, p: SplitParams) -> dict:
+    """Road and sidewalk widths of a side over the frame window (from the point labels)."""
+    out = {}
+    m = (grid.side == side) & grid.inside & (np.abs(grid.s) < p.frame_window)
+    curb_offset = found.get("curb_offset", float("nan"))
+    if found.get("sidewalk") and np.isfinite(curb_offset):
+        walk = m & (labels == classes.SIDEWALK)
+        if walk.any():
+            out["sidewalk_width"] = float(np.quantile(np.abs(grid.d[walk]), 0.95) - curb_offset)
+        out["road_width"] = curb_offset
+    else:
+        other = m & (labels == classes.GROUND) & (grid.ad > 1.0)
+        road = m & (labels == classes.ROAD)
+        if other.any() and road.any():
+            out["road_width"] = float(np.quantile(np.abs(grid.d[road]), 0.98))
+    return out
+
+
+# ---- point labels
+
+
+def _point_labels(grid: FrameGrid, h: np.ndarray, inten, cells: Cells, scan: LateralScan, segs: SegmentCurbs,
+                  lines: CurbLines, materials, p: SplitParams, settings: ScanSettings) -> np.ndarray:
+    """Per-point classes of the ground from the strip labels, with each segment's curb replaced by the
+    regularised line; the paving a sidewalk run was interrupted by (a parked car, a hedge) runs on
+    under and behind it (:func:`curbside.roads.strips.walk_behind_obstacles`)."""
+    stats = cells.stats
+    behind = walk_behind_obstacles(scan.labels, stats.valid, stats.level, stats.rough, stats.intensity, stats.starts,
+                                   stats.sorted_h, grid.centers, settings)
+    # Rough cells right behind a sidewalk run whose roughness is two surfaces one after the other along
+    # the road (the paving, then a lower parking bay or a parked car's edge in the same 4 m): the run's
+    # row again in half-segments, where the paving's half is smooth.
+    halves = _half_segment_walk(grid, h, inten, cells, scan.labels, p, settings)
+    return label_ground_points(grid.points, h, scan.labels, SegmentLines(lines.curb, lines.present, segs.road_ref,
+                                                                          segs.walk_level), p,
+                               intensity=inten if materials is not None else None, materials=materials, behind=behind,
+                               cells=stats, kerb_lines=_oblique_kerbs(grid, stats, segs, lines, p), walk_points=halves)
+
+
+def _oblique_kerbs(grid: FrameGrid, stats: CellStats, segs: SegmentCurbs, lines: CurbLines, p: SplitParams) -> np.ndarray:
+    """Per (side, segment), its own kerb as a line along it (intercept, slope; NaN where not fitted).
+
+    A kerb running obliquely across its segment (where the road widens or narrows, at a corner) steps
+    between segment centres by more than the tolerance: where the line steps, the segment's own kerb
+    is fitted as a line along it, to tell that from a change of the edge.
+    """
+    with np.errstate(invalid="ignore"):
+        step = np.abs(np.diff(lines.curb, axis=1)) >= CURB_TOLERANCE
+    stepped = np.zeros((2, grid.n_seg), bool)
+    stepped[:, 1:] |= step
+    stepped[:, :-1] |= step
+    fit = np.flatnonzero(segs.found & stepped & np.isfinite(segs.curb))
+    seg_line = np.full((2, grid.n_seg, 2), np.nan)
+    if fit.size:
+        seg_line.reshape(-1, 2)[fit] = curb_lines(
+            stats.starts, stats.order, stats.sorted_h, grid.ad, grid.frac, fit * grid.n_strip, grid.n_strip,
+            segs.face_middle.reshape(-1)[fit], segs.curb.reshape(-1)[fit], p.strip_width,
+            LINE_REACH, LINE_BINS, LINE_RESIDUAL)
+    return seg_line
+
+
+def _half_segment_walk(grid: FrameGrid, h: np.ndarray, inten, cells: Cells, strip_labels: np.ndarray, p: SplitParams,
+                       settings: ScanSettings) -> np.ndarray | None:
+    """Points (bool per ground point, or None) of the rough other-ground cells right behind a sidewalk
+    run (:func:`curbside.roads.strips.rough_after_walk`) whose half-cell the run's row, scanned again
+    in half-segments, calls sidewalk, where that half is paving and the cell two surfaces.
+
+    A 4 m cell that holds the paving in one half and a parking bay or a parked car's edge in the other
+    is rough as a whole, so the scan ends the sidewalk at it; cut in two along the road, the paving's
+    half is a smooth level of its own (:func:`_paving_halves`). Only the rows where a sidewalk run
+    meets a rough cell are scanned again (the cells' own statistics, angles and bright flags at half
+    length; the asphalt's intensity is the frame's) with the split's own scan ``settings``.
+    """
+    stats = cells.stats
+    target = rough_after_walk(strip_labels, stats.valid, stats.rough, p.roughness_threshold)
+    target &= grid.side_ok[:, None, None]
+    if not target.any():
+        return None
+    # First the rough cells' own halves: only rows where one holds a candidate paving half are scanned.
+    t_cells = np.flatnonzero(target.reshape(-1))
+    own = _points_of(stats, t_cells, t_cells + 1)
+    t_id = np.repeat(np.arange(t_cells.size), stats.starts[t_cells + 1] - stats.starts[t_cells])
+    halves = cell_statistics(t_id * 2 + (grid.frac[own] >= 0.0), grid.s[own], grid.ad[own], h[own], (1, t_cells.size, 2),
+                             p.outlier_k, p.min_band, p.min_strip_points, p.max_outlier_fraction,
+                             min_plane_extent=1.0, lazy_normals=True)
+    paving = _paving_halves(halves.level[0], halves.rough[0], halves.valid[0], halves.inliers[0], p)  # (cells, 2)
+    target.reshape(-1)[t_cells[~paving.any(axis=1)]] = False
+    rows = target.any(axis=-1)
+    if not rows.any():
+        return None
+    sub, pts, sub_cell = _half_rows(grid, h, inten, stats, target, rows, p, settings)
+    road = _road_intensity(stats, grid.centers, p) if np.isfinite(stats.intensity).any() else None
+    bright = _bright_cells(sub, grid.centers, p, p.road_intensity_ratio, cells.noise, road=road)
+    vegetation = _bright_cells(sub, grid.centers, p, VEGETATION_RATIO * p.road_intensity_ratio, cells.noise, road=road)
+    n_rows, K = int(rows.sum()), strip_labels.shape[-1]
+    labels = _scan_with_normals(sub, np.ones(1, bool), bright, vegetation, grid.centers, settings).labels
+    labels = labels.reshape(n_rows, 2, K)
+    # The half-cells: sidewalk where the rescan says so and the half is paving of a two-surface cell.
+    ok = np.zeros(target.shape + (2,), bool)
+    ok.reshape(-1, 2)[t_cells] = paving
+    ok = ok.reshape(-1, K, 2)[np.flatnonzero(rows)].transpose(0, 2, 1)  # (rows, half, strip)
+    walk = ((labels == StripLabel.WALK) & sub.valid.reshape(n_rows, 2, K) & ok).reshape(-1)
+    hit = np.zeros(grid.s.shape, bool)
+    hit[pts] = walk[sub_cell]
+    return hit if hit.any() else None
+
+
+def _points_of(stats: CellStats, first: np.ndarray, stop: np.ndarray) -> np.ndarray:
+    """The points of runs of flat cells ``first[i]:stop[i]`` (``stats.order`` sorted by cell)."""
+    return np.concatenate([stats.order[stats.starts[a]:stats.starts[b]] for a, b in zip(first, stop)])
+
+
+def _half_rows(grid: FrameGrid, h: np.ndarray, inten, stats: CellStats, target: np.ndarray, rows: np.ndarray,
+               p: SplitParams, settings: ScanSettings):
+    """(statistics, points, their half-cell) of the ``rows`` scanned again, compacted: half-cell
+    (row, half, strip) of a grid (1, 2 * rows, K), out to the row's last ``target`` cell and the
+    walk's look-ahead (its persist and window strips) beyond."""
+    K = grid.n_strip
+    n_rows = int(rows.sum())
+    row_cells = np.flatnonzero(rows.reshape(-1)) * K
+    last = (K - 1 - np.argmax(target[..., ::-1], axis=-1)).reshape(-1)[np.flatnonzero(rows.reshape(-1))]
+    reach = np.minimum(last + settings.persist + settings.window, K - 1)
+    pts = _points_of(stats, row_cells, row_cells + reach + 1)
+    rid = np.repeat(np.arange(n_rows), stats.starts[row_cells + reach + 1] - stats.starts[row_cells])
+    sub_cell = (rid * 2 + (grid.frac[pts] >= 0.0)) * K + grid.strip[pts]
+    sub = cell_statistics(sub_cell, grid.s[pts], grid.ad[pts], h[pts], (1, 2 * n_rows, K), p.outlier_k, p.min_band,
+                          p.min_strip_points, p.max_outlier_fraction, min_plane_extent=1.0,
+                          intensity=None if inten is None else inten[pts], lazy_normals=True)
+    return sub, pts, sub_cell
+
+
+def label_ground_points(points: GridPoints, h: np.ndarray, strip_labels: np.ndarray, lines: SegmentLines,
+                        p: SplitParams, intensity=None, materials=None, behind=None, cells: CellStats | None = None,
+                        kerb_lines=None, walk_points=None) -> np.ndarray:
+    """Per-point classes of the ground from the strip labels, with each segment's curb replaced by the
+    regularised line (:func:`curbside.roads.strips.label_points` has the rules).
+
+    Parameters
+    ----------
+    points : GridPoints
+        Where each ground point lies in the grid.
+    h : array (N,)
+        Heights above the road surface.
+    strip_labels : array (2, S, K) of StripLabel
+        The lateral scan's labels.
+    lines : SegmentLines
+        Per (side, segment) curb line, presence, road and sidewalk levels.
+    p : SplitParams
+    intensity : array (N,) or None
+        Point intensity per asphalt; with ``materials`` (asphalt, paving intensity) the material
+        decides where geometry cannot.
+    behind : array (2, S, 4) or None
+        :func:`curbside.roads.strips.walk_behind_obstacles`' bands.
+    cells : CellStats or None
+        The cells' statistics, for the paving under rough sidewalk cells.
+    kerb_lines : array (2, S, 2) or None
+        The segments' own kerb lines (:func:`curbside.roads.strips.curb_lines`).
+    walk_points : array (N,) of bool or None
+        Other ground that is sidewalk where not road (:func:`_half_segment_walk`).
+
+    Returns
+    -------
+    array (N,) of uint8
+        Class codes (:mod:`curbside.classes`). Each None turns its rule off.
+    """
+    n_seg, K = strip_labels.shape[1:]
+    inside = points.inside
+    # Each point inside reads its (side, segment)'s values through one flat index.
+    at_seg = np.where(inside, points.side * n_seg + points.seg, -1)
+    # Empty cells take the label of the nearest labelled strip outward-first in their segment.
+    cell_of = np.where(inside, at_seg * K + points.strip, 0)  # each point's flat cell (0 outside: masked by at_seg)
+    lab = fill_empty_inward(np.ascontiguousarray(strip_labels).reshape(-1, K)).reshape(-1)[cell_of]
+    # A rough cell a sidewalk run kept (a hedge's base, a cell shared with the road or a parking bay):
+    # its points sidewalk only at the level of the run's smooth paving beside it.
+    walk_surface = smooth_cell = None
+    if cells is not None:
+        surface = rough_walk_surface(strip_labels, cells.valid, cells.level, cells.rough, p.roughness_threshold)
+        walk_surface = np.where(inside, surface.reshape(-1)[cell_of], np.nan)
+        smooth_cell = inside & (cells.rough.reshape(-1)[cell_of] <= p.roughness_threshold)
+    # A segment that the regularised curb line says has a sidewalk but whose own scan found none
+    # because it never saw its road reach the kerb (the sensor's blind circle hides the road there,
+    # so the scan starts on the paving): ground behind the curb at its neighbours' sidewalk level,
+    # out to their outer edge, is sidewalk. It must stand above the middle of their kerb, and a
+    # segment whose road runs on past the curb line (a side road) keeps its own labels.
+    nb_walk, nb_road, nb_outer = _neighbour_walk(strip_labels, lines.walk_level, lines.road_ref, lines.curb, p.strip_width)
+    use_int = intensity is not None and materials is not None
+    # Per point, the material decides where geometry cannot: dark asphalt at road level is road
+    # (a junction mouth, a side street beyond a rough corner cell), grass-bright paving is grass.
+    asphalt, paving = materials if use_int else (np.nan, np.nan)
+    rules = PointRules(min_step=p.min_step, max_curb=p.max_curb_height, face_tol=p.curb_face_tolerance,
+                       obstacle=p.obstacle_height, dark_below=p.road_intensity_ratio * asphalt,
+                       bright_above=paving * (1.0 + p.grass_contrast), grass_rule=p.grass_contrast > 0, n_seg=n_seg,
+                       curb_tol=CURB_TOLERANCE, min_slope=OBLIQUE_SLOPE)
+    levels = segment_levels(lines.curb, lines.present, nb_walk, nb_road, nb_outer, lines.road_ref, lines.walk_level,
+                            behind=behind, kerb_line=kerb_lines)
+    inputs = point_inputs(points.ad, h, at_seg, lab, intensity=intensity if use_int else None, frac=points.frac,
+                          paving=walk_surface, smooth=smooth_cell, half_walk=walk_points)
+    out, n_behind, n_bright = label_points(inputs, levels, rules)
+    if use_int:
+        log.debug("per-point grass rule %s (%.2f of the paving grass-bright)",
+                  "on" if n_behind < 20 or n_bright / n_behind < 0.1 else "off", n_bright / max(n_behind, 1))
+    return out
+
+
+# ---------------------------------------------------------------------------------------------
+# helpers of the steps
+
+
+def _paving_halves(level, rough, valid, inliers, p: SplitParams) -> np.ndarray:
+    """Per cell (rows) and half (columns), whether the half is paving of a cell that holds two surfaces
+    one after the other: the half's spread under ``PAVING_SPREAD`` of the roughness threshold over at
+    least twice ``min_strip_points`` inliers (a spread from a handful of points says little), and the
+    other half's level more than ``SURFACES_APART`` steps off or that half rough beyond twice the
+    threshold (terrain rough all over, a lawn, gives halves both rougher than paving at one level)."""
+    with np.errstate(invalid="ignore"):
+        apart = valid.all(axis=1)[:, None] & ((np.abs(level - level[:, ::-1]) > SURFACES_APART * p.min_step)
+                                              | (rough[:, ::-1] > 2.0 * p.roughness_threshold))
+    return (rough <= PAVING_SPREAD * p.roughness_threshold) & apart & (inliers >= 2 * p.min_strip_points)
+
+
 
 
 def _own_curbs(raw: np.ndarray, line: np.ndarray, present: np.ndarray, tolerance: float = CURB_TOLERANCE) -> np.ndarray:
@@ -722,9 +1006,9 @@ def _ended_in_gap(strip_labels: np.ndarray, valid: np.ndarray, seen: np.ndarray,
     out = np.zeros(seen.shape, bool)
     K = strip_labels.shape[-1]
     idx = np.arange(K)
-    for side, g in zip(*np.nonzero(seen & ~(strip_labels == _WALK).any(axis=-1))):
+    for side, g in zip(*np.nonzero(seen & ~(strip_labels == StripLabel.WALK).any(axis=-1))):
         row, ok = strip_labels[side, g], valid[side, g]
-        other = np.flatnonzero(ok & (row == _OTHER))
+        other = np.flatnonzero(ok & (row == StripLabel.OTHER))
         if other.size == 0:
             continue
         before = idx[ok & (idx < other[0])]
@@ -733,99 +1017,18 @@ def _ended_in_gap(strip_labels: np.ndarray, valid: np.ndarray, seen: np.ndarray,
 
 
 def _hidden_edge(strip_labels: np.ndarray, seen: np.ndarray, end_kind: np.ndarray, road_end: np.ndarray,
-                 p: RoadParams) -> np.ndarray:
+                 p: SplitParams) -> np.ndarray:
     """(side, segment) seen without a sidewalk whose road edge was never seen: the road ended at
     something taller than a curb (a parked or passing car, a wall: a sidewalk may lie behind it), or
     the data ran out while still on the road short of ``open_road`` metres. Their presence is unknown,
     not "none"; neighbouring segments and frames decide."""
-    from .strips import END_NONE, END_OBSTACLE
-
-    none = seen & ~(strip_labels == _WALK).any(axis=-1)
-    return none & ((end_kind == END_OBSTACLE) | ((end_kind == END_NONE) & (road_end < p.open_road)))
+    none = seen & ~(strip_labels == StripLabel.WALK).any(axis=-1)
+    return none & ((end_kind == RoadEnd.OBSTACLE) | ((end_kind == RoadEnd.NONE) & (road_end < p.open_road)))
 
 
 def centers_of(n_strip: int, width: float) -> np.ndarray:
+    """Lateral centres of ``n_strip`` strips of ``width`` from the axis."""
     return (np.arange(n_strip) + 0.5) * width
-
-
-def _intensity(cloud: Cloud, gidx: np.ndarray) -> np.ndarray | None:
-    """Return intensity of the ground points as float (reflectance if the cloud has it), None if absent."""
-    for name in ("reflectance", "intensity"):
-        v = cloud.get(name)
-        if v is not None:
-            v = np.asarray(np.asarray(v)[gidx], np.float64)  # the ground's only, then as float
-            return v if np.isfinite(v).all() and np.ptp(v) > 0 else None
-    return None
-
-
-def _per_asphalt(intensity: np.ndarray, r: np.ndarray, road: np.ndarray, bin_width: float = 2.0) -> np.ndarray:
-    """Intensity as a multiple of the road surface's at the same range.
-
-    Returned energy falls with range and incidence (grazing on flat ground far away), so raw
-    intensity mixes material with distance: concrete seen at 7 m and grass at 3 m can return the
-    same value. The road near the axis is seen at every range, so its median per range bin is the
-    sensor's own fall-off curve; dividing by it leaves the material (asphalt about 1, concrete and
-    grass several times brighter) whatever the sensor's gain model. Unchanged where the road is seen
-    at too few ranges to draw the curve.
-    """
-    ok = road & np.isfinite(intensity) & (intensity > 0)
-    if ok.sum() < 50:
-        return intensity
-    from .strips import binned_medians
-
-    b = np.floor(r[ok] / bin_width).astype(np.int64)
-    medians = binned_medians(b, np.ascontiguousarray(intensity[ok], np.float64), int(b.max()) + 1, 20)
-    seen = np.flatnonzero(np.isfinite(medians))  # range bins of at least 20 road points
-    if seen.size < 3 or medians[seen].min() <= 0:
-        return intensity
-    curve = np.interp(r, (seen + 0.5) * bin_width, medians[seen])
-    return intensity / curve
-
-
-def _intensity_noise(stats) -> float:
-    """Typical relative intensity difference between neighbouring strips of the same level (inf if unknown).
-
-    A calibrated sensor gives a few per cent on one surface; an uncalibrated or random channel gives
-    tens of per cent, and then intensity cannot show where a material changes.
-    """
-    from .strips import neighbour_intensity_noise
-
-    q = stats.intensity
-    if not np.isfinite(q).any():
-        return float("inf")
-    K = q.shape[-1]
-    pairs, noise = neighbour_intensity_noise(stats.valid.reshape(-1, K), stats.level.reshape(-1, K), q.reshape(-1, K))
-    return float("inf") if pairs < 10 else float(noise)
-
-
-def _road_intensity(stats, centers: np.ndarray, p: RoadParams) -> tuple[int, float]:
-    """(cells, median lower-quartile intensity) of the level cells within ``seed_band`` of the axis."""
-    from .strips import road_cell_intensity
-
-    K = stats.intensity.shape[-1]
-    return road_cell_intensity(stats.valid.reshape(-1, K), stats.level.reshape(-1, K), stats.intensity.reshape(-1, K),
-                               centers < p.seed_band, p.min_step)
-
-
-def _bright_cells(stats, centers: np.ndarray, p: RoadParams, noise: float = 0.0, road=None) -> np.ndarray:
-    """Cells whose lower-quartile intensity is well above the road's (asphalt is dark; grass, gravel are not).
-
-    The road's intensity is the median over the level cells within ``seed_band`` of the axis; with no
-    intensity, or too few road cells to know it, no cell is bright.
-    """
-    q = stats.intensity
-    out = np.zeros(q.shape, bool)
-    if p.road_intensity_ratio <= 0 or not np.isfinite(q).any() or noise > 0.25 * (p.road_intensity_ratio - 1.0):
-        return out
-    cells, ref = _road_intensity(stats, centers, p) if road is None else road
-    if cells < 5:
-        return out
-    ref = float(ref)
-    if ref <= 0:
-        return out
-    with np.errstate(invalid="ignore"):
-        out = stats.valid & (q > p.road_intensity_ratio * ref)
-    return out
 
 
 def _smooth_presence(present: np.ndarray) -> np.ndarray:
@@ -956,13 +1159,105 @@ def _fit_curb_curve(centers: np.ndarray, curb: np.ndarray, present: np.ndarray, 
 
 def _outer_edges(strip_labels: np.ndarray, centers: np.ndarray, width: float) -> np.ndarray:
     """Lateral outer edge of the sidewalk per segment (NaN where none), over the last axis of the labels."""
-    walk = strip_labels == _WALK
+    walk = strip_labels == StripLabel.WALK
     last = walk.shape[-1] - 1 - np.argmax(walk[..., ::-1], axis=-1)
     return np.where(walk.any(axis=-1), centers[last] + 0.5 * width, np.nan)
 
 
-def _material_refs(stats, strip_labels, curb_k, seen, centers, p: RoadParams, noise: float, road_median: float):
+def _intensity(cloud: Cloud, gidx: np.ndarray) -> np.ndarray | None:
+    """Return intensity of the ground points as float (reflectance if the cloud has it), None if absent."""
+    for name in ("reflectance", "intensity"):
+        v = cloud.get(name)
+        if v is not None:
+            v = np.asarray(np.asarray(v)[gidx], np.float64)  # the ground's only, then as float
+            return v if np.isfinite(v).all() and np.ptp(v) > 0 else None
+    return None
+
+
+def _per_asphalt(intensity: np.ndarray, r: np.ndarray, road: np.ndarray, bin_width: float = 2.0) -> np.ndarray:
+    """Intensity as a multiple of the road surface's at the same range.
+
+    Returned energy falls with range and incidence (grazing on flat ground far away), so raw
+    intensity mixes material with distance: concrete seen at 7 m and grass at 3 m can return the
+    same value. The road near the axis is seen at every range, so its median per range bin is the
+    sensor's own fall-off curve; dividing by it leaves the material (asphalt about 1, concrete and
+    grass several times brighter) whatever the sensor's gain model. Unchanged where the road is seen
+    at too few ranges to draw the curve.
+    """
+    ok = road & np.isfinite(intensity) & (intensity > 0)
+    if ok.sum() < 50:
+        return intensity
+    b = np.floor(r[ok] / bin_width).astype(np.int64)
+    medians = binned_medians(b, np.ascontiguousarray(intensity[ok], np.float64), int(b.max()) + 1, 20)
+    seen = np.flatnonzero(np.isfinite(medians))  # range bins of at least 20 road points
+    if seen.size < 3 or medians[seen].min() <= 0:
+        return intensity
+    curve = np.interp(r, (seen + 0.5) * bin_width, medians[seen])
+    return intensity / curve
+
+
+def _intensity_noise(stats) -> float:
+    """Typical relative intensity difference between neighbouring strips of the same level (inf if unknown).
+
+    A calibrated sensor gives a few per cent on one surface; an uncalibrated or random channel gives
+    tens of per cent, and then intensity cannot show where a material changes.
+    """
+    q = stats.intensity
+    if not np.isfinite(q).any():
+        return float("inf")
+    K = q.shape[-1]
+    pairs, noise = neighbour_intensity_noise(stats.valid.reshape(-1, K), stats.level.reshape(-1, K), q.reshape(-1, K))
+    return float("inf") if pairs < 10 else float(noise)
+
+
+def _road_intensity(stats, centers: np.ndarray, p: SplitParams) -> tuple[int, float]:
+    """(cells, median lower-quartile intensity) of the level cells within ``seed_band`` of the axis."""
+    K = stats.intensity.shape[-1]
+    return road_cell_intensity(stats.valid.reshape(-1, K), stats.level.reshape(-1, K), stats.intensity.reshape(-1, K),
+                               centers < p.seed_band, p.min_step)
+
+
+def _bright_cells(stats, centers: np.ndarray, p: SplitParams, ratio: float, noise: float = 0.0, road=None) -> np.ndarray:
+    """Cells whose lower-quartile intensity is over ``ratio`` times the road's (asphalt is dark; grass,
+    gravel are not).
+
+    The road's intensity is the median over the level cells within ``seed_band`` of the axis (or
+    ``road``, its (cells, intensity) already known); with no intensity, or too few road cells to know
+    it, no cell is bright.
+    """
+    q = stats.intensity
+    out = np.zeros(q.shape, bool)
+    if ratio <= 0 or not np.isfinite(q).any() or noise > 0.25 * (ratio - 1.0):
+        return out
+    cells, ref = _road_intensity(stats, centers, p) if road is None else road
+    if cells < 5:
+        return out
+    ref = float(ref)
+    if ref <= 0:
+        return out
+    with np.errstate(invalid="ignore"):
+        out = stats.valid & (q > ratio * ref)
+    return out
+
+
+def _material_refs(stats, strip_labels, curb_k, seen, centers, p: SplitParams, noise: float, road_median: float):
     """(asphalt, paving) intensity of this frame, or None where intensity cannot tell them apart.
+
+    Parameters
+    ----------
+    stats : CellStats
+        The cells' statistics (their lower-quartile intensity).
+    strip_labels, curb_k, seen : arrays
+        The lateral scan's labels, curb strip per (side, segment) (-1 none) and the segments it saw.
+    centers : array
+        The strips' lateral centres.
+    p : SplitParams
+    noise, road_median : float
+        The intensity's scatter (:func:`_intensity_noise`) and the road's median point intensity.
+
+    Returns
+    -------
+    (float, float) or None
 
     Asphalt: the level cells near the axis; paving: the sidewalk cells just behind a curb found by
     its height step (lower-quartile intensities; a "curb" found where the surface turned bright may
@@ -984,7 +1279,7 @@ def _material_refs(stats, strip_labels, curb_k, seen, centers, p: RoadParams, no
     K = strip_labels.shape[-1]
     k = np.arange(K)[None, None, :]
     ck = curb_k[..., None]
-    behind = seen[..., None] & (ck >= 0) & (k > ck) & (k <= ck + 4) & (strip_labels == _WALK) & stats.valid & np.isfinite(q)
+    behind = seen[..., None] & (ck >= 0) & (k > ck) & (k <= ck + 4) & (strip_labels == StripLabel.WALK) & stats.valid & np.isfinite(q)
     if behind.sum() < 3:
         return None
     walk = float(np.median(q[behind]))
@@ -993,114 +1288,23 @@ def _material_refs(stats, strip_labels, curb_k, seen, centers, p: RoadParams, no
     return road, walk
 
 
-def _asphalt_walks_are_road(strip_labels: np.ndarray, stats, curb_k: np.ndarray, dark: float):
-    """Where this frame's paving is clearly brighter than its asphalt, a "sidewalk" run whose cells are
-    as dark as the asphalt is the road itself, raised only against a surface fit that a crowned or
-    banked road leaves behind. Returns (labels, curb_k)."""
-    from .strips import dark_walks_to_road
-
-    return dark_walks_to_road(strip_labels, stats.valid, stats.intensity, curb_k, dark, _WALK, _ROAD)
-
-
-def _end_walk_at(strip_labels: np.ndarray, grass: np.ndarray, valid: np.ndarray, curb_k: np.ndarray):
-    """Per (side, segment), a sidewalk run ends (other ground) at its first grass-bright strip that the
-    next valid strip confirms; the curb strip itself is skipped (curbstone is bright).
-
-    A run with grass right behind its curb and no paving between them was never a sidewalk: a grass
-    verge rising from the road edge looks like a ramp up to one. Its curb strip goes too, and its
-    curb is dropped.
-    Returns (labels, curb_k).
-    """
-    from .strips import end_walks_at_grass
-
-    return end_walks_at_grass(strip_labels, grass, valid, curb_k, _WALK, _OTHER)
-
-
-def _label_points(s, d, h, side_of, seg, strip, inside, strip_labels, curb_line, present_line,
-                  road_ref, walk_level, p: RoadParams, intensity=None, materials=None, behind=None,
-                  frac=None, cells=None, curb_line_fit=None, walk_points=None) -> np.ndarray:
-    """Per-point classes from the strip labels, with each segment's curb replaced by the regularised
-    line (:func:`curbside.roads.strips.label_points` has the rules); ``cells``: the cells' statistics
-    (valid, level, rough), for the paving under rough sidewalk cells; ``walk_points`` (bool per point):
-    other ground that is sidewalk where not road (:func:`_half_segment_walk`)."""
-    from .strips import label_points
-
-    n_seg, K = strip_labels.shape[1:]
-    # Each point inside reads its (side, segment)'s values through one flat index.
-    at_seg = np.where(inside, side_of * n_seg + seg, -1)
-    # Empty cells take the label of the nearest labelled strip outward-first in their segment.
-    cell_of = np.where(inside, at_seg * K + strip, 0)  # each point's flat cell (0 outside: masked by at_seg)
-    lab = _fill_empty(strip_labels).reshape(-1)[cell_of]
-    # A rough cell a sidewalk run kept (a hedge's base, a cell shared with the road or a parking bay):
-    # its points sidewalk only at the level of the run's smooth paving beside it.
-    walk_surface = np.empty(0)
-    smooth_cell = np.empty(0, np.bool_)
-    if cells is not None:
-        from .strips import rough_walk_surface
-
-        surface = rough_walk_surface(strip_labels, cells.valid, cells.level, cells.rough, p.roughness_threshold, _WALK)
-        walk_surface = np.where(inside, surface.reshape(-1)[cell_of], np.nan)
-        smooth_cell = inside & (cells.rough.reshape(-1)[cell_of] <= p.roughness_threshold)
-    # A segment that the regularised curb line says has a sidewalk but whose own scan found none
-    # because it never saw its road reach the kerb (the sensor's blind circle hides the road there,
-    # so the scan starts on the paving): ground behind the curb at its neighbours' sidewalk level,
-    # out to their outer edge, is sidewalk. It must stand above the middle of their kerb, and a
-    # segment whose road runs on past the curb line (a side road) keeps its own labels.
-    nb_walk, nb_road, nb_outer = _neighbour_walk(strip_labels, walk_level, road_ref, curb_line, p.strip_width)
-    use_int = intensity is not None and materials is not None
-    # Per point, the material decides where geometry cannot: dark asphalt at road level is road
-    # (a junction mouth, a side street beyond a rough corner cell), grass-bright paving is grass.
-    asphalt, paving = materials if use_int else (np.nan, np.nan)
-
-    def flat(grid, dtype=np.float64):
-        return np.ascontiguousarray(grid, dtype).reshape(-1)
-
-    out, n_behind, n_bright = label_points(
-        np.abs(np.asarray(d, np.float64)), np.ascontiguousarray(h, np.float64), at_seg, lab, flat(curb_line),
-        flat(present_line, bool), flat(nb_walk), flat(nb_road), flat(nb_outer), flat(road_ref), flat(walk_level),
-        p.min_step, p.max_curb_height, p.curb_face_tolerance, p.obstacle_height,
-        np.ascontiguousarray(intensity, np.float64) if use_int else np.empty(0),
-        p.road_intensity_ratio * asphalt, paving * (1.0 + p.grass_contrast), p.grass_contrast > 0,
-        np.full((strip_labels.shape[0] * n_seg, 4), np.nan) if behind is None
-        else np.ascontiguousarray(behind, np.float64).reshape(-1, 4),
-        np.empty(0) if frac is None else np.ascontiguousarray(frac, np.float64), n_seg, CURB_TOLERANCE,
-        np.ascontiguousarray(walk_surface, np.float64),
-        np.full((strip_labels.shape[0] * n_seg, 2), np.nan) if curb_line_fit is None
-        else np.ascontiguousarray(curb_line_fit, np.float64).reshape(-1, 2), OBLIQUE_SLOPE, smooth_cell,
-        np.empty(0, np.bool_) if walk_points is None else walk_points)
-    if use_int:
-        log.debug("per-point grass rule %s (%.2f of the paving grass-bright)",
-                  "on" if n_behind < 20 or n_bright / n_behind < 0.1 else "off", n_bright / max(n_behind, 1))
-    return out
-
-
 def _neighbour_walk(strip_labels: np.ndarray, walk_level: np.ndarray, road_ref: np.ndarray, curb_line: np.ndarray,
                     width: float, reach: int = 2) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Per (side, segment) without a sidewalk strip of its own and whose first road run (from the
     axis, over unseen strips) stops short of its curb line: the median sidewalk and road levels and
     the largest outer edge of the segments within ``reach`` that found a sidewalk behind a curb (NaN
     where none did, and for every other segment)."""
-    from .strips import neighbour_medians
-
     K = strip_labels.shape[-1]
-    has_walk = (strip_labels == _WALK).any(axis=-1)
-    labelled = strip_labels != _EMPTY
+    has_walk = (strip_labels == StripLabel.WALK).any(axis=-1)
+    labelled = strip_labels != StripLabel.EMPTY
     first = np.take_along_axis(strip_labels, np.argmax(labelled, axis=-1)[..., None], axis=-1)[..., 0]
-    other = labelled & (strip_labels != _ROAD)
+    other = labelled & (strip_labels != StripLabel.ROAD)
     run_end = np.where(other.any(axis=-1), np.argmax(other, axis=-1), K) * width
     # A road seen running on past the curb line: the line is wrong here (a side road, a mouth).
     with np.errstate(invalid="ignore"):
-        mouth = labelled.any(axis=-1) & (first == _ROAD) & (run_end > curb_line + width)
+        mouth = labelled.any(axis=-1) & (first == StripLabel.ROAD) & (run_end > curb_line + width)
     skip = has_walk | (np.isfinite(curb_line) & mouth)
     has = has_walk & np.isfinite(walk_level) & np.isfinite(road_ref)
     outer = _outer_edges(strip_labels, centers_of(K, width), width)
     return neighbour_medians(has, skip, np.ascontiguousarray(walk_level, np.float64),
                              np.ascontiguousarray(road_ref, np.float64), outer, reach)
-
-
-def _fill_empty(strip_labels: np.ndarray) -> np.ndarray:
-    """Empty strips take the label of the nearest labelled strip inward (then outward) in their segment."""
-    from .strips import fill_empty_inward
-
-    K = strip_labels.shape[-1]
-    return fill_empty_inward(np.ascontiguousarray(strip_labels).reshape(-1, K)).reshape(strip_labels.shape)

@@ -8,14 +8,188 @@ that a cone or a pedestrian the ground filter left behind does not move a strip'
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import math
+from dataclasses import dataclass
+from enum import IntEnum
+from typing import NamedTuple
 
 import numpy as np
 from numba import njit
 
 from .. import classes
+
+
+class StripLabel(IntEnum):
+    """What the lateral scan calls a strip (cell) of a profile; numba reads these as constants."""
+
+    EMPTY = 0  # no valid data
+    ROAD = 1
+    WALK = 2  # sidewalk
+    OTHER = 3  # other ground: terrain, verge, obstacle
+
+
+class WalkState(IntEnum):
+    """Where the lateral scan (:func:`scan_profile`) is while it walks outward from the axis."""
+
+    FIRST_SURFACE = 0  # nothing accepted yet
+    ON_ROAD = 1
+    ON_WALK = 2
+    OFF_ROAD = 3  # other ground (or behind an interruption of a sidewalk)
+
+
+class RoadEnd(IntEnum):
+    """Why a segment's road ended without a sidewalk."""
+
+    NONE = 0  # it did not, or the data ran out
+    TERRAIN = 1  # a drop, rough ground, a verge
+    OBSTACLE = 2  # something taller than a kerb (a parked car, a wall)
+
+
+class ScanSettings(NamedTuple):
+    """The lateral scan's rules (:func:`scan_profile`); lengths in m, counts in strips."""
+
+    min_step: float  # a rise above the road that marks a sidewalk
+    max_curb: float  # a rise above this is an obstacle, not a curb
+    rough_thr: float  # a cell's height spread above this is rough
+    theta: float  # the paper's normal angle between strips, rad
+    persist: int  # strips a new level must persist over
+    window: int  # strips the road's extrapolation looks back over
+    max_slope: float  # steepest cross slope followed as one surface
+    max_gap: int  # more unseen strips than this are a gap
+    ramp_strips: int  # how far a bright ramp may run before its rise
+    material_change: float  # relative intensity change that ends a sidewalk (0 = off)
+    off_crown: bool  # the axis need not follow the road's crown (a side road's)
+
+
+class ScanCells(NamedTuple):
+    """The cells a scan reads, each shaped (sides, segments, strips)."""
+
+    valid: np.ndarray
+    level: np.ndarray
+    rough: np.ndarray
+    angle: np.ndarray  # the paper's angle to the strip inward, rad (NaN: not computed yet)
+    bright: np.ndarray
+    intensity: np.ndarray  # lower-quartile intensity (NaN: none)
+    vegetation: np.ndarray
+
+
+class LateralScan(NamedTuple):
+    """What :func:`scan_all` returns: strip labels (sides, segments, strips) and per (side, segment)
+    the rest (see :func:`scan_profile`); ``seen``: the segment held a valid strip."""
+
+    labels: np.ndarray
+    curb_k: np.ndarray
+    road_ref: np.ndarray
+    walk_level: np.ndarray
+    raised_start: np.ndarray
+    after_gap: np.ndarray
+    seen: np.ndarray
+    end_kind: np.ndarray
+    road_end: np.ndarray
+    by_step: np.ndarray
+    face_k: np.ndarray
+
+
+class PointRules(NamedTuple):
+    """Settings of :func:`label_points` (see there)."""
+
+    min_step: float
+    max_curb: float
+    face_tol: float
+    obstacle: float
+    dark_below: float
+    bright_above: float
+    grass_rule: bool
+    n_seg: int
+    curb_tol: float
+    min_slope: float
+
+
+class SegmentLevels(NamedTuple):
+    """Per flat (side, segment) inputs of :func:`label_points`; made by :func:`segment_levels`."""
+
+    curb_line: np.ndarray
+    present_line: np.ndarray
+    nb_walk: np.ndarray
+    nb_road: np.ndarray
+    nb_outer: np.ndarray
+    road_ref: np.ndarray
+    walk_level: np.ndarray
+    behind: np.ndarray  # (n, 4)
+    line: np.ndarray  # (n, 2)
+
+
+class PointInputs(NamedTuple):
+    """Per point inputs of :func:`label_points`; made by :func:`point_inputs` (an optional one is
+    an empty array inside the kernel)."""
+
+    ad: np.ndarray
+    h: np.ndarray
+    at_seg: np.ndarray
+    lab: np.ndarray
+    intensity: np.ndarray
+    frac: np.ndarray
+    paving: np.ndarray
+    smooth: np.ndarray
+    half_walk: np.ndarray
+
+
+def _flat(grid, dtype=np.float64) -> np.ndarray:
+    return np.ascontiguousarray(grid, dtype).reshape(-1)
+
+
+def segment_levels(curb_line, present_line, nb_walk, nb_road, nb_outer, road_ref, walk_level, behind=None,
+                   kerb_line=None) -> SegmentLevels:
+    """:class:`SegmentLevels` from per (side, segment) grids (any shape; flattened).
+
+    Parameters
+    ----------
+    curb_line, present_line : arrays
+        The regularised curb offset (NaN = none) and whether the segment has a sidewalk.
+    nb_walk, nb_road, nb_outer : arrays
+        The neighbours' sidewalk and road levels and outer edge (``split._neighbour_walk``; NaN = none).
+    road_ref, walk_level : arrays
+        The segment's road reference and sidewalk level (NaN = none).
+    behind : array (..., 4) or None
+        :func:`walk_behind_obstacles`' bands; None = none.
+    kerb_line : array (..., 2) or None
+        The segments' own kerb lines (:func:`curb_lines`); None = none.
+
+    Returns
+    -------
+    SegmentLevels
+    """
+    n = np.size(curb_line)
+    return SegmentLevels(
+        _flat(curb_line), _flat(present_line, np.bool_), _flat(nb_walk), _flat(nb_road), _flat(nb_outer),
+        _flat(road_ref), _flat(walk_level),
+        np.full((n, 4), np.nan) if behind is None else np.ascontiguousarray(behind, np.float64).reshape(-1, 4),
+        np.full((n, 2), np.nan) if kerb_line is None else np.ascontiguousarray(kerb_line, np.float64).reshape(-1, 2))
+
+
+def point_inputs(ad, h, at_seg, lab, intensity=None, frac=None, paving=None, smooth=None, half_walk=None) -> PointInputs:
+    """:class:`PointInputs`; each optional input None = its rule is off.
+
+    Parameters
+    ----------
+    ad, h : arrays (N,)
+        Lateral distance from the axis and height above the road surface.
+    at_seg, lab : arrays (N,)
+        Flat (side, segment) index (-1 outside the grid) and strip label (empty strips filled).
+    intensity, frac, paving, smooth, half_walk : arrays (N,) or None
+        See :func:`label_points`.
+
+    Returns
+    -------
+    PointInputs
+    """
+    def opt(v, dtype):
+        return np.empty(0, dtype) if v is None else np.ascontiguousarray(v, dtype)
+
+    return PointInputs(np.ascontiguousarray(ad, np.float64), np.ascontiguousarray(h, np.float64),
+                       np.ascontiguousarray(at_seg, np.int64), np.ascontiguousarray(lab, np.int8),
+                       opt(intensity, np.float64), opt(frac, np.float64), opt(paving, np.float64),
+                       opt(smooth, np.bool_), opt(half_walk, np.bool_))
 
 
 @dataclass
@@ -543,7 +717,7 @@ def _kerb_foot(valid, level, labels, k, max_back, min_rise):
     i = k - 1
     while i >= 0 and back < max_back:
         if valid[i]:
-            if labels[i] != 1 or level[i] > level[j] - min_rise:
+            if labels[i] != StripLabel.ROAD or level[i] > level[j] - min_rise:
                 break
             foot = i
             j = i
@@ -637,7 +811,7 @@ def _lowest_valid(valid, level, k0, k1):
 
 #: Why a lateral profile's road ended: it did not (data ran out on the road), at terrain (a drop,
 #: rough or grass-bright ground), or at something taller than a curb (a wall, a parked car).
-END_NONE, END_TERRAIN, END_OBSTACLE = 0, 1, 2
+END_NONE, END_TERRAIN, END_OBSTACLE = RoadEnd.NONE, RoadEnd.TERRAIN, RoadEnd.OBSTACLE  # older names
 # A point near the curb line between the road's and the sidewalk's levels is on the kerb face, all
 # but the step's top and bottom quarter, which are left to the flat surfaces (their noise, and on a
 # 64-beam scan a thinner face band moves which side-road run owns the corner: 0.1 was +0.002 road
@@ -651,17 +825,17 @@ BEHIND_REACH = 2.0
 
 
 @njit(cache=True)
-def scan_profile(valid, level, rough, angle, centers, min_step, max_curb, rough_thr, theta, persist, window, max_slope,
-                 max_gap, bright, ramp_strips, inten, material_change, vegetation, off_crown=False, need=None):
-    """Walk a lateral profile outward from the axis.
+def scan_profile(valid, level, rough, angle, bright, inten, vegetation, centers, settings, need):
+    """Walk a lateral profile outward from the axis (one (side, segment) row of :class:`ScanCells`,
+    ``settings`` a :class:`ScanSettings`), a state machine over :class:`WalkState`.
 
-    An ``angle`` of NaN is one not computed yet: where the walk asks for it, ``need[k]`` is set (when
-    given), the walk goes on as if it were below ``theta`` and its result is to be redone.
+    An ``angle`` of NaN is one not computed yet: where the walk asks for it, ``need[k]`` is set, the
+    walk goes on as if it were below ``theta`` and its result is to be redone.
 
-    Returns (labels, curb_k, road_ref, walk_level, raised_start, curb_after_gap, end_kind, road_end);
-    labels per strip: 0 empty, 1 road, 2 sidewalk, 3 other ground. A curb found just after more
+    Returns (labels, curb_k, road_ref, walk_level, raised_start, curb_after_gap, end_kind, road_end,
+    by_step, face_k); labels per strip are :class:`StripLabel`. A curb found just after more
     than ``max_gap`` empty strips is real but its position is somewhere in the gap
-    (``curb_after_gap``). ``end_kind`` says why the road ended without a sidewalk (END_*),
+    (``curb_after_gap``). ``end_kind`` says why the road ended without a sidewalk (:class:`RoadEnd`),
     ``road_end`` is the outer edge of the road's first run, before anything ended it (m; -1
     without road), ``by_step`` whether the curb was found by a height step (not by a bright ramp),
     ``face_k`` the first strip of the curb face (its foot found inward of ``curb_k`` on a road
@@ -673,12 +847,15 @@ def scan_profile(valid, level, rough, angle, centers, min_step, max_curb, rough_
     the trajectory the crown's fall is taken out of the heights beforehand, and on the simulated
     rides these two rules cost frame precision (a verge at road level read as a bright lane).
     """
+    min_step, max_curb, rough_thr, theta = settings.min_step, settings.max_curb, settings.rough_thr, settings.theta
+    persist, window, max_slope, max_gap = settings.persist, settings.window, settings.max_slope, settings.max_gap
+    ramp_strips, material_change, off_crown = settings.ramp_strips, settings.material_change, settings.off_crown
     K = level.shape[0]
     labels = np.zeros(K, np.int8)
     bc = np.empty(K)
     bl = np.empty(K)
     nb = 0
-    state = 0
+    state = WalkState.FIRST_SURFACE
     curb_k = -1
     road_ref = np.nan
     walk_level = np.nan
@@ -690,7 +867,7 @@ def scan_profile(valid, level, rough, angle, centers, min_step, max_curb, rough_
     n_more = persist - 1
     bc_i = np.empty(K)
     ni = 0
-    end_kind = END_NONE
+    end_kind = RoadEnd.NONE
     by_step = False
     road_end = -1.0
     resume_walk = False  # the sidewalk was interrupted (rough patch, obstacle), not ended
@@ -706,22 +883,22 @@ def scan_profile(valid, level, rough, angle, centers, min_step, max_curb, rough_
             continue
         gap = last_valid >= 0 and k - last_valid - 1 > max_gap
         last_valid = k
-        if state == 0:
+        if state == WalkState.FIRST_SURFACE:
             # An obstacle the ground filter let through (far above any curb) is not the first surface.
             if level[k] > max_curb:
                 continue
             # The first surface seen: road unless it persists clearly raised above the road fit.
             if level[k] > min_step and _persists(valid, level, rough, k, n_more, min_step, max_curb, rough_thr):
-                state = 2
+                state = WalkState.ON_WALK
                 raised_start = True
                 walk_level = level[k]
                 road_ref = 0.0
             elif _rough_persists(valid, rough, k, n_more, rough_thr):
-                state = 3
-                if end_kind == END_NONE:
-                    end_kind = END_OBSTACLE if _obstacle_ahead(valid, level, k, persist, max_curb) else END_TERRAIN
+                state = WalkState.OFF_ROAD
+                if end_kind == RoadEnd.NONE:
+                    end_kind = RoadEnd.OBSTACLE if _obstacle_ahead(valid, level, k, persist, max_curb) else RoadEnd.TERRAIN
             else:
-                state = 1
+                state = WalkState.ON_ROAD
                 if off_crown and abs(level[k]) <= min_step:
                     # Off the crown the fit may sit a few cm off the road out here: its first strip
                     # sets the level, so a strip just over min_step above the fit is no kerb by itself
@@ -729,23 +906,23 @@ def scan_profile(valid, level, rough, angle, centers, min_step, max_curb, rough_
                     bc[0] = centers[k]
                     bl[0] = level[k]
                     nb = 1
-                    labels[k] = 1
+                    labels[k] = StripLabel.ROAD
                     last_road_k = k
                     last_road_level = level[k]
                     road_end = centers[k] + 0.5 * (centers[1] - centers[0]) if K > 1 else centers[k]
                     road_level = level[k]
                     continue
             nb = 0
-        if state == 1:
+        if state == WalkState.ON_ROAD:
             pred = _predict(bc, bl, nb, centers[k], window, max_slope, 0.0)
             jump = level[k] - pred
             if k < bright_until:
                 # The bright lane up to its kerb or its end (:func:`_kerb_beyond_bright`) is road; its
                 # level strips feed the extrapolation (a crown's gutter flattening does not).
-                labels[k] = 1
+                labels[k] = StripLabel.ROAD
                 last_road_k = k
                 last_road_level = level[k]
-                if end_kind == END_NONE:
+                if end_kind == RoadEnd.NONE:
                     road_end = centers[k] + 0.5 * (centers[1] - centers[0]) if K > 1 else centers[k]
                 if abs(jump) <= 0.5 * min_step:
                     bc[nb] = centers[k]
@@ -767,10 +944,10 @@ def scan_profile(valid, level, rough, angle, centers, min_step, max_curb, rough_
                 pred = last_road_level
                 jump = level[k] - pred
             up = jump > min_step or (angle[k] > theta and jump > 0.5 * min_step)
-            if need is not None and not up and jump > 0.5 * min_step and math.isnan(angle[k]):
+            if not up and jump > 0.5 * min_step and math.isnan(angle[k]):
                 need[k] = True
             if up and jump < max_curb and _persists(valid, level, rough, k, n_more, pred + 0.8 * min_step, pred + max_curb, big):
-                state = 2
+                state = WalkState.ON_WALK
                 curb_k = k
                 after_gap = gap
                 by_step = True
@@ -786,28 +963,28 @@ def scan_profile(valid, level, rough, angle, centers, min_step, max_curb, rough_
                     while not valid[j]:
                         j += 1
                     face_k = j
-                    labels[j:k] = 2
+                    labels[j:k] = StripLabel.WALK
                 nb = 0
                 ni = 0
-                labels[k] = 2
+                labels[k] = StripLabel.WALK
                 continue
             if up and jump >= max_curb and _persists(valid, level, rough, k, n_more, pred + max_curb, big, big):
-                state = 3
-                labels[k] = 3
-                if end_kind == END_NONE:
-                    end_kind = END_OBSTACLE
+                state = WalkState.OFF_ROAD
+                labels[k] = StripLabel.OTHER
+                if end_kind == RoadEnd.NONE:
+                    end_kind = RoadEnd.OBSTACLE
                 continue
             if jump < -min_step and _persists(valid, level, rough, k, n_more, -big, pred - min_step, big):
-                state = 3
-                labels[k] = 3
-                if end_kind == END_NONE:
-                    end_kind = END_TERRAIN
+                state = WalkState.OFF_ROAD
+                labels[k] = StripLabel.OTHER
+                if end_kind == RoadEnd.NONE:
+                    end_kind = RoadEnd.TERRAIN
                 continue
             if _rough_persists(valid, rough, k, n_more, rough_thr):
-                state = 3
-                labels[k] = 3
-                if end_kind == END_NONE:
-                    end_kind = END_OBSTACLE if _obstacle_ahead(valid, level, k, persist, max_curb) else END_TERRAIN
+                state = WalkState.OFF_ROAD
+                labels[k] = StripLabel.OTHER
+                if end_kind == RoadEnd.NONE:
+                    end_kind = RoadEnd.OBSTACLE if _obstacle_ahead(valid, level, k, persist, max_curb) else RoadEnd.TERRAIN
                 continue
             if bright[k] and k >= bright_until and _flag_persists(valid, bright, k, n_more):
                 # Not asphalt any more: a ramp up to a sidewalk, or the end of the road.
@@ -820,7 +997,7 @@ def scan_profile(valid, level, rough, angle, centers, min_step, max_curb, rough_
                         break
                     j += 1
                 if rise_at >= 0:
-                    state = 2
+                    state = WalkState.ON_WALK
                     curb_k = k
                     face_k = k
                     after_gap = gap
@@ -829,7 +1006,7 @@ def scan_profile(valid, level, rough, angle, centers, min_step, max_curb, rough_
                     walk_level = _plateau_level(valid, level, rise_at, persist)
                     nb = 0
                     ni = 0
-                    labels[k] = 2
+                    labels[k] = StripLabel.WALK
                     continue
                 # Bright but still the road's own surface (a patched or concrete lane, a gutter strip)
                 # running on to a kerb: road up to that kerb, which the scan then finds as usual.
@@ -840,17 +1017,17 @@ def scan_profile(valid, level, rough, angle, centers, min_step, max_curb, rough_
                                                    min_step, max_curb, rough_thr, n_more)
                 lane_kerb = lane_end >= 0 and bright[lane_end]
                 if lane_end < 0:
-                    state = 3
-                    labels[k] = 3
-                    if end_kind == END_NONE:
-                        end_kind = END_OBSTACLE if _obstacle_ahead(valid, level, k, persist, max_curb) else END_TERRAIN
+                    state = WalkState.OFF_ROAD
+                    labels[k] = StripLabel.OTHER
+                    if end_kind == RoadEnd.NONE:
+                        end_kind = RoadEnd.OBSTACLE if _obstacle_ahead(valid, level, k, persist, max_curb) else RoadEnd.TERRAIN
                     continue
                 bright_until = lane_end
                 lane_low = _lowest_valid(valid, level, k, lane_end)
-            labels[k] = 1
+            labels[k] = StripLabel.ROAD
             last_road_k = k
             last_road_level = level[k]
-            if end_kind == END_NONE:  # how far the road ran before anything first ended it
+            if end_kind == RoadEnd.NONE:  # how far the road ran before anything first ended it
                 road_end = centers[k] + 0.5 * (centers[1] - centers[0]) if K > 1 else centers[k]
             road_level = pred
             # Only clearly level strips feed the road's extrapolation, so a ramp cannot drag it up.
@@ -858,7 +1035,7 @@ def scan_profile(valid, level, rough, angle, centers, min_step, max_curb, rough_
                 bc[nb] = centers[k]
                 bl[nb] = level[k]
                 nb += 1
-        elif state == 2:
+        elif state == WalkState.ON_WALK:
             pred = _predict(bc, bl, nb, centers[k], window, max_slope, walk_level)
             jump = level[k] - pred
             if jump < -min_step and _persists(valid, level, rough, k, n_more, -big, pred - min_step, big):
@@ -868,7 +1045,7 @@ def scan_profile(valid, level, rough, angle, centers, min_step, max_curb, rough_
                 if (material_change > 0 and ni >= 2 and _persists(valid, level, rough, k, n_more, road_ref + max(
                             min_step, 0.5 * (walk_level - road_ref)), pred - min_step, rough_thr)
                         and not _material_changes(valid, inten, bc_i, ni, k, n_more, window, material_change)):
-                    labels[k] = 2
+                    labels[k] = StripLabel.WALK
                     if np.isfinite(inten[k]):
                         bc_i[ni] = inten[k]
                         ni += 1
@@ -877,23 +1054,23 @@ def scan_profile(valid, level, rough, angle, centers, min_step, max_curb, rough_
                     bl[nb] = level[k]
                     nb += 1
                     continue
-                state = 3
-                labels[k] = 3
+                state = WalkState.OFF_ROAD
+                labels[k] = StripLabel.OTHER
                 continue
             if (jump > 2.0 * min_step and _persists(valid, level, rough, k, n_more, pred + 2.0 * min_step, big, big)
                     ) or _rough_persists(valid, rough, k, n_more, rough_thr):
                 # Something standing on the sidewalk or a rough patch in it (a tree pit, a bike rack,
                 # a parked car's shadow): the paving may resume behind it at its own level.
-                state = 3
+                state = WalkState.OFF_ROAD
                 resume_walk = True
                 walk_resume_level = pred
-                labels[k] = 3
+                labels[k] = StripLabel.OTHER
                 continue
             if material_change > 0 and _material_changes(valid, inten, bc_i, ni, k, n_more, window, material_change):
-                state = 3
-                labels[k] = 3
+                state = WalkState.OFF_ROAD
+                labels[k] = StripLabel.OTHER
                 continue
-            labels[k] = 2
+            labels[k] = StripLabel.WALK
             if np.isfinite(inten[k]):
                 bc_i[ni] = inten[k]
                 ni += 1
@@ -907,8 +1084,8 @@ def scan_profile(valid, level, rough, angle, centers, min_step, max_curb, rough_
                     valid, level, rough, k, n_more, walk_resume_level - min_step, walk_resume_level + min_step,
                     rough_thr) and not (material_change > 0 and _material_changes(
                         valid, inten, bc_i, ni, k, n_more, window, material_change)):
-                state = 2
-                labels[k] = 2
+                state = WalkState.ON_WALK
+                labels[k] = StripLabel.WALK
                 if np.isfinite(inten[k]):
                     bc_i[ni] = inten[k]
                     ni += 1
@@ -919,31 +1096,32 @@ def scan_profile(valid, level, rough, angle, centers, min_step, max_curb, rough_
             if abs(level[k] - road_level) < min_step and _persists(valid, level, rough, k, n_more, road_level - min_step,
                                                                    road_level + min_step, rough_thr) and not _any_flagged(
                                                                        valid, vegetation, k, n_more):
-                state = 1
+                state = WalkState.ON_ROAD
                 resume_walk = False
                 nb = 0
-                labels[k] = 1
+                labels[k] = StripLabel.ROAD
                 bc[nb] = centers[k]
                 bl[nb] = level[k]
                 nb += 1
                 continue
-            labels[k] = 3
+            labels[k] = StripLabel.OTHER
     return labels, curb_k, road_ref, walk_level, raised_start, after_gap, end_kind, road_end, by_step, face_k
 
 
 
 
 @njit(cache=True)
-def scan_all(side_ok, valid, level, rough, angle, centers, min_step, max_curb, rough_thr, theta, persist, window,
-             max_slope, max_gap, bright, ramp_strips, inten, material_change, vegetation, off_crown=False, need=None):
-    """:func:`scan_profile` over every (side, segment) of the grid (arrays shaped (2, S, K)) in one call.
+def scan_all(side_ok, cells, centers, settings, need):
+    """:func:`scan_profile` over every (side, segment) of the grid (:class:`ScanCells`, arrays shaped
+    (2, S, K)) in one call; ``centers`` the strips' lateral centres, ``settings`` a :class:`ScanSettings`.
     ``need`` (2, S, K): where a walk asked for an angle not computed yet (NaN), see :func:`scan_profile`.
 
     Returns strip labels (2, S, K) and per (side, segment): curb strip (-1 none), road reference and
     sidewalk level, raised start, curb after a gap, whether the segment held any valid strip, why
-    its road ended (END_*) and where (m), whether its curb is a height step, and the first strip of
+    its road ended (:class:`RoadEnd`) and where (m), whether its curb is a height step, and the first strip of
     its curb face.
     """
+    valid, level, rough, angle, bright, inten, vegetation = cells
     n_side, S, K = level.shape
     labels = np.zeros((n_side, S, K), np.int8)
     curb_k = np.full((n_side, S), -1, np.int64)
@@ -963,16 +1141,9 @@ def scan_all(side_ok, valid, level, rough, angle, centers, min_step, max_curb, r
             if not valid[side, g].any():
                 continue
             seen[side, g] = True
-            if need is None:
-                lab, ck, rr, wl, rs, ag, ek, re, st, fk = scan_profile(
-                    valid[side, g], level[side, g], rough[side, g], angle[side, g], centers, min_step, max_curb, rough_thr,
-                    theta, persist, window, max_slope, max_gap, bright[side, g], ramp_strips, inten[side, g],
-                    material_change, vegetation[side, g], off_crown)
-            else:
-                lab, ck, rr, wl, rs, ag, ek, re, st, fk = scan_profile(
-                    valid[side, g], level[side, g], rough[side, g], angle[side, g], centers, min_step, max_curb, rough_thr,
-                    theta, persist, window, max_slope, max_gap, bright[side, g], ramp_strips, inten[side, g],
-                    material_change, vegetation[side, g], off_crown, need[side, g])
+            lab, ck, rr, wl, rs, ag, ek, re, st, fk = scan_profile(
+                valid[side, g], level[side, g], rough[side, g], angle[side, g], bright[side, g], inten[side, g],
+                vegetation[side, g], centers, settings, need[side, g])
             labels[side, g] = lab
             curb_k[side, g] = ck
             road_ref[side, g] = rr
@@ -988,20 +1159,20 @@ def scan_all(side_ok, valid, level, rough, angle, centers, min_step, max_curb, r
 
 @njit(cache=True)
 def fill_empty_inward(rows):
-    """Per row, empty (0) entries take the nearest non-empty entry before them (else the first after)."""
+    """Per row, empty (:attr:`StripLabel.EMPTY`) entries take the nearest non-empty entry before them (else the first after)."""
     out = rows.copy()
     R, K = rows.shape
     for r in range(R):
         first = 0
         for k in range(K):
-            if rows[r, k] != 0:
+            if rows[r, k] != StripLabel.EMPTY:
                 first = rows[r, k]
                 break
-        if first == 0:
+        if first == StripLabel.EMPTY:
             continue
         cur = first
         for k in range(K):
-            if rows[r, k] != 0:
+            if rows[r, k] != StripLabel.EMPTY:
                 cur = rows[r, k]
             else:
                 out[r, k] = cur
@@ -1172,9 +1343,10 @@ def walk_extents(s, key, walk, n_keys):
 
 
 @njit(cache=True)
-def dark_walks_to_road(labels, valid, inten, curb_k, dark, walk, road):
+def dark_walks_to_road(labels, valid, inten, curb_k, dark):
     """``split._asphalt_walks_are_road``'s rule: a (side, segment)'s sidewalk run whose valid cells (at
     least 3) have a median intensity under ``dark`` becomes road and loses its curb."""
+    walk, road = StripLabel.WALK, StripLabel.ROAD
     out = labels.copy()
     curb_out = curb_k.copy()
     n_side, S, K = labels.shape
@@ -1195,10 +1367,11 @@ def dark_walks_to_road(labels, valid, inten, curb_k, dark, walk, road):
 
 
 @njit(cache=True)
-def end_walks_at_grass(labels, grass, valid, curb_k, walk, other):
+def end_walks_at_grass(labels, grass, valid, curb_k):
     """``split._end_walk_at``'s rule: per (side, segment), the sidewalk run ends (``other``) at its first
     grass strip beyond the curb that the next valid strip confirms; a run all grass, or with grass
     within two strips of its curb and no paving between, was a verge and loses its curb too."""
+    walk, other = StripLabel.WALK, StripLabel.OTHER
     out = labels.copy()
     curb_out = curb_k.copy()
     n_side, S, K = labels.shape
@@ -1250,8 +1423,7 @@ def end_walks_at_grass(labels, grass, valid, curb_k, walk, other):
 
 
 @njit(cache=True)
-def walk_behind_obstacles(labels, valid, level, rough, inten, starts, sorted_h, centers, min_step, rough_thr, max_slope,
-                          window, max_gap, material_change, persist, walk, other):
+def walk_behind_obstacles(labels, valid, level, rough, inten, starts, sorted_h, centers, settings):
     """Per (side, segment), where the sidewalk's own surface runs on behind whatever interrupted its
     run (a car parked on it, a hedge or a bike rack standing on it): (from, to, level at ``from``,
     slope per metre) of the lateral band beyond the run's last sidewalk strip (NaN where none).
@@ -1271,6 +1443,9 @@ def walk_behind_obstacles(labels, valid, level, rough, inten, starts, sorted_h, 
     scan labelled otherwise. A run that no obstruction follows gets no band: the scan saw its end;
     nor does a run of fewer than ``persist`` valid strips (a kerb's face, not a surface to follow).
     """
+    min_step, rough_thr, max_slope, window = settings.min_step, settings.rough_thr, settings.max_slope, settings.window
+    max_gap, material_change, persist = settings.max_gap, settings.material_change, settings.persist
+    walk, other = StripLabel.WALK, StripLabel.OTHER
     n_side, S, K = labels.shape
     out = np.full((n_side, S, 4), np.nan)
     bc = np.empty(K)
@@ -1343,10 +1518,11 @@ def walk_behind_obstacles(labels, valid, level, rough, inten, starts, sorted_h, 
 
 
 @njit(cache=True)
-def rough_after_walk(labels, valid, rough, rough_thr, walk, other):
+def rough_after_walk(labels, valid, rough, rough_thr):
     """Per (side, segment, strip), the valid rough ``other`` cells that follow a row's last sidewalk
     strip outward one after another (empty strips between them skipped), up to the first valid cell
     that is not one."""
+    walk, other = StripLabel.WALK, StripLabel.OTHER
     n_side, S, K = labels.shape
     out = np.zeros((n_side, S, K), np.bool_)
     for side in range(n_side):
@@ -1367,7 +1543,7 @@ def rough_after_walk(labels, valid, rough, rough_thr, walk, other):
 
 
 @njit(cache=True)
-def rough_walk_surface(labels, valid, level, rough, rough_thr, walk):
+def rough_walk_surface(labels, valid, level, rough, rough_thr):
     """Per (side, segment, strip), the paving's own level under a rough sidewalk cell (NaN elsewhere):
     its run's smooth sidewalk strips' levels interpolated across it (held flat beyond the first or
     last), where the row has at least two.
@@ -1376,6 +1552,7 @@ def rough_walk_surface(labels, valid, level, rough, rough_thr, walk):
     keeps that cell, whose median is not the paving's: the points a step above the paving stand on
     it, those a step below lie on the surface beside it (the road, a parking bay).
     """
+    walk = StripLabel.WALK
     n_side, S, K = labels.shape
     out = np.full((n_side, S, K), np.nan)
     ks = np.empty(K, np.int64)
@@ -1442,10 +1619,9 @@ def _curb_at(curb_line, present_line, g, n_seg, frac, tol, slope=np.nan, min_slo
 
 
 @njit(cache=True)
-def label_points(ad, h, at_seg, lab, curb_line, present_line, nb_walk, nb_road, nb_outer, road_ref, walk_level,
-                 min_step, max_curb, face_tol, obstacle, intensity, dark_below, bright_above, grass_rule, behind,
-                 frac, n_seg, curb_tol, paving, line, min_slope, smooth, half_walk):
-    """Per-point classes from the strip labels (``lab``: each point's strip label, empty strips filled)
+def label_points(points, levels, rules):
+    """Per-point classes (:class:`PointInputs` ``points``, :class:`SegmentLevels` ``levels``,
+    :class:`PointRules` ``rules``) from the strip labels (``lab``: each point's strip label, empty strips filled)
     and its (side, segment)'s curb line and levels (flat index ``at_seg``, -1 outside the grid).
 
     Road up to the curb line, sidewalk from it where the segment has a sidewalk; ground behind the
@@ -1469,6 +1645,9 @@ def label_points(ad, h, at_seg, lab, curb_line, present_line, nb_walk, nb_road, 
     half-segments calls paving (:func:`curbside.roads.split._half_segment_walk`): sidewalk where not road.
     Returns (classes, points just behind a curb, of them bright).
     """
+    ad, h, at_seg, lab, intensity, frac, paving, smooth, half_walk = points
+    curb_line, present_line, nb_walk, nb_road, nb_outer, road_ref, walk_level, behind, line = levels
+    min_step, max_curb, face_tol, obstacle, dark_below, bright_above, grass_rule, n_seg, curb_tol, min_slope = rules
     n = ad.shape[0]
     out = np.full(n, _GROUND, np.uint8)
     road = np.zeros(n, np.bool_)
@@ -1490,10 +1669,10 @@ def label_points(ad, h, at_seg, lab, curb_line, present_line, nb_walk, nb_road, 
         point_curb[i] = curb
         has_curb = present_line[g] and np.isfinite(curb)
         li = lab[i]
-        r = (li == 1 and not (has_curb and ad[i] >= curb)) or (has_curb and ad[i] < curb and li != 3)
-        w = (li == 2 and not (has_curb and ad[i] < curb)) or (has_curb and ad[i] >= curb and li == 1 and h[i] > 0.5 * min_step)
+        r = (li == StripLabel.ROAD and not (has_curb and ad[i] >= curb)) or (has_curb and ad[i] < curb and li != StripLabel.OTHER)
+        w = (li == StripLabel.WALK and not (has_curb and ad[i] < curb)) or (has_curb and ad[i] >= curb and li == StripLabel.ROAD and h[i] > 0.5 * min_step)
         w = w and not r
-        if w and li == 2 and has_paving and np.isfinite(paving[i]) and abs(h[i] - paving[i]) >= min_step:
+        if w and li == StripLabel.WALK and has_paving and np.isfinite(paving[i]) and abs(h[i] - paving[i]) >= min_step:
             w = False
         lvl = nb_walk[g]
         if (has_curb and not r and not w and ad[i] >= curb and ad[i] <= nb_outer[g] and abs(h[i] - lvl) < min_step
@@ -1501,12 +1680,12 @@ def label_points(ad, h, at_seg, lab, curb_line, present_line, nb_walk, nb_road, 
             w = True
         # Past the band's end only in a smooth cell: rough ground there is terrain (a lawn) at its level.
         past = ad[i] > behind[g, 1]
-        if (not r and not w and li == 3 and ad[i] > behind[g, 0] and ad[i] <= behind[g, 1] + BEHIND_REACH
+        if (not r and not w and li == StripLabel.OTHER and ad[i] > behind[g, 0] and ad[i] <= behind[g, 1] + BEHIND_REACH
                 and (not past or (has_smooth and smooth[i]))
                 and abs(h[i] - behind[g, 2] - behind[g, 3] * (ad[i] - behind[g, 0])) < (1.0 if past else 0.5) * min_step):
             w = True
             on_paving[i] = True
-        if has_half and half_walk[i] and not r and li == 3 and has_curb and ad[i] >= curb:
+        if has_half and half_walk[i] and not r and li == StripLabel.OTHER and has_curb and ad[i] >= curb:
             w = True
         road[i] = r
         walk[i] = w
