@@ -9,8 +9,15 @@ The prototype swaps the one call the modules make into the layer, ``params.add_a
 Params, prefix)``, for jsonargparse's ``add_class_arguments(Params, nested_key=prefix)`` (options
 become ``--csf.cloth_resolution``, help from the docstrings, config files through ``--config``),
 and gives jsonargparse's sub-commands the ``sub.add_parser`` face the modules call. Each timing is
-a fresh interpreter (what a user waits for), the median of the repeats, the two layers
+a fresh interpreter (what a user waits for), the median of the repeats in wall and CPU time, the two layers
 interleaved so machine load falls on both alike. ``--proto ARGS...`` runs the prototype itself.
+
+Measured 2026-12-21 (2 shared cores, load ~12, 7 repeats, jsonargparse 4.54.0; CPU medians):
+``--help`` 0.641 s vs 0.822 s (1.28x), ``info --help`` 0.626 vs 0.787 s (1.26x), ``ground --help``
+0.668 vs 0.974 s (1.46x); ``import jsonargparse`` alone 0.125 s CPU. Beyond the time, the prototype
+spells options ``--csf.cloth_resolution`` (every documented command line changes), shows no
+``metadata["help"]`` (it reads docstrings) and checks no ``range`` while parsing, so curbside keeps
+its own layer and gained ``--config FILE`` (cli/args.py) instead.
 """
 from __future__ import annotations
 
@@ -85,13 +92,22 @@ def run_prototype(argv: list[str]) -> int:
     return 0
 
 
-def time_command(cmd: list[str]) -> float:
+def time_command(cmd: list[str]) -> tuple[float, float]:
+    """(wall seconds, CPU seconds) of one fresh run: CPU time is the figure a loaded machine spoils least."""
+    import resource
+
+    before = resource.getrusage(resource.RUSAGE_CHILDREN)
     t0 = time.perf_counter()
     p = subprocess.run(cmd, capture_output=True, text=True, env={"PYTHONPATH": str(SRC), "PATH": ""})
     elapsed = time.perf_counter() - t0
+    after = resource.getrusage(resource.RUSAGE_CHILDREN)
     if p.returncode != 0:
         raise SystemExit(f"{' '.join(cmd)} failed ({p.returncode}): {p.stderr.strip()[-400:]}")
-    return elapsed
+    return elapsed, (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
+
+
+def medians(runs) -> tuple[float, float]:
+    return statistics.median(r[0] for r in runs), statistics.median(r[1] for r in runs)
 
 
 def main() -> None:
@@ -116,11 +132,12 @@ def main() -> None:
         for _ in range(args.repeats):
             ours.append(time_command(current + tail))
             theirs.append(time_command(proto + tail))
-        a, b = statistics.median(ours), statistics.median(theirs)
-        print(f"{label:24s} curbside layer {a:6.3f} s   jsonargparse {b:6.3f} s   ratio {b / a:5.2f}x")
+        (wa, ca), (wb, cb) = medians(ours), medians(theirs)
+        print(f"{label:24s} wall: curbside layer {wa:6.3f} s, jsonargparse {wb:6.3f} s, ratio {wb / wa:4.2f}x | "
+              f"CPU: {ca:6.3f} s vs {cb:6.3f} s, ratio {cb / ca:4.2f}x")
     for name, cmd in import_only.items():
-        t = statistics.median(time_command(cmd) for _ in range(args.repeats))
-        print(f"import {name:17s} {t:6.3f} s")
+        wall, cpu = medians([time_command(cmd) for _ in range(args.repeats)])
+        print(f"import {name:17s} wall {wall:6.3f} s, CPU {cpu:6.3f} s")
 
 
 if __name__ == "__main__":
