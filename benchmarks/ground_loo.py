@@ -2,10 +2,11 @@
 
 The five ISPRS filter-test samples in ../shared/data/isprs (samp11, 21, 31, 51, 61; Sithole &
 Vosselman 2004) are each scored with the SMRF settings that give the lowest mean total error on
-the other four (a grid of cell, window, slope, threshold and scalar); the script prints the
-settings chosen per fold, the held-out total error per sample and the mean, then the same
-samples through ``curbside ground`` with its defaults (``--method auto``), whose airborne
-settings were chosen on all five samples (so that last figure is not held out).
+the other four.  Two protocols: the slope alone (cell 1 m, window 18 m, threshold 0.5 m, scalar
+1.25: the paper's values), and all five settings on a grid.  The script prints the settings
+chosen per fold, the held-out total error per sample and the mean, then the same samples
+through ``curbside ground`` with its defaults (``--method auto``), whose airborne slope was
+chosen on all five samples (so that last figure is not held out).
 
     python benchmarks/ground_loo.py [--quick] [--cache /work/data/NAME/ground_loo.npz]
 
@@ -23,7 +24,7 @@ import numpy as np
 import curbside
 from curbside.evaluation.ground import ground_errors
 from curbside.ground import SMRFParams, classify_ground
-from curbside.ground.smrf import minimum_surface, opening_slopes, points_near_dtm, provisional_dtm
+from curbside.ground.smrf import minimum_surface, opening_slopes, provisional_dtm
 
 SHARED = Path(__file__).resolve().parents[2] / "shared" / "data"
 SAMPLES = ("samp11", "samp21", "samp31", "samp51", "samp61")
@@ -35,6 +36,8 @@ GRID = {
     "scalar": (0.0, 0.5, 1.0, 1.25, 1.75, 2.5),
 }
 QUICK = dict(GRID, cell=(1.0,), window=(10.0, 18.0), threshold=(0.3, 0.5, 0.8), scalar=(0.5, 1.25, 2.5))
+#: the slope-only protocol: the paper's cell, window, threshold and scalar
+PAPER = {"cell": 1.0, "window": 18.0, "threshold": 0.5, "scalar": 1.25}
 
 
 def sample_errors(xyz: np.ndarray, truth: np.ndarray, grid: dict) -> np.ndarray:
@@ -74,6 +77,14 @@ def leave_one_out(tables: dict[str, np.ndarray], grid: dict):
     return rows
 
 
+def slope_only(grid: dict, tables: dict):
+    """The grid and tables restricted to the paper's cell, window, threshold and scalar."""
+    if not all(PAPER[k] in grid[k] for k in PAPER):
+        return {"slope": grid["slope"]}, {n: t.reshape(-1)[:0] for n, t in tables.items()}
+    index = tuple(grid[k].index(PAPER[k]) if k in PAPER else slice(None) for k in grid)
+    return {"slope": grid["slope"]}, {n: t[index] for n, t in tables.items()}
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--quick", action="store_true", help="a small grid (a minute)")
@@ -96,16 +107,19 @@ def main() -> int:
         keep.update({n + ("_quick" if args.quick else ""): t for n, t in tables.items()})
         np.savez(args.cache, **keep)
 
-    print("\nSMRF, leave one sample out (settings chosen on the other four):")
-    print(f"{'held out':9s} {'total error %':>13s} {'(others)':>9s}  settings")
-    rows = leave_one_out(tables, grid)
-    for name, (chosen, held, others) in rows.items():
-        print(f"{name:9s} {held:13.2f} {others:9.2f}  " + ", ".join(f"{k} {v:g}" for k, v in chosen.items()))
-    print(f"{'mean':9s} {np.mean([r[1] for r in rows.values()]):13.2f}")
-    allmean = np.mean(list(tables.values()), axis=0)
-    best = int(np.nanargmin(allmean))
-    print(f"\nchosen on all five: " + ", ".join(f"{k} {v:g}" for k, v in settings(grid, best).items())
-          + f" -> mean {allmean.ravel()[best]:.2f} % (in-sample)")
+    slope_grid, slope_tables = slope_only(grid, tables)
+    for title, g, t in (("the slope alone (cell 1, window 18, threshold 0.5, scalar 1.25)", slope_grid, slope_tables),
+                        ("all five settings on the grid", grid, tables)):
+        print(f"\nSMRF, leave one sample out, {title}: settings chosen on the other four")
+        print(f"{'held out':9s} {'total error %':>13s} {'(others)':>9s}  settings")
+        rows = leave_one_out(t, g)
+        for name, (chosen, held, others) in rows.items():
+            print(f"{name:9s} {held:13.2f} {others:9.2f}  " + ", ".join(f"{k} {v:g}" for k, v in chosen.items()))
+        print(f"{'mean':9s} {np.mean([r[1] for r in rows.values()]):13.2f}")
+        allmean = np.mean(list(t.values()), axis=0)
+        best = int(np.nanargmin(allmean))
+        print("chosen on all five: " + ", ".join(f"{k} {v:g}" for k, v in settings(g, best).items())
+              + f" -> mean {allmean.ravel()[best]:.2f} % (in-sample)")
 
     print("\ncurbside ground defaults (--method auto) on the same samples (in-sample: set on all five):")
     from curbside.datakind import describe
