@@ -51,3 +51,14 @@ def test_a_quick_loop_says_nothing(caplog):
 def test_line_and_duration_texts():
     assert progress_line("roads", 120, 400, 130.0, "frames") == "roads: 120/400 frames (30 %), 2m10s, ~5m03s left"
     assert format_duration(3 * 3600 + 5 * 60) == "3h05m" and format_duration(float("nan")) == "?"
+
+
+def test_a_silenced_progress_logger_shows_nothing_even_on_a_terminal(caplog, monkeypatch):
+    class Terminal(io.StringIO):
+        def isatty(self):
+            return True
+
+    screen = Terminal()
+    monkeypatch.setattr(logging.getLogger("curbside.progress"), "level", logging.ERROR)  # as curbside -q sets it
+    assert list(progress(range(50), stream=screen, clock=FakeClock(60.0))) == list(range(50))
+    assert screen.getvalue() == "" and not caplog.records

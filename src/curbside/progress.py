@@ -46,7 +46,9 @@ def progress(items: Iterable[T], total: int | None = None, description: str = "w
     stream = sys.stderr if stream is None else stream
     if total is None and hasattr(items, "__len__"):
         total = len(items)  # type: ignore[arg-type]
-    if _is_terminal(stream):
+    if log.level >= logging.ERROR:  # silenced on purpose (curbside --quiet): no bar, no lines
+        yield from items
+    elif _is_terminal(stream):
         yield from _bar(items, total, description, stream)
     else:
         yield from _logged(items, total, description, unit, interval, clock)
