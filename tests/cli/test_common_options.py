@@ -51,11 +51,13 @@ def test_common_options_before_or_after_the_command():
     assert nested.quiet and nested.verbose == 1 and nested._cli_command == "evaluate ground"
 
 
-def test_quiet_silences_progress_lines_and_verbose_shows_them():
+def test_quiet_silences_progress_lines_and_verbose_shows_them(monkeypatch):
+    progress_log = logging.getLogger("curbside.progress")
+    monkeypatch.setattr(progress_log, "level", progress_log.level)  # put back after the test
     cli_main._configure_logging(parse("info", "f.laz"))
-    assert logging.getLogger("curbside.progress").getEffectiveLevel() == logging.INFO
+    assert progress_log.getEffectiveLevel() == logging.INFO
     cli_main._configure_logging(parse("info", "f.laz", "-q"))
-    assert logging.getLogger("curbside.progress").getEffectiveLevel() == logging.ERROR
+    assert progress_log.getEffectiveLevel() == logging.ERROR
 
 
 def test_info_several_files_and_a_glob_pattern(two_laz, tmp_path, capsys):
