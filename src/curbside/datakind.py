@@ -51,9 +51,13 @@ KIND_WORDS = {
 MIN_POINTS = 200
 SAMPLE = 200_000  # points looked at; the measures are fractions and ratios, a sample is enough
 SECTORS = 36
-# street frame: three quarters of the sectors around (0, 0) hold points (KITTI, VLP-16 and
-# simulated frames: all 36; a phone walk starting at (0, 0): 19) ...
-MIN_SECTOR_FRACTION = 0.75
+# street frame: a quarter of the sectors around (0, 0) hold points (KITTI, VLP-16 and simulated
+# frames: all 36; the 41 packets of vlp16_decimated.pcap: 12; a frame cropped to a camera's 90
+# degrees: 9) ...
+MIN_SECTOR_FRACTION = 0.25
+# ... (0, 0) lies within the footprint or this close to it (a partial sweep's points start metres
+# out: the 41 packets of vlp16_decimated.pcap lie 1.6 m from it) ...
+MAX_ORIGIN_GAP = 5.0
 # ... and the density within 10 m of the origin is this many times the density at 20-40 m
 # (KITTI and VLP-16 frames: 20-400; an airborne tile whose corner is at the origin: about 1)
 MIN_FALLOFF = 5.0
@@ -163,7 +167,7 @@ def _wall_fraction(xyz: np.ndarray, seed: int, queries: int = 2000, k: int = 12)
 
 
 def _sensor_at_origin(m: dict) -> bool:
-    return (m["origin_to_footprint_m"] == 0.0 and m["sectors"] / SECTORS >= MIN_SECTOR_FRACTION
+    return (m["origin_to_footprint_m"] <= MAX_ORIGIN_GAP and m["sectors"] / SECTORS >= MIN_SECTOR_FRACTION
             and m["density_falloff"] >= MIN_FALLOFF)
 
 
