@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from curbside.report.figures import group_layers, map_2d
-from curbside.report.layers import NO_CRS, SENSOR, CloudLayer, VectorLayer, frame_of_crs, read_cloud_sample, read_geojson
+from curbside.report.layers import SENSOR, CloudLayer, VectorLayer, frame_of_crs, read_cloud_sample, read_geojson
 
 
 def test_cloud_sample_is_capped_and_keeps_crs_and_class_names(run_folder):
@@ -36,8 +36,29 @@ def test_geojson_frames(tmp_path):
     bare = _write(tmp_path / "c.geojson", {"type": "FeatureCollection", "features": pts})
     assert read_geojson(named).frame.key == "EPSG:28992"
     assert read_geojson(sensor).frame.label == SENSOR
-    layer = read_geojson(bare)
-    assert layer.frame.label == NO_CRS and layer.labels == ["class pole"] and layer.points.tolist() == [[1.0, 2.0]]
+    layer = read_geojson(bare)  # RFC 7946: no crs member means WGS 84
+    assert layer.frame.key == "EPSG:4326" and "RFC 7946" in layer.frame.label
+    assert layer.labels == ["class pole"] and layer.points.tolist() == [[1.0, 2.0]]
+
+
+def test_rfc7946_geojson_is_reprojected_onto_the_cloud_it_lies_on(run_folder, tmp_path):
+    """curbside's GeoJSON export (io.vector, RFC 7946 WGS 84) lines up with the RD New cloud it came from."""
+    from pyproj import Transformer
+
+    from curbside.io.vector import write_vector
+    from curbside.report.page import place_geographic
+
+    curb = [[121_200.0 + x, 486_908.0] for x in (0.0, 20.0, 40.0)]  # y = 8 m along the test scan's road
+    path = write_vector([{"type": "Feature", "geometry": {"type": "LineString", "coordinates": curb},
+                          "properties": {"side": "left"}}], tmp_path / "curbs.geojson", crs="EPSG:28992")
+    layer = read_geojson(path)
+    assert layer.frame.key == "EPSG:4326"
+    lon, lat = Transformer.from_crs(28992, 4326, always_xy=True).transform(121_200.0, 486_908.0)
+    assert layer.lines[0][0] == pytest.approx([lon, lat], abs=1e-7)
+    cloud = read_cloud_sample(run_folder / "scan.laz", max_points=500)
+    (placed,) = place_geographic([layer], [cloud])
+    assert placed.frame.key == "EPSG:28992" and "reprojected from WGS 84" in placed.note
+    assert placed.lines[0] == pytest.approx(np.array(curb), abs=0.01)
 
 
 def _cloud(path, xy, crs=None) -> CloudLayer:
@@ -104,3 +125,27 @@ def test_map_picture_fills_only_empty_neighbours_without_wrapping():
     assert out[0, 1].tolist() == [10, 20, 30, 255] and out[1, 0].tolist() == [10, 20, 30, 255]
     assert out[0, 3, 3] == 0 and out[2, 0, 3] == 0  # the far edges stay empty: no wrap-around
     assert out[2, 2].tolist() == [1, 2, 3, 255] and out[1, 1, 3] == 0
+
+
+def test_a_map_in_degrees_says_so_and_keeps_ground_proportions(tmp_path):
+    from pyproj import CRS
+
+    v = VectorLayer(tmp_path / "t.geojson", frame_of_crs(CRS.from_epsg(4326)), [np.array([[5.0, 52.0], [5.01, 52.01]])],
+                    np.zeros((0, 2)), [], 1)
+    layout = map_2d(group_layers([], [v], tmp_path)[0], tmp_path)["layout"]
+    assert layout["xaxis"]["title"]["text"] == "longitude (°)"
+    assert layout["yaxis"]["scaleratio"] == pytest.approx(1 / np.cos(np.radians(52.005)), rel=1e-6)
+
+
+def test_geopackage_layers_keep_their_crs_and_sensor_frame(tmp_path):
+    pytest.importorskip("pyogrio")
+    from curbside.io.vector import write_vector
+    from curbside.report.layers import read_vectors
+
+    box = [[[1.0, 1.0], [3.0, 1.0], [3.0, 2.0], [1.0, 1.0]]]
+    feature = {"type": "Feature", "geometry": {"type": "Polygon", "coordinates": box}, "properties": {"class": "vehicle"}}
+    (placed,) = read_vectors(write_vector([feature], tmp_path / "rd.gpkg", crs="EPSG:28992"))
+    assert placed.frame.key == "EPSG:28992" and placed.lines[0].tolist() == box[0]
+    assert placed.labels == ["class vehicle"]
+    (sensor,) = read_vectors(write_vector([feature], tmp_path / "sensor.gpkg", crs=None))
+    assert sensor.frame.label == SENSOR

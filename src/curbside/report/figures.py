@@ -153,6 +153,8 @@ def group_layers(clouds: list[CloudLayer], vectors: list[VectorLayer], root=None
                                      if not layer.frame.has_crs else ""))
             groups.append(home)
         (home.clouds if isinstance(layer, CloudLayer) else home.vectors).append(layer)
+        if getattr(layer, "note", ""):
+            home.notes.append(layer.note)
     return groups
 
 
@@ -242,6 +244,11 @@ def _draw_order(c: CloudLayer) -> np.ndarray:
     return order
 
 
+def _is_projected(crs) -> bool:
+    horizontal = crs.sub_crs_list[0] if crs.is_compound else crs
+    return bool(horizontal.is_projected)
+
+
 def vector_colour(name: str, k: int) -> str:
     low = name.lower()
     for key, colour in _VECTOR_COLOURS.items():
@@ -253,7 +260,11 @@ def vector_colour(name: str, k: int) -> str:
 def map_2d(group: MapGroup, root=None) -> dict:
     """A top-view map of one group: the clouds as a picture below, each vector layer a trace."""
     bounds = group.bounds
-    origin = round_origin(bounds.reshape(2, 2))
+    geographic = group.frame.has_crs and not _is_projected(group.frame.crs)
+    # degrees are not shifted to a round origin; a degree of longitude is cos(latitude) of one of latitude
+    origin = np.zeros(2) if geographic else round_origin(bounds.reshape(2, 2))
+    ratio = 1.0 / max(np.cos(np.radians((bounds[1] + bounds[3]) / 2)), 0.01) if geographic else 1.0
+    titles = ("longitude (°)", "latitude (°)") if geographic else (axis_title("x", origin[0]), axis_title("y", origin[1]))
     traces = []
     classes_drawn: dict[int, str] = {}
     for c in group.clouds:
@@ -282,13 +293,13 @@ def map_2d(group: MapGroup, root=None) -> dict:
                            "legendgroup": label, "showlegend": not v.lines,
                            "marker": {"color": colour, "size": 6 if not v.lines else 4}, "hoverinfo": "text+name"})
     image = top_view_image(group.clouds, origin, bounds)
-    pad = 0.03 * float(max(bounds[2] - bounds[0], bounds[3] - bounds[1], 1.0))
+    pad = 0.03 * float(max(bounds[2] - bounds[0], bounds[3] - bounds[1], 1e-4 if geographic else 1.0))
     north = ("N ↑ (grid north of the CRS)" if group.frame.has_crs else "no CRS: north unknown")
     layout = {"height": 640, "margin": {"l": 60, "r": 10, "t": 40, "b": 50}, "uirevision": "keep",
               # the picture does not take part in autorange: the axes span the whole group
-              "xaxis": {"title": {"text": axis_title("x", origin[0])}, "showgrid": True, "zeroline": False,
+              "xaxis": {"title": {"text": titles[0]}, "showgrid": True, "zeroline": False,
                         "range": [float(bounds[0] - origin[0] - pad), float(bounds[2] - origin[0] + pad)]},
-              "yaxis": {"title": {"text": axis_title("y", origin[1])}, "scaleanchor": "x", "scaleratio": 1,
+              "yaxis": {"title": {"text": titles[1]}, "scaleanchor": "x", "scaleratio": ratio,
                         "showgrid": True, "zeroline": False,
                         "range": [float(bounds[1] - origin[1] - pad), float(bounds[3] - origin[1] + pad)]},
               "images": [image] if image else [],

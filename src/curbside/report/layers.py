@@ -73,6 +73,7 @@ class VectorLayer:
     labels: list[str]  # one per point: what the feature is (its class or kind, when said)
     n_features: int
     name: str = ""  # the layer's name inside a GeoPackage
+    note: str = ""  # what was done to draw it (a reprojection), said on its map
 
     @property
     def bounds(self) -> np.ndarray:
@@ -173,7 +174,16 @@ def _geojson_frame(doc: dict) -> Frame:
             return frame_of_crs(parse_crs(name.replace("urn:ogc:def:crs:", "").replace("::", ":")))
         except Exception:  # an unreadable crs member: say so rather than guess
             log.warning("unreadable crs member %r", name)
-    return frame_of_crs(None, sensor=sensor)
+            return frame_of_crs(None)
+    if sensor:
+        return frame_of_crs(None, sensor=True)
+    # RFC 7946: a GeoJSON that names no CRS is WGS 84 longitude/latitude (curbside's own GeoJSON
+    # export; a sensor-frame product says frame=sensor instead)
+    from pyproj import CRS
+
+    frame = frame_of_crs(CRS.from_epsg(4326))
+    frame.label += " (RFC 7946 GeoJSON: no crs member)"
+    return frame
 
 
 def _add_geometry(geom: dict, lines: list, points: list) -> None:
@@ -254,6 +264,20 @@ def _wkb_to_geojson(wkb) -> dict | None:
     import shapely
 
     return json.loads(shapely.to_geojson(shapely.from_wkb(wkb)))
+
+
+def to_crs(layer: VectorLayer, crs) -> VectorLayer:
+    """``layer`` reprojected into ``crs`` (pyproj, x/y order), its frame now that CRS."""
+    from pyproj import Transformer
+
+    t = Transformer.from_crs(layer.frame.crs, crs, always_xy=True)
+
+    def move(xy):
+        xy = np.asarray(xy, dtype=float).reshape(-1, 2)
+        return np.column_stack(t.transform(xy[:, 0], xy[:, 1])) if len(xy) else xy
+
+    return VectorLayer(layer.path, frame_of_crs(crs), [move(ln) for ln in layer.lines], move(layer.points),
+                       layer.labels, layer.n_features, layer.name)
 
 
 def read_vectors(path) -> list[VectorLayer]:

@@ -91,6 +91,7 @@ def write_page(products: Products, path, title: str, limits: ReportLimits | None
     t0 = time.perf_counter()
     clouds, cloud_errors = _read_clouds(products, limits)
     vectors, vector_errors = _read_all_vectors(products)
+    vectors = place_geographic(vectors, clouds)
     spec = {"clouds3d": [], "maps": []}
     shown = pick_3d(clouds, products.root, limits.max_clouds)
     per_cloud = limits.points_3d // max(len(shown), 1)
@@ -131,6 +132,33 @@ def pick_3d(clouds: list, root: Path, n: int) -> list:
     rest = sorted((c for c in clouds if all(c is not f for f in first)), key=richness, reverse=True)
     chosen = (sorted(first, key=richness, reverse=True) + rest)[:n]
     return [c for c in clouds if any(c is k for k in chosen)]
+
+
+def place_geographic(vectors: list, clouds: list) -> list:
+    """Vector layers in longitude/latitude (RFC 7946 GeoJSON) drawn in the projected CRS of the clouds
+    they fall on: reprojected with pyproj, so they line up with the cloud instead of a map in degrees."""
+    from .figures import _gap
+    from .layers import to_crs
+
+    projected = {c.frame.key: c.frame.crs for c in clouds if c.frame.has_crs and _projected(c.frame.crs)}
+    placed = []
+    for v in vectors:
+        if v.frame.has_crs and not _projected(v.frame.crs) and projected:
+            for key, crs in projected.items():
+                moved = to_crs(v, crs)
+                near = [c for c in clouds if c.frame.key == key and _gap(c.bounds, moved.bounds) <= 50.0]
+                if near:
+                    moved.note = (f"{_rel(v.path, near[0].path.parent)}: reprojected from {v.frame.label} "
+                                  f"to {moved.frame.label} (pyproj) to lie on {near[0].path.name}")
+                    v = moved
+                    break
+        placed.append(v)
+    return placed
+
+
+def _projected(crs) -> bool:
+    horizontal = crs.sub_crs_list[0] if crs.is_compound else crs
+    return bool(horizontal.is_projected)
 
 
 def _read_clouds(products: Products, limits: ReportLimits):
