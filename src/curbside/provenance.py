@@ -180,3 +180,63 @@ def _json_safe(value):
     if hasattr(value, "item") and getattr(value, "ndim", 1) == 0:
         return value.item()  # a numpy scalar
     return str(value)  # a Path, a CRS, an enum
+
+
+# -- comparing products ------------------------------------------------------------------------
+def content_digest(path) -> str:
+    """SHA-256 of what a product holds, leaving out its provenance (the command line and the time).
+
+    Two runs with other output paths or ``--workers`` write different provenance, so their files
+    differ byte for byte while holding the same points and features. This digest is what a
+    determinism check compares: LAS/LAZ/COPC by header values, VLRs/EVLRs (not curbside's record,
+    nor COPC's offsets, which move with the record's length) and point records in file order;
+    GeoPackage by CRS, geometries and attributes; JSON without its ``"provenance"`` member; any other
+    file by its bytes.
+    """
+    import hashlib
+
+    path = Path(path)
+    name = path.name.lower()
+    h = hashlib.sha256()
+    if name.endswith((".las", ".laz")):
+        _las_content(path, h)
+    elif name.endswith(".gpkg"):
+        _gpkg_content(path, h)
+    elif name.endswith((".json", ".geojson")):
+        doc = json.loads(path.read_text(encoding="utf-8"))
+        if isinstance(doc, dict):
+            doc.pop("provenance", None)
+        h.update(json.dumps(doc, sort_keys=True).encode())
+    else:
+        h.update(path.read_bytes())
+    return h.hexdigest()
+
+
+def _las_content(path: Path, h) -> None:
+    import laspy
+
+    with laspy.open(path) as reader:
+        header = reader.header
+        points = reader.read().points
+    h.update(repr((str(header.version), header.point_format.id, header.point_format.num_extra_bytes,
+                   header.scales.tolist(), header.offsets.tolist(), header.mins.tolist(), header.maxs.tolist(),
+                   header.point_count, header.generating_software, str(header.creation_date))).encode())
+    for vlr in list(header.vlrs) + list(header.evlrs or []):
+        if vlr.user_id == VLR_USER_ID or vlr.user_id == "copc":  # the record; COPC's byte offsets
+            continue
+        h.update(f"{vlr.user_id}/{vlr.record_id}".encode())
+        h.update(vlr.record_data_bytes())
+    h.update(points.array.tobytes())
+
+
+def _gpkg_content(path: Path, h) -> None:
+    import pyogrio
+    import pyogrio.raw
+
+    for layer, _ in pyogrio.list_layers(str(path)):
+        meta, _, geometry, fields = pyogrio.raw.read(str(path), layer=layer)
+        h.update(f"{layer}|{meta['crs']}|{list(meta['fields'])}".encode())
+        for wkb in geometry if geometry is not None else []:
+            h.update(bytes(wkb) if wkb is not None else b"-")
+        for column in fields:
+            h.update(repr(column.tolist()).encode())

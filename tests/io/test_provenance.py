@@ -89,3 +89,24 @@ def test_class_names_follow_who_assigned_them(tmp_path, run):
     theirs = curbside.read(curbside.write(theirs, tmp_path / "theirs.laz"))
     assert classes.file_class_names([65], ours.meta) == {65: "curb"}
     assert classes.file_class_names([65], theirs.meta) == {65: "user class 65"}
+
+
+def test_content_digest_ignores_only_the_provenance(tmp_path):
+    from curbside.io.vector import write_vector
+
+    cloud = _cloud("curbside")
+    feature = {"type": "Feature", "properties": {"n": 1}, "geometry": {"type": "Point", "coordinates": [121000.0, 487000.0]}}
+    paths = []
+    for k, argv in enumerate((["roads", "in", "OUT_A"], ["roads", "in", "OUT_B", "--workers", "2"])):
+        provenance.begin(argv, {"workers": k + 1})
+        try:
+            paths.append((curbside.write(cloud, tmp_path / f"{k}.laz"), curbside.write(cloud, tmp_path / f"{k}.copc.laz"),
+                          write_vector([feature], tmp_path / f"{k}.gpkg", crs="EPSG:28992", layer="p")))
+        finally:
+            provenance.end()
+    for a, b in zip(*paths):
+        assert a.read_bytes() != b.read_bytes()  # the records differ
+        assert provenance.content_digest(a) == provenance.content_digest(b)
+    moved = cloud.copy()
+    moved.xyz[0, 2] += 0.01
+    assert provenance.content_digest(curbside.write(moved, tmp_path / "m.laz")) != provenance.content_digest(paths[0][0])
