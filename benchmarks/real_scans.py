@@ -1,0 +1,157 @@
+"""Real scans nobody tuned on (issue 14): leave-one-sequence-out table of the learned per-point
+classifier and of the paper's road split.
+
+For each SemanticKITTI sequence of ``--data`` (00, 01, 02, 03, 05 in ../shared/data), a model is
+trained on the other sequences (plus the simulated rides of ``--sim``, if given) and scored on all
+points of the held-out sequence's scans: road and sidewalk IoU (curbside.evaluation.roads'
+PointCounts, SemanticKITTI road = 40 road + 60 lane marking, sidewalk = 48), and per-point recall
+and precision of pole (80, 81), wall (50 building + 51 fence), trunk (71) and vehicle. The paper's
+split (``curbside roads --method paper``: corridor CSF ground + split_frame) is scored on the same
+points. The whole table comes from one command:
+
+    .venv/bin/python benchmarks/real_scans.py                       # hgb and rf, paper
+    .venv/bin/python benchmarks/real_scans.py --sim /work/data/semantic/sim --designs hgb
+
+Per-scan features are cached under ``--cache`` (default /work/data/semantic/cache).
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from curbside.evaluation.roads import PointCounts
+from curbside.semantic import labels as L
+from curbside.semantic.dataset import expand_scans, labelled_scan
+from curbside.semantic.model import ModelParams
+from curbside.semantic.training import fit
+
+DATA = Path(os.environ.get("CURBSIDE_SHARED_DATA", Path(__file__).resolve().parents[2] / "shared" / "data")) / "semantickitti"
+OBJECTS = (("pole", L.POLE), ("wall", L.WALL), ("trunk", L.TRUNK), ("vehicle", L.VEHICLE))
+
+
+def sequences(data: Path) -> dict[str, list[Path]]:
+    seqs = sorted(p for p in (data / "sequences").iterdir() if (p / "velodyne").is_dir())
+    return {p.name: expand_scans([p]) for p in seqs}
+
+
+def score(pred_codes_and_labels, truth) -> dict:
+    """Road/sidewalk IoU (PointCounts) and object recall/precision over a sequence's scans."""
+    counts = PointCounts("semantickitti")
+    tp = {n: [0, 0, 0] for n, _ in OBJECTS}  # tp, truth, predicted
+    for (codes, labels), (raw, truth_labels) in zip(pred_codes_and_labels, truth):
+        counts.add(codes, raw)
+        for name, c in OBJECTS:
+            t, p = truth_labels == c, labels == c
+            tp[name][0] += int((t & p).sum())
+            tp[name][1] += int(t.sum())
+            tp[name][2] += int(p.sum())
+    res = counts.result()
+    out = {"road_iou": res["road"]["iou"], "sidewalk_iou": res["sidewalk"]["iou"]}
+    for name, (hit, t, p) in tp.items():
+        out[f"{name}_recall"] = hit / t if t else float("nan")
+        out[f"{name}_precision"] = hit / p if p else float("nan")
+    return out
+
+
+def truth_of(path: Path):
+    raw = np.fromfile(path.parent.parent / "labels" / f"{path.stem}.label", dtype=np.uint32) & 0xFFFF
+    return raw.astype(np.int64), L.from_semantickitti(raw)
+
+
+def paper_predictions(files: list[Path]):
+    """(codes, class indices) of the paper's split on each scan; objects are not its output (other)."""
+    from curbside.roads import ride
+    from curbside.roads.split import split_frame
+
+    out = []
+    for f in files:
+        cloud = ride.read_frame(f)
+        mask = ride.ground_function("csf")(cloud)
+        codes = np.asarray(split_frame(cloud, mask).classification)
+        out.append((codes, np.full(len(codes), L.OTHER, dtype=np.uint8)))
+    return out
+
+
+def learned_predictions(model, scans):
+    out = []
+    for s in scans:
+        labels = model.predict_voxels(s.X)[s.point_voxel]
+        height = s.X[:, model.feature_names.index("height_above_ground")][s.point_voxel]
+        out.append((L.to_curbside_codes(labels, height), labels))
+    return out
+
+
+COLUMNS = ("road_iou", "sidewalk_iou") + tuple(f"{n}_{m}" for n, _ in OBJECTS for m in ("recall", "precision"))
+
+
+def print_table(title: str, rows: dict[str, dict]) -> None:
+    print(f"\n{title}")
+    head = ["seq"] + [c.replace("_recall", " R").replace("_precision", " P").replace("_iou", " IoU") for c in COLUMNS]
+    print(" | ".join(f"{h:>10s}" for h in head))
+    for seq, r in rows.items():
+        print(" | ".join([f"{seq:>10s}"] + [f"{r[c]:10.3f}" for c in COLUMNS]))
+    mean = {c: float(np.nanmean([r[c] for r in rows.values()])) for c in COLUMNS}
+    print(" | ".join([f"{'mean':>10s}"] + [f"{mean[c]:10.3f}" for c in COLUMNS]))
+    rows["mean"] = mean
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--data", type=Path, default=DATA, help="SemanticKITTI folder with sequences/")
+    ap.add_argument("--sim", type=Path, nargs="*", default=[], help="simulated ride folders (or a folder of them) added to every training set")
+    ap.add_argument("--sim-frames", type=int, nargs="*", default=[0, 5], help="frame numbers taken from each simulated ride")
+    ap.add_argument("--designs", default="hgb,rf", help="comma list of hgb, rf")
+    ap.add_argument("--train-frames", type=int, nargs="*", default=[0, 5],
+                    help="frames of each real sequence used for training (00's ten frames are one scene: "
+                         "training on 0 and 5 of each keeps the sequences equal); all frames are scored")
+    ap.add_argument("--no-paper", action="store_true", help="skip the paper's split")
+    ap.add_argument("--cache", type=Path, default=Path("/work/data/semantic/cache"))
+    ap.add_argument("--json", type=Path, help="write the tables here")
+    ap.add_argument("--max-iter", type=int, default=ModelParams.max_iter)
+    ap.add_argument("--samples-per-class", type=int, default=ModelParams.samples_per_class)
+    args = ap.parse_args(argv)
+    if not (args.data / "sequences").is_dir():
+        print(f"no SemanticKITTI sequences under {args.data}", file=sys.stderr)
+        return 2
+    seqs = sequences(args.data)
+    scans = {k: [labelled_scan(f, cache_dir=args.cache) for f in v] for k, v in seqs.items()}
+    truth = {k: [truth_of(f) for f in v] for k, v in seqs.items()}
+    sim = sim_scans(args.sim, args.sim_frames, args.cache)
+    tables = {}
+    for design in args.designs.split(","):
+        params = ModelParams(method=design, max_iter=args.max_iter, samples_per_class=args.samples_per_class)
+        rows, fit_s = {}, []
+        for held in seqs:
+            train = [s for k, v in scans.items() if k != held for s in v if int(s.name) in args.train_frames] + sim
+            t = time.perf_counter()
+            model = fit(train, params)
+            fit_s.append(time.perf_counter() - t)
+            rows[held] = score(learned_predictions(model, scans[held]), truth[held])
+        print_table(f"learned {design} ({len(sim)} simulated frames in training; fit {np.mean(fit_s):.0f} s a fold)", rows)
+        tables[design] = rows
+    if not args.no_paper:
+        rows = {k: score(paper_predictions(v), truth[k]) for k, v in seqs.items()}
+        print_table("paper split (corridor CSF + split_frame; objects not its output)", rows)
+        tables["paper"] = rows
+    if args.json:
+        args.json.write_text(json.dumps(tables, indent=2))
+    return 0
+
+
+def sim_scans(folders, frames, cache):
+    files = []
+    for folder in folders:
+        rides = [folder] if (folder / "velodyne").is_dir() else sorted(p for p in folder.iterdir() if (p / "velodyne").is_dir())
+        for ride_dir in rides:
+            files += [f for f in expand_scans([ride_dir]) if int(f.stem) in frames]
+    return [labelled_scan(f, cache_dir=cache) for f in files]
+
+
+if __name__ == "__main__":
+    sys.exit(main())

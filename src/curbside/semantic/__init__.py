@@ -1,0 +1,66 @@
+"""Learned per-point classifier (issue 14): road, sidewalk, other ground, wall, pole, trunk,
+vegetation, vehicle and other, from multi-scale geometric features that do not depend on the
+sensor's ring count, so one model serves HDL-64 scans and VLP-16 frames.
+
+    from curbside.semantic import classify, train
+    codes = classify(cloud)                    # curbside class codes per point, packaged model
+    model = train(["scans/"], "my.joblib")     # SemanticKITTI .bin + .label, or LAS with classes
+
+The packaged model (``models/default.joblib``) is trained on SemanticKITTI scans (CC BY-NC-SA,
+non-commercial use only) and simulated frames; see ``models/README.md``.
+"""
+from __future__ import annotations
+
+import importlib
+
+import numpy as np
+
+_EXPORTS = {
+    "FeatureParams": "features", "compute_features": "features", "feature_names": "features",
+    "FEATURE_SET_VERSION": "features",
+    "ModelParams": "model", "SemanticModel": "model", "load_model": "model", "save_model": "model",
+    "DEFAULT_MODEL_PATH": "model",
+    "train": "training", "fit": "training", "ROADS_CLASSES": "training", "OBJECTS_CLASSES": "training",
+    "CLASS_NAMES": "labels",
+}
+__all__ = list(_EXPORTS) + ["classify", "classify_labels"]
+
+
+def __getattr__(name):
+    if name in _EXPORTS:
+        return getattr(importlib.import_module(f".{_EXPORTS[name]}", __name__), name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
+
+def _model(model):
+    from .model import SemanticModel, load_model
+
+    return model if isinstance(model, SemanticModel) else load_model(model)
+
+
+def _intensity(cloud):
+    if "reflectance" in cloud:
+        return np.asarray(cloud["reflectance"], dtype=np.float64)
+    value = cloud.get("intensity")
+    return None if value is None else np.asarray(value, dtype=np.float64)
+
+
+def classify_labels(cloud, model=None, workers: int = 2) -> np.ndarray:
+    """Class index per point (``CLASS_NAMES`` order) of a cloud with its sensor at the origin.
+
+    ``model``: a SemanticModel, a model file path, or None for the packaged default."""
+    labels, _ = _model(model).predict_points(cloud.xyz, _intensity(cloud), workers)
+    return labels
+
+
+def classify(cloud, model=None, workers: int = 2) -> np.ndarray:
+    """Curbside class code per point (uint8; ``curbside.classes``): 11 road, 64 sidewalk, 2 other
+    ground, 70 wall (building and fence), 67 pole, 5 tree (trunks and vegetation over 2 m),
+    4 bush (vegetation up to 2 m), 69 vehicle, 1 other.
+
+    ``cloud`` is a Cloud in a frame with the sensor at the origin (a KITTI or simulator scan);
+    ``model`` a SemanticModel, a model file path, or None for the packaged default."""
+    from .labels import to_curbside_codes
+
+    labels, height = _model(model).predict_points(cloud.xyz, _intensity(cloud), workers)
+    return to_curbside_codes(labels, height)

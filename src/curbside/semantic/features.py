@@ -1,0 +1,176 @@
+"""Per-point features of the learned classifier, independent of the sensor's ring count.
+
+The scan is thinned to one point per ``voxel`` (the voxel's centroid); every feature is computed
+for those voxels and every point takes its voxel's class, so a dense HDL-64 scan and a sparse
+VLP-16 frame give the same kind of samples. Features (``feature_names``):
+
+* eigenvalue features of a multi-scale voxel pyramid (Hackel, Wegner and Schindler 2016, "Fast
+  semantic segmentation of 3D point clouds with strongly varying density"): at ``levels`` voxel
+  sizes ``voxel * 2**l`` the ``knn`` nearest voxel centroids of each voxel give linearity,
+  planarity, scattering, verticality (1 - |normal z|), |principal direction z|, log of the
+  eigenvalue sum, and the voxel's height above and below its neighbourhood;
+* height above a local ground (a ``ground_cell`` grid of lowest points, eroded over 3 x 3 and
+  over a wide window), above the ground under the sensor, and above the local lowest point;
+* a vertical column's height range and the point's place in it (``column_cell``);
+* the step of the lowest surface (``step_cell`` grid, over 3 x 3 and 5 x 5 cells);
+* horizontal range from the sensor, and intensity as its rank within the scan (so reflectance
+  scales of different sensors compare); NaN where the cloud has no intensity.
+
+The cloud must be in a frame with the sensor at the origin (range and the ground under the
+sensor read it).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy import ndimage
+from scipy.spatial import cKDTree
+
+from ..errors import DataError
+from ..params import validate
+
+#: Bumped whenever a feature's definition changes: models stamped with another number are refused.
+FEATURE_SET_VERSION = 1
+
+_LEVEL_FEATURES = ("linearity", "planarity", "scattering", "verticality", "principal_z", "log_eigen_sum",
+                   "above_neighbours", "below_neighbours")
+_SCAN_FEATURES = ("height_above_ground", "height_above_wide_ground", "height_above_sensor_ground",
+                  "height_above_lowest", "column_range", "below_column_top", "step_3", "step_5",
+                  "range", "intensity_rank")
+
+
+@dataclass(frozen=True)
+class FeatureParams:
+    """Per-point features of the learned classifier."""
+
+    voxel: float = field(default=0.15, metadata={"help": "finest voxel: one sample per voxel, m", "range": (0.02, 2.0)})
+    levels: int = field(default=5, metadata={"help": "voxel pyramid levels (each twice the last's size)", "range": (1, 8)})
+    knn: int = field(default=12, metadata={"help": "neighbours per voxel at each level", "range": (4, 64)})
+    ground_cell: float = field(default=1.0, metadata={"help": "cell of the lowest-point ground grid, m", "range": (0.1, 10.0)})
+    wide_ground_cells: int = field(default=9, metadata={"help": "window of the wide ground estimate, cells", "range": (3, 51)})
+    column_cell: float = field(default=0.5, metadata={"help": "cell of the vertical column features, m", "range": (0.05, 5.0)})
+    step_cell: float = field(default=0.25, metadata={"help": "cell of the lowest-surface step grid, m", "range": (0.02, 2.0)})
+
+    def __post_init__(self):
+        validate(self)
+
+
+def feature_names(params: FeatureParams = FeatureParams()) -> tuple[str, ...]:
+    """Names of the feature columns for ``params``, in order."""
+    levels = tuple(f"{name}_{params.voxel * 2 ** lv:g}m" for lv in range(params.levels) for name in _LEVEL_FEATURES)
+    return levels + _SCAN_FEATURES
+
+
+@dataclass
+class VoxelFeatures:
+    """``X`` (n_voxels, F) features; ``point_voxel`` maps every input point to its voxel row;
+    ``height_above_ground`` per voxel (the output's tree/bush split reads it)."""
+
+    X: np.ndarray
+    point_voxel: np.ndarray
+    names: tuple[str, ...]
+    height_above_ground: np.ndarray
+
+
+def voxelise(xyz: np.ndarray, size: float) -> tuple[np.ndarray, np.ndarray]:
+    """(centroids (m,3), inverse (n,)): one centroid per occupied ``size`` voxel, and each point's voxel."""
+    cells = np.floor((xyz - xyz.min(axis=0)) / size).astype(np.int64)
+    dims = cells.max(axis=0) + 1
+    keys = (cells[:, 0] * dims[1] + cells[:, 1]) * dims[2] + cells[:, 2]
+    _, inverse = np.unique(keys, return_inverse=True)
+    inverse = inverse.ravel()
+    counts = np.bincount(inverse).astype(np.float64)
+    centroids = np.stack([np.bincount(inverse, weights=xyz[:, k]) for k in range(3)], axis=1) / counts[:, None]
+    return centroids, inverse
+
+
+def eigen_features(points: np.ndarray, knn: int, workers: int = 2) -> np.ndarray:
+    """(m, 8) eigenvalue features of each point's ``knn`` nearest points (itself included)."""
+    from ._kernels import neighbourhood_features  # numba: compiled (and cached) on first use
+
+    k = min(knn, len(points))
+    _, idx = cKDTree(points).query(points, k=k, workers=workers)
+    return neighbourhood_features(points, idx.reshape(len(points), k))
+
+
+def _grid(xy: np.ndarray, cell: float) -> tuple[np.ndarray, tuple[int, int]]:
+    ij = np.floor((xy - xy.min(axis=0)) / cell).astype(np.int64)
+    shape = (int(ij[:, 0].max()) + 1, int(ij[:, 1].max()) + 1)
+    return ij[:, 0] * shape[1] + ij[:, 1], shape
+
+
+def _cell_min(flat: np.ndarray, shape, z: np.ndarray) -> np.ndarray:
+    grid = np.full(shape[0] * shape[1], np.inf)
+    np.minimum.at(grid, flat, z)
+    return grid.reshape(shape)
+
+
+def _cell_max(flat: np.ndarray, shape, z: np.ndarray) -> np.ndarray:
+    grid = np.full(shape[0] * shape[1], -np.inf)
+    np.maximum.at(grid, flat, z)
+    return grid.reshape(shape)
+
+
+def scan_features(xyz: np.ndarray, intensity, params: FeatureParams) -> np.ndarray:
+    """(m, 10) ground, column, step, range and intensity features of the voxel centroids ``xyz``."""
+    z = xyz[:, 2]
+    flat, shape = _grid(xyz[:, :2], params.ground_cell)
+    lowest = _cell_min(flat, shape, z)
+    ground = ndimage.minimum_filter(lowest, size=3, mode="nearest").ravel()
+    wide = ndimage.minimum_filter(lowest, size=params.wide_ground_cells, mode="nearest").ravel()
+    near = np.hypot(xyz[:, 0], xyz[:, 1]) < 5.0
+    # The ground under the sensor: the median local ground of the voxels within 5 m of it.
+    sensor_ground = float(np.median(ground[flat[near]])) if near.sum() >= 10 else float(np.min(ground))
+    cflat, cshape = _grid(xyz[:, :2], params.column_cell)
+    ctop, cbottom = _cell_max(cflat, cshape, z).ravel(), _cell_min(cflat, cshape, z).ravel()
+    sflat, sshape = _grid(xyz[:, :2], params.step_cell)
+    smin = _cell_min(sflat, sshape, z)
+    steps = []
+    for size in (3, 5):
+        hi = ndimage.maximum_filter(np.where(np.isfinite(smin), smin, -np.inf), size=size, mode="nearest")
+        lo = ndimage.minimum_filter(smin, size=size, mode="nearest")
+        steps.append((hi - lo).ravel()[sflat])
+    if intensity is None:
+        rank = np.full(len(z), np.nan)
+    else:
+        rank = np.argsort(np.argsort(intensity, kind="stable"), kind="stable") / max(len(z) - 1, 1)
+    return np.stack([z - ground[flat], z - wide[flat], z - sensor_ground, z - lowest.ravel()[flat],
+                     ctop[cflat] - cbottom[cflat], ctop[cflat] - z, steps[0], steps[1],
+                     np.hypot(xyz[:, 0], xyz[:, 1]), rank], axis=1)
+
+
+def compute_features(xyz, intensity=None, params: FeatureParams = FeatureParams(), workers: int = 2) -> VoxelFeatures:
+    """Features of every ``params.voxel`` voxel of a scan (sensor at the origin).
+
+    Parameters
+    ----------
+    xyz : (n, 3) coordinates in the sensor frame.
+    intensity : (n,) intensity or reflectance, any scale, or None.
+    params : feature settings.
+    workers : threads of the neighbour search.
+
+    Returns
+    -------
+    VoxelFeatures with one row per voxel and each point's voxel.
+    """
+    xyz = np.asarray(xyz, dtype=np.float64)
+    if xyz.ndim != 2 or xyz.shape[1] != 3 or len(xyz) < params.knn:
+        raise DataError(f"the learned classifier needs at least {params.knn} points (x, y, z); got shape {xyz.shape}")
+    if not np.isfinite(xyz).all():
+        raise DataError("the cloud has NaN or infinite coordinates; drop those points first")
+    base, point_voxel = voxelise(xyz, params.voxel)
+    vox_intensity = None
+    if intensity is not None:
+        intensity = np.asarray(intensity, dtype=np.float64)
+        vox_intensity = np.bincount(point_voxel, weights=intensity) / np.bincount(point_voxel)
+    columns = []
+    for level in range(params.levels):
+        if level == 0:
+            columns.append(eigen_features(base, params.knn, workers))
+            continue
+        coarse, parent = voxelise(base, params.voxel * 2 ** level)
+        columns.append(eigen_features(coarse, params.knn, workers)[parent])
+    scan = scan_features(base, vox_intensity, params)
+    X = np.concatenate(columns + [scan], axis=1).astype(np.float32)
+    return VoxelFeatures(X, point_voxel, feature_names(params), scan[:, 0])

@@ -1,0 +1,174 @@
+"""The learned per-point classifier: estimator, parameters, persistence with a feature-set stamp.
+
+A model file (joblib, compressed) holds the estimator and a header: file format and version, the
+feature-set version (:data:`curbside.semantic.features.FEATURE_SET_VERSION`) and the feature
+parameters it was trained with, the feature names, the classes, and the curbside and scikit-learn
+versions. :func:`load_model` refuses a file whose header does not match what this curbside
+computes, naming the problem and the fix (retrain with ``curbside roads train``).
+"""
+from __future__ import annotations
+
+import dataclasses
+import warnings
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from .. import __version__
+from ..errors import ModelError
+from ..params import validate
+from .features import FEATURE_SET_VERSION, FeatureParams, compute_features, feature_names
+from .labels import CLASS_NAMES, N_CLASSES
+
+MODEL_FORMAT = "curbside-semantic"
+MODEL_FORMAT_VERSION = 1
+MODELS_DIR = Path(__file__).resolve().parent / "models"
+DEFAULT_MODEL_PATH = MODELS_DIR / "default.joblib"
+METHODS = ("hgb", "rf")
+RETRAIN = "retrain it with `curbside roads train SCANS... --out MODEL` (or use the packaged default model)"
+
+
+@dataclass(frozen=True)
+class ModelParams:
+    """Learned per-point classifier (estimator and training sample)."""
+
+    method: str = field(default="hgb", metadata={"help": "estimator: hgb (gradient boosting) or rf (random forest)"})
+    max_iter: int = field(default=200, metadata={"help": "boosting iterations (hgb) or trees (rf: max_iter / 2)", "range": (1, 2000)})
+    learning_rate: float = field(default=0.1, metadata={"help": "boosting learning rate (hgb)", "range": (0, 1.0)})
+    max_leaf_nodes: int = field(default=31, metadata={"help": "leaves per tree (hgb)", "range": (2, 1024)})
+    samples_per_class: int = field(default=4000, metadata={"help": "training voxels drawn per class and scan at most", "range": (10, 10 ** 7)})
+    seed: int = field(default=0, metadata={"help": "random seed of the sample and the estimator", "range": (0, None), "strict_lower": False})
+
+    def __post_init__(self):
+        validate(self)
+        if self.method not in METHODS:
+            from ..errors import ParameterError
+
+            raise ParameterError(f"ModelParams.method = {self.method!r}: use one of {', '.join(METHODS)}")
+
+
+def thread_limit(threads: int):
+    """Context limiting scikit-learn's OpenMP/BLAS threads: on a busy machine, boosting with one
+    OpenMP thread per core spin-waits for the others (fit measured 20x slower at a load of 10 on
+    2 cores than with one thread)."""
+    from threadpoolctl import threadpool_limits
+
+    return threadpool_limits(limits=max(1, int(threads)))
+
+
+def make_estimator(params: ModelParams):
+    """A scikit-learn classifier for ``params`` (not fitted)."""
+    if params.method == "hgb":
+        from sklearn.ensemble import HistGradientBoostingClassifier
+
+        return HistGradientBoostingClassifier(max_iter=params.max_iter, learning_rate=params.learning_rate,
+                                              max_leaf_nodes=params.max_leaf_nodes, early_stopping=False,
+                                              l2_regularization=1.0, random_state=params.seed)
+    from sklearn.ensemble import RandomForestClassifier
+
+    return RandomForestClassifier(n_estimators=max(1, params.max_iter // 2), min_samples_leaf=3, max_features="sqrt",
+                                  n_jobs=1, random_state=params.seed)
+
+
+@dataclass
+class SemanticModel:
+    """A fitted estimator with the feature parameters it was trained on."""
+
+    estimator: object
+    feature_params: FeatureParams = field(default_factory=FeatureParams)
+    model_params: ModelParams = field(default_factory=ModelParams)
+    description: str = ""
+    training: dict = field(default_factory=dict)
+
+    @property
+    def feature_names(self) -> tuple[str, ...]:
+        return feature_names(self.feature_params)
+
+    def predict_voxels(self, X: np.ndarray, threads: int = 1) -> np.ndarray:
+        """Class index (0..8) of each feature row."""
+        X = np.asarray(X, dtype=np.float32)
+        if self.model_params.method == "rf":
+            X = np.nan_to_num(X, nan=-1.0)  # the forest takes no NaN (no intensity)
+        with thread_limit(threads):
+            proba = self.estimator.predict_proba(X)
+        full = np.zeros((len(X), N_CLASSES))
+        full[:, np.asarray(self.estimator.classes_, dtype=np.int64)] = proba
+        return np.argmax(full, axis=1).astype(np.uint8)
+
+    def predict_points(self, xyz, intensity=None, workers: int = 2) -> tuple[np.ndarray, np.ndarray]:
+        """(class index per point, height above ground per point) of a scan, sensor at the origin."""
+        feats = compute_features(xyz, intensity, self.feature_params, workers)
+        labels = self.predict_voxels(feats.X, threads=workers)
+        return labels[feats.point_voxel], feats.height_above_ground[feats.point_voxel]
+
+
+def save_model(model: SemanticModel, path) -> Path:
+    """Write ``model`` with its header (atomic)."""
+    import joblib
+    import sklearn
+
+    from ..io import atomic_output
+
+    payload = {
+        "format": MODEL_FORMAT, "format_version": MODEL_FORMAT_VERSION, "feature_set_version": FEATURE_SET_VERSION,
+        "feature_params": dataclasses.asdict(model.feature_params), "feature_names": list(model.feature_names),
+        "model_params": dataclasses.asdict(model.model_params), "classes": list(CLASS_NAMES),
+        "curbside_version": __version__, "sklearn_version": sklearn.__version__,
+        "description": model.description, "training": model.training, "estimator": model.estimator,
+    }
+    path = Path(path)
+    with atomic_output(path) as tmp:
+        joblib.dump(payload, tmp, compress=("zlib", 6))
+    return path
+
+
+def _minor(version: str) -> str:
+    return ".".join(str(version).split(".")[:2])
+
+
+def check_header(payload, path) -> None:
+    """Raise ModelError where the header does not match this curbside's features and versions."""
+    import sklearn
+
+    if not isinstance(payload, dict) or payload.get("format") != MODEL_FORMAT:
+        raise ModelError(f"{path}: not a curbside semantic model (no {MODEL_FORMAT!r} header); {RETRAIN}")
+    if payload.get("format_version") != MODEL_FORMAT_VERSION:
+        raise ModelError(f"{path}: model file format {payload.get('format_version')}, this curbside reads "
+                         f"{MODEL_FORMAT_VERSION}; {RETRAIN}")
+    if payload.get("feature_set_version") != FEATURE_SET_VERSION:
+        raise ModelError(f"{path}: model trained on feature set {payload.get('feature_set_version')}, this curbside "
+                         f"computes feature set {FEATURE_SET_VERSION}; {RETRAIN}")
+    try:
+        fparams = FeatureParams(**payload["feature_params"])
+    except (TypeError, KeyError, ValueError) as exc:
+        raise ModelError(f"{path}: feature parameters {payload.get('feature_params')} are not this curbside's "
+                         f"({exc}); {RETRAIN}") from None
+    if list(feature_names(fparams)) != list(payload.get("feature_names", [])):
+        raise ModelError(f"{path}: the model's feature names differ from those this curbside computes; {RETRAIN}")
+    if list(payload.get("classes", [])) != list(CLASS_NAMES):
+        raise ModelError(f"{path}: model classes {payload.get('classes')} are not {list(CLASS_NAMES)}; {RETRAIN}")
+    for name, mine in (("curbside", __version__), ("scikit-learn", sklearn.__version__)):
+        theirs = payload.get("curbside_version" if name == "curbside" else "sklearn_version")
+        if _minor(theirs) != _minor(mine):
+            raise ModelError(f"{path}: model written with {name} {theirs}, this is {name} {mine}; {RETRAIN}")
+
+
+def load_model(path=None) -> SemanticModel:
+    """Load a model written by :func:`save_model`; None loads the packaged default."""
+    import joblib
+    import sklearn
+
+    path = DEFAULT_MODEL_PATH if path is None else Path(path)
+    if not path.is_file():
+        raise ModelError(f"{path}: no such model file; {RETRAIN}")
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("error", category=getattr(sklearn.exceptions, "InconsistentVersionWarning", UserWarning))
+            payload = joblib.load(path)
+    except Exception as exc:  # a corrupt file, or pickles of another library version
+        raise ModelError(f"{path}: not a loadable curbside semantic model ({type(exc).__name__}: {exc}); {RETRAIN}") from None
+    check_header(payload, path)
+    return SemanticModel(payload["estimator"], FeatureParams(**payload["feature_params"]),
+                         ModelParams(**payload["model_params"]), payload.get("description", ""),
+                         payload.get("training", {}))

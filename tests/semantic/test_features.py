@@ -1,0 +1,78 @@
+"""Eigenvalue and scan features on known geometry."""
+import numpy as np
+import pytest
+
+from curbside.errors import DataError
+from curbside.semantic.features import FeatureParams, compute_features, eigen_features, feature_names, voxelise
+
+
+def _plane(n=4000, seed=0):
+    """A sloped plane sampled as voxel centroids are: a regular 0.15 m grid, slightly jittered."""
+    rng = np.random.default_rng(seed)
+    g = np.arange(-5, 5, 0.15)
+    xy = np.stack(np.meshgrid(g, g), axis=-1).reshape(-1, 2) + rng.normal(0, 0.005, (len(g) ** 2, 2))
+    return np.column_stack([xy, 0.1 * xy[:, 0] + rng.normal(0, 0.002, len(xy))])
+
+
+def test_plane_is_planar_and_horizontal():
+    # 9 neighbours on a grid: the point, its 4 axis and 4 diagonal neighbours, a symmetric patch
+    f = eigen_features(_plane(), knn=9)
+    lin, plan, scat, vert = f[:, 0], f[:, 1], f[:, 2], f[:, 3]
+    assert np.median(plan) > 0.9 and np.median(scat) < 0.02 and np.median(lin) < 0.1
+    # a 0.1 slope: normal z = 1/sqrt(1.01), verticality 1 - 0.995
+    assert np.median(vert) == pytest.approx(1 - 1 / np.sqrt(1.01), abs=2e-3)
+
+
+def test_vertical_pole_is_linear_and_vertical():
+    rng = np.random.default_rng(1)
+    # a 0.1 m thick lamp post seen by the scanner, as its 0.15 m voxels' centroids: a vertical line
+    z = np.arange(0, 6, 0.15)
+    pole = np.column_stack([rng.normal(0, 0.01, len(z)), rng.normal(0, 0.01, len(z)), z])
+    f = eigen_features(pole, knn=12)
+    assert np.median(f[:, 0]) > 0.9  # linearity
+    assert np.median(f[:, 4]) > 0.99 and np.median(f[:, 3]) > 0.5  # principal direction vertical
+
+
+def test_wall_is_planar_and_vertical():
+    rng = np.random.default_rng(2)
+    g = np.stack(np.meshgrid(np.arange(0, 10, 0.15), np.arange(0, 4, 0.15)), axis=-1).reshape(-1, 2)
+    wall = np.column_stack([g[:, 0], np.full(len(g), 5.0) + rng.normal(0, 0.002, len(g)), g[:, 1]])
+    f = eigen_features(wall, knn=9)
+    assert np.median(f[:, 1]) > 0.9 and np.median(f[:, 3]) > 0.99  # planar, normal horizontal
+
+
+def test_voxelise_centroids_and_inverse():
+    xyz = np.array([[0.01, 0.01, 0.01], [0.05, 0.05, 0.05], [1.01, 0.0, 0.0]])
+    centroids, inverse = voxelise(xyz, 0.1)
+    assert len(centroids) == 2 and inverse[0] == inverse[1] != inverse[2]
+    np.testing.assert_allclose(centroids[inverse[0]], [0.03, 0.03, 0.03])
+
+
+def test_scan_features_height_above_ground_and_step():
+    # flat road at z = -1.7 (sensor height), a 0.15 m kerb step at y = 5, a 3 m wall at y = 8
+    rng = np.random.default_rng(3)
+    road = np.column_stack([rng.uniform(-15, 15, 20000), rng.uniform(-5, 5, 20000), np.full(20000, -1.7)])
+    walk = np.column_stack([rng.uniform(-15, 15, 8000), rng.uniform(5, 8, 8000), np.full(8000, -1.55)])
+    wall = np.column_stack([rng.uniform(-15, 15, 8000), np.full(8000, 8.0), rng.uniform(-1.55, 1.45, 8000)])
+    xyz = np.concatenate([road, walk, wall])
+    feats = compute_features(xyz, None, FeatureParams())
+    X = feats.X[feats.point_voxel]
+    names = feats.names
+    hs = X[:, names.index("height_above_sensor_ground")]
+    assert np.median(hs[:20000]) == pytest.approx(0.0, abs=0.03)
+    assert np.median(hs[20000:28000]) == pytest.approx(0.15, abs=0.03)
+    assert np.median(X[28000:, names.index("column_range")]) > 2.5
+    step = X[:, names.index("step_3")]
+    near_kerb = (np.abs(xyz[:, 1] - 5) < 0.2) & (xyz[:, 2] < -1.5)
+    assert np.median(step[near_kerb]) == pytest.approx(0.15, abs=0.03)
+    assert np.all(np.isnan(X[:, names.index("intensity_rank")]))
+    assert X.shape[1] == len(feature_names(FeatureParams()))
+
+
+def test_too_few_or_bad_points_are_refused():
+    with pytest.raises(DataError, match="at least"):
+        compute_features(np.zeros((3, 3)))
+    xyz = _plane(100)
+    xyz[0, 0] = np.nan
+    with pytest.raises(DataError, match="NaN"):
+        compute_features(xyz)

@@ -1,0 +1,106 @@
+"""Train on tiny simulated data, classify a held-out frame, model files and their errors."""
+import joblib
+import numpy as np
+import pytest
+
+from curbside import classes as C
+from curbside.errors import DataError, InputFileError, ModelError, ParameterError
+from curbside.io.kitti import read_bin
+from curbside.semantic import OBJECTS_CLASSES, ModelParams, classify, classify_labels, load_model, save_model, train
+from curbside.semantic import labels as L
+from curbside.semantic.dataset import labelled_scan
+
+
+def test_held_out_simulated_frame(sim_rides, tiny_model):
+    """Trained on ride 11, a frame of another street (ride 12) is mostly right."""
+    frame = sim_rides / "ride12" / "velodyne" / "000000.bin"
+    cloud = read_bin(frame)
+    truth = labelled_scan(frame).point_labels
+    pred = classify_labels(cloud, tiny_model)
+    scored = truth != L.IGNORE
+    # three frames of one street teach little; a per-point guess of the most common class scores 0.3
+    assert (pred[scored] == truth[scored]).mean() > 0.7
+    road_t, road_p = truth == L.ROAD, pred == L.ROAD
+    assert (road_t & road_p).sum() / (road_t | road_p).sum() > 0.6
+    wall = truth == L.WALL
+    assert np.mean(pred[wall] == L.WALL) > 0.85
+    codes = classify(cloud, tiny_model)
+    assert codes.dtype == np.uint8 and len(codes) == len(cloud)
+    assert set(np.unique(codes)) <= set(C.BY_CODE)
+    assert np.mean(codes[road_t] == C.ROAD) > 0.6
+
+
+def test_model_round_trip(tmp_path, sim_rides, tiny_model):
+    path = save_model(tiny_model, tmp_path / "m.joblib")
+    loaded = load_model(path)
+    cloud = read_bin(sim_rides / "ride12" / "velodyne" / "000000.bin")
+    np.testing.assert_array_equal(classify_labels(cloud, loaded), classify_labels(cloud, tiny_model))
+    assert loaded.feature_params == tiny_model.feature_params and loaded.training["scans"]
+
+
+def test_model_of_another_feature_set_is_refused(tmp_path, tiny_model):
+    path = save_model(tiny_model, tmp_path / "m.joblib")
+    payload = joblib.load(path)
+    payload["feature_set_version"] = 0
+    joblib.dump(payload, tmp_path / "old.joblib")
+    with pytest.raises(ModelError, match="feature set 0.*retrain"):
+        load_model(tmp_path / "old.joblib")
+    payload["feature_set_version"] = joblib.load(path)["feature_set_version"]
+    payload["curbside_version"] = "0.0.1"
+    joblib.dump(payload, tmp_path / "other_version.joblib")
+    with pytest.raises(ModelError, match="curbside 0.0.1"):
+        load_model(tmp_path / "other_version.joblib")
+    joblib.dump({"not": "a model"}, tmp_path / "junk.joblib")
+    with pytest.raises(ModelError, match="not a curbside semantic model"):
+        load_model(tmp_path / "junk.joblib")
+    (tmp_path / "corrupt.joblib").write_bytes(b"\x00garbage")
+    with pytest.raises(ModelError, match="not a loadable"):
+        load_model(tmp_path / "corrupt.joblib")
+    with pytest.raises(ModelError, match="no such model file"):
+        load_model(tmp_path / "missing.joblib")
+
+
+def test_training_set_without_the_classes_is_refused(sim_rides, tmp_path):
+    from curbside import write
+
+    # a LAS training scan classified into road and other ground only: no objects to learn
+    frame = sim_rides / "ride12" / "velodyne" / "000000.bin"
+    cloud = read_bin(frame)
+    road = labelled_scan(frame).point_labels == L.ROAD
+    for name in ("semantic_label", "instance"):
+        cloud.columns.pop(name, None)
+    cloud["classification"] = np.where(road, C.ROAD, C.GROUND).astype(np.uint8)
+    write(cloud, tmp_path / "roads_only.laz")
+    with pytest.raises(DataError, match="pole, wall, trunk, vehicle"):
+        train([tmp_path / "roads_only.laz"], params=ModelParams(max_iter=2), required=OBJECTS_CLASSES)
+    # labels that are all 'unlabelled' hold nothing at all
+    empty = tmp_path / "empty"
+    (empty / "velodyne").mkdir(parents=True)
+    (empty / "labels").mkdir()
+    (empty / "velodyne" / "000000.bin").write_bytes(frame.read_bytes())
+    np.zeros(len(cloud), dtype=np.uint32).tofile(empty / "labels" / "000000.label")
+    with pytest.raises(DataError, match="road, sidewalk.*nothing labelled"):
+        train([empty], params=ModelParams(max_iter=2))
+    with pytest.raises(InputFileError, match="no .label file"):
+        (tmp_path / "nolabel").mkdir()
+        (tmp_path / "nolabel" / "000000.bin").write_bytes(frame.read_bytes())
+        train([tmp_path / "nolabel" / "000000.bin"])
+
+
+def test_bad_parameters_are_refused():
+    with pytest.raises(ParameterError, match="method"):
+        ModelParams(method="svm")
+    with pytest.raises(ParameterError, match="max_iter"):
+        ModelParams(max_iter=0)
+
+
+def test_label_mappings():
+    kitti = np.array([40, 60, 48, 44, 72, 50, 51, 80, 81, 71, 70, 10, 30, 0], dtype=np.uint32) | (7 << 16)
+    np.testing.assert_array_equal(L.from_semantickitti(kitti),
+                                  [L.ROAD, L.ROAD, L.SIDEWALK, L.OTHER_GROUND, L.OTHER_GROUND, L.WALL, L.WALL,
+                                   L.POLE, L.POLE, L.TRUNK, L.VEGETATION, L.VEHICLE, L.OTHER, L.IGNORE])
+    codes = np.array([C.ROAD, C.CURB, C.TREE, C.TREE, C.BUILDING])
+    np.testing.assert_array_equal(L.from_curbside_codes(codes, np.array([0, 0, 1.0, 4.0, 2.0])),
+                                  [L.ROAD, L.SIDEWALK, L.TRUNK, L.VEGETATION, L.WALL])
+    np.testing.assert_array_equal(L.to_curbside_codes(np.array([L.VEGETATION, L.VEGETATION, L.TRUNK]), np.array([1.0, 3.0, 1.0])),
+                                  [C.BUSH, C.TREE, C.TREE])
