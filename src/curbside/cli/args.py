@@ -119,7 +119,7 @@ def add_common_options(parser, top: bool = False) -> None:
 
 def merge_common(args) -> None:
     """Fold the common options given after the command into the top-level ones."""
-    args.verbose = int(getattr(args, "verbose", 0) or 0) + int(getattr(args, "verbose_after", 0) or 0)
+    args.verbose = int(getattr(args, "verbose", 0) or 0) + int(vars(args).pop("verbose_after", 0) or 0)
     for name, default in (("quiet", False), ("json", False), ("report", False), ("config_file", None)):
         if not hasattr(args, name):
             setattr(args, name, default)
