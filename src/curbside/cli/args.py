@@ -243,7 +243,8 @@ def apply_config(parser, data: dict, source) -> None:
 
     from ..errors import ParameterError
 
-    actions = {a.dest: a for a in parser._actions if a.option_strings and a.dest not in ("help", "config_file")}
+    common = ("help", "verbose_after", "quiet", "json", "report", "config_file")  # how to run, not what to compute
+    actions = {a.dest: a for a in parser._actions if a.option_strings and a.dest not in common}
     defaults = {}
     for key, value in _flatten(data).items():
         action = actions.get(key)
