@@ -42,8 +42,9 @@ def browser_page(run_folder):
         page.on("console", lambda m: events["console"].append((m.type, m.text)))
         page.on("pageerror", lambda e: events["console"].append(("pageerror", str(e))))
         page.on("request", lambda r: events["requests"].append(r.url))
-        page.goto(page_path.resolve().as_uri(), wait_until="commit", timeout=25_000)
-        page.wait_for_function("document.body.dataset.ready", timeout=25_000)
+        # generous limits for a loaded CI machine; the page is ready in a few seconds on an idle one
+        page.goto(page_path.resolve().as_uri(), wait_until="commit", timeout=60_000)
+        page.wait_for_function("document.body.dataset.ready", timeout=60_000)
         yield page, events
         context.close()
 
@@ -81,6 +82,24 @@ def test_3d_canvas_has_webgl_and_draws(browser_page):
     assert building.sum() > 200 and road.sum() > 200, (building.sum(), road.sum())
 
 
+def _red(px) -> int:
+    return int(((abs(px[..., 0] - 220) < 40) & (abs(px[..., 1] - 80) < 40) & (abs(px[..., 2] - 60) < 40)).sum())
+
+
+def test_colour_switch_recolours_the_points(browser_page):
+    page, _ = browser_page
+    before = _gl_canvas_pixels(page)
+    page.locator("select.colour[data-fig='0']").select_option("intensity")
+    page.wait_for_function("Array.isArray(document.getElementById('cloud3d-0').data[0].marker.color)", timeout=5000)
+    page.evaluate("new Promise(r => requestAnimationFrame(() => requestAnimationFrame(r)))")
+    grey = _gl_canvas_pixels(page)
+    drawn = lambda px: int((px.min(axis=2) < 235).sum())  # noqa: E731
+    assert _red(before) > 200 and _red(grey) < _red(before) / 20, (_red(before), _red(grey))
+    assert drawn(grey) > drawn(before) / 3  # the points are still there, in grey
+    page.locator("select.colour[data-fig='0']").select_option("class")
+    page.wait_for_function("typeof document.getElementById('cloud3d-0').data[0].marker.color === 'string'", timeout=5000)
+
+
 def test_legend_click_hides_a_class(browser_page):
     page, _ = browser_page
     before = _gl_canvas_pixels(page)
@@ -88,8 +107,7 @@ def test_legend_click_hides_a_class(browser_page):
     page.wait_for_function("document.getElementById('cloud3d-0').data[0].visible === 'legendonly'", timeout=5000)
     page.evaluate("new Promise(r => requestAnimationFrame(() => requestAnimationFrame(r)))")
     after = _gl_canvas_pixels(page)
-    red = lambda px: ((abs(px[..., 0] - 220) < 40) & (abs(px[..., 1] - 80) < 40) & (abs(px[..., 2] - 60) < 40)).sum()
-    assert red(before) > 200 and red(after) < red(before) / 20, (red(before), red(after))
+    assert _red(before) > 200 and _red(after) < _red(before) / 20, (_red(before), _red(after))
 
 
 def test_map_picture_toggles(browser_page):
