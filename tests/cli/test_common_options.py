@@ -186,3 +186,21 @@ def test_json_carries_an_adopted_command_s_figures(tmp_path, capsys):
     result = json.loads(capsys.readouterr().out)
     assert result["outputs"] == [str(out)] and result["ground_points"] == result["points"] == 2000
     assert result["width"] >= 20 / result["resolution_m"] and "lines" not in result
+
+
+def test_every_command_lists_the_common_options_in_its_help():
+    import argparse
+
+    def commands(parser, path=()):
+        for action in parser._actions:
+            if isinstance(action, argparse._SubParsersAction):
+                for name, child in action.choices.items():
+                    yield " ".join(path + (name,)), child
+                    yield from commands(child, path + (name,))
+
+    found = dict(commands(cli_main.build_parser()))
+    assert {"info", "ground", "evaluate objects", "evaluate tracking"} <= set(found)
+    for name, parser in found.items():
+        text = parser.format_help()
+        assert "common options (before or after the command)" in text and "--json" in text, name
+        assert parser.get_default("_cli_command") == name
