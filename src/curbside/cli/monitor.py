@@ -87,7 +87,7 @@ def run(args) -> int:
         written.append(products.write_geojson(records, world_xy, summaries, out / "trajectories.geojson", poses.crs))
         written.append(products.plot_trajectories(records, world_xy, out / "trajectories.png",
                                                   f"{len(summaries)} tracks, {info['frames']} frames ({args.model} + "
-                                                  f"{tracker_params.filter.upper()})"))
+                                                  f"{tracker_params.filter.upper()})", crs=poses.crs))
     summary = _summary(summaries, info["frames"], info, track_seconds, pose_path)
     with atomic_output(out / "summary.json") as tmp:
         Path(tmp).write_text(json.dumps(summary, indent=2), encoding="utf-8")

@@ -68,7 +68,7 @@ def run(args) -> int:
     if world_xy is not None:
         written.append(products.write_geojson(records, world_xy, summaries, out.with_name("trajectories.geojson"), poses.crs))
         written.append(products.plot_trajectories(records, world_xy, out.with_name("trajectories.png"),
-                                                  f"{len(summaries)} tracks ({tracker_params.filter.upper()})"))
+                                                  f"{len(summaries)} tracks ({tracker_params.filter.upper()})", crs=poses.crs))
     n_frames = max(int(table.frame.max()) + 1 if len(table) else 0, table.n_frames or 0)
     classes = {}
     for row in summaries:
