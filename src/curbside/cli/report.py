@@ -26,6 +26,7 @@ def run(args) -> int:
     from .. import params
     from ..errors import ParameterError
     from ..report import build_report
+    from .args import emit_summary
     from ..report.page import ReportLimits
 
     limits = params.from_args(ReportLimits, args)
@@ -34,5 +35,6 @@ def run(args) -> int:
     if args.output and Path(args.output).is_dir():
         raise ParameterError(f"-o {args.output} is a folder; name the .html file to write")
     page = build_report(args.folder, args.title, limits, output=args.output)
-    print(f"report: {page} ({page.stat().st_size / 1e6:.1f} MB)")
+    size = page.stat().st_size
+    emit_summary(args, {"report_html": str(page), "bytes": size}, f"report: {page} ({size / 1e6:.1f} MB)")
     return 0
