@@ -60,6 +60,7 @@ class RunReport:
     peak_rss: int = 0
     buffer: float = 0.0
     tile_size: float = 0.0
+    cpu_seconds: float = 0.0  # CPU time of the jobs this run ran (reading, filtering, writing), in their workers
 
 
 def resolve_buffer(stage, buffer: float | None, first_file: str) -> float:
@@ -187,6 +188,7 @@ def _bucket(catalog, plan, pending, spill_dir, executor, report) -> None:
     for job, (result, error) in zip(jobs, run_all(executor, bucket_file, jobs)):
         if error is not None:
             raise _as_error(error, f"{job[1]}: could not be read")
+        report.cpu_seconds += result[1]
 
 
 def _as_error(error: BaseException, what: str) -> CurbsideError:
@@ -213,6 +215,7 @@ def _run_tiles(catalog, plan, pending, work, spill_dir, stage, executor, manifes
                    "size": result.size, "sha256": result.sha256, "seconds": round(result.seconds, 3), "host": result.host}
         manifest.record(tile.name, outcome)
         report.done += 1
+        report.cpu_seconds += result.cpu_seconds
         report.peak_rss = max(report.peak_rss, result.peak_rss)
 
 

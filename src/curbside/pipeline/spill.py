@@ -66,9 +66,13 @@ def bucket_file(job) -> dict:
     """Stream one input file once and append its records to the spill file of every wanted tile.
 
     ``job`` = (file_index, path, origin, tile_size, buffer, wanted {(col, row): tile name}, spill_dir).
-    Returns {tile name: points written}.  Runs in a worker process.
+    Returns ({tile name: points written}, CPU seconds it took).  Runs in a worker process.
     """
+    import time
+
     import laspy
+
+    cpu0 = time.process_time()
 
     file_index, path, origin, size, buffer, wanted, spill_dir = job
     counts: dict[str, int] = {}
@@ -88,7 +92,7 @@ def bucket_file(job) -> dict:
     finally:
         for fh in handles.values():
             fh.close()
-    return counts
+    return counts, time.process_time() - cpu0
 
 
 def read_spilled(path, spill_file) -> Cloud:

@@ -38,6 +38,7 @@ class TileOutcome:
     seconds: float
     peak_rss: int           # bytes, the worker's peak resident memory so far
     host: str
+    cpu_seconds: float = 0.0  # CPU time of the tile in its worker (its codec threads included)
 
 
 def file_digest(path) -> str:
@@ -103,7 +104,7 @@ def process_tile(job: TileJob) -> TileOutcome:
 def _process_tile(job: TileJob) -> TileOutcome:
     from .. import write
 
-    t0 = time.perf_counter()
+    t0, cpu0 = time.perf_counter(), time.process_time()
     cloud = read_tile(job)
     core = job.tile.core_mask(cloud.xyz) if len(cloud) else np.zeros(0, bool)
     n_core = int(core.sum())
@@ -121,4 +122,4 @@ def _process_tile(job: TileJob) -> TileOutcome:
         classes = {}  # only halo points: nothing to write, and the manifest records the tile as empty
     size, digest = (out.stat().st_size, file_digest(out)) if n_core else (0, "")
     return TileOutcome(job.tile.name, n_core, len(cloud) - n_core, classes, size, digest,
-                       time.perf_counter() - t0, _peak_rss(), os.uname().nodename)
+                       time.perf_counter() - t0, _peak_rss(), os.uname().nodename, time.process_time() - cpu0)

@@ -1,0 +1,231 @@
+"""City scale (issue 15): SMRF and CSF ground on a large airborne mosaic, tiled with buffers.
+
+Data: the real AHN tile in ../shared/data/ahn (50 m x 50 m, 43,536 points, Amsterdam) replicated
+into ``--sheets`` x ``--sheets`` files at 52 m offsets.  Copies are made by rewriting only the LAS
+header's offsets and bounds (the compressed points are the same bytes), so every sheet is the
+real tile, moved.  Per method it measures, in one run, on the same files:
+
+* **throughput and memory**: the tiled run (``curbside.pipeline.run_tiled``, LAZ read and LAZ
+  write included) on ``--workers`` local processes: points/s and peak RSS (the driver and its
+  largest worker);
+* **peer**: the untiled run as ``curbside ground`` does it (the whole mosaic read into memory,
+  one filter, one LAZ written) on a smaller ``--agree-sheets`` mosaic: time, RSS, and the
+  label agreement tiled vs untiled (all points, and the points whose tile buffer covers the
+  stage's declared reach, which here is every point);
+* **Dask**: the same tiled run on a ``distributed.LocalCluster`` of ``--workers`` processes
+  against the local pool: the time ratio and whether the output tiles are the same bytes;
+* **on paper, the whole of AHN**: the measured cost per point and per worker, scaled to
+  ``--ahn-points`` (see ``--help``), as cluster size x hours.
+
+Run (niced, the machine is shared):
+
+    nice -n 10 python benchmarks/scale_bench.py --sheets 20 --workers 2 --work /work/data/h8/scale
+"""
+from __future__ import annotations
+
+import argparse
+import hashlib
+import os
+import platform
+import resource
+import struct
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+SHARED = Path(__file__).resolve().parents[2] / "shared" / "data"
+AHN_TILE = SHARED / "ahn" / "ahn_2386_9702.laz"
+SHEET = 52.0  # m between copies (the tile spans 51.7 m)
+# LAS 1.x public header: offsets at byte 155 (x, y, z doubles), then max x, min x, max y, min y, max z, min z
+OFFSETS_AT, BOUNDS_AT = 155, 179
+
+METHODS = {"smrf": {"slope": 0.1}, "csf": {"slope_scalar": 1.0}}  # curbside.ground.AIRBORNE_PARAMS
+
+
+def replicate(source: Path, folder: Path, n: int) -> list[Path]:
+    """``n`` x ``n`` copies of ``source`` moved by whole multiples of SHEET metres (header-only edits)."""
+    folder.mkdir(parents=True, exist_ok=True)
+    data = bytearray(source.read_bytes())
+    ox, oy, oz = struct.unpack_from("<3d", data, OFFSETS_AT)
+    bounds = struct.unpack_from("<6d", data, BOUNDS_AT)
+    paths = []
+    for i in range(n):
+        for j in range(n):
+            path = folder / f"ahn_{i:03d}_{j:03d}.laz"
+            paths.append(path)
+            if path.exists() and path.stat().st_size == len(data):
+                continue
+            dx, dy = i * SHEET, j * SHEET
+            copy = bytearray(data)
+            struct.pack_into("<3d", copy, OFFSETS_AT, ox + dx, oy + dy, oz)
+            mx, nx_, my, ny_, mz, nz = bounds
+            struct.pack_into("<6d", copy, BOUNDS_AT, mx + dx, nx_ + dx, my + dy, ny_ + dy, mz, nz)
+            path.write_bytes(bytes(copy))
+    return paths
+
+
+def rss_mib() -> tuple[float, float]:
+    """Peak RSS of this process and of its largest finished child, MiB."""
+    own = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+    child = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024
+    return own, child
+
+
+def tiled(folder, method: str, out: Path, tile: float, workers: int, scheduler=None, provenance=None):
+    from curbside.pipeline import make_stage, run_tiled
+
+    stage = make_stage(f"ground.{method}", METHODS[method])
+    import shutil
+
+    shutil.rmtree(out, ignore_errors=True)
+    t0 = time.perf_counter()
+    report = run_tiled(folder, stage, out, tile_size=tile, workers=workers, scheduler=scheduler, provenance=provenance)
+    # report.cpu_seconds: the jobs' CPU time in their workers; on a shared machine the points per
+    # CPU-second say what a core does, whatever else runs
+    return report, time.perf_counter() - t0
+
+
+def untiled_in_child(paths, method: str, out: Path) -> dict:
+    """``curbside ground`` on the whole mosaic in a fresh process (its own peak RSS), as one file."""
+    code = f"""
+import json, resource, time, sys
+import curbside
+from curbside.cloud import Cloud
+from curbside.ground import classify_ground, apply_ground, METHODS
+paths = {[str(p) for p in paths]!r}
+t0 = time.perf_counter()
+whole = Cloud.concat([curbside.read(p) for p in paths])
+params = METHODS[{method!r}][0](**{METHODS[method]!r})
+labelled = apply_ground(whole, classify_ground(whole, {method!r}, params))
+curbside.write(labelled, {str(out)!r})
+print(json.dumps({{"seconds": time.perf_counter() - t0, "points": len(whole),
+                  "rss_mib": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024}}))
+"""
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    import json
+
+    return json.loads(done.stdout.strip().splitlines()[-1])
+
+
+def labels_by_position(paths) -> tuple[np.ndarray, np.ndarray]:
+    """(sorted position keys, classification in that order) over files: every point, matched by x, y, z, time."""
+    import curbside
+
+    clouds = [curbside.read(p) for p in paths]
+    xyz = np.concatenate([c.xyz for c in clouds])
+    t = np.concatenate([c["gps_time"] for c in clouds])
+    cls = np.concatenate([c["classification"] for c in clouds])
+    key = np.round(xyz * 1000).astype(np.int64)
+    order = np.lexsort((t, key[:, 2], key[:, 1], key[:, 0]))
+    return np.column_stack([key[order], t[order]]), cls[order]
+
+
+def agreement(method: str, args, work: Path) -> None:
+    paths = replicate(AHN_TILE, work / f"mosaic_{args.agree_sheets}", args.agree_sheets)
+    peer = untiled_in_child(paths, method, work / f"untiled_{method}.laz")
+    report, seconds = tiled(paths[0].parent, method, work / f"tiled_{method}_small.laz", args.tile, args.workers)
+    ka, la = labels_by_position([work / f"untiled_{method}.laz"])
+    kb, lb = labels_by_position([work / f"tiled_{method}_small.laz"])
+    assert np.array_equal(ka, kb), "tiled and untiled outputs hold different points"
+    same = la == lb
+    print(f"  agreement ({args.agree_sheets}x{args.agree_sheets} sheets, {len(la):,} points; tile {report.tile_size:g} m, "
+          f"buffer {report.buffer:g} m): {100 * same.mean():.4f} % of all points, {int((~same).sum())} differ "
+          f"(every point lies inside a buffer that covers the declared reach)")
+    print(f"  peer: untiled curbside ground (whole mosaic in memory): {peer['seconds']:.1f} s, "
+          f"{peer['points'] / peer['seconds'] / 1e6:.2f} M pts/s, peak RSS {peer['rss_mib']:.0f} MiB; "
+          f"tiled on {args.workers} workers: {seconds:.1f} s ({peer['seconds'] / seconds:.2f}x the untiled speed)")
+
+
+def throughput(method: str, args, work: Path) -> dict:
+    paths = replicate(AHN_TILE, work / f"mosaic_{args.sheets}", args.sheets)
+    report, seconds = tiled(paths[0].parent, method, work / f"tiled_{method}", args.tile, args.workers)
+    own, child = rss_mib()
+    worker_peak = report.peak_rss / 2 ** 20
+    print(f"  throughput ({args.sheets}x{args.sheets} sheets, {report.points:,} points, {report.tiles} tiles of "
+          f"{report.tile_size:g} m + {report.buffer:g} m buffer, {args.workers} workers): {seconds:.1f} s = "
+          f"{report.points / seconds / 1e6:.2f} M pts/s wall, {report.points / report.cpu_seconds / 1e6:.2f} M pts per "
+          f"CPU-second ({report.cpu_seconds:.0f} CPU s; LAZ read + LAZ write; bucket {report.seconds['bucket']:.1f} s, "
+          f"tiles {report.seconds['tiles']:.1f} s); peak RSS driver {own:.0f} MiB, largest worker "
+          f"{max(worker_peak, child):.0f} MiB; failed tiles {len(report.failed)}")
+    load = os.getloadavg()[0]
+    print(f"  (load average {load:.1f} on {os.cpu_count()} cores while it ran: wall figures are shared-machine figures)")
+    return {"seconds": seconds, "points": report.points, "workers": args.workers, "cpu_seconds": report.cpu_seconds}
+
+
+def dask_vs_local(method: str, args, work: Path) -> None:
+    import distributed
+
+    from curbside import provenance
+
+    paths = replicate(AHN_TILE, work / f"mosaic_{args.dask_sheets}", args.dask_sheets)
+    record = provenance.record(["scale_bench"], None)
+    _, local = tiled(paths[0].parent, method, work / "dask_local", args.tile, args.workers, provenance=record)
+    with distributed.LocalCluster(n_workers=args.workers, threads_per_worker=1, processes=True,
+                                  dashboard_address=None) as cluster:
+        _, dask_s = tiled(paths[0].parent, method, work / "dask_cluster", args.tile, 1, cluster.scheduler_address,
+                          provenance=record)
+
+    def digests(folder):
+        return {p.name: hashlib.sha256(p.read_bytes()).hexdigest() for p in sorted(folder.glob("tile_*.laz"))}
+
+    same = digests(work / "dask_local") == digests(work / "dask_cluster")
+    print(f"  Dask LocalCluster ({args.workers} worker processes) {dask_s:.1f} s vs local pool {local:.1f} s: "
+          f"ratio {dask_s / local:.3f} (target <= 1.15); output tiles byte-identical: {same}")
+
+
+def on_paper(rates: dict, args) -> None:
+    """Whole-of-AHN extrapolation from the measured per-worker throughput."""
+    print("on paper, the whole of AHN:")
+    for method, r in rates.items():
+        # per worker: the measured points per CPU-second (what one dedicated core does), and the wall rate
+        # per worker on this shared machine as the pessimistic bound
+        for label, per_worker in (("per CPU-second", r["points"] / r["cpu_seconds"]),
+                                  ("per worker, shared-machine wall", r["points"] / r["seconds"] / r["workers"])):
+            core_hours = args.ahn_points / per_worker / 3600
+            hours = ", ".join(f"{core_hours / cores:,.1f} h on {cores}" for cores in (64, 256, 1024))
+            print(f"  {method}: {per_worker / 1e6:.3f} M pts {label} -> {args.ahn_points:.2e} points = "
+                  f"{core_hours:,.0f} core-hours: {hours} Dask workers")
+    print("  the cluster run is the same command: curbside pipeline run ahn.json --scheduler tcp://HOST:8786 "
+          "(or DASK_SCHEDULER_ADDRESS), with the AHN sheets on a file system every worker sees")
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--sheets", type=int, default=20, help="throughput mosaic: N x N AHN copies (43,536 points each)")
+    parser.add_argument("--agree-sheets", type=int, default=8, help="agreement / untiled-peer mosaic: N x N copies")
+    parser.add_argument("--dask-sheets", type=int, default=12, help="Dask vs local mosaic: N x N copies")
+    parser.add_argument("--tile", type=float, default=256.0, help="tile size, m")
+    parser.add_argument("--workers", type=int, default=2)
+    parser.add_argument("--methods", default="smrf,csf")
+    parser.add_argument("--skip", default="", help="comma list of parts to skip: agreement,throughput,dask")
+    parser.add_argument("--ahn-points", type=float, default=6.4e11,
+                        help="points of the national AHN: AHN4 covers the ~33,900 km2 of Dutch land at 10-14 "
+                             "first returns/m2 specified and about 19 points/m2 delivered with all returns "
+                             "(an assumption, stated here; pass your own)")
+    parser.add_argument("--work", type=Path, default=Path(os.environ.get("TMPDIR", "/tmp")) / "curbside_scale")
+    args = parser.parse_args()
+    if not AHN_TILE.exists():
+        print(f"the AHN sample is not at {AHN_TILE}; nothing to measure")
+        return 1
+    args.work.mkdir(parents=True, exist_ok=True)
+    print(f"machine: {platform.node()}, {os.cpu_count()} cores, python {platform.python_version()}")
+    skip = set(filter(None, args.skip.split(",")))
+    rates = {}
+    for method in args.methods.split(","):
+        print(f"{method} (parameters {METHODS[method]}):")
+        if "agreement" not in skip:
+            agreement(method, args, args.work)
+        if "throughput" not in skip:
+            rates[method] = throughput(method, args, args.work)
+        if "dask" not in skip:
+            dask_vs_local(method, args, args.work)
+    if rates:
+        on_paper(rates, args)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
