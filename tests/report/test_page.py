@@ -72,6 +72,14 @@ def test_metrics_tables_pictures_and_products(page):
     assert "000000.laz" not in _spec(text)["clouds3d"][0].get("file", "")
 
 
+def test_a_file_gets_its_own_page_of_it_and_its_sidecars(run_folder):
+    page = build_report(run_folder / "scan.laz", limits=ReportLimits(points_3d=500))
+    assert page == run_folder / "scan.report.html"
+    text = page.read_text(encoding="utf-8")
+    assert "href='scan.laz'" in text and "curbs.geojson" not in text and "metrics.json" not in text
+    page.unlink()
+
+
 def test_output_elsewhere_links_back(run_folder, tmp_path):
     path = build_report(run_folder / "scan.laz", "my run", ReportLimits(points_3d=500), output=tmp_path / "r.html")
     text = path.read_text(encoding="utf-8")

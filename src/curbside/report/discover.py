@@ -80,7 +80,9 @@ def _kind(path: Path) -> str:
 
 
 def find_products(path, max_depth: int = 4) -> Products:
-    """The products in folder ``path``, or in the folder of file ``path`` (that file and its siblings).
+    """The products in folder ``path`` (and its subfolders), or of output file ``path``: that file and
+    its sidecars, the files beside it whose names start with its stem (``out.laz``, ``out.json``,
+    ``out_dtm.tif``), not the rest of a folder that may hold a whole survey.
 
     Parameters
     ----------
@@ -102,7 +104,14 @@ def find_products(path, max_depth: int = 4) -> Products:
     found = Products(root=root)
     buckets = {"cloud": found.clouds, "vector": found.vectors, "table": found.tables, "metrics": found.metrics,
                "image": found.images, "raster": found.rasters, "poses": found.poses, "other": found.others}
-    _walk(root, root, max_depth, found, buckets)
+    if path.is_dir():
+        _walk(root, root, max_depth, found, buckets)
+    else:
+        stem = path.name.split(".")[0]
+        for entry in sorted(root.iterdir()):
+            if entry.is_file() and entry.name.startswith(stem) and not _is_temporary(entry) \
+                    and not entry.name.endswith(".report.html"):
+                buckets[_kind(entry)].append(entry)
     _fold_frame_clouds(found)
     for bucket in buckets.values():
         bucket.sort()
@@ -137,7 +146,7 @@ def _walk(folder: Path, root: Path, depth: int, found: Products, buckets: dict) 
             elif depth > 0:
                 _walk(entry, root, depth - 1, found, buckets)
             continue
-        if folder == root and entry.name in _OWN_NAMES:
+        if (folder == root and entry.name in _OWN_NAMES) or entry.name.endswith(".report.html"):
             continue
         buckets[_kind(entry)].append(entry)
 

@@ -59,13 +59,14 @@ def plotly_js() -> str:
 
 def build_report(out_path_or_dir, title: str | None = None, limits: ReportLimits | None = None,
                  output=None) -> Path:
-    """Write ``report.html`` for the products in a folder, or next to an output file.
+    """Write the report page of a folder's products, or of one output file and its sidecars.
 
     Parameters
     ----------
     out_path_or_dir : str or Path
-        A folder a command wrote, or one of its output files (the report goes beside it, and
-        covers that file's folder).
+        A folder a command wrote (page: ``<folder>/report.html``, covering its subfolders), or one
+        of its output files (page: ``<stem>.report.html`` beside it, covering the files whose
+        names start with its stem).
     title : str, optional
         The page's title (default: "curbside report: <folder name>").
     limits : ReportLimits, optional
@@ -79,7 +80,9 @@ def build_report(out_path_or_dir, title: str | None = None, limits: ReportLimits
         The written page.
     """
     products = find_products(out_path_or_dir)
-    path = Path(output) if output is not None else products.root / "report.html"
+    source = Path(out_path_or_dir)
+    default = "report.html" if source.is_dir() else f"{source.name.split('.')[0]}.report.html"
+    path = Path(output) if output is not None else products.root / default
     products.exclude(path)
     return write_page(products, path, title or f"curbside report: {products.root.resolve().name}", limits)
 
