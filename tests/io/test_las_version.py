@@ -100,10 +100,13 @@ def test_convert_options_keep_and_choose(tmp_path, capsys):
 def test_copc_is_always_14_format_678(tmp_path):
     cloud = curbside.read(_legacy(tmp_path, "1.2", 3))
     cloud["rgb"] = np.full((len(cloud), 3), 1000, np.uint16)
-    with las_output("1.2", 3):  # LAS options do not apply to COPC
-        out = curbside.write(cloud, tmp_path / "a.copc.laz")
-    h = _header(out)
+    h = _header(curbside.write(cloud, tmp_path / "a.copc.laz"))  # the legacy format 3's fields in 1.4 format 7
     assert str(h.version) == "1.4" and h.point_format.id == 7 and h.global_encoding.wkt
+    with las_output(None, 8):
+        h = _header(curbside.write(cloud, tmp_path / "b.copc.laz"))
+    assert h.point_format.id == 8
+    with pytest.raises(ParameterError, match="COPC is LAS 1.4"), las_output("1.2", 3):
+        curbside.write(cloud, tmp_path / "c.copc.laz")
 
 
 def test_legacy_bit_field_overflow_is_one_line(tmp_path):

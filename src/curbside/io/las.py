@@ -315,8 +315,10 @@ def choose_format(cloud: Cloud, point_format: int | None = None, version: str | 
     COPC is always LAS 1.4 format 6, 7 or 8.
     """
     asked = _OUTPUT[-1] if _OUTPUT else {}
-    requested_pf = point_format if point_format is not None else (None if copc else asked.get("point_format"))
-    requested_v = version if version is not None else (None if copc else asked.get("version"))
+    requested_pf = point_format if point_format is not None else asked.get("point_format")
+    requested_v = version if version is not None else asked.get("version")
+    if copc:
+        _check_copc_request(requested_v, requested_pf)
     why_modern = _needs_modern(cloud)
     if requested_pf is not None:
         pf = int(requested_pf)
@@ -336,6 +338,13 @@ def choose_format(cloud: Cloud, point_format: int | None = None, version: str | 
     if copc:
         return _COPC_OF[pf], "1.4"
     return pf, _version_for(pf, requested_v, cloud.meta.get("las_version"))
+
+
+def _check_copc_request(version, point_format) -> None:
+    wrong = ([f"--las-version {version}"] if version not in (None, "1.4") else []) + \
+            ([f"--point-format {point_format}"] if point_format not in (None, 6, 7, 8) else [])
+    if wrong:
+        raise ParameterError(f"COPC is LAS 1.4 with point format 6, 7 or 8 (the COPC 1.0 spec), not {' '.join(wrong)}")
 
 
 def _version_for(pf: int, requested: str | None, source: str | None) -> str:
