@@ -86,6 +86,10 @@ def add_map_furniture(ax, crs=None, frame: str | None = None, origin=(0.0, 0.0),
     from matplotlib.offsetbox import AnchoredText
     from mpl_toolkits.axes_grid1.anchored_artists import AnchoredSizeBar
 
+    if ax.get_autoscale_on():
+        # room in the corners for the furniture, so it does not sit on the data
+        ax.margins(0.2)
+        ax.autoscale_view()
     x0, x1 = ax.get_xlim()
     y0, y1 = ax.get_ylim()
     length = nice_length(abs(x1 - x0))
@@ -110,13 +114,19 @@ def add_map_furniture(ax, crs=None, frame: str | None = None, origin=(0.0, 0.0),
 
 def _north_arrow(ax, angle_deg: float) -> None:
     """An arrow towards true north in the upper left corner (axes coordinates), 'N' at its tip."""
+    import matplotlib.patches  # noqa: F401  (matplotlib.patches below)
+
+    import matplotlib
     cx, cy, r = 0.06, 0.88, 0.06
     a = math.radians(angle_deg)
     dx, dy = -math.sin(a) * r, math.cos(a) * r
+    ax.add_patch(matplotlib.patches.FancyBboxPatch((cx - 0.035, cy - 0.035), 0.07, 0.15, transform=ax.transAxes,
+                                                   boxstyle="round,pad=0.005", fc="white", ec="0.5", lw=0.5,
+                                                   alpha=0.8, zorder=4))
     ax.annotate("", xy=(cx + dx, cy + dy), xytext=(cx - dx * 0.2, cy - dy * 0.2), xycoords="axes fraction",
-                arrowprops={"arrowstyle": "-|>", "lw": 1.5, "color": "black", "mutation_scale": 14})
+                arrowprops={"arrowstyle": "-|>", "lw": 1.5, "color": "black", "mutation_scale": 14}, zorder=5)
     ax.text(cx + dx * 1.35, cy + dy * 1.35, "N", transform=ax.transAxes, ha="center", va="center",
-            fontsize=9, fontweight="bold")
+            fontsize=9, fontweight="bold", zorder=5)
 
 
 def legend_colours(ax) -> set[tuple]:
