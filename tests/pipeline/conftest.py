@@ -44,7 +44,7 @@ def write_sheets(cloud: Cloud, folder, sheet: float = 64.0, origin=ORIGIN, suffi
     return paths
 
 
-@pytest.fixture(scope="module")
+@pytest.fixture(scope="session")
 def sheets(tmp_path_factory):
     """(folder of 3 x 2 LAZ sheets, the whole cloud as read back from them)."""
     folder = tmp_path_factory.mktemp("sheets")

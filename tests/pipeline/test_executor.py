@@ -56,27 +56,27 @@ class FlakyStage:
 
 @dataclass(frozen=True)
 class TwoFaults(FlakyStage):
-    """Kills its worker once on the eastern tile of row 0, every time on the eastern tile of row 1."""
+    """Kills its worker every time on the western tile, once on the eastern one (of two 128 m tiles)."""
 
     def label(self, cloud, origin):
-        if cloud.xyz[:, 1].min() > 485_000.0 + 20.0:  # row 1 (its buffer starts at y = 32)
-            return FlakyStage(self.inner, self.bad_x, "kill").label(cloud, origin)
+        if cloud.xyz[:, 0].min() < 120_000.0 + 10.0:
+            return FlakyStage(self.inner, -1.0, "kill").label(cloud, origin)
         return FlakyStage.label(self, cloud, origin)
 
 
 def test_rerun_skips_finished_tiles_and_redoes_a_damaged_one(sheets, tmp_path):
     folder, _ = sheets
     stage = make_stage("ground.smrf", SMRF)
-    first = run_tiled(folder, stage, tmp_path / "out", tile_size=64.0)
-    assert first.done == first.tiles and first.skipped == 0
+    first = run_tiled(folder, stage, tmp_path / "out", tile_size=128.0)
+    assert first.done == first.tiles == 2 and first.skipped == 0
     before = _hashes(tmp_path / "out")
-    again = run_tiled(folder, stage, tmp_path / "out", tile_size=64.0)
+    again = run_tiled(folder, stage, tmp_path / "out", tile_size=128.0)
     assert again.done == 0 and again.skipped == first.tiles
-    damaged = sorted((tmp_path / "out").glob("tile_*.laz"))[1]
+    damaged = sorted((tmp_path / "out").glob("tile_*.laz"))[0]
     damaged.write_bytes(damaged.read_bytes()[:-100])  # a truncated output is not 'done'
-    third = run_tiled(folder, stage, tmp_path / "out", tile_size=64.0)
+    third = run_tiled(folder, stage, tmp_path / "out", tile_size=128.0)
     assert third.done == 1 and _hashes(tmp_path / "out") == before
-    other = run_tiled(folder, make_stage("ground.smrf", {**SMRF, "slope": 0.3}), tmp_path / "out", tile_size=64.0)
+    other = run_tiled(folder, make_stage("ground.smrf", {**SMRF, "slope": 0.3}), tmp_path / "out", tile_size=128.0)
     assert other.skipped == 0  # other parameters: nothing of the old run counts
 
 
@@ -96,13 +96,12 @@ def test_a_failed_tile_is_reported_with_file_and_bounds_and_the_others_finish(sh
 
 def test_a_worker_killed_mid_tile_is_retried_or_reported(sheets, tmp_path):
     folder, _ = sheets
-
-    stage = TwoFaults(make_stage("ground.smrf", SMRF), 120_000.0 + 90.0, "kill", str(tmp_path / "died"))
-    report = run_tiled(folder, stage, tmp_path / "out", tile_size=64.0, executor=LocalPool(2))
-    assert (tmp_path / "died").exists()
-    assert [f.tile for f in report.failed] == ["tile_0002_0001"]  # died twice: reported, not missing
-    assert "worker died 2 times" in report.failed[0].message() and "sheet_2_1.laz" in report.failed[0].message()
-    assert report.done == report.tiles - 1 and (tmp_path / "out" / "tile_0002_0000.laz").exists()  # died once: retried
+    stage = TwoFaults(make_stage("ground.smrf", SMRF), 120_000.0 + 60.0, "kill", str(tmp_path / "died"))
+    report = run_tiled(folder, stage, tmp_path / "out", tile_size=128.0, executor=LocalPool(2))
+    assert report.tiles == 2 and [f.tile for f in report.failed] == ["tile_0000_0000"]  # always dies: reported
+    assert "worker died 2 times" in report.failed[0].message() and "sheet_0_0.laz" in report.failed[0].message()
+    assert (tmp_path / "died").exists() and (tmp_path / "out" / "tile_0001_0000.laz").exists()  # died once: retried
+    assert report.done == 1
 
 
 def test_dask_local_cluster_gives_the_same_bytes_as_the_local_pool(sheets, tmp_path):

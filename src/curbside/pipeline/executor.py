@@ -60,8 +60,8 @@ class LocalPool:
 
     A worker that dies (killed, out of memory) breaks the whole pool, so every job in flight is
     lost with it, not only the one that killed it.  Lost jobs are then run one at a time in a
-    one-process pool, where a death names its job exactly; a job whose worker dies ``RETRIES + 1``
-    times in all is reported as :class:`WorkerLost`, the others finish."""
+    one-process pool, where a death names its job exactly; a job whose worker dies there
+    ``RETRIES + 1`` times is reported as :class:`WorkerLost`, the others finish."""
 
     def __init__(self, workers: int):
         self.workers = workers
@@ -93,7 +93,8 @@ class LocalPool:
     def _one_at_a_time(function: Callable, jobs: list, pending: list[int]):
         from concurrent.futures.process import BrokenProcessPool
 
-        deaths = {k: 1 for k in pending}  # the first pool's death is charged to every job it held
+        # the first pool's death is not charged: it took every job in flight with it, guilty or not
+        deaths = {k: 0 for k in pending}
         pool = None
         try:
             while pending:
