@@ -146,3 +146,21 @@ def test_bad_parameters_are_refused():
         ALSParams(class_scheme="ahn4")
     with pytest.raises(ParameterError, match="ISO"):
         ALSParams(acquisition_date="14/03/2023")
+
+
+def test_a_survey_streams_to_disk_in_segments_with_its_figures(scene, tmp_path, monkeypatch):
+    """Lines longer than a segment are flown piece by piece into als.laz; the summary's figures are
+    gathered on the way, and the points are those of the in-memory survey up to the random stream."""
+    from curbside.simulate import als
+
+    monkeypatch.setattr(als, "SEGMENT_PULSES", 20_000)  # a line of this street is ~6 segments
+    streamed = simulate_als(scene, seed=11)
+    streamed.write(tmp_path)
+    assert streamed._cloud is None  # never held in memory
+    back = curbside.read(tmp_path / "als.laz")
+    meta = json.loads((tmp_path / "meta.json").read_text())
+    assert meta["points"] == len(back) == sum(fl["points"] for fl in streamed.flight_lines)
+    assert 10.0 <= meta["open_ground_density"] <= 14.0
+    assert np.all(np.diff(back["gps_time"][back["point_source_id"] == 1]) >= 0)  # segments in pulse order
+    whole = simulate_als(scene, seed=11).cloud
+    assert abs(len(back) - len(whole)) < 0.01 * len(whole)
