@@ -5,11 +5,12 @@ import numpy as np
 import pytest
 
 import curbside
+from curbside.crs import parse_crs
 from curbside.errors import CRSError, InputFileError, ParameterError
 from curbside.ground import apply_ground, classify_ground
 from curbside.pipeline import index_inputs, make_stage, plan_tiles, run_tiled
 
-from .conftest import by_key, terrain, write_sheets
+from .conftest import by_key, terrain
 
 SMRF = {"cell": 0.5, "window": 3.0, "slope": 0.15}
 
@@ -71,7 +72,7 @@ def test_a_buffer_smaller_than_the_stage_needs_is_refused_naming_the_file(sheets
 def test_inputs_in_different_crss_are_refused_naming_the_file(tmp_path):
     a = terrain(0.2, (40, 40))
     b = terrain(0.2, (40, 40), origin=(120_040.0, 485_000.0))
-    b.crs = curbside.crs.parse_crs("EPSG:25831") if hasattr(curbside, "crs") else None
+    b.crs = parse_crs("EPSG:25831")
     curbside.write(a, tmp_path / "a.laz")
     curbside.write(b, tmp_path / "b.laz")
     with pytest.raises(CRSError, match=r"b\.laz: its CRS .* differs from .*a\.laz"):
