@@ -176,6 +176,32 @@ def dask_vs_local(method: str, args, work: Path) -> None:
           f"ratio {dask_s / local:.3f} (target <= 1.15); output tiles byte-identical: {same}")
 
 
+def simulate_blocks(args, work: Path) -> None:
+    """The ALS simulator at scale: AHN-like blocks of growing area, streamed to disk, each in a fresh
+    process (its own peak RSS and CPU time): the CPU seconds per million points stay flat if the cost
+    is linear in the scene."""
+    import json
+
+    for length, margin in ((500.0, 230.0), (1000.0, 480.0)):
+        code = f"""
+import json, resource, time
+from curbside.simulate.als import ALSParams, simulate_als
+from curbside.simulate.scene import generate_street
+t0 = time.perf_counter()
+survey = simulate_als(generate_street(3, {length}), 3, ALSParams(margin={margin}))
+survey.write({str(work / f"als_{int(length)}")!r})
+use = resource.getrusage(resource.RUSAGE_SELF)
+a = survey.area
+print(json.dumps({{"seconds": time.perf_counter() - t0, "cpu": use.ru_utime + use.ru_stime, "rss_gib": use.ru_maxrss / 2 ** 20,
+                  "points": survey.meta()["points"], "km2": (a["along"][1] - a["along"][0]) * (a["across"][1] - a["across"][0]) / 1e6}}))
+"""
+        done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+        r = json.loads(done.stdout.strip().splitlines()[-1])
+        print(f"  ALS block {r['km2']:.3f} km2 (seed 3, street {length:g} m, margin {margin:g} m): {r['points']:,} points in "
+              f"{r['seconds']:.0f} s wall, {r['cpu']:.0f} CPU s = {r['cpu'] / r['points'] * 1e6:.1f} CPU s per M points, "
+              f"peak RSS {r['rss_gib']:.2f} GiB")
+
+
 def on_paper(rates: dict, args) -> None:
     """Whole-of-AHN extrapolation from the measured per-worker throughput."""
     print("on paper, the whole of AHN:")
@@ -200,7 +226,7 @@ def main() -> int:
     parser.add_argument("--tile", type=float, default=256.0, help="tile size, m")
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("--methods", default="smrf,csf")
-    parser.add_argument("--skip", default="", help="comma list of parts to skip: agreement,throughput,dask")
+    parser.add_argument("--skip", default="", help="comma list of parts to skip: agreement,throughput,dask,simulate")
     parser.add_argument("--ahn-points", type=float, default=6.4e11,
                         help="points of the national AHN: AHN4 covers the ~33,900 km2 of Dutch land at 10-14 "
                              "first returns/m2 specified and about 19 points/m2 delivered with all returns "
@@ -224,6 +250,9 @@ def main() -> int:
             dask_vs_local(method, args, args.work)
     if rates:
         on_paper(rates, args)
+    if "simulate" not in skip:
+        print("simulator:")
+        simulate_blocks(args, args.work)
     return 0
 
 
