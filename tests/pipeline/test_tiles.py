@@ -104,3 +104,16 @@ def test_copc_input_is_read_by_bounds_queries(tmp_path):
     whole = curbside.read(tmp_path / "in.copc.laz")
     untiled = apply_ground(whole, classify_ground(whole, "smrf", stage.params))
     assert np.array_equal(by_key(curbside.read(tmp_path / "out.laz")), by_key(untiled))
+
+
+def test_a_tile_too_big_for_memory_is_refused_before_reading(sheets, tmp_path):
+    from curbside import params
+    from curbside.errors import RunBudgetError
+
+    params.set_memory_limit("20M")
+    try:
+        with pytest.raises(RunBudgetError, match=r"a 1024 m tile with its 64 m buffer .* use a smaller --tile-size"):
+            run_tiled(sheets[0], make_stage("ground.smrf", {"slope": 0.1}), tmp_path / "o", tile_size=1000.0)
+    finally:
+        params.set_memory_limit(None)
+    assert not (tmp_path / "o").exists()

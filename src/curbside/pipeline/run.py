@@ -26,6 +26,10 @@ from .worker import TileJob, process_tile, run_provenance
 log = logging.getLogger(__name__)
 
 DEFAULT_TILE_SIZE = 512.0
+# Memory a worker holds per buffered point while a ground filter runs on its tile: the Cloud's columns
+# (~60 bytes), the spilled records, the filter's grids and masks, the LAS record it writes; measured
+# peak RSS over points on the AHN mosaic of benchmarks/scale_bench.py was below this.
+BYTES_PER_TILE_POINT = 250
 
 
 @dataclass
@@ -83,11 +87,25 @@ def _layout(output) -> tuple[Path, Path | None]:
     return out, None
 
 
+def _check_tile_memory(catalog, plan, workers: int = 1) -> None:
+    """Refuse a tile size whose buffered tiles would not fit in memory, before a point is read."""
+    from ..params import check_memory
+
+    area = sum(max(f.footprint[2] - f.footprint[0], 1.0) * max(f.footprint[3] - f.footprint[1], 1.0) for f in catalog.files)
+    density = catalog.point_count / max(area, 1.0)
+    side = plan.tile_size + 2 * plan.buffer
+    points = density * side * side
+    check_memory(points * BYTES_PER_TILE_POINT * workers,
+                 f"a {plan.tile_size:g} m tile with its {plan.buffer:g} m buffer ({points:.2e} points at {density:.1f} points/m2)",
+                 "use a smaller --tile-size")
+
+
 def plan_run(inputs, stage, output, tile_size: float = DEFAULT_TILE_SIZE, buffer: float | None = None):
     """(catalog, plan, work folder, merged file) of a run, validated, before anything is read."""
     catalog = index_inputs(inputs)
     buffer = resolve_buffer(stage, buffer, catalog.files[0].path)
     plan = plan_tiles(catalog, tile_size, buffer, align=stage.grid_align())
+    _check_tile_memory(catalog, plan)
     work, merged = _layout(output)
     inputs_resolved = {Path(f.path).resolve() for f in catalog.files}
     for target in filter(None, (merged, work)):
