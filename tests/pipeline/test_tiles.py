@@ -95,15 +95,17 @@ def test_unreadable_and_missing_inputs_are_named(tmp_path):
         index_inputs(tmp_path / "nothing_here" / "*.laz")
 
 
-def test_copc_input_is_read_by_bounds_queries(tmp_path):
+def test_copc_input_is_read_by_bounds_queries_and_copc_output_is_streamed(tmp_path):
     cloud = terrain(2.0, (96, 64), seed=3)
     curbside.write(cloud, tmp_path / "in.copc.laz")
     stage = make_stage("ground.smrf", SMRF)
-    report = run_tiled(tmp_path / "in.copc.laz", stage, tmp_path / "out.laz", tile_size=32.0)
+    report = run_tiled(tmp_path / "in.copc.laz", stage, tmp_path / "out.copc.laz", tile_size=32.0)
     assert report.done == report.tiles > 1
     whole = curbside.read(tmp_path / "in.copc.laz")
     untiled = apply_ground(whole, classify_ground(whole, "smrf", stage.params))
-    assert np.array_equal(by_key(curbside.read(tmp_path / "out.laz")), by_key(untiled))
+    out = curbside.read(tmp_path / "out.copc.laz")
+    assert "copc" in out.meta and len(out) == len(whole)  # a real COPC (its octree read back)
+    assert np.array_equal(by_key(out), by_key(untiled))
 
 
 def test_a_tile_too_big_for_memory_is_refused_before_reading(sheets, tmp_path):

@@ -174,7 +174,9 @@ def run_tiled(inputs, stage, output, tile_size: float = DEFAULT_TILE_SIZE, buffe
     parts = [work / f"{t.name}.laz" for t in plan.tiles if manifest.tiles.get(t.name, {}).get("points")]
     if merged is not None and not report.failed:
         with run_provenance(manifest.provenance):
-            merge_tiles(parts, merged)
+            files = catalog.files
+            bounds = ([min(f.bounds[k] for f in files) for k in range(3)], [max(f.bounds[k] for f in files) for k in range(3, 6)])
+            merge_tiles(parts, merged, bounds=bounds)
         report.outputs = [str(merged)]
     else:
         report.outputs = [str(p) for p in parts]
@@ -237,8 +239,9 @@ def _run_tiles(catalog, plan, pending, work, spill_dir, stage, executor, manifes
         report.peak_rss = max(report.peak_rss, result.peak_rss)
 
 
-def merge_tiles(parts, path, chunk: int = 2_000_000) -> Path:
-    """Stream the tile outputs, in order, into one LAS/LAZ file (bounded memory; atomic)."""
+def merge_tiles(parts, path, chunk: int = 2_000_000, bounds=None) -> Path:
+    """Stream the tile outputs, in order, into one LAS/LAZ file, or a COPC for ``.copc.laz``
+    (bounded memory; atomic).  ``bounds`` (mins, maxs): the data's, for the COPC octree."""
     from ..io import iter_chunks
     from ..io.las import LasStreamWriter
     from ..io.registry import atomic_output
@@ -246,6 +249,12 @@ def merge_tiles(parts, path, chunk: int = 2_000_000) -> Path:
     if not parts:
         raise CurbsideError(f"{path}: no tile holds a point; nothing to merge")
     first = next(iter_chunks(parts[0], 1))
+    if str(path).lower().endswith(".copc.laz"):
+        from ..io.copc import write_copc_streaming
+
+        chunks = (cloud for part in parts for cloud in iter_chunks(part, chunk))
+        write_copc_streaming(chunks, path, template=first, bounds=bounds)
+        return Path(path)
     with atomic_output(path) as tmp:
         with LasStreamWriter(tmp, first) as writer:
             for part in parts:
