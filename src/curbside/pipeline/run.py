@@ -6,6 +6,10 @@
 ``output`` ending in ``.las``/``.laz`` gets one merged file (streamed tile by tile, in tile order);
 any other ``output`` is a folder with one ``tile_CCCC_RRRR.laz`` per tile (lidR's output template).
 Either way the work folder holds ``manifest.json``; a re-run skips the tiles it records as done.
+
+On a Dask cluster the inputs and the output folder must lie on a file system every worker sees
+(NFS, Lustre, a bucket mount): workers read the inputs and write the spill and tile files there,
+and the driver only plans, collects outcomes and merges.
 """
 from __future__ import annotations
 
