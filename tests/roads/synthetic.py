@@ -131,3 +131,50 @@ def jittered_grid(x0, x1, y0, y1, step, seed=0):
     x = x + rng.uniform(-0.3, 0.3, x.size) * step
     y = y + rng.uniform(-0.3, 0.3, y.size) * step
     return x, y, rng
+
+
+# ---------------------------------------------------------------------------------------------
+# the lateral scan's kernel on one profile, with the split's default rules
+
+from curbside.roads.strips import ScanSettings, scan_profile  # noqa: E402
+
+#: The split's defaults (SplitParams) at 0.25 m strips, material rule off, along the main axis.
+SCAN = ScanSettings(min_step=0.05, max_curb=0.40, rough_thr=0.025, theta=float(np.deg2rad(15.0)), persist=3,
+                    window=8, max_slope=0.06, max_gap=4, ramp_strips=6, material_change=0.0, off_crown=False)
+
+
+def scan_row(level, centers, valid=None, rough=None, angle=None, bright=None, inten=None, vegetation=None, **rules):
+    """:func:`curbside.roads.strips.scan_profile` on one lateral profile: all strips valid, smooth, of
+    angle 0, not bright, without intensity unless given; ``rules`` override :data:`SCAN`'s fields.
+    Returns the kernel's tuple (labels, curb_k, road_ref, walk_level, raised_start, after_gap, end_kind,
+    road_end, by_step, face_k)."""
+    level = np.asarray(level, float)
+    K = level.size
+
+    def given(v, fill, dtype):
+        return np.full(K, fill, dtype) if v is None else np.asarray(v, dtype)
+
+    return scan_profile(given(valid, True, bool), level, given(rough, 0.0, float), given(angle, 0.0, float),
+                        given(bright, False, bool), given(inten, np.nan, float), given(vegetation, False, bool),
+                        np.asarray(centers, float), SCAN._replace(**rules), np.zeros(K, bool))
+
+
+def label_points_of(d, h, strip_labels, curb, present, road_ref, walk_level, seg=None, side=None, frac=None,
+                    p=None, **rules):
+    """:func:`curbside.roads.split.label_ground_points` for points at lateral ``d`` (all inside the grid,
+    on side 0 and in segment 0 unless ``side`` / ``seg`` say otherwise) and heights ``h``, with the
+    per (side, segment) ``curb``, ``present``, ``road_ref`` and ``walk_level``; ``rules`` its keyword
+    inputs (behind, cells, intensity, materials, kerb_lines, walk_points)."""
+    from curbside.roads.params import SplitParams
+    from curbside.roads.split import GridPoints, SegmentLines, label_ground_points
+
+    p = SplitParams() if p is None else p
+    d = np.asarray(d, float)
+    n = d.size
+    K = strip_labels.shape[-1]
+    strip = np.minimum((np.abs(d) / p.strip_width).astype(np.int64), K - 1)
+    points = GridPoints(np.abs(d), np.zeros(n, np.int64) if side is None else np.asarray(side, np.int64),
+                        np.zeros(n, np.int64) if seg is None else np.asarray(seg, np.int64), strip, np.ones(n, bool),
+                        None if frac is None else np.asarray(frac, float))
+    return label_ground_points(points, np.asarray(h, float), strip_labels,
+                               SegmentLines(curb, present, road_ref, walk_level), p, **rules)

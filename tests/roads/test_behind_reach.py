@@ -7,11 +7,16 @@ import numpy as np
 
 from curbside import classes
 from curbside.roads import strips
-from curbside.roads.split import _OTHER, _ROAD, _WALK, RoadParams, _label_points
+from curbside.roads.params import SplitParams
+from curbside.roads.strips import StripLabel
+
+from .synthetic import label_points_of
+
+_ROAD, _WALK, _OTHER = StripLabel.ROAD, StripLabel.WALK, StripLabel.OTHER
 
 K = 60
 W = 0.25
-P = RoadParams()
+P = SplitParams()
 
 
 def _label(d, h, rough_from=None):
@@ -30,15 +35,13 @@ def _label(d, h, rough_from=None):
     walk_level = np.full((2, 1), 0.12)
     d = np.asarray(d, float)
     n = d.size
-    strip = np.minimum((d / W).astype(np.int64), K - 1)
     rough = np.full((2, 1, K), 0.005)
     if rough_from is not None:
         rough[0, 0, int(rough_from / W):] = 0.05
     centers = (np.arange(K) + 0.5) * W
     level = np.broadcast_to(np.where(centers < 2.0, 0.0, 0.12 + 0.04 * np.maximum(centers - 2.0, 0.0)), (2, 1, K))
     cells = SimpleNamespace(valid=np.ones((2, 1, K), bool), level=np.ascontiguousarray(level), rough=rough)
-    return _label_points(np.zeros(n), d, np.asarray(h, float), np.zeros(n, np.int64), np.zeros(n, np.int64), strip,
-                         np.ones(n, bool), labels, curb, present, road_ref, walk_level, P, behind=behind, cells=cells)
+    return label_points_of(d, h, labels, curb, present, road_ref, walk_level, p=P, behind=behind, cells=cells)
 
 
 def _surface(d):

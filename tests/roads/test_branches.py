@@ -9,18 +9,22 @@ import pytest
 
 from curbside import Cloud, classes
 from curbside.roads import branches
-from curbside.roads.split import RoadParams, _split_axis
+from functools import partial
+
+from curbside.roads.params import BranchParams, SplitParams
+from curbside.roads.split import frame_input, split_main_axis, split_side_road
 
 from .test_junction import SIDE_ANGLE, _side_road, junction_frame
 
-P = RoadParams()
+P = SplitParams()
+B = BranchParams()
 
 
 @pytest.fixture(scope="module")
 def junction():
     cloud, truth = junction_frame()
     ground = np.ones(len(cloud), bool)
-    return cloud, truth, ground, _split_axis(cloud, ground, P, None)
+    return cloud, truth, ground, split_main_axis(frame_input(cloud, ground), P, None)
 
 
 def _direction(a):
@@ -32,7 +36,7 @@ def _estimated_and_split_reach(cloud, ground, main, angle):
     axes = branches._Axes(cloud, ground, main.classification, P)
     s, d, seg, near = axes.along(_direction(angle))
     est = branches._reach(axes.likely_road(s, d, seg, near), P)
-    run = _split_axis(cloud, ground, P, _direction(angle))
+    run = split_main_axis(frame_input(cloud, ground), P, _direction(angle))
     on = branches._segment_on_road(seg, near, run.classification[axes.gidx], P)
     return est, branches._reach(on, P)
 
@@ -41,7 +45,7 @@ def test_estimate_follows_the_side_road_as_far_as_a_split(junction):
     cloud, _, ground, main = junction
     (est_fwd, _), (split_fwd, _) = _estimated_and_split_reach(cloud, ground, main, SIDE_ANGLE)
     # The side road runs out to the scan's edge (40 m): both see it far beyond branch_reach.
-    assert split_fwd >= P.branch_reach
+    assert split_fwd >= B.branch_reach
     assert est_fwd >= split_fwd
 
 
@@ -61,26 +65,27 @@ def test_side_road_is_found_where_intensity_falls_with_range(junction):
     cloud, truth, ground, _ = junction
     r = np.hypot(cloud.x, cloud.y)
     lit = Cloud(cloud.xyz, intensity=(4000.0 / np.maximum(r, 1.0)).astype(np.uint16))
-    run = _split_axis(lit, ground, P, None)
-    branches.add_branches(lit, ground, P, run, _split_axis)
-    assert any(abs(np.angle(np.exp(1j * (b - SIDE_ANGLE)))) < np.deg2rad(15) for b in run.branches)
+    run = split_main_axis(frame_input(lit, ground), P, None)
+    found = branches.side_roads(lit, ground, P, B, run, partial(split_side_road, frame_input(lit, ground)))
+    assert any(abs(np.angle(np.exp(1j * (b - SIDE_ANGLE)))) < np.deg2rad(15) for b in found.angles)
     side = _side_road(lit) & (truth == classes.ROAD)
-    assert np.mean(run.classification[side] == classes.ROAD) > 0.88
+    assert np.mean(found.classification[side] == classes.ROAD) > 0.88
 
 
 def _search(cloud, ground, main, monkeypatch=None, estimate=None):
-    """(branch directions, classification, axes split) of add_branches on a copy of ``main``."""
+    """(branch directions, classification, axes split) of the side-road search from ``main``'s split."""
     if estimate is not None:
         monkeypatch.setattr(branches._Axes, "likely_road", estimate)
-    run = _split_axis(cloud, ground, P, None)
+    frame = frame_input(cloud, ground)
+    run = split_main_axis(frame, P, None)
     calls = []
 
-    def split_axis(c, g, p, axis, **kw):
-        calls.append(np.arctan2(axis[1], axis[0]))
-        return _split_axis(c, g, p, axis, **kw)
+    def split_along(p, direction):
+        calls.append(np.arctan2(direction[1], direction[0]))
+        return split_side_road(frame, p, direction)
 
-    branches.add_branches(cloud, ground, P, run, split_axis)
-    return run.branches, run.classification, calls
+    found = branches.side_roads(cloud, ground, P, B, run, split_along)
+    return (found.angles, found.classification, calls) if found else ((), run.classification, calls)
 
 
 def test_verify_loop_splits_few_and_finds_the_side_road(junction):
@@ -88,7 +93,7 @@ def test_verify_loop_splits_few_and_finds_the_side_road(junction):
     found, _, calls = _search(cloud, ground, main)
     assert len(found) == 1
     assert abs(np.angle(np.exp(1j * (found[0] - SIDE_ANGLE)))) < np.deg2rad(15)
-    n_candidates = int(np.arange(P.branch_step, 180.0 - 1e-9, P.branch_step).size)
+    n_candidates = int(np.arange(B.branch_step_deg, 180.0 - 1e-9, B.branch_step_deg).size)
     assert 1 <= len(calls) < n_candidates
 
 
@@ -214,11 +219,11 @@ def test_thinning_the_ground_keeps_the_side_road_and_its_labels(junction, seed):
     # Known junction in; 0.4 % of the ground removed at random: the same side road is found and the
     # road found stays road.
     cloud, truth, ground, _ = junction
-    found, cls, _ = _search(cloud, ground, _split_axis(cloud, ground, P, None))
+    found, cls, _ = _search(cloud, ground, split_main_axis(frame_input(cloud, ground), P, None))
     thin = ground.copy()
     rng = np.random.default_rng(seed)
     thin[rng.choice(np.flatnonzero(ground), int(0.004 * ground.sum()), replace=False)] = False
-    found_t, cls_t, _ = _search(cloud, thin, _split_axis(cloud, thin, P, None))
+    found_t, cls_t, _ = _search(cloud, thin, split_main_axis(frame_input(cloud, thin), P, None))
     assert len(found_t) == len(found) == 1
     # (the candidate rays turn with the PCA main axis, which a thinning moves by a fraction of a degree)
     assert abs(np.angle(np.exp(1j * (found_t[0] - found[0])))) < np.deg2rad(1.0)
@@ -321,12 +326,12 @@ def test_road_like_axes_supports_a_level_smooth_dark_band_only():
     xyz = np.column_stack([xy, z])
     road = np.r_[np.ones(2000, bool), np.zeros(2400, bool)]
     angles = np.deg2rad([90.0, 45.0, 0.0])
-    support = branches._road_like_axes(xyz, None, ~road, road, angles, P)
+    support = branches._road_like_axes(xyz, None, ~road, road, angles, P, B.branch_reach)
     assert support[0] > 500  # the side road, one way; the plateau the other way is too high
     assert support[1] == 0 and support[2] == 0  # rough; nothing left over along the main road
     # Much brighter than the main road's asphalt: grass, not a side road.
     intensity = np.where(np.arange(len(xy)) < 2000, 100, 400).astype(np.uint16)
-    assert branches._road_like_axes(xyz, intensity, ~road, road, angles, P)[0] == 0
+    assert branches._road_like_axes(xyz, intensity, ~road, road, angles, P, B.branch_reach)[0] == 0
 
 
 def test_owners_match_the_nearest_azimuth_and_band():

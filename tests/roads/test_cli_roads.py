@@ -38,7 +38,7 @@ def ride(tmp_path_factory):
             w = csv.DictWriter(fh, fieldnames=list(rows[0]))
             w.writeheader()
             w.writerows(rows)
-    (root / "scene.json").write_text(json.dumps({"seed": 0}))
+    (root / "scene.json").write_text(json.dumps({"seed": 0, "crs": "EPSG:28992"}))
     return root
 
 
@@ -160,3 +160,19 @@ def test_ground_column_without_ground_classes_is_a_clear_error(tmp_path, capsys)
     curbside.write(cloud, tmp_path / "c.laz")
     assert main(["roads", str(tmp_path / "c.laz"), str(tmp_path / "o.laz"), "--ground", "column"]) == 2
     assert "found no ground classes" in capsys.readouterr().err and not (tmp_path / "o.laz").exists()
+
+
+def test_single_frame_options_reach_the_split(ride, tmp_path):
+    # The renamed options (units in their names) drive the same split as the Python call.
+    from curbside.roads import BranchParams, SplitParams, split_frame
+
+    src = ride / "velodyne" / "000001.laz"
+    out = tmp_path / "opts.laz"
+    assert main(["roads", str(src), str(out), "--ground", "column", "--branch-step-deg", "0",
+                 "--angle-threshold-deg", "20", "--min-step", "0.06"]) == 0
+    cloud = curbside.read(src)
+    ground = np.isin(cloud["classification"], classes.GROUND_FAMILY)
+    want = split_frame(cloud, ground, SplitParams(angle_threshold_deg=20.0, min_step=0.06),
+                       branch=BranchParams(branch_step_deg=0.0)).classification
+    assert np.array_equal(np.asarray(curbside.read(out)["classification"]), want)
+    assert main(["roads", str(src), str(tmp_path / "x.laz"), "--branch-step-deg", "0.5"]) == 2

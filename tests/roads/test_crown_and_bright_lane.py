@@ -6,20 +6,21 @@ from __future__ import annotations
 
 import numpy as np
 
-from curbside.roads.strips import END_TERRAIN, scan_profile
+from curbside.roads.strips import RoadEnd, StripLabel
+
+from .synthetic import scan_row
 
 K = 48
 W = 0.25
 CENTERS = (np.arange(K) + 0.5) * W
-ROAD, WALK, OTHER = 1, 2, 3
+ROAD, WALK, OTHER = StripLabel.ROAD, StripLabel.WALK, StripLabel.OTHER
 
 
 def _scan(level, bright=None, rough=None, off_crown=True):
     level = np.asarray(level, float)
     bright = np.zeros(K, bool) if bright is None else np.asarray(bright, bool)
     rough = np.full(K, 0.005) if rough is None else np.asarray(rough, float)
-    return scan_profile(np.ones(K, bool), level, rough, np.zeros(K), CENTERS, 0.05, 0.40, 0.025, np.deg2rad(15.0),
-                        3, 8, 0.06, 4, bright, 6, np.full(K, np.nan), 0.0, np.zeros(K, bool), off_crown)
+    return scan_row(level, CENTERS, rough=rough, bright=bright, off_crown=off_crown)
 
 
 def _crowned(kerb_at=7.0, crest=2.0, grade=0.04, kerb=0.12):
@@ -43,7 +44,7 @@ def test_a_real_drop_off_the_road_still_ends_it():
     labels, curb_k, *_rest = _scan(level)
     assert curb_k == -1
     assert (labels[CENTERS > 5.3] == OTHER).all()
-    assert _rest[4] == END_TERRAIN
+    assert _rest[4] == RoadEnd.TERRAIN
 
 
 def test_a_bright_lane_at_the_road_level_up_to_a_kerb_is_road():
@@ -60,7 +61,7 @@ def test_bright_level_ground_with_no_kerb_within_a_lane_is_not_road():
     labels, curb_k, *_rest = _scan(np.zeros(K), bright)
     assert curb_k == -1
     assert labels[np.argmax(bright)] == OTHER  # the road ends where the bright ground starts
-    assert _rest[4] == END_TERRAIN
+    assert _rest[4] == RoadEnd.TERRAIN
 
 
 def test_along_the_main_axis_the_crown_and_lane_rules_are_off():

@@ -2,15 +2,15 @@
 segment by segment, not pulled onto the fitted line."""
 import numpy as np
 
-from curbside.roads.split import _consistent_curb_runs, _curve_along, _fit_curb_curve, _side_road_curbs
+from curbside.roads.curbs import consistent_curb_runs, curve_along, fit_curb_curve, side_road_curbs
 
 CENTERS = -48.0 + 4.0 * np.arange(25)
 
 
 def test_steep_steady_drift_is_a_consistent_run():
     # 0.5 m per segment exceeds the step tolerance, but each curb continues the step before it.
-    assert _consistent_curb_runs(3.0 + 0.5 * np.arange(6)).all()
-    assert not _consistent_curb_runs(np.array([3.0, 3.5, 1.0, 6.0, 2.0])).any()
+    assert consistent_curb_runs(3.0 + 0.5 * np.arange(6)).all()
+    assert not consistent_curb_runs(np.array([3.0, 3.5, 1.0, 6.0, 2.0])).any()
 
 
 def test_skewed_kerb_keeps_its_segment_curbs():
@@ -19,8 +19,8 @@ def test_skewed_kerb_keeps_its_segment_curbs():
     curb = 3.0 + 0.12 * CENTERS
     curb[(np.abs(CENTERS) > 20) | (curb < 0.5)] = np.nan
     present = np.isfinite(curb)
-    fitted = np.polyval(_fit_curb_curve(CENTERS, curb, present), CENTERS)
-    bad = (~np.isfinite(curb) | (np.abs(curb - fitted) > 0.4)) & ~_consistent_curb_runs(curb)
+    fitted = np.polyval(fit_curb_curve(CENTERS, curb, present), CENTERS)
+    bad = (~np.isfinite(curb) | (np.abs(curb - fitted) > 0.4)) & ~consistent_curb_runs(curb)
     assert not (bad & present).any()
 
 
@@ -31,7 +31,7 @@ def test_side_road_curb_outside_the_line_moves_in_to_the_tolerance_only():
     line = np.full(6, 3.0)
     own = np.array([4.0, 3.1, np.nan, 2.0, 3.2, 3.3])
     replace = np.array([True, False, True, True, False, True])
-    out = _side_road_curbs(own, line, replace)
+    out = side_road_curbs(own, line, replace)
     assert np.allclose(out, [3.4, 3.1, 3.0, 3.0, 3.2, 3.3])
     assert np.isnan(own[2]) and own[0] == 4.0  # its input is left as it was
 
@@ -40,7 +40,7 @@ def test_side_road_curbs_follow_a_sloped_line():
     # The tolerance band is measured from the line at each segment, so a drifting line moves with it.
     line = 2.0 + 0.1 * np.arange(5)
     own = line + np.array([1.0, 0.2, -1.0, 5.0, 0.0])
-    out = _side_road_curbs(own, line, np.ones(5, bool), tolerance=0.5)
+    out = side_road_curbs(own, line, np.ones(5, bool), tolerance=0.5)
     assert np.allclose(out, line + np.array([0.5, 0.2, 0.0, 0.5, 0.0]))
 
 
@@ -64,7 +64,7 @@ def test_junction_mouth_corners_do_not_outvote_the_kerb_near_the_sensor():
     for corner in (5.0, 16.62, np.nan):
         curb = _junction_curbs(corner)
         present = np.isfinite(curb) | (np.abs(CENTERS) <= 20)
-        at_sensor = np.polyval(_fit_curb_curve(CENTERS, curb, present), 0.0)
+        at_sensor = np.polyval(fit_curb_curve(CENTERS, curb, present), 0.0)
         assert abs(at_sensor - 4.4) < 0.4, (corner, at_sensor)
 
 
@@ -73,7 +73,7 @@ def test_without_a_confirmed_run_the_nearest_segments_vote():
     curb = np.full(CENTERS.size, np.nan)
     curb[(CENTERS >= -8) & (CENTERS <= 8)] = [3.0, 6.0, 3.1, 6.5, 3.2]
     present = np.isfinite(curb)
-    assert abs(np.polyval(_fit_curb_curve(CENTERS, curb, present), 0.0) - 3.1) < 0.2
+    assert abs(np.polyval(fit_curb_curve(CENTERS, curb, present), 0.0) - 3.1) < 0.2
 
 
 def test_curve_is_held_beyond_the_segments_that_support_it():
@@ -82,7 +82,7 @@ def test_curve_is_held_beyond_the_segments_that_support_it():
     curve = np.array([0.001, -0.03, 4.5])
     curb = np.where((CENTERS >= 4) & (CENTERS <= 32), np.polyval(curve, CENTERS), np.nan)
     present = np.abs(CENTERS) <= 40
-    out = _curve_along(curve, CENTERS, curb, present)
+    out = curve_along(curve, CENTERS, curb, present)
     inside = np.isfinite(curb)
     assert np.allclose(out[inside], curb[inside])
     assert np.allclose(out[CENTERS < 4], np.polyval(curve, 4.0))

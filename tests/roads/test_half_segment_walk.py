@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from curbside import Cloud, classes
-from curbside.roads import RoadParams, split_frame
+from curbside.roads import SplitParams, split_frame
 from curbside.roads import split as split_module
 
 from .synthetic import vlp16_frame
@@ -41,12 +41,12 @@ def test_paving_half_of_a_cell_shared_with_a_parking_bay_is_sidewalk(monkeypatch
     ground = np.ones(len(cloud), bool)
     x, y = cloud.xyz[:, 0], cloud.xyz[:, 1]
     paving_half = (x >= 2.2) & (x < 3.8) & (y > BAY_FROM + 0.3) & (y < 7.7)
-    out = split_frame(cloud, ground, RoadParams(), axis=np.array([1.0, 0.0])).classification
+    out = split_frame(cloud, ground, SplitParams(), axis=np.array([1.0, 0.0])).classification
     assert (out[paving_half] == classes.SIDEWALK).mean() > 0.95
     assert (out[in_bay] == classes.SIDEWALK).mean() < 0.05  # the bay itself is not taken
     # Without the half-segment scan the whole shared cell row behind the kerb strips is other ground.
     monkeypatch.setattr(split_module, "_half_segment_walk", lambda *a, **k: None)
-    before = split_frame(cloud, ground, RoadParams(), axis=np.array([1.0, 0.0])).classification
+    before = split_frame(cloud, ground, SplitParams(), axis=np.array([1.0, 0.0])).classification
     assert (before[paving_half] == classes.SIDEWALK).mean() < 0.5
 
 
@@ -62,5 +62,5 @@ def test_half_segment_walk_leaves_rough_terrain_alone(monkeypatch):
     monkeypatch.setattr(split_module, "_half_segment_walk", spy)
     for seed in range(10, 14):
         cloud, truth, ground = vlp16_frame(seed=seed, left=3.0, right=None, n_azimuth=900)
-        split_frame(cloud, ground, RoadParams(), axis=np.array([1.0, 0.0]))
+        split_frame(cloud, ground, SplitParams(), axis=np.array([1.0, 0.0]))
     assert calls and all(c is None for c in calls)

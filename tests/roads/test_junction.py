@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from curbside import Cloud, classes
-from curbside.roads import RoadParams, split_frame
+from curbside.roads import BranchParams, split_frame
 
 SIDE_ANGLE = np.deg2rad(215.0)  # side road leaving behind the sensor, to the right
 
@@ -63,8 +63,8 @@ def test_side_road_is_found(junction):
     assert np.mean(res.classification[side] == classes.ROAD) > 0.8
     # One axis (the paper's) labels less of that side road as road (asphalt-dark points at road level
     # help it; the side-road search must not do worse).
-    one = split_frame(cloud, ground, RoadParams(branch_step=0.0))
-    assert one.branches == []
+    one = split_frame(cloud, ground, branch=BranchParams(branch_step_deg=0.0))
+    assert one.branches == ()
     assert np.mean(one.classification[side] == classes.ROAD) <= np.mean(res.classification[side] == classes.ROAD)
 
 
@@ -72,7 +72,7 @@ def test_side_road_search_keeps_the_main_street(junction):
     cloud, truth = junction
     ground = np.ones(len(cloud), bool)
     res = split_frame(cloud, ground)
-    one = split_frame(cloud, ground, RoadParams(branch_step=0.0))
+    one = split_frame(cloud, ground, branch=BranchParams(branch_step_deg=0.0))
     axis = np.arctan2(res.axis_direction[1], res.axis_direction[0])
     ahead = (np.abs(np.angle(np.exp(1j * (np.arctan2(cloud.y, cloud.x) - axis)))) < np.deg2rad(45)) & (cloud.x < 20)
     # In the main axis's own directions the labels are the one-axis split's; elsewhere they get better.

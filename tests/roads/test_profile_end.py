@@ -3,7 +3,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from curbside.roads.strips import END_NONE, END_OBSTACLE, END_TERRAIN, scan_profile
+from curbside.roads.strips import RoadEnd
+
+from .synthetic import scan_row
 
 K = 40
 W = 0.25
@@ -16,8 +18,7 @@ def _scan(level, rough=None, valid=None, bright=None, vegetation=None):
     rough = np.zeros(K) if rough is None else np.asarray(rough, float)
     valid = np.ones(K, bool) if valid is None else np.asarray(valid, bool)
     bright = np.zeros(K, bool) if bright is None else np.asarray(bright, bool)
-    out = scan_profile(valid, level, rough, np.zeros(K), CENTERS, 0.05, 0.40, 0.025, np.deg2rad(15.0), 3, 8, 0.06,
-                       4, bright, 6, np.full(K, np.nan), 0.0, vegetation)
+    out = scan_row(level, CENTERS, valid=valid, rough=rough, bright=bright, vegetation=vegetation)
     return out[:-1]  # all but face_k
 
 
@@ -27,7 +28,7 @@ def test_road_ending_at_a_car_is_an_obstacle():
     labels, curb_k, *_rest = _scan(level)
     end_kind, road_end = _rest[4], _rest[5]
     assert curb_k == -1
-    assert end_kind == END_OBSTACLE
+    assert end_kind == RoadEnd.OBSTACLE
     assert abs(road_end - 4.0) < 1e-9
 
 
@@ -35,7 +36,7 @@ def test_road_ending_at_rough_terrain_is_terrain():
     rough = np.zeros(K)
     rough[20:] = 0.08
     *_head, end_kind, road_end, by_step = _scan(np.zeros(K), rough=rough)
-    assert end_kind == END_TERRAIN
+    assert end_kind == RoadEnd.TERRAIN
     assert abs(road_end - 5.0) < 1e-9
     assert not by_step
 
@@ -44,7 +45,7 @@ def test_road_running_out_of_data_did_not_end():
     valid = np.zeros(K, bool)
     valid[:18] = True
     *_head, end_kind, road_end, _by_step = _scan(np.zeros(K), valid=valid)
-    assert end_kind == END_NONE
+    assert end_kind == RoadEnd.NONE
     assert abs(road_end - 4.5) < 1e-9
 
 
@@ -59,20 +60,20 @@ def test_a_kerb_step_is_found_by_its_step():
 
 
 def test_intensity_per_asphalt_removes_the_range_fall_off():
-    from curbside.roads.split import _per_asphalt
+    from curbside.roads.materials import intensity_per_asphalt
 
     rng = np.random.default_rng(0)
     r = rng.uniform(3.0, 30.0, 4000)
     fall = 1.0 / (1.0 + 0.1 * r)  # the sensor's fall-off with range and incidence
     road = np.arange(r.size) % 2 == 0
     material = np.where(road, 0.1, 0.3)  # asphalt, concrete three times brighter
-    out = _per_asphalt(material * fall, r, road)
+    out = intensity_per_asphalt(material * fall, r, road)
     assert np.allclose(np.median(out[road]), 1.0, atol=0.03)
     assert np.allclose(out[~road], 3.0, rtol=0.1)
     # Too little road to draw the curve: unchanged.
     few = np.zeros(r.size, bool)
     few[:10] = True
-    assert np.array_equal(_per_asphalt(material * fall, r, few), material * fall)
+    assert np.array_equal(intensity_per_asphalt(material * fall, r, few), material * fall)
 
 
 def test_level_ground_beyond_a_rough_patch_is_road_again_unless_vegetation():
@@ -87,7 +88,7 @@ def test_level_ground_beyond_a_rough_patch_is_road_again_unless_vegetation():
 
 
 def test_a_run_as_bright_as_grass_kerb_strip_too_is_a_verge():
-    from curbside.roads.split import _end_walk_at
+    from curbside.roads.strips import end_walks_at_grass
 
     labels = np.zeros((2, 1, K), np.int8)
     labels[..., :10] = 1
@@ -97,22 +98,19 @@ def test_a_run_as_bright_as_grass_kerb_strip_too_is_a_verge():
     grass[0, 0, 10:20] = True  # left: kerb strip and everything behind it grass-bright
     grass[1, 0, 14:20] = True  # right: paving 10-13, then grass
     curb_k = np.full((2, 1), 10)
-    out, curb = _end_walk_at(labels, grass, valid, curb_k)
+    out, curb = end_walks_at_grass(labels, grass, valid, curb_k)
     assert (out[0, 0, 10:20] == 3).all() and curb[0, 0] == -1
     assert (out[1, 0, 10:14] == 2).all() and (out[1, 0, 14:20] == 3).all() and curb[1, 0] == 10
 
 
 def test_a_sidewalk_as_dark_as_the_asphalt_is_road():
-    from types import SimpleNamespace
-
-    from curbside.roads.split import _asphalt_walks_are_road
+    from curbside.roads.strips import dark_walks_to_road
 
     labels = np.zeros((2, 1, K), np.int8)
     labels[..., :8] = 1
     labels[..., 8:20] = 2
     intensity = np.full((2, 1, K), 1.0)  # per asphalt: the road is 1
     intensity[1, 0, 8:20] = 2.8  # right: real paving
-    stats = SimpleNamespace(valid=np.ones((2, 1, K), bool), intensity=intensity)
-    out, curb = _asphalt_walks_are_road(labels, stats, np.full((2, 1), 8), dark=2.0)
+    out, curb = dark_walks_to_road(labels, np.ones((2, 1, K), bool), intensity, np.full((2, 1), 8), 2.0)
     assert (out[0, 0, 8:20] == 1).all() and curb[0, 0] == -1  # left: asphalt raised only by the fit
     assert (out[1, 0, 8:20] == 2).all() and curb[1, 0] == 8

@@ -8,11 +8,16 @@ import numpy as np
 
 from curbside import classes
 from curbside.roads import strips
-from curbside.roads.split import _OTHER, _ROAD, _WALK, RoadParams, _label_points
+from curbside.roads.params import SplitParams
+from curbside.roads.strips import StripLabel
+
+from .synthetic import label_points_of
+
+_ROAD, _WALK, _OTHER = StripLabel.ROAD, StripLabel.WALK, StripLabel.OTHER
 
 K = 40
 W = 0.25
-P = RoadParams()
+P = SplitParams()
 
 
 def _row():
@@ -34,14 +39,14 @@ def _row():
 
 def test_rough_walk_surface_interpolates_the_smooth_paving_across_a_rough_cell():
     labels, valid, level, rough = _row()
-    out = strips.rough_walk_surface(labels, valid, level, rough, P.roughness_threshold, _WALK)
+    out = strips.rough_walk_surface(labels, valid, level, rough, P.roughness_threshold)
     paving = 0.12 + 0.04 * ((np.arange(K) + 0.5) * W - 2.0)
     assert np.allclose(out[0, 0, 20:22], paving[20:22])
     assert np.isnan(out[0, 0, :20]).all() and np.isnan(out[0, 0, 22:]).all()  # smooth or not sidewalk
     assert np.isnan(out[1]).all()
     # A run with fewer than two smooth strips has no paving to read.
     rough[0, 0, 8:31] = 0.15
-    assert np.isnan(strips.rough_walk_surface(labels, valid, level, rough, P.roughness_threshold, _WALK)).all()
+    assert np.isnan(strips.rough_walk_surface(labels, valid, level, rough, P.roughness_threshold)).all()
 
 
 def test_points_in_a_rough_sidewalk_cell_are_sidewalk_only_at_the_paving_level():
@@ -52,7 +57,6 @@ def test_points_in_a_rough_sidewalk_cell_are_sidewalk_only_at_the_paving_level()
     # smooth strips keep their points whatever their height within the obstacle limit.
     h = paving + np.array([0.01, 0.10, -0.10, -0.01, 0.08, -0.08])
     n = d.size
-    strip = np.minimum((d / W).astype(np.int64), K - 1)
     curb = np.full((2, 1), 2.0)
     present = np.zeros((2, 1), bool)
     present[0] = True
@@ -60,8 +64,7 @@ def test_points_in_a_rough_sidewalk_cell_are_sidewalk_only_at_the_paving_level()
     walk_level = np.full((2, 1), 0.12)
 
     def label(cells):
-        return _label_points(np.zeros(n), d, h, np.zeros(n, np.int64), np.zeros(n, np.int64), strip, np.ones(n, bool),
-                             labels, curb, present, road_ref, walk_level, P, cells=cells)
+        return label_points_of(d, h, labels, curb, present, road_ref, walk_level, p=P, cells=cells)
 
     out = label(SimpleNamespace(valid=valid, level=level, rough=rough))
     assert out[0] == classes.SIDEWALK and out[3] == classes.SIDEWALK

@@ -4,12 +4,17 @@ from __future__ import annotations
 import numpy as np
 
 from curbside import classes
-from curbside.roads.split import _OTHER, _ROAD, _WALK, RoadParams, _label_points
+from curbside.roads.params import SplitParams
+from curbside.roads.strips import StripLabel
+
+from .synthetic import label_points_of
+
+_ROAD, _WALK, _OTHER = StripLabel.ROAD, StripLabel.WALK, StripLabel.OTHER
 
 K = 40
 W = 0.25
 N_SEG = 3
-P = RoadParams()
+P = SplitParams()
 
 
 def _grid(middle_row, road=0.0, walk=0.12):
@@ -33,14 +38,8 @@ def _grid(middle_row, road=0.0, walk=0.12):
 
 def _label(middle_row, d, h, road=0.0, walk=0.12):
     labels, curb, present, road_ref, walk_level = _grid(middle_row, road, walk)
-    d = np.asarray(d, float)
-    h = np.asarray(h, float)
-    n = d.size
-    s = np.zeros(n)
-    seg = np.ones(n, np.int64)
-    strip = np.minimum((np.abs(d) / W).astype(np.int64), K - 1)
-    return _label_points(s, d, h, np.zeros(n, np.int64), seg, strip, np.ones(n, bool), labels, curb, present,
-                         road_ref, walk_level, P)
+    seg = np.ones(np.size(d), np.int64)
+    return label_points_of(d, h, labels, curb, present, road_ref, walk_level, seg=seg, p=P)
 
 
 def _blind_row():
@@ -82,7 +81,7 @@ def test_a_road_running_on_past_the_curb_line_keeps_its_labels():
 # ---------------------------------------------------------------------------------------------
 # the lateral scan (strips.scan_profile)
 
-from curbside.roads.strips import scan_profile  # noqa: E402
+from .synthetic import scan_row  # noqa: E402
 
 CENTERS = (np.arange(K) + 0.5) * W
 
@@ -92,8 +91,7 @@ def _scan(level, rough=None, inten=None, material_change=0.25, vegetation=None):
     rough = np.zeros(K) if rough is None else np.asarray(rough, float)
     inten = np.full(K, np.nan) if inten is None else np.asarray(inten, float)
     vegetation = np.zeros(K, bool) if vegetation is None else np.asarray(vegetation, bool)
-    out = scan_profile(np.ones(K, bool), level, rough, np.zeros(K), CENTERS, 0.05, 0.40, 0.025, np.deg2rad(15.0), 3, 8,
-                       0.06, 4, np.zeros(K, bool), 6, inten, material_change, vegetation)
+    out = scan_row(level, CENTERS, rough=rough, inten=inten, vegetation=vegetation, material_change=material_change)
     return out[0], out[1]
 
 

@@ -6,7 +6,7 @@ import pytest
 
 from curbside import Cloud, classes
 from curbside.errors import DataError, ParameterError
-from curbside.roads import RoadParams, split_frame
+from curbside.roads import SplitParams, split_frame
 from curbside.roads.ride import Poses, rotation_rpy, trajectory_axis
 
 from .synthetic import vlp16_frame
@@ -130,7 +130,7 @@ def test_bad_input_is_a_clear_error():
     with pytest.raises(DataError, match="ground mask"):
         split_frame(Cloud(np.zeros((10, 3))), np.ones(9, bool))
     with pytest.raises(ParameterError):
-        RoadParams(strip_width=-1.0)
+        SplitParams(strip_width=-1.0)
 
 
 def test_grass_at_sidewalk_level_ends_the_sidewalk_by_intensity():

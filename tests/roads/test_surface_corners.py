@@ -12,10 +12,10 @@ import numpy as np
 import pytest
 
 from curbside import Cloud
-from curbside.roads.split import RoadParams, split_frame
-from curbside.roads.strips import scan_profile
+from curbside.roads.params import SplitParams
+from curbside.roads.split import split_frame
 
-from .synthetic import jittered_grid
+from .synthetic import jittered_grid, scan_row
 
 WIDTH = 0.25
 
@@ -27,8 +27,7 @@ def _scan(levels_cm, n_strips=40):
     valid = np.isfinite(level)
     level = np.nan_to_num(level)
     centers = (np.arange(K) + 0.5) * WIDTH
-    out = scan_profile(valid, level, np.full(K, 0.01), np.zeros(K), centers, 0.05, 0.40, 0.025, np.deg2rad(15.0), 3, 8,
-                       0.06, 4, np.zeros(K, bool), 6, np.full(K, np.nan), 0.0, np.zeros(K, bool))
+    out = scan_row(level, centers, valid=valid, rough=np.full(K, 0.01))
     labels, curb_k, road_ref, walk_level = out[:4]
     return labels, curb_k, road_ref, walk_level, out[-1]
 
@@ -80,7 +79,7 @@ def test_crowned_road_with_channels_finds_both_kerbs():
         gutter = -0.02 * foot - 0.03
         z = np.where(a > 0, np.where(a >= foot, gutter + np.clip((a - foot) / 0.75, 0, 1) * 0.08, road), z)
     z = z + rng.normal(0, 0.005, x.size)
-    res = split_frame(Cloud(np.column_stack([x, y, z])), np.ones(x.size, bool), RoadParams(), axis=np.array([1.0, 0.0]))
+    res = split_frame(Cloud(np.column_stack([x, y, z])), np.ones(x.size, bool), SplitParams(), axis=np.array([1.0, 0.0]))
     for side, centre in (("left", 3.5), ("right", 3.0)):
         r = res.sides[side]
         assert r.sidewalk, side

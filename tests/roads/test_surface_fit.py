@@ -12,7 +12,9 @@ import numpy as np
 import pytest
 
 from curbside import Cloud, classes
-from curbside.roads.split import RoadParams, crown_fall, split_frame
+from curbside.roads.params import SplitParams
+from curbside.roads.split import split_frame
+from curbside.roads.surface import crown_fall
 
 from .synthetic import jittered_grid
 
@@ -32,7 +34,7 @@ def _crowned_street(seed=0, crossfall=0.025, roll=0.02):
 
 def test_far_kerb_beyond_the_crown_is_found():
     cloud, truth = _crowned_street()
-    res = split_frame(cloud, np.ones(len(cloud), bool), RoadParams(), axis=np.array([1.0, 0.0]))
+    res = split_frame(cloud, np.ones(len(cloud), bool), SplitParams(), axis=np.array([1.0, 0.0]))
     left = res.sides["left"]
     assert left.sidewalk
     assert left.curb_offset == pytest.approx(LEFT_KERB, abs=0.3)

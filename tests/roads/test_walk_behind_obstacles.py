@@ -6,11 +6,17 @@ import numpy as np
 from curbside import classes
 from curbside.cloud import Cloud
 from curbside.roads import strips
-from curbside.roads.split import _OTHER, _ROAD, _WALK, RoadParams, _label_points, centers_of, split_frame
+from curbside.roads.params import BranchParams, SplitParams
+from curbside.roads.split import centers_of, split_frame
+from curbside.roads.strips import StripLabel
+
+from .synthetic import SCAN, label_points_of
+
+_ROAD, _WALK, _OTHER = StripLabel.ROAD, StripLabel.WALK, StripLabel.OTHER
 
 K = 40
 W = 0.25
-P = RoadParams()
+P = SplitParams()
 CENTERS = centers_of(K, W)
 
 
@@ -50,9 +56,9 @@ def _cells(level, rough, lawn=()):
 
 def _band(labels, valid, level, rough, inten, material_change=P.material_change, lawn=()):
     starts, sorted_h = _cells(level, rough, lawn)
-    return strips.walk_behind_obstacles(labels, valid, level, rough, inten, starts, sorted_h, CENTERS, P.min_step,
-                                        P.roughness_threshold, P.max_cross_slope, 8, 4, material_change,
-                                        P.persist_strips, _WALK, _OTHER)[0, 0]
+    settings = SCAN._replace(min_step=P.min_step, rough_thr=P.roughness_threshold, max_slope=P.max_cross_slope,
+                             window=8, max_gap=4, material_change=material_change, persist=P.persist_strips)
+    return strips.walk_behind_obstacles(labels, valid, level, rough, inten, starts, sorted_h, CENTERS, settings)[0, 0]
 
 
 def test_the_band_runs_from_the_sidewalk_past_the_obstacle_to_where_the_paving_ends():
@@ -108,12 +114,8 @@ def test_points_on_the_extrapolated_paving_are_sidewalk_those_above_it_are_not()
     paving = 0.12 + 0.04 * (d - 2.0)
     h = paving + np.array([0.0, 0.01, -0.01, 0.0, 0.35, 0.06, 0.0])  # a car's sill, a wheel's side
     h[-1] -= 0.3  # beyond the band: fallen away
-    n = d.size
-    strip = np.minimum((d / W).astype(np.int64), K - 1)
-
     def label(behind_arg):
-        return _label_points(np.zeros(n), d, h, np.zeros(n, np.int64), np.zeros(n, np.int64), strip, np.ones(n, bool),
-                             labels2, curb, present, road_ref, walk_level, P, behind=behind_arg)
+        return label_points_of(d, h, labels2, curb, present, road_ref, walk_level, p=P, behind=behind_arg)
 
     out = label(behind)
     assert (out[:4] == classes.SIDEWALK).all()
@@ -142,7 +144,7 @@ def _street_with_a_car_on_the_sidewalk(seed=0):
 
 def test_a_split_keeps_the_paving_under_and_behind_a_parked_car():
     cloud, under, behind = _street_with_a_car_on_the_sidewalk()
-    res = split_frame(cloud, np.ones(len(cloud), bool), RoadParams(branch_step=0.0))
+    res = split_frame(cloud, np.ones(len(cloud), bool), SplitParams(), branch=BranchParams(branch_step_deg=0.0))
     cls = res.classification
     assert (cls[under] == classes.SIDEWALK).mean() > 0.9
     assert (cls[behind] == classes.SIDEWALK).mean() > 0.9
@@ -156,16 +158,16 @@ def test_the_curb_line_is_read_between_segment_centres_along_an_oblique_kerb():
     curb = np.array([2.0, 2.3, 3.5, 2.0, 2.0, np.nan])
     present = np.array([True, True, True, True, True, False])
     tol = 0.4
-    assert strips._curb_at(curb, present, 0, 3, 0.0, tol) == 2.0
-    assert abs(strips._curb_at(curb, present, 0, 3, 0.25, tol) - 2.075) < 1e-12
-    assert abs(strips._curb_at(curb, present, 1, 3, -0.5, tol) - 2.15) < 1e-12
+    assert strips.curb_at(curb, present, 0, 3, 0.0, tol) == 2.0
+    assert abs(strips.curb_at(curb, present, 0, 3, 0.25, tol) - 2.075) < 1e-12
+    assert abs(strips.curb_at(curb, present, 1, 3, -0.5, tol) - 2.15) < 1e-12
     # A step wider than the tolerance is a change of the edge: each segment keeps its own.
-    assert strips._curb_at(curb, present, 1, 3, 0.4, tol) == 2.3
-    assert strips._curb_at(curb, present, 2, 3, -0.4, tol) == 3.5
+    assert strips.curb_at(curb, present, 1, 3, 0.4, tol) == 2.3
+    assert strips.curb_at(curb, present, 2, 3, -0.4, tol) == 3.5
     # Never across to the other side's segments, nor to a neighbour without a curb.
-    assert strips._curb_at(curb, present, 2, 3, 0.4, tol) == 3.5
-    assert strips._curb_at(curb, present, 3, 3, -0.4, tol) == 2.0
-    assert strips._curb_at(curb, present, 4, 3, 0.4, tol) == 2.0
+    assert strips.curb_at(curb, present, 2, 3, 0.4, tol) == 3.5
+    assert strips.curb_at(curb, present, 3, 3, -0.4, tol) == 2.0
+    assert strips.curb_at(curb, present, 4, 3, 0.4, tol) == 2.0
 
 
 def test_an_oblique_kerb_splits_its_segment_where_the_kerb_is():
@@ -183,8 +185,6 @@ def test_an_oblique_kerb_splits_its_segment_where_the_kerb_is():
     h = np.array([0.0, 0.0])
     s = np.array([-50.0 + 2.0, -50.0 + 3.8])  # segment 0's centre, and near its end toward segment 1
     seg = np.zeros(2, np.int64)
-    strip = (d / W).astype(np.int64)
     frac = (s + P.max_along) / P.segment_length - seg - 0.5
-    out = _label_points(s, d, h, np.zeros(2, np.int64), seg, strip, np.ones(2, bool), labels, curb, present,
-                        road_ref, walk_level, P, frac=frac)
+    out = label_points_of(d, h, labels, curb, present, road_ref, walk_level, seg=seg, frac=frac, p=P)
     assert out[0] != classes.ROAD and out[1] == classes.ROAD

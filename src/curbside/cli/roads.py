@@ -23,7 +23,7 @@ def add_parser(sub) -> None:
                         help="ground filter (csf: CSF on the road corridor, a coarse cloth outside; column = use the input's classification)")
     parser.add_argument("--workers", type=workers, default=2,
                         help="worker processes for a folder or pcap (default 2; never more than the CPU cores)")
-    parser.add_argument("--crs", help="CRS of the poses' world frame (default: EPSG:28992 for simulator rides)")
+    parser.add_argument("--crs", help="CRS of the poses' world frame (default: the crs of the simulator's scene.json beside the poses)")
     add_max_memory(parser)
     road_params.add_arguments(parser)
     parser.set_defaults(run=run)

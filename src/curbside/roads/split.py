@@ -47,12 +47,16 @@ from ..cloud import Cloud
 from ..crs import require_projected
 from ..errors import DataError
 from .branches import side_roads
+from .curbs import (CURB_TOLERANCE, consistent_curb_runs, curve_along, fit_curb_curve, own_curbs, side_road_curbs,
+                    smooth_presence)
+from .materials import (INTENSITY_NOISE_MAX, bright_cells, intensity_noise, intensity_per_asphalt, material_refs,
+                        point_intensity, road_intensity)
 from .params import BranchParams, RoadParams, SplitParams
 from .strips import (CellStats, LateralScan, PointRules, RoadEnd, ScanCells, ScanSettings, StripLabel,
-                     adjacent_angles, binned_medians, cell_statistics, curb_lines, dark_walks_to_road,
-                     end_walks_at_grass, fill_empty_inward, label_points, neighbour_intensity_noise, neighbour_medians,
-                     point_inputs, project_to_polyline, refine_curbs, road_cell_intensity, rough_after_walk,
-                     rough_walk_surface, scan_all, segment_levels, settle_normals, walk_behind_obstacles, walk_extents)
+                     adjacent_angles, cell_statistics, curb_lines, dark_walks_to_road, end_walks_at_grass,
+                     fill_empty_inward, label_points, neighbour_medians, point_inputs, project_to_polyline,
+                     refine_curbs, rough_after_walk, rough_walk_surface, scan_all, segment_levels, settle_normals,
+                     walk_behind_obstacles, walk_extents)
 from .surface import crown_fall, fit_road_surface, surface_design, surface_height  # noqa: F401 (surface_design: re-exported)
 
 log = logging.getLogger(__name__)
@@ -60,13 +64,9 @@ log = logging.getLogger(__name__)
 SIDES = ("left", "right")
 # The ground family this split writes (it resets those codes off the ground), by uint8 class code.
 _IS_GROUND_FAMILY = np.isin(np.arange(256), classes.SPLIT_GROUND_FAMILY)
-INTENSITY_NOISE_MAX = 0.10
 # Vegetation: twice as bright again as road_intensity_ratio (grass is some five times as bright as
 # asphalt in the near infrared, paving two to three times).
 VEGETATION_RATIO = 2.0
-# Neighbouring segments' curbs closer than this are one kerb (read between them), farther apart a
-# change of the road's edge; also how far a segment's curb may lie off the fitted curb line, m.
-CURB_TOLERANCE = 0.4
 # A segment's kerb fitted as a line along it (strips.curb_lines): points within LINE_REACH of its
 # curb, edges in LINE_BINS pieces of its length, none off the line by LINE_RESIDUAL. Where it drifts
 # OBLIQUE_SLOPE or more across the segment toward a neighbour whose curb steps farther than
@@ -223,7 +223,7 @@ def _check_inputs(cloud: Cloud, ground_mask) -> np.ndarray:
 
 
 @dataclass(frozen=True)
-class _FrameInput:
+class FrameInput:
     """What every split of one frame shares (the main axis and each side road's): inputs checked, the
     ground picked and its intensity read once per frame, not once per axis."""
 
@@ -236,7 +236,7 @@ class _FrameInput:
     ground_above_sensor: bool = False  # the ground near the origin is above it: no street to split
 
 
-def _frame_input(cloud: Cloud, ground_mask) -> _FrameInput:
+def frame_input(cloud: Cloud, ground_mask) -> FrameInput:
     """What every split of the frame shares, made once (checked inputs, the ground, its intensity)."""
     ground = _check_inputs(cloud, ground_mask)
     gidx = np.flatnonzero(ground)
@@ -249,7 +249,7 @@ def _frame_input(cloud: Cloud, ground_mask) -> _FrameInput:
     if above:
         log.warning("the ground near the origin lies %.2f m above it: not a street seen from a sensor at the origin "
                     "(frames must be in the sensor frame); the frame is not split", float(np.median(xyz[near, 2])))
-    return _FrameInput(ground, _base_classes(cloud, ground), gidx, xyz, _intensity(cloud, gidx) if gidx.size else None,
+    return FrameInput(ground, _base_classes(cloud, ground), gidx, xyz, point_intensity(cloud, gidx) if gidx.size else None,
                        range_xy, above)
 
 
@@ -292,7 +292,7 @@ def split_frame(cloud: Cloud, ground_mask, params: SplitParams | RoadParams = Sp
     if isinstance(params, RoadParams):
         params, branch = params.split, params.branch if branch is None else branch
     branch = BranchParams() if branch is None else branch
-    frame = _frame_input(cloud, ground_mask)
+    frame = frame_input(cloud, ground_mask)
     main = split_main_axis(frame, params, axis)
     if axis is None and branch.branch_step_deg > 0 and main.status == "ok":
         found = side_roads(cloud, frame.ground, params, branch, main, partial(split_side_road, frame))
@@ -379,7 +379,7 @@ class _Unsplit(NamedTuple):
     side_status: tuple[str, str] | None = None
 
 
-def _frame_grid(frame: _FrameInput, p: SplitParams, axis) -> FrameGrid | _Unsplit:
+def _frame_grid(frame: FrameInput, p: SplitParams, axis) -> FrameGrid | _Unsplit:
     """The frame's ground in road coordinates along ``axis`` (PCA of the ground within ``max_along``
     when None), or why the frame cannot be split."""
     if frame.gidx.size == 0:
@@ -416,13 +416,13 @@ def _frame_grid(frame: _FrameInput, p: SplitParams, axis) -> FrameGrid | _Unspli
         window=max(int(round(2.0 / p.strip_width)), 3), ramp_strips=max(int(round(1.5 / p.strip_width)), 1))
 
 
-def _unsplit(frame: _FrameInput, n: int, why: _Unsplit) -> FrameSplit:
+def _unsplit(frame: FrameInput, n: int, why: _Unsplit) -> FrameSplit:
     sides = {sd: SideResult(sd, (why.side_status and why.side_status[i]) or why.status) for i, sd in enumerate(SIDES)}
     nan_n = np.full(n, np.nan)
     return FrameSplit(frame.labels.copy(), why.status, sides, nan_n, nan_n.copy(), np.zeros(2), np.array([1.0, 0.0]))
 
 
-def _point_coordinates(frame: _FrameInput, grid: FrameGrid, n: int) -> tuple[np.ndarray, np.ndarray]:
+def _point_coordinates(frame: FrameInput, grid: FrameGrid, n: int) -> tuple[np.ndarray, np.ndarray]:
     """(s, d) of every input point (NaN off the ground)."""
     s_all = np.full(n, np.nan)
     d_all = np.full(n, np.nan)
@@ -435,7 +435,7 @@ def _point_coordinates(frame: _FrameInput, grid: FrameGrid, n: int) -> tuple[np.
 # the pipeline: surface -> cell statistics -> lateral scan -> materials -> curbs -> point labels
 
 
-def split_main_axis(frame: _FrameInput, p: SplitParams, axis) -> FrameSplit:
+def split_main_axis(frame: FrameInput, p: SplitParams, axis) -> FrameSplit:
     """The split along the frame's main axis (``axis`` as :func:`split_frame` takes it)."""
     n = len(frame.labels)
     grid = _frame_grid(frame, p, axis)
@@ -459,8 +459,8 @@ def split_main_axis(frame: _FrameInput, p: SplitParams, axis) -> FrameSplit:
     sides = {SIDES[i]: _side_result(i, grid, segs, lines, angles[i], labels, p) for i in range(2)}
     return FrameSplit(
         classification, "ok", sides, s_all, d_all, grid.origin, grid.direction, grid.seg_centers,
-        segment_curb={SIDES[i]: _own_curbs(segs.curb[i], lines.curb[i], lines.present[i]) for i in range(2)},
-        segment_outer={SIDES[i]: _outer_edges(scan.labels[i], grid.centers, p.strip_width) for i in range(2)},
+        segment_curb={SIDES[i]: own_curbs(segs.curb[i], lines.curb[i], lines.present[i]) for i in range(2)},
+        segment_outer={SIDES[i]: outer_edges(scan.labels[i], grid.centers, p.strip_width) for i in range(2)},
         segment_present={SIDES[i]: np.maximum(np.nan_to_num(segs.present[i]), lines.present[i]) for i in range(2)},
         segment_observed={SIDES[i]: np.isfinite(segs.present[i]) for i in range(2)},
         segment_walk_extent={SIDES[i]: walk_extent[i] for i in range(2)},
@@ -469,13 +469,13 @@ def split_main_axis(frame: _FrameInput, p: SplitParams, axis) -> FrameSplit:
         strip_angles={SIDES[i]: angles[i] for i in range(2)})
 
 
-def split_side_road(frame: _FrameInput, p: SplitParams, direction: np.ndarray) -> SideRoadSplit:
+def split_side_road(frame: FrameInput, p: SplitParams, direction: np.ndarray) -> SideRoadSplit:
     """A candidate side road's split for the junction search, along ``direction`` through the sensor.
 
     The same steps as :func:`split_main_axis`, but the axis crosses that road at an angle, so off its
     crown: the lateral scan's ``off_crown`` rules, the crown's fall is not taken out for the paper's
     angles (none are computed), and its curbs keep what lies outside a line fitted through few
-    segments (:func:`_side_road_curbs`). Only what the search reads is kept.
+    segments (:func:`side_road_curbs`). Only what the search reads is kept.
     """
     grid = _frame_grid(frame, p, direction)
     if isinstance(grid, _Unsplit):
@@ -487,19 +487,19 @@ def split_side_road(frame: _FrameInput, p: SplitParams, direction: np.ndarray) -
     settings = _scan_settings(grid, p, cells.material_change, off_crown=True)
     scan, materials = _with_materials(cells, _lateral_scan(cells, grid, settings), grid, p, road_median)
     segs = _segment_curbs(cells, scan, grid, p)
-    lines = _regularised_curbs(grid, segs, confirmed_core=False, onto_line=_side_road_curbs)
+    lines = _regularised_curbs(grid, segs, confirmed_core=False, onto_line=side_road_curbs)
     labels = _point_labels(grid, h, inten, cells, scan, segs, lines, materials, p, settings)
     classification = frame.labels.copy()
     classification[frame.gidx] = labels
     s_all, d_all = _point_coordinates(frame, grid, len(classification))
     return SideRoadSplit("ok", classification, s_all, d_all, grid.direction,
-                         {SIDES[i]: _own_curbs(segs.curb[i], lines.curb[i], lines.present[i]) for i in range(2)})
+                         {SIDES[i]: own_curbs(segs.curb[i], lines.curb[i], lines.present[i]) for i in range(2)})
 
 
 # ---- surface
 
 
-def _surface_heights(frame: _FrameInput, grid: FrameGrid, p: SplitParams):
+def _surface_heights(frame: FrameInput, grid: FrameGrid, p: SplitParams):
     """(heights above the road surface, intensity per asphalt or None, the road's median intensity)."""
     inside = grid.inside
     coef = fit_road_surface(grid.s[inside], grid.d[inside], grid.z[inside], p.seed_band)
@@ -508,7 +508,7 @@ def _surface_heights(frame: _FrameInput, grid: FrameGrid, p: SplitParams):
     road_median = np.nan  # the road's median point intensity (1 once normalised per range)
     if inten is not None:
         near_road = inside & (grid.ad < p.seed_band) & (np.abs(h) < 0.5 * p.min_step)
-        inten = _per_asphalt(inten, frame.range_xy, near_road)
+        inten = intensity_per_asphalt(inten, frame.range_xy, near_road)
         road_median = float(np.median(inten[near_road])) if near_road.any() else np.nan
     return h, inten, road_median
 
@@ -532,7 +532,7 @@ def _without_crown_fall(grid: FrameGrid, h: np.ndarray, pooled: CellStats, p: Sp
     a drop. Per side, the cross-fall of the pooled profile up to its first rise (:func:`crown_fall`)
     comes off the heights; a rise onto grass as bright as vegetation is a verge's terrain, not a kerb.
     """
-    grassy = _bright_cells(pooled, grid.centers, p, VEGETATION_RATIO * p.road_intensity_ratio, _intensity_noise(pooled))
+    grassy = bright_cells(pooled, grid.centers, p, VEGETATION_RATIO * p.road_intensity_ratio, intensity_noise(pooled))
     hinged = np.zeros(2, bool)
     for side in range(2):
         hinge = crown_fall(pooled.level[side, 0], pooled.valid[side, 0], grid.centers, p.seed_band, p.min_step,
@@ -577,11 +577,11 @@ def _cell_statistics(grid: FrameGrid, h: np.ndarray, inten, p: SplitParams) -> C
     stats = cell_statistics(cell, grid.s, grid.ad, h, grid.shape, p.outlier_k, p.min_band,
                             p.min_strip_points, p.max_outlier_fraction, min_plane_extent=1.0, intensity=inten,
                             lazy_normals=True)
-    noise = _intensity_noise(stats)
+    noise = intensity_noise(stats)
     # Intensity whose neighbouring strips of one surface scatter by more than 10 % (uncalibrated,
     # random) cannot show where a material changes.
-    return Cells(stats, noise, _bright_cells(stats, grid.centers, p, p.road_intensity_ratio, noise),
-                 _bright_cells(stats, grid.centers, p, VEGETATION_RATIO * p.road_intensity_ratio, noise),
+    return Cells(stats, noise, bright_cells(stats, grid.centers, p, p.road_intensity_ratio, noise),
+                 bright_cells(stats, grid.centers, p, VEGETATION_RATIO * p.road_intensity_ratio, noise),
                  p.material_change if noise < INTENSITY_NOISE_MAX else 0.0)
 
 
@@ -596,10 +596,10 @@ def _scan_settings(grid: FrameGrid, p: SplitParams, material_change: float, off_
 
 
 def _lateral_scan(cells: Cells, grid: FrameGrid, settings: ScanSettings) -> LateralScan:
-    return _scan_with_normals(cells.stats, grid.side_ok, cells.bright, cells.vegetation, grid.centers, settings)
+    return scan_with_normals(cells.stats, grid.side_ok, cells.bright, cells.vegetation, grid.centers, settings)
 
 
-def _scan_with_normals(stats: CellStats, side_ok, bright, vegetation, centers, settings: ScanSettings) -> LateralScan:
+def scan_with_normals(stats: CellStats, side_ok, bright, vegetation, centers, settings: ScanSettings) -> LateralScan:
     """:func:`curbside.roads.strips.scan_all` on the cells of ``stats`` (made with lazy normals).
 
     The walk reads a strip's normal angle only for a rise between half a step and a step, so the
@@ -645,7 +645,7 @@ def _with_materials(cells: Cells, scan: LateralScan, grid: FrameGrid, p: SplitPa
     "sidewalk" as bright as grass is grass (the first surface a segment sees may be the terrain beyond
     a sidewalk), and one as dark as the asphalt is road; the per-point labels use the same references."""
     stats = cells.stats
-    materials = _material_refs(stats, scan.labels, np.where(scan.by_step, scan.curb_k, -1), scan.seen, grid.centers, p,
+    materials = material_refs(stats, scan.labels, np.where(scan.by_step, scan.curb_k, -1), scan.seen, grid.centers, p,
                                cells.noise, road_median)
     if materials is None or p.grass_contrast <= 0:
         return scan, materials
@@ -709,22 +709,22 @@ def _onto_line(curb: np.ndarray, fitted: np.ndarray, bad: np.ndarray) -> np.ndar
 
 
 def _regularised_curbs(grid: FrameGrid, segs: SegmentCurbs, confirmed_core: bool, onto_line) -> CurbLines:
-    """Each side's segment curbs regularised by a robust curve along the road (:func:`_fit_curb_curve`);
+    """Each side's segment curbs regularised by a robust curve along the road (:func:`fit_curb_curve`);
     ``onto_line(curb, fitted, bad)`` moves the present segments off the line (:func:`_onto_line`,
-    :func:`_side_road_curbs`)."""
+    :func:`side_road_curbs`)."""
     curb_line = np.full((2, grid.n_seg), np.nan)
     present_line = np.zeros((2, grid.n_seg), bool)
     curves = [None, None]
     for side in range(2):
         if grid.side_status[side] != "ok":
             continue
-        present = _smooth_presence(segs.present[side])
-        curve = _fit_curb_curve(grid.seg_centers, segs.curb[side], present, follows_road=grid.follows_road,
+        present = smooth_presence(segs.present[side])
+        curve = fit_curb_curve(grid.seg_centers, segs.curb[side], present, follows_road=grid.follows_road,
                                 confirmed_core=confirmed_core)
         curb = segs.curb[side].copy()
         if curve is not None:
-            fitted = _curve_along(curve, grid.seg_centers, segs.curb[side], present)
-            bad = (~np.isfinite(curb) | (np.abs(curb - fitted) > CURB_TOLERANCE)) & ~_consistent_curb_runs(curb)
+            fitted = curve_along(curve, grid.seg_centers, segs.curb[side], present)
+            bad = (~np.isfinite(curb) | (np.abs(curb - fitted) > CURB_TOLERANCE)) & ~consistent_curb_runs(curb)
             curb = onto_line(curb, fitted, bad & present)
         curb[~present] = np.nan
         curb_line[side] = curb
@@ -857,11 +857,11 @@ def _half_segment_walk(grid: FrameGrid, h: np.ndarray, inten, cells: Cells, stri
     if not rows.any():
         return None
     sub, pts, sub_cell = _half_rows(grid, h, inten, stats, target, rows, p, settings)
-    road = _road_intensity(stats, grid.centers, p) if np.isfinite(stats.intensity).any() else None
-    bright = _bright_cells(sub, grid.centers, p, p.road_intensity_ratio, cells.noise, road=road)
-    vegetation = _bright_cells(sub, grid.centers, p, VEGETATION_RATIO * p.road_intensity_ratio, cells.noise, road=road)
+    road = road_intensity(stats, grid.centers, p) if np.isfinite(stats.intensity).any() else None
+    bright = bright_cells(sub, grid.centers, p, p.road_intensity_ratio, cells.noise, road=road)
+    vegetation = bright_cells(sub, grid.centers, p, VEGETATION_RATIO * p.road_intensity_ratio, cells.noise, road=road)
     n_rows, K = int(rows.sum()), strip_labels.shape[-1]
-    labels = _scan_with_normals(sub, np.ones(1, bool), bright, vegetation, grid.centers, settings).labels
+    labels = scan_with_normals(sub, np.ones(1, bool), bright, vegetation, grid.centers, settings).labels
     labels = labels.reshape(n_rows, 2, K)
     # The half-cells: sidewalk where the rescan says so and the half is paving of a two-surface cell.
     ok = np.zeros(target.shape + (2,), bool)
@@ -950,7 +950,7 @@ def label_ground_points(points: GridPoints, h: np.ndarray, strip_labels: np.ndar
     # so the scan starts on the paving): ground behind the curb at its neighbours' sidewalk level,
     # out to their outer edge, is sidewalk. It must stand above the middle of their kerb, and a
     # segment whose road runs on past the curb line (a side road) keeps its own labels.
-    nb_walk, nb_road, nb_outer = _neighbour_walk(strip_labels, lines.walk_level, lines.road_ref, lines.curb, p.strip_width)
+    nb_walk, nb_road, nb_outer = neighbour_walk(strip_labels, lines.walk_level, lines.road_ref, lines.curb, p.strip_width)
     use_int = intensity is not None and materials is not None
     # Per point, the material decides where geometry cannot: dark asphalt at road level is road
     # (a junction mouth, a side street beyond a rough corner cell), grass-bright paving is grass.
@@ -988,17 +988,6 @@ def _paving_halves(level, rough, valid, inliers, p: SplitParams) -> np.ndarray:
 
 
 
-def _own_curbs(raw: np.ndarray, line: np.ndarray, present: np.ndarray, tolerance: float = CURB_TOLERANCE) -> np.ndarray:
-    """Per segment, the curb a ride's fusion takes: the segment's own where a neighbouring segment's
-    own agrees with it (within ``tolerance``), else the frame's regularised line. The line's fit
-    smooths over a narrowing the frame sees in only two or three segments ahead, where the fusion
-    over many frames needs the segments' own curbs; a lone outlier keeps the line's."""
-    with np.errstate(invalid="ignore"):
-        prev = np.abs(raw - np.r_[np.nan, raw[:-1]]) <= tolerance
-        nxt = np.abs(raw - np.r_[raw[1:], np.nan]) <= tolerance
-    return np.where(np.isfinite(raw) & present & (prev | nxt), raw, line)
-
-
 def _ended_in_gap(strip_labels: np.ndarray, valid: np.ndarray, seen: np.ndarray, max_gap: int) -> np.ndarray:
     """(side, segment) whose road ended at other ground seen only after more than ``max_gap`` unseen
     strips: the ring gaps of a far side hide whatever lies there (often the curb and the sidewalk),
@@ -1031,264 +1020,14 @@ def centers_of(n_strip: int, width: float) -> np.ndarray:
     return (np.arange(n_strip) + 0.5) * width
 
 
-def _smooth_presence(present: np.ndarray) -> np.ndarray:
-    """Flip a lone known segment that disagrees with both known neighbours; fill unknowns from the nearest known."""
-    known = np.flatnonzero(np.isfinite(present))
-    out = np.zeros(present.shape, bool)
-    if known.size == 0:
-        return out
-    kv = present[known] > 0.5
-    if kv.size >= 3:
-        flip = (kv[1:-1] != kv[:-2]) & (kv[1:-1] != kv[2:])
-        kv[1:-1] = np.where(flip, ~kv[1:-1], kv[1:-1])
-    idx = np.arange(present.size)
-    right = np.clip(np.searchsorted(known, idx), 0, known.size - 1)
-    left = np.clip(right - 1, 0, known.size - 1)
-    pick = np.where(np.abs(known[left] - idx) < np.abs(known[right] - idx), left, right)
-    out[:] = kv[pick]
-    return out
-
-
-def _consistent_curb_runs(curb: np.ndarray, min_run: int = 3, tolerance: float = CURB_TOLERANCE) -> np.ndarray:
-    """Segments whose own curb agrees (within ``tolerance``) with its neighbours' over a run of at least
-    ``min_run`` consecutive segments.
-
-    Such a run is a real change of the road's edge (a junction's side road, a widening, a parking
-    bay), not a noisy segment: the fitted curb line must not move it. At a junction a straight axis
-    runs down one road ahead and into another behind, and the fit follows whichever holds the segments
-    nearest the sensor. A kerb that drifts steadily across the axis (a road skewed to it, a taper)
-    is a run too: each curb continues the step of the two before it.
-    """
-    out = np.zeros(curb.size, bool)
-    g = 0
-    while g < curb.size:
-        if not np.isfinite(curb[g]):
-            g += 1
-            continue
-        end = g + 1
-        while end < curb.size and np.isfinite(curb[end]):
-            step = abs(curb[end] - curb[end - 1]) < tolerance
-            # A drift's three curbs: the two before this one, or (its first step) this one's two neighbours.
-            lo = end - 2 if end - g >= 2 else end - 1
-            hi = lo + 2
-            drift = hi < curb.size and np.isfinite(curb[hi]) and abs(curb[hi] - 2.0 * curb[lo + 1] + curb[lo]) < 0.5 * tolerance
-            if not (step or drift):
-                break
-            end += 1
-        if end - g >= min_run:
-            out[g:end] = True
-        g = end
-    return out
-
-
-def _side_road_curbs(curb: np.ndarray, fitted: np.ndarray, replace: np.ndarray,
-                     tolerance: float = CURB_TOLERANCE) -> np.ndarray:
-    """A side road's curbs: the ``replace`` segments take the fitted line, except that one whose own
-    curb lies outside the line keeps it up to ``tolerance`` beyond the line (the line moves it in to
-    the edge of its tolerance, not onto the line).
-
-    A side road's mouth flares where it meets the main road, so the segment next to the junction
-    finds its curb outside a line through the segments farther along; and the line itself, fitted
-    through few segments, moves by a metre there with whether a segment near the sensor found its
-    curb (a few points less, SemanticKITTI). Cutting the mouth to the line lost its road; keeping the
-    own curb outright kept road too far out where a segment found its curb beyond the sidewalk."""
-    out = curb.copy()
-    with np.errstate(invalid="ignore"):
-        outside = replace & np.isfinite(curb) & (curb > fitted)
-    out[replace] = fitted[replace]
-    out[outside] = np.minimum(curb[outside], fitted[outside] + tolerance)
-    return out
-
-
-def _curve_along(curve: np.ndarray, centers: np.ndarray, curb: np.ndarray, present: np.ndarray) -> np.ndarray:
-    """The fitted curb line at each segment, held at its end value beyond the segments that support it
-    (own curbs within the fit's last tolerance).
-
-    Where no segment saw the kerb (behind a junction's mouth) the line says nothing: a slope or a
-    bend extrapolated there swings by metres with which segments the fit kept (SemanticKITTI
-    00/000000's left behind the sensor: 6.6 m raw, 1.6 m with its coordinates rounded to 1 mm)."""
-    fitted = np.polyval(curve, centers)
-    with np.errstate(invalid="ignore"):
-        support = np.isfinite(curb) & present & (np.abs(curb - fitted) < 0.3 + 0.02 * np.abs(centers))
-    if not support.any():
-        return fitted
-    return np.polyval(curve, np.clip(centers, centers[support].min(), centers[support].max()))
-
-
-def _fit_curb_curve(centers: np.ndarray, curb: np.ndarray, present: np.ndarray, follows_road: bool = False,
-                    confirmed_core: bool = True):
-    """Robust polynomial d(s) through the segments' curb offsets.
-
-    Grown from the segments nearest the sensor (densest data): a line through those, then every
-    segment near that line, then a quadratic where the data span enough of the road to bend.
-
-    The core's median is over those of the nearest segments whose curb a run of neighbours confirms
-    (:func:`_consistent_curb_runs`), where there are any: at a junction the segments next to the
-    sensor see the side road's mouth, each its own corner of it, and a median over them is a vote
-    that one segment's scan (a millimetre of rounding, a few points less) decides. A kerb runs along
-    the road, so it is seen by consecutive segments that agree; a mouth's corners are not.
-    ``confirmed_core`` False (a side road's split) keeps the plain median: a side road's lines,
-    fitted through few segments beside a flaring mouth (:func:`_side_road_curbs`), were not what
-    moved here, and confirming their cores moved them (SemanticKITTI 00/000000 road IoU 0.906 to 0.900).
-    """
-    ok = np.isfinite(curb) & present
-    if ok.sum() == 0:
-        return None
-    x, y = centers[ok], curb[ok]
-    confirmed = _consistent_curb_runs(np.where(present, curb, np.nan))[ok] if confirmed_core else np.zeros(x.size, bool)
-    order = np.argsort(np.abs(x))
-    core = order[: max(3, min(5, x.size))]
-    med = np.median(y[core[confirmed[core]]] if confirmed[core].any() else y[core])
-    core = core[np.abs(y[core] - med) < 0.4]
-    if core.size == 0:
-        return None
-    coef = np.polyfit(x[core], y[core], 1) if core.size >= 3 and np.ptp(x[core]) > 5 else np.array([med])
-    keep = np.zeros(x.size, bool)
-    for _ in range(3):
-        r = np.abs(y - np.polyval(coef, x))
-        # A bend lets the curb drift from a straight axis far from the sensor; along the trajectory
-        # (curvilinear coordinates) it stays put, and a far outlier must not bend the fit.
-        new = r < (0.15 + 0.005 * np.abs(x) if follows_road else 0.3 + 0.02 * np.abs(x))
-        if new.sum() == 0 or (new == keep).all():
-            break
-        keep = new
-        deg = 2 if keep.sum() >= 5 and np.ptp(x[keep]) > 20 and not follows_road else (1 if keep.sum() >= 3 and np.ptp(x[keep]) > 5 else 0)
-        coef = np.polyfit(x[keep], y[keep], deg)
-    return coef
-
-
-def _outer_edges(strip_labels: np.ndarray, centers: np.ndarray, width: float) -> np.ndarray:
+def outer_edges(strip_labels: np.ndarray, centers: np.ndarray, width: float) -> np.ndarray:
     """Lateral outer edge of the sidewalk per segment (NaN where none), over the last axis of the labels."""
     walk = strip_labels == StripLabel.WALK
     last = walk.shape[-1] - 1 - np.argmax(walk[..., ::-1], axis=-1)
     return np.where(walk.any(axis=-1), centers[last] + 0.5 * width, np.nan)
 
 
-def _intensity(cloud: Cloud, gidx: np.ndarray) -> np.ndarray | None:
-    """Return intensity of the ground points as float (reflectance if the cloud has it), None if absent."""
-    for name in ("reflectance", "intensity"):
-        v = cloud.get(name)
-        if v is not None:
-            v = np.asarray(np.asarray(v)[gidx], np.float64)  # the ground's only, then as float
-            return v if np.isfinite(v).all() and np.ptp(v) > 0 else None
-    return None
-
-
-def _per_asphalt(intensity: np.ndarray, r: np.ndarray, road: np.ndarray, bin_width: float = 2.0) -> np.ndarray:
-    """Intensity as a multiple of the road surface's at the same range.
-
-    Returned energy falls with range and incidence (grazing on flat ground far away), so raw
-    intensity mixes material with distance: concrete seen at 7 m and grass at 3 m can return the
-    same value. The road near the axis is seen at every range, so its median per range bin is the
-    sensor's own fall-off curve; dividing by it leaves the material (asphalt about 1, concrete and
-    grass several times brighter) whatever the sensor's gain model. Unchanged where the road is seen
-    at too few ranges to draw the curve.
-    """
-    ok = road & np.isfinite(intensity) & (intensity > 0)
-    if ok.sum() < 50:
-        return intensity
-    b = np.floor(r[ok] / bin_width).astype(np.int64)
-    medians = binned_medians(b, np.ascontiguousarray(intensity[ok], np.float64), int(b.max()) + 1, 20)
-    seen = np.flatnonzero(np.isfinite(medians))  # range bins of at least 20 road points
-    if seen.size < 3 or medians[seen].min() <= 0:
-        return intensity
-    curve = np.interp(r, (seen + 0.5) * bin_width, medians[seen])
-    return intensity / curve
-
-
-def _intensity_noise(stats) -> float:
-    """Typical relative intensity difference between neighbouring strips of the same level (inf if unknown).
-
-    A calibrated sensor gives a few per cent on one surface; an uncalibrated or random channel gives
-    tens of per cent, and then intensity cannot show where a material changes.
-    """
-    q = stats.intensity
-    if not np.isfinite(q).any():
-        return float("inf")
-    K = q.shape[-1]
-    pairs, noise = neighbour_intensity_noise(stats.valid.reshape(-1, K), stats.level.reshape(-1, K), q.reshape(-1, K))
-    return float("inf") if pairs < 10 else float(noise)
-
-
-def _road_intensity(stats, centers: np.ndarray, p: SplitParams) -> tuple[int, float]:
-    """(cells, median lower-quartile intensity) of the level cells within ``seed_band`` of the axis."""
-    K = stats.intensity.shape[-1]
-    return road_cell_intensity(stats.valid.reshape(-1, K), stats.level.reshape(-1, K), stats.intensity.reshape(-1, K),
-                               centers < p.seed_band, p.min_step)
-
-
-def _bright_cells(stats, centers: np.ndarray, p: SplitParams, ratio: float, noise: float = 0.0, road=None) -> np.ndarray:
-    """Cells whose lower-quartile intensity is over ``ratio`` times the road's (asphalt is dark; grass,
-    gravel are not).
-
-    The road's intensity is the median over the level cells within ``seed_band`` of the axis (or
-    ``road``, its (cells, intensity) already known); with no intensity, or too few road cells to know
-    it, no cell is bright.
-    """
-    q = stats.intensity
-    out = np.zeros(q.shape, bool)
-    if ratio <= 0 or not np.isfinite(q).any() or noise > 0.25 * (ratio - 1.0):
-        return out
-    cells, ref = _road_intensity(stats, centers, p) if road is None else road
-    if cells < 5:
-        return out
-    ref = float(ref)
-    if ref <= 0:
-        return out
-    with np.errstate(invalid="ignore"):
-        out = stats.valid & (q > ratio * ref)
-    return out
-
-
-def _material_refs(stats, strip_labels, curb_k, seen, centers, p: SplitParams, noise: float, road_median: float):
-    """(asphalt, paving) intensity of this frame, or None where intensity cannot tell them apart.
-
-    Parameters
-    ----------
-    stats : CellStats
-        The cells' statistics (their lower-quartile intensity).
-    strip_labels, curb_k, seen : arrays
-        The lateral scan's labels, curb strip per (side, segment) (-1 none) and the segments it saw.
-    centers : array
-        The strips' lateral centres.
-    p : SplitParams
-    noise, road_median : float
-        The intensity's scatter (:func:`_intensity_noise`) and the road's median point intensity.
-
-    Returns
-    -------
-    (float, float) or None
-
-    Asphalt: the level cells near the axis; paving: the sidewalk cells just behind a curb found by
-    its height step (lower-quartile intensities; a "curb" found where the surface turned bright may
-    be a grass verge rising from the road, so it cannot say what paving looks like). Both must be
-    known and the paving clearly brighter than the road (``road_intensity_ratio``), else intensity
-    is noise or uncalibrated and is not used. So is an intensity whose road cells' lower quartile is
-    under half the road's median point intensity (``road_median``): one surface then spreads over
-    more than the factor between materials (a 64-beam scanner's lasers differ in gain).
-    """
-    q = stats.intensity
-    if p.road_intensity_ratio <= 0 or not np.isfinite(q).any() or noise > INTENSITY_NOISE_MAX:
-        return None
-    cells, road = _road_intensity(stats, centers, p)
-    if cells < 5:
-        return None
-    road = float(road)
-    if not road >= 0.5 * road_median:
-        return None
-    K = strip_labels.shape[-1]
-    k = np.arange(K)[None, None, :]
-    ck = curb_k[..., None]
-    behind = seen[..., None] & (ck >= 0) & (k > ck) & (k <= ck + 4) & (strip_labels == StripLabel.WALK) & stats.valid & np.isfinite(q)
-    if behind.sum() < 3:
-        return None
-    walk = float(np.median(q[behind]))
-    if road <= 0 or walk < p.road_intensity_ratio * road:
-        return None
-    return road, walk
-
-
-def _neighbour_walk(strip_labels: np.ndarray, walk_level: np.ndarray, road_ref: np.ndarray, curb_line: np.ndarray,
+def neighbour_walk(strip_labels: np.ndarray, walk_level: np.ndarray, road_ref: np.ndarray, curb_line: np.ndarray,
                     width: float, reach: int = 2) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Per (side, segment) without a sidewalk strip of its own and whose first road run (from the
     axis, over unseen strips) stops short of its curb line: the median sidewalk and road levels and
@@ -1305,6 +1044,6 @@ def _neighbour_walk(strip_labels: np.ndarray, walk_level: np.ndarray, road_ref: 
         mouth = labelled.any(axis=-1) & (first == StripLabel.ROAD) & (run_end > curb_line + width)
     skip = has_walk | (np.isfinite(curb_line) & mouth)
     has = has_walk & np.isfinite(walk_level) & np.isfinite(road_ref)
-    outer = _outer_edges(strip_labels, centers_of(K, width), width)
+    outer = outer_edges(strip_labels, centers_of(K, width), width)
     return neighbour_medians(has, skip, np.ascontiguousarray(walk_level, np.float64),
                              np.ascontiguousarray(road_ref, np.float64), outer, reach)

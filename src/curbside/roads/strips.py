@@ -351,7 +351,7 @@ def _cell_kernel(cell, s, d, h, inten, n_cells, outlier_k, min_band, min_points,
         if has_int:
             for j in range(m):
                 scratch[j] = inten[idx[j]]
-            int_q[c] = _kth_smallest(scratch[:m], last // 4)
+            int_q[c] = kth_smallest(scratch[:m], last // 4)
         if k == 0:
             continue
         ms /= k
@@ -437,15 +437,15 @@ def _sort_by_key(order, key, a, b):
 def _four_ranks(v, k1, k2, k3, k4):
     """The entries of ranks k1 <= k2 <= k3 <= k4 of ``v`` (reordered in place): each selection leaves
     the smaller entries before its rank, so the next one searches only the part after it."""
-    a = _kth_smallest(v, k1)
-    b = a if k2 == k1 else _kth_smallest(v[k1 + 1:], k2 - k1 - 1)
-    c = b if k3 == k2 else _kth_smallest(v[k2 + 1:], k3 - k2 - 1)
-    d = c if k4 == k3 else _kth_smallest(v[k3 + 1:], k4 - k3 - 1)
+    a = kth_smallest(v, k1)
+    b = a if k2 == k1 else kth_smallest(v[k1 + 1:], k2 - k1 - 1)
+    c = b if k3 == k2 else kth_smallest(v[k2 + 1:], k3 - k2 - 1)
+    d = c if k4 == k3 else kth_smallest(v[k3 + 1:], k4 - k3 - 1)
     return a, b, c, d
 
 
 @njit(cache=True)
-def _kth_smallest(v, k):
+def kth_smallest(v, k):
     """The k-th smallest entry of ``v`` (reordered in place)."""
     m = v.shape[0]
     if m <= _SMALL_SORT:
@@ -1588,7 +1588,7 @@ _UNCLASSIFIED, _GROUND, _ROAD_PT, _SIDEWALK_PT, _CURB_PT = (classes.UNCLASSIFIED
 
 
 @njit(cache=True)
-def _curb_at(curb_line, present_line, g, n_seg, frac, tol, slope=np.nan, min_slope=np.inf):
+def curb_at(curb_line, present_line, g, n_seg, frac, tol, slope=np.nan, min_slope=np.inf):
     """The curb line at a point ``frac`` segment lengths from its segment's centre (-0.5..0.5):
     linear between this segment's curb and the neighbour's on that side where the neighbour has one
     within ``tol`` (an oblique or curving kerb), or farther off but the segment's own kerb line
@@ -1635,12 +1635,12 @@ def label_points(points, levels, rules):
     and up to ``BEHIND_REACH`` past the band's end within a step of it where ``smooth`` (per point,
     empty = none: its cell is smooth).
     ``frac`` (per point, empty = none): its position along its segment, for the curb line read
-    between segment centres (:func:`_curb_at`, ``n_seg`` segments a side, ``curb_tol``).
+    between segment centres (:func:`curb_at`, ``n_seg`` segments a side, ``curb_tol``).
     ``paving`` (per point, empty = none; NaN off rough sidewalk cells, :func:`rough_walk_surface`):
     in a rough sidewalk strip, only points within ``min_step`` of the paving's level are sidewalk.
     ``line`` (per (side, segment): intercept, slope per segment length; NaN = none, :func:`curb_lines`):
     where the segment's own kerb drifts by ``min_slope`` or more toward a neighbour whose curb steps
-    farther than ``curb_tol``, the curb is still read between their centres (:func:`_curb_at`).
+    farther than ``curb_tol``, the curb is still read between their centres (:func:`curb_at`).
     ``half_walk`` (per point, empty = none): other-ground points that their row scanned again in
     half-segments calls paving (:func:`curbside.roads.split._half_segment_walk`): sidewalk where not road.
     Returns (classes, points just behind a curb, of them bright).
@@ -1665,7 +1665,7 @@ def label_points(points, levels, rules):
         g = at_seg[i]
         if g < 0:
             continue
-        curb = _curb_at(curb_line, present_line, g, n_seg, frac[i], curb_tol, line[g, 1], min_slope) if has_frac else curb_line[g]
+        curb = curb_at(curb_line, present_line, g, n_seg, frac[i], curb_tol, line[g, 1], min_slope) if has_frac else curb_line[g]
         point_curb[i] = curb
         has_curb = present_line[g] and np.isfinite(curb)
         li = lab[i]

@@ -11,7 +11,9 @@ from __future__ import annotations
 import numpy as np
 
 from curbside import Cloud, classes
-from curbside.roads.split import RoadParams, _consistent_curb_runs, split_frame
+from curbside.roads.curbs import consistent_curb_runs
+from curbside.roads.params import SplitParams
+from curbside.roads.split import split_frame
 
 from .synthetic import jittered_grid
 
@@ -22,12 +24,12 @@ def _grid(x0=-40.0, x1=40.0, y0=-12.0, y1=12.0, step=0.15, seed=0):
 
 def _split(x, y, z):
     cloud = Cloud(np.column_stack([x, y, z]))
-    return split_frame(cloud, np.ones(x.size, bool), RoadParams(), axis=np.array([1.0, 0.0]))
+    return split_frame(cloud, np.ones(x.size, bool), SplitParams(), axis=np.array([1.0, 0.0]))
 
 
 def test_consistent_curb_runs_marks_runs_not_lone_segments():
     curb = np.array([4.5, 4.5, 4.4, np.nan, 3.0, 3.1, 3.0, 3.2, 6.0, 3.1, np.nan])
-    runs = _consistent_curb_runs(curb)
+    runs = consistent_curb_runs(curb)
     assert runs.tolist() == [True, True, True, False, True, True, True, True, False, False, False]
 
 

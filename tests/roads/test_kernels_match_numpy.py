@@ -1,4 +1,4 @@
-"""The compiled / vectorised per-segment rules of the road split give what their numpy rules gave, bit for bit.
+"""The road split's kernels (curbside.roads.strips) and vectorised rules give what their numpy rules gave, bit for bit.
 
 Each reference below is the plain numpy rule the kernel replaced (kept here, not in the library);
 random grids exercise every branch of each rule.
@@ -7,11 +7,15 @@ import numpy as np
 import pytest
 
 from curbside import classes
-from curbside.roads import split, strips
-from curbside.roads.split import _EMPTY, _OTHER, _ROAD, _WALK
+from curbside.roads import materials, split, strips
+from curbside.roads.params import SplitParams
+from curbside.roads.strips import ScanCells, StripLabel
 from curbside.roads.strips import FACE_MARGIN
 
+from .synthetic import SCAN
+
 W = 0.25
+_EMPTY, _ROAD, _WALK, _OTHER = StripLabel.EMPTY, StripLabel.ROAD, StripLabel.WALK, StripLabel.OTHER
 
 
 def _ref_refine_curb(stats, base, k, ad, threshold, width):
@@ -135,7 +139,7 @@ def _ref_label_points(s, d, h, side_of, seg, strip, inside, strip_labels, curb_l
 
     # Empty cells take the label of the nearest labelled strip outward-first in their segment.
     lab = np.zeros(n, np.int8)
-    lab[ins] = split._fill_empty(strip_labels).reshape(-1)[at_seg * strip_labels.shape[2] + strip[ins]]
+    lab[ins] = strips.fill_empty_inward(strip_labels.reshape(-1, strip_labels.shape[2])).reshape(-1)[at_seg * strip_labels.shape[2] + strip[ins]]
     curb = per_point(curb_line)
     pres = per_point(present_line, False, bool)
     # Road up to the curb line, sidewalk from it (where the segment has a sidewalk) to its outer edge.
@@ -150,7 +154,7 @@ def _ref_label_points(s, d, h, side_of, seg, strip, inside, strip_labels, curb_l
     # so the scan starts on the paving): ground behind the curb at its neighbours' sidewalk level,
     # out to their outer edge, is sidewalk. It must stand above the middle of their kerb, and a
     # segment whose road runs on past the curb line (a side road) keeps its own labels.
-    nb_walk, nb_road, nb_outer = split._neighbour_walk(strip_labels, walk_level, road_ref, curb_line, p.strip_width)
+    nb_walk, nb_road, nb_outer = split.neighbour_walk(strip_labels, walk_level, road_ref, curb_line, p.strip_width)
     lvl = per_point(nb_walk)
     low = per_point(nb_road)
     outer = per_point(nb_outer)
@@ -218,20 +222,20 @@ def test_segment_rules_match_their_numpy_rules(seed):
     grass = rng.random(labels.shape) < rng.uniform(0.1, 0.9)
     for dark in (1.0, 1.8, 2.5):
         want = _ref_asphalt_walks_are_road(labels, valid, q, curb_k, dark)
-        got = split._asphalt_walks_are_road(labels, type("S", (), {"valid": valid, "intensity": q}), curb_k, dark)
+        got = strips.dark_walks_to_road(labels, valid, q, curb_k, dark)
         assert all(np.array_equal(a, b) for a, b in zip(want, got))
     want = _ref_end_walk_at(labels, grass, valid, curb_k)
-    got = split._end_walk_at(labels, grass, valid, curb_k)
+    got = strips.end_walks_at_grass(labels, grass, valid, curb_k)
     assert all(np.array_equal(a, b) for a, b in zip(want, got))
     centers = split.centers_of(K, W)
     for side in range(2):
-        assert np.array_equal(split._outer_edges(labels[side], centers, W), _ref_outer_edges(labels[side], centers, W),
+        assert np.array_equal(split.outer_edges(labels[side], centers, W), _ref_outer_edges(labels[side], centers, W),
                               equal_nan=True)
     walk_level = np.where(rng.random((2, S)) < 0.2, np.nan, rng.normal(0.12, 0.03, (2, S)))
     road_ref = np.where(rng.random((2, S)) < 0.2, np.nan, rng.normal(0.0, 0.02, (2, S)))
     curb_line = np.where(rng.random((2, S)) < 0.3, np.nan, rng.uniform(0.0, K * W, (2, S)))
     want = _ref_neighbour_walk(labels, walk_level, road_ref, curb_line, W)
-    got = split._neighbour_walk(labels, walk_level, road_ref, curb_line, W)
+    got = split.neighbour_walk(labels, walk_level, road_ref, curb_line, W)
     assert all(np.array_equal(a, b, equal_nan=True) for a, b in zip(want, got))
 
 
@@ -282,10 +286,12 @@ def test_point_labels_match_their_numpy_rule(seed):
     intensity = rng.uniform(0.5, 4.0, n)
     # Grass rule off (too many of the paving behind the curbs bright), on (few), no grass rule, no materials.
     for grass_contrast, materials in ((0.3, None), (0.3, (1.0, 2.5)), (0.3, (1.0, 2.9)), (0.0, (1.0, 2.5)), (0.3, (1.0, 0.8))):
-        p = split.RoadParams(grass_contrast=grass_contrast)
+        p = SplitParams(grass_contrast=grass_contrast)
         args = (s, d, h, side_of, seg, strip, inside, labels, curb_line, present, road_ref, walk_level, p,
                 intensity if materials else None, materials)
-        out = split._label_points(*args)
+        out = split.label_ground_points(split.GridPoints(np.abs(d), side_of, seg, strip, inside), h, labels,
+                                        split.SegmentLines(curb_line, present, road_ref, walk_level), p,
+                                        intensity=intensity if materials else None, materials=materials)
         assert np.array_equal(out, _ref_label_points(*args))
         assert {classes.ROAD, classes.SIDEWALK, classes.GROUND, classes.UNCLASSIFIED} <= set(np.unique(out))
 
@@ -345,7 +351,7 @@ def test_crown_run_and_range_curve_match_their_numpy_rules(seed):
     intensity = rng.uniform(0.0, 30.0, n)
     r = rng.uniform(0.0, 40.0, n)
     road = rng.random(n) < 0.5
-    assert np.array_equal(split._per_asphalt(intensity, r, road), _ref_per_asphalt(intensity, r, road))
+    assert np.array_equal(materials.intensity_per_asphalt(intensity, r, road), _ref_per_asphalt(intensity, r, road))
     v = rng.normal(size=int(rng.integers(1, 60)))
     assert strips.median(v) == np.median(v)
 
@@ -360,7 +366,7 @@ def test_cell_quartile_selection_matches_np_partition():
         if t % 7 == 0:
             v[rng.random(m) < 0.1] = np.nan  # NaN sorts last, as in numpy
         k = int(rng.integers(0, m))
-        got, want = strips._kth_smallest(v.copy(), k), np.partition(v.copy(), k)[k]
+        got, want = strips.kth_smallest(v.copy(), k), np.partition(v.copy(), k)[k]
         assert got == want or (np.isnan(got) and np.isnan(want))
 
 
@@ -390,10 +396,10 @@ def test_cell_intensity_rules_match_their_numpy_rules(seed):
     level = np.where(valid, rng.normal(0.0, rng.uniform(0.005, 0.05), shape), np.nan)
     q = np.where(rng.random(shape) < 0.1, np.nan, rng.uniform(-0.1, 3.0, shape))
     stats = type("Stats", (), {"valid": valid, "level": level, "intensity": q})
-    p = split.RoadParams()
+    p = SplitParams()
     centers = split.centers_of(shape[-1], p.strip_width)
-    assert split._intensity_noise(stats) == _ref_intensity_noise(stats)
-    got, want = split._road_intensity(stats, centers, p), _ref_road_intensity(stats, centers, p)
+    assert materials.intensity_noise(stats) == _ref_intensity_noise(stats)
+    got, want = materials.road_intensity(stats, centers, p), _ref_road_intensity(stats, centers, p)
     assert got[0] == want[0] and (got[1] == want[1] or (np.isnan(got[1]) and np.isnan(want[1])))
 
 
@@ -449,11 +455,11 @@ def test_lazy_normals_give_the_scan_of_all_normals(seed):
     centers = split.centers_of(K, W)
     bright = rng.random(shape) < 0.05
     vegetation = bright & (rng.random(shape) < 0.5)
-    rules = (0.05, 0.40, 0.025, np.deg2rad(15.0), 3, 8, 0.06, 4)  # min_step .. max_gap
-    want = strips.scan_all(np.ones(2, bool), full.valid, full.level, full.rough,
-                           np.nan_to_num(strips.adjacent_angles(full.normal), nan=0.0), centers, *rules, bright,
-                           6, full.intensity, 0.25, vegetation)
-    got = split._scan_with_normals(lazy, np.ones(2, bool), bright, vegetation, centers, *rules, 6, 0.25)
+    settings = SCAN._replace(material_change=0.25)
+    cells = ScanCells(full.valid, full.level, full.rough, np.nan_to_num(strips.adjacent_angles(full.normal), nan=0.0),
+                      bright, full.intensity, vegetation)
+    want = strips.scan_all(np.ones(2, bool), cells, centers, settings, np.zeros(shape, bool))
+    got = split.scan_with_normals(lazy, np.ones(2, bool), bright, vegetation, centers, settings)
     assert all(np.array_equal(a, b, equal_nan=True) for a, b in zip(want, got))
     computed = np.isfinite(lazy.normal[..., 0])
     assert np.array_equal(lazy.normal[computed], full.normal[computed])  # the same eigenvectors, bit for bit
