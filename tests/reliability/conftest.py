@@ -20,6 +20,17 @@ def digest(path) -> dict[str, str]:
     return {str(p.relative_to(path) if path.is_dir() else p.name): hashlib.sha256(p.read_bytes()).hexdigest() for p in files}
 
 
+def product_digest(path) -> dict[str, str]:
+    """What each product holds (relative name -> hash), leaving out its provenance record, which
+    names the command line and so differs between runs into other folders
+    (:func:`curbside.provenance.content_digest`)."""
+    from curbside.provenance import content_digest
+
+    path = Path(path)
+    files = [path] if path.is_file() else sorted(p for p in path.rglob("*") if p.is_file())
+    return {str(p.relative_to(path) if path.is_dir() else p.name): content_digest(p) for p in files}
+
+
 def listing(folder) -> list[str]:
     """Every entry under ``folder``, hidden ones included (relative names, sorted)."""
     folder = Path(folder)

@@ -42,16 +42,16 @@ def test_work_estimate_says_how_long():
 
 
 def test_road_grid_estimate_is_central():
-    """RoadParams refuses a strip grid past the limit when it is made, before any frame is read."""
-    from curbside.roads.split import RoadParams
+    """The split's parameters refuse a strip grid past the limit when they are made, before any frame is read."""
+    from curbside.roads.params import SplitParams
 
     try:
         params.set_memory_limit("1M")
         with pytest.raises(RunBudgetError, match="strips"):
-            RoadParams(strip_width=0.05)
+            SplitParams(strip_width=0.05)
     finally:
         params.set_memory_limit(None)
-    RoadParams(strip_width=0.05)
+    SplitParams(strip_width=0.05)
 
 
 @pytest.mark.parametrize("method, options", [("csf", {"iterations": 100_000, "cloth_resolution": 0.1}),

@@ -2,7 +2,7 @@
 counts (convert, ground, roads on a folder with poses, objects, simulate)."""
 from __future__ import annotations
 
-from .conftest import digest, run_cli
+from .conftest import product_digest, run_cli
 
 
 def _drop_volatile(files: dict[str, str]) -> dict[str, str]:
@@ -15,8 +15,8 @@ def test_roads_ride_same_across_runs_and_workers(capsys, ride, ride_out, tmp_pat
     code, _, err = run_cli(capsys, "roads", ride / "velodyne", tmp_path / "two", "--poses", ride / "poses.csv",
                            "--workers", "2")
     assert code == 0, err
-    reference = _drop_volatile(digest(ride_out))
-    assert _drop_volatile(digest(tmp_path / "two")) == reference and len(reference) >= 10
+    reference = _drop_volatile(product_digest(ride_out))
+    assert _drop_volatile(product_digest(tmp_path / "two")) == reference and len(reference) >= 10
 
 
 def test_convert_ground_objects_simulate_same_across_runs(capsys, inputs, tmp_path):
@@ -30,6 +30,6 @@ def test_convert_ground_objects_simulate_same_across_runs(capsys, inputs, tmp_pa
                      ["simulate", "ride", "--frames", "2", "--seed", "4", "--out", out / "sim"]):
             code, _, err = run_cli(capsys, *argv)
             assert code == 0, err
-        runs.append(_drop_volatile(digest(out)))
+        runs.append(_drop_volatile(product_digest(out)))
     assert runs[0] == runs[1]
     assert len(runs[0]) >= 8

@@ -27,7 +27,13 @@ def spawn(argv, cwd) -> subprocess.Popen:
 
 def _final_files(folder: Path) -> dict[str, str]:
     """Files under their final names (no leftovers, no lock)."""
-    return {k: v for k, v in digest(folder).items() if not Path(k).name.startswith(".")} if folder.exists() else {}
+    from curbside.provenance import content_digest
+
+    if not folder.exists():
+        return {}
+    # what a product holds, without its provenance record (that names the command line, whose OUT differs)
+    return {str(p.relative_to(folder)): content_digest(p) for p in sorted(folder.rglob("*"))
+            if p.is_file() and not p.name.startswith(".")}
 
 
 @pytest.fixture(scope="module")
