@@ -3,8 +3,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from curbside.roads.ride import FrameRecord, fuse_curbs
-from curbside.roads.split import SIDES, FrameSplit, RoadParams, SideResult
+from curbside.roads.fusion import FrameRecord, SplitSummary, fuse_curbs
+from curbside.roads.split import SIDES, RoadParams, SideResult
 
 START = 20.0  # the sidewalk (right side) starts at this arclength of the ride
 CURB = 1.2
@@ -24,10 +24,9 @@ def _record(i: int, arc: float, p: RoadParams) -> FrameRecord:
     sides = {sd: SideResult(sd, "ok") for sd in SIDES}
     sides["right"].sidewalk = bool(arc > START - 2.0)  # the frame's own (smeared) answer
     empty = np.zeros(n_seg)
-    fs = FrameSplit(np.zeros(0, np.uint8), "ok", sides, np.zeros(0), np.zeros(0), np.zeros(2), np.array([1.0, 0.0]),
+    fs = SplitSummary("ok", sides,
                     centers,
                     segment_curb={"left": np.full(n_seg, np.nan), "right": np.where(present > 0, CURB, np.nan)},
-                    segment_outer={sd: empty.copy() for sd in SIDES},
                     segment_present={"left": empty.copy(), "right": present},
                     segment_observed={sd: observed.copy() for sd in SIDES},
                     segment_walk_extent={"left": np.full((n_seg, 2), np.nan), "right": extent})
@@ -62,10 +61,9 @@ def _far_curb_records(p: RoadParams, short_reach: float, n_none: int):
         sees = (np.arange(n_seg) + i) % (n_none + 1) == 0
         present = sees.astype(float)
         sides = {sd: SideResult(sd, "ok") for sd in SIDES}
-        fs = FrameSplit(np.zeros(0, np.uint8), "ok", sides, np.zeros(0), np.zeros(0), np.zeros(2), np.array([1.0, 0.0]),
+        fs = SplitSummary("ok", sides,
                         centers,
                         segment_curb={"left": np.where(sees, 9.0, np.nan), "right": np.full(n_seg, np.nan)},
-                        segment_outer={sd: np.zeros(n_seg) for sd in SIDES},
                         segment_present={"left": present, "right": np.zeros(n_seg)},
                         segment_observed={sd: observed.copy() for sd in SIDES},
                         segment_walk_extent={sd: np.full((n_seg, 2), np.nan) for sd in SIDES},
@@ -88,16 +86,16 @@ def test_a_none_that_saw_too_little_does_not_vote():
 
 
 def test_curb_offset_running_median_removes_a_one_frame_hook_and_keeps_a_step():
-    from curbside.roads.ride import _running_median
+    from curbside.roads.fusion import running_median
 
     arc = np.arange(0.0, 20.0, 0.4)
     offset = np.where(arc < 10.0, 3.0, 4.5)  # the kerb steps out by 1.5 m at 10 m
     offset[5] = 6.0  # one frame's outlier
     present = np.ones(arc.size, bool)
-    out = _running_median(offset, present, arc, 1.0)
+    out = running_median(offset, present, arc, 1.0)
     assert out[5] == 3.0
     assert np.all(out[arc < 9.0] == 3.0) and np.all(out[arc > 11.0] == 4.5)
-    assert np.array_equal(_running_median(offset, present, arc, 0.0), offset)
+    assert np.array_equal(running_median(offset, present, arc, 0.0), offset)
 
 
 def _one_frame(p: RoadParams, arc: float, observed_segments: dict) -> FrameRecord:
@@ -112,10 +110,9 @@ def _one_frame(p: RoadParams, arc: float, observed_segments: dict) -> FrameRecor
         if ext is not None:
             extent[g] = ext
     sides = {sd: SideResult(sd, "ok") for sd in SIDES}
-    fs = FrameSplit(np.zeros(0, np.uint8), "ok", sides, np.zeros(0), np.zeros(0), np.zeros(2), np.array([1.0, 0.0]),
+    fs = SplitSummary("ok", sides,
                     centers,
                     segment_curb={"left": np.full(n_seg, np.nan), "right": np.where(present > 0, CURB, np.nan)},
-                    segment_outer={sd: np.zeros(n_seg) for sd in SIDES},
                     segment_present={"left": np.zeros(n_seg), "right": present},
                     segment_observed={"left": np.zeros(n_seg, bool), "right": observed},
                     segment_walk_extent={sd: extent.copy() for sd in SIDES})

@@ -4,8 +4,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from curbside.roads.ride import FrameRecord, fuse_curbs, road_track, track_arc, trajectory_axis
-from curbside.roads.split import SIDES, FrameSplit, RoadParams, SideResult, split_frame
+from curbside.roads.fusion import FrameRecord, SplitSummary, fuse_curbs
+from curbside.roads.track import road_track, track_arc, trajectory_axis
+from curbside.roads.split import SIDES, RoadParams, SideResult, split_frame
 from curbside.transforms import rotation_rpy
 
 from .synthetic import vlp16_frame
@@ -93,9 +94,8 @@ def _record(i: int, arc: float, curb: float, p: RoadParams) -> FrameRecord:
     sides = {sd: SideResult(sd, "ok") for sd in SIDES}
     sides["right"].sidewalk, sides["right"].curb_offset = True, curb
     ones, nan = np.ones(n_seg), np.full(n_seg, np.nan)
-    fs = FrameSplit(np.zeros(0, np.uint8), "ok", sides, np.zeros(0), np.zeros(0), np.zeros(2), np.array([1.0, 0.0]),
+    fs = SplitSummary("ok", sides,
                     centers, segment_curb={"left": nan.copy(), "right": np.full(n_seg, curb)},
-                    segment_outer={sd: np.zeros(n_seg) for sd in SIDES},
                     segment_present={"left": np.zeros(n_seg), "right": ones},
                     segment_observed={sd: observed.copy() for sd in SIDES},
                     segment_walk_extent={"left": np.full((n_seg, 2), np.nan), "right": np.full((n_seg, 2), np.nan)})

@@ -3,7 +3,7 @@
 A frame's own split labels a point sidewalk only where that frame saw the kerb: beside the bicycle
 (the VLP-16's blind circle), behind a pedestrian or a parked car, or where a sidewalk starts inside
 a 4 m segment, the paving it did see stays "other ground". The ride knows better: its fused curb
-(:func:`curbside.roads.ride.fuse_curbs`) says, at every station, whether a sidewalk is there, where
+(:func:`curbside.roads.fusion.fuse_curbs`) says, at every station, whether a sidewalk is there, where
 its curb is and how high. A frame's other-ground point is sidewalk when, at its station along the
 ride and on its side,
 
@@ -23,9 +23,13 @@ above the sidewalk keep their labels.
 """
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 
 from .. import classes
+from ..cloud import Cloud
+from ..io import read, write
 from .split import SIDES, RoadParams
 
 ROAD_EDGE_BAND = 1.5  # m inside the curb whose road points give the road's edge level
@@ -63,29 +67,44 @@ def relabel_behind_curbs(z: np.ndarray, classification: np.ndarray, intensity: n
                          station: np.ndarray, lateral: np.ndarray, arc: np.ndarray, bands: dict,
                          params: RoadParams = RoadParams(), frame_lateral: np.ndarray | None = None,
                          own_lateral: float = 0.0) -> np.ndarray:
-    """New classification of one frame.
+    """New classification of one frame: a copy; only other ground and paving-bright road may become sidewalk.
 
-    ``z`` is each point's height (vertical: world coordinates, not the sensor frame, which rolls
-    with the bicycle), ``station`` its arclength along the ride and ``lateral`` its signed offset
-    from the trajectory (+ left); ``arc`` the stations of the ride's frames and ``bands`` from
-    :func:`walk_bands`. With ``frame_lateral`` (each ride frame's lateral position on the road) and
-    ``own_lateral`` (this frame's), a point's offset is taken from the frame at its station, whose
-    curb the band holds. Returns a copy; only other ground and paving-bright road may become sidewalk.
+    Parameters
+    ----------
+    z : (N,) array
+        Each point's height (vertical: world coordinates, not the sensor frame, which rolls with
+        the bicycle), m.
+    classification : (N,) array
+        The frame's classification from its own split.
+    intensity : (N,) array or None
+        The points' intensity; without it nothing is relabelled.
+    station : (N,) array
+        Each point's arclength along the ride, m.
+    lateral : (N,) array
+        Each point's signed offset from the trajectory (+ left), m.
+    arc : (F,) array
+        The stations of the ride's frames, m.
+    bands : dict
+        Per side, from :func:`walk_bands`.
+    params : RoadParams
+        ``road_intensity_ratio``, ``grass_contrast``, ``max_curb_height`` and ``min_step`` are read.
+    frame_lateral : (F,) array, optional
+        Each ride frame's lateral position on the road: with ``own_lateral`` (this frame's), a
+        point's offset is taken from the frame at its station, whose curb the band holds.
+    own_lateral : float
+        This frame's lateral position on the road.
+
+    Returns
+    -------
+    (N,) array
+        The new classification.
     """
     cls = np.asarray(classification).copy()
-    if intensity is None or len(cls) == 0:
+    rule = _paving_rule(cls, intensity, params)
+    if rule is None:
         return cls
-    inten = np.asarray(intensity, float)
-    walk, road = cls == classes.SIDEWALK, cls == classes.ROAD
-    if walk.sum() < 50 or road.sum() < 50:
-        return cls
-    paving, asphalt = float(np.median(inten[walk])), float(np.median(inten[road]))
-    if params.road_intensity_ratio <= 0 or paving <= params.road_intensity_ratio * asphalt:
-        return cls
-    paving_like = inten < (1.0 + params.grass_contrast) * paving
-    # Road behind the ride's curb that is as bright as paving, not asphalt: the frame's own curb was
-    # too near (a narrowing it saw as one constant curb per segment).
-    relabel = (cls == classes.GROUND) | (road & (inten > params.road_intensity_ratio * asphalt))
+    paving_like, relabel = rule
+    road = cls == classes.ROAD
     # Each point takes the ride's sidewalk at the nearest frame station.
     j = np.clip(np.searchsorted(arc, station), 1, len(arc) - 1)
     j = np.where(np.abs(arc[j - 1] - station) < np.abs(arc[j] - station), j - 1, j)
@@ -117,6 +136,56 @@ def relabel_behind_curbs(z: np.ndarray, classification: np.ndarray, intensity: n
             lifted = behind & (cls == classes.UNCLASSIFIED) & (np.abs(rise - height) < params.min_step)
         cls[lifted] = classes.SIDEWALK
     return cls
+
+
+def _paving_rule(cls: np.ndarray, intensity: np.ndarray | None, params) -> tuple[np.ndarray, np.ndarray] | None:
+    """(paving-like points, points that may become sidewalk) by the frame's intensities; None where
+    intensity cannot tell paving from a verge (none, too few sidewalk or road points, paving not
+    clearly brighter than the road)."""
+    if intensity is None or len(cls) == 0:
+        return None
+    inten = np.asarray(intensity, float)
+    walk, road = cls == classes.SIDEWALK, cls == classes.ROAD
+    if walk.sum() < 50 or road.sum() < 50:
+        return None
+    paving, asphalt = float(np.median(inten[walk])), float(np.median(inten[road]))
+    if params.road_intensity_ratio <= 0 or paving <= params.road_intensity_ratio * asphalt:
+        return None
+    paving_like = inten < (1.0 + params.grass_contrast) * paving
+    # Road behind the ride's curb that is as bright as paving, not asphalt: the frame's own curb was
+    # too near (a narrowing it saw as one constant curb per segment).
+    relabel = (cls == classes.GROUND) | (road & (inten > params.road_intensity_ratio * asphalt))
+    return paving_like, relabel
+
+
+def relabel_frame_file(job) -> tuple[int, Cloud]:
+    """One frame of a ride's second pass (:func:`curbside.roads.ride.relabel_frames`; runs in a
+    worker process when the pass uses a pool): read the frame (world coordinates), relabel its
+    points behind the ride's curbs (:func:`relabel_behind_curbs`) on its own axis ``line`` (sensor
+    frame), write it back where anything changed. Returns (points relabelled, the frame).
+
+    ``job`` is ``(path, pose, line, station_arc, arc, bands, params, frame_lateral, own_lateral)``:
+    the frame's file, pose (4,4) and axis (M,2) or None, its station, the ride's stations, the
+    :func:`walk_bands`, the parameters, every frame's lateral position and this frame's.
+    """
+    from .strips import project_to_polyline
+
+    path, pose, line, station_arc, arc, bands, params, frame_lateral, own_lateral = job
+    cloud = read(Path(path))
+    if line is None or not len(cloud):
+        return 0, cloud
+    local = (cloud.xyz - pose[:3, 3]) @ pose[:3, :3]
+    line = np.ascontiguousarray(line, np.float64)
+    s, d, _ = project_to_polyline(np.ascontiguousarray(local[:, :2]), line)
+    s0, _, _ = project_to_polyline(np.zeros((1, 2)), line)
+    old = cloud["classification"]
+    new = relabel_behind_curbs(cloud.xyz[:, 2], old, cloud.get("intensity"), station_arc + s - s0[0], d, arc, bands, params,
+                               frame_lateral, own_lateral)
+    n = int(np.count_nonzero(new != old))
+    if n:
+        cloud["classification"] = new
+        write(cloud, path)
+    return n, cloud
 
 
 def _per_metre_median(metre: np.ndarray, z: np.ndarray, mask: np.ndarray, min_points: int = 3) -> np.ndarray:

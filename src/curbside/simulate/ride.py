@@ -26,6 +26,7 @@ import numpy as np
 from .. import classes, params as _params
 from ..cloud import Cloud
 from ..errors import ParameterError
+from ..io.poses import pose_table
 from ..transforms import rotation_rpy
 from . import geometry as rc
 from .scene import REFLECTANCE, Scene
@@ -72,6 +73,7 @@ class RideParams:
 
     @property
     def columns(self) -> int:
+        """Azimuth columns of one rotation."""
         return int(round(360.0 / self.azimuth_step_deg))
 
 
@@ -95,19 +97,6 @@ def vlp16_directions(azimuth_step_deg: float = 0.2) -> tuple[np.ndarray, np.ndar
 def rotation_zyx(yaw, pitch, roll) -> np.ndarray:
     """R = Rz(yaw) Ry(pitch) Rx(roll), sensor to world (the one convention in curbside.transforms)."""
     return rotation_rpy(roll, pitch, yaw)
-
-
-POSE_DTYPE = np.dtype([("frame", "<i8"), ("time", "<f8"), ("x", "<f8"), ("y", "<f8"), ("z", "<f8"),
-                       ("roll", "<f8"), ("pitch", "<f8"), ("yaw", "<f8")])
-
-
-def _pose_table(times, xyz, rpy) -> np.ndarray:
-    table = np.zeros(len(times), dtype=POSE_DTYPE)
-    table["frame"] = np.arange(len(times))
-    table["time"] = times
-    table["x"], table["y"], table["z"] = xyz.T
-    table["roll"], table["pitch"], table["yaw"] = rpy.T
-    return table
 
 
 def _poses(xyz, rpy) -> np.ndarray:
@@ -156,23 +145,26 @@ class Ride:
         self.mount_height = float(mount_height)
         self.position = position
         self.poses = _poses(xyz, rpy)
-        self.pose_table = _pose_table(times, xyz, rpy)
+        self.pose_table = pose_table(times, xyz, rpy)
         self.poses_noisy = _poses(xyz_noisy, rpy_noisy) if xyz_noisy is not None else None
-        self.pose_table_noisy = _pose_table(times, xyz_noisy, rpy_noisy) if xyz_noisy is not None else None
+        self.pose_table_noisy = pose_table(times, xyz_noisy, rpy_noisy) if xyz_noisy is not None else None
         self._dirs, self._ring, self._column = vlp16_directions(params.azimuth_step_deg)
         self._azimuth = np.arctan2(self._dirs[:, 1], self._dirs[:, 0]).astype(np.float32)
         self.frame_truth = self._frame_truth()
 
     @property
     def n_frames(self) -> int:
+        """Frames of the ride."""
         return len(self.times)
 
     @property
     def frames(self) -> FrameSequence:
+        """The frames, computed on demand (a lazy sequence)."""
         return FrameSequence(self)
 
     @property
     def crs(self) -> str:
+        """The scene's CRS (the world frame of the poses)."""
         return self.scene.crs
 
     # -- truth -----------------------------------------------------------------------------------
@@ -292,6 +284,7 @@ class Ride:
         return truth.write_ride(self, Path(out_dir), frames)
 
     def summary(self) -> list[str]:
+        """One line: frames, distance, rate, sensor height and where the bicycle rides."""
         dist = float(self.stations[-1] - self.stations[0]) if self.n_frames else 0.0
         return [f"{self.n_frames} VLP-16 frames over {dist:.0f} m at {self.params.frame_rate:g} Hz, "
                 f"sensor {self.mount_height:.2f} m high, riding the {self.position}"]
@@ -305,7 +298,24 @@ def _crs(name: str):
 
 
 def simulate_ride(scene: Scene, seed: int, params: RideParams | None = None, n_frames: int | None = None) -> Ride:
-    """Ride the street from ``params.start_station`` to 5 m before its end (or for ``n_frames``)."""
+    """Ride the street from ``params.start_station`` to 5 m before its end (or for ``n_frames``).
+
+    Parameters
+    ----------
+    scene : Scene
+        The street (:func:`curbside.simulate.scene.generate_street`).
+    seed : int
+        Seed of the ride's speed, wobble, wander, pose errors and range noise.
+    params : RideParams, optional
+        The sensor and the bicycle (defaults when None).
+    n_frames : int, optional
+        Stop after this many frames.
+
+    Returns
+    -------
+    Ride
+        Poses and truth now, frames on demand.
+    """
     p = params or RideParams()
     rng = np.random.default_rng([int(seed), 1009])
     mount = p.mount_height if p.mount_height is not None else float(rng.uniform(1.2, 1.5))

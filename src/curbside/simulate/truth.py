@@ -18,16 +18,17 @@ import numpy as np
 from ..cloud import Cloud
 from ..errors import DataError
 from ..io import atomic_output
+from ..io.poses import write_poses
 from ..progress import progress
 
 logger = logging.getLogger(__name__)
 
-POSE_HEADER = ["frame", "time", "x", "y", "z", "roll", "pitch", "yaw"]
 FRAME_TRUTH_HEADER = ["frame", "side", "sidewalk", "curb_offset", "curb_height", "transition", "rise", "section", "station"]
 AGENT_HEADER = ["frame", "track_id", "cls", "cx", "cy", "cz", "length", "width", "height", "yaw"]
 
 
 def write_text(path, text: str) -> Path:
+    """``text`` to ``path`` (UTF-8), atomically."""
     with atomic_output(path) as tmp:
         Path(tmp).write_text(text, encoding="utf-8")
     return Path(path)
@@ -44,7 +45,24 @@ def _fmt(v):
 
 
 def write_csv(path, header, rows, fmt=_fmt) -> Path:
-    """CSV with a header; ``fmt`` turns each value into what the file holds."""
+    """CSV with a header, atomically.
+
+    Parameters
+    ----------
+    path : path
+        The file written.
+    header : list of str
+        The column names.
+    rows : iterable of sequences
+        The rows, in column order.
+    fmt : callable
+        Turns each value into what the file holds (bools as 0/1, floats with 6 decimals, NaN as nan).
+
+    Returns
+    -------
+    Path
+        ``path``.
+    """
     buf = io.StringIO()
     w = csv.writer(buf, lineterminator="\n")
     w.writerow(header)
@@ -68,29 +86,12 @@ def _json_default(obj):
 
 
 def write_json(path, obj, indent: int = 1) -> Path:
+    """``obj`` as JSON (numpy values and dates as plain JSON), atomically."""
     return write_text(path, json.dumps(obj, indent=indent, default=_json_default) + "\n")
 
 
-def write_poses(path, table) -> Path:
-    """poses.csv: frame,time,x,y,z,roll,pitch,yaw (world frame, radians, R = Rz(yaw) Ry(pitch) Rx(roll))."""
-    rows = ([int(r["frame"]), f"{r['time']:.4f}", f"{r['x']:.4f}", f"{r['y']:.4f}", f"{r['z']:.4f}",
-             f"{r['roll']:.7f}", f"{r['pitch']:.7f}", f"{r['yaw']:.7f}"] for r in table)
-    return write_csv(path, POSE_HEADER, rows)
-
-
-def read_poses(path) -> np.ndarray:
-    """Read poses.csv back into the structured pose table."""
-    from .ride import POSE_DTYPE
-
-    data = np.genfromtxt(path, delimiter=",", names=True, dtype=None, encoding="utf-8")
-    data = np.atleast_1d(data)
-    out = np.zeros(len(data), dtype=POSE_DTYPE)
-    for name in POSE_DTYPE.names:
-        out[name] = data[name]
-    return out
-
-
 def write_frame_truth(path, rows) -> Path:
+    """frame_truth.csv: per frame and side, the true sidewalk, curb offset and height (:data:`FRAME_TRUTH_HEADER`)."""
     return write_csv(path, FRAME_TRUTH_HEADER, ([r[h] for h in FRAME_TRUTH_HEADER] for r in rows))
 
 
