@@ -81,8 +81,12 @@ class GroundStage:
             pinned = _pin_grid(cloud, origin, self.cell)
             result = classify_ground(pinned, self.method, self.params, require_ground=False)
             mask = result.mask[:len(cloud)]
-        labelled = apply_ground(cloud, type(result)(mask, result.method))
-        return labelled["classification"]
+        from ..cloud import Cloud
+
+        # apply_ground copies the cloud it is given: give it only the classes, not every column
+        classes = cloud.get("classification")
+        light = Cloud(cloud.xyz, {} if classes is None else {"classification": classes})
+        return apply_ground(light, type(result)(mask, result.method))["classification"]
 
     def describe(self) -> dict:
         return {"stage": self.name, "params": dataclasses.asdict(self.params), "buffer_m": self.required_buffer()}
