@@ -149,3 +149,21 @@ def test_geopackage_layers_keep_their_crs_and_sensor_frame(tmp_path):
     assert placed.labels == ["class vehicle"]
     (sensor,) = read_vectors(write_vector([feature], tmp_path / "sensor.gpkg", crs=None))
     assert sensor.frame.label == SENSOR
+
+
+def test_rgb_mode_from_16_bit_colour_and_none_from_unfilled_fields(tmp_path):
+    import base64
+
+    from curbside.cloud import Cloud
+    from curbside.io import write
+    from curbside.report.figures import cloud_3d
+
+    xyz = np.c_[np.arange(4.0), np.zeros(4), np.zeros(4)]
+    rgb = np.array([[65535, 0, 0], [0, 65535, 0], [0, 0, 65535], [257, 514, 771]], dtype=np.uint16)
+    write(Cloud(xyz, classification=np.full(4, 2, np.uint8), rgb=rgb), tmp_path / "c.laz")
+    fig = cloud_3d(read_cloud_sample(tmp_path / "c.laz"), max_points=10)
+    (colours,) = fig["colours"]["rgb"]
+    assert np.frombuffer(base64.b64decode(colours["b64"]), np.uint8).reshape(-1, 3).tolist() == \
+        [[255, 0, 0], [0, 255, 0], [0, 0, 255], [1, 2, 3]]
+    write(Cloud(xyz, classification=np.full(4, 2, np.uint8), rgb=np.zeros((4, 3), np.uint16)), tmp_path / "d.laz")
+    assert "rgb" not in cloud_3d(read_cloud_sample(tmp_path / "d.laz"), max_points=10)["colours"]
