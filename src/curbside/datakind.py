@@ -175,7 +175,8 @@ def _decide(m: dict) -> DataKind:
     sensor = _sensor_at_origin(m)
     where = (f"(0, 0) lies {m['origin_to_footprint_m']:.0f} m from the footprint" if m["origin_to_footprint_m"] > 0
              else f"points in {m['sectors']} of {SECTORS} 10-degree sectors around (0, 0)")
-    falloff = f"density within 10 m of (0, 0) {m['density_falloff']:.1f}x that at 20-40 m"
+    falloff = (f"density within 10 m of (0, 0) {m['density_falloff']:.1f}x that at 20-40 m" if np.isfinite(m["density_falloff"])
+               else "points within 10 m of (0, 0) and none at 20-40 m")
     if sensor:
         return DataKind(STREET_FRAME, (f"the points surround (0, 0) ({m['sectors']} of {SECTORS} 10-degree sectors)",
                                        falloff + " (a spinning sensor's rings spread with range)"), m)
