@@ -8,6 +8,11 @@ chosen per fold, the held-out total error per sample and the mean, then the same
 through ``curbside ground`` with its defaults (``--method auto``), whose airborne slope was
 chosen on all five samples (so that last figure is not held out).
 
+It ends with the check of the other branch of ``--method auto``: the street-frame CSF against
+the paper's CSF and the airborne SMRF on one real HDL-64 scan of each SemanticKITTI sequence in
+../shared/data (frames 000000; nothing was tuned on them: the street-frame settings come from
+simulated VLP-16 frames).
+
     python benchmarks/ground_loo.py [--quick] [--cache /work/data/NAME/ground_loo.npz]
 
 The per-sample error tables are kept in the cache file, so a rerun only re-prints.
@@ -134,7 +139,32 @@ def main() -> int:
         print(f"{name:9s} {e['total_error']:6.2f} % (type I {e['type_i_error']:.2f}, II {e['type_ii_error']:.2f})  "
               f"{kind.kind} -> {method}")
     print(f"{'mean':9s} {np.mean(errors):6.2f} %")
+    street_frames()
     return 0
+
+
+def street_frames() -> None:
+    """Total error of three filters on frame 000000 of each SemanticKITTI sequence (ground: road,
+    parking, sidewalk, other-ground, lane marking, terrain)."""
+    from curbside.ground import AIRBORNE_PARAMS, STREET_FRAME_PARAMS, CSFParams
+    from curbside.objects.dataset import read_semantickitti
+
+    folder = SHARED / "semantickitti" / "sequences"
+    scans = sorted(folder.glob("*/velodyne/000000.bin"))
+    if not scans:
+        print(f"\nno SemanticKITTI scans under {folder}: street-frame check skipped")
+        return
+    filters = {"street-frame CSF (auto)": ("csf", STREET_FRAME_PARAMS["csf"]), "paper CSF": ("csf", CSFParams()),
+               "airborne SMRF": ("smrf", AIRBORNE_PARAMS["smrf"])}
+    print("\nframes from a sensor at the origin, total error % on frame 000000 of sequences "
+          + ", ".join(p.parent.parent.name for p in scans))
+    for name, (method, params) in filters.items():
+        errors = []
+        for scan in scans:
+            xyz, semantic, _ = read_semantickitti(scan)
+            truth = np.isin(semantic, (40, 44, 48, 49, 60, 72))
+            errors.append(ground_errors(classify_ground(xyz, method, params).mask, truth)["total_error"])
+        print(f"{name:24s} " + " ".join(f"{e:6.2f}" for e in errors) + f"   mean {np.mean(errors):6.2f}")
 
 
 if __name__ == "__main__":

@@ -57,10 +57,12 @@ def choose_method(kind) -> tuple[str, object, str]:
     """The method and parameters ``--method auto`` runs on data of this
     :class:`curbside.datakind.DataKind`, and a sentence saying why.
 
-    * an airborne tile: SMRF with the airborne settings (on the ISPRS samples SMRF beats CSF at its
-      best single setting: 3.8 % against 8.2 % mean total error; benchmarks/ground_loo.py);
+    * an airborne tile: SMRF with the airborne settings (on the five ISPRS samples SMRF beats CSF at
+      its best single setting, 3.8 % against 8.2 % mean total error; 4.0 % with the slope chosen
+      leave-one-out: benchmarks/ground_loo.py);
     * a frame from a sensor at the origin: the street-frame CSF (the bicycle paper's filter, a 2 m
-      cloth chosen on simulated VLP-16 frames);
+      cloth chosen on simulated VLP-16 frames; on one real HDL-64 scan of each of the 5 SemanticKITTI
+      sequences 7.9 % mean total error, against 13.5 % for the paper's CSF and 15.4 % for SMRF);
     * a scan from the ground in world coordinates, or too little data to tell: CSF with the
       paper's defaults (a 1 m cloth follows a street's kerbs and ramps without a sensor model).
     """
