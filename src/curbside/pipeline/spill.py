@@ -50,16 +50,20 @@ def _chunk_tiles(x, y, origin, size, buffer, wanted):
     indices are in file order, so a tile's spill keeps its points in the order of the file."""
     parts: dict[str, list] = {}
     for idx, cols, rows in _tile_keys(x, y, origin, size, buffer):
-        key = (rows.astype(np.int64) << 32) + cols  # group one offset's points per tile in one sort
-        order = np.argsort(key, kind="stable")
-        uniq, starts = np.unique(key[order], return_index=True)
-        ends = np.append(starts[1:], len(order))
-        for value, s0, s1 in zip(uniq, starts, ends):
+        key = (rows.astype(np.int64) << 32) + cols
+        if key[0] == key.min() == key.max():  # the usual case: a LAZ chunk is one patch of ground
+            groups = [(key[0], idx)]
+        else:
+            order = np.argsort(key, kind="stable")  # group one offset's points per tile in one sort
+            uniq, starts = np.unique(key[order], return_index=True)
+            ends = np.append(starts[1:], len(order))
+            groups = [(value, idx[order[s0:s1]]) for value, s0, s1 in zip(uniq, starts, ends)]
+        for value, members in groups:
             name = wanted.get((int(value & 0xFFFFFFFF), int(value >> 32)))
             if name is not None:
-                parts.setdefault(name, []).append(idx[order[s0:s1]])
+                parts.setdefault(name, []).append(members)
     for name, pieces in parts.items():
-        yield name, np.sort(np.concatenate(pieces))
+        yield name, pieces[0] if len(pieces) == 1 else np.sort(np.concatenate(pieces))
 
 
 def bucket_file(job) -> dict:
