@@ -156,24 +156,36 @@ def throughput(method: str, args, work: Path) -> dict:
 
 
 def dask_vs_local(method: str, args, work: Path) -> None:
+    """Local pool and Dask LocalCluster, alternated ``--rounds`` times (the machine's load changes by
+    the minute): the best wall time of each, and the CPU seconds of the jobs (load-independent)."""
     import distributed
 
     from curbside import provenance
 
     paths = replicate(AHN_TILE, work / f"mosaic_{args.dask_sheets}", args.dask_sheets)
     record = provenance.record(["scale_bench"], None)
-    _, local = tiled(paths[0].parent, method, work / "dask_local", args.tile, args.workers, provenance=record)
+    times = {"local": [], "dask": []}
+    cpu = {"local": [], "dask": []}
     with distributed.LocalCluster(n_workers=args.workers, threads_per_worker=1, processes=True,
                                   dashboard_address=None) as cluster:
-        _, dask_s = tiled(paths[0].parent, method, work / "dask_cluster", args.tile, 1, cluster.scheduler_address,
-                          provenance=record)
+        for _ in range(args.rounds):
+            r, s = tiled(paths[0].parent, method, work / "dask_local", args.tile, args.workers, provenance=record)
+            times["local"].append(s)
+            cpu["local"].append(r.cpu_seconds)
+            r, s = tiled(paths[0].parent, method, work / "dask_cluster", args.tile, 1, cluster.scheduler_address,
+                         provenance=record)
+            times["dask"].append(s)
+            cpu["dask"].append(r.cpu_seconds)
 
     def digests(folder):
         return {p.name: hashlib.sha256(p.read_bytes()).hexdigest() for p in sorted(folder.glob("tile_*.laz"))}
 
     same = digests(work / "dask_local") == digests(work / "dask_cluster")
-    print(f"  Dask LocalCluster ({args.workers} worker processes) {dask_s:.1f} s vs local pool {local:.1f} s: "
-          f"ratio {dask_s / local:.3f} (target <= 1.15); output tiles byte-identical: {same}")
+    print(f"  Dask LocalCluster ({args.workers} worker processes) vs local pool on {args.dask_sheets}x{args.dask_sheets} "
+          f"sheets, {args.rounds} alternated rounds: wall dask {', '.join(f'{t:.1f}' for t in times['dask'])} s, local "
+          f"{', '.join(f'{t:.1f}' for t in times['local'])} s; best-of ratio {min(times['dask']) / min(times['local']):.3f} "
+          f"(target <= 1.15); jobs' CPU dask {min(cpu['dask']):.1f} s vs local {min(cpu['local']):.1f} s "
+          f"(ratio {min(cpu['dask']) / min(cpu['local']):.3f}); output tiles byte-identical: {same}")
 
 
 def simulate_blocks(args, work: Path) -> None:
@@ -225,6 +237,7 @@ def main() -> int:
     parser.add_argument("--dask-sheets", type=int, default=12, help="Dask vs local mosaic: N x N copies")
     parser.add_argument("--tile", type=float, default=256.0, help="tile size, m")
     parser.add_argument("--workers", type=int, default=2)
+    parser.add_argument("--rounds", type=int, default=2, help="alternated local/Dask rounds")
     parser.add_argument("--methods", default="smrf,csf")
     parser.add_argument("--skip", default="", help="comma list of parts to skip: agreement,throughput,dask,simulate")
     parser.add_argument("--ahn-points", type=float, default=6.4e11,
