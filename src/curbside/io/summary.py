@@ -103,11 +103,9 @@ def summarize(path, chunk_points: int = 2_000_000, format: str | None = None) ->
 
 
 def _class_names(codes, meta: dict) -> dict[int, str]:
-    """The ASPRS names (0-63) and the file's own (its classification lookup) for its codes."""
-    named = getattr(classes, "file_class_names", None)
-    if named is not None:
-        return named(codes, meta)
-    return {int(c): classes.name_of(int(c)) for c in codes}  # a curbside without the ASPRS table
+    """The ASPRS names (0-63); for 64+ the file's classification lookup, curbside's names only where
+    its provenance says curbside classified it, else "user class 65"."""
+    return classes.file_class_names(codes, meta)
 
 
 def _summarize_frames(path: Path, fmt: str) -> dict:
