@@ -1,7 +1,8 @@
 """Per-frame road chain speed: ground (CSF, numba) + road split on ~29k-point VLP-16 frames.
 
 Prints frames/s for one process and for two worker processes (the 2-core target is >= 50 frames/s),
-and the ground stage beside the `cloth-simulation-filter` package (the paper's CSF) on the same frames.
+and curbside's CSF beside the `cloth-simulation-filter` package (the paper's CSF) doing the same work:
+the same frames, whole, with the same parameters (as benchmarks/ground_bench.py compares them).
 
     .venv/bin/python benchmarks/roads_bench.py [--frames 200] [--workers 2] [--unique 100]
 
@@ -37,13 +38,36 @@ def make_frames(n_unique: int):
         return [vlp16_frame(seed=i, left=3.0, right=4.0, n_azimuth=2900)[0] for i in range(n_unique)], "analytic street (tests/roads/synthetic.py)"
 
 
-TRUTH_GROUND = (2, 11, 64, 65, 66)
+from curbside.classes import GROUND_FAMILY as TRUTH_GROUND  # noqa: E402
+
+# The CSF parameters both implementations run with in the peer comparison (the package's defaults
+# but a 0.5 m cloth, as the street frames need).
+PEER_CSF = dict(cloth_resolution=0.5, rigidness=3, time_step=0.65, class_threshold=0.5, iterations=500,
+                slope_smooth=True)
+
+
+def _pool(workers: int):
+    """The process pool a ride uses (curbside.roads.pool; before issue 17's move, ride's own)."""
+    try:
+        from curbside.roads.pool import process_pool
+    except ImportError:  # the tree before the ride's pool moved
+        from curbside.roads.ride import _worker_pool as process_pool
+    return process_pool(workers)
+
+
+def _corridor_ground():
+    try:
+        from curbside.roads.frame_ground import corridor_ground
+    except ImportError:
+        from curbside.roads.ride import corridor_ground
+    return corridor_ground
 
 
 def ground_options():
     """name -> cloud -> ground mask."""
     from curbside.ground import STREET_FRAME_PARAMS, classify_ground
-    from curbside.roads.ride import corridor_ground
+
+    corridor_ground = _corridor_ground()
 
     street = STREET_FRAME_PARAMS["csf"]
 
@@ -85,6 +109,57 @@ def run_chunk(frames):
     return [chain(c) for c in frames]
 
 
+def _peer_csf(xyz: np.ndarray) -> np.ndarray:
+    """The CSF package's ground mask with :data:`PEER_CSF` (the mapping of benchmarks/ground_bench.py)."""
+    import os
+
+    import CSF
+
+    f = CSF.CSF()
+    f.params.bSloopSmooth = PEER_CSF["slope_smooth"]
+    f.params.cloth_resolution = PEER_CSF["cloth_resolution"]
+    f.params.rigidness = PEER_CSF["rigidness"]
+    f.params.time_step = PEER_CSF["time_step"]
+    f.params.class_threshold = PEER_CSF["class_threshold"]
+    f.params.interations = PEER_CSF["iterations"]
+    sys.stdout.flush()
+    saved = os.dup(1)  # the package prints progress from C++: silence file descriptor 1 meanwhile
+    with open(os.devnull, "w") as null:
+        os.dup2(null.fileno(), 1)
+        try:
+            f.setPointCloud(np.ascontiguousarray(xyz, np.float64))
+            ground, off = CSF.VecInt(), CSF.VecInt()
+            f.do_filtering(ground, off, False)
+        finally:
+            os.dup2(saved, 1)
+            os.close(saved)
+    mask = np.zeros(len(xyz), bool)
+    mask[np.asarray(ground, np.int64)] = True
+    return mask
+
+
+def compare_peer_csf(frames) -> None:
+    """curbside's CSF and the package's on the same whole frames with the same parameters."""
+    try:
+        import CSF  # noqa: F401  (the cloth-simulation-filter package)
+    except ImportError:
+        print("  cloth-simulation-filter not installed: no peer timing")
+        return
+    from curbside.ground import CSFParams, classify_ground
+
+    p = CSFParams(**PEER_CSF)
+    classify_ground(frames[0], "csf", p, require_ground=False)  # compiled before timing
+    t0 = time.perf_counter()
+    ours = [classify_ground(c, "csf", p, require_ground=False).mask for c in frames]
+    to = (time.perf_counter() - t0) / len(frames)
+    t0 = time.perf_counter()
+    theirs = [_peer_csf(c.xyz) for c in frames]
+    tp = (time.perf_counter() - t0) / len(frames)
+    agree = np.mean(np.concatenate([a == b for a, b in zip(ours, theirs)]))
+    print(f"  CSF, same frames and parameters: curbside {1000 * to:.1f} ms/frame, cloth-simulation-filter "
+          f"{1000 * tp:.1f} ms/frame (ratio peer/curbside {tp / to:.2f}x), labels agree on {100 * agree:.1f} % of points")
+
+
 def main() -> int:
     ap = argparse.ArgumentParser()
     ap.add_argument("--frames", type=int, default=200)
@@ -102,16 +177,16 @@ def main() -> int:
     t1 = time.perf_counter() - t0
     print(f"curbside ground+split, 1 process: {args.frames / t1:.1f} frames/s")
     if args.workers > 1:
-        from curbside.roads.ride import _split_input, _split_job, _worker_pool
-        from curbside.roads.split import RoadParams
+        from curbside.roads.params import SplitParams
+        from curbside.roads.ride import _split_input, _split_job
 
         # The pool and the job a ride uses (curbside.roads.ride.process_frames): one frame a job, so
         # a worker takes the next frame when it is done (a fixed share of the frames each left one
         # worker idle while the other split the costly junction frames), the result pickled back.
         def jobs(clouds):
-            return [(_split_input(c), "csf", RoadParams(), None) for c in clouds]
+            return [(_split_input(c), "csf", SplitParams(), None) for c in clouds]
 
-        with _worker_pool(args.workers) as pool:
+        with _pool(args.workers) as pool:
             list(pool.map(_split_job, jobs(unique[:1] * 2 * args.workers)))  # start and warm the workers
             t0 = time.perf_counter()
             list(pool.map(_split_job, jobs(frames)))
@@ -135,23 +210,7 @@ def main() -> int:
     # CPU time drifts less than wall time on a shared host: compare code versions on it.
     print(f"  ground (curbside roads csf: corridor): {1000 * tg / args.frames:.1f} ms/frame; split: {1000 * ts / args.frames:.1f} "
           f"ms/frame ({1000 * cs / args.frames:.1f} ms CPU)")
-    try:
-        import CSF  # the cloth-simulation-filter package
-
-        n = min(args.frames, 5)  # seconds per frame: a few are enough
-        t0 = time.perf_counter()
-        for i in range(n):
-            f = CSF.CSF()
-            f.params.cloth_resolution = 0.5
-            f.params.rigidness = 3
-            f.params.class_threshold = 0.25
-            f.setPointCloud(frames[i].xyz)
-            gi, ni = CSF.VecInt(), CSF.VecInt()
-            f.do_filtering(gi, ni, exportCloth=False)
-        tp = (time.perf_counter() - t0) / n
-        print(f"  ground (cloth-simulation-filter package): {1000 * tp:.1f} ms/frame; ratio peer/curbside {tp / (tg / args.frames):.1f}x")
-    except ImportError:
-        print("  cloth-simulation-filter not installed: no peer timing")
+    compare_peer_csf(frames[: min(args.frames, 5)])  # seconds per frame: a few are enough
     return 0
 
 

@@ -197,14 +197,34 @@ def side_roads(cloud: Cloud, ground: np.ndarray, p, b, main, split_along: Callab
     road = cls == classes.ROAD
     worth = _road_like_axes(cloud.xyz, cloud.get("intensity"), left, road, a0 + deltas, p, b.branch_reach) > 0
     if not worth.any():
-        return
+        return None
     axes = _Axes(cloud, ground, cls, p)
-    main_road = _MainRoad(cloud.xyz[road])
-    # Per candidate axis: what does not depend on a split along it (where it runs smooth and clear of
-    # the main road's sidewalks, whether it starts at the main road's level), and the estimate.
+    cand = _candidates(axes, a0 + deltas, worth, p)
+    if not cand:
+        return None
+    search = _Search(cand, a0, a0 + deltas, axes, _MainRoad(cloud.xyz[road]), b, p)
+    chosen = search.run(split_along)
+    if len(chosen) == _N_MAIN:
+        return None
+    # The main axis's runs read the labels as merge_branches relabels them (its sidewalk rule reads
+    # them after the side roads' sectors are relabelled).
+    main = replace(main, classification=cls)
+    runs = [main, main] + [cand[k]["split"] for _, k in chosen[_N_MAIN:]]
+    owns = np.array([r >= b.branch_reach for r in _reach(on0, p)] + [True] * (len(chosen) - _N_MAIN))
+    merge_branches(cloud.xyz, ground, cls, left | (ground & ~trusted), [a for a, _ in chosen], runs, owns, _N_MAIN, p)
+    return SideRoads(cls, tuple(float(np.angle(np.exp(1j * a))) for a, _ in chosen[_N_MAIN:]))
+
+
+_N_MAIN = 2  # the rays of the main axis (its two directions), first in every ray list
+
+
+def _candidates(axes: _Axes, angles: np.ndarray, worth: np.ndarray, p) -> dict:
+    """Per candidate axis (index into ``angles``) worth a look: what does not depend on a split along
+    it (where it runs smooth and clear of the main road's sidewalks, whether it starts at the main
+    road's level) and the estimated reach both ways."""
     cand = {}
     for k in np.flatnonzero(worth):
-        a = a0 + deltas[k]
+        a = angles[k]
         s, d, seg, near = axes.along(np.array([np.cos(a), np.sin(a)]))
         if near.sum() < 10:
             continue
@@ -218,25 +238,53 @@ def side_roads(cloud: Cloud, ground: np.ndarray, p, b, main, split_along: Callab
         cand[k] = {"s": s, "d": d, "seg": seg, "near": near, "good": good, "wanted": wanted, "raised": raised,
                    "meets": [None, None], "split": None,
                    "reach": _reach(np.where(np.isfinite(on), (on > 0.5) & good, np.nan), p)}
-    if not cand:
-        return
-    ks = list(cand)
-    angles = np.array([a0 + deltas[k] + off for k in ks for off in (0.0, np.pi)])
-    step = np.deg2rad(b.branch_step_deg)
-    sep = 2.5 * step
-    gap = np.abs(np.angle(np.exp(1j * (angles[:, None] - angles[None, :]))))
-    neighbour = (gap > 0.5 * step) & (gap < 1.5 * step)
-    main_owns = [r >= b.branch_reach for r in _reach(on0, p)]
-    n_main = 2
-    while True:
-        reach = np.array([cand[k]["reach"][j] for k in ks for j in (0, 1)])
+    return cand
+
+
+class _Search:
+    """The verify loop of :func:`side_roads` over the candidates' rays (each axis both ways)."""
+
+    def __init__(self, cand: dict, a0: float, axis_angles: np.ndarray, axes: _Axes, main_road: _MainRoad, b, p):
+        self.cand, self.axis_angles, self.axes, self.main_road, self.b, self.p = cand, axis_angles, axes, main_road, b, p
+        self.ks = list(cand)
+        self.a0 = a0  # the main axis's direction
+        self.angles = np.array([axis_angles[k] + off for k in self.ks for off in (0.0, np.pi)])
+        step = np.deg2rad(b.branch_step_deg)
+        self.sep = 2.5 * step
+        gap = np.abs(np.angle(np.exp(1j * (self.angles[:, None] - self.angles[None, :]))))
+        self.neighbour = (gap > 0.5 * step) & (gap < 1.5 * step)
+
+    def run(self, split_along: Callable) -> list:
+        """The chosen rays ``(angle, candidate)``, the main axis's two first (candidate None)."""
+        while True:
+            chosen, estimated, reach, meets = self._rank()
+            if estimated is None:
+                break
+            # Split along the best candidate still estimated; its own reach replaces the estimate.
+            self._split(estimated, split_along)
+        cand, ks = self.cand, self.ks
+        log.debug("side-road rays (deg, reach m, meets, split): %s",
+                  [(round(float(np.rad2deg(self.angles[i])), 1), reach[i], bool(meets[i]),
+                    cand[ks[i // 2]]["split"] is not None) for i in range(len(self.angles))])
+        return chosen
+
+    def _meets(self, reach: np.ndarray) -> np.ndarray:
+        """Per ray, whether it starts at the main road's level (asked only of rays long enough: it costs)."""
         meets = np.zeros(reach.size, bool)
-        for i in np.flatnonzero(reach >= b.branch_reach):  # asked only of rays long enough: it costs
-            c = cand[ks[i // 2]]
+        for i in np.flatnonzero(reach >= self.b.branch_reach):
+            c = self.cand[self.ks[i // 2]]
             if c["meets"][i % 2] is None:
                 sign = 1.0 if i % 2 == 0 else -1.0
-                c["meets"][i % 2] = main_road.meets(axes.xyz, c["s"], c["seg"], c["near"], angles[i], sign, p)
+                c["meets"][i % 2] = self.main_road.meets(self.axes.xyz, c["s"], c["seg"], c["near"], self.angles[i],
+                                                         sign, self.p)
             meets[i] = c["meets"][i % 2]
+        return meets
+
+    def _rank(self):
+        """(chosen rays, the candidate to split next or None, reach per ray, meets per ray)."""
+        cand, ks, angles, neighbour, sep = self.cand, self.ks, self.angles, self.neighbour, self.sep
+        reach = np.array([cand[k]["reach"][j] for k in ks for j in (0, 1)])
+        meets = self._meets(reach)
         # Rank by the reach with half the neighbours' reach added: the axis nearest a side road's
         # centre line wins over one that grazes its corner. Unsplit rays count with their estimate
         # (``score``, an upper bound: the estimate errs high) or with nothing (``low``).
@@ -246,15 +294,13 @@ def side_roads(cloud: Cloud, ground: np.ndarray, p, b, main, split_along: Callab
         exact = split & ~(neighbour & ~split[None, :] & (reach[None, :] > 0)).any(axis=1)
         # A side road must leave the main axis at an angle; a main direction that runs off the road
         # soon (the far side of a junction) owns no points.
-        chosen = [(a0, None), (a0 + np.pi, None)]
-        estimated = None
+        chosen = [(self.a0, None), (self.a0 + np.pi, None)]
         order = np.lexsort((-reach, -score))
         for n, i in enumerate(order):
             if not meets[i] or not _clear_of(angles[i], chosen, sep):
                 continue
             if not split[i]:
-                estimated = ks[i // 2]
-                break
+                return chosen, ks[i // 2], reach, meets
             # The rays it competes with (ranked below it, within ``sep``, not yet shut out): it wins
             # once its score, counting unsplit neighbours as nothing, beats theirs on estimates, or
             # both are exact. Otherwise split what is still estimated in either, largest first.
@@ -263,18 +309,18 @@ def side_roads(cloud: Cloud, ground: np.ndarray, p, b, main, split_along: Callab
             if rivals:
                 unknown = [j for j in range(len(angles)) if not split[j] and reach[j] > 0 and (
                     j in rivals or neighbour[i, j] or any(neighbour[r, j] for r in rivals))]
-                estimated = ks[max(unknown, key=lambda j: reach[j]) // 2]
-                break
+                return chosen, ks[max(unknown, key=lambda j: reach[j]) // 2], reach, meets
             chosen.append((angles[i], ks[i // 2]))
-        if estimated is None:
-            break
-        # Split along the best candidate still estimated; its own reach replaces the estimate.
-        c = cand[estimated]
-        a = a0 + deltas[estimated]
+        return chosen, None, reach, meets
+
+    def _split(self, k, split_along: Callable) -> None:
+        """Split along candidate ``k``; its measured reach replaces the estimate."""
+        c, p, axes = self.cand[k], self.p, self.axes
+        a = self.axis_angles[k]
         c["split"] = split_along(p, np.array([np.cos(a), np.sin(a)]))
         if c["split"].status != "ok":
             c["reach"] = (0.0, 0.0)
-            continue
+            return
         on = _segment_on_road(c["seg"], c["near"], c["split"].classification[axes.gidx], p)
         # Smoothness was only computed where the estimate reached; the split may reach farther.
         more = _reached_segments(on) & ~c["wanted"] & ~c["good"] & ~c["raised"]
@@ -282,18 +328,6 @@ def side_roads(cloud: Cloud, ground: np.ndarray, p, b, main, split_along: Callab
             c["good"] |= _smooth_segments(c["s"], c["d"], axes.xyz[:, 2], c["seg"], c["near"], more, p)
         c["reach"] = _reach(np.where(np.isfinite(on), (on > 0.5) & c["good"], np.nan), p,
                             joins=_Joins(c["s"], c["d"], axes.xyz[:, 2], c["seg"], c["near"], p))
-    log.debug("side-road rays (deg, reach m, meets, split): %s",
-              [(round(float(np.rad2deg(angles[i])), 1), reach[i], bool(meets[i]), cand[ks[i // 2]]["split"] is not None)
-               for i in range(len(angles))])
-    if len(chosen) == n_main:
-        return None
-    # The main axis's runs read the labels as merge_branches relabels them (its sidewalk rule reads
-    # them after the side roads' sectors are relabelled).
-    main = replace(main, classification=cls)
-    runs = [main, main] + [cand[k]["split"] for _, k in chosen[n_main:]]
-    owns = np.array(main_owns + [True] * (len(chosen) - n_main))
-    merge_branches(cloud.xyz, ground, cls, left | (ground & ~trusted), [a for a, _ in chosen], runs, owns, n_main, p)
-    return SideRoads(cls, tuple(float(np.angle(np.exp(1j * a))) for a, _ in chosen[n_main:]))
 
 
 # How far behind a run's curb its sidewalk is believed where the run owning the point saw only other

@@ -824,10 +824,39 @@ FACE_MARGIN = 0.25
 BEHIND_REACH = 2.0
 
 
+# The walk's scalar state (one record, shared by the step kernels below; see scan_profile).
+WALK_STATE = np.dtype([
+    ("state", np.int64),  # WalkState
+    ("nb", np.int64),  # strips feeding the level's extrapolation (bc, bl)
+    ("ni", np.int64),  # sidewalk intensities so far (bc_i)
+    ("curb_k", np.int64),
+    ("face_k", np.int64),  # first strip of the curb face (curb_k is where the raised level was found)
+    ("road_ref", np.float64),
+    ("walk_level", np.float64),
+    ("raised_start", np.bool_),
+    ("road_level", np.float64),
+    ("after_gap", np.bool_),
+    ("last_valid", np.int64),
+    ("end_kind", np.int64),  # RoadEnd
+    ("by_step", np.bool_),
+    ("road_end", np.float64),
+    ("resume_walk", np.bool_),  # the sidewalk was interrupted (rough patch, obstacle), not ended
+    ("walk_resume_level", np.float64),
+    ("bright_until", np.int64),  # strips before this are a bright lane of the road (see _kerb_beyond_bright)
+    ("lane_low", np.float64),
+    ("lane_kerb", np.bool_),
+    ("last_road_k", np.int64),  # the last strip labelled road, and its level
+    ("last_road_level", np.float64),
+])
+BIG = 1e9  # an open bound of _persists
+
+
 @njit(cache=True)
 def scan_profile(valid, level, rough, angle, bright, inten, vegetation, centers, settings, need):
     """Walk a lateral profile outward from the axis (one (side, segment) row of :class:`ScanCells`,
-    ``settings`` a :class:`ScanSettings`), a state machine over :class:`WalkState`.
+    ``settings`` a :class:`ScanSettings`), a state machine over :class:`WalkState`: each valid strip
+    is read by the step of the state the walk is in (:func:`_first_surface`, :func:`_on_road`,
+    :func:`_on_walk`, :func:`_off_road`).
 
     An ``angle`` of NaN is one not computed yet: where the walk asks for it, ``need[k]`` is set, the
     walk goes on as if it were below ``theta`` and its result is to be redone.
@@ -847,267 +876,327 @@ def scan_profile(valid, level, rough, angle, bright, inten, vegetation, centers,
     the trajectory the crown's fall is taken out of the heights beforehand, and on the simulated
     rides these two rules cost frame precision (a verge at road level read as a bright lane).
     """
-    min_step, max_curb, rough_thr, theta = settings.min_step, settings.max_curb, settings.rough_thr, settings.theta
-    persist, window, max_slope, max_gap = settings.persist, settings.window, settings.max_slope, settings.max_gap
-    ramp_strips, material_change, off_crown = settings.ramp_strips, settings.material_change, settings.off_crown
     K = level.shape[0]
-    labels = np.zeros(K, np.int8)
-    bc = np.empty(K)
-    bl = np.empty(K)
-    nb = 0
-    state = WalkState.FIRST_SURFACE
-    curb_k = -1
-    road_ref = np.nan
-    walk_level = np.nan
-    raised_start = False
-    road_level = 0.0
-    after_gap = False
-    last_valid = -1
-    big = 1e9
-    n_more = persist - 1
-    bc_i = np.empty(K)
-    ni = 0
-    end_kind = RoadEnd.NONE
-    by_step = False
-    road_end = -1.0
-    resume_walk = False  # the sidewalk was interrupted (rough patch, obstacle), not ended
-    face_k = -1  # first strip of the curb face (curb_k is where the raised level was found)
-    walk_resume_level = 0.0
-    bright_until = -1  # strips before this are a bright lane of the road (see _kerb_beyond_bright)
-    lane_low = 0.0
-    lane_kerb = False
-    last_road_k = -1  # the last strip labelled road, and its level
-    last_road_level = 0.0
+    row = (valid, level, rough, angle, bright, inten, vegetation, centers)
+    buf = (np.zeros(K, np.int8), np.empty(K), np.empty(K), np.empty(K))  # labels, bc, bl, bc_i
+    w = np.zeros(1, WALK_STATE)[0]
+    w.state = WalkState.FIRST_SURFACE
+    w.curb_k = -1
+    w.face_k = -1
+    w.road_ref = np.nan
+    w.walk_level = np.nan
+    w.last_valid = -1
+    w.end_kind = RoadEnd.NONE
+    w.road_end = -1.0
+    w.bright_until = -1
+    w.last_road_k = -1
     for k in range(K):
         if not valid[k]:
             continue
-        gap = last_valid >= 0 and k - last_valid - 1 > max_gap
-        last_valid = k
-        if state == WalkState.FIRST_SURFACE:
-            # An obstacle the ground filter let through (far above any curb) is not the first surface.
-            if level[k] > max_curb:
-                continue
-            # The first surface seen: road unless it persists clearly raised above the road fit.
-            if level[k] > min_step and _persists(valid, level, rough, k, n_more, min_step, max_curb, rough_thr):
-                state = WalkState.ON_WALK
-                raised_start = True
-                walk_level = level[k]
-                road_ref = 0.0
-            elif _rough_persists(valid, rough, k, n_more, rough_thr):
-                state = WalkState.OFF_ROAD
-                if end_kind == RoadEnd.NONE:
-                    end_kind = RoadEnd.OBSTACLE if _obstacle_ahead(valid, level, k, persist, max_curb) else RoadEnd.TERRAIN
-            else:
-                state = WalkState.ON_ROAD
-                if off_crown and abs(level[k]) <= min_step:
-                    # Off the crown the fit may sit a few cm off the road out here: its first strip
-                    # sets the level, so a strip just over min_step above the fit is no kerb by itself
-                    # (a first strip farther off is read against the fit: a kerb's top, a ramp).
-                    bc[0] = centers[k]
-                    bl[0] = level[k]
-                    nb = 1
-                    labels[k] = StripLabel.ROAD
-                    last_road_k = k
-                    last_road_level = level[k]
-                    road_end = centers[k] + 0.5 * (centers[1] - centers[0]) if K > 1 else centers[k]
-                    road_level = level[k]
-                    continue
-            nb = 0
-        if state == WalkState.ON_ROAD:
-            pred = _predict(bc, bl, nb, centers[k], window, max_slope, 0.0)
-            jump = level[k] - pred
-            if k < bright_until:
-                # The bright lane up to its kerb or its end (:func:`_kerb_beyond_bright`) is road; its
-                # level strips feed the extrapolation (a crown's gutter flattening does not).
-                labels[k] = StripLabel.ROAD
-                last_road_k = k
-                last_road_level = level[k]
-                if end_kind == RoadEnd.NONE:
-                    road_end = centers[k] + 0.5 * (centers[1] - centers[0]) if K > 1 else centers[k]
-                if abs(jump) <= 0.5 * min_step:
-                    bc[nb] = centers[k]
-                    bl[nb] = level[k]
-                    nb += 1
-                continue
-            if k == bright_until and lane_kerb:
-                pred = lane_low  # the kerb rises from the lane's gutter
-                jump = level[k] - pred
-            # A crown: the road rose and now falls, smoothly from the last road strip and no steeper
-            # than a cross-fall. The extrapolation (still rising) restarts there instead of reading
-            # the fall as a drop to terrain (an axis off the crown: a side road's).
-            if (off_crown and nb >= 3 and last_road_k >= 0 and jump < -0.5 * min_step and rough[k] < rough_thr
-                    and pred > _predict(bc, bl, nb, centers[k] - 1.0, window, max_slope, 0.0)
-                    and 0.0 <= last_road_level - level[k] <= max_slope * (centers[k] - centers[last_road_k]) + 0.25 * min_step):
-                bc[0] = centers[last_road_k]
-                bl[0] = last_road_level
-                nb = 1
-                pred = last_road_level
-                jump = level[k] - pred
-            up = jump > min_step or (angle[k] > theta and jump > 0.5 * min_step)
-            if not up and jump > 0.5 * min_step and math.isnan(angle[k]):
-                need[k] = True
-            if up and jump < max_curb and _persists(valid, level, rough, k, n_more, pred + 0.8 * min_step, pred + max_curb, big):
-                state = WalkState.ON_WALK
-                curb_k = k
-                after_gap = gap
-                by_step = True
-                road_ref = pred
-                walk_level = _plateau_level(valid, level, k, persist)
-                # The kerb rises from its foot (the gutter): where the step is found only once the rise
-                # clears the road extrapolated from strips back, the foot lies inward.
-                foot = _kerb_foot(valid, level, labels, k, ramp_strips, 0.25 * min_step)
-                face_k = k
-                if foot >= 0:
-                    road_ref = min(road_ref, level[foot])
-                    j = foot + 1
-                    while not valid[j]:
-                        j += 1
-                    face_k = j
-                    labels[j:k] = StripLabel.WALK
-                nb = 0
-                ni = 0
-                labels[k] = StripLabel.WALK
-                continue
-            if up and jump >= max_curb and _persists(valid, level, rough, k, n_more, pred + max_curb, big, big):
-                state = WalkState.OFF_ROAD
-                labels[k] = StripLabel.OTHER
-                if end_kind == RoadEnd.NONE:
-                    end_kind = RoadEnd.OBSTACLE
-                continue
-            if jump < -min_step and _persists(valid, level, rough, k, n_more, -big, pred - min_step, big):
-                state = WalkState.OFF_ROAD
-                labels[k] = StripLabel.OTHER
-                if end_kind == RoadEnd.NONE:
-                    end_kind = RoadEnd.TERRAIN
-                continue
-            if _rough_persists(valid, rough, k, n_more, rough_thr):
-                state = WalkState.OFF_ROAD
-                labels[k] = StripLabel.OTHER
-                if end_kind == RoadEnd.NONE:
-                    end_kind = RoadEnd.OBSTACLE if _obstacle_ahead(valid, level, k, persist, max_curb) else RoadEnd.TERRAIN
-                continue
-            if bright[k] and k >= bright_until and _flag_persists(valid, bright, k, n_more):
-                # Not asphalt any more: a ramp up to a sidewalk, or the end of the road.
-                rise_at = -1
-                j = k
-                while j < K and j <= k + ramp_strips:
-                    if valid[j] and level[j] - pred > min_step and level[j] - pred < max_curb and _persists(
-                            valid, level, rough, j, n_more, pred + 0.8 * min_step, pred + max_curb, big):
-                        rise_at = j
-                        break
-                    j += 1
-                if rise_at >= 0:
-                    state = WalkState.ON_WALK
-                    curb_k = k
-                    face_k = k
-                    after_gap = gap
-                    by_step = False
-                    road_ref = pred
-                    walk_level = _plateau_level(valid, level, rise_at, persist)
-                    nb = 0
-                    ni = 0
-                    labels[k] = StripLabel.WALK
-                    continue
-                # Bright but still the road's own surface (a patched or concrete lane, a gutter strip)
-                # running on to a kerb: road up to that kerb, which the scan then finds as usual.
-                lane_end = -1
-                if off_crown:
-                    lane_end = _kerb_beyond_bright(valid, level, rough, bright, centers, k, pred,
-                                                   _predict(bc, bl, nb, centers[k] + 1.0, window, max_slope, 0.0) - pred,
-                                                   min_step, max_curb, rough_thr, n_more)
-                lane_kerb = lane_end >= 0 and bright[lane_end]
-                if lane_end < 0:
-                    state = WalkState.OFF_ROAD
-                    labels[k] = StripLabel.OTHER
-                    if end_kind == RoadEnd.NONE:
-                        end_kind = RoadEnd.OBSTACLE if _obstacle_ahead(valid, level, k, persist, max_curb) else RoadEnd.TERRAIN
-                    continue
-                bright_until = lane_end
-                lane_low = _lowest_valid(valid, level, k, lane_end)
-            labels[k] = StripLabel.ROAD
-            last_road_k = k
-            last_road_level = level[k]
-            if end_kind == RoadEnd.NONE:  # how far the road ran before anything first ended it
-                road_end = centers[k] + 0.5 * (centers[1] - centers[0]) if K > 1 else centers[k]
-            road_level = pred
-            # Only clearly level strips feed the road's extrapolation, so a ramp cannot drag it up.
-            if abs(jump) <= 0.5 * min_step:
-                bc[nb] = centers[k]
-                bl[nb] = level[k]
-                nb += 1
-        elif state == WalkState.ON_WALK:
-            pred = _predict(bc, bl, nb, centers[k], window, max_slope, walk_level)
-            jump = level[k] - pred
-            if jump < -min_step and _persists(valid, level, rough, k, n_more, -big, pred - min_step, big):
-                # Smooth ground of the sidewalk's own material still clearly above the road: the same
-                # paving, whose level was set by something standing on it (a pedestrian, a pole's
-                # base by the kerb) or which steps down; its level restarts here.
-                if (material_change > 0 and ni >= 2 and _persists(valid, level, rough, k, n_more, road_ref + max(
-                            min_step, 0.5 * (walk_level - road_ref)), pred - min_step, rough_thr)
-                        and not _material_changes(valid, inten, bc_i, ni, k, n_more, window, material_change)):
-                    labels[k] = StripLabel.WALK
-                    if np.isfinite(inten[k]):
-                        bc_i[ni] = inten[k]
-                        ni += 1
-                    nb = 0
-                    bc[nb] = centers[k]
-                    bl[nb] = level[k]
-                    nb += 1
-                    continue
-                state = WalkState.OFF_ROAD
-                labels[k] = StripLabel.OTHER
-                continue
-            if (jump > 2.0 * min_step and _persists(valid, level, rough, k, n_more, pred + 2.0 * min_step, big, big)
-                    ) or _rough_persists(valid, rough, k, n_more, rough_thr):
-                # Something standing on the sidewalk or a rough patch in it (a tree pit, a bike rack,
-                # a parked car's shadow): the paving may resume behind it at its own level.
-                state = WalkState.OFF_ROAD
-                resume_walk = True
-                walk_resume_level = pred
-                labels[k] = StripLabel.OTHER
-                continue
-            if material_change > 0 and _material_changes(valid, inten, bc_i, ni, k, n_more, window, material_change):
-                state = WalkState.OFF_ROAD
-                labels[k] = StripLabel.OTHER
-                continue
-            labels[k] = StripLabel.WALK
-            if np.isfinite(inten[k]):
-                bc_i[ni] = inten[k]
-                ni += 1
-            if abs(jump) <= 2.0 * min_step:
-                bc[nb] = centers[k]
-                bl[nb] = level[k]
-                nb += 1
+        gap = w.last_valid >= 0 and k - w.last_valid - 1 > settings.max_gap
+        w.last_valid = k
+        if w.state == WalkState.FIRST_SURFACE and _first_surface(w, buf, row, settings, k):
+            continue
+        if w.state == WalkState.ON_ROAD:
+            _on_road(w, buf, row, settings, need, k, gap)
+        elif w.state == WalkState.ON_WALK:
+            _on_walk(w, buf, row, settings, k)
         else:
-            # The same sidewalk resumed behind an interruption: smooth, at its level, same material.
-            if resume_walk and abs(level[k] - walk_resume_level) < min_step and _persists(
-                    valid, level, rough, k, n_more, walk_resume_level - min_step, walk_resume_level + min_step,
-                    rough_thr) and not (material_change > 0 and _material_changes(
-                        valid, inten, bc_i, ni, k, n_more, window, material_change)):
-                state = WalkState.ON_WALK
-                labels[k] = StripLabel.WALK
-                if np.isfinite(inten[k]):
-                    bc_i[ni] = inten[k]
-                    ni += 1
-                continue
-            # Beyond a verge or sidewalk the road surface may come back (a junction, a side street):
-            # smooth ground at the road's level that persists, and is not as bright as vegetation
-            # (a grass verge is level and smooth too), is road again.
-            if abs(level[k] - road_level) < min_step and _persists(valid, level, rough, k, n_more, road_level - min_step,
-                                                                   road_level + min_step, rough_thr) and not _any_flagged(
-                                                                       valid, vegetation, k, n_more):
-                state = WalkState.ON_ROAD
-                resume_walk = False
-                nb = 0
-                labels[k] = StripLabel.ROAD
-                bc[nb] = centers[k]
-                bl[nb] = level[k]
-                nb += 1
-                continue
-            labels[k] = StripLabel.OTHER
-    return labels, curb_k, road_ref, walk_level, raised_start, after_gap, end_kind, road_end, by_step, face_k
+            _off_road(w, buf, row, settings, k)
+    return buf[0], w.curb_k, w.road_ref, w.walk_level, w.raised_start, w.after_gap, w.end_kind, w.road_end, w.by_step, w.face_k
 
 
+@njit(cache=True)
+def _strip_edge(centers, k):
+    """The outer edge of strip k."""
+    K = centers.shape[0]
+    return centers[k] + 0.5 * (centers[1] - centers[0]) if K > 1 else centers[k]
+
+
+@njit(cache=True)
+def _feed(buf, w, centers, level, k):
+    """Strip k feeds the level's extrapolation."""
+    _, bc, bl, _ = buf
+    bc[w.nb] = centers[k]
+    bl[w.nb] = level[k]
+    w.nb += 1
+
+
+@njit(cache=True)
+def _end_at(w, valid, level, k, persist, max_curb):
+    """The road ends (other ground) at strip k: why, the first time (an obstacle ahead or terrain)."""
+    if w.end_kind == RoadEnd.NONE:
+        w.end_kind = RoadEnd.OBSTACLE if _obstacle_ahead(valid, level, k, persist, max_curb) else RoadEnd.TERRAIN
+
+
+@njit(cache=True)
+def _first_surface(w, buf, row, settings, k):
+    """The walk's first valid strip: road unless it persists clearly raised above the road fit, or is
+    rough (other ground). True: the strip is done (skipped as an obstacle, or off the crown's first
+    road strip); False: the state's own step reads it too."""
+    valid, level, rough, angle, bright, inten, vegetation, centers = row
+    labels, bc, bl, bc_i = buf
+    min_step, max_curb, rough_thr, n_more = settings.min_step, settings.max_curb, settings.rough_thr, settings.persist - 1
+    # An obstacle the ground filter let through (far above any curb) is not the first surface.
+    if level[k] > max_curb:
+        return True
+    if level[k] > min_step and _persists(valid, level, rough, k, n_more, min_step, max_curb, rough_thr):
+        w.state = WalkState.ON_WALK
+        w.raised_start = True
+        w.walk_level = level[k]
+        w.road_ref = 0.0
+    elif _rough_persists(valid, rough, k, n_more, rough_thr):
+        w.state = WalkState.OFF_ROAD
+        _end_at(w, valid, level, k, settings.persist, max_curb)
+    else:
+        w.state = WalkState.ON_ROAD
+        if settings.off_crown and abs(level[k]) <= min_step:
+            # Off the crown the fit may sit a few cm off the road out here: its first strip
+            # sets the level, so a strip just over min_step above the fit is no kerb by itself
+            # (a first strip farther off is read against the fit: a kerb's top, a ramp).
+            bc[0] = centers[k]
+            bl[0] = level[k]
+            w.nb = 1
+            labels[k] = StripLabel.ROAD
+            w.last_road_k = k
+            w.last_road_level = level[k]
+            w.road_end = _strip_edge(centers, k)
+            w.road_level = level[k]
+            return True
+    w.nb = 0
+    return False
+
+
+@njit(cache=True)
+def _on_road(w, buf, row, settings, need, k, gap):
+    """On the road: strip k is a kerb's rise (-> sidewalk), an obstacle, a drop or rough ground (->
+    other ground), the start of something bright (:func:`_bright_on_road`), or road."""
+    valid, level, rough, angle, bright, inten, vegetation, centers = row
+    labels, bc, bl, bc_i = buf
+    min_step, max_curb, rough_thr = settings.min_step, settings.max_curb, settings.rough_thr
+    window, max_slope, n_more = settings.window, settings.max_slope, settings.persist - 1
+    pred = _predict(bc, bl, w.nb, centers[k], window, max_slope, 0.0)
+    jump = level[k] - pred
+    if k < w.bright_until:
+        # The bright lane up to its kerb or its end (:func:`_kerb_beyond_bright`) is road; its
+        # level strips feed the extrapolation (a crown's gutter flattening does not).
+        labels[k] = StripLabel.ROAD
+        w.last_road_k = k
+        w.last_road_level = level[k]
+        if w.end_kind == RoadEnd.NONE:
+            w.road_end = _strip_edge(centers, k)
+        if abs(jump) <= 0.5 * min_step:
+            _feed(buf, w, centers, level, k)
+        return
+    if k == w.bright_until and w.lane_kerb:
+        pred = w.lane_low  # the kerb rises from the lane's gutter
+        jump = level[k] - pred
+    # A crown: the road rose and now falls, smoothly from the last road strip and no steeper
+    # than a cross-fall. The extrapolation (still rising) restarts there instead of reading
+    # the fall as a drop to terrain (an axis off the crown: a side road's).
+    lk = w.last_road_k
+    if (settings.off_crown and w.nb >= 3 and lk >= 0 and jump < -0.5 * min_step and rough[k] < rough_thr
+            and pred > _predict(bc, bl, w.nb, centers[k] - 1.0, window, max_slope, 0.0)
+            and 0.0 <= w.last_road_level - level[k] <= max_slope * (centers[k] - centers[lk]) + 0.25 * min_step):
+        bc[0] = centers[lk]
+        bl[0] = w.last_road_level
+        w.nb = 1
+        pred = w.last_road_level
+        jump = level[k] - pred
+    up = jump > min_step or (angle[k] > settings.theta and jump > 0.5 * min_step)
+    if not up and jump > 0.5 * min_step and math.isnan(angle[k]):
+        need[k] = True
+    if up and jump < max_curb and _persists(valid, level, rough, k, n_more, pred + 0.8 * min_step, pred + max_curb, BIG):
+        _kerb_at(w, buf, row, settings, k, gap, pred)
+        return
+    if up and jump >= max_curb and _persists(valid, level, rough, k, n_more, pred + max_curb, BIG, BIG):
+        w.state = WalkState.OFF_ROAD
+        labels[k] = StripLabel.OTHER
+        if w.end_kind == RoadEnd.NONE:
+            w.end_kind = RoadEnd.OBSTACLE
+        return
+    if jump < -min_step and _persists(valid, level, rough, k, n_more, -BIG, pred - min_step, BIG):
+        w.state = WalkState.OFF_ROAD
+        labels[k] = StripLabel.OTHER
+        if w.end_kind == RoadEnd.NONE:
+            w.end_kind = RoadEnd.TERRAIN
+        return
+    if _rough_persists(valid, rough, k, n_more, rough_thr):
+        w.state = WalkState.OFF_ROAD
+        labels[k] = StripLabel.OTHER
+        _end_at(w, valid, level, k, settings.persist, max_curb)
+        return
+    if bright[k] and k >= w.bright_until and _flag_persists(valid, bright, k, n_more):
+        if _bright_on_road(w, buf, row, settings, k, gap, pred):
+            return
+    labels[k] = StripLabel.ROAD
+    w.last_road_k = k
+    w.last_road_level = level[k]
+    if w.end_kind == RoadEnd.NONE:  # how far the road ran before anything first ended it
+        w.road_end = _strip_edge(centers, k)
+    w.road_level = pred
+    # Only clearly level strips feed the road's extrapolation, so a ramp cannot drag it up.
+    if abs(jump) <= 0.5 * min_step:
+        _feed(buf, w, centers, level, k)
+
+
+@njit(cache=True)
+def _kerb_at(w, buf, row, settings, k, gap, pred):
+    """A kerb's rise found at strip k over the road's extrapolation ``pred``: the sidewalk starts."""
+    valid, level, rough, angle, bright, inten, vegetation, centers = row
+    labels = buf[0]
+    w.state = WalkState.ON_WALK
+    w.curb_k = k
+    w.after_gap = gap
+    w.by_step = True
+    w.road_ref = pred
+    w.walk_level = _plateau_level(valid, level, k, settings.persist)
+    # The kerb rises from its foot (the gutter): where the step is found only once the rise
+    # clears the road extrapolated from strips back, the foot lies inward.
+    foot = _kerb_foot(valid, level, labels, k, settings.ramp_strips, 0.25 * settings.min_step)
+    w.face_k = k
+    if foot >= 0:
+        w.road_ref = min(w.road_ref, level[foot])
+        j = foot + 1
+        while not valid[j]:
+            j += 1
+        w.face_k = j
+        labels[j:k] = StripLabel.WALK
+    w.nb = 0
+    w.ni = 0
+    labels[k] = StripLabel.WALK
+
+
+@njit(cache=True)
+def _bright_on_road(w, buf, row, settings, k, gap, pred):
+    """A bright strip on the road (not asphalt any more): a ramp up to a sidewalk, the end of the
+    road, or (off the crown) a bright lane of the road's own running on to a kerb. True: strip k is
+    done; False: it is road."""
+    valid, level, rough, angle, bright, inten, vegetation, centers = row
+    labels, bc, bl, bc_i = buf
+    min_step, max_curb, n_more = settings.min_step, settings.max_curb, settings.persist - 1
+    K = level.shape[0]
+    rise_at = -1
+    j = k
+    while j < K and j <= k + settings.ramp_strips:
+        if valid[j] and level[j] - pred > min_step and level[j] - pred < max_curb and _persists(
+                valid, level, rough, j, n_more, pred + 0.8 * min_step, pred + max_curb, BIG):
+            rise_at = j
+            break
+        j += 1
+    if rise_at >= 0:
+        w.state = WalkState.ON_WALK
+        w.curb_k = k
+        w.face_k = k
+        w.after_gap = gap
+        w.by_step = False
+        w.road_ref = pred
+        w.walk_level = _plateau_level(valid, level, rise_at, settings.persist)
+        w.nb = 0
+        w.ni = 0
+        labels[k] = StripLabel.WALK
+        return True
+    # Bright but still the road's own surface (a patched or concrete lane, a gutter strip)
+    # running on to a kerb: road up to that kerb, which the scan then finds as usual.
+    lane_end = -1
+    if settings.off_crown:
+        lane_end = _kerb_beyond_bright(valid, level, rough, bright, centers, k, pred,
+                                       _predict(bc, bl, w.nb, centers[k] + 1.0, settings.window, settings.max_slope,
+                                                0.0) - pred,
+                                       min_step, max_curb, settings.rough_thr, n_more)
+    w.lane_kerb = lane_end >= 0 and bright[lane_end]
+    if lane_end < 0:
+        w.state = WalkState.OFF_ROAD
+        labels[k] = StripLabel.OTHER
+        _end_at(w, valid, level, k, settings.persist, max_curb)
+        return True
+    w.bright_until = lane_end
+    w.lane_low = _lowest_valid(valid, level, k, lane_end)
+    return False
+
+
+@njit(cache=True)
+def _walk_strip(w, buf, inten, k):
+    """Strip k is sidewalk; its intensity joins the run's."""
+    labels, bc, bl, bc_i = buf
+    labels[k] = StripLabel.WALK
+    if np.isfinite(inten[k]):
+        bc_i[w.ni] = inten[k]
+        w.ni += 1
+
+
+@njit(cache=True)
+def _on_walk(w, buf, row, settings, k):
+    """On the sidewalk: strip k ends it (a drop, another material: other ground), interrupts it
+    (something standing on it, a rough patch: it may resume), restarts its level, or is sidewalk."""
+    valid, level, rough, angle, bright, inten, vegetation, centers = row
+    labels, bc, bl, bc_i = buf
+    min_step, rough_thr, window, material_change = settings.min_step, settings.rough_thr, settings.window, settings.material_change
+    n_more = settings.persist - 1
+    pred = _predict(bc, bl, w.nb, centers[k], window, settings.max_slope, w.walk_level)
+    jump = level[k] - pred
+    if jump < -min_step and _persists(valid, level, rough, k, n_more, -BIG, pred - min_step, BIG):
+        # Smooth ground of the sidewalk's own material still clearly above the road: the same
+        # paving, whose level was set by something standing on it (a pedestrian, a pole's
+        # base by the kerb) or which steps down; its level restarts here.
+        if (material_change > 0 and w.ni >= 2 and _persists(valid, level, rough, k, n_more, w.road_ref + max(
+                    min_step, 0.5 * (w.walk_level - w.road_ref)), pred - min_step, rough_thr)
+                and not _material_changes(valid, inten, bc_i, w.ni, k, n_more, window, material_change)):
+            _walk_strip(w, buf, inten, k)
+            w.nb = 0
+            _feed(buf, w, centers, level, k)
+            return
+        w.state = WalkState.OFF_ROAD
+        labels[k] = StripLabel.OTHER
+        return
+    if (jump > 2.0 * min_step and _persists(valid, level, rough, k, n_more, pred + 2.0 * min_step, BIG, BIG)
+            ) or _rough_persists(valid, rough, k, n_more, rough_thr):
+        # Something standing on the sidewalk or a rough patch in it (a tree pit, a bike rack,
+        # a parked car's shadow): the paving may resume behind it at its own level.
+        w.state = WalkState.OFF_ROAD
+        w.resume_walk = True
+        w.walk_resume_level = pred
+        labels[k] = StripLabel.OTHER
+        return
+    if material_change > 0 and _material_changes(valid, inten, bc_i, w.ni, k, n_more, window, material_change):
+        w.state = WalkState.OFF_ROAD
+        labels[k] = StripLabel.OTHER
+        return
+    _walk_strip(w, buf, inten, k)
+    if abs(jump) <= 2.0 * min_step:
+        _feed(buf, w, centers, level, k)
+
+
+@njit(cache=True)
+def _off_road(w, buf, row, settings, k):
+    """On other ground: the interrupted sidewalk resumes, the road surface comes back, or strip k is
+    other ground."""
+    valid, level, rough, angle, bright, inten, vegetation, centers = row
+    labels, bc, bl, bc_i = buf
+    min_step, rough_thr, material_change = settings.min_step, settings.rough_thr, settings.material_change
+    n_more = settings.persist - 1
+    # The same sidewalk resumed behind an interruption: smooth, at its level, same material.
+    lv = w.walk_resume_level
+    if w.resume_walk and abs(level[k] - lv) < min_step and _persists(
+            valid, level, rough, k, n_more, lv - min_step, lv + min_step, rough_thr) and not (
+                material_change > 0 and _material_changes(valid, inten, bc_i, w.ni, k, n_more, settings.window,
+                                                          material_change)):
+        w.state = WalkState.ON_WALK
+        _walk_strip(w, buf, inten, k)
+        return
+    # Beyond a verge or sidewalk the road surface may come back (a junction, a side street):
+    # smooth ground at the road's level that persists, and is not as bright as vegetation
+    # (a grass verge is level and smooth too), is road again.
+    rl = w.road_level
+    if abs(level[k] - rl) < min_step and _persists(valid, level, rough, k, n_more, rl - min_step, rl + min_step,
+                                                   rough_thr) and not _any_flagged(valid, vegetation, k, n_more):
+        w.state = WalkState.ON_ROAD
+        w.resume_walk = False
+        w.nb = 0
+        labels[k] = StripLabel.ROAD
+        _feed(buf, w, centers, level, k)
+        return
+    labels[k] = StripLabel.OTHER
 
 
 @njit(cache=True)
