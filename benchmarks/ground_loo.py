@@ -2,8 +2,9 @@
 
 The five ISPRS filter-test samples in ../shared/data/isprs (samp11, 21, 31, 51, 61; Sithole &
 Vosselman 2004) are each scored with the SMRF settings that give the lowest mean total error on
-the other four.  Two protocols: the slope alone (cell 1 m, window 18 m, threshold 0.5 m, scalar
-1.25: the paper's values), and all five settings on a grid.  The script prints the settings
+the other four.  Three protocols: the slope alone (cell 1 m, window 18 m, threshold 0.5 m, scalar
+1.25: the paper's values), all five settings on a grid, and the slope alone with curbside's plane
+refinement (``refine_neighbours=12``, the airborne preset; its threshold and scalar are SMRF's).  The script prints the settings
 chosen per fold, the held-out total error per sample and the mean, then the same samples
 through ``curbside ground`` with its defaults (``--method auto``), whose airborne slope was
 chosen on all five samples (so that last figure is not held out).
@@ -20,6 +21,7 @@ The per-sample error tables are kept in the cache file, so a rerun only re-print
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import itertools
 import time
 from pathlib import Path
@@ -82,6 +84,18 @@ def leave_one_out(tables: dict[str, np.ndarray], grid: dict):
     return rows
 
 
+def refined_slope_errors(cloud, slopes) -> np.ndarray:
+    """Total error (%) of the airborne SMRF (plane refinement on) for each slope: the shipped code path."""
+    from curbside.ground import AIRBORNE_PARAMS
+
+    truth = cloud["classification"] == 2
+    out = []
+    for slope in slopes:
+        mask = classify_ground(cloud, "smrf", dataclasses.replace(AIRBORNE_PARAMS["smrf"], slope=slope)).mask
+        out.append(100.0 * np.count_nonzero(mask != truth) / len(truth))
+    return np.asarray(out)
+
+
 def slope_only(grid: dict, tables: dict):
     """The grid and tables restricted to the paper's cell, window, threshold and scalar."""
     if not all(PAPER[k] in grid[k] for k in PAPER):
@@ -113,8 +127,10 @@ def main() -> int:
         np.savez(args.cache, **keep)
 
     slope_grid, slope_tables = slope_only(grid, tables)
+    refined = {name: refined_slope_errors(cloud, grid["slope"]) for name, cloud in clouds.items()}
     for title, g, t in (("the slope alone (cell 1, window 18, threshold 0.5, scalar 1.25)", slope_grid, slope_tables),
-                        ("all five settings on the grid", grid, tables)):
+                        ("all five settings on the grid", grid, tables),
+                        ("the slope alone, with the plane refinement (12 neighbours)", slope_grid, refined)):
         print(f"\nSMRF, leave one sample out, {title}: settings chosen on the other four")
         print(f"{'held out':9s} {'total error %':>13s} {'(others)':>9s}  settings")
         rows = leave_one_out(t, g)

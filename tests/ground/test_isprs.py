@@ -18,14 +18,15 @@ from ..conftest import shared_file
 ISPRS_CSF = AIRBORNE_PARAMS["csf"]
 ISPRS_SMRF = AIRBORNE_PARAMS["smrf"]
 # sample -> (CSF bound, SMRF bound), total error in percent: measured (CSF 13.89, 6.06, 7.50,
-# 5.60, 7.92, mean 8.19; SMRF slope 0.125: 8.82, 1.83, 1.69, 4.38, 2.31, mean 3.81) plus a margin.
+# 5.60, 7.92, mean 8.19; SMRF slope 0.125 with the plane refinement: 8.81, 1.73, 1.62, 2.97, 2.54,
+# mean 3.53) plus a margin.
 # benchmarks/ground_loo.py gives the leave-one-out figure (each sample with the slope best on the others).
 BOUNDS = {
     "samp11": (15.5, 10.0),
-    "samp21": (7.0, 2.3),
-    "samp31": (8.5, 2.1),
-    "samp51": (6.5, 4.8),
-    "samp61": (9.0, 2.8),
+    "samp21": (7.0, 2.2),
+    "samp31": (8.5, 2.0),
+    "samp51": (6.5, 3.5),
+    "samp61": (9.0, 3.0),
 }
 
 
@@ -40,9 +41,9 @@ def test_isprs_sample_total_error(sample):
     assert smrf["total_error"] < smrf_bound, smrf
 
 
-def test_isprs_mean_total_error_of_smrf_is_below_3_9_percent():
+def test_isprs_mean_total_error_of_smrf_is_below_3_6_percent():
     errors = []
     for sample in sorted(BOUNDS):
         cloud = curbside.read(shared_file(f"isprs/{sample}-utm.laz"))
         errors.append(ground_errors(classify_ground(cloud, "smrf", ISPRS_SMRF).mask, cloud["classification"])["total_error"])
-    assert np.mean(errors) < 3.9, errors
+    assert np.mean(errors) < 3.6, errors

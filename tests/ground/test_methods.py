@@ -127,3 +127,22 @@ def test_dtm_round_trip(tmp_path):
         assert back.crs is not None and back.crs.to_epsg() == 28992
     with pytest.raises(ParameterError, match=r"\.tif \(GeoTIFF\), \.asc"):
         surface.write(tmp_path / "dtm.png")
+
+
+def test_smrf_refinement_drops_low_vegetation_on_a_hillside_and_keeps_the_slope():
+    from curbside.ground.smrf import refine_ground
+
+    rng = np.random.default_rng(3)
+    x, y = rng.uniform(0, 40, 6000), rng.uniform(0, 40, 6000)
+    z = 0.5 * x + rng.normal(0, 0.02, x.size)  # a 27-degree hillside
+    bush = (np.hypot(x - 20, y - 20) < 3.0) & (rng.uniform(size=x.size) < 0.3)
+    z[bush] += rng.uniform(0.8, 1.2, bush.sum())  # low vegetation on the slope
+    xyz = np.column_stack([x, y, z])
+    # 0.3 m + 0.2 x the plane's slope of 0.5: 0.4 m above the neighbours' plane
+    kept = refine_ground(xyz, np.ones(len(xyz), bool), 12, 0.3, 0.2)
+    assert kept[~bush].mean() > 0.99  # the slope itself stays ground
+    assert kept[bush].mean() < 0.1
+    assert not refine_ground(xyz, np.zeros(len(xyz), bool), 12, 0.3, 0.2).any()  # only removes
+    default = classify_ground(xyz, "smrf", SMRFParams(refine_neighbours=0)).mask
+    refined = classify_ground(xyz, "smrf", SMRFParams(refine_neighbours=12)).mask
+    assert not (refined & ~default).any()

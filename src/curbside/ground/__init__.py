@@ -39,10 +39,10 @@ METHODS = {
 #: ../shared/data/isprs (same set for every sample; tests/ground/test_isprs.py holds the errors).
 #: SMRF's slope is the one setting tuned: benchmarks/ground_loo.py chooses it leave-one-out
 #: (each sample scored with the slope best on the other four) and the value here is the one best
-#: on all five.
+#: on all five; the plane refinement (12 neighbours) is on.
 AIRBORNE_PARAMS = {
     "csf": CSFParams(slope_scalar=1.0),
-    "smrf": SMRFParams(slope=0.125),
+    "smrf": SMRFParams(slope=0.125, refine_neighbours=12),
 }
 #: CSF for single VLP-16 street frames, chosen on simulated bicycle frames (curbside.simulate) and
 #: synthetic street canyons: a 2 m cloth is enough for a road and 4-8x faster than 1 m.
@@ -58,8 +58,8 @@ def choose_method(kind) -> tuple[str, object, str]:
     :class:`curbside.datakind.DataKind`, and a sentence saying why.
 
     * an airborne tile: SMRF with the airborne settings (on the five ISPRS samples SMRF beats CSF at
-      its best single setting, 3.8 % against 8.2 % mean total error; 4.0 % with the slope chosen
-      leave-one-out: benchmarks/ground_loo.py);
+      its best single setting; with the plane refinement and the slope chosen leave-one-out 3.71 %
+      mean total error, 3.53 % with the slope set on all five: benchmarks/ground_loo.py);
     * a frame from a sensor at the origin: the street-frame CSF (the bicycle paper's filter, a 2 m
       cloth chosen on simulated VLP-16 frames; on one real HDL-64 scan of each of the 5 SemanticKITTI
       sequences 7.9 % mean total error, against 13.5 % for the paper's CSF and 15.4 % for SMRF);

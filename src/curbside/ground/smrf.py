@@ -8,6 +8,12 @@ Photogrammetry and Remote Sensing 77, 21-30): the strongest of curbside's filter
    than ``slope * radius`` under an opening is an object cell.
 3. The ground cells are interpolated into a provisional DTM.
 4. A point is ground when it lies within ``threshold + scalar * local slope of the DTM`` of it.
+5. curbside's extension (``refine_neighbours`` > 0, off by default, on in the airborne preset): a
+   ground point that stands more than the same ``threshold + scalar * slope`` above the plane
+   through its ``refine_neighbours`` nearest ground neighbours (in plan, itself left out) is
+   dropped.  The grid DTM is coarse on slopes, so step 4's slope allowance lets low vegetation on a
+   hillside through; the points' own plane does not.  On the ISPRS samples (slope chosen
+   leave-one-out, benchmarks/ground_loo.py) mean total error 3.99 % -> 3.71 %.
 
 Defaults are the paper's recommended single parameter set (as in PDAL's ``filters.smrf``).
 """
@@ -39,6 +45,9 @@ class SMRFParams:
     low_outlier_depth: float = field(default=1.0, metadata={
         "help": "a cell this far (m) below every neighbour is a low outlier, not terrain; 0 disables",
         "range": (0, None), "strict_lower": False})
+    refine_neighbours: int = field(default=0, metadata={
+        "help": "curbside extension: drop ground points standing above the plane of this many nearest ground "
+                "points by more than the threshold (0 = the paper's filter)", "range": (0, 256), "strict_lower": False})
 
     def __post_init__(self):
         validate(self)
@@ -149,6 +158,9 @@ def simple_morphological_filter(cloud, params: SMRFParams | None = None) -> Grou
     grid, mask = classify_against_dtm(xyz, surface, known, objects, lo, params, getattr(cloud, "crs", None))
     t3 = time.perf_counter()
     timings = {"minimum_surface": t1 - t0, "opening": t2 - t1, "classify": t3 - t2}
+    if params.refine_neighbours:
+        mask = refine_ground(xyz, mask, params.refine_neighbours, params.threshold, params.scalar)
+        timings["refine"] = time.perf_counter() - t3
     return GroundResult(mask, "smrf", grid, params, timings, {"object_cells": int(objects.sum())})
 
 
@@ -231,3 +243,40 @@ def points_near_dtm(xyz, grid: DTMGrid, slope_grid: DTMGrid, threshold: float, s
     ground_z = grid.sample(xyz[:, 0], xyz[:, 1])
     allowed = threshold + scalar * slope_grid.sample(xyz[:, 0], xyz[:, 1])
     return np.abs(xyz[:, 2] - ground_z) <= allowed
+
+
+def refine_ground(xyz: np.ndarray, mask: np.ndarray, neighbours: int, threshold: float, scalar: float,
+                  chunk: int = 200_000) -> np.ndarray:
+    """Step 5: drop ground points more than ``threshold + scalar * plane slope`` above the least-squares
+    plane through their ``neighbours`` nearest ground points in plan (the point itself left out).
+    Points are only removed, never added.
+
+    Parameters
+    ----------
+    xyz : (N, 3) coordinates.
+    mask : (N,) ground mask of step 4.
+    neighbours : plane points per ground point.
+    threshold, scalar : SMRF's elevation threshold and slope scalar.
+    chunk : points per batch of plane fits (bounds the (chunk, neighbours, 3) arrays).
+    """
+    from scipy.spatial import cKDTree
+
+    ground = np.flatnonzero(mask)
+    if len(ground) <= neighbours + 3:
+        return mask
+    g = xyz[ground]
+    tree = cKDTree(g[:, :2])
+    keep = np.ones(len(ground), dtype=bool)
+    for start in range(0, len(ground), chunk):
+        q = g[start:start + chunk]
+        _, idx = tree.query(q[:, :2], k=neighbours + 1)
+        nb = g[idx[:, 1:]]  # the nearest is the point itself
+        dx = nb[:, :, 0] - q[:, None, 0]
+        dy = nb[:, :, 1] - q[:, None, 1]
+        design = np.stack([np.ones_like(dx), dx, dy], axis=2)
+        normal = np.einsum("nki,nkj->nij", design, design) + 1e-9 * np.eye(3)
+        coef = np.linalg.solve(normal, np.einsum("nki,nk->ni", design, nb[:, :, 2])[..., None])[..., 0]
+        keep[start:start + chunk] = q[:, 2] - coef[:, 0] <= threshold + scalar * np.hypot(coef[:, 1], coef[:, 2])
+    out = mask.copy()
+    out[ground[~keep]] = False
+    return out
