@@ -4,7 +4,8 @@ The five ISPRS filter-test samples in ../shared/data/isprs (samp11, 21, 31, 51, 
 Vosselman 2004) are each scored with the SMRF settings that give the lowest mean total error on
 the other four.  Three protocols: the slope alone (cell 1 m, window 18 m, threshold 0.5 m, scalar
 1.25: the paper's values), all five settings on a grid, and the slope alone with curbside's plane
-refinement (``refine_neighbours=12``, the airborne preset; its threshold and scalar are SMRF's).  The script prints the settings
+refinement (``refine_neighbours=12``, the airborne preset; its threshold and scalar are SMRF's),
+and the slope together with the refinement (off or 12, 16, 24 neighbours) chosen in each fold.  The script prints the settings
 chosen per fold, the held-out total error per sample and the mean, then the same samples
 through ``curbside ground`` with its defaults (``--method auto``), whose airborne slope was
 chosen on all five samples (so that last figure is not held out).
@@ -84,14 +85,16 @@ def leave_one_out(tables: dict[str, np.ndarray], grid: dict):
     return rows
 
 
-def refined_slope_errors(cloud, slopes) -> np.ndarray:
-    """Total error (%) of the airborne SMRF (plane refinement on) for each slope: the shipped code path."""
+def refined_slope_errors(cloud, slopes, neighbours: int = 12) -> np.ndarray:
+    """Total error (%) of the airborne SMRF (plane refinement with ``neighbours``) for each slope:
+    the shipped code path."""
     from curbside.ground import AIRBORNE_PARAMS
 
     truth = cloud["classification"] == 2
     out = []
     for slope in slopes:
-        mask = classify_ground(cloud, "smrf", dataclasses.replace(AIRBORNE_PARAMS["smrf"], slope=slope)).mask
+        params = dataclasses.replace(AIRBORNE_PARAMS["smrf"], slope=slope, refine_neighbours=neighbours)
+        mask = classify_ground(cloud, "smrf", params).mask
         out.append(100.0 * np.count_nonzero(mask != truth) / len(truth))
     return np.asarray(out)
 
@@ -128,9 +131,17 @@ def main() -> int:
 
     slope_grid, slope_tables = slope_only(grid, tables)
     refined = {name: refined_slope_errors(cloud, grid["slope"]) for name, cloud in clouds.items()}
+    # the refinement itself as a choice made in each fold: off, or 12, 16, 24 neighbours
+    options = (0, 12, 16, 24)
+    joint_grid = {"refine_neighbours": options, "slope": grid["slope"]}
+    joint = {name: np.stack([slope_tables[name] if k == 0 else refined[name] if k == 12
+                             else refined_slope_errors(cloud, grid["slope"], k) for k in options])
+             for name, cloud in clouds.items()}
     for title, g, t in (("the slope alone (cell 1, window 18, threshold 0.5, scalar 1.25)", slope_grid, slope_tables),
                         ("all five settings on the grid", grid, tables),
-                        ("the slope alone, with the plane refinement (12 neighbours)", slope_grid, refined)):
+                        ("the slope alone, with the plane refinement (12 neighbours, the shipped setting)",
+                         slope_grid, refined),
+                        ("the slope and the refinement (off, 12, 16, 24 neighbours)", joint_grid, joint)):
         print(f"\nSMRF, leave one sample out, {title}: settings chosen on the other four")
         print(f"{'held out':9s} {'total error %':>13s} {'(others)':>9s}  settings")
         rows = leave_one_out(t, g)
