@@ -86,3 +86,13 @@ def test_ground_auto_picks_smrf_on_a_tile_and_the_street_csf_on_a_frame(tmp_path
     assert main(["ground", str(tmp_path / "tile.laz"), str(tmp_path / "g4.laz"), "--smrf-window", "5",
                  "--csf-rigidness", "2"]) == 2
     one_line_error(capsys, "several methods", "--method")
+
+
+def test_the_ahn_tiles_buildings_stay_buildings(tmp_path):
+    from ..conftest import shared_file
+
+    tile = shared_file("ahn/ahn_2386_9702.laz")
+    assert main(["objects", str(tile), str(tmp_path / "out")]) == 0
+    out = curbside.read(tmp_path / "out" / "ahn_2386_9702_objects.laz")
+    buildings = out["input_classification"] == 6
+    assert buildings.sum() == 11992 and (out["classification"][buildings] == 6).all()  # 7,738 became tree before
