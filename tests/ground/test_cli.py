@@ -168,3 +168,11 @@ def test_evaluate_ground_scores_against_a_semantickitti_label_file(tmp_path, cap
     assert report["truth_ground_codes"] == [40, 44, 48, 49, 60, 72]
     assert report["ground_points"] == 67873 and report["type_i_error"] < 2.0 and report["total_error"] < 15.0
     assert main(["evaluate", "ground", str(out), str(label), "--truth-column", "x"]) == 2
+
+
+def test_json_summary_names_the_method_and_why(scene_files, tmp_path, capsys):
+    src, _, _ = scene_files
+    assert main(["ground", str(src), str(tmp_path / "o.laz"), "--json"]) == 0
+    doc = json.loads(capsys.readouterr().out)
+    assert doc["method"] in ("smrf", "csf") and "->" in doc["why"] and doc["ground_points"] > 0
+    assert doc["params"] and doc["points"] == len(curbside.read(src))
