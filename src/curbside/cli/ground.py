@@ -106,14 +106,20 @@ def pick(args, cloud):
     """(method, params, why): the explicit --method with its options, or what auto picks for the data."""
     if args.method != "auto":
         return args.method, method_params(args), f"--method {args.method}"
-    implied = implied_method(args)
-    if implied:
-        return implied, method_params(args, implied), f"--method auto: {implied}, the method the options given name"
     from ..datakind import resolve
     from ..ground import choose_method
 
     kind = resolve(cloud, args.data_kind)
     method, params, why = choose_method(kind)
+    implied = implied_method(args)
+    if implied:
+        given = method_params(args, implied)
+        if implied == method and not getattr(args, "preset", None):
+            # the data's settings for that method, with the options given on top
+            names = [f.name for f in dataclasses.fields(given) if hasattr(args, f"{implied}_{f.name}")]
+            return implied, dataclasses.replace(params, **{n: getattr(given, n) for n in names}), \
+                f"{why}, with the options given ({kind.summary()})"
+        return implied, given, f"--method auto: {implied}, the method the options given name"
     preset = getattr(args, "preset", None)
     if preset:  # the preset's settings for the method the data asks for
         from ..errors import ParameterError
