@@ -103,3 +103,11 @@ def test_bundled_library_ships_with_its_licence():
 def test_limits_are_validated():
     with pytest.raises(CurbsideError, match="points_3d"):
         ReportLimits(points_3d=0)
+
+
+def test_an_unreadable_product_is_named_on_the_page_not_fatal(tmp_path):
+    (tmp_path / "broken.laz").write_bytes(b"LASF" + b"\0" * 50)
+    (tmp_path / "broken.geojson").write_text("{not json", encoding="utf-8")
+    text = build_report(tmp_path).read_text(encoding="utf-8")
+    assert "broken.laz: not drawn" in text and "broken.geojson: not drawn" in text
+    assert "No point cloud" in text
