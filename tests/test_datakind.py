@@ -31,6 +31,9 @@ def test_the_same_frame_moved_into_world_coordinates_has_no_sensor_at_the_origin
     with pytest.raises(DataKindError, match=r"roads expects a frame from a sensor at \(0, 0, 0\).*--poses") as err:
         require(xyz + WORLD, "street_frame", "roads", path="moved.laz")
     assert "\n" not in str(err.value)
+    with pytest.raises(DataKindError) as err:  # a command without the option is not told to use it
+        require(xyz + WORLD, "street_frame", "roads", option=None)
+    assert "--data-kind" not in str(err.value) and "--poses" in str(err.value)
 
 
 @pytest.mark.parametrize("offset", [WORLD, np.zeros(3)])  # a tile whose corner is at (0, 0) is still a tile

@@ -202,7 +202,8 @@ def resolve(cloud, given: str | None = None) -> DataKind:
     return DataKind(given, ("named with --data-kind",), {})
 
 
-def require(cloud, expects: str | tuple[str, ...], command: str, path=None, given: str | None = None) -> DataKind:
+def require(cloud, expects: str | tuple[str, ...], command: str, path=None, given: str | None = None,
+            option: str | None = "--data-kind") -> DataKind:
     """Raise :class:`DataKindError` unless ``cloud`` is of a kind in ``expects``.
 
     The one-line message says what the data is (with the evidence), what ``command`` expects and
@@ -215,6 +216,7 @@ def require(cloud, expects: str | tuple[str, ...], command: str, path=None, give
     command : the command's name for the message (``"roads"``).
     path : the input's name for the message.
     given : the user's ``--data-kind`` (None or "auto": measure it).
+    option : the command's option that names the kind, for the fix; None where it has none.
     """
     wanted = (expects,) if isinstance(expects, str) else tuple(expects)
     kind = resolve(cloud, given)
@@ -223,17 +225,20 @@ def require(cloud, expects: str | tuple[str, ...], command: str, path=None, give
     name = f"{path}: " if path else ""
     expected = " or ".join(KIND_WORDS[k] for k in wanted)
     raise DataKindError(f"{name}{command} expects {expected}, but this is {kind.summary()}; "
-                        f"{_fix(command, wanted, kind.kind)}")
+                        f"{_fix(command, wanted, kind.kind, option)}")
 
 
-def _fix(command: str, wanted: tuple[str, ...], got: str) -> str:
+def _fix(command: str, wanted: tuple[str, ...], got: str, option: str | None) -> str:
     if STREET_FRAME in wanted and got == GROUND_SCAN:
-        return ("give the frames in their sensor's coordinates (before a pose moved them), e.g. KITTI velodyne "
-                "scans, with --poses to place them; or --data-kind street_frame if the sensor is at (0, 0, 0)")
+        fix = ("give the frames in their sensor's coordinates (before a pose moved them), e.g. KITTI velodyne "
+               "scans, with --poses to place them")
+        return fix + (f"; or {option} street_frame if the sensor is at (0, 0, 0)" if option else "")
     if got == AIRBORNE_TILE:
-        return (f"{command} works on street scans from a ground-based sensor; for an airborne tile use "
-                f"`curbside ground` (and `curbside dtm`); or --data-kind to say what the data is")
-    return f"give {' or '.join(KIND_WORDS[k] for k in wanted)}, or --data-kind to say what the data is"
+        fix = (f"{command} works on street scans from a ground-based sensor; for an airborne tile use "
+               "`curbside ground` (and `curbside dtm`)")
+    else:
+        fix = f"give {' or '.join(KIND_WORDS[k] for k in wanted)}"
+    return fix + (f"; or {option} to say what the data is" if option else "")
 
 
 def require_metres(cloud, command: str, path=None) -> None:
