@@ -144,7 +144,11 @@ def run(args) -> int:
     from .args import emit_summary
 
     apply_max_memory(args)
-    method_params(args) if args.method != "auto" else implied_method(args)  # bad options before the input is read
+    # bad options are reported before the input is read
+    if args.method != "auto":
+        method_params(args)
+    else:
+        implied_method(args)
     if args.dtm and Path(args.dtm).suffix.lower() not in DTM_SUFFIXES:
         raise ParameterError(f"--dtm {args.dtm}: name the DTM .tif (GeoTIFF), .asc (ESRI ASCII grid) or .npz")
     src, dst = Path(args.input), Path(args.output)
