@@ -155,7 +155,7 @@ def test_times_that_run_backwards_are_refused(capsys, ride, tmp_path):
 
 
 def test_trajectory_rows_are_sorted_by_time(tmp_path):
-    from curbside.roads.ride import read_poses
+    from curbside.io.poses import read_poses
 
     lines = ["time,x,y,z,roll,pitch,yaw", "0.2,2,0,0,0,0,0", "0.0,0,0,0,0,0,0", "0.1,1,0,0,0,0,0"]
     (tmp_path / "t.csv").write_text("\n".join(lines) + "\n")
@@ -208,12 +208,12 @@ def test_pool_never_exceeds_the_cores(monkeypatch):
     """Even a library call with a huge worker count starts at most one process a core."""
     import os
 
-    from curbside.roads import ride as ride_module
+    from curbside.roads import pool
 
     asked = []
-    monkeypatch.setattr(ride_module, "_worker_pool", lambda w: asked.append(w) or (_ for _ in ()).throw(RuntimeError))
+    monkeypatch.setattr(pool, "process_pool", lambda w: asked.append(w) or (_ for _ in ()).throw(RuntimeError))
     with pytest.raises(RuntimeError):
-        list(ride_module._in_order(lambda j: j, iter([(0, 0)]), workers=10 ** 9))
+        list(pool.in_order(lambda j: j, iter([(0, 0)]), workers=10 ** 9))
     assert asked and asked[0] <= (os.cpu_count() or 1)
 
 
