@@ -106,11 +106,14 @@ def main(argv=None) -> int:
     ap.add_argument("--data", type=Path, default=DATA, help="SemanticKITTI folder with sequences/")
     ap.add_argument("--sim", type=Path, nargs="*", default=[], help="simulated ride folders (or a folder of them) added to every training set")
     ap.add_argument("--sim-frames", type=int, nargs="*", default=[0, 5], help="frame numbers taken from each simulated ride")
-    ap.add_argument("--designs", default="hgb,rf", help="comma list of hgb, rf")
+    ap.add_argument("--designs", default="hgb,rf", help="comma list of hgb, rf; a _sim suffix (hgb_sim) adds the --sim frames to training")
     ap.add_argument("--train-frames", type=int, nargs="*", default=[0, 5],
                     help="frames of each real sequence used for training (00's ten frames are one scene: "
                          "training on 0 and 5 of each keeps the sequences equal); all frames are scored")
     ap.add_argument("--no-paper", action="store_true", help="skip the paper's split")
+    ap.add_argument("--speed", action="store_true",
+                    help="only time one HDL-64 scan end to end (read, features, model, codes) with the packaged "
+                         "model, against the same features by numpy.linalg.eigh, and print the ratio")
     ap.add_argument("--cache", type=Path, default=Path("/work/data/semantic/cache"))
     ap.add_argument("--json", type=Path, help="write the tables here")
     ap.add_argument("--max-iter", type=int, default=ModelParams.max_iter)
@@ -119,21 +122,25 @@ def main(argv=None) -> int:
     if not (args.data / "sequences").is_dir():
         print(f"no SemanticKITTI sequences under {args.data}", file=sys.stderr)
         return 2
+    if args.speed:
+        return speed(args.data / "sequences" / "00" / "velodyne" / "000000.bin")
     seqs = sequences(args.data)
     scans = {k: [labelled_scan(f, cache_dir=args.cache) for f in v] for k, v in seqs.items()}
     truth = {k: [truth_of(f) for f in v] for k, v in seqs.items()}
     sim = sim_scans(args.sim, args.sim_frames, args.cache)
     tables = {}
     for design in args.designs.split(","):
-        params = ModelParams(method=design, max_iter=args.max_iter, samples_per_class=args.samples_per_class)
+        method, with_sim = design.removesuffix("_sim"), design.endswith("_sim")
+        params = ModelParams(method=method, max_iter=args.max_iter, samples_per_class=args.samples_per_class)
+        extra = sim if with_sim else []
         rows, fit_s = {}, []
         for held in seqs:
-            train = [s for k, v in scans.items() if k != held for s in v if int(s.name) in args.train_frames] + sim
+            train = [s for k, v in scans.items() if k != held for s in v if int(s.name) in args.train_frames] + extra
             t = time.perf_counter()
             model = fit(train, params)
             fit_s.append(time.perf_counter() - t)
             rows[held] = score(learned_predictions(model, scans[held]), truth[held])
-        print_table(f"learned {design} ({len(sim)} simulated frames in training; fit {np.mean(fit_s):.0f} s a fold)", rows)
+        print_table(f"learned {method} ({len(extra)} simulated frames in training; fit {np.mean(fit_s):.0f} s a fold)", rows)
         tables[design] = rows
     if not args.no_paper:
         rows = {k: score(paper_predictions(v), truth[k]) for k, v in seqs.items()}
@@ -141,6 +148,51 @@ def main(argv=None) -> int:
         tables["paper"] = rows
     if args.json:
         args.json.write_text(json.dumps(tables, indent=2))
+    return 0
+
+
+def _numpy_eigen_features(points, knn, workers=2):
+    """The peer: the same eigenvalue features with numpy (gathered neighbours, einsum, eigh)."""
+    from scipy.spatial import cKDTree
+
+    _, idx = cKDTree(points).query(points, k=knn, workers=workers)
+    nb = points[idx]
+    centred = nb - nb.mean(axis=1, keepdims=True)
+    w, v = np.linalg.eigh(np.einsum("nki,nkj->nij", centred, centred) / knn)
+    w = np.clip(w, 0, None)
+    l1 = w[:, 2] + 1e-12
+    z = points[:, 2]
+    return np.stack([(w[:, 2] - w[:, 1]) / l1, (w[:, 1] - w[:, 0]) / l1, w[:, 0] / l1, 1 - np.abs(v[:, 2, 0]),
+                     np.abs(v[:, 2, 2]), np.log(w.sum(1) + 1e-9), z - nb[:, :, 2].min(1), nb[:, :, 2].max(1) - z], 1)
+
+
+def speed(path: Path, repeats: int = 5) -> int:
+    """Median seconds of classify() on one scan, with curbside's kernel and with the numpy peer."""
+    from curbside.io.kitti import read_bin
+    from curbside.semantic import classify, features, load_model
+
+    model = load_model()
+    classify(read_bin(path, labels=False), model)  # compile / warm the caches
+
+    def run() -> float:
+        t = time.perf_counter()
+        codes = classify(read_bin(path, labels=False), model)
+        assert len(codes)
+        return time.perf_counter() - t
+
+    ours = float(np.median([run() for _ in range(repeats)]))
+    kernel = features.eigen_features
+    features.eigen_features = _numpy_eigen_features
+    try:
+        peer = float(np.median([run() for _ in range(repeats)]))
+    finally:
+        features.eigen_features = kernel
+    load = os.getloadavg()[0]
+    print(f"{path}: {len(read_bin(path, labels=False)):,} points, classify end to end (read, features, model, codes), "
+          f"median of {repeats}, {os.cpu_count()} cores, load average {load:.1f}")
+    print(f"  curbside (numba closed-form eigen features): {ours:.3f} s")
+    print(f"  peer (same features by numpy.linalg.eigh):    {peer:.3f} s")
+    print(f"  ratio {peer / ours:.2f}x")
     return 0
 
 

@@ -66,6 +66,11 @@ def test_scan_features_height_above_ground_and_step():
     near_kerb = (np.abs(xyz[:, 1] - 5) < 0.2) & (xyz[:, 2] < -1.5)
     assert np.median(step[near_kerb]) == pytest.approx(0.15, abs=0.03)
     assert np.all(np.isnan(X[:, names.index("intensity_rank")]))
+    # the kerb is the first step out from the sensor: the road on the sensor's side, the sidewalk beyond
+    beyond = X[:, names.index("beyond_first_step")]
+    left_road = (np.abs(xyz[:, 0]) < 3) & (xyz[:, 1] > 1) & (xyz[:, 1] < 4) & (xyz[:, 2] < -1.6)
+    assert np.all(beyond[left_road] < 0) and np.all(beyond[20000:28000][(xyz[20000:28000, 1] > 5.5) & (np.abs(xyz[20000:28000, 0]) < 3)] > 0)
+    assert np.median(X[left_road, names.index("distance_to_step")]) > 1.0
     assert X.shape[1] == len(feature_names(FeatureParams()))
 
 

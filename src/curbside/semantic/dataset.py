@@ -119,17 +119,29 @@ def labelled_scan(path, params: FeatureParams = FeatureParams(), label_set: str 
     return scan
 
 
-def training_sample(scans, samples_per_class: int, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
-    """(X, y) drawn from ``scans``: per scan and class at most ``samples_per_class`` voxels."""
+def training_sample(scans, samples_per_class: int, seed: int = 0,
+                    prior_power: float = 0.5) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(X, y, weight) drawn from ``scans``: per scan and class at most ``samples_per_class`` voxels.
+
+    The cap evens the classes out, which buys recall of poles and trunks with precision (a model
+    trained on even classes calls vehicle where a vehicle is rare). ``weight`` gives each sample
+    (class voxels / drawn voxels) ** ``prior_power`` (normalised to mean 1): 0 keeps the even
+    classes, 1 restores the scans' class frequencies."""
     rng = np.random.default_rng(seed)
-    xs, ys = [], []
+    xs, ys, ws = [], [], []
     for scan in scans:
         for c in range(N_CLASSES):
             rows = np.flatnonzero(scan.y == c)
+            if not len(rows):
+                continue
+            weight = 1.0
             if len(rows) > samples_per_class:
+                weight = len(rows) / samples_per_class
                 rows = rng.choice(rows, samples_per_class, replace=False)
             xs.append(scan.X[rows])
             ys.append(scan.y[rows])
+            ws.append(np.full(len(rows), weight ** prior_power))
     if not xs:
-        raise DataError("no training scans given")
-    return np.concatenate(xs), np.concatenate(ys)
+        raise DataError("no training scans given, or none with a labelled voxel")
+    w = np.concatenate(ws)
+    return np.concatenate(xs), np.concatenate(ys), w / w.mean()

@@ -14,7 +14,9 @@ VLP-16 frame give the same kind of samples. Features (``feature_names``):
 * a vertical column's height range and the point's place in it (``column_cell``);
 * the step of the lowest surface (``step_cell`` grid, over 3 x 3 and 5 x 5 cells);
 * horizontal range from the sensor, and intensity as its rank within the scan (so reflectance
-  scales of different sensors compare); NaN where the cloud has no intensity.
+  scales of different sensors compare); NaN where the cloud has no intensity;
+* which side of the first step out from the sensor (a kerb, seen from the road the sensor rides)
+  a voxel lies on, in its azimuth, and its distance to the nearest step.
 
 The cloud must be in a frame with the sensor at the origin (range and the ground under the
 sensor read it).
@@ -31,13 +33,15 @@ from ..errors import DataError
 from ..params import validate
 
 #: Bumped whenever a feature's definition changes: models stamped with another number are refused.
-FEATURE_SET_VERSION = 1
+FEATURE_SET_VERSION = 2
 
 _LEVEL_FEATURES = ("linearity", "planarity", "scattering", "verticality", "principal_z", "log_eigen_sum",
                    "above_neighbours", "below_neighbours")
 _SCAN_FEATURES = ("height_above_ground", "height_above_wide_ground", "height_above_sensor_ground",
                   "height_above_lowest", "column_range", "below_column_top", "step_3", "step_5",
-                  "range", "intensity_rank")
+                  "range", "intensity_rank", "beyond_first_step", "distance_to_step")
+STEP_HEIGHT = 0.08  # a lowest-surface step this high (over 3 x 3 step cells) is a kerb, a wall foot or an object
+STEP_AZIMUTH_BINS = 360
 
 
 @dataclass(frozen=True)
@@ -113,7 +117,7 @@ def _cell_max(flat: np.ndarray, shape, z: np.ndarray) -> np.ndarray:
 
 
 def scan_features(xyz: np.ndarray, intensity, params: FeatureParams) -> np.ndarray:
-    """(m, 10) ground, column, step, range and intensity features of the voxel centroids ``xyz``."""
+    """(m, 12) ground, column, step, range, intensity and kerb-side features of the voxel centroids ``xyz``."""
     z = xyz[:, 2]
     flat, shape = _grid(xyz[:, :2], params.ground_cell)
     lowest = _cell_min(flat, shape, z)
@@ -131,13 +135,38 @@ def scan_features(xyz: np.ndarray, intensity, params: FeatureParams) -> np.ndarr
         hi = ndimage.maximum_filter(np.where(np.isfinite(smin), smin, -np.inf), size=size, mode="nearest")
         lo = ndimage.minimum_filter(smin, size=size, mode="nearest")
         steps.append((hi - lo).ravel()[sflat])
+    beyond, distance = _step_context(xyz, steps[0], smin, sshape, sflat, params.step_cell)
     if intensity is None:
         rank = np.full(len(z), np.nan)
     else:
         rank = np.argsort(np.argsort(intensity, kind="stable"), kind="stable") / max(len(z) - 1, 1)
     return np.stack([z - ground[flat], z - wide[flat], z - sensor_ground, z - lowest.ravel()[flat],
                      ctop[cflat] - cbottom[cflat], ctop[cflat] - z, steps[0], steps[1],
-                     np.hypot(xyz[:, 0], xyz[:, 1]), rank], axis=1)
+                     np.hypot(xyz[:, 0], xyz[:, 1]), rank, beyond, distance], axis=1)
+
+
+def _step_context(xyz, step, smin, sshape, sflat, cell) -> tuple[np.ndarray, np.ndarray]:
+    """Per voxel: range beyond the first step seen from the sensor in its azimuth (negative on the
+    sensor's side of it, NaN where its azimuth has no step), and distance to the nearest step cell, m.
+
+    The sensor rides the road: the kerb is the first step out from it, so these say which side of
+    a kerb a voxel lies on, from the lowest surface alone (no ring count enters)."""
+    rng = np.hypot(xyz[:, 0], xyz[:, 1])
+    az = ((np.arctan2(xyz[:, 1], xyz[:, 0]) + np.pi) / (2 * np.pi) * STEP_AZIMUTH_BINS).astype(np.int64) % STEP_AZIMUTH_BINS
+    is_step = (step > STEP_HEIGHT) & (rng > 1.5)
+    first = np.full(STEP_AZIMUTH_BINS, np.inf)
+    np.minimum.at(first, az[is_step], rng[is_step])
+    # over 3 degrees: a bin narrower than a voxel at the kerb's range may hold none of its voxels
+    first = ndimage.minimum_filter1d(first, size=3, mode="wrap")
+    beyond = rng - first[az]
+    beyond[~np.isfinite(beyond)] = np.nan
+    step_cells = np.zeros(sshape[0] * sshape[1], dtype=bool)
+    step_cells[sflat[is_step]] = True
+    if step_cells.any():
+        distance = ndimage.distance_transform_edt(~step_cells.reshape(sshape)).ravel()[sflat] * cell
+    else:
+        distance = np.full(len(xyz), np.nan)
+    return beyond, distance
 
 
 def compute_features(xyz, intensity=None, params: FeatureParams = FeatureParams(), workers: int = 2) -> VoxelFeatures:

@@ -38,6 +38,8 @@ class ModelParams:
     learning_rate: float = field(default=0.1, metadata={"help": "boosting learning rate (hgb)", "range": (0, 1.0)})
     max_leaf_nodes: int = field(default=31, metadata={"help": "leaves per tree (hgb)", "range": (2, 1024)})
     samples_per_class: int = field(default=4000, metadata={"help": "training voxels drawn per class and scan at most", "range": (10, 10 ** 7)})
+    prior_power: float = field(default=0.5, metadata={"help": "sample weight (class voxels / drawn) ** this: 0 even classes, 1 the scans' frequencies", "range": (0.0, 1.0), "strict_lower": False})
+    min_samples_leaf: int = field(default=50, metadata={"help": "fewest samples in a leaf (a few scans' quirks make no leaf)", "range": (1, 10 ** 6)})
     seed: int = field(default=0, metadata={"help": "random seed of the sample and the estimator", "range": (0, None), "strict_lower": False})
 
     def __post_init__(self):
@@ -64,10 +66,11 @@ def make_estimator(params: ModelParams):
 
         return HistGradientBoostingClassifier(max_iter=params.max_iter, learning_rate=params.learning_rate,
                                               max_leaf_nodes=params.max_leaf_nodes, early_stopping=False,
+                                              min_samples_leaf=params.min_samples_leaf, max_features=0.5,
                                               l2_regularization=1.0, random_state=params.seed)
     from sklearn.ensemble import RandomForestClassifier
 
-    return RandomForestClassifier(n_estimators=max(1, params.max_iter // 2), min_samples_leaf=3, max_features="sqrt",
+    return RandomForestClassifier(n_estimators=max(1, params.max_iter // 2), min_samples_leaf=max(1, params.min_samples_leaf // 10), max_features="sqrt",
                                   n_jobs=1, random_state=params.seed)
 
 

@@ -36,14 +36,14 @@ def fit(scans: list[LabelledScan], params: ModelParams = ModelParams(), feature_
         required=ROADS_CLASSES, description: str = "", threads: int = 1) -> SemanticModel:
     """Fit a model on already computed labelled scans (see :func:`curbside.semantic.dataset.labelled_scan`);
     ``threads``: scikit-learn's threads (1 keeps a shared machine usable)."""
-    X, y = training_sample(scans, params.samples_per_class, params.seed)
+    X, y, weight = training_sample(scans, params.samples_per_class, params.seed, params.prior_power)
     check_classes(y, required)
     if params.method == "rf":
         X = np.nan_to_num(X, nan=-1.0)
     start = time.perf_counter()
     estimator = make_estimator(params)
     with thread_limit(threads):
-        estimator.fit(X, y)
+        estimator.fit(X, y, sample_weight=weight)
     seconds = time.perf_counter() - start
     log.info("fitted %s on %d voxels of %d scans in %.1f s", params.method, len(y), len(scans), seconds)
     counts = np.bincount(y.astype(np.int64), minlength=N_CLASSES)
