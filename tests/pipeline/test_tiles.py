@@ -119,3 +119,16 @@ def test_a_tile_too_big_for_memory_is_refused_before_reading(sheets, tmp_path):
     finally:
         params.set_memory_limit(None)
     assert not (tmp_path / "o").exists()
+
+
+def test_points_outside_their_header_bounds_are_an_error_not_a_loss(tmp_path):
+    import struct
+
+    cloud = terrain(0.5, (64, 64))
+    path = curbside.write(cloud, tmp_path / "a.las")
+    data = bytearray(path.read_bytes())
+    mx, nx_, my, ny_, mz, nz = struct.unpack_from("<6d", data, 179)
+    struct.pack_into("<6d", data, 179, mx - 40.0, nx_, my, ny_, mz, nz)  # the header claims a smaller area
+    path.write_bytes(bytes(data))
+    with pytest.raises(InputFileError, match=r"a\.las: point .* lies outside the bounds its header states"):
+        run_tiled(path, make_stage("ground.smrf", SMRF), tmp_path / "o", tile_size=16.0)

@@ -207,7 +207,7 @@ def _bucket(catalog, plan, pending, spill_dir, executor, report) -> None:
             continue
         wanted = {(t.col, t.row): t.name for t in pending if k in t.files}
         if wanted:
-            jobs.append((k, f.path, plan.origin, plan.tile_size, plan.buffer, wanted, str(spill_dir)))
+            jobs.append((k, f.path, plan.origin, plan.tile_size, plan.buffer, wanted, str(spill_dir), plan.shape))
     shutil.rmtree(spill_dir, ignore_errors=True)  # a killed run's spill is not trusted
     for job, (result, error) in zip(jobs, run_all(executor, bucket_file, jobs)):
         if error is not None:

@@ -66,10 +66,24 @@ def _chunk_tiles(x, y, origin, size, buffer, wanted):
         yield name, pieces[0] if len(pieces) == 1 else np.sort(np.concatenate(pieces))
 
 
+def _check_inside(path, x, y, origin, size, shape) -> None:
+    from ..errors import FormatError
+
+    col = np.floor((x - origin[0]) / size)
+    row = np.floor((y - origin[1]) / size)
+    outside = (col < 0) | (col >= shape[0]) | (row < 0) | (row >= shape[1])
+    if outside.any():
+        k = int(np.flatnonzero(outside)[0])
+        raise FormatError(f"{path}: point ({x[k]:.3f}, {y[k]:.3f}) lies outside the bounds its header states "
+                          f"({int(outside.sum())} such points in one chunk); fix the header (e.g. curbside convert) first")
+
+
 def bucket_file(job) -> dict:
     """Stream one input file once and append its records to the spill file of every wanted tile.
 
-    ``job`` = (file_index, path, origin, tile_size, buffer, wanted {(col, row): tile name}, spill_dir).
+    ``job`` = (file_index, path, origin, tile_size, buffer, wanted {(col, row): tile name}, spill_dir,
+    (columns, rows) of the tile grid).  A point outside the grid (its header's bounds were wrong) is a
+    FormatError naming the file: it would otherwise be silently missing from every tile.
     Returns ({tile name: points written}, CPU seconds it took).  Runs in a worker process.
     """
     import time
@@ -78,13 +92,14 @@ def bucket_file(job) -> dict:
 
     cpu0 = time.process_time()
 
-    file_index, path, origin, size, buffer, wanted, spill_dir = job
+    file_index, path, origin, size, buffer, wanted, spill_dir, shape = job
     counts: dict[str, int] = {}
     handles: dict[str, object] = {}
     try:
         with laspy.open(path) as reader:
             for chunk in reader.chunk_iterator(CHUNK_POINTS):
                 raw = chunk.array
+                _check_inside(path, np.asarray(chunk.x), np.asarray(chunk.y), origin, size, shape)
                 for name, sel in _chunk_tiles(np.asarray(chunk.x), np.asarray(chunk.y), origin, size, buffer, wanted):
                     fh = handles.get(name)
                     if fh is None:

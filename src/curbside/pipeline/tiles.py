@@ -51,6 +51,7 @@ class TilePlan:
     tile_size: float
     buffer: float
     tiles: tuple[Tile, ...]
+    shape: tuple[int, int] = (0, 0)  # columns, rows of the tile grid over the catalogue's bounds
 
     def __len__(self) -> int:
         return len(self.tiles)
@@ -103,4 +104,4 @@ def plan_tiles(catalog, tile_size: float, buffer: float, align: float = 0.0) -> 
             buffered = (x0 - buffer, y0 - buffer, core[2] + buffer, core[3] + buffer)
             files = tuple(catalog.files_in(buffered))
             tiles.append(Tile(col, row, core, buffered, files))
-    return TilePlan((xmin, ymin), tile_size, buffer, tuple(tiles))
+    return TilePlan((xmin, ymin), tile_size, buffer, tuple(tiles), (ncols, nrows))
