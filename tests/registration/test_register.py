@@ -61,6 +61,18 @@ def test_json_round_trip_maps_points_the_same(registered, walk):
     assert back.crs.equals(registered.crs)
 
 
+def test_saved_sidecar_is_stamped_and_reads_back(registered, walk, tmp_path):
+    import json
+
+    cloud = walk[0]
+    path = registered.save(tmp_path / "reg.json")
+    doc = json.loads(path.read_text())
+    assert doc["provenance"]["software"] == "curbside" and doc["provenance"]["version"]
+    back = Registration.from_json(doc)
+    xyz, t = cloud.xyz[:500], cloud["gps_time"][:500]
+    assert np.allclose(back.apply(xyz, t), registered.apply(xyz, t), atol=1e-9)
+
+
 def test_coarse_match_finds_the_corners_without_correspondences():
     corners = S.dash_corners()
     rng = np.random.default_rng(3)

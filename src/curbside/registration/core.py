@@ -133,10 +133,12 @@ class Registration:
                    arr("rigid_loo_residual"), [r.get("corner") for r in obj["control_points"]], obj.get("stats", {}))
 
     def save(self, path):
+        """Write the registration as a JSON sidecar (atomically), stamped with the run's provenance."""
         from ..io.registry import atomic_output
+        from ..provenance import stamp
 
         with atomic_output(path) as tmp:
-            tmp.write_text(json.dumps(self.to_json(), indent=1), encoding="utf-8")
+            tmp.write_text(json.dumps(stamp(self.to_json()), indent=1, default=str), encoding="utf-8")
         return path
 
 
