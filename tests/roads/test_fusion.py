@@ -4,7 +4,8 @@ from __future__ import annotations
 import numpy as np
 
 from curbside.roads.fusion import FrameRecord, SplitSummary, fuse_curbs
-from curbside.roads.split import SIDES, RoadParams, SideResult
+from curbside.roads.params import RoadParams
+from curbside.roads.split import SIDES, SideResult
 
 START = 20.0  # the sidewalk (right side) starts at this arclength of the ride
 CURB = 1.2
@@ -12,9 +13,9 @@ CURB = 1.2
 
 def _record(i: int, arc: float, p: RoadParams) -> FrameRecord:
     """A frame at ``arc`` whose segments see the sidewalk exactly where it is (points every 0.1 m)."""
-    n_seg = int(np.ceil(2 * p.max_along / p.segment_length))
-    centers = -p.max_along + (np.arange(n_seg) + 0.5) * p.segment_length
-    lo, hi = arc + centers - p.segment_length / 2, arc + centers + p.segment_length / 2
+    n_seg = int(np.ceil(2 * p.split.max_along / p.split.segment_length))
+    centers = -p.split.max_along + (np.arange(n_seg) + 0.5) * p.split.segment_length
+    lo, hi = arc + centers - p.split.segment_length / 2, arc + centers + p.split.segment_length / 2
     observed = np.abs(centers) < 14.0  # what a VLP-16 sees of the ground
     present = (hi > START).astype(float)
     extent = np.full((n_seg, 2), np.nan)
@@ -22,7 +23,7 @@ def _record(i: int, arc: float, p: RoadParams) -> FrameRecord:
     extent[walk, 0] = np.maximum(lo[walk], START) - arc  # frame coordinates: s of the sidewalk points
     extent[walk, 1] = hi[walk] - 0.05 - arc
     sides = {sd: SideResult(sd, "ok") for sd in SIDES}
-    sides["right"].sidewalk = bool(arc > START - 2.0)  # the frame's own (smeared) answer
+    sides["right"] = SideResult("right", "ok", sidewalk=bool(arc > START - 2.0))  # the frame's own (smeared) answer
     empty = np.zeros(n_seg)
     fs = SplitSummary("ok", sides,
                     centers,
@@ -52,8 +53,8 @@ def test_sidewalk_start_is_not_spread_over_the_segment():
 def _far_curb_records(p: RoadParams, short_reach: float, n_none: int):
     """Frames along a street with a far curb at 9 m: one in three segments sees it; the others end
     their road early (a passing car, the rings' reach) at ``short_reach`` and say "none"."""
-    n_seg = int(np.ceil(2 * p.max_along / p.segment_length))
-    centers = -p.max_along + (np.arange(n_seg) + 0.5) * p.segment_length
+    n_seg = int(np.ceil(2 * p.split.max_along / p.split.segment_length))
+    centers = -p.split.max_along + (np.arange(n_seg) + 0.5) * p.split.segment_length
     records = []
     arc = np.arange(0.0, 40.0, 0.5)
     for i, a in enumerate(arc):
@@ -100,8 +101,8 @@ def test_curb_offset_running_median_removes_a_one_frame_hook_and_keeps_a_step():
 
 def _one_frame(p: RoadParams, arc: float, observed_segments: dict) -> FrameRecord:
     """A frame at ``arc`` that observed only the given right-side segments: centre -> (present, extent)."""
-    n_seg = int(np.ceil(2 * p.max_along / p.segment_length))
-    centers = -p.max_along + (np.arange(n_seg) + 0.5) * p.segment_length
+    n_seg = int(np.ceil(2 * p.split.max_along / p.split.segment_length))
+    centers = -p.split.max_along + (np.arange(n_seg) + 0.5) * p.split.segment_length
     observed, present = np.zeros(n_seg, bool), np.zeros(n_seg)
     extent = np.full((n_seg, 2), np.nan)
     for c, (pres, ext) in observed_segments.items():

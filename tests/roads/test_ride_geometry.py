@@ -46,8 +46,35 @@ def test_a_branch_step_too_fine_is_refused():
     import pytest
 
     from curbside.errors import ParameterError
-    from curbside.roads.split import RoadParams
+    from curbside.roads.params import BranchParams
 
-    with pytest.raises(ParameterError, match="branch_step = 0.01 .* 0 \\(off\\) or >= 2"):
-        RoadParams(branch_step=0.01)
-    RoadParams(branch_step=0.0)
+    with pytest.raises(ParameterError, match="branch_step_deg = 0.01 .* 0 \\(off\\) or >= 2"):
+        BranchParams(branch_step_deg=0.01)
+    BranchParams(branch_step_deg=0.0)
+
+
+def test_ride_vectors_as_geopackage_keep_the_crs_and_the_geojson_geometry(tmp_path):
+    import json
+
+    import pyogrio
+    import shapely
+    from pyproj import CRS
+
+    from curbside.roads.ride_products import ride_features, write_geojson, write_geopackages
+
+    frames = [FrameRecord(f"{i:06d}", i, SplitSummary("ok", {sd: SideResult(sd, "ok", sidewalk_width=2.0) for sd in SIDES}),
+                          _pose(155_000.0 + i, 11.8), float(i), -1.8) for i in range(6)]
+    result = RideResult(frames, fused={"left": {"sidewalk": np.ones(6, bool), "curb_offset": np.full(6, 3.0)},
+                                       "right": {"sidewalk": np.zeros(6, bool), "curb_offset": np.full(6, np.nan)}})
+    features = ride_features(result)
+    curbs_json, _ = write_geojson(result, tmp_path, CRS("EPSG:28992"), features)
+    curbs, walks = write_geopackages(features, tmp_path, "EPSG:28992")
+    assert (curbs.name, walks.name) == ("curbs.gpkg", "sidewalks.gpkg")
+    info = pyogrio.read_info(curbs)
+    assert info["crs"] == "EPSG:28992" and info["features"] == 1 and "LineString" in info["geometry_type"]
+    geometry = pyogrio.raw.read(curbs)[2]
+    line = shapely.from_wkb(geometry[0])
+    expected = json.loads(curbs_json.read_text())["features"][0]["geometry"]["coordinates"]
+    assert np.allclose(np.asarray(line.coords), expected)
+    assert pyogrio.read_info(walks)["features"] == 1
+    assert write_geopackages(features, tmp_path / "none", None) == []  # no CRS: no GeoPackage made up

@@ -6,7 +6,8 @@ import numpy as np
 
 from curbside.roads.fusion import FrameRecord, SplitSummary, fuse_curbs
 from curbside.roads.track import road_track, track_arc, trajectory_axis
-from curbside.roads.split import SIDES, RoadParams, SideResult, split_frame
+from curbside.roads.params import RoadParams
+from curbside.roads.split import SIDES, SideResult, split_frame
 from curbside.transforms import rotation_rpy
 
 from .synthetic import vlp16_frame
@@ -88,11 +89,11 @@ def test_the_split_at_a_swerve_measures_curbs_from_the_sensor():
 
 def _record(i: int, arc: float, curb: float, p: RoadParams) -> FrameRecord:
     """A frame whose every segment sees a right-side curb ``curb`` metres from its own sensor."""
-    n_seg = int(np.ceil(2 * p.max_along / p.segment_length))
-    centers = -p.max_along + (np.arange(n_seg) + 0.5) * p.segment_length
+    n_seg = int(np.ceil(2 * p.split.max_along / p.split.segment_length))
+    centers = -p.split.max_along + (np.arange(n_seg) + 0.5) * p.split.segment_length
     observed = np.abs(centers) < 14.0
     sides = {sd: SideResult(sd, "ok") for sd in SIDES}
-    sides["right"].sidewalk, sides["right"].curb_offset = True, curb
+    sides["right"] = SideResult("right", "ok", sidewalk=True, curb_offset=curb)
     ones, nan = np.ones(n_seg), np.full(n_seg, np.nan)
     fs = SplitSummary("ok", sides,
                     centers, segment_curb={"left": nan.copy(), "right": np.full(n_seg, curb)},

@@ -112,7 +112,7 @@ def fuse_curbs(records: list[FrameRecord], arc: np.ndarray, params, margin: floa
     arc : (F,) array
         The frames' stations along the road's course, m.
     params : RoadParams
-        ``segment_length`` (the split's) and ``curb_smoothing`` (the fusion's) are read.
+        ``split.segment_length`` and ``fusion.curb_smoothing`` are read (:mod:`curbside.roads.params`).
     margin : float
         How far past its sidewalk points' extent a segment's "sidewalk" reaches, m.
     short_by : float
@@ -128,14 +128,14 @@ def fuse_curbs(records: list[FrameRecord], arc: np.ndarray, params, margin: floa
         Per side (``left``, ``right``): ``sidewalk`` (F,) bool, ``curb_offset`` (F,) m from each
         frame's own sensor, ``curb_height`` (F,) m.
     """
-    half = 0.5 * params.segment_length
+    half = 0.5 * params.split.segment_length
     fused = {}
     lateral = np.zeros(len(records)) if lateral is None else np.asarray(lateral, float)
     for side, sign in zip(SIDES, (1.0, -1.0)):
         obs = _side_observations(records, side, sign * lateral, half, margin, short_by, none_margin)
         out = _vote(records, side, sign * lateral, arc, obs, half, margin, short_by)
         # Smoothed across the road's course, then back to each frame's own sensor.
-        out["curb_offset"] = running_median(out["curb_offset"], out["sidewalk"], arc, params.curb_smoothing) - sign * lateral
+        out["curb_offset"] = running_median(out["curb_offset"], out["sidewalk"], arc, params.fusion.curb_smoothing) - sign * lateral
         fused[side] = out
     return fused
 

@@ -10,7 +10,7 @@ offset are then fused from all frames that saw the ground at its position
 ground returns, while the sensor's own position is never seen by a VLP-16's lowest beam). A second
 pass then puts the fused curbs back onto each frame's points (:mod:`.ride_labels`).
 Products: per-frame LAZ, the classified ride (ride.laz), curb lines and sidewalk polygons with
-width (GeoJSON), frames.csv (:mod:`.ride_products`).
+width (GeoJSON, and GeoPackage where the CRS is known), frames.csv (:mod:`.ride_products`).
 
 This module only orchestrates: poses come from :mod:`curbside.io.poses`, frames from
 :mod:`.frames`, ground masks from :mod:`.frame_ground`, the worker pool from :mod:`.pool`.
@@ -37,8 +37,10 @@ from .frame_ground import ground_function
 from .frames import iter_input_frames, list_frames
 from .pool import in_order
 from .ride_labels import relabel_frame_file, walk_bands
-from .ride_products import curb_lines, frame_rows, replace_manifest, road_level, write_frames_csv, write_geojson
-from .split import SIDES, FrameSplit, RoadParams, split_frame
+from .ride_products import (curb_lines, frame_rows, replace_manifest, ride_features, road_level, write_frames_csv,
+                            write_geojson, write_geopackages)
+from .params import RoadParams
+from .split import SIDES, FrameSplit, split_frame
 from .track import RoadAxes, road_track, track_arc
 
 # Names callers elsewhere still import from here (moved by issue 17; import them from their modules).
@@ -65,7 +67,7 @@ def _split_job(job) -> FrameSplit:
     cloud, ground, params, axis = job
     if isinstance(ground, str):
         ground = ground_function(ground)
-    return split_frame(cloud, ground(cloud), params, axis=axis)
+    return split_frame(cloud, ground(cloud), params.split, axis=axis, branch=params.branch)
 
 
 def process_frames(frames: Iterable[tuple[str, Cloud]], ground: Callable[[Cloud], np.ndarray] | str,
@@ -86,7 +88,7 @@ def process_frames(frames: Iterable[tuple[str, Cloud]], ground: Callable[[Cloud]
         A mask function cloud -> bool (N,), or a method name for :func:`ground_function`; with
         ``workers`` > 1 a picklable one (any of :func:`ground_function`'s, or a name).
     params : RoadParams
-        The split's parameters (and the fusion's, with poses).
+        The split's and junction search's parameters (and the fusion's, with poses).
     poses : Poses, optional
         Matched to frames by frame id (``names`` known up front), else by count, else by time
         (:class:`~curbside.io.poses.FramePoses`).
@@ -118,7 +120,7 @@ def process_frames(frames: Iterable[tuple[str, Cloud]], ground: Callable[[Cloud]
         for i, (name, cloud) in enumerate(progress(frames, total=n_frames, description="roads")):
             cloud.check_finite(f"frame {name}")  # counted over the whole frame, not the ground filter's corridor
             pose = frame_poses.pose(i, name, cloud) if frame_poses is not None else None
-            axis = axes.axis(pose, params.max_along + AXIS_MARGIN) if pose is not None else None
+            axis = axes.axis(pose, params.split.max_along + AXIS_MARGIN) if pose is not None else None
             yield (name, i, cloud, pose), (_split_input(cloud) if workers > 1 else cloud, ground, params, axis)
 
     records: list[FrameRecord] = []
@@ -170,7 +172,7 @@ def relabel_frames(result: RideResult, out_dir: Path, params: RoadParams,
     out_dir : Path
         The OUT folder holding the first-pass frames.
     params : RoadParams
-        The split's parameters (intensity and height rules of the relabelling).
+        Its split part: the along-road reach, the intensity and height rules of the relabelling.
     on_frame : callable, optional
         Called with each frame's record and relabelled cloud, in ride order.
     workers : int
@@ -184,8 +186,8 @@ def relabel_frames(result: RideResult, out_dir: Path, params: RoadParams,
     bands = walk_bands(result)
     axes = RoadAxes(*result.course())
     laterals = result.lateral if result.lateral is not None else np.zeros(len(result.frames))
-    jobs = ((rec, (first_pass_path(out_dir, rec.name), rec.pose, axes.axis(rec.pose, params.max_along + AXIS_MARGIN),
-                   rec.arc, result.arc, bands, params, result.lateral, lateral))
+    jobs = ((rec, (first_pass_path(out_dir, rec.name), rec.pose, axes.axis(rec.pose, params.split.max_along + AXIS_MARGIN),
+                   rec.arc, result.arc, bands, params.split, result.lateral, lateral))
             for rec, lateral in zip(progress(result.frames, total=len(result.frames), description="curbs onto frames"),
                                     laterals))
     changed = 0
@@ -296,7 +298,7 @@ def run_ride(input_path, out_dir, poses_path=None, params: RoadParams = RoadPara
     poses_path : path, optional
         poses.csv or a trajectory CSV (:func:`curbside.io.poses.read_poses`).
     params : RoadParams
-        The split's and the fusion's parameters.
+        The split's, the junction search's and the fusion's parameters (:mod:`curbside.roads.params`).
     ground : str
         The ground filter (:func:`ground_function`).
     crs : str or pyproj.CRS, optional
@@ -353,10 +355,13 @@ def _run_ride(input_path, out_dir: Path, poses_path, params, ground, crs, sample
 
 
 def _ride_products(result: RideResult, out_dir: Path, crs, outputs: RideOutputs) -> dict:
-    """The products of a ride with poses: curbs and sidewalks (GeoJSON), the top view and the widths plot."""
+    """The products of a ride with poses: curbs and sidewalks (GeoJSON; GeoPackage too where the CRS is
+    known), the top view and the widths plot."""
     from . import plots  # matplotlib, only for a ride with poses
 
-    curbs, walks = write_geojson(result, out_dir, crs)
+    features = ride_features(result)
+    curbs, walks = write_geojson(result, out_dir, crs, features)
+    packages = write_geopackages(features, out_dir, crs)
     xyz, cls = outputs.sample()
     plots.top_view(xyz, cls, out_dir / "top_view.png", curb_lines(result), title="ride, top view")
     widths = {}
@@ -366,5 +371,8 @@ def _ride_products(result: RideResult, out_dir: Path, crs, outputs: RideOutputs)
     offsets = {side: np.where(result.fused[side]["sidewalk"], result.fused[side]["curb_offset"], np.nan) for side in SIDES}
     plots.sidewalk_width_plot(result.arc, widths, offsets, out_dir / "sidewalk_width.png")
     outputs.written.update({"ride.laz", "curbs.geojson", "sidewalks.geojson", "top_view.png", "sidewalk_width.png"})
-    return {"ride_laz": str(out_dir / "ride.laz"), "curbs": str(curbs), "sidewalks": str(walks),
-            "top_view": str(out_dir / "top_view.png"), "sidewalk_width": str(out_dir / "sidewalk_width.png")}
+    outputs.written.update(p.name for p in packages)
+    products = {"ride_laz": str(out_dir / "ride.laz"), "curbs": str(curbs), "sidewalks": str(walks),
+                "top_view": str(out_dir / "top_view.png"), "sidewalk_width": str(out_dir / "sidewalk_width.png")}
+    products.update({f"{p.stem}_gpkg": str(p) for p in packages})
+    return products

@@ -30,7 +30,8 @@ import numpy as np
 from .. import classes
 from ..cloud import Cloud
 from ..io import read, write
-from .split import SIDES, RoadParams
+from .params import SplitParams
+from .split import SIDES
 
 ROAD_EDGE_BAND = 1.5  # m inside the curb whose road points give the road's edge level
 DEFAULT_WIDTH = 3.0  # m of sidewalk behind the curb at least (and where no frame near the station measured one)
@@ -65,7 +66,7 @@ def walk_bands(result) -> dict[str, dict[str, np.ndarray]]:
 
 def relabel_behind_curbs(z: np.ndarray, classification: np.ndarray, intensity: np.ndarray | None,
                          station: np.ndarray, lateral: np.ndarray, arc: np.ndarray, bands: dict,
-                         params: RoadParams = RoadParams(), frame_lateral: np.ndarray | None = None,
+                         params: SplitParams = SplitParams(), frame_lateral: np.ndarray | None = None,
                          own_lateral: float = 0.0) -> np.ndarray:
     """New classification of one frame: a copy; only other ground and paving-bright road may become sidewalk.
 
@@ -86,7 +87,7 @@ def relabel_behind_curbs(z: np.ndarray, classification: np.ndarray, intensity: n
         The stations of the ride's frames, m.
     bands : dict
         Per side, from :func:`walk_bands`.
-    params : RoadParams
+    params : SplitParams
         ``road_intensity_ratio``, ``grass_contrast``, ``max_curb_height`` and ``min_step`` are read.
     frame_lateral : (F,) array, optional
         Each ride frame's lateral position on the road: with ``own_lateral`` (this frame's), a

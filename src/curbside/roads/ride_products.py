@@ -205,8 +205,9 @@ def _signed_area(ring: np.ndarray) -> float:
     return 0.5 * float(np.sum(x[:-1] * y[1:] - x[1:] * y[:-1]))
 
 
-def write_geojson(result: RideResult, out_dir: Path, crs=None) -> tuple[Path, Path]:
-    """curbs.geojson (LineString per side and run) and sidewalks.geojson (Polygon with width along it)."""
+def ride_features(result: RideResult) -> tuple[list[dict], list[dict]]:
+    """GeoJSON-like features of a ride in the poses' CRS: curb LineStrings (per side and run) and
+    sidewalk Polygons with their width along them."""
     left = left_normals(result)
     level = road_levels(result)
     lines = curb_lines(result, left, level)
@@ -235,13 +236,38 @@ def write_geojson(result: RideResult, out_dir: Path, crs=None) -> tuple[Path, Pa
                 run_id += 1
             if not ok:
                 inner, outer, widths = [], [], []
+    return curb_features, walk_features
+
+
+#: The ride's vector products, by name: curb lines and sidewalk polygons.
+VECTOR_PRODUCTS = ("curbs", "sidewalks")
+
+
+def write_geojson(result: RideResult, out_dir: Path, crs=None, features=None) -> tuple[Path, Path]:
+    """curbs.geojson (LineString per side and run) and sidewalks.geojson (Polygon with width along it),
+    in the poses' coordinates with a ``crs`` member naming their CRS (what ``evaluate roads`` and
+    earlier runs read; :func:`write_geopackages` writes the same features through :mod:`curbside.io.vector`).
+    ``features`` from :func:`ride_features`, where the caller has them."""
+    features = ride_features(result) if features is None else features
     paths = []
-    for name, feats in (("curbs.geojson", curb_features), ("sidewalks.geojson", walk_features)):
-        p = Path(out_dir) / name
+    for name, feats in zip(VECTOR_PRODUCTS, features):
+        p = Path(out_dir) / f"{name}.geojson"
         with atomic_output(p) as tmp:
             Path(tmp).write_text(json.dumps(_geojson(feats, crs)))
         paths.append(p)
     return paths[0], paths[1]
+
+
+def write_geopackages(features, out_dir: Path, crs) -> list[Path]:
+    """curbs.gpkg and sidewalks.gpkg (GeoPackage with the CRS and the run's provenance,
+    :func:`curbside.io.vector.write_vector`) from :func:`ride_features`; none without a CRS (the
+    poses' world frame is then unknown, and the ride has warned about it)."""
+    if crs is None:
+        return []
+    from ..io.vector import write_vector  # pyogrio and shapely, only for a ride with poses
+
+    return [write_vector(feats, Path(out_dir) / f"{name}.gpkg", crs, layer=name)
+            for name, feats in zip(VECTOR_PRODUCTS, features)]
 
 
 
