@@ -26,6 +26,7 @@ sys.path.insert(0, str(ROOT))
 
 
 def make_frames(n_unique: int):
+    """(frames, where they come from): the simulator's VLP-16 ride, else the analytic street."""
     try:  # the simulator's VLP-16 ride where it exists
         from curbside.simulate.ride import simulate_ride
         from curbside.simulate.scene import generate_street
@@ -56,6 +57,7 @@ def _pool(workers: int):
 
 
 def _corridor_ground():
+    """curbside's corridor ground filter factory (where issue 17 moved it, or ride's)."""
     try:
         from curbside.roads.frame_ground import corridor_ground
     except ImportError:
@@ -79,6 +81,7 @@ def ground_options():
 
 
 def compare_ground(frames) -> None:
+    """ms/frame and ground error against the simulator's truth of each ground option."""
     truth_ok = [c.get("classification") is not None for c in frames]
     for name, fn in ground_options().items():
         fn(frames[0])  # warm
@@ -94,6 +97,7 @@ def compare_ground(frames) -> None:
 
 
 def chain(cloud):
+    """Ground (the roads default) and split of one frame; its status."""
     from curbside.roads.ride import ground_function
     from curbside.roads.split import split_frame
 
@@ -106,6 +110,7 @@ def chain(cloud):
 
 
 def run_chunk(frames):
+    """The chain on each frame."""
     return [chain(c) for c in frames]
 
 
@@ -161,6 +166,7 @@ def compare_peer_csf(frames) -> None:
 
 
 def main() -> int:
+    """Time the chain (1 and N processes), the ground options, the stages apart and the peer CSF."""
     ap = argparse.ArgumentParser()
     ap.add_argument("--frames", type=int, default=200)
     ap.add_argument("--workers", type=int, default=2)
@@ -210,7 +216,7 @@ def main() -> int:
     # CPU time drifts less than wall time on a shared host: compare code versions on it.
     print(f"  ground (curbside roads csf: corridor): {1000 * tg / args.frames:.1f} ms/frame; split: {1000 * ts / args.frames:.1f} "
           f"ms/frame ({1000 * cs / args.frames:.1f} ms CPU)")
-    compare_peer_csf(frames[: min(args.frames, 5)])  # seconds per frame: a few are enough
+    compare_peer_csf(frames[: min(args.frames, 3)])  # seconds per frame: a few are enough
     return 0
 
 

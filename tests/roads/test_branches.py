@@ -33,12 +33,12 @@ def _direction(a):
 
 def _estimated_and_split_reach(cloud, ground, main, angle):
     """(estimated, split) on-road reach along ``angle``, both ways, before the smoothness screen."""
-    axes = branches._Axes(cloud, ground, main.classification, P)
+    axes = branches.CandidateAxes(cloud, ground, main.classification, P)
     s, d, seg, near = axes.along(_direction(angle))
-    est = branches._reach(axes.likely_road(s, d, seg, near), P)
+    est = branches.reach_along(axes.likely_road(s, d, seg, near), P)
     run = split_main_axis(frame_input(cloud, ground), P, _direction(angle))
-    on = branches._segment_on_road(seg, near, run.classification[axes.gidx], P)
-    return est, branches._reach(on, P)
+    on = branches.segment_on_road(seg, near, run.classification[axes.gidx], P)
+    return est, branches.reach_along(on, P)
 
 
 def test_estimate_follows_the_side_road_as_far_as_a_split(junction):
@@ -75,7 +75,7 @@ def test_side_road_is_found_where_intensity_falls_with_range(junction):
 def _search(cloud, ground, main, monkeypatch=None, estimate=None):
     """(branch directions, classification, axes split) of the side-road search from ``main``'s split."""
     if estimate is not None:
-        monkeypatch.setattr(branches._Axes, "likely_road", estimate)
+        monkeypatch.setattr(branches.CandidateAxes, "likely_road", estimate)
     frame = frame_input(cloud, ground)
     run = split_main_axis(frame, P, None)
     calls = []
@@ -103,7 +103,7 @@ def test_an_optimistic_estimate_costs_splits_not_the_choice(junction, monkeypatc
     # the real estimate (that is what splitting every candidate the screen passes would choose).
     cloud, _, ground, main = junction
     found, cls, calls = _search(cloud, ground, main)
-    n_seg = branches._n_segments(P)
+    n_seg = branches.n_segments(P)
     found_hi, cls_hi, calls_hi = _search(cloud, ground, main, monkeypatch,
                                          lambda self, s, d, seg, near: np.ones(n_seg))
     assert len(calls_hi) >= len(calls)
@@ -116,7 +116,7 @@ def test_a_neighbour_estimate_does_not_turn_the_choice(junction, monkeypatch):
     # other neighbour would win; once the neighbours are split the choice is the real one.
     cloud, _, ground, main = junction
     found, cls, _ = _search(cloud, ground, main)
-    real = branches._Axes.likely_road
+    real = branches.CandidateAxes.likely_road
     target = np.array([np.cos(found[0] + np.deg2rad(20)), np.sin(found[0] + np.deg2rad(20))])
 
     def flatter(self, s, d, seg, near):
@@ -136,7 +136,7 @@ def test_a_neighbour_estimate_does_not_turn_the_choice(junction, monkeypatch):
 
 
 def _fake_run(s, d, cls, left_curb=np.nan, right_curb=np.nan, direction=(1.0, 0.0)):
-    n_seg = branches._n_segments(P)
+    n_seg = branches.n_segments(P)
     return SimpleNamespace(s=s, d=d, classification=cls, axis_direction=np.asarray(direction),
                            segment_curb={"left": np.full(n_seg, left_curb), "right": np.full(n_seg, right_curb)})
 
@@ -243,12 +243,12 @@ def test_axes_along_matches_segments():
     xyz = np.column_stack([rng.uniform(-70, 70, 3000), rng.uniform(-30, 30, 3000), rng.normal(0, 0.05, 3000)])
     cloud = Cloud(xyz)
     ground = rng.random(3000) < 0.8
-    axes = branches._Axes(cloud, ground, np.full(3000, classes.GROUND, np.uint8), P)
+    axes = branches.CandidateAxes(cloud, ground, np.full(3000, classes.GROUND, np.uint8), P)
     t = _direction(0.7)
     s, d, seg, near = axes.along(t)
     x, y = axes.xyz[:, 0], axes.xyz[:, 1]
     assert np.allclose(s, x * t[0] + y * t[1]) and np.allclose(d, t[0] * y - t[1] * x)
-    ref_seg, ref_near = branches._segments(s, d, P)
+    ref_seg, ref_near = branches.segments_along(s, d, P)
     assert np.array_equal(seg, ref_seg) and np.array_equal(near, ref_near)
     assert (seg[np.abs(s) >= P.max_along] == -1).all() and near.any()
 
@@ -256,7 +256,7 @@ def test_axes_along_matches_segments():
 def _likely_road_reference(seg, dd, h, p):
     """The per-cell rule of likely_road in plain numpy (lexsort per cell, lower median)."""
     n_lat = max(int(np.ceil(2 * p.seed_band / 0.5)), 1)
-    n_seg = branches._n_segments(p)
+    n_seg = branches.n_segments(p)
     cell = seg * n_lat + np.clip(((dd + p.seed_band) / 0.5).astype(np.int64), 0, n_lat - 1)
     n_cell = n_seg * n_lat
     count = np.bincount(cell, minlength=n_cell)
@@ -268,12 +268,12 @@ def _likely_road_reference(seg, dd, h, p):
     med[cs[starts]] = h[order[starts + (ends - starts - 1) // 2]]
     level = (count < p.min_strip_points) | ((med < max(p.min_step, 0.5 * p.max_curb_height)) & (med > -p.max_curb_height))
     cls = np.where(level[cell], classes.ROAD, classes.GROUND).astype(np.uint8)
-    return branches._segment_on_road(seg, np.ones(seg.size, bool), cls, p)
+    return branches.segment_on_road(seg, np.ones(seg.size, bool), cls, p)
 
 
 def test_likely_road_kernel_matches_the_numpy_rule():
     rng = np.random.default_rng(1)
-    n_seg = branches._n_segments(P)
+    n_seg = branches.n_segments(P)
     n = 4000
     seg = rng.integers(0, n_seg, n)
     dd = rng.uniform(-P.seed_band + 1e-6, P.seed_band - 1e-6, n)
@@ -282,7 +282,7 @@ def test_likely_road_kernel_matches_the_numpy_rule():
     h = offset[seg] + rng.normal(0, 0.03, n)
     h[rng.random(n) < 0.2] += 0.5
     n_lat = max(int(np.ceil(2 * P.seed_band / 0.5)), 1)
-    out = branches._likely_road_kernel(seg, dd, h, n_seg, n_lat, P.seed_band, P.min_strip_points,
+    out = branches.likely_road_kernel(seg, dd, h, n_seg, n_lat, P.seed_band, P.min_strip_points,
                                        max(P.min_step, 0.5 * P.max_curb_height), P.max_curb_height)
     ref = _likely_road_reference(seg, dd, h, P)
     assert np.array_equal(out, ref, equal_nan=True)
@@ -291,7 +291,7 @@ def test_likely_road_kernel_matches_the_numpy_rule():
 
 def test_smooth_segments_tells_a_plane_from_rough_ground():
     rng = np.random.default_rng(2)
-    n_seg = branches._n_segments(P)
+    n_seg = branches.n_segments(P)
     n = 3000
     seg = rng.integers(0, n_seg, n)
     s = -P.max_along + (seg + rng.random(n)) * P.segment_length
@@ -303,12 +303,12 @@ def test_smooth_segments_tells_a_plane_from_rough_ground():
     near[(seg == 4) & (np.arange(n) % 50 != 0)] = False  # segment 4: too few points near the axis
     wanted = np.ones(n_seg, bool)
     wanted[7] = False
-    out = branches._smooth_segments(s, d, z, seg, near, wanted, P)
+    out = branches.smooth_segments(s, d, z, seg, near, wanted, P)
     g = np.arange(n_seg)
     assert out[(g % 3 != 1) & wanted & (g != 4)].all()
     assert not out[g % 3 == 1].any()
     assert not out[4] and not out[7]
-    assert not branches._smooth_segments(s, d, z, seg, near, np.zeros(n_seg, bool), P).any()
+    assert not branches.smooth_segments(s, d, z, seg, near, np.zeros(n_seg, bool), P).any()
 
 
 def test_road_like_axes_supports_a_level_smooth_dark_band_only():
@@ -326,12 +326,12 @@ def test_road_like_axes_supports_a_level_smooth_dark_band_only():
     xyz = np.column_stack([xy, z])
     road = np.r_[np.ones(2000, bool), np.zeros(2400, bool)]
     angles = np.deg2rad([90.0, 45.0, 0.0])
-    support = branches._road_like_axes(xyz, None, ~road, road, angles, P, B.branch_reach)
+    support = branches.road_like_axes(xyz, None, ~road, road, angles, P, B.branch_reach)
     assert support[0] > 500  # the side road, one way; the plateau the other way is too high
     assert support[1] == 0 and support[2] == 0  # rough; nothing left over along the main road
     # Much brighter than the main road's asphalt: grass, not a side road.
     intensity = np.where(np.arange(len(xy)) < 2000, 100, 400).astype(np.uint16)
-    assert branches._road_like_axes(xyz, intensity, ~road, road, angles, P, B.branch_reach)[0] == 0
+    assert branches.road_like_axes(xyz, intensity, ~road, road, angles, P, B.branch_reach)[0] == 0
 
 
 def test_owners_match_the_nearest_azimuth_and_band():
@@ -343,7 +343,7 @@ def test_owners_match_the_nearest_azimuth_and_band():
     dist = rng.uniform(0, 10, (4, n))
     dist[rng.random((4, n)) < 0.5] = np.inf
     dist[~owns] = np.inf
-    owner, band_owner = branches._owners(az, angles, owns, dist)
+    owner, band_owner = branches.owners(az, angles, owns, dist)
     gaps = np.array([np.abs(np.angle(np.exp(1j * (az - a)))) for a in angles])
     gaps[~owns] = np.inf
     ref_owner = np.argmin(gaps, axis=0)
@@ -357,13 +357,13 @@ def _axis_ground(z_of_s):
     s, d = np.meshgrid(np.arange(-49.9, 50.0, 0.2), np.arange(-1.4, 1.45, 0.2), indexing="ij")
     s, d = s.ravel(), d.ravel()
     z = z_of_s(s) + np.random.default_rng(0).normal(0, 0.005, s.size)
-    seg, near = branches._segments(s, d, P)
+    seg, near = branches.segments_along(s, d, P)
     return s, d, z, seg, near
 
 
 def _walk_input():
     # Road segments from the sensor (12) out to 14 and from 16 on; segment 15 (s 10-14 m) off road.
-    on = np.ones(branches._n_segments(P))
+    on = np.ones(branches.n_segments(P))
     on[15] = 0.0
     return on
 
@@ -373,15 +373,15 @@ def test_reach_stops_where_the_axis_climbs_a_kerb_onto_a_plateau():
     # call the plateau road). The walk passes the off-road segment only where the road runs on at
     # its level on both sides of it.
     s, d, z, seg, near = _axis_ground(lambda s: np.where(s < 12.0, 0.0, 0.12))
-    joins = branches._Joins(s, d, z, seg, near, P)
-    to_edge = (branches._n_segments(P) - branches._n_segments(P) // 2) * P.segment_length
-    assert branches._reach(_walk_input(), P)[0] == to_edge  # without the check: on across the kerb
-    assert branches._reach(_walk_input(), P, joins)[0] == 12.0  # up to the last road segment before it
+    joins = branches.SegmentJoins(s, d, z, seg, near, P)
+    to_edge = (branches.n_segments(P) - branches.n_segments(P) // 2) * P.segment_length
+    assert branches.reach_along(_walk_input(), P)[0] == to_edge  # without the check: on across the kerb
+    assert branches.reach_along(_walk_input(), P, joins)[0] == 12.0  # up to the last road segment before it
 
 
 def test_reach_passes_an_off_road_segment_on_a_graded_road():
     # A side road climbing at 3 %: the planes either side of the skipped segment meet at its middle.
     s, d, z, seg, near = _axis_ground(lambda s: 0.03 * s)
-    joins = branches._Joins(s, d, z, seg, near, P)
-    to_edge = (branches._n_segments(P) - branches._n_segments(P) // 2) * P.segment_length
-    assert branches._reach(_walk_input(), P, joins)[0] == to_edge
+    joins = branches.SegmentJoins(s, d, z, seg, near, P)
+    to_edge = (branches.n_segments(P) - branches.n_segments(P) // 2) * P.segment_length
+    assert branches.reach_along(_walk_input(), P, joins)[0] == to_edge

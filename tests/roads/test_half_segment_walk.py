@@ -45,21 +45,21 @@ def test_paving_half_of_a_cell_shared_with_a_parking_bay_is_sidewalk(monkeypatch
     assert (out[paving_half] == classes.SIDEWALK).mean() > 0.95
     assert (out[in_bay] == classes.SIDEWALK).mean() < 0.05  # the bay itself is not taken
     # Without the half-segment scan the whole shared cell row behind the kerb strips is other ground.
-    monkeypatch.setattr(split_module, "_half_segment_walk", lambda *a, **k: None)
+    monkeypatch.setattr(split_module, "half_segment_walk", lambda *a, **k: None)
     before = split_frame(cloud, ground, SplitParams(), axis=np.array([1.0, 0.0])).classification
     assert (before[paving_half] == classes.SIDEWALK).mean() < 0.5
 
 
 def test_half_segment_walk_leaves_rough_terrain_alone(monkeypatch):
     calls = []
-    real = split_module._half_segment_walk
+    real = split_module.half_segment_walk
 
     def spy(*a, **k):
         out = real(*a, **k)
         calls.append(out)
         return out
 
-    monkeypatch.setattr(split_module, "_half_segment_walk", spy)
+    monkeypatch.setattr(split_module, "half_segment_walk", spy)
     for seed in range(10, 14):
         cloud, truth, ground = vlp16_frame(seed=seed, left=3.0, right=None, n_azimuth=900)
         split_frame(cloud, ground, SplitParams(), axis=np.array([1.0, 0.0]))

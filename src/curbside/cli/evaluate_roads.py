@@ -7,6 +7,7 @@ from .args import positive
 
 
 def add_parser(sub) -> None:
+    """Register ``curbside evaluate roads``."""
     parser = sub.add_parser("roads", help="score a road split: frame confusion per side, point IoU, curb offset",
                             description="PRED = OUT folder of `curbside roads` and TRUTH = simulator ride folder "
                                         "(labels/, frame_truth.csv); or PRED = one classified cloud and TRUTH = a "
@@ -25,6 +26,7 @@ def add_parser(sub) -> None:
 
 
 def run(args) -> int:
+    """Score PRED against TRUTH (or each ``--pair``) and write the report (exit code 0)."""
     from ..io.registry import output_transaction
 
     prefix = _report_prefix(args)
@@ -63,6 +65,7 @@ def check_truth_covers(pred: Path, truth: Path, max_frames: int | None = None) -
 
 
 def _evaluate(args) -> int:
+    """Scores of one prediction against its truth (a ride folder or one cloud)."""
     from ..errors import InputFileError
     from ..evaluation import roads as ev
 

@@ -9,6 +9,7 @@ from .args import add_max_memory, apply_max_memory, workers
 
 
 def add_parser(sub) -> None:
+    """Register ``curbside roads``; its parameter options come from :mod:`curbside.roads.params`."""
     from ..roads import params as road_params  # light: no numba at start-up
 
     parser = sub.add_parser("roads", help="split ground into road, sidewalk and curb; curb maps over a ride",
@@ -30,6 +31,7 @@ def add_parser(sub) -> None:
 
 
 def run(args) -> int:
+    """Split a frame into a classified cloud, or a folder of frames / a pcap into OUT (exit code 0)."""
     from ..errors import InputFileError
     from ..roads import params as road_params
 

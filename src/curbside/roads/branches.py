@@ -1,8 +1,8 @@
 """Side roads of a junction, for a frame split without a given axis (curbside.roads.split).
 
 One PCA axis follows the main road; at a junction it leaves the side roads as other ground. Candidate
-axes through the sensor every ``branch_step_deg`` are screened cheaply (:func:`_road_like_axes`), the
-promising ones ranked on an estimate of how far each stays on road (:class:`_Axes`) and only the
+axes through the sensor every ``branch_step_deg`` are screened cheaply (:func:`road_like_axes`), the
+promising ones ranked on an estimate of how far each stays on road (:class:`CandidateAxes`) and only the
 best split in full; an axis that stays on road for ``branch_reach`` in a direction of its own
 relabels the ground in that direction.
 """
@@ -24,14 +24,15 @@ from .surface import fit_road_surface, surface_height
 
 log = logging.getLogger(__name__)
 
-def _n_segments(p) -> int:
+def n_segments(p) -> int:
+    """Segments along an axis over the split's extent (``2 max_along / segment_length``)."""
     return int(np.ceil(2 * p.max_along / p.segment_length))
 
 
-def _segments(s: np.ndarray, d: np.ndarray, p):
+def segments_along(s: np.ndarray, d: np.ndarray, p):
     """Each point's segment along an axis (-1 off the analysed extent), and whether it lies within
     ``seed_band`` of the axis."""
-    n_seg = _n_segments(p)
+    n_seg = n_segments(p)
     with np.errstate(invalid="ignore"):
         ok = np.isfinite(s) & (np.abs(s) < p.max_along)
         near = ok & (np.abs(d) < p.seed_band)
@@ -40,28 +41,43 @@ def _segments(s: np.ndarray, d: np.ndarray, p):
     return seg, near
 
 
-def _segment_on_road(seg: np.ndarray, near: np.ndarray, cls: np.ndarray, p) -> np.ndarray:
+def segment_on_road(seg: np.ndarray, near: np.ndarray, cls: np.ndarray, p) -> np.ndarray:
     """Per segment of a split, whether its axis runs on road: most ground within ``seed_band`` of it
     is road (NaN: too few points to tell)."""
-    n_seg = _n_segments(p)
+    n_seg = n_segments(p)
     total = np.bincount(seg[near], minlength=n_seg)
     road = np.bincount(seg[near], cls[near] == classes.ROAD, minlength=n_seg)
     return np.where(total >= 10, road >= 0.7 * total, np.nan)
 
 
-def _smooth_segments(s: np.ndarray, d: np.ndarray, z: np.ndarray, seg: np.ndarray, near: np.ndarray,
+def smooth_segments(s: np.ndarray, d: np.ndarray, z: np.ndarray, seg: np.ndarray, near: np.ndarray,
                      wanted: np.ndarray, p) -> np.ndarray:
     """Per segment (those ``wanted`` only), whether the ground within ``seed_band`` of the axis is a
     smooth surface: the robust spread of its heights about a plane fitted there below
-    ``roughness_threshold``."""
+    ``roughness_threshold``.
+
+    Parameters
+    ----------
+    s, d, z : arrays (N,)
+        The ground points along the axis and their heights.
+    seg, near : arrays (N,)
+        Their segment (-1 off the extent) and nearness to the axis.
+    wanted : array (S,) of bool
+        The segments to test.
+    p : SplitParams
+
+    Returns
+    -------
+    array (S,) of bool
+    """
     wanted = np.asarray(wanted, bool)
     if not wanted.any():
-        return np.zeros(_n_segments(p), bool)
+        return np.zeros(n_segments(p), bool)
     return _smooth_kernel(np.ascontiguousarray(s, np.float64), np.ascontiguousarray(d, np.float64),
                           np.ascontiguousarray(z, np.float64), seg, near, wanted, float(p.roughness_threshold))
 
 
-def _reach(on_road: np.ndarray, p, joins: Callable | None = None) -> tuple[float, float]:
+def reach_along(on_road: np.ndarray, p, joins: Callable | None = None) -> tuple[float, float]:
     """How far from the sensor an axis stays on road, forward (+s) and backward (-s). ``on_road`` is 1,
     0 or NaN (unseen: the blind circle under the sensor, a car); up to two unseen segments and, after
     the first road segment, one off-road segment are passed over, where ``joins(a, b, gap)`` (if
@@ -69,8 +85,8 @@ def _reach(on_road: np.ndarray, p, joins: Callable | None = None) -> tuple[float
     return tuple(reach * p.segment_length for _, reach in _walk_out(on_road, stop_at_first_miss=True, joins=joins))
 
 
-def _reached_segments(on_road: np.ndarray) -> np.ndarray:
-    """Segments :func:`_reach` may look at: those up to the third unseen or second off-road one in a
+def reached_segments(on_road: np.ndarray) -> np.ndarray:
+    """Segments :func:`reach_along` may look at: those up to the third unseen or second off-road one in a
     row on each side of the sensor (a superset is fine: it only decides what to compute)."""
     out = np.zeros(on_road.size, bool)
     for visited, _ in _walk_out(on_road, stop_at_first_miss=False):
@@ -82,7 +98,7 @@ def _walk_out(on_road: np.ndarray, stop_at_first_miss: bool, joins: Callable | N
     """Forward then backward from the sensor: the segments visited and the reach (in segments) of
     the walk that passes up to two unseen segments and, after the first road segment (or from the
     start, unless ``stop_at_first_miss``), one off-road segment (across which the road must
-    ``joins``, see :func:`_reach`)."""
+    ``joins``, see :func:`reach_along`)."""
     n_seg = on_road.size
     mid = n_seg // 2
     for idx in (range(mid, n_seg), range(mid - 1, -1, -1)):
@@ -108,8 +124,8 @@ def _walk_out(on_road: np.ndarray, stop_at_first_miss: bool, joins: Callable | N
         yield visited, reach
 
 
-class _Joins:
-    """:func:`_reach`'s ``joins`` along one axis: whether the road's planes either side of a segment
+class SegmentJoins:
+    """:func:`reach_along`'s ``joins`` along one axis: whether the road's planes either side of a segment
     passed over meet at its middle within ``min_step``. A road leaving the main one runs on at its
     level (or its grade); an axis that leaves the main road up a kerb onto a plateau passes the kerb
     in the segment skipped, and a split along it may fit its surface to the plateau and call that
@@ -123,7 +139,7 @@ class _Joins:
 
     def _height(self, g: int, at: float) -> float:
         if g not in self.planes:
-            wanted = np.zeros(_n_segments(self.p), bool)
+            wanted = np.zeros(n_segments(self.p), bool)
             wanted[g] = True
             self.planes[g] = _plane_kernel(*self.args, wanted)[g]
         a, b, _ = self.planes[g]
@@ -178,7 +194,7 @@ def side_roads(cloud: Cloud, ground: np.ndarray, p, b, main, split_along: Callab
 
     How far an axis stays on road is what a split along it calls road near it; a full split per
     candidate costs as much as the frame's own, so the candidates are ranked on an estimate
-    (:class:`_Axes`, which errs high) and only the best are split, their reach then replacing the
+    (:class:`CandidateAxes`, which errs high) and only the best are split, their reach then replacing the
     estimate, until each side road chosen has been split and wins against its rivals within 2.5
     steps on measured reach (its own and, where they could turn the choice, its neighbours'): the
     choice of splitting every candidate, at 1-13 splits a junction frame instead of up to 17.
@@ -188,17 +204,17 @@ def side_roads(cloud: Cloud, ground: np.ndarray, p, b, main, split_along: Callab
     if left.sum() <= b.branch_leftover * ground.sum():
         return None
     a0 = float(np.arctan2(main.axis_direction[1], main.axis_direction[0]))
-    seg0, near0 = _segments(main.s, main.d, p)
+    seg0, near0 = segments_along(main.s, main.d, p)
     near0 &= ground
     seg0[~ground] = -1
-    on0 = _segment_on_road(seg0, near0, cls, p)
+    on0 = segment_on_road(seg0, near0, cls, p)
     trusted = (seg0 >= 0) & (on0[np.maximum(seg0, 0)] > 0.5)
     deltas = np.deg2rad(np.arange(b.branch_step_deg, 180.0 - 1e-9, b.branch_step_deg))
     road = cls == classes.ROAD
-    worth = _road_like_axes(cloud.xyz, cloud.get("intensity"), left, road, a0 + deltas, p, b.branch_reach) > 0
+    worth = road_like_axes(cloud.xyz, cloud.get("intensity"), left, road, a0 + deltas, p, b.branch_reach) > 0
     if not worth.any():
         return None
-    axes = _Axes(cloud, ground, cls, p)
+    axes = CandidateAxes(cloud, ground, cls, p)
     cand = _candidates(axes, a0 + deltas, worth, p)
     if not cand:
         return None
@@ -210,7 +226,7 @@ def side_roads(cloud: Cloud, ground: np.ndarray, p, b, main, split_along: Callab
     # them after the side roads' sectors are relabelled).
     main = replace(main, classification=cls)
     runs = [main, main] + [cand[k]["split"] for _, k in chosen[_N_MAIN:]]
-    owns = np.array([r >= b.branch_reach for r in _reach(on0, p)] + [True] * (len(chosen) - _N_MAIN))
+    owns = np.array([r >= b.branch_reach for r in reach_along(on0, p)] + [True] * (len(chosen) - _N_MAIN))
     merge_branches(cloud.xyz, ground, cls, left | (ground & ~trusted), [a for a, _ in chosen], runs, owns, _N_MAIN, p)
     return SideRoads(cls, tuple(float(np.angle(np.exp(1j * a))) for a, _ in chosen[_N_MAIN:]))
 
@@ -218,7 +234,7 @@ def side_roads(cloud: Cloud, ground: np.ndarray, p, b, main, split_along: Callab
 _N_MAIN = 2  # the rays of the main axis (its two directions), first in every ray list
 
 
-def _candidates(axes: _Axes, angles: np.ndarray, worth: np.ndarray, p) -> dict:
+def _candidates(axes: CandidateAxes, angles: np.ndarray, worth: np.ndarray, p) -> dict:
     """Per candidate axis (index into ``angles``) worth a look: what does not depend on a split along
     it (where it runs smooth and clear of the main road's sidewalks, whether it starts at the main
     road's level) and the estimated reach both ways."""
@@ -232,19 +248,19 @@ def _candidates(axes: _Axes, angles: np.ndarray, worth: np.ndarray, p) -> dict:
         # (asphalt, not the rough terrain or grass beside the main road).
         raised, main_along = axes.main_along(seg, near)
         on = axes.likely_road(s, d, seg, near)
-        wanted = _reached_segments(on) & ~main_along & ~raised
-        smooth = _smooth_segments(s, d, axes.xyz[:, 2], seg, near, wanted, p)
+        wanted = reached_segments(on) & ~main_along & ~raised
+        smooth = smooth_segments(s, d, axes.xyz[:, 2], seg, near, wanted, p)
         good = main_along | (smooth & ~raised)
         cand[k] = {"s": s, "d": d, "seg": seg, "near": near, "good": good, "wanted": wanted, "raised": raised,
                    "meets": [None, None], "split": None,
-                   "reach": _reach(np.where(np.isfinite(on), (on > 0.5) & good, np.nan), p)}
+                   "reach": reach_along(np.where(np.isfinite(on), (on > 0.5) & good, np.nan), p)}
     return cand
 
 
 class _Search:
     """The verify loop of :func:`side_roads` over the candidates' rays (each axis both ways)."""
 
-    def __init__(self, cand: dict, a0: float, axis_angles: np.ndarray, axes: _Axes, main_road: _MainRoad, b, p):
+    def __init__(self, cand: dict, a0: float, axis_angles: np.ndarray, axes: CandidateAxes, main_road: _MainRoad, b, p):
         self.cand, self.axis_angles, self.axes, self.main_road, self.b, self.p = cand, axis_angles, axes, main_road, b, p
         self.ks = list(cand)
         self.a0 = a0  # the main axis's direction
@@ -321,13 +337,13 @@ class _Search:
         if c["split"].status != "ok":
             c["reach"] = (0.0, 0.0)
             return
-        on = _segment_on_road(c["seg"], c["near"], c["split"].classification[axes.gidx], p)
+        on = segment_on_road(c["seg"], c["near"], c["split"].classification[axes.gidx], p)
         # Smoothness was only computed where the estimate reached; the split may reach farther.
-        more = _reached_segments(on) & ~c["wanted"] & ~c["good"] & ~c["raised"]
+        more = reached_segments(on) & ~c["wanted"] & ~c["good"] & ~c["raised"]
         if more.any():
-            c["good"] |= _smooth_segments(c["s"], c["d"], axes.xyz[:, 2], c["seg"], c["near"], more, p)
-        c["reach"] = _reach(np.where(np.isfinite(on), (on > 0.5) & c["good"], np.nan), p,
-                            joins=_Joins(c["s"], c["d"], axes.xyz[:, 2], c["seg"], c["near"], p))
+            c["good"] |= smooth_segments(c["s"], c["d"], axes.xyz[:, 2], c["seg"], c["near"], more, p)
+        c["reach"] = reach_along(np.where(np.isfinite(on), (on > 0.5) & c["good"], np.nan), p,
+                            joins=SegmentJoins(c["s"], c["d"], axes.xyz[:, 2], c["seg"], c["near"], p))
 
 
 # How far behind a run's curb its sidewalk is believed where the run owning the point saw only other
@@ -341,8 +357,8 @@ def band_distance(run, sign: float, p) -> np.ndarray:
     that side at the point's segment (0 inside the road; the axis itself where no curb was found);
     inf behind the ray (``sign * s <= 0``) and off the run's analysed ground."""
     s, d = run.s, run.d
-    n_seg = _n_segments(p)
-    seg, _ = _segments(s, d, p)
+    n_seg = n_segments(p)
+    seg, _ = segments_along(s, d, p)
     width = np.zeros(s.size)
     for side, on_side in (("left", d >= 0), ("right", d < 0)):
         curb = np.abs(np.asarray(run.segment_curb.get(side, ()), np.float64))
@@ -368,6 +384,26 @@ def merge_branches(xyz: np.ndarray, ground: np.ndarray, cls: np.ndarray, take: n
     outright, labels and all, gained more sidewalk on SemanticKITTI but, on the simulator's
     junctions, gave sidewalk and curb points to runs that called them road: a curb found too far
     out puts them inside that run's road band.)
+
+    Parameters
+    ----------
+    xyz : array (N, 3)
+        The frame's points.
+    ground, cls, take : arrays (N,)
+        The ground mask, the main split's classes (relabelled in place) and the points to relabel.
+    angles : sequence of float
+        Each ray's direction, rad.
+    runs : sequence of splits
+        The split along each ray (FrameSplit or SideRoadSplit).
+    owns : sequence of bool
+        Whether each ray may own points.
+    n_main : int
+        How many rays (first) are the main axis's.
+    p : SplitParams
+
+    Returns
+    -------
+    array (N,) of int
     """
     az = np.arctan2(xyz[:, 1], xyz[:, 0])
     owns = np.asarray(owns, bool)
@@ -377,7 +413,7 @@ def merge_branches(xyz: np.ndarray, ground: np.ndarray, cls: np.ndarray, take: n
             # A ray looks along +s of its run's axis or (the axis's other direction) along -s.
             sign = 1.0 if np.cos(angles[i]) * run.axis_direction[0] + np.sin(angles[i]) * run.axis_direction[1] > 0 else -1.0
             dist[i] = band_distance(run, sign, p)
-    owner, band_owner = _owners(az, np.asarray(angles, np.float64), owns, dist)
+    owner, band_owner = owners(az, np.asarray(angles, np.float64), owns, dist)
     for i in range(n_main, len(runs)):
         m = take & (owner == i)
         cls[m] = runs[i].classification[m]
@@ -394,7 +430,7 @@ def merge_branches(xyz: np.ndarray, ground: np.ndarray, cls: np.ndarray, take: n
     return owner
 
 
-class _Axes:
+class CandidateAxes:
     """One frame's ground seen along candidate axes through the sensor.
 
     What a full split along an axis would call road within ``seed_band`` of it is estimated per
@@ -416,33 +452,46 @@ class _Axes:
         self._road = self.main_cls == classes.ROAD
 
     def along(self, direction: np.ndarray):
-        """(s, d, segment, near the axis) of the ground points along an axis (as :func:`_segments`)."""
+        """(s, d, segment, near the axis) of the ground points along an axis (as :func:`segments_along`)."""
         p = self.p
         return _along_kernel(self._x, self._y, float(direction[0]), float(direction[1]), float(p.max_along),
-                             float(p.segment_length), _n_segments(p), float(p.seed_band))
+                             float(p.segment_length), n_segments(p), float(p.seed_band))
 
     def main_along(self, seg: np.ndarray, near: np.ndarray):
         """Per segment of an axis, what the main axis found along it: sidewalk or curb (a plateau
         beside the main road is smooth too, and a run along it would call it road), or mostly road."""
-        total, raised, road = _near_counts(seg, near, self._raised, self._road, _n_segments(self.p))
+        total, raised, road = _near_counts(seg, near, self._raised, self._road, n_segments(self.p))
         total = np.maximum(total, 1)
         return raised > 0.3 * total, road > 0.5 * total
 
     def likely_road(self, s: np.ndarray, d: np.ndarray, seg: np.ndarray, near: np.ndarray) -> np.ndarray:
-        """Per segment, the estimate of :func:`_segment_on_road` for a split along the axis: cells of
+        """Per segment, the estimate of :func:`segment_on_road` for a split along the axis: cells of
         ``segment_length`` by 0.5 m whose median height is at the split's road surface. Cells of a
-        few points count as road: the estimate errs on the side of a split, which then decides."""
+        few points count as road: the estimate errs on the side of a split, which then decides.
+
+        Parameters
+        ----------
+        s, d : arrays
+            The ground points' coordinates along the axis (:meth:`along`).
+        seg, near : arrays
+            Their segment (-1 off the extent) and whether they lie within ``seed_band``.
+
+        Returns
+        -------
+        array (S,)
+            1 road, 0 not, NaN too few points.
+        """
         p = self.p
         idx = np.flatnonzero(near)
         if idx.size < 30:
-            return np.full(_n_segments(p), np.nan)
+            return np.full(n_segments(p), np.nan)
         ss, dd, zz = s[idx], d[idx], self._z[idx]
         h = zz - surface_height(fit_road_surface(ss, dd, zz, p.seed_band), ss, dd)
         n_lat = max(int(np.ceil(2 * p.seed_band / 0.5)), 1)
         # Up to half a curb above the surface: the split's per-point rule calls dark ground that
         # low road, so a lower bar would miss side roads a split finds.
-        return _likely_road_kernel(seg[idx], np.ascontiguousarray(dd, np.float64), np.ascontiguousarray(h, np.float64),
-                                   _n_segments(p), n_lat, float(p.seed_band), int(p.min_strip_points),
+        return likely_road_kernel(seg[idx], np.ascontiguousarray(dd, np.float64), np.ascontiguousarray(h, np.float64),
+                                   n_segments(p), n_lat, float(p.seed_band), int(p.min_strip_points),
                                    float(max(p.min_step, 0.5 * p.max_curb_height)), float(p.max_curb_height))
 
 
@@ -459,8 +508,25 @@ class _MainRoad:
         """Whether a candidate axis starts at the main road's level: its first seen segment on that side
         (points ``xyz`` with along-axis ``s``), against the main road's points at the same range and
         within 30 degrees of its direction (a plateau at sidewalk height beyond the main road is
-        smooth too, but raised)."""
-        first = _first_segment(s, seg, near, float(sign), _n_segments(p))
+        smooth too, but raised).
+
+        Parameters
+        ----------
+        xyz : array (M, 3)
+            The ground points.
+        s, seg, near : arrays (M,)
+            Their coordinate along the axis, segment and nearness to it.
+        angle : float
+            The ray's direction, rad.
+        sign : float
+            +1 along the axis, -1 against it.
+        p : SplitParams
+
+        Returns
+        -------
+        bool
+        """
+        first = _first_segment(s, seg, near, float(sign), n_segments(p))
         if first.size == 0:
             return False
         r = np.hypot(xyz[first, 0], xyz[first, 1])
@@ -471,7 +537,7 @@ class _MainRoad:
         return abs(float(np.median(xyz[first, 2]) - np.median(self.z[road]))) < p.min_step
 
 
-def _road_like_axes(xyz: np.ndarray, intensity, left: np.ndarray, road: np.ndarray, angles: np.ndarray,
+def road_like_axes(xyz: np.ndarray, intensity, left: np.ndarray, road: np.ndarray, angles: np.ndarray,
                     p, reach: float) -> np.ndarray:
     """Cheap screen before the split per candidate axis: the number of road-like points supporting
     each axis (0 = not worth a split).
@@ -480,6 +546,23 @@ def _road_like_axes(xyz: np.ndarray, intensity, left: np.ndarray, road: np.ndarr
     over forms a band at the main road's level that is smooth and, where intensity exists, not
     much brighter than the main road: what a side road looks like. Terrain a curb-height above
     the road, rough ground and bright grass verges are screened out.
+
+    Parameters
+    ----------
+    xyz : array (N, 3)
+        The frame's points.
+    intensity : array (N,) or None
+    left, road : arrays (N,) of bool
+        The ground the main axis left as other ground, and its road.
+    angles : array
+        The candidate axes' directions, rad.
+    p : SplitParams
+    reach : float
+        How far a side road must be seen, m (``branch_reach``).
+
+    Returns
+    -------
+    array of int
     """
     out = np.zeros(len(angles), dtype=np.int64)
     near_road = road & (np.hypot(xyz[:, 0], xyz[:, 1]) < 15.0)
@@ -517,9 +600,26 @@ def _angle_gap(az: np.ndarray, angle: float) -> np.ndarray:
 
 
 @njit(cache=True)
-def _owners(az, angles, owns, dist):
+def owners(az, angles, owns, dist):
     """Per point, the owning ray nearest its azimuth, and the ray whose road band (``dist``, rays x
-    points) it lies nearest (azimuth breaking ties; the azimuth owner where no band is finite)."""
+    points) it lies nearest (azimuth breaking ties; the azimuth owner where no band is finite).
+
+    Parameters
+    ----------
+    az : array (N,)
+        The points' azimuths, rad.
+    angles : array (R,)
+        The rays' directions.
+    owns : array (R,) of bool
+        Rays that may own points.
+    dist : array (R, N)
+        Each point's distance outside each ray's road band (:func:`band_distance`).
+
+    Returns
+    -------
+    (array (N,), array (N,))
+        The owner by azimuth and the owner by road band.
+    """
     n_ray, n = dist.shape
     owner = np.zeros(n, np.int64)
     band_owner = np.zeros(n, np.int64)
@@ -546,7 +646,7 @@ def _owners(az, angles, owns, dist):
 
 @njit(cache=True)
 def _along_kernel(x, y, c, sn, max_along, seg_len, n_seg, seed_band):
-    """(s, d, segment, near) of points along the axis (c, sn) through the sensor, as :func:`_segments`."""
+    """(s, d, segment, near) of points along the axis (c, sn) through the sensor, as :func:`segments_along`."""
     n = x.shape[0]
     s = np.empty(n)
     d = np.empty(n)
@@ -579,10 +679,28 @@ def _near_counts(seg, near, flag_a, flag_b, n_seg):
 
 
 @njit(cache=True)
-def _likely_road_kernel(seg, dd, h, n_seg, n_lat, seed_band, min_points, hi, max_curb):
-    """:meth:`_Axes.likely_road` after the surface fit: per segment x 0.5 m cell, the lower median of
+def likely_road_kernel(seg, dd, h, n_seg, n_lat, seed_band, min_points, hi, max_curb):
+    """:meth:`CandidateAxes.likely_road` after the surface fit: per segment x 0.5 m cell, the lower median of
     ``h``; cells of fewer than ``min_points`` or with -max_curb < median < hi are road; per segment,
-    road when 70 % of its (at least 10) points are (NaN: fewer)."""
+    road when 70 % of its (at least 10) points are (NaN: fewer).
+
+    Parameters
+    ----------
+    seg : array (M,)
+        Segment of each point near the axis.
+    dd, h : arrays (M,)
+        Lateral offset and height above the surface.
+    n_seg, n_lat : int
+        Segments, and lateral cells across the seed band.
+    seed_band : float
+    min_points : int
+    hi, max_curb : float
+        Heights a road cell may stand above the surface, and a kerb's.
+
+    Returns
+    -------
+    array (n_seg,)
+    """
     m = seg.shape[0]
     n_cell = n_seg * n_lat
     cell = np.empty(m, np.int64)
@@ -655,7 +773,7 @@ def _segment_plane(s, d, z, members, start, g):
 
 @njit(cache=True)
 def _smooth_kernel(s, d, z, seg, near, wanted, rough_max):
-    """:func:`_smooth_segments`: per wanted segment of 10 points or more near the axis, whether the
+    """:func:`smooth_segments`: per wanted segment of 10 points or more near the axis, whether the
     robust spread of their heights about a least-squares plane z = a + b s + c d is below ``rough_max``."""
     n_seg = wanted.shape[0]
     start, members = _segment_buckets(seg, near, wanted)
@@ -727,7 +845,7 @@ def _first_segment(s, seg, near, sign, n_seg):
 
 @njit(cache=True)
 def _band_support(x, y, z, bright, cos_a, sin_a, reach, z_road, level, rough_max):
-    """:func:`_road_like_axes` per candidate axis: the largest band (either way along it) of points
+    """:func:`road_like_axes` per candidate axis: the largest band (either way along it) of points
     within 1.5 m of the axis, 3 m to ``reach`` + 10 m out, at the road's level (a 2 % grade allowed),
     not much brighter than the road (``bright``, relative; empty: no intensity) and smooth about a
     line along it; 0 where none."""

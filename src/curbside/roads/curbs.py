@@ -18,7 +18,23 @@ def own_curbs(raw: np.ndarray, line: np.ndarray, present: np.ndarray, tolerance:
     """Per segment, the curb a ride's fusion takes: the segment's own where a neighbouring segment's
     own agrees with it (within ``tolerance``), else the frame's regularised line. The line's fit
     smooths over a narrowing the frame sees in only two or three segments ahead, where the fusion
-    over many frames needs the segments' own curbs; a lone outlier keeps the line's."""
+    over many frames needs the segments' own curbs; a lone outlier keeps the line's.
+
+    Parameters
+    ----------
+    raw : array (S,)
+        The segments' own curb offsets (NaN = none).
+    line : array (S,)
+        The frame's regularised curb line.
+    present : array (S,) of bool
+        Segments with a sidewalk.
+    tolerance : float
+        How far neighbouring own curbs may differ and agree, m.
+
+    Returns
+    -------
+    array (S,)
+    """
     with np.errstate(invalid="ignore"):
         prev = np.abs(raw - np.r_[np.nan, raw[:-1]]) <= tolerance
         nxt = np.abs(raw - np.r_[raw[1:], np.nan]) <= tolerance
@@ -85,7 +101,23 @@ def side_road_curbs(curb: np.ndarray, fitted: np.ndarray, replace: np.ndarray,
     finds its curb outside a line through the segments farther along; and the line itself, fitted
     through few segments, moves by a metre there with whether a segment near the sensor found its
     curb (a few points less, SemanticKITTI). Cutting the mouth to the line lost its road; keeping the
-    own curb outright kept road too far out where a segment found its curb beyond the sidewalk."""
+    own curb outright kept road too far out where a segment found its curb beyond the sidewalk.
+
+    Parameters
+    ----------
+    curb : array (S,)
+        The segments' own curbs (NaN = none).
+    fitted : array (S,)
+        The fitted line at each segment.
+    replace : array (S,) of bool
+        The segments off the line.
+    tolerance : float
+        How far outside the line an own curb is kept, m.
+
+    Returns
+    -------
+    array (S,)
+    """
     out = curb.copy()
     with np.errstate(invalid="ignore"):
         outside = replace & np.isfinite(curb) & (curb > fitted)
@@ -100,7 +132,23 @@ def curve_along(curve: np.ndarray, centers: np.ndarray, curb: np.ndarray, presen
 
     Where no segment saw the kerb (behind a junction's mouth) the line says nothing: a slope or a
     bend extrapolated there swings by metres with which segments the fit kept (SemanticKITTI
-    00/000000's left behind the sensor: 6.6 m raw, 1.6 m with its coordinates rounded to 1 mm)."""
+    00/000000's left behind the sensor: 6.6 m raw, 1.6 m with its coordinates rounded to 1 mm).
+
+    Parameters
+    ----------
+    curve : array
+        Polynomial coefficients of d(s) (:func:`fit_curb_curve`).
+    centers : array (S,)
+        The segments' centres along the road, m.
+    curb : array (S,)
+        Their own curbs (NaN = none).
+    present : array (S,) of bool
+        Segments with a sidewalk.
+
+    Returns
+    -------
+    array (S,)
+    """
     fitted = np.polyval(curve, centers)
     with np.errstate(invalid="ignore"):
         support = np.isfinite(curb) & present & (np.abs(curb - fitted) < 0.3 + 0.02 * np.abs(centers))
@@ -124,6 +172,24 @@ def fit_curb_curve(centers: np.ndarray, curb: np.ndarray, present: np.ndarray, f
     ``confirmed_core`` False (a side road's split) keeps the plain median: a side road's lines,
     fitted through few segments beside a flaring mouth (:func:`side_road_curbs`), were not what
     moved here, and confirming their cores moved them (SemanticKITTI 00/000000 road IoU 0.906 to 0.900).
+
+    Parameters
+    ----------
+    centers : array (S,)
+        The segments' centres along the road, m.
+    curb : array (S,)
+        Their own curbs (NaN = none).
+    present : array (S,) of bool
+        Segments with a sidewalk.
+    follows_road : bool
+        The axis is the trajectory (curvilinear coordinates): tighter bands, no bend.
+    confirmed_core : bool
+        The core's median over the curbs a run of neighbours confirms.
+
+    Returns
+    -------
+    array or None
+        Polynomial coefficients (``np.polyval``), None without curbs near the sensor.
     """
     ok = np.isfinite(curb) & present
     if ok.sum() == 0:

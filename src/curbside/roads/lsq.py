@@ -58,6 +58,21 @@ def fit_band(A, z, coef, lo, hi):
     has four columns (the road surface's), summed as scalars: 2.3x the speed of a loop over columns.
 
     Returns (coefficients, rows kept); with fewer than four rows kept the coefficients are ``coef``.
+
+    Parameters
+    ----------
+    A : array (N, 4)
+        The design (the road surface's columns).
+    z : array (N,)
+        Heights.
+    coef : array (4,)
+        The current coefficients.
+    lo, hi : float
+        The residual band kept, m.
+
+    Returns
+    -------
+    (array (4,), int)
     """
     if A.shape[1] != 4:
         raise ValueError("fit_band takes a design of four columns")

@@ -37,6 +37,21 @@ def intensity_per_asphalt(intensity: np.ndarray, r: np.ndarray, road: np.ndarray
     sensor's own fall-off curve; dividing by it leaves the material (asphalt about 1, concrete and
     grass several times brighter) whatever the sensor's gain model. Unchanged where the road is seen
     at too few ranges to draw the curve.
+
+    Parameters
+    ----------
+    intensity : array (N,)
+        The points' raw intensity.
+    r : array (N,)
+        Their horizontal range from the sensor, m.
+    road : array (N,) of bool
+        The points that are surely road (near the axis, at the surface).
+    bin_width : float
+        Range bins of the fall-off curve, m.
+
+    Returns
+    -------
+    array (N,)
     """
     ok = road & np.isfinite(intensity) & (intensity > 0)
     if ok.sum() < 50:
@@ -78,6 +93,24 @@ def bright_cells(stats, centers: np.ndarray, p: SplitParams, ratio: float, noise
     The road's intensity is the median over the level cells within ``seed_band`` of the axis (or
     ``road``, its (cells, intensity) already known); with no intensity, or too few road cells to know
     it, no cell is bright.
+
+    Parameters
+    ----------
+    stats : CellStats
+        The cells' statistics (lower-quartile intensity per cell).
+    centers : array (K,)
+        The strips' lateral centres.
+    p : SplitParams
+    ratio : float
+        How many times the road's intensity is bright (0 = none is).
+    noise : float
+        The intensity's scatter (:func:`intensity_noise`): too noisy, none is bright.
+    road : (int, float) or None
+        The road's (cells, intensity) when known (:func:`road_intensity`).
+
+    Returns
+    -------
+    array of bool, the cells' shape
     """
     q = stats.intensity
     out = np.zeros(q.shape, bool)

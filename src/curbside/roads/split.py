@@ -344,10 +344,12 @@ class FrameGrid:
 
     @property
     def side_ok(self) -> np.ndarray:
+        """Per side, whether it holds enough ground to be split."""
         return np.array([st == "ok" for st in self.side_status])
 
     @property
     def shape(self) -> tuple[int, int, int]:
+        """The cell grid's shape (sides, segments, strips)."""
         return (2, self.n_seg, self.n_strip)
 
 
@@ -375,6 +377,7 @@ class SegmentLines(NamedTuple):
 
 
 class _Unsplit(NamedTuple):
+    """Why a frame is not split: its status (and each side's, where they differ)."""
     status: str
     side_status: tuple[str, str] | None = None
 
@@ -417,6 +420,7 @@ def _frame_grid(frame: FrameInput, p: SplitParams, axis) -> FrameGrid | _Unsplit
 
 
 def _unsplit(frame: FrameInput, n: int, why: _Unsplit) -> FrameSplit:
+    """The split of a frame that cannot be split: the input's classes, NaN coordinates."""
     sides = {sd: SideResult(sd, (why.side_status and why.side_status[i]) or why.status) for i, sd in enumerate(SIDES)}
     nan_n = np.full(n, np.nan)
     return FrameSplit(frame.labels.copy(), why.status, sides, nan_n, nan_n.copy(), np.zeros(2), np.array([1.0, 0.0]))
@@ -573,6 +577,7 @@ class Cells(NamedTuple):
 
 
 def _cell_statistics(grid: FrameGrid, h: np.ndarray, inten, p: SplitParams) -> Cells:
+    """The cells' statistics on the heights ``h``, with what intensity says of them (:class:`Cells`)."""
     cell = np.where(grid.inside, (grid.side * grid.n_seg + grid.seg) * grid.n_strip + grid.strip, -1)
     stats = cell_statistics(cell, grid.s, grid.ad, h, grid.shape, p.outlier_k, p.min_band,
                             p.min_strip_points, p.max_outlier_fraction, min_plane_extent=1.0, intensity=inten,
@@ -589,6 +594,7 @@ def _cell_statistics(grid: FrameGrid, h: np.ndarray, inten, p: SplitParams) -> C
 
 
 def _scan_settings(grid: FrameGrid, p: SplitParams, material_change: float, off_crown: bool) -> ScanSettings:
+    """The lateral scan's rules from the parameters and the grid (``off_crown``: a side road's axis)."""
     return ScanSettings(min_step=p.min_step, max_curb=p.max_curb_height, rough_thr=p.roughness_threshold,
                         theta=np.deg2rad(p.angle_threshold_deg), persist=p.persist_strips, window=grid.window,
                         max_slope=p.max_cross_slope, max_gap=grid.max_gap, ramp_strips=grid.ramp_strips,
@@ -596,6 +602,7 @@ def _scan_settings(grid: FrameGrid, p: SplitParams, material_change: float, off_
 
 
 def _lateral_scan(cells: Cells, grid: FrameGrid, settings: ScanSettings) -> LateralScan:
+    """The lateral scan of every (side, segment) of the cells."""
     return scan_with_normals(cells.stats, grid.side_ok, cells.bright, cells.vegetation, grid.centers, settings)
 
 
@@ -606,6 +613,22 @@ def scan_with_normals(stats: CellStats, side_ok, bright, vegetation, centers, se
     normals (an eigen-decomposition per cell) are computed only for the cells some walk asks about,
     and the walks that asked are redone until none asks for one not computed: the angles read are
     those of all normals computed at once (adjacent_angles on the same array), so are the labels.
+
+    Parameters
+    ----------
+    stats : CellStats
+        The cells, made with ``lazy_normals`` (normals computed here as asked, in place).
+    side_ok : array (sides,) of bool
+        The sides to scan.
+    bright, vegetation : arrays of bool, the cells' shape
+        Cells brighter than the road's asphalt, and as bright as vegetation.
+    centers : array (K,)
+        The strips' lateral centres.
+    settings : ScanSettings
+
+    Returns
+    -------
+    LateralScan
     """
     settled = ~stats.plane  # no plane: the normal stays NaN (the angle 0)
     out = rows = None
@@ -677,6 +700,7 @@ class SegmentCurbs(NamedTuple):
 
 
 def _segment_curbs(cells: Cells, scan: LateralScan, grid: FrameGrid, p: SplitParams) -> SegmentCurbs:
+    """Per (side, segment) the sidewalk's presence, levels and the curb refined on the points."""
     stats, seen = cells.stats, scan.seen
     shape = (2, grid.n_seg)
     present, walk_level, road_ref, curb_height, curb = (np.full(shape, np.nan) for _ in range(5))
@@ -798,7 +822,7 @@ def _point_labels(grid: FrameGrid, h: np.ndarray, inten, cells: Cells, scan: Lat
     # Rough cells right behind a sidewalk run whose roughness is two surfaces one after the other along
     # the road (the paving, then a lower parking bay or a parked car's edge in the same 4 m): the run's
     # row again in half-segments, where the paving's half is smooth.
-    halves = _half_segment_walk(grid, h, inten, cells, scan.labels, p, settings)
+    halves = half_segment_walk(grid, h, inten, cells, scan.labels, p, settings)
     return label_ground_points(grid.points, h, scan.labels, SegmentLines(lines.curb, lines.present, segs.road_ref,
                                                                           segs.walk_level), p,
                                intensity=inten if materials is not None else None, materials=materials, behind=behind,
@@ -827,7 +851,7 @@ def _oblique_kerbs(grid: FrameGrid, stats: CellStats, segs: SegmentCurbs, lines:
     return seg_line
 
 
-def _half_segment_walk(grid: FrameGrid, h: np.ndarray, inten, cells: Cells, strip_labels: np.ndarray, p: SplitParams,
+def half_segment_walk(grid: FrameGrid, h: np.ndarray, inten, cells: Cells, strip_labels: np.ndarray, p: SplitParams,
                        settings: ScanSettings) -> np.ndarray | None:
     """Points (bool per ground point, or None) of the rough other-ground cells right behind a sidewalk
     run (:func:`curbside.roads.strips.rough_after_walk`) whose half-cell the run's row, scanned again
@@ -838,6 +862,22 @@ def _half_segment_walk(grid: FrameGrid, h: np.ndarray, inten, cells: Cells, stri
     half is a smooth level of its own (:func:`_paving_halves`). Only the rows where a sidewalk run
     meets a rough cell are scanned again (the cells' own statistics, angles and bright flags at half
     length; the asphalt's intensity is the frame's) with the split's own scan ``settings``.
+
+    Parameters
+    ----------
+    grid : FrameGrid
+    h : array (N,)
+        Heights above the road surface.
+    inten : array (N,) or None
+        Intensity per asphalt.
+    cells : Cells
+    strip_labels : array (2, S, K)
+    p : SplitParams
+    settings : ScanSettings
+
+    Returns
+    -------
+    array (N,) of bool, or None
     """
     stats = cells.stats
     target = rough_after_walk(strip_labels, stats.valid, stats.rough, p.roughness_threshold)
@@ -924,7 +964,7 @@ def label_ground_points(points: GridPoints, h: np.ndarray, strip_labels: np.ndar
     kerb_lines : array (2, S, 2) or None
         The segments' own kerb lines (:func:`curbside.roads.strips.curb_lines`).
     walk_points : array (N,) of bool or None
-        Other ground that is sidewalk where not road (:func:`_half_segment_walk`).
+        Other ground that is sidewalk where not road (:func:`half_segment_walk`).
 
     Returns
     -------
@@ -1032,7 +1072,24 @@ def neighbour_walk(strip_labels: np.ndarray, walk_level: np.ndarray, road_ref: n
     """Per (side, segment) without a sidewalk strip of its own and whose first road run (from the
     axis, over unseen strips) stops short of its curb line: the median sidewalk and road levels and
     the largest outer edge of the segments within ``reach`` that found a sidewalk behind a curb (NaN
-    where none did, and for every other segment)."""
+    where none did, and for every other segment).
+
+    Parameters
+    ----------
+    strip_labels : array (2, S, K)
+        The lateral scan's labels.
+    walk_level, road_ref, curb_line : arrays (2, S)
+        Per segment its sidewalk level, road reference and curb line (NaN = none).
+    width : float
+        Strip width, m.
+    reach : int
+        Segments either side that lend their sidewalk.
+
+    Returns
+    -------
+    (array (2, S), array (2, S), array (2, S))
+        Sidewalk level, road level and outer edge.
+    """
     K = strip_labels.shape[-1]
     has_walk = (strip_labels == StripLabel.WALK).any(axis=-1)
     labelled = strip_labels != StripLabel.EMPTY

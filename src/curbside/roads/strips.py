@@ -233,6 +233,30 @@ def cell_statistics(cell: np.ndarray, s: np.ndarray, d: np.ndarray, h: np.ndarra
     ``sort_cells=False``: a cell's points are not sorted by height (``order`` holds them by index and
     ``sorted_h`` is empty); its median and quartiles come from selections. Sorting the whole-side
     strips of the pooled profile was half its cost, and only the per-point rules read the order.
+
+    Parameters
+    ----------
+    cell : array (N,) of int
+        Each point's flat cell (-1 outside).
+    s, d, h : arrays (N,)
+        Along-road, lateral coordinates and height above the road surface, m.
+    shape : (int, int, int)
+        The grid (sides, segments, strips).
+    outlier_k, min_band : float
+        The inlier band: ``outlier_k`` robust deviations, at least ``min_band`` m.
+    min_points : int
+        Points a valid cell needs.
+    max_outlier_fraction : float
+        Cells with more outliers are not valid.
+    min_plane_extent : float
+        Along-road extent a cell's points need for a plane normal, m.
+    intensity : array (N,) or None
+    lazy_normals, sort_cells : bool
+        See above.
+
+    Returns
+    -------
+    CellStats
     """
     n_cells = int(np.prod(shape))
     inten = np.full(0, np.nan) if intensity is None else np.ascontiguousarray(intensity, np.float64)
@@ -875,6 +899,21 @@ def scan_profile(valid, level, rough, angle, bright, inten, vegetation, centers,
     of it may be bright (relaid asphalt, a concrete gutter) up to its kerb. Along the main axis or
     the trajectory the crown's fall is taken out of the heights beforehand, and on the simulated
     rides these two rules cost frame precision (a verge at road level read as a bright lane).
+
+    Parameters
+    ----------
+    valid, level, rough, angle, bright, inten, vegetation : arrays (K,)
+        One row of :class:`ScanCells`.
+    centers : array (K,)
+        The strips' lateral centres, m.
+    settings : ScanSettings
+    need : array (K,) of bool
+        Set where the walk asked for an angle not computed yet.
+
+    Returns
+    -------
+    tuple
+        As above.
     """
     K = level.shape[0]
     row = (valid, level, rough, angle, bright, inten, vegetation, centers)
@@ -1209,6 +1248,20 @@ def scan_all(side_ok, cells, centers, settings, need):
     sidewalk level, raised start, curb after a gap, whether the segment held any valid strip, why
     its road ended (:class:`RoadEnd`) and where (m), whether its curb is a height step, and the first strip of
     its curb face.
+
+    Parameters
+    ----------
+    side_ok : array (sides,) of bool
+        The sides to scan (the others stay empty).
+    cells : ScanCells
+    centers : array (K,)
+    settings : ScanSettings
+    need : array (2, S, K) of bool
+
+    Returns
+    -------
+    tuple
+        The fields of :class:`LateralScan`, in order.
     """
     valid, level, rough, angle, bright, inten, vegetation = cells
     n_side, S, K = level.shape
@@ -1299,7 +1352,28 @@ def _kerb_edge(low, n_low, high, n_high):
 def refine_curbs(starts, order, sorted_h, ad, base, face_k, threshold, width):
     """Curb position per found segment (``split._refine_curb``'s rule): in strips k-1..k of the cell row
     starting at flat cell ``base``, midway between the 95th percentile lateral distance of the points
-    below ``threshold`` and the 5th of those at or above it."""
+    below ``threshold`` and the 5th of those at or above it.
+
+    Parameters
+    ----------
+    starts, order, sorted_h : arrays
+        The cells' points (:class:`CellStats`).
+    ad : array (N,)
+        The points' lateral distance, m.
+    base : array of int
+        Flat index of each found segment's first cell.
+    face_k : array of int
+        Each one's curb face strip.
+    threshold : array
+        Each one's height between kerb foot and top.
+    width : float
+        Strip width, m.
+
+    Returns
+    -------
+    array
+        The curb offsets, m.
+    """
     out = np.empty(base.shape[0])
     for i in range(base.shape[0]):
         k = face_k[i]
@@ -1335,7 +1409,31 @@ def curb_lines(starts, order, sorted_h, ad, frac, base, n_strip, threshold, curb
     ``curb`` in the cell row starting at flat cell ``base``, the edge is midway between the 95th
     percentile lateral distance of the points below ``threshold`` and the 5th of those at or above
     it (:func:`refine_curbs`' rule, on a wider window: an oblique kerb crosses more strips than its
-    face's two). A line through at least n_bins - 1 edges, none off it by ``max_resid``, is kept."""
+    face's two). A line through at least n_bins - 1 edges, none off it by ``max_resid``, is kept.
+
+    Parameters
+    ----------
+    starts, order, sorted_h : arrays
+        The cells' points (:class:`CellStats`).
+    ad, frac : arrays (N,)
+        The points' lateral distance (m) and position along their segment.
+    base : array of int
+        Flat index of each segment's first cell; ``n_strip`` cells a row.
+    n_strip : int
+    threshold, curb : arrays
+        Each segment's height between kerb foot and top, and its curb offset.
+    width, reach : float
+        Strip width and how far from the curb points count, m.
+    n_bins : int
+        Pieces of the segment's length the edges are found in.
+    max_resid : float
+        The largest residual of a line, m.
+
+    Returns
+    -------
+    array (n, 2)
+        (intercept, slope per segment length); NaN where no line fits.
+    """
     n = base.shape[0]
     out = np.full((n, 2), np.nan)
     for i in range(n):
@@ -1391,7 +1489,19 @@ def curb_lines(starts, order, sorted_h, ad, frac, base, n_strip, threshold, curb
 @njit(cache=True)
 def neighbour_medians(has, skip, walk_level, road_ref, outer, reach):
     """Per (side, segment) not skipped, the median walk level and road reference and the largest outer
-    edge over the segments within ``reach`` that ``has`` a sidewalk (NaN where none does)."""
+    edge over the segments within ``reach`` that ``has`` a sidewalk (NaN where none does).
+
+    Parameters
+    ----------
+    has, skip : arrays (2, S) of bool
+        Segments with a sidewalk behind a curb; segments not to fill.
+    walk_level, road_ref, outer : arrays (2, S)
+    reach : int
+
+    Returns
+    -------
+    (array (2, S), array (2, S), array (2, S))
+    """
     n_side, n_seg = has.shape
     level = np.full((n_side, n_seg), np.nan)
     road = np.full((n_side, n_seg), np.nan)
@@ -1419,7 +1529,19 @@ def neighbour_medians(has, skip, walk_level, road_ref, outer, reach):
 
 @njit(cache=True)
 def walk_extents(s, key, walk, n_keys):
-    """(n_keys, 2) smallest and largest ``s`` of the ``walk`` points per key (side and segment; NaN = none)."""
+    """(n_keys, 2) smallest and largest ``s`` of the ``walk`` points per key (side and segment; NaN = none).
+
+    Parameters
+    ----------
+    s : array (N,)
+    key : array (N,) of int
+    walk : array (N,) of bool
+    n_keys : int
+
+    Returns
+    -------
+    array (n_keys, 2)
+    """
     out = np.full((n_keys, 2), np.nan)
     for i in range(s.shape[0]):
         if walk[i]:
@@ -1434,7 +1556,23 @@ def walk_extents(s, key, walk, n_keys):
 @njit(cache=True)
 def dark_walks_to_road(labels, valid, inten, curb_k, dark):
     """``split._asphalt_walks_are_road``'s rule: a (side, segment)'s sidewalk run whose valid cells (at
-    least 3) have a median intensity under ``dark`` becomes road and loses its curb."""
+    least 3) have a median intensity under ``dark`` becomes road and loses its curb.
+
+    Parameters
+    ----------
+    labels : array (2, S, K)
+        Strip labels (:class:`StripLabel`).
+    valid, inten : arrays (2, S, K)
+        Valid cells and their intensity per asphalt.
+    curb_k : array (2, S)
+        Each segment's curb strip (-1 none).
+    dark : float
+        Intensity below which a run is asphalt.
+
+    Returns
+    -------
+    (labels, curb_k)
+    """
     walk, road = StripLabel.WALK, StripLabel.ROAD
     out = labels.copy()
     curb_out = curb_k.copy()
@@ -1459,7 +1597,20 @@ def dark_walks_to_road(labels, valid, inten, curb_k, dark):
 def end_walks_at_grass(labels, grass, valid, curb_k):
     """``split._end_walk_at``'s rule: per (side, segment), the sidewalk run ends (``other``) at its first
     grass strip beyond the curb that the next valid strip confirms; a run all grass, or with grass
-    within two strips of its curb and no paving between, was a verge and loses its curb too."""
+    within two strips of its curb and no paving between, was a verge and loses its curb too.
+
+    Parameters
+    ----------
+    labels : array (2, S, K)
+        Strip labels (:class:`StripLabel`).
+    grass, valid : arrays (2, S, K) of bool
+    curb_k : array (2, S)
+        Each segment's curb strip (-1 none).
+
+    Returns
+    -------
+    (labels, curb_k)
+    """
     walk, other = StripLabel.WALK, StripLabel.OTHER
     out = labels.copy()
     curb_out = curb_k.copy()
@@ -1531,6 +1682,22 @@ def walk_behind_obstacles(labels, valid, level, rough, inten, starts, sorted_h, 
     material: the sidewalk's real end), at a gap of more than ``max_gap`` strips, or at a strip the
     scan labelled otherwise. A run that no obstruction follows gets no band: the scan saw its end;
     nor does a run of fewer than ``persist`` valid strips (a kerb's face, not a surface to follow).
+
+    Parameters
+    ----------
+    labels : array (2, S, K)
+        Strip labels (:class:`StripLabel`).
+    valid, level, rough, inten : arrays (2, S, K)
+        The cells.
+    starts, sorted_h : arrays
+        The cells' points by height (:class:`CellStats`).
+    centers : array (K,)
+    settings : ScanSettings
+        The scan's rules (min_step, rough_thr, max_slope, window, max_gap, material_change, persist).
+
+    Returns
+    -------
+    array (2, S, 4)
     """
     min_step, rough_thr, max_slope, window = settings.min_step, settings.rough_thr, settings.max_slope, settings.window
     max_gap, material_change, persist = settings.max_gap, settings.material_change, settings.persist
@@ -1610,7 +1777,17 @@ def walk_behind_obstacles(labels, valid, level, rough, inten, starts, sorted_h, 
 def rough_after_walk(labels, valid, rough, rough_thr):
     """Per (side, segment, strip), the valid rough ``other`` cells that follow a row's last sidewalk
     strip outward one after another (empty strips between them skipped), up to the first valid cell
-    that is not one."""
+    that is not one.
+
+    Parameters
+    ----------
+    labels, valid, rough : arrays (2, S, K)
+    rough_thr : float
+
+    Returns
+    -------
+    array (2, S, K) of bool
+    """
     walk, other = StripLabel.WALK, StripLabel.OTHER
     n_side, S, K = labels.shape
     out = np.zeros((n_side, S, K), np.bool_)
@@ -1640,6 +1817,15 @@ def rough_walk_surface(labels, valid, level, rough, rough_thr):
     A sidewalk run that passes over a hedge's base or a kerb-side cell shared with a lower surface
     keeps that cell, whose median is not the paving's: the points a step above the paving stand on
     it, those a step below lie on the surface beside it (the road, a parking bay).
+
+    Parameters
+    ----------
+    labels, valid, level, rough : arrays (2, S, K)
+    rough_thr : float
+
+    Returns
+    -------
+    array (2, S, K)
     """
     walk = StripLabel.WALK
     n_side, S, K = labels.shape
@@ -1684,7 +1870,23 @@ def curb_at(curb_line, present_line, g, n_seg, frac, tol, slope=np.nan, min_slop
     (``slope``, per segment length, :func:`curb_lines`; NaN = none) drifts toward it by ``min_slope``
     or more and the step is under twice that drift (a kerb running obliquely into the neighbour's), else
     the segment's own (a step in the line is a real change of the edge: a mouth, a parking bay,
-    where a sidewalk starts)."""
+    where a sidewalk starts).
+
+    Parameters
+    ----------
+    curb_line, present_line : arrays (flat segments,)
+    g, n_seg : int
+        The point's flat segment and the segments a side.
+    frac : float
+    tol : float
+        The curb tolerance, m.
+    slope, min_slope : float
+        The segment's own kerb line's slope and the drift that counts.
+
+    Returns
+    -------
+    float
+    """
     c = curb_line[g]
     if frac == 0.0 or not np.isfinite(c):
         return c
@@ -1814,7 +2016,18 @@ def label_points(points, levels, rules):
 
 @njit(cache=True)
 def binned_medians(key, vals, n_bins, min_count):
-    """Median of ``vals`` per bin ``key`` (0..n_bins-1, -1 = none); NaN for bins of fewer than ``min_count``."""
+    """Median of ``vals`` per bin ``key`` (0..n_bins-1, -1 = none); NaN for bins of fewer than ``min_count``.
+
+    Parameters
+    ----------
+    key : array (N,) of int
+    vals : array (N,)
+    n_bins, min_count : int
+
+    Returns
+    -------
+    array (n_bins,)
+    """
     starts, order = bucket_order(key, n_bins)
     out = np.full(n_bins, np.nan)
     for k in range(n_bins):
@@ -1828,7 +2041,21 @@ def road_run_to_kerb(level, valid, centers, min_step, max_gap, persist, grass):
     """``split.crown_fall``'s road run: the valid strips outward from the axis up to the first rise of
     more than half ``min_step`` over the lowest of the metre before it that holds over the next
     ``persist`` valid strips, stopping at a gap of more than ``max_gap`` strips. Returns (run strips,
-    whether it ended at a kerb: a rise over ``persist`` strips none of which is ``grass``)."""
+    whether it ended at a kerb: a rise over ``persist`` strips none of which is ``grass``).
+
+    Parameters
+    ----------
+    level, valid : arrays (K,)
+    centers : array (K,)
+    min_step : float
+    max_gap, persist : int
+    grass : array (K,) of bool
+
+    Returns
+    -------
+    (array of int, bool)
+        The run's strips and whether it ends at a kerb.
+    """
     K = level.shape[0]
     seen = np.empty(K, np.int64)
     n_seen = 0
@@ -1869,7 +2096,18 @@ def lower_envelope(s, d, z, frac):
     order, the index of its point of rank ``int((count - 1) * frac)`` by height, ties by index:
     ``order[starts + ((ends - starts - 1) * frac)]`` of ``order = np.lexsort((z, key))`` (a stable sort
     by cell, then height), without sorting the whole seed (counting sort by key; a cell's few
-    points in order by height)."""
+    points in order by height).
+
+    Parameters
+    ----------
+    s, d, z : arrays (N,)
+    frac : float
+        The quantile per cell.
+
+    Returns
+    -------
+    array of int
+    """
     n = s.shape[0]
     if n == 0:
         return np.empty(0, np.int64)
@@ -1946,7 +2184,18 @@ def neighbour_intensity_noise(valid, level, inten):
 @njit(cache=True)
 def road_cell_intensity(valid, level, inten, near_axis, min_step):
     """(cells, median intensity) of the level cells (|level| < ``min_step``) of strips ``near_axis``:
-    the road's own intensity (``split._bright_cells`` and ``split._material_refs``); rows (R, K)."""
+    the road's own intensity (``split._bright_cells`` and ``split._material_refs``); rows (R, K).
+
+    Parameters
+    ----------
+    valid, level, inten : arrays (rows, K)
+    near_axis : array (K,) of bool
+    min_step : float
+
+    Returns
+    -------
+    (int, float)
+    """
     R, K = inten.shape
     vals = np.empty(R * K)
     m = 0

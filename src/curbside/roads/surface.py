@@ -17,6 +17,18 @@ def fit_road_surface(s: np.ndarray, d: np.ndarray, z: np.ndarray, seed_band: flo
 
     Near the axis is road for a sensor riding on it; the quadratic term follows a changing grade and
     the lateral term the sensor's roll.
+
+    Parameters
+    ----------
+    s, d, z : arrays (N,)
+        Along-road, lateral coordinates and height of the ground points, m.
+    seed_band : float
+        Half-width around the axis taken as road first, m.
+
+    Returns
+    -------
+    array (4,)
+        ``(a, b, c, e)``, for :func:`surface_height`.
     """
     A, zz, low = surface_design(s, d, z, seed_band)
     # (lsq: the normal equations summed in one compiled pass, not np.linalg.lstsq on copied rows;
@@ -44,7 +56,19 @@ def fit_road_surface(s: np.ndarray, d: np.ndarray, z: np.ndarray, seed_band: flo
 
 
 def surface_design(s: np.ndarray, d: np.ndarray, z: np.ndarray, seed_band: float):
-    """(design A, heights, lower-envelope rows) of :func:`fit_road_surface`'s seed near the axis."""
+    """(design A, heights, lower-envelope rows) of :func:`fit_road_surface`'s seed near the axis.
+
+    Parameters
+    ----------
+    s, d, z : arrays (N,)
+        Along-road, lateral coordinates and height of the ground points, m.
+    seed_band : float
+        Half-width around the axis taken as road first, m.
+
+    Returns
+    -------
+    (array (M, 4), array (M,), array of int)
+    """
     for band in (seed_band, 2 * seed_band, 4 * seed_band):
         seed = np.abs(d) < band
         if seed.sum() >= 30:
@@ -84,6 +108,23 @@ def crown_fall(level: np.ndarray, valid: np.ndarray, centers: np.ndarray, seed_b
     candidate d0. The hinge holds from d0 to d1, the run's outer edge. None when the run is short,
     ends at a rise onto ``grass`` (a verge), rises, falls too little to matter (under ``min_step``
     over the run: the scan's drop test cannot fire on it) or steeper than ``max_slope`` (not a road's crossfall).
+
+    Parameters
+    ----------
+    level, valid : arrays (K,)
+        One side's pooled profile above the surface fit, and which strips hold data.
+    centers : array (K,)
+        The strips' lateral centres, m.
+    seed_band, min_step, max_slope : float
+        The split's seed band and step (m) and the steepest crossfall.
+    max_gap, persist, min_strips : int
+        Strips: the widest gap, how long a rise must hold, the shortest run.
+    grass : array (K,) of bool or None
+        Strips as bright as vegetation.
+
+    Returns
+    -------
+    (float, float, float) or None
     """
     # A rise counts as a kerb only if it holds over the next strips too (one odd strip, a lane line,
     # a tussock of a verge is not a kerb).
