@@ -50,14 +50,14 @@ def test_curb_read_toward_a_stepped_neighbour_only_where_the_kerb_heads_there():
     curb = np.array([4.0, 4.0, 3.05])  # one side, three segments: the last steps 0.95 m in
     present = np.ones(3, bool)
     # No line (or a flat one): the step is a change of the edge, the segment keeps its own curb.
-    assert strips._curb_at(curb, present, 1, 3, 0.5, 0.4, np.nan, 0.4) == 4.0
-    assert strips._curb_at(curb, present, 1, 3, 0.5, 0.4, -0.1, 0.4) == 4.0
+    assert strips.curb_at(curb, present, 1, 3, 0.5, 0.4, np.nan, 0.4) == 4.0
+    assert strips.curb_at(curb, present, 1, 3, 0.5, 0.4, -0.1, 0.4) == 4.0
     # The segment's own kerb drifts 0.7 m inward along it: read toward the neighbour.
-    assert abs(strips._curb_at(curb, present, 1, 3, 0.5, 0.4, -0.7, 0.4) - 3.525) < 1e-9
+    assert abs(strips.curb_at(curb, present, 1, 3, 0.5, 0.4, -0.7, 0.4) - 3.525) < 1e-9
     # Drifting outward, away from it: not.
-    assert strips._curb_at(curb, present, 1, 3, 0.5, 0.4, 0.7, 0.4) == 4.0
+    assert strips.curb_at(curb, present, 1, 3, 0.5, 0.4, 0.7, 0.4) == 4.0
     # A step far beyond the drift (a mouth): not.
-    assert strips._curb_at(np.array([4.0, 4.0, 1.0]), present, 1, 3, 0.5, 0.4, -0.7, 0.4) == 4.0
+    assert strips.curb_at(np.array([4.0, 4.0, 1.0]), present, 1, 3, 0.5, 0.4, -0.7, 0.4) == 4.0
     # Backward (frac < 0): the kerb heading outward toward a wider previous segment.
     back = np.array([4.95, 4.0, 4.0])
-    assert abs(strips._curb_at(back, present, 1, 3, -0.5, 0.4, -0.7, 0.4) - 4.475) < 1e-9
+    assert abs(strips.curb_at(back, present, 1, 3, -0.5, 0.4, -0.7, 0.4) - 4.475) < 1e-9
