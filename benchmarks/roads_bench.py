@@ -47,29 +47,10 @@ PEER_CSF = dict(cloth_resolution=0.5, rigidness=3, time_step=0.65, class_thresho
                 slope_smooth=True)
 
 
-def _pool(workers: int):
-    """The process pool a ride uses (curbside.roads.pool; before issue 17's move, ride's own)."""
-    try:
-        from curbside.roads.pool import process_pool
-    except ImportError:  # the tree before the ride's pool moved
-        from curbside.roads.ride import _worker_pool as process_pool
-    return process_pool(workers)
-
-
-def _corridor_ground():
-    """curbside's corridor ground filter factory (where issue 17 moved it, or ride's)."""
-    try:
-        from curbside.roads.frame_ground import corridor_ground
-    except ImportError:
-        from curbside.roads.ride import corridor_ground
-    return corridor_ground
-
-
 def ground_options():
     """name -> cloud -> ground mask."""
     from curbside.ground import STREET_FRAME_PARAMS, classify_ground
-
-    corridor_ground = _corridor_ground()
+    from curbside.roads.frame_ground import corridor_ground
 
     street = STREET_FRAME_PARAMS["csf"]
 
@@ -98,7 +79,7 @@ def compare_ground(frames) -> None:
 
 def chain(cloud):
     """Ground (the roads default) and split of one frame; its status."""
-    from curbside.roads.ride import ground_function
+    from curbside.roads.frame_ground import ground_function
     from curbside.roads.split import split_frame
 
     global _GROUND
@@ -183,16 +164,17 @@ def main() -> int:
     t1 = time.perf_counter() - t0
     print(f"curbside ground+split, 1 process: {args.frames / t1:.1f} frames/s")
     if args.workers > 1:
-        from curbside.roads.params import SplitParams
+        from curbside.roads.params import RoadParams
+        from curbside.roads.pool import process_pool
         from curbside.roads.ride import _split_input, _split_job
 
         # The pool and the job a ride uses (curbside.roads.ride.process_frames): one frame a job, so
         # a worker takes the next frame when it is done (a fixed share of the frames each left one
         # worker idle while the other split the costly junction frames), the result pickled back.
         def jobs(clouds):
-            return [(_split_input(c), "csf", SplitParams(), None) for c in clouds]
+            return [(_split_input(c), "csf", RoadParams(), None) for c in clouds]
 
-        with _pool(args.workers) as pool:
+        with process_pool(args.workers) as pool:
             list(pool.map(_split_job, jobs(unique[:1] * 2 * args.workers)))  # start and warm the workers
             t0 = time.perf_counter()
             list(pool.map(_split_job, jobs(frames)))
@@ -200,7 +182,7 @@ def main() -> int:
         print(f"curbside ground+split, {args.workers} processes: {args.frames / tw:.1f} frames/s")
     compare_ground(frames[: min(len(frames), 40)])
     # Stages apart, and the peer CSF.
-    from curbside.roads.ride import ground_function
+    from curbside.roads.frame_ground import ground_function
     from curbside.roads.split import split_frame
 
     g = ground_function("csf")

@@ -7,7 +7,9 @@ import pytest
 from curbside import Cloud, classes
 from curbside.errors import DataError, ParameterError
 from curbside.roads import SplitParams, split_frame
-from curbside.roads.ride import Poses, rotation_rpy, trajectory_axis
+from curbside.io.poses import Poses
+from curbside.roads.track import trajectory_axis
+from curbside.transforms import rotation_rpy
 
 from .synthetic import vlp16_frame
 

@@ -75,7 +75,8 @@ def _run_ride(args, src: Path, params) -> int:
 
 def _run_frame(args, src: Path, params) -> int:
     """One frame into one classified cloud."""
-    from ..roads import ride
+    from ..roads.frame_ground import ground_function
+    from ..roads.frames import read_frame
     from ..roads.split import split_frame
 
     from .. import write
@@ -83,9 +84,9 @@ def _run_frame(args, src: Path, params) -> int:
 
     out = Path(args.output)
     check_writable(out, inputs=[src])
-    cloud = ride.read_frame(src)
+    cloud = read_frame(src)
     cloud.check_finite(str(src))  # counted over the whole scan, before the ground filter takes its corridor
-    mask = ride.ground_function(args.ground)(cloud)
+    mask = ground_function(args.ground)(cloud)
     if args.ground == "column" and not mask.any():
         from .. import classes
         from ..errors import DataError
