@@ -18,6 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..crs import parse_crs
 from ..errors import CRSError, DataError, InputFileError
 from ..transforms import rotation_rpy
 from .registry import atomic_output
@@ -212,8 +213,6 @@ class FramePoses:
 def poses_crs(poses_path, crs=None):
     """The CRS of a ride's poses: ``crs`` when given (a projected one: poses are in metres), else the
     ``crs`` of the simulator's scene.json beside the poses file, else None (with a warning)."""
-    from ..crs import parse_crs
-
     if crs is not None:
         given = parse_crs(crs)
         if given.is_geographic:

@@ -14,6 +14,7 @@ import numpy as np
 from .. import classes
 from ..cloud import Cloud
 from ..errors import DataError, ParameterError
+from ..ground import METHODS, CSFParams, classify_ground
 
 #: The corridor of a frame the road split reads (sensor frame, m); beyond it a coarse cloth will do.
 CORRIDOR = (25.0, 20.0)
@@ -38,8 +39,6 @@ class MethodGround:
     params: object = None
 
     def __call__(self, cloud: Cloud) -> np.ndarray:
-        from ..ground import classify_ground
-
         return np.asarray(classify_ground(cloud, method=self.method, params=self.params).mask, bool)
 
 
@@ -58,8 +57,6 @@ class CorridorGround:
     corridor: tuple[float, float] = CORRIDOR
 
     def __call__(self, cloud: Cloud) -> np.ndarray:
-        from ..ground import CSFParams, classify_ground
-
         params = CSFParams() if self.params is None else self.params
         coarse = CSFParams(cloth_resolution=4.0, class_threshold=0.3) if self.coarse is None else self.coarse
         xyz = cloud.xyz
@@ -81,8 +78,6 @@ def ground_function(method: str = "csf", params=None) -> Callable[[Cloud], np.nd
     road corridor only (:class:`CorridorGround`), a coarse cloth outside."""
     if method == "column":
         return ColumnGround()
-    from ..ground import METHODS
-
     if method not in METHODS:
         raise ParameterError(f"unknown ground method {method!r}; use {', '.join(METHODS)} or column")
     if method == "csf" and params is None:

@@ -5,6 +5,7 @@ from pathlib import Path
 
 from ..cloud import Cloud
 from ..errors import InputFileError
+from ..io import read
 
 FRAME_EXTENSIONS = (".bin", ".las", ".laz", ".pcd", ".ply")
 
@@ -16,8 +17,6 @@ def read_frame(path) -> Cloud:
         from ..io.kitti import read_bin
 
         return read_bin(path, labels=False)
-    from .. import read
-
     return read(path)
 
 

@@ -32,6 +32,7 @@ from ..cloud import Cloud
 from ..io import read, write
 from .params import SplitParams
 from .split import SIDES
+from .strips import binned_medians, project_to_polyline
 
 ROAD_EDGE_BAND = 1.5  # m inside the curb whose road points give the road's edge level
 DEFAULT_WIDTH = 3.0  # m of sidewalk behind the curb at least (and where no frame near the station measured one)
@@ -169,8 +170,6 @@ def relabel_frame_file(job) -> tuple[int, Cloud]:
     the frame's file, pose (4,4) and axis (M,2) or None, its station, the ride's stations, the
     :func:`walk_bands`, the parameters, every frame's lateral position and this frame's.
     """
-    from .strips import project_to_polyline
-
     path, pose, line, station_arc, arc, bands, params, frame_lateral, own_lateral = job
     cloud = read(Path(path))
     if line is None or not len(cloud):
@@ -191,8 +190,6 @@ def relabel_frame_file(job) -> tuple[int, Cloud]:
 
 def _per_metre_median(metre: np.ndarray, z: np.ndarray, mask: np.ndarray, min_points: int = 3) -> np.ndarray:
     """Median of ``z[mask]`` per metre bin; bins with fewer than ``min_points`` take the nearest bin's."""
-    from .strips import binned_medians
-
     n = int(metre.max()) + 1
     out = binned_medians(np.where(mask, metre, -1), np.ascontiguousarray(z, np.float64), n, min_points)
     known = np.flatnonzero(np.isfinite(out))
