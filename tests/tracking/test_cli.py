@@ -2,6 +2,7 @@
 import json
 
 import numpy as np
+import pytest
 
 from curbside.cli.main import main
 from curbside.io.kitti_tracking import read_tracking, table_from_boxes, write_tracking
@@ -36,14 +37,33 @@ def test_track_writes_ids_and_tracks_csv(tmp_path, capsys):
 def test_track_in_world_frame_with_poses(tmp_path):
     dets = _dets(tmp_path / "dets.txt", gap=())
     # the sensor turns 90 degrees and moves; boxes given in its frame follow from fixed world boxes
-    rows = ["frame,time,x,y,z,roll,pitch,yaw"] + [f"{k},{k / 10},{1000 + k},{2000.0},{50.0},0,0,{0.05 * k}" for k in range(20)]
+    rows = ["frame,time,x,y,z,roll,pitch,yaw"] + [f"{k},{k / 10},{121000 + k},{487000.0},{50.0},0,0,{0.05 * k}" for k in range(20)]
     (tmp_path / "poses.csv").write_text("\n".join(rows) + "\n")
     (tmp_path / "meta.json").write_text(json.dumps({"crs": "EPSG:7415"}))
     out = tmp_path / "tracked.txt"
     assert main(["track", str(dets), str(out)]) == 0
+    import csv
+
+    import geopandas as gpd
+    from pyproj import Transformer
+
+    rows = {int(r["track_id"]): r for r in csv.DictReader((tmp_path / "tracks.csv").open())}
+    # the default product: a GeoPackage in the poses' CRS (RD New + NAP), as QGIS/geopandas read it
+    placed = gpd.read_file(tmp_path / "trajectories.gpkg")
+    assert placed.crs.equals("EPSG:7415") and len(placed) == 2 and "frame" not in placed.columns
+    for tid, line in zip(placed["track_id"], placed.geometry):
+        assert line.coords[0][:2] == pytest.approx((float(rows[tid]["start_x"]), float(rows[tid]["start_y"])), abs=1e-3)
+    # on request: RFC 7946 GeoJSON, WGS 84 with no crs member
+    assert main(["track", str(dets), str(out), "--vector-format", "geojson"]) == 0
     geo = json.loads((tmp_path / "trajectories.geojson").read_text())
-    assert geo["crs"]["properties"]["name"].endswith("28992")
-    assert len(geo["features"]) == 2
+    assert "crs" not in geo and len(geo["features"]) == 2
+    frame = gpd.read_file(tmp_path / "trajectories.geojson")
+    assert frame.crs.to_epsg() == 4326
+    # back in RD New each track starts where tracks.csv (world frame of the poses) says, to the millimetre
+    to_rd = Transformer.from_crs("EPSG:4326", "EPSG:28992", always_xy=True)
+    for tid, line in zip(frame["track_id"], frame.geometry):
+        x, y = to_rd.transform(*line.coords[0][:2])
+        assert abs(x - float(rows[tid]["start_x"])) < 0.002 and abs(y - float(rows[tid]["start_y"])) < 0.002
     assert (tmp_path / "trajectories.png").stat().st_size > 0
     # output boxes are back in each frame's sensor (camera) frame: they match the input detections
     table, given = read_tracking(out), read_tracking(dets)
@@ -87,7 +107,8 @@ def test_monitor_counts_tracks_on_a_simulated_flight(tmp_path, capsys):
     assert (out / "detections" / "label_2" / "000003.txt").is_file()
     table = read_tracking(out / "tracks.txt")
     assert len(table) > 0 and sum(c["tracks"] for c in summary["classes"].values()) == len(set(table.track_id))
-    assert (out / "trajectories.geojson").is_file() and (out / "tracks.csv").is_file()
+    assert (out / "trajectories.gpkg").is_file() and (out / "tracks.csv").is_file()
+    assert summary["provenance"]["software"] == "curbside" and summary["provenance"]["argv"][1] == "monitor"
 
 
 def test_monitor_frames_without_calibration(tmp_path, capsys):

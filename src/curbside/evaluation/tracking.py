@@ -500,3 +500,28 @@ def uav_protocol(folders, config: dict | None = None, seeds=(0, 1, 2), filters=(
         out["tuned_on_uav"] = {"folders": [str(f) for f in tune_folders], "tune_seeds": list(tune_seeds), "config": tuned,
                                "ukf": score({**tuned, "filter": "ukf"})}
     return out
+
+
+def _plain(value):
+    """JSON-able copy: numpy scalars and arrays as Python numbers and lists, NaN/inf as null."""
+    if isinstance(value, dict):
+        return {str(k): _plain(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_plain(v) for v in value]
+    if isinstance(value, np.ndarray):
+        return _plain(value.tolist())
+    if isinstance(value, (float, np.floating)):
+        return float(value) if np.isfinite(value) else None
+    if isinstance(value, np.integer):
+        return int(value)
+    if isinstance(value, np.bool_):
+        return bool(value)
+    return value
+
+
+def write_results(results: dict, path) -> Path:
+    """Write an evaluation's results as JSON with the run's provenance (``"provenance"``: curbside's
+    version, the command and its parameters), atomically; returns the path."""
+    from .. import provenance
+
+    return provenance.write_sidecar(_plain(results), path)

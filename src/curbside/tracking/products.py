@@ -1,11 +1,12 @@
-"""Products of a tracking run: per-track summary (tracks.csv), trajectories as GeoJSON and a
-top-view plot, and the sensor poses that place frames in the world (the UAV simulator's
+"""Products of a tracking run: per-track summary (tracks.csv), trajectories as a GeoPackage or
+RFC 7946 GeoJSON (:mod:`curbside.io.vector`), a top-view plot with map furniture, and the sensor poses that place frames in the world (the UAV simulator's
 ``poses.csv``: frame, time, x, y, z, roll, pitch, yaw of the sensor in a projected CRS).
 """
 from __future__ import annotations
 
 import csv
 import json
+import logging
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -13,6 +14,8 @@ import numpy as np
 
 from ..errors import FormatError, InputFileError
 from ..io.registry import atomic_output
+
+log = logging.getLogger(__name__)
 
 
 @dataclass
@@ -147,23 +150,9 @@ def write_csv(rows, path, columns=None) -> Path:
     return Path(path)
 
 
-def _horizontal_epsg(crs_name):
-    if not crs_name:
-        return None
-    try:
-        from pyproj import CRS
-
-        crs = CRS.from_user_input(crs_name)
-        if crs.is_compound:
-            crs = crs.sub_crs_list[0]
-        return crs.to_epsg()
-    except Exception:  # an unreadable CRS name only costs the GeoJSON its crs member
-        return None
-
-
-def write_geojson(records, world_xy, summaries, path, crs_name=None) -> Path:
-    """Trajectories as GeoJSON LineStrings (one per track, properties from :func:`track_summaries`)
-    in the poses' projected CRS (named in a ``crs`` member, as curbside's other GeoJSON)."""
+def trajectory_features(records, world_xy, summaries) -> list[dict]:
+    """GeoJSON-like features: one LineString per track (a Point for a one-box track) in the world
+    frame, with the track's row of :func:`track_summaries` as its properties."""
     by_id: dict[int, list] = {}
     for r, xy in zip(records, world_xy):
         by_id.setdefault(r.track_id, []).append([round(float(xy[0]), 3), round(float(xy[1]), 3)])
@@ -172,13 +161,48 @@ def write_geojson(records, world_xy, summaries, path, crs_name=None) -> Path:
     for tid, coords in sorted(by_id.items()):
         geom = {"type": "LineString", "coordinates": coords} if len(coords) > 1 else {"type": "Point", "coordinates": coords[0]}
         features.append({"type": "Feature", "geometry": geom, "properties": props.get(tid, {"track_id": tid})})
-    doc = {"type": "FeatureCollection", "features": features}
-    epsg = _horizontal_epsg(crs_name)
-    if epsg:
-        doc["crs"] = {"type": "name", "properties": {"name": f"urn:ogc:def:crs:EPSG::{epsg}"}}
-    with atomic_output(path) as tmp:
-        Path(tmp).write_text(json.dumps(doc), encoding="utf-8")
-    return Path(path)
+    return features
+
+
+def write_trajectories(records, world_xy, summaries, path, crs=None) -> Path:
+    """Trajectories through :func:`curbside.io.vector.write_vector`: a GeoPackage (``.gpkg``, the
+    poses' CRS stored) or RFC 7946 GeoJSON (``.geojson``, reprojected to WGS 84).
+
+    Parameters
+    ----------
+    records, world_xy : the tracker's records and their world (x, y) (from :func:`track_table`)
+    summaries : rows of :func:`track_summaries` (the features' properties)
+    path : ``.gpkg`` or ``.geojson``
+    crs : the poses' CRS (``Poses.crs``); None: world metres with no CRS (``frame: "sensor"``)
+
+    Returns
+    -------
+    Path
+        The file written. RFC 7946 cannot hold coordinates without a CRS, so a ``.geojson`` asked
+        for with no CRS is written as the ``.gpkg`` beside it, with a warning naming ``--crs``.
+    """
+    from ..io.vector import DRIVERS, write_vector
+
+    path = Path(path)
+    if crs is None and DRIVERS.get(path.suffix.lower()) == "GeoJSON":
+        gpkg = path.with_suffix(".gpkg")
+        log.warning("%s: the poses name no CRS (no meta.json with a crs beside poses.csv), and RFC 7946 GeoJSON is "
+                    "WGS 84: writing %s instead (world metres, frame=sensor)", path.name, gpkg.name)
+        path = gpkg
+    return write_vector(trajectory_features(records, world_xy, summaries), path, crs=crs, layer="trajectories")
+
+
+def write_geojson(records, world_xy, summaries, path, crs_name=None) -> Path:
+    """The former name of :func:`write_trajectories` (kept for callers): the format follows
+    ``path``'s extension, so ``trajectories.geojson`` is RFC 7946 GeoJSON (WGS 84, no ``crs`` member)."""
+    return write_trajectories(records, world_xy, summaries, path, crs_name)
+
+
+def write_summary(doc: dict, path) -> Path:
+    """A JSON sidecar (``summary.json``) with the run's provenance stamped in (atomic)."""
+    from .. import provenance
+
+    return provenance.write_sidecar(doc, path)
 
 
 def plot_trajectories(records, world_xy, path, title: str = "", crs=None, frame: str | None = None) -> Path:
