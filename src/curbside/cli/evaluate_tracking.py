@@ -66,7 +66,6 @@ def run(args) -> int:
 
     from ..errors import ParameterError
     from ..evaluation import tracking as ev
-    from ..io.registry import atomic_output
 
     log = logging.getLogger("curbside.evaluate.tracking")
     if args.kitti:
@@ -107,7 +106,6 @@ def run(args) -> int:
             res[c] = ev.score_sequences([(truth, pred, n)], c, args.max_distance)
             print(_row(c, res[c]))
     out = Path(args.out).with_suffix(".json") if not str(args.out).endswith(".json") else Path(args.out)
-    with atomic_output(out) as tmp:
-        Path(tmp).write_text(json.dumps(res, indent=2, default=float), encoding="utf-8")
+    ev.write_results(res, out)  # provenance stamped in
     emit_summary(args, {"report": str(out), "results": res}, f"report: {out}")
     return 0

@@ -7,7 +7,8 @@ Detects cars and pedestrians in every frame of FRAMES (a ``curbside simulate uav
 - ``tracks.txt``: the tracked boxes, KITTI tracking format with the tracker's ids;
 - ``tracks.csv``: one row per track: class, frames, speeds (mean, max), path length, start, end;
 - ``summary.json``: tracks counted per class, their speeds, frames, detector and tracker time;
-- where ``poses.csv`` places the frames (the simulator's): ``trajectories.geojson`` and ``trajectories.png``.
+- where ``poses.csv`` places the frames (the simulator's): ``trajectories.gpkg`` (``--vector-format
+  geojson``: RFC 7946 GeoJSON) and ``trajectories.png``.
 """
 from __future__ import annotations
 
@@ -16,6 +17,7 @@ from .args import emit_summary
 
 def add_parser(sub) -> None:
     from .. import params
+    from ..io.vector import add_vector_options
     from ..tracking.filters import FilterParams
     from ..tracking.tracker import TrackerParams
 
@@ -25,6 +27,7 @@ def add_parser(sub) -> None:
     parser.add_argument("output", metavar="OUT", help="output folder")
     parser.add_argument("--model", default="baseline", help="detector: baseline (default), pvrcnn or pointrcnn")
     parser.add_argument("--weights", metavar="FILE", help="weights of a learned detector (default: the packaged ones)")
+    add_vector_options(parser)
     params.add_arguments(parser, TrackerParams)
     params.add_arguments(parser, FilterParams, prefix="f_")
     for action in parser._actions:
@@ -53,7 +56,6 @@ def _summary(summaries, n_frames, detect_info, track_seconds, pose_path) -> dict
 
 
 def run(args) -> int:
-    import json
     import time
     from pathlib import Path
 
@@ -62,7 +64,8 @@ def run(args) -> int:
     from ..detection.frames import detect_frames, find_frames
     from ..evaluation.tracking import records_table
     from ..io.kitti_tracking import read_detection_folder, write_tracking
-    from ..io.registry import atomic_output, check_writable
+    from ..io.registry import check_writable
+    from ..io.vector import vector_path
     from ..tracking import products
     from ..tracking.filters import FilterParams
     from ..tracking.tracker import TrackerParams
@@ -84,14 +87,13 @@ def run(args) -> int:
     summaries = products.track_summaries(records, tracker_params.frame_period, None if world_xy is None else list(world_xy))
     written.append(products.write_csv(summaries, out / "tracks.csv"))
     if world_xy is not None:
-        written.append(products.write_geojson(records, world_xy, summaries, out / "trajectories.geojson", poses.crs))
+        vectors = vector_path(out, "trajectories", args.vector_format)
+        written.append(products.write_trajectories(records, world_xy, summaries, vectors, poses.crs))
         written.append(products.plot_trajectories(records, world_xy, out / "trajectories.png",
                                                   f"{len(summaries)} tracks, {info['frames']} frames ({args.model} + "
                                                   f"{tracker_params.filter.upper()})", crs=poses.crs))
     summary = _summary(summaries, info["frames"], info, track_seconds, pose_path)
-    with atomic_output(out / "summary.json") as tmp:
-        Path(tmp).write_text(json.dumps(summary, indent=2), encoding="utf-8")
-    written.append(out / "summary.json")
+    written.append(products.write_summary(summary, out / "summary.json"))  # provenance stamped in
     counts = ", ".join(f"{v['tracks']} {k} ({v['moving_tracks']} moving, mean {v['mean_speed_mps']:.1f} m/s)"
                        for k, v in summary["classes"].items()) or "no tracks"
     emit_summary(args, {"frames": info["frames"], "detections": sum(info["boxes"].values()), "model": args.model,

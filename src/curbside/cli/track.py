@@ -6,7 +6,8 @@ l x y z ry [score]``, camera frame, ground plane x-z; the input track ids are ig
 KITTI tracking format with the tracker's ids. Beside OUT go ``tracks.csv`` (one row per track:
 frames, speeds, path length) and, where a ``poses.csv`` places the frames in the world (the UAV
 simulator's, found beside DETS or one folder up, or given with ``--poses``), the tracking runs in
-the world frame and ``trajectories.geojson`` and ``trajectories.png`` are written too.
+the world frame and ``trajectories.gpkg`` (``--vector-format geojson``: RFC 7946 GeoJSON) and
+``trajectories.png`` are written too.
 """
 from __future__ import annotations
 
@@ -15,6 +16,7 @@ from .args import emit_summary
 
 def add_parser(sub) -> None:
     from .. import params
+    from ..io.vector import add_vector_options
     from ..tracking.filters import FilterParams
     from ..tracking.tracker import TrackerParams
 
@@ -24,6 +26,7 @@ def add_parser(sub) -> None:
     parser.add_argument("output", metavar="OUT", help="output KITTI tracking text file")
     parser.add_argument("--poses", metavar="POSES", help="poses.csv placing the frames in the world (default: found beside DETS)")
     parser.add_argument("--no-poses", action="store_true", help="ignore any poses.csv: track in the sensor frame")
+    add_vector_options(parser)
     params.add_arguments(parser, TrackerParams)
     params.add_arguments(parser, FilterParams, prefix="f_")
     for action in parser._actions:  # the declaration's free-text options get their choices here
@@ -44,6 +47,7 @@ def run(args) -> int:
     from ..evaluation.tracking import records_table
     from ..io.kitti_tracking import read_detections, write_tracking
     from ..io.registry import check_writable
+    from ..io.vector import vector_path
     from ..tracking import products
     from ..tracking.filters import FilterParams
     from ..tracking.tracker import TrackerParams
@@ -66,7 +70,8 @@ def run(args) -> int:
                                          None if world_xy is None else list(world_xy))
     written = [out, products.write_csv(summaries, out.with_name("tracks.csv"))]
     if world_xy is not None:
-        written.append(products.write_geojson(records, world_xy, summaries, out.with_name("trajectories.geojson"), poses.crs))
+        vectors = vector_path(out.parent, "trajectories", args.vector_format)
+        written.append(products.write_trajectories(records, world_xy, summaries, vectors, poses.crs))
         written.append(products.plot_trajectories(records, world_xy, out.with_name("trajectories.png"),
                                                   f"{len(summaries)} tracks ({tracker_params.filter.upper()})", crs=poses.crs))
     n_frames = max(int(table.frame.max()) + 1 if len(table) else 0, table.n_frames or 0)
