@@ -62,14 +62,47 @@ def registered_positions(scan, report: dict) -> np.ndarray:
 
 
 def marking_corners(run_dir) -> np.ndarray:
-    """Accepted marking corners (national CRS) from the run's markings.geojson."""
-    path = Path(run_dir) / "markings.geojson"
-    if not path.is_file():
+    """Accepted marking corners (national CRS) from the run's markings product: ``markings.gpkg``
+    (read with pyogrio), RFC 7946 ``markings.geojson`` (WGS 84, back to the registration's CRS) or
+    an older run's GeoJSON in the national CRS; (0, 3) when the run wrote none."""
+    run_dir = Path(run_dir)
+    for name in ("markings.gpkg", "markings.geojson"):
+        path = run_dir / name
+        if path.is_file():
+            break
+    else:
         return np.zeros((0, 3))
-    features = json.loads(path.read_text(encoding="utf-8"))["features"]
-    rings = [np.asarray(f["geometry"]["coordinates"][0], np.float64)[:-1] for f in features
+    if path.suffix == ".gpkg":
+        import pyogrio
+        import shapely
+
+        frame = pyogrio.read_dataframe(path)
+        if "status" not in frame.columns:  # no markings: an empty layer has no fields
+            return np.zeros((0, 3))
+        rings = [np.asarray(shapely.get_exterior_ring(g).coords, np.float64)[:-1]
+                 for g, status in zip(frame.geometry, frame["status"]) if status == "accepted"]
+        return np.concatenate(rings) if rings else np.zeros((0, 3))
+    doc = json.loads(path.read_text(encoding="utf-8"))
+    rings = [np.asarray(f["geometry"]["coordinates"][0], np.float64)[:-1] for f in doc["features"]
              if f["properties"].get("status") == "accepted"]
-    return np.concatenate(rings) if rings else np.zeros((0, 3))
+    corners = np.concatenate(rings) if rings else np.zeros((0, 3))
+    if "crs" not in doc and len(corners):
+        corners = _from_rfc7946(corners, run_dir, path)
+    return corners
+
+
+def _from_rfc7946(lonlat_h: np.ndarray, run_dir: Path, path: Path) -> np.ndarray:
+    """RFC 7946 positions (longitude, latitude, ellipsoidal height) in the registration's CRS."""
+    from pyproj import CRS, Transformer
+
+    from ..errors import FormatError
+
+    wkt = (load_report(run_dir).get("registration") or {}).get("crs")
+    if not wkt or lonlat_h.shape[1] < 3:
+        raise FormatError(f"{path}: RFC 7946 markings without heights or without a registration CRS in report.json; "
+                          "run curbside harmonise with the default --vector-format gpkg to evaluate the markings")
+    to_national = Transformer.from_crs("EPSG:4979", CRS.from_user_input(wkt), always_xy=True)
+    return np.column_stack(to_national.transform(lonlat_h[:, 0], lonlat_h[:, 1], lonlat_h[:, 2]))
 
 
 def icp_c2c(scan_ground: np.ndarray, national_ground: np.ndarray, seed: int = 0, points: int = 100_000) -> dict:

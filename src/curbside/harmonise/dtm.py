@@ -307,11 +307,19 @@ def build_dtm(cloud, params: DTMParams | None = None, crs=None) -> Raster:
     return builder.finish()
 
 
-def write_geotiff(raster: Raster, path) -> Path:
-    """Write the raster as a Cloud Optimized GeoTIFF (float32, nodata, CRS, tiled, overviews), atomically."""
+def write_geotiff(raster: Raster, path, source: str = "curbside harmonise dtm") -> Path:
+    """Write the raster as a Cloud Optimized GeoTIFF (float32, nodata, CRS, tiled, overviews), atomically.
+
+    ``source``: the file's SOURCE tag, the stage that made it ("curbside harmonise dtm", "curbside
+    ground", ...). TIFFTAG_SOFTWARE names curbside and its version, and the run's provenance
+    record (:mod:`curbside.provenance`: the command and its parameters) is the CURBSIDE_PROVENANCE tag.
+    """
+    import json
+
     import rasterio.shutil
     from rasterio.io import MemoryFile
 
+    from .. import provenance
     from ..io import atomic_output
 
     path = Path(path)
@@ -320,10 +328,12 @@ def write_geotiff(raster: Raster, path) -> Path:
     ny, nx = raster.shape
     profile = {"driver": "GTiff", "width": nx, "height": ny, "count": 1, "dtype": "float32", "nodata": raster.nodata,
                "transform": raster.transform(), "crs": _rasterio_crs(raster.crs)}
+    record = json.dumps(provenance.for_output(), separators=(",", ":"), default=str)
     with atomic_output(path) as tmp, MemoryFile() as mem:
         with mem.open(**profile) as ds:
             ds.write(raster.heights.astype(np.float32), 1)
-            ds.update_tags(AREA_OR_POINT="Area", SOURCE="curbside harmonise dtm")
+            ds.update_tags(AREA_OR_POINT="Area", SOURCE=str(source), TIFFTAG_SOFTWARE=provenance.software(),
+                           CURBSIDE_PROVENANCE=record)
         with mem.open() as src:
             rasterio.shutil.copy(src, tmp, driver="COG", compress="DEFLATE", predictor="FLOATING_POINT",
                                  blocksize=_BLOCK, overview_resampling="average")

@@ -198,10 +198,11 @@ def _bounds_of(path) -> tuple:
     return lo, hi
 
 
-def quality_figures(result: HarmoniseResult, out_dir, corners=None, pictures: bool = True) -> dict:
+def quality_figures(result: HarmoniseResult, out_dir, corners=None, pictures: bool = True, crs=None) -> dict:
     """C2C, plane deviation and cross-profiles of the registered scan sample; the PNGs (Figures 5-7).
 
     ``corners``: marking corners in the national CRS (the plane of Figure 5); None: no Figure 5.
+    ``crs``: the CRS of the registered scan (named on Figure 5's map furniture).
     """
     from .compare import cloud_to_cloud, cross_profiles, plane_deviation
     from .plots import plot_plane_deviation, plot_profiles
@@ -224,7 +225,8 @@ def quality_figures(result: HarmoniseResult, out_dir, corners=None, pictures: bo
         dev = plane_deviation(scan.xyz[_ground_like(scan)], corners, max_distance=3.0)
         figures["plane_deviation"] = {k: dev[k] for k in ("rmse", "mean", "range", "points", "plane")}
         if pictures:
-            figures["figure_5"] = str(plot_plane_deviation(dev, out_dir / "plane_deviation.png", corners=corners))
+            figures["figure_5"] = str(plot_plane_deviation(dev, out_dir / "plane_deviation.png", corners=corners,
+                                                                crs=crs))
     if pictures:
         clouds = {"scan (registered)": scan.xyz}
         if nationals:
@@ -249,9 +251,11 @@ def _ground_like(cloud: Cloud) -> np.ndarray:
 
 
 def write_report(report: dict, path) -> Path:
-    """``report.json``, atomically; numpy values become plain JSON."""
+    """``report.json`` (or an evaluation's JSON), atomically, with the run's provenance stamped in
+    (``"provenance"``: curbside's version, the command and its parameters); numpy values become plain JSON."""
     import json
 
+    from .. import provenance
     from ..io import atomic_output
 
     def plain(v):
@@ -270,5 +274,5 @@ def write_report(report: dict, path) -> Path:
         return v
 
     with atomic_output(path) as tmp:
-        Path(tmp).write_text(json.dumps(plain(report), indent=1), encoding="utf-8")
+        Path(tmp).write_text(json.dumps(provenance.stamp(plain(report)), indent=1), encoding="utf-8")
     return Path(path)

@@ -4,7 +4,8 @@
 2. with control points: registration of the scan to them, drift corrected (``curbside.registration``);
 3. streamed voxel harmonisation with the national tiles -> ``harmonised.copc.laz`` (:mod:`.pipeline`);
 4. the DTM of the harmonised ground -> ``dtm.tif``;
-5. markings in the national CRS -> ``markings.geojson``; ``report.json`` with Table 3, the vote,
+5. markings in the national CRS -> ``markings.gpkg`` (GeoPackage with the CRS; ``markings.geojson``,
+   RFC 7946 WGS 84, with ``vector_format="geojson"``, through :mod:`curbside.io.vector`); ``report.json`` with Table 3, the vote,
    the registration residuals and the quality figures; the pictures (Figures 5-7, residuals).
 """
 from __future__ import annotations
@@ -25,7 +26,7 @@ from .score import Weights
 
 log = logging.getLogger(__name__)
 
-MARKINGS_NAME, REPORT_NAME = "markings.geojson", "report.json"
+MARKINGS_STEM, REPORT_NAME = "markings", "report.json"
 
 
 def read_sample(path, budget: int, chunk_points: int = 2_000_000) -> Cloud:
@@ -59,7 +60,7 @@ def find_markings(sample: Cloud, required: bool):
     except CurbsideError as exc:
         if required:
             raise
-        log.warning("no markings from the scan (%s); markings.geojson is not written", exc)
+        log.warning("no markings from the scan (%s); no markings product is written", exc)
         return None
 
 
@@ -119,7 +120,7 @@ def markings_to_national(markings, registration, sample: Cloud):
 
 def run_harmonise(inputs: FileInputs, out_dir, control=None, weights: Weights | None = None,
                   params: HarmoniseParams | None = None, dtm_params: DTMParams | None = None,
-                  fit_points: int = 6_000_000, pictures: bool = True) -> dict:
+                  fit_points: int = 6_000_000, pictures: bool = True, vector_format: str = "gpkg") -> dict:
     """Markings, registration (with ``control``), harmonisation, DTM and report into ``out_dir``.
 
     Parameters
@@ -129,16 +130,21 @@ def run_harmonise(inputs: FileInputs, out_dir, control=None, weights: Weights | 
     control : GNSS control-point CSV (id,x,y,z); None when the scan is already in the national CRS
     weights, params, dtm_params : the vote, the harmonisation, the DTM
     fit_points : scan points sampled for the markings and the registration fit
+    pictures : draw the PNGs
+    vector_format : "gpkg" (markings.gpkg, the CRS stored) or "geojson" (markings.geojson, RFC 7946)
 
     Returns
     -------
     The report (as written to ``report.json``).
     """
-    from ..markings import write_geojson
+    from ..io.vector import check_placeable, vector_path
 
     t0 = time.perf_counter()
     out_dir = Path(out_dir)
+    markings_path = vector_path(out_dir, MARKINGS_STEM, vector_format)
     sample = read_sample(inputs.scan, fit_points)
+    if control is None:
+        check_placeable(markings_path, sample.crs)  # RFC 7946 needs a CRS: refused before the work
     markings = find_markings(sample, required=control is not None)
     registration = ctrl = None
     scan_bounds = None
@@ -153,9 +159,9 @@ def run_harmonise(inputs: FileInputs, out_dir, control=None, weights: Weights | 
     national_markings = markings_to_national(markings, registration, sample) if registration else markings
     report = result.to_json()
     report.pop("samples", None)
+    crs = registration.crs if registration is not None else sample.crs
     if national_markings is not None:
-        crs = registration.crs if registration is not None else sample.crs
-        report["outputs"]["markings"] = str(write_geojson(national_markings, out_dir / MARKINGS_NAME, crs=crs))
+        report["outputs"]["markings"] = str(write_markings(national_markings, markings_path, crs))
         report["markings"] = {s: len(national_markings.by_status(s)) for s in ("accepted", "rejected", "missing")}
     corners = accepted_corners(national_markings)
     if registration is not None:
@@ -164,10 +170,18 @@ def run_harmonise(inputs: FileInputs, out_dir, control=None, weights: Weights | 
             from ..registration import plot_residuals
 
             report["outputs"]["residuals_png"] = str(plot_residuals(registration, ctrl, out_dir / "residuals.png"))
-    report["quality"] = quality_figures(result, out_dir, corners if len(corners) >= 3 else None, pictures)
+    report["quality"] = quality_figures(result, out_dir, corners if len(corners) >= 3 else None, pictures, crs=crs)
     report["seconds"]["markings_and_registration"] = t_fit - t0
     report["seconds"]["total"] = time.perf_counter() - t0
     report["inputs"] = {"scan": str(inputs.scan), "national": [str(p) for p in inputs.nationals],
                         "control": str(control) if control else None}
     write_report(report, out_dir / REPORT_NAME)
     return report
+
+
+def write_markings(markings, path, crs) -> Path:
+    """The markings (polygons with corner heights, status, kind, sizes) through
+    :func:`curbside.io.vector.write_vector`: a GeoPackage with ``crs``, or RFC 7946 GeoJSON."""
+    from ..io.vector import write_vector
+
+    return write_vector(markings.to_geojson(crs)["features"], path, crs=crs, layer="markings")
