@@ -40,13 +40,11 @@ from .ride_labels import relabel_frame_file, walk_bands
 from .ride_products import (curb_lines, frame_rows, replace_manifest, ride_features, road_level, write_frames_csv,
                             write_geojson, write_geopackages)
 from .params import RoadParams
-from .split import SIDES, FrameSplit, split_frame
+from .split import SIDES, split_frame
 from .track import RoadAxes, road_track, track_arc
 
-# Names callers elsewhere still import from here (moved by issue 17; import them from their modules).
-from ..transforms import rotation_rpy  # noqa: F401
+# Imported from here by evaluation/roads.py and benchmarks (its home is roads/frames.py).
 from .frames import read_frame  # noqa: F401
-from .track import trajectory_axis  # noqa: F401
 
 log = logging.getLogger(__name__)
 
@@ -61,13 +59,24 @@ def _split_input(cloud: Cloud) -> Cloud:
     return Cloud(cloud.xyz, {k: cloud.columns[k] for k in SPLIT_COLUMNS if k in cloud.columns}, cloud.crs)
 
 
-def _split_job(job) -> FrameSplit:
-    """Ground + split of one frame (runs in a worker process when the ride uses a pool).
-    ``job`` is ``(cloud, ground, params, axis)``; ``ground`` a mask function or a method name."""
+def _split_job(job) -> tuple[np.ndarray, SplitSummary]:
+    """Ground + split of one frame (runs in a worker process when the ride uses a pool): the new
+    classification and what the ride keeps of the split. ``job`` is ``(cloud, ground, params,
+    axis)``; ``ground`` a mask function or a method name. The split's per-point coordinates stay in
+    the worker: they were 0.3 of a VLP-16 frame's 0.35 MB result pickle."""
     cloud, ground, params, axis = job
     if isinstance(ground, str):
         ground = ground_function(ground)
-    return split_frame(cloud, ground(cloud), params.split, axis=axis, branch=params.branch)
+    split = split_frame(cloud, ground(cloud), params.split, axis=axis, branch=params.branch)
+    return split.classification, SplitSummary.of(split)
+
+
+def _classified(cloud: Cloud, classification: np.ndarray) -> Cloud:
+    """A copy of ``cloud`` with the split's classification (as :meth:`curbside.roads.split.FrameSplit.apply`)."""
+    out = cloud.copy()
+    out["classification"] = classification
+    out.meta["classes_by"] = "curbside"  # the written file names the classes as curbside does
+    return out
 
 
 def process_frames(frames: Iterable[tuple[str, Cloud]], ground: Callable[[Cloud], np.ndarray] | str,
@@ -125,12 +134,11 @@ def process_frames(frames: Iterable[tuple[str, Cloud]], ground: Callable[[Cloud]
 
     records: list[FrameRecord] = []
     with closing(in_order(_split_job, jobs(), workers)) as done:
-        for (name, i, cloud, pose), fs in done:
+        for (name, i, cloud, pose), (classification, summary) in done:
             # Of the split the ride keeps the per-segment curb observations, not the per-point arrays.
-            rec = FrameRecord(name, frame_id(name, i), SplitSummary.of(fs), pose,
-                              road_level=road_level(cloud, fs.classification))
+            rec = FrameRecord(name, frame_id(name, i), summary, pose, road_level=road_level(cloud, classification))
             if on_frame is not None:
-                on_frame(rec, fs.apply(cloud))
+                on_frame(rec, _classified(cloud, classification))
             records.append(rec)
     return _ride_result(records, poses, track, params, crs)
 
