@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from curbside.detection import get_detector
-from curbside.detection.baseline import BaselineParams, fit_rectangle, ground_height
+from curbside.detection.baseline import BaselineParams, fit_rectangle, ground_height, grow_to_prior
 from curbside.detection.boxes import iou_3d
 from curbside.errors import DataError, ParameterError
 
@@ -60,3 +60,46 @@ def test_unknown_model_and_bad_parameters():
         get_detector("yolo")
     with pytest.raises(ParameterError, match="car_length"):
         BaselineParams(car_length=(5.0, 2.0))
+
+
+def test_a_partial_car_grows_to_its_prior_away_from_the_sensor():
+    # the half of a 4.4 x 1.8 roof nearer the sensor (origin) was hit: x in [10, 12.2], y in [-0.9, 0.9]
+    rng = np.random.default_rng(3)
+    xy = np.column_stack([rng.uniform(10, 12.2, 300), rng.uniform(-0.9, 0.9, 300)])
+    xy[:4] = [[10, -0.9], [10, 0.9], [12.2, -0.9], [12.2, 0.9]]
+    cx, cy, length, width = grow_to_prior(xy, 0.0, 0.0, (4.4, 1.8))
+    assert (cx, cy, length, width) == pytest.approx((12.2, 0.0, 4.4, 1.8), abs=1e-9)  # kept the near edge x = 10
+    # on the other side of the sensor the box grows towards -x; a side longer than the prior is left as seen
+    cx, cy, length, width = grow_to_prior(-xy, 0.0, 0.2, (4.4, 1.0))
+    assert (cx, cy, length, width) == pytest.approx((-12.1, 0.0, 4.4, 2.0), abs=1e-9)  # seen [-12.3, -9.9] -> [-14.3, -9.9]
+
+
+def test_rotated_partial_car_keeps_its_near_edge():
+    yaw = 0.6
+    c, s = np.cos(yaw), np.sin(yaw)
+    u, v = np.meshgrid(np.linspace(20, 21.5, 16), np.linspace(-0.4, 0.4, 9))  # 1.5 x 0.8 of the roof seen
+    xy = np.column_stack([u.ravel() * c - v.ravel() * s, u.ravel() * s + v.ravel() * c])
+    cx, cy, length, width = grow_to_prior(xy, yaw, 0.0, (4.0, 1.8))
+    assert (length, width) == pytest.approx((4.0, 1.8))
+    cu, cv = cx * c + cy * s, -cx * s + cy * c
+    assert cu == pytest.approx(22.0)            # near edge u = 20 kept, grown to u = 24
+    assert abs(cv) == pytest.approx(0.5)        # v: sensor at v = 0 on neither side; grown one way by 1.0
+
+
+def test_car_box_bottom_is_the_local_ground_and_taller_points_are_cut():
+    # a 4.4 x 1.8 x 1.5 car on ground at z = -50 under a 6 m tree crown overhanging one end
+    rng = np.random.default_rng(4)
+    ground = np.column_stack([rng.uniform(-15, 15, (20000, 2)), np.full(20000, -50.0)])
+    ground[:, 2] += rng.normal(0, 0.01, len(ground))
+    gx, gy = np.meshgrid(np.linspace(-2.2, 2.2, 23), np.linspace(-0.9, 0.9, 10))
+    roof = np.column_stack([gx.ravel() + 8, gy.ravel(), np.full(gx.size, -48.5)])
+    tree = np.column_stack([rng.uniform(9.5, 12, 300), rng.uniform(-1.5, 1.5, 300), rng.uniform(-46, -44, 300)])
+    pts = np.column_stack([np.vstack([ground, roof, tree]), np.zeros(len(ground) + len(roof) + len(tree))])
+    dets = get_detector("baseline").predict(pts)
+    car = dets.boxes[dets.labels == "Car"]
+    assert len(car) == 1
+    truth = np.array([[8, 0, -49.25, 4.4, 1.8, 1.5, 0.0]])
+    assert car[0, 2] - car[0, 5] / 2 == pytest.approx(-50.0, abs=0.05)
+    assert iou_3d(car, truth)[0, 0] > 0.8
+    with pytest.raises(ParameterError, match="car_prior_width"):
+        BaselineParams(car_prior_width=-1.0)

@@ -8,7 +8,11 @@
 3. **Boxes**: a rectangle fit by search over headings (Zhang et al. 2017, "Efficient L-Shape
    Fitting for Vehicle Detection Using Laser Scanners", with its area criterion, which suits
    roofs seen from above), grown by ``extent_margin`` because sparse points fall inside the
-   outline; height from the ground to the highest point.
+   outline; a side shorter than the car prior (``car_prior_length`` / ``car_prior_width``) was seen
+   in part and grows to it on the side away from the sensor. The box bottom is the local ground
+   (the opened grid under the cluster: from above the lowest hit is rarely the wheels), its top the
+   highest point. With ``cut_tall`` a car under a tree crown is clustered from its points below
+   ``max_height`` only.
 4. **Class from size and shape**: footprint, height and point count against car and pedestrian
    ranges; a pedestrian's box takes the class's prior footprint (its points are a head and
    shoulders) centred on its highest points. Scores fall with the distance of size and height
@@ -50,9 +54,13 @@ class BaselineParams:
     car_length: tuple = field(default=(2.5, 7.0), metadata={"help": "car / van length range, m"})
     car_width: tuple = field(default=(1.2, 2.8), metadata={"help": "car / van width range, m"})
     car_height: tuple = field(default=(1.0, 3.0), metadata={"help": "car / van height range, m"})
-    car_prior_width: float = _p(1.8, "width given to a car seen as a narrow strip (one or two scan lines across it), m",
-                                0.0, 5.0)
-    cut_tall: bool = field(default=False, metadata={"help": "cluster only points up to max_height (a car under a tree "
+    car_prior_width: float = _p(1.8, "least width of a car: a narrower fit grows to it on the side away from the sensor, m",
+                                0.0, 5.0, False)
+    car_prior_length: float = _p(4.0, "least length of a car: a shorter fit grows to it on the side away from the sensor, m",
+                                 0.0, 10.0, False)
+    car_top_margin: float = _p(0.0, "a car's box reaches this far above its highest point (the roof between scan "
+                               "lines is higher than the highest hit), m", 0.0, 1.0, False)
+    cut_tall: bool = field(default=True, metadata={"help": "cluster only points up to max_height (a car under a tree "
                                                            "stays a car); people near taller points are dropped"})
     car_min_points: int = _p(8, "fewest points of a car", 1, None, False)
     ped_max_extent: float = _p(0.8, "largest footprint side of a pedestrian, m", 0.0, 5.0)
@@ -62,6 +70,9 @@ class BaselineParams:
     ped_min_points: int = _p(1, "fewest points of a pedestrian", 1, None, False)
     ped_isolation: float = _p(1.2, "a pedestrian has no other object points within this distance, m", 0.0, 10.0, False)
     car_score_points: float = _p(30.0, "a car's score rises as 1 - exp(-points / this)", 0.0, 1e4)
+    car_score_range: float = _p(0.0, "a car's score falls as exp(-range / this): far fits are coarser; 0: off", 0.0, 1e4,
+                                False)
+    ped_score_range: float = _p(0.0, "a pedestrian's score falls as exp(-range / this); 0: off", 0.0, 1e4, False)
     ped_score_points: float = _p(10.0, "a pedestrian's score rises as 1 - exp(-points / this)", 0.0, 1e4)
     headings: int = _p(90, "headings searched by the rectangle fit over 90 degrees", 4, 3600)
 
@@ -144,6 +155,34 @@ def fit_rectangle(xy: np.ndarray, headings: int) -> tuple[float, float, float, f
     return cx, cy, dv[k], du[k], theta[k] + np.pi / 2
 
 
+def grow_to_prior(xy: np.ndarray, yaw: float, grow: float, least: tuple[float, float]) -> tuple[float, float, float, float]:
+    """(cx, cy, length, width) of the rectangle around ``xy`` at heading ``yaw``, each side grown by ``grow``, then
+    to at least ``least`` (length, width).
+
+    A side shorter than the class's prior was seen in part: its edge nearer the sensor (at the origin) is kept,
+    since the near side wall and roof edge are hit densely, and the box grows on the far side, where the points
+    thin out (train seeds: 70 % of car fits reach IoU 0.7 this way, 66 % when grown about the centre)."""
+    c, s = np.cos(yaw), np.sin(yaw)
+    u = xy[:, 0] * c + xy[:, 1] * s
+    v = -xy[:, 0] * s + xy[:, 1] * c
+    sides = []
+    for axis, prior in ((u, least[0]), (v, least[1])):
+        lo, hi = float(axis.min()) - grow / 2, float(axis.max()) + grow / 2
+        if hi - lo < prior:
+            if lo + hi > 0:        # the sensor (coordinate 0) lies on the low side: grow towards high
+                hi = lo + prior
+            else:
+                lo = hi - prior
+        sides.append(((lo + hi) / 2, hi - lo))
+    (cu, length), (cv, width) = sides
+    return cu * c - cv * s, cu * s + cv * c, length, width
+
+
+def _range_factor(distance: float, scale: float) -> float:
+    """exp(-distance / scale), or 1 when ``scale`` is 0."""
+    return float(np.exp(-distance / scale)) if scale > 0 else 1.0
+
+
 def _closeness(value: float, lo: float, hi: float) -> float:
     """1 in the middle of [lo, hi], falling linearly to 0.5 at its ends."""
     mid, half = (lo + hi) / 2, max((hi - lo) / 2, 1e-9)
@@ -223,15 +262,15 @@ class BaselineDetector(Detector):
             return None
         cx, cy, length, width, yaw = fit_rectangle(pts[:, :2], p.headings)
         grow = p.extent_margin + p.extent_margin_per_m * float(np.hypot(cx, cy))
-        length, width = length + grow, width + grow
-        narrow = width < p.car_width[0]
-        if narrow:
-            width = p.car_prior_width
+        narrow = width + grow < p.car_width[0]
+        cx, cy, length, width = grow_to_prior(pts[:, :2], yaw, grow, (p.car_prior_length, p.car_prior_width))
         if not (p.car_length[0] <= length <= p.car_length[1] and p.car_width[0] <= width <= p.car_width[1]):
             return None
         score = (_closeness(length, *p.car_length) * _closeness(width, *p.car_width) * _closeness(top, *p.car_height)
-                 * (1 - np.exp(-n / p.car_score_points)) * (0.6 if narrow else 1.0))
-        box = [cx, cy, base + top / 2, length, width, top, float(wrap_angle(yaw))]
+                 * (1 - np.exp(-n / p.car_score_points)) * (0.6 if narrow else 1.0)
+                 * _range_factor(np.hypot(cx, cy), p.car_score_range))
+        height = top + p.car_top_margin
+        box = [cx, cy, base + height / 2, length, width, height, float(wrap_angle(yaw))]
         return box, float(score), "Car"
 
     def _pedestrian(self, pts: np.ndarray, h: np.ndarray, base: float, top: float):
@@ -244,5 +283,6 @@ class BaselineDetector(Detector):
         side = (h < 0.8 * height) & (r > 0.5)
         xy[side] += p.ped_radius * xy[side] / r[side, None]
         cx, cy = xy.mean(axis=0)
-        score = _closeness(top, *p.ped_height) * (1 - np.exp(-len(pts) / p.ped_score_points))
+        score = (_closeness(top, *p.ped_height) * (1 - np.exp(-len(pts) / p.ped_score_points))
+                 * _range_factor(np.hypot(cx, cy), p.ped_score_range))
         return [cx, cy, base + height / 2, p.ped_size[0], p.ped_size[1], height, 0.0], float(score), "Pedestrian"
