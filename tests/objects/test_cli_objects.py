@@ -133,3 +133,57 @@ def test_evaluate_objects_names_a_missing_label_file_before_any_work(tmp_path, c
     err = capsys.readouterr().err.strip()
     assert "no label file" in err and len(err.splitlines()) == 1
     assert not (tmp_path / "ev").exists()
+
+
+@pytest.fixture(scope="module")
+def sensor_scene(tmp_path_factory):
+    """The synthetic street in national coordinates, saved without a CRS (a georeferenced scan's export)."""
+    xyz, cls, _ = synthetic_street(123)
+    path = tmp_path_factory.mktemp("nocrs") / "street.laz"
+    curbside.write(Cloud(xyz + [121000.0, 487000.0, 1.0], classification=cls.astype(np.uint8)), path)
+    return path
+
+
+def test_objects_geojson_is_rfc7946_in_wgs84(scene_file, model_file, tmp_path):
+    import geopandas as gpd
+
+    out = tmp_path / "out"
+    assert main(["objects", str(scene_file), str(out), "--model", str(model_file), "--vector-format", "geojson"]) == 0
+    assert not (out / "street_objects.gpkg").exists()
+    doc = json.loads((out / "street_objects.geojson").read_text())
+    assert "crs" not in doc  # RFC 7946: WGS 84 by definition
+    frame = gpd.read_file(out / "street_objects.geojson")
+    assert frame.crs.to_epsg() == 4326 and len(frame) > 0
+    # RD New (121000, 487000) lies in Amsterdam: 4.88 E, 52.37 N
+    lon, lat = frame.total_bounds[[0, 2]].mean(), frame.total_bounds[[1, 3]].mean()
+    assert 4.85 < lon < 4.92 and 52.34 < lat < 52.40
+    assert "frame" not in frame.columns  # placed, not sensor metres
+
+
+def test_objects_crs_labels_a_scan_without_one(sensor_scene, model_file, tmp_path, caplog):
+    import geopandas as gpd
+
+    out = tmp_path / "placed"
+    assert main(["objects", str(sensor_scene), str(out), "--model", str(model_file), "--crs", "EPSG:28992"]) == 0
+    frame = gpd.read_file(out / "street_objects.gpkg")
+    assert frame.crs.to_epsg() == 28992 and "frame" not in frame.columns
+    assert 120_900 < frame.total_bounds[0] and frame.total_bounds[2] < 121_100
+    assert curbside.read(out / "street_objects.laz").crs.to_epsg() == 28992
+    # without --crs: sensor-frame footprints that say so, and the warning names --crs
+    out = tmp_path / "sensor"
+    assert main(["objects", str(sensor_scene), str(out), "--model", str(model_file)]) == 0
+    frame = gpd.read_file(out / "street_objects.gpkg")
+    assert frame.crs is None and set(frame["frame"]) == {"sensor"}
+    assert "--crs" in caplog.text
+
+
+def test_objects_refuses_geojson_without_crs_and_a_contradicting_crs(sensor_scene, scene_file, model_file, tmp_path,
+                                                                    capsys):
+    out = tmp_path / "o"
+    assert main(["objects", str(sensor_scene), str(out), "--model", str(model_file), "--vector-format", "geojson"]) == 2
+    err = capsys.readouterr().err
+    assert "RFC 7946" in err and "--crs" in err and len(err.strip().splitlines()) == 1
+    assert not any(out.glob("*")) if out.exists() else True  # nothing written
+    assert main(["objects", str(scene_file), str(out), "--model", str(model_file), "--crs", "EPSG:4326"]) == 2
+    err = capsys.readouterr().err
+    assert "--crs only labels" in err and "Amersfoort" in err

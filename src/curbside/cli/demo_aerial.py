@@ -29,8 +29,9 @@ def _detection_scores(flight: Path, detections: Path) -> dict:
     return detection_table(results)
 
 
-def _track(flight: Path, out: Path, info: dict) -> tuple[list, Path | None]:
-    """Track the detections in the world frame of the flight's poses; write tracks.txt and the trajectory PNG."""
+def _track(flight: Path, out: Path, info: dict) -> tuple[list, list[Path]]:
+    """Track the detections in the world frame of the flight's poses; write tracks.txt, the trajectories
+    (GeoPackage in the poses' CRS) and their PNG (map furniture with that CRS)."""
     from ..evaluation.tracking import records_table
     from ..io.kitti_tracking import read_detection_folder, write_tracking
     from ..tracking import products
@@ -42,11 +43,13 @@ def _track(flight: Path, out: Path, info: dict) -> tuple[list, Path | None]:
     poses = products.read_poses(pose_path) if pose_path else None
     records, world_xy = products.track_table(table, params, None, poses)
     write_tracking(records_table(records, str(out / "tracks.txt")), out / "tracks.txt")
-    png = None
+    written = []
     if world_xy is not None:
         title = f"{len({r.track_id for r in records})} tracks, {info['frames']} frames (baseline + {params.filter.upper()})"
-        png = products.plot_trajectories(records, world_xy, out / "trajectories.png", title)
-    return records, png
+        summaries = products.track_summaries(records, params.frame_period, list(world_xy))
+        written.append(products.write_trajectories(records, world_xy, summaries, out / "trajectories.gpkg", poses.crs))
+        written.append(products.plot_trajectories(records, world_xy, out / "trajectories.png", title, crs=poses.crs))
+    return records, written
 
 
 def run_demo(out_dir: Path, seed: int) -> list[str]:
@@ -66,7 +69,7 @@ def run_demo(out_dir: Path, seed: int) -> list[str]:
     flight.write(flight_dir)
     t_sim = time.perf_counter() - t0
     info = detect_frames(flight_dir, monitor_dir / "detections", get_detector("baseline", None))
-    records, png = _track(flight_dir, monitor_dir, info)
+    records, trajectories = _track(flight_dir, monitor_dir, info)
     det = _detection_scores(flight_dir, monitor_dir / "detections")
     truth = read_uav_truth(flight_dir, fill_gaps=10)
     pred = read_tracking(monitor_dir / "tracks.txt")
@@ -85,5 +88,6 @@ def run_demo(out_dir: Path, seed: int) -> list[str]:
                          f"IDSW {s['IDSW']}, FP {s['FP']}, FN {s['FN']} of {s['GT']} truth boxes")
         else:
             lines.append(f"tracking {cls}: no {cls} in the truth of this flight")
-    lines.append(f"tracks: {monitor_dir / 'tracks.txt'}" + (f", trajectories: {png}" if png else ""))
+    lines.append(f"tracks: {monitor_dir / 'tracks.txt'}"
+                 + (f", trajectories: {', '.join(str(p) for p in trajectories)}" if trajectories else ""))
     return lines

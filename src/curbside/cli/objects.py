@@ -1,6 +1,7 @@
 """``curbside objects``: classify the objects of a scene, build labelled object sets, train models.
 
-    curbside objects SCENE OUT_DIR [--model M]         classified LAZ, inventory CSV + GeoJSON, top-view PNG
+    curbside objects SCENE OUT_DIR [--model M]         classified LAZ, inventory CSV, footprints (GeoPackage
+                                                       or RFC 7946 GeoJSON), top-view PNG
     curbside objects dataset OUT.npz|OUT.csv [--sim-scenes N] [--kitti SCAN.bin] [--labelled SCENE.laz]
     curbside objects train DATASET MODEL [--method M] [--feature-set paper|extended]
 """
@@ -11,13 +12,14 @@ from pathlib import Path
 
 from .args import add_max_memory, apply_max_memory, count, seed
 
-USAGE = """curbside objects SCENE OUT_DIR [--model MODEL] [segmentation options]
+USAGE = """curbside objects SCENE OUT_DIR [--model MODEL] [--vector-format gpkg|geojson] [--crs EPSG:CODE] [segmentation options]
        curbside objects dataset OUT.npz|OUT.csv [--sim-scenes N] [--sim-seed S] [--length M]
                                 [--kitti SCAN.bin ...] [--labelled SCENE.laz ...]
        curbside objects train DATASET MODEL [--method METHOD] [--feature-set paper|extended] [--classes default|paper]"""
 
 
 def add_parser(sub) -> None:
+    from ..io.vector import add_vector_options
     from ..objects.segment import SegmentParams
     from ..params import add_arguments
 
@@ -32,6 +34,10 @@ def add_parser(sub) -> None:
     parser.add_argument("--data-kind", default="auto", choices=["auto", "airborne_tile", "street_frame", "ground_scan"],
                         help="what SCENE is (default: measured from the points); on an airborne tile the producer's "
                              "buildings (class 6) are kept and only the other points are classified")
+    add_vector_options(parser)
+    parser.add_argument("--crs", metavar="EPSG:CODE",
+                        help="CRS of SCENE where its file names none (e.g. a georeferenced scan saved without one): the "
+                             "products are placed in it; without a CRS they are sensor-frame metres (frame=sensor)")
     d = parser.add_argument_group("dataset")
     d.add_argument("--sim-scenes", type=count, default=0, help="number of simulated streets to draw objects from")
     d.add_argument("--sim-seed", type=seed, default=0, help="seed of the first simulated street")
@@ -115,6 +121,11 @@ def _classify(args, scene: Path, out_dir: Path) -> int:
     model = load_model(args.model)
     cloud = cio.read(scene)
     cloud.check_finite(str(scene))
+    _assign_crs(cloud, scene, args.crs)
+    stem = scene.name.split(".")[0]
+    from ..io.vector import check_placeable, vector_path
+
+    check_placeable(vector_path(out_dir, f"{stem}_objects", args.vector_format), cloud.crs)  # before the work
     from ..datakind import require_metres
 
     require_metres(cloud, "objects", scene)  # cells, heights and features are metres
@@ -125,8 +136,7 @@ def _classify(args, scene: Path, out_dir: Path) -> int:
     else:
         result = _keep_buildings(classify_cloud(cloud.subset(~buildings), model, _seg_params(args)), buildings)
     elapsed = time.perf_counter() - t0
-    stem = scene.name.split(".")[0]
-    paths = write_products(cloud, result, out_dir, stem)
+    paths = write_products(cloud, result, out_dir, stem, vector_format=args.vector_format)
     import numpy as np
 
     counts = dict(zip(*np.unique(result.object_class, return_counts=True))) if result.n_objects else {}
@@ -135,6 +145,20 @@ def _classify(args, scene: Path, out_dir: Path) -> int:
     for kind, p in paths.items():
         print(f"  {kind:8s} {p}")
     return 0
+
+
+def _assign_crs(cloud, scene: Path, given) -> None:
+    """Give ``cloud`` the CRS named by ``--crs`` (a file without one); refuse one that contradicts the file's."""
+    if not given:
+        return
+    from ..crs import parse_crs
+    from ..errors import CRSError
+
+    crs = parse_crs(given)
+    if cloud.crs is not None and not cloud.crs.equals(crs):
+        raise CRSError(f"{scene}: its file names {cloud.crs.name}, and --crs names {crs.name}; --crs only labels a scan "
+                       "without a CRS: drop --crs, or reproject first (curbside convert IN OUT --crs EPSG:<code>)")
+    cloud.crs = crs
 
 
 def _airborne_buildings(cloud, scene: Path, given: str):

@@ -181,7 +181,18 @@ def run_harmonise(inputs: FileInputs, out_dir, control=None, weights: Weights | 
 
 def write_markings(markings, path, crs) -> Path:
     """The markings (polygons with corner heights, status, kind, sizes) through
-    :func:`curbside.io.vector.write_vector`: a GeoPackage with ``crs``, or RFC 7946 GeoJSON."""
+    :func:`curbside.io.vector.write_vector`: a GeoPackage with ``crs``, or RFC 7946 GeoJSON.
+
+    The polygon is the marking; its ``centroid`` property (coordinates of the scan's CRS, which an
+    RFC 7946 file would not be in) is left out, and ``painted_corners`` is written as 0/1 per corner
+    (GDAL reads a JSON list of booleans back as one boolean, which pyogrio cannot load).
+    """
     from ..io.vector import write_vector
 
-    return write_vector(markings.to_geojson(crs)["features"], path, crs=crs, layer="markings")
+    features = []
+    for f in markings.to_geojson(crs)["features"]:
+        props = {k: v for k, v in f["properties"].items() if k != "centroid"}
+        if "painted_corners" in props:
+            props["painted_corners"] = [int(bool(v)) for v in props["painted_corners"]]
+        features.append({**f, "properties": props})
+    return write_vector(features, path, crs=crs, layer="markings")

@@ -74,8 +74,25 @@ def write_footprints(result, path, crs=None) -> Path:
     return write_vector(footprint_features(result), path, crs=crs, layer="objects")
 
 
-def plot_top_view(xyz, classification, result, path, max_points: int = 250_000, title: str = "") -> Path:
-    """Top view of the points coloured by class, with every object's box and class label."""
+def plot_top_view(xyz, classification, result, path, max_points: int = 250_000, title: str = "", crs=None) -> Path:
+    """Top view of the points coloured by class, with every object's box and class label.
+
+    Map furniture: scale bar, north arrow and the CRS (``crs``, the cloud's), or "sensor frame, no
+    CRS" where the cloud has none.
+
+    Parameters
+    ----------
+    xyz, classification : the points and their classes
+    result : the :class:`~curbside.objects.classify.ObjectResult` (the boxes drawn)
+    path : the PNG
+    max_points : points drawn at most (a seeded random subset beyond)
+    title : the plot's title (default: the object count)
+    crs : the coordinates' CRS; None: the sensor's frame
+
+    Returns
+    -------
+    Path
+    """
     import matplotlib
 
     matplotlib.use("Agg")
@@ -113,6 +130,9 @@ def plot_top_view(xyz, classification, result, path, max_points: int = 250_000, 
     ax.set_ylabel(axis_label("y", origin[1]))
     ax.grid(True, lw=0.3, alpha=0.5)
     ax.set_title(title or f"{len(result.features)} objects")
+    from ..report.furniture import add_map_furniture
+
+    add_map_furniture(ax, crs, frame=None if crs is not None else "sensor", origin=tuple(origin))
     with atomic_output(path) as tmp:
         fig.savefig(tmp, format="png", bbox_inches="tight")
     plt.close(fig)
@@ -154,5 +174,6 @@ def write_products(cloud, result, out_dir, stem: str = "scene", vector_format: s
     cio.write(classified_cloud(cloud, result), paths["laz"])
     write_csv(result, paths["csv"])
     write_footprints(result, vector, crs=cloud.crs)
-    plot_top_view(cloud.xyz, result.classification, result, paths["png"], title=f"{stem}: {len(result.features)} objects")
+    plot_top_view(cloud.xyz, result.classification, result, paths["png"], title=f"{stem}: {len(result.features)} objects",
+                  crs=cloud.crs)
     return paths
