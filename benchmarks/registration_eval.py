@@ -47,7 +47,7 @@ def truth_corners(sim: Path, cloud) -> np.ndarray:
     return np.array(out)
 
 
-def evaluate(sim: Path, use_truth_corners: bool, params=None) -> dict:
+def evaluate(sim: Path, use_truth_corners: bool, params=None, corner_cache: Path | None = None) -> dict:
     import curbside
     from curbside.evaluation.registration import score_simulated
     from curbside.registration import ControlPoints, read_control_points, register_scan
@@ -56,6 +56,15 @@ def evaluate(sim: Path, use_truth_corners: bool, params=None) -> dict:
     control = ControlPoints(gnss.ids, gnss.xyz, gnss.crs)
     cloud = curbside.read(sim / "phone.laz")
     corners = truth_corners(sim, cloud) if use_truth_corners else None
+    if corners is None and corner_cache is not None:
+        # the extracted corners depend on the markings stage only: kept between runs that tune registration
+        from curbside.registration.core import marking_corners
+
+        cached = corner_cache / f"{sim.name}_corners.npy"
+        if not cached.is_file():
+            corner_cache.mkdir(parents=True, exist_ok=True)
+            np.save(cached, marking_corners(cloud))
+        corners = np.load(cached)
     t0 = time.perf_counter()
     reg = register_scan(cloud, control, params, corners=corners)
     fit_s = time.perf_counter() - t0
@@ -74,6 +83,7 @@ def main() -> None:
     ap.add_argument("sims", nargs="+", type=Path)
     ap.add_argument("--json", type=Path)
     ap.add_argument("--truth-corners", action="store_true")
+    ap.add_argument("--corner-cache", type=Path, help="keep the extracted marking corners here between runs (registration tuning)")
     ap.add_argument("--set", action="append", default=[], metavar="NAME=VALUE",
                     help="a RegistrationParams field other than its default (repeatable)")
     args = ap.parse_args()
@@ -95,7 +105,7 @@ def main() -> None:
 
     for sim in args.sims:
         try:
-            s = evaluate(sim, args.truth_corners, params)
+            s = evaluate(sim, args.truth_corners, params, args.corner_cache)
         except CurbsideError as exc:  # a refusal is a result too: it is counted, not hidden
             print(f"{sim.name:>8} refused: {exc}", flush=True)
             rows.append({"sim": str(sim), "refused": str(exc)})

@@ -85,8 +85,9 @@ def walk(seed: int = 0, points_per_frame: int = 400, rate: float = 5.0, **drift)
     return Cloud(observed, {"rgb": rgb, "gps_time": t}), true
 
 
-def observed_corners(cloud, true, corners):
-    """Corners in the drifted frame, as seen by the pass with most points near each."""
+def observed_corners(cloud, true, corners, best_pass: bool = False, **drift):
+    """Corners in the drifted frame at the median time of the points near each (``best_pass``: of
+    the pass with most points near it, as register_scan times a corner); ``drift`` as for walk."""
     from scipy.spatial import cKDTree
 
     tree = cKDTree(true[:, :2])
@@ -96,6 +97,8 @@ def observed_corners(cloud, true, corners):
         near = tree.query_ball_point(c[:2], 0.1)
         if len(near) < 3:
             continue
-        tk = np.median(t[near])
-        out.append(apply_drift(c[None], np.array([tk]))[0])
+        tk = np.sort(t[near])
+        if best_pass:
+            tk = max(np.split(tk, np.flatnonzero(np.diff(tk) > 5.0) + 1), key=len)
+        out.append(apply_drift(c[None], np.array([np.median(tk)]), **drift)[0])
     return np.array(out)

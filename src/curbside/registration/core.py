@@ -18,7 +18,7 @@ from ..errors import DataError
 from .coarse import coarse_match
 from .control import ControlPoints
 from .datum import check_in_area, national_crs
-from .drift import DriftModel, apply_corrected, fit_drift
+from .drift import DriftModel, apply_corrected, corrected_corners, fit_drift
 from .icp import apply_transform, icp_point_to_point, rigid_fit
 from .residuals import leave_one_out, residual_table
 
@@ -50,6 +50,8 @@ class RegistrationParams:
     colour_lift: float = field(default=0.1, metadata={"help": "relief given to lightness (0..1) when pairing passes, so paint and kerb edges hold them together in plan, m (0: geometry only)", "range": (0, 1.0), "strict_lower": False})
     max_flatness: float = field(default=0.05, metadata={"help": "overlap pairs need a target neighbourhood this planar (smallest / middle eigenvalue)", "range": (0, 1.0)})
     plan_drift: bool = field(default=False, metadata={"help": "also fit plan drift (dx, dy, heading) in time; off: heights are fitted in time, plan stays rigid (on simulated seeds 1-3 the few control points and a flat road's overlap misled the plan fit)"})
+    plan_span_points: int = field(default=0, metadata={"help": "plan drift (dx, dy, heading) piecewise linear on coarse knots, each span holding this many matched control points (fewer than one span: plan rigid); 0: plan rigid", "range": (0, 10_000), "strict_lower": False})
+    plan_min_span: float = field(default=30.0, metadata={"help": "shortest span of the coarse plan drift knots, s", "range": (0, 3600.0)})
     national_sigma: float = field(default=0.05, metadata={"help": "height error of the national tile's ground (1 sigma) when one anchors the fit, m", "range": (0, 1.0)})
     prior_xy: float = field(default=0.1, metadata={"help": "with --plan-drift: 1-sigma prior of the plan drift about the rigid fit, m", "range": (0, 10.0)})
     prior_yaw_deg: float = field(default=0.3, metadata={"help": "with --plan-drift: 1-sigma prior of the heading drift about the rigid fit, degrees", "range": (0, 45.0)})
@@ -155,10 +157,11 @@ def marking_corners(cloud) -> np.ndarray:
     return np.concatenate(corners)
 
 
-def corner_observations(cloud, corners: np.ndarray, radius: float, min_gap: float):
+def corner_observations(cloud, corners: np.ndarray, radius: float, min_gap: float, with_passes: bool = False):
     """Height and time of each corner from the scan points within ``radius`` (plan) of it: where
     several passes saw it (their heights disagree by the drift), the pass with most points speaks.
-    Returns (corners with that height (M,3), time (M,), points used (M,))."""
+    Returns (corners with that height (M,3), time (M,), points used (M,)), and with ``with_passes``
+    also every pass's time (M, G) and weight by points (M, G; rows sum to 1, 0 pads)."""
     xyz = cloud.xyz
     t = cloud["gps_time"] if "gps_time" in cloud else np.zeros(len(cloud))
     d, owner = cKDTree(corners[:, :2]).query(xyz[:, :2], distance_upper_bound=radius, workers=-1)
@@ -170,6 +173,7 @@ def corner_observations(cloud, corners: np.ndarray, radius: float, min_gap: floa
     out = corners.copy()
     times = np.full(len(corners), np.nan)
     counts = np.zeros(len(corners), dtype=np.int64)
+    passes = [[] for _ in range(len(corners))]
     for k in range(len(corners)):
         idx = near[bounds[k]:bounds[k + 1]]
         if len(idx) == 0:
@@ -181,7 +185,15 @@ def corner_observations(cloud, corners: np.ndarray, radius: float, min_gap: floa
         out[k, 2] = float(np.median(xyz[best, 2]))
         times[k] = float(np.median(t[best]))
         counts[k] = len(best)
-    return out, times, counts
+        passes[k] = [(float(np.median(t[g])), len(g)) for g in groups]
+    G = max(1, max(len(g) for g in passes))
+    pass_t = np.repeat(np.nan_to_num(times)[:, None], G, axis=1)
+    pass_w = np.zeros((len(corners), G))
+    for k, groups in enumerate(passes):
+        for g, (tg, ng) in enumerate(groups):
+            pass_t[k, g], pass_w[k, g] = tg, ng
+        pass_w[k] /= max(pass_w[k].sum(), 1.0)
+    return (out, times, counts, pass_t, pass_w) if with_passes else (out, times, counts)
 
 
 def _check_inputs(cloud, control: ControlPoints) -> None:
@@ -221,11 +233,13 @@ def register_scan(cloud, control: ControlPoints, params: RegistrationParams | No
     if len(corners) == 0:
         raise DataError("no markings found: registration needs marking corners to match to the control points")
     has_time = "gps_time" in cloud and float(np.ptp(cloud["gps_time"])) > 0
-    obs, corner_t, seen = corner_observations(cloud, corners, p.corner_radius, p.min_pass_gap)
+    obs, corner_t, seen, pass_t, pass_w = corner_observations(cloud, corners, p.corner_radius, p.min_pass_gap,
+                                                              with_passes=True)
     keep = seen > 0
     if not keep.any():
         raise DataError("no scan points lie at the marking corners given: are they in the scan's frame?")
     obs, corner_t, corner_index = obs[keep], corner_t[keep], np.flatnonzero(keep)
+    pass_t, pass_w = pass_t[keep], pass_w[keep]
     g = control.xyz
     coarse = coarse_match(obs, g, p.coarse_tolerance, p.coarse_tolerance_z, p.ransac_iterations, seed=p.seed)
     _check_far(coarse, control, p)
@@ -251,7 +265,9 @@ def register_scan(cloud, control: ControlPoints, params: RegistrationParams | No
     res, loo = rigid_res, rigid_loo
     anchor = _national_ground(national, crs, T_rigid, cloud) if national is not None else None
     if p.drift and has_time:
-        drift, res, loo, stats["drift_fit"] = _fit_drift(cloud, p, T_rigid, obs[ci], corner_t[ci], g[gi], anchor)
+        plan_passes = (pass_t[ci], pass_w[ci]) if p.plan_span_points and not p.plan_drift else (None, None)
+        drift, res, loo, stats["drift_fit"] = _fit_drift(cloud, p, T_rigid, obs[ci], corner_t[ci], g[gi], anchor,
+                                                         *plan_passes)
         stats["drift_fit"]["national_ground_points"] = 0 if anchor is None else int(len(anchor))
     elif p.drift:
         logger.warning("the scan has no gps_time: drift cannot be corrected, one rigid transform is fitted")
@@ -296,7 +312,7 @@ def _national_ground(national, crs, T, cloud) -> np.ndarray:
     return local[inside]
 
 
-def _fit_drift(cloud, p, T, corners, corner_t, gcp, anchor=None):
+def _fit_drift(cloud, p, T, corners, corner_t, gcp, anchor=None, plan_t=None, plan_w=None):
     from .residuals import leave_one_out
 
     rng = np.random.default_rng(p.seed)
@@ -307,12 +323,24 @@ def _fit_drift(cloud, p, T, corners, corner_t, gcp, anchor=None):
     fit = fit_drift(cloud.xyz[idx], cloud["gps_time"][idx], corners, corner_t, targets, p.gnss_sigma_xy, p.gnss_sigma_z,
                     p.knot_spacing, p.smoothness, smoothness_xy=p.smoothness_xy, iterations=p.drift_iterations, min_dt=p.min_pass_gap,
                     radius=p.overlap_radius, sigma_overlap=p.overlap_sigma, lift=_lift(cloud, idx, p.colour_lift),
-                    prior_xy=p.prior_xy if p.plan_drift else 1e-5,
-                    prior_yaw=np.radians(p.prior_yaw_deg) if p.plan_drift else 1e-7, max_flatness=p.max_flatness, anchor=anchor,
-                    sigma_anchor=p.national_sigma, seed=p.seed)
-    res = apply_corrected(T, fit.model, corners, corner_t) - gcp
-    loo = leave_one_out(fit, T, corners, corner_t, gcp)
-    return fit.model, res, loo, {"points": int(len(idx)), "knots": int(len(fit.model.coeffs)), "steps": fit.iterations}
+                    max_flatness=p.max_flatness, anchor=anchor,
+                    sigma_anchor=p.national_sigma, seed=p.seed, plan_t=plan_t, plan_w=plan_w, **_plan_options(p))
+    res = corrected_corners(T, fit.model, corners, corner_t, plan_t, plan_w) - gcp
+    loo = leave_one_out(fit, T, corners, corner_t, gcp, plan_t, plan_w)
+    plan = fit.evidence.plan
+    return fit.model, res, loo, {"points": int(len(idx)), "knots": int(len(fit.model.coeffs)), "steps": fit.iterations,
+                                 "plan_knot_times": plan.knot_times.tolist() if plan is not None else None}
+
+
+def _plan_options(p) -> dict:
+    """fit_drift's plan options: coarse plan knots (``plan_span_points``) unless ``plan_drift`` asks
+    for plan drift on every knot."""
+    prior = {"prior_xy": p.prior_xy, "prior_yaw": float(np.radians(p.prior_yaw_deg))}
+    if p.plan_drift:
+        return prior
+    if p.plan_span_points == 0:
+        return {"prior_xy": 1e-5, "prior_yaw": 1e-7}    # plan held to the rigid fit
+    return {**prior, "plan_per_span": p.plan_span_points, "plan_min_span": p.plan_min_span}
 
 
 def _lift(cloud, idx, height: float):

@@ -132,6 +132,21 @@ def apply_corrected(M: np.ndarray, drift: DriftModel, xyz, t, out=None) -> np.nd
     return out
 
 
+def corrected_corners(M: np.ndarray, drift: DriftModel, corners, corner_t, plan_t=None, plan_w=None) -> np.ndarray:
+    """``M @ corrected`` of marking corners: the height at ``corner_t`` (the pass that gave it), the
+    plan position as the ``plan_w``-weighted mean over the passes ``plan_t`` (K, G) that saw the
+    corner, since the raster the corner came from merges every pass (weights 0 pad; None: plan
+    at ``corner_t`` too)."""
+    out = apply_corrected(M, drift, corners, corner_t)
+    if plan_t is None or len(corners) == 0:
+        return out
+    plan = np.zeros((len(corners), 2))
+    for g in range(plan_t.shape[1]):
+        plan += plan_w[:, g:g + 1] * apply_corrected(M, drift, corners, plan_t[:, g])[:, :2]
+    out[:, :2] = plan
+    return out
+
+
 # -- fitting ------------------------------------------------------------------------------------
 @dataclass
 class DriftEvidence:
@@ -140,6 +155,72 @@ class DriftEvidence:
     normal: np.ndarray                       # A^T A of every row
     rhs: np.ndarray                          # A^T b of every row
     control_rows: list = field(default_factory=list)  # per control point: (A_k dense (3, P), b_k (3,))
+    plan: "PlanBasis | None" = None          # the coarse plan basis the step is solved in, if any
+
+    def solve(self, normal: np.ndarray | None = None, rhs: np.ndarray | None = None) -> np.ndarray:
+        """Increment of every coefficient (P,) from ``normal``, ``rhs`` (default: this step's), in
+        the plan basis where one is set."""
+        normal = self.normal if normal is None else normal
+        rhs = self.rhs if rhs is None else rhs
+        if self.plan is None:
+            return np.linalg.solve(normal, rhs)
+        return self.plan.solve(normal, rhs)[0]
+
+
+@dataclass
+class PlanBasis:
+    """Plan drift (dx, dy, dyaw) restricted to a piecewise-linear function on coarse knots, each
+    span holding enough control points; the height keeps every fine knot.
+
+    The fine coefficients are ``S @ g``; ``prior`` (per reduced unknown, 1 sigma) holds the plan
+    values about the rigid fit, ``state`` is g at the current linearisation point.
+    """
+
+    S: np.ndarray
+    prior: np.ndarray
+    knot_times: np.ndarray
+    state: np.ndarray = None
+
+    def __post_init__(self):
+        if self.state is None:
+            self.state = np.zeros(self.S.shape[1])
+
+    def solve(self, normal: np.ndarray, rhs: np.ndarray) -> np.ndarray:
+        W = np.diag(1.0 / self.prior ** 2)
+        reduced = self.S.T @ normal @ self.S + W
+        g = np.linalg.solve(reduced, self.S.T @ rhs - W @ self.state)
+        return self.S @ g, g
+
+    @classmethod
+    def build(cls, model: DriftModel, corner_t: np.ndarray, per_span: int, min_span_s: float, prior_xy: float,
+              prior_yaw: float) -> "PlanBasis | None":
+        """The basis, or None where the control points are too few for one span (plan stays rigid).
+
+        Spans hold ``per_span`` control points each (knots at quantiles of their times, the ends on
+        the first and last) and last at least ``min_span_s`` seconds, so no plan knot rests on a
+        single point; control points less than ``min_span_s`` apart in time give no plan drift."""
+        t = np.sort(np.asarray(corner_t, dtype=np.float64))
+        spans = len(t) // per_span
+        if spans < 1 or len(t) < 2 or t[-1] - t[0] < min_span_s:
+            return None
+        times = model.times
+        # end knots on the first and last control point: beyond them the plan drift is held, not extrapolated
+        knots = np.array([t[0], t[-1]])
+        while spans > 1:
+            candidate = np.concatenate([[t[0]], np.quantile(t, np.arange(1, spans) / spans), [t[-1]]])
+            if np.diff(candidate).min() >= min_span_s:
+                knots = candidate
+                break
+            spans -= 1
+        K, C = len(times), len(knots)
+        # hat functions of the coarse knots sampled at the fine knots (piecewise linear in t)
+        hat = np.stack([np.interp(times, knots, np.eye(C)[c]) for c in range(C)], axis=1)  # (K, C)
+        S = np.zeros((4 * K, K + 3 * C))
+        S[2::4, :K] = np.eye(K)
+        for slot, comp in enumerate((0, 1, 3)):
+            S[comp::4, K + slot * C:K + (slot + 1) * C] = hat
+        prior = np.concatenate([np.full(K, 1e3), np.full(2 * C, prior_xy), np.full(C, prior_yaw)])
+        return cls(S, prior, knots)
 
 
 @dataclass
@@ -212,7 +293,8 @@ def fit_drift(xyz, t, corners, corner_t, targets, sigma_xy: float, sigma_z: floa
               smoothness: float, smoothness_xy: float | None = None, iterations: int = 6, min_dt: float = 5.0, radius: float = 0.1,
               sigma_overlap: float = 0.01, lever: float = 10.0, max_pairs: int = 150_000, max_rows: int = 40_000, lift=None,
               prior_xy: float = 0.1, prior_yaw: float = 0.005, max_flatness: float = 0.05, anchor=None,
-              sigma_anchor: float = 0.05, seed: int = 0) -> DriftFit:
+              sigma_anchor: float = 0.05, seed: int = 0, plan_per_span: int | None = None,
+              plan_min_span: float = 30.0, plan_t=None, plan_w=None) -> DriftFit:
     """Fit the drift correction to control points, overlap between passes and smoothness.
 
     Parameters
@@ -246,6 +328,13 @@ def fit_drift(xyz, t, corners, corner_t, targets, sigma_xy: float, sigma_z: floa
     prior_xy, prior_yaw : float
         1-sigma prior of the plan drift (m) and the heading drift (rad) about the rigid fit: the
         overlap of a flat road says little in plan, and the control points are few.
+    plan_per_span, plan_min_span : int or None, float
+        Where given, the plan drift is piecewise linear on coarse knots, each span holding this
+        many control points and lasting at least ``plan_min_span`` s (:class:`PlanBasis`); with
+        fewer control points than one span the plan stays rigid (the height is fitted still).
+    plan_t, plan_w : (K, G) arrays, optional
+        Times of the passes that saw each corner and their weights (rows sum to 1): the plan of a
+        corner is predicted as their weighted mean (:func:`corrected_corners`).
 
     Returns
     -------
@@ -254,6 +343,11 @@ def fit_drift(xyz, t, corners, corner_t, targets, sigma_xy: float, sigma_z: floa
     t = np.asarray(t, dtype=np.float64)
     model = DriftModel.zero(min(t.min(), corner_t.min() if len(corner_t) else t.min()),
                             max(t.max(), corner_t.max() if len(corner_t) else t.max()), knot_spacing)
+    basis = None
+    if plan_per_span:
+        basis = PlanBasis.build(model, corner_t, plan_per_span, plan_min_span, prior_xy, prior_yaw)
+        # the plan prior lives on the coarse knots; without enough control points: rigid plan
+        prior_xy, prior_yaw = (1e3, 1e3) if basis is not None else (1e-5, 1e-7)
     anchor_tree = anchor_normals = None
     if anchor is not None and len(anchor) >= 3:
         from .icp import estimate_normals
@@ -290,10 +384,15 @@ def fit_drift(xyz, t, corners, corner_t, targets, sigma_xy: float, sigma_z: floa
         used = w > 0
         i, j, n, r, w = i[used], j[used], n[used], r[used], w[used]
         evidence = _assemble(model, p, t, i, j, n, r, w, corners, corner_t, targets, sigma_xy, sigma_z,
-                             (smoothness, smoothness_xy or smoothness), lever, prior_xy, prior_yaw)
+                             (smoothness, smoothness_xy or smoothness), lever, prior_xy, prior_yaw,
+                                 basis is not None, plan_t, plan_w)
         if anchor_tree is not None:
             _add_anchor(evidence, model, p, t, anchor, anchor_normals, anchor_tree, cut, sigma_anchor)
-        delta = np.linalg.solve(evidence.normal, evidence.rhs)
+        if basis is None:
+            delta = np.linalg.solve(evidence.normal, evidence.rhs)
+        else:
+            delta, g = basis.solve(evidence.normal, evidence.rhs)
+            basis.state = basis.state + g
         model.coeffs += delta.reshape(-1, 4)
         stats.append({"iteration": it + 1, "cut_m": cut, "pairs": int(len(i)),
                       "overlap_rms_m": float(np.sqrt(np.mean(r ** 2))) if len(r) else None,
@@ -304,20 +403,25 @@ def fit_drift(xyz, t, corners, corner_t, targets, sigma_xy: float, sigma_z: floa
     p = model.correct(xyz, t)
     r = np.einsum("ij,ij->i", n, p[i] + lifted_offset[i] - p[j] - lifted_offset[j])
     evidence = _assemble(model, p, t, i, j, n, r, w, corners, corner_t, targets, sigma_xy, sigma_z,
-                         (smoothness, smoothness_xy or smoothness), lever, prior_xy, prior_yaw)
+                         (smoothness, smoothness_xy or smoothness), lever, prior_xy, prior_yaw,
+                                 basis is not None, plan_t, plan_w)
     if anchor_tree is not None:
         _add_anchor(evidence, model, p, t, anchor, anchor_normals, anchor_tree, cuts[-1], sigma_anchor)
+    evidence.plan = basis
     return DriftFit(model, evidence, stats)
 
 
 def _assemble(model, p, t, i, j, n, r, w, corners, corner_t, targets, sigma_xy, sigma_z, smoothness, lever,
-              prior_xy, prior_yaw) -> DriftEvidence:
+              prior_xy, prior_yaw, plan_basis: bool = False, plan_t=None, plan_w=None) -> DriftEvidence:
     """Normal equations of one Gauss-Newton step (unknowns: the increments of every coefficient)."""
     P = model.coeffs.size
     # overlap rows: n . (corr_i - corr_j), each end moving by -(delta d + delta yaw z x p); each row
     # touches 16 unknowns, so A^T A is summed with bincount instead of a sparse product
-    ci, vi, _ = _rows_for(model, t[i], n, np.einsum("ij,ij->i", n, _z_cross(p[i])))
-    cj, vj, _ = _rows_for(model, t[j], n, np.einsum("ij,ij->i", n, _z_cross(p[j])))
+    # with a plan basis the overlap speaks for the height only: the colour-lifted paint edges
+    # pulled the plan off (synthetic walk, seeds 1-3), the control points carry it
+    m = n * [0.0, 0.0, 1.0] if plan_basis else n
+    ci, vi, _ = _rows_for(model, t[i], m, np.einsum("ij,ij->i", m, _z_cross(p[i])))
+    cj, vj, _ = _rows_for(model, t[j], m, np.einsum("ij,ij->i", m, _z_cross(p[j])))
     cols = np.concatenate([ci, cj], axis=1)
     vals = np.concatenate([vi, -vj], axis=1) * w[:, None]
     normal = np.bincount((cols[:, :, None] * P + cols[:, None, :]).ravel(),
@@ -325,16 +429,24 @@ def _assemble(model, p, t, i, j, n, r, w, corners, corner_t, targets, sigma_xy, 
     rhs = np.bincount(cols.ravel(), weights=(vals * (-w * r)[:, None]).ravel(), minlength=P).astype(np.float64)
     # control rows, one per axis
     control_rows = []
-    pc = model.correct(corners, corner_t) if len(corners) else np.zeros((0, 3))
     for k in range(len(corners)):
         Ak = np.zeros((3, P))
         bk = np.zeros(3)
         for axis, sigma in enumerate((sigma_xy, sigma_xy, sigma_z)):
             e = np.zeros((1, 3))
             e[0, axis] = 1.0
-            c, v, _ = _rows_for(model, corner_t[k:k + 1], e, _z_cross(pc[k:k + 1]) @ e[0])
-            np.add.at(Ak[axis], c[0], v[0] / sigma)
-            bk[axis] = -(pc[k, axis] - targets[k, axis]) / sigma
+            # the plan of a corner averages the passes that saw it; its height is the one pass's
+            if axis < 2 and plan_t is not None:
+                times, weights = plan_t[k][plan_w[k] > 0], plan_w[k][plan_w[k] > 0]
+            else:
+                times, weights = corner_t[k:k + 1], np.ones(1)
+            predicted = 0.0
+            for tk, wk in zip(times, weights):
+                pc = model.correct(corners[k:k + 1], np.array([tk]))
+                c, v, _ = _rows_for(model, np.array([tk]), e, _z_cross(pc) @ e[0])
+                np.add.at(Ak[axis], c[0], wk * v[0] / sigma)
+                predicted += wk * pc[0, axis]
+            bk[axis] = -(predicted - targets[k, axis]) / sigma
         control_rows.append((Ak, bk))
         normal += Ak.T @ Ak
         rhs += Ak.T @ bk

@@ -7,7 +7,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .drift import DriftModel, apply_corrected
+from .drift import DriftModel, apply_corrected, corrected_corners
 from .icp import apply_transform, rigid_fit
 
 
@@ -24,7 +24,8 @@ def rigid_leave_one_out(corners: np.ndarray, gcp: np.ndarray) -> np.ndarray:
     return out
 
 
-def leave_one_out(fit, T: np.ndarray, corners: np.ndarray, corner_t: np.ndarray, gcp: np.ndarray) -> np.ndarray:
+def leave_one_out(fit, T: np.ndarray, corners: np.ndarray, corner_t: np.ndarray, gcp: np.ndarray, plan_t=None,
+                  plan_w=None) -> np.ndarray:
     """(K, 3) residuals of each control point under the drift fit re-solved without its rows.
 
     The overlap pairs and robust weights of the final step are kept (the linearisation point is
@@ -34,9 +35,11 @@ def leave_one_out(fit, T: np.ndarray, corners: np.ndarray, corner_t: np.ndarray,
     for k, (Ak, bk) in enumerate(ev.control_rows):
         normal = ev.normal - Ak.T @ Ak
         rhs = ev.rhs - Ak.T @ bk
-        delta = np.linalg.solve(normal, rhs)
+        delta = ev.solve(normal, rhs)
         model = DriftModel(fit.model.t0, fit.model.step, fit.model.coeffs + delta.reshape(-1, 4))
-        out[k] = apply_corrected(T, model, corners[k:k + 1], corner_t[k:k + 1])[0] - gcp[k]
+        sl = slice(k, k + 1)
+        out[k] = corrected_corners(T, model, corners[sl], corner_t[sl], None if plan_t is None else plan_t[sl],
+                                   None if plan_w is None else plan_w[sl])[0] - gcp[k]
     return out
 
 
