@@ -99,7 +99,7 @@ class DTMGrid:
         if suffix in (".tif", ".tiff"):
             from ..harmonise.dtm import write_geotiff
 
-            return write_geotiff(self.to_raster(), path)
+            return write_geotiff(self.to_raster(), path, source="curbside ground")
         if suffix == ".npz":
             with atomic_output(path) as tmp:
                 with open(tmp, "wb") as fh:
