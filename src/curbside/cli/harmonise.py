@@ -4,8 +4,8 @@ Seed paper 002 end to end: road markings from the scan's RGB, registration to th
 points with the IMU drift corrected (with --control; without it SCAN must already be in the
 national CRS), voxel harmonisation with the national tiles, the DTM. DIR gets
 harmonised.copc.laz (CRS; provenance as extra dimensions source_id, harmonise_decision,
-source_index), dtm.tif, markings.geojson, report.json and the pictures (plane deviation,
-cross-profiles, residual vectors).
+source_index), dtm.tif, markings.gpkg (--vector-format geojson: RFC 7946 markings.geojson),
+report.json and the pictures (plane deviation, cross-profiles, residual vectors).
 """
 from __future__ import annotations
 
@@ -15,6 +15,7 @@ from .args import emit_summary
 def add_parser(sub) -> None:
     from .. import params
     from ..harmonise.engine import HarmoniseParams
+    from ..io.vector import add_vector_options
 
     parser = sub.add_parser("harmonise", help="register a phone scan and harmonise it with national ALS tiles (COPC + DTM)",
                             description=__doc__.split("\n\n", 1)[1])
@@ -35,6 +36,7 @@ def add_parser(sub) -> None:
     parser.add_argument("--fit-points", type=int, default=6_000_000,
                         help="scan points sampled for the markings and the registration fit (default 6000000)")
     parser.add_argument("--no-pictures", action="store_true", help="skip the PNG pictures")
+    add_vector_options(parser)
     params.add_arguments(parser, HarmoniseParams)
     parser.set_defaults(run=run)
 
@@ -71,7 +73,8 @@ def run(args) -> int:
         check_readable(args.control)
     inputs = FileInputs(scan, nationals, dates, args.scan_date, parse_crs(args.crs))
     report = run_harmonise(inputs, out, control=args.control, weights=weights, params=harm_params,
-                           dtm_params=dtm_params, fit_points=args.fit_points, pictures=not args.no_pictures)
+                           dtm_params=dtm_params, fit_points=args.fit_points, pictures=not args.no_pictures,
+                           vector_format=args.vector_format)
     pts = report["points"]
     kept = sum(v["kept"] for v in pts.values())
     vox = report["voxels"]
