@@ -319,6 +319,7 @@ def bucket_order(key, n_keys):
 
 @njit(cache=True)
 def _cell_kernel(cell, s, d, h, inten, n_cells, outlier_k, min_band, min_points, max_out, min_extent, lazy, sort_cells):
+    """:func:`cell_statistics`' compiled pass (its arguments, as arrays and scalars)."""
     n = cell.shape[0]
     starts, order = bucket_order(cell, n_cells)
     counts = starts[1:] - starts[:-1]
@@ -359,17 +360,7 @@ def _cell_kernel(cell, s, d, h, inten, n_cells, outlier_k, min_band, min_points,
         med = 0.5 * (m1 + m2)
         sigma = (q3 - q1) / 1.349
         band = max(outlier_k * sigma, min_band)
-        ms = 0.0
-        md = 0.0
-        mh = 0.0
-        k = 0
-        for j in range(m):
-            if abs(hv[j] - med) <= band:
-                p = idx[j]
-                ms += s[p]
-                md += d[p]
-                mh += hv[j]
-                k += 1
+        ms, md, mh, k = _inlier_sums(idx, hv, s, d, med, band)
         n_in[c] = k
         out_frac[c] = 1.0 - k / m
         if has_int:
@@ -382,35 +373,8 @@ def _cell_kernel(cell, s, d, h, inten, n_cells, outlier_k, min_band, min_points,
         md /= k
         mh /= k
         level[c] = mh
-        cov[:, :] = 0.0
-        for j in range(m):
-            if abs(hv[j] - med) <= band:
-                p = idx[j]
-                v0 = s[p] - ms
-                v1 = d[p] - md
-                v2 = hv[j] - mh
-                cov[0, 0] += v0 * v0
-                cov[0, 1] += v0 * v1
-                cov[0, 2] += v0 * v2
-                cov[1, 1] += v1 * v1
-                cov[1, 2] += v1 * v2
-                cov[2, 2] += v2 * v2
-        den = max(k - 1, 1)
-        for r in range(3):
-            for q in range(r, 3):
-                cov[r, q] /= den
-                cov[q, r] = cov[r, q]
-        # Roughness: height spread about the cell's own plane z = a + b s + c d (a sloped but smooth
-        # surface is not rough); the small ridge keeps a single-ring cell (no spread along s) posed.
-        eps = 1e-4
-        a11 = cov[0, 0] + eps
-        a22 = cov[1, 1] + eps
-        a12 = cov[0, 1]
-        b1 = cov[0, 2]
-        b2 = cov[1, 2]
-        det = a11 * a22 - a12 * a12
-        explained = (a22 * b1 * b1 - 2 * a12 * b1 * b2 + a11 * b2 * b2) / det if det > 0 else 0.0
-        rough[c] = math.sqrt(max(cov[2, 2] - explained, 0.0))
+        _inlier_covariance(idx, hv, s, d, med, band, ms, md, mh, k, cov)
+        rough[c] = _rough_about_plane(cov)
         valid[c] = m >= min_points and k >= max(3, min_points // 2) and out_frac[c] <= max_out
         # A plane needs spread along the road as well as across it: one ring crossing a cell is a line.
         if valid[c] and 2.0 * math.sqrt(max(cov[0, 0], 0.0)) >= min_extent:
@@ -424,6 +388,61 @@ def _cell_kernel(cell, s, d, h, inten, n_cells, outlier_k, min_band, min_points,
             for r in range(3):
                 normal[c, r] = sign * vecs[r, 0]
     return counts, starts, order, sorted_h, n_in, level, rough, out_frac, valid, normal, int_q, plane, plane_cov
+
+
+@njit(cache=True)
+def _inlier_sums(idx, hv, s, d, med, band):
+    """(sum s, sum d, sum h, count) of a cell's inliers: points ``idx`` (heights ``hv``) within ``band`` of ``med``."""
+    ms = 0.0
+    md = 0.0
+    mh = 0.0
+    k = 0
+    for j in range(idx.shape[0]):
+        if abs(hv[j] - med) <= band:
+            p = idx[j]
+            ms += s[p]
+            md += d[p]
+            mh += hv[j]
+            k += 1
+    return ms, md, mh, k
+
+
+@njit(cache=True)
+def _inlier_covariance(idx, hv, s, d, med, band, ms, md, mh, k, cov):
+    """The (s, d, h) covariance of a cell's ``k`` inliers about their means, into ``cov`` (3 x 3)."""
+    cov[:, :] = 0.0
+    for j in range(idx.shape[0]):
+        if abs(hv[j] - med) <= band:
+            p = idx[j]
+            v0 = s[p] - ms
+            v1 = d[p] - md
+            v2 = hv[j] - mh
+            cov[0, 0] += v0 * v0
+            cov[0, 1] += v0 * v1
+            cov[0, 2] += v0 * v2
+            cov[1, 1] += v1 * v1
+            cov[1, 2] += v1 * v2
+            cov[2, 2] += v2 * v2
+    den = max(k - 1, 1)
+    for r in range(3):
+        for q in range(r, 3):
+            cov[r, q] /= den
+            cov[q, r] = cov[r, q]
+
+
+@njit(cache=True)
+def _rough_about_plane(cov):
+    """Height spread about the cell's own plane z = a + b s + c d (a sloped but smooth surface is not
+    rough); the small ridge keeps a single-ring cell (no spread along s) posed."""
+    eps = 1e-4
+    a11 = cov[0, 0] + eps
+    a22 = cov[1, 1] + eps
+    a12 = cov[0, 1]
+    b1 = cov[0, 2]
+    b2 = cov[1, 2]
+    det = a11 * a22 - a12 * a12
+    explained = (a22 * b1 * b1 - 2 * a12 * b1 * b2 + a11 * b2 * b2) / det if det > 0 else 0.0
+    return math.sqrt(max(cov[2, 2] - explained, 0.0))
 
 
 # Cells of a few points are most cells: an insertion sort in place (no allocation) for those. It is
@@ -1417,17 +1436,14 @@ def curb_lines(starts, order, sorted_h, ad, frac, base, n_strip, threshold, curb
         The cells' points (:class:`CellStats`).
     ad, frac : arrays (N,)
         The points' lateral distance (m) and position along their segment.
-    base : array of int
-        Flat index of each segment's first cell; ``n_strip`` cells a row.
-    n_strip : int
+    base, n_strip : array of int, int
+        Flat index of each segment's first cell; cells a row.
     threshold, curb : arrays
         Each segment's height between kerb foot and top, and its curb offset.
     width, reach : float
         Strip width and how far from the curb points count, m.
-    n_bins : int
-        Pieces of the segment's length the edges are found in.
-    max_resid : float
-        The largest residual of a line, m.
+    n_bins, max_resid : int, float
+        Pieces of the segment's length the edges are found in; the largest residual of a line, m.
 
     Returns
     -------
@@ -1685,23 +1701,19 @@ def walk_behind_obstacles(labels, valid, level, rough, inten, starts, sorted_h, 
 
     Parameters
     ----------
-    labels : array (2, S, K)
-        Strip labels (:class:`StripLabel`).
-    valid, level, rough, inten : arrays (2, S, K)
-        The cells.
+    labels, valid, level, rough, inten : arrays (2, S, K)
+        Strip labels (:class:`StripLabel`) and the cells.
     starts, sorted_h : arrays
         The cells' points by height (:class:`CellStats`).
     centers : array (K,)
     settings : ScanSettings
-        The scan's rules (min_step, rough_thr, max_slope, window, max_gap, material_change, persist).
 
     Returns
     -------
     array (2, S, 4)
     """
-    min_step, rough_thr, max_slope, window = settings.min_step, settings.rough_thr, settings.max_slope, settings.window
-    max_gap, material_change, persist = settings.max_gap, settings.material_change, settings.persist
-    walk, other = StripLabel.WALK, StripLabel.OTHER
+    max_slope, window, persist = settings.max_slope, settings.window, settings.persist
+    walk = StripLabel.WALK
     n_side, S, K = labels.shape
     out = np.full((n_side, S, 4), np.nan)
     bc = np.empty(K)
@@ -1737,40 +1749,55 @@ def walk_behind_obstacles(labels, valid, level, rough, inten, starts, sorted_h, 
             at = centers[last] + 0.5 * width
             p0 = _predict(bc, bl, nb, at, window, max_slope, bl[nb - 1])
             slope = _predict(bc, bl, nb, at + 1.0, window, max_slope, bl[nb - 1]) - p0
-            obstructed = False
-            reach = -1
-            prev = last
-            for k in range(last + 1, K):
-                if not valid[side, g, k]:
-                    continue
-                if k - prev - 1 > max_gap or row[k] != other:
-                    break
-                prev = k
-                pred = p0 + slope * (centers[k] - at)
-                if rough[side, g, k] > rough_thr or level[side, g, k] - pred > 2.0 * min_step:
-                    # Something standing on the paving leaves nothing below it; rough ground (a lawn,
-                    # gravel at the paving's height) scatters as far below its level as above.
-                    a, b = starts[(side * S + g) * K + k], starts[(side * S + g) * K + k + 1]
-                    cell = sorted_h[a:b]
-                    below = np.searchsorted(cell, pred - 0.5 * min_step)
-                    above = b - a - np.searchsorted(cell, pred + 0.5 * min_step, side="right")
-                    if below > 0.5 * above:
-                        break
-                    obstructed = True
-                    reach = k
-                    continue
-                same = abs(level[side, g, k] - pred) < min_step
-                if same and material_change > 0 and np.isfinite(ref_i) and ref_i > 0 and np.isfinite(inten[side, g, k]):
-                    same = abs(inten[side, g, k] / ref_i - 1.0) <= material_change
-                if not (same and obstructed):
-                    break
-                reach = k
+            obstructed, reach = _band_reach((row, valid[side, g], level[side, g], rough[side, g], inten[side, g]),
+                                            starts, sorted_h, (side * S + g) * K, centers, last, at, p0, slope, ref_i,
+                                            settings)
             if obstructed and reach > last:
                 out[side, g, 0] = at
                 out[side, g, 1] = centers[reach] + 0.5 * width
                 out[side, g, 2] = p0
                 out[side, g, 3] = slope
     return out
+
+
+@njit(cache=True)
+def _band_reach(row, starts, sorted_h, base, centers, last, at, p0, slope, ref_i, settings):
+    """:func:`walk_behind_obstacles` along one (side, segment) ``row`` (labels, valid, level, rough,
+    intensity) beyond its last sidewalk strip ``last``: (whether an obstruction was passed, the last
+    strip of the band, -1 none). The surface is ``p0`` at ``at`` rising ``slope`` per metre; ``base``
+    the row's first flat cell in ``starts``; ``ref_i`` the run's median intensity (NaN: unknown)."""
+    labels, valid, level, rough, inten = row
+    min_step, rough_thr, max_gap, material_change = settings.min_step, settings.rough_thr, settings.max_gap, settings.material_change
+    K = level.shape[0]
+    obstructed = False
+    reach = -1
+    prev = last
+    for k in range(last + 1, K):
+        if not valid[k]:
+            continue
+        if k - prev - 1 > max_gap or labels[k] != StripLabel.OTHER:
+            break
+        prev = k
+        pred = p0 + slope * (centers[k] - at)
+        if rough[k] > rough_thr or level[k] - pred > 2.0 * min_step:
+            # Something standing on the paving leaves nothing below it; rough ground (a lawn,
+            # gravel at the paving's height) scatters as far below its level as above.
+            a, b = starts[base + k], starts[base + k + 1]
+            cell = sorted_h[a:b]
+            below = np.searchsorted(cell, pred - 0.5 * min_step)
+            above = b - a - np.searchsorted(cell, pred + 0.5 * min_step, side="right")
+            if below > 0.5 * above:
+                break
+            obstructed = True
+            reach = k
+            continue
+        same = abs(level[k] - pred) < min_step
+        if same and material_change > 0 and np.isfinite(ref_i) and ref_i > 0 and np.isfinite(inten[k]):
+            same = abs(inten[k] / ref_i - 1.0) <= material_change
+        if not (same and obstructed):
+            break
+        reach = k
+    return obstructed, reach
 
 
 @njit(cache=True)
@@ -1936,11 +1963,22 @@ def label_points(points, levels, rules):
     half-segments calls paving (:func:`curbside.roads.split._half_segment_walk`): sidewalk where not road.
     Returns (classes, points just behind a curb, of them bright).
     """
+    road, walk, on_paving, point_curb, n_behind, n_bright = _geometry_labels(points, levels, rules)
+    # A point's intensity scatters more than its cell's (a 64-beam scanner's lasers differ in gain).
+    grass_ok = rules.grass_rule and (n_behind < 20 or n_bright / n_behind < 0.1)
+    out = _final_classes(points, levels, rules, road, walk, on_paving, point_curb, grass_ok)
+    return out, n_behind, n_bright
+
+
+@njit(cache=True)
+def _geometry_labels(points, levels, rules):
+    """:func:`label_points`' first pass: per point road / sidewalk from the strip labels and the curb
+    line, the neighbours' sidewalk, the paving behind obstacles and the half-segment rescan; the
+    curb read at each point, and how many of the sidewalk points just behind a curb are bright."""
     ad, h, at_seg, lab, intensity, frac, paving, smooth, half_walk = points
     curb_line, present_line, nb_walk, nb_road, nb_outer, road_ref, walk_level, behind, line = levels
     min_step, max_curb, face_tol, obstacle, dark_below, bright_above, grass_rule, n_seg, curb_tol, min_slope = rules
     n = ad.shape[0]
-    out = np.full(n, _GROUND, np.uint8)
     road = np.zeros(n, np.bool_)
     walk = np.zeros(n, np.bool_)
     on_paving = np.zeros(n, np.bool_)
@@ -1983,8 +2021,19 @@ def label_points(points, levels, rules):
         if has_int and w and has_curb and ad[i] - curb > 0.3 and ad[i] - curb < 1.5:
             n_behind += 1
             n_bright += intensity[i] > bright_above
-    # A point's intensity scatters more than its cell's (a 64-beam scanner's lasers differ in gain).
-    grass_ok = grass_rule and (n_behind < 20 or n_bright / n_behind < 0.1)
+    return road, walk, on_paving, point_curb, n_behind, n_bright
+
+
+@njit(cache=True)
+def _final_classes(points, levels, rules, road, walk, on_paving, point_curb, grass_ok):
+    """:func:`label_points`' second pass: materials (dark asphalt is road; grass-bright points are not
+    sidewalk where ``grass_ok``), the curb face, and points standing above their surface."""
+    ad, h, at_seg, lab, intensity, frac, paving, smooth, half_walk = points
+    curb_line, present_line, nb_walk, nb_road, nb_outer, road_ref, walk_level, behind, line = levels
+    min_step, max_curb, face_tol, obstacle, dark_below, bright_above, grass_rule, n_seg, curb_tol, min_slope = rules
+    n = ad.shape[0]
+    out = np.full(n, _GROUND, np.uint8)
+    has_int = intensity.shape[0] == n
     for i in range(n):
         g = at_seg[i]
         if g < 0:
@@ -2011,7 +2060,7 @@ def label_points(points, levels, rules):
         level = (wl if np.isfinite(wl) else 0.0) if out[i] == _SIDEWALK_PT else rr
         if h[i] - level > obstacle and not (on_paving[i] and out[i] == _SIDEWALK_PT):
             out[i] = _UNCLASSIFIED
-    return out, n_behind, n_bright
+    return out
 
 
 @njit(cache=True)
