@@ -103,3 +103,19 @@ def test_car_box_bottom_is_the_local_ground_and_taller_points_are_cut():
     assert iou_3d(car, truth)[0, 0] > 0.8
     with pytest.raises(ParameterError, match="car_prior_width"):
         BaselineParams(car_prior_width=-1.0)
+
+
+def test_a_pedestrian_on_a_pavement_stands_on_the_curb_top():
+    # road at z = -50, a 4 m pavement 0.15 m higher (narrower than the 9 m ground window), a person on it
+    rng = np.random.default_rng(5)
+    xy = rng.uniform(-15, 15, (30000, 2))
+    pavement = (xy[:, 1] > 4.0) & (xy[:, 1] < 8.0)
+    z = np.where(pavement, -49.85, -50.0)
+    person = np.array([[6.0, 6.2, -49.85 + 1.70], [6.05, 6.25, -49.85 + 1.55], [5.95, 6.15, -49.85 + 1.52]])
+    far = np.hypot(xy[:, 0] - 6.0, xy[:, 1] - 6.2) > 0.3
+    pts = np.column_stack([np.vstack([np.column_stack([xy, z])[far], person]), np.zeros(far.sum() + 3)])
+    dets = get_detector("baseline").predict(pts)
+    ped = dets.boxes[dets.labels == "Pedestrian"]
+    assert len(ped) == 1
+    assert ped[0, 2] - ped[0, 5] / 2 == pytest.approx(-49.85, abs=0.03)
+    assert ped[0, :2] == pytest.approx((6.0, 6.2), abs=0.1)

@@ -58,14 +58,16 @@ class BaselineParams:
                                 0.0, 5.0, False)
     car_prior_length: float = _p(4.0, "least length of a car: a shorter fit grows to it on the side away from the sensor, m",
                                  0.0, 10.0, False)
-    car_top_margin: float = _p(0.0, "a car's box reaches this far above its highest point (the roof between scan "
+    car_top_margin: float = _p(0.04, "a car's box reaches this far above its highest point (the roof between scan "
                                "lines is higher than the highest hit), m", 0.0, 1.0, False)
     cut_tall: bool = field(default=True, metadata={"help": "cluster only points up to max_height (a car under a tree "
                                                            "stays a car); people near taller points are dropped"})
     car_min_points: int = _p(8, "fewest points of a car", 1, None, False)
     ped_max_extent: float = _p(0.8, "largest footprint side of a pedestrian, m", 0.0, 5.0)
-    ped_height: tuple = field(default=(1.0, 2.2), metadata={"help": "height range of a pedestrian's highest point, m"})
+    ped_height: tuple = field(default=(0.9, 2.2), metadata={"help": "height range of a pedestrian's highest point, m"})
     ped_size: tuple = field(default=(0.45, 0.45, 1.75), metadata={"help": "pedestrian box length, width and least height, m"})
+    ped_ground_window: int = _p(3, "opening window of the ground under a pedestrian, cells (narrower than a "
+                                "pavement, so a person on it stands on the curb's top)", 1, 101)
     ped_radius: float = _p(0.2, "a body point below the shoulders lies this far in front of the body's axis, m", 0.0, 1.0, False)
     ped_min_points: int = _p(1, "fewest points of a pedestrian", 1, None, False)
     ped_isolation: float = _p(1.2, "a pedestrian has no other object points within this distance, m", 0.0, 10.0, False)
@@ -88,6 +90,12 @@ class BaselineParams:
 
 def ground_height(points: np.ndarray, cell: float, window: int) -> np.ndarray:
     """Ground height under each point: lowest point per cell, then a grey opening over ``window`` cells."""
+    return ground_heights(points, cell, (window,))[0]
+
+
+def ground_heights(points: np.ndarray, cell: float, windows) -> list[np.ndarray]:
+    """:func:`ground_height` for each of ``windows`` from one lowest-point grid (a wide window removes cars; a
+    narrow one removes people but keeps a pavement's curb step, which the wide one flattens to the road)."""
     from scipy import ndimage
 
     ij = np.floor(points[:, :2] / cell).astype(np.int64)
@@ -100,12 +108,15 @@ def ground_height(points: np.ndarray, cell: float, window: int) -> np.ndarray:
     sorted_cells = flat[order]
     starts = np.flatnonzero(np.r_[True, sorted_cells[1:] != sorted_cells[:-1]])
     grid[sorted_cells[starts]] = np.minimum.reduceat(points[order, 2], starts)
-    # the opening by hand: empty cells are +inf to the minimum filter and -inf to the maximum
-    # filter, so they take part in neither (no fill is needed; a point's own cell is never empty)
-    eroded = ndimage.minimum_filter(grid.reshape(shape), size=(window, window))
-    eroded[~np.isfinite(eroded)] = -np.inf
-    opened = ndimage.maximum_filter(eroded, size=(window, window))
-    return opened.ravel()[flat]
+    out = []
+    for window in windows:
+        # the opening by hand: empty cells are +inf to the minimum filter and -inf to the maximum
+        # filter, so they take part in neither (no fill is needed; a point's own cell is never empty)
+        eroded = ndimage.minimum_filter(grid.reshape(shape), size=(window, window))
+        eroded[~np.isfinite(eroded)] = -np.inf
+        opened = ndimage.maximum_filter(eroded, size=(window, window))
+        out.append(opened.ravel()[flat])
+    return out
 
 
 def cluster_labels(xy: np.ndarray, cell: float, far_range: float, marks=None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -202,11 +213,11 @@ class BaselineDetector(Detector):
         pts = points[np.hypot(points[:, 0], points[:, 1]) <= p.max_range + 10.0]
         if len(pts) == 0:
             return Detections()
-        ground = ground_height(pts, p.ground_cell, p.ground_window)
+        ground, local = ground_heights(pts, p.ground_cell, (p.ground_window, p.ped_ground_window))
         h = pts[:, 2] - ground
         tall_xy = pts[h > p.max_height, :2] if p.cut_tall else np.zeros((0, 2))
         obj = (h > p.min_height) & ((h <= p.max_height) | (not p.cut_tall))
-        pts, h, ground = pts[obj], h[obj], ground[obj]
+        pts, h, ground, local = pts[obj], h[obj], ground[obj], local[obj]
         if len(pts) == 0:
             return Detections()
         # tall points are not clustered, but their cells are not free space for the isolation test
@@ -217,7 +228,7 @@ class BaselineDetector(Detector):
         found = []
         for a, b in self._candidates(pts[order], h[order], starts, ends):
             members = order[a:b]
-            one = self._classify(pts[members], h[members], ground[members])
+            one = self._classify(pts[members], h[members], ground[members], local[members])
             if one is not None and (one[2] != "Pedestrian" or self._isolated(grid, cells[members[0]], lab[members[0]] + 1)):
                 found.append(one)
         if not found:
@@ -247,7 +258,7 @@ class BaselineDetector(Detector):
         window = grid[max(i - k, 0):i + k + 1, max(j - k, 0):j + k + 1]
         return bool(np.all((window == 0) | (window == own)))
 
-    def _classify(self, pts: np.ndarray, h: np.ndarray, ground: np.ndarray):
+    def _classify(self, pts: np.ndarray, h: np.ndarray, ground: np.ndarray, local: np.ndarray):
         """(box, score, label) of one cluster, or None when it is neither a car nor a pedestrian."""
         p = self.params
         n = len(pts)
@@ -257,7 +268,8 @@ class BaselineDetector(Detector):
         base = float(np.median(ground))
         ext = pts[:, :2].max(axis=0) - pts[:, :2].min(axis=0)
         if ext.max() <= p.ped_max_extent and p.ped_height[0] <= top <= p.ped_height[1] and n >= p.ped_min_points:
-            return self._pedestrian(pts, h, base, top)
+            ped_base = float(np.median(local))
+            return self._pedestrian(pts, pts[:, 2] - ped_base, ped_base, float(pts[:, 2].max()) - ped_base)
         if n < p.car_min_points or not (p.car_height[0] <= top <= p.car_height[1]) or ext.max() > 1.5 * p.car_length[1]:
             return None
         cx, cy, length, width, yaw = fit_rectangle(pts[:, :2], p.headings)
