@@ -58,6 +58,10 @@ def score_registration(registration, cloud, local_to_national, drift, control=No
         raise DataError("scoring needs the scan's gps_time (the simulator writes it)")
     sums = {"fit": np.zeros(4), "rigid": np.zeros(4)}
     norms = {"fit": [], "rigid": []}
+    # the drift-corrected height error per 10 s of walk: where a fit fails, when it failed
+    t_all = cloud["gps_time"]
+    edges = np.arange(np.floor(t_all.min() / 10) * 10, t_all.max() + 10, 10.0)
+    z_bins = np.zeros((3, len(edges) - 1))
     rng = np.random.default_rng(0)
     for start in range(0, len(cloud), chunk):
         xyz, t = cloud.xyz[start:start + chunk], cloud["gps_time"][start:start + chunk]
@@ -65,6 +69,10 @@ def score_registration(registration, cloud, local_to_national, drift, control=No
         for key, pred in (("fit", registration.apply(xyz, t)), ("rigid", xyz @ registration.rigid_transform[:3, :3].T
                                                                           + registration.rigid_transform[:3, 3])):
             e = pred - truth
+            if key == "fit":
+                b = np.clip(np.searchsorted(edges, t, side="right") - 1, 0, len(edges) - 2)
+                for row, w in enumerate((np.ones(len(e)), e[:, 2], e[:, 2] ** 2)):
+                    z_bins[row] += np.bincount(b, weights=w, minlength=len(edges) - 1)
             sums[key] += [np.sum(e[:, 0] ** 2), np.sum(e[:, 1] ** 2), np.sum(e[:, 2] ** 2), np.sum(e[:, 2])]
             norms[key].append(np.linalg.norm(e[rng.random(len(e)) < 0.05], axis=1))
     n = len(cloud)
@@ -75,6 +83,10 @@ def score_registration(registration, cloud, local_to_national, drift, control=No
                        "rmse_z_m": float(np.sqrt(s[2] / n)), "mean_z_m": float(s[3] / n),
                        "p95_3d_m": float(np.percentile(nr, 95)) if len(nr) else None}
     out = {"points": n, "registered": points["fit"], "rigid_only": points["rigid"], "control": registration.summary()}
+    seen = z_bins[0] > 0
+    out["z_error_by_time"] = {"t0_s": edges[:-1][seen].tolist(), "points": z_bins[0][seen].astype(int).tolist(),
+                              "mean_m": (z_bins[1][seen] / z_bins[0][seen]).tolist(),
+                              "rms_m": np.sqrt(z_bins[2][seen] / z_bins[0][seen]).tolist()}
     if control is not None and control_truth is not None:
         ct = np.asarray(control_truth, dtype=np.float64).reshape(-1, 3)
         ok = np.isfinite(registration.loo_residuals).all(axis=1)
