@@ -119,3 +119,13 @@ def test_a_pedestrian_on_a_pavement_stands_on_the_curb_top():
     assert len(ped) == 1
     assert ped[0, 2] - ped[0, 5] / 2 == pytest.approx(-49.85, abs=0.03)
     assert ped[0, :2] == pytest.approx((6.0, 6.2), abs=0.1)
+
+
+def test_a_bush_is_not_grown_into_a_car():
+    # a dense 1.4 x 1.0 x 1.3 blob: the car prior must not turn it into a 4 x 1.8 car
+    rng = np.random.default_rng(6)
+    ground = np.column_stack([rng.uniform(-15, 15, (20000, 2)), np.full(20000, -50.0)])
+    bush = np.column_stack([rng.uniform(4.3, 5.7, 200), rng.uniform(2.5, 3.5, 200), rng.uniform(-49.4, -48.7, 200)])
+    pts = np.column_stack([np.vstack([ground, bush]), np.zeros(20200)])
+    dets = get_detector("baseline").predict(pts)
+    assert "Car" not in dets.labels.tolist()

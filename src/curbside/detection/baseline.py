@@ -44,7 +44,7 @@ class BaselineParams:
     ground_cell: float = _p(1.0, "cell of the lowest-point ground grid, m", 0.0, 10.0)
     ground_window: int = _p(9, "opening window of the ground grid, cells (wider than a van)", 1, 101)
     min_height: float = _p(0.3, "points this far above the ground are object points, m", 0.0, 5.0)
-    max_height: float = _p(3.0, "a cluster reaching higher (buildings, trees, poles) is neither, m", 0.0, 50.0)
+    max_height: float = _p(3.5, "a cluster reaching higher (buildings, trees, poles) is neither, m", 0.0, 50.0)
     cluster_cell: float = _p(0.5, "cell of the clustering grid, m", 0.0, 5.0)
     far_range: float = _p(15.0, "beyond this (and twice it) clusters bridge one more cell (sparser points), m; 0: never",
                           0.0, 500.0, False)
@@ -53,7 +53,7 @@ class BaselineParams:
                                     0.0, 0.1, False)
     car_length: tuple = field(default=(2.5, 7.0), metadata={"help": "car / van length range, m"})
     car_width: tuple = field(default=(1.2, 2.8), metadata={"help": "car / van width range, m"})
-    car_height: tuple = field(default=(1.0, 3.0), metadata={"help": "car / van height range, m"})
+    car_height: tuple = field(default=(1.0, 2.7), metadata={"help": "car / van height range, m"})
     car_prior_width: float = _p(1.8, "least width of a car: a narrower fit grows to it on the side away from the sensor, m",
                                 0.0, 5.0, False)
     car_prior_length: float = _p(4.0, "least length of a car: a shorter fit grows to it on the side away from the sensor, m",
@@ -274,11 +274,14 @@ class BaselineDetector(Detector):
             return None
         cx, cy, length, width, yaw = fit_rectangle(pts[:, :2], p.headings)
         grow = p.extent_margin + p.extent_margin_per_m * float(np.hypot(cx, cy))
-        narrow = width + grow < p.car_width[0]
-        cx, cy, length, width = grow_to_prior(pts[:, :2], yaw, grow, (p.car_prior_length, p.car_prior_width))
-        if not (p.car_length[0] <= length <= p.car_length[1] and p.car_width[0] <= width <= p.car_width[1]):
+        seen_length, seen_width = length + grow, width + grow
+        narrow = seen_width < p.car_width[0]  # one or two scan lines across it
+        # the size rules judge what was seen: grown to the prior, any small blob (a bush) would pass
+        if not (p.car_length[0] <= seen_length <= p.car_length[1] and seen_width <= p.car_width[1]):
             return None
-        score = (_closeness(length, *p.car_length) * _closeness(width, *p.car_width) * _closeness(top, *p.car_height)
+        cx, cy, length, width = grow_to_prior(pts[:, :2], yaw, grow, (p.car_prior_length, p.car_prior_width))
+        width = max(width, p.car_width[0])
+        score = (_closeness(seen_length, *p.car_length) * _closeness(width, *p.car_width) * _closeness(top, *p.car_height)
                  * (1 - np.exp(-n / p.car_score_points)) * (0.6 if narrow else 1.0)
                  * _range_factor(np.hypot(cx, cy), p.car_score_range))
         height = top + p.car_top_margin
