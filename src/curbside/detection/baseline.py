@@ -11,11 +11,13 @@
    outline; a side shorter than the car prior (``car_prior_length`` / ``car_prior_width``) was seen
    in part and grows to it on the side away from the sensor. The box bottom is the local ground
    (the opened grid under the cluster: from above the lowest hit is rarely the wheels), its top the
-   highest point. With ``cut_tall`` a car under a tree crown is clustered from its points below
-   ``max_height`` only.
-4. **Class from size and shape**: footprint, height and point count against car and pedestrian
-   ranges; a pedestrian's box takes the class's prior footprint (its points are a head and
-   shoulders) centred on its highest points. Scores fall with the distance of size and height
+   highest point plus ``car_top_margin``. With ``cut_tall`` a car under a tree crown is clustered
+   from its points below ``max_height`` only.
+4. **Class from size and shape**: the footprint as seen (before the prior), height and point count
+   against car and pedestrian ranges; a pedestrian's box takes the class's prior footprint (its
+   points are a head and shoulders) centred on its points, its bottom on a ground opened over the
+   narrower ``ped_ground_window`` (a person on a pavement stands on the curb's top, which the wide
+   window flattens to the road). Scores fall with the distance of size and height
    from the class's typical values and rise with the point count.
 
 Everything is numpy / scipy on one core; about 10 ms for a 38k-point frame.
