@@ -56,11 +56,11 @@ def test_a_strip_grid_past_the_memory_limit_is_refused_when_made():
         set_memory_limit(None)
 
 
-def test_the_composite_reads_its_parts_and_pickles():
+def test_the_composite_holds_its_parts_and_pickles():
     p = RoadParams(split=SplitParams(max_along=30.0), fusion=FusionParams(curb_smoothing=0.0))
-    assert p.max_along == 30.0 and p.curb_smoothing == 0.0 and p.branch_reach == BranchParams().branch_reach
+    assert p.split.max_along == 30.0 and p.fusion.curb_smoothing == 0.0 and p.branch == BranchParams()
     with pytest.raises(AttributeError):
-        p.no_such_field
+        p.max_along  # no flat reads: each field lives in one part
     assert pickle.loads(pickle.dumps(p)) == p
     with pytest.raises(dataclasses.FrozenInstanceError):
         p.split.min_step = 1.0  # type: ignore[misc]

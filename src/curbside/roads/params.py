@@ -105,17 +105,6 @@ class RoadParams:
     branch: BranchParams = field(default_factory=BranchParams)
     fusion: FusionParams = field(default_factory=FusionParams)
 
-    def __getattr__(self, name: str):
-        # Transition only (issue 17): code written against the old flat RoadParams reads a part's
-        # field by its name (``params.max_along``). Private names and the parts themselves are never
-        # delegated (unpickling looks some up before the parts exist).
-        if name.startswith("_") or name in ("split", "branch", "fusion"):
-            raise AttributeError(name)
-        for part in (self.split, self.branch, self.fusion):
-            if hasattr(type(part), "__dataclass_fields__") and name in type(part).__dataclass_fields__:
-                return getattr(part, name)
-        raise AttributeError(f"RoadParams has no field {name!r} (nor has its split, branch or fusion part)")
-
 
 PARTS = (SplitParams, BranchParams, FusionParams)
 
