@@ -129,3 +129,19 @@ def test_a_bush_is_not_grown_into_a_car():
     pts = np.column_stack([np.vstack([ground, bush]), np.zeros(20200)])
     dets = get_detector("baseline").predict(pts)
     assert "Car" not in dets.labels.tolist()
+
+
+def test_outcome_breakdown_sorts_truth_boxes_by_what_became_of_them():
+    from curbside.evaluation.detection import FrameResult, outcome_table, truth_outcomes
+
+    truth = np.array([[10, 0, -49.2, 4.4, 1.8, 1.6, 0.0],     # found well
+                      [20, 0, -49.2, 4.4, 1.8, 1.6, 0.0],     # found 0.8 m off: IoU ~0.69
+                      [30, 0, -49.2, 4.4, 1.8, 1.6, 0.0],     # found as a pedestrian
+                      [40, 5, -49.2, 4.4, 1.8, 1.6, 0.0]])    # not found
+    dets = np.array([[10, 0, -49.2, 4.4, 1.8, 1.6, 0.0], [20.8, 0, -49.2, 4.4, 1.8, 1.6, 0.0],
+                     [30, 0, -49.2, 0.5, 0.5, 1.7, 0.0]])
+    frame = FrameResult(truth, ["Car"] * 4, dets, ["Car", "Car", "Pedestrian"], [0.9, 0.8, 0.5])
+    outcome, best = truth_outcomes(frame, "Car", 0.7)
+    assert outcome.tolist() == [0, 1, 2, 3]
+    assert best[1] == pytest.approx(3.6 / 5.2)
+    assert outcome_table([frame, frame])["Car"] == {"hit": 2, "low_iou": 2, "wrong_class": 2, "missed": 2}

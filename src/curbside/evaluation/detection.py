@@ -19,7 +19,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .. import params as _params
-from ..detection.boxes import as_boxes, iou_3d, points_in_boxes
+from ..detection.boxes import as_boxes, intersection_bev, iou_3d, iou_bev, points_in_boxes
 from ..errors import DataError
 
 #: (class, IoU threshold) pairs scored; the first of each class is the paper's
@@ -167,6 +167,52 @@ def detection_table(frames: list[FrameResult], params: DetectionEvalParams | Non
     out = {"frames": len(frames), "rows": rows}
     for key in ("ap11", "ap40"):
         out[f"map_{key}"] = float(np.mean([rows[0][key], rows[1][key]]))
+    return out
+
+
+# -- diagnostics: why truth boxes are missed (not part of the metric) ---------------------------
+#: what became of a truth box: matched, found with too low an IoU, found as the other class, or missed
+OUTCOMES = ("hit", "low_iou", "wrong_class", "missed")
+
+
+def truth_outcomes(frame: FrameResult, cls: str, threshold: float, params: DetectionEvalParams | None = None,
+                   overlap: float = 0.1) -> tuple[np.ndarray, np.ndarray]:
+    """(outcome index into ``OUTCOMES``, IoU with the best same-class box) per scored truth box of ``cls``.
+
+    A diagnostic beside :func:`match_frame`, not the metric: each truth box is judged on its own (no
+    one-to-one matching): a hit when a box of its class reaches ``threshold``; low_iou when one overlaps it
+    in bird's-eye view by more than ``overlap`` IoU; wrong_class when only a box of another class covers half
+    of the smaller of the two footprints."""
+    p = params or DetectionEvalParams()
+    g = frame.gt_labels == cls
+    gt = frame.gt_boxes[g]
+    scored = _in_region(gt, p.max_range)
+    if frame.gt_points is not None and p.min_points > 0:
+        scored &= np.asarray(frame.gt_points)[g] >= p.min_points
+    gt = gt[scored]
+    same = frame.det_labels == cls
+    best3d = np.zeros(len(gt))
+    near_same = near_other = np.zeros(len(gt), dtype=bool)
+    if len(gt) and same.any():
+        best3d = iou_3d(gt, frame.det_boxes[same]).max(axis=1)
+        near_same = iou_bev(gt, frame.det_boxes[same]).max(axis=1) > overlap
+    if len(gt) and (~same).any():
+        # a box of the other class is far smaller or larger: half of the smaller footprint covered counts
+        other = frame.det_boxes[~same]
+        smaller = np.minimum((gt[:, 3] * gt[:, 4])[:, None], (other[:, 3] * other[:, 4])[None, :])
+        near_other = (intersection_bev(gt, other) / smaller).max(axis=1) > 0.5
+    outcome = np.select([best3d >= threshold, near_same, near_other], [0, 1, 2], default=3)
+    return outcome, best3d
+
+
+def outcome_table(frames: list[FrameResult], params: DetectionEvalParams | None = None) -> dict:
+    """Counts of :data:`OUTCOMES` per class at the paper's thresholds, over many frames."""
+    out = {}
+    for cls, thr in THRESHOLDS[:2]:
+        counts = np.zeros(len(OUTCOMES), dtype=np.int64)
+        for f in frames:
+            counts += np.bincount(truth_outcomes(f, cls, thr, params)[0], minlength=len(OUTCOMES))
+        out[cls] = dict(zip(OUTCOMES, counts.tolist()))
     return out
 
 
