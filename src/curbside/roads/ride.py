@@ -209,11 +209,11 @@ def relabel_frames(result: RideResult, out_dir: Path, params: RoadParams,
     return changed
 
 
-class RideOutputs:
+class RideOutputs(ExitStack):
     """What a ride writes while its frames pass: the per-frame LAZ (first-pass frames under
     temporary names when there are poses), the streamed ride.laz and the top view's sample.
 
-    A context manager: on success ride.laz is closed and published; on an error it is discarded
+    An :class:`~contextlib.ExitStack`: on success ride.laz is closed and published; on an error it is discarded
     and the first-pass frames are removed (an output transaction would also remove them; a library
     call has none).
 
@@ -230,22 +230,18 @@ class RideOutputs:
     """
 
     def __init__(self, out_dir: Path, crs, sample_per_frame: int, seed: int):
+        super().__init__()
         self.out_dir, self.crs, self.sample_per_frame = Path(out_dir), crs, sample_per_frame
         self.rng = np.random.default_rng(seed)
         self.samples_xyz: list[np.ndarray] = []
         self.samples_cls: list[np.ndarray] = []
         self.written: set[str] = set()  # names in out_dir this run wrote (the manifest)
         self.first_pass: list[Path] = []  # frames waiting for the second pass, under temporary names
-        self._stack = ExitStack()
         self._ride_laz: LasStreamWriter | None = None
-
-    def __enter__(self) -> "RideOutputs":
-        self._stack.__enter__()
-        return self
 
     def __exit__(self, *exc) -> bool:
         try:
-            return self._stack.__exit__(*exc)
+            return super().__exit__(*exc)  # ride.laz: closed, then published (or, on an error, discarded)
         finally:
             if exc[0] is not None:
                 for path in self.first_pass:
@@ -273,10 +269,10 @@ class RideOutputs:
         """The ride's products from a finished frame: the streamed ride.laz and the top view's sample."""
         if rec.pose is not None:
             if self._ride_laz is None:
-                tmp = self._stack.enter_context(atomic_output(self.out_dir / "ride.laz"))
+                tmp = self.enter_context(atomic_output(self.out_dir / "ride.laz"))
                 self._ride_laz = LasStreamWriter(tmp, cloud, crs=self.crs, offsets=np.floor(cloud.xyz.min(axis=0)),
                                                  scales=np.array([0.001, 0.001, 0.001]))
-                self._stack.callback(self._ride_laz.close)
+                self.callback(self._ride_laz.close)
             self._ride_laz.write(cloud)
         k = min(self.sample_per_frame, len(cloud))
         if k:
