@@ -17,6 +17,10 @@ Gauss-Newton to three kinds of evidence at once:
   so a stretch no evidence covers is held level rather than extrapolated).
 
 Constant corrections are the rigid transform itself, so the coarse fit only needs to be close.
+
+Plan drift, optionally (``plan_per_span``), lives on coarse knots (:class:`PlanBasis`): each span
+holds enough control points, a corner's plan is predicted as the mean over the passes that saw
+it, and the overlap then fits heights only; with too few control points the plan stays rigid.
 """
 from __future__ import annotations
 
