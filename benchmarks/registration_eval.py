@@ -1,6 +1,7 @@
 """Registration accuracy on simulated phone scans (``curbside simulate phone``), every point scored.
 
     python benchmarks/registration_eval.py SIM_DIR [SIM_DIR ...] [--json OUT.json] [--truth-corners] [--set NAME=VALUE]
+        [--corner-cache DIR]
 
 For each folder: the GNSS columns of control_points.csv (``gnss_x, gnss_y, gnss_z``, with the
 simulated RTK error) become the control points (id,x,y,z; the truth columns are not shown to the
@@ -9,7 +10,9 @@ from the simulator's scene instead, for development), ``register_scan`` runs wit
 and every point of the scan is compared with its true national position. Prints a table per
 folder and the mean: RMSE 3D of all points (drift corrected, and the rigid transform alone), the
 control-point residuals (fit and leave-one-out, against the GNSS and against the truth).
-Tuned on seeds 1-3; report seeds 11-15.
+``--json`` also holds the height error per 10 s of walk (``z_error_by_time``: where a fit fails,
+when). ``--corner-cache`` keeps the extracted corners between runs (the same corners, faster
+registration tuning). Tuned on seeds 1-3; report seeds 11-15.
 """
 from __future__ import annotations
 
