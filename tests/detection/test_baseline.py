@@ -145,3 +145,21 @@ def test_outcome_breakdown_sorts_truth_boxes_by_what_became_of_them():
     assert outcome.tolist() == [0, 1, 2, 3]
     assert best[1] == pytest.approx(3.6 / 5.2)
     assert outcome_table([frame, frame])["Car"] == {"hit": 2, "low_iou": 2, "wrong_class": 2, "missed": 2}
+
+
+def test_a_pedestrian_beside_a_car_is_kept_at_a_lower_score():
+    rng = np.random.default_rng(7)
+    ground = np.column_stack([rng.uniform(-15, 15, (20000, 2)), np.full(20000, -50.0)])
+    gx, gy = np.meshgrid(np.linspace(-2.2, 2.2, 23), np.linspace(-0.9, 0.9, 10))
+    roof = np.column_stack([gx.ravel() + 8, gy.ravel(), np.full(gx.size, -48.5)])
+    beside = np.array([[8.0, 2.0, -48.3], [8.05, 2.05, -48.45]])     # 1.1 m from the car's side: not isolated at 1.2 m
+    alone = np.array([[-8.0, -6.0, -48.3], [-8.05, -6.05, -48.45]])
+    keep = (np.hypot(ground[:, 0] - 8, ground[:, 1] - 2) > 0.3) & (np.hypot(ground[:, 0] + 8, ground[:, 1] + 6) > 0.3)
+    xyz = np.vstack([ground[keep], roof, beside, alone])
+    dets = get_detector("baseline").predict(np.column_stack([xyz, np.zeros(len(xyz))]))
+    ped = dets.labels == "Pedestrian"
+    assert ped.sum() == 2
+    near = np.argmin(np.hypot(dets.boxes[ped, 0] - 8, dets.boxes[ped, 1] - 2))
+    assert dets.scores[ped][near] == pytest.approx(0.2 * dets.scores[ped][1 - near], rel=0.2)
+    dropped = get_detector("baseline", ped_crowded_isolation=0.0).predict(np.column_stack([xyz, np.zeros(len(xyz))]))
+    assert (dropped.labels == "Pedestrian").sum() == 1

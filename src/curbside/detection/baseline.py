@@ -17,7 +17,8 @@
    against car and pedestrian ranges; a pedestrian's box takes the class's prior footprint (its
    points are a head and shoulders) centred on its points, its bottom on a ground opened over the
    narrower ``ped_ground_window`` (a person on a pavement stands on the curb's top, which the wide
-   window flattens to the road). Scores fall with the distance of size and height
+   window flattens to the road). A pedestrian with other clusters within ``ped_isolation`` (a car
+   door, a group) is kept at a lower score when none is within ``ped_crowded_isolation``. Scores fall with the distance of size and height
    from the class's typical values and rise with the point count.
 
 Everything is numpy / scipy on one core; about 10 ms for a 38k-point frame.
@@ -72,7 +73,11 @@ class BaselineParams:
                                 "pavement, so a person on it stands on the curb's top)", 1, 101)
     ped_radius: float = _p(0.2, "a body point below the shoulders lies this far in front of the body's axis, m", 0.0, 1.0, False)
     ped_min_points: int = _p(1, "fewest points of a pedestrian", 1, None, False)
-    ped_isolation: float = _p(1.2, "a pedestrian has no other object points within this distance, m", 0.0, 10.0, False)
+    ped_isolation: float = _p(1.2, "a pedestrian (at full score) has no other object points within this distance, m", 0.0, 10.0, False)
+    ped_crowded_isolation: float = _p(0.5, "... or, at a lower score, none within this (people beside a car or in "
+                                      "a group); 0: dropped", 0.0, 10.0, False)
+    ped_crowded_score: float = _p(0.2, "score factor of a pedestrian isolated only at ped_crowded_isolation", 0.0, 1.0,
+                                  False)
     car_score_points: float = _p(30.0, "a car's score rises as 1 - exp(-points / this)", 0.0, 1e4)
     car_score_range: float = _p(0.0, "a car's score falls as exp(-range / this): far fits are coarser; 0: off", 0.0, 1e4,
                                 False)
@@ -231,7 +236,9 @@ class BaselineDetector(Detector):
         for a, b in self._candidates(pts[order], h[order], starts, ends):
             members = order[a:b]
             one = self._classify(pts[members], h[members], ground[members], local[members])
-            if one is not None and (one[2] != "Pedestrian" or self._isolated(grid, cells[members[0]], lab[members[0]] + 1)):
+            if one is not None and one[2] == "Pedestrian":
+                one = self._crowding(one, grid, cells[members[0]], lab[members[0]] + 1)
+            if one is not None:
                 found.append(one)
         if not found:
             return Detections()
@@ -253,9 +260,19 @@ class BaselineDetector(Detector):
         keep = np.flatnonzero(ped | car)
         return zip(starts[keep], ends[keep])
 
-    def _isolated(self, grid: np.ndarray, cell: np.ndarray, own: int) -> bool:
-        """No other cluster within ``ped_isolation`` of a cell (a person stands apart; fence and car fragments do not)."""
-        k = int(np.ceil(self.params.ped_isolation / self.params.cluster_cell))
+    def _crowding(self, one: tuple, grid: np.ndarray, cell: np.ndarray, own: int):
+        """A pedestrian kept when isolated at ``ped_isolation``; with other clusters nearer but none within
+        ``ped_crowded_isolation`` it is kept at ``ped_crowded_score`` times its score; else dropped."""
+        p = self.params
+        if self._isolated(grid, cell, own, p.ped_isolation):
+            return one
+        if p.ped_crowded_isolation > 0 and self._isolated(grid, cell, own, p.ped_crowded_isolation):
+            return one[0], one[1] * p.ped_crowded_score, one[2]
+        return None
+
+    def _isolated(self, grid: np.ndarray, cell: np.ndarray, own: int, distance: float) -> bool:
+        """No other cluster within ``distance`` of a cell (a person stands apart; fence and car fragments do not)."""
+        k = int(np.ceil(distance / self.params.cluster_cell))
         i, j = int(cell[0]), int(cell[1])
         window = grid[max(i - k, 0):i + k + 1, max(j - k, 0):j + k + 1]
         return bool(np.all((window == 0) | (window == own)))
