@@ -176,3 +176,21 @@ def test_single_frame_options_reach_the_split(ride, tmp_path):
                        branch=BranchParams(branch_step_deg=0.0)).classification
     assert np.array_equal(np.asarray(curbside.read(out)["classification"]), want)
     assert main(["roads", str(src), str(tmp_path / "x.laz"), "--branch-step-deg", "0.5"]) == 2
+
+
+def test_an_airborne_tile_is_refused_naming_what_it_is(tmp_path, capsys):
+    """roads on an airborne tile said 'too_few_points' and exit 0: now exit 2, one line that says the data
+    is an airborne tile and what roads expects, and nothing written; --data-kind overrides the reading."""
+    from tests.conftest import shared_file
+
+    tile = shared_file("ahn/ahn_2386_9702.laz")
+    out = tmp_path / "o.laz"
+    assert main(["roads", str(tile), str(out)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "airborne tile" in err[0] and "sensor at (0, 0, 0)" in err[0], err
+    assert not out.exists()
+    folder = tmp_path / "frames"
+    folder.mkdir()
+    shutil.copy(tile, folder / "000000.laz")
+    assert main(["roads", str(folder), str(tmp_path / "OUT")]) == 2
+    assert "airborne tile" in capsys.readouterr().err and not (tmp_path / "OUT").exists()

@@ -24,6 +24,9 @@ def add_parser(sub) -> None:
                         help="ground filter (csf: CSF on the road corridor, a coarse cloth outside; column = use the input's classification)")
     parser.add_argument("--workers", type=workers, default=2,
                         help="worker processes for a folder or pcap (default 2; never more than the CPU cores)")
+    parser.add_argument("--data-kind", default="auto", choices=["auto", "airborne_tile", "street_frame", "ground_scan"],
+                        help="what the input is (default: measured from the points); roads works on frames from a "
+                             "sensor at (0, 0, 0): name street_frame where the measurement misreads one")
     parser.add_argument("--crs", help="CRS of the poses' world frame (default: the crs of the simulator's scene.json beside the poses)")
     add_max_memory(parser)
     road_params.add_arguments(parser)
@@ -62,6 +65,11 @@ def _run_ride(args, src: Path, params) -> int:
         raise InputFileError(f"{out}: is a file; for a folder of frames or a .pcap, OUT is the folder for the "
                              "per-frame results: give a folder name")
     check_folder_writable(out)
+    if src.is_dir():  # the first frame says what the folder holds (an airborne tile is refused before any work)
+        from ..roads.frames import list_frames, read_frame
+
+        first = list_frames(src)[0]
+        _require_street_frame(read_frame(first), first, args.data_kind)
     with output_transaction(folders=[out]):
         out.mkdir(parents=True, exist_ok=True)
         with folder_lock(out), _notice_on_compile():  # once the folder is ours: a refused run says nothing else
@@ -71,6 +79,14 @@ def _run_ride(args, src: Path, params) -> int:
         if key in info:
             print(f"  {key}: {info[key]}")
     return 0
+
+
+def _require_street_frame(cloud, path, data_kind: str) -> None:
+    """Refuse, in one line that says what the data is, a cloud that is not a frame from a sensor at the
+    origin (an airborne tile gave 'too_few_points' and exit 0)."""
+    from ..datakind import require
+
+    require(cloud, expects="street_frame", command="roads", path=path, given=data_kind)
 
 
 def _run_frame(args, src: Path, params) -> int:
@@ -86,6 +102,7 @@ def _run_frame(args, src: Path, params) -> int:
     check_writable(out, inputs=[src])
     cloud = read_frame(src)
     cloud.check_finite(str(src))  # counted over the whole scan, before the ground filter takes its corridor
+    _require_street_frame(cloud, src, args.data_kind)
     mask = ground_function(args.ground)(cloud)
     if args.ground == "column" and not mask.any():
         from .. import classes
