@@ -241,7 +241,7 @@ def parameter_cases(m: Matrix, p: dict, ride: Path):
 
     from curbside.ground import METHODS
     from curbside.objects.segment import SegmentParams
-    from curbside.roads.split import RoadParams
+    from curbside.roads.params import PARTS as ROAD_PARAMS
 
     tile = p["tile.laz"]
     for method in ("csf", "histogram", "plane", "smrf"):
@@ -253,7 +253,7 @@ def parameter_cases(m: Matrix, p: dict, ride: Path):
                 m.case(f"ground --{method}-{f.name} {value}", ["ground", tile, "{OUT}/o.laz", "--method", method,
                                                                f"--{method}-{f.name.replace('_', '-')}={value}"], [tile])
     frame = ride / "velodyne" / "000000.bin"
-    for f in dataclasses.fields(RoadParams):
+    for f in (f for part in ROAD_PARAMS for f in dataclasses.fields(part)):
         if "range" in f.metadata and f.type in ("float", "int", float, int):
             for value in _refused_values(f)[:3]:
                 m.case(f"roads --{f.name} {value}", ["roads", frame, "{OUT}/o.laz", f"--{f.name.replace('_', '-')}={value}"], [ride])
