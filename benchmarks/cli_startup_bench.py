@@ -14,7 +14,8 @@ interleaved so machine load falls on both alike. ``--proto ARGS...`` runs the pr
 
 Measured 2026-12-21 (2 shared cores, load ~12, 7 repeats, jsonargparse 4.54.0; CPU medians):
 ``--help`` 0.641 s vs 0.822 s (1.28x), ``info --help`` 0.626 vs 0.787 s (1.26x), ``ground --help``
-0.668 vs 0.974 s (1.46x); ``import jsonargparse`` alone 0.125 s CPU. Beyond the time, the prototype
+0.668 vs 0.974 s (1.46x); ``import jsonargparse`` alone 0.125 s CPU. A second run (05:31, load ~9):
+1.15x, 1.28x, 1.19x. Beyond the time, the prototype
 spells options ``--csf.cloth_resolution`` (every documented command line changes), shows no
 ``metadata["help"]`` (it reads docstrings) and checks no ``range`` while parsing, so curbside keeps
 its own layer and gained ``--config FILE`` (cli/args.py) instead.
