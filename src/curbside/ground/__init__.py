@@ -17,6 +17,7 @@ import time
 
 import numpy as np
 
+from ..classes import GROUND, UNCLASSIFIED
 from ..errors import DataError, ParameterError
 from .base import DTMGrid, GroundResult
 from .csf import CSFParams, cloth_simulation_filter
@@ -24,8 +25,6 @@ from .histogram import HistogramParams, histogram_threshold
 from .plane import PlaneParams, local_plane
 from .smrf import SMRFParams, simple_morphological_filter
 
-GROUND = 2
-UNCLASSIFIED = 1
 
 #: method name -> (parameter class, filter function)
 METHODS = {

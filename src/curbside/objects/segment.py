@@ -66,9 +66,6 @@ class Segmentation:
         return np.bincount(self.instance, minlength=self.n_objects + 1)[1:]
 
 
-GROUND_CODES = (2, 11, 64, 65, 66)
-
-
 def segment_objects(cloud_or_xyz, params: SegmentParams | None = None, ground_mask=None) -> Segmentation:
     """Segment a cloud (or an (N,3) array) into objects.
 
