@@ -166,7 +166,7 @@ def read_truth_labels(path, n_points: int | None = None, label_set: str = "auto"
         raw = np.fromfile(path, dtype=np.uint32)
         codes = (raw & 0xFFFF).astype(np.int64)
     else:
-        from ..roads.ride import read_frame
+        from ..roads.frames import read_frame
 
         cloud = read_frame(path)
         codes = cloud.get("classification")
