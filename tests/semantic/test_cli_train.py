@@ -8,7 +8,7 @@ def test_roads_train_writes_a_loadable_model(sim_rides, tmp_path, capsys):
     code = roads_train.main([str(sim_rides / "ride11" / "velodyne" / "000000.bin"), "--out", str(out),
                              "--model-max-iter", "5", "--model-samples-per-class", "200", "--cache", str(tmp_path / "c")])
     assert code == 0 and out.is_file()
-    assert "trained hgb" in capsys.readouterr().out
+    assert "trained rf" in capsys.readouterr().out
     model = load_model(out)
     assert model.model_params.max_iter == 5 and model.training["scans"] == ["000000"]
     assert list((tmp_path / "c").glob("*.npz"))  # the feature cache was written

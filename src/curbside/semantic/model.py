@@ -33,11 +33,13 @@ RETRAIN = "retrain it with `curbside roads train SCANS... --out MODEL` (or use t
 class ModelParams:
     """Learned per-point classifier (estimator and training sample)."""
 
-    method: str = field(default="hgb", metadata={"help": "estimator: hgb (gradient boosting) or rf (random forest)"})
-    max_iter: int = field(default=200, metadata={"help": "boosting iterations (hgb) or trees (rf: max_iter / 2)", "range": (1, 2000)})
+    # rf by the leave-one-sequence-out table of benchmarks/real_scans.py (issue 14): the forest beat
+    # boosting on 8 of 10 columns (road IoU 0.727 against 0.709, pole precision 0.58 against 0.39).
+    method: str = field(default="rf", metadata={"help": "estimator: rf (random forest) or hgb (gradient boosting)"})
+    max_iter: int = field(default=80, metadata={"help": "boosting iterations (hgb) or trees (rf: max_iter / 2)", "range": (1, 2000)})
     learning_rate: float = field(default=0.1, metadata={"help": "boosting learning rate (hgb)", "range": (0, 1.0)})
     max_leaf_nodes: int = field(default=31, metadata={"help": "leaves per tree (hgb)", "range": (2, 1024)})
-    samples_per_class: int = field(default=4000, metadata={"help": "training voxels drawn per class and scan at most", "range": (10, 10 ** 7)})
+    samples_per_class: int = field(default=1000, metadata={"help": "training voxels drawn per class and scan at most", "range": (10, 10 ** 7)})
     prior_power: float = field(default=0.5, metadata={"help": "sample weight (class voxels / drawn) ** this: 0 even classes, 1 the scans' frequencies", "range": (0.0, 1.0), "strict_lower": False})
     min_samples_leaf: int = field(default=50, metadata={"help": "fewest samples in a leaf (a few scans' quirks make no leaf)", "range": (1, 10 ** 6)})
     seed: int = field(default=0, metadata={"help": "random seed of the sample and the estimator", "range": (0, None), "strict_lower": False})
@@ -122,7 +124,7 @@ def save_model(model: SemanticModel, path) -> Path:
     }
     path = Path(path)
     with atomic_output(path) as tmp:
-        joblib.dump(payload, tmp, compress=("zlib", 6))
+        joblib.dump(payload, tmp, compress=("xz", 6))  # a forest: 4.7 MB, against 7.9 MB with zlib
     return path
 
 

@@ -36,8 +36,10 @@ def fit(scans: list[LabelledScan], params: ModelParams = ModelParams(), feature_
         required=ROADS_CLASSES, description: str = "", threads: int = 1) -> SemanticModel:
     """Fit a model on already computed labelled scans (see :func:`curbside.semantic.dataset.labelled_scan`);
     ``threads``: scikit-learn's threads (1 keeps a shared machine usable)."""
+    if not scans:
+        raise DataError("no training scans given")
+    check_classes(np.concatenate([s.y for s in scans]), required)
     X, y, weight = training_sample(scans, params.samples_per_class, params.seed, params.prior_power)
-    check_classes(y, required)
     if params.method == "rf":
         X = np.nan_to_num(X, nan=-1.0)
     start = time.perf_counter()
