@@ -6,8 +6,9 @@ sensor's ring count, so one model serves HDL-64 scans and VLP-16 frames.
     codes = classify(cloud)                    # curbside class codes per point, packaged model
     model = train(["scans/"], "my.joblib")     # SemanticKITTI .bin + .label, or LAS with classes
 
-The packaged model (``models/default.joblib``) is trained on SemanticKITTI scans (CC BY-NC-SA,
-non-commercial use only) and simulated frames; see ``models/README.md``.
+The packaged model (``models/default.joblib``, a random forest) is trained on SemanticKITTI scans
+(CC BY-NC-SA, non-commercial use only); see ``models/README.md``. Leave-one-sequence-out figures:
+``benchmarks/real_scans.py``.
 """
 from __future__ import annotations
 
