@@ -28,6 +28,7 @@ import numpy as np
 from curbside.evaluation.roads import PointCounts
 from curbside.semantic import labels as L
 from curbside.semantic.dataset import expand_scans, labelled_scan
+from curbside.semantic.features import FeatureParams
 from curbside.semantic.model import ModelParams
 from curbside.semantic.training import fit
 
@@ -116,6 +117,7 @@ def main(argv=None) -> int:
                          "model, against the same features by numpy.linalg.eigh, and print the ratio")
     ap.add_argument("--cache", type=Path, default=Path("/work/data/semantic/cache"))
     ap.add_argument("--json", type=Path, help="write the tables here")
+    ap.add_argument("--voxel", type=float, default=FeatureParams.voxel, help="finest voxel of the features, m")
     ap.add_argument("--max-iter", type=int, default=ModelParams.max_iter)
     ap.add_argument("--samples-per-class", type=int, default=ModelParams.samples_per_class)
     args = ap.parse_args(argv)
@@ -125,9 +127,10 @@ def main(argv=None) -> int:
     if args.speed:
         return speed(args.data / "sequences" / "00" / "velodyne" / "000000.bin")
     seqs = sequences(args.data)
-    scans = {k: [labelled_scan(f, cache_dir=args.cache) for f in v] for k, v in seqs.items()}
+    fparams = FeatureParams(voxel=args.voxel)
+    scans = {k: [labelled_scan(f, fparams, cache_dir=args.cache) for f in v] for k, v in seqs.items()}
     truth = {k: [truth_of(f) for f in v] for k, v in seqs.items()}
-    sim = sim_scans(args.sim, args.sim_frames, args.cache)
+    sim = sim_scans(args.sim, args.sim_frames, args.cache, fparams)
     tables = {}
     for design in args.designs.split(","):
         method, with_sim = design.removesuffix("_sim"), design.endswith("_sim")
@@ -137,7 +140,7 @@ def main(argv=None) -> int:
         for held in seqs:
             train = [s for k, v in scans.items() if k != held for s in v if int(s.name) in args.train_frames] + extra
             t = time.perf_counter()
-            model = fit(train, params)
+            model = fit(train, params, fparams)
             fit_s.append(time.perf_counter() - t)
             rows[held] = score(learned_predictions(model, scans[held]), truth[held])
         print_table(f"learned {method} ({len(extra)} simulated frames in training; fit {np.mean(fit_s):.0f} s a fold)", rows)
@@ -196,13 +199,13 @@ def speed(path: Path, repeats: int = 5) -> int:
     return 0
 
 
-def sim_scans(folders, frames, cache):
+def sim_scans(folders, frames, cache, fparams):
     files = []
     for folder in folders:
         rides = [folder] if (folder / "velodyne").is_dir() else sorted(p for p in folder.iterdir() if (p / "velodyne").is_dir())
         for ride_dir in rides:
             files += [f for f in expand_scans([ride_dir]) if int(f.stem) in frames]
-    return [labelled_scan(f, cache_dir=cache) for f in files]
+    return [labelled_scan(f, fparams, cache_dir=cache) for f in files]
 
 
 if __name__ == "__main__":

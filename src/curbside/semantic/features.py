@@ -48,7 +48,8 @@ STEP_AZIMUTH_BINS = 360
 class FeatureParams:
     """Per-point features of the learned classifier."""
 
-    voxel: float = field(default=0.15, metadata={"help": "finest voxel: one sample per voxel, m", "range": (0.02, 2.0)})
+    # 0.2 m by the leave-one-sequence-out table: as good as 0.15 m (column mean 0.463 against 0.459) and faster
+    voxel: float = field(default=0.2, metadata={"help": "finest voxel: one sample per voxel, m", "range": (0.02, 2.0)})
     levels: int = field(default=5, metadata={"help": "voxel pyramid levels (each twice the last's size)", "range": (1, 8)})
     knn: int = field(default=12, metadata={"help": "neighbours per voxel at each level", "range": (4, 64)})
     ground_cell: float = field(default=1.0, metadata={"help": "cell of the lowest-point ground grid, m", "range": (0.1, 10.0)})

@@ -124,7 +124,7 @@ def save_model(model: SemanticModel, path) -> Path:
     }
     path = Path(path)
     with atomic_output(path) as tmp:
-        joblib.dump(payload, tmp, compress=("xz", 6))  # a forest: 4.7 MB, against 7.9 MB with zlib
+        joblib.dump(payload, tmp, compress=("xz", 6))  # a 40-tree forest: 4.4-4.7 MB, against 7.9 MB with zlib
     return path
 
 
