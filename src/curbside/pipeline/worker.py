@@ -6,6 +6,7 @@ from __future__ import annotations
 import contextlib
 import hashlib
 import os
+import threading
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -72,27 +73,26 @@ def read_tile(job: TileJob):
     return parts[0] if len(parts) == 1 else Cloud.concat(parts)
 
 
+_PROVENANCE_LOCK = threading.Lock()
+
+
 @contextlib.contextmanager
 def run_provenance(record: dict | None):
-    """Make ``record`` the current provenance while a tile is written, then restore what was there.
+    """Make ``record`` the current provenance while a tile is written.
 
     Why: writers stamp :func:`curbside.provenance.current` (with its creation time) into every
     LAS file; a worker process has none of its own, and a record made per worker or per retry would
-    make the same tile's bytes differ between the local pool, Dask and a resumed run."""
+    make the same tile's bytes differ between the local pool, Dask and a resumed run.  The record is
+    set once per process and left in place: a Dask worker runs tiles in threads, and restoring the
+    previous record after one tile would unset it under a neighbour thread still writing (seen as
+    one tile's bytes differing now and then)."""
     from .. import provenance
 
-    if record is None:
-        yield
-        return
-    previous = provenance.current()
-    provenance.begin(record.get("argv", [])).update(record)  # begin() returns the record it keeps
-    try:
-        yield
-    finally:
-        if previous is None:
-            provenance.end()
-        else:
-            provenance.begin(previous.get("argv", [])).update(previous)
+    if record is not None:
+        with _PROVENANCE_LOCK:
+            if provenance.current() != record:
+                provenance.begin(record.get("argv", [])).update(record)  # begin() returns the record it keeps
+    yield
 
 
 def process_tile(job: TileJob) -> TileOutcome:
