@@ -194,3 +194,20 @@ def test_an_airborne_tile_is_refused_naming_what_it_is(tmp_path, capsys):
     shutil.copy(tile, folder / "000000.laz")
     assert main(["roads", str(folder), str(tmp_path / "OUT")]) == 2
     assert "airborne tile" in capsys.readouterr().err and not (tmp_path / "OUT").exists()
+
+
+def test_method_learned_classifies_every_point_of_a_real_frame(tmp_path, capsys):
+    """--method learned writes the packaged per-point model's classes, every point kept; --model without
+    it and a folder with it are one-line errors."""
+    from tests.conftest import shared_file
+
+    frame = shared_file("semantickitti/sequences/00/velodyne/000000.bin")
+    out = tmp_path / "learned.laz"
+    assert main(["roads", str(frame), str(out), "--method", "learned"]) == 0, capsys.readouterr().err
+    cls = np.asarray(curbside.read(out)["classification"])
+    assert len(cls) == len(np.fromfile(frame, np.float32)) // 4
+    assert {classes.ROAD, classes.SIDEWALK} <= set(np.unique(cls).tolist())
+    assert main(["roads", str(frame), str(tmp_path / "x.laz"), "--model", "m.joblib"]) == 2
+    assert "--method learned" in capsys.readouterr().err
+    assert main(["roads", str(frame.parent), str(tmp_path / "OUT"), "--method", "learned"]) == 2
+    assert "single frames" in capsys.readouterr().err and not (tmp_path / "OUT").exists()

@@ -20,6 +20,12 @@ def add_parser(sub) -> None:
     parser.add_argument("output", metavar="OUT", help="classified cloud (single frame) or output folder")
     parser.add_argument("--poses", metavar="FILE", help="poses.csv (frame,time,x,y,z,roll,pitch,yaw) or a trajectory "
                                                         "CSV (time,x,y,z,roll,pitch,yaw), radians")
+    parser.add_argument("--method", default="paper", choices=["paper", "learned"],
+                        help="paper (default): the bicycle paper's geometric split, with curbs and ride fusion; learned: "
+                             "the per-point classifier of curbside.semantic on a single frame (every point gets a class: "
+                             "road, sidewalk, ground, wall, pole, tree, bush, vehicle, other)")
+    parser.add_argument("--model", metavar="MODEL", help="with --method learned: a model from `curbside roads train` "
+                                                         "(default: the packaged one, trained on SemanticKITTI: non-commercial use)")
     parser.add_argument("--ground", default="csf", choices=["csf", "smrf", "column"],
                         help="ground filter (csf: CSF on the road corridor, a coarse cloth outside; column = use the input's classification)")
     parser.add_argument("--workers", type=workers, default=2,
@@ -35,7 +41,7 @@ def add_parser(sub) -> None:
 
 def run(args) -> int:
     """Split a frame into a classified cloud, or a folder of frames / a pcap into OUT (exit code 0)."""
-    from ..errors import InputFileError
+    from ..errors import InputFileError, ParameterError
     from ..roads import params as road_params
 
     apply_max_memory(args)
@@ -43,7 +49,12 @@ def run(args) -> int:
     src = Path(args.input)
     if not src.exists():
         raise InputFileError(f"{src}: no such file or folder")
+    if args.model and args.method != "learned":
+        raise ParameterError("--model is the learned classifier's model: add --method learned")
     if src.is_dir() or src.suffix.lower() == ".pcap":
+        if args.method == "learned":
+            raise ParameterError("--method learned classifies single frames; a folder or a .pcap (per-frame split, "
+                                 "curb fusion over the ride) runs the paper's method: drop --method learned")
         return _run_ride(args, src, params)
     if args.poses:
         raise InputFileError("--poses needs a folder of frames or a .pcap, not a single frame")
@@ -103,6 +114,8 @@ def _run_frame(args, src: Path, params) -> int:
     cloud = read_frame(src)
     cloud.check_finite(str(src))  # counted over the whole scan, before the ground filter takes its corridor
     _require_street_frame(cloud, src, args.data_kind)
+    if args.method == "learned":
+        return _write_learned(cloud, src, out, args.model)
     mask = ground_function(args.ground)(cloud)
     if args.ground == "column" and not mask.any():
         from .. import classes
@@ -118,6 +131,22 @@ def _run_frame(args, src: Path, params) -> int:
     for side in result.sides.values():
         extra = f", curb at {side.curb_offset:.2f} m, {side.curb_height:.2f} m high" if side.sidewalk else ""
         print(f"  {side.side}: {side.status}, sidewalk {'yes' if side.sidewalk else 'no'}{extra}")
+    return 0
+
+
+def _write_learned(cloud, src: Path, out: Path, model) -> int:
+    """A frame classified point by point by the learned model (curbside.semantic), every point kept."""
+    import numpy as np
+
+    from .. import classes, semantic, write
+
+    codes = semantic.classify(cloud, model=model)
+    cloud["classification"] = codes
+    cloud.columns.pop("semantic_label", None)
+    write(cloud, out)
+    counts = np.bincount(codes, minlength=256)
+    shown = ", ".join(f"{classes.name_of(c)} {counts[c]}" for c in np.flatnonzero(counts))
+    print(f"{src.name}: learned classes of {len(cloud)} points -> {out} ({shown})")
     return 0
 
 
