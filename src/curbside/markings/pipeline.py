@@ -7,7 +7,7 @@ import time
 import numpy as np
 
 from ..errors import DataError
-from . import pattern
+from .pattern import predict_missing, shape_class, validate_dashes, zebra_rows
 from .extract import Candidate, find_candidates, white_mask_rgb
 from .params import MarkingParams
 from .raster import TopDownRaster, rasterize
@@ -167,7 +167,7 @@ def _missing_markings(lines, raster, covered, accepted_dashes, std, p, source) -
 
     out = []
     for line in lines:
-        for centre, heading in pattern.predict_missing(line, std, p, covered_share, occupied):
+        for centre, heading in predict_missing(line, std, p, covered_share, occupied):
             px, inside = _rect_pixels(raster, centre, heading, std.dash_length, std.line_width)
             pix = px[inside]
             fake = Candidate(np.asarray(centre), std.dash_length, std.line_width, heading, 0.0, float("nan"), 0,
@@ -210,17 +210,17 @@ def classify_candidates(cands: list[Candidate], raster, covered, p: MarkingParam
                         white=None) -> list[Marking]:
     """Shape and pattern checks over all candidates; the missing dashes appended."""
     std = p.pattern
-    kinds = [pattern.shape_class(c, std, p) for c in cands]
+    kinds = [shape_class(c, std, p) for c in cands]
     dash_idx = [i for i, (k, r) in enumerate(kinds) if k == "dash" and not r]
     zebra_idx = [i for i, (k, _) in enumerate(kinds) if k == "zebra"]
     dashes = [cands[i] for i in dash_idx]
     empty = _empty_neighbours(dashes, cands, raster, covered, std, p, white)
-    verdict, lines = pattern.validate_dashes(dashes, std, p, empty)
+    verdict, lines = validate_dashes(dashes, std, p, empty)
     for g in [g for g in lines if len(g) == 1 and empty(g[0]) > 0]:
         # a dash without a partner where the scan covers a place its pattern needs one, and shows none
         verdict[g[0]] = (False, "no dash one period away, where the scan covers the road")
         lines.remove(g)
-    zebra_ok = pattern.zebra_rows([cands[i] for i in zebra_idx], std, p)
+    zebra_ok = zebra_rows([cands[i] for i in zebra_idx], std, p)
     status = {}
     for k, i in enumerate(dash_idx):
         status[i] = ("accepted", "") if verdict[k][0] else ("rejected", verdict[k][1])
