@@ -16,7 +16,7 @@ def test_aerial_step_scores_what_an_independent_detector_run_scores(tmp_path, mo
     assert (monitor / "tracks.txt").stat().st_size > 0
     assert len(list((monitor / "detections" / "boxes").glob("*.txt"))) == 6
 
-    from curbside.detection.base import get_detector
+    from curbside.detection.registry import get_detector
     from curbside.evaluation.detection import detection_table, labelled_frames, run_detector
 
     results, _ = run_detector(get_detector("baseline", None), labelled_frames(tmp_path / "aerial" / "flight"))

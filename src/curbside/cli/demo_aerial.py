@@ -55,7 +55,7 @@ def _track(flight: Path, out: Path, info: dict) -> tuple[list, list[Path]]:
 def run_demo(out_dir: Path, seed: int) -> list[str]:
     import time
 
-    from ..detection.base import get_detector
+    from ..detection.registry import get_detector
     from ..detection.frames import detect_frames
     from ..evaluation.tracking import EVAL_CLASSES, read_uav_truth, score_sequences
     from ..io.kitti_tracking import read_tracking

@@ -51,7 +51,7 @@ def run(args) -> int:
 
 
 def _detect(args, frames: Path, out: Path) -> int:
-    from ..detection.base import get_detector
+    from ..detection.registry import get_detector
     from ..detection.frames import detect_frames, find_frames
     from ..errors import ParameterError
     from ..io.registry import check_folder_writable, folder_lock, output_transaction

@@ -51,7 +51,7 @@ def run(args) -> int:
     from pathlib import Path
 
     from .. import params
-    from ..detection.base import get_detector
+    from ..detection.registry import get_detector
     from ..evaluation.detection import (DetectionEvalParams, detection_table, labelled_frames, plot_pr_curves,
                                         run_detector)
     from ..io.registry import atomic_output, check_writable

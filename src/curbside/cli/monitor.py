@@ -60,7 +60,7 @@ def run(args) -> int:
     from pathlib import Path
 
     from .. import params
-    from ..detection.base import get_detector
+    from ..detection.registry import get_detector
     from ..detection.frames import detect_frames, find_frames
     from ..evaluation.tracking import records_table
     from ..io.kitti_tracking import read_detection_folder, write_tracking

@@ -19,7 +19,7 @@ _EXPORTS = {
     "corners_3d": "boxes", "points_in_boxes": "boxes", "read_seed_boxes": "boxes", "write_seed_boxes": "boxes",
     "read_kitti_label": "boxes", "write_kitti_label": "boxes", "wrap_angle": "boxes", "CLASSES": "boxes",
     "AugmentParams": "augment", "augment_frame": "augment",
-    "Detections": "base", "Detector": "base", "get_detector": "base", "check_points": "base", "MODELS": "base",
+    "Detections": "base", "Detector": "base", "get_detector": "registry", "check_points": "base", "MODELS": "base",
     "BaselineDetector": "baseline", "BaselineParams": "baseline",
     "find_frames": "frames", "read_points": "frames", "detect_frames": "frames", "write_frame": "frames",
     "load_index": "dataset", "load_frame": "dataset", "build_dataset": "dataset", "DatasetParams": "dataset",

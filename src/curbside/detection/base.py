@@ -10,7 +10,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..errors import DataError, ParameterError
+from ..errors import DataError
 from .boxes import CLASSES, as_boxes
 
 MODELS = ("baseline", "pvrcnn", "pointrcnn")
@@ -67,24 +67,3 @@ def check_points(points) -> np.ndarray:
     if not np.all(np.isfinite(p[:, :3])):
         raise DataError(f"points: {int((~np.isfinite(p[:, :3])).any(axis=1).sum())} points have NaN or infinite coordinates")
     return p
-
-
-def get_detector(name: str, weights=None, **options) -> Detector:
-    """The detector called ``name``: 'baseline' (training-free), 'pvrcnn' or 'pointrcnn' (learned, packaged weights
-    unless ``weights`` names a file)."""
-    if name == "baseline":
-        from .baseline import BaselineDetector, BaselineParams
-
-        if weights is not None:
-            raise ParameterError("the baseline detector is training-free: it takes no weights file")
-        return BaselineDetector(BaselineParams(**options))
-    if name in ("pvrcnn", "pointrcnn"):
-        try:
-            from . import learned
-        except ModuleNotFoundError as exc:
-            if exc.name and exc.name.startswith("curbside.detection.learned"):
-                raise ParameterError(f"model {name!r} is not available in this installation "
-                                     "(no module curbside.detection.learned); use --model baseline") from None
-            raise
-        return learned.load_detector(name, weights, **options)
-    raise ParameterError(f"unknown model name {name!r}; choose baseline, pvrcnn or pointrcnn")
