@@ -204,3 +204,11 @@ def test_every_command_lists_the_common_options_in_its_help():
         text = parser.format_help()
         assert "common options (before or after the command)" in text and "--json" in text, name
         assert parser.get_default("_cli_command") == name
+
+
+def test_roads_train_is_reached_under_roads(tmp_path, capsys):
+    missing = tmp_path / "none.bin"
+    assert main(["-q", "roads", "train", str(missing), "--out", str(tmp_path / "m.joblib"), "--json"]) == 2
+    result = json.loads(capsys.readouterr().out)
+    assert result["command"] == "roads train" and "none.bin" in result["error"]
+    assert parse("roads", "in.laz", "out.laz")._cli_command == "roads"  # roads IN OUT as before

@@ -41,6 +41,9 @@ def build_parser() -> argparse.ArgumentParser:
                 continue  # a workflow that has not landed yet
             raise
         module.add_parser(sub)
+    if "roads" in sub.choices:  # its nested train command, dispatched by _nested_command
+        sub.choices["roads"].epilog = ("curbside roads train SCANS... --out MODEL trains the learned per-point "
+                                       "classifier (curbside roads train --help)")
     _add_common_to_commands(parser, [])
     return parser
 
@@ -140,15 +143,49 @@ def console_main() -> None:
     sys.exit(main(restore_signals=False))
 
 
+# ``curbside roads train ...``: a sub-command under a command that takes positionals of its own
+# (``roads IN OUT``), so argparse cannot nest it; main() picks it by its two tokens.
+NESTED = {("roads", "train"): "curbside.cli.roads_train"}
+
+
+def _nested_command(argv: list[str]):
+    """``(parser, argv without the two command tokens)`` for a NESTED command, else None."""
+    index, skip_value = 0, False
+    for index, token in enumerate(argv):  # the first token that is not a top-level option
+        if skip_value:
+            skip_value = False
+        elif token == "--config":
+            skip_value = True
+        elif not token.startswith("-"):
+            break
+    else:
+        return None
+    module_name = NESTED.get(tuple(argv[index:index + 2]))
+    if module_name is None:
+        return None
+    from .args import add_common_options
+
+    module = importlib.import_module(module_name)
+    command = " ".join(argv[index:index + 2])
+    parser = _Parser(prog=f"curbside {command}", description=(module.__doc__ or "").strip().split("\n\n")[0])
+    module.add_train_arguments(parser)
+    add_common_options(parser)
+    parser.set_defaults(run=lambda args: module.run_train(args, argv[index]), command=argv[index],
+                        _cli_command=command, _cli_parser=parser)
+    return parser, argv[:index] + argv[index + 2:]
+
+
 def _main(argv: list[str] | None) -> int:
     from .args import merge_common
 
-    parser = build_parser()
+    given = list(sys.argv[1:] if argv is None else argv)
+    nested = _nested_command(given)
+    parser, parse_argv = nested if nested else (build_parser(), given)
     try:
-        args = parser.parse_args(argv)
+        args = parser.parse_args(parse_argv)
         merge_common(args)
         if args.config_file and getattr(args, "_cli_parser", None) is not None:
-            args = _with_config(parser, args, argv)
+            args = _with_config(parser, args, parse_argv)
     except SystemExit as exc:  # --help, --version, a usage error: argparse has printed its line
         return int(exc.code or 0)
     except CurbsideError as exc:  # a --config file that does not fit the command
