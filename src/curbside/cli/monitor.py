@@ -16,10 +16,7 @@ from .args import emit_summary
 
 
 def add_parser(sub) -> None:
-    from .. import params
-    from ..io.vector import add_vector_options
-    from ..tracking.filters import FilterParams
-    from ..tracking.tracker import TrackerParams
+    from .track import add_tracking_options
 
     parser = sub.add_parser("monitor", help="detect and track road users: per-class counts, speeds, trajectories",
                             description=__doc__.split("\n\n", 1)[1])
@@ -27,14 +24,7 @@ def add_parser(sub) -> None:
     parser.add_argument("output", metavar="OUT", help="output folder")
     parser.add_argument("--model", default="baseline", help="detector: baseline (default), pvrcnn or pointrcnn")
     parser.add_argument("--weights", metavar="FILE", help="weights of a learned detector (default: the packaged ones)")
-    add_vector_options(parser)
-    params.add_arguments(parser, TrackerParams)
-    params.add_arguments(parser, FilterParams, prefix="f_")
-    for action in parser._actions:
-        if action.dest == "filter":
-            action.choices = ["ukf", "ekf", "kf"]
-        elif action.dest == "cost":
-            action.choices = ["distance", "iou"]
+    add_tracking_options(parser)
     parser.set_defaults(run=run)
 
 

@@ -15,17 +15,23 @@ from .args import emit_summary
 
 
 def add_parser(sub) -> None:
-    from .. import params
-    from ..io.vector import add_vector_options
-    from ..tracking.filters import FilterParams
-    from ..tracking.tracker import TrackerParams
-
     parser = sub.add_parser("track", help="track 3D boxes over frames (UKF / EKF / KF + Hungarian matching)",
                             description=__doc__.split("\n\n", 1)[1])
     parser.add_argument("dets", metavar="DETS", help="KITTI tracking text file or `curbside detect` output folder")
     parser.add_argument("output", metavar="OUT", help="output KITTI tracking text file")
     parser.add_argument("--poses", metavar="POSES", help="poses.csv placing the frames in the world (default: found beside DETS)")
     parser.add_argument("--no-poses", action="store_true", help="ignore any poses.csv: track in the sensor frame")
+    add_tracking_options(parser)
+    parser.set_defaults(run=run)
+
+
+def add_tracking_options(parser) -> None:
+    """The tracker's and the filter's declared parameters and the vector format (``track`` and ``monitor``)."""
+    from .. import params
+    from ..io.vector import add_vector_options
+    from ..tracking.filters import FilterParams
+    from ..tracking.tracker import TrackerParams
+
     add_vector_options(parser)
     params.add_arguments(parser, TrackerParams)
     params.add_arguments(parser, FilterParams, prefix="f_")
@@ -34,7 +40,6 @@ def add_parser(sub) -> None:
             action.choices = ["ukf", "ekf", "kf"]
         elif action.dest == "cost":
             action.choices = ["distance", "iou"]
-    parser.set_defaults(run=run)
 
 
 def run(args) -> int:
