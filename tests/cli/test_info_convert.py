@@ -86,3 +86,26 @@ def test_reprojecting_to_a_2d_crs_warns_that_z_loses_its_datum(caplog):
     with caplog.at_level(logging.WARNING):
         transformer_for("EPSG:28992", "EPSG:4326")  # no vertical datum to lose
     assert "vertical datum" not in caplog.text
+
+
+def test_convert_reads_standard_input_named_by_format(laz, tmp_path):
+    out = tmp_path / "piped.copc.laz"
+    p = subprocess.run([sys.executable, "-m", "curbside.cli.main", "convert", "-", str(out), "--format", "laz",
+                        "--json"], input=laz.read_bytes(), capture_output=True)
+    assert p.returncode == 0, p.stderr
+    summary = json.loads(p.stdout)
+    assert summary["points"] == 1000 and summary["input"] == "-"
+    got, src = curbside.read(out), curbside.read(laz)
+    assert len(got) == 1000 and np.allclose(np.sort(got.x), np.sort(src.x), atol=1e-3)
+    p = subprocess.run([sys.executable, "-m", "curbside.cli.main", "convert", "-", str(tmp_path / "x.laz")],
+                       input=laz.read_bytes(), capture_output=True, text=False)
+    assert p.returncode == 2 and b"--format" in p.stderr and not (tmp_path / "x.laz").exists()
+
+
+def test_convert_names_the_format_of_a_file_without_its_extension(laz, tmp_path, capsys):
+    bare = tmp_path / "cloud"
+    bare.write_bytes(laz.read_bytes())
+    out = tmp_path / "bare.ply"
+    assert main(["convert", str(bare), str(out), "--format", "laz"]) == 0
+    assert "wrote 1000 points" in capsys.readouterr().out
+    assert len(curbside.read(out)) == 1000 and bare.read_bytes() == laz.read_bytes()
