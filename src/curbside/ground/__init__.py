@@ -4,7 +4,9 @@
     >>> result.mask, result.surface.write("dtm.asc")
     >>> labelled = apply_ground(cloud, result)      # class 2 on ground, same points, same order
 
-Methods (each a module with a frozen parameter dataclass; defaults from its paper):
+Methods (each a module; its frozen parameter dataclass, defaults from its paper, lives in the light
+:mod:`curbside.ground.params`, and the filters load on first use, so importing the parameters
+does not import numba):
 
 * ``csf``: Cloth Simulation Filter (Zhang et al. 2016), numba, returns the cloth as a DTM;
 * ``histogram``: elevation-histogram peak + height threshold (seed 001);
@@ -20,36 +22,36 @@ import numpy as np
 from ..classes import GROUND, UNCLASSIFIED
 from ..errors import DataError, ParameterError
 from .base import DTMGrid, GroundResult
-from .csf import CSFParams, cloth_simulation_filter
-from .histogram import HistogramParams, histogram_threshold
-from .plane import PlaneParams, local_plane
-from .smrf import SMRFParams, simple_morphological_filter
+from .params import (AIRBORNE_PARAMS, PARAM_CLASSES, PRESETS, STREET_FRAME_PARAMS, CSFParams, HistogramParams,
+                     PlaneParams, SMRFParams)
+
+# PEP 562: the filters (numba kernels) are imported on first use of one of their names, so
+# ``import curbside.ground.params`` (the CLI's start-up) does not load numba.
+#: filter function name -> the module that defines it
+_FILTERS = {"cloth_simulation_filter": "csf", "histogram_threshold": "histogram", "local_plane": "plane",
+            "simple_morphological_filter": "smrf"}
+#: method name -> filter function name
+_METHOD_FILTERS = {"csf": "cloth_simulation_filter", "histogram": "histogram_threshold", "plane": "local_plane",
+                   "smrf": "simple_morphological_filter"}
+_methods: dict | None = None
 
 
-#: method name -> (parameter class, filter function)
-METHODS = {
-    "csf": (CSFParams, cloth_simulation_filter),
-    "histogram": (HistogramParams, histogram_threshold),
-    "plane": (PlaneParams, local_plane),
-    "smrf": (SMRFParams, simple_morphological_filter),
-}
+def _load_methods() -> dict:
+    """METHODS, built on first use: method name -> (parameter class, filter function)."""
+    global _methods
+    if _methods is None:
+        _methods = {name: (PARAM_CLASSES[name], __getattr__(function)) for name, function in _METHOD_FILTERS.items()}
+    return _methods
 
-#: One parameter set per method for airborne tiles, chosen on the five ISPRS reference samples in
-#: ../shared/data/isprs (same set for every sample; tests/ground/test_isprs.py holds the errors).
-#: SMRF's slope is the one setting tuned: benchmarks/ground_loo.py chooses it leave-one-out
-#: (each sample scored with the slope best on the other four) and the value here is the one best
-#: on all five; the plane refinement (12 neighbours) is on.
-AIRBORNE_PARAMS = {
-    "csf": CSFParams(slope_scalar=1.0),
-    "smrf": SMRFParams(slope=0.125, refine_neighbours=12),
-}
-#: CSF for single VLP-16 street frames, chosen on simulated bicycle frames (curbside.simulate) and
-#: synthetic street canyons: a 2 m cloth is enough for a road and 4-8x faster than 1 m.
-STREET_FRAME_PARAMS = {
-    "csf": CSFParams(cloth_resolution=2.0, class_threshold=0.3),
-}
-#: Named parameter sets (``curbside ground --preset NAME``).
-PRESETS = {"airborne": AIRBORNE_PARAMS, "street-frame": STREET_FRAME_PARAMS}
+
+def __getattr__(name: str):
+    if name == "METHODS":  # method name -> (parameter class, filter function)
+        return _load_methods()
+    if name in _FILTERS:
+        import importlib
+
+        return getattr(importlib.import_module(f".{_FILTERS[name]}", __name__), name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
 def choose_method(kind) -> tuple[str, object, str]:
@@ -81,9 +83,10 @@ def classify_ground(cloud, method: str = "csf", params=None, *, require_ground: 
     ``require_ground`` (the default) a result without a single ground point raises DataError:
     the input is then not a scene with terrain, or the parameters do not suit it.
     """
-    if method not in METHODS:
-        raise ParameterError(f"unknown ground method {method!r}; choose one of {', '.join(METHODS)}")
-    cls, run = METHODS[method]
+    methods = _load_methods()
+    if method not in methods:
+        raise ParameterError(f"unknown ground method {method!r}; choose one of {', '.join(methods)}")
+    cls, run = methods[method]
     if params is None:
         params = cls()
     elif not isinstance(params, cls):

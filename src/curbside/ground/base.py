@@ -18,10 +18,13 @@ MIN_POINTS = 3
 
 
 class lazy_njit:  # noqa: N801 - used as a decorator, like numba's njit
-    """``@lazy_njit`` is ``@numba.njit(cache=True)`` applied at the first call, so importing a
-    ground module (for its parameter dataclass, e.g. to build ``curbside --help``) does not
-    import numba.  Kernels decorated this way must not call each other (numba would see this
-    wrapper, not a dispatcher)."""
+    """``@lazy_njit`` is ``@numba.njit(cache=True)`` applied at the first call, so importing the
+    module does not import numba.  Kernels decorated this way must not call each other (numba
+    would see this wrapper, not a dispatcher).
+
+    The ground filters no longer use it (their parameters live in the light
+    :mod:`curbside.ground.params` and the filters import numba at the top); it stays only for
+    :mod:`curbside.harmonise.voxel`, which the CLI still imports at start-up."""
 
     def __init__(self, function):
         self.function = function

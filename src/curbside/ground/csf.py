@@ -39,13 +39,13 @@ from __future__ import annotations
 
 import logging
 import time
-from dataclasses import dataclass, field
 
+import numba
 import numpy as np
 
 from ..errors import ParameterError
-from ..params import validate
-from .base import MAX_GRID_CELLS, DTMGrid, GroundResult, coordinates, lazy_njit
+from .base import MAX_GRID_CELLS, DTMGrid, GroundResult, coordinates
+from .params import CSFParams  # noqa: F401 - its home is the light params module; re-exported here
 
 log = logging.getLogger(__name__)
 
@@ -66,46 +66,8 @@ _NEIGHBOUR_DI = np.array([1, -1, 0, 0, 1, -1, 1, -1, 2, -2, 0, 0, 2, -2, 2, -2],
 _NEIGHBOUR_DJ = np.array([0, 0, 1, -1, 1, -1, -1, 1, 0, 0, 2, -2, 2, -2, -2, 2], dtype=np.int64)
 
 
-@dataclass(frozen=True)
-class CSFParams:
-    """Cloth Simulation Filter (Zhang et al. 2016); defaults as in the paper and its C++ code."""
-
-    cloth_resolution: float = field(default=1.0, metadata={
-        "help": "horizontal spacing of the cloth particles, m", "range": (0, None)})
-    rigidness: int = field(default=3, metadata={
-        "help": "cloth stiffness: 1 steep or rugged terrain, 2 relief, 3 flat terrain", "range": (1, 3)})
-    time_step: float = field(default=0.65, metadata={
-        "help": "simulation time step (gravity displacement per step is 0.2 * time_step^2)", "range": (0, None)})
-    class_threshold: float = field(default=0.5, metadata={
-        "help": "points within this height of the cloth are ground, m", "range": (0, None)})
-    iterations: int = field(default=500, metadata={"help": "maximum simulation steps", "range": (1, 100_000)})
-    slope_smooth: bool = field(default=True, metadata={
-        "help": "post-process steep slopes (pin free cloth patches that join the terrain smoothly)"})
-    height_diff_threshold: float = field(default=0.3, metadata={
-        "help": "slope_smooth: largest terrain step between neighbouring particles, m", "range": (0, None)})
-    convergence_threshold: float = field(default=0.005, metadata={
-        "help": "stop once no free particle moves more than this in one step, m", "range": (0, None)})
-    collision_height: str = field(default="nearest", metadata={
-        "help": "terrain under a particle: 'nearest' point (the original CSF) or 'lowest' point of its cell "
-                "(empty cells then take the lowest of their row/column neighbours)"})
-    slope_scalar: float = field(default=0.0, metadata={
-        "help": "curbside extension: class_threshold grows by this times the cloth's local slope "
-                "(as SMRF's scalar); 0 = the paper's fixed threshold", "range": (0, None), "strict_lower": False})
-    tile_size: float = field(default=0.0, metadata={
-        "help": "process areas larger than this (m) in square tiles with an overlap; 0 = one cloth",
-        "range": (0, None), "strict_lower": False})
-    tile_overlap: float = field(default=20.0, metadata={
-        "help": "overlap of neighbouring tiles, m (each point is classified by the tile it is central in)",
-        "range": (0, None), "strict_lower": False})
-
-    def __post_init__(self):
-        validate(self)
-        if self.collision_height not in ("nearest", "lowest"):
-            raise ParameterError(f"CSFParams.collision_height = {self.collision_height!r}: use 'nearest' or 'lowest'")
-
-
 # --------------------------------------------------------------------------- numba kernels
-@lazy_njit
+@numba.njit(cache=True)
 def _bounds(xyz):
     """xmin, ymin, xmax, ymax, zmin in one pass (numpy's strided column reductions cost more
     than the whole cloth on a street frame)."""
@@ -123,7 +85,7 @@ def _bounds(xyz):
     return xmin, ymin, xmax, ymax, zmin
 
 
-@lazy_njit
+@numba.njit(cache=True)
 def _rasterize(x, y, h, x0, y0, res, nx, ny, lowest):
     """Per particle: inverted height of the nearest point, or with ``lowest`` of the lowest
     point (highest inverted) among the points nearest to it; -inf where none."""
@@ -147,7 +109,7 @@ def _rasterize(x, y, h, x0, y0, res, nx, ny, lowest):
     return heights
 
 
-@lazy_njit
+@numba.njit(cache=True)
 def _fill_holes(heights, nx, ny, lowest):
     """Give empty particles the value of the nearest filled particle along their row or column
     (with ``lowest``: the lowest terrain, i.e. highest inverted value, of the four directions);
@@ -223,7 +185,7 @@ def _fill_holes(heights, nx, ny, lowest):
 FREE, PINNED, ABSENT = 1, 0, 2
 
 
-@lazy_njit
+@numba.njit(cache=True)
 def _simulate(terrain, nx, ny, start, rigidness, time_step, iterations, convergence, di, dj, single, double,
               face_step):
     """Drop the cloth onto the inverted terrain; returns positions, free flags, steps run.
@@ -352,7 +314,7 @@ def _simulate(terrain, nx, ny, start, rigidness, time_step, iterations, converge
     return out_pos, out_free, steps
 
 
-@lazy_njit
+@numba.njit(cache=True)
 def _slope_smooth(pos, movable, terrain, nx, ny, smooth_threshold, height_threshold, min_component):
     """The original's post-processing: in each free patch larger than ``min_component``, pin
     particles next to pinned cloth where the terrain steps less than ``smooth_threshold``, then
@@ -430,7 +392,7 @@ def _slope_smooth(pos, movable, terrain, nx, ny, smooth_threshold, height_thresh
         n_component += 1
 
 
-@lazy_njit
+@numba.njit(cache=True)
 def _classify(x, y, h, cloth, x0, y0, res, nx, threshold):
     """Ground where the inverted point height is within ``threshold`` of the bilinear cloth."""
     n = x.shape[0]

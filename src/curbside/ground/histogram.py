@@ -11,30 +11,12 @@ sloped streets, falling back to the frame's peak where a cell has too few points
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..params import validate
 from ..params import check_memory
 from .base import DTMGrid, GroundResult, coordinates, grid_index
-
-
-@dataclass(frozen=True)
-class HistogramParams:
-    """Elevation-histogram peak + height threshold (ground removal of the object paper, seed 001)."""
-
-    bin_size: float = field(default=0.1, metadata={"help": "histogram bin height, m", "range": (0.001, None)})
-    height_threshold: float = field(default=0.25, metadata={
-        "help": "points up to this far above the histogram peak are ground, m", "range": (0, None)})
-    cell_size: float = field(default=0.0, metadata={
-        "help": "one histogram per square cell of this size, m (0: one per cloud, as in the paper)",
-        "range": (0, None), "strict_lower": False})
-    min_points: int = field(default=30, metadata={
-        "help": "cells with fewer points use the whole cloud's peak", "range": (1, None)})
-
-    def __post_init__(self):
-        validate(self)
+from .params import HistogramParams  # noqa: F401 - its home is the light params module; re-exported here
 
 
 def histogram_peak(z: np.ndarray, bin_size: float) -> float:

@@ -12,37 +12,16 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass, field
 
+import numba
 import numpy as np
 
-from ..params import validate
 from ..params import check_work
-from .base import DTMGrid, GroundResult, coordinates, grid_index, lazy_njit
+from .base import DTMGrid, GroundResult, coordinates, grid_index
+from .params import PlaneParams  # noqa: F401 - its home is the light params module; re-exported here
 
 
-@dataclass(frozen=True)
-class PlaneParams:
-    """RANSAC local plane per cell (ground segmentation of the smartphone paper, seed 002)."""
-
-    cell_size: float = field(default=5.0, metadata={"help": "side of the square cells, m", "range": (0, None)})
-    distance_threshold: float = field(default=0.15, metadata={
-        "help": "points within this distance of the cell's plane are ground, m", "range": (0, None)})
-    iterations: int = field(default=100, metadata={"help": "RANSAC triples tried per cell", "range": (1, 100_000)})
-    max_slope_deg: float = field(default=20.0, metadata={
-        "help": "steepest plane accepted as ground, degrees", "range": (0, 90)})
-    max_height_above_low: float = field(default=0.5, metadata={
-        "help": "the plane must pass within this height of the cell's 5th-percentile point, m",
-        "range": (0, None)})
-    min_points: int = field(default=10, metadata={"help": "fewest points to fit a cell's plane", "range": (3, None)})
-    seed: int = field(default=0, metadata={"help": "random seed of RANSAC (0 to 2**32 - 1)", "range": (0, 2 ** 32 - 1),
-                                           "strict_lower": False})
-
-    def __post_init__(self):
-        validate(self)
-
-
-@lazy_njit
+@numba.njit(cache=True)
 def _fit_cells(xyz, order, starts, seeds, iterations, threshold, min_nz, max_above, min_points, cx, cy):
     """Per cell: plane z = a x + b y + c (about the cell centre) and a fitted flag."""
     n_cells = starts.shape[0] - 1

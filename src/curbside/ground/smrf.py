@@ -20,37 +20,14 @@ Defaults are the paper's recommended single parameter set (as in PDAL's ``filter
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field
 
+import numba
 import numpy as np
+
 from ..errors import DataError, ParameterError
-
-from ..params import check_work, validate
-from .base import DTMGrid, GroundResult, coordinates, grid_index, lazy_njit
-
-
-@dataclass(frozen=True)
-class SMRFParams:
-    """Simple Morphological Filter (Pingel et al. 2013); defaults as in the paper."""
-
-    cell: float = field(default=1.0, metadata={"help": "grid cell size, m", "range": (0, None)})
-    slope: float = field(default=0.15, metadata={
-        "help": "terrain slope allowed by the opening (rise over run)", "range": (0, None)})
-    window: float = field(default=18.0, metadata={
-        "help": "largest opening radius, m (about half the largest building)", "range": (0, None)})
-    threshold: float = field(default=0.5, metadata={
-        "help": "elevation threshold above the provisional DTM, m", "range": (0, None)})
-    scalar: float = field(default=1.25, metadata={
-        "help": "threshold grows by this times the local DTM slope", "range": (0, None), "strict_lower": False})
-    low_outlier_depth: float = field(default=1.0, metadata={
-        "help": "a cell this far (m) below every neighbour is a low outlier, not terrain; 0 disables",
-        "range": (0, None), "strict_lower": False})
-    refine_neighbours: int = field(default=0, metadata={
-        "help": "curbside extension: drop ground points standing above the plane of this many nearest ground "
-                "points by more than the threshold (0 = the paper's filter)", "range": (0, 256), "strict_lower": False})
-
-    def __post_init__(self):
-        validate(self)
+from ..params import check_work
+from .base import DTMGrid, GroundResult, coordinates, grid_index
+from .params import SMRFParams  # noqa: F401 - its home is the light params module; re-exported here
 
 
 def _disk(radius_cells: int) -> np.ndarray:
@@ -91,7 +68,7 @@ def _disk_opening(grid: np.ndarray, radius_cells: int) -> np.ndarray:
     return _disk_filter(_disk_filter(grid, radius_cells, np.minimum), radius_cells, np.maximum)
 
 
-@lazy_njit
+@numba.njit(cache=True)
 def _relax(grid, known, sweeps):
     """Gauss-Seidel sweeps of Laplace's equation over the unknown cells (a membrane over holes)."""
     ny, nx = grid.shape

@@ -1,0 +1,134 @@
+"""The ground filters' parameters, light to import: no numba, no kernels.
+
+The CLI builds its parser from these dataclasses alone (``curbside ground --help`` does not load
+numba); the filters in :mod:`curbside.ground.csf`, ``smrf``, ``plane`` and ``histogram`` import
+their kernels at the top and re-export their parameter class from here.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+from ..errors import ParameterError
+from ..params import validate
+
+
+@dataclass(frozen=True)
+class CSFParams:
+    """Cloth Simulation Filter (Zhang et al. 2016); defaults as in the paper and its C++ code."""
+
+    cloth_resolution: float = field(default=1.0, metadata={
+        "help": "horizontal spacing of the cloth particles, m", "range": (0, None)})
+    rigidness: int = field(default=3, metadata={
+        "help": "cloth stiffness: 1 steep or rugged terrain, 2 relief, 3 flat terrain", "range": (1, 3)})
+    time_step: float = field(default=0.65, metadata={
+        "help": "simulation time step (gravity displacement per step is 0.2 * time_step^2)", "range": (0, None)})
+    class_threshold: float = field(default=0.5, metadata={
+        "help": "points within this height of the cloth are ground, m", "range": (0, None)})
+    iterations: int = field(default=500, metadata={"help": "maximum simulation steps", "range": (1, 100_000)})
+    slope_smooth: bool = field(default=True, metadata={
+        "help": "post-process steep slopes (pin free cloth patches that join the terrain smoothly)"})
+    height_diff_threshold: float = field(default=0.3, metadata={
+        "help": "slope_smooth: largest terrain step between neighbouring particles, m", "range": (0, None)})
+    convergence_threshold: float = field(default=0.005, metadata={
+        "help": "stop once no free particle moves more than this in one step, m", "range": (0, None)})
+    collision_height: str = field(default="nearest", metadata={
+        "help": "terrain under a particle: 'nearest' point (the original CSF) or 'lowest' point of its cell "
+                "(empty cells then take the lowest of their row/column neighbours)"})
+    slope_scalar: float = field(default=0.0, metadata={
+        "help": "curbside extension: class_threshold grows by this times the cloth's local slope "
+                "(as SMRF's scalar); 0 = the paper's fixed threshold", "range": (0, None), "strict_lower": False})
+    tile_size: float = field(default=0.0, metadata={
+        "help": "process areas larger than this (m) in square tiles with an overlap; 0 = one cloth",
+        "range": (0, None), "strict_lower": False})
+    tile_overlap: float = field(default=20.0, metadata={
+        "help": "overlap of neighbouring tiles, m (each point is classified by the tile it is central in)",
+        "range": (0, None), "strict_lower": False})
+
+    def __post_init__(self):
+        validate(self)
+        if self.collision_height not in ("nearest", "lowest"):
+            raise ParameterError(f"CSFParams.collision_height = {self.collision_height!r}: use 'nearest' or 'lowest'")
+
+
+@dataclass(frozen=True)
+class HistogramParams:
+    """Elevation-histogram peak + height threshold (ground removal of the object paper, seed 001)."""
+
+    bin_size: float = field(default=0.1, metadata={"help": "histogram bin height, m", "range": (0.001, None)})
+    height_threshold: float = field(default=0.25, metadata={
+        "help": "points up to this far above the histogram peak are ground, m", "range": (0, None)})
+    cell_size: float = field(default=0.0, metadata={
+        "help": "one histogram per square cell of this size, m (0: one per cloud, as in the paper)",
+        "range": (0, None), "strict_lower": False})
+    min_points: int = field(default=30, metadata={
+        "help": "cells with fewer points use the whole cloud's peak", "range": (1, None)})
+
+    def __post_init__(self):
+        validate(self)
+
+
+@dataclass(frozen=True)
+class PlaneParams:
+    """RANSAC local plane per cell (ground segmentation of the smartphone paper, seed 002)."""
+
+    cell_size: float = field(default=5.0, metadata={"help": "side of the square cells, m", "range": (0, None)})
+    distance_threshold: float = field(default=0.15, metadata={
+        "help": "points within this distance of the cell's plane are ground, m", "range": (0, None)})
+    iterations: int = field(default=100, metadata={"help": "RANSAC triples tried per cell", "range": (1, 100_000)})
+    max_slope_deg: float = field(default=20.0, metadata={
+        "help": "steepest plane accepted as ground, degrees", "range": (0, 90)})
+    max_height_above_low: float = field(default=0.5, metadata={
+        "help": "the plane must pass within this height of the cell's 5th-percentile point, m",
+        "range": (0, None)})
+    min_points: int = field(default=10, metadata={"help": "fewest points to fit a cell's plane", "range": (3, None)})
+    seed: int = field(default=0, metadata={"help": "random seed of RANSAC (0 to 2**32 - 1)", "range": (0, 2 ** 32 - 1),
+                                           "strict_lower": False})
+
+    def __post_init__(self):
+        validate(self)
+
+
+@dataclass(frozen=True)
+class SMRFParams:
+    """Simple Morphological Filter (Pingel et al. 2013); defaults as in the paper."""
+
+    cell: float = field(default=1.0, metadata={"help": "grid cell size, m", "range": (0, None)})
+    slope: float = field(default=0.15, metadata={
+        "help": "terrain slope allowed by the opening (rise over run)", "range": (0, None)})
+    window: float = field(default=18.0, metadata={
+        "help": "largest opening radius, m (about half the largest building)", "range": (0, None)})
+    threshold: float = field(default=0.5, metadata={
+        "help": "elevation threshold above the provisional DTM, m", "range": (0, None)})
+    scalar: float = field(default=1.25, metadata={
+        "help": "threshold grows by this times the local DTM slope", "range": (0, None), "strict_lower": False})
+    low_outlier_depth: float = field(default=1.0, metadata={
+        "help": "a cell this far (m) below every neighbour is a low outlier, not terrain; 0 disables",
+        "range": (0, None), "strict_lower": False})
+    refine_neighbours: int = field(default=0, metadata={
+        "help": "curbside extension: drop ground points standing above the plane of this many nearest ground "
+                "points by more than the threshold (0 = the paper's filter)", "range": (0, 256), "strict_lower": False})
+
+    def __post_init__(self):
+        validate(self)
+
+
+
+#: method name -> parameter class (the filter functions: :data:`curbside.ground.METHODS`)
+PARAM_CLASSES = {"csf": CSFParams, "histogram": HistogramParams, "plane": PlaneParams, "smrf": SMRFParams}
+
+#: One parameter set per method for airborne tiles, chosen on the five ISPRS reference samples in
+#: ../shared/data/isprs (same set for every sample; tests/ground/test_isprs.py holds the errors).
+#: SMRF's slope is the one setting tuned: benchmarks/ground_loo.py chooses it leave-one-out
+#: (each sample scored with the slope best on the other four) and the value here is the one best
+#: on all five; the plane refinement (12 neighbours) is on.
+AIRBORNE_PARAMS = {
+    "csf": CSFParams(slope_scalar=1.0),
+    "smrf": SMRFParams(slope=0.125, refine_neighbours=12),
+}
+#: CSF for single VLP-16 street frames, chosen on simulated bicycle frames (curbside.simulate) and
+#: synthetic street canyons: a 2 m cloth is enough for a road and 4-8x faster than 1 m.
+STREET_FRAME_PARAMS = {
+    "csf": CSFParams(cloth_resolution=2.0, class_threshold=0.3),
+}
+#: Named parameter sets (``curbside ground --preset NAME``).
+PRESETS = {"airborne": AIRBORNE_PARAMS, "street-frame": STREET_FRAME_PARAMS}
