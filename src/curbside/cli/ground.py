@@ -17,10 +17,10 @@ DTM_SUFFIXES = (".tif", ".tiff", ".asc", ".npz")
 
 
 def _param_classes():
-    # Light imports only: the dataclasses live beside numba kernels, but the kernels compile lazily.
-    from ..ground import METHODS
+    # Light imports only: ground.params holds the dataclasses without the numba kernels.
+    from ..ground.params import PARAM_CLASSES
 
-    return {name: METHODS[name][0] for name in METHOD_NAMES}
+    return {name: PARAM_CLASSES[name] for name in METHOD_NAMES}
 
 
 def add_parser(sub) -> None:
