@@ -187,3 +187,14 @@ def test_objects_refuses_geojson_without_crs_and_a_contradicting_crs(sensor_scen
     assert main(["objects", str(scene_file), str(out), "--model", str(model_file), "--crs", "EPSG:4326"]) == 2
     err = capsys.readouterr().err
     assert "--crs only labels" in err and "Amersfoort" in err
+
+
+def test_objects_json_summary_counts_the_inventory(scene_file, model_file, tmp_path, capsys):
+    out = tmp_path / "out"
+    assert main(["objects", str(scene_file), str(out), "--model", str(model_file), "--json"]) == 0
+    doc = json.loads(capsys.readouterr().out)  # the one JSON object, no human lines on stdout
+    rows = (out / "street_objects.csv").read_text().strip().splitlines()[1:]
+    assert doc["command"] == "objects" and doc["exit_code"] == 0
+    assert doc["objects"] == len(rows) > 0 and sum(doc["object_classes"].values()) == len(rows)
+    assert doc["points"] == len(curbside.read(scene_file))
+    assert any(p.endswith("street_objects.laz") for p in doc["products"].values())

@@ -211,3 +211,16 @@ def test_method_learned_classifies_every_point_of_a_real_frame(tmp_path, capsys)
     assert "--method learned" in capsys.readouterr().err
     assert main(["roads", str(frame.parent), str(tmp_path / "OUT"), "--method", "learned"]) == 2
     assert "single frames" in capsys.readouterr().err and not (tmp_path / "OUT").exists()
+
+
+def test_json_summary_of_a_frame_carries_the_sides(ride, tmp_path, capsys):
+    src = ride / "velodyne" / "000000.laz"
+    out = tmp_path / "one.laz"
+    assert main(["roads", str(src), str(out), "--ground", "column", "--json"]) == 0
+    doc = json.loads(capsys.readouterr().out)  # stdout holds the one JSON object
+    assert doc["command"] == "roads" and doc["exit_code"] == 0 and doc["mode"] == "frame"
+    assert doc["points"] == len(curbside.read(src)) and doc["output"] == str(out)
+    n_ground = int((curbside.read(src)["classification"] == classes.GROUND).sum())
+    assert 0 < doc["ground_points"] <= n_ground
+    left = doc["sides"]["left"]
+    assert left["sidewalk"] is True and abs(left["curb_offset_m"] - 3.0) < 0.3  # the frame's curb is 3 m left

@@ -10,7 +10,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from .args import add_max_memory, apply_max_memory, count, seed
+from .args import add_max_memory, apply_max_memory, count, emit_summary, seed
 
 USAGE = """curbside objects SCENE OUT_DIR [--model MODEL] [--vector-format gpkg|geojson] [--crs EPSG:CODE] [segmentation options]
        curbside objects dataset OUT.npz|OUT.csv [--sim-scenes N] [--sim-seed S] [--length M]
@@ -140,10 +140,15 @@ def _classify(args, scene: Path, out_dir: Path) -> int:
     import numpy as np
 
     counts = dict(zip(*np.unique(result.object_class, return_counts=True))) if result.n_objects else {}
-    summary = ", ".join(f"{n} {class_name(c)}" for c, n in sorted(counts.items(), key=lambda kv: -kv[1])) or "none"
-    print(f"{scene}: {len(cloud):,} points, {result.n_objects} objects ({summary}) in {elapsed:.2f} s")
-    for kind, p in paths.items():
-        print(f"  {kind:8s} {p}")
+    ranked = sorted(counts.items(), key=lambda kv: -kv[1])
+    summary = ", ".join(f"{n} {class_name(c)}" for c, n in ranked) or "none"
+    lines = [f"{scene}: {len(cloud):,} points, {result.n_objects} objects ({summary}) in {elapsed:.2f} s"]
+    lines += [f"  {kind:8s} {p}" for kind, p in paths.items()]
+    emit_summary(args, {"points": len(cloud), "objects": int(result.n_objects),
+                        "object_classes": {class_name(c): int(n) for c, n in ranked},
+                        "buildings_kept": int(buildings.sum()) if buildings is not None else 0,
+                        "seconds": round(elapsed, 3), "products": {k: str(p) for k, p in paths.items()}},
+                 "\n".join(lines))
     return 0
 
 
@@ -234,7 +239,9 @@ def _dataset(args, out: Path) -> int:
     data = ds.ObjectDataset.concat(sets)
     data.save(out)
     counts = ", ".join(f"{n} {ds._class_name(c)}" for c, n in sorted(data.class_counts().items()))
-    print(f"{out}: {len(data)} objects ({counts}), {len(data.feature_names)} features")
+    emit_summary(args, {"dataset": str(out), "objects": len(data), "features": len(data.feature_names),
+                        "class_counts": {ds._class_name(c): int(n) for c, n in sorted(data.class_counts().items())}},
+                 f"{out}: {len(data)} objects ({counts}), {len(data.feature_names)} features")
     return 0
 
 
@@ -258,10 +265,15 @@ def _train(args, dataset_path: Path, model_path: Path) -> int:
         train, test = stratified_split(data.y, max(len(np.unique(data.y)), len(data) // 5), args.seed)
         probe = ObjectClassifier(args.method, fset, random_state=args.seed).fit(data.matrix(fset)[train], data.y[train])
         acc = accuracy_table(data.y[test], probe.predict(data.matrix(fset)[test]), keep_classes)
-        print(f"held-out accuracy {100 * acc['overall']:.1f}% on {len(test)} objects: "
-              + ", ".join(f"{k} {100 * v:.0f}%" for k, v in acc["per_class"].items() if v == v))
+        emit_summary(args, {"held_out": {"objects": len(test), "accuracy": float(acc["overall"]),
+                                         "per_class": {k: float(v) for k, v in acc["per_class"].items() if v == v}}},
+                     f"held-out accuracy {100 * acc['overall']:.1f}% on {len(test)} objects: "
+                     + ", ".join(f"{k} {100 * v:.0f}%" for k, v in acc["per_class"].items() if v == v))
     model = ObjectClassifier(args.method, fset, random_state=args.seed).fit(data.matrix(fset), data.y)
     save_model(model, model_path, description=f"{args.method} on {fset} features from {dataset_path.name}, {len(data)} objects")
-    print(f"{model_path}: {args.method} on {len(model.feature_names_)} {fset} features, {len(data)} objects, "
-          f"classes {', '.join(str(c) for c in model.classes_)}")
+    emit_summary(args, {"model": str(model_path), "method": args.method, "feature_set": fset,
+                        "features": len(model.feature_names_), "objects": len(data),
+                        "classes": [str(c) for c in model.classes_]},
+                 f"{model_path}: {args.method} on {len(model.feature_names_)} {fset} features, {len(data)} objects, "
+                 f"classes {', '.join(str(c) for c in model.classes_)}")
     return 0

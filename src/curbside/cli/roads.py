@@ -5,7 +5,7 @@ import contextlib
 import sys
 from pathlib import Path
 
-from .args import add_max_memory, apply_max_memory, workers
+from .args import add_max_memory, apply_max_memory, emit_summary, workers
 
 
 def add_parser(sub) -> None:
@@ -85,10 +85,12 @@ def _run_ride(args, src: Path, params) -> int:
         out.mkdir(parents=True, exist_ok=True)
         with folder_lock(out), _notice_on_compile():  # once the folder is ours: a refused run says nothing else
             info = ride.run_ride(src, out, args.poses, params, ground=args.ground, crs=args.crs, workers=args.workers)
-    print(f"{info['frames']} frames -> {args.output}/ (frames.csv; frame sides by status {info['status_counts']})")
-    for key in ("ride_laz", "curbs", "sidewalks", "top_view", "sidewalk_width"):
-        if key in info:
-            print(f"  {key}: {info[key]}")
+    lines = [f"{info['frames']} frames -> {args.output}/ (frames.csv; frame sides by status {info['status_counts']})"]
+    products = {key: str(info[key]) for key in ("ride_laz", "curbs", "sidewalks", "top_view", "sidewalk_width")
+                if key in info}
+    lines += [f"  {key}: {value}" for key, value in products.items()]
+    emit_summary(args, {"mode": "ride", "frames": int(info["frames"]), "status_counts": dict(info["status_counts"]),
+                        "products": products}, "\n".join(lines))
     return 0
 
 
@@ -115,7 +117,7 @@ def _run_frame(args, src: Path, params) -> int:
     cloud.check_finite(str(src))  # counted over the whole scan, before the ground filter takes its corridor
     _require_street_frame(cloud, src, args.data_kind)
     if args.method == "learned":
-        return _write_learned(cloud, src, out, args.model)
+        return _write_learned(args, cloud, src, out)
     mask = ground_function(args.ground)(cloud)
     if args.ground == "column" and not mask.any():
         from .. import classes
@@ -127,26 +129,35 @@ def _run_frame(args, src: Path, params) -> int:
     cloud = result.apply(cloud)
     cloud.columns.pop("semantic_label", None)
     write(cloud, out)
-    print(f"{src.name}: {result.status}, {int(mask.sum())} ground of {len(cloud)} points -> {out}")
+    lines = [f"{src.name}: {result.status}, {int(mask.sum())} ground of {len(cloud)} points -> {out}"]
+    sides = {}
     for side in result.sides.values():
         extra = f", curb at {side.curb_offset:.2f} m, {side.curb_height:.2f} m high" if side.sidewalk else ""
-        print(f"  {side.side}: {side.status}, sidewalk {'yes' if side.sidewalk else 'no'}{extra}")
+        lines.append(f"  {side.side}: {side.status}, sidewalk {'yes' if side.sidewalk else 'no'}{extra}")
+        sides[side.side] = {"status": side.status, "sidewalk": bool(side.sidewalk),
+                            **({"curb_offset_m": float(side.curb_offset), "curb_height_m": float(side.curb_height)}
+                               if side.sidewalk else {})}
+    emit_summary(args, {"mode": "frame", "method": "paper", "status": result.status, "points": len(cloud),
+                        "ground_points": int(mask.sum()), "sides": sides, "output": str(out)}, "\n".join(lines))
     return 0
 
 
-def _write_learned(cloud, src: Path, out: Path, model) -> int:
+def _write_learned(args, cloud, src: Path, out: Path) -> int:
     """A frame classified point by point by the learned model (curbside.semantic), every point kept."""
     import numpy as np
 
     from .. import classes, semantic, write
 
-    codes = semantic.classify(cloud, model=model)
+    codes = semantic.classify(cloud, model=args.model)
     cloud["classification"] = codes
     cloud.columns.pop("semantic_label", None)
     write(cloud, out)
     counts = np.bincount(codes, minlength=256)
     shown = ", ".join(f"{classes.name_of(c)} {counts[c]}" for c in np.flatnonzero(counts))
-    print(f"{src.name}: learned classes of {len(cloud)} points -> {out} ({shown})")
+    emit_summary(args, {"mode": "frame", "method": "learned", "points": len(cloud), "output": str(out),
+                        "classes": {str(c): {"name": classes.name_of(c), "count": int(counts[c])}
+                                    for c in np.flatnonzero(counts)}},
+                 f"{src.name}: learned classes of {len(cloud)} points -> {out} ({shown})")
     return 0
 
 
