@@ -352,67 +352,153 @@ def fit_drift(xyz, t, corners, corner_t, targets, sigma_xy: float, sigma_z: floa
         basis = PlanBasis.build(model, corner_t, plan_per_span, plan_min_span, prior_xy, prior_yaw)
         # the plan prior lives on the coarse knots; without enough control points: rigid plan
         prior_xy, prior_yaw = (1e3, 1e3) if basis is not None else (1e-5, 1e-7)
-    anchor_tree = anchor_normals = None
-    if anchor is not None and len(anchor) >= 3:
-        from .icp import estimate_normals
-
-        anchor = np.asarray(anchor, dtype=np.float64)
-        anchor_tree = cKDTree(anchor[:, :2])
-        anchor_normals = estimate_normals(anchor, k=8)
-    normals, flatness, lifted_z = time_normals(xyz, t, lift=lift)
-    lifted_offset = np.zeros((len(xyz), 3))
-    lifted_offset[:, 2] = lifted_z - xyz[:, 2]
-    # points on a slope of the (lifted) surface carry the plan evidence: all of them seek partners
-    edge = np.flatnonzero(np.abs(normals[:, 2]) < 0.9)
-    level = np.flatnonzero(np.abs(normals[:, 2]) >= 0.9)
-    rng = np.random.default_rng(seed)
+    terms = _DriftTerms.build(corners, corner_t, targets, sigma_xy, sigma_z, (smoothness, smoothness_xy or smoothness),
+                              lever, prior_xy, prior_yaw, basis is not None, plan_t, plan_w, anchor, sigma_anchor)
+    sampler = _OverlapSampler.build(xyz, t, lift, np.random.default_rng(seed), min_dt, radius, max_pairs,
+                                    max_flatness, max_rows, sigma_overlap)
     cuts = np.geomspace(0.6, 0.04, max(iterations - 2, 1)).tolist() + [0.04, 0.04]
-    stats, evidence = [], None
+    stats = []
     for it in range(iterations):
         cut = cuts[min(it, len(cuts) - 1)]
         p = model.correct(xyz, t)
-        query = np.concatenate([edge, rng.choice(level, min(max_pairs, len(level)), replace=False)])
-        i, j = overlap_pairs(p + lifted_offset, t, min_dt, radius, plan=cut > 0.1, query=query)
-        # the target neighbourhood must be a surface (slopes of the lifted surface are ramps: kept)
-        keep = (flatness[j] < max_flatness) | (np.abs(normals[j, 2]) < 0.9)
-        i, j = i[keep], j[keep]
-        plan = np.abs(normals[j, 2]) < 0.9
-        if (~plan).sum() > max_rows:
-            # level pairs are many and alike; every pair with a plan component is kept (they are rare)
-            level = np.flatnonzero(~plan)
-            sel = np.sort(np.concatenate([np.flatnonzero(plan), rng.choice(level, max_rows, replace=False)]))
-            i, j = i[sel], j[sel]
-        n = normals[j]
-        r = np.einsum("ij,ij->i", n, p[i] + lifted_offset[i] - p[j] - lifted_offset[j])
-        w = np.where(np.abs(r) < cut, 1 - (r / cut) ** 2, 0.0) / sigma_overlap  # sqrt of Tukey's weight, per row
-        used = w > 0
-        i, j, n, r, w = i[used], j[used], n[used], r[used], w[used]
-        evidence = _assemble(model, p, t, i, j, n, r, w, corners, corner_t, targets, sigma_xy, sigma_z,
-                             (smoothness, smoothness_xy or smoothness), lever, prior_xy, prior_yaw,
-                                 basis is not None, plan_t, plan_w)
-        if anchor_tree is not None:
-            _add_anchor(evidence, model, p, t, anchor, anchor_normals, anchor_tree, cut, sigma_anchor)
-        if basis is None:
-            delta = np.linalg.solve(evidence.normal, evidence.rhs)
-        else:
-            delta, g = basis.solve(evidence.normal, evidence.rhs)
-            basis.state = basis.state + g
+        i, j, n, r, w = sampler.rows(p, t, cut)
+        delta = _gauss_newton_step(terms.evidence(model, p, t, (i, j, n, r, w), cut), basis)
         model.coeffs += delta.reshape(-1, 4)
-        stats.append({"iteration": it + 1, "cut_m": cut, "pairs": int(len(i)),
-                      "overlap_rms_m": float(np.sqrt(np.mean(r ** 2))) if len(r) else None,
-                      "plan_pairs": int(np.sum(np.abs(n[:, 2]) < 0.9)),
-                      "step_max_m": float(np.abs(delta.reshape(-1, 4)[:, :3]).max())})
+        stats.append(_step_stats(it, cut, n, r, delta))
         logger.info("drift step %d: %d pairs, overlap rms %.4f m", it + 1, len(i), stats[-1]["overlap_rms_m"] or 0)
     # the evidence at the solution (for leave-one-out): one more assembly, no step
     p = model.correct(xyz, t)
-    r = np.einsum("ij,ij->i", n, p[i] + lifted_offset[i] - p[j] - lifted_offset[j])
-    evidence = _assemble(model, p, t, i, j, n, r, w, corners, corner_t, targets, sigma_xy, sigma_z,
-                         (smoothness, smoothness_xy or smoothness), lever, prior_xy, prior_yaw,
-                                 basis is not None, plan_t, plan_w)
-    if anchor_tree is not None:
-        _add_anchor(evidence, model, p, t, anchor, anchor_normals, anchor_tree, cuts[-1], sigma_anchor)
+    r = sampler.residual(p, i, j, n)
+    evidence = terms.evidence(model, p, t, (i, j, n, r, w), cuts[-1])
     evidence.plan = basis
     return DriftFit(model, evidence, stats)
+
+
+@dataclass
+class _DriftTerms:
+    """The evidence of a drift fit besides the overlap: control points, regulariser and ALS anchor."""
+
+    corners: np.ndarray
+    corner_t: np.ndarray
+    targets: np.ndarray
+    sigma_xy: float
+    sigma_z: float
+    smoothness: tuple
+    lever: float
+    prior_xy: float
+    prior_yaw: float
+    plan_basis: bool
+    plan_t: np.ndarray | None
+    plan_w: np.ndarray | None
+    anchor: np.ndarray | None
+    anchor_normals: np.ndarray | None
+    anchor_tree: cKDTree | None
+    sigma_anchor: float
+
+    @classmethod
+    def build(cls, corners, corner_t, targets, sigma_xy, sigma_z, smoothness, lever, prior_xy, prior_yaw,
+              plan_basis, plan_t, plan_w, anchor, sigma_anchor) -> "_DriftTerms":
+        """Hold the arguments of :func:`fit_drift` (``smoothness`` as a (height, plan) pair) and index
+        the anchor tile (plan KD-tree, normals) when it has at least 3 points; see :func:`fit_drift`
+        for the meaning of each."""
+        anchor_tree = anchor_normals = None
+        if anchor is not None and len(anchor) >= 3:
+            from .icp import estimate_normals
+
+            anchor = np.asarray(anchor, dtype=np.float64)
+            anchor_tree = cKDTree(anchor[:, :2])
+            anchor_normals = estimate_normals(anchor, k=8)
+        return cls(corners, corner_t, targets, sigma_xy, sigma_z, smoothness, lever, prior_xy, prior_yaw,
+                   plan_basis, plan_t, plan_w, anchor, anchor_normals, anchor_tree, sigma_anchor)
+
+    def evidence(self, model: DriftModel, p, t, rows, cut: float) -> DriftEvidence:
+        """Normal equations at corrected points ``p`` for overlap ``rows`` = (i, j, n, r, w), with the
+        anchor rows Tukey-cut at ``cut``."""
+        i, j, n, r, w = rows
+        evidence = _assemble(model, p, t, i, j, n, r, w, self.corners, self.corner_t, self.targets,
+                             self.sigma_xy, self.sigma_z, self.smoothness, self.lever, self.prior_xy,
+                             self.prior_yaw, self.plan_basis, self.plan_t, self.plan_w)
+        if self.anchor_tree is not None:
+            _add_anchor(evidence, model, p, t, self.anchor, self.anchor_normals, self.anchor_tree, cut,
+                        self.sigma_anchor)
+        return evidence
+
+
+@dataclass
+class _OverlapSampler:
+    """Draws the overlap pairs of each Gauss-Newton step and their point-to-plane rows."""
+
+    lifted_offset: np.ndarray
+    normals: np.ndarray
+    flatness: np.ndarray
+    edge: np.ndarray
+    level: np.ndarray
+    rng: np.random.Generator
+    min_dt: float
+    radius: float
+    max_pairs: int
+    max_flatness: float
+    max_rows: int
+    sigma_overlap: float
+
+    @classmethod
+    def build(cls, xyz, t, lift, rng, min_dt, radius, max_pairs, max_flatness, max_rows,
+              sigma_overlap) -> "_OverlapSampler":
+        """Normals of the (lifted) scan and which points lie on slopes; the other arguments as in
+        :func:`fit_drift`."""
+        normals, flatness, lifted_z = time_normals(xyz, t, lift=lift)
+        lifted_offset = np.zeros((len(xyz), 3))
+        lifted_offset[:, 2] = lifted_z - xyz[:, 2]
+        # points on a slope of the (lifted) surface carry the plan evidence: all of them seek partners
+        edge = np.flatnonzero(np.abs(normals[:, 2]) < 0.9)
+        level = np.flatnonzero(np.abs(normals[:, 2]) >= 0.9)
+        return cls(lifted_offset, normals, flatness, edge, level, rng, min_dt, radius, max_pairs, max_flatness,
+                   max_rows, sigma_overlap)
+
+    def residual(self, p, i, j, n) -> np.ndarray:
+        """Point-to-plane distance of each pair (i, j) along the target normal ``n``, on the lifted surface."""
+        return np.einsum("ij,ij->i", n, p[i] + self.lifted_offset[i] - p[j] - self.lifted_offset[j])
+
+    def rows(self, p, t, cut: float):
+        """Pairs at corrected points ``p`` with a nonzero Tukey weight at ``cut``: (i, j, n, r, w)."""
+        normals = self.normals
+        query = np.concatenate([self.edge, self.rng.choice(self.level, min(self.max_pairs, len(self.level)),
+                                                           replace=False)])
+        i, j = overlap_pairs(p + self.lifted_offset, t, self.min_dt, self.radius, plan=cut > 0.1, query=query)
+        # the target neighbourhood must be a surface (slopes of the lifted surface are ramps: kept)
+        keep = (self.flatness[j] < self.max_flatness) | (np.abs(normals[j, 2]) < 0.9)
+        i, j = i[keep], j[keep]
+        plan = np.abs(normals[j, 2]) < 0.9
+        if (~plan).sum() > self.max_rows:
+            # level pairs are many and alike; every pair with a plan component is kept (they are rare).
+            # The pool of level points drawn from in the next step becomes these pair indices, as
+            # the loop this came from did (it reused the name ``level``); kept so fits stay identical.
+            self.level = np.flatnonzero(~plan)
+            sel = np.sort(np.concatenate([np.flatnonzero(plan), self.rng.choice(self.level, self.max_rows,
+                                                                                replace=False)]))
+            i, j = i[sel], j[sel]
+        n = normals[j]
+        r = self.residual(p, i, j, n)
+        w = np.where(np.abs(r) < cut, 1 - (r / cut) ** 2, 0.0) / self.sigma_overlap  # sqrt of Tukey's weight, per row
+        used = w > 0
+        return i[used], j[used], n[used], r[used], w[used]
+
+
+def _gauss_newton_step(evidence: DriftEvidence, basis: PlanBasis | None) -> np.ndarray:
+    """Solve one step for the fine-knot increments; with a plan basis, advance its coarse state too."""
+    if basis is None:
+        return np.linalg.solve(evidence.normal, evidence.rhs)
+    delta, g = basis.solve(evidence.normal, evidence.rhs)
+    basis.state = basis.state + g
+    return delta
+
+
+def _step_stats(it: int, cut: float, n, r, delta) -> dict:
+    """What one Gauss-Newton step did: its cut-off, pairs, overlap rms and largest shift."""
+    return {"iteration": it + 1, "cut_m": cut, "pairs": int(len(r)),
+            "overlap_rms_m": float(np.sqrt(np.mean(r ** 2))) if len(r) else None,
+            "plan_pairs": int(np.sum(np.abs(n[:, 2]) < 0.9)),
+            "step_max_m": float(np.abs(delta.reshape(-1, 4)[:, :3]).max())}
 
 
 def _assemble(model, p, t, i, j, n, r, w, corners, corner_t, targets, sigma_xy, sigma_z, smoothness, lever,
