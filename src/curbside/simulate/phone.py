@@ -232,8 +232,55 @@ def simulate_phone(scene, seed: int, params: PhoneParams | None = None, frames: 
     layout = _cross_section(scene, axis_line, s0, s1)
     passes = _plan_passes(layout, p)
     waypoints, pass_of_leg, on_road_leg = _route(passes, s0, s1)
+    t, position, yaw, pitch, roll, height, leg = _walk_poses(scene, axis_line, waypoints, p, rng)
+    local_dirs = _device_rays(p)
 
-    # trajectory: one pose per depth frame
+    drift = _make_drift(rng, t, p)
+    n_frames = len(t)
+    if frames is not None:
+        n_frames = max(1, min(n_frames, int(frames)))
+        t, position, yaw, pitch, roll, height, leg = (a[:n_frames] for a in (t, position, yaw, pitch, roll, height, leg))
+    R0 = pc.rot_z(yaw[0])
+    pos0 = position[0]
+    to_national = pc.homogeneous(R0, pos0 + origin)
+    times = t
+
+    cloud = _scan_walk(scene, p, local_dirs, times, position, (yaw, pitch, roll), drift, rng)
+    cloud.meta = {"sensor": "smartphone lidar", "acquisition_date": p.acquisition_date, "frame": "local",
+                  "national_crs": p.crs, "seed": seed}
+
+    true_local_traj = (position - pos0) @ R0
+    observed_traj = drift.apply(true_local_traj, times)
+    on_road = np.asarray(on_road_leg, dtype=bool)[leg]
+    trajectory = {
+        "time": times, "true_local": true_local_traj, "observed_local": observed_traj,
+        "national": position + origin, "yaw": yaw - yaw[0], "pitch": pitch, "height": height,
+        "pass": np.asarray(pass_of_leg)[leg], "on_road": on_road,
+    }
+    scan = PhoneScan(cloud, to_national, drift, [], trajectory, passes, p, seed, origin, pc.scene_json(scene))
+    scan.control_points = _control_points(scene, scan, rng)
+    return scan
+
+
+def _walk_poses(scene, axis_line: pc.Polyline, waypoints, p: PhoneParams, rng):
+    """One device pose per depth frame along the route: times, positions, attitude, height, leg.
+
+    Parameters
+    ----------
+    scene : Scene
+        The street (its ground height carries the walker).
+    axis_line : Polyline
+        The street axis that ``waypoints`` are measured along.
+    waypoints : list of (arclength, offset)
+        The route (:func:`_route`).
+    p : PhoneParams
+    rng : numpy.random.Generator
+        Draws the arm height, sway phase, pitch and roll (in that order).
+
+    Returns
+    -------
+    t, position, yaw, pitch, roll, height, leg : arrays, one row per frame of the whole walk
+    """
     route_sl = np.asarray(waypoints, dtype=np.float64)  # (K, 2) in (arclength, offset)
     route_xy = axis_line.to_world(route_sl[:, 0], route_sl[:, 1])
     leg_len = np.linalg.norm(np.diff(route_xy, axis=0), axis=1)
@@ -258,23 +305,45 @@ def simulate_phone(scene, seed: int, params: PhoneParams | None = None, frames: 
     pitch = np.radians(p.pitch_deg) + np.radians(1.0) * pc.smooth_random_curve(rng, t, 1.0)
     roll = np.radians(1.0) * pc.smooth_random_curve(rng, t, 1.0)
     position = np.column_stack([xy, ground + height])
+    return t, position, yaw, pitch, roll, height, leg
 
-    # depth-camera rays in the device frame (x forward, y left, z up)
+
+def _device_rays(p: PhoneParams) -> np.ndarray:
+    """Unit depth-camera rays in the device frame (x forward, y left, z up), row by row."""
     ax = np.radians(p.fov_h_deg) * (np.arange(p.columns) + 0.5) / p.columns - np.radians(p.fov_h_deg) / 2
     ay = np.radians(p.fov_v_deg) * (np.arange(p.rows) + 0.5) / p.rows - np.radians(p.fov_v_deg) / 2
     gx, gy = np.meshgrid(ax, ay)
     local_dirs = np.column_stack([np.ones(gx.size), -np.tan(gx.ravel()), np.tan(gy.ravel())])
     local_dirs /= np.linalg.norm(local_dirs, axis=1, keepdims=True)
+    return local_dirs
 
-    drift = _make_drift(rng, t, p)
-    if frames is not None:
-        n_frames = max(1, min(n_frames, int(frames)))
-        t, position, yaw, pitch, roll, height, leg = (a[:n_frames] for a in (t, position, yaw, pitch, roll, height, leg))
+
+def _scan_walk(scene, p: PhoneParams, local_dirs, times, position, attitude, drift, rng) -> Cloud:
+    """Cast every frame's rays and return the drifted cloud in the first pose's local frame.
+
+    Parameters
+    ----------
+    scene : Scene
+    p : PhoneParams
+    local_dirs : (R, 3) array
+        Rays in the device frame (:func:`_device_rays`).
+    times, position : (F,), (F, 3) arrays
+        Time and world position of each frame kept.
+    attitude : tuple of three (F,) arrays
+        Yaw, pitch and roll of each frame, rad.
+    drift : the drift drawn for the walk (``apply(local, time)``)
+    rng : numpy.random.Generator
+        Draws the range noise.
+
+    Returns
+    -------
+    Cloud
+        Points with rgb, classification, instance, gps_time and frame.
+    """
+    yaw, pitch, roll = attitude
+    n_frames = len(times)
     R0 = pc.rot_z(yaw[0])
     pos0 = position[0]
-    to_national = pc.homogeneous(R0, pos0 + origin)
-    times = t
-
     clouds = []
     batch = max(1, int(round(0.5 * p.frame_rate_hz)))  # agents move between ray batches of 0.5 s
     for start in range(0, n_frames, batch):
@@ -300,21 +369,7 @@ def simulate_phone(scene, seed: int, params: PhoneParams | None = None, frames: 
         }))
     if not clouds:
         raise DataError("the phone saw nothing: no ray hit the scene within max_range")
-    cloud = Cloud.concat(clouds)
-    cloud.meta = {"sensor": "smartphone lidar", "acquisition_date": p.acquisition_date, "frame": "local",
-                  "national_crs": p.crs, "seed": seed}
-
-    true_local_traj = (position - pos0) @ R0
-    observed_traj = drift.apply(true_local_traj, times)
-    on_road = np.asarray(on_road_leg, dtype=bool)[leg]
-    trajectory = {
-        "time": times, "true_local": true_local_traj, "observed_local": observed_traj,
-        "national": position + origin, "yaw": yaw - yaw[0], "pitch": pitch, "height": height,
-        "pass": np.asarray(pass_of_leg)[leg], "on_road": on_road,
-    }
-    scan = PhoneScan(cloud, to_national, drift, [], trajectory, passes, p, seed, origin, pc.scene_json(scene))
-    scan.control_points = _control_points(scene, scan, rng)
-    return scan
+    return Cloud.concat(clouds)
 
 
 def _pick_segment(scene, line: pc.Polyline, length: float) -> tuple[float, float]:
