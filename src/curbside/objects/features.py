@@ -89,6 +89,46 @@ def object_features(xyz, instance, n_objects: int | None = None, cell_size: floa
                            np.zeros((0, 3)), np.zeros((0, 7)), np.zeros(0, np.int64))
     if not sel.any() or n_objects == 0:
         return empty
+    present, count, starts, p, origin, hag = _grouped_points(xyz, instance, sel, n_objects, height_above_ground)
+    raw_out = np.empty((len(present), _N_RAW))
+    _object_kernel(p, hag, starts, float(cell_size), raw_out)
+    values, mean, box = _feature_table(raw_out, count, cell_size, height_above_ground is not None)
+    box[:, :3] += origin
+    return ObjectFeatures(
+        ids=(present + 1).astype(np.int32), names=EXTENDED_FEATURES, values=values,
+        centroid=mean + origin, box=box, point_count=count.astype(np.int64),
+    )
+
+
+def _grouped_points(xyz, instance, sel, n_objects: int, height_above_ground):
+    """The object points grouped object by object, shifted to their lowest corner.
+
+    Parameters
+    ----------
+    xyz, instance : (N, 3), (N,)
+        All points and their object ids (0 = none).
+    sel : (N,) bool
+        ``instance > 0``.
+    n_objects : int
+        Number of object ids ``1..n_objects``.
+    height_above_ground : (N,) array or None
+        Height of each point above the ground; zeros where None.
+
+    Returns
+    -------
+    present : (K,) int64
+        Zero-based ids of the objects with points.
+    count : (K,) float64
+        Their point counts.
+    starts : (K + 1,) int64
+        Where each object's points begin in ``p``.
+    p : (M, 3) float64
+        The grouped points minus ``origin``.
+    origin : (3,) float64
+        Per-column minimum of the object points.
+    hag : (M,) float64
+        Height above ground of the grouped points.
+    """
     idx = np.flatnonzero(sel)
     raw = instance[idx].astype(np.int64) - 1
     if raw.max() >= n_objects:
@@ -98,7 +138,6 @@ def object_features(xyz, instance, n_objects: int | None = None, cell_size: floa
     remap = np.full(n_objects, -1, dtype=np.int64)
     remap[present] = np.arange(len(present))
     ids = remap[raw]
-    K = len(present)
     count = counts_all[present].astype(np.float64)
 
     # One pass per object over its points, grouped by a counting sort (numba): a single gather.
@@ -111,15 +150,39 @@ def object_features(xyz, instance, n_objects: int | None = None, cell_size: floa
     p -= origin  # keeps sums precise with projected coordinates (1e5-1e6 m)
     hag = (np.asarray(height_above_ground, dtype=np.float64)[take] if height_above_ground is not None
            else np.zeros(len(p)))
-    raw_out = np.empty((K, _N_RAW))
-    _object_kernel(p, hag, starts, float(cell_size), raw_out)
+    return present, count, starts, p, origin, hag
+
+
+def _feature_table(raw_out, count, cell_size: float, absolute_height: bool):
+    """The feature rows, centroids and boxes (relative to the points' origin) from the kernel's output.
+
+    Parameters
+    ----------
+    raw_out : (K, _N_RAW) array
+        What :func:`_object_kernel` wrote, one row per object.
+    count : (K,) float64
+        Point count of each object.
+    cell_size : float
+        Footprint grid cell, m.
+    absolute_height : bool
+        Whether the kernel had the height above ground (top and bottom are then absolute).
+
+    Returns
+    -------
+    values : (K, len(EXTENDED_FEATURES)) array
+    mean : (K, 3) array
+        Centroids, relative to the origin.
+    box : (K, 7) array
+        ``cx, cy, cz, length, width, height, yaw``, centre relative to the origin.
+    """
+    K = len(raw_out)
     (mx, my, mz, e1, e2, e3, v1z, v3z, theta, umin, umax, vmin, vmax, zmin, zmax, hmin, hmax, cells,
      q10, q25, q50, q75, q90, s_low, s_mid, s_high, core_n, core_z, core_w) = raw_out.T
     mean = np.column_stack([mx, my, mz])
     length, width, height = umax - umin, vmax - vmin, zmax - zmin
     volume = length * width * height
     density = count / np.maximum(cells, 1)
-    if height_above_ground is not None:
+    if absolute_height:
         top, bottom = hmax, hmin
     else:
         top, bottom = height, np.zeros(K)
@@ -154,11 +217,8 @@ def object_features(xyz, instance, n_objects: int | None = None, cell_size: floa
     box_c_uv = np.column_stack([(umin + umax) / 2, (vmin + vmax) / 2])
     cx = mean[:, 0] + box_c_uv[:, 0] * np.cos(yaw) - box_c_uv[:, 1] * np.sin(yaw)
     cy = mean[:, 1] + box_c_uv[:, 0] * np.sin(yaw) + box_c_uv[:, 1] * np.cos(yaw)
-    box = np.column_stack([cx + origin[0], cy + origin[1], (zmin + zmax) / 2 + origin[2], length, width, height, yaw])
-    return ObjectFeatures(
-        ids=(present + 1).astype(np.int32), names=EXTENDED_FEATURES, values=values,
-        centroid=mean + origin, box=box, point_count=count.astype(np.int64),
-    )
+    box = np.column_stack([cx, cy, (zmin + zmax) / 2, length, width, height, yaw])
+    return values, mean, box
 
 
 _N_RAW = 29
