@@ -14,8 +14,8 @@ from curbside.markings import Marking, MarkingResult, write_geojson
 from .scenes import painted_cloud, rect, road
 
 
-def _result(crs=None):
-    corners = np.column_stack([rect([1.0, 2.0], 0.3, 3.0, 0.15), np.full(4, 0.5)])
+def _result(crs=None, origin=(0.0, 0.0)):
+    corners = np.column_stack([rect(np.add([1.0, 2.0], origin), 0.3, 3.0, 0.15), np.full(4, 0.5)])
     m = Marking(corners, corners.mean(axis=0), 3.0, 0.15, 0.3, "dash", "accepted", "rgb")
     r = m.with_status("rejected", "not rectangular", kind="other")
     return MarkingResult([m, r], "rgb", "nl", "local" if crs is None else "crs", crs)
@@ -29,17 +29,26 @@ def test_geojson_polygons_carry_status_kind_and_the_local_frame(tmp_path):
     assert f["geometry"]["type"] == "Polygon" and ring.shape == (5, 3) and np.allclose(ring[0], ring[-1])
     assert f["properties"]["status"] == "accepted" and f["properties"]["kind"] == "dash"
     assert f["properties"]["length"] == 3.0 and f["properties"]["width"] == 0.15
-    assert f["properties"]["frame"] == "local" and "crs" not in gj
+    assert f["properties"]["frame"] == "sensor" and gj["frame"] == "sensor" and "crs" not in gj
     assert gj["features"][1]["properties"]["reason"] == "not rectangular"
     path = write_geojson(_result(), tmp_path / "m.geojson")
     assert json.loads(path.read_text()) == json.loads(json.dumps(gj))
     assert [p.name for p in tmp_path.iterdir()] == ["m.geojson"]  # no temporary left behind
 
 
-def test_geojson_names_the_crs_when_there_is_one():
-    gj = _result().to_geojson(crs="EPSG:7415")
-    assert gj["crs"]["properties"]["name"] == "urn:ogc:def:crs:EPSG::7415"
-    assert "frame" not in gj["features"][0]["properties"]
+def test_geojson_with_a_crs_is_rfc7946_in_wgs84(tmp_path):
+    from pyproj import Transformer
+
+    gj = _result().to_geojson(crs="EPSG:28992")  # features in the CRS's metres, for write_vector
+    assert "crs" not in gj and "frame" not in gj and "frame" not in gj["features"][0]["properties"]
+    placed = _result(origin=(121000.0, 487000.0))
+    path = write_geojson(placed, tmp_path / "m.geojson", crs="EPSG:28992")
+    doc = json.loads(path.read_text())
+    assert "crs" not in doc and "frame" not in doc  # RFC 7946: WGS 84, no crs member
+    lon, lat = np.array(doc["features"][0]["geometry"]["coordinates"][0])[0, :2]
+    x, y = Transformer.from_crs("EPSG:4326", "EPSG:28992", always_xy=True).transform(lon, lat)
+    assert np.allclose([x, y], placed.markings[0].corners[0, :2], atol=0.01)
+    assert doc["features"][0]["properties"]["status"] == "accepted"
 
 
 def test_cli_writes_marking_polygons_with_status(tmp_path):

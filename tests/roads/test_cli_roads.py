@@ -64,18 +64,27 @@ def test_folder_with_poses_and_evaluation(ride, tmp_path):
     merged = curbside.read(out / "ride.laz")
     assert merged.crs is not None and merged.crs.to_epsg() == 28992
     assert merged.xyz[:, 0].min() > 120900
+    from pyproj import Transformer
+
     curbs = json.loads((out / "curbs.geojson").read_text())
+    assert "crs" not in curbs  # RFC 7946: WGS 84 longitude/latitude, no 2008 crs member
     left = [f for f in curbs["features"] if f["properties"]["side"] == "left"]
     assert left, "a left curb line"
-    ys = np.array(left[0]["geometry"]["coordinates"])[:, 1]
+    lon, lat = np.array(left[0]["geometry"]["coordinates"])[:, :2].T
+    _, ys = Transformer.from_crs("EPSG:4326", "EPSG:28992", always_xy=True).transform(lon, lat)
     assert np.all(np.abs(ys - (487000.0 + 3.0)) < 0.1)
-    # The curb line lies at the road's level (z 0 in these frames and poses), not the sensor's.
-    zs = np.array(left[0]["geometry"]["coordinates"])[:, 2]
-    assert np.all(np.abs(zs) < 0.1)
+    # The curb line lies at the road's level (z 0 in these frames and poses), not the sensor's:
+    # the GeoPackage keeps the poses' CRS and Z (EPSG:28992 has no height for RFC 7946 to carry).
+    import pyogrio
+    import shapely
+
+    gpkg_lines = shapely.from_wkb(pyogrio.raw.read(out / "curbs.gpkg")[2])
+    assert np.all(np.abs(np.asarray(gpkg_lines[0].coords)[:, 2]) < 0.1)
     walks = json.loads((out / "sidewalks.geojson").read_text())
     props = walks["features"][0]["properties"]
     assert walks["features"] and props["width_mean"] > 1.0
-    assert props["frames_measured"] == sum(w is not None for w in props["widths"]) <= props["frames"]
+    widths = props["widths"]  # a list property stays a JSON list in the RFC 7946 file
+    assert props["frames_measured"] == sum(w is not None for w in widths) <= props["frames"]
     for feature in walks["features"]:  # exterior rings counter-clockwise (RFC 7946)
         ring = np.array(feature["geometry"]["coordinates"][0])
         assert np.sum(ring[:-1, 0] * ring[1:, 1] - ring[1:, 0] * ring[:-1, 1]) > 0

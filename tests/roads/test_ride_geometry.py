@@ -74,7 +74,19 @@ def test_ride_vectors_as_geopackage_keep_the_crs_and_the_geojson_geometry(tmp_pa
     assert info["crs"] == "EPSG:28992" and info["features"] == 1 and "LineString" in info["geometry_type"]
     geometry = pyogrio.raw.read(curbs)[2]
     line = shapely.from_wkb(geometry[0])
-    expected = json.loads(curbs_json.read_text())["features"][0]["geometry"]["coordinates"]
+    expected = features[0][0]["geometry"]["coordinates"]  # the poses' coordinates, Z included
     assert np.allclose(np.asarray(line.coords), expected)
+    placed = json.loads(curbs_json.read_text())  # RFC 7946: the same line in WGS 84, no crs member
+    assert "crs" not in placed and len(placed["features"]) == 1
+    lon, lat = np.asarray(placed["features"][0]["geometry"]["coordinates"])[:, :2].T
+    from pyproj import Transformer
+
+    x, y = Transformer.from_crs("EPSG:4326", "EPSG:28992", always_xy=True).transform(lon, lat)
+    assert np.allclose(np.column_stack([x, y]), np.asarray(expected)[:, :2], atol=0.01)
     assert pyogrio.read_info(walks)["features"] == 1
     assert write_geopackages(features, tmp_path / "none", None) == []  # no CRS: no GeoPackage made up
+    (tmp_path / "none").mkdir()
+    local, _ = write_geojson(result, tmp_path / "none", None, features)
+    doc = json.loads(local.read_text())  # no CRS: the poses' frame kept, said so, no crs member
+    assert "crs" not in doc and doc["frame"] == "sensor" and doc["features"][0]["properties"]["frame"] == "sensor"
+    assert np.allclose(doc["features"][0]["geometry"]["coordinates"], expected)

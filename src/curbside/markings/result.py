@@ -7,6 +7,8 @@ from pathlib import Path
 
 import numpy as np
 
+from ..io.vector import SENSOR_FRAME
+
 KINDS = ("dash", "solid", "other")
 STATUSES = ("accepted", "rejected", "missing")
 SOURCES = ("rgb", "intensity")
@@ -95,23 +97,32 @@ class MarkingResult:
             if np.isfinite(m.rectangularity):
                 props["rectangularity"] = round(float(m.rectangularity), 3)
             if crs is None:
-                props["frame"] = "local"
+                props["frame"] = SENSOR_FRAME
             features.append({"type": "Feature", "properties": props,
                              "geometry": {"type": "Polygon", "coordinates": [np.round(ring, 4).tolist()]}})
         out = {"type": "FeatureCollection", "features": features,
                "properties": {"source": self.source, "standard": self.standard,
-                              "frame": "local (the scan's own frame, no CRS)" if crs is None else "crs"}}
-        if crs is not None:
-            epsg = crs.to_epsg()
-            out["crs"] = {"type": "name", "properties": {"name": f"urn:ogc:def:crs:EPSG::{epsg}" if epsg else crs.name}}
+                              "frame": "the scan's own frame, no CRS" if crs is None else crs.name}}
+        if crs is None:
+            out["frame"] = SENSOR_FRAME  # what the report and curbside.io.vector read as the scan's own metres
         return out
 
 
 def write_geojson(result: MarkingResult, path, crs=None) -> Path:
-    """Write ``result.to_geojson(crs)`` to ``path`` atomically (temporary file, then rename)."""
+    """Write the markings to ``path`` atomically.
+
+    With a CRS (``crs``, else the result's) the file is RFC 7946 GeoJSON through
+    :func:`curbside.io.vector.write_vector`: WGS 84 longitude/latitude, no ``crs`` member. Without one, ``result.to_geojson()`` in the scan's own frame, said by
+    ``frame: "sensor"`` (RFC 7946 has no member for a local frame)."""
+    from ..crs import parse_crs
     from ..io.registry import atomic_output
 
     path = Path(path)
+    crs = parse_crs(crs) if isinstance(crs, str) else (crs if crs is not None else result.crs)
+    if crs is not None:
+        from ..io.vector import write_vector  # pyogrio and shapely, only for a placed scan
+
+        return write_vector(result.to_geojson(crs)["features"], path, crs, layer="markings")
     with atomic_output(path) as tmp:
-        Path(tmp).write_text(json.dumps(result.to_geojson(crs)), encoding="utf-8")
+        Path(tmp).write_text(json.dumps(result.to_geojson(None)), encoding="utf-8")
     return path

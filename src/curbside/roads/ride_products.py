@@ -161,16 +161,14 @@ def lateral_point(pose: np.ndarray, lateral: float, left: np.ndarray, level: flo
     return pose[:3, 3] + lateral * left + level * pose[:3, 2]
 
 
-def _geojson(features: list[dict], crs) -> dict:
-    out = {"type": "FeatureCollection", "features": features}
-    if crs is not None:
-        try:
-            epsg = crs.to_epsg()
-        except Exception:  # noqa: BLE001 - a CRS without an EPSG code is named by its WKT name
-            epsg = None
-        name = f"urn:ogc:def:crs:EPSG::{epsg}" if epsg else crs.name
-        out["crs"] = {"type": "name", "properties": {"name": name}}
-    return out
+def _local_geojson(features: list[dict]) -> dict:
+    """A FeatureCollection in the poses' own frame (no CRS): RFC 7946 has no member for a local
+    frame, so the collection and each feature say ``frame: "sensor"`` (what the report and
+    :mod:`curbside.io.vector` read as sensor-frame metres) instead of a 2008 ``crs`` member."""
+    from ..io.vector import SENSOR_FRAME
+
+    marked = [{**f, "properties": {**f["properties"], "frame": SENSOR_FRAME}} for f in features]
+    return {"type": "FeatureCollection", "frame": SENSOR_FRAME, "features": marked}
 
 
 def _sidewalk_feature(side: str, run: int, inner: list, outer: list, widths: np.ndarray) -> dict:
@@ -244,16 +242,24 @@ VECTOR_PRODUCTS = ("curbs", "sidewalks")
 
 
 def write_geojson(result: RideResult, out_dir: Path, crs=None, features=None) -> tuple[Path, Path]:
-    """curbs.geojson (LineString per side and run) and sidewalks.geojson (Polygon with width along it),
-    in the poses' coordinates with a ``crs`` member naming their CRS (what ``evaluate roads`` and
-    earlier runs read; :func:`write_geopackages` writes the same features through :mod:`curbside.io.vector`).
-    ``features`` from :func:`ride_features`, where the caller has them."""
+    """curbs.geojson (LineString per side and run) and sidewalks.geojson (Polygon with width along it).
+
+    With a CRS they are RFC 7946 GeoJSON through :func:`curbside.io.vector.write_vector` (WGS 84
+    longitude/latitude, no ``crs`` member);
+    the poses' own coordinates, with Z, are in the GeoPackages (:func:`write_geopackages`).
+    Without a CRS they stay in the poses' frame, said by ``frame: "sensor"``
+    (:func:`_local_geojson`). ``features`` from :func:`ride_features`, where the caller has them."""
     features = ride_features(result) if features is None else features
     paths = []
     for name, feats in zip(VECTOR_PRODUCTS, features):
         p = Path(out_dir) / f"{name}.geojson"
-        with atomic_output(p) as tmp:
-            Path(tmp).write_text(json.dumps(_geojson(feats, crs)))
+        if crs is not None:
+            from ..io.vector import write_vector  # pyogrio and shapely, only for a ride with poses
+
+            write_vector(feats, p, crs, layer=name)
+        else:
+            with atomic_output(p) as tmp:
+                Path(tmp).write_text(json.dumps(_local_geojson(feats)))
         paths.append(p)
     return paths[0], paths[1]
 
