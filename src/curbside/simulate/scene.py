@@ -743,10 +743,20 @@ class _Generator:
 
     # -- objects --------------------------------------------------------------------------------
     def objects_static(self, scene: Scene):
-        rng, p, L, half = self.rng, self.p, self.length, self.half
-        mat = MATERIAL_ID
+        """The street's fixed objects, kind by kind; the draws keep this order (one seed, one street)."""
         self.frontage = {1.0: [], -1.0: []}
-        # buildings, walls: frontage per side
+        self._place_buildings(scene)
+        self._place_walls(scene)
+        self._place_trees(scene)
+        self._place_bushes(scene)
+        self._place_poles(scene)
+        self._place_parked(scene)
+        self._place_pedestrians(scene)
+        self._place_cones(scene)
+
+    def _place_buildings(self, scene: Scene) -> None:
+        """Buildings along each side's frontage (recorded in ``self.frontage``), clear of junctions."""
+        rng, p, L, half = self.rng, self.p, self.length, self.half
         for sign in (1.0, -1.0):
             s = rng.uniform(-5.0, 10.0)
             while s < L + 5.0:
@@ -768,7 +778,10 @@ class _Generator:
                     s += blen + rng.uniform(0.0, 6.0)
                 else:
                     s += rng.uniform(6.0, 20.0)
-        # walls and fences
+
+    def _place_walls(self, scene: Scene) -> None:
+        """Walls and fences behind the sidewalk."""
+        rng, p, L, half = self.rng, self.p, self.length, self.half
         for _ in range(rng.poisson(p.walls_per_100m * L / 100.0)):
             sign = rng.choice([-1.0, 1.0])
             s0 = rng.uniform(0.0, L)
@@ -779,7 +792,10 @@ class _Generator:
             a = half + sec["sidewalk_width"] + rng.uniform(0.3, 1.0) + (1.0 if sec["kind"] == rc.VERGE else 0.0)
             fence = rng.uniform() < 0.5
             self._wall(scene, s0 + wlen / 2, sign, a, wlen, fence)
-        # trees
+
+    def _place_trees(self, scene: Scene) -> None:
+        """Street trees: in a wide sidewalk or behind it."""
+        rng, p, L, half = self.rng, self.p, self.length, self.half
         for _ in range(rng.poisson(p.trees_per_100m * L / 100.0)):
             sign = rng.choice([-1.0, 1.0])
             s = rng.uniform(0.0, L)
@@ -791,7 +807,10 @@ class _Generator:
             else:
                 a = half + sec["sidewalk_width"] + rng.uniform(0.8, 3.5)
             self._tree(scene, s, sign * a)
-        # bushes and hedges
+
+    def _place_bushes(self, scene: Scene) -> None:
+        """Bushes and hedges behind the sidewalk."""
+        rng, p, L, half = self.rng, self.p, self.length, self.half
         for _ in range(rng.poisson(p.bushes_per_100m * L / 100.0)):
             sign = rng.choice([-1.0, 1.0])
             s = rng.uniform(0.0, L)
@@ -800,7 +819,10 @@ class _Generator:
             sec = self._side_layout(s, sign)
             a = half + sec["sidewalk_width"] + rng.uniform(0.8, 4.0)
             self._bush(scene, s, sign * a, hedge=rng.uniform() < 0.25)
-        # poles
+
+    def _place_poles(self, scene: Scene) -> None:
+        """Poles (lamps, signs) at the road edge."""
+        rng, p, L, half = self.rng, self.p, self.length, self.half
         for _ in range(rng.poisson(p.poles_per_100m * L / 100.0)):
             sign = rng.choice([-1.0, 1.0])
             s = rng.uniform(0.0, L)
@@ -809,7 +831,10 @@ class _Generator:
             sec = self._side_layout(s, sign)
             a = half + (rng.uniform(0.35, 0.6) if sec["kind"] in (rc.SIDEWALK, rc.RAMP) else rng.uniform(0.6, 1.2))
             self._pole(scene, s, sign, a, lamp=rng.uniform() < 0.55)
-        # parked vehicles: on the road where it is wide, else on the verge
+
+    def _place_parked(self, scene: Scene) -> None:
+        """Parked vehicles: on the road where it is wide, else on the verge or a parking strip."""
+        rng, p, L, half = self.rng, self.p, self.length, self.half
         for _ in range(rng.poisson(p.parked_per_100m * L / 100.0)):
             sign = rng.choice([-1.0, 1.0])
             s = rng.uniform(3.0, L - 3.0)
@@ -828,7 +853,10 @@ class _Generator:
             else:
                 continue
             self._vehicle(scene, s, sign * a, length, width, height, van, flip=rng.uniform() < 0.3)
-        # standing pedestrians
+
+    def _place_pedestrians(self, scene: Scene) -> None:
+        """Standing pedestrians on the road, the sidewalk or behind it."""
+        rng, p, L, half = self.rng, self.p, self.length, self.half
         for _ in range(rng.poisson(p.pedestrians_per_100m * L / 100.0)):
             sign = rng.choice([-1.0, 1.0])
             s = rng.uniform(0.0, L)
@@ -841,7 +869,10 @@ class _Generator:
             else:
                 a = half + sec["sidewalk_width"] + rng.uniform(0.6, 3.0)
             self._pedestrian(scene, s, sign * a)
-        # cones: small groups near the road edge
+
+    def _place_cones(self, scene: Scene) -> None:
+        """Cones: small groups near the road edge."""
+        rng, p, L, half = self.rng, self.p, self.length, self.half
         n_c = rng.poisson(p.cones_per_100m * L / 100.0)
         placed = 0
         while placed < n_c:
