@@ -1035,9 +1035,16 @@ class _Generator:
 
     # -- agents ---------------------------------------------------------------------------------
     def agents(self, scene: Scene, duration: float) -> list[Agent]:
-        rng, p, L, half = self.rng, self.p, self.length, self.half
+        """The moving road users over ``duration`` s: cars (speed changes, U-turns at the street's ends),
+        then pedestrians (turning, kept in their band); the draws keep this order."""
         dt = 0.2  # agents are sampled at 5 Hz and interpolated (a car moves at most 3 m per sample)
         times = np.arange(0.0, duration + dt, dt)
+        cars = self._moving_cars(scene, times, dt)
+        return cars + self._walkers(scene, times, dt)
+
+    def _moving_cars(self, scene: Scene, times: np.ndarray, dt: float) -> list[Agent]:
+        """Cars along their lane with changing speed, turning round at the street's ends."""
+        rng, p, L, half = self.rng, self.p, self.length, self.half
         agents = []
         n_cars = rng.poisson(p.moving_cars_per_100m * L / 100.0)
         if n_cars:
@@ -1081,6 +1088,12 @@ class _Generator:
                 dims = ((rng.uniform(4.8, 6.0), rng.uniform(1.9, 2.1), rng.uniform(1.9, 2.5)) if van else
                         (rng.uniform(3.8, 4.8), rng.uniform(1.7, 1.9), rng.uniform(1.4, 1.6)))
                 agents.append(self._agent(scene, "van" if van else "car", classes.VEHICLE, dims, times, S[:, c], D[:, c], Y[:, c]))
+        return agents
+
+    def _walkers(self, scene: Scene, times: np.ndarray, dt: float) -> list[Agent]:
+        """Pedestrians crossing, on the sidewalk or behind it, turning now and then, kept in their band."""
+        rng, p, L, half = self.rng, self.p, self.length, self.half
+        agents = []
         n_walk = rng.poisson(p.walkers_per_100m * L / 100.0)
         if n_walk:
             s = rng.uniform(0.0, L, n_walk)
