@@ -30,7 +30,7 @@ class SchedulerUnreachable(CurbsideError):
 def worker_pool(workers: int):
     """A process pool whose workers start from a fresh server process, not a fork of this one: a
     fork copies the LAZ codec's and numba's thread pools in whatever state their locks are, and a
-    worker that then reads a LAZ file can hang for ever (seen under pytest; see roads/ride.py)."""
+    worker that then reads a LAZ file can hang for ever (seen under pytest). The ride (roads.pool) runs on it too."""
     import multiprocessing
     from concurrent.futures import ProcessPoolExecutor
 

@@ -1,14 +1,17 @@
-"""The ride's process pool: jobs run in order, a few in flight, in fresh worker processes.
+"""The ride's jobs in order, a few in flight, on the tile engine's worker pool.
 
-A stand-in until the tile/pipeline executor of the scale work replaces it (issue 17).
+The pool itself is :func:`curbside.pipeline.executor.worker_pool` (fresh forkserver workers), the
+one the tile engine runs on; what the ride adds is reading its frames lazily and handing results
+back in ride order, so a long ride never sits in memory.
 """
 from __future__ import annotations
 
-import multiprocessing
 import os
 from collections import deque
 from collections.abc import Callable, Iterable, Iterator
 from concurrent.futures import ProcessPoolExecutor
+
+from ..pipeline.executor import worker_pool
 
 #: Jobs in flight per worker: enough to keep each busy, few enough that a long ride never sits in memory.
 IN_FLIGHT_PER_WORKER = 4
@@ -41,7 +44,6 @@ def in_order(function: Callable, jobs: Iterable[tuple], workers: int = 1) -> Ite
 
 
 def process_pool(workers: int) -> ProcessPoolExecutor:
-    """A process pool whose workers start from a fresh server process, not a fork of this one: a
-    fork copies the LAZ codec's and numba's thread pools in whatever state their locks are, and a
-    worker that then reads a LAZ file can hang for ever (seen under pytest)."""
-    return ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("forkserver"))
+    """The tile engine's worker pool (fresh forkserver workers: a fork would copy the LAZ codec's and
+    numba's thread pools in whatever state their locks are)."""
+    return worker_pool(workers)
