@@ -23,3 +23,22 @@ def test_in_process_calls_hand_the_signals_back():
     before = signal.getsignal(signal.SIGINT)
     assert cli_main.main(["--version"]) == 0
     assert signal.getsignal(signal.SIGINT) is before
+
+
+def test_a_signal_inside_an_import_while_the_parser_is_built_is_an_interrupt(monkeypatch, capsys):
+    """A Ctrl-C landing inside a C extension's module init (scipy's) comes out as an ImportError: it is
+    still 'interrupted' with exit 130 and no traceback (seen in a fresh-clone CI run)."""
+    import signal
+
+    from curbside.cli import main as cli_main
+
+    def build_parser_hit_by_sigint():
+        cli_main._STOPPED_BY.append(signal.SIGINT)  # what _on_signal records before it raises
+        raise ImportError("initialization failed")
+
+    monkeypatch.setattr(cli_main, "build_parser", build_parser_hit_by_sigint)
+    monkeypatch.setattr(cli_main, "_STOPPED_BY", [])
+    monkeypatch.setattr(cli_main, "_FINISHED", [])
+    assert cli_main.main(["info", "x.laz"]) == 130
+    err = capsys.readouterr().err
+    assert err.strip() == "curbside: interrupted" and "Traceback" not in err

@@ -131,6 +131,13 @@ def main(argv: list[str] | None = None, restore_signals: bool = True) -> int:
     except KeyboardInterrupt:  # stopped while the parser was built, before any command ran
         print("curbside: interrupted", file=sys.stderr)
         return 128 + int(_STOPPED_BY[0] if _STOPPED_BY else 2)
+    except Exception:
+        if not _STOPPED_BY:
+            raise
+        # The signal landed inside an import while the parser was built: a C extension's module
+        # init (scipy's, numba's) turns the raised Interrupted into an ImportError.
+        print("curbside: interrupted", file=sys.stderr)
+        return 128 + int(_STOPPED_BY[0])
     finally:
         _FINISHED.append(True)
         if restore_signals:
