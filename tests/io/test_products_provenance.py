@@ -45,7 +45,7 @@ def test_harmonise_markings_gpkg_and_rfc7946(tmp_path, run_record):
     np.testing.assert_allclose(first[0], [121000.0, 487000.0, 1.0], atol=1e-3)  # heights kept (NAP)
     import pyogrio
 
-    meta = json.loads(pyogrio.read_info(path)["dataset_metadata"]["curbside_provenance"])
+    meta = json.loads(pyogrio.read_info(path)["layer_metadata"]["curbside_provenance"])
     assert meta["command"] == "curbside " + " ".join(ARGV)
     # the evaluation reads the accepted corners back from the GeoPackage
     corners = marking_corners(tmp_path)

@@ -83,9 +83,11 @@ def test_provenance_in_geopackage_metadata(tmp_path):
         path = write_vector([_curb()], tmp_path / "c.gpkg", crs="EPSG:28992")
     finally:
         provenance.end()
-    meta = json.loads(pyogrio.read_info(path)["dataset_metadata"]["curbside_provenance"])
+    meta = json.loads(pyogrio.read_info(path)["layer_metadata"]["curbside_provenance"])
     assert meta["software"] == "curbside" and meta["command"] == "curbside objects scan.bin OUT"
     assert meta["parameters"]["options"]["model"] == "default"
+    pyogrio.raw.read(path)  # opening the product (as QGIS or geopandas would) leaves no .aux.xml beside it
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["c.gpkg"]
 
 
 def test_bad_extension_and_bad_feature(tmp_path):

@@ -10,7 +10,7 @@ One writer for every stage::
 
 - ``.gpkg`` (the default product format): a GeoPackage through pyogrio (GDAL), the CRS stored
   as WKT (QGIS, geopandas and ArcGIS place it), Z kept in the CRS's own vertical datum, and the
-  run's provenance (:mod:`curbside.provenance`) in the dataset metadata.
+  run's provenance (:mod:`curbside.provenance`) in the layer's metadata.
 - ``.geojson`` / ``.json``: RFC 7946 GeoJSON. RFC 7946 GeoJSON is WGS 84 longitude/latitude and
   has no ``crs`` member, so the coordinates are reprojected with pyproj; heights become
   ellipsoidal where PROJ can do it (a compound CRS with its geoid grid), otherwise positions
@@ -144,6 +144,8 @@ def _write(features: list[dict], path: Path, driver: str, crs, layer: str, prove
     if driver == "GeoJSON":
         options = {"RFC7946": "YES", "COORDINATE_PRECISION": str(_COORDINATE_PRECISION), "WRITE_NAME": "NO"}
     elif provenance:
+        # On the layer, not the dataset: GDAL keeps a GeoPackage's dataset metadata in a PAM side file,
+        # so every program that opened the product (QGIS, geopandas) left a stray .gpkg.aux.xml beside it.
         meta = {"curbside_provenance": json.dumps(provenance, default=str)}
     if driver == "GeoJSON":
         from pyproj import CRS
@@ -155,7 +157,7 @@ def _write(features: list[dict], path: Path, driver: str, crs, layer: str, prove
         tmp.unlink()  # GDAL creates the file itself (the GeoJSON driver refuses to open an empty one)
         pyogrio.raw.write(str(tmp), wkb, columns, names, field_mask=masks, layer=layer, driver=driver,
                           geometry_type=_geometry_type(geoms), crs=crs.to_wkt() if crs is not None else None,
-                          promote_to_multi=False, dataset_metadata=meta, layer_options=options)
+                          promote_to_multi=False, layer_metadata=meta, layer_options=options)
 
 
 def _geometry_type(geoms) -> str:
