@@ -172,9 +172,10 @@ def test_random_sigint_and_sigkill(capsys, inputs, ride, tmp_path, name):
         _, err = proc.communicate(timeout=300)
         err = err.decode()
         if signum == signal.SIGINT and proc.returncode == -signal.SIGINT:
-            # Python's own KeyboardInterrupt: the signal came while the interpreter imported curbside,
-            # before main() could take it; nothing has been written yet
-            assert not run_dir.exists(), err
+            # Python's own handling of the signal: it came while the interpreter imported curbside,
+            # before main() could take it (nothing written yet), or after the run had ended, while
+            # the interpreter shut down and had put the default handler back (the outputs are whole)
+            assert not run_dir.exists() or _final_files(out) == reference, (err, listing(run_dir))
         elif signum == signal.SIGINT:
             assert proc.returncode in (0, 130), err
             assert "Traceback" not in err
