@@ -139,6 +139,13 @@ def _same_file(a: Path, b: Path) -> bool:
         return False
 
 
+def visible_files(folder, suffixes) -> list[Path]:
+    """The files of ``folder`` whose suffix (lower case) is in ``suffixes``, by name; hidden ones
+    (a run's temporary files among them) left out. Callers say themselves what an empty list means."""
+    return sorted(p for p in Path(folder).iterdir()
+                  if p.suffix.lower() in suffixes and not p.name.startswith(".") and p.is_file())
+
+
 def read(path, format: str | None = None, **kwargs):
     """Read a whole point cloud into a :class:`~curbside.cloud.Cloud`."""
     fmt = get_format(path, format)

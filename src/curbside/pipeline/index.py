@@ -15,6 +15,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from ..errors import CRSError, InputFileError
+from ..io.registry import visible_files
 
 log = logging.getLogger(__name__)
 
@@ -90,7 +91,7 @@ def expand_inputs(inputs) -> list[Path]:
                 raise InputFileError(f"{text}: the pattern matches no .las/.laz file")
             found += matches
         elif path.is_dir():
-            matches = sorted(p for p in path.iterdir() if p.suffix.lower() in POINT_SUFFIXES and not p.name.startswith("."))
+            matches = visible_files(path, POINT_SUFFIXES)
             if not matches:
                 raise InputFileError(f"{path}: the folder holds no .las/.laz file")
             found += matches

@@ -5,6 +5,7 @@ from pathlib import Path
 
 from ..cloud import Cloud
 from ..errors import InputFileError
+from ..io.registry import visible_files
 from ..io import read
 
 FRAME_EXTENSIONS = (".bin", ".las", ".laz", ".pcd", ".ply")
@@ -25,8 +26,7 @@ def list_frames(folder) -> list[Path]:
     folder = Path(folder)
     if (folder / "velodyne").is_dir():
         folder = folder / "velodyne"
-    files = sorted(p for p in folder.iterdir() if p.is_file() and p.suffix.lower() in FRAME_EXTENSIONS
-                   and not p.name.startswith("."))
+    files = visible_files(folder, FRAME_EXTENSIONS)
     if not files:
         raise InputFileError(f"{folder}: no frames ({', '.join(FRAME_EXTENSIONS)} files) in this folder")
     return files

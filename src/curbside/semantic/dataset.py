@@ -17,6 +17,7 @@ import numpy as np
 
 from .. import classes as C
 from ..errors import DataError, InputFileError
+from ..io.registry import visible_files
 from .features import FEATURE_SET_VERSION, FeatureParams, compute_features
 from .labels import IGNORE, N_CLASSES, from_curbside_codes, from_semantickitti
 
@@ -43,7 +44,7 @@ def expand_scans(paths) -> list[Path]:
     for p in map(Path, paths):
         if p.is_dir():
             folder = p / "velodyne" if (p / "velodyne").is_dir() else p
-            found = sorted(f for f in folder.iterdir() if f.suffix.lower() in SCAN_SUFFIXES and not f.name.startswith("."))
+            found = visible_files(folder, SCAN_SUFFIXES)
             if not found:
                 raise InputFileError(f"{p}: no scans ({', '.join(SCAN_SUFFIXES)}) in this folder")
             out += found
