@@ -20,32 +20,25 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "benchmarks"))
 
 
-def numpy_fit(s, d, z, seed_band):
-    """fit_road_surface with numpy.linalg.lstsq for every solve (the code lsq replaced)."""
-    from curbside.roads.split import surface_design
-    from curbside.roads.strips import median
+def lstsq_rows(A, z, rows):
+    """``fit_rows`` by numpy.linalg.lstsq on the copied rows (the code lsq replaced)."""
+    return np.linalg.lstsq(A[rows], z[rows], rcond=None)[0]
 
-    A, zz, low = surface_design(s, d, z, seed_band)
-    coef = np.zeros(4)
-    if low.size >= 4:
-        coef, *_ = np.linalg.lstsq(A[low], zz[low], rcond=None)
-        for _ in range(3):
-            r = zz[low] - A[low] @ coef
-            med = median(r)
-            keep = np.abs(r - med) < max(0.03, 3.0 * 1.4826 * median(np.abs(r - med)))
-            if keep.all() or keep.sum() < 4:
-                break
-            low = low[keep]
-            coef, *_ = np.linalg.lstsq(A[low], zz[low], rcond=None)
-    else:
-        coef[0] = np.quantile(zz, 0.2)
-    for lo, hi in ((-0.15, 0.06), (-0.08, 0.04), (-0.06, 0.035)):
-        r = zz - A @ coef
-        keep = (r > lo) & (r < hi)
-        if keep.sum() < 4:
-            break
-        coef, *_ = np.linalg.lstsq(np.compress(keep, A, axis=0), zz[keep], rcond=None)
-    return coef
+
+def lstsq_band(A, z, coef, lo, hi):
+    """``fit_band`` by numpy.linalg.lstsq on the rows whose residual lies in the band."""
+    r = z - A @ coef
+    keep = (r > lo) & (r < hi)
+    if keep.sum() < 4:
+        return coef.copy(), int(keep.sum())
+    return np.linalg.lstsq(np.compress(keep, A, axis=0), z[keep], rcond=None)[0], int(keep.sum())
+
+
+def numpy_fit(s, d, z, seed_band):
+    """fit_road_surface with numpy.linalg.lstsq for every solve: the same trimmed fit, other solver."""
+    from curbside.roads.surface import fit_road_surface
+
+    return fit_road_surface(s, d, z, seed_band, solver=(lstsq_rows, lstsq_band))
 
 
 def main() -> int:

@@ -12,7 +12,8 @@ from .lsq import best_hinge, fit_band, fit_rows
 from .strips import lower_envelope, median, road_run_to_kerb
 
 
-def fit_road_surface(s: np.ndarray, d: np.ndarray, z: np.ndarray, seed_band: float) -> np.ndarray:
+def fit_road_surface(s: np.ndarray, d: np.ndarray, z: np.ndarray, seed_band: float,
+                     solver: tuple = (fit_rows, fit_band)) -> np.ndarray:
     """Robust z = a + b s + c s^2 + e d fitted on the ground near the axis (trimmed least squares).
 
     Near the axis is road for a sensor riding on it; the quadratic term follows a changing grade and
@@ -24,18 +25,21 @@ def fit_road_surface(s: np.ndarray, d: np.ndarray, z: np.ndarray, seed_band: flo
         Along-road, lateral coordinates and height of the ground points, m.
     seed_band : float
         Half-width around the axis taken as road first, m.
+    solver : (fit_rows, fit_band)
+        The two least-squares solves, :func:`curbside.roads.lsq.fit_rows` and ``fit_band`` (the
+        normal equations summed in one compiled pass, not ``np.linalg.lstsq`` on copied rows);
+        ``benchmarks/roads_lsq_bench.py`` passes lstsq-based ones to time both on the same fit.
 
     Returns
     -------
     array (4,)
         ``(a, b, c, e)``, for :func:`surface_height`.
     """
+    solve_rows, solve_band = solver
     A, zz, low = surface_design(s, d, z, seed_band)
-    # (lsq: the normal equations summed in one compiled pass, not np.linalg.lstsq on copied rows;
-    # benchmarks/roads_lsq_bench.py times both)
     coef = np.zeros(4)
     if low.size >= 4:
-        coef = fit_rows(A, zz, low)
+        coef = solve_rows(A, zz, low)
         # Cells under a pedestrian or a car the ground filter let through are high outliers: drop
         # the cells far from the plane (robust scale) and refit, so one object cannot tilt it.
         for _ in range(3):
@@ -45,11 +49,11 @@ def fit_road_surface(s: np.ndarray, d: np.ndarray, z: np.ndarray, seed_band: flo
             if keep.all() or keep.sum() < 4:
                 break
             low = low[keep]
-            coef = fit_rows(A, zz, low)
+            coef = solve_rows(A, zz, low)
     else:
         coef[0] = np.quantile(zz, 0.2)
     for lo, hi in ((-0.15, 0.06), (-0.08, 0.04), (-0.06, 0.035)):
-        coef, kept = fit_band(A, zz, coef, lo, hi)
+        coef, kept = solve_band(A, zz, coef, lo, hi)
         if kept < 4:
             break
     return coef
