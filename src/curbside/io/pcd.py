@@ -20,7 +20,7 @@ from numba import njit
 from ..cloud import Cloud
 from ..errors import FormatError
 from .registry import Format
-from .text import cloud_to_fields, colour_8bit, fields_to_cloud
+from .text import cloud_to_fields, colour_8bit, fields_to_cloud, write_header_and_table
 
 _HEADER_KEYS = ("VERSION", "FIELDS", "SIZE", "TYPE", "COUNT", "WIDTH", "HEIGHT", "VIEWPOINT", "POINTS", "DATA")
 
@@ -262,15 +262,7 @@ def write_pcd(cloud: Cloud, path: Path, ascii: bool = False) -> None:
         f"POINTS {len(cloud)}",
         f"DATA {'ascii' if ascii else 'binary'}",
     ]
-    with open(path, "wb") as fh:
-        fh.write(("\n".join(header) + "\n").encode("ascii"))
-        if not ascii:
-            fh.write(table.tobytes())
-            return
-        fmts = []
-        for name, code in zip(names, codes):
-            fmts.append("%d" if code[0] in "ui" else ("%.9g" if code == "f4" else "%.17g"))
-        np.savetxt(fh, table, fmt=fmts, delimiter=" ")
+    write_header_and_table(path, header, table, ascii)
 
 
 FORMAT = Format(name="pcd", read=read_pcd, write=write_pcd)

@@ -20,7 +20,7 @@ import numpy as np
 from ..cloud import Cloud
 from ..errors import FormatError
 from .registry import Format
-from .text import cloud_to_fields, fields_to_cloud
+from .text import cloud_to_fields, fields_to_cloud, write_header_and_table
 
 _TYPES = {
     "char": "i1", "int8": "i1", "uchar": "u1", "uint8": "u1",
@@ -160,16 +160,7 @@ def write_ply(cloud: Cloud, path: Path, ascii: bool = False) -> None:
               f"element vertex {len(cloud)}"]
     header += [f"property {_NAMES[dtype[n].str[1:]]} {n}" for n in names]
     header.append("end_header")
-    with open(path, "wb") as fh:
-        fh.write(("\n".join(header) + "\n").encode("ascii"))
-        if not ascii:
-            fh.write(table.tobytes())
-            return
-        fmts = []
-        for name in names:
-            kind = dtype[name].kind
-            fmts.append("%d" if kind in "ui" else ("%.9g" if dtype[name].itemsize == 4 else "%.17g"))
-        np.savetxt(fh, table, fmt=fmts, delimiter=" ")
+    write_header_and_table(path, header, table, ascii)
 
 
 FORMAT = Format(name="ply", read=read_ply, write=write_ply)

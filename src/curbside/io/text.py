@@ -386,6 +386,22 @@ def _pts_fields(cloud: Cloud, fields: dict) -> dict:
     return out
 
 
+def write_header_and_table(path: Path, header: list[str], table: np.ndarray, ascii: bool) -> None:
+    """Write an ASCII header, one line per entry, then ``table``'s rows: as raw little-endian
+    bytes, or as text with integers as ``%d`` and floats with the digits that round-trip their
+    width (9 for float32, 17 for float64). PLY and PCD share this layout after their headers."""
+    with open(path, "wb") as fh:
+        fh.write(("\n".join(header) + "\n").encode("ascii"))
+        if not ascii:
+            fh.write(table.tobytes())
+            return
+        fmts = []
+        for name in table.dtype.names:
+            field = table.dtype[name]
+            fmts.append("%d" if field.kind in "ui" else ("%.9g" if field.itemsize == 4 else "%.17g"))
+        np.savetxt(fh, table, fmt=fmts, delimiter=" ")
+
+
 def _format_column(values: np.ndarray, fmt: str) -> list[str]:
     if fmt == "%d":
         return values.astype(np.int64).astype(str).tolist()
