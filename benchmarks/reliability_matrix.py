@@ -104,17 +104,12 @@ class Matrix:
             problems.append(f"exit {code}")
         if [_digest(Path(p)) for p in inputs] != before_in:
             problems.append("input changed")
-        self.tried += 1
-        if problems:
-            self.failures.append(f"{name}: {', '.join(problems)} ({took:.1f} s) | {err.strip()[:200]}")
-        else:
-            self.passed += 1
-        print(f"{'ok  ' if not problems else 'FAIL'} {name} ({took:.1f} s)", flush=True)
+        self.record(f"{name} ({took:.1f} s)", problems, detail=err.strip()[:200])
 
-    def record(self, name: str, problems: list[str]):
+    def record(self, name: str, problems: list[str], detail: str = ""):
         self.tried += 1
         if problems:
-            self.failures.append(f"{name}: {', '.join(problems)}")
+            self.failures.append(f"{name}: {', '.join(problems)}" + (f" | {detail}" if detail else ""))
         else:
             self.passed += 1
         print(f"{'ok  ' if not problems else 'FAIL'} {name}", flush=True)

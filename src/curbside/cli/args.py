@@ -8,6 +8,21 @@ import contextlib
 MAX_SEED = 2 ** 32 - 1  # numpy's SeedSequence and scikit-learn's random_state take 0 .. 2**32 - 1
 
 
+def add_subcommands(sub, prefix: str, names) -> None:
+    """Add each ``{prefix}{name}`` module's parser to the subparsers ``sub``, skipping a module that
+    has not landed (a workflow not built yet) but not one whose own imports fail."""
+    import importlib
+
+    for name in names:
+        try:
+            module = importlib.import_module(f"{prefix}{name}")
+        except ModuleNotFoundError as exc:
+            if exc.name == f"{prefix}{name}":
+                continue
+            raise
+        module.add_parser(sub)
+
+
 def _int(text: str) -> int:
     try:
         return int(text)

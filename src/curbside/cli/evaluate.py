@@ -1,7 +1,6 @@
 """``curbside evaluate TASK ...``: one module per task, ``curbside.cli.evaluate_<task>``."""
 from __future__ import annotations
 
-import importlib
 
 TASKS = ["ground", "roads", "objects", "harmonise", "detection", "tracking"]
 
@@ -9,12 +8,7 @@ TASKS = ["ground", "roads", "objects", "harmonise", "detection", "tracking"]
 def add_parser(sub) -> None:
     parser = sub.add_parser("evaluate", help="score results against ground truth (the papers' tables)")
     tasks = parser.add_subparsers(dest="task", metavar="TASK")
-    for task in TASKS:
-        try:
-            module = importlib.import_module(f"curbside.cli.evaluate_{task}")
-        except ModuleNotFoundError as exc:
-            if exc.name == f"curbside.cli.evaluate_{task}":
-                continue
-            raise
-        module.add_parser(tasks)
+    from .args import add_subcommands
+
+    add_subcommands(tasks, "curbside.cli.evaluate_", TASKS)
     parser.set_defaults(run=lambda args: parser.print_help() or 2)

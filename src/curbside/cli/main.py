@@ -27,20 +27,13 @@ class _Parser(argparse.ArgumentParser):
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from .args import add_common_options
+    from .args import add_common_options, add_subcommands
 
     parser = _Parser(prog="curbside", description="Street LiDAR to maps people use.")
     parser.add_argument("--version", action="version", version=f"curbside {__version__}")
     add_common_options(parser, top=True)
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
-    for name in COMMANDS:
-        try:
-            module = importlib.import_module(f"curbside.cli.{name}")
-        except ModuleNotFoundError as exc:
-            if exc.name == f"curbside.cli.{name}":
-                continue  # a workflow that has not landed yet
-            raise
-        module.add_parser(sub)
+    add_subcommands(sub, "curbside.cli.", COMMANDS)
     if "roads" in sub.choices:  # its nested train command, dispatched by _nested_command
         sub.choices["roads"].epilog = ("curbside roads train SCANS... --out MODEL trains the learned per-point "
                                        "classifier (curbside roads train --help)")
