@@ -11,7 +11,7 @@ from .args import emit_summary
 
 def add_parser(sub) -> None:
     from .. import params
-    from ..harmonise.dtm import DTMParams
+    from ..harmonise.params import DTMParams  # the light module: no numba at parser build
 
     parser = sub.add_parser("dtm", help="a DTM GeoTIFF (COG) from a cloud's ground points",
                             description=__doc__.split("\n\n", 1)[1])
@@ -29,7 +29,8 @@ def run(args) -> int:
     from .. import params
     from ..crs import parse_crs
     from ..errors import CRSError, DataError, ParameterError
-    from ..harmonise.dtm import DTMBuilder, DTMParams, ground_mask, write_geotiff
+    from ..harmonise.dtm import DTMBuilder, ground_mask, write_geotiff
+    from ..harmonise.params import DTMParams
     from ..io.registry import check_readable, check_writable
 
     dtm_params = params.from_args(DTMParams, args)

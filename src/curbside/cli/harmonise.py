@@ -14,7 +14,7 @@ from .args import emit_summary
 
 def add_parser(sub) -> None:
     from .. import params
-    from ..harmonise.engine import HarmoniseParams
+    from ..harmonise.params import HarmoniseParams  # the light module: no numba at parser build
     from ..io.vector import add_vector_options
 
     parser = sub.add_parser("harmonise", help="register a phone scan and harmonise it with national ALS tiles (COPC + DTM)",
@@ -47,8 +47,7 @@ def run(args) -> int:
     from .. import params
     from ..crs import parse_crs
     from ..errors import InputFileError, ParameterError
-    from ..harmonise.dtm import DTMParams
-    from ..harmonise.engine import HarmoniseParams
+    from ..harmonise.params import DTMParams, HarmoniseParams
     from ..harmonise.pipeline import FileInputs
     from ..harmonise.products import run_harmonise
     from ..harmonise.score import parse_weights

@@ -17,29 +17,6 @@ from ..errors import DataError, ParameterError
 MIN_POINTS = 3
 
 
-class lazy_njit:  # noqa: N801 - used as a decorator, like numba's njit
-    """``@lazy_njit`` is ``@numba.njit(cache=True)`` applied at the first call, so importing the
-    module does not import numba.  Kernels decorated this way must not call each other (numba
-    would see this wrapper, not a dispatcher).
-
-    The ground filters no longer use it (their parameters live in the light
-    :mod:`curbside.ground.params` and the filters import numba at the top); it stays only for
-    :mod:`curbside.harmonise.voxel`, which the CLI still imports at start-up."""
-
-    def __init__(self, function):
-        self.function = function
-        self.compiled = None
-        self.__name__ = function.__name__
-        self.__doc__ = function.__doc__
-
-    def __call__(self, *args):
-        if self.compiled is None:
-            from numba import njit
-
-            self.compiled = njit(cache=True)(self.function)
-        return self.compiled(*args)
-
-
 @dataclass(frozen=True)
 class DTMGrid:
     """A node-registered height grid: ``heights[j, i]`` is the height at

@@ -20,49 +20,16 @@ predictor, internal overviews): float32 heights, nodata -9999, the CRS as WKT.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
-from .. import params as _params
 from ..errors import DataError, InputFileError, ParameterError
+from .params import DTMParams  # noqa: F401 - re-exported: the light module declares it
 
 _BLOCK = 256
 _NMOM = 9  # n, sx, sy, sz, sxx, sxy, syy, sxz, syz (coordinates relative to the pixel centre)
-
-
-@dataclass(frozen=True)
-class DTMParams:
-    """DTM from ground points (seed paper 002: 0.5 m grid)."""
-
-    resolution: float = field(default=0.5, metadata={"help": "pixel size, m", "range": (0.01, 1000.0)})
-    ground_classes: str = field(default="2,11,64,65,66", metadata={
-        "help": "classes taken as ground, comma-separated (2 ground, 11 road, 64 sidewalk, 65 curb, 66 marking)"})
-    min_points: int = field(default=8, metadata={
-        "help": "a pixel with at least this many points is fitted on its own; fewer: with its 8 neighbours",
-        "range": (1, 10_000)})
-    max_gap: float = field(default=1.0, metadata={
-        "help": "empty pixels up to this far from data are filled, m (0: none)", "range": (0.0, 1000.0), "strict_lower": False})
-    nodata: float = field(default=-9999.0, metadata={"help": "value of pixels without a height"})
-    sparse: str = field(default="tin", metadata={
-        "help": "pixels too sparse for a plane and small gaps: tin (linear on the Delaunay of the pixel "
-                "centroids) or mean (of the filled neighbours, pass by pass)"})
-
-    def __post_init__(self):
-        _params.validate(self)
-        self.classes()
-        if self.sparse not in ("tin", "mean"):
-            raise ParameterError(f"--sparse {self.sparse!r}: use tin or mean")
-
-    def classes(self) -> np.ndarray:
-        try:
-            codes = [int(c) for c in str(self.ground_classes).split(",") if c.strip()]
-        except ValueError:
-            raise ParameterError(f"--ground-classes {self.ground_classes!r}: give class codes like 2,11,64") from None
-        if not codes or any(c < 0 or c > 255 for c in codes):
-            raise ParameterError(f"--ground-classes {self.ground_classes!r}: give class codes 0-255 like 2,11,64")
-        return np.asarray(codes, dtype=np.uint8)
 
 
 @dataclass

@@ -27,13 +27,12 @@ from __future__ import annotations
 
 import logging
 from collections.abc import Iterator
-from dataclasses import dataclass, field
 
 import numpy as np
 
-from .. import params as _params
 from ..cloud import Cloud
 from ..errors import DataError
+from .params import HarmoniseParams  # declared in the light module; re-exported here
 from .score import VoxelEvidence, Weights, vote
 from .sources import Source, date_posix, posix_to_gps_standard
 from .stats import DensityStats
@@ -44,24 +43,6 @@ log = logging.getLogger(__name__)
 SOURCE_ID, DECISION, SOURCE_INDEX = "source_id", "harmonise_decision", "source_index"
 ONE_SOURCE, WON_VOTE = 0, 1
 THIN_LAYER = 1.0  # height of the density-matching cells, m
-
-
-@dataclass(frozen=True)
-class HarmoniseParams:
-    """Voxel harmonisation (seed paper 002, section 3.6: a 0.025 m voxel grid)."""
-
-    voxel_size: float = field(default=0.025, metadata={"help": "side of the common voxel grid, m", "range": (0.001, 10.0)})
-    match_density: bool = field(default=False, metadata={
-        "help": "thin the scan's kept points to the national average point spacing (one per cell of that size)"})
-    density_cell: float = field(default=1.0, metadata={"help": "2-D cell for the density and spacing statistics (Table 3), m",
-                                                       "range": (0.05, 100.0)})
-    area_margin: float = field(default=2.0, metadata={
-        "help": "national points this far beyond the scan's bounds take part in the vote, m", "range": (0.0, 1000.0),
-        "strict_lower": False})
-    chunk_points: int = field(default=2_000_000, metadata={"help": "points read and processed at once", "range": (1000, None)})
-
-    def __post_init__(self):
-        _params.validate(self)
 
 
 class Schema:

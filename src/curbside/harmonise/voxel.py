@@ -13,10 +13,10 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import numba
 import numpy as np
 
 from ..errors import DataError, ParameterError
-from ..ground.base import lazy_njit  # numba is imported at the first call: `curbside --help` stays fast
 
 _BITS = 21
 _HALF = 1 << (_BITS - 1)
@@ -66,7 +66,7 @@ class VoxelGrid:
         return np.asarray(self.anchor) + (idx + 0.5) * self.size
 
 
-@lazy_njit
+@numba.njit(cache=True)
 def _pack_keys(xyz, anchor, size, out):
     bad = 0
     for i in range(xyz.shape[0]):
@@ -81,7 +81,7 @@ def _pack_keys(xyz, anchor, size, out):
     return bad
 
 
-@lazy_njit
+@numba.njit(cache=True)
 def _hash_groups(keys):
     """Group id of every key (0..G-1, first-seen order) and the key of each group."""
     n = keys.shape[0]
