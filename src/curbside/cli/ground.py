@@ -1,19 +1,32 @@
-"""``curbside ground IN OUT [--method auto|csf|histogram|plane|smrf] [--METHOD-PARAMETER ...] [--dtm DTM.tif]``.
+"""``curbside ground IN... OUT [--method auto|csf|histogram|plane|smrf] [--METHOD-PARAMETER ...] [--dtm DTM.tif]
+[--tile M] [--buffer M] [--workers N] [--scheduler tcp://HOST:PORT]``.
 
-Writes OUT with class 2 on ground points; every input point is kept, in order.  Each method's
+Writes OUT with class 2 on ground points; every input point is kept.  Each method's
 parameters come from its dataclass, prefixed by the method name (``--csf-cloth-resolution``).
 ``--method auto`` (the default) measures what the data is (:mod:`curbside.datakind`) and picks
 the method and settings for it (:func:`curbside.ground.choose_method`); the log and the summary
 say which and why.  A CRS in degrees or feet is refused with the fix (as ``curbside objects`` does).
+
+One small file is read whole and written in its own point order, as always.  Several files, a
+folder, a glob, a tiling option (``--tile``, ``--buffer``, ``--workers`` > 1, ``--scheduler``), an
+output folder or a file too large for memory run on the tile engine (:func:`curbside.pipeline.run_tiled`):
+tiles with the stage's declared buffer, bounded memory, a local pool or Dask, resumable; OUT is one
+merged LAS/LAZ (``.copc.laz``: COPC) or, for a folder, one file per tile.  SMRF and CSF declare their
+buffer and run tiled; the other methods have no declared reach and run untiled only.
 """
 from __future__ import annotations
 
 import dataclasses
 
 from .args import add_max_memory, apply_max_memory
+from .args import workers as _workers
 
 METHOD_NAMES = ["csf", "histogram", "plane", "smrf"]
 DTM_SUFFIXES = (".tif", ".tiff", ".asc", ".npz")
+TILED_METHODS = ("csf", "smrf")  # the methods the tile engine has as stages (pipeline.stages)
+# Memory an untiled ground run holds per point (the Cloud's columns, the filter's grids and masks, the
+# written record), as the tile engine budgets a buffered tile's point (pipeline.run.BYTES_PER_TILE_POINT).
+UNTILED_BYTES_PER_POINT = 250
 
 
 def _param_classes():
@@ -30,8 +43,10 @@ def add_parser(sub) -> None:
         "ground", help="classify ground points (CSF, histogram threshold, local plane, SMRF)",
         description="Classify ground: OUT gets class 2 on ground points, every other point keeps its class "
                     "(1 where it had none). Parameters of each method carry its name as prefix.")
-    parser.add_argument("input", metavar="IN", help="input point cloud")
-    parser.add_argument("output", metavar="OUT", help="output point cloud (format from the extension)")
+    parser.add_argument("input", metavar="IN", nargs="+",
+                        help="input point cloud; several files, a folder or a glob (LAS/LAZ/COPC) run tile by tile")
+    parser.add_argument("output", metavar="OUT", help="output point cloud (format from the extension); a tiled run "
+                                                      "writes one merged .las/.laz/.copc.laz, or a folder of tiles")
     parser.add_argument("--method", choices=["auto"] + METHOD_NAMES, default="auto",
                         help="auto (default): from what the data is, SMRF with airborne settings on an airborne tile, "
                              "the street-frame CSF on a frame from a sensor at the origin, CSF otherwise; csf: cloth "
@@ -45,9 +60,22 @@ def add_parser(sub) -> None:
     parser.add_argument("--dtm", metavar="DTM", help="also write the fitted surface: .tif (Cloud Optimized GeoTIFF with "
                                                      "the CRS and nodata), .asc (ESRI ASCII grid + .prj) or .npz")
     add_max_memory(parser)
+    _add_tile_options(parser)
     for name, cls in _param_classes().items():
         params.add_arguments(parser, cls, prefix=f"{name}_", only_given=True)  # a preset yields to what is given
     parser.set_defaults(run=run)
+
+
+def _add_tile_options(parser) -> None:
+    tiles = parser.add_argument_group("tiled runs (the tile engine: many files, files larger than memory, clusters)")
+    tiles.add_argument("--tile", "--tile-size", dest="tile_size", type=float, metavar="M",
+                       help="run tile by tile with tiles of M metres (default for a tiled run: 512 m, or the largest "
+                            "tile that fits the memory limit)")
+    tiles.add_argument("--buffer", type=float, metavar="M",
+                       help="tile buffer, m (default: what the method declares; a smaller one is refused)")
+    tiles.add_argument("--workers", type=_workers, metavar="N", help="local worker processes for the tiles (default 1)")
+    tiles.add_argument("--scheduler", metavar="ADDRESS",
+                       help="run the tiles on a Dask cluster, tcp://HOST:PORT (needs curbside[cluster])")
 
 
 def method_params(args, method: str | None = None, why: str = ""):
@@ -133,15 +161,9 @@ def pick(args, cloud):
 
 
 def run(args) -> int:
-    import logging
     from pathlib import Path
 
-    import curbside
-    from ..datakind import require_metres
-    from ..errors import InputFileError, ParameterError
-    from ..ground import apply_ground, classify_ground
-    from ..io.registry import check_writable, output_transaction
-    from .args import emit_summary
+    from ..errors import ParameterError
 
     apply_max_memory(args)
     # bad options are reported before the input is read
@@ -151,7 +173,64 @@ def run(args) -> int:
         implied_method(args)
     if args.dtm and Path(args.dtm).suffix.lower() not in DTM_SUFFIXES:
         raise ParameterError(f"--dtm {args.dtm}: name the DTM .tif (GeoTIFF), .asc (ESRI ASCII grid) or .npz")
-    src, dst = Path(args.input), Path(args.output)
+    why_tiled = tiled_reason(args)
+    if why_tiled:
+        return _run_tiled(args, why_tiled)
+    return _run_whole(args, Path(args.input[0]), Path(args.output))
+
+
+def tiled_reason(args) -> str:
+    """Why this run goes on the tile engine ("" for one small file read whole, as before)."""
+    from pathlib import Path
+
+    inputs, out = args.input, Path(args.output)
+    if len(inputs) > 1:
+        return f"{len(inputs)} inputs"
+    first = Path(inputs[0])
+    if first.is_dir() or (not first.exists() and any(ch in inputs[0] for ch in "*?[")):
+        return f"{inputs[0]} names several files"
+    given = [f"--{name.replace('_size', '')} {value}" for name, value in
+             (("tile_size", args.tile_size), ("buffer", args.buffer), ("scheduler", args.scheduler)) if value is not None]
+    if (args.workers or 1) > 1:
+        given.append(f"--workers {args.workers}")
+    if given:
+        return ", ".join(given)
+    if out.is_dir() or not out.suffix:
+        return f"{out} is a folder (one file per tile)"
+    points = _header_points(first)
+    if points is not None:
+        from ..params import memory_limit
+
+        if points * UNTILED_BYTES_PER_POINT > memory_limit():
+            return f"{first} ({points:,} points) is larger than the memory limit allows whole"
+    return ""
+
+
+def _header_points(path) -> int | None:
+    """The point count a LAS/LAZ header states, None for other formats or an unreadable header."""
+    if path.suffix.lower() not in (".las", ".laz") or not path.is_file():
+        return None
+    import laspy
+
+    try:
+        with laspy.open(path) as reader:
+            return int(reader.header.point_count)
+    except Exception:  # noqa: BLE001 - the whole-file reader then gives the file's own error
+        return None
+
+
+def _run_whole(args, src, dst) -> int:
+    """One file in memory, its points in their own order (the command as it always ran)."""
+    import logging
+    from pathlib import Path
+
+    import curbside
+    from ..datakind import require_metres
+    from ..errors import InputFileError
+    from ..ground import apply_ground, classify_ground
+    from ..io.registry import check_writable, output_transaction
+    from .args import emit_summary
+
     check_writable(dst, inputs=[src])
     if args.dtm:
         check_writable(args.dtm, inputs=[src])
@@ -176,3 +255,113 @@ def run(args) -> int:
         summary["dtm"] = str(args.dtm)
     emit_summary(args, summary, text)
     return 0
+
+
+def _run_tiled(args, reason: str) -> int:
+    """The inputs tile by tile on the engine (pipeline.run_tiled) into one merged file or a folder of tiles."""
+    import logging
+    from pathlib import Path
+
+    from ..errors import ParameterError
+    from ..pipeline import GroundStage, index_inputs
+    from ..pipeline.run import DEFAULT_TILE_SIZE, run_tiled
+    from .args import emit_summary
+
+    log = logging.getLogger(__name__)
+    if args.dtm:
+        raise ParameterError(f"--dtm is written by an untiled run only ({reason} makes this one tiled): run one file "
+                             "without --tile/--buffer/--workers/--scheduler, or leave --dtm out")
+    dst = Path(args.output)
+    check_tiled_output(dst)
+    catalog = index_inputs(args.input)  # headers only: CRSs, overlaps and unreadable files named before any work
+    _require_metres_catalog(catalog)
+    method, params, why = _pick_tiled(args, catalog)
+    stage = GroundStage(method, params)
+    log.info("ground on the tile engine (%s): %s", reason, why)
+    tile_size = args.tile_size or fitting_tile_size(catalog, stage, args.buffer, DEFAULT_TILE_SIZE, args.workers or 1)
+    report = run_tiled(args.input, stage, dst, tile_size, args.buffer, args.workers or 1, args.scheduler)
+    ground = report.classes.get(2, 0)
+    total = report.seconds.get("total", 0.0)
+    lines = [f"{stage.name}: {ground:,} of {report.points:,} points ground ({100 * ground / max(report.points, 1):.1f} %) "
+             f"in {report.tiles} tiles of {report.tile_size:g} m, buffer {report.buffer:g} m ({report.done} run, "
+             f"{report.skipped} already done) on {report.executor} in {total:.1f} s"]
+    lines += [f"  FAILED {f.message()}" for f in report.failed]
+    wrote = report.outputs[0] if len(report.outputs) == 1 and not report.failed else f"{len(report.outputs)} tiles to {dst}"
+    lines += [f"wrote {wrote}", f"method: {why}"]
+    emit_summary(args, {"method": method, "why": why, "params": dataclasses.asdict(params), "points": report.points,
+                        "ground_points": ground, "output": str(dst), "tiled": reason, "tiles": report.tiles,
+                        "tiles_run": report.done, "skipped": report.skipped, "tile_size_m": report.tile_size,
+                        "buffer_m": report.buffer, "executor": report.executor,
+                        "failed": [f.message() for f in report.failed], "outputs": report.outputs}, "\n".join(lines))
+    return 1 if report.failed else 0
+
+
+def fitting_tile_size(catalog, stage, buffer, default: float, workers: int = 1) -> float:
+    """``default``, or the largest tile (a whole number of the stage's grid blocks) whose buffered points fit
+    the memory limit with ``workers`` tiles at once; the engine refuses with the fix where none fits."""
+    import math
+
+    from ..params import memory_limit
+    from ..pipeline.run import BYTES_PER_TILE_POINT
+    from ..pipeline.tiles import round_up
+
+    align = stage.grid_align()
+    halo = round_up(stage.required_buffer() if buffer is None else buffer, align)
+    x0, y0, x1, y1 = catalog.bounds
+    density = catalog.point_count / max((x1 - x0) * (y1 - y0), 1.0)
+    side = math.sqrt(memory_limit() / (BYTES_PER_TILE_POINT * max(workers, 1) * max(density, 1e-9)))
+    fits = math.floor((side - 2 * halo) / align) * align if align > 0 else side - 2 * halo
+    return float(min(default, max(fits, align)))
+
+
+def check_tiled_output(dst) -> None:
+    """A tiled run writes one .las/.laz/.copc.laz or a folder of tiles; anything else is refused before work."""
+    from ..errors import ParameterError
+    from ..io.registry import check_folder_writable
+
+    if dst.suffix and not dst.is_dir() and dst.suffix.lower() not in (".las", ".laz"):
+        raise ParameterError(f"{dst}: a tiled run writes one merged .las, .laz or .copc.laz, or a folder of tiles "
+                             "(a name without an extension); convert the result afterwards (curbside convert)")
+    check_folder_writable(dst if not dst.suffix else dst.parent, target=dst)
+
+
+def _require_metres_catalog(catalog) -> None:
+    """require_metres on the catalogue's CRS (a cloud of its two corners gives the UTM hint)."""
+    import numpy as np
+
+    from ..cloud import Cloud
+    from ..datakind import require_metres
+
+    if catalog.crs is None:
+        return
+    x0, y0, x1, y1 = catalog.bounds
+    require_metres(Cloud(np.array([[x0, y0, 0.0], [x1, y1, 0.0]]), crs=catalog.crs), "ground", catalog.files[0].path)
+
+
+def _pick_tiled(args, catalog):
+    """(method, params, why) for every tile: the explicit --method, or what --method auto picks measuring the first file."""
+    from ..errors import ParameterError
+
+    if args.method != "auto":
+        method, params, why = args.method, method_params(args), f"--method {args.method}"
+    else:
+        first = catalog.files[0]
+        method, params, why = pick(args, _first_file_xyz(first))
+        why = f"{why}; measured on {first.path}"
+    if method not in TILED_METHODS:
+        raise ParameterError(f"--method {method} has no declared buffer, so it cannot run tile by tile; use --method "
+                             f"{' or '.join(TILED_METHODS)}, or run one file untiled (no --tile/--workers/--scheduler)")
+    return method, params, why
+
+
+def _first_file_xyz(first):
+    """The coordinates of one input file, read in chunks (only x, y, z kept), for --method auto's measures."""
+    import numpy as np
+
+    from ..io import iter_chunks
+    from ..params import check_memory
+
+    check_memory(first.point_count * 48.0, f"--method auto measures {first.path} whole ({first.point_count:,} points)",
+                 "give --method smrf or --method csf")
+    parts = [np.asarray(c.xyz) for c in iter_chunks(first.path, 2_000_000)]
+    return np.concatenate(parts) if parts else np.zeros((0, 3))

@@ -1,0 +1,121 @@
+"""``curbside ground`` on the tile engine: several files, folders, globs, COPC; merged or per tile.
+
+One small file keeps the untiled path (its output equals the library's, header and points); every
+tiled run is compared point for point (by ``gps_time``, a unique number per point) with the
+untiled run of the same points."""
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+import curbside
+from curbside.cli.main import main
+from curbside.provenance import content_digest
+
+from ..pipeline.conftest import by_key, terrain, write_sheets
+
+
+@pytest.fixture(scope="module")
+def mosaic(tmp_path_factory):
+    """(folder of 3 x 2 LAZ sheets of 64 m, the whole cloud in one file, its untiled SMRF labels by key)."""
+    root = tmp_path_factory.mktemp("mosaic")
+    cloud = terrain()
+    write_sheets(cloud, root / "sheets")
+    whole = curbside.write(cloud, root / "whole.laz")
+    untiled = root / "untiled.laz"
+    assert main(["ground", str(whole), str(untiled), "--method", "smrf", "-q"]) == 0
+    return root / "sheets", whole, by_key(curbside.read(untiled))
+
+
+def test_one_small_file_is_read_whole_and_written_as_before(tmp_path):
+    """The untiled path: same points in the same order, same header and VLRs as the library call."""
+    from curbside.ground import SMRFParams, apply_ground, classify_ground
+
+    cloud = terrain(size=(64.0, 48.0))
+    src = curbside.write(cloud, tmp_path / "small.laz")
+    out = tmp_path / "out.laz"
+    assert main(["ground", str(src), str(out), "--method", "smrf", "-q"]) == 0
+    read = curbside.read(src)
+    expected = curbside.write(apply_ground(read, classify_ground(read, "smrf", SMRFParams())), tmp_path / "lib.laz")
+    assert content_digest(out) == content_digest(expected)
+    assert np.array_equal(curbside.read(out)["gps_time"], cloud["gps_time"])  # the file's own order
+    assert not (tmp_path / "out.laz.tiles").exists()  # nothing of the engine's
+
+
+def test_a_folder_of_sheets_merges_into_one_laz_equal_to_the_untiled_run(mosaic, tmp_path, capsys):
+    sheets, _, untiled = mosaic
+    out = tmp_path / "ground.laz"
+    assert main(["ground", str(sheets), str(out), "--method", "smrf", "--tile", "64", "--json"]) == 0
+    summary = json.loads(capsys.readouterr().out)
+    assert summary["tiles"] == 6 and summary["tiles_run"] == 6 and summary["buffer_m"] >= 2 * 18 + 3
+    merged = curbside.read(out)
+    assert len(merged) == len(untiled) == summary["points"]
+    assert np.array_equal(by_key(merged), untiled)  # point for point
+    assert summary["ground_points"] == int((untiled == 2).sum())
+    assert (out.parent / "ground.laz.provenance.json").exists()
+
+
+def test_a_glob_writes_one_file_per_tile_and_a_rerun_skips_them(mosaic, tmp_path, capsys):
+    sheets, _, untiled = mosaic
+    out = tmp_path / "tiles"
+    args = ["ground", str(sheets / "sheet_*.laz"), str(out), "--method", "smrf", "--tile", "64", "--json"]
+    assert main(args) == 0
+    first = json.loads(capsys.readouterr().out)
+    parts = sorted(out.glob("tile_*.laz"))
+    assert len(parts) == first["tiles"] == 6
+    together = curbside.Cloud.concat([curbside.read(p) for p in parts])
+    assert np.array_equal(by_key(together), untiled)
+    assert main(args) == 0
+    assert json.loads(capsys.readouterr().out)["skipped"] == 6  # resumed: every tile was done
+
+
+def test_several_files_to_copc_with_the_local_pool(mosaic, tmp_path, capsys):
+    sheets, _, untiled = mosaic
+    files = sorted(str(p) for p in sheets.glob("*.laz"))
+    out = tmp_path / "ground.copc.laz"
+    assert main(["ground", *files, str(out), "--method", "smrf", "--workers", "2", "-q"]) == 0
+    assert "local pool of 2" in capsys.readouterr().out
+    from curbside.io.copc import read_copc
+
+    merged = read_copc(out)
+    assert np.array_equal(by_key(merged), untiled)
+
+
+def test_a_file_larger_than_the_memory_limit_is_tiled(mosaic, tmp_path, capsys):
+    """--max-memory below what the file needs whole (49k points x 250 B): the engine runs it in tiles
+    small enough for the limit, with the same labels as the untiled run."""
+    _, whole, _ = mosaic
+    fine = ["--method", "smrf", "--smrf-cell", "0.5", "--smrf-window", "6"]  # 32 m grid blocks, 15 m reach
+    untiled, out = tmp_path / "untiled.laz", tmp_path / "bounded.laz"
+    assert main(["ground", str(whole), str(untiled), *fine, "-q"]) == 0
+    capsys.readouterr()
+    assert main(["ground", str(whole), str(out), *fine, "--max-memory", "8M", "--json"]) == 0
+    summary = json.loads(capsys.readouterr().out)
+    assert "larger than the memory limit" in summary["tiled"]
+    side = summary["tile_size_m"] + 2 * summary["buffer_m"]
+    assert summary["tiles"] > 1 and side * side * 2.0 * 250 <= 8 * 2 ** 20  # 2 points/m2, 250 B a point
+    assert np.array_equal(by_key(curbside.read(out)), by_key(curbside.read(untiled)))
+
+
+@pytest.mark.parametrize("extra, message", [
+    (["--dtm", "d.tif"], "--dtm is written by an untiled run only"),
+    (["--method", "plane"], "--method plane has no declared buffer"),
+    (["--buffer", "5"], "smaller than ground.smrf needs"),
+])
+def test_tiled_runs_refuse_what_they_cannot_do(mosaic, tmp_path, extra, message, capsys):
+    sheets, _, _ = mosaic
+    args = ["ground", str(sheets), str(tmp_path / "o.laz"), "--tile", "64"] + extra
+    if "--method" not in extra:
+        args += ["--method", "smrf"]
+    assert main(args) == 2
+    err = capsys.readouterr().err
+    assert message in err and "Traceback" not in err
+    assert not (tmp_path / "o.laz").exists()
+
+
+def test_a_tiled_output_in_another_format_is_refused(mosaic, tmp_path, capsys):
+    sheets, _, _ = mosaic
+    assert main(["ground", str(sheets), str(tmp_path / "o.ply"), "--method", "smrf"]) == 2
+    assert "a tiled run writes one merged .las, .laz or .copc.laz" in capsys.readouterr().err
