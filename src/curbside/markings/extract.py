@@ -38,6 +38,7 @@ class Candidate:
     truncated: bool             # touches unscanned pixels or the raster's edge
     pixels: np.ndarray          # (K, 2) column, row of the blob's pixels (its piece)
     piece_of_long_line: bool = False
+    fused: bool = False         # split from a blob it shared with another marking (markings.fused)
     painted_corners: np.ndarray = field(default_factory=lambda: np.ones(4, dtype=bool))
 
     def corners_xy(self) -> np.ndarray:
@@ -263,6 +264,10 @@ def find_candidates(mask: np.ndarray, ratio: np.ndarray, covered: np.ndarray, ra
                 cand.painted_corners = np.zeros(4, dtype=bool)
             out.append(cand)
     out = merge_fragments(out, raster, p)
+    if p.split_fused:
+        from .fused import split_fused_candidates
+
+        out = split_fused_candidates(out, raster, p)
     for cand in out:
         cand.edge_support = _edge_support(edges, raster.to_pixel(cand.corners_xy()))
     return out

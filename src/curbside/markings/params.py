@@ -74,6 +74,8 @@ class MarkingParams:
                                 (0, 20.0))
     min_radius: float = _f(40.0, "tightest road curve the pattern check allows, m", (1.0, 1e6))
     lane_separation: float = _f(2.0, "a dash this close across a dash line but off its pattern is false, m", (0, 20.0))
+    split_fused: bool = _f(True, "split a dash from a wider marking it touches (a zebra bar): the standard's dash "
+                                 "rectangle from the free end of the line-wide stub (markings.fused)")
     min_coverage: float = _f(0.8, "a missing dash is predicted only where the scan covers this share of it",
                              (0, 1.0))
 

@@ -233,7 +233,26 @@ def classify_candidates(cands: list[Candidate], raster, covered, p: MarkingParam
     accepted_dashes = [cands[dash_idx[k]] for k in range(len(dash_idx)) if verdict[k][0]]
     dash_lines = [[cands[dash_idx[k]] for k in g] for g in lines]
     out += _missing_markings(dash_lines, raster, covered, accepted_dashes, std, p, source)
+    if white is not None and p.split_fused:
+        out = _confirm_painted(out, raster, white, std)
     return _confirm_worn(out, std, p)
+
+
+def _confirm_painted(markings: list[Marking], raster, white, std) -> list[Marking]:
+    """A dash the pattern predicts where the white mask is paint over nearly all of its rectangle
+    is there, inside another marking's paint (a zebra bar painted over it, its stub too short for
+    :mod:`.fused` to split): accepted, at the place the pattern gives, with no painted corner."""
+    from .fused import MIN_PAINTED
+
+    out = []
+    for m in markings:
+        if m.status == "missing":
+            px, inside = _rect_pixels(raster, m.centroid[:2], m.heading, std.dash_length, std.line_width)
+            seen = px[inside]
+            if len(seen) and white[seen[:, 1], seen[:, 0]].astype(bool).sum() >= MIN_PAINTED * len(px):
+                m = m.with_status("accepted", "inside another marking's paint, placed by the dash pattern", kind="dash")
+        out.append(m)
+    return out
 
 
 def _confirm_worn(markings: list[Marking], std, p: MarkingParams) -> list[Marking]:
