@@ -60,19 +60,20 @@ def add_parser(sub) -> None:
     parser.add_argument("--dtm", metavar="DTM", help="also write the fitted surface: .tif (Cloud Optimized GeoTIFF with "
                                                      "the CRS and nodata), .asc (ESRI ASCII grid + .prj) or .npz")
     add_max_memory(parser)
-    _add_tile_options(parser)
+    add_tile_options(parser)
     for name, cls in _param_classes().items():
         params.add_arguments(parser, cls, prefix=f"{name}_", only_given=True)  # a preset yields to what is given
     parser.set_defaults(run=run)
 
 
-def _add_tile_options(parser) -> None:
+def add_tile_options(parser, default_tile: float = 512.0) -> None:
+    """--tile/--tile-size, --buffer, --workers, --scheduler: the tile engine's options of a stage command."""
     tiles = parser.add_argument_group("tiled runs (the tile engine: many files, files larger than memory, clusters)")
     tiles.add_argument("--tile", "--tile-size", dest="tile_size", type=float, metavar="M",
-                       help="run tile by tile with tiles of M metres (default for a tiled run: 512 m, or the largest "
-                            "tile that fits the memory limit)")
+                       help=f"run tile by tile with tiles of M metres (default for a tiled run: {default_tile:g} m, or "
+                            "the largest tile that fits the memory limit)")
     tiles.add_argument("--buffer", type=float, metavar="M",
-                       help="tile buffer, m (default: what the method declares; a smaller one is refused)")
+                       help="tile buffer, m (default: what the stage declares; a smaller one is refused)")
     tiles.add_argument("--workers", type=_workers, metavar="N", help="local worker processes for the tiles (default 1)")
     tiles.add_argument("--scheduler", metavar="ADDRESS",
                        help="run the tiles on a Dask cluster, tcp://HOST:PORT (needs curbside[cluster])")
@@ -173,17 +174,19 @@ def run(args) -> int:
         implied_method(args)
     if args.dtm and Path(args.dtm).suffix.lower() not in DTM_SUFFIXES:
         raise ParameterError(f"--dtm {args.dtm}: name the DTM .tif (GeoTIFF), .asc (ESRI ASCII grid) or .npz")
-    why_tiled = tiled_reason(args)
+    why_tiled = tiled_reason(args.input, args, Path(args.output))
     if why_tiled:
         return _run_tiled(args, why_tiled)
     return _run_whole(args, Path(args.input[0]), Path(args.output))
 
 
-def tiled_reason(args) -> str:
-    """Why this run goes on the tile engine ("" for one small file read whole, as before)."""
+def tiled_reason(inputs, args, out=None, bytes_per_point: float = UNTILED_BYTES_PER_POINT) -> str:
+    """Why this run goes on the tile engine ("" for one small file read whole, as before).
+
+    ``args`` carries the tiling options (tile_size, buffer, workers, scheduler); ``out``, a point
+    file or folder (a folder of tiles is tiled), or None where the output is always a folder."""
     from pathlib import Path
 
-    inputs, out = args.input, Path(args.output)
     if len(inputs) > 1:
         return f"{len(inputs)} inputs"
     first = Path(inputs[0])
@@ -195,13 +198,13 @@ def tiled_reason(args) -> str:
         given.append(f"--workers {args.workers}")
     if given:
         return ", ".join(given)
-    if out.is_dir() or not out.suffix:
+    if out is not None and (out.is_dir() or not out.suffix):
         return f"{out} is a folder (one file per tile)"
     points = _header_points(first)
     if points is not None:
         from ..params import memory_limit
 
-        if points * UNTILED_BYTES_PER_POINT > memory_limit():
+        if points * bytes_per_point > memory_limit():
             return f"{first} ({points:,} points) is larger than the memory limit allows whole"
     return ""
 
@@ -274,7 +277,7 @@ def _run_tiled(args, reason: str) -> int:
     dst = Path(args.output)
     check_tiled_output(dst)
     catalog = index_inputs(args.input)  # headers only: CRSs, overlaps and unreadable files named before any work
-    _require_metres_catalog(catalog)
+    require_metres_catalog(catalog, "ground")
     method, params, why = _pick_tiled(args, catalog)
     stage = GroundStage(method, params)
     log.info("ground on the tile engine (%s): %s", reason, why)
@@ -325,7 +328,7 @@ def check_tiled_output(dst) -> None:
     check_folder_writable(dst if not dst.suffix else dst.parent, target=dst)
 
 
-def _require_metres_catalog(catalog) -> None:
+def require_metres_catalog(catalog, command: str) -> None:
     """require_metres on the catalogue's CRS (a cloud of its two corners gives the UTM hint)."""
     import numpy as np
 
@@ -335,7 +338,7 @@ def _require_metres_catalog(catalog) -> None:
     if catalog.crs is None:
         return
     x0, y0, x1, y1 = catalog.bounds
-    require_metres(Cloud(np.array([[x0, y0, 0.0], [x1, y1, 0.0]]), crs=catalog.crs), "ground", catalog.files[0].path)
+    require_metres(Cloud(np.array([[x0, y0, 0.0], [x1, y1, 0.0]]), crs=catalog.crs), command, catalog.files[0].path)
 
 
 def _pick_tiled(args, catalog):

@@ -2,6 +2,9 @@
 
     curbside objects SCENE OUT_DIR [--model M]         classified LAZ, inventory CSV, footprints (GeoPackage
                                                        or RFC 7946 GeoJSON), top-view PNG
+    curbside objects SCENE... OUT_DIR [--tile M] [--workers N] [--scheduler tcp://HOST:PORT]
+                                                       the same on the tile engine: several files, a folder, a
+                                                       glob, COPC, files larger than memory; each object once
     curbside objects dataset OUT.npz|OUT.csv [--sim-scenes N] [--kitti SCAN.bin] [--labelled SCENE.laz]
     curbside objects train DATASET MODEL [--method M] [--feature-set paper|extended]
 """
@@ -12,7 +15,8 @@ from pathlib import Path
 
 from .args import add_max_memory, apply_max_memory, count, emit_summary, seed
 
-USAGE = """curbside objects SCENE OUT_DIR [--model MODEL] [--vector-format gpkg|geojson] [--crs EPSG:CODE] [segmentation options]
+USAGE = """curbside objects SCENE... OUT_DIR [--model MODEL] [--vector-format gpkg|geojson] [--crs EPSG:CODE] [segmentation options]
+                                [--tile M] [--buffer M] [--workers N] [--scheduler ADDRESS] [--max-object-size M]
        curbside objects dataset OUT.npz|OUT.csv [--sim-scenes N] [--sim-seed S] [--length M]
                                 [--kitti SCAN.bin ...] [--labelled SCENE.laz ...]
        curbside objects train DATASET MODEL [--method METHOD] [--feature-set paper|extended] [--classes default|paper]"""
@@ -29,7 +33,8 @@ def add_parser(sub) -> None:
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     parser.add_argument("target", metavar="SCENE|dataset|train", help="a point-cloud file, or the word dataset or train")
-    parser.add_argument("paths", nargs="*", metavar="PATH", help="OUT_DIR; or the object-set file; or DATASET MODEL")
+    parser.add_argument("paths", nargs="*", metavar="PATH",
+                        help="[more scenes...] OUT_DIR; or the object-set file; or DATASET MODEL")
     parser.add_argument("--model", default=None, help="classifier file (default: the model shipped with curbside)")
     parser.add_argument("--data-kind", default="auto", choices=["auto", "airborne_tile", "street_frame", "ground_scan"],
                         help="what SCENE is (default: measured from the points); on an airborne tile the producer's "
@@ -61,7 +66,18 @@ def add_parser(sub) -> None:
     t.add_argument("--seed", type=seed, default=0, help="training seed")
     add_max_memory(parser)
     add_arguments(parser, SegmentParams)
+    from ..pipeline.object_stage import ObjectTileParams
+    from .ground import add_tile_options
+
+    add_tile_options(parser, DEFAULT_TILE)
+    add_arguments(parser, ObjectTileParams)
     parser.set_defaults(run=run)
+
+
+# Street scans hold thousands of points per m2: a smaller tile than the ground's 512 m by default.
+DEFAULT_TILE = 128.0
+# Memory an untiled objects run holds per point (the Cloud, the segmentation's nodes, the classified copy).
+UNTILED_BYTES_PER_POINT = 400
 
 
 def run(args) -> int:
@@ -82,14 +98,20 @@ def run(args) -> int:
 
         with output_transaction(files=[Path(args.paths[1])]):
             return _train(args, Path(args.paths[0]), Path(args.paths[1]))
-    if len(args.paths) != 1:
-        raise ParameterError("usage: curbside objects SCENE OUT_DIR [--model MODEL]")
+    if len(args.paths) < 1:
+        raise ParameterError("usage: curbside objects SCENE... OUT_DIR [--model MODEL]")
     from ..io.registry import check_folder_writable, folder_lock, output_transaction
+    from .ground import tiled_reason
 
-    out_dir = Path(args.paths[0])
+    inputs, out_dir = [args.target] + args.paths[:-1], Path(args.paths[-1])
     if out_dir.exists() and not out_dir.is_dir():
         raise ParameterError(f"{out_dir}: exists and is not a folder; OUT_DIR is the folder for the products")
     check_folder_writable(out_dir)
+    reason = tiled_reason(inputs, args, None, UNTILED_BYTES_PER_POINT)
+    if reason:
+        out_dir.mkdir(parents=True, exist_ok=True)  # kept on failure: its tiles let a re-run resume
+        with folder_lock(out_dir):
+            return _classify_tiled(args, inputs, out_dir, reason)
     # the products appear together or not at all; one run at a time into OUT_DIR
     with output_transaction(folders=[out_dir]):
         out_dir.mkdir(parents=True, exist_ok=True)
@@ -108,7 +130,7 @@ def _classify(args, scene: Path, out_dir: Path) -> int:
     import time
 
     from .. import io as cio
-    from ..objects.classify import classify_cloud, class_name, load_model
+    from ..objects.classify import classify_cloud, class_name, keep_buildings, load_model
     from ..objects.inventory import write_products
 
     if out_dir.exists() and not out_dir.is_dir():
@@ -131,10 +153,13 @@ def _classify(args, scene: Path, out_dir: Path) -> int:
     require_metres(cloud, "objects", scene)  # cells, heights and features are metres
     buildings = _airborne_buildings(cloud, scene, args.data_kind)
     t0 = time.perf_counter()
+    # the rasters are laid from the scene's corner, as a tiled run lays them (tiles then find the same objects)
+    anchor = cloud.xyz[:, :2].min(axis=0) if len(cloud) else None
     if buildings is None:
-        result = classify_cloud(cloud, model, _seg_params(args))
+        result = classify_cloud(cloud, model, _seg_params(args), anchor=anchor)
     else:
-        result = _keep_buildings(classify_cloud(cloud.subset(~buildings), model, _seg_params(args)), buildings)
+        result = keep_buildings(classify_cloud(cloud.subset(~buildings), model, _seg_params(args), anchor=anchor),
+                                buildings)
     elapsed = time.perf_counter() - t0
     paths = write_products(cloud, result, out_dir, stem, vector_format=args.vector_format)
     import numpy as np
@@ -150,6 +175,91 @@ def _classify(args, scene: Path, out_dir: Path) -> int:
                         "seconds": round(elapsed, 3), "products": {k: str(p) for k, p in paths.items()}},
                  "\n".join(lines))
     return 0
+
+
+def _classify_tiled(args, inputs, out_dir: Path, reason: str) -> int:
+    """The scenes tile by tile on the engine (pipeline.vector_run): each object once, merged products."""
+    import logging
+
+    from ..errors import ParameterError
+    from ..io.vector import check_placeable, vector_path
+    from ..objects.classify import load_model
+    from ..params import from_args
+    from ..pipeline import index_inputs
+    from ..pipeline.object_stage import ObjectStage, ObjectTileParams, check_tileable
+    from ..pipeline.vector_run import run_vector_tiled
+    from .ground import fitting_tile_size, require_metres_catalog
+
+    if args.crs:
+        raise ParameterError(f"--crs labels one scene read whole ({reason} makes this run tiled); label the files "
+                             "first (curbside convert IN OUT --assign-crs EPSG:<code>)")
+    seg = _seg_params(args)
+    check_tileable(seg)
+    catalog = index_inputs(inputs)  # headers only: CRSs, overlaps, unreadable files named before any work
+    require_metres_catalog(catalog, "objects")
+    stem = _stem(inputs)
+    check_placeable(vector_path(out_dir, f"{stem}_objects", args.vector_format), catalog.crs)
+    load_model(args.model)  # a bad model is reported before the tiles run
+    keep = _airborne_buildings_of_first(catalog, args.data_kind)
+    stage = ObjectStage(seg, from_args(ObjectTileParams, args), args.model, keep)
+    workers = args.workers or 1
+    tile = args.tile_size or fitting_tile_size(catalog, stage, args.buffer, DEFAULT_TILE, workers)
+    logging.getLogger(__name__).info("objects on the tile engine (%s)", reason)
+    r = run_vector_tiled(inputs, stage, out_dir, stem, tile, args.buffer, workers, args.scheduler,
+                         vector_format=args.vector_format)
+    lines = [f"{stage.name}: {r.points:,} points, {r.objects} objects ({r.found} found in {r.tiles} tiles of "
+             f"{r.tile_size:g} m with a {r.buffer:g} m buffer; {r.done} run, {r.skipped} already done) on {r.executor} "
+             f"in {r.seconds.get('total', 0.0):.1f} s"]
+    if r.truncated:
+        lines.append(f"  {r.truncated} objects reach a tile's buffer edge (larger than --max-object-size "
+                     f"{stage.tile_params.max_object_size:g} m): they may differ from an untiled run; raise --max-object-size")
+    lines += [f"  FAILED {f.message()}" for f in r.failed]
+    lines += [f"  {kind:8s} {p}" for kind, p in r.products.items()]
+    classes = _classes_of(r.products.get("csv"))
+    emit_summary(args, {"points": r.points, "objects": r.objects, "object_classes": classes, "tiled": reason,
+                        "tiles": r.tiles, "tiles_run": r.done, "skipped": r.skipped, "tile_size_m": r.tile_size,
+                        "buffer_m": r.buffer, "found_in_tiles": r.found, "truncated": r.truncated,
+                        "executor": r.executor, "failed": [f.message() for f in r.failed],
+                        "seconds": r.seconds, "products": r.products}, "\n".join(lines))
+    return 1 if r.failed else 0
+
+
+def _stem(inputs) -> str:
+    """The products' name: the scene's file name, a folder's name, else 'scene'."""
+    if len(inputs) == 1:
+        path = Path(inputs[0])
+        if path.is_file():
+            return path.name.split(".")[0]
+        if path.is_dir():
+            return path.resolve().name
+    return "scene"
+
+
+def _classes_of(csv) -> dict:
+    """Object counts by class from a tiled run's inventory CSV."""
+    if not csv:
+        return {}
+    import csv as _csv
+
+    with open(csv, encoding="utf-8") as fh:
+        rows = list(_csv.DictReader(fh))
+    counts: dict = {}
+    for row in rows:
+        counts[row["class"]] = counts.get(row["class"], 0) + 1
+    return dict(sorted(counts.items(), key=lambda kv: -kv[1]))
+
+
+def _airborne_buildings_of_first(catalog, given: str) -> bool:
+    """Whether the tiles keep class 6 as buildings: the first file measured (or --data-kind), as an untiled run does."""
+    if given not in (None, "auto", "airborne_tile"):
+        return False
+    import curbside
+    from ..params import check_memory
+
+    first = catalog.files[0]
+    check_memory(first.point_count * 400.0, f"--data-kind auto measures {first.path} whole ({first.point_count:,} points)",
+                 "give --data-kind")
+    return _airborne_buildings(curbside.read(first.path), Path(first.path), given) is not None
 
 
 def _assign_crs(cloud, scene: Path, given) -> None:
@@ -194,28 +304,6 @@ def _airborne_buildings(cloud, scene: Path, given: str):
         "%s: %s; its %d building points (class 6) keep their class and only the other points are classified "
         "(the classifier learnt street objects seen from the side)", scene, kind.summary(), int(buildings.sum()))
     return buildings
-
-
-def _keep_buildings(result, buildings):
-    """The result for the non-building points spread over the whole cloud: buildings class 6, instance 0."""
-    import numpy as np
-
-    from .. import classes
-    from ..objects.classify import ObjectResult
-    from ..objects.segment import Segmentation
-
-    n, rest = len(buildings), ~buildings
-
-    def spread(values, fill):
-        out = np.full(n, fill, dtype=values.dtype)
-        out[rest] = values
-        return out
-
-    seg = result.segmentation
-    full = Segmentation(spread(seg.instance, 0), spread(seg.ground, False),
-                        spread(seg.height_above_ground.astype(np.float64), np.nan), seg.n_objects, seg.params)
-    return ObjectResult(spread(result.classification, classes.BUILDING), full.instance, full, result.features,
-                        result.object_class, result.probability)
 
 
 def _dataset(args, out: Path) -> int:

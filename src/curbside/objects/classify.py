@@ -273,8 +273,12 @@ class ObjectResult:
 
 
 def classify_cloud(cloud, model: ObjectClassifier | str | Path | None = None,
-                   params: SegmentParams | None = None, ground_mask=None) -> ObjectResult:
+                   params: SegmentParams | None = None, ground_mask=None, anchor=None) -> ObjectResult:
     """Segment, describe and classify every object of a cloud; every point gets a class code.
+
+    ``anchor`` (x, y): the corner the segmentation's rasters are laid from (see
+    :func:`~curbside.objects.segment.segment_objects`); a tile given its scene's anchor classifies
+    like the scene.
 
     Ground points get 2, object points their object's class, everything else (points of objects
     below ``min_points``, points above ``max_height``, objects of class "other") 1.
@@ -287,7 +291,7 @@ def classify_cloud(cloud, model: ObjectClassifier | str | Path | None = None,
 
         require_projected(cloud, "object classification")  # cells, heights and features are in metres
     xyz = getattr(cloud, "xyz", cloud)
-    seg = segment_objects(xyz, params, ground_mask=ground_mask)
+    seg = segment_objects(xyz, params, ground_mask=ground_mask, anchor=anchor)
     feats = object_features(xyz, seg.instance, seg.n_objects, params.cell_size, seg.height_above_ground)
     n = len(seg.instance)
     codes = np.full(n, C.UNCLASSIFIED, dtype=np.uint8)
@@ -305,3 +309,22 @@ def classify_cloud(cloud, model: ObjectClassifier | str | Path | None = None,
     on = seg.instance > 0
     codes[on] = lut[seg.instance[on]]
     return ObjectResult(codes, seg.instance, seg, feats, object_class, probability)
+
+
+def keep_buildings(result: ObjectResult, buildings: np.ndarray) -> ObjectResult:
+    """``result`` (of the non-building points) spread over the whole cloud: buildings class 6, instance 0.
+
+    On an airborne tile the producer's buildings keep their class and are left out of the
+    segmentation (the classifier learnt street objects seen from the side)."""
+    n, rest = len(buildings), ~buildings
+
+    def spread(values, fill):
+        out = np.full(n, fill, dtype=values.dtype)
+        out[rest] = values
+        return out
+
+    seg = result.segmentation
+    full = Segmentation(spread(seg.instance, 0), spread(seg.ground, False),
+                        spread(seg.height_above_ground.astype(np.float64), np.nan), seg.n_objects, seg.params)
+    return ObjectResult(spread(result.classification, C.BUILDING), full.instance, full, result.features,
+                        result.object_class, result.probability)

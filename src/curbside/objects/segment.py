@@ -66,11 +66,17 @@ class Segmentation:
         return np.bincount(self.instance, minlength=self.n_objects + 1)[1:]
 
 
-def segment_objects(cloud_or_xyz, params: SegmentParams | None = None, ground_mask=None) -> Segmentation:
+def segment_objects(cloud_or_xyz, params: SegmentParams | None = None, ground_mask=None,
+                    anchor=None) -> Segmentation:
     """Segment a cloud (or an (N,3) array) into objects.
 
     ``ground_mask`` (N,) bool, when given, replaces the histogram ground filter (e.g. the result of
     any ``curbside.ground`` filter); the height above ground is then interpolated from those points.
+
+    ``anchor`` (x, y), when given, is a corner every raster (ground tiles, plan cells) is laid from,
+    and each wall component draws its own seeded RANSAC samples: a tile of a larger scene given the
+    scene's anchor then cuts the same cells and finds the same objects as the whole scene (the tile
+    engine's objects stage).  None: the rasters start at the data's minimum corner, as in the paper.
     """
     params = params or SegmentParams()
     if getattr(cloud_or_xyz, "crs", None) is not None:
@@ -94,12 +100,12 @@ def segment_objects(cloud_or_xyz, params: SegmentParams | None = None, ground_ma
 
         ground_mask = classify_ground(xyz, method=params.ground_method, require_ground=False).mask
     if ground_mask is None:
-        ground_z = _histogram_ground_height(xyz, params.ground_tile, params.ground_bin)
+        ground_z = _histogram_ground_height(xyz, params.ground_tile, params.ground_bin, anchor=anchor)
     else:
         ground_mask = np.asarray(ground_mask, dtype=bool)
         if ground_mask.shape != (n,):
             raise DataError(f"ground_mask has shape {ground_mask.shape}; expected ({n},)")
-        ground_z = _ground_height_from_points(xyz, ground_mask, params.ground_tile)
+        ground_z = _ground_height_from_points(xyz, ground_mask, params.ground_tile, anchor=anchor)
     hag = xyz[:, 2] - ground_z
     ground = hag <= params.ground_tolerance if ground_mask is None else ground_mask | (hag <= params.ground_tolerance * 0.5)
     candidate = ~ground & (hag <= params.max_height)
@@ -109,9 +115,9 @@ def segment_objects(cloud_or_xyz, params: SegmentParams | None = None, ground_ma
         return Segmentation(instance, ground, hag, 0, params)
 
     if params.split:
-        labels = _segment_layered(xyz[idx], hag[idx], params)
+        labels = _segment_layered(xyz[idx], hag[idx], params, anchor=anchor)
     else:
-        labels = _segment_paper(xyz[idx], params.cell_size)
+        labels = _segment_paper(xyz[idx], params.cell_size, anchor=anchor)
 
     # Drop small objects, renumber 1..K in order of first appearance (deterministic).
     counts = np.bincount(labels)
@@ -122,9 +128,32 @@ def segment_objects(cloud_or_xyz, params: SegmentParams | None = None, ground_ma
     return Segmentation(instance, ground, hag, int(keep.sum()), params)
 
 
+def _grid(xy: np.ndarray, step: float, anchor=None):
+    """(cell indices from the raster's first cell, that cell's lower corner) of ``xy`` on a grid of ``step``.
+
+    Without ``anchor`` the raster starts at the points' minimum corner; with it, on the grid through
+    ``anchor``, at its cell holding that minimum: indices are counted from ``anchor`` and shifted by
+    whole cells, so a point gets the same cell (and the same fractional position in it) whatever
+    other points the raster holds."""
+    if anchor is None:
+        origin = xy.min(axis=0)
+        return np.floor((xy - origin) / step).astype(np.int64), origin, None
+    anchor = np.asarray(anchor, dtype=np.float64)[:2]
+    first = np.floor((xy.min(axis=0) - anchor) / step).astype(np.int64)
+    return np.floor((xy - anchor) / step).astype(np.int64) - first, anchor + first * step, (anchor, first)
+
+
+def _grid_coords(xy: np.ndarray, step: float, origin, pinned) -> np.ndarray:
+    """(2, N) raster coordinates of cell centres (``map_coordinates``) of ``xy`` on :func:`_grid`'s raster."""
+    if pinned is None:
+        return ((xy - origin) / step - 0.5).T
+    anchor, first = pinned
+    return ((xy - anchor) / step - first - 0.5).T
+
+
 # -- ground: the paper's height-histogram threshold -----------------------------------------------
 def _histogram_ground_height(xyz: np.ndarray, tile: float, bin_size: float, min_fraction: float = 0.2,
-                             n_bins: int = 120) -> np.ndarray:
+                             n_bins: int = 120, anchor=None) -> np.ndarray:
     """Ground height under every point: per plan tile, the lowest well-populated height-histogram bin.
 
     A tile that holds no ground (a car roof, a facade) gives a bump above its neighbours; a grey
@@ -133,8 +162,7 @@ def _histogram_ground_height(xyz: np.ndarray, tile: float, bin_size: float, min_
     from scipy import ndimage
 
     z = xyz[:, 2]
-    origin = xyz[:, :2].min(axis=0)
-    ij = np.floor((xyz[:, :2] - origin) / tile).astype(np.int64)
+    ij, origin, pinned = _grid(xyz[:, :2], tile, anchor)
     nx, ny = int(ij[:, 0].max()) + 1, int(ij[:, 1].max()) + 1
     tile_id = ij[:, 0] * ny + ij[:, 1]
     n_tiles = nx * ny
@@ -157,29 +185,27 @@ def _histogram_ground_height(xyz: np.ndarray, tile: float, bin_size: float, min_
     # A median keeps a slope (an opening would cut the upper edge of a ramp).
     reference = ndimage.median_filter(height, size=(3, 3), mode="nearest")
     height = np.where(height - reference > 0.3, reference, height)
-    coords = ((xyz[:, :2] - origin) / tile - 0.5).T
+    coords = _grid_coords(xyz[:, :2], tile, origin, pinned)
     first_guess = ndimage.map_coordinates(height, coords, order=1, mode="nearest")
     # The lowest bins sit below a tile's centre on a slope: re-centre on the points near the guess.
     near = np.abs(z - first_guess) <= 2 * bin_size
-    return _ground_height_from_points(xyz, near, tile)
+    return _ground_height_from_points(xyz, near, tile, anchor=anchor)
 
 
-def _ground_height_from_points(xyz: np.ndarray, ground: np.ndarray, tile: float) -> np.ndarray:
+def _ground_height_from_points(xyz: np.ndarray, ground: np.ndarray, tile: float, anchor=None) -> np.ndarray:
     """Ground height under every point from given ground points: tile medians, interpolated."""
     from scipy import ndimage
 
     if not ground.any():
         return np.full(len(xyz), xyz[:, 2].min())
-    origin = xyz[:, :2].min(axis=0)
-    ij = np.floor((xyz[:, :2] - origin) / tile).astype(np.int64)
+    ij, origin, pinned = _grid(xyz[:, :2], tile, anchor)
     nx, ny = int(ij[:, 0].max()) + 1, int(ij[:, 1].max()) + 1
     tid = (ij[:, 0] * ny + ij[:, 1])[ground]
     s = np.bincount(tid, weights=xyz[ground, 2], minlength=nx * ny)
     c = np.bincount(tid, minlength=nx * ny)
     height = np.where(c > 0, s / np.maximum(c, 1), np.nan).reshape(nx, ny)
     height = _fill_nearest(height)
-    coords = ((xyz[:, :2] - origin) / tile - 0.5).T
-    return ndimage.map_coordinates(height, coords, order=1, mode="nearest")
+    return ndimage.map_coordinates(height, _grid_coords(xyz[:, :2], tile, origin, pinned), order=1, mode="nearest")
 
 
 def _fill_nearest(grid: np.ndarray) -> np.ndarray:
@@ -195,11 +221,11 @@ def _fill_nearest(grid: np.ndarray) -> np.ndarray:
 
 
 # -- the paper's segmentation: connected occupied cells ------------------------------------------
-def _segment_paper(xyz: np.ndarray, cell: float) -> np.ndarray:
+def _segment_paper(xyz: np.ndarray, cell: float, anchor=None) -> np.ndarray:
     """Component label (0..K-1) of every point: 8-connected occupied plan cells (scipy.ndimage.label)."""
     from scipy import ndimage
 
-    ij = np.floor((xyz[:, :2] - xyz[:, :2].min(axis=0)) / cell).astype(np.int64)
+    ij = _grid(xyz[:, :2], cell, anchor)[0]
     shape = tuple(int(v) + 1 for v in ij.max(axis=0))
     occupied = np.zeros(shape, dtype=bool)
     occupied[ij[:, 0], ij[:, 1]] = True
@@ -211,12 +237,12 @@ def _segment_paper(xyz: np.ndarray, cell: float) -> np.ndarray:
 _OFFSETS = ((1, 0), (0, 1), (1, 1), (1, -1))
 
 
-def _segment_layered(xyz: np.ndarray, hag: np.ndarray, p: SegmentParams) -> np.ndarray:
+def _segment_layered(xyz: np.ndarray, hag: np.ndarray, p: SegmentParams, anchor=None) -> np.ndarray:
     from scipy.sparse import coo_matrix
     from scipy.sparse.csgraph import connected_components
 
     cell = p.cell_size
-    ij = np.floor((xyz[:, :2] - xyz[:, :2].min(axis=0)) / cell).astype(np.int64)
+    ij = _grid(xyz[:, :2], cell, anchor)[0]
     ny = int(ij[:, 1].max()) + 3  # a margin column so (j - 1) never wraps into another row
     ij[:, 1] += 1
     key = ij[:, 0] * ny + ij[:, 1]
@@ -264,7 +290,7 @@ def _segment_layered(xyz: np.ndarray, hag: np.ndarray, p: SegmentParams) -> np.n
         # roof line) and never join what stands in front of them.
         _, plain = connected_components(
             coo_matrix((np.ones(len(src)), (src, dst)), shape=(n_nodes, n_nodes)), directed=False)
-        line, line_top = _find_walls(plain, node_cell, node_n, node_hi, ny, cell, p)
+        line, line_top = _find_walls(plain, node_cell, node_n, node_hi, ny, cell, p, own_draws=anchor is not None)
     on_line = line >= 0
     # A node far above its wall's top holds a crown or lamp head as well: it stays with that object.
     wall = on_line & (node_hi <= line_top[line] + max(p.height_jump, 0.3))
@@ -313,8 +339,11 @@ def _merge_fragments(comp: np.ndarray, node_n: np.ndarray, src: np.ndarray, dst:
 
 
 def _find_walls(comp: np.ndarray, node_cell: np.ndarray, node_n: np.ndarray, node_hi: np.ndarray, ny: int,
-                cell: float, p: SegmentParams, max_walls: int = 4):
-    """Wall line of every node (-1 = none) and each line's top height: long straight vertical runs."""
+                cell: float, p: SegmentParams, max_walls: int = 4, own_draws: bool = False):
+    """Wall line of every node (-1 = none) and each line's top height: long straight vertical runs.
+
+    ``own_draws``: each component's RANSAC starts from seed 0 (its walls then do not depend on the
+    other components of the scene, as a tile of it must not); otherwise one stream runs through them."""
     line = np.full(len(comp), -1, dtype=np.int64)
     tops: list[float] = []
     ci = (node_cell // ny).astype(np.float64) * cell
@@ -329,6 +358,8 @@ def _find_walls(comp: np.ndarray, node_cell: np.ndarray, node_n: np.ndarray, nod
     order = np.argsort(comp, kind="stable")
     bounds = np.r_[0, np.cumsum(np.bincount(comp, minlength=len(size)))]
     for c in big:
+        if own_draws:
+            rng = np.random.default_rng(0)
         nodes = order[bounds[c]:bounds[c + 1]]
         for _ in range(max_walls):
             free = nodes[line[nodes] < 0]

@@ -13,9 +13,13 @@ stage              parameters                             buffer it declares
 ``ground.csf``     :class:`curbside.ground.CSFParams`     the cloth's reach: max(tile_overlap, 20 x
                                                           cloth_resolution); a cloth is not strictly
                                                           local (its stop is global), see csf.py
+``objects.segment`` :class:`curbside.objects.SegmentParams` the largest object (max_object_size) + 4
+                   + ``max_object_size``, ``model``       ground tiles (see pipeline/object_stage.py);
+                                                          a vector stage: per-tile objects merged
+                                                          by pipeline.vector_run
 =================  =====================================  ==========================================
 
-PDAL's names (``filters.smrf``, ``filters.csf``) are accepted as aliases.
+PDAL's names (``filters.smrf``, ``filters.csf``, ``filters.objects``) are accepted as aliases.
 """
 from __future__ import annotations
 
@@ -127,12 +131,19 @@ def _ground_stage(method: str):
     return build
 
 
+def _object_stage(options: dict):
+    from .object_stage import make_object_stage
+
+    return make_object_stage(options)
+
+
 #: stage name -> builder(options dict) -> stage object
 STAGES = {
     "ground.smrf": _ground_stage("smrf"),
     "ground.csf": _ground_stage("csf"),
+    "objects.segment": _object_stage,
 }
-ALIASES = {"filters.smrf": "ground.smrf", "filters.csf": "ground.csf"}
+ALIASES = {"filters.smrf": "ground.smrf", "filters.csf": "ground.csf", "filters.objects": "objects.segment"}
 
 
 def make_stage(name: str, options: dict | None = None):

@@ -1,0 +1,152 @@
+"""The objects stage on the tile engine: each object once across tile borders, tiled equal to untiled.
+
+The synthetic street (64 x 24 m, flat ground, trees, poles, vehicles, bushes, a pedestrian) has a
+tree centred on the border of two 32 m tiles and a vehicle 0.5 m from it; ``gps_time`` numbers the
+points, so tiled and untiled runs are compared point for point."""
+from __future__ import annotations
+
+import csv
+import json
+
+import numpy as np
+import pytest
+
+import curbside
+from curbside import Cloud
+from curbside.cli.main import main
+from curbside.errors import ParameterError
+from curbside.pipeline import make_stage
+from curbside.pipeline.vector_run import run_vector_tiled
+
+from ..objects import shapes as S
+
+ORIGIN = np.array([121_000.0, 487_000.0, 1.0])
+BORDER_TREE = (32.0, 12.0)  # on the border x = 32 m of the two 32 m tiles
+
+
+def street(seed: int = 5, wall: bool = False) -> Cloud:
+    rng = np.random.default_rng(seed)
+    parts = [S.ground(rng, x=(0, 64), y=(0, 24), n=40_000),
+             S.tree(rng, *BORDER_TREE, n=4000), S.tree(rng, 10, 6, n=3000), S.pole(rng, 20, 18, n=500),
+             S.pole(rng, 47, 5, n=500), S.box(rng, 54, 16, 4.3, 1.8, 0.3, 1.6, 2500, yaw=0.4),
+             S.bush(rng, 40, 20, n=1000), S.pedestrian(rng, 26, 8, n=600), S.bush(rng, 5, 19, n=800),
+             S.box(rng, 31.5, 3.0, 4.2, 1.8, 0.3, 1.5, 2500, yaw=1.2)]
+    if wall:
+        parts.append(S.wall(rng, 4.0, 60.0, 22.5, 4.0, 12_000))
+    xyz = np.vstack(parts) + ORIGIN
+    return Cloud(xyz, gps_time=np.arange(len(xyz), dtype=np.float64), crs="EPSG:28992")
+
+
+@pytest.fixture(scope="module")
+def scene(tmp_path_factory):
+    """(the street as one LAZ, the untiled objects run's folder)."""
+    root = tmp_path_factory.mktemp("street")
+    path = curbside.write(street(), root / "street.laz")
+    assert main(["objects", str(path), str(root / "untiled"), "-q"]) == 0
+    return path, root / "untiled"
+
+
+def rows(folder) -> list[dict]:
+    with open(next(folder.glob("*_objects.csv")), encoding="utf-8") as fh:
+        return sorted(csv.DictReader(fh), key=lambda r: (float(r["cx"]), float(r["cy"])))
+
+
+def by_key(path):
+    """(class, instance or None, xyz) of a written cloud's points in gps_time order."""
+    cloud = curbside.read(path)
+    order = np.argsort(cloud["gps_time"], kind="stable")
+    instance = cloud["instance"][order] if "instance" in cloud.columns else None
+    return cloud["classification"][order], instance, cloud.xyz[order]
+
+
+def assert_same_objects(untiled, tiled) -> None:
+    """Same inventory rows (all but the id), same class per point, and the instances a one-to-one relabelling."""
+    a, b = rows(untiled), rows(tiled)
+    assert len(a) == len(b) > 5
+    for x, y in zip(a, b):
+        assert {k: v for k, v in x.items() if k != "id"} == {k: v for k, v in y.items() if k != "id"}
+    ca, ia, _ = by_key(next(untiled.glob("*_objects.laz")))
+    cb, ib, _ = by_key(next(tiled.glob("*_objects.laz")))
+    assert np.array_equal(ca, cb)
+    pairs = set(zip(ia.tolist(), ib.tolist()))
+    assert len(pairs) == len(set(ia.tolist())) == len(set(ib.tolist()))
+
+
+def test_tiled_objects_equal_the_untiled_run_and_the_border_tree_is_kept_once(scene, tmp_path, capsys):
+    path, untiled = scene
+    out = tmp_path / "tiled"
+    assert main(["objects", str(path), str(out), "--tile", "32", "--max-object-size", "8", "--json"]) == 0
+    summary = json.loads(capsys.readouterr().out)
+    assert summary["tiles"] == 2 and summary["buffer_m"] == 8 + 4 * 4.0
+    assert summary["found_in_tiles"] > summary["objects"]  # the border objects were found by both tiles
+    assert summary["truncated"] == 0
+    assert_same_objects(untiled, out)
+    near = [r for r in rows(out) if np.hypot(float(r["cx"]) - ORIGIN[0] - BORDER_TREE[0],
+                                             float(r["cy"]) - ORIGIN[1] - BORDER_TREE[1]) < 1.0]
+    assert len(near) == 1 and near[0]["class"] == "tree"
+    import pyogrio
+
+    info = pyogrio.read_info(out / "street_objects.gpkg")
+    assert info["features"] == len(rows(out)) and info["crs"] == "EPSG:28992"
+    # the tree's points on both sides of the border carry the one id the merged inventory gives it
+    _, instance, xyz = by_key(out / "street_objects.laz")
+    tree = np.hypot(*(xyz[:, :2] - ORIGIN[:2] - BORDER_TREE).T) < 0.5
+    assert (xyz[tree, 0] - ORIGIN[0] < 32).any() and (xyz[tree, 0] - ORIGIN[0] >= 32).any()
+    assert set(instance[tree & (instance > 0)].tolist()) == {int(near[0]["id"])}
+
+
+def test_two_files_on_the_local_pool_and_a_resumed_run(scene, tmp_path, capsys):
+    path, untiled = scene
+    cloud = curbside.read(path)
+    west = cloud.xyz[:, 0] < ORIGIN[0] + 30.0
+    files = [curbside.write(cloud.subset(west), tmp_path / "a.laz"), curbside.write(cloud.subset(~west), tmp_path / "b.laz")]
+    out = tmp_path / "two"
+    # --data-kind: measured alone, the west half (trees, no walls) reads as seen from above
+    args = ["objects", *map(str, files), str(out), "--tile", "32", "--max-object-size", "8", "--data-kind", "ground_scan",
+            "--workers", "2", "--json"]
+    assert main(args) == 0
+    first = json.loads(capsys.readouterr().out)
+    assert first["executor"].startswith("local pool") and first["tiles_run"] == 2
+    assert_same_objects(untiled, out)
+    assert main(args[:-3] + ["--json"]) == 0  # in this process now: the tiles are done, nothing reruns
+    again = json.loads(capsys.readouterr().out)
+    assert again["skipped"] == 2 and again["objects"] == first["objects"]
+
+
+def test_an_object_longer_than_the_buffer_is_counted_as_truncated(tmp_path):
+    """A 56 m wall with a 2 m max_object_size: the buffer does not hold it, and the report says so."""
+    path = curbside.write(street(wall=True), tmp_path / "walled.laz")
+    stage = make_stage("objects.segment", {"max_object_size": 2.0})
+    report = run_vector_tiled(path, stage, tmp_path / "out", "walled", tile_size=32)
+    assert report.tiles == 2 and report.buffer == 18.0
+    assert report.truncated >= 1
+
+
+def test_the_stage_declares_its_buffer_and_checks_its_options():
+    stage = make_stage("filters.objects", {"cell_size": 0.25, "max_object_size": 10.0})
+    assert stage.name == "objects.segment" and stage.params.cell_size == 0.25
+    assert stage.required_buffer() == 10.0 + 4 * stage.params.ground_tile
+    with pytest.raises(ParameterError, match="has no option 'cel_size'"):
+        make_stage("objects.segment", {"cel_size": 0.25})
+    with pytest.raises(ParameterError, match="ground_method 'csf' cannot run tile by tile"):
+        make_stage("objects.segment", {"ground_method": "csf"})
+
+
+def test_a_pipeline_with_the_objects_stage_writes_classified_points(scene, tmp_path, capsys):
+    """As a point stage (run_tiled through ``label``): every point's class equals the untiled run's."""
+    path, untiled = scene
+    spec = tmp_path / "objects.json"
+    spec.write_text(json.dumps({"pipeline": [str(path), {"type": "filters.objects", "max_object_size": 8},
+                                             str(tmp_path / "classified.laz")], "tile_size": 32}))
+    assert main(["pipeline", "run", str(spec), "-q"]) == 0
+    classes, _, _ = by_key(tmp_path / "classified.laz")
+    assert np.array_equal(classes, by_key(untiled / "street_objects.laz")[0])
+
+
+def test_tiled_objects_refuse_crs_relabelling_and_geojson_without_crs(scene, tmp_path, capsys):
+    path, _ = scene
+    assert main(["objects", str(path), str(tmp_path / "o"), "--tile", "32", "--crs", "EPSG:28992"]) == 2
+    assert "--crs labels one scene read whole" in capsys.readouterr().err
+    bare = curbside.write(Cloud(curbside.read(path).xyz - ORIGIN), tmp_path / "bare.laz")
+    assert main(["objects", str(bare), str(tmp_path / "g"), "--tile", "32", "--vector-format", "geojson"]) == 2
+    assert "RFC 7946" in capsys.readouterr().err
