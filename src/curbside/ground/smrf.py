@@ -26,7 +26,7 @@ import numpy as np
 
 from ..errors import DataError, ParameterError
 from ..params import check_work
-from .base import DTMGrid, GroundResult, coordinates, grid_index
+from .base import DTMGrid, GroundResult, coordinates
 from .params import SMRFParams  # noqa: F401 - its home is the light params module; re-exported here
 
 
@@ -122,15 +122,20 @@ def _fill(grid: np.ndarray, known: np.ndarray, sweeps: int = 8) -> np.ndarray:
     return out
 
 
-def simple_morphological_filter(cloud, params: SMRFParams | None = None) -> GroundResult:
-    """Classify ground with SMRF; the result carries the provisional DTM."""
+def simple_morphological_filter(cloud, params: SMRFParams | None = None, origin=None) -> GroundResult:
+    """Classify ground with SMRF; the result carries the provisional DTM.
+
+    ``origin`` (x, y), optional: a larger grid's corner (a tiled run's untiled origin).  The grid
+    then starts on the line of that grid at or below the data's minimum, so a tile's cells are
+    the untiled run's cells; without it the grid starts at the data's minimum.
+    """
     params = params or SMRFParams()
     xyz = coordinates(cloud, "SMRF")
     t0 = time.perf_counter()
-    surface, known, lo = minimum_surface(xyz, params)
+    surface, known, lo = minimum_surface(xyz, params, origin)
     t1 = time.perf_counter()
     c = params.cell
-    objects = ~known | (opening_slopes(surface, c, params.window)[-1] > params.slope)
+    objects = ~known | (_largest_slopes(surface, c, params.window) > params.slope)
     t2 = time.perf_counter()
     grid, mask = classify_against_dtm(xyz, surface, known, objects, lo, params, getattr(cloud, "crs", None))
     t3 = time.perf_counter()
@@ -141,27 +146,82 @@ def simple_morphological_filter(cloud, params: SMRFParams | None = None) -> Grou
     return GroundResult(mask, "smrf", grid, params, timings, {"object_cells": int(objects.sum())})
 
 
-def minimum_surface(xyz: np.ndarray, params: SMRFParams):
+@numba.njit(cache=True)
+def _xy_bounds(xyz):
+    """(xmin, ymin, xmax, ymax) in one pass (numpy's column min/max on an (N, 3) array reads it four times)."""
+    x0 = x1 = xyz[0, 0]
+    y0 = y1 = xyz[0, 1]
+    for k in range(1, xyz.shape[0]):
+        x, y = xyz[k, 0], xyz[k, 1]
+        if x < x0:
+            x0 = x
+        elif x > x1:
+            x1 = x
+        if y < y0:
+            y0 = y
+        elif y > y1:
+            y1 = y
+    return x0, y0, x1, y1
+
+
+@numba.njit(cache=True)
+def _cell_minimum(xyz, lo0, lo1, cell, nx, ny):
+    """The lowest z per cell (inf where a cell holds no point), cells numbered as ``base.grid_index`` does."""
+    zmin = np.full(ny * nx, np.inf)
+    for k in range(xyz.shape[0]):
+        i = min(max(int(np.floor((xyz[k, 0] - lo0) / cell)), 0), nx - 1)
+        j = min(max(int(np.floor((xyz[k, 1] - lo1) / cell)), 0), ny - 1)
+        v = j * nx + i
+        if xyz[k, 2] < zmin[v]:
+            zmin[v] = xyz[k, 2]
+    return zmin.reshape(ny, nx)
+
+
+def _grid_frame(xyz: np.ndarray, cell: float, origin=None):
+    """(nx, ny, lo) of the SMRF grid: ``base.grid_index``'s frame and checks, without its per-point
+    index arrays (16 bytes a point; the kernels here find each point's cell on the fly).
+
+    With ``origin`` the corner moves down onto that grid's lines, ``lo = origin + floor((min -
+    origin) / cell) * cell``, the corner the tile engine's pinned copies of the westmost and
+    southmost points gave (stages._pin_grid)."""
+    from ..params import check_memory
+    from .base import MAX_GRID_CELLS
+
+    x0, y0, x1, y1 = _xy_bounds(xyz)
+    lo = np.array([x0, y0])
+    if origin is not None:
+        for k, value in enumerate((x0, y0)):
+            lo[k] = min(value, origin[k] + np.floor((value - origin[k]) / cell + 1e-12) * cell)
+    extent = np.array([x1, y1]) - lo
+    nx, ny = (int(v) + 1 for v in np.floor(extent / cell))
+    check_memory(40.0 * nx * ny, f"SMRF: a {cell:g} m cell over {extent[0]:.0f} x {extent[1]:.0f} m ({nx} x {ny} cells)",
+                 "use a larger cell (or tile the area)")
+    if nx * ny > MAX_GRID_CELLS:
+        raise ParameterError(f"SMRF: a {cell:g} m cell over {extent[0]:.0f} x {extent[1]:.0f} m gives {nx} x {ny} cells; "
+                             "use a larger cell (or tile the area)")
+    return nx, ny, lo
+
+
+def minimum_surface(xyz: np.ndarray, params: SMRFParams, origin=None):
     """Step 1: the lowest point per cell, low outliers dropped, empty cells filled.
 
     Returns (surface, known, lo): the filled (ny, nx) grid, which cells hold a (kept) point, and
-    the grid's lower-left corner."""
+    the grid's lower-left corner (``origin``: see :func:`simple_morphological_filter`)."""
     from scipy import ndimage
 
     c = params.cell
-    ix, iy, nx, ny, lo = grid_index(xyz, c, "SMRF")
+    xyz = np.ascontiguousarray(xyz, dtype=np.float64)
+    nx, ny, lo = _grid_frame(xyz, c, origin)
     # opening radius r costs about 4 r passes over the grid (erosion and dilation by rows): 2 R^2 in all,
     # R capped at the grid's size as below
     radius_cells = min(max(int(np.ceil(params.window / c)), 1), max(nx, ny))
     check_work(2.0 * nx * ny * radius_cells ** 2, f"SMRF: openings up to {radius_cells} cells over {nx} x {ny} cells",
                "use a smaller window (--smrf-window) or a larger cell (--smrf-cell)")
     if nx < 3 or ny < 3:
-        span = xyz[:, :2].max(axis=0) - xyz[:, :2].min(axis=0)
-        raise ParameterError(f"SMRF cell {c:g} m leaves a {nx} x {ny} grid over the cloud's {span[0]:.0f} x {span[1]:.0f} m: "
+        x0, y0, x1, y1 = _xy_bounds(xyz)
+        raise ParameterError(f"SMRF cell {c:g} m leaves a {nx} x {ny} grid over the cloud's {x1 - x0:.0f} x {y1 - y0:.0f} m: "
                              "a slope needs at least 3 x 3 cells; use a smaller --smrf-cell (default 1 m)")
-    zmin = np.full(nx * ny, np.inf)
-    np.minimum.at(zmin, iy * nx + ix, xyz[:, 2])
-    zmin = zmin.reshape(ny, nx)
+    zmin = _cell_minimum(xyz, lo[0], lo[1], c, nx, ny)
     known = np.isfinite(zmin)
     if params.low_outlier_depth > 0 and known.sum() > 8:
         # A cell far below the lowest of its 8 neighbours is a low outlier (multipath), not terrain.
@@ -175,6 +235,21 @@ def minimum_surface(xyz: np.ndarray, params: SMRFParams):
     return _fill(zmin, known), known, lo
 
 
+def _openings(surface: np.ndarray, cell: float, window: float):
+    """Per radius r = 1 .. R cells, the largest drop-over-radius seen under the openings of radius
+    1 .. r (one array, updated in place and yielded after each radius)."""
+    ny, nx = surface.shape
+    # a window wider than the grid opens nothing more: cap the radius there
+    largest = min(max(int(np.ceil(window / cell)), 1), max(nx, ny))
+    last = surface
+    need = np.zeros(surface.shape)
+    for radius in range(1, largest + 1):
+        opened = _disk_opening(last, radius)
+        np.maximum(need, (last - opened) / (radius * cell), out=need)
+        yield need
+        last = opened
+
+
 def opening_slopes(surface: np.ndarray, cell: float, window: float) -> np.ndarray:
     """Step 2: progressive openings with disks of radius 1 .. ``window`` m.
 
@@ -182,18 +257,15 @@ def opening_slopes(surface: np.ndarray, cell: float, window: float) -> np.ndarra
     (rise over run) seen under the openings of radius 1 .. r cells: a cell is an object cell for
     ``slope`` and a window of r cells where that value exceeds ``slope`` (the paper's test
     ``drop > slope * radius``, taken for every slope at once)."""
-    ny, nx = surface.shape
-    # a window wider than the grid opens nothing more: cap the radius there
-    largest = min(max(int(np.ceil(window / cell)), 1), max(nx, ny))
-    out = np.empty((largest,) + surface.shape)
-    last = surface
-    need = np.zeros(surface.shape)
-    for radius in range(1, largest + 1):
-        opened = _disk_opening(last, radius)
-        np.maximum(need, (last - opened) / (radius * cell), out=need)
-        out[radius - 1] = need
-        last = opened
-    return out
+    return np.stack([need.copy() for need in _openings(surface, cell, window)])
+
+
+def _largest_slopes(surface: np.ndarray, cell: float, window: float) -> np.ndarray:
+    """``opening_slopes(...)[-1]`` without keeping the other R - 1 slices (R times the grid's memory)."""
+    need = None
+    for need in _openings(surface, cell, window):
+        pass
+    return need
 
 
 def classify_against_dtm(xyz, surface, known, objects, lo, params: SMRFParams, crs=None):
@@ -215,11 +287,44 @@ def provisional_dtm(surface, known, objects, lo, cell: float, crs=None):
     return grid, DTMGrid(grid.origin, cell, np.hypot(gx, gy))
 
 
+@numba.njit(cache=True)
+def _near_dtm(xyz, heights, slopes, ox, oy, res, threshold, scalar):
+    """Step 4 per point in one pass: both grids sampled bilinearly as ``DTMGrid.sample`` does (the
+    same clamping and the same arithmetic, term by term, so the labels are the same bits) and the
+    threshold test, without the float64 temporaries per point the array version makes."""
+    ny, nx = heights.shape
+    out = np.empty(xyz.shape[0], dtype=np.bool_)
+    top_i, top_j = max(nx - 2, 0), max(ny - 2, 0)
+    for k in range(xyz.shape[0]):
+        fx = (xyz[k, 0] - ox) / res
+        fx = 0.0 if fx < 0.0 else (nx - 1.0 if fx > nx - 1.0 else fx)
+        fy = (xyz[k, 1] - oy) / res
+        fy = 0.0 if fy < 0.0 else (ny - 1.0 if fy > ny - 1.0 else fy)
+        i0 = min(int(fx), top_i)
+        j0 = min(int(fy), top_j)
+        i1 = min(i0 + 1, nx - 1)
+        j1 = min(j0 + 1, ny - 1)
+        tx = fx - i0
+        ty = fy - j0
+        ground = (heights[j0, i0] * (1 - tx) * (1 - ty) + heights[j0, i1] * tx * (1 - ty)
+                  + heights[j1, i0] * (1 - tx) * ty + heights[j1, i1] * tx * ty)
+        slope = (slopes[j0, i0] * (1 - tx) * (1 - ty) + slopes[j0, i1] * tx * (1 - ty)
+                 + slopes[j1, i0] * (1 - tx) * ty + slopes[j1, i1] * tx * ty)
+        out[k] = abs(xyz[k, 2] - ground) <= threshold + scalar * slope
+    return out
+
+
 def points_near_dtm(xyz, grid: DTMGrid, slope_grid: DTMGrid, threshold: float, scalar: float) -> np.ndarray:
     """Step 4: points within ``threshold + scalar * local slope`` of the DTM are ground."""
-    ground_z = grid.sample(xyz[:, 0], xyz[:, 1])
-    allowed = threshold + scalar * slope_grid.sample(xyz[:, 0], xyz[:, 1])
-    return np.abs(xyz[:, 2] - ground_z) <= allowed
+    same_frame = grid.heights.shape == slope_grid.heights.shape and grid.resolution == slope_grid.resolution and \
+        tuple(grid.origin) == tuple(slope_grid.origin)
+    if not same_frame:
+        ground_z = grid.sample(xyz[:, 0], xyz[:, 1])
+        allowed = threshold + scalar * slope_grid.sample(xyz[:, 0], xyz[:, 1])
+        return np.abs(xyz[:, 2] - ground_z) <= allowed
+    return _near_dtm(np.ascontiguousarray(xyz, dtype=np.float64), np.ascontiguousarray(grid.heights, dtype=np.float64),
+                     np.ascontiguousarray(slope_grid.heights, dtype=np.float64), float(grid.origin[0]),
+                     float(grid.origin[1]), float(grid.resolution), float(threshold), float(scalar))
 
 
 def refine_ground(xyz: np.ndarray, mask: np.ndarray, neighbours: int, threshold: float, scalar: float,

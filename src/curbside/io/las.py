@@ -105,19 +105,24 @@ def _source_class_lookup(header) -> dict[int, str] | None:
     return None
 
 
-def record_to_cloud(points, header, path, keep_empty: bool = False) -> Cloud:
+def record_to_cloud(points, header, path, keep_empty: bool = False, xyz=None) -> Cloud:
     """Turn a laspy ScaleAwarePointRecord (or LasData) into a Cloud.
 
     Scaled coordinates are written straight into one (N, 3) array and plain dimensions are kept
     as views of the record (as laspy itself hands them out): one copy fewer per dimension, which
-    is what keeps curbside.read near laspy's own speed (benchmarks/io_bench.py).
+    is what keeps curbside.read near laspy's own speed (benchmarks/io_bench.py).  ``xyz``: the
+    points' coordinates when the caller already has them (the tile engine scales each source
+    file's part of a tile with that file's own offsets), used as they are.
     """
     n = len(points)
-    xyz = np.empty((n, 3), dtype=np.float64)
-    scales, offsets = np.asarray(points.scales), np.asarray(points.offsets)
-    for k, raw in enumerate(("X", "Y", "Z")):
-        np.multiply(np.asarray(points[raw]), scales[k], out=xyz[:, k])
-        xyz[:, k] += offsets[k]
+    if xyz is None:
+        xyz = np.empty((n, 3), dtype=np.float64)
+        scales, offsets = np.asarray(points.scales), np.asarray(points.offsets)
+        for k, raw in enumerate(("X", "Y", "Z")):
+            np.multiply(np.asarray(points[raw]), scales[k], out=xyz[:, k])
+            xyz[:, k] += offsets[k]
+    elif xyz.shape != (n, 3):
+        raise ValueError(f"record_to_cloud: xyz has shape {xyz.shape} for {n} points")
     cols: dict[str, np.ndarray] = {}
     names = list(points.point_format.dimension_names)
     for name in names:

@@ -37,6 +37,11 @@ class InputFile:
     is_copc: bool
     size: int
     mtime_ns: int
+    # the point records' layout (numpy dtype), scales and offsets: what a tile needs to read this
+    # file's spilled records without opening its header again
+    record_dtype: object = None
+    scales: tuple = ()
+    offsets: tuple = ()
 
     @property
     def footprint(self) -> tuple[float, float, float, float]:
@@ -127,11 +132,14 @@ def index_file(path: Path) -> InputFile:
             mins, maxs = header.mins, header.maxs
             copc = _is_copc(header)
             count, pf = int(header.point_count), int(header.point_format.id)
+            layout = (header.point_format.dtype(), tuple(float(v) for v in header.scales),
+                      tuple(float(v) for v in header.offsets))
     except (laspy.errors.LaspyException, ValueError, OSError) as exc:
         raise InputFileError(f"{path}: not a readable LAS/LAZ header ({exc})") from None
     stat = path.stat()
     bounds = tuple(float(v) for v in (*mins, *maxs))
-    return InputFile(str(path), bounds, count, None if crs is None else crs.to_wkt(), pf, copc, stat.st_size, stat.st_mtime_ns)
+    return InputFile(str(path), bounds, count, None if crs is None else crs.to_wkt(), pf, copc, stat.st_size, stat.st_mtime_ns,
+                     *layout)
 
 
 def _check_crs(files: list[InputFile]) -> str | None:

@@ -225,7 +225,9 @@ def _run_tiles(catalog, plan, pending, work, spill_dir, stage, executor, manifes
     jobs = []
     for t in pending:
         sources = tuple((catalog.files[k].path, catalog.files[k].is_copc,
-                         None if catalog.files[k].is_copc else str(spill_path(spill_dir, t.name, k))) for k in t.files)
+                         None if catalog.files[k].is_copc else str(spill_path(spill_dir, t.name, k)),
+                         (catalog.files[k].record_dtype, catalog.files[k].scales, catalog.files[k].offsets))
+                        for k in t.files)
         jobs.append(TileJob(t, stage, sources, str(work / f"{t.name}.laz"), plan.origin, manifest.provenance))
     for k, result, error in executor.map(process_tile, jobs):
         tile = jobs[k].tile

@@ -18,8 +18,12 @@ from pathlib import Path
 import numpy as np
 
 from ..cloud import Cloud
+from .tileio import take_records
 
 CHUNK_POINTS = 1_000_000
+# A chunk meeting at most this many tiles is split with one mask per tile; one meeting more (a long
+# flight line over small tiles) by one sort of its points' tile keys.
+MASKED_TILES = 16
 
 
 def spill_path(spill_dir, tile_name: str, file_index: int) -> Path:
@@ -46,8 +50,26 @@ def _tile_keys(x, y, origin, size: float, buffer: float):
 
 
 def _chunk_tiles(x, y, origin, size, buffer, wanted):
-    """(tile name, sorted point indices) for every wanted tile that holds points of this chunk; the
-    indices are in file order, so a tile's spill keeps its points in the order of the file."""
+    """(tile name, sorted point indices, or None for all of them) for every wanted tile that holds
+    points of this chunk; the indices are in file order, so a tile's spill keeps the file's order."""
+    whole = _whole_chunk_tiles(x, y, origin, size, buffer, wanted)
+    if whole is not None:
+        yield from whole
+        return
+    u, v = x - origin[0], y - origin[1]
+    c_lo = np.floor((u - buffer) / size).astype(np.int64)
+    c_hi = np.floor((u + buffer) / size).astype(np.int64)
+    r_lo = np.floor((v - buffer) / size).astype(np.int64)
+    r_hi = np.floor((v + buffer) / size).astype(np.int64)
+    candidates = [(c, r) for c in range(int(c_lo.min()), int(c_hi.max()) + 1)
+                  for r in range(int(r_lo.min()), int(r_hi.max()) + 1) if (c, r) in wanted]
+    if len(candidates) <= MASKED_TILES:
+        # a chunk across a few tiles' edges: one mask per tile, the same test as _tile_keys
+        for c, r in candidates:
+            idx = np.flatnonzero((c_lo <= c) & (c <= c_hi) & (r_lo <= r) & (r <= r_hi))
+            if idx.size:
+                yield wanted[(c, r)], idx
+        return
     parts: dict[str, list] = {}
     for idx, cols, rows in _tile_keys(x, y, origin, size, buffer):
         key = (rows.astype(np.int64) << 32) + cols
@@ -66,9 +88,41 @@ def _chunk_tiles(x, y, origin, size, buffer, wanted):
         yield name, pieces[0] if len(pieces) == 1 else np.sort(np.concatenate(pieces))
 
 
+def _whole_chunk_tiles(x, y, origin, size, buffer, wanted):
+    """[(tile name, None), ...] when every point of the chunk lies in the same tiles' buffered
+    boxes, else None.
+
+    A tile holds u = x - origin when floor((u - B) / S) <= col <= floor((u + B) / S) (the test of
+    :func:`_tile_keys`, kept so that the same points are spilled).  Both bounds are
+    non-decreasing in u (a subtraction and a division by S > 0, each rounded, then a floor), so
+    when they agree at the chunk's smallest and largest u (and v) they agree at every point: the
+    chunk's records then go to each of those tiles whole, with no per-point test and no copy.
+    """
+    if not len(x):
+        return []
+    lo_u, hi_u = float(x.min()) - origin[0], float(x.max()) - origin[0]
+    lo_v, hi_v = float(y.min()) - origin[1], float(y.max()) - origin[1]
+
+    def bounds(u):
+        return math.floor((u - buffer) / size), math.floor((u + buffer) / size)
+
+    cols, rows = bounds(lo_u), bounds(lo_v)
+    if cols != bounds(hi_u) or rows != bounds(hi_v):
+        return None
+    return [(wanted[(c, r)], None) for c in range(cols[0], cols[1] + 1) for r in range(rows[0], rows[1] + 1)
+            if (c, r) in wanted]
+
+
 def _check_inside(path, x, y, origin, size, shape) -> None:
     from ..errors import FormatError
 
+    if not len(x):
+        return
+    # column and row are non-decreasing in x and y: the chunk's extremes decide for all its points
+    c_lo, c_hi = math.floor((float(x.min()) - origin[0]) / size), math.floor((float(x.max()) - origin[0]) / size)
+    r_lo, r_hi = math.floor((float(y.min()) - origin[1]) / size), math.floor((float(y.max()) - origin[1]) / size)
+    if c_lo >= 0 and c_hi < shape[0] and r_lo >= 0 and r_hi < shape[1]:
+        return
     col = np.floor((x - origin[0]) / size)
     row = np.floor((y - origin[1]) / size)
     outside = (col < 0) | (col >= shape[0]) | (row < 0) | (row >= shape[1])
@@ -99,15 +153,17 @@ def bucket_file(job) -> dict:
         with laspy.open(path) as reader:
             for chunk in reader.chunk_iterator(CHUNK_POINTS):
                 raw = chunk.array
-                _check_inside(path, np.asarray(chunk.x), np.asarray(chunk.y), origin, size, shape)
-                for name, sel in _chunk_tiles(np.asarray(chunk.x), np.asarray(chunk.y), origin, size, buffer, wanted):
+                x, y = np.asarray(chunk.x), np.asarray(chunk.y)  # scaled once per chunk
+                _check_inside(path, x, y, origin, size, shape)
+                for name, sel in _chunk_tiles(x, y, origin, size, buffer, wanted):
                     fh = handles.get(name)
                     if fh is None:
                         target = spill_path(spill_dir, name, file_index)
                         target.parent.mkdir(parents=True, exist_ok=True)
                         fh = handles[name] = open(target, "wb")
-                    fh.write(raw[sel].tobytes())
-                    counts[name] = counts.get(name, 0) + len(sel)
+                    part = raw if sel is None else take_records(raw, sel)
+                    fh.write(memoryview(np.ascontiguousarray(part)).cast("B"))  # the records' bytes, not a copy
+                    counts[name] = counts.get(name, 0) + len(part)
     finally:
         for fh in handles.values():
             fh.close()

@@ -20,7 +20,7 @@ class TileJob:
 
     tile: object            # pipeline.tiles.Tile
     stage: object           # pipeline.stages.GroundStage
-    sources: tuple          # per file of the tile: (path, is_copc, spill file or None)
+    sources: tuple          # per file of the tile: (path, is_copc, spill file or None[, (record dtype, scales, offsets)])
     output: str             # the tile's LAS/LAZ output
     origin: tuple           # the untiled grid's origin
     provenance: dict | None = None  # the run's record, stamped into the output (same bytes on any worker)
@@ -62,7 +62,7 @@ def read_tile(job: TileJob):
     from .spill import read_copc_box, read_spilled
 
     parts = []
-    for path, is_copc, spill in job.sources:
+    for path, is_copc, spill, *_ in job.sources:
         cloud = read_copc_box(path, job.tile.buffered) if is_copc else read_spilled(path, spill)
         if is_copc and len(cloud):
             cloud = cloud.subset(job.tile.buffered_mask(cloud.xyz))  # the box query is closed; tiles are half-open
@@ -102,24 +102,52 @@ def process_tile(job: TileJob) -> TileOutcome:
 
 
 def _process_tile(job: TileJob) -> TileOutcome:
+    t0, cpu0 = time.perf_counter(), time.process_time()
+    from .tileio import read_tile_records
+
+    records = read_tile_records(job.sources)
+    if records is None:
+        n_core, n_all, classes = _label_clouds(job)
+    else:
+        n_core, n_all, classes = _label_records(job, records)
+    out = Path(job.output)
+    size, digest = (out.stat().st_size, file_digest(out)) if n_core else (0, "")
+    return TileOutcome(job.tile.name, n_core, n_all - n_core, classes, size, digest,
+                       time.perf_counter() - t0, _peak_rss(), os.uname().nodename, time.process_time() - cpu0)
+
+
+def _tile_meta(job: TileJob) -> dict:
+    return {"classes_by": "curbside", "pipeline_tile": job.tile.name}
+
+
+def _label_records(job: TileJob, tile) -> tuple[int, int, dict]:
+    """The fast path (pipeline.tileio): one record array in, the core's records out."""
+    from .tileio import as_cloud, write_core
+
+    core = job.tile.core_mask(tile.xyz)
+    n_core = int(core.sum())
+    if not n_core:
+        return 0, len(tile.xyz), {}  # only halo points: nothing to write, the manifest records the tile as empty
+    cloud = as_cloud(tile)
+    labels = job.stage.label(cloud, job.origin) if len(cloud) >= 3 else cloud["classification"]
+    del cloud
+    classes = write_core(tile, core, labels, job.output, _tile_meta(job))  # atomic
+    return n_core, len(tile.xyz), classes
+
+
+def _label_clouds(job: TileJob) -> tuple[int, int, dict]:
+    """The general path: every source as a Cloud (COPC queries, mixed layouts), written by curbside.write."""
     from .. import write
 
-    t0, cpu0 = time.perf_counter(), time.process_time()
     cloud = read_tile(job)
     core = job.tile.core_mask(cloud.xyz) if len(cloud) else np.zeros(0, bool)
     n_core = int(core.sum())
-    out = Path(job.output)
-    if n_core:
-        labels = job.stage.label(cloud, job.origin) if len(cloud) >= 3 else cloud["classification"]
-        kept = cloud.subset(core)
-        kept["classification"] = np.asarray(labels)[core].astype(np.uint8)
-        kept.meta["classes_by"] = "curbside"
-        kept.meta["pipeline_tile"] = job.tile.name
-        write(kept, out)  # atomic: a killed worker leaves no half tile under the final name
-        codes, counts = np.unique(kept["classification"], return_counts=True)
-        classes = {int(c): int(n) for c, n in zip(codes, counts)}
-    else:
-        classes = {}  # only halo points: nothing to write, and the manifest records the tile as empty
-    size, digest = (out.stat().st_size, file_digest(out)) if n_core else (0, "")
-    return TileOutcome(job.tile.name, n_core, len(cloud) - n_core, classes, size, digest,
-                       time.perf_counter() - t0, _peak_rss(), os.uname().nodename, time.process_time() - cpu0)
+    if not n_core:
+        return 0, len(cloud), {}
+    labels = job.stage.label(cloud, job.origin) if len(cloud) >= 3 else cloud["classification"]
+    kept = cloud.subset(core)
+    kept["classification"] = np.asarray(labels)[core].astype(np.uint8)
+    kept.meta.update(_tile_meta(job))
+    write(kept, Path(job.output))  # atomic: a killed worker leaves no half tile under the final name
+    codes, counts = np.unique(kept["classification"], return_counts=True)
+    return n_core, len(cloud), {int(c): int(n) for c, n in zip(codes, counts)}
