@@ -1,15 +1,27 @@
-"""Simulator speed: one VLP-16 frame against a >= 200-object street, and a whole 1 km ride.
+"""Simulator speed: one VLP-16 frame against a >= 200-object street, a whole 1 km ride, and the
+airborne (ALS) survey at scale.
 
-Peer: the same rays cast by brute force in vectorised numpy (every ray against every primitive,
-no grid; the ground by the same marching kernel), so the ratio shows what the grid and the
-numba kernels buy. Goals: a frame under 20 ms, a 1 km ride (2500 frames) under a minute.
+Peer of the frame: the same rays cast by brute force in vectorised numpy (every ray against every
+primitive, no grid; the ground by the same marching kernel), so the ratio shows what the grid and
+the numba kernels buy. Goals: a frame under 20 ms, a 1 km ride (2500 frames) under a minute.
+
+ALS at scale (``--als``): ``curbside simulate als --seed 3 --length 5800`` as a user types it,
+and AHN-like corridor blocks of 0.25 and 1 km2 through the API, each in a fresh process (its own
+wall, CPU and peak RSS); CPU seconds per million points stay flat when the cost is linear in the
+scene. There is no ALS peer installed (HELIOS++ is not in the environment); ``--before SRC`` runs
+the same commands with another curbside source tree (``git archive REV src``) as the peer, e.g.
+the bounding-box survey that preceded the corridor one.
 
     .venv/bin/python benchmarks/simulate_bench.py [--ride-length 1000] [--no-ride] [--threads N]
+    .venv/bin/python benchmarks/simulate_bench.py --als [--als-only] [--before /path/to/old/src --before-lengths 800]
 """
 from __future__ import annotations
 
 import argparse
+import json
 import os
+import subprocess
+import sys
 import tempfile
 import time
 
@@ -61,7 +73,18 @@ def main() -> None:
     ap.add_argument("--no-ride", action="store_true", help="time the single frame only")
     ap.add_argument("--threads", type=int, default=None, help="numba threads (default: all cores)")
     ap.add_argument("--repeat", type=int, default=30)
+    ap.add_argument("--als", action="store_true", help="also time the ALS survey at scale")
+    ap.add_argument("--als-only", action="store_true", help="time the ALS survey at scale only")
+    ap.add_argument("--als-lengths", default="5800", help="street lengths for `curbside simulate als --seed 3`, m")
+    ap.add_argument("--blocks", default="0.25,1", help="corridor blocks through the API, km2 (street 500 m per 0.25 km2)")
+    ap.add_argument("--before", default=None, help="another curbside src tree to time on --before-lengths (the peer)")
+    ap.add_argument("--before-lengths", default="800", help="street lengths timed with both trees, m")
+    ap.add_argument("--work", default=None, help="folder for the ALS outputs (default: a temporary one)")
     args = ap.parse_args()
+    if args.als or args.als_only:
+        als_at_scale(args)
+        if args.als_only:
+            return
 
     import numba
 
@@ -132,6 +155,73 @@ def main() -> None:
     print(f"ride: {ride.n_frames} frames over {dist:.0f} m at 4 m/s, 10 Hz: street generated in {t_scene:.1f} s, "
           f"frames simulated and written in {t_ride:.1f} s ({t_ride / ride.n_frames * 1e3:.1f} ms/frame, "
           f"{size / 1e6:.0f} MB) (goal: 1 km < 60 s)")
+
+
+
+# one run in a fresh process: its own wall, CPU and peak RSS, and what the survey wrote
+_RUNNER = """
+import json, resource, sys, time
+t0 = time.perf_counter()
+{body}
+use = resource.getrusage(resource.RUSAGE_SELF)
+meta = json.load(open({out!r} + "/meta.json"))
+print(json.dumps({{"seconds": time.perf_counter() - t0, "cpu": use.ru_utime + use.ru_stime,
+                  "rss_gib": use.ru_maxrss / 2 ** 20, "points": meta["points"],
+                  "km2": meta.get("surveyed_km2"), "density": meta["open_ground_density"],
+                  "lines": meta["flight_lines"]}}))
+"""
+_CLI = "from curbside.cli.main import main\nassert main({argv!r}) == 0"
+_BLOCK = """from curbside.simulate.als import ALSParams, simulate_als
+from curbside.simulate.scene import generate_street
+simulate_als(generate_street(3, {length}), 3, ALSParams(margin={margin})).write({out!r})"""
+
+
+def _run(body: str, out: str, src: str | None = None) -> dict:
+    env = dict(os.environ, OMP_NUM_THREADS="1")
+    if src:
+        env["PYTHONPATH"] = src
+    code = _RUNNER.format(body=body, out=out)
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env)
+    if done.returncode:
+        raise SystemExit(f"ALS run failed:\n{done.stderr[-2000:]}")
+    return json.loads(done.stdout.strip().splitlines()[-1])
+
+
+def _line(label: str, r: dict) -> str:
+    km2 = f", {r['km2']:.3f} km2 surveyed" if r.get("km2") is not None else ""
+    return (f"  {label}: {r['points']:,} points in {r['lines']} lines{km2}, density {r['density']:.1f}/m2; "
+            f"{r['seconds']:.0f} s wall, {r['cpu']:.0f} s CPU = {r['cpu'] / r['points'] * 1e6:.2f} CPU s per M points, "
+            f"peak RSS {r['rss_gib']:.2f} GiB")
+
+
+def als_at_scale(args) -> None:
+    """The 5.8 km street as a user simulates it, corridor blocks of growing area, and the peer tree."""
+    work = args.work or tempfile.mkdtemp(prefix="curbside_als_")
+    print(f"ALS at scale (load {os.getloadavg()[0]:.1f}; outputs in {work}):")
+    lengths = [float(x) for x in args.als_lengths.split(",") if x]
+    for length in lengths:
+        out = os.path.join(work, f"cli_{length:g}")
+        argv = ["simulate", "als", "--seed", "3", "--length", f"{length:g}", "--out", out]
+        print(_line(f"curbside {' '.join(argv[:-2])}", _run(_CLI.format(argv=argv), out)), flush=True)
+    rates = []
+    for km2 in (float(x) for x in args.blocks.split(",") if x):
+        length = 2000.0 * km2  # 500 m of street per 0.25 km2, a corridor as wide as it is long
+        out = os.path.join(work, f"block_{km2:g}")
+        r = _run(_BLOCK.format(length=length, margin=length / 2, out=out), out)
+        rates.append(r["cpu"] / r["points"])
+        print(_line(f"block {km2:g} km2 (street {length:g} m, margin {length / 2:g} m)", r), flush=True)
+    if len(rates) > 1:
+        print(f"  CPU per M points, largest block / smallest: {rates[-1] / rates[0]:.2f} (1.00 = linear)")
+    if args.before:
+        for length in (float(x) for x in args.before_lengths.split(",") if x):
+            runs = {}
+            for tag, src in (("before", args.before), ("now", None)):
+                out = os.path.join(work, f"{tag}_{length:g}")
+                argv = ["simulate", "als", "--seed", "3", "--length", f"{length:g}", "--out", out]
+                runs[tag] = _run(_CLI.format(argv=argv), out, src)
+                print(_line(f"{tag}: curbside {' '.join(argv[:-2])}", runs[tag]), flush=True)
+            print(f"  peer ({args.before}) / now on {length:g} m: wall {runs['before']['seconds'] / runs['now']['seconds']:.1f}x, "
+                  f"CPU {runs['before']['cpu'] / runs['now']['cpu']:.1f}x, points {runs['before']['points'] / runs['now']['points']:.1f}x")
 
 
 if __name__ == "__main__":

@@ -133,10 +133,52 @@ def test_written_files_are_byte_identical_for_the_same_seed(scene, survey, tmp_p
 
 def test_length_limits_the_surveyed_stretch(scene):
     short = simulate_als(scene, seed=11, length=30.0)
-    along = short.area["along"]
-    assert along[1] - along[0] == pytest.approx(30.0)
-    a = (short.cloud.xyz[:, :2] - short.area["axis_centre"]) @ np.asarray(short.area["axis_u"])
-    assert a.min() > along[0] - 15.0 and a.max() < along[1] + 15.0  # tall objects lean a little beyond
+    s_lo, s_hi = short.area["stations"]
+    assert s_hi - s_lo == pytest.approx(30.0)
+    xy = short.cloud.xyz[:, :2] - short.plan.origin[:2]
+    s, _ = scene.station(xy[:, 0], xy[:, 1])
+    assert s.min() > s_lo - 15.0 and s.max() < s_hi + 15.0  # tall objects lean a little beyond
+
+
+@pytest.fixture(scope="module")
+def winding():
+    """A street that is all curves (radius 60-240 m), surveyed as a narrow corridor in short legs."""
+    scene = generate_street(6, length=300.0, params=StreetParams(curve_fraction=1.0, trees_per_100m=0.0))
+    return scene, simulate_als(scene, seed=6, params=ALSParams(margin=6.0, leg_band=12.0, points_per_m2=6.0))
+
+
+def test_a_winding_street_is_flown_along_its_corridor_not_its_bounding_box(winding):
+    scene, survey = winding
+    assert survey.area["legs"] >= 3  # straight legs that follow the street
+    box = (survey.area["xmax"] - survey.area["xmin"]) * (survey.area["ymax"] - survey.area["ymin"]) / 1e6
+    assert survey.area["corridor_km2"] < 0.3 * box
+    xy = survey.cloud.xyz[:, :2] - survey.plan.origin[:2]
+    s, d = scene.station(xy[:, 0], xy[:, 1])
+    ground = np.isin(survey.cloud["truth_class"], [classes.ROAD, classes.SIDEWALK, classes.GROUND])
+    assert np.abs(d[ground]).max() < 6.0 + 3.0  # nothing flown beyond the corridor (2 m slack + noise)
+    # the corridor is covered: the cells holding points fill its area, and the point count is the
+    # corridor's, not the bounding box's
+    assert survey.surveyed_km2() == pytest.approx(survey.area["corridor_km2"], rel=0.1)
+    from curbside.simulate.als import estimated_points
+
+    assert 0.7 < len(survey.cloud) / estimated_points(survey.params, 300.0, 12.0) < 1.2
+
+
+def test_legs_meet_without_gaps_or_double_strips(winding):
+    """Where one leg's lines hand over to the next, open ground has the density of anywhere else:
+    each spot is flown by the lines of exactly one leg."""
+    scene, survey = winding
+    c = survey.cloud
+    xy = c.xyz[:, :2] - survey.plan.origin[:2]
+    s, d = scene.station(xy[:, 0], xy[:, 1])
+    road = (c["truth_class"] == classes.ROAD) & (np.abs(d) < 2.5)
+    seams = np.array([leg.keep[0] for leg in survey.plan.legs[1:]])
+    near = np.min(np.abs(s[:, None] - seams[None]), axis=1) < 2.0
+    far = np.min(np.abs(s[:, None] - seams[None]), axis=1) > 6.0
+    # points per m of street on the road's middle 5 m, by the seams and away from them
+    per_m_near = np.count_nonzero(road & near) / (4.0 * len(seams))
+    per_m_far = np.count_nonzero(road & far) / np.ptp(s[road & far]) / (1 - 12.0 * len(seams) / np.ptp(s[road & far]))
+    assert per_m_near == pytest.approx(per_m_far, rel=0.25)
 
 
 def test_bad_parameters_are_refused():

@@ -15,8 +15,7 @@ MAX_LENGTH = 20_000.0  # m of street; the memory a platform's run needs is estim
 
 def add_parser(sub) -> None:
     from .. import params
-    from ..simulate.ride import RideParams
-    from ..simulate.scene import StreetParams
+    from ..simulate.params import RideParams, StreetParams  # the light module: no numba at parser build
 
     parser = sub.add_parser("simulate", help="simulate a street and scan it (bicycle VLP-16, ALS, phone, UAV)",
                             description=__doc__.split("\n\n")[1] if __doc__ else None)
@@ -79,8 +78,9 @@ def _simulate(args, out) -> int:
 
     from .. import params
     from ..errors import ParameterError
-    from ..simulate.ride import RideParams, simulate_ride
-    from ..simulate.scene import StreetParams, generate_street
+    from ..simulate.params import RideParams, StreetParams
+    from ..simulate.ride import simulate_ride
+    from ..simulate.scene import generate_street
 
     if args.frames is not None and args.frames < 1:
         raise ParameterError(f"--frames must be at least 1; got {args.frames}")

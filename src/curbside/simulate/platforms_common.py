@@ -126,14 +126,17 @@ class Hits:
         return np.where(n > 0, cos, 1.0)
 
 
-def cast(scene, origins, directions, max_range: float, time: float = 0.0, chunk: int = 250_000) -> Hits:
-    """``scene.raycast`` in chunks (bounded memory), keeping only the rays that hit."""
+def cast(scene, origins, directions, max_range: float, time: float = 0.0, chunk: int = 250_000, hints=None) -> Hits:
+    """``scene.raycast`` in chunks (bounded memory), keeping only the rays that hit; ``hints``
+    (centerline vertex per ray, optional) are passed on to the scene."""
     origins = np.asarray(origins, dtype=np.float64).reshape(-1, 3)
     directions = np.asarray(directions, dtype=np.float64).reshape(-1, 3)
     parts = []
     for start in range(0, len(origins), chunk):
         stop = min(start + chunk, len(origins))
-        res = scene.raycast(origins[start:stop], directions[start:stop], max_range=float(max_range), time=float(time))
+        extra = {} if hints is None else {"hints": hints[start:stop]}
+        res = scene.raycast(origins[start:stop], directions[start:stop], max_range=float(max_range), time=float(time),
+                            **extra)
         hit = np.asarray(res.hit, dtype=bool) & np.isfinite(np.asarray(res.distance))
         idx = np.flatnonzero(hit)
         truth = np.asarray(res.classification, dtype=np.uint8)[idx]
@@ -170,6 +173,12 @@ def road_axis(scene) -> RoadAxis:
     xy = np.asarray(scene.centerline, dtype=np.float64)[:, :2]
     if len(xy) < 2:
         raise DataError("scene centerline has fewer than 2 vertices; cannot orient the survey")
+    return principal_axis(xy)
+
+
+def principal_axis(xy: np.ndarray) -> RoadAxis:
+    """Principal axis of plan points (a polyline's vertices, in order: u points from the first to
+    the last), with their extent along and across it."""
     centre = xy.mean(axis=0)
     _, _, vt = np.linalg.svd(xy - centre, full_matrices=False)
     u = vt[0] / np.linalg.norm(vt[0])
@@ -266,8 +275,22 @@ class GroundDensity:
         ground = np.isin(truth[ok], [classes.GROUND, classes.ROAD, classes.SIDEWALK, classes.ROAD_MARKING, 3])
         self.bad[flat[~ground]] = True
 
-    def density(self) -> float:
+    def centres(self, flat: np.ndarray) -> np.ndarray:
+        """Centres (K, 2) of the cells with flat indices ``flat``."""
+        i, j = flat % max(self.nx, 1), flat // max(self.nx, 1)
+        return np.column_stack([(self.i0 + i + 0.5) * self.cell, (self.j0 + j + 0.5) * self.cell])
+
+    def occupied(self) -> np.ndarray:
+        """Flat indices of the cells that hold points."""
+        return np.flatnonzero(self.counts)
+
+    def density(self, inside=None) -> float:
+        """The median; ``inside`` (cell centres (K, 2) -> bool (K,)) also leaves out cells that lie
+        partly outside a survey whose outline is not the ``inner`` rectangle (a street corridor)."""
         keep = (self.counts > 0) & ~self.bad
+        if inside is not None and keep.any():
+            flat = np.flatnonzero(keep)
+            keep[flat[~np.asarray(inside(self.centres(flat)), dtype=bool)]] = False
         return float(np.median(self.counts[keep]) / (self.cell * self.cell)) if keep.any() else 0.0
 
 

@@ -181,6 +181,17 @@ def ground_height_kernel(cl, sec_s, sec_v, nsec, sc, x, y, hints, out_z, out_cls
 
 
 @njit(cache=True)
+def station_kernel(cl, x, y, hints, out_s, out_d, out_segment):
+    """Station, signed lateral offset and centerline segment of plan points (the walk of
+    ``_locate`` from each hint), without the cross-section's height."""
+    for k in range(x.shape[0]):
+        s, d, zc, i = _locate(cl, x[k], y[k], hints[k])
+        out_s[k] = s
+        out_d[k] = d
+        out_segment[k] = i
+
+
+@njit(cache=True)
 def profile_kernel(sec_s, sec_v, nsec, sc, s, d, out_h, out_cls):
     """Cross-section height and class at stations s and offsets d (no centerline needed)."""
     for k in range(s.shape[0]):

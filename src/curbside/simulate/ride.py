@@ -18,63 +18,22 @@ import functools
 import logging
 import math
 from collections.abc import Iterator, Sequence
-from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
-from .. import classes, params as _params
+from .. import classes
 from ..cloud import Cloud
 from ..errors import ParameterError
 from ..io.poses import pose_table
 from ..transforms import rotation_rpy
 from . import geometry as rc
+from .params import RideParams
 from .scene import REFLECTANCE, Scene
 
 logger = logging.getLogger(__name__)
 
 VLP16_ELEVATIONS_DEG = np.arange(-15.0, 16.0, 2.0)  # ring 0 (lowest) .. 15 (highest)
-
-
-@dataclass(frozen=True)
-class RideParams:
-    """VLP-16 on a bicycle (seed paper 000; VLP-16 data sheet). Angles in degrees at this edge."""
-
-    speed_min: float = field(default=3.0, metadata={"help": "slowest riding speed, m/s", "range": (0.1, 20.0)})
-    speed_max: float = field(default=6.0, metadata={"help": "fastest riding speed, m/s", "range": (0.1, 20.0)})
-    mount_height: float = field(default=None, metadata={"help": "sensor height above the road, m (unset: drawn 1.2-1.5)", "range": (0.3, 5.0)})
-    position: str = field(default=None, metadata={"help": "'edge' (near the right road edge) or 'road' (right lane); unset: drawn"})
-    edge_distance: float = field(default=0.8, metadata={"help": "distance from the right road edge when riding the edge, m", "range": (0.2, 3.0)})
-    lateral_wander: float = field(default=0.15, metadata={"help": "amplitude of the slow lateral wander, m", "range": (0.0, 2.0), "strict_lower": False})
-    roll_wobble_deg: float = field(default=2.0, metadata={"help": "roll wobble amplitude, degrees", "range": (0.0, 20.0), "strict_lower": False})
-    pitch_wobble_deg: float = field(default=0.8, metadata={"help": "pitch wobble amplitude, degrees", "range": (0.0, 20.0), "strict_lower": False})
-    wobble_hz: float = field(default=0.8, metadata={"help": "main wobble frequency, Hz", "range": (0.01, 10.0)})
-    frame_rate: float = field(default=10.0, metadata={"help": "rotation rate = frames per second, Hz (VLP-16: 5-20)", "range": (1.0, 20.0)})
-    azimuth_step_deg: float = field(default=0.2, metadata={"help": "azimuth resolution, degrees (VLP-16: 0.2 at 10 Hz)", "range": (0.01, 5.0)})
-    max_range: float = field(default=100.0, metadata={"help": "maximum range, m", "range": (1.0, 1000.0)})
-    min_range: float = field(default=0.4, metadata={"help": "minimum range, m (closer returns are dropped)", "range": (0.0, 10.0), "strict_lower": False})
-    range_noise: float = field(default=0.03, metadata={"help": "range noise (1 sigma), m", "range": (0.0, 1.0), "strict_lower": False})
-    dropout: float = field(default=0.02, metadata={"help": "share of returns randomly lost", "range": (0.0, 1.0), "strict_lower": False})
-    noisy_poses: bool = field(default=True, metadata={"help": "also give poses with GNSS/INS errors (poses_noisy.csv)"})
-    gnss_sigma_xy: float = field(default=0.02, metadata={"help": "GNSS/INS horizontal position error (1 sigma), m", "range": (0.0, 100.0), "strict_lower": False})
-    gnss_sigma_z: float = field(default=0.04, metadata={"help": "GNSS/INS vertical position error (1 sigma), m", "range": (0.0, 100.0), "strict_lower": False})
-    attitude_sigma_deg: float = field(default=0.05, metadata={"help": "INS roll/pitch error (1 sigma), degrees", "range": (0.0, 10.0), "strict_lower": False})
-    heading_sigma_deg: float = field(default=0.2, metadata={"help": "INS heading error (1 sigma), degrees", "range": (0.0, 10.0), "strict_lower": False})
-    motion_distortion: bool = field(default=False, metadata={"help": "move the sensor during the sweep (points stay in the frame-start sensor frame)"})
-    start_station: float = field(default=5.0, metadata={"help": "station where the ride starts, m", "range": (-1000.0, 1e6)})
-    ideal: bool = field(default=False, metadata={"help": "no noise, no dropouts, no wobble (geometry tests)"})
-
-    def __post_init__(self):
-        _params.validate(self)
-        if self.speed_min > self.speed_max:
-            raise ParameterError(f"RideParams.speed_min {self.speed_min} exceeds speed_max {self.speed_max}")
-        if self.position not in (None, "edge", "road"):
-            raise ParameterError(f"RideParams.position = {self.position!r}; use 'edge' or 'road'")
-
-    @property
-    def columns(self) -> int:
-        """Azimuth columns of one rotation."""
-        return int(round(360.0 / self.azimuth_step_deg))
 
 
 def vlp16_directions(azimuth_step_deg: float = 0.2) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

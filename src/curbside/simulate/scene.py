@@ -25,13 +25,15 @@ from __future__ import annotations
 import dataclasses
 import logging
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 
-from .. import classes, params as _params
+from .. import classes
 from ..errors import ParameterError
 from . import geometry as rc
+from . import raycast
+from .params import StreetParams
 
 logger = logging.getLogger(__name__)
 
@@ -62,78 +64,7 @@ MATERIAL_ID = {name: k for k, (name, _, _) in enumerate(MATERIALS)}
 REFLECTANCE = np.array([m[1] for m in MATERIALS])
 MATERIAL_RGB = np.array([m[2] for m in MATERIALS], dtype=np.uint8)
 
-def _kernels():
-    """The numba kernels, imported on first use (keeps ``import curbside.simulate.scene`` light)."""
-    from . import raycast
-
-    return raycast
-
-
 SECTION_NAMES = {rc.VERGE: "verge", rc.SIDEWALK: "sidewalk", rc.JUNCTION: "junction", rc.RAMP: "ramp"}
-
-
-def _f(default=None, help="", range=None, draw=None, **extra):
-    meta = {"help": help}
-    if range is not None:
-        meta["range"] = range
-        meta["strict_lower"] = False
-    if draw is not None:
-        meta["draw"] = draw
-    meta.update(extra)
-    return field(default=default, metadata=meta)
-
-
-@dataclass(frozen=True)
-class StreetParams:
-    """Street generator parameters; a field left None is drawn at random from its ``draw`` range.
-
-    Dutch design practice for road markings (CROW: 3 m dashes, 9 m gaps, 0.15 m lines), 2 %
-    crossfall, curbs 6-20 cm.
-    """
-
-    road_width: float = _f(None, "carriageway width, m", (2.0, 30.0), (5.0, 12.0))
-    crossfall: float = _f(0.02, "crown crossfall of the road (fraction)", (0.0, 0.1))
-    max_grade: float = _f(None, "amplitude of the longitudinal slope (fraction)", (0.0, 0.15), (0.0, 0.04))
-    curve_fraction: float = _f(None, "share of the length in curves", (0.0, 1.0), (0.0, 0.6))
-    min_curve_radius: float = _f(60.0, "smallest curve radius, m", (20.0, 5000.0))
-    junctions_per_km: float = _f(None, "side-street junctions per km", (0.0, 50.0), (2.0, 8.0))
-    sidewalk_sides: str = _f(None, "sidewalks on 'none', 'left', 'right', 'both' sides; unset: varies per stretch")
-    stretch_length: float = _f(None, "mean length of a stretch with one sidewalk layout, m", (5.0, 5000.0), (40.0, 120.0))
-    sidewalk_width: float = _f(None, "sidewalk width, m (unset: drawn 1.5-4 per stretch)", (0.5, 10.0), per_stretch=(1.5, 4.0))
-    curb_height: float = _f(None, "curb step height, m (unset: drawn 0.06-0.20 per stretch)", (0.0, 0.5), per_stretch=(0.06, 0.20))
-    sidewalk_slope: float = _f(0.015, "sidewalk cross slope rising away from the road (fraction)", (0.0, 0.1))
-    ramps_per_100m: float = _f(None, "driveways and curb ramps (no step) per 100 m and side", (0.0, 20.0), (0.5, 2.5))
-    ramp_width: float = _f(None, "width across the sidewalk over which a ramp rises, m", (0.2, 4.0), (0.6, 1.5))
-    terrain_slope: float = _f(None, "terrain slope away from the street (fraction)", (-0.2, 0.2), (-0.02, 0.04))
-    marking_worn: float = _f(None, "share of markings with worn paint", (0.0, 1.0), (0.05, 0.3))
-    marking_missing: float = _f(None, "share of dashes / edge pieces missing", (0.0, 1.0), (0.0, 0.1))
-    white_patches_per_100m: float = _f(None, "white patches on the road that are not markings, per 100 m", (0.0, 50.0), (0.5, 2.0))
-    building_frontage: float = _f(None, "share of each side lined with buildings", (0.0, 1.0), (0.3, 0.9))
-    walls_per_100m: float = _f(None, "garden walls and fences per 100 m", (0.0, 50.0), (1.0, 4.0))
-    trees_per_100m: float = _f(None, "trees per 100 m", (0.0, 100.0), (3.0, 10.0))
-    bushes_per_100m: float = _f(None, "bushes and hedges per 100 m", (0.0, 100.0), (3.0, 10.0))
-    poles_per_100m: float = _f(None, "lamp posts and sign poles per 100 m", (0.0, 100.0), (3.0, 8.0))
-    parked_per_100m: float = _f(None, "parked cars and vans per 100 m", (0.0, 100.0), (1.0, 8.0))
-    pedestrians_per_100m: float = _f(None, "standing pedestrians per 100 m", (0.0, 100.0), (2.0, 8.0))
-    cones_per_100m: float = _f(None, "traffic cones per 100 m", (0.0, 100.0), (0.5, 5.0))
-    moving_cars_per_100m: float = _f(None, "moving cars per 100 m", (0.0, 20.0), (0.3, 1.2))
-    walkers_per_100m: float = _f(None, "walking pedestrians per 100 m", (0.0, 50.0), (1.0, 4.0))
-
-    def __post_init__(self):
-        _params.validate(self)
-        if self.sidewalk_sides not in (None, "none", "left", "right", "both"):
-            raise ParameterError(f"StreetParams.sidewalk_sides = {self.sidewalk_sides!r}; use none, left, right or both")
-
-    def resolved(self, rng: np.random.Generator) -> "StreetParams":
-        """A copy with every unset drawable field drawn from its range."""
-        values = {}
-        for f in dataclasses.fields(self):
-            v = getattr(self, f.name)
-            if v is None and "draw" in f.metadata:
-                lo, hi = f.metadata["draw"]
-                v = float(rng.uniform(lo, hi))
-            values[f.name] = v
-        return StreetParams(**values)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -290,10 +221,19 @@ class Scene:
         d = np.broadcast_to(np.asarray(d, dtype=np.float64), (pos.shape[0],))
         return pos[:, :2] + d[:, None] * n
 
-    def station(self, x, y):
-        """(s, d) of plan points: station along the centerline and signed lateral offset (left +)."""
-        z, cls, s, d = self._ground(x, y)
-        return s, d
+    def station(self, x, y, hints=None, segments: bool = False):
+        """(s, d) of plan points: station along the centerline and signed lateral offset (left +).
+
+        ``hints`` (one centerline vertex index per point, near its projection) replace the
+        nearest-vertex search, for callers that know roughly where their points lie;
+        ``segments=True`` also returns each point's centerline segment (s, d, segment).
+        """
+        x = np.ascontiguousarray(np.atleast_1d(np.asarray(x, dtype=np.float64)).ravel())
+        y = np.ascontiguousarray(np.atleast_1d(np.asarray(y, dtype=np.float64)).ravel())
+        hints = self._hints(np.column_stack([x, y])) if hints is None else self._given_hints(hints, x.shape[0])
+        s, d, seg = np.empty(x.shape[0]), np.empty(x.shape[0]), np.empty(x.shape[0], np.int64)
+        raycast.station_kernel(self._cl, x, y, hints, s, d, seg)
+        return (s, d, seg) if segments else (s, d)
 
     def surface_height(self, s, d) -> np.ndarray:
         """Ground height at station s and lateral offset d."""
@@ -301,7 +241,7 @@ class Scene:
         d = np.broadcast_to(np.asarray(d, dtype=np.float64), s.shape).copy()
         h = np.empty(s.shape[0])
         c = np.empty(s.shape[0], np.int64)
-        _kernels().profile_kernel(self._sec_s, self._sec_v, self._nsec, self._sc, s, d, h, c)
+        raycast.profile_kernel(self._sec_s, self._sec_v, self._nsec, self._sc, s, d, h, c)
         pos, _, _ = self.road_frame(s)
         return pos[:, 2] + h
 
@@ -310,7 +250,7 @@ class Scene:
         d = np.broadcast_to(np.asarray(d, dtype=np.float64), s.shape).copy()
         h = np.empty(s.shape[0])
         c = np.empty(s.shape[0], np.int64)
-        _kernels().profile_kernel(self._sec_s, self._sec_v, self._nsec, self._sc, s, d, h, c)
+        raycast.profile_kernel(self._sec_s, self._sec_v, self._nsec, self._sc, s, d, h, c)
         return c.astype(np.uint8)
 
     def _ground(self, x, y):
@@ -321,7 +261,7 @@ class Scene:
         cls = np.empty(x.shape[0], np.int64)
         s = np.empty(x.shape[0])
         d = np.empty(x.shape[0])
-        _kernels().ground_height_kernel(self._cl, self._sec_s, self._sec_v, self._nsec, self._sc, x, y, hints, z, cls, s, d)
+        raycast.ground_height_kernel(self._cl, self._sec_s, self._sec_v, self._nsec, self._sc, x, y, hints, z, cls, s, d)
         return z, cls, s, d
 
     def ground_height(self, x, y) -> np.ndarray:
@@ -341,6 +281,12 @@ class Scene:
             return np.zeros(0, np.int64)
         _, i = self._kd.query(xy)
         return np.asarray(i, dtype=np.int64)
+
+    def _given_hints(self, hints, n: int) -> np.ndarray:
+        hints = np.ascontiguousarray(np.asarray(hints, dtype=np.int64).ravel())
+        if hints.shape[0] != n:
+            raise ParameterError(f"{hints.shape[0]} hints for {n} points: give one centerline vertex index per point")
+        return hints
 
     def section_at(self, side: str, s: float) -> dict:
         """The cross-section layout of ``side`` ('left' or 'right') at station s."""
@@ -384,8 +330,15 @@ class Scene:
                 col.append(np.array([rgb], dtype=np.uint8))
         return np.concatenate(pf), np.concatenate(pi), np.concatenate(col)
 
-    def raycast(self, origins, directions, max_range: float = 100.0, time: float = 0.0, cell: float = 4.0) -> RayHits:
-        """Cast rays (unit directions) into the scene at ``time``: the first surface each ray meets."""
+    def raycast(self, origins, directions, max_range: float = 100.0, time: float = 0.0, cell: float = 4.0,
+                hints=None) -> RayHits:
+        """Cast rays (unit directions) into the scene at ``time``: the first surface each ray meets.
+
+        ``hints`` (optional, one centerline vertex index per ray, near where the ray meets the
+        ground) start each ray's station search there instead of at the vertex nearest its
+        origin; a search from another start may settle on another local projection, so a given
+        hint can change a hit where the station is ambiguous (farther from a curve than its radius).
+        """
         origins = np.ascontiguousarray(np.asarray(origins, dtype=np.float64).reshape(-1, 3))
         dirs = np.ascontiguousarray(np.asarray(directions, dtype=np.float64).reshape(-1, 3))
         if origins.shape != dirs.shape:
@@ -416,8 +369,8 @@ class Scene:
             nx = ny = 1
         z_top = float((pf_k[:, 3] + pf_k[:, 6]).max()) if len(keep) else -np.inf
         grid_meta = np.array([gx0, gy0, cell, nx, ny, z_top], dtype=np.float64)
-        cell_start, cell_items, cell_zlo, cell_zhi = _kernels().build_grid(pf_k, gx0, gy0, cell, nx, ny)
-        hints = self._hints(origins[:, :2])
+        cell_start, cell_items, cell_zlo, cell_zhi = raycast.build_grid(pf_k, gx0, gy0, cell, nx, ny)
+        hints = self._hints(origins[:, :2]) if hints is None else self._given_hints(hints, n)
         sc = self._local_scalars(lo, hi, max_range)
         out_t = np.empty(n)
         out_cls = np.empty(n, np.uint8)
@@ -429,7 +382,7 @@ class Scene:
         out_point = np.empty((n, 3))
         out_color = np.empty((n, 3), np.uint8)
         pcol_k = np.ascontiguousarray(col[keep]) if len(keep) else np.zeros((1, 3), np.uint8)
-        _kernels().raycast_kernel(origins, dirs, float(max_range), hints,
+        raycast.raycast_kernel(origins, dirs, float(max_range), hints,
                           self._cl, self._sec_s, self._sec_v, self._nsec, sc,
                           self._mk, self._mk_start, self._mk_items, self._mk_meta,
                           pf_k, pi_k, grid_meta, cell_start, cell_items, cell_zlo, cell_zhi, pcol_k, MATERIAL_RGB,
