@@ -1,12 +1,18 @@
 """``curbside detect``: 3D boxes of cars and pedestrians in UAV (or KITTI) LiDAR frames.
 
     curbside detect FRAMES OUT [--model baseline|pvrcnn|pointrcnn] [--weights W.pt]
-    curbside detect train DATASET OUT.pt [--model pvrcnn|pointrcnn] [--steps N] [--no-augment]
+    curbside detect train DATASET [DATASET ...] OUT.pt [--model pvrcnn|pointrcnn] [--no-augment]
 
 FRAMES holds ``velodyne/*.bin`` and ``calib.txt`` (as ``curbside simulate uav`` writes it) or is a
 KITTI object folder (``velodyne/`` + ``calib/``). Per frame, OUT gets ``label_2/NNNNNN.txt`` (KITTI
 object format with the score last, camera frame of the calibration) and ``boxes/NNNNNN.txt`` (the
 seed paper's ``<class> <w> <l> <h> <R> <x> <y> <z>`` plus the score, sensor frame).
+
+``detect train`` reads every labelled frame below each DATASET folder (``curbside simulate uav``
+outputs, or a data set's ``train/``; e.g. ``/work/data/uav/train/seed_*[234789]`` picks the seeds
+with seed % 5 in {2, 3, 4}) and writes the weights to OUT.pt. ``pointrcnn`` (cluster proposals +
+learned canonical refinement) trains for ``--epochs`` over precomputed crops; ``pvrcnn`` for
+``--steps`` windows.
 """
 from __future__ import annotations
 
@@ -16,7 +22,8 @@ from pathlib import Path
 from .args import positive, seed, emit_summary
 
 USAGE = """curbside detect FRAMES OUT [--model baseline|pvrcnn|pointrcnn] [--weights W.pt]
-       curbside detect train DATASET OUT.pt [--model pvrcnn|pointrcnn] [--steps N] [--no-augment] [--seed S]"""
+       curbside detect train DATASET [DATASET ...] OUT.pt [--model pvrcnn|pointrcnn] [--epochs N | --steps N]
+                             [--no-augment] [--seed S]"""
 
 
 def add_parser(sub) -> None:
@@ -24,12 +31,13 @@ def add_parser(sub) -> None:
         "detect", usage=USAGE, help="3D boxes of cars and pedestrians in LiDAR frames (baseline, PV-RCNN, PointRCNN)",
         description=__doc__.split("\n\n", 1)[1], formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("target", metavar="FRAMES|train", help="a folder of frames, or the word train")
-    parser.add_argument("paths", nargs="*", metavar="PATH", help="OUT; or DATASET OUT.pt")
+    parser.add_argument("paths", nargs="*", metavar="PATH", help="OUT; or DATASET [DATASET ...] OUT.pt")
     parser.add_argument("--model", default=None,
-                        help="baseline (training-free, default for detection), pvrcnn or pointrcnn (default for train: pvrcnn)")
+                        help="baseline (training-free, default for detection), pvrcnn or pointrcnn (default for train: pointrcnn)")
     parser.add_argument("--weights", default=None, help="weights file of a learned model (default: the packaged ones)")
     t = parser.add_argument_group("train")
-    t.add_argument("--steps", type=positive, default=6000, help="training steps (default 6000)")
+    t.add_argument("--steps", type=positive, default=6000, help="pvrcnn: training steps (default 6000)")
+    t.add_argument("--epochs", type=positive, default=None, help="pointrcnn: passes over the training crops (default 16)")
     t.add_argument("--no-augment", dest="augment", action="store_false",
                    help="train without the paper's augmentation (scaling, translation, rotation)")
     t.add_argument("--seed", type=seed, default=0, help="training seed (default 0)")
@@ -42,9 +50,9 @@ def run(args) -> int:
     from ..errors import ParameterError
 
     if args.target == "train":
-        if len(args.paths) != 2:
-            raise ParameterError("usage: curbside detect train DATASET OUT.pt [--model pvrcnn|pointrcnn]")
-        return _train(args, Path(args.paths[0]), Path(args.paths[1]))
+        if len(args.paths) < 2:
+            raise ParameterError("usage: curbside detect train DATASET [DATASET ...] OUT.pt [--model pvrcnn|pointrcnn]")
+        return _train(args, [Path(p) for p in args.paths[:-1]], Path(args.paths[-1]))
     if len(args.paths) != 1:
         raise ParameterError("usage: curbside detect FRAMES OUT [--model baseline|pvrcnn|pointrcnn]")
     return _detect(args, Path(args.target), Path(args.paths[0]))
@@ -74,30 +82,33 @@ def _detect(args, frames: Path, out: Path) -> int:
     return 0
 
 
-def _train(args, dataset: Path, out_pt: Path) -> int:
+def _train(args, datasets: list[Path], out_pt: Path) -> int:
     import time
 
     from ..errors import ParameterError
     from ..io.registry import check_writable, output_transaction
 
-    model = args.model or "pvrcnn"
+    model = args.model or "pointrcnn"
     if model not in ("pvrcnn", "pointrcnn"):
         if model == "baseline":
             raise ParameterError("the baseline detector is training-free; train --model pvrcnn or pointrcnn")
         raise ParameterError(f"unknown model name {model!r}; choose baseline, pvrcnn or pointrcnn")
-    if not dataset.is_dir():
-        raise ParameterError(f"{dataset}: no such folder; DATASET is a folder of 'curbside simulate uav' outputs "
-                             "(e.g. /work/data/uav/train)")
+    for dataset in datasets:
+        if not dataset.is_dir():
+            raise ParameterError(f"{dataset}: no such folder; DATASET is a folder of 'curbside simulate uav' outputs "
+                                 "(e.g. /work/data/uav/train)")
+    if out_pt.suffix != ".pt":
+        raise ParameterError(f"{out_pt}: the weights file ends in .pt (the last PATH is OUT.pt, the others DATASET folders)")
     check_writable(out_pt)
     from ..detection import learned
 
     t0 = time.perf_counter()
     with output_transaction(files=[out_pt]):
-        path = learned.train(dataset, out_pt, model=model, steps=args.steps, augment=args.augment, seed=args.seed,
-                             threads=args.threads, limit=args.limit)
+        path = learned.train_detector(datasets, out_pt, model=model, steps=args.steps, augment=args.augment, seed=args.seed,
+                             threads=args.threads, limit=args.limit, epochs=args.epochs, progress=True)
     seconds = time.perf_counter() - t0
-    emit_summary(args, {"model": model, "augment": args.augment, "steps": args.steps, "seconds": round(seconds, 1),
-                        "output": str(path)},
-                 f"curbside detect train ({model}, {'with' if args.augment else 'without'} augmentation): "
-                 f"{args.steps} steps in {seconds:.0f} s -> {path}")
+    emit_summary(args, {"model": model, "datasets": [str(d) for d in datasets], "augment": args.augment,
+                        "seconds": round(seconds, 1), "output": str(path)},
+                 f"curbside detect train ({model}, {'with' if args.augment else 'without'} augmentation, "
+                 f"{len(datasets)} folder{'s' if len(datasets) > 1 else ''}): {seconds:.0f} s -> {path}")
     return 0

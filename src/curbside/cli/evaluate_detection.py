@@ -26,6 +26,8 @@ def add_parser(sub) -> None:
     parser.add_argument("--detector", action="append", default=None, metavar="SPEC",
                         help="baseline | pvrcnn | pointrcnn | LABEL=MODEL:WEIGHTS.pt; repeatable (default: baseline)")
     parser.add_argument("--limit", type=positive, default=None, help="score only the first N frames")
+    parser.add_argument("--seeds", default=None, metavar="MOD:REM",
+                        help="score only the seeds with seed %% MOD in REM (e.g. --split train --seeds 5:1, a validation split)")
     parser.add_argument("--augmented-test", action="store_true",
                         help="also score on the paper's augmentation of each test frame (seeded)")
     parser.add_argument("--out", metavar="PREFIX", default=None, help="report prefix (default: detection_eval)")
@@ -60,10 +62,10 @@ def run(args) -> int:
     specs = [parse_spec(s) for s in (args.detector or ["baseline"])]
     out = Path(args.out or "detection_eval").with_suffix(".json")
     check_writable(out)
-    frames = list(labelled_frames(args.dataset, args.split, args.limit))
-    report = {"dataset": str(args.dataset), "split": args.split, "params": dataclasses.asdict(eval_params),
+    frames = list(labelled_frames(args.dataset, args.split, args.limit, args.seeds))
+    report = {"dataset": str(args.dataset), "split": args.split, "seeds": args.seeds, "params": dataclasses.asdict(eval_params),
               "frames_scored": [name for name, *_ in frames], "detectors": []}
-    print(f"{len(frames)} {args.split} frames of {args.dataset}; boxes within {eval_params.max_range:g} m, "
+    print(f"{len(frames)} {args.split} frames of {args.dataset}{f' (seeds {args.seeds})' if args.seeds else ''}; boxes within {eval_params.max_range:g} m, "
           f"truth with >= {eval_params.min_points} points")
     print(f"{'detector':28s} {'test':10s} {'AP car':>7s} {'AP ped':>7s} {'mAP':>7s} | {'R40 car':>7s} {'ped':>6s} {'mAP':>6s} | "
           f"{'ped@0.5':>7s} | {'frames/s':>8s}")

@@ -216,11 +216,22 @@ class BaselineDetector(Detector):
         self.params = params or BaselineParams()
 
     def _predict(self, points: np.ndarray) -> Detections:
+        return self.analyse(points)[0]
+
+    def analyse(self, points: np.ndarray) -> tuple[Detections, np.ndarray, np.ndarray]:
+        """(detections, the points within reach (N, 4), their ground height (N,)): the detections and the ground
+        map a second, learned stage reuses (:mod:`curbside.detection.learned.pointrcnn`)."""
         p = self.params
         pts = points[np.hypot(points[:, 0], points[:, 1]) <= p.max_range + 10.0]
         if len(pts) == 0:
-            return Detections()
+            return Detections(), pts, np.zeros(0)
         ground, local = ground_heights(pts, p.ground_cell, (p.ground_window, p.ped_ground_window))
+        return self.detect_clusters(pts, ground, local), pts, ground
+
+    def detect_clusters(self, pts: np.ndarray, ground: np.ndarray, local: np.ndarray) -> Detections:
+        """Clusters, boxes and classes of the points ``pts`` over their ground heights under the wide
+        (``ground_window``) and the narrow (``ped_ground_window``) opening (:func:`ground_heights`)."""
+        p = self.params
         h = pts[:, 2] - ground
         tall_xy = pts[h > p.max_height, :2] if p.cut_tall else np.zeros((0, 2))
         obj = (h > p.min_height) & ((h <= p.max_height) | (not p.cut_tall))

@@ -217,9 +217,23 @@ def outcome_table(frames: list[FrameResult], params: DetectionEvalParams | None 
 
 
 # -- running detectors over labelled frames -------------------------------------------------
-def labelled_frames(source, split: str = "test", limit: int | None = None):
+def parse_seed_filter(text: str) -> tuple[int, tuple[int, ...]]:
+    """``"5:1"`` -> (5, (1,)), ``"5:2,3"`` -> (5, (2, 3)): the seeds with seed % 5 in the given remainders."""
+    mod, _, rems = str(text).partition(":")
+    try:
+        m = int(mod)
+        r = tuple(int(v) for v in rems.split(",") if v.strip())
+    except ValueError:
+        m, r = 0, ()
+    if m < 1 or not r or any(not 0 <= v < m for v in r):
+        raise DataError(f"seed filter {text!r}: give MOD:REM[,REM...], e.g. 5:1 for the seeds with seed % 5 == 1")
+    return m, r
+
+
+def labelled_frames(source, split: str = "test", limit: int | None = None, seeds: str | None = None):
     """(name, points (N, 4), truth boxes, truth labels) of a data set split (a folder with index.csv,
-    :mod:`curbside.detection.dataset`) or of one simulator output folder (velodyne/ + boxes/)."""
+    :mod:`curbside.detection.dataset`) or of one simulator output folder (velodyne/ + boxes/).
+    ``seeds`` ("MOD:REM[,REM...]", data sets only) keeps the seeds with seed % MOD in REM (a validation split)."""
     from pathlib import Path
 
     from ..detection.boxes import read_seed_boxes
@@ -229,13 +243,19 @@ def labelled_frames(source, split: str = "test", limit: int | None = None):
 
     root = Path(source)
     if (root / "index.csv").is_file():
-        records = load_index(root, split)[:limit]
+        records = load_index(root, split)
+        if seeds is not None:
+            mod, rems = parse_seed_filter(seeds)
+            records = [r for r in records if r.seed % mod in rems]
+        records = records[:limit]
         if not records:
-            raise DataError(f"{root}: no {split} frames in index.csv")
+            raise DataError(f"{root}: no {split} frames in index.csv" + (f" with seeds {seeds}" if seeds else ""))
         for rec in records:
             points, boxes, labels = load_frame(rec)
             yield f"{rec.split}/seed_{rec.seed:05d}/{rec.frame:06d}", points, boxes, labels
         return
+    if seeds is not None:
+        raise DataError(f"{root}: --seeds needs a data set folder with index.csv")
     for f in find_frames(root)[:limit]:
         truth = f.velodyne.parent.parent / "boxes" / f"{f.stem}.txt"
         if not truth.is_file():

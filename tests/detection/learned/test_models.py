@@ -1,4 +1,5 @@
-"""Learned detectors: forward passes, losses, detections, weights round trip and refusal of foreign weights."""
+"""Learned detectors: forward passes, losses, detections, weights round trip and refusal of foreign weights
+(the pointrcnn detector's own tests: test_pointrcnn.py)."""
 from __future__ import annotations
 
 import numpy as np
@@ -32,7 +33,7 @@ def scene(seed: int = 0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return points, np.array([CAR, PEDESTRIAN]), np.array([0, 1])
 
 
-@pytest.mark.parametrize("name", ["pvrcnn", "pointrcnn"])
+@pytest.mark.parametrize("name", ["pvrcnn"])
 def test_training_losses_are_finite_and_backpropagate(name):
     from curbside.detection.learned import _loss_fn
 
@@ -51,8 +52,10 @@ def test_training_losses_are_finite_and_backpropagate(name):
 
 @pytest.mark.parametrize("name", ["pvrcnn", "pointrcnn"])
 def test_detections_have_the_interface_shapes_and_survive_a_round_trip(name, tmp_path):
+    from curbside.detection.learned import CONFIGS
+
     torch.manual_seed(0)
-    model = build(name, SMALL).eval()
+    model = build(name, SMALL if name == "pvrcnn" else CONFIGS[name]()).eval()
     points, _, _ = scene()
     path = save(model, tmp_path / f"{name}.pt", {"note": "untrained"})
     det = get_detector(name, weights=path)
@@ -108,4 +111,4 @@ def test_batchnorm_statistics_are_re_estimated_on_whole_frames():
     assert recalibrate_batchnorm(model, frames, count=2) == 2
     assert not model.training and int(bn.num_batches_tracked) == 2
     assert bn.momentum == 0.1 and torch.all(bn.running_var > 0) and bool(bn.running_mean.abs().sum() > 0)
-    assert recalibrate_batchnorm(build("pointrcnn", SMALL), frames) == 0  # no BatchNorm there
+    assert recalibrate_batchnorm(build("pointrcnn"), frames) == 0  # no BatchNorm there

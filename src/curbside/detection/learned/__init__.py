@@ -1,10 +1,12 @@
 """Learned 3D detectors for UAV LiDAR frames, in PyTorch on a CPU (seed paper 003).
 
 * ``pvrcnn``: two-stage point-voxel detector after PV-RCNN (:mod:`.pvrcnn`);
-* ``pointrcnn``: point-based comparison after PointRCNN (:mod:`.pointrcnn`).
+* ``pointrcnn``: PointRCNN's canonical point refinement over training-free cluster proposals
+  (:mod:`.pointrcnn`; stage one is the baseline's clustering, not learned).
 
-    from curbside.detection.learned import train, load
-    train("/data/uav/train", "pvrcnn.pt", model="pvrcnn", steps=6000, augment=True, seed=0)
+    from curbside.detection.learned import train_detector, load
+    train_detector("/data/uav/train", "pvrcnn.pt", model="pvrcnn", steps=6000, augment=True, seed=0)
+    train_detector(["/data/a", "/data/b"], "pointrcnn.pt", model="pointrcnn", epochs=16)
     dets = load("pvrcnn").predict(points)        # packaged weights, or a path to a .pt file
 
 A weights file records the curbside version, the model, its configuration, the point features
@@ -22,15 +24,17 @@ import numpy as np
 from ... import __version__
 from ...errors import ModelError, ParameterError
 from ..base import Detections, Detector
-from .config import CLASS_NAMES, POINT_FEATURES, LearnedConfig
+from .config import CLASS_NAMES, POINT_FEATURES, LearnedConfig, RefineConfig
 
 logger = logging.getLogger(__name__)
 
 MODEL_NAMES = ("pvrcnn", "pointrcnn")
 FILE_FORMAT = "curbside-learned-detector/1"
+#: the configuration class each model's weights record
+CONFIGS = {"pvrcnn": LearnedConfig, "pointrcnn": RefineConfig}
 
 
-def build(name: str, cfg: LearnedConfig | None = None):
+def build(name: str, cfg=None):
     """A fresh (untrained) network ``name``."""
     if name == "pvrcnn":
         from .pvrcnn import PVRCNN
@@ -44,13 +48,12 @@ def build(name: str, cfg: LearnedConfig | None = None):
 
 
 def _loss_fn(name: str):
-    if name == "pvrcnn":
-        from .pvrcnn import pvrcnn_losses
+    """The window losses of the end-to-end trained 'pvrcnn' (:func:`.train.fit`)."""
+    if name != "pvrcnn":
+        raise ParameterError(f"{name!r} trains on precomputed crops (:mod:`.pointrcnn_train`), not on windows")
+    from .pvrcnn import pvrcnn_losses
 
-        return pvrcnn_losses
-    from .pointrcnn import pointrcnn_losses
-
-    return pointrcnn_losses
+    return pvrcnn_losses
 
 
 class LearnedDetector(Detector):
@@ -104,7 +107,7 @@ def _check_record(record, path) -> None:
     if list(record.get("point_features", [])) != list(POINT_FEATURES) or list(record.get("classes", [])) != list(CLASS_NAMES):
         raise ModelError(f"{path}: weights read features {record.get('point_features')} / classes {record.get('classes')}, "
                          f"this library gives {list(POINT_FEATURES)} / {list(CLASS_NAMES)}; retrain them")
-    known = set(LearnedConfig().as_dict())
+    known = set(CONFIGS[record["model"]]().as_dict())
     if set(record.get("config", {})) != known:
         raise ModelError(f"{path}: the weights' configuration has fields {sorted(record.get('config', {}))}, "
                          f"this library's has {sorted(known)}; retrain them")
@@ -123,7 +126,8 @@ def load(name_or_path, threads: int | None = None) -> LearnedDetector:
     except Exception as exc:  # torch raises several kinds for a corrupt or foreign file
         raise ModelError(f"{path}: cannot read the weights file ({type(exc).__name__}); it is not a torch file of curbside") from None
     _check_record(record, path)
-    network = build(record["model"], LearnedConfig(**{k: (tuple(v) if isinstance(v, list) else v) for k, v in record["config"].items()}))
+    config = CONFIGS[record["model"]](**{k: (tuple(v) if isinstance(v, list) else v) for k, v in record["config"].items()})
+    network = build(record["model"], config)
     try:
         network.load_state_dict(record["state_dict"])
     except RuntimeError as exc:
@@ -142,18 +146,28 @@ def load_detector(name: str, weights=None, threads: int | None = None, **options
     return det
 
 
-def train(dataset_dir, out_path, model: str = "pvrcnn", steps: int = 6000, augment: bool = True, seed: int = 0,
-          threads: int = 1, config: LearnedConfig | None = None, limit: int | None = None) -> Path:
+def _dataset_list(dataset_dir) -> list:
+    return [dataset_dir] if isinstance(dataset_dir, (str, Path)) else list(dataset_dir)
+
+
+def train_detector(dataset_dir, out_path, model: str = "pointrcnn", steps: int = 6000, augment: bool = True, seed: int = 0,
+          threads: int = 1, config=None, limit: int | None = None, epochs: int | None = None,
+          progress: bool = False) -> Path:
     """Train ``model`` on the frames under ``dataset_dir`` and write its weights to ``out_path``.
+
+    (Not called ``train``: importing the submodule :mod:`.train` would replace a package attribute of that name.)
 
     Parameters
     ----------
-    dataset_dir : folder (or list of folders) of ``curbside simulate uav`` outputs (velodyne/*.bin + boxes/*.txt)
+    dataset_dir : folder, or list of folders, of ``curbside simulate uav`` outputs (velodyne/*.bin + boxes/*.txt)
     out_path : the weights file to write (``.pt``)
     model : 'pvrcnn' or 'pointrcnn'
-    steps, augment, seed, threads : see :class:`.train.TrainParams`
-    config : grid and network sizes (default :class:`LearnedConfig`)
-    limit : use only the first ``limit`` frames (quick runs)
+    steps : optimiser steps of 'pvrcnn' (:class:`.train.TrainParams`)
+    augment, seed, threads : see :class:`.train.TrainParams` / :class:`.pointrcnn_train.RefineTrainParams`
+    config : :class:`LearnedConfig` ('pvrcnn') or :class:`RefineConfig` ('pointrcnn'); default when None
+    limit : use only the first ``limit`` frames of each folder (quick runs)
+    epochs : passes over the crops of 'pointrcnn' (default :class:`.pointrcnn_train.RefineTrainParams`)
+    progress : show a progress bar while the crops are cut ('pointrcnn')
 
     Returns
     -------
@@ -163,15 +177,31 @@ def train(dataset_dir, out_path, model: str = "pvrcnn", steps: int = 6000, augme
 
     import torch
 
-    from .data import load_frames
-    from .train import TrainParams, fit
-
-    tp = TrainParams(steps=steps, augment=augment, seed=seed, threads=threads)
+    if model not in MODEL_NAMES:
+        raise ParameterError(f"unknown model name {model!r}; choose {' or '.join(MODEL_NAMES)}")
+    dirs = _dataset_list(dataset_dir)
     torch.manual_seed(seed)
     network = build(model, config)
-    frames = load_frames(dataset_dir, network.cfg, limit)
     t0 = time.time()
-    history = fit(network, frames, tp, _loss_fn(model))
-    training = {"dataset": [str(d) for d in ([dataset_dir] if isinstance(dataset_dir, (str, Path)) else dataset_dir)], "limit": limit, "frames": len(frames), "steps": steps, "augment": augment, "seed": seed,
+    if model == "pointrcnn":
+        from .data import frame_files
+        from .pointrcnn_train import RefineTrainParams, build_crops, fit_refinement
+
+        tp = RefineTrainParams(augment=augment, seed=seed, threads=threads,
+                               **({} if epochs is None else {"epochs": epochs}))
+        pairs = [pair for d in dirs for pair in frame_files(d)[:limit]]
+        crops = build_crops(network, pairs, tp, progress)
+        history = fit_refinement(network, crops, tp)
+        extra = {"frames": len(pairs), "crops": len(crops), "epochs": tp.epochs, "batch": tp.batch, "lr": tp.lr,
+                 "augmented_copies": tp.augmented_copies if augment else 0}
+    else:
+        from .data import load_frames
+        from .train import TrainParams, fit
+
+        tp = TrainParams(steps=steps, augment=augment, seed=seed, threads=threads)
+        frames = load_frames(dirs, network.cfg, limit)
+        history = fit(network, frames, tp, _loss_fn(model))
+        extra = {"frames": len(frames), "steps": steps}
+    training = {"dataset": [str(d) for d in dirs], "limit": limit, "augment": augment, "seed": seed, **extra,
                 "seconds": round(time.time() - t0, 1), "final_loss": float(np.mean(history[-100:])) if history else None}
     return save(network, out_path, training)

@@ -1,185 +1,188 @@
-"""A point-based two-stage detector in the spirit of PointRCNN (Shi, Wang and Li, CVPR 2019), CPU sized.
+"""Two-stage detector with PointRCNN's canonical refinement (Shi, Wang and Li, CVPR 2019), CPU sized.
 
-Stage one segments the points into foreground per class with a small PointNet++ (two set
-abstraction levels, two feature propagation levels) and lets every foreground point propose the
-box it belongs to (centre offset, size, yaw); proposals are thinned by NMS. Stage two pools, for
-each proposal, the points inside it (enlarged) with their stage-one features and foreground score,
-turns them into the proposal's canonical frame, and a PointNet predicts a confidence and the box
-residuals. Differences from the paper, for a CPU and this scene: points on the ground (below
-``GROUND_CUT`` above a coarse ground map) are dropped before stage one, at most ``MAX_POINTS`` are
-kept, and the box is regressed directly instead of by PointRCNN's bins.
+**Stage one is training-free, not learned**: the proposals are the baseline's clusters
+(:class:`~curbside.detection.baseline.BaselineDetector`) in two passes over one ground map, with
+looser rules than the baseline's so that more truth boxes have a proposal near them and stage two
+decides what is a car or a person: :data:`PROPOSAL_PARAMS` (fewer points, lower tops, crowded
+pedestrians kept) and :data:`LOW_PROPOSAL_PARAMS` (only points up to 2 m on a finer grid: a car
+under a tree crown or beside a hedge stands apart there), whose proposals are kept where the first
+pass has none of the same class (bird's-eye IoU < :data:`DUPLICATE_IOU`). PointRCNN's own stage
+one (a PointNet++ segmentation that proposes a box per foreground point) did not train to a useful
+recall on a shared 2-core CPU; the two passes reach ~89 % of the cars and ~86 % of the pedestrians
+of validation seeds (a proposal overlapping them).
+
+**Stage two is PointRCNN's canonical 3D box refinement**: for each proposal the points inside its
+box enlarged by ``car_enlarge`` / ``ped_enlarge`` (and between ``crop_below`` under and
+``crop_above`` over the ground map) are turned into the proposal's canonical frame (origin at its
+centre, x along its heading), with per point the canonical coordinates (absolute and relative to
+the enlarged box), the height above the ground and the reflectance. A shared MLP and a max pool
+(PointNet) give one feature per proposal; beside it go the proposal's class, size, baseline score
+and point count, and the direction and range of the sensor seen from the proposal in its frame (as
+PointRCNN feeds the point's depth): a car seen from one side is hit on that side only, and the net
+learns on which side its unseen extent lies (amodal box). Per class, the head regresses the box
+residuals (PV-RCNN's canonical coding: centre over the diagonal, log sizes, yaw) and an IoU-aware
+confidence, trained on the 3D IoU its own refined box reaches (:mod:`.pointrcnn_train`).
 """
 from __future__ import annotations
 
+import numpy as np
 import torch
 import torch.nn as nn
-import torch.nn.functional as F
 
-from .bev import Grid, full_grid, ground_map, sample_ground
-from .config import CLASS_SIZES, YAW_PERIOD_FACTOR, LearnedConfig
-from .ops import farthest_point_sample, nms_per_class, three_nn_interpolate, to_box_frame
-from .pvrcnn import GroupedMLP
+from ..baseline import BaselineDetector, BaselineParams
+from .config import CLASS_SIZES, RefineConfig
+from .ops import nms_per_class
 from .targets import decode_residuals
 
-GROUND_CUT = 0.15  # m above the ground map: lower points are ground and not segmented
-MAX_POINTS = 6000
-SA1_CENTRES, SA2_CENTRES = 768, 192
-POOL_POINTS = 48
-ENLARGE = 0.4  # m added around a proposal when its points are pooled
+#: stage one: the baseline's clusters with looser rules (more recall; stage two sorts them)
+PROPOSAL_PARAMS = BaselineParams(car_min_points=3, car_height=(0.6, 2.7), car_length=(1.5, 7.5), ped_height=(0.6, 2.2),
+                                 ped_isolation=0.0, ped_max_extent=1.0)
+#: stage one, second pass: points up to 2 m only, on a finer clustering grid
+LOW_PROPOSAL_PARAMS = BaselineParams(**{**{f: getattr(PROPOSAL_PARAMS, f) for f in ("car_min_points", "car_length", "ped_height",
+                                                                                     "ped_isolation", "ped_max_extent")},
+                                        "max_height": 2.0, "car_height": (0.6, 2.0), "cluster_cell": 0.35})
+#: a second-pass proposal overlapping a first-pass one of its class this much (bird's-eye IoU) is a duplicate
+DUPLICATE_IOU = 0.5
+POINT_FEATURES = 8   # canonical x y z relative to the enlarged half-size, x y z in metres / 3, height, reflectance
+GLOBAL_FEATURES = 12  # class one-hot (2), log size / class prior (3), score, log points, sensor direction (3), range, pass
+OUTPUTS = 8  # per class: 7 residuals and a confidence logit
+#: the network's residual outputs are this times the canonical residuals (:func:`.targets.encode_residuals`), so
+#: that typical residuals (a few cm over a car's diagonal) reach the linear part of the smooth L1 loss
+RESIDUAL_SCALE = 0.05
 
 
-def _mlp(*sizes: int) -> nn.Sequential:
+def _mlp(sizes) -> nn.Sequential:
     layers = []
     for a, b in zip(sizes[:-1], sizes[1:]):
         layers += [nn.Linear(a, b), nn.ReLU()]
     return nn.Sequential(*layers)
 
 
-class PointBackbone(nn.Module):
-    """PointNet++ on the above-ground points: per-point features (N, 64)."""
+def _box_frame(xy: np.ndarray, box: np.ndarray) -> np.ndarray:
+    """Horizontal coordinates ``xy`` (n, 2) in the frame of ``box`` (x along its heading)."""
+    c, s = np.cos(box[6]), np.sin(box[6])
+    d = xy - box[:2]
+    return np.column_stack([d[:, 0] * c + d[:, 1] * s, -d[:, 0] * s + d[:, 1] * c])
 
-    def __init__(self):
-        super().__init__()
-        self.embed = _mlp(3, 32)
-        self.sa1 = GroupedMLP(32, 64, 0.8)
-        self.sa2 = GroupedMLP(64, 128, 2.4)
-        self.fp2 = _mlp(128 + 64, 64)
-        self.fp1 = _mlp(64 + 32, 64)
 
-    def forward(self, xyz: torch.Tensor, feats: torch.Tensor, generator: torch.Generator | None = None) -> torch.Tensor:
-        e = self.embed(feats)
-        start = 0 if generator is None else int(torch.randint(xyz.shape[0], (1,), generator=generator))
-        i1 = farthest_point_sample(xyz, SA1_CENTRES, start)
-        c1 = xyz[i1]
-        f1 = self.sa1(c1, xyz, e)
-        i2 = farthest_point_sample(c1, SA2_CENTRES)
-        c2 = c1[i2]
-        f2 = self.sa2(c2, c1, f1)
-        g1 = self.fp2(torch.cat([three_nn_interpolate(c1, c2, f2), f1], dim=1))
-        return self.fp1(torch.cat([three_nn_interpolate(xyz, c1, g1), e], dim=1))
+def _global_features(box: np.ndarray, label: int, score: float, count: int, second: bool) -> np.ndarray:
+    """Class, size, score, point count and the sensor (the frame's origin) as seen from the proposal, in its frame."""
+    to_sensor = -box[:3]
+    c, s = np.cos(box[6]), np.sin(box[6])
+    local = np.array([to_sensor[0] * c + to_sensor[1] * s, -to_sensor[0] * s + to_sensor[1] * c, to_sensor[2]])
+    onehot = np.eye(len(CLASS_SIZES))[label]
+    size = np.log(np.maximum(box[3:6], 0.05) / np.asarray(CLASS_SIZES[label]))
+    rng = float(np.hypot(box[0], box[1]))
+    return np.concatenate([onehot, size, [score, np.log1p(count) / 5.0], local / max(np.linalg.norm(local), 1e-6),
+                           [rng / 50.0, float(second)]])
+
+
+def crop_inputs(points: np.ndarray, ground: np.ndarray, boxes: np.ndarray, labels: np.ndarray, scores: np.ndarray,
+                cfg: RefineConfig, rng: np.random.Generator | None = None, second=None) -> tuple[np.ndarray, np.ndarray]:
+    """Canonical point crops of the proposals: point features (R, P, POINT_FEATURES) and global features
+    (R, GLOBAL_FEATURES), float32.
+
+    Parameters
+    ----------
+    points, ground : the frame's points (N, 4) and the ground height under each (N,)
+    boxes, labels, scores : the proposals (R, 7), their class index (R,) and stage-one score (R,)
+    cfg : crop sizes
+    second : (R,) bool, the proposals of the second (low) pass; none when None
+    rng : draws which points a crop with more than ``pool_points`` keeps (object points first); a fixed
+        seed when None (inference is deterministic)
+    """
+    from scipy.spatial import cKDTree
+
+    rng = rng or np.random.default_rng(0)
+    r, p = len(boxes), cfg.pool_points
+    feats = np.zeros((r, p, POINT_FEATURES), dtype=np.float32)
+    glob = np.zeros((r, GLOBAL_FEATURES), dtype=np.float32)
+    if r == 0:
+        return feats, glob
+    enlarge = np.where(np.asarray(labels) == 0, cfg.car_enlarge, cfg.ped_enlarge)
+    half = np.column_stack([boxes[:, 3:5] / 2 + enlarge[:, None], boxes[:, 5] / 2 + enlarge])
+    near = cKDTree(points[:, :2], balanced_tree=False, compact_nodes=False).query_ball_point(boxes[:, :2], np.hypot(half[:, 0], half[:, 1]))
+    height = points[:, 2] - ground
+    second = np.zeros(r, dtype=bool) if second is None else np.asarray(second, dtype=bool)
+    for k in range(r):
+        idx = np.asarray(near[k], dtype=np.int64)
+        local = _box_frame(points[idx, :2], boxes[k])
+        keep = ((np.abs(local) <= half[k, :2]).all(axis=1) & (height[idx] >= -cfg.crop_below)
+                & (height[idx] <= cfg.crop_above))
+        idx, local = idx[keep], local[keep]
+        glob[k] = _global_features(boxes[k], int(labels[k]), float(scores[k]), len(idx), bool(second[k]))
+        if len(idx) == 0:
+            continue
+        # object points first, ground points fill the rest; a short crop repeats points (the max pool ignores repeats)
+        above = height[idx] > 0.3
+        order = np.concatenate([rng.permutation(np.flatnonzero(above)), rng.permutation(np.flatnonzero(~above))])
+        order = np.resize(order, p) if len(order) < p else order[:p]
+        z = points[idx[order], 2] - boxes[k, 2]
+        xyz = np.column_stack([local[order], z])
+        feats[k] = np.column_stack([xyz / half[k], xyz / 3.0, height[idx[order]] / 2.0, points[idx[order], 3]])
+    return feats, glob
 
 
 class PointRCNN(nn.Module):
-    """Point-wise segmentation and proposals, then canonical refinement: ``detect(points)``."""
+    """Cluster proposals, then canonical point refinement: ``detect(points)``."""
 
     name = "pointrcnn"
 
-    def __init__(self, cfg: LearnedConfig | None = None):
+    def __init__(self, cfg: RefineConfig | None = None):
         super().__init__()
-        self.cfg = cfg or LearnedConfig()
-        classes = len(CLASS_SIZES)
-        self.backbone = PointBackbone()
-        self.seg = nn.Linear(64, classes)
-        self.box = nn.Linear(64, 8)  # dx dy dz to the centre, log l w h, sin / cos (k yaw)
-        nn.init.constant_(self.seg.bias, -2.19)
-        self.pool_mlp = _mlp(3 + 2 + 64, 64, 128)
-        self.head = nn.Sequential(_mlp(128, 128), nn.Dropout(0.2))
-        self.confidence = nn.Linear(128, 1)
-        self.refine = nn.Linear(128, 7)
-        nn.init.zeros_(self.refine.weight)
-        nn.init.zeros_(self.refine.bias)
+        self.cfg = cfg or RefineConfig()
+        self.point_mlp = _mlp((POINT_FEATURES, *self.cfg.point_channels))
+        self.head = _mlp((self.cfg.point_channels[-1] + GLOBAL_FEATURES, *self.cfg.head_channels))
+        self.out = nn.Linear(self.cfg.head_channels[-1], OUTPUTS * len(CLASS_SIZES))
+        nn.init.zeros_(self.out.weight)
+        nn.init.zeros_(self.out.bias)
+        self.proposer = BaselineDetector(PROPOSAL_PARAMS)
+        self.low_proposer = BaselineDetector(LOW_PROPOSAL_PARAMS)
 
-    def select(self, points: torch.Tensor, grid: Grid, generator: torch.Generator | None = None):
-        """Above-ground points in the grid (at most MAX_POINTS, a random subset beyond): xyz, (h, reflectance)."""
-        inside = ((points[:, 0] >= grid.x0) & (points[:, 0] < grid.x1) & (points[:, 1] >= grid.y0) & (points[:, 1] < grid.y1))
-        pts = points[inside]
-        ground = ground_map(pts, grid, self.cfg.ground_cell)
-        h = pts[:, 2] - sample_ground(ground, pts[:, :2], grid, self.cfg.ground_cell)
-        keep = torch.nonzero(h > GROUND_CUT).flatten()
-        if keep.numel() > MAX_POINTS:
-            keep = keep[torch.randperm(keep.numel(), generator=generator)[:MAX_POINTS]]
-        return pts[keep, :3], torch.stack([h[keep], pts[keep, 3]], dim=1), ground
+    def forward(self, feats: torch.Tensor, glob: torch.Tensor, labels: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """Residuals (R, 7) and confidence logits (R,) of crops ``feats`` (R, P, C) / ``glob`` (R, G) of class ``labels``."""
+        x = self.point_mlp(feats).max(dim=1).values
+        y = self.out(self.head(torch.cat([x, glob], dim=1))).reshape(-1, len(CLASS_SIZES), OUTPUTS)
+        y = y[torch.arange(y.shape[0]), labels]
+        return y[:, :7] * RESIDUAL_SCALE, y[:, 7]
 
-    def stage1(self, xyz, hr, generator=None):
-        """Per-point features (N, 64), class logits (N, classes) and box codes (N, 8)."""
-        feats = self.backbone(xyz, torch.cat([hr, (xyz[:, 2:3] + 50.0) / 5.0], dim=1), generator)
-        return feats, self.seg(feats), self.box(feats)
+    def proposals(self, points: np.ndarray):
+        """Stage one: proposal boxes (R, 7), class indices (R,), scores (R,), second-pass flags (R,), and the
+        frame's points and their ground height."""
+        from ..baseline import ground_heights
+        from ..boxes import iou_bev
 
-    def decode(self, xyz: torch.Tensor, code: torch.Tensor, labels: torch.Tensor) -> torch.Tensor:
-        dims = torch.tensor(CLASS_SIZES)[labels] * torch.exp(code[:, 3:6].clamp(-3, 3))
-        k = torch.tensor(YAW_PERIOD_FACTOR, dtype=torch.float32)[labels]
-        yaw = torch.atan2(code[:, 6], code[:, 7]) / k
-        return torch.cat([xyz + code[:, :3], dims, yaw[:, None]], dim=1)
-
-    def proposals(self, xyz, logits, code, count: int, threshold: float):
-        """Boxes proposed by the foreground points, thinned by NMS: boxes, scores, labels."""
-        score, labels = torch.sigmoid(logits).max(dim=1)
-        fg = torch.nonzero(score > threshold).flatten()
-        if fg.numel() == 0:
-            return xyz.new_zeros(0, 7), xyz.new_zeros(0), labels[:0]
-        fg = fg[torch.argsort(score[fg], descending=True)[:512]]
-        boxes = self.decode(xyz[fg], code[fg], labels[fg])
-        keep = nms_per_class(boxes, score[fg], labels[fg], 0.3)
-        keep = keep[torch.argsort(score[fg][keep], descending=True)[:count]]
-        return boxes[keep], score[fg][keep], labels[fg][keep]
-
-    def refine_rois(self, rois, xyz, hr, feats, seg_score):
-        """Canonical point pooling per RoI, then confidence logits (R,), boxes (R, 7) and residuals (R, 7)."""
-        if rois.shape[0] == 0:
-            return rois.new_zeros(0), rois, rois
-        local = to_box_frame(xyz, rois)  # (R, N, 3)
-        half = rois[:, None, 3:6] / 2 + ENLARGE
-        inside = (local.abs() <= half).all(dim=2)
-        # the POOL_POINTS points of each RoI nearest its centre (an RoI with fewer repeats none: masked)
-        d = (local ** 2).sum(dim=2).masked_fill(~inside, float("inf"))
-        k = min(POOL_POINTS, xyz.shape[0])
-        dn, idx = torch.topk(d, k, dim=1, largest=False)
-        valid = torch.isfinite(dn)
-        rel = torch.gather(local, 1, idx[..., None].expand(-1, -1, 3)) / (rois[:, None, 3:6] / 2 + ENLARGE)
-        x = torch.cat([rel, hr[idx], feats[idx] * seg_score[idx][..., None]], dim=2)
-        x = self.pool_mlp(x).masked_fill(~valid[..., None], float("-inf")).max(dim=1).values
-        x = self.head(torch.where(torch.isfinite(x), x, torch.zeros_like(x)))
-        res = self.refine(x)
-        return self.confidence(x)[:, 0], decode_residuals(rois, res), res
+        p = self.proposer.params
+        pts = points[np.hypot(points[:, 0], points[:, 1]) <= p.max_range + 10.0]
+        if len(pts) == 0:
+            return np.zeros((0, 7)), np.zeros(0, dtype=np.int64), np.zeros(0), np.zeros(0, dtype=bool), pts, np.zeros(0)
+        ground, local = ground_heights(pts, p.ground_cell, (p.ground_window, p.ped_ground_window))
+        first, low = self.proposer.detect_clusters(pts, ground, local), self.low_proposer.detect_clusters(pts, ground, local)
+        keep = np.ones(len(low), dtype=bool)
+        for cls in ("Car", "Pedestrian"):
+            a, b = first.labels == cls, np.flatnonzero(low.labels == cls)
+            if a.any() and len(b):
+                keep[b] = iou_bev(low.boxes[b], first.boxes[a]).max(axis=1) < DUPLICATE_IOU
+        low = low.subset(keep)
+        boxes = np.vstack([first.boxes, low.boxes])
+        labels = np.array([0 if lab == "Car" else 1 for lab in np.r_[first.labels, low.labels]], dtype=np.int64)
+        second = np.r_[np.zeros(len(first), dtype=bool), np.ones(len(low), dtype=bool)]
+        return boxes, labels, np.r_[first.scores, low.scores], second, pts, ground
 
     @torch.no_grad()
-    def detect(self, points: torch.Tensor, grid: Grid | None = None):
+    def detect(self, points: torch.Tensor):
         """Boxes (M, 7), scores (M,), labels (M,) for one frame of points (N, 4) (eval mode)."""
-        cfg = self.cfg
-        xyz, hr, _ = self.select(points, grid or full_grid(cfg))
-        if xyz.shape[0] < 4:
-            return xyz.new_zeros(0, 7), xyz.new_zeros(0), torch.zeros(0, dtype=torch.long)
-        feats, logits, code = self.stage1(xyz, hr)
-        rois, roi_scores, labels = self.proposals(xyz, logits, code, cfg.proposals, max(cfg.score_threshold, 0.1))
-        if rois.shape[0] == 0:
-            return rois, roi_scores, labels
-        conf, boxes, _ = self.refine_rois(rois, xyz, hr, feats, torch.sigmoid(logits).max(dim=1).values)
-        scores = torch.sqrt(roi_scores * torch.sigmoid(conf))
-        keep = nms_per_class(boxes, scores, labels, cfg.nms_iou)
-        return boxes[keep], scores[keep], labels[keep]
+        from ..base import check_points
 
-
-def pointrcnn_losses(model: PointRCNN, points, boxes, labels, grid: Grid, generator: torch.Generator) -> dict:
-    """Losses of one window: point segmentation focal loss and box-code L1 on foreground points (stage one),
-    IoU-guided confidence BCE and residual L1 (stage two)."""
-    from .losses import binary_focal, masked_l1
-    from .ops import points_in_boxes
-    from .targets import jitter_boxes, roi_targets
-
-    xyz, hr, _ = model.select(points, grid, generator)
-    if xyz.shape[0] < 4:
-        return {"segmentation": points.new_zeros((), requires_grad=True)}
-    feats, logits, code = model.stage1(xyz, hr, generator)
-    owner = points_in_boxes(xyz, boxes, margin=0.05)
-    fg = owner >= 0
-    seg_t = torch.zeros_like(logits)
-    seg_t[fg, labels[owner[fg]]] = 1.0
-    out = {"segmentation": binary_focal(logits, seg_t)}
-    code_t = torch.zeros(xyz.shape[0], 8)
-    if bool(fg.any()):
-        gb, gl = boxes[owner[fg]], labels[owner[fg]]
-        k = torch.tensor(YAW_PERIOD_FACTOR, dtype=torch.float32)[gl]
-        code_t[fg] = torch.cat([gb[:, :3] - xyz[fg], torch.log(gb[:, 3:6] / torch.tensor(CLASS_SIZES)[gl]),
-                                torch.sin(k * gb[:, 6])[:, None], torch.cos(k * gb[:, 6])[:, None]], dim=1)
-    out["box"] = masked_l1(code, code_t, fg)
-    with torch.no_grad():
-        props, _, _ = model.proposals(xyz, logits, code, 32, 0.1)
-        rois = torch.cat([props, jitter_boxes(boxes, generator)], dim=0)
-        rois[:, 3:6] = rois[:, 3:6].clamp(min=0.1)
-        _, conf_t, roi_fg, res_t = roi_targets(rois, boxes)
-    seg_score = torch.sigmoid(logits).max(dim=1).values.detach()
-    conf, _, res = model.refine_rois(rois, xyz, hr, feats, seg_score)
-    if rois.shape[0]:
-        out["confidence"] = F.binary_cross_entropy_with_logits(conf, conf_t)
-        out["refine"] = masked_l1(res, res_t, roi_fg)
-    return out
+        boxes, labels, scores, second, pts, ground = self.proposals(check_points(points.double().numpy()))
+        if len(boxes) == 0:
+            return torch.zeros(0, 7), torch.zeros(0), torch.zeros(0, dtype=torch.long)
+        feats, glob = crop_inputs(pts, ground, boxes, labels, scores, self.cfg, second=second)
+        lab = torch.as_tensor(labels)
+        res, conf = self(torch.as_tensor(feats), torch.as_tensor(glob), lab)
+        refined = decode_residuals(torch.as_tensor(boxes, dtype=torch.float32), res)
+        score = torch.sigmoid(conf)
+        keep = torch.nonzero(score >= self.cfg.score_threshold).flatten()
+        refined, score, lab = refined[keep], score[keep], lab[keep]
+        keep = nms_per_class(refined, score, lab, self.cfg.nms_iou)
+        return refined[keep], score[keep], lab[keep]

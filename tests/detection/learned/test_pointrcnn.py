@@ -1,0 +1,109 @@
+"""The pointrcnn detector: cluster proposals, canonical crops, refinement training, CLI, weights."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+from curbside.cli.main import main
+from curbside.detection.augment import Transform
+from curbside.detection.boxes import read_kitti_label, read_seed_boxes
+from curbside.detection.learned import build, load, save
+from curbside.detection.learned.config import RefineConfig
+from curbside.detection.learned.pointrcnn import crop_inputs
+from curbside.detection.learned.pointrcnn_train import (Crops, RefineTrainParams, fit_refinement, frame_crops,
+                                                         match_proposals)
+from curbside.errors import ModelError
+from curbside.io.kitti import read_calib
+
+from ..scenes import CAR, PED, frame, write_frames
+
+TINY = RefineConfig(pool_points=32, point_channels=(16, 32), head_channels=(32,))
+
+
+def test_crops_are_canonical_a_turned_and_shifted_scene_gives_the_same_points():
+    points, boxes, _ = frame(0)
+    ground = np.full(len(points), -50.0)
+    t = Transform(1.0, np.array([3.0, -2.0, 0.0]), 0.7)
+    feats, glob = crop_inputs(points, ground, boxes[:1], np.array([0]), np.array([0.9]), TINY)
+    feats2, glob2 = crop_inputs(t.apply_points(points), ground, t.apply_boxes(boxes[:1]), np.array([0]), np.array([0.9]), TINY)
+    rows = lambda f: np.unique(np.round(f[0], 4), axis=0)  # noqa: E731 (the pooled set, not its order)
+    np.testing.assert_allclose(rows(feats), rows(feats2), atol=2e-3)
+    # the car's points are inside its box: relative coordinates within the enlarged half-size
+    assert np.abs(feats[0, :, :3]).max() <= 1.0 + 1e-6
+    np.testing.assert_allclose(glob[0, :2], [1, 0])  # class one-hot: a car
+    assert not np.allclose(glob[0, 6:9], glob2[0, 6:9])  # the sensor is seen from another side after the shift
+
+
+def test_proposals_are_matched_to_the_truth_they_cover():
+    truth = np.vstack([CAR, PED])
+    rois = np.vstack([CAR + [0.5, 0.3, 0, 0, 0, 0, 0.1], PED + [0.3, 0, 0, 0, 0, 0, 0], PED + [2.0, 0, 0, 0, 0, 0, 0],
+                      CAR + [20.0, 0, 0, 0, 0, 0, 0]])
+    matched = match_proposals(rois, np.array([0, 1, 1, 0]), truth, np.array([0, 1]))
+    np.testing.assert_allclose(matched[0], CAR)
+    np.testing.assert_allclose(matched[1], PED)
+    assert np.isnan(matched[2:]).all()  # a pedestrian 2 m off, a car 20 m off: background
+    # a pedestrian proposal never takes a car's box
+    assert np.isnan(match_proposals(CAR[None], np.array([1]), CAR[None], np.array([0]))).all()
+
+
+def _training_crops(model, count=6):
+    rng = np.random.default_rng(0)
+    parts = []
+    for seed in range(count):
+        points, boxes, labels = frame(seed)
+        parts.append(frame_crops(model, points, boxes, np.array([0, 1]), rng))
+    return Crops.concat(parts)
+
+
+def test_a_tiny_refinement_trains_and_its_loss_falls():
+    torch.manual_seed(0)
+    model = build("pointrcnn", TINY)
+    crops = _training_crops(model)
+    assert len(crops) >= 6 and np.isfinite(crops.truth[:, 0]).sum() >= 6
+    history = fit_refinement(model, crops, RefineTrainParams(epochs=60, batch=8, lr=5e-3))
+    assert np.mean(history[-5:]) < 0.6 * np.mean(history[:5])
+    points, _, _ = frame(9)
+    dets = model.detect(torch.as_tensor(points))
+    assert dets[0].shape[1] == 7 and len(dets[1]) == len(dets[2]) and bool(((dets[1] >= 0) & (dets[1] <= 1)).all())
+
+
+def test_detect_with_pointrcnn_writes_kitti_lines_with_a_score(tmp_path):
+    model = build("pointrcnn", TINY)
+    path = save(model, tmp_path / "w.pt", {"note": "untrained"})
+    frames = write_frames(tmp_path / "frames", n=1)
+    assert main(["detect", str(frames), str(tmp_path / "out"), "--model", "pointrcnn", "--weights", str(path)]) == 0
+    calib = read_calib(tmp_path / "out" / "calib.txt")
+    lines = (tmp_path / "out" / "label_2" / "000000.txt").read_text().splitlines()
+    assert lines and all(len(line.split()) == 16 for line in lines)
+    kitti, labels, scores = read_kitti_label(tmp_path / "out" / "label_2" / "000000.txt", calib)
+    boxes, labels2, _ = read_seed_boxes(tmp_path / "out" / "boxes" / "000000.txt")
+    assert labels == labels2 and np.all((scores > 0) & (scores <= 1))
+    np.testing.assert_allclose(kitti[:, :3], boxes[:, :3], atol=0.01)
+
+
+def test_pointrcnn_weights_of_another_version_are_refused(tmp_path):
+    path = save(build("pointrcnn", TINY), tmp_path / "w.pt")
+    assert load(path).network.cfg == TINY
+    record = torch.load(path, weights_only=True)
+    record["curbside_version"] = "0.0.1"
+    torch.save(record, tmp_path / "old.pt")
+    with pytest.raises(ModelError, match="curbside 0.0.1"):
+        load(tmp_path / "old.pt")
+    record = torch.load(path, weights_only=True)
+    record["config"].pop("pool_points")
+    torch.save(record, tmp_path / "other.pt")
+    with pytest.raises(ModelError, match="configuration"):
+        load(tmp_path / "other.pt")
+
+
+def test_detect_train_reads_several_folders(tmp_path, capsys):
+    a = write_frames(tmp_path / "a", n=1)
+    b = write_frames(tmp_path / "b", n=2)
+    out = tmp_path / "w.pt"
+    assert main(["detect", "train", str(a), str(b), str(out), "--model", "pointrcnn", "--epochs", "1"]) == 0
+    assert "2 folders" in capsys.readouterr().out
+    record = load(out).record["training"]
+    assert record["dataset"] == [str(a), str(b)] and record["frames"] == 3 and record["epochs"] == 1
+    assert main(["detect", "train", str(a), str(tmp_path / "missing"), str(out)]) == 2
+    assert "no such folder" in capsys.readouterr().err
