@@ -15,9 +15,10 @@ def _states(f, n=6, seed=0):
     return x, P, rng
 
 
-@pytest.mark.parametrize("name", ["ukf", "ekf", "kf"])
-def test_kernels_match_numpy(name):
-    fast, ref = make_filter(name), make_filter(name, numba=False)
+@pytest.mark.parametrize("name, accel_time", [("ukf", 0.0), ("ekf", 0.0), ("kf", 0.0), ("ukf", 1.5)])
+def test_kernels_match_numpy(name, accel_time):
+    params = FilterParams(accel_time=accel_time)
+    fast, ref = make_filter(name, params), make_filter(name, params, numba=False)
     x, P, rng = _states(fast)
     z = x[:, :7] + rng.normal(0, 0.2, (len(x), 7))
     z[1, 3] += np.pi  # a detection facing backwards is flipped
@@ -79,3 +80,17 @@ def test_bad_parameters():
         make_filter("pf")
     with pytest.raises(ParameterError, match="sigma_position"):
         FilterParams(sigma_position=-1.0)
+
+
+@pytest.mark.parametrize("name", ["ukf", "ekf"])
+def test_acceleration_fades_while_coasting(name):
+    # little process noise: an uncertain lateral acceleration would (rightly, in the turn model) slow the UKF's mean
+    f = make_filter(name, FilterParams(accel_time=1.0, jerk=1e-4, vertical=1e-4))
+    x, P = f.initiate(np.array([[0.0, 0, 0.8, 0, 4, 1.8, 1.5]]))
+    x[0, 7], x[0, 10] = 5.0, 2.0  # 5 m/s along x, speeding up at 2 m/s^2
+    P *= 1e-4  # a settled track: its mean follows the model itself
+    for _ in range(30):  # three seconds without a detection
+        x, P = f.predict(x, P, 0.1)
+    assert x[0, 10] == pytest.approx(2.0 * np.exp(-3.0), rel=0.05)
+    # v = 5 + 2 (1 - e^-3) for a fading acceleration, not 5 + 2 * 3
+    assert x[0, 7] == pytest.approx(5.0 + 2.0 * (1 - np.exp(-3.0)), abs=0.15)

@@ -103,3 +103,34 @@ def test_interpolate_fills_inner_gaps_only():
     assert not any(r.detected for r in recs if r.frame in (6, 7, 8))
     online = track_frames(frames, TrackerParams(min_hits=2, max_age=5, output_coast=2, interpolate=False))
     assert [r.frame for r in online] == [f for f in range(17) if f != 8]  # predictions: two frames into each gap
+
+
+def _blinking_car(gap, offset=0.0):
+    """A car at 5 m/s along x, detected in frames 0-9 and again after ``gap`` missed frames (``offset`` m
+    to the side of its path then)."""
+    frames = []
+    for k in range(20 + gap):
+        box = np.array([[0.5 * k, 0.0, 0.8, 0, 4, 1.8, 1.5]])
+        seen = k < 10 or k >= 10 + gap
+        if k >= 10 + gap:
+            box[0, 1] += offset
+        frames.append((k, box if seen else box[:0], ["Car"] if seen else [], [0.9] if seen else []))
+    return frames
+
+
+def test_long_gap_keeps_the_id_but_is_not_filled():
+    params = dict(min_hits=2, max_age=20, interpolate=True, gate_car=2.0)
+    filled = track_frames(_blinking_car(8), TrackerParams(**params))
+    assert len({r.track_id for r in filled}) == 1 and len(filled) == 28  # the 8-frame gap interpolated
+    bounded = track_frames(_blinking_car(8), TrackerParams(**params, max_gap_fill=5))
+    assert len({r.track_id for r in bounded}) == 1  # the same id across the gap
+    assert [r.frame for r in bounded] == list(range(10)) + list(range(18, 28))  # nothing reported inside it
+
+
+def test_gate_widens_while_coasting():
+    # back 2.5 m off its predicted path after a one-second blink: outside a 1.5 m gate, inside 1.5 + 1.5 m/s x 1 s
+    frames = _blinking_car(10, offset=2.5)
+    fixed = track_frames(frames, TrackerParams(min_hits=2, max_age=20, gate_car=1.5))
+    assert len({r.track_id for r in fixed}) == 2
+    growing = track_frames(frames, TrackerParams(min_hits=2, max_age=20, gate_car=1.5, gate_growth=1.5))
+    assert len({r.track_id for r in growing}) == 1

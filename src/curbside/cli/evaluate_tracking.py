@@ -30,6 +30,10 @@ def add_parser(sub) -> None:
     parser.add_argument("--config", metavar="JSON", help="--uav: tracker parameters as a JSON object (default: the declared, KITTI-tuned ones)")
     parser.add_argument("--tune-on", metavar="DIR", nargs="+", help="--uav: also tune on these flights (other seeds) and score with that")
     parser.add_argument("--fill-gaps", type=int, default=10, help="--uav: truth blinks of up to this many frames are filled (default 10)")
+    parser.add_argument("--detector", choices=("baseline", "pvrcnn", "pointrcnn"),
+                        help="--uav: track this detector's boxes on the flights instead of noisy truth boxes")
+    parser.add_argument("--work", metavar="DIR", help="--uav --detector: folder for the detector's per-frame files "
+                        "(default: a temporary folder)")
     parser.add_argument("--radius", type=float, help="--uav: score only boxes within this ground distance of the sensor, m")
     parser.add_argument("--max-distance", type=float, default=2.0, help="largest centre distance of a match, m (default 2)")
     parser.add_argument("--out", metavar="PREFIX", default="tracking_eval", help="report prefix (default tracking_eval)")
@@ -59,6 +63,22 @@ def _print_kitti(res) -> None:
     print(f"frames/s: tracker {res['tuned_on_all']['frames_per_s']:.0f}, AB3DMOT-style {res['ab3dmot']['frames_per_s']:.0f}")
 
 
+def _uav(args, config, ev, log) -> dict:
+    """``--uav``: noisy truth boxes or, with ``--detector``, the detector's boxes, tracked and scored."""
+    import tempfile
+
+    def protocol(detections):
+        return ev.uav_protocol(args.uav, config, tuple(args.seeds or (0, 1, 2)), fill_gaps=args.fill_gaps, radius=args.radius,
+                               tune_folders=args.tune_on or (), tune_seeds=tuple(args.tune_seeds), log=log.info, detections=detections)
+
+    if not args.detector:
+        return protocol(None)
+    if args.work:
+        return protocol(ev.detector_detections(args.uav, args.detector, args.work))
+    with tempfile.TemporaryDirectory(prefix="curbside_uav_dets_") as tmp:
+        return protocol(ev.detector_detections(args.uav, args.detector, tmp))
+
+
 def run(args) -> int:
     import json
     import logging
@@ -85,8 +105,7 @@ def run(args) -> int:
                 config = json.loads(Path(args.config).read_text()) if Path(args.config).is_file() else json.loads(args.config)
             except ValueError as exc:
                 raise ParameterError(f"--config {args.config}: not a JSON object ({exc})") from None
-        res = ev.uav_protocol(args.uav, config, tuple(args.seeds or (0, 1, 2)), fill_gaps=args.fill_gaps,
-                              radius=args.radius, tune_folders=args.tune_on or (), tune_seeds=tuple(args.tune_seeds), log=log.info)
+        res = _uav(args, config, ev, log)
         for name in ("ukf", "ekf", "kf"):
             for c in ev.EVAL_CLASSES:
                 print(_row(f"{name.upper()} {c}", res[name][c]))

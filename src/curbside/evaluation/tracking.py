@@ -274,8 +274,9 @@ TUNING_GRID = {
 
 
 # the simulated flights' blinking boxes (see read_uav_truth) call for longer coasting than KITTI
-UAV_TUNING_GRID = {**TUNING_GRID, "max_age_tentative": (1, 2, 4, 8), "max_age": (3, 5, 8, 12, 16),
-                   "output_coast": (0, 2, 5, 8, 12)}
+UAV_TUNING_GRID = {**TUNING_GRID, "max_age_tentative": (1, 2, 4, 8), "max_age": (3, 5, 8, 12, 16, 30, 60, 100),
+                   "output_coast": (0, 2, 5, 8, 12), "gate_growth": (0.0, 0.5, 1.0, 2.0, 4.0),
+                   "max_gap_fill": (5, 10, 20, 1000)}
 
 # where the KITTI tuning starts: the tracker's defaults before any tuning (the declared defaults
 # are now the result of tuning on all four sequences, so a re-run starts from the same place)
@@ -463,29 +464,47 @@ def _uav_sets(folders, fill_gaps: int):
     return seen, filled, n_frames
 
 
+def detector_detections(folders, detector: str, work_dir) -> dict:
+    """{folder: TrackingTable} of ``detector`` (``curbside detect``'s models) run on every frame of each
+    flight; its per-frame files go to ``work_dir``/<flight name>/label_2 (as ``curbside detect`` writes them)."""
+    from ..detection.frames import detect_frames
+    from ..detection.registry import get_detector
+    from ..io.kitti_tracking import read_detection_folder
+
+    model = get_detector(detector, None)
+    out = {}
+    for f in folders:
+        target = Path(work_dir) / Path(f).name
+        detect_frames(f, target, model)
+        out[str(f)] = read_detection_folder(target)
+    return out
+
+
 def uav_protocol(folders, config: dict | None = None, seeds=(0, 1, 2), filters=("ukf", "ekf", "kf"),
-                 fill_gaps: int = 10, radius: float | None = None, tune_folders=(), tune_seeds=(0,), log=None) -> dict:
+                 fill_gaps: int = 10, radius: float | None = None, tune_folders=(), tune_seeds=(0,), log=None,
+                 detections: dict | None = None) -> dict:
     """Simulated UAV frames: the labelled truth boxes (tracks.csv) -> noisy detections (the issue's
     noise, false positives spread over the whole +-50 m view) -> tracker, per filter; CLEAR
     MOT/IDF1/HOTA per class against the truth tracks with their blinks of up to ``fill_gaps`` frames
     filled (:func:`read_uav_truth`). ``radius``: score only boxes (truth and reported) within that
     ground distance of the sensor (tracking still sees every detection). With ``tune_folders`` the
     tracker is also tuned on those flights (other seeds) and scored on ``folders`` with that
-    configuration too (``tuned_on_uav``)."""
+    configuration too (``tuned_on_uav``). ``detections`` ({folder: TrackingTable}, e.g. from
+    :func:`detector_detections`): track these instead of noisy truth (one run per folder, no noise seeds)."""
     from ..tracking.products import find_poses, read_poses, track_table
 
     seen, truths, n_frames = _uav_sets(folders, fill_gaps)
     poses = {str(f): read_poses(find_poses(Path(f) / "label_2")) if find_poses(Path(f) / "label_2") else None for f in folders}
     base = config or default_config()
-    out = {"folders": [str(f) for f in folders], "seeds": list(seeds), "config": base, "fill_gaps": fill_gaps,
-           "radius_m": radius}
+    out = {"folders": [str(f) for f in folders], "seeds": list(seeds) if detections is None else None, "config": base,
+           "fill_gaps": fill_gaps, "radius_m": radius, "detections": "noisy truth" if detections is None else "detector"}
 
     def score(cfg):
         tp, fp = split_params(cfg)
         pairs = []
         for f, truth in truths.items():
-            for seed in seeds:
-                dets = noisy_detections(seen[f], seed, UAV_NOISE, n_frames=n_frames[f])
+            for seed in (seeds if detections is None else (None,)):
+                dets = noisy_detections(seen[f], seed, UAV_NOISE, n_frames=n_frames[f]) if detections is None else detections[f]
                 # the drone wanders and yaws: tracked in the world frame its poses give, as `curbside track` does
                 hyp = records_table(track_table(dets, tp, fp, poses[f])[0])
                 pairs.append((within_radius(truth, radius), within_radius(hyp, radius), n_frames[f]))

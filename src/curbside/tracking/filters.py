@@ -13,7 +13,10 @@ Motion model of the 13-D filters: the seed paper's constant acceleration for the
 turning with the velocity at the turn rate it implies, ``omega = (vx ay - vy ax) / (|v|^2 + v0^2)``
 (a turn at constant speed keeps its centripetal acceleration pointing at the centre, and a speed
 change keeps its acceleration along the path). That rotation is the nonlinear part that the EKF
-linearises and the UKF carries through its sigma points (van der Merwe's scaled set). Headings are
+linearises and the UKF carries through its sigma points (van der Merwe's scaled set). With
+``accel_time`` > 0 the acceleration also fades by ``exp(-dt / accel_time)`` per step (Singer 1970;
+the process noise stays the white-jerk one), so a track that coasts for seconds is extrapolated at
+its last velocity rather than with an acceleration held for ever. Headings are
 wrapped to [-pi, pi) everywhere; covariances are symmetrised after every step, updated in Joseph
 form, and repaired to positive definite if rounding ever breaks that.
 """
@@ -51,6 +54,9 @@ class FilterParams:
     size_drift: float = field(default=0.01, metadata={"help": "size random walk, m^2/s", "range": (0, 10.0)})
     init_velocity: float = field(default=8.0, metadata={"help": "initial velocity uncertainty (1 sigma), m/s", "range": (0, 100.0)})
     init_acceleration: float = field(default=3.0, metadata={"help": "initial acceleration uncertainty (1 sigma), m/s^2", "range": (0, 100.0)})
+    accel_time: float = field(default=0.0, metadata={"help": "13-D filters: the acceleration fades with this time constant (Singer's "
+                                                            "manoeuvre model; a long coast does not extrapolate it for ever), s; 0: "
+                                                            "constant, the paper's model", "range": (0.0, 1e4), "strict_lower": False})
     turn_speed: float = field(default=1.0, metadata={"help": "v0 in the turn rate (vx ay - vy ax) / (|v|^2 + v0^2): keeps it finite at rest, m/s", "range": (0, 50.0)})
     ukf_alpha: float = field(default=1.0, metadata={"help": "UKF sigma-point spread alpha (van der Merwe)", "range": (0, 2.0)})
     ukf_beta: float = field(default=2.0, metadata={"help": "UKF beta (2 is optimal for Gaussians)", "range": (0.0, 10.0), "strict_lower": False})
@@ -177,8 +183,14 @@ class BoxFilter:
         return x[:, :N_MEAS]
 
 
-def ca_turn_model(s, dt: float, turn_speed: float) -> np.ndarray:
-    """The 13-D motion model on states ``s`` (..., 13); see the module docstring."""
+def accel_fade(dt: float, accel_time: float) -> float:
+    """Factor the acceleration keeps over ``dt`` (1 for the constant-acceleration model, ``accel_time`` = 0)."""
+    return float(np.exp(-dt / accel_time)) if accel_time > 0 else 1.0
+
+
+def ca_turn_model(s, dt: float, turn_speed: float, fade: float = 1.0) -> np.ndarray:
+    """The 13-D motion model on states ``s`` (..., 13); see the module docstring. ``fade``: the factor
+    the acceleration keeps over the step (:func:`accel_fade`)."""
     out = s.copy()
     v, a = s[..., 7:10], s[..., 10:13]
     out[..., 0:3] = s[..., 0:3] + v * dt + 0.5 * a * dt * dt
@@ -188,6 +200,7 @@ def ca_turn_model(s, dt: float, turn_speed: float) -> np.ndarray:
     c, sn = np.cos(omega * dt), np.sin(omega * dt)
     out[..., 10] = c * ax - sn * ay
     out[..., 11] = sn * ax + c * ay
+    out[..., 10:13] *= fade
     out[..., THETA] = wrap(s[..., THETA])
     return out
 
@@ -233,11 +246,12 @@ class EKF(BoxFilter):
         n, d = x.shape
         step = np.eye(d) * self._h
         probes = np.concatenate([x[:, None, :] + step, x[:, None, :] - step], axis=1)  # (n, 2d, d)
-        f = ca_turn_model(probes, dt, self.params.turn_speed)
+        fade = accel_fade(dt, self.params.accel_time)
+        f = ca_turn_model(probes, dt, self.params.turn_speed, fade)
         diff = f[:, :d] - f[:, d:]
         diff[..., THETA] = wrap(diff[..., THETA])
         F = np.swapaxes(diff, 1, 2) / (2 * self._h)  # (n, d, d): column j = df/dx_j
-        x_new = ca_turn_model(x, dt, self.params.turn_speed)
+        x_new = ca_turn_model(x, dt, self.params.turn_speed, fade)
         return x_new, _symmetrise(F @ P @ np.swapaxes(F, 1, 2) + self.Q(dt))
 
 
@@ -274,12 +288,13 @@ class UKF(BoxFilter):
             if not len(x):
                 return x.copy(), P.copy()
             return kernel("ukf_predict")(np.ascontiguousarray(x, np.float64), np.ascontiguousarray(P, np.float64), self.Q(dt),
-                                         self.wm, self.wc, self.dim_x + self.lam, float(dt), self.params.turn_speed)
+                                         self.wm, self.wc, self.dim_x + self.lam, float(dt), self.params.turn_speed,
+                                         accel_fade(dt, self.params.accel_time))
         return self.predict_numpy(x, P, dt)
 
     def predict_numpy(self, x, P, dt: float):
         """Propagate states and covariances by ``dt`` seconds through the sigma points."""
-        Y = ca_turn_model(self.sigma_points(x, P), dt, self.params.turn_speed)
+        Y = ca_turn_model(self.sigma_points(x, P), dt, self.params.turn_speed, accel_fade(dt, self.params.accel_time))
         mean = np.einsum("k,nkd->nd", self.wm, Y)
         # the heading's mean is circular: the weighted mean of unit vectors
         mean[:, THETA] = np.arctan2(self.wm @ np.sin(Y[..., THETA]).T, self.wm @ np.cos(Y[..., THETA]).T)

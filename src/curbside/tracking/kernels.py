@@ -46,7 +46,7 @@ def cholesky_lower(A, L, floor):  # pragma: no cover - compiled
 
 
 @njit
-def model(s, out, dt, v0):  # pragma: no cover - compiled
+def model(s, out, dt, v0, fade):  # pragma: no cover - compiled
     # filters.ca_turn_model for one state
     for i in range(13):
         out[i] = s[i]
@@ -56,13 +56,14 @@ def model(s, out, dt, v0):  # pragma: no cover - compiled
     vx, vy, ax, ay = s[7], s[8], s[10], s[11]
     omega = (vx * ay - vy * ax) / (vx * vx + vy * vy + v0 * v0)
     c, sn = np.cos(omega * dt), np.sin(omega * dt)
-    out[10] = c * ax - sn * ay
-    out[11] = sn * ax + c * ay
+    out[10] = fade * (c * ax - sn * ay)
+    out[11] = fade * (sn * ax + c * ay)
+    out[12] *= fade
     out[3] = wrap1(s[3])
 
 
 @njit
-def ukf_predict(x, P, Q, wm, wc, scale, dt, v0):  # pragma: no cover - compiled
+def ukf_predict(x, P, Q, wm, wc, scale, dt, v0, fade):  # pragma: no cover - compiled
     n, d = x.shape
     m = 2 * d + 1
     xo = np.empty_like(x)
@@ -84,7 +85,7 @@ def ukf_predict(x, P, Q, wm, wc, scale, dt, v0):  # pragma: no cover - compiled
                 sig[1 + d + k, i] = x[t, i] - L[i, k]
         for k in range(m):
             sig[k, 3] = wrap1(sig[k, 3])
-            model(sig[k], Y[k], dt, v0)
+            model(sig[k], Y[k], dt, v0, fade)
         sn = 0.0
         cs = 0.0
         for i in range(d):

@@ -40,6 +40,8 @@ class TrackerParams:
     cost: str = field(default="distance", metadata={"help": "assignment cost: distance (bird's-eye centre distance) or iou (1 - BEV IoU)"})
     gate_car: float = field(default=3.0, metadata={"help": "largest centre distance for a match, vehicles and other classes, m", "range": (0, 50.0)})
     gate_pedestrian: float = field(default=1.5, metadata={"help": "largest centre distance for a match, pedestrians, m", "range": (0, 50.0)})
+    gate_growth: float = field(default=0.0, metadata={"help": "the distance gate widens by this much per second a track has coasted (its "
+                                                                 "predicted position grows uncertain), m/s", "range": (0.0, 50.0), "strict_lower": False})
     min_iou: float = field(default=0.01, metadata={"help": "smallest BEV IoU for a match with --cost iou", "range": (0, 1.0)})
     min_hits: int = field(default=2, metadata={"help": "detections before a track is confirmed (reported)", "range": (1, 100)})
     max_age: int = field(default=5, metadata={"help": "frames a confirmed track coasts without a detection before it is deleted", "range": (0, 1000), "strict_lower": False})
@@ -49,6 +51,8 @@ class TrackerParams:
     backfill: bool = field(default=True, metadata={"help": "report a confirmed track's tentative frames too (offline tracking)"})
     interpolate: bool = field(default=True, metadata={"help": "offline: a track's missed frames between two detections are reported, "
                                                                "interpolated between them (else only output_coast predicted ones)"})
+    max_gap_fill: int = field(default=1000, metadata={"help": "with interpolate: only a track's gaps of up to this many frames are reported "
+                                                              "(longer ones keep the track's id but report nothing inside)", "range": (0, 100000), "strict_lower": False})
     frame_period: float = field(default=0.1, metadata={"help": "seconds between frames (KITTI and the UAV simulator: 10 Hz)", "range": (0, 100.0)})
 
     def __post_init__(self):
@@ -122,7 +126,8 @@ class Tracker:
         pred = self.filter.boxes(self.x)
         if self.params.cost == "distance":
             cost = np.hypot(pred[:, None, 0] - boxes[None, :, 0], pred[:, None, 1] - boxes[None, :, 1])
-            gate = np.asarray(self._class_gate)[self.cls]
+            # misses: frames missed in a row before this one (0 for a track updated last frame)
+            gate = np.asarray(self._class_gate)[self.cls] + self.params.gate_growth * self.params.frame_period * np.maximum(self.misses, 0)
         else:
             from .iou import iou_bev
 
@@ -216,11 +221,13 @@ class Tracker:
             shown = confirmed[idx] | p.backfill
             inside = frame[idx] < last
             trailing = ~detected[idx] & ~inside & confirmed[idx] & (frame[idx] - last <= p.output_coast)
-            keep[idx] = (detected[idx] & shown) | (~detected[idx] & inside & shown) | trailing
+            keep[idx] = (detected[idx] & shown) | trailing
             gaps = idx[~detected[idx] & inside]
             if len(gaps):
                 after = np.searchsorted(frame[det], frame[gaps])
                 a, b = det[after - 1], det[after]
+                short = frame[b] - frame[a] - 1 <= p.max_gap_fill  # longer gaps keep the id but show nothing
+                keep[gaps] = short & (confirmed[gaps] | p.backfill)
                 w = ((frame[gaps] - frame[a]) / (frame[b] - frame[a]))[:, None]
                 turn = (box[b, 3] - box[a, 3] + np.pi) % (2 * np.pi) - np.pi
                 box[gaps] = box[a] + w * (box[b] - box[a])
