@@ -138,3 +138,22 @@ def test_too_few_control_points_on_a_repeating_pattern_are_ambiguous():
     gcp = np.vstack([gcp, S.to_national(line[[6]])])
     with pytest.raises(DataError, match="more than one place"):
         coarse_match(line, gcp)
+
+
+def test_the_scans_footprint_tells_a_repeating_pattern_apart():
+    from curbside.registration.coarse import Footprint
+
+    corners = S.dash_corners()
+    line = corners[np.abs(corners[:, 1] - 1.5) < 0.1]            # dashes at x = 0, 9, 18
+    gcp = S.to_national(line[[4, 5, 8]])     # x = 9, 12, 18: also x = 0, 3, 9 (shifted) and 21, 18, 12 (turned)
+    with pytest.raises(DataError, match="more than one place"):
+        coarse_match(line, gcp)
+    # the scan saw x in [6, 19.5] only: the other two hypotheses put a point outside it
+    xy = np.stack(np.meshgrid(np.arange(6.0, 19.5, 0.2), np.arange(0.0, 3.0, 0.2)), axis=-1).reshape(-1, 2)
+    match = coarse_match(line, gcp, footprint=Footprint.from_points(xy))
+    # the right place (collinear points on a 0.15 m dash may land on either long edge: both are on it)
+    assert sorted(line[match.pairs[:, 1], 0].tolist()) == [9.0, 12.0, 18.0]
+    # a footprint over the whole line leaves the tie: still refused
+    whole = np.stack(np.meshgrid(np.arange(-1.0, 24.0, 0.2), np.arange(0.0, 3.0, 0.2)), axis=-1).reshape(-1, 2)
+    with pytest.raises(DataError, match="inside the scanned area either way"):
+        coarse_match(line, gcp, footprint=Footprint.from_points(whole))

@@ -5,6 +5,11 @@ local -> national map is a turn about Z and a translation. Two control points an
 whose plan distances agree fix it; RANSAC draws control-point pairs (seeded), tries every corner
 pair of the same length (within the drift tolerance), and keeps the hypothesis that puts most
 control points on a corner. The consensus is refitted on its inliers.
+
+On a repeating pattern (dashes every 12 m, two lines alike) hypotheses elsewhere may put as many
+control points on corners. Where the scan's plan footprint is given (:class:`Footprint`), ties
+are broken by how many control points the hypothesis puts inside the area the scan saw (they
+were measured on markings the phone walked past); only a tie on both is refused as ambiguous.
 """
 from __future__ import annotations
 
@@ -18,6 +23,43 @@ from ..errors import DataError
 from .icp import apply_transform, rigid_fit
 
 logger = logging.getLogger(__name__)
+
+
+@dataclass
+class Footprint:
+    """Plan occupancy of a scan in its local frame: cells of ``cell`` m holding any point, grown by
+    one cell (drift and the edge of the view)."""
+
+    origin: np.ndarray
+    cell: float
+    occupied: np.ndarray
+
+    @classmethod
+    def from_points(cls, xy: np.ndarray, cell: float = 0.5) -> "Footprint":
+        xy = np.asarray(xy, dtype=np.float64)[:, :2]
+        origin = xy.min(axis=0) - cell
+        ij = np.floor((xy - origin) / cell).astype(np.int64)
+        grid = np.zeros(tuple(ij.max(axis=0) + 2), dtype=bool)
+        grid[ij[:, 0], ij[:, 1]] = True
+        grown = grid.copy()
+        for di in (-1, 0, 1):
+            for dj in (-1, 0, 1):
+                grown |= np.roll(np.roll(grid, di, axis=0), dj, axis=1)
+        return cls(origin, float(cell), grown)
+
+    def inside(self, xy: np.ndarray) -> np.ndarray:
+        """Whether each plan position (K, 2), in the scan's frame, lies in the footprint."""
+        ij = np.floor((np.asarray(xy)[:, :2] - self.origin) / self.cell).astype(np.int64)
+        ok = np.all((ij >= 0) & (ij < self.occupied.shape), axis=1)
+        out = np.zeros(len(ij), dtype=bool)
+        out[ok] = self.occupied[ij[ok, 0], ij[ok, 1]]
+        return out
+
+
+def _pull_back(gcp_xy, th, t) -> np.ndarray:
+    """Control points (centred national plan) mapped into the scan's frame by hypothesis (th, t)."""
+    c, s = np.cos(th), np.sin(th)
+    return (gcp_xy - t) @ np.array([[c, -s], [s, c]])
 
 
 @dataclass
@@ -52,7 +94,7 @@ def _score(th, t, corners_xy, gcp_xy, tol_xy):
 
 
 def coarse_match(corners, control_xyz, tolerance_xy: float = 0.15, tolerance_z: float = 1.0, iterations: int = 2000,
-                 min_baseline: float = 1.0, seed: int = 0) -> CoarseMatch:
+                 min_baseline: float = 1.0, seed: int = 0, footprint: Footprint | None = None) -> CoarseMatch:
     """RANSAC over control-point pairs and corner pairs of equal plan length.
 
     Parameters
@@ -71,6 +113,9 @@ def coarse_match(corners, control_xyz, tolerance_xy: float = 0.15, tolerance_z: 
         Control-point pairs closer than this are not drawn (their turn angle is ill defined), m.
     seed : int
         Seed of the draw.
+    footprint : Footprint, optional
+        The scan's plan footprint: among hypotheses with as many control points on corners, the
+        one that puts most control points inside it wins.
 
     Returns
     -------
@@ -110,14 +155,14 @@ def coarse_match(corners, control_xyz, tolerance_xy: float = 0.15, tolerance_z: 
         if n_in[m] > best[0] or (n_in[m] == best[0] and cost[m] < best[1]):
             best = (int(n_in[m]), float(cost[m]), (th[m], t[m]))
         top = n_in >= max(best[0], 2)
-        contenders += [(int(n_in[q]), th[q], t[q]) for q in np.flatnonzero(top)]
+        contenders += [(int(n_in[q]), float(cost[q]), th[q], t[q]) for q in np.flatnonzero(top)]
         if best[0] == len(g) and len(contenders) > 50:
             break
     if best[2] is None or best[0] < 2:
         raise DataError("no pair of control points matches a pair of marking corners: the control points do not lie "
                         "on the scan's markings (wrong CRS, another site, or markings not found)")
     th, t = best[2]
-    _refuse_ambiguous(best[0], th, t, contenders, g[:, :2], tolerance_xy, len(g))
+    th, t = _refuse_ambiguous(best, contenders, g[:, :2], tolerance_xy, len(g), footprint)
     T = np.eye(4)
     T[:2, :2] = [[np.cos(th), -np.sin(th)], [np.sin(th), np.cos(th)]]
     T[:2, 3] = t
@@ -147,18 +192,26 @@ def _assign(moved, gcp, tol_xy, tol_z) -> np.ndarray:
     return pairs.astype(int)
 
 
-def _refuse_ambiguous(n_best, th, t, contenders, gcp_xy, tol, n_gcp) -> None:
-    """Raise when another hypothesis puts as many control points on corners somewhere else: a
-    repeating marking pattern (dashes every 12 m, two lines alike) matched by too few points."""
-    c, s = np.cos(th), np.sin(th)
-    R = np.array([[c, -s], [s, c]])
-    local_best = (gcp_xy - t) @ R  # the control points pulled back into the scan's frame
-    for n_in, th2, t2 in contenders:
-        if n_in < n_best:
+def _refuse_ambiguous(best, contenders, gcp_xy, tol, n_gcp, footprint=None):
+    """The hypothesis (th, t) to keep; raise when another puts as many control points on corners
+    somewhere else (a repeating marking pattern matched by too few points) and, where a
+    ``footprint`` is given, as many inside the scanned area."""
+    n_best, cost_best, (th, t) = best
+    top = [(cost, th2, t2) for n_in, cost, th2, t2 in contenders if n_in >= n_best] or [(cost_best, th, t)]
+    inside = ([int(footprint.inside(_pull_back(gcp_xy, th2, t2)).sum()) for _, th2, t2 in top] if footprint is not None
+              else [0] * len(top))
+    if footprint is not None:
+        # most control points inside the footprint, then the smallest clipped residual
+        k = min(range(len(top)), key=lambda q: (-inside[q], top[q][0]))
+        th, t = top[k][1], top[k][2]
+    most = max(inside)
+    local_keep = _pull_back(gcp_xy, th, t)
+    for q, (_, th2, t2) in enumerate(top):
+        if inside[q] < most:
             continue
-        c2, s2 = np.cos(th2), np.sin(th2)
-        local = (gcp_xy - t2) @ np.array([[c2, -s2], [s2, c2]])
-        if np.abs(local - local_best).max() > 4 * tol:
+        if np.abs(_pull_back(gcp_xy, th2, t2) - local_keep).max() > 4 * tol:
+            where = f" and {most} inside the scanned area" if footprint is not None else ""
             raise DataError(f"the {n_gcp} control points fit the marking corners in more than one place ({n_best} on "
-                            "corners either way): the pattern repeats; give more control points, spread over "
+                            f"corners{where} either way): the pattern repeats; give more control points, spread over "
                             "the site, so registration can tell the places apart")
+    return th, t

@@ -15,7 +15,7 @@ from scipy.spatial import cKDTree
 
 from .. import params as _params
 from ..errors import DataError
-from .coarse import coarse_match
+from .coarse import Footprint, coarse_match
 from .control import ControlPoints
 from .datum import check_in_area, national_crs
 from .drift import DriftModel, apply_corrected, corrected_corners, fit_drift
@@ -47,6 +47,8 @@ class RegistrationParams:
     overlap_sigma: float = field(default=0.01, metadata={"help": "point-to-plane error of an overlap pair (1 sigma), m", "range": (0, 1.0)})
     fit_points: int = field(default=300_000, metadata={"help": "points subsampled for the drift fit", "range": (1000, 100_000_000)})
     drift_iterations: int = field(default=6, metadata={"help": "Gauss-Newton steps of the drift fit", "range": (1, 100)})
+    robust_loss: str = field(default="huber", metadata={"help": "robust weights of the overlap between passes: huber (IRLS, scale from the residuals' MAD; a pass still far off keeps a bounded pull) or tukey (cut-off shrinking from 0.6 to 0.04 m; drops such a pass)"})
+    huber_k: float = field(default=1.345, metadata={"help": "Huber threshold in robust scales (1.4826 x median |residual|)", "range": (0, 100.0)})
     colour_lift: float = field(default=0.1, metadata={"help": "relief given to lightness (0..1) when pairing passes, so paint and kerb edges hold them together in plan, m (0: geometry only)", "range": (0, 1.0), "strict_lower": False})
     max_flatness: float = field(default=0.05, metadata={"help": "overlap pairs need a target neighbourhood this planar (smallest / middle eigenvalue)", "range": (0, 1.0)})
     plan_drift: bool = field(default=False, metadata={"help": "also fit plan drift (dx, dy, heading) in time; off: heights are fitted in time, plan stays rigid (on simulated seeds 1-3 the few control points and a flat road's overlap misled the plan fit)"})
@@ -58,6 +60,10 @@ class RegistrationParams:
 
     def __post_init__(self):
         _params.validate(self)
+        if self.robust_loss not in ("huber", "tukey"):
+            from ..errors import ParameterError
+
+            raise ParameterError(f"RegistrationParams.robust_loss = {self.robust_loss!r}: must be huber or tukey")
 
 
 @dataclass
@@ -241,7 +247,10 @@ def register_scan(cloud, control: ControlPoints, params: RegistrationParams | No
     obs, corner_t, corner_index = obs[keep], corner_t[keep], np.flatnonzero(keep)
     pass_t, pass_w = pass_t[keep], pass_w[keep]
     g = control.xyz
-    coarse = coarse_match(obs, g, p.coarse_tolerance, p.coarse_tolerance_z, p.ransac_iterations, seed=p.seed)
+    # the scan's plan footprint breaks ties of a repeating pattern (every 10th point: cells of 0.5 m)
+    footprint = Footprint.from_points(cloud.xyz[::10] if len(cloud) > 100_000 else cloud.xyz)
+    coarse = coarse_match(obs, g, p.coarse_tolerance, p.coarse_tolerance_z, p.ransac_iterations, seed=p.seed,
+                          footprint=footprint)
     _check_far(coarse, control, p)
     T0, icp_stats = icp_point_to_point(obs, g, init=coarse.transform, max_distance=p.icp_distance, yaw_only=True)
     from .coarse import _assign
@@ -324,7 +333,8 @@ def _fit_drift(cloud, p, T, corners, corner_t, gcp, anchor=None, plan_t=None, pl
                     p.knot_spacing, p.smoothness, smoothness_xy=p.smoothness_xy, iterations=p.drift_iterations, min_dt=p.min_pass_gap,
                     radius=p.overlap_radius, sigma_overlap=p.overlap_sigma, lift=_lift(cloud, idx, p.colour_lift),
                     max_flatness=p.max_flatness, anchor=anchor,
-                    sigma_anchor=p.national_sigma, seed=p.seed, plan_t=plan_t, plan_w=plan_w, **_plan_options(p))
+                    sigma_anchor=p.national_sigma, seed=p.seed, plan_t=plan_t, plan_w=plan_w, loss=p.robust_loss,
+                    huber_k=p.huber_k, **_plan_options(p))
     res = corrected_corners(T, fit.model, corners, corner_t, plan_t, plan_w) - gcp
     loo = leave_one_out(fit, T, corners, corner_t, gcp, plan_t, plan_w)
     plan = fit.evidence.plan

@@ -11,8 +11,12 @@ Gauss-Newton to three kinds of evidence at once:
 * control points: each matched marking corner, corrected, must land on its GNSS point (mapped to
   the local frame by the coarse fit), weighted by the GNSS sigma;
 * overlap between passes: points seen at least ``min_dt`` seconds apart that lie together must lie
-  on one surface (point-to-plane, normal from the neighbours seen at the same time; Tukey
-  weights with a shrinking cut-off reject moving objects and the first gross mismatches);
+  on one surface (point-to-plane, normal from the neighbours seen at the same time), paired in
+  plan so passes decimetres apart in height keep their partners; iteratively reweighted with
+  Huber's loss on a scale from the residuals' MAD (``loss="huber"``, the default), so moving
+  objects and mismatches have bounded pull but a pass that is still far off is drawn in, not
+  dropped (``loss="tukey"``: the earlier Tukey weights with a cut-off shrinking from 0.6 to
+  0.04 m, which discarded such a pass once the cut-off fell below its offset);
 * smoothness: the second difference of each function across knots (first difference, weakly,
   so a stretch no evidence covers is held level rather than extrapolated).
 
@@ -293,12 +297,33 @@ def overlap_pairs(p: np.ndarray, t: np.ndarray, min_dt: float, radius: float, pl
     return query[rows], idx_safe[rows, first[rows]]
 
 
+def robust_scale(r: np.ndarray, floor: float) -> float:
+    """Robust spread of residuals ``r``: 1.4826 x their median absolute value (about zero, the value
+    they should have at the solution), at least ``floor``."""
+    return max(1.4826 * float(np.median(np.abs(r))), floor) if len(r) else floor
+
+
+def robust_weights(r: np.ndarray, loss: str, cut: float, huber_k: float, floor: float) -> np.ndarray:
+    """Square roots of the IRLS weights of residuals ``r`` (row multipliers).
+
+    ``huber``: 1 within ``huber_k`` robust scales (:func:`robust_scale`), ``sqrt(c / |r|)`` beyond:
+    every row keeps a bounded pull. ``tukey``: ``1 - (r / cut)^2`` within ``cut``, 0 beyond."""
+    if loss == "tukey":
+        return np.where(np.abs(r) < cut, 1 - (r / cut) ** 2, 0.0)
+    if loss != "huber":
+        raise ValueError(f"unknown robust loss {loss!r}: huber or tukey")
+    c = huber_k * robust_scale(r, floor)
+    a = np.abs(r)
+    return np.where(a <= c, 1.0, np.sqrt(c / np.maximum(a, c)))
+
+
 def fit_drift(xyz, t, corners, corner_t, targets, sigma_xy: float, sigma_z: float, knot_spacing: float,
               smoothness: float, smoothness_xy: float | None = None, iterations: int = 6, min_dt: float = 5.0, radius: float = 0.1,
               sigma_overlap: float = 0.01, lever: float = 10.0, max_pairs: int = 150_000, max_rows: int = 40_000, lift=None,
               prior_xy: float = 0.1, prior_yaw: float = 0.005, max_flatness: float = 0.05, anchor=None,
               sigma_anchor: float = 0.05, seed: int = 0, plan_per_span: int | None = None,
-              plan_min_span: float = 30.0, plan_t=None, plan_w=None) -> DriftFit:
+              plan_min_span: float = 30.0, plan_t=None, plan_w=None, loss: str = "huber",
+              huber_k: float = 1.345) -> DriftFit:
     """Fit the drift correction to control points, overlap between passes and smoothness.
 
     Parameters
@@ -339,6 +364,9 @@ def fit_drift(xyz, t, corners, corner_t, targets, sigma_xy: float, sigma_z: floa
     plan_t, plan_w : (K, G) arrays, optional
         Times of the passes that saw each corner and their weights (rows sum to 1): the plan of a
         corner is predicted as their weighted mean (:func:`corrected_corners`).
+    loss, huber_k : str, float
+        Robust weights of the overlap and anchor rows (:func:`robust_weights`): ``huber`` with its
+        threshold at ``huber_k`` robust scales, or ``tukey`` with the shrinking cut-off.
 
     Returns
     -------
@@ -352,10 +380,14 @@ def fit_drift(xyz, t, corners, corner_t, targets, sigma_xy: float, sigma_z: floa
         basis = PlanBasis.build(model, corner_t, plan_per_span, plan_min_span, prior_xy, prior_yaw)
         # the plan prior lives on the coarse knots; without enough control points: rigid plan
         prior_xy, prior_yaw = (1e3, 1e3) if basis is not None else (1e-5, 1e-7)
+    if loss not in ("huber", "tukey"):
+        raise ValueError(f"unknown robust loss {loss!r}: huber or tukey")
     terms = _DriftTerms.build(corners, corner_t, targets, sigma_xy, sigma_z, (smoothness, smoothness_xy or smoothness),
                               lever, prior_xy, prior_yaw, basis is not None, plan_t, plan_w, anchor, sigma_anchor)
+    terms.loss, terms.huber_k = loss, huber_k
     sampler = _OverlapSampler.build(xyz, t, lift, np.random.default_rng(seed), min_dt, radius, max_pairs,
                                     max_flatness, max_rows, sigma_overlap)
+    sampler.loss, sampler.huber_k = loss, huber_k
     cuts = np.geomspace(0.6, 0.04, max(iterations - 2, 1)).tolist() + [0.04, 0.04]
     stats = []
     for it in range(iterations):
@@ -364,7 +396,9 @@ def fit_drift(xyz, t, corners, corner_t, targets, sigma_xy: float, sigma_z: floa
         i, j, n, r, w = sampler.rows(p, t, cut)
         delta = _gauss_newton_step(terms.evidence(model, p, t, (i, j, n, r, w), cut), basis)
         model.coeffs += delta.reshape(-1, 4)
-        stats.append(_step_stats(it, cut, n, r, delta))
+        stats.append(_step_stats(it, cut if loss == "tukey" else None, n, r, delta))
+        if loss == "huber":
+            stats[-1]["huber_scale_m"] = robust_scale(r, sigma_overlap / 2)
         logger.info("drift step %d: %d pairs, overlap rms %.4f m", it + 1, len(i), stats[-1]["overlap_rms_m"] or 0)
     # the evidence at the solution (for leave-one-out): one more assembly, no step
     p = model.correct(xyz, t)
@@ -394,6 +428,8 @@ class _DriftTerms:
     anchor_normals: np.ndarray | None
     anchor_tree: cKDTree | None
     sigma_anchor: float
+    loss: str = "huber"
+    huber_k: float = 1.345
 
     @classmethod
     def build(cls, corners, corner_t, targets, sigma_xy, sigma_z, smoothness, lever, prior_xy, prior_yaw,
@@ -413,14 +449,14 @@ class _DriftTerms:
 
     def evidence(self, model: DriftModel, p, t, rows, cut: float) -> DriftEvidence:
         """Normal equations at corrected points ``p`` for overlap ``rows`` = (i, j, n, r, w), with the
-        anchor rows Tukey-cut at ``cut``."""
+        anchor rows robustly weighted (Tukey's at ``cut`` where ``loss`` is tukey)."""
         i, j, n, r, w = rows
         evidence = _assemble(model, p, t, i, j, n, r, w, self.corners, self.corner_t, self.targets,
                              self.sigma_xy, self.sigma_z, self.smoothness, self.lever, self.prior_xy,
                              self.prior_yaw, self.plan_basis, self.plan_t, self.plan_w)
         if self.anchor_tree is not None:
             _add_anchor(evidence, model, p, t, self.anchor, self.anchor_normals, self.anchor_tree, cut,
-                        self.sigma_anchor)
+                        self.sigma_anchor, self.loss, self.huber_k)
         return evidence
 
 
@@ -440,6 +476,8 @@ class _OverlapSampler:
     max_flatness: float
     max_rows: int
     sigma_overlap: float
+    loss: str = "huber"
+    huber_k: float = 1.345
 
     @classmethod
     def build(cls, xyz, t, lift, rng, min_dt, radius, max_pairs, max_flatness, max_rows,
@@ -460,26 +498,29 @@ class _OverlapSampler:
         return np.einsum("ij,ij->i", n, p[i] + self.lifted_offset[i] - p[j] - self.lifted_offset[j])
 
     def rows(self, p, t, cut: float):
-        """Pairs at corrected points ``p`` with a nonzero Tukey weight at ``cut``: (i, j, n, r, w)."""
+        """Pairs at corrected points ``p`` with a nonzero robust weight: (i, j, n, r, w). With Tukey's
+        loss pairs are sought in plan while ``cut`` exceeds 0.1 m, in 3D after; with Huber's always in plan."""
         normals = self.normals
         query = np.concatenate([self.edge, self.rng.choice(self.level, min(self.max_pairs, len(self.level)),
                                                            replace=False)])
-        i, j = overlap_pairs(p + self.lifted_offset, t, self.min_dt, self.radius, plan=cut > 0.1, query=query)
+        i, j = overlap_pairs(p + self.lifted_offset, t, self.min_dt, self.radius, plan=self.loss == "huber" or cut > 0.1,
+                             query=query)
         # the target neighbourhood must be a surface (slopes of the lifted surface are ramps: kept)
         keep = (self.flatness[j] < self.max_flatness) | (np.abs(normals[j, 2]) < 0.9)
         i, j = i[keep], j[keep]
         plan = np.abs(normals[j, 2]) < 0.9
-        if (~plan).sum() > self.max_rows:
+        level_rows = np.flatnonzero(~plan)
+        if len(level_rows) > self.max_rows:
             # level pairs are many and alike; every pair with a plan component is kept (they are rare).
-            # The pool of level points drawn from in the next step becomes these pair indices, as
-            # the loop this came from did (it reused the name ``level``); kept so fits stay identical.
-            self.level = np.flatnonzero(~plan)
-            sel = np.sort(np.concatenate([np.flatnonzero(plan), self.rng.choice(self.level, self.max_rows,
+            # These are indices of pairs: the pool of level points (self.level) stays as it is (it once
+            # was overwritten with them, so from the second step on only the first pair-count points
+            # of the time-ordered scan sought partners: the late passes of seed 15 lost their ties)
+            sel = np.sort(np.concatenate([np.flatnonzero(plan), self.rng.choice(level_rows, self.max_rows,
                                                                                 replace=False)]))
             i, j = i[sel], j[sel]
         n = normals[j]
         r = self.residual(p, i, j, n)
-        w = np.where(np.abs(r) < cut, 1 - (r / cut) ** 2, 0.0) / self.sigma_overlap  # sqrt of Tukey's weight, per row
+        w = robust_weights(r, self.loss, cut, self.huber_k, self.sigma_overlap / 2) / self.sigma_overlap
         used = w > 0
         return i[used], j[used], n[used], r[used], w[used]
 
@@ -493,8 +534,8 @@ def _gauss_newton_step(evidence: DriftEvidence, basis: PlanBasis | None) -> np.n
     return delta
 
 
-def _step_stats(it: int, cut: float, n, r, delta) -> dict:
-    """What one Gauss-Newton step did: its cut-off, pairs, overlap rms and largest shift."""
+def _step_stats(it: int, cut: float | None, n, r, delta) -> dict:
+    """What one Gauss-Newton step did: its cut-off (None: Huber), pairs, overlap rms and largest shift."""
     return {"iteration": it + 1, "cut_m": cut, "pairs": int(len(r)),
             "overlap_rms_m": float(np.sqrt(np.mean(r ** 2))) if len(r) else None,
             "plan_pairs": int(np.sum(np.abs(n[:, 2]) < 0.9)),
@@ -566,9 +607,11 @@ def _regulariser(K: int, smoothness, lever, prior_xy, prior_yaw) -> np.ndarray:
     return out
 
 
-def _add_anchor(evidence, model, p, t, anchor, anchor_normals, tree, cut, sigma) -> None:
+def _add_anchor(evidence, model, p, t, anchor, anchor_normals, tree, cut, sigma, loss: str = "huber",
+                huber_k: float = 1.345) -> None:
     """Add point-to-plane rows of scan points onto the nearest (plan, within 0.5 m) national
-    ground point: n_a . (corrected p - a) = 0, Tukey-weighted with the step's cut-off."""
+    ground point: n_a . (corrected p - a) = 0, robustly weighted (:func:`robust_weights`; Tukey's
+    with the step's cut-off, at least 3 ``sigma``)."""
     dist, j = tree.query(p[:, :2], distance_upper_bound=0.5, workers=-1)
     i = np.flatnonzero(np.isfinite(dist))
     if len(i) == 0:
@@ -576,8 +619,7 @@ def _add_anchor(evidence, model, p, t, anchor, anchor_normals, tree, cut, sigma)
     j = j[i]
     n = anchor_normals[j]
     r = np.einsum("ij,ij->i", n, p[i] - anchor[j])
-    cut = max(cut, 3 * sigma)
-    w = np.where(np.abs(r) < cut, 1 - (r / cut) ** 2, 0.0) / sigma / np.sqrt(max(len(i) / 2000.0, 1.0))
+    w = robust_weights(r, loss, max(cut, 3 * sigma), huber_k, sigma) / sigma / np.sqrt(max(len(i) / 2000.0, 1.0))
     cols, vals, _ = _rows_for(model, t[i], n, np.einsum("ij,ij->i", n, _z_cross(p[i])))
     vals = vals * w[:, None]
     P = model.coeffs.size
