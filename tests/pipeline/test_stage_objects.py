@@ -60,11 +60,14 @@ def by_key(path):
 
 
 def assert_same_objects(untiled, tiled) -> None:
-    """Same inventory rows (all but the id), same class per point, and the instances a one-to-one relabelling."""
+    """Same inventory rows (all but the id; numbers to the CSV's last digit: a tile sums an object's points
+    from another origin), same class per point, and the instances a one-to-one relabelling."""
     a, b = rows(untiled), rows(tiled)
     assert len(a) == len(b) > 5
     for x, y in zip(a, b):
-        assert {k: v for k, v in x.items() if k != "id"} == {k: v for k, v in y.items() if k != "id"}
+        assert (x["class"], x["point_count"]) == (y["class"], y["point_count"])
+        for k in ("cx", "cy", "cz", "length", "width", "height", "top_above_ground", "probability"):
+            assert abs(float(x[k]) - float(y[k])) <= 1.001e-3, (k, x, y)
     ca, ia, _ = by_key(next(untiled.glob("*_objects.laz")))
     cb, ib, _ = by_key(next(tiled.glob("*_objects.laz")))
     assert np.array_equal(ca, cb)
