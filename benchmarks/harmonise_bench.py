@@ -93,13 +93,16 @@ def replicate(src: Path, dst: Path, copies: int, step: float, limit: int | None 
         keep = (las.x >= box[0]) & (las.y >= box[1]) & (las.x <= box[2]) & (las.y <= box[3])
         las.points = las.points[np.asarray(keep)]
     n = len(las.points)
-    header.offsets = np.array([np.floor(header.offsets[0]), header.offsets[1], header.offsets[2]])
     tmp = dst.with_suffix(".tmp.laz")
     written = 0
+    raw_x = np.asarray(las.points.array["X"]).astype(np.int64)
+    shift = int(round(step / header.scales[0]))
     with laspy.open(str(tmp), mode="w", header=header) as out:
         for k in range(copies):
             pts = las.points.copy()
-            pts.x = np.asarray(las.x) + k * step
+            # the stored integer X: ``pts.x = ...`` on a packed record only sets a Python attribute
+            # (the copies then all lay on top of each other)
+            pts.array["X"] = raw_x + k * shift
             take = n if limit is None else min(n, limit - written)
             if take <= 0:
                 break

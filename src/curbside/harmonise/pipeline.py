@@ -43,7 +43,9 @@ class Sampler:
         start = (-self._offset) % self.step
         self._offset += len(cloud)
         if start < len(cloud):
-            self.parts.append(cloud.subset(slice(start, None, self.step)))
+            # an index array, not a slice: a slice's columns would be views that keep the whole
+            # chunk alive, so memory grew by one chunk's columns per chunk read (it grew with the scan)
+            self.parts.append(cloud.subset(np.arange(start, len(cloud), self.step)))
 
     def cloud(self) -> Cloud:
         if not self.parts:
