@@ -24,8 +24,9 @@ from .args import workers as _workers
 METHOD_NAMES = ["csf", "histogram", "plane", "smrf"]
 DTM_SUFFIXES = (".tif", ".tiff", ".asc", ".npz")
 TILED_METHODS = ("csf", "smrf")  # the methods the tile engine has as stages (pipeline.stages)
-# Memory an untiled ground run holds per point (the Cloud's columns, the filter's grids and masks, the
-# written record), as the tile engine budgets a buffered tile's point (pipeline.run.BYTES_PER_TILE_POINT).
+# Memory an untiled ground run holds per point, as the tile engine budgets a buffered tile's point
+# (pipeline.run.BYTES_PER_TILE_POINT): measured, peak RSS grew 124 bytes a point with SMRF from 124,668 to
+# 497,918 points (SemanticKITTI frames, x y z only); twice that leaves room for a LAS file's other columns.
 UNTILED_BYTES_PER_POINT = 250
 
 

@@ -76,8 +76,9 @@ def add_parser(sub) -> None:
 
 # Street scans hold thousands of points per m2: a smaller tile than the ground's 512 m by default.
 DEFAULT_TILE = 128.0
-# Memory an untiled objects run holds per point (the Cloud, the segmentation's nodes, the classified copy).
-UNTILED_BYTES_PER_POINT = 400
+# Memory an untiled objects run holds per point: measured, peak RSS grew 108 bytes a point from 124,668 to
+# 497,918 points (SemanticKITTI frames, x y z only); twice that leaves room for a LAS file's other columns.
+UNTILED_BYTES_PER_POINT = 250
 
 
 def run(args) -> int:
@@ -257,7 +258,7 @@ def _airborne_buildings_of_first(catalog, given: str) -> bool:
     from ..params import check_memory
 
     first = catalog.files[0]
-    check_memory(first.point_count * 400.0, f"--data-kind auto measures {first.path} whole ({first.point_count:,} points)",
+    check_memory(first.point_count * UNTILED_BYTES_PER_POINT, f"--data-kind auto measures {first.path} whole ({first.point_count:,} points)",
                  "give --data-kind")
     return _airborne_buildings(curbside.read(first.path), Path(first.path), given) is not None
 
