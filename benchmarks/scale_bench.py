@@ -143,16 +143,21 @@ def throughput(method: str, args, work: Path) -> dict:
     paths = replicate(AHN_TILE, work / f"mosaic_{args.sheets}", args.sheets)
     report, seconds = tiled(paths[0].parent, method, work / f"tiled_{method}", args.tile, args.workers)
     own, child = rss_mib()
-    worker_peak = report.peak_rss / 2 ** 20
+    peaks = sorted(report.worker_peaks.values(), reverse=True)[:args.workers]
+    worker_peak = (peaks[0] if peaks else report.peak_rss) / 2 ** 20
+    together = own + sum(peaks) / 2 ** 20  # the driver and the tile workers' peaks: a bound on the run's RSS at any moment
+    process_cpu = report.process_cpu_seconds or report.cpu_seconds
     print(f"  throughput ({args.sheets}x{args.sheets} sheets, {report.points:,} points, {report.tiles} tiles of "
           f"{report.tile_size:g} m + {report.buffer:g} m buffer, {args.workers} workers): {seconds:.1f} s = "
-          f"{report.points / seconds / 1e6:.2f} M pts/s wall, {report.points / report.cpu_seconds / 1e6:.2f} M pts per "
-          f"CPU-second ({report.cpu_seconds:.0f} CPU s; LAZ read + LAZ write; bucket {report.seconds['bucket']:.1f} s, "
-          f"tiles {report.seconds['tiles']:.1f} s); peak RSS driver {own:.0f} MiB, largest worker "
-          f"{max(worker_peak, child):.0f} MiB; failed tiles {len(report.failed)}")
+          f"{report.points / seconds / 1e6:.2f} M pts/s wall; {report.points / report.cpu_seconds / 1e6:.2f} M pts per "
+          f"CPU-second of the jobs ({report.cpu_seconds:.1f} CPU s), {report.points / process_cpu / 1e6:.2f} M pts per "
+          f"CPU-second of every process ({process_cpu:.1f} CPU s: driver and workers, start-up included); LAZ read + "
+          f"LAZ write; bucket {report.seconds['bucket']:.1f} s, tiles {report.seconds['tiles']:.1f} s; peak RSS driver "
+          f"{own:.0f} MiB, largest worker {max(worker_peak, child):.0f} MiB, driver + workers {together:.0f} MiB; "
+          f"failed tiles {len(report.failed)}")
     load = os.getloadavg()[0]
     print(f"  (load average {load:.1f} on {os.cpu_count()} cores while it ran: wall figures are shared-machine figures)")
-    return {"seconds": seconds, "points": report.points, "workers": args.workers, "cpu_seconds": report.cpu_seconds}
+    return {"seconds": seconds, "points": report.points, "workers": args.workers, "cpu_seconds": process_cpu}
 
 
 def dask_vs_local(method: str, args, work: Path) -> None:

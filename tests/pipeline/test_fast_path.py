@@ -154,3 +154,13 @@ def test_mixed_scales_take_the_cloud_path(shifted_sheets, tmp_path):
     half = list(sources)
     half[1] = (*sources[1][:3], (dtype, scales, (offsets[0] + 0.0005, offsets[1], offsets[2])))
     assert read_tile_records(tuple(half)) is None  # half a millimetre: no whole number of steps
+
+
+@pytest.mark.parametrize("shape", [(61, 47), (5, 90), (3, 3)])
+def test_disk_opening_kernel_equals_the_numpy_filter(shape):
+    from curbside.ground.smrf import _disk_filter, _disk_opening
+
+    grid = np.random.default_rng(5).normal(0, 3, shape).cumsum(axis=0)
+    for radius in (1, 2, 4, 9, 18):
+        expected = _disk_filter(_disk_filter(grid, radius, np.minimum), radius, np.maximum)
+        assert np.array_equal(_disk_opening(grid, radius), expected)

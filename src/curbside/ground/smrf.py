@@ -63,9 +63,76 @@ def _disk_filter(grid: np.ndarray, radius_cells: int, reduce) -> np.ndarray:
     return out
 
 
+@numba.njit(cache=True)
+def _disk_erosion(grid, r, half_width):
+    """Grey erosion with the disk of ``r`` cells (row ``a`` spanning +-``half_width[a]``), edges
+    repeated: :func:`_disk_filter`'s algorithm (each half-width's row minima from the previous
+    one's in one pass) row by row, so that the 2r + 1 rows a cell's minimum needs stay in cache
+    (a ring of padded rows) instead of a dozen passes over the whole grid per radius."""
+    ny, nx = grid.shape
+    W = nx + 2 * r
+    rows = 2 * r + 1
+    ring = np.empty((rows, r + 1, nx))  # per padded row in the window: its horizontal minima per half-width
+    line = np.empty(W)
+    h = np.empty(W)
+    out = np.empty((ny, nx))
+    for j in range(ny + 2 * r):
+        src = grid[min(max(j - r, 0), ny - 1)]
+        for i in range(W):
+            line[i] = src[min(max(i - r, 0), nx - 1)]
+        slot = ring[j % rows]
+        for i in range(nx):
+            slot[0, i] = line[i + r]
+        for i in range(W):
+            h[i] = line[i]
+        for b in range(1, r + 1):
+            # h[i] becomes the minimum over line[i - b .. i + b] for i in [b, W - b)
+            if b == 1:
+                prev = h[0]
+                for i in range(1, W - 1):
+                    cur = h[i]
+                    h[i] = min(min(prev, cur), h[i + 1])
+                    prev = cur
+            else:
+                prev = h[b - 1]
+                for i in range(b, W - b):
+                    cur = h[i]
+                    h[i] = min(prev, h[i + 1])
+                    prev = cur
+            for i in range(nx):
+                slot[b, i] = h[i + r]
+        if j < 2 * r:
+            continue
+        y = j - 2 * r
+        o = out[y]
+        first = ring[(y + r) % rows, half_width[0]]
+        for i in range(nx):
+            o[i] = first[i]
+        for a in range(1, r + 1):
+            b = half_width[a]
+            up, down = ring[(y + r + a) % rows, b], ring[(y + r - a) % rows, b]
+            for i in range(nx):
+                o[i] = min(o[i], min(up[i], down[i]))
+    return out
+
+
+def _half_widths(radius_cells: int) -> np.ndarray:
+    r = radius_cells
+    return np.array([int(np.floor(np.sqrt(r * r - a * a) + 1e-9)) for a in range(r + 1)], dtype=np.int64)
+
+
 def _disk_opening(grid: np.ndarray, radius_cells: int) -> np.ndarray:
-    """Grey opening (erosion then dilation) with a disk of ``radius_cells``."""
-    return _disk_filter(_disk_filter(grid, radius_cells, np.minimum), radius_cells, np.maximum)
+    """Grey opening (erosion then dilation) with a disk of ``radius_cells``.
+
+    Minima and maxima are exact whatever the order they are taken in, so the kernel gives
+    :func:`_disk_filter`'s values (the tests compare them); dilation is the erosion of the negated
+    grid, negated (exact).  A grid with NaN keeps the numpy path (np.minimum's NaN rule)."""
+    if not np.isfinite(grid).all():
+        return _disk_filter(_disk_filter(grid, radius_cells, np.minimum), radius_cells, np.maximum)
+    widths = _half_widths(radius_cells)
+    grid = np.ascontiguousarray(grid, dtype=np.float64)
+    eroded = _disk_erosion(grid, radius_cells, widths)
+    return -_disk_erosion(-eroded, radius_cells, widths)
 
 
 @numba.njit(cache=True)

@@ -14,6 +14,7 @@ and the driver only plans, collects outcomes and merges.
 from __future__ import annotations
 
 import logging
+import os
 import shutil
 import time
 from dataclasses import dataclass, field
@@ -69,6 +70,10 @@ class RunReport:
     buffer: float = 0.0
     tile_size: float = 0.0
     cpu_seconds: float = 0.0  # CPU time of the jobs this run ran (reading, filtering, writing), in their workers
+    # CPU time of every process of the run: this one's (planning, merging) and each local worker's
+    # whole life up to its last job (start-up and imports included); None on a cluster
+    process_cpu_seconds: float | None = None
+    worker_peaks: dict = field(default_factory=dict)  # pid -> peak RSS (bytes) of each worker process
 
 
 def resolve_buffer(stage, buffer: float | None, first_file: str) -> float:
@@ -148,7 +153,7 @@ def run_tiled(inputs, stage, output, tile_size: float = DEFAULT_TILE_SIZE, buffe
         ``failed`` lists the tiles that did not finish (the others did); the merged file is only
         written when none failed.
     """
-    t0 = time.perf_counter()
+    t0, cpu0 = time.perf_counter(), time.process_time()
     catalog, plan, work, merged = plan_run(inputs, stage, output, tile_size, buffer)
     work.mkdir(parents=True, exist_ok=True)
     manifest = Manifest(work, run_key(catalog, stage, plan))
@@ -161,9 +166,10 @@ def run_tiled(inputs, stage, output, tile_size: float = DEFAULT_TILE_SIZE, buffe
     report.executor = executor.name
     try:
         spill_dir = work / ".spill"
-        _bucket(catalog, plan, pending, spill_dir, executor, report)
+        usage: dict = {}
+        report.cpu_seconds += bucket_inputs(catalog, plan, pending, spill_dir, executor, usage)
         t1 = time.perf_counter()
-        _run_tiles(catalog, plan, pending, work, spill_dir, stage, executor, manifest, report)
+        _run_tiles(catalog, plan, pending, work, spill_dir, stage, executor, manifest, report, usage)
         shutil.rmtree(spill_dir, ignore_errors=True)
         t2 = time.perf_counter()
     finally:
@@ -185,6 +191,9 @@ def run_tiled(inputs, stage, output, tile_size: float = DEFAULT_TILE_SIZE, buffe
     else:
         report.outputs = [str(p) for p in parts]
     report.seconds = {"bucket": t1 - t0, "tiles": t2 - t1, "merge": time.perf_counter() - t2, "total": time.perf_counter() - t0}
+    if not report.executor.startswith("dask"):
+        # a pool's worker counts from its start; a pid equal to ours ran in this process, counted here
+        report.process_cpu_seconds = time.process_time() - cpu0 + sum(c for pid, c in usage.items() if pid != os.getpid())
     _write_provenance(report, merged or work)
     return report
 
@@ -199,8 +208,11 @@ def _provenance_record(stage, plan) -> dict:
     return record
 
 
-def _bucket(catalog, plan, pending, spill_dir, executor, report) -> None:
-    """Stream each non-COPC file once into the spill files of the pending tiles it feeds."""
+def bucket_inputs(catalog, plan, pending, spill_dir, executor, usage: dict | None = None) -> float:
+    """Stream each non-COPC file once into the spill files of the ``pending`` tiles it feeds
+    (:func:`curbside.pipeline.spill.bucket_file` on ``executor``); returns the jobs' CPU seconds.
+    ``usage`` (optional) collects {worker pid: its CPU seconds so far}.  A file that cannot be read
+    is a CurbsideError naming it."""
     jobs = []
     for k, f in enumerate(catalog.files):
         if f.is_copc:
@@ -209,10 +221,15 @@ def _bucket(catalog, plan, pending, spill_dir, executor, report) -> None:
         if wanted:
             jobs.append((k, f.path, plan.origin, plan.tile_size, plan.buffer, wanted, str(spill_dir), plan.shape))
     shutil.rmtree(spill_dir, ignore_errors=True)  # a killed run's spill is not trusted
+    cpu = 0.0
     for job, (result, error) in zip(jobs, run_all(executor, bucket_file, jobs)):
         if error is not None:
             raise _as_error(error, f"{job[1]}: could not be read")
-        report.cpu_seconds += result[1]
+        cpu += result[1]
+        if usage is not None and len(result) > 2:
+            pid, seconds = result[2]
+            usage[pid] = max(usage.get(pid, 0.0), seconds)
+    return cpu
 
 
 def _as_error(error: BaseException, what: str) -> CurbsideError:
@@ -221,7 +238,7 @@ def _as_error(error: BaseException, what: str) -> CurbsideError:
     return CurbsideError(f"{what}: {type(error).__name__}: {error}")
 
 
-def _run_tiles(catalog, plan, pending, work, spill_dir, stage, executor, manifest, report) -> None:
+def _run_tiles(catalog, plan, pending, work, spill_dir, stage, executor, manifest, report, usage) -> None:
     jobs = []
     for t in pending:
         sources = tuple((catalog.files[k].path, catalog.files[k].is_copc,
@@ -243,6 +260,9 @@ def _run_tiles(catalog, plan, pending, work, spill_dir, stage, executor, manifes
         report.done += 1
         report.cpu_seconds += result.cpu_seconds
         report.peak_rss = max(report.peak_rss, result.peak_rss)
+        pid, seconds = result.process
+        usage[pid] = max(usage.get(pid, 0.0), seconds)
+        report.worker_peaks[pid] = max(report.worker_peaks.get(pid, 0), result.peak_rss)
 
 
 def merge_tiles(parts, path, chunk: int = 2_000_000, bounds=None) -> Path:

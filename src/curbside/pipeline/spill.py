@@ -138,7 +138,8 @@ def bucket_file(job) -> dict:
     ``job`` = (file_index, path, origin, tile_size, buffer, wanted {(col, row): tile name}, spill_dir,
     (columns, rows) of the tile grid).  A point outside the grid (its header's bounds were wrong) is a
     FormatError naming the file: it would otherwise be silently missing from every tile.
-    Returns ({tile name: points written}, CPU seconds it took).  Runs in a worker process.
+    Returns ({tile name: points written}, CPU seconds it took, (pid, the process's CPU seconds so far)).
+    Runs in a worker process.
     """
     import time
 
@@ -167,7 +168,9 @@ def bucket_file(job) -> dict:
     finally:
         for fh in handles.values():
             fh.close()
-    return counts, time.process_time() - cpu0
+    from .worker import process_usage
+
+    return counts, time.process_time() - cpu0, process_usage()
 
 
 def read_spilled(path, spill_file) -> Cloud:

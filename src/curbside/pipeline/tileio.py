@@ -157,15 +157,23 @@ def read_tile_records(sources) -> TileRecords | None:
     return TileRecords(records, xyz, header, found[0][0])
 
 
-def as_cloud(tile: TileRecords):
-    """The tile as a Cloud (every column, views of the records where laspy gives views), for the stage."""
+def as_cloud(tile: TileRecords, columns=None):
+    """The tile as a Cloud for the stage: every column (views of the records where laspy gives
+    views), or only ``columns`` (names as Cloud columns) with the same metadata and CRS."""
     import laspy
 
+    from ..cloud import Cloud
     from ..io.las import record_to_cloud
 
     h = tile.header
     record = laspy.ScaleAwarePointRecord(tile.records, h.point_format, h.scales, h.offsets)
-    return record_to_cloud(record, h, tile.path, keep_empty=True, xyz=tile.xyz)
+    if columns is None:
+        return record_to_cloud(record, h, tile.path, keep_empty=True, xyz=tile.xyz)
+    meta_only = record_to_cloud(record[:0], h, tile.path, keep_empty=True)
+    picked = {name: np.asarray(record[name]) for name in columns if name in meta_only.columns}
+    if "classification" in picked:
+        picked["classification"] = picked["classification"].astype(np.uint8, copy=False)
+    return Cloud(tile.xyz, picked, crs=meta_only.crs, meta=meta_only.meta)
 
 
 def write_core(tile: TileRecords, core: np.ndarray, labels: np.ndarray, out, meta: dict) -> dict:

@@ -40,6 +40,7 @@ class TileOutcome:
     peak_rss: int           # bytes, the worker's peak resident memory so far
     host: str
     cpu_seconds: float = 0.0  # CPU time of the tile in its worker (its codec threads included)
+    process: tuple = (0, 0.0)  # (pid, the worker process's CPU seconds so far): its start-up and imports too
 
 
 def file_digest(path) -> str:
@@ -48,6 +49,11 @@ def file_digest(path) -> str:
         for block in iter(lambda: fh.read(1 << 20), b""):
             h.update(block)
     return h.hexdigest()
+
+
+def process_usage() -> tuple[int, float]:
+    """(pid, CPU seconds this process has used since it started)."""
+    return os.getpid(), time.process_time()
 
 
 def _peak_rss() -> int:
@@ -113,11 +119,27 @@ def _process_tile(job: TileJob) -> TileOutcome:
     out = Path(job.output)
     size, digest = (out.stat().st_size, file_digest(out)) if n_core else (0, "")
     return TileOutcome(job.tile.name, n_core, n_all - n_core, classes, size, digest,
-                       time.perf_counter() - t0, _peak_rss(), os.uname().nodename, time.process_time() - cpu0)
+                       time.perf_counter() - t0, _peak_rss(), os.uname().nodename, time.process_time() - cpu0,
+                       process_usage())
 
 
 def _tile_meta(job: TileJob) -> dict:
     return {"classes_by": "curbside", "pipeline_tile": job.tile.name}
+
+
+def stage_columns(stage) -> tuple | None:
+    """The Cloud columns ``stage.label`` reads (None: all of them).
+
+    A stage may say so itself (a ``columns`` attribute); the ground filters read only the
+    coordinates and the classes (GroundStage.label hands them nothing else), which spares a tile
+    the unpacking of the other bit fields (return numbers, flags) it would not look at."""
+    from .stages import GroundStage, StageChain
+
+    own = getattr(stage, "columns", None)
+    if own is not None:
+        return tuple(own)
+    parts = stage.stages if isinstance(stage, StageChain) else (stage,)
+    return ("classification",) if all(isinstance(p, GroundStage) for p in parts) else None
 
 
 def _label_records(job: TileJob, tile) -> tuple[int, int, dict]:
@@ -128,7 +150,7 @@ def _label_records(job: TileJob, tile) -> tuple[int, int, dict]:
     n_core = int(core.sum())
     if not n_core:
         return 0, len(tile.xyz), {}  # only halo points: nothing to write, the manifest records the tile as empty
-    cloud = as_cloud(tile)
+    cloud = as_cloud(tile, stage_columns(job.stage))
     labels = job.stage.label(cloud, job.origin) if len(cloud) >= 3 else cloud["classification"]
     del cloud
     classes = write_core(tile, core, labels, job.output, _tile_meta(job))  # atomic
