@@ -119,3 +119,14 @@ def test_a_tiled_output_in_another_format_is_refused(mosaic, tmp_path, capsys):
     sheets, _, _ = mosaic
     assert main(["ground", str(sheets), str(tmp_path / "o.ply"), "--method", "smrf"]) == 2
     assert "a tiled run writes one merged .las, .laz or .copc.laz" in capsys.readouterr().err
+
+
+def test_a_copc_input_is_read_by_bounds_queries_tile_by_tile(mosaic, tmp_path, capsys):
+    _, whole, untiled = mosaic
+    copc = curbside.write(curbside.read(whole), tmp_path / "whole.copc.laz")
+    out = tmp_path / "from_copc"
+    assert main(["ground", str(copc), str(out), "--method", "smrf", "--tile", "64", "--json"]) == 0
+    summary = json.loads(capsys.readouterr().out)
+    assert summary["tiles"] == 6 and not (out / ".spill").exists()
+    together = curbside.Cloud.concat([curbside.read(p) for p in sorted(out.glob("tile_*.laz"))])
+    assert np.array_equal(by_key(together), untiled)
