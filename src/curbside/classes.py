@@ -157,6 +157,7 @@ def _lookup_dict(lookup) -> dict[int, str]:
 
 
 def code_of(name: str) -> int:
+    """The code of the class called ``name`` (a ParameterError naming the known ones otherwise)."""
     try:
         return BY_NAME[name].code
     except KeyError:
@@ -166,6 +167,7 @@ def code_of(name: str) -> int:
 
 
 def color_of(code: int) -> tuple[int, int, int]:
+    """The display colour (r, g, b) of class ``code``; grey for a code curbside does not know."""
     c = BY_CODE.get(int(code))
     return c.color if c else (128, 128, 128)
 

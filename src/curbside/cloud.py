@@ -101,22 +101,27 @@ class Cloud:
         self.columns[name] = arr
 
     def get(self, name: str, default=None):
+        """The column ``name``, or ``default`` when the cloud has none."""
         return self.columns.get(name, default)
 
     @property
     def column_names(self) -> list[str]:
+        """``xyz`` and the names of the other columns, in order."""
         return ["xyz", *self.columns]
 
     @property
     def x(self) -> np.ndarray:
+        """The x coordinates (a view of ``xyz``)."""
         return self.xyz[:, 0]
 
     @property
     def y(self) -> np.ndarray:
+        """The y coordinates (a view of ``xyz``)."""
         return self.xyz[:, 1]
 
     @property
     def z(self) -> np.ndarray:
+        """The z coordinates (a view of ``xyz``)."""
         return self.xyz[:, 2]
 
     # -- selection and combination ---------------------------------------------
@@ -127,6 +132,7 @@ class Cloud:
     __call__ = subset
 
     def copy(self) -> "Cloud":
+        """A deep copy: coordinates, columns and metadata; the CRS object is shared (immutable)."""
         return Cloud(self.xyz.copy(), {k: v.copy() for k, v in self.columns.items()}, self.crs, dict(self.meta))
 
     @staticmethod
@@ -184,6 +190,7 @@ class Cloud:
 
     # -- checks ----------------------------------------------------------------
     def bounds(self) -> tuple[np.ndarray, np.ndarray]:
+        """(mins, maxs) of the coordinates; a DataError for an empty cloud."""
         if len(self) == 0:
             raise DataError("cloud is empty: it has no bounds")
         return self.xyz.min(axis=0), self.xyz.max(axis=0)

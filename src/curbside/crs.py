@@ -66,6 +66,8 @@ def transformer_for(src, dst, sample_xyz=None):
 
 
 def reproject_xyz(xyz: np.ndarray, transformer) -> np.ndarray:
+    """``xyz`` (N, 3) through a pyproj ``transformer``; a CRSError when any point falls outside
+    the area where the transformation is defined."""
     x, y, z = transformer.transform(xyz[:, 0], xyz[:, 1], xyz[:, 2])
     out = np.column_stack([x, y, z])
     if not np.isfinite(out).all():

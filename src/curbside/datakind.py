@@ -87,6 +87,7 @@ class DataKind:
 
     @property
     def words(self) -> str:
+        """The kind in words, e.g. "an airborne tile (seen from above, no sensor at the origin)"."""
         return KIND_WORDS[self.kind]
 
     def summary(self) -> str:

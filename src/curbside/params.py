@@ -128,6 +128,7 @@ def memory_limit() -> int:
 
 
 def format_bytes(n: float) -> str:
+    """``n`` bytes in the largest binary unit that keeps it at least 1 ("1.5 GiB")."""
     for unit, size in (("TiB", 2 ** 40), ("GiB", 2 ** 30), ("MiB", 2 ** 20), ("KiB", 2 ** 10)):
         if n >= size:
             return f"{n / size:.1f} {unit}"

@@ -39,9 +39,11 @@ class TrackingTable:
         return len(self.frame)
 
     def column(self, name: str) -> np.ndarray:
+        """The numeric column ``name`` (one of the KITTI tracking fields) for every row."""
         return self.values[:, _NUMERIC.index(name)]
 
     def subset(self, mask) -> "TrackingTable":
+        """The rows where ``mask`` is true, as a new table of the same source."""
         return TrackingTable(self.frame[mask], self.track_id[mask], self.type[mask], self.values[mask],
                              None if self.score is None else self.score[mask], self.source, self.n_frames)
 

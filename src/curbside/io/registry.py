@@ -49,10 +49,12 @@ class Format:
 
 
 def format_names() -> list[str]:
+    """The names of the point formats curbside reads or writes."""
     return list(_FORMATS)
 
 
 def detect_format(path, format: str | None = None) -> str:
+    """The format name of ``path``: ``format`` when given (checked), else from its suffix; an InputFileError naming the known formats otherwise."""
     if format is not None:
         if format not in _FORMATS:
             raise InputFileError(f"unknown format {format!r}; known formats: {', '.join(_FORMATS)}")
@@ -72,6 +74,7 @@ def detect_format(path, format: str | None = None) -> str:
 
 
 def get_format(path, format: str | None = None) -> Format:
+    """The :class:`Format` (reader, writer, chunk iterator) for ``path``, its module imported on first use."""
     fmt = detect_format(path, format)
     module = importlib.import_module(_FORMATS[fmt][0])
     return module.FORMAT
@@ -324,11 +327,13 @@ class _Transaction:
         self.backups[path] = backup
 
     def commit(self) -> None:
+        """Keep the new outputs: drop the backups of the files they replaced."""
         for backup in self.backups.values():
             with contextlib.suppress(OSError):
                 backup.unlink()
 
     def rollback(self) -> None:
+        """Undo the outputs: remove what was created and put every replaced file back."""
         import shutil
 
         for path in reversed(self.created):

@@ -266,6 +266,7 @@ class _TextLayout:
             )
 
     def parse(self, block: str, first_line: int) -> dict[str, np.ndarray]:
+        """The columns of one block of text lines (``first_line`` numbers them in errors)."""
         if not block.strip():
             return {name: np.zeros(0) for name in self.names}
         try:

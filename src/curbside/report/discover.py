@@ -42,6 +42,7 @@ class Products:
             setattr(self, name, [p for p in getattr(self, name) if p.resolve() != target])
 
     def all_files(self) -> list[Path]:
+        """Every product found, of any kind, sorted by path."""
         groups = (self.clouds, self.vectors, self.tables, self.metrics, self.images, self.rasters,
                   self.poses, self.others)
         return sorted({p for g in groups for p in g})

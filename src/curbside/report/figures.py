@@ -36,11 +36,13 @@ def round_origin(xy: np.ndarray) -> np.ndarray:
 
 
 def axis_title(name: str, origin: float) -> str:
+    """An axis title that says the offset subtracted from the coordinates ("x - 155000 (m)")."""
     shift = round(float(origin))
     return f"{name} (m)" if shift == 0 else f"{name} {'-' if shift > 0 else '+'} {abs(shift)} (m)"
 
 
 def class_colour(code: int) -> str:
+    """The CSS colour of class ``code`` (grey for a code curbside does not know)."""
     r, g, b = classes.color_of(code) if code in classes.BY_CODE else (128, 128, 128)
     return f"rgb({r},{g},{b})"
 
@@ -102,6 +104,7 @@ class MapGroup:
 
     @property
     def bounds(self) -> np.ndarray:
+        """(xmin, ymin, xmax, ymax) over every layer of the group."""
         boxes = np.array([layer.bounds for layer in (*self.clouds, *self.vectors)])
         return np.r_[boxes[:, :2].min(axis=0), boxes[:, 2:].max(axis=0)]
 
@@ -250,6 +253,7 @@ def _is_projected(crs) -> bool:
 
 
 def vector_colour(name: str, k: int) -> str:
+    """The CSS colour of a vector layer: by what its name says it holds (curbs, sidewalk, ...), else the ``k``-th of a palette."""
     low = name.lower()
     for key, colour in _VECTOR_COLOURS.items():
         if key in low:

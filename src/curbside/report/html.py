@@ -49,6 +49,7 @@ def _linked(line: str, folder: Path) -> str:
 
 
 def write_report(path, title: str, sections: list[Section]) -> Path:
+    """Write a self-contained HTML page of ``sections`` under ``title`` to ``path`` (atomically); returns the path."""
     path = Path(path)
     parts = [f"<!doctype html><meta charset='utf-8'><title>{html.escape(title)}</title><style>{_STYLE}</style>",
              f"<h1>{html.escape(title)}</h1>"]

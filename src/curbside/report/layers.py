@@ -30,6 +30,7 @@ class Frame:
 
     @property
     def has_crs(self) -> bool:
+        """Whether the frame is a real CRS (not a sensor's or a scan's local frame)."""
         return self.crs is not None
 
 
@@ -59,6 +60,7 @@ class CloudLayer:
 
     @property
     def bounds(self) -> np.ndarray:
+        """(xmin, ymin, xmax, ymax) of the layer in its frame (zeros when empty)."""
         return np.r_[self.xyz[:, :2].min(axis=0), self.xyz[:, :2].max(axis=0)] if len(self.xyz) else np.zeros(4)
 
 
@@ -77,6 +79,7 @@ class VectorLayer:
 
     @property
     def bounds(self) -> np.ndarray:
+        """(xmin, ymin, xmax, ymax) of the layer in its frame (zeros when empty)."""
         xy = np.vstack([*self.lines, self.points.reshape(-1, 2)]) if (self.lines or len(self.points)) else np.zeros((0, 2))
         return np.r_[xy.min(axis=0), xy.max(axis=0)] if len(xy) else np.zeros(4)
 
