@@ -109,3 +109,39 @@ def test_tuning_never_worsens_the_objective():
     best, score = tune(data, ["a"], start, grid={"min_hits": (1, 2, 4), "output_coast": (0, 1)}, passes=1)
     assert score >= data.objective(start, ["a"])
     assert set(best) == set(start)
+
+
+def test_scenarios_known_motion_bounded_and_ordered():
+    from curbside.tracking.scenarios import MPH, car_speed_steps, seed_rmse
+
+    truth = car_speed_steps()
+    speed = np.diff(truth[:, 0]) / 0.1
+    assert speed[0] == pytest.approx(10 * MPH) and set(np.round(speed[truth[1:, 0] > 80] / MPH, 6)) == {5.0, 15.0}
+    raw = np.sqrt(np.mean(np.sum((noisy(truth, 0)[10:, :2] - truth[10:, :2]) ** 2, axis=1)))
+    rmse = {f: seed_rmse(f, truth, [0, 1]) for f in ("ukf", "ekf", "kf")}
+    for f, r in rmse.items():  # every filter beats its detections (0.28 m) and stays bounded
+        assert np.all(r < raw) and np.all(r < 0.26), f
+    # the 13-D filters share one model and one tuning: they differ by far less than the noise
+    assert np.all(np.abs(rmse["ukf"] - rmse["ekf"]) < 0.02)
+
+
+def test_scenario_table_pairs_the_filters():
+    from curbside.tracking.scenarios import scenario_table
+
+    table = scenario_table(seeds=[0, 1])
+    for row in table.values():
+        assert set(row) >= {"ukf", "ekf", "kf", "detections", "ukf_minus_ekf", "ukf_minus_ekf_se"}
+        assert row["ukf"] < row["detections"] and row["ukf_minus_ekf_se"] >= 0
+
+
+def test_uav_protocol_tracks_given_detections(tmp_path):
+    from curbside.evaluation.tracking import read_uav_truth, uav_protocol
+
+    head = "frame,time,track_id,class,kind,x,y,z,length,width,height,yaw,sensor_x,sensor_y,sensor_z,sensor_yaw,points,moving\n"
+    rows = "".join(f"{f},{f / 10},{i},Car,car,0,0,0,4.2,1.8,1.5,0,{x0 + 0.8 * f},{y},-49.0,0,30,1\n"
+                   for f in range(30) for i, (x0, y) in enumerate([(-20.0, 3.0), (5.0, -6.0)]))
+    (tmp_path / "tracks.csv").write_text(head + rows)
+    perfect = {str(tmp_path): read_uav_truth(tmp_path)}  # the truth boxes themselves as the detector's output
+    res = uav_protocol([tmp_path], {"min_hits": 1}, filters=("ukf",), detections=perfect)
+    assert res["detections"] == "detector" and res["seeds"] is None
+    assert res["ukf"]["Car"]["MOTA"] == pytest.approx(1.0) and res["ukf"]["Car"]["IDSW"] == 0

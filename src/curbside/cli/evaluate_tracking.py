@@ -25,7 +25,9 @@ def add_parser(sub) -> None:
     mode.add_argument("--uav", metavar="DIR", nargs="+", help="`curbside simulate uav` folders: simulated tracking")
     parser.add_argument("--seeds", type=int, nargs="+", help="noise seeds the figures are measured on "
                         "(default: 10 11 12 for --kitti, 0-19 for --scenarios, 0 1 2 for --uav)")
-    parser.add_argument("--tune-seeds", type=int, nargs="+", default=[0], help="--kitti: noise seeds the tuning uses (default 0)")
+    parser.add_argument("--tune-seeds", type=int, nargs="+", default=[0], help="--kitti, --uav --tune-on, --scenarios --scenario-tuning: noise seeds the tuning uses (default 0)")
+    parser.add_argument("--scenario-tuning", action="store_true", help="--scenarios: tune each filter's process noise "
+                        "per scenario on --tune-seeds (one grid for all) before measuring on --seeds")
     parser.add_argument("--passes", type=int, default=2, help="--kitti: coordinate-descent passes of the tuning (default 2)")
     parser.add_argument("--config", metavar="JSON", help="--uav: tracker parameters as a JSON object (default: the declared, KITTI-tuned ones)")
     parser.add_argument("--tune-on", metavar="DIR", nargs="+", help="--uav: also tune on these flights (other seeds) and score with that")
@@ -95,9 +97,12 @@ def run(args) -> int:
         from ..tracking.scenarios import scenario_table
 
         seeds = args.seeds or list(range(20))
-        res = {"seeds": seeds, "position_rmse_m": scenario_table(seeds)}
+        tune_seeds = args.tune_seeds if args.scenario_tuning else None
+        res = {"seeds": seeds, "tune_seeds": tune_seeds, "position_rmse_m": scenario_table(seeds, tune_seeds=tune_seeds)}
         for name, row in res["position_rmse_m"].items():
-            print(f"{name}: position RMSE " + ", ".join(f"{k} {v:.3f} m" for k, v in row.items()))
+            print(f"{name}: position RMSE " + ", ".join(f"{k} {row[k]:.4f} m" for k in ("ukf", "ekf", "kf", "detections"))
+                  + f"; UKF - EKF {row['ukf_minus_ekf']:+.4f} +- {row['ukf_minus_ekf_se']:.4f} m (paired, 1 s.e.)"
+                  + (f"; process noise {row['process_noise']}" if "process_noise" in row else ""))
     elif args.uav:
         config = None
         if args.config:

@@ -7,8 +7,17 @@ RMSE of a filter on them.
 - a car at 10 mph along x; after x = 75 m its speed keeps swinging by -5 and +5 mph (a sine of
   5 mph amplitude and 4 s period) until x = 150 m (Fig. 5).
 
+The paper gives no period for the car's swings; ``car_speed_steps`` reads "-5 mph and +5 mph" as
+steps instead (5 and 15 mph in turn, 2 s each), to see whether the order of the filters hangs on
+that reading.
+
 Detections are the truth with the issue's noise (position 0.2 m in the ground plane, 0.05 m
-vertical, 3 % size, 0.1 rad heading) every 0.1 s; every filter sees the same detections.
+vertical, 3 % size, 0.1 rad heading) every 0.1 s; every filter sees the same detections. The
+comparison is paired: per noise seed the same detections go to every filter, and
+:func:`scenario_table` reports the mean UKF - EKF difference with its standard error. With
+``tune_seeds`` each filter's process noise (the 13-D filters' jerk, the KF's acceleration) is
+picked per scenario from the same grid on those seeds, so no filter is compared at another's
+tuning.
 """
 from __future__ import annotations
 
@@ -48,6 +57,20 @@ def car_speed_changes(dt: float = DT) -> np.ndarray:
     return np.column_stack([rows, np.tile([4.2, 1.8, 1.5], (len(rows), 1))])
 
 
+def car_speed_steps(dt: float = DT) -> np.ndarray:
+    """(T, 7) truth boxes of the car at 10 mph that, after x = 75 m, drives 5 and 15 mph in turn, 2 s each."""
+    x, t, rows, t75 = 0.0, 0.0, [], None
+    while x < 150.0:
+        if x >= 75.0 and t75 is None:
+            t75 = t
+        v = 10 * MPH if t75 is None else (5 * MPH if int((t - t75 + 1e-9) // 2.0) % 2 == 0 else 15 * MPH)
+        rows.append([x, 0.0, 0.75, 0.0])
+        x += v * dt
+        t += dt
+    rows = np.array(rows)
+    return np.column_stack([rows, np.tile([4.2, 1.8, 1.5], (len(rows), 1))])
+
+
 def noisy(truth, seed: int) -> np.ndarray:
     """Detections of ``truth``: the issue's noise (0.2 m, 0.05 m vertical, 3 % size, 0.1 rad)."""
     rng = np.random.default_rng(seed)
@@ -71,9 +94,18 @@ def filter_track(name: str, detections, params: FilterParams | None = None, dt: 
     return np.array(out)
 
 
+def seed_rmse(name: str, truth, seeds, params: FilterParams | None = None, skip: int = 10) -> np.ndarray:
+    """Ground-plane position RMSE of filter ``name`` per noise seed (the first ``skip`` frames, where
+    every filter is still converging from rest, left out)."""
+    out = []
+    for seed in seeds:
+        est = filter_track(name, noisy(truth, seed), params)
+        out.append(np.sqrt(np.mean(np.sum((est[skip:, :2] - truth[skip:, :2]) ** 2, axis=1))))
+    return np.array(out)
+
+
 def position_rmse(name: str, truth, seeds, params: FilterParams | None = None, skip: int = 10) -> float:
-    """Ground-plane position RMSE of filter ``name`` over noise ``seeds`` (the first ``skip`` frames,
-    where every filter is still converging from rest, left out)."""
+    """Ground-plane position RMSE of filter ``name`` over noise ``seeds`` (the first ``skip`` frames left out)."""
     errs = []
     for seed in seeds:
         est = filter_track(name, noisy(truth, seed), params)
@@ -81,16 +113,40 @@ def position_rmse(name: str, truth, seeds, params: FilterParams | None = None, s
     return float(np.sqrt(np.mean(np.concatenate(errs))))
 
 
-SCENARIOS = {"pedestrian_turn": pedestrian_turn, "car_speed_changes": car_speed_changes}
+SCENARIOS = {"pedestrian_turn": pedestrian_turn, "car_speed_changes": car_speed_changes, "car_speed_steps": car_speed_steps}
+NOISE_GRID = (0.25, 0.5, 1.0, 2.0, 4.0, 8.0, 16.0)  # jerk (13-D filters) or acceleration (KF) density
 
 
-def scenario_table(seeds=range(20), params: FilterParams | None = None) -> dict:
-    """{scenario: {filter: position RMSE (m)}} for ukf, ekf and kf, plus the raw detections' RMSE."""
+def tuned_params(name: str, truth, seeds, base: FilterParams | None = None, grid=NOISE_GRID) -> FilterParams:
+    """``base`` with the process noise of filter ``name`` (jerk for the 13-D filters, accel for the KF)
+    that gives the lowest position RMSE on ``seeds``; one grid for every filter."""
+    import dataclasses
+
+    base = base or FilterParams()
+    key = "accel" if name == "kf" else "jerk"
+    trials = [dataclasses.replace(base, **{key: q}) for q in grid]
+    return min(trials, key=lambda p: position_rmse(name, truth, seeds, p))
+
+
+def scenario_table(seeds=range(20), params: FilterParams | None = None, tune_seeds=None) -> dict:
+    """{scenario: row} with the position RMSE (m) of ukf, ekf and kf and of the raw detections over
+    ``seeds``, the paired UKF - EKF difference (mean and standard error over the seeds) and, with
+    ``tune_seeds``, the process noise each filter was tuned to there."""
     table = {}
     for name, make in SCENARIOS.items():
         truth = make()
-        row = {f: position_rmse(f, truth, seeds, params) for f in ("ukf", "ekf", "kf")}
+        row, per_seed, noise = {}, {}, {}
+        for f in ("ukf", "ekf", "kf"):
+            p = tuned_params(f, truth, list(tune_seeds), params) if tune_seeds is not None else (params or FilterParams())
+            noise[f] = p.accel if f == "kf" else p.jerk
+            per_seed[f] = seed_rmse(f, truth, seeds, p)
+            row[f] = position_rmse(f, truth, seeds, p)
         raw = [np.sum((noisy(truth, s)[10:, :2] - truth[10:, :2]) ** 2, axis=1) for s in seeds]
         row["detections"] = float(np.sqrt(np.mean(np.concatenate(raw))))
+        diff = per_seed["ukf"] - per_seed["ekf"]
+        row["ukf_minus_ekf"] = float(diff.mean())
+        row["ukf_minus_ekf_se"] = float(diff.std(ddof=1) / np.sqrt(len(diff))) if len(diff) > 1 else float("nan")
+        if tune_seeds is not None:
+            row["process_noise"] = noise
         table[name] = row
     return table
