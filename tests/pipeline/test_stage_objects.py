@@ -153,3 +153,28 @@ def test_tiled_objects_refuse_crs_relabelling_and_geojson_without_crs(scene, tmp
     bare = curbside.write(Cloud(curbside.read(path).xyz - ORIGIN), tmp_path / "bare.laz")
     assert main(["objects", str(bare), str(tmp_path / "g"), "--tile", "32", "--vector-format", "geojson"]) == 2
     assert "RFC 7946" in capsys.readouterr().err
+
+
+def test_a_failed_tile_is_reported_and_a_rerun_finishes_only_it(scene, tmp_path):
+    """One tile raises: it is reported with its bounds and file, nothing is merged; the re-run resumes."""
+    import dataclasses
+
+    from curbside.pipeline.object_stage import ObjectStage
+
+    @dataclasses.dataclass(frozen=True)
+    class FailingEast(ObjectStage):
+        def tile_result(self, cloud, origin, tile):
+            if tile.col == 1:
+                raise RuntimeError("disk full")
+            return super().tile_result(cloud, origin, tile)
+
+    path, untiled = scene
+    good = make_stage("objects.segment", {"max_object_size": 8.0})
+    failing = FailingEast(good.params, good.tile_params)
+    report = run_vector_tiled(path, failing, tmp_path, "street", tile_size=32)
+    assert [f.tile for f in report.failed] == ["tile_0001_0000"] and report.done == 1 and not report.products
+    message = report.failed[0].message()
+    assert "disk full" in message and "street.laz" in message and "[121032.00, 487000.00]" in message
+    again = run_vector_tiled(path, good, tmp_path, "street", tile_size=32)
+    assert again.skipped == 1 and again.done == 1 and not again.failed
+    assert_same_objects(untiled, tmp_path)
