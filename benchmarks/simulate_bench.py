@@ -76,7 +76,7 @@ def main() -> None:
     ap.add_argument("--als", action="store_true", help="also time the ALS survey at scale")
     ap.add_argument("--als-only", action="store_true", help="time the ALS survey at scale only")
     ap.add_argument("--als-lengths", default="5800", help="street lengths for `curbside simulate als --seed 3`, m")
-    ap.add_argument("--blocks", default="0.25,1", help="corridor blocks through the API, km2 (street 500 m per 0.25 km2)")
+    ap.add_argument("--blocks", default="0.25,1", help="corridor blocks through the API, km2 (as wide as long: 1 km2 is 1 km of street, 500 m each side)")
     ap.add_argument("--before", default=None, help="another curbside src tree to time on --before-lengths (the peer)")
     ap.add_argument("--before-lengths", default="800", help="street lengths timed with both trees, m")
     ap.add_argument("--work", default=None, help="folder for the ALS outputs (default: a temporary one)")
@@ -85,7 +85,11 @@ def main() -> None:
         als_at_scale(args)
         if args.als_only:
             return
+    frame_and_ride(args)
 
+
+def frame_and_ride(args) -> None:
+    """One VLP-16 frame against the brute-force peer, and a whole ride."""
     import numba
 
     from curbside.simulate.ride import RideParams, simulate_ride, vlp16_directions
@@ -205,7 +209,7 @@ def als_at_scale(args) -> None:
         print(_line(f"curbside {' '.join(argv[:-2])}", _run(_CLI.format(argv=argv), out)), flush=True)
     rates = []
     for km2 in (float(x) for x in args.blocks.split(",") if x):
-        length = 2000.0 * km2  # 500 m of street per 0.25 km2, a corridor as wide as it is long
+        length = 1000.0 * km2 ** 0.5  # a corridor as wide as it is long: 500 m of street for 0.25 km2, 1 km for 1 km2
         out = os.path.join(work, f"block_{km2:g}")
         r = _run(_BLOCK.format(length=length, margin=length / 2, out=out), out)
         rates.append(r["cpu"] / r["points"])

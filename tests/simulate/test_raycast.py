@@ -126,3 +126,26 @@ def test_ray_from_above_meets_the_tree_crown_first():
     hits = scene.raycast(o, np.array([[0.0, 0.0, -1.0]]), max_range=200.0)
     assert hits.classification[0] == classes.TREE and hits.instance[0] == tree["instance"]
     assert hits.point[0, 2] == pytest.approx(tree["cz"] + tree["height"] / 2, abs=1e-6)
+
+
+def test_station_hints_near_the_landing_spot_give_the_same_hits():
+    """A caller that knows where its rays land (the ALS) may hand each ray its centerline vertex;
+    on a curving street the hits are those of the scene's own nearest-vertex search."""
+    from curbside.errors import ParameterError
+
+    scene = generate_street(4, 150.0, StreetParams(curve_fraction=1.0))
+    rng = np.random.default_rng(0)
+    s, d = rng.uniform(5.0, 145.0, 2000), rng.uniform(-20.0, 20.0, 2000)
+    ground = scene.to_world(s, d)
+    origins = np.column_stack([ground, scene.ground_height(ground[:, 0], ground[:, 1]) + 60.0])
+    dirs = np.tile([0.0, 0.0, -1.0], (2000, 1))
+    s_own, d_own, segment = scene.station(ground[:, 0], ground[:, 1], segments=True)
+    np.testing.assert_allclose(s_own, s, atol=0.1)  # to_world's offset along a kinked polyline: near its inverse
+    s_back, d_back = scene.station(ground[:, 0], ground[:, 1], hints=segment)
+    np.testing.assert_array_equal(s_back, s_own)
+    np.testing.assert_array_equal(d_back, d_own)
+    own, given = scene.raycast(origins, dirs), scene.raycast(origins, dirs, hints=segment)
+    np.testing.assert_array_equal(own.distance, given.distance)
+    np.testing.assert_array_equal(own.classification, given.classification)
+    with pytest.raises(ParameterError, match="hints"):
+        scene.raycast(origins, dirs, hints=segment[:10])
