@@ -164,3 +164,25 @@ def test_disk_opening_kernel_equals_the_numpy_filter(shape):
     for radius in (1, 2, 4, 9, 18):
         expected = _disk_filter(_disk_filter(grid, radius, np.minimum), radius, np.maximum)
         assert np.array_equal(_disk_opening(grid, radius), expected)
+
+
+def test_bucket_batches_keep_order_and_balance():
+    from curbside.pipeline.spill import batches
+
+    jobs = list(range(100))
+    groups = batches(jobs, [1] * 100, 8)
+    assert len(groups) == 8 and [j for g in groups for j in g] == jobs and max(map(len, groups)) <= 13
+    assert batches([0, 1, 2], [5, 5, 5], 8) == [[0], [1], [2]]
+    assert batches([], [], 4) == []
+
+
+def test_a_bad_file_in_a_bucket_batch_is_named_alone(shifted_sheets, tmp_path):
+    from curbside.pipeline.spill import bucket_files
+
+    good = sorted(shifted_sheets.glob("*.laz"))[0]
+    bad = tmp_path / "bad.laz"
+    bad.write_bytes(good.read_bytes()[:3000])  # cut inside the points
+    job = (0, str(good), (ORIGIN[0], ORIGIN[1]), 64.0, 64.0, {(0, 0): "t"}, str(tmp_path / "s"), (3, 2))
+    out = bucket_files([job, (1, str(bad), *job[2:])])
+    assert out[0][1] is None and out[0][0][0]["t"] > 0
+    assert out[1][0] is None and out[1][1] is not None

@@ -41,6 +41,7 @@ class InProcess:
     """Run jobs one after the other in this process (``--workers 1``)."""
 
     name = "in-process"
+    slots = 1  # jobs that run at once
 
     def map(self, function: Callable, jobs: list) -> Iterator[tuple[int, object, BaseException | None]]:
         for k, job in enumerate(jobs):
@@ -65,6 +66,7 @@ class LocalPool:
 
     def __init__(self, workers: int):
         self.workers = workers
+        self.slots = workers
         self.name = f"local pool of {workers} processes"
 
     def map(self, function: Callable, jobs: list) -> Iterator[tuple[int, object, BaseException | None]]:
@@ -140,7 +142,9 @@ class DaskCluster:
         except (OSError, TimeoutError) as exc:
             raise SchedulerUnreachable(f"cannot reach the Dask scheduler at {address} within {timeout:g} s ({type(exc).__name__}); "
                                        "start it (dask scheduler) or fix --scheduler / DASK_SCHEDULER_ADDRESS") from None
-        n = len(self.client.scheduler_info().get("workers", {}))
+        workers = self.client.scheduler_info().get("workers", {})
+        n = len(workers)
+        self.slots = max(1, sum(int(w.get("nthreads", 1)) for w in workers.values()))
         self.name = f"Dask scheduler {address} ({n} workers)"
 
     def map(self, function: Callable, jobs: list) -> Iterator[tuple[int, object, BaseException | None]]:

@@ -24,7 +24,7 @@ from ..errors import CurbsideError, ParameterError
 from .executor import make_executor, run_all
 from .index import index_inputs
 from .manifest import Manifest, run_key
-from .spill import bucket_file, spill_path
+from .spill import batches, bucket_files, spill_path
 from .tiles import plan_tiles
 from .worker import TileJob, process_tile, run_provenance
 
@@ -35,6 +35,8 @@ DEFAULT_TILE_SIZE = 512.0
 # (~60 bytes), the spilled records, the filter's grids and masks, the LAS record it writes; measured
 # peak RSS over points on the AHN mosaic of benchmarks/scale_bench.py was below this.
 BYTES_PER_TILE_POINT = 250
+# Bucketing jobs (one per input file) are sent to the workers in this many batches per worker slot.
+BUCKET_BATCHES_PER_SLOT = 4
 
 
 @dataclass
@@ -221,8 +223,14 @@ def bucket_inputs(catalog, plan, pending, spill_dir, executor, usage: dict | Non
         if wanted:
             jobs.append((k, f.path, plan.origin, plan.tile_size, plan.buffer, wanted, str(spill_dir), plan.shape))
     shutil.rmtree(spill_dir, ignore_errors=True)  # a killed run's spill is not trusted
+    # a few batches per slot: small files (replicated sheets, a city's thousands of tiles) would
+    # otherwise cost a task's round trip each, and the batches still balance over the workers
+    groups = batches(jobs, [catalog.files[job[0]].point_count for job in jobs], BUCKET_BATCHES_PER_SLOT * getattr(executor, "slots", 1))
+    results = []
+    for group, (outcome, error) in zip(groups, run_all(executor, bucket_files, groups)):
+        results += outcome if error is None else [(None, error)] * len(group)
     cpu = 0.0
-    for job, (result, error) in zip(jobs, run_all(executor, bucket_file, jobs)):
+    for job, (result, error) in zip(jobs, results):
         if error is not None:
             raise _as_error(error, f"{job[1]}: could not be read")
         cpu += result[1]

@@ -173,6 +173,35 @@ def bucket_file(job) -> dict:
     return counts, time.process_time() - cpu0, process_usage()
 
 
+def bucket_files(jobs) -> list:
+    """:func:`bucket_file` on several files, one after the other: [(result, None) or (None, error)]
+    per file, so one unreadable file is still named on its own.  A batch is one task: a small
+    file's bucketing takes milliseconds, less than a Dask task's round trip."""
+    out = []
+    for job in jobs:
+        try:
+            out.append((bucket_file(job), None))
+        except Exception as exc:  # reported per file, as a job of its own would be
+            out.append((None, exc))
+    return out
+
+
+def batches(jobs: list, weights: list, count: int) -> list[list]:
+    """``jobs`` cut into at most ``count`` runs of consecutive jobs of about equal total weight."""
+    count = max(1, min(count, len(jobs)))
+    total = float(sum(weights)) or 1.0
+    out, current, done = [], [], 0.0
+    for job, weight in zip(jobs, weights):
+        current.append(job)
+        done += weight
+        if done >= total * (len(out) + 1) / count and len(out) < count - 1:
+            out.append(current)
+            current = []
+    if current:
+        out.append(current)
+    return out
+
+
 def read_spilled(path, spill_file) -> Cloud:
     """The records one file spilled for one tile, as a Cloud with every column of the file."""
     import laspy
