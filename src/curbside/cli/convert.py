@@ -10,6 +10,7 @@ from .args import add_max_memory, apply_max_memory, emit_summary, input_path
 
 
 def add_parser(sub) -> None:
+    """Add ``curbside convert``'s parser (its options and help) to the subparsers ``sub``."""
     parser = sub.add_parser("convert", help="convert between point-cloud formats, optionally reprojecting")
     parser.add_argument("input", help="input file (format from the extension); - for standard input (with --format)")
     parser.add_argument("output", help="output file (format from the extension; .copc.laz for COPC)")
@@ -61,6 +62,7 @@ def _named_for(path, fmt: str | None, typed: str | None):
 
 
 def run(args) -> int:
+    """Run ``curbside convert`` with the parsed ``args``; returns the exit status."""
     from ..io.convert import convert
     from ..io.las import las_output
     from ..io.registry import output_transaction

@@ -17,6 +17,7 @@ STEPS = ["simulate", "ground", "roads", "objects", "smartphone", "aerial"]
 
 
 def add_parser(sub) -> None:
+    """Add ``curbside demo``'s parser (its options and help) to the subparsers ``sub``."""
     parser = sub.add_parser("demo", help="simulate a street and run every workflow on it")
     parser.add_argument("--out", default="demo_output", help="output folder (default demo_output)")
     parser.add_argument("--seed", type=seed, default=7, help="random seed of the simulated street")
@@ -24,6 +25,7 @@ def add_parser(sub) -> None:
 
 
 def run(args) -> int:
+    """Run ``curbside demo`` with the parsed ``args``; returns the exit status."""
     from ..report.html import Section, write_report
 
     from ..errors import ParameterError

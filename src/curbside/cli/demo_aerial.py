@@ -53,6 +53,8 @@ def _track(flight: Path, out: Path, info: dict) -> tuple[list, list[Path]]:
 
 
 def run_demo(out_dir: Path, seed: int) -> list[str]:
+    """The demo's aerial traffic monitoring (paper 003) step, from ``seed``: writes its products under
+    ``out_dir``; returns the lines it reports."""
     import time
 
     from ..detection.registry import get_detector

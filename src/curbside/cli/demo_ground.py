@@ -139,6 +139,8 @@ def simulated_frame(seed: int):
 
 
 def run_demo(out_dir: Path, seed: int) -> list[str]:
+    """The demo's ground filters step, from ``seed``: writes its products under
+    ``out_dir``; returns the lines it reports."""
     import curbside
     from curbside.cloud import Cloud
     from curbside.evaluation.ground import ground_errors, plot_errors, write_json

@@ -10,6 +10,8 @@ from pathlib import Path
 
 
 def run_demo(out_dir: Path, seed: int) -> list[str]:
+    """The demo's urban object classification (paper 001) step, from ``seed``: writes its products under
+    ``out_dir``; returns the lines it reports."""
     import time
 
     import numpy as np

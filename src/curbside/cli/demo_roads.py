@@ -19,6 +19,8 @@ def _ride_folder(out_dir: Path, seed: int) -> Path | None:
 
 
 def run_demo(out_dir: Path, seed: int) -> list[str]:
+    """The demo's bicycle road mapping (paper 000) step, from ``seed``: writes its products under
+    ``out_dir``; returns the lines it reports."""
     from ..evaluation import roads as ev
     from ..roads.ride import run_ride
 

@@ -7,6 +7,8 @@ N_FRAMES = 150
 
 
 def run_demo(out_dir: Path, seed: int) -> list[str]:
+    """The demo's simulator step, from ``seed``: writes its products under
+    ``out_dir``; returns the lines it reports."""
     import numpy as np
 
     from .. import classes

@@ -55,6 +55,8 @@ def _truth_lines(report: dict, phone_dir: Path, control) -> list[str]:
 
 
 def run_demo(out_dir: Path, seed: int) -> list[str]:
+    """The demo's smartphone harmonisation (paper 002) step, from ``seed``: writes its products under
+    ``out_dir``; returns the lines it reports."""
     import time
 
     from ..crs import parse_crs

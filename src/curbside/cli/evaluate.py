@@ -6,6 +6,7 @@ TASKS = ["ground", "roads", "objects", "harmonise", "detection", "tracking"]
 
 
 def add_parser(sub) -> None:
+    """Add ``curbside evaluate``'s parser (its options and help) to the subparsers ``sub``."""
     parser = sub.add_parser("evaluate", help="score results against ground truth (the papers' tables)")
     tasks = parser.add_subparsers(dest="task", metavar="TASK")
     from .args import add_subcommands

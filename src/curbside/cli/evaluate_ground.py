@@ -10,6 +10,7 @@ from __future__ import annotations
 
 
 def add_parser(sub) -> None:
+    """Add ``curbside evaluate ground``'s parser (its options and help) to the subparsers ``sub``."""
     parser = sub.add_parser("ground", help="score a ground classification: type I, type II, total error (ISPRS)",
                             description=__doc__.split("\n\n", 1)[1])
     parser.add_argument("pred", metavar="PRED", help="classified cloud (class 2 = ground)")
@@ -21,6 +22,7 @@ def add_parser(sub) -> None:
 
 
 def run(args) -> int:
+    """Run ``curbside evaluate ground`` with the parsed ``args``; returns the exit status."""
     from pathlib import Path
 
     import curbside

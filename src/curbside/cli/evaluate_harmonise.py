@@ -14,6 +14,7 @@ from .args import emit_summary
 
 
 def add_parser(sub) -> None:
+    """Add ``curbside evaluate harmonise``'s parser (its options and help) to the subparsers ``sub``."""
     parser = sub.add_parser("harmonise", help="Tables 3 and 4 of the smartphone paper for harmonise runs; DTM hold-out RMSE",
                             description=__doc__.split("\n\n", 1)[1])
     parser.add_argument("runs", metavar="RUN_DIR", nargs="*", help="folders written by curbside harmonise")
@@ -32,6 +33,7 @@ def add_parser(sub) -> None:
 
 
 def run(args) -> int:
+    """Run ``curbside evaluate harmonise`` with the parsed ``args``; returns the exit status."""
     from pathlib import Path
 
     import curbside

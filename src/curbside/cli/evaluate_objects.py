@@ -24,6 +24,7 @@ from .args import positive, seed
 
 
 def add_parser(sub) -> None:
+    """Add ``curbside evaluate objects``'s parser (its options and help) to the subparsers ``sub``."""
     parser = sub.add_parser("objects", help="object classification: the paper's BPNN/DT/SVM table and more")
     parser.add_argument("--dataset", default=None, help="labelled object set (.npz/.csv) for the paper's experiment")
     parser.add_argument("--sim-scenes", type=positive, default=None,
@@ -47,6 +48,7 @@ def add_parser(sub) -> None:
 
 
 def run(args) -> int:
+    """Run ``curbside evaluate objects`` with the parsed ``args``; returns the exit status."""
     import json
 
     import numpy as np

@@ -9,6 +9,7 @@ from .args import emit_summary, input_path
 
 
 def add_parser(sub) -> None:
+    """Add ``curbside info``'s parser (its options and help) to the subparsers ``sub``."""
     parser = sub.add_parser("info", help="describe point-cloud files (like pdal info)",
                             description="Describe point-cloud files: points, bounds, dimensions, CRS, classes, "
                                         "density. With --json, one JSON object on stdout.")
@@ -41,6 +42,7 @@ def expand_inputs(names: list[str]) -> list[str]:
 
 
 def run(args) -> int:
+    """Run ``curbside info`` with the parsed ``args``; returns the exit status."""
     import sys
 
     from ..errors import CurbsideError

@@ -23,10 +23,12 @@ class _Parser(argparse.ArgumentParser):
     usage block (which runs to forty lines for ``simulate``); exit code 2 as argparse's own."""
 
     def error(self, message: str):
+        """Exit 2 with the one-line message."""
         self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
 
 
 def build_parser() -> argparse.ArgumentParser:
+    """The ``curbside`` parser: common options and every command that has landed."""
     from .args import add_common_options, add_subcommands
 
     parser = _Parser(prog="curbside", description="Street LiDAR to maps people use.")
@@ -269,16 +271,20 @@ class _Tee:
         self.target, self.parts = target, []
 
     def write(self, text: str) -> int:
+        """Write ``text`` through and keep it."""
         self.parts.append(text)
         return self.target.write(text)
 
     def flush(self) -> None:
+        """Flush the target stream."""
         self.target.flush()
 
     def isatty(self) -> bool:
+        """Never a terminal: progress goes to the log, not a bar."""
         return False
 
     def lines(self) -> list[str]:
+        """The non-blank lines written so far."""
         return [line for line in "".join(self.parts).splitlines() if line.strip()]
 
 

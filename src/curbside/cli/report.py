@@ -8,6 +8,7 @@ from __future__ import annotations
 
 
 def add_parser(sub) -> None:
+    """Add ``curbside report``'s parser (its options and help) to the subparsers ``sub``."""
     from .. import params
     from ..report.page import ReportLimits
 
@@ -21,6 +22,7 @@ def add_parser(sub) -> None:
 
 
 def run(args) -> int:
+    """Run ``curbside report`` with the parsed ``args``; returns the exit status."""
     from pathlib import Path
 
     from .. import params
