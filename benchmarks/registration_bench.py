@@ -1,12 +1,18 @@
 """Speed of applying a registration (drift-corrected, per point in time) and of ICP, with peers.
 
-    python benchmarks/registration_bench.py [--points 6000000] [--icp-points 100000]
+    python benchmarks/registration_bench.py [--points 6000000] [--icp-points 100000] [--sim DIR --corners FILE.npy]
 
 Applying: curbside's numba kernel (drift removed per point, then the 4x4) against NumPy doing the
 same arithmetic (np.interp per component, then the rotation), and against Open3D's
 ``PointCloud.transform`` applying a single 4x4 (no drift: less work, the floor). ICP: curbside's
 point-to-point and point-to-plane against Open3D's ``registration_icp`` on the same clouds.
 Prints points per second and the ratios. Open3D is optional (skipped when absent).
+
+``--sim`` also times ``register_scan`` end to end on a ``curbside simulate phone`` folder (its
+GNSS columns as control points; marking corners from ``--corners``, as saved by
+``benchmarks/registration_eval.py --corner-cache``, so the markings stage is not timed): the fit
+(coarse match, ICP, drift fit on the subsample, leave-one-out) and the application to every
+point, each as points of the scan per second. Reading the file is not timed.
 """
 from __future__ import annotations
 
@@ -85,14 +91,42 @@ def bench_icp(n: int, rng) -> None:
           f"{t_pp / o_pp:.2f}x and {t_pl / o_pl:.2f}x")
 
 
+def bench_register(sim, corners_file) -> None:
+    """register_scan end to end on a simulated walk: fit, then apply to every point."""
+    import curbside
+    from curbside.registration import ControlPoints, read_control_points, register_scan
+
+    gnss = read_control_points(sim / "control_points.csv", columns=("gnss_x", "gnss_y", "gnss_z"))
+    control = ControlPoints(gnss.ids, gnss.xyz, gnss.crs)
+    cloud = curbside.read(sim / "phone.laz")
+    corners = np.load(corners_file)
+    n = len(cloud)
+    t0 = time.perf_counter()
+    reg = register_scan(cloud, control, corners=corners)
+    fit = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    reg.apply(cloud.xyz, cloud["gps_time"])
+    apply = time.perf_counter() - t0
+    print(f"register_scan on {sim.name} ({n:,} points): fit {fit:.1f} s ({n / fit / 1e6:.2f} M points/s), "
+          f"apply {apply:.2f} s ({n / apply / 1e6:.1f} M points/s), end to end {n / (fit + apply) / 1e6:.2f} M points/s")
+
+
 def main() -> None:
+    from pathlib import Path
+
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--points", type=int, default=6_000_000)
     ap.add_argument("--icp-points", type=int, default=100_000)
+    ap.add_argument("--sim", type=Path, help="a `curbside simulate phone` folder: time register_scan end to end")
+    ap.add_argument("--corners", type=Path, help="with --sim: its marking corners (.npy, local frame)")
     args = ap.parse_args()
+    if (args.sim is None) != (args.corners is None):
+        ap.error("--sim and --corners go together")
     rng = np.random.default_rng(0)
     bench_apply(args.points, rng)
     bench_icp(args.icp_points, rng)
+    if args.sim is not None:
+        bench_register(args.sim, args.corners)
 
 
 if __name__ == "__main__":

@@ -157,3 +157,28 @@ def test_the_scans_footprint_tells_a_repeating_pattern_apart():
     whole = np.stack(np.meshgrid(np.arange(-1.0, 24.0, 0.2), np.arange(0.0, 3.0, 0.2)), axis=-1).reshape(-1, 2)
     with pytest.raises(DataError, match="inside the scanned area either way"):
         coarse_match(line, gcp, footprint=Footprint.from_points(whole))
+
+
+def test_pairs_and_rigid_fit_are_settled_together():
+    from curbside.registration.coarse import _assign, refine_assignment
+
+    corners = S.dash_corners()
+    line = corners[np.abs(corners[:, 1] - 1.5) < 0.1]               # 0.15 m wide dashes: neighbours 0.15 m apart
+    gcp = S.to_national(line) + np.random.default_rng(4).normal(0, 0.003, (len(line), 3))
+    truth = np.eye(4)
+    c, s = np.cos(S.NATIONAL_YAW), np.sin(S.NATIONAL_YAW)
+    truth[:2, :2] = [[c, -s], [s, c]]
+    truth[:3, 3] = S.NATIONAL_OFFSET
+    # a start turned by 0.45 degrees about the line's middle: the dash ends 10 m out are 0.08 m off
+    a = 0.0078
+    turn = np.eye(4)
+    turn[:2, :2] = [[np.cos(a), -np.sin(a)], [np.sin(a), np.cos(a)]]
+    mid = np.eye(4)
+    mid[:2, 3] = -line[:, :2].mean(axis=0)
+    start = truth @ np.linalg.inv(mid) @ turn @ mid
+    centre = gcp.mean(axis=0)
+    once = _assign(np.c_[line, np.ones(len(line))] @ start.T[:, :3] - centre, gcp - centre, 0.15, 1.0)
+    assert len(once) < len(line) or np.any(once[:, 0] != once[:, 1])    # one assignment gets some wrong
+    T, pairs, rms = refine_assignment(line, gcp, [start], 0.15, 1.0)
+    assert len(pairs) == len(line) and np.all(pairs[:, 0] == pairs[:, 1])
+    assert rms < 0.01 and np.allclose(T[:3, 3], truth[:3, 3], atol=0.02)

@@ -215,3 +215,42 @@ def _refuse_ambiguous(best, contenders, gcp_xy, tol, n_gcp, footprint=None):
                             f"corners{where} either way): the pattern repeats; give more control points, spread over "
                             "the site, so registration can tell the places apart")
     return th, t
+
+
+def refine_assignment(corners, control_xyz, starts, tolerance_xy: float, tolerance_z: float, iterations: int = 20):
+    """Alternate mutual-nearest assignment and a rigid (yaw + shift) fit to a fixed point.
+
+    A single assignment under a coarse (or corner-to-point ICP) transform a few centimetres off
+    gives a control point the neighbouring corner of its dash (0.15 m away), and the corner it
+    lies on then goes to nobody; the biased fit stays biased. Each start (4x4, local -> national)
+    is iterated until the pairs no longer change; the fixed point with most pairs, then the
+    smallest plan RMS, is kept.
+
+    Returns
+    -------
+    (4x4 transform, pairs (K, 2) rows (control index, corner index), plan RMS of the pairs (m))
+    """
+    corners = np.asarray(corners, dtype=np.float64)
+    gcp = np.asarray(control_xyz, dtype=np.float64)
+    centre = gcp.mean(axis=0)
+    best = None
+    for T in starts:
+        pairs = np.zeros((0, 2), int)
+        for _ in range(iterations):
+            new = _assign(apply_transform(T, corners) - centre, gcp - centre, tolerance_xy, tolerance_z)
+            if len(new) < 2:
+                break
+            T = rigid_fit(corners[new[:, 1]], gcp[new[:, 0]], yaw_only=True)
+            if np.array_equal(new, pairs):
+                break
+            pairs = new
+        if len(pairs) < 2:
+            continue
+        e = apply_transform(T, corners[pairs[:, 1]])[:, :2] - gcp[pairs[:, 0], :2]
+        rms = float(np.sqrt(np.mean(np.sum(e ** 2, axis=1))))
+        if best is None or (len(pairs), -rms) > (len(best[1]), -best[2]):
+            best = (T, pairs, rms)
+    if best is None:
+        raise DataError("fewer than 2 control points lie on a marking corner after the coarse fit: registration needs "
+                        "at least 3 usable control points")
+    return best

@@ -15,7 +15,7 @@ from scipy.spatial import cKDTree
 
 from .. import params as _params
 from ..errors import DataError
-from .coarse import Footprint, coarse_match
+from .coarse import Footprint, coarse_match, refine_assignment
 from .control import ControlPoints
 from .datum import check_in_area, national_crs
 from .drift import DriftModel, apply_corrected, corrected_corners, fit_drift
@@ -253,15 +253,13 @@ def register_scan(cloud, control: ControlPoints, params: RegistrationParams | No
                           footprint=footprint)
     _check_far(coarse, control, p)
     T0, icp_stats = icp_point_to_point(obs, g, init=coarse.transform, max_distance=p.icp_distance, yaw_only=True)
-    from .coarse import _assign
-
-    centre = g.mean(axis=0)
-    pairs = _assign(apply_transform(T0, obs) - centre, g - centre, p.coarse_tolerance, p.coarse_tolerance_z)
+    # the ICP pairs every corner with its nearest control point (both corners of a dash's end with
+    # one point): the pairs and the rigid fit are then settled together, one-to-one
+    T_rigid, pairs, _ = refine_assignment(obs, g, [coarse.transform, T0], p.coarse_tolerance, p.coarse_tolerance_z)
     if len(pairs) < 3:
         raise DataError(f"only {len(pairs)} of {len(control)} control points lie on a marking corner of the scan: "
                         "registration needs at least 3 usable control points")
     gi, ci = pairs[:, 0], pairs[:, 1]
-    T_rigid = rigid_fit(obs[ci], g[gi], yaw_only=True)
     rigid_res = apply_transform(T_rigid, obs[ci]) - g[gi]
     from .residuals import rigid_leave_one_out
 
