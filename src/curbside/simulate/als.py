@@ -4,9 +4,10 @@ Seed paper 002 (smartphone LiDAR + AHN), Table 1: AHN4 / AHN5 deliver 10 to 14 p
 with 13 cm planimetric and 10 cm altimetric accuracy. The model surveys the street's corridor
 (``margin`` either side of its centerline) in straight legs that follow the street, each a block
 of parallel flight lines with a fixed side overlap, as corridor surveys are planned; the cost is
-linear in the street's length. An oscillating mirror sweeps each line in a zig-zag across track. Pulse rate and mirror frequency follow from the target density so that the points are
-about square-spaced on flat ground, and with the default 50 % overlap every spot lies in exactly
-two strips. Classes are written the way AHN codes them (2 ground including roads and sidewalks,
+linear in the street's length. An oscillating mirror sweeps each line in a zig-zag across track.
+Pulse rate and mirror frequency follow from the target density so that the points are about
+square-spaced on flat ground, and with the default 50 % overlap every spot lies in exactly two
+strips. Classes are written the way AHN codes them (2 ground including roads and sidewalks,
 6 building, 1 everything else; ``class_scheme="asprs"`` keeps bush 4 and tree 5), with the
 curbside truth kept in ``truth_class`` and ``instance``.
 
@@ -270,9 +271,8 @@ class ALSSurvey:
 BYTES_PER_POINT = 300
 BYTES_PER_PULSE = 150  # one segment's pulse arrays (times, mirror phase, angles, rays) at once
 RETURNS_PER_PULSE = 1.25  # last returns below vegetation (canopy_pass of the crowns' pulses)
-# Pulses flown at once: a written survey holds one segment's pulses and points, whatever its area
-# (about 0.5 GB); a line of the default 800 m street is one segment, so short surveys are flown
-# exactly as before streaming.
+# Pulses flown at once (generated; those outside the corridor are dropped before they are cast):
+# a written survey holds one segment's pulses and points, whatever its area (about 0.5 GB).
 SEGMENT_PULSES = 2_000_000
 
 
