@@ -116,3 +116,19 @@ def test_monitor_frames_without_calibration(tmp_path, capsys):
     np.zeros((10, 4), np.float32).tofile(tmp_path / "f" / "velodyne" / "000000.bin")
     assert main(["monitor", str(tmp_path / "f"), str(tmp_path / "o")]) == 2
     assert "calibration" in capsys.readouterr().err
+
+
+def test_track_preset_and_options_on_top(tmp_path, capsys):
+    from curbside.cli.main import build_parser
+    from curbside.cli.track import tracking_params
+
+    args = build_parser().parse_args(["track", "d.txt", "o.txt", "--preset", "uav", "--max-age", "7", "--f-jerk", "3"])
+    tp, fp = tracking_params(args)
+    assert (tp.max_age, tp.min_hits, tp.gate_growth, fp.jerk, fp.accel_time) == (7, 1, 1.0, 3.0, 0.5)  # given ones win
+    tp, fp = tracking_params(build_parser().parse_args(["track", "d.txt", "o.txt", "--min-hits", "3"]))
+    assert (tp.min_hits, tp.max_age, fp.accel_time) == (3, 5, 0.0)  # no preset: the declared defaults
+    dets = _dets(tmp_path / "dets.txt", gap=tuple(range(6, 12)))  # a 6-frame gap: one id each through it
+    out = tmp_path / "res" / "tracked.txt"
+    assert main(["track", str(dets), str(out), "--preset", "uav"]) == 0
+    table = read_tracking(out)
+    assert sorted(set(table.track_id)) == [1, 2] and 8 in table.frame

@@ -29,7 +29,8 @@ def add_parser(sub) -> None:
     parser.add_argument("--scenario-tuning", action="store_true", help="--scenarios: tune each filter's process noise "
                         "per scenario on --tune-seeds (one grid for all) before measuring on --seeds")
     parser.add_argument("--passes", type=int, default=2, help="--kitti: coordinate-descent passes of the tuning (default 2)")
-    parser.add_argument("--config", metavar="JSON", help="--uav: tracker parameters as a JSON object (default: the declared, KITTI-tuned ones)")
+    parser.add_argument("--config", metavar="JSON", help="--uav: tracker parameters as a JSON object or file, or a preset name "
+                        "(kitti, uav; default: the declared, KITTI-tuned ones)")
     parser.add_argument("--tune-on", metavar="DIR", nargs="+", help="--uav: also tune on these flights (other seeds) and score with that")
     parser.add_argument("--fill-gaps", type=int, default=10, help="--uav: truth blinks of up to this many frames are filled (default 10)")
     parser.add_argument("--detector", choices=("baseline", "pvrcnn", "pointrcnn"),
@@ -69,16 +70,21 @@ def _uav(args, config, ev, log) -> dict:
     """``--uav``: noisy truth boxes or, with ``--detector``, the detector's boxes, tracked and scored."""
     import tempfile
 
-    def protocol(detections):
+    def protocol(work):
+        dets = tune = None
+        if work is not None:  # the detector on the measured flights and on those tuned on
+            dets = ev.detector_detections(args.uav, args.detector, work)
+            tune = ev.detector_detections(args.tune_on, args.detector, work) if args.tune_on else None
         return ev.uav_protocol(args.uav, config, tuple(args.seeds or (0, 1, 2)), fill_gaps=args.fill_gaps, radius=args.radius,
-                               tune_folders=args.tune_on or (), tune_seeds=tuple(args.tune_seeds), log=log.info, detections=detections)
+                               tune_folders=args.tune_on or (), tune_seeds=tuple(args.tune_seeds), log=log.info, detections=dets,
+                               tune_detections=tune)
 
     if not args.detector:
         return protocol(None)
     if args.work:
-        return protocol(ev.detector_detections(args.uav, args.detector, args.work))
+        return protocol(args.work)
     with tempfile.TemporaryDirectory(prefix="curbside_uav_dets_") as tmp:
-        return protocol(ev.detector_detections(args.uav, args.detector, tmp))
+        return protocol(tmp)
 
 
 def run(args) -> int:
@@ -104,8 +110,12 @@ def run(args) -> int:
                   + f"; UKF - EKF {row['ukf_minus_ekf']:+.4f} +- {row['ukf_minus_ekf_se']:.4f} m (paired, 1 s.e.)"
                   + (f"; process noise {row['process_noise']}" if "process_noise" in row else ""))
     elif args.uav:
+        from ..tracking.tracker import PRESETS
+
         config = None
-        if args.config:
+        if args.config in PRESETS:  # a preset's settings as the flat config
+            config = {**ev.default_config(), **PRESETS[args.config][0], **{"f_" + k: v for k, v in PRESETS[args.config][1].items()}}
+        elif args.config:
             try:
                 config = json.loads(Path(args.config).read_text()) if Path(args.config).is_file() else json.loads(args.config)
             except ValueError as exc:

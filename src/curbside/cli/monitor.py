@@ -49,7 +49,6 @@ def run(args) -> int:
     import time
     from pathlib import Path
 
-    from .. import params
     from ..detection.registry import get_detector
     from ..detection.frames import detect_frames, find_frames
     from ..evaluation.tracking import records_table
@@ -57,11 +56,9 @@ def run(args) -> int:
     from ..io.registry import check_writable
     from ..io.vector import vector_path
     from ..tracking import products
-    from ..tracking.filters import FilterParams
-    from ..tracking.tracker import TrackerParams
+    from .track import tracking_params
 
-    tracker_params = params.from_args(TrackerParams, args)
-    filter_params = params.from_args(FilterParams, args, prefix="f_")
+    tracker_params, filter_params = tracking_params(args)
     frames_dir, out = Path(args.frames), Path(args.output)
     find_frames(frames_dir)  # missing scans or calibration: a clear error before any work
     check_writable(out / "tracks.txt")

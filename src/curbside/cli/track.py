@@ -32,9 +32,13 @@ def add_tracking_options(parser) -> None:
     from ..tracking.filters import FilterParams
     from ..tracking.tracker import TrackerParams
 
+    from ..tracking.tracker import PRESETS
+
     add_vector_options(parser)
-    params.add_arguments(parser, TrackerParams)
-    params.add_arguments(parser, FilterParams, prefix="f_")
+    parser.add_argument("--preset", choices=sorted(PRESETS), help="tuned settings: kitti (the declared defaults, tuned on "
+                        "KITTI tracking) or uav (tuned on simulated UAV flights); options given on top win")
+    params.add_arguments(parser, TrackerParams, only_given=True)  # a preset yields to what is given
+    params.add_arguments(parser, FilterParams, prefix="f_", only_given=True)
     for action in parser._actions:  # the declaration's free-text options get their choices here
         if action.dest == "filter":
             action.choices = ["ukf", "ekf", "kf"]
@@ -42,23 +46,29 @@ def add_tracking_options(parser) -> None:
             action.choices = ["distance", "iou"]
 
 
+def tracking_params(args) -> tuple:
+    """(TrackerParams, FilterParams) of ``--preset`` with the options given on top (``track`` and ``monitor``)."""
+    from ..tracking.filters import FilterParams
+    from ..tracking.tracker import TrackerParams, preset_params
+
+    tracker = {f: getattr(args, f) for f in TrackerParams.__dataclass_fields__ if hasattr(args, f)}
+    filt = {f: getattr(args, "f_" + f) for f in FilterParams.__dataclass_fields__ if hasattr(args, "f_" + f)}
+    return preset_params(getattr(args, "preset", None), tracker, filt)
+
+
 def run(args) -> int:
     from pathlib import Path
 
     import numpy as np
 
-    from .. import params
     from ..errors import FormatError
     from ..evaluation.tracking import records_table
     from ..io.kitti_tracking import read_detections, write_tracking
     from ..io.registry import check_writable
     from ..io.vector import vector_path
     from ..tracking import products
-    from ..tracking.filters import FilterParams
-    from ..tracking.tracker import TrackerParams
 
-    tracker_params = params.from_args(TrackerParams, args)
-    filter_params = params.from_args(FilterParams, args, prefix="f_")
+    tracker_params, filter_params = tracking_params(args)
     dets_path, out = Path(args.dets), Path(args.output)
     check_writable(out, inputs=[dets_path] if dets_path.is_file() else [])
     table = read_detections(dets_path)

@@ -300,18 +300,26 @@ class SequenceSet:
     """KITTI tracking sequences with their noisy detections per seed, and a cache of tracker counts."""
 
     def __init__(self, truths: dict, seeds, protocol: NoiseProtocol | None = None, sources: dict | None = None,
-                 n_frames: dict | None = None):
-        # ``sources``: per sequence, the boxes detections are made from (default: the truth itself)
+                 n_frames: dict | None = None, detections: dict | None = None, poses: dict | None = None):
+        # ``sources``: per sequence, the boxes detections are made from (default: the truth itself);
+        # ``detections``: per sequence, given detections (a detector's) instead of noisy ones, one "seed";
+        # ``poses``: per sequence, poses to track in the world frame (as `curbside track` and the scoring do)
         self.truths = truths
+        self.poses = poses or {}
         self.n_frames = n_frames or {s: int(t.frame.max()) + 1 for s, t in truths.items()}
         sources = sources or truths
-        self.dets = {(s, seed): noisy_detections(sources[s], seed, protocol, n_frames=self.n_frames[s])
-                     for s in truths for seed in seeds}
+        if detections is not None:
+            seeds = (None,)
+            self.dets = {(s, None): detections[s] for s in truths}
+        else:
+            self.dets = {(s, seed): noisy_detections(sources[s], seed, protocol, n_frames=self.n_frames[s])
+                         for s in truths for seed in seeds}
         self.seeds = list(seeds)
         self._cache: dict = {}
 
     def counts(self, config: dict, seq: str) -> dict:
         """{class: (fn, fp, idsw, gt)} summed over the seeds, for the tracker with ``config``."""
+        from ..tracking.products import track_table
         from ..tracking.tracker import track_frames
 
         key = (tuple(sorted(config.items())), seq)
@@ -319,7 +327,10 @@ class SequenceSet:
             tp, fp = split_params(config)
             total = {c: np.zeros(4, np.int64) for c in EVAL_CLASSES}
             for seed in self.seeds:
-                hyp = records_table(track_frames(self.dets[(seq, seed)].frames(), tp, fp))
+                if self.poses.get(seq) is not None:
+                    hyp = records_table(track_table(self.dets[(seq, seed)], tp, fp, self.poses[seq])[0])
+                else:
+                    hyp = records_table(track_frames(self.dets[(seq, seed)].frames(), tp, fp))
                 for c in EVAL_CLASSES:
                     total[c] += quick_mota(self.truths[seq], hyp, c, 2.0, self.n_frames[seq])
             self._cache[key] = total
@@ -482,7 +493,7 @@ def detector_detections(folders, detector: str, work_dir) -> dict:
 
 def uav_protocol(folders, config: dict | None = None, seeds=(0, 1, 2), filters=("ukf", "ekf", "kf"),
                  fill_gaps: int = 10, radius: float | None = None, tune_folders=(), tune_seeds=(0,), log=None,
-                 detections: dict | None = None) -> dict:
+                 detections: dict | None = None, tune_detections: dict | None = None) -> dict:
     """Simulated UAV frames: the labelled truth boxes (tracks.csv) -> noisy detections (the issue's
     noise, false positives spread over the whole +-50 m view) -> tracker, per filter; CLEAR
     MOT/IDF1/HOTA per class against the truth tracks with their blinks of up to ``fill_gaps`` frames
@@ -490,7 +501,8 @@ def uav_protocol(folders, config: dict | None = None, seeds=(0, 1, 2), filters=(
     ground distance of the sensor (tracking still sees every detection). With ``tune_folders`` the
     tracker is also tuned on those flights (other seeds) and scored on ``folders`` with that
     configuration too (``tuned_on_uav``). ``detections`` ({folder: TrackingTable}, e.g. from
-    :func:`detector_detections`): track these instead of noisy truth (one run per folder, no noise seeds)."""
+    :func:`detector_detections`): track these instead of noisy truth (one run per folder, no noise seeds);
+    ``tune_detections``: the same for ``tune_folders``, so the tuning sees that detector too."""
     from ..tracking.products import find_poses, read_poses, track_table
 
     seen, truths, n_frames = _uav_sets(folders, fill_gaps)
@@ -514,9 +526,12 @@ def uav_protocol(folders, config: dict | None = None, seeds=(0, 1, 2), filters=(
         out[name] = score({**base, "filter": name})
     if tune_folders:
         t_seen, t_truths, t_frames = _uav_sets(tune_folders, fill_gaps)
-        data = SequenceSet(t_truths, tune_seeds, UAV_NOISE, sources=t_seen, n_frames=t_frames)
+        t_poses = {str(f): read_poses(find_poses(Path(f) / "label_2")) if find_poses(Path(f) / "label_2") else None for f in tune_folders}
+        data = SequenceSet(t_truths, tune_seeds, UAV_NOISE, sources=t_seen, n_frames=t_frames, detections=tune_detections,
+                           poses=t_poses)
         tuned, _ = tune(data, sorted(t_truths), base, grid=UAV_TUNING_GRID, log=log)
-        out["tuned_on_uav"] = {"folders": [str(f) for f in tune_folders], "tune_seeds": list(tune_seeds), "config": tuned,
+        out["tuned_on_uav"] = {"folders": [str(f) for f in tune_folders], "config": tuned,
+                               "tune_seeds": list(tune_seeds) if tune_detections is None else None,
                                "ukf": score({**tuned, "filter": "ukf"})}
     return out
 

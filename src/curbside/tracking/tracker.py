@@ -65,6 +65,28 @@ class TrackerParams:
             raise ParameterError(f"TrackerParams.output_coast = {self.output_coast} is out of range: must be <= max_age ({self.max_age})")
 
 
+# Tuned settings beside the declared (KITTI-tuned) defaults: {name: ({TrackerParams field: value},
+# {FilterParams field: value})}. "uav": tuned on simulated flights 311-316 (noise seed 0) under
+# the issue's noise protocol, with the truth's blinks of up to 10 frames filled (`curbside evaluate
+# tracking --uav ... --tune-on ...`); measured on flights 301-303. The rosette leaves objects unseen
+# for many frames, hence the long life, the widening gate and the fading acceleration.
+PRESETS = {
+    "kitti": ({}, {}),
+    "uav": ({"gate_car": 4.0, "gate_pedestrian": 1.5, "min_hits": 1, "max_age_tentative": 1, "max_age": 100, "output_coast": 0,
+             "birth_score": 0.45, "interpolate": True, "gate_growth": 1.0, "max_gap_fill": 10},
+            {"jerk": 0.5, "init_velocity": 3.0, "accel_time": 0.5}),
+}
+
+
+def preset_params(name: str | None, tracker: dict | None = None, filt: dict | None = None) -> tuple:
+    """(TrackerParams, FilterParams) of preset ``name`` (None: the declared defaults), with the given
+    ``tracker`` / ``filt`` fields on top."""
+    if name is not None and name not in PRESETS:
+        raise ParameterError(f"unknown tracking preset {name!r}; use one of {', '.join(PRESETS)}")
+    t, f = PRESETS[name] if name else ({}, {})
+    return TrackerParams(**{**t, **(tracker or {})}), FilterParams(**{**f, **(filt or {})})
+
+
 @dataclass
 class TrackRecord:
     """One reported box of one track: frame, id, class, box (x y z theta l w h), velocity, score."""
