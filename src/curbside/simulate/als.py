@@ -609,7 +609,13 @@ def _pulses(plan: _SurveyPlan, leg: _Leg, p: ALSParams, offset: float, k: np.nda
 
 def _in_leg(plan: _SurveyPlan, leg: _Leg, along: np.ndarray, across: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Which nominal landing spots (leg frame) lie in the leg's part of the corridor, and the
-    centerline vertex of each spot's station (the hint its ray starts its own station search from)."""
+    centerline vertex of each spot's station (the hint its ray starts its own station search from).
+
+    The station is the centerline walk's local projection from the vertex at the spot's along
+    position. Within a curve's radius it is the nearest point, so neighbouring legs split the
+    corridor exactly; farther out on a curve's inner side (a margin wider than the curve's radius)
+    a spot has two projections and a sliver there may be flown by two legs or by none.
+    """
     f = leg.frame
     xy = f.centre + along[:, None] * f.u + across[:, None] * f.v
     guess = leg.first + np.clip(np.searchsorted(leg.vertex_along, along), 0, leg.vertex_along.size - 1)
