@@ -2,9 +2,11 @@
 loop (one filterpy KalmanFilter object per track, AB3DMOT's own code shape), on the same input:
 25 objects per frame moving on curved paths, detections with the issue's noise, 1,000 frames.
 
-    .venv/bin/python benchmarks/tracking_bench.py [--frames 1000] [--objects 25]
+    .venv/bin/python benchmarks/tracking_bench.py [--frames 1000] [--objects 25 3]
 
-Prints frames per second of each and the ratio to the peer. The target is >= 1,000 frames/s.
+Prints frames per second of each and the ratio to the peer, for each object count (25: the issue's
+target of >= 1,000 frames/s; 3: about what a KITTI tracking frame holds, where per-frame overheads
+weigh most).
 """
 from __future__ import annotations
 
@@ -51,26 +53,34 @@ def time_run(fn, frames, repeat: int = 3) -> tuple[float, float]:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--frames", type=int, default=1000)
-    parser.add_argument("--objects", type=int, default=25)
+    parser.add_argument("--objects", type=int, nargs="+", default=[25, 3])
     args = parser.parse_args()
+    for n_objects in args.objects:
+        bench(args.frames, n_objects)
+
+
+def bench(n_frames: int, n_objects: int) -> None:
+    """Time every tracker on ``n_frames`` frames of ``n_objects`` objects and print the table."""
     from curbside.tracking.baseline import run_ab3dmot
     from curbside.tracking.tracker import TrackerParams, track_frames
 
-    frames = synthetic_frames(args.frames, args.objects)
+    frames = synthetic_frames(n_frames, n_objects)
     for name in ("ukf", "ekf", "kf"):
         track_frames(frames[:20], TrackerParams(filter=name))  # load the compiled kernels before timing
     results = {}
     for name in ("ukf", "ekf", "kf"):
         results[f"curbside {name} (batched)"] = time_run(lambda f, n=name: track_frames(f, TrackerParams(filter=n)), frames)
+    # the KITTI protocol's baseline (numpy KF per track) and, where installed, AB3DMOT's own filterpy one: the peer
+    peer = "AB3DMOT-style per-track numpy KF (3D IoU)"
+    results[peer] = time_run(lambda f: run_ab3dmot(f), frames, repeat=1)
     try:
         import filterpy  # noqa: F401
 
         peer = "AB3DMOT-style per-track filterpy KF (3D IoU)"
         results[peer] = time_run(lambda f: run_ab3dmot(f, use_filterpy=True), frames, repeat=1)
     except ImportError:
-        peer = "AB3DMOT-style per-track numpy KF (3D IoU)"
-        results[peer] = time_run(lambda f: run_ab3dmot(f), frames, repeat=1)
-    print(f"{args.frames} frames, {args.objects} objects per frame (wall time; CPU time of this process)")
+        pass
+    print(f"{n_frames} frames, {n_objects} objects per frame (wall time; CPU time of this process)")
     for name, (fps, cpu_fps) in results.items():
         print(f"  {name:48s} {fps:8.0f} frames/s ({cpu_fps:6.0f} CPU)   x{fps / results[peer][0]:.1f} vs peer "
               f"(x{cpu_fps / results[peer][1]:.1f} CPU)")

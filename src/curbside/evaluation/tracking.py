@@ -475,6 +475,14 @@ def _uav_sets(folders, fill_gaps: int):
     return seen, filled, n_frames
 
 
+def _flight_poses(folders) -> dict:
+    """{folder: its poses.csv (the simulator's, beside label_2) or None}."""
+    from ..tracking.products import find_poses, read_poses
+
+    found = {str(f): find_poses(Path(f) / "label_2") for f in folders}
+    return {f: read_poses(p) if p else None for f, p in found.items()}
+
+
 def detector_detections(folders, detector: str, work_dir) -> dict:
     """{folder: TrackingTable} of ``detector`` (``curbside detect``'s models) run on every frame of each
     flight; its per-frame files go to ``work_dir``/<flight name>/label_2 (as ``curbside detect`` writes them)."""
@@ -503,10 +511,10 @@ def uav_protocol(folders, config: dict | None = None, seeds=(0, 1, 2), filters=(
     configuration too (``tuned_on_uav``). ``detections`` ({folder: TrackingTable}, e.g. from
     :func:`detector_detections`): track these instead of noisy truth (one run per folder, no noise seeds);
     ``tune_detections``: the same for ``tune_folders``, so the tuning sees that detector too."""
-    from ..tracking.products import find_poses, read_poses, track_table
+    from ..tracking.products import track_table
 
     seen, truths, n_frames = _uav_sets(folders, fill_gaps)
-    poses = {str(f): read_poses(find_poses(Path(f) / "label_2")) if find_poses(Path(f) / "label_2") else None for f in folders}
+    poses = _flight_poses(folders)
     base = config or default_config()
     out = {"folders": [str(f) for f in folders], "seeds": list(seeds) if detections is None else None, "config": base,
            "fill_gaps": fill_gaps, "radius_m": radius, "detections": "noisy truth" if detections is None else "detector"}
@@ -526,9 +534,8 @@ def uav_protocol(folders, config: dict | None = None, seeds=(0, 1, 2), filters=(
         out[name] = score({**base, "filter": name})
     if tune_folders:
         t_seen, t_truths, t_frames = _uav_sets(tune_folders, fill_gaps)
-        t_poses = {str(f): read_poses(find_poses(Path(f) / "label_2")) if find_poses(Path(f) / "label_2") else None for f in tune_folders}
         data = SequenceSet(t_truths, tune_seeds, UAV_NOISE, sources=t_seen, n_frames=t_frames, detections=tune_detections,
-                           poses=t_poses)
+                           poses=_flight_poses(tune_folders))
         tuned, _ = tune(data, sorted(t_truths), base, grid=UAV_TUNING_GRID, log=log)
         out["tuned_on_uav"] = {"folders": [str(f) for f in tune_folders], "config": tuned,
                                "tune_seeds": list(tune_seeds) if tune_detections is None else None,
