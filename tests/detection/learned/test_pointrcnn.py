@@ -32,7 +32,7 @@ def test_crops_are_canonical_a_turned_and_shifted_scene_gives_the_same_points():
     # the car's points are inside its box: relative coordinates within the enlarged half-size
     assert np.abs(feats[0, :, :3]).max() <= 1.0 + 1e-6
     np.testing.assert_allclose(glob[0, :2], [1, 0])  # class one-hot: a car
-    assert not np.allclose(glob[0, 6:9], glob2[0, 6:9])  # the sensor is seen from another side after the shift
+    assert not np.allclose(glob[0, 7:10], glob2[0, 7:10])  # the sensor is seen from another side after the shift
 
 
 def test_proposals_are_matched_to_the_truth_they_cover():

@@ -60,13 +60,13 @@ class RefineConfig:
     Stage one is training-free (the baseline's clusters with looser rules, :data:`.pointrcnn.PROPOSAL_PARAMS`);
     these fields size stage two, the learned canonical point refinement."""
 
-    pool_points: int = field(default=96, metadata={"help": "points pooled per proposal (sampled, object points first)", "range": (8, 4096)})
+    pool_points: int = field(default=64, metadata={"help": "points pooled per proposal (sampled, object points first)", "range": (8, 4096)})
     car_enlarge: float = field(default=1.2, metadata={"help": "a car proposal's box grows by this on each side before its points are pooled, m", "range": (0.0, 5.0), "strict_lower": False})
     ped_enlarge: float = field(default=0.5, metadata={"help": "... a pedestrian proposal's, m", "range": (0.0, 5.0), "strict_lower": False})
     crop_below: float = field(default=0.3, metadata={"help": "pooled points reach this far below the ground map, m", "range": (0.0, 5.0), "strict_lower": False})
     crop_above: float = field(default=3.5, metadata={"help": "... and this far above it, m", "range": (0.5, 20.0)})
-    point_channels: tuple = field(default=(48, 96, 192), metadata={"help": "widths of the shared point MLP"})
-    head_channels: tuple = field(default=(192, 96), metadata={"help": "widths of the MLP after pooling"})
+    point_channels: tuple = field(default=(32, 64, 128), metadata={"help": "widths of the shared point MLP"})
+    head_channels: tuple = field(default=(128, 96), metadata={"help": "widths of the MLP after pooling"})
     score_threshold: float = field(default=0.01, metadata={"help": "smallest refined score kept", "range": (0.0, 1.0), "strict_lower": False})
     nms_iou: float = field(default=0.1, metadata={"help": "3D IoU above which the lower-scored refined box is dropped", "range": (0.0, 1.0)})
 

@@ -44,7 +44,10 @@ LOW_PROPOSAL_PARAMS = BaselineParams(**{**{f: getattr(PROPOSAL_PARAMS, f) for f 
 #: a second-pass proposal overlapping a first-pass one of its class this much (bird's-eye IoU) is a duplicate
 DUPLICATE_IOU = 0.5
 POINT_FEATURES = 8   # canonical x y z relative to the enlarged half-size, x y z in metres / 3, height, reflectance
-GLOBAL_FEATURES = 12  # class one-hot (2), log size / class prior (3), score, log points, sensor direction (3), range, pass
+#: class one-hot (2), log size / class prior (3), score, log points, sensor direction (3), range, pass (1), and the
+#: extent of the object points (x and y min / max, mean x and y, top, log count: 8)
+GLOBAL_FEATURES = 20
+OBJECT_HEIGHT = 0.3  # m above the ground map: a point higher up is an object point (pooled first, summarised)
 OUTPUTS = 8  # per class: 7 residuals and a confidence logit
 #: the network's residual outputs are this times the canonical residuals (:func:`.targets.encode_residuals`), so
 #: that typical residuals (a few cm over a car's diagonal) reach the linear part of the smooth L1 loss
@@ -75,6 +78,15 @@ def _global_features(box: np.ndarray, label: int, score: float, count: int, seco
     rng = float(np.hypot(box[0], box[1]))
     return np.concatenate([onehot, size, [score, np.log1p(count) / 5.0], local / max(np.linalg.norm(local), 1e-6),
                            [rng / 50.0, float(second)]])
+
+
+def _extent_features(local_xy: np.ndarray, height: np.ndarray) -> np.ndarray:
+    """Where the object points lie in the proposal's frame: x and y min / max and mean (m / 3), the top (m / 2)
+    and the log count; the edges a box is regressed from, given to the head directly (zeros for none)."""
+    if len(local_xy) == 0:
+        return np.zeros(8)
+    lo, hi, mean = local_xy.min(axis=0), local_xy.max(axis=0), local_xy.mean(axis=0)
+    return np.concatenate([lo / 3.0, hi / 3.0, mean / 3.0, [height.max() / 2.0, np.log1p(len(local_xy)) / 5.0]])
 
 
 def crop_inputs(points: np.ndarray, ground: np.ndarray, boxes: np.ndarray, labels: np.ndarray, scores: np.ndarray,
@@ -110,11 +122,12 @@ def crop_inputs(points: np.ndarray, ground: np.ndarray, boxes: np.ndarray, label
         keep = ((np.abs(local) <= half[k, :2]).all(axis=1) & (height[idx] >= -cfg.crop_below)
                 & (height[idx] <= cfg.crop_above))
         idx, local = idx[keep], local[keep]
-        glob[k] = _global_features(boxes[k], int(labels[k]), float(scores[k]), len(idx), bool(second[k]))
+        above = height[idx] > OBJECT_HEIGHT
+        glob[k] = np.concatenate([_global_features(boxes[k], int(labels[k]), float(scores[k]), len(idx), bool(second[k])),
+                                  _extent_features(local[above], height[idx][above])])
         if len(idx) == 0:
             continue
         # object points first, ground points fill the rest; a short crop repeats points (the max pool ignores repeats)
-        above = height[idx] > 0.3
         order = np.concatenate([rng.permutation(np.flatnonzero(above)), rng.permutation(np.flatnonzero(~above))])
         order = np.resize(order, p) if len(order) < p else order[:p]
         z = points[idx[order], 2] - boxes[k, 2]
@@ -144,7 +157,9 @@ class PointRCNN(nn.Module):
         x = self.point_mlp(feats).max(dim=1).values
         y = self.out(self.head(torch.cat([x, glob], dim=1))).reshape(-1, len(CLASS_SIZES), OUTPUTS)
         y = y[torch.arange(y.shape[0]), labels]
-        return y[:, :7] * RESIDUAL_SCALE, y[:, 7]
+        # a pedestrian keeps its proposal's yaw: a few points on a head and shoulders do not show it
+        res = torch.cat([y[:, :6], torch.where(labels == 1, torch.zeros_like(y[:, 6]), y[:, 6])[:, None]], dim=1)
+        return res * RESIDUAL_SCALE, y[:, 7]
 
     def proposals(self, points: np.ndarray):
         """Stage one: proposal boxes (R, 7), class indices (R,), scores (R,), second-pass flags (R,), and the

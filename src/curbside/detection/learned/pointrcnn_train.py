@@ -49,6 +49,9 @@ class RefineTrainParams:
     weight_decay: float = field(default=0.01, metadata={"help": "AdamW weight decay", "range": (0.0, 1.0), "strict_lower": False})
     augment: bool = field(default=True, metadata={"help": "add augmented copies of every frame (the seed paper's scaling / translation / rotation)"})
     augmented_copies: int = field(default=1, metadata={"help": "augmented copies per frame when augmenting", "range": (1, 100)})
+    low_background_keep: float = field(default=0.35, metadata={
+        "help": "share of the second-pass proposals that cover no truth box kept for training (most are fragments of "
+                "hedges and walls; fewer crops train faster)", "range": (0.0, 1.0)})
     seed: int = field(default=0, metadata={"help": "random seed of augmentation, crops and batches", "range": (0, None), "strict_lower": False})
     threads: int = field(default=1, metadata={"help": "torch CPU threads", "range": (1, 256)})
 
@@ -97,14 +100,18 @@ def match_proposals(rois: np.ndarray, roi_labels: np.ndarray, truth: np.ndarray,
     return out
 
 
-def frame_crops(model, points: np.ndarray, boxes: np.ndarray, labels: np.ndarray, rng: np.random.Generator) -> Crops:
-    """Proposals of one (possibly augmented) frame, their crops and matched truth."""
+def frame_crops(model, points: np.ndarray, boxes: np.ndarray, labels: np.ndarray, rng: np.random.Generator,
+                low_background_keep: float = 1.0) -> Crops:
+    """Proposals of one (possibly augmented) frame, their crops and matched truth; of the second-pass proposals
+    that cover no truth box a random ``low_background_keep`` share is kept."""
     from .pointrcnn import crop_inputs
 
     rois, roi_labels, scores, second, pts, ground = model.proposals(points)
+    truth = match_proposals(rois, roi_labels, boxes, labels)
+    keep = ~second | np.isfinite(truth[:, 0]) | (rng.random(len(rois)) < low_background_keep)
+    rois, roi_labels, scores, second, truth = rois[keep], roi_labels[keep], scores[keep], second[keep], truth[keep]
     feats, glob = crop_inputs(pts, ground, rois, roi_labels, scores, model.cfg, rng, second)
-    return Crops(feats.astype(np.float16), glob, roi_labels, rois.astype(np.float32),
-                 match_proposals(rois, roi_labels, boxes, labels).astype(np.float32))
+    return Crops(feats.astype(np.float16), glob, roi_labels, rois.astype(np.float32), truth.astype(np.float32))
 
 
 def build_crops(model, pairs: list[tuple[Path, Path]], tp: RefineTrainParams, progress: bool = False) -> Crops:
@@ -123,10 +130,10 @@ def build_crops(model, pairs: list[tuple[Path, Path]], tp: RefineTrainParams, pr
     for bin_path, box_path in seq:
         f = read_frame(bin_path, box_path)
         pts = f.points.astype(np.float64)
-        parts.append(frame_crops(model, pts, f.boxes, f.labels, rng))
+        parts.append(frame_crops(model, pts, f.boxes, f.labels, rng, tp.low_background_keep))
         for _ in range(tp.augmented_copies if tp.augment else 0):
             a_pts, a_boxes, _ = augment_frame(pts, f.boxes, rng)
-            parts.append(frame_crops(model, a_pts, a_boxes, f.labels, rng))
+            parts.append(frame_crops(model, a_pts, a_boxes, f.labels, rng, tp.low_background_keep))
     crops = Crops.concat(parts) if parts else None
     if crops is None or len(crops) == 0:
         raise DataError("no proposals in the training frames: nothing to train the refinement on")
@@ -166,7 +173,10 @@ def batch_losses(model, crops: Crops, idx: np.ndarray) -> dict:
     res_t = torch.zeros_like(res)
     if bool(matched.any()):
         res_t[matched] = encode_residuals(rois[matched], truth[matched])
-    out["refine"] = REFINE_WEIGHT * masked_l1(res / RESIDUAL_SCALE, res_t / RESIDUAL_SCALE, matched)
+    # a pedestrian's yaw is not observable (a cylinder of a few points; uniform on the data): no yaw loss for it
+    weight = torch.ones_like(res)
+    weight[labels == 1, 6] = 0.0
+    out["refine"] = REFINE_WEIGHT * masked_l1(weight * res / RESIDUAL_SCALE, weight * res_t / RESIDUAL_SCALE, matched)
     with torch.no_grad():
         target = confidence_targets(decode_residuals(rois, res.detach()), truth, labels, matched)
     out["confidence"] = F.binary_cross_entropy_with_logits(conf, target)
