@@ -3,9 +3,13 @@ of real dashes missed), clean and with light, shadows, noise and false white pai
 (``curbside.evaluation.markings.perturb``).  Also the plan corner error of the accepted dashes.
 
     .venv/bin/python benchmarks/markings_eval.py --seeds 11 12 13 14 15 [--data /work/data/markings] [--json OUT.json]
+        [--set split_fused=false]
 
 Scans are read from DATA/seedN (``curbside simulate phone --seed N --out DATA/seedN``; simulated
-when missing).  Tuned on seeds 1-3; report on seeds the tuning never saw.
+when missing), or from a folder given as ``--scan DIR`` (repeatable).  Tuned on seeds 1-3 (the
+shape and pattern checks) and 1-3, 11-17 (the fused-dash split); report on seeds the tuning
+never saw.  ``--set NAME=VALUE`` overrides a :class:`MarkingParams` field (e.g. the run before
+the fused-dash split: ``--set split_fused=false``).
 """
 from __future__ import annotations
 
@@ -16,23 +20,26 @@ import sys
 import time
 from pathlib import Path
 
-import numpy as np
-
 
 def main() -> int:
     import curbside
     from curbside.evaluation import markings as ev
-    from curbside.markings import MarkingParams, extract_markings
+    from curbside.markings import extract_markings
 
     ap = argparse.ArgumentParser()
     ap.add_argument("--seeds", type=int, nargs="+", default=[11, 12, 13, 14, 15])
     ap.add_argument("--data", default="/work/data/markings")
     ap.add_argument("--fakes", type=int, default=12, help="false white patches painted per perturbed scan")
     ap.add_argument("--json", help="write every figure here")
+    ap.add_argument("--scan", action="append", default=[], type=Path,
+                    help="a `curbside simulate phone` folder to add (its seed is read from meta.json)")
+    ap.add_argument("--set", nargs="*", default=[], metavar="NAME=VALUE", help="MarkingParams overrides")
     args = ap.parse_args()
+    params = _params(args.set)
     rows = {"clean": [], "perturbed": []}
-    for seed in args.seeds:
-        scan = Path(args.data) / f"seed{seed}"
+    scans = [(seed, Path(args.data) / f"seed{seed}") for seed in args.seeds]
+    scans += [(json.loads((d / "meta.json").read_text())["seed"], d) for d in args.scan]
+    for seed, scan in scans:
         if not (scan / "scene.json").is_file():
             subprocess.run([sys.executable, "-m", "curbside.cli.main", "simulate", "phone", "--seed", str(seed),
                             "--out", str(scan)], check=True, stdout=subprocess.DEVNULL)
@@ -41,7 +48,7 @@ def main() -> int:
         hard, fakes = ev.perturb(cloud, truth, seed=1000 + seed, n_fakes=args.fakes)
         for name, c, f in (("clean", cloud, []), ("perturbed", hard, fakes)):
             t0 = time.process_time()
-            result = extract_markings(c, MarkingParams())
+            result = extract_markings(c, params)
             s = ev.score(result, truth, f)
             s.update(seed=seed, cpu_s=time.process_time() - t0, summary=result.summary())
             rows[name].append(s)
@@ -61,6 +68,18 @@ def main() -> int:
     if args.json:
         Path(args.json).write_text(json.dumps(out, indent=1, default=float))
     return 0
+
+
+def _params(items):
+    """MarkingParams with NAME=VALUE overrides, each value parsed as its field's type."""
+    from curbside.markings import MarkingParams
+
+    base, kw = MarkingParams(), {}
+    for item in items:
+        name, _, value = item.partition("=")
+        kind = type(getattr(base, name))
+        kw[name] = value.lower() in ("1", "true", "yes") if kind is bool else kind(value)
+    return MarkingParams(**kw)
 
 
 def _pct(v):
