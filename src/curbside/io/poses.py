@@ -6,6 +6,12 @@ Angles are radians, R = Rz(yaw) Ry(pitch) Rx(roll) (:func:`curbside.transforms.r
 :func:`read_poses` gives :class:`Poses` (4x4 matrices sorted by frame id or time),
 :func:`write_poses` writes a structured table of :data:`POSE_DTYPE`, and :class:`FramePoses`
 matches a ride's frames to their poses (by frame id, else by count, else by time).
+
+KITTI odometry / SemanticKITTI ``poses.txt`` (12 numbers a row, the 3x4 pose of the left camera
+in the first camera's frame) is read too: with ``Tr`` (velodyne -> camera) from the sequence's
+``calib.txt`` each row becomes the velodyne's pose ``inv(Tr) @ P @ Tr``, whose world frame is the
+first scan's velodyne frame (z up), with ``times.txt`` beside it for the times
+(:func:`read_kitti_poses`).
 """
 from __future__ import annotations
 
@@ -61,14 +67,17 @@ class Poses:
         return self.matrices
 
 
-def read_poses(path) -> Poses:
-    """poses.csv (frame,time,x,y,z,roll,pitch,yaw) or a trajectory CSV (time,x,y,z,roll,pitch,yaw), radians.
+def read_poses(path, calib=None) -> Poses:
+    """poses.csv (frame,time,x,y,z,roll,pitch,yaw) or a trajectory CSV (time,x,y,z,roll,pitch,yaw), radians;
+    or a KITTI ``poses.txt`` (:func:`read_kitti_poses`, with ``calib``, else the calib.txt beside it).
 
     Rows are sorted by frame id where the file has them, else by time; a repeated frame or a time
     that does not increase is refused (:class:`~curbside.errors.DataError`), as are a missing
     file or column and a value that is not a number (:class:`~curbside.errors.InputFileError`).
     """
     path = Path(path)
+    if is_kitti_poses(path):
+        return read_kitti_poses(path, calib)
     rows = _read_rows(path)
     header = [h.strip() for h in rows[0].keys()]
     lacking = [n for n in _NEEDED if n not in header]
@@ -89,6 +98,111 @@ def read_poses(path) -> Poses:
     M[:, :3, :3] = rotation_rpy(vals["roll"], vals["pitch"], vals["yaw"])
     M[:, :3, 3] = np.column_stack([vals["x"], vals["y"], vals["z"]])
     return Poses(M, vals["time"], frame)
+
+
+#: Numbers in a row of a KITTI poses.txt (a 3x4 matrix, row-major).
+KITTI_ROW = 12
+
+
+def is_kitti_poses(path) -> bool:
+    """Whether ``path`` is a KITTI poses.txt: its first non-empty line holds 12 numbers apart by blanks, no header."""
+    try:
+        with open(path, encoding="utf-8", errors="replace") as fh:
+            first = next((line for line in fh if line.strip()), "")
+    except OSError:
+        return False
+    fields = first.split()
+    if len(fields) != KITTI_ROW or "," in first:
+        return False
+    try:
+        [float(v) for v in fields]
+    except ValueError:
+        return False
+    return True
+
+
+def kitti_velo_to_cam(calib_path) -> np.ndarray:
+    """The 4x4 ``Tr`` (velodyne -> left camera) of a KITTI calib.txt (``Tr:`` of the odometry
+    benchmark, or ``Tr_velo_to_cam:``).
+
+    Parsed here rather than by :func:`curbside.io.kitti.read_calib`, which needs ``Tr_velo_to_cam``
+    and does not read the odometry benchmark's ``Tr`` key; a missing file or a calib.txt without
+    it is refused in one line (:class:`~curbside.errors.DataError`)."""
+    calib_path = Path(calib_path)
+    if not calib_path.is_file():
+        raise DataError(f"{calib_path}: no such calib.txt; KITTI poses are the left camera's, and placing the "
+                        "velodyne scans needs the sequence's Tr (velodyne -> camera): give its calib.txt")
+    found = {}
+    for line in calib_path.read_text(encoding="utf-8", errors="replace").splitlines():
+        key, _, rest = line.partition(":")
+        if key.strip() in ("Tr", "Tr_velo_to_cam"):
+            try:
+                found[key.strip()] = np.array([float(v) for v in rest.split()])
+            except ValueError:
+                raise InputFileError(f"{calib_path}: a {key.strip()} value is not a number") from None
+    values = found.get("Tr", found.get("Tr_velo_to_cam"))
+    if values is None:
+        raise DataError(f"{calib_path}: no Tr (velodyne -> camera) line; KITTI poses are the left camera's: add the "
+                        "sequence's 'Tr: ...' line from the KITTI odometry calib.txt")
+    if values.size != KITTI_ROW:
+        raise InputFileError(f"{calib_path}: Tr has {values.size} values, expected 12 (a 3x4 matrix)")
+    tr = np.eye(4)
+    tr[:3, :] = values.reshape(3, 4)
+    return tr
+
+
+def read_kitti_poses(path, calib=None, times=None) -> Poses:
+    """A KITTI odometry / SemanticKITTI poses.txt as the velodyne's poses, frames 0..F-1.
+
+    Parameters
+    ----------
+    path : path
+        poses.txt: per row the 3x4 pose of the left camera in the first camera's frame.
+    calib : path, optional
+        The sequence's calib.txt with ``Tr`` (default: calib.txt beside ``path``).
+    times : path, optional
+        times.txt, one time (s) per row (default: times.txt beside ``path`` where it has one row per
+        pose; else 0.1 s a frame, the HDL-64's 10 Hz).
+
+    Returns
+    -------
+    Poses
+        ``inv(Tr) @ P @ Tr`` per row: velodyne-to-world with the first scan's velodyne frame as the
+        world (x forward, z up), frame ids 0..F-1.
+    """
+    path = Path(path)
+    tr = kitti_velo_to_cam(calib if calib is not None else path.parent / "calib.txt")
+    try:
+        rows = np.loadtxt(path, ndmin=2)
+    except ValueError as exc:
+        raise InputFileError(f"{path}: not a KITTI poses.txt ({exc})") from None
+    if rows.shape[1] != KITTI_ROW or not len(rows):
+        raise InputFileError(f"{path}: KITTI poses need 12 numbers a row; got {rows.shape[1]}")
+    if not np.isfinite(rows).all():
+        raise DataError(f"{path}: poses contain NaN or infinite values")
+    cam = np.tile(np.eye(4), (len(rows), 1, 1))
+    cam[:, :3, :] = rows.reshape(-1, 3, 4)
+    velo = np.linalg.inv(tr) @ cam @ tr
+    time = _kitti_times(path, len(rows), times)
+    frame = np.arange(len(rows))
+    _pose_order(path, time, frame)  # times that do not increase are refused as for poses.csv
+    return Poses(velo, time, frame)
+
+
+def _kitti_times(path: Path, n: int, times=None) -> np.ndarray:
+    """The poses' times from times.txt (given, or beside poses.txt with one row a pose), else 0.1 s a frame."""
+    candidate = Path(times) if times is not None else path.parent / "times.txt"
+    if candidate.is_file():
+        try:
+            t = np.loadtxt(candidate, ndmin=1)
+        except ValueError as exc:
+            raise InputFileError(f"{candidate}: not a KITTI times.txt ({exc})") from None
+        if t.shape == (n,):
+            return t.astype(np.float64)
+        if times is not None:
+            raise DataError(f"{candidate}: {t.size} times for {n} poses; give the times.txt of these poses")
+        log.warning("%s: %d times for %d poses; frames taken 0.1 s apart", candidate, t.size, n)
+    return 0.1 * np.arange(n, dtype=np.float64)
 
 
 def _read_rows(path: Path) -> list[dict]:

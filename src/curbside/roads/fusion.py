@@ -268,3 +268,109 @@ def running_median(offset: np.ndarray, present: np.ndarray, arc: np.ndarray, hal
     vals = offset[idx]
     out[idx] = [np.median(vals[l:h]) for l, h in zip(lo, hi)]
     return out
+
+
+# ---------------------------------------------------------------------------------------------
+# a frame classified point by point (``--method learned``): the same summary from its labels
+
+#: Fewest sidewalk points of a segment's side that make it "sidewalk here" (a learned label on a
+#: few stray points of a wall's foot is no sidewalk).
+LEARNED_MIN_WALK_POINTS = 20
+#: Fewest ground points (road, sidewalk, other ground) on a side for it to be analysed.
+LEARNED_MIN_SIDE_POINTS = 50
+#: How far inside (road) and behind (sidewalk) the curb the curb height is measured, m.
+LEARNED_HEIGHT_BAND = 1.0
+
+
+def learned_summary(xyz: np.ndarray, codes: np.ndarray, axis, params) -> SplitSummary:
+    """A ride's :class:`SplitSummary` of a frame the learned classifier labelled (curbside codes).
+
+    The learned model gives every point a class but no curb: per segment of the frame's road axis
+    (the split's ``segment_length`` within ``max_along``) and side, the curb is the inner edge of
+    the side's sidewalk points (their 5th percentile of lateral distance), present where it holds
+    :data:`LEARNED_MIN_WALK_POINTS`; the road's end is the outer edge of its road points. The fusion
+    (:func:`fuse_curbs`) then reads these observations as it reads the paper split's.
+
+    Parameters
+    ----------
+    xyz : (N,3) array
+        The frame's points, sensor frame.
+    codes : (N,) array
+        Their curbside class codes (:func:`curbside.semantic.classify`).
+    axis : (M,2) array or None
+        The frame's road axis in its sensor frame (:meth:`curbside.roads.track.RoadAxes.axis`);
+        None: the sensor's x axis.
+    params : SplitParams
+        ``segment_length``, ``max_along`` and ``max_lateral`` are read.
+
+    Returns
+    -------
+    SplitSummary
+        Status, per-side results and per-segment observations.
+    """
+    from .. import classes
+    from .split import SideResult, road_coordinates
+
+    ground = np.isin(codes, (classes.ROAD, classes.SIDEWALK, classes.GROUND))
+    s, d, _, _ = road_coordinates(xyz[:, :2], np.array([1.0, 0.0]) if axis is None else axis)
+    keep = ground & (np.abs(s) <= params.max_along) & (np.abs(d) <= params.max_lateral)
+    n_seg = int(np.ceil(2 * params.max_along / params.segment_length))
+    centers = -params.max_along + (np.arange(n_seg) + 0.5) * params.segment_length
+    if keep.sum() < LEARNED_MIN_SIDE_POINTS:
+        return SplitSummary("no_ground", {side: SideResult(side, "no_ground") for side in SIDES}, centers)
+    seg = np.clip(((s[keep] + params.max_along) / params.segment_length).astype(np.int64), 0, n_seg - 1)
+    fields: dict[str, dict] = {k: {} for k in ("curb", "present", "observed", "extent", "road_end", "kind")}
+    sides = {}
+    for side, sign in zip(SIDES, (1.0, -1.0)):
+        lat = sign * d[keep]
+        on = lat > 0
+        obs = _learned_segments(seg[on], s[keep][on], lat[on], xyz[keep, 2][on], codes[keep][on], n_seg, classes)
+        for key, value in zip(fields, obs[:6]):
+            fields[key][side] = value
+        sides[side] = _learned_side(side, centers, obs, int(on.sum()), params.segment_length, SideResult)
+    return SplitSummary("ok", sides, centers, fields["curb"], fields["present"], fields["observed"],
+                        fields["extent"], fields["road_end"], fields["kind"])
+
+
+def _learned_segments(seg, s, lat, z, codes, n_seg: int, classes) -> tuple:
+    """Per segment of one side: curb offset, sidewalk present, observed, sidewalk extent along,
+    road end, end kind (0), curb height and sidewalk width."""
+    curb, height, width, road_end = (np.full(n_seg, np.nan) for _ in range(4))
+    present = np.zeros(n_seg)
+    observed = np.bincount(seg, minlength=n_seg) > 0
+    extent = np.full((n_seg, 2), np.nan)
+    walk, road = codes == classes.SIDEWALK, codes == classes.ROAD
+    for k in np.flatnonzero(observed):
+        here = seg == k
+        w, r = here & walk, here & road
+        if r.sum() >= 5:
+            road_end[k] = float(np.percentile(lat[r], 95))
+        if w.sum() < LEARNED_MIN_WALK_POINTS:
+            continue
+        inner, outer = np.percentile(lat[w], [5, 95])
+        curb[k], present[k], width[k] = inner, 1.0, outer - inner
+        extent[k] = (s[w].min(), s[w].max())
+        near_walk = w & (lat < inner + LEARNED_HEIGHT_BAND)
+        near_road = r & (lat > inner - LEARNED_HEIGHT_BAND) & (lat <= inner)
+        if near_walk.sum() >= 5 and near_road.sum() >= 5:
+            height[k] = float(np.median(z[near_walk]) - np.median(z[near_road]))
+    return curb, present, observed, extent, road_end, np.zeros(n_seg, np.int64), height, width
+
+
+def _learned_side(side: str, centers, obs: tuple, n_points: int, segment_length: float, side_result):
+    """One side's result at the sensor: the segments within one segment length of it."""
+    if n_points < LEARNED_MIN_SIDE_POINTS:
+        return side_result(side, "too_few_points")
+    curb, present, _, _, road_end, _, height, width = obs
+    near = np.abs(centers) <= segment_length
+    found = near & (present > 0.5)
+    if not found.any():
+        road = road_end[near][np.isfinite(road_end[near])]
+        return side_result(side, "ok", road_width=float(np.median(road)) if road.size else float("nan"))
+
+    def median(values):
+        v = values[found][np.isfinite(values[found])]
+        return float(np.median(v)) if v.size else float("nan")
+
+    return side_result(side, "ok", sidewalk=True, curb_offset=median(curb), curb_height=median(height),
+                       road_width=median(road_end), sidewalk_width=median(width))

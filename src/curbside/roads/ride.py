@@ -32,7 +32,7 @@ from ..io.las import LasStreamWriter
 from ..io.poses import FramePoses, Poses, frame_id, poses_crs, read_poses
 from ..io.registry import check_writable, publish, temp_prefix
 from ..progress import progress
-from .fusion import FrameRecord, RideResult, SplitSummary, fuse_curbs
+from .fusion import FrameRecord, RideResult, SplitSummary, fuse_curbs, learned_summary
 from .frame_ground import ground_function
 from .frames import iter_input_frames, list_frames
 from .pool import in_order
@@ -53,6 +53,9 @@ log = logging.getLogger(__name__)
 SPLIT_COLUMNS = ("classification", "intensity", "reflectance")
 # How far beyond the split's along-road extent a frame's axis is drawn from the trajectory, m.
 AXIS_MARGIN = 10.0
+#: How a ride's frames are labelled: the bicycle paper's geometric split, or the learned per-point
+#: classifier of :mod:`curbside.semantic` (its curbs read off its labels, :func:`.fusion.learned_summary`).
+METHODS = ("paper", "learned")
 
 
 def _split_input(cloud: Cloud) -> Cloud:
@@ -71,6 +74,17 @@ def _split_job(job) -> tuple[np.ndarray, SplitSummary]:
     return split.classification, SplitSummary.of(split)
 
 
+def _learned_job(job) -> tuple[np.ndarray, SplitSummary]:
+    """One frame classified by the learned model (in a worker process when the ride uses a pool):
+    its class codes and the summary read off them. ``job`` is ``(cloud, model, params, axis)``;
+    ``model`` a model file path or None (the packaged model)."""
+    from .. import semantic  # scikit-learn and the model, only for --method learned
+
+    cloud, model, params, axis = job
+    codes = semantic.classify(cloud, model=model, workers=1)
+    return codes, learned_summary(cloud.xyz, codes, axis, params.split)
+
+
 def _classified(cloud: Cloud, classification: np.ndarray) -> Cloud:
     """A copy of ``cloud`` with the split's classification (as :meth:`curbside.roads.split.FrameSplit.apply`)."""
     out = cloud.copy()
@@ -82,7 +96,8 @@ def _classified(cloud: Cloud, classification: np.ndarray) -> Cloud:
 def process_frames(frames: Iterable[tuple[str, Cloud]], ground: Callable[[Cloud], np.ndarray] | str,
                    params: RoadParams = RoadParams(), poses: Poses | None = None, n_frames: int | None = None,
                    on_frame: Callable[[FrameRecord, Cloud], None] | None = None,
-                   names: list[str] | None = None, workers: int = 1, crs=None) -> RideResult:
+                   names: list[str] | None = None, workers: int = 1, crs=None, method: str = "paper",
+                   model=None) -> RideResult:
     """Ground + split per frame; with ``poses`` the axis is the trajectory and curbs are fused over frames.
 
     ``frames`` may be a generator (a folder read lazily, a pcap): each frame is handed to
@@ -111,6 +126,10 @@ def process_frames(frames: Iterable[tuple[str, Cloud]], ground: Callable[[Cloud]
         Frames split in a process pool with a few in flight, in order (:func:`.pool.in_order`).
     crs : pyproj.CRS, optional
         The CRS of the poses, carried by the result.
+    method : str
+        ``paper`` (ground + split) or ``learned`` (the per-point classifier; ``ground`` unused).
+    model : path, optional
+        With ``learned``: the model file (default: the packaged one).
 
     Returns
     -------
@@ -120,9 +139,12 @@ def process_frames(frames: Iterable[tuple[str, Cloud]], ground: Callable[[Cloud]
     frame_poses = FramePoses(poses, names, n_frames) if poses is not None else None
     track = road_track(poses.matrices)[0] if poses is not None else None
     axes = RoadAxes(poses.matrices, track) if poses is not None else None
-    if workers > 1 and not isinstance(ground, str):
+    if method not in METHODS:
+        raise DataError(f"unknown ride method {method!r}; use one of {', '.join(METHODS)}")
+    if workers > 1 and not isinstance(ground, str) and method == "paper":
         raise DataError("a process pool needs the ground method by name (csf, smrf, column), not a function")
     ground = ground_function(ground) if isinstance(ground, str) else ground  # a picklable filter for the jobs
+    job, how = (_split_job, ground) if method == "paper" else (_learned_job, model)
 
     def jobs():
         """((name, index, cloud, pose), split job) per frame, read lazily."""
@@ -130,10 +152,10 @@ def process_frames(frames: Iterable[tuple[str, Cloud]], ground: Callable[[Cloud]
             cloud.check_finite(f"frame {name}")  # counted over the whole frame, not the ground filter's corridor
             pose = frame_poses.pose(i, name, cloud) if frame_poses is not None else None
             axis = axes.axis(pose, params.split.max_along + AXIS_MARGIN) if pose is not None else None
-            yield (name, i, cloud, pose), (_split_input(cloud) if workers > 1 else cloud, ground, params, axis)
+            yield (name, i, cloud, pose), (_split_input(cloud) if workers > 1 else cloud, how, params, axis)
 
     records: list[FrameRecord] = []
-    with closing(in_order(_split_job, jobs(), workers)) as done:
+    with closing(in_order(job, jobs(), workers)) as done:
         for (name, i, cloud, pose), (classification, summary) in done:
             # Of the split the ride keeps the per-segment curb observations, not the per-point arrays.
             rec = FrameRecord(name, frame_id(name, i), summary, pose, road_level=road_level(cloud, classification))
@@ -227,11 +249,15 @@ class RideOutputs(ExitStack):
         Points each frame gives the top view.
     seed : int
         Seed of that sample.
+    second_pass : bool
+        Whether frames with poses wait for the second pass (the paper's split); False (the learned
+        classifier labels every point itself): each is written under its final name and kept at once.
     """
 
-    def __init__(self, out_dir: Path, crs, sample_per_frame: int, seed: int):
+    def __init__(self, out_dir: Path, crs, sample_per_frame: int, seed: int, second_pass: bool = True):
         super().__init__()
         self.out_dir, self.crs, self.sample_per_frame = Path(out_dir), crs, sample_per_frame
+        self.second_pass = second_pass
         self.rng = np.random.default_rng(seed)
         self.samples_xyz: list[np.ndarray] = []
         self.samples_cls: list[np.ndarray] = []
@@ -256,7 +282,7 @@ class RideOutputs(ExitStack):
         cloud.columns.pop("semantic_label", None)
         # Which frame a point of ride.laz came from: LAS's point source field (the frame id, mod 2**16).
         cloud["point_source_id"] = np.full(len(cloud), rec.frame_id % 65536, np.uint16)
-        if rec.pose is None:
+        if rec.pose is None or not self.second_pass:
             write(cloud, self.out_dir / f"{rec.name}.laz")
             self.keep(rec, cloud)
         else:
@@ -288,7 +314,8 @@ class RideOutputs(ExitStack):
 
 
 def run_ride(input_path, out_dir, poses_path=None, params: RoadParams = RoadParams(), ground: str = "csf",
-             crs=None, sample_per_frame: int = 1500, seed: int = 0, workers: int = 2) -> dict:
+             crs=None, sample_per_frame: int = 1500, seed: int = 0, workers: int = 2, method: str = "paper",
+             model=None, calib=None) -> dict:
     """``curbside roads`` on a folder or a pcap: per-frame LAZ, frames.csv; with poses the ride products too.
 
     A run that fails leaves no empty OUT folder behind.
@@ -300,7 +327,7 @@ def run_ride(input_path, out_dir, poses_path=None, params: RoadParams = RoadPara
     out_dir : path
         The OUT folder (made if missing).
     poses_path : path, optional
-        poses.csv or a trajectory CSV (:func:`curbside.io.poses.read_poses`).
+        poses.csv, a trajectory CSV or a KITTI poses.txt (:func:`curbside.io.poses.read_poses`).
     params : RoadParams
         The split's, the junction search's and the fusion's parameters (:mod:`curbside.roads.params`).
     ground : str
@@ -313,6 +340,14 @@ def run_ride(input_path, out_dir, poses_path=None, params: RoadParams = RoadPara
         Seed of that sample.
     workers : int
         Processes splitting (and relabelling) frames.
+    method : str
+        ``paper``: ground + the paper's split, curbs fused and put back onto the frames (second
+        pass); ``learned``: the per-point classifier of :mod:`curbside.semantic`, its curbs read off
+        its labels and fused likewise (no second pass: its labels are kept).
+    model : path, optional
+        With ``learned``: the model file (default: the packaged one).
+    calib : path, optional
+        A KITTI poses.txt's calib.txt with ``Tr`` (default: the one beside the poses).
 
     Returns
     -------
@@ -322,32 +357,38 @@ def run_ride(input_path, out_dir, poses_path=None, params: RoadParams = RoadPara
     out_dir = Path(out_dir)
     made = not out_dir.exists()
     try:
-        return _run_ride(input_path, out_dir, poses_path, params, ground, crs, sample_per_frame, seed, workers)
+        return _run_ride(input_path, out_dir, poses_path, params, ground, crs, sample_per_frame, seed, workers,
+                         method, model, calib)
     except BaseException:
         if made and out_dir.is_dir() and not any(out_dir.iterdir()):
             out_dir.rmdir()
         raise
 
 
-def _run_ride(input_path, out_dir: Path, poses_path, params, ground, crs, sample_per_frame, seed, workers) -> dict:
+def _run_ride(input_path, out_dir: Path, poses_path, params, ground, crs, sample_per_frame, seed, workers,
+              method="paper", model=None, calib=None) -> dict:
+    if method not in METHODS:
+        raise DataError(f"unknown ride method {method!r}; use one of {', '.join(METHODS)}")
     out_dir.mkdir(parents=True, exist_ok=True)
     if Path(input_path).is_dir():
         # Each frame is written (and, with poses, rewritten) as OUT/<frame>.laz: never over an input frame.
         for f in list_frames(input_path):
             check_writable(out_dir / f"{f.stem}.laz", inputs=[f])
     frames, count, names = iter_input_frames(input_path)
-    poses = read_poses(poses_path) if poses_path is not None else None
+    poses = read_poses(poses_path, calib) if poses_path is not None else None
     crs = poses_crs(poses_path, crs)
     ground_function(ground)  # an unknown method fails here, before any frame is read
-    with RideOutputs(out_dir, crs, sample_per_frame, seed) as outputs:
+    second_pass = method == "paper"
+    with RideOutputs(out_dir, crs, sample_per_frame, seed, second_pass) as outputs:
         result = process_frames(frames, ground, params, poses, count, outputs.frame, names,
-                                workers=workers if count is None or count > 4 else 1, crs=crs)
-        if poses is not None and result.frames:
+                                workers=workers if count is None or count > 4 else 1, crs=crs, method=method,
+                                model=model)
+        if poses is not None and result.frames and second_pass:
             relabel_frames(result, out_dir, params, outputs.keep, workers=workers if len(result.frames) > 4 else 1)
     rows = frame_rows(result)
     write_frames_csv(rows, out_dir / "frames.csv")
     outputs.written.add("frames.csv")
-    products = {"frames": len(result.frames), "frames_csv": str(out_dir / "frames.csv")}
+    products = {"frames": len(result.frames), "frames_csv": str(out_dir / "frames.csv"), "method": method}
     statuses = [r["status"] for r in rows]
     products["status_counts"] = {s: statuses.count(s) for s in sorted(set(statuses))}
     if poses is not None and result.frames:
