@@ -67,14 +67,14 @@ class TrackerParams:
 
 # Tuned settings beside the declared (KITTI-tuned) defaults: {name: ({TrackerParams field: value},
 # {FilterParams field: value})}. "uav": tuned on simulated flights 311-316 (noise seed 0) under
-# the noise protocol, with the truth's blinks of up to 10 frames filled (`curbside evaluate
-# tracking --uav ... --tune-on ...`); measured on flights 301-303. The rosette leaves objects unseen
+# the noise protocol, in the world frame, with the truth's blinks of up to 10 frames filled
+# (`curbside evaluate tracking --uav ... --tune-on ...`); measured on flights 301-303. The rosette leaves objects unseen
 # for many frames, hence the long life, the widening gate and the fading acceleration.
 PRESETS = {
     "kitti": ({}, {}),
-    "uav": ({"gate_car": 4.0, "gate_pedestrian": 1.5, "min_hits": 1, "max_age_tentative": 1, "max_age": 100, "output_coast": 0,
-             "birth_score": 0.45, "interpolate": True, "gate_growth": 1.0, "max_gap_fill": 10},
-            {"jerk": 0.5, "init_velocity": 3.0, "accel_time": 0.5}),
+    "uav": ({"gate_car": 4.0, "gate_pedestrian": 2.0, "min_hits": 1, "max_age_tentative": 1, "max_age": 100, "output_coast": 0,
+             "birth_score": 0.45, "interpolate": True, "gate_growth": 0.5, "max_gap_fill": 10},
+            {"jerk": 0.5, "init_velocity": 8.0, "accel_time": 1.0}),
 }
 
 
