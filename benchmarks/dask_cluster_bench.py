@@ -77,12 +77,19 @@ def point_digests(folder: Path) -> dict:
     return out
 
 
+def output_of(work: Path, name: str) -> str:
+    """The tiles and points a run wrote, from its provenance sidecar."""
+    doc = json.loads((work / name / "provenance.json").read_text())
+    return f"{doc['points']:,} points in {doc['tiles']} tiles, seconds {doc['seconds']}"
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--sheets", type=int, default=10, help="N x N copies of the AHN tile (43,536 points each)")
     parser.add_argument("--tile", type=float, default=256.0)
     parser.add_argument("--method", default="smrf", choices=["smrf", "csf"])
     parser.add_argument("--work", type=Path, default=Path("/tmp/curbside_dask_bench"))
+    parser.add_argument("--rounds", type=int, default=2, help="alternated local / Dask runs")
     args = parser.parse_args()
     mosaic = replicate(AHN_TILE, args.work / f"mosaic_{args.sheets}", args.sheets)[0].parent
     stage = {"type": f"ground.{args.method}", **({"slope": 0.1} if args.method == "smrf" else {"slope_scalar": 1.0})}
@@ -94,12 +101,20 @@ def main() -> int:
     procs = start_cluster(port, args.work / "logs")
     address = f"tcp://127.0.0.1:{port}"
     try:
-        local_s, local_out = curbside("pipeline", "run", str(args.work / "local.json"), "--workers", "2")
-        dask_s, dask_out = curbside("pipeline", "run", str(args.work / "dask.json"), "--scheduler", address)
-        print(f"local pool: {local_s:.1f} s\n  {local_out}")
-        print(f"dask (scheduler + 2 workers from the command line): {dask_s:.1f} s\n  {dask_out}")
+        # alternated rounds (the shared machine's load changes by the minute); each run starts afresh
+        times: dict = {"local": [], "dask": []}
+        for _ in range(args.rounds):
+            for name, extra in (("local", ["--workers", "2"]), ("dask", ["--scheduler", address])):
+                shutil.rmtree(args.work / name, ignore_errors=True)
+                seconds, output = curbside("pipeline", "run", str(args.work / f"{name}.json"), *extra)
+                times[name].append(seconds)
+        print(f"local pool (--workers 2): {', '.join(f'{t:.1f}' for t in times['local'])} s\n  {output_of(args.work, 'local')}")
+        print(f"dask (scheduler + 2 workers from the command line): {', '.join(f'{t:.1f}' for t in times['dask'])} s")
+        dask_s, local_s = min(times["dask"]), min(times["local"])
+        pairs = [d / loc for d, loc in zip(times["dask"], times["local"])]
         same = point_digests(args.work / "local") == point_digests(args.work / "dask")
-        print(f"ratio dask / local {dask_s / local_s:.3f} (target <= 1.15); same points and labels in every tile: {same}")
+        print(f"ratio dask / local: best-of {dask_s / local_s:.3f}, per round {', '.join(f'{r:.3f}' for r in pairs)} "
+              f"(target <= 1.15); same points and labels in every tile: {same}")
         # a worker killed mid-run: its tiles are rerun on the other worker, none is missing
         run = subprocess.Popen([str(BIN / "curbside"), "pipeline", "run", str(args.work / "killed.json"), "--scheduler", address],
                                stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)

@@ -12,7 +12,7 @@ import pytest
 from curbside.pipeline import make_stage, run_tiled
 from curbside.pipeline.executor import DaskCluster, LocalPool, SchedulerUnreachable
 
-SMRF = {"cell": 0.5, "window": 3.0, "slope": 0.15}
+SMRF = {"cell": 0.5, "window": 3.0, "slope": 0.15, "max_hole": 0.0}  # a 32 m buffer: the eastern tiles start past bad_x
 
 
 def _hashes(folder: Path) -> dict:
@@ -42,6 +42,16 @@ class FlakyStage:
 
     def describe(self):
         return self.inner.describe()
+
+    @property
+    def cell(self):
+        return self.inner.cell
+
+    def point_reach(self):  # the wrapped stage's reduced ring, so a fixed re-run counts the same tiles as done
+        from curbside.pipeline.run import stage_ring
+
+        ring = stage_ring(self.inner)
+        return None if ring is None else ring[0]
 
     def label(self, cloud, origin):
         if cloud.xyz[:, 0].min() > self.bad_x:  # the eastern column of tiles (their buffer starts past bad_x)

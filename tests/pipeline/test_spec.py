@@ -26,7 +26,7 @@ def test_a_pdal_style_list_names_inputs_stages_and_output(tmp_path):
     assert spec.inputs == (str(tmp_path / "in/*.laz"),) and spec.output == str(tmp_path / "out.laz")
     assert [s.name for s in spec.stages.stages] == ["ground.smrf", "ground.csf"]
     assert spec.stages.stages[0].params.slope == 0.2
-    assert spec.stages.required_buffer() == pytest.approx(2 * 18 + 3 + 20)  # reaches add up along a chain
+    assert spec.stages.required_buffer() == pytest.approx(2 * 18 + 3 + 128 + 20)  # reaches add up along a chain (SMRF: + max_hole)
 
 
 @pytest.mark.parametrize("doc, message", [
@@ -47,7 +47,8 @@ def test_bad_pipelines_are_refused_before_anything_runs(doc, message):
 def test_show_and_dry_run_print_the_plan_and_write_nothing(sheets, tmp_path, capsys):
     folder, whole = sheets
     path = tmp_path / "p.yaml"
-    path.write_text(f"pipeline:\n  - {folder}\n  - type: ground.smrf\n    cell: 0.5\n    window: 3\n  - out.laz\ntile_size: 64\n")
+    path.write_text(f"pipeline:\n  - {folder}\n  - type: ground.smrf\n    cell: 0.5\n    window: 3\n    max_hole: 0\n  - out.laz\n"
+                    "tile_size: 64\n")
     spec = load_pipeline(path)
     assert spec.tile_size == 64 and spec.stages.stages[0].params.window == 3
     assert _cli(["pipeline", "show", str(path)]) == 0

@@ -12,7 +12,7 @@ from curbside.pipeline import index_inputs, make_stage, plan_tiles, run_tiled
 
 from .conftest import by_key, terrain
 
-SMRF = {"cell": 0.5, "window": 3.0, "slope": 0.15}
+SMRF = {"cell": 0.5, "window": 3.0, "slope": 0.15, "max_hole": 0.0}  # the buffer of the parameters alone
 
 
 def test_index_reads_headers_only_and_expands_folders_and_globs(sheets, monkeypatch):
@@ -114,7 +114,7 @@ def test_a_tile_too_big_for_memory_is_refused_before_reading(sheets, tmp_path):
 
     params.set_memory_limit("20M")
     try:
-        with pytest.raises(RunBudgetError, match=r"a 1024 m tile with its 64 m buffer .* use a smaller --tile-size"):
+        with pytest.raises(RunBudgetError, match=r"a 1024 m tile with its 192 m buffer .* use a smaller --tile-size"):
             run_tiled(sheets[0], make_stage("ground.smrf", {"slope": 0.1}), tmp_path / "o", tile_size=1000.0)
     finally:
         params.set_memory_limit(None)

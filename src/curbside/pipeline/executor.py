@@ -62,19 +62,26 @@ class LocalPool:
     A worker that dies (killed, out of memory) breaks the whole pool, so every job in flight is
     lost with it, not only the one that killed it.  Lost jobs are then run one at a time in a
     one-process pool, where a death names its job exactly; a job whose worker dies there
-    ``RETRIES + 1`` times is reported as :class:`WorkerLost`, the others finish."""
+    ``RETRIES + 1`` times is reported as :class:`WorkerLost`, the others finish.
+
+    The pool outlives one ``map``: a run's bucketing and its tiles share the same worker
+    processes, which pay their start-up (imports, numba's cache) once; a broken pool is replaced."""
 
     def __init__(self, workers: int):
         self.workers = workers
         self.slots = workers
         self.name = f"local pool of {workers} processes"
+        self._pool = None
 
     def map(self, function: Callable, jobs: list) -> Iterator[tuple[int, object, BaseException | None]]:
         from concurrent.futures import as_completed
         from concurrent.futures.process import BrokenProcessPool
 
         lost: list[int] = []
-        pool = worker_pool(min(self.workers, max(len(jobs), 1)))
+        if self._pool is None:
+            self._pool = worker_pool(self.workers)
+        pool, finished = self._pool, False
+        futures = {}
         try:
             futures = {pool.submit(function, job): k for k, job in enumerate(jobs)}
             for future in as_completed(futures):
@@ -85,8 +92,13 @@ class LocalPool:
                     lost.append(k)
                 except Exception as exc:
                     yield k, None, exc
+            finished = True
         finally:
-            pool.shutdown(wait=True, cancel_futures=True)
+            if lost or not finished:  # broken, or the caller stopped early: no job of this map may linger
+                for future in futures:
+                    future.cancel()
+                pool.shutdown(wait=True, cancel_futures=True)
+                self._pool = None
         if lost:
             log.warning("a worker died; %d jobs that were in its pool are run again one at a time", len(lost))
             yield from self._one_at_a_time(function, jobs, sorted(lost))
@@ -124,7 +136,9 @@ class LocalPool:
                 pool.shutdown(wait=True)
 
     def close(self) -> None:
-        pass
+        if self._pool is not None:
+            self._pool.shutdown(wait=True, cancel_futures=True)
+            self._pool = None
 
 
 class DaskCluster:

@@ -23,6 +23,8 @@ def run_key(catalog, stage, plan) -> str:
         "stage": stage.describe(),
         "plan": [plan.origin, plan.tile_size, plan.buffer],
     }
+    if getattr(plan, "ring", None) is not None:  # the same points must feed a resumed run's tiles
+        facts["ring"] = list(plan.ring)
     return hashlib.sha256(json.dumps(facts, sort_keys=True, default=str).encode()).hexdigest()
 
 

@@ -90,6 +90,23 @@ def resolve_buffer(stage, buffer: float | None, first_file: str) -> float:
     return float(buffer)
 
 
+def stage_ring(stage):
+    """(point reach m, cell m) when the stage says how far it needs whole points (``point_reach``,
+    SMRF's per-point steps) and its labels depend on the rest of its buffer only through the
+    lowest point per ``cell``; else None (whole points in the whole buffer)."""
+    from .stages import GroundStage
+
+    if hasattr(stage, "point_reach"):  # the stage's own word (None: whole points everywhere)
+        reach = stage.point_reach() if callable(stage.point_reach) else stage.point_reach
+    else:
+        reach = None
+        if isinstance(stage, GroundStage) and stage.method == "smrf":
+            # SMRF: openings, slope and the bilinear test reach 2 x window + 3 cells; the rest of its
+            # buffer (the fill's hole term) acts only through the minimum surface, the lowest point per cell
+            reach = 2.0 * stage.params.window + 3.0 * stage.params.cell
+    return None if reach is None else (float(reach), float(stage.cell))
+
+
 def _layout(output) -> tuple[Path, Path | None]:
     """(work folder holding the tiles and manifest, merged file or None)."""
     out = Path(output)
@@ -106,8 +123,12 @@ def _check_tile_memory(catalog, plan, workers: int = 1) -> None:
     density = catalog.point_count / max(area, 1.0)
     side = plan.tile_size + 2 * plan.buffer
     points = density * side * side
-    check_memory(points * BYTES_PER_TILE_POINT * workers,
-                 f"a {plan.tile_size:g} m tile with its {plan.buffer:g} m buffer ({points:.2e} points at {density:.1f} points/m2)",
+    what = f"a {plan.tile_size:g} m tile with its {plan.buffer:g} m buffer"
+    if plan.ring is not None:  # beyond the point reach, at most one point per cell (and the few on cell lines)
+        inner = plan.tile_size + 2 * plan.ring[0]
+        points = density * inner * inner + min(density, 1.0 / plan.ring[1] ** 2) * (side * side - inner * inner)
+        what += f" (whole points within {plan.ring[0]:g} m, the lowest per {plan.ring[1]:g} m cell beyond)"
+    check_memory(points * BYTES_PER_TILE_POINT * workers, f"{what} ({points:.2e} points at {density:.1f} points/m2)",
                  "use a smaller --tile-size")
 
 
@@ -115,7 +136,7 @@ def plan_run(inputs, stage, output, tile_size: float = DEFAULT_TILE_SIZE, buffer
     """(catalog, plan, work folder, merged file) of a run, validated, before anything is read."""
     catalog = index_inputs(inputs)
     buffer = resolve_buffer(stage, buffer, catalog.files[0].path)
-    plan = plan_tiles(catalog, tile_size, buffer, align=stage.grid_align())
+    plan = plan_tiles(catalog, tile_size, buffer, align=stage.grid_align(), ring=stage_ring(stage))
     _check_tile_memory(catalog, plan)
     work, merged = _layout(output)
     inputs_resolved = {Path(f.path).resolve() for f in catalog.files}
@@ -221,7 +242,8 @@ def bucket_inputs(catalog, plan, pending, spill_dir, executor, usage: dict | Non
             continue
         wanted = {(t.col, t.row): t.name for t in pending if k in t.files}
         if wanted:
-            jobs.append((k, f.path, plan.origin, plan.tile_size, plan.buffer, wanted, str(spill_dir), plan.shape))
+            job = (k, f.path, plan.origin, plan.tile_size, plan.buffer, wanted, str(spill_dir), plan.shape)
+            jobs.append(job if plan.ring is None else job + (plan.ring,))
     shutil.rmtree(spill_dir, ignore_errors=True)  # a killed run's spill is not trusted
     # a few batches per slot: small files (replicated sheets, a city's thousands of tiles) would
     # otherwise cost a task's round trip each, and the batches still balance over the workers

@@ -132,11 +132,47 @@ def _check_inside(path, x, y, origin, size, shape) -> None:
                           f"({int(outside.sum())} such points in one chunk); fix the header (e.g. curbside convert) first")
 
 
+# A point closer than this (in cells) to a cell line is kept whole in a reduced ring: the stage's own
+# cell index of it, computed from another corner, could round to the neighbouring cell.
+RING_EDGE_CELLS = 1e-6
+
+
+def reduce_ring(x, y, z, sel, col: int, row: int, origin, size: float, ring) -> np.ndarray | None:
+    """The points of one tile's share of a chunk (``sel``: indices, None for all) to spill, in file order.
+
+    Within ``ring[0]`` m of the tile's core every point; beyond it (the rest of the buffer) the
+    lowest point of each ``ring[1]`` m cell of the untiled grid, and every point within
+    RING_EDGE_CELLS of a cell line.  A stage whose labels depend on that part of the buffer only
+    through the lowest point per cell (SMRF's minimum surface) then sees the same grid: each
+    cell's lowest point is either kept as its cell's lowest interior point or kept as an edge
+    point, whichever corner the stage counts its cells from.
+    """
+    idx = np.arange(len(x)) if sel is None else np.asarray(sel)
+    reach, cell = ring
+    u, v = x[idx] - origin[0], y[idx] - origin[1]
+    inner = ((u >= col * size - reach) & (u < (col + 1) * size + reach)
+             & (v >= row * size - reach) & (v < (row + 1) * size + reach))
+    if inner.all():
+        return sel
+    outer = idx[~inner]
+    fu, fv = u[~inner] / cell, v[~inner] / cell
+    cu, cv = np.floor(fu), np.floor(fv)
+    edge = ((fu - cu < RING_EDGE_CELLS) | (fu - cu > 1 - RING_EDGE_CELLS)
+            | (fv - cv < RING_EDGE_CELLS) | (fv - cv > 1 - RING_EDGE_CELLS))
+    inside = ~edge
+    key = (cv[inside].astype(np.int64) << 32) + cu[inside].astype(np.int64)  # points lie east/north of the origin
+    order = np.lexsort((z[outer[inside]], key))
+    first = np.ones(len(order), dtype=bool)
+    first[1:] = key[order][1:] != key[order][:-1]
+    lowest = outer[inside][order[first]]
+    return np.sort(np.concatenate([idx[inner], lowest, outer[edge]]))
+
+
 def bucket_file(job) -> dict:
     """Stream one input file once and append its records to the spill file of every wanted tile.
 
     ``job`` = (file_index, path, origin, tile_size, buffer, wanted {(col, row): tile name}, spill_dir,
-    (columns, rows) of the tile grid).  A point outside the grid (its header's bounds were wrong) is a
+    (columns, rows) of the tile grid[, (point buffer, cell): a reduced ring, see reduce_ring]).  A point outside the grid (its header's bounds were wrong) is a
     FormatError naming the file: it would otherwise be silently missing from every tile.
     Returns ({tile name: points written}, CPU seconds it took, (pid, the process's CPU seconds so far)).
     Runs in a worker process.
@@ -147,7 +183,9 @@ def bucket_file(job) -> dict:
 
     cpu0 = time.process_time()
 
-    file_index, path, origin, size, buffer, wanted, spill_dir, shape = job
+    file_index, path, origin, size, buffer, wanted, spill_dir, shape = job[:8]
+    ring = job[8] if len(job) > 8 else None  # (point buffer, cell): see reduce_ring
+    where = {name: key for key, name in wanted.items()}
     counts: dict[str, int] = {}
     handles: dict[str, object] = {}
     try:
@@ -156,7 +194,10 @@ def bucket_file(job) -> dict:
                 raw = chunk.array
                 x, y = np.asarray(chunk.x), np.asarray(chunk.y)  # scaled once per chunk
                 _check_inside(path, x, y, origin, size, shape)
+                z = np.asarray(chunk.z) if ring is not None else None
                 for name, sel in _chunk_tiles(x, y, origin, size, buffer, wanted):
+                    if ring is not None:
+                        sel = reduce_ring(x, y, z, sel, *where[name], origin, size, ring)
                     fh = handles.get(name)
                     if fh is None:
                         target = spill_path(spill_dir, name, file_index)

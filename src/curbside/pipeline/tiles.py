@@ -24,6 +24,9 @@ class Tile:
     core: tuple[float, float, float, float]
     buffered: tuple[float, float, float, float]
     files: tuple[int, ...]  # catalogue indices of the files its buffered box meets
+    # the box whose points the tile reads whole; between it and ``buffered`` only each grid cell's
+    # lowest point (the plan's reduced ring).  None: the whole buffer is read whole.
+    points_box: tuple[float, float, float, float] | None = None
 
     @property
     def name(self) -> str:
@@ -52,6 +55,9 @@ class TilePlan:
     buffer: float
     tiles: tuple[Tile, ...]
     shape: tuple[int, int] = (0, 0)  # columns, rows of the tile grid over the catalogue's bounds
+    # the reduced ring: (point buffer m, cell m) when points beyond ``point_buffer`` of a core are
+    # kept only as the lowest point per ``cell`` (see spill.reduce_ring), else None
+    ring: tuple[float, float] | None = None
 
     def __len__(self) -> int:
         return len(self.tiles)
@@ -64,7 +70,7 @@ def round_up(value: float, step: float) -> float:
     return math.ceil(value / step - 1e-9) * step
 
 
-def plan_tiles(catalog, tile_size: float, buffer: float, align: float = 0.0) -> TilePlan:
+def plan_tiles(catalog, tile_size: float, buffer: float, align: float = 0.0, ring=None) -> TilePlan:
     """Lay square tiles of ``tile_size`` m with a ``buffer`` m halo over the catalogue.
 
     Parameters
@@ -76,6 +82,10 @@ def plan_tiles(catalog, tile_size: float, buffer: float, align: float = 0.0) -> 
     align : float
         The stage's grid alignment, m: tile size and buffer are rounded up to whole multiples so
         the stage's grid on a tile lines up with its grid on the whole area.
+    ring : (point_buffer, cell), optional
+        Read points whole only within ``point_buffer`` m of a core, and between that and the
+        buffer only the lowest point of each ``cell`` m grid cell (a stage whose reach beyond
+        ``point_buffer`` is through its grid of lowest points alone: SMRF).
 
     Returns
     -------
@@ -88,6 +98,8 @@ def plan_tiles(catalog, tile_size: float, buffer: float, align: float = 0.0) -> 
     if not buffer >= 0 or not math.isfinite(buffer):
         raise ParameterError(f"buffer must be a number of metres >= 0; got {buffer!r}")
     tile_size, buffer = round_up(tile_size, align), round_up(buffer, align)
+    if ring is not None and not (0 <= ring[0] < buffer and ring[1] > 0):
+        ring = None  # the points' reach covers the whole buffer: nothing to reduce
     xmin, ymin, xmax, ymax = catalog.bounds
     ncols = int(math.floor((xmax - xmin) / tile_size)) + 1
     nrows = int(math.floor((ymax - ymin) / tile_size)) + 1
@@ -103,5 +115,6 @@ def plan_tiles(catalog, tile_size: float, buffer: float, align: float = 0.0) -> 
                 continue
             buffered = (x0 - buffer, y0 - buffer, core[2] + buffer, core[3] + buffer)
             files = tuple(catalog.files_in(buffered))
-            tiles.append(Tile(col, row, core, buffered, files))
-    return TilePlan((xmin, ymin), tile_size, buffer, tuple(tiles), (ncols, nrows))
+            inner = None if ring is None else (x0 - ring[0], y0 - ring[0], core[2] + ring[0], core[3] + ring[0])
+            tiles.append(Tile(col, row, core, buffered, files, inner))
+    return TilePlan((xmin, ymin), tile_size, buffer, tuple(tiles), (ncols, nrows), ring)

@@ -1,0 +1,88 @@
+"""The reduced ring: beyond a stage's point reach only the lowest point per cell is spilled, and
+SMRF's core labels stay those of a run that reads the whole buffer."""
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+
+import numpy as np
+
+import curbside
+from curbside.cloud import Cloud
+from curbside.pipeline import make_stage, run_tiled
+from curbside.pipeline.run import stage_ring
+from curbside.pipeline.spill import reduce_ring
+from curbside.pipeline.stages import GroundStage
+
+from .conftest import ORIGIN, by_key, terrain, write_sheets
+
+
+@dataclass(frozen=True)
+class WholeSMRF(GroundStage):
+    """SMRF reading its whole buffer whole (no reduced ring)."""
+
+    def point_reach(self):
+        return None
+
+
+@dataclass(frozen=True)
+class RingSMRF(GroundStage):
+    """SMRF declaring the reach of its per-point steps (what stages.GroundStage.point_reach gives)."""
+
+    def point_reach(self) -> float:
+        return 2.0 * self.params.window + 3.0 * self.params.cell
+
+
+def test_reduce_ring_keeps_each_cells_lowest_point_and_every_inner_point():
+    rng = np.random.default_rng(0)
+    n = 60000
+    x = ORIGIN[0] + rng.uniform(0, 100, n)
+    y = ORIGIN[1] + rng.uniform(0, 100, n)
+    x[:200] = ORIGIN[0] + np.round(x[:200] - ORIGIN[0])  # points on cell lines
+    z = rng.normal(0, 1, n)
+    sel = reduce_ring(x, y, z, None, 0, 0, ORIGIN[:2], 40.0, (10.0, 1.0))
+    assert np.all(np.diff(sel) > 0)  # file order
+    u, v = x - ORIGIN[0], y - ORIGIN[1]
+    inner = (u < 50) & (v < 50)
+    assert set(np.flatnonzero(inner)) <= set(sel.tolist())
+    assert set(range(200)) <= set(sel.tolist())  # on a cell line: kept whatever corner a stage counts from
+    # the lowest point of every outer cell is kept, so the cell minima over what is kept are the true ones
+    cells = np.floor(u).astype(int) * 1000 + np.floor(v).astype(int)
+    outer = ~inner
+    kept = np.zeros(n, bool)
+    kept[sel] = True
+    for c in np.unique(cells[outer])[:300]:
+        members = outer & (cells == c)
+        assert z[members & kept].min() == z[members].min()
+    assert kept[outer].sum() < 0.35 * outer.sum()
+
+
+def test_smrf_with_a_reduced_ring_equals_the_whole_buffer(tmp_path):
+    """A wide buffer (hole term) read whole or as the inner reach + lowest points: same labels everywhere."""
+    cloud = terrain(n_per_m2=3.0, size=(256.0, 192.0), seed=11)
+    # a large building across the tile border x = 128 m: its inside is a hole the fill bridges from afar
+    xy = cloud.xyz[:, :2] - ORIGIN
+    big = (np.abs(xy[:, 0] - 128) < 35) & (np.abs(xy[:, 1] - 96) < 30)
+    cloud.xyz[big, 2] += 12.0
+    folder = tmp_path / "in"
+    write_sheets(cloud, folder)
+    params = {"slope": 0.1, "window": 6.0}
+    stage = make_stage("ground.smrf", params)
+    fields = {f.name: getattr(stage, f.name) for f in dataclasses.fields(stage)}
+    whole, ring = WholeSMRF(**fields), RingSMRF(**fields)
+    assert stage_ring(stage) == (15.0, 1.0) and stage_ring(whole) is None  # plain SMRF gets the ring
+    a = run_tiled(folder, whole, tmp_path / "whole.laz", tile_size=64)
+    b = run_tiled(folder, ring, tmp_path / "ring.laz", tile_size=64)
+    assert a.points == b.points == len(cloud) and not a.failed and not b.failed
+    read_a = sum(e["buffer_points"] for e in _manifest(tmp_path / "whole.laz.tiles").values())
+    read_b = sum(e["buffer_points"] for e in _manifest(tmp_path / "ring.laz.tiles").values())
+    assert read_b < 0.6 * read_a
+    la, lb = by_key(curbside.read(tmp_path / "whole.laz")), by_key(curbside.read(tmp_path / "ring.laz"))
+    assert np.array_equal(la, lb)
+    assert 0.2 < (la == 2).mean() < 0.99
+
+
+def _manifest(folder):
+    import json
+
+    return json.loads((folder / "manifest.json").read_text())["tiles"]
