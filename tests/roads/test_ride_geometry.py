@@ -84,8 +84,13 @@ def test_ride_vectors_as_geopackage_keep_the_crs_and_the_geojson_geometry(tmp_pa
     x, y = Transformer.from_crs("EPSG:4326", "EPSG:28992", always_xy=True).transform(lon, lat)
     assert np.allclose(np.column_stack([x, y]), np.asarray(expected)[:, :2], atol=0.01)
     assert pyogrio.read_info(walks)["features"] == 1
-    assert write_geopackages(features, tmp_path / "none", None) == []  # no CRS: no GeoPackage made up
     (tmp_path / "none").mkdir()
+    # No CRS (KITTI poses): the poses' own frame, no spatial reference made up, said on each feature.
+    local_curbs, _ = write_geopackages(features, tmp_path / "none", None)
+    assert pyogrio.read_info(local_curbs)["crs"] is None
+    assert np.allclose(np.asarray(shapely.from_wkb(pyogrio.raw.read(local_curbs)[2][0]).coords), expected)
+    meta, _, _, values = pyogrio.raw.read(local_curbs)
+    assert set(values[list(meta["fields"]).index("frame")]) == {"sensor"}
     local, _ = write_geojson(result, tmp_path / "none", None, features)
     doc = json.loads(local.read_text())  # no CRS: the poses' frame kept, said so, no crs member
     assert "crs" not in doc and doc["frame"] == "sensor" and doc["features"][0]["properties"]["frame"] == "sensor"

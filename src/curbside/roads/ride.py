@@ -10,7 +10,7 @@ offset are then fused from all frames that saw the ground at its position
 ground returns, while the sensor's own position is never seen by a VLP-16's lowest beam). A second
 pass then puts the fused curbs back onto each frame's points (:mod:`.ride_labels`).
 Products: per-frame LAZ, the classified ride (ride.laz), curb lines and sidewalk polygons with
-width (GeoJSON, and GeoPackage where the CRS is known), frames.csv (:mod:`.ride_products`).
+width (GeoJSON and GeoPackage; without a CRS both in the poses' own frame), frames.csv (:mod:`.ride_products`).
 
 This module only orchestrates: poses come from :mod:`curbside.io.poses`, frames from
 :mod:`.frames`, ground masks from :mod:`.frame_ground`, the worker pool from :mod:`.pool`.
@@ -400,8 +400,8 @@ def _run_ride(input_path, out_dir: Path, poses_path, params, ground, crs, sample
 
 
 def _ride_products(result: RideResult, out_dir: Path, crs, outputs: RideOutputs) -> dict:
-    """The products of a ride with poses: curbs and sidewalks (GeoJSON; GeoPackage too where the CRS is
-    known), the top view and the widths plot."""
+    """The products of a ride with poses: curbs and sidewalks (GeoJSON and GeoPackage, in the poses'
+    own frame where they name no CRS), the top view and the widths plot."""
     from . import plots  # matplotlib, only for a ride with poses
 
     features = ride_features(result)

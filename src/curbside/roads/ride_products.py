@@ -266,10 +266,10 @@ def write_geojson(result: RideResult, out_dir: Path, crs=None, features=None) ->
 
 def write_geopackages(features, out_dir: Path, crs) -> list[Path]:
     """curbs.gpkg and sidewalks.gpkg (GeoPackage with the CRS and the run's provenance,
-    :func:`curbside.io.vector.write_vector`) from :func:`ride_features`; none without a CRS (the
-    poses' world frame is then unknown, and the ride has warned about it)."""
-    if crs is None:
-        return []
+    :func:`curbside.io.vector.write_vector`) from :func:`ride_features`. Without a CRS (a KITTI
+    sequence's poses: metres from its first scan) they hold the poses' own coordinates, with no
+    spatial reference and ``frame: "sensor"`` on each feature: a GIS opens them in a local frame
+    (RFC 7946 GeoJSON cannot carry one; the ride has warned that the poses name no CRS)."""
     from ..io.vector import write_vector  # pyogrio and shapely, only for a ride with poses
 
     return [write_vector(feats, Path(out_dir) / f"{name}.gpkg", crs, layer=name)
