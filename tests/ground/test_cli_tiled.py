@@ -87,7 +87,8 @@ def test_a_file_larger_than_the_memory_limit_is_tiled(mosaic, tmp_path, capsys):
     """--max-memory below what the file needs whole (49k points x 250 B): the engine runs it in tiles
     small enough for the limit, with the same labels as the untiled run."""
     _, whole, _ = mosaic
-    fine = ["--method", "smrf", "--smrf-cell", "0.5", "--smrf-window", "6"]  # 32 m grid blocks, 15 m reach
+    # 32 m grid blocks, 15 m reach + 16 m holes (the buffer must stay below the file's size for tiles to save memory)
+    fine = ["--method", "smrf", "--smrf-cell", "0.5", "--smrf-window", "6", "--max-hole", "16"]
     untiled, out = tmp_path / "untiled.laz", tmp_path / "bounded.laz"
     assert main(["ground", str(whole), str(untiled), *fine, "-q"]) == 0
     capsys.readouterr()
@@ -130,3 +131,43 @@ def test_a_copc_input_is_read_by_bounds_queries_tile_by_tile(mosaic, tmp_path, c
     assert summary["tiles"] == 6 and not (out / ".spill").exists()
     together = curbside.Cloud.concat([curbside.read(p) for p in sorted(out.glob("tile_*.laz"))])
     assert np.array_equal(by_key(together), untiled)
+
+
+def _xyz_order(cloud):
+    return np.lexsort(cloud.xyz.T[::-1])
+
+
+def test_tiled_smrf_equals_untiled_on_a_real_isprs_sample(tmp_path):
+    """samp51 (17,845 points, 28 tiles of 64 m): with the hole term in SMRF's buffer every point agrees
+    (without it, 2 points differed: the fill under a building block reaches across all of it)."""
+    from ..conftest import shared_file
+
+    src = shared_file("isprs/samp51-utm.laz")
+    untiled, tiled = tmp_path / "untiled.laz", tmp_path / "tiled.laz"
+    assert main(["ground", str(src), str(untiled), "--method", "smrf", "-q"]) == 0
+    assert main(["ground", str(src), str(tiled), "--method", "smrf", "--tile", "64", "-q"]) == 0
+    a, b = curbside.read(untiled), curbside.read(tiled)
+    oa, ob = _xyz_order(a), _xyz_order(b)
+    assert np.array_equal(a.xyz[oa], b.xyz[ob])
+    assert np.array_equal(a["classification"][oa], b["classification"][ob])
+
+
+def test_a_100_m_building_across_tile_borders_is_labelled_as_untiled(tmp_path, capsys):
+    """A 100 m x 100 m roof (wider than SMRF's window, so SMRF itself takes it for ground) cut by three tile
+    borders; a buffer below the stage's reach is refused naming max_hole; --max-hole with CSF is an error."""
+    cloud = terrain(size=(384.0, 192.0), n_per_m2=0.5, seed=3)
+    x, y = cloud.xyz[:, 0] - 120_000.0, cloud.xyz[:, 1] - 485_000.0
+    roof = (np.abs(x - 192.0) < 50) & (np.abs(y - 96.0) < 50)
+    cloud.xyz[roof, 2] += 12.0
+    src = curbside.write(cloud, tmp_path / "block.laz")
+    untiled, tiled = tmp_path / "untiled.laz", tmp_path / "tiled.laz"
+    assert main(["ground", str(src), str(untiled), "--method", "smrf", "-q"]) == 0
+    capsys.readouterr()
+    assert main(["ground", str(src), str(tiled), "--method", "smrf", "--tile", "128", "--json"]) == 0
+    summary = json.loads(capsys.readouterr().out)
+    assert summary["tiles"] == 6 and summary["buffer_m"] == 192  # 2 x 18 + 3 + 128, rounded to 64 m blocks
+    assert np.array_equal(by_key(curbside.read(tiled)), by_key(curbside.read(untiled)))
+    assert main(["ground", str(src), str(tiled), "--method", "smrf", "--tile", "128", "--buffer", "64"]) == 2
+    assert "max_hole (128 m)" in capsys.readouterr().err
+    assert main(["ground", str(src), str(tiled), "--method", "csf", "--tile", "128", "--max-hole", "50"]) == 2
+    assert "--max-hole applies to a tiled --method smrf" in capsys.readouterr().err

@@ -51,7 +51,8 @@ def add_parser(sub) -> None:
     parser.add_argument("--method", choices=["auto"] + METHOD_NAMES, default="auto",
                         help="auto (default): from what the data is, SMRF with airborne settings on an airborne tile, "
                              "the street-frame CSF on a frame from a sensor at the origin, CSF otherwise; csf: cloth "
-                             "simulation; histogram: height threshold above the elevation peak; plane: RANSAC local "
+                             "simulation (tiled, not exact: the cloth is not local, tiles can differ from an untiled "
+                             "run); histogram: height threshold above the elevation peak; plane: RANSAC local "
                              "planes; smrf: morphological, best on airborne tiles")
     parser.add_argument("--data-kind", default="auto", choices=["auto", "airborne_tile", "street_frame", "ground_scan"],
                         help="what the data is, for --method auto (default: measured from the points)")
@@ -62,6 +63,9 @@ def add_parser(sub) -> None:
                                                      "the CRS and nodata), .asc (ESRI ASCII grid + .prj) or .npz")
     add_max_memory(parser)
     add_tile_options(parser)
+    from ..pipeline.stages import SMRFReach
+
+    params.add_arguments(parser, SMRFReach, only_given=True)  # tiled SMRF's hole term
     for name, cls in _param_classes().items():
         params.add_arguments(parser, cls, prefix=f"{name}_", only_given=True)  # a preset yields to what is given
     parser.set_defaults(run=run)
@@ -280,7 +284,11 @@ def _run_tiled(args, reason: str) -> int:
     catalog = index_inputs(args.input)  # headers only: CRSs, overlaps and unreadable files named before any work
     require_metres_catalog(catalog, "ground")
     method, params, why = _pick_tiled(args, catalog)
-    stage = GroundStage(method, params)
+    stage = GroundStage(method, params, _smrf_reach(args, method))
+    if method == "csf":
+        from ..pipeline.stages import CSF_WARNING
+
+        log.warning("%s", CSF_WARNING)
     log.info("ground on the tile engine (%s): %s", reason, why)
     tile_size = args.tile_size or fitting_tile_size(catalog, stage, args.buffer, DEFAULT_TILE_SIZE, args.workers or 1)
     report = run_tiled(args.input, stage, dst, tile_size, args.buffer, args.workers or 1, args.scheduler)
@@ -316,6 +324,18 @@ def fitting_tile_size(catalog, stage, buffer, default: float, workers: int = 1) 
     side = math.sqrt(memory_limit() / (BYTES_PER_TILE_POINT * max(workers, 1) * max(density, 1e-9)))
     fits = math.floor((side - 2 * halo) / align) * align if align > 0 else side - 2 * halo
     return float(min(default, max(fits, align)))
+
+
+def _smrf_reach(args, method: str):
+    """--max-hole for a tiled SMRF (the default where not given); an error with another method."""
+    from ..errors import ParameterError
+    from ..pipeline.stages import SMRFReach
+
+    if not hasattr(args, "max_hole"):
+        return SMRFReach()
+    if method != "smrf":
+        raise ParameterError(f"--max-hole applies to a tiled --method smrf, not {method}")
+    return SMRFReach(max_hole=args.max_hole)
 
 
 def check_tiled_output(dst) -> None:

@@ -9,10 +9,13 @@ its filter lays (tiles are aligned to it) and labels a buffered tile.
 stage              parameters                             buffer it declares
 =================  =====================================  ==========================================
 ``ground.smrf``    :class:`curbside.ground.SMRFParams`    2 x window (opening = erosion + dilation)
-                                                          + 3 cells (low-outlier ring, slope, bilinear)
-``ground.csf``     :class:`curbside.ground.CSFParams`     the cloth's reach: max(tile_overlap, 20 x
-                                                          cloth_resolution); a cloth is not strictly
-                                                          local (its stop is global), see csf.py
+                   + ``max_hole``                         + 3 cells (low-outlier ring, slope, bilinear)
+                                                          + max_hole (the fill under a region without
+                                                          ground reaches across all of it)
+``ground.csf``     :class:`curbside.ground.CSFParams`     max(tile_overlap, 20 x cloth_resolution);
+                                                          NOT a bound: the cloth is not local (its
+                                                          stop is global), so tiled CSF can differ
+                                                          from untiled (see below)
 ``objects.segment`` :class:`curbside.objects.SegmentParams` the largest object (max_object_size) + 4
                    + ``max_object_size``, ``model``       ground tiles (see pipeline/object_stage.py);
                                                           a vector stage: per-tile objects merged
@@ -20,17 +23,30 @@ stage              parameters                             buffer it declares
 =================  =====================================  ==========================================
 
 PDAL's names (``filters.smrf``, ``filters.csf``, ``filters.objects``) are accepted as aliases.
+
+Measured (``curbside ground IN OUT`` against ``--tile 64``, same parameters, points matched by x, y,
+z; the ISPRS samples of ../shared/data/isprs): with a buffer of 2 x window + 3 cells alone (64 m),
+SMRF differed on 2 of 17,845 points of samp51 and 4 of 35,060 of samp61; with 128 m, on none.
+SMRF's membrane fill (Gauss-Seidel sweeps, coarse to fine) carries values across a whole connected
+region of cells without ground (a building block, water, a gap in the scan), so its reach is the
+neighbourhood plus the widest such region: ``max_hole``.  CSF with its declared buffer differed on
+3,249 of 38,010 points of samp11 (91.45 % agree) and needed a 256 m buffer there: tiled CSF is
+logged with a warning.
 """
 from __future__ import annotations
 
 import dataclasses
 import inspect
-from dataclasses import dataclass
+import logging
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 
+from .. import params as _params
 from ..errors import ParameterError
+
+log = logging.getLogger(__name__)
 
 # The ground filters' pyramid fill (SMRF's coarse-to-fine membrane) pairs cells in blocks of 2^k from
 # the grid's origin: tiles start a whole number of 64-cell blocks from the untiled origin, so blocks
@@ -39,11 +55,30 @@ GRID_BLOCK_CELLS = 64
 
 
 @dataclass(frozen=True)
+class SMRFReach:
+    """What SMRF's reach on a tile depends on beyond its own parameters."""
+
+    max_hole: float = field(default=128.0, metadata={
+        "help": "widest region without ground cells (a building block, water, a gap in the scan) that tiled SMRF "
+                "bridges as the untiled run does, m: it is added to the tile buffer (SMRF's fill under such a region "
+                "reaches across all of it)", "range": (0, None), "strict_lower": False})
+
+    def __post_init__(self):
+        _params.validate(self)
+
+
+CSF_WARNING = ("CSF run tile by tile: the cloth is not local (its stop condition is global), so tiles can differ from "
+               "an untiled run even inside the buffer (ISPRS samp11: 91.45 % agreement with a 64 m buffer, 100 % with "
+               "256 m); use --method smrf, a larger --buffer, or run untiled")
+
+
+@dataclass(frozen=True)
 class GroundStage:
     """A ground filter run tile by tile: labels ASPRS class 2 on ground, as ``curbside ground`` does."""
 
     method: str
     params: Any
+    reach: SMRFReach = SMRFReach()  # SMRF only
 
     @property
     def name(self) -> str:
@@ -58,12 +93,13 @@ class GroundStage:
         """The halo (m) a tile needs so that its core's labels equal the untiled run's."""
         p = self.params
         if self.method == "smrf":
-            return 2.0 * p.window + 3.0 * p.cell
+            return 2.0 * p.window + 3.0 * p.cell + float(self.reach.max_hole)
         return max(float(p.tile_overlap), 20.0 * float(p.cloth_resolution))
 
     def reach_reason(self) -> str:
         if self.method == "smrf":
-            return f"2 x window ({self.params.window:g} m) + 3 cells of {self.params.cell:g} m"
+            return (f"2 x window ({self.params.window:g} m) + 3 cells of {self.params.cell:g} m + max_hole "
+                    f"({self.reach.max_hole:g} m)")
         return f"the cloth's reach, max(tile_overlap {self.params.tile_overlap:g} m, 20 x cloth_resolution)"
 
     def grid_align(self) -> float:
@@ -75,7 +111,7 @@ class GroundStage:
 
         ``origin`` is the untiled run's grid origin (x, y): the filter's grid is pinned to it.
         """
-        from ..ground import METHODS, apply_ground, classify_ground
+        from ..ground import METHODS, classify_ground
 
         run = METHODS[self.method][1]
         if "origin" in inspect.signature(run).parameters:  # a filter that takes its grid origin
@@ -85,15 +121,25 @@ class GroundStage:
             pinned = _pin_grid(cloud, origin, self.cell)
             result = classify_ground(pinned, self.method, self.params, require_ground=False)
             mask = result.mask[:len(cloud)]
-        from ..cloud import Cloud
-
-        # apply_ground copies the cloud it is given: give it only the classes, not every column
-        classes = cloud.get("classification")
-        light = Cloud(cloud.xyz, {} if classes is None else {"classification": classes})
-        return apply_ground(light, type(result)(mask, result.method))["classification"]
+        return ground_classes(cloud.get("classification"), mask)
 
     def describe(self) -> dict:
-        return {"stage": self.name, "params": dataclasses.asdict(self.params), "buffer_m": self.required_buffer()}
+        params = dataclasses.asdict(self.params)
+        if self.method == "smrf":
+            params.update(dataclasses.asdict(self.reach))
+        return {"stage": self.name, "params": params, "buffer_m": self.required_buffer()}
+
+
+def ground_classes(previous, mask) -> np.ndarray:
+    """The classes :func:`curbside.ground.apply_ground` gives (2 on ground; 0 and stray 2 become 1), without the
+    copy of the whole cloud it makes (24 bytes a point and 1.3 s of a 6.3 M-point tile: scale's profile)."""
+    from ..classes import GROUND, UNCLASSIFIED
+
+    mask = np.asarray(mask, dtype=bool)
+    labels = np.zeros(len(mask), np.uint8) if previous is None else np.asarray(previous).astype(np.uint8, copy=True)
+    labels[~mask & ((labels == 0) | (labels == GROUND))] = UNCLASSIFIED
+    labels[mask] = GROUND
+    return labels
 
 
 def _pin_grid(cloud, origin, cell: float):
@@ -123,11 +169,15 @@ def _ground_stage(method: str):
         from ..ground import METHODS
 
         cls = METHODS[method][0]
-        known = {f.name for f in dataclasses.fields(cls)}
+        reach = {f.name for f in dataclasses.fields(SMRFReach)} if method == "smrf" else set()
+        known = {f.name for f in dataclasses.fields(cls)} | reach
         unknown = sorted(set(options) - known)
         if unknown:
             raise ParameterError(f"stage ground.{method} has no option {unknown[0]!r}; its options are {', '.join(sorted(known))}")
-        return GroundStage(method, cls(**options))
+        if method == "csf":
+            log.warning("%s", CSF_WARNING)
+        given = {k: v for k, v in options.items() if k in reach}
+        return GroundStage(method, cls(**{k: v for k, v in options.items() if k not in reach}), SMRFReach(**given))
     return build
 
 
