@@ -169,8 +169,8 @@ def test_pairs_and_rigid_fit_are_settled_together():
     c, s = np.cos(S.NATIONAL_YAW), np.sin(S.NATIONAL_YAW)
     truth[:2, :2] = [[c, -s], [s, c]]
     truth[:3, 3] = S.NATIONAL_OFFSET
-    # a start turned by 0.45 degrees about the line's middle: the dash ends 10 m out are 0.08 m off
-    a = 0.0078
+    # a start turned by 0.57 degrees about the line's middle: the dash ends 10 m out are 0.1 m off
+    a = 0.010
     turn = np.eye(4)
     turn[:2, :2] = [[np.cos(a), -np.sin(a)], [np.sin(a), np.cos(a)]]
     mid = np.eye(4)

@@ -178,14 +178,21 @@ def coarse_match(corners, control_xyz, tolerance_xy: float = 0.15, tolerance_z: 
 
 
 def _assign(moved, gcp, tol_xy, tol_z) -> np.ndarray:
-    """Mutual-nearest (plan) control point <-> corner pairs within ``tol_xy``; Z within ``tol_z``
-    of the median offset (set by the inliers: the coarse Z offset is free)."""
-    if len(moved) == 0:
+    """One-to-one (plan) control point <-> corner pairs within ``tol_xy``; Z within ``tol_z`` of the
+    median offset (set by the inliers: the coarse Z offset is free).
+
+    The pairs minimise the summed plan distance clipped at ``tol_xy`` (an optimal assignment,
+    scipy's ``linear_sum_assignment``): where the fit is a few centimetres off across a 0.15 m
+    dash, mutual nearest neighbours hand two of its corners' control points the neighbouring
+    corners and leave the other two unpaired; the optimum keeps the four on their own."""
+    from scipy.optimize import linear_sum_assignment
+
+    if len(moved) == 0 or len(gcp) == 0:
         return np.zeros((0, 2), int)
-    d, j = cKDTree(moved[:, :2]).query(gcp[:, :2])
-    back = cKDTree(gcp[:, :2]).query(moved[:, :2])[1]
-    ok = (d < tol_xy) & (back[j] == np.arange(len(gcp)))
-    pairs = np.column_stack([np.flatnonzero(ok), j[ok]])
+    d = np.linalg.norm(gcp[:, None, :2] - moved[None, :, :2], axis=2)
+    gi, ci = linear_sum_assignment(np.minimum(d, tol_xy))
+    ok = d[gi, ci] < tol_xy
+    pairs = np.column_stack([gi[ok], ci[ok]])
     if len(pairs):
         dz = gcp[pairs[:, 0], 2] - moved[pairs[:, 1], 2]
         pairs = pairs[np.abs(dz - np.median(dz)) < tol_z]
