@@ -9,10 +9,13 @@ and precision of pole (80, 81), wall (50 building + 51 fence), trunk (71) and ve
 split (``curbside roads --method paper``: corridor CSF ground + split_frame) is scored on the same
 points. The whole table comes from one command:
 
-    .venv/bin/python benchmarks/real_scans.py                       # hgb and rf, paper
-    .venv/bin/python benchmarks/real_scans.py --sim /work/data/semantic/sim --designs hgb
+    .venv/bin/python benchmarks/real_scans.py                       # rf (one stage), rf2 (two), paper
+    .venv/bin/python benchmarks/real_scans.py --sim /work/data/semantic/sim --designs rf2_sim
 
-Per-scan features are cached under ``--cache`` (default /work/data/semantic/cache).
+A two-stage design (rf2) trains its second stage on out-of-fold first-stage probabilities of the
+training sequences only (each predicted by a first stage fitted on the other training sequences):
+the held-out sequence enters nothing but the scoring. Per-scan features are cached under
+``--cache`` (default /work/data/sem/cache).
 """
 from __future__ import annotations
 
@@ -82,7 +85,7 @@ def paper_predictions(files: list[Path]):
 def learned_predictions(model, scans):
     out = []
     for s in scans:
-        labels = model.predict_voxels(s.X)[s.point_voxel]
+        labels = model.predict_voxels(s.X, s.centroids)[s.point_voxel]
         height = s.X[:, model.feature_names.index("height_above_ground")][s.point_voxel]
         out.append((L.to_curbside_codes(labels, height), labels))
     return out
@@ -107,15 +110,17 @@ def main(argv=None) -> int:
     ap.add_argument("--data", type=Path, default=DATA, help="SemanticKITTI folder with sequences/")
     ap.add_argument("--sim", type=Path, nargs="*", default=[], help="simulated ride folders (or a folder of them) added to every training set")
     ap.add_argument("--sim-frames", type=int, nargs="*", default=[0, 5], help="frame numbers taken from each simulated ride")
-    ap.add_argument("--designs", default="hgb,rf", help="comma list of hgb, rf; a _sim suffix (hgb_sim) adds the --sim frames to training")
+    ap.add_argument("--designs", default="rf,rf2", help="comma list of hgb, rf (one stage), hgb2, rf2 (two stages: auto-context); "
+                                                        "a _sim suffix (rf_sim) adds the --sim frames to training")
     ap.add_argument("--train-frames", type=int, nargs="*", default=[0, 5],
                     help="frames of each real sequence used for training (00's ten frames are one scene: "
                          "training on 0 and 5 of each keeps the sequences equal); all frames are scored")
+    ap.add_argument("--folds", nargs="*", help="score only these held-out sequences (default: all)")
     ap.add_argument("--no-paper", action="store_true", help="skip the paper's split")
     ap.add_argument("--speed", action="store_true",
                     help="only time one HDL-64 scan end to end (read, features, model, codes) with the packaged "
                          "model, against the same features by numpy.linalg.eigh, and print the ratio")
-    ap.add_argument("--cache", type=Path, default=Path("/work/data/semantic/cache"))
+    ap.add_argument("--cache", type=Path, default=Path("/work/data/sem/cache"))
     ap.add_argument("--json", type=Path, help="write the tables here")
     ap.add_argument("--voxel", type=float, default=FeatureParams.voxel, help="finest voxel of the features, m")
     ap.add_argument("--max-iter", type=int, default=ModelParams.max_iter)
@@ -131,19 +136,23 @@ def main(argv=None) -> int:
     scans = {k: [labelled_scan(f, fparams, cache_dir=args.cache) for f in v] for k, v in seqs.items()}
     truth = {k: [truth_of(f) for f in v] for k, v in seqs.items()}
     sim = sim_scans(args.sim, args.sim_frames, args.cache, fparams)
-    tables = {}
+    tables, first_stages = {}, {}  # first stages shared between folds and designs (same scans: same model)
     for design in args.designs.split(","):
         method, with_sim = design.removesuffix("_sim"), design.endswith("_sim")
-        params = ModelParams(method=method, max_iter=args.max_iter, samples_per_class=args.samples_per_class)
+        stages = 2 if method.endswith("2") else 1
+        method = method.removesuffix("2")
+        params = ModelParams(method=method, max_iter=args.max_iter, samples_per_class=args.samples_per_class,
+                             stages=stages)
         extra = sim if with_sim else []
         rows, fit_s = {}, []
-        for held in seqs:
+        for held in (args.folds or seqs):
             train = [s for k, v in scans.items() if k != held for s in v if int(s.name) in args.train_frames] + extra
             t = time.perf_counter()
-            model = fit(train, params, fparams)
+            model = fit(train, params, fparams, first_stages=first_stages)
             fit_s.append(time.perf_counter() - t)
             rows[held] = score(learned_predictions(model, scans[held]), truth[held])
-        print_table(f"learned {method} ({len(extra)} simulated frames in training; fit {np.mean(fit_s):.0f} s a fold)", rows)
+        print_table(f"learned {method}, {stages} stage{'s' if stages > 1 else ''} ({len(extra)} simulated frames in "
+                    f"training; fit {np.mean(fit_s):.0f} s a fold)", rows)
         tables[design] = rows
     if not args.no_paper:
         rows = {k: score(paper_predictions(v), truth[k]) for k, v in seqs.items()}

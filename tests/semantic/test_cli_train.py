@@ -5,13 +5,20 @@ from curbside.semantic import load_model
 
 def test_roads_train_writes_a_loadable_model(sim_rides, tmp_path, capsys):
     out = tmp_path / "roads.joblib"
-    code = roads_train.main([str(sim_rides / "ride11" / "velodyne" / "000000.bin"), "--out", str(out),
-                             "--model-max-iter", "5", "--model-samples-per-class", "200", "--cache", str(tmp_path / "c")])
+    one = str(sim_rides / "ride11" / "velodyne" / "000000.bin")
+    code = roads_train.main([one, "--out", str(out), "--model-max-iter", "5", "--model-samples-per-class", "200",
+                             "--model-stages", "1", "--cache", str(tmp_path / "c")])
     assert code == 0 and out.is_file()
     assert "trained rf" in capsys.readouterr().out
     model = load_model(out)
     assert model.model_params.max_iter == 5 and model.training["scans"] == ["000000"]
+    assert model.context_estimator is None
     assert list((tmp_path / "c").glob("*.npz"))  # the feature cache was written
+    # two stages (the default) need out-of-fold scans: one scan is a one-line error naming the fix
+    assert roads_train.main([one, "--out", str(tmp_path / "two.joblib"), "--cache", str(tmp_path / "c")]) == 2
+    err = capsys.readouterr().err
+    assert "at least 2 training scans" in err and "--model-stages 1" in err and "Traceback" not in err
+    assert not (tmp_path / "two.joblib").exists()
 
 
 def test_objects_train_refuses_a_set_without_objects(tmp_path, capsys):

@@ -81,3 +81,13 @@ def test_too_few_or_bad_points_are_refused():
     xyz[0, 0] = np.nan
     with pytest.raises(DataError, match="NaN"):
         compute_features(xyz)
+
+
+def test_scan_outside_its_sensor_frame_is_refused():
+    """A scan moved by its pose (UTM coordinates) or one that does not surround the sensor is refused
+    in one line naming the fix; the same scan in its sensor frame is not."""
+    xyz = _plane(400) * 4.0  # 40 m x 40 m around the sensor
+    compute_features(xyz)
+    for shift in ((500_000.0, 5_700_000.0, 40.0), (60.0, 0.0, 0.0)):
+        with pytest.raises(DataError, match=r"sensor origin \(0, 0, 0\) is not inside the scan.*sensor's frame"):
+            compute_features(xyz + np.array(shift))

@@ -14,7 +14,7 @@ def test_trained_on_one_sequence_classifies_another():
     """Trained on one scan of sequence 03, a scan of sequence 05 (another street) is mostly right."""
     train_scan = shared_file("semantickitti/sequences/03/velodyne/000000.bin")
     test_scan = shared_file("semantickitti/sequences/05/velodyne/000000.bin")
-    model = fit([labelled_scan(train_scan)], ModelParams(max_iter=30, samples_per_class=800))
+    model = fit([labelled_scan(train_scan)], ModelParams(max_iter=30, samples_per_class=800, stages=1))
     truth = labelled_scan(test_scan).point_labels
     pred = classify_labels(read_bin(test_scan, labels=False), model)
     scored = truth != L.IGNORE

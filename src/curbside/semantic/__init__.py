@@ -33,9 +33,13 @@ def __getattr__(name):
     raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
-def _model(model):
+def _model(model, cloud):
+    """The model to use, once the cloud is known to be in its sensor's frame (checked first: a
+    scan moved by its pose is refused before a model is loaded)."""
+    from .features import check_sensor_origin
     from .model import SemanticModel, load_model
 
+    check_sensor_origin(np.asarray(cloud.xyz, dtype=np.float64))
     return model if isinstance(model, SemanticModel) else load_model(model)
 
 
@@ -50,7 +54,7 @@ def classify_labels(cloud, model=None, workers: int = 2) -> np.ndarray:
     """Class index per point (``CLASS_NAMES`` order) of a cloud with its sensor at the origin.
 
     ``model``: a SemanticModel, a model file path, or None for the packaged default."""
-    labels, _ = _model(model).predict_points(cloud.xyz, _intensity(cloud), workers)
+    labels, _ = _model(model, cloud).predict_points(cloud.xyz, _intensity(cloud), workers)
     return labels
 
 
@@ -63,5 +67,5 @@ def classify(cloud, model=None, workers: int = 2) -> np.ndarray:
     ``model`` a SemanticModel, a model file path, or None for the packaged default."""
     from .labels import to_curbside_codes
 
-    labels, height = _model(model).predict_points(cloud.xyz, _intensity(cloud), workers)
+    labels, height = _model(model, cloud).predict_points(cloud.xyz, _intensity(cloud), workers)
     return to_curbside_codes(labels, height)

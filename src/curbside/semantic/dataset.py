@@ -29,13 +29,16 @@ SCAN_SUFFIXES = (".bin", ".las", ".laz", ".ply", ".pcd")
 
 @dataclass
 class LabelledScan:
-    """Per voxel: features ``X`` and majority class ``y``; per point: voxel index and class."""
+    """Per voxel: features ``X``, majority class ``y`` and centroid; per point: voxel index and
+    class; ``group``: the scan's sequence (its folder), which out-of-fold training keeps together."""
 
     name: str
     X: np.ndarray
     y: np.ndarray
     point_voxel: np.ndarray
     point_labels: np.ndarray
+    centroids: np.ndarray
+    group: str = ""
 
 
 def expand_scans(paths) -> list[Path]:
@@ -90,6 +93,12 @@ def _voxel_majority(point_voxel: np.ndarray, labels: np.ndarray, n_voxels: int) 
     return y
 
 
+def scan_group(path) -> str:
+    """The sequence a scan belongs to: the folder above ``velodyne/`` (KITTI layout), else its folder."""
+    folder = Path(path).resolve().parent
+    return str(folder.parent if folder.name == "velodyne" else folder)
+
+
 def _cache_path(cache_dir: Path, path: Path, label_set: str, params: FeatureParams) -> Path:
     stat = path.stat()
     key = f"{path.resolve()}|{stat.st_size}|{stat.st_mtime_ns}|{label_set}|{FEATURE_SET_VERSION}|{dataclasses.astuple(params)}"
@@ -101,9 +110,11 @@ def labelled_scan(path, params: FeatureParams = FeatureParams(), label_set: str 
     """Features and truth of one scan; with ``cache_dir``, read from / written to an ``.npz`` cache."""
     path = Path(path)
     cached = _cache_path(Path(cache_dir), path, label_set, params) if cache_dir else None
+    group = scan_group(path)
     if cached is not None and cached.is_file():
         z = np.load(cached)
-        return LabelledScan(path.stem, z["X"], z["y"], z["point_voxel"], z["point_labels"])
+        if "centroids" in z.files:  # caches written before the second stage lack them: recomputed
+            return LabelledScan(path.stem, z["X"], z["y"], z["point_voxel"], z["point_labels"], z["centroids"], group)
     xyz, intensity, raw, used = read_labelled(path, label_set)
     feats = compute_features(xyz, intensity, params)
     if used == "semantickitti":
@@ -111,11 +122,13 @@ def labelled_scan(path, params: FeatureParams = FeatureParams(), label_set: str 
     else:
         labels = from_curbside_codes(raw, feats.height_above_ground[feats.point_voxel])
     y = _voxel_majority(feats.point_voxel, labels, len(feats.X))
-    scan = LabelledScan(path.stem, feats.X, y, feats.point_voxel.astype(np.int32), labels)
+    scan = LabelledScan(path.stem, feats.X, y, feats.point_voxel.astype(np.int32), labels,
+                        feats.centroids.astype(np.float32), group)
     if cached is not None:
         cached.parent.mkdir(parents=True, exist_ok=True)
         tmp = cached.with_name(f".{cached.stem}.tmp.npz")
-        np.savez(tmp, X=scan.X, y=scan.y, point_voxel=scan.point_voxel, point_labels=scan.point_labels)
+        np.savez(tmp, X=scan.X, y=scan.y, point_voxel=scan.point_voxel, point_labels=scan.point_labels,
+                 centroids=scan.centroids)
         tmp.replace(cached)
     return scan
 

@@ -42,6 +42,9 @@ _SCAN_FEATURES = ("height_above_ground", "height_above_wide_ground", "height_abo
                   "range", "intensity_rank", "beyond_first_step", "distance_to_step")
 STEP_HEIGHT = 0.08  # a lowest-surface step this high (over 3 x 3 step cells) is a kerb, a wall foot or an object
 STEP_AZIMUTH_BINS = 360
+# A spinning sensor sees the ground a few metres around itself (KITTI's nearest returns lie 2-4 m out);
+# a nearest point farther than this means the scan is not in its sensor's frame.
+MAX_ORIGIN_GAP = 20.0
 
 
 @dataclass(frozen=True)
@@ -70,12 +73,14 @@ def feature_names(params: FeatureParams = FeatureParams()) -> tuple[str, ...]:
 @dataclass
 class VoxelFeatures:
     """``X`` (n_voxels, F) features; ``point_voxel`` maps every input point to its voxel row;
-    ``height_above_ground`` per voxel (the output's tree/bush split reads it)."""
+    ``height_above_ground`` per voxel (the output's tree/bush split reads it); ``centroids``
+    (n_voxels, 3) the voxels' centroids (the second stage's context reads them)."""
 
     X: np.ndarray
     point_voxel: np.ndarray
     names: tuple[str, ...]
     height_above_ground: np.ndarray
+    centroids: np.ndarray
 
 
 def voxelise(xyz: np.ndarray, size: float) -> tuple[np.ndarray, np.ndarray]:
@@ -170,6 +175,18 @@ def _step_context(xyz, step, smin, sshape, sflat, cell) -> tuple[np.ndarray, np.
     return beyond, distance
 
 
+def check_sensor_origin(xyz: np.ndarray) -> None:
+    """DataError unless the sensor origin (0, 0) lies inside the scan's plan footprint, within
+    MAX_ORIGIN_GAP of its nearest point: range, kerb side and the ground under the sensor read it."""
+    lo, hi = xyz[:, :2].min(axis=0), xyz[:, :2].max(axis=0)
+    gap = float(np.sqrt(np.min(xyz[:, 0] ** 2 + xyz[:, 1] ** 2)))
+    if gap > MAX_ORIGIN_GAP or np.any(lo > 0) or np.any(hi < 0):
+        raise DataError(f"the sensor origin (0, 0, 0) is not inside the scan (x {lo[0]:.1f}..{hi[0]:.1f} m, "
+                        f"y {lo[1]:.1f}..{hi[1]:.1f} m, nearest point {gap:.1f} m from it); the learned classifier "
+                        "needs the scan in its sensor's frame: give the frame before a pose moved it (e.g. a KITTI "
+                        "velodyne .bin) or subtract the sensor's position")
+
+
 def compute_features(xyz, intensity=None, params: FeatureParams = FeatureParams(), workers: int = 2) -> VoxelFeatures:
     """Features of every ``params.voxel`` voxel of a scan (sensor at the origin).
 
@@ -189,6 +206,7 @@ def compute_features(xyz, intensity=None, params: FeatureParams = FeatureParams(
         raise DataError(f"the learned classifier needs at least {params.knn} points (x, y, z); got shape {xyz.shape}")
     if not np.isfinite(xyz).all():
         raise DataError("the cloud has NaN or infinite coordinates; drop those points first")
+    check_sensor_origin(xyz)
     base, point_voxel = voxelise(xyz, params.voxel)
     vox_intensity = None
     if intensity is not None:
@@ -203,4 +221,4 @@ def compute_features(xyz, intensity=None, params: FeatureParams = FeatureParams(
         columns.append(eigen_features(coarse, params.knn, workers)[parent])
     scan = scan_features(base, vox_intensity, params)
     X = np.concatenate(columns + [scan], axis=1).astype(np.float32)
-    return VoxelFeatures(X, point_voxel, feature_names(params), scan[:, 0])
+    return VoxelFeatures(X, point_voxel, feature_names(params), scan[:, 0], base)

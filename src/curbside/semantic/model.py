@@ -1,9 +1,12 @@
 """The learned per-point classifier: estimator, parameters, persistence with a feature-set stamp.
 
-A model file (joblib, compressed) holds the estimator and a header: file format and version, the
-feature-set version (:data:`curbside.semantic.features.FEATURE_SET_VERSION`) and the feature
-parameters it was trained with, the feature names, the classes, and the curbside and scikit-learn
-versions. :func:`load_model` refuses a file whose header does not match what this curbside
+A model has one or two stages. The first classes each voxel from its features; the second
+(auto-context, :mod:`curbside.semantic.context`) reads those features plus the first stage's
+class probabilities around the voxel. A model file (joblib, compressed) holds the estimators and
+a header: file format and version, the feature-set version
+(:data:`curbside.semantic.features.FEATURE_SET_VERSION`) and the feature parameters it was trained
+with, the feature names, the context-set version and parameters of a second stage, the classes,
+and the curbside and scikit-learn versions. :func:`load_model` refuses a file whose header does not match what this curbside
 computes, naming the problem and the fix (retrain with ``curbside roads train``).
 """
 from __future__ import annotations
@@ -18,11 +21,12 @@ import numpy as np
 from .. import __version__
 from ..errors import ModelError
 from ..params import validate
+from .context import CONTEXT_SET_VERSION, ContextParams, context_names, stage_two_inputs
 from .features import FEATURE_SET_VERSION, FeatureParams, compute_features, feature_names
 from .labels import CLASS_NAMES, N_CLASSES
 
 MODEL_FORMAT = "curbside-semantic"
-MODEL_FORMAT_VERSION = 1
+MODEL_FORMAT_VERSION = 2  # 2: a second (context) stage; files of version 1 (one stage) still load
 MODELS_DIR = Path(__file__).resolve().parent / "models"
 DEFAULT_MODEL_PATH = MODELS_DIR / "default.joblib"
 METHODS = ("hgb", "rf")
@@ -43,6 +47,8 @@ class ModelParams:
     prior_power: float = field(default=0.5, metadata={"help": "sample weight (class voxels / drawn) ** this: 0 even classes, 1 the scans' frequencies", "range": (0.0, 1.0), "strict_lower": False})
     min_samples_leaf: int = field(default=50, metadata={"help": "fewest samples in a leaf (a few scans' quirks make no leaf)", "range": (1, 10 ** 6)})
     seed: int = field(default=0, metadata={"help": "random seed of the sample and the estimator", "range": (0, None), "strict_lower": False})
+    stages: int = field(default=2, metadata={"help": "1: one estimator on the voxel features; 2: a second on them plus the "
+                                                      "first's class probabilities around each voxel (auto-context)", "range": (1, 2)})
 
     def __post_init__(self):
         validate(self)
@@ -78,34 +84,53 @@ def make_estimator(params: ModelParams):
 
 @dataclass
 class SemanticModel:
-    """A fitted estimator with the feature parameters it was trained on."""
+    """Fitted estimators with the feature (and context) parameters they were trained on;
+    ``context_estimator`` is the second stage, None for a one-stage model."""
 
     estimator: object
     feature_params: FeatureParams = field(default_factory=FeatureParams)
     model_params: ModelParams = field(default_factory=ModelParams)
     description: str = ""
     training: dict = field(default_factory=dict)
+    context_estimator: object = None
+    context_params: ContextParams = field(default_factory=ContextParams)
 
     @property
     def feature_names(self) -> tuple[str, ...]:
         return feature_names(self.feature_params)
 
-    def predict_voxels(self, X: np.ndarray, threads: int = 1) -> np.ndarray:
-        """Class index (0..8) of each feature row."""
-        X = np.asarray(X, dtype=np.float32)
-        if self.model_params.method == "rf":
-            X = np.nan_to_num(X, nan=-1.0)  # the forest takes no NaN (no intensity)
-        with thread_limit(threads):
-            proba = self.estimator.predict_proba(X)
-        full = np.zeros((len(X), N_CLASSES))
-        full[:, np.asarray(self.estimator.classes_, dtype=np.int64)] = proba
-        return np.argmax(full, axis=1).astype(np.uint8)
+    def predict_proba(self, X: np.ndarray, centroids=None, threads: int = 1) -> np.ndarray:
+        """(n, N_CLASSES) class probabilities of each voxel's feature row; a two-stage model needs the
+        voxels' ``centroids`` (n, 3) as well."""
+        proba = estimator_proba(self.estimator, X, self.model_params.method, threads)
+        if self.context_estimator is None:
+            return proba
+        if centroids is None:
+            raise ValueError("a two-stage model needs the voxels' centroids")
+        X2 = stage_two_inputs(X, centroids, proba, self.context_params)
+        return estimator_proba(self.context_estimator, X2, self.model_params.method, threads)
+
+    def predict_voxels(self, X: np.ndarray, centroids=None, threads: int = 1) -> np.ndarray:
+        """Class index (0..8) of each voxel (see :meth:`predict_proba`)."""
+        return np.argmax(self.predict_proba(X, centroids, threads), axis=1).astype(np.uint8)
 
     def predict_points(self, xyz, intensity=None, workers: int = 2) -> tuple[np.ndarray, np.ndarray]:
         """(class index per point, height above ground per point) of a scan, sensor at the origin."""
         feats = compute_features(xyz, intensity, self.feature_params, workers)
-        labels = self.predict_voxels(feats.X, threads=workers)
+        labels = self.predict_voxels(feats.X, feats.centroids, threads=workers)
         return labels[feats.point_voxel], feats.height_above_ground[feats.point_voxel]
+
+
+def estimator_proba(estimator, X: np.ndarray, method: str, threads: int = 1) -> np.ndarray:
+    """(n, N_CLASSES) probabilities of a fitted scikit-learn classifier (0 for classes it never saw)."""
+    X = np.asarray(X, dtype=np.float32)
+    if method == "rf":
+        X = np.nan_to_num(X, nan=-1.0)  # the forest takes no NaN (no intensity)
+    with thread_limit(threads):
+        proba = estimator.predict_proba(X)
+    full = np.zeros((len(X), N_CLASSES))
+    full[:, np.asarray(estimator.classes_, dtype=np.int64)] = proba
+    return full
 
 
 def save_model(model: SemanticModel, path) -> Path:
@@ -121,6 +146,8 @@ def save_model(model: SemanticModel, path) -> Path:
         "model_params": dataclasses.asdict(model.model_params), "classes": list(CLASS_NAMES),
         "curbside_version": __version__, "sklearn_version": sklearn.__version__,
         "description": model.description, "training": model.training, "estimator": model.estimator,
+        "context_set_version": CONTEXT_SET_VERSION, "context_params": dataclasses.asdict(model.context_params),
+        "context_names": list(context_names(model.context_params)), "context_estimator": model.context_estimator,
     }
     path = Path(path)
     with atomic_output(path) as tmp:
@@ -138,7 +165,7 @@ def check_header(payload, path) -> None:
 
     if not isinstance(payload, dict) or payload.get("format") != MODEL_FORMAT:
         raise ModelError(f"{path}: not a curbside semantic model (no {MODEL_FORMAT!r} header); {RETRAIN}")
-    if payload.get("format_version") != MODEL_FORMAT_VERSION:
+    if payload.get("format_version") not in (1, MODEL_FORMAT_VERSION):
         raise ModelError(f"{path}: model file format {payload.get('format_version')}, this curbside reads "
                          f"{MODEL_FORMAT_VERSION}; {RETRAIN}")
     if payload.get("feature_set_version") != FEATURE_SET_VERSION:
@@ -151,12 +178,28 @@ def check_header(payload, path) -> None:
                          f"({exc}); {RETRAIN}") from None
     if list(feature_names(fparams)) != list(payload.get("feature_names", [])):
         raise ModelError(f"{path}: the model's feature names differ from those this curbside computes; {RETRAIN}")
+    if payload.get("context_estimator") is not None:
+        _check_context(payload, path)
     if list(payload.get("classes", [])) != list(CLASS_NAMES):
         raise ModelError(f"{path}: model classes {payload.get('classes')} are not {list(CLASS_NAMES)}; {RETRAIN}")
     for name, mine in (("curbside", __version__), ("scikit-learn", sklearn.__version__)):
         theirs = payload.get("curbside_version" if name == "curbside" else "sklearn_version")
         if _minor(theirs) != _minor(mine):
             raise ModelError(f"{path}: model written with {name} {theirs}, this is {name} {mine}; {RETRAIN}")
+
+
+def _check_context(payload, path) -> None:
+    """Raise ModelError where a second stage's context features are not those this curbside computes."""
+    if payload.get("context_set_version") != CONTEXT_SET_VERSION:
+        raise ModelError(f"{path}: model's second stage trained on context set {payload.get('context_set_version')}, "
+                         f"this curbside computes context set {CONTEXT_SET_VERSION}; {RETRAIN}")
+    try:
+        cparams = ContextParams(**payload["context_params"])
+    except (TypeError, KeyError, ValueError) as exc:
+        raise ModelError(f"{path}: context parameters {payload.get('context_params')} are not this curbside's "
+                         f"({exc}); {RETRAIN}") from None
+    if list(context_names(cparams)) != list(payload.get("context_names", [])):
+        raise ModelError(f"{path}: the model's context feature names differ from those this curbside computes; {RETRAIN}")
 
 
 def load_model(path=None) -> SemanticModel:
@@ -174,6 +217,10 @@ def load_model(path=None) -> SemanticModel:
     except Exception as exc:  # a corrupt file, or pickles of another library version
         raise ModelError(f"{path}: not a loadable curbside semantic model ({type(exc).__name__}: {exc}); {RETRAIN}") from None
     check_header(payload, path)
+    model_params = dict(payload["model_params"])
+    model_params.setdefault("stages", 2 if payload.get("context_estimator") is not None else 1)
+    context = payload.get("context_estimator")
     return SemanticModel(payload["estimator"], FeatureParams(**payload["feature_params"]),
-                         ModelParams(**payload["model_params"]), payload.get("description", ""),
-                         payload.get("training", {}))
+                         ModelParams(**model_params), payload.get("description", ""),
+                         payload.get("training", {}), context,
+                         ContextParams(**payload["context_params"]) if context is not None else ContextParams())

@@ -1,0 +1,112 @@
+"""Auto-context features of the learned classifier's second stage (Tu and Bai 2010, "Auto-context
+and its application to high-level vision tasks").
+
+The first stage classes every voxel alone from its geometry. The second stage reads, for every
+voxel, the first stage's class probabilities of its surroundings: their mean in bird's-eye-view
+(BEV) windows of several sizes, and along the sensor's ray (nearer to and farther from the
+sensor, in the voxel's azimuth). A voxel of road with sidewalk-like geometry is surrounded by
+road; a sidewalk lies beyond a road seen from the sensor; a pole's foot has a pole above it.
+None of these depend on the sensor's ring count: they are means of probabilities over metres.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy import ndimage
+
+from ..params import validate
+from .labels import CLASS_NAMES, N_CLASSES
+
+#: Bumped whenever a context feature's definition changes: second stages stamped with another are refused.
+CONTEXT_SET_VERSION = 1
+
+
+@dataclass(frozen=True)
+class ContextParams:
+    """Auto-context features of the second stage."""
+
+    bev_cell: float = field(default=0.5, metadata={"help": "cell of the bird's-eye-view probability grid, m", "range": (0.05, 5.0)})
+    bev_windows: tuple = field(default=(1, 3, 5, 9, 17), metadata={"help": "BEV window sizes, cells (odd)"})
+    ray_bins: int = field(default=360, metadata={"help": "azimuth bins of the along-the-ray features", "range": (8, 7200)})
+    ray_cell: float = field(default=0.5, metadata={"help": "range bin of the along-the-ray features, m", "range": (0.05, 5.0)})
+    ray_reaches: tuple = field(default=(4, 16), metadata={"help": "along-the-ray windows, range bins (nearer and farther)"})
+
+    def __post_init__(self):
+        validate(self)
+        from ..errors import ParameterError
+
+        for name in ("bev_windows", "ray_reaches"):
+            value = getattr(self, name)
+            if not value or any(int(v) < 1 for v in value):
+                raise ParameterError(f"ContextParams.{name} = {value!r}: give positive whole numbers")
+
+
+def context_names(params: ContextParams = ContextParams()) -> tuple[str, ...]:
+    """Names of the context columns for ``params``, in order."""
+    names = [f"p_{c}" for c in CLASS_NAMES]
+    names += [f"bev{w * params.bev_cell:g}m_{c}" for w in params.bev_windows for c in CLASS_NAMES]
+    names += [f"ray_{side}{k * params.ray_cell:g}m_{c}" for k in params.ray_reaches for side in ("in", "out")
+              for c in CLASS_NAMES]
+    return tuple(names)
+
+
+def _bev_means(xy: np.ndarray, proba: np.ndarray, params: ContextParams) -> list[np.ndarray]:
+    """Mean probability of each class over the voxels of BEV windows around each voxel."""
+    ij = np.floor((xy - xy.min(axis=0)) / params.bev_cell).astype(np.int64)
+    shape = (int(ij[:, 0].max()) + 1, int(ij[:, 1].max()) + 1)
+    flat = ij[:, 0] * shape[1] + ij[:, 1]
+    size = shape[0] * shape[1]
+    count = np.bincount(flat, minlength=size).reshape(shape).astype(np.float64)
+    sums = [np.bincount(flat, weights=proba[:, c], minlength=size).reshape(shape) for c in range(proba.shape[1])]
+    out = []
+    for w in params.bev_windows:
+        # uniform_filter gives window means of sums and counts; their ratio is the voxels' mean
+        n = ndimage.uniform_filter(count, size=int(w), mode="constant")
+        safe = np.maximum(n, 1e-9)
+        out.append(np.stack([(ndimage.uniform_filter(s, size=int(w), mode="constant") / safe).ravel()[flat]
+                             for s in sums], axis=1))
+    return out
+
+
+def _ray_means(xy: np.ndarray, proba: np.ndarray, params: ContextParams) -> list[np.ndarray]:
+    """Mean probability of each class nearer to and farther from the sensor in each voxel's
+    azimuth (over 3 azimuth bins), within each reach."""
+    rng = np.hypot(xy[:, 0], xy[:, 1])
+    az = ((np.arctan2(xy[:, 1], xy[:, 0]) + np.pi) / (2 * np.pi) * params.ray_bins).astype(np.int64) % params.ray_bins
+    rb = np.minimum((rng / params.ray_cell).astype(np.int64), int(1e6))
+    n_r = int(rb.max()) + 2
+    flat = az * n_r + rb
+    size = params.ray_bins * n_r
+    grids = [np.bincount(flat, minlength=size).reshape(params.ray_bins, n_r).astype(np.float64)]
+    grids += [np.bincount(flat, weights=proba[:, c], minlength=size).reshape(params.ray_bins, n_r)
+              for c in range(proba.shape[1])]
+    stack = np.stack(grids)  # (1 + classes, azimuth, range)
+    stack = ndimage.uniform_filter1d(stack, size=3, axis=1, mode="wrap") * 3
+    # cumulative sums along range (a leading zero) give every window's sum in O(1)
+    cum = np.concatenate([np.zeros(stack.shape[:2] + (1,)), np.cumsum(stack, axis=2)], axis=2)
+    out = []
+    for k in params.ray_reaches:
+        k = int(k)
+        lo_in, hi_in = np.maximum(rb - k, 0), rb            # bins [rb - k, rb)
+        lo_out, hi_out = rb + 1, np.minimum(rb + 1 + k, n_r)  # bins (rb, rb + k]
+        for lo, hi in ((lo_in, hi_in), (lo_out, hi_out)):
+            s = cum[:, az, hi] - cum[:, az, lo]
+            out.append((s[1:] / np.maximum(s[0], 1e-9)).T)
+    return out
+
+
+def context_features(xyz: np.ndarray, proba: np.ndarray, params: ContextParams = ContextParams()) -> np.ndarray:
+    """(m, len(context_names)) context features of voxel centroids ``xyz`` (sensor at the origin)
+    from their first-stage class probabilities ``proba`` (m, N_CLASSES)."""
+    proba = np.asarray(proba, dtype=np.float64)
+    if proba.shape != (len(xyz), N_CLASSES):
+        raise ValueError(f"proba has shape {proba.shape}, expected ({len(xyz)}, {N_CLASSES})")
+    xy = np.asarray(xyz, dtype=np.float64)[:, :2]
+    cols = [proba] + _bev_means(xy, proba, params) + _ray_means(xy, proba, params)
+    return np.concatenate(cols, axis=1).astype(np.float32)
+
+
+def stage_two_inputs(X: np.ndarray, xyz: np.ndarray, proba: np.ndarray, params: ContextParams = ContextParams()) -> np.ndarray:
+    """The second stage's rows: the voxel features ``X`` followed by their context features."""
+    return np.concatenate([np.asarray(X, dtype=np.float32), context_features(xyz, proba, params)], axis=1)

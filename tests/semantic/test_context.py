@@ -1,0 +1,88 @@
+"""Auto-context features on known layouts, and the two-stage model's folds, files and errors."""
+import numpy as np
+import pytest
+
+from curbside.errors import DataError, ModelError, ParameterError
+from curbside.semantic import labels as L
+from curbside.semantic.context import ContextParams, context_features, context_names
+from curbside.semantic.dataset import LabelledScan
+from curbside.semantic.training import context_folds
+
+
+def _one_hot(classes):
+    p = np.zeros((len(classes), L.N_CLASSES))
+    p[np.arange(len(classes)), classes] = 1.0
+    return p
+
+
+def _street():
+    """Along +x: road voxels from 2 to 8 m, sidewalk from 8.5 to 12 m, a wall at 12.5 m; one
+    pole voxel on the road at 5 m (its 0.5 m cell holds it alone)."""
+    x = np.concatenate([np.arange(2.0, 8.01, 0.25), np.arange(8.5, 12.01, 0.25), [12.5] * 8, [5.1]])
+    y = np.concatenate([np.zeros(len(x) - 9), np.zeros(8), [1.1]])
+    cls = np.concatenate([np.full(25, L.ROAD), np.full(15, L.SIDEWALK), np.full(8, L.WALL), [L.POLE]])
+    assert len(x) == len(cls)
+    xyz = np.column_stack([x, y, np.where(cls == L.WALL, np.linspace(0, 3, len(x)), -1.7)])
+    return xyz, _one_hot(cls), cls
+
+
+def test_bev_and_ray_context_of_a_street():
+    xyz, proba, cls = _street()
+    params = ContextParams()
+    names = context_names(params)
+    F = context_features(xyz, proba, params)
+    assert F.shape == (len(xyz), len(names))
+    col = {n: k for k, n in enumerate(names)}
+    pole = len(xyz) - 1
+    # the pole's own 0.5 m cell holds it alone; 8.5 m around it is mostly road
+    assert F[pole, col["bev0.5m_pole"]] == pytest.approx(1.0)
+    assert F[pole, col["bev8.5m_road"]] > 0.5 and F[pole, col["bev8.5m_pole"]] < 0.1
+    # a sidewalk voxel at 10 m: road nearer the sensor in its azimuth (within 8 m), sidewalk and wall beyond
+    walk = int(np.flatnonzero((cls == L.SIDEWALK) & (np.abs(xyz[:, 0] - 10.0) < 0.01))[0])
+    assert F[walk, col["ray_in8m_road"]] > 0.6 and F[walk, col["ray_in8m_wall"]] == 0
+    assert F[walk, col["ray_out2m_sidewalk"]] > 0.6 and F[walk, col["ray_out8m_wall"]] > 0.2
+    # a road voxel near the sensor sees no sidewalk nearer to it
+    road = int(np.flatnonzero(cls == L.ROAD)[2])
+    assert F[road, col["ray_in8m_sidewalk"]] == 0 and F[road, col["ray_out2m_road"]] == pytest.approx(1.0)
+    np.testing.assert_allclose(F[:, :L.N_CLASSES], proba)
+
+
+def test_context_rejects_bad_shapes_and_params():
+    xyz, proba, _ = _street()
+    with pytest.raises(ValueError, match="shape"):
+        context_features(xyz, proba[:, :3])
+    with pytest.raises(ParameterError, match="bev_windows"):
+        ContextParams(bev_windows=())
+
+
+def _scan(name, group):
+    return LabelledScan(name, np.zeros((1, 1)), np.zeros(1, np.uint8), np.zeros(1, np.int32), np.zeros(1, np.uint8),
+                        np.zeros((1, 3), np.float32), group)
+
+
+def test_context_folds_keep_sequences_together():
+    scans = [_scan(f"{k}", g) for k, g in enumerate("aabbbc")]
+    folds = context_folds(scans)
+    assert sorted(map(sorted, folds)) == [[0, 1], [2, 3, 4], [5]]
+    # one sequence: consecutive runs of scans
+    assert context_folds([_scan(str(k), "a") for k in range(4)]) == [[0], [1], [2], [3]]
+    with pytest.raises(DataError, match="at least 2 training scans"):
+        context_folds([_scan("0", "a")])
+
+
+def test_two_stage_model_round_trip_and_stamp(tmp_path, tiny_model, sim_rides):
+    import joblib
+
+    from curbside.io.kitti import read_bin
+    from curbside.semantic import classify_labels, load_model, save_model
+
+    assert tiny_model.context_estimator is not None and tiny_model.model_params.stages == 2
+    path = save_model(tiny_model, tmp_path / "two.joblib")
+    loaded = load_model(path)
+    cloud = read_bin(sim_rides / "ride12" / "velodyne" / "000000.bin")
+    np.testing.assert_array_equal(classify_labels(cloud, loaded), classify_labels(cloud, tiny_model))
+    payload = joblib.load(path)
+    payload["context_set_version"] = 0
+    joblib.dump(payload, tmp_path / "old.joblib")
+    with pytest.raises(ModelError, match="context set 0.*retrain"):
+        load_model(tmp_path / "old.joblib")
