@@ -1,4 +1,4 @@
-"""A tiled run of a vector stage (objects today): per-tile points and features, merged without duplicates.
+"""A tiled run of a vector stage (objects, markings): per-tile features (and points), merged without duplicates.
 
     >>> report = run_vector_tiled(["street/*.laz"], make_stage("objects.segment"), "out/", "street",
     ...                           tile_size=64, workers=2)
@@ -11,9 +11,11 @@ local pool, Dask) and the resumable manifest.  Each tile writes its core points 
 columns) and every feature its buffer let it see; the merge keeps each feature once, by the tile
 whose core holds its anchor (:func:`curbside.pipeline.merge.merge_features`), numbers the kept ones
 1..K in tile order, and gives every point the number of its object, also where the object is owned
-by a neighbouring tile (matched by anchor).  Products: ``<stem>_objects.laz`` (streamed),
+by a neighbouring tile (matched by anchor).  Objects' products: ``<stem>_objects.laz`` (streamed),
 ``.gpkg``/``.geojson``, ``.csv``, ``_top.png`` (drawn from a sample of at most 250,000 points) and a
-provenance sidecar; ``<stem>_objects.tiles/`` keeps the tiles and manifest for a resumed run.
+provenance sidecar.  A stage without point output (``tile_result`` gives None for the points, as
+markings do) gets ``<stem>_<product>.gpkg`` and the sidecar.  ``<stem>_<product>.tiles/`` keeps the
+tiles and manifest for a resumed run.
 """
 from __future__ import annotations
 
@@ -65,11 +67,12 @@ class VectorReport:
 @dataclass(frozen=True)
 class VectorTileOutcome:
     name: str
-    points: int
+    points: int             # core points written (0 for a stage without point output)
     features: int
     size: int
     sha256: str
     seconds: float
+    core_points: int = 0    # core points the tile held
 
 
 def features_path(tile_output) -> Path:
@@ -87,19 +90,22 @@ def process_vector_tile(job: TileJob) -> VectorTileOutcome:
         core = job.tile.core_mask(cloud.xyz) if len(cloud) else np.zeros(0, bool)
         features = []
         out = Path(job.output)
+        n = 0  # core points written
         if core.any():
             classified, features = job.stage.tile_result(cloud, job.origin, job.tile)
-            kept = classified.subset(core)
-            kept.meta["pipeline_tile"] = job.tile.name
-            write(kept, out)  # atomic
-            # a feature matters to this tile when it owns it or when one of its core points is on it
-            on_core = set(np.unique(kept["instance"]).tolist())
-            features = [f for f in features if f["local_id"] in on_core or job.tile.core_mask(np.array([f["anchor"]]))[0]]
+            if classified is not None:
+                kept = classified.subset(core)
+                kept.meta["pipeline_tile"] = job.tile.name
+                write(kept, out)  # atomic
+                n = len(kept)
+                # a feature matters to this tile when it owns it or when one of its core points is on it
+                on_core = set(np.unique(kept["instance"]).tolist())
+                features = [f for f in features
+                            if f["local_id"] in on_core or job.tile.core_mask(np.array([f["anchor"]]))[0]]
         with atomic_output(features_path(out)) as tmp:
             Path(tmp).write_text(json.dumps(features))
-        n = int(core.sum())
         size, digest = (out.stat().st_size, file_digest(out)) if n else (0, "")
-        return VectorTileOutcome(job.tile.name, n, len(features), size, digest, time.perf_counter() - t0)
+        return VectorTileOutcome(job.tile.name, n, len(features), size, digest, time.perf_counter() - t0, int(core.sum()))
 
 
 def run_vector_tiled(inputs, stage, out_dir, stem: str, tile_size: float, buffer: float | None = None,
@@ -131,7 +137,8 @@ def run_vector_tiled(inputs, stage, out_dir, stem: str, tile_size: float, buffer
     """
     t0 = time.perf_counter()
     out_dir = Path(out_dir)
-    catalog, plan, work, _ = plan_run(inputs, stage, out_dir / f"{stem}_objects.tiles", tile_size, buffer)
+    product = getattr(stage, "product", "objects")
+    catalog, plan, work, _ = plan_run(inputs, stage, out_dir / f"{stem}_{product}.tiles", tile_size, buffer)
     work.mkdir(parents=True, exist_ok=True)
     manifest = Manifest(work, run_key(catalog, stage, plan))
     manifest.ensure_provenance(_provenance_record(stage, plan))
@@ -153,7 +160,10 @@ def run_vector_tiled(inputs, stage, out_dir, stem: str, tile_size: float, buffer
             executor.close()
     if not report.failed:
         with run_provenance(manifest.provenance):
-            _merge_products(catalog, plan, work, out_dir, stem, vector_format, report)
+            if product == "objects":
+                _merge_products(catalog, plan, work, out_dir, stem, vector_format, report)
+            else:
+                _merge_features_only(catalog, plan, work, out_dir, f"{stem}_{product}", product, vector_format, report)
     report.seconds = {"bucket": t1 - t0, "tiles": t2 - t1, "merge": time.perf_counter() - t2,
                       "total": time.perf_counter() - t0}
     return report
@@ -200,7 +210,8 @@ def _run_tiles(catalog, plan, pending, work, spill_dir, stage, executor, manifes
             report.failed.append(failure)
             continue
         manifest.record(tile.name, {"points": result.points, "features": result.features, "size": result.size,
-                                    "sha256": result.sha256, "seconds": round(result.seconds, 3), "classes": {}})
+                                    "sha256": result.sha256, "seconds": round(result.seconds, 3), "classes": {},
+                                    "core_points": result.core_points})
         report.done += 1
 
 
@@ -264,6 +275,38 @@ def _merge_products(catalog, plan, work, out_dir, stem, vector_format, report) -
     png = _plot(sample, kept, out_dir / f"{stem}_objects_top.png", f"{stem}: {len(kept)} objects", catalog.crs)
     report.products = {"laz": str(laz), "csv": str(csv), vector_format: str(vector), "png": str(png)}
     _write_sidecar(report, out_dir / f"{stem}_objects.provenance.json")
+
+
+def _merge_features_only(catalog, plan, work, out_dir, name, layer, vector_format, report) -> None:
+    """A stage without point output: its kept features (numbered 1..K) and the sidecar."""
+    from ..io.vector import vector_path, write_vector
+    from .merge import merge_features
+
+    by_tile = _load_features(plan, work)
+    kept = merge_features(plan, by_tile)
+    for k, f in enumerate(kept, start=1):
+        f["properties"] = {**f["properties"], "id": k}
+        f["truncated"] = bool(f.get("truncated")) and _inner_edge(_tiles(plan)[f["properties"]["tile"]].buffered,
+                                                                   catalog.bounds)
+    report.found = sum(len(v) for v in by_tile.values())
+    report.objects = len(kept)
+    report.truncated = sum(bool(f["truncated"]) for f in kept)
+    report.points = sum(t.get("core_points", 0) for t in _manifest_tiles(work))
+    out_dir.mkdir(parents=True, exist_ok=True)
+    vector = vector_path(out_dir, name, vector_format)
+    write_vector(kept, vector, crs=catalog.crs, layer=layer)
+    report.products = {vector_format: str(vector)}
+    _write_sidecar(report, out_dir / f"{name}.provenance.json")
+
+
+def _tiles(plan) -> dict:
+    return {t.name: t for t in plan.tiles}
+
+
+def _manifest_tiles(work) -> list[dict]:
+    from .manifest import MANIFEST_NAME
+
+    return list(json.loads((Path(work) / MANIFEST_NAME).read_text()).get("tiles", {}).values())
 
 
 def _write_points(parts, luts, path, report, chunk: int = 2_000_000):
