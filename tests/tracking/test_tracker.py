@@ -134,3 +134,11 @@ def test_gate_widens_while_coasting():
     assert len({r.track_id for r in fixed}) == 2
     growing = track_frames(frames, TrackerParams(min_hits=2, max_age=20, gate_car=1.5, gate_growth=1.5))
     assert len({r.track_id for r in growing}) == 1
+
+
+def test_high_scores_confirm_at_birth():
+    box = np.array([[10.0, 0, 0.8, 0, 4, 1.8, 1.5]])
+    params = TrackerParams(min_hits=3, confirm_score=0.8)
+    assert [r.frame for r in track_frames([(0, box, ["Car"], [0.9])], params)] == [0]  # one sure detection is a track
+    assert track_frames([(0, box, ["Car"], [0.5])], params) == []  # an unsure one needs its three hits
+    assert track_frames([(0, box, ["Car"], [0.9])], TrackerParams(min_hits=3)) == []  # off by default

@@ -10,9 +10,10 @@ the filters in :mod:`curbside.tracking.filters`. Per frame:
 3. update the matched tracks; unmatched tracks coast (their prediction stands) and are deleted
    after ``max_age`` frames without a detection (tentative ones after ``max_age_tentative``);
 4. unmatched detections scoring at least ``birth_score`` start tentative tracks, confirmed after
-   ``min_hits`` detections; only confirmed tracks are reported, and with ``backfill`` a track's
-   tentative frames are reported once it is confirmed (offline use), plus up to ``output_coast``
-   predicted frames after its last detection.
+   ``min_hits`` detections (at once where the detection scores ``confirm_score`` or more); only
+   confirmed tracks are reported, and with ``backfill`` a track's tentative frames are reported
+   once it is confirmed (offline use), plus up to ``output_coast`` predicted frames after its
+   last detection.
 """
 from __future__ import annotations
 
@@ -48,6 +49,8 @@ class TrackerParams:
     max_age_tentative: int = field(default=1, metadata={"help": "frames a tentative track may miss before it is deleted", "range": (0, 100), "strict_lower": False})
     output_coast: int = field(default=0, metadata={"help": "coasted (predicted) frames still reported after a track's last detection", "range": (0, 1000), "strict_lower": False})
     birth_score: float = field(default=0.3, metadata={"help": "smallest detection score that starts a track (any score may update one)", "range": (0.0, 1.0), "strict_lower": False})
+    confirm_score: float = field(default=1.5, metadata={"help": "a track born of a detection scoring at least this is confirmed at "
+                                                                "once, without min_hits (above 1: never)", "range": (0.0, 1.5), "strict_lower": False})
     backfill: bool = field(default=True, metadata={"help": "report a confirmed track's tentative frames too (offline tracking)"})
     interpolate: bool = field(default=True, metadata={"help": "offline: a track's missed frames between two detections are reported, "
                                                                "interpolated between them (else only output_coast predicted ones)"})
@@ -283,13 +286,13 @@ class Tracker:
         self.out_id = np.concatenate([self.out_id, -np.ones(n, np.int64)])
         self.score_sum = np.concatenate([self.score_sum, scores])
         self.key = np.concatenate([self.key, keys])
-        self._rows.append((np.full(n, frame), keys, np.full(n, self.params.min_hits <= 1), np.ones(n, bool), det_cls, x[:, :7],
-                           np.zeros((n, 3)), scores.copy()))
-        if self.params.min_hits <= 1:  # confirmed at birth
-            for k in range(len(self.x) - n, len(self.x)):
-                self.out_id[k] = self._next_id
-                self._id_of_key[int(self.key[k])] = self._next_id
-                self._next_id += 1
+        # confirmed at birth: every track with min_hits 1, else those of a detection scoring confirm_score or more
+        at_birth = (self.params.min_hits <= 1) | (scores >= self.params.confirm_score)
+        self._rows.append((np.full(n, frame), keys, at_birth, np.ones(n, bool), det_cls, x[:, :7], np.zeros((n, 3)), scores.copy()))
+        for k in len(self.x) - n + np.flatnonzero(at_birth):
+            self.out_id[k] = self._next_id
+            self._id_of_key[int(self.key[k])] = self._next_id
+            self._next_id += 1
 
 
 def track_frames(frames, params: TrackerParams | None = None, filter_params: FilterParams | None = None) -> list[TrackRecord]:
