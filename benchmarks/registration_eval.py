@@ -12,7 +12,9 @@ folder and the mean: RMSE 3D of all points (drift corrected, and the rigid trans
 control-point residuals (fit and leave-one-out, against the GNSS and against the truth).
 ``--json`` also holds the height error per 10 s of walk (``z_error_by_time``: where a fit fails,
 when). ``--corner-cache`` keeps the extracted corners between runs (the same corners, faster
-registration tuning). Tuned on seeds 1-3; report seeds 11-15.
+registration tuning). Tuned on seeds 1-2 and 21 (simulated: 21-22, ``curbside simulate phone --seed N
+--out DIR``, defaults); report on seeds 31-35, which nothing was tuned on, and on 11-15 for continuity
+(looked at in earlier sessions; seed 15 was diagnosed on).
 """
 from __future__ import annotations
 

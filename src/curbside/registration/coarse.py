@@ -4,7 +4,8 @@ Which corner each control point lies on is unknown. The phone's frame is gravity
 local -> national map is a turn about Z and a translation. Two control points and two corners
 whose plan distances agree fix it; RANSAC draws control-point pairs (seeded), tries every corner
 pair of the same length (within the drift tolerance), and keeps the hypothesis that puts most
-control points on a corner. The consensus is refitted on its inliers.
+control points on a corner. The consensus is refitted on its inliers. Pairs are one-to-one and
+optimal (:func:`_assign`), and :func:`refine_assignment` settles them together with the rigid fit.
 
 On a repeating pattern (dashes every 12 m, two lines alike) hypotheses elsewhere may put as many
 control points on corners. Where the scan's plan footprint is given (:class:`Footprint`), ties
