@@ -6,8 +6,10 @@ header's offsets and bounds (the compressed points are the same bytes), so every
 real tile, moved.  Per method it measures, in one run, on the same files:
 
 * **throughput and memory**: the tiled run (``curbside.pipeline.run_tiled``, LAZ read and LAZ
-  write included) on ``--workers`` local processes: points/s and peak RSS (the driver and its
-  largest worker);
+  write included) on ``--workers`` local processes: points/s of wall time, points per CPU-second
+  of the jobs and of every process of the run (driver and workers, their start-up included: the
+  figure that does not depend on what else the shared machine runs), and peak RSS (the driver,
+  the largest worker, and driver + workers together);
 * **peer**: the untiled run as ``curbside ground`` does it (the whole mosaic read into memory,
   one filter, one LAZ written) on a smaller ``--agree-sheets`` mosaic: time, RSS, and the
   label agreement tiled vs untiled (all points, and the points whose tile buffer covers the
