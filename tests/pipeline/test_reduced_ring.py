@@ -8,7 +8,6 @@ from dataclasses import dataclass
 import numpy as np
 
 import curbside
-from curbside.cloud import Cloud
 from curbside.pipeline import make_stage, run_tiled
 from curbside.pipeline.run import stage_ring
 from curbside.pipeline.spill import reduce_ring
