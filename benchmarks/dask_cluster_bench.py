@@ -2,12 +2,13 @@
 
 Starts ``dask scheduler`` and two ``dask worker`` processes (one process, one thread each), writes a
 pipeline file over a mosaic of the real AHN tile (copies moved by whole sheets, see
-scale_bench.py), then runs the same command twice:
+scale_bench.py), then runs the same command both ways, alternated ``--rounds`` times (the shared
+machine's load changes by the minute):
 
     curbside pipeline run ahn.json --workers 2
     curbside pipeline run ahn.json --scheduler tcp://127.0.0.1:PORT
 
-and prints both times, their ratio (issue 15's target: within 15 %) and whether the two runs'
+and prints the times, the best-of and per-round ratios (issue 15's target: within 15 %) and whether the two runs'
 tile files hold the same points and labels (the LAZ files differ only in the provenance record's
 creation time, which is when each run started).  Then kills one worker mid-run and shows that
 no tile goes missing.  Run:
