@@ -109,6 +109,9 @@ def test_tuning_never_worsens_the_objective():
     best, score = tune(data, ["a"], start, grid={"min_hits": (1, 2, 4), "output_coast": (0, 1)}, passes=1)
     assert score >= data.objective(start, ["a"])
     assert set(best) == set(start)
+    lines = []  # a grid entry the start leaves to the declared default is logged as such when it never wins
+    tune(data, ["a"], start, grid={"max_gap_fill": (1000,)}, passes=1, log=lines.append)
+    assert lines and "max_gap_fill = " in lines[0]
 
 
 def test_scenarios_known_motion_bounded_and_ordered():

@@ -274,7 +274,7 @@ TUNING_GRID = {
 
 
 # the simulated flights' blinking boxes (see read_uav_truth) call for longer coasting than KITTI
-UAV_TUNING_GRID = {**TUNING_GRID, "max_age_tentative": (1, 2, 4, 8), "max_age": (3, 5, 8, 12, 16, 30, 60, 100),
+UAV_TUNING_GRID = {**TUNING_GRID, "max_age_tentative": (1, 2, 4, 8, 16), "max_age": (3, 5, 8, 12, 16, 30, 60, 100),
                    "output_coast": (0, 2, 5, 8, 12), "gate_growth": (0.0, 0.5, 1.0, 2.0, 4.0),
                    "max_gap_fill": (5, 10, 20, 1000), "f_accel_time": (0.0, 0.5, 1.0, 2.0, 4.0),
                    "confirm_score": (0.5, 0.6, 0.7, 1.5), "birth_score": (0.1, 0.3, 0.45, 0.55, 0.65)}
@@ -363,7 +363,7 @@ def tune(data: SequenceSet, seqs, start: dict, grid: dict | None = None, passes:
                 if score > best_score + 1e-9:
                     best, best_score, improved = trial, score, True
             if log:
-                log(f"tuned on {','.join(seqs)}: {name} = {best[name]} (objective {best_score:.4f})")
+                log(f"tuned on {','.join(seqs)}: {name} = {best.get(name, 'default')} (objective {best_score:.4f})")
         if not improved:
             break
     return best, best_score
