@@ -74,6 +74,9 @@ def _split_job(job) -> tuple[np.ndarray, SplitSummary]:
     return split.classification, SplitSummary.of(split)
 
 
+_LEARNED_MODELS: dict = {}  # a process's loaded learned models, by path (None: the packaged one)
+
+
 def _learned_job(job) -> tuple[np.ndarray, SplitSummary]:
     """One frame classified by the learned model (in a worker process when the ride uses a pool):
     its class codes and the summary read off them. ``job`` is ``(cloud, model, params, axis)``;
@@ -81,7 +84,10 @@ def _learned_job(job) -> tuple[np.ndarray, SplitSummary]:
     from .. import semantic  # scikit-learn and the model, only for --method learned
 
     cloud, model, params, axis = job
-    codes = semantic.classify(cloud, model=model, workers=1)
+    key = None if model is None else str(model)
+    if key not in _LEARNED_MODELS:  # once per process, not once per frame (a forest of some MB)
+        _LEARNED_MODELS[key] = semantic.load_model(model)
+    codes = semantic.classify(cloud, model=_LEARNED_MODELS[key], workers=1)
     return codes, learned_summary(cloud.xyz, codes, axis, params.split)
 
 
