@@ -23,8 +23,12 @@ cover (``all``).
   cells and road or parking cells), median and 90th percentile, and the share of the labelled kerb
   within 0.5 m of a curb line (recall), per side.
 
-    OMP_NUM_THREADS=1 .venv/bin/python benchmarks/real_ride.py            # both methods, about 3 min
-    .venv/bin/python benchmarks/real_ride.py --reuse                       # score the last run's outputs
+    OMP_NUM_THREADS=1 .venv/bin/python benchmarks/real_ride.py   # both methods: the rides 1-2 min; the first
+                                                                  # run also trains the held-out model (minutes,
+                                                                  # kept as /work/data/ride/model_without_00.joblib)
+    .venv/bin/python benchmarks/real_ride.py --reuse              # score the last run's outputs again
+
+Outputs go to /work/data/ride/real_{paper,learned} (the same products `curbside roads` writes).
 """
 from __future__ import annotations
 
