@@ -132,7 +132,24 @@ def class_name(code: int, lookup=None, *, curbside: bool = False, point_format: 
 
 
 def class_names(codes, lookup=None, *, curbside: bool = False, point_format: int | None = None) -> dict[int, str]:
-    """``{code: class_name(code, ...)}`` for every distinct code in ``codes``."""
+    """``{code: class_name(code, ...)}`` for every distinct code in ``codes``.
+
+    Parameters
+    ----------
+    codes : iterable of int
+        Class codes, repeated or not (a classification column).
+    lookup : optional
+        A LAS classification lookup, as :func:`class_name` takes it.
+    curbside : bool
+        Name codes 64+ the lookup does not name with curbside's names.
+    point_format : int, optional
+        The LAS point format (0-5 use the legacy names of 8 and 12).
+
+    Returns
+    -------
+    dict of int to str
+        One entry per distinct code, in increasing code order.
+    """
     return {int(c): class_name(c, lookup, curbside=curbside, point_format=point_format) for c in sorted({int(c) for c in codes})}
 
 

@@ -154,7 +154,24 @@ STEPS_PER_SECOND = 2e7  # measured: the plane kernel tests about 1.4e7 points a 
 
 def check_work(steps: float, what: str, fix: str, limit: float = MAX_WORK) -> None:
     """Refuse a run whose estimated number of elementary steps passes ``limit``, saying how long it
-    would take."""
+    would take.
+
+    Parameters
+    ----------
+    steps : float
+        Estimated elementary steps of the run.
+    what : str
+        What the run is, for the message.
+    fix : str
+        How to make it smaller, for the message.
+    limit : float
+        Most steps allowed.
+
+    Raises
+    ------
+    RunBudgetError
+        When ``steps`` exceeds ``limit``.
+    """
     from .errors import RunBudgetError
 
     if steps > limit:

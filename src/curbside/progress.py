@@ -90,7 +90,26 @@ def _logged(items, total, description, unit, interval, clock):
 
 
 def progress_line(description: str, done: int, total: int | None, elapsed: float, unit: str = "") -> str:
-    """``"objects: 120/400 frames (30 %), 2m10s, ~5m03s left"`` (no total: no share, no time left)."""
+    """``"objects: 120/400 frames (30 %), 2m10s, ~5m03s left"`` (no total: no share, no time left).
+
+    Parameters
+    ----------
+    description : str
+        What is counted.
+    done : int
+        Items done.
+    total : int or None
+        Items in all, when known.
+    elapsed : float
+        Seconds so far; the time left assumes the same rate.
+    unit : str
+        Name of the items.
+
+    Returns
+    -------
+    str
+        The line.
+    """
     units = f" {unit}" if unit else ""
     if not total:
         return f"{description}: {done}{units}, {format_duration(elapsed)}"

@@ -35,7 +35,20 @@ def rpy_from_rotation(R) -> np.ndarray:
 
 
 def pose_matrices(x, y, z, roll, pitch, yaw) -> np.ndarray:
-    """(N, 4, 4) sensor-to-world matrices from pose columns."""
+    """(N, 4, 4) sensor-to-world matrices from pose columns.
+
+    Parameters
+    ----------
+    x, y, z : array (N,) or float
+        Sensor positions.
+    roll, pitch, yaw : array (N,) or float
+        Orientations in radians, composed as :func:`rotation_rpy` does.
+
+    Returns
+    -------
+    array (N, 4, 4)
+        ``[R t; 0 1]`` per pose.
+    """
     x = np.atleast_1d(np.asarray(x, dtype=np.float64))
     m = np.zeros((len(x), 4, 4))
     m[:, :3, :3] = rotation_rpy(np.atleast_1d(roll), np.atleast_1d(pitch), np.atleast_1d(yaw))

@@ -54,7 +54,27 @@ def _xyz(cloud) -> np.ndarray:
 
 
 def statistical_keep(tree, xyz: np.ndarray, k: int, std_ratio: float, workers: int = -1) -> np.ndarray:
-    """Keep-mask of the statistical filter: mean distance to the k nearest others <= mean + std_ratio sigma."""
+    """Keep-mask of the statistical filter: mean distance to the k nearest others <= mean + std_ratio sigma.
+
+    Parameters
+    ----------
+    tree : scipy.spatial.cKDTree
+        Built on ``xyz``.
+    xyz : array (N, 3)
+        The points.
+    k : int
+        Neighbours per point (fewer when the cloud has fewer than ``k + 1`` points).
+    std_ratio : float
+        Points whose mean neighbour distance exceeds the cloud's mean by this many standard
+        deviations are dropped.
+    workers : int
+        Threads of the tree query (-1: all).
+
+    Returns
+    -------
+    array of bool (N,)
+        True for the points kept; all True when a point has no other neighbour.
+    """
     k_eff = min(k, len(xyz) - 1)
     if k_eff < 1:
         return np.ones(len(xyz), dtype=bool)
@@ -64,7 +84,26 @@ def statistical_keep(tree, xyz: np.ndarray, k: int, std_ratio: float, workers: i
 
 
 def radius_keep(tree, xyz: np.ndarray, radius: float, min_neighbours: int, workers: int = -1) -> np.ndarray:
-    """Keep-mask of the radius filter: at least ``min_neighbours`` other points within ``radius``."""
+    """Keep-mask of the radius filter: at least ``min_neighbours`` other points within ``radius``.
+
+    Parameters
+    ----------
+    tree : scipy.spatial.cKDTree
+        Built on ``xyz``.
+    xyz : array (N, 3)
+        The points.
+    radius : float
+        Search radius, in the points' units.
+    min_neighbours : int
+        Other points (the point itself not counted) a kept point needs within ``radius``.
+    workers : int
+        Threads of the tree query (-1: all).
+
+    Returns
+    -------
+    array of bool (N,)
+        True for the points kept.
+    """
     counts = tree.query_ball_point(xyz, r=radius, return_length=True, workers=workers)
     return np.asarray(counts) - 1 >= min_neighbours
 

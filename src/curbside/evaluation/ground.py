@@ -66,6 +66,7 @@ def _as_mask(values, name: str) -> np.ndarray:
 
 
 def write_json(errors: dict, path) -> Path:
+    """Write ``errors`` (as :func:`ground_errors` returns them) to ``path`` as indented JSON, atomically; returns the path."""
     from ..io import atomic_output
 
     path = Path(path)

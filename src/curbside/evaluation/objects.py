@@ -17,6 +17,7 @@ PAPER_ACCURACY = {"bpnn": 0.915, "decision_tree": 0.89, "svm": 0.675}
 
 
 def class_name(code: int) -> str:
+    """A curbside class code's name; "other" for unclassified (1), the class objects the paper does not name get."""
     return "other" if int(code) == C.UNCLASSIFIED else C.name_of(int(code))
 
 
@@ -64,6 +65,23 @@ def segmentation_quality(pred_instance, true_instance, min_points: int = 10, min
     holds at least ``min_share`` of its points; a predicted object is under-segmented when it holds
     at least ``min_share`` of its own points from each of two or more truth objects. A truth object
     is ``matched`` when one predicted object holds most of its points and is mostly that object.
+
+    Parameters
+    ----------
+    pred_instance, true_instance : array of int (N,)
+        Predicted and truth object ids per point; 0 (or below) is no object.
+    min_points : int
+        Truth objects with fewer points are left out.
+    min_share : float
+        Share of an object's points that counts as a part of it.
+
+    Returns
+    -------
+    dict
+        Counts (``truth_objects``, ``predicted_objects``, ``matched``, ``over_segmented``,
+        ``under_segmented_predictions``, ``truth_in_under_segmented``, ``missed``) and the rates
+        ``matched_rate`` and ``over_rate`` (of truth objects) and ``under_rate`` (of predictions),
+        NaN where there is nothing to divide by.
     """
     pred = np.asarray(pred_instance).astype(np.int64)
     true = np.asarray(true_instance).astype(np.int64)
@@ -103,7 +121,29 @@ def stratified_split(y, n_test: int, seed: int = 0):
 
 
 def paper_experiment(dataset, seed: int = 0, n_test: int = 200, methods=None, bpnn_iterations: int = 10_000) -> dict:
-    """Train BPNN, DT and SVM on the paper's 5 features and curbside's best model on the extended set."""
+    """Train BPNN, DT and SVM on the paper's 5 features and curbside's best model on the extended set.
+
+    Parameters
+    ----------
+    dataset : ObjectDataset
+        The labelled objects; ``n_test`` of them, stratified by class, are held out.
+    seed : int
+        Seed of the split and of the models.
+    n_test : int
+        Objects in the test set.
+    methods : sequence of (method, feature set), optional
+        The models to train; default BPNN, decision tree and SVM on "paper" and gradient boosting on
+        "extended".
+    bpnn_iterations : int
+        Training iterations of the BPNN.
+
+    Returns
+    -------
+    dict
+        ``classes``, ``n_train``, ``n_test``, ``class_mix``, ``paper_accuracy`` and ``results``: per
+        model (its method, suffixed by the feature set when that is not "paper") the accuracy table,
+        the feature set and the confusion matrix on the test set.
+    """
     from ..objects.classify import PAPER_CLASSES, ObjectClassifier
 
     methods = methods or (("bpnn", "paper"), ("decision_tree", "paper"), ("svm", "paper"),
@@ -142,6 +182,24 @@ def plot_confusion(cm, classes, path, title: str = "", draws: int | None = None)
 
     ``cm`` may be summed over several draws (``repeated_paper_experiment``); ``draws`` says how many,
     so the picture reads "1,000 test objects = 5 draws x 200" rather than a mean that does not add up.
+
+    Parameters
+    ----------
+    cm : array (C, C)
+        Counts, truth rows by predicted columns.
+    classes : sequence of str
+        The class names of the rows and columns.
+    path : str or Path
+        The PNG to write (atomically).
+    title : str
+        First title line.
+    draws : int, optional
+        Draws ``cm`` is summed over.
+
+    Returns
+    -------
+    Path
+        ``path``.
     """
     import matplotlib
 
@@ -180,6 +238,26 @@ def repeated_paper_experiment(dataset, seeds=(0, 1, 2, 3, 4), n_test: int = 200,
     The paper averages its accuracy over 20 scans; one 200-object test set moves the overall
     accuracy by a few points from draw to draw, so curbside reports the mean (and each draw).
     Confusion matrices are summed over the draws.
+
+    Parameters
+    ----------
+    dataset : ObjectDataset
+        The objects each draw's paper mix (:func:`curbside.objects.dataset.paper_mix`) is taken from.
+    seeds : sequence of int
+        One draw per seed: the mix, the split and the models.
+    n_test : int
+        Test objects per draw.
+    bpnn_iterations : int
+        Training iterations of the BPNN.
+    mix_total : int
+        Objects in each draw's mix.
+
+    Returns
+    -------
+    dict
+        :func:`paper_experiment`'s keys of the first draw, ``draws`` (the seeds) and ``results``: per
+        model the mean ``overall`` accuracy, ``overall_per_draw``, the mean per-class accuracy, the
+        summed confusion matrix, the feature set and the test objects of all draws.
     """
     from ..objects.dataset import paper_mix
 

@@ -56,6 +56,11 @@ def _ratio(a, b) -> float:
 
 
 def read_frames_csv(path) -> dict[tuple[int, str], dict]:
+    """Rows of a frames.csv (curbside roads) or frame_truth.csv (simulator) keyed by (frame, side).
+
+    Raises :class:`~curbside.errors.InputFileError` when the file is missing or lacks the columns
+    frame, side and sidewalk.
+    """
     path = Path(path)
     if not path.is_file():
         raise InputFileError(f"{path}: no such file (expected frames.csv of curbside roads or frame_truth.csv)")
@@ -140,6 +145,7 @@ class PointCounts:
         self.counts = {c: {"tp": 0, "fp": 0, "fn": 0} for c in PRED_SETS}
 
     def add(self, pred_codes: np.ndarray, truth_codes: np.ndarray, where: np.ndarray | None = None) -> None:
+        """Count one cloud's points (those in ``where``, all when None) into the road and sidewalk tallies."""
         if len(pred_codes) != len(truth_codes):
             raise DataError(f"prediction has {len(pred_codes)} points, truth {len(truth_codes)}: they are not the same cloud")
         if where is not None:
@@ -152,6 +158,7 @@ class PointCounts:
             self.counts[c]["fn"] += int(np.sum(~p & t))
 
     def result(self) -> dict:
+        """Per class: tp, fp, fn and the precision, recall and IoU of them (NaN where undefined)."""
         out = {}
         for c, k in self.counts.items():
             out[c] = {**k, "precision": _ratio(k["tp"], k["tp"] + k["fp"]), "recall": _ratio(k["tp"], k["tp"] + k["fn"]),
@@ -187,7 +194,26 @@ def read_truth_labels(path, n_points: int | None = None, label_set: str = "auto"
 
 
 def evaluate_ride(pred_dir, truth_dir, max_frames: int | None = None, _keep: bool = False) -> dict:
-    """PRED = output folder of ``curbside roads``, TRUTH = simulator ride folder (labels/, frame_truth.csv)."""
+    """PRED = output folder of ``curbside roads``, TRUTH = simulator ride folder (labels/, frame_truth.csv).
+
+    Parameters
+    ----------
+    pred_dir : str or Path
+        Holds frames.csv and one ``<frame>.laz`` per truth label.
+    truth_dir : str or Path
+        Holds frame_truth.csv and labels/ (velodyne/ too for the in-range figures).
+    max_frames : int, optional
+        Stop after this many frames' points.
+    _keep : bool
+        Also return the raw counts and curb errors (for pooling several rides).
+
+    Returns
+    -------
+    dict
+        ``frames`` (per side presence tables and curb offset error), ``points`` (per-point road and
+        sidewalk precision / recall / IoU), ``point_frames``, ``truth_mapping``, and, where the
+        sensor-frame scans are there, ``points_in_range`` with its ``range`` note.
+    """
     from .. import read
 
     pred_dir, truth_dir = Path(pred_dir), Path(truth_dir)
@@ -272,6 +298,8 @@ RANGE_NOTE = (f"ground points (truth in 2, 11, 64, 65, 66 or predicted 2, 11, 64
 
 
 def in_claimed_range(sensor_xy: np.ndarray, pred_codes: np.ndarray, truth_codes: np.ndarray) -> np.ndarray:
+    """Points in the range the split claims (:data:`RANGE_NOTE`): ground in truth or prediction, within
+    :data:`MAX_LATERAL` across and :data:`MAX_LONGITUDINAL` along of the sensor."""
     ground = np.isin(truth_codes, (classes.GROUND, classes.ROAD, classes.SIDEWALK, classes.CURB, classes.ROAD_MARKING)) | np.isin(
         pred_codes, (classes.GROUND, classes.ROAD, classes.SIDEWALK, classes.CURB))
     return ground & (np.abs(sensor_xy[:, 1]) <= MAX_LATERAL) & (np.abs(sensor_xy[:, 0]) <= MAX_LONGITUDINAL)
@@ -295,6 +323,11 @@ def truth_mapping(label_set: str) -> dict:
 
 
 def evaluate_cloud(pred_path, truth_path, label_set: str = "auto") -> dict:
+    """Per-point road and sidewalk figures of one classified cloud against its truth labels.
+
+    ``label_set`` "auto" reads SemanticKITTI codes when the truth has them and no curbside road or
+    sidewalk; a SemanticKITTI truth also gets the reading with parking counted as road.
+    """
     from .. import read
 
     cloud = read(pred_path)
@@ -329,6 +362,7 @@ def write_report(report: dict, out_prefix) -> list[Path]:
 
 
 def summary_lines(report: dict) -> list[str]:
+    """The report's figures as short text lines: per ride, per side, then per class and point set."""
     lines = []
     if "per_ride" in report:
         for r in report["per_ride"]:

@@ -17,6 +17,22 @@ def convert(src, dst, crs=None, assign_crs=None, chunk_points: int = CHUNK_POINT
     """Convert ``src`` to ``dst`` (formats from the extensions); returns a small report.
 
     ``assign_crs`` labels a file that has no CRS record; ``crs`` reprojects to that CRS.
+
+    Parameters
+    ----------
+    src, dst : str or Path
+        Input and output files; ``dst`` may not be ``src``.
+    crs : optional
+        Reproject to this CRS (anything :func:`curbside.crs.parse_crs` reads).
+    assign_crs : optional
+        Label a file without a CRS with this one; a file that has another is refused.
+    chunk_points : int
+        Points per chunk where the input streams into LAS/LAZ or COPC.
+
+    Returns
+    -------
+    dict
+        ``points`` written and whether the conversion ``streamed``.
     """
     from ..crs import parse_crs, reproject
 

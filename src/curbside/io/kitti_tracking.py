@@ -156,7 +156,24 @@ def read_detections(path) -> TrackingTable:
 
 
 def format_line(frame, track_id, type_, values, score=None) -> str:
-    """One KITTI tracking line (score appended when given)."""
+    """One KITTI tracking line (score appended when given).
+
+    Parameters
+    ----------
+    frame, track_id : int
+        Frame index and track id.
+    type_ : str
+        The object type ("Car", "Pedestrian", ...).
+    values : sequence of 14 float
+        truncated occluded alpha x1 y1 x2 y2 h w l x y z ry, as in :attr:`TrackingTable.values`.
+    score : float, optional
+        Detection or track score.
+
+    Returns
+    -------
+    str
+        The line, without a newline.
+    """
     v = values
     text = (f"{int(frame)} {int(track_id)} {type_} {v[0]:.2f} {int(v[1])} {v[2]:.6f} {v[3]:.2f} {v[4]:.2f} {v[5]:.2f} {v[6]:.2f} "
             + " ".join(f"{x:.6f}" for x in v[7:14]))
@@ -174,7 +191,26 @@ def write_tracking(table: TrackingTable, path) -> Path:
 
 
 def table_from_boxes(frame, track_id, types, boxes, score=None, source: str = "") -> TrackingTable:
-    """A table from tracker-frame boxes (N, 7); 2D boxes and alpha unknown (0 and -10 as KITTI writes them)."""
+    """A table from tracker-frame boxes (N, 7); 2D boxes and alpha unknown (0 and -10 as KITTI writes them).
+
+    Parameters
+    ----------
+    frame, track_id : array of int (N,)
+        Frame index and track id per box.
+    types : array of str (N,)
+        Object type per box.
+    boxes : array (N, 7)
+        ``x y z theta l w h`` in the tracker frame (:func:`camera_to_tracker`).
+    score : array (N,), optional
+        Scores per box.
+    source : str
+        Where the boxes came from (kept on the table).
+
+    Returns
+    -------
+    TrackingTable
+        Truncation and occlusion 0, alpha -10, 2D boxes 0.
+    """
     loc, hwl, ry = tracker_to_camera(boxes)
     n = len(loc)
     values = np.column_stack([np.zeros(n), np.zeros(n), np.full(n, -10.0), np.zeros((n, 4)), hwl, loc, ry])

@@ -101,7 +101,22 @@ def _covers_full_turn(azimuth: np.ndarray) -> bool:
 
 
 def read_frames(path, model: str | None = None, min_range: float = 0.1, max_range: float = 200.0) -> Iterator[Cloud]:
-    """Yield one Cloud per rotation. ``model`` (e.g. 'VLP16') overrides the model byte of the packets."""
+    """Yield one Cloud per rotation. ``model`` (e.g. 'VLP16') overrides the model byte of the packets.
+
+    Parameters
+    ----------
+    path : str or Path
+        A .pcap capture; packets that are not Velodyne data packets are skipped.
+    model : str, optional
+        A ``velodyne_decoder.Model`` name.
+    min_range, max_range : float
+        Returns nearer or farther than these (m) are dropped by the decoder.
+
+    Yields
+    ------
+    Cloud
+        One rotation, with ring, azimuth and timestamp columns.
+    """
     import velodyne_decoder as vd
 
     path = Path(path)

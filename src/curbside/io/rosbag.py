@@ -186,7 +186,24 @@ def bag_summary(path, topic: str | None = None) -> dict:
 
 def cloud_to_message(cloud: Cloud, typestore, frame_id: str = "lidar", stamp: float | None = None):
     """A sensor_msgs/PointCloud2 (rosbags object of ``typestore``) holding the cloud: float32 x y z
-    unless float32 loses them, every numeric column as a field, colour packed in ``rgb``."""
+    unless float32 loses them, every numeric column as a field, colour packed in ``rgb``.
+
+    Parameters
+    ----------
+    cloud : Cloud
+        The points; 64-bit integer columns become float64 fields, booleans uint8.
+    typestore : rosbags typestore
+        Provides the message classes (ROS 1 or ROS 2).
+    frame_id : str
+        The header's frame id.
+    stamp : float, optional
+        Header time in seconds; default the cloud's ``meta["stamp"]`` or 0.
+
+    Returns
+    -------
+    sensor_msgs/msg/PointCloud2
+        An unorganised cloud (height 1), little-endian.
+    """
     fields = cloud_to_fields(cloud)
     for c in ("red", "green", "blue"):
         fields.pop(c, None)

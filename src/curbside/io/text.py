@@ -350,7 +350,19 @@ def _fmt_for(values: np.ndarray, decimals: int) -> str:
 
 
 def write_text(cloud: Cloud, path: Path, delimiter: str | None = None, decimals: int = 6) -> None:
-    """Write a header line and one point per line; coordinates with ``decimals`` decimals (metres)."""
+    """Write a header line and one point per line; coordinates with ``decimals`` decimals (metres).
+
+    Parameters
+    ----------
+    cloud : Cloud
+        The points and their columns.
+    path : Path
+        The file; a ``.pts`` file gets a point count as header and its own column set.
+    delimiter : str, optional
+        Column separator; default "," for ``.csv``, a space otherwise.
+    decimals : int
+        Decimals of the coordinates (and of float columns).
+    """
     path = Path(path)
     is_pts = path.suffix.lower() == ".pts"
     if delimiter is None:
@@ -390,7 +402,19 @@ def _pts_fields(cloud: Cloud, fields: dict) -> dict:
 def write_header_and_table(path: Path, header: list[str], table: np.ndarray, ascii: bool) -> None:
     """Write an ASCII header, one line per entry, then ``table``'s rows: as raw little-endian
     bytes, or as text with integers as ``%d`` and floats with the digits that round-trip their
-    width (9 for float32, 17 for float64). PLY and PCD share this layout after their headers."""
+    width (9 for float32, 17 for float64). PLY and PCD share this layout after their headers.
+
+    Parameters
+    ----------
+    path : Path
+        The file to write.
+    header : list of str
+        Header lines, without newlines.
+    table : structured array
+        One row per point.
+    ascii : bool
+        Text rows (True) or raw bytes (False).
+    """
     with open(path, "wb") as fh:
         fh.write(("\n".join(header) + "\n").encode("ascii"))
         if not ascii:

@@ -38,6 +38,7 @@ DEFAULT_MODEL_PATH = Path(__file__).with_name("models") / "default.joblib"
 
 
 def class_name(code: int) -> str:
+    """A curbside class code's name; "other" for unclassified (1)."""
     return "other" if int(code) == C.UNCLASSIFIED else C.name_of(code)
 
 
@@ -113,6 +114,8 @@ class ObjectClassifier(ClassifierMixin, BaseEstimator):
         return X
 
     def fit(self, X, y):
+        """Fit on ``X`` (objects x the feature set's columns, or :class:`ObjectFeatures`) and class
+        codes ``y`` (at least two classes); returns self."""
         estimator = self._build()  # an unknown method fails before any data is looked at
         X = self._check_X(X, fitting=True)
         y = np.asarray(y).astype(np.int64)
@@ -139,6 +142,7 @@ class ObjectClassifier(ClassifierMixin, BaseEstimator):
             raise NotFittedError("this ObjectClassifier is not fitted yet; call fit(X, y) first")
 
     def predict(self, X) -> np.ndarray:
+        """Class codes of the objects ``X`` (the features the model was fitted on)."""
         self._check_fitted()
         X = self._check_X(X)
         if len(X) == 0:
@@ -147,6 +151,8 @@ class ObjectClassifier(ClassifierMixin, BaseEstimator):
             return self.estimator_.predict(X)
 
     def predict_proba(self, X) -> np.ndarray:
+        """(objects, classes) probabilities in the order of ``classes_``; a model without
+        ``predict_proba`` (an SVM) gives the softmax of its decision function."""
         self._check_fitted()
         X = self._check_X(X)
         if len(X) == 0:
@@ -269,6 +275,7 @@ class ObjectResult:
 
     @property
     def n_objects(self) -> int:
+        """Objects classified (rows of ``features``)."""
         return len(self.features)
 
 
@@ -282,6 +289,25 @@ def classify_cloud(cloud, model: ObjectClassifier | str | Path | None = None,
 
     Ground points get 2, object points their object's class, everything else (points of objects
     below ``min_points``, points above ``max_height``, objects of class "other") 1.
+
+    Parameters
+    ----------
+    cloud : Cloud or array (N, 3)
+        The scene; a cloud with a CRS must be in a projected one (metres).
+    model : ObjectClassifier, str or Path, optional
+        A fitted model or a model file (:func:`load_model`; None: the packaged model).
+    params : SegmentParams, optional
+        The segmentation's parameters.
+    ground_mask : array of bool (N,), optional
+        Ground points, replacing the segmentation's own ground filter.
+    anchor : (x, y), optional
+        The rasters' corner (see above).
+
+    Returns
+    -------
+    ObjectResult
+        Codes and instance ids per point, the segmentation, the objects' features, class and
+        probability.
     """
     if not isinstance(model, ObjectClassifier):
         model = load_model(model)

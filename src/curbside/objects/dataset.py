@@ -61,6 +61,7 @@ class ObjectDataset:
         return len(self.y)
 
     def matrix(self, names="extended") -> np.ndarray:
+        """The feature columns ``names`` (a feature set's name or a sequence of feature names), in that order."""
         if isinstance(names, str):
             names = feature_names(names)
         index = {n: i for i, n in enumerate(self.feature_names)}
@@ -70,10 +71,12 @@ class ObjectDataset:
         return self.X[:, [index[n] for n in names]]
 
     def subset(self, index) -> "ObjectDataset":
+        """The objects at ``index`` (indices or a boolean mask), with their sources and purities."""
         return ObjectDataset(self.X[index], self.y[index], self.feature_names, self.source[index], self.purity[index])
 
     @staticmethod
     def concat(sets) -> "ObjectDataset":
+        """One set of all the non-empty ``sets``, in the first one's feature columns."""
         sets = [s for s in sets if len(s)]
         if not sets:
             return ObjectDataset(np.zeros((0, len(EXTENDED_FEATURES))), np.zeros(0))
@@ -82,6 +85,7 @@ class ObjectDataset:
                              names, np.concatenate([s.source for s in sets]), np.concatenate([s.purity for s in sets]))
 
     def class_counts(self) -> dict[int, int]:
+        """Objects per class code."""
         codes, counts = np.unique(self.y, return_counts=True)
         return {int(c): int(n) for c, n in zip(codes, counts)}
 
@@ -109,6 +113,7 @@ class ObjectDataset:
 
     @staticmethod
     def load(path) -> "ObjectDataset":
+        """Read a set written by :meth:`save` (.npz or .csv); anything else is an InputFileError."""
         path = Path(path)
         if not path.is_file():
             raise InputFileError(f"{path}: no such object set")
@@ -174,6 +179,26 @@ def objects_from_cloud(xyz, truth_class, params: SegmentParams | None = None, so
     """Segment a labelled cloud and return its objects' features with majority truth labels.
 
     ``segmentation`` (a :class:`Segmentation` of the same points) skips the segmentation step.
+
+    Parameters
+    ----------
+    xyz : Cloud or array (N, 3)
+        The points.
+    truth_class : array of int (N,)
+        Curbside class code per point.
+    params : SegmentParams, optional
+        The segmentation's parameters (those of ``segmentation`` when it is given).
+    source : str
+        Name of the scene, kept per object.
+    min_purity : float
+        Objects whose majority label holds a smaller share of their points are dropped.
+    segmentation : Segmentation, optional
+        A segmentation of the same points.
+
+    Returns
+    -------
+    ObjectDataset
+        The extended features, majority label, source and purity of each object kept.
     """
     params = params or SegmentParams()
     xyz = getattr(xyz, "xyz", xyz)
@@ -226,6 +251,24 @@ def read_semantickitti(bin_path, label_path=None):
 
 def from_semantickitti(bin_path, label_path=None, params: SegmentParams | None = None,
                        min_purity: float = 0.5) -> ObjectDataset:
+    """Objects of one SemanticKITTI scan labelled by its point labels (mapped to curbside classes).
+
+    Parameters
+    ----------
+    bin_path : str or Path
+        The velodyne ``.bin`` scan.
+    label_path : str or Path, optional
+        Its ``.label`` file (default ``../labels/<stem>.label`` beside the scan's folder).
+    params : SegmentParams, optional
+        The segmentation's parameters.
+    min_purity : float
+        As in :func:`objects_from_cloud`.
+
+    Returns
+    -------
+    ObjectDataset
+        The scan's objects, their source the scan's file stem.
+    """
     params = params or SegmentParams()
     xyz, semantic, _ = read_semantickitti(bin_path, label_path)
     seg = segment_objects(xyz, params)
@@ -335,7 +378,30 @@ def from_simulation(seeds, length: float = 100.0, params: SegmentParams | None =
                     min_purity: float = 0.5, progress: bool = False, sweeps: bool = True,
                     sensor: str = "varied") -> ObjectDataset:
     """Objects of simulated streets labelled by the simulator's truth: per seed, one merged scan
-    of varied sensor and (``sweeps``) single KITTI-like sweeps every 20 m."""
+    of varied sensor and (``sweeps``) single KITTI-like sweeps every 20 m.
+
+    Parameters
+    ----------
+    seeds : iterable of int
+        One simulated street per seed.
+    length : float
+        Street length, m.
+    params : SegmentParams, optional
+        The segmentation's parameters.
+    min_purity : float
+        As in :func:`objects_from_cloud`.
+    progress : bool
+        Report progress over the seeds.
+    sweeps : bool
+        Add the single sweeps of each street.
+    sensor : str
+        The merged scan's sensor (:func:`simulated_scene`).
+
+    Returns
+    -------
+    ObjectDataset
+        All the objects, their source ``sim<seed>`` (and ``sim<seed>s<k>`` for sweep k).
+    """
     seeds = list(seeds)
     it = seeds
     if progress:

@@ -63,6 +63,7 @@ class ObjectFeatures:
 
 
 def feature_names(feature_set: str) -> tuple[str, ...]:
+    """The feature names of a set of :data:`FEATURE_SETS` ("paper", "extended", ...); ParameterError if unknown."""
     try:
         return FEATURE_SETS[feature_set]
     except KeyError:
@@ -77,6 +78,25 @@ def object_features(xyz, instance, n_objects: int | None = None, cell_size: floa
 
     Objects without points get no row. ``height_above_ground`` (N,) makes ``top_above_ground`` and
     ``bottom_above_ground`` absolute; without it they are measured from the object's lowest point.
+
+    Parameters
+    ----------
+    xyz : array (N, 3)
+        The points.
+    instance : array of int (N,)
+        Object id per point, 0 for none.
+    n_objects : int, optional
+        Highest object id (default ``instance.max()``).
+    cell_size : float
+        Plan cell size of the cell-count features, m.
+    height_above_ground : array (N,), optional
+        Each point's height above the ground.
+
+    Returns
+    -------
+    ObjectFeatures
+        One row per object with points: ids, the extended feature values, centroid, oriented box
+        and point count.
     """
     xyz = np.asarray(xyz, dtype=np.float64)
     instance = np.asarray(instance)

@@ -36,6 +36,7 @@ def inventory_rows(result) -> list[dict]:
 
 
 def write_csv(result, path) -> Path:
+    """Write :func:`inventory_rows` as CSV (columns :data:`COLUMNS`) to ``path``, atomically; returns the path."""
     rows = inventory_rows(result)
     with atomic_output(path) as tmp:
         with open(tmp, "w", encoding="utf-8") as fh:
@@ -157,7 +158,26 @@ def write_products(cloud, result, out_dir, stem: str = "scene", vector_format: s
     """Write ``<stem>_objects.laz``, ``.csv``, ``.gpkg`` (or ``.geojson``) and ``_top.png`` into ``out_dir``.
 
     ``vector_format``: "gpkg" (GeoPackage with the cloud's CRS; a cloud with no CRS gives sensor-frame
-    footprints marked ``frame: "sensor"``) or "geojson" (RFC 7946, WGS 84; needs a CRS)."""
+    footprints marked ``frame: "sensor"``) or "geojson" (RFC 7946, WGS 84; needs a CRS).
+
+    Parameters
+    ----------
+    cloud : Cloud
+        The classified scene (its CRS places the footprints).
+    result : ObjectResult
+        Its classification.
+    out_dir : str or Path
+        Created when missing.
+    stem : str
+        Prefix of the file names.
+    vector_format : str
+        "gpkg" or "geojson".
+
+    Returns
+    -------
+    dict of str to Path
+        The files written, keyed "laz", "csv", ``vector_format`` and "png".
+    """
     from .. import io as cio
     from ..io.vector import check_placeable, vector_path
 

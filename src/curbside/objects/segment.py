@@ -77,6 +77,22 @@ def segment_objects(cloud_or_xyz, params: SegmentParams | None = None, ground_ma
     and each wall component draws its own seeded RANSAC samples: a tile of a larger scene given the
     scene's anchor then cuts the same cells and finds the same objects as the whole scene (the tile
     engine's objects stage).  None: the rasters start at the data's minimum corner, as in the paper.
+
+    Parameters
+    ----------
+    cloud_or_xyz : Cloud or array (N, 3)
+        The scene; a cloud with a CRS must be in a projected one (metres). No NaN coordinates.
+    params : SegmentParams, optional
+        The segmentation's parameters.
+    ground_mask : array of bool (N,), optional
+        Ground points (see above).
+    anchor : (x, y), optional
+        The rasters' corner (see above).
+
+    Returns
+    -------
+    Segmentation
+        Object id per point, ground mask, height above ground and the parameters used.
     """
     params = params or SegmentParams()
     if getattr(cloud_or_xyz, "crs", None) is not None:

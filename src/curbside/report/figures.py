@@ -188,7 +188,24 @@ def _name(group: MapGroup, root) -> str:
 
 
 def top_view_image(clouds: list[CloudLayer], origin: np.ndarray, bounds: np.ndarray, max_pixels: int = 1400) -> dict | None:
-    """The group's clouds from above as a PNG data URI, placed in the map's coordinates."""
+    """The group's clouds from above as a PNG data URI, placed in the map's coordinates.
+
+    Parameters
+    ----------
+    clouds : list of CloudLayer
+        Drawn in order, each in its draw order (later points over earlier ones).
+    origin : array (2,)
+        The map's origin: the image is placed relative to it.
+    bounds : array (4,)
+        xmin, ymin, xmax, ymax the image covers.
+    max_pixels : int
+        Pixels along the longer side, at most (a pixel is never below 0.05 m).
+
+    Returns
+    -------
+    dict or None
+        A Plotly layout image (source, placement and size in map units); None when no cloud has points.
+    """
     xy_all = [c.xyz[:, :2] for c in clouds if len(c.xyz)]
     if not xy_all:
         return None

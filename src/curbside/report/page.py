@@ -88,7 +88,24 @@ def build_report(out_path_or_dir, title: str | None = None, limits: ReportLimits
 
 
 def write_page(products: Products, path, title: str, limits: ReportLimits | None = None) -> Path:
-    """Write the report page of ``products`` to ``path`` (atomically)."""
+    """Write the report page of ``products`` to ``path`` (atomically).
+
+    Parameters
+    ----------
+    products : Products
+        What was found in the folder (:func:`curbside.report.discover.find_products`).
+    path : str or Path
+        The HTML page to write; links in it are relative to its folder.
+    title : str
+        The page's title.
+    limits : ReportLimits, optional
+        How much of the folder the page holds.
+
+    Returns
+    -------
+    Path
+        ``path``.
+    """
     limits = limits or ReportLimits()
     path = Path(path)
     t0 = time.perf_counter()

@@ -32,6 +32,32 @@ def top_view(xyz: np.ndarray, codes: np.ndarray, path, curb_lines: dict | None =
 
     The map carries a scale bar, a north arrow (where ``crs`` gives one), the CRS (or ``frame``:
     "sensor" for sensor-frame points) and a legend entry for every class drawn.
+
+    Parameters
+    ----------
+    xyz : array (N, 3)
+        The points.
+    codes : array of int (N,)
+        Their classes.
+    path : str or Path
+        The PNG to write (atomically).
+    curb_lines : dict, optional
+        Per side ("left" / "right"), a list of (M, 2+) polylines.
+    title : str
+        The plot's title.
+    max_points : int
+        Points drawn at most (a seeded random sample beyond).
+    seed : int
+        Seed of that sample.
+    crs : optional
+        The points' CRS (north arrow and CRS label).
+    frame : str, optional
+        The frame's name where there is no CRS.
+
+    Returns
+    -------
+    Path
+        ``path``.
     """
     from ..report.furniture import add_map_furniture
 
@@ -79,7 +105,24 @@ def top_view(xyz: np.ndarray, codes: np.ndarray, path, curb_lines: dict | None =
 
 def sidewalk_width_plot(arc: np.ndarray, widths: dict[str, np.ndarray], offsets: dict[str, np.ndarray], path,
                         truth_offsets: dict[str, np.ndarray] | None = None) -> Path:
-    """Sidewalk width and curb offset along the ride, per side (gaps where no sidewalk was found)."""
+    """Sidewalk width and curb offset along the ride, per side (gaps where no sidewalk was found).
+
+    Parameters
+    ----------
+    arc : array (F,)
+        Distance along the ride of each frame, m.
+    widths, offsets : dict of str to array (F,)
+        Per side, the sidewalk width and the curb offset (NaN where none).
+    path : str or Path
+        The PNG to write (atomically).
+    truth_offsets : dict of str to array (F,), optional
+        Per side, the true curb offset, drawn as a line.
+
+    Returns
+    -------
+    Path
+        ``path``.
+    """
     plt = _pyplot()
     fig, axes = plt.subplots(2, 1, figsize=(11, 6), sharex=True)
     for side, color in (("left", "tab:red"), ("right", "tab:blue")):
