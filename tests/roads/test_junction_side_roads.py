@@ -118,6 +118,13 @@ def _side_road_seen(xyz, cls, angle, half=HALF):
     return road_share, walk_share, edge
 
 
+def _assert_one_street_with_curbs_at_plan(res):
+    """No side road found, and a sidewalk behind a curb HALF from the sensor on both sides."""
+    assert res.branches == ()
+    for side in ("left", "right"):
+        assert res.sides[side].sidewalk and abs(res.sides[side].curb_offset - HALF) < 0.2
+
+
 def test_t_junction_side_road_is_road_between_two_sidewalks(scenes):
     cloud, _ = scenes["t"]
     res = _split(scenes["t"])
@@ -146,9 +153,7 @@ def test_cross_junction_both_arms_of_the_side_road_are_road(scenes):
 def test_a_driveway_does_not_become_a_side_road(scenes):
     cloud, truth = scenes["driveway"]
     res = _split(scenes["driveway"])
-    assert res.branches == ()
-    for side in ("left", "right"):
-        assert res.sides[side].sidewalk and abs(res.sides[side].curb_offset - HALF) < 0.2
+    _assert_one_street_with_curbs_at_plan(res)
     # The yard behind the driveway is not taken for road, and past the driveway's segments the
     # sidewalk is sidewalk again (the driveway itself comes out other ground, not road).
     behind = (cloud.x > 5.0) & (cloud.x < 11.0) & (cloud.y > HALF + 8.5) & (cloud.y < HALF + 14.0)
@@ -160,9 +165,7 @@ def test_a_driveway_does_not_become_a_side_road(scenes):
 def test_a_curve_is_followed_without_a_side_road(scenes):
     cloud, truth = scenes["curve"]
     res = _split(scenes["curve"])
-    assert res.branches == ()
-    for side in ("left", "right"):
-        assert res.sides[side].sidewalk and abs(res.sides[side].curb_offset - HALF) < 0.2
+    _assert_one_street_with_curbs_at_plan(res)
     # Within 20 m of the sensor the curving road is road.
     near = np.hypot(cloud.x, cloud.y) < 20.0
     assert np.mean(res.classification[near & (truth == classes.ROAD)] == classes.ROAD) > 0.95

@@ -88,16 +88,13 @@ def radius_keep(tree, xyz: np.ndarray, radius: float, min_neighbours: int, worke
 
     Parameters
     ----------
-    tree : scipy.spatial.cKDTree
-        Built on ``xyz``.
-    xyz : array (N, 3)
-        The points.
+    tree, xyz, workers
+        As :func:`statistical_keep` takes them: a cKDTree on the points, the (N, 3) points and the
+        query's threads.
     radius : float
         Search radius, in the points' units.
     min_neighbours : int
         Other points (the point itself not counted) a kept point needs within ``radius``.
-    workers : int
-        Threads of the tree query (-1: all).
 
     Returns
     -------

@@ -14,7 +14,7 @@ import numpy as np
 
 from .. import classes as C
 from ..errors import DataError, InputFileError
-from .features import EXTENDED_FEATURES, feature_names, object_features
+from .features import EXTENDED_FEATURES, feature_columns, object_features
 from .segment import SegmentParams, segment_objects
 
 log = logging.getLogger(__name__)
@@ -62,13 +62,9 @@ class ObjectDataset:
 
     def matrix(self, names="extended") -> np.ndarray:
         """The feature columns ``names`` (a feature set's name or a sequence of feature names), in that order."""
-        if isinstance(names, str):
-            names = feature_names(names)
-        index = {n: i for i, n in enumerate(self.feature_names)}
-        missing = [n for n in names if n not in index]
-        if missing:
-            raise DataError(f"object set lacks features {', '.join(missing)}; rebuild it with `curbside objects dataset`")
-        return self.X[:, [index[n] for n in names]]
+        return feature_columns(self.X, self.feature_names, names,
+                               lambda missing: f"object set lacks features {', '.join(missing)}; rebuild it with "
+                                               "`curbside objects dataset`")
 
     def subset(self, index) -> "ObjectDataset":
         """The objects at ``index`` (indices or a boolean mask), with their sources and purities."""

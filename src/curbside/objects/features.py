@@ -53,13 +53,35 @@ class ObjectFeatures:
 
     def matrix(self, names=EXTENDED_FEATURES) -> np.ndarray:
         """Columns ``names`` (a feature-set name or a list of feature names) as a (K, F) array."""
-        if isinstance(names, str):
-            names = feature_names(names)
-        index = {n: i for i, n in enumerate(self.names)}
-        missing = [n for n in names if n not in index]
-        if missing:
-            raise DataError(f"features {', '.join(missing)} not computed; have {', '.join(self.names)}")
-        return self.values[:, [index[n] for n in names]]
+        return feature_columns(self.values, self.names, names,
+                               lambda missing: f"features {', '.join(missing)} not computed; have {', '.join(self.names)}")
+
+
+def feature_columns(values: np.ndarray, have, names, missing_message) -> np.ndarray:
+    """Columns ``names`` of ``values``, whose columns are the features ``have``.
+
+    Parameters
+    ----------
+    values : array (K, len(have))
+        One row per object.
+    have : sequence of str
+        The names of ``values``' columns.
+    names : str or sequence of str
+        A feature set's name (:func:`feature_names`) or feature names, in the order wanted.
+    missing_message : callable
+        Given the names ``have`` lacks, the message of the :class:`~curbside.errors.DataError` raised.
+
+    Returns
+    -------
+    array (K, len(names))
+    """
+    if isinstance(names, str):
+        names = feature_names(names)
+    index = {n: i for i, n in enumerate(have)}
+    missing = [n for n in names if n not in index]
+    if missing:
+        raise DataError(missing_message(missing))
+    return values[:, [index[n] for n in names]]
 
 
 def feature_names(feature_set: str) -> tuple[str, ...]:

@@ -138,12 +138,9 @@ def curve_along(curve: np.ndarray, centers: np.ndarray, curb: np.ndarray, presen
     ----------
     curve : array
         Polynomial coefficients of d(s) (:func:`fit_curb_curve`).
-    centers : array (S,)
-        The segments' centres along the road, m.
-    curb : array (S,)
-        Their own curbs (NaN = none).
-    present : array (S,) of bool
-        Segments with a sidewalk.
+    centers, curb, present : arrays (S,)
+        As :func:`fit_curb_curve` takes them: the segments' centres along the road (m), their own
+        curbs (NaN = none) and whether each has a sidewalk.
 
     Returns
     -------

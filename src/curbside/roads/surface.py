@@ -64,10 +64,9 @@ def surface_design(s: np.ndarray, d: np.ndarray, z: np.ndarray, seed_band: float
 
     Parameters
     ----------
-    s, d, z : arrays (N,)
-        Along-road, lateral coordinates and height of the ground points, m.
-    seed_band : float
-        Half-width around the axis taken as road first, m.
+    s, d, z, seed_band
+        As :func:`fit_road_surface` takes them: the ground points' along-road and lateral
+        coordinates and heights (m), and the half-width around the axis taken as road first (m).
 
     Returns
     -------
