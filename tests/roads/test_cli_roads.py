@@ -207,7 +207,7 @@ def test_an_airborne_tile_is_refused_naming_what_it_is(tmp_path, capsys):
 
 def test_method_learned_classifies_every_point_of_a_real_frame(tmp_path, capsys):
     """--method learned writes the packaged per-point model's classes, every point kept; --model without
-    it and a folder with it are one-line errors."""
+    it is a one-line error (a learned ride: tests/roads/test_real_ride.py)."""
     from tests.conftest import shared_file
 
     frame = shared_file("semantickitti/sequences/00/velodyne/000000.bin")
@@ -218,8 +218,6 @@ def test_method_learned_classifies_every_point_of_a_real_frame(tmp_path, capsys)
     assert {classes.ROAD, classes.SIDEWALK} <= set(np.unique(cls).tolist())
     assert main(["roads", str(frame), str(tmp_path / "x.laz"), "--model", "m.joblib"]) == 2
     assert "--method learned" in capsys.readouterr().err
-    assert main(["roads", str(frame.parent), str(tmp_path / "OUT"), "--method", "learned"]) == 2
-    assert "single frames" in capsys.readouterr().err and not (tmp_path / "OUT").exists()
 
 
 def test_json_summary_of_a_frame_carries_the_sides(ride, tmp_path, capsys):

@@ -57,11 +57,11 @@ def test_kitti_poses_lay_frame_9s_buildings_on_frame_0s(sequence_00):
     assert np.median(d) < 0.1  # the camera's pose used as the velodyne's (no Tr) gives 0.19 m
 
 
-def test_a_learned_ride_over_two_real_frames_gives_the_gis_products(sequence_00, tmp_path):
+def test_a_learned_ride_over_two_real_frames_gives_the_gis_products_from_the_cli(sequence_00, tmp_path):
     import pyogrio
 
     import curbside
-    from curbside.roads.ride import run_ride
+    from curbside.cli.main import main
 
     seq, calib = sequence_00
     frames = tmp_path / "velodyne"
@@ -69,8 +69,9 @@ def test_a_learned_ride_over_two_real_frames_gives_the_gis_products(sequence_00,
     for i in (0, 1):
         (frames / f"{i:06d}.bin").symlink_to(seq / "velodyne" / f"{i:06d}.bin")
     out = tmp_path / "out"
-    info = run_ride(frames, out, seq / "poses.txt", method="learned", calib=calib, workers=1)
-    assert info["method"] == "learned" and info["frames"] == 2
+    # through the CLI, as a user runs it
+    assert main(["roads", str(frames), str(out), "--poses", str(seq / "poses.txt"), "--calib", str(calib),
+                 "--method", "learned", "--workers", "1"]) == 0
     with open(out / "frames.csv") as fh:
         rows = list(csv.DictReader(fh))
     assert len(rows) == 4 and all(r["status"] == "ok" for r in rows)

@@ -19,11 +19,15 @@ def add_parser(sub) -> None:
     parser.add_argument("input", metavar="IN", help="frame file (.bin .las .laz .pcd .ply), folder of frames, or .pcap")
     parser.add_argument("output", metavar="OUT", help="classified cloud (single frame) or output folder")
     parser.add_argument("--poses", metavar="FILE", help="poses.csv (frame,time,x,y,z,roll,pitch,yaw) or a trajectory "
-                                                        "CSV (time,x,y,z,roll,pitch,yaw), radians")
+                                                        "CSV (time,x,y,z,roll,pitch,yaw), radians, or a KITTI poses.txt "
+                                                        "(camera frame; needs Tr from calib.txt)")
+    parser.add_argument("--calib", metavar="FILE", help="with a KITTI poses.txt: the sequence's calib.txt holding Tr "
+                                                        "(velodyne -> camera); default: calib.txt beside the poses")
     parser.add_argument("--method", default="paper", choices=["paper", "learned"],
                         help="paper (default): the bicycle paper's geometric split, with curbs and ride fusion; learned: "
-                             "the per-point classifier of curbside.semantic on a single frame (every point gets a class: "
-                             "road, sidewalk, ground, wall, pole, tree, bush, vehicle, other)")
+                             "the per-point classifier of curbside.semantic, on a frame or a ride (every point gets a class: "
+                             "road, sidewalk, ground, wall, pole, tree, bush, vehicle, other; a ride's curbs are read "
+                             "off its labels)")
     parser.add_argument("--model", metavar="MODEL", help="with --method learned: a model from `curbside roads train` "
                                                          "(default: the packaged one, trained on SemanticKITTI: non-commercial use)")
     parser.add_argument("--ground", default="csf", choices=["csf", "smrf", "column"],
@@ -52,9 +56,6 @@ def run(args) -> int:
     if args.model and args.method != "learned":
         raise ParameterError("--model is the learned classifier's model: add --method learned")
     if src.is_dir() or src.suffix.lower() == ".pcap":
-        if args.method == "learned":
-            raise ParameterError("--method learned classifies single frames; a folder or a .pcap (per-frame split, "
-                                 "curb fusion over the ride) runs the paper's method: drop --method learned")
         return _run_ride(args, src, params)
     if args.poses:
         raise InputFileError("--poses needs a folder of frames or a .pcap, not a single frame")
@@ -84,7 +85,8 @@ def _run_ride(args, src: Path, params) -> int:
     with output_transaction(folders=[out]):
         out.mkdir(parents=True, exist_ok=True)
         with folder_lock(out), _notice_on_compile():  # once the folder is ours: a refused run says nothing else
-            info = ride.run_ride(src, out, args.poses, params, ground=args.ground, crs=args.crs, workers=args.workers)
+            info = ride.run_ride(src, out, args.poses, params, ground=args.ground, crs=args.crs, workers=args.workers,
+                                 method=args.method, model=args.model, calib=args.calib)
     lines = [f"{info['frames']} frames -> {args.output}/ (frames.csv; frame sides by status {info['status_counts']})"]
     products = {key: str(info[key]) for key in ("ride_laz", "curbs", "sidewalks", "top_view", "sidewalk_width")
                 if key in info}
