@@ -1,4 +1,5 @@
-"""Inference speed of the learned detectors (PV-RCNN / PointRCNN style) on 38k-point UAV frames.
+"""Inference speed of the learned detectors (PV-RCNN style; pointrcnn: cluster proposals + learned canonical
+refinement) on 38k-point UAV frames.
 
     python benchmarks/learned_detector_bench.py                              # packaged weights, /work/data/uav test
     python benchmarks/learned_detector_bench.py --frames DIR --threads 2 --weights-pvrcnn w.pt
