@@ -7,7 +7,7 @@ import torch
 
 from curbside.cli.main import main
 from curbside.detection.augment import Transform
-from curbside.detection.boxes import read_kitti_label, read_seed_boxes
+from curbside.detection.boxes import iou_3d, read_kitti_label, read_seed_boxes
 from curbside.detection.learned import build, load, save
 from curbside.detection.learned.config import RefineConfig
 from curbside.detection.learned.pointrcnn import crop_inputs
@@ -107,3 +107,20 @@ def test_detect_train_reads_several_folders(tmp_path, capsys):
     assert record["dataset"] == [str(a), str(b)] and record["frames"] == 3 and record["epochs"] == 1
     assert main(["detect", "train", str(a), str(tmp_path / "missing"), str(out)]) == 2
     assert "no such folder" in capsys.readouterr().err
+
+
+def test_the_packaged_weights_load_and_are_small():
+    from curbside.detection import get_detector
+    from curbside.detection.learned import packaged_weights
+
+    path = packaged_weights("pointrcnn")
+    assert path.stat().st_size < 20e6
+    det = get_detector("pointrcnn")
+    training = det.record["training"]
+    assert training["augment"] and training["frames"] > 1000 and training["epochs"] >= 8
+    # trained on train seeds only: none of the test split's seeds (seed % 5 == 0)
+    assert all(int(d.rsplit("_", 1)[1]) % 5 != 0 for d in training["dataset"])
+    points, truth, _ = frame(3)
+    dets = det.predict(points)
+    cars = dets.boxes[dets.labels == "Car"]
+    assert len(cars) and iou_3d(cars, truth[:1]).max() > 0.5  # the synthetic car, found by the trained weights
