@@ -223,7 +223,8 @@ def main(argv=None) -> int:
     ap.add_argument("--registration", type=Path, help="a harmonise report.json with a registration (for the apply rate)")
     ap.add_argument("--points", type=int, default=20_000_000, help="scan points to harmonise (default 20 M)")
     ap.add_argument("--work", type=Path, default=Path("/tmp/harmonise_bench"), help="folder for the big inputs")
-    ap.add_argument("--skip", nargs="*", default=[], choices=["harmonise", "register", "peers"])
+    ap.add_argument("--skip", nargs="*", default=[], choices=["harmonise", "no_copc", "laz_copy", "register", "peers"],
+                    help="parts to leave out (no_copc, laz_copy: the two reference runs beside the end-to-end one)")
     args = ap.parse_args(argv)
     args.work.mkdir(parents=True, exist_ok=True)
     import curbside
@@ -239,16 +240,20 @@ def main(argv=None) -> int:
     box = (lo[0] - 5, lo[1] - 5, hi[0] + 5, hi[1] + 5)
     als = replicate(args.als, args.work / f"als_x{copies}.laz", copies, step, box=box)
     report = {"machine": f"{os.cpu_count()} CPUs, load {os.getloadavg()[0]:.1f}", "points": args.points}
-    if "harmonise" not in args.skip:
-        full = fresh("run_harmonise", str(scan), str(als), str(args.work / "out"), True)
-        core = fresh("run_harmonise", str(scan), str(als), "", False)
-        copy = fresh("laz_copy", str(scan), str(args.work / "copy.laz"))
-        n = full["result"]["scan_points"]
-        for name, r in (("harmonise end to end (COPC + DTM)", full), ("harmonise, output dropped", core),
-                        ("laspy LAZ -> LAZ copy (I/O floor)", copy)):
-            print(f"{name}: {n:,} scan points, wall {r['wall_s']:.1f} s ({n / r['wall_s'] / 1e6:.2f} M points/s), "
-                  f"CPU {r['cpu_s']:.1f} s ({n / r['cpu_s'] / 1e6:.2f} M points/s), peak RSS {r['peak_rss_gib']:.2f} GiB")
-        report["harmonise"] = {"end_to_end": full, "no_copc": core, "laz_copy": copy}
+    runs = (("end_to_end", "harmonise end to end (COPC + DTM)", "run_harmonise", (str(scan), str(als), str(args.work / "out"), True)),
+            ("no_copc", "harmonise, output dropped", "run_harmonise", (str(scan), str(als), "", False)),
+            ("laz_copy", "laspy LAZ -> LAZ copy (I/O floor)", "laz_copy", (str(scan), str(args.work / "copy.laz"))))
+    report["harmonise"] = {}
+    for key, name, fn, fn_args in runs:
+        if key in args.skip or (key != "laz_copy" and "harmonise" in args.skip):
+            continue
+        r = fresh(fn, *fn_args)
+        n = copies * n0 if args.points is None else min(args.points, copies * n0)
+        print(f"{name}: {n:,} scan points, wall {r['wall_s']:.1f} s ({n / r['wall_s'] / 1e6:.2f} M points/s), "
+              f"CPU {r['cpu_s']:.1f} s ({n / r['cpu_s'] / 1e6:.2f} M points/s), peak RSS {r['peak_rss_gib']:.2f} GiB, "
+              f"load {os.getloadavg()[0]:.1f}", flush=True)
+        report["harmonise"][key] = r
+        (args.work / "harmonise_bench.json").write_text(json.dumps(report, indent=1, default=str))
     if "register" not in args.skip and args.registration:
         r = fresh("register_apply", str(args.registration), str(scan))
         res = r["result"]
