@@ -2,11 +2,12 @@
 loop (one filterpy KalmanFilter object per track, AB3DMOT's own code shape), on the same input:
 25 objects per frame moving on curved paths, detections with the issue's noise, 1,000 frames.
 
-    .venv/bin/python benchmarks/tracking_bench.py [--frames 1000] [--objects 25 3]
+    .venv/bin/python benchmarks/tracking_bench.py [--frames 1000] [--objects 25 3] [--kitti LABEL_DIR]
 
 Prints frames per second of each and the ratio to the peer, for each object count (25: the issue's
 target of >= 1,000 frames/s; 3: about what a KITTI tracking frame holds, where per-frame overheads
-weigh most).
+weigh most). With ``--kitti`` also on the KITTI tracking sequences' noisy detections (the issue's
+protocol, noise seed 10), the trackers as ``curbside evaluate tracking --kitti`` runs them.
 """
 from __future__ import annotations
 
@@ -54,9 +55,35 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--frames", type=int, default=1000)
     parser.add_argument("--objects", type=int, nargs="+", default=[25, 3])
+    parser.add_argument("--kitti", metavar="LABEL_DIR", help="KITTI tracking label_02 folder: time on its noisy detections too")
     args = parser.parse_args()
     for n_objects in args.objects:
         bench(args.frames, n_objects)
+    if args.kitti:
+        bench_kitti(args.kitti)
+
+
+def bench_kitti(label_dir) -> None:
+    """Time the declared tracker and the AB3DMOT-style baseline (both costs) on KITTI's noisy detections."""
+    from curbside.evaluation.tracking import noisy_detections, read_kitti_sequences
+    from curbside.tracking.baseline import run_ab3dmot
+    from curbside.tracking.tracker import track_frames
+
+    sequences = [list(noisy_detections(t, 10).frames()) for t in read_kitti_sequences(label_dir).values()]
+    track_frames(sequences[0][:20])  # load the compiled kernels before timing
+
+    def each(run):
+        return lambda _: [run(f) for f in sequences]
+
+    n = sum(len(f) for f in sequences)
+    results = {"curbside ukf (declared, KITTI-tuned)": time_run(each(track_frames), [None] * n),
+               "AB3DMOT-style per-track numpy KF (3D IoU)": time_run(each(run_ab3dmot), [None] * n),
+               "AB3DMOT-style per-track numpy KF (distance)": time_run(each(lambda f: run_ab3dmot(f, cost="distance")), [None] * n)}
+    peer = "AB3DMOT-style per-track numpy KF (3D IoU)"
+    print(f"KITTI tracking {label_dir}: {n} frames of noisy detections (noise seed 10)")
+    for name, (fps, cpu_fps) in results.items():
+        print(f"  {name:48s} {fps:8.0f} frames/s ({cpu_fps:6.0f} CPU)   x{fps / results[peer][0]:.1f} vs peer "
+              f"(x{cpu_fps / results[peer][1]:.1f} CPU)")
 
 
 def bench(n_frames: int, n_objects: int) -> None:

@@ -197,8 +197,10 @@ class Tracker:
         self.last_frame = frame
         self._confirm_and_report(frame, matched, rows, cols, scores)
         self._delete()
-        born = np.setdiff1d(np.arange(len(boxes)), cols)
-        self._birth(frame, boxes[born], det_cls[born], scores[born])
+        born = np.ones(len(boxes), bool)  # a mask, not setdiff1d: its sort costs more than the frame's arithmetic
+        born[cols] = False
+        if born.any():
+            self._birth(frame, boxes[born], det_cls[born], scores[born])
 
     def _confirm_and_report(self, frame, matched, rows, cols, scores) -> None:
         p = self.params
