@@ -44,7 +44,7 @@ def _blob_frame(pix: np.ndarray):
     pts = pix.astype(np.float64)
     centre = pts.mean(axis=0)
     d = pts - centre
-    evals, evecs = np.linalg.eigh(d.T @ d / max(len(pts), 1))
+    _, evecs = np.linalg.eigh(d.T @ d / max(len(pts), 1))
     u = evecs[:, 1]
     return centre, u, np.array([-u[1], u[0]])
 
@@ -140,8 +140,10 @@ def split_fused(c: Candidate, raster, p: MarkingParams) -> list[Candidate] | Non
 def _candidate(pix: np.ndarray, raster, parent: Candidate) -> Candidate:
     res = raster.resolution
     centre_px, l_px, w_px, heading, rectangularity = _rect(pix)
-    return Candidate(raster.to_xy([centre_px[0]], [centre_px[1]])[0], l_px * res, w_px * res, heading,
+    cand = Candidate(raster.to_xy([centre_px[0]], [centre_px[1]])[0], l_px * res, w_px * res, heading,
                      len(pix) * res ** 2, rectangularity, parent.vertices, 0.0, parent.truncated, pix)
+    cand.painted_corners = np.full(4, not parent.truncated)
+    return cand
 
 
 def split_fused_candidates(cands: list[Candidate], raster, p: MarkingParams) -> list[Candidate]:
