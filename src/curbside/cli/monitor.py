@@ -9,6 +9,9 @@ Detects cars and pedestrians in every frame of FRAMES (a ``curbside simulate uav
 - ``summary.json``: tracks counted per class, their speeds, frames, detector and tracker time;
 - where ``poses.csv`` places the frames (the simulator's): ``trajectories.gpkg`` (``--vector-format
   geojson``: RFC 7946 GeoJSON) and ``trajectories.png``.
+
+The tracker runs with its declared (KITTI-tuned) settings; ``--preset uav`` takes those tuned on
+simulated UAV flights (truth boxes with the issue's noise), and any option given wins over both.
 """
 from __future__ import annotations
 
