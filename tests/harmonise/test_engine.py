@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from curbside.errors import CRSError, DataError
-from curbside.harmonise import DECISION, SOURCE_ID, SOURCE_INDEX, HarmoniseParams, Weights, harmonise, parse_weights
+from curbside.harmonise import DECISION, SOURCE_ID, SOURCE_INDEX, HarmoniseParams, harmonise, parse_weights
 from curbside.harmonise.voxel import VoxelGrid
 
 from .synthetic import national_cloud, scan_cloud
