@@ -186,3 +186,15 @@ def test_a_bad_file_in_a_bucket_batch_is_named_alone(shifted_sheets, tmp_path):
     out = bucket_files([job, (1, str(bad), *job[2:])])
     assert out[0][1] is None and out[0][0][0]["t"] > 0
     assert out[1][0] is None and out[1][1] is not None
+
+
+def test_csf_fused_threshold_test_equals_two_bilinear_samples():
+    from curbside.ground.csf import _near_cloth
+
+    rng = np.random.default_rng(6)
+    cloth, slope = rng.normal(0, 2, (19, 27)), rng.uniform(0, 1, (19, 27))
+    x, y = rng.uniform(-3, 30, 20000), rng.uniform(-3, 22, 20000)
+    inverted = DTMGrid((0.0, 0.0), 1.0, cloth).sample(x, y) + rng.normal(0, 0.6, len(x))
+    expected = np.abs(DTMGrid((0.0, 0.0), 1.0, cloth).sample(x, y) - inverted) < 0.5 + 1.0 * DTMGrid((0.0, 0.0), 1.0, slope).sample(x, y)
+    got = _near_cloth(x, y, inverted, cloth, slope, 0.0, 0.0, 1.0, 0.5, 1.0)
+    assert 0 < got.sum() < len(got) and np.array_equal(got, expected)

@@ -412,6 +412,34 @@ def _classify(x, y, h, cloth, x0, y0, res, nx, threshold):
 
 
 # --------------------------------------------------------------------------- Python side
+@numba.njit(cache=True)
+def _bilinear(grid, fx, fy):
+    """``DTMGrid.sample``'s bilinear value at grid coordinates (fx, fy), term by term the same arithmetic."""
+    ny, nx = grid.shape
+    fx = 0.0 if fx < 0.0 else (nx - 1.0 if fx > nx - 1.0 else fx)
+    fy = 0.0 if fy < 0.0 else (ny - 1.0 if fy > ny - 1.0 else fy)
+    i0 = min(int(fx), max(nx - 2, 0))
+    j0 = min(int(fy), max(ny - 2, 0))
+    i1 = min(i0 + 1, nx - 1)
+    j1 = min(j0 + 1, ny - 1)
+    tx = fx - i0
+    ty = fy - j0
+    return (grid[j0, i0] * (1 - tx) * (1 - ty) + grid[j0, i1] * tx * (1 - ty)
+            + grid[j1, i0] * (1 - tx) * ty + grid[j1, i1] * tx * ty)
+
+
+@numba.njit(cache=True)
+def _near_cloth(x, y, inverted, cloth, slope, x0, y0, res, threshold, scalar):
+    """Ground where the cloth lies within ``threshold + scalar * slope`` of a point, both grids sampled
+    bilinearly as ``DTMGrid.sample`` does: one pass, no per-point float64 temporaries."""
+    out = np.empty(x.shape[0], dtype=np.bool_)
+    for k in range(x.shape[0]):
+        fx = (x[k] - x0) / res
+        fy = (y[k] - y0) / res
+        out[k] = abs(_bilinear(cloth, fx, fy) - inverted[k]) < threshold + scalar * _bilinear(slope, fx, fy)
+    return out
+
+
 def _cloth_grid(xy_min, xy_max, res):
     x0 = xy_min[0] - CLOTH_BUFFER_CELLS * res
     y0 = xy_min[1] - CLOTH_BUFFER_CELLS * res
@@ -459,9 +487,8 @@ def _run_cloth(xyz: np.ndarray, params: CSFParams, timings: dict):
         # Steep terrain: the cloth lags behind the slope, so allow more distance where it is steep.
         cloth = pos.reshape(ny, nx)
         gy, gx = np.gradient(cloth, res)
-        slope = DTMGrid((x0, y0), res, np.hypot(gx, gy)).sample(x, y)
-        heights = DTMGrid((x0, y0), res, cloth).sample(x, y)
-        mask = np.abs(heights - inverted) < params.class_threshold + params.slope_scalar * slope
+        mask = _near_cloth(x, y, inverted, np.ascontiguousarray(cloth), np.hypot(gx, gy), float(x0), float(y0), res,
+                           float(params.class_threshold), float(params.slope_scalar))
     t4 = time.perf_counter()
     log.debug("CSF: %d points, %d x %d cloth at %g m, %d steps, %d particles free", len(xyz), nx, ny, res, steps,
               int(movable.sum()))
