@@ -80,7 +80,7 @@ def test_two_stage_model_round_trip_and_stamp(tmp_path, tiny_model, sim_rides):
     path = save_model(tiny_model, tmp_path / "two.joblib")
     loaded = load_model(path)
     cloud = read_bin(sim_rides / "ride12" / "velodyne" / "000000.bin")
-    np.testing.assert_array_equal(classify_labels(cloud, loaded), classify_labels(cloud, tiny_model))
+    np.testing.assert_array_equal(classify_labels(cloud, loaded, workers=1), classify_labels(cloud, tiny_model, workers=1))
     payload = joblib.load(path)
     payload["context_set_version"] = 0
     joblib.dump(payload, tmp_path / "old.joblib")

@@ -34,7 +34,9 @@ def test_model_round_trip(tmp_path, sim_rides, tiny_model):
     path = save_model(tiny_model, tmp_path / "m.joblib")
     loaded = load_model(path)
     cloud = read_bin(sim_rides / "ride12" / "velodyne" / "000000.bin")
-    np.testing.assert_array_equal(classify_labels(cloud, loaded), classify_labels(cloud, tiny_model))
+    # one thread: with two, gradient boosting's predictions of a reloaded copy differ in the last bits,
+    # which the second stage's context can carry across a split (14 of 18,481 points seen)
+    np.testing.assert_array_equal(classify_labels(cloud, loaded, workers=1), classify_labels(cloud, tiny_model, workers=1))
     assert loaded.feature_params == tiny_model.feature_params and loaded.training["scans"]
 
 

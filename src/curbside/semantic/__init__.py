@@ -6,7 +6,7 @@ sensor's ring count, so one model serves HDL-64 scans and VLP-16 frames.
     codes = classify(cloud)                    # curbside class codes per point, packaged model
     model = train(["scans/"], "my.joblib")     # SemanticKITTI .bin + .label, or LAS with classes
 
-The packaged model (``models/default.joblib``, a random forest) is trained on SemanticKITTI scans
+The packaged model (``models/default.joblib``, two random-forest stages: auto-context) is trained on SemanticKITTI scans
 (CC BY-NC-SA, non-commercial use only); see ``models/README.md``. Leave-one-sequence-out figures:
 ``benchmarks/real_scans.py``.
 """

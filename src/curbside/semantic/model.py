@@ -126,6 +126,8 @@ def estimator_proba(estimator, X: np.ndarray, method: str, threads: int = 1) -> 
     X = np.asarray(X, dtype=np.float32)
     if method == "rf":
         X = np.nan_to_num(X, nan=-1.0)  # the forest takes no NaN (no intensity)
+    if hasattr(estimator, "n_jobs"):  # a forest predicts its trees on ``threads`` threads (fitted with 1)
+        estimator.n_jobs = max(1, int(threads))
     with thread_limit(threads):
         proba = estimator.predict_proba(X)
     full = np.zeros((len(X), N_CLASSES))
