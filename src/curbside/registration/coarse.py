@@ -18,7 +18,6 @@ import logging
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.spatial import cKDTree
 
 from ..errors import DataError
 from .icp import apply_transform, rigid_fit
@@ -112,11 +111,8 @@ def coarse_match(corners, control_xyz, tolerance_xy: float = 0.15, tolerance_z: 
         Control-point pairs drawn at most (all pairs when there are fewer).
     min_baseline : float
         Control-point pairs closer than this are not drawn (their turn angle is ill defined), m.
-    seed : int
-        Seed of the draw.
-    footprint : Footprint, optional
-        The scan's plan footprint: among hypotheses with as many control points on corners, the
-        one that puts most control points inside it wins.
+    seed, footprint : int, Footprint or None
+        Seed of the draw; the scan's plan footprint, which breaks ties (:func:`_refuse_ambiguous`).
 
     Returns
     -------

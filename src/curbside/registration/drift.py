@@ -384,10 +384,17 @@ def fit_drift(xyz, t, corners, corner_t, targets, sigma_xy: float, sigma_z: floa
         raise ValueError(f"unknown robust loss {loss!r}: huber or tukey")
     terms = _DriftTerms.build(corners, corner_t, targets, sigma_xy, sigma_z, (smoothness, smoothness_xy or smoothness),
                               lever, prior_xy, prior_yaw, basis is not None, plan_t, plan_w, anchor, sigma_anchor)
-    terms.loss, terms.huber_k = loss, huber_k
     sampler = _OverlapSampler.build(xyz, t, lift, np.random.default_rng(seed), min_dt, radius, max_pairs,
                                     max_flatness, max_rows, sigma_overlap)
-    sampler.loss, sampler.huber_k = loss, huber_k
+    terms.loss = sampler.loss = loss
+    terms.huber_k = sampler.huber_k = huber_k
+    evidence, stats = _iterate(model, terms, sampler, basis, xyz, t, iterations)
+    return DriftFit(model, evidence, stats)
+
+
+def _iterate(model: DriftModel, terms: "_DriftTerms", sampler: "_OverlapSampler", basis, xyz, t, iterations: int):
+    """The Gauss-Newton steps (``model`` updated in place), then the evidence at the solution (for
+    leave-one-out: one more assembly, no step). Returns (evidence, per-step statistics)."""
     cuts = np.geomspace(0.6, 0.04, max(iterations - 2, 1)).tolist() + [0.04, 0.04]
     stats = []
     for it in range(iterations):
@@ -396,16 +403,15 @@ def fit_drift(xyz, t, corners, corner_t, targets, sigma_xy: float, sigma_z: floa
         i, j, n, r, w = sampler.rows(p, t, cut)
         delta = _gauss_newton_step(terms.evidence(model, p, t, (i, j, n, r, w), cut), basis)
         model.coeffs += delta.reshape(-1, 4)
-        stats.append(_step_stats(it, cut if loss == "tukey" else None, n, r, delta))
-        if loss == "huber":
-            stats[-1]["huber_scale_m"] = robust_scale(r, sigma_overlap / 2)
+        stats.append(_step_stats(it, cut if sampler.loss == "tukey" else None, n, r, delta))
+        if sampler.loss == "huber":
+            stats[-1]["huber_scale_m"] = robust_scale(r, sampler.sigma_overlap / 2)
         logger.info("drift step %d: %d pairs, overlap rms %.4f m", it + 1, len(i), stats[-1]["overlap_rms_m"] or 0)
-    # the evidence at the solution (for leave-one-out): one more assembly, no step
     p = model.correct(xyz, t)
     r = sampler.residual(p, i, j, n)
     evidence = terms.evidence(model, p, t, (i, j, n, r, w), cuts[-1])
     evidence.plan = basis
-    return DriftFit(model, evidence, stats)
+    return evidence, stats
 
 
 @dataclass
@@ -590,7 +596,6 @@ def _assemble(model, p, t, i, j, n, r, w, corners, corner_t, targets, sigma_xy, 
 def _regulariser(K: int, smoothness, lever, prior_xy, prior_yaw) -> np.ndarray:
     """R^T R of the smoothness rows (second and, weakly, first differences of each component) and
     of the priors about the rigid fit (plan and heading drift small, height free within 1 m)."""
-    P = 4 * K
     smooth_z, smooth_xy = smoothness
     scale = np.array([1.0, 1.0, 1.0, lever])
     out = np.diag(np.tile([1 / prior_xy, 1 / prior_xy, 1.0, 1 / prior_yaw], K) ** 2)
