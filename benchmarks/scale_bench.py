@@ -162,6 +162,52 @@ def throughput(method: str, args, work: Path) -> dict:
     return {"seconds": seconds, "points": report.points, "workers": args.workers, "cpu_seconds": process_cpu}
 
 
+def phases(method: str, args, work: Path) -> None:
+    """CPU seconds per phase of one tiled run in this process (no profiler: each phase's function is
+    wrapped with a process-time clock): how much is the LAZ codec (the ceiling) and how much the rest."""
+    import collections
+    import functools
+
+    from laspy._compression import lazrsbackend
+
+    from curbside.ground import smrf
+    from curbside.pipeline import spill, stages, tileio
+
+    spent = collections.Counter()
+
+    def clock(owner, name, label):
+        inner = getattr(owner, name)
+
+        @functools.wraps(inner)
+        def timed(*a, **k):
+            c0 = time.process_time()
+            try:
+                return inner(*a, **k)
+            finally:
+                spent[label] += time.process_time() - c0
+        setattr(owner, name, timed)
+
+    clock(lazrsbackend.LazrsPointReader, "read_n_points", "LAZ decompression")
+    clock(lazrsbackend.LazrsPointWriter, "write_points", "LAZ compression")
+    clock(spill, "reduce_ring", "bucketing: reduced ring")
+    clock(tileio, "read_tile_records", "tile: read spilled records")
+    clock(tileio, "write_core", "tile: write core (compression included)")
+    clock(stages.GroundStage, "label", "tile: stage label (filter included)")
+    clock(smrf, "_largest_slopes", "SMRF openings")
+    paths = replicate(AHN_TILE, work / f"mosaic_{args.sheets}", args.sheets)
+    tiled(replicate(AHN_TILE, work / "mosaic_2", 2)[0].parent, method, work / "phases_warm", args.tile, 1)  # numba caches
+    spent.clear()
+    c0 = time.process_time()
+    report, seconds = tiled(paths[0].parent, method, work / f"phases_{method}", args.tile, 1)
+    cpu = time.process_time() - c0
+    codec = spent["LAZ decompression"] + spent["LAZ compression"]
+    print(f"  phases ({args.sheets}x{args.sheets} sheets, {report.points:,} points, in this process): {cpu:.2f} CPU s = "
+          f"{report.points / cpu / 1e6:.2f} M pts per CPU-second; LAZ codec {codec:.2f} s ({100 * codec / cpu:.0f} %: "
+          f"the ceiling is {report.points / codec / 1e6:.2f} M pts per CPU-second with nothing else)")
+    for label, value in sorted(spent.items(), key=lambda kv: -kv[1]):
+        print(f"    {label:42s} {value:6.2f} CPU s  {value / report.points * 1e6:.3f} us per point")
+
+
 def dask_vs_local(method: str, args, work: Path) -> None:
     """Local pool and Dask LocalCluster, alternated ``--rounds`` times (the machine's load changes by
     the minute): the best wall time of each, and the CPU seconds of the jobs (load-independent)."""
@@ -246,6 +292,8 @@ def main() -> int:
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("--rounds", type=int, default=2, help="alternated local/Dask rounds")
     parser.add_argument("--methods", default="smrf,csf")
+    parser.add_argument("--phases", action="store_true", help="also time the run's phases (LAZ codec vs the rest) "
+                        "in this process, on the --sheets mosaic")
     parser.add_argument("--skip", default="", help="comma list of parts to skip: agreement,throughput,dask,simulate")
     parser.add_argument("--ahn-points", type=float, default=6.4e11,
                         help="points of the national AHN: AHN4 covers the ~33,900 km2 of Dutch land at 10-14 "
@@ -268,6 +316,8 @@ def main() -> int:
             rates[method] = throughput(method, args, args.work)
         if "dask" not in skip:
             dask_vs_local(method, args, args.work)
+        if args.phases:
+            phases(method, args, args.work)
     if rates:
         on_paper(rates, args)
     if "simulate" not in skip:
