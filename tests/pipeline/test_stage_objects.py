@@ -178,3 +178,31 @@ def test_a_failed_tile_is_reported_and_a_rerun_finishes_only_it(scene, tmp_path)
     again = run_vector_tiled(path, good, tmp_path, "street", tile_size=32)
     assert again.skipped == 1 and again.done == 1 and not again.failed
     assert_same_objects(untiled, tmp_path)
+
+
+def test_a_pipeline_ending_in_a_geopackage_writes_the_merged_objects(scene, tmp_path, capsys):
+    """A vector stage's output named .gpkg: the objects merged across tile borders, as `curbside objects`
+    tiled writes them; `pipeline show` names that product; a chain or a markings stage to .laz is refused."""
+    import pyogrio
+
+    path, untiled = scene
+    spec = tmp_path / "objects.json"
+    doc = {"pipeline": [str(path), {"type": "filters.objects", "max_object_size": 8},
+                        str(tmp_path / "out" / "street_objects.gpkg")], "tile_size": 32}
+    spec.write_text(json.dumps(doc))
+    assert main(["pipeline", "show", str(spec)]) == 0
+    assert "street_objects.gpkg (features merged across tile borders" in capsys.readouterr().out
+    assert main(["pipeline", "run", str(spec), "--json"]) == 0
+    summary = json.loads(capsys.readouterr().out)
+    assert summary["tiles"] == 2 and summary["found_in_tiles"] > summary["features"]
+    gpkg = tmp_path / "out" / "street_objects.gpkg"
+    assert pyogrio.read_info(gpkg)["features"] == summary["features"] == len(rows(untiled))
+    assert_same_objects(untiled, tmp_path / "out")
+    for pipeline, message in (
+            ([str(path), {"type": "ground.smrf"}, {"type": "filters.objects"}, str(tmp_path / "x.gpkg")],
+             "features of one vector stage"),
+            ([str(path), {"type": "markings.extract"}, str(tmp_path / "x.laz")], "labels no points")):
+        spec.write_text(json.dumps({"pipeline": pipeline}))
+        assert main(["pipeline", "run", str(spec)]) == 2
+        err = capsys.readouterr().err
+        assert message in err and "Traceback" not in err and len(err.strip().splitlines()) == 1

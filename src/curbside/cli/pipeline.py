@@ -49,9 +49,36 @@ def _spec(args):
 
 def _plan(spec):
     from ..pipeline.run import plan_run
+    from ..pipeline.spec import product_of, vector_target
 
+    target = vector_target(spec)
+    if target is not None:  # laid out as run_vector_tiled lays it: the tiles beside the product
+        stage, folder, stem, _ = target
+        catalog, plan, _, _ = plan_run(spec.inputs, stage, folder / f"{stem}_{product_of(stage)}.tiles",
+                                       spec.tile_size, spec.buffer)
+        return catalog, plan
     catalog, plan, _, _ = plan_run(spec.inputs, spec.stages, spec.output, spec.tile_size, spec.buffer)
     return catalog, plan
+
+
+def _run_vector(args, spec, target) -> int:
+    """A pipeline whose output is a .gpkg/.geojson: its one vector stage's features, merged."""
+    from ..pipeline.spec import product_of
+    from ..pipeline.vector_run import run_vector_tiled
+    from .args import emit_summary
+
+    stage, folder, stem, fmt = target
+    r = run_vector_tiled(spec.inputs, stage, folder, stem, spec.tile_size, spec.buffer, spec.workers, spec.scheduler,
+                         vector_format=fmt)
+    lines = [f"{stage.name}: {r.points:,} points, {r.objects} {product_of(stage)} ({r.found} found in {r.tiles} tiles; "
+             f"{r.done} run, {r.skipped} already done) on {r.executor} in {r.seconds.get('total', 0.0):.1f} s"]
+    lines += [f"  FAILED {f.message()}" for f in r.failed]
+    lines += [f"  {kind:8s} {p}" for kind, p in r.products.items()]
+    emit_summary(args, {"points": r.points, "features": r.objects, "tiles": r.tiles, "tiles_run": r.done,
+                        "skipped": r.skipped, "found_in_tiles": r.found, "truncated": r.truncated,
+                        "failed": [f.message() for f in r.failed], "seconds": r.seconds, "executor": r.executor,
+                        "products": r.products}, "\n".join(lines))
+    return 1 if r.failed else 0
 
 
 def show(args) -> int:
@@ -65,7 +92,7 @@ def show(args) -> int:
 
 def run(args) -> int:
     from ..pipeline.run import run_tiled
-    from ..pipeline.spec import describe
+    from ..pipeline.spec import describe, vector_target
     from .args import emit_summary
 
     spec = _spec(args)
@@ -74,6 +101,9 @@ def run(args) -> int:
         print("\n".join(describe(spec, plan, catalog)))
         print("dry run: nothing read or written")
         return 0
+    target = vector_target(spec)
+    if target is not None:
+        return _run_vector(args, spec, target)
     report = run_tiled(spec.inputs, spec.stages, spec.output, spec.tile_size, spec.buffer, spec.workers, spec.scheduler)
     total = report.seconds.get("total", 0.0)
     lines = [f"{spec.stages.name}: {report.points:,} points in {report.tiles} tiles ({report.done} run, {report.skipped} "

@@ -49,6 +49,7 @@ class MarkingStage:
 
     name = "markings.extract"
     product = "markings"
+    vector_only = True  # labels no points: a pipeline must end in a .gpkg/.geojson
 
     def required_buffer(self) -> float:
         from ..markings.params import STANDARDS

@@ -9,8 +9,9 @@ or, with the run's tiling::
 
 * strings before the first stage are inputs (files, folders, globs; ``.las``/``.laz``/``.copc.laz``),
   or ``{"type": "readers.las", "filename": ...}``;
-* the string after the last stage is the output (a ``.las``/``.laz`` file: merged; anything else:
-  a folder of tiles), or ``{"type": "writers.las", "filename": ...}``;
+* the string after the last stage is the output (a ``.las``/``.laz`` file: merged; a ``.gpkg`` or
+  ``.geojson``: the features of one vector stage, ``objects.segment`` or ``markings.extract``,
+  merged across tile borders; anything else: a folder of tiles), or ``{"type": "writers.las", "filename": ...}``;
 * a stage is ``{"type": NAME, OPTION: VALUE ...}``; its options are the fields of its parameter
   dataclass (``curbside pipeline show`` lists them), checked before anything runs.
 
@@ -23,7 +24,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from ..errors import InputFileError, ParameterError
-from .stages import ALIASES, STAGES, StageChain, make_stage
+from .stages import ALIASES, STAGES, VECTOR_SUFFIXES, StageChain, make_stage
 
 RUN_KEYS = {"pipeline", "tile_size", "buffer", "workers", "scheduler"}
 READERS = {"readers.las", "readers.copc", "readers.laz"}
@@ -121,8 +122,44 @@ def parse_pipeline(doc, base=".", source: str = "<pipeline>") -> PipelineSpec:
                              f"(or {', '.join(sorted(ALIASES))})")
     if len(outputs) != 1:
         raise ParameterError(f"{source}: the pipeline needs exactly one output after its last stage; got {len(outputs)}")
+    _check_output_kind(stages, outputs[0], source)
     return PipelineSpec(source, tuple(_resolve(i, base) for i in inputs), StageChain(tuple(stages)),
                         _resolve(outputs[0], base), *_run_options(run, source))
+
+
+def _check_output_kind(stages: list, output: str, source: str) -> None:
+    """A .gpkg/.geojson output is the merged features of one vector stage; a stage that labels no
+    points (markings.extract) needs one."""
+    vector = Path(output).suffix.lower() in VECTOR_SUFFIXES
+    if vector and (len(stages) != 1 or not hasattr(stages[0], "tile_result")):
+        names = ", ".join(s.name for s in stages)
+        raise ParameterError(f"{source}: a {Path(output).suffix} output holds the features of one vector stage "
+                             f"(objects.segment or markings.extract); this pipeline runs {names}: write a .laz instead")
+    for stage in stages:
+        if getattr(stage, "vector_only", False) and not vector:
+            raise ParameterError(f"{source}: stage {stage.name} labels no points; end the pipeline in a .gpkg or "
+                                 f".geojson for its {product_of(stage)}")
+
+
+def product_of(stage) -> str:
+    """What a vector stage's features are called (``objects``, ``markings``), as run_vector_tiled names them."""
+    return getattr(stage, "product", "objects")
+
+
+def vector_target(spec: "PipelineSpec"):
+    """(stage, folder, stem, vector format) when the output is a vector product, else None: the
+    features go to ``<folder>/<stem>_<product>.<format>`` (a name already ending in ``_<product>``
+    keeps it)."""
+    out = Path(spec.output)
+    fmt = VECTOR_SUFFIXES.get(out.suffix.lower())
+    if fmt is None:
+        return None
+    stage = spec.stages.stages[0]
+    stem = out.name[: -len(out.suffix)]
+    suffix = f"_{product_of(stage)}"
+    if stem.endswith(suffix) and len(stem) > len(suffix):
+        stem = stem[: -len(suffix)]
+    return stage, out.parent, stem, fmt
 
 
 def _run_options(run: dict, source: str):
@@ -170,6 +207,12 @@ def describe(spec: PipelineSpec, plan=None, catalog=None) -> list[str]:
                      f"(origin {plan.origin[0]:.2f}, {plan.origin[1]:.2f})")
     where = f"Dask scheduler {spec.scheduler}" if spec.scheduler else f"{spec.workers} local worker(s)"
     lines.append(f"  run    on {where}")
+    target = vector_target(spec)
+    if target is not None:
+        stage, folder, stem, fmt = target
+        lines.append(f"  write  {folder / f'{stem}_{product_of(stage)}.{fmt}'} (features merged across tile borders, each "
+                     f"kept once) and the products beside it")
+        return lines
     merged = Path(spec.output).suffix.lower() in (".las", ".laz")
     lines.append(f"  write  {spec.output} ({'one merged file' if merged else 'one file per tile'}, provenance sidecar)")
     return lines

@@ -187,12 +187,21 @@ def _object_stage(options: dict):
     return make_object_stage(options)
 
 
+def _marking_stage(options: dict):
+    from .marking_stage import make_marking_stage
+
+    return make_marking_stage(options)
+
+
 #: stage name -> builder(options dict) -> stage object
 STAGES = {
     "ground.smrf": _ground_stage("smrf"),
     "ground.csf": _ground_stage("csf"),
     "objects.segment": _object_stage,
+    "markings.extract": _marking_stage,
 }
+#: file suffixes that make a pipeline's output a merged vector product (its one stage's features)
+VECTOR_SUFFIXES = {".gpkg": "gpkg", ".geojson": "geojson"}
 ALIASES = {"filters.smrf": "ground.smrf", "filters.csf": "ground.csf", "filters.objects": "objects.segment"}
 
 
