@@ -147,5 +147,13 @@ def test_a_poses_csv_is_not_taken_for_kitti_and_short_kitti_rows_are_refused(tmp
     assert is_kitti_poses(_write_kitti(tmp_path / "k", _velo_poses(2)))
     bad = tmp_path / "k" / "poses.txt"
     bad.write_text(bad.read_text() + "1 0 0 0 0 1 0 0 0 0 1\n")
-    with pytest.raises(InputFileError, match="poses.txt"):
+    with pytest.raises(InputFileError, match="poses.txt: .*the same 12 numbers") as err:
         read_poses(bad)
+    assert "usecols" not in str(err.value)  # numpy's advice is not the user's fix
+
+
+def test_kitti_poses_are_a_local_frame_without_advice_to_pass_a_crs(tmp_path, caplog):
+    path = _write_kitti(tmp_path / "seq", _velo_poses(2))
+    with caplog.at_level("WARNING"):
+        assert poses_crs(path) is None
+    assert "--crs" not in caplog.text

@@ -218,6 +218,8 @@ def test_method_learned_classifies_every_point_of_a_real_frame(tmp_path, capsys)
     assert {classes.ROAD, classes.SIDEWALK} <= set(np.unique(cls).tolist())
     assert main(["roads", str(frame), str(tmp_path / "x.laz"), "--model", "m.joblib"]) == 2
     assert "--method learned" in capsys.readouterr().err
+    assert main(["roads", str(frame), str(tmp_path / "y.laz"), "--calib", "calib.txt"]) == 2
+    assert "add --poses" in capsys.readouterr().err and not (tmp_path / "y.laz").exists()
 
 
 def test_json_summary_of_a_frame_carries_the_sides(ride, tmp_path, capsys):

@@ -53,6 +53,8 @@ def run(args) -> int:
     src = Path(args.input)
     if not src.exists():
         raise InputFileError(f"{src}: no such file or folder")
+    if getattr(args, "calib", None) and not args.poses:
+        raise ParameterError("--calib gives a KITTI poses.txt its Tr: add --poses poses.txt, or drop --calib")
     if args.model and args.method != "learned":
         raise ParameterError("--model is the learned classifier's model: add --method learned")
     if src.is_dir() or src.suffix.lower() == ".pcap":

@@ -174,8 +174,9 @@ def read_kitti_poses(path, calib=None, times=None) -> Poses:
     tr = kitti_velo_to_cam(calib if calib is not None else path.parent / "calib.txt")
     try:
         rows = np.loadtxt(path, ndmin=2)
-    except ValueError as exc:
-        raise InputFileError(f"{path}: not a KITTI poses.txt ({exc})") from None
+    except ValueError:  # numpy's own text would advise `usecols`: say what a row must hold instead
+        raise InputFileError(f"{path}: not a KITTI poses.txt: every row must hold the same 12 numbers "
+                             "(a 3 x 4 camera pose, row by row)") from None
     if rows.shape[1] != KITTI_ROW or not len(rows):
         raise InputFileError(f"{path}: KITTI poses need 12 numbers a row; got {rows.shape[1]}")
     if not np.isfinite(rows).all():
@@ -334,6 +335,11 @@ def poses_crs(poses_path, crs=None):
                            "CRS the poses are in (e.g. EPSG:25832 or EPSG:28992)")
         return given
     if poses_path is None:
+        return None
+    if is_kitti_poses(poses_path):
+        # KITTI's poses are relative to the first scan (a local frame by definition): the products say
+        # `frame: sensor`; --crs would be wrong advice
+        log.info("%s: KITTI poses are in the first scan's frame; products are in local metres", poses_path)
         return None
     scene = Path(poses_path).parent / "scene.json"
     text = None
