@@ -171,3 +171,22 @@ def test_a_100_m_building_across_tile_borders_is_labelled_as_untiled(tmp_path, c
     assert "max_hole (128 m)" in capsys.readouterr().err
     assert main(["ground", str(src), str(tiled), "--method", "csf", "--tile", "128", "--max-hole", "50"]) == 2
     assert "--max-hole applies to a tiled --method smrf" in capsys.readouterr().err
+
+
+def test_a_rerun_with_other_tiles_into_the_same_folder_replaces_the_earlier_tiles(mosaic, tmp_path, capsys):
+    """Another --tile into a folder of tiles: the earlier run's tiles (named by its manifest) are removed,
+    so the folder holds every input point once; a file the manifest does not name is left alone."""
+    sheets, _, untiled = mosaic
+    out = tmp_path / "tiles"
+    base = ["ground", str(sheets), str(out), "--method", "smrf", "-q"]
+    assert main(base + ["--tile", "64"]) == 0
+    assert len(list(out.glob("tile_*.laz"))) == 6
+    foreign = out / "tile_9999_9999.laz"  # a user's file the manifest does not list
+    foreign.write_bytes(b"not ours")
+    assert main(base + ["--tile", "128"]) == 0
+    parts = sorted(p for p in out.glob("tile_*.laz") if p != foreign)
+    assert len(parts) == 2
+    together = curbside.Cloud.concat([curbside.read(p) for p in parts])
+    assert len(together) == len(untiled)
+    assert np.array_equal(by_key(together), untiled)
+    assert foreign.read_bytes() == b"not ours"

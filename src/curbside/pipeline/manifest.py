@@ -3,17 +3,22 @@
 A re-run of the same command (same inputs, stage, parameters and tile plan: the manifest's ``key``)
 skips every tile whose output is still there with the recorded size and hash, and runs the rest.
 The manifest is rewritten atomically after every finished tile, so a run killed at any moment
-resumes from the last tile it finished.
+resumes from the last tile it finished.  A run with another key in the same folder first removes
+the tile files the earlier manifest lists (and nothing else): a folder of tiles then holds this
+run's tiles only, never an earlier run's beside them (every input point once).
 """
 from __future__ import annotations
 
 import hashlib
 import json
+import logging
 from pathlib import Path
 
 from ..io.registry import atomic_output
 
 MANIFEST_NAME = "manifest.json"
+
+log = logging.getLogger(__name__)
 
 
 def run_key(catalog, stage, plan) -> str:
@@ -44,6 +49,25 @@ class Manifest:
             if saved.get("key") == key:  # another command's manifest says nothing about this run
                 self.tiles = dict(saved.get("tiles", {}))
                 self.provenance = saved.get("provenance")
+            elif isinstance(saved.get("tiles"), dict):
+                self._remove_tiles(saved["tiles"])
+
+    def _remove_tiles(self, tiles: dict) -> None:
+        """Remove an earlier run's tile outputs (``<name>.laz`` and a vector stage's ``<name>.features.json``,
+        as its manifest names them) and then its manifest, so none of them is taken for this run's; a name
+        that is not a plain file name is left alone."""
+        folder = self.path.parent
+        removed = 0
+        for name in tiles:
+            if not isinstance(name, str) or not name or Path(name).name != name or name.startswith("."):
+                continue
+            for target in (folder / f"{name}.laz", folder / f"{name}.features.json"):
+                if target.is_file():
+                    target.unlink()
+                    removed += target.suffix == ".laz"
+        self.path.unlink(missing_ok=True)  # a run killed next must not name files that are gone
+        if removed:
+            log.info("%s: removed %d tiles of an earlier run with other inputs or settings", folder, removed)
 
     def ensure_provenance(self, record: dict) -> None:
         """Keep the first run's provenance record: a resumed run stamps its tiles with the same one."""
