@@ -19,6 +19,7 @@ import numpy as np
 
 from ..cloud import Cloud
 from .tileio import take_records
+from .usage import process_usage
 
 CHUNK_POINTS = 1_000_000
 # A chunk meeting at most this many tiles is split with one mask per tile; one meeting more (a long
@@ -270,8 +271,6 @@ def bucket_file(job) -> dict:
     finally:
         for fh in handles.values():
             fh.close()
-    from .worker import process_usage
-
     return counts, time.process_time() - cpu0, process_usage()
 
 

@@ -13,6 +13,8 @@ from pathlib import Path
 
 import numpy as np
 
+from .usage import process_usage
+
 
 @dataclass(frozen=True)
 class TileJob:
@@ -49,11 +51,6 @@ def file_digest(path) -> str:
         for block in iter(lambda: fh.read(1 << 20), b""):
             h.update(block)
     return h.hexdigest()
-
-
-def process_usage() -> tuple[int, float]:
-    """(pid, CPU seconds this process has used since it started)."""
-    return os.getpid(), time.process_time()
 
 
 def _peak_rss() -> int:
