@@ -15,11 +15,14 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from ..errors import CRSError, InputFileError
-from ..io.registry import visible_files
+from ..io.registry import detect_format, visible_files
 
 log = logging.getLogger(__name__)
 
 POINT_SUFFIXES = (".las", ".laz")
+# Suffixes the registry reads as points that a folder also holds for other reasons (a README.txt, a
+# CSV table): a folder with them is not refused, the files are only named in the log.
+AMBIGUOUS_SUFFIXES = (".txt", ".csv")
 # Two inputs whose footprints share more than this area (m2) overlap: a tile would see their
 # common points twice.  AHN sheets touch along an edge (zero area) and pass.
 OVERLAP_TOLERANCE_M2 = 1.0
@@ -91,11 +94,13 @@ def expand_inputs(inputs) -> list[Path]:
         path = Path(text)
         if any(ch in text for ch in "*?["):
             matches = sorted(Path(p) for p in glob.glob(text, recursive=True))
+            _refuse_other_formats([p for p in matches if p.is_file()], text, "matches")
             matches = [p for p in matches if p.suffix.lower() in POINT_SUFFIXES]
             if not matches:
                 raise InputFileError(f"{text}: the pattern matches no .las/.laz file")
             found += matches
         elif path.is_dir():
+            _refuse_other_formats([p for p in path.iterdir() if p.is_file() and not p.name.startswith(".")], str(path))
             matches = visible_files(path, POINT_SUFFIXES)
             if not matches:
                 raise InputFileError(f"{path}: the folder holds no .las/.laz file")
@@ -106,6 +111,32 @@ def expand_inputs(inputs) -> list[Path]:
             raise InputFileError(f"{path}: no such file, folder or pattern")
     unique = sorted({p.resolve(): p for p in found}.items())
     return [p for _, p in unique]
+
+
+def _refuse_other_formats(paths, where: str, verb: str = "holds") -> None:
+    """InputFileError naming the point files of other formats than LAS/LAZ/COPC among ``paths`` (what a
+    folder or pattern ``where`` holds): left out, their points would be silently missing from the output."""
+    other = []
+    for p in paths:
+        if p.suffix.lower() in POINT_SUFFIXES:
+            continue
+        try:
+            fmt = detect_format(p)
+        except InputFileError:  # not a point format curbside knows: not a point file
+            continue
+        if fmt not in ("las", "copc"):
+            other.append(p)
+    ambiguous = [p for p in other if p.suffix.lower() in AMBIGUOUS_SUFFIXES]
+    if ambiguous:
+        log.info("%s: %s left out (tiled runs read LAS/LAZ/COPC; convert a point file first: curbside convert)",
+                 where, ", ".join(p.name for p in ambiguous))
+    other = [p for p in other if p not in ambiguous]
+    if other:
+        names = ", ".join(str(p) for p in other[:3]) + (f" and {len(other) - 3} more" if len(other) > 3 else "")
+        first = other[0]
+        raise InputFileError(f"{where}: {verb} point files tiled runs do not read ({names}); their points would be "
+                             f"missing: convert them to LAZ first (curbside convert {first} {first.with_suffix('.laz')}) "
+                             "or move them out")
 
 
 def _is_copc(header) -> bool:
