@@ -15,6 +15,7 @@ from .args import emit_summary
 
 
 def add_parser(sub) -> None:
+    """Add ``curbside evaluate tracking``'s parser (its options and help) to the subparsers ``sub``."""
     parser = sub.add_parser("tracking", help="score tracking: MOTA, MOTP, ID switches, IDF1, HOTA; the paper's scenarios",
                             description=__doc__.split("\n\n", 1)[1], formatter_class=__import__("argparse").RawDescriptionHelpFormatter)
     parser.add_argument("pred", metavar="PRED", nargs="?", help="tracker output, KITTI tracking text file")
@@ -88,6 +89,7 @@ def _uav(args, config, ev, log) -> dict:
 
 
 def run(args) -> int:
+    """Run ``curbside evaluate tracking`` with the parsed ``args``; returns the exit status."""
     import json
     import logging
     from pathlib import Path

@@ -19,6 +19,7 @@ from .args import emit_summary
 
 
 def add_parser(sub) -> None:
+    """Add ``curbside monitor``'s parser (its options and help) to the subparsers ``sub``."""
     from .track import add_tracking_options
 
     parser = sub.add_parser("monitor", help="detect and track road users: per-class counts, speeds, trajectories",
@@ -49,6 +50,7 @@ def _summary(summaries, n_frames, detect_info, track_seconds, pose_path) -> dict
 
 
 def run(args) -> int:
+    """Run ``curbside monitor`` with the parsed ``args``; returns the exit status."""
     import time
     from pathlib import Path
 

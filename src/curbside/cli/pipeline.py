@@ -12,6 +12,7 @@ from .args import workers as _workers
 
 
 def add_parser(sub) -> None:
+    """Add ``curbside pipeline``'s parser and its ``run``/``show`` actions to the subparsers ``sub``."""
     parser = sub.add_parser("pipeline", help="run stages tile by tile over many files (local pool or Dask)",
                             description="Pipelines of stages over tiles with buffers; see 'pipeline show' for what one does.")
     actions = parser.add_subparsers(dest="pipeline_action", metavar="ACTION")
@@ -82,6 +83,7 @@ def _run_vector(args, spec, target) -> int:
 
 
 def show(args) -> int:
+    """Run ``curbside pipeline show``: print the pipeline's stages and tile plan; returns 0."""
     from ..pipeline.spec import describe
 
     spec = _spec(args)
@@ -91,6 +93,7 @@ def show(args) -> int:
 
 
 def run(args) -> int:
+    """Run ``curbside pipeline run`` (or its ``--dry-run`` plan) with the parsed ``args``; returns the exit status."""
     from ..pipeline.run import run_tiled
     from ..pipeline.spec import describe, vector_target
     from .args import emit_summary

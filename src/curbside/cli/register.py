@@ -13,6 +13,7 @@ from .args import emit_summary
 
 
 def add_parser(sub) -> None:
+    """Add ``curbside register``'s parser (its options and help) to the subparsers ``sub``."""
     from .. import params
     from ..registration.core import RegistrationParams
 
@@ -38,6 +39,7 @@ def report_paths(output):
 
 
 def run(args) -> int:
+    """Run ``curbside register`` with the parsed ``args``; returns the exit status."""
     from pathlib import Path
 
     import curbside

@@ -14,6 +14,7 @@ MAX_LENGTH = 20_000.0  # m of street; the memory a platform's run needs is estim
 
 
 def add_parser(sub) -> None:
+    """Add ``curbside simulate``'s parser (its options and help) to the subparsers ``sub``."""
     from .. import params
     from ..simulate.params import RideParams, StreetParams  # the light module: no numba at parser build
 
@@ -55,6 +56,7 @@ def ride_length(frames: int, params) -> float:
 
 
 def run(args) -> int:
+    """Run ``curbside simulate`` with the parsed ``args``; returns the exit status."""
     from pathlib import Path
 
     from ..errors import InputFileError

@@ -15,6 +15,7 @@ from .args import emit_summary
 
 
 def add_parser(sub) -> None:
+    """Add ``curbside track``'s parser (its options and help) to the subparsers ``sub``."""
     parser = sub.add_parser("track", help="track 3D boxes over frames (UKF / EKF / KF + Hungarian matching)",
                             description=__doc__.split("\n\n", 1)[1])
     parser.add_argument("dets", metavar="DETS", help="KITTI tracking text file or `curbside detect` output folder")
@@ -57,6 +58,7 @@ def tracking_params(args) -> tuple:
 
 
 def run(args) -> int:
+    """Run ``curbside track`` with the parsed ``args``; returns the exit status."""
     from pathlib import Path
 
     import numpy as np
