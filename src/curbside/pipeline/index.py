@@ -68,10 +68,12 @@ class Catalog:
 
     @property
     def point_count(self) -> int:
+        """Points in all the inputs together, as their headers state."""
         return sum(f.point_count for f in self.files)
 
     @property
     def crs(self):
+        """The inputs' common CRS as a ``pyproj.CRS``, or None when they carry none."""
         if self.crs_wkt is None:
             return None
         from pyproj import CRS

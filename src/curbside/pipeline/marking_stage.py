@@ -52,23 +52,28 @@ class MarkingStage:
     vector_only = True  # labels no points: a pipeline must end in a .gpkg/.geojson
 
     def required_buffer(self) -> float:
+        """The halo (m): the longest marking + 2 periods of the standard's dash pattern + the background window."""
         from ..markings.params import STANDARDS
 
         period = STANDARDS[self.params.standard].period
         return float(self.tile_params.max_marking_length + 2 * period + self.params.background_window)
 
     def reach_reason(self) -> str:
+        """The buffer's terms in words, for the plan and the log."""
         return (f"the longest marking ({self.tile_params.max_marking_length:g} m) + 2 periods of the "
                 f"{self.params.standard} dash pattern + the background window")
 
     def grid_align(self) -> float:
+        """0: marking extraction lays no grid that tiles must line up with."""
         return 0.0
 
     def describe(self) -> dict:
+        """The stage's name, its marking and tile parameters and its buffer, as a JSON-ready dict."""
         return {"stage": self.name, "params": {**dataclasses.asdict(self.params), **dataclasses.asdict(self.tile_params)},
                 "buffer_m": self.required_buffer()}
 
     def label(self, cloud, origin):
+        """Refuse with ParameterError: a vector stage labels no points (``vector_run`` writes its markings)."""
         raise ParameterError("markings.extract labels no points: it is a vector stage "
                              "(curbside.pipeline.vector_run.run_vector_tiled writes its markings)")
 

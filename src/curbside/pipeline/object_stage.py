@@ -69,17 +69,21 @@ class ObjectStage:
     name = "objects.segment"
 
     def required_buffer(self) -> float:
+        """The halo (m): max_object_size + GROUND_REACH_TILES ground tiles."""
         return float(self.tile_params.max_object_size + GROUND_REACH_TILES * self.params.ground_tile)
 
     def reach_reason(self) -> str:
+        """The buffer's terms in words, for the plan and the log."""
         return (f"the largest object, max_object_size {self.tile_params.max_object_size:g} m, + {GROUND_REACH_TILES} "
                 f"ground tiles of {self.params.ground_tile:g} m")
 
     def grid_align(self) -> float:
         # the rasters are laid from the run's origin whatever the tile (segment_objects' anchor): no rounding
+        """0: the rasters are laid from the run's origin whatever the tile, so no alignment is needed."""
         return 0.0
 
     def describe(self) -> dict:
+        """The stage's name, its parameters, model and keep_buildings and its buffer, as a JSON-ready dict."""
         return {"stage": self.name, "params": {**dataclasses.asdict(self.params), **dataclasses.asdict(self.tile_params),
                                                "model": self.model or "packaged", "keep_buildings": self.keep_buildings},
                 "buffer_m": self.required_buffer()}

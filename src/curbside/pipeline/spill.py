@@ -28,6 +28,7 @@ MASKED_TILES = 16
 
 
 def spill_path(spill_dir, tile_name: str, file_index: int) -> Path:
+    """The spill file of tile ``tile_name`` holding input file ``file_index``'s records, under ``spill_dir``."""
     return Path(spill_dir) / tile_name / f"{file_index:06d}.bin"
 
 
@@ -147,6 +148,28 @@ def reduce_ring(x, y, z, sel, col: int, row: int, origin, size: float, ring) -> 
     through the lowest point per cell (SMRF's minimum surface) then sees the same grid: each
     cell's lowest point is either kept as its cell's lowest interior point or kept as an edge
     point, whichever corner the stage counts its cells from.
+
+    Parameters
+    ----------
+    x, y, z : np.ndarray
+        The chunk's coordinates, one value per point.
+    sel : np.ndarray or None
+        Indices into the chunk of the points in the tile's buffered box; None for all of them.
+    col, row : int
+        The tile's column and row in the plan's grid.
+    origin : sequence of float
+        The grid's origin (x, y), m.
+    size : float
+        Tile size, m.
+    ring : tuple of float
+        (reach, cell): the distance from the core within which every point is kept, and the cell of
+        the lowest-point grid beyond it, m.
+
+    Returns
+    -------
+    np.ndarray or None
+        Sorted indices into the chunk of the points to spill; ``sel`` itself (None for all) when every
+        point lies within the reach.
     """
     reach, cell = ring
     lo_u, hi_u = col * size - reach, (col + 1) * size + reach

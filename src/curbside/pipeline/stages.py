@@ -82,6 +82,7 @@ class GroundStage:
 
     @property
     def name(self) -> str:
+        """The stage's pipeline name, ``ground.<method>``."""
         return f"ground.{self.method}"
 
     @property
@@ -97,6 +98,7 @@ class GroundStage:
         return max(float(p.tile_overlap), 20.0 * float(p.cloth_resolution))
 
     def reach_reason(self) -> str:
+        """The buffer's terms in words (SMRF: 2 x window + 3 cells + max_hole; CSF: the cloth's reach)."""
         if self.method == "smrf":
             return (f"2 x window ({self.params.window:g} m) + 3 cells of {self.params.cell:g} m + max_hole "
                     f"({self.reach.max_hole:g} m)")
@@ -124,6 +126,7 @@ class GroundStage:
         return ground_classes(cloud.get("classification"), mask)
 
     def describe(self) -> dict:
+        """The stage's name, its filter parameters (SMRF: with max_hole) and its buffer, as a JSON-ready dict."""
         params = dataclasses.asdict(self.params)
         if self.method == "smrf":
             params.update(dataclasses.asdict(self.reach))
@@ -225,18 +228,26 @@ class StageChain:
 
     @property
     def name(self) -> str:
+        """The stages' names joined by `` -> ``."""
         return " -> ".join(s.name for s in self.stages)
 
     def required_buffer(self) -> float:
+        """The halo (m): the sum of the stages' buffers."""
         return sum(s.required_buffer() for s in self.stages)
 
     def reach_reason(self) -> str:
+        """Each stage's buffer terms in words, joined by `` + ``."""
         return " + ".join(f"{s.name}: {s.reach_reason()}" for s in self.stages)
 
     def grid_align(self) -> float:
+        """The largest of the stages' grid alignments, m."""
         return max(s.grid_align() for s in self.stages)
 
     def label(self, cloud, origin) -> np.ndarray:
+        """Run the stages in turn on the buffered tile ``cloud``; returns the last stage's labels.
+
+        Each stage after the first sees the previous stage's labels as the cloud's classification.
+        """
         labels = None
         for stage in self.stages:
             if labels is not None:
@@ -246,6 +257,7 @@ class StageChain:
         return labels
 
     def describe(self) -> dict:
+        """A single stage's description, or the chain's name, its stages' descriptions and its buffer."""
         parts = [s.describe() for s in self.stages]
         if len(parts) == 1:
             return parts[0]

@@ -182,7 +182,26 @@ def write_core(tile: TileRecords, core: np.ndarray, labels: np.ndarray, out, met
     The header is the one ``curbside.write`` makes for the core's Cloud (format, version, CRS,
     classification lookup, provenance); when its record layout, scale and offsets are the tile's,
     the records are copied and only their classification set, else the core goes through
-    ``curbside.write``.  Returns {class code: points}."""
+    ``curbside.write``.
+
+    Parameters
+    ----------
+    tile : TileRecords
+        The buffered tile's records, coordinates and source header.
+    core : np.ndarray
+        Boolean mask over the tile's points: True for those in its core.
+    labels : np.ndarray
+        Class code of every point of the tile (buffer included); only the core's are written.
+    out : str or Path
+        The LAS/LAZ file to write.
+    meta : dict
+        Metadata (provenance) added to the written cloud's.
+
+    Returns
+    -------
+    dict
+        {class code: number of core points with it}.
+    """
     import laspy
 
     from ..io.las import make_header, record_to_cloud

@@ -30,6 +30,7 @@ class Tile:
 
     @property
     def name(self) -> str:
+        """The tile's name, ``tile_CCCC_RRRR`` (column, row)."""
         return f"tile_{self.col:04d}_{self.row:04d}"
 
     def core_mask(self, xy: np.ndarray) -> np.ndarray:
@@ -38,10 +39,12 @@ class Tile:
         return (xy[:, 0] >= x0) & (xy[:, 0] < x1) & (xy[:, 1] >= y0) & (xy[:, 1] < y1)
 
     def buffered_mask(self, xy: np.ndarray) -> np.ndarray:
+        """True for the points of ``xy`` in this tile's buffered box (half-open on the high side)."""
         x0, y0, x1, y1 = self.buffered
         return (xy[:, 0] >= x0) & (xy[:, 0] < x1) & (xy[:, 1] >= y0) & (xy[:, 1] < y1)
 
     def describe(self) -> str:
+        """The tile's name and its core box, in one line."""
         x0, y0, x1, y1 = self.core
         return f"{self.name} [{x0:.2f}, {y0:.2f}] - [{x1:.2f}, {y1:.2f}]"
 

@@ -76,6 +76,7 @@ class VectorTileOutcome:
 
 
 def features_path(tile_output) -> Path:
+    """The ``.features.json`` file beside a tile's ``.laz`` output, holding that tile's vector features."""
     return Path(str(tile_output)[: -len(".laz")] + ".features.json")
 
 

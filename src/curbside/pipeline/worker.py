@@ -46,6 +46,7 @@ class TileOutcome:
 
 
 def file_digest(path) -> str:
+    """SHA-256 hex digest of the file at ``path``, read in 1 MiB blocks."""
     h = hashlib.sha256()
     with open(path, "rb") as fh:
         for block in iter(lambda: fh.read(1 << 20), b""):
