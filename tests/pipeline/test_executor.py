@@ -134,3 +134,39 @@ def test_an_unreachable_scheduler_is_a_clear_error():
     pytest.importorskip("distributed")
     with pytest.raises(SchedulerUnreachable, match=r"cannot reach the Dask scheduler at tcp://127\.0\.0\.1:9 within 2 s"):
         DaskCluster("tcp://127.0.0.1:9", timeout=2)
+
+
+@pytest.mark.parametrize("address", ["notanaddress", "tcp://host", "tcp://host:port", "tcp://host:0", "http://h:1"])
+def test_a_malformed_scheduler_address_is_refused_at_once_in_one_line(address):
+    from curbside.errors import ParameterError
+    from curbside.pipeline.executor import check_scheduler_address, make_executor
+
+    with pytest.raises(ParameterError, match="not a Dask scheduler address; give tcp://HOST:PORT") as err:
+        make_executor(1, address)
+    assert "\n" not in str(err.value)
+    for good in ("tcp://127.0.0.1:8786", "10.0.0.5:8786", "tls://scheduler.lan:8786", "tcp://[::1]:8786"):
+        check_scheduler_address(good)
+
+
+def test_an_unreachable_scheduler_leaves_no_work_folder(sheets, tmp_path, monkeypatch):
+    """The executor is made before the work folder: a refused scheduler leaves OUT.tiles/ uncreated."""
+    from curbside.pipeline import run as run_module
+
+    def unreachable(workers, scheduler):
+        raise SchedulerUnreachable(f"cannot reach the Dask scheduler at {scheduler}")
+
+    monkeypatch.setattr(run_module, "make_executor", unreachable)
+    folder, _ = sheets
+    with pytest.raises(SchedulerUnreachable):
+        run_tiled(folder, make_stage("ground.smrf", SMRF), tmp_path / "g.laz", tile_size=64.0, scheduler="tcp://127.0.0.1:9")
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_the_ground_command_refuses_a_malformed_scheduler_before_reading(sheets, tmp_path, capsys):
+    from curbside.cli.main import main
+
+    folder, _ = sheets
+    assert main(["ground", str(folder), str(tmp_path / "g.laz"), "--method", "smrf", "--scheduler", "notanaddress"]) == 2
+    err = capsys.readouterr().err
+    assert "not a Dask scheduler address" in err and "Traceback" not in err and len(err.strip().splitlines()) == 1
+    assert list(tmp_path.iterdir()) == []

@@ -272,6 +272,7 @@ def _run_tiled(args, reason: str) -> int:
 
     from ..errors import ParameterError
     from ..pipeline import GroundStage, index_inputs
+    from ..pipeline.executor import check_scheduler_address
     from ..pipeline.run import DEFAULT_TILE_SIZE, run_tiled
     from .args import emit_summary
 
@@ -281,6 +282,7 @@ def _run_tiled(args, reason: str) -> int:
                              "without --tile/--buffer/--workers/--scheduler, or leave --dtm out")
     dst = Path(args.output)
     check_tiled_output(dst)
+    check_scheduler_address(args.scheduler)  # a typo is one line before the inputs are read
     catalog = index_inputs(args.input)  # headers only: CRSs, overlaps and unreadable files named before any work
     require_metres_catalog(catalog, "ground")
     method, params, why = _pick_tiled(args, catalog)

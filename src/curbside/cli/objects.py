@@ -110,6 +110,9 @@ def run(args) -> int:
     check_folder_writable(out_dir)
     reason = tiled_reason(inputs, args, None, UNTILED_BYTES_PER_POINT)
     if reason:
+        from ..pipeline.executor import check_scheduler_address
+
+        check_scheduler_address(args.scheduler)  # a typo is one line before anything is read or made
         out_dir.mkdir(parents=True, exist_ok=True)  # kept on failure: its tiles let a re-run resume
         with folder_lock(out_dir):
             return _classify_tiled(args, inputs, out_dir, reason)

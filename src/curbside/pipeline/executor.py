@@ -8,11 +8,17 @@ from __future__ import annotations
 
 import logging
 import os
+import re
 from collections.abc import Callable, Iterable, Iterator
 
 from ..errors import CurbsideError, ParameterError
 
 log = logging.getLogger(__name__)
+
+# A Dask scheduler address: [tcp|tls|ucx|ws|wss://]HOST:PORT (HOST a name, IPv4 or [IPv6]); what
+# distributed's parse_host_port takes, checked here so a typo is one line at once, not a traceback
+# after the connect timeout.
+ADDRESS = re.compile(r"^(?:(?:tcp|tls|ucx|ws|wss)://)?(?:[A-Za-z0-9._-]+|\[[0-9A-Fa-f:.]+\]):(\d{1,5})$")
 
 # A tile whose worker died (killed, out of memory) is run again this many times before it is
 # reported as failed.
@@ -153,7 +159,7 @@ class DaskCluster:
         self.address = address
         try:
             self.client = Client(address, timeout=timeout, set_as_default=False)
-        except (OSError, TimeoutError) as exc:
+        except (OSError, TimeoutError, ValueError) as exc:  # ValueError: an address Dask cannot parse
             raise SchedulerUnreachable(f"cannot reach the Dask scheduler at {address} within {timeout:g} s ({type(exc).__name__}); "
                                        "start it (dask scheduler) or fix --scheduler / DASK_SCHEDULER_ADDRESS") from None
         workers = self.client.scheduler_info().get("workers", {})
@@ -181,12 +187,23 @@ class DaskCluster:
         self.client.close()
 
 
+def check_scheduler_address(address: str | None, what: str = "--scheduler") -> None:
+    """ParameterError in one line unless ``address`` is a Dask scheduler address (tcp://HOST:PORT); None passes."""
+    if address is None:
+        return
+    match = ADDRESS.match(address.strip())
+    if match is None or not 0 < int(match.group(1)) < 65536:
+        raise ParameterError(f"{what} {address!r}: not a Dask scheduler address; give tcp://HOST:PORT "
+                             "(e.g. tcp://10.0.0.5:8786, what `dask scheduler` prints)")
+
+
 def make_executor(workers: int = 1, scheduler: str | None = None):
     """The executor a run asks for: Dask when a scheduler is named (or DASK_SCHEDULER_ADDRESS is
     set), else a local pool of ``workers`` processes (in this process for 1)."""
     address = scheduler or os.environ.get("DASK_SCHEDULER_ADDRESS")
     if address:
-        return DaskCluster(address)
+        check_scheduler_address(address, "--scheduler" if scheduler else "DASK_SCHEDULER_ADDRESS")
+        return DaskCluster(address.strip())
     cores = os.cpu_count() or 1
     if workers < 1:
         raise ParameterError(f"--workers {workers}: use at least 1")

@@ -178,16 +178,16 @@ def run_tiled(inputs, stage, output, tile_size: float = DEFAULT_TILE_SIZE, buffe
     """
     t0, cpu0 = time.perf_counter(), time.process_time()
     catalog, plan, work, merged = plan_run(inputs, stage, output, tile_size, buffer)
-    work.mkdir(parents=True, exist_ok=True)
-    manifest = Manifest(work, run_key(catalog, stage, plan))
-    manifest.ensure_provenance(provenance or _provenance_record(stage, plan))
-    pending = [t for t in plan.tiles if not manifest.is_done(t.name, work / f"{t.name}.laz")]
-    report = RunReport(stage.describe(), "", len(plan), skipped=len(plan) - len(pending), buffer=plan.buffer,
-                       tile_size=plan.tile_size)
     own = executor is None
+    # before the work folder is made: a bad or unreachable scheduler leaves nothing behind
     executor = executor or make_executor(workers, scheduler)
-    report.executor = executor.name
     try:
+        work.mkdir(parents=True, exist_ok=True)
+        manifest = Manifest(work, run_key(catalog, stage, plan))
+        manifest.ensure_provenance(provenance or _provenance_record(stage, plan))
+        pending = [t for t in plan.tiles if not manifest.is_done(t.name, work / f"{t.name}.laz")]
+        report = RunReport(stage.describe(), executor.name, len(plan), skipped=len(plan) - len(pending),
+                           buffer=plan.buffer, tile_size=plan.tile_size)
         spill_dir = work / ".spill"
         usage: dict = {}
         report.cpu_seconds += bucket_inputs(catalog, plan, pending, spill_dir, executor, usage)
