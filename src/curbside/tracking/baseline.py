@@ -36,10 +36,12 @@ class _PerTrackKF:
         self.P[7:, 7:] *= 1000.0
 
     def predict(self):
+        """One constant-velocity step: x = F x, P = F P F^T + Q."""
         self.x = self.F @ self.x
         self.P = self.F @ self.P @ self.F.T + self.Q
 
     def update(self, z):
+        """Kalman update with the measured box ``z`` (7,); covariance in Joseph form."""
         y = z - self.H @ self.x
         S = self.H @ self.P @ self.H.T + self.R
         K = self.P @ self.H.T @ np.linalg.inv(S)
@@ -67,15 +69,22 @@ class _Track:
         self.hits, self.time_since_update = 1, 0
 
     def state(self):
+        """The track's filter state as a flat 10-vector."""
         return np.asarray(self.kf.x, float).reshape(-1)
 
     def predict(self):
+        """Predict one frame ahead (heading wrapped) and count a frame without update."""
         self.kf.predict()
         x = self.kf.x
         x[3] = wrap(x[3])
         self.time_since_update += 1
 
     def update(self, z, score):
+        """Update with the matched box ``z`` and its detection ``score``.
+
+        The measured heading is flipped by pi where it points backwards (AB3DMOT's orientation
+        correction) and moved by 2 pi where needed so the innovation does not cross the wrap.
+        """
         z = np.array(z, float)
         x = self.kf.x
         x[3] = wrap(x[3])
@@ -105,7 +114,28 @@ class AB3DMOT:
         self.records: list[TrackRecord] = []
 
     def step(self, frame: int, boxes, classes, scores=None) -> None:
-        """Advance one frame with its detections (boxes (m, 7) in the tracker's frame)."""
+        """Advance one frame with its detections (boxes (m, 7) in the tracker's frame).
+
+        Predicts every track, matches the detections to them, updates the matched tracks, starts a track
+        on every unmatched detection, appends the reported tracks' states to ``records`` and drops the
+        tracks not updated for ``max_age`` frames.
+
+        Parameters
+        ----------
+        frame : int
+            The frame's number, stored in the records.
+        boxes : array_like
+            (m, 7) detected boxes ``x y z theta l w h``.
+        classes : sequence
+            The class of each box; a box matches only tracks of its class.
+        scores : array_like, optional
+            Detection score of each box; None: 1 for all.
+
+        Returns
+        -------
+        None
+            The frame's reported tracks are appended to ``self.records``.
+        """
         boxes = np.asarray(boxes, float).reshape(-1, 7)
         scores = np.ones(len(boxes)) if scores is None else np.asarray(scores, float)
         self.frame_count += 1

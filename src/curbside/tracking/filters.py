@@ -125,6 +125,7 @@ class BoxFilter:
         return x, np.broadcast_to(self.P0, (len(z), self.dim_x, self.dim_x)).copy()
 
     def Q(self, dt: float) -> np.ndarray:
+        """The process noise covariance for a step of ``dt`` s (cached per step length)."""
         key = round(float(dt), 9)
         if key not in self._q_cache:
             self._q_cache[key] = self._process_noise(float(dt))
@@ -175,6 +176,7 @@ class BoxFilter:
         return x, _symmetrise(P)
 
     def predict(self, x, P, dt: float) -> tuple[np.ndarray, np.ndarray]:
+        """States and covariances ``dt`` s ahead; each filter subclass implements it."""
         raise NotImplementedError
 
     @staticmethod
@@ -189,8 +191,24 @@ def accel_fade(dt: float, accel_time: float) -> float:
 
 
 def ca_turn_model(s, dt: float, turn_speed: float, fade: float = 1.0) -> np.ndarray:
-    """The 13-D motion model on states ``s`` (..., 13); see the module docstring. ``fade``: the factor
-    the acceleration keeps over the step (:func:`accel_fade`)."""
+    """The 13-D motion model on states ``s`` (..., 13); see the module docstring.
+
+    Parameters
+    ----------
+    s : np.ndarray
+        States ``x y z theta l w h vx vy vz ax ay az``, any leading shape.
+    dt : float
+        Time step, s.
+    turn_speed : float
+        v0 in the turn rate ``omega = (vx ay - vy ax) / (|v|^2 + v0^2)``, m/s: keeps the rate finite at rest.
+    fade : float, optional
+        The factor the acceleration keeps over the step (:func:`accel_fade`); 1: none lost.
+
+    Returns
+    -------
+    np.ndarray
+        The states ``dt`` later, heading wrapped to [-pi, pi).
+    """
     out = s.copy()
     v, a = s[..., 7:10], s[..., 10:13]
     out[..., 0:3] = s[..., 0:3] + v * dt + 0.5 * a * dt * dt
@@ -216,6 +234,7 @@ class KF(BoxFilter):
         self._F_cache: dict[float, np.ndarray] = {}
 
     def F(self, dt: float) -> np.ndarray:
+        """The constant-velocity transition matrix for a step of ``dt`` s (cached per step length)."""
         key = round(float(dt), 9)
         if key not in self._F_cache:
             F = np.eye(10)

@@ -14,6 +14,7 @@ njit = numba.njit(cache=True)
 
 @njit
 def wrap1(a):  # pragma: no cover - compiled
+    """One angle wrapped to [-pi, pi)."""
     # branches first: the angles here are rarely more than one turn off, and fmod is slow
     if -np.pi <= a < np.pi:
         return a
@@ -26,6 +27,7 @@ def wrap1(a):  # pragma: no cover - compiled
 
 @njit
 def cholesky_lower(A, L, floor):  # pragma: no cover - compiled
+    """Write the lower Cholesky factor of ``A`` into ``L``, each pivot raised to at least ``floor``."""
     # Cholesky with a floor on the pivots: a covariance that rounding made indefinite is repaired
     d = A.shape[0]
     for i in range(d):
@@ -47,6 +49,26 @@ def cholesky_lower(A, L, floor):  # pragma: no cover - compiled
 
 @njit
 def model(s, out, dt, v0, fade):  # pragma: no cover - compiled
+    """:func:`curbside.tracking.filters.ca_turn_model` for one 13-D state ``s``, written into ``out``.
+
+    Parameters
+    ----------
+    s : np.ndarray
+        The state (13,).
+    out : np.ndarray
+        (13,) array that receives the state ``dt`` later.
+    dt : float
+        Time step, s.
+    v0 : float
+        The turn-rate regulariser (FilterParams.turn_speed), m/s.
+    fade : float
+        The factor the acceleration keeps over the step.
+
+    Returns
+    -------
+    None
+        The result is in ``out``.
+    """
     # filters.ca_turn_model for one state
     for i in range(13):
         out[i] = s[i]
@@ -64,6 +86,35 @@ def model(s, out, dt, v0, fade):  # pragma: no cover - compiled
 
 @njit
 def ukf_predict(x, P, Q, wm, wc, scale, dt, v0, fade):  # pragma: no cover - compiled
+    """Unscented prediction of every track ``dt`` s ahead through :func:`model`.
+
+    Sigma points from a floored Cholesky factor of ``scale * P``; the heading's mean is the circular
+    mean where the sigma points spread wide, else the mean of their offsets from the centre point.
+
+    Parameters
+    ----------
+    x : np.ndarray
+        (n, d) states.
+    P : np.ndarray
+        (n, d, d) covariances.
+    Q : np.ndarray
+        (d, d) process noise for the step.
+    wm, wc : np.ndarray
+        (2 d + 1,) weights of the sigma points for the mean and for the covariance.
+    scale : float
+        The sigma points' spread: they sit at the columns of the square root of ``scale * P``.
+    dt : float
+        Time step, s.
+    v0 : float
+        The turn-rate regulariser (FilterParams.turn_speed), m/s.
+    fade : float
+        The factor the acceleration keeps over the step.
+
+    Returns
+    -------
+    tuple of np.ndarray
+        The predicted states (n, d) and covariances (n, d, d).
+    """
     n, d = x.shape
     m = 2 * d + 1
     xo = np.empty_like(x)
@@ -124,6 +175,27 @@ def ukf_predict(x, P, Q, wm, wc, scale, dt, v0, fade):  # pragma: no cover - com
 
 @njit
 def kalman_update(x, P, z, R):  # pragma: no cover - compiled
+    """Kalman update of every track with its measured box, in place; measurement model H = [I 0].
+
+    The heading innovation is wrapped and flipped by pi where the box points backwards; the gain
+    comes from a Cholesky solve and the covariance is updated in Joseph form.
+
+    Parameters
+    ----------
+    x : np.ndarray
+        (n, d) states, updated in place.
+    P : np.ndarray
+        (n, d, d) covariances, updated in place.
+    z : np.ndarray
+        (n, q) measured boxes, one per track (q = 7).
+    R : np.ndarray
+        (q, q) measurement noise.
+
+    Returns
+    -------
+    tuple of np.ndarray
+        ``x`` and ``P``, updated.
+    """
     # linear measurement H = [I_7 0]; Joseph form; heading innovation wrapped, flipped by pi if backwards
     n, d = x.shape
     q = z.shape[1]

@@ -193,8 +193,23 @@ def write_trajectories(records, world_xy, summaries, path, crs=None) -> Path:
 
 
 def write_geojson(records, world_xy, summaries, path, crs_name=None) -> Path:
-    """The former name of :func:`write_trajectories` (kept for callers): the format follows
-    ``path``'s extension, so ``trajectories.geojson`` is RFC 7946 GeoJSON (WGS 84, no ``crs`` member)."""
+    """The former name of :func:`write_trajectories` (kept for callers).
+
+    The format follows ``path``'s extension, so ``trajectories.geojson`` is RFC 7946 GeoJSON (WGS 84,
+    no ``crs`` member).
+
+    Parameters
+    ----------
+    records, world_xy : the tracker's records and their world (x, y) (from :func:`track_table`)
+    summaries : rows of :func:`track_summaries` (the features' properties)
+    path : ``.gpkg`` or ``.geojson``
+    crs_name : the poses' CRS, passed on as ``write_trajectories``' ``crs``; None: no CRS
+
+    Returns
+    -------
+    Path
+        The file written (see :func:`write_trajectories`).
+    """
     return write_trajectories(records, world_xy, summaries, path, crs_name)
 
 
@@ -210,6 +225,26 @@ def plot_trajectories(records, world_xy, path, title: str = "", crs=None, frame:
 
     Map furniture: scale bar, north arrow where ``crs`` (the poses' CRS) gives one, the CRS or
     ``frame`` ("sensor" when there were no poses), and a legend entry for every class drawn.
+
+    Parameters
+    ----------
+    records : list of TrackRecord
+        The tracker's records.
+    world_xy : array_like
+        World (x, y) of each record.
+    path : str or Path
+        The PNG to write.
+    title : str, optional
+        Plot title; empty: the number of tracks.
+    crs : optional
+        The poses' CRS; None: world metres with no CRS.
+    frame : str, optional
+        The frame named on the map where there is no CRS.
+
+    Returns
+    -------
+    Path
+        The file written.
     """
     from ..report.furniture import add_map_furniture
 
@@ -274,8 +309,25 @@ def prepare_frames(table, poses=None):
 
 
 def track_table(table, tracker_params=None, filter_params=None, poses=None):
-    """Track a :class:`~curbside.io.kitti_tracking.TrackingTable`, in the world frame where ``poses`` are
-    given; returns (records in each frame's sensor frame, world (x, y) per record or None)."""
+    """Track a :class:`~curbside.io.kitti_tracking.TrackingTable`, in the world frame where ``poses`` are given.
+
+    Parameters
+    ----------
+    table : TrackingTable
+        The detections, frame by frame.
+    tracker_params : TrackerParams, optional
+        Association and track management settings; None: the defaults.
+    filter_params : FilterParams, optional
+        The filter's settings; None: the defaults.
+    poses : Poses, optional
+        Sensor poses per frame; None: track in the sensor frame.
+
+    Returns
+    -------
+    tuple
+        (records, with boxes and velocities in each frame's sensor frame; world (x, y) per record,
+        or None without poses).
+    """
     import numpy as np
 
     from .tracker import track_frames

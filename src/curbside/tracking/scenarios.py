@@ -83,7 +83,24 @@ def noisy(truth, seed: int) -> np.ndarray:
 
 
 def filter_track(name: str, detections, params: FilterParams | None = None, dt: float = DT) -> np.ndarray:
-    """(T, 7) filtered boxes of one target: initiate on the first detection, predict + update on each next."""
+    """(T, 7) filtered boxes of one target: initiate on the first detection, predict + update on each next.
+
+    Parameters
+    ----------
+    name : str
+        The filter (``ukf``, ``ekf`` or ``kf``).
+    detections : np.ndarray
+        (T, 7) detected boxes, one per step.
+    params : FilterParams, optional
+        Filter settings; None: the defaults.
+    dt : float, optional
+        Time step, s.
+
+    Returns
+    -------
+    np.ndarray
+        (T, 7) the filter's box after each step's update (the first row: the first detection).
+    """
     f = make_filter(name, params)
     x, P = f.initiate(detections[:1])
     out = [x[0, :7].copy()]
@@ -95,8 +112,26 @@ def filter_track(name: str, detections, params: FilterParams | None = None, dt: 
 
 
 def seed_rmse(name: str, truth, seeds, params: FilterParams | None = None, skip: int = 10) -> np.ndarray:
-    """Ground-plane position RMSE of filter ``name`` per noise seed (the first ``skip`` frames, where
-    every filter is still converging from rest, left out)."""
+    """Ground-plane position RMSE of filter ``name`` per noise seed.
+
+    Parameters
+    ----------
+    name : str
+        The filter (``ukf``, ``ekf`` or ``kf``).
+    truth : np.ndarray
+        (T, 7) truth boxes; the detections are :func:`noisy` copies.
+    seeds : iterable of int
+        Noise seeds, one RMSE each.
+    params : FilterParams, optional
+        Filter settings; None: the defaults.
+    skip : int, optional
+        The first frames, where every filter is still converging from rest, left out.
+
+    Returns
+    -------
+    np.ndarray
+        One RMSE (m) per seed.
+    """
     out = []
     for seed in seeds:
         est = filter_track(name, noisy(truth, seed), params)
@@ -105,7 +140,26 @@ def seed_rmse(name: str, truth, seeds, params: FilterParams | None = None, skip:
 
 
 def position_rmse(name: str, truth, seeds, params: FilterParams | None = None, skip: int = 10) -> float:
-    """Ground-plane position RMSE of filter ``name`` over noise ``seeds`` (the first ``skip`` frames left out)."""
+    """Ground-plane position RMSE of filter ``name`` over noise ``seeds`` (the first ``skip`` frames left out).
+
+    Parameters
+    ----------
+    name : str
+        The filter (``ukf``, ``ekf`` or ``kf``).
+    truth : np.ndarray
+        (T, 7) truth boxes; the detections are :func:`noisy` copies.
+    seeds : iterable of int
+        Noise seeds; their squared errors are pooled.
+    params : FilterParams, optional
+        Filter settings; None: the defaults.
+    skip : int, optional
+        The first frames left out of every seed.
+
+    Returns
+    -------
+    float
+        The RMSE, m.
+    """
     errs = []
     for seed in seeds:
         est = filter_track(name, noisy(truth, seed), params)
@@ -118,8 +172,28 @@ NOISE_GRID = (0.25, 0.5, 1.0, 2.0, 4.0, 8.0, 16.0)  # jerk (13-D filters) or acc
 
 
 def tuned_params(name: str, truth, seeds, base: FilterParams | None = None, grid=NOISE_GRID) -> FilterParams:
-    """``base`` with the process noise of filter ``name`` (jerk for the 13-D filters, accel for the KF)
-    that gives the lowest position RMSE on ``seeds``; one grid for every filter."""
+    """``base`` with the process noise of filter ``name`` that gives the lowest position RMSE on ``seeds``.
+
+    The noise tuned is the jerk for the 13-D filters and the acceleration for the KF; one grid for every filter.
+
+    Parameters
+    ----------
+    name : str
+        The filter (``ukf``, ``ekf`` or ``kf``).
+    truth : np.ndarray
+        (T, 7) truth boxes.
+    seeds : iterable of int
+        Noise seeds the RMSE is measured on (tuning seeds: report on others).
+    base : FilterParams, optional
+        The other settings; None: the defaults.
+    grid : sequence of float, optional
+        The process noise values tried.
+
+    Returns
+    -------
+    FilterParams
+        ``base`` with the best value.
+    """
     import dataclasses
 
     base = base or FilterParams()
