@@ -26,7 +26,23 @@ def _stats(e: np.ndarray) -> dict:
 
 
 def true_national(xyz, gps_time, local_to_national, drift) -> np.ndarray:
-    """True national coordinates of drifted local points (the simulator's truth)."""
+    """True national coordinates of drifted local points (the simulator's truth).
+
+    Parameters
+    ----------
+    xyz : (N, 3) array
+        Drifted local coordinates.
+    gps_time : (N,) array
+        Each point's time, s.
+    local_to_national : (4, 4) array
+        The true local -> national transform.
+    drift : object
+        The simulated drift; its ``remove(xyz, gps_time)`` gives the undrifted local points.
+
+    Returns
+    -------
+    (N, 3) array
+    """
     true_local = drift.remove(xyz, gps_time)
     return true_local @ local_to_national[:3, :3].T + local_to_national[:3, 3]
 

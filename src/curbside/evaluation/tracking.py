@@ -48,8 +48,27 @@ _FP_SIZE = {"Car": (1.53, 1.63, 3.88), "Pedestrian": (1.76, 0.66, 0.84)}
 
 def noisy_detections(truth: TrackingTable, seed: int, protocol: NoiseProtocol | None = None,
                      classes=EVAL_CLASSES, n_frames: int | None = None) -> TrackingTable:
-    """Detections from truth boxes of ``classes``, ids removed (-1), with the protocol's noise,
-    misses, false positives and scores; frames 0 .. ``n_frames`` - 1 (default: the truth's)."""
+    """Detections from truth boxes of ``classes``, ids removed (-1), with the protocol's noise.
+
+    The protocol also sets the misses, the false positives and the scores.
+
+    Parameters
+    ----------
+    truth : TrackingTable
+        Truth boxes (KITTI tracking, camera frame).
+    seed : int
+        Seed of the noise, misses and false positives.
+    protocol : NoiseProtocol, optional
+        Noise, miss and false-positive rates; None: the defaults.
+    classes : sequence of str, optional
+        The classes kept.
+    n_frames : int, optional
+        False positives are spread over frames 0 .. ``n_frames`` - 1; None: the truth's frames.
+
+    Returns
+    -------
+    TrackingTable
+    """
     p = protocol or NoiseProtocol()
     rng = np.random.default_rng(seed)
     t = truth.subset(np.isin(truth.type.astype(str), classes))
@@ -99,7 +118,23 @@ def _distances(a, b) -> np.ndarray:
 
 
 def accumulate(truth: TrackingTable, hyp: TrackingTable, cls: str, max_distance: float = 2.0, n_frames: int | None = None):
-    """A motmetrics accumulator of one sequence and class (distances beyond ``max_distance`` cannot match)."""
+    """A motmetrics accumulator of one sequence and class (distances beyond ``max_distance`` cannot match).
+
+    Parameters
+    ----------
+    truth, hyp : TrackingTable
+        Truth and tracker output.
+    cls : str
+        The class scored.
+    max_distance : float, optional
+        Largest ground-plane centre distance of a match, m.
+    n_frames : int, optional
+        Frames scored; None: up to the last frame either table holds.
+
+    Returns
+    -------
+    motmetrics.MOTAccumulator
+    """
     import motmetrics as mm
 
     n = n_frames or int(max(truth.frame.max() if len(truth) else -1, hyp.frame.max() if len(hyp) else -1)) + 1
@@ -112,7 +147,24 @@ def accumulate(truth: TrackingTable, hyp: TrackingTable, cls: str, max_distance:
 
 
 def hota_sequence(truth: TrackingTable, hyp: TrackingTable, cls: str, max_distance: float = 2.0, n_frames: int | None = None) -> dict:
-    """TrackEval's HOTA of one sequence and class, similarity ``max(0, 1 - d / max_distance)``."""
+    """TrackEval's HOTA of one sequence and class, similarity ``max(0, 1 - d / max_distance)``.
+
+    Parameters
+    ----------
+    truth, hyp : TrackingTable
+        Truth and tracker output.
+    cls : str
+        The class scored.
+    max_distance : float, optional
+        Centre distance (m) at which the similarity reaches 0.
+    n_frames : int, optional
+        Frames scored; None: up to the last frame either table holds.
+
+    Returns
+    -------
+    dict
+        TrackEval's HOTA results for the sequence.
+    """
     from trackeval.metrics import HOTA
 
     n = n_frames or int(max(truth.frame.max() if len(truth) else -1, hyp.frame.max() if len(hyp) else -1)) + 1
@@ -161,9 +213,25 @@ def score_sequences(pairs, cls: str, max_distance: float = 2.0) -> dict:
 
 
 def quick_mota(truth: TrackingTable, hyp: TrackingTable, cls: str, max_distance: float = 2.0, n_frames: int | None = None):
-    """(misses, false positives, ID switches, truth boxes) by the CLEAR MOT rules (Bernardin & Stiefelhagen
-    2008), with no per-frame bookkeeping: the same counts as motmetrics (tests check it), fast enough
-    to tune the tracker on."""
+    """(misses, false positives, ID switches, truth boxes) by the CLEAR MOT rules (Bernardin & Stiefelhagen 2008).
+
+    No per-frame bookkeeping: the same counts as motmetrics (tests check it), fast enough to tune the tracker on.
+
+    Parameters
+    ----------
+    truth, hyp : TrackingTable
+        Truth and tracker output.
+    cls : str
+        The class scored.
+    max_distance : float, optional
+        Largest ground-plane centre distance of a match, m.
+    n_frames : int, optional
+        Frames scored; None: up to the last frame either table holds.
+
+    Returns
+    -------
+    tuple of int
+    """
     from scipy.optimize import linear_sum_assignment
 
     n = n_frames or int(max(truth.frame.max() if len(truth) else -1, hyp.frame.max() if len(hyp) else -1)) + 1
@@ -348,7 +416,28 @@ class SequenceSet:
 
 
 def tune(data: SequenceSet, seqs, start: dict, grid: dict | None = None, passes: int = 2, log=None) -> tuple[dict, float]:
-    """Coordinate descent over ``grid`` from ``start``, maximising :meth:`SequenceSet.objective` on ``seqs``."""
+    """Coordinate descent over ``grid`` from ``start``, maximising :meth:`SequenceSet.objective` on ``seqs``.
+
+    Parameters
+    ----------
+    data : SequenceSet
+        Truth and noisy detections to tune on.
+    seqs : sequence of str
+        The sequences scored.
+    start : dict
+        The configuration the descent starts from.
+    grid : dict, optional
+        {parameter: values tried}; None: TUNING_GRID.
+    passes : int, optional
+        Most sweeps over the grid (stops early after one that improves nothing).
+    log : callable, optional
+        Called with a line after each parameter.
+
+    Returns
+    -------
+    tuple
+        (the best configuration, its objective).
+    """
     grid = grid or TUNING_GRID
     best = dict(start)
     best_score = data.objective(best, seqs)
@@ -411,11 +500,31 @@ def _score_runs(truths, dets, run, seqs, seeds):
 
 
 def kitti_protocol(label_dir, tune_seeds=(0, 1), eval_seeds=(10, 11, 12), passes: int = 2, log=None) -> dict:
-    """The issue's real-motion protocol: noisy detections from the KITTI labels; the tracker tuned
-    leave-one-sequence-out (tune on the others, score the held-out one, for each) and tuned on all;
-    the AB3DMOT-style baseline (its published settings, not tuned) on the same detections.
+    """The issue's real-motion protocol on the KITTI labels.
 
-    Tuning uses noise seeds ``tune_seeds``; every figure is measured on ``eval_seeds``."""
+    Noisy detections from the KITTI labels; the tracker tuned leave-one-sequence-out (tune on the
+    others, score the held-out one, for each) and tuned on all; the AB3DMOT-style baseline (its
+    published settings, not tuned; IoU and centre-distance association) on the same detections.
+
+    Tuning uses noise seeds ``tune_seeds``; every figure is measured on ``eval_seeds``.
+
+    Parameters
+    ----------
+    label_dir : str or Path
+        KITTI tracking ``label_02`` folder.
+    tune_seeds, eval_seeds : sequence of int
+        Noise seeds of the tuning and of the scored detections.
+    passes : int, optional
+        Sweeps of the coordinate descent (:func:`tune`).
+    log : callable, optional
+        Progress lines.
+
+    Returns
+    -------
+    dict
+        Seeds, sequences, the tuned configurations and the scores per class: ``loso`` (per held-out
+        sequence and overall), ``tuned_on_all``, ``ab3dmot`` and ``ab3dmot_distance``.
+    """
     from ..tracking.baseline import run_ab3dmot
     from ..tracking.tracker import track_frames
 
@@ -503,15 +612,45 @@ def detector_detections(folders, detector: str, work_dir) -> dict:
 def uav_protocol(folders, config: dict | None = None, seeds=(0, 1, 2), filters=("ukf", "ekf", "kf"),
                  fill_gaps: int = 10, radius: float | None = None, tune_folders=(), tune_seeds=(0,), log=None,
                  detections: dict | None = None, tune_detections: dict | None = None) -> dict:
-    """Simulated UAV frames: the labelled truth boxes (tracks.csv) -> noisy detections (the issue's
-    noise, false positives spread over the whole +-50 m view) -> tracker, per filter; CLEAR
-    MOT/IDF1/HOTA per class against the truth tracks with their blinks of up to ``fill_gaps`` frames
-    filled (:func:`read_uav_truth`). ``radius``: score only boxes (truth and reported) within that
-    ground distance of the sensor (tracking still sees every detection). With ``tune_folders`` the
-    tracker is also tuned on those flights (other seeds) and scored on ``folders`` with that
-    configuration too (``tuned_on_uav``). ``detections`` ({folder: TrackingTable}, e.g. from
-    :func:`detector_detections`): track these instead of noisy truth (one run per folder, no noise seeds);
-    ``tune_detections``: the same for ``tune_folders``, so the tuning sees that detector too."""
+    """Simulated UAV frames scored per filter against their truth tracks.
+
+    The labelled truth boxes (tracks.csv) -> noisy detections (the issue's noise, false positives spread
+    over the whole +-50 m view) -> tracker, per filter; CLEAR MOT/IDF1/HOTA per class against the truth
+    tracks with their blinks of up to ``fill_gaps`` frames filled (:func:`read_uav_truth`).
+
+    Parameters
+    ----------
+    folders : sequence of paths
+        ``curbside simulate uav`` output folders scored.
+    config : dict, optional
+        Tracker configuration; None: :func:`default_config`.
+    seeds : sequence of int, optional
+        Noise seeds of the detections.
+    filters : sequence of str, optional
+        The filters run.
+    fill_gaps : int, optional
+        Truth blinks up to this many frames are filled.
+    radius : float, optional
+        Score only boxes (truth and reported) within that ground distance of the sensor (tracking
+        still sees every detection); None: all.
+    tune_folders : sequence of paths, optional
+        Also tune the tracker on these flights (seeds ``tune_seeds``) and score the UKF on ``folders``
+        with that configuration (``tuned_on_uav``).
+    tune_seeds : sequence of int, optional
+        Noise seeds of the tuning detections.
+    log : callable, optional
+        Progress lines.
+    detections : dict, optional
+        {folder: TrackingTable}, e.g. from :func:`detector_detections`: track these instead of noisy
+        truth (one run per folder, no noise seeds).
+    tune_detections : dict, optional
+        The same for ``tune_folders``, so the tuning sees that detector too.
+
+    Returns
+    -------
+    dict
+        The settings and, per filter, the scores per class; ``tuned_on_uav`` where tuned.
+    """
     from ..tracking.products import track_table
 
     seen, truths, n_frames = _uav_sets(folders, fill_gaps)
