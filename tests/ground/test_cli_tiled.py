@@ -190,3 +190,13 @@ def test_a_rerun_with_other_tiles_into_the_same_folder_replaces_the_earlier_tile
     assert len(together) == len(untiled)
     assert np.array_equal(by_key(together), untiled)
     assert foreign.read_bytes() == b"not ours"
+
+
+def test_a_buffer_no_tile_fits_beside_names_the_option_that_sets_it(mosaic, tmp_path, capsys):
+    sheets, _, _ = mosaic
+    assert main(["ground", str(sheets), str(tmp_path / "g.laz"), "--method", "smrf", "--max-hole", "1e9"]) == 2
+    err = capsys.readouterr().err
+    assert "no tile fits the memory limit" in err and "lower --max-hole" in err and "--tile-size" not in err
+    assert main(["ground", str(sheets), str(tmp_path / "g.laz"), "--method", "smrf", "--buffer", "1e7"]) == 2
+    assert "lower --buffer" in capsys.readouterr().err
+    assert not (tmp_path / "g.laz").exists() and not (tmp_path / "g.laz.tiles").exists()

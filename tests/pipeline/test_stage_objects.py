@@ -206,3 +206,13 @@ def test_a_pipeline_ending_in_a_geopackage_writes_the_merged_objects(scene, tmp_
         assert main(["pipeline", "run", str(spec)]) == 2
         err = capsys.readouterr().err
         assert message in err and "Traceback" not in err and len(err.strip().splitlines()) == 1
+
+
+def test_a_buffer_too_large_for_memory_names_max_object_size_not_the_tile_size(scene, tmp_path, capsys):
+    """No --tile given: the fitting tile size finds no room beside a 1e9 m buffer and says which option set it."""
+    path, _ = scene
+    assert main(["objects", str(path), str(tmp_path / "o"), "--workers", "2", "--data-kind", "ground_scan",
+                 "--max-object-size", "1e9"]) == 2
+    err = capsys.readouterr().err
+    assert "no tile fits the memory limit" in err and "lower --max-object-size" in err
+    assert "tile size must be" not in err and "Traceback" not in err and len(err.strip().splitlines()) == 1

@@ -292,7 +292,8 @@ def _run_tiled(args, reason: str) -> int:
 
         log.warning("%s", CSF_WARNING)
     log.info("ground on the tile engine (%s): %s", reason, why)
-    tile_size = args.tile_size or fitting_tile_size(catalog, stage, args.buffer, DEFAULT_TILE_SIZE, args.workers or 1)
+    tile_size = args.tile_size or fitting_tile_size(catalog, stage, args.buffer, DEFAULT_TILE_SIZE, args.workers or 1,
+                                                    "--max-hole" if method == "smrf" else "--buffer")
     report = run_tiled(args.input, stage, dst, tile_size, args.buffer, args.workers or 1, args.scheduler)
     ground = report.classes.get(2, 0)
     total = report.seconds.get("total", 0.0)
@@ -310,12 +311,15 @@ def _run_tiled(args, reason: str) -> int:
     return 1 if report.failed else 0
 
 
-def fitting_tile_size(catalog, stage, buffer, default: float, workers: int = 1) -> float:
+def fitting_tile_size(catalog, stage, buffer, default: float, workers: int = 1, reach_option: str = "--buffer") -> float:
     """``default``, or the largest tile (a whole number of the stage's grid blocks) whose buffered points fit
-    the memory limit with ``workers`` tiles at once; the engine refuses with the fix where none fits."""
+    the memory limit with ``workers`` tiles at once.  Where the buffer alone leaves no tile room, a
+    ParameterError naming the buffer and ``reach_option`` (the option that sets it, e.g. --max-object-size):
+    a smaller tile cannot help then."""
     import math
 
-    from ..params import memory_limit
+    from ..errors import ParameterError
+    from ..params import format_bytes, memory_limit
     from ..pipeline.run import BYTES_PER_TILE_POINT
     from ..pipeline.tiles import round_up
 
@@ -325,7 +329,30 @@ def fitting_tile_size(catalog, stage, buffer, default: float, workers: int = 1) 
     density = catalog.point_count / max((x1 - x0) * (y1 - y0), 1.0)
     side = math.sqrt(memory_limit() / (BYTES_PER_TILE_POINT * max(workers, 1) * max(density, 1e-9)))
     fits = math.floor((side - 2 * halo) / align) * align if align > 0 else side - 2 * halo
-    return float(min(default, max(fits, align)))
+    if fits >= align and fits > 0:
+        return float(min(default, fits))
+    if align > 0 and _smallest_tile_fits(stage, halo, align, density, workers):
+        return float(min(default, align))  # the engine's budget (a reduced ring) lets the smallest tile run
+    why = f"--buffer {buffer:g}" if buffer is not None else f"{stage.name} needs: {stage.reach_reason()}"
+    options = reach_option if buffer is None else "--buffer"
+    raise ParameterError(f"no tile fits the memory limit ({format_bytes(memory_limit())} for {max(workers, 1)} "
+                         f"worker(s)): the {halo:g} m buffer ({why}) alone holds more points than that at "
+                         f"{density:.1f} points/m2; lower {options} or raise --max-memory")
+
+
+def _smallest_tile_fits(stage, halo: float, tile: float, density: float, workers: int) -> bool:
+    """Whether a ``tile`` m tile with its ``halo`` fits the memory limit as the engine budgets it
+    (pipeline.run._check_tile_memory: beyond a reduced ring's point reach, one point per cell)."""
+    from ..params import memory_limit
+    from ..pipeline.run import BYTES_PER_TILE_POINT, stage_ring
+
+    side = tile + 2 * halo
+    points = density * side * side
+    ring = stage_ring(stage)
+    if ring is not None:
+        inner = tile + 2 * ring[0]
+        points = density * inner * inner + min(density, 1.0 / ring[1] ** 2) * (side * side - inner * inner)
+    return points * BYTES_PER_TILE_POINT * max(workers, 1) <= memory_limit()
 
 
 def _smrf_reach(args, method: str):

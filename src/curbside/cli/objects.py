@@ -207,7 +207,7 @@ def _classify_tiled(args, inputs, out_dir: Path, reason: str) -> int:
     keep = _airborne_buildings_of_first(catalog, args.data_kind)
     stage = ObjectStage(seg, from_args(ObjectTileParams, args), args.model, keep)
     workers = args.workers or 1
-    tile = args.tile_size or fitting_tile_size(catalog, stage, args.buffer, DEFAULT_TILE, workers)
+    tile = args.tile_size or fitting_tile_size(catalog, stage, args.buffer, DEFAULT_TILE, workers, "--max-object-size")
     logging.getLogger(__name__).info("objects on the tile engine (%s)", reason)
     r = run_vector_tiled(inputs, stage, out_dir, stem, tile, args.buffer, workers, args.scheduler,
                          vector_format=args.vector_format)
