@@ -7,7 +7,7 @@ brightness (HSV value) is at least ``min_contrast`` times the local background b
 grey morphological opening over ``background_window``, wider than any marking, and a median over
 half of it, which follows shadow edges; see :func:`_background`) and its saturation is low.  A shadow or a change of light multiplies paint and road
 alike, so the ratio holds in the shade.  Each white blob gives one candidate: its best-fit
-rectangle (from the blob's moments, see :func:`_rect`), its Douglas-Peucker vertex count, its
+rectangle (from the blob's moments, see :func:`curbside.markings.candidate.fit_rectangle`), its Douglas-Peucker vertex count, its
 rectangularity (intersection over union of blob and rectangle) and its edge support (the share of the rectangle's
 outline that Canny edges of the brightness image confirm).  Lines longer than
 ``solid_piece_length`` (edge lines, which curve with the road) are cut into pieces along their
@@ -15,38 +15,11 @@ axis, one rectangle each.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, field
-
 import numpy as np
 
+from .candidate import Candidate, fit_rectangle
 from .params import MarkingParams
 from .raster import TopDownRaster
-
-
-@dataclass
-class Candidate:
-    """A white blob's best-fit rectangle, in plan (x, y) and raster pixels."""
-
-    centre: np.ndarray          # (2,) plan x, y
-    length: float
-    width: float
-    heading: float              # long axis, (-pi/2, pi/2]
-    area: float                 # blob area, m2
-    rectangularity: float
-    vertices: int               # Douglas-Peucker vertices of the blob outline
-    edge_support: float
-    truncated: bool             # touches unscanned pixels or the raster's edge
-    pixels: np.ndarray          # (K, 2) column, row of the blob's pixels (its piece)
-    piece_of_long_line: bool = False
-    fused: bool = False         # split from a blob it shared with another marking (markings.fused)
-    painted_corners: np.ndarray = field(default_factory=lambda: np.ones(4, dtype=bool))
-
-    def corners_xy(self) -> np.ndarray:
-        u = np.array([np.cos(self.heading), np.sin(self.heading)])
-        v = np.array([-u[1], u[0]])
-        hl, hw = self.length / 2, self.width / 2
-        return np.array([self.centre - hl * u - hw * v, self.centre + hl * u - hw * v,
-                         self.centre + hl * u + hw * v, self.centre - hl * u + hw * v])
 
 
 def _fill(image: np.ndarray, valid: np.ndarray, size: int) -> np.ndarray:
@@ -124,31 +97,6 @@ def _ratio(value, valid, window_m: float, resolution: float) -> np.ndarray:
     background = _background(value, valid, window)
     with np.errstate(invalid="ignore", divide="ignore"):
         return np.where(background > 1e-6, value / background, 0.0).astype(np.float32)
-
-
-def _rect(points: np.ndarray):
-    """Best-fit rectangle of a blob's pixel centres, by moments: (centre col,row, length px, width
-    px, heading, rectangularity).
-
-    A filled L x W rectangle has variances L^2/12 and W^2/12 along its axes (each pixel adds 1/12 of
-    its own extent), so the sides come out unbiased by the staircase of a slanted edge, which
-    inflates a hull-based rectangle (cv2.minAreaRect) by about a pixel.  Rectangularity is the
-    intersection over union of the blob and that rectangle: 1 for a clean rectangle, lower for a
-    blotch, an arrow or an ellipse.
-    """
-    pts = points.astype(np.float64)
-    centre = pts.mean(axis=0)
-    d = pts - centre
-    cov = d.T @ d / max(len(pts), 1) + np.eye(2) / 12.0
-    evals, evecs = np.linalg.eigh(cov)
-    u = evecs[:, 1]
-    length, width = np.sqrt(12.0 * evals[1]), np.sqrt(12.0 * evals[0])
-    theta = float(np.arctan2(u[1], u[0]))
-    theta = (theta + np.pi / 2) % np.pi - np.pi / 2
-    a, b = d @ u, d @ np.array([-u[1], u[0]])
-    inside = np.count_nonzero((np.abs(a) <= length / 2) & (np.abs(b) <= width / 2))
-    union = len(pts) + length * width - inside
-    return centre, float(length), float(width), theta, float(inside / union) if union > 0 else 0.0
 
 
 def _dp_vertices(mask_crop: np.ndarray, epsilon_px: float) -> int:
@@ -246,11 +194,11 @@ def find_candidates(mask: np.ndarray, ratio: np.ndarray, covered: np.ndarray, ra
         if len(pix) < min_px:
             continue
         vertices = _dp_vertices(blob, max(1.5, 0.02 * (box[2] + box[3])))
-        _, length_px, _, _, _ = _rect(pix)
+        _, length_px, _, _, _ = fit_rectangle(pix)
         long_line = length_px * res > 1.2 * p.solid_piece_length
         parts, ends = _pieces(pix, p.solid_piece_length / res) if long_line else ([pix], None)
         for part in parts:
-            centre_px, l_px, w_px, heading, rectangularity = _rect(part)
+            centre_px, l_px, w_px, heading, rectangularity = fit_rectangle(part)
             cand = Candidate(raster.to_xy([centre_px[0]], [centre_px[1]])[0], l_px * res, w_px * res, heading,
                              len(part) * res ** 2, rectangularity, vertices, 0.0,
                              bool(unscanned[part[:, 1], part[:, 0]].any()) if long_line else truncated, part,
@@ -306,7 +254,7 @@ def merge_fragments(cands: list[Candidate], raster: TopDownRaster, p: MarkingPar
                 if not _fragments_of_one_line(a, b, p):
                     continue
                 pix = np.vstack([a.pixels, b.pixels])
-                centre_px, l_px, w_px, heading, _ = _rect(pix)
+                centre_px, l_px, w_px, heading, _ = fit_rectangle(pix)
                 # the pieces with their gap: the rectangle's rectangularity is that of the pieces
                 rect = (a.rectangularity * a.area + b.rectangularity * b.area) / (a.area + b.area)
                 cands[i] = Candidate(raster.to_xy([centre_px[0]], [centre_px[1]])[0], l_px * res, w_px * res, heading,

@@ -27,7 +27,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .extract import Candidate, _rect
+from .candidate import Candidate, fit_rectangle
 from .params import MarkingParams
 
 #: the wide part must cover at least this, m2: a zebra bar (0.5 x 3 m) is 1.5, an arrow head
@@ -40,7 +40,7 @@ MIN_PAINTED = 0.9
 
 
 def _blob_frame(pix: np.ndarray):
-    """Centre, long axis u and across axis v of a blob's pixels (pixel space, as :func:`_rect`)."""
+    """Centre, long axis u and across axis v of a blob's pixels (pixel space, as :func:`~curbside.markings.candidate.fit_rectangle`)."""
     pts = pix.astype(np.float64)
     centre = pts.mean(axis=0)
     d = pts - centre
@@ -139,7 +139,7 @@ def split_fused(c: Candidate, raster, p: MarkingParams) -> list[Candidate] | Non
 
 def _candidate(pix: np.ndarray, raster, parent: Candidate) -> Candidate:
     res = raster.resolution
-    centre_px, l_px, w_px, heading, rectangularity = _rect(pix)
+    centre_px, l_px, w_px, heading, rectangularity = fit_rectangle(pix)
     cand = Candidate(raster.to_xy([centre_px[0]], [centre_px[1]])[0], l_px * res, w_px * res, heading,
                      len(pix) * res ** 2, rectangularity, parent.vertices, 0.0, parent.truncated, pix)
     cand.painted_corners = np.full(4, not parent.truncated)
