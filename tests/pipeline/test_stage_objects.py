@@ -216,3 +216,17 @@ def test_a_buffer_too_large_for_memory_names_max_object_size_not_the_tile_size(s
     err = capsys.readouterr().err
     assert "no tile fits the memory limit" in err and "lower --max-object-size" in err
     assert "tile size must be" not in err and "Traceback" not in err and len(err.strip().splitlines()) == 1
+
+
+def test_a_refused_tiled_run_leaves_no_out_dir_it_made_and_keeps_one_that_was_there(scene, tmp_path, capsys):
+    path, _ = scene
+    made = tmp_path / "new"
+    assert main(["objects", str(path), str(made), "--tile", "32", "--crs", "EPSG:28992"]) == 2
+    assert main(["objects", str(path), str(made), "--workers", "2", "--data-kind", "ground_scan",
+                 "--max-object-size", "1e9"]) == 2
+    assert not made.exists()
+    there = tmp_path / "there"
+    there.mkdir()
+    assert main(["objects", str(path), str(there), "--tile", "32", "--crs", "EPSG:28992"]) == 2
+    assert there.is_dir() and list(there.iterdir()) == []
+    capsys.readouterr()

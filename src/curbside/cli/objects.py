@@ -113,14 +113,31 @@ def run(args) -> int:
         from ..pipeline.executor import check_scheduler_address
 
         check_scheduler_address(args.scheduler)  # a typo is one line before anything is read or made
-        out_dir.mkdir(parents=True, exist_ok=True)  # kept on failure: its tiles let a re-run resume
-        with folder_lock(out_dir):
-            return _classify_tiled(args, inputs, out_dir, reason)
+        return _classify_tiled_into(args, inputs, out_dir, reason)
     # the products appear together or not at all; one run at a time into OUT_DIR
     with output_transaction(folders=[out_dir]):
         out_dir.mkdir(parents=True, exist_ok=True)
         with folder_lock(out_dir):
             return _classify(args, Path(args.target), out_dir)
+
+
+def _classify_tiled_into(args, inputs, out_dir: Path, reason: str) -> int:
+    """_classify_tiled with OUT_DIR made for it: kept on failure when it holds tiles (a re-run resumes from
+    them), removed when this run made it and a refusal left no tile in it."""
+    import shutil
+
+    from ..errors import CurbsideError
+    from ..io.registry import folder_lock
+
+    created = not out_dir.exists()
+    out_dir.mkdir(parents=True, exist_ok=True)
+    try:
+        with folder_lock(out_dir):
+            return _classify_tiled(args, inputs, out_dir, reason)
+    except CurbsideError:
+        if created and not any(out_dir.rglob("tile_*.laz")):  # nothing a re-run could resume from
+            shutil.rmtree(out_dir, ignore_errors=True)
+        raise
 
 
 def _seg_params(args):
