@@ -104,6 +104,7 @@ def test_a_file_larger_than_the_memory_limit_is_tiled(mosaic, tmp_path, capsys):
     (["--dtm", "d.tif"], "--dtm is written by an untiled run only"),
     (["--method", "plane"], "--method plane has no declared buffer"),
     (["--buffer", "5"], "smaller than ground.smrf needs"),
+    (["--tile", "0"], "--tile 0: the tile size must be a positive number of metres"),  # not the default
 ])
 def test_tiled_runs_refuse_what_they_cannot_do(mosaic, tmp_path, extra, message, capsys):
     sheets, _, _ = mosaic

@@ -230,3 +230,12 @@ def test_a_refused_tiled_run_leaves_no_out_dir_it_made_and_keeps_one_that_was_th
     assert main(["objects", str(path), str(there), "--tile", "32", "--crs", "EPSG:28992"]) == 2
     assert there.is_dir() and list(there.iterdir()) == []
     capsys.readouterr()
+
+
+@pytest.mark.parametrize("tile", ["0", "-5"])
+def test_a_tile_of_zero_is_refused_like_a_negative_one(scene, tmp_path, tile, capsys):
+    path, _ = scene
+    assert main(["objects", str(path), str(tmp_path / "o"), "--tile", tile, "--data-kind", "ground_scan"]) == 2
+    err = capsys.readouterr().err
+    assert f"--tile {tile}: the tile size must be a positive number of metres" in err and len(err.strip().splitlines()) == 1
+    assert not (tmp_path / "o").exists()

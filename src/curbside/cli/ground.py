@@ -84,6 +84,21 @@ def add_tile_options(parser, default_tile: float = 512.0) -> None:
                        help="run the tiles on a Dask cluster, tcp://HOST:PORT (needs curbside[cluster])")
 
 
+def check_tile_options(args) -> None:
+    """ParameterError in one line for a --tile that is not a positive number of metres (0 included: it is
+    not 'the default') or a --scheduler that is not a Dask address, before anything is read or made."""
+    import math
+
+    from ..errors import ParameterError
+    from ..pipeline.executor import check_scheduler_address
+
+    tile = getattr(args, "tile_size", None)
+    if tile is not None and not (tile > 0 and math.isfinite(tile)):
+        raise ParameterError(f"--tile {tile:g}: the tile size must be a positive number of metres; leave --tile out "
+                             "for the default (the largest tile that fits the memory limit)")
+    check_scheduler_address(getattr(args, "scheduler", None))
+
+
 def method_params(args, method: str | None = None, why: str = ""):
     """The chosen method's parameters; an option of another method that was changed is an error.
 
@@ -272,7 +287,6 @@ def _run_tiled(args, reason: str) -> int:
 
     from ..errors import ParameterError
     from ..pipeline import GroundStage, index_inputs
-    from ..pipeline.executor import check_scheduler_address
     from ..pipeline.run import DEFAULT_TILE_SIZE, run_tiled
     from .args import emit_summary
 
@@ -282,7 +296,7 @@ def _run_tiled(args, reason: str) -> int:
                              "without --tile/--buffer/--workers/--scheduler, or leave --dtm out")
     dst = Path(args.output)
     check_tiled_output(dst)
-    check_scheduler_address(args.scheduler)  # a typo is one line before the inputs are read
+    check_tile_options(args)  # a typo is one line before the inputs are read
     catalog = index_inputs(args.input)  # headers only: CRSs, overlaps and unreadable files named before any work
     require_metres_catalog(catalog, "ground")
     method, params, why = _pick_tiled(args, catalog)

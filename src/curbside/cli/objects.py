@@ -110,9 +110,9 @@ def run(args) -> int:
     check_folder_writable(out_dir)
     reason = tiled_reason(inputs, args, None, UNTILED_BYTES_PER_POINT)
     if reason:
-        from ..pipeline.executor import check_scheduler_address
+        from .ground import check_tile_options
 
-        check_scheduler_address(args.scheduler)  # a typo is one line before anything is read or made
+        check_tile_options(args)  # a typo is one line before anything is read or made
         return _classify_tiled_into(args, inputs, out_dir, reason)
     # the products appear together or not at all; one run at a time into OUT_DIR
     with output_transaction(folders=[out_dir]):
