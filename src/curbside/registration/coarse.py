@@ -36,6 +36,7 @@ class Footprint:
 
     @classmethod
     def from_points(cls, xy: np.ndarray, cell: float = 0.5) -> "Footprint":
+        """The footprint of plan points ``xy``: cells of ``cell`` m holding a point, grown by one cell."""
         xy = np.asarray(xy, dtype=np.float64)[:, :2]
         origin = xy.min(axis=0) - cell
         ij = np.floor((xy - origin) / cell).astype(np.int64)
@@ -230,9 +231,23 @@ def refine_assignment(corners, control_xyz, starts, tolerance_xy: float, toleran
     is iterated until the pairs no longer change; the fixed point with most pairs, then the
     smallest plan RMS, is kept.
 
+    Parameters
+    ----------
+    corners : (M, 3) array
+        Marking corners in the local frame.
+    control_xyz : (K, 3) array
+        Control points in the national frame.
+    starts : iterable of (4, 4) arrays
+        Initial local -> national transforms, each iterated on its own.
+    tolerance_xy, tolerance_z : float
+        Largest plan and height distance (m) at which a corner and a control point pair up.
+    iterations : int, optional
+        Most assignment + fit rounds per start.
+
     Returns
     -------
     (4x4 transform, pairs (K, 2) rows (control index, corner index), plan RMS of the pairs (m))
+        Raises DataError where no start keeps 2 pairs.
     """
     corners = np.asarray(corners, dtype=np.float64)
     gcp = np.asarray(control_xyz, dtype=np.float64)

@@ -43,6 +43,7 @@ class ControlPoints:
         return len(self.ids)
 
     def subset(self, index) -> "ControlPoints":
+        """The control points at ``index`` (integer indices or a boolean mask), same CRS."""
         index = np.asarray(index)
         if index.dtype == bool:
             index = np.flatnonzero(index)

@@ -105,6 +105,7 @@ class Registration:
         return out
 
     def summary(self) -> dict:
+        """Counts and 3D RMS (m) of the fit's residuals, leave-one-out and rigid-only, over the matched points."""
         def rms(a):
             a = a[np.isfinite(a).all(axis=1)]
             return float(np.sqrt(np.mean(np.sum(a ** 2, axis=1)))) if len(a) else None
@@ -114,6 +115,7 @@ class Registration:
                 "rigid_rmse_3d_m": rms(self.rigid_residuals), "rigid_loo_rmse_3d_m": rms(self.rigid_loo_residuals)}
 
     def to_json(self) -> dict:
+        """The registration as a JSON-ready dict: CRS, transforms, drift model, summary, per-point residuals."""
         return {
             "crs": self.crs.to_wkt() if self.crs is not None else None,
             "crs_name": self.crs.name if self.crs is not None else None,
@@ -129,6 +131,7 @@ class Registration:
 
     @classmethod
     def from_json(cls, obj: dict) -> "Registration":
+        """The registration a :meth:`to_json` dict describes."""
         from ..crs import parse_crs
 
         def arr(key):
@@ -164,10 +167,29 @@ def marking_corners(cloud) -> np.ndarray:
 
 
 def corner_observations(cloud, corners: np.ndarray, radius: float, min_gap: float, with_passes: bool = False):
-    """Height and time of each corner from the scan points within ``radius`` (plan) of it: where
-    several passes saw it (their heights disagree by the drift), the pass with most points speaks.
-    Returns (corners with that height (M,3), time (M,), points used (M,)), and with ``with_passes``
-    also every pass's time (M, G) and weight by points (M, G; rows sum to 1, 0 pads)."""
+    """Height and time of each corner from the scan points within ``radius`` (plan) of it.
+
+    Where several passes saw it (their heights disagree by the drift), the pass with most points speaks.
+
+    Parameters
+    ----------
+    cloud : Cloud
+        The scan; its ``gps_time`` splits the passes (all 0 without one).
+    corners : (M, 3) array
+        Marking corners, local frame.
+    radius : float
+        Plan distance (m) within which a point belongs to a corner.
+    min_gap : float
+        A gap in time (s) longer than this between a corner's points starts a new pass.
+    with_passes : bool, optional
+        Return every pass's time and weight too.
+
+    Returns
+    -------
+    tuple
+        (corners with that height (M,3), time (M,), points used (M,)), and with ``with_passes``
+        also every pass's time (M, G) and weight by points (M, G; rows sum to 1, 0 pads).
+    """
     xyz = cloud.xyz
     t = cloud["gps_time"] if "gps_time" in cloud else np.zeros(len(cloud))
     d, owner = cKDTree(corners[:, :2]).query(xyz[:, :2], distance_upper_bound=radius, workers=-1)

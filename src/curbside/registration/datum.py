@@ -70,5 +70,6 @@ def reproject_points(xyz, src, dst) -> np.ndarray:
 
 
 def vertical_datum_name(crs) -> str | None:
+    """The name of ``crs``'s vertical part (a compound CRS's), or None where it has none."""
     v = vertical_part(parse_crs(crs))
     return None if v is None else v.name

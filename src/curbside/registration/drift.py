@@ -50,11 +50,13 @@ class DriftModel:
 
     @classmethod
     def zero(cls, t_min: float, t_max: float, step: float) -> "DriftModel":
+        """No drift, on knots every ``step`` s covering ``t_min`` .. ``t_max`` (at least 2 knots)."""
         n = max(2, int(np.ceil((t_max - t_min) / step)) + 1)
         return cls(float(t_min), float(step), np.zeros((n, 4)))
 
     @property
     def times(self) -> np.ndarray:
+        """The knots' times, s."""
         return self.t0 + self.step * np.arange(len(self.coeffs))
 
     def basis(self, t) -> tuple[np.ndarray, np.ndarray]:
@@ -73,11 +75,13 @@ class DriftModel:
         return apply_corrected(np.eye(4), self, xyz, t)
 
     def to_json(self) -> dict:
+        """The model as a JSON-ready dict: its formula, t0, step and one list per component."""
         return {"model": "corrected = Rz(-dyaw(t)) (p - [dx, dy, dz](t)); piecewise linear in t on knots t0 + k*step",
                 "t0": self.t0, "step": self.step, **{c: self.coeffs[:, i].tolist() for i, c in enumerate(COMPONENTS)}}
 
     @classmethod
     def from_json(cls, obj: dict) -> "DriftModel":
+        """The model a :meth:`to_json` dict describes."""
         return cls(float(obj["t0"]), float(obj["step"]), np.column_stack([np.asarray(obj[c], float) for c in COMPONENTS]))
 
 
@@ -126,7 +130,25 @@ def _kernel():
 
 
 def apply_corrected(M: np.ndarray, drift: DriftModel, xyz, t, out=None) -> np.ndarray:
-    """``M @ corrected(xyz, t)`` for every row (numba, parallel): drift removed, then the 4x4 ``M``."""
+    """``M @ corrected(xyz, t)`` for every row (numba, parallel): drift removed, then the 4x4 ``M``.
+
+    Parameters
+    ----------
+    M : (4, 4) array
+        Transform applied after the drift correction.
+    drift : DriftModel
+        The drift to remove.
+    xyz : (N, 3) array
+        Drifted local coordinates.
+    t : (N,) array or float
+        Each point's time (one value for all); a length other than N raises DataError.
+    out : (N, 3) array, optional
+        Where to write the result; None: a new array.
+
+    Returns
+    -------
+    (N, 3) array
+    """
     xyz = np.require(np.asarray(xyz, dtype=np.float64).reshape(-1, 3), requirements=("C", "W"))
     t = np.asarray(t, dtype=np.float64)
     t = np.full(len(xyz), float(t)) if t.ndim == 0 else np.require(t.reshape(-1), requirements=("C", "W"))
@@ -141,10 +163,29 @@ def apply_corrected(M: np.ndarray, drift: DriftModel, xyz, t, out=None) -> np.nd
 
 
 def corrected_corners(M: np.ndarray, drift: DriftModel, corners, corner_t, plan_t=None, plan_w=None) -> np.ndarray:
-    """``M @ corrected`` of marking corners: the height at ``corner_t`` (the pass that gave it), the
-    plan position as the ``plan_w``-weighted mean over the passes ``plan_t`` (K, G) that saw the
-    corner, since the raster the corner came from merges every pass (weights 0 pad; None: plan
-    at ``corner_t`` too)."""
+    """``M @ corrected`` of marking corners, the height and the plan taken at their own times.
+
+    The height at ``corner_t`` (the pass that gave it), the plan position as the ``plan_w``-weighted
+    mean over the passes ``plan_t`` (K, G) that saw the corner, since the raster the corner came from
+    merges every pass (weights 0 pad; None: plan at ``corner_t`` too).
+
+    Parameters
+    ----------
+    M : (4, 4) array
+        Transform applied after the drift correction.
+    drift : DriftModel
+        The drift to remove.
+    corners : (K, 3) array
+        Corners, local frame (drifted).
+    corner_t : (K,) array
+        The time of the pass that gave each corner's height.
+    plan_t, plan_w : (K, G) arrays, optional
+        Times and weights of the passes that saw each corner.
+
+    Returns
+    -------
+    (K, 3) array
+    """
     out = apply_corrected(M, drift, corners, corner_t)
     if plan_t is None or len(corners) == 0:
         return out
@@ -194,6 +235,11 @@ class PlanBasis:
             self.state = np.zeros(self.S.shape[1])
 
     def solve(self, normal: np.ndarray, rhs: np.ndarray) -> np.ndarray:
+        """The regularised step for the normal equations ``normal`` x = ``rhs`` in the reduced unknowns.
+
+        Returns (the fine coefficients' step ``S @ g``, the reduced step ``g``); the prior pulls ``g``
+        towards 0 about the current ``state``.
+        """
         W = np.diag(1.0 / self.prior ** 2)
         reduced = self.S.T @ normal @ self.S + W
         g = np.linalg.solve(reduced, self.S.T @ rhs - W @ self.state)
@@ -206,7 +252,25 @@ class PlanBasis:
 
         Spans hold ``per_span`` control points each (knots at quantiles of their times, the ends on
         the first and last) and last at least ``min_span_s`` seconds, so no plan knot rests on a
-        single point; control points less than ``min_span_s`` apart in time give no plan drift."""
+        single point; control points less than ``min_span_s`` apart in time give no plan drift.
+
+        Parameters
+        ----------
+        model : DriftModel
+            The fine knots the height keeps.
+        corner_t : (K,) array
+            Times of the matched control points' corners, s.
+        per_span : int
+            Control points per coarse span.
+        min_span_s : float
+            Shortest span, s.
+        prior_xy, prior_yaw : float
+            1-sigma prior of the plan drift (m) and the heading drift (rad) on the coarse knots.
+
+        Returns
+        -------
+        PlanBasis or None
+        """
         t = np.sort(np.asarray(corner_t, dtype=np.float64))
         spans = len(t) // per_span
         if spans < 1 or len(t) < 2 or t[-1] - t[0] < min_span_s:
@@ -255,11 +319,30 @@ def _z_cross(p: np.ndarray) -> np.ndarray:
 
 
 def time_normals(xyz: np.ndarray, t: np.ndarray, k: int = 16, time_scale: float = 0.05, lift=None):
-    """Normals from neighbours seen at about the same time: PCA in (x, y, z, time_scale * t), so a
-    drifted second pass a few decimetres off does not tilt them. ``lift`` (N,), optional, is
-    averaged over the same neighbours (a colour step becomes a ramp the normals follow) and added
-    to z first. Returns (normals (N,3), planarity (N,): smallest / middle eigenvalue, small on
-    planes, lifted z (N,))."""
+    """Normals from neighbours seen at about the same time.
+
+    PCA in (x, y, z, time_scale * t), so a drifted second pass a few decimetres off does not tilt them.
+
+    Parameters
+    ----------
+    xyz : (N, 3) array
+        Points.
+    t : (N,) array
+        Their times, s.
+    k : int, optional
+        Neighbours per point.
+    time_scale : float, optional
+        Metres per second of the time axis in the neighbour search.
+    lift : (N,) array, optional
+        Averaged over the same neighbours (a colour step becomes a ramp the normals follow) and added
+        to z first.
+
+    Returns
+    -------
+    tuple
+        (normals (N,3) pointing up, planarity (N,): smallest / middle eigenvalue, small on planes,
+        lifted z (N,)).
+    """
     lifted = np.column_stack([xyz, time_scale * t])
     tree = cKDTree(lifted)
     normals = np.empty_like(xyz)
@@ -281,9 +364,30 @@ def time_normals(xyz: np.ndarray, t: np.ndarray, k: int = 16, time_scale: float 
 
 
 def overlap_pairs(p: np.ndarray, t: np.ndarray, min_dt: float, radius: float, plan: bool, query=None, k: int = 10):
-    """For each point of ``query`` (indices; all by default), its nearest neighbour seen at least
-    ``min_dt`` seconds apart within ``radius`` (in plan when ``plan``: passes a few decimetres apart
-    in height still pair up). Returns (i, j) index arrays."""
+    """For each point of ``query``, its nearest neighbour seen ``min_dt`` s apart or more, within ``radius``.
+
+    Parameters
+    ----------
+    p : (N, 3) array
+        Points.
+    t : (N,) array
+        Their times, s.
+    min_dt : float
+        Least time between the two points of a pair, s.
+    radius : float
+        Largest distance of a pair, m.
+    plan : bool
+        Measure distances in plan: passes a few decimetres apart in height still pair up.
+    query : array of int, optional
+        Indices of the points that seek a partner; None: all.
+    k : int, optional
+        Neighbours searched per point.
+
+    Returns
+    -------
+    tuple of arrays
+        (i, j) index arrays of the pairs; points with no partner are left out.
+    """
     q = p[:, :2] if plan else p
     query = np.arange(len(p)) if query is None else np.asarray(query)
     tree = cKDTree(q)
@@ -307,7 +411,26 @@ def robust_weights(r: np.ndarray, loss: str, cut: float, huber_k: float, floor: 
     """Square roots of the IRLS weights of residuals ``r`` (row multipliers).
 
     ``huber``: 1 within ``huber_k`` robust scales (:func:`robust_scale`), ``sqrt(c / |r|)`` beyond:
-    every row keeps a bounded pull. ``tukey``: ``1 - (r / cut)^2`` within ``cut``, 0 beyond."""
+    every row keeps a bounded pull. ``tukey``: ``1 - (r / cut)^2`` within ``cut``, 0 beyond.
+
+    Parameters
+    ----------
+    r : array
+        Residuals, m.
+    loss : str
+        ``huber`` or ``tukey``; another raises ValueError.
+    cut : float
+        Tukey's cut-off, m.
+    huber_k : float
+        Huber's threshold in robust scales.
+    floor : float
+        Least robust scale, m.
+
+    Returns
+    -------
+    array
+        One weight per residual.
+    """
     if loss == "tukey":
         return np.where(np.abs(r) < cut, 1 - (r / cut) ** 2, 0.0)
     if loss != "huber":
@@ -440,9 +563,23 @@ class _DriftTerms:
     @classmethod
     def build(cls, corners, corner_t, targets, sigma_xy, sigma_z, smoothness, lever, prior_xy, prior_yaw,
               plan_basis, plan_t, plan_w, anchor, sigma_anchor) -> "_DriftTerms":
-        """Hold the arguments of :func:`fit_drift` (``smoothness`` as a (height, plan) pair) and index
-        the anchor tile (plan KD-tree, normals) when it has at least 3 points; see :func:`fit_drift`
-        for the meaning of each."""
+        """Hold the arguments of :func:`fit_drift` and index the anchor tile when it has at least 3 points.
+
+        The anchor gets a plan KD-tree and normals.
+
+        Parameters
+        ----------
+        corners, corner_t, targets, sigma_xy, sigma_z, lever : see :func:`fit_drift`
+        prior_xy, prior_yaw, plan_t, plan_w, anchor, sigma_anchor : see :func:`fit_drift`
+        smoothness : tuple
+            (height, plan) smoothness, m.
+        plan_basis : bool
+            Whether the plan drift is on coarse knots (:class:`PlanBasis`).
+
+        Returns
+        -------
+        _DriftTerms
+        """
         anchor_tree = anchor_normals = None
         if anchor is not None and len(anchor) >= 3:
             from .icp import estimate_normals
@@ -454,8 +591,27 @@ class _DriftTerms:
                    plan_basis, plan_t, plan_w, anchor, anchor_normals, anchor_tree, sigma_anchor)
 
     def evidence(self, model: DriftModel, p, t, rows, cut: float) -> DriftEvidence:
-        """Normal equations at corrected points ``p`` for overlap ``rows`` = (i, j, n, r, w), with the
-        anchor rows robustly weighted (Tukey's at ``cut`` where ``loss`` is tukey)."""
+        """Normal equations at corrected points ``p`` for overlap ``rows`` = (i, j, n, r, w).
+
+        The anchor rows are robustly weighted (Tukey's at ``cut`` where ``loss`` is tukey).
+
+        Parameters
+        ----------
+        model : DriftModel
+            The current drift.
+        p : (N, 3) array
+            The scan subsample corrected by ``model``.
+        t : (N,) array
+            Its times, s.
+        rows : tuple
+            Overlap pairs (i, j), target normals n, residuals r and weights w (:meth:`_OverlapSampler.rows`).
+        cut : float
+            Tukey's cut-off of this step, m.
+
+        Returns
+        -------
+        DriftEvidence
+        """
         i, j, n, r, w = rows
         evidence = _assemble(model, p, t, i, j, n, r, w, self.corners, self.corner_t, self.targets,
                              self.sigma_xy, self.sigma_z, self.smoothness, self.lever, self.prior_xy,
@@ -488,8 +644,19 @@ class _OverlapSampler:
     @classmethod
     def build(cls, xyz, t, lift, rng, min_dt, radius, max_pairs, max_flatness, max_rows,
               sigma_overlap) -> "_OverlapSampler":
-        """Normals of the (lifted) scan and which points lie on slopes; the other arguments as in
-        :func:`fit_drift`."""
+        """Normals of the (lifted) scan and which points lie on slopes.
+
+        Parameters
+        ----------
+        xyz, t, lift, min_dt, radius, max_pairs, max_flatness, max_rows, sigma_overlap :
+            As in :func:`fit_drift`.
+        rng : numpy.random.Generator
+            Draws the level points that seek partners at each step.
+
+        Returns
+        -------
+        _OverlapSampler
+        """
         normals, flatness, lifted_z = time_normals(xyz, t, lift=lift)
         lifted_offset = np.zeros((len(xyz), 3))
         lifted_offset[:, 2] = lifted_z - xyz[:, 2]
@@ -500,7 +667,22 @@ class _OverlapSampler:
                    max_rows, sigma_overlap)
 
     def residual(self, p, i, j, n) -> np.ndarray:
-        """Point-to-plane distance of each pair (i, j) along the target normal ``n``, on the lifted surface."""
+        """Point-to-plane distance of each pair (i, j) along the target normal ``n``, on the lifted surface.
+
+        Parameters
+        ----------
+        p : (N, 3) array
+            Corrected points.
+        i, j : arrays of int
+            The pairs' point indices.
+        n : (P, 3) array
+            The target normals, one per pair.
+
+        Returns
+        -------
+        (P,) array
+            Signed distances, m.
+        """
         return np.einsum("ij,ij->i", n, p[i] + self.lifted_offset[i] - p[j] - self.lifted_offset[j])
 
     def rows(self, p, t, cut: float):

@@ -27,6 +27,7 @@ class ICPStats:
     converged: bool
 
     def to_json(self) -> dict:
+        """The statistics as a JSON-ready dict."""
         return asdict(self)
 
 
@@ -34,6 +35,20 @@ def rigid_fit(src: np.ndarray, dst: np.ndarray, weights=None, yaw_only: bool = F
     """Least-squares rigid transform (4x4) mapping ``src`` rows onto ``dst`` rows (Kabsch/Umeyama).
 
     ``yaw_only`` keeps Z up: a rotation about Z plus a 3D translation (gravity-aligned frames).
+
+    Parameters
+    ----------
+    src, dst : (N, 3) arrays
+        Paired points.
+    weights : (N,) array, optional
+        Weight of each pair; None: equal.
+    yaw_only : bool, optional
+        Rotate about Z only.
+
+    Returns
+    -------
+    (4, 4) array
+        Raises DataError with fewer than 3 pairs (2 with ``yaw_only``) or no positive weight.
     """
     src = np.asarray(src, dtype=np.float64)
     dst = np.asarray(dst, dtype=np.float64)

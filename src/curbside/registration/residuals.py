@@ -29,7 +29,25 @@ def leave_one_out(fit, T: np.ndarray, corners: np.ndarray, corner_t: np.ndarray,
     """(K, 3) residuals of each control point under the drift fit re-solved without its rows.
 
     The overlap pairs and robust weights of the final step are kept (the linearisation point is
-    the full fit, one exact re-solve of the linear system without the point's three rows)."""
+    the full fit, one exact re-solve of the linear system without the point's three rows).
+
+    Parameters
+    ----------
+    fit : DriftFit
+        The full fit, with its evidence.
+    T : (4, 4) array
+        Local -> national transform.
+    corners, corner_t : (K, 3), (K,) arrays
+        Matched corners (local, drifted) and their times.
+    gcp : (K, 3) array
+        The control points, national.
+    plan_t, plan_w : (K, G) arrays, optional
+        Passes that saw each corner (:func:`corrected_corners`).
+
+    Returns
+    -------
+    (K, 3) array
+    """
     ev = fit.evidence
     out = np.full((len(corners), 3), np.nan)
     for k, (Ak, bk) in enumerate(ev.control_rows):
@@ -44,7 +62,21 @@ def leave_one_out(fit, T: np.ndarray, corners: np.ndarray, corner_t: np.ndarray,
 
 
 def residual_table(ids, residuals, loo, rigid, rigid_loo, matches) -> list[dict]:
-    """One row per control point for the JSON report (None where a point matched no corner)."""
+    """One row per control point for the JSON report (None where a point matched no corner).
+
+    Parameters
+    ----------
+    ids : list of str
+        Control point ids.
+    residuals, loo, rigid, rigid_loo : (K, 3) arrays
+        Residuals of the fit, leave-one-out, rigid-only and rigid leave-one-out (NaN: no match).
+    matches : list or None
+        The corner each point matched, or None.
+
+    Returns
+    -------
+    list of dict
+    """
     def vec(a):
         return [None if not np.isfinite(v) else float(v) for v in a]
 
@@ -59,7 +91,24 @@ def residual_table(ids, residuals, loo, rigid, rigid_loo, matches) -> list[dict]
 
 
 def plot_residuals(registration, control, path, scale: float | None = None):
-    """PNG of residual vectors per control point: plan arrows (fit and leave-one-out) and heights."""
+    """PNG of residual vectors per control point: plan arrows (fit and leave-one-out) and heights.
+
+    Parameters
+    ----------
+    registration : Registration
+        The fit, its residuals and control point ids.
+    control : ControlPoints
+        The control points (their positions place the arrows).
+    path : str or Path
+        The PNG to write (atomically).
+    scale : float, optional
+        Arrow exaggeration; None: chosen so the longest leave-one-out arrow is a tenth of the extent.
+
+    Returns
+    -------
+    str or Path
+        ``path``.
+    """
     import matplotlib
 
     matplotlib.use("Agg")
