@@ -177,7 +177,11 @@ def run_tiled(inputs, stage, output, tile_size: float = DEFAULT_TILE_SIZE, buffe
         written when none failed.
     """
     t0, cpu0 = time.perf_counter(), time.process_time()
+    from ..io.registry import check_writable, output_transaction
+
     catalog, plan, work, merged = plan_run(inputs, stage, output, tile_size, buffer)
+    for product in filter(None, (merged, sidecar_path(merged or work))):  # before the work, not after it
+        check_writable(product)
     own = executor is None
     # before the work folder is made: a bad or unreachable scheduler leaves nothing behind
     executor = executor or make_executor(workers, scheduler)
@@ -205,19 +209,21 @@ def run_tiled(inputs, stage, output, tile_size: float = DEFAULT_TILE_SIZE, buffe
             for code, n in entry["classes"].items():
                 report.classes[int(code)] = report.classes.get(int(code), 0) + n
     parts = [work / f"{t.name}.laz" for t in plan.tiles if manifest.tiles.get(t.name, {}).get("points")]
-    if merged is not None and not report.failed:
-        with run_provenance(manifest.provenance):
-            files = catalog.files
-            bounds = ([min(f.bounds[k] for f in files) for k in range(3)], [max(f.bounds[k] for f in files) for k in range(3, 6)])
-            merge_tiles(parts, merged, bounds=bounds)
-        report.outputs = [str(merged)]
-    else:
-        report.outputs = [str(p) for p in parts]
-    report.seconds = {"bucket": t1 - t0, "tiles": t2 - t1, "merge": time.perf_counter() - t2, "total": time.perf_counter() - t0}
-    if not report.executor.startswith("dask"):
-        # a pool's worker counts from its start; a pid equal to ours ran in this process, counted here
-        report.process_cpu_seconds = time.process_time() - cpu0 + sum(c for pid, c in usage.items() if pid != os.getpid())
-    _write_provenance(report, merged or work)
+    # the merged file and its sidecar appear together or not at all (the tiles stay for a re-run)
+    with output_transaction(files=[p for p in (merged, sidecar_path(merged or work)) if p is not None]):
+        if merged is not None and not report.failed:
+            with run_provenance(manifest.provenance):
+                files = catalog.files
+                bounds = ([min(f.bounds[k] for f in files) for k in range(3)], [max(f.bounds[k] for f in files) for k in range(3, 6)])
+                merge_tiles(parts, merged, bounds=bounds)
+            report.outputs = [str(merged)]
+        else:
+            report.outputs = [str(p) for p in parts]
+        report.seconds = {"bucket": t1 - t0, "tiles": t2 - t1, "merge": time.perf_counter() - t2, "total": time.perf_counter() - t0}
+        if not report.executor.startswith("dask"):
+            # a pool's worker counts from its start; a pid equal to ours ran in this process, counted here
+            report.process_cpu_seconds = time.process_time() - cpu0 + sum(c for pid, c in usage.items() if pid != os.getpid())
+        _write_provenance(report, merged or work)
     return report
 
 
@@ -328,5 +334,10 @@ def _write_provenance(report: RunReport, target: Path) -> None:
            "failed": [f.message() for f in report.failed], "points": report.points,
            "classes": {str(k): v for k, v in sorted(report.classes.items())}, "executor": report.executor,
            "seconds": report.seconds, "classes_by": "curbside"}
-    side = target.with_name(target.name + ".provenance.json") if target.suffix else target / "provenance.json"
-    provenance.write_sidecar(doc, side)
+    provenance.write_sidecar(doc, sidecar_path(target))
+
+
+def sidecar_path(target) -> Path:
+    """The provenance sidecar of a run's product: ``OUT.laz.provenance.json``, or ``provenance.json`` in a folder of tiles."""
+    target = Path(target)
+    return target.with_name(target.name + ".provenance.json") if target.suffix else target / "provenance.json"

@@ -1,0 +1,32 @@
+"""A tiled run's products are all-or-nothing: their paths are checked before the work, and the merged
+file and its provenance sidecar are published together."""
+from __future__ import annotations
+
+import pytest
+
+from curbside.errors import CurbsideError, OutputError
+from curbside.pipeline import make_stage, run_tiled
+
+SMRF = {"cell": 0.5, "window": 3.0, "slope": 0.15, "max_hole": 0.0}  # a 32 m buffer: small tiles
+
+
+def test_a_sidecar_path_that_is_a_folder_is_refused_before_any_tile_runs(sheets, tmp_path):
+    folder, _ = sheets
+    (tmp_path / "m.laz.provenance.json").mkdir()
+    with pytest.raises(CurbsideError, match="m.laz.provenance.json: is a folder"):
+        run_tiled(folder, make_stage("ground.smrf", SMRF), tmp_path / "m.laz", tile_size=64.0)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["m.laz.provenance.json"]  # no m.laz, no m.laz.tiles
+
+
+def test_a_sidecar_that_cannot_be_written_takes_the_merged_file_with_it(sheets, tmp_path, monkeypatch):
+    from curbside import provenance
+
+    def full_disk(doc, path):
+        raise OutputError(f"{path}: no space left on the device")
+
+    monkeypatch.setattr(provenance, "write_sidecar", full_disk)
+    folder, _ = sheets
+    with pytest.raises(OutputError, match="no space left"):
+        run_tiled(folder, make_stage("ground.smrf", SMRF), tmp_path / "m.laz", tile_size=64.0)
+    assert not (tmp_path / "m.laz").exists()
+    assert sorted(p.name for p in (tmp_path / "m.laz.tiles").glob("tile_*.laz"))  # the tiles stay for a re-run
