@@ -64,10 +64,12 @@ class ALSParams:
     # derived sensor settings -----------------------------------------------------------------
     @property
     def half_swath(self) -> float:
+        """Half the swath width on flat ground, m: altitude x tan(scan angle)."""
         return self.altitude * np.tan(np.radians(self.scan_angle_deg))
 
     @property
     def line_spacing(self) -> float:
+        """Distance between neighbouring flight lines, m, for the strip overlap asked."""
         return 2.0 * self.half_swath * (1.0 - self.strip_overlap)
 
     @property
@@ -77,6 +79,7 @@ class ALSParams:
 
     @property
     def pulse_rate(self) -> float:
+        """Pulses per second that give ``strip_density`` points/m2 in one strip at ``speed``."""
         return self.strip_density * self.speed * 2.0 * self.half_swath
 
     @property
@@ -121,6 +124,7 @@ class ALSSurvey:
 
     @property
     def flight_lines(self) -> list[dict]:
+        """One dict per flight line (its ends, height, times, pulse rate, points); flies the survey if needed."""
         if self._lines is None:
             self.cloud  # noqa: B018 - flying the survey fills the lines
         return self._lines
@@ -174,6 +178,7 @@ class ALSSurvey:
         return len(self.cloud), int((self.cloud["return_number"] > 1).sum())
 
     def summary(self) -> list[str]:
+        """The survey's figures in a few lines for the README: points, lines, density, corridor, CRS."""
         n, n_last = self._counts()
         return [
             f"ALS: {n:,} points in {len(self.flight_lines)} flight lines at {self.params.altitude:.0f} m, "
@@ -188,6 +193,11 @@ class ALSSurvey:
 
     # -- files --------------------------------------------------------------------------------
     def write(self, out_dir) -> list[Path]:
+        """Write the survey into ``out_dir``; returns the paths written.
+
+        ``als.laz`` (streamed, atomic), ``flight_lines.csv``, ``meta.json``, ``scene.json`` (where the
+        scene was kept) and ``README.md``.
+        """
         out = Path(out_dir)
         out.mkdir(parents=True, exist_ok=True)
         date = pc.parse_date(self.params.acquisition_date)
@@ -252,6 +262,7 @@ class ALSSurvey:
         return path
 
     def meta(self) -> dict:
+        """The ``meta.json`` contents: platform, seed, CRS, date, parameters, point and density figures, area."""
         n, _ = self._counts()
         return {
             "platform": "als", "seed": self.seed, "crs": pc.NATIONAL_CRS, "acquisition_date": self.params.acquisition_date,
@@ -330,6 +341,7 @@ class _SurveyPlan:
 
     @property
     def n_lines(self) -> int:
+        """Flight lines over all legs."""
         return sum(len(leg.offsets) for leg in self.legs)
 
     @property
@@ -349,6 +361,7 @@ class _SurveyPlan:
 
     @property
     def across(self) -> tuple[float, float]:
+        """The survey's extent across the street axis (low, high), m."""
         return self._axis_extent(1)
 
     @property
@@ -476,8 +489,7 @@ def _cloud_meta(p: ALSParams, plan: _SurveyPlan, seed: int) -> dict:
 
 def simulate_als(scene, seed: int, params: ALSParams | None = None, frames: int | None = None,
                  length: float | None = None) -> ALSSurvey:
-    """Plan an ALS survey of ``scene``'s corridor; ``length`` limits the surveyed street length (m
-    of stations, centred).
+    """Plan an ALS survey of ``scene``'s corridor.
 
     The corridor is every spot within ``params.margin`` of the street's centerline. It is flown
     in straight legs that follow the street (see :attr:`ALSParams.leg_band`), each a block of
@@ -485,6 +497,23 @@ def simulate_als(scene, seed: int, params: ALSParams | None = None, frames: int 
     street's length, not with its bounding box. Nothing is flown yet: :meth:`ALSSurvey.write`
     streams the survey to disk in bounded memory and :attr:`ALSSurvey.cloud` flies it into memory;
     a seed gives the same points either way.
+
+    Parameters
+    ----------
+    scene : Scene
+        The street (:func:`curbside.simulate.scene.generate_street`).
+    seed : int
+        Seed of the flight plan and the scanner.
+    params : ALSParams, optional
+        Sensor and flight settings; None: the defaults.
+    frames : int, optional
+        Not used by ALS (the ``simulate_*`` functions share one signature).
+    length : float, optional
+        Limits the surveyed street length (m of stations, centred); None: the whole street.
+
+    Returns
+    -------
+    ALSSurvey
     """
     p = params or ALSParams()
     plan = _plan_survey(scene, np.random.default_rng(seed), p, length)

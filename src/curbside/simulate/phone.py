@@ -77,6 +77,7 @@ class PhoneParams:
 
     @property
     def speed(self) -> float:
+        """Walking speed, m/s."""
         return self.speed_kmh / 3.6
 
 
@@ -112,6 +113,7 @@ class Drift:
         return np.column_stack([c * q[:, 0] + s * q[:, 1], -s * q[:, 0] + c * q[:, 1], q[:, 2]])
 
     def to_json(self) -> dict:
+        """The drift as a JSON-ready dict: its model in words and the samples (time, dx, dy, dz, dyaw)."""
         return {
             "model": "observed_local = Rz(dyaw(t)) @ true_local + [dx(t), dy(t), dz(t)]; linear between samples; "
                      "t = gps_time column (s since the first frame)",
@@ -120,6 +122,7 @@ class Drift:
 
     @classmethod
     def from_json(cls, obj: dict) -> "Drift":
+        """The drift a :meth:`to_json` dict describes."""
         return cls(*(np.asarray(obj[k], dtype=np.float64) for k in ("time", "dx", "dy", "dz", "dyaw")))
 
 
@@ -165,6 +168,7 @@ class PhoneScan:
         return float(np.median(dens[near])) if near.any() else 0.0
 
     def summary(self) -> list[str]:
+        """The walk's figures in a few lines for the README: points, passes, density, IMU drift, control points."""
         d, _ = self.drift.at(self.trajectory["time"])  # over the frames walked
         dz, dxy = np.abs(d[:, 2]).max(), np.hypot(d[:, 0], d[:, 1]).max()
         walked = len(np.unique(self.trajectory["pass"]))
@@ -178,6 +182,11 @@ class PhoneScan:
         ]
 
     def write(self, out_dir) -> list[Path]:
+        """Write the scan into ``out_dir``; returns the paths written.
+
+        ``phone.laz``, ``control_points.csv``, ``trajectory.csv``, ``transform.json`` (truth transform and
+        drift), ``meta.json``, ``scene.json`` (where the scene was kept) and ``README.md``.
+        """
         out = Path(out_dir)
         out.mkdir(parents=True, exist_ok=True)
         date = pc.parse_date(self.params.acquisition_date)
@@ -220,8 +229,25 @@ def load_transform(path) -> tuple[np.ndarray, Drift, str]:
 # ---------------------------------------------------------------------------------------------
 def simulate_phone(scene, seed: int, params: PhoneParams | None = None, frames: int | None = None,
                    length: float | None = None) -> PhoneScan:
-    """Walk a push-broom smartphone scan over ``scene``; ``length`` overrides the street length walked,
-    ``frames`` stops after that many depth frames."""
+    """Walk a push-broom smartphone scan over ``scene``.
+
+    Parameters
+    ----------
+    scene : Scene
+        The street.
+    seed : int
+        Seed of the walk, the drift and the sensor noise.
+    params : PhoneParams, optional
+        Sensor and walk settings; None: the defaults.
+    frames : int, optional
+        Stop after that many depth frames; None: walk every pass.
+    length : float, optional
+        Overrides ``params.length``, the street length walked, m.
+
+    Returns
+    -------
+    PhoneScan
+    """
     p = params or PhoneParams()
     if length is not None:
         p = PhoneParams(**{**asdict(p), "length": float(length)})

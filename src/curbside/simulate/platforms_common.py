@@ -110,10 +110,12 @@ class Hits:
         return self.ray.size
 
     def subset(self, mask) -> "Hits":
+        """The hits selected by ``mask`` (a boolean mask or indices), every field alike."""
         return Hits(*(getattr(self, f)[mask] for f in _HIT_FIELDS))
 
     @staticmethod
     def concat(parts: list["Hits"]) -> "Hits":
+        """All ``parts`` in one Hits, in order; an empty list gives empty Hits."""
         if not parts:
             return Hits(np.zeros(0, np.int64), np.zeros(0), np.zeros((0, 3)), np.zeros(0, np.uint8),
                         np.zeros(0, np.int32), np.zeros((0, 3), np.uint8), np.zeros(0), np.zeros((0, 3)))
@@ -127,8 +129,28 @@ class Hits:
 
 
 def cast(scene, origins, directions, max_range: float, time: float = 0.0, chunk: int = 250_000, hints=None) -> Hits:
-    """``scene.raycast`` in chunks (bounded memory), keeping only the rays that hit; ``hints``
-    (centerline vertex per ray, optional) are passed on to the scene."""
+    """``scene.raycast`` in chunks (bounded memory), keeping only the rays that hit.
+
+    Parameters
+    ----------
+    scene : Scene
+        The scene cast into.
+    origins, directions : (N, 3) arrays
+        Ray origins and unit directions.
+    max_range : float
+        Longest ray, m.
+    time : float, optional
+        Scene time, s (where the moving agents are).
+    chunk : int, optional
+        Rays per call of ``scene.raycast``.
+    hints : (N,) array, optional
+        Centerline vertex per ray, passed on to the scene.
+
+    Returns
+    -------
+    Hits
+        One entry per ray that hit, its ray index in ``ray``.
+    """
     origins = np.asarray(origins, dtype=np.float64).reshape(-1, 3)
     directions = np.asarray(directions, dtype=np.float64).reshape(-1, 3)
     parts = []
@@ -191,6 +213,7 @@ def principal_axis(xy: np.ndarray) -> RoadAxis:
 
 
 def rot_z(angle: float) -> np.ndarray:
+    """The 3x3 rotation by ``angle`` (rad) about z."""
     c, s = np.cos(angle), np.sin(angle)
     return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
 
@@ -206,6 +229,7 @@ def rot_zyx(yaw, pitch, roll) -> np.ndarray:
 
 
 def homogeneous(rotation, translation) -> np.ndarray:
+    """The 4x4 transform with 3x3 ``rotation`` and ``translation``."""
     m = np.eye(4)
     m[:3, :3] = rotation
     m[:3, 3] = translation
@@ -265,6 +289,8 @@ class GroundDensity:
         self.bad = np.zeros(self.nx * self.ny, bool)
 
     def add(self, xy: np.ndarray, truth: np.ndarray) -> None:
+        """Count the points ``xy`` in their inner cells; a point of another class than open ground
+        (``truth``) leaves its cell out."""
         if not len(xy) or not self.counts.size:
             return
         i = np.floor(xy[:, 0] / self.cell).astype(np.int64) - self.i0
@@ -298,8 +324,24 @@ def open_ground_density(xyz: np.ndarray, truth: np.ndarray, cell: float = 2.0, i
     """Median points per m2 over cells whose every point is on open ground (road, sidewalk, terrain, marking).
 
     Cells touched by any other class (a tree crown, a car, a wall) are left out, so the figure is
-    the sensor's ground sampling density, as the AHN specification states it. ``inner`` =
-    (xmin, ymin, xmax, ymax) keeps only cells fully inside (avoids partly covered edge cells).
+    the sensor's ground sampling density, as the AHN specification states it.
+
+    Parameters
+    ----------
+    xyz : (N, 3) array
+        Points.
+    truth : (N,) array
+        Their truth classes.
+    cell : float, optional
+        Cell size, m.
+    inner : tuple, optional
+        (xmin, ymin, xmax, ymax): keep only cells fully inside (avoids partly covered edge cells);
+        None: the points' bounds widened to whole cells.
+
+    Returns
+    -------
+    float
+        Points per m2; 0 for no points.
     """
     if len(xyz) == 0:
         return 0.0
@@ -377,7 +419,23 @@ def kitti_calib_text() -> str:
 
 
 def readme(title: str, seed: int, summary: list[str], body: str) -> str:
-    """README.md of one platform run: what was generated (the run's summary), then the file table."""
+    """README.md of one platform run: what was generated (the run's summary), then the file table.
+
+    Parameters
+    ----------
+    title : str
+        The heading.
+    seed : int
+        The run's seed.
+    summary : list of str
+        One bullet each.
+    body : str
+        The rest (the file table).
+
+    Returns
+    -------
+    str
+    """
     from .. import __version__
 
     lines = [f"# {title} (curbside {__version__})", "", f"Seed {seed}.", ""]
@@ -393,6 +451,7 @@ def scene_json(scene) -> dict | None:
 
 # -- files ------------------------------------------------------------------------------------
 def write_json(path, obj) -> Path:
+    """Write ``obj`` as indented JSON to ``path`` (through ``truth.write_json``); returns the path."""
     return truth.write_json(path, obj, indent=2)
 
 
@@ -423,6 +482,7 @@ def adjusted_standard_gps_time(when: _dt.datetime) -> float:
 
 
 def parse_date(text: str) -> _dt.date:
+    """``text`` as a date (ISO YYYY-MM-DD); anything else raises ParameterError."""
     try:
         return _dt.date.fromisoformat(str(text))
     except ValueError:
@@ -441,6 +501,7 @@ class Polyline:
 
     @classmethod
     def of(cls, points) -> "Polyline":
+        """The polyline through the plan (x, y) of ``points``, repeated vertices dropped (fewer than 2: DataError)."""
         xy = np.asarray(points, dtype=np.float64)[:, :2]
         keep = np.concatenate([[True], np.linalg.norm(np.diff(xy, axis=0), axis=1) > 1e-9])
         xy = xy[keep]
@@ -451,6 +512,7 @@ class Polyline:
 
     @property
     def length(self) -> float:
+        """Arclength of the whole polyline, m."""
         return float(self.s[-1])
 
     def at(self, s) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

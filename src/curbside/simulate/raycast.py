@@ -172,6 +172,24 @@ def _height(cl, sec_s, sec_v, nsec, sc, x, y, i):
 
 @njit(cache=True)
 def ground_height_kernel(cl, sec_s, sec_v, nsec, sc, x, y, hints, out_z, out_cls, out_s, out_d):
+    """Ground height, class, station and offset under plan points, written into the ``out_`` arrays.
+
+    Parameters
+    ----------
+    cl, sec_s, sec_v, nsec, sc :
+        The scene's centerline, cross-section tables and scalars (``Scene._cl``, ``_sec_s``,
+        ``_sec_v``, ``_nsec``, ``_sc``).
+    x, y : (N,) arrays
+        Plan points.
+    hints : (N,) array of int
+        Centerline vertex each point's station search starts from.
+    out_z, out_cls, out_s, out_d : (N,) arrays
+        Receive the height, the surface class, the station and the signed lateral offset.
+
+    Returns
+    -------
+    None
+    """
     for k in range(x.shape[0]):
         z, cls, mat, i, s, d = _height(cl, sec_s, sec_v, nsec, sc, x[k], y[k], hints[k])
         out_z[k] = z
@@ -183,7 +201,23 @@ def ground_height_kernel(cl, sec_s, sec_v, nsec, sc, x, y, hints, out_z, out_cls
 @njit(cache=True)
 def station_kernel(cl, x, y, hints, out_s, out_d, out_segment):
     """Station, signed lateral offset and centerline segment of plan points (the walk of
-    ``_locate`` from each hint), without the cross-section's height."""
+    ``_locate`` from each hint), without the cross-section's height.
+
+    Parameters
+    ----------
+    cl : array
+        The scene's centerline (``Scene._cl``).
+    x, y : (N,) arrays
+        Plan points.
+    hints : (N,) array of int
+        Centerline vertex each search starts from.
+    out_s, out_d, out_segment : (N,) arrays
+        Receive the station, the offset and the segment index.
+
+    Returns
+    -------
+    None
+    """
     for k in range(x.shape[0]):
         s, d, zc, i = _locate(cl, x[k], y[k], hints[k])
         out_s[k] = s
@@ -193,7 +227,21 @@ def station_kernel(cl, x, y, hints, out_s, out_d, out_segment):
 
 @njit(cache=True)
 def profile_kernel(sec_s, sec_v, nsec, sc, s, d, out_h, out_cls):
-    """Cross-section height and class at stations s and offsets d (no centerline needed)."""
+    """Cross-section height and class at stations s and offsets d (no centerline needed).
+
+    Parameters
+    ----------
+    sec_s, sec_v, nsec, sc :
+        The scene's cross-section tables and scalars.
+    s, d : (N,) arrays
+        Stations and signed lateral offsets, m.
+    out_h, out_cls : (N,) arrays
+        Receive the height above the centerline and the surface class.
+
+    Returns
+    -------
+    None
+    """
     for k in range(s.shape[0]):
         h, cls, mat = _profile(sec_s, sec_v, nsec, sc, s[k], d[k])
         out_h[k] = h
@@ -381,7 +429,25 @@ def _hit_prim(pf, p, ox, oy, oz, dx, dy, dz):
 
 @njit(cache=True)
 def build_grid(pf, x0, y0, cell, nx, ny):
-    """CSR lists of the primitives whose plan bounding box overlaps each grid cell."""
+    """CSR lists of the primitives whose plan bounding box overlaps each grid cell.
+
+    Parameters
+    ----------
+    pf : (P, F) array
+        The primitives' float table (type, centre, sizes, orientation).
+    x0, y0 : float
+        The grid's lower-left corner, m.
+    cell : float
+        Cell size, m.
+    nx, ny : int
+        Cells along x and y.
+
+    Returns
+    -------
+    tuple of arrays
+        (cell_start (nx*ny + 1,), cell_items: primitive indices, cell k's from cell_start[k] to
+        cell_start[k + 1]; lowest and highest z of each cell's primitives (nx*ny,), inf/-inf for none).
+    """
     n = pf.shape[0]
     lo_x = np.empty(n, np.int64)
     hi_x = np.empty(n, np.int64)
@@ -672,6 +738,35 @@ def raycast_kernel(origins, dirs, t_max, hints,
                    mk, mk_start, mk_items, mk_meta,
                    pf, pi, grid_meta, cell_start, cell_items, cell_zlo, cell_zhi, pcol, mat_rgb,
                    out_t, out_cls, out_inst, out_mat, out_prim, out_mark, out_normal, out_point, out_color):
+    """The first surface each ray meets (ground marched and bisected, primitives through the grid).
+
+    Every output is written per ray, in parallel over the rays.
+
+    Parameters
+    ----------
+    origins, dirs : (N, 3) arrays
+        Ray origins and unit directions.
+    t_max : float
+        Longest ray, m.
+    hints : (N,) array of int
+        Centerline vertex each ray's station search starts from.
+    cl, sec_s, sec_v, nsec, sc :
+        The scene's centerline, cross-section tables and (local) scalars.
+    mk, mk_start, mk_items, mk_meta :
+        The packed road markings (rectangles in (s, d)) and their lookup by station.
+    pf, pi, grid_meta, cell_start, cell_items, cell_zlo, cell_zhi :
+        The primitives (float and integer tables) and their grid (:func:`build_grid`; ``grid_meta`` =
+        x0, y0, cell, nx, ny, top z).
+    pcol, mat_rgb :
+        Colour per primitive and per material.
+    out_t, out_cls, out_inst, out_mat, out_prim, out_mark, out_normal, out_point, out_color :
+        Receive per ray: distance (inf: no hit), class, instance (0: ground), material, primitive
+        (-1: ground), marking (-1: none), normal, hit point and colour.
+
+    Returns
+    -------
+    None
+    """
     n = origins.shape[0]
     zmax = sc[SC_ZMAX]
     zmin = sc[SC_ZMIN]

@@ -14,6 +14,23 @@ def _class_table(counts) -> str:
 
 
 def ride_readme(ride, n_frames: int, n_points: int, counts) -> str:
+    """README.md of a simulated VLP-16 ride: how it was made, the sensor, the CRS, the files, the class counts.
+
+    Parameters
+    ----------
+    ride : Ride
+        The simulated ride (its scene, parameters, seed, mount).
+    n_frames : int
+        Frames written.
+    n_points : int
+        Points written.
+    counts : array
+        Points per class code.
+
+    Returns
+    -------
+    str
+    """
     scene = ride.scene
     p = ride.params
     s = scene.summary()

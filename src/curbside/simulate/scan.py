@@ -37,6 +37,32 @@ def street_scan(seed: int, length: float = 100.0, params: StreetParams | None = 
     keeps every n-th frame of each pass; ``keep_range`` (m) drops the sparse far returns of each
     frame; ``voxel`` (m) keeps one point per voxel (0 keeps every point); ``tilt_deg`` pitches the
     sensor down so that its rings also reach object tops.
+
+    Parameters
+    ----------
+    seed : int
+        Seed of the street and the rides.
+    length : float, optional
+        Street length, m.
+    params : StreetParams, optional
+        Street settings; None: TRAINING_STREET.
+    scene : Scene, optional
+        Scan this scene instead of generating one.
+    frame_step : int, optional
+        Keep every n-th frame (at least 1).
+    voxel : float, optional
+        Voxel size of the thinning, m; 0: none.
+    tilt_deg : float, optional
+        Forward-down pitch of the sensor, degrees.
+    height : float, optional
+        Sensor mount height, m.
+    keep_range : float, optional
+        Farthest return kept, m.
+
+    Returns
+    -------
+    Cloud
+        The frames of two rides (street edge and road) in world coordinates, coloured, in the scene's CRS.
     """
     if frame_step < 1:
         raise ParameterError(f"frame_step must be at least 1; got {frame_step}")

@@ -87,6 +87,7 @@ class RayHits:
 
     @property
     def reflectance(self) -> np.ndarray:
+        """Reflectance of each hit, from its material."""
         return REFLECTANCE[self.material]
 
 
@@ -121,6 +122,7 @@ class Agent:
         return (x, y, z + self.height / 2, self.length, self.width, self.height, yaw)
 
     def speed_at(self, t: float, dt: float = 0.1) -> float:
+        """Plan speed (m/s) at time ``t``: distance moved over ``dt`` centred on ``t``."""
         a = self.state_at(t - dt / 2)
         b = self.state_at(t + dt / 2)
         return math.hypot(b[0] - a[0], b[1] - a[1]) / dt
@@ -212,6 +214,7 @@ class Scene:
         return pos, tangent, normal
 
     def heading(self, s) -> np.ndarray:
+        """Heading (rad, from +x) of the centerline at stations ``s``."""
         _, t, _ = self.road_frame(s)
         return np.arctan2(t[:, 1], t[:, 0])
 
@@ -227,6 +230,20 @@ class Scene:
         ``hints`` (one centerline vertex index per point, near its projection) replace the
         nearest-vertex search, for callers that know roughly where their points lie;
         ``segments=True`` also returns each point's centerline segment (s, d, segment).
+
+        Parameters
+        ----------
+        x, y : array_like
+            Plan points.
+        hints : array_like of int, optional
+            Start vertex per point.
+        segments : bool, optional
+            Also return the segment index.
+
+        Returns
+        -------
+        tuple of arrays
+            (s, d) or (s, d, segment).
         """
         x = np.ascontiguousarray(np.atleast_1d(np.asarray(x, dtype=np.float64)).ravel())
         y = np.ascontiguousarray(np.atleast_1d(np.asarray(y, dtype=np.float64)).ravel())
@@ -246,6 +263,7 @@ class Scene:
         return pos[:, 2] + h
 
     def surface_class(self, s, d) -> np.ndarray:
+        """Surface class (uint8) of the cross-section at stations ``s`` and lateral offsets ``d``."""
         s = np.atleast_1d(np.asarray(s, dtype=np.float64))
         d = np.broadcast_to(np.asarray(d, dtype=np.float64), s.shape).copy()
         h = np.empty(s.shape[0])
@@ -296,6 +314,7 @@ class Scene:
 
     @property
     def half_width(self) -> float:
+        """Half the road's width, m."""
         return float(self._sc[rc.SC_HALF_WIDTH])
 
     # -- primitives at a time ------------------------------------------------------------------
@@ -338,6 +357,23 @@ class Scene:
         ground) start each ray's station search there instead of at the vertex nearest its
         origin; a search from another start may settle on another local projection, so a given
         hint can change a hit where the station is ambiguous (farther from a curve than its radius).
+
+        Parameters
+        ----------
+        origins, directions : (N, 3) arrays
+            Ray origins and unit directions.
+        max_range : float, optional
+            Longest ray, m (positive).
+        time : float, optional
+            Scene time, s: where the agents are.
+        cell : float, optional
+            Cell of the primitives' plan grid, m (doubled while the grid would exceed 2 million cells).
+        hints : (N,) array of int, optional
+            Start vertex per ray.
+
+        Returns
+        -------
+        RayHits
         """
         origins = np.ascontiguousarray(np.asarray(origins, dtype=np.float64).reshape(-1, 3))
         dirs = np.ascontiguousarray(np.asarray(directions, dtype=np.float64).reshape(-1, 3))
@@ -429,12 +465,14 @@ class Scene:
         return out
 
     def object_by_instance(self, instance: int) -> dict | None:
+        """The static object with instance id ``instance``, or None."""
         for o in self.objects:
             if o["instance"] == instance:
                 return o
         return None
 
     def summary(self) -> dict:
+        """Counts of the scene: length, road width, objects (per kind), primitives, agents, markings present."""
         kinds: dict[str, int] = {}
         for o in self.objects:
             kinds[o["kind"]] = kinds.get(o["kind"], 0) + 1
@@ -443,6 +481,7 @@ class Scene:
                 "markings": sum(1 for m in self.markings if m["present"] and m["is_marking"]), "object_kinds": kinds}
 
     def to_json(self) -> dict:
+        """The scene as a JSON-ready dict (``scene.json``): seed, CRS, parameters, centerline, objects, markings."""
         return {
             "seed": self.seed, "length": self.length, "crs": self.crs, "origin": self.origin.tolist(),
             "params": dataclasses.asdict(self.params),
@@ -471,8 +510,21 @@ def generate_street(seed: int, length: float = 200.0, params: StreetParams | Non
                     duration: float | None = None) -> Scene:
     """A random street of ``length`` metres; the same seed and parameters give the same scene.
 
-    ``duration`` (s) is how long the agents are simulated (default: long enough for a bicycle
-    ride of the whole street at 2.5 m/s, plus a minute).
+    Parameters
+    ----------
+    seed : int
+        Seed of the street and its agents.
+    length : float, optional
+        Street length, m (10 m to 50 km).
+    params : StreetParams, optional
+        Street settings; None: the defaults.
+    duration : float, optional
+        How long the agents are simulated, s; None: long enough for a bicycle ride of the whole
+        street at 2.5 m/s, plus a minute.
+
+    Returns
+    -------
+    Scene
     """
     if not (length >= 10.0):
         raise ParameterError(f"street length must be at least 10 m; got {length}")
@@ -502,6 +554,7 @@ class _Generator:
 
     # -- centerline ------------------------------------------------------------------------------
     def centerline(self):
+        """Random centerline: one row per vertex (x, y, z, station, unit tangent, segment length, grade)."""
         rng, p = self.rng, self.p
         total = self.length + 2 * _STEP
         n = int(math.ceil(total / _STEP)) + 1
@@ -548,6 +601,7 @@ class _Generator:
 
     # -- cross sections --------------------------------------------------------------------------
     def sections(self):
+        """Cross-section pieces per side (left, right) along the street, junction mouths kept open."""
         rng, p, L = self.rng, self.p, self.length
         # junctions first: both sides' layouts must leave their mouths open
         n_j = rng.poisson(p.junctions_per_km * L / 1000.0)
@@ -601,6 +655,7 @@ class _Generator:
 
     # -- markings -------------------------------------------------------------------------------
     def markings(self, scene: Scene):
+        """The painted markings (and white non-marking patches) of ``scene``: dicts with their world corners."""
         rng, p, L, half = self.rng, self.p, self.length, self.half
         marks = []
 
@@ -1107,6 +1162,7 @@ class _Generator:
 
     # -- all together ---------------------------------------------------------------------------
     def build(self) -> Scene:
+        """The scene without agents: centerline, sections, markings and static objects, packed for ray casting."""
         cl = self.centerline()
         secs = self.sections()
         p = self.p

@@ -79,9 +79,11 @@ class UAVFlight:
 
     @property
     def poses(self) -> np.ndarray:
+        """The frames' sensor poses stacked, one per frame."""
         return np.array([f.pose for f in self.frames])
 
     def summary(self) -> list[str]:
+        """The flight's figures in a few lines for the README: frames, altitude, points per frame, tracks."""
         n = np.array([len(f.cloud) for f in self.frames])
         boxes = [b for f in self.frames for b in f.boxes]
         tracks = {b["track_id"] for b in boxes}
@@ -94,6 +96,11 @@ class UAVFlight:
         ]
 
     def write(self, out_dir) -> list[Path]:
+        """Write the flight into ``out_dir`` (KITTI-like); returns the paths written.
+
+        Per frame ``velodyne/*.bin``, ``labels/*.label``, ``boxes/*.txt`` and ``label_2/*.txt``; then
+        ``calib.txt``, ``poses.csv``, ``tracks.csv``, ``meta.json``, ``scene.json`` (where kept) and ``README.md``.
+        """
         from ..io import write
         from ..io.kitti import write_kitti_boxes, write_label
 
@@ -136,7 +143,25 @@ class UAVFlight:
 
 def simulate_uav(scene, seed: int, params: UAVParams | None = None, frames: int | None = None,
                  length: float | None = None) -> UAVFlight:
-    """Fly the UAV over the busiest stretch of ``scene``; ``frames`` (default 20) at the frame rate."""
+    """Fly the UAV over the busiest stretch of ``scene``; ``frames`` (default 20) at the frame rate.
+
+    Parameters
+    ----------
+    scene : Scene
+        The street with its agents.
+    seed : int
+        Seed of the flight path and the scanner.
+    params : UAVParams, optional
+        Flight and sensor settings; None: the defaults.
+    frames : int, optional
+        Frames flown (at least 1); None: 20.
+    length : float, optional
+        Not used by the UAV (the ``simulate_*`` functions share one signature).
+
+    Returns
+    -------
+    UAVFlight
+    """
     p = params or UAVParams()
     n_frames = 20 if frames is None else int(frames)
     if n_frames < 1:
