@@ -10,6 +10,7 @@ from .args import emit_summary
 
 
 def add_parser(sub) -> None:
+    """Add ``curbside markings``'s parser (its options and help) to the subparsers ``sub``."""
     from .. import params
     from ..markings.params import MarkingParams
 
@@ -25,6 +26,7 @@ def add_parser(sub) -> None:
 
 
 def run(args) -> int:
+    """Run ``curbside markings`` with the parsed ``args``; returns the exit status."""
     from pathlib import Path
 
     import curbside

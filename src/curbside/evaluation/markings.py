@@ -169,6 +169,24 @@ def perturb(cloud, truth: ScanTruth, seed: int, n_fakes: int = 12):
 
     Returns (cloud copy, list of fake TruthMarking).  Fakes keep 0.4 m from every real marking and
     lie where the scan saw the whole of them.
+
+    Parameters
+    ----------
+    cloud : PointCloud
+        Simulated scan with ``rgb`` and ``classification`` (fakes are painted on road points only).
+    truth : ScanTruth
+        The scan's true markings, which the fakes keep clear of.
+    seed : int
+        Seed of the placement, light and noise.
+    n_fakes : int
+        How many false patches (blotches, arrows, strips, strokes, dash-like patches) to try to place.
+
+    Returns
+    -------
+    cloud : PointCloud
+        The perturbed copy (``rgb`` clipped to uint16).
+    fakes : list of TruthMarking
+        The false patches placed (fewer than ``n_fakes`` where no free place was found).
     """
     from scipy.spatial import cKDTree
 
@@ -245,7 +263,25 @@ def _corner_errors(marking, truth_poly) -> np.ndarray:
 
 
 def score(result, truth: ScanTruth, fakes: list[TruthMarking] = (), min_covered: float = 0.98) -> dict:
-    """Dash validation figures of one scan (see the module docstring)."""
+    """Dash validation figures of one scan (see the module docstring).
+
+    Parameters
+    ----------
+    result : MarkingResult
+        What the extraction returned for the scan.
+    truth : ScanTruth
+        The scan's true markings.
+    fakes : list of TruthMarking
+        False patches :func:`perturb` painted, counted with the scan's own false patches.
+    min_covered : float
+        Share of a real dash the scan must cover for it to count.
+
+    Returns
+    -------
+    dict
+        Counts (real dashes and found, fused, false patches and rejected, accepted on no marking,
+        unpainted dashes predicted missing) and corner errors (rms, p95 and all, m).
+    """
     accepted = [m for m in result.markings if m.status == "accepted"]
     acc_dash = [m for m in accepted if m.kind == "dash"]
     missing = [m for m in result.markings if m.status == "missing"]

@@ -29,6 +29,7 @@ class Candidate:
     painted_corners: np.ndarray = field(default_factory=lambda: np.ones(4, dtype=bool))
 
     def corners_xy(self) -> np.ndarray:
+        """The rectangle's four plan corners (4, 2): rear right, front right, front left, rear left."""
         u = np.array([np.cos(self.heading), np.sin(self.heading)])
         v = np.array([-u[1], u[0]])
         hl, hw = self.length / 2, self.width / 2

@@ -167,7 +167,26 @@ def _refine(labels, lab, ratio, idx, box, close_px, pad=3):
 
 def find_candidates(mask: np.ndarray, ratio: np.ndarray, covered: np.ndarray, raster: TopDownRaster,
                     p: MarkingParams) -> list[Candidate]:
-    """One :class:`Candidate` per white blob (or per piece of a long line)."""
+    """One :class:`Candidate` per white blob (or per piece of a long line).
+
+    Parameters
+    ----------
+    mask : (ny, nx) uint8 array
+        White pixels (non-zero).
+    ratio : (ny, nx) array
+        Pixel brightness over its local background (drives the edge support).
+    covered : (ny, nx) bool array
+        Scanned pixels; a blob near unscanned ones (or the raster's edge) is ``truncated``.
+    raster : TopDownRaster
+        The raster the masks belong to (origin and resolution).
+    p : MarkingParams
+        Minimum area, closing size and solid-line piece length.
+
+    Returns
+    -------
+    list of Candidate
+        Best-fit rectangles in plan, with their pixels and painted corners.
+    """
     import cv2
 
     res = raster.resolution

@@ -36,7 +36,24 @@ def intensity_params(p: MarkingParams, spacing: float) -> MarkingParams:
 
 
 def intensity_candidates(cloud, mask, p: MarkingParams, timings: dict):
-    """(raster, scanned-pixel mask, bright mask, candidates, effective params) of the intensity path."""
+    """(raster, scanned-pixel mask, bright mask, candidates, effective params) of the intensity path.
+
+    Parameters
+    ----------
+    cloud : PointCloud
+        Scan with an ``intensity`` field.
+    mask : (n,) bool array or None
+        Points to rasterise (the road); None takes all.
+    p : MarkingParams
+        Parameters; the resolution is adapted to the points' spacing.
+    timings : dict
+        Receives the ``raster`` and ``extract`` seconds.
+
+    Returns
+    -------
+    tuple
+        (TopDownRaster, covered (ny, nx) bool, bright (ny, nx) mask, list of Candidate, MarkingParams used).
+    """
     t = time.perf_counter()
     xy = cloud.xyz[:, :2] if mask is None else cloud.xyz[mask, :2]
     q = intensity_params(p, point_spacing(xy)) if len(xy) else p

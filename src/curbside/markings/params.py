@@ -21,6 +21,7 @@ class MarkingStandard:
 
     @property
     def period(self) -> float:
+        """Length of one dash plus one gap along a broken line, m."""
         return self.dash_length + self.gap_length
 
 
@@ -88,4 +89,5 @@ class MarkingParams:
 
     @property
     def pattern(self) -> MarkingStandard:
+        """The :class:`MarkingStandard` preset that ``standard`` names."""
         return STANDARDS[self.standard]

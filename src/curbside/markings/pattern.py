@@ -97,6 +97,24 @@ def validate_dashes(dashes: list[Candidate], std: MarkingStandard, p: MarkingPar
     between lines of equal length, the one whose pattern is contradicted less by the scan wins:
     ``empty_neighbours(i)`` counts the places one period before and after dash ``i`` that the scan
     covers and where no dash was found.  A tie rejects both.
+
+    Parameters
+    ----------
+    dashes : list of Candidate
+        Candidates whose shape is a dash's.
+    std : MarkingStandard
+        Dash and gap lengths of the pattern.
+    p : MarkingParams
+        Tolerances of the pattern check.
+    empty_neighbours : callable, optional
+        ``empty_neighbours(i) -> int`` as above; None breaks no tie.
+
+    Returns
+    -------
+    verdict : list of (bool, str)
+        Per dash: accepted, and the reason when rejected.
+    accepted_lines : list of list of int
+        Dash lines (indices into ``dashes``) all of whose dashes were accepted.
     """
     groups = _lines(dashes, std, p)
     group_of = {i: g for g in groups for i in g}
@@ -153,7 +171,27 @@ def _pose_along(line: list[Candidate], s: float):
 def predict_missing(line: list[Candidate], std: MarkingStandard, p: MarkingParams, covered_share,
                     occupied) -> list[tuple[np.ndarray, float]]:
     """(centre, heading) of each dash the line's pattern puts where no accepted dash is, inside the
-    scan (``covered_share(centre, heading)`` >= min_coverage) and not ``occupied(centre)``."""
+    scan (``covered_share(centre, heading)`` >= min_coverage) and not ``occupied(centre)``.
+
+    Parameters
+    ----------
+    line : list of Candidate
+        The accepted dashes of one line.
+    std : MarkingStandard
+        The pattern's period.
+    p : MarkingParams
+        ``min_coverage``: scanned share a predicted dash needs.
+    covered_share : callable
+        ``covered_share(centre, heading) -> float``, the scanned share of a dash there.
+    occupied : callable
+        ``occupied(centre) -> bool``, True where another marking lies.
+
+    Returns
+    -------
+    list of (ndarray, float)
+        Plan centre (2,) and heading (rad) of each predicted missing dash, one period before the
+        first to one after the last.
+    """
     u0 = np.array([np.cos(line[0].heading), np.sin(line[0].heading)])
     pos = sorted(float((c.centre - line[0].centre) @ u0) for c in line)
     first, last = pos[0], pos[-1]

@@ -208,7 +208,28 @@ def _empty_neighbours(dashes, cands, raster, covered, std, p, white=None):
 
 def classify_candidates(cands: list[Candidate], raster, covered, p: MarkingParams, source: str,
                         white=None) -> list[Marking]:
-    """Shape and pattern checks over all candidates; the missing dashes appended."""
+    """Shape and pattern checks over all candidates; the missing dashes appended.
+
+    Parameters
+    ----------
+    cands : list of Candidate
+        All white blobs of the scan.
+    raster : TopDownRaster
+        Their raster.
+    covered : (ny, nx) bool array
+        Scanned pixels.
+    p : MarkingParams
+        Standard, shape and pattern tolerances.
+    source : str
+        ``"rgb"`` or ``"intensity"``, written into each marking.
+    white : (ny, nx) array, optional
+        White mask; with ``p.split_fused`` it confirms which corners are painted.
+
+    Returns
+    -------
+    list of Marking
+        One per candidate (accepted or rejected, with the reason) and one per predicted missing dash.
+    """
     std = p.pattern
     kinds = [shape_class(c, std, p) for c in cands]
     dash_idx = [i for i, (k, r) in enumerate(kinds) if k == "dash" and not r]

@@ -29,10 +29,12 @@ class TopDownRaster:
 
     @property
     def shape(self) -> tuple[int, int]:
+        """(ny, nx): the raster's rows and columns."""
         return self.count.shape
 
     @property
     def valid(self) -> np.ndarray:
+        """(ny, nx) bool: the pixels that hold at least one point."""
         return self.count > 0
 
     def to_xy(self, cols, rows) -> np.ndarray:

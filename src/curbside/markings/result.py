@@ -44,6 +44,7 @@ class Marking:
     corner_times: np.ndarray = field(default_factory=lambda: np.full(4, np.nan))  # gps_time each corner's height is from
 
     def with_status(self, status: str, reason: str = "", kind: str | None = None) -> "Marking":
+        """A copy of this marking with ``status``, ``reason`` and (when given) ``kind`` replaced."""
         from dataclasses import replace
 
         return replace(self, status=status, reason=reason, kind=kind or self.kind)
@@ -62,13 +63,16 @@ class MarkingResult:
     stats: dict = field(default_factory=dict)
 
     def by_status(self, status: str) -> list[Marking]:
+        """The markings whose status is ``status`` (accepted, rejected or missing)."""
         return [m for m in self.markings if m.status == status]
 
     @property
     def accepted(self) -> list[Marking]:
+        """The markings the shape and pattern checks accepted."""
         return self.by_status("accepted")
 
     def summary(self) -> str:
+        """One line: source, standard and the count of accepted, rejected and missing markings."""
         counts = {s: len(self.by_status(s)) for s in STATUSES}
         return (f"markings ({self.source}, {self.standard}): {counts['accepted']} accepted, "
                 f"{counts['rejected']} rejected, {counts['missing']} missing")

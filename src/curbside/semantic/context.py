@@ -108,5 +108,21 @@ def context_features(xyz: np.ndarray, proba: np.ndarray, params: ContextParams =
 
 
 def stage_two_inputs(X: np.ndarray, xyz: np.ndarray, proba: np.ndarray, params: ContextParams = ContextParams()) -> np.ndarray:
-    """The second stage's rows: the voxel features ``X`` followed by their context features."""
+    """The second stage's rows: the voxel features ``X`` followed by their context features.
+
+    Parameters
+    ----------
+    X : (m, F) array
+        First-stage voxel features.
+    xyz : (m, 3) array
+        Voxel centroids, sensor at the origin.
+    proba : (m, N_CLASSES) array
+        First-stage class probabilities of those voxels.
+    params : ContextParams
+        Context feature parameters.
+
+    Returns
+    -------
+    (m, F + len(context_names)) float32 array
+    """
     return np.concatenate([np.asarray(X, dtype=np.float32), context_features(xyz, proba, params)], axis=1)

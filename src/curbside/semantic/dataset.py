@@ -107,7 +107,24 @@ def _cache_path(cache_dir: Path, path: Path, label_set: str, params: FeaturePara
 
 def labelled_scan(path, params: FeatureParams = FeatureParams(), label_set: str = "auto",
                   cache_dir=None) -> LabelledScan:
-    """Features and truth of one scan; with ``cache_dir``, read from / written to an ``.npz`` cache."""
+    """Features and truth of one scan; with ``cache_dir``, read from / written to an ``.npz`` cache.
+
+    Parameters
+    ----------
+    path : path-like
+        Labelled scan (SemanticKITTI or curbside classification codes).
+    params : FeatureParams
+        Voxel feature parameters (part of the cache key).
+    label_set : str
+        Which labels to read: ``"auto"``, or the label set to force.
+    cache_dir : path-like, optional
+        Folder for the feature cache; None computes without caching.
+
+    Returns
+    -------
+    LabelledScan
+        Voxel features ``X``, voxel majority labels ``y``, each point's voxel and label, and voxel centroids.
+    """
     path = Path(path)
     cached = _cache_path(Path(cache_dir), path, label_set, params) if cache_dir else None
     group = scan_group(path)
@@ -140,7 +157,30 @@ def training_sample(scans, samples_per_class: int, seed: int = 0,
     The cap evens the classes out, which buys recall of poles and trunks with precision (a model
     trained on even classes calls vehicle where a vehicle is rare). ``weight`` gives each sample
     (class voxels / drawn voxels) ** ``prior_power`` (normalised to mean 1): 0 keeps the even
-    classes, 1 restores the scans' class frequencies."""
+    classes, 1 restores the scans' class frequencies.
+
+    Parameters
+    ----------
+    scans : iterable of LabelledScan
+        Scans to draw from.
+    samples_per_class : int
+        Most voxels drawn per scan and class.
+    seed : int
+        Seed of the random draw.
+    prior_power : float
+        Exponent of the class-frequency weight (0 = even classes, 1 = the scans' frequencies).
+
+    Returns
+    -------
+    X : (n, F) array
+    y : (n,) int array
+    weight : (n,) float array, mean 1
+
+    Raises
+    ------
+    DataError
+        When no scan holds a labelled voxel.
+    """
     rng = np.random.default_rng(seed)
     xs, ys, ws = [], [], []
     for scan in scans:

@@ -97,6 +97,7 @@ class SemanticModel:
 
     @property
     def feature_names(self) -> tuple[str, ...]:
+        """Names of the first stage's feature columns, in order, for ``feature_params``."""
         return feature_names(self.feature_params)
 
     def predict_proba(self, X: np.ndarray, centroids=None, threads: int = 1) -> np.ndarray:
@@ -122,7 +123,24 @@ class SemanticModel:
 
 
 def estimator_proba(estimator, X: np.ndarray, method: str, threads: int = 1) -> np.ndarray:
-    """(n, N_CLASSES) probabilities of a fitted scikit-learn classifier (0 for classes it never saw)."""
+    """(n, N_CLASSES) probabilities of a fitted scikit-learn classifier (0 for classes it never saw).
+
+    Parameters
+    ----------
+    estimator
+        A fitted scikit-learn classifier with ``predict_proba`` and ``classes_``.
+    X : (n, F) array
+        Feature rows; cast to float32.
+    method : str
+        The model's method; ``"rf"`` replaces NaN by -1 first, as the forest takes no NaN.
+    threads : int
+        Threads to predict on (a forest's ``n_jobs`` is set to it).
+
+    Returns
+    -------
+    (n, N_CLASSES) float array
+        Each row's class probabilities, columns in class-code order.
+    """
     X = np.asarray(X, dtype=np.float32)
     if method == "rf":
         X = np.nan_to_num(X, nan=-1.0)  # the forest takes no NaN (no intensity)
