@@ -13,6 +13,7 @@ from .args import emit_summary
 
 
 def add_parser(sub) -> None:
+    """Add ``curbside harmonise``'s parser (its options and help) to the subparsers ``sub``."""
     from .. import params
     from ..harmonise.params import HarmoniseParams  # the light module: no numba at parser build
     from ..io.vector import add_vector_options
@@ -42,6 +43,7 @@ def add_parser(sub) -> None:
 
 
 def run(args) -> int:
+    """Run ``curbside harmonise`` with the parsed ``args``; returns the exit status."""
     from pathlib import Path
 
     from .. import params

@@ -33,6 +33,7 @@ CARRIAGEWAY = (ROAD, ROAD_MARKING)
 
 
 def load_report(run_dir) -> dict:
+    """The ``report.json`` of a ``curbside harmonise`` output folder ``run_dir``; InputFileError when it has none."""
     path = Path(run_dir) / "report.json"
     if not path.is_file():
         raise InputFileError(f"{run_dir}: no report.json; give a folder written by curbside harmonise")
@@ -106,7 +107,24 @@ def _from_rfc7946(lonlat_h: np.ndarray, run_dir: Path, path: Path) -> np.ndarray
 
 
 def icp_c2c(scan_ground: np.ndarray, national_ground: np.ndarray, seed: int = 0, points: int = 100_000) -> dict:
-    """C2C of the scan's ground to the national ground before and after point-to-plane ICP."""
+    """C2C of the scan's ground to the national ground before and after point-to-plane ICP.
+
+    Parameters
+    ----------
+    scan_ground : (n, 3) array
+        The registered scan's ground points.
+    national_ground : (m, 3) array
+        The national cloud's ground points (the ICP target).
+    seed : int
+        Seed of the subsample of the scan.
+    points : int
+        Most scan points sampled for the ICP.
+
+    Returns
+    -------
+    dict
+        ``before_icp`` and ``after_icp`` C2C statistics, ``icp_translation`` (3,) and the ICP's statistics.
+    """
     from ..harmonise.compare import cloud_to_cloud
     from ..registration import apply_transform, estimate_normals, icp_point_to_plane
 
@@ -191,6 +209,7 @@ def _national_ground(paths, near_xyz: np.ndarray) -> np.ndarray:
 
 
 def table4_line(row: dict) -> str:
+    """One line of Table 4 for an evaluated run ``row``: relative accuracy, marking-to-GNSS, ICP C2C, truth RMSE."""
     rel = row.get("relative_accuracy", {}).get("rmse")
     floor = row.get("relative_accuracy_truth", {}).get("rmse")
     c2c = row.get("c2c", {}).get("after_icp", {}).get("mean")
@@ -211,6 +230,28 @@ def dtm_holdout(cloud, params=None, folds: int = 10, seed: int = 0) -> dict:
     out, a DTM is built from the rest and sampled (bilinear between pixel centres) at the held-out
     points. Returns the pooled RMSE over every point, the per-fold RMSEs, and the same for the TIN
     baseline (linear interpolation on the Delaunay triangulation of the training points).
+
+    Parameters
+    ----------
+    cloud : Cloud
+        Cloud with ground classes (``params.ground_classes``).
+    params : DTMParams, optional
+        DTM parameters; None takes the defaults.
+    folds : int
+        Number of folds.
+    seed : int
+        Seed of the split into folds.
+
+    Returns
+    -------
+    dict
+        ``rmse``, ``mean_abs``, ``covered`` and ``rmse_per_fold`` of the DTM, ``tin_rmse``,
+        ``tin_covered`` and ``tin_rmse_per_fold`` of the TIN, and the ground point count.
+
+    Raises
+    ------
+    DataError
+        With fewer than 10 ground points per fold.
     """
     from scipy.interpolate import LinearNDInterpolator
 

@@ -71,6 +71,7 @@ def fit_plane(points: np.ndarray) -> np.ndarray:
 
 
 def plane_height(plane: np.ndarray, xy: np.ndarray) -> np.ndarray:
+    """Heights of the plane ``(a, b, c, x0, y0)`` (z = a (x - x0) + b (y - y0) + c) at the plan points ``xy``."""
     a, b, c, x0, y0 = plane
     xy = np.asarray(xy, np.float64).reshape(-1, 2)
     return a * (xy[:, 0] - x0) + b * (xy[:, 1] - y0) + c
@@ -111,6 +112,22 @@ def cross_profiles(clouds: dict, axis_xy: np.ndarray, stations=(0.25, 0.5, 0.75)
 
     Returns one dict per station: ``label`` (A, B, ...), ``station`` (m along the axis from the
     centre), ``start``/``end`` (plan ends of the profile line) and, per cloud, (across, z) arrays.
+
+    Parameters
+    ----------
+    clouds : dict
+        Name -> (n, 3) points.
+    axis_xy : (n, 2+) array
+        Points whose main axis the profiles cross (the road's).
+    stations : sequence of float
+        Stations as shares of the axis' 2nd..98th percentile extent.
+    half_width : float or dict
+        Half the band's width, m (missing names take 0.1).
+
+    Returns
+    -------
+    list of dict
+        One per station, as above.
     """
     centre, u, v = main_axis(axis_xy)
     along = (np.asarray(axis_xy)[:, :2] - centre) @ u

@@ -45,14 +45,17 @@ class Raster:
 
     @property
     def shape(self) -> tuple[int, int]:
+        """(rows, cols) of the height grid."""
         return self.heights.shape
 
     def transform(self):
+        """The rasterio affine transform of the grid (north-up, from its top-left corner)."""
         from rasterio.transform import from_origin
 
         return from_origin(self.x0, self.y_top, self.resolution, self.resolution)
 
     def valid(self) -> np.ndarray:
+        """(rows, cols) bool: pixels with a height (finite and not ``nodata``)."""
         return np.isfinite(self.heights) & (self.heights != self.nodata)
 
     def sample(self, x, y) -> np.ndarray:
@@ -84,6 +87,7 @@ class DTMBuilder:
         self.points = 0
 
     def add(self, xyz: np.ndarray) -> None:
+        """Add a chunk of ground points (n, 3): their plane-fit moments are summed per pixel, block by block."""
         xyz = np.asarray(xyz, dtype=np.float64).reshape(-1, 3)
         if len(xyz) == 0:
             return

@@ -59,7 +59,24 @@ class Schema:
             self.columns.pop("scan_angle_rank", None)
 
     def conform(self, cloud: Cloud, source_id: int, decision: np.ndarray | int, index: np.ndarray) -> Cloud:
-        """``cloud`` with exactly the schema's columns (missing ones zero) and its provenance."""
+        """``cloud`` with exactly the schema's columns (missing ones zero) and its provenance.
+
+        Parameters
+        ----------
+        cloud : Cloud
+            A chunk of one source.
+        source_id : int
+            The source's id (0 = the scan), written to the source column.
+        decision : (n,) array or int
+            The vote's decision code per point (or one for all).
+        index : (n,) array
+            Each point's index in its source file.
+
+        Returns
+        -------
+        Cloud
+            The conformed chunk, same points and CRS.
+        """
         n = len(cloud)
         cols = {}
         for name, (dtype, shape) in self.columns.items():
@@ -74,6 +91,7 @@ class Schema:
         return Cloud(cloud.xyz, cols, crs=cloud.crs)
 
     def template(self, crs, meta: dict) -> Cloud:
+        """An empty-schema one-point cloud in ``crs`` with ``meta``: the header template of the output file."""
         out = self.conform(Cloud(np.zeros((1, 3))), 0, 0, np.zeros(1))
         out.crs = crs
         out.meta = dict(meta)

@@ -55,6 +55,7 @@ class DTMParams:
             raise ParameterError(f"--sparse {self.sparse!r}: use tin or mean")
 
     def classes(self) -> np.ndarray:
+        """The ``ground_classes`` codes as uint8; ParameterError when the list is empty or not codes 0-255."""
         try:
             codes = [int(c) for c in str(self.ground_classes).split(",") if c.strip()]
         except ValueError:

@@ -40,6 +40,7 @@ class Sampler:
         self._offset = 0
 
     def add(self, cloud: Cloud) -> None:
+        """Take every k-th point of the next chunk ``cloud``, continuing the stride across chunks."""
         start = (-self._offset) % self.step
         self._offset += len(cloud)
         if start < len(cloud):
@@ -48,6 +49,7 @@ class Sampler:
             self.parts.append(cloud.subset(np.arange(start, len(cloud), self.step)))
 
     def cloud(self) -> Cloud:
+        """The points sampled so far as one Cloud (in the first chunk's CRS); empty when none."""
         if not self.parts:
             return Cloud(np.zeros((0, 3)))
         out = Cloud.concat(self.parts)
@@ -205,6 +207,24 @@ def quality_figures(result: HarmoniseResult, out_dir, corners=None, pictures: bo
 
     ``corners``: marking corners in the national CRS (the plane of Figure 5); None: no Figure 5.
     ``crs``: the CRS of the registered scan (named on Figure 5's map furniture).
+
+    Parameters
+    ----------
+    result : HarmoniseResult
+        The harmonisation, with its samples of the scan and the national clouds.
+    out_dir : path-like
+        Folder for the PNGs.
+    corners : (k, 3) array, optional
+        As above.
+    pictures : bool
+        False computes the figures without writing PNGs.
+    crs : optional
+        As above.
+
+    Returns
+    -------
+    dict
+        ``c2c_to_national``, ``plane_deviation``, the PNG paths and the profiles' positions (those computed).
     """
     from .compare import cloud_to_cloud, cross_profiles, plane_deviation
     from .plots import plot_plane_deviation, plot_profiles

@@ -27,6 +27,30 @@ def plot_plane_deviation(deviation: dict, path, title: str = "", limit: float = 
     """Top view of the scan coloured by its vertical deviation from the marking-corner plane (Figure 5).
 
     Map furniture: scale bar, north arrow and the CRS (``crs``, the national CRS of the scan).
+
+    Parameters
+    ----------
+    deviation : dict
+        From :func:`plane_deviation`: ``xy``, ``deviation``, ``rmse`` and ``range``.
+    path : path-like
+        PNG to write (atomically).
+    title : str
+        Title; empty writes the RMS and p1..p99 range.
+    limit : float
+        Colour scale limit, m (symmetric).
+    corners : (k, 3) array, optional
+        Marking corners, drawn as crosses.
+    max_points : int
+        Most points drawn (a seeded random subset beyond).
+    seed : int
+        Seed of that subset.
+    crs : optional
+        CRS named on the map furniture.
+
+    Returns
+    -------
+    Path
+        ``path``.
     """
     from ..report.furniture import add_map_furniture
 
@@ -61,7 +85,24 @@ _STYLE = {0: dict(s=0.6, alpha=0.5, color="tab:blue"), 1: dict(s=10, alpha=0.9, 
 
 
 def plot_profiles(profiles: list[dict], path, title: str = "", z_range: float | None = None) -> Path:
-    """One panel per cross-profile, every named cloud's points (across, z) (Figures 6 and 7)."""
+    """One panel per cross-profile, every named cloud's points (across, z) (Figures 6 and 7).
+
+    Parameters
+    ----------
+    profiles : list of dict
+        From :func:`cross_profiles`.
+    path : path-like
+        PNG to write (atomically).
+    title : str
+        Figure title (none when empty).
+    z_range : float, optional
+        Height span of each panel around the first cloud's median; None fits the first cloud's 2nd..98th percentile.
+
+    Returns
+    -------
+    Path
+        ``path``.
+    """
     plt = _pyplot()
     fig, axes = plt.subplots(len(profiles), 1, figsize=(9, 2.4 * len(profiles)), squeeze=False)
     for ax, prof in zip(axes[:, 0], profiles):

@@ -65,12 +65,37 @@ def find_markings(sample: Cloud, required: bool):
 
 
 def accepted_corners(markings) -> np.ndarray:
+    """(k, 3) corners of the accepted markings of ``markings`` (a MarkingResult or None)."""
     corners = [np.asarray(m.corners, np.float64).reshape(-1, 3) for m in (markings.accepted if markings else [])]
     return np.concatenate(corners) if corners else np.zeros((0, 3))
 
 
 def register(sample: Cloud, control_path, crs, markings, nationals: list):
-    """Fit the registration of the sample to the control points (marking corners from ``markings``)."""
+    """Fit the registration of the sample to the control points (marking corners from ``markings``).
+
+    Parameters
+    ----------
+    sample : Cloud
+        Sample of the scan, in its local frame.
+    control_path : path-like
+        CSV of GNSS control points (id,x,y,z).
+    crs
+        CRS of the control points.
+    markings : MarkingResult
+        Markings extracted from the sample; their accepted corners are matched to the control points.
+    nationals : list of Cloud
+        National samples whose ground near the control points helps the fit.
+
+    Returns
+    -------
+    tuple
+        (registration result, control points).
+
+    Raises
+    ------
+    DataError
+        When the scan has no accepted marking.
+    """
     from ..registration import read_control_points, register_scan
 
     control = read_control_points(control_path, crs)

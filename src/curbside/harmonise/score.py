@@ -46,9 +46,11 @@ class Weights:
             raise ParameterError(f"weights {given} sum to {total:g}; they must sum to 1")
 
     def as_array(self) -> np.ndarray:
+        """The weights as a float array in ``CRITERIA`` order."""
         return np.array([getattr(self, c) for c in CRITERIA], dtype=np.float64)
 
     def to_text(self) -> str:
+        """The weights as ``recency=..,rgb=..,...`` text (what ``--weights`` takes)."""
         return ",".join(f"{c}={getattr(self, c):g}" for c in CRITERIA)
 
 

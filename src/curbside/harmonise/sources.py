@@ -36,14 +36,17 @@ def parse_date(text, what: str) -> dt.date:
 
 
 def date_posix(date: dt.date) -> float:
+    """POSIX seconds of midnight UTC on ``date``."""
     return dt.datetime.combine(date, dt.time(0, 0), tzinfo=dt.timezone.utc).timestamp()
 
 
 def gps_standard_to_posix(gps_time: np.ndarray) -> np.ndarray:
+    """POSIX seconds of LAS adjusted standard GPS times (GPS seconds less 1e9), less ``GPS_LEAP_SECONDS``."""
     return np.asarray(gps_time, dtype=np.float64) + 1e9 + _GPS_EPOCH_POSIX - GPS_LEAP_SECONDS
 
 
 def posix_to_gps_standard(posix: float) -> float:
+    """Standard GPS time (GPS seconds less 1e9, LAS's adjusted standard time) of POSIX seconds ``posix``."""
     return float(posix) - 1e9 - _GPS_EPOCH_POSIX + GPS_LEAP_SECONDS
 
 
@@ -61,6 +64,7 @@ class Source:
 
     @property
     def metadata_count(self) -> int:
+        """How many informative metadata fields the source carries (the metadata criterion)."""
         return len(self.informative)
 
     def observe(self, cloud) -> None:
@@ -87,6 +91,7 @@ class Source:
         return np.full(len(cloud), date_posix(self.date))
 
     def to_json(self) -> dict:
+        """The source as a JSON-ready dict (id, name, role, date, per-point time, RGB, metadata)."""
         return {"source_id": self.source_id, "name": self.name, "role": self.role, "date": self.date.isoformat(),
                 "per_point_time": self.gps_standard, "rgb": self.has_rgb, "metadata": sorted(self.informative)}
 
@@ -95,6 +100,23 @@ def source_for(cloud, source_id: int, name: str, role: str, date=None) -> Source
     """Describe a source from its first chunk; ``date`` (ISO) wins over the file's own.
 
     Raises DataError when neither the file nor the user gives a date.
+
+    Parameters
+    ----------
+    cloud : Cloud
+        The source's first chunk (its ``meta`` and columns).
+    source_id : int
+        0 for the scan, 1.. for the national tiles.
+    name : str
+        Name in messages and the report.
+    role : str
+        ``"scan"`` or ``"national"``.
+    date : str, optional
+        ISO acquisition date given by the user.
+
+    Returns
+    -------
+    Source
     """
     if date is None:
         date = cloud.meta.get("acquisition_date")

@@ -19,10 +19,12 @@ class DensityStats:
         self.cells = np.zeros(0, np.int64)
 
     def cell_keys(self, xy: np.ndarray) -> np.ndarray:
+        """One int64 key per point of ``xy``: its plan cell's column and row packed together."""
         ij = np.floor(np.asarray(xy)[:, :2] / self.cell).astype(np.int64)
         return (ij[:, 0] << 32) ^ (ij[:, 1] & 0xFFFFFFFF)
 
     def add(self, xyz: np.ndarray) -> None:
+        """Count a chunk's points ``xyz`` and add its occupied plan cells."""
         if len(xyz) == 0:
             return
         self.points += len(xyz)

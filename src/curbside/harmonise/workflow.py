@@ -36,6 +36,7 @@ class HarmoniseResult:
     extra: dict = field(default_factory=dict)
 
     def to_json(self) -> dict:
+        """The report's figures as a JSON-ready dict: sources, points per source, voxels, Table 3."""
         voxels = dict(self.voxels)
         for key in ("won", "mean_score"):
             if key in voxels:
@@ -51,11 +52,28 @@ def area_box(bounds: tuple[np.ndarray, np.ndarray], margin: float) -> np.ndarray
 
 
 def in_box(xyz: np.ndarray, box: np.ndarray) -> np.ndarray:
+    """(n,) bool: points of ``xyz`` whose plan position lies inside ``box`` (xmin, ymin, xmax, ymax)."""
     return (xyz[:, 0] >= box[0]) & (xyz[:, 1] >= box[1]) & (xyz[:, 0] <= box[2]) & (xyz[:, 1] <= box[3])
 
 
 def check_overlap(scan_bounds, national_bounds: list, names: list[str], scan_name: str) -> None:
-    """DataError when the scan's plan bounds meet none of the national tiles'."""
+    """DataError when the scan's plan bounds meet none of the national tiles'.
+
+    Parameters
+    ----------
+    scan_bounds : (lo, hi)
+        The scan's bounds.
+    national_bounds : list of (lo, hi)
+        Each national tile's bounds.
+    names : list of str
+        The tiles' names, for the message.
+    scan_name : str
+        The scan's name, for the message.
+
+    Returns
+    -------
+    None
+    """
     lo, hi = scan_bounds
     for (nlo, nhi) in national_bounds:
         if lo[0] <= nhi[0] and nlo[0] <= hi[0] and lo[1] <= nhi[1] and nlo[1] <= hi[1]:
@@ -231,7 +249,26 @@ def national_in_area(path, box: np.ndarray, chunk_points: int) -> Cloud:
 
 
 def national_outside(path, box: np.ndarray, chunk_points: int, schema: Schema, source_id: int) -> Iterator[Cloud]:
-    """The points of a national file outside ``box``, untouched (decision 0), streamed."""
+    """The points of a national file outside ``box``, untouched (decision 0), streamed.
+
+    Parameters
+    ----------
+    path : path-like
+        National file.
+    box : (4,) array
+        xmin, ymin, xmax, ymax of the harmonised area.
+    chunk_points : int
+        Points per chunk read.
+    schema : Schema
+        The output's columns.
+    source_id : int
+        The file's source id.
+
+    Returns
+    -------
+    Iterator of Cloud
+        Conformed chunks, each point's index in the file kept.
+    """
     from ..io.registry import iter_chunks
 
     seen = 0
@@ -243,7 +280,23 @@ def national_outside(path, box: np.ndarray, chunk_points: int, schema: Schema, s
 
 
 def registered_chunks(path, chunk_points: int, registration, crs) -> Iterator[Cloud]:
-    """The scan's chunks in the national CRS (through ``registration`` where one is given)."""
+    """The scan's chunks in the national CRS (through ``registration`` where one is given).
+
+    Parameters
+    ----------
+    path : path-like
+        The scan.
+    chunk_points : int
+        Points per chunk read.
+    registration : optional
+        Fitted registration (``apply(xyz, t)``; with drift, by GPS time); None leaves the points.
+    crs
+        The national CRS, assigned to each chunk.
+
+    Returns
+    -------
+    Iterator of Cloud
+    """
     from ..io.registry import iter_chunks
 
     for chunk in iter_chunks(path, chunk_points):
