@@ -30,3 +30,17 @@ def test_a_sidecar_that_cannot_be_written_takes_the_merged_file_with_it(sheets, 
         run_tiled(folder, make_stage("ground.smrf", SMRF), tmp_path / "m.laz", tile_size=64.0)
     assert not (tmp_path / "m.laz").exists()
     assert sorted(p.name for p in (tmp_path / "m.laz.tiles").glob("tile_*.laz"))  # the tiles stay for a re-run
+
+
+def test_a_buffer_too_large_for_any_tile_names_the_buffer_not_the_tile_size(sheets, tmp_path):
+    from curbside import params
+    from curbside.errors import RunBudgetError
+
+    params.set_memory_limit("20M")
+    try:
+        with pytest.raises(RunBudgetError, match=r"a smaller tile cannot help: lower --buffer") as err:
+            run_tiled(sheets[0], make_stage("ground.smrf", {"slope": 0.1}), tmp_path / "o", tile_size=64.0, buffer=1e5)
+    finally:
+        params.set_memory_limit(None)
+    assert "smaller --tile-size" not in str(err.value)
+    assert not (tmp_path / "o").exists()

@@ -112,7 +112,7 @@ def test_a_tile_too_big_for_memory_is_refused_before_reading(sheets, tmp_path):
     from curbside import params
     from curbside.errors import RunBudgetError
 
-    params.set_memory_limit("20M")
+    params.set_memory_limit("60M")  # the 192 m buffer alone fits (~37 MB), the 1024 m tile does not
     try:
         with pytest.raises(RunBudgetError, match=r"a 1024 m tile with its 192 m buffer .* use a smaller --tile-size"):
             run_tiled(sheets[0], make_stage("ground.smrf", {"slope": 0.1}), tmp_path / "o", tile_size=1000.0)

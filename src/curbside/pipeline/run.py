@@ -117,19 +117,26 @@ def _layout(output) -> tuple[Path, Path | None]:
 
 def _check_tile_memory(catalog, plan, workers: int = 1) -> None:
     """Refuse a tile size whose buffered tiles would not fit in memory, before a point is read."""
-    from ..params import check_memory
+    from ..params import check_memory, memory_limit
 
     area = sum(max(f.footprint[2] - f.footprint[0], 1.0) * max(f.footprint[3] - f.footprint[1], 1.0) for f in catalog.files)
     density = catalog.point_count / max(area, 1.0)
-    side = plan.tile_size + 2 * plan.buffer
-    points = density * side * side
+    def buffered_points(tile: float) -> float:
+        side = tile + 2 * plan.buffer
+        if plan.ring is None:
+            return density * side * side
+        # beyond the point reach, at most one point per cell (and the few on cell lines)
+        inner = tile + 2 * plan.ring[0]
+        return density * inner * inner + min(density, 1.0 / plan.ring[1] ** 2) * (side * side - inner * inner)
+
+    points = buffered_points(plan.tile_size)
     what = f"a {plan.tile_size:g} m tile with its {plan.buffer:g} m buffer"
-    if plan.ring is not None:  # beyond the point reach, at most one point per cell (and the few on cell lines)
-        inner = plan.tile_size + 2 * plan.ring[0]
-        points = density * inner * inner + min(density, 1.0 / plan.ring[1] ** 2) * (side * side - inner * inner)
+    if plan.ring is not None:
         what += f" (whole points within {plan.ring[0]:g} m, the lowest per {plan.ring[1]:g} m cell beyond)"
-    check_memory(points * BYTES_PER_TILE_POINT * workers, f"{what} ({points:.2e} points at {density:.1f} points/m2)",
-                 "use a smaller --tile-size")
+    fix = "use a smaller --tile-size"
+    if buffered_points(0.0) * BYTES_PER_TILE_POINT * workers > memory_limit():  # no tile is small enough
+        fix = "the buffer alone does not fit, a smaller tile cannot help: lower --buffer or what sets it (--max-hole, --max-object-size)"
+    check_memory(points * BYTES_PER_TILE_POINT * workers, f"{what} ({points:.2e} points at {density:.1f} points/m2)", fix)
 
 
 def plan_run(inputs, stage, output, tile_size: float = DEFAULT_TILE_SIZE, buffer: float | None = None):
