@@ -10,6 +10,7 @@ from .args import emit_summary
 
 
 def add_parser(sub) -> None:
+    """Add ``curbside dtm``'s parser (its options and help) to the subparsers ``sub``."""
     from .. import params
     from ..harmonise.params import DTMParams  # the light module: no numba at parser build
 
@@ -23,6 +24,7 @@ def add_parser(sub) -> None:
 
 
 def run(args) -> int:
+    """Run ``curbside dtm`` with the parsed ``args``; returns the exit status."""
     from pathlib import Path
 
     import curbside

@@ -82,6 +82,29 @@ def classify_ground(cloud, method: str = "csf", params=None, *, require_ground: 
     ``params`` is the method's parameter dataclass (defaults when None).  With
     ``require_ground`` (the default) a result without a single ground point raises DataError:
     the input is then not a scene with terrain, or the parameters do not suit it.
+
+    Parameters
+    ----------
+    cloud : Cloud or (N, 3) array
+        The points.
+    method : str
+        Ground filter name (e.g. ``"csf"``, ``"smrf"``).
+    params : optional
+        That method's parameter dataclass; None takes its defaults.
+    require_ground : bool
+        Raise DataError when no point is ground.
+
+    Returns
+    -------
+    GroundResult
+        The ground mask, the method's surface where it makes one, and timings (``total`` included).
+
+    Raises
+    ------
+    ParameterError
+        For an unknown method or parameters of another method.
+    DataError
+        With ``require_ground``, when no ground was found.
     """
     methods = _load_methods()
     if method not in methods:

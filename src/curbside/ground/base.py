@@ -32,6 +32,7 @@ class DTMGrid:
 
     @property
     def shape(self) -> tuple[int, int]:
+        """(ny, nx) of the height grid."""
         return self.heights.shape
 
     def node_coordinates(self) -> tuple[np.ndarray, np.ndarray]:
@@ -152,13 +153,16 @@ class GroundResult:
 
     @property
     def n_ground(self) -> int:
+        """How many points the filter called ground."""
         return int(np.count_nonzero(self.mask))
 
     @property
     def ground_fraction(self) -> float:
+        """Share of the points called ground (0 for an empty cloud)."""
         return self.n_ground / max(len(self.mask), 1)
 
     def summary(self) -> str:
+        """One line: method, ground points of all, their share and the total time."""
         total = sum(self.timings.values())
         return (f"{self.method}: {self.n_ground} of {len(self.mask)} points ground "
                 f"({100 * self.ground_fraction:.1f} %) in {1000 * total:.1f} ms")
@@ -194,7 +198,33 @@ MAX_GRID_CELLS = 200_000_000
 
 
 def grid_index(xyz: np.ndarray, cell: float, stage: str, origin=None):
-    """Square-cell indices of points: (ix, iy, nx, ny, origin); ParameterError when the grid is absurd."""
+    """Square-cell indices of points: (ix, iy, nx, ny, origin); ParameterError when the grid is absurd.
+
+    Parameters
+    ----------
+    xyz : (n, 3) array
+        Points.
+    cell : float
+        Cell size, m.
+    stage : str
+        Name of the calling stage, for the messages.
+    origin : (2,) array, optional
+        The grid's low corner; None takes the points' plan minimum.
+
+    Returns
+    -------
+    ix, iy : (n,) int64 arrays
+        Each point's cell column and row.
+    nx, ny : int
+        Grid size in cells.
+    origin : (2,) array
+        The low corner used.
+
+    Raises
+    ------
+    ParameterError
+        When the grid has more than ``MAX_GRID_CELLS`` cells (or would not fit in memory).
+    """
     lo = xyz[:, :2].min(axis=0) if origin is None else np.asarray(origin, dtype=np.float64)
     extent = xyz[:, :2].max(axis=0) - lo
     nx, ny = (int(v) + 1 for v in np.floor(extent / cell))

@@ -337,13 +337,60 @@ def _largest_slopes(surface: np.ndarray, cell: float, window: float) -> np.ndarr
 
 def classify_against_dtm(xyz, surface, known, objects, lo, params: SMRFParams, crs=None):
     """Steps 3-4: the provisional DTM through the ground cells, and the points within
-    ``threshold + scalar * slope`` of it.  Returns (DTMGrid, ground mask)."""
+    ``threshold + scalar * slope`` of it.  Returns (DTMGrid, ground mask).
+
+    Parameters
+    ----------
+    xyz : (n, 3) array
+        Points.
+    surface : (ny, nx) array
+        The filled minimum surface.
+    known : (ny, nx) bool array
+        Cells that hold a point.
+    objects : (ny, nx) bool array
+        Cells the morphological filter called object.
+    lo : (2,) array
+        The grid's low corner.
+    params : SMRFParams
+        ``cell``, ``threshold`` and ``scalar``.
+    crs : optional
+        CRS given to the DTM.
+
+    Returns
+    -------
+    grid : DTMGrid
+    mask : (n,) bool array
+        Ground points.
+    """
     grid, slope_grid = provisional_dtm(surface, known, objects, lo, params.cell, crs)
     return grid, points_near_dtm(xyz, grid, slope_grid, params.threshold, params.scalar)
 
 
 def provisional_dtm(surface, known, objects, lo, cell: float, crs=None):
-    """Step 3: the ground cells' surface filled under the object cells, and its slope, as DTMGrids."""
+    """Step 3: the ground cells' surface filled under the object cells, and its slope, as DTMGrids.
+
+    Parameters
+    ----------
+    surface : (ny, nx) array
+        The filled minimum surface.
+    known : (ny, nx) bool array
+        Cells that hold a point (the ground cells when every cell is an object).
+    objects : (ny, nx) bool array
+        Object cells, filled from the ground cells around them.
+    lo : (2,) array
+        The grid's low corner.
+    cell : float
+        Cell size, m.
+    crs : optional
+        CRS given to the DTM.
+
+    Returns
+    -------
+    grid : DTMGrid
+        Heights at cell centres.
+    slope_grid : DTMGrid
+        The DTM's slope (rise over run) on the same nodes.
+    """
     ground_cells = ~objects
     if not ground_cells.any():
         ground_cells = known
@@ -382,7 +429,26 @@ def _near_dtm(xyz, heights, slopes, ox, oy, res, threshold, scalar):
 
 
 def points_near_dtm(xyz, grid: DTMGrid, slope_grid: DTMGrid, threshold: float, scalar: float) -> np.ndarray:
-    """Step 4: points within ``threshold + scalar * local slope`` of the DTM are ground."""
+    """Step 4: points within ``threshold + scalar * local slope`` of the DTM are ground.
+
+    Parameters
+    ----------
+    xyz : (n, 3) array
+        Points.
+    grid : DTMGrid
+        The DTM.
+    slope_grid : DTMGrid
+        Its slope; on the DTM's nodes the compiled kernel is used, else both are sampled.
+    threshold : float
+        Height tolerance on flat ground, m.
+    scalar : float
+        Extra tolerance per unit of slope, m.
+
+    Returns
+    -------
+    (n,) bool array
+        Ground points.
+    """
     same_frame = grid.heights.shape == slope_grid.heights.shape and grid.resolution == slope_grid.resolution and \
         tuple(grid.origin) == tuple(slope_grid.origin)
     if not same_frame:
