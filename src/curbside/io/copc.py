@@ -222,17 +222,21 @@ class _Cube:
 
     @property
     def mins(self) -> np.ndarray:
+        """The cube's low corner (3,)."""
         return self.center - self.halfsize
 
     @property
     def side0(self) -> float:
+        """The root cube's side, m, as laspy computes it (max - min of x)."""
         return float((self.center + self.halfsize)[0] - self.mins[0])
 
     @property
     def maxs(self) -> np.ndarray:
+        """The cube's high corner (3,), min + side as laspy computes it."""
         return self.mins + 1 * self.side0
 
     def side(self, level: int) -> float:
+        """Side of a node's cube at octree ``level``, m."""
         return self.side0 / 2**level
 
     @staticmethod
@@ -268,10 +272,12 @@ class _Cube:
         raise DataError(f"cannot fit an octree cube around bounds {mins.tolist()} .. {maxs.tolist()}")
 
     def contains_all(self, p: np.ndarray) -> bool:
+        """Whether every point of ``p`` (n, 3) lies inside the cube."""
         lo, hi = _minmax(p)
         return bool((lo >= self.mins).all() and (hi <= self.maxs).all())
 
     def contains(self, p: np.ndarray) -> np.ndarray:
+        """(n,) bool: the points of ``p`` inside the cube."""
         return ((p >= self.mins) & (p <= self.maxs)).all(axis=1)
 
     def cell_codes(self, p: np.ndarray, level: int) -> np.ndarray:
@@ -524,12 +530,16 @@ class _CopcFile:
         self.nodes: list[tuple[tuple[int, int, int, int], int]] = []
 
     def write_nodes(self, nodes: list[tuple[tuple[int, int, int, int], np.ndarray]]) -> None:
+        """Compress the nodes' records (key, records) as LAZ chunks, in order, and note their point counts."""
         if not nodes:
             return
         self.compressor.compress_chunks([np.ascontiguousarray(rec).view(np.uint8) for _, rec in nodes])
         self.nodes.extend((k, len(rec)) for k, rec in nodes)
 
     def close(self, stats: "_Stats") -> None:
+        """Finish the file: check the LAZ chunk table, append the hierarchy (and WKT) EVLRs, rewrite the
+        COPC info VLR and the header with ``stats``, and close the stream.
+        """
         import lazrs
 
         f = self.stream
@@ -567,6 +577,7 @@ class _CopcFile:
         f.close()
 
     def abort(self) -> None:
+        """Close the stream after an error, ignoring any error of its own."""
         with contextlib.suppress(Exception):
             self.stream.close()
 
@@ -582,6 +593,7 @@ class _Stats:
         self.by_return = np.zeros(15, dtype=np.uint64)
 
     def add(self, record, p: np.ndarray) -> None:
+        """Add a chunk: its ``record``'s GPS times and returns, and its scaled points ``p`` (n, 3)."""
         if not len(p):
             return
         self.count += len(p)
@@ -636,9 +648,11 @@ class _Spill:
         self._files: dict[tuple[int, int, int, int], object] = {}
 
     def path(self, cell) -> Path:
+        """The spill file of octree ``cell`` (level, x, y, z)."""
         return self.folder / ("cell-%d-%d-%d-%d.bin" % cell)
 
     def add(self, array: np.ndarray, level: int, codes: np.ndarray) -> None:
+        """Append the records ``array`` to the spill files of their cells at ``level`` (``codes``: cell codes)."""
         order, starts, uniq = _group_order(codes)
         for g, code in enumerate(uniq.tolist()):
             cell = _decode(code, level)
@@ -649,14 +663,17 @@ class _Spill:
             self.counts[cell] = self.counts.get(cell, 0) + int(starts[g + 1] - starts[g])
 
     def close_files(self) -> None:
+        """Close every open spill file (their contents stay)."""
         for f in self._files.values():
             f.close()
         self._files.clear()
 
     def load(self, cell, start: int = 0, count: int = -1) -> np.ndarray:
+        """``count`` records (-1: all) of ``cell``'s spill file from record ``start``."""
         return np.fromfile(self.path(cell), dtype=self.dtype, count=count, offset=start * self.dtype.itemsize)
 
     def remove(self, cell) -> None:
+        """Delete ``cell``'s spill file and forget its count."""
         self.path(cell).unlink()
         del self.counts[cell]
 
@@ -711,6 +728,23 @@ def write_copc(cloud: Cloud, path: Path, point_format: int | None = None, scales
 
     Clouds larger than ``params.points_in_memory`` go through the same out-of-core path as
     :func:`write_copc_streaming`, so the octree build never needs many copies of a big cloud.
+
+    Parameters
+    ----------
+    cloud : Cloud
+        The points.
+    path : Path
+        Output ``.copc.laz``.
+    point_format : int, optional
+        LAS 1.4 point format 6, 7 or 8; None chooses from the cloud's columns.
+    scales, offsets : (3,) arrays, optional
+        LAS scales and offsets; None takes the cloud's own or defaults.
+    params : CopcParams, optional
+        Octree and memory parameters.
+
+    Returns
+    -------
+    None
     """
     params = params or CopcParams()
     step = params.points_in_memory
@@ -735,6 +769,32 @@ def write_copc_streaming(chunks: Iterable[Cloud], path, template: Cloud | None =
 
     Returns the number of points written (every input point, once). Pass ``bounds`` as they are
     after any reprojection, or None.
+
+    Parameters
+    ----------
+    chunks : iterable of Cloud
+        As above.
+    path : path-like
+        Output ``.copc.laz``.
+    template : Cloud, optional
+        As above.
+    bounds : (mins, maxs), optional
+        As above.
+    crs : optional
+        CRS of the output where the template names none.
+    point_format : int, optional
+        LAS 1.4 point format 6, 7 or 8; None chooses from the columns.
+    scales, offsets : (3,) arrays, optional
+        As above.
+    point_count : int, optional
+        As above.
+    params : CopcParams, optional
+        Octree and memory parameters.
+
+    Returns
+    -------
+    int
+        Points written.
     """
     params = params or CopcParams()
     with atomic_output(path) as tmp:

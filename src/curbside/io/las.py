@@ -113,6 +113,23 @@ def record_to_cloud(points, header, path, keep_empty: bool = False, xyz=None) ->
     is what keeps curbside.read near laspy's own speed (benchmarks/io_bench.py).  ``xyz``: the
     points' coordinates when the caller already has them (the tile engine scales each source
     file's part of a tile with that file's own offsets), used as they are.
+
+    Parameters
+    ----------
+    points : laspy.ScaleAwarePointRecord or laspy.LasData
+        The records.
+    header : laspy.LasHeader
+        Their header (CRS and metadata).
+    path : path-like
+        The source file, kept in the metadata.
+    keep_empty : bool
+        Keep optional standard dimensions that are all zero (chunked reads keep every chunk's columns alike).
+    xyz : (N, 3) array, optional
+        As above.
+
+    Returns
+    -------
+    Cloud
     """
     n = len(points)
     if xyz is None:
@@ -204,6 +221,7 @@ def _check_chunk_table(path: Path, offset: int, size: int, count: int) -> None:
 
 
 def read_las(path: Path, bounds=None) -> Cloud:
+    """Read a whole LAS/LAZ file as a Cloud; FormatError when it is corrupt or truncated."""
     import laspy
 
     check_header(path)
@@ -221,6 +239,7 @@ def read_las(path: Path, bounds=None) -> Cloud:
 
 
 def iter_las_chunks(path: Path, n_points: int):
+    """Yield a LAS/LAZ file as Clouds of ``n_points`` points; FormatError when it is corrupt or truncated."""
     import laspy
 
     check_header(path, whole=False)
@@ -318,6 +337,27 @@ def choose_format(cloud: Cloud, point_format: int | None = None, version: str | 
     where the cloud gained colour, GPS time or NIR, and moved to LAS 1.4 format 6+ (with an info log saying
     why) where its classes or returns no longer fit formats 0-5. A cloud from no LAS file gets 1.4 / 6+.
     COPC is always LAS 1.4 format 6, 7 or 8.
+
+    Parameters
+    ----------
+    cloud : Cloud
+        The cloud to write.
+    point_format : int, optional
+        Requested point format.
+    version : str, optional
+        Requested LAS version (e.g. ``"1.2"``).
+    copc : bool
+        Choose for a COPC file.
+
+    Returns
+    -------
+    (int, str)
+        Point format and LAS version.
+
+    Raises
+    ------
+    ParameterError
+        When the requested format or version cannot hold the cloud's classes, returns or fields.
     """
     asked = _OUTPUT[-1] if _OUTPUT else {}
     requested_pf = point_format if point_format is not None else asked.get("point_format")
@@ -588,7 +628,25 @@ def _check_fits(cloud: Cloud, points, bounds=None) -> None:
 
 def write_las(cloud: Cloud, path: Path, point_format: int | None = None, scales=None, offsets=None,
               version: str | None = None) -> None:
-    """Write ``cloud`` as LAS/LAZ (compressed by the ``.laz`` extension); see :func:`make_header`."""
+    """Write ``cloud`` as LAS/LAZ (compressed by the ``.laz`` extension); see :func:`make_header`.
+
+    Parameters
+    ----------
+    cloud : Cloud
+        The points.
+    path : Path
+        Output ``.las`` or ``.laz``.
+    point_format : int, optional
+        LAS point format; None: :func:`choose_format`.
+    scales, offsets : (3,) arrays, optional
+        LAS scales and offsets; None takes the cloud's own or defaults.
+    version : str, optional
+        LAS version; None: :func:`choose_format`.
+
+    Returns
+    -------
+    None
+    """
     import laspy
 
     bounds = _finite_bounds(cloud)
@@ -610,6 +668,7 @@ class LasStreamWriter:
         self._writer = laspy.open(str(path), mode="w", header=self.header, do_compress=str(path).lower().endswith(".laz"))
 
     def write(self, cloud: Cloud) -> None:
+        """Append the points of ``cloud`` (with this file's header, scales and offsets)."""
         import laspy
 
         record = laspy.ScaleAwarePointRecord.zeros(len(cloud), header=self.header)
@@ -617,6 +676,7 @@ class LasStreamWriter:
         self._writer.write_points(record)
 
     def close(self) -> None:
+        """Close the file (laspy writes the final header)."""
         self._writer.close()
 
     def __enter__(self):
