@@ -239,3 +239,12 @@ def test_a_tile_of_zero_is_refused_like_a_negative_one(scene, tmp_path, tile, ca
     err = capsys.readouterr().err
     assert f"--tile {tile}: the tile size must be a positive number of metres" in err and len(err.strip().splitlines()) == 1
     assert not (tmp_path / "o").exists()
+
+
+def test_tiled_objects_check_their_options_before_reading_the_input(tmp_path, capsys):
+    """--max-object-size out of range is named at once, even on inputs that do not exist (nothing is read)."""
+    missing = tmp_path / "nothere"
+    missing.mkdir()
+    assert main(["objects", str(missing), str(tmp_path / "o"), "--max-object-size", "-3"]) == 2
+    err = capsys.readouterr().err
+    assert "--max-object-size -3.0 is out of range" in err and not (tmp_path / "o").exists()

@@ -216,13 +216,14 @@ def _classify_tiled(args, inputs, out_dir: Path, reason: str) -> int:
                              "first (curbside convert IN OUT --assign-crs EPSG:<code>)")
     seg = _seg_params(args)
     check_tileable(seg)
+    tile_params = from_args(ObjectTileParams, args)  # its range errors before any input is read
     catalog = index_inputs(inputs)  # headers only: CRSs, overlaps, unreadable files named before any work
     require_metres_catalog(catalog, "objects")
     stem = _stem(inputs)
     check_placeable(vector_path(out_dir, f"{stem}_objects", args.vector_format), catalog.crs)
     load_model(args.model)  # a bad model is reported before the tiles run
     keep = _airborne_buildings_of_first(catalog, args.data_kind)
-    stage = ObjectStage(seg, from_args(ObjectTileParams, args), args.model, keep)
+    stage = ObjectStage(seg, tile_params, args.model, keep)
     workers = args.workers or 1
     tile = args.tile_size or fitting_tile_size(catalog, stage, args.buffer, DEFAULT_TILE, workers, "--max-object-size")
     logging.getLogger(__name__).info("objects on the tile engine (%s)", reason)
