@@ -17,7 +17,7 @@ from .args import positive, emit_summary
 
 def add_parser(sub) -> None:
     from .. import params
-    from ..evaluation.detection import DetectionEvalParams
+    from ..evaluation.detection_params import DetectionEvalParams
 
     parser = sub.add_parser("detection", help="AP of 3D detectors on simulated UAV frames (paper Table I)",
                             description=__doc__.split("\n\n", 1)[1], formatter_class=argparse.RawDescriptionHelpFormatter)

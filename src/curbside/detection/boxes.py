@@ -25,6 +25,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import DataError, FormatError, InputFileError
+from . import _iou_kernels  # numba clipping kernels, module level: numba caches them on disk
 
 #: column names of the (N, 7) box array
 COLUMNS = ("x", "y", "z", "length", "width", "height", "yaw")
@@ -88,19 +89,11 @@ def points_in_boxes(points, boxes, margin: float = 0.0) -> np.ndarray:
 
 
 # -- exact rotated IoU ------------------------------------------------------------------------
-def _kernels():
-    """The numba clipping kernels (:mod:`._iou_kernels`), imported on first use: ``import curbside.detection``
-    stays light, and module-level kernels are cached on disk by numba."""
-    from . import _iou_kernels
-
-    return _iou_kernels
-
-
 def _pairwise(a, b, mode: int) -> np.ndarray:
     a, b = as_boxes(a, "boxes a"), as_boxes(b, "boxes b")
     if len(a) == 0 or len(b) == 0:
         return np.zeros((len(a), len(b)))
-    k = _kernels()
+    k = _iou_kernels
 
     def parts(x):
         # corners, z interval, BEV area, volume, circumradius (a cheap reject), BEV centre

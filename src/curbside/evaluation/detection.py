@@ -14,31 +14,16 @@ the mean of the car and pedestrian APs at the paper's thresholds.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 
-from .. import params as _params
 from ..detection.boxes import as_boxes, intersection_bev, iou_3d, iou_bev, points_in_boxes
 from ..errors import DataError
+from .detection_params import DetectionEvalParams  # noqa: F401 (re-exported; the CLI imports the light module)
 
 #: (class, IoU threshold) pairs scored; the first of each class is the paper's
 THRESHOLDS = (("Car", 0.7), ("Pedestrian", 0.55), ("Pedestrian", 0.5))
-
-
-@dataclass(frozen=True)
-class DetectionEvalParams:
-    """What is scored: the region around the sensor and the fewest points a truth box must hold."""
-
-    max_range: float = field(default=50.0, metadata={
-        "help": "score boxes whose centre lies within this horizontal distance of the sensor, m (50 m at 50 m "
-                "altitude: 45 degrees off nadir); 0 scores the whole frame", "range": (0.0, None), "strict_lower": False})
-    min_points: int = field(default=1, metadata={
-        "help": "a truth box with fewer points is ignored (DontCare), as Waymo's levels do", "range": (0, None),
-        "strict_lower": False})
-
-    def __post_init__(self):
-        _params.validate(self)
 
 
 @dataclass
