@@ -19,7 +19,7 @@ def test_aerial_step_scores_what_an_independent_detector_run_scores(tmp_path, mo
     from curbside.detection.registry import get_detector
     from curbside.evaluation.detection import detection_table, labelled_frames, run_detector
 
-    results, _ = run_detector(get_detector("baseline", None), labelled_frames(tmp_path / "aerial" / "flight"))
+    results, _ = run_detector(get_detector(demo_aerial.DETECTOR, None), labelled_frames(tmp_path / "aerial" / "flight"))
     table = detection_table(results)
     ap_line = next(line for line in lines if line.startswith("detection vs simulator truth"))
     car, ped, m = (float(v) for v in re.findall(r"(?:@0\.7|@0\.55|, mAP) (\d+\.\d+)", ap_line))

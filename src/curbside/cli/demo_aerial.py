@@ -1,4 +1,5 @@
-"""Demo step ``aerial``: a short simulated UAV flight, detected (baseline), tracked and scored against its truth.
+"""Demo step ``aerial``: a short simulated UAV flight, detected (the packaged pointrcnn), tracked and scored
+against its truth.
 
 The flight (``curbside simulate uav``), the detections and tracks (what ``curbside monitor`` writes)
 and the scores (``curbside evaluate detection`` / ``evaluate tracking``) are all computed here, on
@@ -8,7 +9,10 @@ from __future__ import annotations
 
 from pathlib import Path
 
-FRAMES = 25  # 2.5 s at 10 Hz: enough for tracks to form, a few seconds of baseline detection
+FRAMES = 25  # 2.5 s at 10 Hz: enough for tracks to form, a few seconds of detection
+#: the packaged learned detector (cluster proposals + learned refinement): AP car 51.8 / pedestrian 31.9 on the
+#: simulated test frames against the baseline's 38.8 / 18.6
+DETECTOR = "pointrcnn"
 
 
 def _detection_scores(flight: Path, detections: Path) -> dict:
@@ -45,7 +49,8 @@ def _track(flight: Path, out: Path, info: dict) -> tuple[list, list[Path]]:
     write_tracking(records_table(records, str(out / "tracks.txt")), out / "tracks.txt")
     written = []
     if world_xy is not None:
-        title = f"{len({r.track_id for r in records})} tracks, {info['frames']} frames (baseline + {params.filter.upper()})"
+        title = (f"{len({r.track_id for r in records})} tracks, {info['frames']} frames "
+                 f"({DETECTOR} + {params.filter.upper()})")
         summaries = products.track_summaries(records, params.frame_period, list(world_xy))
         written.append(products.write_trajectories(records, world_xy, summaries, out / "trajectories.gpkg", poses.crs))
         written.append(products.plot_trajectories(records, world_xy, out / "trajectories.png", title, crs=poses.crs))
@@ -70,7 +75,7 @@ def run_demo(out_dir: Path, seed: int) -> list[str]:
     flight = simulate_uav(generate_street(seed, 200.0), seed, frames=FRAMES)
     flight.write(flight_dir)
     t_sim = time.perf_counter() - t0
-    info = detect_frames(flight_dir, monitor_dir / "detections", get_detector("baseline", None))
+    info = detect_frames(flight_dir, monitor_dir / "detections", get_detector(DETECTOR, None))
     records, trajectories = _track(flight_dir, monitor_dir, info)
     det = _detection_scores(flight_dir, monitor_dir / "detections")
     truth = read_uav_truth(flight_dir, fill_gaps=10)
@@ -79,7 +84,7 @@ def run_demo(out_dir: Path, seed: int) -> list[str]:
     fps = info["frames"] / info["detector_seconds"] if info["detector_seconds"] > 0 else float("inf")
     car, ped = det["rows"][0], det["rows"][1]
     lines = [f"UAV flight, seed {seed}: {info['frames']} frames simulated in {t_sim:.1f} s -> {flight_dir}",
-             f"baseline detector: {info['boxes'].get('Car', 0)} Car, {info['boxes'].get('Pedestrian', 0)} Pedestrian "
+             f"{DETECTOR} detector: {info['boxes'].get('Car', 0)} Car, {info['boxes'].get('Pedestrian', 0)} Pedestrian "
              f"boxes, {fps:.1f} frames/s",
              f"detection vs simulator truth (11-point AP, %): car @0.7 {car['ap11']:.2f}, pedestrian @0.55 "
              f"{ped['ap11']:.2f}, mAP {det['map_ap11']:.2f} (R40 mAP {det['map_ap40']:.2f})"]
