@@ -27,6 +27,7 @@ USAGE = """curbside detect FRAMES OUT [--model baseline|pvrcnn|pointrcnn] [--wei
 
 
 def add_parser(sub) -> None:
+    """Add ``curbside detect``'s parser (its options and help) to the subparsers ``sub``."""
     parser = sub.add_parser(
         "detect", usage=USAGE, help="3D boxes of cars and pedestrians in LiDAR frames (baseline, PV-RCNN, PointRCNN)",
         description=__doc__.split("\n\n", 1)[1], formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -47,6 +48,7 @@ def add_parser(sub) -> None:
 
 
 def run(args) -> int:
+    """Run ``curbside detect`` with the parsed ``args``; returns the exit status."""
     from ..errors import ParameterError
 
     if args.target == "train":

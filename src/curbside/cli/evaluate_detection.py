@@ -16,6 +16,7 @@ from .args import positive, emit_summary
 
 
 def add_parser(sub) -> None:
+    """Add ``curbside evaluate detection``'s parser (its options and help) to the subparsers ``sub``."""
     from .. import params
     from ..evaluation.detection_params import DetectionEvalParams
 
@@ -48,6 +49,7 @@ def parse_spec(spec: str) -> tuple[str, str, str | None]:
 
 
 def run(args) -> int:
+    """Run ``curbside evaluate detection`` with the parsed ``args``; returns the exit status."""
     import dataclasses
     import json
     from pathlib import Path

@@ -38,6 +38,7 @@ def _param_classes():
 
 
 def add_parser(sub) -> None:
+    """Add ``curbside ground``'s parser (its options and help) to the subparsers ``sub``."""
     from .. import params
 
     parser = sub.add_parser(
@@ -182,6 +183,7 @@ def pick(args, cloud):
 
 
 def run(args) -> int:
+    """Run ``curbside ground`` with the parsed ``args``; returns the exit status."""
     from pathlib import Path
 
     from ..errors import ParameterError
@@ -203,8 +205,23 @@ def run(args) -> int:
 def tiled_reason(inputs, args, out=None, bytes_per_point: float = UNTILED_BYTES_PER_POINT) -> str:
     """Why this run goes on the tile engine ("" for one small file read whole, as before).
 
-    ``args`` carries the tiling options (tile_size, buffer, workers, scheduler); ``out``, a point
-    file or folder (a folder of tiles is tiled), or None where the output is always a folder."""
+    Parameters
+    ----------
+    inputs : list of str
+        The input paths or glob patterns as given on the command line.
+    args : argparse.Namespace
+        Carries the tiling options (tile_size, buffer, workers, scheduler).
+    out : pathlib.Path, optional
+        The output point file or folder (a folder of tiles is tiled), or None where the output is always a folder.
+    bytes_per_point : float
+        Memory one point takes when the file is read whole; a file whose header count times this exceeds
+        the memory limit is tiled.
+
+    Returns
+    -------
+    str
+        The reason (e.g. "3 inputs", "--workers 2"), or "" where the input is read whole.
+    """
     from pathlib import Path
 
     if len(inputs) > 1:
@@ -327,9 +344,31 @@ def _run_tiled(args, reason: str) -> int:
 
 def fitting_tile_size(catalog, stage, buffer, default: float, workers: int = 1, reach_option: str = "--buffer") -> float:
     """``default``, or the largest tile (a whole number of the stage's grid blocks) whose buffered points fit
-    the memory limit with ``workers`` tiles at once.  Where the buffer alone leaves no tile room, a
-    ParameterError naming the buffer and ``reach_option`` (the option that sets it, e.g. --max-object-size):
-    a smaller tile cannot help then."""
+    the memory limit with ``workers`` tiles at once.
+
+    Where the buffer alone leaves no tile room, a ParameterError naming the buffer and ``reach_option`` (the
+    option that sets it, e.g. --max-object-size): a smaller tile cannot help then.
+
+    Parameters
+    ----------
+    catalog
+        The input catalog; its ``bounds`` and ``point_count`` give the mean point density.
+    stage
+        The tiled stage; gives ``grid_align()``, ``required_buffer()`` and ``reach_reason()``.
+    buffer : float or None
+        The buffer (m) asked for with --buffer, or None for the stage's required buffer.
+    default : float
+        The tile size (m) used where it fits.
+    workers : int
+        Tiles held in memory at once.
+    reach_option : str
+        The option named in the error when the stage's own reach is what does not fit.
+
+    Returns
+    -------
+    float
+        The tile side in metres.
+    """
     import math
 
     from ..errors import ParameterError

@@ -23,6 +23,7 @@ USAGE = """curbside objects SCENE... OUT_DIR [--model MODEL] [--vector-format gp
 
 
 def add_parser(sub) -> None:
+    """Add ``curbside objects``'s parser (its options and help) to the subparsers ``sub``."""
     from ..io.vector import add_vector_options
     from ..objects.segment import SegmentParams
     from ..params import add_arguments
@@ -82,6 +83,7 @@ UNTILED_BYTES_PER_POINT = 250
 
 
 def run(args) -> int:
+    """Run ``curbside objects`` with the parsed ``args``; returns the exit status."""
     from ..errors import ParameterError
 
     apply_max_memory(args)
