@@ -50,6 +50,9 @@ class InProcess:
     slots = 1  # jobs that run at once
 
     def map(self, function: Callable, jobs: list) -> Iterator[tuple[int, object, BaseException | None]]:
+        """Run ``function`` on each of ``jobs`` in turn, here; yields (job index, result, None) or (job index, None,
+        the exception), so that one failing job does not stop the others.
+        """
         for k, job in enumerate(jobs):
             try:
                 yield k, function(job), None
@@ -59,6 +62,7 @@ class InProcess:
                 yield k, None, exc
 
     def close(self) -> None:
+        """Nothing to release: the jobs ran in this process."""
         pass
 
 
@@ -80,6 +84,9 @@ class LocalPool:
         self._pool = None
 
     def map(self, function: Callable, jobs: list) -> Iterator[tuple[int, object, BaseException | None]]:
+        """Run ``function`` on each of ``jobs`` in the process pool; yields (job index, result, None) or (job index,
+        None, the exception) as they finish.  Jobs lost with a dead worker are rerun one at a time afterwards.
+        """
         from concurrent.futures import as_completed
         from concurrent.futures.process import BrokenProcessPool
 
@@ -142,6 +149,7 @@ class LocalPool:
                 pool.shutdown(wait=True)
 
     def close(self) -> None:
+        """Shut the process pool down (waiting for its workers; pending jobs are cancelled)."""
         if self._pool is not None:
             self._pool.shutdown(wait=True, cancel_futures=True)
             self._pool = None
@@ -168,6 +176,9 @@ class DaskCluster:
         self.name = f"Dask scheduler {address} ({n} workers)"
 
     def map(self, function: Callable, jobs: list) -> Iterator[tuple[int, object, BaseException | None]]:
+        """Run ``function`` on each of ``jobs`` on the Dask cluster; yields (job index, result, None) or (job index,
+        None, the exception) in submission order; a job whose worker keeps dying yields a WorkerLost.
+        """
         if not jobs:
             return
         futures = self.client.map(function, jobs, pure=False, retries=RETRIES)
@@ -184,6 +195,7 @@ class DaskCluster:
                 future.release()
 
     def close(self) -> None:
+        """Close the Dask client (the scheduler and its workers keep running)."""
         self.client.close()
 
 

@@ -88,9 +88,11 @@ class Manifest:
         return output.exists() and output.stat().st_size == entry["size"] and file_digest(output) == entry["sha256"]
 
     def record(self, name: str, outcome: dict) -> None:
+        """Store tile ``name``'s ``outcome`` and save the manifest at once (so an interrupted run resumes)."""
         self.tiles[name] = outcome
         self.save()
 
     def save(self) -> None:
+        """Write the manifest (key, provenance, tiles) as JSON, atomically."""
         with atomic_output(self.path) as tmp:
             Path(tmp).write_text(json.dumps({"key": self.key, "provenance": self.provenance, "tiles": self.tiles}, indent=1, sort_keys=True))

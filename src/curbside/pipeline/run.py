@@ -49,6 +49,7 @@ class TileFailure:
     reason: str
 
     def message(self) -> str:
+        """One line naming the failed tile, its bounds, its input files and why it failed."""
         x0, y0, x1, y1 = self.bounds
         return (f"{self.tile} [{x0:.2f}, {y0:.2f}] - [{x1:.2f}, {y1:.2f}] (from {', '.join(self.files)}) failed: "
                 f"{self.reason}")
@@ -140,7 +141,31 @@ def _check_tile_memory(catalog, plan, workers: int = 1) -> None:
 
 
 def plan_run(inputs, stage, output, tile_size: float = DEFAULT_TILE_SIZE, buffer: float | None = None):
-    """(catalog, plan, work folder, merged file) of a run, validated, before anything is read."""
+    """(catalog, plan, work folder, merged file) of a run, validated, before anything is read.
+
+    Parameters
+    ----------
+    inputs : list of str
+        Input point files, folders or glob patterns.
+    stage
+        The tiled stage; gives the buffer it needs, its grid alignment and its reduced ring.
+    output : str or pathlib.Path
+        A folder (one file per tile) or a .las/.laz file (the tiles merged into it, kept in ``<name>.tiles``).
+    tile_size : float
+        Tile side in metres.
+    buffer : float, optional
+        Buffer in metres around each tile; None for the stage's own.
+
+    Returns
+    -------
+    tuple
+        (catalog, tile plan, work folder of the tiles and manifest, merged file or None).
+
+    Raises
+    ------
+    ParameterError
+        Where the output or the work folder is one of the inputs.
+    """
     catalog = index_inputs(inputs)
     buffer = resolve_buffer(stage, buffer, catalog.files[0].path)
     plan = plan_tiles(catalog, tile_size, buffer, align=stage.grid_align(), ring=stage_ring(stage))
@@ -246,9 +271,33 @@ def _provenance_record(stage, plan) -> dict:
 
 def bucket_inputs(catalog, plan, pending, spill_dir, executor, usage: dict | None = None) -> float:
     """Stream each non-COPC file once into the spill files of the ``pending`` tiles it feeds
-    (:func:`curbside.pipeline.spill.bucket_file` on ``executor``); returns the jobs' CPU seconds.
-    ``usage`` (optional) collects {worker pid: its CPU seconds so far}.  A file that cannot be read
-    is a CurbsideError naming it."""
+    (:func:`curbside.pipeline.spill.bucket_file` on ``executor``).
+
+    Parameters
+    ----------
+    catalog
+        The indexed inputs.
+    plan
+        The tile plan (origin, tile size, buffer, grid shape, ring).
+    pending : list
+        The tiles still to run; only their spill files are written.
+    spill_dir : pathlib.Path
+        Folder of the spill files; an earlier (killed) run's is removed first.
+    executor
+        Runs the bucketing jobs (InProcess, LocalPool or DaskCluster).
+    usage : dict, optional
+        Collects {worker pid: its CPU seconds so far}.
+
+    Returns
+    -------
+    float
+        The jobs' CPU seconds.
+
+    Raises
+    ------
+    CurbsideError
+        Naming a file that cannot be read.
+    """
     jobs = []
     for k, f in enumerate(catalog.files):
         if f.is_copc:
@@ -310,7 +359,24 @@ def _run_tiles(catalog, plan, pending, work, spill_dir, stage, executor, manifes
 
 def merge_tiles(parts, path, chunk: int = 2_000_000, bounds=None) -> Path:
     """Stream the tile outputs, in order, into one LAS/LAZ file, or a COPC for ``.copc.laz``
-    (bounded memory; atomic).  ``bounds`` (mins, maxs): the data's, for the COPC octree."""
+    (bounded memory; atomic).
+
+    Parameters
+    ----------
+    parts : list of pathlib.Path
+        The tile output files, in merge order.
+    path : str or pathlib.Path
+        The merged file to write.
+    chunk : int
+        Points read per chunk.
+    bounds : tuple, optional
+        (mins, maxs) of the data, for the COPC octree.
+
+    Returns
+    -------
+    pathlib.Path
+        ``path``.
+    """
     from ..io import iter_chunks
     from ..io.las import LasStreamWriter
     from ..io.registry import atomic_output
