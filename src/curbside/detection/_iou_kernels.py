@@ -11,6 +11,7 @@ from numba import njit
 
 @njit(cache=True)
 def poly_area(px, py, n):
+    """Area of the polygon of the first ``n`` vertices (``px``, ``py``), by the shoelace formula."""
     a = 0.0
     for i in range(n):
         j = (i + 1) % n
@@ -59,7 +60,32 @@ def clip_area(ca, cb):
 
 @njit(cache=True)
 def pairwise(ca, cb, za, zb, area_a, area_b, va, vb, rad_a, rad_b, xya, xyb, mode):
-    """mode 0: BEV IoU, 1: 3D IoU, 2: BEV intersection area, 3: 3D intersection volume."""
+    """Pairwise overlaps of two sets of rotated boxes, as an (A, B) array.
+
+    Pairs whose BEV centres lie further apart than the sum of their circumradii are skipped (left 0).
+
+    Parameters
+    ----------
+    ca, cb : numpy.ndarray
+        (A, 4, 2) and (B, 4, 2) counter-clockwise BEV corners.
+    za, zb : numpy.ndarray
+        (A, 2) and (B, 2) z intervals (bottom, top).
+    area_a, area_b : numpy.ndarray
+        (A,) and (B,) BEV areas.
+    va, vb : numpy.ndarray
+        (A,) and (B,) volumes.
+    rad_a, rad_b : numpy.ndarray
+        (A,) and (B,) BEV circumradii.
+    xya, xyb : numpy.ndarray
+        (A, 2) and (B, 2) BEV centres.
+    mode : int
+        0: BEV IoU, 1: 3D IoU, 2: BEV intersection area, 3: 3D intersection volume.
+
+    Returns
+    -------
+    numpy.ndarray
+        (A, B) float64 of the quantity ``mode`` names.
+    """
     na, nb = ca.shape[0], cb.shape[0]
     out = np.zeros((na, nb))
     for i in range(na):

@@ -48,6 +48,7 @@ class Transform:
     rotation: float
 
     def apply_points(self, points: np.ndarray) -> np.ndarray:
+        """A copy of ``points`` (N, >=3) with x, y, z transformed; the other columns are kept."""
         out = np.array(points, dtype=np.float64, copy=True)
         c, s = np.cos(self.rotation), np.sin(self.rotation)
         xyz = out[:, :3] * self.scale + self.translation
@@ -57,6 +58,7 @@ class Transform:
         return out
 
     def apply_boxes(self, boxes) -> np.ndarray:
+        """A copy of ``boxes`` (M, 7) transformed: centres moved, sizes scaled, headings turned by ``rotation``."""
         b = as_boxes(boxes).copy()
         if len(b) == 0:
             return b
@@ -77,7 +79,24 @@ def draw_transform(rng: np.random.Generator, params: AugmentParams | None = None
 
 
 def augment_frame(points, boxes, rng: np.random.Generator, params: AugmentParams | None = None):
-    """Augment one frame: (points (N, >=3) with extra columns kept, boxes (M, 7), the Transform drawn)."""
+    """Augment one frame with one transform drawn from ``rng``.
+
+    Parameters
+    ----------
+    points : numpy.ndarray
+        (N, >=3) points; columns past x, y, z are kept as they are.
+    boxes : array_like
+        (M, 7) truth boxes (cx, cy, cz, length, width, height, yaw).
+    rng : numpy.random.Generator
+        Draws the transform (a seeded generator makes it repeatable).
+    params : AugmentParams, optional
+        Ranges of the scale, translation and rotation; the defaults where None.
+
+    Returns
+    -------
+    tuple
+        (points (N, >=3), boxes (M, 7), the Transform drawn).
+    """
     pts = np.asarray(points, dtype=np.float64)
     if pts.ndim != 2 or pts.shape[1] < 3:
         raise DataError(f"points: expected (N, >=3); got shape {pts.shape}")

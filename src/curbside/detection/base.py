@@ -38,6 +38,7 @@ class Detections:
         return len(self.boxes)
 
     def subset(self, mask) -> "Detections":
+        """The detections selected by ``mask`` (a boolean mask or indices), as new Detections."""
         return Detections(self.boxes[mask], self.scores[mask], self.labels[mask])
 
 

@@ -127,11 +127,27 @@ def ground_heights(points: np.ndarray, cell: float, windows) -> list[np.ndarray]
 
 
 def cluster_labels(xy: np.ndarray, cell: float, far_range: float, marks=None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """8-connected clusters of ``xy`` on a ``cell`` grid: (cluster id 0..K-1 per point, label grid, cell per point).
+    """8-connected clusters of ``xy`` on a ``cell`` grid.
 
     Points thin out away from the nadir, so cells beyond ``far_range`` (and again beyond twice it)
     are grown by one cell before labelling: gaps of up to two (three) cells still connect there.
-    The cells of ``marks`` (M, 2) points are set to -1 in the returned grid after labelling."""
+
+    Parameters
+    ----------
+    xy : numpy.ndarray
+        (N, 2) point positions in the sensor frame.
+    cell : float
+        Grid cell size (m).
+    far_range : float
+        Range (m) beyond which cells are grown before labelling; 0 grows none.
+    marks : numpy.ndarray, optional
+        (M, 2) points whose cells are set to -1 in the returned grid after labelling.
+
+    Returns
+    -------
+    tuple of numpy.ndarray
+        (cluster id 0..K-1 per point, label grid, cell per point).
+    """
     from scipy import ndimage
 
     marks = np.zeros((0, 2)) if marks is None else marks
@@ -179,7 +195,24 @@ def grow_to_prior(xy: np.ndarray, yaw: float, grow: float, least: tuple[float, f
 
     A side shorter than the class's prior was seen in part: its edge nearer the sensor (at the origin) is kept,
     since the near side wall and roof edge are hit densely, and the box grows on the far side, where the points
-    thin out (train seeds: 70 % of car fits reach IoU 0.7 this way, 66 % when grown about the centre)."""
+    thin out (train seeds: 70 % of car fits reach IoU 0.7 this way, 66 % when grown about the centre).
+
+    Parameters
+    ----------
+    xy : numpy.ndarray
+        (N, 2) points of one cluster, sensor at the origin.
+    yaw : float
+        Heading of the rectangle (rad).
+    grow : float
+        Added to each side's extent (m), half on either end.
+    least : tuple of float
+        The class's prior (length, width) in metres: the smallest sides kept.
+
+    Returns
+    -------
+    tuple of float
+        (cx, cy, length, width).
+    """
     c, s = np.cos(yaw), np.sin(yaw)
     u = xy[:, 0] * c + xy[:, 1] * s
     v = -xy[:, 0] * s + xy[:, 1] * c

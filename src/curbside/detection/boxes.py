@@ -127,7 +127,24 @@ def intersection_3d(a, b) -> np.ndarray:
 
 
 def nms_bev(boxes, scores, threshold: float, max_out: int | None = None) -> np.ndarray:
-    """Indices kept by greedy non-maximum suppression on rotated BEV IoU, highest score first."""
+    """Indices kept by greedy non-maximum suppression on rotated BEV IoU, highest score first.
+
+    Parameters
+    ----------
+    boxes : array_like
+        (M, 7) boxes.
+    scores : array_like
+        (M,) scores.
+    threshold : float
+        A box overlapping a kept one by more than this BEV IoU is suppressed.
+    max_out : int, optional
+        Stop after keeping this many boxes.
+
+    Returns
+    -------
+    numpy.ndarray
+        int64 indices into ``boxes`` of the kept boxes, by descending score.
+    """
     b = as_boxes(boxes)
     scores = np.asarray(scores, dtype=np.float64)
     if len(b) != len(scores):
@@ -197,7 +214,24 @@ def read_seed_boxes(path) -> tuple[np.ndarray, list[str], np.ndarray | None]:
 
 
 def write_seed_boxes(path, boxes, labels, scores=None) -> Path:
-    """Write boxes in the seed paper's format (atomic)."""
+    """Write boxes in the seed paper's format (atomic).
+
+    Parameters
+    ----------
+    path : str or pathlib.Path
+        The text file to write.
+    boxes : array_like
+        (M, 7) boxes in the sensor frame.
+    labels : sequence of str
+        (M,) class names.
+    scores : array_like, optional
+        (M,) scores; without them the file holds truth boxes.
+
+    Returns
+    -------
+    pathlib.Path
+        ``path``.
+    """
     from ..io.registry import atomic_output
 
     text = format_seed_lines(boxes, labels, scores)
@@ -228,7 +262,24 @@ def read_kitti_label(path, calib: dict) -> tuple[np.ndarray, list[str], np.ndarr
 
 def kitti_dicts(boxes, labels, calib: dict, scores=None) -> list[dict]:
     """Velodyne-frame boxes as KITTI label dicts in ``calib``'s rectified camera frame
-    (inverse of :func:`curbside.io.kitti.boxes_to_velo`), for :func:`curbside.io.kitti.write_kitti_boxes`."""
+    (inverse of :func:`curbside.io.kitti.boxes_to_velo`), for :func:`curbside.io.kitti.write_kitti_boxes`.
+
+    Parameters
+    ----------
+    boxes : array_like
+        (M, 7) boxes in the velodyne frame.
+    labels : sequence of str
+        (M,) class names.
+    calib : dict
+        The frame's KITTI calibration (:func:`curbside.io.kitti.read_calib`).
+    scores : array_like, optional
+        (M,) scores, written as each dict's ``score``.
+
+    Returns
+    -------
+    list of dict
+        One KITTI label dict per box (type, dimensions, bottom-centre location, rotation_y, ...).
+    """
     from ..io.kitti import velo_to_cam, velo_to_cam_matrix
 
     b = as_boxes(boxes)
@@ -254,7 +305,26 @@ def kitti_dicts(boxes, labels, calib: dict, scores=None) -> list[dict]:
 
 
 def write_kitti_label(path, boxes, labels, calib: dict, scores=None) -> Path:
-    """Write velodyne-frame boxes as a KITTI ``label_2`` file in ``calib``'s camera frame (atomic)."""
+    """Write velodyne-frame boxes as a KITTI ``label_2`` file in ``calib``'s camera frame (atomic).
+
+    Parameters
+    ----------
+    path : str or pathlib.Path
+        The label file to write.
+    boxes : array_like
+        (M, 7) boxes in the velodyne frame.
+    labels : sequence of str
+        (M,) class names.
+    calib : dict
+        The frame's KITTI calibration.
+    scores : array_like, optional
+        (M,) scores.
+
+    Returns
+    -------
+    pathlib.Path
+        The file written.
+    """
     from ..io.kitti import write_kitti_boxes
 
     return write_kitti_boxes(kitti_dicts(boxes, labels, calib, scores), path)

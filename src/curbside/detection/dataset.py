@@ -96,6 +96,28 @@ def simulate_seed(seed: int, params: DatasetParams):
 
 
 def index_rows(split: str, seed: int, scene_type: str, flight, seed_dir: Path, root: Path) -> list[list]:
+    """The ``index.csv`` rows (``INDEX_COLUMNS``) of one seed's frames.
+
+    Parameters
+    ----------
+    split : str
+        "train" or "test".
+    seed : int
+        The seed of the street and flight.
+    scene_type : str
+        The seed's scene type ("single", "multi", ...).
+    flight
+        The simulated UAVFlight; gives the frames (clouds and truth boxes) and the flight mode.
+    seed_dir : pathlib.Path
+        Folder the seed's frames were written to.
+    root : pathlib.Path
+        The data set folder; the velodyne paths are relative to it.
+
+    Returns
+    -------
+    list of list
+        One row per frame: split, seed, frame, scene, mode, points, cars, pedestrians, velodyne path.
+    """
     rows = []
     for f in flight.frames:
         classes = [b["class"] for b in f.boxes]
@@ -167,6 +189,7 @@ class FrameRecord:
 
     @property
     def boxes_path(self) -> Path:
+        """The frame's truth boxes file: ``boxes/<frame>.txt`` beside its ``velodyne/`` folder."""
         return self.velodyne.parent.parent / "boxes" / f"{self.velodyne.stem}.txt"
 
 
@@ -205,6 +228,7 @@ def parse_seeds(text: str) -> list[int]:
 
 
 def main(argv=None) -> int:
+    """Build the data set from the command line (``python -m curbside.detection.dataset``); returns 0."""
     parser = argparse.ArgumentParser(prog="python -m curbside.detection.dataset", description=__doc__.split("\n\n")[0])
     parser.add_argument("--out", required=True, help="output folder (train/, test/, index.csv)")
     parser.add_argument("--seeds", required=True, type=parse_seeds, help="seeds, 'LO:HI' or 'a,b,c'")

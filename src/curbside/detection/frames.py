@@ -80,7 +80,24 @@ def read_points(path) -> np.ndarray:
 
 
 def write_frame(out: Path, stem: str, dets: Detections, calib: dict) -> list[Path]:
-    """``out/label_2/STEM.txt`` and ``out/boxes/STEM.txt`` of one frame's detections."""
+    """``out/label_2/STEM.txt`` and ``out/boxes/STEM.txt`` of one frame's detections.
+
+    Parameters
+    ----------
+    out : pathlib.Path
+        The output folder; label_2/ and boxes/ are made in it.
+    stem : str
+        The frame's name (e.g. "000042").
+    dets : Detections
+        The frame's detections.
+    calib : dict
+        The frame's KITTI calibration, for the camera-frame labels.
+
+    Returns
+    -------
+    list of pathlib.Path
+        The two files written.
+    """
     (out / "label_2").mkdir(parents=True, exist_ok=True)
     (out / "boxes").mkdir(parents=True, exist_ok=True)
     return [write_kitti_label(out / "label_2" / f"{stem}.txt", dets.boxes, dets.labels, calib, dets.scores),
@@ -90,7 +107,21 @@ def write_frame(out: Path, stem: str, dets: Detections, calib: dict) -> list[Pat
 def detect_frames(folder, out, detector: Detector, progress: bool = False) -> dict:
     """Detect in every frame of ``folder`` and write the per-frame files into ``out``.
 
-    Returns a summary: frames, boxes per class, seconds spent in the detector.
+    Parameters
+    ----------
+    folder : str or pathlib.Path
+        A folder of frames (velodyne/*.bin scans, each with its KITTI calibration).
+    out : str or pathlib.Path
+        Output folder (label_2/ and boxes/ per frame).
+    detector : Detector
+        Predicts each frame's boxes.
+    progress : bool
+        Show a progress bar.
+
+    Returns
+    -------
+    dict
+        A summary: frames, boxes per class, seconds spent in the detector.
     """
     from ..io.kitti import read_calib
     from ..progress import progress as bar
