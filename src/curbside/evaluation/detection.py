@@ -167,7 +167,26 @@ def truth_outcomes(frame: FrameResult, cls: str, threshold: float, params: Detec
     A diagnostic beside :func:`match_frame`, not the metric: each truth box is judged on its own (no
     one-to-one matching): a hit when a box of its class reaches ``threshold``; low_iou when one overlaps it
     in bird's-eye view by more than ``overlap`` IoU; wrong_class when only a box of another class covers half
-    of the smaller of the two footprints."""
+    of the smaller of the two footprints.
+
+    Parameters
+    ----------
+    frame : FrameResult
+        One frame's truth and detections.
+    cls : str
+        The class judged ("Car" or "Pedestrian").
+    threshold : float
+        3D IoU a same-class box must reach for a hit.
+    params : DetectionEvalParams, optional
+        Which truth boxes are scored (max_range, min_points); the defaults where None.
+    overlap : float
+        BEV IoU above which a same-class box counts as low_iou rather than a miss.
+
+    Returns
+    -------
+    tuple of numpy.ndarray
+        (outcome index per scored truth box, best same-class 3D IoU per scored truth box).
+    """
     p = params or DetectionEvalParams()
     g = frame.gt_labels == cls
     gt = frame.gt_boxes[g]
@@ -218,7 +237,23 @@ def parse_seed_filter(text: str) -> tuple[int, tuple[int, ...]]:
 def labelled_frames(source, split: str = "test", limit: int | None = None, seeds: str | None = None):
     """(name, points (N, 4), truth boxes, truth labels) of a data set split (a folder with index.csv,
     :mod:`curbside.detection.dataset`) or of one simulator output folder (velodyne/ + boxes/).
-    ``seeds`` ("MOD:REM[,REM...]", data sets only) keeps the seeds with seed % MOD in REM (a validation split)."""
+
+    Parameters
+    ----------
+    source : str or pathlib.Path
+        The data set folder or the simulator output folder.
+    split : str
+        The data set split read ("test" or "train"); not used for a simulator folder.
+    limit : int, optional
+        Read at most this many frames.
+    seeds : str, optional
+        "MOD:REM[,REM...]", data sets only: keeps the seeds with seed % MOD in REM (a validation split).
+
+    Returns
+    -------
+    iterator of tuple
+        (name, points (N, 4), boxes (M, 7), labels (M,)) per frame.
+    """
     from pathlib import Path
 
     from ..detection.boxes import read_seed_boxes
