@@ -38,10 +38,12 @@ class Grid:
 
     @property
     def x1(self) -> float:
+        """Upper x edge (m) of the grid."""
         return self.x0 + self.cols * self.pillar
 
     @property
     def y1(self) -> float:
+        """Upper y edge (m) of the grid."""
         return self.y0 + self.rows * self.pillar
 
 
@@ -61,6 +63,7 @@ class Encoded:
 
 
 def full_grid(cfg: LearnedConfig) -> Grid:
+    """The whole detection range of ``cfg`` as one pillar grid (what inference runs on)."""
     rows, cols = cfg.grid_shape
     return Grid(cfg.x_min, cols, cfg.y_min, rows, cfg.pillar)
 
@@ -90,7 +93,24 @@ def ground_map(points: torch.Tensor, grid: Grid, cell: float) -> torch.Tensor:
 
 
 def sample_ground(ground: torch.Tensor, xy: torch.Tensor, grid: Grid, cell: float) -> torch.Tensor:
-    """Ground height under metric points ``xy`` (M, 2), bilinear in the ground map."""
+    """Ground height under metric points ``xy`` (M, 2), bilinear in the ground map.
+
+    Parameters
+    ----------
+    ground : torch.Tensor
+        (Hg, Wg) ground height map.
+    xy : torch.Tensor
+        (M, 2) metric positions.
+    grid : Grid
+        The pillar grid the map was made on (its origin).
+    cell : float
+        The ground map's cell size (m).
+
+    Returns
+    -------
+    torch.Tensor
+        (M,) ground heights.
+    """
     from .ops import bev_sample
 
     return bev_sample(ground[None], xy, (grid.x0, grid.y0), cell)[:, 0]
@@ -106,6 +126,9 @@ class PillarEncoder(nn.Module):
         self.out_channels = PILLAR_CHANNELS + cfg.height_slices
 
     def forward(self, points: torch.Tensor, grid: Grid):
+        """Points (N, 4) x y z reflectance -> (points (N', 4) inside ``grid``, height (N',), ground map (Hg, Wg),
+        pillar centres (P, 3), pillar features (P, PILLAR_CHANNELS), BEV image (out_channels, rows, cols)).
+        """
         cfg = self.cfg
         inside = ((points[:, 0] >= grid.x0) & (points[:, 0] < grid.x1) & (points[:, 1] >= grid.y0) & (points[:, 1] < grid.y1))
         points = points[inside]
@@ -155,6 +178,7 @@ class BEVBackbone(nn.Module):
         self.out_channels = BEV_CHANNELS
 
     def forward(self, bev: torch.Tensor) -> torch.Tensor:
+        """BEV image (c_in, rows, cols) -> features (BEV_CHANNELS, rows / 2, cols / 2)."""
         x1 = self.block1(bev[None])
         x2 = self.up2(self.block2(x1))
         return torch.cat([x1, x2], dim=1)[0]
@@ -171,6 +195,7 @@ class CenterHead(nn.Module):
         nn.init.constant_(self.heatmap.bias, -2.19)  # CenterNet's prior: sigmoid = 0.1
 
     def forward(self, bev: torch.Tensor):
+        """BEV features (c_in, H, W) -> (heatmap logits (classes, H, W), box regression (REG_CHANNELS, H, W))."""
         x = self.shared(bev[None])
         return self.heatmap(x)[0], self.regression(x)[0]
 
@@ -186,6 +211,7 @@ class Stage1(nn.Module):
         self.head = CenterHead(self.backbone.out_channels, len(CLASS_SIZES))
 
     def forward(self, points: torch.Tensor, grid: Grid) -> Encoded:
+        """Points (N, 4) x y z reflectance on ``grid`` -> :class:`Encoded` (its fields give the shapes)."""
         pts, height, ground, pillar_xyz, pillar_feats, bev_in = self.encoder(points, grid)
         bev = self.backbone(bev_in)
         heat, reg = self.head(bev)
@@ -193,7 +219,24 @@ class Stage1(nn.Module):
 
 
 def decode_cells(enc: Encoded, cfg: LearnedConfig, rows: torch.Tensor, cols: torch.Tensor, labels: torch.Tensor) -> torch.Tensor:
-    """Boxes (K, 7) from the regression at stride-2 cells (rows, cols) for the given class labels."""
+    """Boxes (K, 7) from the regression at stride-2 cells (rows, cols) for the given class labels.
+
+    Parameters
+    ----------
+    enc : Encoded
+        Stage one's output (regression map, ground map, grid).
+    cfg : LearnedConfig
+        Gives the ground map's cell size.
+    rows, cols : torch.Tensor
+        (K,) long stride-2 cell indices.
+    labels : torch.Tensor
+        (K,) long class indices (pick each class's size prior and yaw period).
+
+    Returns
+    -------
+    torch.Tensor
+        (K, 7) boxes (cx, cy, cz, length, width, height, yaw).
+    """
     cell = 2 * enc.grid.pillar
     reg = enc.regression[:, rows, cols].t()
     x = enc.grid.x0 + (cols.float() + 0.5 + reg[:, 0]) * cell
@@ -207,7 +250,24 @@ def decode_cells(enc: Encoded, cfg: LearnedConfig, rows: torch.Tensor, cols: tor
 
 
 def proposals(enc: Encoded, cfg: LearnedConfig, count: int, threshold: float):
-    """Top ``count`` heatmap peaks (3x3 local maxima) above ``threshold``: boxes (K, 7), scores (K,), labels (K,)."""
+    """Top ``count`` heatmap peaks (3x3 local maxima) above ``threshold``.
+
+    Parameters
+    ----------
+    enc : Encoded
+        Stage one's output.
+    cfg : LearnedConfig
+        The detector's configuration.
+    count : int
+        Most peaks taken.
+    threshold : float
+        Smallest sigmoid heatmap score kept.
+
+    Returns
+    -------
+    tuple of torch.Tensor
+        (boxes (K, 7), scores (K,), labels (K,) long).
+    """
     heat = torch.sigmoid(enc.heatmap)
     peaks = heat * (F.max_pool2d(heat[None], 3, 1, 1)[0] == heat)
     classes, rows, cols = peaks.shape

@@ -50,6 +50,7 @@ class LearnedConfig:
         return (round((self.y_max - self.y_min) / self.pillar), round((self.x_max - self.x_min) / self.pillar))
 
     def as_dict(self) -> dict:
+        """The configuration as a plain dict (stored with the weights)."""
         return asdict(self)
 
 
@@ -74,4 +75,5 @@ class RefineConfig:
         _params.validate(self)
 
     def as_dict(self) -> dict:
+        """The configuration as a plain dict (stored with the weights)."""
         return asdict(self)

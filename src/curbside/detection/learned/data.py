@@ -72,7 +72,24 @@ def load_frames(dataset_dir, config: LearnedConfig | None = None, limit: int | N
 
 
 def crop_frame(points: np.ndarray, boxes: np.ndarray, labels: np.ndarray, x0: float, x1: float):
-    """Points and boxes whose centres lie in ``x0 <= x < x1``: the window a training step sees."""
+    """Points and boxes whose centres lie in ``x0 <= x < x1``: the window a training step sees.
+
+    Parameters
+    ----------
+    points : numpy.ndarray
+        (N, >=3) points.
+    boxes : numpy.ndarray
+        (M, 7) truth boxes.
+    labels : numpy.ndarray
+        (M,) labels of ``boxes``.
+    x0, x1 : float
+        The window's x range (m).
+
+    Returns
+    -------
+    tuple of numpy.ndarray
+        (points inside, boxes whose centres are inside, their labels).
+    """
     keep_p = (points[:, 0] >= x0) & (points[:, 0] < x1)
     keep_b = (boxes[:, 0] >= x0) & (boxes[:, 0] < x1)
     return points[keep_p], boxes[keep_b], labels[keep_b]

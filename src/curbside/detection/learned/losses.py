@@ -6,7 +6,24 @@ import torch.nn.functional as F
 
 
 def centernet_focal(logits: torch.Tensor, target: torch.Tensor, alpha: float = 2.0, beta: float = 4.0) -> torch.Tensor:
-    """CenterNet's penalty-reduced focal loss on a Gaussian heatmap, normalised by the number of peaks."""
+    """CenterNet's penalty-reduced focal loss on a Gaussian heatmap, normalised by the number of peaks.
+
+    Parameters
+    ----------
+    logits : torch.Tensor
+        Heatmap logits, any shape.
+    target : torch.Tensor
+        Gaussian target heatmap of the same shape; 1 at the peaks.
+    alpha : float
+        Focusing exponent on the predicted probability.
+    beta : float
+        Exponent of the penalty reduction near the peaks, (1 - target) ** beta.
+
+    Returns
+    -------
+    torch.Tensor
+        The scalar loss.
+    """
     p = torch.sigmoid(logits).clamp(1e-4, 1 - 1e-4)
     pos = target >= 1.0 - 1e-6
     pos_loss = -torch.log(p) * (1 - p) ** alpha * pos
@@ -15,7 +32,24 @@ def centernet_focal(logits: torch.Tensor, target: torch.Tensor, alpha: float = 2
 
 
 def binary_focal(logits: torch.Tensor, target: torch.Tensor, gamma: float = 2.0, alpha: float = 0.25) -> torch.Tensor:
-    """Sigmoid focal loss (RetinaNet), mean over the elements, normalised by the positives."""
+    """Sigmoid focal loss (RetinaNet), summed over the elements, normalised by the number of positives.
+
+    Parameters
+    ----------
+    logits : torch.Tensor
+        Logits, any shape.
+    target : torch.Tensor
+        0/1 targets of the same shape.
+    gamma : float
+        Focusing exponent.
+    alpha : float
+        Weight of the positives (1 - alpha for the negatives).
+
+    Returns
+    -------
+    torch.Tensor
+        The scalar loss.
+    """
     p = torch.sigmoid(logits)
     ce = F.binary_cross_entropy_with_logits(logits, target, reduction="none")
     p_t = p * target + (1 - p) * (1 - target)

@@ -59,9 +59,25 @@ def _fps_kernel():
 def ball_query(centres: torch.Tensor, points: torch.Tensor, radius: float, samples: int) -> tuple[torch.Tensor, torch.Tensor]:
     """For each centre (M, 3), up to ``samples`` indices of ``points`` (N, 3) within ``radius``.
 
-    Returns ``(idx (M, samples) long, valid (M, samples) bool)``; where more than ``samples`` lie
-    within the radius the nearest are kept (the CUDA kernel keeps the first found; nearest does not
-    depend on the points' order)."""
+    Where more than ``samples`` lie within the radius the nearest are kept (the CUDA kernel keeps the first
+    found; nearest does not depend on the points' order).
+
+    Parameters
+    ----------
+    centres : torch.Tensor
+        (M, 3) query centres.
+    points : torch.Tensor
+        (N, 3) points searched.
+    radius : float
+        Search radius (m).
+    samples : int
+        Most neighbours per centre.
+
+    Returns
+    -------
+    tuple of torch.Tensor
+        (idx (M, samples) long, valid (M, samples) bool).
+    """
     m = centres.shape[0]
     if points.shape[0] == 0 or m == 0:
         return torch.zeros(m, samples, dtype=torch.long), torch.zeros(m, samples, dtype=torch.bool)
@@ -111,7 +127,24 @@ def masked_max(x: torch.Tensor, valid: torch.Tensor) -> torch.Tensor:
 def bev_sample(feature_map: torch.Tensor, xy: torch.Tensor, origin: tuple[float, float], cell: float) -> torch.Tensor:
     """Bilinear samples of a BEV map (C, H, W) at metric points ``xy`` (M, 2): (M, C).
 
-    Rows run along y, columns along x; cell (0, 0) has its centre at ``origin + cell / 2``."""
+    Rows run along y, columns along x; cell (0, 0) has its centre at ``origin + cell / 2``.
+
+    Parameters
+    ----------
+    feature_map : torch.Tensor
+        (C, H, W) map.
+    xy : torch.Tensor
+        (M, 2) metric positions.
+    origin : tuple of float
+        (x, y) of the map's lower corner (m).
+    cell : float
+        The map's cell size (m).
+
+    Returns
+    -------
+    torch.Tensor
+        (M, C) samples (0 outside the map).
+    """
     c, h, w = feature_map.shape
     gx = (xy[:, 0] - origin[0]) / cell / w * 2 - 1
     gy = (xy[:, 1] - origin[1]) / cell / h * 2 - 1
@@ -219,8 +252,24 @@ def nms_rotated(boxes: torch.Tensor, scores: torch.Tensor, iou_threshold: float)
 
 
 def nms_per_class(boxes: torch.Tensor, scores: torch.Tensor, labels: torch.Tensor, iou_threshold: float) -> torch.Tensor:
-    """:func:`nms_rotated` within each class (a car never suppresses a pedestrian): indices kept,
-    grouped by class in the order ``labels.unique()`` gives, by falling score within a class."""
+    """:func:`nms_rotated` within each class (a car never suppresses a pedestrian).
+
+    Parameters
+    ----------
+    boxes : torch.Tensor
+        (K, 7) boxes.
+    scores : torch.Tensor
+        (K,) scores.
+    labels : torch.Tensor
+        (K,) class indices.
+    iou_threshold : float
+        A box overlapping a kept one of its class by more than this IoU is suppressed.
+
+    Returns
+    -------
+    torch.Tensor
+        Long indices kept, grouped by class in the order ``labels.unique()`` gives, by falling score within a class.
+    """
     keep = [torch.zeros(0, dtype=torch.long)]
     for c in labels.unique():
         idx = torch.nonzero(labels == c).flatten()

@@ -75,12 +75,30 @@ class Crops:
 
     @staticmethod
     def concat(parts: list["Crops"]) -> "Crops":
+        """The crops of ``parts`` concatenated into one Crops."""
         return Crops(*(np.concatenate([getattr(p, f) for p in parts]) for f in ("feats", "glob", "labels", "rois", "truth")))
 
 
 def match_proposals(rois: np.ndarray, roi_labels: np.ndarray, truth: np.ndarray, truth_labels: np.ndarray) -> np.ndarray:
     """The truth box (R, 7) each proposal covers (same class: a car by bird's-eye IoU >= CAR_MATCH_IOU, the
-    best; a pedestrian by centre distance < PED_MATCH_DISTANCE, the nearest); NaN rows for none."""
+    best; a pedestrian by centre distance < PED_MATCH_DISTANCE, the nearest); NaN rows for none.
+
+    Parameters
+    ----------
+    rois : numpy.ndarray
+        (R, 7) proposal boxes.
+    roi_labels : numpy.ndarray
+        (R,) class indices of the proposals.
+    truth : numpy.ndarray
+        (G, 7) truth boxes.
+    truth_labels : numpy.ndarray
+        (G,) class indices of the truth boxes.
+
+    Returns
+    -------
+    numpy.ndarray
+        (R, 7) matched truth box per proposal, NaN where none.
+    """
     from ..boxes import iou_bev
 
     out = np.full((len(rois), 7), np.nan)
@@ -103,7 +121,28 @@ def match_proposals(rois: np.ndarray, roi_labels: np.ndarray, truth: np.ndarray,
 def frame_crops(model, points: np.ndarray, boxes: np.ndarray, labels: np.ndarray, rng: np.random.Generator,
                 low_background_keep: float = 1.0) -> Crops:
     """Proposals of one (possibly augmented) frame, their crops and matched truth; of the second-pass proposals
-    that cover no truth box a random ``low_background_keep`` share is kept."""
+    that cover no truth box a random ``low_background_keep`` share is kept.
+
+    Parameters
+    ----------
+    model
+        The PointRCNN-style refinement detector; gives the proposals and its configuration.
+    points : numpy.ndarray
+        (N, 4) points of the frame.
+    boxes : numpy.ndarray
+        (G, 7) truth boxes.
+    labels : numpy.ndarray
+        (G,) class indices of the truth boxes.
+    rng : numpy.random.Generator
+        Draws the background proposals kept and the crops' point samples.
+    low_background_keep : float
+        Share of the unmatched second-pass proposals kept.
+
+    Returns
+    -------
+    Crops
+        The frame's crops (features, global features, labels, proposals, matched truth).
+    """
     from .pointrcnn import crop_inputs
 
     rois, roi_labels, scores, second, pts, ground = model.proposals(points)
@@ -116,7 +155,29 @@ def frame_crops(model, points: np.ndarray, boxes: np.ndarray, labels: np.ndarray
 
 def build_crops(model, pairs: list[tuple[Path, Path]], tp: RefineTrainParams, progress: bool = False) -> Crops:
     """Crops of every frame of ``pairs`` ((velodyne .bin, boxes .txt), :func:`.data.frame_files`), as recorded
-    and, with ``tp.augment``, ``tp.augmented_copies`` augmented copies."""
+    and, with ``tp.augment``, ``tp.augmented_copies`` augmented copies.
+
+    Parameters
+    ----------
+    model
+        The refinement detector whose proposals are cropped.
+    pairs : list of tuple
+        (velodyne .bin, boxes .txt) paths per training frame.
+    tp : RefineTrainParams
+        Seed, augmentation and background sampling settings.
+    progress : bool
+        Show a progress bar.
+
+    Returns
+    -------
+    Crops
+        The crops of all frames.
+
+    Raises
+    ------
+    DataError
+        Where the frames give no proposal at all.
+    """
     from ..augment import augment_frame
     from .data import read_frame
 
@@ -144,7 +205,24 @@ def build_crops(model, pairs: list[tuple[Path, Path]], tp: RefineTrainParams, pr
 
 def confidence_targets(refined: torch.Tensor, truth: torch.Tensor, labels: torch.Tensor, matched: torch.Tensor) -> torch.Tensor:
     """IoU-aware confidence target of each refined box: 0 unmatched, else its 3D IoU with the truth mapped
-    linearly from (threshold - 0.15) -> 0 to (threshold + 0.15) -> 1."""
+    linearly from (threshold - 0.15) -> 0 to (threshold + 0.15) -> 1.
+
+    Parameters
+    ----------
+    refined : torch.Tensor
+        (R, 7) refined boxes.
+    truth : torch.Tensor
+        (R, 7) matched truth boxes (rows of the unmatched are not read).
+    labels : torch.Tensor
+        (R,) class indices (pick the class's IoU threshold).
+    matched : torch.Tensor
+        (R,) bool, which boxes have a truth match.
+
+    Returns
+    -------
+    torch.Tensor
+        (R,) targets in [0, 1].
+    """
     from .ops import paired_iou3d
 
     target = torch.zeros(refined.shape[0])
@@ -184,7 +262,24 @@ def batch_losses(model, crops: Crops, idx: np.ndarray) -> dict:
 
 
 def fit_refinement(model, crops: Crops, tp: RefineTrainParams, log_every: int = 100) -> list[float]:
-    """Train ``model`` in place on ``crops``; returns the per-step total loss."""
+    """Train ``model`` in place on ``crops`` (AdamW, one-cycle learning rate).
+
+    Parameters
+    ----------
+    model
+        The refinement network.
+    crops : Crops
+        The training crops (:func:`build_crops`).
+    tp : RefineTrainParams
+        Epochs, batch size, learning rate, weight decay, threads and seed.
+    log_every : int
+        Log the running losses every this many steps.
+
+    Returns
+    -------
+    list of float
+        The per-step total loss.
+    """
     torch.set_num_threads(tp.threads)
     torch.manual_seed(tp.seed)
     rng = np.random.default_rng(tp.seed + 1)

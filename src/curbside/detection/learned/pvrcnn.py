@@ -45,7 +45,9 @@ class GroupedMLP(nn.Module):
         self.out = nn.Linear(c_out, c_out)
 
     def forward(self, centres: torch.Tensor, src_xyz: torch.Tensor, src_feat: torch.Tensor, idx=None, valid=None) -> torch.Tensor:
-        """Features (M, c_out) of ``centres`` (M, 3); ``idx``/``valid`` (M, S) may give the neighbours already."""
+        """Features (M, c_out) of ``centres`` (M, 3) from ``src_xyz`` (N, 3) and ``src_feat`` (N, c_feat);
+        ``idx``/``valid`` (M, S) may give the neighbours already.
+        """
         if src_xyz.shape[0] == 0:
             return centres.new_zeros(centres.shape[0], self.out.out_features)
         if idx is None:
@@ -172,7 +174,28 @@ def keypoint_labels(kp: torch.Tensor, boxes: torch.Tensor) -> torch.Tensor:
 
 def pvrcnn_losses(model: PVRCNN, points, boxes, labels, grid: Grid, generator: torch.Generator) -> dict:
     """Losses of one training window: heatmap focal + box code L1 (stage one); keypoint foreground focal,
-    IoU-guided confidence BCE and residual L1 on foreground RoIs (stage two)."""
+    IoU-guided confidence BCE and residual L1 on foreground RoIs (stage two).
+
+    Parameters
+    ----------
+    model : PVRCNN
+        The network being trained.
+    points : torch.Tensor
+        (N, 4) points of the window.
+    boxes : torch.Tensor
+        (G, 7) truth boxes in the window.
+    labels : torch.Tensor
+        (G,) class indices.
+    grid : Grid
+        The window's pillar grid.
+    generator : torch.Generator
+        Draws the jittered truth RoIs and the keypoint samples.
+
+    Returns
+    -------
+    dict
+        Loss name ("heatmap", "box", "keypoint", "confidence", "refine") -> scalar tensor.
+    """
     import torch.nn.functional as F
 
     from .losses import binary_focal, centernet_focal, masked_l1

@@ -12,7 +12,24 @@ from .ops import iou3d_matrix
 
 def heatmap_targets(enc: Encoded, cfg: LearnedConfig, boxes: torch.Tensor, labels: torch.Tensor):
     """Gaussian centre heatmap (classes, H, W), and for each box inside the window its cell (rows, cols),
-    label and regression code (K, REG_CHANNELS)."""
+    label and regression code (K, REG_CHANNELS).
+
+    Parameters
+    ----------
+    enc : Encoded
+        Stage one's output (heatmap shape, grid, ground map).
+    cfg : LearnedConfig
+        Gives the ground map's cell size.
+    boxes : torch.Tensor
+        (G, 7) truth boxes.
+    labels : torch.Tensor
+        (G,) class indices.
+
+    Returns
+    -------
+    tuple of torch.Tensor
+        (heatmap (classes, H, W), rows (K,), cols (K,), labels (K,), code (K, REG_CHANNELS)).
+    """
     classes, h, w = enc.heatmap.shape
     cell = 2 * enc.grid.pillar
     fx = (boxes[:, 0] - enc.grid.x0) / cell
@@ -82,7 +99,26 @@ def decode_residuals(rois: torch.Tensor, res: torch.Tensor) -> torch.Tensor:
 
 def roi_targets(rois: torch.Tensor, gt: torch.Tensor, fg_iou: float = 0.5, bg_iou: float = 0.25, hi_iou: float = 0.75):
     """For each RoI: its best 3D IoU with the truth, a confidence target (PV-RCNN: 0 below ``bg_iou``, 1 above
-    ``hi_iou``, linear between), a foreground mask (IoU >= ``fg_iou``) and residuals to the matched box."""
+    ``hi_iou``, linear between), a foreground mask (IoU >= ``fg_iou``) and residuals to the matched box.
+
+    Parameters
+    ----------
+    rois : torch.Tensor
+        (R, 7) RoI boxes.
+    gt : torch.Tensor
+        (G, 7) truth boxes.
+    fg_iou : float
+        Smallest IoU of a foreground RoI.
+    bg_iou : float
+        IoU at and below which the confidence target is 0.
+    hi_iou : float
+        IoU at and above which the confidence target is 1.
+
+    Returns
+    -------
+    tuple of torch.Tensor
+        (best IoU (R,), confidence target (R,), foreground (R,) bool, residuals (R, 7)).
+    """
     if gt.shape[0] == 0:
         zeros = rois.new_zeros(rois.shape[0])
         return zeros, zeros, zeros.bool(), rois.new_zeros(rois.shape[0], 7)

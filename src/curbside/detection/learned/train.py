@@ -41,7 +41,26 @@ class TrainParams:
 
 
 def draw_window(rng: np.random.Generator, frame_boxes: np.ndarray, cfg: LearnedConfig, window: float) -> Grid:
-    """A training window: ``window`` m along x (whole pillars, a multiple of 4), full y range."""
+    """A training window: ``window`` m along x (whole pillars, a multiple of 4), full y range.
+
+    Mostly (85 %) centred near a random truth box, otherwise anywhere in the range; on the full grid's lattice.
+
+    Parameters
+    ----------
+    rng : numpy.random.Generator
+        Draws the window's position.
+    frame_boxes : numpy.ndarray
+        (M, 7) truth boxes of the frame.
+    cfg : LearnedConfig
+        Range and pillar size.
+    window : float
+        Window length along x (m).
+
+    Returns
+    -------
+    Grid
+        The window's pillar grid.
+    """
     cols = max(4, int(round(window / cfg.pillar / 4)) * 4)
     rows = cfg.grid_shape[0]
     width = cols * cfg.pillar
@@ -57,7 +76,24 @@ def draw_window(rng: np.random.Generator, frame_boxes: np.ndarray, cfg: LearnedC
 
 
 def prepare_step(frame: Frame, rng: np.random.Generator, cfg: LearnedConfig, tp: TrainParams):
-    """Points, boxes and labels (torch) of one augmented training window, and its grid."""
+    """Points, boxes and labels (torch) of one augmented training window, and its grid.
+
+    Parameters
+    ----------
+    frame : Frame
+        A training frame (points, boxes, labels).
+    rng : numpy.random.Generator
+        Draws the augmentation and the window.
+    cfg : LearnedConfig
+        The detector's configuration.
+    tp : TrainParams
+        Gives ``augment`` and ``window``.
+
+    Returns
+    -------
+    tuple
+        (points (N, 4), boxes (G, 7), labels (G,), Grid).
+    """
     pts, boxes = frame.points, frame.boxes
     if tp.augment:
         from ..augment import augment_frame
@@ -71,8 +107,26 @@ def prepare_step(frame: Frame, rng: np.random.Generator, cfg: LearnedConfig, tp:
 
 
 def fit(model, frames: list[Frame], tp: TrainParams, loss_fn, log_every: int = 50):
-    """Train ``model`` in place over ``tp.steps`` steps; ``loss_fn(model, points, boxes, labels, grid, gen)``
-    returns a dict of losses. Returns the per-step total loss history."""
+    """Train ``model`` in place over ``tp.steps`` steps (AdamW, one-cycle learning rate), one window per step.
+
+    Parameters
+    ----------
+    model
+        The network; ``model.cfg`` is its LearnedConfig.
+    frames : list of Frame
+        The training frames.
+    tp : TrainParams
+        Steps, window, learning rate, weight decay, threads, seed, augmentation.
+    loss_fn : callable
+        ``loss_fn(model, points, boxes, labels, grid, gen)`` returns a dict of losses.
+    log_every : int
+        Log the running losses every this many steps.
+
+    Returns
+    -------
+    list of float
+        The per-step total loss history.
+    """
     if not frames:
         raise DataError("no training frames")
     if tp.window > model.cfg.x_max - model.cfg.x_min:
@@ -115,7 +169,23 @@ def recalibrate_batchnorm(model, frames: list[Frame], count: int = 120, seed: in
     """Re-estimate the BatchNorm statistics on whole, unaugmented training frames ("precise BN", as
     fvcore's ``update_bn_stats``): training saw one augmented window per step, and the running averages of
     those batch statistics leave the inference-time features (a whole frame, as recorded) off scale.
-    Returns the number of frames used (0 when the model has no BatchNorm)."""
+
+    Parameters
+    ----------
+    model
+        The network (its ``stage1`` is run on the frames).
+    frames : list of Frame
+        The training frames.
+    count : int
+        Most frames used.
+    seed : int
+        Seeds the choice of frames.
+
+    Returns
+    -------
+    int
+        The number of frames used (0 when the model has no BatchNorm or no stage one).
+    """
     norms = [m for m in model.modules() if isinstance(m, torch.nn.modules.batchnorm._BatchNorm)]
     stage1 = getattr(model, "stage1", None)
     if not norms or stage1 is None:
