@@ -45,8 +45,23 @@ class GroupedMLP(nn.Module):
         self.out = nn.Linear(c_out, c_out)
 
     def forward(self, centres: torch.Tensor, src_xyz: torch.Tensor, src_feat: torch.Tensor, idx=None, valid=None) -> torch.Tensor:
-        """Features (M, c_out) of ``centres`` (M, 3) from ``src_xyz`` (N, 3) and ``src_feat`` (N, c_feat);
-        ``idx``/``valid`` (M, S) may give the neighbours already.
+        """Features (M, c_out) of ``centres`` (M, 3) from ``src_xyz`` (N, 3) and ``src_feat`` (N, c_feat).
+
+        Parameters
+        ----------
+        centres : torch.Tensor
+            (M, 3) group centres.
+        src_xyz : torch.Tensor
+            (N, 3) source points.
+        src_feat : torch.Tensor
+            (N, c_feat) source features.
+        idx, valid : torch.Tensor, optional
+            (M, S) neighbour indices and their mask, where already known; otherwise a ball query finds them.
+
+        Returns
+        -------
+        torch.Tensor
+            (M, c_out) features, max over each group (zeros when there is no source point).
         """
         if src_xyz.shape[0] == 0:
             return centres.new_zeros(centres.shape[0], self.out.out_features)
