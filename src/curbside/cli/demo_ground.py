@@ -35,8 +35,26 @@ def synthetic_street_frame(seed: int = 0, azimuth_step_deg: float = 0.2, sensor_
                            grade: float = 0.02, max_range: float = 100.0):
     """A VLP-16-like frame (16 rings x 1800 azimuths, about 29k points) of a street: a road of
     ``2 * ROAD_HALF_WIDTH`` m rising at ``grade``, curbs of ``CURB_HEIGHT``, sidewalks, facades
-    ``FACADE_OFFSET`` m out, parked cars and poles.  Returns ``(xyz, is_ground, ring)``;
-    ground = road, curb face and sidewalk hits."""
+    ``FACADE_OFFSET`` m out, parked cars and poles; ground = road, curb face and sidewalk hits.
+
+    Parameters
+    ----------
+    seed : int
+        Seeds the placement of cars and poles and the range noise.
+    azimuth_step_deg : float
+        Angle between two firings of a ring, degrees (0.2: 1800 a turn).
+    sensor_height : float
+        The sensor's height above the road at the origin, m.
+    grade : float
+        The road's rise per metre along x.
+    max_range : float
+        Returns farther than this are dropped, m.
+
+    Returns
+    -------
+    (array (N, 3), array (N,) of bool, array (N,) of int)
+        ``(xyz, is_ground, ring)``.
+    """
     rng = np.random.default_rng(seed)
     az = np.radians(np.arange(0.0, 360.0, azimuth_step_deg))
     el = np.radians(VLP16_ELEVATIONS_DEG)

@@ -248,7 +248,24 @@ def write_geojson(result: RideResult, out_dir: Path, crs=None, features=None) ->
     longitude/latitude, no ``crs`` member);
     the poses' own coordinates, with Z, are in the GeoPackages (:func:`write_geopackages`).
     Without a CRS they stay in the poses' frame, said by ``frame: "sensor"``
-    (:func:`_local_geojson`). ``features`` from :func:`ride_features`, where the caller has them."""
+    (:func:`_local_geojson`).
+
+    Parameters
+    ----------
+    result : RideResult
+        The fused ride.
+    out_dir : Path
+        Where the two files go.
+    crs : pyproj.CRS, optional
+        The poses' CRS; None writes the local kind.
+    features : (curb features, sidewalk features), optional
+        From :func:`ride_features`, where the caller has them already.
+
+    Returns
+    -------
+    (Path, Path)
+        curbs.geojson and sidewalks.geojson.
+    """
     features = ride_features(result) if features is None else features
     paths = []
     for name, feats in zip(VECTOR_PRODUCTS, features):
