@@ -197,34 +197,42 @@ def simulate_uav(scene, seed: int, params: UAVParams | None = None, frames: int 
     shot_dt = 1.0 / (p.rays_per_frame * p.frame_rate_hz)
     jitter = scan_rng.uniform(0, 1, 2)
 
-    frames_out = []
-    for k, t in enumerate(times):
-        # the scan clock runs on through the frames: the pattern does not repeat
-        tau = (k * p.rays_per_frame + np.arange(p.rays_per_frame) + jitter[0]) * shot_dt
-        dev = 0.5 * half * (np.exp(1j * (2 * np.pi * f1 * tau + phase1)) + np.exp(1j * (2 * np.pi * f2 * tau + phase2)))
-        theta, phi = np.abs(dev), np.angle(dev)
-        d_sensor = np.column_stack([np.sin(theta) * np.cos(phi), np.sin(theta) * np.sin(phi), -np.cos(theta)])
-        R = pc.rot_z(yaw[k])
-        pose = pc.homogeneous(R, [xy[k, 0], xy[k, 1], z[k]])
-        d_world = d_sensor @ R.T
-        hits = pc.cast(scene, np.broadcast_to(pose[:3, 3], d_world.shape), d_world, max_range=p.max_range, time=float(t))
-        rng = np.random.default_rng([seed, 1, k])  # this frame's noise
-        noise = rng.normal(0.0, p.range_noise, len(hits))
-        dist = hits.distance + noise
-        sensor_xyz = d_sensor[hits.ray] * dist[:, None]
-        # reflectance x cos(incidence), falling off with range beyond the flying height
-        energy = hits.reflectance * hits.incidence_cos(d_world[hits.ray])
-        reflect = np.clip(energy * np.minimum(1.0, (p.altitude / np.maximum(dist, 1.0)) ** 2) * rng.lognormal(0, 0.1, len(hits)), 0, 1)
-        cloud = Cloud(sensor_xyz, {
-            "intensity": np.round(reflect * 65535).astype(np.uint16),
-            "reflectance": reflect.astype(np.float32),
-            "classification": hits.classification,
-            "instance": hits.instance,
-            "gps_time": np.full(len(hits), t),
-        }, meta={"sensor": "uav lidar", "frame": k, "time": float(t)})
-        boxes = _frame_boxes(scene, cloud, pose, float(t), p)
-        frames_out.append(UAVFrame(k, float(t), cloud, pose, boxes))
+    rosette = (half, f1, f2, phase1, phase2, shot_dt, jitter[0])
+    frames_out = [_scan_frame(scene, p, seed, k, float(t), (xy[k, 0], xy[k, 1], z[k], yaw[k]), rosette)
+                  for k, t in enumerate(times)]
     return UAVFlight(frames_out, p, seed, origin, pc.scene_json(scene))
+
+
+def _scan_frame(scene, p: UAVParams, seed: int, k: int, t: float, station, rosette) -> UAVFrame:
+    """Frame ``k`` at time ``t`` from the UAV at ``station`` (x, y, z, yaw): the rosette's rays cast
+    into the scene, with this frame's range noise and reflectance (its own seeded stream)."""
+    half, f1, f2, phase1, phase2, shot_dt, jitter = rosette
+    x, y, z, yaw = station
+    # the scan clock runs on through the frames: the pattern does not repeat
+    tau = (k * p.rays_per_frame + np.arange(p.rays_per_frame) + jitter) * shot_dt
+    dev = 0.5 * half * (np.exp(1j * (2 * np.pi * f1 * tau + phase1)) + np.exp(1j * (2 * np.pi * f2 * tau + phase2)))
+    theta, phi = np.abs(dev), np.angle(dev)
+    d_sensor = np.column_stack([np.sin(theta) * np.cos(phi), np.sin(theta) * np.sin(phi), -np.cos(theta)])
+    R = pc.rot_z(yaw)
+    pose = pc.homogeneous(R, [x, y, z])
+    d_world = d_sensor @ R.T
+    hits = pc.cast(scene, np.broadcast_to(pose[:3, 3], d_world.shape), d_world, max_range=p.max_range, time=t)
+    rng = np.random.default_rng([seed, 1, k])  # this frame's noise
+    noise = rng.normal(0.0, p.range_noise, len(hits))
+    dist = hits.distance + noise
+    sensor_xyz = d_sensor[hits.ray] * dist[:, None]
+    # reflectance x cos(incidence), falling off with range beyond the flying height
+    energy = hits.reflectance * hits.incidence_cos(d_world[hits.ray])
+    reflect = np.clip(energy * np.minimum(1.0, (p.altitude / np.maximum(dist, 1.0)) ** 2) * rng.lognormal(0, 0.1, len(hits)), 0, 1)
+    cloud = Cloud(sensor_xyz, {
+        "intensity": np.round(reflect * 65535).astype(np.uint16),
+        "reflectance": reflect.astype(np.float32),
+        "classification": hits.classification,
+        "instance": hits.instance,
+        "gps_time": np.full(len(hits), t),
+    }, meta={"sensor": "uav lidar", "frame": k, "time": t})
+    boxes = _frame_boxes(scene, cloud, pose, t, p)
+    return UAVFrame(k, t, cloud, pose, boxes)
 
 
 def _agent_instance(agent) -> int:
