@@ -219,14 +219,8 @@ def quick_mota(truth: TrackingTable, hyp: TrackingTable, cls: str, max_distance:
 
     Parameters
     ----------
-    truth, hyp : TrackingTable
-        Truth and tracker output.
-    cls : str
-        The class scored.
-    max_distance : float, optional
-        Largest ground-plane centre distance of a match, m.
-    n_frames : int, optional
-        Frames scored; None: up to the last frame either table holds.
+    truth, hyp, cls, max_distance, n_frames
+        As :func:`accumulate`.
 
     Returns
     -------

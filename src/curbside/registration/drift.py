@@ -171,10 +171,8 @@ def corrected_corners(M: np.ndarray, drift: DriftModel, corners, corner_t, plan_
 
     Parameters
     ----------
-    M : (4, 4) array
-        Transform applied after the drift correction.
-    drift : DriftModel
-        The drift to remove.
+    M, drift
+        As :func:`apply_corrected`.
     corners : (K, 3) array
         Corners, local frame (drifted).
     corner_t : (K,) array

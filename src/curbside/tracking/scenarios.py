@@ -144,16 +144,10 @@ def position_rmse(name: str, truth, seeds, params: FilterParams | None = None, s
 
     Parameters
     ----------
-    name : str
-        The filter (``ukf``, ``ekf`` or ``kf``).
-    truth : np.ndarray
-        (T, 7) truth boxes; the detections are :func:`noisy` copies.
+    name, truth, params, skip
+        As :func:`seed_rmse`.
     seeds : iterable of int
         Noise seeds; their squared errors are pooled.
-    params : FilterParams, optional
-        Filter settings; None: the defaults.
-    skip : int, optional
-        The first frames left out of every seed.
 
     Returns
     -------
