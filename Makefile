@@ -33,4 +33,4 @@ bench: $(STAMP)
 	for f in benchmarks/*_bench.py; do $(BIN)/python $$f || exit 1; done
 
 clean:
-	rm -rf $(VENV) demo_output
+	rm -rf $(VENV) demo_output .numba_cache
