@@ -248,3 +248,21 @@ def test_tiled_objects_check_their_options_before_reading_the_input(tmp_path, ca
     assert main(["objects", str(missing), str(tmp_path / "o"), "--max-object-size", "-3"]) == 2
     err = capsys.readouterr().err
     assert "--max-object-size -3.0 is out of range" in err and not (tmp_path / "o").exists()
+
+
+def test_an_unreachable_scheduler_leaves_no_work_folder_in_an_existing_out_dir(scene, tmp_path, monkeypatch):
+    """The executor is made before the tiles' work folder: a refused scheduler leaves OUT_DIR as it was."""
+    from curbside.pipeline import vector_run
+    from curbside.pipeline.executor import SchedulerUnreachable
+
+    def unreachable(workers, scheduler):
+        raise SchedulerUnreachable(f"cannot reach the Dask scheduler at {scheduler}")
+
+    monkeypatch.setattr(vector_run, "make_executor", unreachable)
+    path, _ = scene
+    out = tmp_path / "existing"
+    out.mkdir()
+    with pytest.raises(SchedulerUnreachable):
+        run_vector_tiled(path, make_stage("objects.segment", {"max_object_size": 8.0}), out, "street", tile_size=32,
+                         scheduler="tcp://127.0.0.1:9")
+    assert list(out.iterdir()) == []

@@ -140,16 +140,15 @@ def run_vector_tiled(inputs, stage, out_dir, stem: str, tile_size: float, buffer
     out_dir = Path(out_dir)
     product = getattr(stage, "product", "objects")
     catalog, plan, work, _ = plan_run(inputs, stage, out_dir / f"{stem}_{product}.tiles", tile_size, buffer)
-    work.mkdir(parents=True, exist_ok=True)
-    manifest = Manifest(work, run_key(catalog, stage, plan))
-    manifest.ensure_provenance(_provenance_record(stage, plan))
-    pending = [t for t in plan.tiles if not _tile_done(manifest, work, t.name)]
-    report = VectorReport(stage.describe(), "", len(plan), skipped=len(plan) - len(pending), buffer=plan.buffer,
-                          tile_size=plan.tile_size)
     own = executor is None
-    executor = executor or make_executor(workers, scheduler)
-    report.executor = executor.name
+    executor = executor or make_executor(workers, scheduler)  # first: a refused scheduler leaves no work folder
     try:
+        work.mkdir(parents=True, exist_ok=True)
+        manifest = Manifest(work, run_key(catalog, stage, plan))
+        manifest.ensure_provenance(_provenance_record(stage, plan))
+        pending = [t for t in plan.tiles if not _tile_done(manifest, work, t.name)]
+        report = VectorReport(stage.describe(), executor.name, len(plan), skipped=len(plan) - len(pending),
+                              buffer=plan.buffer, tile_size=plan.tile_size)
         spill_dir = work / ".spill"
         _bucket(catalog, plan, pending, spill_dir, executor)
         t1 = time.perf_counter()
