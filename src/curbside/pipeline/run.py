@@ -220,7 +220,7 @@ def run_tiled(inputs, stage, output, tile_size: float = DEFAULT_TILE_SIZE, buffe
     try:
         work.mkdir(parents=True, exist_ok=True)
         manifest = Manifest(work, run_key(catalog, stage, plan))
-        manifest.ensure_provenance(provenance or _provenance_record(stage, plan))
+        manifest.ensure_provenance(provenance or provenance_record(stage, plan))
         pending = [t for t in plan.tiles if not manifest.is_done(t.name, work / f"{t.name}.laz")]
         report = RunReport(stage.describe(), executor.name, len(plan), skipped=len(plan) - len(pending),
                            buffer=plan.buffer, tile_size=plan.tile_size)
@@ -259,11 +259,12 @@ def run_tiled(inputs, stage, output, tile_size: float = DEFAULT_TILE_SIZE, buffe
     return report
 
 
-def _provenance_record(stage, plan) -> dict:
-    """The run's provenance: the CLI's record (command, options) or a library one, plus the stages."""
+def provenance_record(stage, plan, command: str = "pipeline") -> dict:
+    """The run's provenance: the CLI's record (command, options) or a library one naming ``command``,
+    plus the stages, the tile size and the buffer."""
     from .. import provenance
 
-    record = provenance.current() or provenance.record(["pipeline"], None)
+    record = provenance.current() or provenance.record([command], None)
     record.setdefault("parameters", {})["pipeline"] = {**stage.describe(), "tile_size_m": plan.tile_size,
                                                         "buffer_m": plan.buffer}
     return record

@@ -29,10 +29,10 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import CurbsideError
-from .executor import make_executor, run_all
+from .executor import make_executor
 from .manifest import Manifest, run_key
-from .run import TileFailure, plan_run
-from .spill import bucket_file, spill_path
+from .run import TileFailure, bucket_inputs, plan_run, provenance_record
+from .spill import spill_path
 from .worker import TileJob, file_digest, read_tile, run_provenance
 
 log = logging.getLogger(__name__)
@@ -145,12 +145,12 @@ def run_vector_tiled(inputs, stage, out_dir, stem: str, tile_size: float, buffer
     try:
         work.mkdir(parents=True, exist_ok=True)
         manifest = Manifest(work, run_key(catalog, stage, plan))
-        manifest.ensure_provenance(_provenance_record(stage, plan))
+        manifest.ensure_provenance(provenance_record(stage, plan, "objects"))
         pending = [t for t in plan.tiles if not _tile_done(manifest, work, t.name)]
         report = VectorReport(stage.describe(), executor.name, len(plan), skipped=len(plan) - len(pending),
                               buffer=plan.buffer, tile_size=plan.tile_size)
         spill_dir = work / ".spill"
-        _bucket(catalog, plan, pending, spill_dir, executor)
+        bucket_inputs(catalog, plan, pending, spill_dir, executor)  # each file streamed once, as run_tiled does
         t1 = time.perf_counter()
         _run_tiles(catalog, plan, pending, work, spill_dir, stage, executor, manifest, report)
         shutil.rmtree(spill_dir, ignore_errors=True)
@@ -169,30 +169,8 @@ def run_vector_tiled(inputs, stage, out_dir, stem: str, tile_size: float, buffer
     return report
 
 
-def _provenance_record(stage, plan) -> dict:
-    from .. import provenance
-
-    record = provenance.current() or provenance.record(["objects"], None)
-    record.setdefault("parameters", {})["pipeline"] = {**stage.describe(), "tile_size_m": plan.tile_size,
-                                                        "buffer_m": plan.buffer}
-    return record
-
-
 def _tile_done(manifest, work, name: str) -> bool:
     return manifest.is_done(name, work / f"{name}.laz") and features_path(work / f"{name}.laz").exists()
-
-
-def _bucket(catalog, plan, pending, spill_dir, executor) -> None:
-    """Each LAS/LAZ file streamed once into the spill files of the pending tiles it feeds (as run_tiled does)."""
-    jobs = []
-    for k, f in enumerate(catalog.files):
-        wanted = {(t.col, t.row): t.name for t in pending if k in t.files}
-        if wanted and not f.is_copc:
-            jobs.append((k, f.path, plan.origin, plan.tile_size, plan.buffer, wanted, str(spill_dir), plan.shape))
-    shutil.rmtree(spill_dir, ignore_errors=True)  # a killed run's spill is not trusted
-    for job, (_, error) in zip(jobs, run_all(executor, bucket_file, jobs)):
-        if error is not None:
-            raise error if isinstance(error, CurbsideError) else CurbsideError(f"{job[1]}: could not be read: {error}")
 
 
 def _run_tiles(catalog, plan, pending, work, spill_dir, stage, executor, manifest, report) -> None:
