@@ -26,6 +26,7 @@ import torch.nn.functional as F
 from ... import params as _params
 from ...errors import DataError
 from .config import CLASS_NAMES
+from .train import optimiser_step
 
 logger = logging.getLogger(__name__)
 
@@ -291,16 +292,8 @@ def fit_refinement(model, crops: Crops, tp: RefineTrainParams, log_every: int = 
     for epoch in range(tp.epochs):
         order = rng.permutation(len(crops))
         for s in range(steps_per_epoch):
-            losses = batch_losses(model, crops, order[s * tp.batch:(s + 1) * tp.batch])
-            total = sum(losses.values())
-            opt.zero_grad()
-            total.backward()
-            torch.nn.utils.clip_grad_norm_(model.parameters(), 10.0)
-            opt.step()
-            sched.step()
-            history.append(float(total.detach()))
-            for k, v in losses.items():
-                running[k] = running.get(k, 0.0) + float(v.detach())
+            optimiser_step(model, opt, sched, batch_losses(model, crops, order[s * tp.batch:(s + 1) * tp.batch]),
+                           history, running)
             if len(history) % log_every == 0:
                 parts = " ".join(f"{k} {v / log_every:.4f}" for k, v in running.items())
                 logger.info("epoch %d step %d/%d  %s  (%.0f s)", epoch + 1, s + 1, steps_per_epoch, parts, time.time() - t0)

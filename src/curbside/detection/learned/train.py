@@ -106,6 +106,32 @@ def prepare_step(frame: Frame, rng: np.random.Generator, cfg: LearnedConfig, tp:
             torch.as_tensor(labels[inside_y]), grid)
 
 
+def optimiser_step(model, opt, sched, losses: dict, history: list, running: dict) -> None:
+    """One step on the sum of ``losses`` (gradients clipped to norm 10), the scheduler stepped; the
+    total appended to ``history`` and each loss added to ``running`` (for the log lines).
+
+    Parameters
+    ----------
+    model : torch.nn.Module
+        The network being trained.
+    opt, sched
+        Its optimiser and learning-rate scheduler.
+    losses : dict
+        Name -> scalar loss tensor of this batch.
+    history, running : list, dict
+        Updated in place: every step's total, and per-loss sums since the last log line.
+    """
+    total = sum(losses.values())
+    opt.zero_grad()
+    total.backward()
+    torch.nn.utils.clip_grad_norm_(model.parameters(), 10.0)
+    opt.step()
+    sched.step()
+    history.append(float(total.detach()))
+    for k, v in losses.items():
+        running[k] = running.get(k, 0.0) + float(v.detach())
+
+
 def fit(model, frames: list[Frame], tp: TrainParams, loss_fn, log_every: int = 50):
     """Train ``model`` in place over ``tp.steps`` steps (AdamW, one-cycle learning rate), one window per step.
 
@@ -145,16 +171,7 @@ def fit(model, frames: list[Frame], tp: TrainParams, loss_fn, log_every: int = 5
         if pts.shape[0] < 8:
             sched.step()
             continue
-        losses = loss_fn(model, pts, boxes, labels, grid, gen)
-        total = sum(losses.values())
-        opt.zero_grad()
-        total.backward()
-        torch.nn.utils.clip_grad_norm_(model.parameters(), 10.0)
-        opt.step()
-        sched.step()
-        history.append(float(total.detach()))
-        for k, v in losses.items():
-            running[k] = running.get(k, 0.0) + float(v.detach())
+        optimiser_step(model, opt, sched, loss_fn(model, pts, boxes, labels, grid, gen), history, running)
         if (step + 1) % log_every == 0:
             parts = " ".join(f"{k} {v / log_every:.3f}" for k, v in running.items())
             logger.info("step %d/%d  %s  (%.2f s/step)", step + 1, tp.steps, parts, (time.time() - t0) / (step + 1))
