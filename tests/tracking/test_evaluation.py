@@ -148,3 +148,61 @@ def test_uav_protocol_tracks_given_detections(tmp_path):
     res = uav_protocol([tmp_path], {"min_hits": 1}, filters=("ukf",), detections=perfect)
     assert res["detections"] == "detector" and res["seeds"] is None
     assert res["ukf"]["Car"]["MOTA"] == pytest.approx(1.0) and res["ukf"]["Car"]["IDSW"] == 0
+
+
+_HEAD = "frame,time,track_id,class,kind,x,y,z,length,width,height,yaw,sensor_x,sensor_y,sensor_z,sensor_yaw,points,moving\n"
+
+
+def _walker_csv(path, rows):
+    """tracks.csv of one pedestrian (id 7) walking along sensor x: (frame, x, points) per sighting."""
+    text = _HEAD + "".join(f"{f},{f / 10},7,Pedestrian,pedestrian,0,0,0,0.8,0.6,1.7,0,{x},2.0,-49.0,0.5,{n},1\n" for f, x, n in rows)
+    (path / "tracks.csv").write_text(text)
+
+
+def test_visible_truth_requires_seen_boxes_and_ignores_the_rest(tmp_path):
+    from curbside.evaluation.tracking import read_uav_visible_truth
+
+    # seen in frames 0, 3 (one point only) and 20; unseen in between
+    _walker_csv(tmp_path, [(0, 10.0, 9), (3, 13.0, 1), (20, 30.0, 12)])
+    required, dont_care = read_uav_visible_truth(tmp_path, min_points=2)
+    assert required.frame.tolist() == [0, 20]
+    # don't care: the 1-point box and every unseen frame between first and last sighting, interpolated
+    assert dont_care.frame.tolist() == list(range(1, 20))
+    np.testing.assert_allclose(dont_care.boxes()[:, 0], np.arange(11.0, 30.0))
+    required1, dont_care1 = read_uav_visible_truth(tmp_path)  # min_points 1: the 1-point box is required
+    assert required1.frame.tolist() == [0, 3, 20] and 3 not in dont_care1.frame.tolist()
+
+
+def test_drop_dont_care_scores_only_required_boxes(tmp_path):
+    from curbside.evaluation.tracking import drop_dont_care, read_uav_visible_truth
+
+    _walker_csv(tmp_path, [(0, 10.0, 9), (5, 15.0, 9), (10, 20.0, 9)])
+    required, dont_care = read_uav_visible_truth(tmp_path)
+    frames = np.arange(11)
+    # a tracker that coasts through the unseen frames (on the truth), plus one false box far away
+    hyp = table_from_boxes(np.r_[frames, 4], np.r_[np.ones(11, int), 2], ["Pedestrian"] * 12,
+                           np.array([[10.0 + f, 2.0, -48.15, 0.5, 0.8, 0.6, 1.7] for f in frames] + [[40.0, 2.0, -48.15, 0, 0.8, 0.6, 1.7]]))
+    order = np.argsort(hyp.frame, kind="stable")
+    hyp = hyp.subset(order)
+    kept = drop_dont_care(required, dont_care, hyp, 2.0, 11)
+    assert sorted(kept.frame.tolist()) == [0, 4, 5, 10]  # the coasted boxes are neither right nor wrong; the false one stays
+    s = score_sequences([(required, kept, 11)], "Pedestrian")
+    assert (s["FN"], s["FP"], s["IDSW"], s["GT"]) == (0, 1, 0, 3)
+    # a tracker reporting only its detections scores the same FN / GT: coasting is not required
+    only_seen = hyp.subset(np.isin(hyp.frame, [0, 5, 10]) & (hyp.track_id == 1))
+    s = score_sequences([(required, drop_dont_care(required, dont_care, only_seen, 2.0, 11), 11)], "Pedestrian")
+    assert (s["FN"], s["FP"], s["GT"]) == (0, 0, 3)
+
+
+def test_uav_protocol_visible_truth(tmp_path):
+    from curbside.evaluation.tracking import read_uav_truth, uav_protocol
+
+    _walker_csv(tmp_path, [(f, 5.0 + 0.12 * f, 9) for f in range(0, 40, 3)])  # seen every third frame
+    perfect = {str(tmp_path): read_uav_truth(tmp_path)}
+    cfg = {"min_hits": 1, "max_gap_fill": 1000}
+    vis = uav_protocol([tmp_path], cfg, filters=("kf",), detections=perfect, truth="visible")
+    assert vis["truth"] == "visible" and vis["kf"]["Pedestrian"]["GT"] == 14
+    assert vis["kf"]["Pedestrian"]["MOTA"] == pytest.approx(1.0)
+    filled = uav_protocol([tmp_path], {**cfg, "interpolate": False}, filters=("kf",), detections=perfect, fill_gaps=10)
+    # the filled truth counts the unseen frames too: a tracker that reports only detections misses 2 in 3
+    assert filled["kf"]["Pedestrian"]["GT"] == 40 and filled["kf"]["Pedestrian"]["FN"] == 26

@@ -33,7 +33,12 @@ def add_parser(sub) -> None:
     parser.add_argument("--config", metavar="JSON", help="--uav: tracker parameters as a JSON object or file, or a preset name "
                         "(kitti, uav; default: the declared, KITTI-tuned ones)")
     parser.add_argument("--tune-on", metavar="DIR", nargs="+", help="--uav: also tune on these flights (other seeds) and score with that")
-    parser.add_argument("--fill-gaps", type=int, default=10, help="--uav: truth blinks of up to this many frames are filled (default 10)")
+    parser.add_argument("--truth", dest="truth_kind", choices=("filled", "visible"), default="filled",
+                        help="--uav (or a UAV folder as TRUTH): filled = every box seen by a point, and the track's blinks of up to "
+                        "--fill-gaps frames, must be reported (default); visible = the boxes seen by at least --min-points points "
+                        "must be, the frames between a track's first and last sighting are don't care (KITTI devkit style)")
+    parser.add_argument("--fill-gaps", type=int, default=10, help="--truth filled: truth blinks of up to this many frames are filled (default 10)")
+    parser.add_argument("--min-points", type=int, default=1, help="--truth visible: fewest points in a box that must be reported (default 1)")
     parser.add_argument("--detector", choices=("baseline", "pvrcnn", "pointrcnn"),
                         help="--uav: track this detector's boxes on the flights instead of noisy truth boxes")
     parser.add_argument("--work", metavar="DIR", help="--uav --detector: folder for the detector's per-frame files "
@@ -78,7 +83,7 @@ def _uav(args, config, ev, log) -> dict:
             tune = ev.detector_detections(args.tune_on, args.detector, work) if args.tune_on else None
         return ev.uav_protocol(args.uav, config, tuple(args.seeds or (0, 1, 2)), fill_gaps=args.fill_gaps, radius=args.radius,
                                tune_folders=args.tune_on or (), tune_seeds=tuple(args.tune_seeds), log=log.info, detections=dets,
-                               tune_detections=tune)
+                               tune_detections=tune, truth=args.truth_kind, min_points=args.min_points)
 
     if not args.detector:
         return protocol(None)
@@ -137,6 +142,12 @@ def run(args) -> int:
         pred = read_tracking(args.pred)
         truth = ev.read_uav_truth(args.truth) if Path(args.truth).is_dir() else read_tracking(args.truth)
         n = int(max(truth.frame.max() if len(truth) else -1, pred.frame.max() if len(pred) else -1)) + 1
+        if Path(args.truth).is_dir() and args.truth_kind == "visible":  # the reports on don't-care boxes left out
+            from ..tracking.products import find_poses, read_poses
+
+            found = find_poses(Path(args.truth) / "label_2")
+            truth, dont_care = ev.read_uav_visible_truth(args.truth, args.min_points, read_poses(found) if found else None)
+            pred = ev.drop_dont_care(truth, dont_care, pred, args.max_distance, n)
         res = {"pred": args.pred, "truth": args.truth}
         for c in ev.EVAL_CLASSES:
             res[c] = ev.score_sequences([(truth, pred, n)], c, args.max_distance)

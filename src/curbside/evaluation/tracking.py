@@ -14,7 +14,7 @@ import logging
 import numpy as np
 
 from .. import params as _params
-from ..errors import DataError, InputFileError
+from ..errors import DataError, InputFileError, ParameterError
 from ..io.kitti_tracking import TrackingTable, camera_to_tracker, table_from_boxes
 
 EVAL_CLASSES = ("Car", "Pedestrian")
@@ -270,14 +270,8 @@ def records_table(records, source: str = "") -> TrackingTable:
                             np.array([r.box for r in records]), [r.score for r in records], source)
 
 
-def read_uav_truth(folder, fill_gaps: int = 0) -> TrackingTable:
-    """Truth tracks of a ``curbside simulate uav`` folder (tracks.csv, sensor-frame boxes) as a KITTI
-    tracking table in the camera axes of its calib.txt (the simulator's fixed axis swap).
-
-    A box is labelled only in frames where the scan hit it, and the rosette's sparse far field
-    makes far and small objects blink. ``fill_gaps`` > 0 fills a track's gaps of up to that many
-    frames by linear interpolation (the object is there, unseen): the truth a tracker that coasts
-    through blinks is scored against. Longer gaps split the track's truth."""
+def _read_tracks_csv(folder):
+    """(frame, track id, class, sensor-frame box (n, 7), points inside) per row of a UAV ``tracks.csv``."""
     import csv
 
     path = Path(folder) / "tracks.csv"
@@ -285,19 +279,122 @@ def read_uav_truth(folder, fill_gaps: int = 0) -> TrackingTable:
         raise InputFileError(f"{folder}: no tracks.csv; give a `curbside simulate uav` output folder")
     with open(path, newline="", encoding="utf-8") as fh:
         rows = list(csv.DictReader(fh))
-    if not rows:
-        return table_from_boxes(np.empty(0), np.empty(0), np.empty(0, dtype=object), np.empty((0, 7)), None, str(path))
     try:
-        boxes = np.array([[float(r[k]) for k in ("sensor_x", "sensor_y", "sensor_z", "sensor_yaw", "length", "width", "height")] for r in rows])
-        frame = np.array([int(r["frame"]) for r in rows])
-        ids = np.array([int(r["track_id"]) for r in rows])
+        boxes = np.array([[float(r[k]) for k in ("sensor_x", "sensor_y", "sensor_z", "sensor_yaw", "length", "width", "height")]
+                          for r in rows]).reshape(-1, 7)
+        frame = np.array([int(r["frame"]) for r in rows], dtype=np.int64)
+        ids = np.array([int(r["track_id"]) for r in rows], dtype=np.int64)
+        points = np.array([int(r["points"]) for r in rows], dtype=np.int64)
     except (KeyError, ValueError) as exc:
         raise DataError(f"{path}: not a UAV tracks.csv ({exc})") from None
-    types = np.array([r["class"] for r in rows], dtype=object)
-    if fill_gaps > 0:
-        frame, ids, types, boxes = _fill_gaps(frame, ids, types, boxes, fill_gaps)
+    return frame, ids, np.array([r["class"] for r in rows], dtype=object), boxes, points
+
+
+def _sorted_table(frame, ids, types, boxes, source) -> TrackingTable:
     order = np.lexsort((ids, frame))
-    return table_from_boxes(frame[order], ids[order], types[order], boxes[order], None, str(path))
+    return table_from_boxes(frame[order], ids[order], types[order], boxes[order], None, source)
+
+
+def read_uav_truth(folder, fill_gaps: int = 0) -> TrackingTable:
+    """Truth tracks of a ``curbside simulate uav`` folder (tracks.csv, sensor-frame boxes) as a KITTI
+    tracking table in the camera axes of its calib.txt (the simulator's fixed axis swap).
+
+    A box is labelled only in frames where the scan hit it, and the rosette's sparse far field
+    makes far and small objects blink. ``fill_gaps`` > 0 fills a track's gaps of up to that many
+    frames by linear interpolation (the object is there, unseen): the truth a tracker that coasts
+    through blinks is scored against. Longer gaps split the track's truth. (The ``filled`` truth;
+    :func:`read_uav_visible_truth` gives the ``visible`` one.)"""
+    frame, ids, types, boxes, _ = _read_tracks_csv(folder)
+    if fill_gaps > 0 and len(frame):
+        frame, ids, types, boxes = _fill_gaps(frame, ids, types, boxes, fill_gaps)
+    return _sorted_table(frame, ids, types, boxes, str(Path(folder) / "tracks.csv"))
+
+
+def read_uav_visible_truth(folder, min_points: int = 1, poses=None) -> tuple[TrackingTable, TrackingTable]:
+    """The ``visible`` truth of a UAV flight: (required boxes, don't-care boxes).
+
+    Required: the boxes seen in their frame by at least ``min_points`` points, as an annotator who
+    draws a cuboid around each object in each scan labels them (seed paper 003, section III-a).
+    Don't care: the object where it is there but not (or barely) seen: its boxes with fewer points,
+    and every frame between its first and last sighting, interpolated (in the world frame of
+    ``poses`` where given: the hovering drone yaws, so sensor-frame positions are not linear in
+    time). A tracker is neither rewarded nor punished there (:func:`drop_dont_care`), as the KITTI
+    tracking devkit treats its occluded and truncated boxes and TrackEval its MOT distractors.
+
+    Parameters
+    ----------
+    folder : path
+        A ``curbside simulate uav`` output folder.
+    min_points : int, optional
+        Fewest points inside a required box.
+    poses : Poses, optional
+        The flight's poses (:func:`curbside.tracking.products.read_poses`); None: interpolate in the sensor frame.
+
+    Returns
+    -------
+    tuple of TrackingTable
+        (required, don't care), same ids.
+    """
+    frame, ids, types, boxes, points = _read_tracks_csv(folder)
+    source = str(Path(folder) / "tracks.csv")
+    if not len(frame):
+        return _sorted_table(frame, ids, types, boxes, source), _sorted_table(frame, ids, types, boxes, source)
+    origin = poses.position[0] if poses is not None else None
+    world = poses.to_world(frame, boxes, origin) if poses is not None else boxes
+    f2, i2, t2, b2 = _fill_gaps(frame, ids, types, world, max_gap=10**9)
+    added = slice(len(frame), None)  # _fill_gaps appends the interpolated rows after the given ones
+    gap_boxes = poses.to_sensor(f2[added], b2[added], origin) if poses is not None else b2[added]
+    sparse = points < min_points
+    required = _sorted_table(frame[~sparse], ids[~sparse], types[~sparse], boxes[~sparse], source)
+    dont_care = _sorted_table(np.concatenate([frame[sparse], f2[added]]), np.concatenate([ids[sparse], i2[added]]),
+                              np.concatenate([types[sparse], t2[added]]), np.vstack([boxes[sparse], gap_boxes]),
+                              source + " (don't care)")
+    return required, dont_care
+
+
+def drop_dont_care(truth: TrackingTable, dont_care: TrackingTable, hyp: TrackingTable, max_distance: float = 2.0,
+                   n_frames: int | None = None) -> TrackingTable:
+    """``hyp`` without its boxes that cover a don't-care box.
+
+    Per frame and class, the reported boxes are assigned (Hungarian, bird's-eye centre distance,
+    at most ``max_distance``) to the truth and don't-care boxes together; those given a don't-care
+    box are removed, and the rest is scored against ``truth`` alone: TrackEval's preprocessing of
+    MOT Challenge distractors, the KITTI devkit's ignored boxes.
+
+    Parameters
+    ----------
+    truth, dont_care, hyp : TrackingTable
+        Required truth, don't-care boxes, tracker output.
+    max_distance : float, optional
+        Largest centre distance of a match, m.
+    n_frames : int, optional
+        Frames looked at; None: up to the last frame any table holds.
+
+    Returns
+    -------
+    TrackingTable
+    """
+    from scipy.optimize import linear_sum_assignment
+
+    if not len(dont_care) or not len(hyp):
+        return hyp
+    n = n_frames or int(max(t.frame.max() for t in (truth, dont_care, hyp) if len(t))) + 1
+    hyp_xy = hyp.boxes()[:, :2]
+    hyp_cls = hyp.type.astype(str)
+    hyp_starts = np.searchsorted(hyp.frame, np.arange(n + 1))
+    drop = np.zeros(len(hyp), bool)
+    for cls in np.unique(dont_care.type.astype(str)):
+        required, ignored = _frame_arrays(truth, cls, n), _frame_arrays(dont_care, cls, n)
+        for f in range(n):
+            rows = np.flatnonzero(hyp_cls[hyp_starts[f]:hyp_starts[f + 1]] == cls) + hyp_starts[f]
+            if not len(rows) or not len(ignored[f][0]):
+                continue
+            xy = np.vstack([required[f][1], ignored[f][1]])
+            d = _distances(xy, hyp_xy[rows])
+            r, c = linear_sum_assignment(np.where(d <= max_distance, d, 1e9))
+            hit_ignored = (d[r, c] <= max_distance) & (r >= len(required[f][0]))
+            drop[rows[c[hit_ignored]]] = True
+    return hyp.subset(~drop)
 
 
 def _fill_gaps(frame, ids, types, boxes, max_gap):
@@ -363,12 +460,15 @@ class SequenceSet:
     """KITTI tracking sequences with their noisy detections per seed, and a cache of tracker counts."""
 
     def __init__(self, truths: dict, seeds, protocol: NoiseProtocol | None = None, sources: dict | None = None,
-                 n_frames: dict | None = None, detections: dict | None = None, poses: dict | None = None):
+                 n_frames: dict | None = None, detections: dict | None = None, poses: dict | None = None,
+                 dont_care: dict | None = None):
         # ``sources``: per sequence, the boxes detections are made from (default: the truth itself);
+        # ``dont_care``: per sequence, boxes where reports are neither right nor wrong (drop_dont_care);
         # ``detections``: per sequence, given detections (a detector's) instead of noisy ones, one "seed";
         # ``poses``: per sequence, poses to track in the world frame (as `curbside track` and the scoring do)
         self.truths = truths
         self.poses = poses or {}
+        self.dont_care = dont_care or {}
         self.n_frames = n_frames or {s: int(t.frame.max()) + 1 for s, t in truths.items()}
         sources = sources or truths
         if detections is not None:
@@ -394,6 +494,8 @@ class SequenceSet:
                     hyp = records_table(track_table(self.dets[(seq, seed)], tp, fp, self.poses[seq])[0])
                 else:
                     hyp = records_table(track_frames(self.dets[(seq, seed)].frames(), tp, fp))
+                if self.dont_care.get(seq) is not None:
+                    hyp = drop_dont_care(self.truths[seq], self.dont_care[seq], hyp, 2.0, self.n_frames[seq])
                 for c in EVAL_CLASSES:
                     total[c] += quick_mota(self.truths[seq], hyp, c, 2.0, self.n_frames[seq])
             self._cache[key] = total
@@ -566,17 +668,30 @@ def within_radius(table: TrackingTable, radius: float | None) -> TrackingTable:
 UAV_NOISE = NoiseProtocol(fp_x=(-50.0, 50.0), fp_z=(-50.0, 50.0))
 
 
-def _uav_sets(folders, fill_gaps: int):
-    """(seen truth, filled truth, frame counts) per folder."""
+UAV_TRUTHS = ("filled", "visible")
+
+
+def _uav_sets(folders, fill_gaps: int, truth: str = "filled", min_points: int = 1):
+    """(seen truth, scored truth, frame counts, don't-care boxes or None) per folder.
+
+    ``truth``: ``filled`` (:func:`read_uav_truth` with ``fill_gaps``) or ``visible``
+    (:func:`read_uav_visible_truth` with ``min_points``)."""
     import json
 
+    if truth not in UAV_TRUTHS:
+        raise ParameterError(f"UAV truth {truth!r}; use one of {', '.join(UAV_TRUTHS)}")
     seen = {str(f): read_uav_truth(f) for f in folders}
-    filled = {str(f): read_uav_truth(f, fill_gaps) for f in folders}
+    if truth == "filled":
+        scored, dont_care = {str(f): read_uav_truth(f, fill_gaps) for f in folders}, None
+    else:
+        poses = _flight_poses(folders)
+        pairs = {str(f): read_uav_visible_truth(f, min_points, poses[str(f)]) for f in folders}
+        scored, dont_care = {f: p[0] for f, p in pairs.items()}, {f: p[1] for f, p in pairs.items()}
     n_frames = {}
     for f in folders:
         meta = Path(f) / "meta.json"
         n_frames[str(f)] = int(json.loads(meta.read_text())["frames"]) if meta.is_file() else int(seen[str(f)].frame.max()) + 1
-    return seen, filled, n_frames
+    return seen, scored, n_frames, dont_care
 
 
 def _flight_poses(folders) -> dict:
@@ -605,12 +720,15 @@ def detector_detections(folders, detector: str, work_dir) -> dict:
 
 def uav_protocol(folders, config: dict | None = None, seeds=(0, 1, 2), filters=("ukf", "ekf", "kf"),
                  fill_gaps: int = 10, radius: float | None = None, tune_folders=(), tune_seeds=(0,), log=None,
-                 detections: dict | None = None, tune_detections: dict | None = None) -> dict:
+                 detections: dict | None = None, tune_detections: dict | None = None, truth: str = "filled",
+                 min_points: int = 1) -> dict:
     """Simulated UAV frames scored per filter against their truth tracks.
 
     The labelled truth boxes (tracks.csv) -> noisy detections (the issue's noise, false positives spread
     over the whole +-50 m view) -> tracker, per filter; CLEAR MOT/IDF1/HOTA per class against the truth
-    tracks with their blinks of up to ``fill_gaps`` frames filled (:func:`read_uav_truth`).
+    tracks with their blinks of up to ``fill_gaps`` frames filled (:func:`read_uav_truth`), or with
+    ``truth="visible"`` against the boxes seen by at least ``min_points`` points, the unseen frames
+    inside each track being don't care (:func:`read_uav_visible_truth`).
 
     Parameters
     ----------
@@ -639,6 +757,10 @@ def uav_protocol(folders, config: dict | None = None, seeds=(0, 1, 2), filters=(
         truth (one run per folder, no noise seeds).
     tune_detections : dict, optional
         The same for ``tune_folders``, so the tuning sees that detector too.
+    truth : str, optional
+        ``filled`` or ``visible`` (tuning and scoring alike).
+    min_points : int, optional
+        With ``visible``: fewest points in a required truth box.
 
     Returns
     -------
@@ -647,29 +769,33 @@ def uav_protocol(folders, config: dict | None = None, seeds=(0, 1, 2), filters=(
     """
     from ..tracking.products import track_table
 
-    seen, truths, n_frames = _uav_sets(folders, fill_gaps)
+    seen, truths, n_frames, dont_care = _uav_sets(folders, fill_gaps, truth, min_points)
     poses = _flight_poses(folders)
     base = config or default_config()
     out = {"folders": [str(f) for f in folders], "seeds": list(seeds) if detections is None else None, "config": base,
-           "fill_gaps": fill_gaps, "radius_m": radius, "detections": "noisy truth" if detections is None else "detector"}
+           "truth": truth, "fill_gaps": fill_gaps if truth == "filled" else None,
+           "min_points": min_points if truth == "visible" else None, "radius_m": radius,
+           "detections": "noisy truth" if detections is None else "detector"}
 
     def score(cfg):
         tp, fp = split_params(cfg)
         pairs = []
-        for f, truth in truths.items():
+        for f, truth_f in truths.items():
             for seed in (seeds if detections is None else (None,)):
                 dets = noisy_detections(seen[f], seed, UAV_NOISE, n_frames=n_frames[f]) if detections is None else detections[f]
                 # the drone wanders and yaws: tracked in the world frame its poses give, as `curbside track` does
                 hyp = records_table(track_table(dets, tp, fp, poses[f])[0])
-                pairs.append((within_radius(truth, radius), within_radius(hyp, radius), n_frames[f]))
+                if dont_care is not None:
+                    hyp = drop_dont_care(truth_f, dont_care[f], hyp, 2.0, n_frames[f])
+                pairs.append((within_radius(truth_f, radius), within_radius(hyp, radius), n_frames[f]))
         return {c: score_sequences(pairs, c) for c in EVAL_CLASSES}
 
     for name in filters:
         out[name] = score({**base, "filter": name})
     if tune_folders:
-        t_seen, t_truths, t_frames = _uav_sets(tune_folders, fill_gaps)
+        t_seen, t_truths, t_frames, t_dont_care = _uav_sets(tune_folders, fill_gaps, truth, min_points)
         data = SequenceSet(t_truths, tune_seeds, UAV_NOISE, sources=t_seen, n_frames=t_frames, detections=tune_detections,
-                           poses=_flight_poses(tune_folders))
+                           poses=_flight_poses(tune_folders), dont_care=t_dont_care)
         tuned, _ = tune(data, sorted(t_truths), base, grid=UAV_TUNING_GRID, log=log)
         out["tuned_on_uav"] = {"folders": [str(f) for f in tune_folders], "config": tuned,
                                "tune_seeds": list(tune_seeds) if tune_detections is None else None,
