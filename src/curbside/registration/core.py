@@ -192,9 +192,12 @@ def corner_observations(cloud, corners: np.ndarray, radius: float, min_gap: floa
     """
     xyz = cloud.xyz
     t = cloud["gps_time"] if "gps_time" in cloud else np.zeros(len(cloud))
-    d, owner = cKDTree(corners[:, :2]).query(xyz[:, :2], distance_upper_bound=radius, workers=-1)
-    near = np.flatnonzero(np.isfinite(d))
-    owner = owner[near]
+    # a cell lookup first: a KD-tree query of every point of the scan cost seconds, the points near
+    # a corner are a few thousandths of the scan
+    candidates = points_near(xyz, corners, radius)
+    d, owner = cKDTree(corners[:, :2]).query(xyz[candidates, :2], distance_upper_bound=radius, workers=-1)
+    hit = np.isfinite(d)
+    near, owner = candidates[hit], owner[hit]
     order = np.argsort(owner, kind="stable")
     near, owner = near[order], owner[order]
     bounds = np.searchsorted(owner, np.arange(len(corners) + 1))
@@ -222,6 +225,23 @@ def corner_observations(cloud, corners: np.ndarray, radius: float, min_gap: floa
             pass_t[k, g], pass_w[k, g] = tg, ng
         pass_w[k] /= max(pass_w[k].sum(), 1.0)
     return (out, times, counts, pass_t, pass_w) if with_passes else (out, times, counts)
+
+
+def points_near(xyz: np.ndarray, centres: np.ndarray, radius: float) -> np.ndarray:
+    """Indices of the points of ``xyz`` in the plan cells (side ``radius``) that a disc of ``radius``
+    about any of ``centres`` touches: every point within ``radius`` (plan) of a centre, and some more."""
+    lo = centres[:, :2].min(axis=0) - radius
+    cell = max(float(radius), 1e-3)
+    shape = np.floor((centres[:, :2].max(axis=0) + radius - lo) / cell).astype(np.int64) + 1
+    table = np.zeros(shape, dtype=bool)
+    first = np.floor((centres[:, :2] - radius - lo) / cell).astype(np.int64)
+    last = np.floor((centres[:, :2] + radius - lo) / cell).astype(np.int64)
+    for (i0, j0), (i1, j1) in zip(first, last):
+        table[max(i0, 0):i1 + 1, max(j0, 0):j1 + 1] = True
+    u = (xyz[:, 0] - lo[0]) / cell
+    v = (xyz[:, 1] - lo[1]) / cell
+    inside = np.flatnonzero((u >= 0) & (u < shape[0]) & (v >= 0) & (v < shape[1]))
+    return inside[table[u[inside].astype(np.int64), v[inside].astype(np.int64)]]
 
 
 def _check_inputs(cloud, control: ControlPoints) -> None:

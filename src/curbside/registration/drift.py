@@ -71,8 +71,18 @@ class DriftModel:
         return (1 - f)[:, None] * self.coeffs[k] + f[:, None] * self.coeffs[k + 1]
 
     def correct(self, xyz, t) -> np.ndarray:
-        """Drifted local coordinates -> corrected local coordinates."""
-        return apply_corrected(np.eye(4), self, xyz, t)
+        """Drifted local coordinates -> corrected local coordinates.
+
+        NumPy, serial: the fit corrects its subsample and single corners many times, where the
+        parallel kernel's thread start-up (and, on a loaded machine, its waits) cost more than the
+        arithmetic; :func:`apply_corrected` is for whole scans.
+        """
+        xyz = np.asarray(xyz, dtype=np.float64).reshape(-1, 3)
+        t = np.broadcast_to(np.asarray(t, dtype=np.float64), (len(xyz),))
+        d = self.at(t)
+        q = xyz - d[:, :3]
+        c, s = np.cos(d[:, 3]), np.sin(d[:, 3])
+        return np.column_stack([c * q[:, 0] + s * q[:, 1], -s * q[:, 0] + c * q[:, 1], q[:, 2]])
 
     def to_json(self) -> dict:
         """The model as a JSON-ready dict: its formula, t0, step and one list per component."""
@@ -184,14 +194,18 @@ def corrected_corners(M: np.ndarray, drift: DriftModel, corners, corner_t, plan_
     -------
     (K, 3) array
     """
-    out = apply_corrected(M, drift, corners, corner_t)
+    out = _transform(M, drift.correct(corners, corner_t))      # few points: NumPy, not the parallel kernel
     if plan_t is None or len(corners) == 0:
         return out
     plan = np.zeros((len(corners), 2))
     for g in range(plan_t.shape[1]):
-        plan += plan_w[:, g:g + 1] * apply_corrected(M, drift, corners, plan_t[:, g])[:, :2]
+        plan += plan_w[:, g:g + 1] * _transform(M, drift.correct(corners, plan_t[:, g]))[:, :2]
     out[:, :2] = plan
     return out
+
+
+def _transform(M: np.ndarray, xyz: np.ndarray) -> np.ndarray:
+    return xyz @ M[:3, :3].T + M[:3, 3]
 
 
 # -- fitting ------------------------------------------------------------------------------------
@@ -346,12 +360,13 @@ def time_normals(xyz: np.ndarray, t: np.ndarray, k: int = 16, time_scale: float 
     normals = np.empty_like(xyz)
     flatness = np.empty(len(xyz))
     z = xyz[:, 2].copy()
+    # one neighbour query serves the lift and the normals (it was run twice)
+    _, neighbours = tree.query(lifted, k=k, workers=-1)
     if lift is not None:
-        _, idx = tree.query(lifted, k=k, workers=-1)
-        z += np.asarray(lift)[idx].mean(axis=1)
+        z += np.asarray(lift)[neighbours].mean(axis=1)
     xyz = np.column_stack([xyz[:, :2], z])
     for start in range(0, len(xyz), 100_000):
-        _, idx = tree.query(lifted[start:start + 100_000], k=k, workers=-1)
+        idx = neighbours[start:start + 100_000]
         nb = xyz[idx]
         nb = nb - nb.mean(axis=1, keepdims=True)
         vals, vecs = np.linalg.eigh(np.einsum("nki,nkj->nij", nb, nb))
@@ -638,6 +653,7 @@ class _OverlapSampler:
     sigma_overlap: float
     loss: str = "huber"
     huber_k: float = 1.345
+    _pairs: tuple | None = None     # (plan search?, plan positions searched at, i, j) of every query point
 
     @classmethod
     def build(cls, xyz, t, lift, rng, min_dt, radius, max_pairs, max_flatness, max_rows,
@@ -683,14 +699,28 @@ class _OverlapSampler:
         """
         return np.einsum("ij,ij->i", n, p[i] + self.lifted_offset[i] - p[j] - self.lifted_offset[j])
 
+    def candidate_pairs(self, p, t, plan: bool):
+        """Every edge point's and up to ``max_pairs`` level points' partners (i, j) at corrected ``p``.
+
+        In plan the search is kept between steps while the plan has moved less than a quarter of
+        ``radius`` since (the heights the steps change do not move a plan search): one KD-tree per fit,
+        not one per step, where the plan is rigid.
+        """
+        cached = self._pairs
+        if cached is not None and plan and cached[0] and np.abs(p[:, :2] - cached[1]).max() < self.radius / 4:
+            return cached[2], cached[3]
+        level = self.level if len(self.level) <= self.max_pairs else self.rng.choice(self.level, self.max_pairs,
+                                                                                      replace=False)
+        query = np.concatenate([self.edge, level])
+        i, j = overlap_pairs(p + self.lifted_offset, t, self.min_dt, self.radius, plan=plan, query=query)
+        self._pairs = (plan, p[:, :2].copy(), i, j)
+        return i, j
+
     def rows(self, p, t, cut: float):
         """Pairs at corrected points ``p`` with a nonzero robust weight: (i, j, n, r, w). With Tukey's
         loss pairs are sought in plan while ``cut`` exceeds 0.1 m, in 3D after; with Huber's always in plan."""
         normals = self.normals
-        query = np.concatenate([self.edge, self.rng.choice(self.level, min(self.max_pairs, len(self.level)),
-                                                           replace=False)])
-        i, j = overlap_pairs(p + self.lifted_offset, t, self.min_dt, self.radius, plan=self.loss == "huber" or cut > 0.1,
-                             query=query)
+        i, j = self.candidate_pairs(p, t, plan=self.loss == "huber" or cut > 0.1)
         # the target neighbourhood must be a surface (slopes of the lifted surface are ramps: kept)
         keep = (self.flatness[j] < self.max_flatness) | (np.abs(normals[j, 2]) < 0.9)
         i, j = i[keep], j[keep]
@@ -733,7 +763,7 @@ def _assemble(model, p, t, i, j, n, r, w, corners, corner_t, targets, sigma_xy, 
     """Normal equations of one Gauss-Newton step (unknowns: the increments of every coefficient)."""
     P = model.coeffs.size
     # overlap rows: n . (corr_i - corr_j), each end moving by -(delta d + delta yaw z x p); each row
-    # touches 16 unknowns, so A^T A is summed with bincount instead of a sparse product
+    # touches 16 unknowns: A is a sparse matrix (16 entries a row) and A^T A a sparse product
     # with a plan basis the overlap speaks for the height only: the colour-lifted paint edges
     # pulled the plan off (synthetic walk, seeds 1-3), the control points carry it
     m = n * [0.0, 0.0, 1.0] if plan_basis else n
@@ -741,9 +771,7 @@ def _assemble(model, p, t, i, j, n, r, w, corners, corner_t, targets, sigma_xy, 
     cj, vj, _ = _rows_for(model, t[j], m, np.einsum("ij,ij->i", m, _z_cross(p[j])))
     cols = np.concatenate([ci, cj], axis=1)
     vals = np.concatenate([vi, -vj], axis=1) * w[:, None]
-    normal = np.bincount((cols[:, :, None] * P + cols[:, None, :]).ravel(),
-                         weights=(vals[:, :, None] * vals[:, None, :]).ravel(), minlength=P * P).astype(np.float64).reshape(P, P)
-    rhs = np.bincount(cols.ravel(), weights=(vals * (-w * r)[:, None]).ravel(), minlength=P).astype(np.float64)
+    normal, rhs = sparse_normal_equations(cols, vals, -w * r, P)
     # control rows, one per axis
     control_rows = []
     for k in range(len(corners)):
@@ -806,8 +834,21 @@ def _add_anchor(evidence, model, p, t, anchor, anchor_normals, tree, cut, sigma,
     r = np.einsum("ij,ij->i", n, p[i] - anchor[j])
     w = robust_weights(r, loss, max(cut, 3 * sigma), huber_k, sigma) / sigma / np.sqrt(max(len(i) / 2000.0, 1.0))
     cols, vals, _ = _rows_for(model, t[i], n, np.einsum("ij,ij->i", n, _z_cross(p[i])))
-    vals = vals * w[:, None]
-    P = model.coeffs.size
-    evidence.normal += np.bincount((cols[:, :, None] * P + cols[:, None, :]).ravel(),
-                                   weights=(vals[:, :, None] * vals[:, None, :]).ravel(), minlength=P * P).astype(np.float64).reshape(P, P)
-    evidence.rhs += np.bincount(cols.ravel(), weights=(vals * (-w * r)[:, None]).ravel(), minlength=P).astype(np.float64)
+    normal, rhs = sparse_normal_equations(cols, vals * w[:, None], -w * r, model.coeffs.size)
+    evidence.normal += normal
+    evidence.rhs += rhs
+
+
+def sparse_normal_equations(cols: np.ndarray, vals: np.ndarray, b: np.ndarray, P: int):
+    """(A^T A (P, P) dense, A^T b (P,)) of rows with few unknowns each.
+
+    Row r of A holds ``vals[r]`` at columns ``cols[r]`` (repeats add up); ``b`` (R,) is the right-hand side.
+    A sparse product: the former bincount over every (column, column) pair of every row was the
+    largest cost of a Gauss-Newton step (16 x 16 products a row, scattered).
+    """
+    from scipy.sparse import csr_matrix
+
+    R, W = cols.shape
+    A = csr_matrix((vals.ravel(), cols.ravel(), np.arange(0, R * W + 1, W)), shape=(R, P))
+    At = A.T.tocsr()
+    return np.asarray((At @ A).todense(), dtype=np.float64), At @ np.asarray(b, dtype=np.float64)
