@@ -143,7 +143,14 @@ def agreement(method: str, args, work: Path) -> None:
 
 def throughput(method: str, args, work: Path) -> dict:
     paths = replicate(AHN_TILE, work / f"mosaic_{args.sheets}", args.sheets)
-    report, seconds = tiled(paths[0].parent, method, work / f"tiled_{method}", args.tile, args.workers)
+    out = work / (f"tiled_{method}.laz" if args.merged else f"tiled_{method}")
+    if args.merged:
+        import shutil
+
+        shutil.rmtree(out.with_name(out.name + ".tiles"), ignore_errors=True)  # no resume: every tile runs
+    cpu0 = time.process_time()
+    report, seconds = tiled(paths[0].parent, method, out, args.tile, args.workers)
+    driver_cpu = time.process_time() - cpu0
     own, child = rss_mib()
     peaks = sorted(report.worker_peaks.values(), reverse=True)[:args.workers]
     worker_peak = (peaks[0] if peaks else report.peak_rss) / 2 ** 20
@@ -157,6 +164,9 @@ def throughput(method: str, args, work: Path) -> dict:
           f"LAZ write; bucket {report.seconds['bucket']:.1f} s, tiles {report.seconds['tiles']:.1f} s; peak RSS driver "
           f"{own:.0f} MiB, largest worker {max(worker_peak, child):.0f} MiB, driver + workers {together:.0f} MiB; "
           f"failed tiles {len(report.failed)}")
+    if args.merged:
+        print(f"  merged into one LAZ ({out}): merge {report.seconds['merge']:.1f} s wall; the driver (planning and "
+              f"merging) used {driver_cpu:.1f} CPU s of the {process_cpu:.1f}")
     load = os.getloadavg()[0]
     print(f"  (load average {load:.1f} on {os.cpu_count()} cores while it ran: wall figures are shared-machine figures)")
     return {"seconds": seconds, "points": report.points, "workers": args.workers, "cpu_seconds": process_cpu}
@@ -294,6 +304,8 @@ def main() -> int:
     parser.add_argument("--methods", default="smrf,csf")
     parser.add_argument("--phases", action="store_true", help="also time the run's phases (LAZ codec vs the rest) "
                         "in this process, on the --sheets mosaic")
+    parser.add_argument("--merged", action="store_true", help="throughput: write one merged LAZ (the tiles streamed "
+                        "into it) instead of a folder of tiles, and report the merge's share")
     parser.add_argument("--skip", default="", help="comma list of parts to skip: agreement,throughput,dask,simulate")
     parser.add_argument("--ahn-points", type=float, default=6.4e11,
                         help="points of the national AHN: AHN4 covers the ~33,900 km2 of Dutch land at 10-14 "

@@ -338,7 +338,9 @@ def _run_tiles(catalog, plan, pending, work, spill_dir, stage, executor, manifes
                          None if catalog.files[k].is_copc else str(spill_path(spill_dir, t.name, k)),
                          (catalog.files[k].record_dtype, catalog.files[k].scales, catalog.files[k].offsets))
                         for k in t.files)
-        jobs.append(TileJob(t, stage, sources, str(work / f"{t.name}.laz"), plan.origin, manifest.provenance))
+        first = catalog.files[0]
+        frame = (tuple(first.scales), tuple(first.offsets)) if first.scales else None
+        jobs.append(TileJob(t, stage, sources, str(work / f"{t.name}.laz"), plan.origin, manifest.provenance, frame))
     for k, result, error in executor.map(process_tile, jobs):
         tile = jobs[k].tile
         if error is not None:
@@ -360,7 +362,8 @@ def _run_tiles(catalog, plan, pending, work, spill_dir, stage, executor, manifes
 
 def merge_tiles(parts, path, chunk: int = 2_000_000, bounds=None) -> Path:
     """Stream the tile outputs, in order, into one LAS/LAZ file, or a COPC for ``.copc.laz``
-    (bounded memory; atomic).
+    (bounded memory; atomic).  A LAZ is made of the tiles' compressed chunks where their layouts
+    match (:mod:`curbside.pipeline.lazmerge`: nothing decoded), else decoded and re-encoded.
 
     Parameters
     ----------
@@ -391,6 +394,13 @@ def merge_tiles(parts, path, chunk: int = 2_000_000, bounds=None) -> Path:
         chunks = (cloud for part in parts for cloud in iter_chunks(part, chunk))
         write_copc_streaming(chunks, path, template=first, bounds=bounds)
         return Path(path)
+    if str(path).lower().endswith(".laz"):
+        from ..io.las import make_header
+        from .lazmerge import merge_laz_chunks
+
+        # the tiles' compressed chunks copied behind the header a re-encode would write: no point decoded
+        if merge_laz_chunks(parts, path, make_header(first)):
+            return Path(path)
     with atomic_output(path) as tmp:
         with LasStreamWriter(tmp, first) as writer:
             for part in parts:

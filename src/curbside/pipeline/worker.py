@@ -26,6 +26,10 @@ class TileJob:
     output: str             # the tile's LAS/LAZ output
     origin: tuple           # the untiled grid's origin
     provenance: dict | None = None  # the run's record, stamped into the output (same bytes on any worker)
+    # (scales, offsets) of the run's first input: a tile is written in this frame where its points allow
+    # (same scales, offsets whole steps apart, int32 kept), so that every tile of a run has one frame and
+    # the merged LAZ is made of the tiles' compressed chunks (pipeline.lazmerge); None: the tile's own
+    frame: tuple | None = None
 
 
 @dataclass(frozen=True)
@@ -151,7 +155,7 @@ def _label_records(job: TileJob, tile) -> tuple[int, int, dict]:
     cloud = as_cloud(tile, stage_columns(job.stage))
     labels = job.stage.label(cloud, job.origin) if len(cloud) >= 3 else cloud["classification"]
     del cloud
-    classes = write_core(tile, core, labels, job.output, _tile_meta(job))  # atomic
+    classes = write_core(in_frame(tile, job.frame), core, labels, job.output, _tile_meta(job))  # atomic
     return n_core, len(tile.xyz), classes
 
 
@@ -168,6 +172,46 @@ def _label_clouds(job: TileJob) -> tuple[int, int, dict]:
     kept = cloud.subset(core)
     kept["classification"] = np.asarray(labels)[core].astype(np.uint8)
     kept.meta.update(_tile_meta(job))
+    if _frame_steps(kept.meta.get("las_scales"), kept.meta.get("las_offsets"), job.frame) is not None:
+        kept.meta["las_offsets"] = [float(v) for v in job.frame[1]]  # whole steps: every point keeps its place
     write(kept, Path(job.output))  # atomic: a killed worker leaves no half tile under the final name
     codes, counts = np.unique(kept["classification"], return_counts=True)
     return n_core, len(cloud), {int(c): int(n) for c, n in zip(codes, counts)}
+
+
+def _frame_steps(scales, offsets, frame) -> np.ndarray | None:
+    """The whole number of scale steps from ``offsets`` to the ``frame``'s offsets, per axis; None
+    where there is no frame, the scales differ or the difference is no whole number of steps."""
+    if frame is None or scales is None or offsets is None:
+        return None
+    scales, offsets = np.asarray(scales, dtype=np.float64), np.asarray(offsets, dtype=np.float64)
+    to_scales, to_offsets = (np.asarray(v, dtype=np.float64) for v in frame)
+    if not np.array_equal(scales, to_scales):
+        return None
+    steps = (offsets - to_offsets) / scales
+    whole = np.round(steps)
+    return whole.astype(np.int64) if np.all(np.abs(steps - whole) < 1e-6) else None
+
+
+def in_frame(tile, frame):
+    """``tile`` (tileio.TileRecords) with its records moved into ``frame`` (scales, offsets) and its
+    header saying so; the tile as it is where that cannot be done exactly (see :func:`_frame_steps`)
+    or a coordinate would leave int32.  The records are moved in place: the tile is written once."""
+    import copy
+    import dataclasses
+
+    steps = _frame_steps(tile.header.scales, tile.header.offsets, frame)
+    if steps is None or not steps.any():
+        return tile
+    for k, raw in enumerate(("X", "Y", "Z")):
+        column = tile.records[raw]
+        if steps[k] and len(column) and not (-2 ** 31 <= int(column.min()) + int(steps[k])
+                                             and int(column.max()) + int(steps[k]) <= 2 ** 31 - 1):
+            return tile  # checked on every axis before any is moved
+    for k, raw in enumerate(("X", "Y", "Z")):
+        if steps[k]:
+            view = tile.records[raw]
+            view += np.int32(steps[k])  # a view of the records: moved in place
+    header = copy.deepcopy(tile.header)
+    header.offsets = np.asarray(frame[1], dtype=np.float64)
+    return dataclasses.replace(tile, header=header)
