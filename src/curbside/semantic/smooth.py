@@ -1,0 +1,120 @@
+"""Spatial regularisation of the learned classifier's voxel probabilities (issue 14).
+
+Each voxel of the classifier is labelled alone (the second, auto-context stage reads its
+surroundings' probabilities, but still decides each voxel by itself), so a road scatters
+sidewalk-like voxels and a kerb's edge frays. This step smooths the final class probabilities
+over the voxels' neighbourhood graph, a mean-field pass of a contrast-sensitive Potts model
+(Kraehenbuehl and Koltun 2011, "Efficient inference in fully connected CRFs with Gaussian edge
+potentials", here on a k-nearest-neighbour graph): each voxel's label distribution is pulled
+towards its neighbours' in proportion to how alike they are. Two voxels at the same height
+pull hard; two across a step (a kerb, a wall foot) barely, so the smoothing fills holes within
+a surface and keeps the boundaries the geometry draws. Nothing here depends on the sensor's
+ring count: neighbours and scales are in metres.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from ..params import validate
+from .labels import OTHER_GROUND, ROAD, SIDEWALK
+
+GROUND_CLASSES = (ROAD, SIDEWALK, OTHER_GROUND)
+
+
+@dataclass(frozen=True)
+class SmoothParams:
+    """Mean-field smoothing of the voxel class probabilities."""
+
+    knn: int = field(default=12, metadata={"help": "neighbours of each voxel in the smoothing graph", "range": (1, 64)})
+    weight: float = field(default=1.0, metadata={"help": "pull of the neighbours against the voxel's own probabilities (0: off)",
+                                                 "range": (0.0, 50.0), "strict_lower": False})
+    distance_scale: float = field(default=0.5, metadata={"help": "Gaussian scale of the neighbours' distance, m", "range": (0.01, 10.0)})
+    height_scale: float = field(default=0.05, metadata={"help": "Gaussian scale of the neighbours' height difference, m "
+                                                                  "(a kerb is 0.1-0.15 m)", "range": (0.001, 10.0)})
+    iterations: int = field(default=5, metadata={"help": "mean-field iterations", "range": (0, 100), "strict_lower": False})
+    ground_only: bool = field(default=True, metadata={"help": "relabel only voxels the classifier calls ground, among the "
+                                                              "ground classes (road, sidewalk, other ground): objects "
+                                                              "keep their labels"})
+
+    def __post_init__(self):
+        validate(self)
+
+
+def neighbour_weights(centroids: np.ndarray, params: SmoothParams) -> tuple[np.ndarray, np.ndarray]:
+    """(neighbour indices (m, k), weights (m, k)) of the voxels' smoothing graph: Gaussian in
+    3D distance times Gaussian in height difference."""
+    xyz = np.asarray(centroids, dtype=np.float64)
+    k = min(params.knn + 1, len(xyz))
+    dist, idx = cKDTree(xyz).query(xyz, k=k)
+    dist, idx = dist.reshape(len(xyz), k)[:, 1:], idx.reshape(len(xyz), k)[:, 1:]  # drop the voxel itself
+    dz = xyz[idx, 2] - xyz[:, None, 2]
+    w = np.exp(-(dist / params.distance_scale) ** 2 - (dz / params.height_scale) ** 2)
+    return idx, w
+
+
+def smooth_proba(centroids: np.ndarray, proba: np.ndarray, params: SmoothParams = SmoothParams()) -> np.ndarray:
+    """Class probabilities after mean-field smoothing over the voxels' neighbourhood graph.
+
+    Parameters
+    ----------
+    centroids : (m, 3) array
+        Voxel centroids, m.
+    proba : (m, C) array
+        The classifier's class probabilities of those voxels.
+    params : SmoothParams
+        Graph and strength of the smoothing.
+
+    Returns
+    -------
+    (m, C) float array
+        Smoothed probabilities (rows sum to 1); ``proba`` itself where the smoothing is off.
+    """
+    proba = np.asarray(proba, dtype=np.float64)
+    if len(proba) < 2 or params.weight == 0 or params.iterations == 0:
+        return proba
+    idx, w = neighbour_weights(centroids, params)
+    norm = w.sum(axis=1, keepdims=True)
+    norm[norm == 0] = 1.0
+    w = w / norm  # neighbours' message: their weighted mean distribution
+    unary = np.log(np.clip(proba, 1e-6, 1.0))
+    q = proba
+    for _ in range(params.iterations):
+        message = np.einsum("mk,mkc->mc", w, q[idx])
+        logits = unary + params.weight * message
+        logits -= logits.max(axis=1, keepdims=True)
+        q = np.exp(logits)
+        q /= q.sum(axis=1, keepdims=True)
+    return q
+
+
+
+def smooth_labels(centroids: np.ndarray, proba: np.ndarray, params: SmoothParams = SmoothParams()) -> np.ndarray:
+    """Class index (uint8) of each voxel after :func:`smooth_proba`; with ``params.ground_only``
+    a voxel whose most probable class is not ground keeps it, and a ground voxel takes the most
+    probable ground class of the smoothed probabilities.
+
+    Parameters
+    ----------
+    centroids : (m, 3) array
+        Voxel centroids, m.
+    proba : (m, C) array
+        The classifier's class probabilities of those voxels.
+    params : SmoothParams
+        Graph and strength of the smoothing.
+
+    Returns
+    -------
+    (m,) uint8 array
+    """
+    proba = np.asarray(proba, dtype=np.float64)
+    raw = np.argmax(proba, axis=1).astype(np.uint8)
+    smoothed = smooth_proba(centroids, proba, params)
+    if not params.ground_only:
+        return np.argmax(smoothed, axis=1).astype(np.uint8)
+    ground = np.asarray(GROUND_CLASSES)
+    rows = np.isin(raw, ground)
+    raw[rows] = ground[np.argmax(smoothed[rows][:, ground], axis=1)]
+    return raw
