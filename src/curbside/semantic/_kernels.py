@@ -1,9 +1,17 @@
-"""Numba kernel of the eigenvalue features: covariance of each point's neighbours and its closed-form
-eigen decomposition.
+"""Numba kernels of the learned classifier: the eigenvalue features (covariance of each point's
+neighbours and its closed-form eigen decomposition) and the random forests' class probabilities.
 
-Hand-written rather than ``numpy.linalg.eigh`` on an (m, 3, 3) stack because the stack (gathered
+Eigenvalue features: hand-written rather than ``numpy.linalg.eigh`` on an (m, 3, 3) stack because the stack (gathered
 neighbours, covariances, LAPACK per matrix) took about 0.6 s of a 0.5 s budget on a 42 k voxel
 HDL-64 scan; the closed form (Smith 1961) in one pass over the neighbour indices takes a few ms.
+
+Forest: hand-written rather than scikit-learn's ``predict_proba`` because that one runs each tree as a
+joblib task (a (n, classes) array per tree, summed under a lock, threads that sleep-wait on a busy
+machine) over 64-byte nodes, about 0.14 s of CPU for 40 trees on 32 k voxels; one compiled pass over
+compact nodes, blocks of samples against one tree at a time (the tree's top stays in cache), does the
+same sums. It gives scikit-learn's numbers exactly: the same comparisons (float32 feature against a
+float64 threshold; ``x <= t`` equals ``x <= t32`` for the largest float32 ``t32 <= t``), the same
+leaf fractions, summed tree by tree in the forest's order and divided by the number of trees.
 """
 from __future__ import annotations
 
@@ -114,3 +122,84 @@ def neighbourhood_features(points: np.ndarray, idx: np.ndarray) -> np.ndarray:
     out = np.empty((len(points), 8), dtype=np.float64)
     _features(np.ascontiguousarray(points, dtype=np.float64), np.ascontiguousarray(idx, dtype=np.int64), out)
     return out
+
+
+
+@numba.njit(cache=True, inline="always")
+def _add_leaf(out, i, leaf_values, code):
+    for c in range(out.shape[1]):
+        out[i, c] += leaf_values[-code - 1, c]
+
+
+@numba.njit(cache=True)
+def _forest_rows(X, roots, nodes, thresholds, leaf_values, out, lo, hi):
+    """Sum of the leaf fractions of rows ``lo:hi`` of ``X`` (no NaN) over the trees, tree by tree.
+
+    Four rows walk a tree side by side: a walk is a chain of dependent loads, and four independent
+    chains keep the memory busy (measured 20-25 % faster than one row at a time)."""
+    for t in range(roots.shape[0]):
+        r = roots[t]
+        g = lo
+        while g + 4 <= hi:
+            a = r
+            b = r
+            c = r
+            d = r
+            while a >= 0 or b >= 0 or c >= 0 or d >= 0:
+                if a >= 0:
+                    a = nodes[a, 1] if X[g, nodes[a, 0]] <= thresholds[a] else nodes[a, 2]
+                if b >= 0:
+                    b = nodes[b, 1] if X[g + 1, nodes[b, 0]] <= thresholds[b] else nodes[b, 2]
+                if c >= 0:
+                    c = nodes[c, 1] if X[g + 2, nodes[c, 0]] <= thresholds[c] else nodes[c, 2]
+                if d >= 0:
+                    d = nodes[d, 1] if X[g + 3, nodes[d, 0]] <= thresholds[d] else nodes[d, 2]
+            _add_leaf(out, g, leaf_values, a)
+            _add_leaf(out, g + 1, leaf_values, b)
+            _add_leaf(out, g + 2, leaf_values, c)
+            _add_leaf(out, g + 3, leaf_values, d)
+            g += 4
+        for i in range(g, hi):
+            a = r
+            while a >= 0:
+                a = nodes[a, 1] if X[i, nodes[a, 0]] <= thresholds[a] else nodes[a, 2]
+            _add_leaf(out, i, leaf_values, a)
+
+
+@numba.njit(cache=True)
+def _forest_rows_nan(X, roots, nodes, thresholds, leaf_values, out, lo, hi):
+    """:func:`_forest_rows` for rows that may hold NaN: a NaN takes the side its split learnt."""
+    for t in range(roots.shape[0]):
+        for i in range(lo, hi):
+            a = roots[t]
+            while a >= 0:
+                x = X[i, nodes[a, 0]]
+                if x <= thresholds[a] or (x != x and nodes[a, 3] == 1):
+                    a = nodes[a, 1]
+                else:
+                    a = nodes[a, 2]
+            _add_leaf(out, i, leaf_values, a)
+
+
+def _forest_proba_py(X, roots, nodes, thresholds, leaf_values, out, chunks, has_nan):
+    """``out`` (n, classes): the mean over the trees of each row's leaf fractions, rows split into
+    ``chunks`` contiguous runs (one a thread; each run meets one tree at a time, so the tree stays
+    in cache: smaller runs that meet every tree in turn were measured slower).
+
+    ``nodes`` (m, 4) int32 per split: feature, left, right, NaN goes left; a child (or a root) below
+    0 is the leaf ``-child - 1`` of ``leaf_values``."""
+    n = X.shape[0]
+    step = (n + chunks - 1) // chunks
+    for k in numba.prange(chunks):
+        lo = k * step
+        hi = min(n, lo + step)
+        out[lo:hi] = 0.0
+        if has_nan:
+            _forest_rows_nan(X, roots, nodes, thresholds, leaf_values, out, lo, hi)
+        else:
+            _forest_rows(X, roots, nodes, thresholds, leaf_values, out, lo, hi)
+        out[lo:hi] /= roots.shape[0]
+
+
+_forest_proba_parallel = numba.njit(cache=True, parallel=True)(_forest_proba_py)
+_forest_proba_serial = numba.njit(cache=True)(_forest_proba_py)

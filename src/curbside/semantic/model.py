@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import dataclasses
 import warnings
+import weakref
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -125,6 +126,9 @@ class SemanticModel:
 def estimator_proba(estimator, X: np.ndarray, method: str, threads: int = 1) -> np.ndarray:
     """(n, N_CLASSES) probabilities of a fitted scikit-learn classifier (0 for classes it never saw).
 
+    A random forest is evaluated by :class:`CompiledForest` (the same numbers as its
+    ``predict_proba``, several times faster); any other estimator by its own ``predict_proba``.
+
     Parameters
     ----------
     estimator
@@ -144,13 +148,116 @@ def estimator_proba(estimator, X: np.ndarray, method: str, threads: int = 1) -> 
     X = np.asarray(X, dtype=np.float32)
     if method == "rf":
         X = np.nan_to_num(X, nan=-1.0)  # the forest takes no NaN (no intensity)
-    if hasattr(estimator, "n_jobs"):  # a forest predicts its trees on ``threads`` threads (fitted with 1)
-        estimator.n_jobs = max(1, int(threads))
-    with thread_limit(threads):
-        proba = estimator.predict_proba(X)
+    compiled = compiled_forest(estimator)
+    if compiled is not None:
+        proba = compiled.predict_proba(X, threads)
+    else:
+        if hasattr(estimator, "n_jobs"):  # a forest predicts its trees on ``threads`` threads (fitted with 1)
+            estimator.n_jobs = max(1, int(threads))
+        with thread_limit(threads):
+            proba = estimator.predict_proba(X)
     full = np.zeros((len(X), N_CLASSES))
     full[:, np.asarray(estimator.classes_, dtype=np.int64)] = proba
     return full
+
+
+@dataclass(frozen=True)
+class CompiledForest:
+    """A fitted scikit-learn forest classifier packed for the numba evaluator of
+    :mod:`curbside.semantic._kernels` (``_forest_proba_*``): every tree's split nodes in one
+    (m, 4) int32 table (feature, left, right, NaN-goes-left; a child below 0 is leaf ``-child - 1``),
+    their thresholds as float32 rounded down (exact for float32 inputs), and the leaves' class
+    fractions (float64, as the trees store them)."""
+
+    roots: np.ndarray
+    nodes: np.ndarray
+    thresholds: np.ndarray
+    leaf_values: np.ndarray
+
+    #: fewest rows a thread is worth starting for
+    MIN_ROWS = 2000
+
+    @classmethod
+    def from_sklearn(cls, forest) -> "CompiledForest | None":
+        """The packed forest, or None where ``forest`` is not a single-output forest of decision
+        trees whose leaves hold class fractions (then its own ``predict_proba`` is used)."""
+        trees = [getattr(e, "tree_", None) for e in getattr(forest, "estimators_", [])]
+        if not trees or any(t is None or t.n_outputs != 1 for t in trees) or getattr(forest, "n_outputs_", 1) != 1:
+            return None
+        n_classes = len(forest.classes_)
+        roots, nodes, thresholds, leaves = [], [], [], []
+        n_nodes = n_leaves = 0
+        for tree in trees:
+            value = tree.value[:, 0, :]
+            if value.shape[1] != n_classes:
+                return None
+            left, right = tree.children_left, tree.children_right
+            leaf = left == -1
+            if not np.allclose(value[leaf].sum(axis=1), 1.0):  # counts (older scikit-learn), not fractions
+                return None
+            code = np.empty(tree.node_count, dtype=np.int64)  # each node's index in the packed tables
+            code[~leaf] = n_nodes + np.arange(int((~leaf).sum()))
+            code[leaf] = -(n_leaves + np.arange(int(leaf.sum()))) - 1
+            split = ~leaf
+            missing = getattr(tree, "missing_go_to_left", np.zeros(tree.node_count, dtype=np.uint8))
+            nodes.append(np.stack([tree.feature[split], code[left[split]], code[right[split]],
+                                   np.asarray(missing)[split]], axis=1))
+            thresholds.append(_float32_at_most(tree.threshold[split]))
+            leaves.append(value[leaf])
+            roots.append(code[0])
+            n_nodes += int(split.sum())
+            n_leaves += int(leaf.sum())
+        return cls(np.asarray(roots, dtype=np.int32), np.ascontiguousarray(np.concatenate(nodes), dtype=np.int32),
+                   np.concatenate(thresholds), np.ascontiguousarray(np.concatenate(leaves), dtype=np.float64))
+
+    def predict_proba(self, X: np.ndarray, threads: int = 1) -> np.ndarray:
+        """(n, classes of the forest) mean leaf fractions of float32 rows ``X``, as ``predict_proba``."""
+        import numba
+
+        from ._kernels import _forest_proba_parallel, _forest_proba_serial
+
+        X = np.ascontiguousarray(X, dtype=np.float32)
+        out = np.empty((len(X), self.leaf_values.shape[1]), dtype=np.float64)
+        threads = min(max(1, int(threads)), numba.config.NUMBA_NUM_THREADS, max(1, len(X) // self.MIN_ROWS))
+        args = (X, self.roots, self.nodes, self.thresholds, self.leaf_values, out, threads, bool(np.isnan(X).any()))
+        if threads == 1:
+            _forest_proba_serial(*args)
+            return out
+        before = numba.get_num_threads()
+        numba.set_num_threads(threads)
+        try:
+            _forest_proba_parallel(*args)
+        finally:
+            numba.set_num_threads(before)
+        return out
+
+
+def _float32_at_most(threshold: np.ndarray) -> np.ndarray:
+    """The largest float32 at most each float64 threshold: for a float32 x, x <= t exactly when x <= it."""
+    t32 = threshold.astype(np.float32)
+    over = t32.astype(np.float64) > threshold
+    t32[over] = np.nextafter(t32[over], np.float32(-np.inf))
+    return t32
+
+
+_COMPILED: "weakref.WeakKeyDictionary" = weakref.WeakKeyDictionary()
+
+
+def compiled_forest(estimator) -> CompiledForest | None:
+    """``estimator`` packed as a :class:`CompiledForest` (kept while the estimator lives, repacked
+    where it was refitted), or None where it is not a forest of decision trees."""
+    trees = getattr(estimator, "estimators_", None)
+    if not isinstance(trees, list) or not hasattr(estimator, "classes_"):
+        return None
+    try:
+        cached = _COMPILED.get(estimator)
+    except TypeError:  # not weak-referenceable
+        return CompiledForest.from_sklearn(estimator)
+    if cached is not None and cached[0] is trees and cached[1] == len(trees):
+        return cached[2]
+    compiled = CompiledForest.from_sklearn(estimator)
+    _COMPILED[estimator] = (trees, len(trees), compiled)
+    return compiled
 
 
 def save_model(model: SemanticModel, path) -> Path:
