@@ -284,6 +284,13 @@ class _Cube:
         """Octree cell of each point at ``level`` as ``(x << 2 level) | (y << level) | z``."""
         return _cell_codes(np.ascontiguousarray(p), np.ascontiguousarray(self.mins), self.side0, level)
 
+    def record_cell_codes(self, array: np.ndarray, header, level: int) -> np.ndarray:
+        """:meth:`cell_codes` of packed records, their coordinates computed on the fly (as :func:`_coords`)."""
+        scales = np.asarray(header.scales, np.float64)
+        offsets = np.asarray(header.offsets, np.float64)
+        return _record_cell_codes(array["X"], array["Y"], array["Z"], scales, offsets,
+                                  np.ascontiguousarray(self.mins), self.side0, level)
+
 
 def _decode(code: int, level: int) -> tuple[int, int, int, int]:
     mask = (1 << level) - 1
@@ -302,6 +309,27 @@ def _cell_codes(p, mins, side0, level):
                 kk = 2 * k
                 mid = mins[a] + (kk + 1) * (side0 / 2.0 ** lv)
                 k = kk + 1 if p[i, a] >= mid else kk
+            code = (code << level) | k
+        out[i] = code
+    return out
+
+
+@njit(cache=True, nogil=True)
+def _record_cell_codes(x, y, z, scales, offsets, mins, side0, level):
+    # _cell_codes on integer coordinates scaled as laspy scales them (integer * scale + offset)
+    out = np.empty(x.shape[0], np.int64)
+    p = np.empty(3)
+    for i in range(x.shape[0]):
+        p[0] = x[i] * scales[0] + offsets[0]
+        p[1] = y[i] * scales[1] + offsets[1]
+        p[2] = z[i] * scales[2] + offsets[2]
+        code = np.int64(0)
+        for a in range(3):
+            k = np.int64(0)
+            for lv in range(1, level + 1):
+                kk = 2 * k
+                mid = mins[a] + (kk + 1) * (side0 / 2.0 ** lv)
+                k = kk + 1 if p[a] >= mid else kk
             code = (code << level) | k
         out[i] = code
     return out
@@ -356,19 +384,27 @@ def _max_level(cube: _Cube, scales, grid_cells: int) -> int:
 
 
 def _assign_nodes(p: np.ndarray, cube: _Cube, params: CopcParams, first_ruled: int, max_level: int):
-    """Octree level and key of every point of ``p`` (all inside one cell at ``first_ruled``).
+    """The octree nodes of the points ``p`` (all inside one cell at ``first_ruled``).
 
     Above ``first_ruled`` the nodes also hold points of other cells, so there the leaf and
     thinning rules (which need a node's whole population) are not applied: those levels keep
     only the first point per grid cell.
+
+    Returns
+    -------
+    order : (n,) int64
+        Point indices grouped by node (input order within a node).
+    starts : (k + 1,) int64
+        Node g holds ``order[starts[g]:starts[g + 1]]``.
+    levels : (k,) int32
+        Each node's level (nodes by level, then key).
+    keys : (k, 3) int32
+        Each node's (x, y, z) key.
     """
-    n = len(p)
-    level = np.empty(n, dtype=np.int8)
-    key = np.empty((n, 3), dtype=np.int32)
-    if n:
-        _octree_kernel(np.ascontiguousarray(p), np.ascontiguousarray(cube.mins), cube.side0, params.grid_cells,
-                       params.max_points_per_node, first_ruled, max_level, level, key)
-    return level, key
+    if not len(p):
+        return np.zeros(0, np.int64), np.zeros(1, np.int64), np.zeros(0, np.int32), np.zeros((0, 3), np.int32)
+    return _octree_kernel(np.ascontiguousarray(p), np.ascontiguousarray(cube.mins), cube.side0, params.grid_cells,
+                          params.max_points_per_node, first_ruled, max_level)
 
 
 @njit(cache=True)
@@ -377,101 +413,164 @@ def _slot(code, shift):
     return np.int64((np.uint64(code) * np.uint64(0x9E3779B97F4A7C15)) >> np.uint64(shift))
 
 
-@njit(cache=True)
-def _octree_kernel(p, mins, side0, grid, cap, first_ruled, max_level, level_out, key_out):
-    """Level by level: group the remaining points by node, keep leaves whole, keep the first
-    point per grid cell elsewhere (thinned evenly to ``cap``), send the rest to the child octant.
-    Hash tables instead of sorts keep each level O(n)."""
+@njit(cache=True, nogil=True)
+def _grow(a, need):
+    if need <= a.shape[0]:
+        return a
+    b = np.empty((max(need, 2 * a.shape[0]),) + a.shape[1:], a.dtype)
+    b[: a.shape[0]] = a
+    return b
+
+
+@njit(cache=True, nogil=True)
+def _octree_kernel(p, mins, side0, grid, cap, first_ruled, max_level):
+    """Level by level: group the remaining points by node (a stable counting sort), keep a leaf whole,
+    elsewhere keep the first point (input order) per grid cell, thinned evenly to ``cap``; send the
+    rest to the child octant. Grouping by node first lets one ``grid``^3 bitmap (256 KiB at 128,
+    cache-resident) mark the cells a node has taken, where a hash table over every (node, cell)
+    missed the cache on almost every point; only the bits set are cleared after each node.
+    Returns the points grouped by node (``order``, ``starts``) and each node's level and key,
+    nodes by level, then key."""
     n = p.shape[0]
     bits = 4
-    while (1 << bits) < n + n // 2:
+    while (1 << bits) < 2 * n:
         bits += 1
-    size = 1 << bits
-    mask = size - 1
-    shift = 64 - bits
-    table_code = np.empty(size, np.int64)
-    table_id = np.empty(size, np.int32)
+    table_code = np.empty(1 << bits, np.int64)
+    table_id = np.full(1 << bits, -1, np.int32)
     rem = np.arange(n)
     cur = np.zeros((n, 3), np.int32)
     node_of = np.empty(n, np.int32)
+    by_node = np.empty(n, np.int64)
     stay = np.empty(n, np.bool_)
-    counts = np.empty(n, np.int32)
-    kept = np.empty(n, np.int32)
+    cell = np.empty(n, np.int64)
+    counts = np.zeros(n + 1, np.int64)
+    first = np.empty(n, np.int64)
+    codes = np.empty(n, np.int64)
+    bitmap = np.zeros((grid * grid * grid + 63) // 64, np.uint64)
+    order = np.empty(n, np.int64)
+    node_level = np.empty(64, np.int32)
+    node_key = np.empty((64, 3), np.int32)
+    node_start = np.empty(65, np.int64)
+    n_nodes = 0
+    written = 0
     m = n
     lv = 0
     while m > 0:
         side = side0 / 2.0 ** lv
         cell_side = side / grid
         ruled = lv >= first_ruled
-        # group the remaining points by node
-        table_id[:] = -1
+        # group the remaining points by node; consecutive points mostly share one
+        lb = 4
+        while (1 << lb) < 2 * min(m, 1 << min(3 * lv, 40)):
+            lb += 1
+        lmask = (1 << lb) - 1
+        shift = 64 - lb
         k = 0
+        last = np.int64(-1)
+        g = -1
         for i in range(m):
             code = (np.int64(cur[i, 0]) << (2 * lv)) | (np.int64(cur[i, 1]) << lv) | np.int64(cur[i, 2])
-            h = _slot(code, shift)
-            while True:
-                g = table_id[h]
-                if g == -1:
-                    table_code[h] = code
-                    table_id[h] = k
-                    node_of[i] = k
-                    counts[k] = 1
-                    k += 1
-                    break
-                if table_code[h] == code:
-                    node_of[i] = g
-                    counts[g] += 1
-                    break
-                h = (h + 1) & mask
-        if lv >= max_level:
-            stay[:m] = True
-        else:
-            table_id[:] = -1
-            kept[:k] = 0
-            for i in range(m):
-                g = node_of[i]
-                if ruled and counts[g] <= cap:
-                    stay[i] = True
-                    continue
-                j = rem[i]
-                code = np.int64(g)
-                for a in range(3):
-                    c = np.int64(np.floor((p[j, a] - (mins[a] + cur[i, a] * side)) / cell_side))
-                    c = min(max(c, 0), grid - 1)
-                    code = code * grid + c
+            if code != last:
                 h = _slot(code, shift)
-                stay[i] = False
                 while True:
-                    if table_id[h] == -1:
+                    g = table_id[h]
+                    if g == -1:
                         table_code[h] = code
-                        table_id[h] = 0
-                        stay[i] = True
-                        kept[g] += 1
+                        table_id[h] = k
+                        g = k
+                        codes[k] = code
+                        first[k] = i
+                        counts[k] = 0
+                        k += 1
                         break
                     if table_code[h] == code:
                         break
-                    h = (h + 1) & mask
-            if ruled:
-                # a sampled node keeping more than cap points: keep cap of them, evenly spread
-                counts[:k] = 0  # reused as the rank counter
-                for i in range(m):
-                    g = node_of[i]
-                    if stay[i] and kept[g] > cap:
-                        r = np.int64(counts[g])
-                        counts[g] += 1
-                        if (r * cap) // kept[g] == ((r + 1) * cap) // kept[g]:
-                            stay[i] = False
-        # record the stayers, step the others down one level (laspy's float arithmetic)
+                    h = (h + 1) & lmask
+                last = code
+            node_of[i] = g
+            counts[g] += 1
+        for g in range(k):  # forget this level's slots (only those used: no full reset per level)
+            h = _slot(codes[g], shift)
+            while table_id[h] != -1:
+                table_id[h] = -1
+                h = (h + 1) & lmask
+        # nodes in key order; each node's points contiguous in by_node, in input order
+        rank = np.argsort(codes[:k])
+        start = np.empty(k + 1, np.int64)
+        fill = np.empty(k, np.int64)
+        at = 0
+        for r in range(k):
+            g = rank[r]
+            start[r] = at
+            fill[g] = at
+            at += counts[g]
+        start[k] = at
+        for i in range(m):
+            g = node_of[i]
+            by_node[fill[g]] = i
+            fill[g] += 1
+        need = n_nodes + k
+        node_level = _grow(node_level, need)
+        node_key = _grow(node_key, need)
+        node_start = _grow(node_start, need + 1)
+        for r in range(k):
+            s = start[r]
+            e = start[r + 1]
+            if lv >= max_level or (ruled and e - s <= cap):
+                for t in range(s, e):
+                    stay[by_node[t]] = True
+                kept = e - s
+            else:
+                kept = 0
+                for t in range(s, e):
+                    i = by_node[t]
+                    j = rem[i]
+                    c = np.int64(0)
+                    for a in range(3):
+                        q = np.int64(np.floor((p[j, a] - (mins[a] + cur[i, a] * side)) / cell_side))
+                        q = min(max(q, 0), grid - 1)
+                        c = c * grid + q
+                    cell[t] = c
+                    w = c >> 6
+                    b = np.uint64(1) << np.uint64(c & 63)
+                    if bitmap[w] & b:
+                        stay[i] = False
+                    else:
+                        bitmap[w] |= b
+                        stay[i] = True
+                        kept += 1
+                for t in range(s, e):
+                    if stay[by_node[t]]:
+                        bitmap[cell[t] >> 6] = 0
+                if ruled and kept > cap:
+                    # a sampled node keeping more than cap points: keep cap of them, evenly spread
+                    rr = 0
+                    for t in range(s, e):
+                        i = by_node[t]
+                        if stay[i]:
+                            if (rr * cap) // kept == ((rr + 1) * cap) // kept:
+                                stay[i] = False
+                            rr += 1
+            # the node's stayers go out, in input order
+            node_start[n_nodes] = written
+            i0 = by_node[s]
+            node_level[n_nodes] = lv
+            node_key[n_nodes, 0] = cur[i0, 0]
+            node_key[n_nodes, 1] = cur[i0, 1]
+            node_key[n_nodes, 2] = cur[i0, 2]
+            for t in range(s, e):
+                i = by_node[t]
+                if stay[i]:
+                    order[written] = rem[i]
+                    written += 1
+            if node_start[n_nodes] < written:
+                n_nodes += 1
+        # step the others down one level (laspy's float arithmetic), keeping input order
         half = side / 2.0
         w = 0
         for i in range(m):
-            j = rem[i]
-            if stay[i]:
-                level_out[j] = lv
-                key_out[j, 0] = cur[i, 0]
-                key_out[j, 1] = cur[i, 1]
-                key_out[j, 2] = cur[i, 2]
-            else:
+            if not stay[i]:
+                j = rem[i]
                 for a in range(3):
                     kk = 2 * np.int64(cur[i, a])
                     mid = mins[a] + (kk + 1) * half
@@ -480,18 +579,8 @@ def _octree_kernel(p, mins, side0, grid, cap, first_ruled, max_level, level_out,
                 w += 1
         m = w
         lv += 1
-
-
-def _nodes_of(level: np.ndarray, key: np.ndarray):
-    """Group point indices by node: yields ((level, x, y, z), indices), coarse levels first."""
-    lv = level.astype(np.int64)
-    k = key.astype(np.int64)
-    code = (((k[:, 0] << (2 * lv)) | (k[:, 1] << lv) | k[:, 2]) << 5) | lv  # 3 x 19 + 5 bits
-    order, starts, uniq = _group_order(code)
-    group_level = uniq & 31
-    for g in np.lexsort((uniq, group_level)).tolist():
-        node = _decode(int(uniq[g]) >> 5, int(group_level[g]))
-        yield node, order[starts[g]:starts[g + 1]]
+    node_start[n_nodes] = written
+    return order, node_start[: n_nodes + 1].copy(), node_level[:n_nodes].copy(), node_key[:n_nodes].copy()
 
 
 # -- the file --------------------------------------------------------------------------------
@@ -592,17 +681,16 @@ class _Stats:
         self.gps_min, self.gps_max = np.inf, -np.inf
         self.by_return = np.zeros(15, dtype=np.uint64)
 
-    def add(self, record, p: np.ndarray) -> None:
-        """Add a chunk: its ``record``'s GPS times and returns, and its scaled points ``p`` (n, 3)."""
-        if not len(p):
+    def add(self, array: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> None:
+        """Add a chunk of packed format 6-8 records ``array`` whose real coordinates span ``lo`` .. ``hi``."""
+        if not len(array):
             return
-        self.count += len(p)
-        lo, hi = _minmax(p)
+        self.count += len(array)
         self.mins = np.minimum(self.mins, lo)
         self.maxs = np.maximum(self.maxs, hi)
-        gps = np.asarray(record.gps_time)
+        gps = array["gps_time"]
         self.gps_min, self.gps_max = min(self.gps_min, float(gps.min())), max(self.gps_max, float(gps.max()))
-        returns = np.bincount(np.asarray(record.return_number), minlength=16)
+        returns = np.bincount(array["bit_fields"] & 0x0F, minlength=16)  # return_number: bits 0-3 in formats 6+
         self.by_return += returns[1:16].astype(np.uint64)
 
 
@@ -696,7 +784,7 @@ def _resplit(spill: _Spill, cube: _Cube, budget: int, max_level: int) -> None:
         batch = max(1, budget // 2)
         for start in range(0, count, batch):
             array = spill.load(cell, start, min(batch, count - start))
-            spill.add(array, depth, cube.cell_codes(_coords(array, spill.header), depth))
+            spill.add(array, depth, cube.record_cell_codes(array, spill.header, depth))
         spill.close_files()
         spill.remove(cell)
 
@@ -714,12 +802,99 @@ def _prepare_header(template: Cloud, point_format, scales, offsets, crs):
     return make_header(template, point_format, scales, offsets, crs, copc=True)
 
 
-def _pack(cloud: Cloud, header):
-    import laspy
+class _Packer:
+    """Clouds -> packed LAS records of one header, as ``las.fill_record`` fills them, without laspy's
+    per-field views: those check, mask and round each field on the strided record array (a fifth of
+    the writer's time); here bit fields are composed in contiguous arrays and each record field is
+    written once. Anything unusual (non-finite or overflowing coordinates, columns laspy would
+    refuse or rename) goes through ``fill_record`` itself, so errors and results stay its own.
+    """
 
-    record = laspy.ScaleAwarePointRecord.zeros(len(cloud), header=header)
-    fill_record(record, cloud)
-    return record
+    def __init__(self, header):
+        from laspy.point.dims import get_sub_fields_dict
+
+        self.header = header
+        self.dtype = header.point_format.dtype()
+        self.names = set(self.dtype.names)
+        self.scales = np.asarray(header.scales, np.float64)
+        self.offsets = np.asarray(header.offsets, np.float64)
+        self.sub_fields = {}  # bit field name -> (parent field, mask, lowest bit)
+        for name, (parent, sub) in get_sub_fields_dict(header.point_format.id).items():
+            self.sub_fields[name] = (parent, sub.mask, (sub.mask & -sub.mask).bit_length() - 1)
+
+    def pack(self, cloud: Cloud) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(records, lo, hi): the cloud's packed records and their real coordinates' bounds (3,)."""
+        array = np.zeros(len(cloud), self.dtype)
+        if not len(cloud):
+            return array, np.full(3, np.inf), np.full(3, -np.inf)
+        lo_int, hi_int, ok = _quantise(cloud.xyz, self.scales, self.offsets, array["X"], array["Y"], array["Z"])
+        if not (ok and self._fill_columns(array, cloud)):
+            array = self._laspy_pack(cloud)
+            lo_int = np.array([array[a].min() for a in "XYZ"], np.float64)
+            hi_int = np.array([array[a].max() for a in "XYZ"], np.float64)
+        # the bounds as laspy computes stored coordinates (integer * scale + offset)
+        ends = np.stack([lo_int * self.scales + self.offsets, hi_int * self.scales + self.offsets])
+        return array, ends.min(axis=0), ends.max(axis=0)
+
+    def _fill_columns(self, array: np.ndarray, cloud: Cloud) -> bool:
+        """Fill every non-coordinate field; False where only laspy knows what to do."""
+        composed: dict[str, np.ndarray] = {}
+        for name, values in cloud.columns.items():
+            values = np.asarray(values)
+            if name == "rgb":
+                for k, colour in enumerate(("red", "green", "blue")):
+                    array[colour] = values[:, k]
+            elif name in self.sub_fields:
+                parent, mask, lsb = self.sub_fields[name]
+                if values.dtype.kind not in "ub" or int(values.max()) > mask >> lsb:
+                    return False  # laspy raises its OverflowError on these (negative values too)
+                part = values.astype(np.uint8) << np.uint8(lsb)
+                composed[parent] = part if parent not in composed else composed[parent] | part
+            elif name == "scan_angle_rank" and "scan_angle" in self.names:
+                array["scan_angle"] = np.round(values.astype(np.float64) / 0.006).astype(np.int16)
+            elif values.ndim == 2:
+                if any(f"{name}_{k}" not in self.names for k in range(values.shape[1])):
+                    return False
+                for k in range(values.shape[1]):
+                    array[f"{name}_{k}"] = values[:, k]
+            elif name in self.names:
+                array[name] = values
+            elif name in ("scan_angle", "return_number", "number_of_returns"):
+                return False  # a legacy layout: not a COPC one
+        for parent, value in composed.items():
+            array[parent] = value
+        return True
+
+    def _laspy_pack(self, cloud: Cloud) -> np.ndarray:
+        import laspy
+
+        record = laspy.ScaleAwarePointRecord.zeros(len(cloud), header=self.header)
+        fill_record(record, cloud)
+        return record.array
+
+
+@njit(cache=True, nogil=True)
+def _quantise(xyz, scales, offsets, x_out, y_out, z_out):
+    """Stored integer coordinates as laspy computes them (``round((v - offset) / scale)``, half to even)
+    and their per-axis min and max; ``ok`` False on a non-finite or int32-overflowing coordinate."""
+    lo = np.full(3, np.inf)
+    hi = np.full(3, -np.inf)
+    for i in range(xyz.shape[0]):
+        for a in range(3):
+            v = np.rint((xyz[i, a] - offsets[a]) / scales[a])
+            if not (v >= -2147483648.0 and v <= 2147483647.0):  # NaN fails both
+                return lo, hi, False
+            if v < lo[a]:
+                lo[a] = v
+            if v > hi[a]:
+                hi[a] = v
+            if a == 0:
+                x_out[i] = np.int32(v)
+            elif a == 1:
+                y_out[i] = np.int32(v)
+            else:
+                z_out[i] = np.int32(v)
+    return lo, hi, True
 
 
 def write_copc(cloud: Cloud, path: Path, point_format: int | None = None, scales=None, offsets=None,
@@ -814,6 +989,7 @@ def _write_stream(chunks, path: Path, template, bounds, crs, point_format, scale
     # small inputs never touch the disk: buffer up to the budget first
     buffered: list[np.ndarray] = []
     stats = _Stats()
+    packer = _Packer(header)
     held = 0
     pending = first
     exhausted = False
@@ -823,14 +999,14 @@ def _write_stream(chunks, path: Path, template, bounds, crs, point_format, scale
             if pending is None:
                 exhausted = True
                 break
-        record = _pack(pending, header)
-        stats.add(record, _coords(record.array, header))
-        buffered.append(record.array)
-        held += len(record.array)
+        array, lo, hi = packer.pack(pending)
+        stats.add(array, lo, hi)
+        buffered.append((array, lo, hi))
+        held += len(array)
         pending = None
 
     if exhausted:
-        array = np.concatenate(buffered) if buffered else np.zeros(0, dtype=header.point_format.dtype())
+        array = np.concatenate([b[0] for b in buffered]) if buffered else np.zeros(0, dtype=packer.dtype)
         del buffered
         p = _coords(array, header)
         # all points in hand: the cube comes from their own bounds (any given bounds only size the spill)
@@ -847,9 +1023,9 @@ def _write_stream(chunks, path: Path, template, bounds, crs, point_format, scale
 
     # the writer's process id in the name: a later run removes the folder of a killed one
     folder = Path(tempfile.mkdtemp(prefix=f".copc-spill-p{os.getpid()}_", dir=Path(path).parent))
-    spill = _Spill(folder, header, buffered[0].dtype)
+    spill = _Spill(folder, header, packer.dtype)
     try:
-        return _write_spilled(chunks, buffered, path, header, bounds, stats, point_count, params, spill)
+        return _write_spilled(chunks, buffered, packer, path, bounds, stats, point_count, params, spill)
     finally:
         spill.close_files()
         shutil.rmtree(folder, ignore_errors=True)
@@ -878,22 +1054,22 @@ def _check_inside(cube: _Cube, p: np.ndarray, bounds) -> None:
                         f"({np.asarray(bounds).tolist()}), e.g. {bad.round(3).tolist()}; pass the data's true bounds or none")
 
 
-def _write_spilled(chunks, buffered, path, header, bounds, stats: _Stats, point_count, params, spill: _Spill) -> dict:
+def _write_spilled(chunks, buffered, packer: _Packer, path, bounds, stats: _Stats, point_count, params,
+                   spill: _Spill) -> dict:
     budget = params.points_in_memory
+    header = packer.header
 
     def stream():
         while buffered:
-            array = buffered.pop(0)
-            yield array, _coords(array, header)
+            yield buffered.pop(0)
         for cloud in chunks:
-            record = _pack(cloud, header)
-            p = _coords(record.array, header)
-            stats.add(record, p)
-            yield record.array, p
+            array, lo, hi = packer.pack(cloud)
+            stats.add(array, lo, hi)
+            yield array, lo, hi
 
     if bounds is None:
         # bounds unknown: one pass into a single file, then split it like an over-full cell
-        for array, _ in stream():
+        for array, _, _ in stream():
             spill.add(array, 0, np.zeros(len(array), dtype=np.int64))
         spill.close_files()
         cube = _Cube.around(stats.mins, stats.maxs)
@@ -903,9 +1079,10 @@ def _write_spilled(chunks, buffered, path, header, bounds, stats: _Stats, point_
             raise ParameterError(f"the COPC writer needs 3-D bounds (mins, maxs); got {bounds!r}")
         cube = _Cube.around(*_snap_outward(mins, maxs, header))
         depth = _split_depth(point_count, budget) if point_count else 3
-        for array, p in stream():
-            _check_inside(cube, p, bounds)
-            spill.add(array, depth, cube.cell_codes(p, depth))
+        for array, lo, hi in stream():
+            if len(array) and not ((lo >= cube.mins).all() and (hi <= cube.maxs).all()):
+                _check_inside(cube, _coords(array, header), bounds)
+            spill.add(array, depth, cube.record_cell_codes(array, header, depth))
         spill.close_files()
     max_level = max(_max_level(cube, header.scales, params.grid_cells), max(c[0] for c in spill.counts))
     _resplit(spill, cube, budget, max_level)
@@ -933,16 +1110,19 @@ def _write_cell(out: _CopcFile, array, p, cube, params, first_ruled: int, max_le
     """Build one cell's subtree; write its own nodes, keep those shared with other cells in ``coarse``."""
     if not len(array):
         return {"points": 0, "nodes": 0, "depth": 0}
-    level, key = _assign_nodes(p, cube, params, first_ruled, max_level)
+    order, starts, levels, keys = _assign_nodes(p, cube, params, first_ruled, max_level)
     del p
+    grouped = _take(array, order)  # one gather: every node is then a contiguous slice
     nodes = []
-    for k, idx in _nodes_of(level, key):
+    for g in range(len(levels)):
+        k = (int(levels[g]), int(keys[g, 0]), int(keys[g, 1]), int(keys[g, 2]))
+        records = grouped[starts[g]:starts[g + 1]]
         if k[0] < first_ruled:
-            coarse.setdefault(k, []).append(_take(array, idx))
+            coarse.setdefault(k, []).append(records.copy())  # a copy: a slice would keep the whole cell alive
         else:
-            nodes.append((k, _take(array, idx)))
+            nodes.append((k, records))
     out.write_nodes(nodes)
-    return {"points": len(array), "nodes": len(nodes), "depth": int(level.max())}
+    return {"points": len(array), "nodes": len(nodes), "depth": int(levels.max())}
 
 
 FORMAT = Format(name="copc", read=read_copc, write=write_copc, iter_chunks=iter_copc_chunks)
