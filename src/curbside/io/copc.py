@@ -52,6 +52,7 @@ import shutil
 import struct
 import tempfile
 from collections.abc import Iterable, Iterator
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -70,6 +71,7 @@ _INFO_VLR_SIZE = 160  # COPC 1.0 info VLR payload
 _EVLR_HEADER = struct.Struct("<H16sHQ32s")  # 60 bytes
 _ENTRY = struct.Struct("<iiiiQii")  # VoxelKey (level, x, y, z), offset, byte size, point count
 _MAX_LEVEL = 19  # 3 x 19 bits of node key and 5 of level fit an int64 code
+_MAX_OPEN_SPILLS = 512  # spill files held open at once
 
 
 @dataclass(frozen=True)
@@ -617,13 +619,27 @@ class _CopcFile:
         header.write_to(self.stream)
         self.compressor = lazrs.ParLasZipCompressor(self.stream, self.laz_vlr)
         self.nodes: list[tuple[tuple[int, int, int, int], int]] = []
+        # lazrs compresses without the GIL: one batch compresses (and is written) in this thread while
+        # the caller builds the next cell's octree; at most one batch waits, so memory stays bounded
+        self._worker = ThreadPoolExecutor(max_workers=1, thread_name_prefix="copc-compress")
+        self._pending = None
 
     def write_nodes(self, nodes: list[tuple[tuple[int, int, int, int], np.ndarray]]) -> None:
-        """Compress the nodes' records (key, records) as LAZ chunks, in order, and note their point counts."""
+        """Compress the nodes' records (key, records) as LAZ chunks, in order, and note their point counts.
+
+        Returns once the batch is queued; the previous batch is finished first (its errors raise here).
+        """
         if not nodes:
             return
-        self.compressor.compress_chunks([np.ascontiguousarray(rec).view(np.uint8) for _, rec in nodes])
+        buffers = [np.ascontiguousarray(rec).view(np.uint8) for _, rec in nodes]
+        self._wait()
         self.nodes.extend((k, len(rec)) for k, rec in nodes)
+        self._pending = self._worker.submit(self.compressor.compress_chunks, buffers)
+
+    def _wait(self) -> None:
+        pending, self._pending = self._pending, None
+        if pending is not None:
+            pending.result()
 
     def close(self, stats: "_Stats") -> None:
         """Finish the file: check the LAZ chunk table, append the hierarchy (and WKT) EVLRs, rewrite the
@@ -633,6 +649,8 @@ class _CopcFile:
 
         f = self.stream
         header = self.header
+        self._wait()
+        self._worker.shutdown()
         self.compressor.done()
         f.seek(header.offset_to_point_data)
         table = lazrs.read_chunk_table(f, self.laz_vlr)
@@ -667,6 +685,9 @@ class _CopcFile:
 
     def abort(self) -> None:
         """Close the stream after an error, ignoring any error of its own."""
+        with contextlib.suppress(BaseException):
+            self._wait()  # the stream must not be closed under a running batch
+        self._worker.shutdown()
         with contextlib.suppress(Exception):
             self.stream.close()
 
@@ -742,12 +763,15 @@ class _Spill:
     def add(self, array: np.ndarray, level: int, codes: np.ndarray) -> None:
         """Append the records ``array`` to the spill files of their cells at ``level`` (``codes``: cell codes)."""
         order, starts, uniq = _group_order(codes)
+        grouped = _take(array, order)  # one gather; each cell's records are then a contiguous slice
+        if len(self._files) + len(uniq) > _MAX_OPEN_SPILLS:
+            self.close_files()  # appended to again by name: deep spills never run out of file handles
         for g, code in enumerate(uniq.tolist()):
             cell = _decode(code, level)
             f = self._files.get(cell)
             if f is None:
                 f = self._files[cell] = open(self.path(cell), "ab")
-            _take(array, order[starts[g]:starts[g + 1]]).tofile(f)
+            grouped[starts[g]:starts[g + 1]].tofile(f)
             self.counts[cell] = self.counts.get(cell, 0) + int(starts[g + 1] - starts[g])
 
     def close_files(self) -> None:
@@ -769,6 +793,13 @@ class _Spill:
 def _split_depth(count: int, budget: int) -> int:
     # street rides are corridors: occupied cells grow about 2x per level, so size by log2
     return int(min(3, max(1, math.ceil(math.log2(max(count / budget, 1.0))))))
+
+
+def _first_spill_depth(count: int, budget: int) -> int:
+    """Spill depth for ``count`` expected points: one level deeper than the corridor estimate, so
+    that few cells need a second pass through the disk (a re-split), at most 5 (32^3 cells; the
+    nodes above it gather every cell's coarse samples in memory)."""
+    return int(min(5, 1 + math.ceil(math.log2(max(count / budget, 1.0)))))
 
 
 def _resplit(spill: _Spill, cube: _Cube, budget: int, max_level: int) -> None:
@@ -1078,7 +1109,7 @@ def _write_spilled(chunks, buffered, packer: _Packer, path, bounds, stats: _Stat
         if mins.size != 3:
             raise ParameterError(f"the COPC writer needs 3-D bounds (mins, maxs); got {bounds!r}")
         cube = _Cube.around(*_snap_outward(mins, maxs, header))
-        depth = _split_depth(point_count, budget) if point_count else 3
+        depth = _first_spill_depth(point_count, budget) if point_count else 3
         for array, lo, hi in stream():
             if len(array) and not ((lo >= cube.mins).all() and (hi <= cube.maxs).all()):
                 _check_inside(cube, _coords(array, header), bounds)
