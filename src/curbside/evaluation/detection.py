@@ -15,6 +15,7 @@ the mean of the car and pedestrian APs at the paper's thresholds.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 
@@ -254,7 +255,6 @@ def labelled_frames(source, split: str = "test", limit: int | None = None, seeds
     iterator of tuple
         (name, points (N, 4), boxes (M, 7), labels (M,)) per frame.
     """
-    from pathlib import Path
 
     from ..detection.boxes import read_seed_boxes
     from ..detection.dataset import load_frame, load_index
@@ -309,7 +309,6 @@ def run_detector(detector, frames, augment_seed: int | None = None) -> tuple[lis
 
 def plot_pr_curves(entries: list[dict], path) -> Path:
     """Interpolated precision-recall curves, one panel per (class, IoU), one line per detector entry."""
-    from pathlib import Path
 
     import matplotlib
 
