@@ -7,8 +7,8 @@ HDL-64 scan; the closed form (Smith 1961) in one pass over the neighbour indices
 
 Forest: hand-written rather than scikit-learn's ``predict_proba`` because that one runs each tree as a
 joblib task (a (n, classes) array per tree, summed under a lock, threads that sleep-wait on a busy
-machine) over 64-byte nodes, about 0.14 s of CPU for 40 trees on 32 k voxels; one compiled pass over
-compact nodes, blocks of samples against one tree at a time (the tree's top stays in cache), does the
+machine) over 64-byte nodes, about 0.12 s of CPU a stage for 40 trees on 32 k voxels; one compiled
+pass over compact nodes, the rows against one tree at a time (the tree stays in cache), does the
 same sums. It gives scikit-learn's numbers exactly: the same comparisons (float32 feature against a
 float64 threshold; ``x <= t`` equals ``x <= t32`` for the largest float32 ``t32 <= t``), the same
 leaf fractions, summed tree by tree in the forest's order and divided by the number of trees.
@@ -125,66 +125,32 @@ def neighbourhood_features(points: np.ndarray, idx: np.ndarray) -> np.ndarray:
 
 
 
-@numba.njit(cache=True, inline="always")
-def _add_leaf(out, i, leaf_values, code):
-    for c in range(out.shape[1]):
-        out[i, c] += leaf_values[-code - 1, c]
-
-
 @numba.njit(cache=True)
 def _forest_rows(X, roots, nodes, thresholds, leaf_values, out, lo, hi):
-    """Sum of the leaf fractions of rows ``lo:hi`` of ``X`` (no NaN) over the trees, tree by tree.
+    """Add to ``out[lo:hi]`` the leaf fractions of rows ``lo:hi`` of ``X``, tree by tree in order.
 
-    Four rows walk a tree side by side: a walk is a chain of dependent loads, and four independent
-    chains keep the memory busy (measured 20-25 % faster than one row at a time)."""
-    for t in range(roots.shape[0]):
-        r = roots[t]
-        g = lo
-        while g + 4 <= hi:
-            a = r
-            b = r
-            c = r
-            d = r
-            while a >= 0 or b >= 0 or c >= 0 or d >= 0:
-                if a >= 0:
-                    a = nodes[a, 1] if X[g, nodes[a, 0]] <= thresholds[a] else nodes[a, 2]
-                if b >= 0:
-                    b = nodes[b, 1] if X[g + 1, nodes[b, 0]] <= thresholds[b] else nodes[b, 2]
-                if c >= 0:
-                    c = nodes[c, 1] if X[g + 2, nodes[c, 0]] <= thresholds[c] else nodes[c, 2]
-                if d >= 0:
-                    d = nodes[d, 1] if X[g + 3, nodes[d, 0]] <= thresholds[d] else nodes[d, 2]
-            _add_leaf(out, g, leaf_values, a)
-            _add_leaf(out, g + 1, leaf_values, b)
-            _add_leaf(out, g + 2, leaf_values, c)
-            _add_leaf(out, g + 3, leaf_values, d)
-            g += 4
-        for i in range(g, hi):
-            a = r
-            while a >= 0:
-                a = nodes[a, 1] if X[i, nodes[a, 0]] <= thresholds[a] else nodes[a, 2]
-            _add_leaf(out, i, leaf_values, a)
-
-
-@numba.njit(cache=True)
-def _forest_rows_nan(X, roots, nodes, thresholds, leaf_values, out, lo, hi):
-    """:func:`_forest_rows` for rows that may hold NaN: a NaN takes the side its split learnt."""
+    The walk branches (the NaN test keeps the compiler from turning it into a select): neighbouring
+    voxels mostly take the same path, and a predicted branch lets the CPU load the next node ahead.
+    Measured against branch-free selects and two or four rows walked in lockstep, it was as fast on
+    the first stage and twice as fast on the second."""
+    n_classes = out.shape[1]
     for t in range(roots.shape[0]):
         for i in range(lo, hi):
             a = roots[t]
             while a >= 0:
                 x = X[i, nodes[a, 0]]
-                if x <= thresholds[a] or (x != x and nodes[a, 3] == 1):
+                if x <= thresholds[a] or (x != x and nodes[a, 3] == 1):  # NaN: the side its split learnt
                     a = nodes[a, 1]
                 else:
                     a = nodes[a, 2]
-            _add_leaf(out, i, leaf_values, a)
+            for c in range(n_classes):
+                out[i, c] += leaf_values[-a - 1, c]
 
 
-def _forest_proba_py(X, roots, nodes, thresholds, leaf_values, out, chunks, has_nan):
+def _forest_proba_py(X, roots, nodes, thresholds, leaf_values, out, chunks):
     """``out`` (n, classes): the mean over the trees of each row's leaf fractions, rows split into
     ``chunks`` contiguous runs (one a thread; each run meets one tree at a time, so the tree stays
-    in cache: smaller runs that meet every tree in turn were measured slower).
+    in cache: short runs that meet every tree in turn were measured slower).
 
     ``nodes`` (m, 4) int32 per split: feature, left, right, NaN goes left; a child (or a root) below
     0 is the leaf ``-child - 1`` of ``leaf_values``."""
@@ -194,10 +160,7 @@ def _forest_proba_py(X, roots, nodes, thresholds, leaf_values, out, chunks, has_
         lo = k * step
         hi = min(n, lo + step)
         out[lo:hi] = 0.0
-        if has_nan:
-            _forest_rows_nan(X, roots, nodes, thresholds, leaf_values, out, lo, hi)
-        else:
-            _forest_rows(X, roots, nodes, thresholds, leaf_values, out, lo, hi)
+        _forest_rows(X, roots, nodes, thresholds, leaf_values, out, lo, hi)
         out[lo:hi] /= roots.shape[0]
 
 

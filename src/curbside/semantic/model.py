@@ -219,7 +219,7 @@ class CompiledForest:
         X = np.ascontiguousarray(X, dtype=np.float32)
         out = np.empty((len(X), self.leaf_values.shape[1]), dtype=np.float64)
         threads = min(max(1, int(threads)), numba.config.NUMBA_NUM_THREADS, max(1, len(X) // self.MIN_ROWS))
-        args = (X, self.roots, self.nodes, self.thresholds, self.leaf_values, out, threads, bool(np.isnan(X).any()))
+        args = (X, self.roots, self.nodes, self.thresholds, self.leaf_values, out, threads)
         if threads == 1:
             _forest_proba_serial(*args)
             return out
