@@ -142,3 +142,29 @@ def test_high_scores_confirm_at_birth():
     assert [r.frame for r in track_frames([(0, box, ["Car"], [0.9])], params)] == [0]  # one sure detection is a track
     assert track_frames([(0, box, ["Car"], [0.5])], params) == []  # an unsure one needs its three hits
     assert track_frames([(0, box, ["Car"], [0.9])], TrackerParams(min_hits=3)) == []  # off by default
+
+
+def _walk_then_stand(walk=15, gap=20):
+    """A pedestrian walking 1.5 m/s along x for ``walk`` frames, then standing where it stopped,
+    unseen for ``gap`` frames, then seen there again for 4 frames."""
+    stop = 0.15 * (walk - 1)
+    frames = [(k, np.array([[0.15 * k, 0.0, 0.9, 0.0, 0.6, 0.6, 1.7]]), ["Pedestrian"], None) for k in range(walk)]
+    frames += [(k, np.zeros((0, 7)), [], None) for k in range(walk, walk + gap)]
+    frames += [(k, np.array([[stop, 0.0, 0.9, 0.0, 0.6, 0.6, 1.7]]), ["Pedestrian"], None) for k in range(walk + gap, walk + gap + 4)]
+    return frames
+
+
+@pytest.mark.parametrize("name", ["ukf", "kf"])
+def test_hold_gate_finds_a_track_that_stopped_unseen(name):
+    from curbside.tracking.filters import FilterParams
+
+    params = dict(filter=name, min_hits=2, max_age=50, gate_pedestrian=1.5, max_gap_fill=5)
+    fade = FilterParams(accel_time=0.5)  # the UKF extrapolates its velocity, not its acceleration, over the gap
+    moved_on = track_frames(_walk_then_stand(), TrackerParams(**params), fade)
+    # the filter extrapolated the walk for 2 s (about 3 m on): the return is outside its gate, a new id
+    assert len({r.track_id for r in moved_on}) == 2
+    held = track_frames(_walk_then_stand(), TrackerParams(**params, hold_gate=1.0), fade)
+    assert len({r.track_id for r in held}) == 1
+    assert [r.frame for r in held] == list(range(15)) + [35, 36, 37, 38]  # the 20-frame gap is longer than max_gap_fill
+    with pytest.raises(ParameterError):
+        TrackerParams(hold_gate=-1.0)

@@ -6,7 +6,9 @@ the filters in :mod:`curbside.tracking.filters`. Per frame:
 
 1. predict every track to the frame time;
 2. cost matrix tracks x detections, bird's-eye centre distance (or 1 - BEV IoU), infinite across
-   classes and beyond the class's gate; Hungarian assignment (scipy) on it;
+   classes and beyond the class's gate (which widens with ``gate_growth`` while a track coasts;
+   with ``hold_gate`` a detection near where a coasting track was last seen also counts: the
+   object may have stopped while unseen); Hungarian assignment (scipy) on it;
 3. update the matched tracks; unmatched tracks coast (their prediction stands) and are deleted
    after ``max_age`` frames without a detection (tentative ones after ``max_age_tentative``);
 4. unmatched detections scoring at least ``birth_score`` start tentative tracks, confirmed after
@@ -43,6 +45,9 @@ class TrackerParams:
     gate_pedestrian: float = field(default=1.5, metadata={"help": "largest centre distance for a match, pedestrians, m", "range": (0, 50.0)})
     gate_growth: float = field(default=0.0, metadata={"help": "the distance gate widens by this much per second a track has coasted (its "
                                                                  "predicted position grows uncertain), m/s", "range": (0.0, 50.0), "strict_lower": False})
+    hold_gate: float = field(default=0.0, metadata={"help": "a detection within this distance of where a coasting track was last seen "
+                                                           "may also match it (the object stood still while unseen, whatever velocity "
+                                                           "the filter extrapolates), m; 0: off", "range": (0.0, 50.0), "strict_lower": False})
     min_iou: float = field(default=0.01, metadata={"help": "smallest BEV IoU for a match with --cost iou", "range": (0, 1.0)})
     min_hits: int = field(default=2, metadata={"help": "detections before a track is confirmed (reported)", "range": (1, 100)})
     max_age: int = field(default=5, metadata={"help": "frames a confirmed track coasts without a detection before it is deleted", "range": (0, 1000), "strict_lower": False})
@@ -132,6 +137,7 @@ class Tracker:
         self.misses = np.zeros(0, dtype=np.int64)
         self.out_id = np.zeros(0, dtype=np.int64)  # -1 while tentative
         self.score_sum = np.zeros(0)
+        self.last_seen = np.zeros((0, 2))  # ground-plane position after each track's last update
         self.key = np.zeros(0, dtype=np.int64)
         self._class_names: list[str] = []
         self._class_gate: list[float] = []
@@ -156,6 +162,10 @@ class Tracker:
             cost = np.hypot(pred[:, None, 0] - boxes[None, :, 0], pred[:, None, 1] - boxes[None, :, 1])
             # misses: frames missed in a row before this one (0 for a track updated last frame)
             gate = np.asarray(self._class_gate)[self.cls] + self.params.gate_growth * self.params.frame_period * np.maximum(self.misses, 0)
+            if self.params.hold_gate > 0:  # a second hypothesis: it stood still where it was last seen
+                held = np.hypot(self.last_seen[:, None, 0] - boxes[None, :, 0], self.last_seen[:, None, 1] - boxes[None, :, 1])
+                # within hold_gate it counts at the extrapolation's gate, so the extrapolation still wins ties
+                cost = np.where(held <= self.params.hold_gate, np.minimum(cost, held * gate[:, None] / self.params.hold_gate), cost)
         else:
             from .iou import iou_bev
 
@@ -188,6 +198,7 @@ class Tracker:
         rows, cols = assign(cost, gate)
         if len(rows):
             self.x[rows], self.P[rows] = self.filter.update(self.x[rows], self.P[rows], boxes[cols])
+            self.last_seen[rows] = self.x[rows, :2]
         matched = np.zeros(len(self.x), bool)
         matched[rows] = True
         self.hits[rows] += 1
@@ -271,7 +282,7 @@ class Tracker:
         keep = np.where(confirmed, self.misses <= p.max_age, self.misses <= p.max_age_tentative)
         if keep.all():
             return
-        for name in ("x", "P", "cls", "hits", "misses", "out_id", "score_sum", "key"):
+        for name in ("x", "P", "cls", "hits", "misses", "out_id", "score_sum", "last_seen", "key"):
             setattr(self, name, getattr(self, name)[keep])
 
     def _birth(self, frame, boxes, det_cls, scores) -> None:
@@ -290,6 +301,7 @@ class Tracker:
         self.misses = np.concatenate([self.misses, np.zeros(n, np.int64)])
         self.out_id = np.concatenate([self.out_id, -np.ones(n, np.int64)])
         self.score_sum = np.concatenate([self.score_sum, scores])
+        self.last_seen = np.concatenate([self.last_seen, x[:, :2]])
         self.key = np.concatenate([self.key, keys])
         # confirmed at birth: every track with min_hits 1, else those of a detection scoring confirm_score or more
         at_birth = (self.params.min_hits <= 1) | (scores >= self.params.confirm_score)
