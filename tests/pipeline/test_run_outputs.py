@@ -36,7 +36,7 @@ def test_a_buffer_too_large_for_any_tile_names_the_buffer_not_the_tile_size(shee
     from curbside import params
     from curbside.errors import RunBudgetError
 
-    params.set_memory_limit("20M")
+    params.set_memory_limit("10M")  # below the whole mosaic's 12.3 MB (49,152 points x 250 B), which a 1e5 m buffer holds
     try:
         with pytest.raises(RunBudgetError, match=r"a smaller tile cannot help: lower --buffer") as err:
             run_tiled(sheets[0], make_stage("ground.smrf", {"slope": 0.1}), tmp_path / "o", tile_size=64.0, buffer=1e5)

@@ -112,13 +112,23 @@ def test_a_tile_too_big_for_memory_is_refused_before_reading(sheets, tmp_path):
     from curbside import params
     from curbside.errors import RunBudgetError
 
-    params.set_memory_limit("60M")  # the 192 m buffer alone fits (~37 MB), the 1024 m tile does not
+    # 49,152 points x 250 B = 12.3 MB in all: a 1024 m tile holds them all and does not fit 10 MB, a 32 m
+    # buffer alone (64 m of the 192 x 128 m at 2 points/m2: 2 MB) does
+    params.set_memory_limit("10M")
     try:
-        with pytest.raises(RunBudgetError, match=r"a 1024 m tile with its 192 m buffer .* use a smaller --tile-size"):
-            run_tiled(sheets[0], make_stage("ground.smrf", {"slope": 0.1}), tmp_path / "o", tile_size=1000.0)
+        with pytest.raises(RunBudgetError, match=r"a 1024 m tile with its 32 m buffer .* use a smaller --tile-size"):
+            run_tiled(sheets[0], make_stage("ground.smrf", SMRF), tmp_path / "o", tile_size=1000.0)
     finally:
         params.set_memory_limit(None)
     assert not (tmp_path / "o").exists()
+
+
+def test_a_tile_larger_than_the_data_is_budgeted_as_the_data(sheets, tmp_path):
+    """A 100 km tile over 192 x 128 m holds the 49,152 points, not 2e10 (it was refused as 4.6 TiB)."""
+    from curbside.pipeline import plan_run
+
+    _, plan, _, _ = plan_run(sheets[0], make_stage("ground.smrf", {"slope": 0.1}), tmp_path / "o", tile_size=1e5)
+    assert len(plan) == 1 and plan.tile_size >= 1e5
 
 
 def test_points_outside_their_header_bounds_are_an_error_not_a_loss(tmp_path):
@@ -131,4 +141,4 @@ def test_points_outside_their_header_bounds_are_an_error_not_a_loss(tmp_path):
     struct.pack_into("<6d", data, 179, mx - 40.0, nx_, my, ny_, mz, nz)  # the header claims a smaller area
     path.write_bytes(bytes(data))
     with pytest.raises(InputFileError, match=r"a\.las: point .* lies outside the bounds its header states"):
-        run_tiled(path, make_stage("ground.smrf", SMRF), tmp_path / "o", tile_size=16.0)
+        run_tiled(path, make_stage("ground.smrf", SMRF), tmp_path / "o", tile_size=32.0)

@@ -93,11 +93,24 @@ def check_tile_options(args) -> None:
     from ..errors import ParameterError
     from ..pipeline.executor import check_scheduler_address
 
+    from ..pipeline.tiles import check_buffer
+
     tile = getattr(args, "tile_size", None)
     if tile is not None and not (tile > 0 and math.isfinite(tile)):
         raise ParameterError(f"--tile {tile:g}: the tile size must be a positive number of metres; leave --tile out "
                              "for the default (the largest tile that fits the memory limit)")
+    if getattr(args, "buffer", None) is not None:
+        check_buffer(args.buffer)  # NaN, infinite or negative: one line, not a traceback from the tile planner
     check_scheduler_address(getattr(args, "scheduler", None))
+
+
+def check_tile_for(stage, args) -> None:
+    """A given --tile against the stage's grid: from one grid block (a smaller one was rounded up to a
+    block without a word) to the engine's largest tile (pipeline.tiles.check_tile_size)."""
+    from ..pipeline.tiles import check_tile_size
+
+    if getattr(args, "tile_size", None) is not None:
+        check_tile_size(args.tile_size, stage.grid_align(), "--tile", stage.name)
 
 
 def method_params(args, method: str | None = None, why: str = ""):
@@ -194,6 +207,7 @@ def run(args) -> int:
         method_params(args)
     else:
         implied_method(args)
+    _smrf_reach(args, args.method if args.method != "auto" else implied_method(args) or "smrf")
     if args.dtm and Path(args.dtm).suffix.lower() not in DTM_SUFFIXES:
         raise ParameterError(f"--dtm {args.dtm}: name the DTM .tif (GeoTIFF), .asc (ESRI ASCII grid) or .npz")
     why_tiled = tiled_reason(args.input, args, Path(args.output))
@@ -280,6 +294,7 @@ def _run_whole(args, src, dst) -> int:
         require_metres(cloud, "ground", src)  # cloth, cells and thresholds are metres
         method, params, why = pick(args, cloud)
         logging.getLogger(__name__).info("ground: %s", why)
+        _max_hole_untiled(args, method, why)
         result = classify_ground(cloud, method, params)
         if args.dtm and result.surface is None:
             raise InputFileError(f"method {method} makes no surface to write to {args.dtm}")
@@ -318,6 +333,7 @@ def _run_tiled(args, reason: str) -> int:
     require_metres_catalog(catalog, "ground")
     method, params, why = _pick_tiled(args, catalog)
     stage = GroundStage(method, params, _smrf_reach(args, method))
+    check_tile_for(stage, args)
     if method == "csf":
         from ..pipeline.stages import CSF_WARNING
 
@@ -408,16 +424,40 @@ def _smallest_tile_fits(stage, halo: float, tile: float, density: float, workers
     return points * BYTES_PER_TILE_POINT * max(workers, 1) <= memory_limit()
 
 
-def _smrf_reach(args, method: str):
-    """--max-hole for a tiled SMRF (the default where not given); an error with another method."""
+def _smrf_reach(args, method: str, why: str = ""):
+    """--max-hole for a tiled SMRF (the default where not given); an error with another method
+    (``why``: why --method auto picked it) or a value out of range, naming --max-hole."""
+    from .. import params
     from ..errors import ParameterError
     from ..pipeline.stages import SMRFReach
 
     if not hasattr(args, "max_hole"):
         return SMRFReach()
     if method != "smrf":
-        raise ParameterError(f"--max-hole applies to a tiled --method smrf, not {method}")
-    return SMRFReach(max_hole=args.max_hole)
+        picked = f" (picked by --method auto: {why})" if why else ""
+        raise ParameterError(f"--max-hole applies to a tiled --method smrf, not {method}{picked}; leave --max-hole out "
+                             "or give --method smrf")
+    return params.from_args(SMRFReach, args)
+
+
+def _max_hole_untiled(args, method: str, why: str) -> None:
+    """--max-hole on a file read whole: an error with another method than SMRF, else a one-line warning.
+
+    It is not applied, by design: --max-hole is how far a tile reads past its core so that SMRF's
+    fill under a region without ground (Gauss-Seidel sweeps over the whole connected region, coarse
+    to fine) sees what the untiled fill sees.  The untiled run is the reference a tiled run equals;
+    a tile's fill is cut at its buffer's edge, which lies elsewhere for every tile, so no bound on
+    the untiled fill could be "the same as tiled", and bounding it would only move the untiled
+    labels away from Pingel et al.'s filter and from every tiled run whose buffer covers its holes."""
+    import logging
+
+    if not hasattr(args, "max_hole"):
+        return
+    _smrf_reach(args, method, why)  # another method: the same error as a tiled run's
+    logging.getLogger(__name__).warning(
+        "--max-hole %g only sizes a tiled SMRF run's buffer; this file is read whole, so every hole is filled from its "
+        "whole rim (what a tiled run gives where --max-hole covers the widest hole): it has no effect here",
+        args.max_hole)
 
 
 def check_tiled_output(dst) -> None:

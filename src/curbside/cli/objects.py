@@ -71,7 +71,7 @@ def add_parser(sub) -> None:
     from .ground import add_tile_options
 
     add_tile_options(parser, DEFAULT_TILE)
-    add_arguments(parser, ObjectTileParams)
+    add_arguments(parser, ObjectTileParams, only_given=True)  # absent unless given: an untiled run says it is unused
     parser.set_defaults(run=run)
 
 
@@ -116,11 +116,28 @@ def run(args) -> int:
 
         check_tile_options(args)  # a typo is one line before anything is read or made
         return _classify_tiled_into(args, inputs, out_dir, reason)
+    _max_object_size_untiled(args)
     # the products appear together or not at all; one run at a time into OUT_DIR
     with output_transaction(folders=[out_dir]):
         out_dir.mkdir(parents=True, exist_ok=True)
         with folder_lock(out_dir):
             return _classify(args, Path(args.target), out_dir)
+
+
+def _max_object_size_untiled(args) -> None:
+    """--max-object-size on a scene read whole: checked, and a one-line warning that it has no effect
+    (it sizes a tiled run's buffer; a scene read whole sees every object whole)."""
+    if not hasattr(args, "max_object_size"):
+        return
+    import logging
+
+    from ..params import from_args
+    from ..pipeline.object_stage import ObjectTileParams
+
+    from_args(ObjectTileParams, args)  # a value out of range is still an error
+    logging.getLogger(__name__).warning(
+        "--max-object-size %g only sizes a tiled run's buffer; this scene is read whole, so every object is seen whole: "
+        "it has no effect here", args.max_object_size)
 
 
 def _classify_tiled_into(args, inputs, out_dir: Path, reason: str) -> int:
@@ -211,7 +228,7 @@ def _classify_tiled(args, inputs, out_dir: Path, reason: str) -> int:
     from ..pipeline import index_inputs
     from ..pipeline.object_stage import ObjectStage, ObjectTileParams, check_tileable
     from ..pipeline.vector_run import run_vector_tiled
-    from .ground import fitting_tile_size, require_metres_catalog
+    from .ground import check_tile_for, fitting_tile_size, require_metres_catalog
 
     if args.crs:
         raise ParameterError(f"--crs labels one scene read whole ({reason} makes this run tiled); label the files "
@@ -219,6 +236,7 @@ def _classify_tiled(args, inputs, out_dir: Path, reason: str) -> int:
     seg = _seg_params(args)
     check_tileable(seg)
     tile_params = from_args(ObjectTileParams, args)  # its range errors before any input is read
+    check_tile_for(ObjectStage(seg, tile_params), args)  # so is a tile out of range
     catalog = index_inputs(inputs)  # headers only: CRSs, overlaps, unreadable files named before any work
     require_metres_catalog(catalog, "objects")
     stem = _stem(inputs)

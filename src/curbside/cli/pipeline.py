@@ -43,8 +43,14 @@ def _spec(args):
 
     from ..pipeline.spec import load_pipeline
 
+    from ..pipeline.tiles import check_buffer, check_tile_size
+
     spec = load_pipeline(args.pipeline)
     changes = {k: getattr(args, k) for k in ("workers", "scheduler", "tile_size", "buffer") if getattr(args, k, None) is not None}
+    if "tile_size" in changes:  # the command line's values are checked as the file's are
+        check_tile_size(changes["tile_size"], spec.stages.grid_align(), "--tile-size", spec.stages.name)
+    if "buffer" in changes:
+        check_buffer(changes["buffer"])
     return dataclasses.replace(spec, **changes) if changes else spec
 
 

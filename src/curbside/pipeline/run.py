@@ -81,9 +81,15 @@ class RunReport:
 
 def resolve_buffer(stage, buffer: float | None, first_file: str) -> float:
     """The buffer to use: the stage's own when None; ParameterError when a given one is too small."""
+    from .tiles import MAX_TILING_M, check_buffer
+
     need = stage.required_buffer()
+    if need > MAX_TILING_M:
+        raise ParameterError(f"{first_file}: {stage.name} needs a {need:g} m buffer ({stage.reach_reason()}), more than "
+                             f"the {MAX_TILING_M:g} m a tile's buffer may be: lower the option that sets it")
     if buffer is None:
         return need
+    check_buffer(buffer)
     if buffer + 1e-9 < need:
         raise ParameterError(f"{first_file}: --buffer {buffer:g} m is smaller than {stage.name} needs ({need:g} m: "
                              f"{stage.reach_reason()}); tiles would differ from an untiled run at their borders: "
@@ -130,12 +136,12 @@ def _check_tile_memory(catalog, plan, workers: int = 1) -> None:
         inner = tile + 2 * plan.ring[0]
         return density * inner * inner + min(density, 1.0 / plan.ring[1] ** 2) * (side * side - inner * inner)
 
-    points = buffered_points(plan.tile_size)
+    points = min(buffered_points(plan.tile_size), float(catalog.point_count))  # a tile larger than the data holds it all
     what = f"a {plan.tile_size:g} m tile with its {plan.buffer:g} m buffer"
     if plan.ring is not None:
         what += f" (whole points within {plan.ring[0]:g} m, the lowest per {plan.ring[1]:g} m cell beyond)"
     fix = "use a smaller --tile-size"
-    if buffered_points(0.0) * BYTES_PER_TILE_POINT * workers > memory_limit():  # no tile is small enough
+    if min(buffered_points(0.0), float(catalog.point_count)) * BYTES_PER_TILE_POINT * workers > memory_limit():  # no tile is small enough
         fix = "the buffer alone does not fit, a smaller tile cannot help: lower --buffer or what sets it (--max-hole, --max-object-size)"
     check_memory(points * BYTES_PER_TILE_POINT * workers, f"{what} ({points:.2e} points at {density:.1f} points/m2)", fix)
 

@@ -124,7 +124,7 @@ def parse_pipeline(doc, base=".", source: str = "<pipeline>") -> PipelineSpec:
         raise ParameterError(f"{source}: the pipeline needs exactly one output after its last stage; got {len(outputs)}")
     _check_output_kind(stages, outputs[0], source)
     return PipelineSpec(source, tuple(_resolve(i, base) for i in inputs), StageChain(tuple(stages)),
-                        _resolve(outputs[0], base), *_run_options(run, source))
+                        _resolve(outputs[0], base), *_run_options(run, source, StageChain(tuple(stages))))
 
 
 def _check_output_kind(stages: list, output: str, source: str) -> None:
@@ -162,26 +162,28 @@ def vector_target(spec: "PipelineSpec"):
     return stage, out.parent, stem, fmt
 
 
-def _run_options(run: dict, source: str):
+def _run_options(run: dict, source: str, chain: StageChain):
     from .run import DEFAULT_TILE_SIZE
+    from .tiles import check_buffer, check_tile_size
 
-    def number(key, default, kind=float, lo=0.0):
+    def number(key, default, kind=float):
         value = run.get(key, default)
         if value is None:
             return None
         try:
             value = kind(value)
-        except (TypeError, ValueError):
+        except (TypeError, ValueError, OverflowError):
             raise ParameterError(f"{source}: {key} = {run[key]!r} is not a number") from None
-        if kind is int and value < lo:
-            raise ParameterError(f"{source}: {key} = {value!r} must be >= {lo:g}")
-        if kind is float and not value > lo:
-            raise ParameterError(f"{source}: {key} = {value!r} must be > {lo:g}")
+        if kind is int and value < 1:
+            raise ParameterError(f"{source}: {key} = {value!r} must be >= 1")
         return value
 
     tile = number("tile_size", DEFAULT_TILE_SIZE)
-    buffer = number("buffer", None, lo=-1e-12)
-    workers = number("workers", 1, kind=int, lo=1)
+    check_tile_size(tile, chain.grid_align(), "tile_size", chain.name, f"{source}: ")  # ranges named as the file names them
+    buffer = number("buffer", None)
+    if buffer is not None:
+        check_buffer(buffer, f"{source}: buffer")
+    workers = number("workers", 1, kind=int)
     scheduler = run.get("scheduler")
     return tile, buffer, workers, None if scheduler is None else str(scheduler)
 

@@ -66,6 +66,43 @@ class TilePlan:
         return len(self.tiles)
 
 
+# The largest tile side or buffer taken, m: a 100 km tile holds 1e10 points at 1 point/m2, far more than
+# one machine holds as one tile; a larger value is a typo (1e5 for 1e3) or an overflow, not a plan.
+MAX_TILING_M = 100_000.0
+# The smallest tile of a stage that lays no grid of its own (objects): below a metre a tile holds a
+# handful of points and its buffer is all the work.
+MIN_TILE_M = 1.0
+
+
+def check_tile_size(value, align: float = 0.0, option: str = "--tile-size", stage: str = "the stage",
+                    where: str = "") -> None:
+    """ParameterError in one line naming ``option`` (after ``where``, e.g. a pipeline file) and the range,
+    for a tile side that is not a number of metres from the stage's grid block (``align``; MIN_TILE_M
+    without one) to MAX_TILING_M.
+
+    Why a lower bound: a tile is a whole number of the stage's grid blocks, so a smaller value was
+    silently rounded up to one block (``--tile 0.001`` ran 64 m tiles)."""
+    low = align if align > 0 else MIN_TILE_M
+    if isinstance(value, (int, float)) and math.isfinite(value) and low - 1e-9 <= value <= MAX_TILING_M:
+        return
+    shown = f"{value:g}" if isinstance(value, (int, float)) else repr(value)
+    why = (f"{stage} lays its grid in {align:g} m blocks and a tile is a whole number of them" if align > 0 else
+           "smaller tiles hold a handful of points each")
+    raise ParameterError(f"{where}{option} {shown}: a tile is {low:g} to {MAX_TILING_M:g} m ({why}); give {option} "
+                         f"{low:g} or more")
+
+
+def check_buffer(value, option: str = "--buffer") -> None:
+    """ParameterError in one line naming ``option`` and the range, for a buffer that is not a number of
+    metres from 0 to MAX_TILING_M (NaN and infinity included)."""
+    if isinstance(value, (int, float)) and math.isfinite(value) and 0 <= value <= MAX_TILING_M:
+        return
+    shown = f"{value:g}" if isinstance(value, (int, float)) else repr(value)
+    lower = f"lower {option}, or " if isinstance(value, (int, float)) and value > MAX_TILING_M else ""
+    raise ParameterError(f"{option} {shown}: a buffer is 0 to {MAX_TILING_M:g} m; {lower}leave it out for the buffer "
+                         "the stage declares")
+
+
 def round_up(value: float, step: float) -> float:
     """``value`` rounded up to a whole number of ``step`` (step <= 0: unchanged)."""
     if step <= 0:
@@ -96,10 +133,8 @@ def plan_tiles(catalog, tile_size: float, buffer: float, align: float = 0.0, rin
         Tiles in row-major order (south to north, west to east); tiles whose core meets no input
         file are left out.
     """
-    if not tile_size > 0 or not math.isfinite(tile_size):
-        raise ParameterError(f"tile size must be a positive number of metres; got {tile_size!r}")
-    if not buffer >= 0 or not math.isfinite(buffer):
-        raise ParameterError(f"buffer must be a number of metres >= 0; got {buffer!r}")
+    check_tile_size(tile_size, align)
+    check_buffer(buffer)
     tile_size, buffer = round_up(tile_size, align), round_up(buffer, align)
     if ring is not None and not (0 <= ring[0] < buffer and ring[1] > 0):
         ring = None  # the points' reach covers the whole buffer: nothing to reduce
