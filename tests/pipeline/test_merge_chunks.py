@@ -98,3 +98,24 @@ def test_tiles_of_another_scale_are_merged_by_decoding_them(tmp_path):
     assert np.allclose(merged.xyz[:len(west)], west.xyz, atol=6e-4)  # the first tile's 1 mm frame for all
     with laspy.open(out) as reader:
         assert not lazrs.LazVlr(reader.header.vlrs.get("LasZipVlr")[0].record_data).uses_variable_size_chunks()
+
+
+def test_las_1_2_point_format_3_tiles_are_merged_by_their_chunks(tmp_path):
+    """The point-wise LASzip coder of formats 0-5 (not only 1.4's layered one) is copied chunk by chunk."""
+    rng = np.random.default_rng(4)
+    header = laspy.LasHeader(point_format=3, version="1.2")
+    header.scales, header.offsets = np.array([0.001] * 3), np.array([120_000.0, 485_000.0, 0.0])
+    parts = []
+    for k, n in enumerate((70_001, 3)):  # a second chunk in the first tile, a tile of three points
+        las = laspy.LasData(header)
+        las.x, las.y = 120_000.0 + rng.uniform(0, 64, n) + 64 * k, 485_000.0 + rng.uniform(0, 64, n)
+        las.z, las.classification = rng.uniform(0, 9, n), np.full(n, 2, np.uint8)
+        las.gps_time = np.arange(n, dtype=np.float64) + 1e6 * k
+        parts.append(tmp_path / f"tile_{k:04d}_0000.laz")
+        las.write(parts[-1])
+    out = merge_tiles(parts, tmp_path / "m.laz")
+    assert np.array_equal(_records(out), np.concatenate([_records(p) for p in parts]))
+    with laspy.open(out) as reader:
+        assert reader.header.point_format.id == 3 and str(reader.header.version) == "1.2"
+        assert lazrs.LazVlr(reader.header.vlrs.get("LasZipVlr")[0].record_data).uses_variable_size_chunks()
+        assert reader.header.point_count == 70_004

@@ -3,7 +3,8 @@
     >>> report = run_tiled(["ahn/*.laz"], make_stage("ground.smrf"), "out/", tile_size=500, workers=2)
     >>> report.failed          # [] when every tile finished
 
-``output`` ending in ``.las``/``.laz`` gets one merged file (streamed tile by tile, in tile order);
+``output`` ending in ``.las``/``.laz`` gets one merged file (streamed tile by tile, in tile order; a
+LAZ is the tiles' compressed chunks copied behind one header, :mod:`curbside.pipeline.lazmerge`);
 any other ``output`` is a folder with one ``tile_CCCC_RRRR.laz`` per tile (lidR's output template).
 Either way the work folder holds ``manifest.json``; a re-run skips the tiles it records as done.
 
