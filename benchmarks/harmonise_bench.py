@@ -7,6 +7,11 @@
    LAZ, vote, write COPC + DTM, in a fresh process; wall and CPU time, points/s, peak RSS. Beside
    it, in the same run, a plain laspy LAZ -> LAZ copy of the same scan (the I/O floor) and the
    harmonisation without the COPC writer (the output thrown away), so the stages can be told apart.
+   ``--baseline-src DIR`` times a second curbside tree end to end in the same run (before/after a
+   change), e.g. this tree with the COPC writer of an older commit::
+
+       rm -rf /tmp/base && mkdir /tmp/base && cp -r src /tmp/base/ && git show COMMIT:src/curbside/io/copc.py > /tmp/base/src/curbside/io/copc.py
+       ... --baseline-src /tmp/base/src
 2. register: ``Registration.apply`` (rigid transform + the drift correction in time) over the
    scan's points, points/s; the registration is a real fit (``register_scan``) on the phone scan.
 3. voxel grid 0.1 m (1 M points), statistical outlier filter (1 M points, k 20, 2 sigma),
@@ -34,8 +39,11 @@ def _timed(fn, *args):
     return out, time.perf_counter() - t0, time.process_time() - c0
 
 
-def _in_child(queue, name, args):
-    """Run one measurement in a fresh process so its peak RSS is its own."""
+def _in_child(queue, name, args, src=None):
+    """Run one measurement in a fresh process so its peak RSS is its own (``src``: a curbside source
+    folder imported instead of the installed one)."""
+    if src:
+        sys.path.insert(0, src)
     fn = globals()[name]
     result, wall, cpu = _timed(fn, *args)
     queue.put({"result": result, "wall_s": wall, "cpu_s": cpu, "peak_rss_gib": _peak_rss_gib()})
@@ -53,10 +61,10 @@ def _peak_rss_gib() -> float:
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 2**20
 
 
-def fresh(name, *args) -> dict:
+def fresh(name, *args, src=None) -> dict:
     ctx = mp.get_context("spawn")
     queue = ctx.Queue()
-    proc = ctx.Process(target=_in_child, args=(queue, name, args))
+    proc = ctx.Process(target=_in_child, args=(queue, name, args, src))
     proc.start()
     out = queue.get()
     proc.join()
@@ -223,6 +231,9 @@ def main(argv=None) -> int:
     ap.add_argument("--registration", type=Path, help="a harmonise report.json with a registration (for the apply rate)")
     ap.add_argument("--points", type=int, default=20_000_000, help="scan points to harmonise (default 20 M)")
     ap.add_argument("--work", type=Path, default=Path("/tmp/harmonise_bench"), help="folder for the big inputs")
+    ap.add_argument("--baseline-src", type=Path,
+                    help="another curbside src folder (e.g. this tree with an older io/copc.py) whose end-to-end run is "
+                         "timed in the same run, as 'baseline'; both trees are warmed on 1 M points first (numba caches)")
     ap.add_argument("--skip", nargs="*", default=[], choices=["harmonise", "no_copc", "laz_copy", "register", "peers"],
                     help="parts to leave out (no_copc, laz_copy: the two reference runs beside the end-to-end one)")
     args = ap.parse_args(argv)
@@ -240,14 +251,21 @@ def main(argv=None) -> int:
     box = (lo[0] - 5, lo[1] - 5, hi[0] + 5, hi[1] + 5)
     als = replicate(args.als, args.work / f"als_x{copies}.laz", copies, step, box=box)
     report = {"machine": f"{os.cpu_count()} CPUs, load {os.getloadavg()[0]:.1f}", "points": args.points}
-    runs = (("end_to_end", "harmonise end to end (COPC + DTM)", "run_harmonise", (str(scan), str(als), str(args.work / "out"), True)),
-            ("no_copc", "harmonise, output dropped", "run_harmonise", (str(scan), str(als), "", False)),
-            ("laz_copy", "laspy LAZ -> LAZ copy (I/O floor)", "laz_copy", (str(scan), str(args.work / "copy.laz"))))
+    end_to_end = (str(scan), str(als), str(args.work / "out"), True)
+    runs = [("end_to_end", "harmonise end to end (COPC + DTM)", "run_harmonise", end_to_end, None),
+            ("no_copc", "harmonise, output dropped", "run_harmonise", (str(scan), str(als), "", False), None),
+            ("laz_copy", "laspy LAZ -> LAZ copy (I/O floor)", "laz_copy", (str(scan), str(args.work / "copy.laz")), None)]
+    if args.baseline_src and "harmonise" not in args.skip:
+        src = str(args.baseline_src.resolve())
+        runs.insert(0, ("baseline", f"baseline ({src}) end to end (COPC + DTM)", "run_harmonise", end_to_end, src))
+        warm = replicate(base, args.work / "phone_warm_1000000.laz", 1, step, 1_000_000)
+        for tree in (src, None):
+            fresh("run_harmonise", str(warm), str(als), str(args.work / "out_warm"), True, src=tree)
     report["harmonise"] = {}
-    for key, name, fn, fn_args in runs:
+    for key, name, fn, fn_args, src in runs:
         if key in args.skip or (key != "laz_copy" and "harmonise" in args.skip):
             continue
-        r = fresh(fn, *fn_args)
+        r = fresh(fn, *fn_args, src=src)
         n = copies * n0 if args.points is None else min(args.points, copies * n0)
         print(f"{name}: {n:,} scan points, wall {r['wall_s']:.1f} s ({n / r['wall_s'] / 1e6:.2f} M points/s), "
               f"CPU {r['cpu_s']:.1f} s ({n / r['cpu_s'] / 1e6:.2f} M points/s), peak RSS {r['peak_rss_gib']:.2f} GiB, "

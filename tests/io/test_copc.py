@@ -289,3 +289,47 @@ def test_compound_crs_and_crs_argument(tmp_path):
     with pytest.raises(ParameterError, match="3-D bounds"):
         copc.write_copc_streaming(iter([cloud] * 3), tmp_path / "b.copc.laz", bounds=(0, 0, 1, 1),
                                   params=copc.CopcParams(points_in_memory=1_000))
+
+
+def test_packer_fills_records_as_laspy_does(street):
+    """The writer's own record packing is byte for byte laspy's (fill_record), bit fields and extras included."""
+    from curbside.io.las import fill_record
+
+    cloud = street.subset(slice(0, 5000))
+    cloud["rgb"] = np.random.default_rng(1).integers(0, 65535, (len(cloud), 3)).astype(np.uint16)
+    cloud["synthetic"] = (cloud["ident"] % 2).astype(np.uint8)
+    cloud["scanner_channel"] = (cloud["ident"] % 4).astype(np.uint8)
+    cloud["scan_angle"] = np.linspace(-3000, 3000, len(cloud)).astype(np.int16)
+    header = copc._prepare_header(cloud, None, None, None, None)
+    array, lo, hi = copc._Packer(header).pack(cloud)
+    record = laspy.ScaleAwarePointRecord.zeros(len(cloud), header=header)
+    fill_record(record, cloud)
+    assert array.dtype == record.array.dtype and array.tobytes() == record.array.tobytes()
+    np.testing.assert_array_equal(lo, [np.min(record.x), np.min(record.y), np.min(record.z)])
+    np.testing.assert_array_equal(hi, [np.max(record.x), np.max(record.y), np.max(record.z)])
+    # values a field cannot hold go through laspy, which refuses them as before
+    bad = cloud.subset(slice(0, 10))
+    bad["scanner_channel"] = np.full(10, 7, np.uint8)  # 2 bits
+    with pytest.raises(OverflowError):
+        copc._Packer(header).pack(bad)
+
+
+def test_big_hierarchy_is_paged_and_queries_read_only_their_pages(street, tmp_path):
+    """More nodes than ``hierarchy_page_nodes``: the root page links child pages (point count -1), each
+    headed by its subtree's root; laspy reads every point through them and a box query loads only some."""
+    path = tmp_path / "paged.copc.laz"
+    curbside.write(street, path, params=copc.CopcParams(max_points_per_node=1_000, hierarchy_page_nodes=16))
+    with laspy.CopcReader.open(str(path)) as reader:
+        root = reader.root_page.entries
+        children = [e for e in root.values() if e.point_count == -1]
+        assert children and len(root) <= 16
+        assert len(reader.query()) == len(street)
+        all_entries = len(reader.root_page.entries)  # the query above loaded every page
+    with laspy.CopcReader.open(str(path)) as reader:
+        box = laspy.Bounds(np.array([431_010.0, 5_410_990.0]), np.array([431_030.0, 5_411_010.0]))
+        got = reader.query(bounds=box)
+        assert len(reader.root_page.entries) < all_entries  # pages away from the box stay unread
+    want = _box_mask(street.xyz, (431_010.0, 5_410_990.0, 431_030.0, 5_411_010.0)).sum()
+    assert len(got) == want
+    back = _by_ident(curbside.read(path))
+    np.testing.assert_array_equal(back["ident"], street["ident"])

@@ -118,3 +118,12 @@ def test_legacy_input_with_geotiff_keys(tmp_path):
     found = _open_all(out, n)
     assert found["wkt_record"] and found["point_format"] == 7
     assert curbside.read(out).crs.equals(curbside.read(src).crs)
+
+
+def test_paged_hierarchy_opens_in_copclib(tmp_path):
+    cloud = _cloud(n=20_000, crs="EPSG:7415")
+    path = tmp_path / "paged.copc.laz"
+    copc.write_copc(cloud, path, params=copc.CopcParams(max_points_per_node=500, hierarchy_page_nodes=8))
+    with laspy.CopcReader.open(str(path)) as r:
+        assert any(e.point_count == -1 for e in r.root_page.entries.values())  # child pages there
+    _open_all(path, len(cloud))

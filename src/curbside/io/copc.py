@@ -84,6 +84,9 @@ class CopcParams:
         "help": "cells per side of the sampling grid each node lays over itself (power of two)", "range": (2, 1024)})
     points_in_memory: int = field(default=6_000_000, metadata={
         "help": "most points the streaming writer holds at once (sets the peak memory)", "range": (1000, None)})
+    hierarchy_page_nodes: int = field(default=4096, metadata={
+        "help": "most entries in the root hierarchy page; a bigger octree's deeper levels go into child pages, "
+                "one per subtree, which a bounds query reads only where it needs them", "range": (8, None)})
 
     def __post_init__(self):
         _params.validate(self)
@@ -657,12 +660,13 @@ class _CopcFile:
         if len(table) != len(self.nodes) or any(c != n for (c, _), (_, n) in zip(table, self.nodes)):
             raise FormatError("internal error: LAZ chunk table does not match the octree nodes")
         offset = header.offset_to_point_data + 8
-        page = bytearray()
+        entries = []
         for ((lv, x, y, z), count), (_, nbytes) in zip(self.nodes, table):
-            page += _ENTRY.pack(lv, x, y, z, offset, nbytes, count)
+            entries.append((lv, x, y, z, offset, nbytes, count))
             offset += nbytes
         f.seek(0, os.SEEK_END)
         evlr_start = f.tell()
+        page, root_size = _hierarchy_pages(entries, evlr_start + _EVLR_HEADER.size, self.params.hierarchy_page_nodes)
         f.write(_EVLR_HEADER.pack(0, b"copc", 1000, len(page), b"EPT hierarchy"))
         f.write(page)
         if self.wkt is not None:
@@ -671,7 +675,7 @@ class _CopcFile:
         gps_min, gps_max = (stats.gps_min, stats.gps_max) if stats.count else (0.0, 0.0)
         self.info_vlr.record_data = struct.pack(
             "<3dddQQdd11Q", *self.cube.center.tolist(), self.cube.halfsize,
-            self.cube.side0 / self.params.grid_cells, evlr_start + _EVLR_HEADER.size, len(page),
+            self.cube.side0 / self.params.grid_cells, evlr_start + _EVLR_HEADER.size, root_size,
             gps_min, gps_max, *([0] * 11))
         header.point_count = stats.count
         header.number_of_points_by_return = stats.by_return
@@ -690,6 +694,38 @@ class _CopcFile:
         self._worker.shutdown()
         with contextlib.suppress(Exception):
             self.stream.close()
+
+
+def _hierarchy_pages(entries: list[tuple], start: int, page_nodes: int) -> tuple[bytes, int]:
+    """The hierarchy EVLR's data for ``entries`` (level, x, y, z, offset, bytes, points) written at file
+    offset ``start``, and the root page's size. Up to ``page_nodes`` entries: one page. More: the
+    root page holds the levels above the deepest "page level" at which it still fits (with one
+    pointer per node there, point count -1, as COPC 1.0 links child pages), and each node at that
+    level heads a child page holding its whole subtree, itself first."""
+    if len(entries) <= page_nodes:
+        return b"".join(_ENTRY.pack(*e) for e in entries), _ENTRY.size * len(entries)
+    by_level = np.bincount([e[0] for e in entries])
+    page_level = 1
+    while page_level + 1 < len(by_level) and by_level[:page_level + 2].sum() <= page_nodes:
+        page_level += 1
+    root = [e for e in entries if e[0] < page_level]
+    subtrees: dict[tuple[int, int, int], list[tuple]] = {}
+    for e in entries:
+        if e[0] >= page_level:
+            d = e[0] - page_level
+            subtrees.setdefault((e[1] >> d, e[2] >> d, e[3] >> d), []).append(e)
+    root_size = _ENTRY.size * (len(root) + len(subtrees))
+    at = start + root_size
+    pointers, pages = [], []
+    for key in sorted(subtrees):
+        sub = sorted(subtrees[key], key=lambda e: e[0])
+        if sub[0][:4] != (page_level, *key):
+            # laspy looks a page's head node up in the page: without it the subtree is unreachable
+            raise FormatError(f"internal error: COPC node {(page_level, *key)} holds no points but its children do")
+        pointers.append(_ENTRY.pack(page_level, *key, at, _ENTRY.size * len(sub), -1))
+        pages.append(b"".join(_ENTRY.pack(*e) for e in sub))
+        at += _ENTRY.size * len(sub)
+    return b"".join(_ENTRY.pack(*e) for e in root) + b"".join(pointers) + b"".join(pages), root_size
 
 
 class _Stats:
