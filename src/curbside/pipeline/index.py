@@ -1,8 +1,13 @@
 """The input catalogue of a tiled run: which files, where they lie, how many points, in which CRS.
 
 Indexing reads LAS/LAZ headers only (laspy's ``open`` reads the header, not the points) and, for a
-COPC file, its root hierarchy: nothing here decompresses a point.  Like lidR's ``LAScatalog``, the
-catalogue is what the tile plan is laid over.
+COPC file, its hierarchy: the root page and every child page (:class:`CopcHierarchy`), so the
+catalogue knows which octree nodes hold how many points and what a tile's bounds query will
+decompress (:meth:`CopcHierarchy.points_read`); a hierarchy that does not add up to the header's
+count is refused here, naming the file.  Nothing here decompresses a point.  A tile then reads a
+COPC by a bounds query (laspy's ``CopcReader.query``), which loads only the pages and nodes that
+meet the tile and its buffer.  Like lidR's ``LAScatalog``, the catalogue is what the tile plan is
+laid over.
 
     >>> catalog = index_inputs(["tiles/*.laz"])
     >>> catalog.bounds, catalog.point_count, catalog.crs
@@ -11,8 +16,10 @@ from __future__ import annotations
 
 import glob
 import logging
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
+
+import numpy as np
 
 from ..errors import CRSError, InputFileError
 from ..io.registry import detect_format, visible_files
@@ -45,6 +52,8 @@ class InputFile:
     record_dtype: object = None
     scales: tuple = ()
     offsets: tuple = ()
+    # a COPC file's octree as its hierarchy pages state it (None for LAS/LAZ)
+    copc: "CopcHierarchy | None" = field(default=None, compare=False, repr=False)
 
     @property
     def footprint(self) -> tuple[float, float, float, float]:
@@ -145,6 +154,75 @@ def _is_copc(header) -> bool:
     return any(getattr(v, "user_id", "") == "copc" for v in header.vlrs)
 
 
+# COPC 1.0 hierarchy entry: VoxelKey (level, x, y, z), offset, byte size, point count (-1: a child page)
+_COPC_ENTRY = np.dtype([("level", "<i4"), ("x", "<i4"), ("y", "<i4"), ("z", "<i4"), ("offset", "<u8"),
+                        ("byte_size", "<i4"), ("point_count", "<i4")])
+_MAX_COPC_PAGES = 1_000_000  # a loop of child pages in a corrupt file must end
+
+
+@dataclass(frozen=True, eq=False)
+class CopcHierarchy:
+    """A COPC file's octree from its hierarchy pages: every node that holds points, and its count."""
+
+    mins: tuple              # the root cube's low corner (center - halfsize), as laspy computes it
+    side: float              # the root cube's side
+    keys: np.ndarray         # (K, 4) int64: level, x, y, z
+    counts: np.ndarray       # (K,) int64: points in the node
+    pages: int               # hierarchy pages read (the root one included)
+
+    def node_boxes(self) -> np.ndarray:
+        """(K, 4) xmin, ymin, xmax, ymax of every node, with laspy's ``VoxelKey.bounds`` arithmetic."""
+        side = self.side / np.exp2(self.keys[:, 0].astype(np.float64))
+        lo = np.asarray(self.mins[:2])[None, :] + self.keys[:, 1:3] * side[:, None]
+        hi = np.asarray(self.mins[:2])[None, :] + (self.keys[:, 1:3] + 1) * side[:, None]
+        return np.column_stack([lo, hi])
+
+    def points_read(self, box) -> int:
+        """Points a bounds query for ``box`` = (xmin, ymin, xmax, ymax) decompresses: those of the nodes
+        whose cube meets the box (closed, all heights), as laspy's ``CopcReader.query`` selects them."""
+        b = self.node_boxes()
+        meets = (b[:, 0] <= box[2]) & (b[:, 2] >= box[0]) & (b[:, 1] <= box[3]) & (b[:, 3] >= box[1])
+        return int(self.counts[meets].sum())
+
+
+def read_copc_hierarchy(path: Path, info, point_count: int) -> CopcHierarchy:
+    """Every hierarchy page of a COPC file (root, then child pages breadth first); InputFileError naming
+    the file when a page lies outside it or the nodes' points do not add up to ``point_count``.
+
+    ``info``: the file's ``copc`` info VLR as laspy parses it (``center``, ``halfsize``,
+    ``hierarchy_root_offset``, ``hierarchy_root_size``).
+    """
+    size = Path(path).stat().st_size
+    pending = [(int(info.hierarchy_root_offset), int(info.hierarchy_root_size))]
+    nodes, pages = [], 0
+    with open(path, "rb") as fh:
+        while pending:
+            offset, nbytes = pending.pop(0)
+            pages += 1
+            if nbytes < 0 or nbytes % _COPC_ENTRY.itemsize or offset + nbytes > size or pages > _MAX_COPC_PAGES:
+                raise InputFileError(f"{path}: a COPC hierarchy page ({nbytes} bytes at {offset}) lies outside the "
+                                     f"file ({size} bytes) or is cut; the file is truncated or damaged")
+            fh.seek(offset)
+            page = np.frombuffer(fh.read(nbytes), dtype=_COPC_ENTRY)
+            child = page["point_count"] == -1
+            pending += [(int(e["offset"]), int(e["byte_size"])) for e in page[child]]
+            nodes.append(page[~child & (page["point_count"] > 0)])
+    found = np.concatenate(nodes) if nodes else np.zeros(0, _COPC_ENTRY)
+    total = int(found["point_count"].astype(np.int64).sum())
+    if total != point_count:
+        raise InputFileError(f"{path}: its COPC hierarchy holds {total} points but the header says {point_count}; "
+                             "the file is damaged (rewrite it: curbside convert IN OUT.copc.laz)")
+    mins = np.asarray(info.center, np.float64) - float(info.halfsize)
+    maxs = np.asarray(info.center, np.float64) + float(info.halfsize)
+    keys = np.column_stack([found[k].astype(np.int64) for k in ("level", "x", "y", "z")]).reshape(-1, 4)
+    return CopcHierarchy(tuple(float(v) for v in mins), float(maxs[0] - mins[0]), keys,
+                         found["point_count"].astype(np.int64), pages)
+
+
+def _copc_info(header):
+    return next(v for v in header.vlrs if getattr(v, "user_id", "") == "copc" and getattr(v, "record_id", 0) == 1)
+
+
 def index_file(path: Path) -> InputFile:
     """Header facts of one LAS/LAZ/COPC file; InputFileError naming the file when it is unreadable."""
     import laspy
@@ -165,14 +243,15 @@ def index_file(path: Path) -> InputFile:
             mins, maxs = header.mins, header.maxs
             copc = _is_copc(header)
             count, pf = int(header.point_count), int(header.point_format.id)
+            hierarchy = read_copc_hierarchy(path, _copc_info(header), count) if copc else None
             layout = (header.point_format.dtype(), tuple(float(v) for v in header.scales),
                       tuple(float(v) for v in header.offsets))
-    except (laspy.errors.LaspyException, ValueError, OSError) as exc:
+    except (laspy.errors.LaspyException, ValueError, OSError, StopIteration) as exc:
         raise InputFileError(f"{path}: not a readable LAS/LAZ header ({exc})") from None
     stat = path.stat()
     bounds = tuple(float(v) for v in (*mins, *maxs))
     return InputFile(str(path), bounds, count, None if crs is None else crs.to_wkt(), pf, copc, stat.st_size, stat.st_mtime_ns,
-                     *layout)
+                     *layout, copc=hierarchy)
 
 
 def _check_crs(files: list[InputFile]) -> str | None:
