@@ -12,6 +12,8 @@
 * :mod:`.executor`: in-process, local process pool or Dask distributed;
 * :mod:`.manifest`: resumable runs;
 * :mod:`.merge`: vector products merged across tile borders without duplicates;
+* :mod:`.lazmerge`: a merged LAZ made of the tiles' compressed chunks (nothing decoded again);
+* :mod:`.roads_stage`: ``roads.split``, one whole street frame's road / sidewalk / curb split;
 * :mod:`.spec`: pipeline files (JSON/YAML), validated before anything runs.
 """
 from __future__ import annotations

@@ -173,9 +173,17 @@ def plan_run(inputs, stage, output, tile_size: float = DEFAULT_TILE_SIZE, buffer
     ParameterError
         Where the output or the work folder is one of the inputs.
     """
+    whole = getattr(stage, "whole_input", False)
+    if whole:
+        _check_one_input(stage, inputs)
     catalog = index_inputs(inputs)
     buffer = resolve_buffer(stage, buffer, catalog.files[0].path)
     plan = plan_tiles(catalog, tile_size, buffer, align=stage.grid_align(), ring=stage_ring(stage))
+    if whole and len(plan) != 1:
+        x0, y0, x1, y1 = catalog.bounds
+        raise ParameterError(f"{catalog.files[0].path}: {stage.name} reads the whole frame as one tile, and its "
+                             f"{x1 - x0:.0f} x {y1 - y0:.0f} m need {len(plan)} tiles of {plan.tile_size:g} m: give a "
+                             f"tile_size (--tile-size) of {max(x1 - x0, y1 - y0) + 1:.0f} m or more")
     _check_tile_memory(catalog, plan)
     work, merged = _layout(output)
     inputs_resolved = {Path(f.path).resolve() for f in catalog.files}
@@ -183,6 +191,16 @@ def plan_run(inputs, stage, output, tile_size: float = DEFAULT_TILE_SIZE, buffer
         if target.resolve() in inputs_resolved:
             raise ParameterError(f"{target}: is an input of this run; an input is never overwritten")
     return catalog, plan, work, merged
+
+
+def _check_one_input(stage, inputs) -> None:
+    """A stage that reads its input whole (roads.split: one frame around its sensor) takes one file."""
+    from .index import expand_inputs
+
+    paths = expand_inputs(inputs)
+    if len(paths) != 1:
+        raise ParameterError(f"{stage.name} splits one frame (its sensor at 0, 0, 0), and the pipeline names "
+                             f"{len(paths)} input files; a folder of frames is a ride: curbside roads FOLDER OUT")
 
 
 def run_tiled(inputs, stage, output, tile_size: float = DEFAULT_TILE_SIZE, buffer: float | None = None,

@@ -20,6 +20,9 @@ stage              parameters                             buffer it declares
                    + ``max_object_size``, ``model``       ground tiles (see pipeline/object_stage.py);
                                                           a vector stage: per-tile objects merged
                                                           by pipeline.vector_run
+``roads.split``    :class:`curbside.roads.SplitParams`,   0, on one tile that is the whole frame (the
+                   ``BranchParams`` + ``ground``          split reads a frame around its sensor; see
+                                                          pipeline/roads_stage.py)
 =================  =====================================  ==========================================
 
 PDAL's names (``filters.smrf``, ``filters.csf``, ``filters.objects``) are accepted as aliases.
@@ -190,6 +193,12 @@ def _object_stage(options: dict):
     return make_object_stage(options)
 
 
+def _roads_stage(options: dict):
+    from .roads_stage import make_road_split_stage
+
+    return make_road_split_stage(options)
+
+
 def _marking_stage(options: dict):
     from .marking_stage import make_marking_stage
 
@@ -202,6 +211,7 @@ STAGES = {
     "ground.csf": _ground_stage("csf"),
     "objects.segment": _object_stage,
     "markings.extract": _marking_stage,
+    "roads.split": _roads_stage,
 }
 #: file suffixes that make a pipeline's output a merged vector product (its one stage's features)
 VECTOR_SUFFIXES = {".gpkg": "gpkg", ".geojson": "geojson"}
@@ -242,6 +252,11 @@ class StageChain:
     def grid_align(self) -> float:
         """The largest of the stages' grid alignments, m."""
         return max(s.grid_align() for s in self.stages)
+
+    @property
+    def whole_input(self) -> bool:
+        """Whether a stage of the chain must see its input whole, as one tile (roads.split)."""
+        return any(getattr(s, "whole_input", False) for s in self.stages)
 
     def label(self, cloud, origin) -> np.ndarray:
         """Run the stages in turn on the buffered tile ``cloud``; returns the last stage's labels.
