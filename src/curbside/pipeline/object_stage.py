@@ -38,7 +38,8 @@ class ObjectTileParams:
 
     max_object_size: float = field(default=30.0, metadata={
         "help": "largest plan extent (m) of an object the tiles must see whole; the buffer is this plus "
-                "4 ground tiles (a wall longer than this is counted as truncated)", "range": (0, None)})
+                "4 ground tiles (a wall longer than this is counted as truncated); a scene read whole sees every object "
+                "whole and has no use for it (a warning says so)", "range": (0, None)})
 
     def __post_init__(self):
         _params.validate(self)

@@ -64,7 +64,8 @@ class SMRFReach:
     max_hole: float = field(default=128.0, metadata={
         "help": "widest region without ground cells (a building block, water, a gap in the scan) that tiled SMRF "
                 "bridges as the untiled run does, m: it is added to the tile buffer (SMRF's fill under such a region "
-                "reaches across all of it)", "range": (0, None), "strict_lower": False})
+                "reaches across all of it); a file read whole fills every hole whole and has no use for it (a warning says so)",
+        "range": (0, None), "strict_lower": False})
 
     def __post_init__(self):
         _params.validate(self)
