@@ -11,6 +11,12 @@ points. The whole table comes from one command:
 
     .venv/bin/python benchmarks/real_scans.py                       # rf (one stage), rf2 (two), paper
     .venv/bin/python benchmarks/real_scans.py --sim /work/data/semantic/sim --designs rf2_sim
+    .venv/bin/python benchmarks/real_scans.py --designs rf2,rf2_smooth --no-paper  # smoothing off / on
+
+A ``_smooth`` design (rf2_smooth) is the same fitted model (one fit serves both) with its voxel
+probabilities smoothed over the voxels' neighbourhood graph (curbside.semantic.smooth, as classify()
+does by default) before the argmax; the smoothing's strength and height scale for each held-out
+sequence are those of SMOOTH_GRID with the best mean road and sidewalk IoU on the other sequences.
 
 A two-stage design (rf2) trains its second stage on out-of-fold first-stage probabilities of the
 training sequences only (each predicted by a first stage fitted on the other training sequences):
@@ -33,6 +39,7 @@ from curbside.semantic import labels as L
 from curbside.semantic.dataset import expand_scans, labelled_scan
 from curbside.semantic.features import FeatureParams
 from curbside.semantic.model import ModelParams
+from curbside.semantic.smooth import SmoothParams, smooth_labels
 from curbside.semantic.training import fit
 
 DATA = Path(os.environ.get("CURBSIDE_SHARED_DATA", Path(__file__).resolve().parents[2] / "shared" / "data")) / "semantickitti"
@@ -82,12 +89,16 @@ def paper_predictions(files: list[Path]):
     return out
 
 
-def learned_predictions(model, scans):
+def learned_predictions(model, scans, smooth: SmoothParams | None = None, probas=None):
+    """(codes, class indices) per point of each scan; ``smooth``: smooth the voxel probabilities
+    first; ``probas``: the model's voxel probabilities of each scan, where already computed."""
     out = []
-    for s in scans:
-        labels = model.predict_voxels(s.X, s.centroids)[s.point_voxel]
-        height = s.X[:, model.feature_names.index("height_above_ground")][s.point_voxel]
-        out.append((L.to_curbside_codes(labels, height), labels))
+    height_column = model.feature_names.index("height_above_ground")
+    for k, s in enumerate(scans):
+        proba = model.predict_proba(s.X, s.centroids) if probas is None else probas[k]
+        voxels = np.argmax(proba, axis=1).astype(np.uint8) if smooth is None else smooth_labels(s.centroids, proba, smooth)
+        labels = voxels[s.point_voxel]
+        out.append((L.to_curbside_codes(labels, s.X[:, height_column][s.point_voxel]), labels))
     return out
 
 
@@ -111,7 +122,8 @@ def main(argv=None) -> int:
     ap.add_argument("--sim", type=Path, nargs="*", default=[], help="simulated ride folders (or a folder of them) added to every training set")
     ap.add_argument("--sim-frames", type=int, nargs="*", default=[0, 5], help="frame numbers taken from each simulated ride")
     ap.add_argument("--designs", default="rf,rf2", help="comma list of hgb, rf (one stage), hgb2, rf2 (two stages: auto-context); "
-                                                        "a _sim suffix (rf_sim) adds the --sim frames to training")
+                                                        "a _sim suffix (rf_sim) adds the --sim frames to training, a _smooth "
+                                                        "suffix (rf2_smooth, rf2_sim_smooth) smooths the labels (semantic.smooth)")
     ap.add_argument("--train-frames", type=int, nargs="*", default=[0, 5],
                     help="frames of each real sequence used for training (00's ten frames are one scene: "
                          "training on 0 and 5 of each keeps the sequences equal); all frames are scored")
@@ -136,24 +148,9 @@ def main(argv=None) -> int:
     scans = {k: [labelled_scan(f, fparams, cache_dir=args.cache) for f in v] for k, v in seqs.items()}
     truth = {k: [truth_of(f) for f in v] for k, v in seqs.items()}
     sim = sim_scans(args.sim, args.sim_frames, args.cache, fparams)
-    tables, first_stages = {}, {}  # first stages shared between folds and designs (same scans: same model)
+    tables, cache = {}, {"first_stages": {}, "models": {}}  # fitted stages shared between folds and designs
     for design in args.designs.split(","):
-        method, with_sim = design.removesuffix("_sim"), design.endswith("_sim")
-        stages = 2 if method.endswith("2") else 1
-        method = method.removesuffix("2")
-        params = ModelParams(method=method, max_iter=args.max_iter, samples_per_class=args.samples_per_class,
-                             stages=stages)
-        extra = sim if with_sim else []
-        rows, fit_s = {}, []
-        for held in (args.folds or seqs):
-            train = [s for k, v in scans.items() if k != held for s in v if int(s.name) in args.train_frames] + extra
-            t = time.perf_counter()
-            model = fit(train, params, fparams, first_stages=first_stages)
-            fit_s.append(time.perf_counter() - t)
-            rows[held] = score(learned_predictions(model, scans[held]), truth[held])
-        print_table(f"learned {method}, {stages} stage{'s' if stages > 1 else ''} ({len(extra)} simulated frames in "
-                    f"training; fit {np.mean(fit_s):.0f} s a fold)", rows)
-        tables[design] = rows
+        tables[design] = run_design(design, args, scans, truth, sim, fparams, cache)
     if not args.no_paper:
         rows = {k: score(paper_predictions(v), truth[k]) for k, v in seqs.items()}
         print_table("paper split (corridor CSF + split_frame; objects not its output)", rows)
@@ -161,6 +158,69 @@ def main(argv=None) -> int:
     if args.json:
         args.json.write_text(json.dumps(tables, indent=2))
     return 0
+
+
+# The smoothing settings a _smooth design chooses from, for each held-out sequence on the others.
+SMOOTH_GRID = {f"weight {w:g}, height scale {h:g} m": SmoothParams(weight=w, height_scale=h)
+               for w in (2.0, 4.0, 8.0) for h in (0.01, 0.02, 0.04)}
+
+
+def _design(design: str, args) -> tuple[ModelParams, bool, bool]:
+    """(model parameters, with simulated frames, smoothed) of a design name such as rf2_sim_smooth."""
+    smooth = design.endswith("_smooth")
+    method = design.removesuffix("_smooth")
+    method, with_sim = method.removesuffix("_sim"), method.endswith("_sim")
+    stages = 2 if method.endswith("2") else 1
+    params = ModelParams(method=method.removesuffix("2"), max_iter=args.max_iter,
+                         samples_per_class=args.samples_per_class, stages=stages)
+    return params, with_sim, smooth
+
+
+def run_design(design, args, scans, truth, sim, fparams, cache) -> dict:
+    """Per held-out sequence scores of one design (its table printed). A _smooth design scores the
+    model of its design without the suffix (one fit serves both) with each SMOOTH_GRID setting, and
+    takes for each held-out sequence the setting with the best mean of road and sidewalk IoU over
+    the other held-out sequences (with --folds naming fewer than 3: SmoothParams' defaults)."""
+    params, with_sim, smooth = _design(design, args)
+    extra = sim if with_sim else []
+    grid = (SMOOTH_GRID if len(args.folds or scans) >= 3 else {"defaults": SmoothParams()}) if smooth else {"": None}
+    by_setting, fit_s = {name: {} for name in grid}, []
+    for held in (args.folds or scans):
+        key = (params, with_sim, held)
+        if key not in cache["models"]:
+            train = [s for k, v in scans.items() if k != held for s in v if int(s.name) in args.train_frames] + extra
+            t = time.perf_counter()
+            cache["models"][key] = fit(train, params, fparams, first_stages=cache["first_stages"]), time.perf_counter() - t
+        model, seconds = cache["models"][key]
+        fit_s.append(seconds)
+        probas = [model.predict_proba(s.X, s.centroids) for s in scans[held]]
+        for name, sp in grid.items():
+            by_setting[name][held] = score(learned_predictions(model, scans[held], sp, probas), truth[held])
+    rows, chosen = choose_per_fold(by_setting)
+    stages = params.stages
+    print_table(f"learned {params.method}, {stages} stage{'s' if stages > 1 else ''} ({len(extra)} simulated frames in "
+                f"training; fit {np.mean(fit_s):.0f} s a fold)"
+                + (f"; labels smoothed (semantic.smooth), setting per held-out sequence chosen on the others: {chosen}"
+                   if smooth else ""), rows)
+    return rows
+
+
+def _road_sidewalk(rows: dict, folds) -> float:
+    return float(np.nanmean([np.nanmean([rows[k]["road_iou"] for k in folds]),
+                             np.nanmean([rows[k]["sidewalk_iou"] for k in folds])]))
+
+
+def choose_per_fold(by_setting: dict) -> tuple[dict, dict]:
+    """(rows, chosen setting per fold): each held-out sequence scored with the setting whose mean
+    road and sidewalk IoU over the other folds is best (the only setting, where there is one)."""
+    names = list(by_setting)
+    folds = list(by_setting[names[0]])
+    rows, chosen = {}, {}
+    for held in folds:
+        others = [k for k in folds if k != held]
+        best = names[0] if len(names) == 1 else max(names, key=lambda n: _road_sidewalk(by_setting[n], others))
+        rows[held], chosen[held] = by_setting[best][held], best
+    return rows, chosen
 
 
 def _numpy_eigen_features(points, knn, workers=2):

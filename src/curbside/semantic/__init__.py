@@ -4,11 +4,15 @@ sensor's ring count, so one model serves HDL-64 scans and VLP-16 frames.
 
     from curbside.semantic import classify, train
     codes = classify(cloud)                    # curbside class codes per point, packaged model
+    codes = classify(cloud, smooth=None)       # each voxel's own most probable class, unsmoothed
     model = train(["scans/"], "my.joblib")     # SemanticKITTI .bin + .label, or LAS with classes
 
 The packaged model (``models/default.joblib``, two random-forest stages: auto-context) is trained on SemanticKITTI scans
 (CC BY-NC-SA, non-commercial use only); see ``models/README.md``. Leave-one-sequence-out figures:
-``benchmarks/real_scans.py``.
+``benchmarks/real_scans.py``. By default the voxels' class probabilities are smoothed over their
+neighbourhood before each takes its class (:mod:`curbside.semantic.smooth`): leave one sequence
+out, road IoU 0.753 -> 0.765 and sidewalk IoU 0.408 -> 0.428, objects unchanged
+(``benchmarks/real_scans.py --designs rf2,rf2_smooth``).
 """
 from __future__ import annotations
 
@@ -23,6 +27,7 @@ _EXPORTS = {
     "DEFAULT_MODEL_PATH": "model",
     "train": "training", "fit": "training", "ROADS_CLASSES": "training", "OBJECTS_CLASSES": "training",
     "CLASS_NAMES": "labels",
+    "SmoothParams": "smooth", "smooth_labels": "smooth",
 }
 __all__ = list(_EXPORTS) + ["classify", "classify_labels"]
 
@@ -50,22 +55,39 @@ def _intensity(cloud):
     return None if value is None else np.asarray(value, dtype=np.float64)
 
 
-def classify_labels(cloud, model=None, workers: int = 2) -> np.ndarray:
+_DEFAULT = object()
+
+
+def _predict(cloud, model, workers: int, smooth):
+    """(labels, height above ground) per point; ``smooth``: SmoothParams, None (off), or the default."""
+    fitted = _model(model, cloud)
+    if smooth is None:
+        return fitted.predict_points(cloud.xyz, _intensity(cloud), workers)
+    from .smooth import SmoothParams, predict_points
+
+    params = SmoothParams() if smooth is _DEFAULT else smooth
+    return predict_points(fitted, cloud.xyz, _intensity(cloud), workers, params)
+
+
+def classify_labels(cloud, model=None, workers: int = 2, smooth=_DEFAULT) -> np.ndarray:
     """Class index per point (``CLASS_NAMES`` order) of a cloud with its sensor at the origin.
 
-    ``model``: a SemanticModel, a model file path, or None for the packaged default."""
-    labels, _ = _model(model, cloud).predict_points(cloud.xyz, _intensity(cloud), workers)
+    ``model``: a SemanticModel, a model file path, or None for the packaged default; ``smooth``:
+    the smoothing of the voxels' probabilities (:class:`SmoothParams`; left out: its defaults;
+    None: off, each voxel's own most probable class)."""
+    labels, _ = _predict(cloud, model, workers, smooth)
     return labels
 
 
-def classify(cloud, model=None, workers: int = 2) -> np.ndarray:
+def classify(cloud, model=None, workers: int = 2, smooth=_DEFAULT) -> np.ndarray:
     """Curbside class code per point (uint8; ``curbside.classes``): 11 road, 64 sidewalk, 2 other
     ground, 70 wall (building and fence), 67 pole, 5 tree (trunks and vegetation over 2 m),
     4 bush (vegetation up to 2 m), 69 vehicle, 1 other.
 
     ``cloud`` is a Cloud in a frame with the sensor at the origin (a KITTI or simulator scan);
-    ``model`` a SemanticModel, a model file path, or None for the packaged default."""
+    ``model`` a SemanticModel, a model file path, or None for the packaged default; ``smooth`` as
+    in :func:`classify_labels`."""
     from .labels import to_curbside_codes
 
-    labels, height = _model(model, cloud).predict_points(cloud.xyz, _intensity(cloud), workers)
+    labels, height = _predict(cloud, model, workers, smooth)
     return to_curbside_codes(labels, height)
