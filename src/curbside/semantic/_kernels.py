@@ -1,5 +1,6 @@
 """Numba kernels of the learned classifier: the eigenvalue features (covariance of each point's
-neighbours and its closed-form eigen decomposition) and the random forests' class probabilities.
+neighbours and its closed-form eigen decomposition), the context's window means and the random
+forests' class probabilities.
 
 Eigenvalue features: hand-written rather than ``numpy.linalg.eigh`` on an (m, 3, 3) stack because the stack (gathered
 neighbours, covariances, LAPACK per matrix) took about 0.6 s of a 0.5 s budget on a 42 k voxel
@@ -166,3 +167,32 @@ def _forest_proba_py(X, roots, nodes, thresholds, leaf_values, out, chunks):
 
 _forest_proba_parallel = numba.njit(cache=True, parallel=True)(_forest_proba_py)
 _forest_proba_serial = numba.njit(cache=True)(_forest_proba_py)
+
+
+@numba.njit(cache=True)
+def window_means(cum, lo, hi, out, col):
+    """``out[i, col + c] = (cum[hi[i], 1 + c] - cum[lo[i], 1 + c]) / max(cum[hi[i], 0] - cum[lo[i], 0], 1e-9)``:
+    mean of each class over a window from cumulative sums ``cum`` (cells, 1 + classes; count first).
+
+    One pass, a row of ``cum`` read once per voxel: the numpy form (gather, subtract, divide, transpose
+    into ``out``) made a temporary per step and took about 2 ms a window on 32 k voxels."""
+    n_classes = cum.shape[1] - 1
+    for i in range(lo.shape[0]):
+        a = hi[i]
+        b = lo[i]
+        count = max(cum[a, 0] - cum[b, 0], 1e-9)
+        for c in range(n_classes):
+            out[i, col + c] = (cum[a, 1 + c] - cum[b, 1 + c]) / count
+
+
+@numba.njit(cache=True)
+def cell_means(grids, flat, out, col):
+    """``out[i, col + c] = grids[1 + c, flat[i]] / max(grids[0, flat[i]], 1e-9)``: mean of each class
+    over a voxel's window from window sums ``grids`` (1 + classes, cells; count first), read at the
+    voxel's cell only (numpy divided the whole grid, then gathered and transposed)."""
+    n_classes = grids.shape[0] - 1
+    for i in range(flat.shape[0]):
+        f = flat[i]
+        count = max(grids[0, f], 1e-9)
+        for c in range(n_classes):
+            out[i, col + c] = grids[1 + c, f] / count

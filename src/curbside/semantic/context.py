@@ -51,60 +51,82 @@ def context_names(params: ContextParams = ContextParams()) -> tuple[str, ...]:
     return tuple(names)
 
 
-def _bev_means(xy: np.ndarray, proba: np.ndarray, params: ContextParams) -> list[np.ndarray]:
-    """Mean probability of each class over the voxels of BEV windows around each voxel."""
+def _bev_means(xy: np.ndarray, proba: np.ndarray, params: ContextParams, out: np.ndarray, col: int) -> int:
+    """Write into ``out[:, col:]`` the mean probability of each class over the voxels of BEV windows
+    around each voxel; return the next free column."""
+    from ._kernels import cell_means  # numba: compiled (and cached) on first use
+
     ij = np.floor((xy - xy.min(axis=0)) / params.bev_cell).astype(np.int64)
     shape = (int(ij[:, 0].max()) + 1, int(ij[:, 1].max()) + 1)
     flat = ij[:, 0] * shape[1] + ij[:, 1]
     size = shape[0] * shape[1]
-    count = np.bincount(flat, minlength=size).reshape(shape).astype(np.float64)
-    sums = [np.bincount(flat, weights=proba[:, c], minlength=size).reshape(shape) for c in range(proba.shape[1])]
-    out = []
+    grids = np.empty((1 + proba.shape[1], size))  # voxel count, then each class's probability sum
+    grids[0] = np.bincount(flat, minlength=size)
+    for c in range(proba.shape[1]):
+        grids[1 + c] = np.bincount(flat, weights=proba[:, c], minlength=size)
+    grids = grids.reshape((-1,) + shape)
+    filtered = np.empty_like(grids)
     for w in params.bev_windows:
         # uniform_filter gives window means of sums and counts; their ratio is the voxels' mean
-        n = ndimage.uniform_filter(count, size=int(w), mode="constant")
-        safe = np.maximum(n, 1e-9)
-        out.append(np.stack([(ndimage.uniform_filter(s, size=int(w), mode="constant") / safe).ravel()[flat]
-                             for s in sums], axis=1))
-    return out
+        # (a 1-cell window is the grid itself), read at the voxels' cells only
+        if int(w) == 1:
+            filtered[:] = grids
+        else:
+            for g in range(len(grids)):
+                ndimage.uniform_filter(grids[g], size=int(w), output=filtered[g], mode="constant")
+        cell_means(filtered.reshape(len(grids), -1), flat, out, col)
+        col += proba.shape[1]
+    return col
 
 
-def _ray_means(xy: np.ndarray, proba: np.ndarray, params: ContextParams) -> list[np.ndarray]:
-    """Mean probability of each class nearer to and farther from the sensor in each voxel's
-    azimuth (over 3 azimuth bins), within each reach."""
+def _ray_means(xy: np.ndarray, proba: np.ndarray, params: ContextParams, out: np.ndarray, col: int) -> int:
+    """Write into ``out[:, col:]`` the mean probability of each class nearer to and farther from the
+    sensor in each voxel's azimuth (over 3 azimuth bins), within each reach; return the next free column."""
+    from ._kernels import window_means  # numba: compiled (and cached) on first use
+
     rng = np.hypot(xy[:, 0], xy[:, 1])
     az = ((np.arctan2(xy[:, 1], xy[:, 0]) + np.pi) / (2 * np.pi) * params.ray_bins).astype(np.int64) % params.ray_bins
     rb = np.minimum((rng / params.ray_cell).astype(np.int64), int(1e6))
     n_r = int(rb.max()) + 2
     flat = az * n_r + rb
     size = params.ray_bins * n_r
-    grids = [np.bincount(flat, minlength=size).reshape(params.ray_bins, n_r).astype(np.float64)]
-    grids += [np.bincount(flat, weights=proba[:, c], minlength=size).reshape(params.ray_bins, n_r)
-              for c in range(proba.shape[1])]
-    stack = np.stack(grids)  # (1 + classes, azimuth, range)
-    stack = ndimage.uniform_filter1d(stack, size=3, axis=1, mode="wrap") * 3
+    stack = np.empty((1 + proba.shape[1], size))  # (1 + classes, azimuth, range)
+    stack[0] = np.bincount(flat, minlength=size)
+    for c in range(proba.shape[1]):
+        stack[1 + c] = np.bincount(flat, weights=proba[:, c], minlength=size)
+    stack = ndimage.uniform_filter1d(stack.reshape(-1, params.ray_bins, n_r), size=3, axis=1, mode="wrap") * 3
     # cumulative sums along range (a leading zero) give every window's sum in O(1)
     cum = np.concatenate([np.zeros(stack.shape[:2] + (1,)), np.cumsum(stack, axis=2)], axis=2)
-    out = []
+    cum = np.ascontiguousarray(cum.reshape(len(cum), -1).T)  # a cell's count and sums side by side: one read
+    row = az * (n_r + 1)
     for k in params.ray_reaches:
         k = int(k)
         lo_in, hi_in = np.maximum(rb - k, 0), rb            # bins [rb - k, rb)
         lo_out, hi_out = rb + 1, np.minimum(rb + 1 + k, n_r)  # bins (rb, rb + k]
         for lo, hi in ((lo_in, hi_in), (lo_out, hi_out)):
-            s = cum[:, az, hi] - cum[:, az, lo]
-            out.append((s[1:] / np.maximum(s[0], 1e-9)).T)
-    return out
+            window_means(cum, row + lo, row + hi, out, col)
+            col += proba.shape[1]
+    return col
 
 
 def context_features(xyz: np.ndarray, proba: np.ndarray, params: ContextParams = ContextParams()) -> np.ndarray:
     """(m, len(context_names)) context features of voxel centroids ``xyz`` (sensor at the origin)
     from their first-stage class probabilities ``proba`` (m, N_CLASSES)."""
+    out = np.empty((len(xyz), len(context_names(params))), dtype=np.float32)
+    _write_context(xyz, proba, params, out)
+    return out
+
+
+def _write_context(xyz, proba, params: ContextParams, out: np.ndarray) -> None:
+    """Fill ``out`` (m, len(context_names)), any float dtype, with the context features (each value
+    computed in float64 and rounded once into ``out``)."""
     proba = np.asarray(proba, dtype=np.float64)
     if proba.shape != (len(xyz), N_CLASSES):
         raise ValueError(f"proba has shape {proba.shape}, expected ({len(xyz)}, {N_CLASSES})")
     xy = np.asarray(xyz, dtype=np.float64)[:, :2]
-    cols = [proba] + _bev_means(xy, proba, params) + _ray_means(xy, proba, params)
-    return np.concatenate(cols, axis=1).astype(np.float32)
+    out[:, :N_CLASSES] = proba
+    col = _bev_means(xy, proba, params, out, N_CLASSES)
+    _ray_means(xy, proba, params, out, col)
 
 
 def stage_two_inputs(X: np.ndarray, xyz: np.ndarray, proba: np.ndarray, params: ContextParams = ContextParams()) -> np.ndarray:
@@ -125,4 +147,8 @@ def stage_two_inputs(X: np.ndarray, xyz: np.ndarray, proba: np.ndarray, params: 
     -------
     (m, F + len(context_names)) float32 array
     """
-    return np.concatenate([np.asarray(X, dtype=np.float32), context_features(xyz, proba, params)], axis=1)
+    X = np.asarray(X)
+    out = np.empty((len(X), X.shape[1] + len(context_names(params))), dtype=np.float32)
+    out[:, :X.shape[1]] = X
+    _write_context(xyz, proba, params, out[:, X.shape[1]:])
+    return out
