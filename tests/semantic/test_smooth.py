@@ -68,3 +68,21 @@ def test_bad_parameters_are_refused():
         SmoothParams(height_scale=0.0)
     with pytest.raises(ParameterError, match="knn"):
         SmoothParams(knn=0)
+
+
+def test_the_kernel_is_the_mean_field_update():
+    """The compiled iterations equal the update written in numpy: q <- softmax(log p + weight * W q)."""
+    rng = np.random.default_rng(3)
+    xyz = rng.uniform(0, 5, (300, 3)) * [1, 1, 0.02]
+    proba = rng.dirichlet(np.ones(L.N_CLASSES), 300)
+    params = SmoothParams(weight=3.0, iterations=4, height_scale=0.05)
+    from curbside.semantic.smooth import neighbour_weights
+
+    idx, w = neighbour_weights(xyz, params)
+    w = w / w.sum(axis=1, keepdims=True)
+    q = proba
+    for _ in range(params.iterations):
+        logits = np.log(proba) + params.weight * np.einsum("mk,mkc->mc", w, q[idx])
+        q = np.exp(logits - logits.max(axis=1, keepdims=True))
+        q /= q.sum(axis=1, keepdims=True)
+    np.testing.assert_allclose(smooth_proba(xyz, proba, params), q, atol=1e-12)

@@ -46,19 +46,20 @@ class SmoothParams:
         validate(self)
 
 
-def neighbour_weights(centroids: np.ndarray, params: SmoothParams) -> tuple[np.ndarray, np.ndarray]:
+def neighbour_weights(centroids: np.ndarray, params: SmoothParams, workers: int = 1) -> tuple[np.ndarray, np.ndarray]:
     """(neighbour indices (m, k), weights (m, k)) of the voxels' smoothing graph: Gaussian in
     3D distance times Gaussian in height difference."""
     xyz = np.asarray(centroids, dtype=np.float64)
     k = min(params.knn + 1, len(xyz))
-    dist, idx = cKDTree(xyz).query(xyz, k=k)
+    dist, idx = cKDTree(xyz).query(xyz, k=k, workers=workers)
     dist, idx = dist.reshape(len(xyz), k)[:, 1:], idx.reshape(len(xyz), k)[:, 1:]  # drop the voxel itself
     dz = xyz[idx, 2] - xyz[:, None, 2]
     w = np.exp(-(dist / params.distance_scale) ** 2 - (dz / params.height_scale) ** 2)
     return idx, w
 
 
-def smooth_proba(centroids: np.ndarray, proba: np.ndarray, params: SmoothParams = SmoothParams()) -> np.ndarray:
+def smooth_proba(centroids: np.ndarray, proba: np.ndarray, params: SmoothParams = SmoothParams(),
+                 workers: int = 1) -> np.ndarray:
     """Class probabilities after mean-field smoothing over the voxels' neighbourhood graph.
 
     Parameters
@@ -69,6 +70,8 @@ def smooth_proba(centroids: np.ndarray, proba: np.ndarray, params: SmoothParams 
         The classifier's class probabilities of those voxels.
     params : SmoothParams
         Graph and strength of the smoothing.
+    workers : int
+        Threads of the neighbour search.
 
     Returns
     -------
@@ -78,23 +81,63 @@ def smooth_proba(centroids: np.ndarray, proba: np.ndarray, params: SmoothParams 
     proba = np.asarray(proba, dtype=np.float64)
     if len(proba) < 2 or params.weight == 0 or params.iterations == 0:
         return proba
-    idx, w = neighbour_weights(centroids, params)
+    idx, w = neighbour_weights(centroids, params, workers)
     norm = w.sum(axis=1, keepdims=True)
     norm[norm == 0] = 1.0
     w = w / norm  # neighbours' message: their weighted mean distribution
     unary = np.log(np.clip(proba, 1e-6, 1.0))
-    q = proba
-    for _ in range(params.iterations):
-        message = np.einsum("mk,mkc->mc", w, q[idx])
-        logits = unary + params.weight * message
-        logits -= logits.max(axis=1, keepdims=True)
-        q = np.exp(logits)
-        q /= q.sum(axis=1, keepdims=True)
+    return _mean_field()(idx.astype(np.int64), w, unary, proba, float(params.weight), int(params.iterations))
+
+
+def _mean_field_py(idx, w, unary, proba, weight, iterations):
+    """Mean-field iterations q <- softmax(unary + weight * sum_j w_ij q_j), from q = proba; one pass
+    over voxel, neighbour and class in a loop (numba), as the numpy gather of every voxel's
+    neighbours' rows (m x k x C) each iteration cost more than the classifier's second stage."""
+    m, k = idx.shape
+    n_classes = unary.shape[1]
+    q = proba.copy()
+    new = np.empty_like(q)
+    logits = np.empty(n_classes)
+    for _ in range(iterations):
+        for i in range(m):
+            for c in range(n_classes):
+                logits[c] = 0.0
+            for j in range(k):  # neighbour-major: each neighbour's row read once, contiguous
+                wij = w[i, j]
+                if wij == 0.0:
+                    continue
+                row = idx[i, j]
+                for c in range(n_classes):
+                    logits[c] += wij * q[row, c]
+            top = -np.inf
+            for c in range(n_classes):
+                logits[c] = unary[i, c] + weight * logits[c]
+                top = max(top, logits[c])
+            total = 0.0
+            for c in range(n_classes):
+                logits[c] = np.exp(logits[c] - top)
+                total += logits[c]
+            for c in range(n_classes):
+                new[i, c] = logits[c] / total
+        q, new = new, q
     return q
 
 
+_MEAN_FIELD = []
 
-def smooth_labels(centroids: np.ndarray, proba: np.ndarray, params: SmoothParams = SmoothParams()) -> np.ndarray:
+
+def _mean_field():
+    """The numba-compiled mean-field kernel (compiled, or loaded from numba's cache, on first use)."""
+    if not _MEAN_FIELD:
+        import numba
+
+        _MEAN_FIELD.append(numba.njit(cache=True)(_mean_field_py))
+    return _MEAN_FIELD[0]
+
+
+
+def smooth_labels(centroids: np.ndarray, proba: np.ndarray, params: SmoothParams = SmoothParams(),
+                  workers: int = 1) -> np.ndarray:
     """Class index (uint8) of each voxel after :func:`smooth_proba`; with ``params.ground_only``
     a voxel whose most probable class is not ground keeps it, and a ground voxel takes the most
     probable ground class of the smoothed probabilities.
@@ -107,6 +150,8 @@ def smooth_labels(centroids: np.ndarray, proba: np.ndarray, params: SmoothParams
         The classifier's class probabilities of those voxels.
     params : SmoothParams
         Graph and strength of the smoothing.
+    workers : int
+        Threads of the neighbour search.
 
     Returns
     -------
@@ -114,7 +159,7 @@ def smooth_labels(centroids: np.ndarray, proba: np.ndarray, params: SmoothParams
     """
     proba = np.asarray(proba, dtype=np.float64)
     raw = np.argmax(proba, axis=1).astype(np.uint8)
-    smoothed = smooth_proba(centroids, proba, params)
+    smoothed = smooth_proba(centroids, proba, params, workers)
     if not params.ground_only:
         return np.argmax(smoothed, axis=1).astype(np.uint8)
     ground = np.asarray(GROUND_CLASSES)
@@ -150,5 +195,5 @@ def predict_points(model, xyz, intensity=None, workers: int = 2,
 
     feats = compute_features(xyz, intensity, model.feature_params, workers)
     proba = model.predict_proba(feats.X, feats.centroids, threads=workers)
-    labels = smooth_labels(feats.centroids, proba, params)
+    labels = smooth_labels(feats.centroids, proba, params, workers)
     return labels[feats.point_voxel], feats.height_above_ground[feats.point_voxel]
