@@ -51,10 +51,14 @@ def bench_apply(n: int, rng) -> None:
     out = np.empty_like(xyz)
     apply_corrected(M, drift, xyz[:1000], t[:1000])  # compile / load the cached kernel
     ours = _best(lambda: apply_corrected(M, drift, xyz, t, out=out))
+    c0 = time.process_time()
+    apply_corrected(M, drift, xyz, t, out=out)
+    ours_cpu = time.process_time() - c0
     ref = numpy_apply(M, drift, xyz, t)
     assert np.allclose(out, ref, atol=1e-9)
     peer = _best(lambda: numpy_apply(M, drift, xyz, t))
-    print(f"apply registration, {n:,} points: curbside {n / ours / 1e6:.1f} M points/s ({ours:.3f} s); "
+    print(f"apply registration, {n:,} points: curbside {n / ours / 1e6:.1f} M points/s ({ours:.3f} s; "
+          f"{n / ours_cpu / 1e6:.1f} M points per CPU second); "
           f"numpy {n / peer / 1e6:.1f} M points/s ({peer:.3f} s); ratio {peer / ours:.1f}x")
     try:
         import open3d as o3d
@@ -101,14 +105,20 @@ def bench_register(sim, corners_file) -> None:
     cloud = curbside.read(sim / "phone.laz")
     corners = np.load(corners_file)
     n = len(cloud)
-    t0 = time.perf_counter()
+    reg = register_scan(cloud, control, corners=corners)     # warm: numba kernel loaded, imports done
+    reg.apply(cloud.xyz[:1000], cloud["gps_time"][:1000])
+    t0, c0 = time.perf_counter(), time.process_time()
     reg = register_scan(cloud, control, corners=corners)
-    fit = time.perf_counter() - t0
-    t0 = time.perf_counter()
+    fit, fit_cpu = time.perf_counter() - t0, time.process_time() - c0
+    t0, c0 = time.perf_counter(), time.process_time()
     reg.apply(cloud.xyz, cloud["gps_time"])
-    apply = time.perf_counter() - t0
-    print(f"register_scan on {sim.name} ({n:,} points): fit {fit:.1f} s ({n / fit / 1e6:.2f} M points/s), "
-          f"apply {apply:.2f} s ({n / apply / 1e6:.1f} M points/s), end to end {n / (fit + apply) / 1e6:.2f} M points/s")
+    apply, apply_cpu = time.perf_counter() - t0, time.process_time() - c0
+    # on a shared machine the wall clock mostly measures the queue for a core: the CPU seconds
+    # (all threads of the process) are printed beside it
+    print(f"register_scan on {sim.name} ({n:,} points): fit {fit:.1f} s wall, {fit_cpu:.1f} s CPU "
+          f"({n / fit / 1e6:.2f} / {n / fit_cpu / 1e6:.2f} M points/s), apply {apply:.2f} s wall, {apply_cpu:.2f} s CPU "
+          f"({n / apply / 1e6:.1f} / {n / apply_cpu / 1e6:.1f} M points/s); end to end {n / (fit + apply) / 1e6:.2f} M points/s "
+          f"wall, {n / (fit_cpu + apply_cpu) / 1e6:.2f} per CPU second")
 
 
 def main() -> None:

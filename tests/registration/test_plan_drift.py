@@ -55,10 +55,11 @@ def plan_walk():
 
 def test_coarse_plan_drift_beats_the_rigid_plan_on_known_drift(plan_walk):
     cloud, true, control, observed = plan_walk
-    base = RegistrationParams(fit_points=30_000, drift_iterations=4)
+    base = RegistrationParams(fit_points=30_000, drift_iterations=4, plan_drift=False)
     rigid_plan = register_scan(cloud, control, base, corners=observed)
     fitted = register_scan(cloud, control, RegistrationParams(fit_points=30_000, drift_iterations=4, plan_span_points=4,
-                                                              plan_min_span=20.0), corners=observed)
+                                                              plan_min_span=20.0, plan_drift=False, smoothness_xy=0.0005),
+                           corners=observed)
     assert fitted.stats["drift_fit"]["plan_knot_times"] is not None
     before, after = _plan_rmse(rigid_plan, cloud, true), _plan_rmse(fitted, cloud, true)
     assert after < 0.6 * before, (before, after)
@@ -69,7 +70,20 @@ def test_coarse_plan_drift_beats_the_rigid_plan_on_known_drift(plan_walk):
 def test_fewer_control_points_than_a_span_keep_the_rigid_plan(plan_walk):
     cloud, true, control, observed = plan_walk
     params = RegistrationParams(fit_points=20_000, drift_iterations=3, plan_span_points=len(control) + 1,
-                                plan_min_span=20.0)   # one span would need more points than there are
+                                plan_min_span=20.0, plan_drift=False)   # one span would need more points than there are
     reg = register_scan(cloud, control, params, corners=observed)
     assert reg.stats["drift_fit"]["plan_knot_times"] is None
     assert np.abs(reg.drift.coeffs[:, [0, 1]]).max() < 1e-3 and np.abs(reg.drift.coeffs[:, 3]).max() < 1e-5
+
+
+def test_default_plan_drift_on_every_knot_beats_the_rigid_plan_and_its_loo_stays_honest(plan_walk):
+    cloud, true, control, observed = plan_walk
+    rigid_plan = register_scan(cloud, control, RegistrationParams(fit_points=30_000, drift_iterations=4, plan_drift=False),
+                               corners=observed)
+    fitted = register_scan(cloud, control, RegistrationParams(fit_points=30_000, drift_iterations=4), corners=observed)
+    before, after = _plan_rmse(rigid_plan, cloud, true), _plan_rmse(fitted, cloud, true)
+    assert after < 0.92 * before, (before, after)
+    s = fitted.summary()
+    # each control point is predicted without its own rows: never better than the fit that saw it
+    assert s["loo_rmse_3d_m"] >= s["rmse_3d_m"]
+    assert np.all(np.linalg.norm(fitted.loo_residuals, axis=1) + 1e-9 >= 0.5 * np.linalg.norm(fitted.residuals, axis=1))

@@ -41,17 +41,18 @@ class RegistrationParams:
     drift: bool = field(default=True, metadata={"help": "fit the IMU drift in time (needs gps_time); --no-drift: one rigid transform"})
     knot_spacing: float = field(default=2.0, metadata={"help": "seconds between the knots of the drift correction", "range": (0, 3600.0)})
     smoothness: float = field(default=0.003, metadata={"help": "expected second difference of the drift between knots (1 sigma), m", "range": (0, 10.0)})
-    smoothness_xy: float = field(default=0.0005, metadata={"help": "expected second difference of the plan and heading drift between knots (1 sigma; heading in m at 10 m), m", "range": (0, 10.0)})
+    smoothness_xy: float = field(default=0.0001, metadata={"help": "expected second difference of the plan and heading drift between knots (1 sigma; heading in m at 10 m), m (tuned on simulated seeds 1, 2, 21 with --plan-drift: 0.0005 / 0.00025 / 0.0001 / 0.00005 gave a mean RMSE 3D of 0.0312 / 0.0268 / 0.0233 / 0.0238 m: a dozen control points at half as many times hold only a stiff plan drift)", "range": (0, 10.0)})
     min_pass_gap: float = field(default=5.0, metadata={"help": "points seen this many seconds apart count as different passes, s", "range": (0, 3600.0)})
     overlap_radius: float = field(default=0.1, metadata={"help": "pairing radius of points of different passes, m", "range": (0, 1.0)})
     overlap_sigma: float = field(default=0.01, metadata={"help": "point-to-plane error of an overlap pair (1 sigma), m", "range": (0, 1.0)})
     fit_points: int = field(default=300_000, metadata={"help": "points subsampled for the drift fit", "range": (1000, 100_000_000)})
+    edge_share: float = field(default=0.5, metadata={"help": "share of the drift fit's points drawn where paint meets road (the plan evidence of the overlap); the rest uniform", "range": (0, 1.0), "strict_lower": False})
     drift_iterations: int = field(default=6, metadata={"help": "Gauss-Newton steps of the drift fit", "range": (1, 100)})
     robust_loss: str = field(default="huber", metadata={"help": "robust weights of the overlap between passes: huber (IRLS, scale from the residuals' MAD; a pass still far off keeps a bounded pull) or tukey (cut-off shrinking from 0.6 to 0.04 m; drops such a pass)"})
     huber_k: float = field(default=1.345, metadata={"help": "Huber threshold in robust scales (1.4826 x median |residual|)", "range": (0, 100.0)})
     colour_lift: float = field(default=0.1, metadata={"help": "relief given to lightness (0..1) when pairing passes, so paint and kerb edges hold them together in plan, m (0: geometry only)", "range": (0, 1.0), "strict_lower": False})
     max_flatness: float = field(default=0.05, metadata={"help": "overlap pairs need a target neighbourhood this planar (smallest / middle eigenvalue)", "range": (0, 1.0)})
-    plan_drift: bool = field(default=False, metadata={"help": "also fit plan drift (dx, dy, heading) in time; off: heights are fitted in time, plan stays rigid (on simulated seeds 1-3 the few control points and a flat road's overlap misled the plan fit; after the pairing fixes, seeds 1 and 2: 0.0357 -> 0.0336 and 0.0227 -> 0.0234 m, not enough to switch it on)"})
+    plan_drift: bool = field(default=True, metadata={"help": "also fit plan drift (dx, dy, heading) in time, to the control points and the paint edges and kerbs where passes overlap; --no-plan-drift: heights are fitted in time, plan stays rigid (simulated seeds 1, 2, 21, RMSE 3D of every point: rigid plan 0.0357 / 0.0227 / 0.0606 m, plan drift 0.0189 / 0.0131 / 0.0380 m with the edge-weighted subsample and --smoothness-xy 0.0001)"})
     plan_span_points: int = field(default=0, metadata={"help": "plan drift (dx, dy, heading) piecewise linear on coarse knots, each span holding this many matched control points (fewer than one span: plan rigid), the overlap then fitting heights only; 0 (default): plan rigid (on simulated seeds 1-2, 9-11 control points, 4 and 8 did not beat the rigid plan: 0.044 -> 0.047 and 0.045 m, measured before the pairing fixes)", "range": (0, 10_000), "strict_lower": False})
     plan_min_span: float = field(default=30.0, metadata={"help": "shortest span of the coarse plan drift knots, s", "range": (0, 3600.0)})
     national_sigma: float = field(default=0.05, metadata={"help": "height error of the national tile's ground (1 sigma) when one anchors the fit, m", "range": (0, 1.0)})
@@ -364,9 +365,7 @@ def _national_ground(national, crs, T, cloud) -> np.ndarray:
 def _fit_drift(cloud, p, T, corners, corner_t, gcp, anchor=None, plan_t=None, plan_w=None):
     from .residuals import leave_one_out
 
-    rng = np.random.default_rng(p.seed)
-    n = len(cloud)
-    idx = np.sort(rng.choice(n, p.fit_points, replace=False)) if n > p.fit_points else np.arange(n)
+    idx = fit_subsample(cloud, p.fit_points, p.edge_share, p.seed)
     inv = np.linalg.inv(T)
     targets = apply_transform(inv, gcp)
     fit = fit_drift(cloud.xyz[idx], cloud["gps_time"][idx], corners, corner_t, targets, p.gnss_sigma_xy, p.gnss_sigma_z,
@@ -391,6 +390,56 @@ def _plan_options(p) -> dict:
     if p.plan_span_points == 0:
         return {"prior_xy": 1e-5, "prior_yaw": 1e-7}    # plan held to the rigid fit
     return {**prior, "plan_per_span": p.plan_span_points, "plan_min_span": p.plan_min_span}
+
+
+def fit_subsample(cloud, n_fit: int, edge_share: float, seed: int, cell: float = 0.1, contrast: float = 0.25) -> np.ndarray:
+    """Sorted indices of the points the drift fit sees: ``n_fit`` at most, ``edge_share`` of them
+    from plan cells where the paint meets the road, the rest uniform over the scan.
+
+    The paint edges are the only plan evidence a flat road's overlap holds (kerbs and walls are seen
+    by one pass): a uniform subsample left a few hundred of their points, and pairs between passes
+    there were rare (seed 2: 1,000 plan pairs from 1 M uniform points, 25 from 100 k). Edge cells
+    (``cell`` m, lightness range above ``contrast``) are found on every fourth point.
+
+    Parameters
+    ----------
+    cloud : Cloud
+        The scan; without ``rgb`` the subsample is uniform.
+    n_fit : int
+        Points to keep.
+    edge_share : float
+        Share of them from edge cells (0: uniform).
+    seed : int
+        Seed of the draws.
+    cell, contrast : float, optional
+        Edge cell size (m) and the lightness range (0..1) that makes one.
+
+    Returns
+    -------
+    (M,) array of int
+    """
+    rng = np.random.default_rng(seed)
+    n = len(cloud)
+    if n <= n_fit:
+        return np.arange(n)
+    n_edge = int(n_fit * edge_share) if "rgb" in cloud else 0
+    edge = np.zeros(0, dtype=np.int64)
+    if n_edge > 0:
+        stride = np.arange(0, n, 4)
+        xy = cloud.xyz[stride, :2]
+        rgb = cloud["rgb"][stride]
+        light = rgb.mean(axis=1) / (65535.0 if rgb.max() > 255 else 255.0)
+        ij = np.floor((xy - xy.min(axis=0)) / cell).astype(np.int64)
+        key = ij[:, 0] * (int(ij[:, 1].max()) + 1) + ij[:, 1]
+        hi = np.full(int(key.max()) + 1, -1.0)
+        lo = np.full(int(key.max()) + 1, 2.0)
+        np.maximum.at(hi, key, light)
+        np.minimum.at(lo, key, light)
+        edge = stride[(hi - lo)[key] > contrast]
+        if len(edge) > n_edge:
+            edge = rng.choice(edge, n_edge, replace=False)
+    rest = rng.choice(n, n_fit - len(edge), replace=False)
+    return np.unique(np.concatenate([edge, rest]))
 
 
 def _lift(cloud, idx, height: float):

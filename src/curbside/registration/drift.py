@@ -116,7 +116,14 @@ def _apply_kernel(xyz, t, t0, step, coeffs, M, out):  # pragma: no cover - compi
         qy = xyz[i, 1] - (g * coeffs[k, 1] + f * coeffs[k + 1, 1])
         qz = xyz[i, 2] - (g * coeffs[k, 2] + f * coeffs[k + 1, 2])
         yaw = g * coeffs[k, 3] + f * coeffs[k + 1, 3]
-        c, s = np.cos(yaw), np.sin(yaw)
+        if abs(yaw) < 0.01:
+            # heading drift is milliradians: the series is exact to double precision there
+            # (next terms < 1e-15) and costs a fraction of cos and sin, the kernel's largest cost
+            y2 = yaw * yaw
+            c = 1.0 - y2 * (0.5 - y2 * (1.0 / 24.0 - y2 / 720.0))
+            s = yaw * (1.0 - y2 * (1.0 / 6.0 - y2 * (1.0 / 120.0 - y2 / 5040.0)))
+        else:
+            c, s = np.cos(yaw), np.sin(yaw)
         px, py = c * qx + s * qy, -s * qx + c * qy
         out[i, 0] = M[0, 0] * px + M[0, 1] * py + M[0, 2] * qz + M[0, 3]
         out[i, 1] = M[1, 0] * px + M[1, 1] * py + M[1, 2] * qz + M[1, 3]
@@ -376,7 +383,8 @@ def time_normals(xyz: np.ndarray, t: np.ndarray, k: int = 16, time_scale: float 
     return normals, flatness, z
 
 
-def overlap_pairs(p: np.ndarray, t: np.ndarray, min_dt: float, radius: float, plan: bool, query=None, k: int = 10):
+def overlap_pairs(p: np.ndarray, t: np.ndarray, min_dt: float, radius: float, plan: bool, query=None, k: int = 10,
+                  targets=None):
     """For each point of ``query``, its nearest neighbour seen ``min_dt`` s apart or more, within ``radius``.
 
     Parameters
@@ -395,6 +403,8 @@ def overlap_pairs(p: np.ndarray, t: np.ndarray, min_dt: float, radius: float, pl
         Indices of the points that seek a partner; None: all.
     k : int, optional
         Neighbours searched per point.
+    targets : array of int, optional
+        Indices of the points that may be partners; None: all.
 
     Returns
     -------
@@ -403,10 +413,14 @@ def overlap_pairs(p: np.ndarray, t: np.ndarray, min_dt: float, radius: float, pl
     """
     q = p[:, :2] if plan else p
     query = np.arange(len(p)) if query is None else np.asarray(query)
-    tree = cKDTree(q)
-    dist, idx = tree.query(q[query], k=k, distance_upper_bound=radius, workers=-1)
+    targets = np.arange(len(p)) if targets is None else np.asarray(targets)
+    if len(query) == 0 or len(targets) == 0:
+        return np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64)
+    tree = cKDTree(q[targets])
+    dist, idx = tree.query(q[query], k=min(k, len(targets)), distance_upper_bound=radius, workers=-1)
+    dist, idx = dist.reshape(len(query), -1), idx.reshape(len(query), -1)
     valid = np.isfinite(dist)
-    idx_safe = np.where(valid, idx, 0)
+    idx_safe = targets[np.where(valid, idx, 0)]
     valid &= np.abs(t[idx_safe] - t[query, None]) >= min_dt
     has = valid.any(axis=1)
     first = np.argmax(valid, axis=1)
@@ -653,6 +667,7 @@ class _OverlapSampler:
     sigma_overlap: float
     loss: str = "huber"
     huber_k: float = 1.345
+    edge_partners: bool = True      # points on slopes pair with slopes of other passes
     _pairs: tuple | None = None     # (plan search?, plan positions searched at, i, j) of every query point
 
     @classmethod
@@ -703,16 +718,23 @@ class _OverlapSampler:
         """Every edge point's and up to ``max_pairs`` level points' partners (i, j) at corrected ``p``.
 
         In plan the search is kept between steps while the plan has moved less than a quarter of
-        ``radius`` since (the heights the steps change do not move a plan search): one KD-tree per fit,
-        not one per step, where the plan is rigid.
+        ``radius`` since (the heights the steps change do not move a plan search): a few KD-tree
+        searches per fit, not one per step.
         """
         cached = self._pairs
         if cached is not None and plan and cached[0] and np.abs(p[:, :2] - cached[1]).max() < self.radius / 4:
             return cached[2], cached[3]
         level = self.level if len(self.level) <= self.max_pairs else self.rng.choice(self.level, self.max_pairs,
                                                                                       replace=False)
-        query = np.concatenate([self.edge, level])
-        i, j = overlap_pairs(p + self.lifted_offset, t, self.min_dt, self.radius, plan=plan, query=query)
+        lifted = p + self.lifted_offset
+        i, j = overlap_pairs(lifted, t, self.min_dt, self.radius, plan=plan, query=np.concatenate([self.edge, level]))
+        if self.edge_partners:
+            # a point on a slope (kerb face, paint ramp) seeks its partner among the slopes of other
+            # passes: among all points its nearest was nearly always a level one, and the pair then
+            # said nothing in plan (seed 2: 25 of 33,000 pairs had a plan component)
+            ie, je = overlap_pairs(lifted, t, self.min_dt, self.radius, plan=plan, query=self.edge, targets=self.edge)
+            rest = ~np.isin(i, ie)
+            i, j = np.concatenate([ie, i[rest]]), np.concatenate([je, j[rest]])
         self._pairs = (plan, p[:, :2].copy(), i, j)
         return i, j
 
