@@ -124,7 +124,12 @@ def test_track_preset_and_options_on_top(tmp_path, capsys):
 
     args = build_parser().parse_args(["track", "d.txt", "o.txt", "--preset", "uav", "--max-age", "7", "--f-jerk", "3"])
     tp, fp = tracking_params(args)
-    assert (tp.max_age, tp.min_hits, tp.gate_growth, fp.jerk, fp.accel_time) == (7, 2, 0.5, 3.0, 1.0)  # given ones win
+    from curbside.tracking.tracker import PRESETS
+
+    uav_t, uav_f = PRESETS["uav"]
+    assert (tp.max_age, fp.jerk) == (7, 3.0)  # given ones win
+    assert (tp.min_hits, tp.gate_growth, tp.hold_gate, fp.accel_time) == (uav_t["min_hits"], uav_t["gate_growth"],
+                                                                         uav_t["hold_gate"], uav_f["accel_time"])
     tp, fp = tracking_params(build_parser().parse_args(["track", "d.txt", "o.txt", "--min-hits", "3"]))
     assert (tp.min_hits, tp.max_age, fp.accel_time) == (3, 5, 0.0)  # no preset: the declared defaults
     dets = _dets(tmp_path / "dets.txt", gap=tuple(range(6, 12)))  # a 6-frame gap: one id each through it

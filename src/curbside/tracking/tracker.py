@@ -74,18 +74,20 @@ class TrackerParams:
 
 
 # Tuned settings beside the declared (KITTI-tuned) defaults: {name: ({TrackerParams field: value},
-# {FilterParams field: value})}. "uav": tuned on simulated flights 311-316 (noise seed 0) under
-# the issue's noise protocol, in the world frame, with the truth's blinks of up to 10 frames filled
-# (`curbside evaluate tracking --uav ... --tune-on ...`; the min_hits / confirm_score pair was
-# also searched jointly there); measured on flights 301-303. The rosette leaves objects unseen for
-# many frames, hence the long life, the widening gate and the fading acceleration; a sure detection
-# (score >= 0.6, above the false positives' range) confirms a track at once, an unsure one waits
-# up to 8 frames for a second.
+# {FilterParams field: value})}. "uav": tuned on simulated flights 311-316 and 411-416 (noise seed 0)
+# under the issue's noise protocol, in the world frame, with the truth's blinks of up to 10 frames
+# filled (`curbside evaluate tracking --uav 401..406 --tune-on 311..316 411..416 --config uav`,
+# coordinate descent from the previous preset, itself tuned on 311-316); measured once on flights
+# 401-406, which nothing was tuned on (car MOTA 0.966, pedestrian 0.930). The rosette leaves objects
+# unseen for many frames, hence the long life, the widening gate, the quickly fading acceleration
+# and the hold gate (a pedestrian that stood still while unseen is found where it was); a sure
+# detection (score >= 0.6, above the false positives' range) confirms a track at once, an unsure
+# one waits up to 8 frames for a second.
 PRESETS = {
     "kitti": ({}, {}),
     "uav": ({"gate_car": 4.0, "gate_pedestrian": 2.0, "min_hits": 2, "confirm_score": 0.6, "max_age_tentative": 8, "max_age": 100,
-             "output_coast": 0, "birth_score": 0.3, "interpolate": True, "gate_growth": 0.5, "max_gap_fill": 10},
-            {"jerk": 8.0, "init_velocity": 3.0, "accel_time": 1.0}),
+             "output_coast": 0, "birth_score": 0.3, "interpolate": True, "gate_growth": 0.5, "max_gap_fill": 10, "hold_gate": 1.0},
+            {"jerk": 8.0, "init_velocity": 15.0, "accel_time": 0.25}),
 }
 
 
