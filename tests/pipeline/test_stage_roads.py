@@ -68,6 +68,18 @@ def test_a_folder_of_frames_or_a_cut_frame_is_refused_in_one_line(frame, tmp_pat
     assert not (tmp_path / "o.laz").exists()
 
 
+def test_a_georeferenced_tile_is_refused_from_its_header(tmp_path, capsys):
+    from .conftest import terrain
+
+    tile = curbside.write(terrain(size=(32.0, 32.0)), tmp_path / "ahn.laz")
+    spec = tmp_path / "p.json"
+    spec.write_text(json.dumps([str(tile), {"type": "roads.split"}, str(tmp_path / "o.laz")]))
+    assert main(["pipeline", "run", str(spec)]) == 2  # was a failed tile after reading it, exit 1
+    err = capsys.readouterr().err
+    assert "roads.split splits a frame around its sensor at (0, 0, 0)" in err and len(err.strip().splitlines()) == 1
+    assert not (tmp_path / "o.laz").exists() and not (tmp_path / "o.laz.tiles").exists()
+
+
 def test_the_stage_checks_its_options_and_declares_no_buffer():
     stage = make_stage("roads.split", {"strip_width": 0.2, "branch_step_deg": 0, "ground": "column"})
     assert stage.required_buffer() == 0.0 and stage.whole_input and stage.split.strip_width == 0.2

@@ -65,6 +65,17 @@ class RoadSplitStage:
         """0: the split lays its strips along the frame's own road axis, not on a grid of the run."""
         return 0.0
 
+    def check_catalog(self, catalog) -> None:
+        """Refuse, from the headers alone, an input whose bounds do not hold its sensor at (0, 0): not a
+        frame (a georeferenced tile), which the split's own measure would refuse only once it was read."""
+        from ..datakind import DataKindError
+
+        x0, y0, x1, y1 = catalog.bounds
+        if not (x0 <= 0.0 <= x1 and y0 <= 0.0 <= y1):
+            raise DataKindError(f"{catalog.files[0].path}: roads.split splits a frame around its sensor at (0, 0, 0), "
+                                f"and this file spans x {x0:.1f} .. {x1:.1f}, y {y0:.1f} .. {y1:.1f} m, away from it: "
+                                "not a sensor-frame scan (for an airborne or georeferenced tile use curbside ground)")
+
     def label(self, cloud, origin) -> np.ndarray:
         """The split's class of every point of the frame ``cloud`` (``origin`` is unused: no run grid).
 

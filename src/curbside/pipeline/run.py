@@ -177,6 +177,9 @@ def plan_run(inputs, stage, output, tile_size: float = DEFAULT_TILE_SIZE, buffer
     if whole:
         _check_one_input(stage, inputs)
     catalog = index_inputs(inputs)
+    for part in getattr(stage, "stages", (stage,)):  # a stage's own check of the headers (roads.split: a frame)
+        if hasattr(part, "check_catalog"):
+            part.check_catalog(catalog)
     buffer = resolve_buffer(stage, buffer, catalog.files[0].path)
     plan = plan_tiles(catalog, tile_size, buffer, align=stage.grid_align(), ring=stage_ring(stage))
     if whole and len(plan) != 1:
