@@ -117,11 +117,53 @@ def _features(points, idx, out):
         out[i, 7] = zmax - z
 
 
-def neighbourhood_features(points: np.ndarray, idx: np.ndarray) -> np.ndarray:
+_features_serial = numba.njit(cache=True)(_features.py_func)
+#: fewest points worth threads: below it starting them costs more than the points (a 751-point
+#: pyramid level took 0.2 ms on one thread, 7 ms on two on a busy machine)
+PARALLEL_MIN_POINTS = 20000
+
+
+def neighbourhood_features(points: np.ndarray, idx: np.ndarray, workers: int = 2) -> np.ndarray:
     """(m, 8) features of each point's neighbours ``idx`` (m, k): linearity, planarity, scattering,
-    verticality, |principal z|, log eigenvalue sum, height above and below the neighbours."""
+    verticality, |principal z|, log eigenvalue sum, height above and below the neighbours; on
+    ``workers`` threads (one below PARALLEL_MIN_POINTS points)."""
     out = np.empty((len(points), 8), dtype=np.float64)
-    _features(np.ascontiguousarray(points, dtype=np.float64), np.ascontiguousarray(idx, dtype=np.int64), out)
+    args = (np.ascontiguousarray(points, dtype=np.float64), np.ascontiguousarray(idx, dtype=np.int64), out)
+    threads = min(max(1, int(workers)), numba.config.NUMBA_NUM_THREADS)
+    if threads == 1 or len(points) < PARALLEL_MIN_POINTS:
+        _features_serial(*args)
+        return out
+    before = numba.get_num_threads()
+    numba.set_num_threads(threads)
+    try:
+        _features(*args)
+    finally:
+        numba.set_num_threads(before)
+    return out
+
+
+@numba.njit(cache=True)
+def window_range(grid, flat, size):
+    """Per cell ``flat`` of a 2-D ``grid`` of lowest heights (inf where empty): the highest minus the
+    lowest non-empty cell of the ``size`` x ``size`` window around it, edges repeated (as
+    ``scipy.ndimage`` maximum_filter - minimum_filter with mode "nearest", read at those cells only:
+    the grid-wide filters took 8 ms on a 0.25 m grid of an HDL-64 scan)."""
+    rows, cols = grid.shape
+    half = size // 2
+    out = np.empty(flat.shape[0])
+    for i in range(flat.shape[0]):
+        r0 = flat[i] // cols
+        c0 = flat[i] % cols
+        hi = -np.inf
+        lo = np.inf
+        for dr in range(-half, size - half):
+            r = min(max(r0 + dr, 0), rows - 1)
+            for dc in range(-half, size - half):
+                v = grid[r, min(max(c0 + dc, 0), cols - 1)]
+                lo = min(lo, v)
+                if v < np.inf:
+                    hi = max(hi, v)
+        out[i] = hi - lo
     return out
 
 
@@ -196,3 +238,4 @@ def cell_means(grids, flat, out, col):
         count = max(grids[0, f], 1e-9)
         for c in range(n_classes):
             out[i, col + c] = grids[1 + c, f] / count
+

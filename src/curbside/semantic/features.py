@@ -101,7 +101,7 @@ def eigen_features(points: np.ndarray, knn: int, workers: int = 2) -> np.ndarray
 
     k = min(knn, len(points))
     _, idx = cKDTree(points).query(points, k=k, workers=workers)
-    return neighbourhood_features(points, idx.reshape(len(points), k))
+    return neighbourhood_features(points, idx.reshape(len(points), k), workers)
 
 
 def _grid(xy: np.ndarray, cell: float) -> tuple[np.ndarray, tuple[int, int]]:
@@ -124,6 +124,8 @@ def _cell_max(flat: np.ndarray, shape, z: np.ndarray) -> np.ndarray:
 
 def scan_features(xyz: np.ndarray, intensity, params: FeatureParams) -> np.ndarray:
     """(m, 12) ground, column, step, range, intensity and kerb-side features of the voxel centroids ``xyz``."""
+    from ._kernels import window_range  # numba: compiled (and cached) on first use
+
     z = xyz[:, 2]
     flat, shape = _grid(xyz[:, :2], params.ground_cell)
     lowest = _cell_min(flat, shape, z)
@@ -136,16 +138,15 @@ def scan_features(xyz: np.ndarray, intensity, params: FeatureParams) -> np.ndarr
     ctop, cbottom = _cell_max(cflat, cshape, z).ravel(), _cell_min(cflat, cshape, z).ravel()
     sflat, sshape = _grid(xyz[:, :2], params.step_cell)
     smin = _cell_min(sflat, sshape, z)
-    steps = []
-    for size in (3, 5):
-        hi = ndimage.maximum_filter(np.where(np.isfinite(smin), smin, -np.inf), size=size, mode="nearest")
-        lo = ndimage.minimum_filter(smin, size=size, mode="nearest")
-        steps.append((hi - lo).ravel()[sflat])
+    # highest minus lowest non-empty step cell over 3 x 3 and 5 x 5 cells (edges repeated)
+    steps = [window_range(smin, sflat, size) for size in (3, 5)]
     beyond, distance = _step_context(xyz, steps[0], smin, sshape, sflat, params.step_cell)
     if intensity is None:
         rank = np.full(len(z), np.nan)
     else:
-        rank = np.argsort(np.argsort(intensity, kind="stable"), kind="stable") / max(len(z) - 1, 1)
+        rank = np.empty(len(z))  # each voxel's place in the stable order (the order's inverse)
+        rank[np.argsort(intensity, kind="stable")] = np.arange(len(z))
+        rank /= max(len(z) - 1, 1)
     return np.stack([z - ground[flat], z - wide[flat], z - sensor_ground, z - lowest.ravel()[flat],
                      ctop[cflat] - cbottom[cflat], ctop[cflat] - z, steps[0], steps[1],
                      np.hypot(xyz[:, 0], xyz[:, 1]), rank, beyond, distance], axis=1)
@@ -178,8 +179,9 @@ def _step_context(xyz, step, smin, sshape, sflat, cell) -> tuple[np.ndarray, np.
 def check_sensor_origin(xyz: np.ndarray) -> None:
     """DataError unless the sensor origin (0, 0) lies inside the scan's plan footprint, within
     MAX_ORIGIN_GAP of its nearest point: range, kerb side and the ground under the sensor read it."""
-    lo, hi = xyz[:, :2].min(axis=0), xyz[:, :2].max(axis=0)
-    gap = float(np.sqrt(np.min(xyz[:, 0] ** 2 + xyz[:, 1] ** 2)))
+    x, y = xyz[:, 0], xyz[:, 1]  # column by column: a reduction over axis 0 of (n, 2) is several times slower
+    lo, hi = np.array([x.min(), y.min()]), np.array([x.max(), y.max()])
+    gap = float(np.sqrt(np.min(x * x + y * y)))
     if gap > MAX_ORIGIN_GAP or np.any(lo > 0) or np.any(hi < 0):
         raise DataError(f"the sensor origin (0, 0, 0) is not inside the scan (x {lo[0]:.1f}..{hi[0]:.1f} m, "
                         f"y {lo[1]:.1f}..{hi[1]:.1f} m, nearest point {gap:.1f} m from it); the learned classifier "
@@ -212,13 +214,16 @@ def compute_features(xyz, intensity=None, params: FeatureParams = FeatureParams(
     if intensity is not None:
         intensity = np.asarray(intensity, dtype=np.float64)
         vox_intensity = np.bincount(point_voxel, weights=intensity) / np.bincount(point_voxel)
-    columns = []
+    names = feature_names(params)
+    X = np.empty((len(base), len(names)), dtype=np.float32)  # each column rounded once from float64
+    width = len(_LEVEL_FEATURES)
     for level in range(params.levels):
+        cols = slice(level * width, (level + 1) * width)
         if level == 0:
-            columns.append(eigen_features(base, params.knn, workers))
+            X[:, cols] = eigen_features(base, params.knn, workers)
             continue
         coarse, parent = voxelise(base, params.voxel * 2 ** level)
-        columns.append(eigen_features(coarse, params.knn, workers)[parent])
+        X[:, cols] = eigen_features(coarse, params.knn, workers)[parent]
     scan = scan_features(base, vox_intensity, params)
-    X = np.concatenate(columns + [scan], axis=1).astype(np.float32)
-    return VoxelFeatures(X, point_voxel, feature_names(params), scan[:, 0], base)
+    X[:, params.levels * width:] = scan
+    return VoxelFeatures(X, point_voxel, names, scan[:, 0], base)
