@@ -124,3 +124,26 @@ def test_the_packaged_weights_load_and_are_small():
     dets = det.predict(points)
     cars = dets.boxes[dets.labels == "Car"]
     assert len(cars) and iou_3d(cars, truth[:1]).max() > 0.5  # the synthetic car, found by the trained weights
+
+
+def test_an_untrained_net_votes_the_centre_of_a_crop_at_the_mean_of_its_object_points():
+    from curbside.detection.learned.targets import decode_residuals
+
+    model = build("pointrcnn", TINY).eval()
+    points, boxes, _ = frame(0)
+    ground = np.full(len(points), -50.0)
+    roi = boxes[1:] + [0.3, -0.2, 0, 0, 0, 0, 0]  # a pedestrian proposal 0.36 m off its head
+    feats, glob = crop_inputs(points, ground, roi, np.array([1]), np.array([0.5]), TINY)
+    rois = torch.as_tensor(roi, dtype=torch.float32)
+    with torch.no_grad():
+        res, _ = model(torch.as_tensor(feats), torch.as_tensor(glob), torch.tensor([1]), torch.hypot(rois[:, 3], rois[:, 4]))
+    # zero-initialised votes: equal weights, no offsets; the refined centre is the mean of the pooled object
+    # points (the head hits, not the ground points of the enlarged crop), sizes and height untouched
+    centre = decode_residuals(rois, res)[0].numpy()
+    head = feats[0, :, 6] > 0.5  # height above the ground / 2: the head is 1.7 m up
+    assert 0 < head.sum() < len(head)
+    pooled = 3.0 * feats[0, head, 3:5].mean(axis=0)
+    c, s = np.cos(roi[0, 6]), np.sin(roi[0, 6])
+    np.testing.assert_allclose(centre[:2], roi[0, :2] + [c * pooled[0] - s * pooled[1], s * pooled[0] + c * pooled[1]], atol=1e-4)
+    np.testing.assert_allclose(centre[2:], roi[0, 2:], atol=1e-5)
+    assert np.linalg.norm(centre[:2] - boxes[1, :2]) < 0.06  # the head's hits lie within 3 cm of the body's axis

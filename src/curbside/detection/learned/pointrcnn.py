@@ -52,6 +52,10 @@ POINT_FEATURES = 8   # canonical x y z relative to the enlarged half-size, x y z
 GLOBAL_FEATURES = 20
 OBJECT_HEIGHT = 0.3  # m above the ground map: a point higher up is an object point (pooled first, summarised)
 OUTPUTS = 8  # per class: 7 residuals and a confidence logit
+#: width of the per-point vote MLP; per class it gives each point an offset to the box centre (x, y) and a weight
+VOTE_CHANNELS = 64
+#: the vote offsets are this times the network's outputs, m (a pedestrian's radius, a car's half width)
+VOTE_SCALE = 0.5
 #: the network's residual outputs are this times the canonical residuals (:func:`.targets.encode_residuals`), so
 #: that typical residuals (a few cm over a car's diagonal) reach the linear part of the smooth L1 loss
 RESIDUAL_SCALE = 0.05
@@ -150,19 +154,52 @@ class PointRCNN(nn.Module):
         self.point_mlp = _mlp((POINT_FEATURES, *self.cfg.point_channels))
         self.head = _mlp((self.cfg.point_channels[-1] + GLOBAL_FEATURES, *self.cfg.head_channels))
         self.out = nn.Linear(self.cfg.head_channels[-1], OUTPUTS * len(CLASS_SIZES))
-        nn.init.zeros_(self.out.weight)
-        nn.init.zeros_(self.out.bias)
+        # the vote MLP's first layer on [point feature, crop feature]: split, so the crop's part is computed once
+        self.vote_point = nn.Linear(self.cfg.point_channels[-1], VOTE_CHANNELS)
+        self.vote_crop = nn.Linear(self.cfg.point_channels[-1] + GLOBAL_FEATURES, VOTE_CHANNELS, bias=False)
+        self.vote_out = nn.Linear(VOTE_CHANNELS, 3 * len(CLASS_SIZES))
+        for layer in (self.out, self.vote_out):
+            nn.init.zeros_(layer.weight)
+            nn.init.zeros_(layer.bias)
+        self.use_votes = True
         self.proposer = BaselineDetector(PROPOSAL_PARAMS)
         self.low_proposer = BaselineDetector(LOW_PROPOSAL_PARAMS)
 
-    def forward(self, feats: torch.Tensor, glob: torch.Tensor, labels: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        """Residuals (R, 7) and confidence logits (R,) of crops ``feats`` (R, P, C) / ``glob`` (R, G) of class ``labels``."""
-        x = self.point_mlp(feats).max(dim=1).values
-        y = self.out(self.head(torch.cat([x, glob], dim=1))).reshape(-1, len(CLASS_SIZES), OUTPUTS)
-        y = y[torch.arange(y.shape[0]), labels]
+    def forward(self, feats: torch.Tensor, glob: torch.Tensor, labels: torch.Tensor,
+                diag: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """Residuals (R, 7) and confidence logits (R,) of crops ``feats`` (R, P, C) / ``glob`` (R, G) of class
+        ``labels`` (R,) whose proposals have bird's-eye diagonals ``diag`` (R,), m.
+
+        The centre is voted (VoteNet, Qi et al. 2019): each pooled point, with its own feature beside the crop's
+        pooled one, gives an offset to the centre and a weight; the centre is the softmax-weighted mean of the
+        points moved by their offsets, and the head adds a residual to it. A max pool alone cannot average
+        the one to five hits of a pedestrian, whose mean is where its centre lies."""
+        point = self.point_mlp(feats)
+        x = point.max(dim=1).values
+        rows = torch.arange(feats.shape[0])
+        y = self.out(self.head(torch.cat([x, glob], dim=1))).reshape(-1, len(CLASS_SIZES), OUTPUTS)[rows, labels]
+        xy = y[:, :2] * RESIDUAL_SCALE
+        if self.use_votes:
+            hidden = torch.relu(self.vote_point(point) + self.vote_crop(torch.cat([x, glob], dim=1))[:, None, :])
+            votes = self.vote_out(hidden).reshape(*feats.shape[:2], len(CLASS_SIZES), 3)[rows, :, labels]
+            # only object points vote (feats[..., 6] is the height above the ground / 2); a crop without any keeps
+            # its proposal's centre
+            is_object = feats[..., 6] > OBJECT_HEIGHT / 2.0
+            weight = torch.softmax(votes[..., 2].masked_fill(~is_object, -1e4), dim=1) * is_object
+            # feats[..., 3:5] are the canonical x y in metres / 3 (crop_inputs)
+            centre = (weight[..., None] * (3.0 * feats[..., 3:5] + VOTE_SCALE * votes[..., :2])).sum(dim=1)
+            xy = xy + centre / diag[:, None]
         # a pedestrian keeps its proposal's yaw: a few points on a head and shoulders do not show it
-        res = torch.cat([y[:, :6], torch.where(labels == 1, torch.zeros_like(y[:, 6]), y[:, 6])[:, None]], dim=1)
-        return res * RESIDUAL_SCALE, y[:, 7]
+        yaw = torch.where(labels == 1, torch.zeros_like(y[:, 6]), y[:, 6])[:, None]
+        return torch.cat([xy, torch.cat([y[:, 2:6], yaw], dim=1) * RESIDUAL_SCALE], dim=1), y[:, 7]
+
+    def load_state_dict(self, state_dict, strict: bool = True, assign: bool = False):
+        """As :meth:`torch.nn.Module.load_state_dict`; weights without the vote layers (trained before them)
+        load with the votes off, so they give the boxes they were trained to give."""
+        self.use_votes = "vote_out.weight" in state_dict
+        if not self.use_votes:
+            state_dict = {**{k: v for k, v in self.state_dict().items() if k.startswith("vote")}, **state_dict}
+        return super().load_state_dict(state_dict, strict, assign)
 
     def proposals(self, points: np.ndarray):
         """Stage one: proposal boxes (R, 7), class indices (R,), scores (R,), second-pass flags (R,), and the
@@ -197,8 +234,9 @@ class PointRCNN(nn.Module):
             return torch.zeros(0, 7), torch.zeros(0), torch.zeros(0, dtype=torch.long)
         feats, glob = crop_inputs(pts, ground, boxes, labels, scores, self.cfg, second=second)
         lab = torch.as_tensor(labels)
-        res, conf = self(torch.as_tensor(feats), torch.as_tensor(glob), lab)
-        refined = decode_residuals(torch.as_tensor(boxes, dtype=torch.float32), res)
+        rois = torch.as_tensor(boxes, dtype=torch.float32)
+        res, conf = self(torch.as_tensor(feats), torch.as_tensor(glob), lab, torch.hypot(rois[:, 3], rois[:, 4]))
+        refined = decode_residuals(rois, res)
         score = torch.sigmoid(conf)
         keep = torch.nonzero(score >= self.cfg.score_threshold).flatten()
         refined, score, lab = refined[keep], score[keep], lab[keep]

@@ -247,7 +247,7 @@ def batch_losses(model, crops: Crops, idx: np.ndarray) -> dict:
     rois = torch.as_tensor(crops.rois[idx])
     truth = torch.as_tensor(crops.truth[idx])
     matched = torch.isfinite(truth[:, 0])
-    res, conf = model(feats, glob, labels)
+    res, conf = model(feats, glob, labels, torch.hypot(rois[:, 3], rois[:, 4]))
     out = {}
     res_t = torch.zeros_like(res)
     if bool(matched.any()):
