@@ -14,7 +14,9 @@ control-point residuals (fit and leave-one-out, against the GNSS and against the
 when). ``--corner-cache`` keeps the extracted corners between runs (the same corners, faster
 registration tuning). Tuned on seeds 1-2 and 21 (simulated: 21-22, ``curbside simulate phone --seed N
 --out DIR``, defaults); report on seeds 31-35, which nothing was tuned on, and on 11-15 for continuity
-(looked at in earlier sessions; seed 15 was diagnosed on).
+(looked at in earlier sessions; seed 15 was diagnosed on). Session 14 tuned the plan drift on 1, 2, 21
+only (31-35 had been reported before it) and reports on seeds 41-45, simulated for it with the same
+command (``curbside simulate phone --seed 4N --out DIR``, defaults) and scored once.
 """
 from __future__ import annotations
 

@@ -87,3 +87,24 @@ def test_default_plan_drift_on_every_knot_beats_the_rigid_plan_and_its_loo_stays
     # each control point is predicted without its own rows: never better than the fit that saw it
     assert s["loo_rmse_3d_m"] >= s["rmse_3d_m"]
     assert np.all(np.linalg.norm(fitted.loo_residuals, axis=1) + 1e-9 >= 0.5 * np.linalg.norm(fitted.residuals, axis=1))
+
+
+def test_leave_one_out_agrees_with_a_refit_made_without_the_point(plan_walk):
+    """The LOO residual (the final linear system re-solved without a point's rows) predicts the
+    point as a whole new fit without it does: it is not a residual the point itself pulled down."""
+    from curbside.registration.core import corner_observations
+    from curbside.registration.drift import corrected_corners
+
+    cloud, _, control, observed = plan_walk
+    params = RegistrationParams(fit_points=30_000, drift_iterations=4)
+    full = register_scan(cloud, control, params, corners=observed)
+    obs, times, _ = corner_observations(cloud, observed, params.corner_radius, params.min_pass_gap)
+    matched = [k for k, m in enumerate(full.matches) if m is not None]
+    for k in (matched[0], matched[len(matched) // 2]):
+        keep = np.arange(len(control)) != k
+        others = ControlPoints([control.ids[i] for i in np.flatnonzero(keep)], control.xyz[keep], control.crs)
+        refit = register_scan(cloud, others, params, corners=observed)
+        m = full.matches[k]
+        predicted = corrected_corners(refit.transform, refit.drift, obs[m:m + 1], times[m:m + 1])[0] - control.xyz[k]
+        assert np.linalg.norm(predicted - full.loo_residuals[k]) < 0.004, (k, predicted, full.loo_residuals[k])
+        assert np.linalg.norm(full.loo_residuals[k]) >= np.linalg.norm(full.residuals[k]) - 0.002
