@@ -719,6 +719,15 @@ def detector_detections(folders, detector: str, work_dir) -> dict:
     return out
 
 
+def _tune_on_flights(folders, start: dict, seeds, detections, truth_args, log) -> dict:
+    """The configuration tuned (:func:`tune`, UAV grid) from ``start`` on the flights ``folders``, with
+    noisy truth of noise ``seeds`` or the given ``detections``; ``truth_args``: (fill_gaps, truth, min_points)."""
+    seen, truths, n_frames, dont_care = _uav_sets(folders, *truth_args)
+    data = SequenceSet(truths, seeds, UAV_NOISE, sources=seen, n_frames=n_frames, detections=detections,
+                       poses=_flight_poses(folders), dont_care=dont_care)
+    return tune(data, sorted(truths), start, grid=UAV_TUNING_GRID, log=log)[0]
+
+
 def uav_protocol(folders, config: dict | None = None, seeds=(0, 1, 2), filters=("ukf", "ekf", "kf"),
                  fill_gaps: int = 10, radius: float | None = None, tune_folders=(), tune_seeds=(0,), log=None,
                  detections: dict | None = None, tune_detections: dict | None = None, truth: str = "filled",
@@ -794,10 +803,7 @@ def uav_protocol(folders, config: dict | None = None, seeds=(0, 1, 2), filters=(
     for name in filters:
         out[name] = score({**base, "filter": name})
     if tune_folders:
-        t_seen, t_truths, t_frames, t_dont_care = _uav_sets(tune_folders, fill_gaps, truth, min_points)
-        data = SequenceSet(t_truths, tune_seeds, UAV_NOISE, sources=t_seen, n_frames=t_frames, detections=tune_detections,
-                           poses=_flight_poses(tune_folders), dont_care=t_dont_care)
-        tuned, _ = tune(data, sorted(t_truths), base, grid=UAV_TUNING_GRID, log=log)
+        tuned = _tune_on_flights(tune_folders, base, tune_seeds, tune_detections, (fill_gaps, truth, min_points), log)
         out["tuned_on_uav"] = {"folders": [str(f) for f in tune_folders], "config": tuned,
                                "tune_seeds": list(tune_seeds) if tune_detections is None else None,
                                "ukf": score({**tuned, "filter": "ukf"})}
