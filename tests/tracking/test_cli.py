@@ -137,3 +137,20 @@ def test_track_preset_and_options_on_top(tmp_path, capsys):
     assert main(["track", str(dets), str(out), "--preset", "uav"]) == 0
     table = read_tracking(out)
     assert sorted(set(table.track_id)) == [1, 2] and 8 in table.frame
+
+
+def test_evaluate_tracking_visible_truth_of_a_flight_folder(tmp_path):
+    # a UAV flight folder whose pedestrian is seen in frames 0, 5 and 10 only; the tracker's output
+    # reports it in every frame 0-10: under the filled truth (no gaps filled here) the 8 coasted boxes
+    # are false positives, under the visible truth they are don't care
+    head = "frame,time,track_id,class,kind,x,y,z,length,width,height,yaw,sensor_x,sensor_y,sensor_z,sensor_yaw,points,moving\n"
+    (tmp_path / "flight").mkdir()
+    (tmp_path / "flight" / "tracks.csv").write_text(head + "".join(
+        f"{f},{f / 10},7,Pedestrian,pedestrian,0,0,0,0.8,0.6,1.7,0,{10.0 + f},2.0,-49.0,0,9,1\n" for f in (0, 5, 10)))
+    pred = tmp_path / "tracked.txt"
+    boxes = np.array([[10.0 + f, 2.0, -49.0, 0.0, 0.8, 0.6, 1.7] for f in range(11)])
+    write_tracking(table_from_boxes(list(range(11)), [1] * 11, ["Pedestrian"] * 11, boxes, [0.9] * 11), pred)
+    for kind, fp in (("filled", 8), ("visible", 0)):
+        assert main(["evaluate", "tracking", str(pred), str(tmp_path / "flight"), "--truth", kind, "--out", str(tmp_path / kind)]) == 0
+        report = json.loads((tmp_path / f"{kind}.json").read_text())
+        assert (report["Pedestrian"]["GT"], report["Pedestrian"]["FN"], report["Pedestrian"]["FP"]) == (3, 0, fp), kind

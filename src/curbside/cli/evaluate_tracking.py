@@ -6,6 +6,8 @@ motmetrics; HOTA by TrackEval), bird's-eye centre distance, matched within 2 m, 
                                                       tracker tuned leave-one-sequence-out and on all, vs AB3DMOT
     curbside evaluate tracking --scenarios            the seed paper's two scenarios: position RMSE of UKF, EKF, KF
     curbside evaluate tracking --uav DIR [DIR ...]    simulated UAV truth -> noisy detections -> tracker (UKF, EKF, KF)
+        [--truth filled|visible]                      which boxes must be reported: the seen ones and short blinks
+                                                      (default), or the seen ones only, the rest of each track don't care
 
 Writes PREFIX.json (``--out``, default ``tracking_eval``) and prints the table.
 """

@@ -1,6 +1,8 @@
 """Tracking evaluation: CLEAR MOT (MOTA, MOTP, ID switches) and IDF1 with motmetrics, HOTA with
 TrackEval, on bird's-eye centre distance (a match within ``max_distance``, 2 m); the issue's
-real-motion protocol (KITTI tracking labels turned into noisy detections); simulated UAV truth.
+real-motion protocol (KITTI tracking labels turned into noisy detections); simulated UAV truth,
+either ``filled`` (the boxes seen by a point and the blinks between them of up to 10 frames must be
+reported) or ``visible`` (the seen boxes must be; the rest of each track is don't care).
 
 Frames are scored per class: truth boxes of the class against reported boxes of the class.
 """
