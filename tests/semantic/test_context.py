@@ -86,3 +86,24 @@ def test_two_stage_model_round_trip_and_stamp(tmp_path, tiny_model, sim_rides):
     joblib.dump(payload, tmp_path / "old.joblib")
     with pytest.raises(ModelError, match="context set 0.*retrain"):
         load_model(tmp_path / "old.joblib")
+
+
+def test_window_mean_kernels_match_their_numpy_definition():
+    """The numba readers of the context windows give the numpy formula's float32 values exactly."""
+    from curbside.semantic._kernels import cell_means, window_means
+
+    rng = np.random.default_rng(5)
+    grids = rng.random((4, 50)) * 3
+    grids[0, :6] = 0.0  # empty cells: divided by 1e-9, not 0
+    flat = rng.integers(0, 50, 300)
+    out = np.zeros((300, 5), dtype=np.float32)
+    cell_means(grids, flat, out, 1)
+    expect = (grids[1:, flat] / np.maximum(grids[0, flat], 1e-9)).T.astype(np.float32)
+    np.testing.assert_array_equal(out[:, 1:4], expect)
+    assert not out[:, [0, 4]].any()
+    cum = np.cumsum(rng.random((60, 4)), axis=0)
+    lo = rng.integers(0, 30, 300)
+    hi = lo + rng.integers(0, 30, 300)
+    window_means(cum, lo, hi, out, 2)
+    s = cum[hi] - cum[lo]
+    np.testing.assert_array_equal(out[:, 2:5], (s[:, 1:] / np.maximum(s[:, :1], 1e-9)).astype(np.float32))

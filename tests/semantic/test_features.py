@@ -91,3 +91,28 @@ def test_scan_outside_its_sensor_frame_is_refused():
     for shift in ((500_000.0, 5_700_000.0, 40.0), (60.0, 0.0, 0.0)):
         with pytest.raises(DataError, match=r"sensor origin \(0, 0, 0\) is not inside the scan.*sensor's frame"):
             compute_features(xyz + np.array(shift))
+
+
+def test_step_window_matches_scipys_filters():
+    """The kerb step read at the voxels' cells equals scipy's maximum - minimum filters (edges repeated)."""
+    from scipy import ndimage
+
+    from curbside.semantic._kernels import window_range
+
+    rng = np.random.default_rng(3)
+    grid = rng.random((30, 20))
+    grid[rng.random(grid.shape) < 0.3] = np.inf  # empty cells
+    flat = np.flatnonzero(np.isfinite(grid))
+    for size in (3, 5):
+        hi = ndimage.maximum_filter(np.where(np.isfinite(grid), grid, -np.inf), size=size, mode="nearest")
+        lo = ndimage.minimum_filter(grid, size=size, mode="nearest")
+        np.testing.assert_array_equal(window_range(grid, flat, size), (hi - lo).ravel()[flat])
+
+
+def test_eigen_features_alike_on_one_or_two_threads():
+    from curbside.semantic._kernels import PARALLEL_MIN_POINTS
+
+    rng = np.random.default_rng(4)
+    pts = np.column_stack([rng.uniform(0, 30, PARALLEL_MIN_POINTS + 100), rng.uniform(0, 30, PARALLEL_MIN_POINTS + 100),
+                           rng.normal(0, 0.05, PARALLEL_MIN_POINTS + 100)])
+    np.testing.assert_array_equal(eigen_features(pts, 9, workers=1), eigen_features(pts, 9, workers=2))

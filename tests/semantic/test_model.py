@@ -106,3 +106,34 @@ def test_label_mappings():
                                   [L.ROAD, L.SIDEWALK, L.TRUNK, L.VEGETATION, L.WALL])
     np.testing.assert_array_equal(L.to_curbside_codes(np.array([L.VEGETATION, L.VEGETATION, L.TRUNK]), np.array([1.0, 3.0, 1.0])),
                                   [C.BUSH, C.TREE, C.TREE])
+
+
+def test_compiled_forest_gives_scikit_learns_probabilities_exactly():
+    """The numba forest evaluator sums the same leaf fractions as predict_proba, bit for bit: rows
+    with NaN, rows exactly on a split's threshold and one float32 step above it, one or two threads."""
+    from sklearn.ensemble import HistGradientBoostingClassifier, RandomForestClassifier
+
+    from curbside.semantic.model import CompiledForest, compiled_forest
+
+    rng = np.random.default_rng(0)
+    X = rng.normal(size=(2000, 5)).astype(np.float32)
+    y = (X[:, 0] + X[:, 1] ** 2 > 0.5).astype(int) + (X[:, 2] > 1.0)
+    X[rng.random(X.shape) < 0.05] = np.nan  # the forest learns a side for NaN at each split
+    forest = RandomForestClassifier(n_estimators=6, min_samples_leaf=2, random_state=0).fit(X, y)
+    rows = rng.normal(size=(4500, 5)).astype(np.float32)
+    rows[rng.random(rows.shape) < 0.05] = np.nan
+    tree = forest.estimators_[0].tree_
+    split = np.flatnonzero((tree.children_left >= 0) & np.isfinite(tree.threshold))[:200]  # inf: NaN against the rest
+    at = np.float32(tree.threshold[split])  # nearest float32: on or beside the float64 threshold
+    for k, (f, t) in enumerate(zip(tree.feature[split], at)):
+        rows[2 * k, f], rows[2 * k + 1, f] = t, np.nextafter(t, np.float32(np.inf))
+    compiled = CompiledForest.from_sklearn(forest)
+    forest.n_jobs = 1
+    for threads in (1, 2):
+        np.testing.assert_array_equal(compiled.predict_proba(rows, threads), forest.predict_proba(rows))
+    assert compiled_forest(forest) is compiled_forest(forest)  # packed once
+    forest.fit(X, (y > 0).astype(int))  # refitted: packed again, two classes now
+    assert compiled_forest(forest).leaf_values.shape[1] == 2
+    np.testing.assert_array_equal(compiled_forest(forest).predict_proba(rows, 2), forest.predict_proba(rows))
+    hgb = HistGradientBoostingClassifier(max_iter=3).fit(X, y)
+    assert compiled_forest(hgb) is None  # boosting keeps its own predict_proba
