@@ -69,3 +69,16 @@ def test_slope_points_pair_with_slopes_of_other_passes():
     assert n_paired.sum() > 1.2 * max(n_plain.sum(), 1)
     i, j = overlap_pairs(xyz, t, 5.0, 0.1, plan=True, query=paired.edge, targets=paired.edge)
     assert np.isin(j, paired.edge).all() and np.all(np.abs(t[i] - t[j]) >= 5.0)
+
+
+def test_corner_frames_weight_along_the_dash_less_than_across():
+    from curbside.registration.drift import corner_frames
+
+    corners = S.dash_corners()                       # dashes along x, 0.15 m wide
+    frames = corner_frames(corners, 0.015, 0.02, sigma_along=0.02)
+    along, across = frames[:, 0, :2], frames[:, 1, :2]
+    assert np.allclose(np.abs(along[:, 0]), 1 / np.hypot(0.015, 0.02)) and np.allclose(along[:, 1], 0, atol=1e-9)
+    assert np.allclose(np.abs(across[:, 1]), 1 / 0.015) and np.allclose(frames[:, 2, 2], 1 / 0.02)
+    lone = corner_frames(np.array([[0.0, 0, 0], [5.0, 0, 0]]), 0.015, 0.02, sigma_along=0.02)
+    assert np.allclose(lone, np.diag([1 / 0.015, 1 / 0.015, 1 / 0.02]))   # no partner: isotropic
+    assert np.allclose(corner_frames(corners, 0.015, 0.02, None)[0], np.diag([1 / 0.015, 1 / 0.015, 1 / 0.02]))

@@ -37,6 +37,7 @@ class RegistrationParams:
     far_distance: float = field(default=0.5, metadata={"help": "median plan residual after the coarse fit above which the control points are called off-site (wrong CRS), m", "range": (0, 100.0)})
     gnss_sigma_xy: float = field(default=0.015, metadata={"help": "horizontal error of the control points (1 sigma), m", "range": (0, 1.0)})
     gnss_sigma_z: float = field(default=0.02, metadata={"help": "vertical error of the control points (1 sigma), m", "range": (0, 1.0)})
+    corner_sigma_along: float = field(default=0.0, metadata={"help": "extra error of an extracted corner along its marking (the dash end; across it the edge is sharp), added to the GNSS error there (1 sigma), m; 0 (default): isotropic (simulated seeds 1, 2, 21, RMSE 3D: 0 -> 0.0189 / 0.0131 / 0.0380 m, 0.02 -> 0.0193 / 0.0149 / 0.0400 m, 0.04 worse still on 1 and 2)", "range": (0, 1.0), "strict_lower": False})
     corner_radius: float = field(default=0.1, metadata={"help": "plan radius of the points that give a corner its height and time, m", "range": (0, 1.0)})
     drift: bool = field(default=True, metadata={"help": "fit the IMU drift in time (needs gps_time); --no-drift: one rigid transform"})
     knot_spacing: float = field(default=2.0, metadata={"help": "seconds between the knots of the drift correction", "range": (0, 3600.0)})
@@ -373,7 +374,7 @@ def _fit_drift(cloud, p, T, corners, corner_t, gcp, anchor=None, plan_t=None, pl
                     radius=p.overlap_radius, sigma_overlap=p.overlap_sigma, lift=_lift(cloud, idx, p.colour_lift),
                     max_flatness=p.max_flatness, anchor=anchor,
                     sigma_anchor=p.national_sigma, seed=p.seed, plan_t=plan_t, plan_w=plan_w, loss=p.robust_loss,
-                    huber_k=p.huber_k, **_plan_options(p))
+                    huber_k=p.huber_k, sigma_along=p.corner_sigma_along, **_plan_options(p))
     res = corrected_corners(T, fit.model, corners, corner_t, plan_t, plan_w) - gcp
     loo = leave_one_out(fit, T, corners, corner_t, gcp, plan_t, plan_w)
     plan = fit.evidence.plan

@@ -473,7 +473,7 @@ def fit_drift(xyz, t, corners, corner_t, targets, sigma_xy: float, sigma_z: floa
               prior_xy: float = 0.1, prior_yaw: float = 0.005, max_flatness: float = 0.05, anchor=None,
               sigma_anchor: float = 0.05, seed: int = 0, plan_per_span: int | None = None,
               plan_min_span: float = 30.0, plan_t=None, plan_w=None, loss: str = "huber",
-              huber_k: float = 1.345) -> DriftFit:
+              huber_k: float = 1.345, sigma_along: float | None = None) -> DriftFit:
     """Fit the drift correction to control points, overlap between passes and smoothness.
 
     Parameters
@@ -517,6 +517,8 @@ def fit_drift(xyz, t, corners, corner_t, targets, sigma_xy: float, sigma_z: floa
     loss, huber_k : str, float
         Robust weights of the overlap and anchor rows (:func:`robust_weights`): ``huber`` with its
         threshold at ``huber_k`` robust scales, or ``tukey`` with the shrinking cut-off.
+    sigma_along : float, optional
+        Extra error of a corner along its marking (:func:`corner_frames`); None: isotropic weights.
 
     Returns
     -------
@@ -533,7 +535,8 @@ def fit_drift(xyz, t, corners, corner_t, targets, sigma_xy: float, sigma_z: floa
     if loss not in ("huber", "tukey"):
         raise ValueError(f"unknown robust loss {loss!r}: huber or tukey")
     terms = _DriftTerms.build(corners, corner_t, targets, sigma_xy, sigma_z, (smoothness, smoothness_xy or smoothness),
-                              lever, prior_xy, prior_yaw, basis is not None, plan_t, plan_w, anchor, sigma_anchor)
+                              lever, prior_xy, prior_yaw, basis is not None, plan_t, plan_w, anchor, sigma_anchor,
+                              sigma_along)
     sampler = _OverlapSampler.build(xyz, t, lift, np.random.default_rng(seed), min_dt, radius, max_pairs,
                                     max_flatness, max_rows, sigma_overlap)
     terms.loss = sampler.loss = loss
@@ -584,12 +587,13 @@ class _DriftTerms:
     anchor_normals: np.ndarray | None
     anchor_tree: cKDTree | None
     sigma_anchor: float
+    whiten: np.ndarray | None = None
     loss: str = "huber"
     huber_k: float = 1.345
 
     @classmethod
     def build(cls, corners, corner_t, targets, sigma_xy, sigma_z, smoothness, lever, prior_xy, prior_yaw,
-              plan_basis, plan_t, plan_w, anchor, sigma_anchor) -> "_DriftTerms":
+              plan_basis, plan_t, plan_w, anchor, sigma_anchor, sigma_along=None) -> "_DriftTerms":
         """Hold the arguments of :func:`fit_drift` and index the anchor tile when it has at least 3 points.
 
         The anchor gets a plan KD-tree and normals.
@@ -602,6 +606,8 @@ class _DriftTerms:
             (height, plan) smoothness, m.
         plan_basis : bool
             Whether the plan drift is on coarse knots (:class:`PlanBasis`).
+        sigma_along : float, optional
+            Extra error of a corner along its marking (:func:`corner_frames`); None: isotropic.
 
         Returns
         -------
@@ -614,8 +620,9 @@ class _DriftTerms:
             anchor = np.asarray(anchor, dtype=np.float64)
             anchor_tree = cKDTree(anchor[:, :2])
             anchor_normals = estimate_normals(anchor, k=8)
+        whiten = corner_frames(corners, sigma_xy, sigma_z, sigma_along)
         return cls(corners, corner_t, targets, sigma_xy, sigma_z, smoothness, lever, prior_xy, prior_yaw,
-                   plan_basis, plan_t, plan_w, anchor, anchor_normals, anchor_tree, sigma_anchor)
+                   plan_basis, plan_t, plan_w, anchor, anchor_normals, anchor_tree, sigma_anchor, whiten)
 
     def evidence(self, model: DriftModel, p, t, rows, cut: float) -> DriftEvidence:
         """Normal equations at corrected points ``p`` for overlap ``rows`` = (i, j, n, r, w).
@@ -641,7 +648,7 @@ class _DriftTerms:
         """
         i, j, n, r, w = rows
         evidence = _assemble(model, p, t, i, j, n, r, w, self.corners, self.corner_t, self.targets,
-                             self.sigma_xy, self.sigma_z, self.smoothness, self.lever, self.prior_xy,
+                             self.whiten, self.smoothness, self.lever, self.prior_xy,
                              self.prior_yaw, self.plan_basis, self.plan_t, self.plan_w)
         if self.anchor_tree is not None:
             _add_anchor(evidence, model, p, t, self.anchor, self.anchor_normals, self.anchor_tree, cut,
@@ -780,9 +787,37 @@ def _step_stats(it: int, cut: float | None, n, r, delta) -> dict:
             "step_max_m": float(np.abs(delta.reshape(-1, 4)[:, :3]).max())}
 
 
-def _assemble(model, p, t, i, j, n, r, w, corners, corner_t, targets, sigma_xy, sigma_z, smoothness, lever,
+def corner_frames(corners: np.ndarray, sigma_xy: float, sigma_z: float, sigma_along: float | None = None,
+                  partner: float = 0.3) -> np.ndarray:
+    """(K, 3, 3) whitened error frames of marking corners: rows along the marking, across it, up,
+    each divided by its sigma.
+
+    A corner's nearest other corner within ``partner`` m lies across the marking (a dash is 0.15 m
+    wide and metres long): across it the extracted corner is good to millimetres, along it (the dash
+    end, blurred where passes disagree) to centimetres (simulated seeds 1, 2, 21: up to 2 and 5 cm),
+    so the along row gets ``sqrt(sigma_xy^2 + sigma_along^2)``. Without a partner, or with
+    ``sigma_along`` None, the frame is x, y, z with ``sigma_xy``, ``sigma_xy``, ``sigma_z``.
+    """
+    corners = np.asarray(corners, dtype=np.float64).reshape(-1, 3)
+    K = len(corners)
+    out = np.zeros((K, 3, 3))
+    out[:, 0, 0] = out[:, 1, 1] = 1.0 / sigma_xy
+    out[:, 2, 2] = 1.0 / sigma_z
+    if not sigma_along or K < 2:
+        return out
+    d, j = cKDTree(corners[:, :2]).query(corners[:, :2], k=2)
+    for k in np.flatnonzero(d[:, 1] < partner):
+        across = (corners[j[k, 1], :2] - corners[k, :2]) / max(d[k, 1], 1e-9)
+        along = np.array([-across[1], across[0]])
+        out[k, 0, :2] = along / np.hypot(sigma_xy, sigma_along)
+        out[k, 1, :2] = across / sigma_xy
+    return out
+
+
+def _assemble(model, p, t, i, j, n, r, w, corners, corner_t, targets, whiten, smoothness, lever,
               prior_xy, prior_yaw, plan_basis: bool = False, plan_t=None, plan_w=None) -> DriftEvidence:
-    """Normal equations of one Gauss-Newton step (unknowns: the increments of every coefficient)."""
+    """Normal equations of one Gauss-Newton step (unknowns: the increments of every coefficient);
+    ``whiten`` (K, 3, 3): per control point, the directions of its three rows divided by their sigmas."""
     P = model.coeffs.size
     # overlap rows: n . (corr_i - corr_j), each end moving by -(delta d + delta yaw z x p); each row
     # touches 16 unknowns: A is a sparse matrix (16 entries a row) and A^T A a sparse product
@@ -794,14 +829,13 @@ def _assemble(model, p, t, i, j, n, r, w, corners, corner_t, targets, sigma_xy, 
     cols = np.concatenate([ci, cj], axis=1)
     vals = np.concatenate([vi, -vj], axis=1) * w[:, None]
     normal, rhs = sparse_normal_equations(cols, vals, -w * r, P)
-    # control rows, one per axis
+    # control rows, one per direction of the corner's error frame (along, across, up: whitened)
     control_rows = []
     for k in range(len(corners)):
         Ak = np.zeros((3, P))
         bk = np.zeros(3)
-        for axis, sigma in enumerate((sigma_xy, sigma_xy, sigma_z)):
-            e = np.zeros((1, 3))
-            e[0, axis] = 1.0
+        for axis in range(3):
+            e = whiten[k, axis][None, :]
             # the plan of a corner averages the passes that saw it; its height is the one pass's
             if axis < 2 and plan_t is not None:
                 times, weights = plan_t[k][plan_w[k] > 0], plan_w[k][plan_w[k] > 0]
@@ -811,9 +845,9 @@ def _assemble(model, p, t, i, j, n, r, w, corners, corner_t, targets, sigma_xy, 
             for tk, wk in zip(times, weights):
                 pc = model.correct(corners[k:k + 1], np.array([tk]))
                 c, v, _ = _rows_for(model, np.array([tk]), e, _z_cross(pc) @ e[0])
-                np.add.at(Ak[axis], c[0], wk * v[0] / sigma)
-                predicted += wk * pc[0, axis]
-            bk[axis] = -(predicted - targets[k, axis]) / sigma
+                np.add.at(Ak[axis], c[0], wk * v[0])
+                predicted += wk * float(pc[0] @ e[0])
+            bk[axis] = -(predicted - float(targets[k] @ e[0]))
         control_rows.append((Ak, bk))
         normal += Ak.T @ Ak
         rhs += Ak.T @ bk
