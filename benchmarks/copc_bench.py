@@ -2,6 +2,11 @@
 
     python benchmarks/copc_bench.py                     # 50 M points
     python benchmarks/copc_bench.py --points 5000000    # quicker
+    python benchmarks/copc_bench.py --baseline-src /tmp/base/src   # also time another curbside tree
+
+``--baseline-src``: a curbside ``src`` folder (e.g. this tree with an older ``io/copc.py``:
+``cp -r src /tmp/base/ && git show COMMIT:src/curbside/io/copc.py > /tmp/base/src/curbside/io/copc.py``)
+whose writer runs on the same input in the same run, so before/after figures share the load.
 
 Generates a street-like LAZ (a 5 km corridor: road, sidewalks, facades, trees) in --tmp, then in
 separate child processes (so each peak RSS is that step's alone):
@@ -79,10 +84,15 @@ def generate(path: Path, n: int, seed: int = 0) -> None:
             writer.write_points(pts)
 
 
-def run_child(code: str, src: Path, dst: Path) -> dict:
-    """Run one step in a fresh interpreter; its wall time and peak RSS (from wait4)."""
+def run_child(code: str, src: Path, dst: Path, tree: Path | None = None) -> dict:
+    """Run one step in a fresh interpreter (importing curbside from ``tree`` when given); its wall time,
+    CPU time and peak RSS (from wait4)."""
+    env = dict(os.environ)
+    if tree is not None:
+        env["PYTHONPATH"] = str(Path(tree).resolve()) + os.pathsep + env.get("PYTHONPATH", "")
     t0 = time.perf_counter()
-    proc = subprocess.Popen([sys.executable, "-c", code, str(src), str(dst)], stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    proc = subprocess.Popen([sys.executable, "-c", code, str(src), str(dst)], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            env=env)
     _, status, usage = os.wait4(proc.pid, 0)
     wall = time.perf_counter() - t0
     out, err = proc.stdout.read().decode(), proc.stderr.read().decode()
@@ -124,6 +134,7 @@ def main() -> None:
     ap.add_argument("--tmp", type=Path, default=Path("/tmp"))
     ap.add_argument("--keep", action="store_true", help="keep the generated files")
     ap.add_argument("--no-check", action="store_true")
+    ap.add_argument("--baseline-src", type=Path, help="another curbside src folder whose writer is timed in the same run")
     args = ap.parse_args()
     stem = f"copc_bench_{args.points}_{os.getpid()}"  # two runs never share files
     src = args.tmp / f"{stem}.laz"
@@ -133,6 +144,16 @@ def main() -> None:
         t0 = time.perf_counter()
         generate(src, args.points)
         print(f"generated {args.points:,} points, {src.stat().st_size / 2**20:.0f} MiB LAZ in {time.perf_counter() - t0:.0f} s")
+        if args.baseline_src:
+            small = args.tmp / f"{stem}.warm.laz"  # both trees' numba caches filled outside the timing
+            generate(small, 20_000)
+            for tree in (args.baseline_src, None):
+                run_child(CURBSIDE, small, args.tmp / f"{stem}.warm.copc.laz", tree)
+            small.unlink()
+            (args.tmp / f"{stem}.warm.copc.laz").unlink(missing_ok=True)
+            old = run_child(CURBSIDE, src, dst, args.baseline_src)
+            print(f"baseline ({args.baseline_src}) LAZ -> COPC: {old['seconds']:.1f} s wall, {old['cpu_seconds']:.1f} s CPU, "
+                  f"peak RSS {old['peak_rss_mib']:.0f} MiB", flush=True)
         ours = run_child(CURBSIDE, src, dst)
         base = run_child(PEER, src, peer)
         print(f"curbside LAZ -> COPC (streamed): {ours['seconds']:.1f} s wall, {ours['cpu_seconds']:.1f} s CPU, peak RSS {ours['peak_rss_mib']:.0f} MiB, "
@@ -141,7 +162,12 @@ def main() -> None:
         print(f"ratio curbside / baseline: wall {ours['seconds'] / base['seconds']:.2f}x, "
               f"CPU {ours['cpu_seconds'] / base['cpu_seconds']:.2f}x, "
               f"memory {ours['peak_rss_mib'] / base['peak_rss_mib']:.2f}x")
-        print(f"throughput: {args.points / ours['seconds'] / 1e6:.2f} M points/s; cpu cores {os.cpu_count()}")
+        if args.baseline_src:
+            print(f"curbside / baseline: wall {ours['seconds'] / old['seconds']:.2f}x, CPU {ours['cpu_seconds'] / old['cpu_seconds']:.2f}x, "
+                  f"memory {ours['peak_rss_mib'] / old['peak_rss_mib']:.2f}x")
+        print(f"throughput: {args.points / ours['seconds'] / 1e6:.2f} M points/s wall, "
+              f"{args.points / ours['cpu_seconds'] / 1e6:.2f} M points per CPU-second; cpu cores {os.cpu_count()}, "
+              f"load {os.getloadavg()[0]:.1f}")
         if not args.no_check:
             print(check(src, dst, args.points))
     finally:

@@ -6,16 +6,21 @@ octree nodes that touch the box. Writing is curbside's own, on laspy (header, VL
 objects and leaves the octree to the caller, so it would add per-point Python cost and memory
 and still need everything below. Here points stay packed LAS records in numpy from input to
 file; lazrs compresses whole buffers, one variable-size LAZ chunk per node, in parallel
-(``ParLasZipCompressor.compress_chunks``); the octree is built by a numba kernel with hash
-tables (O(n) per level). Correctness is checked in the tests by reading back with laspy's
-CopcReader and with copclib's reader (its own node-bounds validation). Measured on 2 busy
-cores: 50 M points LAZ -> COPC streamed in 128 s wall / 77 s CPU, peak RSS 1.0 GiB
-(a plain laspy LAZ -> LAZ copy: 60 s / 32 s, 0.35 GiB); see benchmarks/copc_bench.py.
+(``ParLasZipCompressor.compress_chunks``, in a background thread while the next cell's octree
+is built); the octree is built by a numba kernel (a stable counting sort by node per level and
+a per-node bitmap of taken grid cells: O(n) per level, cache-resident) that returns the points
+grouped by node, so each cell costs one gather. Records are packed without laspy's per-field
+views (:class:`_Packer`, byte-identical to ``io.las.fill_record``). Correctness is checked in
+the tests by reading back with laspy's CopcReader and with copclib's reader (its own
+node-bounds validation). Compression is now about half of the writer's CPU time; see
+benchmarks/copc_bench.py and benchmarks/harmonise_bench.py (``--baseline-src``) for figures.
 
 File layout (COPC 1.0): LAS 1.4 header, point format 6/7/8; the ``copc``/1 info VLR first (its
 data at byte 429); WKT CRS VLR; the LASzip VLR with variable-size chunks; one LAZ chunk per
-octree node; the LAZ chunk table; one ``copc``/1000 hierarchy EVLR holding a single page, and
-the WKT again as an EVLR (copclib reads the CRS from EVLRs only). The WKT bit is set even when
+octree node; the LAZ chunk table; one ``copc``/1000 hierarchy EVLR (a single page up to
+``hierarchy_page_nodes`` entries, else a root page linking one child page per subtree below a
+page level, as COPC 1.0 allows, so a bounds query reads only the pages it needs), and the WKT
+again as an EVLR (copclib reads the CRS from EVLRs only). The WKT bit is set even when
 the CRS is unknown (LAS 1.4 formats 6-10 must use WKT; copclib refuses the file otherwise); no
 WKT record is written then, as there is no CRS to state.
 
@@ -338,6 +343,26 @@ def _record_cell_codes(x, y, z, scales, offsets, mins, side0, level):
             code = (code << level) | k
         out[i] = code
     return out
+
+
+@njit(cache=True, nogil=True)
+def _counting_order(codes, n_codes):
+    """Stable counting sort of ``codes`` in [0, n_codes): (order, group starts, group codes), by code."""
+    counts = np.zeros(n_codes + 1, np.int64)
+    for c in codes:
+        counts[c + 1] += 1
+    starts_all = np.cumsum(counts)
+    fill = starts_all[:n_codes].copy()
+    order = np.empty(codes.shape[0], np.int64)
+    for i in range(codes.shape[0]):
+        c = codes[i]
+        order[fill[c]] = i
+        fill[c] += 1
+    used = np.flatnonzero(counts[1:])
+    starts = np.empty(used.shape[0] + 1, np.int64)
+    starts[: used.shape[0]] = starts_all[used]
+    starts[used.shape[0]] = codes.shape[0]
+    return order, starts, used.astype(np.int64)
 
 
 @njit(cache=True)
@@ -798,7 +823,8 @@ class _Spill:
 
     def add(self, array: np.ndarray, level: int, codes: np.ndarray) -> None:
         """Append the records ``array`` to the spill files of their cells at ``level`` (``codes``: cell codes)."""
-        order, starts, uniq = _group_order(codes)
+        # a counting sort over the 8^level possible cells where that table is small (spill depths are)
+        order, starts, uniq = _counting_order(codes, 8 ** level) if level <= 7 else _group_order(codes)
         grouped = _take(array, order)  # one gather; each cell's records are then a contiguous slice
         if len(self._files) + len(uniq) > _MAX_OPEN_SPILLS:
             self.close_files()  # appended to again by name: deep spills never run out of file handles
