@@ -113,6 +113,6 @@ def test_eigen_features_alike_on_one_or_two_threads():
     from curbside.semantic._kernels import PARALLEL_MIN_POINTS
 
     rng = np.random.default_rng(4)
-    pts = np.column_stack([rng.uniform(0, 30, PARALLEL_MIN_POINTS + 100), rng.uniform(0, 30, PARALLEL_MIN_POINTS + 100),
-                           rng.normal(0, 0.05, PARALLEL_MIN_POINTS + 100)])
+    pts = np.column_stack([rng.uniform(0, 30, 2 * PARALLEL_MIN_POINTS + 100), rng.uniform(0, 30, 2 * PARALLEL_MIN_POINTS + 100),
+                           rng.normal(0, 0.05, 2 * PARALLEL_MIN_POINTS + 100)])
     np.testing.assert_array_equal(eigen_features(pts, 9, workers=1), eigen_features(pts, 9, workers=2))

@@ -17,6 +17,7 @@ leaf fractions, summed tree by tree in the forest's order and divided by the num
 from __future__ import annotations
 
 import math
+import os
 
 import numba
 import numpy as np
@@ -44,10 +45,10 @@ def _eigvec(a00, a01, a02, a11, a12, a22, lam):
     return best[0] * s, best[1] * s, best[2] * s
 
 
-@numba.njit(cache=True, parallel=True)
-def _features(points, idx, out):
-    m, k = idx.shape
-    for i in numba.prange(m):
+@numba.njit(cache=True, nogil=True)
+def _features(points, idx, out, lo, hi):
+    k = idx.shape[1]
+    for i in range(lo, hi):
         mx = 0.0
         my = 0.0
         mz = 0.0
@@ -117,28 +118,40 @@ def _features(points, idx, out):
         out[i, 7] = zmax - z
 
 
-_features_serial = numba.njit(cache=True)(_features.py_func)
-#: fewest points worth threads: below it starting them costs more than the points (a 751-point
-#: pyramid level took 0.2 ms on one thread, 7 ms on two on a busy machine)
-PARALLEL_MIN_POINTS = 20000
+#: fewest points a thread of the eigen kernel takes (about 1.5 ms of work: more than the hand-over)
+PARALLEL_MIN_POINTS = 10000
+_POOL: list = []
+
+
+def in_row_chunks(kernel, n: int, threads: int, *args, min_rows: int = PARALLEL_MIN_POINTS) -> None:
+    """Run ``kernel(*args, lo, hi)`` over rows 0..n in up to ``threads`` contiguous chunks at once,
+    each of ``min_rows`` rows at least.
+
+    The kernels are serial and release the GIL, on a small thread pool, rather than numba's
+    ``parallel=True``: its OpenMP threads spin-wait after every parallel region (GNU libgomp's
+    default policy), measured at about 7 ms of the other core's CPU per region, which on a shared
+    machine is taken from other work; a pool's idle threads sleep."""
+    threads = max(1, min(int(threads), os.cpu_count() or 1, n // max(1, int(min_rows))))
+    if threads == 1:
+        kernel(*args, 0, n)
+        return
+    if not _POOL:
+        from concurrent.futures import ThreadPoolExecutor
+
+        _POOL.append(ThreadPoolExecutor(max_workers=os.cpu_count() or 2, thread_name_prefix="curbside-semantic"))
+    step = (n + threads - 1) // threads
+    jobs = [_POOL[0].submit(kernel, *args, lo, min(n, lo + step)) for lo in range(0, n, step)]
+    for job in jobs:
+        job.result()
 
 
 def neighbourhood_features(points: np.ndarray, idx: np.ndarray, workers: int = 2) -> np.ndarray:
     """(m, 8) features of each point's neighbours ``idx`` (m, k): linearity, planarity, scattering,
     verticality, |principal z|, log eigenvalue sum, height above and below the neighbours; on
-    ``workers`` threads (one below PARALLEL_MIN_POINTS points)."""
+    ``workers`` threads (see :func:`in_row_chunks`)."""
     out = np.empty((len(points), 8), dtype=np.float64)
-    args = (np.ascontiguousarray(points, dtype=np.float64), np.ascontiguousarray(idx, dtype=np.int64), out)
-    threads = min(max(1, int(workers)), numba.config.NUMBA_NUM_THREADS)
-    if threads == 1 or len(points) < PARALLEL_MIN_POINTS:
-        _features_serial(*args)
-        return out
-    before = numba.get_num_threads()
-    numba.set_num_threads(threads)
-    try:
-        _features(*args)
-    finally:
-        numba.set_num_threads(before)
+    in_row_chunks(_features, len(points), workers, np.ascontiguousarray(points, dtype=np.float64),
+                  np.ascontiguousarray(idx, dtype=np.int64), out)
     return out
 
 
@@ -168,15 +181,19 @@ def window_range(grid, flat, size):
 
 
 
-@numba.njit(cache=True)
-def _forest_rows(X, roots, nodes, thresholds, leaf_values, out, lo, hi):
-    """Add to ``out[lo:hi]`` the leaf fractions of rows ``lo:hi`` of ``X``, tree by tree in order.
+@numba.njit(cache=True, nogil=True)
+def forest_proba_rows(X, roots, nodes, thresholds, leaf_values, out, lo, hi):
+    """``out[lo:hi]`` (rows, classes): the mean over the trees of the leaf fractions of rows ``lo:hi``
+    of ``X``, summed tree by tree in order (one tree at a time over the rows, so the tree stays in
+    cache: short runs of rows that met every tree in turn were measured slower).
 
-    The walk branches (the NaN test keeps the compiler from turning it into a select): neighbouring
-    voxels mostly take the same path, and a predicted branch lets the CPU load the next node ahead.
-    Measured against branch-free selects and two or four rows walked in lockstep, it was as fast on
-    the first stage and twice as fast on the second."""
+    ``nodes`` (m, 4) int32 per split: feature, left, right, NaN goes left; a child (or a root) below
+    0 is the leaf ``-child - 1`` of ``leaf_values``. The walk branches (the NaN test keeps the
+    compiler from turning it into a select): neighbouring voxels mostly take the same path, and a
+    predicted branch lets the CPU load the next node ahead. Measured against branch-free selects and
+    two or four rows walked in lockstep, it was as fast on the first stage and twice as fast on the second."""
     n_classes = out.shape[1]
+    out[lo:hi] = 0.0
     for t in range(roots.shape[0]):
         for i in range(lo, hi):
             a = roots[t]
@@ -188,27 +205,7 @@ def _forest_rows(X, roots, nodes, thresholds, leaf_values, out, lo, hi):
                     a = nodes[a, 2]
             for c in range(n_classes):
                 out[i, c] += leaf_values[-a - 1, c]
-
-
-def _forest_proba_py(X, roots, nodes, thresholds, leaf_values, out, chunks):
-    """``out`` (n, classes): the mean over the trees of each row's leaf fractions, rows split into
-    ``chunks`` contiguous runs (one a thread; each run meets one tree at a time, so the tree stays
-    in cache: short runs that meet every tree in turn were measured slower).
-
-    ``nodes`` (m, 4) int32 per split: feature, left, right, NaN goes left; a child (or a root) below
-    0 is the leaf ``-child - 1`` of ``leaf_values``."""
-    n = X.shape[0]
-    step = (n + chunks - 1) // chunks
-    for k in numba.prange(chunks):
-        lo = k * step
-        hi = min(n, lo + step)
-        out[lo:hi] = 0.0
-        _forest_rows(X, roots, nodes, thresholds, leaf_values, out, lo, hi)
-        out[lo:hi] /= roots.shape[0]
-
-
-_forest_proba_parallel = numba.njit(cache=True, parallel=True)(_forest_proba_py)
-_forest_proba_serial = numba.njit(cache=True)(_forest_proba_py)
+    out[lo:hi] /= roots.shape[0]
 
 
 @numba.njit(cache=True)

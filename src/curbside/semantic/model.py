@@ -164,7 +164,7 @@ def estimator_proba(estimator, X: np.ndarray, method: str, threads: int = 1) -> 
 @dataclass(frozen=True)
 class CompiledForest:
     """A fitted scikit-learn forest classifier packed for the numba evaluator of
-    :mod:`curbside.semantic._kernels` (``_forest_proba_*``): every tree's split nodes in one
+    :mod:`curbside.semantic._kernels` (``forest_proba_rows``): every tree's split nodes in one
     (m, 4) int32 table (feature, left, right, NaN-goes-left; a child below 0 is leaf ``-child - 1``),
     their thresholds as float32 rounded down (exact for float32 inputs), and the leaves' class
     fractions (float64, as the trees store them)."""
@@ -174,8 +174,8 @@ class CompiledForest:
     thresholds: np.ndarray
     leaf_values: np.ndarray
 
-    #: fewest rows a thread is worth starting for
-    MIN_ROWS = 2000
+    #: fewest rows a thread takes (40 trees: about 3 ms of work, more than the hand-over)
+    MIN_ROWS = 1000
 
     @classmethod
     def from_sklearn(cls, forest) -> "CompiledForest | None":
@@ -211,24 +211,14 @@ class CompiledForest:
                    np.concatenate(thresholds), np.ascontiguousarray(np.concatenate(leaves), dtype=np.float64))
 
     def predict_proba(self, X: np.ndarray, threads: int = 1) -> np.ndarray:
-        """(n, classes of the forest) mean leaf fractions of float32 rows ``X``, as ``predict_proba``."""
-        import numba
-
-        from ._kernels import _forest_proba_parallel, _forest_proba_serial
+        """(n, classes of the forest) mean leaf fractions of float32 rows ``X``, as ``predict_proba``,
+        on ``threads`` threads (each a contiguous run of rows)."""
+        from ._kernels import forest_proba_rows, in_row_chunks
 
         X = np.ascontiguousarray(X, dtype=np.float32)
         out = np.empty((len(X), self.leaf_values.shape[1]), dtype=np.float64)
-        threads = min(max(1, int(threads)), numba.config.NUMBA_NUM_THREADS, max(1, len(X) // self.MIN_ROWS))
-        args = (X, self.roots, self.nodes, self.thresholds, self.leaf_values, out, threads)
-        if threads == 1:
-            _forest_proba_serial(*args)
-            return out
-        before = numba.get_num_threads()
-        numba.set_num_threads(threads)
-        try:
-            _forest_proba_parallel(*args)
-        finally:
-            numba.set_num_threads(before)
+        in_row_chunks(forest_proba_rows, len(X), threads, X, self.roots, self.nodes, self.thresholds, self.leaf_values, out,
+                      min_rows=self.MIN_ROWS)
         return out
 
 
