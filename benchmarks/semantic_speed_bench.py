@@ -4,7 +4,7 @@ against scikit-learn's forest inference, in one run on the same input:
 * the forests: curbside's compiled evaluator (``semantic.model.CompiledForest``) against
   ``RandomForestClassifier.predict_proba`` on both stages' rows of the scan, with the check that
   the probabilities are bit-identical to scikit-learn's (n_jobs=1: trees summed in order);
-* end to end (``semantic.classify``: read, features, both stages, codes): curbside as shipped
+* end to end (``semantic.classify``: read, features, both stages, its default smoothing, codes): curbside as shipped
   against the same chain with scikit-learn's ``predict_proba`` for the forests, with the check
   that both give the same labels, and the CPU time of each stage.
 
@@ -97,14 +97,21 @@ def stage_times(model, scan, repeat, workers) -> dict[str, tuple[float, float]]:
     X2 = stage_two_inputs(feats.X, feats.centroids, p1, model.context_params)
     p2 = semantic_model.estimator_proba(model.context_estimator, X2, "rf", workers)
     labels = np.argmax(p2, axis=1).astype(np.uint8)
-    return {
+    times = {
         "read": timed(lambda: read_bin(scan, labels=False), repeat)[:2],
         "features": timed(lambda: compute_features(cloud.xyz, _intensity(cloud), model.feature_params, workers), repeat)[:2],
         "stage 1 forest": timed(lambda: semantic_model.estimator_proba(model.estimator, feats.X, "rf", workers), repeat)[:2],
         "context": timed(lambda: stage_two_inputs(feats.X, feats.centroids, p1, model.context_params), repeat)[:2],
         "stage 2 forest": timed(lambda: semantic_model.estimator_proba(model.context_estimator, X2, "rf", workers), repeat)[:2],
-        "codes": timed(lambda: to_curbside_codes(labels[feats.point_voxel], feats.height_above_ground[feats.point_voxel]), repeat)[:2],
     }
+    try:  # classify's default smoothing of the voxel probabilities (curbside.semantic.smooth), where there is one
+        from curbside.semantic.smooth import SmoothParams, smooth_labels
+
+        times["smoothing"] = timed(lambda: smooth_labels(feats.centroids, p2, SmoothParams(), workers), repeat)[:2]
+    except ImportError:
+        pass
+    times["codes"] = timed(lambda: to_curbside_codes(labels[feats.point_voxel], feats.height_above_ground[feats.point_voxel]), repeat)[:2]
+    return times
 
 
 def bench_end_to_end(model, scan, repeat, workers) -> None:
@@ -129,7 +136,7 @@ def bench_end_to_end(model, scan, repeat, workers) -> None:
     our_stages = stage_times(model, scan, repeat, workers)
     ours = statistics.median(walls["curbside"]), statistics.median(cpus["curbside"])
     peer = statistics.median(walls["sklearn"]), statistics.median(cpus["sklearn"])
-    print(f"\nclassify end to end (read, features, two forests, codes), {len(codes):,} points, {workers} workers")
+    print(f"\nclassify end to end (read, features, two forests, smoothing, codes), {len(codes):,} points, {workers} workers")
     print(f"  same codes as with scikit-learn's forests (n_jobs=1): {np.array_equal(codes, peer_codes)}")
     print(f"  {'stage':16s} {'curbside wall':>14s} {'cpu':>8s} {'with sklearn wall':>18s} {'cpu':>8s}")
     for name in our_stages:
