@@ -239,32 +239,54 @@ def _numpy_eigen_features(points, knn, workers=2):
 
 
 def speed(path: Path, repeats: int = 5) -> int:
-    """Median seconds of classify() on one scan, with curbside's kernel and with the numpy peer."""
+    """Median seconds (wall and CPU, all threads) of classify() on one scan, with curbside's kernel and
+    with the numpy peer, and the median CPU seconds of each stage."""
     from curbside.io.kitti import read_bin
-    from curbside.semantic import classify, features, load_model
+    from curbside.semantic import _intensity, classify, features, load_model
+    from curbside.semantic.context import stage_two_inputs
+    from curbside.semantic.model import estimator_proba
 
     model = load_model()
     classify(read_bin(path, labels=False), model)  # compile / warm the caches
 
-    def run() -> float:
-        t = time.perf_counter()
-        codes = classify(read_bin(path, labels=False), model)
-        assert len(codes)
-        return time.perf_counter() - t
+    def timed(fn) -> tuple[float, float]:
+        wall, cpu = time.perf_counter(), time.process_time()
+        assert len(fn())
+        return time.perf_counter() - wall, time.process_time() - cpu
 
-    ours = float(np.median([run() for _ in range(repeats)]))
+    def run():
+        return classify(read_bin(path, labels=False), model)
+
+    ours = np.median([timed(run) for _ in range(repeats)], axis=0)
     kernel = features.eigen_features
     features.eigen_features = _numpy_eigen_features
     try:
-        peer = float(np.median([run() for _ in range(repeats)]))
+        peer = np.median([timed(run) for _ in range(repeats)], axis=0)
     finally:
         features.eigen_features = kernel
+    cloud = read_bin(path, labels=False)
+    feats = features.compute_features(cloud.xyz, _intensity(cloud), model.feature_params, 2)
+    p1 = estimator_proba(model.estimator, feats.X, "rf", 2)
+    X2 = stage_two_inputs(feats.X, feats.centroids, p1, model.context_params)
+    stages = {"features": lambda: features.compute_features(cloud.xyz, _intensity(cloud), model.feature_params, 2).X,
+              "stage 1": lambda: estimator_proba(model.estimator, feats.X, "rf", 2),
+              "context": lambda: stage_two_inputs(feats.X, feats.centroids, p1, model.context_params),
+              "stage 2": lambda: estimator_proba(model.context_estimator, X2, "rf", 2)}
+    try:  # classify's default smoothing, where there is one
+        from curbside.semantic.smooth import SmoothParams, smooth_labels
+
+        p2 = estimator_proba(model.context_estimator, X2, "rf", 2)
+        stages["smoothing"] = lambda: smooth_labels(feats.centroids, p2, SmoothParams(), 2)
+    except ImportError:
+        pass
+    cpu = {name: float(np.median([timed(fn)[1] for _ in range(repeats)])) for name, fn in stages.items()}
     load = os.getloadavg()[0]
-    print(f"{path}: {len(read_bin(path, labels=False)):,} points, classify end to end (read, features, model, codes), "
+    print(f"{path}: {len(cloud):,} points, classify end to end (read, features, model, codes), "
           f"median of {repeats}, {os.cpu_count()} cores, load average {load:.1f}")
-    print(f"  curbside (numba closed-form eigen features): {ours:.3f} s")
-    print(f"  peer (same features by numpy.linalg.eigh):    {peer:.3f} s")
-    print(f"  ratio {peer / ours:.2f}x")
+    print(f"  curbside (numba closed-form eigen features): {ours[0]:.3f} s (cpu {ours[1]:.3f} s)")
+    print(f"  peer (same features by numpy.linalg.eigh):    {peer[0]:.3f} s (cpu {peer[1]:.3f} s)")
+    print(f"  ratio {peer[0] / ours[0]:.2f}x")
+    print("  cpu by stage: " + ", ".join(f"{name} {sec:.3f} s" for name, sec in cpu.items()))
     return 0
 
 
