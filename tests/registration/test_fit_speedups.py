@@ -40,7 +40,7 @@ def test_cell_lookup_keeps_every_point_near_a_corner_and_drops_most_others():
 def test_numpy_correction_equals_the_numba_kernel_small_and_large_heading():
     rng = np.random.default_rng(2)
     xyz, t = rng.uniform(-20, 20, (5000, 3)), rng.uniform(-5, 105, 5000)
-    for yaw in (0.003, 0.2):                        # the kernel's series below 0.01 rad, cos/sin above
+    for yaw in (0.003, 0.2):
         model = DriftModel(0.0, 2.0, rng.normal(0, [0.03, 0.03, 0.2, yaw], (51, 4)))
         assert np.allclose(apply_corrected(np.eye(4), model, xyz, t), model.correct(xyz, t), atol=1e-12)
 

@@ -22,9 +22,13 @@ Gauss-Newton to three kinds of evidence at once:
 
 Constant corrections are the rigid transform itself, so the coarse fit only needs to be close.
 
-Plan drift, optionally (``plan_per_span``), lives on coarse knots (:class:`PlanBasis`): each span
-holds enough control points, a corner's plan is predicted as the mean over the passes that saw
-it, and the overlap then fits heights only; with too few control points the plan stays rigid.
+Plan drift (dx, dy, dyaw) is fitted on the same knots by default, held stiff (``smoothness_xy``): its
+overlap evidence is the paint edges (lightness lifted into relief) and kerbs, where points on a slope
+pair with slopes of another pass; the caller's subsample draws half its points where paint meets
+road, since a uniform one left almost none there (seed 2: 25 plan pairs of 33,000). Optionally
+(``plan_per_span``) the plan lives on coarse knots instead (:class:`PlanBasis`): each span holds
+enough control points, a corner's plan is predicted as the mean over the passes that saw it, and
+the overlap then fits heights only; with too few control points the plan stays rigid.
 """
 from __future__ import annotations
 
@@ -116,14 +120,9 @@ def _apply_kernel(xyz, t, t0, step, coeffs, M, out):  # pragma: no cover - compi
         qy = xyz[i, 1] - (g * coeffs[k, 1] + f * coeffs[k + 1, 1])
         qz = xyz[i, 2] - (g * coeffs[k, 2] + f * coeffs[k + 1, 2])
         yaw = g * coeffs[k, 3] + f * coeffs[k + 1, 3]
-        if abs(yaw) < 0.01:
-            # heading drift is milliradians: the series is exact to double precision there
-            # (next terms < 1e-15) and costs a fraction of cos and sin, the kernel's largest cost
-            y2 = yaw * yaw
-            c = 1.0 - y2 * (0.5 - y2 * (1.0 / 24.0 - y2 / 720.0))
-            s = yaw * (1.0 - y2 * (1.0 / 6.0 - y2 * (1.0 / 120.0 - y2 / 5040.0)))
-        else:
-            c, s = np.cos(yaw), np.sin(yaw)
+        # (a series for small headings instead of cos/sin was measured not to help: 51.6 against
+        # 52.8 M points per CPU second, the kernel is bound by memory, not arithmetic)
+        c, s = np.cos(yaw), np.sin(yaw)
         px, py = c * qx + s * qy, -s * qx + c * qy
         out[i, 0] = M[0, 0] * px + M[0, 1] * py + M[0, 2] * qz + M[0, 3]
         out[i, 1] = M[1, 0] * px + M[1, 1] * py + M[1, 2] * qz + M[1, 3]
