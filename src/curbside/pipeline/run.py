@@ -391,7 +391,8 @@ def _run_tiles(catalog, plan, pending, work, spill_dir, stage, executor, manifes
 def merge_tiles(parts, path, chunk: int = 2_000_000, bounds=None) -> Path:
     """Stream the tile outputs, in order, into one LAS/LAZ file, or a COPC for ``.copc.laz``
     (bounded memory; atomic).  A LAZ is made of the tiles' compressed chunks where their layouts
-    match (:mod:`curbside.pipeline.lazmerge`: nothing decoded), else decoded and re-encoded.
+    match (:mod:`curbside.pipeline.lazmerge`: nothing decoded), else decoded and re-encoded in the
+    point format that holds every tile's dimensions (:func:`merge_template`).
 
     Parameters
     ----------
@@ -415,7 +416,7 @@ def merge_tiles(parts, path, chunk: int = 2_000_000, bounds=None) -> Path:
 
     if not parts:
         raise CurbsideError(f"{path}: no tile holds a point; nothing to merge")
-    first = next(iter_chunks(parts[0], 1))
+    first = merge_template(parts)
     if str(path).lower().endswith(".copc.laz"):
         from ..io.copc import write_copc_streaming
 
@@ -435,6 +436,97 @@ def merge_tiles(parts, path, chunk: int = 2_000_000, bounds=None) -> Path:
                 for cloud in iter_chunks(part, chunk):
                     writer.write(cloud)
     return Path(path)
+
+
+def merge_template(parts):
+    """A one-point Cloud whose header holds every tile's points: the first tile's first point,
+    its point format widened to the smallest one holding every tile's standard dimensions
+    (pf6 + pf3 with RGB -> pf7) and the extra dimensions of all tiles.
+
+    Tiles of one run can differ in format: a tile fed only by a LAS 1.2 pf3 sheet with RGB stays
+    pf3, one fed by a LAS 1.4 pf6 sheet is pf6, one fed by both is pf7; a header taken from the
+    first tile alone cannot hold the others' fields.
+
+    Parameters
+    ----------
+    parts : list of pathlib.Path
+        The tile outputs, in merge order (at least one).
+
+    Returns
+    -------
+    Cloud
+        The template for :func:`curbside.io.las.make_header` / the COPC writer.
+
+    Raises
+    ------
+    CurbsideError
+        Where two tiles hold an extra dimension of one name with incompatible types.
+    """
+    import laspy
+
+    from ..io import iter_chunks
+
+    first = next(iter_chunks(parts[0], 1))
+    layouts = []
+    for part in parts:
+        with laspy.open(str(part)) as reader:
+            fmt = reader.header.point_format
+        layouts.append((fmt.id, tuple((d.name, str(d.dtype)) for d in fmt.extra_dimensions)))
+    if len(set(layouts)) == 1:
+        return first
+    pf = _widest_format({pf for pf, _ in layouts})
+    first.meta["las_point_format"] = pf
+    if pf >= 6:
+        first.meta["las_version"] = "1.4"
+    seen = {layouts[0]}
+    for part, layout in zip(parts[1:], layouts[1:]):
+        if layout[1] and layout not in seen:  # a tile with extra dimensions the template may lack
+            seen.add(layout)
+            _add_extra_columns(first, next(iter_chunks(part, 1)), parts[0], part)
+    return first
+
+
+def _widest_format(formats: set) -> int:
+    """The smallest LAS point format holding every standard dimension of ``formats``: 6-10 where
+    any is 6+ (LAS 1.4 fields, scan angle in 0.006 degrees), else 0-5."""
+    from laspy import PointFormat
+
+    def dims(pf: int) -> set:
+        names = set(PointFormat(pf).standard_dimension_names)
+        if pf < 6 and max(formats) >= 6:  # the legacy fields and their LAS 1.4 homes
+            names = (names - {"scan_angle_rank", "classification_flags"}) | {"scan_angle"}
+        return names
+
+    need = set().union(*(dims(pf) for pf in formats))
+    candidates = range(6, 11) if max(formats) >= 6 else range(0, 6)
+    return next(pf for pf in candidates if dims(pf) >= need)
+
+
+def _add_extra_columns(template, other, first_path, other_path) -> None:
+    """Give ``template`` (one point) every extra-dimension column of ``other`` it lacks, in a
+    type both tiles' values fit."""
+    import numpy as np
+
+    for name in other.meta.get("las_extra_dims") or ():
+        values = np.asarray(other[name])
+        if name not in template:
+            template[name] = np.zeros((1,) + values.shape[1:], dtype=values.dtype)
+            described = other.meta.get("las_extra_descriptions") or {}
+            template.meta.setdefault("las_extra_descriptions", {})
+            for key, text in described.items():
+                template.meta["las_extra_descriptions"].setdefault(key, text)
+            continue
+        mine = np.asarray(template[name])
+        try:
+            if mine.shape[1:] != values.shape[1:]:
+                raise TypeError("shapes differ")
+            wide = np.promote_types(mine.dtype, values.dtype)
+        except TypeError:
+            raise CurbsideError(f"{first_path} and {other_path}: the extra dimension {name!r} is {mine.dtype}"
+                                f"{list(mine.shape[1:])} in one and {values.dtype}{list(values.shape[1:])} in the "
+                                f"other, one merged file cannot hold both: write a folder of tiles (an output "
+                                f"without .las/.laz) or give the inputs one type for {name!r}") from None
+        template[name] = mine.astype(wide)
 
 
 def _write_provenance(report: RunReport, target: Path) -> None:
