@@ -20,6 +20,7 @@ Relative paths are taken relative to the pipeline file's folder, as PDAL does.
 from __future__ import annotations
 
 import json
+import math
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -171,9 +172,16 @@ def _run_options(run: dict, source: str, chain: StageChain):
         if value is None:
             return None
         try:
-            value = kind(value)
+            if isinstance(value, bool):  # YAML's yes / JSON's true would pass as 1
+                raise TypeError(value)
+            value = float(value)
         except (TypeError, ValueError, OverflowError):
             raise ParameterError(f"{source}: {key} = {run[key]!r} is not a number") from None
+        if kind is int:
+            if not value.is_integer():  # int() would cut 2.7 to 2 without a word (inf, nan too)
+                raise ParameterError(f"{source}: {key} = {run[key]!r} is not a whole number: give {key} as an integer "
+                                     f"(e.g. {max(1, math.floor(value)) if math.isfinite(value) else 1})")
+            value = int(value)
         if kind is int and value < 1:
             raise ParameterError(f"{source}: {key} = {value!r} must be >= 1")
         return value

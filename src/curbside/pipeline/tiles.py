@@ -88,8 +88,10 @@ def check_tile_size(value, align: float = 0.0, option: str = "--tile-size", stag
     shown = f"{value:g}" if isinstance(value, (int, float)) else repr(value)
     why = (f"{stage} lays its grid in {align:g} m blocks and a tile is a whole number of them" if align > 0 else
            "smaller tiles hold a handful of points each")
-    raise ParameterError(f"{where}{option} {shown}: a tile is {low:g} to {MAX_TILING_M:g} m ({why}); give {option} "
-                         f"{low:g} or more")
+    number = isinstance(value, (int, float)) and not math.isnan(value)
+    fix = (f"{MAX_TILING_M:g} or less" if number and value > MAX_TILING_M else f"{low:g} or more" if number
+           else f"{low:g} to {MAX_TILING_M:g}")
+    raise ParameterError(f"{where}{option} {shown}: a tile is {low:g} to {MAX_TILING_M:g} m ({why}); give {option} {fix}")
 
 
 def check_buffer(value, option: str = "--buffer") -> None:
