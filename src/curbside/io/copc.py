@@ -329,6 +329,9 @@ def _record_cell_codes(x, y, z, scales, offsets, mins, side0, level):
     # _cell_codes on integer coordinates scaled as laspy scales them (integer * scale + offset)
     out = np.empty(x.shape[0], np.int64)
     p = np.empty(3)
+    half = np.empty(level + 1)
+    for lv in range(1, level + 1):
+        half[lv] = side0 / 2.0 ** lv  # hoisted: the same value _cell_codes computes in its loop
     for i in range(x.shape[0]):
         p[0] = x[i] * scales[0] + offsets[0]
         p[1] = y[i] * scales[1] + offsets[1]
@@ -338,7 +341,7 @@ def _record_cell_codes(x, y, z, scales, offsets, mins, side0, level):
             k = np.int64(0)
             for lv in range(1, level + 1):
                 kk = 2 * k
-                mid = mins[a] + (kk + 1) * (side0 / 2.0 ** lv)
+                mid = mins[a] + (kk + 1) * half[lv]
                 k = kk + 1 if p[a] >= mid else kk
             code = (code << level) | k
         out[i] = code
