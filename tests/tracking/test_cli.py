@@ -150,7 +150,8 @@ def test_evaluate_tracking_visible_truth_of_a_flight_folder(tmp_path):
     pred = tmp_path / "tracked.txt"
     boxes = np.array([[10.0 + f, 2.0, -49.0, 0.0, 0.8, 0.6, 1.7] for f in range(11)])
     write_tracking(table_from_boxes(list(range(11)), [1] * 11, ["Pedestrian"] * 11, boxes, [0.9] * 11), pred)
-    for kind, fp in (("filled", 8), ("visible", 0)):
-        assert main(["evaluate", "tracking", str(pred), str(tmp_path / "flight"), "--truth", kind, "--out", str(tmp_path / kind)]) == 0
+    for kind, fp, extra in (("filled", 8, ["--fill-gaps", "0"]), ("visible", 0, [])):
+        assert main(["evaluate", "tracking", str(pred), str(tmp_path / "flight"), "--truth", kind, *extra,
+                     "--out", str(tmp_path / kind)]) == 0
         report = json.loads((tmp_path / f"{kind}.json").read_text())
         assert (report["Pedestrian"]["GT"], report["Pedestrian"]["FN"], report["Pedestrian"]["FP"]) == (3, 0, fp), kind

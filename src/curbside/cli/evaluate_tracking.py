@@ -15,6 +15,9 @@ from __future__ import annotations
 
 from .args import emit_summary
 
+DEFAULT_FILL_GAPS = 10  # --truth filled: the blinks of a UAV flight's truth filled, frames
+DEFAULT_MIN_POINTS = 1  # --truth visible: points a box needs to be required
+
 
 def add_parser(sub) -> None:
     """Add ``curbside evaluate tracking``'s parser (its options and help) to the subparsers ``sub``."""
@@ -39,8 +42,11 @@ def add_parser(sub) -> None:
                         help="--uav (or a UAV folder as TRUTH): filled = every box seen by a point, and the track's blinks of up to "
                         "--fill-gaps frames, must be reported (default); visible = the boxes seen by at least --min-points points "
                         "must be, the frames between a track's first and last sighting are don't care (KITTI devkit style)")
-    parser.add_argument("--fill-gaps", type=int, default=10, help="--truth filled: truth blinks of up to this many frames are filled (default 10)")
-    parser.add_argument("--min-points", type=int, default=1, help="--truth visible: fewest points in a box that must be reported (default 1)")
+    # None: not given (a KITTI label file as TRUTH refuses them given); resolved by _truth_options
+    parser.add_argument("--fill-gaps", type=int, default=None,
+                        help=f"--truth filled: truth blinks of up to this many frames are filled (default {DEFAULT_FILL_GAPS})")
+    parser.add_argument("--min-points", type=int, default=None,
+                        help=f"--truth visible: fewest points in a box that must be reported (default {DEFAULT_MIN_POINTS})")
     parser.add_argument("--detector", choices=("baseline", "pvrcnn", "pointrcnn"),
                         help="--uav: track this detector's boxes on the flights instead of noisy truth boxes")
     parser.add_argument("--work", metavar="DIR", help="--uav --detector: folder for the detector's per-frame files "
@@ -95,6 +101,41 @@ def _uav(args, config, ev, log) -> dict:
         return protocol(tmp)
 
 
+def _pred_and_truth(args, ev):
+    """(pred, truth, report head) of ``evaluate tracking PRED TRUTH``: a UAV flight folder as TRUTH gives
+    its filled truth (blinks of up to --fill-gaps frames filled) or, with --truth visible, its seen boxes
+    (read by the caller); a KITTI label file's boxes are scored as they are, so the options that choose a
+    flight's truth are refused with it rather than ignored."""
+    from pathlib import Path
+
+    from ..errors import ParameterError
+    from ..io.kitti_tracking import read_tracking
+
+    folder = Path(args.truth).is_dir()
+    if not folder:
+        given = ([f"--truth {args.truth_kind}"] if args.truth_kind == "visible" else []) + \
+                (["--min-points"] if args.min_points is not None else []) + (["--fill-gaps"] if args.fill_gaps is not None else [])
+        if given:
+            raise ParameterError(f"{' and '.join(given)} {'needs' if len(given) == 1 else 'need'} a UAV folder as TRUTH "
+                                 f"(`curbside simulate uav` output); {args.truth} is a KITTI label file, whose boxes are "
+                                 f"scored as they are: leave {'it' if len(given) == 1 else 'them'} out")
+    _truth_options(args)
+    pred = read_tracking(args.pred)
+    res = {"pred": args.pred, "truth": args.truth}
+    if not folder:
+        return pred, read_tracking(args.truth), res
+    res.update(truth_kind=args.truth_kind, fill_gaps=args.fill_gaps if args.truth_kind == "filled" else None,
+               min_points=args.min_points if args.truth_kind == "visible" else None)
+    # the filled truth is read here; the visible one (required and don't-care boxes) by the caller
+    return pred, ev.read_uav_truth(args.truth, args.fill_gaps if args.truth_kind == "filled" else 0), res
+
+
+def _truth_options(args) -> None:
+    """--fill-gaps and --min-points not given take their defaults."""
+    args.fill_gaps = DEFAULT_FILL_GAPS if args.fill_gaps is None else args.fill_gaps
+    args.min_points = DEFAULT_MIN_POINTS if args.min_points is None else args.min_points
+
+
 def run(args) -> int:
     """Run ``curbside evaluate tracking`` with the parsed ``args``; returns the exit status."""
     import json
@@ -129,6 +170,7 @@ def run(args) -> int:
                 config = json.loads(Path(args.config).read_text()) if Path(args.config).is_file() else json.loads(args.config)
             except ValueError as exc:
                 raise ParameterError(f"--config {args.config}: not a JSON object ({exc})") from None
+        _truth_options(args)
         res = _uav(args, config, ev, log)
         for name in ("ukf", "ekf", "kf"):
             for c in ev.EVAL_CLASSES:
@@ -139,18 +181,14 @@ def run(args) -> int:
     else:
         if not (args.pred and args.truth):
             raise ParameterError("give PRED and TRUTH, or one of --kitti, --scenarios, --uav")
-        from ..io.kitti_tracking import read_tracking
-
-        pred = read_tracking(args.pred)
-        truth = ev.read_uav_truth(args.truth) if Path(args.truth).is_dir() else read_tracking(args.truth)
+        pred, truth, res = _pred_and_truth(args, ev)
         n = int(max(truth.frame.max() if len(truth) else -1, pred.frame.max() if len(pred) else -1)) + 1
-        if Path(args.truth).is_dir() and args.truth_kind == "visible":  # the reports on don't-care boxes left out
+        if res.get("truth_kind") == "visible":  # the reports on don't-care boxes left out
             from ..tracking.products import find_poses, read_poses
 
             found = find_poses(Path(args.truth) / "label_2")
             truth, dont_care = ev.read_uav_visible_truth(args.truth, args.min_points, read_poses(found) if found else None)
             pred = ev.drop_dont_care(truth, dont_care, pred, args.max_distance, n)
-        res = {"pred": args.pred, "truth": args.truth}
         for c in ev.EVAL_CLASSES:
             res[c] = ev.score_sequences([(truth, pred, n)], c, args.max_distance)
             print(_row(c, res[c]))
