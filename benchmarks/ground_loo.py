@@ -16,6 +16,12 @@ the paper's CSF and the airborne SMRF on one real HDL-64 scan of each SemanticKI
 simulated VLP-16 frames).
 
     python benchmarks/ground_loo.py [--quick] [--cache /work/data/NAME/ground_loo.npz]
+    python benchmarks/ground_loo.py --variants
+
+``--variants`` scores the steps tried on top of the airborne SMRF for issue 14 (plane and step
+growth, a local slope threshold, a single-step drop test, line openings, the cell size, SMRF
+combined with CSF), each with its settings chosen per fold; none lowered the held-out mean, so
+none is shipped.
 
 The per-sample error tables are kept in the cache file, so a rerun only re-prints.
 """
@@ -111,9 +117,14 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--quick", action="store_true", help="a small grid (a minute)")
     ap.add_argument("--cache", type=Path, default=None, help="npz file keeping the per-sample tables")
+    ap.add_argument("--variants", action="store_true",
+                    help="only the variants tried for issue 14, each scored leave-one-out (about 10 minutes)")
     args = ap.parse_args()
     grid = QUICK if args.quick else GRID
     clouds = {s: curbside.read(SHARED / "isprs" / f"{s}-utm.laz") for s in SAMPLES}
+    if args.variants:
+        print_variants(clouds)
+        return 0
     cached = np.load(args.cache) if args.cache and args.cache.exists() else {}
     tables = {}
     for name, cloud in clouds.items():
@@ -192,6 +203,229 @@ def street_frames() -> None:
             truth = np.isin(semantic, (40, 44, 48, 49, 60, 72))
             errors.append(ground_errors(classify_ground(xyz, method, params).mask, truth)["total_error"])
         print(f"{name:24s} " + " ".join(f"{e:6.2f}" for e in errors) + f"   mean {np.mean(errors):6.2f}")
+
+
+# --- variants tried for issue 14 (none lowered the leave-one-out mean; none is shipped) --------------
+# Each variant adds one step to the airborne SMRF (plane refinement on) and its settings are chosen
+# per fold together with the slope; ``--variants`` prints each one's leave-one-out mean.
+V_SLOPES = (0.05, 0.075, 0.1, 0.125, 0.15, 0.2, 0.25, 0.3)
+
+
+def _plane_offsets(xyz, mask, query, k):
+    """Height of each ``query`` point above the plane of its ``k`` nearest ``mask`` points in plan,
+    that plane's slope, and the distance to the nearest of them."""
+    from scipy.spatial import cKDTree
+
+    ground = xyz[mask]
+    dist, idx = cKDTree(ground[:, :2]).query(xyz[query, :2], k=k)
+    q, nb = xyz[query], ground[idx]
+    dx, dy = nb[:, :, 0] - q[:, None, 0], nb[:, :, 1] - q[:, None, 1]
+    design = np.stack([np.ones_like(dx), dx, dy], axis=2)
+    normal = np.einsum("nki,nkj->nij", design, design) + 1e-9 * np.eye(3)
+    coef = np.linalg.solve(normal, np.einsum("nki,nk->ni", design, nb[:, :, 2])[..., None])[..., 0]
+    return q[:, 2] - coef[:, 0], np.hypot(coef[:, 1], coef[:, 2]), dist[:, 0]
+
+
+def plane_growth(xyz, mask, k, threshold, scalar, max_gap=2.0, passes=10):
+    """PTD-like densification: a non-ground point within ``threshold + scalar * slope`` of the plane
+    of its ``k`` nearest ground points (the nearest within ``max_gap`` m) becomes ground; repeated."""
+    out = mask.copy()
+    for _ in range(passes):
+        cand = np.flatnonzero(~out)
+        if not len(cand):
+            break
+        height, slope, gap = _plane_offsets(xyz, out, cand, k)
+        accept = (np.abs(height) <= threshold + scalar * slope) & (gap <= max_gap)
+        if not accept.any():
+            break
+        out[cand[accept]] = True
+    return out
+
+
+def step_growth(xyz, mask, rise, tolerance, radius=3.0, k=8, passes=30):
+    """Slope-limited connectivity: a non-ground point whose height differs from a ground point
+    within ``radius`` m by at most ``tolerance + rise * distance`` becomes ground; repeated."""
+    from scipy.spatial import cKDTree
+
+    out = mask.copy()
+    for _ in range(passes):
+        ground, cand = np.flatnonzero(out), np.flatnonzero(~out)
+        if not len(cand):
+            break
+        dist, idx = cKDTree(xyz[ground, :2]).query(xyz[cand, :2], k=k, distance_upper_bound=radius)
+        found = np.isfinite(dist)
+        dz = np.abs(xyz[cand, 2][:, None] - xyz[ground[np.where(found, idx, 0)], 2])
+        accept = np.where(found, dz - rise * dist, np.inf).min(axis=1) <= tolerance
+        if not accept.any():
+            break
+        out[cand[accept]] = True
+    return out
+
+
+def _smrf_stages(xyz):
+    """The airborne SMRF's minimum surface and, per cell, the largest drop-over-radius and the largest
+    single-step drop (m) under the progressive openings."""
+    from curbside.ground import AIRBORNE_PARAMS
+    from curbside.ground.smrf import _disk_opening
+
+    base = AIRBORNE_PARAMS["smrf"]
+    surface, known, lo = minimum_surface(xyz, base)
+    radii = min(int(np.ceil(base.window / base.cell)), max(surface.shape))
+    last, need, jump = surface, np.zeros(surface.shape), np.zeros(surface.shape)
+    for r in range(1, radii + 1):
+        opened = _disk_opening(last, r)
+        np.maximum(need, (last - opened) / (r * base.cell), out=need)
+        np.maximum(jump, last - opened, out=jump)
+        last = opened
+    return base, surface, known, lo, need, jump
+
+
+def _labels_from_objects(xyz, stages, objects):
+    """Steps 3-5 of the airborne SMRF (DTM, threshold, plane refinement) for given object cells."""
+    from curbside.ground.smrf import classify_against_dtm, refine_ground
+
+    base, surface, known, lo = stages[:4]
+    _, mask = classify_against_dtm(xyz, surface, known, ~known | objects, lo, base)
+    return refine_ground(xyz, mask, base.refine_neighbours, base.threshold, base.scalar)
+
+
+def _line_opening_need(surface, cell, longest, orientations=4):
+    """Drop-over-radius under progressive openings by line segments (radii 1, 2, 4 ... ``longest``
+    cells), the smallest over ``orientations`` directions: a long embankment survives along its axis."""
+    from scipy import ndimage
+
+    radii = [r for r in (1, 2, 4, 8, 16, 32, 64) if r < longest] + [longest]
+    need = None
+    for a in range(orientations):
+        angle, last, n = np.pi * a / orientations, surface, np.zeros(surface.shape)
+        for r in radii:
+            t = np.linspace(-r, r, 4 * r + 1)
+            fp = np.zeros((2 * r + 1, 2 * r + 1), dtype=bool)
+            fp[np.round(t * np.sin(angle)).astype(int) + r, np.round(t * np.cos(angle)).astype(int) + r] = True
+            opened = ndimage.grey_dilation(ndimage.grey_erosion(last, footprint=fp, mode="nearest"),
+                                           footprint=fp, mode="nearest")
+            np.maximum(n, (last - opened) / (r * cell), out=n)
+            last = opened
+        need = n if need is None else np.minimum(need, n)
+    return need
+
+
+def _airborne(cloud, **change):
+    from curbside.ground import AIRBORNE_PARAMS
+
+    return classify_ground(cloud, "smrf", dataclasses.replace(AIRBORNE_PARAMS["smrf"], **change)).mask
+
+
+def _error(mask, truth):
+    return 100.0 * np.count_nonzero(mask != truth) / len(truth)
+
+
+def growth_variants(cloud, truth):
+    """Tables (grid, errors) of the growth variants on one sample."""
+    xyz = cloud.xyz
+    base = {s: _airborne(cloud, slope=s) for s in V_SLOPES + (0.4, 0.6)}
+    plane = [None] + list(itertools.product((8, 16), (0.3, 0.5), (0.5, 1.25)))
+    t1 = np.array([[_error(base[s] if g is None else plane_growth(xyz, base[s], *g), truth) for g in plane]
+                   for s in V_SLOPES])
+    step = [None] + [(rise, 0.1) for rise in (0.3, 0.5, 1.0)]
+    t2 = np.array([[_error(base[s] if g is None else step_growth(xyz, base[s], *g), truth) for g in step]
+                   for s in V_SLOPES[:6]])
+    lows, highs = V_SLOPES[:4], (0.2, 0.3, 0.4, 0.6)
+    grow = list(itertools.product((12, 24), (0.3, 0.5), (1.25,)))
+    t3 = np.zeros((len(lows), len(highs), len(grow)))
+    for (a, low), (g, cfg) in itertools.product(enumerate(lows), enumerate(grow)):
+        grown = plane_growth(xyz, base[low], *cfg, passes=20, max_gap=3.0)
+        for b, high in enumerate(highs):
+            t3[a, b, g] = _error(base[low] | (grown & base[high]), truth)
+    return {
+        "plane growth after SMRF (k 8/16, threshold 0.3/0.5, scalar 0.5/1.25, or off)":
+            ({"slope": V_SLOPES, "growth": plane}, t1),
+        "slope-limited step growth (rise 0.3/0.5/1.0 per m, tolerance 0.1 m, or off)":
+            ({"slope": V_SLOPES[:6], "growth": step}, t2),
+        "low-slope SMRF + (plane growth from it within high-slope SMRF's ground)":
+            ({"low": lows, "high": highs, "growth": grow}, t3),
+    }
+
+
+def surface_variants(cloud, truth):
+    """Tables of the variants that change SMRF's object cells: a local slope from a first DTM, a
+    single-step drop test, line openings."""
+    from scipy import ndimage
+
+    from curbside.ground.smrf import provisional_dtm
+
+    xyz = cloud.xyz
+    stages = _smrf_stages(xyz)
+    base, surface, known, lo, need, jump = stages
+    s0s, ks, widths = V_SLOPES[:4], (0.0, 0.5, 0.75, 1.0, 1.5), (5, 11, 21)
+    t1 = np.zeros((len(s0s), len(ks), len(widths)))
+    for a, s0 in enumerate(s0s):
+        _, slope_grid = provisional_dtm(surface, known, ~known | (need > s0), lo, base.cell)
+        for w, width in enumerate(widths):
+            local = ndimage.maximum_filter(ndimage.median_filter(slope_grid.heights, size=3), size=width)
+            for b, k in enumerate(ks):
+                t1[a, b, w] = _error(_labels_from_objects(xyz, stages, need > np.maximum(s0, k * local)), truth)
+    lows, highs, steps = V_SLOPES[:5], (0.2, 0.3, 0.4, 0.6, np.inf), (0.5, 1.0, 1.5, 2.0, 3.0)
+    t2 = np.full((len(lows), len(highs), len(steps)), np.nan)
+    for (a, low), (b, high), (h, step) in itertools.product(enumerate(lows), enumerate(highs), enumerate(steps)):
+        t2[a, b, h] = _error(_labels_from_objects(xyz, stages, (need > high) | ((need > low) & (jump > step))), truth)
+    line = _line_opening_need(surface, base.cell, int(2 * base.window / base.cell))
+    t3 = np.array([[_error(_labels_from_objects(xyz, stages, need > s), truth) for s in V_SLOPES[:7]],
+                   [_error(_labels_from_objects(xyz, stages, (need > s) & (line > s)), truth) for s in V_SLOPES[:7]]])
+    return {
+        "slope threshold max(s0, k x local slope of a first DTM), k 0-1.5, over 5/11/21 cells":
+            ({"s0": s0s, "k": ks, "width": widths}, t1),
+        "object only with a single-step drop > h (or drop-over-radius > high slope)":
+            ({"low": lows, "high": highs, "step": steps}, t2),
+        "line openings (4 directions, 36 m) as well as the disk (or the disk alone)":
+            ({"lines": (0, 1), "slope": V_SLOPES[:7]}, t3),
+    }
+
+
+def other_variants(cloud, truth):
+    """Tables of the cell size with the slope, and of SMRF combined with the airborne CSF."""
+    from curbside.ground import CSFParams
+
+    cells, slopes = (0.5, 1.0, 1.5, 2.0, 2.5), V_SLOPES + (0.4,)
+    t1 = np.array([[_error(_airborne(cloud, slope=s, cell=c), truth) for s in slopes] for c in cells])
+    lows, highs = V_SLOPES[:5], (0.2, 0.3, 0.6)
+    smrf = {s: _airborne(cloud, slope=s) for s in lows + highs}
+    csfs = list(itertools.product((1.0, 2.0), (1, 2, 3)))
+    csf = [classify_ground(cloud, "csf", CSFParams(cloth_resolution=r, rigidness=g, slope_scalar=1.0)).mask
+           for r, g in csfs]
+    combine = ("SMRF alone", "SMRF & CSF", "SMRF | CSF", "SMRF | (high-slope SMRF & CSF)")
+    t2 = np.zeros((len(lows), len(highs), len(csfs), len(combine)))
+    for (a, low), (b, high), (k, cloth) in itertools.product(enumerate(lows), enumerate(highs), enumerate(csf)):
+        low_mask = smrf[low]
+        for v, mask in enumerate((low_mask, low_mask & cloth, low_mask | cloth, low_mask | (smrf[high] & cloth))):
+            t2[a, b, k, v] = _error(mask, truth)
+    return {
+        "cell size (0.5-2.5 m) with the slope": ({"cell": cells, "slope": slopes}, t1),
+        "SMRF combined with CSF (cloth 1/2 m, rigidness 1-3; four ways)":
+            ({"low": lows, "high": highs, "csf": csfs, "combine": combine}, t2),
+    }
+
+
+def print_variants(clouds: dict) -> None:
+    """Score every variant leave-one-out (its settings and the slope chosen in each fold) and print
+    the held-out total error per sample, the mean, and the best mean with settings set on all five."""
+    tables = {}
+    for name, cloud in clouds.items():
+        truth = cloud["classification"] == 2
+        t0 = time.perf_counter()
+        for build in (growth_variants, surface_variants, other_variants):
+            for title, (_, table) in build(cloud, truth).items():
+                tables.setdefault(title, {})[name] = np.asarray(table, dtype=float).ravel()
+        print(f"{name}: variants in {time.perf_counter() - t0:.0f} s", flush=True)
+    print("\nvariants of the airborne SMRF, each with its settings chosen on the other four samples:")
+    print(f"{'':84s} " + " ".join(f"{s:>6s}" for s in SAMPLES) + "   mean (in-sample best)")
+    for title, flat in tables.items():
+        held = []
+        for name in SAMPLES:
+            others = np.nanmean([flat[n] for n in SAMPLES if n != name], axis=0)
+            held.append(flat[name][int(np.nanargmin(others))])
+        best = np.nanmin(np.nanmean(list(flat.values()), axis=0))
+        print(f"{title[:84]:84s} " + " ".join(f"{e:6.2f}" for e in held) + f" {np.mean(held):6.2f} ({best:.2f})")
 
 
 if __name__ == "__main__":
