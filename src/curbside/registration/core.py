@@ -431,7 +431,9 @@ def fit_subsample(cloud, n_fit: int, edge_share: float, seed: int, cell: float =
         rgb = cloud["rgb"][stride]
         light = rgb.mean(axis=1) / (65535.0 if rgb.max() > 255 else 255.0)
         ij = np.floor((xy - xy.min(axis=0)) / cell).astype(np.int64)
-        key = ij[:, 0] * (int(ij[:, 1].max()) + 1) + ij[:, 1]
+        # cells numbered by the occupied ones only: a table over the whole bounding box grows with
+        # its area (a long diagonal walk at 0.1 m cells: gigabytes), the occupied cells with the points
+        _, key = np.unique(ij[:, 0] * (int(ij[:, 1].max()) + 1) + ij[:, 1], return_inverse=True)
         hi = np.full(int(key.max()) + 1, -1.0)
         lo = np.full(int(key.max()) + 1, 2.0)
         np.maximum.at(hi, key, light)
