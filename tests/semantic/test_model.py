@@ -137,3 +137,20 @@ def test_compiled_forest_gives_scikit_learns_probabilities_exactly():
     np.testing.assert_array_equal(compiled_forest(forest).predict_proba(rows, 2), forest.predict_proba(rows))
     hgb = HistGradientBoostingClassifier(max_iter=3).fit(X, y)
     assert compiled_forest(hgb) is None  # boosting keeps its own predict_proba
+
+
+def test_compiled_forest_threads_work_in_a_forked_child():
+    """The kernels' thread pool is made again in a forked child (which inherits it without its threads)."""
+    import multiprocessing
+
+    from sklearn.ensemble import RandomForestClassifier
+
+    from curbside.semantic.model import CompiledForest
+
+    rng = np.random.default_rng(1)
+    X = rng.normal(size=(3000, 3)).astype(np.float32)
+    compiled = CompiledForest.from_sklearn(RandomForestClassifier(n_estimators=3, random_state=0).fit(X, X[:, 0] > 0))
+    expect = compiled.predict_proba(X, 2)  # the parent's pool exists now
+    with multiprocessing.get_context("fork").Pool(1) as pool:
+        got = pool.apply_async(compiled.predict_proba, (X, 2)).get(timeout=60)
+    np.testing.assert_array_equal(got, expect)

@@ -135,12 +135,12 @@ def in_row_chunks(kernel, n: int, threads: int, *args, min_rows: int = PARALLEL_
     if threads == 1:
         kernel(*args, 0, n)
         return
-    if not _POOL:
+    if not _POOL or _POOL[0][0] != os.getpid():  # a forked child inherits the pool but not its threads
         from concurrent.futures import ThreadPoolExecutor
 
-        _POOL.append(ThreadPoolExecutor(max_workers=os.cpu_count() or 2, thread_name_prefix="curbside-semantic"))
+        _POOL[:] = [(os.getpid(), ThreadPoolExecutor(max_workers=os.cpu_count() or 2, thread_name_prefix="curbside-semantic"))]
     step = (n + threads - 1) // threads
-    jobs = [_POOL[0].submit(kernel, *args, lo, min(n, lo + step)) for lo in range(0, n, step)]
+    jobs = [_POOL[0][1].submit(kernel, *args, lo, min(n, lo + step)) for lo in range(0, n, step)]
     for job in jobs:
         job.result()
 
