@@ -121,9 +121,9 @@ def test_legacy_input_with_geotiff_keys(tmp_path):
 
 
 def test_paged_hierarchy_opens_in_copclib(tmp_path):
-    cloud = _cloud(n=20_000, crs="EPSG:7415")
+    cloud = _cloud(n=8_000, crs="EPSG:7415")
     path = tmp_path / "paged.copc.laz"
-    copc.write_copc(cloud, path, params=copc.CopcParams(max_points_per_node=500, hierarchy_page_nodes=8))
+    copc.write_copc(cloud, path, params=copc.CopcParams(max_points_per_node=300, hierarchy_page_nodes=8))
     with laspy.CopcReader.open(str(path)) as r:
         assert any(e.point_count == -1 for e in r.root_page.entries.values())  # child pages there
     _open_all(path, len(cloud))

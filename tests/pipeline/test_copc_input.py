@@ -13,15 +13,15 @@ from curbside.pipeline import index_inputs, make_stage, plan_tiles, run_tiled
 from .conftest import by_key, terrain
 
 SMRF = {"cell": 0.5, "window": 3.0, "slope": 0.15, "max_hole": 0.0}
-# small nodes and pages, so that a 192 x 128 m test file has a real octree and child pages
-PAGED = CopcParams(max_points_per_node=2_000, hierarchy_page_nodes=16)
+# small nodes and pages, so that a 128 x 96 m test file has a real octree and child pages
+PAGED = CopcParams(max_points_per_node=1_000, hierarchy_page_nodes=16)
 
 
 @pytest.fixture(scope="module")
 def inputs(tmp_path_factory):
     """The same points as one LAZ and one paged COPC."""
     folder = tmp_path_factory.mktemp("copc_input")
-    cloud = terrain(2.0, (192.0, 128.0), seed=5)
+    cloud = terrain(2.0, (128.0, 96.0), seed=5)
     curbside.write(cloud, folder / "in.laz")
     write_copc(cloud, folder / "in.copc.laz", params=PAGED)
     return folder, cloud
@@ -61,13 +61,13 @@ def test_a_tile_read_decompresses_only_the_nodes_meeting_it(inputs, monkeypatch)
         return fetch(self, nodes)
 
     monkeypatch.setattr(laspy.CopcReader, "_fetch_and_decompress_points_of_nodes", counting)
-    tile = plan.tiles[len(plan.tiles) // 2]
+    tile = plan.tiles[0]  # a corner tile: 37 x 37 m with its buffer, of a 128 x 96 m file
     got = read_copc_box(f.path, tile.buffered)
     x, y = cloud.xyz[:, 0], cloud.xyz[:, 1]
     b = tile.buffered
     assert len(got) == int(((x >= b[0]) & (x <= b[2]) & (y >= b[1]) & (y <= b[3])).sum())
     assert decompressed == [f.copc.points_read(tile.buffered)]  # the index knows what a tile will read
-    assert len(got) <= decompressed[0] < f.point_count / 3  # a 42 m box of a 192 x 128 m file
+    assert len(got) <= decompressed[0] < f.point_count / 3
 
 
 def test_copc_input_labels_equal_laz_input_point_for_point(inputs, tmp_path):
