@@ -16,8 +16,10 @@ the paper's CSF and the airborne SMRF on one real HDL-64 scan of each SemanticKI
 simulated VLP-16 frames).
 
     python benchmarks/ground_loo.py [--quick] [--cache /work/data/NAME/ground_loo.npz]
-    python benchmarks/ground_loo.py --variants
+    python benchmarks/ground_loo.py --variants        (also runs --low-outliers)
+    python benchmarks/ground_loo.py --low-outliers
 
+``--low-outliers`` scores SMRF's low-outlier depth chosen per fold with the slope.
 ``--variants`` scores the steps tried on top of the airborne SMRF for issue 14 (plane and step
 growth, a local slope threshold, a single-step drop test, line openings, the cell size, SMRF
 combined with CSF), each with its settings chosen per fold; none lowered the held-out mean, so
@@ -119,11 +121,15 @@ def main() -> int:
     ap.add_argument("--cache", type=Path, default=None, help="npz file keeping the per-sample tables")
     ap.add_argument("--variants", action="store_true",
                     help="only the variants tried for issue 14, each scored leave-one-out (about 10 minutes)")
+    ap.add_argument("--low-outliers", action="store_true",
+                    help="only SMRF's low-outlier depth with the slope, scored leave-one-out (a few minutes)")
     args = ap.parse_args()
     grid = QUICK if args.quick else GRID
     clouds = {s: curbside.read(SHARED / "isprs" / f"{s}-utm.laz") for s in SAMPLES}
     if args.variants:
         print_variants(clouds)
+    if args.variants or args.low_outliers:
+        print_low_outlier_depths(clouds)
         return 0
     cached = np.load(args.cache) if args.cache and args.cache.exists() else {}
     tables = {}
@@ -426,6 +432,32 @@ def print_variants(clouds: dict) -> None:
             held.append(flat[name][int(np.nanargmin(others))])
         best = np.nanmin(np.nanmean(list(flat.values()), axis=0))
         print(f"{title[:84]:84s} " + " ".join(f"{e:6.2f}" for e in held) + f" {np.mean(held):6.2f} ({best:.2f})")
+
+
+#: SMRF's low-outlier depth (0 = the test off) tried with the slope for issue 14
+DEPTHS = (0.0, 0.5, 1.0, 1.5, 2.0, 3.0, 4.0, 5.0, 6.0, 8.0, 12.0, 20.0)
+
+
+def print_low_outlier_depths(clouds: dict) -> None:
+    """The airborne SMRF (refinement on) over the slope and the low-outlier depth: the error per
+    sample at slope 0.125, and the leave-one-out mean with the depth chosen per fold from a
+    narrow (0.5-5 m) and a wide (0-20 m) grid and with each depth fixed."""
+    tables = {name: np.array([[_error(_airborne(cloud, slope=s, low_outlier_depth=d), cloud["classification"] == 2)
+                               for s in V_SLOPES] for d in DEPTHS]) for name, cloud in clouds.items()}
+    print("\nairborne SMRF at slope 0.125 by low-outlier depth (m), total error %:")
+    for k, depth in enumerate(DEPTHS):
+        row = [tables[n][k, V_SLOPES.index(0.125)] for n in SAMPLES]
+        print(f"depth {depth:4g}: " + " ".join(f"{e:6.2f}" for e in row) + f"   mean {np.mean(row):.2f}")
+    narrow = [k for k, d in enumerate(DEPTHS) if 0 < d <= 5]
+    choices = [("depth 0.5-5 m and slope chosen per fold", narrow), ("depth 0-20 m and slope chosen per fold",
+                                                                     list(range(len(DEPTHS))))]
+    choices += [(f"depth {d:g} m fixed, slope chosen per fold", [k]) for k, d in enumerate(DEPTHS)]
+    for title, rows in choices:
+        grid = {"low_outlier_depth": tuple(DEPTHS[k] for k in rows), "slope": V_SLOPES}
+        chosen = leave_one_out({n: t[rows] for n, t in tables.items()}, grid)
+        held = [chosen[n][1] for n in SAMPLES]
+        picks = "; ".join(f"{chosen[n][0]['low_outlier_depth']:g}/{chosen[n][0]['slope']:g}" for n in SAMPLES)
+        print(f"{title:44s} " + " ".join(f"{e:6.2f}" for e in held) + f"   mean {np.mean(held):.2f}  (depth/slope {picks})")
 
 
 if __name__ == "__main__":
