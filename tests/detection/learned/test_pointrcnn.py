@@ -152,3 +152,20 @@ def test_an_untrained_net_votes_the_centre_of_a_crop_at_the_mean_of_its_object_p
     np.testing.assert_allclose(centre[:2], roi[0, :2] + [c * pooled[0] - s * pooled[1], s * pooled[0] + c * pooled[1]], atol=1e-4)
     np.testing.assert_allclose(centre[2:], roi[0, 2:], atol=1e-5)
     assert np.linalg.norm(centre[:2] - boxes[1, :2]) < 0.06  # the head's hits lie within 3 cm of the body's axis
+
+
+def test_weights_without_vote_layers_load_with_the_votes_off(tmp_path):
+    model = build("pointrcnn", TINY)
+    path = save(model, tmp_path / "w.pt")
+    record = torch.load(path, weights_only=True)
+    record["state_dict"] = {k: v for k, v in record["state_dict"].items() if not k.startswith("vote")}
+    torch.save(record, tmp_path / "old.pt")
+    old, new = load(tmp_path / "old.pt").network, load(path).network
+    assert new.use_votes and not old.use_votes
+    points, boxes, _ = frame(0)
+    roi = boxes[1:] + [0.3, -0.2, 0, 0, 0, 0, 0]
+    feats, glob = crop_inputs(points, np.full(len(points), -50.0), roi, np.array([1]), np.array([0.5]), TINY)
+    args = (torch.as_tensor(feats), torch.as_tensor(glob), torch.tensor([1]), torch.tensor([float(np.hypot(*roi[0, 3:5]))]))
+    with torch.no_grad():
+        assert torch.count_nonzero(old(*args)[0]) == 0  # the untrained head alone keeps the proposal
+        assert torch.count_nonzero(new(*args)[0][:, :2]) == 2  # the votes move it to the head's hits

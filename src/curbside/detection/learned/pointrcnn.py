@@ -20,11 +20,18 @@ the enlarged box), the height above the ground and the reflectance. A shared MLP
 and point count, the extent of its object points in its frame (min / max / mean along x and y, top),
 and the direction and range of the sensor seen from the proposal in its frame (as PointRCNN feeds
 the point's depth): a car seen from one side is hit on that side only, and the net learns on which
-side its unseen extent lies (amodal box). On validation seeds the refinement lifts the matched car
-proposals reaching IoU 0.7 from 38 % to 51 %; an earlier run without the extent features (on 400
-frames) reached 39 %: the PointNet feature alone, trained this briefly, barely moved the centres. Per class, the head regresses the box
-residuals (PV-RCNN's canonical coding: centre over the diagonal, log sizes, yaw) and an IoU-aware
-confidence, trained on the 3D IoU its own refined box reaches (:mod:`.pointrcnn_train`).
+side its unseen extent lies (amodal box). Per class, the head regresses the box residuals (PV-RCNN's
+canonical coding: centre over the diagonal, log sizes, yaw) and an IoU-aware confidence, trained on
+the 3D IoU its own refined box reaches (:mod:`.pointrcnn_train`).
+
+**The centre is voted** (VoteNet, Qi et al. 2019): each pooled object point gives an offset to the
+centre and a weight, and the softmax-weighted mean of the moved points plus the head's residual is the
+centre. On validation seeds (seed % 5 == 1) the centre error was the largest loss: with the true
+centre, 97 % of the matched pedestrians and 87 % of the matched cars would reach the AP threshold,
+against 54 % / 65 % refined by the max-pooled head alone; a max pool cannot average the one to five
+hits of a pedestrian. Trained alike (a quarter of the crops, 8 epochs), the votes lift the pedestrians
+refined to IoU 0.55 from 36 % to 46 % (cars alike: 52 % / 51 %); the packaged weights (all training
+frames, 18 epochs) reach 68 % of the validation cars at 0.7 and 66 % of the pedestrians at 0.55.
 """
 from __future__ import annotations
 
