@@ -130,6 +130,7 @@ def main() -> int:
         print_variants(clouds)
     if args.variants or args.low_outliers:
         print_low_outlier_depths(clouds)
+        print_point_low_outliers(clouds)
         return 0
     cached = np.load(args.cache) if args.cache and args.cache.exists() else {}
     tables = {}
@@ -458,6 +459,42 @@ def print_low_outlier_depths(clouds: dict) -> None:
         held = [chosen[n][1] for n in SAMPLES]
         picks = "; ".join(f"{chosen[n][0]['low_outlier_depth']:g}/{chosen[n][0]['slope']:g}" for n in SAMPLES)
         print(f"{title:44s} " + " ".join(f"{e:6.2f}" for e in held) + f"   mean {np.mean(held):.2f}  (depth/slope {picks})")
+
+
+
+def point_low_outliers(xyz, depth, spacings):
+    """Points more than ``depth`` m below every other point within ``spacings`` times the median
+    nearest-neighbour distance in plan (a point test, instead of SMRF's 8-cell ring)."""
+    from scipy.spatial import cKDTree
+
+    tree = cKDTree(xyz[:, :2])
+    radius = spacings * float(np.median(tree.query(xyz[:, :2], k=2)[0][:, 1]))
+    low = np.zeros(len(xyz), dtype=bool)
+    for i, near in enumerate(tree.query_ball_point(xyz[:, :2], radius)):
+        others = [j for j in near if j != i]
+        low[i] = bool(others) and xyz[others, 2].min() - xyz[i, 2] > depth
+    return low
+
+
+def print_point_low_outliers(clouds: dict) -> None:
+    """SMRF (its cell test off) after a point low-outlier test, the slope chosen per fold."""
+    print("\npoint low-outlier test (depth m, radius in point spacings) then SMRF, slope chosen per fold:")
+    for depth, spacings in ((1.0, 2), (1.0, 3), (1.0, 4), (2.0, 3), (0.5, 3)):
+        tables = {}
+        for name, cloud in clouds.items():
+            xyz, truth = cloud.xyz, cloud["classification"] == 2
+            keep = ~point_low_outliers(xyz, depth, spacings)
+            row = []
+            for slope in V_SLOPES:
+                mask = np.zeros(len(xyz), dtype=bool)
+                mask[keep] = _airborne(xyz[keep], slope=slope, low_outlier_depth=0.0)
+                row.append(_error(mask, truth))
+            tables[name] = np.asarray(row)
+        chosen = leave_one_out(tables, {"slope": V_SLOPES})
+        held = [chosen[n][1] for n in SAMPLES]
+        print(f"depth {depth:g}, {spacings} spacings: " + " ".join(f"{e:6.2f}" for e in held)
+              + f"   mean {np.mean(held):.2f}  (slopes " + ", ".join(f"{chosen[n][0]['slope']:g}" for n in SAMPLES)
+              + f"; at 0.125 on all five {np.mean([tables[n][3] for n in SAMPLES]):.2f})")
 
 
 if __name__ == "__main__":
