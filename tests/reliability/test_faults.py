@@ -72,6 +72,14 @@ def test_signal_during_convert_is_interrupted(big_tile, tmp_path, signum, code, 
     err = err.decode()
     if not writing:
         pytest.skip("the conversion ended before it could be interrupted")
+    if proc.returncode == 0:
+        # the signal landed after the run returned (the last chunk was being published): a finished
+        # run ignores it by design, and its output must then be whole
+        import curbside
+
+        assert len(curbside.read(out / f"o{suffix}")) == 400_000
+        assert not [name for name in listing(out) if name.startswith(".")]  # no temporary file left
+        pytest.skip("the conversion finished before the signal landed")
     assert proc.returncode == code, err
     assert err.strip() == "curbside convert: interrupted"
     assert listing(tmp_path) == [] or listing(out) == []  # no temp file, no spill folder, no new folder
