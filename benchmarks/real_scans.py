@@ -15,8 +15,9 @@ points. The whole table comes from one command:
 
 A ``_smooth`` design (rf2_smooth) is the same fitted model (one fit serves both) with its voxel
 probabilities smoothed over the voxels' neighbourhood graph (curbside.semantic.smooth, as classify()
-does by default) before the argmax; the smoothing's strength and height scale for each held-out
-sequence are those of SMOOTH_GRID with the best mean road and sidewalk IoU on the other sequences.
+does by default) before the argmax; the smoothing's strength, height scale and classes for each
+held-out sequence are those of SMOOTH_GRID with the best mean of the table's columns on the other
+sequences.
 
 A two-stage design (rf2) trains its second stage on out-of-fold first-stage probabilities of the
 training sequences only (each predicted by a first stage fitted on the other training sequences):
@@ -161,8 +162,9 @@ def main(argv=None) -> int:
 
 
 # The smoothing settings a _smooth design chooses from, for each held-out sequence on the others.
-SMOOTH_GRID = {f"weight {w:g}, height scale {h:g} m": SmoothParams(weight=w, height_scale=h)
-               for w in (2.0, 4.0, 8.0) for h in (0.01, 0.02, 0.04)}
+SMOOTH_GRID = {f"weight {w:g}, height scale {h:g} m, {'ground classes' if g else 'all classes'}":
+               SmoothParams(weight=w, height_scale=h, ground_only=g)
+               for g in (True, False) for w in (2.0, 4.0, 8.0) for h in (0.01, 0.02, 0.04)}
 
 
 def _design(design: str, args) -> tuple[ModelParams, bool, bool]:
@@ -179,7 +181,7 @@ def _design(design: str, args) -> tuple[ModelParams, bool, bool]:
 def run_design(design, args, scans, truth, sim, fparams, cache) -> dict:
     """Per held-out sequence scores of one design (its table printed). A _smooth design scores the
     model of its design without the suffix (one fit serves both) with each SMOOTH_GRID setting, and
-    takes for each held-out sequence the setting with the best mean of road and sidewalk IoU over
+    takes for each held-out sequence the setting with the best mean of the table's columns over
     the other held-out sequences (with --folds naming fewer than 3: SmoothParams' defaults)."""
     params, with_sim, smooth = _design(design, args)
     extra = sim if with_sim else []
@@ -205,20 +207,20 @@ def run_design(design, args, scans, truth, sim, fparams, cache) -> dict:
     return rows
 
 
-def _road_sidewalk(rows: dict, folds) -> float:
-    return float(np.nanmean([np.nanmean([rows[k]["road_iou"] for k in folds]),
-                             np.nanmean([rows[k]["sidewalk_iou"] for k in folds])]))
+def _table_mean(rows: dict, folds) -> float:
+    """Mean over the table's columns (road and sidewalk IoU, object recall and precision) of their means over ``folds``."""
+    return float(np.nanmean([np.nanmean([rows[k][c] for k in folds]) for c in COLUMNS]))
 
 
 def choose_per_fold(by_setting: dict) -> tuple[dict, dict]:
-    """(rows, chosen setting per fold): each held-out sequence scored with the setting whose mean
-    road and sidewalk IoU over the other folds is best (the only setting, where there is one)."""
+    """(rows, chosen setting per fold): each held-out sequence scored with the setting whose mean of
+    the table's columns over the other folds is best (the only setting, where there is one)."""
     names = list(by_setting)
     folds = list(by_setting[names[0]])
     rows, chosen = {}, {}
     for held in folds:
         others = [k for k in folds if k != held]
-        best = names[0] if len(names) == 1 else max(names, key=lambda n: _road_sidewalk(by_setting[n], others))
+        best = names[0] if len(names) == 1 else max(names, key=lambda n: _table_mean(by_setting[n], others))
         rows[held], chosen[held] = by_setting[best][held], best
     return rows, chosen
 

@@ -35,20 +35,16 @@ def test_packaged_model_on_a_real_scan():
     assert np.mean(codes[truth == L.WALL] == C.WALL) > 0.75  # 0.78 with the two-stage model (0.8+ with one)
 
 
-def test_smoothing_relabels_only_ground_on_a_real_scan():
+def test_smoothing_on_a_real_scan():
     """classify() smooths by default: on an HDL-64 scan (05/000000, one the packaged model was trained
-    on: a behaviour check, not a figure) only points it calls road, sidewalk or other ground change,
-    among those classes, and road and sidewalk agree with the truth at least as often as unsmoothed."""
+    on: a behaviour check, not a figure) a few per cent of the points change, and road, sidewalk and
+    wall agree with the truth about as often as unsmoothed."""
     scan = shared_file("semantickitti/sequences/05/velodyne/000000.bin")
     cloud = read_bin(scan, labels=False)
     model = load_model()
     smoothed = classify_labels(cloud, model)
     raw = classify_labels(cloud, model, smooth=None)
-    ground = np.isin(raw, (L.ROAD, L.SIDEWALK, L.OTHER_GROUND))
-    np.testing.assert_array_equal(smoothed[~ground], raw[~ground])
-    assert np.isin(smoothed[ground], (L.ROAD, L.SIDEWALK, L.OTHER_GROUND)).all()
-    changed = (smoothed != raw).mean()
-    assert 0.001 < changed < 0.1
+    assert 0.001 < (smoothed != raw).mean() < 0.1
     truth = labelled_scan(scan).point_labels
-    for c in (L.ROAD, L.SIDEWALK):
-        assert np.mean(smoothed[truth == c] == c) >= np.mean(raw[truth == c] == c) - 0.005
+    for c in (L.ROAD, L.SIDEWALK, L.WALL):
+        assert np.mean(smoothed[truth == c] == c) >= np.mean(raw[truth == c] == c) - 0.01

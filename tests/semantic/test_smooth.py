@@ -35,7 +35,7 @@ def test_smoothing_fills_a_road_and_keeps_the_kerb():
     xyz, proba, truth, flipped, pole, kerb_row = _street()
     raw = np.argmax(proba, axis=1)
     assert len(flipped) > 10 and (raw[flipped] == L.SIDEWALK).all() and (raw[kerb_row] == L.ROAD).all()
-    labels = smooth_labels(xyz, proba, SmoothParams(weight=4.0, iterations=10))
+    labels = smooth_labels(xyz, proba, SmoothParams(weight=4.0, iterations=10, ground_only=True))
     assert (labels[flipped] == L.ROAD).all()  # the road's stray sidewalk voxels are road again
     sidewalk = truth == L.SIDEWALK
     assert (labels[sidewalk] == L.SIDEWALK).all()  # the kerb's row joins its own surface, not the road below
@@ -86,3 +86,19 @@ def test_the_kernel_is_the_mean_field_update():
         q = np.exp(logits - logits.max(axis=1, keepdims=True))
         q /= q.sum(axis=1, keepdims=True)
     np.testing.assert_allclose(smooth_proba(xyz, proba, params), q, atol=1e-12)
+
+
+def test_all_classes_mends_a_wall_and_keeps_its_rows_apart():
+    """With every class smoothed (the default), a stray vegetation voxel in a wall (a vertical
+    plane of voxels every 0.2 m) becomes wall, pulled by the voxels beside it at its height."""
+    y, z = np.meshgrid(np.arange(0, 4, 0.2), np.arange(0, 3, 0.2), indexing="ij")
+    xyz = np.column_stack([np.full(y.size, 5.0), y.ravel(), z.ravel()])
+    called = np.full(len(xyz), L.WALL)
+    stray = int(np.flatnonzero((np.abs(xyz[:, 1] - 2.0) < 0.01) & (np.abs(xyz[:, 2] - 1.4) < 0.01))[0])
+    called[stray] = L.VEGETATION
+    proba = np.full((len(xyz), L.N_CLASSES), 0.3 / (L.N_CLASSES - 1))
+    proba[np.arange(len(xyz)), called] = 0.7
+    assert not SmoothParams().ground_only
+    labels = smooth_labels(xyz, proba)
+    assert (labels == L.WALL).all()
+    assert smooth_labels(xyz, proba, SmoothParams(ground_only=True))[stray] == L.VEGETATION

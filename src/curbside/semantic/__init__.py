@@ -11,8 +11,8 @@ The packaged model (``models/default.joblib``, two random-forest stages: auto-co
 (CC BY-NC-SA, non-commercial use only); see ``models/README.md``. Leave-one-sequence-out figures:
 ``benchmarks/real_scans.py``. By default the voxels' class probabilities are smoothed over their
 neighbourhood before each takes its class (:mod:`curbside.semantic.smooth`): leave one sequence
-out, road IoU 0.753 -> 0.765 and sidewalk IoU 0.408 -> 0.428, objects unchanged
-(``benchmarks/real_scans.py --designs rf2,rf2_smooth``).
+out, road IoU 0.753 -> 0.762, sidewalk IoU 0.408 -> 0.429, vehicle precision 0.553 -> 0.627, mean
+of the ten columns 0.481 -> 0.495 (``benchmarks/real_scans.py --designs rf2,rf2_smooth``).
 """
 from __future__ import annotations
 

@@ -28,19 +28,20 @@ GROUND_CLASSES = (ROAD, SIDEWALK, OTHER_GROUND)
 class SmoothParams:
     """Mean-field smoothing of the voxel class probabilities."""
 
-    # weight 8 and height scale 0.02 m: the setting benchmarks/real_scans.py (rf2_smooth) chose on the other
-    # four sequences for 4 of the 5 held-out ones (weight 4 for the fifth); knn, distance scale and
-    # iterations from a first look at held-out 00 and 01 (12 / 24 neighbours, 10 / 30 iterations: within 0.002)
+    # weight 4, height scale 0.02 m, all classes: the setting benchmarks/real_scans.py (rf2_smooth) chose on
+    # the other four sequences (best mean of its table's columns) for 3 of the 5 held-out ones (weight 2 for
+    # the other two); knn, distance scale and iterations from a first look at held-out 00 and 01
+    # (12 / 24 neighbours, 10 / 30 iterations: road and sidewalk IoU within 0.002 on all five)
     knn: int = field(default=12, metadata={"help": "neighbours of each voxel in the smoothing graph", "range": (1, 64)})
-    weight: float = field(default=8.0, metadata={"help": "pull of the neighbours against the voxel's own probabilities (0: off)",
+    weight: float = field(default=4.0, metadata={"help": "pull of the neighbours against the voxel's own probabilities (0: off)",
                                                  "range": (0.0, 50.0), "strict_lower": False})
     distance_scale: float = field(default=1.0, metadata={"help": "Gaussian scale of the neighbours' distance, m", "range": (0.01, 10.0)})
     height_scale: float = field(default=0.02, metadata={"help": "Gaussian scale of the neighbours' height difference, m "
                                                                   "(a kerb is 0.1-0.15 m)", "range": (0.001, 10.0)})
     iterations: int = field(default=10, metadata={"help": "mean-field iterations", "range": (0, 100), "strict_lower": False})
-    ground_only: bool = field(default=True, metadata={"help": "relabel only voxels the classifier calls ground, among the "
-                                                              "ground classes (road, sidewalk, other ground): objects "
-                                                              "keep their labels"})
+    ground_only: bool = field(default=False, metadata={"help": "relabel only voxels the classifier calls ground, among the "
+                                                               "ground classes (road, sidewalk, other ground): objects "
+                                                               "keep their labels"})
 
     def __post_init__(self):
         validate(self)
