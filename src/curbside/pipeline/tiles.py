@@ -81,7 +81,21 @@ def check_tile_size(value, align: float = 0.0, option: str = "--tile-size", stag
     without one) to MAX_TILING_M.
 
     Why a lower bound: a tile is a whole number of the stage's grid blocks, so a smaller value was
-    silently rounded up to one block (``--tile 0.001`` ran 64 m tiles)."""
+    silently rounded up to one block (``--tile 0.001`` ran 64 m tiles).
+
+    Parameters
+    ----------
+    value : float
+        The tile side given, m.
+    align : float, optional
+        The stage's grid block, m (0: none; the floor is then MIN_TILE_M).
+    option : str, optional
+        The option's name as the user wrote it (``--tile`` or ``--tile-size``).
+    stage : str, optional
+        The stage's name, for the message.
+    where : str, optional
+        Where the value came from (a pipeline file), put before the message.
+    """
     low = align if align > 0 else MIN_TILE_M
     if isinstance(value, (int, float)) and math.isfinite(value) and low - 1e-9 <= value <= MAX_TILING_M:
         return

@@ -796,6 +796,22 @@ def corner_frames(corners: np.ndarray, sigma_xy: float, sigma_z: float, sigma_al
     end, blurred where passes disagree) to centimetres (simulated seeds 1, 2, 21: up to 2 and 5 cm),
     so the along row gets ``sqrt(sigma_xy^2 + sigma_along^2)``. Without a partner, or with
     ``sigma_along`` None, the frame is x, y, z with ``sigma_xy``, ``sigma_xy``, ``sigma_z``.
+
+    Parameters
+    ----------
+    corners : (K, 3) array
+        The marking corners, m.
+    sigma_xy, sigma_z : float
+        Their plan and height errors (1 sigma), m.
+    sigma_along : float, optional
+        The extra error along the marking, m (None or 0: isotropic plan error).
+    partner : float, optional
+        Search radius for the corner across the marking, m.
+
+    Returns
+    -------
+    (K, 3, 3) array
+        Each corner's whitening matrix (rows: along, across, up, divided by their sigma).
     """
     corners = np.asarray(corners, dtype=np.float64).reshape(-1, 3)
     K = len(corners)
@@ -900,6 +916,22 @@ def sparse_normal_equations(cols: np.ndarray, vals: np.ndarray, b: np.ndarray, P
     Row r of A holds ``vals[r]`` at columns ``cols[r]`` (repeats add up); ``b`` (R,) is the right-hand side.
     A sparse product: the former bincount over every (column, column) pair of every row was the
     largest cost of a Gauss-Newton step (16 x 16 products a row, scattered).
+
+    Parameters
+    ----------
+    cols : (R, k) array of int
+        The unknowns each row touches.
+    vals : (R, k) array
+        The row's coefficients at those columns.
+    b : (R,) array
+        Right-hand side.
+    P : int
+        Number of unknowns.
+
+    Returns
+    -------
+    tuple of arrays
+        A^T A (P, P), dense, and A^T b (P,).
     """
     from scipy.sparse import csr_matrix
 

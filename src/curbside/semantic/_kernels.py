@@ -130,7 +130,21 @@ def in_row_chunks(kernel, n: int, threads: int, *args, min_rows: int = PARALLEL_
     The kernels are serial and release the GIL, on a small thread pool, rather than numba's
     ``parallel=True``: its OpenMP threads spin-wait after every parallel region (GNU libgomp's
     default policy), measured at about 7 ms of the other core's CPU per region, which on a shared
-    machine is taken from other work; a pool's idle threads sleep."""
+    machine is taken from other work; a pool's idle threads sleep.
+
+    Parameters
+    ----------
+    kernel : numba function
+        Serial, GIL-releasing kernel called as ``kernel(*args, lo, hi)`` on rows ``lo:hi``.
+    n : int
+        Rows in all.
+    threads : int
+        Chunks run at once (at most the cores, and ``n // min_rows``).
+    *args
+        The kernel's leading arguments.
+    min_rows : int, optional
+        Fewest rows a chunk gets (below that one thread does all).
+    """
     threads = max(1, min(int(threads), os.cpu_count() or 1, n // max(1, int(min_rows))))
     if threads == 1:
         kernel(*args, 0, n)
@@ -191,7 +205,25 @@ def forest_proba_rows(X, roots, nodes, thresholds, leaf_values, out, lo, hi):
     0 is the leaf ``-child - 1`` of ``leaf_values``. The walk branches (the NaN test keeps the
     compiler from turning it into a select): neighbouring voxels mostly take the same path, and a
     predicted branch lets the CPU load the next node ahead. Measured against branch-free selects and
-    two or four rows walked in lockstep, it was as fast on the first stage and twice as fast on the second."""
+    two or four rows walked in lockstep, it was as fast on the first stage and twice as fast on the second.
+
+    Parameters
+    ----------
+    X : (N, F) float32 array
+        The feature rows.
+    roots : (T,) int32 array
+        Each tree's root (a split index, or below 0 a leaf).
+    nodes : (m, 4) int32 array
+        Per split: feature, left child, right child, whether NaN goes left.
+    thresholds : (m,) float32 array
+        Split thresholds (rounded down to float32, so ``x <= t`` is scikit-learn's test).
+    leaf_values : (L, classes) float64 array
+        Class fractions of each leaf.
+    out : (N, classes) float64 array
+        Filled at rows ``lo:hi``.
+    lo, hi : int
+        The rows this call evaluates.
+    """
     n_classes = out.shape[1]
     out[lo:hi] = 0.0
     for t in range(roots.shape[0]):
@@ -214,7 +246,19 @@ def window_means(cum, lo, hi, out, col):
     mean of each class over a window from cumulative sums ``cum`` (cells, 1 + classes; count first).
 
     One pass, a row of ``cum`` read once per voxel: the numpy form (gather, subtract, divide, transpose
-    into ``out``) made a temporary per step and took about 2 ms a window on 32 k voxels."""
+    into ``out``) made a temporary per step and took about 2 ms a window on 32 k voxels.
+
+    Parameters
+    ----------
+    cum : (cells + 1, 1 + classes) array
+        Cumulative sums along the ray or row: count first, then each class's probability.
+    lo, hi : (N,) int arrays
+        Each voxel's window, as rows of ``cum``.
+    out : (N, columns) float32 array
+        Written at columns ``col:col + classes``.
+    col : int
+        First column written.
+    """
     n_classes = cum.shape[1] - 1
     for i in range(lo.shape[0]):
         a = hi[i]
@@ -228,7 +272,19 @@ def window_means(cum, lo, hi, out, col):
 def cell_means(grids, flat, out, col):
     """``out[i, col + c] = grids[1 + c, flat[i]] / max(grids[0, flat[i]], 1e-9)``: mean of each class
     over a voxel's window from window sums ``grids`` (1 + classes, cells; count first), read at the
-    voxel's cell only (numpy divided the whole grid, then gathered and transposed)."""
+    voxel's cell only (numpy divided the whole grid, then gathered and transposed).
+
+    Parameters
+    ----------
+    grids : (1 + classes, cells) array
+        Window sums per cell: count first, then each class's probability.
+    flat : (N,) int array
+        Each voxel's cell (flat index).
+    out : (N, columns) float32 array
+        Written at columns ``col:col + classes``.
+    col : int
+        First column written.
+    """
     n_classes = grids.shape[0] - 1
     for i in range(flat.shape[0]):
         f = flat[i]

@@ -180,7 +180,24 @@ class PointRCNN(nn.Module):
         The centre is voted (VoteNet, Qi et al. 2019): each pooled point, with its own feature beside the crop's
         pooled one, gives an offset to the centre and a weight; the centre is the softmax-weighted mean of the
         points moved by their offsets, and the head adds a residual to it. A max pool alone cannot average
-        the one to five hits of a pedestrian, whose mean is where its centre lies."""
+        the one to five hits of a pedestrian, whose mean is where its centre lies.
+
+        Parameters
+        ----------
+        feats : torch.Tensor
+            (R, P, C) per-point features of each crop, in its proposal's frame.
+        glob : torch.Tensor
+            (R, G) per-crop features (class, size, baseline score, extent, sensor direction and range).
+        labels : torch.Tensor
+            (R,) class index of each proposal: which class's outputs are read.
+        diag : torch.Tensor
+            (R,) bird's-eye diagonal of each proposal, m (scales the voted offsets).
+
+        Returns
+        -------
+        tuple of torch.Tensor
+            Box residuals (R, 7) and confidence logits (R,).
+        """
         point = self.point_mlp(feats)
         x = point.max(dim=1).values
         rows = torch.arange(feats.shape[0])
