@@ -280,10 +280,8 @@ def cell_means(grids, flat, out, col):
         Window sums per cell: count first, then each class's probability.
     flat : (N,) int array
         Each voxel's cell (flat index).
-    out : (N, columns) float32 array
-        Written at columns ``col:col + classes``.
-    col : int
-        First column written.
+    out, col
+        As in :func:`window_means`.
     """
     n_classes = grids.shape[0] - 1
     for i in range(flat.shape[0]):
