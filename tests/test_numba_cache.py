@@ -71,3 +71,25 @@ def test_concurrent_compiles_of_one_function_keep_every_entry(tmp_path: Path):
     out = subprocess.run([sys.executable, "-c", check], capture_output=True, text=True, cwd=tmp_path)
     assert out.returncode == 0, out.stderr[-2000:]
     assert out.stdout.split() == [str(len(TYPES)), "0"]
+
+
+def test_a_lock_that_cannot_be_had_leaves_numba_as_it_was(tmp_path: Path):
+    """A lock file this process cannot open (another user's, on a shared cache; here a folder in its
+    place) is no error: the cache is read and written unlocked, as numba does on its own."""
+    (tmp_path / "kernel_under_test.py").write_text(KERNEL)
+    cache = tmp_path / "cache"
+    script = textwrap.dedent(f"""
+        import sys
+        sys.path.insert(0, {str(tmp_path)!r})
+        import kernel_under_test as k
+        print(k.twice_plus_one(2), sum(k.twice_plus_one.stats.cache_hits.values()))
+    """)
+    env = {**__import__("os").environ, "NUMBA_CACHE_DIR": str(cache)}
+    first = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, env=env)
+    assert first.returncode == 0 and first.stdout.split() == ["5", "0"], first.stderr[-2000:]
+    for lock in cache.rglob("*.nbi.lock"):
+        lock.unlink()
+        lock.mkdir()  # os.open fails on it, as on a 644 file of another user
+    second = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, env=env)
+    assert second.returncode == 0, second.stderr[-2000:]
+    assert second.stdout.split() == ["5", "1"]  # loaded from the cache, unlocked

@@ -31,17 +31,23 @@ def _locked(index_path: str, create_folder: bool):
     import fcntl
 
     folder = os.path.dirname(index_path)
-    if not os.path.isdir(folder):
-        if not create_folder:
-            yield
-            return
+    if not os.path.isdir(folder) and not create_folder:
+        yield
+        return
+    fd = None
+    try:
         os.makedirs(folder, exist_ok=True)
-    with open(index_path + ".lock", "a+b") as handle:
-        fcntl.flock(handle, fcntl.LOCK_EX)
-        try:
-            yield
-        finally:
-            fcntl.flock(handle, fcntl.LOCK_UN)
+        # read-only is enough for flock: a cache folder shared by several users (mode 1777) holds
+        # lock files other users made, which this user may not open for writing
+        fd = os.open(index_path + ".lock", os.O_RDONLY | os.O_CREAT, 0o666)
+        fcntl.flock(fd, fcntl.LOCK_EX)
+    except OSError:
+        pass  # no lock to be had (a read-only cache, a file system without flock): numba's own behaviour
+    try:
+        yield
+    finally:
+        if fd is not None:
+            os.close(fd)  # closing releases the lock
 
 
 def _with_lock(method, create_folder: bool):
