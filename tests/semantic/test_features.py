@@ -116,3 +116,26 @@ def test_eigen_features_alike_on_one_or_two_threads():
     pts = np.column_stack([rng.uniform(0, 30, 2 * PARALLEL_MIN_POINTS + 100), rng.uniform(0, 30, 2 * PARALLEL_MIN_POINTS + 100),
                            rng.normal(0, 0.05, 2 * PARALLEL_MIN_POINTS + 100)])
     np.testing.assert_array_equal(eigen_features(pts, 9, workers=1), eigen_features(pts, 9, workers=2))
+
+
+def test_an_empty_scan_and_stray_far_returns_are_refused_in_one_line():
+    """An empty scan, and returns kilometres out (the grids span the scan: 5 km ran out of memory),
+    are DataErrors naming the problem; a frame within the sensors' reach passes."""
+    import pytest
+
+    from curbside.errors import DataError
+    from curbside.semantic.features import MAX_SENSOR_RANGE, check_sensor_origin
+
+    with pytest.raises(DataError, match="no points"):
+        check_sensor_origin(np.zeros((0, 3)))
+    rng = np.random.default_rng(0)
+    frame = rng.uniform(-60, 60, (2000, 3))
+    frame[0] = (1.0, 1.0, -1.7)
+    check_sensor_origin(frame)
+    far = frame.copy()
+    far[5] = (2000.0, 3.0, 0.0)
+    with pytest.raises(DataError, match=f"2000 m from the sensor.*within {MAX_SENSOR_RANGE:.0f} m"):
+        check_sensor_origin(far)
+    far[5] = (np.nan, 3.0, 0.0)
+    with pytest.raises(DataError, match="NaN"):
+        check_sensor_origin(far)

@@ -45,6 +45,9 @@ STEP_AZIMUTH_BINS = 360
 # A spinning sensor sees the ground a few metres around itself (KITTI's nearest returns lie 2-4 m out);
 # a nearest point farther than this means the scan is not in its sensor's frame.
 MAX_ORIGIN_GAP = 20.0
+# The features' grids span the scan's plan extent: a few stray returns kilometres out made them
+# gigabytes (2 km: 3.5 GB; 5 km: out of memory). Spinning sensors reach 100-250 m.
+MAX_SENSOR_RANGE = 500.0
 
 
 @dataclass(frozen=True)
@@ -178,15 +181,25 @@ def _step_context(xyz, step, smin, sshape, sflat, cell) -> tuple[np.ndarray, np.
 
 def check_sensor_origin(xyz: np.ndarray) -> None:
     """DataError unless the sensor origin (0, 0) lies inside the scan's plan footprint, within
-    MAX_ORIGIN_GAP of its nearest point: range, kerb side and the ground under the sensor read it."""
+    MAX_ORIGIN_GAP of its nearest point: range, kerb side and the ground under the sensor read it; and
+    unless every point lies within MAX_SENSOR_RANGE of it in plan (the grids span the scan's extent)."""
+    if len(xyz) == 0:
+        raise DataError("the scan holds no points; give a frame with points")
     x, y = xyz[:, 0], xyz[:, 1]  # column by column: a reduction over axis 0 of (n, 2) is several times slower
     lo, hi = np.array([x.min(), y.min()]), np.array([x.max(), y.max()])
+    if not (np.isfinite(lo).all() and np.isfinite(hi).all()):
+        raise DataError("the scan holds NaN or infinite coordinates; drop those points first")
     gap = float(np.sqrt(np.min(x * x + y * y)))
     if gap > MAX_ORIGIN_GAP or np.any(lo > 0) or np.any(hi < 0):
         raise DataError(f"the sensor origin (0, 0, 0) is not inside the scan (x {lo[0]:.1f}..{hi[0]:.1f} m, "
                         f"y {lo[1]:.1f}..{hi[1]:.1f} m, nearest point {gap:.1f} m from it); the learned classifier "
                         "needs the scan in its sensor's frame: give the frame before a pose moved it (e.g. a KITTI "
                         "velodyne .bin) or subtract the sensor's position")
+    reach = float(max(-lo.min(), hi.max()))
+    if reach > MAX_SENSOR_RANGE:
+        raise DataError(f"the scan has points {reach:.0f} m from the sensor (x {lo[0]:.0f}..{hi[0]:.0f} m, "
+                        f"y {lo[1]:.0f}..{hi[1]:.0f} m); the learned classifier reads one sensor frame, whose "
+                        f"returns lie within {MAX_SENSOR_RANGE:.0f} m: drop the stray far returns first")
 
 
 def compute_features(xyz, intensity=None, params: FeatureParams = FeatureParams(), workers: int = 2) -> VoxelFeatures:
