@@ -100,3 +100,23 @@ def test_a_damaged_hierarchy_is_named_when_indexed(inputs, tmp_path):
     cut.write_bytes(bytes(raw[: first + 40]))
     with pytest.raises(InputFileError, match=r"cut\.copc\.laz"):
         index_inputs(cut)
+
+
+@pytest.mark.parametrize("links", [1, 2])
+def test_a_hierarchy_page_that_links_back_is_refused_at_once(inputs, tmp_path, links):
+    """A root page whose entries point at itself was walked up to a million times (one link) or
+    without end (two links: each visit queued two more)."""
+    import struct
+
+    import laspy
+
+    folder, _ = inputs
+    raw = bytearray((folder / "in.copc.laz").read_bytes())
+    with laspy.open(folder / "in.copc.laz") as r:
+        info = r.header.vlrs[0]
+    first, size = int(info.hierarchy_root_offset), int(info.hierarchy_root_size)
+    for k in range(links):  # entry k: a child page (point count -1) at the root page itself
+        raw[first + 32 * k:first + 32 * (k + 1)] = struct.pack("<4iQii", 0, 0, 0, 0, first, size, -1)
+    (tmp_path / "loop.copc.laz").write_bytes(bytes(raw))
+    with pytest.raises(InputFileError, match=r"loop\.copc\.laz.*links the page .* twice"):
+        index_inputs(tmp_path / "loop.copc.laz")

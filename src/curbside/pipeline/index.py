@@ -14,6 +14,8 @@ laid over.
 """
 from __future__ import annotations
 
+from collections import deque
+
 import glob
 import logging
 from dataclasses import dataclass, field
@@ -193,11 +195,15 @@ def read_copc_hierarchy(path: Path, info, point_count: int) -> CopcHierarchy:
     ``hierarchy_root_offset``, ``hierarchy_root_size``).
     """
     size = Path(path).stat().st_size
-    pending = [(int(info.hierarchy_root_offset), int(info.hierarchy_root_size))]
-    nodes, pages = [], 0
+    pending = deque([(int(info.hierarchy_root_offset), int(info.hierarchy_root_size))])
+    nodes, pages, seen = [], 0, set()
     with open(path, "rb") as fh:
         while pending:
-            offset, nbytes = pending.pop(0)
+            offset, nbytes = pending.popleft()
+            if offset in seen:  # a page linked twice (to itself, or a loop) would be walked for ever
+                raise InputFileError(f"{path}: its COPC hierarchy links the page at byte {offset} twice; the file "
+                                     "is damaged (rewrite it: curbside convert IN OUT.copc.laz)")
+            seen.add(offset)
             pages += 1
             if nbytes < 0 or nbytes % _COPC_ENTRY.itemsize or offset + nbytes > size or pages > _MAX_COPC_PAGES:
                 raise InputFileError(f"{path}: a COPC hierarchy page ({nbytes} bytes at {offset}) lies outside the "
