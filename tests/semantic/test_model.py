@@ -154,3 +154,20 @@ def test_compiled_forest_threads_work_in_a_forked_child():
     with multiprocessing.get_context("fork").Pool(1) as pool:
         got = pool.apply_async(compiled.predict_proba, (X, 2)).get(timeout=60)
     np.testing.assert_array_equal(got, expect)
+
+
+def test_a_bagging_ensemble_is_left_to_scikit_learn():
+    """Bagged trees fitted on feature subsets are not packed (the walk would read the wrong
+    columns): estimator_proba gives the ensemble's own probabilities."""
+    from sklearn.ensemble import BaggingClassifier
+    from sklearn.tree import DecisionTreeClassifier
+
+    from curbside.semantic.model import compiled_forest, estimator_proba
+
+    rng = np.random.default_rng(3)
+    X = rng.normal(size=(600, 6)).astype(np.float32)
+    y = (X[:, 4] + 0.3 * X[:, 5] > 0).astype(int)
+    bag = BaggingClassifier(DecisionTreeClassifier(), n_estimators=8, max_features=3, random_state=0).fit(X, y)
+    assert compiled_forest(bag) is None
+    proba = estimator_proba(bag, X, "rf")
+    assert np.allclose(proba[:, bag.classes_], bag.predict_proba(X)) and np.allclose(proba.sum(axis=1), 1)

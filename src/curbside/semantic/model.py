@@ -236,6 +236,12 @@ _COMPILED: "weakref.WeakKeyDictionary" = weakref.WeakKeyDictionary()
 def compiled_forest(estimator) -> CompiledForest | None:
     """``estimator`` packed as a :class:`CompiledForest` (kept while the estimator lives, repacked
     where it was refitted), or None where it is not a forest of decision trees."""
+    from sklearn.ensemble import ExtraTreesClassifier, RandomForestClassifier
+
+    # only forests whose every tree reads all features: a bagging ensemble's trees are fitted on
+    # feature subsets (estimators_features_), which the packed walk would read wrongly
+    if not isinstance(estimator, (RandomForestClassifier, ExtraTreesClassifier)):
+        return None
     trees = getattr(estimator, "estimators_", None)
     if not isinstance(trees, list) or not hasattr(estimator, "classes_"):
         return None
