@@ -169,3 +169,15 @@ def test_weights_without_vote_layers_load_with_the_votes_off(tmp_path):
     with torch.no_grad():
         assert torch.count_nonzero(old(*args)[0]) == 0  # the untrained head alone keeps the proposal
         assert torch.count_nonzero(new(*args)[0][:, :2]) == 2  # the votes move it to the head's hits
+
+
+def test_weights_without_votes_saved_again_still_load_with_the_votes_off(tmp_path):
+    """Saving a net whose votes are off leaves the vote layers out, so the file loads as it was."""
+    model = build("pointrcnn", TINY)
+    record = torch.load(save(model, tmp_path / "w.pt"), weights_only=True)
+    record["state_dict"] = {k: v for k, v in record["state_dict"].items() if not k.startswith("vote")}
+    torch.save(record, tmp_path / "old.pt")
+    old = load(tmp_path / "old.pt").network
+    again = load(save(old, tmp_path / "again.pt")).network
+    assert not old.use_votes and not again.use_votes
+    assert not any(k.startswith("vote") for k in torch.load(tmp_path / "again.pt", weights_only=True)["state_dict"])

@@ -222,8 +222,19 @@ class PointRCNN(nn.Module):
         load with the votes off, so they give the boxes they were trained to give."""
         self.use_votes = "vote_out.weight" in state_dict
         if not self.use_votes:
-            state_dict = {**{k: v for k, v in self.state_dict().items() if k.startswith("vote")}, **state_dict}
+            own = super().state_dict()
+            state_dict = {**{k: v for k, v in own.items() if k.startswith("vote")}, **state_dict}
         return super().load_state_dict(state_dict, strict, assign)
+
+    def state_dict(self, *args, **kwargs):
+        """As :meth:`torch.nn.Module.state_dict`, without the vote layers while the votes are off: the
+        presence of ``vote_out.weight`` is what turns them on when the file is loaded again."""
+        state = super().state_dict(*args, **kwargs)
+        if not self.use_votes:
+            prefix = kwargs.get("prefix", "")
+            for key in [k for k in state if k[len(prefix):].startswith("vote")]:
+                del state[key]
+        return state
 
     def proposals(self, points: np.ndarray):
         """Stage one: proposal boxes (R, 7), class indices (R,), scores (R,), second-pass flags (R,), and the
