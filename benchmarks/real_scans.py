@@ -204,6 +204,10 @@ def run_design(design, args, scans, truth, sim, fparams, cache) -> dict:
                 f"training; fit {np.mean(fit_s):.0f} s a fold)"
                 + (f"; labels smoothed (semantic.smooth), setting per held-out sequence chosen on the others: {chosen}"
                    if smooth else ""), rows)
+    shipped = [name for name, sp in grid.items() if sp == SmoothParams()]
+    if smooth and len(grid) > 1 and shipped:  # what classify() runs by default, the same on every fold
+        print_table(f"learned {params.method}, {stages} stages, labels smoothed with classify()'s default ({shipped[0]}) "
+                    "on every held-out sequence", by_setting[shipped[0]])
     return rows
 
 
