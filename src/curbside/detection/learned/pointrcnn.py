@@ -141,7 +141,8 @@ def crop_inputs(points: np.ndarray, ground: np.ndarray, boxes: np.ndarray, label
                                   _extent_features(local[above], height[idx][above])])
         if len(idx) == 0:
             continue
-        # object points first, ground points fill the rest; a short crop repeats points (the max pool ignores repeats; the vote softmax counts each copy, as it did in training)
+        # object points first, ground points fill the rest; a short crop repeats points (the max pool
+        # ignores repeats; the vote softmax counts each copy, as it did in training)
         order = np.concatenate([rng.permutation(np.flatnonzero(above)), rng.permutation(np.flatnonzero(~above))])
         order = np.resize(order, p) if len(order) < p else order[:p]
         z = points[idx[order], 2] - boxes[k, 2]
