@@ -72,9 +72,22 @@ def _predict(cloud, model, workers: int, smooth):
 def classify_labels(cloud, model=None, workers: int = 2, smooth=_DEFAULT) -> np.ndarray:
     """Class index per point (``CLASS_NAMES`` order) of a cloud with its sensor at the origin.
 
-    ``model``: a SemanticModel, a model file path, or None for the packaged default; ``smooth``:
-    the smoothing of the voxels' probabilities (:class:`SmoothParams`; left out: its defaults;
-    None: off, each voxel's own most probable class)."""
+    Parameters
+    ----------
+    cloud : Cloud
+        The scan, in a frame with its sensor at the origin.
+    model : SemanticModel or path, optional
+        The classifier, or a model file; None: the packaged default.
+    workers : int, optional
+        Threads for the features and the forests.
+    smooth : SmoothParams or None, optional
+        The smoothing of the voxels' probabilities (left out: its defaults; None: off, each voxel's
+        own most probable class).
+
+    Returns
+    -------
+    (N,) array of int
+    """
     labels, _ = _predict(cloud, model, workers, smooth)
     return labels
 
@@ -84,9 +97,15 @@ def classify(cloud, model=None, workers: int = 2, smooth=_DEFAULT) -> np.ndarray
     ground, 70 wall (building and fence), 67 pole, 5 tree (trunks and vegetation over 2 m),
     4 bush (vegetation up to 2 m), 69 vehicle, 1 other.
 
-    ``cloud`` is a Cloud in a frame with the sensor at the origin (a KITTI or simulator scan);
-    ``model`` a SemanticModel, a model file path, or None for the packaged default; ``smooth`` as
-    in :func:`classify_labels`."""
+    Parameters
+    ----------
+    cloud, model, workers, smooth
+        As in :func:`classify_labels` (a KITTI or simulator scan, say).
+
+    Returns
+    -------
+    (N,) array of uint8
+    """
     from .labels import to_curbside_codes
 
     labels, height = _predict(cloud, model, workers, smooth)
