@@ -115,6 +115,11 @@ def _frame_arrays(table: TrackingTable, cls: str, n_frames: int):
     return [(t.track_id[starts[f]:starts[f + 1]], xy[starts[f]:starts[f + 1]]) for f in range(n_frames)]
 
 
+def _frame_count(truth: TrackingTable, hyp: TrackingTable, n_frames: int | None) -> int:
+    """``n_frames``, or (None) one past the last frame either table holds."""
+    return n_frames or int(max(truth.frame.max() if len(truth) else -1, hyp.frame.max() if len(hyp) else -1)) + 1
+
+
 def _distances(a, b) -> np.ndarray:
     return np.hypot(a[:, None, 0] - b[None, :, 0], a[:, None, 1] - b[None, :, 1])
 
@@ -139,7 +144,7 @@ def accumulate(truth: TrackingTable, hyp: TrackingTable, cls: str, max_distance:
     """
     import motmetrics as mm
 
-    n = n_frames or int(max(truth.frame.max() if len(truth) else -1, hyp.frame.max() if len(hyp) else -1)) + 1
+    n = _frame_count(truth, hyp, n_frames)
     acc = mm.MOTAccumulator(auto_id=True)
     for (gid, gxy), (hid, hxy) in zip(_frame_arrays(truth, cls, n), _frame_arrays(hyp, cls, n)):
         d = _distances(gxy, hxy)
@@ -153,14 +158,10 @@ def hota_sequence(truth: TrackingTable, hyp: TrackingTable, cls: str, max_distan
 
     Parameters
     ----------
-    truth, hyp : TrackingTable
-        Truth and tracker output.
-    cls : str
-        The class scored.
+    truth, hyp, cls, n_frames
+        As in :func:`accumulate`.
     max_distance : float, optional
         Centre distance (m) at which the similarity reaches 0.
-    n_frames : int, optional
-        Frames scored; None: up to the last frame either table holds.
 
     Returns
     -------
@@ -169,7 +170,7 @@ def hota_sequence(truth: TrackingTable, hyp: TrackingTable, cls: str, max_distan
     """
     from trackeval.metrics import HOTA
 
-    n = n_frames or int(max(truth.frame.max() if len(truth) else -1, hyp.frame.max() if len(hyp) else -1)) + 1
+    n = _frame_count(truth, hyp, n_frames)
     gt, tr = _frame_arrays(truth, cls, n), _frame_arrays(hyp, cls, n)
     gmap = {v: k for k, v in enumerate(np.unique(np.concatenate([g[0] for g in gt] + [np.empty(0, np.int64)])))}
     tmap = {v: k for k, v in enumerate(np.unique(np.concatenate([h[0] for h in tr] + [np.empty(0, np.int64)])))}
@@ -230,7 +231,7 @@ def quick_mota(truth: TrackingTable, hyp: TrackingTable, cls: str, max_distance:
     """
     from scipy.optimize import linear_sum_assignment
 
-    n = n_frames or int(max(truth.frame.max() if len(truth) else -1, hyp.frame.max() if len(hyp) else -1)) + 1
+    n = _frame_count(truth, hyp, n_frames)
     last: dict[int, int] = {}  # truth id -> hypothesis id it was last matched to
     fn = fp = sw = gt_total = 0
     for (gid, gxy), (hid, hxy) in zip(_frame_arrays(truth, cls, n), _frame_arrays(hyp, cls, n)):
