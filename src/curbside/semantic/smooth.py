@@ -145,14 +145,8 @@ def smooth_labels(centroids: np.ndarray, proba: np.ndarray, params: SmoothParams
 
     Parameters
     ----------
-    centroids : (m, 3) array
-        Voxel centroids, m.
-    proba : (m, C) array
-        The classifier's class probabilities of those voxels.
-    params : SmoothParams
-        Graph and strength of the smoothing.
-    workers : int
-        Threads of the neighbour search.
+    centroids, proba, params, workers
+        As in :func:`smooth_proba`.
 
     Returns
     -------
