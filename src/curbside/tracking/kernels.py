@@ -103,12 +103,8 @@ def ukf_predict(x, P, Q, wm, wc, scale, dt, v0, fade):  # pragma: no cover - com
         (2 d + 1,) weights of the sigma points for the mean and for the covariance.
     scale : float
         The sigma points' spread: they sit at the columns of the square root of ``scale * P``.
-    dt : float
-        Time step, s.
-    v0 : float
-        The turn-rate regulariser (FilterParams.turn_speed), m/s.
-    fade : float
-        The factor the acceleration keeps over the step.
+    dt, v0, fade
+        As in :func:`model`.
 
     Returns
     -------
