@@ -1,6 +1,7 @@
-"""``evaluate tracking PRED TRUTH``: a UAV flight folder as TRUTH gives its filled truth (the blinks of
-up to --fill-gaps frames filled, the default) or its visible one; a KITTI label file as TRUTH refuses
-the options that choose a flight's truth in one line instead of ignoring them."""
+"""``evaluate tracking PRED TRUTH``: a UAV flight folder as TRUTH gives its visible truth (the seen boxes
+required, the rest of each track don't care: the default, the seed paper's labels) or its filled one (the
+blinks of up to --fill-gaps frames filled); a KITTI label file as TRUTH refuses the options that choose a
+flight's truth in one line instead of ignoring them."""
 import json
 
 import numpy as np
@@ -39,11 +40,20 @@ def _score(tmp_path, pred, truth, *options):
     return report, (ped["GT"], ped["FN"], ped["FP"])
 
 
-def test_the_default_filled_truth_of_a_flight_fills_its_blinks(flight, tmp_path):
+def test_the_default_visible_truth_of_a_flight_requires_only_its_seen_boxes(flight, tmp_path):
+    # the seen boxes are required (GT 8); coasting through the blinks is neither right nor wrong
+    coasted, seen_only = _pred(tmp_path / "coasted.txt", range(21)), _pred(tmp_path / "seen.txt", SEEN)
+    for pred in (coasted, seen_only):
+        report, counts = _score(tmp_path, pred, flight)
+        assert counts == (8, 0, 0) and report["Pedestrian"]["MOTA"] == pytest.approx(1.0)
+        assert (report["truth_kind"], report["fill_gaps"], report["min_points"]) == ("visible", None, 1)
+
+
+def test_the_filled_truth_of_a_flight_fills_its_blinks(flight, tmp_path):
     # a tracker coasting through every blink of up to 10 frames: perfect against the filled truth;
     # it was scored against the seen boxes alone (GT 8, FP 13)
     pred = _pred(tmp_path / "coasted.txt", range(21))
-    report, counts = _score(tmp_path, pred, flight)
+    report, counts = _score(tmp_path, pred, flight, "--truth", "filled")
     assert counts == (21, 0, 0) and report["Pedestrian"]["MOTA"] == pytest.approx(1.0)
     assert (report["truth_kind"], report["fill_gaps"], report["min_points"]) == ("filled", 10, None)
 
@@ -51,11 +61,11 @@ def test_the_default_filled_truth_of_a_flight_fills_its_blinks(flight, tmp_path)
 def test_fill_gaps_sets_the_longest_blink_filled(flight, tmp_path):
     pred = _pred(tmp_path / "coasted.txt", range(21))
     # 3 frames: the short blink filled (GT 8 + 3), the 10-frame one not (its coasted boxes are FP)
-    assert _score(tmp_path, pred, flight, "--fill-gaps", "3")[1] == (11, 0, 10)
-    assert _score(tmp_path, pred, flight, "--fill-gaps", "0")[1] == (8, 0, 13)
+    assert _score(tmp_path, pred, flight, "--truth", "filled", "--fill-gaps", "3")[1] == (11, 0, 10)
+    assert _score(tmp_path, pred, flight, "--truth", "filled", "--fill-gaps", "0")[1] == (8, 0, 13)
     # a tracker that reports only the seen boxes misses the filled ones
     seen_only = _pred(tmp_path / "seen.txt", SEEN)
-    assert _score(tmp_path, seen_only, flight)[1] == (21, 13, 0)
+    assert _score(tmp_path, seen_only, flight, "--truth", "filled")[1] == (21, 13, 0)
 
 
 @pytest.mark.parametrize("options, message", [

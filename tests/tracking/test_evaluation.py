@@ -203,6 +203,9 @@ def test_uav_protocol_visible_truth(tmp_path):
     vis = uav_protocol([tmp_path], cfg, filters=("kf",), detections=perfect, truth="visible")
     assert vis["truth"] == "visible" and vis["kf"]["Pedestrian"]["GT"] == 14
     assert vis["kf"]["Pedestrian"]["MOTA"] == pytest.approx(1.0)
-    filled = uav_protocol([tmp_path], {**cfg, "interpolate": False}, filters=("kf",), detections=perfect, fill_gaps=10)
+    filled = uav_protocol([tmp_path], {**cfg, "interpolate": False}, filters=("kf",), detections=perfect, fill_gaps=10,
+                          truth="filled")
+    # the default is the visible truth (the paper's)
+    assert uav_protocol([tmp_path], cfg, filters=("kf",), detections=perfect)["truth"] == "visible"
     # the filled truth counts the unseen frames too: a tracker that reports only detections misses 2 in 3
     assert filled["kf"]["Pedestrian"]["GT"] == 40 and filled["kf"]["Pedestrian"]["FN"] == 26

@@ -6,8 +6,10 @@ motmetrics; HOTA by TrackEval), bird's-eye centre distance, matched within 2 m, 
                                                       tracker tuned leave-one-sequence-out and on all, vs AB3DMOT
     curbside evaluate tracking --scenarios            the seed paper's two scenarios: position RMSE of UKF, EKF, KF
     curbside evaluate tracking --uav DIR [DIR ...]    simulated UAV truth -> noisy detections -> tracker (UKF, EKF, KF)
-        [--truth filled|visible]                      which boxes must be reported: the seen ones and short blinks
-                                                      (default), or the seen ones only, the rest of each track don't care
+        [--truth visible|filled]                      which boxes must be reported: the seen ones, the rest of each
+                                                      track don't care (default: what the paper labels, a cuboid per
+                                                      scan around each object the scan holds), or the seen ones and
+                                                      every blink of up to --fill-gaps frames
 
 Writes PREFIX.json (``--out``, default ``tracking_eval``) and prints the table.
 """
@@ -15,6 +17,11 @@ from __future__ import annotations
 
 from .args import emit_summary
 
+# The seed paper labels each scan by hand (labelCloud: a cuboid around every object in the point
+# cloud, section III-a), i.e. only where the scan shows the object, as the simulator's own label_2
+# does: ``visible`` is the paper's truth and the default; ``filled`` (interpolated boxes in blinks
+# of up to DEFAULT_FILL_GAPS frames, most of them without a single point) stays for comparison.
+DEFAULT_TRUTH = "visible"
 DEFAULT_FILL_GAPS = 10  # --truth filled: the blinks of a UAV flight's truth filled, frames
 DEFAULT_MIN_POINTS = 1  # --truth visible: points a box needs to be required
 
@@ -38,10 +45,11 @@ def add_parser(sub) -> None:
     parser.add_argument("--config", metavar="JSON", help="--uav: tracker parameters as a JSON object or file, or a preset name "
                         "(kitti, uav; default: the declared, KITTI-tuned ones)")
     parser.add_argument("--tune-on", metavar="DIR", nargs="+", help="--uav: also tune on these flights (other seeds) and score with that")
-    parser.add_argument("--truth", dest="truth_kind", choices=("filled", "visible"), default="filled",
-                        help="--uav (or a UAV folder as TRUTH): filled = every box seen by a point, and the track's blinks of up to "
-                        "--fill-gaps frames, must be reported (default); visible = the boxes seen by at least --min-points points "
-                        "must be, the frames between a track's first and last sighting are don't care (KITTI devkit style)")
+    parser.add_argument("--truth", dest="truth_kind", choices=("visible", "filled"), default=None,
+                        help="--uav (or a UAV folder as TRUTH): visible = the boxes seen by at least --min-points points must be "
+                        "reported, the frames between a track's first and last sighting are don't care (KITTI devkit style; "
+                        "the default: the seed paper labels a cuboid around each object in each scan); filled = every box "
+                        "seen by a point and the track's blinks of up to --fill-gaps frames must be reported")
     # None: not given (a KITTI label file as TRUTH refuses them given); resolved by _truth_options
     parser.add_argument("--fill-gaps", type=int, default=None,
                         help=f"--truth filled: truth blinks of up to this many frames are filled (default {DEFAULT_FILL_GAPS})")
@@ -103,8 +111,8 @@ def _uav(args, config, ev, log) -> dict:
 
 def _pred_and_truth(args, ev):
     """(pred, truth, report head) of ``evaluate tracking PRED TRUTH``: a UAV flight folder as TRUTH gives
-    its filled truth (blinks of up to --fill-gaps frames filled) or, with --truth visible, its seen boxes
-    (read by the caller); a KITTI label file's boxes are scored as they are, so the options that choose a
+    its seen boxes (the default --truth visible; read by the caller, with its don't-care boxes) or, with
+    --truth filled, its filled truth (blinks of up to --fill-gaps frames filled); a KITTI label file's boxes are scored as they are, so the options that choose a
     flight's truth are refused with it rather than ignored."""
     from pathlib import Path
 
@@ -131,7 +139,8 @@ def _pred_and_truth(args, ev):
 
 
 def _truth_options(args) -> None:
-    """--fill-gaps and --min-points not given take their defaults."""
+    """--truth, --fill-gaps and --min-points not given take their defaults."""
+    args.truth_kind = DEFAULT_TRUTH if args.truth_kind is None else args.truth_kind
     args.fill_gaps = DEFAULT_FILL_GAPS if args.fill_gaps is None else args.fill_gaps
     args.min_points = DEFAULT_MIN_POINTS if args.min_points is None else args.min_points
 

@@ -1,8 +1,9 @@
 """Tracking evaluation: CLEAR MOT (MOTA, MOTP, ID switches) and IDF1 with motmetrics, HOTA with
 TrackEval, on bird's-eye centre distance (a match within ``max_distance``, 2 m); the issue's
 real-motion protocol (KITTI tracking labels turned into noisy detections); simulated UAV truth,
-either ``filled`` (the boxes seen by a point and the blinks between them of up to 10 frames must be
-reported) or ``visible`` (the seen boxes must be; the rest of each track is don't care).
+either ``visible`` (the seen boxes must be reported, the rest of each track is don't care: the seed
+paper's hand labels, one cuboid per object a scan shows; the default) or ``filled`` (the boxes seen by a
+point and the blinks between them of up to 10 frames must be reported).
 
 Frames are scored per class: truth boxes of the class against reported boxes of the class.
 """
@@ -675,7 +676,7 @@ UAV_NOISE = NoiseProtocol(fp_x=(-50.0, 50.0), fp_z=(-50.0, 50.0))
 UAV_TRUTHS = ("filled", "visible")
 
 
-def _uav_sets(folders, fill_gaps: int, truth: str = "filled", min_points: int = 1):
+def _uav_sets(folders, fill_gaps: int, truth: str = "visible", min_points: int = 1):
     """(seen truth, scored truth, frame counts, don't-care boxes or None) per folder.
 
     ``truth``: ``filled`` (:func:`read_uav_truth` with ``fill_gaps``) or ``visible``
@@ -733,15 +734,16 @@ def _tune_on_flights(folders, start: dict, seeds, detections, truth_args, log) -
 
 def uav_protocol(folders, config: dict | None = None, seeds=(0, 1, 2), filters=("ukf", "ekf", "kf"),
                  fill_gaps: int = 10, radius: float | None = None, tune_folders=(), tune_seeds=(0,), log=None,
-                 detections: dict | None = None, tune_detections: dict | None = None, truth: str = "filled",
+                 detections: dict | None = None, tune_detections: dict | None = None, truth: str = "visible",
                  min_points: int = 1) -> dict:
     """Simulated UAV frames scored per filter against their truth tracks.
 
     The labelled truth boxes (tracks.csv) -> noisy detections (the issue's noise, false positives spread
-    over the whole +-50 m view) -> tracker, per filter; CLEAR MOT/IDF1/HOTA per class against the truth
-    tracks with their blinks of up to ``fill_gaps`` frames filled (:func:`read_uav_truth`), or with
-    ``truth="visible"`` against the boxes seen by at least ``min_points`` points, the unseen frames
-    inside each track being don't care (:func:`read_uav_visible_truth`).
+    over the whole +-50 m view) -> tracker, per filter; CLEAR MOT/IDF1/HOTA per class against the boxes
+    seen by at least ``min_points`` points, the unseen frames inside each track being don't care
+    (``truth="visible"``, :func:`read_uav_visible_truth`: what the seed paper labels, a cuboid around
+    each object in each scan), or with ``truth="filled"`` against the truth tracks with their blinks of
+    up to ``fill_gaps`` frames filled (:func:`read_uav_truth`).
 
     Parameters
     ----------
@@ -754,7 +756,7 @@ def uav_protocol(folders, config: dict | None = None, seeds=(0, 1, 2), filters=(
     filters : sequence of str, optional
         The filters run.
     fill_gaps : int, optional
-        Truth blinks up to this many frames are filled.
+        With ``filled``: truth blinks up to this many frames are filled.
     radius : float, optional
         Score only boxes (truth and reported) within that ground distance of the sensor (tracking
         still sees every detection); None: all.
@@ -771,7 +773,7 @@ def uav_protocol(folders, config: dict | None = None, seeds=(0, 1, 2), filters=(
     tune_detections : dict, optional
         The same for ``tune_folders``, so the tuning sees that detector too.
     truth : str, optional
-        ``filled`` or ``visible`` (tuning and scoring alike).
+        ``visible`` (the default) or ``filled`` (tuning and scoring alike).
     min_points : int, optional
         With ``visible``: fewest points in a required truth box.
 
