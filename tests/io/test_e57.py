@@ -8,6 +8,8 @@ import curbside
 from curbside import Cloud
 from curbside.errors import DataError, FormatError
 
+from tests.io.clouds import assert_columns_equal
+
 
 def _cloud(n=600, seed=0):
     rng = np.random.default_rng(seed)
@@ -24,9 +26,7 @@ def test_round_trip_several_scans(tmp_path):
     assert len(back.meta["e57_scans"]) == 3 and [s["points"] for s in back.meta["e57_scans"]] == [200, 200, 200]
     # pye57 stores float32; centring each scan in its pose keeps UTM coordinates to the micrometre
     np.testing.assert_allclose(back.xyz, cloud.xyz, atol=1e-5, rtol=0)
-    for name in ("intensity", "rgb", "scan"):
-        assert back[name].dtype == cloud[name].dtype
-        np.testing.assert_array_equal(back[name], cloud[name])
+    assert_columns_equal(back, cloud, ("intensity", "rgb", "scan"))
 
 
 def test_single_cloud_is_one_scan(tmp_path):

@@ -162,3 +162,11 @@ def test_label2_objects_hold_velodyne_points():
         shifted = box.copy()
         shifted[2] += box[5]
         assert _inside(cloud.xyz, shifted).sum() < inside / 5
+
+
+def test_kitti_bin_refuses_nan_and_lossy_coordinates(tmp_path):
+    with pytest.raises(DataError, match="NaN"):
+        curbside.write(Cloud([[np.nan, 0, 0], [1, 2, 3]]), tmp_path / "n.bin")
+    with pytest.raises(DataError, match="float32 would lose more than 1 mm"):
+        curbside.write(Cloud([[593905.277, 5761695.041, 12.345]]), tmp_path / "u.bin")
+    assert not list(tmp_path.iterdir())

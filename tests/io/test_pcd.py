@@ -10,6 +10,8 @@ import curbside
 from curbside import Cloud
 from curbside.errors import FormatError
 
+from tests.io.clouds import assert_columns_equal
+
 
 def _cloud(n=300, seed=0):
     rng = np.random.default_rng(seed)
@@ -30,9 +32,7 @@ def test_round_trip(tmp_path, ascii):
     back = curbside.read(path)
     assert set(back.column_names) == set(cloud.column_names)
     np.testing.assert_array_equal(back.xyz, cloud.xyz)
-    for name in cloud.columns:
-        assert back[name].dtype == cloud[name].dtype, name
-        np.testing.assert_array_equal(back[name], cloud[name])
+    assert_columns_equal(back, cloud)
 
 
 def test_float64_coordinates_kept(tmp_path):

@@ -9,6 +9,8 @@ from curbside import Cloud
 from curbside.errors import DataError, FormatError
 from curbside.io import ply
 
+from tests.io.clouds import assert_columns_equal
+
 
 def _cloud(n=400, seed=0, rgb16=False):
     rng = np.random.default_rng(seed)
@@ -31,9 +33,7 @@ def test_round_trip(tmp_path, ascii, rgb16):
     back = curbside.read(path)
     assert set(back.column_names) == set(cloud.column_names)
     np.testing.assert_array_equal(back.xyz, cloud.xyz)
-    for name in cloud.columns:
-        assert back[name].dtype == cloud[name].dtype, name
-        np.testing.assert_array_equal(back[name], cloud[name])
+    assert_columns_equal(back, cloud)
 
 
 def _foreign(tmp_path, fmt="binary_little_endian", order="<"):
@@ -118,3 +118,9 @@ def test_empty_cloud(tmp_path, ascii):
     cloud = Cloud(np.zeros((0, 3)), intensity=np.zeros(0))
     back = curbside.read(curbside.write(cloud, tmp_path / "e.ply", ascii=ascii))
     assert len(back) == 0 and "intensity" in back
+
+
+def test_16_bit_colour_of_small_values_survives_ply(tmp_path):
+    c = Cloud(np.random.default_rng(0).random((5, 3)), rgb=np.full((5, 3), 200))
+    curbside.write(c, tmp_path / "d.ply")
+    assert curbside.read(tmp_path / "d.ply")["rgb"].tolist() == c["rgb"].tolist()

@@ -8,6 +8,8 @@ import curbside
 from curbside import Cloud
 from curbside.errors import FormatError, InputFileError
 
+from tests.io.clouds import assert_columns_equal
+
 
 def _cloud(n=300, seed=0):
     rng = np.random.default_rng(seed)
@@ -29,9 +31,7 @@ def test_round_trip(tmp_path, ext):
     back = curbside.read(path)
     assert set(back.column_names) == set(cloud.column_names)
     np.testing.assert_allclose(back.xyz, cloud.xyz, atol=1e-6)
-    for name in ("intensity", "rgb", "classification"):
-        assert back[name].dtype == cloud[name].dtype
-        np.testing.assert_array_equal(back[name], cloud[name])
+    assert_columns_equal(back, cloud, ("intensity", "rgb", "classification"))
     np.testing.assert_array_equal(back["height_above_ground"], cloud["height_above_ground"])
 
 
@@ -121,3 +121,9 @@ def test_binary_and_empty_text(tmp_path):
     (tmp_path / "e.xyz").write_text("")
     with pytest.raises(InputFileError, match="empty"):
         curbside.read(tmp_path / "e.xyz")
+
+
+def test_header_only_text_is_refused_by_chunks_too(tmp_path):
+    (tmp_path / "h.csv").write_text("hello world\n")
+    with pytest.raises(curbside.CurbsideError, match="no x/y/z field"):
+        list(curbside.iter_chunks(tmp_path / "h.csv", 10))

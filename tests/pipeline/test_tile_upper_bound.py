@@ -1,5 +1,4 @@
-"""Regression tests for session 14's review findings, each fixed by its owner (the reproductions
-are in /work/notes/requests.md, '[review -> ...]' lines). Each test fails on the code before the fix."""
+"""A tile larger than the tiler allows is told the upper bound from the tiler's own constant."""
 from __future__ import annotations
 
 import pytest
@@ -8,7 +7,7 @@ from curbside.errors import ParameterError
 
 
 def test_a_too_large_tile_is_told_the_upper_bound():
-    """scale, 7a61b9b: --tile 1e6 was told 'give --tile 64 or more'."""
+    """--tile 1e6 was once told 'give --tile 64 or more'; the fix must name MAX_TILING_M."""
     from curbside.pipeline.tiles import MAX_TILING_M, check_tile_size
 
     with pytest.raises(ParameterError, match=rf"--tile 1e\+06: .* give --tile {MAX_TILING_M:g} or less") as err:
