@@ -1,7 +1,7 @@
 """curbside: street LiDAR to maps people use."""
 import logging
 
-__version__ = "0.1.0"
+from ._version import __version__
 
 # A library logs, it does not configure logging: without a handler of the application's, nothing
 # is printed (the CLI installs its own).

@@ -42,7 +42,7 @@ _CURRENT: list[dict] = []
 
 def software() -> str:
     """``"curbside X.Y.Z"``, the LAS header's generating software (32 bytes at most)."""
-    from . import __version__
+    from ._version import __version__
 
     return f"curbside {__version__}"[:32]
 
@@ -63,7 +63,7 @@ def record(command, params=None) -> dict:
     dict
         JSON-able: software, version, command, argv, parameters, created (UTC), python.
     """
-    from . import __version__
+    from ._version import __version__
 
     argv = list(command) if isinstance(command, (list, tuple)) else shlex.split(str(command))
     if argv and argv[0] != "curbside" and not str(argv[0]).endswith("curbside"):

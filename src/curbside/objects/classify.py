@@ -21,7 +21,7 @@ from pathlib import Path
 import numpy as np
 from sklearn.base import BaseEstimator, ClassifierMixin
 
-from .. import __version__
+from .._version import __version__
 from .. import classes as C
 from ..errors import DataError, ModelError, ParameterError
 from .features import EXTENDED_FEATURES, ObjectFeatures, feature_names, object_features

@@ -436,7 +436,7 @@ def readme(title: str, seed: int, summary: list[str], body: str) -> str:
     -------
     str
     """
-    from .. import __version__
+    from .._version import __version__
 
     lines = [f"# {title} (curbside {__version__})", "", f"Seed {seed}.", ""]
     lines += [f"- {line}" for line in summary]

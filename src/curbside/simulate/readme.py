@@ -3,7 +3,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from .. import __version__, classes
+from .. import classes
+from .._version import __version__
 
 
 def _class_table(counts) -> str:
