@@ -168,3 +168,51 @@ def test_hold_gate_finds_a_track_that_stopped_unseen(name):
     assert [r.frame for r in held] == list(range(15)) + [35, 36, 37, 38]  # the 20-frame gap is longer than max_gap_fill
     with pytest.raises(ParameterError):
         TrackerParams(hold_gate=-1.0)
+
+
+def test_stitch_gap_joins_a_track_lost_longer_than_max_age():
+    # a 15-frame blink: the track is deleted after max_age 5 and the car comes back a new track; stitching
+    # within 20 frames gives it the first id and the gap is interpolated like any other
+    frames = _blinking_car(15)
+    params = dict(min_hits=2, max_age=5, gate_car=2.0, gate_growth=1.0)
+    lost = track_frames(frames, TrackerParams(**params))
+    assert len({r.track_id for r in lost}) == 2
+    joined = track_frames(frames, TrackerParams(**params, stitch_gap=20))
+    assert len({r.track_id for r in joined}) == 1 and [r.frame for r in joined] == list(range(35))
+    np.testing.assert_allclose([r.box[0] for r in joined], 0.5 * np.arange(35), atol=0.3)
+    assert all(np.isfinite(r.score) and r.score > 0.5 for r in joined)
+    online = track_frames(frames, TrackerParams(**params, stitch_gap=20, interpolate=False))
+    assert len({r.track_id for r in online}) == 1 and [r.frame for r in online] == list(range(10)) + list(range(25, 35))
+    assert len({r.track_id for r in track_frames(frames, TrackerParams(**params, stitch_gap=10))}) == 2  # gap too long
+    # 6 m to the side of where the first would be: another object, not stitched
+    aside = track_frames(_blinking_car(15, offset=6.0), TrackerParams(**params, stitch_gap=20))
+    assert len({r.track_id for r in aside}) == 2
+
+
+def _car_with_a_low_score_ghost():
+    """A car at 5 m/s along x, score 0.9; in frame 5 a box scoring 0.2 lies nearer its prediction than
+    the car's own box, which lies 1.1 m ahead (a detector's duplicate)."""
+    frames = []
+    for k in range(10):
+        boxes, scores = [[0.5 * k, 0, 0.8, 0, 4, 1.8, 1.5]], [0.9]
+        if k == 5:
+            boxes, scores = [[0.5 * k + 1.1, 0, 0.8, 0, 4, 1.8, 1.5], [0.5 * k + 0.1, 0.3, 0.8, 0, 4, 1.8, 1.5]], [0.9, 0.2]
+        frames.append((k, np.array(boxes), ["Car"] * len(boxes), np.array(scores)))
+    return frames
+
+
+@pytest.mark.parametrize("name", ["ukf", "kf"])
+def test_two_stage_association_keeps_low_scores_from_taking_tracks(name):
+    params = dict(filter=name, birth_score=0.1, min_hits=1)
+    one = track_frames(_car_with_a_low_score_ghost(), TrackerParams(**params))
+    # one association: the ghost takes the track, the car's own box starts a second one
+    assert len({r.track_id for r in one}) == 2
+    two = track_frames(_car_with_a_low_score_ghost(), TrackerParams(**params, high_score=0.5))
+    assert len({r.track_id for r in two}) == 1 and len(two) == 10
+    # an unsure box may still update a track no sure box took, but never starts one
+    lone = [(0, np.array([[0.0, 0, 0.8, 0, 4, 1.8, 1.5]]), ["Car"], [0.3])]
+    assert track_frames(lone, TrackerParams(**params, high_score=0.5)) == []
+    frames = _blinking_car(0)
+    frames[5] = (5, frames[5][1], ["Car"], [0.3])
+    kept = track_frames(frames, TrackerParams(**params, high_score=0.5, interpolate=False))
+    assert [r.frame for r in kept if r.detected] == list(range(20))

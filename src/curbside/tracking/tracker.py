@@ -8,14 +8,17 @@ the filters in :mod:`curbside.tracking.filters`. Per frame:
 2. cost matrix tracks x detections, bird's-eye centre distance (or 1 - BEV IoU), infinite across
    classes and beyond the class's gate (which widens with ``gate_growth`` while a track coasts;
    with ``hold_gate`` a detection near where a coasting track was last seen also counts: the
-   object may have stopped while unseen); Hungarian assignment (scipy) on it;
+   object may have stopped while unseen); Hungarian assignment (scipy) on it; with ``high_score``,
+   the detections scoring less are matched only to the tracks the others left (ByteTrack's
+   two-stage association);
 3. update the matched tracks; unmatched tracks coast (their prediction stands) and are deleted
    after ``max_age`` frames without a detection (tentative ones after ``max_age_tentative``);
-4. unmatched detections scoring at least ``birth_score`` start tentative tracks, confirmed after
-   ``min_hits`` detections (at once where the detection scores ``confirm_score`` or more); only
+4. unmatched detections scoring at least ``birth_score`` and ``high_score`` start tentative
+   tracks, confirmed after ``min_hits`` detections (at once where the detection scores ``confirm_score`` or more); only
    confirmed tracks are reported, and with ``backfill`` a track's tentative frames are reported
    once it is confirmed (offline use), plus up to ``output_coast`` predicted frames after its
-   last detection.
+   last detection; with ``stitch_gap``, a track lost and found again later keeps its id
+   (:mod:`curbside.tracking.stitch`).
 """
 from __future__ import annotations
 
@@ -48,11 +51,18 @@ class TrackerParams:
     hold_gate: float = field(default=0.0, metadata={"help": "a detection within this distance of where a coasting track was last seen "
                                                            "may also match it (the object stood still while unseen, whatever velocity "
                                                            "the filter extrapolates), m; 0: off", "range": (0.0, 50.0), "strict_lower": False})
+    stitch_gap: int = field(default=0, metadata={"help": "offline: a confirmed track starting at most this many frames after another "
+                                                         "of its class ended, where that one would be, takes its id (and the gap is "
+                                                         "interpolated like any other); 0: off", "range": (0, 10000), "strict_lower": False})
     min_iou: float = field(default=0.01, metadata={"help": "smallest BEV IoU for a match with --cost iou", "range": (0, 1.0)})
     min_hits: int = field(default=2, metadata={"help": "detections before a track is confirmed (reported)", "range": (1, 100)})
     max_age: int = field(default=5, metadata={"help": "frames a confirmed track coasts without a detection before it is deleted", "range": (0, 1000), "strict_lower": False})
     max_age_tentative: int = field(default=1, metadata={"help": "frames a tentative track may miss before it is deleted", "range": (0, 100), "strict_lower": False})
     output_coast: int = field(default=0, metadata={"help": "coasted (predicted) frames still reported after a track's last detection", "range": (0, 1000), "strict_lower": False})
+    high_score: float = field(default=0.0, metadata={"help": "two-stage association (ByteTrack): detections scoring below this are "
+                                                            "matched only to the tracks no higher-scoring detection took, and never "
+                                                            "start a track; 0: one association for all", "range": (0.0, 1.0),
+                                                            "strict_lower": False})
     birth_score: float = field(default=0.3, metadata={"help": "smallest detection score that starts a track (any score may update one)", "range": (0.0, 1.0), "strict_lower": False})
     confirm_score: float = field(default=1.5, metadata={"help": "a track born of a detection scoring at least this is confirmed at "
                                                                 "once, without min_hits (above 1: never)", "range": (0.0, 1.5), "strict_lower": False})
@@ -197,7 +207,7 @@ class Tracker:
             steps = 1 if self.last_frame is None else frame - self.last_frame
             self.x, self.P = self.filter.predict(self.x, self.P, steps * self.params.frame_period)
         cost, gate = self._cost(boxes, det_cls) if len(self.x) and len(boxes) else (np.zeros((len(self.x), len(boxes))), 0.0)
-        rows, cols = assign(cost, gate)
+        rows, cols = self._associate(cost, gate, scores)
         if len(rows):
             self.x[rows], self.P[rows] = self.filter.update(self.x[rows], self.P[rows], boxes[cols])
             self.last_seen[rows] = self.x[rows, :2]
@@ -210,10 +220,26 @@ class Tracker:
         self.last_frame = frame
         self._confirm_and_report(frame, matched, rows, cols, scores)
         self._delete()
-        born = np.ones(len(boxes), bool)  # a mask, not setdiff1d: its sort costs more than the frame's arithmetic
+        born = scores >= self.params.high_score  # a mask, not setdiff1d: its sort costs more than the frame's arithmetic
         born[cols] = False
         if born.any():
             self._birth(frame, boxes[born], det_cls[born], scores[born])
+
+    def _associate(self, cost, gate, scores) -> tuple[np.ndarray, np.ndarray]:
+        """Matched (track rows, detection columns): one Hungarian assignment, or with ``high_score`` two,
+        the sure detections first and the unsure ones to the tracks left over (ByteTrack's second
+        association: an unsure box does not take a track from a sure one, nor start a false track)."""
+        low = scores < self.params.high_score
+        if not low.any() or not cost.size:
+            return assign(cost, gate)
+        gate = np.broadcast_to(np.asarray(gate, dtype=np.float64).reshape(-1), (len(cost),))
+        high = np.flatnonzero(~low)
+        rows, cols = assign(cost[:, high], gate)
+        left = np.ones(len(cost), bool)
+        left[rows] = False
+        left, low = np.flatnonzero(left), np.flatnonzero(low)
+        rows2, cols2 = assign(cost[np.ix_(left, low)], gate[left])
+        return np.concatenate([rows, left[rows2]]), np.concatenate([high[cols], low[cols2]])
 
     def _confirm_and_report(self, frame, matched, rows, cols, scores) -> None:
         p = self.params
@@ -242,6 +268,13 @@ class Tracker:
         frame, key, confirmed, detected, cls, box, vel, score = (np.concatenate(c) for c in zip(*self._rows))
         out_id = np.array([self._id_of_key.get(int(k), -1) for k in key], dtype=np.int64)
         p = self.params
+        if p.stitch_gap > 0:  # offline: a track lost and found again a few frames on keeps its id
+            from .stitch import stitch
+
+            names = ("frame", "key", "confirmed", "detected", "cls", "box", "vel", "score", "out_id")
+            cols = stitch(dict(zip(names, (frame, key, confirmed, detected, cls, box, vel, score, out_id))),
+                          np.asarray(self._class_gate), p.stitch_gap, p.gate_growth, p.frame_period, bridge=p.interpolate)
+            frame, key, confirmed, detected, cls, box, vel, score, out_id = (cols[n] for n in names)
         if p.interpolate:
             keep = self._interpolate(frame, key, confirmed, detected, box, vel, out_id)
         else:

@@ -1,0 +1,144 @@
+"""Offline track stitching: a confirmed track that ends and one of the same class that starts a few
+frames later close to where the first would be are the same object, seen again after the tracker
+lost it (a walker that turned while unseen carried its prediction out of the gate, or the track was
+deleted after ``max_age``). The later track takes the earlier one's id, so the interpolation of
+:class:`curbside.tracking.tracker.Tracker` then fills the gap between them like any other.
+
+Each ending track is linked to at most one starting track, and each starting track to at most
+one ending track (Hungarian assignment, scipy, on the distance between the later track's first box
+and the earlier track's last box, moved on at its velocity or left where it was, whichever is
+nearer); a link is allowed within the class's gate plus ``gate_growth`` per second of the gap.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.optimize import linear_sum_assignment
+
+_FAR = 1e9
+
+
+@dataclass(frozen=True)
+class TrackEnds:
+    """Per confirmed track: its key, class code, first and last detected frame, and the boxes and
+    velocities there (ground plane)."""
+
+    key: np.ndarray
+    cls: np.ndarray
+    first: np.ndarray
+    last: np.ndarray
+    first_xy: np.ndarray
+    last_xy: np.ndarray
+    last_v: np.ndarray
+
+
+def track_ends(frame, key, detected, cls, box, vel, out_id) -> TrackEnds:
+    """The :class:`TrackEnds` of the confirmed tracks among the tracker's rows (one row per track and frame)."""
+    rows = np.flatnonzero(detected & (out_id >= 0))
+    order = rows[np.lexsort((frame[rows], key[rows]))]
+    if not len(order):
+        empty = np.zeros(0, np.int64)
+        return TrackEnds(empty, empty, empty, empty, np.zeros((0, 2)), np.zeros((0, 2)), np.zeros((0, 2)))
+    starts = np.flatnonzero(np.r_[True, np.diff(key[order]) != 0])
+    firsts, lasts = order[starts], order[np.r_[starts[1:] - 1, len(order) - 1]]
+    return TrackEnds(key[firsts], cls[firsts], frame[firsts], frame[lasts], box[firsts, :2], box[lasts, :2], vel[lasts, :2])
+
+
+def link_tracks(ends: TrackEnds, gates, max_gap: int, gate_growth: float, frame_period: float) -> dict[int, int]:
+    """{later track's key: earlier track's key} of the links (see the module docstring).
+
+    Parameters
+    ----------
+    ends : TrackEnds
+        The confirmed tracks.
+    gates : array
+        The distance gate per class code, m.
+    max_gap : int
+        Most frames between the earlier track's last detection and the later one's first.
+    gate_growth : float
+        The gate widens by this much per second of the gap, m/s.
+    frame_period : float
+        Seconds between frames.
+
+    Returns
+    -------
+    dict
+    """
+    gap = ends.first[None, :] - ends.last[:, None]  # rows: ending tracks, columns: starting tracks
+    allowed = (gap >= 1) & (gap - 1 <= max_gap) & (ends.cls[:, None] == ends.cls[None, :])
+    if not allowed.any():
+        return {}
+    dt = gap * frame_period
+    moved = ends.last_xy[:, None, :] + ends.last_v[:, None, :] * dt[..., None]
+    dist = np.minimum(np.linalg.norm(moved - ends.first_xy[None], axis=2),
+                      np.linalg.norm(ends.last_xy[:, None, :] - ends.first_xy[None], axis=2))
+    allowed &= dist <= np.asarray(gates)[ends.cls][:, None] + gate_growth * dt
+    rows, cols = linear_sum_assignment(np.where(allowed, dist, _FAR))
+    ok = allowed[rows, cols]
+    return {int(ends.key[c]): int(ends.key[r]) for r, c in zip(rows[ok], cols[ok])}
+
+
+def stitch(rows: dict, gates, max_gap: int, gate_growth: float = 0.0, frame_period: float = 0.1, bridge: bool = True) -> dict:
+    """The tracker's rows with stitched tracks merged.
+
+    A later track's rows take the key and id of the chain's first track; the earlier track's
+    coasted rows from the later one's first detection on are dropped (the two would overlap), and
+    with ``bridge``, the frames between them that no row holds (the earlier track was deleted) get
+    a coasted row each, so that the tracker's interpolation fills them like any other gap.
+
+    Parameters
+    ----------
+    rows : dict
+        Column name -> array, one row per track and frame, as :attr:`curbside.tracking.tracker.Tracker.records`
+        holds them: ``frame key confirmed detected cls box vel score out_id`` (``out_id`` -1 for a
+        track never confirmed).
+    gates, max_gap, gate_growth, frame_period
+        As :func:`link_tracks`.
+    bridge : bool, optional
+        Add the coasted rows of the frames between two stitched tracks (for the interpolation).
+
+    Returns
+    -------
+    dict
+        The same columns.
+    """
+    frame, key, detected = rows["frame"], rows["key"], rows["detected"]
+    ends = track_ends(frame, key, detected, rows["cls"], rows["box"], rows["vel"], rows["out_id"])
+    links = link_tracks(ends, gates, max_gap, gate_growth, frame_period)
+    if not links:
+        return rows
+    key, out_id, keep = key.copy(), rows["out_id"].copy(), np.ones(len(frame), bool)
+    first = dict(zip(ends.key.tolist(), ends.first.tolist()))
+    root: dict[int, int] = {}
+    bridges = []  # (key, id, class code, frames) of the frames no row holds
+    for later in sorted(links, key=first.get):  # in time order, so each earlier track's root is known
+        earlier = root.get(links[later], links[later])
+        # the chain so far coasting past the later track's start would overlap it: those rows go
+        keep &= ~((key == earlier) & ~detected & (frame >= first[later]))
+        held = frame[(key == earlier) & keep]
+        k0 = np.flatnonzero(key == earlier)[0]
+        last = np.flatnonzero((key == earlier) & detected)[-1]  # its coasted rows carry its last score
+        bridges.append((earlier, out_id[k0], rows["cls"][k0], rows["score"][last],
+                        np.arange(held.max() + 1, first[later]) if bridge else np.zeros(0, np.int64)))
+        mine = key == later
+        out_id[mine] = out_id[k0]
+        key[mine] = earlier
+        root[later] = earlier
+    out = {name: col[keep] for name, col in {**rows, "key": key, "out_id": out_id}.items()}
+    return _with_bridges(out, bridges)
+
+
+def _with_bridges(rows: dict, bridges) -> dict:
+    """``rows`` plus a coasted, confirmed row per bridged frame (boxes filled by the interpolation)."""
+    n = sum(len(b[4]) for b in bridges)
+    if not n:
+        return rows
+
+    def per_frame(k):
+        return np.concatenate([np.full(len(b[4]), b[k]) for b in bridges])
+
+    add = {"frame": np.concatenate([b[4] for b in bridges]), "key": per_frame(0), "out_id": per_frame(1), "cls": per_frame(2),
+           "score": per_frame(3), "confirmed": np.ones(n, bool), "detected": np.zeros(n, bool),
+           "box": np.zeros((n, rows["box"].shape[1])), "vel": np.zeros((n, rows["vel"].shape[1]))}
+    return {name: np.concatenate([col, add[name].astype(col.dtype)]) for name, col in rows.items()}
