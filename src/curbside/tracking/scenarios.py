@@ -43,32 +43,29 @@ def pedestrian_turn(dt: float = DT) -> np.ndarray:
     return np.column_stack([rows, np.tile([0.8, 0.65, 1.75], (len(rows), 1))])
 
 
-def car_speed_changes(dt: float = DT) -> np.ndarray:
-    """(T, 7) truth boxes of the car at 10 mph with +-5 mph swings after x = 75 m."""
+def _car_drive(speed_after, dt: float = DT) -> np.ndarray:
+    """(T, 7) truth boxes of a car along x at 10 mph to x = 75 m, then at ``speed_after(seconds since
+    x = 75 m)`` m/s, until x = 150 m."""
     x, t, rows, t75 = 0.0, 0.0, [], None
     while x < 150.0:
         if x >= 75.0 and t75 is None:
             t75 = t
-        v = 10 * MPH + (5 * MPH * np.sin(2 * np.pi * (t - t75) / 4.0) if t75 is not None else 0.0)
+        v = 10 * MPH if t75 is None else speed_after(t - t75)
         rows.append([x, 0.0, 0.75, 0.0])
         x += v * dt
         t += dt
     rows = np.array(rows)
     return np.column_stack([rows, np.tile([4.2, 1.8, 1.5], (len(rows), 1))])
+
+
+def car_speed_changes(dt: float = DT) -> np.ndarray:
+    """(T, 7) truth boxes of the car at 10 mph with +-5 mph swings after x = 75 m."""
+    return _car_drive(lambda since: 10 * MPH + 5 * MPH * np.sin(2 * np.pi * since / 4.0), dt)
 
 
 def car_speed_steps(dt: float = DT) -> np.ndarray:
     """(T, 7) truth boxes of the car at 10 mph that, after x = 75 m, drives 5 and 15 mph in turn, 2 s each."""
-    x, t, rows, t75 = 0.0, 0.0, [], None
-    while x < 150.0:
-        if x >= 75.0 and t75 is None:
-            t75 = t
-        v = 10 * MPH if t75 is None else (5 * MPH if int((t - t75 + 1e-9) // 2.0) % 2 == 0 else 15 * MPH)
-        rows.append([x, 0.0, 0.75, 0.0])
-        x += v * dt
-        t += dt
-    rows = np.array(rows)
-    return np.column_stack([rows, np.tile([4.2, 1.8, 1.5], (len(rows), 1))])
+    return _car_drive(lambda since: 5 * MPH if int((since + 1e-9) // 2.0) % 2 == 0 else 15 * MPH, dt)
 
 
 def noisy(truth, seed: int) -> np.ndarray:
