@@ -91,9 +91,9 @@ def _geotiff_keys(header) -> dict | None:
 
 
 def _provenance_of(header) -> dict | None:
-    from .. import provenance
+    from ..provenance import from_las_header
 
-    return provenance.from_las_header(header)
+    return from_las_header(header)
 
 
 def _source_class_lookup(header) -> dict[int, str] | None:
@@ -416,7 +416,7 @@ def _classification_lookup_for(cloud: Cloud):
     """
     from laspy.vlrs.known import ClassificationLookupVlr
 
-    from .. import classes
+    from ..classes import BY_CODE, CURBSIDE_CODES
 
     lookup = ClassificationLookupVlr()
     if cloud.meta.get("classes_by") != "curbside" and "las_class_lookup" in cloud.meta:
@@ -428,8 +428,8 @@ def _classification_lookup_for(cloud: Cloud):
         return lookup
     # Only the user-definable codes (64+): 0-63 are ASPRS's and named by the spec, and curbside's
     # short names there ("bush" for medium vegetation) would contradict it.
-    for code in classes.CURBSIDE_CODES:
-        lookup[code] = classes.BY_CODE[code].name.replace("_", " ")[:15]
+    for code in CURBSIDE_CODES:
+        lookup[code] = BY_CODE[code].name.replace("_", " ")[:15]
     return lookup
 
 
@@ -460,12 +460,12 @@ def make_header(cloud: Cloud, point_format: int | None = None, scales=None, offs
     """
     import laspy
 
-    from .. import provenance
+    from ..provenance import for_output, las_vlr, software
 
     asked_version = version
     pf, version = choose_format(cloud, point_format, version, copc=copc)
     header = laspy.LasHeader(point_format=pf, version=version)
-    header.generating_software = provenance.software()
+    header.generating_software = software()
     _add_extra_dims(header, cloud)
     if scales is None:
         scales = cloud.meta.get("las_scales") or [0.001, 0.001, 0.001]
@@ -491,7 +491,7 @@ def make_header(cloud: Cloud, point_format: int | None = None, scales=None, offs
     lookup = _classification_lookup_for(cloud)
     if lookup is not None:
         header.vlrs.append(lookup)
-    header.vlrs.append(provenance.las_vlr(provenance.for_output(cloud.meta.get("classes_by"))))
+    header.vlrs.append(las_vlr(for_output(cloud.meta.get("classes_by"))))
     return header
 
 
