@@ -71,3 +71,33 @@ def test_bad_input():
         DTMParams(ground_classes="2,road")
     with pytest.raises(ParameterError, match="out of range"):
         DTMParams(resolution=0.0)
+
+
+def _moments_by_bincount(xyz, res, z_ref):
+    """Reference: each pixel's nine plane moments by np.bincount, keyed by (column, row)."""
+    i, j = np.floor(xyz[:, 0] / res).astype(np.int64), np.floor(xyz[:, 1] / res).astype(np.int64)
+    dx, dy, dz = xyz[:, 0] - (i + 0.5) * res, xyz[:, 1] - (j + 0.5) * res, xyz[:, 2] - z_ref
+    pix, inv = np.unique(np.column_stack([i, j]), axis=0, return_inverse=True)
+    inv = inv.ravel()
+    weights = (None, dx, dy, dz, dx * dx, dx * dy, dy * dy, dx * dz, dy * dz)
+    return pix, np.stack([np.bincount(inv, weights=w, minlength=len(pix)) for w in weights])
+
+
+@pytest.mark.parametrize("apart", [0.0, 5e6])  # a few blocks (table path); two clusters far apart (sorted path)
+def test_streamed_moments_equal_a_bincount_per_pixel(apart):
+    rng = np.random.default_rng(3)
+    n = 30000
+    # around the origin: negative pixel and block indices, points across block edges (256 px = 128 m)
+    xyz = np.column_stack([rng.uniform(-300, 300, n), rng.uniform(-200, 200, n), rng.normal(5, 0.2, n)])
+    xyz[::2, :2] += apart
+    builder = DTMBuilder(DTMParams(resolution=0.5))
+    for part in np.array_split(xyz, 4):
+        builder.add(part)
+    assert builder.points == n
+    pix, want = _moments_by_bincount(xyz, 0.5, builder.z_ref)
+    got = np.empty_like(want)
+    for k, (i, j) in enumerate(pix):
+        block = builder.blocks[(int(i // 256), int(j // 256))]
+        got[:, k] = block[:, (j % 256) * 256 + (i % 256)]
+    np.testing.assert_allclose(got, want, rtol=1e-12, atol=1e-9)  # chunked sums: same values up to rounding
+    assert sum(int(b[0].sum()) for b in builder.blocks.values()) == n  # no point in a block it does not fall in

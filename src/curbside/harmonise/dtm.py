@@ -24,6 +24,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+from numba import njit
 
 from ..errors import DataError, InputFileError, ParameterError
 from .params import DTMParams  # noqa: F401 - re-exported: the light module declares it
@@ -76,6 +77,66 @@ class Raster:
         return np.where(inside, out, np.nan)
 
 
+_DENSE_BLOCK_TABLE = 1 << 20  # most blocks in a chunk's block extent named through a table
+
+
+@njit(cache=True, nogil=True)
+def _pixel_indices(xyz, res):
+    """Pixel column and row of every point (floor(x / res)), and the chunk's block extent (low block, blocks per axis)."""
+    n = xyz.shape[0]
+    i = np.empty(n, np.int64)
+    j = np.empty(n, np.int64)
+    lo = np.array([np.iinfo(np.int64).max, np.iinfo(np.int64).max])
+    hi = np.array([np.iinfo(np.int64).min, np.iinfo(np.int64).min])
+    for p in range(n):
+        i[p] = np.int64(np.floor(xyz[p, 0] / res))
+        j[p] = np.int64(np.floor(xyz[p, 1] / res))
+        bi = i[p] // _BLOCK
+        bj = j[p] // _BLOCK
+        lo[0] = min(lo[0], bi)
+        lo[1] = min(lo[1], bj)
+        hi[0] = max(hi[0], bi)
+        hi[1] = max(hi[1], bj)
+    return i, j, lo, hi - lo + 1
+
+
+@njit(cache=True, nogil=True)
+def _dense_block_slots(i, j, lo, nb):
+    """Each point's block as a slot 0..k-1 (blocks in (column, row) order) and each slot's table index."""
+    table = np.full(nb[0] * nb[1], -1, np.int64)
+    for p in range(i.shape[0]):
+        table[(i[p] // _BLOCK - lo[0]) * nb[1] + (j[p] // _BLOCK - lo[1])] = 0
+    used = np.flatnonzero(table == 0)
+    for k in range(used.shape[0]):
+        table[used[k]] = k
+    slot = np.empty(i.shape[0], np.int64)
+    for p in range(i.shape[0]):
+        slot[p] = table[(i[p] // _BLOCK - lo[0]) * nb[1] + (j[p] // _BLOCK - lo[1])]
+    return slot, used
+
+
+@njit(cache=True, nogil=True)
+def _accumulate_moments(xyz, i, j, slot, res, z_ref, out):
+    """Add every point's plane moments (relative to its pixel centre and ``z_ref``) to ``out[slot]``, in point order."""
+    for p in range(xyz.shape[0]):
+        bi = i[p] // _BLOCK
+        bj = j[p] // _BLOCK
+        local = (j[p] - bj * _BLOCK) * _BLOCK + (i[p] - bi * _BLOCK)
+        dx = xyz[p, 0] - (i[p] + 0.5) * res
+        dy = xyz[p, 1] - (j[p] + 0.5) * res
+        dz = xyz[p, 2] - z_ref
+        s = slot[p]
+        out[s, local, 0] += 1.0
+        out[s, local, 1] += dx
+        out[s, local, 2] += dy
+        out[s, local, 3] += dz
+        out[s, local, 4] += dx * dx
+        out[s, local, 5] += dx * dy
+        out[s, local, 6] += dy * dy
+        out[s, local, 7] += dx * dz
+        out[s, local, 8] += dy * dz
+
+
 class DTMBuilder:
     """Add ground points chunk by chunk (:meth:`add`), then :meth:`finish` for the :class:`Raster`."""
 
@@ -93,23 +154,29 @@ class DTMBuilder:
             return
         if self.z_ref is None:
             self.z_ref = float(np.median(xyz[:, 2]))
+        xyz = np.ascontiguousarray(xyz)
         res = self.params.resolution
-        i = np.floor(xyz[:, 0] / res).astype(np.int64)
-        j = np.floor(xyz[:, 1] / res).astype(np.int64)
-        dx, dy, dz = xyz[:, 0] - (i + 0.5) * res, xyz[:, 1] - (j + 0.5) * res, xyz[:, 2] - self.z_ref
-        bi, bj = i // _BLOCK, j // _BLOCK
-        local = (j - bj * _BLOCK) * _BLOCK + (i - bi * _BLOCK)
-        block_key = (bi << 32) ^ (bj & 0xFFFFFFFF)
-        order = np.argsort(block_key, kind="stable")
-        keys, starts = np.unique(block_key[order], return_index=True)
-        bounds = np.append(starts, len(order))
-        moments = (None, dx, dy, dz, dx * dx, dx * dy, dy * dy, dx * dz, dy * dz)
-        for k, key in enumerate(keys):
-            sel = order[bounds[k]:bounds[k + 1]]
-            ident = (int(bi[sel[0]]), int(bj[sel[0]]))
-            block = self.blocks.setdefault(ident, np.zeros((_NMOM, _BLOCK * _BLOCK)))
-            for m, w in enumerate(moments):
-                block[m] += np.bincount(local[sel], weights=None if w is None else w[sel], minlength=_BLOCK * _BLOCK)
+        i, j, lo, nb = _pixel_indices(xyz, res)
+        span = nb[0] * nb[1]
+        if span <= _DENSE_BLOCK_TABLE:  # the chunk's blocks named through a table over its block extent
+            slot, used = _dense_block_slots(i, j, lo, nb)
+            idents = [(int(lo[0] + u // nb[1]), int(lo[1] + u % nb[1])) for u in used.tolist()]
+        else:  # points spread over a huge extent: name the occupied blocks by sorting
+            bkey = (np.floor_divide(i, _BLOCK) << 32) ^ (np.floor_divide(j, _BLOCK) & 0xFFFFFFFF)
+            keys, first, slot = np.unique(bkey, return_index=True, return_inverse=True)
+            idents = [(int(i[f] // _BLOCK), int(j[f] // _BLOCK)) for f in first.tolist()]
+        # this chunk's moments summed from zero, then added to the blocks: the sums bincount made
+        # (point order within a pixel), so the DTM is the same to the last bit
+        # (blocks, pixels, moments): a point's nine sums share a cache line
+        part = np.zeros((len(idents), _BLOCK * _BLOCK, _NMOM))
+        _accumulate_moments(xyz, i, j, np.ascontiguousarray(slot, dtype=np.int64), res, float(self.z_ref), part)
+        part = part.transpose(0, 2, 1)
+        for k, ident in enumerate(idents):
+            block = self.blocks.get(ident)
+            if block is None:
+                self.blocks[ident] = np.ascontiguousarray(part[k])
+            else:
+                block += part[k]
         self.points += len(xyz)
 
     def finish(self) -> "Raster":
