@@ -937,7 +937,12 @@ def scan_profile(valid, level, rough, angle, bright, inten, vegetation, centers,
     K = level.shape[0]
     row = (valid, level, rough, angle, bright, inten, vegetation, centers)
     buf = (np.zeros(K, np.int8), np.empty(K), np.empty(K), np.empty(K))  # labels, bc, bl, bc_i
-    w = np.zeros(1, WALK_STATE)[0]
+    # The walk's state lives in ``walk``'s buffer. A numba record (``w``) is a bare pointer into its
+    # array and holds no reference to it, so ``walk`` is read again after the loop: that keeps the
+    # buffer alive while ``w`` is used. (``w = np.zeros(1, WALK_STATE)[0]`` freed it at once, and the
+    # walk read and wrote freed heap memory: the test workers' segfaults and malloc aborts.)
+    walk = np.zeros(1, WALK_STATE)
+    w = walk[0]
     w.state = WalkState.FIRST_SURFACE
     w.curb_k = -1
     w.face_k = -1
@@ -961,6 +966,7 @@ def scan_profile(valid, level, rough, angle, bright, inten, vegetation, centers,
             _on_walk(w, buf, row, settings, k)
         else:
             _off_road(w, buf, row, settings, k)
+    w = walk[0]  # see above: walk (w's storage) stays alive up to here
     return buf[0], w.curb_k, w.road_ref, w.walk_level, w.raised_start, w.after_gap, w.end_kind, w.road_end, w.by_step, w.face_k
 
 
