@@ -113,21 +113,43 @@ def _read_into(records: np.ndarray, spill) -> None:
             done += got
 
 
-def _scale_part(part: np.ndarray, layout: _Layout, out: np.ndarray) -> None:
-    """Coordinates of one file's records as ``io.las.record_to_cloud`` computes them (same operations)."""
-    for k, raw in enumerate(("X", "Y", "Z")):
-        np.multiply(part[raw], layout.scales[k], out=out[:, k])
-        out[:, k] += layout.offsets[k]
-
-
-def _shift(part: np.ndarray, shift) -> bool:
-    """Move X, Y, Z by whole steps in place; False when a value would leave int32."""
-    for k, raw in enumerate(("X", "Y", "Z")):
-        if shift[k]:
-            moved = part[raw].astype(np.int64) + int(shift[k])
-            if len(moved) and (moved.min() < -2 ** 31 or moved.max() > 2 ** 31 - 1):
+def _scale_and_shift(raw, scale, offset, shift, out):
+    """``out = raw * scale + offset`` (float64: the coordinates ``io.las.record_to_cloud`` computes, the
+    same two roundings, no fused multiply-add), then ``raw += shift`` in place; False, with ``raw``
+    partly moved, when a moved value would leave int32 (the caller then drops the records).  One
+    pass instead of numpy's four."""
+    lo, hi = -2 ** 31, 2 ** 31 - 1
+    for i in range(raw.shape[0]):
+        v = raw[i]
+        out[i] = v * scale + offset
+        if shift != 0:
+            moved = np.int64(v) + shift
+            if moved < lo or moved > hi:
                 return False
-            part[raw] = moved
+            raw[i] = moved
+    return True
+
+
+_SCALE_KERNEL = None
+
+
+def _scale_kernel():
+    """:func:`_scale_and_shift` compiled by numba on first use (the CLI's start-up does not import numba)."""
+    global _SCALE_KERNEL
+    if _SCALE_KERNEL is None:
+        import numba
+
+        _SCALE_KERNEL = numba.njit(cache=True)(_scale_and_shift)
+    return _SCALE_KERNEL
+
+
+def _scale_and_move(part: np.ndarray, layout: _Layout, shift, out: np.ndarray) -> bool:
+    """Coordinates of one file's records into ``out``, and its X, Y, Z moved by ``shift`` (whole steps
+    into the first file's frame), in one pass per axis; False when a value would leave int32."""
+    kernel = _scale_kernel()
+    for k, raw in enumerate(("X", "Y", "Z")):
+        if not kernel(part[raw], float(layout.scales[k]), float(layout.offsets[k]), int(shift[k]), out[:, k]):
+            return False
     return True
 
 
@@ -150,8 +172,7 @@ def read_tile_records(sources) -> TileRecords | None:
     for (path, layout, spill, _), n, shift in zip(found, counts, shifts):
         part = records[start:start + n]
         _read_into(part, spill)
-        _scale_part(part, layout, xyz[start:start + n])
-        if not _shift(part, shift):
+        if not _scale_and_move(part, layout, shift, xyz[start:start + n]):
             return None
         start += n
     return TileRecords(records, xyz, header, found[0][0])
@@ -174,6 +195,37 @@ def as_cloud(tile: TileRecords, columns=None):
     if "classification" in picked:
         picked["classification"] = picked["classification"].astype(np.uint8, copy=False)
     return Cloud(tile.xyz, picked, crs=meta_only.crs, meta=meta_only.meta)
+
+
+class _GrowByCount:
+    """``laspy.LasHeader.grow`` (laspy 2.7: bounds, GPS time range, points by return) with the returns
+    counted by ``np.bincount`` instead of ``np.unique``, which sorts every slice it writes (about
+    0.015 us a point, 60 % of ``grow``: scale's profile of a tiled run).  The same header fields,
+    the same values; a header with extra-byte statistics keeps laspy's own ``grow``."""
+
+    def __init__(self, header):
+        self.header = header
+        self.own = type(header).grow.__get__(header)
+
+    def __call__(self, points) -> None:
+        h = self.header
+        if h.vlrs.get("ExtraBytesVlr"):
+            return self.own(points)
+        for k, raw in enumerate(("X", "Y", "Z")):
+            values = points[raw]
+            h.maxs[k] = max(h.maxs[k], (values.max() * h.scales[k]) + h.offsets[k])
+            h.mins[k] = min(h.mins[k], (values.min() * h.scales[k]) + h.offsets[k])
+        try:
+            gps_time = points["gps_time"]
+            h.max_gps_time = max(h.max_gps_time, gps_time.max())
+            h.min_gps_time = min(h.min_gps_time, gps_time.min())
+        except ValueError:
+            pass
+        counts = np.bincount(np.asarray(points.return_number), minlength=1)
+        by_return = h.number_of_points_by_return
+        for number in range(1, min(len(counts), len(by_return) + 1)):
+            by_return[number - 1] += counts[number]
+        h.point_count += len(points)
 
 
 def write_core(tile: TileRecords, core: np.ndarray, labels: np.ndarray, out, meta: dict) -> dict:
@@ -228,6 +280,7 @@ def write_core(tile: TileRecords, core: np.ndarray, labels: np.ndarray, out, met
     else:
         with atomic_output(out) as tmp:
             with laspy.open(str(tmp), mode="w", header=header, do_compress=str(out).lower().endswith(".laz")) as writer:
+                writer.header.grow = _GrowByCount(writer.header)  # see _GrowByCount: same header, less CPU
                 for s in range(0, len(index), WRITE_SLICE):
                     part = laspy.ScaleAwarePointRecord(take_records(tile.records, index[s:s + WRITE_SLICE]), header.point_format,
                                                        header.scales, header.offsets)
