@@ -291,16 +291,8 @@ def check_header(payload, path) -> None:
     if payload.get("format_version") not in (1, MODEL_FORMAT_VERSION):
         raise ModelError(f"{path}: model file format {payload.get('format_version')}, this curbside reads "
                          f"{MODEL_FORMAT_VERSION}; {RETRAIN}")
-    if payload.get("feature_set_version") != FEATURE_SET_VERSION:
-        raise ModelError(f"{path}: model trained on feature set {payload.get('feature_set_version')}, this curbside "
-                         f"computes feature set {FEATURE_SET_VERSION}; {RETRAIN}")
-    try:
-        fparams = FeatureParams(**payload["feature_params"])
-    except (TypeError, KeyError, ValueError) as exc:
-        raise ModelError(f"{path}: feature parameters {payload.get('feature_params')} are not this curbside's "
-                         f"({exc}); {RETRAIN}") from None
-    if list(feature_names(fparams)) != list(payload.get("feature_names", [])):
-        raise ModelError(f"{path}: the model's feature names differ from those this curbside computes; {RETRAIN}")
+    _check_set(payload, path, "feature", FEATURE_SET_VERSION, FeatureParams, feature_names,
+               "model trained on feature set")
     if payload.get("context_estimator") is not None:
         _check_context(payload, path)
     if list(payload.get("classes", [])) != list(CLASS_NAMES):
@@ -313,16 +305,43 @@ def check_header(payload, path) -> None:
 
 def _check_context(payload, path) -> None:
     """Raise ModelError where a second stage's context features are not those this curbside computes."""
-    if payload.get("context_set_version") != CONTEXT_SET_VERSION:
-        raise ModelError(f"{path}: model's second stage trained on context set {payload.get('context_set_version')}, "
-                         f"this curbside computes context set {CONTEXT_SET_VERSION}; {RETRAIN}")
+    _check_set(payload, path, "context", CONTEXT_SET_VERSION, ContextParams, context_names,
+               "model's second stage trained on context set")
+
+
+def _check_set(payload, path, kind: str, version: int, params_cls, names_of, trained_on: str) -> None:
+    """Raise ModelError unless the header's ``{kind}_set_version``, ``{kind}_params`` and
+    ``{kind}_names`` are those this curbside computes (the feature set and the context set are
+    stamped alike).
+
+    Parameters
+    ----------
+    payload : dict
+        The model file's header and estimators.
+    path : path-like
+        The file, named in the message.
+    kind : str
+        ``"feature"`` or ``"context"``: the header keys' prefix.
+    version : int
+        This curbside's version of that set.
+    params_cls : type
+        The set's parameter dataclass (FeatureParams, ContextParams).
+    names_of : callable
+        Column names of a parameter set.
+    trained_on : str
+        The message's opening for a version mismatch.
+    """
+    if payload.get(f"{kind}_set_version") != version:
+        raise ModelError(f"{path}: {trained_on} {payload.get(f'{kind}_set_version')}, this curbside computes "
+                         f"{kind} set {version}; {RETRAIN}")
     try:
-        cparams = ContextParams(**payload["context_params"])
+        set_params = params_cls(**payload[f"{kind}_params"])
     except (TypeError, KeyError, ValueError) as exc:
-        raise ModelError(f"{path}: context parameters {payload.get('context_params')} are not this curbside's "
+        raise ModelError(f"{path}: {kind} parameters {payload.get(f'{kind}_params')} are not this curbside's "
                          f"({exc}); {RETRAIN}") from None
-    if list(context_names(cparams)) != list(payload.get("context_names", [])):
-        raise ModelError(f"{path}: the model's context feature names differ from those this curbside computes; {RETRAIN}")
+    if list(names_of(set_params)) != list(payload.get(f"{kind}_names", [])):
+        columns = "feature names" if kind == "feature" else f"{kind} feature names"
+        raise ModelError(f"{path}: the model's {columns} differ from those this curbside computes; {RETRAIN}")
 
 
 def load_model(path=None) -> SemanticModel:
