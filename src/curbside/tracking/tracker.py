@@ -85,18 +85,21 @@ class TrackerParams:
 
 # Tuned settings beside the declared (KITTI-tuned) defaults: {name: ({TrackerParams field: value},
 # {FilterParams field: value})}. "uav": tuned on simulated flights 311-316 and 411-416 (noise seed 0)
-# under the issue's noise protocol, in the world frame, with the truth's blinks of up to 10 frames
-# filled (`curbside evaluate tracking --uav 401..406 --tune-on 311..316 411..416 --config uav`,
-# coordinate descent from the previous preset, itself tuned on 311-316); measured once on flights
-# 401-406, which nothing was tuned on (car MOTA 0.966, pedestrian 0.930). The rosette leaves objects
-# unseen for many frames, hence the long life, the widening gate, the quickly fading acceleration
-# and the hold gate (a pedestrian that stood still while unseen is found where it was); a sure
-# detection (score >= 0.6, above the false positives' range) confirms a track at once, an unsure
-# one waits up to 8 frames for a second.
+# under the issue's noise protocol, in the world frame, scored against the visible truth (the boxes a
+# scan shows required, the seed paper's labels; `curbside evaluate tracking --uav 421..426 --tune-on
+# 311..316 411..416 --config /work/data/trk15/preset_s14.json`: coordinate descent from session 14's
+# preset, itself tuned on the same flights under the filled truth); measured once on flights 421-426,
+# which nothing was tuned on. The rosette leaves objects unseen for many frames, hence the long life,
+# the widening gate, the quickly fading acceleration, the hold gate (a pedestrian that stood still
+# while unseen is found where it was) and the stitching of a track lost for up to 10 s to the one
+# that starts where it would be; a sure detection (score >= 0.6, above the false positives' range)
+# confirms a track at once, an unsure one waits up to 8 frames for a second, and one under 0.4 only
+# extends a track no surer box took (two-stage association).
 PRESETS = {
     "kitti": ({}, {}),
     "uav": ({"gate_car": 4.0, "gate_pedestrian": 2.0, "min_hits": 2, "confirm_score": 0.6, "max_age_tentative": 8, "max_age": 100,
-             "output_coast": 0, "birth_score": 0.3, "interpolate": True, "gate_growth": 0.5, "max_gap_fill": 10, "hold_gate": 1.0},
+             "output_coast": 0, "birth_score": 0.3, "interpolate": True, "gate_growth": 0.5, "max_gap_fill": 20, "hold_gate": 1.0,
+             "stitch_gap": 100, "high_score": 0.4},
             {"jerk": 8.0, "init_velocity": 15.0, "accel_time": 0.25}),
 }
 
