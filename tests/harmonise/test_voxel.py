@@ -41,3 +41,17 @@ def test_grouping_first_seen_order_and_first_point():
     group, uniq = group_by_voxel(keys)
     assert uniq.tolist() == [5, 3, 7] and group.tolist() == [0, 1, 0, 2, 1, 1]
     assert first_per_voxel(keys).tolist() == [True, True, False, True, False, False]
+
+
+def test_key_index_finds_each_key_and_refuses_the_others():
+    from curbside.harmonise.voxel import KeyIndex
+
+    rng = np.random.default_rng(5)
+    keys = np.unique(rng.integers(-2**62, 2**62, 5000))
+    query = np.concatenate([keys[rng.integers(0, len(keys), 3000)], rng.integers(-2**62, 2**62, 3000),
+                            np.repeat(keys[:3], 4), [keys[0] + 1] * 3])  # runs of one key, and absent ones
+    pos = np.minimum(np.searchsorted(keys, query), len(keys) - 1)
+    want = np.where(keys[pos] == query, pos, -1)
+    assert np.array_equal(KeyIndex(keys).lookup(query), want)
+    assert (want >= 0).sum() >= 3000 and (want == -1).sum() >= 3  # both kinds were asked
+    assert np.array_equal(KeyIndex(np.zeros(0, np.int64)).lookup(query[:5]), np.full(5, -1))

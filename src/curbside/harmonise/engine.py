@@ -36,7 +36,7 @@ from .params import HarmoniseParams  # declared in the light module; re-exported
 from .score import VoxelEvidence, Weights, vote
 from .sources import Source, date_posix, posix_to_gps_standard
 from .stats import DensityStats
-from .voxel import VoxelGrid, first_per_voxel
+from .voxel import KeyIndex, VoxelGrid, first_per_voxel
 
 log = logging.getLogger(__name__)
 
@@ -135,6 +135,7 @@ class VoxelHarmoniser:
     def _build_table(self) -> None:
         keys = [self.grid.keys(c.xyz) for _, c in self.nationals]
         self.keys = np.unique(np.concatenate(keys)) if keys else np.zeros(0, np.int64)
+        self._index = None  # KeyIndex of self.keys, built at the first lookup
         n_src, k = len(self.sources), len(self.keys)
         self.count = np.zeros((n_src, k), np.int64)
         self.has_rgb = np.zeros((n_src, k), bool)
@@ -157,8 +158,9 @@ class VoxelHarmoniser:
         """National voxel id of each key, -1 where no national point shares the voxel."""
         if len(self.keys) == 0:
             return np.full(len(keys), -1, np.int64)
-        pos = np.minimum(np.searchsorted(self.keys, keys), len(self.keys) - 1)
-        return np.where(self.keys[pos] == keys, pos, -1)
+        if self._index is None:
+            self._index = KeyIndex(self.keys)
+        return self._index.lookup(keys)
 
     # -- the scan ---------------------------------------------------------------------------
     def push_scan(self, chunk: Cloud) -> Cloud:

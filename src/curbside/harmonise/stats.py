@@ -28,7 +28,12 @@ class DensityStats:
         if len(xyz) == 0:
             return
         self.points += len(xyz)
-        self.cells = np.union1d(self.cells, np.unique(self.cell_keys(xyz)))
+        keys = self.cell_keys(xyz)
+        # neighbours in a scan mostly share a cell: drop repeats first, so the unique sorts few keys
+        run_start = np.empty(len(keys), bool)
+        run_start[0] = True
+        np.not_equal(keys[1:], keys[:-1], out=run_start[1:])
+        self.cells = np.union1d(self.cells, np.unique(keys[run_start]))
 
     @property
     def area(self) -> float:

@@ -156,3 +156,57 @@ def first_per_voxel(keys: np.ndarray) -> np.ndarray:
     seen[group[::-1]] = np.arange(len(keys))[::-1]
     first[seen] = True
     return first
+
+
+class KeyIndex:
+    """Position of voxel keys in a fixed sorted key array, by a hash table (numba) instead of a binary
+    search: the scan's every point is looked up among the national voxels, and a search costs
+    log2(voxels) cache misses a point where the table costs about one."""
+
+    def __init__(self, sorted_keys: np.ndarray):
+        self.keys = np.ascontiguousarray(sorted_keys, dtype=np.int64)
+        bits = 4
+        while (1 << bits) < 2 * max(len(self.keys), 1):
+            bits += 1
+        self._shift = np.uint64(64 - bits)
+        self._table = _key_table(self.keys, bits, self._shift)
+
+    def lookup(self, keys: np.ndarray) -> np.ndarray:
+        """(n,) int64: each key's index in the sorted keys, -1 where it is not among them."""
+        keys = np.ascontiguousarray(keys, dtype=np.int64)
+        return _find_keys(self._table, self.keys, self._shift, keys)
+
+
+@numba.njit(cache=True)
+def _key_table(keys, bits, shift):
+    table = np.full(1 << bits, -1, np.int64)
+    mask = (1 << bits) - 1
+    for pos in range(keys.shape[0]):
+        h = np.int64((np.uint64(keys[pos]) * np.uint64(0x9E3779B97F4A7C15)) >> shift)
+        while table[h] != -1:
+            h = (h + 1) & mask
+        table[h] = pos
+    return table
+
+
+@numba.njit(cache=True, nogil=True)
+def _find_keys(table, keys, shift, query):
+    mask = table.shape[0] - 1
+    out = np.empty(query.shape[0], np.int64)
+    last_key = np.int64(0)
+    last_pos = np.int64(-2)  # no previous query yet
+    for i in range(query.shape[0]):
+        k = query[i]
+        if last_pos != -2 and k == last_key:  # neighbouring points mostly share a voxel
+            out[i] = last_pos
+            continue
+        h = np.int64((np.uint64(k) * np.uint64(0x9E3779B97F4A7C15)) >> shift)
+        pos = np.int64(-1)
+        while table[h] != -1:
+            if keys[table[h]] == k:
+                pos = table[h]
+                break
+            h = (h + 1) & mask
+        out[i] = pos
+        last_key, last_pos = k, pos
+    return out
