@@ -101,6 +101,17 @@ def test_control_points_elsewhere_or_in_another_crs(walk):
         register_scan(cloud, utm, FAST, corners=observed)
 
 
+def test_control_points_on_markings_not_found_are_refused_with_the_check_to_make():
+    # seed 44's case: two control points on one dash end (0.15 m apart, too short a baseline to
+    # turn by) lie on found corners, the others on a line (6 m off) the markings stage did not accept
+    corners = S.dash_corners()
+    found = corners[:8]
+    gcp = np.vstack([S.to_national(corners[1:3]), S.to_national([[2.0, -6.0, 0.0], [11.3, -6.2, 0.0], [20.7, -5.9, 0.0]])])
+    with pytest.raises(DataError, match=r"none of the \d+ pairs of the 5 control points .* 8 marking corners.*"
+                                        r"markings stage did not accept.*curbside markings"):
+        coarse_match(S.apply_drift(found, np.full(len(found), 40.0)), gcp, seed=1)
+
+
 def test_no_markings(walk):
     cloud, _, control, _ = walk
     with pytest.raises(DataError, match="no markings"):

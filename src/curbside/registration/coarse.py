@@ -157,8 +157,7 @@ def coarse_match(corners, control_xyz, tolerance_xy: float = 0.15, tolerance_z: 
         if best[0] == len(g) and len(contenders) > 50:
             break
     if best[2] is None or best[0] < 2:
-        raise DataError("no pair of control points matches a pair of marking corners: the control points do not lie "
-                        "on the scan's markings (wrong CRS, another site, or markings not found)")
+        raise DataError(_no_match_message(len(gcp), len(gi), len(corners), tolerance_xy))
     th, t = best[2]
     th, t = _refuse_ambiguous(best, contenders, g[:, :2], tolerance_xy, len(g), footprint)
     T = np.eye(4)
@@ -173,6 +172,16 @@ def coarse_match(corners, control_xyz, tolerance_xy: float = 0.15, tolerance_z: 
     res = np.linalg.norm(moved[pairs[:, 1], :2] - gcp[pairs[:, 0], :2], axis=1) if len(pairs) else np.zeros(0)
     logger.info("coarse fit: %d of %d control points on a corner (%d hypotheses)", len(pairs), len(gcp), tried)
     return CoarseMatch(T, pairs, res, tried)
+
+
+def _no_match_message(n_gcp: int, n_pairs: int, n_corners: int, tol: float) -> str:
+    """Why the coarse fit found nothing, with what to check: a correspondence-free match needs two
+    control points (at least ``min_baseline`` apart) on two corners the markings stage accepted."""
+    return (f"none of the {n_pairs} pairs of the {n_gcp} control points matches a pair of the {n_corners} marking "
+            f"corners found (plan distance within {tol} m): the control points lie on markings the markings stage did "
+            "not accept (worn or faint paint), or are in another CRS or on another site; check with `curbside "
+            "markings SCAN OUT.geojson` that the markings under at least 3 control points, two of them 1 m or more "
+            "apart, are accepted, or give their CRS with --crs")
 
 
 def _assign(moved, gcp, tol_xy, tol_z) -> np.ndarray:
@@ -233,10 +242,8 @@ def refine_assignment(corners, control_xyz, starts, tolerance_xy: float, toleran
 
     Parameters
     ----------
-    corners : (M, 3) array
-        Marking corners in the local frame.
-    control_xyz : (K, 3) array
-        Control points in the national frame.
+    corners, control_xyz : (M, 3), (K, 3) arrays
+        As in :func:`coarse_match` (local corners, national control points).
     starts : iterable of (4, 4) arrays
         Initial local -> national transforms, each iterated on its own.
     tolerance_xy, tolerance_z : float

@@ -43,6 +43,7 @@ class RegistrationParams:
     knot_spacing: float = field(default=2.0, metadata={"help": "seconds between the knots of the drift correction", "range": (0, 3600.0)})
     smoothness: float = field(default=0.003, metadata={"help": "expected second difference of the drift between knots (1 sigma), m", "range": (0, 10.0)})
     smoothness_xy: float = field(default=0.0001, metadata={"help": "expected second difference of the plan and heading drift between knots (1 sigma; heading in m at 10 m), m (tuned on simulated seeds 1, 2, 21 with --plan-drift: 0.0005 / 0.00025 / 0.0001 / 0.00005 gave a mean RMSE 3D of 0.0312 / 0.0268 / 0.0233 / 0.0238 m: a dozen control points at half as many times hold only a stiff plan drift)", "range": (0, 10.0)})
+    smoothness_xy_choices: str = field(default="", metadata={"help": "with --plan-drift: other plan smoothness values (comma-separated, m) tried after the fit; the one whose leave-one-time-out plan error on the scan's own control points is smallest wins (no truth involved); empty (default): --smoothness-xy as given (0.00003,0.0003,0.001 on simulated seeds 41, 42, 43, 45 gave RMSE 3D 0.0421 / 0.0240 / 0.0276 / 0.0282 m against 0.0421 / 0.0205 / 0.0277 / 0.0304: 4-6 time groups choose too noisily)"})
     min_pass_gap: float = field(default=5.0, metadata={"help": "points seen this many seconds apart count as different passes, s", "range": (0, 3600.0)})
     overlap_radius: float = field(default=0.1, metadata={"help": "pairing radius of points of different passes, m", "range": (0, 1.0)})
     overlap_sigma: float = field(default=0.01, metadata={"help": "point-to-plane error of an overlap pair (1 sigma), m", "range": (0, 1.0)})
@@ -54,6 +55,8 @@ class RegistrationParams:
     colour_lift: float = field(default=0.1, metadata={"help": "relief given to lightness (0..1) when pairing passes, so paint and kerb edges hold them together in plan, m (0: geometry only)", "range": (0, 1.0), "strict_lower": False})
     max_flatness: float = field(default=0.05, metadata={"help": "overlap pairs need a target neighbourhood this planar (smallest / middle eigenvalue)", "range": (0, 1.0)})
     plan_drift: bool = field(default=True, metadata={"help": "also fit plan drift (dx, dy, heading) in time, to the control points and the paint edges and kerbs where passes overlap; --no-plan-drift: heights are fitted in time, plan stays rigid (simulated seeds 1, 2, 21, RMSE 3D of every point: rigid plan 0.0357 / 0.0227 / 0.0606 m, plan drift 0.0189 / 0.0131 / 0.0380 m with the edge-weighted subsample and --smoothness-xy 0.0001)"})
+    control_huber_k: float = field(default=0.0, metadata={"help": "with --drift: Huber threshold of the control points in GNSS sigmas of their plan residual (a corner on worn paint, or blurred where passes disagree, pulls with a bounded force); 0: least squares", "range": (0, 100.0), "strict_lower": False})
+    corner_pass_mean: bool = field(default=False, metadata={"help": "with --plan-drift: a corner's plan position is predicted as the mean over the passes that saw it, weighted by their points (the marking raster it came from merges every pass); default: at the time of the pass with most points (simulated seed 41, the one with corners seen by two passes: plan error 4.17 -> 4.13 cm, no clear gain)"})
     plan_span_points: int = field(default=0, metadata={"help": "with --no-plan-drift: plan drift (dx, dy, heading) piecewise linear on coarse knots, each span holding this many matched control points (fewer than one span: plan rigid), the overlap then fitting heights only; 0 (default): plan rigid (on simulated seeds 1-2, 9-11 control points, 4 and 8 did not beat the rigid plan: 0.044 -> 0.047 and 0.045 m, measured before the pairing fixes)", "range": (0, 10_000), "strict_lower": False})
     plan_min_span: float = field(default=30.0, metadata={"help": "shortest span of the coarse plan drift knots, s", "range": (0, 3600.0)})
     national_sigma: float = field(default=0.05, metadata={"help": "height error of the national tile's ground (1 sigma) when one anchors the fit, m", "range": (0, 1.0)})
@@ -62,10 +65,25 @@ class RegistrationParams:
 
     def __post_init__(self):
         _params.validate(self)
+        self.smoothness_xy_values()
         if self.robust_loss not in ("huber", "tukey"):
             from ..errors import ParameterError
 
             raise ParameterError(f"RegistrationParams.robust_loss = {self.robust_loss!r}: must be huber or tukey")
+
+
+    def smoothness_xy_values(self) -> tuple:
+        """``smoothness_xy_choices`` as positive floats (empty: none)."""
+        from ..errors import ParameterError
+
+        try:
+            values = tuple(float(v) for v in self.smoothness_xy_choices.split(",") if v.strip())
+        except ValueError:
+            values = (-1.0,)
+        if any(not (0 < v <= 10.0) for v in values):
+            raise ParameterError(f"RegistrationParams.smoothness_xy_choices = {self.smoothness_xy_choices!r}: give "
+                                 "comma-separated values in (0, 10] m, or an empty string")
+        return values
 
 
 @dataclass
@@ -316,7 +334,8 @@ def register_scan(cloud, control: ControlPoints, params: RegistrationParams | No
     res, loo = rigid_res, rigid_loo
     anchor = _national_ground(national, crs, T_rigid, cloud) if national is not None else None
     if p.drift and has_time:
-        plan_passes = (pass_t[ci], pass_w[ci]) if p.plan_span_points and not p.plan_drift else (None, None)
+        pass_mean = p.corner_pass_mean if p.plan_drift else bool(p.plan_span_points)
+        plan_passes = (pass_t[ci], pass_w[ci]) if pass_mean else (None, None)
         drift, res, loo, stats["drift_fit"] = _fit_drift(cloud, p, T_rigid, obs[ci], corner_t[ci], g[gi], anchor,
                                                          *plan_passes)
         stats["drift_fit"]["national_ground_points"] = 0 if anchor is None else int(len(anchor))
@@ -374,12 +393,15 @@ def _fit_drift(cloud, p, T, corners, corner_t, gcp, anchor=None, plan_t=None, pl
                     radius=p.overlap_radius, sigma_overlap=p.overlap_sigma, lift=_lift(cloud, idx, p.colour_lift),
                     max_flatness=p.max_flatness, anchor=anchor,
                     sigma_anchor=p.national_sigma, seed=p.seed, plan_t=plan_t, plan_w=plan_w, loss=p.robust_loss,
-                    huber_k=p.huber_k, sigma_along=p.corner_sigma_along, **_plan_options(p))
+                    huber_k=p.huber_k, sigma_along=p.corner_sigma_along,
+                    smoothness_xy_choices=p.smoothness_xy_values() if p.plan_drift else None,
+                    control_k=p.control_huber_k, **_plan_options(p))
     res = corrected_corners(T, fit.model, corners, corner_t, plan_t, plan_w) - gcp
     loo = leave_one_out(fit, T, corners, corner_t, gcp, plan_t, plan_w)
     plan = fit.evidence.plan
     return fit.model, res, loo, {"points": int(len(idx)), "knots": int(len(fit.model.coeffs)), "steps": fit.iterations,
-                                 "plan_knot_times": plan.knot_times.tolist() if plan is not None else None}
+                                 "plan_knot_times": plan.knot_times.tolist() if plan is not None else None,
+                                 "smoothness_xy": fit.smoothness.to_json() if fit.smoothness is not None else None}
 
 
 def _plan_options(p) -> dict:

@@ -320,6 +320,7 @@ class DriftFit:
     model: DriftModel
     evidence: DriftEvidence
     iterations: list
+    smoothness: "object | None" = None      # the SmoothnessChoice where one was made
 
 
 def _rows_for(model: DriftModel, t, vectors, lever) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -388,10 +389,8 @@ def overlap_pairs(p: np.ndarray, t: np.ndarray, min_dt: float, radius: float, pl
 
     Parameters
     ----------
-    p : (N, 3) array
-        Points.
-    t : (N,) array
-        Their times, s.
+    p, t : (N, 3), (N,) arrays
+        Points and their times (s), as in :func:`time_normals`.
     min_dt : float
         Least time between the two points of a pair, s.
     radius : float
@@ -472,7 +471,8 @@ def fit_drift(xyz, t, corners, corner_t, targets, sigma_xy: float, sigma_z: floa
               prior_xy: float = 0.1, prior_yaw: float = 0.005, max_flatness: float = 0.05, anchor=None,
               sigma_anchor: float = 0.05, seed: int = 0, plan_per_span: int | None = None,
               plan_min_span: float = 30.0, plan_t=None, plan_w=None, loss: str = "huber",
-              huber_k: float = 1.345, sigma_along: float | None = None) -> DriftFit:
+              huber_k: float = 1.345, sigma_along: float | None = None, smoothness_xy_choices=None,
+              refine_steps: int = 2, control_k: float = 0.0) -> DriftFit:
     """Fit the drift correction to control points, overlap between passes and smoothness.
 
     Parameters
@@ -518,6 +518,12 @@ def fit_drift(xyz, t, corners, corner_t, targets, sigma_xy: float, sigma_z: floa
         threshold at ``huber_k`` robust scales, or ``tukey`` with the shrinking cut-off.
     sigma_along : float, optional
         Extra error of a corner along its marking (:func:`corner_frames`); None: isotropic weights.
+    smoothness_xy_choices : sequence of float, optional
+        Other plan smoothness values to try after the fit: the one with the smallest
+        leave-one-time-out plan error on the control points wins (:mod:`.smoothing`), and
+        ``refine_steps`` more Gauss-Newton steps are taken with it. None: ``smoothness_xy`` as given.
+    control_k : float, optional
+        Huber threshold of the control points, in GNSS sigmas of their plan residual (0: least squares).
 
     Returns
     -------
@@ -540,14 +546,38 @@ def fit_drift(xyz, t, corners, corner_t, targets, sigma_xy: float, sigma_z: floa
                                     max_flatness, max_rows, sigma_overlap)
     terms.loss = sampler.loss = loss
     terms.huber_k = sampler.huber_k = huber_k
+    terms.control_k = control_k
     evidence, stats = _iterate(model, terms, sampler, basis, xyz, t, iterations)
-    return DriftFit(model, evidence, stats)
+    choice = None
+    if smoothness_xy_choices and basis is None and len(corner_t):
+        choice = _choose_smoothness(model, evidence, terms, corner_t, min_dt, smoothness_xy_choices)
+        if choice is not None and choice.chosen != choice.candidates[0]:
+            terms.smoothness = (terms.smoothness[0], choice.chosen)
+            evidence, more = _iterate(model, terms, sampler, basis, xyz, t, refine_steps, final_cut=True)
+            stats += more
+    return DriftFit(model, evidence, stats, choice)
 
 
-def _iterate(model: DriftModel, terms: "_DriftTerms", sampler: "_OverlapSampler", basis, xyz, t, iterations: int):
+def _choose_smoothness(model, evidence, terms: "_DriftTerms", corner_t, gap: float, choices):
+    """:func:`.smoothing.choose_smoothness_xy` on the fit's final system; the fitted value is tried first."""
+    from .smoothing import choose_smoothness_xy
+
+    smooth_z, smooth_xy = terms.smoothness
+    candidates = (smooth_xy,) + tuple(float(c) for c in choices if float(c) != smooth_xy)
+    K = len(model.coeffs)
+    return choose_smoothness_xy(evidence, model.coeffs, terms.whiten, np.asarray(corner_t, dtype=np.float64), gap,
+                                candidates, lambda s: _regulariser(K, (smooth_z, s), terms.lever, terms.prior_xy,
+                                                                   terms.prior_yaw))
+
+
+def _iterate(model: DriftModel, terms: "_DriftTerms", sampler: "_OverlapSampler", basis, xyz, t, iterations: int,
+             final_cut: bool = False):
     """The Gauss-Newton steps (``model`` updated in place), then the evidence at the solution (for
-    leave-one-out: one more assembly, no step). Returns (evidence, per-step statistics)."""
+    leave-one-out: one more assembly, no step). Returns (evidence, per-step statistics).
+    ``final_cut``: every step at the last cut-off (steps that continue a converged fit)."""
     cuts = np.geomspace(0.6, 0.04, max(iterations - 2, 1)).tolist() + [0.04, 0.04]
+    if final_cut:
+        cuts = [0.04] * iterations
     stats = []
     for it in range(iterations):
         cut = cuts[min(it, len(cuts) - 1)]
@@ -589,6 +619,7 @@ class _DriftTerms:
     whiten: np.ndarray | None = None
     loss: str = "huber"
     huber_k: float = 1.345
+    control_k: float = 0.0
 
     @classmethod
     def build(cls, corners, corner_t, targets, sigma_xy, sigma_z, smoothness, lever, prior_xy, prior_yaw,
@@ -648,7 +679,7 @@ class _DriftTerms:
         i, j, n, r, w = rows
         evidence = _assemble(model, p, t, i, j, n, r, w, self.corners, self.corner_t, self.targets,
                              self.whiten, self.smoothness, self.lever, self.prior_xy,
-                             self.prior_yaw, self.plan_basis, self.plan_t, self.plan_w)
+                             self.prior_yaw, self.plan_basis, self.plan_t, self.plan_w, self.control_k)
         if self.anchor_tree is not None:
             _add_anchor(evidence, model, p, t, self.anchor, self.anchor_normals, self.anchor_tree, cut,
                         self.sigma_anchor, self.loss, self.huber_k)
@@ -830,9 +861,11 @@ def corner_frames(corners: np.ndarray, sigma_xy: float, sigma_z: float, sigma_al
 
 
 def _assemble(model, p, t, i, j, n, r, w, corners, corner_t, targets, whiten, smoothness, lever,
-              prior_xy, prior_yaw, plan_basis: bool = False, plan_t=None, plan_w=None) -> DriftEvidence:
+              prior_xy, prior_yaw, plan_basis: bool = False, plan_t=None, plan_w=None,
+              control_k: float = 0.0) -> DriftEvidence:
     """Normal equations of one Gauss-Newton step (unknowns: the increments of every coefficient);
-    ``whiten`` (K, 3, 3): per control point, the directions of its three rows divided by their sigmas."""
+    ``whiten`` (K, 3, 3): per control point, the directions of its three rows divided by their sigmas;
+    ``control_k`` > 0: a control point whose whitened plan residual exceeds it is Huber-weighted."""
     P = model.coeffs.size
     # overlap rows: n . (corr_i - corr_j), each end moving by -(delta d + delta yaw z x p); each row
     # touches 16 unknowns: A is a sparse matrix (16 entries a row) and A^T A a sparse product
@@ -863,6 +896,10 @@ def _assemble(model, p, t, i, j, n, r, w, corners, corner_t, targets, whiten, sm
                 np.add.at(Ak[axis], c[0], wk * v[0])
                 predicted += wk * float(pc[0] @ e[0])
             bk[axis] = -(predicted - float(targets[k] @ e[0]))
+        if control_k > 0:
+            # Huber IRLS at the current solution (residual = -bk): a corner blurred by passes that
+            # disagree, or on worn paint, pulls with a bounded force
+            Ak, bk = _huber_rows(Ak, bk, control_k)
         control_rows.append((Ak, bk))
         normal += Ak.T @ Ak
         rhs += Ak.T @ bk
@@ -870,6 +907,15 @@ def _assemble(model, p, t, i, j, n, r, w, corners, corner_t, targets, whiten, sm
     normal += R
     rhs -= R @ model.coeffs.ravel()
     return DriftEvidence(normal, rhs, control_rows)
+
+
+def _huber_rows(Ak: np.ndarray, bk: np.ndarray, k: float):
+    """A control point's whitened rows scaled by the square root of its Huber weight (plan residual)."""
+    r = float(np.hypot(bk[0], bk[1]))
+    if r <= k:
+        return Ak, bk
+    w = np.sqrt(k / r)
+    return Ak * w, bk * w
 
 
 def _regulariser(K: int, smoothness, lever, prior_xy, prior_yaw) -> np.ndarray:
