@@ -19,7 +19,7 @@ from __future__ import annotations
 
 import datetime as _dt
 import logging
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass
 from pathlib import Path
 
 import numpy as np
@@ -29,6 +29,7 @@ from ..cloud import Cloud
 from ..crs import parse_crs as _as_crs
 from ..errors import DataError, ParameterError
 from . import platforms_common as pc
+from .params import declare
 
 logger = logging.getLogger(__name__)
 
@@ -39,21 +40,21 @@ _VEGETATION = (classes.TREE, classes.BUSH)
 class ALSParams:
     """Airborne laser scanning (AHN4/AHN5 specification, seed paper 002, Table 1)."""
 
-    points_per_m2: float = field(default=12.0, metadata={"help": "target first-return density on open ground, all strips together, points/m2 (AHN: 10-14)", "range": (0.5, 200.0)})
-    altitude: float = field(default=400.0, metadata={"help": "flying height above the mean ground, m", "range": (50.0, 5000.0)})
-    speed: float = field(default=60.0, metadata={"help": "ground speed of the aircraft, m/s", "range": (0, 200.0)})
-    scan_angle_deg: float = field(default=20.0, metadata={"help": "half field of view of the oscillating mirror, degrees", "range": (1.0, 45.0)})
-    strip_overlap: float = field(default=0.5, metadata={"help": "side overlap of neighbouring strips, fraction of the swath", "range": (0.0, 0.9), "strict_lower": False})
-    margin: float = field(default=25.0, metadata={"help": "half-width of the surveyed corridor around the street's centerline, m", "range": (0.0, 500.0), "strict_lower": False})
-    leg_band: float = field(default=60.0, metadata={"help": "a curving street is flown as straight legs of parallel lines that follow it: the widest strip around a leg's axis its centerline may wander over, m (at least twice the margin)", "range": (1.0, 10000.0)})
-    range_noise: float = field(default=0.02, metadata={"help": "random range error (1 sigma), m", "range": (0.0, 1.0), "strict_lower": False})
-    strip_z_sigma: float = field(default=0.03, metadata={"help": "systematic height offset per strip (1 sigma), m", "range": (0.0, 1.0), "strict_lower": False})
-    roll_wobble_deg: float = field(default=0.3, metadata={"help": "amplitude of the aircraft roll oscillation, degrees", "range": (0.0, 5.0), "strict_lower": False})
-    canopy_pass: float = field(default=0.5, metadata={"help": "chance that a pulse hitting vegetation also gives a last return below it", "range": (0.0, 1.0), "strict_lower": False})
-    line_gap_s: float = field(default=90.0, metadata={"help": "time between the starts of consecutive flight lines (turns), s", "range": (0, 3600.0)})
-    class_scheme: str = field(default="ahn", metadata={"help": "class codes: 'ahn' (vegetation 1) or 'asprs' (bush 4, tree 5)"})
-    acquisition_date: str = field(default="2023-03-14", metadata={"help": "survey date (ISO), written to the LAS header and meta"})
-    with_rgb: bool = field(default=False, metadata={"help": "add scene colour as RGB (AHN6 colours its points from imagery)"})
+    points_per_m2: float = declare(12.0, "target first-return density on open ground, all strips together, points/m2 (AHN: 10-14)", (0.5, 200.0))
+    altitude: float = declare(400.0, "flying height above the mean ground, m", (50.0, 5000.0))
+    speed: float = declare(60.0, "ground speed of the aircraft, m/s", (0, 200.0), positive=True)
+    scan_angle_deg: float = declare(20.0, "half field of view of the oscillating mirror, degrees", (1.0, 45.0))
+    strip_overlap: float = declare(0.5, "side overlap of neighbouring strips, fraction of the swath", (0.0, 0.9))
+    margin: float = declare(25.0, "half-width of the surveyed corridor around the street's centerline, m", (0.0, 500.0))
+    leg_band: float = declare(60.0, "a curving street is flown as straight legs of parallel lines that follow it: the widest strip around a leg's axis its centerline may wander over, m (at least twice the margin)", (1.0, 10000.0))
+    range_noise: float = declare(0.02, "random range error (1 sigma), m", (0.0, 1.0))
+    strip_z_sigma: float = declare(0.03, "systematic height offset per strip (1 sigma), m", (0.0, 1.0))
+    roll_wobble_deg: float = declare(0.3, "amplitude of the aircraft roll oscillation, degrees", (0.0, 5.0))
+    canopy_pass: float = declare(0.5, "chance that a pulse hitting vegetation also gives a last return below it", (0.0, 1.0))
+    line_gap_s: float = declare(90.0, "time between the starts of consecutive flight lines (turns), s", (0, 3600.0), positive=True)
+    class_scheme: str = declare("ahn", "class codes: 'ahn' (vegetation 1) or 'asprs' (bush 4, tree 5)")
+    acquisition_date: str = declare("2023-03-14", "survey date (ISO), written to the LAS header and meta")
+    with_rgb: bool = declare(False, "add scene colour as RGB (AHN6 colours its points from imagery)")
 
     def __post_init__(self):
         _params.validate(self)

@@ -18,14 +18,36 @@ from dataclasses import dataclass, field
 from .. import params as _params
 from ..errors import ParameterError
 
-__all__ = ["StreetParams", "RideParams"]
+__all__ = ["StreetParams", "RideParams", "declare"]
 
 
-def _f(default=None, help="", range=None, draw=None, **extra):
+def declare(default=None, help="", range=None, draw=None, positive=False, **extra):
+    """A field of the simulator's parameter dataclasses (street, ride, ALS, phone, UAV), with the
+    metadata that :mod:`curbside.params` reads for validation and the CLI.
+
+    Parameters
+    ----------
+    default : object
+        The field's default (None: unset; a street field with ``draw`` is then drawn).
+    help : str
+        The option's help text.
+    range : (lo, hi), optional
+        Valid values; the lower bound is included unless ``positive``.
+    draw : (lo, hi), optional
+        The range an unset street field is drawn from.
+    positive : bool
+        Refuse ``lo`` itself (for lo = 0: a rate, a length).
+    **extra
+        More metadata keys (``per_stretch``).
+
+    Returns
+    -------
+    dataclasses.Field
+    """
     meta = {"help": help}
     if range is not None:
         meta["range"] = range
-        meta["strict_lower"] = False
+        meta["strict_lower"] = bool(positive)
     if draw is not None:
         meta["draw"] = draw
     meta.update(extra)
@@ -40,33 +62,33 @@ class StreetParams:
     crossfall, curbs 6-20 cm.
     """
 
-    road_width: float = _f(None, "carriageway width, m", (2.0, 30.0), (5.0, 12.0))
-    crossfall: float = _f(0.02, "crown crossfall of the road (fraction)", (0.0, 0.1))
-    max_grade: float = _f(None, "amplitude of the longitudinal slope (fraction)", (0.0, 0.15), (0.0, 0.04))
-    curve_fraction: float = _f(None, "share of the length in curves", (0.0, 1.0), (0.0, 0.6))
-    min_curve_radius: float = _f(60.0, "smallest curve radius, m", (20.0, 5000.0))
-    junctions_per_km: float = _f(None, "side-street junctions per km", (0.0, 50.0), (2.0, 8.0))
-    sidewalk_sides: str = _f(None, "sidewalks on 'none', 'left', 'right', 'both' sides; unset: varies per stretch")
-    stretch_length: float = _f(None, "mean length of a stretch with one sidewalk layout, m", (5.0, 5000.0), (40.0, 120.0))
-    sidewalk_width: float = _f(None, "sidewalk width, m (unset: drawn 1.5-4 per stretch)", (0.5, 10.0), per_stretch=(1.5, 4.0))
-    curb_height: float = _f(None, "curb step height, m (unset: drawn 0.06-0.20 per stretch)", (0.0, 0.5), per_stretch=(0.06, 0.20))
-    sidewalk_slope: float = _f(0.015, "sidewalk cross slope rising away from the road (fraction)", (0.0, 0.1))
-    ramps_per_100m: float = _f(None, "driveways and curb ramps (no step) per 100 m and side", (0.0, 20.0), (0.5, 2.5))
-    ramp_width: float = _f(None, "width across the sidewalk over which a ramp rises, m", (0.2, 4.0), (0.6, 1.5))
-    terrain_slope: float = _f(None, "terrain slope away from the street (fraction)", (-0.2, 0.2), (-0.02, 0.04))
-    marking_worn: float = _f(None, "share of markings with worn paint", (0.0, 1.0), (0.05, 0.3))
-    marking_missing: float = _f(None, "share of dashes / edge pieces missing", (0.0, 1.0), (0.0, 0.1))
-    white_patches_per_100m: float = _f(None, "white patches on the road that are not markings, per 100 m", (0.0, 50.0), (0.5, 2.0))
-    building_frontage: float = _f(None, "share of each side lined with buildings", (0.0, 1.0), (0.3, 0.9))
-    walls_per_100m: float = _f(None, "garden walls and fences per 100 m", (0.0, 50.0), (1.0, 4.0))
-    trees_per_100m: float = _f(None, "trees per 100 m", (0.0, 100.0), (3.0, 10.0))
-    bushes_per_100m: float = _f(None, "bushes and hedges per 100 m", (0.0, 100.0), (3.0, 10.0))
-    poles_per_100m: float = _f(None, "lamp posts and sign poles per 100 m", (0.0, 100.0), (3.0, 8.0))
-    parked_per_100m: float = _f(None, "parked cars and vans per 100 m", (0.0, 100.0), (1.0, 8.0))
-    pedestrians_per_100m: float = _f(None, "standing pedestrians per 100 m", (0.0, 100.0), (2.0, 8.0))
-    cones_per_100m: float = _f(None, "traffic cones per 100 m", (0.0, 100.0), (0.5, 5.0))
-    moving_cars_per_100m: float = _f(None, "moving cars per 100 m", (0.0, 20.0), (0.3, 1.2))
-    walkers_per_100m: float = _f(None, "walking pedestrians per 100 m", (0.0, 50.0), (1.0, 4.0))
+    road_width: float = declare(None, "carriageway width, m", (2.0, 30.0), (5.0, 12.0))
+    crossfall: float = declare(0.02, "crown crossfall of the road (fraction)", (0.0, 0.1))
+    max_grade: float = declare(None, "amplitude of the longitudinal slope (fraction)", (0.0, 0.15), (0.0, 0.04))
+    curve_fraction: float = declare(None, "share of the length in curves", (0.0, 1.0), (0.0, 0.6))
+    min_curve_radius: float = declare(60.0, "smallest curve radius, m", (20.0, 5000.0))
+    junctions_per_km: float = declare(None, "side-street junctions per km", (0.0, 50.0), (2.0, 8.0))
+    sidewalk_sides: str = declare(None, "sidewalks on 'none', 'left', 'right', 'both' sides; unset: varies per stretch")
+    stretch_length: float = declare(None, "mean length of a stretch with one sidewalk layout, m", (5.0, 5000.0), (40.0, 120.0))
+    sidewalk_width: float = declare(None, "sidewalk width, m (unset: drawn 1.5-4 per stretch)", (0.5, 10.0), per_stretch=(1.5, 4.0))
+    curb_height: float = declare(None, "curb step height, m (unset: drawn 0.06-0.20 per stretch)", (0.0, 0.5), per_stretch=(0.06, 0.20))
+    sidewalk_slope: float = declare(0.015, "sidewalk cross slope rising away from the road (fraction)", (0.0, 0.1))
+    ramps_per_100m: float = declare(None, "driveways and curb ramps (no step) per 100 m and side", (0.0, 20.0), (0.5, 2.5))
+    ramp_width: float = declare(None, "width across the sidewalk over which a ramp rises, m", (0.2, 4.0), (0.6, 1.5))
+    terrain_slope: float = declare(None, "terrain slope away from the street (fraction)", (-0.2, 0.2), (-0.02, 0.04))
+    marking_worn: float = declare(None, "share of markings with worn paint", (0.0, 1.0), (0.05, 0.3))
+    marking_missing: float = declare(None, "share of dashes / edge pieces missing", (0.0, 1.0), (0.0, 0.1))
+    white_patches_per_100m: float = declare(None, "white patches on the road that are not markings, per 100 m", (0.0, 50.0), (0.5, 2.0))
+    building_frontage: float = declare(None, "share of each side lined with buildings", (0.0, 1.0), (0.3, 0.9))
+    walls_per_100m: float = declare(None, "garden walls and fences per 100 m", (0.0, 50.0), (1.0, 4.0))
+    trees_per_100m: float = declare(None, "trees per 100 m", (0.0, 100.0), (3.0, 10.0))
+    bushes_per_100m: float = declare(None, "bushes and hedges per 100 m", (0.0, 100.0), (3.0, 10.0))
+    poles_per_100m: float = declare(None, "lamp posts and sign poles per 100 m", (0.0, 100.0), (3.0, 8.0))
+    parked_per_100m: float = declare(None, "parked cars and vans per 100 m", (0.0, 100.0), (1.0, 8.0))
+    pedestrians_per_100m: float = declare(None, "standing pedestrians per 100 m", (0.0, 100.0), (2.0, 8.0))
+    cones_per_100m: float = declare(None, "traffic cones per 100 m", (0.0, 100.0), (0.5, 5.0))
+    moving_cars_per_100m: float = declare(None, "moving cars per 100 m", (0.0, 20.0), (0.3, 1.2))
+    walkers_per_100m: float = declare(None, "walking pedestrians per 100 m", (0.0, 50.0), (1.0, 4.0))
 
     def __post_init__(self):
         _params.validate(self)
@@ -89,29 +111,29 @@ class StreetParams:
 class RideParams:
     """VLP-16 on a bicycle (seed paper 000; VLP-16 data sheet). Angles in degrees at this edge."""
 
-    speed_min: float = field(default=3.0, metadata={"help": "slowest riding speed, m/s", "range": (0.1, 20.0)})
-    speed_max: float = field(default=6.0, metadata={"help": "fastest riding speed, m/s", "range": (0.1, 20.0)})
-    mount_height: float = field(default=None, metadata={"help": "sensor height above the road, m (unset: drawn 1.2-1.5)", "range": (0.3, 5.0)})
-    position: str = field(default=None, metadata={"help": "'edge' (near the right road edge) or 'road' (right lane); unset: drawn"})
-    edge_distance: float = field(default=0.8, metadata={"help": "distance from the right road edge when riding the edge, m", "range": (0.2, 3.0)})
-    lateral_wander: float = field(default=0.15, metadata={"help": "amplitude of the slow lateral wander, m", "range": (0.0, 2.0), "strict_lower": False})
-    roll_wobble_deg: float = field(default=2.0, metadata={"help": "roll wobble amplitude, degrees", "range": (0.0, 20.0), "strict_lower": False})
-    pitch_wobble_deg: float = field(default=0.8, metadata={"help": "pitch wobble amplitude, degrees", "range": (0.0, 20.0), "strict_lower": False})
-    wobble_hz: float = field(default=0.8, metadata={"help": "main wobble frequency, Hz", "range": (0.01, 10.0)})
-    frame_rate: float = field(default=10.0, metadata={"help": "rotation rate = frames per second, Hz (VLP-16: 5-20)", "range": (1.0, 20.0)})
-    azimuth_step_deg: float = field(default=0.2, metadata={"help": "azimuth resolution, degrees (VLP-16: 0.2 at 10 Hz)", "range": (0.01, 5.0)})
-    max_range: float = field(default=100.0, metadata={"help": "maximum range, m", "range": (1.0, 1000.0)})
-    min_range: float = field(default=0.4, metadata={"help": "minimum range, m (closer returns are dropped)", "range": (0.0, 10.0), "strict_lower": False})
-    range_noise: float = field(default=0.03, metadata={"help": "range noise (1 sigma), m", "range": (0.0, 1.0), "strict_lower": False})
-    dropout: float = field(default=0.02, metadata={"help": "share of returns randomly lost", "range": (0.0, 1.0), "strict_lower": False})
-    noisy_poses: bool = field(default=True, metadata={"help": "also give poses with GNSS/INS errors (poses_noisy.csv)"})
-    gnss_sigma_xy: float = field(default=0.02, metadata={"help": "GNSS/INS horizontal position error (1 sigma), m", "range": (0.0, 100.0), "strict_lower": False})
-    gnss_sigma_z: float = field(default=0.04, metadata={"help": "GNSS/INS vertical position error (1 sigma), m", "range": (0.0, 100.0), "strict_lower": False})
-    attitude_sigma_deg: float = field(default=0.05, metadata={"help": "INS roll/pitch error (1 sigma), degrees", "range": (0.0, 10.0), "strict_lower": False})
-    heading_sigma_deg: float = field(default=0.2, metadata={"help": "INS heading error (1 sigma), degrees", "range": (0.0, 10.0), "strict_lower": False})
-    motion_distortion: bool = field(default=False, metadata={"help": "move the sensor during the sweep (points stay in the frame-start sensor frame)"})
-    start_station: float = field(default=5.0, metadata={"help": "station where the ride starts, m", "range": (-1000.0, 1e6)})
-    ideal: bool = field(default=False, metadata={"help": "no noise, no dropouts, no wobble (geometry tests)"})
+    speed_min: float = declare(3.0, "slowest riding speed, m/s", (0.1, 20.0))
+    speed_max: float = declare(6.0, "fastest riding speed, m/s", (0.1, 20.0))
+    mount_height: float = declare(None, "sensor height above the road, m (unset: drawn 1.2-1.5)", (0.3, 5.0))
+    position: str = declare(None, "'edge' (near the right road edge) or 'road' (right lane); unset: drawn")
+    edge_distance: float = declare(0.8, "distance from the right road edge when riding the edge, m", (0.2, 3.0))
+    lateral_wander: float = declare(0.15, "amplitude of the slow lateral wander, m", (0.0, 2.0))
+    roll_wobble_deg: float = declare(2.0, "roll wobble amplitude, degrees", (0.0, 20.0))
+    pitch_wobble_deg: float = declare(0.8, "pitch wobble amplitude, degrees", (0.0, 20.0))
+    wobble_hz: float = declare(0.8, "main wobble frequency, Hz", (0.01, 10.0))
+    frame_rate: float = declare(10.0, "rotation rate = frames per second, Hz (VLP-16: 5-20)", (1.0, 20.0))
+    azimuth_step_deg: float = declare(0.2, "azimuth resolution, degrees (VLP-16: 0.2 at 10 Hz)", (0.01, 5.0))
+    max_range: float = declare(100.0, "maximum range, m", (1.0, 1000.0))
+    min_range: float = declare(0.4, "minimum range, m (closer returns are dropped)", (0.0, 10.0))
+    range_noise: float = declare(0.03, "range noise (1 sigma), m", (0.0, 1.0))
+    dropout: float = declare(0.02, "share of returns randomly lost", (0.0, 1.0))
+    noisy_poses: bool = declare(True, "also give poses with GNSS/INS errors (poses_noisy.csv)")
+    gnss_sigma_xy: float = declare(0.02, "GNSS/INS horizontal position error (1 sigma), m", (0.0, 100.0))
+    gnss_sigma_z: float = declare(0.04, "GNSS/INS vertical position error (1 sigma), m", (0.0, 100.0))
+    attitude_sigma_deg: float = declare(0.05, "INS roll/pitch error (1 sigma), degrees", (0.0, 10.0))
+    heading_sigma_deg: float = declare(0.2, "INS heading error (1 sigma), degrees", (0.0, 10.0))
+    motion_distortion: bool = declare(False, "move the sensor during the sweep (points stay in the frame-start sensor frame)")
+    start_station: float = declare(5.0, "station where the ride starts, m", (-1000.0, 1e6))
+    ideal: bool = declare(False, "no noise, no dropouts, no wobble (geometry tests)")
 
     def __post_init__(self):
         _params.validate(self)

@@ -17,7 +17,7 @@ corners and pole feet with their true and drifted local coordinates.
 from __future__ import annotations
 
 import logging
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass
 from pathlib import Path
 
 import numpy as np
@@ -28,6 +28,7 @@ from ..crs import parse_crs as _as_crs
 from ..errors import DataError, ParameterError
 from ..io import write
 from . import platforms_common as pc
+from .params import declare
 
 logger = logging.getLogger(__name__)
 
@@ -38,30 +39,30 @@ _ROAD_CODES = (classes.ROAD, classes.ROAD_MARKING)
 class PhoneParams:
     """Smartphone LiDAR walk (seed paper 002: iPhone 17 Pro, 3 km/h, 0.8-1.3 m above ground)."""
 
-    length: float = field(default=20.0, metadata={"help": "street length walked per pass, m", "range": (0, 1000.0)})
-    speed_kmh: float = field(default=3.0, metadata={"help": "walking speed, km/h", "range": (0, 20.0)})
-    height_min: float = field(default=0.8, metadata={"help": "lowest device height above the ground, m", "range": (0.1, 3.0)})
-    height_max: float = field(default=1.3, metadata={"help": "highest device height above the ground, m", "range": (0.1, 3.0)})
-    pitch_deg: float = field(default=50.0, metadata={"help": "device tilt below the horizon, degrees", "range": (0.0, 90.0), "strict_lower": False})
-    sway_deg: float = field(default=12.0, metadata={"help": "amplitude of the side-to-side sweep of the hand, degrees", "range": (0.0, 60.0), "strict_lower": False})
-    sway_period_s: float = field(default=3.0, metadata={"help": "period of the side-to-side sweep, s", "range": (0, 60.0)})
-    fov_h_deg: float = field(default=60.0, metadata={"help": "horizontal field of view of the depth camera, degrees", "range": (1.0, 120.0)})
-    fov_v_deg: float = field(default=48.0, metadata={"help": "vertical field of view of the depth camera, degrees", "range": (1.0, 120.0)})
-    columns: int = field(default=64, metadata={"help": "depth samples per frame across", "range": (1, 1024)})
-    rows: int = field(default=48, metadata={"help": "depth samples per frame up-down", "range": (1, 1024)})
-    frame_rate_hz: float = field(default=10.0, metadata={"help": "depth frames kept per second", "range": (0, 120.0)})
-    max_range: float = field(default=5.0, metadata={"help": "LiDAR range limit, m", "range": (0, 50.0)})
-    range_noise: float = field(default=0.004, metadata={"help": "range error per metre of range (1 sigma), m/m", "range": (0.0, 0.1), "strict_lower": False})
-    pass_spacing: float = field(default=1.5, metadata={"help": "lateral distance between neighbouring passes, m", "range": (0.2, 10.0)})
-    max_passes: int = field(default=0, metadata={"help": "walk at most this many passes (0 = sidewalks and every lane)", "range": (0, 100), "strict_lower": False})
-    z_drift_max: float = field(default=0.4, metadata={"help": "largest vertical IMU drift over the walk, m", "range": (0.0, 10.0), "strict_lower": False})
-    xy_drift_max: float = field(default=0.05, metadata={"help": "largest horizontal IMU drift over the walk, m", "range": (0.0, 10.0), "strict_lower": False})
-    yaw_drift_max_deg: float = field(default=0.3, metadata={"help": "largest heading drift over the walk, degrees", "range": (0.0, 30.0), "strict_lower": False})
-    drift_correlation_s: float = field(default=20.0, metadata={"help": "time scale of the drift wander, s", "range": (0, 3600.0)})
-    gnss_sigma_xy: float = field(default=0.015, metadata={"help": "RTK GNSS horizontal error of the control points (1 sigma), m", "range": (0.0, 1.0), "strict_lower": False})
-    gnss_sigma_z: float = field(default=0.02, metadata={"help": "RTK GNSS vertical error of the control points (1 sigma), m", "range": (0.0, 1.0), "strict_lower": False})
-    crs: str = field(default=pc.NATIONAL_CRS, metadata={"help": "national CRS of the control points and the transform"})
-    acquisition_date: str = field(default="2026-04-21", metadata={"help": "date of the walk (ISO)"})
+    length: float = declare(20.0, "street length walked per pass, m", (0, 1000.0), positive=True)
+    speed_kmh: float = declare(3.0, "walking speed, km/h", (0, 20.0), positive=True)
+    height_min: float = declare(0.8, "lowest device height above the ground, m", (0.1, 3.0))
+    height_max: float = declare(1.3, "highest device height above the ground, m", (0.1, 3.0))
+    pitch_deg: float = declare(50.0, "device tilt below the horizon, degrees", (0.0, 90.0))
+    sway_deg: float = declare(12.0, "amplitude of the side-to-side sweep of the hand, degrees", (0.0, 60.0))
+    sway_period_s: float = declare(3.0, "period of the side-to-side sweep, s", (0, 60.0), positive=True)
+    fov_h_deg: float = declare(60.0, "horizontal field of view of the depth camera, degrees", (1.0, 120.0))
+    fov_v_deg: float = declare(48.0, "vertical field of view of the depth camera, degrees", (1.0, 120.0))
+    columns: int = declare(64, "depth samples per frame across", (1, 1024))
+    rows: int = declare(48, "depth samples per frame up-down", (1, 1024))
+    frame_rate_hz: float = declare(10.0, "depth frames kept per second", (0, 120.0), positive=True)
+    max_range: float = declare(5.0, "LiDAR range limit, m", (0, 50.0), positive=True)
+    range_noise: float = declare(0.004, "range error per metre of range (1 sigma), m/m", (0.0, 0.1))
+    pass_spacing: float = declare(1.5, "lateral distance between neighbouring passes, m", (0.2, 10.0))
+    max_passes: int = declare(0, "walk at most this many passes (0 = sidewalks and every lane)", (0, 100))
+    z_drift_max: float = declare(0.4, "largest vertical IMU drift over the walk, m", (0.0, 10.0))
+    xy_drift_max: float = declare(0.05, "largest horizontal IMU drift over the walk, m", (0.0, 10.0))
+    yaw_drift_max_deg: float = declare(0.3, "largest heading drift over the walk, degrees", (0.0, 30.0))
+    drift_correlation_s: float = declare(20.0, "time scale of the drift wander, s", (0, 3600.0), positive=True)
+    gnss_sigma_xy: float = declare(0.015, "RTK GNSS horizontal error of the control points (1 sigma), m", (0.0, 1.0))
+    gnss_sigma_z: float = declare(0.02, "RTK GNSS vertical error of the control points (1 sigma), m", (0.0, 1.0))
+    crs: str = declare(pc.NATIONAL_CRS, "national CRS of the control points and the transform")
+    acquisition_date: str = declare("2026-04-21", "date of the walk (ISO)")
 
     def __post_init__(self):
         _params.validate(self)

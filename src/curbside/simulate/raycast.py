@@ -276,6 +276,34 @@ def _marking_at(mk, mk_start, mk_items, mk_meta, s, d):
 # ---------------------------------------------------------------------------------------------
 # primitives
 # ---------------------------------------------------------------------------------------------
+@njit(cache=True, inline="always")
+def _slab(p, v, e, this_axis, tnear, tfar, axis, sign):
+    """One slab (|coordinate| <= e along one box axis) of the slab test of a ray against a box.
+
+    ``p`` and ``v`` are the ray's origin and direction along that axis in the box frame; ``tnear``,
+    ``tfar``, ``axis`` and ``sign`` are the entry/exit distances so far, the axis of the entry face
+    and the sign of its outward normal. Returns (False, ...) when a ray parallel to the slab lies
+    outside it, else True and the entry/exit narrowed by this slab.
+    """
+    if abs(v) < 1e-12:
+        if p < -e or p > e:
+            return False, tnear, tfar, axis, sign
+        return True, tnear, tfar, axis, sign
+    t1 = (-e - p) / v
+    t2 = (e - p) / v
+    sg = -1.0
+    if t1 > t2:
+        t1, t2 = t2, t1
+        sg = 1.0
+    if t1 > tnear:
+        tnear = t1
+        axis = this_axis
+        sign = sg
+    if t2 < tfar:
+        tfar = t2
+    return True, tnear, tfar, axis, sign
+
+
 @njit(cache=True)
 def _hit_prim(pf, p, ox, oy, oz, dx, dy, dz):
     """Nearest entry distance of the ray into primitive p (inf if none) and the surface normal.
@@ -302,56 +330,10 @@ def _hit_prim(pf, p, ox, oy, oz, dx, dy, dz):
         tfar = _INF
         axis = -1
         sign = 0.0
-        # x slab
-        if abs(vx) < 1e-12:
-            if px < -ex or px > ex:
-                return _INF, 0.0, 0.0, 0.0
-        else:
-            t1 = (-ex - px) / vx
-            t2 = (ex - px) / vx
-            sg = -1.0
-            if t1 > t2:
-                t1, t2 = t2, t1
-                sg = 1.0
-            if t1 > tnear:
-                tnear = t1
-                axis = 0
-                sign = sg
-            if t2 < tfar:
-                tfar = t2
-        if abs(vy) < 1e-12:
-            if py < -ey or py > ey:
-                return _INF, 0.0, 0.0, 0.0
-        else:
-            t1 = (-ey - py) / vy
-            t2 = (ey - py) / vy
-            sg = -1.0
-            if t1 > t2:
-                t1, t2 = t2, t1
-                sg = 1.0
-            if t1 > tnear:
-                tnear = t1
-                axis = 1
-                sign = sg
-            if t2 < tfar:
-                tfar = t2
-        if abs(vz) < 1e-12:
-            if pz < -ez or pz > ez:
-                return _INF, 0.0, 0.0, 0.0
-        else:
-            t1 = (-ez - pz) / vz
-            t2 = (ez - pz) / vz
-            sg = -1.0
-            if t1 > t2:
-                t1, t2 = t2, t1
-                sg = 1.0
-            if t1 > tnear:
-                tnear = t1
-                axis = 2
-                sign = sg
-            if t2 < tfar:
-                tfar = t2
-        if tnear > tfar or tnear < _TMIN:
+        in_x, tnear, tfar, axis, sign = _slab(px, vx, ex, 0, tnear, tfar, axis, sign)
+        in_y, tnear, tfar, axis, sign = _slab(py, vy, ey, 1, tnear, tfar, axis, sign)
+        in_z, tnear, tfar, axis, sign = _slab(pz, vz, ez, 2, tnear, tfar, axis, sign)
+        if not (in_x and in_y and in_z) or tnear > tfar or tnear < _TMIN:
             return _INF, 0.0, 0.0, 0.0
         lx = 0.0
         ly = 0.0
@@ -505,6 +487,36 @@ def build_grid(pf, x0, y0, cell, nx, ny):
     return counts, items, zlo, zhi
 
 
+@njit(cache=True, inline="always")
+def _clip_to_slab(o, d, lo, hi, t0, t1):
+    """Clip the ray interval [t0, t1] to lo <= o + t d <= hi along one axis.
+
+    Returns (False, t0, t1) when a ray parallel to the axis lies outside, else True and the clipped
+    interval (which may be empty: t0 > t1).
+    """
+    if abs(d) < 1e-12:
+        return not (o < lo or o > hi), t0, t1
+    ta = (lo - o) / d
+    tb = (hi - o) / d
+    if ta > tb:
+        ta, tb = tb, ta
+    return True, max(t0, ta), min(t1, tb)
+
+
+@njit(cache=True, inline="always")
+def _dda_start(o, d, i, lo, cell):
+    """Amanatides & Woo set-up along one axis for a ray in cell ``i`` of a grid starting at ``lo``.
+
+    Returns (step, t_max, t_delta): the cell step (+1, -1 or 0), the ray distance to the first cell
+    boundary and the distance between boundaries (inf for a ray parallel to the axis).
+    """
+    if d > 1e-12:
+        return 1, ((i + 1) * cell + lo - o) / d, cell / d
+    if d < -1e-12:
+        return -1, (i * cell + lo - o) / d, -cell / d
+    return 0, _INF, _INF
+
+
 @njit(cache=True)
 def _objects(pf, grid_meta, cell_start, cell_items, cell_zlo, cell_zhi, ox, oy, oz, dx, dy, dz, t_limit):
     """Nearest primitive along the ray within t_limit: (t, primitive, nx, ny, nz)."""
@@ -525,56 +537,16 @@ def _objects(pf, grid_meta, cell_start, cell_items, cell_zlo, cell_zhi, ox, oy, 
     # clip the ray to the grid rectangle
     t0 = 0.0
     t1 = t_limit
-    if abs(dx) < 1e-12:
-        if ox < x0 or ox > x1:
-            return best, best_p, bnx, bny, bnz
-    else:
-        ta = (x0 - ox) / dx
-        tb = (x1 - ox) / dx
-        if ta > tb:
-            ta, tb = tb, ta
-        t0 = max(t0, ta)
-        t1 = min(t1, tb)
-    if abs(dy) < 1e-12:
-        if oy < y0 or oy > y1:
-            return best, best_p, bnx, bny, bnz
-    else:
-        ta = (y0 - oy) / dy
-        tb = (y1 - oy) / dy
-        if ta > tb:
-            ta, tb = tb, ta
-        t0 = max(t0, ta)
-        t1 = min(t1, tb)
-    if t0 > t1:
+    in_x, t0, t1 = _clip_to_slab(ox, dx, x0, x1, t0, t1)
+    in_y, t0, t1 = _clip_to_slab(oy, dy, y0, y1, t0, t1)
+    if not (in_x and in_y) or t0 > t1:
         return best, best_p, bnx, bny, bnz
     ix = int((ox + t0 * dx - x0) / cell)
     iy = int((oy + t0 * dy - y0) / cell)
     ix = min(max(ix, 0), nx - 1)
     iy = min(max(iy, 0), ny - 1)
-    if dx > 1e-12:
-        step_x = 1
-        t_max_x = ((ix + 1) * cell + x0 - ox) / dx
-        t_delta_x = cell / dx
-    elif dx < -1e-12:
-        step_x = -1
-        t_max_x = (ix * cell + x0 - ox) / dx
-        t_delta_x = -cell / dx
-    else:
-        step_x = 0
-        t_max_x = _INF
-        t_delta_x = _INF
-    if dy > 1e-12:
-        step_y = 1
-        t_max_y = ((iy + 1) * cell + y0 - oy) / dy
-        t_delta_y = cell / dy
-    elif dy < -1e-12:
-        step_y = -1
-        t_max_y = (iy * cell + y0 - oy) / dy
-        t_delta_y = -cell / dy
-    else:
-        step_y = 0
-        t_max_y = _INF
-        t_delta_y = _INF
+    step_x, t_max_x, t_delta_x = _dda_start(ox, dx, ix, x0, cell)
+    step_y, t_max_y, t_delta_y = _dda_start(oy, dy, iy, y0, cell)
     z_top = grid_meta[5]
     t_in = t0
     while True:
@@ -791,16 +763,10 @@ def raycast_kernel(origins, dirs, t_max, hints,
             t_stop = -1.0
         # a descending ray usually ends on the ground: find that first and walk the object grid
         # only up to it; a rising ray can only meet the ground beyond the objects in its way
+        # _ground is (inf, 0, 0, 0, 0, False) over an empty interval
         if dz < 0.0:
-            t_ground = _INF
-            g_cls = 0
-            g_mat = 0
-            g_s = 0.0
-            g_d = 0.0
-            face = False
-            if t_start < t_stop:
-                t_ground, g_cls, g_mat, g_s, g_d, face = _ground(cl, sec_s, sec_v, nsec, sc, ox, oy, oz, dx, dy, dz,
-                                                                 hints[r], t_start, t_stop)
+            t_ground, g_cls, g_mat, g_s, g_d, face = _ground(cl, sec_s, sec_v, nsec, sc, ox, oy, oz, dx, dy, dz,
+                                                             hints[r], t_start, t_stop)
             t_lim = min(t_max, t_ground, max(t_stop, 0.0))
             t_obj, prim, nx, ny, nz = _objects(pf, grid_meta, cell_start, cell_items, cell_zlo, cell_zhi,
                                                ox, oy, oz, dx, dy, dz, t_lim)
@@ -809,16 +775,8 @@ def raycast_kernel(origins, dirs, t_max, hints,
             t_obj, prim, nx, ny, nz = _objects(pf, grid_meta, cell_start, cell_items, cell_zlo, cell_zhi,
                                                ox, oy, oz, dx, dy, dz, t_max)
             t_end = min(t_obj, t_max)
-            t_ground = _INF
-            g_cls = 0
-            g_mat = 0
-            g_s = 0.0
-            g_d = 0.0
-            face = False
-            t_stop = min(t_stop, t_end)
-            if t_start < t_stop:
-                t_ground, g_cls, g_mat, g_s, g_d, face = _ground(cl, sec_s, sec_v, nsec, sc, ox, oy, oz, dx, dy, dz,
-                                                                 hints[r], t_start, t_stop)
+            t_ground, g_cls, g_mat, g_s, g_d, face = _ground(cl, sec_s, sec_v, nsec, sc, ox, oy, oz, dx, dy, dz,
+                                                             hints[r], t_start, min(t_stop, t_end))
         out_mark[r] = -1
         if t_ground < t_end:
             out_t[r] = t_ground

@@ -252,24 +252,24 @@ class Scene:
         raycast.station_kernel(self._cl, x, y, hints, s, d, seg)
         return (s, d, seg) if segments else (s, d)
 
-    def surface_height(self, s, d) -> np.ndarray:
-        """Ground height at station s and lateral offset d."""
+    def _profile(self, s, d):
+        """(stations, height above the centerline, surface class) of the cross-section at (s, d)."""
         s = np.atleast_1d(np.asarray(s, dtype=np.float64))
         d = np.broadcast_to(np.asarray(d, dtype=np.float64), s.shape).copy()
         h = np.empty(s.shape[0])
         c = np.empty(s.shape[0], np.int64)
         raycast.profile_kernel(self._sec_s, self._sec_v, self._nsec, self._sc, s, d, h, c)
+        return s, h, c
+
+    def surface_height(self, s, d) -> np.ndarray:
+        """Ground height at station s and lateral offset d."""
+        s, h, _ = self._profile(s, d)
         pos, _, _ = self.road_frame(s)
         return pos[:, 2] + h
 
     def surface_class(self, s, d) -> np.ndarray:
         """Surface class (uint8) of the cross-section at stations ``s`` and lateral offsets ``d``."""
-        s = np.atleast_1d(np.asarray(s, dtype=np.float64))
-        d = np.broadcast_to(np.asarray(d, dtype=np.float64), s.shape).copy()
-        h = np.empty(s.shape[0])
-        c = np.empty(s.shape[0], np.int64)
-        raycast.profile_kernel(self._sec_s, self._sec_v, self._nsec, self._sc, s, d, h, c)
-        return c.astype(np.uint8)
+        return self._profile(s, d)[2].astype(np.uint8)
 
     def _ground(self, x, y):
         x = np.ascontiguousarray(np.atleast_1d(np.asarray(x, dtype=np.float64)).ravel())
@@ -801,15 +801,21 @@ class _Generator:
             fence = rng.uniform() < 0.5
             self._wall(scene, s0 + wlen / 2, sign, a, wlen, fence)
 
-    def _place_trees(self, scene: Scene) -> None:
-        """Street trees: in a wide sidewalk or behind it."""
-        rng, p, L, half = self.rng, self.p, self.length, self.half
-        for _ in range(rng.poisson(p.trees_per_100m * L / 100.0)):
+    def _roadside_spots(self, per_100m: float, junction_margin: float = 2.0):
+        """Yield (side sign, station, side layout) for a Poisson count of objects at ``per_100m``
+        along the street, skipping those that fall in a junction; the caller draws the rest."""
+        rng, L = self.rng, self.length
+        for _ in range(rng.poisson(per_100m * L / 100.0)):
             sign = rng.choice([-1.0, 1.0])
             s = rng.uniform(0.0, L)
-            if self._in_junction(s, sign):
+            if self._in_junction(s, sign, junction_margin):
                 continue
-            sec = self._side_layout(s, sign)
+            yield sign, s, self._side_layout(s, sign)
+
+    def _place_trees(self, scene: Scene) -> None:
+        """Street trees: in a wide sidewalk or behind it."""
+        rng, half = self.rng, self.half
+        for sign, s, sec in self._roadside_spots(self.p.trees_per_100m):
             if sec["kind"] == rc.SIDEWALK and sec["sidewalk_width"] >= 2.2 and rng.uniform() < 0.6:
                 a = half + rng.uniform(0.6, 0.9)
             else:
@@ -818,25 +824,15 @@ class _Generator:
 
     def _place_bushes(self, scene: Scene) -> None:
         """Bushes and hedges behind the sidewalk."""
-        rng, p, L, half = self.rng, self.p, self.length, self.half
-        for _ in range(rng.poisson(p.bushes_per_100m * L / 100.0)):
-            sign = rng.choice([-1.0, 1.0])
-            s = rng.uniform(0.0, L)
-            if self._in_junction(s, sign):
-                continue
-            sec = self._side_layout(s, sign)
+        rng, half = self.rng, self.half
+        for sign, s, sec in self._roadside_spots(self.p.bushes_per_100m):
             a = half + sec["sidewalk_width"] + rng.uniform(0.8, 4.0)
             self._bush(scene, s, sign * a, hedge=rng.uniform() < 0.25)
 
     def _place_poles(self, scene: Scene) -> None:
         """Poles (lamps, signs) at the road edge."""
-        rng, p, L, half = self.rng, self.p, self.length, self.half
-        for _ in range(rng.poisson(p.poles_per_100m * L / 100.0)):
-            sign = rng.choice([-1.0, 1.0])
-            s = rng.uniform(0.0, L)
-            if self._in_junction(s, sign, 0.0):
-                continue
-            sec = self._side_layout(s, sign)
+        rng, half = self.rng, self.half
+        for sign, s, sec in self._roadside_spots(self.p.poles_per_100m, junction_margin=0.0):
             a = half + (rng.uniform(0.35, 0.6) if sec["kind"] in (rc.SIDEWALK, rc.RAMP) else rng.uniform(0.6, 1.2))
             self._pole(scene, s, sign, a, lamp=rng.uniform() < 0.55)
 

@@ -14,7 +14,7 @@ Sensor frame: x forward (the drone's heading), y left, z up; the sensor is gimba
 from __future__ import annotations
 
 import logging
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass
 from pathlib import Path
 
 import numpy as np
@@ -23,6 +23,7 @@ from .. import classes, params as _params
 from ..cloud import Cloud
 from ..errors import DataError, ParameterError
 from . import platforms_common as pc
+from .params import declare
 
 logger = logging.getLogger(__name__)
 
@@ -34,19 +35,19 @@ _PATH_HORIZON_S = 60.0  # the flight path is drawn over at least this long, so s
 class UAVParams:
     """UAV LiDAR at 50 m (seed paper 003: 180 degree FOV, >= 20,000 points per frame)."""
 
-    altitude: float = field(default=50.0, metadata={"help": "height above the ground under the drone, m", "range": (1.0, 500.0)})
-    frame_rate_hz: float = field(default=10.0, metadata={"help": "frames per second", "range": (0, 100.0)})
-    rays_per_frame: int = field(default=60000, metadata={"help": "laser shots per frame (misses included)", "range": (1, 5_000_000)})
-    fov_deg: float = field(default=180.0, metadata={"help": "full cone angle of the scan pattern, degrees (180 = lower hemisphere)", "range": (1.0, 180.0)})
-    prism_hz: tuple = field(default=(123.7, -86.3), metadata={"help": "rotation rates of the two prisms, rev/s (opposite signs: rosette)"})
-    max_range: float = field(default=200.0, metadata={"help": "range limit, m", "range": (0, 2000.0)})
-    range_noise: float = field(default=0.02, metadata={"help": "range error (1 sigma), m", "range": (0.0, 1.0), "strict_lower": False})
-    mode: str = field(default="hover", metadata={"help": "'hover' (station keeping) or 'drift' (slow flight along the road)"})
-    drift_speed: float = field(default=0.5, metadata={"help": "ground speed in 'drift' mode, m/s", "range": (0.0, 20.0), "strict_lower": False})
-    hover_wander: float = field(default=0.3, metadata={"help": "station-keeping wander of the position (max), m", "range": (0.0, 10.0), "strict_lower": False})
-    yaw_wander_deg: float = field(default=3.0, metadata={"help": "heading wander (max), degrees", "range": (0.0, 180.0), "strict_lower": False})
-    start_time: float = field(default=0.0, metadata={"help": "scene time of the first frame, s", "range": (0.0, None), "strict_lower": False})
-    min_box_points: int = field(default=1, metadata={"help": "a box is labelled in a frame when it holds at least this many points", "range": (0, None), "strict_lower": False})
+    altitude: float = declare(50.0, "height above the ground under the drone, m", (1.0, 500.0))
+    frame_rate_hz: float = declare(10.0, "frames per second", (0, 100.0), positive=True)
+    rays_per_frame: int = declare(60000, "laser shots per frame (misses included)", (1, 5_000_000))
+    fov_deg: float = declare(180.0, "full cone angle of the scan pattern, degrees (180 = lower hemisphere)", (1.0, 180.0))
+    prism_hz: tuple = declare((123.7, -86.3), "rotation rates of the two prisms, rev/s (opposite signs: rosette)")
+    max_range: float = declare(200.0, "range limit, m", (0, 2000.0), positive=True)
+    range_noise: float = declare(0.02, "range error (1 sigma), m", (0.0, 1.0))
+    mode: str = declare("hover", "'hover' (station keeping) or 'drift' (slow flight along the road)")
+    drift_speed: float = declare(0.5, "ground speed in 'drift' mode, m/s", (0.0, 20.0))
+    hover_wander: float = declare(0.3, "station-keeping wander of the position (max), m", (0.0, 10.0))
+    yaw_wander_deg: float = declare(3.0, "heading wander (max), degrees", (0.0, 180.0))
+    start_time: float = declare(0.0, "scene time of the first frame, s", (0.0, None))
+    min_box_points: int = declare(1, "a box is labelled in a frame when it holds at least this many points", (0, None))
 
     def __post_init__(self):
         _params.validate(self)
