@@ -116,15 +116,22 @@ class Matrix:
 
 
 # -- inputs --------------------------------------------------------------------------------------
+def _put(p: dict, folder: Path, name: str, data: bytes) -> None:
+    """Write ``data`` as ``folder/name`` and list it in ``p`` under its name."""
+    (folder / name).write_bytes(data)
+    p[name] = folder / name
+
+
 def make_inputs(folder: Path) -> dict[str, Path]:
     import curbside
     from tests.reliability.conftest import tile_cloud
+    from tests.reliability.fuzzing import without_crs
 
     folder.mkdir(parents=True, exist_ok=True)
     p = {}
     tile = tile_cloud()
     for name in ("tile.laz", "tile.las", "tile.ply", "tile.pcd", "tile.xyz", "tile.copc.laz"):
-        curbside.write(tile if name.endswith(("las", "laz")) else _sensor(tile), folder / name)
+        curbside.write(tile if name.endswith(("las", "laz")) else without_crs(tile), folder / name)
         p[name] = folder / name
     deg = tile_cloud(crs="EPSG:4326")
     deg.xyz[:, :2] = deg.xyz[:, :2] / 1e5 * 0.01 + [4.9, 52.3]
@@ -132,32 +139,19 @@ def make_inputs(folder: Path) -> dict[str, Path]:
     p["deg4326.laz"] = folder / "deg4326.laz"
     curbside.write(tile_cloud(crs="EPSG:2994"), folder / "feet.laz")
     p["feet.laz"] = folder / "feet.laz"
-    (folder / "empty.laz").write_bytes(b"")
-    p["empty.laz"] = folder / "empty.laz"
-    (folder / "random.laz").write_bytes(np.random.default_rng(0).bytes(5000))
-    p["random.laz"] = folder / "random.laz"
+    _put(p, folder, "empty.laz", b"")
+    _put(p, folder, "random.laz", np.random.default_rng(0).bytes(5000))
     data = p["tile.laz"].read_bytes()
-    (folder / "trunc50.laz").write_bytes(data[: len(data) // 2])
-    p["trunc50.laz"] = folder / "trunc50.laz"
+    _put(p, folder, "trunc50.laz", data[: len(data) // 2])
     lie = bytearray(p["tile.las"].read_bytes())
     lie[247:255] = (10 ** 7).to_bytes(8, "little")  # a header that claims 10 M points
-    (folder / "lies.las").write_bytes(bytes(lie))
-    p["lies.las"] = folder / "lies.las"
+    _put(p, folder, "lies.las", bytes(lie))
     rows = np.random.default_rng(0).random((1000, 4)).astype(np.float32)
     rows[5:100] = np.nan
-    rows.tofile(folder / "nan.bin")
-    p["nan.bin"] = folder / "nan.bin"
-    (folder / "odd.bin").write_bytes(b"\x01" * 17)
-    p["odd.bin"] = folder / "odd.bin"
-    (folder / "tile.unknown").write_bytes(b"x" * 10)
-    p["tile.unknown"] = folder / "tile.unknown"
+    _put(p, folder, "nan.bin", rows.tobytes())
+    _put(p, folder, "odd.bin", b"\x01" * 17)
+    _put(p, folder, "tile.unknown", b"x" * 10)
     return p
-
-
-def _sensor(cloud):
-    out = cloud.transformed(translation=-np.array([120000.0, 480000.0, 0.0]))
-    out.crs = None
-    return out
 
 
 def make_ride(folder: Path) -> Path:

@@ -11,6 +11,8 @@ import pytest
 
 from curbside import Cloud, provenance
 
+from tests.spying import record_returns
+
 ARGV = ["harmonise", "scan.laz", "tile.laz", "--out", "OUT"]
 
 
@@ -139,16 +141,7 @@ def test_tracking_summary_and_evaluation_json_carry_provenance(tmp_path, run_rec
 def _furniture_labels(monkeypatch):
     from curbside.report import furniture
 
-    seen = []
-    original = furniture.add_map_furniture
-
-    def spy(*args, **kwargs):
-        out = original(*args, **kwargs)
-        seen.append(out)
-        return out
-
-    monkeypatch.setattr(furniture, "add_map_furniture", spy)
-    return seen
+    return record_returns(monkeypatch, furniture, "add_map_furniture")
 
 
 def test_objects_top_view_names_the_crs_or_the_sensor_frame(tmp_path, monkeypatch):

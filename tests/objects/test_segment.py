@@ -16,6 +16,13 @@ def _owner(seg, truth_instance, k):
     return ids[np.argmax(counts)], counts.max() / (truth_instance == k).sum()
 
 
+def _assert_two_objects(seg, truth_instance, min_share_1, min_share_2):
+    """Truth objects 1 and 2 each land mostly in one predicted instance, and not the same one."""
+    a, share_a = _owner(seg, truth_instance, 1)
+    b, share_b = _owner(seg, truth_instance, 2)
+    assert a != b and share_a > min_share_1 and share_b > min_share_2, (a, b, share_a, share_b)
+
+
 def test_two_separated_boxes_are_two_instances():
     rng = np.random.default_rng(0)
     xyz, _, inst = S.scene(rng, [(S.box(rng, -3, 0, 2, 1.5, 0, 1.5, 2000), 1), (S.box(rng, 3, 0, 2, 1.5, 0, 1.5, 2000), 1)])
@@ -23,9 +30,7 @@ def test_two_separated_boxes_are_two_instances():
         seg = segment_objects(Cloud(xyz), SegmentParams(split=split))
         assert seg.n_objects == 2
         assert len(seg.instance) == len(xyz)
-        a, share_a = _owner(seg, inst, 1)
-        b, share_b = _owner(seg, inst, 2)
-        assert a != b and share_a > 0.8 and share_b > 0.8  # the lowest 0.25 m are ground
+        _assert_two_objects(seg, inst, 0.8, 0.8)  # not all: the lowest 0.25 m are ground
         assert not seg.instance[inst == 0].any()  # ground is not an object
         assert seg.ground[inst == 0].mean() > 0.99
 
@@ -36,19 +41,14 @@ def test_touching_pole_and_pedestrian_are_split():
     paper = segment_objects(xyz, SegmentParams(split=False))
     assert paper.n_objects == 1  # the paper's raster clustering joins them
     seg = segment_objects(xyz, SegmentParams(split=True))
-    pole, share_pole = _owner(seg, inst, 1)
-    ped, share_ped = _owner(seg, inst, 2)
-    assert pole != ped
-    assert share_pole > 0.85 and share_ped > 0.7
+    _assert_two_objects(seg, inst, 0.85, 0.7)  # the pole, the pedestrian
 
 
 def test_bush_beside_tree_is_split():
     rng = np.random.default_rng(4)
     xyz, _, inst = S.scene(rng, [(S.tree(rng, 0, 0, trunk_height=2.5, crown_radius=2.0), 5), (S.bush(rng, 1.1, 0.3, radius=0.8), 4)])
     seg = segment_objects(xyz)
-    tree, share_tree = _owner(seg, inst, 1)
-    bush, share_bush = _owner(seg, inst, 2)
-    assert tree != bush and share_tree > 0.85 and share_bush > 0.6
+    _assert_two_objects(seg, inst, 0.85, 0.6)  # the tree, the bush
 
 
 def test_long_wall_does_not_swallow_a_tree_in_front():
@@ -59,9 +59,7 @@ def test_long_wall_does_not_swallow_a_tree_in_front():
     paper = segment_objects(xyz, SegmentParams(split=False))
     assert paper.n_objects == 1
     seg = segment_objects(xyz)
-    w, share_w = _owner(seg, inst, 1)
-    t, share_t = _owner(seg, inst, 2)
-    assert w != t and share_w > 0.85 and share_t > 0.7
+    _assert_two_objects(seg, inst, 0.85, 0.7)  # the wall, the tree
 
 
 def test_scene_without_objects_and_tiny_objects():

@@ -55,7 +55,7 @@ def make_samples(folder: Path, shared_data: Path | None = None) -> dict[str, Pat
     cloud = _small_cloud()
     samples = {}
     for name in ("s.las", "s.laz", "s.copc.laz", "s.ply", "s.pcd", "s.e57", "s.xyz", "s.csv", "s.pts", "s.bin"):
-        curbside.write(cloud.copy() if name.endswith((".las", ".laz")) else _no_crs(cloud), folder / name)
+        curbside.write(cloud.copy() if name.endswith((".las", ".laz")) else without_crs(cloud), folder / name)
         samples[name] = folder / name
     kitti.write_label(folder / "s.label", np.arange(200) % 300, np.arange(200) % 7)
     samples["s.label"] = folder / "s.label"
@@ -71,7 +71,7 @@ def make_samples(folder: Path, shared_data: Path | None = None) -> dict[str, Pat
     return samples
 
 
-def _no_crs(cloud):
+def without_crs(cloud):
     """The cloud in a sensor frame near 0, without a CRS (formats that hold none; float32 KITTI)."""
     out = cloud.transformed(translation=-np.array([120000.0, 480000.0, 0.0]))
     out.crs = None

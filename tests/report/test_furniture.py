@@ -74,16 +74,16 @@ def test_roads_top_view_has_furniture_and_a_legend_entry_per_colour(tmp_path, mo
     from curbside.roads import plots
 
     captured = {}
-    original = plots._save
+    original = plots.save_figure
 
-    def keep(fig, plt, path):
+    def keep(fig, path, **savefig):
         captured["ax"] = fig.axes[0]
         captured["texts"] = _texts(fig.axes[0])
         captured["drawn"] = _drawn_colours(fig.axes[0])
         captured["legend"] = legend_colours(fig.axes[0])
-        return original(fig, plt, path)
+        return original(fig, path, **savefig)
 
-    monkeypatch.setattr(plots, "_save", keep)
+    monkeypatch.setattr(plots, "save_figure", keep)
     rng = np.random.default_rng(0)
     xyz = np.c_[rng.uniform(0, 60, 4000), rng.uniform(0, 30, 4000), np.zeros(4000)] + [121_200.0, 486_900.0, 0.0]
     codes = rng.choice([classes.ROAD, classes.SIDEWALK, classes.BUILDING, classes.TREE, classes.POLE], 4000)

@@ -10,6 +10,8 @@ from curbside import Cloud, classes
 from curbside.roads import SplitParams, split_frame
 from curbside.roads import split as split_module
 
+from tests.spying import record_returns
+
 from .synthetic import vlp16_frame
 
 BAY = (4.0, 6.0)  # along the road: the second half of the segment [2, 6) m
@@ -51,15 +53,7 @@ def test_paving_half_of_a_cell_shared_with_a_parking_bay_is_sidewalk(monkeypatch
 
 
 def test_half_segment_walk_leaves_rough_terrain_alone(monkeypatch):
-    calls = []
-    real = split_module.half_segment_walk
-
-    def spy(*a, **k):
-        out = real(*a, **k)
-        calls.append(out)
-        return out
-
-    monkeypatch.setattr(split_module, "half_segment_walk", spy)
+    calls = record_returns(monkeypatch, split_module, "half_segment_walk")
     for seed in range(10, 14):
         cloud, truth, ground = vlp16_frame(seed=seed, left=3.0, right=None, n_azimuth=900)
         split_frame(cloud, ground, SplitParams(), axis=np.array([1.0, 0.0]))

@@ -103,7 +103,7 @@ def run(args) -> int:
             return _train(args, Path(args.paths[0]), Path(args.paths[1]))
     if len(args.paths) < 1:
         raise ParameterError("usage: curbside objects SCENE... OUT_DIR [--model MODEL]")
-    from ..io.registry import check_folder_writable, folder_lock, output_transaction
+    from ..io.registry import check_folder_writable, output_folder
     from .ground import tiled_reason
 
     inputs, out_dir = [args.target] + args.paths[:-1], Path(args.paths[-1])
@@ -118,10 +118,8 @@ def run(args) -> int:
         return _classify_tiled_into(args, inputs, out_dir, reason)
     _max_object_size_untiled(args)
     # the products appear together or not at all; one run at a time into OUT_DIR
-    with output_transaction(folders=[out_dir]):
-        out_dir.mkdir(parents=True, exist_ok=True)
-        with folder_lock(out_dir):
-            return _classify(args, Path(args.target), out_dir)
+    with output_folder(out_dir):
+        return _classify(args, Path(args.target), out_dir)
 
 
 def _max_object_size_untiled(args) -> None:

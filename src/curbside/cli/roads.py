@@ -71,7 +71,7 @@ def _run_ride(args, src: Path, params) -> int:
     """A folder of frames or a pcap into OUT: one run at a time per OUT (a lock), and a run that fails
     or is interrupted leaves OUT as it was (the frames it wrote are removed, earlier ones restored)."""
     from ..errors import InputFileError
-    from ..io.registry import check_folder_writable, folder_lock, output_transaction
+    from ..io.registry import check_folder_writable, output_folder
     from ..roads import ride
 
     out = Path(args.output)
@@ -84,11 +84,9 @@ def _run_ride(args, src: Path, params) -> int:
 
         first = list_frames(src)[0]
         _require_street_frame(read_frame(first), first, args.data_kind)
-    with output_transaction(folders=[out]):
-        out.mkdir(parents=True, exist_ok=True)
-        with folder_lock(out), _notice_on_compile():  # once the folder is ours: a refused run says nothing else
-            info = ride.run_ride(src, out, args.poses, params, ground=args.ground, crs=args.crs, workers=args.workers,
-                                 method=args.method, model=args.model, calib=args.calib)
+    with output_folder(out), _notice_on_compile():  # once the folder is ours: a refused run says nothing else
+        info = ride.run_ride(src, out, args.poses, params, ground=args.ground, crs=args.crs, workers=args.workers,
+                             method=args.method, model=args.model, calib=args.calib)
     lines = [f"{info['frames']} frames -> {args.output}/ (frames.csv; frame sides by status {info['status_counts']})"]
     products = {key: str(info[key]) for key in ("ride_laz", "curbs", "sidewalks", "top_view", "sidewalk_width")
                 if key in info}

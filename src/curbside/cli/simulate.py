@@ -60,7 +60,7 @@ def run(args) -> int:
     from pathlib import Path
 
     from ..errors import InputFileError
-    from ..io.registry import check_folder_writable, folder_lock, output_transaction
+    from ..io.registry import check_folder_writable, output_folder
 
     apply_max_memory(args)
     out = Path(args.out)
@@ -68,10 +68,8 @@ def run(args) -> int:
         raise InputFileError(f"{out}: is a file; --out is the folder the simulated files go into: give a folder name")
     check_folder_writable(out)
     # every file of the simulation (frames, truth, README) appears, or none; one run at a time into DIR
-    with output_transaction(folders=[out]):
-        out.mkdir(parents=True, exist_ok=True)
-        with folder_lock(out):
-            return _simulate(args, out)
+    with output_folder(out):
+        return _simulate(args, out)
 
 
 def _simulate(args, out) -> int:

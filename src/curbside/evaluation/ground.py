@@ -82,7 +82,7 @@ def plot_errors(rows: dict[str, dict], path, title: str = "ground filter errors 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from ..io import atomic_output
+    from ..report.furniture import save_figure
 
     names = list(rows)
     kinds = [("type_i_error", "type I"), ("type_ii_error", "type II"), ("total_error", "total")]
@@ -97,8 +97,4 @@ def plot_errors(rows: dict[str, dict], path, title: str = "ground filter errors 
     ax.set_title(title)
     ax.legend()
     fig.tight_layout()
-    path = Path(path)
-    with atomic_output(path) as tmp:
-        fig.savefig(tmp, dpi=120, format="png")
-    plt.close(fig)
-    return path
+    return save_figure(fig, path, dpi=120)

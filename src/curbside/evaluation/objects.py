@@ -206,7 +206,7 @@ def plot_confusion(cm, classes, path, title: str = "", draws: int | None = None)
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from ..io import atomic_output
+    from ..report.furniture import save_figure
 
     cm = np.asarray(cm)
     norm = cm / np.maximum(cm.sum(axis=1, keepdims=True), 1)
@@ -225,10 +225,7 @@ def plot_confusion(cm, classes, path, title: str = "", draws: int | None = None)
     if draws and draws > 1:
         cells += f" (summed over {draws} draws of {total // draws:,})"
     ax.set_title(f"{title}\n{cells}; % of the truth row" if title else f"{cells}; % of the truth row", fontsize=9)
-    with atomic_output(path) as tmp:
-        fig.savefig(tmp, format="png", bbox_inches="tight")
-    plt.close(fig)
-    return Path(path)
+    return save_figure(fig, path, bbox_inches="tight")
 
 
 def repeated_paper_experiment(dataset, seeds=(0, 1, 2, 3, 4), n_test: int = 200, bpnn_iterations: int = 10_000,

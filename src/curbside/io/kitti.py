@@ -131,6 +131,39 @@ def write_label(path, semantic, instance=None) -> Path:
 
 
 # -- object boxes (label_2) -------------------------------------------------------------------
+def label_rows(lines, source, counts, layout: str):
+    """Yield (line number, name, values) for each non-blank line of a label file whose lines hold a
+    name and then numbers (KITTI label_2, the seed paper's boxes).
+
+    Parameters
+    ----------
+    lines : iterable of str
+        The file's lines.
+    source : str or Path
+        What the errors name (the file).
+    counts : tuple of int
+        The token counts a line may have (the name included).
+    layout : str
+        Appended to "N values" in the error for a line of another count: what a line holds.
+
+    Returns
+    -------
+    iterator of (int, str, list of float)
+        A line with a count not in ``counts`` or a value that is no number raises a one-line FormatError.
+    """
+    for line_no, line in enumerate(lines, 1):
+        tokens = line.split()
+        if not tokens:
+            continue
+        if len(tokens) not in counts:
+            raise FormatError(f"{source}:{line_no}: {len(tokens)} values{layout}")
+        try:
+            values = [float(t) for t in tokens[1:]]
+        except ValueError:
+            raise FormatError(f"{source}:{line_no}: non-numeric value in {line.strip()!r}") from None
+        yield line_no, tokens[0], values
+
+
 def read_kitti_boxes(path) -> list[dict]:
     """Read a KITTI object label file: one dict per line (type, truncated, occluded, alpha, bbox,
     dimensions (h, w, l), location (x, y, z, camera frame), rotation_y, and score when present)."""
@@ -138,18 +171,10 @@ def read_kitti_boxes(path) -> list[dict]:
     if not path.exists():
         raise InputFileError(f"{path}: no such file")
     boxes = []
-    for line_no, line in enumerate(path.read_text(encoding="utf-8", errors="replace").splitlines(), 1):
-        tokens = line.split()
-        if not tokens:
-            continue
-        if len(tokens) not in (15, 16):
-            raise FormatError(f"{path}:{line_no}: {len(tokens)} values, a KITTI label line has 15 (or 16 with score)")
-        try:
-            v = [float(t) for t in tokens[1:]]
-        except ValueError:
-            raise FormatError(f"{path}:{line_no}: non-numeric value in {line.strip()!r}") from None
+    lines = path.read_text(encoding="utf-8", errors="replace").splitlines()
+    for _, name, v in label_rows(lines, path, (15, 16), ", a KITTI label line has 15 (or 16 with score)"):
         box = {
-            "type": tokens[0],
+            "type": name,
             "truncated": v[0],
             "occluded": int(v[1]),
             "alpha": v[2],

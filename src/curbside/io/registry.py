@@ -415,6 +415,18 @@ def folder_lock(folder):
         os.close(fd)
 
 
+@contextlib.contextmanager
+def output_folder(folder):
+    """Fill ``folder`` as one run's output: every file written into it appears or none does
+    (:func:`output_transaction`), the folder is made if it is missing, and :func:`folder_lock` keeps
+    a second run out of it. Yields the folder as a Path."""
+    folder = Path(folder)
+    with output_transaction(folders=[folder]):
+        folder.mkdir(parents=True, exist_ok=True)
+        with folder_lock(folder):
+            yield folder
+
+
 def _make_folder(folder: Path, target: Path) -> None:
     check_folder_writable(folder, target)
     try:

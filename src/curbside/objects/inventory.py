@@ -131,13 +131,10 @@ def plot_top_view(xyz, classification, result, path, max_points: int = 250_000, 
     ax.set_ylabel(axis_label("y", origin[1]))
     ax.grid(True, lw=0.3, alpha=0.5)
     ax.set_title(title or f"{len(result.features)} objects")
-    from ..report.furniture import add_map_furniture
+    from ..report.furniture import add_map_furniture, save_figure
 
     add_map_furniture(ax, crs, frame=None if crs is not None else "sensor", origin=tuple(origin))
-    with atomic_output(path) as tmp:
-        fig.savefig(tmp, format="png", bbox_inches="tight")
-    plt.close(fig)
-    return Path(path)
+    return save_figure(fig, path, bbox_inches="tight")
 
 
 def classified_cloud(cloud, result):

@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import logging
 import math
+from pathlib import Path
 
 import numpy as np
 
@@ -151,3 +152,18 @@ def legend_colours(ax) -> set[tuple]:
                     continue
                 break
     return out
+
+
+def save_figure(fig, path, **savefig) -> Path:
+    """Write a matplotlib figure to ``path`` as a PNG, whole or not at all (through
+    :func:`curbside.io.registry.atomic_output`), and close it; ``savefig``: matplotlib's options
+    (``dpi``, ``bbox_inches``). Returns the path."""
+    import matplotlib.pyplot as plt
+
+    from ..io.registry import atomic_output
+
+    path = Path(path)
+    with atomic_output(path) as tmp:
+        fig.savefig(tmp, format="png", **savefig)
+    plt.close(fig)
+    return path

@@ -6,7 +6,7 @@ from pathlib import Path
 import numpy as np
 
 from .. import classes
-from ..io import atomic_output
+from ..report.furniture import save_figure
 
 
 def axis_label(name: str, origin: float) -> str:
@@ -100,7 +100,8 @@ def top_view(xyz: np.ndarray, codes: np.ndarray, path, curb_lines: dict | None =
     ax.grid(alpha=0.25)
     ax.set_title(title or "road / sidewalk split, top view")
     add_map_furniture(ax, crs, frame, origin)
-    return _save(fig, plt, path)
+    fig.tight_layout()
+    return save_figure(fig, path, dpi=110)
 
 
 def sidewalk_width_plot(arc: np.ndarray, widths: dict[str, np.ndarray], offsets: dict[str, np.ndarray], path,
@@ -136,7 +137,8 @@ def sidewalk_width_plot(arc: np.ndarray, widths: dict[str, np.ndarray], offsets:
     for a in axes:
         a.grid(alpha=0.3)
         a.legend(fontsize=8, loc="upper right")
-    return _save(fig, plt, path)
+    fig.tight_layout()
+    return save_figure(fig, path, dpi=110)
 
 
 def confusion_plot(tables: dict[str, dict], path, title: str = "sidewalk presence per frame") -> Path:
@@ -153,13 +155,5 @@ def confusion_plot(tables: dict[str, dict], path, title: str = "sidewalk presenc
         ax.set_yticks([0, 1], ["sidewalk", "none"])
         ax.set_title(f"{side}: P {t['precision']:.3f}  R {t['recall']:.3f}", fontsize=10)
     fig.suptitle(title)
-    return _save(fig, plt, path)
-
-
-def _save(fig, plt, path) -> Path:
-    path = Path(path)
     fig.tight_layout()
-    with atomic_output(path) as tmp:
-        fig.savefig(tmp, dpi=110)
-    plt.close(fig)
-    return path
+    return save_figure(fig, path, dpi=110)
