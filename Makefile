@@ -25,10 +25,8 @@ $(TESTSTAMP): $(STAMP)
 demo: $(STAMP)
 	$(BIN)/curbside demo --out demo_output
 
-# A test whose worker process dies (a signal, not a failed assert) runs once more, and the summary
-# counts it as a rerun (an intermittent abort in a roads kernel, not yet explained: ARCHITECTURE.md).
 test: $(TESTSTAMP)
-	$(BIN)/python -m pytest -q -n 2 --reruns 1 --only-rerun "crashed while running"
+	$(BIN)/python -m pytest -q -n 2
 
 bench: $(STAMP)
 	$(BIN)/pip install -q -e '.[bench]'

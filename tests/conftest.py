@@ -8,8 +8,7 @@ import pytest
 
 # numba writes its on-disk cache without a lock: two pytest-xdist workers compiling the same kernel
 # into a fresh cache at once can load each other's half-written entry and crash (numba issues #4807
-# and #10128; seen as a segfault in a roads kernel in a fresh-clone CI run). So each worker, and the
-# processes it starts, keeps a cache of its own. It is set here, before any test imports numba.
+# and #10128). So each worker, and the processes it starts, keeps a cache of its own. It is set here, before any test imports numba.
 _XDIST_WORKER = os.environ.get("PYTEST_XDIST_WORKER")
 if _XDIST_WORKER and "NUMBA_CACHE_DIR" not in os.environ:
     os.environ["NUMBA_CACHE_DIR"] = str(Path(__file__).resolve().parents[1] / ".numba_cache" / _XDIST_WORKER)
