@@ -38,6 +38,8 @@ DEFAULT_TILE_SIZE = 512.0
 BYTES_PER_TILE_POINT = 250
 # Bucketing jobs (one per input file) are sent to the workers in this many batches per worker slot.
 BUCKET_BATCHES_PER_SLOT = 4
+# Tiles run in waves of whole rows, at least this many tiles per worker slot a wave (see tile_waves).
+WAVE_TILES_PER_SLOT = 4
 
 
 @dataclass
@@ -252,12 +254,12 @@ def run_tiled(inputs, stage, output, tile_size: float = DEFAULT_TILE_SIZE, buffe
         pending = [t for t in plan.tiles if not manifest.is_done(t.name, work / f"{t.name}.laz")]
         report = RunReport(stage.describe(), executor.name, len(plan), skipped=len(plan) - len(pending),
                            buffer=plan.buffer, tile_size=plan.tile_size)
-        spill_dir = work / ".spill"
         usage: dict = {}
-        report.cpu_seconds += bucket_inputs(catalog, plan, pending, spill_dir, executor, usage)
-        t1 = time.perf_counter()
-        _run_tiles(catalog, plan, pending, work, spill_dir, stage, executor, manifest, report, usage)
-        shutil.rmtree(spill_dir, ignore_errors=True)
+        cpu, bucket_s, tiles_s = bucket_and_run(
+            catalog, plan, pending, work / ".spill", executor,
+            lambda wave, spill: _run_tiles(catalog, plan, wave, work, spill, stage, executor, manifest, report, usage),
+            usage)
+        report.cpu_seconds += cpu
         t2 = time.perf_counter()
     finally:
         if own:
@@ -279,7 +281,8 @@ def run_tiled(inputs, stage, output, tile_size: float = DEFAULT_TILE_SIZE, buffe
             report.outputs = [str(merged)]
         else:
             report.outputs = [str(p) for p in parts]
-        report.seconds = {"bucket": t1 - t0, "tiles": t2 - t1, "merge": time.perf_counter() - t2, "total": time.perf_counter() - t0}
+        report.seconds = {"bucket": bucket_s, "tiles": tiles_s, "merge": time.perf_counter() - t2,
+                          "total": time.perf_counter() - t0}
         if not report.executor.startswith("dask"):
             # a pool's worker counts from its start; a pid equal to ours ran in this process, counted here
             report.process_cpu_seconds = time.process_time() - cpu0 + sum(c for pid, c in usage.items() if pid != os.getpid())
@@ -298,7 +301,8 @@ def provenance_record(stage, plan, command: str = "pipeline") -> dict:
     return record
 
 
-def bucket_inputs(catalog, plan, pending, spill_dir, executor, usage: dict | None = None) -> float:
+def bucket_inputs(catalog, plan, pending, spill_dir, executor, usage: dict | None = None, files=None,
+                  clear: bool = True) -> float:
     """Stream each non-COPC file once into the spill files of the ``pending`` tiles it feeds
     (:func:`curbside.pipeline.spill.bucket_file` on ``executor``).
 
@@ -316,6 +320,11 @@ def bucket_inputs(catalog, plan, pending, spill_dir, executor, usage: dict | Non
         Runs the bucketing jobs (InProcess, LocalPool or DaskCluster).
     usage : dict, optional
         Collects {worker pid: its CPU seconds so far}.
+    files : set of int, optional
+        Catalogue indices of the files to stream (default: every file a pending tile reads).
+    clear : bool
+        Remove ``spill_dir`` first (a killed run's spill is not trusted); False when earlier waves
+        of this run left spill files for tiles still to run.
 
     Returns
     -------
@@ -329,13 +338,14 @@ def bucket_inputs(catalog, plan, pending, spill_dir, executor, usage: dict | Non
     """
     jobs = []
     for k, f in enumerate(catalog.files):
-        if f.is_copc:
+        if f.is_copc or (files is not None and k not in files):
             continue
         wanted = {(t.col, t.row): t.name for t in pending if k in t.files}
         if wanted:
             job = (k, f.path, plan.origin, plan.tile_size, plan.buffer, wanted, str(spill_dir), plan.shape)
             jobs.append(job if plan.ring is None else job + (plan.ring,))
-    shutil.rmtree(spill_dir, ignore_errors=True)  # a killed run's spill is not trusted
+    if clear:
+        shutil.rmtree(spill_dir, ignore_errors=True)  # a killed run's spill is not trusted
     # a few batches per slot: small files (replicated sheets, a city's thousands of tiles) would
     # otherwise cost a task's round trip each, and the batches still balance over the workers
     groups = batches(jobs, [catalog.files[job[0]].point_count for job in jobs], BUCKET_BATCHES_PER_SLOT * getattr(executor, "slots", 1))
@@ -351,6 +361,78 @@ def bucket_inputs(catalog, plan, pending, spill_dir, executor, usage: dict | Non
             pid, seconds = result[2]
             usage[pid] = max(usage.get(pid, 0.0), seconds)
     return cpu
+
+
+def tile_waves(pending, slots: int) -> list[list]:
+    """``pending`` (in plan order, row by row) cut into waves of whole tile rows, each of at least
+    WAVE_TILES_PER_SLOT x ``slots`` tiles so that every worker has tiles to run; a short last
+    wave joins the one before it."""
+    rows: dict[int, list] = {}
+    for tile in pending:
+        rows.setdefault(tile.row, []).append(tile)
+    waves, current = [], []
+    for row in sorted(rows):
+        current += rows[row]
+        if len(current) >= WAVE_TILES_PER_SLOT * max(1, slots):
+            waves.append(current)
+            current = []
+    if current:
+        if waves:
+            waves[-1] += current
+        else:
+            waves.append(current)
+    return waves
+
+
+def bucket_and_run(catalog, plan, pending, spill_dir, executor, run_wave, usage: dict | None = None):
+    """Bucket the inputs and run the ``pending`` tiles wave by wave (:func:`tile_waves`).
+
+    Before a wave, the files its tiles read that no earlier wave streamed are bucketed (into the
+    spill of every tile still to run that they feed, so no file is read twice); after it, the
+    wave's spill is removed.  The spill on disk is then a few tile rows' records, not the whole
+    run's: about 1.35 x the points' records (28 bytes each for AHN), 7.5 GB for 200 M points,
+    eight times the LAZ input.
+
+    Parameters
+    ----------
+    catalog, plan
+        The indexed inputs and the tile plan.
+    pending : list
+        The tiles to run, in plan order.
+    spill_dir : pathlib.Path
+        Folder of the spill files; an earlier (killed) run's is removed first, this run's at the end.
+    executor
+        Runs the bucketing jobs (InProcess, LocalPool or DaskCluster).
+    run_wave : callable
+        ``run_wave(tiles, spill_dir)`` runs one wave's tiles.
+    usage : dict, optional
+        Collects {worker pid: its CPU seconds so far}.
+
+    Returns
+    -------
+    tuple
+        (the bucketing jobs' CPU seconds, bucketing wall seconds, tiles' wall seconds).
+    """
+    shutil.rmtree(spill_dir, ignore_errors=True)  # a killed run's spill is not trusted
+    cpu = bucket_s = tiles_s = 0.0
+    streamed: set = set()
+    remaining = list(pending)
+    try:
+        for wave in tile_waves(pending, getattr(executor, "slots", 1)):
+            t0 = time.perf_counter()
+            files = {k for tile in wave for k in tile.files} - streamed
+            cpu += bucket_inputs(catalog, plan, remaining, spill_dir, executor, usage, files=files, clear=False)
+            streamed |= files
+            t1 = time.perf_counter()
+            run_wave(wave, spill_dir)
+            names = {tile.name for tile in wave}
+            for name in names:
+                shutil.rmtree(spill_dir / name, ignore_errors=True)
+            remaining = [tile for tile in remaining if tile.name not in names]
+            bucket_s, tiles_s = bucket_s + t1 - t0, tiles_s + time.perf_counter() - t1
+    finally:
+        shutil.rmtree(spill_dir, ignore_errors=True)
+    return cpu, bucket_s, tiles_s
 
 
 def _as_error(error: BaseException, what: str) -> CurbsideError:

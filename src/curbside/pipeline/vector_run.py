@@ -21,7 +21,6 @@ from __future__ import annotations
 
 import json
 import logging
-import shutil
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -31,7 +30,7 @@ import numpy as np
 from ..errors import CurbsideError
 from .executor import make_executor
 from .manifest import Manifest, run_key
-from .run import TileFailure, bucket_inputs, plan_run, provenance_record
+from .run import TileFailure, bucket_and_run, plan_run, provenance_record
 from .spill import spill_path
 from .worker import TileJob, file_digest, read_tile, run_provenance
 
@@ -149,11 +148,10 @@ def run_vector_tiled(inputs, stage, out_dir, stem: str, tile_size: float, buffer
         pending = [t for t in plan.tiles if not _tile_done(manifest, work, t.name)]
         report = VectorReport(stage.describe(), executor.name, len(plan), skipped=len(plan) - len(pending),
                               buffer=plan.buffer, tile_size=plan.tile_size)
-        spill_dir = work / ".spill"
-        bucket_inputs(catalog, plan, pending, spill_dir, executor)  # each file streamed once, as run_tiled does
-        t1 = time.perf_counter()
-        _run_tiles(catalog, plan, pending, work, spill_dir, stage, executor, manifest, report)
-        shutil.rmtree(spill_dir, ignore_errors=True)
+        # each file streamed once, the tiles in waves, as run_tiled does
+        _, bucket_s, tiles_s = bucket_and_run(
+            catalog, plan, pending, work / ".spill", executor,
+            lambda wave, spill: _run_tiles(catalog, plan, wave, work, spill, stage, executor, manifest, report))
         t2 = time.perf_counter()
     finally:
         if own:
@@ -164,7 +162,7 @@ def run_vector_tiled(inputs, stage, out_dir, stem: str, tile_size: float, buffer
                 _merge_products(catalog, plan, work, out_dir, stem, vector_format, report)
             else:
                 _merge_features_only(catalog, plan, work, out_dir, f"{stem}_{product}", product, vector_format, report)
-    report.seconds = {"bucket": t1 - t0, "tiles": t2 - t1, "merge": time.perf_counter() - t2,
+    report.seconds = {"bucket": bucket_s, "tiles": tiles_s, "merge": time.perf_counter() - t2,
                       "total": time.perf_counter() - t0}
     return report
 
