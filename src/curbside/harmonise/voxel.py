@@ -17,6 +17,7 @@ import numba
 import numpy as np
 
 from ..errors import DataError, ParameterError
+from ..io.copc import _find_or_insert, _slot, _table_bits, hash_groups
 
 _BITS = 21
 _HALF = 1 << (_BITS - 1)
@@ -81,45 +82,12 @@ def _pack_keys(xyz, anchor, size, out):
     return bad
 
 
-@numba.njit(cache=True)
-def _hash_groups(keys):
-    """Group id of every key (0..G-1, first-seen order) and the key of each group."""
-    n = keys.shape[0]
-    bits = 4
-    while (1 << bits) < 2 * n:
-        bits += 1
-    mask = (1 << bits) - 1
-    shift = np.uint64(64 - bits)
-    table_key = np.empty(1 << bits, np.int64)
-    table_id = np.full(1 << bits, -1, np.int64)
-    group = np.empty(n, np.int64)
-    uniq = np.empty(n, np.int64)
-    g_count = 0
-    for i in range(n):
-        k = keys[i]
-        h = np.int64((np.uint64(k) * np.uint64(0x9E3779B97F4A7C15)) >> shift)
-        while True:
-            g = table_id[h]
-            if g == -1:
-                table_key[h] = k
-                table_id[h] = g_count
-                uniq[g_count] = k
-                group[i] = g_count
-                g_count += 1
-                break
-            if table_key[h] == k:
-                group[i] = g
-                break
-            h = (h + 1) & mask
-    return group, uniq[:g_count].copy()
-
-
 def group_by_voxel(keys: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """(group id per point, key per group) with groups in first-seen order."""
     keys = np.ascontiguousarray(np.asarray(keys, dtype=np.int64))
     if keys.size == 0:
         return np.zeros(0, np.int64), np.zeros(0, np.int64)
-    return _hash_groups(keys)
+    return hash_groups(keys)
 
 
 def voxel_downsample(xyz: np.ndarray, size: float, grid: VoxelGrid | None = None) -> np.ndarray:
@@ -165,33 +133,27 @@ class KeyIndex:
 
     def __init__(self, sorted_keys: np.ndarray):
         self.keys = np.ascontiguousarray(sorted_keys, dtype=np.int64)
-        bits = 4
-        while (1 << bits) < 2 * max(len(self.keys), 1):
-            bits += 1
-        self._shift = np.uint64(64 - bits)
-        self._table = _key_table(self.keys, bits, self._shift)
+        self._table = _key_table(self.keys)
 
     def lookup(self, keys: np.ndarray) -> np.ndarray:
         """(n,) int64: each key's index in the sorted keys, -1 where it is not among them."""
-        keys = np.ascontiguousarray(keys, dtype=np.int64)
-        return _find_keys(self._table, self.keys, self._shift, keys)
+        return _find_keys(*self._table, np.ascontiguousarray(keys, dtype=np.int64))
 
 
 @numba.njit(cache=True)
-def _key_table(keys, bits, shift):
-    table = np.full(1 << bits, -1, np.int64)
-    mask = (1 << bits) - 1
+def _key_table(keys):
+    bits = _table_bits(keys.shape[0])
+    table_code = np.empty(1 << bits, np.int64)
+    table_id = np.full(1 << bits, -1, np.int64)
     for pos in range(keys.shape[0]):
-        h = np.int64((np.uint64(keys[pos]) * np.uint64(0x9E3779B97F4A7C15)) >> shift)
-        while table[h] != -1:
-            h = (h + 1) & mask
-        table[h] = pos
-    return table
+        _find_or_insert(table_code, table_id, keys[pos], pos, 64 - bits, (1 << bits) - 1)
+    return table_code, table_id, bits
 
 
 @numba.njit(cache=True, nogil=True)
-def _find_keys(table, keys, shift, query):
-    mask = table.shape[0] - 1
+def _find_keys(table_code, table_id, bits, query):
+    # _find_or_insert's probing, without the insert
+    mask = (1 << bits) - 1
     out = np.empty(query.shape[0], np.int64)
     last_key = np.int64(0)
     last_pos = np.int64(-2)  # no previous query yet
@@ -200,11 +162,11 @@ def _find_keys(table, keys, shift, query):
         if last_pos != -2 and k == last_key:  # neighbouring points mostly share a voxel
             out[i] = last_pos
             continue
-        h = np.int64((np.uint64(k) * np.uint64(0x9E3779B97F4A7C15)) >> shift)
+        h = _slot(k, 64 - bits)
         pos = np.int64(-1)
-        while table[h] != -1:
-            if keys[table[h]] == k:
-                pos = table[h]
+        while table_id[h] != -1:
+            if table_code[h] == k:
+                pos = table_id[h]
                 break
             h = (h + 1) & mask
         out[i] = pos

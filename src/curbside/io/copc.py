@@ -368,46 +368,69 @@ def _counting_order(codes, n_codes):
     return order, starts, used.astype(np.int64)
 
 
-@njit(cache=True)
-def _group_order(codes):
-    """Counting sort by code: (order, group starts, group codes), groups in first-seen order."""
-    n = codes.shape[0]
+@njit(cache=True, nogil=True)
+def _table_bits(n):
+    """Bits of an open-addressing table at most half full with ``n`` keys (at least 16 slots)."""
     bits = 4
     while (1 << bits) < 2 * n:
         bits += 1
+    return bits
+
+
+@njit(cache=True, nogil=True)
+def _find_or_insert(table_code, table_id, code, new_id, shift, mask):
+    """The id of ``code`` in an open-addressing table (Fibonacci hash, linear probing); a code not in
+    it yet is inserted with ``new_id`` (the caller sees the new id come back and counts it)."""
+    h = _slot(code, shift)
+    while True:
+        g = table_id[h]
+        if g == -1:
+            table_code[h] = code
+            table_id[h] = new_id
+            return new_id
+        if table_code[h] == code:
+            return g
+        h = (h + 1) & mask
+
+
+@njit(cache=True, nogil=True)
+def hash_groups(codes):
+    """Group id of every int64 code (0..G-1, in first-seen order) and the code of each group: an O(n)
+    hash table instead of ``np.unique``'s sort (the spill's deep cells, the harmonisation's voxels)."""
+    n = codes.shape[0]
+    bits = _table_bits(n)
     mask = (1 << bits) - 1
     shift = 64 - bits
     table_code = np.empty(1 << bits, np.int64)
-    table_id = np.full(1 << bits, -1, np.int32)
-    group = np.empty(n, np.int32)
+    table_id = np.full(1 << bits, -1, np.int64)
+    group = np.empty(n, np.int64)
     uniq = np.empty(n, np.int64)
-    counts = np.zeros(n + 1, np.int64)
     k = 0
     for i in range(n):
-        code = codes[i]
-        h = _slot(code, shift)
-        while True:
-            g = table_id[h]
-            if g == -1:
-                table_code[h] = code
-                table_id[h] = k
-                uniq[k] = code
-                g = k
-                k += 1
-                break
-            if table_code[h] == code:
-                break
-            h = (h + 1) & mask
+        g = _find_or_insert(table_code, table_id, codes[i], k, shift, mask)
+        if g == k:
+            uniq[k] = codes[i]
+            k += 1
         group[i] = g
-        counts[g + 1] += 1
-    starts = np.cumsum(counts[: k + 1])
+    return group, uniq[:k].copy()
+
+
+@njit(cache=True)
+def _group_order(codes):
+    """Counting sort by code: (order, group starts, group codes), groups in first-seen order."""
+    group, uniq = hash_groups(codes)
+    k = uniq.shape[0]
+    counts = np.zeros(k + 1, np.int64)
+    for i in range(codes.shape[0]):
+        counts[group[i] + 1] += 1
+    starts = np.cumsum(counts)
     fill = starts[:k].copy()
-    order = np.empty(n, np.int64)
-    for i in range(n):
+    order = np.empty(codes.shape[0], np.int64)
+    for i in range(codes.shape[0]):
         g = group[i]
         order[fill[g]] = i
         fill[g] += 1
-    return order, starts, uniq[:k]
+    return order, starts, uniq
 
 
 def _max_level(cube: _Cube, scales, grid_cells: int) -> int:
@@ -465,9 +488,7 @@ def _octree_kernel(p, mins, side0, grid, cap, first_ruled, max_level):
     Returns the points grouped by node (``order``, ``starts``) and each node's level and key,
     nodes by level, then key."""
     n = p.shape[0]
-    bits = 4
-    while (1 << bits) < 2 * n:
-        bits += 1
+    bits = _table_bits(n)
     table_code = np.empty(1 << bits, np.int64)
     table_id = np.full(1 << bits, -1, np.int32)
     rem = np.arange(n)
@@ -493,9 +514,7 @@ def _octree_kernel(p, mins, side0, grid, cap, first_ruled, max_level):
         cell_side = side / grid
         ruled = lv >= first_ruled
         # group the remaining points by node; consecutive points mostly share one
-        lb = 4
-        while (1 << lb) < 2 * min(m, 1 << min(3 * lv, 40)):
-            lb += 1
+        lb = _table_bits(min(m, 1 << min(3 * lv, 40)))
         lmask = (1 << lb) - 1
         shift = 64 - lb
         k = 0
@@ -504,21 +523,12 @@ def _octree_kernel(p, mins, side0, grid, cap, first_ruled, max_level):
         for i in range(m):
             code = (np.int64(cur[i, 0]) << (2 * lv)) | (np.int64(cur[i, 1]) << lv) | np.int64(cur[i, 2])
             if code != last:
-                h = _slot(code, shift)
-                while True:
-                    g = table_id[h]
-                    if g == -1:
-                        table_code[h] = code
-                        table_id[h] = k
-                        g = k
-                        codes[k] = code
-                        first[k] = i
-                        counts[k] = 0
-                        k += 1
-                        break
-                    if table_code[h] == code:
-                        break
-                    h = (h + 1) & lmask
+                g = _find_or_insert(table_code, table_id, code, k, shift, lmask)
+                if g == k:  # a new node
+                    codes[k] = code
+                    first[k] = i
+                    counts[k] = 0
+                    k += 1
                 last = code
             node_of[i] = g
             counts[g] += 1
