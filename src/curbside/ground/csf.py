@@ -109,6 +109,19 @@ def _rasterize(x, y, h, x0, y0, res, nx, ny, lowest):
     return heights
 
 
+@numba.njit(cache=True, inline="always")
+def _axis_neighbour(p, k, nx, ny, sign):
+    """Particle ``p``'s axis neighbour ``k`` on the ``nx`` x ``ny`` cloth (k = 0, 1, 2, 3: x - sign,
+    x + sign, y - sign, y + sign), or -1 off the cloth.  ``sign`` keeps each caller's visiting order."""
+    i = p % nx
+    j = p // nx
+    ii = i + (-sign if k == 0 else sign if k == 1 else 0)
+    jj = j + (-sign if k == 2 else sign if k == 3 else 0)
+    if 0 <= ii < nx and 0 <= jj < ny:
+        return jj * nx + ii
+    return -1
+
+
 @numba.njit(cache=True)
 def _fill_holes(heights, nx, ny, lowest):
     """Give empty particles the value of the nearest filled particle along their row or column
@@ -168,17 +181,12 @@ def _fill_holes(heights, nx, ny, lowest):
     while head < tail:
         p = queue[head]
         head += 1
-        i = p % nx
-        j = p // nx
         for k in range(4):
-            ii = i + (1 if k == 0 else -1 if k == 1 else 0)
-            jj = j + (1 if k == 2 else -1 if k == 3 else 0)
-            if 0 <= ii < nx and 0 <= jj < ny:
-                q = jj * nx + ii
-                if not np.isfinite(out[q]):
-                    out[q] = out[p]
-                    queue[tail] = q
-                    tail += 1
+            q = _axis_neighbour(p, k, nx, ny, -1)
+            if q >= 0 and not np.isfinite(out[q]):
+                out[q] = out[p]
+                queue[tail] = q
+                tail += 1
     return out
 
 
@@ -337,58 +345,43 @@ def _slope_smooth(pos, movable, terrain, nx, ny, smooth_threshold, height_thresh
         while head < count:
             p = members[head]
             head += 1
-            i = p % nx
-            j = p // nx
             for k in range(4):
-                ii = i + (-1 if k == 0 else 1 if k == 1 else 0)
-                jj = j + (-1 if k == 2 else 1 if k == 3 else 0)
-                if 0 <= ii < nx and 0 <= jj < ny:
-                    q = jj * nx + ii
-                    if movable[q] and component[q] < 0:
-                        component[q] = n_component
-                        members[count] = q
-                        count += 1
+                q = _axis_neighbour(p, k, nx, ny, 1)
+                if q >= 0 and movable[q] and component[q] < 0:
+                    component[q] = n_component
+                    members[count] = q
+                    count += 1
         if count > min_component:
             # Edge particles: next to pinned cloth over smooth terrain.
             tail = 0
             for m in range(count):
                 p = members[m]
-                i = p % nx
-                j = p // nx
                 for k in range(4):
-                    ii = i + (-1 if k == 0 else 1 if k == 1 else 0)
-                    jj = j + (-1 if k == 2 else 1 if k == 3 else 0)
-                    if 0 <= ii < nx and 0 <= jj < ny:
-                        q = jj * nx + ii
-                        if (not movable[q] and abs(terrain[p] - terrain[q]) < smooth_threshold
-                                and pos[p] - terrain[p] < height_threshold):
-                            pos[p] = terrain[p]
-                            movable[p] = False
-                            visited[p] = True
-                            queue[tail] = p
-                            tail += 1
-                            break
+                    q = _axis_neighbour(p, k, nx, ny, 1)
+                    if (q >= 0 and not movable[q] and abs(terrain[p] - terrain[q]) < smooth_threshold
+                            and pos[p] - terrain[p] < height_threshold):
+                        pos[p] = terrain[p]
+                        movable[p] = False
+                        visited[p] = True
+                        queue[tail] = p
+                        tail += 1
+                        break
             head = 0
             while head < tail:
                 p = queue[head]
                 head += 1
-                i = p % nx
-                j = p // nx
                 for k in range(4):
-                    ii = i + (-1 if k == 0 else 1 if k == 1 else 0)
-                    jj = j + (-1 if k == 2 else 1 if k == 3 else 0)
-                    if 0 <= ii < nx and 0 <= jj < ny:
-                        q = jj * nx + ii
-                        if component[q] != n_component:
-                            continue
-                        if abs(terrain[p] - terrain[q]) < smooth_threshold and abs(pos[q] - terrain[q]) < height_threshold:
-                            if movable[q]:
-                                pos[q] = terrain[q]
-                                movable[q] = False
-                            if not visited[q]:
-                                visited[q] = True
-                                queue[tail] = q
-                                tail += 1
+                    q = _axis_neighbour(p, k, nx, ny, 1)
+                    if q < 0 or component[q] != n_component:
+                        continue
+                    if abs(terrain[p] - terrain[q]) < smooth_threshold and abs(pos[q] - terrain[q]) < height_threshold:
+                        if movable[q]:
+                            pos[q] = terrain[q]
+                            movable[q] = False
+                        if not visited[q]:
+                            visited[q] = True
+                            queue[tail] = q
+                            tail += 1
         n_component += 1
 
 

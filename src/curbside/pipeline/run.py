@@ -59,8 +59,9 @@ class TileFailure:
 
 
 @dataclass
-class RunReport:
-    """What a tiled run did."""
+class TiledReport:
+    """What any tiled run did (a point stage's :class:`RunReport`, a vector stage's
+    ``vector_run.VectorReport``): its stage, where it ran, its tiles and their times."""
 
     stage: dict
     executor: str
@@ -68,13 +69,19 @@ class RunReport:
     skipped: int = 0
     done: int = 0
     points: int = 0
-    classes: dict = field(default_factory=dict)
     failed: list = field(default_factory=list)
-    outputs: list = field(default_factory=list)
     seconds: dict = field(default_factory=dict)
-    peak_rss: int = 0
     buffer: float = 0.0
     tile_size: float = 0.0
+
+
+@dataclass
+class RunReport(TiledReport):
+    """What a tiled point run did."""
+
+    classes: dict = field(default_factory=dict)
+    outputs: list = field(default_factory=list)
+    peak_rss: int = 0
     cpu_seconds: float = 0.0  # CPU time of the jobs this run ran (reading, filtering, writing), in their workers
     # CPU time of every process of the run: this one's (planning, merging) and each local worker's
     # whole life up to its last job (start-up and imports included); None on a cluster

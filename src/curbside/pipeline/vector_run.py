@@ -30,7 +30,7 @@ import numpy as np
 from ..errors import CurbsideError
 from .executor import make_executor
 from .manifest import Manifest, run_key
-from .run import TileFailure, bucket_and_run, plan_run, provenance_record
+from .run import TiledReport, TileFailure, bucket_and_run, plan_run, provenance_record
 from .spill import spill_path
 from .worker import TileJob, file_digest, read_tile, run_provenance
 
@@ -43,24 +43,14 @@ PLOT_POINTS = 250_000
 
 
 @dataclass
-class VectorReport:
+class VectorReport(TiledReport):
     """What a tiled vector run did."""
 
-    stage: dict
-    executor: str
-    tiles: int
-    skipped: int = 0
-    done: int = 0
-    points: int = 0
     objects: int = 0
     found: int = 0              # features found over all tiles, duplicates included
     truncated: int = 0          # kept objects that reach an inner buffer edge (larger than the buffer covers)
     unmatched_points: int = 0   # core points of an object no tile kept (instance 0 in the merged cloud)
-    failed: list = field(default_factory=list)
     products: dict = field(default_factory=dict)
-    seconds: dict = field(default_factory=dict)
-    buffer: float = 0.0
-    tile_size: float = 0.0
 
 
 @dataclass(frozen=True)
