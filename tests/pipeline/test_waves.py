@@ -2,6 +2,8 @@
 run's, and the labels are those of a run that bucketed every file first."""
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 
 import curbside
@@ -18,7 +20,8 @@ def _tile(col, row):
     return Tile(col, row, (0, 0, 1, 1), (0, 0, 1, 1), ())
 
 
-def test_waves_are_whole_rows_of_at_least_the_slots_share():
+def test_waves_are_whole_rows_of_at_least_the_slots_share(monkeypatch):
+    monkeypatch.setattr(run_module, "WAVE_TILES_PER_SLOT", 4)
     pending = [_tile(c, r) for r in range(5) for c in range(3)]
     waves = run_module.tile_waves(pending, slots=1)  # 4 tiles a wave at least: rows of 3 pair up
     assert [[(t.col, t.row) for t in w] for w in waves][0] == [(c, r) for r in (0, 1) for c in range(3)]
@@ -38,8 +41,17 @@ def test_the_spill_holds_only_the_tiles_still_to_run(sheets, tmp_path, monkeypat
         seen.append(({t.name for t in wave}, on_disk))
         return inner(catalog, plan, wave, work, spill_dir, *rest)
 
+    started = []
+    tile_inner = run_module.process_tile
+
+    def tile_spy(job):
+        spill_dir = Path(job.sources[0][2]).parents[1]
+        started.append((job.tile.name, {p.name for p in spill_dir.iterdir()}))
+        return tile_inner(job)
+
     monkeypatch.setattr(run_module, "WAVE_TILES_PER_SLOT", 1)
     monkeypatch.setattr(run_module, "_run_tiles", spy)
+    monkeypatch.setattr(run_module, "process_tile", tile_spy)
     stage = make_stage("ground.smrf", SMRF)
     report = run_tiled(folder, stage, tmp_path / "o.laz", tile_size=32.0)
     assert not report.failed and len(seen) > 2  # 192 x 128 m in 32 m tiles: one wave per row of 6
@@ -49,6 +61,9 @@ def test_the_spill_holds_only_the_tiles_still_to_run(sheets, tmp_path, monkeypat
         assert not (on_disk & done)  # finished tiles' spill is gone
         done |= wave
     assert not (tmp_path / "o.laz.tiles" / ".spill").exists()
+    assert len(started) == report.done
+    for k, (name, on_disk) in enumerate(started):  # a tile's spill goes as soon as it is done, not with its wave
+        assert name in on_disk and not on_disk & {earlier for earlier, _ in started[:k]}
     waved = curbside.read(tmp_path / "o.laz")
     monkeypatch.setattr(run_module, "WAVE_TILES_PER_SLOT", 10 ** 6)  # one wave: every file bucketed first
     run_tiled(folder, stage, tmp_path / "one.laz", tile_size=32.0)

@@ -38,8 +38,9 @@ DEFAULT_TILE_SIZE = 512.0
 BYTES_PER_TILE_POINT = 250
 # Bucketing jobs (one per input file) are sent to the workers in this many batches per worker slot.
 BUCKET_BATCHES_PER_SLOT = 4
-# Tiles run in waves of whole rows, at least this many tiles per worker slot a wave (see tile_waves).
-WAVE_TILES_PER_SLOT = 4
+# Tiles run in waves of whole rows, at least this many tiles per worker slot a wave (see tile_waves):
+# enough to keep every worker busy, few enough that a wave's spill is about a row and a half of tiles.
+WAVE_TILES_PER_SLOT = 3
 
 
 @dataclass
@@ -395,10 +396,10 @@ def bucket_and_run(catalog, plan, pending, spill_dir, executor, run_wave, usage:
     """Bucket the inputs and run the ``pending`` tiles wave by wave (:func:`tile_waves`).
 
     Before a wave, the files its tiles read that no earlier wave streamed are bucketed (into the
-    spill of every tile still to run that they feed, so no file is read twice); after it, the
-    wave's spill is removed.  The spill on disk is then a few tile rows' records, not the whole
-    run's: about 1.35 x the points' records (28 bytes each for AHN), 7.5 GB for 200 M points,
-    eight times the LAZ input.
+    spill of every tile still to run that they feed, so no file is read twice); each tile's spill
+    is removed as soon as the tile is done.  The spill on disk is then about a row and a half of
+    tiles' records, not the whole run's: about 1.35 x the points' records (28 bytes each for AHN),
+    7.5 GB for 200 M points, eight times the LAZ input.
 
     Parameters
     ----------
@@ -460,6 +461,7 @@ def _run_tiles(catalog, plan, pending, work, spill_dir, stage, executor, manifes
         jobs.append(TileJob(t, stage, sources, str(work / f"{t.name}.laz"), plan.origin, manifest.provenance, frame))
     for k, result, error in executor.map(process_tile, jobs):
         tile = jobs[k].tile
+        shutil.rmtree(spill_dir / tile.name, ignore_errors=True)  # its last use: a lost worker's tile is rerun before this
         if error is not None:
             reason = str(error) or type(error).__name__
             failure = TileFailure(tile.name, tile.core, [catalog.files[i].path for i in tile.files], reason)
