@@ -23,7 +23,7 @@ from .args import positive, seed, emit_summary
 
 USAGE = """curbside detect FRAMES OUT [--model baseline|pvrcnn|pointrcnn] [--weights W.pt]
        curbside detect train DATASET [DATASET ...] OUT.pt [--model pvrcnn|pointrcnn] [--epochs N | --steps N]
-                             [--no-augment] [--seed S]"""
+                             [--init W.pt] [--lr LR] [--no-augment] [--seed S]"""
 
 
 def add_parser(sub) -> None:
@@ -39,6 +39,9 @@ def add_parser(sub) -> None:
     t = parser.add_argument_group("train")
     t.add_argument("--steps", type=positive, default=6000, help="pvrcnn: training steps (default 6000)")
     t.add_argument("--epochs", type=positive, default=None, help="pointrcnn: passes over the training crops (default 16)")
+    t.add_argument("--init", default=None, metavar="W.pt",
+                   help="pointrcnn: go on training these weights (a new learning-rate cycle) instead of starting afresh")
+    t.add_argument("--lr", type=float, default=None, help="pointrcnn: peak learning rate (default 0.002)")
     t.add_argument("--no-augment", dest="augment", action="store_false",
                    help="train without the paper's augmentation (scaling, translation, rotation)")
     t.add_argument("--seed", type=seed, default=0, help="training seed (default 0)")
@@ -107,7 +110,8 @@ def _train(args, datasets: list[Path], out_pt: Path) -> int:
     t0 = time.perf_counter()
     with output_transaction(files=[out_pt]):
         path = learned.train_detector(datasets, out_pt, model=model, steps=args.steps, augment=args.augment, seed=args.seed,
-                             threads=args.threads, limit=args.limit, epochs=args.epochs, progress=True)
+                                      threads=args.threads, limit=args.limit, epochs=args.epochs, progress=True,
+                                      init=args.init, lr=args.lr)
     seconds = time.perf_counter() - t0
     emit_summary(args, {"model": model, "datasets": [str(d) for d in datasets], "augment": args.augment,
                         "seconds": round(seconds, 1), "output": str(path)},

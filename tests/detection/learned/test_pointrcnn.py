@@ -181,3 +181,33 @@ def test_weights_without_votes_saved_again_still_load_with_the_votes_off(tmp_pat
     again = load(save(old, tmp_path / "again.pt")).network
     assert not old.use_votes and not again.use_votes
     assert not any(k.startswith("vote") for k in torch.load(tmp_path / "again.pt", weights_only=True)["state_dict"])
+
+
+def test_a_pedestrian_hit_only_on_its_legs_gets_a_proposal():
+    """Seen 20-50 m off nadir, a person's one hit is often low on its body: a lone point 0.45 m up is proposed."""
+    from curbside.detection.learned.pointrcnn import PointRCNN
+
+    points, _, _ = frame(0)
+    points = points[np.linalg.norm(points[:, :2] - PED[:2], axis=1) > 0.6]  # the head's hits removed
+    leg = np.array([[PED[0] + 0.15, PED[1], -50.0 + 0.45, 0.3]])
+    boxes, labels, *_ = PointRCNN(TINY).proposals(np.vstack([points, leg]))
+    peds = boxes[labels == 1]
+    assert len(peds) and np.linalg.norm(peds[:, :2] - PED[:2], axis=1).min() < 0.3
+
+
+def test_detect_train_goes_on_from_init_weights(tmp_path, capsys):
+    a = write_frames(tmp_path / "a", n=1)
+    torch.manual_seed(1)
+    start = save(build("pointrcnn", TINY), tmp_path / "start.pt", {"epochs": 3})
+    out = tmp_path / "w.pt"
+    # a learning rate too small to move the weights: the result is the start, not a fresh net
+    assert main(["detect", "train", str(a), str(out), "--init", str(start), "--epochs", "1", "--lr", "1e-12"]) == 0
+    trained = load(out)
+    assert trained.network.cfg == TINY and trained.record["training"]["init"] == {"weights": str(start), "training": {"epochs": 3}}
+    before = load(start).network.state_dict()
+    for key, value in trained.network.state_dict().items():
+        torch.testing.assert_close(value, before[key], atol=1e-6, rtol=0)
+    assert main(["detect", "train", str(a), str(out), "--model", "pvrcnn", "--init", str(start)]) == 2
+    assert "trains from scratch only" in capsys.readouterr().err
+    (tmp_path / "junk.pt").write_bytes(b"not torch")
+    assert main(["detect", "train", str(a), str(out), "--init", str(tmp_path / "junk.pt")]) == 2

@@ -150,9 +150,23 @@ def _dataset_list(dataset_dir) -> list:
     return [dataset_dir] if isinstance(dataset_dir, (str, Path)) else list(dataset_dir)
 
 
+def _initial_network(model: str, config, init):
+    """(network, record of where it started or None): fresh, or the weights of ``init`` to go on training."""
+    if init is None:
+        return build(model, config), None
+    if model != "pointrcnn":
+        raise ParameterError(f"--init goes on training pointrcnn weights; {model} trains from scratch only")
+    if config is not None:
+        raise ParameterError("init weights bring their own configuration; give init or config, not both")
+    start = load_detector(model, init)
+    # the start's own record, less its (long) folder list
+    before = {k: v for k, v in (start.record.get("training") or {}).items() if k != "dataset"}
+    return start.network.train(), {"weights": str(init), "training": before}
+
+
 def train_detector(dataset_dir, out_path, model: str = "pointrcnn", steps: int = 6000, augment: bool = True, seed: int = 0,
           threads: int = 1, config=None, limit: int | None = None, epochs: int | None = None,
-          progress: bool = False) -> Path:
+          progress: bool = False, init=None, lr: float | None = None) -> Path:
     """Train ``model`` on the frames under ``dataset_dir`` and write its weights to ``out_path``.
 
     (Not called ``train``: importing the submodule :mod:`.train` would replace a package attribute of that name.)
@@ -168,6 +182,9 @@ def train_detector(dataset_dir, out_path, model: str = "pointrcnn", steps: int =
     limit : use only the first ``limit`` frames of each folder (quick runs)
     epochs : passes over the crops of 'pointrcnn' (default :class:`.pointrcnn_train.RefineTrainParams`)
     progress : show a progress bar while the crops are cut ('pointrcnn')
+    init : a weights file of ``model`` to go on training from (a new learning-rate cycle; 'pointrcnn' only);
+        its configuration is kept and ``config`` must be None
+    lr : peak learning rate ('pointrcnn'; default :class:`.pointrcnn_train.RefineTrainParams`)
 
     Returns
     -------
@@ -181,14 +198,14 @@ def train_detector(dataset_dir, out_path, model: str = "pointrcnn", steps: int =
         raise ParameterError(f"unknown model name {model!r}; choose {' or '.join(MODEL_NAMES)}")
     dirs = _dataset_list(dataset_dir)
     torch.manual_seed(seed)
-    network = build(model, config)
+    network, start = _initial_network(model, config, init)
     t0 = time.time()
     if model == "pointrcnn":
         from .data import frame_files
         from .pointrcnn_train import RefineTrainParams, build_crops, fit_refinement
 
         tp = RefineTrainParams(augment=augment, seed=seed, threads=threads,
-                               **({} if epochs is None else {"epochs": epochs}))
+                               **({} if epochs is None else {"epochs": epochs}), **({} if lr is None else {"lr": lr}))
         pairs = [pair for d in dirs for pair in frame_files(d)[:limit]]
         crops = build_crops(network, pairs, tp, progress)
         history = fit_refinement(network, crops, tp)
@@ -202,6 +219,8 @@ def train_detector(dataset_dir, out_path, model: str = "pointrcnn", steps: int =
         frames = load_frames(dirs, network.cfg, limit)
         history = fit(network, frames, tp, _loss_fn(model))
         extra = {"frames": len(frames), "steps": steps}
+    if start is not None:
+        extra["init"] = start
     training = {"dataset": [str(d) for d in dirs], "limit": limit, "augment": augment, "seed": seed, **extra,
                 "seconds": round(time.time() - t0, 1), "final_loss": float(np.mean(history[-100:])) if history else None}
     return save(network, out_path, training)

@@ -45,7 +45,9 @@ from .ops import nms_per_class
 from .targets import decode_residuals
 
 #: stage one: the baseline's clusters with looser rules (more recall; stage two sorts them)
-PROPOSAL_PARAMS = BaselineParams(car_min_points=3, car_height=(0.6, 2.7), car_length=(1.5, 7.5), ped_height=(0.6, 2.2),
+#: (a pedestrian's top may be as low as ``min_height``: seen from 20-50 m off nadir, its one or two hits are often on
+#: its legs; on validation seeds, 35 of the 88 pedestrians without a proposal topped out below 0.6 m)
+PROPOSAL_PARAMS = BaselineParams(car_min_points=3, car_height=(0.6, 2.7), car_length=(1.5, 7.5), ped_height=(0.3, 2.2),
                                  ped_isolation=0.0, ped_max_extent=1.0)
 #: stage one, second pass: points up to 2 m only, on a finer clustering grid
 LOW_PROPOSAL_PARAMS = BaselineParams(**{**{f: getattr(PROPOSAL_PARAMS, f) for f in ("car_min_points", "car_length", "ped_height",

@@ -262,8 +262,11 @@ def batch_losses(model, crops: Crops, idx: np.ndarray) -> dict:
     return out
 
 
-def fit_refinement(model, crops: Crops, tp: RefineTrainParams, log_every: int = 100) -> list[float]:
+def fit_refinement(model, crops: Crops, tp: RefineTrainParams, log_every: int = 100, on_epoch=None) -> list[float]:
     """Train ``model`` in place on ``crops`` (AdamW, one-cycle learning rate).
+
+    ``model`` may hold trained weights already (``curbside detect train --init``): training then goes on
+    from them with a new learning-rate cycle.
 
     Parameters
     ----------
@@ -275,6 +278,8 @@ def fit_refinement(model, crops: Crops, tp: RefineTrainParams, log_every: int = 
         Epochs, batch size, learning rate, weight decay, threads and seed.
     log_every : int
         Log the running losses every this many steps.
+    on_epoch : callable, optional
+        Called as ``on_epoch(epoch, model)`` after each epoch (1-based), e.g. to keep snapshots.
 
     Returns
     -------
@@ -298,5 +303,9 @@ def fit_refinement(model, crops: Crops, tp: RefineTrainParams, log_every: int = 
                 parts = " ".join(f"{k} {v / log_every:.4f}" for k, v in running.items())
                 logger.info("epoch %d step %d/%d  %s  (%.0f s)", epoch + 1, s + 1, steps_per_epoch, parts, time.time() - t0)
                 running = {}
+        if on_epoch is not None:
+            model.eval()
+            on_epoch(epoch + 1, model)
+            model.train()
     model.eval()
     return history
