@@ -246,7 +246,7 @@ def plot_trajectories(records, world_xy, path, title: str = "", crs=None, frame:
     Path
         The file written.
     """
-    from ..report.furniture import add_map_furniture
+    from ..report.furniture import add_map_furniture, save_figure
 
     import matplotlib
 
@@ -280,10 +280,7 @@ def plot_trajectories(records, world_xy, path, title: str = "", crs=None, frame:
     ax.set_ylabel(f"y - {y0:.0f} (m)")
     ax.set_title(title or f"{len(by_id)} tracks")
     add_map_furniture(ax, crs, frame, origin=(x0, y0))
-    with atomic_output(path) as tmp:
-        fig.savefig(tmp, dpi=110, bbox_inches="tight")
-    plt.close(fig)
-    return Path(path)
+    return save_figure(fig, path, dpi=110, bbox_inches="tight")
 
 
 def prepare_frames(table, poses=None):
