@@ -2,11 +2,14 @@
 run's, and the labels are those of a run that bucketed every file first."""
 from __future__ import annotations
 
+import errno
 from pathlib import Path
 
 import numpy as np
+import pytest
 
 import curbside
+from curbside.errors import CurbsideError
 from curbside.pipeline import make_stage, run_tiled
 from curbside.pipeline import run as run_module
 from curbside.pipeline.tiles import Tile
@@ -68,3 +71,13 @@ def test_the_spill_holds_only_the_tiles_still_to_run(sheets, tmp_path, monkeypat
     monkeypatch.setattr(run_module, "WAVE_TILES_PER_SLOT", 10 ** 6)  # one wave: every file bucketed first
     run_tiled(folder, stage, tmp_path / "one.laz", tile_size=32.0)
     assert np.array_equal(by_key(waved), by_key(curbside.read(tmp_path / "one.laz")))
+
+
+def test_a_full_disk_while_spilling_names_the_spill_folder_not_the_input(sheets, tmp_path, monkeypatch):
+    def full(jobs):
+        return [(None, OSError(errno.ENOSPC, "No space left on device")) for _ in jobs]
+
+    monkeypatch.setattr(run_module, "bucket_files", full)
+    folder, _ = sheets
+    with pytest.raises(CurbsideError, match=r"\.spill: no space left on its disk while .*sheet_.* was spilled"):
+        run_tiled(folder, make_stage("ground.smrf", SMRF), tmp_path / "o.laz", tile_size=32.0)

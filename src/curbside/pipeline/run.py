@@ -14,6 +14,7 @@ and the driver only plans, collects outcomes and merges.
 """
 from __future__ import annotations
 
+import errno
 import logging
 import os
 import shutil
@@ -363,6 +364,10 @@ def bucket_inputs(catalog, plan, pending, spill_dir, executor, usage: dict | Non
     cpu = 0.0
     for job, (result, error) in zip(jobs, results):
         if error is not None:
+            if isinstance(error, OSError) and error.errno == errno.ENOSPC:  # the spill's disk, not the input
+                raise CurbsideError(f"{spill_dir}: no space left on its disk while {job[1]} was spilled there (a tile "
+                                    f"wave's spill is about 1.5 rows of tiles' points at their record size): free "
+                                    f"space there or give a smaller --tile-size") from error
             raise _as_error(error, f"{job[1]}: could not be read")
         cpu += result[1]
         if usage is not None and len(result) > 2:
