@@ -53,6 +53,23 @@ def test_residuals_and_leave_one_out(registered, walk):
     assert registered.crs.to_epsg() == 7415
 
 
+def test_the_fit_reports_where_its_plan_has_no_evidence(walk):
+    # colour gone after 70 s (no paint ramps pair there) and no control point after 82 s: the end of
+    # the walk rests on the smoothness prior alone, and the fit says so
+    cloud, true, control, observed = walk
+    cloud = cloud.copy()
+    t = cloud["gps_time"]
+    rgb = cloud["rgb"].copy()
+    rgb[t > 70] = rgb[t > 70].mean(axis=0).astype(rgb.dtype)
+    cloud["rgb"] = rgb
+    reg = register_scan(cloud, control, FAST, corners=observed)
+    last_control = max(reg.stats["corner_times"])
+    spans = reg.stats["drift_fit"]["plan_unsupported_s"]
+    assert last_control < 100 and len(spans) == 1
+    a, b = spans[0]
+    assert last_control + 5 <= a <= last_control + 10 and b == pytest.approx(float(t.max()), abs=1.0)
+
+
 def test_json_round_trip_maps_points_the_same(registered, walk):
     cloud = walk[0]
     back = Registration.from_json(registered.to_json())

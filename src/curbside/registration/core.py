@@ -399,9 +399,26 @@ def _fit_drift(cloud, p, T, corners, corner_t, gcp, anchor=None, plan_t=None, pl
     res = corrected_corners(T, fit.model, corners, corner_t, plan_t, plan_w) - gcp
     loo = leave_one_out(fit, T, corners, corner_t, gcp, plan_t, plan_w)
     plan = fit.evidence.plan
-    return fit.model, res, loo, {"points": int(len(idx)), "knots": int(len(fit.model.coeffs)), "steps": fit.iterations,
-                                 "plan_knot_times": plan.knot_times.tolist() if plan is not None else None,
-                                 "smoothness_xy": fit.smoothness.to_json() if fit.smoothness is not None else None}
+    stats = {"points": int(len(idx)), "knots": int(len(fit.model.coeffs)), "steps": fit.iterations,
+             "plan_knot_times": plan.knot_times.tolist() if plan is not None else None,
+             "smoothness_xy": fit.smoothness.to_json() if fit.smoothness is not None else None}
+    if p.plan_drift:
+        stats["plan_unsupported_s"] = _unsupported(cloud["gps_time"][idx], fit.evidence.plan_times, corner_t)
+    return fit.model, res, loo, stats
+
+
+def _unsupported(t, plan_times, control_times) -> list:
+    """The walk's stretches whose plan rests on the smoothness prior alone (:mod:`.evidence`), logged."""
+    from .evidence import unsupported_spans
+
+    spans = unsupported_spans(float(t.min()), float(t.max()), plan_times, control_times)
+    if spans:
+        total = sum(b - a for a, b in spans)
+        logger.warning("the plan drift has no evidence of its own over %.0f s of %.0f s of walk (%s): no control point "
+                       "and no paint shared with another pass; its plan there is interpolated (expect centimetres); "
+                       "a control point in those stretches would hold it", total, float(np.ptp(t)),
+                       ", ".join(f"{a:.0f}-{b:.0f} s" for a, b in spans))
+    return [list(s) for s in spans]
 
 
 def _plan_options(p) -> dict:

@@ -223,6 +223,7 @@ class DriftEvidence:
     rhs: np.ndarray                          # A^T b of every row
     control_rows: list = field(default_factory=list)  # per control point: (A_k dense (3, P), b_k (3,))
     plan: "PlanBasis | None" = None          # the coarse plan basis the step is solved in, if any
+    plan_times: np.ndarray | None = None     # times of the points of the overlap rows with a plan component
 
     def solve(self, normal: np.ndarray | None = None, rhs: np.ndarray | None = None) -> np.ndarray:
         """Increment of every coefficient (P,) from ``normal``, ``rhs`` (default: this step's), in
@@ -593,6 +594,9 @@ def _iterate(model: DriftModel, terms: "_DriftTerms", sampler: "_OverlapSampler"
     r = sampler.residual(p, i, j, n)
     evidence = terms.evidence(model, p, t, (i, j, n, r, w), cuts[-1])
     evidence.plan = basis
+    # the times the overlap speaks in plan at (both ends of every row with a plan component)
+    sloped = np.abs(n[:, 2]) < 0.9
+    evidence.plan_times = np.concatenate([t[i[sloped]], t[j[sloped]]])
     return evidence, stats
 
 
