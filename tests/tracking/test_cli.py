@@ -130,6 +130,10 @@ def test_track_preset_and_options_on_top(tmp_path, capsys):
     assert (tp.max_age, fp.jerk) == (7, 3.0)  # given ones win
     assert (tp.min_hits, tp.gate_growth, tp.hold_gate, fp.accel_time) == (uav_t["min_hits"], uav_t["gate_growth"],
                                                                          uav_t["hold_gate"], uav_f["accel_time"])
+    det_t, det_f = PRESETS["uav-pointrcnn"]
+    tp, fp = tracking_params(build_parser().parse_args(["monitor", "f", "o", "--preset", "uav-pointrcnn"]))
+    assert (tp.birth_score, tp.high_score, tp.stitch_gap, fp.jerk) == (det_t["birth_score"], det_t["high_score"],
+                                                                       det_t["stitch_gap"], det_f["jerk"])
     tp, fp = tracking_params(build_parser().parse_args(["track", "d.txt", "o.txt", "--min-hits", "3"]))
     assert (tp.min_hits, tp.max_age, fp.accel_time) == (3, 5, 0.0)  # no preset: the declared defaults
     dets = _dets(tmp_path / "dets.txt", gap=tuple(range(6, 12)))  # a 6-frame gap: one id each through it

@@ -11,7 +11,8 @@ Detects cars and pedestrians in every frame of FRAMES (a ``curbside simulate uav
   geojson``: RFC 7946 GeoJSON) and ``trajectories.png``.
 
 The tracker runs with its declared (KITTI-tuned) settings; ``--preset uav`` takes those tuned on
-simulated UAV flights (truth boxes with the issue's noise), and any option given wins over both.
+simulated UAV flights (truth boxes with the issue's noise), ``--preset uav-pointrcnn`` those tuned on
+the same flights' ``--model pointrcnn`` boxes, and any option given wins over both.
 """
 from __future__ import annotations
 

@@ -37,7 +37,8 @@ def add_tracking_options(parser) -> None:
 
     add_vector_options(parser)
     parser.add_argument("--preset", choices=sorted(PRESETS), help="tuned settings: kitti (the declared defaults, tuned on "
-                        "KITTI tracking) or uav (tuned on simulated UAV flights); options given on top win")
+                        "KITTI tracking), uav (tuned on simulated UAV flights' noisy truth boxes) or uav-pointrcnn (on the "
+                        "same flights' pointrcnn boxes); options given on top win")
     params.add_arguments(parser, TrackerParams, only_given=True)  # a preset yields to what is given
     params.add_arguments(parser, FilterParams, prefix="f_", only_given=True)
     for action in parser._actions:  # the declaration's free-text options get their choices here
