@@ -7,6 +7,8 @@
    LAZ, vote, write COPC + DTM, in a fresh process; wall and CPU time, points/s, peak RSS. Beside
    it, in the same run, a plain laspy LAZ -> LAZ copy of the same scan (the I/O floor) and the
    harmonisation without the COPC writer (the output thrown away), so the stages can be told apart.
+   The baseline writes into WORK/out_baseline, this tree into WORK/out; ``--compare WORK/out_baseline
+   WORK/out`` then checks that both are the same product (points, attributes, DTM).
    ``--baseline-src DIR`` times a second curbside tree end to end in the same run (before/after a
    change), e.g. this tree with the COPC writer of an older commit::
 
@@ -66,7 +68,13 @@ def fresh(name, *args, src=None) -> dict:
     queue = ctx.Queue()
     proc = ctx.Process(target=_in_child, args=(queue, name, args, src))
     proc.start()
-    out = queue.get()
+    while True:  # a child that dies (out of disk, killed) puts nothing: do not wait for it forever
+        try:
+            out = queue.get(timeout=5)
+            break
+        except Exception:  # queue.Empty
+            if not proc.is_alive():
+                raise SystemExit(f"{name} failed in its child process (exit {proc.exitcode}); see its traceback above")
     proc.join()
     return out
 
@@ -177,6 +185,57 @@ def register_apply(registration_json: str, scan: str) -> dict:
     return {"points": len(cloud), "apply_wall_s": wall, "apply_cpu_s": cpu}
 
 
+COMPARE_CHUNK = 1_000_000
+
+
+def _record_hashes(array: np.ndarray) -> np.ndarray:
+    """A 64-bit polynomial hash of each packed record's bytes (uint64 arithmetic wraps)."""
+    raw = array.view(np.uint8).reshape(len(array), array.dtype.itemsize)
+    h = np.zeros(len(array), np.uint64)
+    prime = np.uint64(1099511628211)
+    for j in range(raw.shape[1]):
+        h = h * prime + raw[:, j].astype(np.uint64) + np.uint64(1)
+    return h
+
+
+def compare_copc(a, b) -> dict:
+    """Stream both files: byte-identity in file order, and an order-free fingerprint of the records
+    (count, sum and sum of squares of their hashes), so 100 M points need no sort in memory."""
+    import laspy
+
+    out = {"points": [0, 0], "same_layout": None, "in_order": True}
+    prints = [np.zeros(2, np.uint64), np.zeros(2, np.uint64)]
+    with laspy.open(f"{a}/harmonised.copc.laz") as ra, laspy.open(f"{b}/harmonised.copc.laz") as rb:
+        out["same_layout"] = ra.header.point_format.dtype() == rb.header.point_format.dtype()
+        for k, (ca, cb) in enumerate(zip(ra.chunk_iterator(COMPARE_CHUNK), rb.chunk_iterator(COMPARE_CHUNK))):
+            xa, xb = ca.array, cb.array
+            out["in_order"] &= bool(out["same_layout"] and xa.tobytes() == xb.tobytes())
+            for side, arr in enumerate((xa, xb)):
+                h = _record_hashes(arr)
+                prints[side] += np.array([h.sum(dtype=np.uint64), (h * h).sum(dtype=np.uint64)], np.uint64)
+                out["points"][side] += len(arr)
+        out["points"] = [int(ra.header.point_count), int(rb.header.point_count)]
+    out["same_records"] = bool(out["points"][0] == out["points"][1] and out["same_layout"]
+                               and np.array_equal(prints[0], prints[1]))
+    out["in_order"] &= out["points"][0] == out["points"][1]
+    return out
+
+
+def compare_outputs(a, b) -> bool:
+    """Print whether two harmonise output folders hold the same product (``--compare``); True when
+    the points and the DTM are the same (the files' provenance VLRs may differ: they name the run)."""
+    import rasterio
+
+    c = compare_copc(a, b)
+    with rasterio.open(f"{a}/dtm.tif") as x, rasterio.open(f"{b}/dtm.tif") as y:
+        dtm = bool(np.array_equal(x.read(1), y.read(1))) and x.transform == y.transform and x.crs == y.crs
+    print(f"compare {a} / {b}: points {c['points'][0]:,} vs {c['points'][1]:,}; record layout same: {c['same_layout']}")
+    print(f"  records byte-identical in file (octree node) order: {c['in_order']}")
+    print(f"  same records in any order (fingerprint of record hashes): {c['same_records']}")
+    print(f"  DTM heights, transform and CRS identical: {dtm}")
+    return c["same_records"] and dtm
+
+
 # -- against Open3D --------------------------------------------------------------------------------
 def peers(xyz: np.ndarray) -> list[dict]:
     import open3d as o3d
@@ -236,7 +295,15 @@ def main(argv=None) -> int:
                          "timed in the same run, as 'baseline'; both trees are warmed on 1 M points first (numba caches)")
     ap.add_argument("--skip", nargs="*", default=[], choices=["harmonise", "no_copc", "laz_copy", "register", "peers"],
                     help="parts to leave out (no_copc, laz_copy: the two reference runs beside the end-to-end one)")
+    ap.add_argument("--compare", nargs=2, type=Path, metavar=("DIR_A", "DIR_B"),
+                    help="only compare two output folders (e.g. WORK/out_baseline WORK/out after a --baseline-src run): "
+                         "the same points and attributes (in file order and in any order) and the same DTM")
+    if argv is None and "--compare" in sys.argv:  # --compare needs none of the inputs
+        for req in ap._actions:
+            req.required = False
     args = ap.parse_args(argv)
+    if args.compare:
+        return 0 if compare_outputs(*args.compare) else 1
     args.work.mkdir(parents=True, exist_ok=True)
     import curbside
 
@@ -257,7 +324,9 @@ def main(argv=None) -> int:
             ("laz_copy", "laspy LAZ -> LAZ copy (I/O floor)", "laz_copy", (str(scan), str(args.work / "copy.laz")), None)]
     if args.baseline_src and "harmonise" not in args.skip:
         src = str(args.baseline_src.resolve())
-        runs.insert(0, ("baseline", f"baseline ({src}) end to end (COPC + DTM)", "run_harmonise", end_to_end, src))
+        # its own output folder, so the two products can be compared afterwards (--compare)
+        base_out = (str(scan), str(als), str(args.work / "out_baseline"), True)
+        runs.insert(0, ("baseline", f"baseline ({src}) end to end (COPC + DTM)", "run_harmonise", base_out, src))
         warm = replicate(base, args.work / "phone_warm_1000000.laz", 1, step, 1_000_000)
         for tree in (src, None):
             fresh("run_harmonise", str(warm), str(als), str(args.work / "out_warm"), True, src=tree)
