@@ -11,6 +11,20 @@ paper's "11 recall positions") or 40 (1/40, ..., 1: KITTI's R40 since 2019).
 
 Thresholds: car 0.7 and pedestrian 0.55 (the paper), and KITTI's 0.5 for pedestrians; the mAP is
 the mean of the car and pedestrian APs at the paper's thresholds.
+
+Which truth boxes count: the simulator labels a box when at least one of its hits is in the scan; a
+box with no point inside it (2 % of the validation pedestrians, whose hits all lie just outside it)
+is DontCare under the default ``min_points`` 1, as nuScenes drops boxes without a LiDAR point and
+Waymo labels none. KITTI's devkit has no point rule (its levels go by image height, occlusion and
+truncation; its annotators drew no box for an object they could not see). ``min_points`` 6 is
+Waymo's LEVEL_1; 95 % of the simulated pedestrians have at most 5 points, so such a figure goes
+beside the default one, never instead of it.
+
+Matching is greedy by score (PASCAL VOC). A port of the KITTI devkit's matching (per score threshold,
+each truth box takes the unassigned detection of highest overlap) gave the same APs on validation
+frames where the recall positions agree; the devkit samples its last threshold at the highest recall
+reached and files it under the next 1/40 recall slot, which can add one 11-point slot (about 6 AP11)
+when the highest recall lies just below a tenth; the curves here count a slot only when reached.
 """
 from __future__ import annotations
 
