@@ -229,11 +229,13 @@ def choose_per_fold(by_setting: dict) -> tuple[dict, dict]:
     return rows, chosen
 
 
-def _numpy_eigen_features(points, knn, workers=2):
+def _numpy_eigen_features(points, knn, workers=2, idx=None):
     """The peer: the same eigenvalue features with numpy (gathered neighbours, einsum, eigh)."""
     from scipy.spatial import cKDTree
 
-    _, idx = cKDTree(points).query(points, k=knn, workers=workers)
+    if idx is None:
+        _, idx = cKDTree(points).query(points, k=knn, workers=workers)
+    idx = idx[:, :knn]
     nb = points[idx]
     centred = nb - nb.mean(axis=1, keepdims=True)
     w, v = np.linalg.eigh(np.einsum("nki,nkj->nij", centred, centred) / knn)
@@ -270,21 +272,19 @@ def speed(path: Path, repeats: int = 5) -> int:
         peer = np.median([timed(run) for _ in range(repeats)], axis=0)
     finally:
         features.eigen_features = kernel
+    from curbside.semantic.smooth import SmoothParams, smooth_labels
+
     cloud = read_bin(path, labels=False)
-    feats = features.compute_features(cloud.xyz, _intensity(cloud), model.feature_params, 2)
+    graph = SmoothParams().knn  # classify() takes the smoothing's graph from the features' search
+    feats = features.compute_features(cloud.xyz, _intensity(cloud), model.feature_params, 2, graph)
     p1 = estimator_proba(model.estimator, feats.X, "rf", 2)
     X2 = stage_two_inputs(feats.X, feats.centroids, p1, model.context_params)
-    stages = {"features": lambda: features.compute_features(cloud.xyz, _intensity(cloud), model.feature_params, 2).X,
+    p2 = estimator_proba(model.context_estimator, X2, "rf", 2)
+    stages = {"features": lambda: features.compute_features(cloud.xyz, _intensity(cloud), model.feature_params, 2, graph).X,
               "stage 1": lambda: estimator_proba(model.estimator, feats.X, "rf", 2),
               "context": lambda: stage_two_inputs(feats.X, feats.centroids, p1, model.context_params),
-              "stage 2": lambda: estimator_proba(model.context_estimator, X2, "rf", 2)}
-    try:  # classify's default smoothing, where there is one
-        from curbside.semantic.smooth import SmoothParams, smooth_labels
-
-        p2 = estimator_proba(model.context_estimator, X2, "rf", 2)
-        stages["smoothing"] = lambda: smooth_labels(feats.centroids, p2, SmoothParams(), 2)
-    except ImportError:
-        pass
+              "stage 2": lambda: estimator_proba(model.context_estimator, X2, "rf", 2),
+              "smoothing": lambda: smooth_labels(feats.centroids, p2, SmoothParams(), 2, feats.neighbours)}
     cpu = {name: float(np.median([timed(fn)[1] for _ in range(repeats)])) for name, fn in stages.items()}
     load = os.getloadavg()[0]
     print(f"{path}: {len(cloud):,} points, classify end to end (read, features, model, codes), "

@@ -102,3 +102,24 @@ def test_all_classes_mends_a_wall_and_keeps_its_rows_apart():
     labels = smooth_labels(xyz, proba)
     assert (labels == L.WALL).all()
     assert smooth_labels(xyz, proba, SmoothParams(ground_only=True))[stray] == L.VEGETATION
+
+
+def test_the_features_neighbour_graph_gives_the_same_smoothing():
+    """compute_features(neighbours=k) hands over its finest search's k nearest other voxels, and
+    smoothing on them equals smoothing with its own search."""
+    from scipy.spatial import cKDTree
+
+    from curbside.semantic.features import FeatureParams, compute_features
+
+    rng = np.random.default_rng(3)
+    xyz = np.column_stack([rng.uniform(-10, 10, 3000), rng.uniform(-10, 10, 3000), rng.uniform(-1.7, -1.5, 3000)])
+    plain = compute_features(xyz, None, FeatureParams())
+    feats = compute_features(xyz, None, FeatureParams(), neighbours=12)
+    np.testing.assert_array_equal(feats.X, plain.X)
+    assert plain.neighbours is None and feats.neighbours.shape == (len(feats.centroids), 12)
+    _, idx = cKDTree(feats.centroids).query(feats.centroids, k=13)
+    np.testing.assert_array_equal(feats.neighbours, idx[:, 1:])
+    proba = rng.dirichlet(np.ones(L.N_CLASSES), len(feats.centroids))
+    params = SmoothParams()
+    np.testing.assert_allclose(smooth_proba(feats.centroids, proba, params, neighbours=feats.neighbours),
+                               smooth_proba(feats.centroids, proba, params), rtol=0, atol=1e-12)

@@ -77,13 +77,16 @@ def feature_names(params: FeatureParams = FeatureParams()) -> tuple[str, ...]:
 class VoxelFeatures:
     """``X`` (n_voxels, F) features; ``point_voxel`` maps every input point to its voxel row;
     ``height_above_ground`` per voxel (the output's tree/bush split reads it); ``centroids``
-    (n_voxels, 3) the voxels' centroids (the second stage's context reads them)."""
+    (n_voxels, 3) the voxels' centroids (the second stage's context reads them); ``neighbours``
+    (n_voxels, k) each voxel's nearest other voxels, nearest first, where asked for (the
+    smoothing's graph: the finest level's neighbour search gives it at no extra search)."""
 
     X: np.ndarray
     point_voxel: np.ndarray
     names: tuple[str, ...]
     height_above_ground: np.ndarray
     centroids: np.ndarray
+    neighbours: np.ndarray | None = None
 
 
 def voxelise(xyz: np.ndarray, size: float) -> tuple[np.ndarray, np.ndarray]:
@@ -98,13 +101,20 @@ def voxelise(xyz: np.ndarray, size: float) -> tuple[np.ndarray, np.ndarray]:
     return centroids, inverse
 
 
-def eigen_features(points: np.ndarray, knn: int, workers: int = 2) -> np.ndarray:
-    """(m, 8) eigenvalue features of each point's ``knn`` nearest points (itself included)."""
+def nearest(points: np.ndarray, k: int, workers: int = 2) -> np.ndarray:
+    """(m, min(k, m)) indices of each point's ``k`` nearest points, nearest first (itself first)."""
+    k = min(k, len(points))
+    _, idx = cKDTree(points).query(points, k=k, workers=workers)
+    return idx.reshape(len(points), k)
+
+
+def eigen_features(points: np.ndarray, knn: int, workers: int = 2, idx=None) -> np.ndarray:
+    """(m, 8) eigenvalue features of each point's ``knn`` nearest points (itself included);
+    ``idx``: those neighbours (m, >= knn, nearest first), where already searched."""
     from ._kernels import neighbourhood_features  # numba: compiled (and cached) on first use
 
-    k = min(knn, len(points))
-    _, idx = cKDTree(points).query(points, k=k, workers=workers)
-    return neighbourhood_features(points, idx.reshape(len(points), k), workers)
+    idx = nearest(points, knn, workers) if idx is None else idx[:, :min(knn, len(points))]
+    return neighbourhood_features(points, idx, workers)
 
 
 def _grid(xy: np.ndarray, cell: float) -> tuple[np.ndarray, tuple[int, int]]:
@@ -202,7 +212,8 @@ def check_sensor_origin(xyz: np.ndarray) -> None:
                         f"returns lie within {MAX_SENSOR_RANGE:.0f} m: drop the stray far returns first")
 
 
-def compute_features(xyz, intensity=None, params: FeatureParams = FeatureParams(), workers: int = 2) -> VoxelFeatures:
+def compute_features(xyz, intensity=None, params: FeatureParams = FeatureParams(), workers: int = 2,
+                     neighbours: int = 0) -> VoxelFeatures:
     """Features of every ``params.voxel`` voxel of a scan (sensor at the origin).
 
     Parameters
@@ -211,6 +222,8 @@ def compute_features(xyz, intensity=None, params: FeatureParams = FeatureParams(
     intensity : (n,) intensity or reflectance, any scale, or None.
     params : feature settings.
     workers : threads of the neighbour search.
+    neighbours : also return each voxel's this many nearest other voxels (``VoxelFeatures.neighbours``;
+        0: none), from the finest level's neighbour search.
 
     Returns
     -------
@@ -233,10 +246,13 @@ def compute_features(xyz, intensity=None, params: FeatureParams = FeatureParams(
     for level in range(params.levels):
         cols = slice(level * width, (level + 1) * width)
         if level == 0:
-            X[:, cols] = eigen_features(base, params.knn, workers)
+            # one search serves the features (knn, the voxel itself first) and the graph asked for
+            idx = nearest(base, max(params.knn, neighbours + 1), workers)
+            X[:, cols] = eigen_features(base, params.knn, workers, idx)
+            graph = np.ascontiguousarray(idx[:, 1:neighbours + 1]) if neighbours else None
             continue
         coarse, parent = voxelise(base, params.voxel * 2 ** level)
         X[:, cols] = eigen_features(coarse, params.knn, workers)[parent]
     scan = scan_features(base, vox_intensity, params)
     X[:, params.levels * width:] = scan
-    return VoxelFeatures(X, point_voxel, names, scan[:, 0], base)
+    return VoxelFeatures(X, point_voxel, names, scan[:, 0], base, graph)

@@ -47,20 +47,27 @@ class SmoothParams:
         validate(self)
 
 
-def neighbour_weights(centroids: np.ndarray, params: SmoothParams, workers: int = 1) -> tuple[np.ndarray, np.ndarray]:
+def neighbour_weights(centroids: np.ndarray, params: SmoothParams, workers: int = 1,
+                      neighbours=None) -> tuple[np.ndarray, np.ndarray]:
     """(neighbour indices (m, k), weights (m, k)) of the voxels' smoothing graph: Gaussian in
-    3D distance times Gaussian in height difference."""
+    3D distance times Gaussian in height difference. ``neighbours``: each voxel's nearest other
+    voxels (m, >= params.knn, nearest first), where already searched (the features' search,
+    ``compute_features(..., neighbours=knn)``); else they are searched here."""
     xyz = np.asarray(centroids, dtype=np.float64)
-    k = min(params.knn + 1, len(xyz))
-    dist, idx = cKDTree(xyz).query(xyz, k=k, workers=workers)
-    dist, idx = dist.reshape(len(xyz), k)[:, 1:], idx.reshape(len(xyz), k)[:, 1:]  # drop the voxel itself
+    if neighbours is not None and neighbours.shape == (len(xyz), min(params.knn, len(xyz) - 1)):
+        idx = np.asarray(neighbours, dtype=np.int64)
+        dist = np.sqrt(((xyz[idx] - xyz[:, None, :]) ** 2).sum(axis=2))
+    else:
+        k = min(params.knn + 1, len(xyz))
+        dist, idx = cKDTree(xyz).query(xyz, k=k, workers=workers)
+        dist, idx = dist.reshape(len(xyz), k)[:, 1:], idx.reshape(len(xyz), k)[:, 1:]  # drop the voxel itself
     dz = xyz[idx, 2] - xyz[:, None, 2]
     w = np.exp(-(dist / params.distance_scale) ** 2 - (dz / params.height_scale) ** 2)
     return idx, w
 
 
 def smooth_proba(centroids: np.ndarray, proba: np.ndarray, params: SmoothParams = SmoothParams(),
-                 workers: int = 1) -> np.ndarray:
+                 workers: int = 1, neighbours=None) -> np.ndarray:
     """Class probabilities after mean-field smoothing over the voxels' neighbourhood graph.
 
     Parameters
@@ -73,6 +80,8 @@ def smooth_proba(centroids: np.ndarray, proba: np.ndarray, params: SmoothParams 
         Graph and strength of the smoothing.
     workers : int
         Threads of the neighbour search.
+    neighbours : (m, params.knn) int array, optional
+        Each voxel's nearest other voxels, nearest first, where already searched.
 
     Returns
     -------
@@ -82,7 +91,7 @@ def smooth_proba(centroids: np.ndarray, proba: np.ndarray, params: SmoothParams 
     proba = np.asarray(proba, dtype=np.float64)
     if len(proba) < 2 or params.weight == 0 or params.iterations == 0:
         return proba
-    idx, w = neighbour_weights(centroids, params, workers)
+    idx, w = neighbour_weights(centroids, params, workers, neighbours)
     norm = w.sum(axis=1, keepdims=True)
     norm[norm == 0] = 1.0
     w = w / norm  # neighbours' message: their weighted mean distribution
@@ -138,14 +147,14 @@ def _mean_field():
 
 
 def smooth_labels(centroids: np.ndarray, proba: np.ndarray, params: SmoothParams = SmoothParams(),
-                  workers: int = 1) -> np.ndarray:
+                  workers: int = 1, neighbours=None) -> np.ndarray:
     """Class index (uint8) of each voxel after :func:`smooth_proba`; with ``params.ground_only``
     a voxel whose most probable class is not ground keeps it, and a ground voxel takes the most
     probable ground class of the smoothed probabilities.
 
     Parameters
     ----------
-    centroids, proba, params, workers
+    centroids, proba, params, workers, neighbours
         As in :func:`smooth_proba`.
 
     Returns
@@ -154,7 +163,7 @@ def smooth_labels(centroids: np.ndarray, proba: np.ndarray, params: SmoothParams
     """
     proba = np.asarray(proba, dtype=np.float64)
     raw = np.argmax(proba, axis=1).astype(np.uint8)
-    smoothed = smooth_proba(centroids, proba, params, workers)
+    smoothed = smooth_proba(centroids, proba, params, workers, neighbours)
     if not params.ground_only:
         return np.argmax(smoothed, axis=1).astype(np.uint8)
     ground = np.asarray(GROUND_CLASSES)
@@ -188,7 +197,8 @@ def predict_points(model, xyz, intensity=None, workers: int = 2,
     """
     from .features import compute_features
 
-    feats = compute_features(xyz, intensity, model.feature_params, workers)
+    # the features' finest neighbour search gives the smoothing's graph too (no second search)
+    feats = compute_features(xyz, intensity, model.feature_params, workers, neighbours=params.knn)
     proba = model.predict_proba(feats.X, feats.centroids, threads=workers)
-    labels = smooth_labels(feats.centroids, proba, params, workers)
+    labels = smooth_labels(feats.centroids, proba, params, workers, feats.neighbours)
     return labels[feats.point_voxel], feats.height_above_ground[feats.point_voxel]
