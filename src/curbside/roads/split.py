@@ -439,6 +439,50 @@ def _point_coordinates(frame: FrameInput, grid: FrameGrid, n: int) -> tuple[np.n
 # the pipeline: surface -> cell statistics -> lateral scan -> materials -> curbs -> point labels
 
 
+class _Labelled(NamedTuple):
+    """What both splits make of a frame once its heights are known (:func:`_scan_and_label`)."""
+
+    scan: LateralScan
+    segs: SegmentCurbs
+    lines: CurbLines
+    labels: np.ndarray  # the ground points' classes
+    classification: np.ndarray  # the frame's, its ground points relabelled
+
+
+def _scan_and_label(frame: FrameInput, grid: FrameGrid, h: np.ndarray, inten, road_median: float, p: SplitParams, *,
+                    off_crown: bool, confirmed_core: bool, onto_line) -> _Labelled:
+    """The steps both splits take on the heights ``h``: cell statistics, the lateral scan with its
+    materials, the segments' curbs, their curves along the road and the point labels.
+
+    Parameters
+    ----------
+    frame : FrameInput
+    grid : FrameGrid
+    h, inten : arrays (grid points,)
+        Heights above the road surface, and intensity (None: none).
+    road_median : float
+        The road's median intensity (:func:`_surface_heights`).
+    p : SplitParams
+    off_crown : bool
+        The lateral scan's rules for an axis off the road's crown (a side road's).
+    confirmed_core, onto_line
+        How the curbs are regularised (:func:`_regularised_curbs`).
+
+    Returns
+    -------
+    _Labelled
+    """
+    cells = _cell_statistics(grid, h, inten, p)
+    settings = _scan_settings(grid, p, cells.material_change, off_crown=off_crown)
+    scan, materials = _with_materials(cells, _lateral_scan(cells, grid, settings), grid, p, road_median)
+    segs = _segment_curbs(cells, scan, grid, p)
+    lines = _regularised_curbs(grid, segs, confirmed_core=confirmed_core, onto_line=onto_line)
+    labels = _point_labels(grid, h, inten, cells, scan, segs, lines, materials, p, settings)
+    classification = frame.labels.copy()
+    classification[frame.gidx] = labels
+    return _Labelled(scan, segs, lines, labels, classification)
+
+
 def split_main_axis(frame: FrameInput, p: SplitParams, axis) -> FrameSplit:
     """The split along the frame's main axis (``axis`` as :func:`split_frame` takes it)."""
     n = len(frame.labels)
@@ -449,14 +493,8 @@ def split_main_axis(frame: FrameInput, p: SplitParams, axis) -> FrameSplit:
     pooled, pooled_cell = _pooled_profile(grid, h, inten, p, with_normals=True)
     h, hinged = _without_crown_fall(grid, h, pooled, p)
     angles = _paper_angles(grid, h, pooled, pooled_cell, hinged, p)
-    cells = _cell_statistics(grid, h, inten, p)
-    settings = _scan_settings(grid, p, cells.material_change, off_crown=False)
-    scan, materials = _with_materials(cells, _lateral_scan(cells, grid, settings), grid, p, road_median)
-    segs = _segment_curbs(cells, scan, grid, p)
-    lines = _regularised_curbs(grid, segs, confirmed_core=True, onto_line=_onto_line)
-    labels = _point_labels(grid, h, inten, cells, scan, segs, lines, materials, p, settings)
-    classification = frame.labels.copy()
-    classification[frame.gidx] = labels
+    scan, segs, lines, labels, classification = _scan_and_label(
+        frame, grid, h, inten, road_median, p, off_crown=False, confirmed_core=True, onto_line=_onto_line)
     s_all, d_all = _point_coordinates(frame, grid, n)
     walk_extent = walk_extents(grid.s, grid.side * grid.n_seg + grid.seg, grid.inside & (labels == classes.SIDEWALK),
                                2 * grid.n_seg).reshape(2, grid.n_seg, 2)
@@ -487,14 +525,8 @@ def split_side_road(frame: FrameInput, p: SplitParams, direction: np.ndarray) ->
     h, inten, road_median = _surface_heights(frame, grid, p)
     pooled, _ = _pooled_profile(grid, h, inten, p, with_normals=False)
     h, _ = _without_crown_fall(grid, h, pooled, p)
-    cells = _cell_statistics(grid, h, inten, p)
-    settings = _scan_settings(grid, p, cells.material_change, off_crown=True)
-    scan, materials = _with_materials(cells, _lateral_scan(cells, grid, settings), grid, p, road_median)
-    segs = _segment_curbs(cells, scan, grid, p)
-    lines = _regularised_curbs(grid, segs, confirmed_core=False, onto_line=side_road_curbs)
-    labels = _point_labels(grid, h, inten, cells, scan, segs, lines, materials, p, settings)
-    classification = frame.labels.copy()
-    classification[frame.gidx] = labels
+    _, segs, lines, _, classification = _scan_and_label(
+        frame, grid, h, inten, road_median, p, off_crown=True, confirmed_core=False, onto_line=side_road_curbs)
     s_all, d_all = _point_coordinates(frame, grid, len(classification))
     return SideRoadSplit("ok", classification, s_all, d_all, grid.direction,
                          {SIDES[i]: own_curbs(segs.curb[i], lines.curb[i], lines.present[i]) for i in range(2)})

@@ -631,22 +631,33 @@ def _predict(bc, bl, nb, at, window, max_slope, default):
 
 
 @njit(cache=True)
+def _ahead_end(valid, start, n):
+    """The end (exclusive) of a look-ahead: strips ``start`` .. end - 1 hold the first ``n`` valid
+    strips from ``start`` (all there are, where the data end first)."""
+    K = valid.shape[0]
+    seen = 0
+    j = start
+    while j < K and seen < n:
+        if valid[j]:
+            seen += 1
+        j += 1
+    return j
+
+
+@njit(cache=True)
 def _persists(valid, level, rough, k, n_more, lo, hi, rough_max):
     """True if strip k and the next ``n_more`` valid strips all have lo < level < hi (and rough < rough_max).
 
     Fewer strips ahead than asked still count when at least one confirms (the data end there).
     """
-    K = level.shape[0]
     if not (lo < level[k] < hi and rough[k] < rough_max):
         return False
     seen = 0
-    j = k + 1
-    while j < K and seen < n_more:
+    for j in range(k + 1, _ahead_end(valid, k + 1, n_more)):
         if valid[j]:
             if not (lo < level[j] < hi and rough[j] < rough_max):
                 return False
             seen += 1
-        j += 1
     return seen >= min(n_more, 1)
 
 
@@ -682,63 +693,40 @@ def _material_changes(valid, inten, ref_vals, n_ref, k, n_more, window, thr):
 @njit(cache=True)
 def _flag_persists(valid, flag, k, n_more):
     """True if strip k and the next ``n_more`` valid strips are all flagged (fewer ahead: the data end)."""
-    K = flag.shape[0]
-    seen = 0
-    j = k + 1
-    while j < K and seen < n_more:
-        if valid[j]:
-            if not flag[j]:
-                return False
-            seen += 1
-        j += 1
+    for j in range(k + 1, _ahead_end(valid, k + 1, n_more)):
+        if valid[j] and not flag[j]:
+            return False
     return True
 
 
 @njit(cache=True)
 def _any_flagged(valid, flag, k, n_more):
     """True if strip k or one of the next ``n_more`` valid strips is flagged."""
-    K = flag.shape[0]
     if flag[k]:
         return True
-    seen = 0
-    j = k + 1
-    while j < K and seen < n_more:
-        if valid[j]:
-            if flag[j]:
-                return True
-            seen += 1
-        j += 1
+    for j in range(k + 1, _ahead_end(valid, k + 1, n_more)):
+        if valid[j] and flag[j]:
+            return True
     return False
 
 
 @njit(cache=True)
 def _rough_persists(valid, rough, k, n_more, thr):
-    K = rough.shape[0]
+    """True if strip k and the next ``n_more`` valid strips are all rougher than ``thr`` (fewer ahead: the data end)."""
     if rough[k] <= thr:
         return False
-    seen = 0
-    j = k + 1
-    while j < K and seen < n_more:
-        if valid[j]:
-            if rough[j] <= thr:
-                return False
-            seen += 1
-        j += 1
+    for j in range(k + 1, _ahead_end(valid, k + 1, n_more)):
+        if valid[j] and rough[j] <= thr:
+            return False
     return True
 
 
 @njit(cache=True)
 def _obstacle_ahead(valid, level, k, n_look, max_curb):
     """True if one of strip k and the next ``n_look`` valid strips stands higher than any curb."""
-    K = level.shape[0]
-    seen = 0
-    j = k
-    while j < K and seen <= n_look:
-        if valid[j]:
-            if level[j] > max_curb:
-                return True
-            seen += 1
-        j += 1
+    for j in range(k, _ahead_end(valid, k, n_look + 1)):
+        if valid[j] and level[j] > max_curb:
+            return True
     return False
 
 
@@ -830,15 +818,12 @@ def _kerb_beyond_bright(valid, level, rough, bright, centers, k, pred, slope, mi
 @njit(cache=True)
 def _dark_persists(valid, level, bright, k, n_more, hi):
     """True if strip k and the next ``n_more`` valid strips are all not bright and below ``hi``."""
-    K = level.shape[0]
     seen = 0
-    j = k
-    while j < K and seen <= n_more:
+    for j in range(k, _ahead_end(valid, k, n_more + 1)):
         if valid[j]:
             if bright[j] or level[j] >= hi:
                 return False
             seen += 1
-        j += 1
     return seen >= 1
 
 
@@ -940,7 +925,8 @@ def scan_profile(valid, level, rough, angle, bright, inten, vegetation, centers,
     # The walk's state lives in ``walk``'s buffer. A numba record (``w``) is a bare pointer into its
     # array and holds no reference to it, so ``walk`` is read again after the loop: that keeps the
     # buffer alive while ``w`` is used. (``w = np.zeros(1, WALK_STATE)[0]`` freed it at once, and the
-    # walk read and wrote freed heap memory: the test workers' segfaults and malloc aborts.)
+    # walk read and wrote freed heap memory: the test workers' segfaults and malloc aborts; numba
+    # issues #7599, #9698.)
     walk = np.zeros(1, WALK_STATE)
     w = walk[0]
     w.state = WalkState.FIRST_SURFACE
@@ -1623,11 +1609,10 @@ def end_walks_at_grass(labels, grass, valid, curb_k):
 
     Parameters
     ----------
-    labels : array (2, S, K)
-        Strip labels (:class:`StripLabel`).
-    grass, valid : arrays (2, S, K) of bool
-    curb_k : array (2, S)
-        Each segment's curb strip (-1 none).
+    labels, valid, curb_k : arrays
+        As :func:`dark_walks_to_road` takes them.
+    grass : array (2, S, K) of bool
+        Grass-bright cells.
 
     Returns
     -------
