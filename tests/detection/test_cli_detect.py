@@ -56,6 +56,24 @@ def test_evaluate_detection_table(tmp_path, capsys):
     assert car["class"] == "Car" and car["ap11"] == 100.0 and car["truth"] == 2
 
 
+def test_evaluate_detection_also_scores_other_truth_definitions(tmp_path, capsys):
+    import json
+
+    frames = write_frames(tmp_path / "frames", n=2)
+    out = tmp_path / "eval"
+    # the synthetic pedestrian is a few head hits: from 5 points on, at least one of the two is DontCare
+    assert main(["evaluate", "detection", str(frames), "--out", str(out), "--also-min-points", "5"]) == 0
+    assert "truth >= 5 points" in capsys.readouterr().out
+    entry = json.loads(out.with_suffix(".json").read_text())["detectors"][0]
+    also = entry["also_min_points"]["5"]["rows"]
+    assert entry["rows"][1]["truth"] == 2 and also[1]["truth"] < 2 and also[0]["truth"] == 2  # cars have hundreds
+    # the same table a separate run with --min-points 5 gives
+    assert main(["evaluate", "detection", str(frames), "--out", str(tmp_path / "e5"), "--min-points", "5"]) == 0
+    alone = json.loads((tmp_path / "e5.json").read_text())["detectors"][0]["rows"]
+    assert [(r["truth"], r["ap11"], r["ap40"]) for r in also] == [(r["truth"], r["ap11"], r["ap40"]) for r in alone]
+    assert main(["evaluate", "detection", str(frames), "--out", str(out), "--also-min-points", "-1"]) == 2
+
+
 def test_weights_from_another_version_are_refused(tmp_path, capsys):
     torch = __import__("pytest").importorskip("torch")
     from curbside.detection import learned

@@ -5,7 +5,9 @@ DATASET is a data set folder with ``index.csv`` (``python -m curbside.detection.
 boxes/). Each ``--detector`` is ``baseline``, ``pvrcnn`` or ``pointrcnn`` (packaged weights), or
 ``LABEL=MODEL:WEIGHTS.pt`` (e.g. ``"PV-RCNN w/o DA=pvrcnn:pvrcnn_noaug.pt"``). Per detector: AP
 car at 3D IoU 0.7, pedestrian at 0.55 and 0.5, mAP, over 11 recall points and R40, and frames/s;
-``--augmented-test`` adds the same scores on the paper's augmentation of the test frames.
+``--augmented-test`` adds the same scores on the paper's augmentation of the test frames;
+``--also-min-points K`` scores the same detections once more with truth boxes of fewer than K
+points as DontCare (e.g. 6, Waymo's LEVEL_1), beside the main ``--min-points`` figure.
 Writes PREFIX.json and PREFIX.png (precision-recall curves).
 """
 from __future__ import annotations
@@ -31,6 +33,8 @@ def add_parser(sub) -> None:
                         help="score only the seeds with seed %% MOD in REM (e.g. --split train --seeds 5:1, a validation split)")
     parser.add_argument("--augmented-test", action="store_true",
                         help="also score on the paper's augmentation of each test frame (seeded)")
+    parser.add_argument("--also-min-points", type=int, action="append", default=[], metavar="K",
+                        help="also score the same detections with truth of fewer than K points as DontCare; repeatable")
     parser.add_argument("--out", metavar="PREFIX", default=None, help="report prefix (default: detection_eval)")
     params.add_arguments(parser, DetectionEvalParams)
     parser.set_defaults(run=run)
@@ -61,6 +65,8 @@ def run(args) -> int:
     from ..io.registry import atomic_output, check_writable
 
     eval_params = params.from_args(DetectionEvalParams, args)
+    for k in args.also_min_points:
+        dataclasses.replace(eval_params, min_points=k)  # validated as --min-points is
     specs = [parse_spec(s) for s in (args.detector or ["baseline"])]
     out = Path(args.out or "detection_eval").with_suffix(".json")
     check_writable(out)
@@ -79,6 +85,11 @@ def run(args) -> int:
             entry = {"label": label, "model": model, "weights": weights, "augmented_test": augmented, **timing, **table}
             report["detectors"].append(entry)
             _print_row(label, augmented, entry)
+            entry["also_min_points"] = {}
+            for k in args.also_min_points:
+                extra = detection_table(results, dataclasses.replace(eval_params, min_points=k))
+                entry["also_min_points"][str(k)] = extra
+                _print_row(f"  truth >= {k} points", augmented, {**entry, **extra})
     with atomic_output(out) as tmp:
         Path(tmp).write_text(json.dumps(report, indent=2), encoding="utf-8")
     png = plot_pr_curves(report["detectors"], out.with_suffix(".png"))
