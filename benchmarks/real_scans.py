@@ -37,6 +37,7 @@ import numpy as np
 
 from curbside.evaluation.roads import PointCounts
 from curbside.semantic import labels as L
+from curbside.semantic.context import ContextParams
 from curbside.semantic.dataset import expand_scans, labelled_scan
 from curbside.semantic.features import FeatureParams
 from curbside.semantic.model import ModelParams
@@ -124,7 +125,8 @@ def main(argv=None) -> int:
     ap.add_argument("--sim-frames", type=int, nargs="*", default=[0, 5], help="frame numbers taken from each simulated ride")
     ap.add_argument("--designs", default="rf,rf2", help="comma list of hgb, rf (one stage), hgb2, rf2 (two stages: auto-context); "
                                                         "a _sim suffix (rf_sim) adds the --sim frames to training, a _smooth "
-                                                        "suffix (rf2_smooth, rf2_sim_smooth) smooths the labels (semantic.smooth)")
+                                                        "suffix (rf2_smooth, rf2_sim_smooth) smooths the labels (semantic.smooth), a _rel "
+                                                        "suffix (rf2_rel_smooth) adds the road-relative context columns")
     ap.add_argument("--train-frames", type=int, nargs="*", default=[0, 5],
                     help="frames of each real sequence used for training (00's ten frames are one scene: "
                          "training on 0 and 5 of each keeps the sequences equal); all frames are scored")
@@ -167,15 +169,22 @@ SMOOTH_GRID = {f"weight {w:g}, height scale {h:g} m, {'ground classes' if g else
                for g in (True, False) for w in (2.0, 4.0, 8.0) for h in (0.01, 0.02, 0.04)}
 
 
-def _design(design: str, args) -> tuple[ModelParams, bool, bool]:
-    """(model parameters, with simulated frames, smoothed) of a design name such as rf2_sim_smooth."""
+# The road-relative context columns of a _rel design (ContextParams.relative_windows): 2.5-16.5 m.
+RELATIVE_WINDOWS = (5, 9, 17, 33)
+
+
+def _design(design: str, args) -> tuple[ModelParams, bool, bool, ContextParams]:
+    """(model parameters, with simulated frames, smoothed, context parameters) of a design name such
+    as rf2_sim_smooth or rf2_rel_smooth."""
     smooth = design.endswith("_smooth")
     method = design.removesuffix("_smooth")
     method, with_sim = method.removesuffix("_sim"), method.endswith("_sim")
+    method, relative = method.removesuffix("_rel"), method.endswith("_rel")
     stages = 2 if method.endswith("2") else 1
     params = ModelParams(method=method.removesuffix("2"), max_iter=args.max_iter,
                          samples_per_class=args.samples_per_class, stages=stages)
-    return params, with_sim, smooth
+    context = ContextParams(relative_windows=RELATIVE_WINDOWS if relative else ())
+    return params, with_sim, smooth, context
 
 
 def run_design(design, args, scans, truth, sim, fparams, cache) -> dict:
@@ -183,16 +192,17 @@ def run_design(design, args, scans, truth, sim, fparams, cache) -> dict:
     model of its design without the suffix (one fit serves both) with each SMOOTH_GRID setting, and
     takes for each held-out sequence the setting with the best mean of the table's columns over
     the other held-out sequences (with --folds naming fewer than 3: SmoothParams' defaults)."""
-    params, with_sim, smooth = _design(design, args)
+    params, with_sim, smooth, context = _design(design, args)
     extra = sim if with_sim else []
     grid = (SMOOTH_GRID if len(args.folds or scans) >= 3 else {"defaults": SmoothParams()}) if smooth else {"": None}
     by_setting, fit_s = {name: {} for name in grid}, []
     for held in (args.folds or scans):
-        key = (params, with_sim, held)
+        key = (params, with_sim, context, held)
         if key not in cache["models"]:
             train = [s for k, v in scans.items() if k != held for s in v if int(s.name) in args.train_frames] + extra
             t = time.perf_counter()
-            cache["models"][key] = fit(train, params, fparams, first_stages=cache["first_stages"]), time.perf_counter() - t
+            cache["models"][key] = (fit(train, params, fparams, first_stages=cache["first_stages"], context_params=context),
+                                    time.perf_counter() - t)
         model, seconds = cache["models"][key]
         fit_s.append(seconds)
         probas = [model.predict_proba(s.X, s.centroids) for s in scans[held]]
@@ -200,7 +210,9 @@ def run_design(design, args, scans, truth, sim, fparams, cache) -> dict:
             by_setting[name][held] = score(learned_predictions(model, scans[held], sp, probas), truth[held])
     rows, chosen = choose_per_fold(by_setting)
     stages = params.stages
-    print_table(f"learned {params.method}, {stages} stage{'s' if stages > 1 else ''} ({len(extra)} simulated frames in "
+    print_table(f"learned {params.method}, {stages} stage{'s' if stages > 1 else ''}"
+                + (f" + road-relative context ({RELATIVE_WINDOWS} cells)" if context.relative_windows else "")
+                + f" ({len(extra)} simulated frames in "
                 f"training; fit {np.mean(fit_s):.0f} s a fold)"
                 + (f"; labels smoothed (semantic.smooth), setting per held-out sequence chosen on the others: {chosen}"
                    if smooth else ""), rows)

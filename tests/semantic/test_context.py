@@ -107,3 +107,31 @@ def test_window_mean_kernels_match_their_numpy_definition():
     window_means(cum, lo, hi, out, 2)
     s = cum[hi] - cum[lo]
     np.testing.assert_array_equal(out[:, 2:5], (s[:, 1:] / np.maximum(s[:, :1], 1e-9)).astype(np.float32))
+
+
+def test_road_relative_context_of_a_kerb():
+    """Road at z = -1.7 m for y < 4 m, a sidewalk a 0.15 m kerb above it beyond: the sidewalk
+    voxels sit 0.15 m above the road around them, the road 0 m; the signed distance to the road
+    area is negative on it and grows beyond the kerb. Off by default: no columns, names unchanged."""
+    x, y = np.meshgrid(np.arange(-6, 6, 0.25), np.arange(0.1, 8, 0.25), indexing="ij")
+    x, y = x.ravel(), y.ravel()
+    cls = np.where(y < 4.0, L.ROAD, L.SIDEWALK)
+    xyz = np.column_stack([x, y, np.where(cls == L.SIDEWALK, -1.55, -1.7)])
+    params = ContextParams(relative_windows=(5, 9))
+    names = context_names(params)
+    assert context_names() == names[:len(context_names())] and len(names) == len(context_names()) + 6
+    f = context_features(xyz, _one_hot(cls), params)
+    col = {n: f[:, k] for k, n in enumerate(names)}
+    near = np.abs(y - 4.0) < 1.0  # both sides within the 2.5 m window of the kerb
+    side, road = near & (cls == L.SIDEWALK), near & (cls == L.ROAD)
+    np.testing.assert_allclose(col["above_road2.5m"][side], 0.15, atol=1e-5)
+    np.testing.assert_allclose(col["above_road2.5m"][road], 0.0, atol=1e-5)
+    np.testing.assert_allclose(col["above_sidewalk4.5m"][road], -0.15, atol=1e-5)
+    far = y > 7.0  # no road within 2.5 m: the fill value
+    assert (col["above_road2.5m"][far] == 5.0).all()
+    clear = np.abs(y - 4.0) > 0.6  # voxels whose 0.5 m cell holds one class only
+    assert (col["signed_distance_road"][clear & (cls == L.ROAD)] < 0).all()
+    assert (col["signed_distance_road"][clear & (cls == L.SIDEWALK)] > 0).all()
+    assert col["signed_distance_road"][y > 7.5].min() > col["signed_distance_road"][(y > 4) & (y < 4.5)].max()
+    with pytest.raises(ParameterError):
+        ContextParams(relative_windows=(0,))

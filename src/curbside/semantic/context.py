@@ -16,7 +16,16 @@ import numpy as np
 from scipy import ndimage
 
 from ..params import validate
-from .labels import CLASS_NAMES, N_CLASSES
+from .labels import CLASS_NAMES, N_CLASSES, ROAD, SIDEWALK
+
+#: Classes of the road-relative columns (ContextParams.relative_windows).
+RELATIVE_CLASSES = (ROAD, SIDEWALK)
+RELATIVE_CLASSES_NAMES = tuple(CLASS_NAMES[c] for c in RELATIVE_CLASSES)
+#: Height above a class's mean where no voxel of the window is likely that class, m (a forest
+#: splits it off; NaN would become -1, a plausible height).
+NO_SURFACE = 5.0
+#: Distance cap of the signed distances, m.
+MAX_SIGNED_DISTANCE = 30.0
 
 #: Bumped whenever a context feature's definition changes: second stages stamped with another are refused.
 CONTEXT_SET_VERSION = 1
@@ -31,14 +40,19 @@ class ContextParams:
     ray_bins: int = field(default=360, metadata={"help": "azimuth bins of the along-the-ray features", "range": (8, 7200)})
     ray_cell: float = field(default=0.5, metadata={"help": "range bin of the along-the-ray features, m", "range": (0.05, 5.0)})
     ray_reaches: tuple = field(default=(4, 16), metadata={"help": "along-the-ray windows, range bins (nearer and farther)"})
+    # off by default: leave one sequence out (benchmarks/real_scans.py --designs rf2_smooth,rf2_rel_smooth,
+    # issue 14) they moved road / sidewalk IoU 0.766 / 0.431 -> 0.767 / 0.425 with classify()'s smoothing
+    relative_windows: tuple = field(default=(), metadata={
+        "help": "BEV windows (cells, odd) of each voxel's height above the road- and sidewalk-weighted mean "
+                "height around it, and the signed distances to the road and sidewalk areas; () none"})
 
     def __post_init__(self):
         validate(self)
         from ..errors import ParameterError
 
-        for name in ("bev_windows", "ray_reaches"):
+        for name in ("bev_windows", "ray_reaches", "relative_windows"):
             value = getattr(self, name)
-            if not value or any(int(v) < 1 for v in value):
+            if (not value and name != "relative_windows") or any(int(v) < 1 for v in value):
                 raise ParameterError(f"ContextParams.{name} = {value!r}: give positive whole numbers")
 
 
@@ -48,6 +62,9 @@ def context_names(params: ContextParams = ContextParams()) -> tuple[str, ...]:
     names += [f"bev{w * params.bev_cell:g}m_{c}" for w in params.bev_windows for c in CLASS_NAMES]
     names += [f"ray_{side}{k * params.ray_cell:g}m_{c}" for k in params.ray_reaches for side in ("in", "out")
               for c in CLASS_NAMES]
+    if params.relative_windows:
+        names += [f"above_{c}{w * params.bev_cell:g}m" for c in RELATIVE_CLASSES_NAMES for w in params.relative_windows]
+        names += [f"signed_distance_{c}" for c in RELATIVE_CLASSES_NAMES]
     return tuple(names)
 
 
@@ -56,9 +73,7 @@ def _bev_means(xy: np.ndarray, proba: np.ndarray, params: ContextParams, out: np
     around each voxel; return the next free column."""
     from ._kernels import cell_means  # numba: compiled (and cached) on first use
 
-    ij = np.floor((xy - xy.min(axis=0)) / params.bev_cell).astype(np.int64)
-    shape = (int(ij[:, 0].max()) + 1, int(ij[:, 1].max()) + 1)
-    flat = ij[:, 0] * shape[1] + ij[:, 1]
+    flat, shape = _bev_grid(xy, params.bev_cell)
     size = shape[0] * shape[1]
     grids = np.empty((1 + proba.shape[1], size))  # voxel count, then each class's probability sum
     grids[0] = np.bincount(flat, minlength=size)
@@ -126,7 +141,48 @@ def _write_context(xyz, proba, params: ContextParams, out: np.ndarray) -> None:
     xy = np.asarray(xyz, dtype=np.float64)[:, :2]
     out[:, :N_CLASSES] = proba
     col = _bev_means(xy, proba, params, out, N_CLASSES)
-    _ray_means(xy, proba, params, out, col)
+    col = _ray_means(xy, proba, params, out, col)
+    if params.relative_windows:
+        _relative_to_road(np.asarray(xyz, dtype=np.float64), proba, params, out, col)
+
+
+def _bev_grid(xy: np.ndarray, cell: float) -> tuple[np.ndarray, tuple[int, int]]:
+    """(flat cell index of each voxel, grid shape) of a ``cell`` plan grid over ``xy``."""
+    ij = np.floor((xy - xy.min(axis=0)) / cell).astype(np.int64)
+    shape = (int(ij[:, 0].max()) + 1, int(ij[:, 1].max()) + 1)
+    return ij[:, 0] * shape[1] + ij[:, 1], shape
+
+
+def _relative_to_road(xyz, proba, params: ContextParams, out: np.ndarray, col: int) -> int:
+    """Write into ``out[:, col:]``, for each class of RELATIVE_CLASSES, each voxel's height above
+    that class's probability-weighted mean height over each of ``relative_windows`` (a sidewalk
+    sits a kerb above the road beside it), then the signed plan distance to the cells whose mean
+    probability of it exceeds 1/2 (negative inside); return the next free column."""
+    flat, shape = _bev_grid(xyz[:, :2], params.bev_cell)
+    size = shape[0] * shape[1]
+    z = xyz[:, 2]
+    for c in RELATIVE_CLASSES:
+        weight = np.bincount(flat, weights=proba[:, c], minlength=size).reshape(shape)
+        height = np.bincount(flat, weights=proba[:, c] * z, minlength=size).reshape(shape)
+        for w in params.relative_windows:
+            # window means of the weights and of weight x height; their ratio is the weighted mean
+            wsum = ndimage.uniform_filter(weight, size=int(w), mode="constant").ravel()[flat]
+            hsum = ndimage.uniform_filter(height, size=int(w), mode="constant").ravel()[flat]
+            seen = wsum > 1e-3 / (int(w) * int(w))
+            out[:, col] = NO_SURFACE
+            out[seen, col] = z[seen] - hsum[seen] / wsum[seen]
+            col += 1
+    counts = np.bincount(flat, minlength=size)
+    for c in RELATIVE_CLASSES:
+        mean = np.bincount(flat, weights=proba[:, c], minlength=size) / np.maximum(counts, 1)
+        inside = ((mean > 0.5) & (counts > 0)).reshape(shape)
+        if inside.any() and not inside.all():
+            signed = ndimage.distance_transform_edt(~inside) - ndimage.distance_transform_edt(inside)
+            out[:, col] = np.clip(signed.ravel()[flat] * params.bev_cell, -MAX_SIGNED_DISTANCE, MAX_SIGNED_DISTANCE)
+        else:
+            out[:, col] = MAX_SIGNED_DISTANCE if not inside.any() else -MAX_SIGNED_DISTANCE
+        col += 1
+    return col
 
 
 def stage_two_inputs(X: np.ndarray, xyz: np.ndarray, proba: np.ndarray, params: ContextParams = ContextParams()) -> np.ndarray:
