@@ -91,25 +91,24 @@ def bench_forests(model, scan, repeat, workers) -> None:
 
 def stage_times(model, scan, repeat, workers) -> dict[str, tuple[float, float]]:
     """Median (wall, CPU) of each stage of classify on ``scan``."""
+    from curbside.semantic.smooth import SmoothParams, smooth_labels
+
     cloud = read_bin(scan, labels=False)
-    feats = compute_features(cloud.xyz, _intensity(cloud), model.feature_params, workers)
+    graph = SmoothParams().knn  # classify() takes the smoothing's graph from the features' neighbour search
+    feats = compute_features(cloud.xyz, _intensity(cloud), model.feature_params, workers, graph)
     p1 = semantic_model.estimator_proba(model.estimator, feats.X, "rf", workers)
     X2 = stage_two_inputs(feats.X, feats.centroids, p1, model.context_params)
     p2 = semantic_model.estimator_proba(model.context_estimator, X2, "rf", workers)
     labels = np.argmax(p2, axis=1).astype(np.uint8)
     times = {
         "read": timed(lambda: read_bin(scan, labels=False), repeat)[:2],
-        "features": timed(lambda: compute_features(cloud.xyz, _intensity(cloud), model.feature_params, workers), repeat)[:2],
+        "features": timed(lambda: compute_features(cloud.xyz, _intensity(cloud), model.feature_params, workers, graph), repeat)[:2],
         "stage 1 forest": timed(lambda: semantic_model.estimator_proba(model.estimator, feats.X, "rf", workers), repeat)[:2],
         "context": timed(lambda: stage_two_inputs(feats.X, feats.centroids, p1, model.context_params), repeat)[:2],
         "stage 2 forest": timed(lambda: semantic_model.estimator_proba(model.context_estimator, X2, "rf", workers), repeat)[:2],
+        # classify's default smoothing of the voxel probabilities (curbside.semantic.smooth)
+        "smoothing": timed(lambda: smooth_labels(feats.centroids, p2, SmoothParams(), workers, feats.neighbours), repeat)[:2],
     }
-    try:  # classify's default smoothing of the voxel probabilities (curbside.semantic.smooth), where there is one
-        from curbside.semantic.smooth import SmoothParams, smooth_labels
-
-        times["smoothing"] = timed(lambda: smooth_labels(feats.centroids, p2, SmoothParams(), workers), repeat)[:2]
-    except ImportError:
-        pass
     times["codes"] = timed(lambda: to_curbside_codes(labels[feats.point_voxel], feats.height_above_ground[feats.point_voxel]), repeat)[:2]
     return times
 
