@@ -7,9 +7,12 @@ of real dashes missed), clean and with light, shadows, noise and false white pai
 
 Scans are read from DATA/seedN (``curbside simulate phone --seed N --out DATA/seedN``; simulated
 when missing), or from a folder given as ``--scan DIR`` (repeatable).  Tuned on seeds 1-3 (the
-shape and pattern checks) and 1-3, 11-17 (the fused-dash split); report on seeds the tuning
-never saw.  ``--set NAME=VALUE`` overrides a :class:`MarkingParams` field (e.g. the run before
-the fused-dash split: ``--set split_fused=false``).
+shape and pattern checks), 1-3, 11-17 (the fused-dash split) and 1-3, 11-21 plus the walks of
+seeds 31 and 32 (the worn-dash check, ``accept_worn``); report on seeds the tuning never saw
+(session 15: 61-66).  ``--set NAME=VALUE`` overrides a :class:`MarkingParams` field (e.g. the run
+before the fused-dash split: ``--set split_fused=false``; before the worn-dash check:
+``--set accept_worn=false``).  ``--misses`` prints, for each real dash missed, the markings found
+within 3 m of it (kind, status, reason, size), for per-miss inspection.
 """
 from __future__ import annotations
 
@@ -27,13 +30,14 @@ def main() -> int:
     from curbside.markings import extract_markings
 
     ap = argparse.ArgumentParser()
-    ap.add_argument("--seeds", type=int, nargs="+", default=[11, 12, 13, 14, 15])
+    ap.add_argument("--seeds", type=int, nargs="*", default=[11, 12, 13, 14, 15])
     ap.add_argument("--data", default="/work/data/markings")
     ap.add_argument("--fakes", type=int, default=12, help="false white patches painted per perturbed scan")
     ap.add_argument("--json", help="write every figure here")
     ap.add_argument("--scan", action="append", default=[], type=Path,
                     help="a `curbside simulate phone` folder to add (its seed is read from meta.json)")
     ap.add_argument("--set", nargs="*", default=[], metavar="NAME=VALUE", help="MarkingParams overrides")
+    ap.add_argument("--misses", action="store_true", help="print the markings near every real dash missed")
     args = ap.parse_args()
     params = _params(args.set)
     rows = {"clean": [], "perturbed": []}
@@ -56,6 +60,8 @@ def main() -> int:
                   f"{s['false_patches_rejected']}/{s['false_patches']} {s['false_accepted_kinds']}, accepted on no "
                   f"marking {s['accepted_on_no_marking']}, corner rms {s['corner_error_rms_m']}, "
                   f"control points {s['control_point_error']}, {s['cpu_s']:.1f} s CPU; {s['summary']}", flush=True)
+            if args.misses:
+                _print_misses(result, truth)
     out = {name: {"per_scan": r, "total": ev.summarise(r)} for name, r in rows.items()}
     for name in rows:
         tot = out[name]["total"]
@@ -68,6 +74,25 @@ def main() -> int:
     if args.json:
         Path(args.json).write_text(json.dumps(out, indent=1, default=float))
     return 0
+
+
+def _print_misses(result, truth, min_covered: float = 0.98) -> None:
+    """Each real dash the scan covers with no accepted dash on it, and every marking within 3 m."""
+    import numpy as np
+
+    accepted = [m for m in result.markings if m.status == "accepted" and m.kind == "dash"]
+    for t in truth.markings:
+        if not (t.kind == "dash" and t.is_marking and t.present and t.covered >= min_covered):
+            continue
+        c = t.corners.mean(axis=0)
+        if any(np.hypot(*(m.centroid[:2] - c)) < 0.5 for m in accepted):
+            continue
+        print(f"    missed: dash {t.scene_id} at {np.round(c, 2).tolist()}, {t.covered:.0%} covered", flush=True)
+        for m in result.markings:
+            d = float(np.hypot(*(m.centroid[:2] - c)))
+            if d < 3.0:
+                print(f"      {d:.2f} m away: {m.kind} {m.status} ({m.reason or 'no reason'}), {m.length:.2f} x "
+                      f"{m.width:.3f} m, rectangularity {m.rectangularity:.2f}", flush=True)
 
 
 def _params(items):

@@ -30,7 +30,7 @@ def _near(result, poly, status="accepted", kind=None):
 @pytest.mark.parametrize("bar_along, bar_across", [(19.2, 0.05), (19.2, 0.25), (16.0, -0.2), (20.5, 0.3)])
 def test_a_dash_fused_with_a_zebra_bar_is_split_from_it(bar_along, bar_across):
     cloud, dashes, bars, u, v = _scene(bar_along, bar_across)
-    whole = extract_markings(cloud, MarkingParams(split_fused=False))
+    whole = extract_markings(cloud, MarkingParams(split_fused=False, accept_worn=False))
     assert not _near(whole, dashes[1], kind="dash"), "the scene must fuse the dash with the bar"
     result = extract_markings(cloud)
     (dash,) = _near(result, dashes[1], kind="dash")

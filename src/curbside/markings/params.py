@@ -77,6 +77,17 @@ class MarkingParams:
     lane_separation: float = _f(2.0, "a dash this close across a dash line but off its pattern is false, m", (0, 20.0))
     split_fused: bool = _f(True, "split a dash from a wider marking it touches (a zebra bar): the standard's dash "
                                  "rectangle from the free end of the line-wide stub (markings.fused)")
+    accept_worn: bool = _f(True, "accept a dash the pattern predicts where worn paint runs along all of its rectangle "
+                                 "(worn_min_paint of it white, every worn_bin_length stretch at least worn_min_bin, "
+                                 "not on a solid line); such a place is no evidence against its neighbours' pattern")
+    # a worn dash keeps about (1 - wear) of its paint in patches (the simulator wears 0.2-0.7 off); bare road
+    # and the gaps between other markings show none: set from the one worn miss of seeds 1-3, 11-21, 31, 32
+    # (0.70 white, weakest stretch 0.50) and the simulator's wear range, not from the report seeds
+    worn_min_paint: float = _f(0.35, "worn dash: share of its rectangle that must be white", (0, 1.0))
+    worn_min_bin: float = _f(0.15, "worn dash: white share every worn_bin_length stretch along it must reach (a dash "
+                                   "line across bars with gaps between them, or a lone patch, leaves bare stretches)",
+                             (0, 1.0))
+    worn_bin_length: float = _f(0.3, "worn dash: length of the stretches checked along it, m", (0, 3.0))
     min_coverage: float = _f(0.8, "a missing dash is predicted only where the scan covers this share of it",
                              (0, 1.0))
 

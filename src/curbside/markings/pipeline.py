@@ -197,6 +197,9 @@ def _empty_neighbours(dashes, cands, raster, covered, std, p, white=None):
                 continue
             if white is not None:
                 painted = float(white[seen[:, 1], seen[:, 0]].astype(bool).mean()) >= 0.5
+                if not painted and p.accept_worn:  # a worn dash there is no evidence against the pattern
+                    painted = _shows_worn_dash(*_paint_profile(raster, white, centre, d.heading, std,
+                                                               p.worn_bin_length), p)
             else:
                 painted = any(np.hypot(*(c.centre - centre)) <= p.phase_tolerance for c in cands)
             n += not painted
@@ -254,24 +257,64 @@ def classify_candidates(cands: list[Candidate], raster, covered, p: MarkingParam
     accepted_dashes = [cands[dash_idx[k]] for k in range(len(dash_idx)) if verdict[k][0]]
     dash_lines = [[cands[dash_idx[k]] for k in g] for g in lines]
     out += _missing_markings(dash_lines, raster, covered, accepted_dashes, std, p, source)
-    if white is not None and p.split_fused:
-        out = _confirm_painted(out, raster, white, std)
-    return _confirm_worn(out, std, p)
+    # a worn candidate of its own (observed corners) first; the pattern's rectangle where none is
+    out = _confirm_worn(out, std, p)
+    if white is not None:
+        out = _confirm_painted(out, raster, white, std, p)
+    return out
 
 
-def _confirm_painted(markings: list[Marking], raster, white, std) -> list[Marking]:
-    """A dash the pattern predicts where the white mask is paint over nearly all of its rectangle
-    is there, inside another marking's paint (a zebra bar painted over it, its stub too short for
-    :mod:`.fused` to split): accepted, at the place the pattern gives, with no painted corner."""
+def _paint_profile(raster, white, centre, heading, std, bin_length: float) -> tuple[float, float]:
+    """(white share of a dash rectangle, lowest white share of its ``bin_length`` stretches along it);
+    samples off the raster count as bare."""
+    px, inside = _rect_pixels(raster, centre, heading, std.dash_length, std.line_width)
+    painted = np.zeros(len(px), dtype=bool)
+    painted[inside] = white[px[inside, 1], px[inside, 0]].astype(bool)
+    if not len(px):
+        return 0.0, 0.0
+    # _rect_pixels lays its samples (a 0.05 m grid) row by row across the dash, each row along all of it
+    n_along = np.arange(-std.dash_length / 2, std.dash_length / 2 + 1e-9, 0.05).size
+    n_bins = max(1, int(round(std.dash_length / bin_length))) if bin_length > 0 else 1
+    column_bin = np.minimum(np.arange(n_along) * n_bins // n_along, n_bins - 1)
+    bins = np.tile(column_bin, len(px) // n_along)
+    shares = np.bincount(bins, weights=painted, minlength=n_bins) / np.bincount(bins, minlength=n_bins)
+    return float(painted.mean()), float(shares.min())
+
+
+def _shows_worn_dash(share: float, weakest: float, p: MarkingParams) -> bool:
+    """Whether a dash rectangle's paint profile (:func:`_paint_profile`) is a worn dash's."""
+    return share >= p.worn_min_paint and weakest >= p.worn_min_bin
+
+
+def _on_solid_line(m: Marking, solids: list[Marking], std) -> bool:
+    """Whether a predicted dash lies on an accepted solid line (whose paint is no worn dash)."""
+    for solid in solids:
+        u = np.array([np.cos(solid.heading), np.sin(solid.heading)])
+        d = m.centroid[:2] - solid.centroid[:2]
+        along, across = abs(float(d @ u)), abs(float(d @ np.array([-u[1], u[0]])))
+        if across < std.line_width and along < (solid.length + std.dash_length) / 2:
+            return True
+    return False
+
+
+def _confirm_painted(markings: list[Marking], raster, white, std, p: MarkingParams) -> list[Marking]:
+    """A dash the pattern predicts where the white mask shows it: accepted at the place the pattern
+    gives, with no painted corner. Two cases: paint over nearly all of its rectangle (``split_fused``:
+    a zebra bar painted over it, its stub too short for :mod:`.fused` to split), and worn paint
+    (``accept_worn``): patchy white, but along the whole dash, which a dash line crossing the gaps
+    between zebra bars, or bare road, does not show."""
     from .fused import MIN_PAINTED
 
+    solids = [m for m in markings if m.status == "accepted" and m.kind == "solid"]
     out = []
     for m in markings:
         if m.status == "missing":
-            px, inside = _rect_pixels(raster, m.centroid[:2], m.heading, std.dash_length, std.line_width)
-            seen = px[inside]
-            if len(seen) and white[seen[:, 1], seen[:, 0]].astype(bool).sum() >= MIN_PAINTED * len(px):
+            share, weakest = _paint_profile(raster, white, m.centroid[:2], m.heading, std, p.worn_bin_length)
+            if p.split_fused and share >= MIN_PAINTED:
                 m = m.with_status("accepted", "inside another marking's paint, placed by the dash pattern", kind="dash")
+            elif p.accept_worn and _shows_worn_dash(share, weakest, p) and not _on_solid_line(m, solids, std):
+                m = m.with_status("accepted", f"worn paint along the whole dash ({share:.0%} white), placed by the "
+                                  "dash pattern", kind="dash")
         out.append(m)
     return out
 

@@ -1,0 +1,65 @@
+"""A worn dash where the dash pattern predicts one: accepted when patchy paint runs along all of it."""
+from __future__ import annotations
+
+import numpy as np
+
+from curbside.markings import MarkingParams, extract_markings
+
+from .scenes import inside, painted_cloud, rect, road
+
+HEADING = np.radians(12.0)
+ORIGIN = np.array([100.0, 50.0])
+
+
+def _scene(worn_paint=None, blocks=False, wear=0.7, seed=3):
+    """An intact dash 6 m along the line and, 12 m on (where the pattern puts the next), either a dash
+    whose paint is worn off in 5 cm patches (``wear`` of them), three pieces with 0.4 m gaps (``blocks``:
+    73 % of the dash painted, but not along all of it; gaps too wide to join as one worn line), or bare road."""
+    xy, z, u, v = road(length=24.0, width=2.0, heading=HEADING)
+    intact = rect(ORIGIN + 6.0 * u, HEADING, 3.0, 0.15)
+    second = rect(ORIGIN + 18.0 * u, HEADING, 3.0, 0.15)
+    polys = [intact]
+    if blocks:
+        polys += [rect(ORIGIN + a * u, HEADING, n, 0.15) for a, n in ((16.9, 0.8), (18.1, 0.8), (19.2, 0.6))]
+    cloud = painted_cloud(xy, z, polys)
+    if worn_paint:
+        rng = np.random.default_rng(seed)
+        a, b = (xy - ORIGIN) @ u, (xy - ORIGIN) @ v
+        cell = np.floor(a / 0.05).astype(np.int64) * 1000 + np.floor(b / 0.05).astype(np.int64)
+        keys, inverse = np.unique(cell, return_inverse=True)
+        kept = rng.uniform(size=len(keys)) >= wear
+        on = inside(xy, second) & kept[inverse.ravel()]
+        rgb = cloud["rgb"].astype(np.float64)
+        rgb[on] = np.array([242, 242, 238]) * 257 * rng.normal(1.0, 0.03, (on.sum(), 3))
+        cloud["rgb"] = np.clip(rgb, 0, 65535).astype(np.uint16)
+    return cloud, second
+
+
+def _at(result, poly, status):
+    c = poly.mean(axis=0)
+    return [m for m in result.markings if m.status == status and np.hypot(*(m.centroid[:2] - c)) < 0.5]
+
+
+def test_a_worn_dash_the_pattern_predicts_is_accepted_and_keeps_its_neighbour():
+    cloud, worn = _scene(worn_paint=True)  # 70 % of the paint worn off, as the simulator's worst
+    intact = rect(ORIGIN + 6.0 * np.array([np.cos(HEADING), np.sin(HEADING)]), HEADING, 3.0, 0.15)
+    before = extract_markings(cloud, MarkingParams(accept_worn=False))
+    assert not _at(before, worn, "accepted"), "the scene must be too worn for the other checks"
+    # without the check the worn place even counts against the intact dash's pattern
+    assert not _at(before, intact, "accepted")
+    result = extract_markings(cloud)
+    (dash,) = _at(result, worn, "accepted")
+    assert dash.kind == "dash" and "worn" in dash.reason and not dash.painted_corners.any()
+    assert np.hypot(*(dash.centroid[:2] - worn.mean(axis=0))) < 0.1
+    assert _at(result, intact, "accepted")
+
+
+def test_paint_with_gaps_along_the_dash_stays_missing_and_bare_road_shows_no_dash():
+    cloud, place = _scene(blocks=True)
+    result = extract_markings(cloud)
+    assert not _at(result, place, "accepted"), [(m.kind, m.status, m.reason) for m in _at(result, place, "accepted")]
+    assert _at(result, place, "missing")
+    # bare road one period on: no worn dash there, and the lone dash is refused as before
+    cloud, place = _scene()
+    result = extract_markings(cloud)
+    assert not [m for m in result.markings if m.status == "accepted"]
