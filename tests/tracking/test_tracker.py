@@ -216,3 +216,15 @@ def test_two_stage_association_keeps_low_scores_from_taking_tracks(name):
     frames[5] = (5, frames[5][1], ["Car"], [0.3])
     kept = track_frames(frames, TrackerParams(**params, high_score=0.5, interpolate=False))
     assert [r.frame for r in kept if r.detected] == list(range(20))
+
+
+def test_negative_scores_are_one_association_by_default():
+    # logit detectors (AB3DMOT's PointRCNN boxes) score below 0: with high_score off nothing is split, so a
+    # -1.0 box next to the first of two standing pedestrians updates it, and the 2.0 box between them the second
+    box = [0.0, 0, 0.9, 0, 0.8, 0.6, 1.7]
+    frames = [(k, np.array([box, [3.0, *box[1:]]]), ["Pedestrian"] * 2, np.array([5.0, 5.0])) for k in range(3)]
+    frames.append((3, np.array([[1.4, *box[1:]], [-0.2, *box[1:]]]), ["Pedestrian"] * 2, np.array([2.0, -1.0])))
+    params = TrackerParams(min_hits=1, birth_score=0.0, gate_pedestrian=2.0, interpolate=False)
+    last = {r.track_id: (r.box[0], r.detected) for r in track_frames(frames, params) if r.frame == 3}
+    assert sorted(last) == [1, 2] and all(detected for _, detected in last.values())
+    assert -0.2 <= last[1][0] < 0.0 and 1.4 <= last[2][0] < 3.0

@@ -233,7 +233,8 @@ class Tracker:
         self.last_frame = frame
         self._confirm_and_report(frame, matched, rows, cols, scores)
         self._delete()
-        born = scores >= self.params.high_score  # a mask, not setdiff1d: its sort costs more than the frame's arithmetic
+        # a mask, not setdiff1d: its sort costs more than the frame's arithmetic; with two stages only sure boxes are born
+        born = scores >= self.params.high_score if self.params.high_score > 0 else np.ones(len(boxes), bool)
         born[cols] = False
         if born.any():
             self._birth(frame, boxes[born], det_cls[born], scores[born])
@@ -242,8 +243,10 @@ class Tracker:
         """Matched (track rows, detection columns): one Hungarian assignment, or with ``high_score`` two,
         the sure detections first and the unsure ones to the tracks left over (ByteTrack's second
         association: an unsure box does not take a track from a sure one, nor start a false track)."""
+        if self.params.high_score <= 0 or not cost.size:  # off: any score, negative logits too, in one association
+            return assign(cost, gate)
         low = scores < self.params.high_score
-        if not low.any() or not cost.size:
+        if not low.any():
             return assign(cost, gate)
         gate = np.broadcast_to(np.asarray(gate, dtype=np.float64).reshape(-1), (len(cost),))
         high = np.flatnonzero(~low)
