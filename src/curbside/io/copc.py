@@ -419,17 +419,7 @@ def hash_groups(codes):
 def _group_order(codes):
     """Counting sort by code: (order, group starts, group codes), groups in first-seen order."""
     group, uniq = hash_groups(codes)
-    k = uniq.shape[0]
-    counts = np.zeros(k + 1, np.int64)
-    for i in range(codes.shape[0]):
-        counts[group[i] + 1] += 1
-    starts = np.cumsum(counts)
-    fill = starts[:k].copy()
-    order = np.empty(codes.shape[0], np.int64)
-    for i in range(codes.shape[0]):
-        g = group[i]
-        order[fill[g]] = i
-        fill[g] += 1
+    order, starts, _ = _counting_order(group, uniq.shape[0])  # every group id is used
     return order, starts, uniq
 
 
