@@ -16,7 +16,9 @@ registration tuning). Tuned on seeds 1-2 and 21 (simulated: 21-22, ``curbside si
 --out DIR``, defaults); report on seeds 31-35, which nothing was tuned on, and on 11-15 for continuity
 (looked at in earlier sessions; seed 15 was diagnosed on). Session 14 tuned the plan drift on 1, 2, 21
 only (31-35 had been reported before it) and reports on seeds 41-45, simulated for it with the same
-command (``curbside simulate phone --seed 4N --out DIR``, defaults) and scored once.
+command (``curbside simulate phone --seed 4N --out DIR``, defaults) and scored once. Session 15 diagnosed
+on 41-45 (they are development seeds from then on) and reports on seeds 51-55, simulated for it the same
+way and scored once, the code before it (4c18df7) and after it in one job.
 """
 from __future__ import annotations
 
