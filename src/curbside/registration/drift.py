@@ -531,32 +531,58 @@ def fit_drift(xyz, t, corners, corner_t, targets, sigma_xy: float, sigma_z: floa
     DriftFit
     """
     t = np.asarray(t, dtype=np.float64)
-    model = DriftModel.zero(min(t.min(), corner_t.min() if len(corner_t) else t.min()),
-                            max(t.max(), corner_t.max() if len(corner_t) else t.max()), knot_spacing)
-    basis = None
-    if plan_per_span:
-        basis = PlanBasis.build(model, corner_t, plan_per_span, plan_min_span, prior_xy, prior_yaw)
-        # the plan prior lives on the coarse knots; without enough control points: rigid plan
-        prior_xy, prior_yaw = (1e3, 1e3) if basis is not None else (1e-5, 1e-7)
-    if loss not in ("huber", "tukey"):
-        raise ValueError(f"unknown robust loss {loss!r}: huber or tukey")
+    model = _zero_model(t, corner_t, knot_spacing)
+    basis, prior_xy, prior_yaw = _plan_basis(model, corner_t, plan_per_span, plan_min_span, prior_xy, prior_yaw)
     terms = _DriftTerms.build(corners, corner_t, targets, sigma_xy, sigma_z, (smoothness, smoothness_xy or smoothness),
                               lever, prior_xy, prior_yaw, basis is not None, plan_t, plan_w, anchor, sigma_anchor,
                               sigma_along)
     sampler = _OverlapSampler.build(xyz, t, lift, np.random.default_rng(seed), min_dt, radius, max_pairs,
                                     max_flatness, max_rows, sigma_overlap)
-    terms.loss = sampler.loss = loss
-    terms.huber_k = sampler.huber_k = huber_k
-    terms.control_k = control_k
+    _set_robust(terms, sampler, loss, huber_k, control_k)
     evidence, stats = _iterate(model, terms, sampler, basis, xyz, t, iterations)
     choice = None
     if smoothness_xy_choices and basis is None and len(corner_t):
         choice = _choose_smoothness(model, evidence, terms, corner_t, min_dt, smoothness_xy_choices)
         if choice is not None and choice.chosen != choice.candidates[0]:
-            terms.smoothness = (terms.smoothness[0], choice.chosen)
-            evidence, more = _iterate(model, terms, sampler, basis, xyz, t, refine_steps, final_cut=True)
-            stats += more
+            evidence = _refit_with(choice.chosen, model, terms, sampler, xyz, t, refine_steps, stats)
     return DriftFit(model, evidence, stats, choice)
+
+
+def _set_robust(terms: "_DriftTerms", sampler: "_OverlapSampler", loss: str, huber_k: float, control_k: float) -> None:
+    """The robust weights of the overlap, anchor and control rows (:func:`fit_drift`'s ``loss``,
+    ``huber_k`` and ``control_k``)."""
+    if loss not in ("huber", "tukey"):
+        raise ValueError(f"unknown robust loss {loss!r}: huber or tukey")
+    terms.loss = sampler.loss = loss
+    terms.huber_k = sampler.huber_k = huber_k
+    terms.control_k = control_k
+
+
+def _zero_model(t, corner_t, knot_spacing: float) -> DriftModel:
+    """A zero drift on knots spanning the subsample's and the control points' times."""
+    start = min(t.min(), corner_t.min() if len(corner_t) else t.min())
+    end = max(t.max(), corner_t.max() if len(corner_t) else t.max())
+    return DriftModel.zero(start, end, knot_spacing)
+
+
+def _plan_basis(model: DriftModel, corner_t, plan_per_span, plan_min_span: float, prior_xy: float, prior_yaw: float):
+    """``(basis, prior_xy, prior_yaw)``: the coarse plan knots where ``plan_per_span`` asks for them
+    (:class:`PlanBasis`), else None with the priors unchanged."""
+    if not plan_per_span:
+        return None, prior_xy, prior_yaw
+    basis = PlanBasis.build(model, corner_t, plan_per_span, plan_min_span, prior_xy, prior_yaw)
+    # the plan prior lives on the coarse knots; without enough control points: rigid plan
+    return (basis, 1e3, 1e3) if basis is not None else (None, 1e-5, 1e-7)
+
+
+def _refit_with(smoothness_xy: float, model: DriftModel, terms: "_DriftTerms", sampler: "_OverlapSampler", xyz, t,
+                steps: int, stats: list):
+    """``steps`` more Gauss-Newton steps at the last cut-off with the plan smoothness ``smoothness_xy``
+    (``model`` updated in place, their statistics appended to ``stats``); returns the new evidence."""
+    terms.smoothness = (terms.smoothness[0], smoothness_xy)
+    evidence, more = _iterate(model, terms, sampler, None, xyz, t, steps, final_cut=True)
+    stats += more
+    return evidence
 
 
 def _choose_smoothness(model, evidence, terms: "_DriftTerms", corner_t, gap: float, choices):
