@@ -733,6 +733,14 @@ def _tune_on_flights(folders, start: dict, seeds, detections, truth_args, log) -
     return tune(data, sorted(truths), start, grid=UAV_TUNING_GRID, log=log)[0]
 
 
+def _uav_settings(folders, seeds, config: dict, truth: str, fill_gaps: int, min_points: int, radius, detections) -> dict:
+    """The settings :func:`uav_protocol` reports beside its scores (its parameters of the same names)."""
+    return {"folders": [str(f) for f in folders], "seeds": list(seeds) if detections is None else None, "config": config,
+            "truth": truth, "fill_gaps": fill_gaps if truth == "filled" else None,
+            "min_points": min_points if truth == "visible" else None, "radius_m": radius,
+            "detections": "noisy truth" if detections is None else "detector"}
+
+
 def uav_protocol(folders, config: dict | None = None, seeds=(0, 1, 2), filters=("ukf", "ekf", "kf"),
                  fill_gaps: int = 10, radius: float | None = None, tune_folders=(), tune_seeds=(0,), log=None,
                  detections: dict | None = None, tune_detections: dict | None = None, truth: str = "visible",
@@ -788,10 +796,7 @@ def uav_protocol(folders, config: dict | None = None, seeds=(0, 1, 2), filters=(
     seen, truths, n_frames, dont_care = _uav_sets(folders, fill_gaps, truth, min_points)
     poses = _flight_poses(folders)
     base = config or default_config()
-    out = {"folders": [str(f) for f in folders], "seeds": list(seeds) if detections is None else None, "config": base,
-           "truth": truth, "fill_gaps": fill_gaps if truth == "filled" else None,
-           "min_points": min_points if truth == "visible" else None, "radius_m": radius,
-           "detections": "noisy truth" if detections is None else "detector"}
+    out = _uav_settings(folders, seeds, base, truth, fill_gaps, min_points, radius, detections)
 
     def score(cfg):
         tp, fp = split_params(cfg)

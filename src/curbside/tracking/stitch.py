@@ -34,7 +34,21 @@ class TrackEnds:
 
 
 def track_ends(frame, key, detected, cls, box, vel, out_id) -> TrackEnds:
-    """The :class:`TrackEnds` of the confirmed tracks among the tracker's rows (one row per track and frame)."""
+    """The :class:`TrackEnds` of the confirmed tracks among the tracker's rows (one row per track and frame).
+
+    Parameters
+    ----------
+    frame, key, cls, out_id : (R,) int arrays
+        Per row: the frame, the track's key, its class code and its reported id (< 0: not confirmed).
+    detected : (R,) bool array
+        Rows where the track took a detection (not a coasted prediction).
+    box, vel : (R, >=2) arrays
+        Per row: the box (x, y first) and the velocity (vx, vy first).
+
+    Returns
+    -------
+    TrackEnds
+    """
     rows = np.flatnonzero(detected & (out_id >= 0))
     order = rows[np.lexsort((frame[rows], key[rows]))]
     if not len(order):
