@@ -8,8 +8,9 @@ pedestrians kept) and :data:`LOW_PROPOSAL_PARAMS` (only points up to 2 m on a fi
 under a tree crown or beside a hedge stands apart there), whose proposals are kept where the first
 pass has none of the same class (bird's-eye IoU < :data:`DUPLICATE_IOU`). PointRCNN's own stage
 one (a PointNet++ segmentation that proposes a box per foreground point) did not train to a useful
-recall on a shared 2-core CPU; the two passes reach ~89 % of the cars and ~86 % of the pedestrians
-of validation seeds (a proposal overlapping them).
+recall on a shared 2-core CPU; the two passes reach ~93 % of the cars and ~93 % of the pedestrians
+of validation seeds (a proposal overlapping them; 88 % of the pedestrians while a pedestrian's top
+had to reach 0.6 m).
 
 **Stage two is PointRCNN's canonical 3D box refinement**: for each proposal the points inside its
 box enlarged by ``car_enlarge`` / ``ped_enlarge`` (and between ``crop_below`` under and
@@ -30,8 +31,9 @@ centre. On validation seeds (seed % 5 == 1) the centre error was the largest los
 centre, 97 % of the matched pedestrians and 87 % of the matched cars would reach the AP threshold,
 against 54 % / 65 % refined by the max-pooled head alone; a max pool cannot average the one to five
 hits of a pedestrian. Trained alike (a quarter of the crops, 8 epochs), the votes lift the pedestrians
-refined to IoU 0.55 from 36 % to 46 % (cars alike: 52 % / 51 %); the packaged weights (all training
-frames, 18 epochs) reach 68 % of the validation cars at 0.7 and 66 % of the pedestrians at 0.55.
+refined to IoU 0.55 from 36 % to 46 % (cars alike: 52 % / 51 %). The packaged weights (all training
+frames, 18 epochs, then 10 more from them with the low pedestrian proposals) reach 72 % of the
+validation cars at 0.7 and 71 % of the pedestrians at 0.55 (68 % / 66 % after the first 18 epochs).
 """
 from __future__ import annotations
 
