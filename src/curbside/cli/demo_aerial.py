@@ -10,9 +10,9 @@ from __future__ import annotations
 from pathlib import Path
 
 FRAMES = 25  # 2.5 s at 10 Hz: enough for tracks to form, a few seconds of detection
-#: the packaged learned detector (cluster proposals + learned refinement): AP car 51.8 / pedestrian 31.9 on the
-#: simulated test frames against the baseline's 38.8 / 18.6
+#: the packaged learned detector (cluster proposals + learned refinement; its test AP in README.md)
 DETECTOR = "pointrcnn"
+TRACKING_PRESET = "uav-pointrcnn"  # the tracker settings tuned on the packaged pointrcnn's boxes of simulated flights
 
 
 def _detection_scores(flight: Path, detections: Path) -> dict:
@@ -33,19 +33,21 @@ def _detection_scores(flight: Path, detections: Path) -> dict:
     return detection_table(results)
 
 
-def _track(flight: Path, out: Path, info: dict) -> tuple[list, list[Path]]:
-    """Track the detections in the world frame of the flight's poses; write tracks.txt, the trajectories
-    (GeoPackage in the poses' CRS) and their PNG (map furniture with that CRS)."""
+def _track(flight: Path, out: Path, info: dict) -> tuple[list, list[Path], object]:
+    """Track the detections in the world frame of the flight's poses, with the settings tuned on the
+    packaged pointrcnn's boxes of simulated flights (``--preset uav-pointrcnn``); write tracks.txt, the
+    trajectories (GeoPackage in the poses' CRS) and their PNG (map furniture with that CRS). Returns
+    the records, the files written and the poses."""
     from ..evaluation.tracking import records_table
     from ..io.kitti_tracking import read_detection_folder, write_tracking
     from ..tracking import products
-    from ..tracking.tracker import TrackerParams
+    from ..tracking.tracker import preset_params
 
-    params = TrackerParams()
+    params, filter_params = preset_params(TRACKING_PRESET)
     table = read_detection_folder(out / "detections")
     pose_path = products.find_poses(flight / "velodyne")
     poses = products.read_poses(pose_path) if pose_path else None
-    records, world_xy = products.track_table(table, params, None, poses)
+    records, world_xy = products.track_table(table, params, filter_params, poses)
     write_tracking(records_table(records, str(out / "tracks.txt")), out / "tracks.txt")
     written = []
     if world_xy is not None:
@@ -54,7 +56,7 @@ def _track(flight: Path, out: Path, info: dict) -> tuple[list, list[Path]]:
         summaries = products.track_summaries(records, params.frame_period, list(world_xy))
         written.append(products.write_trajectories(records, world_xy, summaries, out / "trajectories.gpkg", poses.crs))
         written.append(products.plot_trajectories(records, world_xy, out / "trajectories.png", title, crs=poses.crs))
-    return records, written
+    return records, written, poses
 
 
 def run_demo(out_dir: Path, seed: int) -> list[str]:
@@ -64,7 +66,7 @@ def run_demo(out_dir: Path, seed: int) -> list[str]:
 
     from ..detection.registry import get_detector
     from ..detection.frames import detect_frames
-    from ..evaluation.tracking import EVAL_CLASSES, read_uav_truth, score_sequences
+    from ..evaluation.tracking import EVAL_CLASSES, drop_dont_care, read_uav_visible_truth, score_sequences
     from ..io.kitti_tracking import read_tracking
     from ..simulate.scene import generate_street
     from ..simulate.uav import simulate_uav
@@ -76,11 +78,12 @@ def run_demo(out_dir: Path, seed: int) -> list[str]:
     flight.write(flight_dir)
     t_sim = time.perf_counter() - t0
     info = detect_frames(flight_dir, monitor_dir / "detections", get_detector(DETECTOR, None))
-    records, trajectories = _track(flight_dir, monitor_dir, info)
+    records, trajectories, poses = _track(flight_dir, monitor_dir, info)
     det = _detection_scores(flight_dir, monitor_dir / "detections")
-    truth = read_uav_truth(flight_dir, fill_gaps=10)
-    pred = read_tracking(monitor_dir / "tracks.txt")
-    n = int(max(truth.frame.max() if len(truth) else -1, pred.frame.max() if len(pred) else -1)) + 1
+    # scored as the paper labels: the boxes each scan shows; the unseen stretches of a track don't care
+    truth, dont_care = read_uav_visible_truth(flight_dir, 1, poses)
+    n = info["frames"]
+    pred = drop_dont_care(truth, dont_care, read_tracking(monitor_dir / "tracks.txt"), 2.0, n)
     fps = info["frames"] / info["detector_seconds"] if info["detector_seconds"] > 0 else float("inf")
     car, ped = det["rows"][0], det["rows"][1]
     lines = [f"UAV flight, seed {seed}: {info['frames']} frames simulated in {t_sim:.1f} s -> {flight_dir}",
@@ -91,7 +94,7 @@ def run_demo(out_dir: Path, seed: int) -> list[str]:
     for cls in EVAL_CLASSES:
         s = score_sequences([(truth, pred, n)], cls)
         if s.get("sequences"):
-            lines.append(f"tracking {cls} vs simulator truth: MOTA {s['MOTA']:.2f}, IDF1 {s['IDF1']:.2f}, "
+            lines.append(f"tracking {cls} vs simulator truth (boxes seen): MOTA {s['MOTA']:.2f}, IDF1 {s['IDF1']:.2f}, "
                          f"IDSW {s['IDSW']}, FP {s['FP']}, FN {s['FN']} of {s['GT']} truth boxes")
         else:
             lines.append(f"tracking {cls}: no {cls} in the truth of this flight")
