@@ -63,3 +63,16 @@ def test_paint_with_gaps_along_the_dash_stays_missing_and_bare_road_shows_no_das
     cloud, place = _scene()
     result = extract_markings(cloud)
     assert not [m for m in result.markings if m.status == "accepted"]
+
+
+def test_a_predicted_dash_on_a_solid_line_is_not_taken_for_worn_paint():
+    # dashes 24 m apart (two periods): the pattern puts one between them, where a solid line runs
+    # 0.07 m beside the dash line, so about half of the dash's rectangle is the solid line's paint
+    xy, z, u, v = road(length=30.0, width=2.0, heading=HEADING)
+    dashes = [rect(ORIGIN + s * u, HEADING, 3.0, 0.15) for s in (3.0, 27.0)]
+    solid = rect(ORIGIN + 15.0 * u + 0.07 * v, HEADING, 8.0, 0.15)
+    result = extract_markings(painted_cloud(xy, z, dashes + [solid]))
+    assert [m for m in result.markings if m.kind == "solid" and m.status == "accepted"]
+    place = rect(ORIGIN + 15.0 * u, HEADING, 3.0, 0.15)
+    assert not _at(result, place, "accepted"), [(m.kind, m.reason) for m in _at(result, place, "accepted")]
+    assert all(_at(result, d, "accepted") for d in dashes)
