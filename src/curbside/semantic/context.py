@@ -41,7 +41,8 @@ class ContextParams:
     ray_cell: float = field(default=0.5, metadata={"help": "range bin of the along-the-ray features, m", "range": (0.05, 5.0)})
     ray_reaches: tuple = field(default=(4, 16), metadata={"help": "along-the-ray windows, range bins (nearer and farther)"})
     # off by default: leave one sequence out (benchmarks/real_scans.py --designs rf2_smooth,rf2_rel_smooth,
-    # issue 14) they moved road / sidewalk IoU 0.766 / 0.431 -> 0.767 / 0.425 with classify()'s smoothing
+    # issue 14; smoothing chosen per fold on the others) road / sidewalk IoU stayed 0.762 / fell 0.429 -> 0.423,
+    # the mean of the table's 10 columns 0.495 -> 0.492 (pole recall and wall precision rose, trunk recall fell)
     relative_windows: tuple = field(default=(), metadata={
         "help": "BEV windows (cells, odd) of each voxel's height above the road- and sidewalk-weighted mean "
                 "height around it, and the signed distances to the road and sidewalk areas; () none"})
