@@ -12,6 +12,7 @@ points. The whole table comes from one command:
     .venv/bin/python benchmarks/real_scans.py                       # rf (one stage), rf2 (two), paper
     .venv/bin/python benchmarks/real_scans.py --sim /work/data/semantic/sim --designs rf2_sim
     .venv/bin/python benchmarks/real_scans.py --designs rf2,rf2_smooth --no-paper  # smoothing off / on
+    .venv/bin/python benchmarks/real_scans.py --designs rf2_smooth,rf2_rel_smooth --no-paper  # + road-relative context
 
 A ``_smooth`` design (rf2_smooth) is the same fitted model (one fit serves both) with its voxel
 probabilities smoothed over the voxels' neighbourhood graph (curbside.semantic.smooth, as classify()
