@@ -109,8 +109,23 @@ def nearest(points: np.ndarray, k: int, workers: int = 2) -> np.ndarray:
 
 
 def eigen_features(points: np.ndarray, knn: int, workers: int = 2, idx=None) -> np.ndarray:
-    """(m, 8) eigenvalue features of each point's ``knn`` nearest points (itself included);
-    ``idx``: those neighbours (m, >= knn, nearest first), where already searched."""
+    """(m, 8) eigenvalue features of each point's ``knn`` nearest points (itself included).
+
+    Parameters
+    ----------
+    points : (m, 3) array
+        The points (voxel centroids).
+    knn : int
+        Neighbours per point, itself included.
+    workers : int, optional
+        Threads of the neighbour search.
+    idx : (m, >= knn) int array, optional
+        Those neighbours, nearest first, where already searched; None: searched here.
+
+    Returns
+    -------
+    (m, 8) array
+    """
     from ._kernels import neighbourhood_features  # numba: compiled (and cached) on first use
 
     idx = nearest(points, knn, workers) if idx is None else idx[:, :min(knn, len(points))]

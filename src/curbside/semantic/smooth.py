@@ -50,9 +50,24 @@ class SmoothParams:
 def neighbour_weights(centroids: np.ndarray, params: SmoothParams, workers: int = 1,
                       neighbours=None) -> tuple[np.ndarray, np.ndarray]:
     """(neighbour indices (m, k), weights (m, k)) of the voxels' smoothing graph: Gaussian in
-    3D distance times Gaussian in height difference. ``neighbours``: each voxel's nearest other
-    voxels (m, >= params.knn, nearest first), where already searched (the features' search,
-    ``compute_features(..., neighbours=knn)``); else they are searched here."""
+    3D distance times Gaussian in height difference.
+
+    Parameters
+    ----------
+    centroids : (m, 3) array
+        The voxel centroids.
+    params : SmoothParams
+        The graph's ``knn``, ``distance_scale`` and ``height_scale``.
+    workers : int, optional
+        Threads of the neighbour search.
+    neighbours : (m, params.knn) int array, optional
+        Each voxel's nearest other voxels, nearest first, where already searched (the features'
+        search, ``compute_features(..., neighbours=knn)``); None or another shape: searched here.
+
+    Returns
+    -------
+    tuple of (m, k) int array and (m, k) float array
+    """
     xyz = np.asarray(centroids, dtype=np.float64)
     if neighbours is not None and neighbours.shape == (len(xyz), min(params.knn, len(xyz) - 1)):
         idx = np.asarray(neighbours, dtype=np.int64)
