@@ -89,15 +89,16 @@ def _manifest(folder):
 
 def test_ring_kernel_dense_grid_and_sort_agree():
     """The dense-grid and the sorted way to find each cell's lowest point keep the same points."""
-    from curbside.pipeline.spill import RING_EDGE_CELLS, _ring_kernel, _ring_lowest
+    from curbside.pipeline._kernels import ring_lowest
+    from curbside.pipeline.spill import RING_EDGE_CELLS
 
     rng = np.random.default_rng(3)
     fu, fv = rng.uniform(0, 60, 4000), rng.uniform(0, 60, 4000)
     fu[:50] = np.round(fu[:50])
     z = np.round(rng.normal(0, 1, 4000), 1)  # ties
-    dense = _ring_kernel()(fu, fv, z, RING_EDGE_CELLS)
+    dense = ring_lowest(fu, fv, z, RING_EDGE_CELLS)
     # one more point far away: the dense grid would be too large, the sort is used
-    sorted_way = _ring_kernel()(np.append(fu, 1e6 + 0.5), np.append(fv, 0.5), np.append(z, 0.0), RING_EDGE_CELLS)
+    sorted_way = ring_lowest(np.append(fu, 1e6 + 0.5), np.append(fv, 0.5), np.append(z, 0.0), RING_EDGE_CELLS)
     assert np.array_equal(dense, sorted_way[:-1]) and sorted_way[-1]
-    assert np.array_equal(dense, _ring_lowest(fu, fv, z, RING_EDGE_CELLS))  # numba = plain Python
+    assert np.array_equal(dense, ring_lowest.py_func(fu, fv, z, RING_EDGE_CELLS))  # numba = plain Python
     assert set(range(50)) <= set(np.flatnonzero(dense))

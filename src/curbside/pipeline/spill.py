@@ -189,68 +189,10 @@ def reduce_ring(x, y, z, sel, col: int, row: int, origin, size: float, ring) -> 
     else:
         inner = (u >= lo_u) & (u < hi_u) & (v >= lo_v) & (v < hi_v)
     outer = idx[~inner]
-    keep = _ring_kernel()(u[~inner] / cell, v[~inner] / cell, z[outer], RING_EDGE_CELLS)
+    from ._kernels import ring_lowest  # numba: compiled (and cached) on first use
+
+    keep = ring_lowest(u[~inner] / cell, v[~inner] / cell, z[outer], RING_EDGE_CELLS)
     return np.sort(np.concatenate([idx[inner], outer[keep]])) if inner.any() else outer[keep]
-
-
-def _ring_lowest(fu, fv, z, edge_cells):
-    """Per point (u, v in cells): kept if within ``edge_cells`` of a cell line, or the lowest of the
-    other points of its cell (the first of equals); cells counted on a dense grid over the points'
-    bounds, or by one sort where that grid would be much larger than the points."""
-    n = fu.shape[0]
-    keep = np.zeros(n, dtype=np.bool_)
-    if n == 0:
-        return keep
-    cu = np.floor(fu)
-    cv = np.floor(fv)
-    u0, u1, v0, v1 = cu.min(), cu.max(), cv.min(), cv.max()
-    width, height = int(u1 - u0) + 1, int(v1 - v0) + 1
-    if width * height <= 4 * n + 1024:
-        best = np.full(width * height, -1, dtype=np.int64)
-        for k in range(n):
-            du, dv = fu[k] - cu[k], fv[k] - cv[k]
-            if du < edge_cells or du > 1 - edge_cells or dv < edge_cells or dv > 1 - edge_cells:
-                keep[k] = True
-                continue
-            c = int(cv[k] - v0) * width + int(cu[k] - u0)
-            b = best[c]
-            if b < 0 or z[k] < z[b]:
-                best[c] = k
-        for c in range(best.shape[0]):
-            if best[c] >= 0:
-                keep[best[c]] = True
-        return keep
-    key = (cv - v0) * (u1 - u0 + 1) + (cu - u0)
-    order = np.argsort(key, kind="mergesort")
-    start = 0
-    while start < n:
-        stop = start
-        lowest = -1
-        while stop < n and key[order[stop]] == key[order[start]]:
-            k = order[stop]
-            du, dv = fu[k] - cu[k], fv[k] - cv[k]
-            if du < edge_cells or du > 1 - edge_cells or dv < edge_cells or dv > 1 - edge_cells:
-                keep[k] = True
-            elif lowest < 0 or z[k] < z[lowest] or (z[k] == z[lowest] and k < lowest):
-                lowest = k
-            stop += 1
-        if lowest >= 0:
-            keep[lowest] = True
-        start = stop
-    return keep
-
-
-_RING_KERNEL = None
-
-
-def _ring_kernel():
-    """:func:`_ring_lowest` compiled by numba on first use (the CLI's start-up does not import numba)."""
-    global _RING_KERNEL
-    if _RING_KERNEL is None:
-        import numba
-
-        _RING_KERNEL = numba.njit(cache=True)(_ring_lowest)
-    return _RING_KERNEL
 
 
 def bucket_file(job) -> dict:

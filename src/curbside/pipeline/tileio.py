@@ -113,40 +113,11 @@ def _read_into(records: np.ndarray, spill) -> None:
             done += got
 
 
-def _scale_and_shift(raw, scale, offset, shift, out):
-    """``out = raw * scale + offset`` (float64: the coordinates ``io.las.record_to_cloud`` computes, the
-    same two roundings, no fused multiply-add), then ``raw += shift`` in place; False, with ``raw``
-    partly moved, when a moved value would leave int32 (the caller then drops the records).  One
-    pass instead of numpy's four."""
-    lo, hi = -2 ** 31, 2 ** 31 - 1
-    for i in range(raw.shape[0]):
-        v = raw[i]
-        out[i] = v * scale + offset
-        if shift != 0:
-            moved = np.int64(v) + shift
-            if moved < lo or moved > hi:
-                return False
-            raw[i] = moved
-    return True
-
-
-_SCALE_KERNEL = None
-
-
-def _scale_kernel():
-    """:func:`_scale_and_shift` compiled by numba on first use (the CLI's start-up does not import numba)."""
-    global _SCALE_KERNEL
-    if _SCALE_KERNEL is None:
-        import numba
-
-        _SCALE_KERNEL = numba.njit(cache=True)(_scale_and_shift)
-    return _SCALE_KERNEL
-
-
 def _scale_and_move(part: np.ndarray, layout: _Layout, shift, out: np.ndarray) -> bool:
     """Coordinates of one file's records into ``out``, and its X, Y, Z moved by ``shift`` (whole steps
     into the first file's frame), in one pass per axis; False when a value would leave int32."""
-    kernel = _scale_kernel()
+    from ._kernels import scale_and_shift as kernel  # numba: compiled (and cached) on first use
+
     for k, raw in enumerate(("X", "Y", "Z")):
         if not kernel(part[raw], float(layout.scales[k]), float(layout.offsets[k]), int(shift[k]), out[:, k]):
             return False

@@ -1,6 +1,6 @@
 """Numba kernels of the learned classifier: the eigenvalue features (covariance of each point's
 neighbours and its closed-form eigen decomposition), the context's window means and the random
-forests' class probabilities.
+forests' class probabilities, and the label smoothing's mean-field iterations.
 
 Eigenvalue features: hand-written rather than ``numpy.linalg.eigh`` on an (m, 3, 3) stack because the stack (gathered
 neighbours, covariances, LAPACK per matrix) took about 0.6 s of a 0.5 s budget on a 42 k voxel
@@ -290,3 +290,37 @@ def cell_means(grids, flat, out, col):
         for c in range(n_classes):
             out[i, col + c] = grids[1 + c, f] / count
 
+
+@numba.njit(cache=True)
+def mean_field(idx, w, unary, proba, weight, iterations):
+    """Mean-field iterations q <- softmax(unary + weight * sum_j w_ij q_j), from q = proba; one pass
+    over voxel, neighbour and class in a loop (numba), as the numpy gather of every voxel's
+    neighbours' rows (m x k x C) each iteration cost more than the classifier's second stage."""
+    m, k = idx.shape
+    n_classes = unary.shape[1]
+    q = proba.copy()
+    new = np.empty_like(q)
+    logits = np.empty(n_classes)
+    for _ in range(iterations):
+        for i in range(m):
+            for c in range(n_classes):
+                logits[c] = 0.0
+            for j in range(k):  # neighbour-major: each neighbour's row read once, contiguous
+                wij = w[i, j]
+                if wij == 0.0:
+                    continue
+                row = idx[i, j]
+                for c in range(n_classes):
+                    logits[c] += wij * q[row, c]
+            top = -np.inf
+            for c in range(n_classes):
+                logits[c] = unary[i, c] + weight * logits[c]
+                top = max(top, logits[c])
+            total = 0.0
+            for c in range(n_classes):
+                logits[c] = np.exp(logits[c] - top)
+                total += logits[c]
+            for c in range(n_classes):
+                new[i, c] = logits[c] / total
+        q, new = new, q
+    return q

@@ -111,54 +111,9 @@ def smooth_proba(centroids: np.ndarray, proba: np.ndarray, params: SmoothParams 
     norm[norm == 0] = 1.0
     w = w / norm  # neighbours' message: their weighted mean distribution
     unary = np.log(np.clip(proba, 1e-6, 1.0))
-    return _mean_field()(idx.astype(np.int64), w, unary, proba, float(params.weight), int(params.iterations))
+    from ._kernels import mean_field  # numba: compiled (and cached) on first use
 
-
-def _mean_field_py(idx, w, unary, proba, weight, iterations):
-    """Mean-field iterations q <- softmax(unary + weight * sum_j w_ij q_j), from q = proba; one pass
-    over voxel, neighbour and class in a loop (numba), as the numpy gather of every voxel's
-    neighbours' rows (m x k x C) each iteration cost more than the classifier's second stage."""
-    m, k = idx.shape
-    n_classes = unary.shape[1]
-    q = proba.copy()
-    new = np.empty_like(q)
-    logits = np.empty(n_classes)
-    for _ in range(iterations):
-        for i in range(m):
-            for c in range(n_classes):
-                logits[c] = 0.0
-            for j in range(k):  # neighbour-major: each neighbour's row read once, contiguous
-                wij = w[i, j]
-                if wij == 0.0:
-                    continue
-                row = idx[i, j]
-                for c in range(n_classes):
-                    logits[c] += wij * q[row, c]
-            top = -np.inf
-            for c in range(n_classes):
-                logits[c] = unary[i, c] + weight * logits[c]
-                top = max(top, logits[c])
-            total = 0.0
-            for c in range(n_classes):
-                logits[c] = np.exp(logits[c] - top)
-                total += logits[c]
-            for c in range(n_classes):
-                new[i, c] = logits[c] / total
-        q, new = new, q
-    return q
-
-
-_MEAN_FIELD = []
-
-
-def _mean_field():
-    """The numba-compiled mean-field kernel (compiled, or loaded from numba's cache, on first use)."""
-    if not _MEAN_FIELD:
-        import numba
-
-        _MEAN_FIELD.append(numba.njit(cache=True)(_mean_field_py))
-    return _MEAN_FIELD[0]
-
+    return mean_field(idx.astype(np.int64), w, unary, proba, float(params.weight), int(params.iterations))
 
 
 def smooth_labels(centroids: np.ndarray, proba: np.ndarray, params: SmoothParams = SmoothParams(),
