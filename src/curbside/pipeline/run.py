@@ -40,7 +40,8 @@ BYTES_PER_TILE_POINT = 250
 # Bucketing jobs (one per input file) are sent to the workers in this many batches per worker slot.
 BUCKET_BATCHES_PER_SLOT = 4
 # Tiles run in waves of whole rows, at least this many tiles per worker slot a wave (see tile_waves):
-# enough to keep every worker busy, few enough that a wave's spill is about a row and a half of tiles.
+# enough to keep every worker busy, few enough that a wave's spill is about a row and a half of tiles
+# (for inputs smaller than a wave: see bucket_and_run).
 WAVE_TILES_PER_SLOT = 3
 
 
@@ -365,9 +366,9 @@ def bucket_inputs(catalog, plan, pending, spill_dir, executor, usage: dict | Non
     for job, (result, error) in zip(jobs, results):
         if error is not None:
             if isinstance(error, OSError) and error.errno == errno.ENOSPC:  # the spill's disk, not the input
-                raise CurbsideError(f"{spill_dir}: no space left on its disk while {job[1]} was spilled there (a tile "
-                                    f"wave's spill is about 1.5 rows of tiles' points at their record size): free "
-                                    f"space there or give a smaller --tile-size") from error
+                raise CurbsideError(f"{spill_dir}: no space left on its disk while {job[1]} was spilled there (about "
+                                    f"1.5 rows of tiles' points at their record size, or the whole of an input that "
+                                    f"spans more rows): free space there, or split a large input into sheets") from error
             raise _as_error(error, f"{job[1]}: could not be read")
         cpu += result[1]
         if usage is not None and len(result) > 2:
@@ -402,9 +403,11 @@ def bucket_and_run(catalog, plan, pending, spill_dir, executor, run_wave, usage:
 
     Before a wave, the files its tiles read that no earlier wave streamed are bucketed (into the
     spill of every tile still to run that they feed, so no file is read twice); each tile's spill
-    is removed as soon as the tile is done.  The spill on disk is then about a row and a half of
-    tiles' records, not the whole run's: about 1.35 x the points' records (28 bytes each for AHN),
-    7.5 GB for 200 M points, eight times the LAZ input.
+    is removed as soon as the tile is done.  Where the input files are smaller than a wave (a folder
+    of sheets), the spill on disk is then about a row and a half of tiles' records, not the whole
+    run's: about 1.35 x the points' records (28 bytes each for AHN), 7.5 GB for 200 M points, eight
+    times the LAZ input.  A file that spans more rows than a wave (one long mobile-mapping LAZ, a
+    merged block) is still spilled whole, into every tile it feeds, in the first wave that reads it.
 
     Parameters
     ----------
