@@ -69,6 +69,20 @@ def test_fill_gaps_sets_the_longest_blink_filled(flight, tmp_path):
 
 
 @pytest.mark.parametrize("options, message", [
+    (["--fill-gaps", "5"], "--fill-gaps applies to the filled truth, but this scores the visible one"),
+    (["--truth", "filled", "--min-points", "3"], "--min-points applies to the visible truth, but this scores the filled one"),
+])
+def test_an_option_of_the_other_truth_is_refused_not_ignored(flight, tmp_path, capsys, options, message):
+    # --fill-gaps alone meant the filled truth while it was the default; now it would be silently ignored
+    pred = _pred(tmp_path / "coasted.txt", range(21))
+    out = tmp_path / "ev"
+    assert main(["evaluate", "tracking", str(pred), str(flight), *options, "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert message in err and "Traceback" not in err and len(err.strip().splitlines()) == 1
+    assert not out.with_suffix(".json").exists()
+
+
+@pytest.mark.parametrize("options, message", [
     (["--truth", "visible"], "--truth visible needs a UAV folder as TRUTH"),
     (["--min-points", "5"], "--min-points needs a UAV folder as TRUTH"),
     (["--truth", "visible", "--min-points", "5"], "--truth visible and --min-points need a UAV folder as TRUTH"),

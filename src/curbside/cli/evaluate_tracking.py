@@ -139,8 +139,15 @@ def _pred_and_truth(args, ev):
 
 
 def _truth_options(args) -> None:
-    """--truth, --fill-gaps and --min-points not given take their defaults."""
+    """--truth, --fill-gaps and --min-points not given take their defaults; an option of the other
+    truth is refused rather than ignored (--fill-gaps meant the filled truth when it was the default)."""
+    from ..errors import ParameterError
+
     args.truth_kind = DEFAULT_TRUTH if args.truth_kind is None else args.truth_kind
+    for option, value, truth in (("--fill-gaps", args.fill_gaps, "filled"), ("--min-points", args.min_points, "visible")):
+        if value is not None and args.truth_kind != truth:
+            raise ParameterError(f"{option} applies to the {truth} truth, but this scores the {args.truth_kind} one: "
+                                 f"add --truth {truth}, or leave {option} out")
     args.fill_gaps = DEFAULT_FILL_GAPS if args.fill_gaps is None else args.fill_gaps
     args.min_points = DEFAULT_MIN_POINTS if args.min_points is None else args.min_points
 
