@@ -13,7 +13,23 @@ def scale_and_shift(raw, scale, offset, shift, out):
     """``out = raw * scale + offset`` (float64: the coordinates ``curbside.io.las.record_to_cloud`` computes, the
     same two roundings, no fused multiply-add), then ``raw += shift`` in place; False, with ``raw``
     partly moved, when a moved value would leave int32 (the caller then drops the records).  One
-    pass instead of numpy's four."""
+    pass instead of numpy's four.
+
+    Parameters
+    ----------
+    raw : (n,) int32 array
+        One axis of the records (X, Y or Z), moved in place.
+    scale, offset : float
+        The file's scale and offset of that axis.
+    shift : int
+        Whole scale steps the records move by (0: not moved).
+    out : (n,) float64 array
+        Receives the coordinates.
+
+    Returns
+    -------
+    bool
+    """
     lo, hi = -2 ** 31, 2 ** 31 - 1
     for i in range(raw.shape[0]):
         v = raw[i]
@@ -30,7 +46,21 @@ def scale_and_shift(raw, scale, offset, shift, out):
 def ring_lowest(fu, fv, z, edge_cells):
     """Per point (u, v in cells): kept if within ``edge_cells`` of a cell line, or the lowest of the
     other points of its cell (the first of equals); cells counted on a dense grid over the points'
-    bounds, or by one sort where that grid would be much larger than the points."""
+    bounds, or by one sort where that grid would be much larger than the points.
+
+    Parameters
+    ----------
+    fu, fv : (n,) float arrays
+        The points' plan position in cells.
+    z : (n,) float array
+        Their heights.
+    edge_cells : float
+        Points this close to a cell line (in cells) are all kept.
+
+    Returns
+    -------
+    (n,) bool array
+    """
     n = fu.shape[0]
     keep = np.zeros(n, dtype=np.bool_)
     if n == 0:

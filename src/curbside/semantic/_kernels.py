@@ -295,7 +295,25 @@ def cell_means(grids, flat, out, col):
 def mean_field(idx, w, unary, proba, weight, iterations):
     """Mean-field iterations q <- softmax(unary + weight * sum_j w_ij q_j), from q = proba; one pass
     over voxel, neighbour and class in a loop (numba), as the numpy gather of every voxel's
-    neighbours' rows (m x k x C) each iteration cost more than the classifier's second stage."""
+    neighbours' rows (m x k x C) each iteration cost more than the classifier's second stage.
+
+    Parameters
+    ----------
+    idx, w : (m, k) int and float arrays
+        Each voxel's neighbours and their normalised weights.
+    unary : (m, C) array
+        Log of the classifier's probabilities.
+    proba : (m, C) array
+        The classifier's probabilities, the first ``q``.
+    weight : float
+        Weight of the neighbours' message against the unary term.
+    iterations : int
+        Mean-field iterations.
+
+    Returns
+    -------
+    (m, C) array
+    """
     m, k = idx.shape
     n_classes = unary.shape[1]
     q = proba.copy()
