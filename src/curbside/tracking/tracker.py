@@ -102,15 +102,15 @@ PRESETS = {
              "stitch_gap": 100, "high_score": 0.4},
             {"jerk": 8.0, "init_velocity": 15.0, "accel_time": 0.25}),
     # "uav-pointrcnn": the same flights' boxes from `curbside detect --model pointrcnn` (the packaged
-    # weights of ea7952d), tuned from "uav" under the visible truth (`curbside evaluate tracking --uav
-    # 421..426 --detector pointrcnn --tune-on 311..316 411..416 --config uav`). The detector's false
-    # pedestrians score mostly under 0.1 and its true ones mostly over 0.6: only sure boxes start
-    # tracks (0.65), short-lived ones (3 frames), reported only where detected; stitching keeps the
-    # ids of the many tracks a missed detection ends.
-    "uav-pointrcnn": ({"gate_car": 4.0, "gate_pedestrian": 0.6, "min_hits": 2, "confirm_score": 0.7, "max_age_tentative": 2,
-                       "max_age": 3, "output_coast": 0, "birth_score": 0.65, "interpolate": False, "gate_growth": 2.0,
-                       "max_gap_fill": 20, "hold_gate": 0.0, "stitch_gap": 100, "high_score": 0.4},
-                      {"jerk": 0.5, "init_velocity": 8.0, "accel_time": 4.0}),
+    # weights of f880c86), tuned under the visible truth from the preset tuned on the previous weights
+    # (`curbside evaluate tracking --uav 421..426 --detector pointrcnn --tune-on 311..316 411..416
+    # --config uav-pointrcnn`; tuning objective 0.601 -> 0.616). Only sure boxes start tracks, short-
+    # lived ones, reported only where detected; stitching keeps the ids of the many tracks a missed
+    # detection ends.
+    "uav-pointrcnn": ({"gate_car": 4.0, "gate_pedestrian": 0.6, "min_hits": 4, "confirm_score": 0.7, "max_age_tentative": 1,
+                       "max_age": 3, "output_coast": 0, "birth_score": 0.55, "interpolate": False, "gate_growth": 2.0,
+                       "max_gap_fill": 20, "hold_gate": 0.0, "stitch_gap": 100, "high_score": 0.6},
+                      {"jerk": 32.0, "init_velocity": 15.0, "accel_time": 0.0}),
 }
 
 
