@@ -16,6 +16,7 @@ import numpy as np
 from scipy import ndimage
 
 from ..params import validate
+from .features import plan_grid
 from .labels import CLASS_NAMES, N_CLASSES, ROAD, SIDEWALK
 
 #: Classes of the road-relative columns (ContextParams.relative_windows).
@@ -74,7 +75,7 @@ def _bev_means(xy: np.ndarray, proba: np.ndarray, params: ContextParams, out: np
     around each voxel; return the next free column."""
     from ._kernels import cell_means  # numba: compiled (and cached) on first use
 
-    flat, shape = _bev_grid(xy, params.bev_cell)
+    flat, shape = plan_grid(xy, params.bev_cell)
     size = shape[0] * shape[1]
     grids = np.empty((1 + proba.shape[1], size))  # voxel count, then each class's probability sum
     grids[0] = np.bincount(flat, minlength=size)
@@ -147,19 +148,12 @@ def _write_context(xyz, proba, params: ContextParams, out: np.ndarray) -> None:
         _relative_to_road(np.asarray(xyz, dtype=np.float64), proba, params, out, col)
 
 
-def _bev_grid(xy: np.ndarray, cell: float) -> tuple[np.ndarray, tuple[int, int]]:
-    """(flat cell index of each voxel, grid shape) of a ``cell`` plan grid over ``xy``."""
-    ij = np.floor((xy - xy.min(axis=0)) / cell).astype(np.int64)
-    shape = (int(ij[:, 0].max()) + 1, int(ij[:, 1].max()) + 1)
-    return ij[:, 0] * shape[1] + ij[:, 1], shape
-
-
 def _relative_to_road(xyz, proba, params: ContextParams, out: np.ndarray, col: int) -> int:
     """Write into ``out[:, col:]``, for each class of RELATIVE_CLASSES, each voxel's height above
     that class's probability-weighted mean height over each of ``relative_windows`` (a sidewalk
     sits a kerb above the road beside it), then the signed plan distance to the cells whose mean
     probability of it exceeds 1/2 (negative inside); return the next free column."""
-    flat, shape = _bev_grid(xyz[:, :2], params.bev_cell)
+    flat, shape = plan_grid(xyz[:, :2], params.bev_cell)
     size = shape[0] * shape[1]
     z = xyz[:, 2]
     for c in RELATIVE_CLASSES:

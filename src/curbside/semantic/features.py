@@ -132,7 +132,9 @@ def eigen_features(points: np.ndarray, knn: int, workers: int = 2, idx=None) -> 
     return neighbourhood_features(points, idx, workers)
 
 
-def _grid(xy: np.ndarray, cell: float) -> tuple[np.ndarray, tuple[int, int]]:
+def plan_grid(xy: np.ndarray, cell: float) -> tuple[np.ndarray, tuple[int, int]]:
+    """(flat cell index of each point, grid shape) of a ``cell`` plan grid over ``xy`` (the features'
+    ground and column grids, the context's BEV windows)."""
     ij = np.floor((xy - xy.min(axis=0)) / cell).astype(np.int64)
     shape = (int(ij[:, 0].max()) + 1, int(ij[:, 1].max()) + 1)
     return ij[:, 0] * shape[1] + ij[:, 1], shape
@@ -155,16 +157,16 @@ def scan_features(xyz: np.ndarray, intensity, params: FeatureParams) -> np.ndarr
     from ._kernels import window_range  # numba: compiled (and cached) on first use
 
     z = xyz[:, 2]
-    flat, shape = _grid(xyz[:, :2], params.ground_cell)
+    flat, shape = plan_grid(xyz[:, :2], params.ground_cell)
     lowest = _cell_min(flat, shape, z)
     ground = ndimage.minimum_filter(lowest, size=3, mode="nearest").ravel()
     wide = ndimage.minimum_filter(lowest, size=params.wide_ground_cells, mode="nearest").ravel()
     near = np.hypot(xyz[:, 0], xyz[:, 1]) < 5.0
     # The ground under the sensor: the median local ground of the voxels within 5 m of it.
     sensor_ground = float(np.median(ground[flat[near]])) if near.sum() >= 10 else float(np.min(ground))
-    cflat, cshape = _grid(xyz[:, :2], params.column_cell)
+    cflat, cshape = plan_grid(xyz[:, :2], params.column_cell)
     ctop, cbottom = _cell_max(cflat, cshape, z).ravel(), _cell_min(cflat, cshape, z).ravel()
-    sflat, sshape = _grid(xyz[:, :2], params.step_cell)
+    sflat, sshape = plan_grid(xyz[:, :2], params.step_cell)
     smin = _cell_min(sflat, sshape, z)
     # highest minus lowest non-empty step cell over 3 x 3 and 5 x 5 cells (edges repeated)
     steps = [window_range(smin, sflat, size) for size in (3, 5)]
