@@ -218,30 +218,3 @@ def test_scale_and_move_equals_numpy_scaling_then_the_shift():
         assert np.array_equal(part[raw], moved[raw])
     part["X"][17] = 2 ** 31 - 2
     assert not _scale_and_move(part, layout, np.array([5, 0, 0]), out)  # would leave int32: the caller drops the tile
-
-
-def test_grow_by_count_gives_laspys_header():
-    import laspy
-
-    from curbside.pipeline.tileio import _GrowByCount
-
-    rng = np.random.default_rng(8)
-    for pf in (1, 6):
-        header = laspy.LasHeader(point_format=pf, version="1.4" if pf >= 6 else "1.2")
-        header.scales, header.offsets = np.array([0.01, 0.01, 0.001]), np.array([1e5, 4e5, 0.0])
-        record = laspy.ScaleAwarePointRecord.zeros(5000, header=header)
-        for raw in ("X", "Y", "Z"):
-            record[raw] = rng.integers(-10 ** 6, 10 ** 6, len(record))
-        record["return_number"] = rng.integers(0, 6 if pf < 6 else 16, len(record))
-        record["gps_time"] = rng.uniform(0, 1e5, len(record))
-        ours, theirs = laspy.LasHeader(point_format=pf), laspy.LasHeader(point_format=pf)
-        for h in (ours, theirs):
-            h.scales, h.offsets = header.scales.copy(), header.offsets.copy()
-        grow = _GrowByCount(ours)
-        for s in (slice(0, 2000), slice(2000, 5000)):
-            grow(record[s])
-            theirs.grow(record[s])
-        for name in ("mins", "maxs", "number_of_points_by_return"):
-            assert np.array_equal(getattr(ours, name), getattr(theirs, name)), name
-        assert (ours.point_count, ours.min_gps_time, ours.max_gps_time) == (theirs.point_count, theirs.min_gps_time,
-                                                                              theirs.max_gps_time)

@@ -168,37 +168,6 @@ def as_cloud(tile: TileRecords, columns=None):
     return Cloud(tile.xyz, picked, crs=meta_only.crs, meta=meta_only.meta)
 
 
-class _GrowByCount:
-    """``laspy.LasHeader.grow`` (laspy 2.7: bounds, GPS time range, points by return) with the returns
-    counted by ``np.bincount`` instead of ``np.unique``, which sorts every slice it writes (about
-    0.015 us a point, 60 % of ``grow``: scale's profile of a tiled run).  The same header fields,
-    the same values; a header with extra-byte statistics keeps laspy's own ``grow``."""
-
-    def __init__(self, header):
-        self.header = header
-        self.own = type(header).grow.__get__(header)
-
-    def __call__(self, points) -> None:
-        h = self.header
-        if h.vlrs.get("ExtraBytesVlr"):
-            return self.own(points)
-        for k, raw in enumerate(("X", "Y", "Z")):
-            values = points[raw]
-            h.maxs[k] = max(h.maxs[k], (values.max() * h.scales[k]) + h.offsets[k])
-            h.mins[k] = min(h.mins[k], (values.min() * h.scales[k]) + h.offsets[k])
-        try:
-            gps_time = points["gps_time"]
-            h.max_gps_time = max(h.max_gps_time, gps_time.max())
-            h.min_gps_time = min(h.min_gps_time, gps_time.min())
-        except ValueError:
-            pass
-        counts = np.bincount(np.asarray(points.return_number), minlength=1)
-        by_return = h.number_of_points_by_return
-        for number in range(1, min(len(counts), len(by_return) + 1)):
-            by_return[number - 1] += counts[number]
-        h.point_count += len(points)
-
-
 def write_core(tile: TileRecords, core: np.ndarray, labels: np.ndarray, out, meta: dict) -> dict:
     """Write the core's records with ``labels`` as their classification to ``out`` (LAS/LAZ, atomic).
 
@@ -251,7 +220,6 @@ def write_core(tile: TileRecords, core: np.ndarray, labels: np.ndarray, out, met
     else:
         with atomic_output(out) as tmp:
             with laspy.open(str(tmp), mode="w", header=header, do_compress=str(out).lower().endswith(".laz")) as writer:
-                writer.header.grow = _GrowByCount(writer.header)  # see _GrowByCount: same header, less CPU
                 for s in range(0, len(index), WRITE_SLICE):
                     part = laspy.ScaleAwarePointRecord(take_records(tile.records, index[s:s + WRITE_SLICE]), header.point_format,
                                                        header.scales, header.offsets)
