@@ -17,7 +17,7 @@ import numba
 import numpy as np
 
 from ..errors import DataError, ParameterError
-from ..io.copc import _find_or_insert, _slot, _table_bits, hash_groups
+from ..hashtable import find, find_or_insert, hash_groups, table_bits
 
 _BITS = 21
 _HALF = 1 << (_BITS - 1)
@@ -142,18 +142,17 @@ class KeyIndex:
 
 @numba.njit(cache=True)
 def _key_table(keys):
-    bits = _table_bits(keys.shape[0])
+    bits = table_bits(keys.shape[0])
     table_code = np.empty(1 << bits, np.int64)
     table_id = np.full(1 << bits, -1, np.int64)
     for pos in range(keys.shape[0]):
-        _find_or_insert(table_code, table_id, keys[pos], pos, 64 - bits, (1 << bits) - 1)
+        find_or_insert(table_code, table_id, keys[pos], pos, 64 - bits, (1 << bits) - 1)
     return table_code, table_id, bits
 
 
 @numba.njit(cache=True, nogil=True)
 def _find_keys(table_code, table_id, bits, query):
-    # _find_or_insert's probing, without the insert
-    mask = (1 << bits) - 1
+    shift, mask = 64 - bits, (1 << bits) - 1
     out = np.empty(query.shape[0], np.int64)
     last_key = np.int64(0)
     last_pos = np.int64(-2)  # no previous query yet
@@ -162,13 +161,7 @@ def _find_keys(table_code, table_id, bits, query):
         if last_pos != -2 and k == last_key:  # neighbouring points mostly share a voxel
             out[i] = last_pos
             continue
-        h = _slot(k, 64 - bits)
-        pos = np.int64(-1)
-        while table_id[h] != -1:
-            if table_code[h] == k:
-                pos = table_id[h]
-                break
-            h = (h + 1) & mask
+        pos = find(table_code, table_id, k, shift, mask)
         out[i] = pos
         last_key, last_pos = k, pos
     return out

@@ -67,6 +67,7 @@ from numba import njit
 from .. import params as _params
 from ..cloud import Cloud
 from ..errors import DataError, FormatError, ParameterError
+from ..hashtable import find_or_insert, hash_groups, slot, table_bits
 from .las import fill_record, iter_las_chunks, make_header, record_to_cloud
 from .registry import Format, atomic_output
 
@@ -368,53 +369,6 @@ def _counting_order(codes, n_codes):
     return order, starts, used.astype(np.int64)
 
 
-@njit(cache=True, nogil=True)
-def _table_bits(n):
-    """Bits of an open-addressing table at most half full with ``n`` keys (at least 16 slots)."""
-    bits = 4
-    while (1 << bits) < 2 * n:
-        bits += 1
-    return bits
-
-
-@njit(cache=True, nogil=True)
-def _find_or_insert(table_code, table_id, code, new_id, shift, mask):
-    """The id of ``code`` in an open-addressing table (Fibonacci hash, linear probing); a code not in
-    it yet is inserted with ``new_id`` (the caller sees the new id come back and counts it)."""
-    h = _slot(code, shift)
-    while True:
-        g = table_id[h]
-        if g == -1:
-            table_code[h] = code
-            table_id[h] = new_id
-            return new_id
-        if table_code[h] == code:
-            return g
-        h = (h + 1) & mask
-
-
-@njit(cache=True, nogil=True)
-def hash_groups(codes):
-    """Group id of every int64 code (0..G-1, in first-seen order) and the code of each group: an O(n)
-    hash table instead of ``np.unique``'s sort (the spill's deep cells, the harmonisation's voxels)."""
-    n = codes.shape[0]
-    bits = _table_bits(n)
-    mask = (1 << bits) - 1
-    shift = 64 - bits
-    table_code = np.empty(1 << bits, np.int64)
-    table_id = np.full(1 << bits, -1, np.int64)
-    group = np.empty(n, np.int64)
-    uniq = np.empty(n, np.int64)
-    k = 0
-    for i in range(n):
-        g = _find_or_insert(table_code, table_id, codes[i], k, shift, mask)
-        if g == k:
-            uniq[k] = codes[i]
-            k += 1
-        group[i] = g
-    return group, uniq[:k].copy()
-
-
 @njit(cache=True)
 def _group_order(codes):
     """Counting sort by code: (order, group starts, group codes), groups in first-seen order."""
@@ -453,12 +407,6 @@ def _assign_nodes(p: np.ndarray, cube: _Cube, params: CopcParams, first_ruled: i
                           params.max_points_per_node, first_ruled, max_level)
 
 
-@njit(cache=True)
-def _slot(code, shift):
-    # Fibonacci hashing of an int64 code into a power-of-two table
-    return np.int64((np.uint64(code) * np.uint64(0x9E3779B97F4A7C15)) >> np.uint64(shift))
-
-
 @njit(cache=True, nogil=True)
 def _grow(a, need):
     if need <= a.shape[0]:
@@ -478,7 +426,7 @@ def _octree_kernel(p, mins, side0, grid, cap, first_ruled, max_level):
     Returns the points grouped by node (``order``, ``starts``) and each node's level and key,
     nodes by level, then key."""
     n = p.shape[0]
-    bits = _table_bits(n)
+    bits = table_bits(n)
     table_code = np.empty(1 << bits, np.int64)
     table_id = np.full(1 << bits, -1, np.int32)
     rem = np.arange(n)
@@ -504,7 +452,7 @@ def _octree_kernel(p, mins, side0, grid, cap, first_ruled, max_level):
         cell_side = side / grid
         ruled = lv >= first_ruled
         # group the remaining points by node; consecutive points mostly share one
-        lb = _table_bits(min(m, 1 << min(3 * lv, 40)))
+        lb = table_bits(min(m, 1 << min(3 * lv, 40)))
         lmask = (1 << lb) - 1
         shift = 64 - lb
         k = 0
@@ -513,7 +461,7 @@ def _octree_kernel(p, mins, side0, grid, cap, first_ruled, max_level):
         for i in range(m):
             code = (np.int64(cur[i, 0]) << (2 * lv)) | (np.int64(cur[i, 1]) << lv) | np.int64(cur[i, 2])
             if code != last:
-                g = _find_or_insert(table_code, table_id, code, k, shift, lmask)
+                g = find_or_insert(table_code, table_id, code, k, shift, lmask)
                 if g == k:  # a new node
                     codes[k] = code
                     first[k] = i
@@ -523,7 +471,7 @@ def _octree_kernel(p, mins, side0, grid, cap, first_ruled, max_level):
             node_of[i] = g
             counts[g] += 1
         for g in range(k):  # forget this level's slots (only those used: no full reset per level)
-            h = _slot(codes[g], shift)
+            h = slot(codes[g], shift)
             while table_id[h] != -1:
                 table_id[h] = -1
                 h = (h + 1) & lmask
