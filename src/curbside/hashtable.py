@@ -29,7 +29,23 @@ def table_bits(n):
 @njit(cache=True, nogil=True)
 def find_or_insert(table_code, table_id, code, new_id, shift, mask):
     """The id of ``code`` in the table; a code not in it yet is inserted with ``new_id`` (the caller
-    sees the new id come back and counts it)."""
+    sees the new id come back and counts it).
+
+    Parameters
+    ----------
+    table_code, table_id : (1 << bits,) int arrays
+        The table's codes and ids (-1: an empty slot).
+    code : int
+        The code looked up.
+    new_id : int
+        Its id where it is inserted.
+    shift, mask : int
+        ``64 - bits`` and ``(1 << bits) - 1``.
+
+    Returns
+    -------
+    int
+    """
     h = slot(code, shift)
     while True:
         g = table_id[h]
@@ -45,7 +61,21 @@ def find_or_insert(table_code, table_id, code, new_id, shift, mask):
 @njit(cache=True, nogil=True)
 def find(table_code, table_id, code, shift, mask):
     """The id of ``code`` in the table, -1 where it is not in it (:func:`find_or_insert`'s probing,
-    without the insert)."""
+    without the insert).
+
+    Parameters
+    ----------
+    table_code, table_id : (1 << bits,) int arrays
+        The table's codes and ids (-1: an empty slot).
+    code : int
+        The code looked up.
+    shift, mask : int
+        ``64 - bits`` and ``(1 << bits) - 1``.
+
+    Returns
+    -------
+    int
+    """
     h = slot(code, shift)
     while table_id[h] != -1:
         if table_code[h] == code:
