@@ -71,7 +71,6 @@ class RegistrationParams:
 
             raise ParameterError(f"RegistrationParams.robust_loss = {self.robust_loss!r}: must be huber or tukey")
 
-
     def smoothness_xy_values(self) -> tuple:
         """``smoothness_xy_choices`` as positive floats (empty: none)."""
         from ..errors import ParameterError
