@@ -1,6 +1,7 @@
-"""``curbside simulate PLATFORM --seed N --out DIR [--length M] [--frames N]``.
+"""``curbside simulate PLATFORM --seed N --out DIR [--length M] [--frames N] [--sensor hdl64]``.
 
-PLATFORM is ``ride`` (VLP-16 on a bicycle, seed paper 000), ``als`` (airborne, AHN-like),
+PLATFORM is ``ride`` (VLP-16 on a bicycle, seed paper 000; ``--sensor hdl64``: a Velodyne HDL-64E
+S2 on a car, KITTI-like), ``als`` (airborne, AHN-like),
 ``phone`` (handheld LiDAR) or ``uav`` (LiDAR at 50 m, seed paper 003). Every platform scans the
 same kind of generated street (``--street-*`` options fix its parameters; unset ones are drawn
 from the seed) and writes its files and a README.md into DIR.
@@ -10,6 +11,9 @@ from __future__ import annotations
 from .args import add_max_memory, apply_max_memory, positive, seed, emit_summary
 
 PLATFORMS = ("ride", "als", "phone", "uav")
+SENSOR_HELP = ("ride's laser scanner: vlp16 (Velodyne VLP-16 on a bicycle, default) or hdl64 (Velodyne HDL-64E S2 "
+               "on a car roof, KITTI-like: 64 lasers +2.0..-24.9 deg, 1.73 m high, right traffic lane, 6-12 m/s, "
+               "0.17 deg azimuth steps, 120 m range); the RideParams options below override either's defaults")
 MAX_LENGTH = 20_000.0  # m of street; the memory a platform's run needs is estimated on top of this
 
 
@@ -18,7 +22,7 @@ def add_parser(sub) -> None:
     from .. import params
     from ..simulate.params import RideParams, StreetParams  # the light module: no numba at parser build
 
-    parser = sub.add_parser("simulate", help="simulate a street and scan it (bicycle VLP-16, ALS, phone, UAV)",
+    parser = sub.add_parser("simulate", help="simulate a street and scan it (bicycle VLP-16, car HDL-64E, ALS, phone, UAV)",
                             description=__doc__.split("\n\n")[1] if __doc__ else None)
     parser.add_argument("platform", choices=PLATFORMS, help="which sensor platform scans the street")
     parser.add_argument("--seed", type=seed, default=0, help="random seed of street and sensor (default 0)")
@@ -26,9 +30,11 @@ def add_parser(sub) -> None:
     parser.add_argument("--length", type=float, default=None,
                         help="street length, m (default 200, or what --frames needs for a ride; the phone walks 20 m of it)")
     parser.add_argument("--frames", type=positive, default=None,
-                        help="number of frames (ride: VLP-16 rotations; default: ride the whole street)")
+                        help="number of frames (ride: laser head rotations; default: ride the whole street)")
+    parser.add_argument("--sensor", default="vlp16", help=SENSOR_HELP)
     add_max_memory(parser)
-    params.add_arguments(parser, RideParams)
+    # only the options given enter the namespace, so --sensor hdl64 keeps the car's own defaults
+    params.add_arguments(parser, RideParams, only_given=True)
     params.add_arguments(parser, StreetParams, prefix="street_")
     parser.set_defaults(run=run)
 
@@ -51,8 +57,9 @@ def platform_module(platform: str):
 
 
 def ride_length(frames: int, params) -> float:
-    """Street length that fits a ride of ``frames`` frames at the fastest speed, with room at both ends."""
-    return max(40.0, params.start_station + frames * params.speed_max / params.frame_rate + 15.0)
+    """Street length that fits a ride of ``frames`` frames at the fastest speed, with room at both ends
+    (as much street ahead of the last frame as behind the first, and 10 m more)."""
+    return max(40.0, params.start_station + frames * params.speed_max / params.frame_rate + (params.start_station + 10.0))
 
 
 def run(args) -> int:
@@ -78,7 +85,7 @@ def _simulate(args, out) -> int:
 
     from .. import params
     from ..errors import ParameterError
-    from ..simulate.params import RideParams, StreetParams
+    from ..simulate.params import StreetParams, sensor_params
     from ..simulate.ride import simulate_ride
     from ..simulate.scene import generate_street
 
@@ -87,7 +94,9 @@ def _simulate(args, out) -> int:
     if args.length is not None and not 10 <= args.length <= MAX_LENGTH:
         raise ParameterError(f"--length {args.length:g} is out of range: use 10 to {MAX_LENGTH:g} m "
                              "(simulate a longer street as several seeds)")
-    ride_params = params.from_args(RideParams, args)
+    if args.platform != "ride" and args.sensor != "vlp16":
+        raise ParameterError(f"--sensor {args.sensor} applies to the ride only; {args.platform} has its own scanner: drop --sensor")
+    ride_params = params.from_args(sensor_params(args.sensor), args)
     street_params = params.from_args(StreetParams, args, prefix="street_")
     t0 = time.perf_counter()
     if args.platform == "ride":

@@ -1,11 +1,12 @@
-"""Parameters of the simulator: the generated street and the bicycle ride's VLP-16.
+"""Parameters of the simulator: the generated street, the bicycle ride's VLP-16 and the car's HDL-64E.
 
 A light module: it imports only the standard library and :mod:`curbside.params`, so the CLI can
 build ``curbside simulate``'s options from these declarations without importing numpy-heavy code
 or numba (the ray-casting kernels load with :mod:`curbside.simulate.scene`).
 
-    from curbside.simulate.params import RideParams, StreetParams
+    from curbside.simulate.params import RideParams, StreetParams, sensor_params
     scene = generate_street(3, 200.0, StreetParams(road_width=7.0))
+    car = sensor_params("hdl64")(speed_max=10.0)   # DriveParams: an HDL-64E on a car roof
 
 The airborne, phone and UAV platforms keep their Params beside their models (``als``, ``phone``,
 ``uav``): the CLI builds no options from them.
@@ -13,12 +14,14 @@ The airborne, phone and UAV platforms keep their Params beside their models (``a
 from __future__ import annotations
 
 import dataclasses
+import math
 from dataclasses import dataclass, field
+from typing import ClassVar
 
 from .. import params as _params
 from ..errors import ParameterError
 
-__all__ = ["StreetParams", "RideParams", "declare"]
+__all__ = ["StreetParams", "RideParams", "DriveParams", "SENSORS", "sensor_params", "declare"]
 
 
 def declare(default=None, help="", range=None, draw=None, positive=False, **extra):
@@ -111,6 +114,11 @@ class StreetParams:
 class RideParams:
     """VLP-16 on a bicycle (seed paper 000; VLP-16 data sheet). Angles in degrees at this edge."""
 
+    # which laser head (curbside.simulate.ride.SENSOR_ELEVATIONS_DEG); a class constant, not a field,
+    # so the VLP-16 ride's scene.json stays what it was before the HDL-64E was added
+    sensor: ClassVar[str] = "vlp16"
+    platform: ClassVar[str] = "bicycle"
+
     speed_min: float = declare(3.0, "slowest riding speed, m/s", (0.1, 20.0))
     speed_max: float = declare(6.0, "fastest riding speed, m/s", (0.1, 20.0))
     mount_height: float = declare(None, "sensor height above the road, m (unset: drawn 1.2-1.5)", (0.3, 5.0))
@@ -146,3 +154,57 @@ class RideParams:
     def columns(self) -> int:
         """Azimuth columns of one rotation."""
         return int(round(360.0 / self.azimuth_step_deg))
+
+    def curve_roll(self, speed, curvature):
+        """Roll in a curve, radians (numpy arrays in, array out): a bicycle leans into the curve."""
+        import numpy as np
+
+        return -np.arctan(speed ** 2 * curvature / 9.81)
+
+
+@dataclass(frozen=True)
+class DriveParams(RideParams):
+    """Velodyne HDL-64E S2 on a car roof, as KITTI mounts it (Geiger et al. 2013; HDL-64E S2 manual).
+
+    64 lasers from +2.0 to -24.9 degrees (upper block of 32 about 1/3 degree apart, lower block about
+    1/2 degree apart), 10 Hz, 120 m range, 2 cm range noise; the sensor 1.73 m above the road; the
+    car drives the right traffic lane at urban speed (KITTI's city drives: 20-45 km/h). The azimuth
+    step is the 0.17 degrees a KITTI frame holds (about 2,100 returns per laser and rotation,
+    ~120,000 points per frame), not the 0.09 degrees of the data sheet, so simulated frames have the
+    density of the real scans they are trained with.
+    """
+
+    sensor: ClassVar[str] = "hdl64"
+    platform: ClassVar[str] = "car"
+
+    speed_min: float = declare(6.0, "slowest driving speed, m/s", (0.1, 20.0))
+    speed_max: float = declare(12.0, "fastest driving speed, m/s", (0.1, 20.0))
+    mount_height: float = declare(1.73, "sensor height above the road, m (KITTI: 1.73)", (0.3, 5.0))
+    position: str = declare("road", "'road' (right traffic lane) or 'edge' (near the right road edge)")
+    edge_distance: float = declare(1.2, "distance from the right road edge when driving the edge, m", (0.2, 3.0))
+    lateral_wander: float = declare(0.2, "amplitude of the slow lateral wander in the lane, m", (0.0, 2.0))
+    roll_wobble_deg: float = declare(0.3, "body roll wobble amplitude, degrees", (0.0, 20.0))
+    pitch_wobble_deg: float = declare(0.3, "body pitch wobble amplitude, degrees", (0.0, 20.0))
+    wobble_hz: float = declare(1.3, "main body wobble frequency (suspension), Hz", (0.01, 10.0))
+    azimuth_step_deg: float = declare(0.17, "azimuth resolution, degrees (KITTI frames: ~0.17; data sheet: 0.09)", (0.01, 5.0))
+    max_range: float = declare(120.0, "maximum range, m (HDL-64E S2: 120)", (1.0, 1000.0))
+    min_range: float = declare(0.9, "minimum range, m (closer returns are dropped)", (0.0, 10.0))
+    range_noise: float = declare(0.02, "range noise (1 sigma), m (HDL-64E S2: < 2 cm)", (0.0, 1.0))
+    start_station: float = declare(40.0, "station where the drive starts, m (the street reaches as far behind the car)", (-1000.0, 1e6))
+    body_roll_deg_per_g: float = declare(4.0, "body roll outward per g of lateral acceleration, degrees", (0.0, 20.0))
+
+    def curve_roll(self, speed, curvature):
+        """Roll in a curve, radians: a car body rolls outward, in proportion to the lateral acceleration."""
+        return math.radians(self.body_roll_deg_per_g) * speed ** 2 * curvature / 9.81
+
+
+SENSORS = {"vlp16": RideParams, "hdl64": DriveParams}  # sensor name -> its platform's parameters
+
+
+def sensor_params(name: str) -> type[RideParams]:
+    """The parameter class of sensor ``name`` (``vlp16``: bicycle, ``hdl64``: car); unknown: ParameterError."""
+    try:
+        return SENSORS[name]
+    except (KeyError, TypeError):
+        raise ParameterError(f"unknown sensor {name!r}; choose one of {', '.join(SENSORS)} "
+                             "(vlp16: Velodyne VLP-16 on a bicycle, hdl64: Velodyne HDL-64E S2 on a car)") from None

@@ -11,6 +11,10 @@ road, wobbles in roll and pitch, leans into curves, and pitches with the road gr
 the sensor frame (x forward, y left, z up); each frame has its true pose and, optionally, a noisy
 pose as a GNSS/INS would report it. Frames are computed on demand (``ride.frames`` is a lazy
 sequence) and streamed to disk by :meth:`Ride.write`, so a 5 km ride never sits in memory.
+
+The same ride drives a car with a Velodyne HDL-64E S2 on its roof, as KITTI records its scans
+(``DriveParams``, ``curbside simulate ride --sensor hdl64``): 64 lasers from +2.0 to -24.9
+degrees, 1.73 m above the road, in the right traffic lane, the body rolling outward in curves.
 """
 from __future__ import annotations
 
@@ -28,29 +32,43 @@ from ..errors import ParameterError
 from ..io.poses import pose_table
 from ..transforms import rotation_rpy
 from . import geometry as rc
-from .params import RideParams
+from .params import DriveParams, RideParams, sensor_params  # noqa: F401 (the ride's parameters, re-exported)
 from .scene import REFLECTANCE, Scene
 
 logger = logging.getLogger(__name__)
 
 VLP16_ELEVATIONS_DEG = np.arange(-15.0, 16.0, 2.0)  # ring 0 (lowest) .. 15 (highest)
+# HDL-64E S2 laser elevations, ring 0 (lowest) .. 63 (highest): the lower block of 32 lasers from
+# -24.9 to -8.83 degrees (about 0.52 apart), the upper block of 32 from -8.33 to +2.0 degrees
+# (1/3 apart), the nominal layout of the S2 manual and of KITTI's calibration (vertical field of
+# view +2.0 .. -24.9 degrees). A real unit's per-laser calibration scatters around these by ~0.1.
+HDL64_ELEVATIONS_DEG = np.concatenate([np.linspace(-24.9, -8.83, 32), np.linspace(-8.33, 2.0, 32)])
+SENSOR_ELEVATIONS_DEG = {"vlp16": VLP16_ELEVATIONS_DEG, "hdl64": HDL64_ELEVATIONS_DEG}
+SENSOR_NAMES = {"vlp16": ("velodyne_vlp16", "Velodyne VLP-16", "VLP-16"),  # meta, scene.json, summary
+                "hdl64": ("velodyne_hdl64e_s2", "Velodyne HDL-64E S2", "HDL-64")}
 
 
-def vlp16_directions(azimuth_step_deg: float = 0.2) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Unit beam directions in the sensor frame, (columns*16, 3), with ring and azimuth per ray.
+def beam_directions(elevations_deg, azimuth_step_deg: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Unit beam directions in the sensor frame, (columns*lasers, 3), with ring and column per ray.
 
-    Column-major like the sensor fires: all 16 channels of one azimuth, then the next azimuth.
+    Column-major like the sensor fires: all channels of one azimuth, then the next azimuth.
     The head spins clockwise seen from above, starting behind the sensor (azimuth pi).
     """
+    lasers = len(elevations_deg)
     columns = int(round(360.0 / azimuth_step_deg))
     az = math.pi - np.arange(columns) * math.radians(azimuth_step_deg)
     az = (az + math.pi) % (2 * math.pi) - math.pi
-    el = np.radians(VLP16_ELEVATIONS_DEG)
+    el = np.radians(elevations_deg)
     A, E = np.meshgrid(az, el, indexing="ij")
     dirs = np.stack([np.cos(E) * np.cos(A), np.cos(E) * np.sin(A), np.sin(E)], axis=-1).reshape(-1, 3)
-    ring = np.tile(np.arange(16, dtype=np.uint16), columns)
-    column = np.repeat(np.arange(columns), 16)
+    ring = np.tile(np.arange(lasers, dtype=np.uint16), columns)
+    column = np.repeat(np.arange(columns), lasers)
     return dirs, ring, column
+
+
+def vlp16_directions(azimuth_step_deg: float = 0.2) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The VLP-16's beams (:func:`beam_directions` of its 16 channels, -15..+15 degrees)."""
+    return beam_directions(VLP16_ELEVATIONS_DEG, azimuth_step_deg)
 
 
 def rotation_zyx(yaw, pitch, roll) -> np.ndarray:
@@ -91,7 +109,7 @@ class FrameSequence(Sequence):
 
 
 class Ride:
-    """A simulated VLP-16 bicycle ride: poses and truth up front, frames on demand."""
+    """A simulated ride (VLP-16 on a bicycle, or HDL-64E on a car): poses and truth up front, frames on demand."""
 
     def __init__(self, scene: Scene, seed: int, params: RideParams, times, stations, offsets, xyz, rpy, xyz_noisy,
                  rpy_noisy, mount_height, position):
@@ -107,7 +125,8 @@ class Ride:
         self.pose_table = pose_table(times, xyz, rpy)
         self.poses_noisy = _poses(xyz_noisy, rpy_noisy) if xyz_noisy is not None else None
         self.pose_table_noisy = pose_table(times, xyz_noisy, rpy_noisy) if xyz_noisy is not None else None
-        self._dirs, self._ring, self._column = vlp16_directions(params.azimuth_step_deg)
+        self._dirs, self._ring, self._column = beam_directions(SENSOR_ELEVATIONS_DEG[params.sensor],
+                                                               params.azimuth_step_deg)
         self._azimuth = np.arctan2(self._dirs[:, 1], self._dirs[:, 0]).astype(np.float32)
         self.frame_truth = self._frame_truth()
 
@@ -120,6 +139,16 @@ class Ride:
     def frames(self) -> FrameSequence:
         """The frames, computed on demand (a lazy sequence)."""
         return FrameSequence(self)
+
+    @property
+    def sensor(self) -> str:
+        """The laser head: ``vlp16`` or ``hdl64``."""
+        return self.params.sensor
+
+    @property
+    def sensor_name(self) -> str:
+        """The sensor's full name (Velodyne VLP-16, Velodyne HDL-64E S2)."""
+        return SENSOR_NAMES[self.params.sensor][1]
 
     @property
     def crs(self) -> str:
@@ -224,7 +253,7 @@ class Ride:
             "gps_time": col_time[self._column[idx]],
             "classification": hits.classification[idx],
             "instance": hits.instance[idx],
-        }, meta={"sensor": "velodyne_vlp16", "frame": int(k), "time": t0, "pose": pose.tolist(),
+        }, meta={"sensor": SENSOR_NAMES[p.sensor][0], "frame": int(k), "time": t0, "pose": pose.tolist(),
                  "frame_of_reference": "sensor (x forward, y left, z up)", "world_crs": self.scene.crs})
         return cloud
 
@@ -245,8 +274,11 @@ class Ride:
     def summary(self) -> list[str]:
         """One line: frames, distance, rate, sensor height and where the bicycle rides."""
         dist = float(self.stations[-1] - self.stations[0]) if self.n_frames else 0.0
-        return [f"{self.n_frames} VLP-16 frames over {dist:.0f} m at {self.params.frame_rate:g} Hz, "
-                f"sensor {self.mount_height:.2f} m high, riding the {self.position}"]
+        verb = "riding" if self.params.platform == "bicycle" else "driving"
+        where = self.position if self.params.platform == "bicycle" else (
+            "right traffic lane" if self.position == "road" else "road edge")
+        return [f"{self.n_frames} {SENSOR_NAMES[self.sensor][2]} frames over {dist:.0f} m at {self.params.frame_rate:g} Hz, "
+                f"sensor {self.mount_height:.2f} m high, {verb} the {where}"]
 
 
 @functools.lru_cache(maxsize=4)
@@ -257,7 +289,7 @@ def _crs(name: str):
 
 
 def simulate_ride(scene: Scene, seed: int, params: RideParams | None = None, n_frames: int | None = None) -> Ride:
-    """Ride the street from ``params.start_station`` to 5 m before its end (or for ``n_frames``).
+    """Ride (or drive) the street from ``params.start_station`` to 5 m before its end (or for ``n_frames``).
 
     Parameters
     ----------
@@ -266,7 +298,8 @@ def simulate_ride(scene: Scene, seed: int, params: RideParams | None = None, n_f
     seed : int
         Seed of the ride's speed, wobble, wander, pose errors and range noise.
     params : RideParams, optional
-        The sensor and the bicycle (defaults when None).
+        The sensor and its platform (defaults when None: the VLP-16 on a bicycle); a
+        :class:`DriveParams` drives a car with an HDL-64E.
     n_frames : int, optional
         Stop after this many frames.
 
@@ -312,11 +345,11 @@ def simulate_ride(scene: Scene, seed: int, params: RideParams | None = None, n_f
     heading = scene.heading(stations)
     dd = np.gradient(offsets, stations) if len(times) > 2 else np.zeros(len(times))
     yaw = np.unwrap(heading + np.arctan(dd))
-    # lean into curves and pitch with the road, plus wobble
+    # lean into curves (a car's body rolls outward) and pitch with the road, plus wobble
     kappa = np.gradient(np.unwrap(heading), stations) if len(times) > 2 else np.zeros(len(times))
     grade = np.gradient(scene.surface_height(stations, np.zeros(len(times))), stations) if len(times) > 2 else np.zeros(len(times))
     f = p.wobble_hz
-    roll = -np.arctan(speed ** 2 * kappa / 9.81) + wobble * math.radians(p.roll_wobble_deg) * (
+    roll = p.curve_roll(speed, kappa) + wobble * math.radians(p.roll_wobble_deg) * (
         0.8 * np.sin(2 * math.pi * f * times + ph[4]) + 0.2 * np.sin(2 * math.pi * 2.3 * f * times + ph[5]))
     pitch = -np.arctan(grade) + wobble * math.radians(p.pitch_wobble_deg) * np.sin(2 * math.pi * 1.7 * f * times + ph[6])
     if p.ideal:

@@ -7,6 +7,7 @@ and dropped before the next.
 from __future__ import annotations
 
 import csv
+import dataclasses
 import datetime as dt
 import io
 import json
@@ -132,7 +133,7 @@ def write_ride(ride, out_dir: Path, frames=None) -> list[Path]:
     agent_rows = []
     counts = np.zeros(256, np.int64)
     n_points = 0
-    for k in progress(indices, total=len(indices), description="simulating VLP-16 frames"):
+    for k in progress(indices, total=len(indices), description=f"simulating {ride.sensor_name.removeprefix('Velodyne ')} frames"):
         cloud = ride.frame(k)
         write_kitti_frame(cloud, out_dir / "velodyne" / f"{k:06d}.bin", out_dir / "labels" / f"{k:06d}.label")
         counts += np.bincount(cloud["classification"], minlength=256)
@@ -148,9 +149,9 @@ def write_ride(ride, out_dir: Path, frames=None) -> list[Path]:
     scene_doc = ride.scene.to_json()
     scene_doc["ride"] = {
         "seed": ride.seed, "frames": len(indices), "points": int(n_points), "mount_height": ride.mount_height,
-        "position": ride.position, "params": {k: getattr(ride.params, k) for k in ride.params.__dataclass_fields__},
+        "position": ride.position, "params": {f.name: getattr(ride.params, f.name) for f in dataclasses.fields(ride.params)},
         "class_counts": {int(c): int(n) for c, n in enumerate(counts) if n},
-        "sensor": "Velodyne VLP-16", "crs": ride.scene.crs,
+        "sensor": ride.sensor_name, "crs": ride.scene.crs,
     }
     written.append(write_json(out_dir / "scene.json", scene_doc))
     written.append(write_text(out_dir / "README.md", ride_readme(ride, len(indices), n_points, counts)))
