@@ -13,6 +13,7 @@ points. The whole table comes from one command:
     .venv/bin/python benchmarks/real_scans.py --sim /work/data/semantic/sim --designs rf2_sim
     .venv/bin/python benchmarks/real_scans.py --designs rf2,rf2_smooth --no-paper  # smoothing off / on
     .venv/bin/python benchmarks/real_scans.py --designs rf2_smooth,rf2_rel_smooth --no-paper  # + road-relative context
+    .venv/bin/python benchmarks/real_scans.py --designs rf2_noreach_smooth,rf2_reach_smooth --no-paper  # + ground connectivity
 
 A ``_smooth`` design (rf2_smooth) is the same fitted model (one fit serves both) with its voxel
 probabilities smoothed over the voxels' neighbourhood graph (curbside.semantic.smooth, as classify()
@@ -28,6 +29,7 @@ the held-out sequence enters nothing but the scoring. Per-scan features are cach
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import os
 import sys
@@ -148,13 +150,18 @@ def main(argv=None) -> int:
     if args.speed:
         return speed(args.data / "sequences" / "00" / "velodyne" / "000000.bin")
     seqs = sequences(args.data)
-    fparams = FeatureParams(voxel=args.voxel)
-    scans = {k: [labelled_scan(f, fparams, cache_dir=args.cache) for f in v] for k, v in seqs.items()}
     truth = {k: [truth_of(f) for f in v] for k, v in seqs.items()}
-    sim = sim_scans(args.sim, args.sim_frames, args.cache, fparams)
+    features = {}  # (real scans, simulated scans) by feature parameters, computed once for all designs
+
+    def scans_of(fparams: FeatureParams):
+        if fparams not in features:
+            features[fparams] = ({k: [labelled_scan(f, fparams, cache_dir=args.cache) for f in v] for k, v in seqs.items()},
+                                 sim_scans(args.sim, args.sim_frames, args.cache, fparams))
+        return features[fparams]
+
     tables, cache = {}, {"first_stages": {}, "models": {}}  # fitted stages shared between folds and designs
     for design in args.designs.split(","):
-        tables[design] = run_design(design, args, scans, truth, sim, fparams, cache)
+        tables[design] = run_design(design, args, scans_of, truth, cache)
     if not args.no_paper:
         rows = {k: score(paper_predictions(v), truth[k]) for k, v in seqs.items()}
         print_table("paper split (corridor CSF + split_frame; objects not its output)", rows)
@@ -174,35 +181,49 @@ SMOOTH_GRID = {f"weight {w:g}, height scale {h:g} m, {'ground classes' if g else
 RELATIVE_WINDOWS = (5, 9, 17, 33)
 
 
-def _design(design: str, args) -> tuple[ModelParams, bool, bool, ContextParams]:
-    """(model parameters, with simulated frames, smoothed, context parameters) of a design name such
-    as rf2_sim_smooth or rf2_rel_smooth."""
-    smooth = design.endswith("_smooth")
-    method = design.removesuffix("_smooth")
-    method, with_sim = method.removesuffix("_sim"), method.endswith("_sim")
-    method, relative = method.removesuffix("_rel"), method.endswith("_rel")
+#: Flags a design name may carry after its method (rf2_sim_reach_smooth): what each adds.
+DESIGN_FLAGS = {"sim": "the --sim frames in training", "rel": "the road-relative context columns",
+                "reach": "the ground-connectivity feature columns (FeatureParams.reach)",
+                "noreach": "no ground-connectivity columns", "smooth": "smoothed labels (semantic.smooth)"}
+
+
+def _design(design: str, args) -> tuple[ModelParams, bool, bool, ContextParams, FeatureParams]:
+    """(model parameters, with simulated frames, smoothed, context parameters, feature parameters)
+    of a design name: a method (rf, rf2, hgb, hgb2) and DESIGN_FLAGS joined by _, e.g.
+    rf2_sim_smooth, rf2_rel_smooth or rf2_reach_smooth."""
+    method, *flags = design.split("_")
+    unknown = [f for f in flags if f not in DESIGN_FLAGS]
+    if unknown or method.removesuffix("2") not in ("rf", "hgb"):
+        raise SystemExit(f"design {design!r}: give a method rf, rf2, hgb or hgb2 and flags of {', '.join(DESIGN_FLAGS)}")
     stages = 2 if method.endswith("2") else 1
     params = ModelParams(method=method.removesuffix("2"), max_iter=args.max_iter,
                          samples_per_class=args.samples_per_class, stages=stages)
-    context = ContextParams(relative_windows=RELATIVE_WINDOWS if relative else ())
-    return params, with_sim, smooth, context
+    context = ContextParams(relative_windows=RELATIVE_WINDOWS if "rel" in flags else ())
+    fparams = FeatureParams(voxel=args.voxel)
+    if "reach" in flags or "noreach" in flags:
+        fparams = dataclasses.replace(fparams, reach="reach" in flags)
+    return params, "sim" in flags, "smooth" in flags, context, fparams
 
 
-def run_design(design, args, scans, truth, sim, fparams, cache) -> dict:
+def run_design(design, args, scans_of, truth, cache) -> dict:
     """Per held-out sequence scores of one design (its table printed). A _smooth design scores the
     model of its design without the suffix (one fit serves both) with each SMOOTH_GRID setting, and
     takes for each held-out sequence the setting with the best mean of the table's columns over
-    the other held-out sequences (with --folds naming fewer than 3: SmoothParams' defaults)."""
-    params, with_sim, smooth, context = _design(design, args)
+    the other held-out sequences (with --folds naming fewer than 3: SmoothParams' defaults).
+    ``scans_of(feature parameters)`` gives (real scans by sequence, simulated scans)."""
+    params, with_sim, smooth, context, fparams = _design(design, args)
+    scans, sim = scans_of(fparams)
     extra = sim if with_sim else []
+    # first stages are kept by their training scans' names: one memo per feature set
+    first_stages = cache["first_stages"].setdefault(fparams, {})
     grid = (SMOOTH_GRID if len(args.folds or scans) >= 3 else {"defaults": SmoothParams()}) if smooth else {"": None}
     by_setting, fit_s = {name: {} for name in grid}, []
     for held in (args.folds or scans):
-        key = (params, with_sim, context, held)
+        key = (params, with_sim, context, fparams, held)
         if key not in cache["models"]:
             train = [s for k, v in scans.items() if k != held for s in v if int(s.name) in args.train_frames] + extra
             t = time.perf_counter()
-            cache["models"][key] = (fit(train, params, fparams, first_stages=cache["first_stages"], context_params=context),
+            cache["models"][key] = (fit(train, params, fparams, first_stages=first_stages, context_params=context),
                                     time.perf_counter() - t)
         model, seconds = cache["models"][key]
         fit_s.append(seconds)
@@ -213,6 +234,7 @@ def run_design(design, args, scans, truth, sim, fparams, cache) -> dict:
     stages = params.stages
     print_table(f"learned {params.method}, {stages} stage{'s' if stages > 1 else ''}"
                 + (f" + road-relative context ({RELATIVE_WINDOWS} cells)" if context.relative_windows else "")
+                + (" + ground-connectivity features (reach)" if fparams.reach else "")
                 + f" ({len(extra)} simulated frames in "
                 f"training; fit {np.mean(fit_s):.0f} s a fold)"
                 + (f"; labels smoothed (semantic.smooth), setting per held-out sequence chosen on the others: {chosen}"

@@ -342,3 +342,97 @@ def mean_field(idx, w, unary, proba, weight, iterations):
                 new[i, c] = logits[c] / total
         q, new = new, q
     return q
+
+
+@numba.njit(cache=True, inline="always")
+def _heap_push(keys, nodes, size, key, node):
+    i = size
+    keys[i] = key
+    nodes[i] = node
+    while i > 0:
+        parent = (i - 1) >> 1
+        if keys[parent] <= keys[i]:
+            break
+        keys[parent], keys[i] = keys[i], keys[parent]
+        nodes[parent], nodes[i] = nodes[i], nodes[parent]
+        i = parent
+    return size + 1
+
+
+@numba.njit(cache=True, inline="always")
+def _heap_pop(keys, nodes, size):
+    """Remove the smallest entry (returned as key, node); the new size is ``size - 1``."""
+    key, node = keys[0], nodes[0]
+    size -= 1
+    keys[0], nodes[0] = keys[size], nodes[size]
+    i = 0
+    while True:
+        left = 2 * i + 1
+        if left >= size:
+            break
+        child = left
+        if left + 1 < size and keys[left + 1] < keys[left]:
+            child = left + 1
+        if keys[i] <= keys[child]:
+            break
+        keys[child], keys[i] = keys[i], keys[child]
+        nodes[child], nodes[i] = nodes[i], nodes[child]
+        i = child
+    return key, node
+
+
+@numba.njit(cache=True)
+def grid_reach(z, width, start, cell, tolerance, step, length_cost):
+    """Dijkstra from the cells ``start`` over the 8-neighbour grid of heights ``z`` (flat, row
+    length ``width``, NaN cells are not crossed). An edge costs max(0, |dz| - tolerance) +
+    length_cost x its length in m (the tolerance is per edge: a diagonal's too, so a kerb crossed
+    slantwise costs as much as one crossed square on). Returns per cell, along its cheapest path:
+    (step cost (the tie-break left out), steps higher than ``step`` crossed, length m, sum of |dz|,
+    starting cell (-1: unreached))."""
+    n = len(z)
+    cost = np.full(n, np.inf)
+    climb = np.zeros(n)
+    steps = np.zeros(n)
+    length = np.zeros(n)
+    rise = np.zeros(n)
+    origin = np.full(n, -1, dtype=np.int64)
+    done = np.zeros(n, dtype=np.bool_)
+    keys = np.empty(8 * n + len(start) + 1)
+    nodes = np.empty(8 * n + len(start) + 1, dtype=np.int64)
+    size = 0
+    for s in start:
+        if not np.isnan(z[s]) and cost[s] > 0.0:
+            cost[s] = 0.0
+            origin[s] = s
+            size = _heap_push(keys, nodes, size, 0.0, s)
+    height = n // width
+    di = (-1, -1, -1, 0, 0, 1, 1, 1)
+    dj = (-1, 0, 1, -1, 1, -1, 0, 1)
+    while size > 0:
+        key, u = _heap_pop(keys, nodes, size)
+        size -= 1
+        if done[u]:
+            continue
+        done[u] = True
+        ui, uj = u // width, u % width
+        for k in range(8):
+            vi, vj = ui + di[k], uj + dj[k]
+            if vi < 0 or vj < 0 or vi >= height or vj >= width:
+                continue
+            v = vi * width + vj
+            if done[v] or np.isnan(z[v]):
+                continue
+            cells = 1.4142135623730951 if (di[k] != 0 and dj[k] != 0) else 1.0
+            dz = abs(z[v] - z[u])
+            excess = max(0.0, dz - tolerance)
+            c = key + excess + length_cost * cells * cell
+            if c < cost[v]:
+                cost[v] = c
+                climb[v] = climb[u] + excess
+                steps[v] = steps[u] + (1.0 if dz > step else 0.0)
+                length[v] = length[u] + cells * cell
+                rise[v] = rise[u] + dz
+                origin[v] = origin[u]
+                size = _heap_push(keys, nodes, size, c, v)
+    climb[origin < 0] = np.inf
+    return climb, steps, length, rise, origin

@@ -16,7 +16,10 @@ VLP-16 frame give the same kind of samples. Features (``feature_names``):
 * horizontal range from the sensor, and intensity as its rank within the scan (so reflectance
   scales of different sensors compare); NaN where the cloud has no intensity;
 * which side of the first step out from the sensor (a kerb, seen from the road the sensor rides)
-  a voxel lies on, in its azimuth, and its distance to the nearest step.
+  a voxel lies on, in its azimuth, and its distance to the nearest step;
+* where ``reach`` is on, the ground's connectivity from the sensor (:mod:`curbside.semantic.reach`):
+  the step height, steps, detour and climb of the cheapest path from the ground under the sensor
+  to the voxel's cell, and that cell's ground height above the sensor's.
 
 The cloud must be in a frame with the sensor at the origin (range and the ground under the
 sensor read it).
@@ -62,6 +65,11 @@ class FeatureParams:
     wide_ground_cells: int = field(default=9, metadata={"help": "window of the wide ground estimate, cells", "range": (3, 51)})
     column_cell: float = field(default=0.5, metadata={"help": "cell of the vertical column features, m", "range": (0.05, 5.0)})
     step_cell: float = field(default=0.25, metadata={"help": "cell of the lowest-surface step grid, m", "range": (0.02, 2.0)})
+    reach: bool = field(default=False, metadata={"help": "add the ground-connectivity columns (semantic.reach): the cost of "
+                                                        "reaching each voxel's ground from the sensor's over height steps"})
+    reach_cell: float = field(default=0.25, metadata={"help": "cell of the connectivity grid, m", "range": (0.05, 2.0)})
+    reach_tolerance: float = field(default=0.02, metadata={"help": "height change between neighbouring connectivity cells "
+                                                                   "that costs nothing, m", "range": (0.0, 0.5), "strict_lower": False})
 
     def __post_init__(self):
         validate(self)
@@ -69,8 +77,10 @@ class FeatureParams:
 
 def feature_names(params: FeatureParams = FeatureParams()) -> tuple[str, ...]:
     """Names of the feature columns for ``params``, in order."""
+    from .reach import REACH_FEATURES
+
     levels = tuple(f"{name}_{params.voxel * 2 ** lv:g}m" for lv in range(params.levels) for name in _LEVEL_FEATURES)
-    return levels + _SCAN_FEATURES
+    return levels + _SCAN_FEATURES + (REACH_FEATURES if params.reach else ())
 
 
 @dataclass
@@ -271,5 +281,9 @@ def compute_features(xyz, intensity=None, params: FeatureParams = FeatureParams(
         coarse, parent = voxelise(base, params.voxel * 2 ** level)
         X[:, cols] = eigen_features(coarse, params.knn, workers)[parent]
     scan = scan_features(base, vox_intensity, params)
-    X[:, params.levels * width:] = scan
+    X[:, params.levels * width:params.levels * width + len(_SCAN_FEATURES)] = scan
+    if params.reach:
+        from .reach import reach_features
+
+        X[:, params.levels * width + len(_SCAN_FEATURES):] = reach_features(xyz, base, params.reach_cell, params.reach_tolerance)
     return VoxelFeatures(X, point_voxel, names, scan[:, 0], base, graph)
