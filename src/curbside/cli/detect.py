@@ -21,7 +21,7 @@ from pathlib import Path
 
 from .args import positive, seed, emit_summary
 
-USAGE = """curbside detect FRAMES OUT [--model baseline|pvrcnn|pointrcnn] [--weights W.pt]
+USAGE = """curbside detect FRAMES OUT [--model baseline|pvrcnn|pointrcnn] [--weights W.pt] [--views 1|2|4]
        curbside detect train DATASET [DATASET ...] OUT.pt [--model pvrcnn|pointrcnn] [--epochs N | --steps N]
                              [--init W.pt] [--lr LR] [--no-augment] [--seed S]"""
 
@@ -36,6 +36,10 @@ def add_parser(sub) -> None:
     parser.add_argument("--model", default=None,
                         help="baseline (training-free, default for detection), pvrcnn or pointrcnn (default for train: pointrcnn)")
     parser.add_argument("--weights", default=None, help="weights file of a learned model (default: the packaged ones)")
+    from .. import params
+    from ..detection.refine_params import RefineInferenceParams
+
+    params.add_arguments(parser, RefineInferenceParams, only_given=True)
     t = parser.add_argument_group("train")
     t.add_argument("--steps", type=positive, default=6000, help="pvrcnn: training steps (default 6000)")
     t.add_argument("--epochs", type=positive, default=None, help="pointrcnn: passes over the training crops (default 16)")
@@ -71,7 +75,7 @@ def _detect(args, frames: Path, out: Path) -> int:
 
     model = args.model or "baseline"
     find_frames(frames)  # a folder without scans or calibration is refused before a model is loaded
-    detector = get_detector(model, args.weights)
+    detector = get_detector(model, args.weights, **_inference_options(args, model))
     if out.exists() and not out.is_dir():
         raise ParameterError(f"{out}: exists and is not a folder; OUT is the folder for label_2/ and boxes/")
     check_folder_writable(out)
@@ -85,6 +89,20 @@ def _detect(args, frames: Path, out: Path) -> int:
                  f"curbside detect ({model}): {n} frames, {boxes['Car']} Car and {boxes['Pedestrian']} Pedestrian boxes, "
                  f"{n / s if s > 0 else float('inf'):.1f} frames/s -> {out}/label_2, {out}/boxes")
     return 0
+
+
+def _inference_options(args, model: str) -> dict:
+    """The pointrcnn inference options given on the command line (refused with another model)."""
+    import dataclasses
+
+    from .. import params
+    from ..detection.refine_params import RefineInferenceParams
+    from ..errors import ParameterError
+
+    given = [f.name for f in dataclasses.fields(RefineInferenceParams) if hasattr(args, f.name)]
+    if given and model != "pointrcnn":
+        raise ParameterError(f"--{given[0].replace('_', '-')} is an option of --model pointrcnn, not {model}")
+    return dataclasses.asdict(params.from_args(RefineInferenceParams, args)) if given else {}
 
 
 def _train(args, datasets: list[Path], out_pt: Path) -> int:

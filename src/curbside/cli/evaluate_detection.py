@@ -3,7 +3,8 @@
 DATASET is a data set folder with ``index.csv`` (``python -m curbside.detection.dataset``; its
 ``--split``, default ``test``, is scored) or one ``curbside simulate uav`` output (velodyne/ +
 boxes/). Each ``--detector`` is ``baseline``, ``pvrcnn`` or ``pointrcnn`` (packaged weights), or
-``LABEL=MODEL:WEIGHTS.pt`` (e.g. ``"PV-RCNN w/o DA=pvrcnn:pvrcnn_noaug.pt"``). Per detector: AP
+``LABEL=MODEL:WEIGHTS.pt`` (e.g. ``"PV-RCNN w/o DA=pvrcnn:pvrcnn_noaug.pt"``), with pointrcnn's inference
+options after commas (``"PointRCNN 1 view=pointrcnn,views=1"``: 4 test-time views by default). Per detector: AP
 car at 3D IoU 0.7, pedestrian at 0.55 and 0.5, mAP, over 11 recall points and R40, and frames/s;
 ``--augmented-test`` adds the same scores on the paper's augmentation of the test frames;
 ``--also-min-points K`` scores the same detections once more with truth boxes of fewer than K
@@ -27,7 +28,7 @@ def add_parser(sub) -> None:
     parser.add_argument("dataset", metavar="DATASET", help="data set folder (index.csv) or one simulated flight")
     parser.add_argument("--split", default="test", choices=["test", "train"], help="split to score (default test)")
     parser.add_argument("--detector", action="append", default=None, metavar="SPEC",
-                        help="baseline | pvrcnn | pointrcnn | LABEL=MODEL:WEIGHTS.pt; repeatable (default: baseline)")
+                        help="baseline | pvrcnn | pointrcnn | LABEL=MODEL[:WEIGHTS.pt][,views=N]; repeatable (default: baseline)")
     parser.add_argument("--limit", type=positive, default=None, help="score only the first N frames")
     parser.add_argument("--seeds", default=None, metavar="MOD:REM",
                         help="score only the seeds with seed %% MOD in REM (e.g. --split train --seeds 5:1, a validation split)")
@@ -40,16 +41,36 @@ def add_parser(sub) -> None:
     parser.set_defaults(run=run)
 
 
-def parse_spec(spec: str) -> tuple[str, str, str | None]:
-    """(label, model, weights or None) of a ``--detector`` value."""
+def parse_spec(spec: str) -> tuple[str, str, str | None, dict]:
+    """(label, model, weights or None, options) of a ``--detector`` value
+    ``[LABEL=]MODEL[:WEIGHTS][,OPTION=VALUE ...]``; the options are pointrcnn's inference fields
+    (:class:`~curbside.detection.refine_params.RefineInferenceParams`), typed by their declaration."""
+    import dataclasses
+
+    from ..detection.refine_params import RefineInferenceParams
     from ..errors import ParameterError
 
+    fields = {f.name: f for f in dataclasses.fields(RefineInferenceParams)}
+    options = {}
+    while "," in spec:
+        head, _, tail = spec.rpartition(",")
+        key, eq, value = tail.partition("=")
+        if not eq or key.strip() not in fields:
+            break
+        kind = {"int": int, "float": float, "str": str}.get(str(fields[key.strip()].type), str)
+        try:
+            options[key.strip()] = kind(value.strip())
+        except ValueError:
+            raise ParameterError(f"--detector {spec!r}: {key.strip()} takes a number, not {value.strip()!r}") from None
+        spec = head
     label, _, rest = spec.rpartition("=") if "=" in spec else (spec, "", spec)
     model, _, weights = rest.partition(":")
     model = model.strip()
     if model not in ("baseline", "pvrcnn", "pointrcnn"):
         raise ParameterError(f"--detector {spec!r}: unknown model name {model!r}; choose baseline, pvrcnn or pointrcnn")
-    return (label or model), model, (weights or None)
+    if options and model != "pointrcnn":
+        raise ParameterError(f"--detector {spec!r}: {sorted(options)} are options of pointrcnn, not {model}")
+    return (label or model), model, (weights or None), options
 
 
 def run(args) -> int:
@@ -77,12 +98,13 @@ def run(args) -> int:
           f"truth with >= {eval_params.min_points} points")
     print(f"{'detector':28s} {'test':10s} {'AP car':>7s} {'AP ped':>7s} {'mAP':>7s} | {'R40 car':>7s} {'ped':>6s} {'mAP':>6s} | "
           f"{'ped@0.5':>7s} | {'frames/s':>8s}")
-    for label, model, weights in specs:
-        detector = get_detector(model, weights)
+    for label, model, weights, options in specs:
+        detector = get_detector(model, weights, **options)
         for augmented in ([False, True] if args.augmented_test else [False]):
             results, timing = run_detector(detector, frames, augment_seed=2024 if augmented else None)
             table = detection_table(results, eval_params)
-            entry = {"label": label, "model": model, "weights": weights, "augmented_test": augmented, **timing, **table}
+            entry = {"label": label, "model": model, "weights": weights, "options": options, "augmented_test": augmented,
+                     **timing, **table}
             report["detectors"].append(entry)
             _print_row(label, augmented, entry)
             entry["also_min_points"] = {}

@@ -137,13 +137,32 @@ def load(name_or_path, threads: int | None = None) -> LearnedDetector:
 
 
 def load_detector(name: str, weights=None, threads: int | None = None, **options) -> LearnedDetector:
-    """Entry point of :func:`curbside.detection.get_detector`: model ``name`` from ``weights`` (or packaged)."""
-    if options:
-        raise ParameterError(f"the {name} detector takes no options {sorted(options)}")
+    """Entry point of :func:`curbside.detection.get_detector`: model ``name`` from ``weights`` (or packaged).
+
+    ``options`` are the fields of :class:`~curbside.detection.refine_params.RefineInferenceParams` for
+    'pointrcnn' (e.g. ``views=1``); 'pvrcnn' takes none."""
+    from ..refine_params import RefineInferenceParams
+
+    inference = _inference_params(name, options, RefineInferenceParams)
     det = load(name if weights is None else weights, threads)
     if det.name != name:
         raise ModelError(f"{weights}: holds {det.name} weights, not {name}")
+    if inference is not None:
+        det.network.inference = inference
     return det
+
+
+def _inference_params(name: str, options: dict, cls):
+    """``cls(**options)`` for 'pointrcnn' (None without options), with a one-line error for an unknown option."""
+    import dataclasses
+
+    if not options:
+        return None
+    known = {f.name for f in dataclasses.fields(cls)}
+    if name != "pointrcnn" or set(options) - known:
+        takes = f"takes only {sorted(known)}" if name == "pointrcnn" else "takes no options"
+        raise ParameterError(f"the {name} detector {takes}, not {sorted(set(options) - known) or sorted(options)}")
+    return cls(**options)
 
 
 def _dataset_list(dataset_dir) -> list:

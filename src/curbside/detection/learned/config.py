@@ -77,3 +77,4 @@ class RefineConfig:
     def as_dict(self) -> dict:
         """The configuration as a plain dict (stored with the weights)."""
         return asdict(self)
+

@@ -42,6 +42,7 @@ import torch
 import torch.nn as nn
 
 from ..baseline import BaselineDetector, BaselineParams
+from ..refine_params import VIEWS, RefineInferenceParams
 from .config import CLASS_SIZES, RefineConfig
 from .ops import nms_per_class
 from .targets import decode_residuals
@@ -155,6 +156,45 @@ def crop_inputs(points: np.ndarray, ground: np.ndarray, boxes: np.ndarray, label
     return feats, glob
 
 
+#: columns of the crop features that flip sign when a crop is seen turned or mirrored in its proposal's frame:
+#: point features x / half, x / 3 (along the heading) and y / half, y / 3 (across it); global features: the
+#: sensor direction's x and y, and the object points' mean x and y (their min / max swap as well)
+_POINT_X, _POINT_Y = [0, 3], [1, 4]
+_GLOBAL_X, _GLOBAL_Y = [7, 16], [8, 17]
+_EXTENT_LO_HI_X, _EXTENT_LO_HI_Y = (12, 14), (13, 15)
+
+
+def view_crops(feats: np.ndarray, glob: np.ndarray, turned: bool, mirrored: bool) -> tuple[np.ndarray, np.ndarray]:
+    """The crops of :func:`crop_inputs` as the proposal turned by pi (x and y negated in its frame) and / or the
+    scene mirrored across the proposal's x axis (y negated) would give them, without cutting them again.
+
+    Mirroring the scene across a vertical plane is the same scene for the detector (nothing in the simulated
+    world has a handedness), and a box turned by pi is the same box, so each view is another look at one
+    proposal (test-time augmentation). A crop without object points keeps its zero extent."""
+    feats, glob = feats.copy(), glob.copy()
+    for flip, point_cols, glob_cols, (lo, hi) in ((turned, _POINT_X, _GLOBAL_X, _EXTENT_LO_HI_X),
+                                                   (turned != mirrored, _POINT_Y, _GLOBAL_Y, _EXTENT_LO_HI_Y)):
+        if flip:
+            feats[..., point_cols] *= -1
+            glob[:, glob_cols] *= -1
+            glob[:, [lo, hi]] = -glob[:, [hi, lo]]
+    return feats, glob
+
+
+def unview_residuals(res: torch.Tensor, turned: bool, mirrored: bool) -> torch.Tensor:
+    """Residuals (R, 7) regressed from a view of :func:`view_crops`, written against the proposal as it is:
+    turned, the centre offset along and across the heading changes sign (the box turned back by pi is the same
+    box, so the yaw residual stands); mirrored, the offset across it and the yaw residual do."""
+    res = res.clone()
+    if turned:
+        res[:, 0] = -res[:, 0]
+    if turned != mirrored:
+        res[:, 1] = -res[:, 1]
+    if mirrored:
+        res[:, 6] = -res[:, 6]
+    return res
+
+
 class PointRCNN(nn.Module):
     """Cluster proposals, then canonical point refinement: ``detect(points)``."""
 
@@ -174,6 +214,7 @@ class PointRCNN(nn.Module):
             nn.init.zeros_(layer.weight)
             nn.init.zeros_(layer.bias)
         self.use_votes = True
+        self.inference = RefineInferenceParams()
         self.proposer = BaselineDetector(PROPOSAL_PARAMS)
         self.low_proposer = BaselineDetector(LOW_PROPOSAL_PARAMS)
 
@@ -265,6 +306,32 @@ class PointRCNN(nn.Module):
         return boxes, labels, np.r_[first.scores, low.scores], second, pts, ground
 
     @torch.no_grad()
+    def refine(self, points: np.ndarray, ground: np.ndarray, boxes: np.ndarray, labels: np.ndarray, scores: np.ndarray,
+               second: np.ndarray | None = None, views: int | None = None) -> tuple[torch.Tensor, torch.Tensor]:
+        """Stage two: refined boxes (R, 7) and confidence logits (R,) of the proposals ``boxes`` (R, 7).
+
+        With ``views`` > 1 (default ``self.inference.views``) each crop is also seen mirrored and / or turned by pi
+        (:func:`view_crops`); the residuals, written back against the proposal (:func:`unview_residuals`), and the
+        logits are averaged over the views (the crop is cut once, the network runs on all views in one batch).
+
+        Parameters
+        ----------
+        points, ground : the frame's points (N, 4) and the ground height under each (N,)
+        boxes, labels, scores : the proposals (R, 7), their class index (R,) and stage-one score (R,)
+        second : (R,) bool, the second-pass proposals; none when None
+        views : 1, 2 or 4 (:class:`~.config.RefineInferenceParams`); ``self.inference.views`` when None
+        """
+        views = self.inference.views if views is None else RefineInferenceParams(views=views).views
+        feats, glob = crop_inputs(points, ground, boxes, labels, scores, self.cfg, second=second)
+        seen = [view_crops(feats, glob, turned, mirrored) for turned, mirrored in VIEWS[:views]]
+        rois = torch.as_tensor(boxes, dtype=torch.float32)
+        r = len(boxes)
+        res, conf = self(torch.as_tensor(np.concatenate([f for f, _ in seen])), torch.as_tensor(np.concatenate([g for _, g in seen])),
+                         torch.as_tensor(labels).repeat(views), torch.hypot(rois[:, 3], rois[:, 4]).repeat(views))
+        res = torch.stack([unview_residuals(res[k * r:(k + 1) * r], *VIEWS[k]) for k in range(views)]).mean(dim=0)
+        return decode_residuals(rois, res), conf.reshape(views, r).mean(dim=0)
+
+    @torch.no_grad()
     def detect(self, points: torch.Tensor):
         """Boxes (M, 7), scores (M,), labels (M,) for one frame of points (N, 4) (eval mode)."""
         from ..base import check_points
@@ -272,11 +339,8 @@ class PointRCNN(nn.Module):
         boxes, labels, scores, second, pts, ground = self.proposals(check_points(points.double().numpy()))
         if len(boxes) == 0:
             return torch.zeros(0, 7), torch.zeros(0), torch.zeros(0, dtype=torch.long)
-        feats, glob = crop_inputs(pts, ground, boxes, labels, scores, self.cfg, second=second)
+        refined, conf = self.refine(pts, ground, boxes, labels, scores, second)
         lab = torch.as_tensor(labels)
-        rois = torch.as_tensor(boxes, dtype=torch.float32)
-        res, conf = self(torch.as_tensor(feats), torch.as_tensor(glob), lab, torch.hypot(rois[:, 3], rois[:, 4]))
-        refined = decode_residuals(rois, res)
         score = torch.sigmoid(conf)
         keep = torch.nonzero(score >= self.cfg.score_threshold).flatten()
         refined, score, lab = refined[keep], score[keep], lab[keep]
