@@ -41,6 +41,9 @@ def add_parser(sub) -> None:
     parser.add_argument("--tune-seeds", type=int, nargs="+", default=[0], help="--kitti, --uav --tune-on, --scenarios --scenario-tuning: noise seeds the tuning uses (default 0)")
     parser.add_argument("--scenario-tuning", action="store_true", help="--scenarios: tune each filter's process noise "
                         "per scenario on --tune-seeds (one grid for all) before measuring on --seeds")
+    parser.add_argument("--motion", choices=("ca", "ctra"), default="ca", help="--scenarios: the UKF's and EKF's motion model: ca "
+                        "(the paper's constant acceleration, default) or ctra (constant turn rate and acceleration, the heading "
+                        "drives the velocity; both filters tune its two noises on one grid)")
     parser.add_argument("--passes", type=int, default=2, help="--kitti: coordinate-descent passes of the tuning (default 2)")
     parser.add_argument("--config", metavar="JSON", help="--uav: tracker parameters as a JSON object or file, or a preset name "
                         "(kitti, uav; default: the declared, KITTI-tuned ones)")
@@ -170,7 +173,8 @@ def run(args) -> int:
 
         seeds = args.seeds or list(range(20))
         tune_seeds = args.tune_seeds if args.scenario_tuning else None
-        res = {"seeds": seeds, "tune_seeds": tune_seeds, "position_rmse_m": scenario_table(seeds, tune_seeds=tune_seeds)}
+        res = {"seeds": seeds, "tune_seeds": tune_seeds, "motion": args.motion,
+               "position_rmse_m": scenario_table(seeds, tune_seeds=tune_seeds, motion=args.motion)}
         for name, row in res["position_rmse_m"].items():
             print(f"{name}: position RMSE " + ", ".join(f"{k} {row[k]:.4f} m" for k in ("ukf", "ekf", "kf", "detections"))
                   + f"; UKF - EKF {row['ukf_minus_ekf']:+.4f} +- {row['ukf_minus_ekf_se']:.4f} m (paired, 1 s.e.)"

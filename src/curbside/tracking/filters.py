@@ -16,7 +16,16 @@ change keeps its acceleration along the path). That rotation is the nonlinear pa
 linearises and the UKF carries through its sigma points (van der Merwe's scaled set). With
 ``accel_time`` > 0 the acceleration also fades by ``exp(-dt / accel_time)`` per step (Singer 1970;
 the process noise stays the white-jerk one), so a track that coasts for seconds is extrapolated at
-its last velocity rather than with an acceleration held for ever. Headings are
+its last velocity rather than with an acceleration held for ever. With ``motion="ctra"`` the UKF and EKF use instead the constant turn rate and acceleration model
+of vehicle tracking (Schubert, Richter and Wanielik 2008), in which the box heading drives the
+velocity, on an 11-D state
+
+    11-D (UKF, EKF, ``motion="ctra"``): x y z theta l w h  v omega a  vz
+
+(speed ``v`` along the heading, turn rate ``omega``, acceleration ``a`` along the path): the position
+moves by the exact integral of ``(v + a t) (cos, sin)(theta + omega t)`` over the step, the heading by
+``omega dt``. Its sines and cosines of the uncertain heading and turn are where sigma points and a
+Jacobian differ. The KF keeps its linear constant-velocity model in either case. Headings are
 wrapped to [-pi, pi) everywhere; covariances are symmetrised after every step, updated in Joseph
 form, and repaired to positive definite if rounding ever breaks that.
 """
@@ -32,6 +41,8 @@ THETA = 3
 N_MEAS = 7
 STATE_13 = ("x", "y", "z", "theta", "l", "w", "h", "vx", "vy", "vz", "ax", "ay", "az")
 STATE_10 = STATE_13[:10]
+STATE_CTRA = ("x", "y", "z", "theta", "l", "w", "h", "v", "omega", "a", "vz")
+MOTIONS = ("ca", "ctra")
 
 
 def wrap(angle):
@@ -57,6 +68,11 @@ class FilterParams:
     accel_time: float = field(default=0.0, metadata={"help": "13-D filters: the acceleration fades with this time constant (Singer's "
                                                             "manoeuvre model; a long coast does not extrapolate it for ever), s; 0: "
                                                             "constant, the paper's model", "range": (0.0, 1e4), "strict_lower": False})
+    motion: str = field(default="ca", metadata={"help": "UKF and EKF motion model: ca (the paper's 13-D constant acceleration) or "
+                                                        "ctra (11-D constant turn rate and acceleration, the heading drives the "
+                                                        "velocity)"})
+    yaw_accel: float = field(default=1.0, metadata={"help": "ctra: white-noise turn-rate acceleration density, rad^2/s^3", "range": (0, 1e4)})
+    init_turn_rate: float = field(default=1.0, metadata={"help": "ctra: initial turn-rate uncertainty (1 sigma), rad/s", "range": (0, 100.0)})
     turn_speed: float = field(default=1.0, metadata={"help": "v0 in the turn rate (vx ay - vy ax) / (|v|^2 + v0^2): keeps it finite at rest, m/s", "range": (0, 50.0)})
     ukf_alpha: float = field(default=1.0, metadata={"help": "UKF sigma-point spread alpha (van der Merwe)", "range": (0, 2.0)})
     ukf_beta: float = field(default=2.0, metadata={"help": "UKF beta (2 is optimal for Gaussians)", "range": (0.0, 10.0), "strict_lower": False})
@@ -64,6 +80,10 @@ class FilterParams:
 
     def __post_init__(self):
         _params.validate(self)
+        if self.motion not in MOTIONS:
+            from ..errors import ParameterError
+
+            raise ParameterError(f"FilterParams.motion = {self.motion!r}; use ca or ctra")
 
 
 def _symmetrise(P):
@@ -108,11 +128,18 @@ class BoxFilter:
         self.params = params or FilterParams()
         self.numba = numba  # compiled kernels (:mod:`curbside.tracking.kernels`); False: the numpy reference
         p = self.params
+        self.ctra = self.dim_x == 13 and p.motion == "ctra"  # the KF keeps its linear model
+        if self.ctra:
+            self.dim_x = len(STATE_CTRA)
         self.R = np.diag([p.sigma_position**2, p.sigma_position**2, p.sigma_height**2, p.sigma_heading**2,
                           p.sigma_size**2, p.sigma_size**2, p.sigma_size**2])
-        init = list(np.diag(self.R)) + [p.init_velocity**2] * 2 + [p.init_velocity**2 / 25]
-        if self.dim_x == 13:
-            init += [p.init_acceleration**2] * 2 + [p.init_acceleration**2 / 25]
+        init = list(np.diag(self.R))
+        if self.ctra:
+            init += [p.init_velocity**2, p.init_turn_rate**2, p.init_acceleration**2, p.init_velocity**2 / 25]
+        else:
+            init += [p.init_velocity**2] * 2 + [p.init_velocity**2 / 25]
+            if self.dim_x == 13:
+                init += [p.init_acceleration**2] * 2 + [p.init_acceleration**2 / 25]
         self.P0 = np.diag(init)
         self._q_cache: dict[float, np.ndarray] = {}
 
@@ -133,6 +160,8 @@ class BoxFilter:
 
     def _process_noise(self, dt: float) -> np.ndarray:
         p, d = self.params, self.dim_x
+        if self.ctra:
+            return _ctra_process_noise(p, dt)
         Q = np.zeros((d, d))
         for axis, q in ((0, p.jerk if d == 13 else p.accel), (1, p.jerk if d == 13 else p.accel), (2, p.vertical)):
             idx = [axis, 7 + axis] + ([10 + axis] if d == 13 else [])
@@ -184,6 +213,19 @@ class BoxFilter:
         """(n, 7) boxes of the states."""
         return x[:, :N_MEAS]
 
+    def velocity(self, x) -> np.ndarray:
+        """(n, 3) velocities (vx vy vz) of the states, whatever the state holds."""
+        if self.ctra:
+            return np.column_stack([x[:, 7] * np.cos(x[:, THETA]), x[:, 7] * np.sin(x[:, THETA]), x[:, 10]])
+        return x[:, 7:10]
+
+    def motion(self, s, dt: float) -> np.ndarray:
+        """The nonlinear motion model of the 13-D or 11-D filters on states ``s`` (..., d)."""
+        fade = accel_fade(dt, self.params.accel_time)
+        if self.ctra:
+            return ctra_model(s, dt, fade)
+        return ca_turn_model(s, dt, self.params.turn_speed, fade)
+
 
 def accel_fade(dt: float, accel_time: float) -> float:
     """Factor the acceleration keeps over ``dt`` (1 for the constant-acceleration model, ``accel_time`` = 0)."""
@@ -223,6 +265,77 @@ def ca_turn_model(s, dt: float, turn_speed: float, fade: float = 1.0) -> np.ndar
     return out
 
 
+def _ctra_process_noise(p: FilterParams, dt: float) -> np.ndarray:
+    """Process noise of the 11-D CTRA state for a step of ``dt`` s: white jerk along the path on (v, a),
+    white turn-rate acceleration on (theta, omega), white vertical acceleration on (z, vz), the
+    heading's and sizes' random walks, and the jerk's share of the position on both ground axes."""
+    Q = np.zeros((11, 11))
+    for idx, q in (([7, 9], p.jerk), ([THETA, 8], p.yaw_accel), ([2, 10], p.vertical)):
+        Q[np.ix_(idx, idx)] = _cv_block(q, dt)
+    Q[0, 0] = Q[1, 1] = p.jerk * dt**5 / 20
+    Q[THETA, THETA] += p.heading_rate * dt
+    Q[4:7, 4:7] = np.eye(3) * p.size_drift * dt
+    return Q
+
+
+def _sinc(phi):
+    """sin(phi) / phi, 1 at 0."""
+    return np.sinc(phi / np.pi)
+
+
+def ctra_path(phi):
+    """The normalised path integrals of the CTRA step, stable as the turn ``phi = omega dt`` goes to 0.
+
+    Over a step of length dt, ``integral (v + a t) exp(i (theta + omega t)) dt`` is
+    ``exp(i theta) (v dt (s1 + i c1) + a dt^2 (s2 + i c2))``; this returns ``(s1, c1, s2, c2)``, written
+    with half-angle sines so that no difference of nearly equal numbers is formed (the closed form
+    ``(sin(theta + omega dt) - sin theta) / omega`` loses every digit at small omega, which the EKF's
+    differences would see).
+    """
+    phi = np.asarray(phi, dtype=np.float64)
+    half = _sinc(0.5 * phi)
+    s1 = _sinc(phi)
+    c1 = np.sin(0.5 * phi) * half  # (1 - cos phi) / phi
+    s2 = s1 - 0.5 * half * half  # (cos phi + phi sin phi - 1) / phi^2
+    small = np.abs(phi) < 1e-2
+    safe = np.where(small, 1.0, phi)
+    # (sin phi - phi) / phi^2: its series where the difference would cancel
+    odd = np.where(small, -phi / 6 + phi**3 / 120 - phi**5 / 5040, (np.sin(safe) - safe) / (safe * safe))
+    return s1, c1, s2, odd + c1  # c2 = (sin phi - phi cos phi) / phi^2
+
+
+def ctra_model(s, dt: float, fade: float = 1.0) -> np.ndarray:
+    """The CTRA motion model on 11-D states ``s`` (..., 11) ``x y z theta l w h v omega a vz``.
+
+    Parameters
+    ----------
+    s : np.ndarray
+        States, any leading shape.
+    dt : float
+        Time step, s.
+    fade : float, optional
+        The factor the acceleration keeps over the step (:func:`accel_fade`); 1: none lost.
+
+    Returns
+    -------
+    np.ndarray
+        The states ``dt`` later, heading wrapped to [-pi, pi).
+    """
+    out = s.copy()
+    theta, v, omega, a = s[..., THETA], s[..., 7], s[..., 8], s[..., 9]
+    s1, c1, s2, c2 = ctra_path(omega * dt)
+    along = v * dt * s1 + a * dt * dt * s2
+    across = v * dt * c1 + a * dt * dt * c2
+    c, sn = np.cos(theta), np.sin(theta)
+    out[..., 0] = s[..., 0] + c * along - sn * across
+    out[..., 1] = s[..., 1] + sn * along + c * across
+    out[..., 2] = s[..., 2] + s[..., 10] * dt
+    out[..., THETA] = wrap(theta + omega * dt)
+    out[..., 7] = v + a * dt
+    out[..., 9] = a * fade
+    return out
+
+
 class KF(BoxFilter):
     """Linear constant-velocity Kalman filter on the 10-D state (AB3DMOT's model)."""
 
@@ -251,7 +364,7 @@ class KF(BoxFilter):
 
 
 class EKF(BoxFilter):
-    """Extended Kalman filter on the 13-D constant-acceleration state.
+    """Extended Kalman filter on the 13-D constant-acceleration state (or the 11-D CTRA one).
 
     The Jacobian of the motion model is taken by central differences on all tracks at once (the
     model is a closed form, and the differences keep one definition of it for all three filters;
@@ -265,17 +378,16 @@ class EKF(BoxFilter):
         n, d = x.shape
         step = np.eye(d) * self._h
         probes = np.concatenate([x[:, None, :] + step, x[:, None, :] - step], axis=1)  # (n, 2d, d)
-        fade = accel_fade(dt, self.params.accel_time)
-        f = ca_turn_model(probes, dt, self.params.turn_speed, fade)
+        f = self.motion(probes, dt)
         diff = f[:, :d] - f[:, d:]
         diff[..., THETA] = wrap(diff[..., THETA])
         F = np.swapaxes(diff, 1, 2) / (2 * self._h)  # (n, d, d): column j = df/dx_j
-        x_new = ca_turn_model(x, dt, self.params.turn_speed, fade)
+        x_new = self.motion(x, dt)
         return x_new, _symmetrise(F @ P @ np.swapaxes(F, 1, 2) + self.Q(dt))
 
 
 class UKF(BoxFilter):
-    """Unscented Kalman filter on the 13-D constant-acceleration state (seed paper 003), van der
+    """Unscented Kalman filter on the 13-D constant-acceleration state (seed paper 003; or the 11-D CTRA one), van der
     Merwe's scaled sigma points, circular mean for the heading."""
 
     name = "ukf"
@@ -308,12 +420,12 @@ class UKF(BoxFilter):
                 return x.copy(), P.copy()
             return kernel("ukf_predict")(np.ascontiguousarray(x, np.float64), np.ascontiguousarray(P, np.float64), self.Q(dt),
                                          self.wm, self.wc, self.dim_x + self.lam, float(dt), self.params.turn_speed,
-                                         accel_fade(dt, self.params.accel_time))
+                                         accel_fade(dt, self.params.accel_time), self.ctra)
         return self.predict_numpy(x, P, dt)
 
     def predict_numpy(self, x, P, dt: float):
         """Propagate states and covariances by ``dt`` seconds through the sigma points."""
-        Y = ca_turn_model(self.sigma_points(x, P), dt, self.params.turn_speed, accel_fade(dt, self.params.accel_time))
+        Y = self.motion(self.sigma_points(x, P), dt)
         mean = np.einsum("k,nkd->nd", self.wm, Y)
         # the heading's mean is circular: the weighted mean of unit vectors
         mean[:, THETA] = np.arctan2(self.wm @ np.sin(Y[..., THETA]).T, self.wm @ np.cos(Y[..., THETA]).T)

@@ -85,11 +85,47 @@ def model(s, out, dt, v0, fade):  # pragma: no cover - compiled
 
 
 @njit
-def ukf_predict(x, P, Q, wm, wc, scale, dt, v0, fade):  # pragma: no cover - compiled
+def sinc1(phi):  # pragma: no cover - compiled
+    """sin(phi) / phi, 1 at 0."""
+    if abs(phi) < 1e-8:
+        return 1.0 - phi * phi / 6
+    return np.sin(phi) / phi
+
+
+@njit
+def model_ctra(s, out, dt, fade):  # pragma: no cover - compiled
+    """:func:`curbside.tracking.filters.ctra_model` for one 11-D state ``s``, written into ``out``
+    (the path integrals as :func:`curbside.tracking.filters.ctra_path`)."""
+    for i in range(11):
+        out[i] = s[i]
+    theta, v, omega, a = s[3], s[7], s[8], s[9]
+    phi = omega * dt
+    half = sinc1(0.5 * phi)
+    s1 = sinc1(phi)
+    c1 = np.sin(0.5 * phi) * half
+    s2 = s1 - 0.5 * half * half
+    if abs(phi) < 1e-2:
+        c2 = -phi / 6 + phi**3 / 120 - phi**5 / 5040 + c1
+    else:
+        c2 = (np.sin(phi) - phi) / (phi * phi) + c1
+    along = v * dt * s1 + a * dt * dt * s2
+    across = v * dt * c1 + a * dt * dt * c2
+    c, sn = np.cos(theta), np.sin(theta)
+    out[0] = s[0] + c * along - sn * across
+    out[1] = s[1] + sn * along + c * across
+    out[2] = s[2] + s[10] * dt
+    out[3] = wrap1(theta + phi)
+    out[7] = v + a * dt
+    out[9] = a * fade
+
+
+@njit
+def ukf_predict(x, P, Q, wm, wc, scale, dt, v0, fade, ctra):  # pragma: no cover - compiled
     """Unscented prediction of every track ``dt`` s ahead through :func:`model`.
 
     Sigma points from a floored Cholesky factor of ``scale * P``; the heading's mean is the circular
     mean where the sigma points spread wide, else the mean of their offsets from the centre point.
+    The model is :func:`model` (13-D) or, with ``ctra``, :func:`model_ctra` (11-D).
 
     Parameters
     ----------
@@ -105,6 +141,8 @@ def ukf_predict(x, P, Q, wm, wc, scale, dt, v0, fade):  # pragma: no cover - com
         The sigma points' spread: they sit at the columns of the square root of ``scale * P``.
     dt, v0, fade
         As in :func:`model`.
+    ctra : bool
+        The 11-D CTRA model instead of the 13-D one.
 
     Returns
     -------
@@ -132,7 +170,10 @@ def ukf_predict(x, P, Q, wm, wc, scale, dt, v0, fade):  # pragma: no cover - com
                 sig[1 + d + k, i] = x[t, i] - L[i, k]
         for k in range(m):
             sig[k, 3] = wrap1(sig[k, 3])
-            model(sig[k], Y[k], dt, v0, fade)
+            if ctra:
+                model_ctra(sig[k], Y[k], dt, fade)
+            else:
+                model(sig[k], Y[k], dt, v0, fade)
         sn = 0.0
         cs = 0.0
         for i in range(d):

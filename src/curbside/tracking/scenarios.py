@@ -18,6 +18,10 @@ comparison is paired: per noise seed the same detections go to every filter, and
 ``tune_seeds`` each filter's process noise (the 13-D filters' jerk, the KF's acceleration) is
 picked per scenario from the same grid on those seeds, so no filter is compared at another's
 tuning.
+
+With ``motion="ctra"`` the UKF and the EKF both run the constant turn rate and acceleration model
+(:mod:`curbside.tracking.filters`), where the heading drives the velocity, and both tune its two
+noises (jerk and turn-rate acceleration) on one grid; the KF stays AB3DMOT's constant velocity.
 """
 from __future__ import annotations
 
@@ -160,6 +164,7 @@ def position_rmse(name: str, truth, seeds, params: FilterParams | None = None, s
 
 SCENARIOS = {"pedestrian_turn": pedestrian_turn, "car_speed_changes": car_speed_changes, "car_speed_steps": car_speed_steps}
 NOISE_GRID = (0.25, 0.5, 1.0, 2.0, 4.0, 8.0, 16.0)  # jerk (13-D filters) or acceleration (KF) density
+YAW_GRID = (0.1, 0.3, 1.0, 3.0, 10.0)  # with motion ctra: the turn-rate acceleration density, rad^2/s^3
 
 
 def tuned_params(name: str, truth, seeds, base: FilterParams | None = None, grid=NOISE_GRID) -> FilterParams:
@@ -190,20 +195,44 @@ def tuned_params(name: str, truth, seeds, base: FilterParams | None = None, grid
     base = base or FilterParams()
     key = "accel" if name == "kf" else "jerk"
     trials = [dataclasses.replace(base, **{key: q}) for q in grid]
+    if name != "kf" and base.motion == "ctra":  # its second noise, the turn's, on one grid for the UKF and the EKF
+        trials = [dataclasses.replace(t, yaw_accel=q) for t in trials for q in YAW_GRID]
     return min(trials, key=lambda p: position_rmse(name, truth, seeds, p))
 
 
-def scenario_table(seeds=range(20), params: FilterParams | None = None, tune_seeds=None) -> dict:
+def scenario_table(seeds=range(20), params: FilterParams | None = None, tune_seeds=None, motion: str | None = None) -> dict:
     """{scenario: row} with the position RMSE (m) of ukf, ekf and kf and of the raw detections over
     ``seeds``, the paired UKF - EKF difference (mean and standard error over the seeds) and, with
-    ``tune_seeds``, the process noise each filter was tuned to there."""
+    ``tune_seeds``, the process noise each filter was tuned to there.
+
+    Parameters
+    ----------
+    seeds : iterable of int
+        Noise seeds the RMSE is measured on.
+    params : FilterParams, optional
+        Filter settings; None: the defaults.
+    tune_seeds : iterable of int, optional
+        Tune each filter's process noise per scenario on these seeds first (one grid for all).
+    motion : str, optional
+        The UKF's and EKF's motion model (``ca`` or ``ctra``) on top of ``params``; the KF keeps its own.
+
+    Returns
+    -------
+    dict
+        One row per scenario.
+    """
+    import dataclasses
+
+    base = params or FilterParams()
+    if motion is not None:
+        base = dataclasses.replace(base, motion=motion)
     table = {}
     for name, make in SCENARIOS.items():
         truth = make()
         row, per_seed, noise = {}, {}, {}
         for f in ("ukf", "ekf", "kf"):
-            p = tuned_params(f, truth, list(tune_seeds), params) if tune_seeds is not None else (params or FilterParams())
-            noise[f] = p.accel if f == "kf" else p.jerk
+            p = tuned_params(f, truth, list(tune_seeds), base) if tune_seeds is not None else base
+            noise[f] = p.accel if f == "kf" else ({"jerk": p.jerk, "yaw_accel": p.yaw_accel} if p.motion == "ctra" else p.jerk)
             per_seed[f] = seed_rmse(f, truth, seeds, p)
             row[f] = position_rmse(f, truth, seeds, p)
         raw = [np.sum((noisy(truth, s)[10:, :2] - truth[10:, :2]) ** 2, axis=1) for s in seeds]

@@ -273,7 +273,7 @@ class Tracker:
         # a coasted box carries its track's mean detection score
         score = np.where(matched[report], det_score[report], self.score_sum[report] / np.maximum(self.hits[report], 1))
         self._rows.append((np.full(len(report), frame), self.key[report], self.out_id[report] >= 0, matched[report],
-                           self.cls[report], self.x[report, :7], self.x[report, 7:10], score))
+                           self.cls[report], self.x[report, :7], self.filter.velocity(self.x[report]), score))
 
     @property
     def records(self) -> list[TrackRecord]:
