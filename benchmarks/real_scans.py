@@ -179,12 +179,15 @@ SMOOTH_GRID = {f"weight {w:g}, height scale {h:g} m, {'ground classes' if g else
 
 # The road-relative context columns of a _rel design (ContextParams.relative_windows): 2.5-16.5 m.
 RELATIVE_WINDOWS = (5, 9, 17, 33)
+# The object segments' grid cell of a _seg design (ContextParams.segment_cell), m.
+SEGMENT_CELL = 0.5
 
 
 #: Flags a design name may carry after its method (rf2_sim_reach_smooth): what each adds.
 DESIGN_FLAGS = {"sim": "the --sim frames in training", "rel": "the road-relative context columns",
                 "reach": "the ground-connectivity feature columns (FeatureParams.reach)",
-                "noreach": "no ground-connectivity columns", "smooth": "smoothed labels (semantic.smooth)"}
+                "noreach": "no ground-connectivity columns", "seg": "the object-segment context columns (ContextParams.segment_cell)",
+                "smooth": "smoothed labels (semantic.smooth)"}
 
 
 def _design(design: str, args) -> tuple[ModelParams, bool, bool, ContextParams, FeatureParams]:
@@ -198,7 +201,8 @@ def _design(design: str, args) -> tuple[ModelParams, bool, bool, ContextParams, 
     stages = 2 if method.endswith("2") else 1
     params = ModelParams(method=method.removesuffix("2"), max_iter=args.max_iter,
                          samples_per_class=args.samples_per_class, stages=stages)
-    context = ContextParams(relative_windows=RELATIVE_WINDOWS if "rel" in flags else ())
+    context = ContextParams(relative_windows=RELATIVE_WINDOWS if "rel" in flags else (),
+                            segment_cell=SEGMENT_CELL if "seg" in flags else 0.0)
     fparams = FeatureParams(voxel=args.voxel)
     if "reach" in flags or "noreach" in flags:
         fparams = dataclasses.replace(fparams, reach="reach" in flags)
@@ -235,6 +239,7 @@ def run_design(design, args, scans_of, truth, cache) -> dict:
     print_table(f"learned {params.method}, {stages} stage{'s' if stages > 1 else ''}"
                 + (f" + road-relative context ({RELATIVE_WINDOWS} cells)" if context.relative_windows else "")
                 + (" + ground-connectivity features (reach)" if fparams.reach else "")
+                + (f" + object-segment context ({context.segment_cell:g} m cells)" if context.segment_cell else "")
                 + f" ({len(extra)} simulated frames in "
                 f"training; fit {np.mean(fit_s):.0f} s a fold)"
                 + (f"; labels smoothed (semantic.smooth), setting per held-out sequence chosen on the others: {chosen}"

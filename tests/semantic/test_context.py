@@ -135,3 +135,29 @@ def test_road_relative_context_of_a_kerb():
     assert col["signed_distance_road"][y > 7.5].min() > col["signed_distance_road"][(y > 4) & (y < 4.5)].max()
     with pytest.raises(ParameterError):
         ContextParams(relative_windows=(0,))
+
+
+def test_object_segments_of_a_car_and_a_pole():
+    # a 4 x 1.8 x 1.5 m box of voxels (a car) and a 5 m pole 6 m from it, on road voxels
+    g = np.arange(0.1, 4.0, 0.2)
+    car = np.array([(x, y, z) for x in g for y in np.arange(0.1, 1.8, 0.2) for z in np.arange(-1.5, 0.0, 0.2)])
+    pole = np.column_stack([np.full(25, 10.0), np.full(25, 5.0), np.arange(-1.6, 3.4, 0.2)])
+    road = np.array([(x, y, -1.7) for x in np.arange(-2, 12, 0.2) for y in np.arange(-2, 6, 0.2)])
+    xyz = np.concatenate([car, pole, road])
+    cls = np.concatenate([np.full(len(car), L.OTHER), np.full(len(pole), L.OTHER), np.full(len(road), L.ROAD)])
+    params = ContextParams(segment_cell=0.5)
+    names = context_names(params)
+    assert names[:len(context_names(ContextParams()))] == context_names(ContextParams())
+    F = context_features(xyz, _one_hot(cls), params)
+    col = {n: k for k, n in enumerate(names)}
+    c, p, r = 0, len(car), len(car) + len(pole)
+    # a box's side is sqrt(12 variance) of its voxels' spread: 20 and 9 voxels of 0.2 m
+    assert F[c, col["segment_length"]] == pytest.approx(4.0, abs=0.05)
+    assert F[c, col["segment_width"]] == pytest.approx(1.8, abs=0.05)
+    assert F[c, col["segment_height"]] == pytest.approx(1.4, abs=1e-5)
+    assert F[c, col["segment_log_voxels"]] == pytest.approx(np.log(len(car)))
+    assert F[p + 3, col["segment_above_bottom"]] == pytest.approx(0.6, abs=1e-5)
+    assert F[p, col["segment_height"]] == pytest.approx(4.8, abs=1e-5) and F[p, col["segment_width"]] < 0.01
+    assert F[c, col["segment_p_other"]] == pytest.approx(1.0)
+    # ground voxels are in no segment: zeros, and their own probabilities
+    assert (F[r:, col["segment_length"]] == 0).all() and (F[r:, col["segment_p_road"]] == 1).all()

@@ -17,7 +17,7 @@ from scipy import ndimage
 
 from ..params import validate
 from .features import plan_grid
-from .labels import CLASS_NAMES, N_CLASSES, ROAD, SIDEWALK
+from .labels import CLASS_NAMES, N_CLASSES, OTHER_GROUND, ROAD, SIDEWALK
 
 #: Classes of the road-relative columns (ContextParams.relative_windows).
 RELATIVE_CLASSES = (ROAD, SIDEWALK)
@@ -27,6 +27,12 @@ RELATIVE_CLASSES_NAMES = tuple(CLASS_NAMES[c] for c in RELATIVE_CLASSES)
 NO_SURFACE = 5.0
 #: Distance cap of the signed distances, m.
 MAX_SIGNED_DISTANCE = 30.0
+
+#: Shape columns of a voxel's object segment (ContextParams.segment_cell).
+SEGMENT_SHAPE = ("segment_length", "segment_width", "segment_height", "segment_log_voxels", "segment_above_bottom",
+                 "segment_below_top")
+#: Ground classes: voxels the first stage most likely calls one of these belong to no segment.
+GROUND_CLASSES = (ROAD, SIDEWALK, OTHER_GROUND)
 
 #: Bumped whenever a context feature's definition changes: second stages stamped with another are refused.
 CONTEXT_SET_VERSION = 1
@@ -47,6 +53,10 @@ class ContextParams:
     relative_windows: tuple = field(default=(), metadata={
         "help": "BEV windows (cells, odd) of each voxel's height above the road- and sidewalk-weighted mean "
                 "height around it, and the signed distances to the road and sidewalk areas; () none"})
+    segment_cell: float = field(default=0.0, metadata={
+        "help": "cell of the object segments (voxels the first stage calls off the ground, joined where they touch "
+                "in a grid of this cell): each voxel reads its segment's size and mean class probabilities; 0 none",
+        "range": (0.0, 5.0), "strict_lower": False})
 
     def __post_init__(self):
         validate(self)
@@ -67,6 +77,8 @@ def context_names(params: ContextParams = ContextParams()) -> tuple[str, ...]:
     if params.relative_windows:
         names += [f"above_{c}{w * params.bev_cell:g}m" for c in RELATIVE_CLASSES_NAMES for w in params.relative_windows]
         names += [f"signed_distance_{c}" for c in RELATIVE_CLASSES_NAMES]
+    if params.segment_cell:
+        names += list(SEGMENT_SHAPE) + [f"segment_p_{c}" for c in CLASS_NAMES]
     return tuple(names)
 
 
@@ -145,7 +157,52 @@ def _write_context(xyz, proba, params: ContextParams, out: np.ndarray) -> None:
     col = _bev_means(xy, proba, params, out, N_CLASSES)
     col = _ray_means(xy, proba, params, out, col)
     if params.relative_windows:
-        _relative_to_road(np.asarray(xyz, dtype=np.float64), proba, params, out, col)
+        col = _relative_to_road(np.asarray(xyz, dtype=np.float64), proba, params, out, col)
+    if params.segment_cell:
+        _segment_context(np.asarray(xyz, dtype=np.float64), proba, params.segment_cell, out, col)
+
+
+def _segment_context(xyz, proba, cell: float, out: np.ndarray, col: int) -> int:
+    """Write into ``out[:, col:]`` each voxel's object segment: its plan length and width (from
+    the spread of its voxels: sqrt(12 variance) along its principal axes, a box's sides), height,
+    log voxel count, the voxel's height above its bottom and below its top, and the segment's mean
+    class probabilities. A segment joins the voxels the first stage calls off the ground (ground
+    classes below 1/2) whose ``cell`` grid cells touch (26 neighbours); ground voxels get 0 and
+    their own probabilities. Return the next free column."""
+    off = proba[:, list(GROUND_CLASSES)].sum(axis=1) < 0.5
+    n_cols = len(SEGMENT_SHAPE)
+    out[:, col:col + n_cols] = 0.0
+    out[:, col + n_cols:col + n_cols + N_CLASSES] = proba
+    if off.sum() == 0:
+        return col + n_cols + N_CLASSES
+    pts = xyz[off]
+    ijk = np.floor((pts - pts.min(axis=0)) / cell).astype(np.int64)
+    occupied = np.zeros(tuple(ijk.max(axis=0) + 1), dtype=bool)
+    occupied[ijk[:, 0], ijk[:, 1], ijk[:, 2]] = True
+    labels, n = ndimage.label(occupied, structure=np.ones((3, 3, 3), dtype=bool))
+    seg = labels[ijk[:, 0], ijk[:, 1], ijk[:, 2]] - 1
+    count = np.bincount(seg, minlength=n).astype(np.float64)
+    mean = lambda v: np.bincount(seg, weights=v, minlength=n) / count  # noqa: E731 (per-segment means)
+    mx, my = mean(pts[:, 0]), mean(pts[:, 1])
+    cxx = mean(pts[:, 0] ** 2) - mx ** 2
+    cyy = mean(pts[:, 1] ** 2) - my ** 2
+    cxy = mean(pts[:, 0] * pts[:, 1]) - mx * my
+    half_trace, det = (cxx + cyy) / 2, cxx * cyy - cxy ** 2
+    root = np.sqrt(np.maximum(half_trace ** 2 - det, 0.0))
+    major, minor = np.maximum(half_trace + root, 0.0), np.maximum(half_trace - root, 0.0)
+    top, bottom = np.full(n, -np.inf), np.full(n, np.inf)
+    np.maximum.at(top, seg, pts[:, 2])
+    np.minimum.at(bottom, seg, pts[:, 2])
+    rows = np.flatnonzero(off)
+    out[rows, col] = np.sqrt(12 * major)[seg]
+    out[rows, col + 1] = np.sqrt(12 * minor)[seg]
+    out[rows, col + 2] = (top - bottom)[seg]
+    out[rows, col + 3] = np.log(count)[seg]
+    out[rows, col + 4] = pts[:, 2] - bottom[seg]
+    out[rows, col + 5] = top[seg] - pts[:, 2]
+    for c in range(N_CLASSES):
+        out[rows, col + n_cols + c] = mean(proba[off, c])[seg]
+    return col + n_cols + N_CLASSES
 
 
 def _relative_to_road(xyz, proba, params: ContextParams, out: np.ndarray, col: int) -> int:
