@@ -144,6 +144,31 @@ def test_high_scores_confirm_at_birth():
     assert track_frames([(0, box, ["Car"], [0.9])], TrackerParams(min_hits=3)) == []  # off by default
 
 
+def test_score_history_confirms_and_pedestrians_have_their_own_scores():
+    car = [0.0, 0, 0.8, 0, 4, 1.8, 1.5]
+    walker = [6.0, 0, 0.9, 0, 0.8, 0.6, 1.7]
+
+    def frames(car_scores, walker_scores):
+        return [(k, np.array([car, walker]), ["Car", "Pedestrian"], [c, w]) for k, (c, w) in enumerate(zip(car_scores, walker_scores))]
+
+    params = dict(min_hits=100, confirm_score=0.8, confirm_hits=2, interpolate=False)
+    # one sure box among unsure ones confirms nothing; the second sure one confirms, and the frames before are backfilled
+    out = track_frames(frames([0.9, 0.5, 0.5, 0.9, 0.5], [0.9, 0.5, 0.5, 0.5, 0.5]), TrackerParams(**params))
+    assert {r.cls for r in out} == {"Car"} and [r.frame for r in out] == [0, 1, 2, 3, 4]
+    assert track_frames(frames([0.9, 0.5], [0.9, 0.5]), TrackerParams(**params)) == []
+    # pedestrians confirmed at their own score (one sure box at 0.6), cars still need two at 0.8
+    out = track_frames(frames([0.9, 0.5], [0.65, 0.5]), TrackerParams(**{**params, "confirm_hits": 1, "confirm_score_pedestrian": 0.6}))
+    assert {r.cls for r in out} == {"Car", "Pedestrian"}
+    out = track_frames(frames([0.7, 0.5], [0.65, 0.5]), TrackerParams(**{**params, "confirm_hits": 1, "confirm_score_pedestrian": 0.6}))
+    assert {r.cls for r in out} == {"Pedestrian"}
+    # a pedestrian birth score above the box's score starts no pedestrian track; -1 leaves birth_score to them
+    born = TrackerParams(min_hits=1, birth_score=0.3, birth_score_pedestrian=0.7)
+    assert {r.cls for r in track_frames(frames([0.5], [0.5]), born)} == {"Car"}
+    assert {r.cls for r in track_frames(frames([0.5], [0.5]), TrackerParams(min_hits=1, birth_score=0.3))} == {"Car", "Pedestrian"}
+    with pytest.raises(ParameterError, match="birth_score_pedestrian"):
+        TrackerParams(birth_score_pedestrian=-0.5)
+
+
 def _walk_then_stand(walk=15, gap=20):
     """A pedestrian walking 1.5 m/s along x for ``walk`` frames, then standing where it stopped,
     unseen for ``gap`` frames, then seen there again for 4 frames."""

@@ -14,7 +14,9 @@ the filters in :mod:`curbside.tracking.filters`. Per frame:
 3. update the matched tracks; unmatched tracks coast (their prediction stands) and are deleted
    after ``max_age`` frames without a detection (tentative ones after ``max_age_tentative``);
 4. unmatched detections scoring at least ``birth_score`` and ``high_score`` start tentative
-   tracks, confirmed after ``min_hits`` detections (at once where the detection scores ``confirm_score`` or more); only
+   tracks, confirmed after ``min_hits`` detections, or once ``confirm_hits`` of them score
+   ``confirm_score`` or more (with 1: at once where the first does; both scores may be set apart for
+   pedestrians, whose false boxes score higher with a learned detector); only
    confirmed tracks are reported, and with ``backfill`` a track's tentative frames are reported
    once it is confirmed (offline use), plus up to ``output_coast`` predicted frames after its
    last detection; with ``stitch_gap``, a track lost and found again later keeps its id
@@ -64,8 +66,15 @@ class TrackerParams:
                                                             "start a track; 0: one association for all", "range": (0.0, 1.0),
                                                             "strict_lower": False})
     birth_score: float = field(default=0.3, metadata={"help": "smallest detection score that starts a track (any score may update one)", "range": (0.0, 1.0), "strict_lower": False})
-    confirm_score: float = field(default=1.5, metadata={"help": "a track born of a detection scoring at least this is confirmed at "
-                                                                "once, without min_hits (above 1: never)", "range": (0.0, 1.5), "strict_lower": False})
+    confirm_score: float = field(default=1.5, metadata={"help": "a track with confirm_hits detections scoring at least this is "
+                                                                "confirmed, without min_hits (above 1: never)", "range": (0.0, 1.5), "strict_lower": False})
+    confirm_hits: int = field(default=1, metadata={"help": "detections scoring at least confirm_score that confirm a track (1: its "
+                                                           "first sure one, at birth; more: a score history, which a lone false "
+                                                           "box with a high score seldom has)", "range": (1, 100)})
+    birth_score_pedestrian: float = field(default=-1.0, metadata={"help": "birth_score for pedestrians; -1: birth_score",
+                                                                  "range": (-1.0, 1.0), "strict_lower": False})
+    confirm_score_pedestrian: float = field(default=-1.0, metadata={"help": "confirm_score for pedestrians; -1: confirm_score",
+                                                                    "range": (-1.0, 1.5), "strict_lower": False})
     backfill: bool = field(default=True, metadata={"help": "report a confirmed track's tentative frames too (offline tracking)"})
     interpolate: bool = field(default=True, metadata={"help": "offline: a track's missed frames between two detections are reported, "
                                                                "interpolated between them (else only output_coast predicted ones)"})
@@ -81,6 +90,16 @@ class TrackerParams:
             raise ParameterError(f"TrackerParams.cost = {self.cost!r}; use distance or iou")
         if self.output_coast > self.max_age:
             raise ParameterError(f"TrackerParams.output_coast = {self.output_coast} is out of range: must be <= max_age ({self.max_age})")
+        for name in ("birth_score_pedestrian", "confirm_score_pedestrian"):
+            if -1.0 < getattr(self, name) < 0.0:
+                raise ParameterError(f"TrackerParams.{name} = {getattr(self, name)} is out of range: -1 (as for the other classes) or >= 0")
+
+    def class_scores(self, cls: str) -> tuple[float, float]:
+        """(birth score, confirm score) of class ``cls``."""
+        if cls in PEDESTRIAN_CLASSES:
+            return (self.birth_score if self.birth_score_pedestrian < 0 else self.birth_score_pedestrian,
+                    self.confirm_score if self.confirm_score_pedestrian < 0 else self.confirm_score_pedestrian)
+        return self.birth_score, self.confirm_score
 
 
 # Tuned settings beside the declared (KITTI-tuned) defaults: {name: ({TrackerParams field: value},
@@ -162,10 +181,13 @@ class Tracker:
         self.misses = np.zeros(0, dtype=np.int64)
         self.out_id = np.zeros(0, dtype=np.int64)  # -1 while tentative
         self.score_sum = np.zeros(0)
+        self.sure_hits = np.zeros(0, dtype=np.int64)  # detections scoring at least the class's confirm score
         self.last_seen = np.zeros((0, 2))  # ground-plane position after each track's last update
         self.key = np.zeros(0, dtype=np.int64)
         self._class_names: list[str] = []
         self._class_gate: list[float] = []
+        self._class_birth: list[float] = []
+        self._class_confirm: list[float] = []
         self._next_key = 0
         self._next_id = 1
         self.last_frame: int | None = None
@@ -178,6 +200,9 @@ class Tracker:
             if name not in self._class_names:
                 self._class_names.append(name)
                 self._class_gate.append(self.params.gate_pedestrian if name in PEDESTRIAN_CLASSES else self.params.gate_car)
+                birth, confirm = self.params.class_scores(name)
+                self._class_birth.append(birth)
+                self._class_confirm.append(confirm)
             codes[k] = self._class_names.index(name)
         return codes
 
@@ -229,6 +254,7 @@ class Tracker:
         self.hits[rows] += 1
         self.misses[rows] = 0
         self.score_sum[rows] += scores[cols]
+        self.sure_hits[rows] += scores[cols] >= np.asarray(self._class_confirm)[self.cls[rows]]
         self.misses[~matched] += 1
         self.last_frame = frame
         self._confirm_and_report(frame, matched, rows, cols, scores)
@@ -259,7 +285,7 @@ class Tracker:
 
     def _confirm_and_report(self, frame, matched, rows, cols, scores) -> None:
         p = self.params
-        newly = (self.out_id < 0) & (self.hits >= p.min_hits)
+        newly = (self.out_id < 0) & ((self.hits >= p.min_hits) | (self.sure_hits >= p.confirm_hits))
         for k in np.flatnonzero(newly):
             self.out_id[k] = self._next_id
             self._id_of_key[int(self.key[k])] = self._next_id
@@ -333,11 +359,11 @@ class Tracker:
         keep = np.where(confirmed, self.misses <= p.max_age, self.misses <= p.max_age_tentative)
         if keep.all():
             return
-        for name in ("x", "P", "cls", "hits", "misses", "out_id", "score_sum", "last_seen", "key"):
+        for name in ("x", "P", "cls", "hits", "misses", "out_id", "score_sum", "sure_hits", "last_seen", "key"):
             setattr(self, name, getattr(self, name)[keep])
 
     def _birth(self, frame, boxes, det_cls, scores) -> None:
-        new = scores >= self.params.birth_score
+        new = scores >= np.asarray(self._class_birth)[det_cls]
         if not new.any():
             return
         boxes, det_cls, scores = boxes[new], det_cls[new], scores[new]
@@ -352,10 +378,12 @@ class Tracker:
         self.misses = np.concatenate([self.misses, np.zeros(n, np.int64)])
         self.out_id = np.concatenate([self.out_id, -np.ones(n, np.int64)])
         self.score_sum = np.concatenate([self.score_sum, scores])
+        sure = scores >= np.asarray(self._class_confirm)[det_cls]
+        self.sure_hits = np.concatenate([self.sure_hits, sure.astype(np.int64)])
         self.last_seen = np.concatenate([self.last_seen, x[:, :2]])
         self.key = np.concatenate([self.key, keys])
-        # confirmed at birth: every track with min_hits 1, else those of a detection scoring confirm_score or more
-        at_birth = (self.params.min_hits <= 1) | (scores >= self.params.confirm_score)
+        # confirmed at birth: every track with min_hits 1, else (with confirm_hits 1) those of a sure detection
+        at_birth = (self.params.min_hits <= 1) | (sure & (self.params.confirm_hits <= 1))
         self._rows.append((np.full(n, frame), keys, at_birth, np.ones(n, bool), det_cls, x[:, :7], np.zeros((n, 3)), scores.copy()))
         for k in len(self.x) - n + np.flatnonzero(at_birth):
             self.out_id[k] = self._next_id
