@@ -9,10 +9,12 @@ Scans are read from DATA/seedN (``curbside simulate phone --seed N --out DATA/se
 when missing), or from a folder given as ``--scan DIR`` (repeatable).  Tuned on seeds 1-3 (the
 shape and pattern checks), 1-3, 11-17 (the fused-dash split) and 1-3, 11-21 plus the walks of
 seeds 31 and 32 (the worn-dash check, ``accept_worn``); report on seeds the tuning never saw
-(session 15: 61-66).  ``--set NAME=VALUE`` overrides a :class:`MarkingParams` field (e.g. the run
+(session 15: 61-69; session 16 looked at the misses of 61-69 too: report on 101 and up).  ``--set NAME=VALUE`` overrides a :class:`MarkingParams` field (e.g. the run
 before the fused-dash split: ``--set split_fused=false``; before the worn-dash check:
 ``--set accept_worn=false``).  ``--misses`` prints, for each real dash missed, the markings found
-within 3 m of it (kind, status, reason, size), for per-miss inspection.
+within 3 m of it (kind, status, reason, size), for per-miss inspection.  ``--prepared DIR`` keeps
+each scan's truth and perturbed copy, so that an old library (``PYTHONPATH=OLD/src``) and the new
+one score the same scans with the perturbation made once.
 """
 from __future__ import annotations
 
@@ -38,6 +40,9 @@ def main() -> int:
                     help="a `curbside simulate phone` folder to add (its seed is read from meta.json)")
     ap.add_argument("--set", nargs="*", default=[], metavar="NAME=VALUE", help="MarkingParams overrides")
     ap.add_argument("--misses", action="store_true", help="print the markings near every real dash missed")
+    ap.add_argument("--prepared", type=Path,
+                    help="folder of each scan's truth and perturbed copy: read where there, else written (an old "
+                         "and a new library scored on the same scans, the second run skips the perturbation)")
     args = ap.parse_args()
     params = _params(args.set)
     rows = {"clean": [], "perturbed": []}
@@ -48,8 +53,7 @@ def main() -> int:
             subprocess.run([sys.executable, "-m", "curbside.cli.main", "simulate", "phone", "--seed", str(seed),
                             "--out", str(scan)], check=True, stdout=subprocess.DEVNULL)
         cloud = curbside.read(scan / "phone.laz")
-        truth = ev.load_truth(scan, cloud)
-        hard, fakes = ev.perturb(cloud, truth, seed=1000 + seed, n_fakes=args.fakes)
+        truth, hard, fakes = _prepare(args.prepared, seed, scan, cloud, args.fakes)
         for name, c, f in (("clean", cloud, []), ("perturbed", hard, fakes)):
             t0 = time.process_time()
             result = extract_markings(c, params)
@@ -74,6 +78,30 @@ def main() -> int:
     if args.json:
         Path(args.json).write_text(json.dumps(out, indent=1, default=float))
     return 0
+
+
+def _prepare(folder, seed, scan, cloud, n_fakes):
+    """(truth, perturbed copy, fakes) of a scan, from ``folder`` where it holds them (the perturbed
+    copy differs from the scan in ``rgb`` only), else computed and, with ``folder``, stored there."""
+    import pickle
+
+    import numpy as np
+    from curbside.evaluation import markings as ev
+
+    path = None if folder is None else folder / f"seed{seed}_{n_fakes}.pkl"
+    if path is not None and path.is_file():
+        truth, rgb, fakes = pickle.loads(path.read_bytes())
+        hard = cloud.copy()
+        hard["rgb"] = rgb
+        return truth, hard, fakes
+    truth = ev.load_truth(scan, cloud)
+    hard, fakes = ev.perturb(cloud, truth, seed=1000 + seed, n_fakes=n_fakes)
+    if path is not None:
+        folder.mkdir(parents=True, exist_ok=True)
+        tmp = path.with_suffix(".tmp")
+        tmp.write_bytes(pickle.dumps((truth, np.asarray(hard["rgb"]), fakes), protocol=pickle.HIGHEST_PROTOCOL))
+        tmp.replace(path)
+    return truth, hard, fakes
 
 
 def _print_misses(result, truth, min_covered: float = 0.98) -> None:

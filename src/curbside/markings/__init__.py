@@ -8,7 +8,8 @@ Steps: road surface (``curbside.clean.road_surface``) -> top-down raster at 0.02
 white pixels against the local background, shadow-proof (``extract``) -> one best-fit rectangle
 per blob, four corners and one centroid (``extract``); a dash fused with a zebra bar split from it
 (``fused``) -> pattern check: dashes, solid lines, zebra bars accepted, false white patches
-rejected, missing dashes predicted, a predicted dash on paint accepted (``pattern``).  The
+rejected, missing dashes predicted, a predicted dash on paint accepted (``pattern``); what the scan
+shows one period before and after each dash, along the road's curve (``neighbours``, ``arc``).  The
 intensity path (``intensity``) does the same on LiDAR intensity (AHN, MLS).
 """
 from __future__ import annotations

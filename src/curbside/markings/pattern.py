@@ -90,13 +90,15 @@ def _conflicts(a: Candidate, b: Candidate, std, p) -> bool:
     return parallel and abs(across) < p.lane_separation and abs(along) < 2 * std.period
 
 
-def validate_dashes(dashes: list[Candidate], std: MarkingStandard, p: MarkingParams, empty_neighbours=None):
+def validate_dashes(dashes: list[Candidate], std: MarkingStandard, p: MarkingParams, neighbours=None):
     """Per dash: (accepted, reason), and the dash lines (lists of indices) whose dashes were accepted.
 
-    In a conflict (a dash beside another line, off its pattern) the dash of the longer line wins;
-    between lines of equal length, the one whose pattern is contradicted less by the scan wins:
-    ``empty_neighbours(i)`` counts the places one period before and after dash ``i`` that the scan
-    covers and where no dash was found.  A tie rejects both.
+    In a conflict (a dash beside another line, off its pattern) the dash of the longer line wins.
+    Between lines of equal length, the one whose pattern the scan contradicts less wins, and where
+    that ties, the one it confirms more: ``neighbours(i)`` gives (empty, seen) for dash ``i``, how
+    many of the places one period before and after it the scan covers and shows no dash on, and how
+    many show one (also where the scan saw only part of the place: a real line's next dash cut by
+    the scan's end, against bare road beside it).  A tie on both rejects both.
 
     Parameters
     ----------
@@ -106,8 +108,8 @@ def validate_dashes(dashes: list[Candidate], std: MarkingStandard, p: MarkingPar
         Dash and gap lengths of the pattern.
     p : MarkingParams
         Tolerances of the pattern check.
-    empty_neighbours : callable, optional
-        ``empty_neighbours(i) -> int`` as above; None breaks no tie.
+    neighbours : callable, optional
+        ``neighbours(i) -> (int, int)`` as above; None breaks no tie.
 
     Returns
     -------
@@ -119,8 +121,11 @@ def validate_dashes(dashes: list[Candidate], std: MarkingStandard, p: MarkingPar
     groups = _lines(dashes, std, p)
     group_of = {i: g for g in groups for i in g}
 
-    def penalty(group):
-        return sum(empty_neighbours(i) for i in group) if empty_neighbours else 0
+    def evidence(group):
+        if not neighbours:
+            return 0, 0
+        counts = [neighbours(i) for i in group]
+        return sum(e for e, _ in counts), sum(s for _, s in counts)
 
     verdict = [(True, "")] * len(dashes)
     for i, a in enumerate(dashes):
@@ -132,10 +137,13 @@ def validate_dashes(dashes: list[Candidate], std: MarkingStandard, p: MarkingPar
                 if len(gj) > len(gi):
                     verdict[i] = (False, "off the pattern of the dash line beside it")
                 elif len(gj) == len(gi):
-                    pi, pj = penalty(gi), penalty(gj)
-                    if pi > pj:
+                    (ei, si), (ej, sj) = evidence(gi), evidence(gj)
+                    if ei > ej:
                         verdict[i] = (False, "off the pattern: the scan shows no dash where its pattern needs one")
-                    elif pi == pj:
+                    elif ei == ej and si < sj:
+                        verdict[i] = (False, "off the pattern: the scan shows a dash one period from the dash beside "
+                                             "it, none from this one")
+                    elif ei == ej and si == sj:
                         verdict[i] = (False, "ambiguous: another dash off its pattern lies beside it")
     accepted_lines = [g for g in groups if all(verdict[i][0] for i in g)]
     return verdict, accepted_lines

@@ -9,6 +9,8 @@ import numpy as np
 from ..errors import DataError
 from .pattern import predict_missing, shape_class, validate_dashes, zebra_rows
 from .extract import Candidate, find_candidates, white_mask_rgb
+from .arc import CORE, paint_profile, rect_samples
+from .neighbours import neighbour_evidence, on_line, painted_pose
 from .params import MarkingParams
 from .raster import TopDownRaster, rasterize
 from .result import Marking, MarkingResult
@@ -144,22 +146,16 @@ def _marking(c: Candidate, raster, kind, status, source, reason="") -> Marking:
                    reason, float(c.rectangularity), float(c.edge_support), bool(c.truncated), painted, int(c.vertices))
 
 
-def _rect_pixels(raster, centre, heading, length, width, step=0.05):
-    u = np.array([np.cos(heading), np.sin(heading)])
-    v = np.array([-u[1], u[0]])
-    a, b = np.meshgrid(np.arange(-length / 2, length / 2 + 1e-9, step), np.arange(-width / 2, width / 2 + 1e-9, step))
-    xy = centre + a.ravel()[:, None] * u + b.ravel()[:, None] * v
-    px = np.rint(raster.to_pixel(xy)).astype(np.int64)
-    ny, nx = raster.shape
-    inside = (px[:, 0] >= 0) & (px[:, 0] < nx) & (px[:, 1] >= 0) & (px[:, 1] < ny)
-    return px, inside
+def _missing_markings(lines, raster, covered, accepted_dashes, std, p, source, white=None, solids=()) -> list[Marking]:
+    """Dashes the pattern predicts where none was accepted (inside the scanned area).
 
-
-def _missing_markings(lines, raster, covered, accepted_dashes, std, p, source) -> list[Marking]:
-    """Dashes the pattern predicts where none was accepted (inside the scanned area)."""
+    Where the white mask shows no dash at the predicted place, the place is searched along the
+    road's possible curves from the line's nearest dash (:func:`~curbside.markings.neighbours.painted_pose`):
+    a lone dash's heading says nothing of the curve, and one period on a 60 m curve its next dash
+    lies a metre off that heading.  A dash found there on an accepted dash is no missing one."""
 
     def covered_share(centre, heading):
-        px, inside = _rect_pixels(raster, centre, heading, std.dash_length, std.line_width)
+        px, inside = rect_samples(raster, centre, heading, std.dash_length, std.line_width)
         return float(covered[px[inside, 1], px[inside, 0]].sum()) / max(len(px), 1)
 
     def occupied(centre):
@@ -168,45 +164,21 @@ def _missing_markings(lines, raster, covered, accepted_dashes, std, p, source) -
     out = []
     for line in lines:
         for centre, heading in predict_missing(line, std, p, covered_share, occupied):
-            px, inside = _rect_pixels(raster, centre, heading, std.dash_length, std.line_width)
+            if white is not None and _pattern_paint(raster, white, centre, heading, std, p, solids) is None:
+                anchor = min(line, key=lambda d: float(np.hypot(*(d.centre - centre))))
+                u = np.array([np.cos(anchor.heading), np.sin(anchor.heading)])
+                found = painted_pose(raster, white, covered, anchor.centre, anchor.heading,
+                                     float((centre - anchor.centre) @ u), std, p, solids)
+                if found is not None and occupied(found[0]):
+                    continue
+                if found is not None and _pattern_paint(raster, white, found[0], found[1], std, p, solids):
+                    centre, heading = found[0], found[1]
+            px, inside = rect_samples(raster, centre, heading, std.dash_length, std.line_width)
             pix = px[inside]
             fake = Candidate(np.asarray(centre), std.dash_length, std.line_width, heading, 0.0, float("nan"), 0,
                              float("nan"), False, pix)
             out.append(_marking(fake, raster, "dash", "missing", source, "predicted by the dash pattern"))
     return out
-
-
-def _empty_neighbours(dashes, cands, raster, covered, std, p, white=None):
-    """A function of dash index: how many of the two places one period before and after it the
-    scan covers and shows no paint on (under half of the dash's rectangle white; without a white
-    mask: no candidate centred within the phase tolerance): evidence against its pattern."""
-    memo: dict[int, int] = {}
-
-    def count(i):
-        if i in memo:
-            return memo[i]
-        d = dashes[i]
-        u = np.array([np.cos(d.heading), np.sin(d.heading)])
-        n = 0
-        for sign in (-1.0, 1.0):
-            centre = d.centre + sign * std.period * u
-            px, inside = _rect_pixels(raster, centre, d.heading, std.dash_length, std.line_width)
-            seen = px[inside]
-            share = float(covered[seen[:, 1], seen[:, 0]].sum()) / max(len(px), 1)
-            if share < p.min_coverage:
-                continue
-            if white is not None:
-                painted = float(white[seen[:, 1], seen[:, 0]].astype(bool).mean()) >= 0.5
-                if not painted and p.accept_worn:  # a worn dash there is no evidence against the pattern
-                    painted = _shows_worn_dash(*_paint_profile(raster, white, centre, d.heading, std,
-                                                               p.worn_bin_length), p)
-            else:
-                painted = any(np.hypot(*(c.centre - centre)) <= p.phase_tolerance for c in cands)
-            n += not painted
-        memo[i] = n
-        return n
-
-    return count
 
 
 def classify_candidates(cands: list[Candidate], raster, covered, p: MarkingParams, source: str,
@@ -238,13 +210,17 @@ def classify_candidates(cands: list[Candidate], raster, covered, p: MarkingParam
     dash_idx = [i for i, (k, r) in enumerate(kinds) if k == "dash" and not r]
     zebra_idx = [i for i, (k, _) in enumerate(kinds) if k == "zebra"]
     dashes = [cands[i] for i in dash_idx]
-    empty = _empty_neighbours(dashes, cands, raster, covered, std, p, white)
-    verdict, lines = validate_dashes(dashes, std, p, empty)
-    for g in [g for g in lines if len(g) == 1 and empty(g[0]) > 0]:
-        # a dash without a partner where the scan covers a place its pattern needs one, and shows none
+    solids = [(c.centre, c.heading, c.length) for c, (k, r) in zip(cands, kinds) if k == "solid" and not r]
+    zebra_ok = zebra_rows([cands[i] for i in zebra_idx], std, p)
+    bars = [(cands[i].centre, cands[i].heading, cands[i].length, cands[i].width)
+            for k, i in enumerate(zebra_idx) if zebra_ok[k]]
+    evidence = neighbour_evidence(dashes, cands, raster, covered, std, p, white, solids, bars)
+    verdict, lines = validate_dashes(dashes, std, p, evidence)
+    for g in [g for g in lines if len(g) == 1 and evidence(g[0])[0] > evidence(g[0])[1]]:
+        # a dash without a partner where the scan covers a place its pattern needs one and shows
+        # none, and no other place one period away shows one
         verdict[g[0]] = (False, "no dash one period away, where the scan covers the road")
         lines.remove(g)
-    zebra_ok = zebra_rows([cands[i] for i in zebra_idx], std, p)
     status = {}
     for k, i in enumerate(dash_idx):
         status[i] = ("accepted", "") if verdict[k][0] else ("rejected", verdict[k][1])
@@ -256,7 +232,7 @@ def classify_candidates(cands: list[Candidate], raster, covered, p: MarkingParam
         out.append(_marking(c, raster, "other" if kind == "zebra" else kind, st, source, why))
     accepted_dashes = [cands[dash_idx[k]] for k in range(len(dash_idx)) if verdict[k][0]]
     dash_lines = [[cands[dash_idx[k]] for k in g] for g in lines]
-    out += _missing_markings(dash_lines, raster, covered, accepted_dashes, std, p, source)
+    out += _missing_markings(dash_lines, raster, covered, accepted_dashes, std, p, source, white, solids)
     # a worn candidate of its own (observed corners) first; the pattern's rectangle where none is
     out = _confirm_worn(out, std, p)
     if white is not None:
@@ -264,57 +240,35 @@ def classify_candidates(cands: list[Candidate], raster, covered, p: MarkingParam
     return out
 
 
-def _paint_profile(raster, white, centre, heading, std, bin_length: float) -> tuple[float, float]:
-    """(white share of a dash rectangle, lowest white share of its ``bin_length`` stretches along it);
-    samples off the raster count as bare."""
-    px, inside = _rect_pixels(raster, centre, heading, std.dash_length, std.line_width)
-    painted = np.zeros(len(px), dtype=bool)
-    painted[inside] = white[px[inside, 1], px[inside, 0]].astype(bool)
-    if not len(px):
-        return 0.0, 0.0
-    # _rect_pixels lays its samples (a 0.05 m grid) row by row across the dash, each row along all of it
-    n_along = np.arange(-std.dash_length / 2, std.dash_length / 2 + 1e-9, 0.05).size
-    n_bins = max(1, int(round(std.dash_length / bin_length))) if bin_length > 0 else 1
-    column_bin = np.minimum(np.arange(n_along) * n_bins // n_along, n_bins - 1)
-    bins = np.tile(column_bin, len(px) // n_along)
-    shares = np.bincount(bins, weights=painted, minlength=n_bins) / np.bincount(bins, minlength=n_bins)
-    return float(painted.mean()), float(shares.min())
+def _pattern_paint(raster, white, centre, heading, std, p: MarkingParams, solids=()) -> str | None:
+    """Why a dash the pattern predicts at (``centre``, ``heading``) is painted, or None where it
+    is not: paint over nearly all of its rectangle's core (:data:`~curbside.markings.arc.CORE`) (``split_fused``: a zebra bar or a white patch
+    painted over it, its stub too short for :mod:`.fused` to split), or worn paint (``accept_worn``):
+    patchy white, but along the whole dash, which a dash line crossing the gaps between zebra bars,
+    or bare road, does not show.  Paint on an accepted solid line is no dash of a broken line."""
+    from .fused import MIN_PAINTED
 
-
-def _shows_worn_dash(share: float, weakest: float, p: MarkingParams) -> bool:
-    """Whether a dash rectangle's paint profile (:func:`_paint_profile`) is a worn dash's."""
-    return share >= p.worn_min_paint and weakest >= p.worn_min_bin
-
-
-def _on_solid_line(m: Marking, solids: list[Marking], std) -> bool:
-    """Whether a predicted dash lies on an accepted solid line (whose paint is no worn dash)."""
-    for solid in solids:
-        u = np.array([np.cos(solid.heading), np.sin(solid.heading)])
-        d = m.centroid[:2] - solid.centroid[:2]
-        along, across = abs(float(d @ u)), abs(float(d @ np.array([-u[1], u[0]])))
-        if across < std.line_width and along < (solid.length + std.dash_length) / 2:
-            return True
-    return False
+    if on_line(centre, solids, std):
+        return None
+    _, core, _ = paint_profile(raster, white, centre, heading, std, p.worn_bin_length, width=CORE * std.line_width)
+    _, share, weakest = paint_profile(raster, white, centre, heading, std, p.worn_bin_length)
+    if p.split_fused and core >= MIN_PAINTED:
+        return "inside another marking's paint, placed by the dash pattern"
+    if p.accept_worn and share >= p.worn_min_paint and weakest >= p.worn_min_bin:
+        return f"worn paint along the whole dash ({share:.0%} white), placed by the dash pattern"
+    return None
 
 
 def _confirm_painted(markings: list[Marking], raster, white, std, p: MarkingParams) -> list[Marking]:
-    """A dash the pattern predicts where the white mask shows it: accepted at the place the pattern
-    gives, with no painted corner. Two cases: paint over nearly all of its rectangle (``split_fused``:
-    a zebra bar painted over it, its stub too short for :mod:`.fused` to split), and worn paint
-    (``accept_worn``): patchy white, but along the whole dash, which a dash line crossing the gaps
-    between zebra bars, or bare road, does not show."""
-    from .fused import MIN_PAINTED
-
-    solids = [m for m in markings if m.status == "accepted" and m.kind == "solid"]
+    """A dash the pattern predicts where the white mask shows it (:func:`_pattern_paint`): accepted
+    at the place the pattern gives, with no painted corner."""
+    solids = [(m.centroid, m.heading, m.length) for m in markings if m.status == "accepted" and m.kind == "solid"]
     out = []
     for m in markings:
         if m.status == "missing":
-            share, weakest = _paint_profile(raster, white, m.centroid[:2], m.heading, std, p.worn_bin_length)
-            if p.split_fused and share >= MIN_PAINTED:
-                m = m.with_status("accepted", "inside another marking's paint, placed by the dash pattern", kind="dash")
-            elif p.accept_worn and _shows_worn_dash(share, weakest, p) and not _on_solid_line(m, solids, std):
-                m = m.with_status("accepted", f"worn paint along the whole dash ({share:.0%} white), placed by the "
-                                  "dash pattern", kind="dash")
+            why = _pattern_paint(raster, white, m.centroid[:2], m.heading, std, p, solids)
+            if why is not None:
+                m = m.with_status("accepted", why, kind="dash")
         out.append(m)
     return out
 

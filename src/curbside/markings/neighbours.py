@@ -1,0 +1,184 @@
+"""The scan's evidence about a dash's pattern: what lies one period before and after it.
+
+A real dash has dashes one period away along its line (unless one is missing, or the scan ends);
+a false dash-shaped patch has bare road there.  For each of the two places this module says
+whether the scan covers it and shows no dash (``empty``: evidence against the pattern) or shows
+one (``seen``: evidence for it), and where along the road the next dash lies
+(:func:`painted_pose`).  Both follow the road's curve (:mod:`curbside.markings.arc`): the places
+are searched over every arc the pattern check allows, not along the dash's own heading, which on
+a 60 m curve misses the next dash by more than a metre.
+
+Paint on an accepted solid line (an edge line beside a dash line) shows no dash.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from .arc import CORE, arc_poses, paint_profile, rect_samples, shows_whole_dash
+
+#: a place partly scanned (the scan's end cuts it) shows a dash where at least this share of it is seen
+MIN_SEEN = 0.25
+
+
+def on_line(centre, lines, std) -> bool:
+    """Whether a dash centred at ``centre`` lies on one of ``lines`` ((centre, heading, length) each)."""
+    for c, heading, length in lines:
+        u = np.array([np.cos(heading), np.sin(heading)])
+        d = np.asarray(centre)[:2] - np.asarray(c)[:2]
+        along, across = abs(float(d @ u)), abs(float(d @ np.array([-u[1], u[0]])))
+        if across < std.line_width and along < (length + std.dash_length) / 2:
+            return True
+    return False
+
+
+def road_heading(centre, solids, max_across: float = 8.0):
+    """Heading of the road at ``centre`` from the accepted solid line piece beside it (edge lines run
+    parallel to the dash line: the road's tangent at the same station), or None where no piece
+    spans the station within ``max_across``."""
+    best, heading = max_across, None
+    for c, h, length in solids:
+        u = np.array([np.cos(h), np.sin(h)])
+        d = np.asarray(centre)[:2] - np.asarray(c)[:2]
+        along, across = abs(float(d @ u)), abs(float(d @ np.array([-u[1], u[0]])))
+        if along <= length / 2 + 1.0 and across < best:
+            best, heading = across, float(h)
+    return heading
+
+
+def _turn(a: float, b: float) -> float:
+    """Angle between two undirected headings, rad."""
+    return abs((a - b + np.pi / 2) % np.pi - np.pi / 2)
+
+
+def _straight_place(raster, covered, white, centre, heading, std, p) -> tuple[bool, bool]:
+    """(scanned, shows paint) of the place straight along the dash's heading: scanned over
+    ``min_coverage`` of it, paint over half of it or a worn dash's profile (no paint without a
+    white mask)."""
+    px, inside = rect_samples(raster, centre, heading, std.dash_length, std.line_width)
+    seen = px[inside]
+    scanned = float(covered[seen[:, 1], seen[:, 0]].sum()) / max(len(px), 1) >= p.min_coverage
+    if white is None:
+        return scanned, False
+    painted = bool(len(seen)) and float(white[seen[:, 1], seen[:, 0]].astype(bool).mean()) >= 0.5
+    if not painted and p.accept_worn:  # a worn dash there is no evidence against the pattern
+        _, share, weakest = paint_profile(raster, white, centre, heading, std, p.worn_bin_length)
+        painted = share >= p.worn_min_paint and weakest >= p.worn_min_bin
+    return scanned, painted
+
+
+def painted_pose(raster, white, covered, centre, heading: float, s: float, std, p, solids=(), min_share=0.0,
+                 width=None):
+    """(centre, heading, white share) of the best-painted dash rectangle one signed arclength ``s``
+    along any arc the pattern allows (curvature up to ``1 / p.min_radius``) from a dash at
+    ``centre``, ``heading``, where paint runs along all of it (:func:`~curbside.markings.arc.shows_whole_dash`,
+    over the scanned samples, at least ``MIN_SEEN`` scanned, ``min_share`` white) and it is on no
+    solid line; None where no arc shows one.
+
+    Parameters
+    ----------
+    raster, white, covered
+        The scan's raster, white mask and scanned pixels.
+    centre, heading : array (2,), float
+        The dash the arcs leave from.
+    s : float
+        Signed arclength along it, m (a period, or a whole number of them).
+    std, p
+        The marking standard and parameters.
+    solids : list of (centre, heading, length)
+        Accepted solid lines, whose paint shows no dash.
+    min_share : float
+        White share the rectangle needs.
+    width : float, optional
+        Width of the rectangle judged (default: the line's).
+
+    Returns
+    -------
+    tuple or None
+    """
+    centres, headings = arc_poses(centre, heading, s, 1.0 / p.min_radius)
+    tolerance = np.radians(p.heading_tolerance_deg)
+
+    def fits(c, h):
+        seen, share, weakest = paint_profile(raster, white, c, h, std, p.worn_bin_length, covered, width)
+        if seen < MIN_SEEN or share < min_share or not shows_whole_dash(share, weakest, p):
+            return None
+        if on_line(c, solids, std):
+            return None
+        road = road_heading(c, solids)
+        return share if road is None or _turn(road, h) <= tolerance else None
+
+    best = None
+    for c, h in zip(centres, headings):
+        share = fits(c, h)
+        if share is not None and (best is None or share > best[2]):
+            best = (c, float(h), share)
+    return _refine(best, fits) if best is not None else None
+
+
+def _refine(pose, fits, shifts=np.arange(-0.06, 0.0601, 0.02), turns=np.radians(np.arange(-1.0, 1.01, 0.5))):
+    """The pose near ``pose`` (shifted across, turned) whose rectangle ``fits`` the paint best: the
+    arcs step 5 cm across and the line is 15 cm wide, so the best arc may run along its edge."""
+    c0, h0, best_share = pose
+    best = pose
+    for dh in turns:
+        h = h0 + dh
+        v = np.array([-np.sin(h), np.cos(h)])
+        for dv in shifts:
+            share = fits(c0 + dv * v, h)
+            if share is not None and share > best_share:
+                best, best_share = (c0 + dv * v, float(h), share), share
+    return best
+
+
+def neighbour_evidence(dashes, cands, raster, covered, std, p, white=None, solids=(), others=()):
+    """A function of dash index: (empty, seen), how many of the two places one period before and
+    after it the scan covers and shows no dash on (evidence against its pattern) and how many
+    show a dash (evidence for it, also where the scan saw only part of the place).
+
+    A place shows a dash where straight along the dash's heading half of it is white (or a worn
+    dash's profile), or along some arc of the road paint covers nearly all of a dash's core
+    (:func:`painted_pose`, ``MIN_PAINTED`` of :mod:`.fused` of the middle ``CORE`` of its width: worn paint or a wide patch that an arc
+    crosses says too little).  Paint on another accepted marking (``others``: zebra bars, as
+    (centre, heading, length, width)) is neither: a real dash may lie inside a bar, and a false
+    dash in a gap of the line may reach the bars of a crossing.  Without a white mask: a candidate
+    centred within the phase tolerance of the straight place."""
+    from .fused import MIN_PAINTED
+
+    memo: dict[int, tuple[int, int]] = {}
+
+    def evidence(i):
+        if i in memo:
+            return memo[i]
+        d = dashes[i]
+        u = np.array([np.cos(d.heading), np.sin(d.heading)])
+        empty = seen = 0
+        for sign in (-1.0, 1.0):
+            centre = d.centre + sign * std.period * u
+            scanned, painted = _straight_place(raster, covered, white, centre, d.heading, std, p)
+            if white is None:
+                painted = any(np.hypot(*(c.centre - centre)) <= p.phase_tolerance for c in cands)
+            elif not painted:
+                found = painted_pose(raster, white, covered, d.centre, d.heading, sign * std.period, std, p, solids,
+                                     MIN_PAINTED, CORE * std.line_width)
+                if found is not None:
+                    painted, centre = True, found[0]
+            if painted and _on_marking(centre, others, std):
+                continue
+            seen += painted
+            empty += scanned and not painted
+        memo[i] = (empty, seen)
+        return memo[i]
+
+    return evidence
+
+
+def _on_marking(centre, others, std) -> bool:
+    """Whether a dash rectangle centred at ``centre`` overlaps one of ``others`` ((centre, heading,
+    length, width) each, parallel to it)."""
+    for c, heading, length, width in others:
+        u = np.array([np.cos(heading), np.sin(heading)])
+        d = np.asarray(centre)[:2] - np.asarray(c)[:2]
+        along, across = abs(float(d @ u)), abs(float(d @ np.array([-u[1], u[0]])))
+        if across < (width + std.line_width) / 2 and along < (length + std.dash_length) / 2:
+            return True
+    return False
