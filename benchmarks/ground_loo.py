@@ -94,14 +94,14 @@ def leave_one_out(tables: dict[str, np.ndarray], grid: dict):
 
 
 def refined_slope_errors(cloud, slopes, neighbours: int = 12) -> np.ndarray:
-    """Total error (%) of the airborne SMRF (plane refinement with ``neighbours``) for each slope:
-    the shipped code path."""
+    """Total error (%) of the airborne SMRF (plane refinement with ``neighbours``, the terrain-segment
+    test off) for each slope: the shipped code path before the segment test."""
     from curbside.ground import AIRBORNE_PARAMS
 
     truth = cloud["classification"] == 2
     out = []
     for slope in slopes:
-        params = dataclasses.replace(AIRBORNE_PARAMS["smrf"], slope=slope, refine_neighbours=neighbours)
+        params = dataclasses.replace(AIRBORNE_PARAMS["smrf"], slope=slope, refine_neighbours=neighbours, terrain_slope=0.0)
         mask = classify_ground(cloud, "smrf", params).mask
         out.append(100.0 * np.count_nonzero(mask != truth) / len(truth))
     return np.asarray(out)
@@ -123,9 +123,15 @@ def main() -> int:
                     help="only the variants tried for issue 14, each scored leave-one-out (about 10 minutes)")
     ap.add_argument("--low-outliers", action="store_true",
                     help="only SMRF's low-outlier depth with the slope, scored leave-one-out (a few minutes)")
+    ap.add_argument("--segments", action="store_true",
+                    help="only SMRF's terrain-segment test against the slope alone, each scored leave-one-out "
+                         "(about 10 minutes; --cache keeps its tables)")
     args = ap.parse_args()
     grid = QUICK if args.quick else GRID
     clouds = {s: curbside.read(SHARED / "isprs" / f"{s}-utm.laz") for s in SAMPLES}
+    if args.segments:
+        print_segments(clouds, args.cache)
+        return 0
     if args.variants:
         print_variants(clouds)
     if args.variants or args.low_outliers:
@@ -320,7 +326,8 @@ def _line_opening_need(surface, cell, longest, orientations=4):
 def _airborne(cloud, **change):
     from curbside.ground import AIRBORNE_PARAMS
 
-    return classify_ground(cloud, "smrf", dataclasses.replace(AIRBORNE_PARAMS["smrf"], **change)).mask
+    # the airborne SMRF without its terrain-segment test, with ``change`` on top
+    return classify_ground(cloud, "smrf", dataclasses.replace(AIRBORNE_PARAMS["smrf"], **{"terrain_slope": 0.0, **change})).mask
 
 
 def _error(mask, truth):
@@ -495,6 +502,96 @@ def print_point_low_outliers(clouds: dict) -> None:
         print(f"depth {depth:g}, {spacings} spacings: " + " ".join(f"{e:6.2f}" for e in held)
               + f"   mean {np.mean(held):.2f}  (slopes " + ", ".join(f"{chosen[n][0]['slope']:g}" for n in SAMPLES)
               + f"; at 0.125 on all five {np.mean([tables[n][3] for n in SAMPLES]):.2f})")
+
+
+
+# --- SMRF's terrain-segment test (curbside.ground.segments), issue 14 ----------------------------
+#: the grid each fold chooses from: segment link and edge (point spacings), SMRF's slope, the
+#: terrain slope (0 = the test off: the slope alone) and the segment gradient
+SEGMENT_GRID = {
+    "terrain_link": (2.0, 2.5, 3.0),
+    "terrain_edge": (2.0, 2.5, 3.0),
+    "slope": (0.05, 0.075, 0.1, 0.125, 0.15),
+    "terrain_slope": (0.0, 0.15, 0.2, 0.3, 0.4, 0.6),
+    "terrain_gradient": (0.4, 0.5, 0.6, 0.7, 0.8, 0.9, 1.0),
+}
+
+
+def segment_errors(xyz: np.ndarray, truth: np.ndarray) -> np.ndarray:
+    """Total error (%) of the airborne SMRF with the terrain-segment test over SEGMENT_GRID (itertools.product
+    order); the test's labels are the shipped code's (the two SMRF masks, then segment_gradients)."""
+    from curbside.ground.segments import segment_gradients
+
+    g = SEGMENT_GRID
+    masks = {s: _airborne(xyz, slope=s) for s in set(g["slope"]) | set(g["terrain_slope"]) - {0.0}}
+    out = np.full(tuple(len(v) for v in g.values()), np.nan)
+    for (a, link), (b, edge), (c, slope), (d, steep) in itertools.product(*(enumerate(g[k]) for k in list(g)[:4])):
+        if steep == 0.0:
+            out[a, b, c, d, :] = _error(masks[slope], truth)
+            continue
+        if steep <= slope:
+            continue  # SMRFParams refuses a terrain slope that is not steeper
+        candidates, gradients = segment_gradients(xyz, masks[slope], masks[steep], link, edge)
+        for e, limit in enumerate(g["terrain_gradient"]):
+            mask = masks[slope].copy()
+            mask[candidates[gradients <= limit]] = True
+            out[a, b, c, d, e] = _error(mask, truth)
+    return out
+
+
+def _loo_rows(tables: dict, grid: dict, extra: dict | None = None):
+    """leave_one_out over SAMPLES, with ``extra`` tables (never scored) added to every fold's choice."""
+    rows = {}
+    for held in SAMPLES:
+        train = [tables[n] for n in SAMPLES if n != held] + list((extra or {}).values())
+        best = int(np.nanargmin(np.mean(train, axis=0)))
+        rows[held] = (settings(grid, best), float(tables[held].ravel()[best]))
+    return rows
+
+
+def print_segments(clouds: dict, cache: Path | None) -> None:
+    """The slope alone (the shipped protocol before the segment test) and SMRF with the terrain-segment
+    test, both with the plane refinement, each with its settings chosen on the other four samples; then
+    the same with the AHN tile (its producer's class 2 as truth) added to every fold's choice."""
+    cached = dict(np.load(cache)) if cache and cache.exists() else {}
+    shape = tuple(len(v) for v in SEGMENT_GRID.values())
+    ahn = curbside.read(SHARED / "ahn" / "ahn_2386_9702.laz")
+    data = {**{n: (c.xyz, c["classification"] == 2) for n, c in clouds.items()},
+            "ahn": (ahn.xyz, np.asarray(ahn["classification"]) == 2)}
+    tables, slope_tables = {}, {}
+    for name, (xyz, truth) in data.items():
+        key = f"segments_{name}"
+        if key not in cached or cached[key].shape != shape:
+            t0 = time.perf_counter()
+            cached[key] = segment_errors(xyz, truth)
+            print(f"{name}: {cached[key].size} settings in {time.perf_counter() - t0:.0f} s", flush=True)
+            if cache:
+                np.savez(cache, **cached)
+        tables[name] = cached[key]
+        slope_tables[name] = np.array([_error(_airborne(xyz, slope=s), truth) for s in GRID["slope"]])
+    old = _loo_rows(slope_tables, {"slope": GRID["slope"]})
+    new = _loo_rows(tables, SEGMENT_GRID)
+    new_ahn = _loo_rows(tables, SEGMENT_GRID, {"ahn": tables["ahn"]})
+    print("\nairborne SMRF (refinement 12), total error % per held-out sample, settings chosen on the other four:")
+    print(f"{'':44s} " + " ".join(f"{s:>7s}" for s in SAMPLES) + "    mean")
+    for title, rows in (("slope alone (before)", old), ("terrain-segment test", new),
+                        ("terrain-segment test, AHN tile in every fold", new_ahn)):
+        print(f"{title:44s} " + " ".join(f"{rows[s][1]:7.2f}" for s in SAMPLES)
+              + f"  {np.mean([rows[s][1] for s in SAMPLES]):6.2f}")
+    print("\nsettings chosen per fold (segment test):")
+    for s in SAMPLES:
+        print(f"  {s}: " + ", ".join(f"{k} {v:g}" for k, v in new[s][0].items()))
+    allmean = np.mean([tables[s] for s in SAMPLES], axis=0)
+    best = int(np.nanargmin(allmean))
+    print("chosen on all five: " + ", ".join(f"{k} {v:g}" for k, v in settings(SEGMENT_GRID, best).items())
+          + f" -> mean {allmean.ravel()[best]:.2f} % (in-sample), AHN {tables['ahn'].ravel()[best]:.2f} %")
+    from curbside.ground import AIRBORNE_PARAMS
+
+    shipped = AIRBORNE_PARAMS["smrf"]
+    errors = {n: _error(classify_ground(xyz, "smrf", shipped).mask, truth) for n, (xyz, truth) in data.items()}
+    print("shipped airborne SMRF (" + ", ".join(f"{k} {getattr(shipped, k):g}" for k in SEGMENT_GRID)
+          + "): " + " ".join(f"{n} {e:.2f}" for n, e in errors.items())
+          + f"; mean of the five {np.mean([errors[s] for s in SAMPLES]):.2f} % (in-sample)")
 
 
 if __name__ == "__main__":

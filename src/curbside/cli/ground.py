@@ -497,7 +497,26 @@ def _pick_tiled(args, catalog):
     if method not in TILED_METHODS:
         raise ParameterError(f"--method {method} has no declared buffer, so it cannot run tile by tile; use --method "
                              f"{' or '.join(TILED_METHODS)}, or run one file untiled (no --tile/--workers/--scheduler)")
+    if method == "smrf" and params.terrain_slope:
+        params, why = _without_segment_test(args, params, why)
     return method, params, why
+
+
+def _without_segment_test(args, params, why):
+    """SMRF's terrain-segment test judges whole segments, which one tile does not see: a tiled run drops it
+    from a preset or --method auto's settings (with a warning) and refuses it where it was given."""
+    import logging
+
+    from ..errors import ParameterError
+
+    if hasattr(args, "smrf_terrain_slope"):
+        raise ParameterError(f"--smrf-terrain-slope {params.terrain_slope:g}: the terrain-segment test judges whole "
+                             "segments, which one tile does not see; run one file untiled (no --tile/--buffer/--workers/"
+                             "--scheduler), or give --smrf-terrain-slope 0")
+    logging.getLogger(__name__).warning(
+        "ground: a tiled run leaves out SMRF's terrain-segment test (it judges whole segments, which one tile does not "
+        "see): the tiles get the airborne SMRF with --smrf-terrain-slope 0; run one file untiled for the test")
+    return dataclasses.replace(params, terrain_slope=0.0), f"{why}; terrain-segment test off (tiled run)"
 
 
 def _first_file_xyz(first):

@@ -107,9 +107,25 @@ class SMRFParams:
     refine_neighbours: int = field(default=0, metadata={
         "help": "curbside extension: drop ground points standing above the plane of this many nearest ground "
                 "points by more than the threshold (0 = the paper's filter)", "range": (0, 256), "strict_lower": False})
+    terrain_slope: float = field(default=0.0, metadata={
+        "help": "curbside extension: points ground at this steeper slope but not at --smrf-slope become ground where "
+                "their segment rises gently from the ground around it (embankments, terraces); 0 = off (the paper's "
+                "filter); untiled runs only", "range": (0, None), "strict_lower": False})
+    terrain_gradient: float = field(default=0.6, metadata={
+        "help": "terrain_slope: a segment is terrain when the median rise over run from its edge points to the "
+                "nearest ground point is at most this", "range": (0, None)})
+    terrain_link: float = field(default=2.5, metadata={
+        "help": "terrain_slope: points within this many point spacings of each other in plan share a segment",
+        "range": (0, None)})
+    terrain_edge: float = field(default=3.0, metadata={
+        "help": "terrain_slope: a segment's edge points lie within this many point spacings of the ground",
+        "range": (0, None)})
 
     def __post_init__(self):
         validate(self)
+        if 0 < self.terrain_slope <= self.slope:
+            raise ParameterError(f"SMRFParams.terrain_slope = {self.terrain_slope:g} is not steeper than slope "
+                                 f"{self.slope:g}: give a steeper terrain slope, or 0 to turn the segment test off")
 
 
 

@@ -197,20 +197,59 @@ def simple_morphological_filter(cloud, params: SMRFParams | None = None, origin=
     the untiled run's cells; without it the grid starts at the data's minimum.
     """
     params = params or SMRFParams()
+    if params.terrain_slope and origin is not None:
+        raise ParameterError("SMRF's terrain-segment test (terrain_slope) judges whole segments, which one tile does not "
+                             "see: run the file untiled, or give terrain_slope 0 (--smrf-terrain-slope 0) for a tiled run")
     xyz = coordinates(cloud, "SMRF")
+    crs = getattr(cloud, "crs", None)
     t0 = time.perf_counter()
     surface, known, lo = minimum_surface(xyz, params, origin)
     t1 = time.perf_counter()
-    c = params.cell
-    objects = ~known | (_largest_slopes(surface, c, params.window) > params.slope)
+    need = _largest_slopes(surface, params.cell, params.window)
+    objects = ~known | (need > params.slope)
     t2 = time.perf_counter()
-    grid, mask = classify_against_dtm(xyz, surface, known, objects, lo, params, getattr(cloud, "crs", None))
+    grid, mask = classify_against_dtm(xyz, surface, known, objects, lo, params, crs)
     t3 = time.perf_counter()
     timings = {"minimum_surface": t1 - t0, "opening": t2 - t1, "classify": t3 - t2}
     if params.refine_neighbours:
         mask = refine_ground(xyz, mask, params.refine_neighbours, params.threshold, params.scalar)
         timings["refine"] = time.perf_counter() - t3
-    return GroundResult(mask, "smrf", grid, params, timings, {"object_cells": int(objects.sum())})
+    extra = {"object_cells": int(objects.sum())}
+    if params.terrain_slope:
+        t4 = time.perf_counter()
+        grid, mask, taken = _terrain_step(xyz, mask, surface, known, need, lo, params, crs)
+        timings["terrain_segments"] = time.perf_counter() - t4
+        extra["terrain_points"] = taken
+    return GroundResult(mask, "smrf", grid, params, timings, extra)
+
+
+def _terrain_step(xyz, mask, surface, known, need, lo, params: SMRFParams, crs):
+    """Step 6 (``terrain_slope``): the same filter at the steeper slope, its extra ground kept where the
+    segment test (:mod:`curbside.ground.segments`) calls it terrain; the DTM redrawn with the cells those
+    points fall in as ground cells.  Returns (DTMGrid, mask, number of points taken back)."""
+    from .segments import terrain_segments
+
+    steep_objects = ~known | (need > params.terrain_slope)
+    _, steep = classify_against_dtm(xyz, surface, known, steep_objects, lo, params)
+    if params.refine_neighbours:
+        steep = refine_ground(xyz, steep, params.refine_neighbours, params.threshold, params.scalar)
+    taken = terrain_segments(xyz, mask, steep, params.terrain_link, params.terrain_edge, params.terrain_gradient)
+    if not taken.any():
+        grid, _ = provisional_dtm(surface, known, ~known | (need > params.slope), lo, params.cell, crs)
+        return grid, mask, 0
+    ny, nx = surface.shape
+    cells = np.zeros(ny * nx, dtype=bool)
+    cells[cell_of(xyz[taken], lo, params.cell, nx, ny)] = True
+    objects = (~known | (need > params.slope)) & ~(cells.reshape(ny, nx) & ~steep_objects)
+    grid, _ = provisional_dtm(surface, known, objects, lo, params.cell, crs)
+    return grid, mask | taken, int(taken.sum())
+
+
+def cell_of(xyz: np.ndarray, lo, cell: float, nx: int, ny: int) -> np.ndarray:
+    """Flat index (row * nx + column) of each point's cell, clamped as :func:`_cell_minimum` does."""
+    i = np.clip(np.floor((xyz[:, 0] - lo[0]) / cell).astype(np.int64), 0, nx - 1)
+    j = np.clip(np.floor((xyz[:, 1] - lo[1]) / cell).astype(np.int64), 0, ny - 1)
+    return j * nx + i
 
 
 @numba.njit(cache=True)

@@ -1,0 +1,138 @@
+"""SMRF's terrain-segment test (curbside extension): object regions that rise gently from the ground
+around them are terrain, not buildings.
+
+One global slope cannot serve both a vegetated embankment and a building: seen from the minimum
+surface both are raised blocks a few metres high, and an embankment's flanks open away at the
+slopes (0.2-0.6) at which a building's flat roof also opens away.  What tells them apart is how
+the region meets the ground around it: a building's roof stands metres above the ground a few
+metres away (its walls carry no points), an embankment's ground points climb its flanks.
+
+The test, on the points SMRF calls ground at ``terrain_slope`` but not at ``slope``:
+
+1. those points are linked into segments (connected components of the points within
+   ``link`` times the point spacing of each other in plan; the spacing is the median distance
+   from a point to its nearest neighbour in plan, over the whole cloud);
+2. each point gets its rise over run to the nearest ground point of the ``slope`` result;
+3. a segment's gradient is the median rise over run of its edge points (those within ``edge``
+   times the spacing of that ground), or of all its points where none is that close;
+4. segments whose gradient is at most ``gradient`` become ground.
+
+On the five ISPRS samples, every setting chosen leave-one-out (benchmarks/ground_loo.py --segments):
+mean total error 3.71 % -> see the README's ground rows.  The test judges whole segments, so a
+tile cannot see what the untiled cloud sees: SMRF refuses it on a tiled run (``origin`` given).
+"""
+from __future__ import annotations
+
+import numpy as np
+
+#: rise over run is taken over at least this plan distance (m): a point right above its nearest
+#: ground point (a wall's foot) does not give an infinite gradient
+MIN_RUN = 0.1
+
+
+def point_spacing(xyz: np.ndarray) -> float:
+    """Median plan distance from a point to its nearest neighbour (m)."""
+    from scipy.spatial import cKDTree
+
+    if len(xyz) < 2:
+        return 1.0
+    dist = cKDTree(xyz[:, :2]).query(xyz[:, :2], k=2)[0][:, 1]
+    spacing = float(np.median(dist))
+    # duplicated plan positions (several returns of one pulse) would give 0: take the positive ones then
+    return spacing if spacing > 0 else float(np.median(dist[dist > 0])) if (dist > 0).any() else 1.0
+
+
+def _segments(xy: np.ndarray, radius: float) -> np.ndarray:
+    """Connected-component label of each point, points within ``radius`` in plan linked."""
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+    from scipy.spatial import cKDTree
+
+    pairs = cKDTree(xy).query_pairs(radius, output_type="ndarray")
+    graph = coo_matrix((np.ones(len(pairs), dtype=np.int8), (pairs[:, 0], pairs[:, 1])), shape=(len(xy), len(xy)))
+    return connected_components(graph, directed=False)[1]
+
+
+def group_medians(labels: np.ndarray, values: np.ndarray, n_groups: int) -> np.ndarray:
+    """Median of ``values`` per label 0 .. n_groups - 1 (NaN for a label without values), as np.median
+    gives it (the mean of the two middle values for an even count)."""
+    out = np.full(n_groups, np.nan)
+    if not len(values):
+        return out
+    order = np.lexsort((values, labels))
+    sorted_labels, sorted_values = labels[order], values[order]
+    present, start, count = np.unique(sorted_labels, return_index=True, return_counts=True)
+    low = sorted_values[start + (count - 1) // 2]
+    high = sorted_values[start + count // 2]
+    out[present] = 0.5 * (low + high)
+    return out
+
+
+def terrain_segments(xyz: np.ndarray, ground: np.ndarray, steep_ground: np.ndarray, link: float, edge: float,
+                     gradient: float) -> np.ndarray:
+    """The points of ``steep_ground & ~ground`` whose segment rises gently from ``ground``.
+
+    Parameters
+    ----------
+    xyz : (n, 3) array
+        Points.
+    ground : (n,) bool array
+        Ground at SMRF's own slope.
+    steep_ground : (n,) bool array
+        Ground at the steeper ``terrain_slope``.
+    link : float
+        Points within this many point spacings of each other in plan share a segment.
+    edge : float
+        A segment's edge points lie within this many spacings of ``ground``.
+    gradient : float
+        Largest median rise over run from a segment's edge to the ground for it to be terrain.
+
+    Returns
+    -------
+    (n,) bool array
+        The points to add to ``ground``.
+    """
+    out = np.zeros(len(xyz), dtype=bool)
+    candidates, per_point = segment_gradients(xyz, ground, steep_ground, link, edge)
+    out[candidates[per_point <= gradient]] = True
+    return out
+
+
+def segment_gradients(xyz: np.ndarray, ground: np.ndarray, steep_ground: np.ndarray, link: float, edge: float):
+    """The candidate points (``steep_ground & ~ground``) and, per candidate, its segment's gradient
+    (:func:`terrain_segments` takes those at most ``gradient``; the benchmark scores many at once).
+
+    Parameters
+    ----------
+    xyz : (n, 3) array
+        Points.
+    ground, steep_ground : (n,) bool arrays
+        Ground at SMRF's slope and at the steeper ``terrain_slope``.
+    link, edge : float
+        As :func:`terrain_segments`.
+
+    Returns
+    -------
+    candidates : (m,) int array
+        Indices of the candidate points.
+    gradients : (m,) float array
+        Each candidate's segment gradient (rise over run).
+    """
+    from scipy.spatial import cKDTree
+
+    candidates = np.flatnonzero(steep_ground & ~ground)
+    if not len(candidates) or not ground.any():
+        return candidates[:0], np.zeros(0)
+    spacing = point_spacing(xyz)
+    labels = _segments(xyz[candidates, :2], link * spacing)
+    n_segments = int(labels.max()) + 1
+    base = np.flatnonzero(ground)
+    run, nearest = cKDTree(xyz[base, :2]).query(xyz[candidates, :2], k=1)
+    rise = xyz[candidates, 2] - xyz[base[nearest], 2]
+    slope = rise / np.maximum(run, MIN_RUN)
+    at_edge = run < edge * spacing
+    per_segment = group_medians(labels[at_edge], slope[at_edge], n_segments)
+    # a segment with no point near the ground (its edge fell to the steeper SMRF too): all its points
+    fallback = group_medians(labels, slope, n_segments)
+    per_segment = np.where(np.isnan(per_segment), fallback, per_segment)
+    return candidates, per_segment[labels]

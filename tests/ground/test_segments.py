@@ -1,0 +1,106 @@
+"""SMRF's terrain-segment test: an embankment whose ground points climb its flanks is terrain, a flat
+roof of the same size that stands metres above the ground beside it is not."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from curbside.errors import ParameterError
+from curbside.ground import SMRFParams, classify_ground
+from curbside.ground.segments import group_medians, terrain_segments
+from curbside.ground.smrf import simple_morphological_filter
+
+CORNER = np.array([497000.0, 5421000.0, 40.0])
+FLANK = 0.6  # the embankment's flanks rise 0.6 m a metre
+EMBANKMENT_TOP, EMBANKMENT_HEIGHT = 4.0, 6.0  # top width and height, m
+ROOF = (70.0, 104.0, 20.0, 54.0)  # a 34 m x 34 m flat roof, 4 m high, no points on its walls
+
+
+def _embankment_height(x):
+    """A ridge along y at x = 30 m: flat top, straight flanks."""
+    half_base = EMBANKMENT_TOP / 2 + EMBANKMENT_HEIGHT / FLANK
+    return np.clip((half_base - np.abs(x - 30.0)) * FLANK, 0.0, EMBANKMENT_HEIGHT)
+
+
+def _scene(seed=3, density=1.0):
+    """(xyz, truth ground, embankment points, roof points) of a 120 m x 80 m tile at 1 point/m2."""
+    rng = np.random.default_rng(seed)
+    n = int(120 * 80 * density)
+    x, y = rng.uniform(0, 120, n), rng.uniform(0, 80, n)
+    ground_z = 0.01 * x + 0.005 * y + rng.normal(0, 0.03, n)
+    embankment = _embankment_height(x) > 0
+    z = ground_z + _embankment_height(x)
+    roof = (x > ROOF[0]) & (x < ROOF[1]) & (y > ROOF[2]) & (y < ROOF[3])
+    z[roof] = ground_z[roof] + 4.0 + rng.normal(0, 0.02, roof.sum())
+    xyz = np.column_stack([x, y, z]) + CORNER
+    return xyz, ~roof, embankment & ~roof, roof
+
+
+def _params(**change):
+    base = dict(slope=0.05, refine_neighbours=12, terrain_slope=0.4, terrain_gradient=0.7)
+    return SMRFParams(**{**base, **change})
+
+
+def test_the_segment_test_keeps_the_embankment_and_rejects_the_roof():
+    xyz, truth, embankment, roof = _scene()
+    top = _embankment_height(xyz[:, 0] - CORNER[0]) > EMBANKMENT_HEIGHT - 0.5
+    # one global slope cannot do both: where the embankment's top is ground, so is most of the roof
+    for slope in (0.05, 0.1, 0.15, 0.2, 0.3):
+        alone = classify_ground(xyz, "smrf", _params(slope=slope, terrain_slope=0.0)).mask
+        assert alone[top].mean() < 0.5 or alone[roof].mean() > 0.9, slope
+    both = classify_ground(xyz, "smrf", _params())
+    # the segment test takes the embankment back (its ground points climb the flanks) and leaves the roof out
+    assert both.mask[embankment].mean() > 0.97 and both.mask[top].mean() > 0.95
+    assert both.mask[roof].mean() < 0.02  # measured 0.01: the roof's corners
+    assert 100.0 * np.mean(both.mask != truth) < 0.5  # measured 0.34 %
+    assert both.info["terrain_points"] > 0
+    # the DTM follows the embankment's top, not the plain around it
+    top_x, top_y = 30.0, 40.0
+    assert both.surface.sample(top_x + CORNER[0], top_y + CORNER[1]) - CORNER[2] == pytest.approx(
+        EMBANKMENT_HEIGHT + 0.01 * top_x + 0.005 * top_y, abs=0.5)
+
+
+def test_flanks_steeper_than_the_gradient_limit_stay_objects():
+    """The flank rises 0.6 m a metre: a limit of 0.3 rejects the embankment as it rejects the roof."""
+    xyz, _, _, roof = _scene()
+    top = _embankment_height(xyz[:, 0] - CORNER[0]) > EMBANKMENT_HEIGHT - 0.5
+    strict = classify_ground(xyz, "smrf", _params(terrain_gradient=0.3)).mask
+    shallow = classify_ground(xyz, "smrf", _params(terrain_slope=0.0)).mask
+    assert not (shallow & ~strict).any()  # points are only added
+    assert strict[top].mean() < 0.2 and not strict[roof].any()
+
+
+def test_terrain_segments_adds_only_candidates_and_nothing_without_them():
+    xyz, _, _, _ = _scene(density=0.3)
+    ground = xyz[:, 2] - CORNER[2] < 1.0
+    assert not terrain_segments(xyz, ground, ground, 2.5, 3.0, 0.6).any()  # no candidate
+    steep = np.ones(len(xyz), dtype=bool)
+    added = terrain_segments(xyz, ground, steep, 2.5, 3.0, 0.6)
+    assert not added[ground].any()
+    assert added.any() and not added.all()
+
+
+def test_group_medians_equal_numpy_medians():
+    rng = np.random.default_rng(0)
+    labels = rng.integers(0, 7, 200)
+    labels[labels == 4] = 5  # label 4 holds nothing
+    values = rng.normal(size=200)
+    out = group_medians(labels, values, 8)
+    for k in range(8):
+        if (labels == k).any():
+            assert out[k] == pytest.approx(np.median(values[labels == k]))
+        else:
+            assert np.isnan(out[k])
+
+
+def test_a_terrain_slope_not_steeper_than_the_slope_is_refused():
+    with pytest.raises(ParameterError, match="not steeper than slope"):
+        SMRFParams(slope=0.2, terrain_slope=0.15)
+    assert SMRFParams(slope=0.2, terrain_slope=0.0).terrain_slope == 0.0  # 0 = off
+
+
+def test_a_tiled_call_with_the_segment_test_is_refused():
+    """The tile engine passes the untiled grid's origin; whole segments are not visible in one tile."""
+    xyz, _, _, _ = _scene(density=0.2)
+    with pytest.raises(ParameterError, match="untiled"):
+        simple_morphological_filter(xyz, _params(), origin=CORNER[:2])
