@@ -143,6 +143,8 @@ def main(argv=None) -> int:
     ap.add_argument("--voxel", type=float, default=FeatureParams.voxel, help="finest voxel of the features, m")
     ap.add_argument("--max-iter", type=int, default=ModelParams.max_iter)
     ap.add_argument("--samples-per-class", type=int, default=ModelParams.samples_per_class)
+    ap.add_argument("--prior-power", type=float, default=ModelParams.prior_power,
+                    help="class weight exponent of the training sample (ModelParams.prior_power: 0 even classes)")
     args = ap.parse_args(argv)
     if not (args.data / "sequences").is_dir():
         print(f"no SemanticKITTI sequences under {args.data}", file=sys.stderr)
@@ -200,7 +202,8 @@ def _design(design: str, args) -> tuple[ModelParams, bool, bool, ContextParams, 
         raise SystemExit(f"design {design!r}: give a method rf, rf2, hgb or hgb2 and flags of {', '.join(DESIGN_FLAGS)}")
     stages = 2 if method.endswith("2") else 1
     params = ModelParams(method=method.removesuffix("2"), max_iter=args.max_iter,
-                         samples_per_class=args.samples_per_class, stages=stages)
+                         samples_per_class=args.samples_per_class, stages=stages,
+                         prior_power=getattr(args, "prior_power", ModelParams.prior_power))
     context = ContextParams(relative_windows=RELATIVE_WINDOWS if "rel" in flags else (),
                             segment_cell=SEGMENT_CELL if "seg" in flags else 0.0)
     fparams = FeatureParams(voxel=args.voxel)
