@@ -137,6 +137,20 @@ def test_scenario_table_pairs_the_filters():
         assert row["ukf"] < row["detections"] and row["ukf_minus_ekf_se"] >= 0
 
 
+def test_ctra_follows_the_turn_closer_than_constant_acceleration():
+    from curbside.tracking.filters import FilterParams
+    from curbside.tracking.scenarios import YAW_GRID, tuned_params
+
+    truth = pedestrian_turn()
+    for name in ("ukf", "ekf"):  # the same model in both filters: the heading drives the velocity round the turn
+        ca = position_rmse(name, truth, [0, 1], FilterParams())
+        ctra = position_rmse(name, truth, [0, 1], FilterParams(motion="ctra"))
+        assert ctra < 0.85 * ca
+    # with ctra both of its noises are tuned, on one grid for the UKF and the EKF
+    picked = tuned_params("ekf", truth[:60], [0], FilterParams(motion="ctra"), grid=(1.0,))
+    assert picked.motion == "ctra" and picked.jerk == 1.0 and picked.yaw_accel in YAW_GRID
+
+
 def test_uav_protocol_tracks_given_detections(tmp_path):
     from curbside.evaluation.tracking import read_uav_truth, uav_protocol
 

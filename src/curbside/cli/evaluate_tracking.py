@@ -177,7 +177,7 @@ def run(args) -> int:
                "position_rmse_m": scenario_table(seeds, tune_seeds=tune_seeds, motion=args.motion)}
         for name, row in res["position_rmse_m"].items():
             print(f"{name}: position RMSE " + ", ".join(f"{k} {row[k]:.4f} m" for k in ("ukf", "ekf", "kf", "detections"))
-                  + f"; UKF - EKF {row['ukf_minus_ekf']:+.4f} +- {row['ukf_minus_ekf_se']:.4f} m (paired, 1 s.e.)"
+                  + f"; UKF - EKF {1e3 * row['ukf_minus_ekf']:+.3f} +- {1e3 * row['ukf_minus_ekf_se']:.3f} mm (paired, 1 s.e.)"
                   + (f"; process noise {row['process_noise']}" if "process_noise" in row else ""))
     elif args.uav:
         from ..tracking.tracker import PRESETS
