@@ -54,6 +54,16 @@ def test_the_sensor_is_1_73_m_above_the_road_in_the_right_lane(drive, frame):
     assert np.median(frame.z[near]) == pytest.approx(-1.73, abs=0.05)
 
 
+def test_the_car_swerves_round_obstacles_without_turning_off_the_street():
+    scene = generate_street(9, 400.0)
+    car = simulate_ride(scene, 9, DriveParams())
+    off_axis = np.degrees(np.abs(np.unwrap(car.pose_table["yaw"]) - np.unwrap(scene.heading(car.stations))))
+    lane = -scene.half_width / 2
+    assert np.any(np.abs(car.offsets - lane) > 1.0)  # it did swerve (round parked cars, cones, people)
+    assert off_axis.max() < 12.0 and np.median(off_axis) < 1.0  # eased over 30 m, not a bicycle's 6 m
+    assert np.all(car.offsets <= scene.half_width - 1.1 + 1e-9 + DriveParams().lateral_wander)
+
+
 def test_points_lie_within_the_sensor_range(frame):
     r = np.linalg.norm(frame.xyz, axis=1)
     assert r.min() >= DriveParams().min_range and r.max() <= 120.0

@@ -118,6 +118,12 @@ class RideParams:
     # so the VLP-16 ride's scene.json stays what it was before the HDL-64E was added
     sensor: ClassVar[str] = "vlp16"
     platform: ClassVar[str] = "bicycle"
+    # swerving round an obstacle on the road: start this far before it, m, and ease the offset in
+    # over this length of travel, m (class constants for the same reason as ``sensor``)
+    swerve_approach: ClassVar[float] = 3.0
+    swerve_ease: ClassVar[float] = 6.0
+    swerve_envelope: ClassVar[bool] = False
+    swerve_edge_margin: ClassVar[float] = 0.3  # m kept from the left road edge at most
 
     speed_min: float = declare(3.0, "slowest riding speed, m/s", (0.1, 20.0))
     speed_max: float = declare(6.0, "fastest riding speed, m/s", (0.1, 20.0))
@@ -176,6 +182,12 @@ class DriveParams(RideParams):
 
     sensor: ClassVar[str] = "hdl64"
     platform: ClassVar[str] = "car"
+    # a car changes its lateral place over tens of metres: a bicycle's 6 m at 10 m/s would turn
+    # the car 35 degrees off the street's axis (and the envelope eases in before the clearance is due)
+    swerve_approach: ClassVar[float] = 20.0
+    swerve_ease: ClassVar[float] = 30.0
+    swerve_envelope: ClassVar[bool] = True
+    swerve_edge_margin: ClassVar[float] = 1.1  # the car's half width and 20 cm
 
     speed_min: float = declare(6.0, "slowest driving speed, m/s", (0.1, 20.0))
     speed_max: float = declare(12.0, "fastest driving speed, m/s", (0.1, 20.0))

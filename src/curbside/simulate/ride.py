@@ -339,7 +339,8 @@ def simulate_ride(scene: Scene, seed: int, params: RideParams | None = None, n_f
     wobble = 0.0 if p.ideal else 1.0
     wander = p.lateral_wander * wobble * (0.7 * np.sin(2 * math.pi * times / rng.uniform(8, 20) + ph[2])
                                           + 0.3 * np.sin(2 * math.pi * times / rng.uniform(3, 6) + ph[3]))
-    offsets = _avoid_obstacles(scene, stations, np.full(len(times), lane) + wander, half)
+    offsets = _avoid_obstacles(scene, stations, np.full(len(times), lane) + wander, half,
+                               p.swerve_approach, p.swerve_ease, p.swerve_envelope, p.swerve_edge_margin)
     xy = scene.to_world(stations, offsets)
     z = scene.surface_height(stations, offsets) + mount
     heading = scene.heading(stations)
@@ -379,8 +380,12 @@ def _smooth_noise(rng, times, dims) -> np.ndarray:
     return out
 
 
-def _avoid_obstacles(scene: Scene, stations, offsets, half) -> np.ndarray:
-    """Swerve left around parked cars, cones and people on the road (1 m clear), smoothly."""
+def _avoid_obstacles(scene: Scene, stations, offsets, half, approach: float = 3.0, ease: float = 6.0,
+                     envelope: bool = False, edge_margin: float = 0.3) -> np.ndarray:
+    """Swerve left around parked cars, cones and people on the road (1 m clear), smoothly: from
+    ``approach`` m before an obstacle, eased in and out over ``ease`` m of travel (``envelope``:
+    the ease starts before the clearance is needed), and never less than the full clearance within
+    3 m of it, keeping ``edge_margin`` m from the left road edge."""
     offsets = offsets.copy()
     obstacles = [o for o in scene.objects if o["cls"] in (classes.VEHICLE, classes.CONE, classes.PEDESTRIAN)]
     if not obstacles or len(stations) == 0:
@@ -390,17 +395,26 @@ def _avoid_obstacles(scene: Scene, stations, offsets, half) -> np.ndarray:
     reach = np.array([max(o["box"][3], o["box"][4]) / 2 for o in obstacles])
     on_road = np.abs(d_o) - reach < half
     target = offsets.copy()
+    hard = offsets.copy()  # the clearance kept in full within 3 m of an obstacle
     for s, d, r in zip(s_o[on_road], d_o[on_road], reach[on_road]):
-        near = np.abs(stations - s) < r + 3.0
+        near = np.abs(stations - s) < r + approach
         blocked = near & (np.abs(target - d) < r + 0.9)
-        target[blocked] = np.minimum(d + r + 1.0, half - 0.3)
+        target[blocked] = np.minimum(d + r + 1.0, half - edge_margin)
+        close = blocked & (np.abs(stations - s) < r + 3.0)
+        hard[close] = target[close]
     if np.any(target != offsets) and len(stations) > 3:
-        # ease in and out over about 6 m of riding
-        k = max(3, int(6.0 / max(float(np.median(np.diff(stations))), 1e-3)) | 1)
+        # ease in and out over about `ease` m of travel
+        k = max(3, int(ease / max(float(np.median(np.diff(stations))), 1e-3)) | 1)
         kernel = np.hanning(k + 2)[1:-1]
         kernel /= kernel.sum()
-        pad = np.pad(target - offsets, k, mode="edge")
-        smooth = np.convolve(pad, kernel, mode="same")[k:-k]
+        shift = target - offsets
+        if envelope:
+            # widen the swerve by the easing window first: its smoothed mean then keeps the full
+            # clearance wherever it is needed, with no corner for the clamp below to cut
+            from scipy.ndimage import maximum_filter1d
+
+            shift = maximum_filter1d(shift, size=k, mode="nearest")
+        smooth = np.convolve(np.pad(shift, k, mode="edge"), kernel, mode="same")[k:-k]
         # never less clearance than the hard target where blocked
-        offsets = offsets + np.maximum(smooth, (target - offsets) * 0.999)
+        offsets = offsets + np.maximum(smooth, (hard - offsets) * 0.999)
     return offsets
