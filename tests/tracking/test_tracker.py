@@ -127,6 +127,18 @@ def test_long_gap_keeps_the_id_but_is_not_filled():
     assert [r.frame for r in bounded] == list(range(10)) + list(range(18, 28))  # nothing reported inside it
 
 
+def test_straight_gap_fills_a_long_gap_only_where_the_track_went_straight_on():
+    params = dict(min_hits=2, max_age=5, interpolate=True, gate_car=2.0, max_gap_fill=5, gate_growth=1.0, stitch_gap=40)
+    straight = track_frames(_blinking_car(30), TrackerParams(**params, straight_gap=1.0))
+    assert len({r.track_id for r in straight}) == 1 and [r.frame for r in straight] == list(range(50))
+    np.testing.assert_allclose([r.box[0] for r in straight], 0.5 * np.arange(50), atol=0.3)
+    # came back 3 m aside after its 3 s blink: the straight fill would cut the corner, so the gap stays empty
+    turned = track_frames(_blinking_car(30, offset=3.0), TrackerParams(**params, straight_gap=1.0))
+    assert len({r.track_id for r in turned}) == 1 and [r.frame for r in turned] == list(range(10)) + list(range(40, 50))
+    off = track_frames(_blinking_car(30), TrackerParams(**params))
+    assert [r.frame for r in off] == list(range(10)) + list(range(40, 50))
+
+
 def test_gate_widens_while_coasting():
     # back 2.5 m off its predicted path after a one-second blink: outside a 1.5 m gate, inside 1.5 + 1.5 m/s x 1 s
     frames = _blinking_car(10, offset=2.5)
@@ -212,6 +224,9 @@ def test_stitch_gap_joins_a_track_lost_longer_than_max_age():
     # 6 m to the side of where the first would be: another object, not stitched
     aside = track_frames(_blinking_car(15, offset=6.0), TrackerParams(**params, stitch_gap=20))
     assert len({r.track_id for r in aside}) == 2
+    # ... unless the stitching gate grows faster than the tracker's: 2 m + 3 m/s x 1.5 s
+    wide = track_frames(_blinking_car(15, offset=6.0), TrackerParams(**params, stitch_gap=20, stitch_growth=3.0))
+    assert len({r.track_id for r in wide}) == 1
 
 
 def _car_with_a_low_score_ghost():

@@ -56,6 +56,10 @@ class TrackerParams:
     stitch_gap: int = field(default=0, metadata={"help": "offline: a confirmed track starting at most this many frames after another "
                                                          "of its class ended, where that one would be, takes its id (and the gap is "
                                                          "interpolated like any other); 0: off", "range": (0, 10000), "strict_lower": False})
+    stitch_growth: float = field(default=-1.0, metadata={"help": "with stitch_gap: the stitching gate widens by this much per "
+                                                                 "second of the gap (how far an unseen object may have walked "
+                                                                 "off its course), m/s; -1: gate_growth", "range": (-1.0, 50.0),
+                                                                 "strict_lower": False})
     min_iou: float = field(default=0.01, metadata={"help": "smallest BEV IoU for a match with --cost iou", "range": (0, 1.0)})
     min_hits: int = field(default=2, metadata={"help": "detections before a track is confirmed (reported)", "range": (1, 100)})
     max_age: int = field(default=5, metadata={"help": "frames a confirmed track coasts without a detection before it is deleted", "range": (0, 1000), "strict_lower": False})
@@ -80,6 +84,11 @@ class TrackerParams:
                                                                "interpolated between them (else only output_coast predicted ones)"})
     max_gap_fill: int = field(default=1000, metadata={"help": "with interpolate: only a track's gaps of up to this many frames are reported "
                                                               "(longer ones keep the track's id but report nothing inside)", "range": (0, 100000), "strict_lower": False})
+    straight_gap: float = field(default=0.0, metadata={"help": "with interpolate: a gap longer than max_gap_fill is still filled where "
+                                                             "the track's velocity from its detections in the second before and "
+                                                             "the second after the gap keeps the straight fill within this "
+                                                             "distance of a path at those velocities (it walked straight on), m; "
+                                                             "0: off", "range": (0.0, 50.0), "strict_lower": False})
     frame_period: float = field(default=0.1, metadata={"help": "seconds between frames (KITTI and the UAV simulator: 10 Hz)", "range": (0, 100.0)})
 
     def __post_init__(self):
@@ -90,9 +99,9 @@ class TrackerParams:
             raise ParameterError(f"TrackerParams.cost = {self.cost!r}; use distance or iou")
         if self.output_coast > self.max_age:
             raise ParameterError(f"TrackerParams.output_coast = {self.output_coast} is out of range: must be <= max_age ({self.max_age})")
-        for name in ("birth_score_pedestrian", "confirm_score_pedestrian"):
+        for name in ("birth_score_pedestrian", "confirm_score_pedestrian", "stitch_growth"):
             if -1.0 < getattr(self, name) < 0.0:
-                raise ParameterError(f"TrackerParams.{name} = {getattr(self, name)} is out of range: -1 (as for the other classes) or >= 0")
+                raise ParameterError(f"TrackerParams.{name} = {getattr(self, name)} is out of range: -1 (the other setting's value) or >= 0")
 
     def class_scores(self, cls: str) -> tuple[float, float]:
         """(birth score, confirm score) of class ``cls``."""
@@ -315,7 +324,8 @@ class Tracker:
 
             names = ("frame", "key", "confirmed", "detected", "cls", "box", "vel", "score", "out_id")
             cols = stitch(dict(zip(names, (frame, key, confirmed, detected, cls, box, vel, score, out_id))),
-                          np.asarray(self._class_gate), p.stitch_gap, p.gate_growth, p.frame_period, bridge=p.interpolate)
+                          np.asarray(self._class_gate), p.stitch_gap, p.gate_growth if p.stitch_growth < 0 else p.stitch_growth,
+                          p.frame_period, bridge=p.interpolate)
             frame, key, confirmed, detected, cls, box, vel, score, out_id = (cols[n] for n in names)
         if p.interpolate:
             keep = self._interpolate(frame, key, confirmed, detected, box, vel, out_id)
@@ -345,6 +355,8 @@ class Tracker:
                 after = np.searchsorted(frame[det], frame[gaps])
                 a, b = det[after - 1], det[after]
                 short = frame[b] - frame[a] - 1 <= p.max_gap_fill  # longer gaps keep the id but show nothing
+                if p.straight_gap > 0 and not short.all():  # ... unless the track went straight on through them
+                    short |= self._straight(frame, box, det, a, b)
                 keep[gaps] = short & (confirmed[gaps] | p.backfill)
                 w = ((frame[gaps] - frame[a]) / (frame[b] - frame[a]))[:, None]
                 turn = (box[b, 3] - box[a, 3] + np.pi) % (2 * np.pi) - np.pi
@@ -352,6 +364,31 @@ class Tracker:
                 box[gaps, 3] = (box[a, 3] + w[:, 0] * turn + np.pi) % (2 * np.pi) - np.pi
                 vel[gaps] = vel[a] + w * (vel[b] - vel[a])
         return keep
+
+    def _straight(self, frame, box, det, a, b) -> np.ndarray:
+        """Per gap row (bounded by detection rows ``a`` and ``b``): whether the straight fill stays within
+        ``straight_gap`` of the path the track's speeds before and after the gap imply.
+
+        The speeds come from the detections themselves (the earliest within a second before ``a``, the
+        latest within a second after ``b``), not from the filter, whose velocity at ``b`` the jump
+        across the gap has already pulled towards the fill's own."""
+        p = self.params
+        window = max(int(round(1.0 / p.frame_period)), 2)
+        fd = frame[det]
+        pairs, row_pair = np.unique(np.column_stack([a, b]), axis=0, return_inverse=True)
+        ok = np.zeros(len(pairs), bool)
+        for k, (ra, rb) in enumerate(pairs):
+            before = det[np.searchsorted(fd, frame[ra] - window)]
+            after = det[np.searchsorted(fd, frame[rb] + window, side="right") - 1]
+            if frame[ra] - frame[before] < window // 2 or frame[after] - frame[rb] < window // 2:
+                continue  # too few detections around the gap to tell
+            span = (frame[rb] - frame[ra]) * p.frame_period
+            mean = (box[rb, :2] - box[ra, :2]) / span
+            v_in = (box[ra, :2] - box[before, :2]) / ((frame[ra] - frame[before]) * p.frame_period)
+            v_out = (box[after, :2] - box[rb, :2]) / ((frame[after] - frame[rb]) * p.frame_period)
+            # the straight fill is furthest from a two-leg path at those speeds near the gap's middle
+            ok[k] = 0.5 * span * max(np.hypot(*(v_in - mean)), np.hypot(*(v_out - mean))) <= p.straight_gap
+        return ok[row_pair.reshape(-1)]
 
     def _delete(self) -> None:
         p = self.params
