@@ -89,6 +89,20 @@ def test_two_views_average_the_scene_and_its_mirror_image():
     assert net.inference.views == 4 and RefineInferenceParams().views == 4
 
 
+def test_the_pedestrian_footprint_scales_only_pedestrians():
+    points, ground, rois, labels, scores = _scene()
+    net = load_detector("pointrcnn", ped_footprint=1.0).network
+    full, conf = net.refine(points, ground, rois, labels, scores)
+    net.inference = RefineInferenceParams(ped_footprint=0.5)
+    half, conf_half = net.refine(points, ground, rois, labels, scores)
+    np.testing.assert_allclose(half[1, 3:5].numpy(), full[1, 3:5].numpy() / 2, rtol=1e-6)
+    np.testing.assert_allclose(half[0].numpy(), full[0].numpy())  # the car
+    np.testing.assert_allclose(half[1, [0, 1, 2, 5, 6]].numpy(), full[1, [0, 1, 2, 5, 6]].numpy())
+    np.testing.assert_allclose(conf_half.numpy(), conf.numpy())
+    with pytest.raises(ParameterError, match="ped_footprint"):
+        RefineInferenceParams(ped_footprint=0.1)
+
+
 def test_views_are_checked_and_only_pointrcnn_takes_them(tmp_path, capsys):
     with pytest.raises(ParameterError, match="1, 2 or 4"):
         RefineInferenceParams(views=3)
@@ -107,6 +121,7 @@ def test_views_are_checked_and_only_pointrcnn_takes_them(tmp_path, capsys):
 def test_detector_specs_carry_pointrcnn_options():
     assert parse_spec("PointRCNN, 1 view=pointrcnn:w.pt,views=1") == ("PointRCNN, 1 view", "pointrcnn", "w.pt", {"views": 1})
     assert parse_spec("pointrcnn") == ("pointrcnn", "pointrcnn", None, {})
+    assert parse_spec("pointrcnn,views=1,ped_footprint=1") == ("pointrcnn", "pointrcnn", None, {"views": 1, "ped_footprint": 1.0})
     with pytest.raises(ParameterError, match="options of pointrcnn"):
         parse_spec("baseline,views=2")
     with pytest.raises(ParameterError, match="takes a number"):

@@ -313,6 +313,7 @@ class PointRCNN(nn.Module):
         With ``views`` > 1 (default ``self.inference.views``) each crop is also seen mirrored and / or turned by pi
         (:func:`view_crops`); the residuals, written back against the proposal (:func:`unview_residuals`), and the
         logits are averaged over the views (the crop is cut once, the network runs on all views in one batch).
+        A pedestrian's length and width are then multiplied by ``self.inference.ped_footprint``.
 
         Parameters
         ----------
@@ -322,6 +323,8 @@ class PointRCNN(nn.Module):
         views : 1, 2 or 4 (:class:`~.config.RefineInferenceParams`); ``self.inference.views`` when None
         """
         views = self.inference.views if views is None else RefineInferenceParams(views=views).views
+        if len(boxes) == 0:
+            return torch.zeros(0, 7), torch.zeros(0)
         feats, glob = crop_inputs(points, ground, boxes, labels, scores, self.cfg, second=second)
         seen = [view_crops(feats, glob, turned, mirrored) for turned, mirrored in VIEWS[:views]]
         rois = torch.as_tensor(boxes, dtype=torch.float32)
@@ -329,7 +332,9 @@ class PointRCNN(nn.Module):
         res, conf = self(torch.as_tensor(np.concatenate([f for f, _ in seen])), torch.as_tensor(np.concatenate([g for _, g in seen])),
                          torch.as_tensor(labels).repeat(views), torch.hypot(rois[:, 3], rois[:, 4]).repeat(views))
         res = torch.stack([unview_residuals(res[k * r:(k + 1) * r], *VIEWS[k]) for k in range(views)]).mean(dim=0)
-        return decode_residuals(rois, res), conf.reshape(views, r).mean(dim=0)
+        refined = decode_residuals(rois, res)
+        refined[torch.as_tensor(labels) == 1, 3:5] *= self.inference.ped_footprint
+        return refined, conf.reshape(views, r).mean(dim=0)
 
     @torch.no_grad()
     def detect(self, points: torch.Tensor):
