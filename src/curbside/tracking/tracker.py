@@ -130,14 +130,17 @@ PRESETS = {
              "stitch_gap": 100, "high_score": 0.4},
             {"jerk": 8.0, "init_velocity": 15.0, "accel_time": 0.25}),
     # "uav-pointrcnn": the same flights' boxes from `curbside detect --model pointrcnn` (the packaged
-    # weights of f880c86), tuned under the visible truth from the preset tuned on the previous weights
-    # (`curbside evaluate tracking --uav 421..426 --detector pointrcnn --tune-on 311..316 411..416
-    # --config uav-pointrcnn`; tuning objective 0.601 -> 0.616). Only sure boxes start tracks, short-
-    # lived ones, reported only where detected; stitching keeps the ids of the many tracks a missed
-    # detection ends.
-    "uav-pointrcnn": ({"gate_car": 4.0, "gate_pedestrian": 0.6, "min_hits": 4, "confirm_score": 0.7, "max_age_tentative": 1,
-                       "max_age": 3, "output_coast": 0, "birth_score": 0.55, "interpolate": False, "gate_growth": 2.0,
-                       "max_gap_fill": 20, "hold_gate": 0.0, "stitch_gap": 100, "high_score": 0.6},
+    # weights of f880c86), tuned under the visible truth by coordinate descent from session 15's preset
+    # over the score-history and per-class options (/work/data/trk16/scratch/dettune.py; tuning
+    # objective 0.617 -> 0.665). The detector's false pedestrians score high but seldom twice in a row
+    # at the same place: a track is reported only once three of its boxes score >= 0.7 (min_hits 100:
+    # never by count alone), so a pedestrian box from 0.45 may start one and wait up to 16 frames;
+    # short-lived tracks, reported only where detected; stitching keeps the ids of the many tracks a
+    # missed detection ends.
+    "uav-pointrcnn": ({"gate_car": 4.0, "gate_pedestrian": 0.8, "min_hits": 100, "confirm_score": 0.7, "confirm_hits": 3,
+                       "max_age_tentative": 16, "max_age": 12, "output_coast": 0, "birth_score": 0.55, "birth_score_pedestrian": 0.45,
+                       "interpolate": False, "gate_growth": 2.0, "max_gap_fill": 20, "hold_gate": 0.0, "stitch_gap": 100,
+                       "high_score": 0.4},
                       {"jerk": 32.0, "init_velocity": 15.0, "accel_time": 0.0}),
 }
 
