@@ -112,6 +112,15 @@ def filter_track(name: str, detections, params: FilterParams | None = None, dt: 
     return np.array(out)
 
 
+def _squared_errors(name: str, truth, seeds, params: FilterParams | None, skip: int) -> list:
+    """Per noise seed, the squared ground-plane position errors of filter ``name`` after the first ``skip`` frames."""
+    out = []
+    for seed in seeds:
+        est = filter_track(name, noisy(truth, seed), params)
+        out.append(np.sum((est[skip:, :2] - truth[skip:, :2]) ** 2, axis=1))
+    return out
+
+
 def seed_rmse(name: str, truth, seeds, params: FilterParams | None = None, skip: int = 10) -> np.ndarray:
     """Ground-plane position RMSE of filter ``name`` per noise seed.
 
@@ -133,11 +142,7 @@ def seed_rmse(name: str, truth, seeds, params: FilterParams | None = None, skip:
     np.ndarray
         One RMSE (m) per seed.
     """
-    out = []
-    for seed in seeds:
-        est = filter_track(name, noisy(truth, seed), params)
-        out.append(np.sqrt(np.mean(np.sum((est[skip:, :2] - truth[skip:, :2]) ** 2, axis=1))))
-    return np.array(out)
+    return np.array([np.sqrt(np.mean(e)) for e in _squared_errors(name, truth, seeds, params, skip)])
 
 
 def position_rmse(name: str, truth, seeds, params: FilterParams | None = None, skip: int = 10) -> float:
@@ -155,11 +160,7 @@ def position_rmse(name: str, truth, seeds, params: FilterParams | None = None, s
     float
         The RMSE, m.
     """
-    errs = []
-    for seed in seeds:
-        est = filter_track(name, noisy(truth, seed), params)
-        errs.append(np.sum((est[skip:, :2] - truth[skip:, :2]) ** 2, axis=1))
-    return float(np.sqrt(np.mean(np.concatenate(errs))))
+    return float(np.sqrt(np.mean(np.concatenate(_squared_errors(name, truth, seeds, params, skip)))))
 
 
 SCENARIOS = {"pedestrian_turn": pedestrian_turn, "car_speed_changes": car_speed_changes, "car_speed_steps": car_speed_steps}
@@ -233,8 +234,9 @@ def scenario_table(seeds=range(20), params: FilterParams | None = None, tune_see
         for f in ("ukf", "ekf", "kf"):
             p = tuned_params(f, truth, list(tune_seeds), base) if tune_seeds is not None else base
             noise[f] = p.accel if f == "kf" else ({"jerk": p.jerk, "yaw_accel": p.yaw_accel} if p.motion == "ctra" else p.jerk)
-            per_seed[f] = seed_rmse(f, truth, seeds, p)
-            row[f] = position_rmse(f, truth, seeds, p)
+            errors = _squared_errors(f, truth, seeds, p, 10)  # once: per seed and pooled
+            per_seed[f] = np.array([np.sqrt(np.mean(e)) for e in errors])
+            row[f] = float(np.sqrt(np.mean(np.concatenate(errors))))
         raw = [np.sum((noisy(truth, s)[10:, :2] - truth[10:, :2]) ** 2, axis=1) for s in seeds]
         row["detections"] = float(np.sqrt(np.mean(np.concatenate(raw))))
         diff = per_seed["ukf"] - per_seed["ekf"]
