@@ -35,10 +35,17 @@ from pathlib import Path
 import numpy as np
 
 
+def _cpu() -> float:
+    """CPU seconds of this process and of its children that have ended (the LAZ decoder the
+    harmonisation forks: ``curbside.io.las.iter_las_chunks(prefetch=True)``)."""
+    kids = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return time.process_time() + kids.ru_utime + kids.ru_stime
+
+
 def _timed(fn, *args):
-    t0, c0 = time.perf_counter(), time.process_time()
+    t0, c0 = time.perf_counter(), _cpu()
     out = fn(*args)
-    return out, time.perf_counter() - t0, time.process_time() - c0
+    return out, time.perf_counter() - t0, _cpu() - c0
 
 
 def _in_child(queue, name, args, src=None):
@@ -47,8 +54,13 @@ def _in_child(queue, name, args, src=None):
     if src:
         sys.path.insert(0, src)
     fn = globals()[name]
+    load = os.getloadavg()[0]
     result, wall, cpu = _timed(fn, *args)
-    queue.put({"result": result, "wall_s": wall, "cpu_s": cpu, "peak_rss_gib": _peak_rss_gib()})
+    # the decoder child's own peak (it shares the parent's pages until it writes, so the two
+    # peaks overlap and their sum is an upper bound)
+    child_peak = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 2**20
+    queue.put({"result": result, "wall_s": wall, "cpu_s": cpu, "peak_rss_gib": _peak_rss_gib(),
+               "child_peak_rss_gib": child_peak, "load_start": load, "load_end": os.getloadavg()[0]})
 
 
 def _peak_rss_gib() -> float:
@@ -337,8 +349,9 @@ def main(argv=None) -> int:
         r = fresh(fn, *fn_args, src=src)
         n = copies * n0 if args.points is None else min(args.points, copies * n0)
         print(f"{name}: {n:,} scan points, wall {r['wall_s']:.1f} s ({n / r['wall_s'] / 1e6:.2f} M points/s), "
-              f"CPU {r['cpu_s']:.1f} s ({n / r['cpu_s'] / 1e6:.2f} M points/s), peak RSS {r['peak_rss_gib']:.2f} GiB, "
-              f"load {os.getloadavg()[0]:.1f}", flush=True)
+              f"CPU {r['cpu_s']:.1f} s ({n / r['cpu_s'] / 1e6:.2f} M points/s), peak RSS {r['peak_rss_gib']:.2f} GiB "
+              f"(decoder child {r['child_peak_rss_gib']:.2f} GiB), load {r['load_start']:.1f} -> {r['load_end']:.1f}",
+              flush=True)
         report["harmonise"][key] = r
         (args.work / "harmonise_bench.json").write_text(json.dumps(report, indent=1, default=str))
     if "register" not in args.skip and args.registration:

@@ -1,6 +1,7 @@
 """Speed of applying a registration (drift-corrected, per point in time) and of ICP, with peers.
 
     python benchmarks/registration_bench.py [--points 6000000] [--icp-points 100000] [--sim DIR --corners FILE.npy]
+    python benchmarks/registration_bench.py --command DIR [--corners FILE.npy] [--work OUT]
 
 Applying: curbside's numba kernel (drift removed per point, then the 4x4) against NumPy doing the
 same arithmetic (np.interp per component, then the rotation), and against Open3D's
@@ -121,6 +122,48 @@ def bench_register(sim, corners_file) -> None:
           f"wall, {n / (fit_cpu + apply_cpu) / 1e6:.2f} per CPU second")
 
 
+def bench_command(sim, corners_file, work) -> None:
+    """``curbside register`` as the command runs it, stage by stage: read the scan, find the marking
+    corners (or load ``corners_file``), fit, apply to every point, write; once from LAZ to LAZ and
+    once from LAS to LAS. Wall and CPU seconds (all threads) of each stage, and the load average."""
+    import os
+
+    import laspy
+
+    import curbside
+    from curbside.registration import ControlPoints, read_control_points, register_scan
+    from curbside.registration.core import marking_corners
+
+    work.mkdir(parents=True, exist_ok=True)
+    las_in = work / "phone.las"
+    if not las_in.exists():
+        laspy.read(str(sim / "phone.laz")).write(str(las_in))
+    gnss = read_control_points(sim / "control_points.csv", columns=("gnss_x", "gnss_y", "gnss_z"))
+    control = ControlPoints(gnss.ids, gnss.xyz, gnss.crs)
+    for fmt, src in (("laz", sim / "phone.laz"), ("las", las_in)):
+        rows, load = [], os.getloadavg()[0]
+
+        def stage(name, fn, *args):
+            t0, c0 = time.perf_counter(), time.process_time()
+            out = fn(*args)
+            rows.append((name, time.perf_counter() - t0, time.process_time() - c0))
+            return out
+
+        cloud = stage(f"read {fmt.upper()}", curbside.read, src)
+        corners = stage("marking corners" if corners_file is None else "marking corners (cached)",
+                        (lambda: marking_corners(cloud)) if corners_file is None else (lambda: np.load(corners_file)))
+        reg = stage("fit (register_scan)", register_scan, cloud, control, None, corners)
+        out = stage("apply to every point", reg.apply_cloud, cloud)
+        stage(f"write {fmt.upper()}", curbside.write, out, work / f"registered.{fmt}")
+        n = len(cloud)
+        wall, cpu = sum(r[1] for r in rows), sum(r[2] for r in rows)
+        for name, w, c in rows:
+            print(f"  {name:28s} wall {w:7.2f} s  CPU {c:7.2f} s  ({n / max(c, 1e-9) / 1e6:6.1f} M points per CPU second)")
+        print(f"register {fmt.upper()} -> {fmt.upper()}, {n:,} points: wall {wall:.1f} s ({n / wall / 1e6:.2f} M points/s), "
+              f"CPU {cpu:.1f} s ({n / cpu / 1e6:.2f} M points per CPU second); load {load:.1f} -> {os.getloadavg()[0]:.1f}",
+              flush=True)
+
+
 def main() -> None:
     from pathlib import Path
 
@@ -129,7 +172,14 @@ def main() -> None:
     ap.add_argument("--icp-points", type=int, default=100_000)
     ap.add_argument("--sim", type=Path, help="a `curbside simulate phone` folder: time register_scan end to end")
     ap.add_argument("--corners", type=Path, help="with --sim: its marking corners (.npy, local frame)")
+    ap.add_argument("--command", type=Path, metavar="SIM",
+                    help="time `curbside register` stage by stage on this `curbside simulate phone` folder (read, "
+                         "markings, fit, apply, write; LAZ and LAS), with --corners: the corners loaded, not found")
+    ap.add_argument("--work", type=Path, default=Path("/tmp/registration_bench"), help="with --command: output folder")
     args = ap.parse_args()
+    if args.command is not None:
+        bench_command(args.command, args.corners, args.work)
+        return
     if (args.sim is None) != (args.corners is None):
         ap.error("--sim and --corners go together")
     rng = np.random.default_rng(0)

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import logging
 import time
+from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -133,7 +134,8 @@ def harmonise_files(inputs: FileInputs, out_dir, registration=None, params: Harm
     sampler = Sampler(scan.count, sample_points)
 
     def sink(out: Cloud) -> None:
-        dtm.add(out.xyz[ground_mask(out, dtm_params)])
+        # take, not boolean indexing: numpy's mask on an (n, 3) array was 5x slower
+        dtm.add(out.xyz.take(np.flatnonzero(ground_mask(out, dtm_params)), axis=0))
 
     def scan_stream():
         for chunk in registered_chunks(inputs.scan, params.chunk_points, registration, crs):
@@ -150,7 +152,10 @@ def harmonise_files(inputs: FileInputs, out_dir, registration=None, params: Harm
     copc_path = out_dir / COPC_NAME
     expected = (scan.count or 0) + sum(p.count or 0 for p in nats)
     bounds, copc_params = copc_layout([scan_bounds] + nat_bounds, params.area_margin + 1.0, expected)
-    written = write_copc_streaming(_run(harm, scan_stream(), outside, sink), copc_path, template=schema.template(crs, meta),
+    # the vote (and the reading, registering and DTM) runs one chunk ahead of the COPC writer, in a thread:
+    # both sides spend most of their time in numba and numpy code that lets go of the GIL
+    written = write_copc_streaming(run_ahead(_run(harm, scan_stream(), outside, sink)), copc_path,
+                                   template=schema.template(crs, meta),
                                    bounds=bounds, crs=crs, point_count=expected or None, params=copc_params)
     t_copc = time.perf_counter()
     dtm_info = _write_dtm(dtm, out_dir / DTM_NAME)
@@ -160,6 +165,59 @@ def harmonise_files(inputs: FileInputs, out_dir, registration=None, params: Harm
              "seconds": {"harmonise_and_copc": t_copc - t0, "total": time.perf_counter() - t0},
              "samples": {"scan": sampler.cloud(), "national": [c for _, c in inside]}}
     return HarmoniseResult(None, harm.sources, harm.counts, harm.voxels, table3_rows(harm), extra)
+
+
+def run_ahead(items: Iterator, depth: int = 1) -> Iterator:
+    """The items of the iterator ``items``, computed in a thread at most ``depth`` items ahead of the
+    caller: the producer's work on the next item overlaps the caller's on this one (a second core).
+
+    An exception in the producer is raised here; when the caller stops early (an error of its own,
+    or it closes this generator) the producer stops after its current item and ``items`` is closed
+    in its thread, so its clean-up (e.g. a decoder child) runs.
+    """
+    import queue
+    import threading
+
+    box: queue.Queue = queue.Queue(maxsize=depth)
+    stop = threading.Event()
+    end = object()
+
+    def put(entry) -> bool:
+        while not stop.is_set():
+            try:
+                box.put(entry, timeout=0.1)
+                return True
+            except queue.Full:
+                continue
+        return False
+
+    def produce() -> None:
+        try:
+            for item in items:
+                if not put((None, item)):
+                    break
+            else:
+                put((None, end))
+        except BaseException as exc:  # noqa: BLE001 - handed to the caller, which raises it
+            put((exc, None))
+        finally:
+            close = getattr(items, "close", None)
+            if close is not None:
+                close()
+
+    worker = threading.Thread(target=produce, name="curbside-harmonise-ahead", daemon=True)
+    worker.start()
+    try:
+        while True:
+            exc, item = box.get()
+            if exc is not None:
+                raise exc
+            if item is end:
+                return
+            yield item
+    finally:
+        stop.set()
+        worker.join()
 
 
 def copc_layout(bounds_list: list, margin: float, expected: int):

@@ -10,6 +10,36 @@ from __future__ import annotations
 import numpy as np
 
 
+_KERNEL_MIN = 100_000  # points from which the numba kernel pays for loading numba
+_KERNEL = []
+
+
+def _run_start_keys():
+    """The numba kernel behind :meth:`DensityStats.add` (compiled at first use, so importing this
+    module does not import numba): :meth:`DensityStats.cell_keys` of the points that start a run
+    of equal keys, the same floor and the same packing."""
+    if not _KERNEL:
+        from numba import njit
+
+        @njit(cache=True, nogil=True)
+        def run_start_keys(xyz, cell):  # pragma: no cover - compiled by numba
+            out = np.empty(xyz.shape[0], np.int64)
+            m = 0
+            last = np.int64(0)
+            for i in range(xyz.shape[0]):
+                ix = np.int64(np.floor(xyz[i, 0] / cell))
+                iy = np.int64(np.floor(xyz[i, 1] / cell))
+                key = (ix << 32) ^ (iy & 0xFFFFFFFF)
+                if i == 0 or key != last:
+                    out[m] = key
+                    m += 1
+                    last = key
+            return out[:m]
+
+        _KERNEL.append(run_start_keys)
+    return _KERNEL[0]
+
+
 class DensityStats:
     """Points and occupied plan cells of a cloud seen chunk by chunk."""
 
@@ -28,12 +58,18 @@ class DensityStats:
         if len(xyz) == 0:
             return
         self.points += len(xyz)
-        keys = self.cell_keys(xyz)
-        # neighbours in a scan mostly share a cell: drop repeats first, so the unique sorts few keys
-        run_start = np.empty(len(keys), bool)
-        run_start[0] = True
-        np.not_equal(keys[1:], keys[:-1], out=run_start[1:])
-        self.cells = np.union1d(self.cells, np.unique(keys[run_start]))
+        # neighbours in a scan mostly share a cell: repeats are dropped first (in the kernel that
+        # computes the keys, one pass), so the unique sorts few keys
+        xyz = np.asarray(xyz)
+        if len(xyz) >= _KERNEL_MIN and xyz.dtype == np.float64 and xyz.ndim == 2:
+            starts = _run_start_keys()(xyz, self.cell)
+        else:
+            keys = self.cell_keys(xyz)
+            run_start = np.empty(len(keys), bool)
+            run_start[0] = True
+            np.not_equal(keys[1:], keys[:-1], out=run_start[1:])
+            starts = keys[run_start]
+        self.cells = np.union1d(self.cells, np.unique(starts))
 
     @property
     def area(self) -> float:

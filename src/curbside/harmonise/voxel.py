@@ -67,7 +67,7 @@ class VoxelGrid:
         return np.asarray(self.anchor) + (idx + 0.5) * self.size
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, nogil=True)
 def _pack_keys(xyz, anchor, size, out):
     bad = 0
     for i in range(xyz.shape[0]):

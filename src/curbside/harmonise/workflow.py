@@ -297,12 +297,22 @@ def registered_chunks(path, chunk_points: int, registration, crs) -> Iterator[Cl
     -------
     Iterator of Cloud
     """
-    from ..io.registry import iter_chunks
-
-    for chunk in iter_chunks(path, chunk_points):
+    for chunk in _scan_chunks(path, chunk_points):
         if registration is not None:
             t = chunk.get("gps_time") if getattr(registration, "drift", None) is not None else None
             chunk = Cloud(registration.apply(chunk.xyz, t), chunk.columns, crs=crs, meta=chunk.meta)
         elif crs is not None:
             chunk.crs = crs
         yield chunk
+
+
+def _scan_chunks(path, chunk_points: int) -> Iterator[Cloud]:
+    """The scan's chunks; a LAS/LAZ scan is decoded one chunk ahead in a child process (a second core
+    decodes while this one votes and writes: ``curbside.io.las.iter_las_chunks(prefetch=True)``)."""
+    from ..io.las import iter_las_chunks
+    from ..io.registry import check_readable, detect_format, iter_chunks
+
+    path = check_readable(path)
+    if detect_format(path) == "las":
+        return iter_las_chunks(path, chunk_points, prefetch=True)
+    return iter_chunks(path, chunk_points)

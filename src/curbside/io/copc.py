@@ -883,11 +883,13 @@ class _Packer:
     def _fill_columns(self, array: np.ndarray, cloud: Cloud) -> bool:
         """Fill every non-coordinate field; False where only laspy knows what to do."""
         composed: dict[str, np.ndarray] = {}
+        moves: list[tuple[str, np.ndarray]] = []  # (field, values), in the order fill_record assigns them
         for name, values in cloud.columns.items():
             values = np.asarray(values)
             if name == "rgb":
-                for k, colour in enumerate(("red", "green", "blue")):
-                    array[colour] = values[:, k]
+                if "red" not in self.names:
+                    return False  # a format without colour: fill_record's business (it refuses)
+                moves.extend((colour, values[:, k]) for k, colour in enumerate(("red", "green", "blue")))
             elif name in self.sub_fields:
                 parent, mask, lsb = self.sub_fields[name]
                 if values.dtype.kind not in "ub" or int(values.max()) > mask >> lsb:
@@ -895,18 +897,17 @@ class _Packer:
                 part = values.astype(np.uint8) << np.uint8(lsb)
                 composed[parent] = part if parent not in composed else composed[parent] | part
             elif name == "scan_angle_rank" and "scan_angle" in self.names:
-                array["scan_angle"] = np.round(values.astype(np.float64) / 0.006).astype(np.int16)
+                moves.append(("scan_angle", np.round(values.astype(np.float64) / 0.006).astype(np.int16)))
             elif values.ndim == 2:
                 if any(f"{name}_{k}" not in self.names for k in range(values.shape[1])):
                     return False
-                for k in range(values.shape[1]):
-                    array[f"{name}_{k}"] = values[:, k]
+                moves.extend((f"{name}_{k}", values[:, k]) for k in range(values.shape[1]))
             elif name in self.names:
-                array[name] = values
+                moves.append((name, values))
             elif name in ("scan_angle", "return_number", "number_of_returns"):
                 return False  # a legacy layout: not a COPC one
-        for parent, value in composed.items():
-            array[parent] = value
+        moves.extend(composed.items())
+        _assign_blocked(array, moves)
         return True
 
     def _laspy_pack(self, cloud: Cloud) -> np.ndarray:
@@ -917,27 +918,52 @@ class _Packer:
         return record.array
 
 
+_BLOCK_RECORDS = 8192  # records filled field by field while they sit in the cache (about 400 KiB)
+
+
+def _assign_blocked(array: np.ndarray, moves: list) -> None:
+    """``array[field] = values`` for each (field, values) of ``moves``, in that order, a block of
+    records at a time: a whole-array pass per field streamed every record through memory once per
+    field (one pass cost 2.5 ns a point, memory-bound); by blocks each record is fetched once."""
+    views = [(array[field], values) for field, values in moves]
+    n = len(array)
+    if n <= _BLOCK_RECORDS:
+        for dst, src in views:
+            dst[...] = src
+        return
+    for a in range(0, n, _BLOCK_RECORDS):
+        b = a + _BLOCK_RECORDS
+        for dst, src in views:
+            dst[a:b] = src[a:b]
+
+
 @njit(cache=True, nogil=True)
 def _quantise(xyz, scales, offsets, x_out, y_out, z_out):
     """Stored integer coordinates as laspy computes them (``round((v - offset) / scale)``, half to even)
-    and their per-axis min and max; ``ok`` False on a non-finite or int32-overflowing coordinate."""
+    and their per-axis min and max; ``ok`` False on a non-finite or int32-overflowing coordinate.
+    The three axes are written in one step per point, without a branch on the axis (it was one of
+    the writer's costlier loops)."""
     lo = np.full(3, np.inf)
     hi = np.full(3, -np.inf)
+    sx, sy, sz = scales[0], scales[1], scales[2]
+    ox, oy, oz = offsets[0], offsets[1], offsets[2]
     for i in range(xyz.shape[0]):
-        for a in range(3):
-            v = np.rint((xyz[i, a] - offsets[a]) / scales[a])
-            if not (v >= -2147483648.0 and v <= 2147483647.0):  # NaN fails both
-                return lo, hi, False
-            if v < lo[a]:
-                lo[a] = v
-            if v > hi[a]:
-                hi[a] = v
-            if a == 0:
-                x_out[i] = np.int32(v)
-            elif a == 1:
-                y_out[i] = np.int32(v)
-            else:
-                z_out[i] = np.int32(v)
+        vx = np.rint((xyz[i, 0] - ox) / sx)
+        vy = np.rint((xyz[i, 1] - oy) / sy)
+        vz = np.rint((xyz[i, 2] - oz) / sz)
+        # NaN fails every comparison
+        if not (vx >= -2147483648.0 and vx <= 2147483647.0 and vy >= -2147483648.0 and vy <= 2147483647.0
+                and vz >= -2147483648.0 and vz <= 2147483647.0):
+            return lo, hi, False
+        lo[0] = min(lo[0], vx)
+        hi[0] = max(hi[0], vx)
+        lo[1] = min(lo[1], vy)
+        hi[1] = max(hi[1], vy)
+        lo[2] = min(lo[2], vz)
+        hi[2] = max(hi[2], vz)
+        x_out[i] = np.int32(vx)
+        y_out[i] = np.int32(vy)
+        z_out[i] = np.int32(vz)
     return lo, hi, True
 
 

@@ -105,6 +105,71 @@ def _source_class_lookup(header) -> dict[int, str] | None:
     return None
 
 
+_XYZ_KERNEL_MIN = 100_000  # records from which the numba kernel pays for loading numba
+
+
+def scaled_xyz(points) -> np.ndarray:
+    """(N, 3) float64 coordinates of laspy records: ``integer * scale + offset``, as laspy's ``points.x``.
+
+    Big record arrays go through a numba kernel (one pass over the records instead of six strided
+    numpy passes); it does the same two roundings (no fused multiply-add), so the values are the same.
+    """
+    n = len(points)
+    xyz = np.empty((n, 3), dtype=np.float64)
+    scales, offsets = np.asarray(points.scales, np.float64), np.asarray(points.offsets, np.float64)
+    raws = [np.asarray(points[raw]) for raw in ("X", "Y", "Z")]
+    if n >= _XYZ_KERNEL_MIN and all(r.dtype == np.int32 for r in raws):
+        _kernels()["xyz"](*raws, scales, offsets, xyz)
+        return xyz
+    for k, raw in enumerate(raws):
+        np.multiply(raw, scales[k], out=xyz[:, k])
+        xyz[:, k] += offsets[k]
+    return xyz
+
+
+def _scale_kernel(x, y, z, scales, offsets, out):  # pragma: no cover - compiled by numba
+    for i in range(x.shape[0]):
+        out[i, 0] = x[i] * scales[0] + offsets[0]
+        out[i, 1] = y[i] * scales[1] + offsets[1]
+        out[i, 2] = z[i] * scales[2] + offsets[2]
+
+
+_KERNELS: dict = {}
+
+
+def _kernels() -> dict:
+    """This module's numba kernels, compiled at first use (``cache=True``), so that importing
+    curbside (every command's ``--help``) does not import numba."""
+    if not _KERNELS:
+        from numba import njit
+
+        _KERNELS["xyz"] = njit(cache=True, nogil=True)(_scale_kernel)
+    return _KERNELS
+
+
+class _BitFields:
+    """laspy's bit-field dimensions (``return_number`` ...) of a big record array, as laspy computes them
+    (``(parent & mask) >> lsb``, the parent's dtype) but from one contiguous copy of each parent field:
+    laspy masks the strided parent once per sub-field, each time streaming every record through memory."""
+
+    def __init__(self, points):
+        self.array = getattr(points, "array", None)
+        self.sub_fields = getattr(points, "sub_fields_dict", None) or {}
+        self.parents: dict[str, np.ndarray] = {}
+
+    def get(self, name: str):
+        """The sub-field ``name``'s values, or None where it is not one."""
+        from laspy.point.packing import least_significant_bit_set
+
+        if self.array is None or name not in self.sub_fields:
+            return None
+        parent_name, sub = self.sub_fields[name]
+        parent = self.parents.get(parent_name)
+        if parent is None:
+            parent = self.parents[parent_name] = np.ascontiguousarray(self.array[parent_name])
+        return (parent & parent.dtype.type(sub.mask)) >> least_significant_bit_set(sub.mask)
+
+
 def record_to_cloud(points, header, path, keep_empty: bool = False, xyz=None) -> Cloud:
     """Turn a laspy ScaleAwarePointRecord (or LasData) into a Cloud.
 
@@ -133,19 +198,18 @@ def record_to_cloud(points, header, path, keep_empty: bool = False, xyz=None) ->
     """
     n = len(points)
     if xyz is None:
-        xyz = np.empty((n, 3), dtype=np.float64)
-        scales, offsets = np.asarray(points.scales), np.asarray(points.offsets)
-        for k, raw in enumerate(("X", "Y", "Z")):
-            np.multiply(np.asarray(points[raw]), scales[k], out=xyz[:, k])
-            xyz[:, k] += offsets[k]
+        xyz = scaled_xyz(points)
     elif xyz.shape != (n, 3):
         raise ValueError(f"record_to_cloud: xyz has shape {xyz.shape} for {n} points")
     cols: dict[str, np.ndarray] = {}
     names = list(points.point_format.dimension_names)
+    bits = _BitFields(points) if n >= _XYZ_KERNEL_MIN else None
     for name in names:
         if name in _RENAME:
             continue
-        values = np.asarray(points[name])
+        values = bits.get(name) if bits is not None else None
+        if values is None:
+            values = np.asarray(points[name])
         if name in _OPTIONAL_STANDARD and not keep_empty and name != "classification" and not values.any():
             continue
         if name in ("return_number", "number_of_returns", "classification"):
@@ -238,8 +302,14 @@ def read_las(path: Path, bounds=None) -> Cloud:
     return record_to_cloud(las.points, header, path)
 
 
-def iter_las_chunks(path: Path, n_points: int):
-    """Yield a LAS/LAZ file as Clouds of ``n_points`` points; FormatError when it is corrupt or truncated."""
+def iter_las_chunks(path: Path, n_points: int, prefetch: bool = False):
+    """Yield a LAS/LAZ file as Clouds of ``n_points`` points; FormatError when it is corrupt or truncated.
+
+    ``prefetch``: decompress in a child process, one chunk ahead of the caller (see
+    :func:`_prefetched_records`), so the caller's work on a chunk overlaps the decoding of the next
+    on a second core. lazrs holds the GIL while it decompresses a chunk, so a thread cannot do this.
+    The Clouds are the same either way.
+    """
     import laspy
 
     check_header(path, whole=False)
@@ -250,15 +320,104 @@ def iter_las_chunks(path: Path, n_points: int):
     except MemoryError:
         raise FormatError(f"{path}: its header asks for more memory than there is; the file is corrupt") from None
     with reader:
+        header = reader.header
         seen = 0
+        # a daemonic process (a worker pool's) may not start children: it decodes in process
+        prefetch = prefetch and not _in_daemon() and header.point_count > n_points
+        records = _prefetched_records(path, n_points, header) if prefetch else reader.chunk_iterator(n_points)
         try:
-            for chunk in reader.chunk_iterator(n_points):
+            for chunk in records:
                 seen += len(chunk)
-                yield record_to_cloud(chunk, reader.header, path, keep_empty=True)
+                yield record_to_cloud(chunk, header, path, keep_empty=True)
         except (laspy.errors.LaspyException, ValueError, OSError, RuntimeError, struct.error, OverflowError) as exc:
             raise _wrap(path, exc) from None
-        if seen != reader.header.point_count:
-            raise FormatError(f"{path}: header says {reader.header.point_count} points but only {seen} could be read; the file is truncated")
+        finally:
+            if prefetch:
+                records.close()
+        if seen != header.point_count:
+            raise FormatError(f"{path}: header says {header.point_count} points but only {seen} could be read; the file is truncated")
+
+
+def _prefetched_records(path: Path, n_points: int, header):
+    """laspy records of ``path``, ``n_points`` at a time, decompressed by a forked child process.
+
+    The child decodes chunk k + 1 while the caller works on chunk k, and sends each chunk's raw
+    records through a pipe straight into the array the caller gets (one copy each side, about
+    a tenth of the decoding's cost). The child decodes with lazrs's single-threaded decoder:
+    one core decodes, the other runs the caller. Fork, not spawn: spawn re-imports the caller's
+    ``__main__``; the child touches only laspy and the pipe. An error in the child is raised
+    here as the same exception type with its message (the caller wraps it as usual).
+    """
+    import multiprocessing as mp
+
+    import laspy
+
+    ctx = mp.get_context("fork")
+    ours, theirs = ctx.Pipe(duplex=False)
+    child = ctx.Process(target=_decode_worker, args=(theirs, str(path), int(n_points)), daemon=True,
+                        name="curbside-laz-decode")
+    child.start()
+    theirs.close()
+    dtype = header.point_format.dtype()
+    try:
+        while True:
+            kind, value = ours.recv()
+            if kind == "done":
+                return
+            if kind == "error":
+                exc_type, message = value
+                raise exc_type(message)
+            array = np.empty(value, dtype)
+            if value:
+                ours.recv_bytes_into(memoryview(array).cast("B"))
+            yield laspy.ScaleAwarePointRecord(array, header.point_format, header.scales, header.offsets)
+    except EOFError:
+        raise OSError(f"the process decoding {path} ended without a word (exit code {child.exitcode})") from None
+    finally:
+        ours.close()
+        if child.is_alive():
+            child.terminate()
+        child.join()
+
+
+def _in_daemon() -> bool:
+    import multiprocessing as mp
+
+    return bool(mp.current_process().daemon)
+
+
+def _decode_worker(conn, path: str, n_points: int) -> None:
+    """The child of :func:`_prefetched_records`: send ("chunk", n) and n records' bytes per chunk,
+    then ("done", None); on an error ("error", (type, message))."""
+    import laspy
+
+    try:
+        with laspy.open(path, laz_backend=laspy.LazBackend.Lazrs) as reader:
+            for chunk in reader.chunk_iterator(n_points):
+                conn.send(("chunk", len(chunk)))
+                if len(chunk):
+                    conn.send_bytes(np.ascontiguousarray(chunk.array).view(np.uint8))
+        conn.send(("done", None))
+    except (BrokenPipeError, KeyboardInterrupt):
+        pass  # the reader stopped early: nothing to tell
+    except BaseException as exc:  # noqa: BLE001 - every error goes to the reader, which raises it
+        kind = exc.__class__ if isinstance(exc, Exception) and _picklable(exc.__class__) else RuntimeError
+        try:
+            conn.send(("error", (kind, str(exc))))
+        except OSError:
+            pass
+    finally:
+        conn.close()
+
+
+def _picklable(kind) -> bool:
+    import pickle
+
+    try:
+        pickle.dumps(kind)
+        return True
+    except Exception:
+        return False
 
 
 # -- writing: version and point format ------------------------------------------------------
@@ -652,9 +811,45 @@ def write_las(cloud: Cloud, path: Path, point_format: int | None = None, scales=
     bounds = _finite_bounds(cloud)
     header = make_header(cloud, point_format, scales, offsets, bounds=bounds, version=version)
     las = laspy.LasData(header)
-    las.points = laspy.ScaleAwarePointRecord.zeros(len(cloud), header=header)
-    fill_record(las.points, cloud, bounds)
+    las.points = packed_record(cloud, header, bounds)
     las.write(str(path), do_compress=str(path).lower().endswith(".laz"))
+
+
+_PACK_MIN = 100_000  # points from which the packer (numba) pays for loading numba
+
+
+def packed_record(cloud: Cloud, header, bounds=None):
+    """A laspy record of ``header`` holding ``cloud``: what :func:`fill_record` fills, byte for byte.
+
+    Big clouds in point formats 6-10 are packed by the COPC writer's packer
+    (``curbside.io.copc._Packer``: each field written once from contiguous columns, coordinates
+    quantised in one numba pass; laspy's per-field setters round and check each strided field,
+    which made writing an uncompressed LAS cost as much as decoding a LAZ). Anything it does
+    not know (legacy formats, overflowing coordinates, odd columns) goes through ``fill_record``.
+
+    Parameters
+    ----------
+    cloud : Cloud
+        The points.
+    header : laspy.LasHeader
+        The output's header (point format, scales, offsets).
+    bounds : (lo, hi), optional
+        The cloud's coordinate bounds when already known.
+
+    Returns
+    -------
+    laspy.ScaleAwarePointRecord
+    """
+    import laspy
+
+    if len(cloud) >= _PACK_MIN and header.point_format.id >= 6:
+        from .copc import _Packer
+
+        array, _, _ = _Packer(header).pack(cloud)
+        return laspy.ScaleAwarePointRecord(array, header.point_format, header.scales, header.offsets)
+    record = laspy.ScaleAwarePointRecord.zeros(len(cloud), header=header)
+    fill_record(record, cloud, bounds)
+    return record
 
 
 class LasStreamWriter:
@@ -669,11 +864,7 @@ class LasStreamWriter:
 
     def write(self, cloud: Cloud) -> None:
         """Append the points of ``cloud`` (with this file's header, scales and offsets)."""
-        import laspy
-
-        record = laspy.ScaleAwarePointRecord.zeros(len(cloud), header=self.header)
-        fill_record(record, cloud)
-        self._writer.write_points(record)
+        self._writer.write_points(packed_record(cloud, self.header))
 
     def close(self) -> None:
         """Close the file (laspy writes the final header)."""

@@ -115,10 +115,13 @@ class Registration:
         return apply_corrected(self.transform, self.drift, xyz, gps_time)
 
     def apply_cloud(self, cloud):
-        """A copy of ``cloud`` in the national CRS, every point kept in order."""
-        out = cloud.copy()
-        out.xyz = self.apply(cloud.xyz, cloud["gps_time"] if self.drift is not None else None)
-        out.crs = self.crs
+        """``cloud`` in the national CRS, every point kept in order: new coordinates, the columns
+        shared with ``cloud`` (a registration moves points; copying every column cost as much as
+        moving them)."""
+        from ..cloud import Cloud
+
+        xyz = self.apply(cloud.xyz, cloud["gps_time"] if self.drift is not None else None)
+        out = Cloud(xyz, dict(cloud.columns), crs=self.crs, meta=dict(cloud.meta))
         for key in ("las_offsets", "las_scales"):
             out.meta.pop(key, None)
         return out
