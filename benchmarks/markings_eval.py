@@ -69,9 +69,13 @@ def main() -> int:
     out = {name: {"per_scan": r, "total": ev.summarise(r)} for name, r in rows.items()}
     for name in rows:
         tot = out[name]["total"]
+        missed = tot["real_dashes"] - tot["real_dashes_found"]
+        tot["real_missed_ci95"] = _interval(missed, tot["real_dashes"])
+        tot["false_rejected_ci95"] = _interval(tot["false_patches_rejected"], tot["false_patches"])
         print(f"{name}: false patches rejected {tot['false_patches_rejected']}/{tot['false_patches']} "
-              f"({_pct(tot['false_rejected_share'])}), real dashes missed {tot['real_dashes'] - tot['real_dashes_found']}"
-              f"/{tot['real_dashes']} ({_pct(tot['real_missed_share'])}; {tot['real_dashes_fused']} painted into another "
+              f"({_pct(tot['false_rejected_share'])}, 95 % interval {_span(tot['false_rejected_ci95'])}), real dashes "
+              f"missed {missed}/{tot['real_dashes']} ({_pct(tot['real_missed_share'])}, 95 % interval "
+              f"{_span(tot['real_missed_ci95'])}; {tot['real_dashes_fused']} painted into another "
               f"marking, of the others {_pct(tot['real_missed_share_not_fused'])}), accepted on no marking "
               f"{tot['accepted_on_no_marking']}, unpainted dashes predicted missing {tot['unpainted_predicted_missing']}"
               f"/{tot['unpainted_dashes']}, corner rms {tot['corner_error_rms_m']} p95 {tot['corner_error_p95_m']}")
@@ -133,6 +137,22 @@ def _params(items):
         kind = type(getattr(base, name))
         kw[name] = value.lower() in ("1", "true", "yes") if kind is bool else kind(value)
     return MarkingParams(**kw)
+
+
+def _interval(k: int, n: int):
+    """Clopper-Pearson 95 % interval of a share k / n (None without trials): how well the count
+    resolves the figure (13 dashes cannot tell 2 % from 20 %)."""
+    from scipy.stats import beta
+
+    if not n:
+        return None
+    lo = float(beta.ppf(0.025, k, n - k + 1)) if k else 0.0
+    hi = float(beta.ppf(0.975, k + 1, n - k)) if k < n else 1.0
+    return lo, hi
+
+
+def _span(ci):
+    return "n/a" if ci is None else f"{100 * ci[0]:.1f}-{100 * ci[1]:.1f} %"
 
 
 def _pct(v):
