@@ -20,7 +20,9 @@ the filters in :mod:`curbside.tracking.filters`. Per frame:
    confirmed tracks are reported, and with ``backfill`` a track's tentative frames are reported
    once it is confirmed (offline use), plus up to ``output_coast`` predicted frames after its
    last detection; with ``stitch_gap``, a track lost and found again later keeps its id
-   (:mod:`curbside.tracking.stitch`).
+   (:mod:`curbside.tracking.stitch`; its gate may grow at its own ``stitch_growth``). Offline, a
+   track's gaps of up to ``max_gap_fill`` frames are interpolated, longer ones too with
+   ``straight_gap`` where the speeds around the gap say the object went straight on.
 """
 from __future__ import annotations
 
@@ -114,20 +116,22 @@ class TrackerParams:
 # Tuned settings beside the declared (KITTI-tuned) defaults: {name: ({TrackerParams field: value},
 # {FilterParams field: value})}. "uav": tuned on simulated flights 311-316 and 411-416 (noise seed 0)
 # under the issue's noise protocol, in the world frame, scored against the visible truth (the boxes a
-# scan shows required, the seed paper's labels; `curbside evaluate tracking --uav 421..426 --tune-on
-# 311..316 411..416 --config /work/data/trk15/preset_s14.json`: coordinate descent from session 14's
-# preset, itself tuned on the same flights under the filled truth); measured once on flights 421-426,
-# which nothing was tuned on. The rosette leaves objects unseen for many frames, hence the long life,
-# the widening gate, the quickly fading acceleration, the hold gate (a pedestrian that stood still
-# while unseen is found where it was) and the stitching of a track lost for up to 10 s to the one
-# that starts where it would be; a sure detection (score >= 0.6, above the false positives' range)
-# confirms a track at once, an unsure one waits up to 8 frames for a second, and one under 0.4 only
-# extends a track no surer box took (two-stage association).
+# scan shows required, the seed paper's labels): session 15's coordinate descent (`curbside evaluate
+# tracking --uav ... --tune-on 311..316 411..416 --config /work/data/trk15/preset_s14.json`), then
+# session 16's over the stitching and gap options (/work/data/trk16/scratch/uavtry.py; objective
+# 0.957 -> 0.963 there); measured once on flights 431-436, which nothing was tuned on. The rosette
+# leaves objects unseen for many frames, hence the long life, the widening gate, the quickly fading
+# acceleration, the hold gate (a pedestrian that stood still while unseen is found where it was), the
+# stitching of a track lost for up to 15 s to the one that starts where it would be (its gate
+# growing 2 m per second of the gap: a walker may turn while unseen) and the filling of gaps longer
+# than 2 s where the track went straight on; a sure detection (score >= 0.6, above the false
+# positives' range) confirms a track at once, an unsure one waits up to 8 frames for a second, and one
+# under 0.4 only extends a track no surer box took (two-stage association).
 PRESETS = {
     "kitti": ({}, {}),
-    "uav": ({"gate_car": 4.0, "gate_pedestrian": 2.0, "min_hits": 2, "confirm_score": 0.6, "max_age_tentative": 8, "max_age": 100,
+    "uav": ({"gate_car": 4.0, "gate_pedestrian": 1.5, "min_hits": 2, "confirm_score": 0.6, "max_age_tentative": 8, "max_age": 100,
              "output_coast": 0, "birth_score": 0.3, "interpolate": True, "gate_growth": 0.5, "max_gap_fill": 20, "hold_gate": 1.0,
-             "stitch_gap": 100, "high_score": 0.4},
+             "stitch_gap": 150, "stitch_growth": 2.0, "straight_gap": 4.0, "high_score": 0.4},
             {"jerk": 8.0, "init_velocity": 15.0, "accel_time": 0.25}),
     # "uav-pointrcnn": the same flights' boxes from `curbside detect --model pointrcnn` (the packaged
     # weights of f880c86), tuned under the visible truth by coordinate descent from session 15's preset
