@@ -89,6 +89,7 @@ def bench_kitti(label_dir) -> None:
 def bench(n_frames: int, n_objects: int) -> None:
     """Time every tracker on ``n_frames`` frames of ``n_objects`` objects and print the table."""
     from curbside.tracking.baseline import run_ab3dmot
+    from curbside.tracking.filters import FilterParams
     from curbside.tracking.tracker import TrackerParams, preset_params, track_frames
 
     frames = synthetic_frames(n_frames, n_objects)
@@ -99,6 +100,11 @@ def bench(n_frames: int, n_objects: int) -> None:
         results[f"curbside {name} (batched)"] = time_run(lambda f, n=name: track_frames(f, TrackerParams(filter=n)), frames)
     # the UAV preset: tracks live 100 frames unseen, two-stage association, offline stitching and gap filling
     results["curbside ukf (--preset uav)"] = time_run(lambda f: track_frames(f, *preset_params("uav")), frames)
+    # the 11-D constant turn rate and acceleration model (--f-motion ctra) in both nonlinear filters
+    for name in ("ukf", "ekf"):
+        ctra = (TrackerParams(filter=name), FilterParams(motion="ctra"))
+        track_frames(frames[:20], *ctra)
+        results[f"curbside {name} (batched, --f-motion ctra)"] = time_run(lambda f, c=ctra: track_frames(f, *c), frames)
     # the KITTI protocol's baseline (numpy KF per track) and, where installed, AB3DMOT's own filterpy one: the peer
     peer = "AB3DMOT-style per-track numpy KF (3D IoU)"
     results[peer] = time_run(lambda f: run_ab3dmot(f), frames, repeat=1)
