@@ -57,16 +57,19 @@ def main() -> None:
     print(f"{len(frames)} frames from {args.frames}, {np.mean([len(f) for f in frames]):,.0f} points each; "
           f"torch threads {args.threads}; load average {os.getloadavg()[0]:.1f}")
     results = {"baseline": time_detector(get_detector("baseline"), frames)}
-    for name, weights in (("pvrcnn", args.weights_pvrcnn), ("pointrcnn", args.weights_pointrcnn)):
+    # pointrcnn with its default test-time views, and with one view (as it ran before the views)
+    for name, weights, options in (("pvrcnn", args.weights_pvrcnn, {}), ("pointrcnn", args.weights_pointrcnn, {}),
+                                   ("pointrcnn", args.weights_pointrcnn, {"views": 1})):
+        label = name + "".join(f" {k}={v}" for k, v in options.items())
         try:
-            det = get_detector(name, weights=weights, threads=args.threads)
+            det = get_detector(name, weights=weights, threads=args.threads, **options)
         except Exception as exc:  # no packaged weights yet: say so and time the others
-            print(f"{name}: skipped ({exc})")
+            print(f"{label}: skipped ({exc})")
             continue
-        results[name] = time_detector(det, frames)
+        results[label] = time_detector(det, frames)
     base = results["baseline"]["wall"]
     for name, r in results.items():
-        print(f"{name:10s} {1000 * r['wall']:7.1f} ms/frame  {1 / r['wall']:6.2f} frames/s  CPU {1000 * r['cpu']:7.1f} ms/frame "
+        print(f"{name:18s} {1000 * r['wall']:7.1f} ms/frame  {1 / r['wall']:6.2f} frames/s  CPU {1000 * r['cpu']:7.1f} ms/frame "
               f"(CPU / threads: {1 / (r['cpu'] / args.threads):6.2f} frames/s)  {r['boxes']:.1f} boxes/frame  "
               f"wall ratio vs baseline {r['wall'] / base:5.2f}")
 

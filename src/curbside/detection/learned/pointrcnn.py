@@ -34,6 +34,15 @@ hits of a pedestrian. Trained alike (a quarter of the crops, 8 epochs), the vote
 refined to IoU 0.55 from 36 % to 46 % (cars alike: 52 % / 51 %). The packaged weights (all training
 frames, 18 epochs, then 10 more from them with the low pedestrian proposals) reach 72 % of the
 validation cars at 0.7 and 71 % of the pedestrians at 0.55 (68 % / 66 % after the first 18 epochs).
+
+**At inference** (:class:`~curbside.detection.refine_params.RefineInferenceParams`) each crop is refined in
+four views (as is, mirrored across the proposal's x axis, turned by pi, both: :func:`view_crops`) whose
+residuals and logits are averaged, and the pedestrians' footprint is shrunk by ``ped_footprint``; on the
+validation frames AP11 car / pedestrian went from 70.59 / 61.61 to 71.55 / 65.14 with the same weights.
+Score calibration (logistic regression or boosted trees on the logit, the views' disagreement, point counts
+and range, fitted on one half of the validation frames and scored on the other), score voting instead of
+NMS, and more views from shifted proposals were tried and gave nothing (pedestrians lost 8 AP11 with the
+shifted views: the network leans on the proposal's centre).
 """
 from __future__ import annotations
 
