@@ -35,6 +35,15 @@ def test_hand_computed_case():
     assert s["HOTA"] == pytest.approx(np.sqrt(0.4))
 
 
+def test_motp_over_sequences_ignores_one_without_matches():
+    # one sequence matched 0.5 m off in 2 frames, one whose car is never found: MOTP is the matched 0.5 m
+    seen = (_table([0, 1], [1, 1], [0.0, 1.0]), _table([0, 1], [5, 5], [0.5, 1.5]), 2)
+    missed = (_table([0, 1], [1, 1], [0.0, 1.0]), _table([], [], []), 2)
+    s = score_sequences([seen, missed], "Car")
+    assert s["MOTP_m"] == pytest.approx(0.5) and (s["FN"], s["GT"]) == (2, 4)
+    assert np.isnan(score_sequences([missed], "Car")["MOTP_m"])
+
+
 def test_quick_mota_equals_motmetrics():
     rng = np.random.default_rng(4)
     n = 40

@@ -207,10 +207,15 @@ def score_sequences(pairs, cls: str, max_distance: float = 2.0) -> dict:
     names = [f"s{k}" for k in range(len(accs))]
     summary = mh.compute_many(accs, names=names, generate_overall=True,
                               metrics=["mota", "motp", "num_switches", "idf1", "num_false_positives", "num_misses", "num_objects",
-                                       "num_unique_objects"])
+                                       "num_unique_objects", "num_matches"])
     row = summary.loc["OVERALL"]
+    # the mean distance over all matches: motmetrics' overall MOTP is NaN once a sequence has none
+    per = summary.drop(index="OVERALL")
+    matched = per["num_matches"].to_numpy() > 0
+    motp = float(np.sum(per["motp"].to_numpy()[matched] * per["num_matches"].to_numpy()[matched]) / per["num_matches"].sum()) \
+        if matched.any() else float("nan")
     hota = HOTA().combine_sequences(dict(zip(names, hotas))) if HOTA is not None else {}
-    return {"sequences": len(accs), "MOTA": float(row["mota"]), "MOTP_m": float(row["motp"]), "IDSW": int(row["num_switches"]),
+    return {"sequences": len(accs), "MOTA": float(row["mota"]), "MOTP_m": motp, "IDSW": int(row["num_switches"]),
             "IDF1": float(row["idf1"]), "FP": int(row["num_false_positives"]), "FN": int(row["num_misses"]),
             "GT": int(row["num_objects"]), "GT_tracks": int(row["num_unique_objects"]),
             **{k: (float(np.mean(hota[k])) if hota else None) for k in ("HOTA", "DetA", "AssA")}}
