@@ -570,27 +570,44 @@ def print_segments(clouds: dict, cache: Path | None) -> None:
         tables[name] = cached[key]
         slope_tables[name] = np.array([_error(_airborne(xyz, slope=s), truth) for s in GRID["slope"]])
     old = _loo_rows(slope_tables, {"slope": GRID["slope"]})
-    new = _loo_rows(tables, SEGMENT_GRID)
-    new_ahn = _loo_rows(tables, SEGMENT_GRID, {"ahn": tables["ahn"]})
+    # the shipped protocol: link and edge at their defaults (2.5 spacings, set before any score was
+    # seen), the slope, terrain slope and gradient chosen per fold
+    fixed = {"terrain_link": 2.5, "terrain_edge": 2.5}
+    index = tuple(SEGMENT_GRID[k].index(fixed[k]) if k in fixed else slice(None) for k in SEGMENT_GRID)
+    sub_grid = {k: v for k, v in SEGMENT_GRID.items() if k not in fixed}
+    sub = {n: t[index] for n, t in tables.items()}
+    new = _loo_rows(sub, sub_grid)
+    new_ahn = _loo_rows(sub, sub_grid, {"ahn": sub["ahn"]})
+    free = _loo_rows(tables, SEGMENT_GRID)
     print("\nairborne SMRF (refinement 12), total error % per held-out sample, settings chosen on the other four:")
-    print(f"{'':44s} " + " ".join(f"{s:>7s}" for s in SAMPLES) + "    mean")
-    for title, rows in (("slope alone (before)", old), ("terrain-segment test", new),
-                        ("terrain-segment test, AHN tile in every fold", new_ahn)):
-        print(f"{title:44s} " + " ".join(f"{rows[s][1]:7.2f}" for s in SAMPLES)
+    print(f"{'':58s} " + " ".join(f"{s:>7s}" for s in SAMPLES) + "    mean")
+    for title, rows in (("slope alone (before)", old), ("terrain-segment test (shipped protocol)", new),
+                        ("terrain-segment test, AHN tile in every fold", new_ahn),
+                        ("terrain-segment test, link and edge chosen per fold too", free)):
+        print(f"{title:58s} " + " ".join(f"{rows[s][1]:7.2f}" for s in SAMPLES)
               + f"  {np.mean([rows[s][1] for s in SAMPLES]):6.2f}")
-    print("\nsettings chosen per fold (segment test):")
+    print("\nsettings chosen per fold (shipped protocol):")
     for s in SAMPLES:
         print(f"  {s}: " + ", ".join(f"{k} {v:g}" for k, v in new[s][0].items()))
-    allmean = np.mean([tables[s] for s in SAMPLES], axis=0)
+    print("\nleave-one-out mean with link and edge fixed at each value (the rest chosen per fold):")
+    for a, link in enumerate(SEGMENT_GRID["terrain_link"]):
+        means = [np.mean([r[1] for r in _loo_rows({n: t[a, b] for n, t in tables.items()}, sub_grid).values()])
+                 for b in range(len(SEGMENT_GRID["terrain_edge"]))]
+        print(f"  link {link:g}: " + " ".join(f"edge {e:g} {m:.2f}" for e, m in zip(SEGMENT_GRID["terrain_edge"], means)))
+    allmean = np.mean([sub[s] for s in SAMPLES], axis=0)
     best = int(np.nanargmin(allmean))
-    print("chosen on all five: " + ", ".join(f"{k} {v:g}" for k, v in settings(SEGMENT_GRID, best).items())
-          + f" -> mean {allmean.ravel()[best]:.2f} % (in-sample), AHN {tables['ahn'].ravel()[best]:.2f} %")
+    print("chosen on all five (link, edge 2.5): " + ", ".join(f"{k} {v:g}" for k, v in settings(sub_grid, best).items())
+          + f" -> mean {allmean.ravel()[best]:.2f} % (in-sample), AHN {sub['ahn'].ravel()[best]:.2f} %")
     from curbside.ground import AIRBORNE_PARAMS
 
     shipped = AIRBORNE_PARAMS["smrf"]
     errors = {n: _error(classify_ground(xyz, "smrf", shipped).mask, truth) for n, (xyz, truth) in data.items()}
     print("shipped airborne SMRF (" + ", ".join(f"{k} {getattr(shipped, k):g}" for k in SEGMENT_GRID)
           + "): " + " ".join(f"{n} {e:.2f}" for n, e in errors.items())
+          + f"; mean of the five {np.mean([errors[s] for s in SAMPLES]):.2f} % (in-sample)")
+    before = dataclasses.replace(shipped, slope=0.125, terrain_slope=0.0)
+    errors = {n: _error(classify_ground(xyz, "smrf", before).mask, truth) for n, (xyz, truth) in data.items()}
+    print("previous airborne SMRF (slope 0.125, no segment test): " + " ".join(f"{n} {e:.2f}" for n, e in errors.items())
           + f"; mean of the five {np.mean([errors[s] for s in SAMPLES]):.2f} % (in-sample)")
 
 

@@ -201,3 +201,28 @@ def test_a_buffer_no_tile_fits_beside_names_the_option_that_sets_it(mosaic, tmp_
     assert main(["ground", str(sheets), str(tmp_path / "g.laz"), "--method", "smrf", "--buffer", "1e7"]) == 2
     assert "lower --buffer" in capsys.readouterr().err
     assert not (tmp_path / "g.laz").exists() and not (tmp_path / "g.laz.tiles").exists()
+
+
+def test_a_tiled_auto_run_leaves_out_the_terrain_segment_test_and_equals_the_untiled_run_without_it(
+        mosaic, tmp_path, capsys, caplog):
+    """SMRF's terrain-segment test judges whole segments: a tiled run drops it from the airborne settings
+    with a warning (its tiles equal the untiled airborne SMRF without it) and refuses it where it is given."""
+    import logging
+
+    from curbside.ground import AIRBORNE_PARAMS
+
+    assert AIRBORNE_PARAMS["smrf"].terrain_slope > 0  # the untiled airborne default has the test
+    sheets, whole, _ = mosaic
+    plain = tmp_path / "plain.laz"
+    assert main(["ground", str(whole), str(plain), "--preset", "airborne", "--smrf-terrain-slope", "0", "-q"]) == 0
+    capsys.readouterr()
+    out = tmp_path / "tiled.laz"
+    with caplog.at_level(logging.WARNING, logger="curbside.cli.ground"):
+        assert main(["ground", str(sheets), str(out), "--preset", "airborne", "--tile", "64", "--json"]) == 0
+    summary = json.loads(capsys.readouterr().out)
+    assert summary["params"]["terrain_slope"] == 0.0 and "terrain-segment test off" in summary["why"]
+    assert any("terrain-segment test" in r.getMessage() for r in caplog.records)
+    assert np.array_equal(by_key(curbside.read(out)), by_key(curbside.read(plain)))
+    given = ["ground", str(sheets), str(tmp_path / "g.laz"), "--method", "smrf", "--smrf-terrain-slope", "0.3", "--tile", "64"]
+    assert main(given) == 2
+    assert "--smrf-terrain-slope 0.3: the terrain-segment test judges whole segments" in capsys.readouterr().err

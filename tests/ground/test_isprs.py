@@ -18,15 +18,17 @@ from ..conftest import shared_file
 ISPRS_CSF = AIRBORNE_PARAMS["csf"]
 ISPRS_SMRF = AIRBORNE_PARAMS["smrf"]
 # sample -> (CSF bound, SMRF bound), total error in percent: measured (CSF 13.89, 6.06, 7.50,
-# 5.60, 7.92, mean 8.19; SMRF slope 0.125 with the plane refinement: 8.81, 1.73, 1.62, 2.97, 2.54,
-# mean 3.53) plus a margin.
-# benchmarks/ground_loo.py gives the leave-one-out figure (each sample with the slope best on the others).
+# 5.60, 7.92, mean 8.19; SMRF slope 0.05 with the plane refinement and the terrain-segment test
+# (terrain slope 0.2, gradient 0.7): 8.86, 1.42, 1.29, 2.65, 1.67, mean 3.18; before the segment
+# test, slope 0.125: 8.81, 1.73, 1.62, 2.97, 2.54, mean 3.53) plus a margin.
+# benchmarks/ground_loo.py --segments gives the leave-one-out figure (each sample with the settings
+# best on the other four): 3.41 %.
 BOUNDS = {
-    "samp11": (15.5, 10.0),
-    "samp21": (7.0, 2.2),
-    "samp31": (8.5, 2.0),
-    "samp51": (6.5, 3.5),
-    "samp61": (9.0, 3.0),
+    "samp11": (15.5, 9.5),
+    "samp21": (7.0, 1.8),
+    "samp31": (8.5, 1.6),
+    "samp51": (6.5, 3.0),
+    "samp61": (9.0, 2.2),
 }
 
 
@@ -41,9 +43,9 @@ def test_isprs_sample_total_error(sample):
     assert smrf["total_error"] < smrf_bound, smrf
 
 
-def test_isprs_mean_total_error_of_smrf_is_below_3_6_percent():
+def test_isprs_mean_total_error_of_smrf_is_below_3_3_percent():
     errors = []
     for sample in sorted(BOUNDS):
         cloud = curbside.read(shared_file(f"isprs/{sample}-utm.laz"))
         errors.append(ground_errors(classify_ground(cloud, "smrf", ISPRS_SMRF).mask, cloud["classification"])["total_error"])
-    assert np.mean(errors) < 3.6, errors
+    assert np.mean(errors) < 3.3, errors  # 3.53 without the terrain-segment test

@@ -59,8 +59,9 @@ def choose_method(kind) -> tuple[str, object, str]:
     :class:`curbside.datakind.DataKind`, and a sentence saying why.
 
     * an airborne tile: SMRF with the airborne settings (on the five ISPRS samples SMRF beats CSF at
-      its best single setting; with the plane refinement and the slope chosen leave-one-out 3.71 %
-      mean total error, 3.53 % with the slope set on all five: benchmarks/ground_loo.py);
+      its best single setting; with the plane refinement and the terrain-segment test, settings chosen
+      leave-one-out, 3.41 % mean total error, 3.18 % with them set on all five: benchmarks/ground_loo.py
+      --segments; 3.71 % / 3.53 % before the segment test);
     * a frame from a sensor at the origin: the street-frame CSF (the bicycle paper's filter, a 2 m
       cloth chosen on simulated VLP-16 frames; on one real HDL-64 scan of each of the 5 SemanticKITTI
       sequences 7.9 % mean total error, against 13.5 % for the paper's CSF and 15.4 % for SMRF);
@@ -70,7 +71,8 @@ def choose_method(kind) -> tuple[str, object, str]:
     from ..datakind import AIRBORNE_TILE, STREET_FRAME
 
     if kind.kind == AIRBORNE_TILE:
-        return "smrf", AIRBORNE_PARAMS["smrf"], "airborne tile -> SMRF with the airborne settings (chosen on the ISPRS samples)"
+        return "smrf", AIRBORNE_PARAMS["smrf"], ("airborne tile -> SMRF with the airborne settings (chosen on the ISPRS "
+                                                 "samples; terrain-segment test on)")
     if kind.kind == STREET_FRAME:
         return "csf", STREET_FRAME_PARAMS["csf"], "frame from a sensor at the origin -> the street-frame CSF (2 m cloth)"
     return "csf", CSFParams(), f"{kind.words} -> CSF with the paper's defaults"

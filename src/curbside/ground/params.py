@@ -111,14 +111,15 @@ class SMRFParams:
         "help": "curbside extension: points ground at this steeper slope but not at --smrf-slope become ground where "
                 "their segment rises gently from the ground around it (embankments, terraces); 0 = off (the paper's "
                 "filter); untiled runs only", "range": (0, None), "strict_lower": False})
-    terrain_gradient: float = field(default=0.6, metadata={
+    terrain_gradient: float = field(default=0.7, metadata={
         "help": "terrain_slope: a segment is terrain when the median rise over run from its edge points to the "
                 "nearest ground point is at most this", "range": (0, None)})
     terrain_link: float = field(default=2.5, metadata={
         "help": "terrain_slope: points within this many point spacings of each other in plan share a segment",
         "range": (0, None)})
-    terrain_edge: float = field(default=3.0, metadata={
-        "help": "terrain_slope: a segment's edge points lie within this many point spacings of the ground",
+    terrain_edge: float = field(default=2.5, metadata={
+        "help": "terrain_slope: a segment's edge points lie within this many point spacings of its closest approach "
+                "to the ground",
         "range": (0, None)})
 
     def __post_init__(self):
@@ -134,12 +135,14 @@ PARAM_CLASSES = {"csf": CSFParams, "histogram": HistogramParams, "plane": PlaneP
 
 #: One parameter set per method for airborne tiles, chosen on the five ISPRS reference samples in
 #: ../shared/data/isprs (same set for every sample; tests/ground/test_isprs.py holds the errors).
-#: SMRF's slope is the one setting tuned: benchmarks/ground_loo.py chooses it leave-one-out
-#: (each sample scored with the slope best on the other four) and the value here is the one best
-#: on all five; the plane refinement (12 neighbours) is on.
+#: SMRF: the plane refinement (12 neighbours) and the terrain-segment test are on; the slope, the
+#: terrain slope and the segment gradient are the settings tuned (link and edge stay at their
+#: defaults of 2.5 point spacings): benchmarks/ground_loo.py --segments chooses them leave-one-out
+#: (each sample scored with the settings best on the other four: mean total error 3.41 %, against
+#: 3.71 % for the slope alone) and the values here are the ones best on all five (3.18 % in-sample).
 AIRBORNE_PARAMS = {
     "csf": CSFParams(slope_scalar=1.0),
-    "smrf": SMRFParams(slope=0.125, refine_neighbours=12),
+    "smrf": SMRFParams(slope=0.05, refine_neighbours=12, terrain_slope=0.2, terrain_gradient=0.7),
 }
 #: CSF for single VLP-16 street frames, chosen on simulated bicycle frames (curbside.simulate) and
 #: synthetic street canyons: a 2 m cloth is enough for a road and 4-8x faster than 1 m.

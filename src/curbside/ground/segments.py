@@ -13,13 +13,15 @@ The test, on the points SMRF calls ground at ``terrain_slope`` but not at ``slop
    ``link`` times the point spacing of each other in plan; the spacing is the median distance
    from a point to its nearest neighbour in plan, over the whole cloud);
 2. each point gets its rise over run to the nearest ground point of the ``slope`` result;
-3. a segment's gradient is the median rise over run of its edge points (those within ``edge``
-   times the spacing of that ground), or of all its points where none is that close;
+3. a segment's gradient is the median rise over run of its edge points: those within ``edge``
+   times the spacing of the segment's closest approach to that ground;
 4. segments whose gradient is at most ``gradient`` become ground.
 
-On the five ISPRS samples, every setting chosen leave-one-out (benchmarks/ground_loo.py --segments):
-mean total error 3.71 % -> see the README's ground rows.  The test judges whole segments, so a
-tile cannot see what the untiled cloud sees: SMRF refuses it on a tiled run (``origin`` given).
+On the five ISPRS samples, with the slope, terrain slope and gradient chosen leave-one-out and the
+link and edge at their defaults (benchmarks/ground_loo.py --segments): mean total error 3.71 % ->
+3.41 % (samp61's embankments 3.41 -> 2.39 %).  Choosing link and edge per fold too gives 3.96 %:
+four samples do not settle them.  The test judges whole segments, so a tile cannot see what the
+untiled cloud sees: SMRF refuses it on a tiled run (``origin`` given).
 """
 from __future__ import annotations
 
@@ -83,7 +85,7 @@ def terrain_segments(xyz: np.ndarray, ground: np.ndarray, steep_ground: np.ndarr
     link : float
         Points within this many point spacings of each other in plan share a segment.
     edge : float
-        A segment's edge points lie within this many spacings of ``ground``.
+        A segment's edge points lie within this many spacings of its closest approach to ``ground``.
     gradient : float
         Largest median rise over run from a segment's edge to the ground for it to be terrain.
 
@@ -130,9 +132,10 @@ def segment_gradients(xyz: np.ndarray, ground: np.ndarray, steep_ground: np.ndar
     run, nearest = cKDTree(xyz[base, :2]).query(xyz[candidates, :2], k=1)
     rise = xyz[candidates, 2] - xyz[base[nearest], 2]
     slope = rise / np.maximum(run, MIN_RUN)
-    at_edge = run < edge * spacing
+    # a segment's edge: its points within edge spacings of its own closest approach to the ground (a
+    # segment need not touch the ground: the ring beside a wall can be object at SMRF's slope too)
+    closest = np.full(n_segments, np.inf)
+    np.minimum.at(closest, labels, run)
+    at_edge = run < closest[labels] + edge * spacing
     per_segment = group_medians(labels[at_edge], slope[at_edge], n_segments)
-    # a segment with no point near the ground (its edge fell to the steeper SMRF too): all its points
-    fallback = group_medians(labels, slope, n_segments)
-    per_segment = np.where(np.isnan(per_segment), fallback, per_segment)
     return candidates, per_segment[labels]

@@ -14,6 +14,11 @@ Photogrammetry and Remote Sensing 77, 21-30): the strongest of curbside's filter
    dropped.  The grid DTM is coarse on slopes, so step 4's slope allowance lets low vegetation on a
    hillside through; the points' own plane does not.  On the ISPRS samples (slope chosen
    leave-one-out, benchmarks/ground_loo.py) mean total error 3.99 % -> 3.71 %.
+6. curbside's extension (``terrain_slope`` > 0, off by default, on in the airborne preset): the
+   points that are ground at the steeper ``terrain_slope`` but not at ``slope`` are linked into
+   segments, and a segment that rises gently from the ground beside it (an embankment, a terrace)
+   becomes ground; a roof, metres above the ground a few metres away, does not
+   (:mod:`curbside.ground.segments`).  ISPRS, chosen leave-one-out: 3.71 % -> 3.41 %.
 
 Defaults are the paper's recommended single parameter set (as in PDAL's ``filters.smrf``).
 """
