@@ -88,7 +88,19 @@ def test_a_tie_goes_to_the_dash_whose_next_dash_the_scan_end_cuts():
     assert _at(result, 8.0, radius=None), [(m.kind, m.status, m.reason, m.centroid) for m in result.markings]
     (fake,) = _at(result, 8.5, 1.2, "rejected", radius=None)
     assert "one period" in fake.reason
-    # two false dashes alike on bare road stay a tie: both refused
-    result = extract_markings(_cloud(19.6, 4.0, lambda s, d: _dash(s, d, 8.0) | _dash(s, d, 8.5, 1.2), radius=None),
+    # two dashes alike, side by side, with bare road where their next dashes would be partly seen:
+    # the scan tells them apart in nothing and speaks against both, so both are refused
+    result = extract_markings(_cloud(19.6, 4.0, lambda s, d: _dash(s, d, 8.0) | _dash(s, d, 8.0, 1.2), radius=None),
                               MarkingParams())
     assert not [m for m in result.markings if m.status == "accepted" and m.kind == "dash"]
+
+
+def test_a_lone_dash_is_refused_where_the_scan_end_shows_bare_road_one_period_on():
+    # the place one period on is a third scanned (the scan ends at 19.6 m) and bare: a real line's
+    # next dash would show paint there; with its next dash painted, the same dash stands
+    bare = extract_markings(_cloud(19.6, 3.0, lambda s, d: _dash(s, d, 8.0), radius=None))
+    assert not [m for m in bare.markings if m.status == "accepted" and m.kind == "dash"]
+    (lone,) = _at(bare, 8.0, status="rejected", radius=None)
+    assert "one period" in lone.reason
+    cut = extract_markings(_cloud(19.6, 3.0, lambda s, d: _dash(s, d, 8.0) | _dash(s, d, 20.0), radius=None))
+    assert _at(cut, 8.0, radius=None)

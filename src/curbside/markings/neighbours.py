@@ -18,6 +18,8 @@ from .arc import CORE, arc_poses, paint_profile, rect_samples, shows_whole_dash
 
 #: a place partly scanned (the scan's end cuts it) shows a dash where at least this share of it is seen
 MIN_SEEN = 0.25
+#: ... and shows no dash where at most this share of its scanned part is white
+BARE = 0.1
 
 
 def on_line(centre, lines, std) -> bool:
@@ -52,14 +54,19 @@ def _turn(a: float, b: float) -> float:
 
 def _straight_place(raster, covered, white, centre, heading, std, p) -> tuple[bool, bool]:
     """(scanned, shows paint) of the place straight along the dash's heading: scanned over
-    ``min_coverage`` of it, paint over half of it or a worn dash's profile (no paint without a
-    white mask)."""
+    ``min_coverage`` of it (or over ``MIN_SEEN`` with no paint on the scanned part), paint over
+    half of it or a worn dash's profile (no paint without a white mask)."""
     px, inside = rect_samples(raster, centre, heading, std.dash_length, std.line_width)
     seen = px[inside]
-    scanned = float(covered[seen[:, 1], seen[:, 0]].sum()) / max(len(px), 1) >= p.min_coverage
+    on = covered[seen[:, 1], seen[:, 0]]
+    share = float(on.sum()) / max(len(px), 1)
     if white is None:
-        return scanned, False
-    painted = bool(len(seen)) and float(white[seen[:, 1], seen[:, 0]].astype(bool).mean()) >= 0.5
+        return share >= p.min_coverage, False
+    paint = white[seen[:, 1], seen[:, 0]].astype(bool)
+    painted = bool(len(seen)) and float(paint.mean()) >= 0.5
+    # partly scanned, the place still says no dash where its scanned part is bare: a dash there
+    # would show paint on it (as a partly seen one counts for the pattern, :func:`painted_pose`)
+    scanned = share >= p.min_coverage or (share >= MIN_SEEN and float(paint[on].mean()) <= BARE)
     if not painted and p.accept_worn:  # a worn dash there is no evidence against the pattern
         _, share, weakest = paint_profile(raster, white, centre, heading, std, p.worn_bin_length)
         painted = share >= p.worn_min_paint and weakest >= p.worn_min_bin
