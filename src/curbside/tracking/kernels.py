@@ -95,7 +95,24 @@ def sinc1(phi):  # pragma: no cover - compiled
 @njit
 def model_ctra(s, out, dt, fade):  # pragma: no cover - compiled
     """:func:`curbside.tracking.filters.ctra_model` for one 11-D state ``s``, written into ``out``
-    (the path integrals as :func:`curbside.tracking.filters.ctra_path`)."""
+    (the path integrals as :func:`curbside.tracking.filters.ctra_path`).
+
+    Parameters
+    ----------
+    s : np.ndarray
+        The state (11,): x y z theta l w h v omega a vz.
+    out : np.ndarray
+        (11,) array that receives the state ``dt`` later.
+    dt : float
+        Time step, s.
+    fade : float
+        The factor the acceleration keeps over the step.
+
+    Returns
+    -------
+    None
+        The result is in ``out``.
+    """
     for i in range(11):
         out[i] = s[i]
     theta, v, omega, a = s[3], s[7], s[8], s[9]
@@ -117,6 +134,29 @@ def model_ctra(s, out, dt, fade):  # pragma: no cover - compiled
     out[3] = wrap1(theta + phi)
     out[7] = v + a * dt
     out[9] = a * fade
+
+
+@njit
+def heading_mean(Y, wm):  # pragma: no cover - compiled
+    """The weighted mean heading (column 3) of the sigma points ``Y`` with weights ``wm``: the circular
+    mean where they spread wide, else the mean of their offsets from the centre point (equal to the
+    circular mean to O(spread^3), and cheaper)."""
+    m = Y.shape[0]
+    wide = False
+    for k in range(m):
+        if abs(wrap1(Y[k, 3] - Y[0, 3])) > 0.5:
+            wide = True
+    if wide:
+        sn = 0.0
+        cs = 0.0
+        for k in range(m):
+            sn += wm[k] * np.sin(Y[k, 3])
+            cs += wm[k] * np.cos(Y[k, 3])
+        return np.arctan2(sn, cs)
+    off = 0.0
+    for k in range(m):
+        off += wm[k] * wrap1(Y[k, 3] - Y[0, 3])
+    return wrap1(Y[0, 3] + off)
 
 
 @njit
@@ -174,28 +214,12 @@ def ukf_predict(x, P, Q, wm, wc, scale, dt, v0, fade, ctra):  # pragma: no cover
                 model_ctra(sig[k], Y[k], dt, fade)
             else:
                 model(sig[k], Y[k], dt, v0, fade)
-        sn = 0.0
-        cs = 0.0
         for i in range(d):
             xo[t, i] = 0.0
         for k in range(m):
             for i in range(d):
                 xo[t, i] += wm[k] * Y[k, i]
-            if abs(wrap1(Y[k, 3] - Y[0, 3])) > 0.5:  # the circular mean is only needed for wide spreads
-                cs = 1.0
-        if cs > 0:
-            sn = 0.0
-            cs = 0.0
-            for k in range(m):
-                sn += wm[k] * np.sin(Y[k, 3])
-                cs += wm[k] * np.cos(Y[k, 3])
-            xo[t, 3] = np.arctan2(sn, cs)  # circular mean of the heading
-        else:
-            # spread small: mean of the offsets from the centre point (equal to the circular mean to O(spread^3))
-            sn = 0.0
-            for k in range(m):
-                sn += wm[k] * wrap1(Y[k, 3] - Y[0, 3])
-            xo[t, 3] = wrap1(Y[0, 3] + sn)
+        xo[t, 3] = heading_mean(Y, wm)
         for k in range(m):
             for i in range(d):
                 Y[k, i] -= xo[t, i]
@@ -208,6 +232,27 @@ def ukf_predict(x, P, Q, wm, wc, scale, dt, v0, fade, ctra):  # pragma: no cover
                 Po[t, i, j] = s
                 Po[t, j, i] = s
     return xo, Po
+
+
+@njit
+def kalman_gain(Pt, Ls, K):  # pragma: no cover - compiled
+    """Write the gain ``K = P H^T S^-1`` (H = [I 0]) of one track into ``K`` (d, q), from its covariance
+    ``Pt`` (d, d) and the lower Cholesky factor ``Ls`` (q, q) of S: S K^T = H P solved row by row."""
+    d, q = K.shape
+    b = np.empty(q)
+    for r in range(d):
+        for i in range(q):
+            s = Pt[r, i]
+            for k in range(i):
+                s -= Ls[i, k] * b[k]
+            b[i] = s / Ls[i, i]
+        for i in range(q - 1, -1, -1):
+            s = b[i]
+            for k in range(i + 1, q):
+                s -= Ls[k, i] * b[k]
+            b[i] = s / Ls[i, i]
+        for i in range(q):
+            K[r, i] = b[i]
 
 
 @njit
@@ -252,21 +297,7 @@ def kalman_update(x, P, z, R):  # pragma: no cover - compiled
             for j in range(q):
                 S[i, j] = P[t, i, j] + R[i, j]
         cholesky_lower(S, Ls, 1e-15)
-        # K = P H^T S^-1: solve S K^T = H P row by row with the Cholesky factor
-        b = np.empty(q)
-        for r in range(d):
-            for i in range(q):
-                s = P[t, r, i]
-                for k in range(i):
-                    s -= Ls[i, k] * b[k]
-                b[i] = s / Ls[i, i]
-            for i in range(q - 1, -1, -1):
-                s = b[i]
-                for k in range(i + 1, q):
-                    s -= Ls[k, i] * b[k]
-                b[i] = s / Ls[i, i]
-            for i in range(q):
-                K[r, i] = b[i]
+        kalman_gain(P[t], Ls, K)
         for i in range(d):
             s = 0.0
             for k in range(q):
