@@ -189,6 +189,7 @@ SEGMENT_CELL = 0.5
 DESIGN_FLAGS = {"sim": "the --sim frames in training", "rel": "the road-relative context columns",
                 "reach": "the ground-connectivity feature columns (FeatureParams.reach)",
                 "noreach": "no ground-connectivity columns", "seg": "the object-segment context columns (ContextParams.segment_cell)",
+                "noseg": "no object-segment context columns",
                 "smooth": "smoothed labels (semantic.smooth)"}
 
 
@@ -204,8 +205,9 @@ def _design(design: str, args) -> tuple[ModelParams, bool, bool, ContextParams, 
     params = ModelParams(method=method.removesuffix("2"), max_iter=args.max_iter,
                          samples_per_class=args.samples_per_class, stages=stages,
                          prior_power=getattr(args, "prior_power", ModelParams.prior_power))
-    context = ContextParams(relative_windows=RELATIVE_WINDOWS if "rel" in flags else (),
-                            segment_cell=SEGMENT_CELL if "seg" in flags else 0.0)
+    context = ContextParams(relative_windows=RELATIVE_WINDOWS if "rel" in flags else ())
+    if "seg" in flags or "noseg" in flags:
+        context = dataclasses.replace(context, segment_cell=SEGMENT_CELL if "seg" in flags else 0.0)
     fparams = FeatureParams(voxel=args.voxel)
     if "reach" in flags or "noreach" in flags:
         fparams = dataclasses.replace(fparams, reach="reach" in flags)

@@ -65,6 +65,9 @@ class FeatureParams:
     wide_ground_cells: int = field(default=9, metadata={"help": "window of the wide ground estimate, cells", "range": (3, 51)})
     column_cell: float = field(default=0.5, metadata={"help": "cell of the vertical column features, m", "range": (0.05, 5.0)})
     step_cell: float = field(default=0.25, metadata={"help": "cell of the lowest-surface step grid, m", "range": (0.02, 2.0)})
+    # off by default: leave one sequence out (benchmarks/real_scans.py --designs rf2_noreach_smooth,rf2_reach_smooth,
+    # issue 14) road IoU rose 0.762 -> 0.775 but sidewalk fell 0.429 -> 0.385 and vehicle recall 0.549 -> 0.360 (the mean
+    # of the table's 10 columns 0.495 -> 0.451): flush kerbs make the sidewalk beside the sensor free to reach
     reach: bool = field(default=False, metadata={"help": "add the ground-connectivity columns (semantic.reach): the cost of "
                                                         "reaching each voxel's ground from the sensor's over height steps"})
     reach_cell: float = field(default=0.25, metadata={"help": "cell of the connectivity grid, m", "range": (0.05, 2.0)})
