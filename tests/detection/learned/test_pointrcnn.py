@@ -117,7 +117,10 @@ def test_the_packaged_weights_load_and_are_small():
     assert path.stat().st_size < 20e6
     det = get_detector("pointrcnn")
     training = det.record["training"]
-    assert training["augment"] and training["frames"] > 1000 and training["epochs"] >= 8
+    chain = [training]  # this run and the runs it went on from (--init)
+    while "init" in chain[-1]:
+        chain.append(chain[-1]["init"]["training"])
+    assert all(t["augment"] for t in chain) and training["frames"] > 1000 and sum(t["epochs"] for t in chain) >= 8
     # trained on train seeds only: none of the test split's seeds (seed % 5 == 0)
     assert all(int(d.rsplit("_", 1)[1]) % 5 != 0 for d in training["dataset"])
     # the synthetic car (a plain box sampled at 40 points/m2, ten times a simulated car's density) is unlike the

@@ -31,14 +31,17 @@ centre. On validation seeds (seed % 5 == 1) the centre error was the largest los
 centre, 97 % of the matched pedestrians and 87 % of the matched cars would reach the AP threshold,
 against 54 % / 65 % refined by the max-pooled head alone; a max pool cannot average the one to five
 hits of a pedestrian. Trained alike (a quarter of the crops, 8 epochs), the votes lift the pedestrians
-refined to IoU 0.55 from 36 % to 46 % (cars alike: 52 % / 51 %). The packaged weights (all training
+refined to IoU 0.55 from 36 % to 46 % (cars alike: 52 % / 51 %). The session-15 weights (all training
 frames, 18 epochs, then 10 more from them with the low pedestrian proposals) reach 72 % of the
 validation cars at 0.7 and 71 % of the pedestrians at 0.55 (68 % / 66 % after the first 18 epochs).
+The packaged weights are those plus 5 epochs at a peak learning rate of 5e-4 on freshly augmented crops
+(seed 1): validation AP11 car / pedestrian 70.80 / 63.98 with one view (session 15's: 70.59 / 61.61).
 
 **At inference** (:class:`~curbside.detection.refine_params.RefineInferenceParams`) each crop is refined in
 four views (as is, mirrored across the proposal's x axis, turned by pi, both: :func:`view_crops`) whose
 residuals and logits are averaged, and the pedestrians' footprint is shrunk by ``ped_footprint``; on the
-validation frames AP11 car / pedestrian went from 70.59 / 61.61 to 71.55 / 65.14 with the same weights.
+validation frames AP11 car / pedestrian went from 70.59 / 61.61 to 71.55 / 65.14 with the session-15 weights
+(R40 68.58 / 59.91 -> 71.20 / 64.54), and to 71.73 / 65.31 (R40 73.21 / 64.72) with the packaged ones.
 Score calibration (logistic regression or boosted trees on the logit, the views' disagreement, point counts
 and range, fitted on one half of the validation frames and scored on the other), score voting instead of
 NMS, and more views from shifted proposals were tried and gave nothing (pedestrians lost 8 AP11 with the
