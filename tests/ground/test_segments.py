@@ -104,3 +104,19 @@ def test_a_tiled_call_with_the_segment_test_is_refused():
     xyz, _, _, _ = _scene(density=0.2)
     with pytest.raises(ParameterError, match="untiled"):
         simple_morphological_filter(xyz, _params(), origin=CORNER[:2])
+
+
+def test_refining_only_some_points_gives_them_the_labels_the_full_refinement_gives():
+    from curbside.ground.smrf import refine_ground
+
+    xyz, _, _, _ = _scene(density=0.5)
+    mask = xyz[:, 2] - CORNER[2] < 5.0  # terrain and embankment, the roof left out
+    rng = np.random.default_rng(1)
+    xyz = xyz.copy()
+    xyz[rng.choice(len(xyz), 300, replace=False), 2] += 1.5  # points the refinement drops
+    full = refine_ground(xyz, mask, 12, 0.5, 1.25)
+    only = rng.random(len(xyz)) < 0.3
+    part = refine_ground(xyz, mask, 12, 0.5, 1.25, only=only)
+    assert (full != mask).sum() > 100  # the refinement drops points
+    assert np.array_equal(part[only], full[only])
+    assert np.array_equal(part[~only], mask[~only])

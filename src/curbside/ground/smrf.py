@@ -237,7 +237,8 @@ def _terrain_step(xyz, mask, surface, known, need, lo, params: SMRFParams, crs):
     steep_objects = ~known | (need > params.terrain_slope)
     _, steep = classify_against_dtm(xyz, surface, known, steep_objects, lo, params)
     if params.refine_neighbours:
-        steep = refine_ground(xyz, steep, params.refine_neighbours, params.threshold, params.scalar)
+        # only the candidates need the steeper run's refinement: ground in both stays out of the test
+        steep = refine_ground(xyz, steep, params.refine_neighbours, params.threshold, params.scalar, only=steep & ~mask)
     taken = terrain_segments(xyz, mask, steep, params.terrain_link, params.terrain_edge, params.terrain_gradient)
     if not taken.any():
         grid, _ = provisional_dtm(surface, known, ~known | (need > params.slope), lo, params.cell, crs)
@@ -505,7 +506,7 @@ def points_near_dtm(xyz, grid: DTMGrid, slope_grid: DTMGrid, threshold: float, s
 
 
 def refine_ground(xyz: np.ndarray, mask: np.ndarray, neighbours: int, threshold: float, scalar: float,
-                  chunk: int = 200_000) -> np.ndarray:
+                  chunk: int = 200_000, only: np.ndarray | None = None) -> np.ndarray:
     """Step 5: drop ground points more than ``threshold + scalar * plane slope`` above the least-squares
     plane through their ``neighbours`` nearest ground points in plan (the point itself left out).
     Points are only removed, never added.
@@ -517,6 +518,8 @@ def refine_ground(xyz: np.ndarray, mask: np.ndarray, neighbours: int, threshold:
     neighbours : plane points per ground point.
     threshold, scalar : SMRF's elevation threshold and slope scalar.
     chunk : points per batch of plane fits (bounds the (chunk, neighbours, 3) arrays).
+    only : optional (N,) bool mask: test only these ground points (the others keep their label; each
+        tested point gets the label the full run gives it).
     """
     from scipy.spatial import cKDTree
 
@@ -526,8 +529,10 @@ def refine_ground(xyz: np.ndarray, mask: np.ndarray, neighbours: int, threshold:
     g = xyz[ground]
     tree = cKDTree(g[:, :2])
     keep = np.ones(len(ground), dtype=bool)
-    for start in range(0, len(ground), chunk):
-        q = g[start:start + chunk]
+    tested = np.arange(len(ground)) if only is None else np.flatnonzero(only[ground])
+    for start in range(0, len(tested), chunk):
+        rows = tested[start:start + chunk]
+        q = g[rows]
         _, idx = tree.query(q[:, :2], k=neighbours + 1)
         nb = g[idx[:, 1:]]  # the nearest is the point itself
         dx = nb[:, :, 0] - q[:, None, 0]
@@ -535,7 +540,7 @@ def refine_ground(xyz: np.ndarray, mask: np.ndarray, neighbours: int, threshold:
         design = np.stack([np.ones_like(dx), dx, dy], axis=2)
         normal = np.einsum("nki,nkj->nij", design, design) + 1e-9 * np.eye(3)
         coef = np.linalg.solve(normal, np.einsum("nki,nk->ni", design, nb[:, :, 2])[..., None])[..., 0]
-        keep[start:start + chunk] = q[:, 2] - coef[:, 0] <= threshold + scalar * np.hypot(coef[:, 1], coef[:, 2])
+        keep[rows] = q[:, 2] - coef[:, 0] <= threshold + scalar * np.hypot(coef[:, 1], coef[:, 2])
     out = mask.copy()
     out[ground[~keep]] = False
     return out
