@@ -16,8 +16,17 @@ the paper's CSF and the airborne SMRF on one real HDL-64 scan of each SemanticKI
 simulated VLP-16 frames).
 
     python benchmarks/ground_loo.py [--quick] [--cache /work/data/NAME/ground_loo.npz]
+    python benchmarks/ground_loo.py --segments [--cache FILE.npz]   (the shipped airborne protocol)
     python benchmarks/ground_loo.py --variants        (also runs --low-outliers)
     python benchmarks/ground_loo.py --low-outliers
+
+``--segments`` scores SMRF's terrain-segment test (curbside.ground.segments, on in the airborne
+preset) against the slope alone, both with the plane refinement, in one run: the slope, terrain
+slope and segment gradient chosen per fold with link and edge at their defaults (the shipped
+protocol), the same with the AHN tile in ../shared/data/ahn (its producer's class 2 as truth,
+never scored) added to every fold's choice, and with link and edge chosen per fold too; then
+the fold means with link and edge fixed at each grid value, and the shipped and the previous
+airborne settings on the five samples (in-sample: set on all five).
 
 ``--low-outliers`` scores SMRF's low-outlier depth chosen per fold with the slope.
 ``--variants`` scores the steps tried on top of the airborne SMRF for issue 14 (plane and step
