@@ -159,3 +159,19 @@ def test_evaluate_tracking_visible_truth_of_a_flight_folder(tmp_path):
                      "--out", str(tmp_path / kind)]) == 0
         report = json.loads((tmp_path / f"{kind}.json").read_text())
         assert (report["Pedestrian"]["GT"], report["Pedestrian"]["FN"], report["Pedestrian"]["FP"]) == (3, 0, fp), kind
+
+
+@pytest.mark.parametrize("options, message", [
+    (["--filter", "kf", "--f-motion", "ctra"], "--f-motion ctra is a UKF/EKF model"),
+    (["--f-yaw-accel", "0.5"], "--f-yaw-accel is a noise of the UKF/EKF's ctra model"),
+    (["--filter", "ekf", "--f-init-turn-rate", "2"], "--f-init-turn-rate is a noise"),
+    (["--filter", "kf", "--f-motion", "ca", "--f-yaw-accel", "0.5"], "--f-yaw-accel is a noise"),
+])
+def test_ctra_options_that_would_change_nothing_are_refused(tmp_path, capsys, options, message):
+    dets = _dets(tmp_path / "dets.txt")
+    for command in (["track", str(dets), str(tmp_path / "o.txt")], ["monitor", str(tmp_path / "f"), str(tmp_path / "m")]):
+        assert main([*command, *options]) == 2
+        err = capsys.readouterr().err.strip()
+        assert message in err and len(err.splitlines()) == 1
+    assert not (tmp_path / "o.txt").exists()
+    assert main(["track", str(dets), str(tmp_path / "u.txt"), "--f-motion", "ctra", "--f-yaw-accel", "0.5"]) == 0

@@ -55,7 +55,25 @@ def tracking_params(args) -> tuple:
 
     tracker = {f: getattr(args, f) for f in TrackerParams.__dataclass_fields__ if hasattr(args, f)}
     filt = {f: getattr(args, "f_" + f) for f in FilterParams.__dataclass_fields__ if hasattr(args, "f_" + f)}
-    return preset_params(getattr(args, "preset", None), tracker, filt)
+    tracker_params, filter_params = preset_params(getattr(args, "preset", None), tracker, filt)
+    _refuse_unused_motion_options(tracker_params, filter_params, filt)
+    return tracker_params, filter_params
+
+
+def _refuse_unused_motion_options(tracker_params, filter_params, given: dict) -> None:
+    """The CTRA model and its noises act only in the UKF and EKF with ``--f-motion ctra``: given
+    anywhere else they would change nothing, so they are refused rather than ignored."""
+    from ..errors import ParameterError
+
+    if filter_params.motion == "ctra" and tracker_params.filter == "kf":
+        raise ParameterError("--f-motion ctra is a UKF/EKF model; the kf keeps its linear constant-velocity model: "
+                             "use --filter ukf or ekf, or leave --f-motion out")
+    for name in ("yaw_accel", "init_turn_rate"):
+        if name in given and (filter_params.motion != "ctra" or tracker_params.filter == "kf"):
+            option = "--f-" + name.replace("_", "-")
+            raise ParameterError(f"{option} is a noise of the UKF/EKF's ctra model, which this run ({tracker_params.filter}, "
+                                 f"motion {filter_params.motion}) does not use: add --f-motion ctra with --filter ukf or "
+                                 f"ekf, or leave {option} out")
 
 
 def run(args) -> int:
