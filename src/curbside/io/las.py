@@ -341,35 +341,40 @@ def iter_las_chunks(path: Path, n_points: int, prefetch: bool = False):
 def _prefetched_records(path: Path, n_points: int, header):
     """laspy records of ``path``, ``n_points`` at a time, decompressed by a forked child process.
 
-    The child decodes chunk k + 1 while the caller works on chunk k, and sends each chunk's raw
-    records through a pipe straight into the array the caller gets (one copy each side, about
-    a tenth of the decoding's cost). The child decodes with lazrs's single-threaded decoder:
-    one core decodes, the other runs the caller. Fork, not spawn: spawn re-imports the caller's
-    ``__main__``; the child touches only laspy and the pipe. An error in the child is raised
-    here as the same exception type with its message (the caller wraps it as usual).
+    The child decodes chunk k + 1 while the caller works on chunk k. It hands each chunk's raw
+    records over through a shared anonymous mapping made before the fork (one slot of
+    ``n_points`` records): it writes the slot, says so on a pipe, and waits until this side has
+    copied the records out (one memcpy, about 10 ms per 2 M points; sending them through the pipe
+    itself cost 0.2 CPU-s per 2 M points here). The child decodes with lazrs's single-threaded
+    decoder: one core decodes, the other runs the caller. Fork, not spawn: spawn re-imports the
+    caller's ``__main__``; the child touches only laspy, the slot and the pipe. An error in the
+    child is raised here as the same exception type with its message (the caller wraps it).
     """
+    import mmap
     import multiprocessing as mp
 
     import laspy
 
+    dtype = header.point_format.dtype()
+    slot = mmap.mmap(-1, max(1, int(n_points) * dtype.itemsize))  # MAP_SHARED | MAP_ANONYMOUS: the child sees it
     ctx = mp.get_context("fork")
-    ours, theirs = ctx.Pipe(duplex=False)
-    child = ctx.Process(target=_decode_worker, args=(theirs, str(path), int(n_points)), daemon=True,
+    ours, theirs = ctx.Pipe(duplex=True)
+    child = ctx.Process(target=_decode_worker, args=(theirs, slot, str(path), int(n_points)), daemon=True,
                         name="curbside-laz-decode")
     child.start()
     theirs.close()
-    dtype = header.point_format.dtype()
     try:
         while True:
             kind, value = ours.recv()
             if kind == "done":
                 return
             if kind == "error":
-                exc_type, message = value
-                raise exc_type(message)
-            array = np.empty(value, dtype)
-            if value:
-                ours.recv_bytes_into(memoryview(array).cast("B"))
+                raise _rebuilt(*value)
+            array = np.frombuffer(slot, dtype=dtype, count=value).copy()
+            try:
+                ours.send(("free", None))  # the child may fill the slot again
+            except OSError:  # it has sent its last chunk and gone: "done" (or EOF) is waiting
+                pass
             yield laspy.ScaleAwarePointRecord(array, header.point_format, header.scales, header.offsets)
     except EOFError:
         raise OSError(f"the process decoding {path} ended without a word (exit code {child.exitcode})") from None
@@ -378,27 +383,26 @@ def _prefetched_records(path: Path, n_points: int, header):
         if child.is_alive():
             child.terminate()
         child.join()
+        slot.close()
 
 
-def _in_daemon() -> bool:
-    import multiprocessing as mp
-
-    return bool(mp.current_process().daemon)
-
-
-def _decode_worker(conn, path: str, n_points: int) -> None:
-    """The child of :func:`_prefetched_records`: send ("chunk", n) and n records' bytes per chunk,
-    then ("done", None); on an error ("error", (type, message))."""
+def _decode_worker(conn, slot, path: str, n_points: int) -> None:
+    """The child of :func:`_prefetched_records`: per chunk, wait until ``slot`` is free, write the
+    chunk's records there and send ("chunk", n); then ("done", None); on an error ("error", (type, message))."""
     import laspy
 
     try:
         with laspy.open(path, laz_backend=laspy.LazBackend.Lazrs) as reader:
+            first = True
             for chunk in reader.chunk_iterator(n_points):
+                raw = np.ascontiguousarray(chunk.array).view(np.uint8)
+                if not first and conn.recv()[0] != "free":
+                    return
+                first = False
+                np.frombuffer(slot, dtype=np.uint8, count=raw.size)[:] = raw
                 conn.send(("chunk", len(chunk)))
-                if len(chunk):
-                    conn.send_bytes(np.ascontiguousarray(chunk.array).view(np.uint8))
         conn.send(("done", None))
-    except (BrokenPipeError, KeyboardInterrupt):
+    except (BrokenPipeError, EOFError, KeyboardInterrupt):
         pass  # the reader stopped early: nothing to tell
     except BaseException as exc:  # noqa: BLE001 - every error goes to the reader, which raises it
         kind = exc.__class__ if isinstance(exc, Exception) and _picklable(exc.__class__) else RuntimeError
@@ -408,6 +412,21 @@ def _decode_worker(conn, path: str, n_points: int) -> None:
             pass
     finally:
         conn.close()
+
+
+def _rebuilt(exc_type, message: str) -> BaseException:
+    """The child's exception, rebuilt from its type and message (RuntimeError naming the type where
+    the type takes other arguments)."""
+    try:
+        return exc_type(message)
+    except Exception:
+        return RuntimeError(f"{exc_type.__name__}: {message}")
+
+
+def _in_daemon() -> bool:
+    import multiprocessing as mp
+
+    return bool(mp.current_process().daemon)
 
 
 def _picklable(kind) -> bool:
