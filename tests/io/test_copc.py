@@ -8,7 +8,7 @@ import pytest
 import curbside
 from curbside import Cloud
 from curbside.errors import DataError, FormatError, ParameterError
-from curbside.io import copc
+from curbside.io import _packer, copc
 from tests.conftest import shared_file
 
 # small budgets so the tests exercise spilling, re-splitting, leaves and thinning on small data
@@ -301,7 +301,7 @@ def test_packer_fills_records_as_laspy_does(street):
     cloud["scanner_channel"] = (cloud["ident"] % 4).astype(np.uint8)
     cloud["scan_angle"] = np.linspace(-3000, 3000, len(cloud)).astype(np.int16)
     header = copc._prepare_header(cloud, None, None, None, None)
-    array, lo, hi = copc._Packer(header).pack(cloud)
+    array, lo, hi = _packer._Packer(header).pack(cloud)
     record = laspy.ScaleAwarePointRecord.zeros(len(cloud), header=header)
     fill_record(record, cloud)
     assert array.dtype == record.array.dtype and array.tobytes() == record.array.tobytes()
@@ -311,7 +311,7 @@ def test_packer_fills_records_as_laspy_does(street):
     bad = cloud.subset(slice(0, 10))
     bad["scanner_channel"] = np.full(10, 7, np.uint8)  # 2 bits
     with pytest.raises(OverflowError):
-        copc._Packer(header).pack(bad)
+        _packer._Packer(header).pack(bad)
 
 
 def test_big_hierarchy_is_paged_and_queries_read_only_their_pages(street, tmp_path):

@@ -128,3 +128,41 @@ def test_bit_fields_of_big_records_are_laspys(monkeypatch):
         assert fast[name].dtype == plain[name].dtype and np.array_equal(fast[name], plain[name]), name
     assert np.array_equal(fast["return_number"], np.asarray(record.return_number))
     assert np.array_equal(fast["scanner_channel"], np.asarray(record.scanner_channel))
+
+
+def test_las_and_copc_writers_share_the_packer_without_an_import_cycle():
+    """io.las and io.copc both use io._packer, which imports neither; io.las does not import io.copc."""
+    import ast
+    from pathlib import Path
+
+    def imported(module: str) -> set[str]:
+        path = Path(curbside.__file__).parent / "io" / f"{module}.py"
+        names = set()
+        for node in ast.walk(ast.parse(path.read_text())):
+            if isinstance(node, ast.ImportFrom):
+                names.add(("." * node.level) + (node.module or ""))
+            elif isinstance(node, ast.Import):
+                names.update(a.name for a in node.names)
+        return names
+
+    assert not {".copc", "curbside.io.copc"} & imported("las")
+    assert not {".las", ".copc", "curbside.io.las", "curbside.io.copc"} & imported("_packer")
+    assert "._packer" in imported("las") and "._packer" in imported("copc")
+
+
+@pytest.mark.parametrize("n,name", [(10, "flag.las"), (N, "flag.laz"), (N, "flag.copc.laz")])
+def test_bool_column_is_written_as_uint8(tmp_path, n, name):
+    cloud = _big_cloud(n)
+    cloud["flag"] = np.arange(n) % 3 == 0
+    curbside.write(cloud, tmp_path / name)
+    back = curbside.read(tmp_path / name)
+    assert back["flag"].dtype == np.uint8
+    order = np.argsort(back["ident"])  # COPC stores points in octree order
+    assert np.array_equal(back["flag"][order], cloud["flag"].astype(np.uint8))
+
+
+def test_column_las_cannot_hold_is_a_one_line_error(tmp_path):
+    cloud = _big_cloud(10)
+    cloud["label"] = np.array(["kerb"] * 10)
+    with pytest.raises(FormatError, match="column 'label' has type .*cast it to a numeric type"):
+        curbside.write(cloud, tmp_path / "label.las")

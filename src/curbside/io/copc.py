@@ -10,7 +10,7 @@ file; lazrs compresses whole buffers, one variable-size LAZ chunk per node, in p
 is built); the octree is built by a numba kernel (a stable counting sort by node per level and
 a per-node bitmap of taken grid cells: O(n) per level, cache-resident) that returns the points
 grouped by node, so each cell costs one gather. Records are packed without laspy's per-field
-views (:class:`_Packer`, byte-identical to ``io.las.fill_record``). Correctness is checked in
+views (:class:`curbside.io._packer._Packer`, byte-identical to ``fill_record``). Correctness is checked in
 the tests by reading back with laspy's CopcReader and with copclib's reader (its own
 node-bounds validation). Compression is now about half of the writer's CPU time; see
 benchmarks/copc_bench.py and benchmarks/harmonise_bench.py (``--baseline-src``) for figures.
@@ -68,7 +68,8 @@ from .. import params as _params
 from ..cloud import Cloud
 from ..errors import DataError, FormatError, ParameterError
 from ..hashtable import find_or_insert, hash_groups, slot, table_bits
-from .las import fill_record, iter_las_chunks, make_header, record_to_cloud
+from ._packer import _Packer
+from .las import iter_las_chunks, make_header, record_to_cloud
 from .registry import Format, atomic_output
 
 log = logging.getLogger(__name__)
@@ -844,127 +845,6 @@ def _prepare_header(template: Cloud, point_format, scales, offsets, crs):
     # COPC is LAS 1.4 format 6/7/8 whatever the input was (legacy and waveform formats map to the
     # 6/7/8 with the same fields); make_header sets the WKT bit copclib and the LAS 1.4 spec require
     return make_header(template, point_format, scales, offsets, crs, copc=True)
-
-
-class _Packer:
-    """Clouds -> packed LAS records of one header, as ``las.fill_record`` fills them, without laspy's
-    per-field views: those check, mask and round each field on the strided record array (a fifth of
-    the writer's time); here bit fields are composed in contiguous arrays and each record field is
-    written once. Anything unusual (non-finite or overflowing coordinates, columns laspy would
-    refuse or rename) goes through ``fill_record`` itself, so errors and results stay its own.
-    """
-
-    def __init__(self, header):
-        from laspy.point.dims import get_sub_fields_dict
-
-        self.header = header
-        self.dtype = header.point_format.dtype()
-        self.names = set(self.dtype.names)
-        self.scales = np.asarray(header.scales, np.float64)
-        self.offsets = np.asarray(header.offsets, np.float64)
-        self.sub_fields = {}  # bit field name -> (parent field, mask, lowest bit)
-        for name, (parent, sub) in get_sub_fields_dict(header.point_format.id).items():
-            self.sub_fields[name] = (parent, sub.mask, (sub.mask & -sub.mask).bit_length() - 1)
-
-    def pack(self, cloud: Cloud) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """(records, lo, hi): the cloud's packed records and their real coordinates' bounds (3,)."""
-        array = np.zeros(len(cloud), self.dtype)
-        if not len(cloud):
-            return array, np.full(3, np.inf), np.full(3, -np.inf)
-        lo_int, hi_int, ok = _quantise(cloud.xyz, self.scales, self.offsets, array["X"], array["Y"], array["Z"])
-        if not (ok and self._fill_columns(array, cloud)):
-            array = self._laspy_pack(cloud)
-            lo_int = np.array([array[a].min() for a in "XYZ"], np.float64)
-            hi_int = np.array([array[a].max() for a in "XYZ"], np.float64)
-        # the bounds as laspy computes stored coordinates (integer * scale + offset)
-        ends = np.stack([lo_int * self.scales + self.offsets, hi_int * self.scales + self.offsets])
-        return array, ends.min(axis=0), ends.max(axis=0)
-
-    def _fill_columns(self, array: np.ndarray, cloud: Cloud) -> bool:
-        """Fill every non-coordinate field; False where only laspy knows what to do."""
-        composed: dict[str, np.ndarray] = {}
-        moves: list[tuple[str, np.ndarray]] = []  # (field, values), in the order fill_record assigns them
-        for name, values in cloud.columns.items():
-            values = np.asarray(values)
-            if name == "rgb":
-                if "red" not in self.names:
-                    return False  # a format without colour: fill_record's business (it refuses)
-                moves.extend((colour, values[:, k]) for k, colour in enumerate(("red", "green", "blue")))
-            elif name in self.sub_fields:
-                parent, mask, lsb = self.sub_fields[name]
-                if values.dtype.kind not in "ub" or int(values.max()) > mask >> lsb:
-                    return False  # laspy raises its OverflowError on these (negative values too)
-                part = values.astype(np.uint8) << np.uint8(lsb)
-                composed[parent] = part if parent not in composed else composed[parent] | part
-            elif name == "scan_angle_rank" and "scan_angle" in self.names:
-                moves.append(("scan_angle", np.round(values.astype(np.float64) / 0.006).astype(np.int16)))
-            elif values.ndim == 2:
-                if any(f"{name}_{k}" not in self.names for k in range(values.shape[1])):
-                    return False
-                moves.extend((f"{name}_{k}", values[:, k]) for k in range(values.shape[1]))
-            elif name in self.names:
-                moves.append((name, values))
-            elif name in ("scan_angle", "return_number", "number_of_returns"):
-                return False  # a legacy layout: not a COPC one
-        moves.extend(composed.items())
-        _assign_blocked(array, moves)
-        return True
-
-    def _laspy_pack(self, cloud: Cloud) -> np.ndarray:
-        import laspy
-
-        record = laspy.ScaleAwarePointRecord.zeros(len(cloud), header=self.header)
-        fill_record(record, cloud)
-        return record.array
-
-
-_BLOCK_RECORDS = 8192  # records filled field by field while they sit in the cache (about 400 KiB)
-
-
-def _assign_blocked(array: np.ndarray, moves: list) -> None:
-    """``array[field] = values`` for each (field, values) of ``moves``, in that order, a block of
-    records at a time: a whole-array pass per field streamed every record through memory once per
-    field (one pass cost 2.5 ns a point, memory-bound); by blocks each record is fetched once."""
-    views = [(array[field], values) for field, values in moves]
-    n = len(array)
-    if n <= _BLOCK_RECORDS:
-        for dst, src in views:
-            dst[...] = src
-        return
-    for a in range(0, n, _BLOCK_RECORDS):
-        b = a + _BLOCK_RECORDS
-        for dst, src in views:
-            dst[a:b] = src[a:b]
-
-
-@njit(cache=True, nogil=True)
-def _quantise(xyz, scales, offsets, x_out, y_out, z_out):
-    """Stored integer coordinates as laspy computes them (``round((v - offset) / scale)``, half to even)
-    and their per-axis min and max; ``ok`` False on a non-finite or int32-overflowing coordinate.
-    The three axes are written in one step per point, without a branch on the axis (it was one of
-    the writer's costlier loops)."""
-    lo = np.full(3, np.inf)
-    hi = np.full(3, -np.inf)
-    sx, sy, sz = scales[0], scales[1], scales[2]
-    ox, oy, oz = offsets[0], offsets[1], offsets[2]
-    for i in range(xyz.shape[0]):
-        vx = np.rint((xyz[i, 0] - ox) / sx)
-        vy = np.rint((xyz[i, 1] - oy) / sy)
-        vz = np.rint((xyz[i, 2] - oz) / sz)
-        # NaN fails every comparison
-        if not (vx >= -2147483648.0 and vx <= 2147483647.0 and vy >= -2147483648.0 and vy <= 2147483647.0
-                and vz >= -2147483648.0 and vz <= 2147483647.0):
-            return lo, hi, False
-        lo[0] = min(lo[0], vx)
-        hi[0] = max(hi[0], vx)
-        lo[1] = min(lo[1], vy)
-        hi[1] = max(hi[1], vy)
-        lo[2] = min(lo[2], vz)
-        hi[2] = max(hi[2], vz)
-        x_out[i] = np.int32(vx)
-        y_out[i] = np.int32(vy)
-        z_out[i] = np.int32(vz)
-    return lo, hi, True
 
 
 def write_copc(cloud: Cloud, path: Path, point_format: int | None = None, scales=None, offsets=None,

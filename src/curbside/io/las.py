@@ -22,6 +22,7 @@ import numpy as np
 
 from ..cloud import Cloud
 from ..errors import FormatError, InputFileError, ParameterError
+from ._packer import _Packer, _finite_bounds, fill_record
 from .registry import Format
 
 log = logging.getLogger(__name__)
@@ -683,13 +684,25 @@ def _add_extra_dims(header, cloud: Cloud) -> None:
         if name in standard or name == "rgb" or name in _SCAN_ANGLES and (_SCAN_ANGLES & standard):
             continue
         values = np.asarray(values)
+        kind = _extra_bytes_type(name, values.dtype)
         if values.ndim == 2:
             for k in range(values.shape[1]):
-                header.add_extra_dim(laspy.ExtraBytesParams(name=f"{name}_{k}", type=values.dtype,
+                header.add_extra_dim(laspy.ExtraBytesParams(name=f"{name}_{k}", type=kind,
                                                             description=str(described.get(f"{name}_{k}", ""))[:31]))
         else:
-            header.add_extra_dim(laspy.ExtraBytesParams(name=name, type=values.dtype,
+            header.add_extra_dim(laspy.ExtraBytesParams(name=name, type=kind,
                                                         description=str(described.get(name, ""))[:31]))
+
+
+def _extra_bytes_type(name: str, dtype: np.dtype) -> np.dtype:
+    """The extra-bytes type of a column: its own; a bool column as uint8 (0/1, LAS has no bool type);
+    a one-line error for a type LAS cannot store (laspy's own error only names a type letter)."""
+    if dtype == np.bool_:
+        return np.dtype(np.uint8)
+    if dtype.kind not in "iuf" or dtype.itemsize > 8:
+        raise FormatError(f"column {name!r} has type {dtype}, which LAS extra bytes cannot hold "
+                          "(they take integers and floats): cast it to a numeric type or drop it before writing")
+    return dtype
 
 
 _SCAN_ANGLES = {"scan_angle", "scan_angle_rank"}  # one field in two units: converted, never an extra dim
@@ -736,74 +749,6 @@ def _stamp_acquisition(header, meta: dict) -> None:
         header.global_encoding.gps_time_type = laspy.header.GpsTimeType.STANDARD
 
 
-def fill_record(points, cloud: Cloud, bounds=None) -> None:
-    """Copy a cloud's columns into a laspy record (scaled xyz, standard and extra dims)."""
-    _check_fits(cloud, points, bounds)
-    points.x = cloud.xyz[:, 0]
-    points.y = cloud.xyz[:, 1]
-    points.z = cloud.xyz[:, 2]
-    names = set(points.point_format.dimension_names)
-    for name, values in cloud.columns.items():
-        if name == "rgb":
-            points.red, points.green, points.blue = values[:, 0], values[:, 1], values[:, 2]
-        elif name == "scan_angle_rank" and "scan_angle" in names:
-            # LAS 1.4 scan_angle is in 0.006 degree units; scan_angle_rank in whole degrees
-            points.scan_angle = np.round(np.asarray(values, dtype=np.float64) / 0.006).astype(np.int16)
-        elif name == "scan_angle" and "scan_angle_rank" in names:
-            rank = np.round(np.asarray(values, dtype=np.float64) * 0.006)
-            points.scan_angle_rank = np.clip(rank, -90, 90).astype(np.int8)
-        elif name in _LEGACY_BITS and name in names and points.point_format.id < 6:
-            _fill_bits(points, name, values)
-        elif np.asarray(values).ndim == 2:
-            for k in range(values.shape[1]):
-                points[f"{name}_{k}"] = values[:, k]
-        elif name in names:
-            points[name] = values
-
-
-_LEGACY_BITS = {"classification": 31, "return_number": 7, "number_of_returns": 7}
-
-
-def _fill_bits(points, name: str, values) -> None:
-    """A point format 0-5 bit field: a value it cannot hold is a one-line error, not laspy's overflow."""
-    values = np.asarray(values)
-    limit = _LEGACY_BITS[name]
-    if len(values) and int(values.max()) > limit:
-        raise FormatError(f"{name} {int(values.max())} does not fit point format {points.point_format.id} "
-                          f"(0-{limit}): write point format 6 or more (--point-format 6, LAS 1.4)")
-    points[name] = values
-
-
-def _finite_bounds(cloud: Cloud):
-    """(lo, hi) of xyz in one pass each, raising DataError on NaN/inf.
-
-    min/max propagate NaN and keep inf, so finite bounds prove every coordinate finite:
-    cheaper than np.isfinite over all N x 3 values on a 10 M-point write.
-    """
-    if len(cloud) == 0:
-        return np.zeros(3), np.zeros(3)
-    lo, hi = cloud.xyz.min(axis=0), cloud.xyz.max(axis=0)
-    if not (np.isfinite(lo).all() and np.isfinite(hi).all()):
-        cloud.check_finite(cloud.meta.get("source", "cloud"))
-    return lo, hi
-
-
-def _check_fits(cloud: Cloud, points, bounds=None) -> None:
-    if len(cloud) == 0:
-        return
-    lo, hi = _finite_bounds(cloud) if bounds is None else bounds
-    header_scales = np.asarray(points.scales)
-    header_offsets = np.asarray(points.offsets)
-    ints_lo = (lo - header_offsets) / header_scales
-    ints_hi = (hi - header_offsets) / header_scales
-    if (np.minimum(ints_lo, ints_hi) < -(2**31)).any() or (np.maximum(ints_lo, ints_hi) > 2**31 - 1).any():
-        raise FormatError(
-            "coordinates do not fit the LAS scale/offset (int32 overflow); "
-            f"bounds {lo.round(3).tolist()} .. {hi.round(3).tolist()} with scales {header_scales.tolist()} "
-            f"and offsets {header_offsets.tolist()}: pass larger scales or other offsets"
-        )
-
-
 def write_las(cloud: Cloud, path: Path, point_format: int | None = None, scales=None, offsets=None,
               version: str | None = None) -> None:
     """Write ``cloud`` as LAS/LAZ (compressed by the ``.laz`` extension); see :func:`make_header`.
@@ -838,32 +783,35 @@ _PACK_MIN = 100_000  # points from which the packer (numba) pays for loading num
 
 
 def packed_record(cloud: Cloud, header, bounds=None):
-    """A laspy record of ``header`` holding ``cloud``: what :func:`fill_record` fills, byte for byte.
+    """``cloud``'s points as a new laspy record of ``header``, byte for byte the record that
+    :func:`fill_record` makes of ``len(cloud)`` zeroed records of ``header``.
 
-    Big clouds in point formats 6-10 are packed by the COPC writer's packer
-    (``curbside.io.copc._Packer``: each field written once from contiguous columns, coordinates
-    quantised in one numba pass; laspy's per-field setters round and check each strided field,
-    which made writing an uncompressed LAS cost as much as decoding a LAZ). Anything it does
-    not know (legacy formats, overflowing coordinates, odd columns) goes through ``fill_record``.
+    From ``_PACK_MIN`` points in point formats 6-10 it is packed by
+    :class:`curbside.io._packer._Packer` (each field written once from contiguous columns,
+    coordinates quantised in one numba pass; laspy's per-field setters round and check each
+    strided field, which made writing an uncompressed LAS cost as much as decoding a LAZ); smaller
+    clouds, legacy formats and anything the packer does not know (overflowing coordinates, odd
+    columns) go through ``fill_record`` itself, so errors are its own.
 
     Parameters
     ----------
     cloud : Cloud
         The points.
     header : laspy.LasHeader
-        The output's header (point format, scales, offsets).
+        The output's header (point format, scales, offsets, extra dimensions).
     bounds : (lo, hi), optional
         The cloud's coordinate bounds when already known.
 
     Returns
     -------
     laspy.ScaleAwarePointRecord
+        ``len(cloud)`` records in ``header``'s point format with its scales and offsets, in the
+        cloud's order: stored integer coordinates ``round((xyz - offset) / scale)``, every column
+        in its field or extra dimension, every other field zero.
     """
     import laspy
 
     if len(cloud) >= _PACK_MIN and header.point_format.id >= 6:
-        from .copc import _Packer
-
         array, _, _ = _Packer(header).pack(cloud)
         return laspy.ScaleAwarePointRecord(array, header.point_format, header.scales, header.offsets)
     record = laspy.ScaleAwarePointRecord.zeros(len(cloud), header=header)
