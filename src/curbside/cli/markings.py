@@ -10,7 +10,13 @@ from .args import emit_summary
 
 
 def add_parser(sub) -> None:
-    """Add ``curbside markings``'s parser (its options and help) to the subparsers ``sub``."""
+    """Add ``curbside markings``'s parser (its options and help) to the subparsers ``sub``.
+
+    Parameters
+    ----------
+    sub : argparse subparsers action
+        ``curbside``'s subcommands.
+    """
     from .. import params
     from ..markings.params import MarkingParams
 
@@ -26,7 +32,18 @@ def add_parser(sub) -> None:
 
 
 def run(args) -> int:
-    """Run ``curbside markings`` with the parsed ``args``; returns the exit status."""
+    """Run ``curbside markings`` with the parsed ``args``.
+
+    Parameters
+    ----------
+    args : argparse.Namespace
+        The parsed command line (input, output and the MarkingParams options).
+
+    Returns
+    -------
+    int
+        Exit status (0; a DataError where no marking is accepted, before anything is written).
+    """
     from pathlib import Path
 
     import curbside

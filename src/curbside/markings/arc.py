@@ -22,8 +22,29 @@ CORE = 2.0 / 3.0
 
 
 def rect_samples(raster, centre, heading, length, width, step=0.05):
-    """Raster pixels (K, 2) of a grid of points over a rectangle, row by row across it (each row
-    along all of it), and which of them lie on the raster."""
+    """Raster pixels of a grid of points over a rectangle, row by row across it (each row along all
+    of it), and which of them lie on the raster.
+
+    Parameters
+    ----------
+    raster : TopDownRaster
+        The raster whose pixels are wanted (its ``to_pixel`` and ``shape``).
+    centre : array (2,)
+        The rectangle's centre, plan x, y.
+    heading : float
+        Direction of its length, rad.
+    length, width : float
+        Its sides along and across ``heading``, m.
+    step : float
+        Spacing of the grid of sample points, m.
+
+    Returns
+    -------
+    px : (K, 2) int64 array
+        Column, row of each sample's nearest pixel (off the raster where ``inside`` is False).
+    inside : (K,) bool array
+        Which samples lie on the raster.
+    """
     u = np.array([np.cos(heading), np.sin(heading)])
     v = np.array([-u[1], u[0]])
     a, b = np.meshgrid(np.arange(-length / 2, length / 2 + 1e-9, step), np.arange(-width / 2, width / 2 + 1e-9, step))
@@ -35,9 +56,30 @@ def rect_samples(raster, centre, heading, length, width, step=0.05):
 
 
 def arc_poses(centre, heading: float, s: float, max_curvature: float, step: float = 0.05):
-    """(centres (K, 2), headings (K,)) one signed arclength ``s`` along the circular arcs that leave
-    a dash at ``centre``, ``heading`` tangentially, curvatures -max_curvature to +max_curvature,
-    spaced so that the end moves about ``step`` across the line; the straight pose is the middle one."""
+    """Poses one signed arclength ``s`` along the circular arcs that leave a dash tangentially, at
+    curvatures from -max_curvature to +max_curvature, spaced so that the end moves about ``step``
+    across the line; the straight pose is the middle one.
+
+    Parameters
+    ----------
+    centre : array (2,)
+        The dash's centre, plan x, y.
+    heading : float
+        The dash's heading, rad (the arcs' tangent at ``centre``).
+    s : float
+        Signed arclength to travel, m (negative: backwards).
+    max_curvature : float
+        Largest curvature either way, 1/m (``1 / min_radius``).
+    step : float
+        Sideways spacing of neighbouring arcs' ends, m.
+
+    Returns
+    -------
+    centres : (K, 2) float64 array
+        Plan x, y of each arc's end, K odd (1 where the arcs' ends span less than a step).
+    headings : (K,) float64 array
+        The arc's tangent at each end, rad.
+    """
     reach = 0.5 * s * s * max_curvature
     n = int(np.ceil(reach / step))
     kappa = np.linspace(-max_curvature, max_curvature, 2 * n + 1) if n else np.zeros(1)
@@ -51,14 +93,43 @@ def arc_poses(centre, heading: float, s: float, max_curvature: float, step: floa
 
 def paint_profile(raster, white, centre, heading, std, bin_length: float, covered=None,
                   width: float | None = None) -> tuple[float, float, float]:
-    """(scanned share, white share, lowest white share of its ``bin_length`` stretches along it) of
-    a dash rectangle (``width`` across, default the standard's line width; :data:`CORE` of it
-    leaves out the rows on the line's edges, which a pose 2 cm off, or a white mask a pixel
-    narrower than the paint, leave half bare).
+    """How much of a dash rectangle the scan covers and how much of it, and of its weakest stretch,
+    is white.
 
     Without ``covered`` every sample counts (off the raster: bare) and the scanned share is 1.  With
     it the white shares are over the scanned samples only and a stretch less than half scanned is
     left out of the lowest one (the scan's edge is no bare paint).
+
+    Parameters
+    ----------
+    raster : TopDownRaster
+        The scan's raster.
+    white : (ny, nx) array
+        White mask (nonzero: paint).
+    centre : array (2,)
+        The rectangle's centre, plan x, y.
+    heading : float
+        Its heading, rad.
+    std : MarkingStandard
+        Gives the rectangle's length (``dash_length``) and default width (``line_width``).
+    bin_length : float
+        Length of the stretches along the rectangle whose white shares are compared, m (0 or less:
+        one stretch).
+    covered : (ny, nx) bool array, optional
+        Scanned pixels; None counts every sample as scanned.
+    width : float, optional
+        Width of the rectangle, m (default the standard's line width; :data:`CORE` of it leaves out
+        the rows on the line's edges, which a pose 2 cm off, or a white mask a pixel narrower than
+        the paint, leave half bare).
+
+    Returns
+    -------
+    seen : float
+        Share of the rectangle's samples that the scan covers (1 without ``covered``).
+    share : float
+        White share of the scanned samples.
+    weakest : float
+        Lowest white share of the stretches at least half scanned (0 where none is).
     """
     px, inside = rect_samples(raster, centre, heading, std.dash_length, std.line_width if width is None else width)
     if not len(px):
@@ -84,8 +155,23 @@ def paint_profile(raster, white, centre, heading, std, bin_length: float, covere
 
 
 def shows_whole_dash(share: float, weakest: float, p) -> bool:
-    """Paint along all of a dash rectangle: half of it white and every stretch a quarter white, or
-    a worn dash's profile (``p.worn_min_paint``, ``p.worn_min_bin``, where ``p.accept_worn``)."""
+    """Whether paint runs along all of a dash rectangle: half of it white and every stretch a
+    quarter white, or a worn dash's profile (``p.worn_min_paint``, ``p.worn_min_bin``, where
+    ``p.accept_worn``).
+
+    Parameters
+    ----------
+    share : float
+        White share of the rectangle (:func:`paint_profile`).
+    weakest : float
+        Lowest white share of its stretches (:func:`paint_profile`).
+    p : MarkingParams
+        Gives the worn-dash thresholds and ``accept_worn``.
+
+    Returns
+    -------
+    bool
+    """
     if share >= 0.5 and weakest >= 0.25:
         return True
     return bool(p.accept_worn and share >= p.worn_min_paint and weakest >= p.worn_min_bin)

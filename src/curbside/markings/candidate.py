@@ -29,7 +29,13 @@ class Candidate:
     painted_corners: np.ndarray = field(default_factory=lambda: np.ones(4, dtype=bool))
 
     def corners_xy(self) -> np.ndarray:
-        """The rectangle's four plan corners (4, 2): rear right, front right, front left, rear left."""
+        """The rectangle's four plan corners.
+
+        Returns
+        -------
+        (4, 2) float64 array
+            Rear right, front right, front left, rear left (``heading`` points from rear to front).
+        """
         u = np.array([np.cos(self.heading), np.sin(self.heading)])
         v = np.array([-u[1], u[0]])
         hl, hw = self.length / 2, self.width / 2
@@ -46,6 +52,22 @@ def fit_rectangle(points: np.ndarray):
     inflates a hull-based rectangle (cv2.minAreaRect) by about a pixel.  Rectangularity is the
     intersection over union of the blob and that rectangle: 1 for a clean rectangle, lower for a
     blotch, an arrow or an ellipse.
+
+    Parameters
+    ----------
+    points : (K, 2) array
+        Column, row of the blob's pixels.
+
+    Returns
+    -------
+    centre : (2,) float64 array
+        Column, row of the rectangle's centre.
+    length, width : float
+        Its sides, pixels.
+    heading : float
+        Direction of its length in pixel axes, rad in [-pi/2, pi/2).
+    rectangularity : float
+        Intersection over union of blob and rectangle, 0-1.
     """
     pts = points.astype(np.float64)
     centre = pts.mean(axis=0)

@@ -67,7 +67,24 @@ def _clean_mask(white: np.ndarray, close_px: int) -> np.ndarray:
 
 
 def white_mask_rgb(raster: TopDownRaster, p: MarkingParams):
-    """(white mask uint8, brightness ratio, scanned-pixel mask) of an RGB raster."""
+    """White pixels of an RGB raster: bright against the local background, low in saturation.
+
+    Parameters
+    ----------
+    raster : TopDownRaster
+        Raster of mean RGB (8- or 16-bit values).
+    p : MarkingParams
+        ``min_contrast``, ``max_saturation``, ``background_window`` and ``close_size``.
+
+    Returns
+    -------
+    white : (ny, nx) uint8 array
+        White mask (1: paint), closed over ``close_size`` and opened by 3 pixels.
+    ratio : (ny, nx) float32 array
+        Brightness (HSV value) over the local background.
+    covered : (ny, nx) bool array
+        Scanned pixels (with one-pixel holes filled).
+    """
     rgb = raster.values[..., :3]
     valid = raster.valid
     scale = 65535.0 if np.nanmax(rgb) > 255.5 else 255.0  # LAS stores 16-bit colour, some writers 8-bit
@@ -83,7 +100,27 @@ def white_mask_rgb(raster: TopDownRaster, p: MarkingParams):
 
 
 def white_mask_intensity(raster: TopDownRaster, p: MarkingParams, close_size: float | None = None):
-    """(bright mask uint8, intensity ratio, scanned-pixel mask) of an intensity raster."""
+    """Bright pixels of an intensity raster: at least ``intensity_min_contrast`` times the local
+    background.
+
+    Parameters
+    ----------
+    raster : TopDownRaster
+        Raster of mean intensity (one channel).
+    p : MarkingParams
+        ``intensity_min_contrast``, ``background_window`` and ``close_size``.
+    close_size : float, optional
+        Closing of the mask, m (default ``p.close_size``).
+
+    Returns
+    -------
+    bright : (ny, nx) uint8 array
+        Bright mask (1: paint).
+    ratio : (ny, nx) float32 array
+        Intensity over the local background.
+    covered : (ny, nx) bool array
+        Scanned pixels (with one-pixel holes filled).
+    """
     valid = raster.valid
     value, covered = _fill(np.nan_to_num(raster.values[..., 0], nan=0.0), valid, 3)
     ratio = _ratio(value, valid, p.background_window, raster.resolution)
@@ -261,7 +298,23 @@ def _fragments_of_one_line(a: Candidate, b: Candidate, p: MarkingParams) -> bool
 
 
 def merge_fragments(cands: list[Candidate], raster: TopDownRaster, p: MarkingParams) -> list[Candidate]:
-    """Join thin pieces in line (see :func:`_fragments_of_one_line`) into one candidate, refitted."""
+    """Join thin pieces in line (see :func:`_fragments_of_one_line`) into one candidate, refitted.
+
+    Parameters
+    ----------
+    cands : list of Candidate
+        Candidates of one raster.
+    raster : TopDownRaster
+        Their raster (resolution, pixel to plan).
+    p : MarkingParams
+        Width tolerance (pieces of one line differ by no more in width).
+
+    Returns
+    -------
+    list of Candidate
+        The candidates with each run of pieces replaced by one (rectangularity the pieces'
+        area-weighted mean, no Douglas-Peucker count, painted corners unless truncated).
+    """
     res = raster.resolution
     cands = list(cands)
     merged = True

@@ -93,7 +93,24 @@ def _stub_dash(image, wide, side: int, line_px: float, dash_px: float, tol_px: f
 
 
 def split_fused(c: Candidate, raster, p: MarkingParams) -> list[Candidate] | None:
-    """[dash, rest] when candidate ``c`` is a dash fused with a wider marking; None otherwise."""
+    """Split a dash from the wider marking it is fused with (see the module docstring).
+
+    Parameters
+    ----------
+    c : Candidate
+        A candidate wider than a line.
+    raster : TopDownRaster
+        Its raster (resolution, pixel to plan).
+    p : MarkingParams
+        The standard and width tolerance.
+
+    Returns
+    -------
+    list of Candidate or None
+        [dash, rest] where one line-wide stub leaves the wide part and a painted dash rectangle of
+        the standard's length fits from its free end (the dash's painted corners are those at that
+        end); None otherwise.
+    """
     import cv2
 
     std, res = p.pattern, raster.resolution
@@ -147,7 +164,22 @@ def _candidate(pix: np.ndarray, raster, parent: Candidate) -> Candidate:
 
 
 def split_fused_candidates(cands: list[Candidate], raster, p: MarkingParams) -> list[Candidate]:
-    """Every candidate, with each fused dash split from the marking it touches (see the module docstring)."""
+    """Every candidate, with each fused dash split from the marking it touches (see the module docstring).
+
+    Parameters
+    ----------
+    cands : list of Candidate
+        Candidates of one raster.
+    raster : TopDownRaster
+        Their raster.
+    p : MarkingParams
+        Passed to :func:`split_fused`.
+
+    Returns
+    -------
+    list of Candidate
+        The candidates, a split one replaced by its dash and its rest.
+    """
     out = []
     for c in cands:
         parts = split_fused(c, raster, p)

@@ -21,7 +21,20 @@ from .raster import rasterize
 
 
 def point_spacing(xy: np.ndarray, cell: float = 1.0) -> float:
-    """Mean point spacing, m: 1 / sqrt(median points per m2 over the occupied ``cell`` squares)."""
+    """Mean point spacing: 1 / sqrt(median points per m2 over the occupied ``cell`` squares).
+
+    Parameters
+    ----------
+    xy : (N, 2) array
+        Plan x, y of the points (at least one).
+    cell : float
+        Side of the squares the points are counted in, m.
+
+    Returns
+    -------
+    float
+        Spacing, m.
+    """
     ij = np.floor((xy - xy.min(axis=0)) / cell).astype(np.int64)
     key = ij[:, 1] * (int(ij[:, 0].max()) + 1) + ij[:, 0]
     counts = np.unique(key, return_counts=True)[1]
@@ -29,7 +42,21 @@ def point_spacing(xy: np.ndarray, cell: float = 1.0) -> float:
 
 
 def intensity_params(p: MarkingParams, spacing: float) -> MarkingParams:
-    """``p`` with the pixel, closing and width tolerance fitted to the point spacing."""
+    """``p`` with the pixel, closing and width tolerance fitted to the point spacing.
+
+    Parameters
+    ----------
+    p : MarkingParams
+        The parameters asked for.
+    spacing : float
+        Point spacing of the cloud, m (:func:`point_spacing`).
+
+    Returns
+    -------
+    MarkingParams
+        The pixel the larger of ``p.resolution`` and ``spacing``; where that is coarser, a closing
+        of at least 2 pixels; width tolerance at least a pixel, smallest blob at least 2 pixels.
+    """
     res = max(p.resolution, spacing)
     return dataclasses.replace(p, resolution=res, close_size=max(p.close_size, 2 * res) if res > p.resolution else p.close_size,
                                width_tolerance=max(p.width_tolerance, res), min_area=max(p.min_area, 2 * res * res))

@@ -23,7 +23,23 @@ BARE = 0.1
 
 
 def on_line(centre, lines, std) -> bool:
-    """Whether a dash centred at ``centre`` lies on one of ``lines`` ((centre, heading, length) each)."""
+    """Whether a dash centred at ``centre`` lies on one of ``lines``.
+
+    Parameters
+    ----------
+    centre : array (2,) or (3,)
+        The dash's centre (plan x, y are used).
+    lines : iterable of (centre, heading, length)
+        Line pieces (accepted solid lines), plan centre, heading in rad, length in m.
+    std : MarkingStandard
+        Gives the line width and dash length.
+
+    Returns
+    -------
+    bool
+        True where the centre is within a line width across a piece and within half the piece's and
+        a dash's length along it.
+    """
     for c, heading, length in lines:
         u = np.array([np.cos(heading), np.sin(heading)])
         d = np.asarray(centre)[:2] - np.asarray(c)[:2]
@@ -35,8 +51,23 @@ def on_line(centre, lines, std) -> bool:
 
 def road_heading(centre, solids, max_across: float = 8.0):
     """Heading of the road at ``centre`` from the accepted solid line piece beside it (edge lines run
-    parallel to the dash line: the road's tangent at the same station), or None where no piece
-    spans the station within ``max_across``."""
+    parallel to the dash line: the road's tangent at the same station).
+
+    Parameters
+    ----------
+    centre : array (2,) or (3,)
+        Where the heading is wanted (plan x, y are used).
+    solids : iterable of (centre, heading, length)
+        Accepted solid line pieces.
+    max_across : float
+        Farthest a piece may lie across the road from ``centre``, m.
+
+    Returns
+    -------
+    float or None
+        Heading of the nearest piece spanning the station (within 1 m beyond its ends), rad; None
+        where none does.
+    """
     best, heading = max_across, None
     for c, h, length in solids:
         u = np.array([np.cos(h), np.sin(h)])
@@ -101,6 +132,8 @@ def painted_pose(raster, white, covered, centre, heading: float, s: float, std, 
     Returns
     -------
     tuple or None
+        (centre (2,), heading in rad, white share) of the best-painted pose after a small shift and
+        turn (:func:`_refine`), or None where no arc shows a dash.
     """
     centres, headings = arc_poses(centre, heading, s, 1.0 / p.min_radius)
     tolerance = np.radians(p.heading_tolerance_deg)
@@ -148,7 +181,34 @@ def neighbour_evidence(dashes, cands, raster, covered, std, p, white=None, solid
     crosses says too little).  Paint on another accepted marking (``others``: zebra bars, as
     (centre, heading, length, width)) is neither: a real dash may lie inside a bar, and a false
     dash in a gap of the line may reach the bars of a crossing.  Without a white mask: a candidate
-    centred within the phase tolerance of the straight place."""
+    centred within the phase tolerance of the straight place.
+
+    Parameters
+    ----------
+    dashes : list of Candidate
+        The dash-shaped candidates whose evidence is asked for (by index).
+    cands : list of Candidate
+        Every candidate (the evidence without a white mask).
+    raster : TopDownRaster
+        The scan's raster.
+    covered : (ny, nx) bool array
+        Scanned pixels.
+    std : MarkingStandard
+        Gives the period, dash length and line width.
+    p : MarkingParams
+        Coverage, curvature, heading and worn-dash thresholds.
+    white : (ny, nx) array, optional
+        White mask; None falls back to the candidates' centres.
+    solids : iterable of (centre, heading, length)
+        Accepted solid line pieces, whose paint shows no dash.
+    others : iterable of (centre, heading, length, width)
+        Other accepted markings (zebra bars), whose paint counts neither way.
+
+    Returns
+    -------
+    callable
+        ``evidence(i) -> (empty, seen)`` for dash ``dashes[i]``, each 0, 1 or 2 (memoised).
+    """
     from .fused import MIN_PAINTED
 
     memo: dict[int, tuple[int, int]] = {}

@@ -27,8 +27,25 @@ def _wrap(a):
 
 
 def shape_class(c: Candidate, std: MarkingStandard, p: MarkingParams) -> tuple[str, str]:
-    """(kind, reason) from the shape alone: kind is dash, solid, zebra or other; reason is empty
-    when the shape fits a marking of the standard."""
+    """A candidate's kind from its shape alone.
+
+    Parameters
+    ----------
+    c : Candidate
+        The candidate rectangle.
+    std : MarkingStandard
+        Line width, dash length and zebra bar width.
+    p : MarkingParams
+        Length, width and rectangularity tolerances, the solid-line length.
+
+    Returns
+    -------
+    kind : str
+        dash, solid, zebra or other.
+    reason : str
+        Empty when the shape fits a marking of the standard, else why not (a line-wide candidate
+        that the scan cut is a dash with reason "cut by the edge of the scan").
+    """
     rect_ok = c.rectangularity >= p.min_rectangularity
     line_w = abs(c.width - std.line_width) <= p.width_tolerance
     if line_w and rect_ok:
@@ -217,8 +234,23 @@ def predict_missing(line: list[Candidate], std: MarkingStandard, p: MarkingParam
 
 
 def zebra_rows(bars: list[Candidate], std: MarkingStandard, p: MarkingParams) -> list[bool]:
-    """A zebra bar is accepted when a parallel bar stands beside it a whole number of bar + gap
-    steps away across the bars."""
+    """Which zebra-shaped candidates stand in a row: a parallel bar beside them 1-3 whole bar + gap
+    steps away across the bars (within 0.15 m), level with them along (within 0.5 m).
+
+    Parameters
+    ----------
+    bars : list of Candidate
+        Candidates whose shape is a zebra bar's.
+    std : MarkingStandard
+        Bar width and gap.
+    p : MarkingParams
+        Heading tolerance (three times it for bars).
+
+    Returns
+    -------
+    list of bool
+        Accepted, per bar.
+    """
     step = std.zebra_width + std.zebra_gap
     ok = [False] * len(bars)
     for i, a in enumerate(bars):

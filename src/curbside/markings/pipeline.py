@@ -21,7 +21,20 @@ NEEDS = "marking extraction needs colour (RGB) or LiDAR intensity"
 
 
 def pick_source(cloud, wanted: str = "auto") -> str:
-    """'rgb' or 'intensity' for ``cloud``; DataError naming what is missing."""
+    """The channel the markings are read from.
+
+    Parameters
+    ----------
+    cloud : PointCloud
+        The scan.
+    wanted : str
+        auto (RGB where the cloud has non-zero colour, else intensity), rgb or intensity.
+
+    Returns
+    -------
+    str
+        'rgb' or 'intensity'; DataError naming what is missing where the cloud lacks it.
+    """
     names = list(getattr(cloud, "column_names", []))
     has_rgb = "rgb" in names and np.any(cloud["rgb"])
     has_int = "intensity" in names and np.any(cloud["intensity"])
@@ -111,7 +124,19 @@ def _one_pass_heights(cloud, mask, raster, cands, markings, window: float = 2.0,
 def surface_params(cloud, source: str):
     """Road-surface parameters for the source: the phone defaults for RGB; for intensity (airborne or
     mobile laser scanning, georeferenced, no IMU drift between passes to separate) plan cells only,
-    large enough to hold about 150 points at the cloud's density."""
+    large enough to hold about 150 points at the cloud's density.
+
+    Parameters
+    ----------
+    cloud : PointCloud
+        The scan (its plan density, for intensity).
+    source : str
+        'rgb' or 'intensity'.
+
+    Returns
+    -------
+    RoadSurfaceParams
+    """
     from ..clean import RoadSurfaceParams
     from .intensity import point_spacing
 
@@ -299,6 +324,20 @@ def extract_markings(cloud, params: MarkingParams | None = None) -> MarkingResul
 
     RGB is used where the cloud has colour, else LiDAR intensity (``params.source`` forces one);
     without either a DataError names what is needed.  Corners are in the cloud's own frame.
+
+    Parameters
+    ----------
+    cloud : PointCloud
+        The scan, in a projected frame (metres); ``gps_time`` where present gives each corner the
+        height of the one pass that saw it.
+    params : MarkingParams, optional
+        Extraction and pattern parameters (default ``MarkingParams()``).
+
+    Returns
+    -------
+    MarkingResult
+        Accepted, rejected and predicted missing markings, with the stage timings and the raster's
+        size in ``stats``.
     """
     from ..crs import require_projected
 

@@ -38,13 +38,35 @@ class TopDownRaster:
         return self.count > 0
 
     def to_xy(self, cols, rows) -> np.ndarray:
-        """Pixel coordinates (column, row; pixel centres at integers) to plan x, y."""
+        """Pixel coordinates (column, row; pixel centres at integers) to plan x, y.
+
+        Parameters
+        ----------
+        cols, rows : array-like (K,)
+            Column and row of each pixel (may be fractional).
+
+        Returns
+        -------
+        (K, 2) float64 array
+            Plan x, y.
+        """
         cols, rows = np.asarray(cols, dtype=np.float64), np.asarray(rows, dtype=np.float64)
         return np.column_stack([self.origin[0] + (cols + 0.5) * self.resolution,
                                 self.origin[1] + (rows + 0.5) * self.resolution])
 
     def to_pixel(self, xy) -> np.ndarray:
-        """Plan x, y to (column, row) pixel coordinates (float, pixel centres at integers)."""
+        """Plan x, y to (column, row) pixel coordinates (float, pixel centres at integers).
+
+        Parameters
+        ----------
+        xy : array-like (K, 2) or (2,)
+            Plan x, y.
+
+        Returns
+        -------
+        (K, 2) float64 array
+            Column, row of each point.
+        """
         xy = np.asarray(xy, dtype=np.float64).reshape(-1, 2)
         return (xy - self.origin) / self.resolution - 0.5
 

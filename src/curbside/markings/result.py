@@ -44,7 +44,21 @@ class Marking:
     corner_times: np.ndarray = field(default_factory=lambda: np.full(4, np.nan))  # gps_time each corner's height is from
 
     def with_status(self, status: str, reason: str = "", kind: str | None = None) -> "Marking":
-        """A copy of this marking with ``status``, ``reason`` and (when given) ``kind`` replaced."""
+        """A copy of this marking with ``status``, ``reason`` and (when given) ``kind`` replaced.
+
+        Parameters
+        ----------
+        status : str
+            accepted, rejected or missing.
+        reason : str
+            Why (empty: none given).
+        kind : str, optional
+            New kind (dash, solid, other); None keeps this one's.
+
+        Returns
+        -------
+        Marking
+        """
         from dataclasses import replace
 
         return replace(self, status=status, reason=reason, kind=kind or self.kind)
@@ -63,7 +77,17 @@ class MarkingResult:
     stats: dict = field(default_factory=dict)
 
     def by_status(self, status: str) -> list[Marking]:
-        """The markings whose status is ``status`` (accepted, rejected or missing)."""
+        """The markings whose status is ``status``.
+
+        Parameters
+        ----------
+        status : str
+            accepted, rejected or missing.
+
+        Returns
+        -------
+        list of Marking
+        """
         return [m for m in self.markings if m.status == status]
 
     @property
@@ -72,7 +96,12 @@ class MarkingResult:
         return self.by_status("accepted")
 
     def summary(self) -> str:
-        """One line: source, standard and the count of accepted, rejected and missing markings."""
+        """One line: source, standard and the count of accepted, rejected and missing markings.
+
+        Returns
+        -------
+        str
+        """
         counts = {s: len(self.by_status(s)) for s in STATUSES}
         return (f"markings ({self.source}, {self.standard}): {counts['accepted']} accepted, "
                 f"{counts['rejected']} rejected, {counts['missing']} missing")
@@ -80,7 +109,19 @@ class MarkingResult:
     def to_geojson(self, crs=None) -> dict:
         """FeatureCollection of Polygons (the rectangles, closed, counter-clockwise) with properties
         status, kind, length, width, heading, source, reason; each polygon carries its corner
-        heights as a third coordinate.  Without a CRS the frame is said to be local."""
+        heights as a third coordinate.  Without a CRS the frame is said to be local.
+
+        Parameters
+        ----------
+        crs : str or pyproj.CRS, optional
+            CRS the coordinates are in (default the result's own); named in the collection's
+            ``frame`` property, no ``crs`` member.
+
+        Returns
+        -------
+        dict
+            The FeatureCollection (coordinates unchanged, rounded to 0.1 mm).
+        """
         from ..crs import parse_crs
 
         crs = parse_crs(crs) if isinstance(crs, str) else (crs if crs is not None else self.crs)
@@ -117,7 +158,22 @@ def write_geojson(result: MarkingResult, path, crs=None) -> Path:
 
     With a CRS (``crs``, else the result's) the file is RFC 7946 GeoJSON through
     :func:`curbside.io.vector.write_vector`: WGS 84 longitude/latitude, no ``crs`` member. Without one, ``result.to_geojson()`` in the scan's own frame, said by
-    ``frame: "sensor"`` (RFC 7946 has no member for a local frame)."""
+    ``frame: "sensor"`` (RFC 7946 has no member for a local frame).
+
+    Parameters
+    ----------
+    result : MarkingResult
+        The markings.
+    path : str or Path
+        File to write (.geojson, or .gpkg with a CRS).
+    crs : str or pyproj.CRS, optional
+        CRS of the coordinates (default the result's).
+
+    Returns
+    -------
+    Path
+        The file written.
+    """
     from ..crs import parse_crs
     from ..io.registry import atomic_output
 
