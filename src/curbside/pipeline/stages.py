@@ -181,6 +181,10 @@ def _ground_stage(method: str):
         unknown = sorted(set(options) - known)
         if unknown:
             raise ParameterError(f"stage ground.{method} has no option {unknown[0]!r}; its options are {', '.join(sorted(known))}")
+        if method == "smrf" and float(options.get("terrain_slope", 0) or 0) > 0:
+            # the terrain-segment test links points across the whole cloud, which no tile's buffer bounds
+            raise ParameterError("stage ground.smrf: option 'terrain_slope' cannot run tile by tile (its segments "
+                                 "span the cloud); leave it out of the pipeline, or run `curbside ground` on the file untiled")
         if method == "csf":
             log.warning("%s", CSF_WARNING)
         given = {k: v for k, v in options.items() if k in reach}
