@@ -6,13 +6,18 @@ against scikit-learn's forest inference, in one run on the same input:
   the probabilities are bit-identical to scikit-learn's (n_jobs=1: trees summed in order);
 * end to end (``semantic.classify``: read, features, both stages, its default smoothing, codes): curbside as shipped
   against the same chain with scikit-learn's ``predict_proba`` for the forests, with the check
-  that both give the same labels, and the CPU time of each stage.
+  that both give the same labels, and the CPU time of each stage;
+* the ground-connectivity search of the opt-in reach columns (``semantic.reach``, off in the
+  packaged model): curbside's ``_kernels.grid_reach`` (one Dijkstra carrying cost, steps, length,
+  climb and starting cell) against ``scipy.sparse.csgraph.dijkstra`` on the same 8-neighbour grid
+  of the scan, which gives the cost alone (its time includes assembling the sparse graph, as the
+  search needs it), with the check that both give the same costs.
 
 Wall and CPU seconds (all threads of the process) are medians of ``--repeat`` runs; the load
 average is printed, since the machine may be shared. numba kernels are compiled (and warmed)
 before timing. Run:
 
-    python benchmarks/semantic_speed_bench.py [--scan PATH.bin] [--repeat 7] [--workers 2]
+    python benchmarks/semantic_speed_bench.py [--scan PATH.bin] [--repeat 7] [--workers 2] [--reach-only]
 """
 from __future__ import annotations
 
@@ -146,20 +151,86 @@ def bench_end_to_end(model, scan, repeat, workers) -> None:
           f"target <= 0.5 s wall on 2 cores: {'met' if ours[0] <= 0.5 else 'not met'} at this load")
 
 
+def reach_grid(scan):
+    """(flat heights, row length, start cells, FeatureParams) of ``scan``'s connectivity grid, as
+    ``semantic.reach.reach_features`` builds it."""
+    from curbside.semantic import reach
+    from curbside.semantic.features import FeatureParams
+
+    fp = FeatureParams(reach=True)
+    xyz = np.asarray(read_bin(scan, labels=False).xyz, dtype=np.float64)
+    grid, lo = reach.lowest_grid(xyz, fp.reach_cell, fp.reach_max_range)
+    start, _ = reach.source_cells(grid, lo, fp.reach_cell)
+    grid = reach.fill_gaps(grid, int(round(fp.reach_fill / fp.reach_cell)))
+    return np.ascontiguousarray(grid.ravel()), grid.shape[1], start, fp
+
+
+def csgraph_reach(z, width, start, fp):
+    """The peer: the same edge costs as a sparse graph (numpy), searched by scipy's Dijkstra (cost only)."""
+    from scipy import sparse
+    from scipy.sparse.csgraph import dijkstra
+
+    from curbside.semantic.reach import LENGTH_COST
+
+    h = len(z) // width
+    ii, jj = np.divmod(np.arange(len(z)), width)
+    rows, cols, weights = [], [], []
+    for di, dj in ((0, 1), (1, 0), (1, 1), (1, -1)):  # each undirected edge once, both ways below
+        inside = (ii + di < h) & (jj + dj >= 0) & (jj + dj < width)
+        a = np.flatnonzero(inside)
+        b = a + di * width + dj
+        ok = ~(np.isnan(z[a]) | np.isnan(z[b]))
+        a, b = a[ok], b[ok]
+        w = np.maximum(0.0, np.abs(z[a] - z[b]) - fp.reach_tolerance) + LENGTH_COST * np.hypot(di, dj) * fp.reach_cell
+        rows += [a, b]
+        cols += [b, a]
+        weights += [w, w]
+    graph = sparse.csr_matrix((np.concatenate(weights), (np.concatenate(rows), np.concatenate(cols))), shape=(len(z), len(z)))
+    return dijkstra(graph, indices=start, min_only=True)
+
+
+def bench_reach(scan, repeat) -> None:
+    from curbside.semantic._kernels import grid_reach
+    from curbside.semantic.reach import LENGTH_COST
+
+    z, width, start, fp = reach_grid(scan)
+
+    def ours():
+        return grid_reach(z, width, start, fp.reach_cell, fp.reach_tolerance, fp.reach_step, LENGTH_COST)
+
+    ours()  # compile / load the cache
+    wall, cpu, (climb, _, length, _, origin) = timed(ours, repeat)
+    pwall, pcpu, dist = timed(lambda: csgraph_reach(z, width, start, fp), repeat)
+    reached = origin >= 0
+    same = bool(np.array_equal(reached, np.isfinite(dist))
+                and np.allclose(climb[reached] + LENGTH_COST * length[reached], dist[reached], rtol=0, atol=1e-9))
+    print(f"\nreach search (opt-in columns): {len(z):,} cells ({len(z) // width} x {width}, {fp.reach_cell:g} m), "
+          f"{int((~np.isnan(z)).sum()):,} occupied, {len(start)} start cells")
+    print(f"  same costs as scipy's csgraph Dijkstra: {same}")
+    print(f"  curbside grid_reach (cost, steps, length, climb, origin) wall {wall:.4f} s  cpu {cpu:.4f} s")
+    print(f"  scipy csgraph.dijkstra (graph assembly + search, cost only) wall {pwall:.4f} s  cpu {pcpu:.4f} s")
+    print(f"  ratio wall {pwall / wall:.1f}x, cpu {pcpu / cpu:.1f}x")
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--scan", type=Path, default=SCAN, help="a KITTI .bin scan (default: SemanticKITTI 00/000000)")
     ap.add_argument("--repeat", type=int, default=7, help="runs per timing (median)")
     ap.add_argument("--workers", type=int, default=2, help="threads (as classify's workers)")
+    ap.add_argument("--reach-only", action="store_true", help="only the reach search against scipy's csgraph")
     args = ap.parse_args(argv)
     if not args.scan.is_file():
         print(f"{args.scan}: no such scan (the shared SemanticKITTI data); give --scan", file=sys.stderr)
         return 2
+    if args.reach_only:
+        bench_reach(args.scan, args.repeat)
+        return 0
     model = load_model()
     classify(read_bin(args.scan, labels=False), model, args.workers)  # compile / load the numba caches, pack the forests
     print(f"{args.scan}; {os.cpu_count()} cores, load average {os.getloadavg()[0]:.1f}; medians of {args.repeat}\n")
     bench_forests(model, args.scan, args.repeat, args.workers)
     bench_end_to_end(model, args.scan, args.repeat, args.workers)
+    bench_reach(args.scan, args.repeat)
     print(f"\nload average at the end {os.getloadavg()[0]:.1f}")
     return 0
 

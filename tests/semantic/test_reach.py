@@ -30,7 +30,7 @@ def _at(xyz, columns, x, y):
 
 def test_a_kerb_costs_its_height_and_counts_one_step():
     xyz = _street()
-    F = reach.reach_features(xyz, xyz)
+    F = reach.reach_features(xyz, xyz, FeatureParams())
     road, walk = _at(xyz, F, 0, -3), _at(xyz, F, 0, 7)
     assert road[COST] == pytest.approx(0, abs=1e-9) and road[STEPS] == 0
     assert walk[COST] == pytest.approx(0.15 - 0.02, abs=1e-6) and walk[STEPS] == 1
@@ -41,7 +41,7 @@ def test_a_kerb_costs_its_height_and_counts_one_step():
 
 def test_a_driveway_lets_the_sidewalk_be_reached_free_round_about():
     xyz = _street(ramp=True)
-    F = reach.reach_features(xyz, xyz)
+    F = reach.reach_features(xyz, xyz, FeatureParams())
     walk = _at(xyz, F, -12, 7)  # 24 m from the driveway: reached along the sidewalk, no step
     assert walk[COST] == pytest.approx(0, abs=1e-9) and walk[STEPS] == 0
     assert walk[DETOUR] > 1.5  # the path goes to the driveway and back
@@ -52,7 +52,7 @@ def test_unreached_ground_and_far_queries_take_the_fill_value():
     island = np.column_stack([np.random.default_rng(1).uniform(30, 32, 2000), np.random.default_rng(2).uniform(-1, 1, 2000),
                               np.full(2000, -1.7)])  # 10 m of empty ground between: never joined
     cloud = np.concatenate([xyz, island])
-    F = reach.reach_features(cloud, np.array([[31.0, 0.0, -1.7], [60.0, 0.0, -1.7], [0.0, -3.0, -1.7]]))
+    F = reach.reach_features(cloud, np.array([[31.0, 0.0, -1.7], [60.0, 0.0, -1.7], [0.0, -3.0, -1.7]]), FeatureParams())
     assert (F[0] == reach.UNREACHED).all() and (F[1] == reach.UNREACHED).all()
     assert F[2, COST] == 0
 
@@ -93,3 +93,25 @@ def test_feature_columns_on_and_off():
     walk = feats.point_voxel[np.argmin(np.hypot(xyz[:, 0], xyz[:, 1] - 7))]
     assert feats.X[walk, feats.names.index("reach_steps")] == 1
     np.testing.assert_array_equal(feats.X[:, :len(feature_names(off))], compute_features(xyz, None, off).X)
+
+
+def test_step_range_and_fill_are_feature_params():
+    xyz = _street()
+    far = np.array([[15.0, -3.0, -1.7], [0.0, 7.0, -1.55]])
+    base = reach.reach_features(xyz, far, FeatureParams())
+    assert base[0, COST] == pytest.approx(0, abs=1e-9) and base[1, STEPS] == 1
+    # a 0.15 m kerb is no step where steps start at 0.2 m (its height beyond the tolerance still costs)
+    high = reach.reach_features(xyz, far, FeatureParams(reach_step=0.2))
+    assert high[1, STEPS] == 0 and high[1, COST] == pytest.approx(base[1, COST])
+    # a query 15 m out lies beyond a 10 m range: unreached
+    near = reach.reach_features(xyz, far, FeatureParams(reach_max_range=10.0))
+    assert (near[0] == reach.UNREACHED).all() and near[1, STEPS] == 1
+
+
+def test_fill_bridges_a_ring_gap_no_wider_than_it():
+    # a road with an empty 1.5 m band across x = 10..11.5: filled (2 m) it is crossed, unfilled (0.5 m) not
+    xyz = _street(kerb=0.0)
+    xyz = xyz[(xyz[:, 0] < 10) | (xyz[:, 0] > 11.5)]
+    q = np.array([[15.0, 0.0, -1.7]])
+    assert reach.reach_features(xyz, q, FeatureParams(reach_fill=2.0))[0, COST] == pytest.approx(0, abs=1e-9)
+    assert (reach.reach_features(xyz, q, FeatureParams(reach_fill=0.5))[0] == reach.UNREACHED).all()

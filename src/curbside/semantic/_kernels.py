@@ -162,7 +162,21 @@ def in_row_chunks(kernel, n: int, threads: int, *args, min_rows: int = PARALLEL_
 def neighbourhood_features(points: np.ndarray, idx: np.ndarray, workers: int = 2) -> np.ndarray:
     """(m, 8) features of each point's neighbours ``idx`` (m, k): linearity, planarity, scattering,
     verticality, |principal z|, log eigenvalue sum, height above and below the neighbours; on
-    ``workers`` threads (see :func:`in_row_chunks`)."""
+    ``workers`` threads (see :func:`in_row_chunks`).
+
+    Parameters
+    ----------
+    points : (m, 3) array
+        The points (voxel centroids).
+    idx : (m, k) int array
+        Each point's neighbours, itself included.
+    workers : int, optional
+        Threads.
+
+    Returns
+    -------
+    (m, 8) float64 array
+    """
     out = np.empty((len(points), 8), dtype=np.float64)
     in_row_chunks(_features, len(points), workers, np.ascontiguousarray(points, dtype=np.float64),
                   np.ascontiguousarray(idx, dtype=np.int64), out)
@@ -174,7 +188,22 @@ def window_range(grid, flat, size):
     """Per cell ``flat`` of a 2-D ``grid`` of lowest heights (inf where empty): the highest minus the
     lowest non-empty cell of the ``size`` x ``size`` window around it, edges repeated (as
     ``scipy.ndimage`` maximum_filter - minimum_filter with mode "nearest", read at those cells only:
-    the grid-wide filters took 8 ms on a 0.25 m grid of an HDL-64 scan)."""
+    the grid-wide filters took 8 ms on a 0.25 m grid of an HDL-64 scan).
+
+    Parameters
+    ----------
+    grid : (rows, cols) float array
+        Lowest height per cell, inf where empty.
+    flat : (N,) int array
+        The cells read (flat indices).
+    size : int
+        Window side, cells.
+
+    Returns
+    -------
+    (N,) float64 array
+        inf where the window is all empty.
+    """
     rows, cols = grid.shape
     half = size // 2
     out = np.empty(flat.shape[0])
@@ -386,9 +415,33 @@ def grid_reach(z, width, start, cell, tolerance, step, length_cost):
     """Dijkstra from the cells ``start`` over the 8-neighbour grid of heights ``z`` (flat, row
     length ``width``, NaN cells are not crossed). An edge costs max(0, |dz| - tolerance) +
     length_cost x its length in m (the tolerance is per edge: a diagonal's too, so a kerb crossed
-    slantwise costs as much as one crossed square on). Returns per cell, along its cheapest path:
-    (step cost (the tie-break left out), steps higher than ``step`` crossed, length m, sum of |dz|,
-    starting cell (-1: unreached))."""
+    slantwise costs as much as one crossed square on).
+
+    Parameters
+    ----------
+    z : (h * w,) float64 array
+        Height per cell, row by row; NaN where the cell is not crossed.
+    width : int
+        Row length ``w``.
+    start : (s,) int array
+        Flat indices of the cells the paths start from (cost 0).
+    cell : float
+        Cell side, m.
+    tolerance : float
+        Height change per edge that costs nothing, m.
+    step : float
+        A change higher than this counts as a step crossed, m.
+    length_cost : float
+        Tie-break cost per metre of path.
+
+    Returns
+    -------
+    climb, steps, length, rise : (h * w,) float64 arrays
+        Per cell, along its cheapest path: the step cost (the tie-break left out; inf where
+        unreached), the steps higher than ``step`` crossed, the length in m, the sum of |dz|.
+    origin : (h * w,) int64 array
+        The path's starting cell (-1: unreached).
+    """
     n = len(z)
     cost = np.full(n, np.inf)
     climb = np.zeros(n)

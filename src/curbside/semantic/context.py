@@ -69,7 +69,17 @@ class ContextParams:
 
 
 def context_names(params: ContextParams = ContextParams()) -> tuple[str, ...]:
-    """Names of the context columns for ``params``, in order."""
+    """Names of the context columns for ``params``, in order.
+
+    Parameters
+    ----------
+    params : ContextParams, optional
+        The context settings.
+
+    Returns
+    -------
+    tuple of str
+    """
     names = [f"p_{c}" for c in CLASS_NAMES]
     names += [f"bev{w * params.bev_cell:g}m_{c}" for w in params.bev_windows for c in CLASS_NAMES]
     names += [f"ray_{side}{k * params.ray_cell:g}m_{c}" for k in params.ray_reaches for side in ("in", "out")
@@ -140,7 +150,21 @@ def _ray_means(xy: np.ndarray, proba: np.ndarray, params: ContextParams, out: np
 
 def context_features(xyz: np.ndarray, proba: np.ndarray, params: ContextParams = ContextParams()) -> np.ndarray:
     """(m, len(context_names)) context features of voxel centroids ``xyz`` (sensor at the origin)
-    from their first-stage class probabilities ``proba`` (m, N_CLASSES)."""
+    from their first-stage class probabilities ``proba`` (m, N_CLASSES).
+
+    Parameters
+    ----------
+    xyz : (m, 3) array
+        Voxel centroids, sensor at the origin.
+    proba : (m, N_CLASSES) array
+        Their first-stage class probabilities.
+    params : ContextParams, optional
+        The context settings.
+
+    Returns
+    -------
+    (m, len(context_names(params))) float32 array
+    """
     out = np.empty((len(xyz), len(context_names(params))), dtype=np.float32)
     _write_context(xyz, proba, params, out)
     return out

@@ -42,7 +42,18 @@ class LabelledScan:
 
 
 def expand_scans(paths) -> list[Path]:
-    """Scan files of ``paths``: files as given, folders (or their ``velodyne/``) by name."""
+    """Scan files of ``paths``: files as given, folders (or their ``velodyne/``) by name.
+
+    Parameters
+    ----------
+    paths : iterable of path-like
+        Scan files, or folders of them.
+
+    Returns
+    -------
+    list of Path
+        InputFileError where a path does not exist or a folder holds no scans.
+    """
     out = []
     for p in map(Path, paths):
         if p.is_dir():
@@ -59,7 +70,20 @@ def expand_scans(paths) -> list[Path]:
 
 
 def read_labelled(path, label_set: str = "auto"):
-    """(xyz, intensity or None, raw labels, label set) of one labelled scan."""
+    """(xyz, intensity or None, raw labels, label set) of one labelled scan.
+
+    Parameters
+    ----------
+    path : path-like
+        A KITTI ``.bin`` with its ``labels/*.label``, or a LAS/LAZ/PLY file with classes.
+    label_set : str, optional
+        ``"auto"``, or the label set to read the labels as.
+
+    Returns
+    -------
+    tuple
+        (xyz (n, 3), intensity (n,) or None, raw labels (n,), label set name).
+    """
     from .. import read
     from ..io.kitti import read_bin
 
@@ -94,7 +118,17 @@ def _voxel_majority(point_voxel: np.ndarray, labels: np.ndarray, n_voxels: int) 
 
 
 def scan_group(path) -> str:
-    """The sequence a scan belongs to: the folder above ``velodyne/`` (KITTI layout), else its folder."""
+    """The sequence a scan belongs to: the folder above ``velodyne/`` (KITTI layout), else its folder.
+
+    Parameters
+    ----------
+    path : path-like
+        A scan file.
+
+    Returns
+    -------
+    str
+    """
     folder = Path(path).resolve().parent
     return str(folder.parent if folder.name == "velodyne" else folder)
 

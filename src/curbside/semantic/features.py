@@ -73,13 +73,30 @@ class FeatureParams:
     reach_cell: float = field(default=0.25, metadata={"help": "cell of the connectivity grid, m", "range": (0.05, 2.0)})
     reach_tolerance: float = field(default=0.02, metadata={"help": "height change between neighbouring connectivity cells "
                                                                    "that costs nothing, m", "range": (0.0, 0.5), "strict_lower": False})
+    reach_step: float = field(default=0.06, metadata={"help": "a height change between neighbouring connectivity cells higher "
+                                                             "than this counts as a step crossed (reach_steps), m", "range": (0.0, 2.0)})
+    reach_max_range: float = field(default=40.0, metadata={"help": "the connectivity grid's points and queries lie within this "
+                                                                  "of the sensor in plan (farther: unreached), m", "range": (1.0, 500.0)})
+    reach_fill: float = field(default=1.0, metadata={"help": "an empty connectivity cell within this of an occupied one takes "
+                                                            "its height (the gaps between a sensor's rings), m",
+                                                    "range": (0.0, 10.0), "strict_lower": False})
 
     def __post_init__(self):
         validate(self)
 
 
 def feature_names(params: FeatureParams = FeatureParams()) -> tuple[str, ...]:
-    """Names of the feature columns for ``params``, in order."""
+    """Names of the feature columns for ``params``, in order.
+
+    Parameters
+    ----------
+    params : FeatureParams, optional
+        The feature settings.
+
+    Returns
+    -------
+    tuple of str
+    """
     from .reach import REACH_FEATURES
 
     levels = tuple(f"{name}_{params.voxel * 2 ** lv:g}m" for lv in range(params.levels) for name in _LEVEL_FEATURES)
@@ -103,7 +120,21 @@ class VoxelFeatures:
 
 
 def voxelise(xyz: np.ndarray, size: float) -> tuple[np.ndarray, np.ndarray]:
-    """(centroids (m,3), inverse (n,)): one centroid per occupied ``size`` voxel, and each point's voxel."""
+    """(centroids (m,3), inverse (n,)): one centroid per occupied ``size`` voxel, and each point's voxel.
+
+    Parameters
+    ----------
+    xyz : (n, 3) array
+        The points.
+    size : float
+        Voxel side, m.
+
+    Returns
+    -------
+    centroids : (m, 3) float64 array
+    inverse : (n,) int array
+        Each point's row of ``centroids``.
+    """
     cells = np.floor((xyz - xyz.min(axis=0)) / size).astype(np.int64)
     dims = cells.max(axis=0) + 1
     keys = (cells[:, 0] * dims[1] + cells[:, 1]) * dims[2] + cells[:, 2]
@@ -115,7 +146,21 @@ def voxelise(xyz: np.ndarray, size: float) -> tuple[np.ndarray, np.ndarray]:
 
 
 def nearest(points: np.ndarray, k: int, workers: int = 2) -> np.ndarray:
-    """(m, min(k, m)) indices of each point's ``k`` nearest points, nearest first (itself first)."""
+    """(m, min(k, m)) indices of each point's ``k`` nearest points, nearest first (itself first).
+
+    Parameters
+    ----------
+    points : (m, 3) array
+        The points.
+    k : int
+        Neighbours per point, itself included.
+    workers : int, optional
+        Threads of the search.
+
+    Returns
+    -------
+    (m, min(k, m)) int array
+    """
     k = min(k, len(points))
     _, idx = cKDTree(points).query(points, k=k, workers=workers)
     return idx.reshape(len(points), k)
@@ -147,7 +192,22 @@ def eigen_features(points: np.ndarray, knn: int, workers: int = 2, idx=None) -> 
 
 def plan_grid(xy: np.ndarray, cell: float) -> tuple[np.ndarray, tuple[int, int]]:
     """(flat cell index of each point, grid shape) of a ``cell`` plan grid over ``xy`` (the features'
-    ground and column grids, the context's BEV windows)."""
+    ground and column grids, the context's BEV windows).
+
+    Parameters
+    ----------
+    xy : (n, 2) array
+        Plan coordinates.
+    cell : float
+        Cell side, m.
+
+    Returns
+    -------
+    flat : (n,) int64 array
+        Each point's cell, row-major.
+    shape : tuple of int
+        (rows, columns) of the grid, which spans ``xy``'s extent.
+    """
     ij = np.floor((xy - xy.min(axis=0)) / cell).astype(np.int64)
     shape = (int(ij[:, 0].max()) + 1, int(ij[:, 1].max()) + 1)
     return ij[:, 0] * shape[1] + ij[:, 1], shape
@@ -166,7 +226,22 @@ def _cell_max(flat: np.ndarray, shape, z: np.ndarray) -> np.ndarray:
 
 
 def scan_features(xyz: np.ndarray, intensity, params: FeatureParams) -> np.ndarray:
-    """(m, 12) ground, column, step, range, intensity and kerb-side features of the voxel centroids ``xyz``."""
+    """(m, 12) ground, column, step, range, intensity and kerb-side features of the voxel centroids ``xyz``.
+
+    Parameters
+    ----------
+    xyz : (m, 3) array
+        Voxel centroids, sensor at the origin.
+    intensity : (m,) array or None
+        Each voxel's mean intensity; None: the intensity column is NaN.
+    params : FeatureParams
+        The grids' cells.
+
+    Returns
+    -------
+    (m, 12) float64 array
+        In ``_SCAN_FEATURES`` order.
+    """
     from ._kernels import window_range  # numba: compiled (and cached) on first use
 
     z = xyz[:, 2]
@@ -222,7 +297,18 @@ def _step_context(xyz, step, smin, sshape, sflat, cell) -> tuple[np.ndarray, np.
 def check_sensor_origin(xyz: np.ndarray) -> None:
     """DataError unless the sensor origin (0, 0) lies inside the scan's plan footprint, within
     MAX_ORIGIN_GAP of its nearest point: range, kerb side and the ground under the sensor read it; and
-    unless every point lies within MAX_SENSOR_RANGE of it in plan (the grids span the scan's extent)."""
+    unless every point lies within MAX_SENSOR_RANGE of it in plan (the grids span the scan's extent).
+
+    Parameters
+    ----------
+    xyz : (n, 3) array
+        The scan.
+
+    Raises
+    ------
+    DataError
+        Naming the scan's extent and the fix (give the scan in its sensor's frame, or drop the far returns).
+    """
     if len(xyz) == 0:
         raise DataError("the scan holds no points; give a frame with points")
     x, y = xyz[:, 0], xyz[:, 1]  # column by column: a reduction over axis 0 of (n, 2) is several times slower
@@ -288,5 +374,5 @@ def compute_features(xyz, intensity=None, params: FeatureParams = FeatureParams(
     if params.reach:
         from .reach import reach_features
 
-        X[:, params.levels * width + len(_SCAN_FEATURES):] = reach_features(xyz, base, params.reach_cell, params.reach_tolerance)
+        X[:, params.levels * width + len(_SCAN_FEATURES):] = reach_features(xyz, base, params)
     return VoxelFeatures(X, point_voxel, names, scan[:, 0], base, graph)

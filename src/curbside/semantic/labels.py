@@ -56,12 +56,36 @@ def _lookup(values: np.ndarray, table: dict, default: int) -> np.ndarray:
 
 
 def from_semantickitti(semantic) -> np.ndarray:
-    """Class indices of SemanticKITTI labels (uint32 or low 16 bits); unlabelled points get IGNORE."""
+    """Class indices of SemanticKITTI labels (uint32 or low 16 bits); unlabelled points get IGNORE.
+
+    Parameters
+    ----------
+    semantic : array of int
+        SemanticKITTI labels.
+
+    Returns
+    -------
+    array of uint8
+        Class indices (``CLASS_NAMES`` order), or IGNORE.
+    """
     return _lookup(np.asarray(semantic, dtype=np.int64) & 0xFFFF, _KITTI, OTHER)
 
 
 def from_curbside_codes(codes, height_above_ground) -> np.ndarray:
-    """Class indices of curbside codes; tree points below TRUNK_MAX_HEIGHT above ground are trunk."""
+    """Class indices of curbside codes; tree points below TRUNK_MAX_HEIGHT above ground are trunk.
+
+    Parameters
+    ----------
+    codes : array of int
+        Curbside class codes (``curbside.classes``).
+    height_above_ground : array of float
+        Each point's height above the local ground, m.
+
+    Returns
+    -------
+    array of uint8
+        Class indices (``CLASS_NAMES`` order), or IGNORE.
+    """
     out = _lookup(codes, _CURBSIDE, OTHER)
     tree = np.asarray(codes) == C.TREE
     out[tree] = np.where(np.asarray(height_above_ground)[tree] < TRUNK_MAX_HEIGHT, TRUNK, VEGETATION)
@@ -69,7 +93,20 @@ def from_curbside_codes(codes, height_above_ground) -> np.ndarray:
 
 
 def to_curbside_codes(labels, height_above_ground) -> np.ndarray:
-    """Curbside codes of class indices: vegetation is tree above TREE_MIN_HEIGHT, else bush."""
+    """Curbside codes of class indices: vegetation is tree above TREE_MIN_HEIGHT, else bush.
+
+    Parameters
+    ----------
+    labels : array of int
+        Class indices (``CLASS_NAMES`` order).
+    height_above_ground : array of float
+        Each point's height above the local ground, m.
+
+    Returns
+    -------
+    array of uint8
+        Curbside class codes.
+    """
     codes = _TO_CODE[np.asarray(labels, dtype=np.int64)]
     veg = np.asarray(labels) == VEGETATION
     codes[veg] = np.where(np.asarray(height_above_ground)[veg] > TREE_MIN_HEIGHT, C.TREE, C.BUSH)

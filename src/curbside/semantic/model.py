@@ -62,14 +62,35 @@ class ModelParams:
 def thread_limit(threads: int):
     """Context limiting scikit-learn's OpenMP/BLAS threads: on a busy machine, boosting with one
     OpenMP thread per core spin-waits for the others (fit measured 20x slower at a load of 10 on
-    2 cores than with one thread)."""
+    2 cores than with one thread).
+
+    Parameters
+    ----------
+    threads : int
+        Threads allowed (at least 1).
+
+    Returns
+    -------
+    threadpoolctl.threadpool_limits
+        A context manager.
+    """
     from threadpoolctl import threadpool_limits
 
     return threadpool_limits(limits=max(1, int(threads)))
 
 
 def make_estimator(params: ModelParams):
-    """A scikit-learn classifier for ``params`` (not fitted)."""
+    """A scikit-learn classifier for ``params`` (not fitted).
+
+    Parameters
+    ----------
+    params : ModelParams
+        Method and its settings.
+
+    Returns
+    -------
+    HistGradientBoostingClassifier or RandomForestClassifier
+    """
     if params.method == "hgb":
         from sklearn.ensemble import HistGradientBoostingClassifier
 
@@ -103,7 +124,21 @@ class SemanticModel:
 
     def predict_proba(self, X: np.ndarray, centroids=None, threads: int = 1) -> np.ndarray:
         """(n, N_CLASSES) class probabilities of each voxel's feature row; a two-stage model needs the
-        voxels' ``centroids`` (n, 3) as well."""
+        voxels' ``centroids`` (n, 3) as well.
+
+        Parameters
+        ----------
+        X : (n, F) array
+            First-stage feature rows (``feature_names``).
+        centroids : (n, 3) array, optional
+            The voxels' centroids (a two-stage model's context reads them).
+        threads : int, optional
+            Threads of the forests.
+
+        Returns
+        -------
+        (n, N_CLASSES) float64 array
+        """
         proba = estimator_proba(self.estimator, X, self.model_params.method, threads)
         if self.context_estimator is None:
             return proba
@@ -113,11 +148,36 @@ class SemanticModel:
         return estimator_proba(self.context_estimator, X2, self.model_params.method, threads)
 
     def predict_voxels(self, X: np.ndarray, centroids=None, threads: int = 1) -> np.ndarray:
-        """Class index (0..8) of each voxel (see :meth:`predict_proba`)."""
+        """Class index (0..8) of each voxel (see :meth:`predict_proba`).
+
+        Parameters
+        ----------
+        X, centroids, threads
+            As in :meth:`predict_proba`.
+
+        Returns
+        -------
+        (n,) uint8 array
+        """
         return np.argmax(self.predict_proba(X, centroids, threads), axis=1).astype(np.uint8)
 
     def predict_points(self, xyz, intensity=None, workers: int = 2) -> tuple[np.ndarray, np.ndarray]:
-        """(class index per point, height above ground per point) of a scan, sensor at the origin."""
+        """(class index per point, height above ground per point) of a scan, sensor at the origin.
+
+        Parameters
+        ----------
+        xyz : (n, 3) array
+            The scan.
+        intensity : (n,) array, optional
+            Intensity or reflectance, any scale.
+        workers : int, optional
+            Threads of the features and the forests.
+
+        Returns
+        -------
+        labels : (n,) uint8 array
+        height_above_ground : (n,) float array
+        """
         feats = compute_features(xyz, intensity, self.feature_params, workers)
         labels = self.predict_voxels(feats.X, feats.centroids, threads=workers)
         return labels[feats.point_voxel], feats.height_above_ground[feats.point_voxel]
@@ -180,7 +240,17 @@ class CompiledForest:
     @classmethod
     def from_sklearn(cls, forest) -> "CompiledForest | None":
         """The packed forest, or None where ``forest`` is not a single-output forest of decision
-        trees whose leaves hold class fractions (then its own ``predict_proba`` is used)."""
+        trees whose leaves hold class fractions (then its own ``predict_proba`` is used).
+
+        Parameters
+        ----------
+        forest : scikit-learn forest classifier
+            Fitted.
+
+        Returns
+        -------
+        CompiledForest or None
+        """
         trees = [getattr(e, "tree_", None) for e in getattr(forest, "estimators_", [])]
         if not trees or any(t is None or t.n_outputs != 1 for t in trees) or getattr(forest, "n_outputs_", 1) != 1:
             return None
@@ -212,7 +282,19 @@ class CompiledForest:
 
     def predict_proba(self, X: np.ndarray, threads: int = 1) -> np.ndarray:
         """(n, classes of the forest) mean leaf fractions of float32 rows ``X``, as ``predict_proba``,
-        on ``threads`` threads (each a contiguous run of rows)."""
+        on ``threads`` threads (each a contiguous run of rows).
+
+        Parameters
+        ----------
+        X : (n, F) array
+            Rows (cast to float32; NaN goes the side each split learnt).
+        threads : int, optional
+            Threads.
+
+        Returns
+        -------
+        (n, classes) float64 array
+        """
         from ._kernels import forest_proba_rows, in_row_chunks
 
         X = np.ascontiguousarray(X, dtype=np.float32)
@@ -235,7 +317,17 @@ _COMPILED: "weakref.WeakKeyDictionary" = weakref.WeakKeyDictionary()
 
 def compiled_forest(estimator) -> CompiledForest | None:
     """``estimator`` packed as a :class:`CompiledForest` (kept while the estimator lives, repacked
-    where it was refitted), or None where it is not a forest of decision trees."""
+    where it was refitted), or None where it is not a forest of decision trees.
+
+    Parameters
+    ----------
+    estimator : scikit-learn estimator
+        Fitted.
+
+    Returns
+    -------
+    CompiledForest or None
+    """
     from sklearn.ensemble import ExtraTreesClassifier, RandomForestClassifier
 
     # only forests whose every tree reads all features: a bagging ensemble's trees are fitted on
@@ -257,7 +349,19 @@ def compiled_forest(estimator) -> CompiledForest | None:
 
 
 def save_model(model: SemanticModel, path) -> Path:
-    """Write ``model`` with its header (atomic)."""
+    """Write ``model`` with its header (atomic).
+
+    Parameters
+    ----------
+    model : SemanticModel
+        The model.
+    path : path-like
+        The file written (joblib, compressed).
+
+    Returns
+    -------
+    Path
+    """
     import joblib
     import sklearn
 
@@ -283,7 +387,20 @@ def _minor(version: str) -> str:
 
 
 def check_header(payload, path) -> None:
-    """Raise ModelError where the header does not match this curbside's features and versions."""
+    """Raise ModelError where the header does not match this curbside's features and versions.
+
+    Parameters
+    ----------
+    payload : dict
+        The loaded file's contents.
+    path : path-like
+        The file, named in the message.
+
+    Raises
+    ------
+    ModelError
+        Naming what differs (format, feature or context set, classes, versions) and the fix.
+    """
     import sklearn
 
     if not isinstance(payload, dict) or payload.get("format") != MODEL_FORMAT:
@@ -345,7 +462,18 @@ def _check_set(payload, path, kind: str, version: int, params_cls, names_of, tra
 
 
 def load_model(path=None) -> SemanticModel:
-    """Load a model written by :func:`save_model`; None loads the packaged default."""
+    """Load a model written by :func:`save_model`; None loads the packaged default.
+
+    Parameters
+    ----------
+    path : path-like, optional
+        A model file; None: the packaged ``models/default.joblib``.
+
+    Returns
+    -------
+    SemanticModel
+        ModelError where the file is missing, unreadable, or of another feature set or version.
+    """
     import joblib
     import sklearn
 

@@ -14,20 +14,28 @@ One Dijkstra search from the sensor's cells gives, per cell, along its cheapest 
 * ``reach_height``: the cell's lowest height above the ground under the sensor, m.
 
 Nothing reads the sensor's ring count: the grid holds heights in metres, and the empty cells
-between a sparse sensor's rings take their nearest occupied cell's height (up to ``fill``).
+between a sparse sensor's rings take their nearest occupied cell's height (up to ``reach_fill``;
+every ``reach_*`` setting is a field of ``FeatureParams``).
 The sensor is at the origin and drives along x (KITTI's and curbside's sensor frames): its cells
 are those of a strip ``SOURCE_HALF_WIDTH`` either side of the x axis, within ``SOURCE_REACH``
 ahead and behind, at the strip's median height (within ``SOURCE_TOLERANCE``).
 
 Dijkstra by hand (``_kernels.grid_reach``) rather than ``scipy.sparse.csgraph.dijkstra``: one
-search carries the step count, length, climb and starting cell along each cheapest path (csgraph
-gives the cost alone, so four quantities took four searches plus the sparse graphs' assembly,
-measured 0.16-0.27 s CPU a 120 k-point scan against a few ms here; benchmarks/semantic_speed_bench.py).
+search carries the step count, length, climb and starting cell along each cheapest path, where
+csgraph gives the cost alone (and needs the sparse graph assembled first). On SemanticKITTI
+00/000000's grid (78,720 cells) the kernel took 0.011 s CPU for all five against csgraph's 0.031 s
+for the graph and the cost (2.9x; ``benchmarks/semantic_speed_bench.py --reach-only``, load 10 on 2
+cores: the wall times, 0.043 and 0.137 s, carry the load).
 """
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
 from scipy import ndimage
+
+if TYPE_CHECKING:  # features imports this module (its columns' names): no import back at run time
+    from .features import FeatureParams
 
 #: Names of the reach columns, in order.
 REACH_FEATURES = ("reach_cost", "reach_steps", "reach_detour", "reach_rise", "reach_height")
@@ -45,7 +53,23 @@ LENGTH_COST = 1e-4
 
 def lowest_grid(xyz: np.ndarray, cell: float, max_range: float):
     """(lowest height per cell (H, W) with NaN where empty, grid origin (2,)) of the points within
-    ``max_range`` of the sensor in plan; the grid spans those points' extent."""
+    ``max_range`` of the sensor in plan; the grid spans those points' extent.
+
+    Parameters
+    ----------
+    xyz : (n, 3) array
+        The scan, sensor at the origin.
+    cell : float
+        Cell side, m.
+    max_range : float
+        Points farther than this in plan are left out, m.
+
+    Returns
+    -------
+    grid : (H, W) float64 array
+    lo : (2,) array
+        Plan coordinates of the grid's corner.
+    """
     near = xyz[np.hypot(xyz[:, 0], xyz[:, 1]) < max_range]
     if len(near) == 0:
         near = xyz[:1]
@@ -61,7 +85,19 @@ def lowest_grid(xyz: np.ndarray, cell: float, max_range: float):
 
 def fill_gaps(grid: np.ndarray, cells: int) -> np.ndarray:
     """``grid`` with each empty cell within ``cells`` of an occupied one given that cell's height
-    (the gaps between a sensor's rings); farther empty cells stay NaN."""
+    (the gaps between a sensor's rings); farther empty cells stay NaN.
+
+    Parameters
+    ----------
+    grid : (H, W) array
+        Lowest heights, NaN where empty.
+    cells : int
+        Farthest an empty cell takes an occupied cell's height, cells.
+
+    Returns
+    -------
+    (H, W) array
+    """
     empty = np.isnan(grid)
     if not empty.any() or empty.all():
         return grid
@@ -75,7 +111,22 @@ def source_cells(grid: np.ndarray, lo: np.ndarray, cell: float) -> tuple[np.ndar
     """(flat indices of the cells paths start from, their ground height): the occupied cells of
     the sensor's strip within SOURCE_TOLERANCE of the strip's median height; where the strip is
     empty, the occupied cell nearest the sensor. ``grid``: lowest heights before the gaps are
-    filled (a filled cell holds a neighbour's height, not its own)."""
+    filled (a filled cell holds a neighbour's height, not its own).
+
+    Parameters
+    ----------
+    grid : (H, W) array
+        Lowest heights, NaN where empty.
+    lo : (2,) array
+        Plan coordinates of the grid's corner.
+    cell : float
+        Cell side, m.
+
+    Returns
+    -------
+    start : (s,) int array
+    height : float
+    """
     h, w = grid.shape
     x = (np.arange(h) + 0.5) * cell + lo[0]
     y = (np.arange(w) + 0.5) * cell + lo[1]
@@ -91,8 +142,7 @@ def source_cells(grid: np.ndarray, lo: np.ndarray, cell: float) -> tuple[np.ndar
     return np.array([k]), float(grid.ravel()[k])
 
 
-def reach_features(xyz: np.ndarray, query: np.ndarray, cell: float = 0.25, tolerance: float = 0.02,
-                   step: float = 0.06, max_range: float = 40.0, fill: float = 1.0) -> np.ndarray:
+def reach_features(xyz: np.ndarray, query: np.ndarray, params: FeatureParams) -> np.ndarray:
     """(len(query), 5) reach columns (:data:`REACH_FEATURES`) at the plan positions ``query`` of
     a scan ``xyz`` with its sensor at the origin.
 
@@ -102,16 +152,11 @@ def reach_features(xyz: np.ndarray, query: np.ndarray, cell: float = 0.25, toler
         The scan's points (the grid's lowest heights).
     query : (m, 2 or 3) array
         Where the columns are read (voxel centroids).
-    cell : float
-        Grid cell, m.
-    tolerance : float
-        Height change between neighbouring cells that costs nothing, m per cell (grade and noise).
-    step : float
-        A change higher than this counts as a step crossed, m.
-    max_range : float
-        Points and queries farther than this from the sensor in plan are left out (UNREACHED).
-    fill : float
-        Empty cells within this of an occupied one take its height, m.
+    params : FeatureParams
+        Its ``reach_*`` fields: the grid cell, the height change between neighbouring cells that
+        costs nothing (grade and noise), the change that counts as a step crossed, the range in
+        plan beyond which points and queries are left out (UNREACHED), and how far an empty cell
+        takes its nearest occupied cell's height, m.
 
     Returns
     -------
@@ -119,12 +164,14 @@ def reach_features(xyz: np.ndarray, query: np.ndarray, cell: float = 0.25, toler
     """
     from ._kernels import grid_reach  # numba: compiled (and cached) on first use
 
+    cell, max_range = params.reach_cell, params.reach_max_range
     xyz = np.asarray(xyz, dtype=np.float64)
     grid, lo = lowest_grid(xyz, cell, max_range)
     start, height = source_cells(grid, lo, cell)
-    grid = fill_gaps(grid, int(round(fill / cell)))
+    grid = fill_gaps(grid, int(round(params.reach_fill / cell)))
     z = np.ascontiguousarray(grid.ravel())
-    cost, steps, length, rise, origin = grid_reach(z, grid.shape[1], start, cell, tolerance, step, LENGTH_COST)
+    cost, steps, length, rise, origin = grid_reach(z, grid.shape[1], start, cell, params.reach_tolerance,
+                                                   params.reach_step, LENGTH_COST)
     h, w = grid.shape
     oi, oj = np.divmod(np.maximum(origin, 0), w)
     ci, cj = np.divmod(np.arange(h * w), w)

@@ -30,7 +30,22 @@ CONTEXT_FOLDS = 5  # at most this many out-of-fold first stages (sequences are m
 
 
 def check_classes(y: np.ndarray, required, source: str = "the training set") -> None:
-    """DataError naming the classes of ``required`` with fewer than MIN_CLASS_VOXELS samples in ``y``."""
+    """DataError naming the classes of ``required`` with fewer than MIN_CLASS_VOXELS samples in ``y``.
+
+    Parameters
+    ----------
+    y : array of int
+        Voxel class indices (IGNORE and above are not counted).
+    required : iterable of str
+        Class names (``CLASS_NAMES``) the model needs.
+    source : str, optional
+        What ``y`` came from, named in the message.
+
+    Raises
+    ------
+    DataError
+        Naming the missing classes, the counts there are, and the fix.
+    """
     counts = np.bincount(y[y < N_CLASSES].astype(np.int64), minlength=N_CLASSES)
     missing = [name for name in required if counts[CLASS_NAMES.index(name)] < MIN_CLASS_VOXELS]
     if missing:
@@ -63,7 +78,18 @@ def _fit_estimator(scans, params: ModelParams, threads: int, memo=None):
 
 def context_folds(scans) -> list[list[int]]:
     """Indices of ``scans`` per out-of-fold group: whole sequences (``scan.group``), at most
-    CONTEXT_FOLDS folds; a single sequence is cut into consecutive runs of scans."""
+    CONTEXT_FOLDS folds; a single sequence is cut into consecutive runs of scans.
+
+    Parameters
+    ----------
+    scans : list of LabelledScan
+        The training scans.
+
+    Returns
+    -------
+    list of list of int
+        DataError where a single sequence has fewer than 2 scans.
+    """
     groups = sorted({s.group for s in scans})
     if len(groups) >= 2:
         fold_of = {g: k % CONTEXT_FOLDS for k, g in enumerate(groups)}
