@@ -57,3 +57,21 @@ def test_demo_step_writes_a_short_ride(tmp_path, monkeypatch):
     lines = demo_simulate.run_demo(tmp_path, 7)
     assert any("6 VLP-16 frames" in line for line in lines)
     assert len(list((tmp_path / "ride" / "velodyne").glob("*.bin"))) == 6
+
+
+@pytest.mark.parametrize("start", [-20.0, 0.0, 5.0, 30.0, 200.0])
+def test_ride_length_keeps_15_m_ahead_of_a_vlp16_ride_at_any_start(start):
+    # 100 frames at 6 m/s and 10 Hz: 60 m of ride; the VLP-16's street is what it was before the HDL-64E
+    from curbside.cli.simulate import ride_length
+    from curbside.simulate.params import RideParams
+
+    assert ride_length(100, RideParams(start_station=start)) == pytest.approx(max(40.0, start + 60.0 + 15.0))
+
+
+@pytest.mark.parametrize("start, tail", [(40.0, 50.0), (20.0, 30.0), (2.0, 15.0), (-30.0, 15.0)])
+def test_ride_length_leaves_a_car_as_much_street_ahead_as_behind(start, tail):
+    # 100 frames at 12 m/s and 10 Hz: 120 m of drive; ahead of it the start station and 10 m, 15 m at least
+    from curbside.cli.simulate import ride_length
+    from curbside.simulate.params import DriveParams
+
+    assert ride_length(100, DriveParams(start_station=start)) == pytest.approx(start + 120.0 + tail)

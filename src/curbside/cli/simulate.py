@@ -18,7 +18,13 @@ MAX_LENGTH = 20_000.0  # m of street; the memory a platform's run needs is estim
 
 
 def add_parser(sub) -> None:
-    """Add ``curbside simulate``'s parser (its options and help) to the subparsers ``sub``."""
+    """Add ``curbside simulate``'s parser (its options and help) to the subparsers ``sub``.
+
+    Parameters
+    ----------
+    sub : argparse subparsers action
+        ``curbside``'s subcommands.
+    """
     from .. import params
     from ..simulate.params import RideParams, StreetParams  # the light module: no numba at parser build
 
@@ -40,7 +46,18 @@ def add_parser(sub) -> None:
 
 
 def platform_module(platform: str):
-    """The module of an airborne / phone / UAV platform, or a clear error when it is not installed."""
+    """The module of an airborne / phone / UAV platform, or a clear error when it is not installed.
+
+    Parameters
+    ----------
+    platform : str
+        One of PLATFORMS.
+
+    Returns
+    -------
+    module
+        ParameterError where the platform is unknown or its module is not installed.
+    """
     import importlib
 
     from ..errors import ParameterError
@@ -57,13 +74,39 @@ def platform_module(platform: str):
 
 
 def ride_length(frames: int, params) -> float:
-    """Street length that fits a ride of ``frames`` frames at the fastest speed, with room at both ends
-    (as much street ahead of the last frame as behind the first, and 10 m more)."""
-    return max(40.0, params.start_station + frames * params.speed_max / params.frame_rate + (params.start_station + 10.0))
+    """Street length that fits a ride of ``frames`` frames at the fastest speed, with room at both ends.
+
+    Parameters
+    ----------
+    frames : int
+        Frames of the ride.
+    params : RideParams or DriveParams
+        The platform: its start station, fastest speed and frame rate; its ``tail_as_start``
+        says how much street lies ahead of the last frame: 15 m (the bicycle's VLP-16, as ever),
+        or as much as behind the first frame and 10 m more, at least 15 m (the car's HDL-64E).
+
+    Returns
+    -------
+    float
+        Street length, m (at least 40).
+    """
+    tail = max(15.0, params.start_station + 10.0) if params.tail_as_start else 15.0
+    return max(40.0, params.start_station + frames * params.speed_max / params.frame_rate + tail)
 
 
 def run(args) -> int:
-    """Run ``curbside simulate`` with the parsed ``args``; returns the exit status."""
+    """Run ``curbside simulate`` with the parsed ``args``; returns the exit status.
+
+    Parameters
+    ----------
+    args : argparse.Namespace
+        The parsed command line.
+
+    Returns
+    -------
+    int
+        Exit status.
+    """
     from pathlib import Path
 
     from ..errors import InputFileError

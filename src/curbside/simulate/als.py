@@ -158,6 +158,16 @@ class ALSSurvey:
 
         Cells are laid out along the street axis and kept only when they lie wholly inside the
         surveyed corridor, so partly covered border cells do not pull the figure down.
+
+        Parameters
+        ----------
+        cell : float, optional
+            Cell side, m.
+
+        Returns
+        -------
+        float
+            Points per m2.
         """
         if self._cloud is None and self._stats is not None and cell == self._stats["density_cell"]:
             return self._stats["density"]
@@ -198,6 +208,15 @@ class ALSSurvey:
 
         ``als.laz`` (streamed, atomic), ``flight_lines.csv``, ``meta.json``, ``scene.json`` (where the
         scene was kept) and ``README.md``.
+
+        Parameters
+        ----------
+        out_dir : path-like
+            The folder (made where missing).
+
+        Returns
+        -------
+        list of Path
         """
         out = Path(out_dir)
         out.mkdir(parents=True, exist_ok=True)
@@ -290,7 +309,19 @@ SEGMENT_PULSES = 2_000_000
 
 def estimated_points(p: ALSParams, along: float, across: float) -> float:
     """Points a survey of ``along`` x ``across`` m gives (a corridor: its length and width; first
-    returns at the target density, all strips together, plus the later returns below vegetation)."""
+    returns at the target density, all strips together, plus the later returns below vegetation).
+
+    Parameters
+    ----------
+    p : ALSParams
+        The survey's settings (density, strips, vegetation returns).
+    along, across : float
+        The corridor's length and width, m.
+
+    Returns
+    -------
+    float
+    """
     return (along + 4.0) * (across + 4.0) * p.points_per_m2 * RETURNS_PER_PULSE
 
 

@@ -99,7 +99,17 @@ class StreetParams:
             raise ParameterError(f"StreetParams.sidewalk_sides = {self.sidewalk_sides!r}; use none, left, right or both")
 
     def resolved(self, rng) -> "StreetParams":
-        """A copy with every unset drawable field drawn from its range (``rng``: a numpy Generator)."""
+        """A copy with every unset drawable field drawn from its range (``rng``: a numpy Generator).
+
+        Parameters
+        ----------
+        rng : numpy.random.Generator
+            Draws the unset fields.
+
+        Returns
+        -------
+        StreetParams
+        """
         values = {}
         for f in dataclasses.fields(self):
             v = getattr(self, f.name)
@@ -124,6 +134,9 @@ class RideParams:
     swerve_ease: ClassVar[float] = 6.0
     swerve_envelope: ClassVar[bool] = False
     swerve_edge_margin: ClassVar[float] = 0.3  # m kept from the left road edge at most
+    # street left ahead of the last frame by cli.simulate.ride_length: a fixed 15 m (what every VLP-16
+    # ride has had), or as much as lies behind the first frame (start_station) and 10 m more
+    tail_as_start: ClassVar[bool] = False
 
     speed_min: float = declare(3.0, "slowest riding speed, m/s", (0.1, 20.0))
     speed_max: float = declare(6.0, "fastest riding speed, m/s", (0.1, 20.0))
@@ -162,7 +175,20 @@ class RideParams:
         return int(round(360.0 / self.azimuth_step_deg))
 
     def curve_roll(self, speed, curvature):
-        """Roll in a curve, radians (numpy arrays in, array out): a bicycle leans into the curve."""
+        """Roll in a curve, radians (numpy arrays in, array out): a bicycle leans into the curve.
+
+        Parameters
+        ----------
+        speed : float or array
+            Speed, m/s.
+        curvature : float or array
+            Curvature of the path, 1/m (left positive).
+
+        Returns
+        -------
+        float or array
+            Roll, radians.
+        """
         import numpy as np
 
         return -np.arctan(speed ** 2 * curvature / 9.81)
@@ -188,6 +214,7 @@ class DriveParams(RideParams):
     swerve_ease: ClassVar[float] = 30.0
     swerve_envelope: ClassVar[bool] = True
     swerve_edge_margin: ClassVar[float] = 1.1  # the car's half width and 20 cm
+    tail_as_start: ClassVar[bool] = True  # a car's 120 m range reaches 40 m behind as far ahead
 
     speed_min: float = declare(6.0, "slowest driving speed, m/s", (0.1, 20.0))
     speed_max: float = declare(12.0, "fastest driving speed, m/s", (0.1, 20.0))
@@ -206,7 +233,18 @@ class DriveParams(RideParams):
     body_roll_deg_per_g: float = declare(4.0, "body roll outward per g of lateral acceleration, degrees", (0.0, 20.0))
 
     def curve_roll(self, speed, curvature):
-        """Roll in a curve, radians: a car body rolls outward, in proportion to the lateral acceleration."""
+        """Roll in a curve, radians: a car body rolls outward, in proportion to the lateral acceleration.
+
+        Parameters
+        ----------
+        speed, curvature
+            As in :meth:`RideParams.curve_roll`.
+
+        Returns
+        -------
+        float or array
+            Roll, radians.
+        """
         return math.radians(self.body_roll_deg_per_g) * speed ** 2 * curvature / 9.81
 
 
@@ -214,7 +252,18 @@ SENSORS = {"vlp16": RideParams, "hdl64": DriveParams}  # sensor name -> its plat
 
 
 def sensor_params(name: str) -> type[RideParams]:
-    """The parameter class of sensor ``name`` (``vlp16``: bicycle, ``hdl64``: car); unknown: ParameterError."""
+    """The parameter class of sensor ``name`` (``vlp16``: bicycle, ``hdl64``: car); unknown: ParameterError.
+
+    Parameters
+    ----------
+    name : str
+        A key of SENSORS.
+
+    Returns
+    -------
+    type
+        RideParams or DriveParams.
+    """
     try:
         return SENSORS[name]
     except (KeyError, TypeError):

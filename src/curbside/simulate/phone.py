@@ -93,20 +93,56 @@ class Drift:
     dyaw: np.ndarray
 
     def at(self, t) -> tuple[np.ndarray, np.ndarray]:
-        """(offsets (N,3), yaw (N,)) at times ``t`` (linear between frames)."""
+        """(offsets (N,3), yaw (N,)) at times ``t`` (linear between frames).
+
+        Parameters
+        ----------
+        t : array of float
+            Times, s.
+
+        Returns
+        -------
+        offsets : (N, 3) array
+        yaw : (N,) array
+            Radians.
+        """
         t = np.atleast_1d(np.asarray(t, dtype=np.float64))
         d = np.column_stack([np.interp(t, self.time, v) for v in (self.dx, self.dy, self.dz)])
         return d, np.interp(t, self.time, self.dyaw)
 
     def apply(self, points, t) -> np.ndarray:
-        """True local coordinates -> drifted (as the phone registers them)."""
+        """True local coordinates -> drifted (as the phone registers them).
+
+        Parameters
+        ----------
+        points : (N, 3) array
+            True local coordinates.
+        t : (N,) array
+            Each point's time, s.
+
+        Returns
+        -------
+        (N, 3) array
+        """
         p = np.asarray(points, dtype=np.float64).reshape(-1, 3)
         d, yaw = self.at(np.broadcast_to(np.asarray(t, dtype=np.float64), (len(p),)))
         c, s = np.cos(yaw), np.sin(yaw)
         return np.column_stack([c * p[:, 0] - s * p[:, 1], s * p[:, 0] + c * p[:, 1], p[:, 2]]) + d
 
     def remove(self, points, t) -> np.ndarray:
-        """Drifted local coordinates -> true local (inverse of :meth:`apply`)."""
+        """Drifted local coordinates -> true local (inverse of :meth:`apply`).
+
+        Parameters
+        ----------
+        points : (N, 3) array
+            Drifted local coordinates.
+        t : (N,) array
+            Each point's time, s.
+
+        Returns
+        -------
+        (N, 3) array
+        """
         p = np.asarray(points, dtype=np.float64).reshape(-1, 3)
         d, yaw = self.at(np.broadcast_to(np.asarray(t, dtype=np.float64), (len(p),)))
         q = p - d
@@ -123,7 +159,17 @@ class Drift:
 
     @classmethod
     def from_json(cls, obj: dict) -> "Drift":
-        """The drift a :meth:`to_json` dict describes."""
+        """The drift a :meth:`to_json` dict describes.
+
+        Parameters
+        ----------
+        obj : dict
+            As :meth:`to_json` writes it.
+
+        Returns
+        -------
+        Drift
+        """
         return cls(*(np.asarray(obj[k], dtype=np.float64) for k in ("time", "dx", "dy", "dz", "dyaw")))
 
 
@@ -153,7 +199,20 @@ class PhoneScan:
 
     def density_near_walker(self, radius: float = 0.75, cell: float = 0.25) -> float:
         """Median points/m2 on the road in cells within ``radius`` (plan) of the walked road passes
-        (of the sidewalk passes where no road pass was walked)."""
+        (of the sidewalk passes where no road pass was walked).
+
+        Parameters
+        ----------
+        radius : float, optional
+            Plan distance from the walked passes, m.
+        cell : float, optional
+            Cell side, m.
+
+        Returns
+        -------
+        float
+            Points per m2.
+        """
         xyz = self.true_local_xyz()
         on_road = self.trajectory["on_road"]
         codes = _ROAD_CODES if on_road.any() else (classes.SIDEWALK,)
@@ -187,6 +246,15 @@ class PhoneScan:
 
         ``phone.laz``, ``control_points.csv``, ``trajectory.csv``, ``transform.json`` (truth transform and
         drift), ``meta.json``, ``scene.json`` (where the scene was kept) and ``README.md``.
+
+        Parameters
+        ----------
+        out_dir : path-like
+            The folder (made where missing).
+
+        Returns
+        -------
+        list of Path
         """
         out = Path(out_dir)
         out.mkdir(parents=True, exist_ok=True)
@@ -220,7 +288,19 @@ class PhoneScan:
 
 
 def load_transform(path) -> tuple[np.ndarray, Drift, str]:
-    """Read ``transform.json`` back: (local_to_national 4x4, drift, crs)."""
+    """Read ``transform.json`` back: (local_to_national 4x4, drift, crs).
+
+    Parameters
+    ----------
+    path : path-like
+        A ``transform.json`` written by :meth:`PhoneScan.write`.
+
+    Returns
+    -------
+    local_to_national : (4, 4) array
+    drift : Drift
+    crs : str
+    """
     import json
 
     obj = json.loads(Path(path).read_text(encoding="utf-8"))

@@ -47,7 +47,19 @@ BOX_CLASS_NAMES = {classes.VEHICLE: "Car", classes.PEDESTRIAN: "Pedestrian", cla
 
 
 def national_class(truth: np.ndarray, scheme: str = "ahn") -> np.ndarray:
-    """Map curbside truth codes to the codes a national ALS product uses (anything else becomes 1)."""
+    """Map curbside truth codes to the codes a national ALS product uses (anything else becomes 1).
+
+    Parameters
+    ----------
+    truth : array of int
+        Curbside truth codes.
+    scheme : str, optional
+        ``"ahn"`` or ``"asprs"`` (CLASS_SCHEMES); another: ParameterError.
+
+    Returns
+    -------
+    array of uint8
+    """
     table = {"ahn": _AHN, "asprs": _ASPRS}.get(scheme)
     if table is None:
         from ..errors import ParameterError
@@ -60,7 +72,17 @@ def national_class(truth: np.ndarray, scheme: str = "ahn") -> np.ndarray:
 
 
 def reflectance(truth: np.ndarray) -> np.ndarray:
-    """Near-infrared reflectance (0-1) of each truth class."""
+    """Near-infrared reflectance (0-1) of each truth class.
+
+    Parameters
+    ----------
+    truth : array of int
+        Curbside truth codes.
+
+    Returns
+    -------
+    array of float
+    """
     lut = np.full(256, 0.25)
     for code, value in _REFLECTANCE.items():
         lut[code] = value
@@ -72,6 +94,15 @@ def scene_origin(scene) -> np.ndarray:
 
     A scene may say where it lies (``scene.origin``); a scene in small local coordinates is placed
     at :data:`DEFAULT_ORIGIN`, one already in RD coordinates gets no offset.
+
+    Parameters
+    ----------
+    scene : Scene
+        The street.
+
+    Returns
+    -------
+    (3,) array
     """
     origin = getattr(scene, "origin", None)
     if origin is None:
@@ -110,19 +141,49 @@ class Hits:
         return self.ray.size
 
     def subset(self, mask) -> "Hits":
-        """The hits selected by ``mask`` (a boolean mask or indices), every field alike."""
+        """The hits selected by ``mask`` (a boolean mask or indices), every field alike.
+
+        Parameters
+        ----------
+        mask : bool array or int array
+            The hits kept.
+
+        Returns
+        -------
+        Hits
+        """
         return Hits(*(getattr(self, f)[mask] for f in _HIT_FIELDS))
 
     @staticmethod
     def concat(parts: list["Hits"]) -> "Hits":
-        """All ``parts`` in one Hits, in order; an empty list gives empty Hits."""
+        """All ``parts`` in one Hits, in order; an empty list gives empty Hits.
+
+        Parameters
+        ----------
+        parts : list of Hits
+            In order.
+
+        Returns
+        -------
+        Hits
+        """
         if not parts:
             return Hits(np.zeros(0, np.int64), np.zeros(0), np.zeros((0, 3)), np.zeros(0, np.uint8),
                         np.zeros(0, np.int32), np.zeros((0, 3), np.uint8), np.zeros(0), np.zeros((0, 3)))
         return Hits(*(np.concatenate([getattr(p, f) for p in parts]) for f in _HIT_FIELDS))
 
     def incidence_cos(self, directions: np.ndarray) -> np.ndarray:
-        """|cos| of the angle between each hit's ray (rows of ``directions``) and the surface normal (1 if unknown)."""
+        """|cos| of the angle between each hit's ray (rows of ``directions``) and the surface normal (1 if unknown).
+
+        Parameters
+        ----------
+        directions : (N, 3) array
+            Each hit's ray direction.
+
+        Returns
+        -------
+        (N,) array
+        """
         n = np.linalg.norm(self.normal, axis=1)
         cos = np.abs((self.normal * directions).sum(axis=1)) / np.where(n > 0, n, 1.0)
         return np.where(n > 0, cos, 1.0)
@@ -191,7 +252,17 @@ class RoadAxis:
 
 
 def road_axis(scene) -> RoadAxis:
-    """Principal axis of the centerline in plan, with the centerline's extent along and across it."""
+    """Principal axis of the centerline in plan, with the centerline's extent along and across it.
+
+    Parameters
+    ----------
+    scene : Scene
+        The street.
+
+    Returns
+    -------
+    RoadAxis
+    """
     xy = np.asarray(scene.centerline, dtype=np.float64)[:, :2]
     if len(xy) < 2:
         raise DataError("scene centerline has fewer than 2 vertices; cannot orient the survey")
@@ -200,7 +271,17 @@ def road_axis(scene) -> RoadAxis:
 
 def principal_axis(xy: np.ndarray) -> RoadAxis:
     """Principal axis of plan points (a polyline's vertices, in order: u points from the first to
-    the last), with their extent along and across it."""
+    the last), with their extent along and across it.
+
+    Parameters
+    ----------
+    xy : (N, 2) array
+        Plan points, in order.
+
+    Returns
+    -------
+    RoadAxis
+    """
     centre = xy.mean(axis=0)
     _, _, vt = np.linalg.svd(xy - centre, full_matrices=False)
     u = vt[0] / np.linalg.norm(vt[0])
@@ -213,13 +294,33 @@ def principal_axis(xy: np.ndarray) -> RoadAxis:
 
 
 def rot_z(angle: float) -> np.ndarray:
-    """The 3x3 rotation by ``angle`` (rad) about z."""
+    """The 3x3 rotation by ``angle`` (rad) about z.
+
+    Parameters
+    ----------
+    angle : float
+        Radians, anticlockwise seen from above.
+
+    Returns
+    -------
+    (3, 3) array
+    """
     c, s = np.cos(angle), np.sin(angle)
     return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
 
 
 def rot_zyx(yaw, pitch, roll) -> np.ndarray:
-    """Rotation R = Rz(yaw) Ry(pitch) Rx(roll) (body to world, x forward, y left, z up)."""
+    """Rotation R = Rz(yaw) Ry(pitch) Rx(roll) (body to world, x forward, y left, z up).
+
+    Parameters
+    ----------
+    yaw, pitch, roll : float
+        Radians.
+
+    Returns
+    -------
+    (3, 3) array
+    """
     cy, sy, cp, sp, cr, sr = np.cos(yaw), np.sin(yaw), np.cos(pitch), np.sin(pitch), np.cos(roll), np.sin(roll)
     return np.array([
         [cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr],
@@ -229,7 +330,19 @@ def rot_zyx(yaw, pitch, roll) -> np.ndarray:
 
 
 def homogeneous(rotation, translation) -> np.ndarray:
-    """The 4x4 transform with 3x3 ``rotation`` and ``translation``."""
+    """The 4x4 transform with 3x3 ``rotation`` and ``translation``.
+
+    Parameters
+    ----------
+    rotation : (3, 3) array
+        The rotation.
+    translation : (3,) array
+        The translation.
+
+    Returns
+    -------
+    (4, 4) array
+    """
     m = np.eye(4)
     m[:3, :3] = rotation
     m[:3, 3] = translation
@@ -237,7 +350,17 @@ def homogeneous(rotation, translation) -> np.ndarray:
 
 
 def rgb16(color_u8: np.ndarray) -> np.ndarray:
-    """8-bit scene colour to the 16-bit LAS convention (255 -> 65535)."""
+    """8-bit scene colour to the 16-bit LAS convention (255 -> 65535).
+
+    Parameters
+    ----------
+    color_u8 : array of uint8
+        Colours, 0-255.
+
+    Returns
+    -------
+    array of uint16
+    """
     return np.asarray(color_u8, dtype=np.uint16) * np.uint16(257)
 
 
@@ -246,6 +369,19 @@ def smooth_random_curve(rng: np.random.Generator, times: np.ndarray, correlation
 
     Integrated white noise smoothed with a Gaussian of ``correlation_s`` seconds: it wanders like
     an inertial drift (grows from zero, no return to zero).
+
+    Parameters
+    ----------
+    rng : numpy.random.Generator
+        The noise.
+    times : (N,) array
+        Sample times, s.
+    correlation_s : float
+        The smoothing Gaussian's width, s.
+
+    Returns
+    -------
+    (N,) array
     """
     times = np.asarray(times, dtype=np.float64)
     if times.size < 2:
@@ -262,7 +398,23 @@ def smooth_random_curve(rng: np.random.Generator, times: np.ndarray, correlation
 
 
 def grid_density(xy: np.ndarray, cell: float = 1.0, mask_cells=None) -> tuple[np.ndarray, np.ndarray]:
-    """Points per m2 in square cells: (cell indices (K,2), density (K,))."""
+    """Points per m2 in square cells: (cell indices (K,2), density (K,)).
+
+    Parameters
+    ----------
+    xy : (N, 2 or more) array
+        Plan coordinates.
+    cell : float, optional
+        Cell side, m.
+    mask_cells : optional
+        Not read.
+
+    Returns
+    -------
+    cells : (K, 2) int64 array
+    density : (K,) array
+        Points per m2.
+    """
     ij = np.floor(np.asarray(xy)[:, :2] / cell).astype(np.int64)
     if ij.size == 0:
         return np.zeros((0, 2), np.int64), np.zeros(0)
@@ -290,7 +442,15 @@ class GroundDensity:
 
     def add(self, xy: np.ndarray, truth: np.ndarray) -> None:
         """Count the points ``xy`` in their inner cells; a point of another class than open ground
-        (``truth``) leaves its cell out."""
+        (``truth``) leaves its cell out.
+
+        Parameters
+        ----------
+        xy : (N, 2 or more) array
+            Plan coordinates.
+        truth : (N,) array of int
+            Their truth codes.
+        """
         if not len(xy) or not self.counts.size:
             return
         i = np.floor(xy[:, 0] / self.cell).astype(np.int64) - self.i0
@@ -302,7 +462,17 @@ class GroundDensity:
         self.bad[flat[~ground]] = True
 
     def centres(self, flat: np.ndarray) -> np.ndarray:
-        """Centres (K, 2) of the cells with flat indices ``flat``."""
+        """Centres (K, 2) of the cells with flat indices ``flat``.
+
+        Parameters
+        ----------
+        flat : (K,) int array
+            Flat cell indices.
+
+        Returns
+        -------
+        (K, 2) array
+        """
         i, j = flat % max(self.nx, 1), flat // max(self.nx, 1)
         return np.column_stack([(self.i0 + i + 0.5) * self.cell, (self.j0 + j + 0.5) * self.cell])
 
@@ -312,7 +482,18 @@ class GroundDensity:
 
     def density(self, inside=None) -> float:
         """The median; ``inside`` (cell centres (K, 2) -> bool (K,)) also leaves out cells that lie
-        partly outside a survey whose outline is not the ``inner`` rectangle (a street corridor)."""
+        partly outside a survey whose outline is not the ``inner`` rectangle (a street corridor).
+
+        Parameters
+        ----------
+        inside : callable, optional
+            Cell centres (K, 2) -> bool (K,).
+
+        Returns
+        -------
+        float
+            Points per m2.
+        """
         keep = (self.counts > 0) & ~self.bad
         if inside is not None and keep.any():
             flat = np.flatnonzero(keep)
@@ -359,6 +540,17 @@ def box_to_sensor(box, sensor_to_world: np.ndarray) -> np.ndarray:
     """World box (cx, cy, cz, length, width, height, yaw) into a level sensor frame (yaw only).
 
     The sensor is assumed gimbal-levelled (roll = pitch = 0), so boxes stay upright in its frame.
+
+    Parameters
+    ----------
+    box : sequence of 7 floats
+        World box (cx, cy, cz, length, width, height, yaw).
+    sensor_to_world : (4, 4) array
+        The sensor's pose.
+
+    Returns
+    -------
+    (7,) array
     """
     cx, cy, cz, length, width, height, yaw = (float(v) for v in box)
     R = sensor_to_world[:3, :3]
@@ -369,7 +561,21 @@ def box_to_sensor(box, sensor_to_world: np.ndarray) -> np.ndarray:
 
 
 def points_in_box(points: np.ndarray, box, margin: float = 0.0) -> np.ndarray:
-    """Boolean mask of points inside an upright box (cx, cy, cz, length, width, height, yaw)."""
+    """Boolean mask of points inside an upright box (cx, cy, cz, length, width, height, yaw).
+
+    Parameters
+    ----------
+    points : (N, 3) array
+        The points.
+    box : sequence of 7 floats
+        (cx, cy, cz, length, width, height, yaw).
+    margin : float, optional
+        Grows the box on every side, m.
+
+    Returns
+    -------
+    (N,) bool array
+    """
     cx, cy, cz, length, width, height, yaw = (float(v) for v in box)
     d = np.asarray(points, dtype=np.float64) - [cx, cy, cz]
     c, s = np.cos(yaw), np.sin(yaw)
@@ -379,13 +585,36 @@ def points_in_box(points: np.ndarray, box, margin: float = 0.0) -> np.ndarray:
 
 
 def seed_box_line(class_name: str, box) -> str:
-    """One line of the UAV seed paper's label text: ``<class> <w> <l> <h> <R> <x> <y> <z>`` (centre, radians)."""
+    """One line of the UAV seed paper's label text: ``<class> <w> <l> <h> <R> <x> <y> <z>`` (centre, radians).
+
+    Parameters
+    ----------
+    class_name : str
+        The object's class.
+    box : sequence of 7 floats
+        (cx, cy, cz, length, width, height, yaw).
+
+    Returns
+    -------
+    str
+    """
     x, y, z, length, width, height, yaw = (float(v) for v in box)
     return f"{class_name} {width:.3f} {length:.3f} {height:.3f} {yaw:.5f} {x:.3f} {y:.3f} {z:.3f}"
 
 
 def parse_seed_box_line(line: str) -> tuple[str, np.ndarray]:
-    """Inverse of :func:`seed_box_line`: (class name, (x, y, z, length, width, height, yaw))."""
+    """Inverse of :func:`seed_box_line`: (class name, (x, y, z, length, width, height, yaw)).
+
+    Parameters
+    ----------
+    line : str
+        As :func:`seed_box_line` writes it.
+
+    Returns
+    -------
+    class_name : str
+    box : (7,) array
+    """
     tokens = line.split()
     if len(tokens) != 8:
         from ..errors import FormatError
@@ -401,7 +630,19 @@ SENSOR_TO_KITTI_CAMERA = np.array([[0.0, -1.0, 0.0], [0.0, 0.0, -1.0], [1.0, 0.0
 
 def kitti_box(class_name: str, box) -> dict:
     """A sensor-frame box as a KITTI label_2 dict (camera axes from :data:`SENSOR_TO_KITTI_CAMERA`,
-    location = bottom centre, rotation_y = -yaw - pi/2), for :func:`curbside.io.kitti.write_kitti_boxes`."""
+    location = bottom centre, rotation_y = -yaw - pi/2), for :func:`curbside.io.kitti.write_kitti_boxes`.
+
+    Parameters
+    ----------
+    class_name : str
+        The object's class.
+    box : sequence of 7 floats
+        Sensor-frame (cx, cy, cz, length, width, height, yaw).
+
+    Returns
+    -------
+    dict
+    """
     x, y, z, length, width, height, yaw = (float(v) for v in box)
     bottom = SENSOR_TO_KITTI_CAMERA @ np.array([x, y, z - height / 2.0])
     ry = (-yaw - np.pi / 2 + np.pi) % (2 * np.pi) - np.pi
@@ -444,19 +685,55 @@ def readme(title: str, seed: int, summary: list[str], body: str) -> str:
 
 
 def scene_json(scene) -> dict | None:
-    """The scene's own description (``scene.to_json()``) where it has one, for ``scene.json``."""
+    """The scene's own description (``scene.to_json()``) where it has one, for ``scene.json``.
+
+    Parameters
+    ----------
+    scene : Scene or object
+        The street.
+
+    Returns
+    -------
+    dict or None
+    """
     to_json = getattr(scene, "to_json", None)
     return to_json() if callable(to_json) else None
 
 
 # -- files ------------------------------------------------------------------------------------
 def write_json(path, obj) -> Path:
-    """Write ``obj`` as indented JSON to ``path`` (through ``truth.write_json``); returns the path."""
+    """Write ``obj`` as indented JSON to ``path`` (through ``truth.write_json``); returns the path.
+
+    Parameters
+    ----------
+    path : path-like
+        The file.
+    obj : JSON-able
+        The content.
+
+    Returns
+    -------
+    Path
+    """
     return truth.write_json(path, obj, indent=2)
 
 
 def write_csv(path, header: list[str], rows) -> Path:
-    """The simulator's CSV writer, with trailing zeros trimmed (control points, flight lines)."""
+    """The simulator's CSV writer, with trailing zeros trimmed (control points, flight lines).
+
+    Parameters
+    ----------
+    path : path-like
+        The file.
+    header : list of str
+        Column names.
+    rows : iterable of sequences
+        The rows.
+
+    Returns
+    -------
+    Path
+    """
     return truth.write_csv(path, header, rows, fmt=_csv_value)
 
 
@@ -475,14 +752,35 @@ GPS_LEAP_SECONDS = 18  # GPS - UTC since 2017-01-01
 
 
 def adjusted_standard_gps_time(when: _dt.datetime) -> float:
-    """Adjusted standard GPS time (GPS seconds since 1980-01-06 minus 1e9) of a UTC datetime."""
+    """Adjusted standard GPS time (GPS seconds since 1980-01-06 minus 1e9) of a UTC datetime.
+
+    Parameters
+    ----------
+    when : datetime.datetime
+        UTC (a naive datetime is taken as UTC).
+
+    Returns
+    -------
+    float
+        Seconds.
+    """
     if when.tzinfo is None:
         when = when.replace(tzinfo=_dt.timezone.utc)
     return (when - GPS_EPOCH).total_seconds() + GPS_LEAP_SECONDS - 1e9
 
 
 def parse_date(text: str) -> _dt.date:
-    """``text`` as a date (ISO YYYY-MM-DD); anything else raises ParameterError."""
+    """``text`` as a date (ISO YYYY-MM-DD); anything else raises ParameterError.
+
+    Parameters
+    ----------
+    text : str
+        YYYY-MM-DD.
+
+    Returns
+    -------
+    datetime.date
+    """
     try:
         return _dt.date.fromisoformat(str(text))
     except ValueError:
@@ -501,7 +799,17 @@ class Polyline:
 
     @classmethod
     def of(cls, points) -> "Polyline":
-        """The polyline through the plan (x, y) of ``points``, repeated vertices dropped (fewer than 2: DataError)."""
+        """The polyline through the plan (x, y) of ``points``, repeated vertices dropped (fewer than 2: DataError).
+
+        Parameters
+        ----------
+        points : (N, 2 or more) array
+            Vertices.
+
+        Returns
+        -------
+        Polyline
+        """
         xy = np.asarray(points, dtype=np.float64)[:, :2]
         keep = np.concatenate([[True], np.linalg.norm(np.diff(xy, axis=0), axis=1) > 1e-9])
         xy = xy[keep]
@@ -516,7 +824,17 @@ class Polyline:
         return float(self.s[-1])
 
     def at(self, s) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """(position (N,2), tangent (N,2), left normal (N,2)) at arclengths ``s`` (clamped)."""
+        """(position (N,2), tangent (N,2), left normal (N,2)) at arclengths ``s`` (clamped).
+
+        Parameters
+        ----------
+        s : array of float
+            Arclengths, m.
+
+        Returns
+        -------
+        position, tangent, normal : (N, 2) arrays
+        """
         s = np.clip(np.atleast_1d(np.asarray(s, dtype=np.float64)), 0.0, self.length)
         seg = np.clip(np.searchsorted(self.s, s, side="right") - 1, 0, len(self.s) - 2)
         d = self.xy[seg + 1] - self.xy[seg]
@@ -527,12 +845,34 @@ class Polyline:
         return pos, tangent, normal
 
     def to_world(self, s, offset) -> np.ndarray:
-        """Plan position ``offset`` metres left of the polyline at arclength ``s``."""
+        """Plan position ``offset`` metres left of the polyline at arclength ``s``.
+
+        Parameters
+        ----------
+        s : array of float
+            Arclengths, m.
+        offset : array of float
+            Left offsets, m.
+
+        Returns
+        -------
+        (N, 2) array
+        """
         pos, _, normal = self.at(s)
         return pos + normal * np.atleast_1d(np.asarray(offset, dtype=np.float64))[:, None]
 
     def project(self, xy) -> tuple[np.ndarray, np.ndarray]:
-        """(arclength, signed left offset) of plan points, by nearest segment."""
+        """(arclength, signed left offset) of plan points, by nearest segment.
+
+        Parameters
+        ----------
+        xy : (N, 2 or more) array
+            Plan points.
+
+        Returns
+        -------
+        arclength, offset : (N,) arrays
+        """
         xy = np.asarray(xy, dtype=np.float64).reshape(-1, 2)
         a, b = self.xy[:-1], self.xy[1:]
         d = b - a

@@ -53,6 +53,19 @@ def beam_directions(elevations_deg, azimuth_step_deg: float) -> tuple[np.ndarray
 
     Column-major like the sensor fires: all channels of one azimuth, then the next azimuth.
     The head spins clockwise seen from above, starting behind the sensor (azimuth pi).
+
+    Parameters
+    ----------
+    elevations_deg : sequence of float
+        Each laser's elevation, degrees.
+    azimuth_step_deg : float
+        Azimuth step between firings, degrees.
+
+    Returns
+    -------
+    directions : (columns * lasers, 3) array
+    ring : (columns * lasers,) array
+    column : (columns * lasers,) array
     """
     lasers = len(elevations_deg)
     columns = int(round(360.0 / azimuth_step_deg))
@@ -67,12 +80,33 @@ def beam_directions(elevations_deg, azimuth_step_deg: float) -> tuple[np.ndarray
 
 
 def vlp16_directions(azimuth_step_deg: float = 0.2) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """The VLP-16's beams (:func:`beam_directions` of its 16 channels, -15..+15 degrees)."""
+    """The VLP-16's beams (:func:`beam_directions` of its 16 channels, -15..+15 degrees).
+
+    Parameters
+    ----------
+    azimuth_step_deg : float, optional
+        Azimuth step, degrees.
+
+    Returns
+    -------
+    directions, ring, column
+        As :func:`beam_directions`.
+    """
     return beam_directions(VLP16_ELEVATIONS_DEG, azimuth_step_deg)
 
 
 def rotation_zyx(yaw, pitch, roll) -> np.ndarray:
-    """R = Rz(yaw) Ry(pitch) Rx(roll), sensor to world (the one convention in curbside.transforms)."""
+    """R = Rz(yaw) Ry(pitch) Rx(roll), sensor to world (the one convention in curbside.transforms).
+
+    Parameters
+    ----------
+    yaw, pitch, roll : float or array
+        Radians.
+
+    Returns
+    -------
+    (3, 3) or (N, 3, 3) array
+    """
     return rotation_rpy(roll, pitch, yaw)
 
 
@@ -183,7 +217,19 @@ class Ride:
         return out
 
     def agent_boxes(self, k: int, radius: float | None = None) -> list[dict]:
-        """World boxes of the agents within ``radius`` (default max range) of the sensor in frame k."""
+        """World boxes of the agents within ``radius`` (default max range) of the sensor in frame k.
+
+        Parameters
+        ----------
+        k : int
+            Frame index.
+        radius : float, optional
+            Plan distance from the sensor, m (default: the sensor's max range).
+
+        Returns
+        -------
+        list of dict
+        """
         radius = self.params.max_range if radius is None else radius
         t = float(self.times[k])
         pos = self.poses[k, :3, 3]
@@ -203,7 +249,17 @@ class Ride:
 
     # -- frames -----------------------------------------------------------------------------------
     def frame(self, k: int) -> Cloud:
-        """Frame k in the sensor frame, with truth labels (computed now, same result every time)."""
+        """Frame k in the sensor frame, with truth labels (computed now, same result every time).
+
+        Parameters
+        ----------
+        k : int
+            Frame index.
+
+        Returns
+        -------
+        Cloud
+        """
         p = self.params
         rng = np.random.default_rng([self.seed, 7919, int(k)])
         t0 = float(self.times[k])
@@ -258,7 +314,19 @@ class Ride:
         return cloud
 
     def world_frame(self, k: int, noisy: bool = False) -> Cloud:
-        """Frame k transformed into world coordinates with its true (or noisy) pose."""
+        """Frame k transformed into world coordinates with its true (or noisy) pose.
+
+        Parameters
+        ----------
+        k : int
+            Frame index.
+        noisy : bool, optional
+            Use the GNSS/INS pose with its errors.
+
+        Returns
+        -------
+        Cloud
+        """
         cloud = self.frame(k)
         pose = (self.poses_noisy if noisy and self.poses_noisy is not None else self.poses)[k]
         out = cloud.transformed(pose[:3, :3], pose[:3, 3])
@@ -266,7 +334,19 @@ class Ride:
 
     # -- output -----------------------------------------------------------------------------------
     def write(self, out_dir, frames: Sequence[int] | None = None) -> list[Path]:
-        """Write the on-disk layout (velodyne/, labels/, poses, truth, scene.json, README.md)."""
+        """Write the on-disk layout (velodyne/, labels/, poses, truth, scene.json, README.md).
+
+        Parameters
+        ----------
+        out_dir : path-like
+            The folder.
+        frames : sequence of int, optional
+            Only these frames' scans; None: every frame.
+
+        Returns
+        -------
+        list of Path
+        """
         from . import truth
 
         return truth.write_ride(self, Path(out_dir), frames)

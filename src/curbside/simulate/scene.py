@@ -108,7 +108,17 @@ class Agent:
     yaw: np.ndarray  # unwrapped
 
     def state_at(self, t: float) -> tuple[float, float, float, float]:
-        """(x, y, ground z, yaw) at time t (held at the last sample beyond the simulated horizon)."""
+        """(x, y, ground z, yaw) at time t (held at the last sample beyond the simulated horizon).
+
+        Parameters
+        ----------
+        t : float
+            Time, s.
+
+        Returns
+        -------
+        tuple of 4 floats
+        """
         x = float(np.interp(t, self.times, self.x))
         y = float(np.interp(t, self.times, self.y))
         z = float(np.interp(t, self.times, self.z))
@@ -116,13 +126,35 @@ class Agent:
         return x, y, z, yaw
 
     def box_at(self, t: float) -> tuple[float, float, float, float, float, float, float]:
-        """(cx, cy, cz, length, width, height, yaw) of the agent's box at time t (cz = box centre)."""
+        """(cx, cy, cz, length, width, height, yaw) of the agent's box at time t (cz = box centre).
+
+        Parameters
+        ----------
+        t : float
+            Time, s.
+
+        Returns
+        -------
+        tuple of 7 floats
+        """
         x, y, z, yaw = self.state_at(t)
         yaw = (yaw + math.pi) % (2 * math.pi) - math.pi
         return (x, y, z + self.height / 2, self.length, self.width, self.height, yaw)
 
     def speed_at(self, t: float, dt: float = 0.1) -> float:
-        """Plan speed (m/s) at time ``t``: distance moved over ``dt`` centred on ``t``."""
+        """Plan speed (m/s) at time ``t``: distance moved over ``dt`` centred on ``t``.
+
+        Parameters
+        ----------
+        t : float
+            Time, s.
+        dt : float, optional
+            The interval, s.
+
+        Returns
+        -------
+        float
+        """
         a = self.state_at(t - dt / 2)
         b = self.state_at(t + dt / 2)
         return math.hypot(b[0] - a[0], b[1] - a[1]) / dt
@@ -203,6 +235,16 @@ class Scene:
         """Centerline position (N,3), unit tangent (N,2) and left normal (N,2) at stations s.
 
         Beyond the ends the street continues straight.
+
+        Parameters
+        ----------
+        s : array of float
+            Stations, m.
+
+        Returns
+        -------
+        position : (N, 3) array
+        tangent, normal : (N, 2) arrays
         """
         s = np.atleast_1d(np.asarray(s, dtype=np.float64))
         cl = self._cl
@@ -214,12 +256,32 @@ class Scene:
         return pos, tangent, normal
 
     def heading(self, s) -> np.ndarray:
-        """Heading (rad, from +x) of the centerline at stations ``s``."""
+        """Heading (rad, from +x) of the centerline at stations ``s``.
+
+        Parameters
+        ----------
+        s : array of float
+            Stations, m.
+
+        Returns
+        -------
+        (N,) array
+        """
         _, t, _ = self.road_frame(s)
         return np.arctan2(t[:, 1], t[:, 0])
 
     def to_world(self, s, d) -> np.ndarray:
-        """Plan positions (N,2) of stations s at lateral offsets d (left positive)."""
+        """Plan positions (N,2) of stations s at lateral offsets d (left positive).
+
+        Parameters
+        ----------
+        s, d : arrays of float
+            Stations and lateral offsets, m.
+
+        Returns
+        -------
+        (N, 2) array
+        """
         pos, _, n = self.road_frame(s)
         d = np.broadcast_to(np.asarray(d, dtype=np.float64), (pos.shape[0],))
         return pos[:, :2] + d[:, None] * n
@@ -262,13 +324,33 @@ class Scene:
         return s, h, c
 
     def surface_height(self, s, d) -> np.ndarray:
-        """Ground height at station s and lateral offset d."""
+        """Ground height at station s and lateral offset d.
+
+        Parameters
+        ----------
+        s, d : arrays of float
+            Stations and lateral offsets, m.
+
+        Returns
+        -------
+        (N,) array
+        """
         s, h, _ = self._profile(s, d)
         pos, _, _ = self.road_frame(s)
         return pos[:, 2] + h
 
     def surface_class(self, s, d) -> np.ndarray:
-        """Surface class (uint8) of the cross-section at stations ``s`` and lateral offsets ``d``."""
+        """Surface class (uint8) of the cross-section at stations ``s`` and lateral offsets ``d``.
+
+        Parameters
+        ----------
+        s, d : arrays of float
+            Stations and lateral offsets, m.
+
+        Returns
+        -------
+        (N,) uint8 array
+        """
         return self._profile(s, d)[2].astype(np.uint8)
 
     def _ground(self, x, y):
@@ -283,11 +365,31 @@ class Scene:
         return z, cls, s, d
 
     def ground_height(self, x, y) -> np.ndarray:
-        """Height (N,) of the road / sidewalk / terrain surface under plan points x, y."""
+        """Height (N,) of the road / sidewalk / terrain surface under plan points x, y.
+
+        Parameters
+        ----------
+        x, y : arrays of float
+            Plan coordinates.
+
+        Returns
+        -------
+        (N,) array
+        """
         return self._ground(x, y)[0]
 
     def ground_class(self, x, y) -> np.ndarray:
-        """Surface class (ROAD, SIDEWALK, GROUND) under plan points; curb faces have no plan extent."""
+        """Surface class (ROAD, SIDEWALK, GROUND) under plan points; curb faces have no plan extent.
+
+        Parameters
+        ----------
+        x, y : arrays of float
+            Plan coordinates.
+
+        Returns
+        -------
+        (N,) uint8 array
+        """
         return self._ground(x, y)[1].astype(np.uint8)
 
     def _hints(self, xy):
@@ -307,7 +409,19 @@ class Scene:
         return hints
 
     def section_at(self, side: str, s: float) -> dict:
-        """The cross-section layout of ``side`` ('left' or 'right') at station s."""
+        """The cross-section layout of ``side`` ('left' or 'right') at station s.
+
+        Parameters
+        ----------
+        side : str
+            ``"left"`` or ``"right"``.
+        s : float
+            Station, m.
+
+        Returns
+        -------
+        dict
+        """
         secs = self.sections[0 if side == "left" else 1]
         j = int(np.clip(np.searchsorted([x["s0"] for x in secs], s, side="right") - 1, 0, len(secs) - 1))
         return secs[j]
@@ -335,6 +449,19 @@ class Scene:
         """All primitives (static + agents at ``time``): (pf (P,9), pi (P,3), colour (P,3)).
 
         ``bounds`` = (lo (2,), hi (2,)) leaves out agents whose centre is farther than 10 m outside.
+
+        Parameters
+        ----------
+        time : float
+            Time, s.
+        bounds : tuple of 2 arrays, optional
+            (lo (2,), hi (2,)) plan bounds.
+
+        Returns
+        -------
+        pf : (P, 9) float array
+        pi : (P, 3) int array
+        colour : (P, 3) array
         """
         if not self.agents:
             return self._pf, self._pi, self._pcol
@@ -465,7 +592,17 @@ class Scene:
         return out
 
     def object_by_instance(self, instance: int) -> dict | None:
-        """The static object with instance id ``instance``, or None."""
+        """The static object with instance id ``instance``, or None.
+
+        Parameters
+        ----------
+        instance : int
+            Instance id.
+
+        Returns
+        -------
+        dict or None
+        """
         for o in self.objects:
             if o["instance"] == instance:
                 return o

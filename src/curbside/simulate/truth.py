@@ -29,7 +29,19 @@ AGENT_HEADER = ["frame", "track_id", "cls", "cx", "cy", "cz", "length", "width",
 
 
 def write_text(path, text: str) -> Path:
-    """``text`` to ``path`` (UTF-8), atomically."""
+    """``text`` to ``path`` (UTF-8), atomically.
+
+    Parameters
+    ----------
+    path : path-like
+        The file.
+    text : str
+        The content.
+
+    Returns
+    -------
+    Path
+    """
     with atomic_output(path) as tmp:
         Path(tmp).write_text(text, encoding="utf-8")
     return Path(path)
@@ -87,17 +99,51 @@ def _json_default(obj):
 
 
 def write_json(path, obj, indent: int = 1) -> Path:
-    """``obj`` as JSON (numpy values and dates as plain JSON), atomically."""
+    """``obj`` as JSON (numpy values and dates as plain JSON), atomically.
+
+    Parameters
+    ----------
+    path : path-like
+        The file.
+    obj : JSON-able
+        The content (numpy values and dates allowed).
+    indent : int, optional
+        Indentation.
+
+    Returns
+    -------
+    Path
+    """
     return write_text(path, json.dumps(obj, indent=indent, default=_json_default) + "\n")
 
 
 def write_frame_truth(path, rows) -> Path:
-    """frame_truth.csv: per frame and side, the true sidewalk, curb offset and height (:data:`FRAME_TRUTH_HEADER`)."""
+    """frame_truth.csv: per frame and side, the true sidewalk, curb offset and height (:data:`FRAME_TRUTH_HEADER`).
+
+    Parameters
+    ----------
+    path : path-like
+        The file.
+    rows : iterable of sequences
+        One per frame and side, in FRAME_TRUTH_HEADER order.
+
+    Returns
+    -------
+    Path
+    """
     return write_csv(path, FRAME_TRUTH_HEADER, ([r[h] for h in FRAME_TRUTH_HEADER] for r in rows))
 
 
 def write_kitti_frame(cloud: Cloud, bin_path: Path, label_path: Path) -> None:
-    """One scan as KITTI float32 x y z reflectance and a SemanticKITTI .label (class | instance << 16)."""
+    """One scan as KITTI float32 x y z reflectance and a SemanticKITTI .label (class | instance << 16).
+
+    Parameters
+    ----------
+    cloud : Cloud
+        The scan (sensor frame, with truth columns).
+    bin_path, label_path : Path
+        The files written.
+    """
     inst = np.asarray(cloud["instance"])
     if inst.size and (inst.min() < 0 or inst.max() > 0xFFFF):
         raise DataError(f"instance ids must fit 16 bits for a .label file; got {inst.min()}..{inst.max()}")
@@ -122,7 +168,21 @@ def write_kitti_frame(cloud: Cloud, bin_path: Path, label_path: Path) -> None:
 
 
 def write_ride(ride, out_dir: Path, frames=None) -> list[Path]:
-    """The layout of ``curbside simulate ride`` (see the README it writes)."""
+    """The layout of ``curbside simulate ride`` (see the README it writes).
+
+    Parameters
+    ----------
+    ride : Ride
+        The simulated ride.
+    out_dir : Path
+        The folder.
+    frames : sequence of int, optional
+        Only these frames' scans; None: every frame.
+
+    Returns
+    -------
+    list of Path
+    """
     from .readme import ride_readme
 
     out_dir = Path(out_dir)

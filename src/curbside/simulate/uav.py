@@ -101,6 +101,15 @@ class UAVFlight:
 
         Per frame ``velodyne/*.bin``, ``labels/*.label``, ``boxes/*.txt`` and ``label_2/*.txt``; then
         ``calib.txt``, ``poses.csv``, ``tracks.csv``, ``meta.json``, ``scene.json`` (where kept) and ``README.md``.
+
+        Parameters
+        ----------
+        out_dir : path-like
+            The folder (made where missing).
+
+        Returns
+        -------
+        list of Path
         """
         from ..io import write
         from ..io.kitti import write_kitti_boxes, write_label
