@@ -98,6 +98,59 @@ def test_prefetched_chunks_are_the_chunks(tmp_path):
         assert a.meta.keys() == b.meta.keys() and a.crs == b.crs
 
 
+def _same_chunks(plain, other) -> None:
+    assert [len(c) for c in other] == [len(c) for c in plain]
+    for a, b in zip(plain, other):
+        assert np.array_equal(a.xyz, b.xyz) and a.columns.keys() == b.columns.keys()
+        for name in a.columns:
+            assert a[name].dtype == b[name].dtype and np.array_equal(a[name], b[name]), name
+
+
+def _forks(monkeypatch) -> list:
+    """Calls of the forking decoder, recorded (it still runs)."""
+    calls = []
+    forking = las_io._prefetched_records
+
+    def spy(*args):
+        calls.append(args[0])
+        return forking(*args)
+
+    monkeypatch.setattr(las_io, "_prefetched_records", spy)
+    return calls
+
+
+def test_prefetch_forks_only_where_it_is_safe(tmp_path, monkeypatch):
+    """With another thread running, on a platform other than Linux, or without the "fork" start method,
+    prefetch=True decodes in process and gives the same chunks; alone on Linux it forks."""
+    import multiprocessing as mp
+    import sys
+    import threading
+
+    path = curbside.write(_big_cloud(), tmp_path / "big.laz")
+    plain = list(las_io.iter_las_chunks(path, 50_000))
+    forks = _forks(monkeypatch)
+    _same_chunks(plain, list(las_io.iter_las_chunks(path, 50_000, prefetch=True)))
+    assert len(forks) == 1  # the test runs alone in its process: the fast path is the one checked above
+
+    release = threading.Event()
+    other = threading.Thread(target=release.wait, daemon=True)
+    other.start()
+    try:
+        _same_chunks(plain, list(las_io.iter_las_chunks(path, 50_000, prefetch=True)))
+    finally:
+        release.set()
+        other.join()
+    with monkeypatch.context() as m:
+        m.setattr(sys, "platform", "darwin")
+        assert "darwin" in las_io._fork_unsafe()
+        _same_chunks(plain, list(las_io.iter_las_chunks(path, 50_000, prefetch=True)))
+    with monkeypatch.context() as m:
+        m.setattr(mp, "get_all_start_methods", lambda: ["spawn"])
+        assert "'fork'" in las_io._fork_unsafe()
+        _same_chunks(plain, list(las_io.iter_las_chunks(path, 50_000, prefetch=True)))
+    assert len(forks) == 1 and las_io._fork_unsafe() is None
+
+
 def test_prefetch_reports_a_truncated_file_and_stops_early(tmp_path):
     path = curbside.write(_big_cloud(), tmp_path / "big.laz")
     data = path.read_bytes()

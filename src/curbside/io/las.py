@@ -306,10 +306,12 @@ def read_las(path: Path, bounds=None) -> Cloud:
 def iter_las_chunks(path: Path, n_points: int, prefetch: bool = False):
     """Yield a LAS/LAZ file as Clouds of ``n_points`` points; FormatError when it is corrupt or truncated.
 
-    ``prefetch``: decompress in a child process, one chunk ahead of the caller (see
+    ``prefetch``: decompress in a forked child process, one chunk ahead of the caller (see
     :func:`_prefetched_records`), so the caller's work on a chunk overlaps the decoding of the next
     on a second core. lazrs holds the GIL while it decompresses a chunk, so a thread cannot do this.
-    The Clouds are the same either way.
+    Where forking is unsafe or impossible (:func:`_fork_unsafe`: not Linux, no "fork" start method,
+    or other Python threads running when the first chunk is asked for) it decodes in process. The
+    Clouds are the same either way.
     """
     import laspy
 
@@ -325,6 +327,10 @@ def iter_las_chunks(path: Path, n_points: int, prefetch: bool = False):
         seen = 0
         # a daemonic process (a worker pool's) may not start children: it decodes in process
         prefetch = prefetch and not _in_daemon() and header.point_count > n_points
+        why = _fork_unsafe() if prefetch else None
+        if why:
+            log.debug("%s: decoding in process, not in a forked child: %s", path, why)
+            prefetch = False
         records = _prefetched_records(path, n_points, header) if prefetch else reader.chunk_iterator(n_points)
         try:
             for chunk in records:
@@ -422,6 +428,27 @@ def _rebuilt(exc_type, message: str) -> BaseException:
         return exc_type(message)
     except Exception:
         return RuntimeError(f"{exc_type.__name__}: {message}")
+
+
+def _fork_unsafe() -> str | None:
+    """Why this process should not fork a decoder now, or None where it may.
+
+    A forked child holds only the forking thread: a lock another thread held at the fork (the
+    logging lock, a queue's) stays locked in the child for ever, so forking with other threads
+    running can deadlock. There is no fork on Windows, and macOS's system libraries are not safe
+    across a fork without an exec.
+    """
+    import multiprocessing as mp
+    import sys
+    import threading
+
+    if not sys.platform.startswith("linux"):
+        return f"the platform is {sys.platform}, and the decoder forks on Linux only"
+    if "fork" not in mp.get_all_start_methods():
+        return "this Python has no 'fork' start method"
+    if threading.active_count() > 1:
+        return f"{threading.active_count()} threads are running, and forking with threads can deadlock the child"
+    return None
 
 
 def _in_daemon() -> bool:
