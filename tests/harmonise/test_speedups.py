@@ -9,7 +9,6 @@ import pytest
 
 from curbside.cloud import Cloud
 from curbside.errors import DataError
-from curbside.harmonise.engine import select
 from curbside.harmonise.pipeline import run_ahead
 from curbside.harmonise.stats import DensityStats
 
@@ -30,20 +29,6 @@ def test_density_cells_of_the_kernel_are_the_unique_keys(cell):
     stats.add(xyz[70_000:])  # below the threshold: the numpy path, same keys
     np.testing.assert_array_equal(stats.cells, np.unique(stats.cell_keys(xyz)))
     assert stats.points == len(xyz)
-
-
-def test_select_is_subset():
-    rng = np.random.default_rng(2)
-    cloud = Cloud(rng.normal(size=(5_000, 3)), crs="EPSG:7415")
-    cloud["rgb"] = rng.integers(0, 65535, (5_000, 3)).astype(np.uint16)
-    cloud["gps_time"] = rng.random(5_000)
-    cloud["classification"] = rng.integers(0, 20, 5_000).astype(np.uint8)
-    mask = rng.random(5_000) > 0.3
-    a, b = select(cloud, mask), cloud.subset(mask)
-    assert np.array_equal(a.xyz, b.xyz) and a.columns.keys() == b.columns.keys() and a.crs == b.crs
-    for name in a.columns:
-        assert a[name].dtype == b[name].dtype and np.array_equal(a[name], b[name])
-    assert len(select(cloud, np.zeros(5_000, bool))) == 0
 
 
 def test_run_ahead_keeps_order_and_raises_the_producers_error():
@@ -77,3 +62,34 @@ def test_run_ahead_closes_the_producer_when_the_caller_stops():
     items.close()
     assert closed.wait(5)
     assert not [t for t in threading.enumerate() if t.name == "curbside-harmonise-ahead"]
+
+
+def test_harmonise_forks_its_laz_decoder_before_its_threads_start(tmp_path, monkeypatch):
+    """The scan's first chunk is read before run_ahead's thread runs, so the LAZ decoder is forked
+    (io.las forks only while no other thread runs) and the output is the in-process decoding's."""
+    import curbside
+    from curbside.harmonise.engine import HarmoniseParams
+    from curbside.harmonise.pipeline import FileInputs, harmonise_files
+    from curbside.io import las as las_io
+
+    from .synthetic import national_cloud, scan_cloud
+
+    scan, nat = tmp_path / "scan.laz", tmp_path / "ahn.laz"
+    curbside.write(scan_cloud(), scan)  # 22 500 points: 5 chunks of 5 000
+    curbside.write(national_cloud(), nat)
+    forks = []
+    forking = las_io._prefetched_records
+
+    def spy(*args):
+        forks.append(threading.active_count())
+        return forking(*args)
+
+    monkeypatch.setattr(las_io, "_prefetched_records", spy)
+    params = HarmoniseParams(chunk_points=5_000)
+    harmonise_files(FileInputs(scan, [nat]), tmp_path / "forked", params=params)
+    assert forks == [1]
+    monkeypatch.setattr(las_io, "_fork_unsafe", lambda: "told not to")
+    harmonise_files(FileInputs(scan, [nat]), tmp_path / "in_process", params=params)
+    assert len(forks) == 1
+    a, b = (curbside.read(tmp_path / d / "harmonised.copc.laz") for d in ("forked", "in_process"))
+    assert np.array_equal(a.xyz, b.xyz) and np.array_equal(a["source_id"], b["source_id"])

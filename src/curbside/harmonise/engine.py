@@ -45,24 +45,6 @@ ONE_SOURCE, WON_VOTE = 0, 1
 THIN_LAYER = 1.0  # height of the density-matching cells, m
 
 
-def select(cloud: Cloud, mask: np.ndarray) -> Cloud:
-    """``cloud.subset(mask)`` for a boolean ``mask``, the same points and values, with 2-D columns
-    (xyz, rgb) gathered by ``take``: numpy's boolean indexing of an (n, 3) array was 4-5x slower
-    (12 against 2.5 ms per million points), and every chunk of the scan passes here."""
-    index = None
-
-    def pick(values):
-        nonlocal index
-        values = np.asarray(values)
-        if values.ndim == 1:
-            return values[mask]
-        if index is None:
-            index = np.flatnonzero(mask)
-        return values.take(index, axis=0)
-
-    return Cloud(pick(cloud.xyz), {k: pick(v) for k, v in cloud.columns.items()}, cloud.crs, cloud.meta)
-
-
 class Schema:
     """The output's columns: the union of every source's, plus the provenance columns."""
 
@@ -197,11 +179,13 @@ class VoxelHarmoniser:
         held = vid >= 0
         if not held.any():
             return self._emit_scan(chunk, index, ONE_SOURCE)
-        part = select(chunk, held)
+        # index arrays, not the masks: Cloud.subset's boolean indexing of the (n, 3) columns was twice
+        # as slow (every chunk of the scan passes here)
+        held, free = np.flatnonzero(held), np.flatnonzero(~held)
+        part = chunk.subset(held)
         self._add_evidence(self.scan, part, vid[held])
         self._held.append((part, vid[held], index[held]))
-        free = ~held
-        return self._emit_scan(select(chunk, free), index[free], ONE_SOURCE)
+        return self._emit_scan(chunk.subset(free), index[free], ONE_SOURCE)
 
     def _emit_scan(self, cloud: Cloud, index: np.ndarray, decision: int) -> Cloud:
         if self.params.match_density and len(cloud):

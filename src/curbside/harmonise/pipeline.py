@@ -24,7 +24,7 @@ from .score import Weights
 from .sources import source_for
 from .voxel import VoxelGrid
 from .workflow import (HarmoniseResult, _output_meta, _run, area_box, check_overlap, common_crs, national_in_area,
-                       national_outside, peek, registered_chunks, table3_rows)
+                       national_outside, peek, registered_chunks, scan_chunks, table3_rows)
 
 log = logging.getLogger(__name__)
 
@@ -84,6 +84,22 @@ def _sources(inputs: FileInputs, registration):
     return scan, nats, scan_src, nat_srcs, crs
 
 
+def _national_area(scan_path, nats, nat_srcs, crs, scan_bounds, params: HarmoniseParams):
+    """The national tiles over the scan: (their bounds, the scan's area box, [(source, points in the box)]);
+    a DataError where they do not overlap the scan. Each source observes its points in the box."""
+    nat_bounds = [p.bounds if p.bounds is not None else _bounds_of(p.path) for p in nats]
+    check_overlap(scan_bounds, nat_bounds, [str(p.path) for p in nats], str(scan_path))
+    box = area_box(scan_bounds, params.area_margin)
+    inside = [(src, national_in_area(p.path, box, params.chunk_points)) for src, p in zip(nat_srcs, nats)]
+    for src, cloud in inside:
+        cloud.crs = crs
+        src.observe(cloud)  # the attributes over the whole area, not only the first points
+    if sum(len(c) for _, c in inside) == 0:
+        raise DataError(f"{scan_path} lies inside the national tiles' bounds but no national point lies over it; "
+                        "the tiles do not cover the scan (no overlap)")
+    return nat_bounds, box, inside
+
+
 def harmonise_files(inputs: FileInputs, out_dir, registration=None, params: HarmoniseParams | None = None,
                     weights: Weights | None = None, dtm_params: DTMParams | None = None, scan_bounds=None,
                     sample_points: int = 300_000) -> HarmoniseResult:
@@ -115,16 +131,7 @@ def harmonise_files(inputs: FileInputs, out_dir, registration=None, params: Harm
         if registration is not None or scan.bounds is None:
             raise DataError(f"{inputs.scan}: the scan's bounds in the national CRS are needed (give scan_bounds)")
         scan_bounds = scan.bounds
-    nat_bounds = [p.bounds if p.bounds is not None else _bounds_of(p.path) for p in nats]
-    check_overlap(scan_bounds, nat_bounds, [str(p.path) for p in nats], str(inputs.scan))
-    box = area_box(scan_bounds, params.area_margin)
-    inside = [(src, national_in_area(p.path, box, params.chunk_points)) for src, p in zip(nat_srcs, nats)]
-    for src, cloud in inside:
-        cloud.crs = crs
-        src.observe(cloud)  # the attributes over the whole area, not only the first points
-    if sum(len(c) for _, c in inside) == 0:
-        raise DataError(f"{inputs.scan} lies inside the national tiles' bounds but no national point lies over it; "
-                        "the tiles do not cover the scan (no overlap)")
+    nat_bounds, box, inside = _national_area(inputs.scan, nats, nat_srcs, crs, scan_bounds, params)
     schema = Schema([scan.first] + [c for _, c in inside if len(c)] + [p.first for p in nats])
     gps_std = any(s.gps_standard for s in nat_srcs) and not scan_src.gps_standard and "gps_time" in scan.first
     centre = 0.5 * (np.asarray(scan_bounds[0]) + np.asarray(scan_bounds[1]))
@@ -138,7 +145,7 @@ def harmonise_files(inputs: FileInputs, out_dir, registration=None, params: Harm
         dtm.add(out.xyz.take(np.flatnonzero(ground_mask(out, dtm_params)), axis=0))
 
     def scan_stream():
-        for chunk in registered_chunks(inputs.scan, params.chunk_points, registration, crs):
+        for chunk in registered_chunks(inputs.scan, params.chunk_points, registration, crs, chunks):
             sampler.add(chunk)
             yield chunk
 
@@ -152,11 +159,15 @@ def harmonise_files(inputs: FileInputs, out_dir, registration=None, params: Harm
     copc_path = out_dir / COPC_NAME
     expected = (scan.count or 0) + sum(p.count or 0 for p in nats)
     bounds, copc_params = copc_layout([scan_bounds] + nat_bounds, params.area_margin + 1.0, expected)
-    # the vote (and the reading, registering and DTM) runs one chunk ahead of the COPC writer, in a thread:
-    # both sides spend most of their time in numba and numpy code that lets go of the GIL
-    written = write_copc_streaming(run_ahead(_run(harm, scan_stream(), outside, sink)), copc_path,
-                                   template=schema.template(crs, meta),
-                                   bounds=bounds, crs=crs, point_count=expected or None, params=copc_params)
+    # opened before run_ahead's thread starts, so that the LAZ decoder may fork (scan_chunks)
+    chunks = scan_chunks(inputs.scan, params.chunk_points)
+    try:  # the vote (and the reading, registering and DTM) runs one chunk ahead of the COPC writer, in a
+        # thread: both sides spend most of their time in numba and numpy code that lets go of the GIL
+        written = write_copc_streaming(run_ahead(_run(harm, scan_stream(), outside, sink)), copc_path,
+                                       template=schema.template(crs, meta), bounds=bounds, crs=crs,
+                                       point_count=expected or None, params=copc_params)
+    finally:
+        chunks.close()
     t_copc = time.perf_counter()
     dtm_info = _write_dtm(dtm, out_dir / DTM_NAME)
     extra = {"outputs": {"copc": str(copc_path), "dtm": dtm_info.get("path")}, "points_written": int(written),

@@ -279,7 +279,7 @@ def national_outside(path, box: np.ndarray, chunk_points: int, schema: Schema, s
         seen += len(chunk)
 
 
-def registered_chunks(path, chunk_points: int, registration, crs) -> Iterator[Cloud]:
+def registered_chunks(path, chunk_points: int, registration, crs, chunks=None) -> Iterator[Cloud]:
     """The scan's chunks in the national CRS (through ``registration`` where one is given).
 
     Parameters
@@ -292,12 +292,14 @@ def registered_chunks(path, chunk_points: int, registration, crs) -> Iterator[Cl
         Fitted registration (``apply(xyz, t)``; with drift, by GPS time); None leaves the points.
     crs
         The national CRS, assigned to each chunk.
+    chunks : iterator of Cloud, optional
+        The scan's chunks, already opened (:func:`scan_chunks`); None opens ``path``.
 
     Returns
     -------
     Iterator of Cloud
     """
-    for chunk in _scan_chunks(path, chunk_points):
+    for chunk in scan_chunks(path, chunk_points) if chunks is None else chunks:
         if registration is not None:
             t = chunk.get("gps_time") if getattr(registration, "drift", None) is not None else None
             chunk = Cloud(registration.apply(chunk.xyz, t), chunk.columns, crs=crs, meta=chunk.meta)
@@ -306,13 +308,57 @@ def registered_chunks(path, chunk_points: int, registration, crs) -> Iterator[Cl
         yield chunk
 
 
-def _scan_chunks(path, chunk_points: int) -> Iterator[Cloud]:
-    """The scan's chunks; a LAS/LAZ scan is decoded one chunk ahead in a child process (a second core
-    decodes while this one votes and writes: ``curbside.io.las.iter_las_chunks(prefetch=True)``)."""
+def scan_chunks(path, chunk_points: int) -> Iterator[Cloud]:
+    """The scan's chunks, the first one read now, in the calling thread.
+
+    A LAS/LAZ scan is decoded one chunk ahead in a forked child (a second core decodes while this
+    one votes and writes: ``curbside.io.las.iter_las_chunks(prefetch=True)``). The child is forked
+    when the first chunk is asked for, and only while no other thread runs (a fork beside running
+    threads can deadlock): reading the first chunk here, before the harmonisation starts its
+    threads, keeps the forked decoder, and a bad scan is refused before any output is written.
+
+    Parameters
+    ----------
+    path : path-like
+        The scan.
+    chunk_points : int
+        Points per chunk.
+
+    Returns
+    -------
+    Iterator of Cloud
+        With a ``close()`` that stops the decoder.
+    """
     from ..io.las import iter_las_chunks
     from ..io.registry import check_readable, detect_format, iter_chunks
 
     path = check_readable(path)
     if detect_format(path) == "las":
-        return iter_las_chunks(path, chunk_points, prefetch=True)
-    return iter_chunks(path, chunk_points)
+        return _Started(iter_las_chunks(path, chunk_points, prefetch=True))
+    return _Started(iter_chunks(path, chunk_points))
+
+
+class _Started:
+    """An iterator whose first item was taken when it was made (see :func:`scan_chunks`)."""
+
+    def __init__(self, items):
+        self._items = iter(items)
+        self._first = [next(self._items, _END)]
+
+    def __iter__(self):
+        return self
+
+    def __next__(self):
+        item = self._first.pop() if self._first else next(self._items)
+        if item is _END:
+            raise StopIteration
+        return item
+
+    def close(self) -> None:
+        """Close the underlying iterator (a LAZ decoder child stops)."""
+        close = getattr(self._items, "close", None)
+        if close is not None:
+            close()
+
+
+_END = object()
