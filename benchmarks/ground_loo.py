@@ -19,6 +19,7 @@ simulated VLP-16 frames).
     python benchmarks/ground_loo.py --segments [--cache FILE.npz]   (the shipped airborne protocol)
     python benchmarks/ground_loo.py --variants        (also runs --low-outliers)
     python benchmarks/ground_loo.py --low-outliers
+    python benchmarks/ground_loo.py --tiled           (the tiled runs' fallback, through the tile engine)
 
 ``--segments`` scores SMRF's terrain-segment test (curbside.ground.segments, on in the airborne
 preset) against the slope alone, both with the plane refinement, in one run: the slope, terrain
@@ -27,6 +28,14 @@ protocol), the same with the AHN tile in ../shared/data/ahn (its producer's clas
 never scored) added to every fold's choice, and with link and edge chosen per fold too; then
 the fold means with link and edge fixed at each grid value, and the shipped and the previous
 airborne settings on the five samples (in-sample: set on all five).
+
+``--tiled`` scores what a tiled run of the airborne settings runs: the terrain-segment test cannot
+run on tiles, so ``curbside ground --tile`` falls back to the previous airborne SMRF as a whole
+(curbside.ground.params.AIRBORNE_TILED_SMRF: slope 0.125, plane refinement 12).  Each held-out
+sample is run through ``curbside ground --preset airborne --smrf-slope S --tile 64`` with the
+slope S best on the other four (the refinement on, no segment test), then the shipped fallback
+(``curbside ground --tile 64``, --method auto: in-sample, its slope was chosen on all five); each
+tiled result is also compared point for point with the untiled run of the same settings.
 
 ``--low-outliers`` scores SMRF's low-outlier depth chosen per fold with the slope.
 ``--variants`` scores the steps tried on top of the airborne SMRF for issue 14 (plane and step
@@ -135,9 +144,16 @@ def main() -> int:
     ap.add_argument("--segments", action="store_true",
                     help="only SMRF's terrain-segment test against the slope alone, each scored leave-one-out "
                          "(about 10 minutes; --cache keeps its tables)")
+    ap.add_argument("--tiled", action="store_true",
+                    help="only the tiled runs' fallback (the previous airborne SMRF) through the tile engine, "
+                         "scored leave-one-out (a few minutes)")
+    ap.add_argument("--tile", type=float, default=64.0, help="--tiled: the tile size, m (default 64)")
     args = ap.parse_args()
     grid = QUICK if args.quick else GRID
     clouds = {s: curbside.read(SHARED / "isprs" / f"{s}-utm.laz") for s in SAMPLES}
+    if args.tiled:
+        print_tiled(clouds, args.tile)
+        return 0
     if args.segments:
         print_segments(clouds, args.cache)
         return 0
@@ -618,6 +634,102 @@ def print_segments(clouds: dict, cache: Path | None) -> None:
     errors = {n: _error(classify_ground(xyz, "smrf", before).mask, truth) for n, (xyz, truth) in data.items()}
     print("previous airborne SMRF (slope 0.125, no segment test): " + " ".join(f"{n} {e:.2f}" for n, e in errors.items())
           + f"; mean of the five {np.mean([errors[s] for s in SAMPLES]):.2f} % (in-sample)")
+
+
+
+# --- the tiled runs' fallback (curbside.ground.params.AIRBORNE_TILED_SMRF), through the tile engine ------
+def tiled_labels(cloud, options: list[str], tile: float, folder: Path) -> np.ndarray:
+    """Ground mask of ``cloud`` (in its own order) from ``curbside ground --tile TILE OPTIONS``.
+
+    Parameters
+    ----------
+    cloud : Cloud
+        One ISPRS sample.
+    options : list of str
+        ``curbside ground`` options (method, preset, parameters).
+    tile : float
+        The tile size, m.
+    folder : Path
+        Scratch folder for the numbered input and the merged output.
+
+    Returns
+    -------
+    (n,) bool array
+        True where the tiled run wrote class 2.
+    """
+    import contextlib
+    import io
+
+    from curbside.cli.main import main as cli
+
+    numbered = cloud.copy()
+    numbered["gps_time"] = np.arange(len(cloud), dtype=np.float64)  # each point's number: the merge reorders
+    import tempfile
+
+    run = Path(tempfile.mkdtemp(dir=folder))  # a fresh folder: nothing for the engine to resume
+    src, out = run / "in.laz", run / "out.laz"
+    curbside.write(numbered, src)
+    with contextlib.redirect_stdout(io.StringIO()):  # the command's summary; the table says it all
+        status = cli(["ground", str(src), str(out), *options, "--tile", f"{tile:g}", "-q"])
+    if status != 0:
+        raise RuntimeError(f"curbside ground {' '.join(options)} --tile {tile:g} failed on {len(cloud)} points")
+    result = curbside.read(out)
+    mask = np.zeros(len(cloud), dtype=bool)
+    mask[result["gps_time"].astype(np.int64)] = result["classification"] == 2
+    return mask
+
+
+def print_tiled(clouds: dict, tile: float) -> None:
+    """The fallback of a tiled airborne run: the slope chosen on the other four samples (plane refinement
+    12, no segment test), each held-out sample run through the tile engine; then the shipped fallback
+    (in-sample) and the untiled default for comparison.
+
+    Parameters
+    ----------
+    clouds : dict
+        Sample name -> Cloud (class 2 = ground).
+    tile : float
+        The tile size, m.
+    """
+    import logging
+    import tempfile
+
+    from curbside.ground.params import AIRBORNE_TILED_SMRF
+
+    logging.getLogger("curbside").setLevel(logging.ERROR)  # the fallback's warning, once per run
+    slopes = GRID["slope"]
+    tables = {n: np.array([_error(_airborne(c, slope=s), c["classification"] == 2) for s in slopes])
+              for n, c in clouds.items()}
+    rows = leave_one_out(tables, {"slope": slopes})
+    print(f"\ntiled airborne runs (curbside ground --tile {tile:g}): the previous airborne SMRF, total error % per sample")
+    print(f"{'sample':9s} {'slope':>6s} {'held out':>9s} {'untiled':>8s} {'agree %':>8s} {'shipped':>8s} "
+          f"{'untiled default':>16s}")
+    held, shipped, default = [], [], []
+    with tempfile.TemporaryDirectory() as tmp:
+        for name, cloud in clouds.items():
+            truth = cloud["classification"] == 2
+            slope = rows[name][0]["slope"]
+            tiled = tiled_labels(cloud, ["--preset", "airborne", "--smrf-slope", f"{slope:g}"], tile, Path(tmp))
+            untiled = _airborne(cloud, slope=slope)
+            auto = tiled_labels(cloud, [], tile, Path(tmp))  # --method auto: airborne tile -> the fallback
+            base = classify_ground(cloud, "smrf", AIRBORNE_TILED_SMRF).mask
+            default_mask = classify_ground(cloud, "smrf", _shipped()).mask
+            held.append(_error(tiled, truth))
+            shipped.append(_error(auto, truth))
+            default.append(_error(default_mask, truth))
+            agree = 100.0 * np.count_nonzero(tiled == untiled) / len(truth)
+            print(f"{name:9s} {slope:6g} {held[-1]:9.2f} {_error(untiled, truth):8.2f} {agree:8.3f} {shipped[-1]:8.2f} "
+                  f"{default[-1]:16.2f}" + ("" if np.array_equal(auto, base) else "  (shipped tiled != untiled)"))
+    print(f"{'mean':9s} {'':6s} {np.mean(held):9.2f} {'':8s} {'':8s} {np.mean(shipped):8.2f} {np.mean(default):16.2f}")
+    print("held out: slope chosen on the other four, run tiled; shipped: curbside ground --tile with its defaults "
+          f"(slope {AIRBORNE_TILED_SMRF.slope:g}, chosen on all five: in-sample); untiled default: the airborne SMRF "
+          "with the terrain-segment test, read whole (in-sample)")
+
+
+def _shipped():
+    from curbside.ground import AIRBORNE_PARAMS
+
+    return AIRBORNE_PARAMS["smrf"]
 
 
 if __name__ == "__main__":

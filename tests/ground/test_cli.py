@@ -176,3 +176,20 @@ def test_json_summary_names_the_method_and_why(scene_files, tmp_path, capsys):
     doc = json.loads(capsys.readouterr().out)
     assert doc["method"] in ("smrf", "csf") and "->" in doc["why"] and doc["ground_points"] > 0
     assert doc["params"] and doc["points"] == len(curbside.read(src))
+
+
+def test_text_output_states_the_method_and_every_parameter_and_they_repeat_the_run(scene_files, tmp_path, capsys):
+    """On an airborne tile --method auto says it picked the airborne SMRF and spells its parameters as options;
+    running those options again gives the same labels."""
+    src, _, _ = scene_files
+    auto, again = tmp_path / "auto.laz", tmp_path / "again.laz"
+    assert main(["ground", str(src), str(auto), "--data-kind", "airborne_tile"]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    assert any(line.startswith("method: airborne tile -> SMRF with the airborne settings") for line in lines)
+    spelled = [line for line in lines if line.startswith("parameters: ")]
+    assert len(spelled) == 1
+    assert ("--method smrf --smrf-cell 1 --smrf-slope 0.05 --smrf-window 18 --smrf-threshold 0.5 --smrf-scalar 1.25 "
+            "--smrf-low-outlier-depth 1 --smrf-refine-neighbours 12 --smrf-terrain-slope 0.2 --smrf-terrain-gradient 0.7"
+            ) in spelled[0]
+    assert main(["ground", str(src), str(again), *spelled[0].split()[1:], "-q"]) == 0
+    assert np.array_equal(curbside.read(again)["classification"], curbside.read(auto)["classification"])

@@ -5,6 +5,7 @@ tiled run is compared point for point (by ``gps_time``, a unique number per poin
 untiled run of the same points."""
 from __future__ import annotations
 
+import dataclasses
 import json
 
 import numpy as np
@@ -203,26 +204,39 @@ def test_a_buffer_no_tile_fits_beside_names_the_option_that_sets_it(mosaic, tmp_
     assert not (tmp_path / "g.laz").exists() and not (tmp_path / "g.laz.tiles").exists()
 
 
-def test_a_tiled_auto_run_leaves_out_the_terrain_segment_test_and_equals_the_untiled_run_without_it(
-        mosaic, tmp_path, capsys, caplog):
-    """SMRF's terrain-segment test judges whole segments: a tiled run drops it from the airborne settings
-    with a warning (its tiles equal the untiled airborne SMRF without it) and refuses it where it is given."""
+def test_a_tiled_airborne_run_falls_back_to_the_previous_airborne_smrf_as_a_whole(mosaic, tmp_path, capsys, caplog):
+    """SMRF's terrain-segment test judges whole segments, and the airborne slope (0.05) was tuned with it: a
+    tiled run of the airborne settings runs the airborne SMRF from before the test as a whole (slope 0.125,
+    plane refinement 12), says so in a warning and in its summary, and equals that setting's untiled run;
+    an option given still wins; a terrain slope given is refused."""
     import logging
 
     from curbside.ground import AIRBORNE_PARAMS
+    from curbside.ground.params import AIRBORNE_TILED_SMRF
 
-    assert AIRBORNE_PARAMS["smrf"].terrain_slope > 0  # the untiled airborne default has the test
+    assert AIRBORNE_PARAMS["smrf"].terrain_slope > 0 and AIRBORNE_PARAMS["smrf"].slope == 0.05  # untiled default
     sheets, whole, _ = mosaic
     plain = tmp_path / "plain.laz"
-    assert main(["ground", str(whole), str(plain), "--preset", "airborne", "--smrf-terrain-slope", "0", "-q"]) == 0
+    previous = ["--method", "smrf", "--smrf-slope", "0.125", "--smrf-refine-neighbours", "12"]
+    assert main(["ground", str(whole), str(plain), *previous, "-q"]) == 0
     capsys.readouterr()
     out = tmp_path / "tiled.laz"
     with caplog.at_level(logging.WARNING, logger="curbside.cli.ground"):
         assert main(["ground", str(sheets), str(out), "--preset", "airborne", "--tile", "64", "--json"]) == 0
     summary = json.loads(capsys.readouterr().out)
-    assert summary["params"]["terrain_slope"] == 0.0 and "terrain-segment test off" in summary["why"]
-    assert any("terrain-segment test" in r.getMessage() for r in caplog.records)
+    used = summary["params"]
+    assert (used["slope"], used["refine_neighbours"], used["terrain_slope"]) == (0.125, 12, 0.0)
+    assert used == dataclasses.asdict(AIRBORNE_TILED_SMRF)
+    assert "tiled run: the previous airborne SMRF (slope 0.125" in summary["why"]
+    warned = " ".join(r.getMessage() for r in caplog.records)
+    assert "the tiles get the previous airborne SMRF as a whole (slope 0.125" in warned
     assert np.array_equal(by_key(curbside.read(out)), by_key(curbside.read(plain)))
+    # an option given is kept on top of the fallback, and the text output spells the parameters used
+    assert main(["ground", str(sheets), str(tmp_path / "t.laz"), "--preset", "airborne", "--smrf-threshold", "0.4",
+                 "--tile", "64"]) == 0
+    text = capsys.readouterr().out
+    assert "with the options given (--smrf-threshold 0.4)" in text
+    assert "parameters: --method smrf --smrf-cell 1 --smrf-slope 0.125 --smrf-window 18 --smrf-threshold 0.4" in text
     given = ["ground", str(sheets), str(tmp_path / "g.laz"), "--method", "smrf", "--smrf-terrain-slope", "0.3", "--tile", "64"]
     assert main(given) == 2
     assert "--smrf-terrain-slope 0.3: the terrain-segment test judges whole segments" in capsys.readouterr().err

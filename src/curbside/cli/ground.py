@@ -12,7 +12,11 @@ folder, a glob, a tiling option (``--tile``, ``--buffer``, ``--workers`` > 1, ``
 output folder or a file too large for memory run on the tile engine (:func:`curbside.pipeline.run_tiled`):
 tiles with the stage's declared buffer, bounded memory, a local pool or Dask, resumable; OUT is one
 merged LAS/LAZ (``.copc.laz``: COPC) or, for a folder, one file per tile.  SMRF and CSF declare their
-buffer and run tiled; the other methods have no declared reach and run untiled only.
+buffer and run tiled; the other methods have no declared reach and run untiled only.  SMRF's
+terrain-segment test judges whole segments and does not run on tiles: a tiled run of the airborne
+settings (--preset airborne, or --method auto on an airborne tile) runs the previous airborne SMRF
+as a whole instead (:data:`curbside.ground.params.AIRBORNE_TILED_SMRF`), with a warning.  Both
+paths print the method, why, and every parameter as the options that give it.
 """
 from __future__ import annotations
 
@@ -38,7 +42,13 @@ def _param_classes():
 
 
 def add_parser(sub) -> None:
-    """Add ``curbside ground``'s parser (its options and help) to the subparsers ``sub``."""
+    """Add ``curbside ground``'s parser (its options and help) to the subparsers ``sub``.
+
+    Parameters
+    ----------
+    sub : argparse._SubParsersAction
+        The ``curbside`` command's subparsers.
+    """
     from .. import params
 
     parser = sub.add_parser(
@@ -73,7 +83,15 @@ def add_parser(sub) -> None:
 
 
 def add_tile_options(parser, default_tile: float = 512.0) -> None:
-    """--tile/--tile-size, --buffer, --workers, --scheduler: the tile engine's options of a stage command."""
+    """--tile/--tile-size, --buffer, --workers, --scheduler: the tile engine's options of a stage command.
+
+    Parameters
+    ----------
+    parser : argparse.ArgumentParser
+        The stage command's parser.
+    default_tile : float
+        The tile size (m) the help names as the default.
+    """
     tiles = parser.add_argument_group("tiled runs (the tile engine: many files, files larger than memory, clusters)")
     tiles.add_argument("--tile", "--tile-size", dest="tile_size", type=float, metavar="M",
                        help=f"run tile by tile with tiles of M metres (default for a tiled run: {default_tile:g} m, or "
@@ -87,7 +105,13 @@ def add_tile_options(parser, default_tile: float = 512.0) -> None:
 
 def check_tile_options(args) -> None:
     """ParameterError in one line for a --tile that is not a positive number of metres (0 included: it is
-    not 'the default') or a --scheduler that is not a Dask address, before anything is read or made."""
+    not 'the default') or a --scheduler that is not a Dask address, before anything is read or made.
+
+    Parameters
+    ----------
+    args : argparse.Namespace
+        The parsed options (``tile_size``, ``buffer``, ``scheduler`` where the command has them).
+    """
     import math
 
     from ..errors import ParameterError
@@ -106,7 +130,15 @@ def check_tile_options(args) -> None:
 
 def check_tile_for(stage, args) -> None:
     """A given --tile against the stage's grid: from one grid block (a smaller one was rounded up to a
-    block without a word) to the engine's largest tile (pipeline.tiles.check_tile_size)."""
+    block without a word) to the engine's largest tile (pipeline.tiles.check_tile_size).
+
+    Parameters
+    ----------
+    stage
+        The tiled stage (gives ``grid_align()`` and ``name``).
+    args : argparse.Namespace
+        The parsed options; nothing is checked where --tile was not given.
+    """
     from ..pipeline.tiles import check_tile_size
 
     if getattr(args, "tile_size", None) is not None:
@@ -116,7 +148,21 @@ def check_tile_for(stage, args) -> None:
 def method_params(args, method: str | None = None, why: str = ""):
     """The chosen method's parameters; an option of another method that was changed is an error.
 
-    ``method`` is the method --method auto picked (``why`` says why), None for an explicit --method."""
+    Parameters
+    ----------
+    args : argparse.Namespace
+        The parsed options (an option given is an attribute; --preset where given).
+    method : str, optional
+        The method --method auto picked; None for an explicit --method (or the method the options imply).
+    why : str
+        Why --method auto picked it, for the error.
+
+    Returns
+    -------
+    dataclass or None
+        The method's parameters: the preset's (where given) with the options given on top, or the
+        dataclass defaults with them; None where no method is named or implied.
+    """
     from .. import params
     from ..errors import ParameterError
 
@@ -146,7 +192,19 @@ def method_params(args, method: str | None = None, why: str = ""):
 
 def implied_method(args) -> str | None:
     """Under --method auto, the method the options name: the only one whose options were given, or
-    the only one a --preset covers; None where the data must decide."""
+    the only one a --preset covers; None where the data must decide.
+
+    Parameters
+    ----------
+    args : argparse.Namespace
+        The parsed options.
+
+    Returns
+    -------
+    str or None
+        The method's name (ParameterError for options of several methods, or of a method the preset
+        does not cover).
+    """
     from ..errors import ParameterError
 
     given = [name for name, cls in _param_classes().items()
@@ -166,7 +224,24 @@ def implied_method(args) -> str | None:
 
 
 def pick(args, cloud):
-    """(method, params, why): the explicit --method with its options, or what auto picks for the data."""
+    """(method, params, why): the explicit --method with its options, or what auto picks for the data.
+
+    Parameters
+    ----------
+    args : argparse.Namespace
+        The parsed options.
+    cloud : Cloud or (N, 3) array
+        The data --method auto measures (:func:`curbside.datakind.resolve`).
+
+    Returns
+    -------
+    method : str
+        The ground method.
+    params : dataclass
+        Its parameters.
+    why : str
+        Why (the data's kind and its measures, or the options given).
+    """
     if args.method != "auto":
         return args.method, method_params(args), f"--method {args.method}"
     from ..datakind import resolve
@@ -196,7 +271,18 @@ def pick(args, cloud):
 
 
 def run(args) -> int:
-    """Run ``curbside ground`` with the parsed ``args``; returns the exit status."""
+    """Run ``curbside ground`` with the parsed ``args``.
+
+    Parameters
+    ----------
+    args : argparse.Namespace
+        The parsed command line.
+
+    Returns
+    -------
+    int
+        The exit status: 0, or 1 where a tile failed (bad options and input raise CurbsideError).
+    """
     from pathlib import Path
 
     from ..errors import ParameterError
@@ -301,7 +387,7 @@ def _run_whole(args, src, dst) -> int:
         curbside.write(apply_ground(cloud, result), dst)
         if args.dtm:
             result.surface.write(args.dtm)
-    text = f"{result.summary()}; wrote {dst}\nmethod: {why}"
+    text = f"{result.summary()}; wrote {dst}\nmethod: {why}\n{params_line(method, params)}"
     summary = {"method": method, "why": why, "params": dataclasses.asdict(params), "points": len(result.mask),
                "ground_points": result.n_ground, "output": str(dst)}
     if args.dtm:
@@ -349,7 +435,7 @@ def _run_tiled(args, reason: str) -> int:
              f"{report.skipped} already done) on {report.executor} in {total:.1f} s"]
     lines += [f"  FAILED {f.message()}" for f in report.failed]
     wrote = report.outputs[0] if len(report.outputs) == 1 and not report.failed else f"{len(report.outputs)} tiles to {dst}"
-    lines += [f"wrote {wrote}", f"method: {why}"]
+    lines += [f"wrote {wrote}", f"method: {why}", params_line(method, params)]
     emit_summary(args, {"method": method, "why": why, "params": dataclasses.asdict(params), "points": report.points,
                         "ground_points": ground, "output": str(dst), "tiled": reason, "tiles": report.tiles,
                         "tiles_run": report.done, "skipped": report.skipped, "tile_size_m": report.tile_size,
@@ -461,7 +547,13 @@ def _max_hole_untiled(args, method: str, why: str) -> None:
 
 
 def check_tiled_output(dst) -> None:
-    """A tiled run writes one .las/.laz/.copc.laz or a folder of tiles; anything else is refused before work."""
+    """A tiled run writes one .las/.laz/.copc.laz or a folder of tiles; anything else is refused before work.
+
+    Parameters
+    ----------
+    dst : pathlib.Path
+        The output file or folder (ParameterError for another format or an unwritable place).
+    """
     from ..errors import ParameterError
     from ..io.registry import check_folder_writable
 
@@ -472,7 +564,15 @@ def check_tiled_output(dst) -> None:
 
 
 def require_metres_catalog(catalog, command: str) -> None:
-    """require_metres on the catalogue's CRS (a cloud of its two corners gives the UTM hint)."""
+    """require_metres on the catalogue's CRS (a cloud of its two corners gives the UTM hint).
+
+    Parameters
+    ----------
+    catalog
+        The indexed inputs (``crs``, ``bounds``, ``files``).
+    command : str
+        The command's name, for the error.
+    """
     import numpy as np
 
     from ..cloud import Cloud
@@ -498,25 +598,81 @@ def _pick_tiled(args, catalog):
         raise ParameterError(f"--method {method} has no declared buffer, so it cannot run tile by tile; use --method "
                              f"{' or '.join(TILED_METHODS)}, or run one file untiled (no --tile/--workers/--scheduler)")
     if method == "smrf" and params.terrain_slope:
-        params, why = _without_segment_test(args, params, why)
+        params, why = _tiled_fallback(args, params, why)
     return method, params, why
 
 
-def _without_segment_test(args, params, why):
-    """SMRF's terrain-segment test judges whole segments, which one tile does not see: a tiled run drops it
-    from a preset or --method auto's settings (with a warning) and refuses it where it was given."""
+def _tiled_fallback(args, params, why):
+    """SMRF's terrain-segment test judges whole segments, which one tile does not see.  Where it came from a
+    preset or --method auto's settings, a tiled run falls back to the airborne SMRF from before the test as a
+    whole (:data:`curbside.ground.params.AIRBORNE_TILED_SMRF`: the airborne slope 0.05 was tuned with the
+    test and was never scored without it), with the options given on top and a warning; where
+    --smrf-terrain-slope was given, it is refused.
+
+    Parameters
+    ----------
+    args : argparse.Namespace
+        The parsed options (an option given on the command line is an attribute).
+    params : SMRFParams
+        The settings chosen for an untiled run (terrain_slope > 0).
+    why : str
+        Why those settings were chosen.
+
+    Returns
+    -------
+    (SMRFParams, str)
+        The tiled run's settings and the reason, with the fallback named.
+    """
     import logging
 
     from ..errors import ParameterError
+    from ..ground.params import AIRBORNE_TILED_SMRF
 
     if hasattr(args, "smrf_terrain_slope"):
         raise ParameterError(f"--smrf-terrain-slope {params.terrain_slope:g}: the terrain-segment test judges whole "
                              "segments, which one tile does not see; run one file untiled (no --tile/--buffer/--workers/"
                              "--scheduler), or give --smrf-terrain-slope 0")
+    given = {f.name: getattr(params, f.name) for f in dataclasses.fields(params) if hasattr(args, f"smrf_{f.name}")}
+    fallback = dataclasses.replace(AIRBORNE_TILED_SMRF, **given)
+    kept = f", with the options given ({', '.join(_option(k, v) for k, v in given.items())})" if given else ""
+    setting = (f"slope {AIRBORNE_TILED_SMRF.slope:g}, plane refinement {AIRBORNE_TILED_SMRF.refine_neighbours} "
+               "neighbours, no terrain-segment test")
     logging.getLogger(__name__).warning(
-        "ground: a tiled run leaves out SMRF's terrain-segment test (it judges whole segments, which one tile does not "
-        "see): the tiles get the airborne SMRF with --smrf-terrain-slope 0; run one file untiled for the test")
-    return dataclasses.replace(params, terrain_slope=0.0), f"{why}; terrain-segment test off (tiled run)"
+        "ground: a tiled run cannot run SMRF's terrain-segment test (it judges whole segments, which one tile does not "
+        "see), and the airborne slope %g was tuned with that test: the tiles get the previous airborne SMRF as a whole "
+        "(%s; ISPRS leave-one-out mean total error 3.71 %%, against 3.41 %% for the untiled default)%s; run one file "
+        "untiled for the test", params.slope, setting, kept)
+    return fallback, f"{why}; tiled run: the previous airborne SMRF ({setting}){kept}"
+
+
+def _option(name: str, value) -> str:
+    """``--smrf-NAME VALUE`` as the command line spells it (SMRF's parameters are numbers)."""
+    return f"--smrf-{name.replace('_', '-')} {value:g}"
+
+
+def params_line(method: str, params) -> str:
+    """The parameters a run used, spelled as the options that give them (copy them to repeat the run).
+
+    Parameters
+    ----------
+    method : str
+        The ground method (the options' prefix).
+    params : dataclass
+        Its parameter dataclass.
+
+    Returns
+    -------
+    str
+        ``"parameters: --method smrf --smrf-cell 1 ..."``, every field of ``params``.
+    """
+    options = []
+    for f in dataclasses.fields(params):
+        name, value = f"{method}-{f.name.replace('_', '-')}", getattr(params, f.name)
+        if isinstance(value, bool):  # a flag pair: --NAME / --no-NAME
+            options.append(f"--{name}" if value else f"--no-{name}")
+        else:
+            options.append(f"--{name} {value:g}" if isinstance(value, float) else f"--{name} {value}")
+    return f"parameters: --method {method} " + " ".join(options)
 
 
 def _first_file_xyz(first):

@@ -144,6 +144,13 @@ AIRBORNE_PARAMS = {
     "csf": CSFParams(slope_scalar=1.0),
     "smrf": SMRFParams(slope=0.05, refine_neighbours=12, terrain_slope=0.2, terrain_gradient=0.7),
 }
+#: SMRF for a tiled run of the airborne settings: the terrain-segment test judges whole segments,
+#: which one tile does not see, and the airborne slope 0.05 was tuned with the test, so a tiled run
+#: falls back to the whole airborne setting from before the test: slope 0.125 with the plane
+#: refinement (12 neighbours), chosen the same way on the five ISPRS samples (the slope alone:
+#: leave-one-out mean total error 3.71 %, 3.53 % in-sample; benchmarks/ground_loo.py --tiled runs
+#: it through the tile engine).
+AIRBORNE_TILED_SMRF = SMRFParams(slope=0.125, refine_neighbours=12)
 #: CSF for single VLP-16 street frames, chosen on simulated bicycle frames (curbside.simulate) and
 #: synthetic street canyons: a 2 m cloth is enough for a road and 4-8x faster than 1 m.
 STREET_FRAME_PARAMS = {
