@@ -67,6 +67,23 @@ def choose_method(kind) -> tuple[str, object, str]:
       sequences 7.9 % mean total error, against 13.5 % for the paper's CSF and 15.4 % for SMRF);
     * a scan from the ground in world coordinates, or too little data to tell: CSF with the
       paper's defaults (a 1 m cloth follows a street's kerbs and ramps without a sensor model).
+
+    A tiled run (``curbside ground --tile``) cannot run the terrain-segment test; the CLI then runs
+    :data:`curbside.ground.params.AIRBORNE_TILED_SMRF` on an airborne tile instead.
+
+    Parameters
+    ----------
+    kind : DataKind
+        What the data is, from :func:`curbside.datakind.describe` (or ``resolve``).
+
+    Returns
+    -------
+    method : str
+        The ground method's name.
+    params : dataclass
+        Its parameters.
+    why : str
+        The sentence the log and the summary show.
     """
     from ..datakind import AIRBORNE_TILE, STREET_FRAME
 
@@ -127,7 +144,20 @@ def classify_ground(cloud, method: str = "csf", params=None, *, require_ground: 
 
 def apply_ground(cloud, result: GroundResult):
     """A copy of ``cloud`` whose ground points have class 2; other points keep their class, except
-    that points without a class (0) or wrongly marked ground (2) become unclassified (1)."""
+    that points without a class (0) or wrongly marked ground (2) become unclassified (1).
+
+    Parameters
+    ----------
+    cloud : Cloud
+        The points the filter ran on.
+    result : GroundResult
+        Its result (one label per point of ``cloud``; DataError otherwise).
+
+    Returns
+    -------
+    Cloud
+        The copy, with ``classification`` set and the classes named as curbside names them.
+    """
     if len(result.mask) != len(cloud):
         raise DataError(f"ground result has {len(result.mask)} labels for a cloud of {len(cloud)} points")
     out = cloud.copy()

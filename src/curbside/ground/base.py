@@ -36,12 +36,31 @@ class DTMGrid:
         return self.heights.shape
 
     def node_coordinates(self) -> tuple[np.ndarray, np.ndarray]:
-        """x of every column and y of every row."""
+        """x of every column and y of every row.
+
+        Returns
+        -------
+        x : (nx,) float array
+            The columns' x, m.
+        y : (ny,) float array
+            The rows' y, m.
+        """
         ny, nx = self.heights.shape
         return (self.origin[0] + self.resolution * np.arange(nx), self.origin[1] + self.resolution * np.arange(ny))
 
     def sample(self, x, y) -> np.ndarray:
-        """Bilinear height at (x, y); positions outside the grid take the nearest edge value."""
+        """Bilinear height at (x, y); positions outside the grid take the nearest edge value.
+
+        Parameters
+        ----------
+        x, y : float or array
+            Positions, m (broadcast together).
+
+        Returns
+        -------
+        float array
+            The heights, shaped as ``x`` and ``y``.
+        """
         x = np.asarray(x, dtype=np.float64)
         y = np.asarray(y, dtype=np.float64)
         ny, nx = self.heights.shape
@@ -59,7 +78,13 @@ class DTMGrid:
 
     def to_raster(self):
         """The grid as a north-up :class:`curbside.harmonise.dtm.Raster` (cells centred on the
-        nodes, row 0 the northern-most, NaN as nodata)."""
+        nodes, row 0 the northern-most, NaN as nodata).
+
+        Returns
+        -------
+        Raster
+            The heights (nodata -9999), with this grid's resolution and CRS.
+        """
         from ..harmonise.dtm import Raster
 
         ny, _ = self.heights.shape
@@ -72,7 +97,18 @@ class DTMGrid:
     def write(self, path) -> Path:
         """Write as a Cloud Optimized GeoTIFF (``.tif``: float32, CRS, nodata -9999, tiled, through
         :func:`curbside.harmonise.dtm.write_geotiff`), ESRI ASCII grid (``.asc``, cell centres on
-        the nodes, CRS in a ``.prj``) or ``.npz``."""
+        the nodes, CRS in a ``.prj``) or ``.npz``.
+
+        Parameters
+        ----------
+        path : str or Path
+            The file; its suffix picks the format (ParameterError for another).
+
+        Returns
+        -------
+        Path
+            The file written.
+        """
         from ..io import atomic_output
 
         path = Path(path)
@@ -105,7 +141,18 @@ class DTMGrid:
 
     @staticmethod
     def read(path) -> "DTMGrid":
-        """Read back a grid written by :meth:`write`."""
+        """Read back a grid written by :meth:`write`.
+
+        Parameters
+        ----------
+        path : str or Path
+            A ``.tif``/``.tiff``, ``.npz`` or ``.asc`` file (with its ``.prj`` where there is one).
+
+        Returns
+        -------
+        DTMGrid
+            The grid, NaN where the file has nodata.
+        """
         path = Path(path)
         if path.suffix.lower() in (".tif", ".tiff"):
             from ..harmonise.dtm import read_geotiff
@@ -162,14 +209,34 @@ class GroundResult:
         return self.n_ground / max(len(self.mask), 1)
 
     def summary(self) -> str:
-        """One line: method, ground points of all, their share and the total time."""
+        """One line: method, ground points of all, their share and the total time.
+
+        Returns
+        -------
+        str
+            E.g. ``"smrf: 20710 of 38010 points ground (54.5 %) in 4823.9 ms"``.
+        """
         total = sum(self.timings.values())
         return (f"{self.method}: {self.n_ground} of {len(self.mask)} points ground "
                 f"({100 * self.ground_fraction:.1f} %) in {1000 * total:.1f} ms")
 
 
 def coordinates(cloud, stage: str) -> np.ndarray:
-    """The (N, 3) float64 coordinates of a Cloud or array, checked: enough points, finite, metres."""
+    """The (N, 3) float64 coordinates of a Cloud or array, checked: enough points, finite, metres.
+
+    Parameters
+    ----------
+    cloud : Cloud or (N, 3) array
+        The points.
+    stage : str
+        The filter's name, for the errors.
+
+    Returns
+    -------
+    (N, 3) float64 array
+        The coordinates (DataError for too few, non-finite or ill-shaped ones; a Cloud in degrees or
+        feet is refused).
+    """
     from ..cloud import Cloud
 
     if isinstance(cloud, Cloud):

@@ -491,7 +491,21 @@ def _run_cloth(xyz: np.ndarray, params: CSFParams, timings: dict):
 
 
 def cloth_simulation_filter(cloud, params: CSFParams | None = None) -> GroundResult:
-    """Classify ground with the Cloth Simulation Filter; the result carries the cloth as a DTM."""
+    """Classify ground with the Cloth Simulation Filter; the result carries the cloth as a DTM.
+
+    Parameters
+    ----------
+    cloud : Cloud or (N, 3) array
+        The points, in metres.
+    params : CSFParams, optional
+        The filter's settings; None takes the paper's defaults.
+
+    Returns
+    -------
+    GroundResult
+        The ground mask, the cloth as ``surface``, the parameters, timings, ``info["steps"]`` (simulation
+        steps) and ``info["tiles"]``.
+    """
     params = params or CSFParams()
     xyz = coordinates(cloud, "CSF")
     timings: dict[str, float] = {}

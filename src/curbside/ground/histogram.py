@@ -20,7 +20,20 @@ from .params import HistogramParams  # noqa: F401 - its home is the light params
 
 
 def histogram_peak(z: np.ndarray, bin_size: float) -> float:
-    """Height of the densest band: centre of mass of the fullest histogram bin and its two neighbours."""
+    """Height of the densest band: centre of mass of the fullest histogram bin and its two neighbours.
+
+    Parameters
+    ----------
+    z : (N,) float array
+        Heights, m (at least one).
+    bin_size : float
+        Histogram bin height, m.
+
+    Returns
+    -------
+    float
+        The mean height of the points in the fullest bin and its two neighbours.
+    """
     lo = float(z.min())
     span = float(z.max()) - lo
     bins_needed = span / bin_size
@@ -36,7 +49,21 @@ def histogram_peak(z: np.ndarray, bin_size: float) -> float:
 
 
 def histogram_threshold(cloud, params: HistogramParams | None = None) -> GroundResult:
-    """Classify ground as everything up to ``height_threshold`` above the histogram peak."""
+    """Classify ground as everything up to ``height_threshold`` above the histogram peak.
+
+    Parameters
+    ----------
+    cloud : Cloud or (N, 3) array
+        The points, in metres.
+    params : HistogramParams, optional
+        The filter's settings; None takes the paper's defaults.
+
+    Returns
+    -------
+    GroundResult
+        The ground mask, the histogram peak per cell as ``surface`` (one flat plane without cells),
+        the parameters, timings and ``info["peak"]``, the whole cloud's peak height.
+    """
     params = params or HistogramParams()
     xyz = coordinates(cloud, "histogram threshold")
     t0 = time.perf_counter()

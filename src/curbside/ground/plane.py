@@ -112,7 +112,21 @@ def _fit_cells(xyz, order, starts, seeds, iterations, threshold, min_nz, max_abo
 
 
 def local_plane(cloud, params: PlaneParams | None = None) -> GroundResult:
-    """Classify ground as the inliers of RANSAC planes fitted per cell."""
+    """Classify ground as the inliers of RANSAC planes fitted per cell.
+
+    Parameters
+    ----------
+    cloud : Cloud or (N, 3) array
+        The points, in metres.
+    params : PlaneParams, optional
+        The filter's settings; None takes the paper's defaults.
+
+    Returns
+    -------
+    GroundResult
+        The ground mask, each cell's plane height at its centre as ``surface``, the parameters,
+        timings and ``info["cells_fitted"]`` of ``info["cells"]``.
+    """
     params = params or PlaneParams()
     xyz = coordinates(cloud, "local plane")
     t0 = time.perf_counter()

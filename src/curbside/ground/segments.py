@@ -17,11 +17,22 @@ The test, on the points SMRF calls ground at ``terrain_slope`` but not at ``slop
    times the spacing of the segment's closest approach to that ground;
 4. segments whose gradient is at most ``gradient`` become ground.
 
-On the five ISPRS samples, with the slope, terrain slope and gradient chosen leave-one-out and the
-link and edge at their defaults (benchmarks/ground_loo.py --segments): mean total error 3.71 % ->
-3.41 % (samp61's embankments 3.41 -> 2.39 %).  Choosing link and edge per fold too gives 3.96 %:
-four samples do not settle them.  The test judges whole segments, so a tile cannot see what the
-untiled cloud sees: SMRF refuses it on a tiled run (``origin`` given).
+Measured with ``python benchmarks/ground_loo.py --segments`` on the five ISPRS samples, each
+scored with the slope, terrain slope and gradient chosen on the other four (link and edge fixed at
+their defaults of 2.5 spacings), total error %:
+
+    ============================  ======  ======  ======  ======  ======  =====
+    held out                      samp11  samp21  samp31  samp51  samp61  mean
+    ============================  ======  ======  ======  ======  ======  =====
+    slope alone (refinement 12)     8.81    1.73    1.62    2.97    3.41   3.71
+    with the terrain-segment test   8.98    1.42    1.29    2.99    2.39   3.41
+    ============================  ======  ======  ======  ======  ======  =====
+
+Choosing link and edge per fold too gives 3.96 %: four samples do not settle them (fixed at
+other grid values, 2-3 spacings, the mean ranges from 3.28 to 3.67 %).  The test
+judges whole segments, so a tile cannot see what the untiled cloud sees: SMRF refuses it on a
+tiled run (``origin`` given), and ``curbside ground`` runs a tiled airborne job with the previous
+airborne SMRF instead (:data:`curbside.ground.params.AIRBORNE_TILED_SMRF`).
 """
 from __future__ import annotations
 
@@ -33,7 +44,18 @@ MIN_RUN = 0.1
 
 
 def point_spacing(xyz: np.ndarray) -> float:
-    """Median plan distance from a point to its nearest neighbour (m)."""
+    """Median plan distance from a point to its nearest neighbour (m).
+
+    Parameters
+    ----------
+    xyz : (N, 3) array
+        Points (only x and y are used).
+
+    Returns
+    -------
+    float
+        The spacing, m; 1.0 for fewer than two points or no two points apart.
+    """
     from scipy.spatial import cKDTree
 
     if len(xyz) < 2:
@@ -57,7 +79,22 @@ def _segments(xy: np.ndarray, radius: float) -> np.ndarray:
 
 def group_medians(labels: np.ndarray, values: np.ndarray, n_groups: int) -> np.ndarray:
     """Median of ``values`` per label 0 .. n_groups - 1 (NaN for a label without values), as np.median
-    gives it (the mean of the two middle values for an even count)."""
+    gives it (the mean of the two middle values for an even count).
+
+    Parameters
+    ----------
+    labels : (N,) int array
+        Each value's group, 0 .. n_groups - 1.
+    values : (N,) float array
+        The values.
+    n_groups : int
+        Number of groups.
+
+    Returns
+    -------
+    (n_groups,) float array
+        The median per group.
+    """
     out = np.full(n_groups, np.nan)
     if not len(values):
         return out

@@ -18,7 +18,8 @@ Photogrammetry and Remote Sensing 77, 21-30): the strongest of curbside's filter
    points that are ground at the steeper ``terrain_slope`` but not at ``slope`` are linked into
    segments, and a segment that rises gently from the ground beside it (an embankment, a terrace)
    becomes ground; a roof, metres above the ground a few metres away, does not
-   (:mod:`curbside.ground.segments`).  ISPRS, chosen leave-one-out: 3.71 % -> 3.41 %.
+   (:mod:`curbside.ground.segments`).  ISPRS, chosen leave-one-out: 3.71 % -> 3.41 %
+   (benchmarks/ground_loo.py --segments).  Tiled runs refuse it (``origin`` given).
 
 Defaults are the paper's recommended single parameter set (as in PDAL's ``filters.smrf``).
 """
@@ -197,9 +198,22 @@ def _fill(grid: np.ndarray, known: np.ndarray, sweeps: int = 8) -> np.ndarray:
 def simple_morphological_filter(cloud, params: SMRFParams | None = None, origin=None) -> GroundResult:
     """Classify ground with SMRF; the result carries the provisional DTM.
 
-    ``origin`` (x, y), optional: a larger grid's corner (a tiled run's untiled origin).  The grid
-    then starts on the line of that grid at or below the data's minimum, so a tile's cells are
-    the untiled run's cells; without it the grid starts at the data's minimum.
+    Parameters
+    ----------
+    cloud : Cloud or (N, 3) array
+        The points, in metres.
+    params : SMRFParams, optional
+        The filter's settings; None takes the paper's defaults.
+    origin : (float, float), optional
+        A larger grid's corner (a tiled run's untiled origin).  The grid then starts on the line of
+        that grid at or below the data's minimum, so a tile's cells are the untiled run's cells;
+        without it the grid starts at the data's minimum.  Refused with ``terrain_slope`` > 0.
+
+    Returns
+    -------
+    GroundResult
+        The ground mask, the provisional DTM as ``surface``, the parameters, timings per step and
+        ``info["object_cells"]`` (and ``info["terrain_points"]``, the points the segment test took back).
     """
     params = params or SMRFParams()
     if params.terrain_slope and origin is not None:
@@ -252,7 +266,24 @@ def _terrain_step(xyz, mask, surface, known, need, lo, params: SMRFParams, crs):
 
 
 def cell_of(xyz: np.ndarray, lo, cell: float, nx: int, ny: int) -> np.ndarray:
-    """Flat index (row * nx + column) of each point's cell, clamped as :func:`_cell_minimum` does."""
+    """Flat index (row * nx + column) of each point's cell, clamped as :func:`_cell_minimum` does.
+
+    Parameters
+    ----------
+    xyz : (N, 3) array
+        Points (only x and y are used).
+    lo : (float, float)
+        The grid's lower-left corner.
+    cell : float
+        Cell side, m.
+    nx, ny : int
+        Columns and rows of the grid; points outside it take the nearest edge cell.
+
+    Returns
+    -------
+    (N,) int64 array
+        Each point's cell, ``row * nx + column``.
+    """
     i = np.clip(np.floor((xyz[:, 0] - lo[0]) / cell).astype(np.int64), 0, nx - 1)
     j = np.clip(np.floor((xyz[:, 1] - lo[1]) / cell).astype(np.int64), 0, ny - 1)
     return j * nx + i
@@ -317,8 +348,24 @@ def _grid_frame(xyz: np.ndarray, cell: float, origin=None):
 def minimum_surface(xyz: np.ndarray, params: SMRFParams, origin=None):
     """Step 1: the lowest point per cell, low outliers dropped, empty cells filled.
 
-    Returns (surface, known, lo): the filled (ny, nx) grid, which cells hold a (kept) point, and
-    the grid's lower-left corner (``origin``: see :func:`simple_morphological_filter`)."""
+    Parameters
+    ----------
+    xyz : (N, 3) array
+        Points, m.
+    params : SMRFParams
+        Gives ``cell``, ``window`` (for the work check) and ``low_outlier_depth``.
+    origin : (float, float), optional
+        A larger grid's corner: see :func:`simple_morphological_filter`.
+
+    Returns
+    -------
+    surface : (ny, nx) float array
+        The lowest height per cell, empty and low-outlier cells filled.
+    known : (ny, nx) bool array
+        Which cells hold a kept point.
+    lo : (float, float)
+        The grid's lower-left corner.
+    """
     from scipy import ndimage
 
     c = params.cell
@@ -365,10 +412,23 @@ def _openings(surface: np.ndarray, cell: float, window: float):
 def opening_slopes(surface: np.ndarray, cell: float, window: float) -> np.ndarray:
     """Step 2: progressive openings with disks of radius 1 .. ``window`` m.
 
-    Returns an (R, ny, nx) array whose slice r-1 is, per cell, the largest drop-over-radius
-    (rise over run) seen under the openings of radius 1 .. r cells: a cell is an object cell for
-    ``slope`` and a window of r cells where that value exceeds ``slope`` (the paper's test
-    ``drop > slope * radius``, taken for every slope at once)."""
+    Parameters
+    ----------
+    surface : (ny, nx) float array
+        The minimum surface of :func:`minimum_surface`.
+    cell : float
+        Cell side, m.
+    window : float
+        Largest opening radius, m.
+
+    Returns
+    -------
+    (R, ny, nx) float array
+        Slice r-1 is, per cell, the largest drop-over-radius (rise over run) seen under the
+        openings of radius 1 .. r cells: a cell is an object cell for ``slope`` and a window of r
+        cells where that value exceeds ``slope`` (the paper's test ``drop > slope * radius``, taken
+        for every slope at once).
+    """
     return np.stack([need.copy() for need in _openings(surface, cell, window)])
 
 
@@ -513,13 +573,25 @@ def refine_ground(xyz: np.ndarray, mask: np.ndarray, neighbours: int, threshold:
 
     Parameters
     ----------
-    xyz : (N, 3) coordinates.
-    mask : (N,) ground mask of step 4.
-    neighbours : plane points per ground point.
-    threshold, scalar : SMRF's elevation threshold and slope scalar.
-    chunk : points per batch of plane fits (bounds the (chunk, neighbours, 3) arrays).
-    only : optional (N,) bool mask: test only these ground points (the others keep their label; each
-        tested point gets the label the full run gives it).
+    xyz : (N, 3) array
+        Coordinates.
+    mask : (N,) bool array
+        Ground mask of step 4.
+    neighbours : int
+        Plane points per ground point.
+    threshold, scalar : float
+        SMRF's elevation threshold and slope scalar.
+    chunk : int
+        Points per batch of plane fits (bounds the (chunk, neighbours, 3) arrays).
+    only : (N,) bool array, optional
+        Test only these ground points (the others keep their label; each tested point gets the
+        label the full run gives it).
+
+    Returns
+    -------
+    (N,) bool array
+        ``mask`` with the dropped points False (a new array; ``mask`` itself as given when there
+        are too few ground points to fit planes).
     """
     from scipy.spatial import cKDTree
 
