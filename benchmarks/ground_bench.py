@@ -47,6 +47,20 @@ def quiet_stdout():
 
 
 def peer_csf(xyz: np.ndarray, p: CSFParams) -> np.ndarray:
+    """The CSF package's ground mask with the same parameters.
+
+    Parameters
+    ----------
+    xyz : (n, 3) array
+        Points.
+    p : CSFParams
+        The settings, given to the package as its own parameters.
+
+    Returns
+    -------
+    (n,) bool array
+        The package's ground points.
+    """
     import CSF
 
     f = CSF.CSF()
@@ -66,10 +80,38 @@ def peer_csf(xyz: np.ndarray, p: CSFParams) -> np.ndarray:
 
 
 def ours_csf(xyz: np.ndarray, p: CSFParams) -> np.ndarray:
+    """curbside's CSF ground mask.
+
+    Parameters
+    ----------
+    xyz : (n, 3) array
+        Points.
+    p : CSFParams
+        The settings.
+
+    Returns
+    -------
+    (n,) bool array
+        curbside's CSF ground points.
+    """
     return classify_ground(xyz, "csf", p).mask
 
 
 def timed(fn, repeat: int):
+    """Run ``fn`` ``repeat`` times; its last result and the median wall time.
+
+    Parameters
+    ----------
+    fn : callable
+        Run with no arguments.
+    repeat : int
+        Timed runs.
+
+    Returns
+    -------
+    (object, float)
+        The last run's result and the median time, s.
+    """
     times = []
     out = None
     for _ in range(repeat):
@@ -80,6 +122,24 @@ def timed(fn, repeat: int):
 
 
 def compare(name: str, xyz: np.ndarray, truth, p: CSFParams, repeat: int, peer_repeat: int | None = None) -> None:
+    """Time curbside's CSF and the package on the same points and parameters; print the ratio, the
+    label agreement and, with ``truth``, both errors.
+
+    Parameters
+    ----------
+    name : str
+        The data's name, printed.
+    xyz : (n, 3) array
+        Points.
+    truth : (n,) bool array or None
+        Ground points, where known.
+    p : CSFParams
+        The settings both run with.
+    repeat : int
+        Timed runs of curbside's CSF.
+    peer_repeat : int, optional
+        Timed runs of the package (default ``repeat``).
+    """
     ours_csf(xyz, p)  # compile + warm
     peer_repeat = repeat if peer_repeat is None else peer_repeat
     if peer_repeat > 1:
@@ -102,7 +162,17 @@ def compare(name: str, xyz: np.ndarray, truth, p: CSFParams, repeat: int, peer_r
 
 def isprs(csf_params: CSFParams, csf_airborne: CSFParams, smrf_params: SMRFParams) -> None:
     """Paper-default CSF (curbside and the package, same parameters), curbside's airborne CSF
-    (adds the slope-scaled threshold) and SMRF, each with one parameter set for all samples."""
+    (adds the slope-scaled threshold) and SMRF, each with one parameter set for all samples.
+
+    Parameters
+    ----------
+    csf_params : CSFParams
+        The paper's CSF (both implementations).
+    csf_airborne : CSFParams
+        curbside's airborne CSF.
+    smrf_params : SMRFParams
+        The airborne SMRF.
+    """
     import curbside
 
     folder = SHARED / "isprs"
@@ -134,6 +204,18 @@ def isprs(csf_params: CSFParams, csf_airborne: CSFParams, smrf_params: SMRFParam
 
 
 def main(argv=None) -> int:
+    """Run the benchmark (frames, an airborne tile, with --isprs the samples).
+
+    Parameters
+    ----------
+    argv : list of str, optional
+        The command line (default ``sys.argv[1:]``).
+
+    Returns
+    -------
+    int
+        The exit status (0).
+    """
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--repeat", type=int, default=20, help="timed runs of the frame (median)")
     parser.add_argument("--tile-size", type=float, default=500.0, help="side of the airborne tile, m (4 points/m^2)")

@@ -75,7 +75,22 @@ PAPER = {"cell": 1.0, "window": 18.0, "threshold": 0.5, "scalar": 1.25}
 
 
 def sample_errors(xyz: np.ndarray, truth: np.ndarray, grid: dict) -> np.ndarray:
-    """Total error (%) of SMRF for every combination of ``grid``, in itertools.product order."""
+    """Total error (%) of SMRF for every combination of ``grid``, in itertools.product order.
+
+    Parameters
+    ----------
+    xyz : (n, 3) array
+        One sample's points.
+    truth : (n,) bool array
+        Its ground points.
+    grid : dict
+        Setting name -> values (cell, window, slope, threshold, scalar).
+
+    Returns
+    -------
+    array
+        Total error %, one axis per setting of ``grid``.
+    """
     shape = tuple(len(v) for v in grid.values())
     out = np.full(shape, np.nan)
     for ci, cell in enumerate(grid["cell"]):
@@ -97,12 +112,39 @@ def sample_errors(xyz: np.ndarray, truth: np.ndarray, grid: dict) -> np.ndarray:
 
 
 def settings(grid: dict, flat_index: int) -> dict:
+    """The settings at one flat index of the table over ``grid``.
+
+    Parameters
+    ----------
+    grid : dict
+        Setting name -> values.
+    flat_index : int
+        An index into the raveled table over ``grid``.
+
+    Returns
+    -------
+    dict
+        Setting name -> value at that index.
+    """
     idx = np.unravel_index(flat_index, tuple(len(v) for v in grid.values()))
     return {name: values[i] for (name, values), i in zip(grid.items(), idx)}
 
 
 def leave_one_out(tables: dict[str, np.ndarray], grid: dict):
-    """Per held-out sample: the settings with the lowest mean error on the others, and its error there."""
+    """Per held-out sample: the settings with the lowest mean error on the others, and its error there.
+
+    Parameters
+    ----------
+    tables : dict
+        Sample name -> total error % over ``grid`` (same shape for all).
+    grid : dict
+        Setting name -> values.
+
+    Returns
+    -------
+    dict
+        Held-out sample -> (settings chosen, its total error there, the mean error on the others).
+    """
     rows = {}
     for held in tables:
         others = np.mean([t for name, t in tables.items() if name != held], axis=0)
@@ -113,7 +155,22 @@ def leave_one_out(tables: dict[str, np.ndarray], grid: dict):
 
 def refined_slope_errors(cloud, slopes, neighbours: int = 12) -> np.ndarray:
     """Total error (%) of the airborne SMRF (plane refinement with ``neighbours``, the terrain-segment
-    test off) for each slope: the shipped code path before the segment test."""
+    test off) for each slope: the shipped code path before the segment test.
+
+    Parameters
+    ----------
+    cloud : Cloud
+        One sample (class 2 = ground).
+    slopes : sequence of float
+        SMRF slopes to try.
+    neighbours : int
+        Plane refinement neighbours.
+
+    Returns
+    -------
+    (len(slopes),) array
+        Total error % per slope.
+    """
     from curbside.ground import AIRBORNE_PARAMS
 
     truth = cloud["classification"] == 2
@@ -126,7 +183,21 @@ def refined_slope_errors(cloud, slopes, neighbours: int = 12) -> np.ndarray:
 
 
 def slope_only(grid: dict, tables: dict):
-    """The grid and tables restricted to the paper's cell, window, threshold and scalar."""
+    """The grid and tables restricted to the paper's cell, window, threshold and scalar.
+
+    Parameters
+    ----------
+    grid : dict
+        The full grid.
+    tables : dict
+        Sample name -> total error % over ``grid``.
+
+    Returns
+    -------
+    (dict, dict)
+        ``{"slope": ...}`` and the tables over the slope alone (empty where the grid lacks the
+        paper's values).
+    """
     if not all(PAPER[k] in grid[k] for k in PAPER):
         return {"slope": grid["slope"]}, {n: t.reshape(-1)[:0] for n, t in tables.items()}
     index = tuple(grid[k].index(PAPER[k]) if k in PAPER else slice(None) for k in grid)
@@ -134,6 +205,13 @@ def slope_only(grid: dict, tables: dict):
 
 
 def main() -> int:
+    """Parse the options and print the chosen protocol's tables.
+
+    Returns
+    -------
+    int
+        The exit status (0).
+    """
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--quick", action="store_true", help="a small grid (a minute)")
     ap.add_argument("--cache", type=Path, default=None, help="npz file keeping the per-sample tables")
@@ -266,7 +344,28 @@ def _plane_offsets(xyz, mask, query, k):
 
 def plane_growth(xyz, mask, k, threshold, scalar, max_gap=2.0, passes=10):
     """PTD-like densification: a non-ground point within ``threshold + scalar * slope`` of the plane
-    of its ``k`` nearest ground points (the nearest within ``max_gap`` m) becomes ground; repeated."""
+    of its ``k`` nearest ground points (the nearest within ``max_gap`` m) becomes ground; repeated.
+
+    Parameters
+    ----------
+    xyz : (n, 3) array
+        Points.
+    mask : (n,) bool array
+        The ground to grow from.
+    k : int
+        Plane points.
+    threshold, scalar : float
+        Allowed height above the plane, m, and its growth per unit of plane slope.
+    max_gap : float
+        Largest plan distance to the nearest ground point, m.
+    passes : int
+        Most repetitions.
+
+    Returns
+    -------
+    (n,) bool array
+        The grown ground.
+    """
     out = mask.copy()
     for _ in range(passes):
         cand = np.flatnonzero(~out)
@@ -282,7 +381,30 @@ def plane_growth(xyz, mask, k, threshold, scalar, max_gap=2.0, passes=10):
 
 def step_growth(xyz, mask, rise, tolerance, radius=3.0, k=8, passes=30):
     """Slope-limited connectivity: a non-ground point whose height differs from a ground point
-    within ``radius`` m by at most ``tolerance + rise * distance`` becomes ground; repeated."""
+    within ``radius`` m by at most ``tolerance + rise * distance`` becomes ground; repeated.
+
+    Parameters
+    ----------
+    xyz : (n, 3) array
+        Points.
+    mask : (n,) bool array
+        The ground to grow from.
+    rise : float
+        Allowed height difference per metre of distance.
+    tolerance : float
+        Allowed height difference at distance 0, m.
+    radius : float
+        Search radius, m.
+    k : int
+        Ground neighbours looked at.
+    passes : int
+        Most repetitions.
+
+    Returns
+    -------
+    (n,) bool array
+        The grown ground.
+    """
     from scipy.spatial import cKDTree
 
     out = mask.copy()
@@ -360,7 +482,20 @@ def _error(mask, truth):
 
 
 def growth_variants(cloud, truth):
-    """Tables (grid, errors) of the growth variants on one sample."""
+    """Tables (grid, errors) of the growth variants on one sample.
+
+    Parameters
+    ----------
+    cloud : Cloud
+        One sample (class 2 = ground).
+    truth : (n,) bool array
+        Its ground points.
+
+    Returns
+    -------
+    dict
+        Variant title -> (grid of its settings, array of total errors % over that grid).
+    """
     xyz = cloud.xyz
     base = {s: _airborne(cloud, slope=s) for s in V_SLOPES + (0.4, 0.6)}
     plane = [None] + list(itertools.product((8, 16), (0.3, 0.5), (0.5, 1.25)))
@@ -388,7 +523,20 @@ def growth_variants(cloud, truth):
 
 def surface_variants(cloud, truth):
     """Tables of the variants that change SMRF's object cells: a local slope from a first DTM, a
-    single-step drop test, line openings."""
+    single-step drop test, line openings.
+
+    Parameters
+    ----------
+    cloud : Cloud
+        One sample (class 2 = ground).
+    truth : (n,) bool array
+        Its ground points.
+
+    Returns
+    -------
+    dict
+        Variant title -> (grid of its settings, array of total errors % over that grid).
+    """
     from scipy import ndimage
 
     from curbside.ground.smrf import provisional_dtm
@@ -422,7 +570,20 @@ def surface_variants(cloud, truth):
 
 
 def other_variants(cloud, truth):
-    """Tables of the cell size with the slope, and of SMRF combined with the airborne CSF."""
+    """Tables of the cell size with the slope, and of SMRF combined with the airborne CSF.
+
+    Parameters
+    ----------
+    cloud : Cloud
+        One sample (class 2 = ground).
+    truth : (n,) bool array
+        Its ground points.
+
+    Returns
+    -------
+    dict
+        Variant title -> (grid of its settings, array of total errors % over that grid).
+    """
     from curbside.ground import CSFParams
 
     cells, slopes = (0.5, 1.0, 1.5, 2.0, 2.5), V_SLOPES + (0.4,)
@@ -447,7 +608,13 @@ def other_variants(cloud, truth):
 
 def print_variants(clouds: dict) -> None:
     """Score every variant leave-one-out (its settings and the slope chosen in each fold) and print
-    the held-out total error per sample, the mean, and the best mean with settings set on all five."""
+    the held-out total error per sample, the mean, and the best mean with settings set on all five.
+
+    Parameters
+    ----------
+    clouds : dict
+        Sample name -> Cloud (class 2 = ground).
+    """
     tables = {}
     for name, cloud in clouds.items():
         truth = cloud["classification"] == 2
@@ -474,7 +641,13 @@ DEPTHS = (0.0, 0.5, 1.0, 1.5, 2.0, 3.0, 4.0, 5.0, 6.0, 8.0, 12.0, 20.0)
 def print_low_outlier_depths(clouds: dict) -> None:
     """The airborne SMRF (refinement on) over the slope and the low-outlier depth: the error per
     sample at slope 0.125, and the leave-one-out mean with the depth chosen per fold from a
-    narrow (0.5-5 m) and a wide (0-20 m) grid and with each depth fixed."""
+    narrow (0.5-5 m) and a wide (0-20 m) grid and with each depth fixed.
+
+    Parameters
+    ----------
+    clouds : dict
+        Sample name -> Cloud (class 2 = ground).
+    """
     tables = {name: np.array([[_error(_airborne(cloud, slope=s, low_outlier_depth=d), cloud["classification"] == 2)
                                for s in V_SLOPES] for d in DEPTHS]) for name, cloud in clouds.items()}
     print("\nairborne SMRF at slope 0.125 by low-outlier depth (m), total error %:")
@@ -496,7 +669,22 @@ def print_low_outlier_depths(clouds: dict) -> None:
 
 def point_low_outliers(xyz, depth, spacings):
     """Points more than ``depth`` m below every other point within ``spacings`` times the median
-    nearest-neighbour distance in plan (a point test, instead of SMRF's 8-cell ring)."""
+    nearest-neighbour distance in plan (a point test, instead of SMRF's 8-cell ring).
+
+    Parameters
+    ----------
+    xyz : (n, 3) array
+        Points.
+    depth : float
+        How far below all its neighbours a point must lie, m.
+    spacings : float
+        The neighbourhood radius in median point spacings.
+
+    Returns
+    -------
+    (n,) bool array
+        The low outliers.
+    """
     from scipy.spatial import cKDTree
 
     tree = cKDTree(xyz[:, :2])
@@ -509,7 +697,13 @@ def point_low_outliers(xyz, depth, spacings):
 
 
 def print_point_low_outliers(clouds: dict) -> None:
-    """SMRF (its cell test off) after a point low-outlier test, the slope chosen per fold."""
+    """SMRF (its cell test off) after a point low-outlier test, the slope chosen per fold.
+
+    Parameters
+    ----------
+    clouds : dict
+        Sample name -> Cloud (class 2 = ground).
+    """
     print("\npoint low-outlier test (depth m, radius in point spacings) then SMRF, slope chosen per fold:")
     for depth, spacings in ((1.0, 2), (1.0, 3), (1.0, 4), (2.0, 3), (0.5, 3)):
         tables = {}
@@ -544,7 +738,21 @@ SEGMENT_GRID = {
 
 def segment_errors(xyz: np.ndarray, truth: np.ndarray) -> np.ndarray:
     """Total error (%) of the airborne SMRF with the terrain-segment test over SEGMENT_GRID (itertools.product
-    order); the test's labels are the shipped code's (the two SMRF masks, then segment_gradients)."""
+    order); the test's labels are the shipped code's (the two SMRF masks, then segment_gradients).
+
+    Parameters
+    ----------
+    xyz : (n, 3) array
+        One sample's points.
+    truth : (n,) bool array
+        Its ground points.
+
+    Returns
+    -------
+    array
+        Total error %, one axis per setting of SEGMENT_GRID (NaN where the terrain slope is not
+        steeper than the slope).
+    """
     from curbside.ground.segments import segment_gradients
 
     g = SEGMENT_GRID
@@ -577,7 +785,15 @@ def _loo_rows(tables: dict, grid: dict, extra: dict | None = None):
 def print_segments(clouds: dict, cache: Path | None) -> None:
     """The slope alone (the shipped protocol before the segment test) and SMRF with the terrain-segment
     test, both with the plane refinement, each with its settings chosen on the other four samples; then
-    the same with the AHN tile (its producer's class 2 as truth) added to every fold's choice."""
+    the same with the AHN tile (its producer's class 2 as truth) added to every fold's choice.
+
+    Parameters
+    ----------
+    clouds : dict
+        Sample name -> Cloud (class 2 = ground).
+    cache : Path or None
+        npz file keeping the per-sample tables (a rerun only re-prints).
+    """
     cached = dict(np.load(cache)) if cache and cache.exists() else {}
     shape = tuple(len(v) for v in SEGMENT_GRID.values())
     ahn = curbside.read(SHARED / "ahn" / "ahn_2386_9702.laz")
