@@ -231,6 +231,12 @@ def test_a_tiled_airborne_run_falls_back_to_the_previous_airborne_smrf_as_a_whol
     warned = " ".join(r.getMessage() for r in caplog.records)
     assert "the tiles get the previous airborne SMRF as a whole (slope 0.125" in warned
     assert np.array_equal(by_key(curbside.read(out)), by_key(curbside.read(plain)))
+    # --method auto on an airborne tile picks the airborne settings and falls back the same way
+    auto = tmp_path / "auto.laz"
+    assert main(["ground", str(sheets), str(auto), "--data-kind", "airborne_tile", "--tile", "64", "--json"]) == 0
+    summary = json.loads(capsys.readouterr().out)
+    assert summary["params"] == dataclasses.asdict(AIRBORNE_TILED_SMRF) and "airborne tile -> SMRF" in summary["why"]
+    assert np.array_equal(by_key(curbside.read(auto)), by_key(curbside.read(plain)))
     # an option given is kept on top of the fallback, and the text output spells the parameters used
     assert main(["ground", str(sheets), str(tmp_path / "t.laz"), "--preset", "airborne", "--smrf-threshold", "0.4",
                  "--tile", "64"]) == 0
