@@ -49,3 +49,17 @@ def test_isprs_mean_total_error_of_smrf_is_below_3_3_percent():
         cloud = curbside.read(shared_file(f"isprs/{sample}-utm.laz"))
         errors.append(ground_errors(classify_ground(cloud, "smrf", ISPRS_SMRF).mask, cloud["classification"])["total_error"])
     assert np.mean(errors) < 3.3, errors  # 3.53 without the terrain-segment test
+
+
+def test_isprs_mean_total_error_of_the_tiled_fallback_is_below_3_7_percent():
+    """What a tiled airborne run runs (the tile engine equals the untiled run of the same settings,
+    test_cli_tiled.py): the previous airborne SMRF, measured 3.53 % mean in-sample (3.71 % leave-one-out,
+    benchmarks/ground_loo.py --tiled)."""
+    from curbside.ground.params import AIRBORNE_TILED_SMRF
+
+    errors = []
+    for sample in sorted(BOUNDS):
+        cloud = curbside.read(shared_file(f"isprs/{sample}-utm.laz"))
+        mask = classify_ground(cloud, "smrf", AIRBORNE_TILED_SMRF).mask
+        errors.append(ground_errors(mask, cloud["classification"])["total_error"])
+    assert np.mean(errors) < 3.7, errors
