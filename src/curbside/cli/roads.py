@@ -9,7 +9,13 @@ from .args import add_max_memory, apply_max_memory, emit_summary, workers
 
 
 def add_parser(sub) -> None:
-    """Register ``curbside roads``; its parameter options come from :mod:`curbside.roads.params`."""
+    """Register ``curbside roads``; its parameter options come from :mod:`curbside.roads.params`.
+
+    Parameters
+    ----------
+    sub : argparse subparsers action
+        ``curbside``'s subcommands.
+    """
     from ..roads import params as road_params  # light: no numba at start-up
 
     parser = sub.add_parser("roads", help="split ground into road, sidewalk and curb; curb maps over a ride",
@@ -44,7 +50,18 @@ def add_parser(sub) -> None:
 
 
 def run(args) -> int:
-    """Split a frame into a classified cloud, or a folder of frames / a pcap into OUT (exit code 0)."""
+    """Split a frame into a classified cloud, or a folder of frames / a pcap into OUT (exit code 0).
+
+    Parameters
+    ----------
+    args : argparse.Namespace
+        The parsed command line.
+
+    Returns
+    -------
+    int
+        Exit status.
+    """
     from ..errors import InputFileError, ParameterError
     from ..roads import params as road_params
 

@@ -25,13 +25,36 @@ from .surface import fit_road_surface, surface_height
 log = logging.getLogger(__name__)
 
 def n_segments(p) -> int:
-    """Segments along an axis over the split's extent (``2 max_along / segment_length``)."""
+    """Segments along an axis over the split's extent (``2 max_along / segment_length``).
+
+    Parameters
+    ----------
+    p : SplitParams
+        Its ``max_along`` and ``segment_length``.
+
+    Returns
+    -------
+    int
+    """
     return int(np.ceil(2 * p.max_along / p.segment_length))
 
 
 def segments_along(s: np.ndarray, d: np.ndarray, p):
     """Each point's segment along an axis (-1 off the analysed extent), and whether it lies within
-    ``seed_band`` of the axis."""
+    ``seed_band`` of the axis.
+
+    Parameters
+    ----------
+    s, d : (N,) arrays
+        Points along and across the axis, m.
+    p : SplitParams
+        Its extent, segment length and ``seed_band``.
+
+    Returns
+    -------
+    seg : (N,) int array
+    near : (N,) bool array
+    """
     n_seg = n_segments(p)
     with np.errstate(invalid="ignore"):
         ok = np.isfinite(s) & (np.abs(s) < p.max_along)
@@ -43,7 +66,24 @@ def segments_along(s: np.ndarray, d: np.ndarray, p):
 
 def segment_on_road(seg: np.ndarray, near: np.ndarray, cls: np.ndarray, p) -> np.ndarray:
     """Per segment of a split, whether its axis runs on road: most ground within ``seed_band`` of it
-    is road (NaN: too few points to tell)."""
+    is road (NaN: too few points to tell).
+
+    Parameters
+    ----------
+    seg : (N,) int array
+        Each ground point's segment (-1 off the extent).
+    near : (N,) bool array
+        Whether it lies within ``seed_band`` of the axis.
+    cls : (N,) array
+        Its class from the split.
+    p : SplitParams
+        The split's parameters.
+
+    Returns
+    -------
+    (n_segments,) float array
+        1, 0 or NaN.
+    """
     n_seg = n_segments(p)
     total = np.bincount(seg[near], minlength=n_seg)
     road = np.bincount(seg[near], cls[near] == classes.ROAD, minlength=n_seg)
@@ -81,13 +121,39 @@ def reach_along(on_road: np.ndarray, p, joins: Callable | None = None) -> tuple[
     """How far from the sensor an axis stays on road, forward (+s) and backward (-s). ``on_road`` is 1,
     0 or NaN (unseen: the blind circle under the sensor, a car); up to two unseen segments and, after
     the first road segment, one off-road segment are passed over, where ``joins(a, b, gap)`` (if
-    given) says the road segments a and b either side of the off-road one ``gap`` are one surface."""
+    given) says the road segments a and b either side of the off-road one ``gap`` are one surface.
+
+    Parameters
+    ----------
+    on_road : (n_segments,) float array
+        Per segment 1, 0 or NaN (:func:`segment_on_road`).
+    p : SplitParams
+        Its segment length.
+    joins : callable, optional
+        ``joins(a, b, gap) -> bool``.
+
+    Returns
+    -------
+    forward, backward : float
+        Reach, m.
+    """
     return tuple(reach * p.segment_length for _, reach in _walk_out(on_road, stop_at_first_miss=True, joins=joins))
 
 
 def reached_segments(on_road: np.ndarray) -> np.ndarray:
     """Segments :func:`reach_along` may look at: those up to the third unseen or second off-road one in a
-    row on each side of the sensor (a superset is fine: it only decides what to compute)."""
+    row on each side of the sensor (a superset is fine: it only decides what to compute).
+
+    Parameters
+    ----------
+    on_road : (n_segments,) float array
+        Per segment 1, 0 or NaN.
+
+    Returns
+    -------
+    array of int
+        Segment indices.
+    """
     out = np.zeros(on_road.size, bool)
     for visited, _ in _walk_out(on_road, stop_at_first_miss=False):
         out[visited] = True
@@ -355,7 +421,22 @@ WALK_BEHIND_CURB = 4.0
 def band_distance(run, sign: float, p) -> np.ndarray:
     """Per point, its lateral distance outside a run's road band: |d| beyond the run's curb offset on
     that side at the point's segment (0 inside the road; the axis itself where no curb was found);
-    inf behind the ray (``sign * s <= 0``) and off the run's analysed ground."""
+    inf behind the ray (``sign * s <= 0``) and off the run's analysed ground.
+
+    Parameters
+    ----------
+    run : object
+        A run along a candidate axis (its points' s, d, segments and curb offsets).
+    sign : float
+        +1 forward along the axis, -1 backward.
+    p : SplitParams
+        The split's parameters.
+
+    Returns
+    -------
+    (N,) float array
+        m.
+    """
     s, d = run.s, run.d
     n_seg = n_segments(p)
     seg, _ = segments_along(s, d, p)
@@ -452,14 +533,38 @@ class CandidateAxes:
         self._road = self.main_cls == classes.ROAD
 
     def along(self, direction: np.ndarray):
-        """(s, d, segment, near the axis) of the ground points along an axis (as :func:`segments_along`)."""
+        """(s, d, segment, near the axis) of the ground points along an axis (as :func:`segments_along`).
+
+        Parameters
+        ----------
+        direction : (2,) array
+            Unit plan direction of the axis through the sensor.
+
+        Returns
+        -------
+        s, d : (N,) arrays
+        seg : (N,) int array
+        near : (N,) bool array
+        """
         p = self.p
         return _along_kernel(self._x, self._y, float(direction[0]), float(direction[1]), float(p.max_along),
                              float(p.segment_length), n_segments(p), float(p.seed_band))
 
     def main_along(self, seg: np.ndarray, near: np.ndarray):
         """Per segment of an axis, what the main axis found along it: sidewalk or curb (a plateau
-        beside the main road is smooth too, and a run along it would call it road), or mostly road."""
+        beside the main road is smooth too, and a run along it would call it road), or mostly road.
+
+        Parameters
+        ----------
+        seg : (N,) int array
+            Each ground point's segment along the axis.
+        near : (N,) bool array
+            Whether it lies near the axis.
+
+        Returns
+        -------
+        raised, road : (n_segments,) bool arrays
+        """
         total, raised, road = _near_counts(seg, near, self._raised, self._road, n_segments(self.p))
         total = np.maximum(total, 1)
         return raised > 0.3 * total, road > 0.5 * total

@@ -42,7 +42,17 @@ def own_curbs(raw: np.ndarray, line: np.ndarray, present: np.ndarray, tolerance:
 
 
 def smooth_presence(present: np.ndarray) -> np.ndarray:
-    """Flip a lone known segment that disagrees with both known neighbours; fill unknowns from the nearest known."""
+    """Flip a lone known segment that disagrees with both known neighbours; fill unknowns from the nearest known.
+
+    Parameters
+    ----------
+    present : (n,) float array
+        Per segment 1, 0 or NaN (unknown).
+
+    Returns
+    -------
+    (n,) bool array
+    """
     known = np.flatnonzero(np.isfinite(present))
     out = np.zeros(present.shape, bool)
     if known.size == 0:
@@ -68,6 +78,19 @@ def consistent_curb_runs(curb: np.ndarray, min_run: int = 3, tolerance: float = 
     runs down one road ahead and into another behind, and the fit follows whichever holds the segments
     nearest the sensor. A kerb that drifts steadily across the axis (a road skewed to it, a taper)
     is a run too: each curb continues the step of the two before it.
+
+    Parameters
+    ----------
+    curb : (n,) float array
+        Per segment its curb offset, m (NaN: none).
+    min_run : int, optional
+        Fewest consecutive segments of a run.
+    tolerance : float, optional
+        Largest disagreement with a neighbour, m.
+
+    Returns
+    -------
+    (n,) bool array
     """
     out = np.zeros(curb.size, bool)
     g = 0

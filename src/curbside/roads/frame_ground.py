@@ -75,7 +75,20 @@ class CorridorGround:
 def ground_function(method: str = "csf", params=None) -> Callable[[Cloud], np.ndarray]:
     """A picklable function cloud -> boolean ground mask: 'csf', 'smrf' (curbside.ground) or 'column'
     (an existing classification: the ground family is ground). 'csf' without ``params``: CSF on the
-    road corridor only (:class:`CorridorGround`), a coarse cloth outside."""
+    road corridor only (:class:`CorridorGround`), a coarse cloth outside.
+
+    Parameters
+    ----------
+    method : str, optional
+        ``"csf"``, ``"smrf"`` or ``"column"``.
+    params : optional
+        The ground method's parameters; None: its defaults (``"csf"``: the corridor CSF).
+
+    Returns
+    -------
+    callable
+        Cloud -> (N,) bool array.
+    """
     if method == "column":
         return ColumnGround()
     if method not in METHODS:
@@ -86,5 +99,19 @@ def ground_function(method: str = "csf", params=None) -> Callable[[Cloud], np.nd
 
 
 def corridor_ground(params=None, coarse=None, corridor: tuple[float, float] = CORRIDOR) -> CorridorGround:
-    """:class:`CorridorGround` with these CSF parameters (fine inside the corridor, coarse outside)."""
+    """:class:`CorridorGround` with these CSF parameters (fine inside the corridor, coarse outside).
+
+    Parameters
+    ----------
+    params : CSFParams, optional
+        The fine cloth inside the corridor (None: its defaults).
+    coarse : CSFParams, optional
+        The cloth outside (None: the default coarse one).
+    corridor : tuple of 2 floats, optional
+        The corridor's extent, m.
+
+    Returns
+    -------
+    CorridorGround
+    """
     return CorridorGround(params, coarse, corridor)

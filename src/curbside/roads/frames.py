@@ -12,7 +12,17 @@ FRAME_EXTENSIONS = (".bin", ".las", ".laz", ".pcd", ".ply")
 
 
 def read_frame(path) -> Cloud:
-    """One frame; KITTI scans are read without their label files (those are the truth, not input)."""
+    """One frame; KITTI scans are read without their label files (those are the truth, not input).
+
+    Parameters
+    ----------
+    path : path-like
+        A frame file (KITTI .bin, LAS/LAZ, PLY, ...).
+
+    Returns
+    -------
+    Cloud
+    """
     path = Path(path)
     if path.suffix.lower() == ".bin":
         from ..io.kitti import read_bin
@@ -22,7 +32,17 @@ def read_frame(path) -> Cloud:
 
 
 def list_frames(folder) -> list[Path]:
-    """Frame files of a folder (or of its velodyne/ sub-folder, the simulator's and KITTI's layout), by name."""
+    """Frame files of a folder (or of its velodyne/ sub-folder, the simulator's and KITTI's layout), by name.
+
+    Parameters
+    ----------
+    folder : path-like
+        The folder.
+
+    Returns
+    -------
+    list of Path
+    """
     folder = Path(folder)
     if (folder / "velodyne").is_dir():
         folder = folder / "velodyne"
@@ -33,7 +53,20 @@ def list_frames(folder) -> list[Path]:
 
 
 def iter_input_frames(path):
-    """(frames, count, names) of a folder of frames or a Velodyne .pcap (one frame per rotation)."""
+    """(frames, count, names) of a folder of frames or a Velodyne .pcap (one frame per rotation).
+
+    Parameters
+    ----------
+    path : path-like
+        A folder of frames or a ``.pcap``.
+
+    Returns
+    -------
+    frames : iterator of (name, Cloud)
+    count : int or None
+        None for a pcap (not known before it is read).
+    names : list of str or None
+    """
     path = Path(path)
     if path.is_dir():
         files = list_frames(path)

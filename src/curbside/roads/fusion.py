@@ -36,7 +36,17 @@ class SplitSummary:
 
     @classmethod
     def of(cls, split) -> "SplitSummary":
-        """The summary of a :class:`~curbside.roads.split.FrameSplit` (which is left as it is)."""
+        """The summary of a :class:`~curbside.roads.split.FrameSplit` (which is left as it is).
+
+        Parameters
+        ----------
+        split : FrameSplit
+            The frame's split.
+
+        Returns
+        -------
+        SplitSummary
+        """
         return cls(split.status, split.sides, split.segment_centers, split.segment_curb, split.segment_present,
                    split.segment_observed, split.segment_walk_extent, split.segment_road_end, split.segment_end_kind)
 

@@ -36,7 +36,21 @@ def _solve_normal(G, b):
 
 @njit(cache=True)
 def fit_rows(A, z, rows):
-    """Least-squares coefficients of ``z[rows] ~ A[rows]``."""
+    """Least-squares coefficients of ``z[rows] ~ A[rows]``.
+
+    Parameters
+    ----------
+    A : (n, m) array
+        Design matrix.
+    z : (n,) array
+        Observations.
+    rows : array of int
+        The rows fitted.
+
+    Returns
+    -------
+    (m,) array
+    """
     m = A.shape[1]
     G = np.zeros((m, m))
     b = np.zeros(m)
@@ -112,7 +126,21 @@ def best_hinge(x, y, knots):
     """The hinge ``y = slope * max(x - knot, 0)`` of least squared error over the candidate ``knots``:
     (index of the knot, slope, squared error). Each knot's slope has a closed form; one pass per knot,
     where a numpy expression per knot cost more in calls than in arithmetic. Every knot must leave
-    some ``x`` beyond it."""
+    some ``x`` beyond it.
+
+    Parameters
+    ----------
+    x, y : (n,) arrays
+        The samples.
+    knots : (k,) array
+        Candidate knots.
+
+    Returns
+    -------
+    index : int
+    slope : float
+    error : float
+    """
     best, best_k, best_slope = np.inf, -1, np.nan
     for k in range(knots.shape[0]):
         xy = 0.0

@@ -19,7 +19,19 @@ INTENSITY_NOISE_MAX = 0.10
 
 
 def point_intensity(cloud: Cloud, gidx: np.ndarray) -> np.ndarray | None:
-    """Return intensity of the ground points as float (reflectance if the cloud has it), None if absent."""
+    """Return intensity of the ground points as float (reflectance if the cloud has it), None if absent.
+
+    Parameters
+    ----------
+    cloud : Cloud
+        The frame.
+    gidx : array of int
+        Its ground points.
+
+    Returns
+    -------
+    (len(gidx),) float array or None
+    """
     for name in ("reflectance", "intensity"):
         v = cloud.get(name)
         if v is not None:
@@ -70,6 +82,15 @@ def intensity_noise(stats) -> float:
 
     A calibrated sensor gives a few per cent on one surface; an uncalibrated or random channel gives
     tens of per cent, and then intensity cannot show where a material changes.
+
+    Parameters
+    ----------
+    stats : CellStats
+        The frame's strip cells.
+
+    Returns
+    -------
+    float
     """
     q = stats.intensity
     if not np.isfinite(q).any():
@@ -80,7 +101,22 @@ def intensity_noise(stats) -> float:
 
 
 def road_intensity(stats, centers: np.ndarray, p: SplitParams) -> tuple[int, float]:
-    """(cells, median lower-quartile intensity) of the level cells within ``seed_band`` of the axis."""
+    """(cells, median lower-quartile intensity) of the level cells within ``seed_band`` of the axis.
+
+    Parameters
+    ----------
+    stats : CellStats
+        The frame's strip cells.
+    centers : (K,) array
+        Lateral strip centres, m.
+    p : SplitParams
+        Its ``seed_band``.
+
+    Returns
+    -------
+    cells : int
+    intensity : float
+    """
     K = stats.intensity.shape[-1]
     return road_cell_intensity(stats.valid.reshape(-1, K), stats.level.reshape(-1, K), stats.intensity.reshape(-1, K),
                                centers < p.seed_band, p.min_step)

@@ -110,12 +110,28 @@ PARTS = (SplitParams, BranchParams, FusionParams)
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    """Add one option per field of :class:`SplitParams`, :class:`BranchParams` and :class:`FusionParams`."""
+    """Add one option per field of :class:`SplitParams`, :class:`BranchParams` and :class:`FusionParams`.
+
+    Parameters
+    ----------
+    parser : argparse.ArgumentParser
+        The parser.
+    """
     for cls in PARTS:
         _add_arguments(parser, cls)
 
 
 def from_args(args: argparse.Namespace) -> RoadParams:
-    """:class:`RoadParams` from arguments parsed with :func:`add_arguments` (validated; a bad value names its option)."""
+    """:class:`RoadParams` from arguments parsed with :func:`add_arguments` (validated; a bad value names its option).
+
+    Parameters
+    ----------
+    args : argparse.Namespace
+        Parsed arguments.
+
+    Returns
+    -------
+    RoadParams
+    """
     split, branch, fusion = (_from_args(cls, args) for cls in PARTS)
     return RoadParams(split=split, branch=branch, fusion=fusion)

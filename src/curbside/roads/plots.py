@@ -10,7 +10,19 @@ from ..report.furniture import save_figure
 
 
 def axis_label(name: str, origin: float) -> str:
-    """'x (m)', 'x - 121000 (m)' or 'x + 80 (m)': the offset a plot's coordinates are shown from."""
+    """'x (m)', 'x - 121000 (m)' or 'x + 80 (m)': the offset a plot's coordinates are shown from.
+
+    Parameters
+    ----------
+    name : str
+        The axis name.
+    origin : float
+        The offset subtracted from the coordinates.
+
+    Returns
+    -------
+    str
+    """
     shift = round(float(origin))
     if shift == 0:
         return f"{name} (m)"
@@ -142,7 +154,21 @@ def sidewalk_width_plot(arc: np.ndarray, widths: dict[str, np.ndarray], offsets:
 
 
 def confusion_plot(tables: dict[str, dict], path, title: str = "sidewalk presence per frame") -> Path:
-    """One 2x2 confusion matrix per side in the paper's layout (rows actual, columns predicted)."""
+    """One 2x2 confusion matrix per side in the paper's layout (rows actual, columns predicted).
+
+    Parameters
+    ----------
+    tables : dict of dict
+        Per side, its presence table.
+    path : path-like
+        The figure written.
+    title : str, optional
+        The figure's title.
+
+    Returns
+    -------
+    Path
+    """
     plt = _pyplot()
     fig, axes = plt.subplots(1, len(tables), figsize=(5 * max(len(tables), 1), 4.2))
     axes = np.atleast_1d(axes)

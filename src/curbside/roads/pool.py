@@ -20,7 +20,21 @@ IN_FLIGHT_PER_WORKER = 4
 def in_order(function: Callable, jobs: Iterable[tuple], workers: int = 1) -> Iterator[tuple]:
     """Yield ``(context, function(job))`` for each ``(context, job)`` of ``jobs``, in order; with
     ``workers`` > 1 from a process pool (:func:`process_pool`) with a few jobs in flight, so a long
-    ride never sits in memory (``jobs`` is read lazily either way)."""
+    ride never sits in memory (``jobs`` is read lazily either way).
+
+    Parameters
+    ----------
+    function : callable
+        Applied to each job (picklable where ``workers`` > 1).
+    jobs : iterable of (context, job)
+        Read lazily.
+    workers : int, optional
+        Processes.
+
+    Yields
+    ------
+    (context, result)
+    """
     # more processes than cores run no faster, and each one (and each job in flight) holds a
     # frame's arrays: --workers 1000000000 must not read the whole ride ahead
     workers = max(1, min(int(workers), os.cpu_count() or 1))
@@ -45,5 +59,15 @@ def in_order(function: Callable, jobs: Iterable[tuple], workers: int = 1) -> Ite
 
 def process_pool(workers: int) -> ProcessPoolExecutor:
     """The tile engine's worker pool (fresh forkserver workers: a fork would copy the LAZ codec's and
-    numba's thread pools in whatever state their locks are)."""
+    numba's thread pools in whatever state their locks are).
+
+    Parameters
+    ----------
+    workers : int
+        Processes.
+
+    Returns
+    -------
+    concurrent.futures.ProcessPoolExecutor
+    """
     return worker_pool(workers)

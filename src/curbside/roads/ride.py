@@ -187,7 +187,19 @@ def _ride_result(records: list[FrameRecord], poses: Poses | None, track, params,
 
 def first_pass_path(out_dir: Path, name: str) -> Path:
     """Where a frame of a ride with poses waits between the two passes: a temporary name of this
-    process (``.NAME.pPID_firstpass.tmp.laz``), which a later run removes if this one is killed."""
+    process (``.NAME.pPID_firstpass.tmp.laz``), which a later run removes if this one is killed.
+
+    Parameters
+    ----------
+    out_dir : Path
+        The ride's output folder.
+    name : str
+        The frame's name.
+
+    Returns
+    -------
+    Path
+    """
     return Path(out_dir) / f"{temp_prefix(name)}firstpass.tmp.laz"
 
 
@@ -281,7 +293,15 @@ class RideOutputs(ExitStack):
 
     def frame(self, rec: FrameRecord, cloud: Cloud) -> None:
         """A frame of the first pass: georeferenced with its pose, written under its final name
-        (no poses) or a temporary one until the second pass relabels it (poses)."""
+        (no poses) or a temporary one until the second pass relabels it (poses).
+
+        Parameters
+        ----------
+        rec : FrameRecord
+            The frame's record.
+        cloud : Cloud
+            The frame, classified.
+        """
         if rec.pose is not None:
             cloud = cloud.transformed(rec.pose[:3, :3], rec.pose[:3, 3])
             cloud.crs = self.crs
@@ -298,7 +318,15 @@ class RideOutputs(ExitStack):
         self.written.add(f"{rec.name}.laz")
 
     def keep(self, rec: FrameRecord, cloud: Cloud) -> None:
-        """The ride's products from a finished frame: the streamed ride.laz and the top view's sample."""
+        """The ride's products from a finished frame: the streamed ride.laz and the top view's sample.
+
+        Parameters
+        ----------
+        rec : FrameRecord
+            The frame's record.
+        cloud : Cloud
+            The frame, classified (world coordinates).
+        """
         if rec.pose is not None:
             if self._ride_laz is None:
                 tmp = self.enter_context(atomic_output(self.out_dir / "ride.laz"))

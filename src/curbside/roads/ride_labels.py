@@ -46,6 +46,16 @@ def walk_bands(result) -> dict[str, dict[str, np.ndarray]]:
     station that had a sidewalk themselves (a frame that missed it has none) plus a metre, since a
     frame measures only the part it saw, and at least ``DEFAULT_WIDTH``: what lies beyond a
     sidewalk is a wall (not ground) or a verge, which the intensity test rejects.
+
+    Parameters
+    ----------
+    result : RideResult
+        The ride's first pass.
+
+    Returns
+    -------
+    dict
+        ``{side: {name: (F,) array}}``.
     """
     arc = np.asarray(result.arc, float)
     bands = {}
@@ -169,6 +179,16 @@ def relabel_frame_file(job) -> tuple[int, Cloud]:
     ``job`` is ``(path, pose, line, station_arc, arc, bands, params, frame_lateral, own_lateral)``:
     the frame's file, pose (4,4) and axis (M,2) or None, its station, the ride's stations, the
     :func:`walk_bands`, the parameters, every frame's lateral position and this frame's.
+
+    Parameters
+    ----------
+    job : tuple
+        As above.
+
+    Returns
+    -------
+    relabelled : int
+    cloud : Cloud
     """
     path, pose, line, station_arc, arc, bands, params, frame_lateral, own_lateral = job
     cloud = read(Path(path))

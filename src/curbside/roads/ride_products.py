@@ -30,7 +30,17 @@ FRAME_COLUMNS = ["frame", "side", "status", "sidewalk", "curb_offset", "curb_hei
 
 
 def frame_rows(result: RideResult) -> list[dict]:
-    """Rows of frames.csv: one per frame and side; with poses, sidewalk/curb are the fused values."""
+    """Rows of frames.csv: one per frame and side; with poses, sidewalk/curb are the fused values.
+
+    Parameters
+    ----------
+    result : RideResult
+        The ride.
+
+    Returns
+    -------
+    list of dict
+    """
     rows = []
     for i, r in enumerate(result.frames):
         for side in SIDES:
@@ -58,7 +68,19 @@ def _fmt(v) -> str:
 
 
 def write_frames_csv(rows: list[dict], path) -> Path:
-    """frames.csv (:data:`FRAME_COLUMNS`) from :func:`frame_rows`, written atomically."""
+    """frames.csv (:data:`FRAME_COLUMNS`) from :func:`frame_rows`, written atomically.
+
+    Parameters
+    ----------
+    rows : list of dict
+        From :func:`frame_rows`.
+    path : path-like
+        The file.
+
+    Returns
+    -------
+    Path
+    """
     with atomic_output(path) as tmp:
         with open(tmp, "w", newline="") as fh:
             w = csv.DictWriter(fh, fieldnames=FRAME_COLUMNS)
@@ -69,7 +91,22 @@ def write_frames_csv(rows: list[dict], path) -> Path:
 
 def curb_lines(result: RideResult, left: np.ndarray | None = None, level: np.ndarray | None = None) -> dict[str, list[np.ndarray]]:
     """Per side, runs of world-frame curb points (M,3) where a sidewalk was found (fused values);
-    ``left`` and ``level`` (:func:`left_normals`, :func:`road_levels`) where the caller has them."""
+    ``left`` and ``level`` (:func:`left_normals`, :func:`road_levels`) where the caller has them.
+
+    Parameters
+    ----------
+    result : RideResult
+        The ride.
+    left : (F, 3) array, optional
+        :func:`left_normals`.
+    level : (F,) array, optional
+        :func:`road_levels`.
+
+    Returns
+    -------
+    dict
+        ``{side: [(M, 3) array, ...]}``.
+    """
     lines: dict[str, list[np.ndarray]] = {}
     left = left_normals(result) if left is None else left
     level = road_levels(result) if level is None else level
@@ -99,6 +136,17 @@ def left_normals(result: RideResult, reach: float = 1.0) -> np.ndarray:
     wobbles by degrees and a swerve turns it by tens, which at 10 m swings a curb point by metres
     and draws hooks in the line. Frames without a pose (or a ride too short) fall back to their
     heading.
+
+    Parameters
+    ----------
+    result : RideResult
+        The ride.
+    reach : float, optional
+        Distance either side along the track, m.
+
+    Returns
+    -------
+    (F, 3) array
     """
     n = len(result.frames)
     out = np.zeros((n, 3))
@@ -126,14 +174,37 @@ ROAD_LEVEL_REACH = 6.0  # m around the sensor
 
 def road_level(cloud: Cloud, classification: np.ndarray) -> float:
     """The road's height below a frame's sensor: the median z of its road points within
-    :data:`ROAD_LEVEL_REACH` of it (sensor frame), NaN where fewer than 10."""
+    :data:`ROAD_LEVEL_REACH` of it (sensor frame), NaN where fewer than 10.
+
+    Parameters
+    ----------
+    cloud : Cloud
+        The frame, sensor frame.
+    classification : (N,) array
+        Its classes.
+
+    Returns
+    -------
+    float
+        m (negative: below the sensor).
+    """
     road = classification == classes.ROAD
     road &= np.hypot(cloud.xyz[:, 0], cloud.xyz[:, 1]) < ROAD_LEVEL_REACH
     return float(np.median(cloud.xyz[road, 2])) if road.sum() >= 10 else float("nan")
 
 
 def road_levels(result: RideResult) -> np.ndarray:
-    """Each frame's road level below its sensor; frames that saw too little road take the ride's median."""
+    """Each frame's road level below its sensor; frames that saw too little road take the ride's median.
+
+    Parameters
+    ----------
+    result : RideResult
+        The ride.
+
+    Returns
+    -------
+    (F,) array
+    """
     levels = np.array([r.road_level for r in result.frames], float)
     known = np.isfinite(levels)
     return np.where(known, levels, float(np.median(levels[known])) if known.any() else 0.0)
@@ -205,7 +276,17 @@ def _signed_area(ring: np.ndarray) -> float:
 
 def ride_features(result: RideResult) -> tuple[list[dict], list[dict]]:
     """GeoJSON-like features of a ride in the poses' CRS: curb LineStrings (per side and run) and
-    sidewalk Polygons with their width along them."""
+    sidewalk Polygons with their width along them.
+
+    Parameters
+    ----------
+    result : RideResult
+        The ride.
+
+    Returns
+    -------
+    curbs, sidewalks : list of dict
+    """
     left = left_normals(result)
     level = road_levels(result)
     lines = curb_lines(result, left, level)
@@ -286,7 +367,21 @@ def write_geopackages(features, out_dir: Path, crs) -> list[Path]:
     :func:`curbside.io.vector.write_vector`) from :func:`ride_features`. Without a CRS (a KITTI
     sequence's poses: metres from its first scan) they hold the poses' own coordinates, with no
     spatial reference and ``frame: "sensor"`` on each feature: a GIS opens them in a local frame
-    (RFC 7946 GeoJSON cannot carry one; the ride has warned that the poses name no CRS)."""
+    (RFC 7946 GeoJSON cannot carry one; the ride has warned that the poses name no CRS).
+
+    Parameters
+    ----------
+    features : tuple of 2 lists
+        From :func:`ride_features`.
+    out_dir : Path
+        The folder.
+    crs : pyproj.CRS or None
+        The poses' CRS.
+
+    Returns
+    -------
+    list of Path
+    """
     from ..io.vector import write_vector  # pyogrio and shapely, only for a ride with poses
 
     return [write_vector(feats, Path(out_dir) / f"{name}.gpkg", crs, layer=name)
@@ -300,7 +395,20 @@ MANIFEST = "curbside_roads.json"  # what the last `curbside roads` run wrote int
 def replace_manifest(out_dir: Path, written: set[str]) -> list[str]:
     """Record this run's files; remove the files an earlier run into the same folder wrote and this
     one did not (a shorter ride, a run without poses): they would pass for this run's results. Only
-    files an earlier manifest lists are removed, never anything else in the folder."""
+    files an earlier manifest lists are removed, never anything else in the folder.
+
+    Parameters
+    ----------
+    out_dir : Path
+        The folder.
+    written : set of str
+        The names this run wrote.
+
+    Returns
+    -------
+    list of str
+        The names removed.
+    """
     path = out_dir / MANIFEST
     stale = []
     if path.is_file():

@@ -131,7 +131,17 @@ class FrameSplit:
     branches: tuple[float, ...] = ()  # side-road axis directions found (rad, sensor frame)
 
     def apply(self, cloud: Cloud) -> Cloud:
-        """A copy of ``cloud`` with the new classification."""
+        """A copy of ``cloud`` with the new classification.
+
+        Parameters
+        ----------
+        cloud : Cloud
+            The frame split.
+
+        Returns
+        -------
+        Cloud
+        """
         out = cloud.copy()
         out["classification"] = self.classification
         out.meta["classes_by"] = "curbside"  # the written file names the classes as curbside does
@@ -155,7 +165,17 @@ class SideRoadSplit:
 
 
 def pca_axis(xy: np.ndarray) -> np.ndarray:
-    """Main direction (unit 2-vector) of the points, oriented along +x of the sensor."""
+    """Main direction (unit 2-vector) of the points, oriented along +x of the sensor.
+
+    Parameters
+    ----------
+    xy : (N, 2) array
+        Plan points, sensor frame.
+
+    Returns
+    -------
+    (2,) array
+    """
     c = xy - xy.mean(axis=0)
     cov = c.T @ c / max(len(c) - 1, 1)
     _, vecs = np.linalg.eigh(cov)
@@ -170,6 +190,19 @@ def road_coordinates(xy: np.ndarray, axis) -> tuple[np.ndarray, np.ndarray, np.n
 
     ``axis`` is a unit 2-vector through the sensor, or a polyline (M, 2|3) in the cloud's frame
     (the trajectory near this frame); for a polyline, (s, d) are curvilinear.
+
+    Parameters
+    ----------
+    xy : (N, 2) array
+        Plan points.
+    axis : (2,) array or (M, 2 or 3) array
+        A direction or a polyline.
+
+    Returns
+    -------
+    s, d : (N,) arrays
+    origin : (2,) array
+    direction : (2,) array
     """
     axis = np.asarray(axis, dtype=np.float64)
     if axis.ndim == 1:
@@ -237,7 +270,19 @@ class FrameInput:
 
 
 def frame_input(cloud: Cloud, ground_mask) -> FrameInput:
-    """What every split of the frame shares, made once (checked inputs, the ground, its intensity)."""
+    """What every split of the frame shares, made once (checked inputs, the ground, its intensity).
+
+    Parameters
+    ----------
+    cloud : Cloud
+        The frame, sensor at the origin.
+    ground_mask : (N,) bool array
+        Its ground points.
+
+    Returns
+    -------
+    FrameInput
+    """
     ground = _check_inputs(cloud, ground_mask)
     gidx = np.flatnonzero(ground)
     xyz = cloud.xyz[gidx]
@@ -484,7 +529,21 @@ def _scan_and_label(frame: FrameInput, grid: FrameGrid, h: np.ndarray, inten, ro
 
 
 def split_main_axis(frame: FrameInput, p: SplitParams, axis) -> FrameSplit:
-    """The split along the frame's main axis (``axis`` as :func:`split_frame` takes it)."""
+    """The split along the frame's main axis (``axis`` as :func:`split_frame` takes it).
+
+    Parameters
+    ----------
+    frame : FrameInput
+        From :func:`frame_input`.
+    p : SplitParams
+        The split's parameters.
+    axis : (2,) array, (M, 2 or 3) array or None
+        As :func:`split_frame`'s.
+
+    Returns
+    -------
+    FrameSplit
+    """
     n = len(frame.labels)
     grid = _frame_grid(frame, p, axis)
     if isinstance(grid, _Unsplit):
@@ -518,6 +577,19 @@ def split_side_road(frame: FrameInput, p: SplitParams, direction: np.ndarray) ->
     crown: the lateral scan's ``off_crown`` rules, the crown's fall is not taken out for the paper's
     angles (none are computed), and its curbs keep what lies outside a line fitted through few
     segments (:func:`side_road_curbs`). Only what the search reads is kept.
+
+    Parameters
+    ----------
+    frame : FrameInput
+        From :func:`frame_input`.
+    p : SplitParams
+        The split's parameters.
+    direction : (2,) array
+        Unit plan direction of the candidate road.
+
+    Returns
+    -------
+    SideRoadSplit
     """
     grid = _frame_grid(frame, p, direction)
     if isinstance(grid, _Unsplit):
@@ -1088,12 +1160,39 @@ def _hidden_edge(strip_labels: np.ndarray, seen: np.ndarray, end_kind: np.ndarra
 
 
 def centers_of(n_strip: int, width: float) -> np.ndarray:
-    """Lateral centres of ``n_strip`` strips of ``width`` from the axis."""
+    """Lateral centres of ``n_strip`` strips of ``width`` from the axis.
+
+    Parameters
+    ----------
+    n_strip : int
+        Strips a side.
+    width : float
+        Strip width, m.
+
+    Returns
+    -------
+    (n_strip,) array
+    """
     return (np.arange(n_strip) + 0.5) * width
 
 
 def outer_edges(strip_labels: np.ndarray, centers: np.ndarray, width: float) -> np.ndarray:
-    """Lateral outer edge of the sidewalk per segment (NaN where none), over the last axis of the labels."""
+    """Lateral outer edge of the sidewalk per segment (NaN where none), over the last axis of the labels.
+
+    Parameters
+    ----------
+    strip_labels : array of int
+        Strip labels, strips along the last axis.
+    centers : (K,) array
+        Lateral strip centres, m.
+    width : float
+        Strip width, m.
+
+    Returns
+    -------
+    array of float
+        The labels' shape without the last axis.
+    """
     walk = strip_labels == StripLabel.WALK
     last = walk.shape[-1] - 1 - np.argmax(walk[..., ::-1], axis=-1)
     return np.where(walk.any(axis=-1), centers[last] + 0.5 * width, np.nan)

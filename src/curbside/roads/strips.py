@@ -274,7 +274,15 @@ def cell_statistics(cell: np.ndarray, s: np.ndarray, d: np.ndarray, h: np.ndarra
 
 
 def settle_normals(stats: CellStats, cells: np.ndarray) -> None:
-    """Compute the lazy normals of the flat ``cells`` (those without a plane stay NaN), in place."""
+    """Compute the lazy normals of the flat ``cells`` (those without a plane stay NaN), in place.
+
+    Parameters
+    ----------
+    stats : CellStats
+        The frame's strip cells (changed in place).
+    cells : array of int
+        Flat cell indices.
+    """
     cells = np.ascontiguousarray(cells, np.int64)
     _plane_normals(stats.plane_cov, stats.plane.reshape(-1), cells, stats.normal.reshape(-1, 3))
 
@@ -299,7 +307,20 @@ def _plane_normals(plane_cov, plane, cells, normal):
 @njit(cache=True)
 def bucket_order(key, n_keys):
     """Counting sort of the indices whose ``key`` is >= 0: (starts (n_keys + 1), order), the indices
-    of key k being ``order[starts[k]:starts[k + 1]]`` in increasing order."""
+    of key k being ``order[starts[k]:starts[k + 1]]`` in increasing order.
+
+    Parameters
+    ----------
+    key : (n,) int array
+        Each index's key (below 0: left out).
+    n_keys : int
+        Keys run 0..n_keys - 1.
+
+    Returns
+    -------
+    starts : (n_keys + 1,) int array
+    order : int array
+    """
     counts = np.zeros(n_keys, np.int64)
     for i in range(key.shape[0]):
         if key[i] >= 0:
@@ -489,7 +510,19 @@ def _four_ranks(v, k1, k2, k3, k4):
 
 @njit(cache=True)
 def kth_smallest(v, k):
-    """The k-th smallest entry of ``v`` (reordered in place)."""
+    """The k-th smallest entry of ``v`` (reordered in place).
+
+    Parameters
+    ----------
+    v : 1-D array
+        Reordered in place.
+    k : int
+        0-based rank.
+
+    Returns
+    -------
+    float
+    """
     m = v.shape[0]
     if m <= _SMALL_SORT:
         for i in range(1, m):
@@ -530,6 +563,18 @@ def project_to_polyline(xy, line):
     The nearest segment is found by a walk from a first guess (the vertex nearest in x where the line
     runs monotone in x, as the trajectory does in its own sensor frame), checked against every
     segment only when the walk's answer is far from the point.
+
+    Parameters
+    ----------
+    xy : (N, 2) array
+        Plan points.
+    line : (M, 2) array
+        The polyline.
+
+    Returns
+    -------
+    arclength, offset : (N,) arrays
+    segment : (N,) int array
     """
     M = line.shape[0]
     nseg = M - 1
@@ -594,7 +639,17 @@ def _seg_dist2(line, g, px, py):
 
 
 def adjacent_angles(normal: np.ndarray) -> np.ndarray:
-    """Angle (radians) between each strip's normal and the previous strip's, along the last axis; NaN if unknown."""
+    """Angle (radians) between each strip's normal and the previous strip's, along the last axis; NaN if unknown.
+
+    Parameters
+    ----------
+    normal : (..., K, 3) array
+        Strip normals.
+
+    Returns
+    -------
+    (..., K) array
+    """
     out = np.full(normal.shape[:-1], np.nan)
     dot = np.clip(np.sum(normal[..., 1:, :] * normal[..., :-1, :], axis=-1), -1.0, 1.0)
     out[..., 1:] = np.arccos(np.abs(dot))
@@ -1312,7 +1367,18 @@ def scan_all(side_ok, cells, centers, settings, need):
 
 @njit(cache=True)
 def fill_empty_inward(rows):
-    """Per row, empty (:attr:`StripLabel.EMPTY`) entries take the nearest non-empty entry before them (else the first after)."""
+    """Per row, empty (:attr:`StripLabel.EMPTY`) entries take the nearest non-empty entry before them (else the first after).
+
+    Parameters
+    ----------
+    rows : (R, K) int array
+        Strip labels.
+
+    Returns
+    -------
+    (R, K) int array
+        A filled copy.
+    """
     out = rows.copy()
     R, K = rows.shape
     for r in range(R):
@@ -1953,6 +2019,21 @@ def label_points(points, levels, rules):
     ``half_walk`` (per point, empty = none): other-ground points that their row scanned again in
     half-segments calls paving (:func:`curbside.roads.split._half_segment_walk`): sidewalk where not road.
     Returns (classes, points just behind a curb, of them bright).
+
+    Parameters
+    ----------
+    points : PointInputs
+        Per point inputs.
+    levels : SegmentLevels
+        Per (side, segment) levels and curb lines.
+    rules : PointRules
+        The rules' thresholds.
+
+    Returns
+    -------
+    classes : (N,) array
+    behind : int
+    bright : int
     """
     road, walk, on_paving, point_curb, n_behind, n_bright = _geometry_labels(points, levels, rules)
     # A point's intensity scatters more than its cell's (a 64-beam scanner's lasers differ in gain).
@@ -2200,14 +2281,39 @@ def lower_envelope(s, d, z, frac):
 @njit(cache=True)
 def median(v):
     """``np.median`` of a NaN-free 1-D array (the same value: the middle one, or the mean of the two
-    middle ones), without numpy's per-call overhead on the small arrays of the robust fits."""
+    middle ones), without numpy's per-call overhead on the small arrays of the robust fits.
+
+    Parameters
+    ----------
+    v : 1-D array
+        NaN-free.
+
+    Returns
+    -------
+    float
+    """
     return np.median(v)
 
 
 @njit(cache=True)
 def neighbour_intensity_noise(valid, level, inten):
     """``split._intensity_noise``'s rule on rows of strips (R, K): (pairs, median) of the relative
-    intensity difference between neighbouring valid strips of the same level (within 2 cm)."""
+    intensity difference between neighbouring valid strips of the same level (within 2 cm).
+
+    Parameters
+    ----------
+    valid : (R, K) bool array
+        Strips with cells.
+    level : (R, K) array
+        Their levels, m.
+    inten : (R, K) array
+        Their intensities.
+
+    Returns
+    -------
+    pairs : int
+    median : float
+    """
     R, K = inten.shape
     rel = np.empty(R * max(K - 1, 0))
     m = 0

@@ -96,7 +96,20 @@ def surface_design(s: np.ndarray, d: np.ndarray, z: np.ndarray, seed_band: float
 
 
 def surface_height(coef: np.ndarray, s: np.ndarray, d: np.ndarray) -> np.ndarray:
-    """Height of the fitted surface (:func:`fit_road_surface`'s ``coef``) at along-road ``s``, lateral ``d``."""
+    """Height of the fitted surface (:func:`fit_road_surface`'s ``coef``) at along-road ``s``, lateral ``d``.
+
+    Parameters
+    ----------
+    coef : array
+        :func:`fit_road_surface`'s coefficients.
+    s, d : arrays
+        Along-road and lateral positions, m.
+
+    Returns
+    -------
+    array
+        m.
+    """
     return coef[0] + coef[1] * s + coef[2] * s * s + coef[3] * d
 
 

@@ -32,7 +32,20 @@ def road_track(trajectory: np.ndarray, half_window: float = TRACK_HALF_WINDOW) -
 
     Also returns (F,) each pose's lateral position across that course (+ left, from the first pose):
     the sideways parts of the chords, summed. Frames' axes through their own sensors are parallel,
-    so a curb seen from one frame is ``lateral[j] - lateral[i]`` further left from another."""
+    so a curb seen from one frame is ``lateral[j] - lateral[i]`` further left from another.
+
+    Parameters
+    ----------
+    trajectory : (F, 3) array
+        The poses' positions.
+    half_window : float, optional
+        The median's half window, m.
+
+    Returns
+    -------
+    track : (F, 3) array
+    lateral : (F,) array
+    """
     pos = np.asarray(trajectory, float)[:, :3, 3]
     n = len(pos)
     knots = _track_knots(pos[:, :2], TRACK_CHORD)
@@ -99,7 +112,17 @@ def _track_knots(xy: np.ndarray, chord: float) -> np.ndarray:
 
 
 def track_arc(track: np.ndarray) -> np.ndarray:
-    """Distance along a :func:`road_track` (or any (F,3) path) from its first point, m."""
+    """Distance along a :func:`road_track` (or any (F,3) path) from its first point, m.
+
+    Parameters
+    ----------
+    track : (F, 3) array
+        A path.
+
+    Returns
+    -------
+    (F,) array
+    """
     return np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(track[:, :2], axis=0), axis=1))])
 
 
@@ -117,14 +140,36 @@ class RoadAxes:
         self.tree = cKDTree(self.pos[:, :2]) if len(self.pos) else None
 
     def nearest(self, pose: np.ndarray) -> int:
-        """Index of the trajectory pose nearest ``pose`` (horizontally)."""
+        """Index of the trajectory pose nearest ``pose`` (horizontally).
+
+        Parameters
+        ----------
+        pose : (4, 4) array
+            A pose.
+
+        Returns
+        -------
+        int
+        """
         return int(self.tree.query(pose[:2, 3])[1])
 
     def axis(self, pose: np.ndarray, reach: float) -> np.ndarray | None:
         """The trajectory within ``reach`` metres (along it) of ``pose``, in that pose's sensor frame (M,2).
 
         With a track the axis has the track's shape, laid through the trajectory point nearest the
-        pose: parallel to the road through a swerve."""
+        pose: parallel to the road through a swerve.
+
+        Parameters
+        ----------
+        pose : (4, 4) array
+            A pose.
+        reach : float
+            Along the trajectory, m.
+
+        Returns
+        -------
+        (M, 2) array or None
+        """
         if self.tree is None:
             return None
         i = self.nearest(pose)
@@ -162,7 +207,17 @@ def trajectory_axis(trajectory: np.ndarray, pose: np.ndarray, reach: float,
 
 
 def weighted_median(values: np.ndarray, weights: np.ndarray) -> float:
-    """The value at which the cumulative weight (values sorted) first reaches half the total."""
+    """The value at which the cumulative weight (values sorted) first reaches half the total.
+
+    Parameters
+    ----------
+    values, weights : (n,) arrays
+        The values and their weights.
+
+    Returns
+    -------
+    float
+    """
     order = np.argsort(values)
     cw = np.cumsum(weights[order])
     return float(values[order][np.searchsorted(cw, 0.5 * cw[-1])])
