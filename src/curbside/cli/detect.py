@@ -27,7 +27,13 @@ USAGE = """curbside detect FRAMES OUT [--model baseline|pvrcnn|pointrcnn] [--wei
 
 
 def add_parser(sub) -> None:
-    """Add ``curbside detect``'s parser (its options and help) to the subparsers ``sub``."""
+    """Add ``curbside detect``'s parser (its options and help) to the subparsers ``sub``.
+
+    Parameters
+    ----------
+    sub : argparse._SubParsersAction
+        The subparsers of ``curbside`` (or of ``curbside evaluate``) the parser is added to.
+    """
     parser = sub.add_parser(
         "detect", usage=USAGE, help="3D boxes of cars and pedestrians in LiDAR frames (baseline, PV-RCNN, PointRCNN)",
         description=__doc__.split("\n\n", 1)[1], formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -55,7 +61,18 @@ def add_parser(sub) -> None:
 
 
 def run(args) -> int:
-    """Run ``curbside detect`` with the parsed ``args``; returns the exit status."""
+    """Run ``curbside detect`` with the parsed ``args``; returns the exit status.
+
+    Parameters
+    ----------
+    args : argparse.Namespace
+        The parsed command line.
+
+    Returns
+    -------
+    int
+        0; bad input raises a one-line :class:`~curbside.errors.CurbsideError` that the entry point prints.
+    """
     from ..errors import ParameterError
 
     if args.target == "train":

@@ -19,7 +19,13 @@ from .args import positive, emit_summary
 
 
 def add_parser(sub) -> None:
-    """Add ``curbside evaluate detection``'s parser (its options and help) to the subparsers ``sub``."""
+    """Add ``curbside evaluate detection``'s parser (its options and help) to the subparsers ``sub``.
+
+    Parameters
+    ----------
+    sub : argparse._SubParsersAction
+        The subparsers of ``curbside`` (or of ``curbside evaluate``) the parser is added to.
+    """
     from .. import params
     from ..evaluation.detection_params import DetectionEvalParams
 
@@ -44,7 +50,19 @@ def add_parser(sub) -> None:
 def parse_spec(spec: str) -> tuple[str, str, str | None, dict]:
     """(label, model, weights or None, options) of a ``--detector`` value
     ``[LABEL=]MODEL[:WEIGHTS][,OPTION=VALUE ...]``; the options are pointrcnn's inference fields
-    (:class:`~curbside.detection.refine_params.RefineInferenceParams`), typed by their declaration."""
+    (:class:`~curbside.detection.refine_params.RefineInferenceParams`), typed by their declaration.
+
+    Parameters
+    ----------
+    spec : str
+        One ``--detector`` value, e.g. ``"PointRCNN 1 view=pointrcnn,views=1"``.
+
+    Returns
+    -------
+    tuple
+        (label, model name, weights path or None, {option: typed value}); an unknown model, a non-numeric
+        option value or options given to another model than pointrcnn is a one-line ParameterError.
+    """
     import dataclasses
 
     from ..detection.refine_params import RefineInferenceParams
@@ -74,7 +92,18 @@ def parse_spec(spec: str) -> tuple[str, str, str | None, dict]:
 
 
 def run(args) -> int:
-    """Run ``curbside evaluate detection`` with the parsed ``args``; returns the exit status."""
+    """Run ``curbside evaluate detection`` with the parsed ``args``; returns the exit status.
+
+    Parameters
+    ----------
+    args : argparse.Namespace
+        The parsed command line.
+
+    Returns
+    -------
+    int
+        0; bad input raises a one-line :class:`~curbside.errors.CurbsideError` that the entry point prints.
+    """
     import dataclasses
     import json
     from pathlib import Path

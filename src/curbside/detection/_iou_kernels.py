@@ -11,7 +11,20 @@ from numba import njit
 
 @njit(cache=True)
 def poly_area(px, py, n):
-    """Area of the polygon of the first ``n`` vertices (``px``, ``py``), by the shoelace formula."""
+    """Area of the polygon of the first ``n`` vertices (``px``, ``py``), by the shoelace formula.
+
+    Parameters
+    ----------
+    px, py : numpy.ndarray
+        Vertex coordinates, in order round the polygon.
+    n : int
+        Vertices used.
+
+    Returns
+    -------
+    float
+        The area (absolute).
+    """
     a = 0.0
     for i in range(n):
         j = (i + 1) % n
@@ -21,7 +34,18 @@ def poly_area(px, py, n):
 
 @njit(cache=True)
 def clip_area(ca, cb):
-    """Area of the intersection of two convex counter-clockwise quads (4, 2)."""
+    """Area of the intersection of two convex counter-clockwise quads (4, 2).
+
+    Parameters
+    ----------
+    ca, cb : numpy.ndarray
+        (4, 2) corners of each quad, counter-clockwise.
+
+    Returns
+    -------
+    float
+        The intersection's area (Sutherland-Hodgman clipping of ``ca`` by each edge of ``cb``).
+    """
     # up to 8 vertices after four clips; 16 leaves room
     px = np.empty(16)
     py = np.empty(16)

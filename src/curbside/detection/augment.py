@@ -48,7 +48,18 @@ class Transform:
     rotation: float
 
     def apply_points(self, points: np.ndarray) -> np.ndarray:
-        """A copy of ``points`` (N, >=3) with x, y, z transformed; the other columns are kept."""
+        """A copy of ``points`` (N, >=3) with x, y, z transformed; the other columns are kept.
+
+        Parameters
+        ----------
+        points : numpy.ndarray
+            (N, >= 3) points.
+
+        Returns
+        -------
+        numpy.ndarray
+            (N, >= 3) float64 copy, x y z scaled, translated, then turned about z.
+        """
         out = np.array(points, dtype=np.float64, copy=True)
         c, s = np.cos(self.rotation), np.sin(self.rotation)
         xyz = out[:, :3] * self.scale + self.translation
@@ -58,7 +69,18 @@ class Transform:
         return out
 
     def apply_boxes(self, boxes) -> np.ndarray:
-        """A copy of ``boxes`` (M, 7) transformed: centres moved, sizes scaled, headings turned by ``rotation``."""
+        """A copy of ``boxes`` (M, 7) transformed: centres moved, sizes scaled, headings turned by ``rotation``.
+
+        Parameters
+        ----------
+        boxes : array_like
+            (M, 7) boxes.
+
+        Returns
+        -------
+        numpy.ndarray
+            (M, 7) the transformed boxes, yaw wrapped.
+        """
         b = as_boxes(boxes).copy()
         if len(b) == 0:
             return b
@@ -69,7 +91,21 @@ class Transform:
 
 
 def draw_transform(rng: np.random.Generator, params: AugmentParams | None = None) -> Transform:
-    """Draw one scale, translation and rotation (in the paper's order)."""
+    """Draw one scale, translation and rotation (in the paper's order).
+
+    Parameters
+    ----------
+    rng : numpy.random.Generator
+        Draws the transform.
+    params : AugmentParams, optional
+        The ranges; the paper's where None.
+
+    Returns
+    -------
+    Transform
+        Scale in [scale_min, scale_max], translation N(0, sigma) per axis with sigma drawn from
+        ``translation_sigmas``, rotation about z in [-rotation_max, rotation_max].
+    """
     p = params or AugmentParams()
     scale = float(rng.uniform(p.scale_min, p.scale_max))
     sigma = float(rng.choice(np.asarray(p.translation_sigmas, dtype=np.float64)))

@@ -38,7 +38,18 @@ class Detections:
         return len(self.boxes)
 
     def subset(self, mask) -> "Detections":
-        """The detections selected by ``mask`` (a boolean mask or indices), as new Detections."""
+        """The detections selected by ``mask`` (a boolean mask or indices), as new Detections.
+
+        Parameters
+        ----------
+        mask : array_like
+            (N,) bool, or indices into the detections.
+
+        Returns
+        -------
+        Detections
+            The selected boxes, scores and labels.
+        """
         return Detections(self.boxes[mask], self.scores[mask], self.labels[mask])
 
 
@@ -48,7 +59,18 @@ class Detector:
     name = "detector"
 
     def predict(self, points) -> Detections:
-        """Detect cars and pedestrians in one frame: ``points`` (N, >=3), x y z [reflectance] in the sensor frame."""
+        """Detect cars and pedestrians in one frame: ``points`` (N, >=3), x y z [reflectance] in the sensor frame.
+
+        Parameters
+        ----------
+        points : array_like
+            (N, >= 3) x y z [reflectance], sensor frame (checked by :func:`check_points`).
+
+        Returns
+        -------
+        Detections
+            Boxes (M, 7), scores (M,) and labels (M,) ("Car" or "Pedestrian").
+        """
         return self._predict(check_points(points))
 
     def _predict(self, points: np.ndarray) -> Detections:  # pragma: no cover - abstract
@@ -56,7 +78,18 @@ class Detector:
 
 
 def check_points(points) -> np.ndarray:
-    """(N, 4) float64 x y z reflectance; a clear error for an empty frame, a wrong shape or NaN coordinates."""
+    """(N, 4) float64 x y z reflectance; a clear error for an empty frame, a wrong shape or NaN coordinates.
+
+    Parameters
+    ----------
+    points : array_like
+        (N, >= 3) x y z [reflectance ...]; columns past the fourth are dropped, a missing reflectance is 0.
+
+    Returns
+    -------
+    numpy.ndarray
+        (N, 4) float64.
+    """
     p = np.asarray(points, dtype=np.float64)
     if p.ndim != 2 or p.shape[1] < 3:
         raise DataError(f"points: expected an (N, 4) array x y z reflectance; got shape {p.shape}")

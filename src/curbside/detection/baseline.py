@@ -96,13 +96,43 @@ class BaselineParams:
 
 
 def ground_height(points: np.ndarray, cell: float, window: int) -> np.ndarray:
-    """Ground height under each point: lowest point per cell, then a grey opening over ``window`` cells."""
+    """Ground height under each point: lowest point per cell, then a grey opening over ``window`` cells.
+
+    Parameters
+    ----------
+    points : numpy.ndarray
+        (N, >= 3) points.
+    cell : float
+        Grid cell, m.
+    window : int
+        Width of the opening, cells.
+
+    Returns
+    -------
+    numpy.ndarray
+        (N,) ground height under each point.
+    """
     return ground_heights(points, cell, (window,))[0]
 
 
 def ground_heights(points: np.ndarray, cell: float, windows) -> list[np.ndarray]:
     """:func:`ground_height` for each of ``windows`` from one lowest-point grid (a wide window removes cars; a
-    narrow one removes people but keeps a pavement's curb step, which the wide one flattens to the road)."""
+    narrow one removes people but keeps a pavement's curb step, which the wide one flattens to the road).
+
+    Parameters
+    ----------
+    points : numpy.ndarray
+        (N, >= 3) points.
+    cell : float
+        Grid cell, m.
+    windows : sequence of int
+        Widths of the openings, cells.
+
+    Returns
+    -------
+    list of numpy.ndarray
+        Per window, (N,) ground height under each point.
+    """
     from scipy import ndimage
 
     ij = np.floor(points[:, :2] / cell).astype(np.int64)
@@ -175,7 +205,20 @@ def cluster_labels(xy: np.ndarray, cell: float, far_range: float, marks=None) ->
 def fit_rectangle(xy: np.ndarray, headings: int) -> tuple[float, float, float, float, float]:
     """(cx, cy, length, width, yaw) of the smallest-area rectangle over ``headings`` trial angles in [0, pi/2).
 
-    Zhang et al.'s search-based fit with the area criterion; length is the longer side."""
+    Zhang et al.'s search-based fit with the area criterion; length is the longer side.
+
+    Parameters
+    ----------
+    xy : numpy.ndarray
+        (n, 2) the cluster's horizontal coordinates.
+    headings : int
+        Trial angles in [0, pi/2).
+
+    Returns
+    -------
+    tuple of float
+        (cx, cy, length, width, yaw) of the rectangle, length >= width.
+    """
     theta = np.arange(headings) * (np.pi / 2 / headings)
     c, s = np.cos(theta), np.sin(theta)
     u = xy[:, 0:1] * c + xy[:, 1:2] * s      # (n, headings) along the heading
@@ -253,7 +296,22 @@ class BaselineDetector(Detector):
 
     def analyse(self, points: np.ndarray) -> tuple[Detections, np.ndarray, np.ndarray]:
         """(detections, the points within reach (N, 4), their ground height (N,)): the detections and the ground
-        map a second, learned stage reuses (:mod:`curbside.detection.learned.pointrcnn`)."""
+        map a second, learned stage reuses (:mod:`curbside.detection.learned.pointrcnn`).
+
+        Parameters
+        ----------
+        points : numpy.ndarray
+            (N, 4) checked points of one frame, sensor frame.
+
+        Returns
+        -------
+        detections : Detections
+            The frame's boxes, scores and labels.
+        pts : numpy.ndarray
+            (N', 4) the points within ``max_range`` + 10 m.
+        ground : numpy.ndarray
+            (N',) their ground height under the wide opening.
+        """
         p = self.params
         pts = points[np.hypot(points[:, 0], points[:, 1]) <= p.max_range + 10.0]
         if len(pts) == 0:
@@ -263,7 +321,22 @@ class BaselineDetector(Detector):
 
     def detect_clusters(self, pts: np.ndarray, ground: np.ndarray, local: np.ndarray) -> Detections:
         """Clusters, boxes and classes of the points ``pts`` over their ground heights under the wide
-        (``ground_window``) and the narrow (``ped_ground_window``) opening (:func:`ground_heights`)."""
+        (``ground_window``) and the narrow (``ped_ground_window``) opening (:func:`ground_heights`).
+
+        Parameters
+        ----------
+        pts : numpy.ndarray
+            (N, 4) points.
+        ground : numpy.ndarray
+            (N,) ground height under the wide opening.
+        local : numpy.ndarray
+            (N,) ground height under the narrow opening.
+
+        Returns
+        -------
+        Detections
+            The boxes, scores and labels of the clusters kept as cars or pedestrians.
+        """
         p = self.params
         h = pts[:, 2] - ground
         tall_xy = pts[h > p.max_height, :2] if p.cut_tall else np.zeros((0, 2))

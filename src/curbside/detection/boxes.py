@@ -33,7 +33,20 @@ CLASSES = ("Car", "Pedestrian")
 
 
 def as_boxes(boxes, name: str = "boxes") -> np.ndarray:
-    """``boxes`` as a C-contiguous (N, 7) float64 array; a clear error for another shape, NaN or size <= 0."""
+    """``boxes`` as a C-contiguous (N, 7) float64 array; a clear error for another shape, NaN or size <= 0.
+
+    Parameters
+    ----------
+    boxes : array_like
+        (N, 7) x y z length width height yaw, or one box (7,); empty gives (0, 7).
+    name : str
+        What the error message calls them.
+
+    Returns
+    -------
+    numpy.ndarray
+        (N, 7) float64.
+    """
     arr = np.ascontiguousarray(np.asarray(boxes, dtype=np.float64))
     if arr.size == 0:
         return np.zeros((0, 7))
@@ -49,12 +62,34 @@ def as_boxes(boxes, name: str = "boxes") -> np.ndarray:
 
 
 def wrap_angle(angle):
-    """Angles wrapped to [-pi, pi)."""
+    """Angles wrapped to [-pi, pi).
+
+    Parameters
+    ----------
+    angle : float or array_like
+        Angles, radians.
+
+    Returns
+    -------
+    numpy.ndarray
+        The same angles in [-pi, pi), float64.
+    """
     return (np.asarray(angle, dtype=np.float64) + np.pi) % (2 * np.pi) - np.pi
 
 
 def bev_corners(boxes) -> np.ndarray:
-    """(N, 4, 2) bird's-eye-view corners, counter-clockwise: front-right, front-left, rear-left, rear-right."""
+    """(N, 4, 2) bird's-eye-view corners, counter-clockwise: front-right, front-left, rear-left, rear-right.
+
+    Parameters
+    ----------
+    boxes : array_like
+        (N, 7) boxes.
+
+    Returns
+    -------
+    numpy.ndarray
+        (N, 4, 2) corner x y.
+    """
     b = as_boxes(boxes)
     c, s = np.cos(b[:, 6]), np.sin(b[:, 6])
     # local corners (+l/2, -w/2), (+l/2, +w/2), (-l/2, +w/2), (-l/2, -w/2): counter-clockwise
@@ -66,7 +101,18 @@ def bev_corners(boxes) -> np.ndarray:
 
 
 def corners_3d(boxes) -> np.ndarray:
-    """(N, 8, 3) corners: the four BEV corners at the bottom, then the same four at the top."""
+    """(N, 8, 3) corners: the four BEV corners at the bottom, then the same four at the top.
+
+    Parameters
+    ----------
+    boxes : array_like
+        (N, 7) boxes.
+
+    Returns
+    -------
+    numpy.ndarray
+        (N, 8, 3) corner x y z.
+    """
     b = as_boxes(boxes)
     bev = bev_corners(b)
     bottom = np.concatenate([bev, (b[:, 2] - b[:, 5] / 2)[:, None, None].repeat(4, 1)], axis=2)
@@ -75,7 +121,22 @@ def corners_3d(boxes) -> np.ndarray:
 
 
 def points_in_boxes(points, boxes, margin: float = 0.0) -> np.ndarray:
-    """(N, M) boolean: point n lies inside box m (closed, grown by ``margin`` on every side)."""
+    """(N, M) boolean: point n lies inside box m (closed, grown by ``margin`` on every side).
+
+    Parameters
+    ----------
+    points : array_like
+        (N, >= 3) points; x y z are read.
+    boxes : array_like
+        (M, 7) boxes.
+    margin : float
+        Grows each box by this on every side, m.
+
+    Returns
+    -------
+    numpy.ndarray
+        (N, M) bool.
+    """
     p = np.asarray(points, dtype=np.float64)[:, :3]
     b = as_boxes(boxes)
     out = np.zeros((len(p), len(b)), dtype=bool)
@@ -107,22 +168,74 @@ def _pairwise(a, b, mode: int) -> np.ndarray:
 
 
 def iou_bev(a, b) -> np.ndarray:
-    """(N, M) exact bird's-eye-view IoU of rotated boxes ``a`` (N, 7) and ``b`` (M, 7)."""
+    """(N, M) exact bird's-eye-view IoU of rotated boxes ``a`` (N, 7) and ``b`` (M, 7).
+
+    Parameters
+    ----------
+    a : array_like
+        (N, 7) boxes, x y z length width height yaw (upright: yaw about z only).
+    b : array_like
+        (M, 7) boxes.
+
+    Returns
+    -------
+    numpy.ndarray
+        (N, M) float64 bird's-eye IoU in [0, 1].
+    """
     return _pairwise(a, b, 0)
 
 
 def iou_3d(a, b) -> np.ndarray:
-    """(N, M) exact 3D IoU of upright rotated boxes: BEV intersection area x height overlap over the union."""
+    """(N, M) exact 3D IoU of upright rotated boxes: BEV intersection area x height overlap over the union.
+
+    Parameters
+    ----------
+    a : array_like
+        (N, 7) boxes, x y z length width height yaw (upright: yaw about z only).
+    b : array_like
+        (M, 7) boxes.
+
+    Returns
+    -------
+    numpy.ndarray
+        (N, M) float64 3D IoU in [0, 1].
+    """
     return _pairwise(a, b, 1)
 
 
 def intersection_bev(a, b) -> np.ndarray:
-    """(N, M) area of the BEV intersection, m^2."""
+    """(N, M) area of the BEV intersection, m^2.
+
+    Parameters
+    ----------
+    a : array_like
+        (N, 7) boxes, x y z length width height yaw (upright: yaw about z only).
+    b : array_like
+        (M, 7) boxes.
+
+    Returns
+    -------
+    numpy.ndarray
+        (N, M) float64 intersection areas, m^2.
+    """
     return _pairwise(a, b, 2)
 
 
 def intersection_3d(a, b) -> np.ndarray:
-    """(N, M) volume of the 3D intersection, m^3."""
+    """(N, M) volume of the 3D intersection, m^3.
+
+    Parameters
+    ----------
+    a : array_like
+        (N, 7) boxes, x y z length width height yaw (upright: yaw about z only).
+    b : array_like
+        (M, 7) boxes.
+
+    Returns
+    -------
+    numpy.ndarray
+        (N, M) float64 intersection volumes, m^3.
+    """
     return _pairwise(a, b, 3)
 
 
@@ -167,7 +280,22 @@ def nms_bev(boxes, scores, threshold: float, max_out: int | None = None) -> np.n
 
 # -- seed paper text: <class> <w> <l> <h> <R> <x> <y> <z> [score] ------------------------------
 def format_seed_lines(boxes, labels, scores=None) -> str:
-    """Text of the seed paper's format (one box per line), with the score as a ninth column when given."""
+    """Text of the seed paper's format (one box per line), with the score as a ninth column when given.
+
+    Parameters
+    ----------
+    boxes : array_like
+        (M, 7) boxes, sensor frame.
+    labels : sequence of str
+        (M,) class names.
+    scores : array_like, optional
+        (M,) scores (a ninth column).
+
+    Returns
+    -------
+    str
+        ``<class> <w> <l> <h> <R> <x> <y> <z> [score]`` lines, each ending in a newline.
+    """
     b = as_boxes(boxes)
     labels = list(labels)
     if len(labels) != len(b) or (scores is not None and len(scores) != len(b)):
@@ -182,7 +310,25 @@ def format_seed_lines(boxes, labels, scores=None) -> str:
 
 
 def parse_seed_lines(text: str, source: str = "boxes") -> tuple[np.ndarray, list[str], np.ndarray | None]:
-    """Parse the seed paper's format: (boxes (N, 7), labels, scores or None when no line has a score)."""
+    """Parse the seed paper's format: (boxes (N, 7), labels, scores or None when no line has a score).
+
+    Parameters
+    ----------
+    text : str
+        The file's text (blank lines skipped).
+    source : str
+        What the one-line FormatError calls it (a line with another column count, a non-number, scores
+        on some lines only).
+
+    Returns
+    -------
+    boxes : numpy.ndarray
+        (N, 7) x y z length width height yaw.
+    labels : list of str
+        (N,) class names.
+    scores : numpy.ndarray or None
+        (N,) scores, or None when no line has one.
+    """
     rows, labels, scores = [], [], []
     for line_no, line in enumerate(text.splitlines(), 1):
         tokens = line.split()
@@ -206,7 +352,18 @@ def parse_seed_lines(text: str, source: str = "boxes") -> tuple[np.ndarray, list
 
 
 def read_seed_boxes(path) -> tuple[np.ndarray, list[str], np.ndarray | None]:
-    """Read a ``boxes/NNNNNN.txt`` file of the seed paper's format (see :func:`parse_seed_lines`)."""
+    """Read a ``boxes/NNNNNN.txt`` file of the seed paper's format (see :func:`parse_seed_lines`).
+
+    Parameters
+    ----------
+    path : str or pathlib.Path
+        The file (a missing one is a one-line InputFileError).
+
+    Returns
+    -------
+    tuple
+        (boxes (N, 7), labels, scores or None), as :func:`parse_seed_lines`.
+    """
     path = Path(path)
     if not path.is_file():
         raise InputFileError(f"{path}: no such file")
@@ -246,6 +403,22 @@ def read_kitti_label(path, calib: dict) -> tuple[np.ndarray, list[str], np.ndarr
 
     ``DontCare`` and other types are kept (the evaluator decides); use ``calib`` from
     :func:`curbside.io.kitti.read_calib`.
+
+    Parameters
+    ----------
+    path : str or pathlib.Path
+        The label file.
+    calib : dict
+        The frame's calibration (camera to velodyne).
+
+    Returns
+    -------
+    boxes : numpy.ndarray
+        (N, 7) boxes in the velodyne frame, yaw wrapped.
+    labels : list of str
+        (N,) KITTI types.
+    scores : numpy.ndarray or None
+        (N,) scores when every line has one, None when none has (some only is a FormatError).
     """
     from ..io.kitti import boxes_to_velo, read_kitti_boxes
 

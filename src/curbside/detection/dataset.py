@@ -59,12 +59,38 @@ class DatasetParams:
 
 
 def split_of(seed: int, params: DatasetParams) -> str:
-    """'test' or 'train': a seed belongs to one split only."""
+    """'test' or 'train': a seed belongs to one split only.
+
+    Parameters
+    ----------
+    seed : int
+        The seed of the street and flight.
+    params : DatasetParams
+        The data set's settings.
+
+    Returns
+    -------
+    str
+        'test' when ``seed % params.test_every == 0``, else 'train'.
+    """
     return "test" if seed % params.test_every == 0 else "train"
 
 
 def seed_setup(seed: int, params: DatasetParams):
-    """(scene type, StreetParams, UAVParams) drawn from the seed alone."""
+    """(scene type, StreetParams, UAVParams) drawn from the seed alone.
+
+    Parameters
+    ----------
+    seed : int
+        The seed of the street and flight.
+    params : DatasetParams
+        The data set's settings.
+
+    Returns
+    -------
+    tuple
+        ('single' or 'multi', StreetParams, UAVParams: hover or drift, start time).
+    """
     from ..simulate.scene import StreetParams
     from ..simulate.uav import UAVParams
 
@@ -84,7 +110,20 @@ def seed_setup(seed: int, params: DatasetParams):
 
 
 def simulate_seed(seed: int, params: DatasetParams):
-    """Simulate one seed: (scene type, UAVFlight holding only the frames with a car and a pedestrian)."""
+    """Simulate one seed: (scene type, UAVFlight holding only the frames with a car and a pedestrian).
+
+    Parameters
+    ----------
+    seed : int
+        The seed of the street and flight.
+    params : DatasetParams
+        The data set's settings.
+
+    Returns
+    -------
+    tuple
+        (scene type, UAVFlight of the kept frames; possibly none).
+    """
     from ..simulate.scene import generate_street
     from ..simulate.uav import UAVFlight, simulate_uav
 
@@ -127,7 +166,18 @@ def index_rows(split: str, seed: int, scene_type: str, flight, seed_dir: Path, r
 
 
 def done_seeds(root: Path) -> set[int]:
-    """Seeds already listed in ``root/index.csv``."""
+    """Seeds already listed in ``root/index.csv``.
+
+    Parameters
+    ----------
+    root : pathlib.Path
+        The data set folder.
+
+    Returns
+    -------
+    set of int
+        The seeds (empty without an index).
+    """
     path = root / "index.csv"
     if not path.is_file():
         return set()
@@ -140,6 +190,20 @@ def build_dataset(out, seeds, params: DatasetParams | None = None) -> int:
 
     Seeds already in index.csv are skipped, so an interrupted run resumes where it stopped. A seed
     whose frames all lack a car or a pedestrian is recorded with no rows in ``skipped.txt``.
+
+    Parameters
+    ----------
+    out : str or pathlib.Path
+        The data set folder (made if missing).
+    seeds : iterable of int
+        The seeds to simulate.
+    params : DatasetParams, optional
+        The data set's settings; the defaults where None.
+
+    Returns
+    -------
+    int
+        Frames written by this call.
     """
     from ..progress import progress
 
@@ -189,12 +253,31 @@ class FrameRecord:
 
     @property
     def boxes_path(self) -> Path:
-        """The frame's truth boxes file: ``boxes/<frame>.txt`` beside its ``velodyne/`` folder."""
+        """The frame's truth boxes file: ``boxes/<frame>.txt`` beside its ``velodyne/`` folder.
+
+        Returns
+        -------
+        pathlib.Path
+            The boxes file.
+        """
         return self.velodyne.parent.parent / "boxes" / f"{self.velodyne.stem}.txt"
 
 
 def load_index(root, split: str | None = None) -> list[FrameRecord]:
-    """Frames listed in ``root/index.csv``, optionally of one split ('train' or 'test')."""
+    """Frames listed in ``root/index.csv``, optionally of one split ('train' or 'test').
+
+    Parameters
+    ----------
+    root : str or pathlib.Path
+        The data set folder (no index.csv is a one-line InputFileError naming the build command).
+    split : str, optional
+        'train' or 'test'; every frame where None.
+
+    Returns
+    -------
+    list of FrameRecord
+        The frames, in the index's order.
+    """
     root = Path(root)
     path = root / "index.csv"
     if not path.is_file():
@@ -209,7 +292,18 @@ def load_index(root, split: str | None = None) -> list[FrameRecord]:
 
 
 def load_frame(record: FrameRecord) -> tuple[np.ndarray, np.ndarray, list[str]]:
-    """(points (N, 4) x y z reflectance, boxes (M, 7), labels) of one frame, sensor frame."""
+    """(points (N, 4) x y z reflectance, boxes (M, 7), labels) of one frame, sensor frame.
+
+    Parameters
+    ----------
+    record : FrameRecord
+        The frame.
+
+    Returns
+    -------
+    tuple
+        (points (N, 4) float64, truth boxes (M, 7), labels (M,) list of str).
+    """
     from ..io.kitti import read_bin
     from .boxes import read_seed_boxes
 
@@ -220,7 +314,18 @@ def load_frame(record: FrameRecord) -> tuple[np.ndarray, np.ndarray, list[str]]:
 
 
 def parse_seeds(text: str) -> list[int]:
-    """'10000:10800' (half-open range) or '1,2,5' -> list of seeds."""
+    """'10000:10800' (half-open range) or '1,2,5' -> list of seeds.
+
+    Parameters
+    ----------
+    text : str
+        'LO:HI' or comma-separated seeds.
+
+    Returns
+    -------
+    list of int
+        The seeds.
+    """
     if ":" in text:
         lo, hi = (int(t) for t in text.split(":"))
         return list(range(lo, hi))
@@ -228,7 +333,18 @@ def parse_seeds(text: str) -> list[int]:
 
 
 def main(argv=None) -> int:
-    """Build the data set from the command line (``python -m curbside.detection.dataset``); returns 0."""
+    """Build the data set from the command line (``python -m curbside.detection.dataset``); returns 0.
+
+    Parameters
+    ----------
+    argv : list of str, optional
+        The arguments; ``sys.argv[1:]`` where None.
+
+    Returns
+    -------
+    int
+        0.
+    """
     parser = argparse.ArgumentParser(prog="python -m curbside.detection.dataset", description=__doc__.split("\n\n")[0])
     parser.add_argument("--out", required=True, help="output folder (train/, test/, index.csv)")
     parser.add_argument("--seeds", required=True, type=parse_seeds, help="seeds, 'LO:HI' or 'a,b,c'")

@@ -45,7 +45,19 @@ def _velodyne_dir(folder: Path) -> Path:
 
 
 def find_frames(folder) -> list[FrameSource]:
-    """The frames of a folder, sorted by name, each with its calibration; clear errors when either is missing."""
+    """The frames of a folder, sorted by name, each with its calibration; clear errors when either is missing.
+
+    Parameters
+    ----------
+    folder : str or pathlib.Path
+        A folder with ``velodyne/*.bin`` and ``calib.txt`` (or ``calib/NNNNNN.txt``), or a KITTI object
+        folder (``training/`` or ``testing/`` below it is looked in too).
+
+    Returns
+    -------
+    list of FrameSource
+        (stem, scan path, calibration path) per frame.
+    """
     folder = Path(folder)
     if not folder.is_dir():
         raise InputFileError(f"{folder}: no such folder")
@@ -68,7 +80,18 @@ def find_frames(folder) -> list[FrameSource]:
 
 
 def read_points(path) -> np.ndarray:
-    """(N, 4) float64 x y z reflectance of a KITTI ``.bin``; an empty or NaN frame is a clear error."""
+    """(N, 4) float64 x y z reflectance of a KITTI ``.bin``; an empty or NaN frame is a clear error.
+
+    Parameters
+    ----------
+    path : str or pathlib.Path
+        The scan.
+
+    Returns
+    -------
+    numpy.ndarray
+        (N, 4) float64.
+    """
     from ..io.kitti import read_bin
 
     cloud = read_bin(path, labels=False)

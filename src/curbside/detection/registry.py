@@ -9,7 +9,23 @@ from .base import Detector
 
 def get_detector(name: str, weights=None, **options) -> Detector:
     """The detector called ``name``: 'baseline' (training-free), 'pvrcnn' or 'pointrcnn' (learned, packaged weights
-    unless ``weights`` names a file)."""
+    unless ``weights`` names a file).
+
+    Parameters
+    ----------
+    name : str
+        'baseline', 'pvrcnn' or 'pointrcnn' (anything else is a one-line ParameterError).
+    weights : str or pathlib.Path, optional
+        A learned model's weights file; the packaged ones where None (the baseline takes none).
+    **options
+        The baseline's :class:`~curbside.detection.baseline.BaselineParams` fields, or the learned models'
+        ``threads`` and pointrcnn's inference options (``views``, ``ped_footprint``).
+
+    Returns
+    -------
+    Detector
+        The detector.
+    """
     if name == "baseline":
         from .baseline import BaselineDetector, BaselineParams
 

@@ -67,7 +67,20 @@ class FrameResult:
 
 
 def count_points(points, boxes) -> np.ndarray:
-    """Points of a scan inside each box (closed box)."""
+    """Points of a scan inside each box (closed box).
+
+    Parameters
+    ----------
+    points : array_like
+        (N, >= 3) the scan's points; x y z are read.
+    boxes : array_like
+        (M, 7) boxes, x y z length width height yaw.
+
+    Returns
+    -------
+    numpy.ndarray
+        (M,) int64 number of points inside each box.
+    """
     b = as_boxes(boxes)
     if len(b) == 0:
         return np.zeros(0, dtype=np.int64)
@@ -81,7 +94,32 @@ def _in_region(boxes: np.ndarray, max_range: float) -> np.ndarray:
 
 
 def match_frame(frame: FrameResult, cls: str, threshold: float, params: DetectionEvalParams):
-    """(scores, is_tp, n_truth) of one frame and class; ignored detections are left out."""
+    """(scores, is_tp, n_truth) of one frame and class; ignored detections are left out.
+
+    Detections are matched greedily by score to the unmatched truth box of highest 3D IoU at or above
+    ``threshold``; truth beyond ``params.max_range`` or with fewer than ``params.min_points`` points is
+    DontCare: a detection on it is neither a hit nor a false alarm, and it is not counted in ``n_truth``.
+
+    Parameters
+    ----------
+    frame : FrameResult
+        One frame's truth and detections.
+    cls : str
+        The class scored ("Car" or "Pedestrian").
+    threshold : float
+        3D IoU a detection must reach with a truth box to be a hit.
+    params : DetectionEvalParams
+        Which boxes are scored (max_range, min_points).
+
+    Returns
+    -------
+    scores : numpy.ndarray
+        Scores of the kept detections of ``cls``, highest first.
+    is_tp : numpy.ndarray
+        Bool per kept detection: it matched a truth box.
+    n_truth : int
+        Truth boxes of ``cls`` that count (not DontCare).
+    """
     g = frame.gt_labels == cls
     d = frame.det_labels == cls
     gt, det, scores = frame.gt_boxes[g], frame.det_boxes[d], frame.det_scores[d]
@@ -107,7 +145,22 @@ def match_frame(frame: FrameResult, cls: str, threshold: float, params: Detectio
 
 
 def precision_recall(scores, is_tp, n_truth: int) -> tuple[np.ndarray, np.ndarray]:
-    """Precision and recall after each detection, ranked by score."""
+    """Precision and recall after each detection, ranked by score.
+
+    Parameters
+    ----------
+    scores : array_like
+        (D,) detection scores.
+    is_tp : array_like
+        (D,) bool, the detection matched a truth box.
+    n_truth : int
+        Truth boxes that count (recall's denominator; 0 is taken as 1).
+
+    Returns
+    -------
+    precision, recall : numpy.ndarray
+        (D,) each after the detections down to that rank.
+    """
     order = np.argsort(-np.asarray(scores), kind="stable")
     tp = np.cumsum(np.asarray(is_tp)[order])
     fp = np.cumsum(~np.asarray(is_tp)[order])
@@ -117,7 +170,20 @@ def precision_recall(scores, is_tp, n_truth: int) -> tuple[np.ndarray, np.ndarra
 
 
 def interpolated_ap(precision, recall, points: int) -> float:
-    """KITTI's AP: mean over ``points`` recall positions of the best precision at recall >= r (11: 0..1, 40: 1/40..1)."""
+    """KITTI's AP: mean over ``points`` recall positions of the best precision at recall >= r (11: 0..1, 40: 1/40..1).
+
+    Parameters
+    ----------
+    precision, recall : array_like
+        The curve of :func:`precision_recall`.
+    points : int
+        11 or 40 recall positions (anything else is a DataError).
+
+    Returns
+    -------
+    float
+        AP in percent (0 for no detections).
+    """
     if points == 11:
         positions = np.linspace(0.0, 1.0, 11)
     elif points == 40:
@@ -135,7 +201,25 @@ def interpolated_ap(precision, recall, points: int) -> float:
 
 def average_precision(frames: list[FrameResult], cls: str, threshold: float,
                       params: DetectionEvalParams | None = None) -> dict:
-    """AP (11 and 40 recall points, percent) of one class at one 3D IoU threshold over many frames."""
+    """AP (11 and 40 recall points, percent) of one class at one 3D IoU threshold over many frames.
+
+    Parameters
+    ----------
+    frames : list of FrameResult
+        The frames scored (detections ranked over all of them together).
+    cls : str
+        The class scored ("Car" or "Pedestrian").
+    threshold : float
+        3D IoU of a hit.
+    params : DetectionEvalParams, optional
+        Which boxes are scored; the defaults where None.
+
+    Returns
+    -------
+    dict
+        class, iou, truth (boxes that count), detections, tp, ap11, ap40, max_recall, and curve (the
+        interpolated precision at 41 recall steps, for plots).
+    """
     p = params or DetectionEvalParams()
     scores, tps, n_truth = [], [], 0
     for f in frames:
@@ -160,7 +244,21 @@ def average_precision(frames: list[FrameResult], cls: str, threshold: float,
 
 
 def detection_table(frames: list[FrameResult], params: DetectionEvalParams | None = None) -> dict:
-    """The paper's Table I row: AP car @0.7, pedestrian @0.55 (and @0.5), mAP; 11-point and R40."""
+    """The paper's Table I row: AP car @0.7, pedestrian @0.55 (and @0.5), mAP; 11-point and R40.
+
+    Parameters
+    ----------
+    frames : list of FrameResult
+        The frames scored (none is a DataError).
+    params : DetectionEvalParams, optional
+        Which boxes are scored; the defaults where None.
+
+    Returns
+    -------
+    dict
+        frames (count), rows (:func:`average_precision` of car @0.7, pedestrian @0.55, pedestrian @0.5),
+        map_ap11 and map_ap40 (mean of the first two rows).
+    """
     if not frames:
         raise DataError("no frames to evaluate")
     rows = [average_precision(frames, cls, thr, params) for cls, thr in THRESHOLDS]
@@ -225,7 +323,20 @@ def truth_outcomes(frame: FrameResult, cls: str, threshold: float, params: Detec
 
 
 def outcome_table(frames: list[FrameResult], params: DetectionEvalParams | None = None) -> dict:
-    """Counts of :data:`OUTCOMES` per class at the paper's thresholds, over many frames."""
+    """Counts of :data:`OUTCOMES` per class at the paper's thresholds, over many frames.
+
+    Parameters
+    ----------
+    frames : list of FrameResult
+        The frames judged.
+    params : DetectionEvalParams, optional
+        Which truth boxes are scored; the defaults where None.
+
+    Returns
+    -------
+    dict
+        Class name -> {outcome name: count} (car at 0.7, pedestrian at 0.55).
+    """
     out = {}
     for cls, thr in THRESHOLDS[:2]:
         counts = np.zeros(len(OUTCOMES), dtype=np.int64)
@@ -237,7 +348,18 @@ def outcome_table(frames: list[FrameResult], params: DetectionEvalParams | None 
 
 # -- running detectors over labelled frames -------------------------------------------------
 def parse_seed_filter(text: str) -> tuple[int, tuple[int, ...]]:
-    """``"5:1"`` -> (5, (1,)), ``"5:2,3"`` -> (5, (2, 3)): the seeds with seed % 5 in the given remainders."""
+    """``"5:1"`` -> (5, (1,)), ``"5:2,3"`` -> (5, (2, 3)): the seeds with seed % 5 in the given remainders.
+
+    Parameters
+    ----------
+    text : str
+        "MOD:REM[,REM...]" with MOD >= 1 and each 0 <= REM < MOD (else a one-line DataError).
+
+    Returns
+    -------
+    tuple
+        (MOD, tuple of the remainders).
+    """
     mod, _, rems = str(text).partition(":")
     try:
         m = int(mod)
@@ -303,7 +425,24 @@ def run_detector(detector, frames, augment_seed: int | None = None) -> tuple[lis
     """Run ``detector`` over ``frames`` (from :func:`labelled_frames`): the FrameResults and timing.
 
     ``augment_seed``: score on the paper's augmentation of each test frame (one draw per frame from
-    that seed), which says how a detector copes with scaled, shifted and turned scenes."""
+    that seed), which says how a detector copes with scaled, shifted and turned scenes.
+
+    Parameters
+    ----------
+    detector : Detector
+        Anything with ``predict(points) -> Detections``.
+    frames : iterable of tuple
+        (name, points (N, 4), boxes (M, 7), labels (M,)) per frame.
+    augment_seed : int, optional
+        Augment each frame (points and truth together) with ``default_rng([augment_seed, k])`` for frame k.
+
+    Returns
+    -------
+    results : list of FrameResult
+        Truth, detections and the truth boxes' point counts per frame.
+    timing : dict
+        frames, wall_ms_per_frame and cpu_ms_per_frame (process time of ``predict`` alone).
+    """
     import time
 
     from ..detection.augment import augment_frame
@@ -322,7 +461,21 @@ def run_detector(detector, frames, augment_seed: int | None = None) -> tuple[lis
 
 
 def plot_pr_curves(entries: list[dict], path) -> Path:
-    """Interpolated precision-recall curves, one panel per (class, IoU), one line per detector entry."""
+    """Interpolated precision-recall curves, one panel per (class, IoU), one line per detector entry.
+
+    Parameters
+    ----------
+    entries : list of dict
+        Report entries of ``curbside evaluate detection`` (label, augmented_test and the rows of
+        :func:`detection_table`).
+    path : str or pathlib.Path
+        The PNG written.
+
+    Returns
+    -------
+    pathlib.Path
+        ``path``.
+    """
 
     import matplotlib
 

@@ -35,7 +35,20 @@ CONFIGS = {"pvrcnn": LearnedConfig, "pointrcnn": RefineConfig}
 
 
 def build(name: str, cfg=None):
-    """A fresh (untrained) network ``name``."""
+    """A fresh (untrained) network ``name``.
+
+    Parameters
+    ----------
+    name : str
+        'pvrcnn' or 'pointrcnn' (anything else is a one-line ParameterError).
+    cfg : LearnedConfig or RefineConfig, optional
+        The network's configuration; its defaults where None.
+
+    Returns
+    -------
+    torch.nn.Module
+        The network (PVRCNN or PointRCNN).
+    """
     if name == "pvrcnn":
         from .pvrcnn import PVRCNN
 
@@ -75,7 +88,22 @@ class LearnedDetector(Detector):
 
 
 def save(network, path, training: dict | None = None) -> Path:
-    """Write ``network``'s weights with the record :func:`load` checks (atomic)."""
+    """Write ``network``'s weights with the record :func:`load` checks (atomic).
+
+    Parameters
+    ----------
+    network : torch.nn.Module
+        A network of :func:`build`.
+    path : str or pathlib.Path
+        The ``.pt`` file written.
+    training : dict, optional
+        How it was trained (kept in the record's ``training``).
+
+    Returns
+    -------
+    pathlib.Path
+        ``path``.
+    """
     import torch
 
     from ...io.registry import atomic_output
@@ -92,7 +120,18 @@ def save(network, path, training: dict | None = None) -> Path:
 
 
 def packaged_weights(name: str) -> Path:
-    """Path of the weights shipped in ``curbside/detection/models/<name>.pt``."""
+    """Path of the weights shipped in ``curbside/detection/models/<name>.pt``.
+
+    Parameters
+    ----------
+    name : str
+        The model name ('pvrcnn' or 'pointrcnn').
+
+    Returns
+    -------
+    pathlib.Path
+        The file's path (it may not exist).
+    """
     return Path(str(resources.files("curbside.detection").joinpath("models", f"{name}.pt")))
 
 
@@ -114,7 +153,21 @@ def _check_record(record, path) -> None:
 
 
 def load(name_or_path, threads: int | None = None) -> LearnedDetector:
-    """A :class:`LearnedDetector` from packaged weights (``'pvrcnn'``, ``'pointrcnn'``) or a ``.pt`` path."""
+    """A :class:`LearnedDetector` from packaged weights (``'pvrcnn'``, ``'pointrcnn'``) or a ``.pt`` path.
+
+    Parameters
+    ----------
+    name_or_path : str or pathlib.Path
+        A model name (its packaged weights) or a weights file.
+    threads : int, optional
+        Torch threads while it predicts; torch's own setting where None.
+
+    Returns
+    -------
+    LearnedDetector
+        The network with the weights loaded, in eval mode. A missing, foreign or corrupt file, weights of
+        another curbside version, features or configuration are a one-line ModelError.
+    """
     import torch
 
     path = packaged_weights(name_or_path) if name_or_path in MODEL_NAMES else Path(name_or_path)
@@ -140,7 +193,24 @@ def load_detector(name: str, weights=None, threads: int | None = None, **options
     """Entry point of :func:`curbside.detection.get_detector`: model ``name`` from ``weights`` (or packaged).
 
     ``options`` are the fields of :class:`~curbside.detection.refine_params.RefineInferenceParams` for
-    'pointrcnn' (e.g. ``views=1``); 'pvrcnn' takes none."""
+    'pointrcnn' (e.g. ``views=1``); 'pvrcnn' takes none.
+
+    Parameters
+    ----------
+    name : str
+        'pvrcnn' or 'pointrcnn'.
+    weights : str or pathlib.Path, optional
+        A weights file; the packaged weights where None.
+    threads : int, optional
+        Torch threads while it predicts.
+    **options
+        Inference options of 'pointrcnn' (``views``, ``ped_footprint``).
+
+    Returns
+    -------
+    LearnedDetector
+        The detector; weights of another model or an unknown option are a one-line error.
+    """
     from ..refine_params import RefineInferenceParams
 
     inference = _inference_params(name, options, RefineInferenceParams)

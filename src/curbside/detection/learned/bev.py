@@ -38,12 +38,24 @@ class Grid:
 
     @property
     def x1(self) -> float:
-        """Upper x edge (m) of the grid."""
+        """Upper x edge (m) of the grid.
+
+        Returns
+        -------
+        float
+            ``x0 + cols * pillar``.
+        """
         return self.x0 + self.cols * self.pillar
 
     @property
     def y1(self) -> float:
-        """Upper y edge (m) of the grid."""
+        """Upper y edge (m) of the grid.
+
+        Returns
+        -------
+        float
+            ``y0 + rows * pillar``.
+        """
         return self.y0 + self.rows * self.pillar
 
 
@@ -63,14 +75,40 @@ class Encoded:
 
 
 def full_grid(cfg: LearnedConfig) -> Grid:
-    """The whole detection range of ``cfg`` as one pillar grid (what inference runs on)."""
+    """The whole detection range of ``cfg`` as one pillar grid (what inference runs on).
+
+    Parameters
+    ----------
+    cfg : LearnedConfig
+        The range (x_min, y_min, grid_shape) and pillar size.
+
+    Returns
+    -------
+    Grid
+        The grid.
+    """
     rows, cols = cfg.grid_shape
     return Grid(cfg.x_min, cols, cfg.y_min, rows, cfg.pillar)
 
 
 def ground_map(points: torch.Tensor, grid: Grid, cell: float) -> torch.Tensor:
     """Coarse ground height (Hg, Wg): lowest point per cell, opened (min then max filter) to clear cars
-    and people, empty cells filled from their neighbours (or the median of the filled cells)."""
+    and people, empty cells filled from their neighbours (or the median of the filled cells).
+
+    Parameters
+    ----------
+    points : torch.Tensor
+        (N, >= 3) points inside ``grid``.
+    grid : Grid
+        The pillar grid the map covers.
+    cell : float
+        The ground map's cell, m.
+
+    Returns
+    -------
+    torch.Tensor
+        (Hg, Wg) ground height per cell.
+    """
     wg = max(1, int(round(grid.cols * grid.pillar / cell)))
     hg = max(1, int(round(grid.rows * grid.pillar / cell)))
     gi = ((points[:, 0] - grid.x0) / cell).long().clamp(0, wg - 1)
@@ -128,6 +166,19 @@ class PillarEncoder(nn.Module):
     def forward(self, points: torch.Tensor, grid: Grid):
         """Points (N, 4) x y z reflectance -> (points (N', 4) inside ``grid``, height (N',), ground map (Hg, Wg),
         pillar centres (P, 3), pillar features (P, PILLAR_CHANNELS), BEV image (out_channels, rows, cols)).
+
+        Parameters
+        ----------
+        points : torch.Tensor
+            (N, 4) x y z reflectance.
+        grid : Grid
+            The pillar grid; points outside it are dropped.
+
+        Returns
+        -------
+        tuple of torch.Tensor
+            (points (N', 4), height above the ground map (N',), ground map (Hg, Wg), pillar centres (P, 3),
+            pillar features (P, PILLAR_CHANNELS), BEV image (out_channels, rows, cols)).
         """
         cfg = self.cfg
         inside = ((points[:, 0] >= grid.x0) & (points[:, 0] < grid.x1) & (points[:, 1] >= grid.y0) & (points[:, 1] < grid.y1))
@@ -178,7 +229,18 @@ class BEVBackbone(nn.Module):
         self.out_channels = BEV_CHANNELS
 
     def forward(self, bev: torch.Tensor) -> torch.Tensor:
-        """BEV image (c_in, rows, cols) -> features (BEV_CHANNELS, rows / 2, cols / 2)."""
+        """BEV image (c_in, rows, cols) -> features (BEV_CHANNELS, rows / 2, cols / 2).
+
+        Parameters
+        ----------
+        bev : torch.Tensor
+            (c_in, rows, cols) the pillar image.
+
+        Returns
+        -------
+        torch.Tensor
+            (BEV_CHANNELS, rows / 2, cols / 2) features.
+        """
         x1 = self.block1(bev[None])
         x2 = self.up2(self.block2(x1))
         return torch.cat([x1, x2], dim=1)[0]
@@ -195,7 +257,18 @@ class CenterHead(nn.Module):
         nn.init.constant_(self.heatmap.bias, -2.19)  # CenterNet's prior: sigmoid = 0.1
 
     def forward(self, bev: torch.Tensor):
-        """BEV features (c_in, H, W) -> (heatmap logits (classes, H, W), box regression (REG_CHANNELS, H, W))."""
+        """BEV features (c_in, H, W) -> (heatmap logits (classes, H, W), box regression (REG_CHANNELS, H, W)).
+
+        Parameters
+        ----------
+        bev : torch.Tensor
+            (c_in, H, W) BEV features.
+
+        Returns
+        -------
+        tuple of torch.Tensor
+            (heatmap logits (classes, H, W), box regression (REG_CHANNELS, H, W)).
+        """
         x = self.shared(bev[None])
         return self.heatmap(x)[0], self.regression(x)[0]
 
@@ -211,7 +284,20 @@ class Stage1(nn.Module):
         self.head = CenterHead(self.backbone.out_channels, len(CLASS_SIZES))
 
     def forward(self, points: torch.Tensor, grid: Grid) -> Encoded:
-        """Points (N, 4) x y z reflectance on ``grid`` -> :class:`Encoded` (its fields give the shapes)."""
+        """Points (N, 4) x y z reflectance on ``grid`` -> :class:`Encoded` (its fields give the shapes).
+
+        Parameters
+        ----------
+        points : torch.Tensor
+            (N, 4) x y z reflectance.
+        grid : Grid
+            The pillar grid (a training window or :func:`full_grid`).
+
+        Returns
+        -------
+        Encoded
+            The encoder's, backbone's and head's outputs.
+        """
         pts, height, ground, pillar_xyz, pillar_feats, bev_in = self.encoder(points, grid)
         bev = self.backbone(bev_in)
         heat, reg = self.head(bev)

@@ -46,11 +46,23 @@ class LearnedConfig:
 
     @property
     def grid_shape(self) -> tuple[int, int]:
-        """(rows along y, columns along x) of the pillar grid."""
+        """(rows along y, columns along x) of the pillar grid.
+
+        Returns
+        -------
+        tuple of int
+            (rows, columns).
+        """
         return (round((self.y_max - self.y_min) / self.pillar), round((self.x_max - self.x_min) / self.pillar))
 
     def as_dict(self) -> dict:
-        """The configuration as a plain dict (stored with the weights)."""
+        """The configuration as a plain dict (stored with the weights).
+
+        Returns
+        -------
+        dict
+            Field name -> value.
+        """
         return asdict(self)
 
 
@@ -75,6 +87,12 @@ class RefineConfig:
         _params.validate(self)
 
     def as_dict(self) -> dict:
-        """The configuration as a plain dict (stored with the weights)."""
+        """The configuration as a plain dict (stored with the weights).
+
+        Returns
+        -------
+        dict
+            Field name -> value.
+        """
         return asdict(self)
 

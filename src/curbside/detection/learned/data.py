@@ -29,7 +29,18 @@ class Frame:
 
 
 def frame_files(dataset_dir) -> list[tuple[Path, Path]]:
-    """(velodyne .bin, boxes .txt) pairs under ``dataset_dir``, sorted by path."""
+    """(velodyne .bin, boxes .txt) pairs under ``dataset_dir``, sorted by path.
+
+    Parameters
+    ----------
+    dataset_dir : str or pathlib.Path
+        A ``curbside simulate uav`` output or a folder of them (every ``velodyne/`` below it is read).
+
+    Returns
+    -------
+    list of tuple of pathlib.Path
+        (scan, boxes file) per frame with both; none is a one-line InputFileError.
+    """
     root = Path(dataset_dir)
     if not root.is_dir():
         raise InputFileError(f"{root}: no such data set folder; give a folder written by 'curbside simulate uav'")
@@ -46,7 +57,22 @@ def frame_files(dataset_dir) -> list[tuple[Path, Path]]:
 
 
 def read_frame(bin_path: Path, box_path: Path, config: LearnedConfig | None = None) -> Frame:
-    """Read one frame, keeping only the points inside the detection range (with a 2 m margin)."""
+    """Read one frame, keeping only the points inside the detection range (with a 2 m margin).
+
+    Parameters
+    ----------
+    bin_path : pathlib.Path
+        The KITTI ``.bin`` scan.
+    box_path : pathlib.Path
+        Its truth boxes (the seed paper's format).
+    config : LearnedConfig, optional
+        The detection range; the defaults where None.
+
+    Returns
+    -------
+    Frame
+        Name, points (float32), the boxes of known classes and their class indices.
+    """
     cfg = config or LearnedConfig()
     raw = np.fromfile(bin_path, dtype=np.float32)
     if raw.size % 4:
@@ -63,7 +89,22 @@ def read_frame(bin_path: Path, box_path: Path, config: LearnedConfig | None = No
 
 def load_frames(dataset_dir, config: LearnedConfig | None = None, limit: int | None = None) -> list[Frame]:
     """All labelled frames under ``dataset_dir`` (a folder or a list of folders; the first ``limit`` of each
-    folder when given: the frames sort by path, so a limit picks the same frames of a data set every time)."""
+    folder when given: the frames sort by path, so a limit picks the same frames of a data set every time).
+
+    Parameters
+    ----------
+    dataset_dir : str, pathlib.Path or list of them
+        The folders read (:func:`frame_files`).
+    config : LearnedConfig, optional
+        The detection range; the defaults where None.
+    limit : int, optional
+        Frames read per folder.
+
+    Returns
+    -------
+    list of Frame
+        The frames.
+    """
     dirs = [dataset_dir] if isinstance(dataset_dir, (str, Path)) else list(dataset_dir)
     pairs = [pair for d in dirs for pair in frame_files(d)[:limit]]
     frames = [read_frame(b, t, config) for b, t in pairs]

@@ -58,7 +58,20 @@ def binary_focal(logits: torch.Tensor, target: torch.Tensor, gamma: float = 2.0,
 
 
 def masked_l1(pred: torch.Tensor, target: torch.Tensor, mask: torch.Tensor | None = None) -> torch.Tensor:
-    """Smooth L1 (beta 1/9, as PV-RCNN) summed over the code and averaged over the rows in ``mask``."""
+    """Smooth L1 (beta 1/9, as PV-RCNN) summed over the code and averaged over the rows in ``mask``.
+
+    Parameters
+    ----------
+    pred, target : torch.Tensor
+        (R, C) predicted and target codes.
+    mask : torch.Tensor, optional
+        (R,) bool, the rows that count; all where None.
+
+    Returns
+    -------
+    torch.Tensor
+        Scalar loss (0, still in the graph, without rows).
+    """
     if mask is not None:
         pred, target = pred[mask], target[mask]
     if pred.shape[0] == 0:

@@ -20,7 +20,22 @@ def farthest_point_sample(xyz: torch.Tensor, count: int, start: int = 0) -> torc
 
     The first index is ``start``; each next one is the point farthest from all chosen so far (the
     first such point on a tie). With ``count >= N`` all indices come back (in FPS order). The loop
-    is sequential by nature; it runs compiled (numba), as PointNet++'s CUDA kernel does on a GPU."""
+    is sequential by nature; it runs compiled (numba), as PointNet++'s CUDA kernel does on a GPU.
+
+    Parameters
+    ----------
+    xyz : torch.Tensor
+        (N, 3) points.
+    count : int
+        Points chosen.
+    start : int
+        Index of the first point chosen.
+
+    Returns
+    -------
+    torch.Tensor
+        (min(count, N),) long indices, in the order chosen.
+    """
     n = xyz.shape[0]
     count = min(int(count), n)
     if count == 0:
@@ -107,18 +122,57 @@ def ball_query(centres: torch.Tensor, points: torch.Tensor, radius: float, sampl
 
 
 def squared_distances(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
-    """(M, N) squared distances between rows of ``a`` (M, D) and ``b`` (N, D), by one matrix product."""
+    """(M, N) squared distances between rows of ``a`` (M, D) and ``b`` (N, D), by one matrix product.
+
+    Parameters
+    ----------
+    a : torch.Tensor
+        (M, D) rows.
+    b : torch.Tensor
+        (N, D) rows.
+
+    Returns
+    -------
+    torch.Tensor
+        (M, N) squared distances, clamped at 0 (rounding).
+    """
     d2 = (a * a).sum(dim=1)[:, None] + (b * b).sum(dim=1)[None, :] - 2.0 * (a @ b.t())
     return d2.clamp_(min=0.0)
 
 
 def group(features: torch.Tensor, idx: torch.Tensor) -> torch.Tensor:
-    """Gather rows of ``features`` (N, C) at ``idx`` (M, S): (M, S, C)."""
+    """Gather rows of ``features`` (N, C) at ``idx`` (M, S): (M, S, C).
+
+    Parameters
+    ----------
+    features : torch.Tensor
+        (N, C) per-point features.
+    idx : torch.Tensor
+        (M, S) long indices into the rows.
+
+    Returns
+    -------
+    torch.Tensor
+        (M, S, C) the rows gathered.
+    """
     return features[idx.reshape(-1)].reshape(*idx.shape, features.shape[1])
 
 
 def masked_max(x: torch.Tensor, valid: torch.Tensor) -> torch.Tensor:
-    """Max over dim 1 of ``x`` (M, S, C) where ``valid`` (M, S); an empty group gives zeros."""
+    """Max over dim 1 of ``x`` (M, S, C) where ``valid`` (M, S); an empty group gives zeros.
+
+    Parameters
+    ----------
+    x : torch.Tensor
+        (M, S, C) grouped features.
+    valid : torch.Tensor
+        (M, S) bool, the members that count.
+
+    Returns
+    -------
+    torch.Tensor
+        (M, C) the maximum over the valid members.
+    """
     x = x.masked_fill(~valid[..., None], float("-inf"))
     out = x.max(dim=1).values
     return torch.where(torch.isfinite(out), out, torch.zeros_like(out))
@@ -153,7 +207,18 @@ def bev_sample(feature_map: torch.Tensor, xy: torch.Tensor, origin: tuple[float,
 
 
 def box_corners_bev(boxes: torch.Tensor) -> torch.Tensor:
-    """BEV corners (N, 4, 2) of boxes (N, 7), counter-clockwise."""
+    """BEV corners (N, 4, 2) of boxes (N, 7), counter-clockwise.
+
+    Parameters
+    ----------
+    boxes : torch.Tensor
+        (N, 7) x y z length width height yaw.
+
+    Returns
+    -------
+    torch.Tensor
+        (N, 4, 2) corner x y.
+    """
     cos, sin = torch.cos(boxes[:, 6]), torch.sin(boxes[:, 6])
     half_l, half_w = boxes[:, 3] / 2, boxes[:, 4] / 2
     lx = torch.stack([half_l, -half_l, -half_l, half_l], dim=1)
@@ -192,7 +257,20 @@ def bev_intersection_area(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
 
     The overlap of two convex quads is the convex polygon of the corners of each inside the other
     and the edge crossings; its vertices are ordered by angle about their mean and summed by the
-    shoelace formula."""
+    shoelace formula.
+
+    Parameters
+    ----------
+    a : torch.Tensor
+        (P, 7) boxes.
+    b : torch.Tensor
+        (P, 7) boxes, paired row by row with ``a``.
+
+    Returns
+    -------
+    torch.Tensor
+        (P,) overlap areas, m^2.
+    """
     ca, cb = box_corners_bev(a), box_corners_bev(b)
     cross, cross_ok = _edge_intersections(ca, cb)
     pts = torch.cat([ca, cb, cross], dim=1)
@@ -212,7 +290,20 @@ def bev_intersection_area(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
 
 
 def paired_iou3d(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
-    """Exact 3D IoU of paired upright boxes ``a[i]``, ``b[i]`` (P, 7): (P,)."""
+    """Exact 3D IoU of paired upright boxes ``a[i]``, ``b[i]`` (P, 7): (P,).
+
+    Parameters
+    ----------
+    a : torch.Tensor
+        (P, 7) boxes.
+    b : torch.Tensor
+        (P, 7) boxes, paired row by row with ``a``.
+
+    Returns
+    -------
+    torch.Tensor
+        (P,) 3D IoU in [0, 1].
+    """
     if a.shape[0] == 0:
         return a.new_zeros(0)
     inter_bev = bev_intersection_area(a, b)
@@ -224,7 +315,20 @@ def paired_iou3d(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
 
 
 def iou3d_matrix(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
-    """Exact 3D IoU of every box of ``a`` (N, 7) with every box of ``b`` (M, 7): (N, M)."""
+    """Exact 3D IoU of every box of ``a`` (N, 7) with every box of ``b`` (M, 7): (N, M).
+
+    Parameters
+    ----------
+    a : torch.Tensor
+        (N, 7) boxes.
+    b : torch.Tensor
+        (M, 7) boxes.
+
+    Returns
+    -------
+    torch.Tensor
+        (N, M) 3D IoU in [0, 1].
+    """
     n, m = a.shape[0], b.shape[0]
     if n == 0 or m == 0:
         return a.new_zeros(n, m)
@@ -239,7 +343,22 @@ def iou3d_matrix(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
 
 
 def nms_rotated(boxes: torch.Tensor, scores: torch.Tensor, iou_threshold: float) -> torch.Tensor:
-    """Greedy non-maximum suppression on 3D IoU: indices kept, by falling score."""
+    """Greedy non-maximum suppression on 3D IoU: indices kept, by falling score.
+
+    Parameters
+    ----------
+    boxes : torch.Tensor
+        (N, 7) boxes.
+    scores : torch.Tensor
+        (N,) scores.
+    iou_threshold : float
+        A box overlapping a kept one by more than this is dropped.
+
+    Returns
+    -------
+    torch.Tensor
+        (K,) long indices of the kept boxes, highest score first.
+    """
     order = torch.argsort(scores, descending=True)
     if order.numel() == 0:
         return order
@@ -278,7 +397,22 @@ def nms_per_class(boxes: torch.Tensor, scores: torch.Tensor, labels: torch.Tenso
 
 
 def points_in_boxes(xyz: torch.Tensor, boxes: torch.Tensor, margin: float = 0.0) -> torch.Tensor:
-    """Index of the box (M, 7) holding each point (N, 3), -1 for none: (N,) long (first box wins)."""
+    """Index of the box (M, 7) holding each point (N, 3), -1 for none: (N,) long (first box wins).
+
+    Parameters
+    ----------
+    xyz : torch.Tensor
+        (N, 3) points.
+    boxes : torch.Tensor
+        (M, 7) boxes.
+    margin : float
+        Grows each box by this on every side, m.
+
+    Returns
+    -------
+    torch.Tensor
+        (N,) long box index per point, -1 outside every box.
+    """
     n = xyz.shape[0]
     if boxes.shape[0] == 0 or n == 0:
         return torch.full((n,), -1, dtype=torch.long)
@@ -291,7 +425,20 @@ def points_in_boxes(xyz: torch.Tensor, boxes: torch.Tensor, margin: float = 0.0)
 
 
 def to_box_frame(xyz: torch.Tensor, boxes: torch.Tensor) -> torch.Tensor:
-    """Points (N, 3) in the frame of each box (M, 7): (M, N, 3), x along the box length."""
+    """Points (N, 3) in the frame of each box (M, 7): (M, N, 3), x along the box length.
+
+    Parameters
+    ----------
+    xyz : torch.Tensor
+        (N, 3) points.
+    boxes : torch.Tensor
+        (M, 7) boxes.
+
+    Returns
+    -------
+    torch.Tensor
+        (M, N, 3) coordinates relative to each box's centre, turned by its yaw.
+    """
     d = xyz[None, :, :] - boxes[:, None, :3]
     cos, sin = torch.cos(boxes[:, 6])[:, None], torch.sin(boxes[:, 6])[:, None]
     x = d[..., 0] * cos + d[..., 1] * sin
@@ -301,7 +448,22 @@ def to_box_frame(xyz: torch.Tensor, boxes: torch.Tensor) -> torch.Tensor:
 
 def three_nn_interpolate(targets: torch.Tensor, sources: torch.Tensor, features: torch.Tensor) -> torch.Tensor:
     """PointNet++ feature propagation: features (M, C) at ``sources`` (M, 3) carried to ``targets`` (N, 3)
-    by inverse-distance weights of the three nearest sources: (N, C)."""
+    by inverse-distance weights of the three nearest sources: (N, C).
+
+    Parameters
+    ----------
+    targets : torch.Tensor
+        (N, 3) points the features are carried to.
+    sources : torch.Tensor
+        (M, 3) points holding the features.
+    features : torch.Tensor
+        (M, C) features of the sources.
+
+    Returns
+    -------
+    torch.Tensor
+        (N, C) interpolated features.
+    """
     k = min(3, sources.shape[0])
     if k == 0:
         return features.new_zeros(targets.shape[0], features.shape[1])

@@ -127,12 +127,32 @@ def crop_inputs(points: np.ndarray, ground: np.ndarray, boxes: np.ndarray, label
 
     Parameters
     ----------
-    points, ground : the frame's points (N, 4) and the ground height under each (N,)
-    boxes, labels, scores : the proposals (R, 7), their class index (R,) and stage-one score (R,)
-    cfg : crop sizes
-    second : (R,) bool, the proposals of the second (low) pass; none when None
-    rng : draws which points a crop with more than ``pool_points`` keeps (object points first); a fixed
-        seed when None (inference is deterministic)
+    points : numpy.ndarray
+        (N, 4) the frame's points, x y z reflectance, sensor frame.
+    ground : numpy.ndarray
+        (N,) the ground height under each point.
+    boxes : numpy.ndarray
+        (R, 7) the proposals, x y z length width height yaw.
+    labels : numpy.ndarray
+        (R,) class index of each proposal (0 car, 1 pedestrian).
+    scores : numpy.ndarray
+        (R,) stage-one score of each proposal.
+    cfg : RefineConfig
+        Crop sizes (enlargement per class, ``crop_below`` / ``crop_above``, ``pool_points``).
+    rng : numpy.random.Generator, optional
+        Draws which points a crop with more than ``pool_points`` keeps (object points first); a fixed
+        seed when None (inference is deterministic).
+    second : numpy.ndarray, optional
+        (R,) bool, the proposals of the second (low) pass; none when None.
+
+    Returns
+    -------
+    feats : numpy.ndarray
+        (R, P, POINT_FEATURES) float32 point features of each crop in its proposal's frame (a crop without
+        points is all zeros; a short crop repeats its points).
+    glob : numpy.ndarray
+        (R, GLOBAL_FEATURES) float32 features of each crop: class, size, score, point count, sensor
+        direction and range, pass, and the extent of its object points.
     """
     from scipy.spatial import cKDTree
 
@@ -182,7 +202,28 @@ def view_crops(feats: np.ndarray, glob: np.ndarray, turned: bool, mirrored: bool
 
     Mirroring the scene across a vertical plane is the same scene for the detector (nothing in the simulated
     world has a handedness), and a box turned by pi is the same box, so each view is another look at one
-    proposal (test-time augmentation). A crop without object points keeps its zero extent."""
+    proposal (test-time augmentation). A crop without object points keeps its zero extent.
+
+    Parameters
+    ----------
+    feats : numpy.ndarray
+        (R, P, POINT_FEATURES) point features of :func:`crop_inputs`; not changed.
+    glob : numpy.ndarray
+        (R, GLOBAL_FEATURES) crop features of :func:`crop_inputs`; not changed.
+    turned : bool
+        Give the crops as the proposal turned by pi would: the x and y columns change sign.
+    mirrored : bool
+        Give the crops as the scene mirrored across the proposal's x axis would: the y columns change sign
+        (turned and mirrored together: only the x columns do).
+
+    Returns
+    -------
+    feats : numpy.ndarray
+        (R, P, POINT_FEATURES) the point features of the view (a copy).
+    glob : numpy.ndarray
+        (R, GLOBAL_FEATURES) the crop features of the view (a copy): the sensor direction and the object
+        points' mean change sign with their axis, and their minimum and maximum swap and change sign.
+    """
     feats, glob = feats.copy(), glob.copy()
     for flip, point_cols, glob_cols, (lo, hi) in ((turned, _POINT_X, _GLOBAL_X, _EXTENT_LO_HI_X),
                                                    (turned != mirrored, _POINT_Y, _GLOBAL_Y, _EXTENT_LO_HI_Y)):
@@ -196,7 +237,20 @@ def view_crops(feats: np.ndarray, glob: np.ndarray, turned: bool, mirrored: bool
 def unview_residuals(res: torch.Tensor, turned: bool, mirrored: bool) -> torch.Tensor:
     """Residuals (R, 7) regressed from a view of :func:`view_crops`, written against the proposal as it is:
     turned, the centre offset along and across the heading changes sign (the box turned back by pi is the same
-    box, so the yaw residual stands); mirrored, the offset across it and the yaw residual do."""
+    box, so the yaw residual stands); mirrored, the offset across it and the yaw residual do.
+
+    Parameters
+    ----------
+    res : torch.Tensor
+        (R, 7) residuals (:func:`.targets.encode_residuals` coding) regressed from the view; not changed.
+    turned, mirrored : bool
+        The view they were regressed from, as given to :func:`view_crops`.
+
+    Returns
+    -------
+    torch.Tensor
+        (R, 7) the residuals against the proposal as it is (a copy).
+    """
     res = res.clone()
     if turned:
         res[:, 0] = -res[:, 0]
@@ -277,7 +331,20 @@ class PointRCNN(nn.Module):
 
     def load_state_dict(self, state_dict, strict: bool = True, assign: bool = False):
         """As :meth:`torch.nn.Module.load_state_dict`; weights without the vote layers (trained before them)
-        load with the votes off, so they give the boxes they were trained to give."""
+        load with the votes off, so they give the boxes they were trained to give.
+
+        Parameters
+        ----------
+        state_dict : dict
+            Parameter name -> tensor, as :meth:`state_dict` gives it.
+        strict, assign : bool
+            As :meth:`torch.nn.Module.load_state_dict`.
+
+        Returns
+        -------
+        NamedTuple
+            The missing and unexpected keys, as :meth:`torch.nn.Module.load_state_dict` gives them.
+        """
         self.use_votes = "vote_out.weight" in state_dict
         if not self.use_votes:
             own = super().state_dict()
@@ -286,7 +353,18 @@ class PointRCNN(nn.Module):
 
     def state_dict(self, *args, **kwargs):
         """As :meth:`torch.nn.Module.state_dict`, without the vote layers while the votes are off: the
-        presence of ``vote_out.weight`` is what turns them on when the file is loaded again."""
+        presence of ``vote_out.weight`` is what turns them on when the file is loaded again.
+
+        Parameters
+        ----------
+        *args, **kwargs
+            As :meth:`torch.nn.Module.state_dict` (``prefix`` is honoured when the vote layers are dropped).
+
+        Returns
+        -------
+        dict
+            Parameter name -> tensor.
+        """
         state = super().state_dict(*args, **kwargs)
         if not self.use_votes:
             prefix = kwargs.get("prefix", "")
@@ -296,7 +374,29 @@ class PointRCNN(nn.Module):
 
     def proposals(self, points: np.ndarray):
         """Stage one: proposal boxes (R, 7), class indices (R,), scores (R,), second-pass flags (R,), and the
-        frame's points and their ground height."""
+        frame's points and their ground height.
+
+        Parameters
+        ----------
+        points : numpy.ndarray
+            (N, 4) one frame's points, x y z reflectance, sensor frame.
+
+        Returns
+        -------
+        boxes : numpy.ndarray
+            (R, 7) proposals: the first pass's, then the second (low) pass's that no first-pass proposal of
+            their class overlaps by ``DUPLICATE_IOU`` (bird's-eye IoU).
+        labels : numpy.ndarray
+            (R,) int64 class index (0 car, 1 pedestrian).
+        scores : numpy.ndarray
+            (R,) the baseline's scores.
+        second : numpy.ndarray
+            (R,) bool, True for the second-pass proposals.
+        pts : numpy.ndarray
+            (N', 4) the points within the proposer's range (+ 10 m), which the crops are cut from.
+        ground : numpy.ndarray
+            (N',) the ground height under each of ``pts``.
+        """
         from ..baseline import ground_heights
         from ..boxes import iou_bev
 
@@ -329,10 +429,28 @@ class PointRCNN(nn.Module):
 
         Parameters
         ----------
-        points, ground : the frame's points (N, 4) and the ground height under each (N,)
-        boxes, labels, scores : the proposals (R, 7), their class index (R,) and stage-one score (R,)
-        second : (R,) bool, the second-pass proposals; none when None
-        views : 1, 2 or 4 (:class:`~.config.RefineInferenceParams`); ``self.inference.views`` when None
+        points : numpy.ndarray
+            (N, 4) the frame's points (``pts`` of :meth:`proposals`).
+        ground : numpy.ndarray
+            (N,) the ground height under each point.
+        boxes : numpy.ndarray
+            (R, 7) the proposals.
+        labels : numpy.ndarray
+            (R,) their class index (0 car, 1 pedestrian).
+        scores : numpy.ndarray
+            (R,) their stage-one score.
+        second : numpy.ndarray, optional
+            (R,) bool, the second-pass proposals; none when None.
+        views : int, optional
+            1, 2 or 4 (:class:`~curbside.detection.refine_params.RefineInferenceParams`); ``self.inference.views``
+            when None.
+
+        Returns
+        -------
+        refined : torch.Tensor
+            (R, 7) refined boxes, pedestrians' footprint shrunk by ``self.inference.ped_footprint``.
+        logits : torch.Tensor
+            (R,) confidence logits, the mean over the views.
         """
         views = self.inference.views if views is None else RefineInferenceParams(views=views).views
         if len(boxes) == 0:
@@ -350,7 +468,22 @@ class PointRCNN(nn.Module):
 
     @torch.no_grad()
     def detect(self, points: torch.Tensor):
-        """Boxes (M, 7), scores (M,), labels (M,) for one frame of points (N, 4) (eval mode)."""
+        """Boxes (M, 7), scores (M,), labels (M,) for one frame of points (N, 4) (eval mode).
+
+        Parameters
+        ----------
+        points : torch.Tensor
+            (N, 4) one frame's points, x y z reflectance, sensor frame.
+
+        Returns
+        -------
+        boxes : torch.Tensor
+            (M, 7) refined boxes with a confidence of at least ``cfg.score_threshold``, after NMS per class.
+        scores : torch.Tensor
+            (M,) their confidence (sigmoid of the mean logit).
+        labels : torch.Tensor
+            (M,) int64 class index (0 car, 1 pedestrian).
+        """
         from ..base import check_points
 
         boxes, labels, scores, second, pts, ground = self.proposals(check_points(points.double().numpy()))

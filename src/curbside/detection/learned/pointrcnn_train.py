@@ -76,7 +76,18 @@ class Crops:
 
     @staticmethod
     def concat(parts: list["Crops"]) -> "Crops":
-        """The crops of ``parts`` concatenated into one Crops."""
+        """The crops of ``parts`` concatenated into one Crops.
+
+        Parameters
+        ----------
+        parts : list of Crops
+            The crops, in order.
+
+        Returns
+        -------
+        Crops
+            Every field concatenated along the crops.
+        """
         return Crops(*(np.concatenate([getattr(p, f) for p in parts]) for f in ("feats", "glob", "labels", "rois", "truth")))
 
 
@@ -236,7 +247,23 @@ def confidence_targets(refined: torch.Tensor, truth: torch.Tensor, labels: torch
 
 def batch_losses(model, crops: Crops, idx: np.ndarray) -> dict:
     """Residual and confidence losses of the crops ``idx`` (residuals compared in the network's output scale,
-    :data:`.pointrcnn.RESIDUAL_SCALE`, weighted by :data:`REFINE_WEIGHT`)."""
+    :data:`.pointrcnn.RESIDUAL_SCALE`, weighted by :data:`REFINE_WEIGHT`).
+
+    Parameters
+    ----------
+    model : PointRCNN
+        The network (train or eval mode).
+    crops : Crops
+        The training crops.
+    idx : numpy.ndarray
+        Indices of the batch's crops.
+
+    Returns
+    -------
+    dict
+        'refine' (smooth L1 of the matched crops' residuals; no yaw term for pedestrians) and 'confidence'
+        (binary cross-entropy against the IoU-aware target of each refined box), scalar tensors.
+    """
     from .losses import masked_l1
     from .pointrcnn import RESIDUAL_SCALE
     from .targets import decode_residuals, encode_residuals

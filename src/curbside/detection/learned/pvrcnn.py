@@ -92,7 +92,24 @@ class RoIHead(nn.Module):
 
     def keypoints(self, enc: Encoded, rois: torch.Tensor, generator: torch.Generator | None = None):
         """Up to ``cfg.keypoints`` points by FPS among the above-ground points within reach of a RoI,
-        and the masks of the points and pillars the set abstraction can reach from them."""
+        and the masks of the points and pillars the set abstraction can reach from them.
+
+        Parameters
+        ----------
+        enc : Encoded
+            Stage one's output (points, heights, pillars).
+        rois : torch.Tensor
+            (R, 7) the RoIs.
+        generator : torch.Generator, optional
+            Draws FPS's first point (training); the first candidate where None.
+
+        Returns
+        -------
+        kp : torch.Tensor
+            (K, 3) keypoints (the RoIs' centres when no above-ground point is within reach).
+        sources : tuple of torch.Tensor
+            (N,) and (P,) bool masks of the points and pillars within reach of the keypoints.
+        """
         pts, height = enc.points, enc.height
         reach = torch.hypot(rois[:, 3], rois[:, 4]) / 2 + 1.0
         gap = (torch.cdist(pts[:, :2], rois[:, :2]) - reach[None, :]).min(dim=1).values
@@ -107,7 +124,24 @@ class RoIHead(nn.Module):
 
     def keypoint_features(self, enc: Encoded, kp: torch.Tensor, sources=None):
         """Voxel set abstraction at keypoints ``kp`` (K, 3): fused features (K, C) and foreground logits (K,).
-        ``sources``: masks of the points and pillars within reach (all when None)."""
+        ``sources``: masks of the points and pillars within reach (all when None).
+
+        Parameters
+        ----------
+        enc : Encoded
+            Stage one's output.
+        kp : torch.Tensor
+            (K, 3) keypoints.
+        sources : tuple of torch.Tensor, optional
+            Point and pillar masks of :meth:`keypoints`.
+
+        Returns
+        -------
+        features : torch.Tensor
+            (K, C) fused features (raw points, pillars, BEV), weighted by the foreground sigmoid.
+        logits : torch.Tensor
+            (K,) foreground logits.
+        """
         pt_mask, pil_mask = sources if sources is not None else (slice(None), slice(None))
         pts = enc.points[pt_mask]
         raw = self.sa_raw(kp, pts[:, :3], torch.stack([enc.height[pt_mask], pts[:, 3]], dim=1))
@@ -119,7 +153,18 @@ class RoIHead(nn.Module):
         return feat * torch.sigmoid(logit)[:, None], logit
 
     def grid_points(self, rois: torch.Tensor) -> torch.Tensor:
-        """(R, G^3, 3) grid point positions inside each RoI."""
+        """(R, G^3, 3) grid point positions inside each RoI.
+
+        Parameters
+        ----------
+        rois : torch.Tensor
+            (R, 7) the RoIs.
+
+        Returns
+        -------
+        torch.Tensor
+            (R, G^3, 3) cell centres of a G x G x G grid in each RoI (G = ``cfg.grid_size``).
+        """
         g = self.cfg.grid_size
         t = (torch.arange(g, dtype=torch.float32) + 0.5) / g - 0.5
         local = torch.stack(torch.meshgrid(t, t, t, indexing="ij"), dim=-1).reshape(-1, 3)
@@ -131,7 +176,24 @@ class RoIHead(nn.Module):
 
     def grid_neighbours(self, rois: torch.Tensor, grid: torch.Tensor, kp: torch.Tensor):
         """Nearest keypoints of each RoI grid point, searched among the RoI's ``LOCAL_KEYPOINTS`` nearest
-        keypoints: indices into ``kp`` (R * G, S) and their distances squared."""
+        keypoints: indices into ``kp`` (R * G, S) and their distances squared.
+
+        Parameters
+        ----------
+        rois : torch.Tensor
+            (R, 7) the RoIs.
+        grid : torch.Tensor
+            (R, G, 3) their grid points (:meth:`grid_points`).
+        kp : torch.Tensor
+            (K, 3) keypoints.
+
+        Returns
+        -------
+        idx : torch.Tensor
+            (R * G, S) long indices into ``kp``, nearest first.
+        d2 : torch.Tensor
+            (R * G, S) their squared distances.
+        """
         r, g = grid.shape[:2]
         m = min(LOCAL_KEYPOINTS, kp.shape[0])
         near = torch.topk(torch.cdist(rois[:, :2], kp[:, :2]), m, dim=1, largest=False).indices  # (R, M)
@@ -143,7 +205,23 @@ class RoIHead(nn.Module):
         return idx, d_near.reshape(r * g, s)
 
     def forward(self, enc: Encoded, rois: torch.Tensor, generator: torch.Generator | None = None):
-        """Confidence logits (R,), refined boxes (R, 7), residuals (R, 7), keypoints (K, 3) and their logits (K,)."""
+        """Confidence logits (R,), refined boxes (R, 7), residuals (R, 7), keypoints (K, 3) and their logits (K,).
+
+        Parameters
+        ----------
+        enc : Encoded
+            Stage one's output.
+        rois : torch.Tensor
+            (R, 7) the RoIs.
+        generator : torch.Generator, optional
+            Draws FPS's first point (training).
+
+        Returns
+        -------
+        tuple of torch.Tensor
+            (confidence logits (R,), refined boxes (R, 7), residuals (R, 7), keypoints (K, 3), keypoint
+            foreground logits (K,)).
+        """
         kp, sources = self.keypoints(enc, rois, generator)
         kp_feat, kp_logit = self.keypoint_features(enc, kp, sources)
         grid = self.grid_points(rois)
@@ -168,7 +246,21 @@ class PVRCNN(nn.Module):
 
     @torch.no_grad()
     def detect(self, points: torch.Tensor, grid: Grid | None = None):
-        """Boxes (M, 7), scores (M,), labels (M,) for one frame of points (N, 4) (eval mode)."""
+        """Boxes (M, 7), scores (M,), labels (M,) for one frame of points (N, 4) (eval mode).
+
+        Parameters
+        ----------
+        points : torch.Tensor
+            (N, 4) x y z reflectance, sensor frame.
+        grid : Grid, optional
+            The pillar grid; the whole detection range (:func:`.bev.full_grid`) where None.
+
+        Returns
+        -------
+        tuple of torch.Tensor
+            (boxes (M, 7), scores (M,): the geometric mean of the proposal's and the refined confidence,
+            labels (M,)), after NMS per class.
+        """
         from .bev import full_grid
 
         cfg = self.cfg
@@ -183,7 +275,20 @@ class PVRCNN(nn.Module):
 
 
 def keypoint_labels(kp: torch.Tensor, boxes: torch.Tensor) -> torch.Tensor:
-    """1 for keypoints inside a truth box (enlarged by 0.1 m), else 0: the weighting's target."""
+    """1 for keypoints inside a truth box (enlarged by 0.1 m), else 0: the weighting's target.
+
+    Parameters
+    ----------
+    kp : torch.Tensor
+        (K, 3) keypoints.
+    boxes : torch.Tensor
+        (G, 7) truth boxes.
+
+    Returns
+    -------
+    torch.Tensor
+        (K,) float 0 / 1.
+    """
     return (points_in_boxes(kp, boxes, margin=0.1) >= 0).float()
 
 

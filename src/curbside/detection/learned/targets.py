@@ -63,7 +63,20 @@ def heatmap_targets(enc: Encoded, cfg: LearnedConfig, boxes: torch.Tensor, label
 
 def nearest_equivalent(gt: torch.Tensor, ref_yaw: torch.Tensor) -> torch.Tensor:
     """The same boxes ``gt`` (K, 7) written with the yaw nearest ``ref_yaw`` (K,): turns by multiples of
-    pi/2 (length and width swapped for odd quarter turns) leave an upright box the same set."""
+    pi/2 (length and width swapped for odd quarter turns) leave an upright box the same set.
+
+    Parameters
+    ----------
+    gt : torch.Tensor
+        (K, 7) boxes, x y z length width height yaw; not changed.
+    ref_yaw : torch.Tensor
+        (K,) the yaw each box is written nearest to (its RoI's).
+
+    Returns
+    -------
+    torch.Tensor
+        (K, 7) the same boxes, yaw within pi/4 of ``ref_yaw``.
+    """
     quarter = torch.round((ref_yaw - gt[:, 6]) / (math.pi / 2))
     out = gt.clone()
     out[:, 6] = gt[:, 6] + quarter * (math.pi / 2)
@@ -73,7 +86,21 @@ def nearest_equivalent(gt: torch.Tensor, ref_yaw: torch.Tensor) -> torch.Tensor:
 
 
 def encode_residuals(rois: torch.Tensor, gt: torch.Tensor) -> torch.Tensor:
-    """Residuals (K, 7) of boxes ``gt`` against ``rois`` in each RoI's frame (PV-RCNN's canonical coding)."""
+    """Residuals (K, 7) of boxes ``gt`` against ``rois`` in each RoI's frame (PV-RCNN's canonical coding).
+
+    Parameters
+    ----------
+    rois : torch.Tensor
+        (K, 7) the RoI boxes.
+    gt : torch.Tensor
+        (K, 7) the box each RoI is regressed to (written first with the yaw nearest the RoI's).
+
+    Returns
+    -------
+    torch.Tensor
+        (K, 7): centre offset along and across the RoI's heading over its bird's-eye diagonal, height offset
+        over its height, log size ratios, yaw difference.
+    """
     gt = nearest_equivalent(gt, rois[:, 6])
     diag = torch.hypot(rois[:, 3], rois[:, 4])
     dx, dy = gt[:, 0] - rois[:, 0], gt[:, 1] - rois[:, 1]
@@ -86,7 +113,20 @@ def encode_residuals(rois: torch.Tensor, gt: torch.Tensor) -> torch.Tensor:
 
 
 def decode_residuals(rois: torch.Tensor, res: torch.Tensor) -> torch.Tensor:
-    """Inverse of :func:`encode_residuals`."""
+    """Inverse of :func:`encode_residuals`.
+
+    Parameters
+    ----------
+    rois : torch.Tensor
+        (K, 7) the RoI boxes.
+    res : torch.Tensor
+        (K, 7) residuals in :func:`encode_residuals`' coding (log sizes clamped to [-2, 2]).
+
+    Returns
+    -------
+    torch.Tensor
+        (K, 7) boxes, yaw wrapped to [-pi, pi).
+    """
     diag = torch.hypot(rois[:, 3], rois[:, 4])
     cos, sin = torch.cos(rois[:, 6]), torch.sin(rois[:, 6])
     lx, ly = res[:, 0] * diag, res[:, 1] * diag
@@ -129,7 +169,22 @@ def roi_targets(rois: torch.Tensor, gt: torch.Tensor, fg_iou: float = 0.5, bg_io
 
 
 def jitter_boxes(boxes: torch.Tensor, generator: torch.Generator, copies: int = 2) -> torch.Tensor:
-    """Noisy copies of the truth boxes, RoIs the second stage trains on from the first step on."""
+    """Noisy copies of the truth boxes, RoIs the second stage trains on from the first step on.
+
+    Parameters
+    ----------
+    boxes : torch.Tensor
+        (G, 7) truth boxes.
+    generator : torch.Generator
+        Draws the noise.
+    copies : int
+        Noisy copies per box.
+
+    Returns
+    -------
+    torch.Tensor
+        (copies * G, 7) jittered boxes (centre, height, size and yaw noise).
+    """
     if boxes.shape[0] == 0:
         return boxes.new_zeros(0, 7)
     b = boxes.repeat(copies, 1)
