@@ -164,8 +164,11 @@ def position_rmse(name: str, truth, seeds, params: FilterParams | None = None, s
 
 
 SCENARIOS = {"pedestrian_turn": pedestrian_turn, "car_speed_changes": car_speed_changes, "car_speed_steps": car_speed_steps}
-NOISE_GRID = (0.25, 0.5, 1.0, 2.0, 4.0, 8.0, 16.0)  # jerk (13-D filters) or acceleration (KF) density
-YAW_GRID = (0.1, 0.3, 1.0, 3.0, 10.0)  # with motion ctra: the turn-rate acceleration density, rad^2/s^3
+# both grids reach well past the values picked on the scenarios (session 16's jerk 0.25 and 16 and
+# yaw_accel 0.1 sat at their ends): the walker's constant speed wants next to no jerk, its sudden turns
+# a large turn-rate noise
+NOISE_GRID = (0.001, 0.003, 0.01, 0.03, 0.06, 0.125, 0.25, 0.5, 1.0, 2.0, 4.0, 8.0, 16.0, 32.0, 64.0)  # jerk (13-D filters) or acceleration (KF) density
+YAW_GRID = (0.001, 0.003, 0.01, 0.03, 0.1, 0.3, 1.0, 3.0, 10.0, 30.0, 100.0)  # with motion ctra: the turn-rate acceleration density, rad^2/s^3
 
 
 def tuned_params(name: str, truth, seeds, base: FilterParams | None = None, grid=NOISE_GRID) -> FilterParams:

@@ -116,22 +116,28 @@ class TrackerParams:
 # Tuned settings beside the declared (KITTI-tuned) defaults: {name: ({TrackerParams field: value},
 # {FilterParams field: value})}. "uav": tuned on simulated flights 311-316 and 411-416 (noise seed 0)
 # under the issue's noise protocol, in the world frame, scored against the visible truth (the boxes a
-# scan shows required, the seed paper's labels): session 15's coordinate descent (`curbside evaluate
-# tracking --uav ... --tune-on 311..316 411..416 --config /work/data/trk15/preset_s14.json`), then
-# session 16's over the stitching and gap options (/work/data/trk16/scratch/uavtry.py; objective
-# 0.957 -> 0.963 there); measured once on flights 431-436, which nothing was tuned on. The rosette
-# leaves objects unseen for many frames, hence the long life, the widening gate, the quickly fading
-# acceleration, the hold gate (a pedestrian that stood still while unseen is found where it was), the
-# stitching of a track lost for up to 15 s to the one that starts where it would be (its gate
-# growing 2 m per second of the gap: a walker may turn while unseen) and the filling of gaps longer
-# than 2 s where the track went straight on; a sure detection (score >= 0.6, above the false
-# positives' range) confirms a track at once, an unsure one waits up to 8 frames for a second, and one
-# under 0.4 only extends a track no surer box took (two-stage association).
+# scan shows required, the seed paper's labels). The flights: `curbside simulate uav --seed N --frames
+# 100 --out DIR`, the other options at their defaults (session 17 regenerated them so; the fresh
+# flights 421-426 and 431-436 likewise, which nothing is tuned on). Sessions 15-16 tuned by
+# coordinate descent (`curbside evaluate tracking --uav ... --tune-on 311..316 411..416`); session
+# 17 from that preset over the stitching and gap options, the gates and the filter's noise (the
+# grid is UAV_TUNING_GRID's values of those; objective, the mean of car and pedestrian MOTA, 0.952 ->
+# 0.963 there: pedestrian 0.934 -> 0.952, car 0.970 -> 0.973): the stitching gate now grows 1 m/s
+# with the gap, about a walker's speed (the simulator's walk at 1.0-1.6 m/s), instead of 2, which let
+# a standing pedestrian's track take a passer-by 6 m away after 3 s and fill the gap with boxes where
+# neither was. Measured once on flights 431-436 (noise seeds 0-2, `curbside evaluate tracking --uav
+# 431..436 --config uav`): UKF pedestrian MOTA 0.918 -> 0.933, car 0.975 -> 0.974. The rosette leaves objects unseen for many frames, hence the long life, the widening
+# gate, the quickly fading acceleration, the hold gate (a pedestrian that stood still while unseen
+# is found where it was), the stitching of a track lost for up to 15 s to the one that starts where
+# it would be and the filling of gaps longer than 2 s where the track went straight on; a sure
+# detection (score >= 0.6, above the false positives' range) confirms a track at once, an unsure one
+# waits up to 8 frames for a second, and one under 0.4 only extends a track no surer box took
+# (two-stage association).
 PRESETS = {
     "kitti": ({}, {}),
-    "uav": ({"gate_car": 4.0, "gate_pedestrian": 1.5, "min_hits": 2, "confirm_score": 0.6, "max_age_tentative": 8, "max_age": 100,
-             "output_coast": 0, "birth_score": 0.3, "interpolate": True, "gate_growth": 0.5, "max_gap_fill": 20, "hold_gate": 1.0,
-             "stitch_gap": 150, "stitch_growth": 2.0, "straight_gap": 4.0, "high_score": 0.4},
+    "uav": ({"gate_car": 4.0, "gate_pedestrian": 2.0, "min_hits": 2, "confirm_score": 0.6, "max_age_tentative": 8, "max_age": 100,
+             "output_coast": 0, "birth_score": 0.3, "interpolate": True, "gate_growth": 0.25, "max_gap_fill": 20, "hold_gate": 1.0,
+             "stitch_gap": 150, "stitch_growth": 1.0, "straight_gap": 4.0, "high_score": 0.4},
             {"jerk": 8.0, "init_velocity": 15.0, "accel_time": 0.25}),
     # "uav-pointrcnn": the same flights' boxes from `curbside detect --model pointrcnn` (the packaged
     # weights of f880c86), tuned under the visible truth by coordinate descent from session 15's preset
