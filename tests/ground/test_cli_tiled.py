@@ -246,3 +246,16 @@ def test_a_tiled_airborne_run_falls_back_to_the_previous_airborne_smrf_as_a_whol
     given = ["ground", str(sheets), str(tmp_path / "g.laz"), "--method", "smrf", "--smrf-terrain-slope", "0.3", "--tile", "64"]
     assert main(given) == 2
     assert "--smrf-terrain-slope 0.3: the terrain-segment test judges whole segments" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("tiled", [[], ["--tile", "64"]])
+def test_a_slope_steeper_than_the_presets_terrain_slope_is_named_as_the_users_option(mosaic, tmp_path, capsys, tiled):
+    _, whole, _ = mosaic
+    out = tmp_path / "o.laz"
+    assert main(["ground", str(whole), str(out), "--preset", "airborne", "--smrf-slope", "0.3", *tiled]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.count("\n") == 0 and "--smrf-slope 0.3 is not below the terrain-segment slope 0.2 of preset 'airborne'" in err
+    assert "SMRFParams" not in err and not out.exists()
+    # the fix the message names works
+    assert main(["ground", str(whole), str(out), "--preset", "airborne", "--smrf-slope", "0.3",
+                 "--smrf-terrain-slope", "0", "-q", *tiled]) == 0

@@ -145,6 +145,34 @@ def check_tile_for(stage, args) -> None:
         check_tile_size(args.tile_size, stage.grid_align(), "--tile", stage.name)
 
 
+def options_on_top(base, given: dict, source: str):
+    """``base`` with the options ``given`` on top, where a steeper ``--smrf-slope`` than the terrain-segment slope
+    ``base`` brings is named as the user's option (SMRFParams would name its fields).
+
+    Parameters
+    ----------
+    base : dataclass
+        The preset's or the data's settings.
+    given : dict
+        Field name -> value of the options given on the command line.
+    source : str
+        Where ``base`` came from, for the error.
+
+    Returns
+    -------
+    dataclass
+        ``base`` with ``given`` replaced.
+    """
+    from ..errors import ParameterError
+
+    terrain = getattr(base, "terrain_slope", 0.0)
+    if "terrain_slope" not in given and "slope" in given and 0 < terrain <= given["slope"]:
+        raise ParameterError(f"--smrf-slope {given['slope']:g} is not below the terrain-segment slope {terrain:g} of "
+                             f"{source}: give a steeper --smrf-terrain-slope, or --smrf-terrain-slope 0 to turn the "
+                             "segment test off")
+    return dataclasses.replace(base, **given)
+
+
 def method_params(args, method: str | None = None, why: str = ""):
     """The chosen method's parameters; an option of another method that was changed is an error.
 
@@ -180,7 +208,7 @@ def method_params(args, method: str | None = None, why: str = ""):
                                          f"{', '.join(PRESETS[preset])}")
                 base = PRESETS[preset][name]
                 given = {f.name: getattr(chosen, f.name) for f in dataclasses.fields(cls) if hasattr(args, f"{name}_{f.name}")}
-                chosen = dataclasses.replace(base, **given)
+                chosen = options_on_top(base, given, f"preset {preset!r}")
             continue
         for f in dataclasses.fields(cls):
             if hasattr(args, f"{name}_{f.name}"):
@@ -255,7 +283,7 @@ def pick(args, cloud):
         if implied == method and not getattr(args, "preset", None):
             # the data's settings for that method, with the options given on top
             names = [f.name for f in dataclasses.fields(given) if hasattr(args, f"{implied}_{f.name}")]
-            return implied, dataclasses.replace(params, **{n: getattr(given, n) for n in names}), \
+            return implied, options_on_top(params, {n: getattr(given, n) for n in names}, "the airborne settings"), \
                 f"{why}, with the options given ({kind.summary()})"
         return implied, given, f"--method auto: {implied}, the method the options given name"
     preset = getattr(args, "preset", None)
