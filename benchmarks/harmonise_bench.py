@@ -249,6 +249,12 @@ def compare_outputs(a, b) -> bool:
 
 
 # -- against Open3D --------------------------------------------------------------------------------
+def _has_open3d() -> bool:
+    import importlib.util
+
+    return importlib.util.find_spec("open3d") is not None
+
+
 def peers(xyz: np.ndarray) -> list[dict]:
     import open3d as o3d
 
@@ -361,7 +367,9 @@ def main(argv=None) -> int:
               f"{res['points'] / res['apply_wall_s'] / 1e6:.1f} M points/s wall, "
               f"{res['points'] / res['apply_cpu_s'] / 1e6:.1f} M points/s CPU")
         report["register"] = r
-    if "peers" not in args.skip:
+    if "peers" not in args.skip and not _has_open3d():
+        print("peers skipped: Open3D is not installed (pip install open3d, the bench extra)")
+    elif "peers" not in args.skip:
         rows = peers(curbside.read(base).xyz)
         for row in rows:
             print(f"{row['task']}: curbside {row['curbside_wall_s']:.3f} s (CPU {row['curbside_cpu_s']:.3f}), Open3D "
