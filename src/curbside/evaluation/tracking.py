@@ -442,15 +442,15 @@ TUNING_GRID = {
 
 
 # the simulated flights' blinking boxes (see read_uav_truth) call for longer coasting than KITTI
-UAV_TUNING_GRID = {**TUNING_GRID, "max_age_tentative": (1, 2, 4, 8, 16), "max_age": (3, 5, 8, 12, 16, 30, 60, 100),
+UAV_TUNING_GRID = {**TUNING_GRID, "max_age_tentative": (1, 2, 4, 8, 16, 24, 32, 48), "max_age": (3, 5, 8, 12, 16, 30, 60, 100),
                    "output_coast": (0, 2, 5, 8, 12), "gate_growth": (0.0, 0.25, 0.5, 1.0, 2.0, 4.0),
                    "max_gap_fill": (5, 10, 20, 1000), "f_accel_time": (0.0, 0.25, 0.5, 1.0, 2.0, 4.0),
                    "hold_gate": (0.0, 0.5, 1.0, 1.5, 2.0), "stitch_gap": (0, 10, 30, 60, 100, 150, 200),
                    "high_score": (0.0, 0.4, 0.5, 0.6),
-                   "confirm_score": (0.5, 0.6, 0.7, 1.5), "birth_score": (0.1, 0.3, 0.45, 0.55, 0.65),
+                   "confirm_score": (0.5, 0.6, 0.65, 0.7, 0.75, 0.8, 1.5), "birth_score": (0.1, 0.15, 0.2, 0.3, 0.45, 0.55, 0.65),
                    "min_hits": (1, 2, 3, 4, 100), "confirm_hits": (1, 2, 3), "birth_score_pedestrian": (-1.0, 0.3, 0.45, 0.65),
                    "straight_gap": (0.0, 1.0, 1.5, 2.0, 2.5, 3.0, 4.0, 6.0), "stitch_growth": (-1.0, 0.5, 1.0, 1.5, 2.0, 3.0),
-                   "gate_pedestrian": (0.6, 0.8, 1.0, 1.25, 1.5, 2.0, 2.5)}
+                   "gate_pedestrian": (0.6, 0.8, 1.0, 1.25, 1.5, 2.0, 2.5), "f_jerk": (0.5, 2.0, 4.0, 8.0, 16.0, 32.0, 64.0)}
 
 # where the KITTI tuning starts: the tracker's defaults before any tuning (the declared defaults
 # are now the result of tuning on all four sequences, so a re-run starts from the same place)

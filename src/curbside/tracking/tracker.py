@@ -139,19 +139,23 @@ PRESETS = {
              "output_coast": 0, "birth_score": 0.3, "interpolate": True, "gate_growth": 0.25, "max_gap_fill": 20, "hold_gate": 1.0,
              "stitch_gap": 150, "stitch_growth": 1.0, "straight_gap": 4.0, "high_score": 0.4},
             {"jerk": 8.0, "init_velocity": 15.0, "accel_time": 0.25}),
-    # "uav-pointrcnn": the same flights' boxes from `curbside detect --model pointrcnn` (the packaged
-    # weights of f880c86), tuned under the visible truth by coordinate descent from session 15's preset
-    # over the score-history and per-class options (/work/data/trk16/scratch/dettune.py; tuning
-    # objective 0.617 -> 0.665). The detector's false pedestrians score high but seldom twice in a row
-    # at the same place: a track is reported only once three of its boxes score >= 0.7 (min_hits 100:
-    # never by count alone), so a pedestrian box from 0.45 may start one and wait up to 16 frames;
+    # "uav-pointrcnn": the same flights' boxes from today's default `curbside detect FLIGHT OUT --model
+    # pointrcnn` (the packaged weights of fa988d2, 4 inference views, pedestrian footprint 0.94; run
+    # from main at a7a14d3), tuned under the visible truth by coordinate descent from session 16's
+    # preset (which was tuned on the f880c86 weights' one-view boxes) over the score-history, gate,
+    # life and noise options (session 17; tuning objective 0.661 -> 0.683 there: car 0.652 -> 0.667,
+    # pedestrian 0.670 -> 0.699). Measured once on the fresh flights (UKF, the same detector): 421-426
+    # car MOTA 0.514 -> 0.536, pedestrian 0.490 -> 0.540; 431-436 car 0.528 -> 0.542, pedestrian
+    # 0.764 -> 0.793. The detector's false pedestrians score high but seldom twice at the same place:
+    # a track is reported only once two of its boxes score >= 0.75 (min_hits 100: never by count
+    # alone), so a box from 0.3 may start one and wait up to 24 frames for its second sure box;
     # short-lived tracks, reported only where detected; stitching keeps the ids of the many tracks a
     # missed detection ends.
-    "uav-pointrcnn": ({"gate_car": 4.0, "gate_pedestrian": 0.8, "min_hits": 100, "confirm_score": 0.7, "confirm_hits": 3,
-                       "max_age_tentative": 16, "max_age": 12, "output_coast": 0, "birth_score": 0.55, "birth_score_pedestrian": 0.45,
+    "uav-pointrcnn": ({"gate_car": 4.0, "gate_pedestrian": 0.8, "min_hits": 100, "confirm_score": 0.75, "confirm_hits": 2,
+                       "max_age_tentative": 24, "max_age": 12, "output_coast": 0, "birth_score": 0.3,
                        "interpolate": False, "gate_growth": 2.0, "max_gap_fill": 20, "hold_gate": 0.0, "stitch_gap": 100,
                        "high_score": 0.4},
-                      {"jerk": 32.0, "init_velocity": 15.0, "accel_time": 0.0}),
+                      {"jerk": 8.0, "init_velocity": 15.0, "accel_time": 0.0}),
 }
 
 
