@@ -449,8 +449,9 @@ UAV_TUNING_GRID = {**TUNING_GRID, "max_age_tentative": (1, 2, 4, 8, 16, 24, 32, 
                    "high_score": (0.0, 0.4, 0.5, 0.6),
                    "confirm_score": (0.5, 0.6, 0.65, 0.7, 0.75, 0.8, 1.5), "birth_score": (0.1, 0.15, 0.2, 0.3, 0.45, 0.55, 0.65),
                    "min_hits": (1, 2, 3, 4, 100), "confirm_hits": (1, 2, 3), "birth_score_pedestrian": (-1.0, 0.3, 0.45, 0.65),
-                   "straight_gap": (0.0, 1.0, 1.5, 2.0, 2.5, 3.0, 4.0, 6.0), "stitch_growth": (-1.0, 0.5, 1.0, 1.5, 2.0, 3.0),
-                   "gate_pedestrian": (0.6, 0.8, 1.0, 1.25, 1.5, 2.0, 2.5), "f_jerk": (0.5, 2.0, 4.0, 8.0, 16.0, 32.0, 64.0)}
+                   "straight_gap": (0.0, 1.0, 1.5, 2.0, 2.5, 3.0, 3.5, 4.0, 6.0),
+                   "stitch_growth": (-1.0, 0.0, 0.25, 0.5, 0.75, 1.0, 1.25, 1.5, 2.0, 3.0),
+                   "gate_pedestrian": (0.6, 0.8, 1.0, 1.25, 1.5, 1.75, 2.0, 2.5), "f_jerk": (0.5, 2.0, 4.0, 8.0, 16.0, 32.0, 64.0)}
 
 # where the KITTI tuning starts: the tracker's defaults before any tuning (the declared defaults
 # are now the result of tuning on all four sequences, so a re-run starts from the same place)
