@@ -3,6 +3,7 @@ refinement) on 38k-point UAV frames.
 
     python benchmarks/learned_detector_bench.py                              # packaged weights, /work/data/uav test
     python benchmarks/learned_detector_bench.py --frames DIR --threads 2 --weights-pvrcnn w.pt
+    python benchmarks/learned_detector_bench.py --frames /work/data/s17/uav/test --threads 1   # session 17's rebuild
 
 Runs each detector over the same frames (a warm-up frame first), with ``torch.set_num_threads``
 = --threads, and prints per detector: wall time per frame, frames/s, and CPU seconds per frame
@@ -57,9 +58,11 @@ def main() -> None:
     print(f"{len(frames)} frames from {args.frames}, {np.mean([len(f) for f in frames]):,.0f} points each; "
           f"torch threads {args.threads}; load average {os.getloadavg()[0]:.1f}")
     results = {"baseline": time_detector(get_detector("baseline"), frames)}
-    # pointrcnn with its default test-time views, and with one view (as it ran before the views)
+    # pointrcnn with its default test-time views, with one view (as it ran before the views), and with the
+    # optional third proposal pass for cars
     for name, weights, options in (("pvrcnn", args.weights_pvrcnn, {}), ("pointrcnn", args.weights_pointrcnn, {}),
-                                   ("pointrcnn", args.weights_pointrcnn, {"views": 1})):
+                                   ("pointrcnn", args.weights_pointrcnn, {"views": 1}),
+                                   ("pointrcnn", args.weights_pointrcnn, {"car_cell": 0.25})):
         label = name + "".join(f" {k}={v}" for k, v in options.items())
         try:
             det = get_detector(name, weights=weights, threads=args.threads, **options)
@@ -69,7 +72,7 @@ def main() -> None:
         results[label] = time_detector(det, frames)
     base = results["baseline"]["wall"]
     for name, r in results.items():
-        print(f"{name:18s} {1000 * r['wall']:7.1f} ms/frame  {1 / r['wall']:6.2f} frames/s  CPU {1000 * r['cpu']:7.1f} ms/frame "
+        print(f"{name:22s} {1000 * r['wall']:7.1f} ms/frame  {1 / r['wall']:6.2f} frames/s  CPU {1000 * r['cpu']:7.1f} ms/frame "
               f"(CPU / threads: {1 / (r['cpu'] / args.threads):6.2f} frames/s)  {r['boxes']:.1f} boxes/frame  "
               f"wall ratio vs baseline {r['wall'] / base:5.2f}")
 

@@ -30,13 +30,25 @@ class RefineInferenceParams:
     Validation (seed % 5 == 1, 228 frames; the packaged weights), AP11 car / pedestrian:
     views 1: 70.59 / 61.61; views 2: 71.50 / 62.75; views 4: 71.55 / 63.19; views 4 and footprint 0.94:
     71.55 / 65.14 (R40 68.58 / 59.91 -> 71.20 / 64.54). 0.94 was the best of 0.91-1.0 on each half of
-    those frames (seeds // 5 odd or even: +3.2 and +1.0 pedestrian AP11 against 1.0)."""
+    those frames (seeds // 5 odd or even: +3.2 and +1.0 pedestrian AP11 against 1.0).
+
+    ``car_cell`` > 0 adds a third proposal pass, cars only: the first pass's rules on a finer clustering
+    grid (:func:`~curbside.detection.learned.pointrcnn.fine_proposal_params`). On the rebuilt validation
+    frames (session 17: seeds 10000-10999 with seed % 20 == 1, 248 frames) 69 of 803 cars had no
+    proposal, a dozen of them two cars side by side in one 0.5 m cluster too wide for a car; 0.25 m
+    covers 13 more (91.4 -> 93.0 %) and lifts car R40 71.45 -> 73.28 (AP11 71.77 -> 71.75; 0.2 m:
+    73.35 / 71.70; 0.3 m: 71.50 / 71.78), for 4 % more CPU. Off by default: the tracker's
+    ``uav-pointrcnn`` preset was tuned on the boxes without it."""
 
     views: int = field(default=4, metadata={"help": "test-time views averaged per proposal: 1 as is, 2 + mirrored, "
                                                     "4 + turned by pi (mirrored and not)", "range": (1, 4)})
     ped_footprint: float = field(default=0.94, metadata={
         "help": "a refined pedestrian's length and width are multiplied by this (1: as regressed)",
         "range": (0.5, 1.5)})
+    car_cell: float = field(default=0.0, metadata={
+        "help": "a third proposal pass for cars only, the first pass's rules on this finer clustering cell, m "
+                "(two cars side by side that merge on the first pass's 0.5 m grid come apart); 0: off",
+        "range": (0.0, 0.5), "strict_lower": False})
 
     def __post_init__(self):
         _params.validate(self)

@@ -214,3 +214,30 @@ def test_detect_train_goes_on_from_init_weights(tmp_path, capsys):
     assert "trains from scratch only" in capsys.readouterr().err
     (tmp_path / "junk.pt").write_bytes(b"not torch")
     assert main(["detect", "train", str(a), str(out), "--init", str(tmp_path / "junk.pt")]) == 2
+
+
+def test_two_cars_side_by_side_get_a_proposal_each_from_the_fine_car_pass():
+    """Two parked cars 0.3 m apart merge on the first pass's 0.5 m grid (and the low pass's 0.35 m one) into one
+    cluster too wide for a car; the third pass (``car_cell`` 0.25 m) separates them."""
+    from curbside.detection.boxes import iou_bev
+    from curbside.detection.learned.pointrcnn import PointRCNN
+    from curbside.detection.refine_params import RefineInferenceParams
+
+    from ..scenes import surface_points
+
+    rng = np.random.default_rng(3)
+    # facing edges at y = -0.02 and 0.32: neighbouring cells on the 0.5 and 0.35 m grids, an empty cell between on the 0.25 m one
+    cars = np.array([[5.0, -0.92, -50.0 + 0.75, 4.4, 1.8, 1.5, 0.0], [5.0, 1.22, -50.0 + 0.75, 4.4, 1.8, 1.5, 0.0]])
+    ground = np.column_stack([rng.uniform(-12, 12, (4000, 2)), rng.normal(-50.0, 0.02, 4000)])
+    xyz = np.vstack([ground, *[surface_points(c, rng, sides=False) for c in cars]])
+    points = np.column_stack([xyz, rng.uniform(0, 1, len(xyz))])
+    net = PointRCNN(TINY)
+
+    def covered():
+        boxes, labels, *_ = net.proposals(points)
+        car_boxes = boxes[labels == 0]
+        return iou_bev(cars, car_boxes).max(axis=1) if len(car_boxes) else np.zeros(2)
+
+    assert (covered() < 0.5).all()
+    net.inference = RefineInferenceParams(car_cell=0.25)
+    assert (covered() > 0.5).all()

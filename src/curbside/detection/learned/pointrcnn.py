@@ -10,7 +10,10 @@ pass has none of the same class (bird's-eye IoU < :data:`DUPLICATE_IOU`). PointR
 one (a PointNet++ segmentation that proposes a box per foreground point) did not train to a useful
 recall on a shared 2-core CPU; the two passes reach ~93 % of the cars and ~93 % of the pedestrians
 of validation seeds (a proposal overlapping them; 88 % of the pedestrians while a pedestrian's top
-had to reach 0.6 m).
+had to reach 0.6 m). An optional third pass (``RefineInferenceParams.car_cell``, off by default) runs
+the first pass's rules on a finer grid and keeps its new cars: two cars side by side that merge into
+one cluster too wide for a car come apart (validation cars with a proposal 91.4 -> 93.0 %, car R40
+71.45 -> 73.28 with 0.25 m, on the session-17 rebuild of the validation seeds).
 
 **Stage two is PointRCNN's canonical 3D box refinement**: for each proposal the points inside its
 box enlarged by ``car_enlarge`` / ``ped_enlarge`` (and between ``crop_below`` under and
@@ -68,7 +71,28 @@ PROPOSAL_PARAMS = BaselineParams(car_min_points=3, car_height=(0.6, 2.7), car_le
 LOW_PROPOSAL_PARAMS = BaselineParams(**{**{f: getattr(PROPOSAL_PARAMS, f) for f in ("car_min_points", "car_length", "ped_height",
                                                                                      "ped_isolation", "ped_max_extent")},
                                         "max_height": 2.0, "car_height": (0.6, 2.0), "cluster_cell": 0.35})
-#: a second-pass proposal overlapping a first-pass one of its class this much (bird's-eye IoU) is a duplicate
+# stage one, optional third pass (``RefineInferenceParams.car_cell`` > 0): the first pass's rules on a finer grid,
+# its cars only (on validation seeds, cars without a proposal were often two cars side by side in one 0.5 m cluster,
+# too wide for a car; the finer grid's pedestrians are mostly fragments)
+def fine_proposal_params(cell: float) -> BaselineParams:
+    """The first pass's :data:`PROPOSAL_PARAMS` on clustering cell ``cell``.
+
+    Parameters
+    ----------
+    cell : float
+        The clustering cell, m.
+
+    Returns
+    -------
+    BaselineParams
+        The third pass's settings.
+    """
+    return BaselineParams(**{**{f: getattr(PROPOSAL_PARAMS, f) for f in ("car_min_points", "car_height", "car_length",
+                                                                          "ped_height", "ped_isolation", "ped_max_extent")},
+                             "cluster_cell": cell})
+
+
+#: a later-pass proposal overlapping an earlier one of its class this much (bird's-eye IoU) is a duplicate
 DUPLICATE_IOU = 0.5
 POINT_FEATURES = 8   # canonical x y z relative to the enlarged half-size, x y z in metres / 3, height, reflectance
 #: class one-hot (2), log size / class prior (3), score, log points, sensor direction (3), range, pass (1), and the
@@ -385,13 +409,14 @@ class PointRCNN(nn.Module):
         -------
         boxes : numpy.ndarray
             (R, 7) proposals: the first pass's, then the second (low) pass's that no first-pass proposal of
-            their class overlaps by ``DUPLICATE_IOU`` (bird's-eye IoU).
+            their class overlaps by ``DUPLICATE_IOU`` (bird's-eye IoU), then (``self.inference.car_cell`` > 0)
+            the third pass's cars that no earlier car proposal overlaps so.
         labels : numpy.ndarray
             (R,) int64 class index (0 car, 1 pedestrian).
         scores : numpy.ndarray
             (R,) the baseline's scores.
         second : numpy.ndarray
-            (R,) bool, True for the second-pass proposals.
+            (R,) bool, True for the second-pass proposals (the third pass's follow the first pass's rules: False).
         pts : numpy.ndarray
             (N', 4) the points within the proposer's range (+ 10 m), which the crops are cut from.
         ground : numpy.ndarray
@@ -412,10 +437,28 @@ class PointRCNN(nn.Module):
             if a.any() and len(b):
                 keep[b] = iou_bev(low.boxes[b], first.boxes[a]).max(axis=1) < DUPLICATE_IOU
         low = low.subset(keep)
-        boxes = np.vstack([first.boxes, low.boxes])
-        labels = np.array([0 if lab == "Car" else 1 for lab in np.r_[first.labels, low.labels]], dtype=np.int64)
-        second = np.r_[np.zeros(len(first), dtype=bool), np.ones(len(low), dtype=bool)]
-        return boxes, labels, np.r_[first.scores, low.scores], second, pts, ground
+        fine = self._fine_cars(pts, ground, local, np.vstack([first.boxes, low.boxes]), np.r_[first.labels, low.labels])
+        boxes = np.vstack([first.boxes, low.boxes, fine.boxes])
+        labels = np.array([0 if lab == "Car" else 1 for lab in np.r_[first.labels, low.labels, fine.labels]], dtype=np.int64)
+        # the third pass follows the first pass's rules: flagged as first-pass proposals
+        second = np.r_[np.zeros(len(first), dtype=bool), np.ones(len(low), dtype=bool), np.zeros(len(fine), dtype=bool)]
+        return boxes, labels, np.r_[first.scores, low.scores, fine.scores], second, pts, ground
+
+    def _fine_cars(self, pts: np.ndarray, ground: np.ndarray, local: np.ndarray, boxes: np.ndarray, labels: np.ndarray):
+        """The third pass's car proposals (``self.inference.car_cell``; none when 0) that no earlier car proposal
+        overlaps by ``DUPLICATE_IOU`` (bird's-eye IoU)."""
+        from ..base import Detections
+        from ..boxes import iou_bev
+
+        cell = self.inference.car_cell
+        if cell <= 0:
+            return Detections()
+        fine = BaselineDetector(fine_proposal_params(cell)).detect_clusters(pts, ground, local)
+        fine = fine.subset(fine.labels == "Car")
+        cars = boxes[labels == "Car"]
+        if len(fine) and len(cars):
+            fine = fine.subset(iou_bev(fine.boxes, cars).max(axis=1) < DUPLICATE_IOU)
+        return fine
 
     @torch.no_grad()
     def refine(self, points: np.ndarray, ground: np.ndarray, boxes: np.ndarray, labels: np.ndarray, scores: np.ndarray,
