@@ -31,14 +31,20 @@ class RefineInferenceParams:
     views 1: 70.59 / 61.61; views 2: 71.50 / 62.75; views 4: 71.55 / 63.19; views 4 and footprint 0.94:
     71.55 / 65.14 (R40 68.58 / 59.91 -> 71.20 / 64.54). 0.94 was the best of 0.91-1.0 on each half of
     those frames (seeds // 5 odd or even: +3.2 and +1.0 pedestrian AP11 against 1.0).
+    Scored once on test seeds (session 17's rebuild, seeds 10000-10999 with seed % 5 == 0, 888 frames;
+    the fa988d2 weights): views 4 and footprint 0.94 give AP11 car / pedestrian 69.24 / 65.59, R40
+    67.54 / 66.44; views 1 and footprint 1.0 give 62.18 / 63.77, R40 64.97 / 62.92 (the car AP11 jump
+    is mostly the car recall crossing the 0.7 recall point: 0.686 -> 0.706). On one thread 4 views cost
+    46.5 CPU-ms a frame against 33.9-37.9 for one (``benchmarks/learned_detector_bench.py``).
 
     ``car_cell`` > 0 adds a third proposal pass, cars only: the first pass's rules on a finer clustering
     grid (:func:`~curbside.detection.learned.pointrcnn.fine_proposal_params`). On the rebuilt validation
     frames (session 17: seeds 10000-10999 with seed % 20 == 1, 248 frames) 69 of 803 cars had no
     proposal, a dozen of them two cars side by side in one 0.5 m cluster too wide for a car; 0.25 m
     covers 13 more (91.4 -> 93.0 %) and lifts car R40 71.45 -> 73.28 (AP11 71.77 -> 71.75; 0.2 m:
-    73.35 / 71.70; 0.3 m: 71.50 / 71.78), for 4 % more CPU. Off by default: the tracker's
-    ``uav-pointrcnn`` preset was tuned on the boxes without it."""
+    73.35 / 71.70; 0.3 m: 71.50 / 71.78). Scored once on the test frames above: car AP11 69.24 -> 70.03,
+    R40 67.54 -> 67.87, pedestrians unchanged; 46.5 -> 53.9 CPU-ms a frame. Off by default: the
+    tracker's ``uav-pointrcnn`` preset was tuned on the boxes without it."""
 
     views: int = field(default=4, metadata={"help": "test-time views averaged per proposal: 1 as is, 2 + mirrored, "
                                                     "4 + turned by pi (mirrored and not)", "range": (1, 4)})
