@@ -169,8 +169,10 @@ SCENARIOS = {"pedestrian_turn": pedestrian_turn, "car_speed_changes": car_speed_
 # RMSE falls as the speed noise goes to 0 (tuning seed 100, measured on seeds 0-19, UKF: 0.101 m at
 # 0.01, 0.092 at 0.001, 0.085 at 1e-4, 0.080 at 1e-6): that end is the model's limit, not an
 # unfinished search. The car picks lie inside the grids.
-NOISE_GRID = (1e-6, 1e-5, 0.0001, 0.0003, 0.001, 0.003, 0.01, 0.03, 0.06, 0.125, 0.25, 0.5, 1.0, 2.0, 4.0, 8.0, 16.0, 32.0, 64.0)  # jerk (13-D filters) or acceleration (KF) density
-YAW_GRID = (0.001, 0.003, 0.01, 0.03, 0.1, 0.3, 1.0, 3.0, 10.0, 30.0, 100.0)  # with motion ctra: the turn-rate acceleration density, rad^2/s^3
+# jerk (13-D filters) or acceleration (KF) density
+NOISE_GRID = (1e-6, 1e-5, 0.0001, 0.0003, 0.001, 0.003, 0.01, 0.03, 0.06, 0.125, 0.25, 0.5, 1.0, 2.0, 4.0, 8.0, 16.0, 32.0, 64.0)
+# with motion ctra: the turn-rate acceleration density, rad^2/s^3
+YAW_GRID = (0.001, 0.003, 0.01, 0.03, 0.1, 0.3, 1.0, 3.0, 10.0, 30.0, 100.0)
 
 
 def tuned_params(name: str, truth, seeds, base: FilterParams | None = None, grid=NOISE_GRID) -> FilterParams:
