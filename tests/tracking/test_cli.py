@@ -175,3 +175,9 @@ def test_ctra_options_that_would_change_nothing_are_refused(tmp_path, capsys, op
         assert message in err and len(err.splitlines()) == 1
     assert not (tmp_path / "o.txt").exists()
     assert main(["track", str(dets), str(tmp_path / "u.txt"), "--f-motion", "ctra", "--f-yaw-accel", "0.5"]) == 0
+
+
+def test_scenario_tuning_on_a_measured_seed_is_refused(capsys):
+    assert main(["evaluate", "tracking", "--scenarios", "--scenario-tuning", "--tune-seeds", "3", "--seeds", "3", "4"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "--tune-seeds 3 are also measured" in err and len(err.splitlines()) == 1

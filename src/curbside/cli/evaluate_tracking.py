@@ -38,7 +38,8 @@ def add_parser(sub) -> None:
     mode.add_argument("--uav", metavar="DIR", nargs="+", help="`curbside simulate uav` folders: simulated tracking")
     parser.add_argument("--seeds", type=int, nargs="+", help="noise seeds the figures are measured on "
                         "(default: 10 11 12 for --kitti, 0-19 for --scenarios, 0 1 2 for --uav)")
-    parser.add_argument("--tune-seeds", type=int, nargs="+", default=[0], help="--kitti, --uav --tune-on, --scenarios --scenario-tuning: noise seeds the tuning uses (default 0)")
+    parser.add_argument("--tune-seeds", type=int, nargs="+", default=None, help="--kitti, --uav --tune-on, --scenarios --scenario-tuning: "
+                        "noise seeds the tuning uses (default 0; 100 for --scenarios, whose figures are measured on 0-19)")
     parser.add_argument("--scenario-tuning", action="store_true", help="--scenarios: tune each filter's process noise "
                         "per scenario on --tune-seeds (one grid for all) before measuring on --seeds")
     parser.add_argument("--motion", choices=("ca", "ctra"), default="ca", help="--scenarios: the UKF's and EKF's motion model: ca "
@@ -101,7 +102,7 @@ def _uav(args, config, ev, log) -> dict:
             dets = ev.detector_detections(args.uav, args.detector, work)
             tune = ev.detector_detections(args.tune_on, args.detector, work) if args.tune_on else None
         return ev.uav_protocol(args.uav, config, tuple(args.seeds or (0, 1, 2)), fill_gaps=args.fill_gaps, radius=args.radius,
-                               tune_folders=args.tune_on or (), tune_seeds=tuple(args.tune_seeds), log=log.info, detections=dets,
+                               tune_folders=args.tune_on or (), tune_seeds=tuple(args.tune_seeds or (0,)), log=log.info, detections=dets,
                                tune_detections=tune, truth=args.truth_kind, min_points=args.min_points)
 
     if not args.detector:
@@ -166,13 +167,17 @@ def run(args) -> int:
 
     log = logging.getLogger("curbside.evaluate.tracking")
     if args.kitti:
-        res = ev.kitti_protocol(args.kitti, tuple(args.tune_seeds), tuple(args.seeds or (10, 11, 12)), args.passes, log=log.info)
+        res = ev.kitti_protocol(args.kitti, tuple(args.tune_seeds or (0,)), tuple(args.seeds or (10, 11, 12)), args.passes, log=log.info)
         _print_kitti(res)
     elif args.scenarios:
         from ..tracking.scenarios import scenario_table
 
         seeds = args.seeds or list(range(20))
-        tune_seeds = args.tune_seeds if args.scenario_tuning else None
+        tune_seeds = (args.tune_seeds or [100]) if args.scenario_tuning else None
+        if tune_seeds and set(tune_seeds) & set(seeds):
+            # a noise seed both tuned and measured on makes the table an in-sample figure
+            raise ParameterError(f"--tune-seeds {' '.join(map(str, sorted(set(tune_seeds) & set(seeds))))} are also measured "
+                                 "(--seeds): tune on other seeds (default 100)")
         res = {"seeds": seeds, "tune_seeds": tune_seeds, "motion": args.motion,
                "position_rmse_m": scenario_table(seeds, tune_seeds=tune_seeds, motion=args.motion)}
         for name, row in res["position_rmse_m"].items():
