@@ -42,7 +42,9 @@ class RefineInferenceParams:
     frames (session 17: seeds 10000-10999 with seed % 20 == 1, 248 frames) 69 of 803 cars had no
     proposal, a dozen of them two cars side by side in one 0.5 m cluster too wide for a car; 0.25 m
     covers 13 more (91.4 -> 93.0 %) and lifts car R40 71.45 -> 73.28 (AP11 71.77 -> 71.75; 0.2 m:
-    73.35 / 71.70; 0.3 m: 71.50 / 71.78). Scored once on the test frames above: car AP11 69.24 -> 70.03,
+    73.35 / 71.70; 0.3 m: 71.50 / 71.78); on the other validation seeds (seed % 20 in {6, 11, 16},
+    699 frames), checked after the choice, 0.25 m gives car R40 68.46 -> 70.55, AP11 70.71 -> 70.82.
+    Scored once on the test frames above: car AP11 69.24 -> 70.03,
     R40 67.54 -> 67.87, pedestrians unchanged; 46.5 -> 53.9 CPU-ms a frame. Off by default: the
     tracker's ``uav-pointrcnn`` preset was tuned on the boxes without it."""
 
