@@ -20,8 +20,10 @@ Layout under the output folder::
     test/seed_NNNNN/    (the simulator's own files, kept frames only)
     index.csv           split, seed, frame, scene, mode, points, cars, pedestrians, path of the scan
 
-Run it as ``python -m curbside.detection.dataset --out DIR --seeds 10000:10800`` (resumable: seeds
-already in index.csv are skipped).
+Run it as ``python -m curbside.detection.dataset --out DIR --seeds 10000:11000`` (resumable: seeds
+already in index.csv are skipped). Those 1,000 seeds are the project's data set: 888 test frames
+(seed % 5 == 0) when session 17 rebuilt that split, about 4,400 frames in all; 10000:10800 gives
+fewer than the seed paper's 4,000.
 """
 from __future__ import annotations
 
