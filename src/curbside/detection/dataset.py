@@ -22,8 +22,8 @@ Layout under the output folder::
 
 Run it as ``python -m curbside.detection.dataset --out DIR --seeds 10000:11000`` (resumable: seeds
 already in index.csv are skipped). Those 1,000 seeds are the project's data set: 888 test frames
-(seed % 5 == 0) when session 17 rebuilt that split, about 4,400 frames in all; 10000:10800 gives
-fewer than the seed paper's 4,000.
+(seed % 5 == 0) when session 17 rebuilt that split, about 4,600 frames in all (1,835 from the 400 seeds
+built, test and validation); 10000:10800 gives fewer than the seed paper's 4,000.
 """
 from __future__ import annotations
 
