@@ -18,7 +18,9 @@ registration tuning). Tuned on seeds 1-2 and 21 (simulated: 21-22, ``curbside si
 only (31-35 had been reported before it) and reports on seeds 41-45, simulated for it with the same
 command (``curbside simulate phone --seed 4N --out DIR``, defaults) and scored once. Session 15 diagnosed
 on 41-45 (they are development seeds from then on) and reports on seeds 51-55, simulated for it the same
-way and scored once, the code before it (4c18df7) and after it in one job.
+way and scored once, the code before it (4c18df7) and after it in one job. Session 17 reports on
+seeds 901-905, simulated for it the same way (``curbside simulate phone --seed 90N --out DIR``, defaults)
+and scored once with the defaults; its tries (none kept) were scored on 1, 2 and 21 only.
 """
 from __future__ import annotations
 
