@@ -181,3 +181,11 @@ def test_scenario_tuning_on_a_measured_seed_is_refused(capsys):
     assert main(["evaluate", "tracking", "--scenarios", "--scenario-tuning", "--tune-seeds", "3", "--seeds", "3", "4"]) == 2
     err = capsys.readouterr().err.strip()
     assert "--tune-seeds 3 are also measured" in err and len(err.splitlines()) == 1
+
+
+def test_uav_tuning_on_a_scored_flight_is_refused(tmp_path, capsys):
+    flight = tmp_path / "f"
+    flight.mkdir()
+    assert main(["evaluate", "tracking", "--uav", str(flight), "--tune-on", str(flight) + "/"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "is also scored (--uav)" in err and len(err.splitlines()) == 1

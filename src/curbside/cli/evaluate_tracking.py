@@ -95,6 +95,14 @@ def _print_kitti(res) -> None:
 def _uav(args, config, ev, log) -> dict:
     """``--uav``: noisy truth boxes or, with ``--detector``, the detector's boxes, tracked and scored."""
     import tempfile
+    from pathlib import Path
+
+    from ..errors import ParameterError
+
+    shared = sorted({str(Path(f).resolve()) for f in args.uav} & {str(Path(f).resolve()) for f in args.tune_on or ()})
+    if shared:  # tuning on a scored flight makes its figure in-sample
+        raise ParameterError(f"--tune-on {shared[0]} is also scored (--uav){f' (and {len(shared) - 1} more)' if len(shared) > 1 else ''}: "
+                             "tune on other flights")
 
     def protocol(work):
         dets = tune = None
