@@ -118,7 +118,9 @@ class TrackerParams:
 # issue's noise protocol, in the world frame, scored against the visible truth (the boxes a scan
 # shows required, the seed paper's labels). The flights: `curbside simulate uav --seed N --frames
 # 100 --out DIR`, the other options at their defaults (session 17 regenerated them so; the fresh
-# flights 421-426 and 431-436 likewise, which nothing is tuned on). Sessions 15-16 tuned by
+# flights 421-426 and 431-436 likewise, never tuned on; but sessions 15-17 measured and compared presets
+# on 421-426, and sessions 16-17 looked at 431-436 (both picks in session 17 were made on the tuning
+# flights' objective only; a still unseen set would be the honest check, e.g. 441-446). Sessions 15-16 tuned by
 # coordinate descent (`curbside evaluate tracking --uav ... --tune-on 311..316 411..416`); session
 # 17 from that preset over the stitching and gap options, the gates and the filter's noise (values
 # of UAV_TUNING_GRID), first on noise seed 0 (objective, the mean of car and pedestrian MOTA, 0.952
