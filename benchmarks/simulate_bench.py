@@ -14,6 +14,16 @@ the bounding-box survey that preceded the corridor one.
 
     .venv/bin/python benchmarks/simulate_bench.py [--ride-length 1000] [--no-ride] [--threads N]
     .venv/bin/python benchmarks/simulate_bench.py --als [--als-only] [--before /path/to/old/src --before-lengths 800]
+
+One model for all sensors (``--sensors``, issue 14): the packaged classifier (``curbside.semantic.classify``,
+what ``curbside roads --method learned`` labels a frame with) on simulated VLP-16 (bicycle) and HDL-64E
+(car) frames of seeds it was not trained on (the packaged model is trained on real scans only: its
+header names them), written and read back as a user's KITTI files; road (road + marking) and
+sidewalk IoU per sensor over all frames, and per seed, with each sensor's simulation and
+classification time per frame. One frame per seed by default: two frames of one ride are one
+scene, so more seeds say more than more frames.
+
+    .venv/bin/python benchmarks/simulate_bench.py --sensors [--seeds 3001,...,3006] [--sim-frames 0] [--model M.joblib]
 """
 from __future__ import annotations
 
@@ -80,7 +90,14 @@ def main() -> None:
     ap.add_argument("--before", default=None, help="another curbside src tree to time on --before-lengths (the peer)")
     ap.add_argument("--before-lengths", default="800", help="street lengths timed with both trees, m")
     ap.add_argument("--work", default=None, help="folder for the ALS outputs (default: a temporary one)")
+    ap.add_argument("--sensors", action="store_true", help="only score the packaged classifier on simulated VLP-16 and HDL-64 frames")
+    ap.add_argument("--seeds", default="3001,3002,3003,3004,3005,3006", help="street and ride seeds of --sensors")
+    ap.add_argument("--sim-frames", default="0", help="frames of each ride scored by --sensors (comma list)")
+    ap.add_argument("--model", default=None, help="model file scored by --sensors (default: the packaged one)")
     args = ap.parse_args()
+    if args.sensors:
+        one_model_all_sensors(args)
+        return
     if args.als or args.als_only:
         als_at_scale(args)
         if args.als_only:
@@ -226,6 +243,56 @@ def als_at_scale(args) -> None:
                 print(_line(f"{tag}: curbside {' '.join(argv[:-2])}", runs[tag]), flush=True)
             print(f"  peer ({args.before}) / now on {length:g} m: wall {runs['before']['seconds'] / runs['now']['seconds']:.1f}x, "
                   f"CPU {runs['before']['cpu'] / runs['now']['cpu']:.1f}x, points {runs['before']['points'] / runs['now']['points']:.1f}x")
+
+
+def one_model_all_sensors(args) -> None:
+    """Road and sidewalk IoU of the packaged classifier on simulated frames of each sensor."""
+    from pathlib import Path
+
+    import curbside
+    from curbside.cli.simulate import ride_length
+    from curbside.evaluation.roads import PointCounts
+    from curbside.semantic import classify, load_model
+    from curbside.simulate.params import SENSORS
+    from curbside.simulate.ride import simulate_ride
+    from curbside.simulate.scene import generate_street
+
+    seeds = [int(v) for v in args.seeds.split(",")]
+    frames = [int(v) for v in args.sim_frames.split(",")]
+    model = load_model(args.model)
+    scans = model.training.get("scans", [])
+    print(f"{args.model or 'packaged model'}: trained on {len(scans)} scans ({', '.join(sorted(set(scans)))}), "
+          f"{model.training.get('samples', '?')} voxels")
+    work = Path(args.work) if args.work else Path(tempfile.mkdtemp(prefix="curbside_sensors_"))
+    print(f"{'sensor':>6s} | {'seed':>5s} | {'points':>8s} | road IoU | sidewalk IoU | sim s/frame | classify s/frame")
+    for sensor, params_cls in SENSORS.items():
+        params = params_cls()
+        total = PointCounts("curbside")
+        sim_s = cls_s = 0.0
+        for seed in seeds:
+            t0 = time.perf_counter()
+            scene = generate_street(seed, ride_length(max(frames) + 1, params))
+            ride = simulate_ride(scene, seed, params, n_frames=max(frames) + 1)
+            out = work / f"{sensor}_s{seed}"
+            ride.write(out, frames=frames)
+            sim_s += time.perf_counter() - t0
+            counts, n = PointCounts("curbside"), 0
+            for k in frames:
+                cloud = curbside.read(out / "velodyne" / f"{k:06d}.bin")
+                truth = np.fromfile(out / "labels" / f"{k:06d}.label", dtype="<u4") & 0xFFFF
+                t0 = time.perf_counter()
+                codes = classify(cloud, model)
+                cls_s += time.perf_counter() - t0
+                counts.add(codes, truth)
+                total.add(codes, truth)
+                n += len(cloud)
+            r = counts.result()
+            print(f"{sensor:>6s} | {seed:>5d} | {n:>8d} | {r['road']['iou']:8.3f} | {r['sidewalk']['iou']:12.3f} |", flush=True)
+        r = total.result()
+        n_frames = len(seeds) * len(frames)
+        print(f"{sensor:>6s} | {'all':>5s} | {'':>8s} | {r['road']['iou']:8.3f} | {r['sidewalk']['iou']:12.3f} | "
+              f"{sim_s / n_frames:11.2f} | {cls_s / n_frames:16.2f}", flush=True)
+    print(f"frames under {work}")
 
 
 if __name__ == "__main__":
