@@ -68,7 +68,10 @@ def score(pred_codes_and_labels, truth) -> dict:
             tp[name][1] += int(t.sum())
             tp[name][2] += int(p.sum())
     res = counts.result()
-    out = {"road_iou": res["road"]["iou"], "sidewalk_iou": res["sidewalk"]["iou"]}
+    out = {"road_iou": res["road"]["iou"], "sidewalk_iou": res["sidewalk"]["iou"],
+           # a sequence without sidewalk (01, a highway) scores 0 at its first false sidewalk point
+           "sidewalk_truth_points": res["sidewalk"]["tp"] + res["sidewalk"]["fn"],
+           "sidewalk_predicted_points": res["sidewalk"]["tp"] + res["sidewalk"]["fp"]}
     for name, (hit, t, p) in tp.items():
         out[f"{name}_recall"] = hit / t if t else float("nan")
         out[f"{name}_precision"] = hit / p if p else float("nan")
@@ -118,6 +121,12 @@ def print_table(title: str, rows: dict[str, dict]) -> None:
         print(" | ".join([f"{seq:>10s}"] + [f"{r[c]:10.3f}" for c in COLUMNS]))
     mean = {c: float(np.nanmean([r[c] for r in rows.values()])) for c in COLUMNS}
     print(" | ".join([f"{'mean':>10s}"] + [f"{mean[c]:10.3f}" for c in COLUMNS]))
+    with_walk = [k for k, r in rows.items() if r.get("sidewalk_truth_points", 1) > 0]
+    without = [f"{k} ({rows[k]['sidewalk_predicted_points']:,} points called sidewalk)" for k in rows if k not in with_walk]
+    if without:  # the mean row above counts them as 0 (IoU of a class the truth lacks: 0 at one false point)
+        mean["sidewalk_iou_with_sidewalk"] = float(np.nanmean([rows[k]["sidewalk_iou"] for k in with_walk]))
+        print(f"  sidewalk IoU over the {len(with_walk)} sequences with sidewalk in the truth: "
+              f"{mean['sidewalk_iou_with_sidewalk']:.3f}; without: {', '.join(without)}")
     rows["mean"] = mean
 
 

@@ -8,7 +8,7 @@ sensor's ring count, so one model serves HDL-64 scans and VLP-16 frames.
     model = train(["scans/"], "my.joblib")     # SemanticKITTI .bin + .label, or LAS with classes
 
 The packaged model (``models/default.joblib``, two random-forest stages: auto-context) is trained on SemanticKITTI scans
-(CC BY-NC-SA, non-commercial use only); see ``models/README.md``. Leave-one-sequence-out figures:
+(CC BY-NC-SA, non-commercial use only) and 8 simulated HDL-64E frames; see ``models/README.md``. Leave-one-sequence-out figures:
 ``benchmarks/real_scans.py``. By default the voxels' class probabilities are smoothed over their
 neighbourhood before each takes its class (:mod:`curbside.semantic.smooth`): leave one sequence
 out, road IoU 0.753 -> 0.762, sidewalk IoU 0.408 -> 0.429, vehicle precision 0.553 -> 0.627, mean
