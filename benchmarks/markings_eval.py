@@ -9,7 +9,9 @@ Scans are read from DATA/seedN (``curbside simulate phone --seed N --out DATA/se
 when missing), or from a folder given as ``--scan DIR`` (repeatable).  Tuned on seeds 1-3 (the
 shape and pattern checks), 1-3, 11-17 (the fused-dash split) and 1-3, 11-21 plus the walks of
 seeds 31 and 32 (the worn-dash check, ``accept_worn``); report on seeds the tuning never saw
-(session 15: 61-69; session 16 looked at the misses of 61-69 too: report on 101 and up).  ``--set NAME=VALUE`` overrides a :class:`MarkingParams` field (e.g. the run
+(session 15: 61-69; session 16 looked at the misses of 61-69 too; session 17 reported on 81-104,
+24 walks with 42 real dashes, and ran 61-69 as dev seeds (64 and 66 looked at closely): report next on 105 and up, about
+1.75 real dashes a walk, so 25 walks or more for 40 dashes).  ``--set NAME=VALUE`` overrides a :class:`MarkingParams` field (e.g. the run
 before the fused-dash split: ``--set split_fused=false``; before the worn-dash check:
 ``--set accept_worn=false``).  ``--misses`` prints, for each real dash missed, the markings found
 within 3 m of it (kind, status, reason, size), for per-miss inspection.  ``--prepared DIR`` keeps
