@@ -27,7 +27,13 @@ DEFAULT_MIN_POINTS = 1  # --truth visible: points a box needs to be required
 
 
 def add_parser(sub) -> None:
-    """Add ``curbside evaluate tracking``'s parser (its options and help) to the subparsers ``sub``."""
+    """Add ``curbside evaluate tracking``'s parser (its options and help) to the subparsers ``sub``.
+
+    Parameters
+    ----------
+    sub : argparse._SubParsersAction
+        The ``curbside evaluate`` subparsers.
+    """
     parser = sub.add_parser("tracking", help="score tracking: MOTA, MOTP, ID switches, IDF1, HOTA; the paper's scenarios",
                             description=__doc__.split("\n\n", 1)[1], formatter_class=__import__("argparse").RawDescriptionHelpFormatter)
     parser.add_argument("pred", metavar="PRED", nargs="?", help="tracker output, KITTI tracking text file")
@@ -165,7 +171,18 @@ def _truth_options(args) -> None:
 
 
 def run(args) -> int:
-    """Run ``curbside evaluate tracking`` with the parsed ``args``; returns the exit status."""
+    """Run ``curbside evaluate tracking`` with the parsed ``args``.
+
+    Parameters
+    ----------
+    args : argparse.Namespace
+        The parsed command line.
+
+    Returns
+    -------
+    int
+        The exit status (0; bad options raise ParameterError, which the CLI turns into exit 2).
+    """
     import json
     import logging
     from pathlib import Path

@@ -49,7 +49,19 @@ def add_tracking_options(parser) -> None:
 
 
 def tracking_params(args) -> tuple:
-    """(TrackerParams, FilterParams) of ``--preset`` with the options given on top (``track`` and ``monitor``)."""
+    """(TrackerParams, FilterParams) of ``--preset`` with the options given on top (``track`` and ``monitor``).
+
+    Parameters
+    ----------
+    args : argparse.Namespace
+        The parsed command line (an option given is an attribute; tracker options by field name,
+        filter options as ``f_FIELD``).
+
+    Returns
+    -------
+    tuple of (TrackerParams, FilterParams)
+        The tracker's and the filter's parameters; ParameterError where a CTRA option would change nothing.
+    """
     from ..tracking.filters import FilterParams
     from ..tracking.tracker import TrackerParams, preset_params
 

@@ -186,7 +186,23 @@ def hota_sequence(truth: TrackingTable, hyp: TrackingTable, cls: str, max_distan
 
 
 def score_sequences(pairs, cls: str, max_distance: float = 2.0) -> dict:
-    """CLEAR MOT, IDF1 and HOTA of a class over sequences: ``pairs`` of (truth, hyp, n_frames)."""
+    """CLEAR MOT, IDF1 and HOTA of a class over sequences.
+
+    Parameters
+    ----------
+    pairs : iterable of tuple
+        (truth, hypothesis, number of frames) per sequence, the boxes as KITTI tracking tables.
+    cls : str
+        The class scored ("Car", "Pedestrian").
+    max_distance : float
+        Centre distance beyond which a truth and a hypothesis box never match, m.
+
+    Returns
+    -------
+    dict
+        MOTA, MOTP, ID switches, IDF1, FP, FN, GT and HOTA (None without TrackEval) over the sequences
+        holding the class.
+    """
     import motmetrics as mm
 
     try:

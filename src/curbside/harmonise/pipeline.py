@@ -185,6 +185,18 @@ def run_ahead(items: Iterator, depth: int = 1) -> Iterator:
     An exception in the producer is raised here; when the caller stops early (an error of its own,
     or it closes this generator) the producer stops after its current item and ``items`` is closed
     in its thread, so its clean-up (e.g. a decoder child) runs.
+
+    Parameters
+    ----------
+    items : iterator
+        The producer.
+    depth : int
+        How many items the thread may hold ready ahead of the caller.
+
+    Returns
+    -------
+    iterator
+        The same items, in order.
     """
     import queue
     import threading

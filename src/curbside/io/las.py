@@ -114,6 +114,16 @@ def scaled_xyz(points) -> np.ndarray:
 
     Big record arrays go through a numba kernel (one pass over the records instead of six strided
     numpy passes); it does the same two roundings (no fused multiply-add), so the values are the same.
+
+    Parameters
+    ----------
+    points : laspy.ScaleAwarePointRecord
+        The records (their raw X, Y, Z with the header's scales and offsets).
+
+    Returns
+    -------
+    numpy.ndarray
+        (N, 3) float64 coordinates.
     """
     n = len(points)
     xyz = np.empty((n, 3), dtype=np.float64)
@@ -312,6 +322,20 @@ def iter_las_chunks(path: Path, n_points: int, prefetch: bool = False):
     Where forking is unsafe or impossible (:func:`_fork_unsafe`: not Linux, no "fork" start method,
     or other Python threads running when the first chunk is asked for) it decodes in process. The
     Clouds are the same either way.
+
+    Parameters
+    ----------
+    path : pathlib.Path
+        The LAS/LAZ file.
+    n_points : int
+        Points per chunk (the last may hold fewer).
+    prefetch : bool
+        Decode one chunk ahead in a forked child where that is safe.
+
+    Returns
+    -------
+    iterator of Cloud
+        The file's points in file order, chunk by chunk.
     """
     import laspy
 

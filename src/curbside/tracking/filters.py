@@ -291,6 +291,16 @@ def ctra_path(phi):
     with half-angle sines so that no difference of nearly equal numbers is formed (the closed form
     ``(sin(theta + omega dt) - sin theta) / omega`` loses every digit at small omega, which the EKF's
     differences would see).
+
+    Parameters
+    ----------
+    phi : array_like
+        The turn over the step, ``omega * dt`` (rad).
+
+    Returns
+    -------
+    tuple of numpy.ndarray
+        ``(s1, c1, s2, c2)``, each shaped as ``phi``.
     """
     phi = np.asarray(phi, dtype=np.float64)
     half = _sinc(0.5 * phi)
