@@ -93,6 +93,12 @@ class Cloud:
             return
         arr = np.asarray(values)
         if name in STANDARD_DTYPES:
+            from ._fit import range_problem
+
+            problem = range_problem(arr, STANDARD_DTYPES[name])
+            if problem:  # the cast would wrap them silently
+                raise DataError(f"column {name!r} holds {problem}: rescale or clip it to "
+                                f"{STANDARD_DTYPES[name].name} before making the cloud")
             arr = arr.astype(STANDARD_DTYPES[name], copy=False)
         if name == "rgb" and (arr.ndim != 2 or arr.shape[1] != 3):
             raise DataError(f"rgb must have shape (N, 3); got {arr.shape}")

@@ -39,6 +39,7 @@ def fill_record(points, cloud, bounds=None) -> None:
     names = set(points.point_format.dimension_names)
     for name, values in cloud.columns.items():
         if name == "rgb":
+            check_field_range("rgb", values, points.array.dtype.fields["red"][0] if "red" in names else np.uint16)
             points.red, points.green, points.blue = values[:, 0], values[:, 1], values[:, 2]
         elif name == "scan_angle_rank" and "scan_angle" in names:
             # LAS 1.4 scan_angle is in 0.006 degree units; scan_angle_rank in whole degrees
@@ -50,9 +51,39 @@ def fill_record(points, cloud, bounds=None) -> None:
             _fill_bits(points, name, values)
         elif np.asarray(values).ndim == 2:
             for k in range(values.shape[1]):
+                _check_record_field(points, f"{name}_{k}", values[:, k])
                 points[f"{name}_{k}"] = values[:, k]
         elif name in names:
+            _check_record_field(points, name, values)
             points[name] = values
+
+
+def _check_record_field(points, name: str, values) -> None:
+    """:func:`check_field_range` for a whole-field dimension of ``points`` (bit fields: laspy checks those)."""
+    field = points.array.dtype.fields.get(name)
+    if field is not None:
+        check_field_range(name, values, field[0])
+
+
+def check_field_range(name: str, values, dtype) -> None:
+    """A FormatError naming the column where its values do not fit the LAS field's integer type
+    (:func:`curbside._fit.range_problem`: numpy's cast would wrap them without a word).
+
+    Parameters
+    ----------
+    name : str
+        The column (the field) name, for the message.
+    values : array_like
+        The column's values.
+    dtype : numpy.dtype
+        The field's type in the record.
+    """
+    from .._fit import range_problem
+
+    problem = range_problem(values, dtype)
+    if problem:
+        raise FormatError(f"column {name!r} holds {problem}, which its LAS field cannot hold: "
+                          "rescale or clip the column before writing")
 
 
 _LEGACY_BITS = {"classification": 31, "return_number": 7, "number_of_returns": 7}
@@ -141,6 +172,7 @@ class _Packer:
             if name == "rgb":
                 if "red" not in self.names:
                     return False  # a format without colour: fill_record's business (it refuses)
+                check_field_range("rgb", values, self.dtype.fields["red"][0])
                 moves.extend((colour, values[:, k]) for k, colour in enumerate(("red", "green", "blue")))
             elif name in self.sub_fields:
                 parent, mask, lsb = self.sub_fields[name]
@@ -153,8 +185,11 @@ class _Packer:
             elif values.ndim == 2:
                 if any(f"{name}_{k}" not in self.names for k in range(values.shape[1])):
                     return False
+                for k in range(values.shape[1]):
+                    check_field_range(f"{name}_{k}", values[:, k], self.dtype.fields[f"{name}_{k}"][0])
                 moves.extend((f"{name}_{k}", values[:, k]) for k in range(values.shape[1]))
             elif name in self.names:
+                check_field_range(name, values, self.dtype.fields[name][0])
                 moves.append((name, values))
             elif name in ("scan_angle", "return_number", "number_of_returns"):
                 return False  # a legacy layout: not a COPC one
