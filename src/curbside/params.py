@@ -1,6 +1,6 @@
 """Stage parameters declared once, in a frozen dataclass, drive the Python call and the CLI.
 
-A field's ``metadata`` may carry ``help`` (shown by ``--help``) and ``range`` ``(lo, hi)``
+A field's ``metadata`` may carry ``help`` (shown by ``--help``), ``choices`` (the values a text option takes) and ``range`` ``(lo, hi)``
 (checked by :func:`validate`, either bound may be None), in the spirit of PDAL's ``addArgs``.
 
     @dataclass(frozen=True)
@@ -57,8 +57,10 @@ def add_arguments(parser: argparse.ArgumentParser, cls, prefix: str = "", only_g
             group.add_argument(_option(f.name, prefix), dest=prefix + f.name, action=argparse.BooleanOptionalAction,
                                default=given, help=f"{help_} (default {default})")
         else:
+            choices = f.metadata.get("choices")  # argparse names the option and the choices itself
             group.add_argument(_option(f.name, prefix), dest=prefix + f.name, type=kind, default=given,
-                               metavar=f.name.upper(), help=f"{help_} (default {default})")
+                               choices=tuple(choices) if choices else None,
+                               metavar=None if choices else f.name.upper(), help=f"{help_} (default {default})")
 
 
 def from_args(cls, args: argparse.Namespace, prefix: str = "") -> Any:

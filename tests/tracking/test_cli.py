@@ -189,3 +189,9 @@ def test_uav_tuning_on_a_scored_flight_is_refused(tmp_path, capsys):
     assert main(["evaluate", "tracking", "--uav", str(flight), "--tune-on", str(flight) + "/"]) == 2
     err = capsys.readouterr().err.strip()
     assert "is also scored (--uav)" in err and len(err.splitlines()) == 1
+
+
+def test_an_unknown_motion_model_is_named_as_the_option(capsys):
+    assert main(["track", "a.txt", "b.txt", "--f-motion", "ctrv"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "argument --f-motion: invalid choice: 'ctrv' (choose from 'ca', 'ctra')" in err and len(err.splitlines()) == 1

@@ -70,7 +70,7 @@ class FilterParams:
                                                             "constant, the paper's model", "range": (0.0, 1e4), "strict_lower": False})
     motion: str = field(default="ca", metadata={"help": "UKF and EKF motion model: ca (the paper's 13-D constant acceleration) or "
                                                         "ctra (11-D constant turn rate and acceleration, the heading drives the "
-                                                        "velocity)"})
+                                                        "velocity)", "choices": MOTIONS})
     yaw_accel: float = field(default=1.0, metadata={"help": "ctra: white-noise turn-rate acceleration density, rad^2/s^3", "range": (0, 1e4)})
     init_turn_rate: float = field(default=1.0, metadata={"help": "ctra: initial turn-rate uncertainty (1 sigma), rad/s", "range": (0, 100.0)})
     turn_speed: float = field(default=1.0, metadata={"help": "v0 in the turn rate (vx ay - vy ax) / (|v|^2 + v0^2): keeps it finite at rest, m/s", "range": (0, 50.0)})
