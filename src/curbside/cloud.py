@@ -10,6 +10,7 @@ from typing import Any
 
 import numpy as np
 
+from ._fit import range_problem
 from .errors import DataError
 
 # Standard columns and their dtypes; any other named column is an "extra" column.
@@ -93,8 +94,6 @@ class Cloud:
             return
         arr = np.asarray(values)
         if name in STANDARD_DTYPES:
-            from ._fit import range_problem
-
             problem = range_problem(arr, STANDARD_DTYPES[name])
             if problem:  # the cast would wrap them silently
                 raise DataError(f"column {name!r} holds {problem}: rescale or clip it to "

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from .._fit import range_problem
 from ..errors import FormatError
 
 
@@ -39,7 +40,6 @@ def fill_record(points, cloud, bounds=None) -> None:
     names = set(points.point_format.dimension_names)
     for name, values in cloud.columns.items():
         if name == "rgb":
-            check_field_range("rgb", values, points.array.dtype.fields["red"][0] if "red" in names else np.uint16)
             points.red, points.green, points.blue = values[:, 0], values[:, 1], values[:, 2]
         elif name == "scan_angle_rank" and "scan_angle" in names:
             # LAS 1.4 scan_angle is in 0.006 degree units; scan_angle_rank in whole degrees
@@ -67,7 +67,9 @@ def _check_record_field(points, name: str, values) -> None:
 
 def check_field_range(name: str, values, dtype) -> None:
     """A FormatError naming the column where its values do not fit the LAS field's integer type
-    (:func:`curbside._fit.range_problem`: numpy's cast would wrap them without a word).
+    (:func:`curbside._fit.range_problem`: numpy's cast would wrap them without a word). The Cloud's
+    standard columns (rgb, intensity, classification, ...) are checked when they are set; this
+    catches the others (user_data, point_source_id, extra dimensions).
 
     Parameters
     ----------
@@ -78,8 +80,6 @@ def check_field_range(name: str, values, dtype) -> None:
     dtype : numpy.dtype
         The field's type in the record.
     """
-    from .._fit import range_problem
-
     problem = range_problem(values, dtype)
     if problem:
         raise FormatError(f"column {name!r} holds {problem}, which its LAS field cannot hold: "
@@ -172,7 +172,6 @@ class _Packer:
             if name == "rgb":
                 if "red" not in self.names:
                     return False  # a format without colour: fill_record's business (it refuses)
-                check_field_range("rgb", values, self.dtype.fields["red"][0])
                 moves.extend((colour, values[:, k]) for k, colour in enumerate(("red", "green", "blue")))
             elif name in self.sub_fields:
                 parent, mask, lsb = self.sub_fields[name]
