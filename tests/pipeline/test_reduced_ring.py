@@ -69,16 +69,45 @@ def test_smrf_with_a_reduced_ring_equals_the_whole_buffer(tmp_path):
     stage = make_stage("ground.smrf", params)
     fields = {f.name: getattr(stage, f.name) for f in dataclasses.fields(stage)}
     whole, ring = WholeSMRF(**fields), RingSMRF(**fields)
-    assert stage_ring(stage) == (15.0, 1.0) and stage_ring(whole) is None  # plain SMRF gets the ring
+    # plain SMRF needs whole points only in the core (its grid sees the lowest point per cell)
+    assert stage_ring(stage) == (0.0, 1.0) and stage_ring(whole) is None and stage_ring(ring) == (15.0, 1.0)
     a = run_tiled(folder, whole, tmp_path / "whole.laz", tile_size=64)
     b = run_tiled(folder, ring, tmp_path / "ring.laz", tile_size=64)
-    assert a.points == b.points == len(cloud) and not a.failed and not b.failed
-    read_a = sum(e["buffer_points"] for e in _manifest(tmp_path / "whole.laz.tiles").values())
-    read_b = sum(e["buffer_points"] for e in _manifest(tmp_path / "ring.laz.tiles").values())
-    assert read_b < 0.6 * read_a
-    la, lb = by_key(curbside.read(tmp_path / "whole.laz")), by_key(curbside.read(tmp_path / "ring.laz"))
-    assert np.array_equal(la, lb)
+    c = run_tiled(folder, stage, tmp_path / "core.laz", tile_size=64)
+    assert a.points == b.points == c.points == len(cloud) and not a.failed and not b.failed and not c.failed
+    read_a, read_b, read_c = (sum(e["buffer_points"] for e in _manifest(tmp_path / f"{n}.laz.tiles").values())
+                              for n in ("whole", "ring", "core"))
+    assert read_c < read_b < 0.6 * read_a
+    la, lb, lc = (by_key(curbside.read(tmp_path / f"{n}.laz")) for n in ("whole", "ring", "core"))
+    assert np.array_equal(la, lb) and np.array_equal(la, lc)
     assert 0.2 < (la == 2).mean() < 0.99
+
+
+def test_plane_refinement_keeps_whole_points_around_the_core():
+    """SMRF's plane refinement fits each point to its nearest ground points: they are read whole."""
+    stage = make_stage("ground.smrf", {"window": 6.0, "refine_neighbours": 12})
+    assert stage_ring(stage) == (15.0, 1.0)
+
+
+def test_chunk_candidates_equal_the_per_tile_search():
+    """The ring candidates found once per chunk keep, for every tile, the points the tile's own search keeps;
+    off the cells' lines (a reach of 2.5 cells) the per-tile search is used."""
+    from curbside.pipeline.spill import ChunkLowest
+
+    rng = np.random.default_rng(5)
+    n = 80000
+    x, y = ORIGIN[0] + rng.uniform(-40, 140, n), ORIGIN[1] + rng.uniform(-40, 140, n)
+    x[:300] = ORIGIN[0] + np.round(x[:300] - ORIGIN[0])
+    z = np.round(rng.normal(0, 1, n), 2)  # ties
+    for ring in ((0.0, 1.0), (10.0, 1.0), (2.5, 1.0)):
+        lowest = ChunkLowest(x, y, z, ORIGIN[:2], 64.0, 32.0, ring)
+        assert lowest.usable == (ring[0] != 2.5)
+        for col, row in ((0, 0), (1, 0), (0, 1), (1, 1)):
+            x0, y0 = ORIGIN[0] + col * 64 - 32, ORIGIN[1] + row * 64 - 32
+            sel = np.flatnonzero((x >= x0) & (x < x0 + 128) & (y >= y0) & (y < y0 + 128))
+            own = reduce_ring(x, y, z, sel, col, row, ORIGIN[:2], 64.0, ring)
+            shared = reduce_ring(x, y, z, sel, col, row, ORIGIN[:2], 64.0, ring, lowest)
+            assert np.array_equal(own, shared)
 
 
 def _manifest(folder):

@@ -121,9 +121,12 @@ def stage_ring(stage):
     else:
         reach = None
         if isinstance(stage, GroundStage) and stage.method == "smrf":
-            # SMRF: openings, slope and the bilinear test reach 2 x window + 3 cells; the rest of its
-            # buffer (the fill's hole term) acts only through the minimum surface, the lowest point per cell
-            reach = 2.0 * stage.params.window + 3.0 * stage.params.cell
+            # SMRF's grid steps (minimum surface, openings, fills, slope) see only the lowest point per
+            # cell, and its bilinear test labels each point from that grid alone: beyond the core only
+            # the cells' lowest points matter (reach 0).  The plane refinement fits each ground point
+            # to its nearest ground points, whole points around the core: 2 x window + 3 cells there.
+            p = stage.params
+            reach = 2.0 * p.window + 3.0 * p.cell if getattr(p, "refine_neighbours", 0) else 0.0
     return None if reach is None else (float(reach), float(stage.cell))
 
 

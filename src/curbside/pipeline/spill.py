@@ -139,7 +139,39 @@ def _check_inside(path, x, y, origin, size, shape) -> None:
 RING_EDGE_CELLS = 1e-6
 
 
-def reduce_ring(x, y, z, sel, col: int, row: int, origin, size: float, ring) -> np.ndarray | None:
+def _on_cell_lines(values, cell: float) -> bool:
+    """Whether every value (m) is a whole number of ``cell``: box edges on the cells' lines."""
+    return all(abs(v / cell - round(v / cell)) < 1e-9 for v in values)
+
+
+class ChunkLowest:
+    """The ring candidates of one chunk, found once for all the tiles it feeds: per point, whether it
+    is its cell's lowest (of the chunk's points) or lies within RING_EDGE_CELLS of a cell line.
+
+    Why it equals the per-tile search: where the tile size, the buffer and the point reach are whole
+    numbers of cells (the plan aligns tiles and buffers to the stage's grid blocks), every cell lies
+    wholly inside or outside a tile's inner box and its buffered box, so the chunk's points of a cell
+    in a tile's ring are exactly the tile's ring points of that cell (a point on a cell line is kept
+    whatever side it is counted on).  ``usable`` is False otherwise, and reduce_ring searches per tile.
+    """
+
+    def __init__(self, x, y, z, origin, size: float, buffer: float, ring):
+        self.usable = _on_cell_lines((size, buffer, ring[0]), ring[1])
+        self._args = (x, y, z, origin, ring[1])
+        self._mask = None
+
+    def mask(self) -> np.ndarray:
+        """(n,) bool over the chunk's points, computed on first use."""
+        if self._mask is None:
+            from ._kernels import ring_lowest  # numba: compiled (and cached) on first use
+
+            x, y, z, origin, cell = self._args
+            self._mask = ring_lowest((x - origin[0]) / cell, (y - origin[1]) / cell, z, RING_EDGE_CELLS)
+        return self._mask
+
+
+def reduce_ring(x, y, z, sel, col: int, row: int, origin, size: float, ring, lowest: ChunkLowest | None = None
+                ) -> np.ndarray | None:
     """The points of one tile's share of a chunk (``sel``: indices, None for all) to spill, in file order.
 
     Within ``ring[0]`` m of the tile's core every point; beyond it (the rest of the buffer) the
@@ -164,6 +196,8 @@ def reduce_ring(x, y, z, sel, col: int, row: int, origin, size: float, ring) -> 
     ring : tuple of float
         (reach, cell): the distance from the core within which every point is kept, and the cell of
         the lowest-point grid beyond it, m.
+    lowest : ChunkLowest, optional
+        The chunk's ring candidates, shared by the tiles it feeds (used where ``lowest.usable``).
 
     Returns
     -------
@@ -189,9 +223,12 @@ def reduce_ring(x, y, z, sel, col: int, row: int, origin, size: float, ring) -> 
     else:
         inner = (u >= lo_u) & (u < hi_u) & (v >= lo_v) & (v < hi_v)
     outer = idx[~inner]
-    from ._kernels import ring_lowest  # numba: compiled (and cached) on first use
+    if lowest is not None and lowest.usable:
+        keep = lowest.mask()[outer]
+    else:
+        from ._kernels import ring_lowest  # numba: compiled (and cached) on first use
 
-    keep = ring_lowest(u[~inner] / cell, v[~inner] / cell, z[outer], RING_EDGE_CELLS)
+        keep = ring_lowest(u[~inner] / cell, v[~inner] / cell, z[outer], RING_EDGE_CELLS)
     return np.sort(np.concatenate([idx[inner], outer[keep]])) if inner.any() else outer[keep]
 
 
@@ -222,9 +259,10 @@ def bucket_file(job) -> dict:
                 x, y = np.asarray(chunk.x), np.asarray(chunk.y)  # scaled once per chunk
                 _check_inside(path, x, y, origin, size, shape)
                 z = np.asarray(chunk.z) if ring is not None else None
+                lowest = ChunkLowest(x, y, z, origin, size, buffer, ring) if ring is not None else None
                 for name, sel in _chunk_tiles(x, y, origin, size, buffer, wanted):
                     if ring is not None:
-                        sel = reduce_ring(x, y, z, sel, *where[name], origin, size, ring)
+                        sel = reduce_ring(x, y, z, sel, *where[name], origin, size, ring, lowest)
                     fh = handles.get(name)
                     if fh is None:
                         target = spill_path(spill_dir, name, file_index)
