@@ -13,7 +13,8 @@ seeds 31 and 32 (the worn-dash check, ``accept_worn``); report on seeds the tuni
 24 walks with 42 real dashes, and ran 61-69 as dev seeds (64 and 66 looked at closely): report next on 105 and up, about
 1.75 real dashes a walk, so 25 walks or more for 40 dashes).  ``--set NAME=VALUE`` overrides a :class:`MarkingParams` field (e.g. the run
 before the fused-dash split: ``--set split_fused=false``; before the worn-dash check:
-``--set accept_worn=false``).  ``--misses`` prints, for each real dash missed, the markings found
+``--set accept_worn=false``; every threshold of the pattern check is a field, and the JSON's
+``params`` lists them all).  ``--misses`` prints, for each real dash missed, the markings found
 within 3 m of it (kind, status, reason, size), for per-miss inspection.  ``--prepared DIR`` keeps
 each scan's truth and perturbed copy, so that an old library (``PYTHONPATH=OLD/src``) and the new
 one score the same scans with the perturbation made once.
@@ -21,6 +22,7 @@ one score the same scans with the perturbation made once.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import subprocess
 import sys
@@ -69,6 +71,9 @@ def main() -> int:
             if args.misses:
                 _print_misses(result, truth)
     out = {name: {"per_scan": r, "total": ev.summarise(r)} for name, r in rows.items()}
+    # every MarkingParams field of the run (thresholds included), so that the record says what was scored
+    out["params"] = dataclasses.asdict(params)
+    print("params: " + (", ".join(args.set) if args.set else "defaults"))
     for name in rows:
         tot = out[name]["total"]
         missed = tot["real_dashes"] - tot["real_dashes_found"]
@@ -131,14 +136,24 @@ def _print_misses(result, truth, min_covered: float = 0.98) -> None:
 
 def _params(items):
     """MarkingParams with NAME=VALUE overrides, each value parsed as its field's type."""
+    from curbside.errors import ParameterError
     from curbside.markings import MarkingParams
 
     base, kw = MarkingParams(), {}
     for item in items:
         name, _, value = item.partition("=")
+        if name not in {f.name for f in dataclasses.fields(base)}:
+            raise SystemExit(f"--set {item}: {name!r} is no MarkingParams field; use one of "
+                             + ", ".join(f.name for f in dataclasses.fields(base)))
         kind = type(getattr(base, name))
-        kw[name] = value.lower() in ("1", "true", "yes") if kind is bool else kind(value)
-    return MarkingParams(**kw)
+        try:
+            kw[name] = value.lower() in ("1", "true", "yes") if kind is bool else kind(value)
+        except ValueError:
+            raise SystemExit(f"--set {item}: {name} takes a {kind.__name__}") from None
+    try:
+        return MarkingParams(**kw)
+    except ParameterError as exc:
+        raise SystemExit(f"--set: {exc}") from None
 
 
 def _interval(k: int, n: int):

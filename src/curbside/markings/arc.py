@@ -17,9 +17,6 @@ from __future__ import annotations
 
 import numpy as np
 
-#: share of the line width that is the line's core (its middle 0.10 m of 0.15 m)
-CORE = 2.0 / 3.0
-
 
 def rect_samples(raster, centre, heading, length, width, step=0.05):
     """Raster pixels of a grid of points over a rectangle, row by row across it (each row along all
@@ -118,8 +115,8 @@ def paint_profile(raster, white, centre, heading, std, bin_length: float, covere
     covered : (ny, nx) bool array, optional
         Scanned pixels; None counts every sample as scanned.
     width : float, optional
-        Width of the rectangle, m (default the standard's line width; :data:`CORE` of it leaves out
-        the rows on the line's edges, which a pose 2 cm off, or a white mask a pixel narrower than
+        Width of the rectangle, m (default the standard's line width; ``core_width`` of it
+        (:class:`~curbside.markings.params.MarkingParams`) leaves out the rows on the line's edges, which a pose 2 cm off, or a white mask a pixel narrower than
         the paint, leave half bare).
 
     Returns
@@ -155,9 +152,9 @@ def paint_profile(raster, white, centre, heading, std, bin_length: float, covere
 
 
 def shows_whole_dash(share: float, weakest: float, p) -> bool:
-    """Whether paint runs along all of a dash rectangle: half of it white and every stretch a
-    quarter white, or a worn dash's profile (``p.worn_min_paint``, ``p.worn_min_bin``, where
-    ``p.accept_worn``).
+    """Whether paint runs along all of a dash rectangle: ``p.whole_min_paint`` of it white and every
+    stretch ``p.whole_min_bin`` white, or a worn dash's profile (``p.worn_min_paint``,
+    ``p.worn_min_bin``, where ``p.accept_worn``).
 
     Parameters
     ----------
@@ -166,12 +163,13 @@ def shows_whole_dash(share: float, weakest: float, p) -> bool:
     weakest : float
         Lowest white share of its stretches (:func:`paint_profile`).
     p : MarkingParams
-        Gives the worn-dash thresholds and ``accept_worn``.
+        Gives the whole-dash and worn-dash thresholds and ``accept_worn``.
 
     Returns
     -------
     bool
+        True where either profile holds.
     """
-    if share >= 0.5 and weakest >= 0.25:
+    if share >= p.whole_min_paint and weakest >= p.whole_min_bin:
         return True
     return bool(p.accept_worn and share >= p.worn_min_paint and weakest >= p.worn_min_bin)

@@ -13,8 +13,9 @@ The split, in the blob's own frame (long axis along ``u``, across along ``v``):
 2. What sticks out beyond the end of the wide part, line-wide, is the dash's visible stub.  Its
    free end is a painted end of the dash; the dash is the standard's rectangle (``dash_length``
    by ``line_width``) from that end back into the wide part, across at the stub's centre.
-3. The dash is kept only where the blob is white over nearly all of that rectangle, and the wide
-   part is a real marking in area (not the head of an arrow, a blotch's middle).  The dash is
+3. The dash is kept only where the blob is white over nearly all of that rectangle
+   (``min_painted``), and the wide part is a real marking in area (``fused_min_area``: not the
+   head of an arrow, a blotch's middle).  The dash is
    a new candidate whose corners inside the other marking's paint are not painted corners; the
    rest of the blob (less the stub) is a candidate of its own, so a bar can still be a zebra bar.
 
@@ -29,14 +30,6 @@ import numpy as np
 
 from .candidate import Candidate, fit_rectangle
 from .params import MarkingParams
-
-#: the wide part must cover at least this, m2: a zebra bar (0.5 x 3 m) is 1.5, an arrow head
-#: (0.6 x 0.8 m triangle) opens to well under 0.2
-MIN_WIDE_AREA = 0.5
-#: the stub must reach this far out of the wide part, m (shorter stubs are left to the pattern)
-MIN_STUB_LENGTH = 0.2
-#: share of the dash rectangle that must be white
-MIN_PAINTED = 0.9
 
 
 def _blob_frame(pix: np.ndarray):
@@ -102,7 +95,8 @@ def split_fused(c: Candidate, raster, p: MarkingParams) -> list[Candidate] | Non
     raster : TopDownRaster
         Its raster (resolution, pixel to plan).
     p : MarkingParams
-        The standard and width tolerance.
+        The standard, width tolerance and the split's thresholds (``fused_min_area``,
+        ``fused_min_stub``, ``min_painted``).
 
     Returns
     -------
@@ -122,7 +116,7 @@ def split_fused(c: Candidate, raster, p: MarkingParams) -> list[Candidate] | Non
     for second in (False, True):
         image, a0, b0 = _resample(c.pixels, centre, u, v)
         wide = cv2.morphologyEx(image, cv2.MORPH_OPEN, np.ones((k, 1), np.uint8)) > 0
-        if wide.sum() * res ** 2 < MIN_WIDE_AREA:
+        if wide.sum() * res ** 2 < p.fused_min_area:
             return None
         if not second:
             # the blob's own axis leans where the dash sits off the bar's centre line; the bar's
@@ -132,14 +126,14 @@ def split_fused(c: Candidate, raster, p: MarkingParams) -> list[Candidate] | Non
     # a pixel beside the wide part's staircase edge is not a stub
     wide = cv2.dilate(wide.astype(np.uint8), np.ones((3, 3), np.uint8)) > 0
     found = [(s, d) for s in (1, -1)
-             if (d := _stub_dash(image, wide, s, line_px, dash_px, tol_px, MIN_STUB_LENGTH / res)) is not None]
+             if (d := _stub_dash(image, wide, s, line_px, dash_px, tol_px, p.fused_min_stub / res)) is not None]
     if len(found) != 1:
         return None  # no stub, or one at each end (not one dash): leave the blob whole
     side, (start, end, b_mid) = found[0]
     rows = np.arange(int(np.ceil(b_mid - line_px / 2)), int(np.floor(b_mid + line_px / 2)) + 1)
     cols = np.arange(int(np.ceil(start)), int(np.floor(end)) + 1)
     inside = image[np.ix_(rows[(rows >= 0) & (rows < image.shape[0])], cols[(cols >= 0) & (cols < image.shape[1])])]
-    if inside.sum() < MIN_PAINTED * len(rows) * len(cols):
+    if inside.sum() < p.min_painted * len(rows) * len(cols):
         return None  # the rectangle runs off the paint: no dash of the standard's length fits here
     d = c.pixels - centre
     a, b = d @ u - a0, d @ v - b0

@@ -8,18 +8,15 @@ one (``seen``: evidence for it), and where along the road the next dash lies
 are searched over every arc the pattern check allows, not along the dash's own heading, which on
 a 60 m curve misses the next dash by more than a metre.
 
-Paint on an accepted solid line (an edge line beside a dash line) shows no dash.
+Paint on an accepted solid line (an edge line beside a dash line) shows no dash.  The thresholds
+are :class:`~curbside.markings.params.MarkingParams` fields (``neighbour_min_seen``,
+``neighbour_max_bare``, ``road_heading_reach``, ``refine_*``, ``min_painted``, ``core_width``).
 """
 from __future__ import annotations
 
 import numpy as np
 
-from .arc import CORE, arc_poses, paint_profile, rect_samples, shows_whole_dash
-
-#: a place partly scanned (the scan's end cuts it) shows a dash where at least this share of it is seen
-MIN_SEEN = 0.25
-#: ... and shows no dash where at most this share of its scanned part is white
-BARE = 0.1
+from .arc import arc_poses, paint_profile, rect_samples, shows_whole_dash
 
 
 def on_line(centre, lines, std) -> bool:
@@ -49,7 +46,7 @@ def on_line(centre, lines, std) -> bool:
     return False
 
 
-def road_heading(centre, solids, max_across: float = 8.0):
+def road_heading(centre, solids, max_across: float):
     """Heading of the road at ``centre`` from the accepted solid line piece beside it (edge lines run
     parallel to the dash line: the road's tangent at the same station).
 
@@ -60,7 +57,7 @@ def road_heading(centre, solids, max_across: float = 8.0):
     solids : iterable of (centre, heading, length)
         Accepted solid line pieces.
     max_across : float
-        Farthest a piece may lie across the road from ``centre``, m.
+        Farthest a piece may lie across the road from ``centre``, m (``MarkingParams.road_heading_reach``).
 
     Returns
     -------
@@ -85,8 +82,9 @@ def _turn(a: float, b: float) -> float:
 
 def _straight_place(raster, covered, white, centre, heading, std, p) -> tuple[bool, bool]:
     """(scanned, shows paint) of the place straight along the dash's heading: scanned over
-    ``min_coverage`` of it (or over ``MIN_SEEN`` with no paint on the scanned part), paint over
-    half of it or a worn dash's profile (no paint without a white mask)."""
+    ``min_coverage`` of it (or over ``neighbour_min_seen`` with at most ``neighbour_max_bare`` of
+    the scanned part white), paint over ``whole_min_paint`` of it or a worn dash's profile (no
+    paint without a white mask)."""
     px, inside = rect_samples(raster, centre, heading, std.dash_length, std.line_width)
     seen = px[inside]
     on = covered[seen[:, 1], seen[:, 0]]
@@ -94,10 +92,11 @@ def _straight_place(raster, covered, white, centre, heading, std, p) -> tuple[bo
     if white is None:
         return share >= p.min_coverage, False
     paint = white[seen[:, 1], seen[:, 0]].astype(bool)
-    painted = bool(len(seen)) and float(paint.mean()) >= 0.5
+    painted = bool(len(seen)) and float(paint.mean()) >= p.whole_min_paint
     # partly scanned, the place still says no dash where its scanned part is bare: a dash there
     # would show paint on it (as a partly seen one counts for the pattern, :func:`painted_pose`)
-    scanned = share >= p.min_coverage or (share >= MIN_SEEN and float(paint[on].mean()) <= BARE)
+    scanned = share >= p.min_coverage or (share >= p.neighbour_min_seen
+                                           and float(paint[on].mean()) <= p.neighbour_max_bare)
     if not painted and p.accept_worn:  # a worn dash there is no evidence against the pattern
         _, share, weakest = paint_profile(raster, white, centre, heading, std, p.worn_bin_length)
         painted = share >= p.worn_min_paint and weakest >= p.worn_min_bin
@@ -109,7 +108,7 @@ def painted_pose(raster, white, covered, centre, heading: float, s: float, std, 
     """(centre, heading, white share) of the best-painted dash rectangle one signed arclength ``s``
     along any arc the pattern allows (curvature up to ``1 / p.min_radius``) from a dash at
     ``centre``, ``heading``, where paint runs along all of it (:func:`~curbside.markings.arc.shows_whole_dash`,
-    over the scanned samples, at least ``MIN_SEEN`` scanned, ``min_share`` white) and it is on no
+    over the scanned samples, at least ``neighbour_min_seen`` scanned, ``min_share`` white) and it is on no
     solid line; None where no arc shows one.
 
     Parameters
@@ -140,11 +139,11 @@ def painted_pose(raster, white, covered, centre, heading: float, s: float, std, 
 
     def fits(c, h):
         seen, share, weakest = paint_profile(raster, white, c, h, std, p.worn_bin_length, covered, width)
-        if seen < MIN_SEEN or share < min_share or not shows_whole_dash(share, weakest, p):
+        if seen < p.neighbour_min_seen or share < min_share or not shows_whole_dash(share, weakest, p):
             return None
         if on_line(c, solids, std):
             return None
-        road = road_heading(c, solids)
+        road = road_heading(c, solids, p.road_heading_reach)
         return share if road is None or _turn(road, h) <= tolerance else None
 
     best = None
@@ -152,12 +151,16 @@ def painted_pose(raster, white, covered, centre, heading: float, s: float, std, 
         share = fits(c, h)
         if share is not None and (best is None or share > best[2]):
             best = (c, float(h), share)
-    return _refine(best, fits) if best is not None else None
+    return _refine(best, fits, p) if best is not None else None
 
 
-def _refine(pose, fits, shifts=np.arange(-0.06, 0.0601, 0.02), turns=np.radians(np.arange(-1.0, 1.01, 0.5))):
-    """The pose near ``pose`` (shifted across, turned) whose rectangle ``fits`` the paint best: the
-    arcs step 5 cm across and the line is 15 cm wide, so the best arc may run along its edge."""
+def _refine(pose, fits, p):
+    """The pose near ``pose`` (shifted across up to ``p.refine_shift``, turned up to
+    ``p.refine_turn_deg``) whose rectangle ``fits`` the paint best: the arcs step 5 cm across and
+    the line is 15 cm wide, so the best arc may run along its edge."""
+    shifts = np.arange(-p.refine_shift, p.refine_shift + p.refine_shift_step / 2, p.refine_shift_step)
+    turns = np.radians(np.arange(-p.refine_turn_deg, p.refine_turn_deg + p.refine_turn_step_deg / 2,
+                                 p.refine_turn_step_deg))
     c0, h0, best_share = pose
     best = pose
     for dh in turns:
@@ -177,7 +180,7 @@ def neighbour_evidence(dashes, cands, raster, covered, std, p, white=None, solid
 
     A place shows a dash where straight along the dash's heading half of it is white (or a worn
     dash's profile), or along some arc of the road paint covers nearly all of a dash's core
-    (:func:`painted_pose`, ``MIN_PAINTED`` of :mod:`.fused` of the middle ``CORE`` of its width: worn paint or a wide patch that an arc
+    (:func:`painted_pose`, ``p.min_painted`` of the middle ``p.core_width`` of its width: worn paint or a wide patch that an arc
     crosses says too little).  Paint on another accepted marking (``others``: zebra bars, as
     (centre, heading, length, width)) is neither: a real dash may lie inside a bar, and a false
     dash in a gap of the line may reach the bars of a crossing.  Without a white mask: a candidate
@@ -209,8 +212,6 @@ def neighbour_evidence(dashes, cands, raster, covered, std, p, white=None, solid
     callable
         ``evidence(i) -> (empty, seen)`` for dash ``dashes[i]``, each 0, 1 or 2 (memoised).
     """
-    from .fused import MIN_PAINTED
-
     memo: dict[int, tuple[int, int]] = {}
 
     def evidence(i):
@@ -226,7 +227,7 @@ def neighbour_evidence(dashes, cands, raster, covered, std, p, white=None, solid
                 painted = any(np.hypot(*(c.centre - centre)) <= p.phase_tolerance for c in cands)
             elif not painted:
                 found = painted_pose(raster, white, covered, d.centre, d.heading, sign * std.period, std, p, solids,
-                                     MIN_PAINTED, CORE * std.line_width)
+                                     p.min_painted, p.core_width * std.line_width)
                 if found is not None:
                     painted, centre = True, found[0]
             if painted and _on_marking(centre, others, std):

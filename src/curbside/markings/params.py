@@ -90,6 +90,36 @@ class MarkingParams:
     worn_bin_length: float = _f(0.3, "worn dash: length of the stretches checked along it, m", (0, 3.0))
     min_coverage: float = _f(0.8, "a missing dash is predicted only where the scan covers this share of it",
                              (0, 1.0))
+    # The thresholds below were set on dev seeds 1-3, 11-21, 61-69 (sessions 15-17): the fused split, and the
+    # neighbour places one period from a dash (markings.neighbours, markings.arc)
+    fused_min_area: float = _f(0.5, "fused split: the part wider than a line must cover this, m2 (a zebra bar "
+                                    "0.5 x 3 m is 1.5; an arrow head opens to well under 0.2)", (0, 100.0))
+    fused_min_stub: float = _f(0.2, "fused split: the dash's stub must reach this far out of the wide part, m "
+                                    "(shorter stubs are left to the pattern)", (0, 3.0))
+    min_painted: float = _f(0.9, "share of a dash rectangle's core that must be white for it to be a dash painted "
+                                 "into another marking (the fused split, a predicted dash, a neighbour place's "
+                                 "paint along an arc)", (0, 1.0))
+    core_width: float = _f(2.0 / 3.0, "share of the line width judged as its core (its middle 0.10 of 0.15 m: a pose "
+                                      "2 cm off leaves the edge rows half bare)", (0, 1.0))
+    whole_min_paint: float = _f(0.5, "paint runs along a whole dash rectangle: at least this share of it white (also "
+                                     "what the place straight one period on needs to show a dash)", (0, 1.0))
+    whole_min_bin: float = _f(0.25, "paint runs along a whole dash rectangle: every worn_bin_length stretch at least "
+                                    "this share white (an arc crossing a line beside it paints the middle only)",
+                              (0, 1.0), strict_lower=False)
+    neighbour_min_seen: float = _f(0.25, "a place one period from a dash that the scan cuts: it still counts (a dash "
+                                         "seen there, or bare road) where at least this share of it is scanned",
+                                   (0, 1.0))
+    neighbour_max_bare: float = _f(0.1, "a partly scanned neighbour place shows no dash where at most this share of "
+                                        "its scanned part is white", (0, 1.0), strict_lower=False)
+    road_heading_reach: float = _f(8.0, "the road's heading at a place comes from an accepted solid line at most this "
+                                        "far across, m (an arc must arrive at it within heading_tolerance_deg)",
+                                   (0, 100.0))
+    refine_shift: float = _f(0.06, "a neighbour dash found along an arc is refined by shifts across up to this, m "
+                                   "(the arcs' ends lie 5 cm apart, the line is 15 cm wide)", (0, 1.0),
+                             strict_lower=False)
+    refine_shift_step: float = _f(0.02, "step of those shifts, m", (0, 1.0))
+    refine_turn_deg: float = _f(1.0, "... and turns up to this, degrees", (0, 10.0), strict_lower=False)
+    refine_turn_step_deg: float = _f(0.5, "step of those turns, degrees", (0, 10.0))
 
     def __post_init__(self):
         validate(self)

@@ -9,7 +9,7 @@ import numpy as np
 from ..errors import DataError
 from .pattern import predict_missing, shape_class, validate_dashes, zebra_rows
 from .extract import Candidate, find_candidates, white_mask_rgb
-from .arc import CORE, paint_profile, rect_samples
+from .arc import paint_profile, rect_samples
 from .neighbours import neighbour_evidence, on_line, painted_pose
 from .params import MarkingParams
 from .raster import TopDownRaster, rasterize
@@ -267,17 +267,15 @@ def classify_candidates(cands: list[Candidate], raster, covered, p: MarkingParam
 
 def _pattern_paint(raster, white, centre, heading, std, p: MarkingParams, solids=()) -> str | None:
     """Why a dash the pattern predicts at (``centre``, ``heading``) is painted, or None where it
-    is not: paint over nearly all of its rectangle's core (:data:`~curbside.markings.arc.CORE`) (``split_fused``: a zebra bar or a white patch
+    is not: paint over ``min_painted`` of its rectangle's core (``core_width`` of the line) (``split_fused``: a zebra bar or a white patch
     painted over it, its stub too short for :mod:`.fused` to split), or worn paint (``accept_worn``):
     patchy white, but along the whole dash, which a dash line crossing the gaps between zebra bars,
     or bare road, does not show.  Paint on an accepted solid line is no dash of a broken line."""
-    from .fused import MIN_PAINTED
-
     if on_line(centre, solids, std):
         return None
-    _, core, _ = paint_profile(raster, white, centre, heading, std, p.worn_bin_length, width=CORE * std.line_width)
+    _, core, _ = paint_profile(raster, white, centre, heading, std, p.worn_bin_length, width=p.core_width * std.line_width)
     _, share, weakest = paint_profile(raster, white, centre, heading, std, p.worn_bin_length)
-    if p.split_fused and core >= MIN_PAINTED:
+    if p.split_fused and core >= p.min_painted:
         return "inside another marking's paint, placed by the dash pattern"
     if p.accept_worn and share >= p.worn_min_paint and weakest >= p.worn_min_bin:
         return f"worn paint along the whole dash ({share:.0%} white), placed by the dash pattern"
