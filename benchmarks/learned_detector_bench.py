@@ -1,13 +1,13 @@
 """Inference speed of the learned detectors (PV-RCNN style; pointrcnn: cluster proposals + learned canonical
 refinement) on 38k-point UAV frames.
 
-    python benchmarks/learned_detector_bench.py                              # packaged weights, /work/data/uav test
+    python benchmarks/learned_detector_bench.py          # packaged weights, session 17's test frames, 2 threads
     python benchmarks/learned_detector_bench.py --frames DIR --threads 2 --weights-pvrcnn w.pt
-    python benchmarks/learned_detector_bench.py --frames /work/data/s17/uav/test --threads 1   # session 17's rebuild
+    python benchmarks/learned_detector_bench.py --threads 1,2 --rounds 3 --only baseline,pointrcnn   # 1 vs 2 threads
 
 Runs each detector over the same frames (a warm-up frame first), with ``torch.set_num_threads``
-= --threads, and prints per detector: wall time per frame, frames/s, and CPU seconds per frame
-(process time; on a shared machine wall time also counts other people's jobs, CPU time does not:
+= --threads (a list is timed in turn per detector and round, so that each count sees the same load),
+and prints per detector: wall time per frame, frames/s, and CPU seconds per frame (process time; on a shared machine wall time also counts other people's jobs, CPU time does not:
 CPU seconds / threads is the wall time on idle cores when the threads are kept busy). The peer in
 the same run is curbside's training-free baseline; the ratio is learned / baseline wall time.
 The issue's target: >= 5 frames/s on 2 CPU cores.
@@ -42,9 +42,12 @@ def time_detector(det, frames: list[np.ndarray]) -> dict:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--frames", type=Path, default=Path("/work/data/uav/test"), help="folder with velodyne/*.bin below it")
+    ap.add_argument("--frames", type=Path, default=Path("/work/data/s17/uav/test"), help="folder with velodyne/*.bin below it")
     ap.add_argument("--count", type=int, default=20, help="frames timed")
-    ap.add_argument("--threads", type=int, default=2, help="torch threads (the target is on 2 cores)")
+    ap.add_argument("--threads", default="2", help="torch threads, or a comma list (1,2): each detector is timed with "
+                                                   "each count in turn, so that all see the same load")
+    ap.add_argument("--rounds", type=int, default=1, help="times over the list (the figures are the mean of the rounds)")
+    ap.add_argument("--only", default=None, help="comma list of the labels timed (e.g. baseline,pointrcnn)")
     ap.add_argument("--weights-pvrcnn", default=None, help="weights file (default: packaged)")
     ap.add_argument("--weights-pointrcnn", default=None, help="weights file (default: packaged)")
     args = ap.parse_args()
@@ -53,28 +56,38 @@ def main() -> None:
 
     from curbside.detection import get_detector
 
-    torch.set_num_threads(args.threads)
+    counts = [int(t) for t in args.threads.split(",")]
     frames = [np.fromfile(p, dtype=np.float32).reshape(-1, 4).astype(np.float64) for p in frame_paths(args.frames, args.count)]
     print(f"{len(frames)} frames from {args.frames}, {np.mean([len(f) for f in frames]):,.0f} points each; "
-          f"torch threads {args.threads}; load average {os.getloadavg()[0]:.1f}")
-    results = {"baseline": time_detector(get_detector("baseline"), frames)}
+          f"torch threads {counts}, {args.rounds} round(s); load average at the start {os.getloadavg()[0]:.1f}")
     # pointrcnn with its default test-time views, with one view (as it ran before the views), and with the
     # optional third proposal pass for cars
+    detectors = {"baseline": lambda t: get_detector("baseline")}
     for name, weights, options in (("pvrcnn", args.weights_pvrcnn, {}), ("pointrcnn", args.weights_pointrcnn, {}),
                                    ("pointrcnn", args.weights_pointrcnn, {"views": 1}),
                                    ("pointrcnn", args.weights_pointrcnn, {"car_cell": 0.25})):
         label = name + "".join(f" {k}={v}" for k, v in options.items())
-        try:
-            det = get_detector(name, weights=weights, threads=args.threads, **options)
-        except Exception as exc:  # no packaged weights yet: say so and time the others
-            print(f"{label}: skipped ({exc})")
-            continue
-        results[label] = time_detector(det, frames)
-    base = results["baseline"]["wall"]
-    for name, r in results.items():
-        print(f"{name:22s} {1000 * r['wall']:7.1f} ms/frame  {1 / r['wall']:6.2f} frames/s  CPU {1000 * r['cpu']:7.1f} ms/frame "
-              f"(CPU / threads: {1 / (r['cpu'] / args.threads):6.2f} frames/s)  {r['boxes']:.1f} boxes/frame  "
-              f"wall ratio vs baseline {r['wall'] / base:5.2f}")
+        detectors[label] = lambda t, name=name, weights=weights, options=options: get_detector(name, weights=weights, threads=t, **options)
+    if args.only:
+        detectors = {k: v for k, v in detectors.items() if k in args.only.split(",")}
+    results: dict = {}
+    for _ in range(args.rounds):
+        for label, make in detectors.items():
+            for t in counts:
+                torch.set_num_threads(t)
+                try:
+                    det = make(t)
+                except Exception as exc:  # no packaged weights yet: say so and time the others
+                    print(f"{label}: skipped ({exc})")
+                    break
+                results.setdefault((label, t), []).append(time_detector(det, frames))
+    print(f"load average at the end {os.getloadavg()[0]:.1f}")
+    for (label, t), runs in results.items():
+        r = {k: float(np.mean([run[k] for run in runs])) for k in runs[0]}
+        base = np.mean([run["wall"] for run in results[("baseline", t)]]) if ("baseline", t) in results else float("nan")
+        print(f"{label:24s} threads {t}  {1000 * r['wall']:7.1f} ms/frame  {1 / r['wall']:6.2f} frames/s  CPU {1000 * r['cpu']:7.1f} "
+              f"ms/frame ({1 / r['cpu']:6.2f} frames per CPU-s)  {r['boxes']:.1f} boxes/frame  wall ratio vs baseline "
+              f"{r['wall'] / base:5.2f}")
 
 
 if __name__ == "__main__":

@@ -21,7 +21,7 @@ from pathlib import Path
 
 from .args import positive, seed, emit_summary
 
-USAGE = """curbside detect FRAMES OUT [--model baseline|pvrcnn|pointrcnn] [--weights W.pt] [--views 1|2|4]
+USAGE = """curbside detect FRAMES OUT [--model baseline|pvrcnn|pointrcnn] [--weights W.pt] [--views 1|2|4] [--threads N]
        curbside detect train DATASET [DATASET ...] OUT.pt [--model pvrcnn|pointrcnn] [--epochs N | --steps N]
                              [--init W.pt] [--lr LR] [--no-augment] [--seed S]"""
 
@@ -46,6 +46,10 @@ def add_parser(sub) -> None:
     from ..detection.refine_params import RefineInferenceParams
 
     params.add_arguments(parser, RefineInferenceParams, only_given=True)
+    # 1: on the 2-core machine one torch thread was faster than two for pointrcnn (session 18, 20 test frames at
+    # load 12: 82 CPU-ms / 343 ms wall a frame against 243 / 981; detection.learned.INFERENCE_THREADS)
+    parser.add_argument("--threads", type=positive, default=1,
+                        help="torch threads of a learned model, detecting or training (default 1: faster than 2 here)")
     t = parser.add_argument_group("train")
     t.add_argument("--steps", type=positive, default=6000, help="pvrcnn: training steps (default 6000)")
     t.add_argument("--epochs", type=positive, default=None, help="pointrcnn: passes over the training crops (default 16)")
@@ -55,7 +59,6 @@ def add_parser(sub) -> None:
     t.add_argument("--no-augment", dest="augment", action="store_false",
                    help="train without the paper's augmentation (scaling, translation, rotation)")
     t.add_argument("--seed", type=seed, default=0, help="training seed (default 0)")
-    t.add_argument("--threads", type=positive, default=1, help="torch threads (default 1)")
     t.add_argument("--limit", type=positive, default=None, help="use only the first N frames of each folder (quick runs)")
     parser.set_defaults(run=run)
 
@@ -92,7 +95,8 @@ def _detect(args, frames: Path, out: Path) -> int:
 
     model = args.model or "baseline"
     find_frames(frames)  # a folder without scans or calibration is refused before a model is loaded
-    detector = get_detector(model, args.weights, **_inference_options(args, model))
+    threads = {} if model == "baseline" else {"threads": args.threads}
+    detector = get_detector(model, args.weights, **threads, **_inference_options(args, model))
     if out.exists() and not out.is_dir():
         raise ParameterError(f"{out}: exists and is not a folder; OUT is the folder for label_2/ and boxes/")
     check_folder_writable(out)

@@ -43,8 +43,15 @@ def add_parser(sub) -> None:
     parser.add_argument("--also-min-points", type=int, action="append", default=[], metavar="K",
                         help="also score the same detections with truth of fewer than K points as DontCare; repeatable")
     parser.add_argument("--out", metavar="PREFIX", default=None, help="report prefix (default: detection_eval)")
+    # 1: on the 2-core machine one torch thread was faster than two for pointrcnn (session 18, 20 test frames at
+    # load 12: 82 CPU-ms / 343 ms wall a frame against 243 / 981; detection.learned.INFERENCE_THREADS)
+    parser.add_argument("--threads", type=positive, default=1,
+                        help="torch threads of the learned detectors (default 1: faster than 2 here)")
     params.add_arguments(parser, DetectionEvalParams)
     parser.set_defaults(run=run)
+
+
+MODELS = ("baseline", "pvrcnn", "pointrcnn")
 
 
 def parse_spec(spec: str) -> tuple[str, str, str | None, dict]:
@@ -60,8 +67,8 @@ def parse_spec(spec: str) -> tuple[str, str, str | None, dict]:
     Returns
     -------
     tuple
-        (label, model name, weights path or None, {option: typed value}); an unknown model, a non-numeric
-        option value or options given to another model than pointrcnn is a one-line ParameterError.
+        (label, model name, weights path or None, {option: typed value}); an unknown model or option, a
+        non-numeric option value or options given to another model than pointrcnn is a one-line ParameterError.
     """
     import dataclasses
 
@@ -73,6 +80,9 @@ def parse_spec(spec: str) -> tuple[str, str, str | None, dict]:
     while "," in spec:
         head, _, tail = spec.rpartition(",")
         key, eq, value = tail.partition("=")
+        if eq and key.strip().isidentifier() and key.strip() not in fields and value.partition(":")[0].strip() not in MODELS:
+            # an option name, not a label ("LABEL, more=pointrcnn" names a model after its "=")
+            raise ParameterError(f"--detector {spec!r}: unknown option {key.strip()}; pointrcnn takes {', '.join(fields)}")
         if not eq or key.strip() not in fields:
             break
         kind = {"int": int, "float": float, "str": str}.get(str(fields[key.strip()].type), str)
@@ -84,7 +94,7 @@ def parse_spec(spec: str) -> tuple[str, str, str | None, dict]:
     label, _, rest = spec.rpartition("=") if "=" in spec else (spec, "", spec)
     model, _, weights = rest.partition(":")
     model = model.strip()
-    if model not in ("baseline", "pvrcnn", "pointrcnn"):
+    if model not in MODELS:
         raise ParameterError(f"--detector {spec!r}: unknown model name {model!r}; choose baseline, pvrcnn or pointrcnn")
     if options and model != "pointrcnn":
         raise ParameterError(f"--detector {spec!r}: {sorted(options)} are options of pointrcnn, not {model}")
@@ -128,7 +138,7 @@ def run(args) -> int:
     print(f"{'detector':28s} {'test':10s} {'AP car':>7s} {'AP ped':>7s} {'mAP':>7s} | {'R40 car':>7s} {'ped':>6s} {'mAP':>6s} | "
           f"{'ped@0.5':>7s} | {'frames/s':>8s}")
     for label, model, weights, options in specs:
-        detector = get_detector(model, weights, **options)
+        detector = get_detector(model, weights, **options, **({} if model == "baseline" else {"threads": args.threads}))
         for augmented in ([False, True] if args.augmented_test else [False]):
             results, timing = run_detector(detector, frames, augment_seed=2024 if augmented else None)
             table = detection_table(results, eval_params)

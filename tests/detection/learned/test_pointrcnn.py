@@ -121,8 +121,8 @@ def test_the_packaged_weights_load_and_are_small():
     while "init" in chain[-1]:
         chain.append(chain[-1]["init"]["training"])
     assert all(t["augment"] for t in chain) and training["frames"] > 1000 and sum(t["epochs"] for t in chain) >= 8
-    # trained on train seeds only: none of the test split's seeds (seed % 5 == 0)
-    assert all(int(d.rsplit("_", 1)[1]) % 5 != 0 for d in training["dataset"])
+    # every run of the chain trained on train seeds only: none of the test split's seeds (seed % 5 == 0)
+    assert all(t["dataset"] and all(int(d.rsplit("_", 1)[1]) % 5 != 0 for d in t["dataset"]) for t in chain)
     # the synthetic car (a plain box sampled at 40 points/m2, ten times a simulated car's density) is unlike the
     # training cars and the trained confidence rates it low (~0.01): keep every refined box, judge the boxes
     from dataclasses import replace
@@ -201,12 +201,13 @@ def test_a_pedestrian_hit_only_on_its_legs_gets_a_proposal():
 def test_detect_train_goes_on_from_init_weights(tmp_path, capsys):
     a = write_frames(tmp_path / "a", n=1)
     torch.manual_seed(1)
-    start = save(build("pointrcnn", TINY), tmp_path / "start.pt", {"epochs": 3})
+    start = save(build("pointrcnn", TINY), tmp_path / "start.pt", {"epochs": 3, "dataset": ["/data/train/seed_10002"]})
     out = tmp_path / "w.pt"
     # a learning rate too small to move the weights: the result is the start, not a fresh net
     assert main(["detect", "train", str(a), str(out), "--init", str(start), "--epochs", "1", "--lr", "1e-12"]) == 0
     trained = load(out)
-    assert trained.network.cfg == TINY and trained.record["training"]["init"] == {"weights": str(start), "training": {"epochs": 3}}
+    assert trained.network.cfg == TINY and trained.record["training"]["init"] == {
+        "weights": str(start), "training": {"epochs": 3, "dataset": ["/data/train/seed_10002"]}}  # its folders kept
     before = load(start).network.state_dict()
     for key, value in trained.network.state_dict().items():
         torch.testing.assert_close(value, before[key], atol=1e-6, rtol=0)

@@ -111,6 +111,8 @@ def test_views_are_checked_and_only_pointrcnn_takes_them(tmp_path, capsys):
     with pytest.raises(ParameterError, match="takes only"):
         load_detector("pointrcnn", view=1)
     assert load_detector("pointrcnn", views=1).network.inference.views == 1
+    # one torch thread unless told otherwise (faster than two for these small networks on the 2-core machine)
+    assert load_detector("pointrcnn").threads == 1 and load_detector("pointrcnn", threads=2).threads == 2
     frames = write_frames(tmp_path / "frames", 1)
     assert main(["detect", str(frames), str(tmp_path / "out"), "--views", "2"]) == 2
     assert "--views is an option of --model pointrcnn" in capsys.readouterr().err
@@ -126,3 +128,6 @@ def test_detector_specs_carry_pointrcnn_options():
         parse_spec("baseline,views=2")
     with pytest.raises(ParameterError, match="takes a number"):
         parse_spec("pointrcnn,views=four")
+    # an option pointrcnn does not have is named as an option (it once read as the model name '3')
+    with pytest.raises(ParameterError, match="unknown option foo; pointrcnn takes views, ped_footprint"):
+        parse_spec("pointrcnn,foo=3")

@@ -32,6 +32,11 @@ MODEL_NAMES = ("pvrcnn", "pointrcnn")
 FILE_FORMAT = "curbside-learned-detector/1"
 #: the configuration class each model's weights record
 CONFIGS = {"pvrcnn": LearnedConfig, "pointrcnn": RefineConfig}
+#: torch threads while a learned detector predicts, unless told otherwise: one is faster than two for these small
+#: per-crop networks (session 18, ``benchmarks/learned_detector_bench.py --threads 1,2 --rounds 3 --only
+#: baseline,pointrcnn``, 20 test frames, 2-core machine at load 12-13: pointrcnn 82.1 CPU-ms / 343 ms wall a
+#: frame on one thread, 242.5 / 981 on two; session 17 saw the same at load 5: 46.5 / 119 against 169 / 440)
+INFERENCE_THREADS = 1
 
 
 def build(name: str, cfg=None):
@@ -76,13 +81,12 @@ class LearnedDetector(Detector):
         self.network = network.eval()
         self.name = network.name
         self.record = record or {}
-        self.threads = threads
+        self.threads = threads or INFERENCE_THREADS
 
     def _predict(self, points: np.ndarray) -> Detections:
         import torch
 
-        if self.threads:
-            torch.set_num_threads(self.threads)
+        torch.set_num_threads(self.threads)
         boxes, scores, labels = self.network.detect(torch.as_tensor(points, dtype=torch.float32))
         return Detections(boxes.double().numpy(), scores.double().numpy(), np.array(CLASS_NAMES)[labels.numpy()])
 
@@ -160,7 +164,7 @@ def load(name_or_path, threads: int | None = None) -> LearnedDetector:
     name_or_path : str or pathlib.Path
         A model name (its packaged weights) or a weights file.
     threads : int, optional
-        Torch threads while it predicts; torch's own setting where None.
+        Torch threads while it predicts; :data:`INFERENCE_THREADS` (1) where None.
 
     Returns
     -------
@@ -202,7 +206,7 @@ def load_detector(name: str, weights=None, threads: int | None = None, **options
     weights : str or pathlib.Path, optional
         A weights file; the packaged weights where None.
     threads : int, optional
-        Torch threads while it predicts.
+        Torch threads while it predicts; :data:`INFERENCE_THREADS` (1) where None.
     **options
         Inference options of 'pointrcnn' (``views``, ``ped_footprint``).
 
@@ -248,9 +252,9 @@ def _initial_network(model: str, config, init):
     if config is not None:
         raise ParameterError("init weights bring their own configuration; give init or config, not both")
     start = load_detector(model, init)
-    # the start's own record, less its (long) folder list
-    before = {k: v for k, v in (start.record.get("training") or {}).items() if k != "dataset"}
-    return start.network.train(), {"weights": str(init), "training": before}
+    # the start's own record, its folder list included: that every run of the chain kept off the test seeds is
+    # checked over the whole chain (tests/detection/learned/test_pointrcnn.py)
+    return start.network.train(), {"weights": str(init), "training": dict(start.record.get("training") or {})}
 
 
 def train_detector(dataset_dir, out_path, model: str = "pointrcnn", steps: int = 6000, augment: bool = True, seed: int = 0,
