@@ -149,6 +149,8 @@ def main(argv=None) -> int:
                          "model, against the same features by numpy.linalg.eigh, and print the ratio")
     ap.add_argument("--cache", type=Path, default=Path("/work/data/sem/cache"))
     ap.add_argument("--json", type=Path, help="write the tables here")
+    ap.add_argument("--dump", type=Path, help="write each held-out scan's voxel probabilities here "
+                                              "(DUMP/DESIGN/SEQ_SCAN.npz: proba, point_voxel; for error analysis)")
     ap.add_argument("--voxel", type=float, default=FeatureParams.voxel, help="finest voxel of the features, m")
     ap.add_argument("--max-iter", type=int, default=ModelParams.max_iter)
     ap.add_argument("--samples-per-class", type=int, default=ModelParams.samples_per_class)
@@ -246,6 +248,8 @@ def run_design(design, args, scans_of, truth, cache) -> dict:
         model, seconds = cache["models"][key]
         fit_s.append(seconds)
         probas = [model.predict_proba(s.X, s.centroids) for s in scans[held]]
+        if getattr(args, "dump", None) is not None:
+            _dump(args.dump / design, held, scans[held], probas)
         for name, sp in grid.items():
             by_setting[name][held] = score(learned_predictions(model, scans[held], sp, probas), truth[held])
     rows, chosen = choose_per_fold(by_setting)
@@ -263,6 +267,13 @@ def run_design(design, args, scans_of, truth, cache) -> dict:
         print_table(f"learned {params.method}, {stages} stages, labels smoothed with classify()'s default ({shipped[0]}) "
                     "on every held-out sequence", by_setting[shipped[0]])
     return rows
+
+
+def _dump(folder: Path, held: str, scans, probas) -> None:
+    """Write each held-out scan's voxel probabilities (float16) and point-to-voxel map."""
+    folder.mkdir(parents=True, exist_ok=True)
+    for s, p in zip(scans, probas):
+        np.savez_compressed(folder / f"{held}_{s.name}.npz", proba=p.astype(np.float16), point_voxel=s.point_voxel)
 
 
 def _table_mean(rows: dict, folds) -> float:

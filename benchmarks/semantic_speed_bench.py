@@ -160,7 +160,7 @@ def reach_grid(scan):
     fp = FeatureParams(reach=True)
     xyz = np.asarray(read_bin(scan, labels=False).xyz, dtype=np.float64)
     grid, lo = reach.lowest_grid(xyz, fp.reach_cell, fp.reach_max_range)
-    start, _ = reach.source_cells(grid, lo, fp.reach_cell)
+    start, _ = reach.source_cells(grid, lo, fp.reach_cell, fp)
     grid = reach.fill_gaps(grid, int(round(fp.reach_fill / fp.reach_cell)))
     return np.ascontiguousarray(grid.ravel()), grid.shape[1], start, fp
 

@@ -161,3 +161,23 @@ def test_object_segments_of_a_car_and_a_pole():
     assert F[c, col["segment_p_other"]] == pytest.approx(1.0)
     # ground voxels are in no segment: zeros, and their own probabilities
     assert (F[r:, col["segment_length"]] == 0).all() and (F[r:, col["segment_p_road"]] == 1).all()
+
+
+def test_touching_cells_joins_the_26_neighbours_only():
+    from curbside.semantic.context import touching_cells
+
+    # a diagonal run (corners touch), a cell two apart from it, and a far pair; repeats share a segment
+    ijk = np.array([[0, 0, 0], [1, 1, 1], [2, 2, 2], [2, 2, 2], [4, 2, 2], [9, 9, 9], [9, 9, 8]])
+    seg, n = touching_cells(ijk)
+    assert n == 3
+    assert len(set(seg[:4])) == 1 and seg[4] not in seg[:4] and seg[5] == seg[6] and seg[5] not in seg[:5]
+
+
+def test_fine_segment_cells_over_a_wide_scan_need_no_dense_grid():
+    # two off-ground voxels 200 m apart with 0.01 m cells: a dense grid would be 20000 x 20000 x 300
+    # cells (120 GB); labelled over the occupied cells, each voxel is its own segment
+    xyz = np.array([[-100.0, -100.0, 0.0], [100.0, 100.0, 3.0]])
+    params = ContextParams(segment_cell=0.01)
+    F = context_features(xyz, _one_hot([L.OTHER, L.POLE]), params)
+    col = {n: k for k, n in enumerate(context_names(params))}
+    assert F[0, col["segment_log_voxels"]] == 0.0 and F[1, col["segment_p_pole"]] == 1.0

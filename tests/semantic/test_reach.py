@@ -115,3 +115,18 @@ def test_fill_bridges_a_ring_gap_no_wider_than_it():
     q = np.array([[15.0, 0.0, -1.7]])
     assert reach.reach_features(xyz, q, FeatureParams(reach_fill=2.0))[0, COST] == pytest.approx(0, abs=1e-9)
     assert (reach.reach_features(xyz, q, FeatureParams(reach_fill=0.5))[0] == reach.UNREACHED).all()
+
+
+def test_the_sensors_strip_is_feature_params():
+    # a strip 6 m either side reaches over the kerb (5 m out): its sidewalk cells start paths only
+    # where the tolerance round the strip's (road) median takes the 0.15 m kerb in
+    xyz = _street()
+    walk = np.array([[0.0, 7.0, -1.55]])
+    wide = reach.reach_features(xyz, walk, FeatureParams(reach_source_half_width=6.0))
+    assert wide[0, COST] == pytest.approx(0.13, abs=1e-6) and wide[0, STEPS] == 1
+    loose = reach.reach_features(xyz, walk, FeatureParams(reach_source_half_width=6.0, reach_source_tolerance=0.2))
+    assert loose[0, COST] == pytest.approx(0, abs=1e-6) and loose[0, STEPS] == 0
+    # a strip reaching 0.1 m holds no cell centre (they lie 0.125 m either side of x = 0): the path
+    # starts at the occupied cell nearest the sensor
+    start, height = reach.source_cells(*reach.lowest_grid(xyz, 0.25, 40.0), 0.25, FeatureParams(reach_source_reach=0.1))
+    assert len(start) == 1 and height == pytest.approx(-1.7)

@@ -200,11 +200,7 @@ def _segment_context(xyz, proba, cell: float, out: np.ndarray, col: int) -> int:
     if off.sum() == 0:
         return col + n_cols + N_CLASSES
     pts = xyz[off]
-    ijk = np.floor((pts - pts.min(axis=0)) / cell).astype(np.int64)
-    occupied = np.zeros(tuple(ijk.max(axis=0) + 1), dtype=bool)
-    occupied[ijk[:, 0], ijk[:, 1], ijk[:, 2]] = True
-    labels, n = ndimage.label(occupied, structure=np.ones((3, 3, 3), dtype=bool))
-    seg = labels[ijk[:, 0], ijk[:, 1], ijk[:, 2]] - 1
+    seg, n = touching_cells(np.floor((pts - pts.min(axis=0)) / cell).astype(np.int64))
     count = np.bincount(seg, minlength=n).astype(np.float64)
     mean = lambda v: np.bincount(seg, weights=v, minlength=n) / count  # noqa: E731 (per-segment means)
     mx, my = mean(pts[:, 0]), mean(pts[:, 1])
@@ -227,6 +223,42 @@ def _segment_context(xyz, proba, cell: float, out: np.ndarray, col: int) -> int:
     for c in range(N_CLASSES):
         out[rows, col + n_cols + c] = mean(proba[off, c])[seg]
     return col + n_cols + N_CLASSES
+
+
+def touching_cells(ijk: np.ndarray) -> tuple[np.ndarray, int]:
+    """(segment of each point, segment count): the points' grid cells joined where they touch
+    (26 neighbours), labelled over the occupied cells only, so memory follows the points, not the
+    grid's extent (a dense grid of 0.05 m cells over an 80 x 80 x 20 m scan is 10^9 cells).
+
+    Parameters
+    ----------
+    ijk : (n, 3) int array
+        Each point's cell, non-negative.
+
+    Returns
+    -------
+    segment : (n,) int array
+        0 .. count - 1.
+    count : int
+    """
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+
+    dims = ijk.max(axis=0) + 3  # a margin of one cell either side: a neighbour's key never wraps
+    stride = np.array([dims[1] * dims[2], dims[2], 1], dtype=np.int64)
+    keys, point_cell = np.unique((ijk + 1) @ stride, return_inverse=True)
+    rows, cols = [], []
+    for offset in np.argwhere(np.ones((3, 3, 3), dtype=bool)) - 1:
+        if tuple(offset) <= (0, 0, 0):  # each pair once: the 13 offsets after (0, 0, 0) in order
+            continue
+        at = np.searchsorted(keys, keys + offset @ stride)
+        hit = np.flatnonzero(keys[np.minimum(at, len(keys) - 1)] == keys + offset @ stride)
+        rows.append(hit)
+        cols.append(at[hit])
+    rows, cols = np.concatenate(rows), np.concatenate(cols)
+    graph = coo_matrix((np.ones(len(rows), dtype=np.int8), (rows, cols)), shape=(len(keys), len(keys)))
+    count, cell_segment = connected_components(graph, directed=False)
+    return cell_segment[point_cell.ravel()], int(count)
 
 
 def _relative_to_road(xyz, proba, params: ContextParams, out: np.ndarray, col: int) -> int:

@@ -80,6 +80,15 @@ class FeatureParams:
     reach_fill: float = field(default=1.0, metadata={"help": "an empty connectivity cell within this of an occupied one takes "
                                                             "its height (the gaps between a sensor's rings), m",
                                                     "range": (0.0, 10.0), "strict_lower": False})
+    # the paths start under the sensor, which drives along x: a strip of the road it rides
+    reach_source_half_width: float = field(default=1.0, metadata={"help": "the connectivity paths start from a strip "
+                                                                          "this far either side of the sensor's x axis, m",
+                                                                  "range": (0.05, 20.0)})
+    reach_source_reach: float = field(default=8.0, metadata={"help": "that strip's reach ahead of and behind the sensor, m",
+                                                             "range": (0.1, 100.0)})
+    reach_source_tolerance: float = field(default=0.05, metadata={"help": "a strip cell starts a path when its lowest height "
+                                                                          "is within this of the strip's median, m",
+                                                                  "range": (0.0, 1.0)})
 
     def __post_init__(self):
         validate(self)

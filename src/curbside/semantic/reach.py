@@ -17,8 +17,8 @@ Nothing reads the sensor's ring count: the grid holds heights in metres, and the
 between a sparse sensor's rings take their nearest occupied cell's height (up to ``reach_fill``;
 every ``reach_*`` setting is a field of ``FeatureParams``).
 The sensor is at the origin and drives along x (KITTI's and curbside's sensor frames): its cells
-are those of a strip ``SOURCE_HALF_WIDTH`` either side of the x axis, within ``SOURCE_REACH``
-ahead and behind, at the strip's median height (within ``SOURCE_TOLERANCE``).
+are those of a strip ``reach_source_half_width`` either side of the x axis, within ``reach_source_reach``
+ahead and behind, at the strip's median height (within ``reach_source_tolerance``).
 
 Dijkstra by hand (``_kernels.grid_reach``) rather than ``scipy.sparse.csgraph.dijkstra``: one
 search carries the step count, length, climb and starting cell along each cheapest path, where
@@ -39,11 +39,6 @@ if TYPE_CHECKING:  # features imports this module (its columns' names): no impor
 
 #: Names of the reach columns, in order.
 REACH_FEATURES = ("reach_cost", "reach_steps", "reach_detour", "reach_rise", "reach_height")
-#: The sensor's strip: half width across the driving direction, reach along it, m.
-SOURCE_HALF_WIDTH = 1.0
-SOURCE_REACH = 8.0
-#: A strip cell starts a path when its lowest height is within this of the strip's median, m.
-SOURCE_TOLERANCE = 0.05
 #: Value of every column where a cell is out of the grid's range or cannot be reached.
 UNREACHED = 30.0
 #: Tie-break cost per metre of path (favours the shortest of equally cheap paths; 40 m of path
@@ -107,9 +102,9 @@ def fill_gaps(grid: np.ndarray, cells: int) -> np.ndarray:
     return out
 
 
-def source_cells(grid: np.ndarray, lo: np.ndarray, cell: float) -> tuple[np.ndarray, float]:
+def source_cells(grid: np.ndarray, lo: np.ndarray, cell: float, params: FeatureParams | None = None) -> tuple[np.ndarray, float]:
     """(flat indices of the cells paths start from, their ground height): the occupied cells of
-    the sensor's strip within SOURCE_TOLERANCE of the strip's median height; where the strip is
+    the sensor's strip within ``reach_source_tolerance`` of the strip's median height; where the strip is
     empty, the occupied cell nearest the sensor. ``grid``: lowest heights before the gaps are
     filled (a filled cell holds a neighbour's height, not its own).
 
@@ -121,19 +116,27 @@ def source_cells(grid: np.ndarray, lo: np.ndarray, cell: float) -> tuple[np.ndar
         Plan coordinates of the grid's corner.
     cell : float
         Cell side, m.
+    params : FeatureParams, optional
+        Its ``reach_source_*`` fields: the strip's half width across the driving direction (y), its
+        reach along it (x), and the height tolerance round its median, m; None: the defaults.
 
     Returns
     -------
     start : (s,) int array
     height : float
     """
+    if params is None:
+        from .features import FeatureParams
+
+        params = FeatureParams()
     h, w = grid.shape
     x = (np.arange(h) + 0.5) * cell + lo[0]
     y = (np.arange(w) + 0.5) * cell + lo[1]
-    strip = (np.abs(x)[:, None] < SOURCE_REACH) & (np.abs(y)[None, :] < SOURCE_HALF_WIDTH) & ~np.isnan(grid)
+    strip = ((np.abs(x)[:, None] < params.reach_source_reach) & (np.abs(y)[None, :] < params.reach_source_half_width)
+             & ~np.isnan(grid))
     if strip.sum() >= 5:
         height = float(np.median(grid[strip]))
-        start = np.flatnonzero((strip & (np.abs(grid - height) < SOURCE_TOLERANCE)).ravel())
+        start = np.flatnonzero((strip & (np.abs(grid - height) < params.reach_source_tolerance)).ravel())
         if len(start):
             return start, height
     r = np.hypot(x[:, None], y[None, :])
@@ -156,7 +159,8 @@ def reach_features(xyz: np.ndarray, query: np.ndarray, params: FeatureParams) ->
         Its ``reach_*`` fields: the grid cell, the height change between neighbouring cells that
         costs nothing (grade and noise), the change that counts as a step crossed, the range in
         plan beyond which points and queries are left out (UNREACHED), and how far an empty cell
-        takes its nearest occupied cell's height, m.
+        takes its nearest occupied cell's height, m; and the sensor's strip the paths start from
+        (``reach_source_*``).
 
     Returns
     -------
@@ -167,7 +171,7 @@ def reach_features(xyz: np.ndarray, query: np.ndarray, params: FeatureParams) ->
     cell, max_range = params.reach_cell, params.reach_max_range
     xyz = np.asarray(xyz, dtype=np.float64)
     grid, lo = lowest_grid(xyz, cell, max_range)
-    start, height = source_cells(grid, lo, cell)
+    start, height = source_cells(grid, lo, cell, params)
     grid = fill_gaps(grid, int(round(params.reach_fill / cell)))
     z = np.ascontiguousarray(grid.ravel())
     cost, steps, length, rise, origin = grid_reach(z, grid.shape[1], start, cell, params.reach_tolerance,
