@@ -82,3 +82,24 @@ def test_corner_frames_weight_along_the_dash_less_than_across():
     lone = corner_frames(np.array([[0.0, 0, 0], [5.0, 0, 0]]), 0.015, 0.02, sigma_along=0.02)
     assert np.allclose(lone, np.diag([1 / 0.015, 1 / 0.015, 1 / 0.02]))   # no partner: isotropic
     assert np.allclose(corner_frames(corners, 0.015, 0.02, None)[0], np.diag([1 / 0.015, 1 / 0.015, 1 / 0.02]))
+
+
+def test_coarse_score_equals_the_dense_distance_table():
+    from scipy.spatial import cKDTree
+
+    from curbside.registration.coarse import _score
+
+    rng = np.random.default_rng(3)
+    corners = rng.uniform(-20, 20, (60, 2))
+    gcp = rng.uniform(-20, 20, (30, 2))
+    gcp[:10] = corners[:10] @ np.array([[np.cos(0.3), np.sin(0.3)], [-np.sin(0.3), np.cos(0.3)]]) + [1.0, -2.0]
+    th = np.concatenate([[0.3], rng.uniform(-np.pi, np.pi, 40)])
+    t = np.vstack([[1.0, -2.0], rng.uniform(-5, 5, (40, 2))])
+    c, s = np.cos(th)[:, None], np.sin(th)[:, None]
+    x = c * corners[None, :, 0] - s * corners[None, :, 1] + t[:, None, 0]
+    y = s * corners[None, :, 0] + c * corners[None, :, 1] + t[:, None, 1]
+    d = np.hypot(x[:, None, :] - gcp[None, :, 0, None], y[:, None, :] - gcp[None, :, 1, None]).min(axis=2)
+    n_in, cost = _score(th, t, cKDTree(corners), gcp, 0.15)
+    assert n_in[0] >= 10
+    np.testing.assert_array_equal(n_in, (d < 0.15).sum(axis=1))
+    np.testing.assert_allclose(cost, np.minimum(d, 0.15).sum(axis=1), atol=1e-9)

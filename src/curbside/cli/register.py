@@ -15,7 +15,7 @@ from .args import emit_summary
 def add_parser(sub) -> None:
     """Add ``curbside register``'s parser (its options and help) to the subparsers ``sub``."""
     from .. import params
-    from ..registration.core import RegistrationParams
+    from ..registration.params import RegistrationParams
 
     parser = sub.add_parser("register", help="register a local scan to GNSS control points on its road markings",
                             description=__doc__.split("\n\n", 1)[1])
@@ -47,7 +47,7 @@ def run(args) -> int:
     from ..errors import ParameterError
     from ..io.registry import check_writable, output_transaction
     from ..registration import plot_residuals, read_control_points, register_scan
-    from ..registration.core import RegistrationParams
+    from ..registration.params import RegistrationParams
 
     p = params.from_args(RegistrationParams, args)
     columns = tuple(c.strip().lower() for c in args.control_columns.split(","))

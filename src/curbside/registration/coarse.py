@@ -18,6 +18,7 @@ import logging
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.spatial import cKDTree
 
 from ..errors import DataError
 from .icp import apply_transform, rigid_fit
@@ -84,14 +85,19 @@ def _yaw_from_pairs(a0, a1, b0, b1):
     return th, t
 
 
-def _score(th, t, corners_xy, gcp_xy, tol_xy):
-    """For each hypothesis: inlier count and summed clipped residual of control points vs nearest corner."""
+def _score(th, t, corner_tree, gcp_xy, tol_xy):
+    """For each hypothesis: inlier count and summed clipped residual of control points vs nearest corner.
+
+    The control points are pulled back into the scan's frame (a rigid map keeps distances) and
+    looked up in a KD-tree of the corners: the dense (hypotheses x control points x corners)
+    distance table this replaced was 85 % of the coarse fit (seed 901: 8.3 of 9.5 CPU-s)."""
     c, s = np.cos(th)[:, None], np.sin(th)[:, None]
-    x = c * corners_xy[None, :, 0] - s * corners_xy[None, :, 1] + t[:, None, 0]
-    y = s * corners_xy[None, :, 0] + c * corners_xy[None, :, 1] + t[:, None, 1]
-    d = np.hypot(x[:, None, :] - gcp_xy[None, :, 0, None], y[:, None, :] - gcp_xy[None, :, 1, None]).min(axis=2)
-    inl = d < tol_xy
-    return inl.sum(axis=1), np.minimum(d, tol_xy).sum(axis=1)
+    dx = gcp_xy[None, :, 0] - t[:, None, 0]
+    dy = gcp_xy[None, :, 1] - t[:, None, 1]
+    local = np.stack([c * dx + s * dy, -s * dx + c * dy], axis=-1)
+    d, _ = corner_tree.query(local.reshape(-1, 2), distance_upper_bound=tol_xy)
+    d = np.minimum(d, tol_xy).reshape(len(th), -1)
+    return (d < tol_xy).sum(axis=1), d.sum(axis=1)
 
 
 def coarse_match(corners, control_xyz, tolerance_xy: float = 0.15, tolerance_z: float = 1.0, iterations: int = 2000,
@@ -132,6 +138,7 @@ def coarse_match(corners, control_xyz, tolerance_xy: float = 0.15, tolerance_z: 
     rng = np.random.default_rng(seed)
     order = rng.permutation(len(gi))[:iterations]
     cxy = corners[:, :2]
+    corner_tree = cKDTree(cxy)
     dc = np.linalg.norm(cxy[:, None] - cxy[None], axis=2)
     ca, cb = np.nonzero(dc > 0)
     dc_pairs = dc[ca, cb]
@@ -147,7 +154,7 @@ def coarse_match(corners, control_xyz, tolerance_xy: float = 0.15, tolerance_z: 
             continue
         a, b = ca[lo:hi], cb[lo:hi]
         th, t = _yaw_from_pairs(cxy[a], cxy[b], g[i, :2][None], g[j, :2][None])
-        n_in, cost = _score(th, t, cxy, g[:, :2], tolerance_xy)
+        n_in, cost = _score(th, t, corner_tree, g[:, :2], tolerance_xy)
         tried += len(a)
         m = int(np.lexsort((cost, -n_in))[0])
         if n_in[m] > best[0] or (n_in[m] == best[0] and cost[m] < best[1]):

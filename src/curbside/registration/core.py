@@ -8,81 +8,21 @@ from __future__ import annotations
 
 import json
 import logging
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass, field
 
 import numpy as np
 from scipy.spatial import cKDTree
 
-from .. import params as _params
 from ..errors import DataError
 from .coarse import Footprint, coarse_match, refine_assignment
 from .control import ControlPoints
 from .datum import check_in_area, national_crs
 from .drift import DriftModel, apply_corrected, corrected_corners, fit_drift
 from .icp import apply_transform, icp_point_to_point, rigid_fit
+from .params import RegistrationParams
 from .residuals import leave_one_out, residual_table
 
 logger = logging.getLogger(__name__)
-
-
-@dataclass(frozen=True)
-class RegistrationParams:
-    """Marking corners to GNSS, RANSAC + ICP, drift fitted in time (seed paper 002, section 3.5)."""
-
-    seed: int = field(default=0, metadata={"help": "seed of the RANSAC draw and the subsamples", "range": (0, None), "strict_lower": False})
-    coarse_tolerance: float = field(default=0.15, metadata={"help": "plan distance within which a control point lies on a corner in the coarse fit, m", "range": (0, 5.0)})
-    coarse_tolerance_z: float = field(default=1.0, metadata={"help": "height disagreement allowed in the coarse fit (vertical drift), m", "range": (0, 10.0)})
-    ransac_iterations: int = field(default=2000, metadata={"help": "control-point pairs drawn at most by the coarse RANSAC", "range": (1, 10_000_000)})
-    icp_distance: float = field(default=0.6, metadata={"help": "correspondence distance of the corner-to-control-point ICP, m", "range": (0, 10.0)})
-    far_distance: float = field(default=0.5, metadata={"help": "median plan residual after the coarse fit above which the control points are called off-site (wrong CRS), m", "range": (0, 100.0)})
-    gnss_sigma_xy: float = field(default=0.015, metadata={"help": "horizontal error of the control points (1 sigma), m (0.0227, the GNSS error and the extracted corners' 0.017 m RMS together, was worse on simulated seeds 1, 2, 21: RMSE 3D 0.0189 / 0.0131 / 0.0380 -> 0.0200 / 0.0154 / 0.0456 m)", "range": (0, 1.0)})
-    gnss_sigma_z: float = field(default=0.02, metadata={"help": "vertical error of the control points (1 sigma), m", "range": (0, 1.0)})
-    corner_sigma_along: float = field(default=0.0, metadata={"help": "extra error of an extracted corner along its marking (the dash end; across it the edge is sharp), added to the GNSS error there (1 sigma), m; 0 (default): isotropic (simulated seeds 1, 2, 21, RMSE 3D: 0 -> 0.0189 / 0.0131 / 0.0380 m, 0.02 -> 0.0193 / 0.0149 / 0.0400 m, 0.04 worse still on 1 and 2)", "range": (0, 1.0), "strict_lower": False})
-    corner_radius: float = field(default=0.1, metadata={"help": "plan radius of the points that give a corner its height and time, m", "range": (0, 1.0)})
-    drift: bool = field(default=True, metadata={"help": "fit the IMU drift in time (needs gps_time); --no-drift: one rigid transform"})
-    knot_spacing: float = field(default=2.0, metadata={"help": "seconds between the knots of the drift correction", "range": (0, 3600.0)})
-    smoothness: float = field(default=0.003, metadata={"help": "expected second difference of the drift between knots (1 sigma), m", "range": (0, 10.0)})
-    smoothness_xy: float = field(default=0.0001, metadata={"help": "expected second difference of the plan and heading drift between knots (1 sigma; heading in m at 10 m), m (tuned on simulated seeds 1, 2, 21 with --plan-drift: 0.0005 / 0.00025 / 0.0001 / 0.00005 gave a mean RMSE 3D of 0.0312 / 0.0268 / 0.0233 / 0.0238 m: a dozen control points at half as many times hold only a stiff plan drift)", "range": (0, 10.0)})
-    smoothness_xy_choices: str = field(default="", metadata={"help": "with --plan-drift: other plan smoothness values (comma-separated, m) tried after the fit; the one whose leave-one-time-out plan error on the scan's own control points is smallest wins (no truth involved); empty (default): --smoothness-xy as given (0.00003,0.0003,0.001 on simulated seeds 41, 42, 43, 45 gave RMSE 3D 0.0421 / 0.0240 / 0.0276 / 0.0282 m against 0.0421 / 0.0205 / 0.0277 / 0.0304: 4-6 time groups choose too noisily)"})
-    min_pass_gap: float = field(default=5.0, metadata={"help": "points seen this many seconds apart count as different passes, s", "range": (0, 3600.0)})
-    overlap_radius: float = field(default=0.1, metadata={"help": "pairing radius of points of different passes, m", "range": (0, 1.0)})
-    overlap_sigma: float = field(default=0.01, metadata={"help": "point-to-plane error of an overlap pair (1 sigma), m (0.02 / 0.04 on simulated seeds 1, 2, 21: RMSE 3D 0.0189 / 0.0131 / 0.0380 -> 0.0182 / 0.0144 / 0.0366 and 0.0178 / 0.0141 / 0.0380 m, means 0.0233 -> 0.0230 / 0.0233: no clear gain)", "range": (0, 1.0)})
-    fit_points: int = field(default=300_000, metadata={"help": "points subsampled for the drift fit", "range": (1000, 100_000_000)})
-    edge_share: float = field(default=0.5, metadata={"help": "share of the drift fit's points drawn where paint meets road (the plan evidence of the overlap); the rest uniform", "range": (0, 1.0), "strict_lower": False})
-    drift_iterations: int = field(default=6, metadata={"help": "Gauss-Newton steps of the drift fit", "range": (1, 100)})
-    robust_loss: str = field(default="huber", metadata={"help": "robust weights of the overlap between passes: huber (IRLS, scale from the residuals' MAD; a pass still far off keeps a bounded pull) or tukey (cut-off shrinking from 0.6 to 0.04 m; drops such a pass)"})
-    huber_k: float = field(default=1.345, metadata={"help": "Huber threshold in robust scales (1.4826 x median |residual|)", "range": (0, 100.0)})
-    colour_lift: float = field(default=0.1, metadata={"help": "relief given to lightness (0..1) when pairing passes, so paint and kerb edges hold them together in plan, m (0: geometry only; 0.2 on simulated seeds 1, 2, 21: RMSE 3D 0.0189 / 0.0131 / 0.0380 -> 0.0222 / 0.0152 / 0.0346 m, mean 0.0233 -> 0.0240)", "range": (0, 1.0), "strict_lower": False})
-    max_flatness: float = field(default=0.05, metadata={"help": "overlap pairs need a target neighbourhood this planar (smallest / middle eigenvalue)", "range": (0, 1.0)})
-    plan_drift: bool = field(default=True, metadata={"help": "also fit plan drift (dx, dy, heading) in time, to the control points and the paint edges and kerbs where passes overlap; --no-plan-drift: heights are fitted in time, plan stays rigid (simulated seeds 1, 2, 21, RMSE 3D of every point: rigid plan 0.0357 / 0.0227 / 0.0606 m, plan drift 0.0189 / 0.0131 / 0.0380 m with the edge-weighted subsample and --smoothness-xy 0.0001)"})
-    control_huber_k: float = field(default=0.0, metadata={"help": "with --drift: Huber threshold of the control points in GNSS sigmas of their plan residual (a corner on worn paint, or blurred where passes disagree, pulls with a bounded force); 0 (default): least squares (2 on simulated seeds 41, 42, 43, 45: RMSE 3D 0.0421 / 0.0205 / 0.0277 / 0.0304 -> 0.0375 / 0.0212 / 0.0290 / 0.0300 m; tuning seeds 1, 2, 21: 0.0189 / 0.0131 / 0.0380 -> 0.0186 / 0.0138 / 0.0424 m)", "range": (0, 100.0), "strict_lower": False})
-    corner_pass_mean: bool = field(default=False, metadata={"help": "with --plan-drift: a corner's plan position is predicted as the mean over the passes that saw it, weighted by their points (the marking raster it came from merges every pass); default: at the time of the pass with most points (simulated seed 41, the one with corners seen by two passes: plan error 4.17 -> 4.13 cm, no clear gain)"})
-    plan_span_points: int = field(default=0, metadata={"help": "with --no-plan-drift: plan drift (dx, dy, heading) piecewise linear on coarse knots, each span holding this many matched control points (fewer than one span: plan rigid), the overlap then fitting heights only; 0 (default): plan rigid (on simulated seeds 1-2, 9-11 control points, 4 and 8 did not beat the rigid plan: 0.044 -> 0.047 and 0.045 m, measured before the pairing fixes)", "range": (0, 10_000), "strict_lower": False})
-    plan_min_span: float = field(default=30.0, metadata={"help": "shortest span of the coarse plan drift knots, s", "range": (0, 3600.0)})
-    national_sigma: float = field(default=0.05, metadata={"help": "height error of the national tile's ground (1 sigma) when one anchors the fit, m", "range": (0, 1.0)})
-    prior_xy: float = field(default=0.1, metadata={"help": "with --plan-drift: 1-sigma prior of the plan drift about the rigid fit, m", "range": (0, 10.0)})
-    prior_yaw_deg: float = field(default=0.3, metadata={"help": "with --plan-drift: 1-sigma prior of the heading drift about the rigid fit, degrees", "range": (0, 45.0)})
-
-    def __post_init__(self):
-        _params.validate(self)
-        self.smoothness_xy_values()
-        if self.robust_loss not in ("huber", "tukey"):
-            from ..errors import ParameterError
-
-            raise ParameterError(f"RegistrationParams.robust_loss = {self.robust_loss!r}: must be huber or tukey")
-
-    def smoothness_xy_values(self) -> tuple:
-        """``smoothness_xy_choices`` as positive floats (empty: none)."""
-        from ..errors import ParameterError
-
-        try:
-            values = tuple(float(v) for v in self.smoothness_xy_choices.split(",") if v.strip())
-        except ValueError:
-            values = (-1.0,)
-        if any(not (0 < v <= 10.0) for v in values):
-            raise ParameterError(f"RegistrationParams.smoothness_xy_choices = {self.smoothness_xy_choices!r}: give "
-                                 "comma-separated values in (0, 10] m, or an empty string")
-        return values
 
 
 @dataclass
