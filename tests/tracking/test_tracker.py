@@ -268,3 +268,61 @@ def test_negative_scores_are_one_association_by_default():
     last = {r.track_id: (r.box[0], r.detected) for r in track_frames(frames, params) if r.frame == 3}
     assert sorted(last) == [1, 2] and all(detected for _, detected in last.values())
     assert -0.2 <= last[1][0] < 0.0 and 1.4 <= last[2][0] < 3.0
+
+
+def _walker(frames_seen, scores, x0=0.0, speed=1.5, n=None):
+    """A pedestrian walking ``speed`` m/s along x from ``x0``, detected in ``frames_seen`` with ``scores``."""
+    n = n or max(frames_seen) + 1
+    out = []
+    for k in range(n):
+        if k in frames_seen:
+            box = np.array([[x0 + speed * 0.1 * k, 0.0, 0.9, 0.0, 0.8, 0.6, 1.7]])
+            out.append((k, box, ["Pedestrian"], [scores[frames_seen.index(k)]]))
+        else:
+            out.append((k, np.zeros((0, 7)), [], []))
+    return out
+
+
+def test_stitch_tentative_takes_a_lone_unsure_first_sighting():
+    # seen once at frame 0 with an unsure score (a track of its own is never confirmed), then from frame 20 on
+    # with sure ones: the lone box is the confirmed track's first sighting, 3 m back along its walk
+    seen = [0] + list(range(20, 30))
+    frames = _walker(seen, [0.5] + [0.9] * 10)
+    params = dict(min_hits=2, confirm_score=0.8, max_age=5, max_age_tentative=2, gate_pedestrian=1.0, stitch_gap=30,
+                  stitch_growth=0.0, max_gap_fill=0)
+    plain = track_frames(frames, TrackerParams(**params))
+    assert [r.frame for r in plain] == list(range(20, 30))
+    joined = track_frames(frames, TrackerParams(**params, stitch_tentative=1))
+    assert [r.frame for r in joined] == seen and len({r.track_id for r in joined}) == 1
+    # a lone box 3 m off the walk's line is another object's: not taken
+    off = _walker(seen, [0.5] + [0.9] * 10)
+    off[0] = (0, off[0][1] + np.array([[0.0, 3.0, 0, 0, 0, 0, 0]]), off[0][2], off[0][3])
+    assert [r.frame for r in track_frames(off, TrackerParams(**params, stitch_tentative=1))] == list(range(20, 30))
+    with pytest.raises(ParameterError):
+        TrackerParams(stitch_tentative=-1)
+
+
+def test_stitch_takes_the_later_track_back_at_its_velocity():
+    # a walker seen once (no velocity), unseen 2 s, then seen walking: 3 m from where it was seen, but
+    # where the later track, taken back at its velocity, was then
+    seen = [0] + list(range(21, 35))
+    frames = _walker(seen, [0.9] * len(seen))
+    params = TrackerParams(min_hits=1, max_age=3, gate_pedestrian=1.0, stitch_gap=30, stitch_growth=0.0, max_gap_fill=0)
+    assert len({r.track_id for r in track_frames(frames, params)}) == 1
+    # standing there instead: 3 m from both hypotheses, another object
+    frames = _walker([0], [0.9], n=21) + [(k, b + np.array([[3.0, 0, 0, 0, 0, 0, 0]]) if len(b) else b, c, s)
+                                          for k, b, c, s in _walker(list(range(21, 35)), [0.9] * 14, speed=0.0)[21:]]
+    assert len({r.track_id for r in track_frames(frames, params)}) == 2
+
+
+def test_still_gap_fills_a_long_gap_of_a_standing_object_unless_another_track_saw_it():
+    seen = [0, 1, 2, 40, 41, 42]
+    frames = _walker(seen, [0.9] * 6, speed=0.0)
+    params = dict(min_hits=1, max_age=50, gate_pedestrian=1.0, max_gap_fill=10)
+    assert [r.frame for r in track_frames(frames, TrackerParams(**params))] == seen
+    assert [r.frame for r in track_frames(frames, TrackerParams(**params, still_gap=0.5))] == list(range(43))
+    # a second track sees it 1.5 m away meanwhile (it walked off and back): the still fill would report it twice
+    frames[20] = (20, np.array([[1.5, 0.0, 0.9, 0.0, 0.8, 0.6, 1.7]]), ["Pedestrian"], [0.9])
+    cleared = track_frames(frames, TrackerParams(**params, still_gap=0.5, gap_clearance=2.0))
+    assert sorted(r.frame for r in cleared if r.track_id == cleared[0].track_id) == seen
+    assert len(track_frames(frames, TrackerParams(**params, still_gap=0.5))) == 43 + 1

@@ -1,13 +1,19 @@
 """Offline track stitching: a confirmed track that ends and one of the same class that starts a few
-frames later close to where the first would be are the same object, seen again after the tracker
-lost it (a walker that turned while unseen carried its prediction out of the gate, or the track was
+frames later close to where the first would be (or the first close to where the second came from)
+are the same object, seen again after the tracker lost it (a walker that turned while unseen carried its prediction out of the gate, or the track was
 deleted after ``max_age``). The later track takes the earlier one's id, so the interpolation of
 :class:`curbside.tracking.tracker.Tracker` then fills the gap between them like any other.
 
 Each ending track is linked to at most one starting track, and each starting track to at most
 one ending track (Hungarian assignment, scipy, on the distance between the later track's first box
-and the earlier track's last box, moved on at its velocity or left where it was, whichever is
-nearer); a link is allowed within the class's gate plus ``gate_growth`` per second of the gap.
+and the earlier track's last box, moved on at its velocity or left where it was, or between the
+earlier track's last box and the later one's first taken back at its velocity near its start,
+whichever is nearest); a link is allowed within the class's gate plus ``gate_growth`` per second of the gap.
+
+With ``tentative`` > 0, tracks never confirmed (of at most that many detections) take part too, each
+linked only to a confirmed track: before its start (a confirmed track's first sightings, whose boxes
+scored too low to confirm a track of their own) or after its end (its last sightings). The chain
+takes the id of its first confirmed track.
 """
 from __future__ import annotations
 
@@ -31,10 +37,13 @@ class TrackEnds:
     first_xy: np.ndarray
     last_xy: np.ndarray
     last_v: np.ndarray
+    confirmed: np.ndarray = None  # per track: confirmed (None: all)
+    first_v: np.ndarray = None  # per track: velocity near its start (its last detection in its first second); None: unknown
 
 
-def track_ends(frame, key, detected, cls, box, vel, out_id) -> TrackEnds:
-    """The :class:`TrackEnds` of the confirmed tracks among the tracker's rows (one row per track and frame).
+def track_ends(frame, key, detected, cls, box, vel, out_id, tentative: int = 0) -> TrackEnds:
+    """The :class:`TrackEnds` of the confirmed tracks among the tracker's rows (one row per track and frame),
+    and with ``tentative`` > 0 of the never-confirmed tracks of at most that many detections.
 
     Parameters
     ----------
@@ -44,19 +53,28 @@ def track_ends(frame, key, detected, cls, box, vel, out_id) -> TrackEnds:
         Rows where the track took a detection (not a coasted prediction).
     box, vel : (R, >=2) arrays
         Per row: the box (x, y first) and the velocity (vx, vy first).
+    tentative : int, optional
+        Also the never-confirmed tracks with at most this many detections; 0: none.
 
     Returns
     -------
     TrackEnds
     """
-    rows = np.flatnonzero(detected & (out_id >= 0))
+    rows = np.flatnonzero(detected & ((out_id >= 0) | (tentative > 0)))
     order = rows[np.lexsort((frame[rows], key[rows]))]
     if not len(order):
         empty = np.zeros(0, np.int64)
-        return TrackEnds(empty, empty, empty, empty, np.zeros((0, 2)), np.zeros((0, 2)), np.zeros((0, 2)))
+        return TrackEnds(empty, empty, empty, empty, np.zeros((0, 2)), np.zeros((0, 2)), np.zeros((0, 2)), np.zeros(0, bool))
     starts = np.flatnonzero(np.r_[True, np.diff(key[order]) != 0])
-    firsts, lasts = order[starts], order[np.r_[starts[1:] - 1, len(order) - 1]]
-    return TrackEnds(key[firsts], cls[firsts], frame[firsts], frame[lasts], box[firsts, :2], box[lasts, :2], vel[lasts, :2])
+    lasts_at = np.r_[starts[1:] - 1, len(order) - 1]
+    firsts, lasts = order[starts], order[lasts_at]
+    confirmed = out_id[firsts] >= 0
+    keep = confirmed | (lasts_at - starts + 1 <= tentative)
+    firsts, lasts = firsts[keep], lasts[keep]
+    # near the start: the track's last detection within 10 frames of its first (the velocity at birth is 0)
+    early = order[np.searchsorted(key[order] * (1 << 32) + frame[order], key[firsts] * (1 << 32) + frame[firsts] + 10, side="right") - 1]
+    return TrackEnds(key[firsts], cls[firsts], frame[firsts], frame[lasts], box[firsts, :2], box[lasts, :2], vel[lasts, :2],
+                     confirmed[keep], vel[early, :2])
 
 
 def link_tracks(ends: TrackEnds, gates, max_gap: int, gate_growth: float, frame_period: float) -> dict[int, int]:
@@ -81,19 +99,25 @@ def link_tracks(ends: TrackEnds, gates, max_gap: int, gate_growth: float, frame_
     """
     gap = ends.first[None, :] - ends.last[:, None]  # rows: ending tracks, columns: starting tracks
     allowed = (gap >= 1) & (gap - 1 <= max_gap) & (ends.cls[:, None] == ends.cls[None, :])
+    if ends.confirmed is not None:  # a never-confirmed track only extends a confirmed one
+        allowed &= ends.confirmed[:, None] | ends.confirmed[None, :]
     if not allowed.any():
         return {}
     dt = gap * frame_period
     moved = ends.last_xy[:, None, :] + ends.last_v[:, None, :] * dt[..., None]
     dist = np.minimum(np.linalg.norm(moved - ends.first_xy[None], axis=2),
                       np.linalg.norm(ends.last_xy[:, None, :] - ends.first_xy[None], axis=2))
+    if ends.first_v is not None:  # or the later track taken back at its early velocity (the earlier one's may be unknown)
+        back = ends.first_xy[None] - ends.first_v[None] * dt[..., None]
+        dist = np.minimum(dist, np.linalg.norm(ends.last_xy[:, None, :] - back, axis=2))
     allowed &= dist <= np.asarray(gates)[ends.cls][:, None] + gate_growth * dt
     rows, cols = linear_sum_assignment(np.where(allowed, dist, _FAR))
     ok = allowed[rows, cols]
     return {int(ends.key[c]): int(ends.key[r]) for r, c in zip(rows[ok], cols[ok])}
 
 
-def stitch(rows: dict, gates, max_gap: int, gate_growth: float = 0.0, frame_period: float = 0.1, bridge: bool = True) -> dict:
+def stitch(rows: dict, gates, max_gap: int, gate_growth: float = 0.0, frame_period: float = 0.1, bridge: bool = True,
+           tentative: int = 0) -> dict:
     """The tracker's rows with stitched tracks merged.
 
     A later track's rows take the key and id of the chain's first track; the earlier track's
@@ -111,6 +135,9 @@ def stitch(rows: dict, gates, max_gap: int, gate_growth: float = 0.0, frame_peri
         As :func:`link_tracks`.
     bridge : bool, optional
         Add the coasted rows of the frames between two stitched tracks (for the interpolation).
+    tentative : int, optional
+        Never-confirmed tracks of at most this many detections may extend a confirmed one (see the
+        module docstring); 0: off.
 
     Returns
     -------
@@ -118,14 +145,15 @@ def stitch(rows: dict, gates, max_gap: int, gate_growth: float = 0.0, frame_peri
         The same columns.
     """
     frame, key, detected = rows["frame"], rows["key"], rows["detected"]
-    ends = track_ends(frame, key, detected, rows["cls"], rows["box"], rows["vel"], rows["out_id"])
+    ends = track_ends(frame, key, detected, rows["cls"], rows["box"], rows["vel"], rows["out_id"], tentative)
     links = link_tracks(ends, gates, max_gap, gate_growth, frame_period)
     if not links:
         return rows
     key, out_id, keep = key.copy(), rows["out_id"].copy(), np.ones(len(frame), bool)
+    confirmed = rows["confirmed"].copy()
     first = dict(zip(ends.key.tolist(), ends.first.tolist()))
     root: dict[int, int] = {}
-    bridges = []  # (key, id, class code, frames) of the frames no row holds
+    bridges = []  # (key, class code, score, frames) of the frames no row holds
     for later in sorted(links, key=first.get):  # in time order, so each earlier track's root is known
         earlier = root.get(links[later], links[later])
         # the chain so far coasting past the later track's start would overlap it: those rows go
@@ -133,13 +161,22 @@ def stitch(rows: dict, gates, max_gap: int, gate_growth: float = 0.0, frame_peri
         held = frame[(key == earlier) & keep]
         k0 = np.flatnonzero(key == earlier)[0]
         last = np.flatnonzero((key == earlier) & detected)[-1]  # its coasted rows carry its last score
-        bridges.append((earlier, out_id[k0], rows["cls"][k0], rows["score"][last],
+        bridges.append((earlier, rows["cls"][k0], rows["score"][last],
                         np.arange(held.max() + 1, first[later]) if bridge else np.zeros(0, np.int64)))
-        mine = key == later
-        out_id[mine] = out_id[k0]
-        key[mine] = earlier
+        key[key == later] = earlier
         root[later] = earlier
-    out = {name: col[keep] for name, col in {**rows, "key": key, "out_id": out_id}.items()}
+    # each chain takes the id of its first confirmed track (a never-confirmed one has none)
+    chains = np.unique(key[np.isin(key, list(root.values()))])
+    for chain in chains:
+        mine = key == chain
+        ids = out_id[mine & (out_id >= 0)]
+        if len(ids):
+            first_id = ids[np.argmin(frame[mine & (out_id >= 0)])]
+            out_id[mine] = first_id
+            confirmed[mine & detected] = True  # a never-confirmed track's boxes are now a confirmed track's
+    chain_id = {int(c): int(out_id[np.flatnonzero(key == c)[0]]) for c in chains}
+    bridges = [(k, chain_id[k], c, s, f) for k, c, s, f in bridges]
+    out = {name: col[keep] for name, col in {**rows, "key": key, "out_id": out_id, "confirmed": confirmed}.items()}
     return _with_bridges(out, bridges)
 
 

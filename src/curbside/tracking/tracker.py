@@ -62,6 +62,11 @@ class TrackerParams:
                                                                  "second of the gap (how far an unseen object may have walked "
                                                                  "off its course), m/s; -1: gate_growth", "range": (-1.0, 50.0),
                                                                  "strict_lower": False})
+    stitch_tentative: int = field(default=0, metadata={"help": "with stitch_gap: a track never confirmed, of at most this many "
+                                                               "detections, may be stitched before a confirmed track's start or "
+                                                               "after its end (the object's first or last sightings, too unsure to "
+                                                               "confirm a track of their own); 0: off", "range": (0, 10000),
+                                                               "strict_lower": False})
     min_iou: float = field(default=0.01, metadata={"help": "smallest BEV IoU for a match with --cost iou", "range": (0, 1.0)})
     min_hits: int = field(default=2, metadata={"help": "detections before a track is confirmed (reported)", "range": (1, 100)})
     max_age: int = field(default=5, metadata={"help": "frames a confirmed track coasts without a detection before it is deleted", "range": (0, 1000), "strict_lower": False})
@@ -91,6 +96,15 @@ class TrackerParams:
                                                              "the second after the gap keeps the straight fill within this "
                                                              "distance of a path at those velocities (it walked straight on), m; "
                                                              "0: off", "range": (0.0, 50.0), "strict_lower": False})
+    still_gap: float = field(default=0.0, metadata={"help": "with interpolate: a gap longer than max_gap_fill is still filled where "
+                                                          "the detections either side of it lie within this distance of each "
+                                                          "other (the object stood still while unseen: a parked car, a waiting "
+                                                          "pedestrian), m; 0: off", "range": (0.0, 50.0), "strict_lower": False})
+    gap_clearance: float = field(default=0.0, metadata={"help": "with still_gap or straight_gap: such a long gap is not filled where "
+                                                               "another track took a detection of its class within this distance "
+                                                               "of the fill during the gap (the object was seen elsewhere: it "
+                                                               "did not stand still or go straight on), m; 0: off",
+                                                               "range": (0.0, 50.0), "strict_lower": False})
     frame_period: float = field(default=0.1, metadata={"help": "seconds between frames (KITTI and the UAV simulator: 10 Hz)", "range": (0, 100.0)})
 
     def __post_init__(self):
@@ -347,20 +361,22 @@ class Tracker:
             names = ("frame", "key", "confirmed", "detected", "cls", "box", "vel", "score", "out_id")
             cols = stitch(dict(zip(names, (frame, key, confirmed, detected, cls, box, vel, score, out_id))),
                           np.asarray(self._class_gate), p.stitch_gap, p.gate_growth if p.stitch_growth < 0 else p.stitch_growth,
-                          p.frame_period, bridge=p.interpolate)
+                          p.frame_period, bridge=p.interpolate, tentative=p.stitch_tentative)
             frame, key, confirmed, detected, cls, box, vel, score, out_id = (cols[n] for n in names)
         if p.interpolate:
-            keep = self._interpolate(frame, key, confirmed, detected, box, vel, out_id)
+            keep = self._interpolate(frame, key, confirmed, detected, cls, box, vel, out_id)
         else:
             keep = confirmed | (p.backfill & (out_id >= 0) & detected)
         return [TrackRecord(int(frame[k]), int(out_id[k]), self._class_names[cls[k]], box[k].copy(), vel[k].copy(),
                             float(score[k]), bool(detected[k])) for k in np.flatnonzero(keep)]
 
-    def _interpolate(self, frame, key, confirmed, detected, box, vel, out_id) -> np.ndarray:
+    def _interpolate(self, frame, key, confirmed, detected, cls, box, vel, out_id) -> np.ndarray:
         """Rows kept in ``interpolate`` mode; the boxes of missed frames inside a track are replaced
         (in place) by linear interpolation between the detections around them."""
         p = self.params
         keep = np.zeros(len(frame), bool)
+        seen = np.flatnonzero(detected)
+        seen = seen[np.argsort(frame[seen], kind="stable")]  # every track's detections, by frame (for gap_clearance)
         order = np.lexsort((frame, key))
         bounds = np.flatnonzero(np.diff(key[order])) + 1
         for idx in np.split(order, bounds):
@@ -377,15 +393,31 @@ class Tracker:
                 after = np.searchsorted(frame[det], frame[gaps])
                 a, b = det[after - 1], det[after]
                 short = frame[b] - frame[a] - 1 <= p.max_gap_fill  # longer gaps keep the id but show nothing
-                if p.straight_gap > 0 and not short.all():  # ... unless the track went straight on through them
+                longer = ~short
+                if p.straight_gap > 0 and longer.any():  # ... unless the track went straight on through them
                     short |= self._straight(frame, box, det, a, b)
-                keep[gaps] = short & (confirmed[gaps] | p.backfill)
+                if p.still_gap > 0:  # ... or stood still
+                    short |= np.hypot(*(box[b, :2] - box[a, :2]).T) <= p.still_gap
                 w = ((frame[gaps] - frame[a]) / (frame[b] - frame[a]))[:, None]
                 turn = (box[b, 3] - box[a, 3] + np.pi) % (2 * np.pi) - np.pi
                 box[gaps] = box[a] + w * (box[b] - box[a])
                 box[gaps, 3] = (box[a, 3] + w[:, 0] * turn + np.pi) % (2 * np.pi) - np.pi
                 vel[gaps] = vel[a] + w * (vel[b] - vel[a])
+                if p.gap_clearance > 0 and (short & longer).any():  # ... and nothing says it was elsewhere
+                    short[short & longer] &= ~self._claimed(gaps[short & longer], a[short & longer], frame, key, cls, box, seen)
+                keep[gaps] = short & (confirmed[gaps] | p.backfill)
         return keep
+
+    def _claimed(self, gaps, a, frame, key, cls, box, seen) -> np.ndarray:
+        """Per gap row: whether another track took a detection of its class within ``gap_clearance`` of the
+        row's filled box in its frame, for any row of the same gap (rows with the same ``a``)."""
+        lo, hi = np.searchsorted(frame[seen], frame[gaps]), np.searchsorted(frame[seen], frame[gaps], side="right")
+        hit = np.zeros(len(gaps), bool)
+        for k in np.flatnonzero(hi > lo):
+            other = seen[lo[k]:hi[k]]
+            other = other[(cls[other] == cls[gaps[k]]) & (key[other] != key[gaps[k]])]
+            hit[k] = len(other) > 0 and np.hypot(*(box[other, :2] - box[gaps[k], :2]).T).min() <= self.params.gap_clearance
+        return np.isin(a, a[hit])
 
     def _straight(self, frame, box, det, a, b) -> np.ndarray:
         """Per gap row (bounded by detection rows ``a`` and ``b``): whether the straight fill stays within
