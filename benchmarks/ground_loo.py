@@ -65,7 +65,7 @@ SAMPLES = ("samp11", "samp21", "samp31", "samp51", "samp61")
 GRID = {
     "cell": (0.5, 1.0, 1.5, 2.0),
     "window": (6.0, 10.0, 14.0, 18.0, 24.0, 30.0),
-    "slope": (0.05, 0.075, 0.1, 0.125, 0.15, 0.2, 0.25, 0.3, 0.4),
+    "slope": (0.025, 0.0375, 0.05, 0.075, 0.1, 0.125, 0.15, 0.2, 0.25, 0.3, 0.4),
     "threshold": (0.2, 0.3, 0.4, 0.5, 0.65, 0.8, 1.0),
     "scalar": (0.0, 0.5, 1.0, 1.25, 1.75, 2.5),
 }
@@ -176,7 +176,8 @@ def refined_slope_errors(cloud, slopes, neighbours: int = 12) -> np.ndarray:
     truth = cloud["classification"] == 2
     out = []
     for slope in slopes:
-        params = dataclasses.replace(AIRBORNE_PARAMS["smrf"], slope=slope, refine_neighbours=neighbours, terrain_slope=0.0)
+        params = dataclasses.replace(AIRBORNE_PARAMS["smrf"], slope=slope, slope_steepness=0.0,
+                                     refine_neighbours=neighbours, terrain_slope=0.0)
         mask = classify_ground(cloud, "smrf", params).mask
         out.append(100.0 * np.count_nonzero(mask != truth) / len(truth))
     return np.asarray(out)
@@ -225,6 +226,9 @@ def main() -> int:
     ap.add_argument("--tiled", action="store_true",
                     help="only the tiled runs' fallback (the previous airborne SMRF) through the tile engine, "
                          "scored leave-one-out (a few minutes)")
+    ap.add_argument("--steepness", action="store_true",
+                    help="only SMRF's slope as a factor of the measured terrain steepness, with the terrain-segment "
+                         "test, every setting chosen per fold (about 10 minutes; --cache keeps its tables)")
     ap.add_argument("--tile", type=float, default=64.0, help="--tiled: the tile size, m (default 64)")
     args = ap.parse_args()
     grid = QUICK if args.quick else GRID
@@ -234,6 +238,9 @@ def main() -> int:
         return 0
     if args.segments:
         print_segments(clouds, args.cache)
+        return 0
+    if args.steepness:
+        print_steepness(clouds, args.cache)
         return 0
     if args.variants:
         print_variants(clouds)
@@ -474,7 +481,8 @@ def _airborne(cloud, **change):
     from curbside.ground import AIRBORNE_PARAMS
 
     # the airborne SMRF without its terrain-segment test, with ``change`` on top
-    return classify_ground(cloud, "smrf", dataclasses.replace(AIRBORNE_PARAMS["smrf"], **{"terrain_slope": 0.0, **change})).mask
+    return classify_ground(cloud, "smrf", dataclasses.replace(AIRBORNE_PARAMS["smrf"], **{
+        "terrain_slope": 0.0, "slope_steepness": 0.0, **change})).mask
 
 
 def _error(mask, truth):
@@ -730,13 +738,13 @@ def print_point_low_outliers(clouds: dict) -> None:
 SEGMENT_GRID = {
     "terrain_link": (2.0, 2.5, 3.0),
     "terrain_edge": (2.0, 2.5, 3.0),
-    "slope": (0.05, 0.075, 0.1, 0.125, 0.15),
+    "slope": (0.025, 0.0375, 0.05, 0.075, 0.1, 0.125, 0.15),
     "terrain_slope": (0.0, 0.15, 0.2, 0.3, 0.4, 0.6),
     "terrain_gradient": (0.4, 0.5, 0.6, 0.7, 0.8, 0.9, 1.0),
 }
 
 
-def segment_errors(xyz: np.ndarray, truth: np.ndarray) -> np.ndarray:
+def segment_errors(xyz: np.ndarray, truth: np.ndarray, slopes=None, **axes) -> np.ndarray:
     """Total error (%) of the airborne SMRF with the terrain-segment test over SEGMENT_GRID (itertools.product
     order); the test's labels are the shipped code's (the two SMRF masks, then segment_gradients).
 
@@ -746,6 +754,11 @@ def segment_errors(xyz: np.ndarray, truth: np.ndarray) -> np.ndarray:
         One sample's points.
     truth : (n,) bool array
         Its ground points.
+    slopes : sequence of float, optional
+        SMRF slopes in place of SEGMENT_GRID's (the steepness protocol: its factors times the
+        sample's measured steepness).
+    **axes : sequence of float
+        Other SEGMENT_GRID axes replaced (e.g. ``terrain_link=(3.5,)``).
 
     Returns
     -------
@@ -755,7 +768,7 @@ def segment_errors(xyz: np.ndarray, truth: np.ndarray) -> np.ndarray:
     """
     from curbside.ground.segments import segment_gradients
 
-    g = SEGMENT_GRID
+    g = {**SEGMENT_GRID, **({} if slopes is None else {"slope": tuple(slopes)}), **axes}
     masks = {s: _airborne(xyz, slope=s) for s in set(g["slope"]) | set(g["terrain_slope"]) - {0.0}}
     out = np.full(tuple(len(v) for v in g.values()), np.nan)
     for (a, link), (b, edge), (c, slope), (d, steep) in itertools.product(*(enumerate(g[k]) for k in list(g)[:4])):
@@ -846,11 +859,143 @@ def print_segments(clouds: dict, cache: Path | None) -> None:
     print("shipped airborne SMRF (" + ", ".join(f"{k} {getattr(shipped, k):g}" for k in SEGMENT_GRID)
           + "): " + " ".join(f"{n} {e:.2f}" for n, e in errors.items())
           + f"; mean of the five {np.mean([errors[s] for s in SAMPLES]):.2f} % (in-sample)")
-    before = dataclasses.replace(shipped, slope=0.125, terrain_slope=0.0)
+    before = dataclasses.replace(shipped, slope=0.125, slope_steepness=0.0, terrain_slope=0.0)
     errors = {n: _error(classify_ground(xyz, "smrf", before).mask, truth) for n, (xyz, truth) in data.items()}
     print("previous airborne SMRF (slope 0.125, no segment test): " + " ".join(f"{n} {e:.2f}" for n, e in errors.items())
           + f"; mean of the five {np.mean([errors[s] for s in SAMPLES]):.2f} % (in-sample)")
 
+
+
+# --- SMRF's slope from the tile's measured terrain steepness (curbside.ground.smrf.terrain_steepness) ----
+#: the factors each fold chooses from: SMRF's slope is this times the sample's measured steepness
+#: (a ladder of sqrt(2) steps); the other settings as SEGMENT_GRID
+STEEPNESS_FACTORS = (0.125, 0.1768, 0.25, 0.3536, 0.5, 0.7071, 1.0)
+
+
+def steepness_tables(data: dict, cache: Path | None) -> tuple[dict, dict]:
+    """Per sample, its measured steepness and the total error % over SEGMENT_GRID with the slope axis
+    replaced by STEEPNESS_FACTORS times that steepness.
+
+    Parameters
+    ----------
+    data : dict
+        Name -> (xyz, truth).
+    cache : Path or None
+        npz file keeping the tables (keys ``steep_NAME``, ``steepness_NAME``).
+
+    Returns
+    -------
+    (dict, dict)
+        Name -> steepness, name -> table (axes link, edge, factor, terrain slope, gradient).
+    """
+    from curbside.ground.smrf import terrain_steepness
+
+    cached = dict(np.load(cache)) if cache and cache.exists() else {}
+    shape = tuple(len(v) for v in SEGMENT_GRID.values())
+    shape = shape[:2] + (len(STEEPNESS_FACTORS),) + shape[3:]
+    steep, tables = {}, {}
+    for name, (xyz, truth) in data.items():
+        steep[name] = terrain_steepness(xyz)
+        key = f"steep_{name}"
+        if key not in cached or cached[key].shape != shape or float(cached[f"steepness_{name}"]) != steep[name]:
+            t0 = time.perf_counter()
+            cached[key] = segment_errors(xyz, truth, [f * steep[name] for f in STEEPNESS_FACTORS])
+            cached[f"steepness_{name}"] = np.float64(steep[name])
+            print(f"{name}: steepness {steep[name]:.4f}, {cached[key].size} settings in {time.perf_counter() - t0:.0f} s",
+                  flush=True)
+            if cache:
+                np.savez(cache, **cached)
+        table = cached[key]
+        # where the terrain slope is not steeper than the measured slope, SMRF runs without the test
+        # (smrf.with_measured_slope): the cell scores what the slope alone scores
+        tables[name] = np.where(np.isnan(table), np.broadcast_to(table[:, :, :, :1, :1], table.shape), table)
+    return steep, tables
+
+
+#: link = edge values beyond SEGMENT_GRID's, scored for the steepness protocol (the grid's top, 3, is chosen)
+STEEPNESS_BEYOND = (3.5, 4.0)
+
+
+def _cached_table(cache: Path | None, key: str, make):
+    """``make()``, kept under ``key`` in the npz file ``cache`` (a rerun reads it)."""
+    cached = dict(np.load(cache)) if cache and cache.exists() else {}
+    if key not in cached:
+        t0 = time.perf_counter()
+        cached[key] = make()
+        print(f"{key}: {cached[key].size} settings in {time.perf_counter() - t0:.0f} s", flush=True)
+        if cache:
+            np.savez(cache, **cached)
+    table = cached[key]
+    return np.where(np.isnan(table), np.broadcast_to(table[:, :1, :1], table.shape), table)
+
+
+def print_steepness(clouds: dict, cache: Path | None) -> None:
+    """SMRF's slope as a factor of the tile's measured terrain steepness, the factor and every other
+    setting of the terrain-segment test chosen on the other four samples; beside it the absolute
+    slope (SEGMENT_GRID) under the same protocols, and the AHN tile (never in a fold) under the
+    setting chosen on all five.
+
+    Parameters
+    ----------
+    clouds : dict
+        Sample name -> Cloud (class 2 = ground).
+    cache : Path or None
+        npz file keeping the per-sample tables.
+    """
+    ahn = curbside.read(SHARED / "ahn" / "ahn_2386_9702.laz")
+    data = {**{n: (c.xyz, c["classification"] == 2) for n, c in clouds.items()},
+            "ahn": (ahn.xyz, np.asarray(ahn["classification"]) == 2)}
+    steep, tables = steepness_tables(data, cache)
+    grid = {**SEGMENT_GRID, "slope_steepness": STEEPNESS_FACTORS}
+    grid = {k: grid[k] for k in ("terrain_link", "terrain_edge", "slope_steepness", "terrain_slope", "terrain_gradient")}
+    print("\nmeasured terrain steepness (median DTM slope at SMRF slope 0.15): "
+          + ", ".join(f"{n} {v:.3f}" for n, v in steep.items()))
+    protocols = {
+        "every setting chosen per fold": (grid, tables),
+        "link = edge chosen per fold": ({"terrain_link": grid["terrain_link"], **{k: grid[k] for k in list(grid)[2:]}},
+                                       {n: np.stack([t[i, i] for i in range(len(grid["terrain_link"]))])
+                                        for n, t in tables.items()}),
+        "link, edge fixed at 2.5": ({k: grid[k] for k in list(grid)[2:]}, {n: t[1, 1] for n, t in tables.items()}),
+        "no segment test (slope factor alone)": ({"slope_steepness": STEEPNESS_FACTORS},
+                                                 {n: t[1, 1, :, 0, 0] for n, t in tables.items()}),
+    }
+    print(f"\nSMRF slope = factor x steepness, total error % held out (settings chosen on the other four):")
+    print(f"{'':42s} " + " ".join(f"{s:>7s}" for s in SAMPLES) + "    mean  cells  all-five: in-sample, AHN")
+    for title, (g, t) in protocols.items():
+        rows = _loo_rows(t, g)
+        allmean = np.mean([t[s] for s in SAMPLES], axis=0)
+        best = int(np.nanargmin(allmean))
+        print(f"{title:42s} " + " ".join(f"{rows[s][1]:7.2f}" for s in SAMPLES)
+              + f"  {np.mean([rows[s][1] for s in SAMPLES]):6.2f}  {t[SAMPLES[0]].size:5d}  "
+              + f"{allmean.ravel()[best]:.2f}, {t['ahn'].ravel()[best]:.2f}")
+        print("    per fold: " + "; ".join(f"{s} " + "/".join(f"{v:g}" for v in rows[s][0].values()) for s in SAMPLES)
+              + "\n    all five: " + ", ".join(f"{k} {v:g}" for k, v in settings(g, best).items()))
+    # link and edge stop at the grid's top (3 spacings): link = edge beyond it, the rest chosen per fold
+    beyond = {}
+    for name, (xyz, truth) in data.items():
+        rows = [tables[name][i, i] for i in range(len(grid["terrain_link"]))]
+        for spacing in STEEPNESS_BEYOND:
+            rows.append(_cached_table(cache, f"steep_{name}_le{spacing:g}", lambda: segment_errors(
+                xyz, truth, [f * steep[name] for f in STEEPNESS_FACTORS], terrain_link=(spacing,),
+                terrain_edge=(spacing,))[0, 0]))
+        beyond[name] = np.stack(rows)
+    g = {"terrain_link": grid["terrain_link"] + STEEPNESS_BEYOND, **{k: grid[k] for k in list(grid)[2:]}}
+    rows = _loo_rows(beyond, g)
+    allmean = np.mean([beyond[s] for s in SAMPLES], axis=0)
+    best = int(np.nanargmin(allmean))
+    print(f"{'link = edge over ' + ', '.join(f'{v:g}' for v in g['terrain_link']):42s} "
+          + " ".join(f"{rows[s][1]:7.2f}" for s in SAMPLES) + f"  {np.mean([rows[s][1] for s in SAMPLES]):6.2f}  "
+          + f"{beyond[SAMPLES[0]].size:5d}  {allmean.ravel()[best]:.2f}, {beyond['ahn'].ravel()[best]:.2f}")
+    print("    per fold: " + "; ".join(f"{s} " + "/".join(f"{v:g}" for v in rows[s][0].values()) for s in SAMPLES)
+          + "\n    all five: " + ", ".join(f"{k} {v:g}" for k, v in settings(g, best).items()))
+    from curbside.ground import AIRBORNE_PARAMS
+
+    shipped = AIRBORNE_PARAMS["smrf"]
+    runs = {n: classify_ground(xyz, "smrf", shipped) for n, (xyz, _) in data.items()}
+    errors = {n: _error(runs[n].mask, truth) for n, (_, truth) in data.items()}
+    print("shipped airborne SMRF (" + ", ".join(f"{k} {getattr(shipped, k):g}" for k in grid) + "): "
+          + " ".join(f"{n} {e:.2f} (slope {runs[n].params.slope:.4f})" for n, e in errors.items())
+          + f"; mean of the five {np.mean([errors[s] for s in SAMPLES]):.2f} % (in-sample)")
 
 
 # --- the tiled runs' fallback (curbside.ground.params.AIRBORNE_TILED_SMRF), through the tile engine ------

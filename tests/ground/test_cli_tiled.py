@@ -205,7 +205,7 @@ def test_a_buffer_no_tile_fits_beside_names_the_option_that_sets_it(mosaic, tmp_
 
 
 def test_a_tiled_airborne_run_falls_back_to_the_previous_airborne_smrf_as_a_whole(mosaic, tmp_path, capsys, caplog):
-    """SMRF's terrain-segment test judges whole segments, and the airborne slope (0.05) was tuned with it: a
+    """SMRF's terrain-segment test judges whole segments, and the airborne slope factor was tuned with it: a
     tiled run of the airborne settings runs the airborne SMRF from before the test as a whole (slope 0.125,
     plane refinement 12), says so in a warning and in its summary, and equals that setting's untiled run;
     an option given still wins; a terrain slope given is refused."""
@@ -214,7 +214,7 @@ def test_a_tiled_airborne_run_falls_back_to_the_previous_airborne_smrf_as_a_whol
     from curbside.ground import AIRBORNE_PARAMS
     from curbside.ground.params import AIRBORNE_TILED_SMRF
 
-    assert AIRBORNE_PARAMS["smrf"].terrain_slope > 0 and AIRBORNE_PARAMS["smrf"].slope == 0.05  # untiled default
+    assert AIRBORNE_PARAMS["smrf"].terrain_slope > 0 and AIRBORNE_PARAMS["smrf"].slope_steepness > 0  # untiled default
     sheets, whole, _ = mosaic
     plain = tmp_path / "plain.laz"
     previous = ["--method", "smrf", "--smrf-slope", "0.125", "--smrf-refine-neighbours", "12"]
@@ -248,14 +248,53 @@ def test_a_tiled_airborne_run_falls_back_to_the_previous_airborne_smrf_as_a_whol
     assert "--smrf-terrain-slope 0.3: the terrain-segment test judges whole segments" in capsys.readouterr().err
 
 
-@pytest.mark.parametrize("tiled", [[], ["--tile", "64"]])
-def test_a_slope_steeper_than_the_presets_terrain_slope_is_named_as_the_users_option(mosaic, tmp_path, capsys, tiled):
+def test_a_slope_steeper_than_the_presets_terrain_slope_is_named_as_the_users_option(mosaic, tmp_path, capsys):
     _, whole, _ = mosaic
     out = tmp_path / "o.laz"
-    assert main(["ground", str(whole), str(out), "--preset", "airborne", "--smrf-slope", "0.3", *tiled]) == 2
+    assert main(["ground", str(whole), str(out), "--preset", "airborne", "--smrf-slope", "0.5"]) == 2
     err = capsys.readouterr().err.strip()
-    assert err.count("\n") == 0 and "--smrf-slope 0.3 is not below the terrain-segment slope 0.2 of preset 'airborne'" in err
+    assert err.count("\n") == 0 and "--smrf-slope 0.5 is not below the terrain-segment slope 0.4 of preset 'airborne'" in err
     assert "SMRFParams" not in err and not out.exists()
     # the fix the message names works
-    assert main(["ground", str(whole), str(out), "--preset", "airborne", "--smrf-slope", "0.3",
-                 "--smrf-terrain-slope", "0", "-q", *tiled]) == 0
+    assert main(["ground", str(whole), str(out), "--preset", "airborne", "--smrf-slope", "0.5",
+                 "--smrf-terrain-slope", "0", "-q"]) == 0
+
+
+def test_a_tiled_run_does_not_refuse_a_slope_steeper_than_the_terrain_slope_it_drops(mosaic, tmp_path, capsys, caplog):
+    """A tiled run drops the preset's terrain-segment test, so --smrf-slope above the preset's terrain slope
+    is no conflict there: the tiles run the fallback with that slope, and say so."""
+    import logging
+
+    sheets, whole, _ = mosaic
+    out, plain = tmp_path / "t.laz", tmp_path / "plain.laz"
+    with caplog.at_level(logging.WARNING, logger="curbside.cli.ground"):
+        assert main(["ground", str(sheets), str(out), "--preset", "airborne", "--smrf-slope", "0.5", "--tile", "64",
+                     "--json"]) == 0
+    summary = json.loads(capsys.readouterr().out)
+    assert (summary["params"]["slope"], summary["params"]["terrain_slope"], summary["params"]["refine_neighbours"]) == \
+        (0.5, 0.0, 12)
+    assert "with the options given (--smrf-slope 0.5)" in summary["why"]
+    assert "the tiles get the previous airborne SMRF as a whole" in " ".join(r.getMessage() for r in caplog.records)
+    assert main(["ground", str(whole), str(plain), "--method", "smrf", "--smrf-slope", "0.5",
+                 "--smrf-refine-neighbours", "12", "-q"]) == 0
+    assert np.array_equal(by_key(curbside.read(out)), by_key(curbside.read(plain)))
+
+
+def test_the_slope_from_the_measured_steepness_is_measured_once_for_every_tile(mosaic, tmp_path, capsys):
+    """--smrf-slope-steepness on a tiled run: the first file's steepness gives one slope for every tile, which
+    the summary states; the tiles then equal the untiled run of that slope."""
+    from curbside.ground.smrf import terrain_steepness
+
+    import re
+
+    sheets, whole, _ = mosaic
+    out, plain = tmp_path / "t.laz", tmp_path / "plain.laz"
+    assert main(["ground", str(sheets), str(out), "--method", "smrf", "--smrf-slope-steepness", "0.5", "--tile", "64",
+                 "--json"]) == 0
+    summary = json.loads(capsys.readouterr().out)
+    first = re.search(r"measured on (\S+) for every tile", summary["why"]).group(1)
+    expected = float(f"{0.5 * terrain_steepness(curbside.read(first).xyz):.4g}")
+    assert summary["params"]["slope"] == expected and summary["params"]["slope_steepness"] == 0.0
+    assert f"slope {expected:.4g} = 0.5 x the measured terrain steepness" in summary["why"]
+    assert main(["ground", str(whole), str(plain), "--method", "smrf", "--smrf-slope", f"{expected:g}", "-q"]) == 0
+    assert np.array_equal(by_key(curbside.read(out)), by_key(curbside.read(plain)))

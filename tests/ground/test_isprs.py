@@ -18,17 +18,18 @@ from ..conftest import shared_file
 ISPRS_CSF = AIRBORNE_PARAMS["csf"]
 ISPRS_SMRF = AIRBORNE_PARAMS["smrf"]
 # sample -> (CSF bound, SMRF bound), total error in percent: measured (CSF 13.89, 6.06, 7.50,
-# 5.60, 7.92, mean 8.19; SMRF slope 0.05 with the plane refinement and the terrain-segment test
-# (terrain slope 0.2, gradient 0.7): 8.86, 1.42, 1.29, 2.65, 1.67, mean 3.18; before the segment
-# test, slope 0.125: 8.81, 1.73, 1.62, 2.97, 2.54, mean 3.53) plus a margin.
-# benchmarks/ground_loo.py --segments gives the leave-one-out figure (each sample with the settings
-# best on the other four): 3.41 %.
+# 5.60, 7.92, mean 8.19; SMRF with the slope 0.3536 x the measured terrain steepness, the plane
+# refinement and the terrain-segment test (terrain slope 0.4, gradient 0.5, link and edge 3):
+# 8.06, 1.70, 1.59, 2.37, 1.09, mean 2.96, in-sample; session 17's absolute slope 0.05 with the test:
+# 8.86, 1.42, 1.29, 2.65, 1.67, mean 3.18; before the segment test, slope 0.125: 8.81, 1.73, 1.62,
+# 2.97, 2.54, mean 3.53) plus a margin.  benchmarks/ground_loo.py --steepness gives the leave-one-out
+# figure (each sample with every tuned setting chosen on the other four): 3.33 %.
 BOUNDS = {
-    "samp11": (15.5, 9.5),
-    "samp21": (7.0, 1.8),
-    "samp31": (8.5, 1.6),
-    "samp51": (6.5, 3.0),
-    "samp61": (9.0, 2.2),
+    "samp11": (15.5, 8.6),
+    "samp21": (7.0, 2.0),
+    "samp31": (8.5, 1.9),
+    "samp51": (6.5, 2.7),
+    "samp61": (9.0, 1.4),
 }
 
 
@@ -43,12 +44,12 @@ def test_isprs_sample_total_error(sample):
     assert smrf["total_error"] < smrf_bound, smrf
 
 
-def test_isprs_mean_total_error_of_smrf_is_below_3_3_percent():
+def test_isprs_mean_total_error_of_smrf_is_below_3_1_percent():
     errors = []
     for sample in sorted(BOUNDS):
         cloud = curbside.read(shared_file(f"isprs/{sample}-utm.laz"))
         errors.append(ground_errors(classify_ground(cloud, "smrf", ISPRS_SMRF).mask, cloud["classification"])["total_error"])
-    assert np.mean(errors) < 3.3, errors  # 3.53 without the terrain-segment test
+    assert np.mean(errors) < 3.1, errors  # 2.96 measured; 3.53 for the previous airborne SMRF
 
 
 def test_isprs_mean_total_error_of_the_tiled_fallback_is_below_3_7_percent():
@@ -63,3 +64,11 @@ def test_isprs_mean_total_error_of_the_tiled_fallback_is_below_3_7_percent():
         mask = classify_ground(cloud, "smrf", AIRBORNE_TILED_SMRF).mask
         errors.append(ground_errors(mask, cloud["classification"])["total_error"])
     assert np.mean(errors) < 3.7, errors
+
+
+def test_the_airborne_default_on_the_ahn_tile_nothing_was_tuned_on_stays_below_the_previous_setting():
+    """The AHN tile in ../shared/data/ahn (its producer's class 2 as truth): 0.72 % measured, against 0.81 %
+    for the previous airborne SMRF (slope 0.125, no segment test) and 0.88 % for session 17's default."""
+    cloud = curbside.read(shared_file("ahn/ahn_2386_9702.laz"))
+    error = ground_errors(classify_ground(cloud, "smrf", ISPRS_SMRF).mask, cloud["classification"])["total_error"]
+    assert error < 0.78

@@ -145,9 +145,12 @@ def check_tile_for(stage, args) -> None:
         check_tile_size(args.tile_size, stage.grid_align(), "--tile", stage.name)
 
 
-def options_on_top(base, given: dict, source: str):
+def options_on_top(base, given: dict, source: str, args=None):
     """``base`` with the options ``given`` on top, where a steeper ``--smrf-slope`` than the terrain-segment slope
-    ``base`` brings is named as the user's option (SMRFParams would name its fields).
+    ``base`` brings is named as the user's option (SMRFParams would name its fields).  On a tiled run
+    (``args.tiled_run``) a base with the terrain-segment test, which tiles drop, gives the tiled fallback
+    (:data:`curbside.ground.params.AIRBORNE_TILED_SMRF`) with the options on top instead, and sets
+    ``args.tiled_fallback`` for :func:`_tiled_fallback`'s warning.
 
     Parameters
     ----------
@@ -157,6 +160,8 @@ def options_on_top(base, given: dict, source: str):
         Field name -> value of the options given on the command line.
     source : str
         Where ``base`` came from, for the error.
+    args : argparse.Namespace, optional
+        The parsed options; only ``tiled_run`` is read (and ``tiled_fallback`` set).
 
     Returns
     -------
@@ -165,6 +170,14 @@ def options_on_top(base, given: dict, source: str):
     """
     from ..errors import ParameterError
 
+    if getattr(args, "tiled_run", False) and getattr(base, "terrain_slope", 0.0) and "terrain_slope" not in given:
+        from ..ground.params import AIRBORNE_TILED_SMRF
+
+        args.tiled_fallback = True  # the base's terrain slope is dropped, so a slope steeper than it is no conflict
+        return dataclasses.replace(AIRBORNE_TILED_SMRF, **given)
+
+    if "slope" in given and "slope_steepness" not in given and getattr(base, "slope_steepness", 0.0):
+        given = {**given, "slope_steepness": 0.0}  # a slope given wins over the measured one
     terrain = getattr(base, "terrain_slope", 0.0)
     if "terrain_slope" not in given and "slope" in given and 0 < terrain <= given["slope"]:
         raise ParameterError(f"--smrf-slope {given['slope']:g} is not below the terrain-segment slope {terrain:g} of "
@@ -208,7 +221,7 @@ def method_params(args, method: str | None = None, why: str = ""):
                                          f"{', '.join(PRESETS[preset])}")
                 base = PRESETS[preset][name]
                 given = {f.name: getattr(chosen, f.name) for f in dataclasses.fields(cls) if hasattr(args, f"{name}_{f.name}")}
-                chosen = options_on_top(base, given, f"preset {preset!r}")
+                chosen = options_on_top(base, given, f"preset {preset!r}", args)
             continue
         for f in dataclasses.fields(cls):
             if hasattr(args, f"{name}_{f.name}"):
@@ -283,7 +296,7 @@ def pick(args, cloud):
         if implied == method and not getattr(args, "preset", None):
             # the data's settings for that method, with the options given on top
             names = [f.name for f in dataclasses.fields(given) if hasattr(args, f"{implied}_{f.name}")]
-            return implied, options_on_top(params, {n: getattr(given, n) for n in names}, "the airborne settings"), \
+            return implied, options_on_top(params, {n: getattr(given, n) for n in names}, "the airborne settings", args), \
                 f"{why}, with the options given ({kind.summary()})"
         return implied, given, f"--method auto: {implied}, the method the options given name"
     preset = getattr(args, "preset", None)
@@ -316,6 +329,8 @@ def run(args) -> int:
     from ..errors import ParameterError
 
     apply_max_memory(args)
+    why_tiled = tiled_reason(args.input, args, Path(args.output))
+    args.tiled_run = bool(why_tiled)  # a tiled run drops SMRF's terrain-segment test (options_on_top)
     # bad options are reported before the input is read
     if args.method != "auto":
         method_params(args)
@@ -324,7 +339,6 @@ def run(args) -> int:
     _smrf_reach(args, args.method if args.method != "auto" else implied_method(args) or "smrf")
     if args.dtm and Path(args.dtm).suffix.lower() not in DTM_SUFFIXES:
         raise ParameterError(f"--dtm {args.dtm}: name the DTM .tif (GeoTIFF), .asc (ESRI ASCII grid) or .npz")
-    why_tiled = tiled_reason(args.input, args, Path(args.output))
     if why_tiled:
         return _run_tiled(args, why_tiled)
     return _run_whole(args, Path(args.input[0]), Path(args.output))
@@ -415,6 +429,9 @@ def _run_whole(args, src, dst) -> int:
         curbside.write(apply_ground(cloud, result), dst)
         if args.dtm:
             result.surface.write(args.dtm)
+    if "steepness" in result.info:  # the slope measured (smrf slope_steepness): the settings run are printed
+        why = f"{why}; {measured_slope_words(params, result.params, result.info['steepness'])}"
+        params = result.params
     text = f"{result.summary()}; wrote {dst}\nmethod: {why}\n{params_line(method, params)}"
     summary = {"method": method, "why": why, "params": dataclasses.asdict(params), "points": len(result.mask),
                "ground_points": result.n_ground, "output": str(dst)}
@@ -616,25 +633,57 @@ def _pick_tiled(args, catalog):
     """(method, params, why) for every tile: the explicit --method, or what --method auto picks measuring the first file."""
     from ..errors import ParameterError
 
+    first, xyz = catalog.files[0], None
     if args.method != "auto":
         method, params, why = args.method, method_params(args), f"--method {args.method}"
     else:
-        first = catalog.files[0]
-        method, params, why = pick(args, _first_file_xyz(first))
+        xyz = _first_file_xyz(first)
+        method, params, why = pick(args, xyz)
         why = f"{why}; measured on {first.path}"
     if method not in TILED_METHODS:
         raise ParameterError(f"--method {method} has no declared buffer, so it cannot run tile by tile; use --method "
                              f"{' or '.join(TILED_METHODS)}, or run one file untiled (no --tile/--workers/--scheduler)")
-    if method == "smrf" and params.terrain_slope:
+    if method == "smrf" and (params.terrain_slope or getattr(args, "tiled_fallback", False)):
         params, why = _tiled_fallback(args, params, why)
+    if method == "smrf" and params.slope_steepness:
+        # one slope for every tile (a tile's own terrain would give each tile another): the first file's
+        from ..ground.smrf import terrain_steepness, with_measured_slope
+
+        steepness = terrain_steepness(_first_file_xyz(first) if xyz is None else xyz, params)
+        measured = with_measured_slope(params, steepness)
+        why = f"{why}; {measured_slope_words(params, measured, steepness)}, measured on {first.path} for every tile"
+        params = measured
     return method, params, why
+
+
+def measured_slope_words(given, run, steepness: float) -> str:
+    """The sentence that says which slope SMRF's ``slope_steepness`` gave.
+
+    Parameters
+    ----------
+    given : SMRFParams
+        The settings asked for (``slope_steepness`` > 0).
+    run : SMRFParams
+        The settings run (:func:`curbside.ground.smrf.with_measured_slope`).
+    steepness : float
+        The terrain steepness measured.
+
+    Returns
+    -------
+    str
+        E.g. "slope 0.0181 = 0.3536 x the measured terrain steepness 0.0513".
+    """
+    words = f"slope {run.slope:.4g} = {given.slope_steepness:g} x the measured terrain steepness {steepness:.4g}"
+    if given.terrain_slope and not run.terrain_slope:
+        words += f" (not below the terrain slope {given.terrain_slope:g}: terrain-segment test off)"
+    return words
 
 
 def _tiled_fallback(args, params, why):
     """SMRF's terrain-segment test judges whole segments, which one tile does not see.  Where it came from a
     preset or --method auto's settings, a tiled run falls back to the airborne SMRF from before the test as a
-    whole (:data:`curbside.ground.params.AIRBORNE_TILED_SMRF`: the airborne slope 0.05 was tuned with the
-    test and was never scored without it), with the options given on top and a warning; where
+    whole (:data:`curbside.ground.params.AIRBORNE_TILED_SMRF`: the airborne slope factor was tuned with the
+    test; alone it scores 4.33 % leave-one-out), with the options given on top and a warning; where
     --smrf-terrain-slope was given, it is refused.
 
     Parameters
@@ -667,9 +716,9 @@ def _tiled_fallback(args, params, why):
                "neighbours, no terrain-segment test")
     logging.getLogger(__name__).warning(
         "ground: a tiled run cannot run SMRF's terrain-segment test (it judges whole segments, which one tile does not "
-        "see), and the airborne slope %g was tuned with that test: the tiles get the previous airborne SMRF as a whole "
-        "(%s; ISPRS leave-one-out mean total error 3.71 %%, against 3.41 %% for the untiled default)%s; run one file "
-        "untiled for the test", params.slope, setting, kept)
+        "see), and the airborne slope was tuned with that test: the tiles get the previous airborne SMRF as a whole "
+        "(%s; ISPRS leave-one-out mean total error 3.71 %%, against 3.33 %% for the untiled default)%s; run one file "
+        "untiled for the test", setting, kept)
     return fallback, f"{why}; tiled run: the previous airborne SMRF ({setting}){kept}"
 
 

@@ -59,9 +59,13 @@ def choose_method(kind) -> tuple[str, object, str]:
     :class:`curbside.datakind.DataKind`, and a sentence saying why.
 
     * an airborne tile: SMRF with the airborne settings (on the five ISPRS samples SMRF beats CSF at
-      its best single setting; with the plane refinement and the terrain-segment test, settings chosen
-      leave-one-out, 3.41 % mean total error, 3.18 % with them set on all five: benchmarks/ground_loo.py
-      --segments; 3.71 % / 3.53 % before the segment test);
+      its best single setting): the slope is a factor of the tile's measured terrain steepness, with
+      the plane refinement and the terrain-segment test.  ISPRS, every tuned setting chosen
+      leave-one-out: 3.33 % mean total error (2.96 % with them set on all five;
+      benchmarks/ground_loo.py --steepness; 3.96 % for an absolute slope on the same grid, 3.71 % for
+      the slope alone).  The AHN tile in ../shared/data/ahn, nothing tuned on it: 0.72 % (0.81 % with
+      the previous airborne SMRF, slope 0.125 and no segment test; 0.88 % with session 17's absolute
+      slope 0.05 and the segment test);
     * a frame from a sensor at the origin: the street-frame CSF (the bicycle paper's filter, a 2 m
       cloth chosen on simulated VLP-16 frames; on one real HDL-64 scan of each of the 5 SemanticKITTI
       sequences 7.9 % mean total error, against 13.5 % for the paper's CSF and 15.4 % for SMRF);
@@ -89,7 +93,8 @@ def choose_method(kind) -> tuple[str, object, str]:
 
     if kind.kind == AIRBORNE_TILE:
         return "smrf", AIRBORNE_PARAMS["smrf"], ("airborne tile -> SMRF with the airborne settings (chosen on the ISPRS "
-                                                 "samples; terrain-segment test on)")
+                                                 "samples; slope from the measured terrain steepness, terrain-segment "
+                                                 "test on)")
     if kind.kind == STREET_FRAME:
         return "csf", STREET_FRAME_PARAMS["csf"], "frame from a sensor at the origin -> the street-frame CSF (2 m cloth)"
     return "csf", CSFParams(), f"{kind.words} -> CSF with the paper's defaults"

@@ -107,6 +107,11 @@ class SMRFParams:
     refine_neighbours: int = field(default=0, metadata={
         "help": "curbside extension: drop ground points standing above the plane of this many nearest ground "
                 "points by more than the threshold (0 = the paper's filter)", "range": (0, 256), "strict_lower": False})
+    slope_steepness: float = field(default=0.0, metadata={
+        "help": "curbside extension: > 0 sets the slope to this times the cloud's measured terrain steepness (the "
+                "median slope of the DTM SMRF draws at the paper's slope 0.15), so steep terrain gets a steeper "
+                "slope; --smrf-slope is then not used (giving it turns this off); 0 = the slope as given; untiled "
+                "runs only (a tiled run measures the first file)", "range": (0, None), "strict_lower": False})
     terrain_slope: float = field(default=0.0, metadata={
         "help": "curbside extension: points ground at this steeper slope but not at --smrf-slope become ground where "
                 "their segment rises gently from the ground around it (embankments, terraces); 0 = off (the paper's "
@@ -124,7 +129,7 @@ class SMRFParams:
 
     def __post_init__(self):
         validate(self)
-        if 0 < self.terrain_slope <= self.slope:
+        if not self.slope_steepness and 0 < self.terrain_slope <= self.slope:
             raise ParameterError(f"SMRFParams.terrain_slope = {self.terrain_slope:g} is not steeper than slope "
                                  f"{self.slope:g}: give a steeper terrain slope, or 0 to turn the segment test off")
 
@@ -135,18 +140,23 @@ PARAM_CLASSES = {"csf": CSFParams, "histogram": HistogramParams, "plane": PlaneP
 
 #: One parameter set per method for airborne tiles, chosen on the five ISPRS reference samples in
 #: ../shared/data/isprs (same set for every sample; tests/ground/test_isprs.py holds the errors).
-#: SMRF: the plane refinement (12 neighbours) and the terrain-segment test are on; the slope, the
-#: terrain slope and the segment gradient are the settings tuned (link and edge stay at their
-#: defaults of 2.5 point spacings): benchmarks/ground_loo.py --segments chooses them leave-one-out
-#: (each sample scored with the settings best on the other four: mean total error 3.41 %, against
-#: 3.71 % for the slope alone) and the values here are the ones best on all five (3.18 % in-sample).
+#: SMRF: the slope is 0.3536 times the cloud's measured terrain steepness (``slope_steepness``: the
+#: median slope of the DTM SMRF draws at the paper's slope 0.15; ISPRS 0.045-0.35, so slopes
+#: 0.016-0.123), with the plane refinement (12 neighbours) and the terrain-segment test.  Every
+#: tuned setting (the slope factor, terrain slope, gradient, link and edge: 2,646 grid cells) is
+#: chosen leave-one-out by benchmarks/ground_loo.py --steepness: each sample scored with the
+#: settings best on the other four gives a mean total error of 3.33 % (3.96 % with the slope as an
+#: absolute value on the same grid, 3.71 % for the slope alone); the values here are the ones best
+#: on all five (2.96 % in-sample).  On the AHN tile in ../shared/data/ahn, nothing tuned on it:
+#: 0.72 % (0.81 % with the previous airborne SMRF, 0.88 % with the absolute-slope segment test).
 AIRBORNE_PARAMS = {
     "csf": CSFParams(slope_scalar=1.0),
-    "smrf": SMRFParams(slope=0.05, refine_neighbours=12, terrain_slope=0.2, terrain_gradient=0.7),
+    "smrf": SMRFParams(slope_steepness=0.3536, refine_neighbours=12, terrain_slope=0.4, terrain_gradient=0.5,
+                       terrain_link=3.0, terrain_edge=3.0),
 }
 #: SMRF for a tiled run of the airborne settings: the terrain-segment test judges whole segments,
-#: which one tile does not see, and the airborne slope 0.05 was tuned with the test, so a tiled run
-#: falls back to the whole airborne setting from before the test: slope 0.125 with the plane
+#: which one tile does not see, and the airborne slope factor was tuned with the test (alone it
+#: scores 4.33 % leave-one-out, benchmarks/ground_loo.py --steepness), so a tiled run falls back to the whole airborne setting from before the test: slope 0.125 with the plane
 #: refinement (12 neighbours), chosen the same way on the five ISPRS samples (the slope alone:
 #: leave-one-out mean total error 3.71 %, 3.53 % in-sample; benchmarks/ground_loo.py --tiled runs
 #: it through the tile engine).

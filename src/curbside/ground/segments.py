@@ -17,22 +17,25 @@ The test, on the points SMRF calls ground at ``terrain_slope`` but not at ``slop
    times the spacing of the segment's closest approach to that ground;
 4. segments whose gradient is at most ``gradient`` become ground.
 
-Measured with ``python benchmarks/ground_loo.py --segments`` on the five ISPRS samples, each
-scored with the slope, terrain slope and gradient chosen on the other four (link and edge fixed at
-their defaults of 2.5 spacings), total error %:
+Measured on the five ISPRS samples, each scored with every tuned setting chosen on the other four
+(``python benchmarks/ground_loo.py --steepness``; the slope, terrain slope, gradient, link and edge:
+2,646 grid cells), total error %:
 
-    ============================  ======  ======  ======  ======  ======  =====
-    held out                      samp11  samp21  samp31  samp51  samp61  mean
-    ============================  ======  ======  ======  ======  ======  =====
-    slope alone (refinement 12)     8.81    1.73    1.62    2.97    3.41   3.71
-    with the terrain-segment test   8.98    1.42    1.29    2.99    2.39   3.41
-    ============================  ======  ======  ======  ======  ======  =====
+    ==============================================  ======  ======  ======  ======  ======  =====
+    held out                                        samp11  samp21  samp31  samp51  samp61  mean
+    ==============================================  ======  ======  ======  ======  ======  =====
+    slope alone (refinement 12)                       8.81    1.73    1.62    2.97    3.41   3.71
+    segment test, absolute slope (--segments)        10.38    1.26    1.29    3.26    3.62   3.96
+    segment test, slope = factor x steepness          8.85    1.70    1.59    2.57    1.95   3.33
+    ==============================================  ======  ======  ======  ======  ======  =====
 
-Choosing link and edge per fold too gives 3.96 %: four samples do not settle them (fixed at
-other grid values, 2-3 spacings, the mean ranges from 3.28 to 3.67 %).  The test
-judges whole segments, so a tile cannot see what the untiled cloud sees: SMRF refuses it on a
-tiled run (``origin`` given), and ``curbside ground`` runs a tiled airborne job with the previous
-airborne SMRF instead (:data:`curbside.ground.params.AIRBORNE_TILED_SMRF`).
+The absolute slope needs link and edge fixed by hand to score well (3.53 % at 2.5 spacings, over
+a slope grid reaching 0.025); the measured-steepness slope does not (3.29 % with them fixed at
+2.5).  The AHN tile in ../shared/data/ahn (nothing tuned on it) gets 0.72 % from the airborne
+default (0.81 % for the previous airborne SMRF).  The test judges whole segments, so a tile
+cannot see what the untiled cloud sees: SMRF refuses it on a tiled run (``origin`` given), and
+``curbside ground`` runs a tiled airborne job with the previous airborne SMRF instead
+(:data:`curbside.ground.params.AIRBORNE_TILED_SMRF`).
 """
 from __future__ import annotations
 

@@ -18,13 +18,20 @@ Photogrammetry and Remote Sensing 77, 21-30): the strongest of curbside's filter
    points that are ground at the steeper ``terrain_slope`` but not at ``slope`` are linked into
    segments, and a segment that rises gently from the ground beside it (an embankment, a terrace)
    becomes ground; a roof, metres above the ground a few metres away, does not
-   (:mod:`curbside.ground.segments`).  ISPRS, chosen leave-one-out: 3.71 % -> 3.41 %
-   (benchmarks/ground_loo.py --segments).  Tiled runs refuse it (``origin`` given).
+   (:mod:`curbside.ground.segments`).  Tiled runs refuse it (``origin`` given).
+7. curbside's extension (``slope_steepness`` > 0, off by default, on in the airborne preset): step
+   2's slope is this factor times the cloud's measured terrain steepness (:func:`terrain_steepness`,
+   the median slope of the DTM drawn at the paper's slope 0.15, from the same minimum surface and
+   openings), so a hillside city gets a steeper slope than a flat one.  ISPRS, every setting chosen
+   leave-one-out (benchmarks/ground_loo.py --steepness): 3.71 % (slope alone) -> 3.96 % (absolute
+   slope with the segment test) -> 3.33 % (the slope factor with it).  Tiled runs refuse it; the CLI
+   measures the first file and gives every tile that slope.
 
 Defaults are the paper's recommended single parameter set (as in PDAL's ``filters.smrf``).
 """
 from __future__ import annotations
 
+import dataclasses
 import time
 
 import numba
@@ -212,19 +219,28 @@ def simple_morphological_filter(cloud, params: SMRFParams | None = None, origin=
     Returns
     -------
     GroundResult
-        The ground mask, the provisional DTM as ``surface``, the parameters, timings per step and
-        ``info["object_cells"]`` (and ``info["terrain_points"]``, the points the segment test took back).
+        The ground mask, the provisional DTM as ``surface``, the parameters run (with
+        ``slope_steepness``: the measured slope, see :func:`with_measured_slope`), timings per step and
+        ``info["object_cells"]`` (and ``info["terrain_points"]``, the points the segment test took back;
+        ``info["steepness"]``, the terrain steepness measured).
     """
     params = params or SMRFParams()
     if params.terrain_slope and origin is not None:
         raise ParameterError("SMRF's terrain-segment test (terrain_slope) judges whole segments, which one tile does not "
                              "see: run the file untiled, or give terrain_slope 0 (--smrf-terrain-slope 0) for a tiled run")
+    if params.slope_steepness and origin is not None:
+        raise ParameterError("SMRF's slope_steepness measures the whole cloud's terrain, which one tile does not see: "
+                             "measure it once (curbside.ground.smrf.terrain_steepness) and give the slope, or run untiled")
     xyz = coordinates(cloud, "SMRF")
     crs = getattr(cloud, "crs", None)
     t0 = time.perf_counter()
     surface, known, lo = minimum_surface(xyz, params, origin)
     t1 = time.perf_counter()
     need = _largest_slopes(surface, params.cell, params.window)
+    extra = {}
+    if params.slope_steepness:  # the same surface and openings measure the terrain: no second pass
+        extra["steepness"] = _steepness(surface, known, need, lo, params.cell)
+        params = with_measured_slope(params, extra["steepness"])
     objects = ~known | (need > params.slope)
     t2 = time.perf_counter()
     grid, mask = classify_against_dtm(xyz, surface, known, objects, lo, params, crs)
@@ -233,7 +249,7 @@ def simple_morphological_filter(cloud, params: SMRFParams | None = None, origin=
     if params.refine_neighbours:
         mask = refine_ground(xyz, mask, params.refine_neighbours, params.threshold, params.scalar)
         timings["refine"] = time.perf_counter() - t3
-    extra = {"object_cells": int(objects.sum())}
+    extra["object_cells"] = int(objects.sum())
     if params.terrain_slope:
         t4 = time.perf_counter()
         grid, mask, taken = _terrain_step(xyz, mask, surface, known, need, lo, params, crs)
@@ -392,6 +408,68 @@ def minimum_surface(xyz: np.ndarray, params: SMRFParams, origin=None):
             outlier = known & np.isfinite(lowest_neighbour) & (lowest_neighbour - zmin > params.low_outlier_depth)
         known &= ~outlier
     return _fill(zmin, known), known, lo
+
+
+#: the slope (the paper's default) of the SMRF run whose DTM measures a cloud's terrain steepness
+STEEPNESS_SLOPE = 0.15
+#: the least slope ``slope_steepness`` gives (a guard for a flat synthetic plane, whose steepness is 0;
+#: below every cloud measured: the AHN tile's 0.025 steepness gives 0.0087 with the airborne factor)
+MIN_MEASURED_SLOPE = 0.005
+
+
+def terrain_steepness(xyz: np.ndarray, params: SMRFParams | None = None) -> float:
+    """How steep a cloud's terrain is: the median slope (rise over run) over the cells of the DTM that
+    SMRF draws at the paper's slope 0.15 (:data:`STEEPNESS_SLOPE`), on ``params``' cell, window and
+    low-outlier depth.  A measure of the data, made before any setting is chosen: ``slope_steepness``
+    scales SMRF's slope by it.
+
+    Parameters
+    ----------
+    xyz : (N, 3) array
+        Points, m.
+    params : SMRFParams, optional
+        Gives ``cell``, ``window`` and ``low_outlier_depth``; None takes the paper's.
+
+    Returns
+    -------
+    float
+        The median DTM slope (ISPRS samples 0.045-0.35, the AHN tile in ../shared/data 0.025).
+    """
+    params = params or SMRFParams()
+    surface, known, lo = minimum_surface(coordinates(xyz, "SMRF"), params)
+    return _steepness(surface, known, _largest_slopes(surface, params.cell, params.window), lo, params.cell)
+
+
+def _steepness(surface, known, need, lo, cell: float) -> float:
+    """terrain_steepness from SMRF's minimum surface and opening slopes (a run's own, reused)."""
+    _, slope_grid = provisional_dtm(surface, known, ~known | (need > STEEPNESS_SLOPE), lo, cell)
+    return float(np.median(slope_grid.heights))
+
+
+def with_measured_slope(params: SMRFParams, steepness: float) -> SMRFParams:
+    """``params`` with ``slope_steepness`` applied: the slope ``slope_steepness * steepness`` to 4
+    significant digits (at least :data:`MIN_MEASURED_SLOPE`), ``slope_steepness`` 0, and the terrain-segment test off (terrain_slope 0)
+    where the terrain slope is not steeper than that slope (a steep tile); the result repeats the run
+    as plain settings (a tiled run gives every tile the slope measured on the first file).
+
+    Parameters
+    ----------
+    params : SMRFParams
+        Settings with ``slope_steepness`` > 0 (returned unchanged where it is 0).
+    steepness : float
+        The cloud's :func:`terrain_steepness`.
+
+    Returns
+    -------
+    SMRFParams
+        The settings the filter runs.
+    """
+    if not params.slope_steepness:
+        return params
+    # 4 significant digits: the slope printed (curbside ground's parameters line) repeats the run exactly
+    slope = max(float(f"{params.slope_steepness * steepness:.4g}"), MIN_MEASURED_SLOPE)
+    terrain = params.terrain_slope if params.terrain_slope > slope else 0.0
+    return dataclasses.replace(params, slope=slope, slope_steepness=0.0, terrain_slope=terrain)
 
 
 def _openings(surface: np.ndarray, cell: float, window: float):
