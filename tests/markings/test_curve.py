@@ -87,7 +87,9 @@ def test_a_tie_goes_to_the_dash_whose_next_dash_the_scan_end_cuts():
     result = extract_markings(cloud)
     assert _at(result, 8.0, radius=None), [(m.kind, m.status, m.reason, m.centroid) for m in result.markings]
     (fake,) = _at(result, 8.5, 1.2, "rejected", radius=None)
-    assert "one period" in fake.reason
+    # refused for the paint the scan shows from the real one, or (arcs that bend 1.2 m towards the
+    # line reach scanned bare road past the scan's end) for the bare road it shows from the fake
+    assert "one period" in fake.reason or "no dash where its pattern needs one" in fake.reason
     # two dashes alike, side by side, with bare road where their next dashes would be partly seen:
     # the scan tells them apart in nothing and speaks against both, so both are refused
     result = extract_markings(_cloud(19.6, 4.0, lambda s, d: _dash(s, d, 8.0) | _dash(s, d, 8.0, 1.2), radius=None),

@@ -80,7 +80,7 @@ def _turn(a: float, b: float) -> float:
     return abs((a - b + np.pi / 2) % np.pi - np.pi / 2)
 
 
-def _straight_place(raster, covered, white, centre, heading, std, p) -> tuple[bool, bool]:
+def _straight_place(raster, covered, white, centre, heading, std, p, worn=True) -> tuple[bool, bool]:
     """(scanned, shows paint) of the place straight along the dash's heading: scanned over
     ``min_coverage`` of it (or over ``neighbour_min_seen`` with at most ``neighbour_max_bare`` of
     the scanned part white), paint over ``whole_min_paint`` of it or a worn dash's profile (no
@@ -97,10 +97,26 @@ def _straight_place(raster, covered, white, centre, heading, std, p) -> tuple[bo
     # would show paint on it (as a partly seen one counts for the pattern, :func:`painted_pose`)
     scanned = share >= p.min_coverage or (share >= p.neighbour_min_seen
                                            and float(paint[on].mean()) <= p.neighbour_max_bare)
-    if not painted and p.accept_worn:  # a worn dash there is no evidence against the pattern
+    if not painted and p.accept_worn and worn:  # a worn dash there is no evidence against the pattern
         _, share, weakest = paint_profile(raster, white, centre, heading, std, p.worn_bin_length)
         painted = share >= p.worn_min_paint and weakest >= p.worn_min_bin
     return scanned, painted
+
+
+def _fan_scanned(raster, covered, white, centre, heading, s, std, p, solids) -> bool:
+    """Whether the scan covers a place one arclength ``s`` from a dash at ``centre``, ``heading``
+    on some arc the road allows (:func:`~curbside.markings.arc.arc_poses`, arriving within
+    ``heading_tolerance_deg`` of the road's heading where a solid line gives it), as
+    :func:`_straight_place` judges a place: the paint is searched along every such arc
+    (:func:`painted_pose`), so the coverage is judged along them too, not straight on alone."""
+    centres, headings = arc_poses(centre, heading, s, 1.0 / p.min_radius)
+    tolerance = np.radians(p.heading_tolerance_deg)
+    for c, h in zip(centres, headings):
+        road = road_heading(c, solids, p.road_heading_reach)
+        if (road is None or _turn(road, h) <= tolerance) and _straight_place(raster, covered, white, c, h, std, p,
+                                                                              worn=False)[0]:
+            return True
+    return False
 
 
 def painted_pose(raster, white, covered, centre, heading: float, s: float, std, p, solids=(), min_share=0.0,
@@ -180,11 +196,14 @@ def neighbour_evidence(dashes, cands, raster, covered, std, p, white=None, solid
 
     A place shows a dash where straight along the dash's heading half of it is white (or a worn
     dash's profile), or along some arc of the road paint covers nearly all of a dash's core
-    (:func:`painted_pose`, ``p.min_painted`` of the middle ``p.core_width`` of its width: worn paint or a wide patch that an arc
-    crosses says too little).  Paint on another accepted marking (``others``: zebra bars, as
-    (centre, heading, length, width)) is neither: a real dash may lie inside a bar, and a false
-    dash in a gap of the line may reach the bars of a crossing.  Without a white mask: a candidate
-    centred within the phase tolerance of the straight place.
+    (:func:`painted_pose`, ``p.min_painted`` of the middle ``p.core_width`` of its width: worn
+    paint or a wide patch that an arc crosses says too little).  A place without paint is scanned
+    where the scan covers it straight on or on some arc the road allows (:func:`_fan_scanned`).
+    Paint on another accepted marking (``others``: zebra bars, as (centre, heading, length,
+    width)) is neither: a real dash may lie inside a bar, and a false dash in a gap of the line
+    may reach the bars of a crossing; but a dash-shaped candidate of its own there (a dash split
+    from the bar it touches) is seen.  Without a white mask: a candidate centred within the phase
+    tolerance of the straight place.
 
     Parameters
     ----------
@@ -230,7 +249,12 @@ def neighbour_evidence(dashes, cands, raster, covered, std, p, white=None, solid
                                      p.min_painted, p.core_width * std.line_width)
                 if found is not None:
                     painted, centre = True, found[0]
-            if painted and _on_marking(centre, others, std):
+            # paint on a bar says nothing, unless a dash-shaped candidate of its own stands there (a
+            # dash split from the bar it touches is seen as any dash is)
+            if white is not None and not painted and not scanned:
+                scanned = _fan_scanned(raster, covered, white, d.centre, d.heading, sign * std.period, std, p, solids)
+            if painted and _on_marking(centre, others, std) and not any(
+                    k != i and np.hypot(*(c.centre - centre)) <= p.phase_tolerance for k, c in enumerate(dashes)):
                 continue
             seen += painted
             empty += scanned and not painted
