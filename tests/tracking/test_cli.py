@@ -195,3 +195,14 @@ def test_an_unknown_motion_model_is_named_as_the_option(capsys):
     assert main(["track", "a.txt", "b.txt", "--f-motion", "ctrv"]) == 2
     err = capsys.readouterr().err.strip()
     assert "argument --f-motion: invalid choice: 'ctrv' (choose from 'ca', 'ctra')" in err and len(err.splitlines()) == 1
+
+
+def test_uav_saved_detections_and_tune_from_refusals(tmp_path, capsys):
+    flight = tmp_path / "421"
+    flight.mkdir()
+    assert main(["evaluate", "tracking", "--uav", str(flight), "--detections", str(tmp_path / "det")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "--detections: no `curbside detect` output" in err and "det/421" in err and len(err.splitlines()) == 1
+    assert main(["evaluate", "tracking", "--uav", str(flight), "--tune-from", "uav"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "--tune-from needs --tune-on" in err and len(err.splitlines()) == 1

@@ -232,3 +232,21 @@ def test_uav_protocol_visible_truth(tmp_path):
     assert uav_protocol([tmp_path], cfg, filters=("kf",), detections=perfect)["truth"] == "visible"
     # the filled truth counts the unseen frames too: a tracker that reports only detections misses 2 in 3
     assert filled["kf"]["Pedestrian"]["GT"] == 40 and filled["kf"]["Pedestrian"]["FN"] == 26
+
+
+def test_uav_tunings_search_values_of_the_uav_grid_from_complete_starts():
+    import dataclasses
+
+    from curbside.evaluation.tracking import UAV_TUNING_GRID, UAV_TUNINGS, split_params, uav_tuning
+    from curbside.tracking.tracker import PRESETS
+
+    for name in UAV_TUNINGS:
+        start, grid = uav_tuning(name)
+        assert all(set(v) <= set(UAV_TUNING_GRID[k]) for k, v in grid.items())
+        assert set(grid) <= set(start)
+        tp, fp = split_params(start)  # a valid configuration
+        assert name in PRESETS and dataclasses.is_dataclass(tp)
+    from curbside.errors import ParameterError
+
+    with pytest.raises(ParameterError, match="unknown tuning"):
+        uav_tuning("kitti")

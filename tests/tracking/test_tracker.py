@@ -326,3 +326,22 @@ def test_still_gap_fills_a_long_gap_of_a_standing_object_unless_another_track_sa
     cleared = track_frames(frames, TrackerParams(**params, still_gap=0.5, gap_clearance=2.0))
     assert sorted(r.frame for r in cleared if r.track_id == cleared[0].track_id) == seen
     assert len(track_frames(frames, TrackerParams(**params, still_gap=0.5))) == 43 + 1
+
+
+def test_min_hits_0_confirms_by_sure_boxes_only():
+    # 150 unsure boxes in a row: min_hits 100 would confirm the track at its 100th; 0 never does
+    frames = _walker(list(range(150)), [0.5] * 150)
+    params = dict(confirm_score=0.8, confirm_hits=2, interpolate=False)
+    assert len(track_frames(frames, TrackerParams(**params, min_hits=100))) == 150
+    assert track_frames(frames, TrackerParams(**params, min_hits=0)) == []
+    sure = _walker(list(range(10)), [0.5] * 8 + [0.9, 0.9])
+    assert len(track_frames(sure, TrackerParams(**params, min_hits=0))) == 10  # two sure boxes confirm (and backfill)
+
+
+def test_straight_window_sets_how_much_track_the_speeds_need():
+    # detected 0.6 s before and after a 3 s gap, walking straight on: a 1 s window needs 0.5 s each side, 2 s needs 1 s
+    seen = list(range(0, 7)) + list(range(37, 44))
+    frames = _walker(seen, [0.9] * len(seen))
+    params = dict(min_hits=1, max_age=5, gate_pedestrian=2.0, max_gap_fill=5, straight_gap=1.0, stitch_gap=40)
+    assert len(track_frames(frames, TrackerParams(**params))) == 44
+    assert len(track_frames(frames, TrackerParams(**params, straight_window_s=2.0))) == len(seen)

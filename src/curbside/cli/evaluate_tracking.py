@@ -55,6 +55,9 @@ def add_parser(sub) -> None:
     parser.add_argument("--config", metavar="JSON", help="--uav: tracker parameters as a JSON object or file, or a preset name "
                         "(kitti, uav; default: the declared, KITTI-tuned ones)")
     parser.add_argument("--tune-on", metavar="DIR", nargs="+", help="--uav: also tune on these flights (other seeds) and score with that")
+    parser.add_argument("--tune-from", metavar="NAME", help="--uav --tune-on: start the tuning from this preset's recorded start "
+                        "and search its grid (uav, uav-pointrcnn: evaluation.tracking.UAV_TUNINGS; reproduces the preset); "
+                        "default: from --config over the whole UAV grid")
     parser.add_argument("--truth", dest="truth_kind", choices=("visible", "filled"), default=None,
                         help="--uav (or a UAV folder as TRUTH): visible = the boxes seen by at least --min-points points must be "
                         "reported, the frames between a track's first and last sighting are don't care (KITTI devkit style; "
@@ -67,6 +70,8 @@ def add_parser(sub) -> None:
                         help=f"--truth visible: fewest points in a box that must be reported (default {DEFAULT_MIN_POINTS})")
     parser.add_argument("--detector", choices=("baseline", "pvrcnn", "pointrcnn"),
                         help="--uav: track this detector's boxes on the flights instead of noisy truth boxes")
+    parser.add_argument("--detections", metavar="DIR", help="--uav: track the boxes a detector wrote to DIR/<flight name> "
+                        "(`curbside detect FLIGHT DIR/<flight name>`) for each --uav and --tune-on flight, instead of noisy truth")
     parser.add_argument("--work", metavar="DIR", help="--uav --detector: folder for the detector's per-frame files "
                         "(default: a temporary folder)")
     parser.add_argument("--radius", type=float, help="--uav: score only boxes within this ground distance of the sensor, m")
@@ -110,14 +115,24 @@ def _uav(args, config, ev, log) -> dict:
         raise ParameterError(f"--tune-on {shared[0]} is also scored (--uav){f' (and {len(shared) - 1} more)' if len(shared) > 1 else ''}: "
                              "tune on other flights")
 
+    grid = None
+    if args.tune_from:
+        if not args.tune_on or args.config:
+            raise ParameterError("--tune-from needs --tune-on and sets the start itself: leave --config out")
+        config, grid = ev.uav_tuning(args.tune_from)
+    if args.detections and args.detector:
+        raise ParameterError("--detections gives the boxes --detector would make: give one of them")
+
     def protocol(work):
         dets = tune = None
         if work is not None:  # the detector on the measured flights and on those tuned on
             dets = ev.detector_detections(args.uav, args.detector, work)
             tune = ev.detector_detections(args.tune_on, args.detector, work) if args.tune_on else None
+        elif args.detections:
+            dets, tune = saved_detections(args.uav, args.detections), saved_detections(args.tune_on or (), args.detections) or None
         return ev.uav_protocol(args.uav, config, tuple(args.seeds or (0, 1, 2)), fill_gaps=args.fill_gaps, radius=args.radius,
                                tune_folders=args.tune_on or (), tune_seeds=tuple(args.tune_seeds or (0,)), log=log.info, detections=dets,
-                               tune_detections=tune, truth=args.truth_kind, min_points=args.min_points)
+                               tune_detections=tune, truth=args.truth_kind, min_points=args.min_points, tune_grid=grid)
 
     if not args.detector:
         return protocol(None)
@@ -125,6 +140,32 @@ def _uav(args, config, ev, log) -> dict:
         return protocol(args.work)
     with tempfile.TemporaryDirectory(prefix="curbside_uav_dets_") as tmp:
         return protocol(tmp)
+
+
+def saved_detections(folders, root) -> dict:
+    """{flight: TrackingTable} of the boxes `curbside detect` wrote for each flight to ``root``/<flight name>.
+
+    Parameters
+    ----------
+    folders : sequence of paths
+        The flights.
+    root : path
+        The folder holding one `curbside detect` output per flight, named as the flight.
+
+    Returns
+    -------
+    dict
+    """
+    from pathlib import Path
+
+    from ..errors import InputFileError
+    from ..io.kitti_tracking import read_detection_folder
+
+    missing = [f for f in folders if not (Path(root) / Path(f).name).is_dir()]
+    if missing:
+        raise InputFileError(f"--detections: no `curbside detect` output {Path(root) / Path(missing[0]).name}; run curbside detect "
+                             f"{missing[0]} {Path(root) / Path(missing[0]).name} (one folder per flight, named as the flight)")
+    return {str(f): read_detection_folder(Path(root) / Path(f).name) for f in folders}
 
 
 def _pred_and_truth(args, ev):

@@ -460,14 +460,40 @@ TUNING_GRID = {
 # the simulated flights' blinking boxes (see read_uav_truth) call for longer coasting than KITTI
 UAV_TUNING_GRID = {**TUNING_GRID, "max_age_tentative": (1, 2, 4, 8, 16, 24, 32, 48), "max_age": (3, 5, 8, 12, 16, 30, 60, 100),
                    "output_coast": (0, 2, 5, 8, 12), "gate_growth": (0.0, 0.25, 0.5, 1.0, 2.0, 4.0),
-                   "max_gap_fill": (5, 10, 20, 1000), "f_accel_time": (0.0, 0.25, 0.5, 1.0, 2.0, 4.0),
+                   "max_gap_fill": (5, 10, 20, 30, 1000), "f_accel_time": (0.0, 0.25, 0.5, 1.0, 2.0, 4.0),
                    "hold_gate": (0.0, 0.5, 1.0, 1.5, 2.0), "stitch_gap": (0, 10, 30, 60, 100, 150, 200),
                    "high_score": (0.0, 0.4, 0.5, 0.6),
                    "confirm_score": (0.5, 0.6, 0.65, 0.7, 0.75, 0.8, 1.5), "birth_score": (0.1, 0.15, 0.2, 0.3, 0.45, 0.55, 0.65),
-                   "min_hits": (1, 2, 3, 4, 100), "confirm_hits": (1, 2, 3), "birth_score_pedestrian": (-1.0, 0.3, 0.45, 0.65),
+                   "min_hits": (0, 1, 2, 3, 4), "confirm_hits": (1, 2, 3), "birth_score_pedestrian": (-1.0, 0.3, 0.45, 0.65),
                    "straight_gap": (0.0, 1.0, 1.5, 2.0, 2.5, 3.0, 3.5, 4.0, 6.0),
                    "stitch_growth": (-1.0, 0.0, 0.25, 0.5, 0.75, 1.0, 1.25, 1.5, 2.0, 3.0),
-                   "gate_pedestrian": (0.6, 0.8, 1.0, 1.25, 1.5, 1.75, 2.0, 2.5), "f_jerk": (0.5, 2.0, 4.0, 8.0, 16.0, 32.0, 64.0)}
+                   "gate_pedestrian": (0.6, 0.8, 1.0, 1.25, 1.5, 1.75, 2.0, 2.5), "f_jerk": (0.5, 2.0, 4.0, 8.0, 16.0, 32.0, 64.0),
+                   "stitch_tentative": (0, 1, 2, 4), "still_gap": (0.0, 0.25, 0.5, 0.75, 1.0),
+                   "gap_clearance": (0.0, 2.0, 3.0, 5.0)}
+
+# The presets' own tunings, `curbside evaluate tracking --uav ... --tune-on FLIGHTS --tune-from NAME`:
+# {name: (start, grid)}, the start a flat configuration (filter fields prefixed f_), the grid a
+# subset of UAV_TUNING_GRID's values, searched in its order (coordinate descent, :func:`tune`, two passes).
+# "uav" starts from session 17's preset (fc61cfe / c4d7e60); "uav-pointrcnn" from session 17's (a9cf994).
+_UAV_S17 = {"gate_car": 4.0, "gate_pedestrian": 2.0, "min_hits": 2, "confirm_score": 0.6, "max_age_tentative": 8, "max_age": 100,
+            "output_coast": 0, "birth_score": 0.3, "interpolate": True, "gate_growth": 0.25, "max_gap_fill": 20, "hold_gate": 1.0,
+            "stitch_gap": 150, "stitch_growth": 0.5, "straight_gap": 3.0, "high_score": 0.4,
+            "f_jerk": 16.0, "f_init_velocity": 15.0, "f_accel_time": 0.25}
+_UAV_POINTRCNN_S17 = {"gate_car": 4.0, "gate_pedestrian": 0.8, "min_hits": 0, "confirm_score": 0.75, "confirm_hits": 2,
+                      "max_age_tentative": 24, "max_age": 12, "output_coast": 0, "birth_score": 0.3, "interpolate": False,
+                      "gate_growth": 2.0, "max_gap_fill": 20, "hold_gate": 0.0, "stitch_gap": 100, "high_score": 0.4,
+                      "f_jerk": 8.0, "f_init_velocity": 15.0, "f_accel_time": 0.0}
+UAV_TUNINGS = {
+    "uav": (_UAV_S17, {"stitch_tentative": (0, 1, 2), "still_gap": (0.0, 0.25, 0.5, 0.75, 1.0), "gap_clearance": (0.0, 2.0, 3.0, 5.0),
+                       "stitch_growth": (0.25, 0.5, 0.75, 1.0), "gate_pedestrian": (1.5, 2.0, 2.5), "max_gap_fill": (10, 20, 30),
+                       "straight_gap": (2.0, 3.0, 4.0), "hold_gate": (0.5, 1.0, 1.5)}),
+    "uav-pointrcnn": (_UAV_POINTRCNN_S17, {
+        "stitch_tentative": (0, 1, 2, 4), "confirm_score": (0.65, 0.7, 0.75, 0.8), "confirm_hits": (1, 2, 3),
+        "birth_score": (0.2, 0.3, 0.45), "birth_score_pedestrian": (-1.0, 0.45, 0.65), "max_age_tentative": (16, 24, 32),
+        "max_age": (8, 12, 16, 30), "gate_pedestrian": (0.6, 0.8, 1.0, 1.25), "gate_car": (3.0, 4.0),
+        "gate_growth": (1.0, 2.0, 4.0), "stitch_gap": (60, 100, 150), "interpolate": (False, True), "f_jerk": (4.0, 8.0, 16.0)}),
+}
+
 
 # where the KITTI tuning starts: the tracker's defaults before any tuning (the declared defaults
 # are now the result of tuning on all four sequences, so a re-run starts from the same place)
@@ -749,13 +775,32 @@ def detector_detections(folders, detector: str, work_dir) -> dict:
     return out
 
 
-def _tune_on_flights(folders, start: dict, seeds, detections, truth_args, log) -> dict:
-    """The configuration tuned (:func:`tune`, UAV grid) from ``start`` on the flights ``folders``, with
-    noisy truth of noise ``seeds`` or the given ``detections``; ``truth_args``: (fill_gaps, truth, min_points)."""
+def _tune_on_flights(folders, start: dict, seeds, detections, truth_args, log, grid=None) -> dict:
+    """The configuration tuned (:func:`tune`, ``grid`` or UAV_TUNING_GRID) from ``start`` on the flights ``folders``,
+    with noisy truth of noise ``seeds`` or the given ``detections``; ``truth_args``: (fill_gaps, truth, min_points)."""
     seen, truths, n_frames, dont_care = _uav_sets(folders, *truth_args)
     data = SequenceSet(truths, seeds, UAV_NOISE, sources=seen, n_frames=n_frames, detections=detections,
                        poses=_flight_poses(folders), dont_care=dont_care)
-    return tune(data, sorted(truths), start, grid=UAV_TUNING_GRID, log=log)[0]
+    return tune(data, sorted(truths), start, grid=grid or UAV_TUNING_GRID, log=log)[0]
+
+
+def uav_tuning(name: str) -> tuple[dict, dict]:
+    """(start configuration, grid) of the preset tuning ``name`` (UAV_TUNINGS), the start completed with
+    the declared defaults of the grid's other parameters.
+
+    Parameters
+    ----------
+    name : str
+        A key of UAV_TUNINGS.
+
+    Returns
+    -------
+    tuple of dict
+    """
+    if name not in UAV_TUNINGS:
+        raise ParameterError(f"unknown tuning {name!r}; use one of {', '.join(UAV_TUNINGS)}")
+    start, grid = UAV_TUNINGS[name]
+    return {**default_config(grid), **start}, grid
 
 
 def _uav_settings(folders, seeds, config: dict, truth: str, fill_gaps: int, min_points: int, radius, detections) -> dict:
@@ -769,7 +814,7 @@ def _uav_settings(folders, seeds, config: dict, truth: str, fill_gaps: int, min_
 def uav_protocol(folders, config: dict | None = None, seeds=(0, 1, 2), filters=("ukf", "ekf", "kf"),
                  fill_gaps: int = 10, radius: float | None = None, tune_folders=(), tune_seeds=(0,), log=None,
                  detections: dict | None = None, tune_detections: dict | None = None, truth: str = "visible",
-                 min_points: int = 1) -> dict:
+                 min_points: int = 1, tune_grid: dict | None = None) -> dict:
     """Simulated UAV frames scored per filter against their truth tracks.
 
     The labelled truth boxes (tracks.csv) -> noisy detections (the issue's noise, false positives spread
@@ -810,6 +855,8 @@ def uav_protocol(folders, config: dict | None = None, seeds=(0, 1, 2), filters=(
         ``visible`` (the default) or ``filled`` (tuning and scoring alike).
     min_points : int, optional
         With ``visible``: fewest points in a required truth box.
+    tune_grid : dict, optional
+        {parameter: values} the tuning searches; None: UAV_TUNING_GRID.
 
     Returns
     -------
@@ -839,7 +886,7 @@ def uav_protocol(folders, config: dict | None = None, seeds=(0, 1, 2), filters=(
     for name in filters:
         out[name] = score({**base, "filter": name})
     if tune_folders:
-        tuned = _tune_on_flights(tune_folders, base, tune_seeds, tune_detections, (fill_gaps, truth, min_points), log)
+        tuned = _tune_on_flights(tune_folders, base, tune_seeds, tune_detections, (fill_gaps, truth, min_points), log, tune_grid)
         out["tuned_on_uav"] = {"folders": [str(f) for f in tune_folders], "config": tuned,
                                "tune_seeds": list(tune_seeds) if tune_detections is None else None,
                                "ukf": score({**tuned, "filter": "ukf"})}

@@ -68,7 +68,9 @@ class TrackerParams:
                                                                "confirm a track of their own); 0: off", "range": (0, 10000),
                                                                "strict_lower": False})
     min_iou: float = field(default=0.01, metadata={"help": "smallest BEV IoU for a match with --cost iou", "range": (0, 1.0)})
-    min_hits: int = field(default=2, metadata={"help": "detections before a track is confirmed (reported)", "range": (1, 100)})
+    min_hits: int = field(default=2, metadata={"help": "detections before a track is confirmed (reported); 0: never by count "
+                                                       "alone (only confirm_hits sure detections confirm it)", "range": (0, 100),
+                                                       "strict_lower": False})
     max_age: int = field(default=5, metadata={"help": "frames a confirmed track coasts without a detection before it is deleted", "range": (0, 1000), "strict_lower": False})
     max_age_tentative: int = field(default=1, metadata={"help": "frames a tentative track may miss before it is deleted", "range": (0, 100), "strict_lower": False})
     output_coast: int = field(default=0, metadata={"help": "coasted (predicted) frames still reported after a track's last detection", "range": (0, 1000), "strict_lower": False})
@@ -96,6 +98,10 @@ class TrackerParams:
                                                              "the second after the gap keeps the straight fill within this "
                                                              "distance of a path at those velocities (it walked straight on), m; "
                                                              "0: off", "range": (0.0, 50.0), "strict_lower": False})
+    straight_window_s: float = field(default=1.0, metadata={"help": "with straight_gap: the track's speeds before and after a gap come "
+                                                                   "from its detections within this long of the gap (at least 2 "
+                                                                   "frames; on each side they must span half of it), s",
+                                                                   "range": (0.0, 100.0)})
     still_gap: float = field(default=0.0, metadata={"help": "with interpolate: a gap longer than max_gap_fill is still filled where "
                                                           "the detections either side of it lie within this distance of each "
                                                           "other (the object stood still while unseen: a parked car, a waiting "
@@ -166,11 +172,11 @@ PRESETS = {
     # pedestrian 0.670 -> 0.699). Measured once on the fresh flights (UKF, the same detector): 421-426
     # car MOTA 0.514 -> 0.536, pedestrian 0.490 -> 0.540; 431-436 car 0.528 -> 0.542, pedestrian
     # 0.764 -> 0.793. The detector's false pedestrians score high but seldom twice at the same place:
-    # a track is reported only once two of its boxes score >= 0.75 (min_hits 100: never by count
+    # a track is reported only once two of its boxes score >= 0.75 (min_hits 0: never by count
     # alone), so a box from 0.3 may start one and wait up to 24 frames for its second sure box;
     # short-lived tracks, reported only where detected; stitching keeps the ids of the many tracks a
     # missed detection ends.
-    "uav-pointrcnn": ({"gate_car": 4.0, "gate_pedestrian": 0.8, "min_hits": 100, "confirm_score": 0.75, "confirm_hits": 2,
+    "uav-pointrcnn": ({"gate_car": 4.0, "gate_pedestrian": 0.8, "min_hits": 0, "confirm_score": 0.75, "confirm_hits": 2,
                        "max_age_tentative": 24, "max_age": 12, "output_coast": 0, "birth_score": 0.3,
                        "interpolate": False, "gate_growth": 2.0, "max_gap_fill": 20, "hold_gate": 0.0, "stitch_gap": 100,
                        "high_score": 0.4},
@@ -330,7 +336,7 @@ class Tracker:
 
     def _confirm_and_report(self, frame, matched, rows, cols, scores) -> None:
         p = self.params
-        newly = (self.out_id < 0) & ((self.hits >= p.min_hits) | (self.sure_hits >= p.confirm_hits))
+        newly = (self.out_id < 0) & (((p.min_hits > 0) & (self.hits >= p.min_hits)) | (self.sure_hits >= p.confirm_hits))
         for k in np.flatnonzero(newly):
             self.out_id[k] = self._next_id
             self._id_of_key[int(self.key[k])] = self._next_id
@@ -423,11 +429,11 @@ class Tracker:
         """Per gap row (bounded by detection rows ``a`` and ``b``): whether the straight fill stays within
         ``straight_gap`` of the path the track's speeds before and after the gap imply.
 
-        The speeds come from the detections themselves (the earliest within a second before ``a``, the
-        latest within a second after ``b``), not from the filter, whose velocity at ``b`` the jump
+        The speeds come from the detections themselves (the earliest within ``straight_window_s`` before
+        ``a``, the latest within it after ``b``), not from the filter, whose velocity at ``b`` the jump
         across the gap has already pulled towards the fill's own."""
         p = self.params
-        window = max(int(round(1.0 / p.frame_period)), 2)
+        window = max(int(round(p.straight_window_s / p.frame_period)), 2)
         fd = frame[det]
         pairs, row_pair = np.unique(np.column_stack([a, b]), axis=0, return_inverse=True)
         ok = np.zeros(len(pairs), bool)
@@ -474,7 +480,7 @@ class Tracker:
         self.last_seen = np.concatenate([self.last_seen, x[:, :2]])
         self.key = np.concatenate([self.key, keys])
         # confirmed at birth: every track with min_hits 1, else (with confirm_hits 1) those of a sure detection
-        at_birth = (self.params.min_hits <= 1) | (sure & (self.params.confirm_hits <= 1))
+        at_birth = (self.params.min_hits == 1) | (sure & (self.params.confirm_hits <= 1))
         self._rows.append((np.full(n, frame), keys, at_birth, np.ones(n, bool), det_cls, x[:, :7], np.zeros((n, 3)), scores.copy()))
         for k in len(self.x) - n + np.flatnonzero(at_birth):
             self.out_id[k] = self._next_id
