@@ -76,3 +76,38 @@ def test_a_predicted_dash_on_a_solid_line_is_not_taken_for_worn_paint():
     place = rect(ORIGIN + 15.0 * u, HEADING, 3.0, 0.15)
     assert not _at(result, place, "accepted"), [(m.kind, m.reason) for m in _at(result, place, "accepted")]
     assert all(_at(result, d, "accepted") for d in dashes)
+
+
+def _lone_worn_scene(piece_beyond=False):
+    """A road scanned from 0 to 19 m: a dash at 6 m with 60 % of its paint worn off in 5 cm patches
+    (one blob of a dash's size, too ragged for the shape check) and its next dash at 18 m, cut by
+    the scan's end (1 m of it seen); ``piece_beyond``: a 1 m piece of line paint 0.4 m past the worn
+    dash's end, as a worn edge line broken into pieces shows."""
+    xy, z, u, v = road(length=19.0, width=2.0, heading=HEADING)
+    worn = rect(ORIGIN + 6.0 * u, HEADING, 3.0, 0.15)
+    polys = [rect(ORIGIN + 18.0 * u, HEADING, 3.0, 0.15)]
+    if piece_beyond:
+        polys.append(rect(ORIGIN + 8.4 * u, HEADING, 1.0, 0.15))
+    cloud = painted_cloud(xy, z, polys)
+    rng = np.random.default_rng(3)
+    a, b = (xy - ORIGIN) @ u, (xy - ORIGIN) @ v
+    cell = np.floor(a / 0.05).astype(np.int64) * 1000 + np.floor(b / 0.05).astype(np.int64)
+    keys, inverse = np.unique(cell, return_inverse=True)
+    on = inside(xy, worn) & (rng.uniform(size=len(keys)) >= 0.6)[inverse.ravel()]
+    rgb = cloud["rgb"].astype(np.float64)
+    rgb[on] = np.array([242, 242, 238]) * 257 * rng.normal(1.0, 0.03, (on.sum(), 3))
+    cloud["rgb"] = np.clip(rgb, 0, 65535).astype(np.uint16)
+    return cloud, worn
+
+
+def test_a_worn_dash_whose_next_dash_the_scan_cuts_is_accepted():
+    # no whole dash in the scan makes a line to predict it, but it shows a worn dash's paint, bare
+    # road beyond both ends and a dash (partly seen) one period on
+    cloud, worn = _lone_worn_scene()
+    assert not _at(extract_markings(cloud, MarkingParams(accept_worn=False)), worn, "accepted")
+    (dash,) = _at(extract_markings(cloud), worn, "accepted")
+    assert dash.kind == "dash" and "worn" in dash.reason
+    assert np.hypot(*(dash.centroid[:2] - worn.mean(axis=0))) < 0.2
+    # paint continuing past its end (a worn edge line's next piece) is no dash's gap
+    cloud, worn = _lone_worn_scene(piece_beyond=True)
+    assert not _at(extract_markings(cloud), worn, "accepted")

@@ -88,6 +88,9 @@ class MarkingParams:
                                    "line across bars with gaps between them, or a lone patch, leaves bare stretches)",
                              (0, 1.0))
     worn_bin_length: float = _f(0.3, "worn dash: length of the stretches checked along it, m", (0, 3.0))
+    worn_gap_length: float = _f(1.5, "a worn dash no other dash's line predicts: bare road (neighbour_max_bare) from "
+                                     "worn_bin_length to this far beyond each end, m (a worn edge line continues "
+                                     "there)", (0, 20.0))
     min_coverage: float = _f(0.8, "a missing dash is predicted only where the scan covers this share of it",
                              (0, 1.0))
     # The thresholds below were set on dev seeds 1-3, 11-21, 61-69 (sessions 15-17): the fused split, and the

@@ -249,20 +249,73 @@ def classify_candidates(cands: list[Candidate], raster, covered, p: MarkingParam
     status = {}
     for k, i in enumerate(dash_idx):
         status[i] = ("accepted", "") if verdict[k][0] else ("rejected", verdict[k][1])
+    accepted_dashes = [cands[dash_idx[k]] for k in range(len(dash_idx)) if verdict[k][0]]
+    worn = _lone_worn(cands, kinds, raster, covered, white, accepted_dashes, solids, bars, std, p)
+    for i in worn:
+        status[i] = ("accepted", "worn paint along the whole dash, bare road beyond its ends and a dash one "
+                                 "period away")
+        kinds[i] = ("dash", "")
     for k, i in enumerate(zebra_idx):
         status[i] = ("accepted", "zebra bar") if zebra_ok[k] else ("rejected", "a lone bar: no zebra row")
     out = []
     for i, (c, (kind, reason)) in enumerate(zip(cands, kinds)):
         st, why = status.get(i, ("accepted", "") if not reason else ("rejected", reason))
         out.append(_marking(c, raster, "other" if kind == "zebra" else kind, st, source, why))
-    accepted_dashes = [cands[dash_idx[k]] for k in range(len(dash_idx)) if verdict[k][0]]
-    dash_lines = [[cands[dash_idx[k]] for k in g] for g in lines]
+    accepted_dashes += [cands[i] for i in worn]
+    dash_lines = [[cands[dash_idx[k]] for k in g] for g in lines] + [[cands[i]] for i in worn]
     out += _missing_markings(dash_lines, raster, covered, accepted_dashes, std, p, source, white, solids)
     # a worn candidate of its own (observed corners) first; the pattern's rectangle where none is
     out = _confirm_worn(out, std, p)
     if white is not None:
         out = _confirm_painted(out, raster, white, std, p)
     return out
+
+
+def _lone_worn(cands, kinds, raster, covered, white, accepted, solids, bars, std, p: MarkingParams) -> list[int]:
+    """Indices of worn dashes the pattern check never saw: candidates of a dash's length and width
+    refused only as not rectangular (worn paint), not cut by the scan, whose rectangle shows a worn
+    dash's paint (``worn_min_paint``, ``worn_min_bin``), with bare road beyond both ends (the
+    standard's gap: a worn edge line's pieces continue there), a dash one period away along the
+    road and no scanned bare place there (:func:`~curbside.markings.neighbours.neighbour_evidence`),
+    on no solid line or zebra bar and off no accepted dash line.  :func:`_confirm_worn` accepts
+    such a candidate only where another dash's line predicts it; this one's line may have no other
+    whole dash in the scan (its next one cut by the scan's end)."""
+    from .neighbours import _on_marking
+    from .pattern import _conflicts
+
+    if white is None or not p.accept_worn:
+        return []
+    worn = [i for i, (k, r) in enumerate(kinds)
+            if k == "other" and r.startswith("not rectangular") and not cands[i].truncated
+            and not cands[i].piece_of_long_line and abs(cands[i].length - std.dash_length) <= p.length_tolerance
+            and abs(cands[i].width - std.line_width) <= p.width_tolerance]
+    worn = [i for i in worn if _worn_profile(raster, white, covered, cands[i], std, p)
+            and not on_line(cands[i].centre, solids, std) and not _on_marking(cands[i].centre, bars, std)
+            and not any(_conflicts(a, cands[i], std, p) or _conflicts(cands[i], a, std, p) for a in accepted)]
+    evidence = neighbour_evidence([cands[i] for i in worn], cands, raster, covered, std, p, white, solids, bars)
+    return [i for k, i in enumerate(worn) if evidence(k)[0] == 0 and evidence(k)[1] >= 1]
+
+
+def _worn_profile(raster, white, covered, c: Candidate, std, p: MarkingParams) -> bool:
+    """Worn paint along the whole of ``c``'s dash rectangle and bare road beyond each scanned end
+    (``worn_bin_length`` to ``worn_gap_length`` past it: at most ``neighbour_max_bare`` white)."""
+    _, share, weakest = paint_profile(raster, white, c.centre, c.heading, std, p.worn_bin_length)
+    if share < p.worn_min_paint or weakest < p.worn_min_bin:
+        return False
+    u = np.array([np.cos(c.heading), np.sin(c.heading)])
+    reach = p.worn_gap_length - p.worn_bin_length
+    ends = 0
+    for sign in (-1.0, 1.0):
+        centre = c.centre + sign * (std.dash_length / 2 + p.worn_bin_length + reach / 2) * u
+        px, inside = rect_samples(raster, centre, c.heading, reach, std.line_width)
+        px = px[inside]
+        on = covered[px[:, 1], px[:, 0]]
+        if on.mean() < p.neighbour_min_seen if len(on) else True:
+            continue  # the scan does not show this end's gap
+        if white[px[on, 1], px[on, 0]].astype(bool).mean() > p.neighbour_max_bare:
+            return False
+        ends += 1
+    return ends >= 1
 
 
 def _pattern_paint(raster, white, centre, heading, std, p: MarkingParams, solids=()) -> str | None:
