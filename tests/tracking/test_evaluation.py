@@ -120,6 +120,8 @@ def test_tuning_never_worsens_the_objective():
     assert set(best) == set(start)
     lines = []  # a grid entry the start leaves to the declared default is logged as such when it never wins
     tune(data, ["a"], start, grid={"max_gap_fill": (1000,)}, passes=1, log=lines.append)
+    coupled, _ = tune(data, ["a"], start, grid={"min_hits+output_coast": ((2, 1), (4, 0))}, passes=1)
+    assert (coupled["min_hits"], coupled["output_coast"]) in ((2, 1), (4, 0))
     assert lines and "max_gap_fill = " in lines[0]
 
 
@@ -242,8 +244,11 @@ def test_uav_tunings_search_values_of_the_uav_grid_from_complete_starts():
 
     for name in UAV_TUNINGS:
         start, grid = uav_tuning(name)
-        assert all(set(v) <= set(UAV_TUNING_GRID[k]) for k, v in grid.items())
-        assert set(grid) <= set(start)
+        for key, values in grid.items():
+            names = key.split("+")
+            for v in values:
+                assert all(x in UAV_TUNING_GRID[n] for n, x in zip(names, v if len(names) > 1 else (v,))), (key, v)
+            assert set(names) <= set(start)
         tp, fp = split_params(start)  # a valid configuration
         assert name in PRESETS and dataclasses.is_dataclass(tp)
     from curbside.errors import ParameterError

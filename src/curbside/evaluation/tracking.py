@@ -473,7 +473,8 @@ UAV_TUNING_GRID = {**TUNING_GRID, "max_age_tentative": (1, 2, 4, 8, 16, 24, 32, 
 
 # The presets' own tunings, `curbside evaluate tracking --uav ... --tune-on FLIGHTS --tune-from NAME`:
 # {name: (start, grid)}, the start a flat configuration (filter fields prefixed f_), the grid a
-# subset of UAV_TUNING_GRID's values, searched in its order (coordinate descent, :func:`tune`, two passes).
+# subset of UAV_TUNING_GRID's values (a key "a+b" tries the pairs of values together), searched in its
+# order (coordinate descent, :func:`tune`, two passes).
 # "uav" starts from session 17's preset (fc61cfe / c4d7e60); "uav-pointrcnn" from session 17's (a9cf994).
 _UAV_S17 = {"gate_car": 4.0, "gate_pedestrian": 2.0, "min_hits": 2, "confirm_score": 0.6, "max_age_tentative": 8, "max_age": 100,
             "output_coast": 0, "birth_score": 0.3, "interpolate": True, "gate_growth": 0.25, "max_gap_fill": 20, "hold_gate": 1.0,
@@ -484,9 +485,12 @@ _UAV_POINTRCNN_S17 = {"gate_car": 4.0, "gate_pedestrian": 0.8, "min_hits": 0, "c
                       "gate_growth": 2.0, "max_gap_fill": 20, "hold_gate": 0.0, "stitch_gap": 100, "high_score": 0.4,
                       "f_jerk": 8.0, "f_init_velocity": 15.0, "f_accel_time": 0.0}
 UAV_TUNINGS = {
-    "uav": (_UAV_S17, {"stitch_tentative": (0, 1, 2), "still_gap": (0.0, 0.25, 0.5, 0.75, 1.0), "gap_clearance": (0.0, 2.0, 3.0, 5.0),
-                       "stitch_growth": (0.25, 0.5, 0.75, 1.0), "gate_pedestrian": (1.5, 2.0, 2.5), "max_gap_fill": (10, 20, 30),
-                       "straight_gap": (2.0, 3.0, 4.0), "hold_gate": (0.5, 1.0, 1.5)}),
+    "uav": (_UAV_S17, {"stitch_tentative": (0, 1, 2),
+                       # a still fill is guarded by gap_clearance (alone each does little or harm: tuned together)
+                       "still_gap+gap_clearance": ((0.0, 0.0), (0.25, 3.0), (0.5, 2.0), (0.5, 3.0), (0.5, 5.0), (0.75, 3.0),
+                                                   (1.0, 3.0)),
+                       "stitch_growth": (0.25, 0.5, 0.75), "straight_gap": (2.0, 3.0, 4.0), "hold_gate": (0.5, 1.0, 1.5),
+                       "gate_pedestrian": (1.5, 2.0, 2.5)}),
     "uav-pointrcnn": (_UAV_POINTRCNN_S17, {
         "stitch_tentative": (0, 1, 2, 4), "confirm_score": (0.65, 0.7, 0.75, 0.8), "confirm_hits": (1, 2, 3),
         "birth_score": (0.2, 0.3, 0.45), "birth_score_pedestrian": (-1.0, 0.45, 0.65), "max_age_tentative": (16, 24, 32),
@@ -580,7 +584,8 @@ def tune(data: SequenceSet, seqs, start: dict, grid: dict | None = None, passes:
     start : dict
         The configuration the descent starts from.
     grid : dict, optional
-        {parameter: values tried}; None: TUNING_GRID.
+        {parameter: values tried}; None: TUNING_GRID. A key ``"a+b"`` couples parameters: its values are
+        tuples, tried together (one guards the other, so neither moves alone).
     passes : int, optional
         Most sweeps over the grid (stops early after one that improves nothing).
     log : callable, optional
@@ -597,15 +602,17 @@ def tune(data: SequenceSet, seqs, start: dict, grid: dict | None = None, passes:
     for _ in range(passes):
         improved = False
         for name, values in grid.items():
+            names = name.split("+")  # "a+b": coupled parameters, each value a tuple tried together
             for v in values:
-                if best.get(name) == v:
+                trial = {**best, **dict(zip(names, v if len(names) > 1 else (v,)))}
+                if trial == best:
                     continue
-                trial = {**best, name: v}
                 score = data.objective(trial, seqs)
                 if score > best_score + 1e-9:
                     best, best_score, improved = trial, score, True
             if log:
-                log(f"tuned on {','.join(seqs)}: {name} = {best.get(name, 'default')} (objective {best_score:.4f})")
+                log(f"tuned on {','.join(seqs)}: {name} = {'+'.join(str(best.get(n, 'default')) for n in names)} "
+                    f"(objective {best_score:.4f})")
         if not improved:
             break
     return best, best_score
@@ -620,7 +627,7 @@ def default_config(grid: dict | None = None) -> dict:
 
     defaults = {f.name: f.default for f in dataclasses.fields(TrackerParams)}
     defaults.update({"f_" + f.name: f.default for f in dataclasses.fields(FilterParams)})
-    return {k: defaults[k] for k in (grid or TUNING_GRID)}
+    return {k: defaults[k] for key in (grid or TUNING_GRID) for k in key.split("+")}
 
 
 def read_kitti_sequences(label_dir, names=None) -> dict:
