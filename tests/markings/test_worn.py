@@ -111,3 +111,24 @@ def test_a_worn_dash_whose_next_dash_the_scan_cuts_is_accepted():
     # paint continuing past its end (a worn edge line's next piece) is no dash's gap
     cloud, worn = _lone_worn_scene(piece_beyond=True)
     assert not _at(extract_markings(cloud), worn, "accepted")
+
+
+def test_a_worn_dash_shortened_by_its_worn_end_takes_the_standards_rectangle():
+    from curbside.markings import Marking
+    from curbside.markings.params import STANDARDS
+    from curbside.markings.pipeline import _placed_worn
+
+    std = STANDARDS["nl"]
+    u = np.array([np.cos(HEADING), np.sin(HEADING)])
+    # the paint left runs 2.6 m (its front 0.4 m worn off): the true dash starts at its rear end
+    blob = np.column_stack([rect(ORIGIN + 1.3 * u, HEADING, 2.6, 0.13), np.full(4, 2.0)])
+    m = Marking(blob, np.array([*(ORIGIN + 1.3 * u), 2.0]), 2.6, 0.13, HEADING, "other", "rejected", "rgb")
+    # the pattern puts the dash 0.25 m further on than the paint allows: held at the paint's rear end
+    placed = _placed_worn(m, ORIGIN + 1.75 * u, std)
+    assert placed.length == 3.0 and placed.width == std.line_width
+    assert np.allclose(placed.centroid[:2], ORIGIN + 1.5 * u)
+    truth = rect(ORIGIN + 1.5 * u, HEADING, 3.0, 0.15)
+    assert np.abs(np.sort(placed.corners[:, :2], axis=0) - np.sort(truth, axis=0)).max() < 1e-9
+    assert np.allclose(placed.corners[:, 2], 2.0)
+    # the rear corners are where the paint ends; the front ones lie past the worn end
+    assert placed.painted_corners.tolist() == [True, False, False, True]

@@ -365,9 +365,38 @@ def _confirm_worn(markings: list[Marking], std, p: MarkingParams) -> list[Markin
             if d <= best_d:
                 best, best_d = k, d
         if best is not None:
-            out[best] = out[best].with_status("accepted", "worn paint, confirmed by the dash pattern", kind="dash")
+            worn = _placed_worn(out[best], miss.centroid[:2], std)
+            out[best] = worn.with_status("accepted", "worn paint, confirmed by the dash pattern", kind="dash")
             out.remove(miss)
     return out
+
+
+def _placed_worn(m: Marking, predicted, std) -> Marking:
+    """A worn dash's rectangle: the standard's length and width along the worn paint's axis, where
+    the pattern puts it (``predicted``) as far as the paint allows (the rectangle holds all of it).
+    Paint worn off an end shortens the blob's own rectangle and moves its centre (0.35 m short on
+    dev seed 70); the dash is the standard's size all the same."""
+    from dataclasses import replace
+
+    if m.length >= std.dash_length:
+        return m
+    u = np.array([np.cos(m.heading), np.sin(m.heading)])
+    v = np.array([-u[1], u[0]])
+    slack = (std.dash_length - m.length) / 2
+    along = float(np.clip((np.asarray(predicted) - m.centroid[:2]) @ u, -slack, slack))
+    centre = m.centroid[:2] + along * u
+    hl, hw = std.dash_length / 2, std.line_width / 2
+    xy = np.array([centre - hl * u - hw * v, centre + hl * u - hw * v, centre + hl * u + hw * v, centre - hl * u + hw * v])
+    # heights from the plane through the old corners
+    a = np.column_stack([m.corners[:, :2] - m.centroid[:2], np.ones(4)])
+    coef, *_ = np.linalg.lstsq(a, m.corners[:, 2], rcond=None)
+    z = np.column_stack([xy - m.centroid[:2], np.ones(4)]) @ coef
+    zc = float(np.array([*(centre - m.centroid[:2]), 1.0]) @ coef)
+    # an end is a painted one only where the paint reaches it (the rectangle did not move past it)
+    ends = np.array([along - hl >= -m.length / 2 - 0.02, along + hl <= m.length / 2 + 0.02])
+    painted = np.asarray(m.painted_corners, dtype=bool) & ends[[0, 1, 1, 0]]
+    return replace(m, corners=np.column_stack([xy, z]), centroid=np.array([*centre, zc]), length=std.dash_length,
+                   width=std.line_width, painted_corners=painted)
 
 
 def extract_markings(cloud, params: MarkingParams | None = None) -> MarkingResult:
