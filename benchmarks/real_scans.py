@@ -52,12 +52,37 @@ OBJECTS = (("pole", L.POLE), ("wall", L.WALL), ("trunk", L.TRUNK), ("vehicle", L
 
 
 def sequences(data: Path) -> dict[str, list[Path]]:
+    """The scans of each sequence under ``data/sequences`` that has a ``velodyne`` folder.
+
+    Parameters
+    ----------
+    data : Path
+        A SemanticKITTI folder.
+
+    Returns
+    -------
+    dict of str to list of Path
+        Sequence name to its ``.bin`` scans, in order.
+    """
     seqs = sorted(p for p in (data / "sequences").iterdir() if (p / "velodyne").is_dir())
     return {p.name: expand_scans([p]) for p in seqs}
 
 
 def score(pred_codes_and_labels, truth) -> dict:
-    """Road/sidewalk IoU (PointCounts) and object recall/precision over a sequence's scans."""
+    """Road/sidewalk IoU (PointCounts) and object recall/precision over a sequence's scans.
+
+    Parameters
+    ----------
+    pred_codes_and_labels : list of (codes, labels)
+        Per scan, the predicted curbside codes and class indices of every point.
+    truth : list of (raw, labels)
+        Per scan, the SemanticKITTI ids and their class indices (:func:`truth_of`).
+
+    Returns
+    -------
+    dict
+        The table's columns (COLUMNS) and the sidewalk truth / predicted point counts.
+    """
     counts = PointCounts("semantickitti")
     tp = {n: [0, 0, 0] for n, _ in OBJECTS}  # tp, truth, predicted
     for (codes, labels), (raw, truth_labels) in zip(pred_codes_and_labels, truth):
@@ -79,12 +104,34 @@ def score(pred_codes_and_labels, truth) -> dict:
 
 
 def truth_of(path: Path):
+    """(SemanticKITTI ids, class indices) of every point of a scan, from its ``.label`` file.
+
+    Parameters
+    ----------
+    path : Path
+        The scan's ``velodyne/*.bin``.
+
+    Returns
+    -------
+    raw : (n,) int64 array
+    labels : (n,) uint8 array
+    """
     raw = np.fromfile(path.parent.parent / "labels" / f"{path.stem}.label", dtype=np.uint32) & 0xFFFF
     return raw.astype(np.int64), L.from_semantickitti(raw)
 
 
 def paper_predictions(files: list[Path]):
-    """(codes, class indices) of the paper's split on each scan; objects are not its output (other)."""
+    """(codes, class indices) of the paper's split on each scan; objects are not its output (other).
+
+    Parameters
+    ----------
+    files : list of Path
+        KITTI scans.
+
+    Returns
+    -------
+    list of (codes, labels)
+    """
     from curbside.roads import ride
     from curbside.roads.split import split_frame
 
@@ -99,7 +146,23 @@ def paper_predictions(files: list[Path]):
 
 def learned_predictions(model, scans, smooth: SmoothParams | None = None, probas=None):
     """(codes, class indices) per point of each scan; ``smooth``: smooth the voxel probabilities
-    first; ``probas``: the model's voxel probabilities of each scan, where already computed."""
+    first; ``probas``: the model's voxel probabilities of each scan, where already computed.
+
+    Parameters
+    ----------
+    model : SemanticModel
+        The fitted model.
+    scans : list of LabelledScan
+        The scans, with their features.
+    smooth : SmoothParams, optional
+        The smoothing; None: each voxel's most probable class.
+    probas : list of arrays, optional
+        Each scan's voxel probabilities.
+
+    Returns
+    -------
+    list of (codes, labels)
+    """
     out = []
     height_column = model.feature_names.index("height_above_ground")
     for k, s in enumerate(scans):
@@ -114,6 +177,15 @@ COLUMNS = ("road_iou", "sidewalk_iou") + tuple(f"{n}_{m}" for n, _ in OBJECTS fo
 
 
 def print_table(title: str, rows: dict[str, dict]) -> None:
+    """Print one design's table (a row per sequence, then the mean) and add the mean row to ``rows``.
+
+    Parameters
+    ----------
+    title : str
+        The table's heading.
+    rows : dict of str to dict
+        Per sequence, :func:`score`'s columns; gains a ``"mean"`` row.
+    """
     print(f"\n{title}")
     head = ["seq"] + [c.replace("_recall", " R").replace("_precision", " P").replace("_iou", " IoU") for c in COLUMNS]
     print(" | ".join(f"{h:>10s}" for h in head))
@@ -131,6 +203,18 @@ def print_table(title: str, rows: dict[str, dict]) -> None:
 
 
 def main(argv=None) -> int:
+    """Print (and with --json write) the leave-one-sequence-out tables of the designs asked for.
+
+    Parameters
+    ----------
+    argv : list of str, optional
+        The command line; None: ``sys.argv``.
+
+    Returns
+    -------
+    int
+        Exit status.
+    """
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--data", type=Path, default=DATA, help="SemanticKITTI folder with sequences/")
     ap.add_argument("--sim", type=Path, nargs="*", default=[], help="simulated ride folders (or a folder of them) added to every training set")
@@ -230,7 +314,26 @@ def run_design(design, args, scans_of, truth, cache) -> dict:
     model of its design without the suffix (one fit serves both) with each SMOOTH_GRID setting, and
     takes for each held-out sequence the setting with the best mean of the table's columns over
     the other held-out sequences (with --folds naming fewer than 3: SmoothParams' defaults).
-    ``scans_of(feature parameters)`` gives (real scans by sequence, simulated scans)."""
+    ``scans_of(feature parameters)`` gives (real scans by sequence, simulated scans).
+
+    Parameters
+    ----------
+    design : str
+        A design name (:func:`_design`).
+    args : argparse.Namespace
+        The command line.
+    scans_of : callable
+        FeatureParams -> (real scans by sequence, simulated scans).
+    truth : dict
+        Per sequence, :func:`truth_of` of each scan.
+    cache : dict
+        Fitted first stages and models, shared between designs.
+
+    Returns
+    -------
+    dict
+        Per held-out sequence, :func:`score`'s columns, and the mean row.
+    """
     params, with_sim, smooth, context, fparams = _design(design, args)
     scans, sim = scans_of(fparams)
     extra = sim if with_sim else []
@@ -283,7 +386,20 @@ def _table_mean(rows: dict, folds) -> float:
 
 def choose_per_fold(by_setting: dict) -> tuple[dict, dict]:
     """(rows, chosen setting per fold): each held-out sequence scored with the setting whose mean of
-    the table's columns over the other folds is best (the only setting, where there is one)."""
+    the table's columns over the other folds is best (the only setting, where there is one).
+
+    Parameters
+    ----------
+    by_setting : dict
+        Setting name -> held-out sequence -> :func:`score`'s columns.
+
+    Returns
+    -------
+    rows : dict
+        Held-out sequence -> its scores under the chosen setting.
+    chosen : dict
+        Held-out sequence -> the setting's name.
+    """
     names = list(by_setting)
     folds = list(by_setting[names[0]])
     rows, chosen = {}, {}
@@ -313,7 +429,20 @@ def _numpy_eigen_features(points, knn, workers=2, idx=None):
 
 def speed(path: Path, repeats: int = 5) -> int:
     """Median seconds (wall and CPU, all threads) of classify() on one scan, with curbside's kernel and
-    with the numpy peer, and the median CPU seconds of each stage."""
+    with the numpy peer, and the median CPU seconds of each stage.
+
+    Parameters
+    ----------
+    path : Path
+        A KITTI scan.
+    repeats : int, optional
+        Runs per timing.
+
+    Returns
+    -------
+    int
+        Exit status (0).
+    """
     from curbside.io.kitti import read_bin
     from curbside.semantic import _intensity, classify, features, load_model
     from curbside.semantic.context import stage_two_inputs
@@ -362,6 +491,23 @@ def speed(path: Path, repeats: int = 5) -> int:
 
 
 def sim_scans(folders, frames, cache, fparams):
+    """Labelled scans of the simulated rides' frames ``frames``.
+
+    Parameters
+    ----------
+    folders : list of Path
+        Ride folders, or folders of them.
+    frames : list of int
+        Frame numbers taken from each ride.
+    cache : Path
+        The feature cache.
+    fparams : FeatureParams
+        The features.
+
+    Returns
+    -------
+    list of LabelledScan
+    """
     files = []
     for folder in folders:
         rides = [folder] if (folder / "velodyne").is_dir() else sorted(p for p in folder.iterdir() if (p / "velodyne").is_dir())

@@ -171,3 +171,17 @@ def test_a_bagging_ensemble_is_left_to_scikit_learn():
     assert compiled_forest(bag) is None
     proba = estimator_proba(bag, X, "rf")
     assert np.allclose(proba[:, bag.classes_], bag.predict_proba(X)) and np.allclose(proba.sum(axis=1), 1)
+
+
+def test_nan_as_minus_one_is_nan_to_num():
+    from curbside.semantic.model import nan_as_minus_one
+
+    rng = np.random.default_rng(5)
+    for dtype in (np.float32, np.float64):
+        X = rng.normal(size=(500, 20)).astype(dtype)
+        assert nan_as_minus_one(X) is X  # all finite: no copy
+        X[rng.random(X.shape) < 0.05] = np.nan
+        X[0, :3] = [np.inf, -np.inf, np.nan]
+        out = nan_as_minus_one(X)
+        assert out.dtype == dtype and np.array_equal(out, np.nan_to_num(X, nan=-1.0))
+        assert np.isnan(X[0, 2])  # the input is left as it was

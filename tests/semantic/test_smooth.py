@@ -88,6 +88,24 @@ def test_the_kernel_is_the_mean_field_update():
     np.testing.assert_allclose(smooth_proba(xyz, proba, params), q, atol=1e-12)
 
 
+def test_threads_give_the_serial_kernels_result_bit_for_bit():
+    """Each iteration's rows split over threads (in_row_chunks) sum in the serial kernel's order."""
+    from curbside.semantic._kernels import mean_field, mean_field_threads
+
+    rng = np.random.default_rng(4)
+    m, k = 25000, 12  # over twice PARALLEL_MIN_POINTS: two threads each take a chunk
+    idx = rng.integers(0, m, (m, k)).astype(np.int64)
+    w = rng.random((m, k)) * (rng.random((m, k)) > 0.1)
+    w /= np.maximum(w.sum(axis=1, keepdims=True), 1e-9)
+    proba = rng.dirichlet(np.ones(L.N_CLASSES), m)
+    unary = np.log(proba)
+    serial = mean_field(idx, w, unary, proba, 4.0, 5)
+    for threads in (1, 2, 3):
+        assert np.array_equal(mean_field_threads(idx, w, unary, proba, 4.0, 5, threads), serial)
+    xyz = rng.uniform(0, 30, (m, 3)) * [1, 1, 0.01]
+    assert np.array_equal(smooth_proba(xyz, proba[:, :], SmoothParams(), 2), smooth_proba(xyz, proba, SmoothParams(), 1))
+
+
 def test_all_classes_mends_a_wall_and_keeps_its_rows_apart():
     """With every class smoothed (the default), a stray vegetation voxel in a wall (a vertical
     plane of voxels every 0.2 m) becomes wall, pulled by the voxels beside it at its height."""

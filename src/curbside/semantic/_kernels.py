@@ -373,6 +373,71 @@ def mean_field(idx, w, unary, proba, weight, iterations):
     return q
 
 
+@numba.njit(cache=True, nogil=True)
+def mean_field_rows(idx, w, unary, q, weight, new, lo, hi):
+    """One mean-field iteration of :func:`mean_field` for rows ``lo:hi``: ``new[i]`` from ``q``
+    (serial, GIL released: :func:`in_row_chunks` runs row chunks on threads; every row's sums run
+    in :func:`mean_field`'s order, so the result is the same bit for bit).
+
+    Parameters
+    ----------
+    idx, w, unary, weight
+        As in :func:`mean_field`.
+    q : (m, C) array
+        The current probabilities.
+    new : (m, C) array
+        Written at rows ``lo:hi``.
+    lo, hi : int
+        The rows.
+    """
+    k = idx.shape[1]
+    n_classes = unary.shape[1]
+    logits = np.empty(n_classes)
+    for i in range(lo, hi):
+        for c in range(n_classes):
+            logits[c] = 0.0
+        for j in range(k):
+            wij = w[i, j]
+            if wij == 0.0:
+                continue
+            row = idx[i, j]
+            for c in range(n_classes):
+                logits[c] += wij * q[row, c]
+        top = -np.inf
+        for c in range(n_classes):
+            logits[c] = unary[i, c] + weight * logits[c]
+            top = max(top, logits[c])
+        total = 0.0
+        for c in range(n_classes):
+            logits[c] = np.exp(logits[c] - top)
+            total += logits[c]
+        for c in range(n_classes):
+            new[i, c] = logits[c] / total
+
+
+def mean_field_threads(idx, w, unary, proba, weight: float, iterations: int, threads: int = 1) -> np.ndarray:
+    """:func:`mean_field` with each iteration's rows split over ``threads`` threads
+    (:func:`in_row_chunks`); the same result bit for bit.
+
+    Parameters
+    ----------
+    idx, w, unary, proba, weight, iterations
+        As in :func:`mean_field`.
+    threads : int, optional
+        Threads.
+
+    Returns
+    -------
+    (m, C) array
+    """
+    q = np.array(proba, dtype=np.float64)
+    new = np.empty_like(q)
+    for _ in range(int(iterations)):
+        in_row_chunks(mean_field_rows, len(q), threads, idx, w, unary, q, float(weight), new)
+        q, new = new, q
+    return q
+
+
 @numba.njit(cache=True, inline="always")
 def _heap_push(keys, nodes, size, key, node):
     i = size

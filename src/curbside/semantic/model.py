@@ -207,7 +207,7 @@ def estimator_proba(estimator, X: np.ndarray, method: str, threads: int = 1) -> 
     """
     X = np.asarray(X, dtype=np.float32)
     if method == "rf":
-        X = np.nan_to_num(X, nan=-1.0)  # the forest takes no NaN (no intensity)
+        X = nan_as_minus_one(X)  # the forest takes no NaN (no intensity)
     compiled = compiled_forest(estimator)
     if compiled is not None:
         proba = compiled.predict_proba(X, threads)
@@ -219,6 +219,31 @@ def estimator_proba(estimator, X: np.ndarray, method: str, threads: int = 1) -> 
     full = np.zeros((len(X), N_CLASSES))
     full[:, np.asarray(estimator.classes_, dtype=np.int64)] = proba
     return full
+
+
+def nan_as_minus_one(X: np.ndarray) -> np.ndarray:
+    """``np.nan_to_num(X, nan=-1.0)``: NaN -1, +inf and -inf the largest and smallest finite value
+    of ``X``'s dtype; the same array where every value is finite (no copy). A single finiteness
+    pass: nan_to_num's isnan, isposinf and isneginf passes over a scan's rows took about 20 ms each.
+
+    Parameters
+    ----------
+    X : float array
+        Feature rows.
+
+    Returns
+    -------
+    float array
+        Of ``X``'s dtype and shape.
+    """
+    bad = ~np.isfinite(X)
+    if not bad.any():
+        return X
+    X = X.copy()
+    values = X[bad]
+    big = np.finfo(X.dtype).max
+    X[bad] = np.where(np.isnan(values), -1.0, np.where(values > 0, big, -big))
+    return X
 
 
 @dataclass(frozen=True)

@@ -94,7 +94,7 @@ def smooth_proba(centroids: np.ndarray, proba: np.ndarray, params: SmoothParams 
     params : SmoothParams
         Graph and strength of the smoothing.
     workers : int
-        Threads of the neighbour search.
+        Threads of the neighbour search and of the mean-field iterations.
     neighbours : (m, params.knn) int array, optional
         Each voxel's nearest other voxels, nearest first, where already searched.
 
@@ -111,9 +111,9 @@ def smooth_proba(centroids: np.ndarray, proba: np.ndarray, params: SmoothParams 
     norm[norm == 0] = 1.0
     w = w / norm  # neighbours' message: their weighted mean distribution
     unary = np.log(np.clip(proba, 1e-6, 1.0))
-    from ._kernels import mean_field  # numba: compiled (and cached) on first use
+    from ._kernels import mean_field_threads  # numba: compiled (and cached) on first use
 
-    return mean_field(idx.astype(np.int64), w, unary, proba, float(params.weight), int(params.iterations))
+    return mean_field_threads(idx.astype(np.int64), w, unary, proba, float(params.weight), int(params.iterations), workers)
 
 
 def smooth_labels(centroids: np.ndarray, proba: np.ndarray, params: SmoothParams = SmoothParams(),
