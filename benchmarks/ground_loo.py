@@ -20,6 +20,14 @@ simulated VLP-16 frames).
     python benchmarks/ground_loo.py --variants        (also runs --low-outliers)
     python benchmarks/ground_loo.py --low-outliers
     python benchmarks/ground_loo.py --tiled           (the tiled runs' fallback, through the tile engine)
+    python benchmarks/ground_loo.py --steepness [--cache FILE.npz]  (the shipped airborne protocol)
+
+``--steepness`` scores the shipped airborne SMRF: its slope is a factor of the sample's measured
+terrain steepness (curbside.ground.smrf.terrain_steepness), with the terrain-segment test; the
+factor, terrain slope, gradient, link and edge are all chosen per fold, over SEGMENT_GRID's link and
+edge (2, 2.5, 3 spacings, chosen apart) and then with link = edge over 2-6 spacings (the shipped
+protocol: every fold's choice inside the grid); the setting best on all five is scored on the AHN
+tile, which no fold sees.
 
 ``--segments`` scores SMRF's terrain-segment test (curbside.ground.segments, on in the airborne
 preset) against the slope alone, both with the plane refinement, in one run: the slope, terrain
@@ -913,7 +921,7 @@ def steepness_tables(data: dict, cache: Path | None) -> tuple[dict, dict]:
 
 
 #: link = edge values beyond SEGMENT_GRID's, scored for the steepness protocol (the grid's top, 3, is chosen)
-STEEPNESS_BEYOND = (3.5, 4.0)
+STEEPNESS_BEYOND = (3.5, 4.0, 5.0, 6.0)
 
 
 def _cached_table(cache: Path | None, key: str, make):

@@ -193,7 +193,7 @@ def test_text_output_states_the_method_and_every_parameter_and_they_repeat_the_r
     # the slope measured is printed as a plain --smrf-slope, the factor as 0: the line repeats the run
     assert "--method smrf --smrf-cell 1 --smrf-slope " in spelled[0]
     assert ("--smrf-window 18 --smrf-threshold 0.5 --smrf-scalar 1.25 --smrf-low-outlier-depth 1 "
-            "--smrf-refine-neighbours 12 --smrf-slope-steepness 0 --smrf-terrain-slope 0.4 --smrf-terrain-gradient 0.5 "
-            "--smrf-terrain-link 3 --smrf-terrain-edge 3") in spelled[0]
+            "--smrf-refine-neighbours 12 --smrf-slope-steepness 0 --smrf-terrain-slope 0.4 --smrf-terrain-gradient 0.6 "
+            "--smrf-terrain-link 4 --smrf-terrain-edge 4") in spelled[0]
     assert main(["ground", str(src), str(again), *spelled[0].split()[1:], "-q"]) == 0
     assert np.array_equal(curbside.read(again)["classification"], curbside.read(auto)["classification"])

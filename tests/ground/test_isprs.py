@@ -19,17 +19,17 @@ ISPRS_CSF = AIRBORNE_PARAMS["csf"]
 ISPRS_SMRF = AIRBORNE_PARAMS["smrf"]
 # sample -> (CSF bound, SMRF bound), total error in percent: measured (CSF 13.89, 6.06, 7.50,
 # 5.60, 7.92, mean 8.19; SMRF with the slope 0.3536 x the measured terrain steepness, the plane
-# refinement and the terrain-segment test (terrain slope 0.4, gradient 0.5, link and edge 3):
-# 8.06, 1.70, 1.59, 2.37, 1.09, mean 2.96, in-sample; session 17's absolute slope 0.05 with the test:
+# refinement and the terrain-segment test (terrain slope 0.4, gradient 0.6, link and edge 4):
+# 7.87, 1.84, 1.60, 2.39, 0.99, mean 2.94, in-sample; session 17's absolute slope 0.05 with the test:
 # 8.86, 1.42, 1.29, 2.65, 1.67, mean 3.18; before the segment test, slope 0.125: 8.81, 1.73, 1.62,
 # 2.97, 2.54, mean 3.53) plus a margin.  benchmarks/ground_loo.py --steepness gives the leave-one-out
-# figure (each sample with every tuned setting chosen on the other four): 3.33 %.
+# figure (each sample with every tuned setting chosen on the other four): 3.15 %.
 BOUNDS = {
-    "samp11": (15.5, 8.6),
-    "samp21": (7.0, 2.0),
+    "samp11": (15.5, 8.4),
+    "samp21": (7.0, 2.1),
     "samp31": (8.5, 1.9),
     "samp51": (6.5, 2.7),
-    "samp61": (9.0, 1.4),
+    "samp61": (9.0, 1.3),
 }
 
 

@@ -61,8 +61,8 @@ def choose_method(kind) -> tuple[str, object, str]:
     * an airborne tile: SMRF with the airborne settings (on the five ISPRS samples SMRF beats CSF at
       its best single setting): the slope is a factor of the tile's measured terrain steepness, with
       the plane refinement and the terrain-segment test.  ISPRS, every tuned setting chosen
-      leave-one-out: 3.33 % mean total error (2.96 % with them set on all five;
-      benchmarks/ground_loo.py --steepness; 3.96 % for an absolute slope on the same grid, 3.71 % for
+      leave-one-out: 3.15 % mean total error (2.94 % with them set on all five;
+      benchmarks/ground_loo.py --steepness; 3.96 % for an absolute slope with the test, 3.71 % for
       the slope alone).  The AHN tile in ../shared/data/ahn, nothing tuned on it: 0.72 % (0.81 % with
       the previous airborne SMRF, slope 0.125 and no segment test; 0.88 % with session 17's absolute
       slope 0.05 and the segment test);

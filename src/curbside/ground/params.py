@@ -143,16 +143,17 @@ PARAM_CLASSES = {"csf": CSFParams, "histogram": HistogramParams, "plane": PlaneP
 #: SMRF: the slope is 0.3536 times the cloud's measured terrain steepness (``slope_steepness``: the
 #: median slope of the DTM SMRF draws at the paper's slope 0.15; ISPRS 0.045-0.35, so slopes
 #: 0.016-0.123), with the plane refinement (12 neighbours) and the terrain-segment test.  Every
-#: tuned setting (the slope factor, terrain slope, gradient, link and edge: 2,646 grid cells) is
-#: chosen leave-one-out by benchmarks/ground_loo.py --steepness: each sample scored with the
-#: settings best on the other four gives a mean total error of 3.33 % (3.96 % with the slope as an
-#: absolute value on the same grid, 3.71 % for the slope alone); the values here are the ones best
-#: on all five (2.96 % in-sample).  On the AHN tile in ../shared/data/ahn, nothing tuned on it:
-#: 0.72 % (0.81 % with the previous airborne SMRF, 0.88 % with the absolute-slope segment test).
+#: tuned setting is chosen leave-one-out by benchmarks/ground_loo.py --steepness (the slope factor,
+#: terrain slope, gradient and link = edge: 2,058 grid cells, each setting's choice inside its
+#: grid): each sample scored with the settings best on the other four gives a mean total error of
+#: 3.15 % (3.33 % with link and edge chosen apart on 2, 2.5, 3 spacings; 3.96 % with an absolute
+#: slope on that grid, 3.71 % for the slope alone); the values here are the ones best on all five
+#: (2.94 % in-sample).  On the AHN tile in ../shared/data/ahn, nothing tuned on it: 0.72 % (0.81 %
+#: with the previous airborne SMRF, 0.88 % with session 17's absolute slope 0.05 and the test).
 AIRBORNE_PARAMS = {
     "csf": CSFParams(slope_scalar=1.0),
-    "smrf": SMRFParams(slope_steepness=0.3536, refine_neighbours=12, terrain_slope=0.4, terrain_gradient=0.5,
-                       terrain_link=3.0, terrain_edge=3.0),
+    "smrf": SMRFParams(slope_steepness=0.3536, refine_neighbours=12, terrain_slope=0.4, terrain_gradient=0.6,
+                       terrain_link=4.0, terrain_edge=4.0),
 }
 #: SMRF for a tiled run of the airborne settings: the terrain-segment test judges whole segments,
 #: which one tile does not see, and the airborne slope factor was tuned with the test (alone it

@@ -18,8 +18,8 @@ The test, on the points SMRF calls ground at ``terrain_slope`` but not at ``slop
 4. segments whose gradient is at most ``gradient`` become ground.
 
 Measured on the five ISPRS samples, each scored with every tuned setting chosen on the other four
-(``python benchmarks/ground_loo.py --steepness``; the slope, terrain slope, gradient, link and edge:
-2,646 grid cells), total error %:
+(``python benchmarks/ground_loo.py --steepness``; the slope, terrain slope, gradient, link and edge),
+total error %:
 
     ==============================================  ======  ======  ======  ======  ======  =====
     held out                                        samp11  samp21  samp31  samp51  samp61  mean
@@ -27,11 +27,13 @@ Measured on the five ISPRS samples, each scored with every tuned setting chosen 
     slope alone (refinement 12)                       8.81    1.73    1.62    2.97    3.41   3.71
     segment test, absolute slope (--segments)        10.38    1.26    1.29    3.26    3.62   3.96
     segment test, slope = factor x steepness          8.85    1.70    1.59    2.57    1.95   3.33
+    same, link = edge over 2-6 spacings (shipped)     8.50    1.84    1.60    2.39    1.42   3.15
     ==============================================  ======  ======  ======  ======  ======  =====
 
-The absolute slope needs link and edge fixed by hand to score well (3.53 % at 2.5 spacings, over
-a slope grid reaching 0.025); the measured-steepness slope does not (3.29 % with them fixed at
-2.5).  The AHN tile in ../shared/data/ahn (nothing tuned on it) gets 0.72 % from the airborne
+Rows 2-3 choose link and edge apart over 2, 2.5, 3 spacings (2,646 grid cells); row 4 ties them
+over 2, 2.5, 3, 3.5, 4, 5, 6 (2,058 cells), where every fold's choice lies inside the grid.  The
+absolute slope needs link and edge fixed by hand to score well (3.53 % at 2.5 spacings, over a
+slope grid reaching 0.025); the measured-steepness slope does not (3.29 % with them fixed at 2.5).  The AHN tile in ../shared/data/ahn (nothing tuned on it) gets 0.72 % from the airborne
 default (0.81 % for the previous airborne SMRF).  The test judges whole segments, so a tile
 cannot see what the untiled cloud sees: SMRF refuses it on a tiled run (``origin`` given), and
 ``curbside ground`` runs a tiled airborne job with the previous airborne SMRF instead

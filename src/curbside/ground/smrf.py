@@ -24,7 +24,7 @@ Photogrammetry and Remote Sensing 77, 21-30): the strongest of curbside's filter
    the median slope of the DTM drawn at the paper's slope 0.15, from the same minimum surface and
    openings), so a hillside city gets a steeper slope than a flat one.  ISPRS, every setting chosen
    leave-one-out (benchmarks/ground_loo.py --steepness): 3.71 % (slope alone) -> 3.96 % (absolute
-   slope with the segment test) -> 3.33 % (the slope factor with it).  Tiled runs refuse it; the CLI
+   slope with the segment test) -> 3.15 % (the slope factor with it).  Tiled runs refuse it; the CLI
    measures the first file and gives every tile that slope.
 
 Defaults are the paper's recommended single parameter set (as in PDAL's ``filters.smrf``).
