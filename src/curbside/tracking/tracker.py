@@ -136,33 +136,33 @@ class TrackerParams:
 # Tuned settings beside the declared (KITTI-tuned) defaults: {name: ({TrackerParams field: value},
 # {FilterParams field: value})}. "uav": tuned on simulated flights 311-316 and 411-416 under the
 # issue's noise protocol, in the world frame, scored against the visible truth (the boxes a scan
-# shows required, the seed paper's labels). The flights: `curbside simulate uav --seed N --frames
-# 100 --out DIR`, the other options at their defaults (session 17 regenerated them so; the fresh
-# flights 421-426 and 431-436 likewise, never tuned on; but sessions 15-17 measured and compared presets
-# on 421-426, and sessions 16-17 looked at 431-436 (both picks in session 17 were made on the tuning
-# flights' objective only; a still unseen set would be the honest check, e.g. 441-446). Sessions 15-16 tuned by
-# coordinate descent (`curbside evaluate tracking --uav ... --tune-on 311..316 411..416`); session
-# 17 from that preset over the stitching and gap options, the gates and the filter's noise (values
-# of UAV_TUNING_GRID), first on noise seed 0 (objective, the mean of car and pedestrian MOTA, 0.952
-# -> 0.963), then on noise seeds 0-2, as one draw of noise overfitted (0.954 -> 0.958 there:
-# pedestrian 0.933 -> 0.940, car 0.974 -> 0.976). The stitching gate now grows 0.5 m/s with the gap
-# (was 2: a standing pedestrian's track took a passer-by 6 m away after 3 s and filled the gap with
-# boxes where neither was), from a 2 m gate (was 1.5). Measured on the fresh flights, noise seeds
-# 0-2 (`curbside evaluate tracking --uav 421..426 --config uav`), UKF, session 16's preset -> this:
-# 421-426 pedestrian MOTA 0.886 -> 0.925, car 0.978 -> 0.978; 431-436 pedestrian 0.918 -> 0.930,
-# car 0.975 -> 0.972 (the seed-0 tuning gave 0.933 / 0.974 there, 0.901 / 0.979 on 421-426). The
-# rosette leaves objects unseen for many frames, hence the long life, the widening gate, the quickly
-# fading acceleration, the hold gate (a pedestrian that stood still while unseen is found where it
-# was), the stitching of a track lost for up to 15 s to the one that starts where it would be and
-# the filling of gaps longer than 2 s where the track went straight on; a sure detection (score >=
-# 0.6, above the false positives' range) confirms a track at once, an unsure one waits up to 8
-# frames for a second, and one under 0.4 only extends a track no surer box took (two-stage
-# association).
+# shows required, the seed paper's labels). The flights: benchmarks/uav_flights.sh (`curbside simulate
+# uav --seed N --frames 100`, the other options at their defaults). Reproduce it (session 18):
+#   curbside evaluate tracking --uav F/421 --seeds 0 --tune-on F/31{1..6} F/41{1..6} --tune-seeds 0 1 2 --tune-from uav
+# (coordinate descent from session 17's preset over the grid UAV_TUNINGS["uav"] of
+# curbside.evaluation.tracking; objective, the mean of car and pedestrian MOTA on the tuning flights,
+# noise seeds 0-2, 0.958 -> 0.965: pedestrian 0.940 -> 0.949, car 0.976 -> 0.980, of which the
+# stitching's backward hypothesis (the later track taken back at its velocity) gave 0.940 -> 0.941 /
+# 0.976 -> 0.979 at session 17's values). Session 18 added: a lone unsure box (one detection, too
+# unsure to confirm a track) is taken as the first or last sighting of a confirmed track that starts
+# or ends where it would be (stitch_tentative 1); a long gap whose two ends lie within 0.5 m is filled
+# (the object stood still: parked cars, waiting pedestrians), unless another track saw the object
+# within 3 m of the fill meanwhile (gap_clearance: it had walked off and back). Looks each flight set
+# has had: 421-426 (sessions 15-17 compared presets on them) and 431-436 (sessions 16-17) are seen;
+# 441-446 were scored once in session 17; 451-456 (session 18) once at its end, the preset fixed before.
+# The rosette leaves objects unseen for many frames, hence the long life, the widening gate, the
+# quickly fading acceleration, the hold gate (a pedestrian that stood still while unseen is found where
+# it was), the stitching of a track lost for up to 15 s to the one that starts where it would be and
+# the filling of gaps longer than 2 s where the track went straight on or stood still; a sure
+# detection (score >= 0.6, above the false positives' range) confirms a track at once, an unsure one
+# waits up to 8 frames for a second, and one under 0.4 only extends a track no surer box took
+# (two-stage association).
 PRESETS = {
     "kitti": ({}, {}),
     "uav": ({"gate_car": 4.0, "gate_pedestrian": 2.0, "min_hits": 2, "confirm_score": 0.6, "max_age_tentative": 8, "max_age": 100,
              "output_coast": 0, "birth_score": 0.3, "interpolate": True, "gate_growth": 0.25, "max_gap_fill": 20, "hold_gate": 1.0,
-             "stitch_gap": 150, "stitch_growth": 0.5, "straight_gap": 3.0, "high_score": 0.4},
+             "stitch_gap": 150, "stitch_growth": 0.5, "straight_gap": 3.0, "high_score": 0.4, "stitch_tentative": 1,
+             "still_gap": 0.5, "gap_clearance": 3.0},
             {"jerk": 16.0, "init_velocity": 15.0, "accel_time": 0.25}),
     # "uav-pointrcnn": the same flights' boxes from today's default `curbside detect FLIGHT OUT --model
     # pointrcnn` (the packaged weights of fa988d2, 4 inference views, pedestrian footprint 0.94; run
