@@ -23,7 +23,20 @@ CPU = {}
 
 def best_of(fn, repeat=5):
     """Best wall time of ``repeat`` runs (and, in CPU[fn], its process CPU time: on a busy machine
-    the wall time also counts other programs' turns)."""
+    the wall time also counts other programs' turns).
+
+    Parameters
+    ----------
+    fn : callable
+        Called with no arguments.
+    repeat : int, optional
+        Runs.
+
+    Returns
+    -------
+    tuple of (float, object)
+        The best wall seconds and the last run's result.
+    """
     times, cpus = [], []
     for _ in range(repeat):
         t0, c0 = time.perf_counter(), time.process_time()

@@ -54,7 +54,20 @@ KITTI_GROUND = {40: ROAD, 60: ROAD, 48: SIDEWALK, 44: OTHER, 49: OTHER, 72: OTHE
 
 
 def write_calib(seq: Path, out: Path) -> Path:
-    """The sequence's calib.txt plus the Tr line, in ``out`` (never in the shared data)."""
+    """The sequence's calib.txt plus the Tr line, in ``out`` (never in the shared data).
+
+    Parameters
+    ----------
+    seq : Path
+        The sequence folder.
+    out : Path
+        Where the calib.txt goes.
+
+    Returns
+    -------
+    Path
+        The written file.
+    """
     out.mkdir(parents=True, exist_ok=True)
     text = (seq / "calib.txt").read_text().rstrip("\n") + f"\nTr: {TR_00}\n"
     path = out / "calib.txt"
@@ -63,7 +76,19 @@ def write_calib(seq: Path, out: Path) -> Path:
 
 
 def loso_model(path: Path, retrain: bool) -> Path:
-    """A learned model trained on the other shared sequences only (00 held out)."""
+    """A learned model trained on the other shared sequences only (00 held out).
+
+    Parameters
+    ----------
+    path : Path
+        The model file (reused where it exists).
+    retrain : bool
+        Train even where it exists.
+
+    Returns
+    -------
+    Path
+    """
     if path.is_file() and not retrain:
         return path
     from curbside.semantic import train
@@ -76,7 +101,24 @@ def loso_model(path: Path, retrain: bool) -> Path:
 
 
 def run_rides(seq: Path, calib: Path, model: Path, methods) -> dict:
-    """`curbside roads` (run_ride) over the sequence with its KITTI poses, per method."""
+    """`curbside roads` (run_ride) over the sequence with its KITTI poses, per method.
+
+    Parameters
+    ----------
+    seq : Path
+        The sequence folder.
+    calib : Path
+        Its calib.txt with the Tr line.
+    model : Path
+        The learned method's model.
+    methods : list of str
+        ``paper``, ``learned``.
+
+    Returns
+    -------
+    dict of str to Path
+        Each method's output folder.
+    """
     from curbside.roads.ride import run_ride
 
     outs = {}
@@ -91,7 +133,21 @@ def run_rides(seq: Path, calib: Path, model: Path, methods) -> dict:
 
 
 def truth_points(seq: Path, calib: Path):
-    """World xyz and SemanticKITTI labels of all the sequence's scans, and the poses."""
+    """World xyz and SemanticKITTI labels of all the sequence's scans, and the poses.
+
+    Parameters
+    ----------
+    seq : Path
+        The sequence folder.
+    calib : Path
+        Its calib.txt with the Tr line.
+
+    Returns
+    -------
+    xyz : (n, 3) array
+    labels : (n,) array
+    poses : (frames, 4, 4) array
+    """
     from curbside.io.kitti import read_bin
     from curbside.io.poses import read_kitti_poses
 
@@ -114,6 +170,16 @@ class Grid:
         self.shape = tuple(int(v) for v in np.ceil((hi - self.lo) / cell))
 
     def index(self, xy: np.ndarray) -> np.ndarray:
+        """Flat cell index of each plan point (clipped to the grid).
+
+        Parameters
+        ----------
+        xy : (n, 2) array
+
+        Returns
+        -------
+        (n,) int64 array
+        """
         ij = np.floor((xy - self.lo) / self.cell).astype(np.int64)
         ij = np.clip(ij, 0, np.array(self.shape) - 1)
         return ij[:, 0] * self.shape[1] + ij[:, 1]
@@ -123,7 +189,21 @@ class Grid:
         return self.lo + (np.column_stack([i, j]) + 0.5) * self.cell
 
     def majority(self, xy: np.ndarray, cls: np.ndarray, n_classes: int = 5) -> np.ndarray:
-        """Per cell: the majority ground class (1-3), OFF where only other points, 0 where none."""
+        """Per cell: the majority ground class (1-3), OFF where only other points, 0 where none.
+
+        Parameters
+        ----------
+        xy : (n, 2) array
+            Plan points.
+        cls : (n,) int array
+            Their cell classes (ROAD, SIDEWALK, OTHER, OFF; 0 no vote).
+        n_classes : int, optional
+            Class count.
+
+        Returns
+        -------
+        (H, W) int array
+        """
         n = self.shape[0] * self.shape[1]
         idx = self.index(xy)
         counts = np.zeros((n, n_classes), np.int64)
@@ -134,6 +214,16 @@ class Grid:
 
 
 def truth_classes(labels: np.ndarray) -> np.ndarray:
+    """Cell class (KITTI_GROUND, OFF, 0 for unlabelled) of each SemanticKITTI label.
+
+    Parameters
+    ----------
+    labels : (n,) int array
+
+    Returns
+    -------
+    (n,) int64 array
+    """
     out = np.full(labels.shape, OFF, np.int64)
     for k, v in KITTI_GROUND.items():
         out[labels == k] = v
@@ -142,6 +232,16 @@ def truth_classes(labels: np.ndarray) -> np.ndarray:
 
 
 def predicted_classes(codes: np.ndarray) -> np.ndarray:
+    """Cell class (ROAD, SIDEWALK, OTHER, OFF) of each curbside code.
+
+    Parameters
+    ----------
+    codes : (n,) int array
+
+    Returns
+    -------
+    (n,) int64 array
+    """
     from curbside import classes as C
 
     out = np.full(codes.shape, OFF, np.int64)
@@ -154,7 +254,21 @@ def predicted_classes(codes: np.ndarray) -> np.ndarray:
 
 def stretch_mask(grid: Grid, poses: np.ndarray, max_lateral: float, extend: float = 0.0) -> np.ndarray:
     """Cells between the first and last frame's station (along the poses' course; ``extend`` metres
-    further each way, straight on), within max_lateral."""
+    further each way, straight on), within max_lateral.
+
+    Parameters
+    ----------
+    grid : Grid
+    poses : (frames, 4, 4) array
+    max_lateral : float
+        Largest distance from the course, m.
+    extend : float, optional
+        Metres past the first and last pose, m.
+
+    Returns
+    -------
+    (H, W) bool array
+    """
     from curbside.roads.track import road_track, track_arc
 
     track, _ = road_track(poses)
@@ -178,12 +292,33 @@ def stretch_mask(grid: Grid, poses: np.ndarray, max_lateral: float, extend: floa
 
 
 def iou(pred: np.ndarray, truth: np.ndarray) -> float:
+    """Intersection over union of two masks (NaN where both are empty).
+
+    Parameters
+    ----------
+    pred, truth : bool arrays
+
+    Returns
+    -------
+    float
+    """
     union = np.sum(pred | truth)
     return float(np.sum(pred & truth) / union) if union else float("nan")
 
 
 def polygon_cells(grid: Grid, features: list[dict]) -> np.ndarray:
-    """Cells whose centre lies in a sidewalk polygon."""
+    """Cells whose centre lies in a sidewalk polygon.
+
+    Parameters
+    ----------
+    grid : Grid
+    features : list of dict
+        GeoJSON polygon features.
+
+    Returns
+    -------
+    (H, W) bool array
+    """
     from matplotlib.path import Path as MPath
 
     c = grid.centers()
@@ -195,7 +330,18 @@ def polygon_cells(grid: Grid, features: list[dict]) -> np.ndarray:
 
 
 def kerb_points(grid: Grid, truth: np.ndarray) -> np.ndarray:
-    """Midpoints of the edges between truth sidewalk cells and road or parking/other ground cells."""
+    """Midpoints of the edges between truth sidewalk cells and road or parking/other ground cells.
+
+    Parameters
+    ----------
+    grid : Grid
+    truth : (H, W) int array
+        Truth cell classes.
+
+    Returns
+    -------
+    (k, 2) array
+    """
     walk = truth == SIDEWALK
     low = (truth == ROAD) | (truth == OTHER)
     c = grid.centers().reshape(grid.shape + (2,))
@@ -209,7 +355,22 @@ def kerb_points(grid: Grid, truth: np.ndarray) -> np.ndarray:
 
 
 def curb_scores(lines: list[dict], kerb: np.ndarray, reach: float = 0.5) -> dict:
-    """Median / p90 distance of curb line points (every 0.1 m) to the labelled kerb, and the kerb's recall."""
+    """Median / p90 distance of curb line points (every 0.1 m) to the labelled kerb, and the kerb's recall.
+
+    Parameters
+    ----------
+    lines : list of dict
+        GeoJSON line features.
+    kerb : (k, 2) array
+        Labelled kerb points.
+    reach : float, optional
+        A kerb point within this of a line counts as found, m.
+
+    Returns
+    -------
+    dict
+        median_m, p90_m, kerb_recall, line_m.
+    """
     from scipy.spatial import cKDTree
 
     pts = []
@@ -228,7 +389,23 @@ def curb_scores(lines: list[dict], kerb: np.ndarray, reach: float = 0.5) -> dict
 
 
 def score(out: Path, grid: Grid, truth: np.ndarray, stretch: np.ndarray, corridor: np.ndarray, poses: np.ndarray) -> dict:
-    """The figures of one method's OUT folder."""
+    """The figures of one method's OUT folder.
+
+    Parameters
+    ----------
+    out : Path
+        The method's ride output.
+    grid : Grid
+    truth : (H, W) int array
+        Truth cell classes.
+    stretch, corridor : (H, W) bool arrays
+        The scored areas.
+    poses : (frames, 4, 4) array
+
+    Returns
+    -------
+    dict
+    """
     import curbside
 
     ride = curbside.read(out / "ride.laz")
@@ -263,6 +440,18 @@ def _side_of(xy: np.ndarray, poses: np.ndarray) -> np.ndarray:
 
 
 def main(argv=None) -> int:
+    """Run the rides and print (and with --json write) the figures.
+
+    Parameters
+    ----------
+    argv : list of str, optional
+        The command line; None: ``sys.argv``.
+
+    Returns
+    -------
+    int
+        Exit status.
+    """
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--sequence", default="00")
     ap.add_argument("--methods", default="paper,learned")

@@ -26,7 +26,17 @@ sys.path.insert(0, str(ROOT))
 
 
 def make_frames(n_unique: int):
-    """(frames, where they come from): the simulator's VLP-16 ride, else the analytic street."""
+    """(frames, where they come from): the simulator's VLP-16 ride, else the analytic street.
+
+    Parameters
+    ----------
+    n_unique : int
+        Frames to make.
+
+    Returns
+    -------
+    tuple of (list of Cloud, str)
+    """
     try:  # the simulator's VLP-16 ride where it exists
         from curbside.simulate.ride import simulate_ride
         from curbside.simulate.scene import generate_street
@@ -62,7 +72,13 @@ def ground_options():
 
 
 def compare_ground(frames) -> None:
-    """ms/frame and ground error against the simulator's truth of each ground option."""
+    """Print ms/frame and ground error against the simulator's truth of each ground option.
+
+    Parameters
+    ----------
+    frames : list of Cloud
+        The frames.
+    """
     truth_ok = [c.get("classification") is not None for c in frames]
     for name, fn in ground_options().items():
         fn(frames[0])  # warm
@@ -78,7 +94,18 @@ def compare_ground(frames) -> None:
 
 
 def chain(cloud):
-    """Ground (the roads default) and split of one frame; its status."""
+    """Ground (the roads default) and split of one frame; its status.
+
+    Parameters
+    ----------
+    cloud : Cloud
+        A VLP-16 frame.
+
+    Returns
+    -------
+    str
+        split_frame's status.
+    """
     from curbside.roads.frame_ground import ground_function
     from curbside.roads.split import split_frame
 
@@ -91,7 +118,18 @@ def chain(cloud):
 
 
 def run_chunk(frames):
-    """The chain on each frame."""
+    """The chain on each frame.
+
+    Parameters
+    ----------
+    frames : list of Cloud
+        The frames.
+
+    Returns
+    -------
+    list of str
+        Each frame's status.
+    """
     return [chain(c) for c in frames]
 
 
@@ -125,7 +163,13 @@ def _peer_csf(xyz: np.ndarray) -> np.ndarray:
 
 
 def compare_peer_csf(frames) -> None:
-    """curbside's CSF and the package's on the same whole frames with the same parameters."""
+    """Print curbside's CSF and the package's on the same whole frames with the same parameters.
+
+    Parameters
+    ----------
+    frames : list of Cloud
+        The frames.
+    """
     try:
         import CSF  # noqa: F401  (the cloth-simulation-filter package)
     except ImportError:

@@ -41,7 +41,19 @@ SCAN = Path(__file__).resolve().parents[2] / "shared" / "data" / "semantickitti"
 
 
 def timed(fn, repeat: int) -> tuple[float, float, object]:
-    """(median wall s, median CPU s, last result) of ``repeat`` calls of ``fn``."""
+    """(median wall s, median CPU s, last result) of ``repeat`` calls of ``fn``.
+
+    Parameters
+    ----------
+    fn : callable
+        Called with no arguments.
+    repeat : int
+        Calls.
+
+    Returns
+    -------
+    tuple of (float, float, object)
+    """
     walls, cpus, result = [], [], None
     for _ in range(repeat):
         wall, cpu = time.perf_counter(), time.process_time()
@@ -63,7 +75,21 @@ class sklearn_forests:
 
 
 def forest_rows(model, scan, workers):
-    """Both stages' float32 rows of ``scan`` (NaN as -1, as ``estimator_proba`` gives them)."""
+    """Both stages' float32 rows of ``scan`` (NaN as -1, as ``estimator_proba`` gives them).
+
+    Parameters
+    ----------
+    model : SemanticModel
+        A two-stage model.
+    scan : Path
+        A KITTI scan.
+    workers : int
+        Threads.
+
+    Returns
+    -------
+    list of two (n, F) float32 arrays
+    """
     cloud = read_bin(scan, labels=False)
     feats = compute_features(cloud.xyz, _intensity(cloud), model.feature_params, workers)
     proba = semantic_model.estimator_proba(model.estimator, feats.X, "rf", workers)
@@ -72,6 +98,19 @@ def forest_rows(model, scan, workers):
 
 
 def bench_forests(model, scan, repeat, workers) -> None:
+    """Print the compiled forests against scikit-learn's predict_proba on both stages' rows of ``scan``.
+
+    Parameters
+    ----------
+    model : SemanticModel
+        A two-stage random-forest model.
+    scan : Path
+        A KITTI scan.
+    repeat : int
+        Runs per timing.
+    workers : int
+        Threads.
+    """
     rows = forest_rows(model, scan, workers)
     print(f"forests: 2 stages x {len(model.estimator.estimators_)} trees, {len(rows[0]):,} voxel rows "
           f"({rows[0].shape[1]} and {rows[1].shape[1]} features)")
@@ -95,7 +134,24 @@ def bench_forests(model, scan, repeat, workers) -> None:
 
 
 def stage_times(model, scan, repeat, workers) -> dict[str, tuple[float, float]]:
-    """Median (wall, CPU) of each stage of classify on ``scan``."""
+    """Median (wall, CPU) of each stage of classify on ``scan``.
+
+    Parameters
+    ----------
+    model : SemanticModel
+        A two-stage model.
+    scan : Path
+        A KITTI scan.
+    repeat : int
+        Runs per timing.
+    workers : int
+        Threads.
+
+    Returns
+    -------
+    dict of str to (float, float)
+        Stage name to (wall s, CPU s).
+    """
     from curbside.semantic.smooth import SmoothParams, smooth_labels
 
     cloud = read_bin(scan, labels=False)
@@ -119,6 +175,19 @@ def stage_times(model, scan, repeat, workers) -> dict[str, tuple[float, float]]:
 
 
 def bench_end_to_end(model, scan, repeat, workers) -> None:
+    """Print classify end to end, curbside's forests against scikit-learn's (interleaved), and by stage.
+
+    Parameters
+    ----------
+    model : SemanticModel
+        A two-stage model.
+    scan : Path
+        A KITTI scan.
+    repeat : int
+        Runs per timing.
+    workers : int
+        Threads.
+    """
     def run():
         return classify(read_bin(scan, labels=False), model, workers)
 
@@ -153,7 +222,17 @@ def bench_end_to_end(model, scan, repeat, workers) -> None:
 
 def reach_grid(scan):
     """(flat heights, row length, start cells, FeatureParams) of ``scan``'s connectivity grid, as
-    ``semantic.reach.reach_features`` builds it."""
+    ``semantic.reach.reach_features`` builds it.
+
+    Parameters
+    ----------
+    scan : Path
+        A KITTI scan.
+
+    Returns
+    -------
+    tuple of ((H*W,) array, int, (s,) int array, FeatureParams)
+    """
     from curbside.semantic import reach
     from curbside.semantic.features import FeatureParams
 
@@ -166,7 +245,24 @@ def reach_grid(scan):
 
 
 def csgraph_reach(z, width, start, fp):
-    """The peer: the same edge costs as a sparse graph (numpy), searched by scipy's Dijkstra (cost only)."""
+    """The peer: the same edge costs as a sparse graph (numpy), searched by scipy's Dijkstra (cost only).
+
+    Parameters
+    ----------
+    z : (H*W,) array
+        Cell heights, NaN where empty.
+    width : int
+        Cells per grid row.
+    start : (s,) int array
+        Start cells.
+    fp : FeatureParams
+        Its reach cell and tolerance.
+
+    Returns
+    -------
+    (H*W,) array
+        Cheapest cost to each cell (inf where unreached).
+    """
     from scipy import sparse
     from scipy.sparse.csgraph import dijkstra
 
@@ -190,6 +286,15 @@ def csgraph_reach(z, width, start, fp):
 
 
 def bench_reach(scan, repeat) -> None:
+    """Print curbside's grid_reach against scipy's csgraph Dijkstra on ``scan``'s grid, and whether they agree.
+
+    Parameters
+    ----------
+    scan : Path
+        A KITTI scan.
+    repeat : int
+        Runs per timing.
+    """
     from curbside.semantic._kernels import grid_reach
     from curbside.semantic.reach import LENGTH_COST
 
@@ -213,6 +318,18 @@ def bench_reach(scan, repeat) -> None:
 
 
 def main(argv=None) -> int:
+    """Run the benchmark.
+
+    Parameters
+    ----------
+    argv : list of str, optional
+        The command line; None: ``sys.argv``.
+
+    Returns
+    -------
+    int
+        Exit status.
+    """
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--scan", type=Path, default=SCAN, help="a KITTI .bin scan (default: SemanticKITTI 00/000000)")
     ap.add_argument("--repeat", type=int, default=7, help="runs per timing (median)")

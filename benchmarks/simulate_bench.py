@@ -39,7 +39,20 @@ import numpy as np
 
 
 def brute_force_objects(pf, origins, dirs):
-    """Nearest primitive hit per ray, testing all primitives (numpy, chunked over primitives)."""
+    """Nearest primitive hit per ray, testing all primitives (numpy, chunked over primitives).
+
+    Parameters
+    ----------
+    pf : (P, 9) array
+        Primitives (type, centre x y z, extents x y z, cos and sin of the yaw).
+    origins, dirs : (R, 3) arrays
+        Ray origins and unit directions.
+
+    Returns
+    -------
+    (R,) array
+        Range to the nearest hit, inf where none.
+    """
     best = np.full(len(origins), np.inf)
     for p in pf:
         typ, cx, cy, cz, ex, ey, ez, c, s = p
@@ -106,7 +119,13 @@ def main() -> None:
 
 
 def frame_and_ride(args) -> None:
-    """One VLP-16 frame against the brute-force peer, and a whole ride."""
+    """One VLP-16 frame against the brute-force peer, and a whole ride.
+
+    Parameters
+    ----------
+    args : argparse.Namespace
+        The command line.
+    """
     import numba
 
     from curbside.simulate.ride import RideParams, simulate_ride, vlp16_directions
@@ -216,7 +235,13 @@ def _line(label: str, r: dict) -> str:
 
 
 def als_at_scale(args) -> None:
-    """The 5.8 km street as a user simulates it, corridor blocks of growing area, and the peer tree."""
+    """The 5.8 km street as a user simulates it, corridor blocks of growing area, and the peer tree.
+
+    Parameters
+    ----------
+    args : argparse.Namespace
+        The command line.
+    """
     work = args.work or tempfile.mkdtemp(prefix="curbside_als_")
     print(f"ALS at scale (load {os.getloadavg()[0]:.1f}; outputs in {work}):")
     lengths = [float(x) for x in args.als_lengths.split(",") if x]
@@ -246,7 +271,13 @@ def als_at_scale(args) -> None:
 
 
 def one_model_all_sensors(args) -> None:
-    """Road and sidewalk IoU of the packaged classifier on simulated frames of each sensor."""
+    """Road and sidewalk IoU of the packaged classifier on simulated frames of each sensor.
+
+    Parameters
+    ----------
+    args : argparse.Namespace
+        The command line.
+    """
     from pathlib import Path
 
     import curbside
