@@ -40,7 +40,8 @@ def test_a_dash_fused_with_a_zebra_bar_is_split_from_it(bar_along, bar_across):
     assert dash.painted_corners.sum() == 2
     free_end = 16.5 if bar_along > 18.0 else 19.5
     along = (dash.corners[dash.painted_corners, :2] - ORIGIN) @ u
-    assert np.all(np.abs(along - free_end) < 0.05)
+    # found where the brightness falls to mid-level (the moment fit of the split's pixels was 1-4 cm off)
+    assert np.all(np.abs(along - free_end) < 0.01)
     # what is left of the blob is the bar, a zebra bar of its row
     assert _near(result, bars[0], kind="other"), [(m.kind, m.status, m.reason) for m in result.markings]
 

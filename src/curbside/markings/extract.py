@@ -271,7 +271,7 @@ def find_candidates(mask: np.ndarray, ratio: np.ndarray, covered: np.ndarray, ra
     if p.split_fused:
         from .fused import split_fused_candidates
 
-        out = split_fused_candidates(out, raster, p)
+        out = split_fused_candidates(out, raster, p, ratio)
     for cand in out:
         cand.edge_support = _edge_support(edges, raster.to_pixel(cand.corners_xy()))
     return out

@@ -85,7 +85,7 @@ def _stub_dash(image, wide, side: int, line_px: float, dash_px: float, tol_px: f
     return float(start), float(end), float(np.median(rows))
 
 
-def split_fused(c: Candidate, raster, p: MarkingParams) -> list[Candidate] | None:
+def split_fused(c: Candidate, raster, p: MarkingParams, ratio=None) -> list[Candidate] | None:
     """Split a dash from the wider marking it is fused with (see the module docstring).
 
     Parameters
@@ -97,6 +97,10 @@ def split_fused(c: Candidate, raster, p: MarkingParams) -> list[Candidate] | Non
     p : MarkingParams
         The standard, width tolerance and the split's thresholds (``fused_min_area``,
         ``fused_min_stub``, ``min_painted``).
+    ratio : (ny, nx) array, optional
+        Brightness over the local background; with it the dash is the standard's length from its
+        free end found where the brightness along the stub's axis falls to the middle between
+        paint and road (:func:`_free_end`), instead of the moment fit of its pixels.
 
     Returns
     -------
@@ -141,11 +145,49 @@ def split_fused(c: Candidate, raster, p: MarkingParams) -> list[Candidate] | Non
     in_wide = wide[np.clip(np.rint(b).astype(int), 0, wide.shape[0] - 1), np.clip(np.rint(a).astype(int), 0, wide.shape[1] - 1)]
     dash = _candidate(c.pixels[in_dash], raster, c)
     rest = _candidate(c.pixels[~(in_dash & ~in_wide)], raster, c)
+    if ratio is not None:
+        # the moment fit of a dash painted at one end only is pulled into the bar (3-9 cm on dev
+        # seeds 69-98); its free end is a clean edge
+        direction = side * np.array([np.cos(dash.heading), np.sin(dash.heading)]) * np.sign(
+            np.cos(dash.heading) * u[0] + np.sin(dash.heading) * u[1])
+        end_at = _free_end(ratio, raster, dash.centre, direction, dash.length / 2, p)
+        if end_at is not None:
+            dash.centre = dash.centre + (end_at - std.dash_length / 2) * direction
+            dash.length = std.dash_length
     # the corners at the stub's free end are painted ends; the others lie in the other marking's paint
     along = (raster.to_pixel(dash.corners_xy()) - centre) @ u - a0
     dash.painted_corners = (np.abs(along - (end if side > 0 else start)) <= 0.15 / res) & ~c.truncated
     dash.fused = True
     return [dash, rest]
+
+
+def _free_end(ratio, raster, centre, direction, half: float, p: MarkingParams, reach: float = 0.3,
+              step: float = 0.005):
+    """Distance from ``centre`` along ``direction`` at which the brightness ratio (bilinear along the
+    dash's axis) last falls below the middle of the paint's level (inside the end) and the road's
+    (beyond it), searched within ``reach`` of ``half``; None where the profile shows no paint edge
+    (paint under ``min_contrast`` times the road, or no crossing)."""
+    s = np.arange(half - reach, half + reach + step / 2, step)
+    cr = raster.to_pixel(np.asarray(centre) + s[:, None] * np.asarray(direction))
+    ny, nx = ratio.shape
+    c0, r0 = np.floor(cr[:, 0]).astype(int), np.floor(cr[:, 1]).astype(int)
+    if c0.min() < 0 or r0.min() < 0 or c0.max() + 1 >= nx or r0.max() + 1 >= ny:
+        return None
+    fc, fr = cr[:, 0] - c0, cr[:, 1] - r0
+    vals = (ratio[r0, c0] * (1 - fc) * (1 - fr) + ratio[r0, c0 + 1] * fc * (1 - fr)
+            + ratio[r0 + 1, c0] * (1 - fc) * fr + ratio[r0 + 1, c0 + 1] * fc * fr)
+    if not np.isfinite(vals).all():
+        return None
+    paint, road = np.median(vals[s <= half - 0.1]), np.median(vals[s >= half + 0.1])
+    if paint < p.min_contrast * road:
+        return None
+    mid = (paint + road) / 2
+    # the outermost fall from paint to road (blended passes leave holes inside the end)
+    down = np.flatnonzero((vals[:-1] >= mid) & (vals[1:] < mid) & (s[1:] > half - reach / 2))
+    if not len(down):
+        return None
+    i = down[-1] + 1
+    return float(s[i - 1] + step * (vals[i - 1] - mid) / (vals[i - 1] - vals[i]))
 
 
 def _candidate(pix: np.ndarray, raster, parent: Candidate) -> Candidate:
@@ -157,7 +199,7 @@ def _candidate(pix: np.ndarray, raster, parent: Candidate) -> Candidate:
     return cand
 
 
-def split_fused_candidates(cands: list[Candidate], raster, p: MarkingParams) -> list[Candidate]:
+def split_fused_candidates(cands: list[Candidate], raster, p: MarkingParams, ratio=None) -> list[Candidate]:
     """Every candidate, with each fused dash split from the marking it touches (see the module docstring).
 
     Parameters
@@ -168,6 +210,8 @@ def split_fused_candidates(cands: list[Candidate], raster, p: MarkingParams) -> 
         Their raster.
     p : MarkingParams
         Passed to :func:`split_fused`.
+    ratio : (ny, nx) array, optional
+        Brightness over the local background, passed to :func:`split_fused`.
 
     Returns
     -------
@@ -176,6 +220,6 @@ def split_fused_candidates(cands: list[Candidate], raster, p: MarkingParams) -> 
     """
     out = []
     for c in cands:
-        parts = split_fused(c, raster, p)
+        parts = split_fused(c, raster, p, ratio)
         out.extend(parts if parts else [c])
     return out
