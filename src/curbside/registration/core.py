@@ -245,6 +245,8 @@ def register_scan(cloud, control: ControlPoints, params: RegistrationParams | No
     has_time = "gps_time" in cloud and float(np.ptp(cloud["gps_time"])) > 0
     obs, corner_t, seen, pass_t, pass_w = corner_observations(cloud, corners, p.corner_radius, p.min_pass_gap,
                                                               with_passes=True)
+    if p.pole_feet and has_time:
+        obs, corner_t, seen, pass_t, pass_w = _with_pole_feet(cloud, p, (obs, corner_t, seen, pass_t, pass_w))
     keep = seen > 0
     if not keep.any():
         raise DataError("no scan points lie at the marking corners given: are they in the scan's frame?")
@@ -268,7 +270,7 @@ def register_scan(cloud, control: ControlPoints, params: RegistrationParams | No
     from .residuals import rigid_leave_one_out
 
     rigid_loo = rigid_leave_one_out(obs[ci], g[gi])
-    stats = {"corners": int(len(corners)), "corners_seen": int(keep.sum()), "coarse_hypotheses": coarse.hypotheses,
+    stats = {"corners": int(len(corners)), "corners_seen": int(keep.sum()), "pole_feet": int(len(seen) - len(corners)), "coarse_hypotheses": coarse.hypotheses,
              "corner_times": corner_t[ci].tolist(),
              "coarse_matched": int(len(coarse.pairs)), "icp": icp_stats.to_json(), "matched": int(len(pairs))}
     drift = None
@@ -291,6 +293,26 @@ def register_scan(cloud, control: ControlPoints, params: RegistrationParams | No
     for a, b in zip(gi, ci):
         matches[a] = int(corner_index[b])
     return Registration(T, drift, crs, list(control.ids), full[0], full[1], T_rigid, full[2], full[3], matches, stats)
+
+
+def _with_pole_feet(cloud, p, observations):
+    """The marking corners' observations (obs, times, counts, pass times, pass weights) with the feet
+    of the scan's posts appended (:mod:`.poles`), each seen by the one pass it was taken from; a
+    control point on a post's foot then pairs with it as with a corner (corner indices past the
+    markings' corners are feet)."""
+    from .poles import find_pole_feet
+
+    obs, corner_t, seen, pass_t, pass_w = observations
+    feet = find_pole_feet(cloud.xyz, cloud["gps_time"], p.min_pass_gap)
+    if len(feet) == 0:
+        return observations
+    logger.info("%d post feet found in the scan", len(feet))
+    add_t = np.zeros((len(feet), pass_t.shape[1]))
+    add_t[:] = feet.times[:, None]
+    add_w = np.zeros_like(add_t)
+    add_w[:, 0] = 1.0
+    return (np.vstack([obs, feet.xyz]), np.concatenate([corner_t, feet.times]), np.concatenate([seen, feet.counts]),
+            np.vstack([pass_t, add_t]), np.vstack([pass_w, add_w]))
 
 
 def _check_far(coarse, control, p) -> None:

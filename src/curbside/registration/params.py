@@ -25,6 +25,7 @@ class RegistrationParams:
     gnss_sigma_z: float = field(default=0.02, metadata={"help": "vertical error of the control points (1 sigma), m", "range": (0, 1.0)})
     corner_sigma_along: float = field(default=0.0, metadata={"help": "extra error of an extracted corner along its marking (the dash end; across it the edge is sharp), added to the GNSS error there (1 sigma), m; 0 (default): isotropic (simulated seeds 1, 2, 21, RMSE 3D: 0 -> 0.0189 / 0.0131 / 0.0380 m, 0.02 -> 0.0193 / 0.0149 / 0.0400 m, 0.04 worse still on 1 and 2)", "range": (0, 1.0), "strict_lower": False})
     corner_radius: float = field(default=0.1, metadata={"help": "plan radius of the points that give a corner its height and time, m", "range": (0, 1.0)})
+    pole_feet: bool = field(default=True, metadata={"help": "also pair control points with the feet of thin posts (sign and lamp posts) found in the scan's geometry, beside the marking corners (needs gps_time); --no-pole-feet: marking corners only"})
     drift: bool = field(default=True, metadata={"help": "fit the IMU drift in time (needs gps_time); --no-drift: one rigid transform"})
     knot_spacing: float = field(default=2.0, metadata={"help": "seconds between the knots of the drift correction", "range": (0, 3600.0)})
     smoothness: float = field(default=0.003, metadata={"help": "expected second difference of the drift between knots (1 sigma), m", "range": (0, 10.0)})

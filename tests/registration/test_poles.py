@@ -1,0 +1,50 @@
+"""Post feet from geometry: a thin vertical column standing alone is found, its axis and foot
+height within a centimetre; a wall, a kerb and a second pass's drifted ground are not posts."""
+import numpy as np
+
+from curbside.registration.poles import _fit_circle, find_pole_feet
+
+
+def _street(rng, with_wall=True):
+    """Two passes over a flat 8 x 8 m patch (the second 0.3 m higher: vertical drift), a post of
+    radius 0.04 m at (2, 1) seen from one side over its lowest 0.35 m in the first pass, a kerb
+    0.12 m high along y = -2, and a wall 3 m long."""
+    parts = []
+    for t0, dz in ((0.0, 0.0), (30.0, 0.3)):
+        xy = rng.uniform(-4, 4, (60_000, 2))
+        z = np.where(xy[:, 1] < -2, 0.0, 0.12) + dz + rng.normal(0, 0.003, len(xy))
+        t = t0 + (xy[:, 0] + 4) / 8 * 10.0
+        parts.append((np.column_stack([xy, z]), t))
+    a = rng.uniform(-np.pi / 2, np.pi / 2, 400)          # the side facing the walker
+    h = rng.uniform(0.12, 0.47, 400)
+    post = np.column_stack([2 + 0.04 * np.cos(a), 1 + 0.04 * np.sin(a), h]) + rng.normal(0, 0.002, (400, 3))
+    parts.append((post, np.full(400, 7.5)))
+    if with_wall:
+        u, h = rng.uniform(0, 3, 3000), rng.uniform(0.12, 1.5, 3000)
+        parts.append((np.column_stack([-3 + u, np.full(3000, 3.0), h]), 0.5 + u))
+    xyz = np.vstack([p for p, _ in parts])
+    t = np.concatenate([t for _, t in parts])
+    return xyz, t
+
+
+def test_a_post_is_found_with_its_axis_and_foot():
+    xyz, t = _street(np.random.default_rng(1))
+    feet = find_pole_feet(xyz, t)
+    assert len(feet) == 1
+    assert np.hypot(feet.xyz[0, 0] - 2, feet.xyz[0, 1] - 1) < 0.01
+    assert abs(feet.xyz[0, 2] - 0.12) < 0.01
+    assert abs(feet.radius[0] - 0.04) < 0.01
+    assert abs(feet.times[0] - 7.5) < 1e-9
+
+
+def test_no_post_no_foot():
+    xyz, t = _street(np.random.default_rng(2))
+    keep = np.hypot(xyz[:, 0] - 2, xyz[:, 1] - 1) > 0.1
+    assert len(find_pole_feet(xyz[keep], t[keep])) == 0
+
+
+def test_circle_fit_recovers_an_arc():
+    a = np.linspace(-1.0, 1.0, 50)
+    c, r = _fit_circle(np.column_stack([3 + 0.05 * np.cos(a), -1 + 0.05 * np.sin(a)]))
+    np.testing.assert_allclose(c, [3, -1], atol=1e-9)
+    assert abs(r - 0.05) < 1e-9
