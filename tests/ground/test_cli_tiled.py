@@ -260,6 +260,16 @@ def test_a_slope_steeper_than_the_presets_terrain_slope_is_named_as_the_users_op
                  "--smrf-terrain-slope", "0", "-q"]) == 0
 
 
+def test_a_slope_given_wins_over_the_presets_measured_slope(mosaic, tmp_path, capsys):
+    _, whole, _ = mosaic
+    assert main(["ground", str(whole), str(tmp_path / "o.laz"), "--preset", "airborne", "--smrf-slope", "0.2",
+                 "--json"]) == 0
+    summary = json.loads(capsys.readouterr().out)
+    assert (summary["params"]["slope"], summary["params"]["slope_steepness"], summary["params"]["terrain_slope"]) == \
+        (0.2, 0.0, 0.4)
+    assert "measured terrain steepness" not in summary["why"]
+
+
 def test_a_tiled_run_does_not_refuse_a_slope_steeper_than_the_terrain_slope_it_drops(mosaic, tmp_path, capsys, caplog):
     """A tiled run drops the preset's terrain-segment test, so --smrf-slope above the preset's terrain slope
     is no conflict there: the tiles run the fallback with that slope, and say so."""

@@ -717,7 +717,7 @@ def _tiled_fallback(args, params, why):
     logging.getLogger(__name__).warning(
         "ground: a tiled run cannot run SMRF's terrain-segment test (it judges whole segments, which one tile does not "
         "see), and the airborne slope was tuned with that test: the tiles get the previous airborne SMRF as a whole "
-        "(%s; ISPRS leave-one-out mean total error 3.71 %%, against 3.33 %% for the untiled default)%s; run one file "
+        "(%s; ISPRS leave-one-out mean total error 3.71 %%, against 3.15 %% for the untiled default)%s; run one file "
         "untiled for the test", setting, kept)
     return fallback, f"{why}; tiled run: the previous airborne SMRF ({setting}){kept}"
 
