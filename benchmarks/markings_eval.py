@@ -10,8 +10,9 @@ when missing), or from a folder given as ``--scan DIR`` (repeatable).  Tuned on 
 shape and pattern checks), 1-3, 11-17 (the fused-dash split) and 1-3, 11-21 plus the walks of
 seeds 31 and 32 (the worn-dash check, ``accept_worn``); report on seeds the tuning never saw
 (session 15: 61-69; session 16 looked at the misses of 61-69 too; session 17 reported on 81-104,
-24 walks with 42 real dashes, and ran 61-69 as dev seeds (64 and 66 looked at closely): report next on 105 and up, about
-1.75 real dashes a walk, so 25 walks or more for 40 dashes).  ``--set NAME=VALUE`` overrides a :class:`MarkingParams` field (e.g. the run
+24 walks with 42 real dashes, and ran 61-69 as dev seeds (64 and 66 looked at closely); session 18 tuned on 61-73
+and 81-104 as dev seeds (their misses looked at one by one: 84, 102, 70, the fused dashes) and scored 105-134 once,
+never generated before: report next on 135 and up, about 1.75 real dashes a walk, so 25 walks or more for 40 dashes).  ``--set NAME=VALUE`` overrides a :class:`MarkingParams` field (e.g. the run
 before the fused-dash split: ``--set split_fused=false``; before the worn-dash check:
 ``--set accept_worn=false``; every threshold of the pattern check is a field, and the JSON's
 ``params`` lists them all).  ``--misses`` prints, for each real dash missed, the markings found

@@ -161,12 +161,13 @@ def split_fused(c: Candidate, raster, p: MarkingParams, ratio=None) -> list[Cand
     return [dash, rest]
 
 
-def _free_end(ratio, raster, centre, direction, half: float, p: MarkingParams, reach: float = 0.3,
-              step: float = 0.005):
+def _free_end(ratio, raster, centre, direction, half: float, p: MarkingParams, step: float = 0.005):
     """Distance from ``centre`` along ``direction`` at which the brightness ratio (bilinear along the
     dash's axis) last falls below the middle of the paint's level (inside the end) and the road's
-    (beyond it), searched within ``reach`` of ``half``; None where the profile shows no paint edge
+    (beyond it), searched within ``p.fused_end_reach`` of ``half`` (the paint's level from the third
+    inside that, the road's from the third beyond); None where the profile shows no paint edge
     (paint under ``min_contrast`` times the road, or no crossing)."""
+    reach = p.fused_end_reach
     s = np.arange(half - reach, half + reach + step / 2, step)
     cr = raster.to_pixel(np.asarray(centre) + s[:, None] * np.asarray(direction))
     ny, nx = ratio.shape
@@ -178,7 +179,7 @@ def _free_end(ratio, raster, centre, direction, half: float, p: MarkingParams, r
             + ratio[r0 + 1, c0] * (1 - fc) * fr + ratio[r0 + 1, c0 + 1] * fc * fr)
     if not np.isfinite(vals).all():
         return None
-    paint, road = np.median(vals[s <= half - 0.1]), np.median(vals[s >= half + 0.1])
+    paint, road = np.median(vals[s <= half - reach / 3]), np.median(vals[s >= half + reach / 3])
     if paint < p.min_contrast * road:
         return None
     mid = (paint + road) / 2

@@ -99,6 +99,9 @@ class MarkingParams:
                                     "0.5 x 3 m is 1.5; an arrow head opens to well under 0.2)", (0, 100.0))
     fused_min_stub: float = _f(0.2, "fused split: the dash's stub must reach this far out of the wide part, m "
                                     "(shorter stubs are left to the pattern)", (0, 3.0))
+    fused_end_reach: float = _f(0.3, "fused split: the dash's free end is searched this far either side of its "
+                                     "pixels' end, m (the brightness falls to mid-level between paint and road there)",
+                                (0, 1.5))
     min_painted: float = _f(0.9, "share of a dash rectangle's core that must be white for it to be a dash painted "
                                  "into another marking (the fused split, a predicted dash, a neighbour place's "
                                  "paint along an arc)", (0, 1.0))
