@@ -864,7 +864,8 @@ def print_segments(clouds: dict, cache: Path | None) -> None:
 
     shipped = AIRBORNE_PARAMS["smrf"]
     errors = {n: _error(classify_ground(xyz, "smrf", shipped).mask, truth) for n, (xyz, truth) in data.items()}
-    print("shipped airborne SMRF (" + ", ".join(f"{k} {getattr(shipped, k):g}" for k in SEGMENT_GRID)
+    named = ("slope_steepness",) + tuple(k for k in SEGMENT_GRID if k != "slope" or not shipped.slope_steepness)
+    print("shipped airborne SMRF (" + ", ".join(f"{k} {getattr(shipped, k):g}" for k in named)
           + "): " + " ".join(f"{n} {e:.2f}" for n, e in errors.items())
           + f"; mean of the five {np.mean([errors[s] for s in SAMPLES]):.2f} % (in-sample)")
     before = dataclasses.replace(shipped, slope=0.125, slope_steepness=0.0, terrain_slope=0.0)
