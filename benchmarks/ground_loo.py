@@ -213,13 +213,13 @@ def slope_only(grid: dict, tables: dict):
     return {"slope": grid["slope"]}, {n: t[index] for n, t in tables.items()}
 
 
-def main() -> int:
-    """Parse the options and print the chosen protocol's tables.
+def parse_options():
+    """The command line's options.
 
     Returns
     -------
-    int
-        The exit status (0).
+    argparse.Namespace
+        The parsed options.
     """
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--quick", action="store_true", help="a small grid (a minute)")
@@ -238,7 +238,18 @@ def main() -> int:
                     help="only SMRF's slope as a factor of the measured terrain steepness, with the terrain-segment "
                          "test, every setting chosen per fold (about 10 minutes; --cache keeps its tables)")
     ap.add_argument("--tile", type=float, default=64.0, help="--tiled: the tile size, m (default 64)")
-    args = ap.parse_args()
+    return ap.parse_args()
+
+
+def main() -> int:
+    """Parse the options and print the chosen protocol's tables.
+
+    Returns
+    -------
+    int
+        The exit status (0).
+    """
+    args = parse_options()
     grid = QUICK if args.quick else GRID
     clouds = {s: curbside.read(SHARED / "isprs" / f"{s}-utm.laz") for s in SAMPLES}
     if args.tiled:
