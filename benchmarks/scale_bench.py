@@ -22,6 +22,15 @@ real tile, moved.  Per method it measures, in one run, on the same files:
 Run (niced, the machine is shared):
 
     nice -n 10 python benchmarks/scale_bench.py --sheets 20 --workers 2 --work /work/data/h8/scale
+
+Session 18 ran (load 13-17 on the 2 cores all evening):
+
+    nice -n 10 python benchmarks/scale_bench.py --sheets 34 --tile 512 --workers 2 --merged --methods smrf \
+        --skip agreement,dask,simulate --work /work/data/s18/scale
+    nice -n 10 python benchmarks/scale_bench.py --agree-sheets 8 --dask-sheets 12 --tile 128 --methods smrf \
+        --skip throughput,simulate --work /work/data/s18/scale
+    nice -n 10 python benchmarks/scale_bench.py --sheets 21 --tile 512 --methods smrf \
+        --skip agreement,throughput,dask,simulate --phases --work /work/data/s18/scale
 """
 from __future__ import annotations
 
@@ -44,7 +53,13 @@ SHEET = 52.0  # m between copies (the tile spans 51.7 m)
 # LAS 1.x public header: offsets at byte 155 (x, y, z doubles), then max x, min x, max y, min y, max z, min z
 OFFSETS_AT, BOUNDS_AT = 155, 179
 
-METHODS = {"smrf": {"slope": 0.1}, "csf": {"slope_scalar": 1.0}}  # curbside.ground.AIRBORNE_PARAMS
+# The filters' settings.  CSF: curbside.ground.params.AIRBORNE_PARAMS["csf"] (slope_scalar 1.0).  SMRF:
+# slope 0.1 and otherwise the paper's filter (no plane refinement, no terrain-segment test), the
+# setting every earlier figure of this benchmark used; it is NOT the airborne preset:
+# AIRBORNE_PARAMS["smrf"] is slope 0.05 with refine_neighbours 12 and the segment test
+# (terrain_slope 0.2, untiled only), and a tiled airborne run falls back to AIRBORNE_TILED_SMRF
+# (slope 0.125, refine_neighbours 12).  --smrf-preset airborne-tiled measures that one.
+METHODS = {"smrf": {"slope": 0.1}, "csf": {"slope_scalar": 1.0}}
 
 
 def replicate(source: Path, folder: Path, n: int) -> list[Path]:
@@ -181,7 +196,7 @@ def phases(method: str, args, work: Path) -> None:
     from laspy._compression import lazrsbackend
 
     from curbside.ground import smrf
-    from curbside.pipeline import spill, stages, tileio
+    from curbside.pipeline import spill, stages, tileio, worker
 
     spent = collections.Counter()
 
@@ -199,6 +214,8 @@ def phases(method: str, args, work: Path) -> None:
 
     clock(lazrsbackend.LazrsPointReader, "read_n_points", "LAZ decompression")
     clock(lazrsbackend.LazrsPointWriter, "write_points", "LAZ compression")
+    clock(spill, "bucket_file", "bucketing, whole (decompression included)")
+    clock(worker, "_process_tile", "tile, whole (read, label, write, compression)")
     clock(spill, "reduce_ring", "bucketing: reduced ring")
     clock(tileio, "read_tile_records", "tile: read spilled records")
     clock(tileio, "write_core", "tile: write core (compression included)")
@@ -298,7 +315,9 @@ def main() -> int:
     parser.add_argument("--sheets", type=int, default=20, help="throughput mosaic: N x N AHN copies (43,536 points each)")
     parser.add_argument("--agree-sheets", type=int, default=8, help="agreement / untiled-peer mosaic: N x N copies")
     parser.add_argument("--dask-sheets", type=int, default=12, help="Dask vs local mosaic: N x N copies")
-    parser.add_argument("--tile", type=float, default=256.0, help="tile size, m")
+    parser.add_argument("--tile", type=float, default=512.0,
+                        help="tile size, m (512, the engine's default: its buffered grid is 3.1 x the core's area, "
+                             "256 m's is 6.3 x, and the openings' cost follows the grid)")
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("--rounds", type=int, default=2, help="alternated local/Dask rounds")
     parser.add_argument("--methods", default="smrf,csf")
@@ -311,12 +330,22 @@ def main() -> int:
                         help="points of the national AHN: AHN4 covers the ~33,900 km2 of Dutch land at 10-14 "
                              "first returns/m2 specified and about 19 points/m2 delivered with all returns "
                              "(an assumption, stated here; pass your own)")
+    parser.add_argument("--smrf-preset", choices=("bench", "airborne-tiled"), default="bench",
+                        help="SMRF settings: bench (slope 0.1, the paper's filter otherwise; every earlier figure) or "
+                             "airborne-tiled (curbside.ground.params.AIRBORNE_TILED_SMRF, what a tiled --preset airborne runs)")
     parser.add_argument("--work", type=Path, default=Path(os.environ.get("TMPDIR", "/tmp")) / "curbside_scale")
     args = parser.parse_args()
     if not AHN_TILE.exists():
         print(f"the AHN sample is not at {AHN_TILE}; nothing to measure")
         return 1
     args.work.mkdir(parents=True, exist_ok=True)
+    if args.smrf_preset == "airborne-tiled":
+        import dataclasses
+
+        from curbside.ground.params import AIRBORNE_TILED_SMRF, SMRFParams
+
+        METHODS["smrf"] = {f.name: getattr(AIRBORNE_TILED_SMRF, f.name) for f in dataclasses.fields(SMRFParams)
+                           if getattr(AIRBORNE_TILED_SMRF, f.name) != f.default}
     print(f"machine: {platform.node()}, {os.cpu_count()} cores, python {platform.python_version()}")
     skip = set(filter(None, args.skip.split(",")))
     rates = {}

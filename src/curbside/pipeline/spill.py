@@ -158,7 +158,13 @@ class ChunkLowest:
     def __init__(self, x, y, z, origin, size: float, buffer: float, ring):
         self.usable = _on_cell_lines((size, buffer, ring[0]), ring[1])
         self._args = (x, y, z, origin, ring[1])
-        self._mask = None
+        self._mask = self._indices = None
+
+    def indices(self) -> np.ndarray:
+        """Sorted indices of the candidates (a chunk in several tiles' rings asks for them in each)."""
+        if self._indices is None:
+            self._indices = np.flatnonzero(self.mask())
+        return self._indices
 
     def mask(self) -> np.ndarray:
         """(n,) bool over the chunk's points, computed on first use."""
@@ -216,19 +222,26 @@ def reduce_ring(x, y, z, sel, col: int, row: int, origin, size: float, ring, low
     bv0, bv1 = float(py.min()) - origin[1], float(py.max()) - origin[1]
     if bu0 >= lo_u and bu1 < hi_u and bv0 >= lo_v and bv1 < hi_v:
         return sel  # all inside the point reach
+    away = bu1 < lo_u or bu0 >= hi_u or bv1 < lo_v or bv0 >= hi_v  # no point within the reach
+    if lowest is not None and lowest.usable:
+        # the chunk's own candidates: a mask and one pass, no concatenation and no sort (sel is sorted)
+        candidate = lowest.mask()
+        if away:
+            return lowest.indices() if sel is None else sel[candidate[sel]]
+        u, v = px - origin[0], py - origin[1]
+        keep = (u >= lo_u) & (u < hi_u) & (v >= lo_v) & (v < hi_v)
+        keep |= candidate if sel is None else candidate[sel]
+        return np.flatnonzero(keep) if sel is None else sel[keep]
     idx = np.arange(len(x)) if sel is None else np.asarray(sel)
     u, v = px - origin[0], py - origin[1]
-    if bu1 < lo_u or bu0 >= hi_u or bv1 < lo_v or bv0 >= hi_v:
+    if away:
         inner = np.zeros(len(idx), dtype=bool)  # all in the ring
     else:
         inner = (u >= lo_u) & (u < hi_u) & (v >= lo_v) & (v < hi_v)
     outer = idx[~inner]
-    if lowest is not None and lowest.usable:
-        keep = lowest.mask()[outer]
-    else:
-        from ._kernels import ring_lowest  # numba: compiled (and cached) on first use
+    from ._kernels import ring_lowest  # numba: compiled (and cached) on first use
 
-        keep = ring_lowest(u[~inner] / cell, v[~inner] / cell, z[outer], RING_EDGE_CELLS)
+    keep = ring_lowest(u[~inner] / cell, v[~inner] / cell, z[outer], RING_EDGE_CELLS)
     return np.sort(np.concatenate([idx[inner], outer[keep]])) if inner.any() else outer[keep]
 
 
