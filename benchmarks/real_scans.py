@@ -283,7 +283,8 @@ SEGMENT_CELL = 0.5
 #: Flags a design name may carry after its method (rf2_sim_reach_smooth): what each adds.
 DESIGN_FLAGS = {"sim": "the --sim frames in training", "rel": "the road-relative context columns",
                 "reach": "the ground-connectivity feature columns (FeatureParams.reach)",
-                "noreach": "no ground-connectivity columns", "seg": "the object-segment context columns (ContextParams.segment_cell)",
+                "noreach": "no ground-connectivity columns",
+                "track": "the height above the driving strip's ground profile (FeatureParams.track)", "seg": "the object-segment context columns (ContextParams.segment_cell)",
                 "noseg": "no object-segment context columns",
                 "smooth": "smoothed labels (semantic.smooth)"}
 
@@ -306,6 +307,8 @@ def _design(design: str, args) -> tuple[ModelParams, bool, bool, ContextParams, 
     fparams = FeatureParams(voxel=args.voxel)
     if "reach" in flags or "noreach" in flags:
         fparams = dataclasses.replace(fparams, reach="reach" in flags)
+    if "track" in flags:
+        fparams = dataclasses.replace(fparams, track=True)
     return params, "sim" in flags, "smooth" in flags, context, fparams
 
 
@@ -360,6 +363,7 @@ def run_design(design, args, scans_of, truth, cache) -> dict:
     print_table(f"learned {params.method}, {stages} stage{'s' if stages > 1 else ''}"
                 + (f" + road-relative context ({RELATIVE_WINDOWS} cells)" if context.relative_windows else "")
                 + (" + ground-connectivity features (reach)" if fparams.reach else "")
+                + (" + height above the driving strip's profile (track)" if fparams.track else "")
                 + (f" + object-segment context ({context.segment_cell:g} m cells)" if context.segment_cell else "")
                 + f" ({len(extra)} simulated frames in "
                 f"training; fit {np.mean(fit_s):.0f} s a fold)"

@@ -139,3 +139,41 @@ def test_an_empty_scan_and_stray_far_returns_are_refused_in_one_line():
     far[5] = (np.nan, 3.0, 0.0)
     with pytest.raises(DataError, match="NaN"):
         check_sensor_origin(far)
+
+
+def _graded_street(grade=0.03, seed=0):
+    """A road rising ``grade`` along x for |y| < 5 (the sensor 1.7 m above it at x = 0) and a
+    sidewalk 0.15 m above the road for 5 < y < 8, from x = -10 to 50 m."""
+    rng = np.random.default_rng(seed)
+    xy = np.column_stack([rng.uniform(-10, 50, 80000), rng.uniform(-5, 8, 80000)])
+    z = -1.7 + grade * xy[:, 0] + np.where(xy[:, 1] > 5, 0.15, 0.0)
+    return np.column_stack([xy, z])
+
+
+def test_height_above_the_track_follows_the_grade():
+    xyz = _graded_street()
+    on = FeatureParams(track=True)
+    assert feature_names(on) == feature_names(FeatureParams())[:len(feature_names(on)) - 1] + ("height_above_track",)
+    feats = compute_features(xyz, None, on)
+    col = {n: k for k, n in enumerate(feats.names)}
+    x, y = feats.centroids[:, 0], feats.centroids[:, 1]
+    far_road, far_walk = (x > 35) & (np.abs(y) < 4), (x > 35) & (y > 5.5)
+    # the height above the sensor's ground grows with the grade (3 % over 35-50 m: about 1.3 m) ...
+    assert np.median(feats.X[far_road, col["height_above_sensor_ground"]]) > 1.0
+    # ... the height above the strip's profile stays the road's and the kerb's (the local ground, a
+    # lowest point over 3 x 3 one-metre cells, lies about 1.5 m downhill: 3 % of it, 0.045 m, lower)
+    road = np.median(feats.X[far_road, col["height_above_track"]])
+    assert road == pytest.approx(0.045, abs=0.03)
+    assert np.median(feats.X[far_walk, col["height_above_track"]]) - road == pytest.approx(0.15, abs=0.03)
+    # the other columns are those of the features without it
+    off = compute_features(xyz, None, FeatureParams())
+    np.testing.assert_array_equal(feats.X[:, :len(off.names)], off.X)
+
+
+def test_the_track_falls_back_to_the_strips_median_without_bins():
+    from curbside.semantic.features import track_features
+
+    xyz = np.array([[10.0, 0.5, -1.5], [20.0, 0.5, -1.0], [5.0, 9.0, -1.2]])
+    ground = np.array([-1.6, -1.4, -1.3])
+    out = track_features(xyz, ground, FeatureParams(track=True))  # 1 voxel a bin: no bin is kept
+    np.testing.assert_allclose(out[:, 0], xyz[:, 2] - (-1.5))  # median local ground of the two strip voxels

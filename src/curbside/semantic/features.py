@@ -17,6 +17,10 @@ VLP-16 frame give the same kind of samples. Features (``feature_names``):
   scales of different sensors compare); NaN where the cloud has no intensity;
 * which side of the first step out from the sensor (a kerb, seen from the road the sensor rides)
   a voxel lies on, in its azimuth, and its distance to the nearest step;
+* where ``track`` is on, the height above the ground profile of the strip the sensor drives along
+  (x), read at the voxel's x: the road's grade, which the height above the ground under the sensor
+  does not follow (leave one sequence out, far road on the 01 highway lay 0.5-1.0 m above the
+  sensor's ground and was called sidewalk);
 * where ``reach`` is on, the ground's connectivity from the sensor (:mod:`curbside.semantic.reach`):
   the step height, steps, detour and climb of the cheapest path from the ground under the sensor
   to the voxel's cell, and that cell's ground height above the sensor's.
@@ -43,6 +47,10 @@ _LEVEL_FEATURES = ("linearity", "planarity", "scattering", "verticality", "princ
 _SCAN_FEATURES = ("height_above_ground", "height_above_wide_ground", "height_above_sensor_ground",
                   "height_above_lowest", "column_range", "below_column_top", "step_3", "step_5",
                   "range", "intensity_rank", "beyond_first_step", "distance_to_step")
+#: Columns of FeatureParams.track.
+TRACK_FEATURES = ("height_above_track",)
+#: Fewest strip voxels a profile bin needs.
+TRACK_MIN_VOXELS = 3
 STEP_HEIGHT = 0.08  # a lowest-surface step this high (over 3 x 3 step cells) is a kerb, a wall foot or an object
 STEP_AZIMUTH_BINS = 360
 # A spinning sensor sees the ground a few metres around itself (KITTI's nearest returns lie 2-4 m out);
@@ -90,6 +98,13 @@ class FeatureParams:
                                                                           "is within this of the strip's median, m",
                                                                   "range": (0.0, 1.0)})
 
+    # off by default: not yet scored leave one sequence out (issue 14)
+    track: bool = field(default=False, metadata={"help": "add the height above the ground profile of the sensor's driving "
+                                                        "strip (along x), which follows the road's grade"})
+    track_half_width: float = field(default=2.0, metadata={"help": "the driving strip reaches this far either side of the "
+                                                                   "sensor's x axis, m", "range": (0.2, 20.0)})
+    track_bin: float = field(default=2.0, metadata={"help": "length of the strip's profile bins along x, m", "range": (0.2, 50.0)})
+
     def __post_init__(self):
         validate(self)
 
@@ -109,7 +124,7 @@ def feature_names(params: FeatureParams = FeatureParams()) -> tuple[str, ...]:
     from .reach import REACH_FEATURES
 
     levels = tuple(f"{name}_{params.voxel * 2 ** lv:g}m" for lv in range(params.levels) for name in _LEVEL_FEATURES)
-    return levels + _SCAN_FEATURES + (REACH_FEATURES if params.reach else ())
+    return levels + _SCAN_FEATURES + (TRACK_FEATURES if params.track else ()) + (REACH_FEATURES if params.reach else ())
 
 
 @dataclass
@@ -303,6 +318,41 @@ def _step_context(xyz, step, smin, sshape, sflat, cell) -> tuple[np.ndarray, np.
     return beyond, distance
 
 
+def track_features(xyz: np.ndarray, ground: np.ndarray, params: FeatureParams) -> np.ndarray:
+    """(m, 1) height of each voxel above the ground profile of the sensor's driving strip at its x.
+
+    The profile is the median local ground of the voxels within ``track_half_width`` of the x
+    axis (the sensor drives along x) in each ``track_bin`` along x, linearly interpolated between
+    bins and held constant beyond the first and last; where no bin has TRACK_MIN_VOXELS voxels, the
+    median local ground of the whole strip (or of the scan).
+
+    Parameters
+    ----------
+    xyz : (m, 3) array
+        Voxel centroids, sensor at the origin.
+    ground : (m,) array
+        Each voxel's local ground height (its z minus its height above ground).
+    params : FeatureParams
+        ``track_half_width`` and ``track_bin``.
+
+    Returns
+    -------
+    (m, 1) float64 array
+    """
+    strip = np.abs(xyz[:, 1]) < params.track_half_width
+    bins = np.floor(xyz[strip, 0] / params.track_bin).astype(np.int64)
+    order = np.argsort(bins, kind="stable")
+    keys, starts, counts = np.unique(bins[order], return_index=True, return_counts=True)
+    heights = ground[strip][order]
+    keep = counts >= TRACK_MIN_VOXELS
+    centres = (keys[keep] + 0.5) * params.track_bin
+    profile = np.array([np.median(heights[a:a + n]) for a, n in zip(starts[keep], counts[keep])])
+    if len(profile) == 0:
+        level = float(np.median(heights if len(heights) else ground))
+        return (xyz[:, 2] - level)[:, None]
+    return (xyz[:, 2] - np.interp(xyz[:, 0], centres, profile))[:, None]
+
+
 def check_sensor_origin(xyz: np.ndarray) -> None:
     """DataError unless the sensor origin (0, 0) lies inside the scan's plan footprint, within
     MAX_ORIGIN_GAP of its nearest point: range, kerb side and the ground under the sensor read it; and
@@ -379,9 +429,13 @@ def compute_features(xyz, intensity=None, params: FeatureParams = FeatureParams(
         coarse, parent = voxelise(base, params.voxel * 2 ** level)
         X[:, cols] = eigen_features(coarse, params.knn, workers)[parent]
     scan = scan_features(base, vox_intensity, params)
-    X[:, params.levels * width:params.levels * width + len(_SCAN_FEATURES)] = scan
+    col = params.levels * width + len(_SCAN_FEATURES)
+    X[:, col - len(_SCAN_FEATURES):col] = scan
+    if params.track:
+        X[:, col:col + len(TRACK_FEATURES)] = track_features(base, base[:, 2] - scan[:, 0], params)
+        col += len(TRACK_FEATURES)
     if params.reach:
         from .reach import reach_features
 
-        X[:, params.levels * width + len(_SCAN_FEATURES):] = reach_features(xyz, base, params)
+        X[:, col:] = reach_features(xyz, base, params)
     return VoxelFeatures(X, point_voxel, names, scan[:, 0], base, graph)
