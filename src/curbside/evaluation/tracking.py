@@ -467,7 +467,7 @@ UAV_TUNING_GRID = {**TUNING_GRID, "max_age_tentative": (1, 2, 4, 8, 16, 24, 32, 
                    "min_hits": (0, 1, 2, 3, 4), "confirm_hits": (1, 2, 3), "birth_score_pedestrian": (-1.0, 0.3, 0.45, 0.65),
                    "straight_gap": (0.0, 1.0, 1.5, 2.0, 2.5, 3.0, 3.5, 4.0, 6.0),
                    "stitch_growth": (-1.0, 0.0, 0.25, 0.5, 0.75, 1.0, 1.25, 1.5, 2.0, 3.0),
-                   "gate_pedestrian": (0.6, 0.8, 1.0, 1.25, 1.5, 1.75, 2.0, 2.5), "f_jerk": (0.5, 2.0, 4.0, 8.0, 16.0, 32.0, 64.0),
+                   "gate_pedestrian": (0.3, 0.4, 0.5, 0.6, 0.8, 1.0, 1.25, 1.5, 1.75, 2.0, 2.5), "f_jerk": (0.5, 2.0, 4.0, 8.0, 16.0, 32.0, 64.0),
                    "stitch_tentative": (0, 1, 2, 4), "still_gap": (0.0, 0.25, 0.5, 0.75, 1.0),
                    "gap_clearance": (0.0, 2.0, 3.0, 5.0)}
 
@@ -494,8 +494,9 @@ UAV_TUNINGS = {
     "uav-pointrcnn": (_UAV_POINTRCNN_S17, {
         "stitch_tentative": (0, 1, 2, 4), "confirm_score": (0.65, 0.7, 0.75, 0.8), "confirm_hits": (1, 2, 3),
         "birth_score": (0.2, 0.3, 0.45), "birth_score_pedestrian": (-1.0, 0.45, 0.65), "max_age_tentative": (16, 24, 32),
-        "max_age": (8, 12, 16, 30), "gate_pedestrian": (0.6, 0.8, 1.0, 1.25), "gate_car": (3.0, 4.0),
-        "gate_growth": (1.0, 2.0, 4.0), "stitch_gap": (60, 100, 150), "interpolate": (False, True), "f_jerk": (4.0, 8.0, 16.0)}),
+        "max_age": (8, 12, 16, 30), "gate_pedestrian": (0.3, 0.4, 0.5, 0.6, 0.8, 1.0, 1.25), "gate_car": (3.0, 4.0),
+        "gate_growth": (1.0, 2.0, 4.0), "stitch_gap": (60, 100, 150), "interpolate": (False, True),
+        "still_gap+gap_clearance": ((0.0, 0.0), (0.5, 3.0)), "max_gap_fill": (5, 10, 20), "f_jerk": (2.0, 4.0, 8.0, 16.0)}),
 }
 
 

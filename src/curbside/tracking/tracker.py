@@ -164,23 +164,25 @@ PRESETS = {
              "stitch_gap": 150, "stitch_growth": 0.5, "straight_gap": 3.0, "high_score": 0.4, "stitch_tentative": 1,
              "still_gap": 0.5, "gap_clearance": 3.0},
             {"jerk": 16.0, "init_velocity": 15.0, "accel_time": 0.25}),
-    # "uav-pointrcnn": the same flights' boxes from today's default `curbside detect FLIGHT OUT --model
-    # pointrcnn` (the packaged weights of fa988d2, 4 inference views, pedestrian footprint 0.94; run
-    # from main at a7a14d3), tuned under the visible truth by coordinate descent from session 16's
-    # preset (which was tuned on the f880c86 weights' one-view boxes) over the score-history, gate,
-    # life and noise options (session 17; tuning objective 0.661 -> 0.683 there: car 0.652 -> 0.667,
-    # pedestrian 0.670 -> 0.699). Measured once on the fresh flights (UKF, the same detector): 421-426
-    # car MOTA 0.514 -> 0.536, pedestrian 0.490 -> 0.540; 431-436 car 0.528 -> 0.542, pedestrian
-    # 0.764 -> 0.793. The detector's false pedestrians score high but seldom twice at the same place:
-    # a track is reported only once two of its boxes score >= 0.75 (min_hits 0: never by count
-    # alone), so a box from 0.3 may start one and wait up to 24 frames for its second sure box;
-    # short-lived tracks, reported only where detected; stitching keeps the ids of the many tracks a
-    # missed detection ends.
-    "uav-pointrcnn": ({"gate_car": 4.0, "gate_pedestrian": 0.8, "min_hits": 0, "confirm_score": 0.75, "confirm_hits": 2,
-                       "max_age_tentative": 24, "max_age": 12, "output_coast": 0, "birth_score": 0.3,
+    # "uav-pointrcnn": the boxes of today's default `curbside detect FLIGHT OUT --model pointrcnn` (packaged
+    # weights of fa988d2, sha256 98ce8e67..., 4 inference views, pedestrian footprint 0.94, no --car-cell:
+    # its boxes tracked worse on flights 311-314, car MOTA 0.641 -> 0.637) on flights 311-316, 411-416
+    # and 421-426 (18 flights: on the 12 tuning flights alone the descent turned interpolation on, which
+    # filled the gaps between the false pedestrians that flights 421-426 hold many more of), visible truth.
+    # Reproduce it (session 18; DET holds one `curbside detect` output per flight, named as the flight):
+    #   curbside evaluate tracking --uav F/431 --detections DET --tune-on F/31{1..6} F/41{1..6} F/42{1..6} --tune-from uav-pointrcnn
+    # (coordinate descent from session 17's preset over UAV_TUNINGS["uav-pointrcnn"]: objective 0.630 ->
+    # 0.663 on the 18 flights; on the 12 tuning flights car MOTA 0.668 -> 0.661, pedestrian 0.699 -> 0.742).
+    # A detector's pedestrian box lies within 0.1 m of the walker (MOTP), its false ones scatter: the
+    # 0.4 m pedestrian gate (0.3 and 0.5 score lower) keeps false boxes from feeding a track; one box
+    # scoring >= 0.8 confirms a track, a box from 0.45 may start one and wait up to 24 frames for it
+    # (min_hits 0: never confirmed by count alone); short-lived tracks, reported only where detected;
+    # stitching keeps the ids of the many tracks a missed detection ends.
+    "uav-pointrcnn": ({"gate_car": 4.0, "gate_pedestrian": 0.4, "min_hits": 0, "confirm_score": 0.8, "confirm_hits": 1,
+                       "max_age_tentative": 24, "max_age": 12, "output_coast": 0, "birth_score": 0.45,
                        "interpolate": False, "gate_growth": 2.0, "max_gap_fill": 20, "hold_gate": 0.0, "stitch_gap": 100,
                        "high_score": 0.4},
-                      {"jerk": 8.0, "init_velocity": 15.0, "accel_time": 0.0}),
+                      {"jerk": 16.0, "init_velocity": 15.0, "accel_time": 0.0}),
 }
 
 
