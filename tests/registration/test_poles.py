@@ -48,3 +48,33 @@ def test_circle_fit_recovers_an_arc():
     c, r = _fit_circle(np.column_stack([3 + 0.05 * np.cos(a), -1 + 0.05 * np.sin(a)]))
     np.testing.assert_allclose(c, [3, -1], atol=1e-9)
     assert abs(r - 0.05) < 1e-9
+
+
+def test_register_scan_pairs_a_control_point_on_a_post_foot():
+    import dataclasses
+
+    from curbside.cloud import Cloud
+    from curbside.registration import ControlPoints, RegistrationParams, register_scan
+
+    from . import synthetic as syn
+
+    cloud, true = syn.walk(seed=0)
+    rng = np.random.default_rng(5)
+    foot = np.array([12.0, 0.3, syn._height(np.array([12.0]), np.array([0.3]))[0]])
+    a = rng.uniform(0, np.pi, 300)                     # the side facing the first pass (y = 0.75)
+    post = np.column_stack([foot[0] + 0.04 * np.cos(a), foot[1] + 0.04 * np.sin(a), foot[2] + rng.uniform(0.05, 0.4, 300)])
+    t_post = np.full(300, 15.0)                        # the first pass walks past x = 12 at 15 s
+    xyz = np.vstack([cloud.xyz, syn.apply_drift(post, t_post)])
+    columns = {"rgb": np.vstack([cloud["rgb"], np.full((300, 3), 30000, np.uint16)]),
+               "gps_time": np.concatenate([cloud["gps_time"], t_post])}
+    scan = Cloud(xyz, columns)
+    dashes = syn.dash_corners()
+    corners = syn.observed_corners(cloud, true, dashes, best_pass=True)
+    gcp = syn.to_national(np.vstack([dashes, foot]))
+    control = ControlPoints([str(i) for i in range(len(gcp))], gcp, "EPSG:7415")
+    fast = RegistrationParams(fit_points=40_000, drift_iterations=5)
+    with_feet = register_scan(scan, control, fast, corners=corners)
+    without = register_scan(scan, control, dataclasses.replace(fast, pole_feet=False), corners=corners)
+    assert with_feet.stats["pole_feet"] == 1
+    assert np.isfinite(with_feet.residuals[-1]).all() and np.linalg.norm(with_feet.residuals[-1]) < 0.03
+    assert np.isnan(without.residuals[-1]).all()
