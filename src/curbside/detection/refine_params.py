@@ -46,13 +46,27 @@ class RefineInferenceParams:
     699 frames), checked after the choice, 0.25 m gives car R40 68.46 -> 70.55, AP11 70.71 -> 70.82.
     Scored once on the test frames above: car AP11 69.24 -> 70.03,
     R40 67.54 -> 67.87, pedestrians unchanged; 46.5 -> 53.9 CPU-ms a frame. Off by default: the
-    tracker's ``uav-pointrcnn`` preset was tuned on the boxes without it."""
+    tracker's ``uav-pointrcnn`` preset was tuned on the boxes without it.
+
+    ``ped_crown`` < 1 lowers the score of a refined pedestrian that stands under a tree crown (a point
+    more than 2.5 m over the ground within 1 m: :data:`~curbside.detection.learned.pointrcnn.CROWN_HEIGHT`,
+    ``CROWN_RADIUS``); the crops stop below the crown, so the network cannot tell a trunk from a walker.
+    Session 18, validation (session 17's rebuild, seed % 20 == 1, 248 frames, where it was chosen; the
+    packaged weights): pedestrian AP11 64.82 -> 66.28, R40 64.32 -> 65.82, at IoU 0.5 72.96 -> 74.94
+    (0.3: 66.30 / 65.82; 0.7: 66.10 / 65.59; a 0.6 m radius or 3 m height: the same within 0.01);
+    checked after the choice on the other validation seeds (seed % 20 in {6, 11, 16}, 699 frames):
+    65.52 -> 66.87, R40 64.97 -> 66.24. Boxes and cars do not change, only those pedestrians' scores.
+    Keeping the pedestrians under crowns as proposals as well (session 17's try) was mixed with it
+    (699 frames: AP11 66.87 -> 66.79, R40 66.24 -> 67.20, twice the pedestrian boxes) and is not kept."""
 
     views: int = field(default=4, metadata={"help": "test-time views averaged per proposal: 1 as is, 2 + mirrored, "
                                                     "4 + turned by pi (mirrored and not)", "range": (1, 4)})
     ped_footprint: float = field(default=0.94, metadata={
         "help": "a refined pedestrian's length and width are multiplied by this (1: as regressed)",
         "range": (0.5, 1.5)})
+    ped_crown: float = field(default=0.5, metadata={
+        "help": "a refined pedestrian's score is multiplied by this where points higher than 2.5 m above the ground "
+                "lie within 1 m of it (a tree crown: likely a trunk); 1: off", "range": (0.0, 1.0), "strict_lower": False})
     car_cell: float = field(default=0.0, metadata={
         "help": "a third proposal pass for cars only, the first pass's rules on this finer clustering cell, m "
                 "(two cars side by side that merge on the first pass's 0.5 m grid come apart); 0: off",

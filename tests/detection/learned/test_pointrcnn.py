@@ -242,3 +242,25 @@ def test_two_cars_side_by_side_get_a_proposal_each_from_the_fine_car_pass():
     assert (covered() < 0.5).all()
     net.inference = RefineInferenceParams(car_cell=0.25)
     assert (covered() > 0.5).all()
+
+
+def test_a_pedestrian_under_a_crown_is_scored_down_and_nothing_else():
+    """Points more than 2.5 m over the ground within 1 m of a refined pedestrian (a tree crown) multiply its score by
+    ``ped_crown``; a pedestrian with the crown 1.5 m away and a car under it keep theirs; 1 leaves every score."""
+    from dataclasses import replace
+
+    from curbside.detection.learned.pointrcnn import PointRCNN
+
+    net = PointRCNN(TINY)
+    boxes = torch.tensor([[0.0, 0.0, -49.1, 0.45, 0.45, 1.75, 0.0], [10.0, 0.0, -49.1, 0.45, 0.45, 1.75, 0.0],
+                          [20.0, 0.0, -49.2, 4.4, 1.8, 1.5, 0.0]])
+    scores, labels = torch.tensor([0.8, 0.6, 0.9]), torch.tensor([1, 1, 0])
+    pts = np.array([[0.6, 0.3, -47.0, 0.5],    # 3 m over the ground, 0.67 m from the first pedestrian
+                    [11.5, 0.0, -47.0, 0.5],   # 1.5 m from the second
+                    [20.0, 0.5, -47.0, 0.5],   # over the car
+                    [10.2, 0.0, -48.0, 0.5]])  # 2 m up only
+    ground = np.full(len(pts), -50.0)
+    net.inference = replace(net.inference, ped_crown=0.5)
+    torch.testing.assert_close(net._crown_scores(boxes, scores, labels, pts, ground), torch.tensor([0.4, 0.6, 0.9]))
+    net.inference = replace(net.inference, ped_crown=1.0)
+    torch.testing.assert_close(net._crown_scores(boxes, scores, labels, pts, ground), scores)
