@@ -149,7 +149,10 @@ class TrackerParams:
 # (the object stood still: parked cars, waiting pedestrians), unless another track saw the object
 # within 3 m of the fill meanwhile (gap_clearance: it had walked off and back). Looks each flight set
 # has had: 421-426 (sessions 15-17 compared presets on them) and 431-436 (sessions 16-17) are seen;
-# 441-446 were scored once in session 17; 451-456 (session 18) once at its end, the preset fixed before.
+# 441-446 were scored in sessions 17 and 18; 451-456 once, at session 18's end, the preset fixed before
+# (`curbside evaluate tracking --uav 451..456 --config uav`, noise seeds 0-2, UKF): car MOTA 0.985,
+# pedestrian 0.887 (session 17's values under the same code: 0.985 / 0.883); 441-446: 0.977 / 0.901
+# (0.975 / 0.900). The gain on the tuning flights (pedestrian 0.940 -> 0.949) mostly did not carry over.
 # The rosette leaves objects unseen for many frames, hence the long life, the widening gate, the
 # quickly fading acceleration, the hold gate (a pedestrian that stood still while unseen is found where
 # it was), the stitching of a track lost for up to 15 s to the one that starts where it would be and
@@ -177,7 +180,9 @@ PRESETS = {
     # 0.4 m pedestrian gate (0.3 and 0.5 score lower) keeps false boxes from feeding a track; one box
     # scoring >= 0.8 confirms a track, a box from 0.45 may start one and wait up to 24 frames for it
     # (min_hits 0: never confirmed by count alone); short-lived tracks, reported only where detected;
-    # stitching keeps the ids of the many tracks a missed detection ends.
+    # stitching keeps the ids of the many tracks a missed detection ends. Scored once on flights 451-456
+    # (`--uav 451..456 --detections DET --config uav-pointrcnn`, UKF): car MOTA 0.664, pedestrian 0.708
+    # (session 17's values: 0.670 / 0.704); 441-446: 0.572 / 0.781 (0.577 / 0.736).
     "uav-pointrcnn": ({"gate_car": 4.0, "gate_pedestrian": 0.4, "min_hits": 0, "confirm_score": 0.8, "confirm_hits": 1,
                        "max_age_tentative": 24, "max_age": 12, "output_coast": 0, "birth_score": 0.45,
                        "interpolate": False, "gate_growth": 2.0, "max_gap_fill": 20, "hold_gate": 0.0, "stitch_gap": 100,
