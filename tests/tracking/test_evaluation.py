@@ -255,3 +255,14 @@ def test_uav_tunings_search_values_of_the_uav_grid_from_complete_starts():
 
     with pytest.raises(ParameterError, match="unknown tuning"):
         uav_tuning("kitti")
+
+
+def test_false_boxes_in_a_sequence_without_truth_of_the_class_count():
+    # two sequences: one with a car tracked perfectly, one with no car at all but a reported (false) one
+    truth = _table(np.arange(10), np.zeros(10, int), np.linspace(0, 9, 10))
+    empty = truth.subset(np.zeros(len(truth), bool))
+    hyp = records_table([])
+    s = score_sequences([(truth, truth, 10), (empty, _table(np.arange(4), np.zeros(4, int), np.zeros(4)), 10)], "Car")
+    assert (s["GT"], s["FP"], s["FN"]) == (10, 4, 0) and s["MOTA"] == pytest.approx(0.6)
+    assert quick_mota(empty, _table(np.arange(4), np.zeros(4, int), np.zeros(4)), "Car", 2.0, 10)[1] == 4
+    assert score_sequences([(empty, hyp, 10)], "Car") == {"sequences": 0}

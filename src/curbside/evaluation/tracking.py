@@ -201,7 +201,8 @@ def score_sequences(pairs, cls: str, max_distance: float = 2.0) -> dict:
     -------
     dict
         MOTA, MOTP, ID switches, IDF1, FP, FN, GT and HOTA (None without TrackEval) over the sequences
-        holding the class.
+        holding the class in the truth or the hypothesis (a sequence without truth of the class still
+        counts its reported boxes of it as false positives); ``{"sequences": 0}`` where no truth holds it.
     """
     import motmetrics as mm
 
@@ -211,8 +212,12 @@ def score_sequences(pairs, cls: str, max_distance: float = 2.0) -> dict:
         HOTA = None
         logger.warning("TrackEval is not installed (pip install trackeval): HOTA is not computed")
     accs, hotas = [], []
+    pairs = list(pairs)
+    if not any(np.any(truth.type.astype(str) == cls) for truth, _, _ in pairs):
+        return {"sequences": 0}
     for truth, hyp, n in pairs:
-        if not np.any(truth.type.astype(str) == cls):
+        # a sequence without truth of the class still counts the boxes reported as that class: false positives
+        if not np.any(truth.type.astype(str) == cls) and not np.any(hyp.type.astype(str) == cls):
             continue
         accs.append(accumulate(truth, hyp, cls, max_distance, n))
         if HOTA is not None:
