@@ -55,7 +55,9 @@ class RefineInferenceParams:
     packaged weights): pedestrian AP11 64.82 -> 66.28, R40 64.32 -> 65.82, at IoU 0.5 72.96 -> 74.94
     (0.3: 66.30 / 65.82; 0.7: 66.10 / 65.59; a 0.6 m radius or 3 m height: the same within 0.01);
     checked after the choice on the other validation seeds (seed % 20 in {6, 11, 16}, 699 frames):
-    65.52 -> 66.87, R40 64.97 -> 66.24. Boxes and cars do not change, only those pedestrians' scores.
+    65.52 -> 66.87, R40 64.97 -> 66.24. Scored once on the 888 test frames above: pedestrian AP11
+    65.59 -> 66.75, R40 66.44 -> 67.62, at IoU 0.5 73.95 -> 75.16; augmented test 54.25 -> 54.87.
+    Boxes and cars do not change, only those pedestrians' scores.
     Keeping the pedestrians under crowns as proposals as well (session 17's try) was mixed with it
     (699 frames: AP11 66.87 -> 66.79, R40 66.24 -> 67.20, twice the pedestrian boxes) and is not kept."""
 
