@@ -23,8 +23,11 @@ Run (niced, the machine is shared):
 
     nice -n 10 python benchmarks/scale_bench.py --sheets 20 --workers 2 --work /work/data/h8/scale
 
-Session 18 ran (load 13-17 on the 2 cores all evening):
+Session 18 ran (load 9-20 on the 2 shared cores; the points per CPU-second of one and the same run
+moved between 1.12 and 0.69 with the machine's state, so old and new code are compared back to back):
 
+    nice -n 10 python benchmarks/scale_bench.py --sheets 68 --tile 512 --workers 2 --merged --methods smrf \
+        --skip agreement,dask,simulate --work /work/data/s18/scale       # 201 M points: 0.67, 1232 MiB
     nice -n 10 python benchmarks/scale_bench.py --sheets 34 --tile 512 --workers 2 --merged --methods smrf \
         --skip agreement,dask,simulate --work /work/data/s18/scale
     nice -n 10 python benchmarks/scale_bench.py --agree-sheets 8 --dask-sheets 12 --tile 128 --methods smrf \
