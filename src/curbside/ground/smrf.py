@@ -643,6 +643,43 @@ def points_near_dtm(xyz, grid: DTMGrid, slope_grid: DTMGrid, threshold: float, s
                      float(grid.origin[1]), float(grid.resolution), float(threshold), float(scalar))
 
 
+@numba.njit(cache=True)
+def _plane_keep(g, rows, idx, threshold, scalar, keep):
+    """Step 5 per tested point: the least-squares plane z = c0 + c1 dx + c2 dy through its neighbours
+    (idx[:, 1:]; idx[:, 0] is itself), normal equations + 1e-9 I solved with partial pivoting, and the
+    test; writes keep[rows[r]]."""
+    k = idx.shape[1]
+    for r in range(rows.shape[0]):
+        q = rows[r]
+        qx, qy, qz = g[q, 0], g[q, 1], g[q, 2]
+        a = np.zeros((3, 4))
+        for m in range(1, k):  # the nearest is the point itself
+            p = idx[r, m]
+            dx, dy, z = g[p, 0] - qx, g[p, 1] - qy, g[p, 2]
+            a[0, 0] += 1.0; a[0, 1] += dx; a[0, 2] += dy
+            a[1, 1] += dx * dx; a[1, 2] += dx * dy; a[2, 2] += dy * dy
+            a[0, 3] += z; a[1, 3] += dx * z; a[2, 3] += dy * z
+        a[1, 0] = a[0, 1]; a[2, 0] = a[0, 2]; a[2, 1] = a[1, 2]
+        for d in range(3):
+            a[d, d] += 1e-9
+        for c in range(3):  # partial pivoting
+            piv = c
+            for rr in range(c + 1, 3):
+                if abs(a[rr, c]) > abs(a[piv, c]):
+                    piv = rr
+            if piv != c:
+                for cc in range(4):
+                    a[c, cc], a[piv, cc] = a[piv, cc], a[c, cc]
+            for rr in range(c + 1, 3):
+                f = a[rr, c] / a[c, c]
+                for cc in range(c, 4):
+                    a[rr, cc] -= f * a[c, cc]
+        c2 = a[2, 3] / a[2, 2]
+        c1 = (a[1, 3] - a[1, 2] * c2) / a[1, 1]
+        c0 = (a[0, 3] - a[0, 1] * c1 - a[0, 2] * c2) / a[0, 0]
+        keep[q] = qz - c0 <= threshold + scalar * np.hypot(c1, c2)
+
+
 def refine_ground(xyz: np.ndarray, mask: np.ndarray, neighbours: int, threshold: float, scalar: float,
                   chunk: int = 200_000, only: np.ndarray | None = None) -> np.ndarray:
     """Step 5: drop ground points more than ``threshold + scalar * plane slope`` above the least-squares
@@ -680,17 +717,12 @@ def refine_ground(xyz: np.ndarray, mask: np.ndarray, neighbours: int, threshold:
     tree = cKDTree(g[:, :2])
     keep = np.ones(len(ground), dtype=bool)
     tested = np.arange(len(ground)) if only is None else np.flatnonzero(only[ground])
+    g = np.ascontiguousarray(g, dtype=np.float64)
     for start in range(0, len(tested), chunk):
         rows = tested[start:start + chunk]
-        q = g[rows]
-        _, idx = tree.query(q[:, :2], k=neighbours + 1)
-        nb = g[idx[:, 1:]]  # the nearest is the point itself
-        dx = nb[:, :, 0] - q[:, None, 0]
-        dy = nb[:, :, 1] - q[:, None, 1]
-        design = np.stack([np.ones_like(dx), dx, dy], axis=2)
-        normal = np.einsum("nki,nkj->nij", design, design) + 1e-9 * np.eye(3)
-        coef = np.linalg.solve(normal, np.einsum("nki,nk->ni", design, nb[:, :, 2])[..., None])[..., 0]
-        keep[rows] = q[:, 2] - coef[:, 0] <= threshold + scalar * np.hypot(coef[:, 1], coef[:, 2])
+        _, idx = tree.query(g[rows, :2], k=neighbours + 1)
+        # the fits in one pass per point: no (chunk, k, 3) temporaries (a third of the peak memory of a tile)
+        _plane_keep(g, rows, np.ascontiguousarray(idx), float(threshold), float(scalar), keep)
     out = mask.copy()
     out[ground[~keep]] = False
     return out
