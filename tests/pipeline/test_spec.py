@@ -35,6 +35,8 @@ def test_a_pdal_style_list_names_inputs_stages_and_output(tmp_path):
     (["a.laz", {"type": "ground.smrf", "slope": -1}, "b.laz"], r"item 2: SMRFParams.slope = -1 is out of range"),
     (["a.laz", {"type": "ground.smrf", "slope": 0.05, "terrain_slope": 0.3}, "b.laz"],
      r"item 2: stage ground.smrf: option 'terrain_slope' cannot run tile by tile"),
+    (["a.laz", {"type": "ground.smrf", "slope_steepness": 0.35}, "b.laz"],
+     r"item 2: stage ground.smrf: option 'slope_steepness' cannot run tile by tile"),
     (["a.laz", {"type": "ground.smrf"}], r"needs exactly one output after its last stage; got 0"),
     ([{"type": "ground.smrf"}, "b.laz"], r"names no input file before its first stage"),
     (["a.laz", "b.laz"], r"the pipeline has no stage"),

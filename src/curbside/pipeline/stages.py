@@ -185,6 +185,11 @@ def _ground_stage(method: str):
             # the terrain-segment test links points across the whole cloud, which no tile's buffer bounds
             raise ParameterError("stage ground.smrf: option 'terrain_slope' cannot run tile by tile (its segments "
                                  "span the cloud); leave it out of the pipeline, or run `curbside ground` on the file untiled")
+        if method == "smrf" and float(options.get("slope_steepness", 0) or 0) > 0:
+            # the measured steepness is a property of the whole cloud; a tile's would differ from its neighbour's
+            raise ParameterError("stage ground.smrf: option 'slope_steepness' cannot run tile by tile (it measures the "
+                                 "whole cloud's terrain); give a plain 'slope' instead, or run `curbside ground` on the "
+                                 "file untiled")
         if method == "csf":
             log.warning("%s", CSF_WARNING)
         given = {k: v for k, v in options.items() if k in reach}
