@@ -20,7 +20,12 @@ command (``curbside simulate phone --seed 4N --out DIR``, defaults) and scored o
 on 41-45 (they are development seeds from then on) and reports on seeds 51-55, simulated for it the same
 way and scored once, the code before it (4c18df7) and after it in one job. Session 17 reports on
 seeds 901-905, simulated for it the same way (``curbside simulate phone --seed 90N --out DIR``, defaults)
-and scored once with the defaults; its tries (none kept) were scored on 1, 2 and 21 only.
+and scored once with the defaults; its tries (none kept) were scored on 1, 2 and 21 only. Session 18
+tuned the post-foot control points (``pole_feet``) on 1, 2, 12, 21, 61, 64 (and tried ``fit_points``
+150000 on 1, 2, 21, 64: worse on all four) and reports on seeds 906-915, simulated for it the same way and
+scored once, the defaults and ``--set pole_feet=false`` in one job: RMSE 3D 0.0724 / 0.0203 / 0.0098 /
+0.1258 / 0.0315 / 0.0244 (0.0300 without post feet) / 0.0145 / 0.0421 / 0.0505 / 0.0202 m, mean 0.0411
+(0.0417), none refused; the misses are in plan while the control points' leave-one-out stays at 0.02-0.04.
 """
 from __future__ import annotations
 
