@@ -12,7 +12,8 @@ seeds 31 and 32 (the worn-dash check, ``accept_worn``); report on seeds the tuni
 (session 15: 61-69; session 16 looked at the misses of 61-69 too; session 17 reported on 81-104,
 24 walks with 42 real dashes, and ran 61-69 as dev seeds (64 and 66 looked at closely); session 18 tuned on 61-73
 and 81-104 as dev seeds (their misses looked at one by one: 84, 102, 70, the fused dashes) and scored 105-134 once,
-never generated before: report next on 135 and up, about 1.75 real dashes a walk, so 25 walks or more for 40 dashes).  ``--set NAME=VALUE`` overrides a :class:`MarkingParams` field (e.g. the run
+never generated before (30 walks, 49 real dashes, library 43ad227: missed 3/49 clean, 11/49 perturbed; false patches
+rejected 8/8 and 367/368; nobody looked at their misses): report next on 135 and up, about 1.75 real dashes a walk, so 25 walks or more for 40 dashes).  ``--set NAME=VALUE`` overrides a :class:`MarkingParams` field (e.g. the run
 before the fused-dash split: ``--set split_fused=false``; before the worn-dash check:
 ``--set accept_worn=false``; every threshold of the pattern check is a field, and the JSON's
 ``params`` lists them all).  ``--misses`` prints, for each real dash missed, the markings found
