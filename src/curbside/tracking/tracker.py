@@ -29,7 +29,6 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy.optimize import linear_sum_assignment
 
 from .. import params as _params
 from ..errors import DataError, ParameterError
@@ -220,6 +219,10 @@ def assign(cost, gate) -> tuple[np.ndarray, np.ndarray]:
         return np.empty(0, int), np.empty(0, int)
     gate = np.broadcast_to(np.asarray(gate, dtype=np.float64).reshape(-1, 1), cost.shape)
     allowed = np.isfinite(cost) & (cost <= gate)
+    # imported here: scipy.optimize costs ~1 s to import, which `curbside --help` (it reads this
+    # module's TrackerParams for the track options) should not pay; after the first call it is a lookup
+    from scipy.optimize import linear_sum_assignment
+
     rows, cols = linear_sum_assignment(np.where(allowed, cost, _FAR))
     keep = allowed[rows, cols]
     return rows[keep], cols[keep]
