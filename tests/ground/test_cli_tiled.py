@@ -270,6 +270,15 @@ def test_a_slope_given_wins_over_the_presets_measured_slope(mosaic, tmp_path, ca
     assert "measured terrain steepness" not in summary["why"]
 
 
+def test_a_slope_and_a_slope_steepness_given_together_are_refused(mosaic, tmp_path, capsys):
+    _, whole, _ = mosaic
+    out = tmp_path / "o.laz"
+    assert main(["ground", str(whole), str(out), "--smrf-slope-steepness", "0.35", "--smrf-slope", "0.1"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.count("\n") == 0 and "--smrf-slope and --smrf-slope-steepness both set the slope" in err
+    assert not out.exists()
+
+
 def test_a_tiled_run_does_not_refuse_a_slope_steeper_than_the_terrain_slope_it_drops(mosaic, tmp_path, capsys, caplog):
     """A tiled run drops the preset's terrain-segment test, so --smrf-slope above the preset's terrain slope
     is no conflict there: the tiles run the fallback with that slope, and say so."""

@@ -176,6 +176,10 @@ def options_on_top(base, given: dict, source: str, args=None):
         args.tiled_fallback = True  # the base's terrain slope is dropped, so a slope steeper than it is no conflict
         return dataclasses.replace(AIRBORNE_TILED_SMRF, **given)
 
+    if "slope" in given and given.get("slope_steepness"):
+        # the measured slope replaces the one given: running both would drop --smrf-slope without a word
+        raise ParameterError("--smrf-slope and --smrf-slope-steepness both set the slope: give one of them "
+                             "(--smrf-slope-steepness 0 keeps the given slope)")
     if "slope" in given and "slope_steepness" not in given and getattr(base, "slope_steepness", 0.0):
         given = {**given, "slope_steepness": 0.0}  # a slope given wins over the measured one
     terrain = getattr(base, "terrain_slope", 0.0)

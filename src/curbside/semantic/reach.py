@@ -102,7 +102,7 @@ def fill_gaps(grid: np.ndarray, cells: int) -> np.ndarray:
     return out
 
 
-def source_cells(grid: np.ndarray, lo: np.ndarray, cell: float, params: FeatureParams | None = None) -> tuple[np.ndarray, float]:
+def source_cells(grid: np.ndarray, lo: np.ndarray, cell: float, params: FeatureParams) -> tuple[np.ndarray, float]:
     """(flat indices of the cells paths start from, their ground height): the occupied cells of
     the sensor's strip within ``reach_source_tolerance`` of the strip's median height; where the strip is
     empty, the occupied cell nearest the sensor. ``grid``: lowest heights before the gaps are
@@ -116,19 +116,16 @@ def source_cells(grid: np.ndarray, lo: np.ndarray, cell: float, params: FeatureP
         Plan coordinates of the grid's corner.
     cell : float
         Cell side, m.
-    params : FeatureParams, optional
+    params : FeatureParams
         Its ``reach_source_*`` fields: the strip's half width across the driving direction (y), its
-        reach along it (x), and the height tolerance round its median, m; None: the defaults.
+        reach along it (x), and the height tolerance round its median, m (required: importing
+        FeatureParams here would make features <-> reach an import cycle).
 
     Returns
     -------
     start : (s,) int array
     height : float
     """
-    if params is None:
-        from .features import FeatureParams
-
-        params = FeatureParams()
     h, w = grid.shape
     x = (np.arange(h) + 0.5) * cell + lo[0]
     y = (np.arange(w) + 0.5) * cell + lo[1]
