@@ -343,32 +343,11 @@ def mean_field(idx, w, unary, proba, weight, iterations):
     -------
     (m, C) array
     """
-    m, k = idx.shape
-    n_classes = unary.shape[1]
+    m = idx.shape[0]
     q = proba.copy()
     new = np.empty_like(q)
-    logits = np.empty(n_classes)
     for _ in range(iterations):
-        for i in range(m):
-            for c in range(n_classes):
-                logits[c] = 0.0
-            for j in range(k):  # neighbour-major: each neighbour's row read once, contiguous
-                wij = w[i, j]
-                if wij == 0.0:
-                    continue
-                row = idx[i, j]
-                for c in range(n_classes):
-                    logits[c] += wij * q[row, c]
-            top = -np.inf
-            for c in range(n_classes):
-                logits[c] = unary[i, c] + weight * logits[c]
-                top = max(top, logits[c])
-            total = 0.0
-            for c in range(n_classes):
-                logits[c] = np.exp(logits[c] - top)
-                total += logits[c]
-            for c in range(n_classes):
-                new[i, c] = logits[c] / total
+        mean_field_rows(idx, w, unary, q, weight, new, 0, m)  # one copy of the update, all rows
         q, new = new, q
     return q
 
@@ -396,7 +375,7 @@ def mean_field_rows(idx, w, unary, q, weight, new, lo, hi):
     for i in range(lo, hi):
         for c in range(n_classes):
             logits[c] = 0.0
-        for j in range(k):
+        for j in range(k):  # neighbour-major: each neighbour's row read once, contiguous
             wij = w[i, j]
             if wij == 0.0:
                 continue
