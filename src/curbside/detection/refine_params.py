@@ -49,8 +49,8 @@ class RefineInferenceParams:
     tracker's ``uav-pointrcnn`` preset was tuned on the boxes without it.
 
     ``ped_crown`` < 1 lowers the score of a refined pedestrian that stands under a tree crown (a point
-    more than 2.5 m over the ground within 1 m: :data:`~curbside.detection.learned.pointrcnn.CROWN_HEIGHT`,
-    ``CROWN_RADIUS``); the crops stop below the crown, so the network cannot tell a trunk from a walker.
+    more than ``crown_height`` = 2.5 m over the ground within ``crown_radius`` = 1 m); the crops stop below
+    the crown, so the network cannot tell a trunk from a walker.
     Session 18, validation (session 17's rebuild, seed % 20 == 1, 248 frames, where it was chosen; the
     packaged weights): pedestrian AP11 64.82 -> 66.28, R40 64.32 -> 65.82, at IoU 0.5 72.96 -> 74.94
     (0.3: 66.30 / 65.82; 0.7: 66.10 / 65.59; a 0.6 m radius or 3 m height: the same within 0.01);
@@ -67,8 +67,17 @@ class RefineInferenceParams:
         "help": "a refined pedestrian's length and width are multiplied by this (1: as regressed)",
         "range": (0.5, 1.5)})
     ped_crown: float = field(default=0.5, metadata={
-        "help": "a refined pedestrian's score is multiplied by this where points higher than 2.5 m above the ground "
-                "lie within 1 m of it (a tree crown: likely a trunk); 1: off", "range": (0.0, 1.0), "strict_lower": False})
+        "help": "a refined pedestrian's score is multiplied by this where points higher than crown_height above the "
+                "ground lie within crown_radius of it (a tree crown: likely a trunk); 1: off", "range": (0.0, 1.0),
+        "strict_lower": False})
+    # the crops stop at RefineConfig.crop_above, so the network never sees the crown; on validation seeds most of the
+    # pedestrian boxes scored 0.3-0.8 that lie on no walker have crown points over them (median 4 within 1 m), the hits
+    # none (90th percentile 0): they are trunks. 0.6 m radius or 3 m height scored the same within 0.01 AP11
+    crown_height: float = field(default=2.5, metadata={
+        "help": "a point this high above the ground map is a crown point for ped_crown, m", "range": (0.5, 10.0)})
+    crown_radius: float = field(default=1.0, metadata={
+        "help": "a pedestrian with a crown point within this bird's-eye distance of its centre is under a crown "
+                "(ped_crown), m", "range": (0.0, 5.0)})
     car_cell: float = field(default=0.0, metadata={
         "help": "a third proposal pass for cars only, the first pass's rules on this finer clustering cell, m "
                 "(two cars side by side that merge on the first pass's 0.5 m grid come apart); 0: off",

@@ -246,7 +246,8 @@ def test_two_cars_side_by_side_get_a_proposal_each_from_the_fine_car_pass():
 
 def test_a_pedestrian_under_a_crown_is_scored_down_and_nothing_else():
     """Points more than 2.5 m over the ground within 1 m of a refined pedestrian (a tree crown) multiply its score by
-    ``ped_crown``; a pedestrian with the crown 1.5 m away and a car under it keep theirs; 1 leaves every score."""
+    ``ped_crown``; a pedestrian with the crown 1.5 m away and a car under it keep theirs; ``crown_radius`` and
+    ``crown_height`` move those limits; 1 leaves every score."""
     from dataclasses import replace
 
     from curbside.detection.learned.pointrcnn import PointRCNN
@@ -262,5 +263,10 @@ def test_a_pedestrian_under_a_crown_is_scored_down_and_nothing_else():
     ground = np.full(len(pts), -50.0)
     net.inference = replace(net.inference, ped_crown=0.5)
     torch.testing.assert_close(net._crown_scores(boxes, scores, labels, pts, ground), torch.tensor([0.4, 0.6, 0.9]))
+    # the crown's reach and height are fields: 2 m reaches the second pedestrian, 1.9 m up makes the 2 m point a crown
+    net.inference = replace(net.inference, crown_radius=2.0)
+    torch.testing.assert_close(net._crown_scores(boxes, scores, labels, pts, ground), torch.tensor([0.4, 0.3, 0.9]))
+    net.inference = replace(net.inference, crown_radius=0.5, crown_height=1.9)
+    torch.testing.assert_close(net._crown_scores(boxes, scores, labels, pts, ground), torch.tensor([0.8, 0.3, 0.9]))
     net.inference = replace(net.inference, ped_crown=1.0)
     torch.testing.assert_close(net._crown_scores(boxes, scores, labels, pts, ground), scores)

@@ -45,8 +45,8 @@ four views (as is, mirrored across the proposal's x axis, turned by pi, both: :f
 residuals and logits are averaged, and the pedestrians' footprint is shrunk by ``ped_footprint``; on the
 validation frames AP11 car / pedestrian went from 70.59 / 61.61 to 71.55 / 65.14 with the session-15 weights
 (R40 68.58 / 59.91 -> 71.20 / 64.54), and to 71.73 / 65.31 (R40 73.21 / 64.72) with the packaged ones.
-A pedestrian under a tree crown is scored down (``ped_crown``, :data:`CROWN_HEIGHT`): most of the
-pedestrian boxes on no walker are trunks, and the crop does not reach the crown (validation pedestrian AP11
+A pedestrian under a tree crown is scored down (``ped_crown``, ``crown_height``, ``crown_radius``): most of
+the pedestrian boxes on no walker are trunks, and the crop does not reach the crown (validation pedestrian AP11
 +1.4 / +1.5 on two sets of seeds). Refining the refined boxes once more (a cascade with the same weights:
 validation pedestrian AP11 64.82 -> 54.34, cars 71.77 -> 71.39) and fusing overlapping refined cars (their
 score-weighted mean centre: car AP11 -0.1 to -0.2; no pedestrian has a second box to fuse) were tried in
@@ -99,12 +99,6 @@ def fine_proposal_params(cell: float) -> BaselineParams:
 
 #: a later-pass proposal overlapping an earlier one of its class this much (bird's-eye IoU) is a duplicate
 DUPLICATE_IOU = 0.5
-#: a refined pedestrian with a point higher than CROWN_HEIGHT above the ground within CROWN_RADIUS of its centre
-#: stands under a tree crown (or a roof): its score is multiplied by ``RefineInferenceParams.ped_crown``. The crops
-#: stop at ``crop_above``, so the network never sees the crown; on validation seeds most of the pedestrian boxes
-#: scored 0.3-0.8 that lie on no walker have crown points over them (median 4 within 1 m), the hits none (90th
-#: percentile 0): they are trunks
-CROWN_HEIGHT, CROWN_RADIUS = 2.5, 1.0
 POINT_FEATURES = 8   # canonical x y z relative to the enlarged half-size, x y z in metres / 3, height, reflectance
 #: class one-hot (2), log size / class prior (3), score, log points, sensor direction (3), range, pass (1), and the
 #: extent of the object points (x and y min / max, mean x and y, top, log count: 8)
@@ -555,15 +549,15 @@ class PointRCNN(nn.Module):
 
     def _crown_scores(self, boxes: torch.Tensor, scores: torch.Tensor, labels: torch.Tensor, pts: np.ndarray,
                       ground: np.ndarray) -> torch.Tensor:
-        """``scores`` with those of the pedestrians under a crown (:data:`CROWN_HEIGHT`, :data:`CROWN_RADIUS`)
-        multiplied by ``self.inference.ped_crown``."""
+        """``scores`` with those of the pedestrians under a crown (``self.inference.crown_height``,
+        ``crown_radius``) multiplied by ``self.inference.ped_crown``."""
         from scipy.spatial import cKDTree
 
         peds = torch.nonzero(labels == 1).flatten()
-        high = pts[pts[:, 2] - ground > CROWN_HEIGHT, :2]
+        high = pts[pts[:, 2] - ground > self.inference.crown_height, :2]
         if self.inference.ped_crown == 1.0 or len(peds) == 0 or len(high) == 0:
             return scores
-        near = cKDTree(high).query_ball_point(boxes[peds, :2].double().numpy(), CROWN_RADIUS)
+        near = cKDTree(high).query_ball_point(boxes[peds, :2].double().numpy(), self.inference.crown_radius)
         under = torch.as_tensor([len(n) > 0 for n in near])
         scores = scores.clone()
         scores[peds[under]] *= self.inference.ped_crown
