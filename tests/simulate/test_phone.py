@@ -125,3 +125,22 @@ def test_bad_parameters_are_refused():
     with pytest.raises(ParameterError, match="RD New"):
         PhoneParams(crs="EPSG:4326")
     assert PhoneParams(crs="EPSG:28992").crs == "EPSG:28992"
+
+
+def test_pole_foot_control_points_lie_on_the_post_axis(scene):
+    """A lamp's box also holds its arm, so the foot is the post's axis, found here by ray casting."""
+    from curbside.simulate.phone import _pole_axes
+
+    axes = {inst: (x, y) for inst, x, y in _pole_axes(scene)}
+    lamps = [o for o in scene.objects if o["kind"] == "lamp"]
+    assert lamps and set(axes) == {o["instance"] for o in scene.objects if o["cls"] == classes.POLE}
+    ang = np.linspace(0.0, 2 * np.pi, 8, endpoint=False)
+    dirs = np.c_[np.cos(ang), np.sin(ang), np.zeros(8)]
+    for o in lamps:
+        x, y = axes[o["instance"]]
+        assert np.hypot(x - o["box"][0], y - o["box"][1]) > 0.2  # the box centre is off the post
+        z = float(scene.ground_height(np.array([x]), np.array([y]))[0]) + 0.5
+        hits = scene.raycast(np.c_[x - 0.3 * dirs[:, 0], y - 0.3 * dirs[:, 1], np.full(8, z)], dirs, max_range=1.0)
+        assert np.all(hits.instance == o["instance"])
+        radius = 0.3 - hits.distance  # the same from every side: the point is on the axis
+        assert np.ptp(radius) < 0.01 and 0.05 < radius.mean() < 0.13

@@ -638,6 +638,29 @@ def _make_drift(rng, times, p: PhoneParams) -> Drift:
     return Drift(times.copy(), cx * scale, cy * scale, dz, dyaw)
 
 
+def _pole_axes(scene) -> list[tuple[int, float, float]]:
+    """(instance, x, y) of each pole's post axis in scene coordinates.
+
+    The post is the pole's first primitive (its cylinder); a lamp's bounding box also holds its arm,
+    so the box centre lies up to 1 m off the post, where no foot is.
+
+    Parameters
+    ----------
+    scene : Scene
+        The simulated street.
+
+    Returns
+    -------
+    list of (int, float, float)
+    """
+    out = []
+    for o in getattr(scene, "objects", []):
+        if int(o["cls"]) == classes.POLE and o.get("prims"):
+            post = o["prims"][0]
+            out.append((int(o["instance"]), float(post[1]), float(post[2])))
+    return out
+
+
 def _control_points(scene, scan: PhoneScan, rng) -> list[dict]:
     """GNSS control points on features the phone saw: road-marking corners and pole feet.
 
@@ -653,10 +676,9 @@ def _control_points(scene, scan: PhoneScan, rng) -> list[dict]:
     for fid, c, xy in _distinct_corners(scene):
         z = float(np.asarray(scene.ground_height(np.array([xy[0]]), np.array([xy[1]])))[0])
         features.append(("marking_corner", fid, c, np.array([xy[0], xy[1], z])))
-    poles = [o for o in (scene.objects_truth() if hasattr(scene, "objects_truth") else []) if int(o["cls"]) == classes.POLE]
-    for o in poles:
-        z = float(np.asarray(scene.ground_height(np.array([o["cx"]]), np.array([o["cy"]])))[0])
-        features.append(("pole_foot", int(o["instance"]), 0, np.array([o["cx"], o["cy"], z])))
+    for inst, px, py in _pole_axes(scene):
+        z = float(np.asarray(scene.ground_height(np.array([px]), np.array([py])))[0])
+        features.append(("pole_foot", inst, 0, np.array([px, py, z])))
     if not features:
         return []
     origin = scan.origin
