@@ -124,7 +124,7 @@ def test_a_worn_dash_shortened_by_its_worn_end_takes_the_standards_rectangle():
     blob = np.column_stack([rect(ORIGIN + 1.3 * u, HEADING, 2.6, 0.13), np.full(4, 2.0)])
     m = Marking(blob, np.array([*(ORIGIN + 1.3 * u), 2.0]), 2.6, 0.13, HEADING, "other", "rejected", "rgb")
     # the pattern puts the dash 0.25 m further on than the paint allows: held at the paint's rear end
-    placed = _placed_worn(m, ORIGIN + 1.75 * u, std)
+    placed = _placed_worn(m, ORIGIN + 1.75 * u, std, MarkingParams().worn_end_slack)
     assert placed.length == 3.0 and placed.width == std.line_width
     assert np.allclose(placed.centroid[:2], ORIGIN + 1.5 * u)
     truth = rect(ORIGIN + 1.5 * u, HEADING, 3.0, 0.15)
@@ -132,3 +132,18 @@ def test_a_worn_dash_shortened_by_its_worn_end_takes_the_standards_rectangle():
     assert np.allclose(placed.corners[:, 2], 2.0)
     # the rear corners are where the paint ends; the front ones lie past the worn end
     assert placed.painted_corners.tolist() == [True, False, False, True]
+
+
+def test_the_worn_end_slack_decides_which_placed_corners_are_painted():
+    from curbside.markings import Marking
+    from curbside.markings.params import STANDARDS
+    from curbside.markings.pipeline import _placed_worn
+
+    std = STANDARDS["nl"]
+    u = np.array([np.cos(HEADING), np.sin(HEADING)])
+    blob = np.column_stack([rect(ORIGIN + 1.3 * u, HEADING, 2.6, 0.13), np.full(4, 2.0)])
+    m = Marking(blob, np.array([*(ORIGIN + 1.3 * u), 2.0]), 2.6, 0.13, HEADING, "other", "rejected", "rgb")
+    # centred on the paint: each end of the 3 m rectangle lies 0.2 m past the 2.6 m of paint
+    assert _placed_worn(m, ORIGIN + 1.3 * u, std, 0.02).painted_corners.tolist() == [False] * 4
+    assert _placed_worn(m, ORIGIN + 1.3 * u, std, 0.25).painted_corners.tolist() == [True] * 4
+    assert MarkingParams(worn_end_slack=0.25).worn_end_slack == 0.25

@@ -253,7 +253,7 @@ def neighbour_evidence(dashes, cands, raster, covered, std, p, white=None, solid
             # dash split from the bar it touches is seen as any dash is)
             if white is not None and not painted and not scanned:
                 scanned = _fan_scanned(raster, covered, white, d.centre, d.heading, sign * std.period, std, p, solids)
-            if painted and _on_marking(centre, others, std) and not any(
+            if painted and on_marking(centre, others, std) and not any(
                     k != i and np.hypot(*(c.centre - centre)) <= p.phase_tolerance for k, c in enumerate(dashes)):
                 continue
             seen += painted
@@ -264,9 +264,25 @@ def neighbour_evidence(dashes, cands, raster, covered, std, p, white=None, solid
     return evidence
 
 
-def _on_marking(centre, others, std) -> bool:
-    """Whether a dash rectangle centred at ``centre`` overlaps one of ``others`` ((centre, heading,
-    length, width) each, parallel to it)."""
+def on_marking(centre, others, std) -> bool:
+    """Whether a dash rectangle centred at ``centre`` overlaps another marking.
+
+    Parameters
+    ----------
+    centre : array (2,) or (3,)
+        The dash's centre (plan x, y are used).
+    others : iterable of (centre, heading, length, width)
+        The other markings (accepted zebra bars), each parallel to the dash: plan centre, heading
+        in rad, length and width in m.
+    std : MarkingStandard
+        Gives the dash length and line width.
+
+    Returns
+    -------
+    bool
+        True where the dash's rectangle and one of ``others`` overlap (centres closer than half
+        the sum of their widths across and of their lengths along).
+    """
     for c, heading, length, width in others:
         u = np.array([np.cos(heading), np.sin(heading)])
         d = np.asarray(centre)[:2] - np.asarray(c)[:2]

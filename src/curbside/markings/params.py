@@ -91,6 +91,9 @@ class MarkingParams:
     worn_gap_length: float = _f(1.5, "a worn dash no other dash's line predicts: bare road (neighbour_max_bare) from "
                                      "worn_bin_length to this far beyond each end, m (a worn edge line continues "
                                      "there)", (0, 20.0))
+    worn_end_slack: float = _f(0.02, "a worn dash placed by the pattern: an end of its standard rectangle at most this "
+                                     "far past the worn paint's own end is still a painted corner, m (one pixel)",
+                               (0, 1.0), strict_lower=False)
     min_coverage: float = _f(0.8, "a missing dash is predicted only where the scan covers this share of it",
                              (0, 1.0))
     # The thresholds below were set on dev seeds 1-3, 11-21, 61-69 (sessions 15-17): the fused split, and the

@@ -98,8 +98,25 @@ def _lines(dashes: list[Candidate], std, p) -> list[list[int]]:
     return list(groups.values())
 
 
-def _conflicts(a: Candidate, b: Candidate, std, p) -> bool:
-    """b lies close across a's dash line (parallel) but off its pattern."""
+def conflicts(a: Candidate, b: Candidate, std: MarkingStandard, p: MarkingParams) -> bool:
+    """Whether ``b`` lies close across ``a``'s dash line (parallel) but off its pattern.
+
+    Parameters
+    ----------
+    a, b : Candidate
+        Two dash-shaped candidates.
+    std : MarkingStandard
+        The pattern's period.
+    p : MarkingParams
+        ``heading_tolerance_deg`` (three times it counts as parallel), ``lane_separation`` (across)
+        and the tolerances of one line (:func:`_same_line`).
+
+    Returns
+    -------
+    bool
+        True where ``b`` is not on ``a``'s line, is parallel to it, lies within ``lane_separation``
+        across it and within two periods along it.
+    """
     same, along, across = _same_line(a, b, std, p)
     if same:
         return False
@@ -149,7 +166,7 @@ def validate_dashes(dashes: list[Candidate], std: MarkingStandard, p: MarkingPar
         for j, b in enumerate(dashes):
             if i == j or group_of[i] is group_of[j]:
                 continue
-            if _conflicts(b, a, std, p) or _conflicts(a, b, std, p):
+            if conflicts(b, a, std, p) or conflicts(a, b, std, p):
                 gi, gj = group_of[i], group_of[j]
                 if len(gj) > len(gi):
                     verdict[i] = (False, "off the pattern of the dash line beside it")

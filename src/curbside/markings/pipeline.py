@@ -7,10 +7,10 @@ import time
 import numpy as np
 
 from ..errors import DataError
-from .pattern import predict_missing, shape_class, validate_dashes, zebra_rows
+from .pattern import conflicts, predict_missing, shape_class, validate_dashes, zebra_rows
 from .extract import Candidate, find_candidates, white_mask_rgb
 from .arc import paint_profile, rect_samples
-from .neighbours import neighbour_evidence, on_line, painted_pose
+from .neighbours import neighbour_evidence, on_line, on_marking, painted_pose
 from .params import MarkingParams
 from .raster import TopDownRaster, rasterize
 from .result import Marking, MarkingResult
@@ -280,9 +280,6 @@ def _lone_worn(cands, kinds, raster, covered, white, accepted, solids, bars, std
     on no solid line or zebra bar and off no accepted dash line.  :func:`_confirm_worn` accepts
     such a candidate only where another dash's line predicts it; this one's line may have no other
     whole dash in the scan (its next one cut by the scan's end)."""
-    from .neighbours import _on_marking
-    from .pattern import _conflicts
-
     if white is None or not p.accept_worn:
         return []
     worn = [i for i, (k, r) in enumerate(kinds)
@@ -290,8 +287,8 @@ def _lone_worn(cands, kinds, raster, covered, white, accepted, solids, bars, std
             and not cands[i].piece_of_long_line and abs(cands[i].length - std.dash_length) <= p.length_tolerance
             and abs(cands[i].width - std.line_width) <= p.width_tolerance]
     worn = [i for i in worn if _worn_profile(raster, white, covered, cands[i], std, p)
-            and not on_line(cands[i].centre, solids, std) and not _on_marking(cands[i].centre, bars, std)
-            and not any(_conflicts(a, cands[i], std, p) or _conflicts(cands[i], a, std, p) for a in accepted)]
+            and not on_line(cands[i].centre, solids, std) and not on_marking(cands[i].centre, bars, std)
+            and not any(conflicts(a, cands[i], std, p) or conflicts(cands[i], a, std, p) for a in accepted)]
     evidence = neighbour_evidence([cands[i] for i in worn], cands, raster, covered, std, p, white, solids, bars)
     return [i for k, i in enumerate(worn) if evidence(k)[0] == 0 and evidence(k)[1] >= 1]
 
@@ -365,17 +362,18 @@ def _confirm_worn(markings: list[Marking], std, p: MarkingParams) -> list[Markin
             if d <= best_d:
                 best, best_d = k, d
         if best is not None:
-            worn = _placed_worn(out[best], miss.centroid[:2], std)
+            worn = _placed_worn(out[best], miss.centroid[:2], std, p.worn_end_slack)
             out[best] = worn.with_status("accepted", "worn paint, confirmed by the dash pattern", kind="dash")
             out.remove(miss)
     return out
 
 
-def _placed_worn(m: Marking, predicted, std) -> Marking:
+def _placed_worn(m: Marking, predicted, std, slack_end: float) -> Marking:
     """A worn dash's rectangle: the standard's length and width along the worn paint's axis, where
     the pattern puts it (``predicted``) as far as the paint allows (the rectangle holds all of it).
     Paint worn off an end shortens the blob's own rectangle and moves its centre (0.35 m short on
-    dev seed 70); the dash is the standard's size all the same."""
+    dev seed 70); the dash is the standard's size all the same.  An end within ``slack_end``
+    (``MarkingParams.worn_end_slack``) past the paint's own end still counts as painted."""
     from dataclasses import replace
 
     if m.length >= std.dash_length:
@@ -393,7 +391,7 @@ def _placed_worn(m: Marking, predicted, std) -> Marking:
     z = np.column_stack([xy - m.centroid[:2], np.ones(4)]) @ coef
     zc = float(np.array([*(centre - m.centroid[:2]), 1.0]) @ coef)
     # an end is a painted one only where the paint reaches it (the rectangle did not move past it)
-    ends = np.array([along - hl >= -m.length / 2 - 0.02, along + hl <= m.length / 2 + 0.02])
+    ends = np.array([along - hl >= -m.length / 2 - slack_end, along + hl <= m.length / 2 + slack_end])
     painted = np.asarray(m.painted_corners, dtype=bool) & ends[[0, 1, 1, 0]]
     return replace(m, corners=np.column_stack([xy, z]), centroid=np.array([*centre, zc]), length=std.dash_length,
                    width=std.line_width, painted_corners=painted)
