@@ -1,4 +1,6 @@
 """Tracker: ids kept through crossings and empty frames, confirmation, deletion, classes, errors."""
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
@@ -289,7 +291,7 @@ def test_stitch_tentative_takes_a_lone_unsure_first_sighting():
     seen = [0] + list(range(20, 30))
     frames = _walker(seen, [0.5] + [0.9] * 10)
     params = dict(min_hits=2, confirm_score=0.8, max_age=5, max_age_tentative=2, gate_pedestrian=1.0, stitch_gap=30,
-                  stitch_growth=0.0, max_gap_fill=0)
+                  stitch_growth=0.0, max_gap_fill=0, stitch_back=True)
     plain = track_frames(frames, TrackerParams(**params))
     assert [r.frame for r in plain] == list(range(20, 30))
     joined = track_frames(frames, TrackerParams(**params, stitch_tentative=1))
@@ -307,12 +309,29 @@ def test_stitch_takes_the_later_track_back_at_its_velocity():
     # where the later track, taken back at its velocity, was then
     seen = [0] + list(range(21, 35))
     frames = _walker(seen, [0.9] * len(seen))
-    params = TrackerParams(min_hits=1, max_age=3, gate_pedestrian=1.0, stitch_gap=30, stitch_growth=0.0, max_gap_fill=0)
+    params = TrackerParams(min_hits=1, max_age=3, gate_pedestrian=1.0, stitch_gap=30, stitch_growth=0.0, max_gap_fill=0,
+                           stitch_back=True)
     assert len({r.track_id for r in track_frames(frames, params)}) == 1
+    # without the backward hypothesis: 3 m from where it was seen, two objects
+    assert len({r.track_id for r in track_frames(frames, replace(params, stitch_back=False))}) == 2
     # standing there instead: 3 m from both hypotheses, another object
     frames = _walker([0], [0.9], n=21) + [(k, b + np.array([[3.0, 0, 0, 0, 0, 0, 0]]) if len(b) else b, c, s)
                                           for k, b, c, s in _walker(list(range(21, 35)), [0.9] * 14, speed=0.0)[21:]]
     assert len({r.track_id for r in track_frames(frames, params)}) == 2
+
+
+def test_early_velocity_window_follows_straight_window_and_frame_period():
+    # a track detected in frames 0-20 whose velocity is its frame number: its velocity near its start is
+    # that of its last detection within straight_window_s of its first (10 frames at 1 s and 10 Hz, 5 at 0.5 s)
+    from curbside.tracking.stitch import track_ends
+
+    n = 21
+    frame, key = np.arange(n), np.zeros(n, np.int64)
+    vel = np.column_stack([frame, frame]).astype(float)
+    args = (frame, key, np.ones(n, bool), np.zeros(n, np.int64), np.zeros((n, 7)), vel, np.ones(n, np.int64))
+    for window_s, period, expect in ((1.0, 0.1, 10), (0.5, 0.1, 5), (1.0, 0.2, 5), (0.01, 0.1, 1)):
+        early = TrackerParams(straight_window_s=window_s, frame_period=period).early_frames
+        assert track_ends(*args, early_frames=early).first_v[0, 0] == expect
 
 
 def test_still_gap_fills_a_long_gap_of_a_standing_object_unless_another_track_saw_it():

@@ -7,8 +7,8 @@ deleted after ``max_age``). The later track takes the earlier one's id, so the i
 Each ending track is linked to at most one starting track, and each starting track to at most
 one ending track (Hungarian assignment, scipy, on the distance between the later track's first box
 and the earlier track's last box, moved on at its velocity or left where it was, or between the
-earlier track's last box and the later one's first taken back at its velocity near its start,
-whichever is nearest); a link is allowed within the class's gate plus ``gate_growth`` per second of the gap.
+earlier track's last box and the later one's first taken back at its velocity near its start
+(with ``back``), whichever is nearest); a link is allowed within the class's gate plus ``gate_growth`` per second of the gap.
 
 With ``tentative`` > 0, tracks never confirmed (of at most that many detections) take part too, each
 linked only to a confirmed track: before its start (a confirmed track's first sightings, whose boxes
@@ -17,7 +17,7 @@ takes the id of its first confirmed track.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 from scipy.optimize import linear_sum_assignment
@@ -38,10 +38,10 @@ class TrackEnds:
     last_xy: np.ndarray
     last_v: np.ndarray
     confirmed: np.ndarray = None  # per track: confirmed (None: all)
-    first_v: np.ndarray = None  # per track: velocity near its start (its last detection in its first second); None: unknown
+    first_v: np.ndarray = None  # per track: velocity near its start (its last detection in its first early_frames); None: unknown
 
 
-def track_ends(frame, key, detected, cls, box, vel, out_id, tentative: int = 0) -> TrackEnds:
+def track_ends(frame, key, detected, cls, box, vel, out_id, tentative: int = 0, early_frames: int = 10) -> TrackEnds:
     """The :class:`TrackEnds` of the confirmed tracks among the tracker's rows (one row per track and frame),
     and with ``tentative`` > 0 of the never-confirmed tracks of at most that many detections.
 
@@ -55,6 +55,9 @@ def track_ends(frame, key, detected, cls, box, vel, out_id, tentative: int = 0) 
         Per row: the box (x, y first) and the velocity (vx, vy first).
     tentative : int, optional
         Also the never-confirmed tracks with at most this many detections; 0: none.
+    early_frames : int, optional
+        A track's velocity near its start is that of its last detection within this many frames of
+        its first (the filter's velocity at birth is 0).
 
     Returns
     -------
@@ -71,8 +74,9 @@ def track_ends(frame, key, detected, cls, box, vel, out_id, tentative: int = 0) 
     confirmed = out_id[firsts] >= 0
     keep = confirmed | (lasts_at - starts + 1 <= tentative)
     firsts, lasts = firsts[keep], lasts[keep]
-    # near the start: the track's last detection within 10 frames of its first (the velocity at birth is 0)
-    early = order[np.searchsorted(key[order] * (1 << 32) + frame[order], key[firsts] * (1 << 32) + frame[firsts] + 10, side="right") - 1]
+    # near the start: the track's last detection within early_frames of its first (the velocity at birth is 0)
+    at = key[order] * (1 << 32) + frame[order]
+    early = order[np.searchsorted(at, key[firsts] * (1 << 32) + frame[firsts] + early_frames, side="right") - 1]
     return TrackEnds(key[firsts], cls[firsts], frame[firsts], frame[lasts], box[firsts, :2], box[lasts, :2], vel[lasts, :2],
                      confirmed[keep], vel[early, :2])
 
@@ -117,7 +121,7 @@ def link_tracks(ends: TrackEnds, gates, max_gap: int, gate_growth: float, frame_
 
 
 def stitch(rows: dict, gates, max_gap: int, gate_growth: float = 0.0, frame_period: float = 0.1, bridge: bool = True,
-           tentative: int = 0) -> dict:
+           tentative: int = 0, back: bool = True, early_frames: int = 10) -> dict:
     """The tracker's rows with stitched tracks merged.
 
     A later track's rows take the key and id of the chain's first track; the earlier track's
@@ -138,6 +142,11 @@ def stitch(rows: dict, gates, max_gap: int, gate_growth: float = 0.0, frame_peri
     tentative : int, optional
         Never-confirmed tracks of at most this many detections may extend a confirmed one (see the
         module docstring); 0: off.
+    back : bool, optional
+        Also link where the later track, taken back at its velocity near its start, was near the
+        earlier one's end (a track of one or two boxes has no velocity of its own).
+    early_frames : int, optional
+        As :func:`track_ends`.
 
     Returns
     -------
@@ -145,7 +154,9 @@ def stitch(rows: dict, gates, max_gap: int, gate_growth: float = 0.0, frame_peri
         The same columns.
     """
     frame, key, detected = rows["frame"], rows["key"], rows["detected"]
-    ends = track_ends(frame, key, detected, rows["cls"], rows["box"], rows["vel"], rows["out_id"], tentative)
+    ends = track_ends(frame, key, detected, rows["cls"], rows["box"], rows["vel"], rows["out_id"], tentative, early_frames)
+    if not back:
+        ends = replace(ends, first_v=None)
     links = link_tracks(ends, gates, max_gap, gate_growth, frame_period)
     if not links:
         return rows

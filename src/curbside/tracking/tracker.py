@@ -66,6 +66,10 @@ class TrackerParams:
                                                                "after its end (the object's first or last sightings, too unsure to "
                                                                "confirm a track of their own); 0: off", "range": (0, 10000),
                                                                "strict_lower": False})
+    stitch_back: bool = field(default=False, metadata={"help": "with stitch_gap: also stitch where the later track, taken back at "
+                                                               "its velocity near its start (its last detection within "
+                                                               "straight_window_s of its first), was near the earlier one's end "
+                                                               "(the earlier track may be too short to have a velocity)"})
     min_iou: float = field(default=0.01, metadata={"help": "smallest BEV IoU for a match with --cost iou", "range": (0, 1.0)})
     min_hits: int = field(default=2, metadata={"help": "detections before a track is confirmed (reported); 0: never by count "
                                                        "alone (only confirm_hits sure detections confirm it)", "range": (0, 100),
@@ -99,7 +103,8 @@ class TrackerParams:
                                                              "0: off", "range": (0.0, 50.0), "strict_lower": False})
     straight_window_s: float = field(default=1.0, metadata={"help": "with straight_gap: the track's speeds before and after a gap come "
                                                                    "from its detections within this long of the gap (at least 2 "
-                                                                   "frames; on each side they must span half of it), s",
+                                                                   "frames; on each side they must span half of it); with "
+                                                                   "stitch_back, a track's speed near its start, s",
                                                                    "range": (0.0, 100.0)})
     still_gap: float = field(default=0.0, metadata={"help": "with interpolate: a gap longer than max_gap_fill is still filled where "
                                                           "the detections either side of it lie within this distance of each "
@@ -123,6 +128,12 @@ class TrackerParams:
         for name in ("birth_score_pedestrian", "confirm_score_pedestrian", "stitch_growth"):
             if -1.0 < getattr(self, name) < 0.0:
                 raise ParameterError(f"TrackerParams.{name} = {getattr(self, name)} is out of range: -1 (the other setting's value) or >= 0")
+
+    @property
+    def early_frames(self) -> int:
+        """Frames near a track's start whose last detection gives its early velocity (stitch_back):
+        ``straight_window_s`` at ``frame_period``, at least 1."""
+        return max(int(round(self.straight_window_s / self.frame_period)), 1)
 
     def class_scores(self, cls: str) -> tuple[float, float]:
         """(birth score, confirm score) of class ``cls``."""
@@ -164,7 +175,7 @@ PRESETS = {
     "uav": ({"gate_car": 4.0, "gate_pedestrian": 2.0, "min_hits": 2, "confirm_score": 0.6, "max_age_tentative": 8, "max_age": 100,
              "output_coast": 0, "birth_score": 0.3, "interpolate": True, "gate_growth": 0.25, "max_gap_fill": 20, "hold_gate": 1.0,
              "stitch_gap": 150, "stitch_growth": 0.5, "straight_gap": 3.0, "high_score": 0.4, "stitch_tentative": 1,
-             "still_gap": 0.5, "gap_clearance": 3.0},
+             "still_gap": 0.5, "gap_clearance": 3.0, "stitch_back": True},
             {"jerk": 16.0, "init_velocity": 15.0, "accel_time": 0.25}),
     # "uav-pointrcnn": the boxes of today's default `curbside detect FLIGHT OUT --model pointrcnn` (packaged
     # weights of fa988d2, sha256 98ce8e67..., 4 inference views, pedestrian footprint 0.94, no --car-cell:
@@ -185,7 +196,7 @@ PRESETS = {
     "uav-pointrcnn": ({"gate_car": 4.0, "gate_pedestrian": 0.4, "min_hits": 0, "confirm_score": 0.8, "confirm_hits": 1,
                        "max_age_tentative": 24, "max_age": 12, "output_coast": 0, "birth_score": 0.45,
                        "interpolate": False, "gate_growth": 2.0, "max_gap_fill": 20, "hold_gate": 0.0, "stitch_gap": 100,
-                       "high_score": 0.4},
+                       "high_score": 0.4, "stitch_back": True},
                       {"jerk": 16.0, "init_velocity": 15.0, "accel_time": 0.0}),
 }
 
@@ -377,7 +388,8 @@ class Tracker:
             names = ("frame", "key", "confirmed", "detected", "cls", "box", "vel", "score", "out_id")
             cols = stitch(dict(zip(names, (frame, key, confirmed, detected, cls, box, vel, score, out_id))),
                           np.asarray(self._class_gate), p.stitch_gap, p.gate_growth if p.stitch_growth < 0 else p.stitch_growth,
-                          p.frame_period, bridge=p.interpolate, tentative=p.stitch_tentative)
+                          p.frame_period, bridge=p.interpolate, tentative=p.stitch_tentative, back=p.stitch_back,
+                          early_frames=p.early_frames)
             frame, key, confirmed, detected, cls, box, vel, score, out_id = (cols[n] for n in names)
         if p.interpolate:
             keep = self._interpolate(frame, key, confirmed, detected, cls, box, vel, out_id)
