@@ -37,6 +37,22 @@ def test_a_post_is_found_with_its_axis_and_foot():
     assert abs(feet.times[0] - 7.5) < 1e-9
 
 
+def test_the_thresholds_are_registration_params():
+    import dataclasses
+
+    import pytest
+
+    from curbside.errors import ParameterError
+    from curbside.registration import RegistrationParams
+
+    xyz, t = _street(np.random.default_rng(1))
+    p = RegistrationParams()
+    assert len(find_pole_feet(xyz, t, dataclasses.replace(p, pole_radius_max=0.03))) == 0  # the post is 0.04
+    assert len(find_pole_feet(xyz, t, dataclasses.replace(p, pole_min_points=1000))) == 0  # it has 400 points
+    with pytest.raises(ParameterError, match="pole_radius_min"):
+        RegistrationParams(pole_radius_min=0.3)
+
+
 def test_no_post_no_foot():
     xyz, t = _street(np.random.default_rng(2))
     keep = np.hypot(xyz[:, 0] - 2, xyz[:, 1] - 1) > 0.1

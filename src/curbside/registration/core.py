@@ -303,7 +303,7 @@ def _with_pole_feet(cloud, p, observations):
     from .poles import find_pole_feet
 
     obs, corner_t, seen, pass_t, pass_w = observations
-    feet = find_pole_feet(cloud.xyz, cloud["gps_time"], p.min_pass_gap)
+    feet = find_pole_feet(cloud.xyz, cloud["gps_time"], p)
     if len(feet) == 0:
         return observations
     logger.info("%d post feet found in the scan", len(feet))

@@ -25,7 +25,22 @@ class RegistrationParams:
     gnss_sigma_z: float = field(default=0.02, metadata={"help": "vertical error of the control points (1 sigma), m", "range": (0, 1.0)})
     corner_sigma_along: float = field(default=0.0, metadata={"help": "extra error of an extracted corner along its marking (the dash end; across it the edge is sharp), added to the GNSS error there (1 sigma), m; 0 (default): isotropic (simulated seeds 1, 2, 21, RMSE 3D: 0 -> 0.0189 / 0.0131 / 0.0380 m, 0.02 -> 0.0193 / 0.0149 / 0.0400 m, 0.04 worse still on 1 and 2)", "range": (0, 1.0), "strict_lower": False})
     corner_radius: float = field(default=0.1, metadata={"help": "plan radius of the points that give a corner its height and time, m", "range": (0, 1.0)})
-    pole_feet: bool = field(default=True, metadata={"help": "also pair control points with the feet of thin posts (sign and lamp posts) found in the scan's geometry, beside the marking corners (needs gps_time); --no-pole-feet: marking corners only"})
+    pole_feet: bool = field(default=True, metadata={"help": "also pair control points with the feet of thin posts (sign and lamp posts) found in the scan's geometry, beside the marking corners (needs gps_time); --no-pole-feet: marking corners only (fresh simulated seeds 906-915, scored once: RMSE 3D mean 0.0417 -> 0.0411 m, one seed of ten changed, 911: 0.0300 -> 0.0244)"})
+    pole_cell: float = field(default=0.1, metadata={"help": "plan cell of the post finder's vertical-extent test, m", "range": (0, 5.0)})
+    pole_window: float = field(default=4.0, metadata={"help": "time window of the vertical-extent test (one pass, so the passes' vertical drift does not make the ground look vertical), s", "range": (0, 3600.0)})
+    pole_min_height: float = field(default=0.2, metadata={"help": "least height a cell's points of one window span to count as vertical, m", "range": (0, 10.0)})
+    pole_cell_points: int = field(default=5, metadata={"help": "fewest points of one window in a vertical cell", "range": (1, 1_000_000)})
+    pole_max_width: float = field(default=0.35, metadata={"help": "widest plan extent of a post's vertical cells; points within half of it are the post's, m", "range": (0, 10.0)})
+    pole_isolation: float = field(default=0.5, metadata={"help": "a post has no other vertical cell within this plan distance (walls, cars, hedges, fences), m", "range": (0, 10.0), "strict_lower": False})
+    pole_ring: float = field(default=0.5, metadata={"help": "the ground ring about a post reaches this far beyond its width, m", "range": (0, 10.0)})
+    pole_ring_points: int = field(default=10, metadata={"help": "fewest points of the ground ring in the pass a post is taken from", "range": (1, 1_000_000)})
+    pole_min_points: int = field(default=20, metadata={"help": "fewest points of a post in the pass it is taken from", "range": (3, 1_000_000)})
+    pole_band_low: float = field(default=0.05, metadata={"help": "a post's points start this far above the ground ring's lower half, m (the foot's grass and kerb below it are not the post)", "range": (0, 10.0), "strict_lower": False})
+    pole_band_high: float = field(default=2.0, metadata={"help": "and end this far above it (a sign's plate and a lamp's arm above it are not the post), m", "range": (0, 100.0)})
+    pole_radius_min: float = field(default=0.015, metadata={"help": "smallest fitted post radius kept (smaller: noise), m", "range": (0, 10.0)})
+    pole_radius_max: float = field(default=0.2, metadata={"help": "largest fitted post radius kept (larger: a wall corner, a trunk), m", "range": (0, 10.0)})
+    pole_ground_inner: float = field(default=0.03, metadata={"help": "the foot's height is the median ground from this far outside the fitted post, m", "range": (0, 10.0), "strict_lower": False})
+    pole_ground_outer: float = field(default=0.25, metadata={"help": "to this far outside it (a kerb half a metre off is not the foot's ground), m", "range": (0, 10.0)})
     drift: bool = field(default=True, metadata={"help": "fit the IMU drift in time (needs gps_time); --no-drift: one rigid transform"})
     knot_spacing: float = field(default=2.0, metadata={"help": "seconds between the knots of the drift correction", "range": (0, 3600.0)})
     smoothness: float = field(default=0.003, metadata={"help": "expected second difference of the drift between knots (1 sigma), m", "range": (0, 10.0)})
@@ -53,6 +68,10 @@ class RegistrationParams:
     def __post_init__(self):
         _params.validate(self)
         self.smoothness_xy_values()
+        if self.pole_radius_min >= self.pole_radius_max or self.pole_ground_inner >= self.pole_ground_outer or self.pole_band_low >= self.pole_band_high:
+            raise ParameterError("RegistrationParams: pole_radius_min, pole_ground_inner and pole_band_low must each be below "
+                                 f"pole_radius_max, pole_ground_outer and pole_band_high (got {self.pole_radius_min}/{self.pole_radius_max}, "
+                                 f"{self.pole_ground_inner}/{self.pole_ground_outer}, {self.pole_band_low}/{self.pole_band_high})")
         if self.robust_loss not in ("huber", "tukey"):
             raise ParameterError(f"RegistrationParams.robust_loss = {self.robust_loss!r}: must be huber or tukey")
 

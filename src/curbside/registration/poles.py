@@ -5,7 +5,7 @@ sign or lamp post is a sharp, durable one. The phone sees the post's lower metre
 side per pass. A post is found as a thin vertical column: plan cells (``cell`` m) whose points of
 one time window (``window`` s: one pass, so the passes' vertical drift does not stack them) span
 ``min_height`` m or more, grouped in plan, kept where the group is at most ``max_width`` m wide and
-stands alone (walls, cars and hedges are wider). Its axis is a circle fitted in plan to the points
+stands alone (every threshold is a ``pole_*`` field of :class:`.params.RegistrationParams`) (walls, cars and hedges are wider). Its axis is a circle fitted in plan to the points
 of the pass that saw most of it, its foot's height the ground around it in that pass, its time the
 median of those points, so a foot is an observation like a marking corner (:mod:`.core`).
 """
@@ -31,9 +31,7 @@ class PoleFeet:
         return len(self.xyz)
 
 
-def find_pole_feet(xyz: np.ndarray, t: np.ndarray, min_gap: float = 5.0, cell: float = 0.1, window: float = 4.0,
-                   min_height: float = 0.2, max_width: float = 0.35, min_points: int = 20,
-                   radius_range: tuple = (0.015, 0.2)) -> PoleFeet:
+def find_pole_feet(xyz: np.ndarray, t: np.ndarray, params=None) -> PoleFeet:
     """Feet of the thin vertical posts of a scan.
 
     Parameters
@@ -42,29 +40,25 @@ def find_pole_feet(xyz: np.ndarray, t: np.ndarray, min_gap: float = 5.0, cell: f
         The scan, local frame (drifted).
     t : (N,) array
         Each point's time, s.
-    min_gap : float, optional
-        Points this many seconds apart belong to different passes, s.
-    cell, window : float, optional
-        Plan cell (m) and time window (s) of the vertical-extent test.
-    min_height : float, optional
-        Least height a cell's points of one window span to count as vertical, m.
-    max_width : float, optional
-        Widest plan extent of a post's vertical cells, m.
-    min_points : int, optional
-        Fewest points of the post in the pass it is taken from.
-    radius_range : (float, float), optional
-        Fitted radii outside it are refused (a wall corner, a trunk, noise), m.
+    params : RegistrationParams, optional
+        Its ``pole_*`` fields (cells, window, widths, rings, bands, radii) and ``min_pass_gap``
+        (points this many seconds apart belong to different passes); default: the defaults.
 
     Returns
     -------
     PoleFeet
     """
+    from .params import RegistrationParams
+
+    p = RegistrationParams() if params is None else params
     xyz = np.asarray(xyz, dtype=np.float64)
     t = np.asarray(t, dtype=np.float64)
-    columns = _vertical_columns(xyz, t, cell, window, min_height, max_width)
+    lo = xyz[:, :2].min(axis=0)
+    ij = np.floor((xyz[:, :2] - lo) / p.pole_cell).astype(np.int64)
+    columns = _vertical_columns(xyz, t, ij, p)
     feet = []
-    for centre in columns:
-        foot = _foot(xyz, t, centre, max_width, min_gap, min_points, radius_range)
+    for centre, near in zip(columns, _points_near(xyz, ij, lo, columns, p)):
+        foot = _foot(xyz, t, centre, near, p)
         if foot is not None:
             feet.append(foot)
     if not feet:
@@ -73,13 +67,13 @@ def find_pole_feet(xyz: np.ndarray, t: np.ndarray, min_gap: float = 5.0, cell: f
     return PoleFeet(xyz_f.reshape(-1, 3), t_f, n_f.astype(np.int64), r_f)
 
 
-def _vertical_columns(xyz, t, cell, window, min_height, max_width) -> list:
-    """Plan centres (2,) of the isolated thin groups of vertical cells."""
+def _vertical_columns(xyz, t, ij, p) -> list:
+    """Plan centres (2,) of the isolated thin groups of vertical cells (``ij``: each point's cell)."""
     from scipy import ndimage
 
     lo = xyz[:, :2].min(axis=0)
-    ij = np.floor((xyz[:, :2] - lo) / cell).astype(np.int64)
-    k = np.floor((t - t.min()) / window).astype(np.int64)
+    cell = p.pole_cell
+    k = np.floor((t - t.min()) / p.pole_window).astype(np.int64)
     ni, nj = int(ij[:, 0].max()) + 1, int(ij[:, 1].max()) + 1
     key = (k * ni + ij[:, 0]) * nj + ij[:, 1]
     order = np.argsort(key, kind="stable")
@@ -88,21 +82,21 @@ def _vertical_columns(xyz, t, cell, window, min_height, max_width) -> list:
     z = xyz[order, 2]
     span = np.maximum.reduceat(z, starts) - np.minimum.reduceat(z, starts)
     count = np.diff(np.r_[starts, len(z)])
-    vertical = key_s[starts][(span >= min_height) & (count >= 5)]
+    vertical = key_s[starts][(span >= p.pole_min_height) & (count >= p.pole_cell_points)]
     grid = np.zeros((ni, nj), dtype=bool)
     grid[(vertical // nj) % ni, vertical % nj] = True
     labels, n = ndimage.label(grid, structure=np.ones((3, 3)))
     if n == 0:
         return []
     boxes = ndimage.find_objects(labels)
-    wide = int(np.ceil(max_width / cell))
+    wide = int(np.ceil(p.pole_max_width / cell))
+    # alone: no other vertical cell within pole_isolation (a wall, a car, a hedge, a fence; a
+    # metre lost a post beside a bush)
+    pad = int(np.ceil(p.pole_isolation / cell))
     out = []
     for lab, box in enumerate(boxes, start=1):
         if box[0].stop - box[0].start > wide or box[1].stop - box[1].start > wide:
             continue
-        # alone: no other vertical cell within half a metre (a wall, a car, a hedge, a fence; a
-        # metre lost a post beside a bush)
-        pad = int(np.ceil(0.5 / cell))
         i0, i1 = max(box[0].start - pad, 0), box[0].stop + pad
         j0, j1 = max(box[1].start - pad, 0), box[1].stop + pad
         around = labels[i0:i1, j0:j1]
@@ -113,35 +107,57 @@ def _vertical_columns(xyz, t, cell, window, min_height, max_width) -> list:
     return out
 
 
-def _foot(xyz, t, centre, max_width, min_gap, min_points, radius_range):
-    """(foot xyz (3,), time, points, radius) of the post about plan ``centre``, or None."""
-    near = np.flatnonzero(np.hypot(xyz[:, 0] - centre[0], xyz[:, 1] - centre[1]) < max_width + 0.5)
-    if len(near) < min_points:
+def _points_near(xyz, ij, lo, columns, p) -> list:
+    """For each column centre, the indices (ascending) of the points within its reach
+    (``pole_max_width + pole_ring`` in plan): one pass over the points' cells picks those in any
+    column's square of cells, and only they are measured (not every point per column)."""
+    if not columns:
+        return []
+    reach = p.pole_max_width + p.pole_ring
+    ni, nj = int(ij[:, 0].max()) + 1, int(ij[:, 1].max()) + 1
+    mark = np.zeros((ni, nj), dtype=bool)
+    for c in columns:
+        (i0, j0), (i1, j1) = (np.floor((c - reach - lo) / p.pole_cell).astype(int) - 1,
+                              np.floor((c + reach - lo) / p.pole_cell).astype(int) + 2)
+        mark[max(i0, 0):max(i1, 0), max(j0, 0):max(j1, 0)] = True
+    cand = np.flatnonzero(mark[ij[:, 0], ij[:, 1]])
+    out = []
+    for c in columns:
+        d = np.hypot(xyz[cand, 0] - c[0], xyz[cand, 1] - c[1])
+        out.append(cand[d < reach])
+    return out
+
+
+def _foot(xyz, t, centre, near, p):
+    """(foot xyz (3,), time, points, radius) of the post about plan ``centre``, or None (``near``:
+    the points within its reach)."""
+    width = p.pole_max_width
+    if len(near) < p.pole_min_points:
         return None
     d = np.hypot(xyz[near, 0] - centre[0], xyz[near, 1] - centre[1])
     tn = t[near]
     s = np.argsort(tn)
-    groups = np.split(s, np.flatnonzero(np.diff(tn[s]) > min_gap) + 1)
+    groups = np.split(s, np.flatnonzero(np.diff(tn[s]) > p.min_pass_gap) + 1)
     best = None
     for g in groups:
-        post, ring = g[d[g] < max_width / 2], g[(d[g] >= max_width / 2) & (d[g] < max_width + 0.5)]
-        if len(ring) < 10 or len(post) < min_points:
+        post, ring = g[d[g] < width / 2], g[(d[g] >= width / 2) & (d[g] < width + p.pole_ring)]
+        if len(ring) < p.pole_ring_points or len(post) < p.pole_min_points:
             continue
         zr = xyz[near[ring], 2]
         ground = float(np.median(zr[zr < np.quantile(zr, 0.5)]))
-        post = post[(xyz[near[post], 2] > ground + 0.05) & (xyz[near[post], 2] < ground + 2.0)]
-        if len(post) >= min_points and (best is None or len(post) > best[2]):
+        post = post[(xyz[near[post], 2] > ground + p.pole_band_low) & (xyz[near[post], 2] < ground + p.pole_band_high)]
+        if len(post) >= p.pole_min_points and (best is None or len(post) > best[2]):
             best = (post, g, len(post))
     if best is None:
         return None
     post, g, n = best
     c, r = _fit_circle(xyz[near[post], :2])
-    if c is None or not (radius_range[0] <= r <= radius_range[1]) or np.hypot(*(c - centre)) > max_width:
+    if c is None or not (p.pole_radius_min <= r <= p.pole_radius_max) or np.hypot(*(c - centre)) > width:
         return None
     # the foot's height from the ground right about the post (a kerb half a metre off is not its ground)
     dc = np.hypot(xyz[near[g], 0] - c[0], xyz[near[g], 1] - c[1])
-    zr = xyz[near[g], 2][(dc > r + 0.03) & (dc < r + 0.25)]
-    zr = zr[zr < xyz[near[post], 2].min() + 0.03]
+    zr = xyz[near[g], 2][(dc > r + p.pole_ground_inner) & (dc < r + p.pole_ground_outer)]
+    zr = zr[zr < xyz[near[post], 2].min() + 0.03]  # ground, not the post's lowest hits
     if len(zr) < 5:
         return None
     return np.array([c[0], c[1], float(np.median(zr))]), float(np.median(t[near[post]])), n, r
