@@ -177,3 +177,15 @@ def test_the_track_falls_back_to_the_strips_median_without_bins():
     ground = np.array([-1.6, -1.4, -1.3])
     out = track_features(xyz, ground, FeatureParams(track=True))  # 1 voxel a bin: no bin is kept
     np.testing.assert_allclose(out[:, 0], xyz[:, 2] - (-1.5))  # median local ground of the two strip voxels
+
+
+def test_the_tracks_bin_count_is_a_feature_parameter():
+    from curbside.semantic.features import track_features
+
+    xyz = np.array([[10.0, 0.5, -1.5], [20.0, 0.5, -1.0], [5.0, 9.0, -1.2]])
+    ground = np.array([-1.6, -1.4, -1.3])
+    # one voxel a bin is enough: the profile is -1.6 at x = 11 and -1.4 at x = 21, interpolated
+    out = track_features(xyz, ground, FeatureParams(track=True, track_min_voxels=1))
+    np.testing.assert_allclose(out[:, 0], xyz[:, 2] - np.interp(xyz[:, 0], [11.0, 21.0], [-1.6, -1.4]))
+    with pytest.raises(Exception, match="track_min_voxels"):
+        FeatureParams(track_min_voxels=0)

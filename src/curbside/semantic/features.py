@@ -49,8 +49,6 @@ _SCAN_FEATURES = ("height_above_ground", "height_above_wide_ground", "height_abo
                   "range", "intensity_rank", "beyond_first_step", "distance_to_step")
 #: Columns of FeatureParams.track.
 TRACK_FEATURES = ("height_above_track",)
-#: Fewest strip voxels a profile bin needs.
-TRACK_MIN_VOXELS = 3
 STEP_HEIGHT = 0.08  # a lowest-surface step this high (over 3 x 3 step cells) is a kerb, a wall foot or an object
 STEP_AZIMUTH_BINS = 360
 # A spinning sensor sees the ground a few metres around itself (KITTI's nearest returns lie 2-4 m out);
@@ -104,6 +102,8 @@ class FeatureParams:
     track_half_width: float = field(default=2.0, metadata={"help": "the driving strip reaches this far either side of the "
                                                                    "sensor's x axis, m", "range": (0.2, 20.0)})
     track_bin: float = field(default=2.0, metadata={"help": "length of the strip's profile bins along x, m", "range": (0.2, 50.0)})
+    track_min_voxels: int = field(default=3, metadata={"help": "fewest strip voxels a profile bin needs (fewer: the bin is "
+                                                               "left out of the profile)", "range": (1, 1000)})
 
     def __post_init__(self):
         validate(self)
@@ -323,7 +323,7 @@ def track_features(xyz: np.ndarray, ground: np.ndarray, params: FeatureParams) -
 
     The profile is the median local ground of the voxels within ``track_half_width`` of the x
     axis (the sensor drives along x) in each ``track_bin`` along x, linearly interpolated between
-    bins and held constant beyond the first and last; where no bin has TRACK_MIN_VOXELS voxels, the
+    bins and held constant beyond the first and last; where no bin has ``track_min_voxels`` voxels, the
     median local ground of the whole strip (or of the scan).
 
     Parameters
@@ -333,7 +333,7 @@ def track_features(xyz: np.ndarray, ground: np.ndarray, params: FeatureParams) -
     ground : (m,) array
         Each voxel's local ground height (its z minus its height above ground).
     params : FeatureParams
-        ``track_half_width`` and ``track_bin``.
+        ``track_half_width``, ``track_bin`` and ``track_min_voxels``.
 
     Returns
     -------
@@ -344,7 +344,7 @@ def track_features(xyz: np.ndarray, ground: np.ndarray, params: FeatureParams) -
     order = np.argsort(bins, kind="stable")
     keys, starts, counts = np.unique(bins[order], return_index=True, return_counts=True)
     heights = ground[strip][order]
-    keep = counts >= TRACK_MIN_VOXELS
+    keep = counts >= params.track_min_voxels
     centres = (keys[keep] + 0.5) * params.track_bin
     profile = np.array([np.median(heights[a:a + n]) for a, n in zip(starts[keep], counts[keep])])
     if len(profile) == 0:
