@@ -364,3 +364,10 @@ def test_straight_window_sets_how_much_track_the_speeds_need():
     params = dict(min_hits=1, max_age=5, gate_pedestrian=2.0, max_gap_fill=5, straight_gap=1.0, stitch_gap=40)
     assert len(track_frames(frames, TrackerParams(**params))) == 44
     assert len(track_frames(frames, TrackerParams(**params, straight_window_s=2.0))) == len(seen)
+    # straight_gap_pedestrian sets the pedestrians' own limit (0: off for them; a car's gap is still filled)
+    assert len(track_frames(frames, TrackerParams(**params, straight_gap_pedestrian=0.0))) == len(seen)
+    car = dict(min_hits=2, max_age=5, interpolate=True, gate_car=2.0, max_gap_fill=5, gate_growth=1.0, stitch_gap=40)
+    assert len(track_frames(_blinking_car(30), TrackerParams(**car, straight_gap=1.0, straight_gap_pedestrian=0.0))) == 50
+    assert len(track_frames(frames, TrackerParams(**{**params, "straight_gap": 0.0}, straight_gap_pedestrian=1.0))) == 44
+    with pytest.raises(ParameterError):
+        TrackerParams(straight_gap_pedestrian=-0.5)

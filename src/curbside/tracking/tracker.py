@@ -101,6 +101,9 @@ class TrackerParams:
                                                              "the second after the gap keeps the straight fill within this "
                                                              "distance of a path at those velocities (it walked straight on), m; "
                                                              "0: off", "range": (0.0, 50.0), "strict_lower": False})
+    straight_gap_pedestrian: float = field(default=-1.0, metadata={"help": "straight_gap for pedestrians (who turn and stop "
+                                                                          "more than vehicles while unseen); -1: straight_gap",
+                                                                          "range": (-1.0, 50.0), "strict_lower": False})
     straight_window_s: float = field(default=1.0, metadata={"help": "with straight_gap: the track's speeds before and after a gap come "
                                                                    "from its detections within this long of the gap (at least 2 "
                                                                    "frames; on each side they must span half of it); with "
@@ -125,7 +128,7 @@ class TrackerParams:
             raise ParameterError(f"TrackerParams.cost = {self.cost!r}; use distance or iou")
         if self.output_coast > self.max_age:
             raise ParameterError(f"TrackerParams.output_coast = {self.output_coast} is out of range: must be <= max_age ({self.max_age})")
-        for name in ("birth_score_pedestrian", "confirm_score_pedestrian", "stitch_growth"):
+        for name in ("birth_score_pedestrian", "confirm_score_pedestrian", "stitch_growth", "straight_gap_pedestrian"):
             if -1.0 < getattr(self, name) < 0.0:
                 raise ParameterError(f"TrackerParams.{name} = {getattr(self, name)} is out of range: -1 (the other setting's value) or >= 0")
 
@@ -422,8 +425,9 @@ class Tracker:
                 a, b = det[after - 1], det[after]
                 short = frame[b] - frame[a] - 1 <= p.max_gap_fill  # longer gaps keep the id but show nothing
                 longer = ~short
-                if p.straight_gap > 0 and longer.any():  # ... unless the track went straight on through them
-                    short |= self._straight(frame, box, det, a, b)
+                limit = self._straight_limit(cls[idx[0]])
+                if limit > 0 and longer.any():  # ... unless the track went straight on through them
+                    short |= self._straight(frame, box, det, a, b, limit)
                 if p.still_gap > 0:  # ... or stood still
                     short |= np.hypot(*(box[b, :2] - box[a, :2]).T) <= p.still_gap
                 w = ((frame[gaps] - frame[a]) / (frame[b] - frame[a]))[:, None]
@@ -447,9 +451,16 @@ class Tracker:
             hit[k] = len(other) > 0 and np.hypot(*(box[other, :2] - box[gaps[k], :2]).T).min() <= self.params.gap_clearance
         return np.isin(a, a[hit])
 
-    def _straight(self, frame, box, det, a, b) -> np.ndarray:
+    def _straight_limit(self, code: int) -> float:
+        """``straight_gap`` of class code ``code`` (``straight_gap_pedestrian`` for pedestrians, where set)."""
+        p = self.params
+        if self._class_names[code] in PEDESTRIAN_CLASSES and p.straight_gap_pedestrian >= 0:
+            return p.straight_gap_pedestrian
+        return p.straight_gap
+
+    def _straight(self, frame, box, det, a, b, limit: float) -> np.ndarray:
         """Per gap row (bounded by detection rows ``a`` and ``b``): whether the straight fill stays within
-        ``straight_gap`` of the path the track's speeds before and after the gap imply.
+        ``limit`` (the class's ``straight_gap``) of the path the track's speeds before and after the gap imply.
 
         The speeds come from the detections themselves (the earliest within ``straight_window_s`` before
         ``a``, the latest within it after ``b``), not from the filter, whose velocity at ``b`` the jump
@@ -469,7 +480,7 @@ class Tracker:
             v_in = (box[ra, :2] - box[before, :2]) / ((frame[ra] - frame[before]) * p.frame_period)
             v_out = (box[after, :2] - box[rb, :2]) / ((frame[after] - frame[rb]) * p.frame_period)
             # the straight fill is furthest from a two-leg path at those speeds near the gap's middle
-            ok[k] = 0.5 * span * max(np.hypot(*(v_in - mean)), np.hypot(*(v_out - mean))) <= p.straight_gap
+            ok[k] = 0.5 * span * max(np.hypot(*(v_in - mean)), np.hypot(*(v_out - mean))) <= limit
         return ok[row_pair.reshape(-1)]
 
     def _delete(self) -> None:
