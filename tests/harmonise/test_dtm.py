@@ -101,3 +101,41 @@ def test_streamed_moments_equal_a_bincount_per_pixel(apart):
         got[:, k] = block[:, (j % 256) * 256 + (i % 256)]
     np.testing.assert_allclose(got, want, rtol=1e-12, atol=1e-9)  # chunked sums: same values up to rounding
     assert sum(int(b[0].sum()) for b in builder.blocks.values()) == n  # no point in a block it does not fall in
+
+
+def _holed_moments(seed, size=160, res=0.5):
+    """Plane moments of a raster with small holes, a notch from one side, a few unfitted pixels and
+    an empty rim (fill pixels beyond the data's hull): what the TIN fill sees."""
+    rng = np.random.default_rng(seed)
+    n = rng.integers(1, 6, size=(size, size)).astype(float)
+    yy, xx = np.mgrid[0:size, 0:size]
+    for _ in range(6):
+        cy, cx, r = rng.integers(0, size), rng.integers(0, size), rng.uniform(1, 4)
+        n[(yy - cy) ** 2 + (xx - cx) ** 2 <= r * r] = 0
+    n[: size // 3, size // 2: size // 2 + 8] = 0
+    n[:3], n[-3:], n[:, :3], n[:, -3:] = 0, 0, 0, 0
+    mom = np.zeros((9, size, size))
+    mom[0] = n
+    mom[1:3] = n * rng.uniform(-0.25, 0.25, (2, size, size)) * res  # centroids off the pixel centres
+    mom[3] = n * (0.01 * xx + 0.02 * yy + rng.normal(0, 0.05, (size, size)))
+    fitted = (n > 0) & (rng.random((size, size)) > 0.001)
+    return np.where(fitted, 1.0, np.nan), fitted, mom, res, 3.0
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_local_tin_fill_equals_the_triangulation_of_every_centroid(seed, monkeypatch):
+    from curbside.harmonise import dtm
+
+    args = _holed_moments(seed)
+    whole = dtm._tin_all
+    asked = []
+    monkeypatch.setattr(dtm, "_tin_all", lambda pts, cz, q, planar: asked.append(len(q)) or whole(pts, cz, q, planar))
+    got = dtm._tin_fill(*args)
+    left_to_whole = sum(asked)
+    monkeypatch.setattr(dtm, "_TIN_MARGIN", 10 ** 6)  # no local round: every fill pixel from the whole TIN
+    want = dtm._tin_fill(*args)
+    filled = np.isfinite(want) & ~args[1]
+    assert filled.sum() > 500 and np.array_equal(np.isfinite(got), np.isfinite(want))
+    np.testing.assert_allclose(got[filled], want[filled], rtol=0, atol=1e-12)  # the same triangles, rounding aside
+    assert sum(asked) - left_to_whole == filled.sum()  # the reference: all of them through the whole TIN
+    assert left_to_whole < 0.02 * filled.sum()  # the local rounds answered (nearly) every fill pixel

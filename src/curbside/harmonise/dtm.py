@@ -270,36 +270,144 @@ def _fit_pixels(mom: np.ndarray, res: float, min_points: int) -> np.ndarray:
     return out, ok
 
 
+# Pixels around the pixels to fill whose centroids the first local triangulation takes: a fill
+# pixel whose triangle's circumcircle does not fit inside them goes to one _TIN_GROWTH times wider
+# (a one-pixel hole's triangles span about a pixel; a wide hole's go to the wider rounds).
+_TIN_MARGIN = 4
+_TIN_GROWTH = 3
+
+
 def _tin_fill(heights: np.ndarray, fitted: np.ndarray, mom: np.ndarray, res: float, max_gap: float) -> np.ndarray:
     """Pixels without a plane fit, within ``max_gap`` of data: linear interpolation on the Delaunay
     triangulation of every occupied pixel's centroid (mean x, y, z of its points). Where the data
     are sparse (under a point per pixel) the centroids are the points, so this is the TIN of the
-    data; where they are dense it is the TIN of local means."""
-    from scipy.interpolate import LinearNDInterpolator, NearestNDInterpolator
+    data; where they are dense it is the TIN of local means.
+
+    Why local: a national tile's DTM has a million occupied pixels and a few to fill, and the
+    triangulation of them all was most of the fill's time. The centroids near the pixels to fill
+    are triangulated instead (:func:`_tin_local`), and a fill pixel takes that value only where
+    it is provably the whole triangulation's: its triangle's circumcircle lies inside the pixels
+    taken, holds none of their centroids but its corners (no four on one circle), so the
+    triangle is also a Delaunay triangle of all the centroids. The others go to a wider
+    neighbourhood, and at last to the triangulation of every centroid (:func:`_tin_all`).
+    """
     from scipy.ndimage import distance_transform_edt
 
-    n = mom[0]
-    occupied = n > 0
+    occupied = mom[0] > 0
     need = ~fitted & (distance_transform_edt(~occupied) * res <= max_gap + 1e-9)
+    out = np.where(fitted, heights, np.nan)
     if not need.any():
-        return np.where(fitted, heights, np.nan)
-    ny, nx = n.shape
+        return out
     jj, ii = np.nonzero(occupied)
-    cx, cy = (ii + 0.5) * res + mom[1][occupied] / n[occupied], (jj + 0.5) * res + mom[2][occupied] / n[occupied]
-    cz = mom[3][occupied] / n[occupied]
+    n = mom[0][occupied]
+    pts = np.column_stack([(ii + 0.5) * res + mom[1][occupied] / n, (jj + 0.5) * res + mom[2][occupied] / n])
+    cz = mom[3][occupied] / n
     qj, qi = np.nonzero(need)
     q = np.column_stack([(qi + 0.5) * res, (qj + 0.5) * res])
-    out = np.where(fitted, heights, np.nan)
-    pts = np.column_stack([cx, cy])
-    if len(pts) >= 3 and np.linalg.matrix_rank(pts - pts.mean(axis=0)) == 2:
-        z = LinearNDInterpolator(pts, cz)(q)
-    else:
-        z = np.full(len(q), np.nan)
+    z = np.full(len(q), np.nan)
+    todo = np.ones(len(q), dtype=bool)
+    planar = len(pts) >= 3 and np.linalg.matrix_rank(pts - pts.mean(axis=0)) == 2
+    hull = None
+    margin = _TIN_MARGIN
+    while todo.any() and planar and margin < max(occupied.shape):
+        pending = np.zeros_like(need)
+        pending[qj[todo], qi[todo]] = True
+        region = distance_transform_edt(~pending) <= margin
+        take = region[jj, ii]
+        if take.sum() > len(pts) // 2:
+            break  # most of them: triangulate them all
+        if hull is None:
+            hull = _hull_of(occupied, pts)
+        index = np.flatnonzero(todo)
+        z[index], ok = _tin_local(pts[take], cz[take], q[index], region, res, hull)
+        todo[index[ok]] = False
+        margin *= _TIN_GROWTH
+    if todo.any():
+        z[todo] = _tin_all(pts, cz, q[todo], planar)
+    out[qj, qi] = z
+    return out
+
+
+def _tin_all(pts: np.ndarray, cz: np.ndarray, q: np.ndarray, planar: bool) -> np.ndarray:
+    """Linear interpolation at ``q`` on the triangulation of all ``pts``; the nearest one beyond its hull."""
+    from scipy.interpolate import LinearNDInterpolator, NearestNDInterpolator
+
+    z = LinearNDInterpolator(pts, cz)(q) if planar else np.full(len(q), np.nan)
     outside = ~np.isfinite(z)  # beyond the triangulation's hull: the nearest centroid
     if outside.any():
         z[outside] = NearestNDInterpolator(pts, cz)(q[outside])
-    out[qj, qi] = z
-    return out
+    return z
+
+
+def _hull_of(occupied: np.ndarray, pts: np.ndarray):
+    """The convex hull of all the centroids, from those of pixels with an empty 8-neighbour only (a
+    centroid whose 8 neighbours are all occupied lies inside theirs, so it is no hull vertex)."""
+    from scipy.ndimage import binary_erosion
+    from scipy.spatial import ConvexHull
+
+    inner = binary_erosion(occupied, structure=np.ones((3, 3), bool), border_value=0)
+    edge = ~inner[occupied]
+    return ConvexHull(pts[edge] if edge.sum() >= 3 else pts)
+
+
+def _tin_local(pts, cz, q, region, res: float, hull):
+    """Heights at ``q`` from the triangulation of ``pts`` (the centroids in ``region``'s pixels), and
+    which of them are provably those of the triangulation of every centroid (see :func:`_tin_fill`)."""
+    from scipy.interpolate import LinearNDInterpolator
+    from scipy.ndimage import distance_transform_edt
+    from scipy.spatial import Delaunay, cKDTree
+
+    z, ok = np.full(len(q), np.nan), np.zeros(len(q), dtype=bool)
+    if len(pts) < 3 or np.linalg.matrix_rank(pts - pts.mean(axis=0)) < 2:
+        return z, ok
+    # room[r, c]: how far a centroid in pixel (r, c) is sure to lie from any centroid not taken
+    room = distance_transform_edt(region) * res - 1.5 * res
+    tri, tree = Delaunay(pts), cKDTree(pts)
+    s = tri.find_simplex(q)
+    inside = np.flatnonzero(s >= 0)
+    if len(inside):
+        corners = pts[tri.simplices[s[inside]]]  # (m, 3, 2)
+        centre, radius = _circumcircles(corners)
+        fits = _room_at(room, centre, res) > radius
+        on_circle = tree.query_ball_point(centre, radius * (1 + 1e-7) + 1e-12, return_length=True)
+        good = inside[fits & (on_circle == 3)]
+        z[good] = LinearNDInterpolator(tri, cz)(q[good])
+        ok[good] = np.isfinite(z[good])
+    outside = np.flatnonzero(s < 0)
+    if len(outside):
+        # beyond every centroid's hull (clearly, not on its edge): the nearest centroid, where it is surely taken
+        beyond = (hull.equations[:, :2] @ q[outside].T + hull.equations[:, 2:3]).max(axis=0) > 1e-9 * res
+        dist, near = tree.query(q[outside])
+        sure = beyond & (dist < _room_at(room, q[outside], res))
+        z[outside[sure]] = cz[near[sure]]
+        ok[outside[sure]] = True
+    return z, ok
+
+
+def _circumcircles(corners: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Centres (m, 2) and radii (m,) of the circles through each triangle's corners (m, 3, 2)."""
+    a, b, c = corners[:, 0], corners[:, 1], corners[:, 2]
+    bx, by = b[:, 0] - a[:, 0], b[:, 1] - a[:, 1]
+    cx, cy = c[:, 0] - a[:, 0], c[:, 1] - a[:, 1]
+    d = 2 * (bx * cy - by * cx)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        ux = (cy * (bx * bx + by * by) - by * (cx * cx + cy * cy)) / d
+        uy = (bx * (cx * cx + cy * cy) - cx * (bx * bx + by * by)) / d
+    radius = np.hypot(ux, uy)
+    return np.column_stack([a[:, 0] + ux, a[:, 1] + uy]), np.where(np.isfinite(radius), radius, np.inf)
+
+
+def _room_at(room: np.ndarray, xy: np.ndarray, res: float) -> np.ndarray:
+    """``room`` at the pixels holding ``xy`` (m, in the raster's frame); a place beyond the raster
+    takes the room of the nearest place on it (every centroid lies on the raster, and moving a
+    point onto a rectangle brings it no farther from any point of the rectangle); -inf where
+    ``xy`` is not finite."""
+    finite = np.isfinite(xy).all(axis=1)
+    got = np.full(len(xy), -np.inf)
+    c = np.clip(np.floor(xy[finite, 0] / res), 0, room.shape[1] - 1).astype(np.int64)
+    r = np.clip(np.floor(xy[finite, 1] / res), 0, room.shape[0] - 1).astype(np.int64)
+    got[finite] = room[r, c]
+    return got
 
 
 def _fill_gaps(heights: np.ndarray, passes: int) -> np.ndarray:
