@@ -100,17 +100,14 @@ def _lone_worn_scene(piece_beyond=False):
     return cloud, worn
 
 
-def test_a_worn_dash_whose_next_dash_the_scan_cuts_is_accepted():
-    # no whole dash in the scan makes a line to predict it, but it shows a worn dash's paint, bare
-    # road beyond both ends and a dash (partly seen) one period on
-    cloud, worn = _lone_worn_scene()
-    assert not _at(extract_markings(cloud, MarkingParams(accept_worn=False)), worn, "accepted")
-    (dash,) = _at(extract_markings(cloud), worn, "accepted")
-    assert dash.kind == "dash" and "worn" in dash.reason
-    assert np.hypot(*(dash.centroid[:2] - worn.mean(axis=0))) < 0.2
-    # paint continuing past its end (a worn edge line's next piece) is no dash's gap
-    cloud, worn = _lone_worn_scene(piece_beyond=True)
-    assert not _at(extract_markings(cloud), worn, "accepted")
+def test_a_worn_blob_that_no_dash_line_predicts_is_not_accepted():
+    # no whole dash in the scan makes a line to predict it (its next dash is cut by the scan's end):
+    # the worn blob stays refused (session 18's rule for it, _lone_worn, recovered one dash on the 45
+    # dev walks, the one it was fitted to, and was dropped in session 19); so does a worn edge line's
+    # piece beside it
+    for piece_beyond in (False, True):
+        cloud, worn = _lone_worn_scene(piece_beyond=piece_beyond)
+        assert not _at(extract_markings(cloud), worn, "accepted")
 
 
 def test_a_worn_dash_shortened_by_its_worn_end_takes_the_standards_rectangle():

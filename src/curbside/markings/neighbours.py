@@ -80,11 +80,17 @@ def _turn(a: float, b: float) -> float:
     return abs((a - b + np.pi / 2) % np.pi - np.pi / 2)
 
 
-def _straight_place(raster, covered, white, centre, heading, std, p, worn=True) -> tuple[bool, bool]:
-    """(scanned, shows paint) of the place straight along the dash's heading: scanned over
-    ``min_coverage`` of it (or over ``neighbour_min_seen`` with at most ``neighbour_max_bare`` of
-    the scanned part white), paint over ``whole_min_paint`` of it or a worn dash's profile (no
-    paint without a white mask)."""
+def _straight_place(raster, covered, white, centre, heading, std, p, worn=True) -> tuple[bool | None, bool]:
+    """(scanned, shows paint) of the place straight along the dash's heading.
+
+    ``scanned`` is True over ``min_coverage`` of it scanned (or over ``neighbour_min_seen`` with at
+    most ``neighbour_max_bare`` of the scanned part white); None where it is scanned, shows no dash,
+    but holds more than ``neighbour_max_bare`` white along its whole length (every
+    ``worn_bin_length`` stretch at least ``neighbour_worn_bin``: with ``accept_worn``, a dash worn
+    past ``worn_min_paint`` is no bare road, so no evidence either way); False elsewhere.  Paint is over ``whole_min_paint``
+    of it white or a worn dash's profile, confined to a line: a rectangle three line widths wide is
+    at most ``neighbour_wide_ratio`` times as white (a wider patch over the place is no dash).  No
+    paint without a white mask."""
     px, inside = rect_samples(raster, centre, heading, std.dash_length, std.line_width)
     seen = px[inside]
     on = covered[seen[:, 1], seen[:, 0]]
@@ -93,13 +99,20 @@ def _straight_place(raster, covered, white, centre, heading, std, p, worn=True) 
         return share >= p.min_coverage, False
     paint = white[seen[:, 1], seen[:, 0]].astype(bool)
     painted = bool(len(seen)) and float(paint.mean()) >= p.whole_min_paint
+    if not painted and p.accept_worn and worn:  # a worn dash there is no evidence against the pattern
+        _, worn_share, weakest = paint_profile(raster, white, centre, heading, std, p.worn_bin_length)
+        painted = worn_share >= p.worn_min_paint and weakest >= p.worn_min_bin
+    if painted:
+        _, wide, _ = paint_profile(raster, white, centre, heading, std, 0.0, width=3 * std.line_width)
+        painted = wide <= p.neighbour_wide_ratio * float(paint.mean())
     # partly scanned, the place still says no dash where its scanned part is bare: a dash there
     # would show paint on it (as a partly seen one counts for the pattern, :func:`painted_pose`)
-    scanned = share >= p.min_coverage or (share >= p.neighbour_min_seen
-                                           and float(paint[on].mean()) <= p.neighbour_max_bare)
-    if not painted and p.accept_worn and worn:  # a worn dash there is no evidence against the pattern
-        _, share, weakest = paint_profile(raster, white, centre, heading, std, p.worn_bin_length)
-        painted = share >= p.worn_min_paint and weakest >= p.worn_min_bin
+    bare = bool(on.any()) and float(paint[on].mean()) <= p.neighbour_max_bare
+    scanned = share >= p.min_coverage or (share >= p.neighbour_min_seen and bare)
+    if scanned and not bare and not painted and p.accept_worn:
+        _, _, weakest = paint_profile(raster, white, centre, heading, std, p.worn_bin_length)
+        if weakest >= p.neighbour_worn_bin:
+            scanned = None
     return scanned, painted
 
 
@@ -195,15 +208,17 @@ def neighbour_evidence(dashes, cands, raster, covered, std, p, white=None, solid
     show a dash (evidence for it, also where the scan saw only part of the place).
 
     A place shows a dash where straight along the dash's heading half of it is white (or a worn
-    dash's profile), or along some arc of the road paint covers nearly all of a dash's core
+    dash's profile), the paint no wider than a line, or along some arc of the road paint covers nearly all of a dash's core
     (:func:`painted_pose`, ``p.min_painted`` of the middle ``p.core_width`` of its width: worn
     paint or a wide patch that an arc crosses says too little).  A place without paint is scanned
     where the scan covers it straight on or on some arc the road allows (:func:`_fan_scanned`).
     Paint on another accepted marking (``others``: zebra bars, as (centre, heading, length,
     width)) is neither: a real dash may lie inside a bar, and a false dash in a gap of the line
     may reach the bars of a crossing; but a dash-shaped candidate of its own there (a dash split
-    from the bar it touches) is seen.  Without a white mask: a candidate centred within the phase
-    tolerance of the straight place.
+    from the bar it touches) is seen; where the straight place counts as empty, paint that only an
+    arc finds on a bar leaves it empty (bare road between zebra bars).  A scanned place with worn
+    paint along all of it is neither (:func:`_straight_place`).  Without a white mask: a candidate
+    centred within the phase tolerance of the straight place.
 
     Parameters
     ----------
@@ -242,6 +257,7 @@ def neighbour_evidence(dashes, cands, raster, covered, std, p, white=None, solid
         for sign in (-1.0, 1.0):
             centre = d.centre + sign * std.period * u
             scanned, painted = _straight_place(raster, covered, white, centre, d.heading, std, p)
+            straight_painted = painted
             if white is None:
                 painted = any(np.hypot(*(c.centre - centre)) <= p.phase_tolerance for c in cands)
             elif not painted:
@@ -249,15 +265,17 @@ def neighbour_evidence(dashes, cands, raster, covered, std, p, white=None, solid
                                      p.min_painted, p.core_width * std.line_width)
                 if found is not None:
                     painted, centre = True, found[0]
-            # paint on a bar says nothing, unless a dash-shaped candidate of its own stands there (a
-            # dash split from the bar it touches is seen as any dash is)
-            if white is not None and not painted and not scanned:
+            if white is not None and not painted and scanned is False:
                 scanned = _fan_scanned(raster, covered, white, d.centre, d.heading, sign * std.period, std, p, solids)
             if painted and on_marking(centre, others, std) and not any(
                     k != i and np.hypot(*(c.centre - centre)) <= p.phase_tolerance for k, c in enumerate(dashes)):
+                # paint on a bar says nothing, unless a dash-shaped candidate of its own stands there (a
+                # dash split from the bar it touches is seen as any dash is); but where the straight
+                # place counts as empty, only an arc swerving onto a bar beside it found paint
+                empty += bool(scanned) and not straight_painted
                 continue
             seen += painted
-            empty += scanned and not painted
+            empty += bool(scanned) and not painted
         memo[i] = (empty, seen)
         return memo[i]
 

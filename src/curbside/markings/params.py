@@ -88,12 +88,13 @@ class MarkingParams:
                                    "line across bars with gaps between them, or a lone patch, leaves bare stretches)",
                              (0, 1.0))
     worn_bin_length: float = _f(0.3, "worn dash: length of the stretches checked along it, m", (0, 3.0))
-    worn_gap_length: float = _f(1.5, "a worn dash no other dash's line predicts: bare road (neighbour_max_bare) from "
-                                     "worn_bin_length to this far beyond each end, m (a worn edge line continues "
-                                     "there)", (0, 20.0))
     worn_end_slack: float = _f(0.02, "a worn dash placed by the pattern: an end of its standard rectangle at most this "
                                      "far past the worn paint's own end is still a painted corner, m (one pixel)",
                                (0, 1.0), strict_lower=False)
+    tie_heading_margin_deg: float = _f(1.0, "two dash lines in conflict that the scan's evidence ties: the one whose "
+                                            "dashes turn more than this further from the road's heading (the accepted "
+                                            "solid line beside each, road_heading_reach) than the other's is refused, "
+                                            "degrees", (0, 45.0))
     min_coverage: float = _f(0.8, "a missing dash is predicted only where the scan covers this share of it",
                              (0, 1.0))
     # The thresholds below were set on dev seeds 1-3, 11-21, 61-69 (sessions 15-17): the fused split, and the
@@ -120,6 +121,13 @@ class MarkingParams:
                                    (0, 1.0))
     neighbour_max_bare: float = _f(0.1, "a partly scanned neighbour place shows no dash where at most this share of "
                                         "its scanned part is white", (0, 1.0), strict_lower=False)
+    neighbour_worn_bin: float = _f(0.05, "a scanned neighbour place that shows no dash but more than "
+                                         "neighbour_max_bare white, at least this share white in every "
+                                         "worn_bin_length stretch (a dash worn past worn_min_paint), is evidence "
+                                         "neither way", (0, 1.0))
+    neighbour_wide_ratio: float = _f(0.6, "paint at a neighbour place shows a dash only where a rectangle three line "
+                                          "widths wide is at most this times as white as the line's (a wider patch "
+                                          "is no dash)", (0, 1.0))
     road_heading_reach: float = _f(8.0, "the road's heading at a place comes from an accepted solid line at most this "
                                         "far across, m (an arc must arrive at it within heading_tolerance_deg)",
                                    (0, 100.0))

@@ -7,10 +7,10 @@ import time
 import numpy as np
 
 from ..errors import DataError
-from .pattern import conflicts, predict_missing, shape_class, validate_dashes, zebra_rows
+from .pattern import predict_missing, shape_class, validate_dashes, zebra_rows
 from .extract import Candidate, find_candidates, white_mask_rgb
 from .arc import paint_profile, rect_samples
-from .neighbours import neighbour_evidence, on_line, on_marking, painted_pose
+from .neighbours import neighbour_evidence, on_line, painted_pose, road_heading
 from .params import MarkingParams
 from .raster import TopDownRaster, rasterize
 from .result import Marking, MarkingResult
@@ -240,7 +240,7 @@ def classify_candidates(cands: list[Candidate], raster, covered, p: MarkingParam
     bars = [(cands[i].centre, cands[i].heading, cands[i].length, cands[i].width)
             for k, i in enumerate(zebra_idx) if zebra_ok[k]]
     evidence = neighbour_evidence(dashes, cands, raster, covered, std, p, white, solids, bars)
-    verdict, lines = validate_dashes(dashes, std, p, evidence)
+    verdict, lines = validate_dashes(dashes, std, p, evidence, _road_alignment(dashes, solids, p))
     for g in [g for g in lines if len(g) == 1 and evidence(g[0])[0] > evidence(g[0])[1]]:
         # a dash without a partner where the scan covers a place its pattern needs one and shows
         # none, and no other place one period away shows one
@@ -250,19 +250,13 @@ def classify_candidates(cands: list[Candidate], raster, covered, p: MarkingParam
     for k, i in enumerate(dash_idx):
         status[i] = ("accepted", "") if verdict[k][0] else ("rejected", verdict[k][1])
     accepted_dashes = [cands[dash_idx[k]] for k in range(len(dash_idx)) if verdict[k][0]]
-    worn = _lone_worn(cands, kinds, raster, covered, white, accepted_dashes, solids, bars, std, p)
-    for i in worn:
-        status[i] = ("accepted", "worn paint along the whole dash, bare road beyond its ends and a dash one "
-                                 "period away")
-        kinds[i] = ("dash", "")
     for k, i in enumerate(zebra_idx):
         status[i] = ("accepted", "zebra bar") if zebra_ok[k] else ("rejected", "a lone bar: no zebra row")
     out = []
     for i, (c, (kind, reason)) in enumerate(zip(cands, kinds)):
         st, why = status.get(i, ("accepted", "") if not reason else ("rejected", reason))
         out.append(_marking(c, raster, "other" if kind == "zebra" else kind, st, source, why))
-    accepted_dashes += [cands[i] for i in worn]
-    dash_lines = [[cands[dash_idx[k]] for k in g] for g in lines] + [[cands[i]] for i in worn]
+    dash_lines = [[cands[dash_idx[k]] for k in g] for g in lines]
     out += _missing_markings(dash_lines, raster, covered, accepted_dashes, std, p, source, white, solids)
     # a worn candidate of its own (observed corners) first; the pattern's rectangle where none is
     out = _confirm_worn(out, std, p)
@@ -271,48 +265,15 @@ def classify_candidates(cands: list[Candidate], raster, covered, p: MarkingParam
     return out
 
 
-def _lone_worn(cands, kinds, raster, covered, white, accepted, solids, bars, std, p: MarkingParams) -> list[int]:
-    """Indices of worn dashes the pattern check never saw: candidates of a dash's length and width
-    refused only as not rectangular (worn paint), not cut by the scan, whose rectangle shows a worn
-    dash's paint (``worn_min_paint``, ``worn_min_bin``), with bare road beyond both ends (the
-    standard's gap: a worn edge line's pieces continue there), a dash one period away along the
-    road and no scanned bare place there (:func:`~curbside.markings.neighbours.neighbour_evidence`),
-    on no solid line or zebra bar and off no accepted dash line.  :func:`_confirm_worn` accepts
-    such a candidate only where another dash's line predicts it; this one's line may have no other
-    whole dash in the scan (its next one cut by the scan's end)."""
-    if white is None or not p.accept_worn:
-        return []
-    worn = [i for i, (k, r) in enumerate(kinds)
-            if k == "other" and r.startswith("not rectangular") and not cands[i].truncated
-            and not cands[i].piece_of_long_line and abs(cands[i].length - std.dash_length) <= p.length_tolerance
-            and abs(cands[i].width - std.line_width) <= p.width_tolerance]
-    worn = [i for i in worn if _worn_profile(raster, white, covered, cands[i], std, p)
-            and not on_line(cands[i].centre, solids, std) and not on_marking(cands[i].centre, bars, std)
-            and not any(conflicts(a, cands[i], std, p) or conflicts(cands[i], a, std, p) for a in accepted)]
-    evidence = neighbour_evidence([cands[i] for i in worn], cands, raster, covered, std, p, white, solids, bars)
-    return [i for k, i in enumerate(worn) if evidence(k)[0] == 0 and evidence(k)[1] >= 1]
-
-
-def _worn_profile(raster, white, covered, c: Candidate, std, p: MarkingParams) -> bool:
-    """Worn paint along the whole of ``c``'s dash rectangle and bare road beyond each scanned end
-    (``worn_bin_length`` to ``worn_gap_length`` past it: at most ``neighbour_max_bare`` white)."""
-    _, share, weakest = paint_profile(raster, white, c.centre, c.heading, std, p.worn_bin_length)
-    if share < p.worn_min_paint or weakest < p.worn_min_bin:
-        return False
-    u = np.array([np.cos(c.heading), np.sin(c.heading)])
-    reach = p.worn_gap_length - p.worn_bin_length
-    ends = 0
-    for sign in (-1.0, 1.0):
-        centre = c.centre + sign * (std.dash_length / 2 + p.worn_bin_length + reach / 2) * u
-        px, inside = rect_samples(raster, centre, c.heading, reach, std.line_width)
-        px = px[inside]
-        on = covered[px[:, 1], px[:, 0]]
-        if on.mean() < p.neighbour_min_seen if len(on) else True:
-            continue  # the scan does not show this end's gap
-        if white[px[on, 1], px[on, 0]].astype(bool).mean() > p.neighbour_max_bare:
-            return False
-        ends += 1
-    return ends >= 1
+def _road_alignment(dashes, solids, p: MarkingParams):
+    """A function of dash index: the angle between the dash and the road's heading at it (the accepted
+    solid line beside it, :func:`~curbside.markings.neighbours.road_heading`), rad; 0 where no solid
+    line gives the road's heading.  Dash lines run parallel to the edge lines."""
+    def alignment(i):
+        d = dashes[i]
+        road = road_heading(d.centre, solids, p.road_heading_reach)
+        return 0.0 if road is None else abs(float((d.heading - road + np.pi / 2) % np.pi - np.pi / 2))
+    return alignment
 
 
 def _pattern_paint(raster, white, centre, heading, std, p: MarkingParams, solids=()) -> str | None:
