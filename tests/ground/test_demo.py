@@ -5,8 +5,12 @@ from curbside.cli.demo_ground import run_demo, synthetic_street_frame
 
 
 def test_demo_ground_writes_cloud_dtm_and_report(tmp_path):
-    lines = run_demo(tmp_path, 3)
-    assert len(lines) == 3 and "CSF" in lines[0] and "type I" in lines[1]
+    """On the synthetic frame (the simulated one would compile the simulator here; tests/simulate test it)."""
+    from curbside.cloud import Cloud
+
+    xyz, truth, ring = synthetic_street_frame(3)
+    lines = run_demo(tmp_path, 3, frame=(Cloud(xyz, ring=ring), truth, "synthetic VLP-16 street frame"))
+    assert len(lines) == 3 and "CSF" in lines[0] and "type I" in lines[1] and lines[0].startswith("synthetic")
     for name in ("ground.laz", "ground_dtm.asc", "ground_eval.json", "ground_eval.png"):
         assert (tmp_path / name).stat().st_size > 0
 

@@ -156,16 +156,31 @@ def simulated_frame(seed: int):
     return cloud, truth, "simulated VLP-16 bicycle frame (curbside.simulate)"
 
 
-def run_demo(out_dir: Path, seed: int) -> list[str]:
-    """The demo's ground filters step, from ``seed``: writes its products under
-    ``out_dir``; returns the lines it reports."""
+def run_demo(out_dir: Path, seed: int, frame=None) -> list[str]:
+    """The demo's ground filters step, from ``seed``: writes its products under ``out_dir``.
+
+    Parameters
+    ----------
+    out_dir : Path
+        Where the LAZ, the DTM and the evaluation go.
+    seed : int
+        Seeds the frame.
+    frame : (Cloud, bool array, str), optional
+        The frame, its ground truth and its source in words, in place of the simulated one
+        (:func:`simulated_frame`; the tests give the synthetic frame, which needs no simulator).
+
+    Returns
+    -------
+    list of str
+        The lines the step reports.
+    """
     import curbside
     from curbside.cloud import Cloud
     from curbside.evaluation.ground import ground_errors, plot_errors, write_json
     from curbside.ground import STREET_FRAME_PARAMS, apply_ground, classify_ground
 
     out_dir = Path(out_dir)
-    frame = simulated_frame(seed)
+    frame = frame or simulated_frame(seed)
     if frame is None:
         xyz, truth, ring = synthetic_street_frame(seed)
         frame = Cloud(xyz, ring=ring), truth, "synthetic VLP-16 street frame"

@@ -22,6 +22,26 @@ from .params import PlaneParams  # noqa: F401 - its home is the light params mod
 
 
 @numba.njit(cache=True)
+def _det3(a):
+    """Determinant of a 3 x 3 matrix (cofactors; np.linalg in a kernel costs a LAPACK compile of many seconds)."""
+    return (a[0, 0] * (a[1, 1] * a[2, 2] - a[1, 2] * a[2, 1]) - a[0, 1] * (a[1, 0] * a[2, 2] - a[1, 2] * a[2, 0])
+            + a[0, 2] * (a[1, 0] * a[2, 1] - a[1, 1] * a[2, 0]))
+
+
+@numba.njit(cache=True)
+def _solve3(a, b, det):
+    """x with a x = b for a 3 x 3 ``a`` of determinant ``det`` != 0 (Cramer's rule)."""
+    out = np.empty(3)
+    m = np.empty((3, 3))
+    for c in range(3):
+        for r in range(3):
+            for q in range(3):
+                m[r, q] = b[r] if q == c else a[r, q]
+        out[c] = _det3(m) / det
+    return out
+
+
+@numba.njit(cache=True)
 def _fit_cells(xyz, order, starts, seeds, iterations, threshold, min_nz, max_above, min_points, cx, cy):
     """Per cell: plane z = a x + b y + c (about the cell centre) and a fitted flag."""
     n_cells = starts.shape[0] - 1
@@ -100,8 +120,9 @@ def _fit_cells(xyz, order, starts, seeds, iterations, threshold, min_nz, max_abo
                     atb[r] += row[r] * xyz[p, 2]
                     for q in range(3):
                         ata[r, q] += row[r] * row[q]
-        if abs(np.linalg.det(ata)) > 1e-9:
-            sol = np.linalg.solve(ata, atb)
+        det = _det3(ata)
+        if abs(det) > 1e-9:
+            sol = _solve3(ata, atb, det)
             if 1.0 / math.sqrt(sol[0] * sol[0] + sol[1] * sol[1] + 1.0) >= min_nz:
                 ba, bb, bc = sol[0], sol[1], sol[2]
         planes[cell, 0] = ba
