@@ -19,7 +19,7 @@ simulated VLP-16 frames).
     python benchmarks/ground_loo.py --segments [--cache FILE.npz]   (the shipped airborne protocol)
     python benchmarks/ground_loo.py --variants        (also runs --low-outliers)
     python benchmarks/ground_loo.py --low-outliers
-    python benchmarks/ground_loo.py --tiled           (the tiled runs' fallback, through the tile engine)
+    python benchmarks/ground_loo.py --tiled [--cache FILE.npz]   (the airborne default through the tile engine)
     python benchmarks/ground_loo.py --steepness [--cache FILE.npz]  (the shipped airborne protocol)
 
 ``--steepness`` scores the shipped airborne SMRF: its slope is a factor of the sample's measured
@@ -37,13 +37,12 @@ never scored) added to every fold's choice, and with link and edge chosen per fo
 the fold means with link and edge fixed at each grid value, and the shipped and the previous
 airborne settings on the five samples (in-sample: set on all five).
 
-``--tiled`` scores what a tiled run of the airborne settings runs: the terrain-segment test cannot
-run on tiles, so ``curbside ground --tile`` falls back to the previous airborne SMRF as a whole
-(curbside.ground.params.AIRBORNE_TILED_SMRF: slope 0.125, plane refinement 12).  Each held-out
-sample is run through ``curbside ground --preset airborne --smrf-slope S --tile 64`` with the
-slope S best on the other four (the refinement on, no segment test), then the shipped fallback
-(``curbside ground --tile 64``, --method auto: in-sample, its slope was chosen on all five); each
-tiled result is also compared point for point with the untiled run of the same settings.
+``--tiled`` runs the airborne default through the tile engine: each held-out sample through
+``curbside ground --preset airborne ... --tile 256`` with the settings the ``--steepness`` protocol
+chose on the other four (its tables: give the same ``--cache``), then ``curbside ground --tile
+256`` with its defaults (in-sample); each tiled result is compared point for point with the
+untiled run of the same settings.  ``--block-shift M`` moves the segment test's blocks M m west
+and south of each sample's corner (how much the figures depend on where the block lines fall).
 
 ``--low-outliers`` scores SMRF's low-outlier depth chosen per fold with the slope.
 ``--variants`` scores the steps tried on top of the airborne SMRF for issue 14 (plane and step
@@ -232,12 +231,15 @@ def parse_options():
                     help="only SMRF's terrain-segment test against the slope alone, each scored leave-one-out "
                          "(about 10 minutes; --cache keeps its tables)")
     ap.add_argument("--tiled", action="store_true",
-                    help="only the tiled runs' fallback (the previous airborne SMRF) through the tile engine, "
-                         "scored leave-one-out (a few minutes)")
+                    help="only the airborne default through the tile engine, scored leave-one-out with the "
+                         "--steepness protocol's choices (its --cache), each run compared with its untiled run")
     ap.add_argument("--steepness", action="store_true",
                     help="only SMRF's slope as a factor of the measured terrain steepness, with the terrain-segment "
                          "test, every setting chosen per fold (about 10 minutes; --cache keeps its tables)")
-    ap.add_argument("--tile", type=float, default=64.0, help="--tiled: the tile size, m (default 64)")
+    ap.add_argument("--tile", type=float, default=256.0, help="--tiled: the tile size, m (default 256)")
+    ap.add_argument("--block-shift", type=float, default=0.0, metavar="M",
+                    help="--steepness/--segments: the segment test's blocks start M m west and south of each sample's "
+                         "corner, not at it (how much the figure depends on where block lines fall)")
     return ap.parse_args()
 
 
@@ -249,11 +251,14 @@ def main() -> int:
     int
         The exit status (0).
     """
+    global BLOCK_SHIFT, BOUNDS_KEY
     args = parse_options()
+    if args.block_shift:
+        BLOCK_SHIFT, BOUNDS_KEY = args.block_shift, f"{BOUNDS_KEY}_s{args.block_shift:g}"
     grid = QUICK if args.quick else GRID
     clouds = {s: curbside.read(SHARED / "isprs" / f"{s}-utm.laz") for s in SAMPLES}
     if args.tiled:
-        print_tiled(clouds, args.tile)
+        print_tiled(clouds, args.tile, args.cache)
         return 0
     if args.segments:
         print_segments(clouds, args.cache)
@@ -763,6 +768,29 @@ SEGMENT_GRID = {
 }
 
 
+def _shipped_bounds() -> dict:
+    from curbside.ground import AIRBORNE_PARAMS
+
+    p = AIRBORNE_PARAMS["smrf"]
+    return {"block": p.terrain_block, "search": p.terrain_search}
+
+
+#: the shipped test's tile-safe bounds (segments linked within blocks, nearest ground searched within a
+#: distance), which every table scores; in the cache keys, so a table of other bounds is not reused
+BOUNDS = _shipped_bounds()
+BOUNDS_KEY = "" if not any(BOUNDS.values()) else f"_b{BOUNDS['block']:g}_r{BOUNDS['search']:g}"
+#: the blocks' grid starts this far (m) west and south of each sample's corner (--block-shift)
+BLOCK_SHIFT = 0.0
+
+
+def segment_bounds(xyz: np.ndarray) -> dict:
+    """segment_gradients' block and search options of the shipped SMRF, the blocks from the sample's corner
+    (SMRF's grid origin on an untiled run), and the spacing the shipped SMRF measures."""
+    from curbside.ground.smrf import measured_spacing
+
+    return {**BOUNDS, "origin": tuple(xyz[:, :2].min(axis=0) - BLOCK_SHIFT), "spacing": measured_spacing(xyz)}
+
+
 def segment_errors(xyz: np.ndarray, truth: np.ndarray, slopes=None, **axes) -> np.ndarray:
     """Total error (%) of the airborne SMRF with the terrain-segment test over SEGMENT_GRID (itertools.product
     order); the test's labels are the shipped code's (the two SMRF masks, then segment_gradients).
@@ -790,13 +818,14 @@ def segment_errors(xyz: np.ndarray, truth: np.ndarray, slopes=None, **axes) -> n
     g = {**SEGMENT_GRID, **({} if slopes is None else {"slope": tuple(slopes)}), **axes}
     masks = {s: _airborne(xyz, slope=s) for s in set(g["slope"]) | set(g["terrain_slope"]) - {0.0}}
     out = np.full(tuple(len(v) for v in g.values()), np.nan)
+    bounds = segment_bounds(xyz)
     for (a, link), (b, edge), (c, slope), (d, steep) in itertools.product(*(enumerate(g[k]) for k in list(g)[:4])):
         if steep == 0.0:
             out[a, b, c, d, :] = _error(masks[slope], truth)
             continue
         if steep <= slope:
             continue  # SMRFParams refuses a terrain slope that is not steeper
-        candidates, gradients = segment_gradients(xyz, masks[slope], masks[steep], link, edge)
+        candidates, gradients = segment_gradients(xyz, masks[slope], masks[steep], link, edge, **bounds)
         for e, limit in enumerate(g["terrain_gradient"]):
             mask = masks[slope].copy()
             mask[candidates[gradients <= limit]] = True
@@ -833,7 +862,7 @@ def print_segments(clouds: dict, cache: Path | None) -> None:
             "ahn": (ahn.xyz, np.asarray(ahn["classification"]) == 2)}
     tables, slope_tables = {}, {}
     for name, (xyz, truth) in data.items():
-        key = f"segments_{name}"
+        key = f"segments_{name}{BOUNDS_KEY}"
         if key not in cached or cached[key].shape != shape:
             t0 = time.perf_counter()
             cached[key] = segment_errors(xyz, truth)
@@ -916,7 +945,7 @@ def steepness_tables(data: dict, cache: Path | None) -> tuple[dict, dict]:
     steep, tables = {}, {}
     for name, (xyz, truth) in data.items():
         steep[name] = terrain_steepness(xyz)
-        key = f"steep_{name}"
+        key = f"steep_{name}{BOUNDS_KEY}"
         if key not in cached or cached[key].shape != shape or float(cached[f"steepness_{name}"]) != steep[name]:
             t0 = time.perf_counter()
             cached[key] = segment_errors(xyz, truth, [f * steep[name] for f in STEEPNESS_FACTORS])
@@ -947,6 +976,40 @@ def _cached_table(cache: Path | None, key: str, make):
             np.savez(cache, **cached)
     table = cached[key]
     return np.where(np.isnan(table), np.broadcast_to(table[:, :1, :1], table.shape), table)
+
+
+def shipped_protocol(data: dict, cache: Path | None, steep: dict | None = None, tables: dict | None = None):
+    """The shipped protocol's grid and tables: link = edge over 2-6 spacings (SEGMENT_GRID's 2-3, whose top was
+    chosen, and STEEPNESS_BEYOND), the slope factor, terrain slope and gradient.
+
+    Parameters
+    ----------
+    data : dict
+        Name -> (xyz, truth).
+    cache : Path or None
+        The npz file of the tables.
+    steep, tables : dict, optional
+        steepness_tables' answer, where already made.
+
+    Returns
+    -------
+    (dict, dict)
+        The grid (setting -> values) and name -> table over it.
+    """
+    if tables is None:
+        steep, tables = steepness_tables(data, cache)
+    links = SEGMENT_GRID["terrain_link"]
+    beyond = {}
+    for name, (xyz, truth) in data.items():
+        rows = [tables[name][i, i] for i in range(len(links))]
+        for spacing in STEEPNESS_BEYOND:
+            rows.append(_cached_table(cache, f"steep_{name}_le{spacing:g}{BOUNDS_KEY}", lambda: segment_errors(
+                xyz, truth, [f * steep[name] for f in STEEPNESS_FACTORS], terrain_link=(spacing,),
+                terrain_edge=(spacing,))[0, 0]))
+        beyond[name] = np.stack(rows)
+    g = {"terrain_link": links + STEEPNESS_BEYOND, "slope_steepness": STEEPNESS_FACTORS,
+         "terrain_slope": SEGMENT_GRID["terrain_slope"], "terrain_gradient": SEGMENT_GRID["terrain_gradient"]}
+    return g, beyond
 
 
 def print_steepness(clouds: dict, cache: Path | None) -> None:
@@ -990,16 +1053,7 @@ def print_steepness(clouds: dict, cache: Path | None) -> None:
               + f"{allmean.ravel()[best]:.2f}, {t['ahn'].ravel()[best]:.2f}")
         print("    per fold: " + "; ".join(f"{s} " + "/".join(f"{v:g}" for v in rows[s][0].values()) for s in SAMPLES)
               + "\n    all five: " + ", ".join(f"{k} {v:g}" for k, v in settings(g, best).items()))
-    # link and edge stop at the grid's top (3 spacings): link = edge beyond it, the rest chosen per fold
-    beyond = {}
-    for name, (xyz, truth) in data.items():
-        rows = [tables[name][i, i] for i in range(len(grid["terrain_link"]))]
-        for spacing in STEEPNESS_BEYOND:
-            rows.append(_cached_table(cache, f"steep_{name}_le{spacing:g}", lambda: segment_errors(
-                xyz, truth, [f * steep[name] for f in STEEPNESS_FACTORS], terrain_link=(spacing,),
-                terrain_edge=(spacing,))[0, 0]))
-        beyond[name] = np.stack(rows)
-    g = {"terrain_link": grid["terrain_link"] + STEEPNESS_BEYOND, **{k: grid[k] for k in list(grid)[2:]}}
+    g, beyond = shipped_protocol(data, cache, steep, tables)
     rows = _loo_rows(beyond, g)
     allmean = np.mean([beyond[s] for s in SAMPLES], axis=0)
     best = int(np.nanargmin(allmean))
@@ -1018,7 +1072,7 @@ def print_steepness(clouds: dict, cache: Path | None) -> None:
           + f"; mean of the five {np.mean([errors[s] for s in SAMPLES]):.2f} % (in-sample)")
 
 
-# --- the tiled runs' fallback (curbside.ground.params.AIRBORNE_TILED_SMRF), through the tile engine ------
+# --- the airborne default through the tile engine ----------------------------------------------------------
 def tiled_labels(cloud, options: list[str], tile: float, folder: Path) -> np.ndarray:
     """Ground mask of ``cloud`` (in its own order) from ``curbside ground --tile TILE OPTIONS``.
 
@@ -1060,51 +1114,52 @@ def tiled_labels(cloud, options: list[str], tile: float, folder: Path) -> np.nda
     return mask
 
 
-def print_tiled(clouds: dict, tile: float) -> None:
-    """The fallback of a tiled airborne run: the slope chosen on the other four samples (plane refinement
-    12, no segment test), each held-out sample run through the tile engine; then the shipped fallback
-    (in-sample) and the untiled default for comparison.
+def print_tiled(clouds: dict, tile: float, cache: Path | None) -> None:
+    """The airborne default run through the tile engine: each held-out sample with the settings the shipped
+    protocol (--steepness) chose on the other four, tiled, against the same settings untiled (point for
+    point); then the default itself (``curbside ground --tile``, --method auto: in-sample) tiled and untiled.
 
     Parameters
     ----------
     clouds : dict
         Sample name -> Cloud (class 2 = ground).
     tile : float
-        The tile size, m.
+        The tile size, m (a whole number of the segment test's blocks).
+    cache : Path or None
+        The --steepness tables' npz file.
     """
     import logging
     import tempfile
 
-    from curbside.ground.params import AIRBORNE_TILED_SMRF
-
-    logging.getLogger("curbside").setLevel(logging.ERROR)  # the fallback's warning, once per run
-    slopes = GRID["slope"]
-    tables = {n: np.array([_error(_airborne(c, slope=s), c["classification"] == 2) for s in slopes])
-              for n, c in clouds.items()}
-    rows = leave_one_out(tables, {"slope": slopes})
-    print(f"\ntiled airborne runs (curbside ground --tile {tile:g}): the previous airborne SMRF, total error % per sample")
-    print(f"{'sample':9s} {'slope':>6s} {'held out':>9s} {'untiled':>8s} {'agree %':>8s} {'shipped':>8s} "
-          f"{'untiled default':>16s}")
-    held, shipped, default = [], [], []
+    logging.getLogger("curbside").setLevel(logging.ERROR)
+    data = {n: (c.xyz, c["classification"] == 2) for n, c in clouds.items()}
+    g, tables = shipped_protocol(data, cache)
+    rows = _loo_rows(tables, g)
+    print(f"\nthe airborne default tiled (curbside ground --tile {tile:g}), total error % per sample")
+    print(f"{'sample':9s} {'held out, tiled':>16s} {'untiled':>8s} {'agree %':>8s} {'default tiled':>14s} "
+          f"{'untiled':>8s} {'agree %':>8s}")
+    held, default = [], []
     with tempfile.TemporaryDirectory() as tmp:
         for name, cloud in clouds.items():
             truth = cloud["classification"] == 2
-            slope = rows[name][0]["slope"]
-            tiled = tiled_labels(cloud, ["--preset", "airborne", "--smrf-slope", f"{slope:g}"], tile, Path(tmp))
-            untiled = _airborne(cloud, slope=slope)
-            auto = tiled_labels(cloud, [], tile, Path(tmp))  # --method auto: airborne tile -> the fallback
-            base = classify_ground(cloud, "smrf", AIRBORNE_TILED_SMRF).mask
-            default_mask = classify_ground(cloud, "smrf", _shipped()).mask
+            chosen = rows[name][0]
+            chosen = {**chosen, "terrain_edge": chosen["terrain_link"]}  # the protocol ties them
+            options = ["--preset", "airborne"]
+            for k, v in chosen.items():
+                options += [f"--smrf-{k.replace('_', '-')}", f"{v:g}"]
+            tiled = tiled_labels(cloud, options, tile, Path(tmp))
+            params = dataclasses.replace(_shipped(), **chosen)
+            untiled = classify_ground(cloud, "smrf", params).mask
+            auto = tiled_labels(cloud, [], tile, Path(tmp))
+            base = classify_ground(cloud, "smrf", _shipped()).mask
             held.append(_error(tiled, truth))
-            shipped.append(_error(auto, truth))
-            default.append(_error(default_mask, truth))
-            agree = 100.0 * np.count_nonzero(tiled == untiled) / len(truth)
-            print(f"{name:9s} {slope:6g} {held[-1]:9.2f} {_error(untiled, truth):8.2f} {agree:8.3f} {shipped[-1]:8.2f} "
-                  f"{default[-1]:16.2f}" + ("" if np.array_equal(auto, base) else "  (shipped tiled != untiled)"))
-    print(f"{'mean':9s} {'':6s} {np.mean(held):9.2f} {'':8s} {'':8s} {np.mean(shipped):8.2f} {np.mean(default):16.2f}")
-    print("held out: slope chosen on the other four, run tiled; shipped: curbside ground --tile with its defaults "
-          f"(slope {AIRBORNE_TILED_SMRF.slope:g}, chosen on all five: in-sample); untiled default: the airborne SMRF "
-          "with the terrain-segment test, read whole (in-sample)")
+            default.append(_error(auto, truth))
+            print(f"{name:9s} {held[-1]:16.2f} {_error(untiled, truth):8.2f} "
+                  f"{100.0 * np.mean(tiled == untiled):8.3f} {default[-1]:14.2f} {_error(base, truth):8.2f} "
+                  f"{100.0 * np.mean(auto == base):8.3f}")
+    print(f"{'mean':9s} {np.mean(held):16.2f} {'':8s} {'':8s} {np.mean(default):14.2f}")
+    print("held out: the settings chosen on the other four (link = edge, slope factor, terrain slope, gradient), run "
+          "tiled; default tiled: curbside ground --tile with its defaults (chosen on all five: in-sample)")
 
 
 def _shipped():

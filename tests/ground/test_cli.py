@@ -190,10 +190,12 @@ def test_text_output_states_the_method_and_every_parameter_and_they_repeat_the_r
     assert len(spelled) == 1
     method = next(line for line in lines if line.startswith("method: "))
     assert "x the measured terrain steepness" in method
-    # the slope measured is printed as a plain --smrf-slope, the factor as 0: the line repeats the run
+    # the slope and the point spacing measured are printed plain, the factor as 0: the line repeats the run
     assert "--method smrf --smrf-cell 1 --smrf-slope " in spelled[0]
     assert ("--smrf-window 18 --smrf-threshold 0.5 --smrf-scalar 1.25 --smrf-low-outlier-depth 1 "
-            "--smrf-refine-neighbours 12 --smrf-slope-steepness 0 --smrf-terrain-slope 0.4 --smrf-terrain-gradient 0.6 "
-            "--smrf-terrain-link 4 --smrf-terrain-edge 4") in spelled[0]
+            "--smrf-refine-neighbours 12 --smrf-slope-steepness 0 --smrf-steepness-slope 0.15 "
+            "--smrf-min-measured-slope 0.005 --smrf-terrain-slope 0.4 --smrf-terrain-gradient 0.6 "
+            "--smrf-terrain-link 4 --smrf-terrain-edge 4 --smrf-terrain-spacing 0.4") in spelled[0]
+    assert spelled[0].endswith("--smrf-terrain-block 256 --smrf-terrain-search 16")
     assert main(["ground", str(src), str(again), *spelled[0].split()[1:], "-q"]) == 0
     assert np.array_equal(curbside.read(again)["classification"], curbside.read(auto)["classification"])

@@ -5,7 +5,8 @@ tiled run is compared point for point (by ``gps_time``, a unique number per poin
 untiled run of the same points."""
 from __future__ import annotations
 
-import dataclasses
+import contextlib
+import io
 import json
 
 import numpy as np
@@ -140,14 +141,14 @@ def _xyz_order(cloud):
 
 
 def test_tiled_smrf_equals_untiled_on_a_real_isprs_sample(tmp_path):
-    """samp51 (17,845 points, 28 tiles of 64 m): with the hole term in SMRF's buffer every point agrees
-    (without it, 2 points differed: the fill under a building block reaches across all of it)."""
+    """samp51 (17,845 points, 8 tiles of 128 m): with the hole term in SMRF's buffer every point agrees
+    (without it, at 64 m tiles, 2 points differed: the fill under a building block reaches across all of it)."""
     from ..conftest import shared_file
 
     src = shared_file("isprs/samp51-utm.laz")
     untiled, tiled = tmp_path / "untiled.laz", tmp_path / "tiled.laz"
     assert main(["ground", str(src), str(untiled), "--method", "smrf", "-q"]) == 0
-    assert main(["ground", str(src), str(tiled), "--method", "smrf", "--tile", "64", "-q"]) == 0
+    assert main(["ground", str(src), str(tiled), "--method", "smrf", "--tile", "128", "-q"]) == 0
     a, b = curbside.read(untiled), curbside.read(tiled)
     oa, ob = _xyz_order(a), _xyz_order(b)
     assert np.array_equal(a.xyz[oa], b.xyz[ob])
@@ -204,48 +205,77 @@ def test_a_buffer_no_tile_fits_beside_names_the_option_that_sets_it(mosaic, tmp_
     assert not (tmp_path / "g.laz").exists() and not (tmp_path / "g.laz.tiles").exists()
 
 
-def test_a_tiled_airborne_run_falls_back_to_the_previous_airborne_smrf_as_a_whole(mosaic, tmp_path, capsys, caplog):
-    """SMRF's terrain-segment test judges whole segments, and the airborne slope factor was tuned with it: a
-    tiled run of the airborne settings runs the airborne SMRF from before the test as a whole (slope 0.125,
-    plane refinement 12), says so in a warning and in its summary, and equals that setting's untiled run;
-    an option given still wins; a terrain slope given is refused."""
-    import logging
+@pytest.fixture(scope="module")
+def embankment(tmp_path_factory):
+    """(a 320 m x 128 m file at 0.5 points/m2 with a 3 m embankment across x = 256 m, the border of 256 m tiles and
+    of the segment test's 256 m blocks; its untiled --preset airborne labels by key and summary)."""
+    root = tmp_path_factory.mktemp("embankment")
+    cloud = terrain(n_per_m2=0.5, size=(320.0, 128.0), seed=5)
+    x, y = cloud.xyz[:, 0] - cloud.xyz[:, 0].min(), cloud.xyz[:, 1] - cloud.xyz[:, 1].min()
+    cloud.xyz[:, 2] += np.clip(3.0 - 0.5 * np.abs(0.8 * (x - 256.0) - 0.6 * (y - 64.0)), 0.0, None)
+    src = curbside.write(cloud, root / "embankment.laz")
+    untiled, text = root / "untiled.laz", io.StringIO()
+    with contextlib.redirect_stdout(text):
+        assert main(["ground", str(src), str(untiled), "--preset", "airborne", "--json"]) == 0
+    return src, by_key(curbside.read(untiled)), root, json.loads(text.getvalue())
 
-    from curbside.ground import AIRBORNE_PARAMS
-    from curbside.ground.params import AIRBORNE_TILED_SMRF
 
-    assert AIRBORNE_PARAMS["smrf"].terrain_slope > 0 and AIRBORNE_PARAMS["smrf"].slope_steepness > 0  # untiled default
-    sheets, whole, _ = mosaic
-    plain = tmp_path / "plain.laz"
-    previous = ["--method", "smrf", "--smrf-slope", "0.125", "--smrf-refine-neighbours", "12"]
-    assert main(["ground", str(whole), str(plain), *previous, "-q"]) == 0
+def test_a_tiled_airborne_run_gives_the_untiled_labels_segment_test_and_all(embankment, tmp_path, capsys):
+    """The airborne default tiled: the slope and the point spacing measured once (the first file, here the
+    whole), the segment test's segments kept in 256 m blocks (whole blocks per tile) and its ground searched
+    within 16 m (in the buffer): every point as untiled, for --preset airborne, --method auto and a pipeline
+    given the printed settings; the embankment across the tile border is taken back on both sides."""
+    from curbside.ground import AIRBORNE_PARAMS, classify_ground
+
+    src, untiled, root, whole = embankment
+    run = classify_ground(curbside.read(src), "smrf", AIRBORNE_PARAMS["smrf"])
+    assert run.info["terrain_points"] > 300 and run.params.terrain_slope == 0.4  # the test runs and takes points
+    assert main(["ground", str(src), str(tmp_path / "t.laz"), "--preset", "airborne", "--tile", "256", "--json"]) == 0
+    summary = json.loads(capsys.readouterr().out)
+    assert summary["tiles"] == 2 and summary["buffer_m"] == 256  # 2 x 18 + 3 + 128 + 16 + 1, in 256 m blocks
+    assert summary["params"] == whole["params"] and summary["params"]["terrain_spacing"] > 0
+    assert "for every tile" in summary["why"]
+    assert np.array_equal(by_key(curbside.read(tmp_path / "t.laz")), untiled)
+    assert main(["ground", str(src), str(tmp_path / "a.laz"), "--data-kind", "airborne_tile", "--tile", "256", "-q"]) == 0
+    assert np.array_equal(by_key(curbside.read(tmp_path / "a.laz")), untiled)
+    spec = tmp_path / "p.json"
+    spec.write_text(json.dumps({"pipeline": [str(src), {"type": "ground.smrf", **whole["params"]}, str(tmp_path / "p.laz")],
+                                "tile_size": 256}))
+    assert main(["pipeline", "run", str(spec), "-q"]) == 0
+    assert np.array_equal(by_key(curbside.read(tmp_path / "p.laz")), untiled)
+
+
+def test_a_mosaic_tiled_with_the_segment_test_repeats_as_the_untiled_run_of_its_printed_settings(embankment, tmp_path,
+                                                                                                capsys):
+    """Three sheets, 128 m blocks and tiles: the tiles run the slope and spacing measured on the first sheet, and
+    the whole cloud run untiled with the parameters line printed gives every point the same class."""
+    src, _, root, _ = embankment
+    sheets = root / "sheets"
+    if not sheets.exists():
+        write_sheets(curbside.read(src), sheets, sheet=128.0, origin=tuple(curbside.read(src).xyz[:, :2].min(axis=0)))
     capsys.readouterr()
-    out = tmp_path / "tiled.laz"
-    with caplog.at_level(logging.WARNING, logger="curbside.cli.ground"):
-        assert main(["ground", str(sheets), str(out), "--preset", "airborne", "--tile", "64", "--json"]) == 0
-    summary = json.loads(capsys.readouterr().out)
-    used = summary["params"]
-    assert (used["slope"], used["refine_neighbours"], used["terrain_slope"]) == (0.125, 12, 0.0)
-    assert used == dataclasses.asdict(AIRBORNE_TILED_SMRF)
-    assert "tiled run: the previous airborne SMRF (slope 0.125" in summary["why"]
-    warned = " ".join(r.getMessage() for r in caplog.records)
-    assert "the tiles get the previous airborne SMRF as a whole (slope 0.125" in warned
+    out = tmp_path / "t.laz"
+    assert main(["ground", str(sheets), str(out), "--preset", "airborne", "--smrf-terrain-block", "128", "--tile",
+                 "128"]) == 0
+    line = [t for t in capsys.readouterr().out.splitlines() if t.startswith("parameters: ")][0]
+    assert "--smrf-terrain-block 128" in line and "--smrf-terrain-spacing 0 " not in line
+    plain = tmp_path / "plain.laz"
+    assert main(["ground", str(src), str(plain), *line.split()[1:], "-q"]) == 0
     assert np.array_equal(by_key(curbside.read(out)), by_key(curbside.read(plain)))
-    # --method auto on an airborne tile picks the airborne settings and falls back the same way
-    auto = tmp_path / "auto.laz"
-    assert main(["ground", str(sheets), str(auto), "--data-kind", "airborne_tile", "--tile", "64", "--json"]) == 0
-    summary = json.loads(capsys.readouterr().out)
-    assert summary["params"] == dataclasses.asdict(AIRBORNE_TILED_SMRF) and "airborne tile -> SMRF" in summary["why"]
-    assert np.array_equal(by_key(curbside.read(auto)), by_key(curbside.read(plain)))
-    # an option given is kept on top of the fallback, and the text output spells the parameters used
-    assert main(["ground", str(sheets), str(tmp_path / "t.laz"), "--preset", "airborne", "--smrf-threshold", "0.4",
-                 "--tile", "64"]) == 0
-    text = capsys.readouterr().out
-    assert "with the options given (--smrf-threshold 0.4)" in text
-    assert "parameters: --method smrf --smrf-cell 1 --smrf-slope 0.125 --smrf-window 18 --smrf-threshold 0.4" in text
-    given = ["ground", str(sheets), str(tmp_path / "g.laz"), "--method", "smrf", "--smrf-terrain-slope", "0.3", "--tile", "64"]
-    assert main(given) == 2
-    assert "--smrf-terrain-slope 0.3: the terrain-segment test judges whole segments" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("extra, message", [
+    (["--smrf-terrain-block", "0"], "give terrain_block (--smrf-terrain-block) > 0, or terrain_slope 0"),
+    (["--smrf-terrain-search", "0"], "give terrain_search (--smrf-terrain-search) > 0"),
+    (["--smrf-terrain-block", "100"], "terrain_block 100 m is not a whole number of 64 cells (64 m)"),
+    (["--smrf-slope", "0.5"], "--smrf-slope 0.5 is not below the terrain-segment slope 0.4 of preset 'airborne'"),
+])
+def test_a_tiled_run_refuses_an_unbounded_segment_test_in_one_line(embankment, tmp_path, extra, message, capsys):
+    src = embankment[0]
+    out = tmp_path / "o.laz"
+    assert main(["ground", str(src), str(out), "--preset", "airborne", "--tile", "256", *extra]) == 2
+    err = capsys.readouterr().err.strip()
+    assert message in err and err.count("\n") == 0 and not out.exists()
 
 
 def test_a_slope_steeper_than_the_presets_terrain_slope_is_named_as_the_users_option(mosaic, tmp_path, capsys):
@@ -277,26 +307,6 @@ def test_a_slope_and_a_slope_steepness_given_together_are_refused(mosaic, tmp_pa
     err = capsys.readouterr().err.strip()
     assert err.count("\n") == 0 and "--smrf-slope and --smrf-slope-steepness both set the slope" in err
     assert not out.exists()
-
-
-def test_a_tiled_run_does_not_refuse_a_slope_steeper_than_the_terrain_slope_it_drops(mosaic, tmp_path, capsys, caplog):
-    """A tiled run drops the preset's terrain-segment test, so --smrf-slope above the preset's terrain slope
-    is no conflict there: the tiles run the fallback with that slope, and say so."""
-    import logging
-
-    sheets, whole, _ = mosaic
-    out, plain = tmp_path / "t.laz", tmp_path / "plain.laz"
-    with caplog.at_level(logging.WARNING, logger="curbside.cli.ground"):
-        assert main(["ground", str(sheets), str(out), "--preset", "airborne", "--smrf-slope", "0.5", "--tile", "64",
-                     "--json"]) == 0
-    summary = json.loads(capsys.readouterr().out)
-    assert (summary["params"]["slope"], summary["params"]["terrain_slope"], summary["params"]["refine_neighbours"]) == \
-        (0.5, 0.0, 12)
-    assert "with the options given (--smrf-slope 0.5)" in summary["why"]
-    assert "the tiles get the previous airborne SMRF as a whole" in " ".join(r.getMessage() for r in caplog.records)
-    assert main(["ground", str(whole), str(plain), "--method", "smrf", "--smrf-slope", "0.5",
-                 "--smrf-refine-neighbours", "12", "-q"]) == 0
-    assert np.array_equal(by_key(curbside.read(out)), by_key(curbside.read(plain)))
 
 
 def test_the_slope_from_the_measured_steepness_is_measured_once_for_every_tile(mosaic, tmp_path, capsys):

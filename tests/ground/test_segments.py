@@ -99,11 +99,45 @@ def test_a_terrain_slope_not_steeper_than_the_slope_is_refused():
     assert SMRFParams(slope=0.2, terrain_slope=0.0).terrain_slope == 0.0  # 0 = off
 
 
-def test_a_tiled_call_with_the_segment_test_is_refused():
-    """The tile engine passes the untiled grid's origin; whole segments are not visible in one tile."""
+def test_a_tiled_call_with_an_unbounded_segment_test_is_refused():
+    """The tile engine passes the untiled grid's origin; a tile sees whole segments only within blocks, with the
+    nearest ground searched within a bound, in one point spacing for every tile."""
     xyz, _, _, _ = _scene(density=0.2)
-    with pytest.raises(ParameterError, match="untiled"):
+    with pytest.raises(ParameterError, match=r"give terrain_block \(--smrf-terrain-block\), terrain_search "
+                                             r"\(--smrf-terrain-search\), terrain_spacing"):
         simple_morphological_filter(xyz, _params(), origin=CORNER[:2])
+    bounded = _params(terrain_block=64.0, terrain_search=16.0, terrain_spacing=1.0)
+    assert simple_morphological_filter(xyz, bounded, origin=CORNER[:2]).info["terrain_points"] > 0
+
+
+def test_blocks_and_the_search_bound_keep_the_embankment_and_reject_the_roof():
+    """The shipped bounds (blocks of 256 m, ground searched within 16 m) change nothing here.  Blocks of 40 m,
+    whose lines cut the embankment and the roof, still take the embankment back piece by piece, but let a
+    piece of the roof through: why the shipped blocks are large."""
+    xyz, truth, embankment, roof = _scene()
+    free = classify_ground(xyz, "smrf", _params())
+    bounded = classify_ground(xyz, "smrf", _params(terrain_block=256.0, terrain_search=16.0))
+    assert np.array_equal(free.mask, bounded.mask)
+    assert bounded.params.terrain_spacing > 0  # measured and recorded: the settings repeat the run
+    cut = classify_ground(xyz, "smrf", _params(terrain_block=40.0, terrain_search=16.0)).mask
+    assert cut[embankment].mean() > 0.97 and 0.02 < cut[roof].mean() < 0.1  # measured 0.064
+
+
+def test_segments_stay_in_their_block_and_ground_beyond_the_search_is_not_seen():
+    from curbside.ground.segments import _segments, segment_gradients
+
+    xy = np.column_stack([np.arange(0.0, 20.0, 0.5), np.zeros(40)])  # one row of points 0.5 m apart
+    assert len(np.unique(_segments(xy, 0.6))) == 1
+    halves = _segments(xy, 0.6, block=10.0, origin=(0.0, -5.0))
+    assert len(np.unique(halves)) == 2 and len(np.unique(halves[xy[:, 0] < 10])) == 1
+    # a candidate strip 1 m above ground 5 m away: seen within a 6 m search, not within 4 m (NaN: not terrain)
+    strip = np.column_stack([xy, np.ones(40)])
+    ground_row = np.column_stack([xy[:, 0], np.full(40, 5.0), np.zeros(40)])
+    pts = np.concatenate([strip, ground_row])
+    ground = np.arange(80) >= 40
+    _, near = segment_gradients(pts, ground, np.ones(80, bool), 1.2, 2.0, spacing=0.5, search=6.0)
+    _, far = segment_gradients(pts, ground, np.ones(80, bool), 1.2, 2.0, spacing=0.5, search=4.0)
+    assert np.allclose(near, 0.2) and np.isnan(far).all()
 
 
 def test_refining_only_some_points_gives_them_the_labels_the_full_refinement_gives():

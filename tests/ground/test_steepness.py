@@ -9,7 +9,7 @@ import pytest
 
 from curbside.errors import ParameterError
 from curbside.ground import SMRFParams, classify_ground
-from curbside.ground.smrf import MIN_MEASURED_SLOPE, simple_morphological_filter, terrain_steepness, with_measured_slope
+from curbside.ground.smrf import simple_morphological_filter, terrain_steepness, with_measured_slope
 
 from .scenes import plane_with_boxes
 
@@ -39,7 +39,8 @@ def test_the_slope_run_repeats_as_a_plain_setting_and_labels_the_boxes_as_object
 
 def test_with_measured_slope_floors_the_slope_and_turns_the_segment_test_off_when_it_is_not_steeper():
     params = SMRFParams(slope_steepness=0.5, terrain_slope=0.4)
-    assert with_measured_slope(params, 0.0).slope == MIN_MEASURED_SLOPE  # a flat synthetic plane
+    assert with_measured_slope(params, 0.0).slope == params.min_measured_slope == 0.005  # a flat synthetic plane
+    assert with_measured_slope(dataclasses.replace(params, min_measured_slope=0.02), 0.0).slope == 0.02
     assert with_measured_slope(params, 0.1) == dataclasses.replace(params, slope=0.05, slope_steepness=0.0)
     steep = with_measured_slope(params, 1.0)  # slope 0.5, not below the terrain slope 0.4
     assert (steep.slope, steep.terrain_slope) == (0.5, 0.0)
@@ -50,3 +51,14 @@ def test_a_tiled_call_with_the_measured_slope_is_refused():
     xyz, _ = plane_with_boxes()
     with pytest.raises(ParameterError, match="slope_steepness measures the whole cloud"):
         simple_morphological_filter(xyz, SMRFParams(slope_steepness=0.5), origin=(0.0, 0.0))
+
+
+def test_the_steepness_is_measured_at_the_steepness_slope_and_the_run_records_it():
+    """The slope of the DTM run that measures the steepness is a setting (steepness_slope, the paper's 0.15):
+    the run measures with the one given, and its settings carry it and the slope floor."""
+    xyz, _ = plane_with_boxes(slope=0.2, size=60.0)
+    low, high = (terrain_steepness(xyz, SMRFParams(steepness_slope=s)) for s in (0.05, 0.3))
+    assert low != high and low == pytest.approx(0.2, abs=0.02) and high == pytest.approx(0.2, abs=0.02)
+    run = classify_ground(xyz, "smrf", SMRFParams(slope_steepness=0.5, steepness_slope=0.3))
+    assert run.info["steepness"] == high
+    assert run.params.steepness_slope == 0.3 and run.params.min_measured_slope == 0.005

@@ -12,11 +12,13 @@ folder, a glob, a tiling option (``--tile``, ``--buffer``, ``--workers`` > 1, ``
 output folder or a file too large for memory run on the tile engine (:func:`curbside.pipeline.run_tiled`):
 tiles with the stage's declared buffer, bounded memory, a local pool or Dask, resumable; OUT is one
 merged LAS/LAZ (``.copc.laz``: COPC) or, for a folder, one file per tile.  SMRF and CSF declare their
-buffer and run tiled; the other methods have no declared reach and run untiled only.  SMRF's
-terrain-segment test judges whole segments and does not run on tiles: a tiled run of the airborne
-settings (--preset airborne, or --method auto on an airborne tile) runs the previous airborne SMRF
-as a whole instead (:data:`curbside.ground.params.AIRBORNE_TILED_SMRF`), with a warning.  Both
-paths print the method, why, and every parameter as the options that give it.
+buffer and run tiled; the other methods have no declared reach and run untiled only.  What SMRF's
+airborne settings measure on the cloud (the slope from the terrain steepness, the terrain-segment
+test's point spacing) a tiled run measures once, on the first file, and gives every tile; the
+segment test links points only within blocks of ``terrain_block`` m (tiles are whole blocks) and
+searches ground within ``terrain_search`` m (in the buffer), so a tiled run of one file gives the
+untiled run's labels.  Both paths print the method, why, and every parameter as the options that
+give it (the measured values as plain numbers).
 """
 from __future__ import annotations
 
@@ -147,10 +149,7 @@ def check_tile_for(stage, args) -> None:
 
 def options_on_top(base, given: dict, source: str, args=None):
     """``base`` with the options ``given`` on top, where a steeper ``--smrf-slope`` than the terrain-segment slope
-    ``base`` brings is named as the user's option (SMRFParams would name its fields).  On a tiled run
-    (``args.tiled_run``) a base with the terrain-segment test, which tiles drop, gives the tiled fallback
-    (:data:`curbside.ground.params.AIRBORNE_TILED_SMRF`) with the options on top instead, and sets
-    ``args.tiled_fallback`` for :func:`_tiled_fallback`'s warning.
+    ``base`` brings is named as the user's option (SMRFParams would name its fields).
 
     Parameters
     ----------
@@ -161,7 +160,7 @@ def options_on_top(base, given: dict, source: str, args=None):
     source : str
         Where ``base`` came from, for the error.
     args : argparse.Namespace, optional
-        The parsed options; only ``tiled_run`` is read (and ``tiled_fallback`` set).
+        The parsed options (not read; kept for the callers).
 
     Returns
     -------
@@ -169,12 +168,6 @@ def options_on_top(base, given: dict, source: str, args=None):
         ``base`` with ``given`` replaced.
     """
     from ..errors import ParameterError
-
-    if getattr(args, "tiled_run", False) and getattr(base, "terrain_slope", 0.0) and "terrain_slope" not in given:
-        from ..ground.params import AIRBORNE_TILED_SMRF
-
-        args.tiled_fallback = True  # the base's terrain slope is dropped, so a slope steeper than it is no conflict
-        return dataclasses.replace(AIRBORNE_TILED_SMRF, **given)
 
     if "slope" in given and given.get("slope_steepness"):
         # the measured slope replaces the one given: running both would drop --smrf-slope without a word
@@ -334,7 +327,6 @@ def run(args) -> int:
 
     apply_max_memory(args)
     why_tiled = tiled_reason(args.input, args, Path(args.output))
-    args.tiled_run = bool(why_tiled)  # a tiled run drops SMRF's terrain-segment test (options_on_top)
     # bad options are reported before the input is read
     if args.method != "auto":
         method_params(args)
@@ -435,6 +427,7 @@ def _run_whole(args, src, dst) -> int:
             result.surface.write(args.dtm)
     if "steepness" in result.info:  # the slope measured (smrf slope_steepness): the settings run are printed
         why = f"{why}; {measured_slope_words(params, result.params, result.info['steepness'])}"
+    if method == "smrf":  # what SMRF measured (slope, point spacing) made plain: the line repeats the run
         params = result.params
     text = f"{result.summary()}; wrote {dst}\nmethod: {why}\n{params_line(method, params)}"
     summary = {"method": method, "why": why, "params": dataclasses.asdict(params), "points": len(result.mask),
@@ -647,17 +640,46 @@ def _pick_tiled(args, catalog):
     if method not in TILED_METHODS:
         raise ParameterError(f"--method {method} has no declared buffer, so it cannot run tile by tile; use --method "
                              f"{' or '.join(TILED_METHODS)}, or run one file untiled (no --tile/--workers/--scheduler)")
-    if method == "smrf" and (params.terrain_slope or getattr(args, "tiled_fallback", False)):
-        params, why = _tiled_fallback(args, params, why)
-    if method == "smrf" and params.slope_steepness:
-        # one slope for every tile (a tile's own terrain would give each tile another): the first file's
-        from ..ground.smrf import terrain_steepness, with_measured_slope
+    if method == "smrf" and (params.slope_steepness or (params.terrain_slope and not params.terrain_spacing)):
+        # one slope and one point spacing for every tile (a tile's own would differ from its neighbour's): the first file's
+        params, words = measured_once(params, _first_file_xyz(first) if xyz is None else xyz)
+        why = f"{why}; {words}, measured on {first.path} for every tile"
+    if method == "smrf" and params.terrain_slope:
+        from ..pipeline.stages import check_segment_blocks
 
-        steepness = terrain_steepness(_first_file_xyz(first) if xyz is None else xyz, params)
-        measured = with_measured_slope(params, steepness)
-        why = f"{why}; {measured_slope_words(params, measured, steepness)}, measured on {first.path} for every tile"
-        params = measured
+        check_segment_blocks(params)  # unbounded (--smrf-terrain-block 0 ...): one line before anything is read
     return method, params, why
+
+
+def measured_once(params, xyz):
+    """SMRF's settings with what it measures on the cloud made plain: the slope from ``slope_steepness``
+    and the terrain-segment test's point spacing (``terrain_spacing`` 0), as an untiled run of ``xyz``
+    measures them.
+
+    Parameters
+    ----------
+    params : SMRFParams
+        The settings asked for.
+    xyz : (N, 3) array
+        The cloud measured (a tiled run's first file).
+
+    Returns
+    -------
+    (SMRFParams, str)
+        The settings every tile runs, and what was measured in words.
+    """
+    from ..ground.smrf import measured_spacing, terrain_steepness, with_measured_slope
+
+    words = []
+    if params.slope_steepness:
+        steepness = terrain_steepness(xyz, params)
+        measured = with_measured_slope(params, steepness)
+        words.append(measured_slope_words(params, measured, steepness))
+        params = measured
+    if params.terrain_slope and not params.terrain_spacing:
+        params = dataclasses.replace(params, terrain_spacing=measured_spacing(xyz))
+        words.append(f"point spacing {params.terrain_spacing:g} m (the terrain-segment test's unit)")
+    return params, "; ".join(words)
 
 
 def measured_slope_words(given, run, steepness: float) -> str:
@@ -681,54 +703,6 @@ def measured_slope_words(given, run, steepness: float) -> str:
     if given.terrain_slope and not run.terrain_slope:
         words += f" (not below the terrain slope {given.terrain_slope:g}: terrain-segment test off)"
     return words
-
-
-def _tiled_fallback(args, params, why):
-    """SMRF's terrain-segment test judges whole segments, which one tile does not see.  Where it came from a
-    preset or --method auto's settings, a tiled run falls back to the airborne SMRF from before the test as a
-    whole (:data:`curbside.ground.params.AIRBORNE_TILED_SMRF`: the airborne slope factor was tuned with the
-    test; alone it scores 4.33 % leave-one-out), with the options given on top and a warning; where
-    --smrf-terrain-slope was given, it is refused.
-
-    Parameters
-    ----------
-    args : argparse.Namespace
-        The parsed options (an option given on the command line is an attribute).
-    params : SMRFParams
-        The settings chosen for an untiled run (terrain_slope > 0).
-    why : str
-        Why those settings were chosen.
-
-    Returns
-    -------
-    (SMRFParams, str)
-        The tiled run's settings and the reason, with the fallback named.
-    """
-    import logging
-
-    from ..errors import ParameterError
-    from ..ground.params import AIRBORNE_TILED_SMRF
-
-    if hasattr(args, "smrf_terrain_slope"):
-        raise ParameterError(f"--smrf-terrain-slope {params.terrain_slope:g}: the terrain-segment test judges whole "
-                             "segments, which one tile does not see; run one file untiled (no --tile/--buffer/--workers/"
-                             "--scheduler), or give --smrf-terrain-slope 0")
-    given = {f.name: getattr(params, f.name) for f in dataclasses.fields(params) if hasattr(args, f"smrf_{f.name}")}
-    fallback = dataclasses.replace(AIRBORNE_TILED_SMRF, **given)
-    kept = f", with the options given ({', '.join(_option(k, v) for k, v in given.items())})" if given else ""
-    setting = (f"slope {AIRBORNE_TILED_SMRF.slope:g}, plane refinement {AIRBORNE_TILED_SMRF.refine_neighbours} "
-               "neighbours, no terrain-segment test")
-    logging.getLogger(__name__).warning(
-        "ground: a tiled run cannot run SMRF's terrain-segment test (it judges whole segments, which one tile does not "
-        "see), and the airborne slope was tuned with that test: the tiles get the previous airborne SMRF as a whole "
-        "(%s; ISPRS leave-one-out mean total error 3.71 %%, against 3.15 %% for the untiled default)%s; run one file "
-        "untiled for the test", setting, kept)
-    return fallback, f"{why}; tiled run: the previous airborne SMRF ({setting}){kept}"
-
-
-def _option(name: str, value) -> str:
-    """``--smrf-NAME VALUE`` as the command line spells it (SMRF's parameters are numbers)."""
-    return f"--smrf-{name.replace('_', '-')} {value:g}"
 
 
 def params_line(method: str, params) -> str:

@@ -61,7 +61,7 @@ def choose_method(kind) -> tuple[str, object, str]:
     * an airborne tile: SMRF with the airborne settings (on the five ISPRS samples SMRF beats CSF at
       its best single setting): the slope is a factor of the tile's measured terrain steepness, with
       the plane refinement and the terrain-segment test.  ISPRS, every tuned setting chosen
-      leave-one-out: 3.15 % mean total error (2.94 % with them set on all five;
+      leave-one-out: 3.08 % mean total error (2.94 % with them set on all five;
       benchmarks/ground_loo.py --steepness; 3.96 % for an absolute slope with the test, 3.71 % for
       the slope alone).  The AHN tile in ../shared/data/ahn, nothing tuned on it: 0.72 % (0.81 % with
       the previous airborne SMRF, slope 0.125 and no segment test; 0.88 % with session 17's absolute
@@ -72,8 +72,10 @@ def choose_method(kind) -> tuple[str, object, str]:
     * a scan from the ground in world coordinates, or too little data to tell: CSF with the
       paper's defaults (a 1 m cloth follows a street's kerbs and ramps without a sensor model).
 
-    A tiled run (``curbside ground --tile``) cannot run the terrain-segment test; the CLI then runs
-    :data:`curbside.ground.params.AIRBORNE_TILED_SMRF` on an airborne tile instead.
+    A tiled run (``curbside ground --tile``) runs the same settings, with the slope and the segment
+    test's point spacing measured once on the first file: the segments stay in 256 m blocks (tiles
+    are whole blocks) and their ground is searched within 16 m, so one file tiled gets the untiled
+    labels.
 
     Parameters
     ----------

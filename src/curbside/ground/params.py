@@ -112,10 +112,17 @@ class SMRFParams:
                 "median slope of the DTM SMRF draws at the paper's slope 0.15), so steep terrain gets a steeper "
                 "slope; --smrf-slope is then not used (giving it turns this off); 0 = the slope as given; untiled "
                 "runs only (a tiled run measures the first file)", "range": (0, None), "strict_lower": False})
+    steepness_slope: float = field(default=0.15, metadata={
+        "help": "slope_steepness: the slope of the SMRF run whose DTM measures the terrain steepness (the paper's "
+                "0.15; the airborne factor 0.3536 was tuned against it)", "range": (0, None)})
+    min_measured_slope: float = field(default=0.005, metadata={
+        "help": "slope_steepness: the least slope it gives (a flat synthetic plane measures steepness 0)",
+        "range": (0, None)})
     terrain_slope: float = field(default=0.0, metadata={
         "help": "curbside extension: points ground at this steeper slope but not at --smrf-slope become ground where "
                 "their segment rises gently from the ground around it (embankments, terraces); 0 = off (the paper's "
-                "filter); untiled runs only", "range": (0, None), "strict_lower": False})
+                "filter); tiled runs need --smrf-terrain-block and --smrf-terrain-search > 0",
+        "range": (0, None), "strict_lower": False})
     terrain_gradient: float = field(default=0.7, metadata={
         "help": "terrain_slope: a segment is terrain when the median rise over run from its edge points to the "
                 "nearest ground point is at most this", "range": (0, None)})
@@ -126,6 +133,18 @@ class SMRFParams:
         "help": "terrain_slope: a segment's edge points lie within this many point spacings of its closest approach "
                 "to the ground",
         "range": (0, None)})
+    terrain_spacing: float = field(default=0.0, metadata={
+        "help": "terrain_slope: the point spacing link and edge count in, m; 0 = measured on the cloud (the median "
+                "plan distance to the nearest point; a tiled run measures the first file and gives every tile that)",
+        "range": (0, None), "strict_lower": False})
+    terrain_block: float = field(default=0.0, metadata={
+        "help": "terrain_slope: segments are linked only within square blocks of this side, m, on SMRF's grid from "
+                "its origin, so a tile of whole blocks sees whole segments (a tiled run needs it: a whole number of "
+                "64 cells); 0 = no blocks", "range": (0, None), "strict_lower": False})
+    terrain_search: float = field(default=0.0, metadata={
+        "help": "terrain_slope: a segment point's nearest ground point is searched within this distance, m (it bounds "
+                "the test's reach past a tile's core; a tiled run needs it); 0 = anywhere",
+        "range": (0, None), "strict_lower": False})
 
     def __post_init__(self):
         validate(self)
@@ -142,25 +161,27 @@ PARAM_CLASSES = {"csf": CSFParams, "histogram": HistogramParams, "plane": PlaneP
 #: ../shared/data/isprs (same set for every sample; tests/ground/test_isprs.py holds the errors).
 #: SMRF: the slope is 0.3536 times the cloud's measured terrain steepness (``slope_steepness``: the
 #: median slope of the DTM SMRF draws at the paper's slope 0.15; ISPRS 0.045-0.35, so slopes
-#: 0.016-0.123), with the plane refinement (12 neighbours) and the terrain-segment test.  Every
+#: 0.016-0.123), with the plane refinement (12 neighbours) and the terrain-segment test, bounded so
+#: that tiles give the untiled labels (segments linked within 256 m blocks, ground searched within
+#: 16 m; fixed by design, not tuned: the widest segment taken on ISPRS spans 281 m, the farthest edge
+#: point lies 7.6 m from its ground; blocks of 64-128 m cut samp61's embankments, in-sample 3.0-3.4 %).  Every
 #: tuned setting is chosen leave-one-out by benchmarks/ground_loo.py --steepness (the slope factor,
 #: terrain slope, gradient and link = edge: 2,058 grid cells, each setting's choice inside its
 #: grid): each sample scored with the settings best on the other four gives a mean total error of
-#: 3.15 % (3.33 % with link and edge chosen apart on 2, 2.5, 3 spacings; 3.96 % with an absolute
-#: slope on that grid, 3.71 % for the slope alone); the values here are the ones best on all five
-#: (2.94 % in-sample).  On the AHN tile in ../shared/data/ahn, nothing tuned on it: 0.72 % (0.81 %
-#: with the previous airborne SMRF, 0.88 % with session 17's absolute slope 0.05 and the test).
+#: 3.08 % with the bounds (3.15 % unbounded; 3.33 % with link and edge chosen apart on 2, 2.5, 3
+#: spacings; 3.96 % with an absolute slope on that grid, 3.71 % for the slope alone); the values here
+#: are the ones best on all five (2.94 % in-sample, bounded or not).  On the AHN tile in
+#: ../shared/data/ahn: 0.72 % (0.81 % with the previous airborne SMRF, 0.88 % with session 17's
+#: absolute slope 0.05 and the test); nothing was fitted on it, but it has been looked at once for
+#: each design since session 17 (four designs, this one included) and used to choose between them.
 AIRBORNE_PARAMS = {
     "csf": CSFParams(slope_scalar=1.0),
     "smrf": SMRFParams(slope_steepness=0.3536, refine_neighbours=12, terrain_slope=0.4, terrain_gradient=0.6,
-                       terrain_link=4.0, terrain_edge=4.0),
+                       terrain_link=4.0, terrain_edge=4.0, terrain_block=256.0, terrain_search=16.0),
 }
-#: SMRF for a tiled run of the airborne settings: the terrain-segment test judges whole segments,
-#: which one tile does not see, and the airborne slope factor was tuned with the test (alone it
-#: scores 4.33 % leave-one-out, benchmarks/ground_loo.py --steepness), so a tiled run falls back to the whole airborne setting from before the test: slope 0.125 with the plane
-#: refinement (12 neighbours), chosen the same way on the five ISPRS samples (the slope alone:
-#: leave-one-out mean total error 3.71 %, 3.53 % in-sample; benchmarks/ground_loo.py --tiled runs
-#: it through the tile engine).
+#: The previous tiled fallback (sessions 17-18, when tiles could not run the terrain-segment test): slope
+#: 0.125 with the plane refinement (12 neighbours), leave-one-out 3.71 % (benchmarks/ground_loo.py --tiled).
+#: No run picks it now; benchmarks/scale_bench.py --smrf-preset airborne-tiled still measures it.
 AIRBORNE_TILED_SMRF = SMRFParams(slope=0.125, refine_neighbours=12)
 #: CSF for single VLP-16 street frames, chosen on simulated bicycle frames (curbside.simulate) and
 #: synthetic street canyons: a 2 m cloth is enough for a road and 4-8x faster than 1 m.

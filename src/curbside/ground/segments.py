@@ -11,11 +11,24 @@ The test, on the points SMRF calls ground at ``terrain_slope`` but not at ``slop
 
 1. those points are linked into segments (connected components of the points within
    ``link`` times the point spacing of each other in plan; the spacing is the median distance
-   from a point to its nearest neighbour in plan, over the whole cloud);
-2. each point gets its rise over run to the nearest ground point of the ``slope`` result;
+   from a point to its nearest neighbour in plan, over the whole cloud, or ``terrain_spacing``),
+   only within square blocks of ``terrain_block`` m on SMRF's grid (the untiled grid on a tile);
+2. each point gets its rise over run to the nearest ground point of the ``slope`` result within
+   ``terrain_search`` m;
 3. a segment's gradient is the median rise over run of its edge points: those within ``edge``
    times the spacing of the segment's closest approach to that ground;
 4. segments whose gradient is at most ``gradient`` become ground.
+
+Why blocks and a search bound: unbounded, a segment can span the whole cloud (a long embankment),
+and no tile buffer bounds that.  Bounded, a tile whose core is whole blocks (the tile engine lays
+tiles on multiples of the block, stages.GroundStage.grid_align) sees every segment of its core
+whole, and every ground point within ``terrain_search`` of it exactly (the buffer adds
+``terrain_search``), so a tiled run gives the untiled labels.  The airborne preset's 256 m and 16 m
+are set by design (the widest segment taken on ISPRS spans 281 m, on samp61; the farthest edge
+point lies 7.6 m from its ground), not tuned; blocks of 64-128 m cut samp61's embankments
+(in-sample mean 3.0-3.4 % against 2.94 %).  Where the block lines fall matters: with the blocks
+shifted by 64-192 m, in-sample samp11 moves between 7.87 and 8.95 %, samp61 between 0.98 and
+1.71 %.
 
 Measured on the five ISPRS samples, each scored with every tuned setting chosen on the other four
 (``python benchmarks/ground_loo.py --steepness``; the slope, terrain slope, gradient, link and edge),
@@ -27,17 +40,20 @@ total error %:
     slope alone (refinement 12)                       8.81    1.73    1.62    2.97    3.41   3.71
     segment test, absolute slope (--segments)        10.38    1.26    1.29    3.26    3.62   3.96
     segment test, slope = factor x steepness          8.85    1.70    1.59    2.57    1.95   3.33
-    same, link = edge over 2-6 spacings (shipped)     8.50    1.84    1.60    2.39    1.42   3.15
+    same, link = edge over 2-6 spacings, unbounded    8.50    1.84    1.60    2.39    1.42   3.15
+    same, 256 m blocks, 16 m search (shipped)         8.16    1.84    1.60    2.38    1.42   3.08
+    same, the blocks shifted 128 m (--block-shift)    8.91    1.80    1.68    2.46    1.63   3.30
     ==============================================  ======  ======  ======  ======  ======  =====
 
-Rows 2-3 choose link and edge apart over 2, 2.5, 3 spacings (2,646 grid cells); row 4 ties them
-over 2, 2.5, 3, 3.5, 4, 5, 6 (2,058 cells), where every fold's choice lies inside the grid.  The
+Rows 2-3 choose link and edge apart over 2, 2.5, 3 spacings (2,646 grid cells); rows 4-5 tie them
+over 2, 2.5, 3, 3.5, 4, 5, 6 (2,058 cells), where every fold's choice lies inside the grid.  Rows
+1-4 are session 18's (unbounded); rows 5-6 are session 19's, the blocks from each sample's corner
+and from 128 m west and south of it: where the block lines fall moves the figure by 0.2 points.  The
 absolute slope needs link and edge fixed by hand to score well (3.53 % at 2.5 spacings, over a
-slope grid reaching 0.025); the measured-steepness slope does not (3.29 % with them fixed at 2.5).  The AHN tile in ../shared/data/ahn (nothing tuned on it) gets 0.72 % from the airborne
-default (0.81 % for the previous airborne SMRF).  The test judges whole segments, so a tile
-cannot see what the untiled cloud sees: SMRF refuses it on a tiled run (``origin`` given), and
-``curbside ground`` runs a tiled airborne job with the previous airborne SMRF instead
-(:data:`curbside.ground.params.AIRBORNE_TILED_SMRF`).
+slope grid reaching 0.025); the measured-steepness slope does not (3.29 % with them fixed at 2.5).
+The AHN tile in ../shared/data/ahn gets 0.72 % from the airborne default, bounded or not (0.81 %
+for the previous airborne SMRF); nothing was fitted on it, but it has judged four designs since
+session 17.
 """
 from __future__ import annotations
 
@@ -71,13 +87,39 @@ def point_spacing(xyz: np.ndarray) -> float:
     return spacing if spacing > 0 else float(np.median(dist[dist > 0])) if (dist > 0).any() else 1.0
 
 
-def _segments(xy: np.ndarray, radius: float) -> np.ndarray:
-    """Connected-component label of each point, points within ``radius`` in plan linked."""
+def block_of(xy: np.ndarray, block: float, origin) -> np.ndarray:
+    """Each point's square block of side ``block`` on the grid that starts at ``origin``, as one integer.
+
+    Parameters
+    ----------
+    xy : (N, 2) array
+        Plan coordinates, m.
+    block : float
+        Block side, m (> 0).
+    origin : (float, float)
+        The blocks' grid corner (SMRF's grid origin; a tiled run's untiled origin).
+
+    Returns
+    -------
+    (N,) int64 array
+        A block number, the same for every point of one block.
+    """
+    i = np.floor((xy[:, 0] - origin[0]) / block).astype(np.int64)
+    j = np.floor((xy[:, 1] - origin[1]) / block).astype(np.int64)
+    return i * (1 << 31) + j
+
+
+def _segments(xy: np.ndarray, radius: float, block: float = 0.0, origin=(0.0, 0.0)) -> np.ndarray:
+    """Connected-component label of each point, points within ``radius`` in plan linked (with ``block`` > 0,
+    only points of one block: a segment never leaves its block)."""
     from scipy.sparse import coo_matrix
     from scipy.sparse.csgraph import connected_components
     from scipy.spatial import cKDTree
 
     pairs = cKDTree(xy).query_pairs(radius, output_type="ndarray")
+    if block > 0 and len(pairs):
+        blocks = block_of(xy, block, origin)
+        pairs = pairs[blocks[pairs[:, 0]] == blocks[pairs[:, 1]]]
     graph = coo_matrix((np.ones(len(pairs), dtype=np.int8), (pairs[:, 0], pairs[:, 1])), shape=(len(xy), len(xy)))
     return connected_components(graph, directed=False)[1]
 
@@ -113,7 +155,7 @@ def group_medians(labels: np.ndarray, values: np.ndarray, n_groups: int) -> np.n
 
 
 def terrain_segments(xyz: np.ndarray, ground: np.ndarray, steep_ground: np.ndarray, link: float, edge: float,
-                     gradient: float) -> np.ndarray:
+                     gradient: float, **bounds) -> np.ndarray:
     """The points of ``steep_ground & ~ground`` whose segment rises gently from ``ground``.
 
     Parameters
@@ -130,6 +172,8 @@ def terrain_segments(xyz: np.ndarray, ground: np.ndarray, steep_ground: np.ndarr
         A segment's edge points lie within this many spacings of its closest approach to ``ground``.
     gradient : float
         Largest median rise over run from a segment's edge to the ground for it to be terrain.
+    **bounds
+        ``spacing``, ``block``, ``origin``, ``search``: as :func:`segment_gradients`.
 
     Returns
     -------
@@ -137,12 +181,25 @@ def terrain_segments(xyz: np.ndarray, ground: np.ndarray, steep_ground: np.ndarr
         The points to add to ``ground``.
     """
     out = np.zeros(len(xyz), dtype=bool)
-    candidates, per_point = segment_gradients(xyz, ground, steep_ground, link, edge)
+    candidates, per_point = segment_gradients(xyz, ground, steep_ground, link, edge, **bounds)
     out[candidates[per_point <= gradient]] = True
     return out
 
 
-def segment_gradients(xyz: np.ndarray, ground: np.ndarray, steep_ground: np.ndarray, link: float, edge: float):
+def _within_reach(xy: np.ndarray, targets: np.ndarray, reach: float) -> np.ndarray:
+    """Which of ``xy`` may lie within ``reach`` of a target: those in a cell of side ``reach`` next to or
+    holding a target's cell (a superset: every point within ``reach`` of a target is among them)."""
+    lo = np.minimum(xy.min(axis=0), targets.min(axis=0))
+    cells = np.floor((targets - lo) / reach).astype(np.int64) + 1  # + 1: the ring below stays >= 0
+    width = int(max(cells[:, 1].max(), np.floor((xy[:, 1].max() - lo[1]) / reach) + 1)) + 2
+    ring = np.array([(dx, dy) for dx in (-1, 0, 1) for dy in (-1, 0, 1)])
+    near = np.unique(((cells[:, None, 0] + ring[None, :, 0]) * width + cells[:, None, 1] + ring[None, :, 1]).ravel())
+    own = np.floor((xy - lo) / reach).astype(np.int64) + 1
+    return np.isin(own[:, 0] * width + own[:, 1], near)
+
+
+def segment_gradients(xyz: np.ndarray, ground: np.ndarray, steep_ground: np.ndarray, link: float, edge: float,
+                      spacing: float = 0.0, block: float = 0.0, origin=(0.0, 0.0), search: float = 0.0):
     """The candidate points (``steep_ground & ~ground``) and, per candidate, its segment's gradient
     (:func:`terrain_segments` takes those at most ``gradient``; the benchmark scores many at once).
 
@@ -154,25 +211,43 @@ def segment_gradients(xyz: np.ndarray, ground: np.ndarray, steep_ground: np.ndar
         Ground at SMRF's slope and at the steeper ``terrain_slope``.
     link, edge : float
         As :func:`terrain_segments`.
+    spacing : float
+        The point spacing, m; 0 measures it on ``xyz`` (:func:`point_spacing`).
+    block : float
+        > 0: segments are linked only within square blocks of this side on the grid from ``origin``
+        (a segment never leaves its block, so a tile of whole blocks sees whole segments); 0: anywhere.
+    origin : (float, float)
+        The blocks' grid corner.
+    search : float
+        > 0: a candidate's nearest ground point is searched within this plan distance, m (a candidate
+        without one is no edge point; a segment without any gets no gradient, NaN, and stays out); 0:
+        anywhere.
 
     Returns
     -------
     candidates : (m,) int array
         Indices of the candidate points.
     gradients : (m,) float array
-        Each candidate's segment gradient (rise over run).
+        Each candidate's segment gradient (rise over run; NaN for a segment without ground in reach).
     """
     from scipy.spatial import cKDTree
 
     candidates = np.flatnonzero(steep_ground & ~ground)
     if not len(candidates) or not ground.any():
         return candidates[:0], np.zeros(0)
-    spacing = point_spacing(xyz)
-    labels = _segments(xyz[candidates, :2], link * spacing)
+    spacing = spacing or point_spacing(xyz)
+    labels = _segments(xyz[candidates, :2], link * spacing, block, origin)
     n_segments = int(labels.max()) + 1
     base = np.flatnonzero(ground)
-    run, nearest = cKDTree(xyz[base, :2]).query(xyz[candidates, :2], k=1)
-    rise = xyz[candidates, 2] - xyz[base[nearest], 2]
+    if search > 0:  # only ground within reach of a candidate can answer: a small tree, not the tile's ground
+        base = base[_within_reach(xyz[base, :2], xyz[candidates, :2], search)]
+        if not len(base):
+            return candidates, np.full(len(candidates), np.nan)
+    run, nearest = cKDTree(xyz[base, :2]).query(xyz[candidates, :2], k=1,
+                                                distance_upper_bound=search if search > 0 else np.inf)
+    found = np.isfinite(run)
+    rise = np.full(len(candidates), np.nan)
+    rise[found] = xyz[candidates[found], 2] - xyz[base[nearest[found]], 2]
     slope = rise / np.maximum(run, MIN_RUN)
     # a segment's edge: its points within edge spacings of its own closest approach to the ground (a
     # segment need not touch the ground: the ring beside a wall can be object at SMRF's slope too)

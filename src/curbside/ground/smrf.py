@@ -18,14 +18,17 @@ Photogrammetry and Remote Sensing 77, 21-30): the strongest of curbside's filter
    points that are ground at the steeper ``terrain_slope`` but not at ``slope`` are linked into
    segments, and a segment that rises gently from the ground beside it (an embankment, a terrace)
    becomes ground; a roof, metres above the ground a few metres away, does not
-   (:mod:`curbside.ground.segments`).  Tiled runs refuse it (``origin`` given).
+   (:mod:`curbside.ground.segments`).  Tiled runs (``origin`` given) need it bounded: segments linked
+   only within blocks of ``terrain_block`` m on the untiled grid, ground searched within
+   ``terrain_search`` m, one ``terrain_spacing`` (the airborne preset: 256 m, 16 m, measured once).
 7. curbside's extension (``slope_steepness`` > 0, off by default, on in the airborne preset): step
    2's slope is this factor times the cloud's measured terrain steepness (:func:`terrain_steepness`,
    the median slope of the DTM drawn at the paper's slope 0.15, from the same minimum surface and
    openings), so a hillside city gets a steeper slope than a flat one.  ISPRS, every setting chosen
    leave-one-out (benchmarks/ground_loo.py --steepness): 3.71 % (slope alone) -> 3.96 % (absolute
-   slope with the segment test) -> 3.15 % (the slope factor with it).  Tiled runs refuse it; the CLI
-   measures the first file and gives every tile that slope.
+   slope with the segment test) -> 3.15 % (the slope factor with it) -> 3.08 % (the same, the
+   segment test bounded for tiles).  Tiled runs refuse it; the CLI
+   measures the first file and gives every tile that slope (and that point spacing).
 
 Defaults are the paper's recommended single parameter set (as in PDAL's ``filters.smrf``).
 """
@@ -214,20 +217,21 @@ def simple_morphological_filter(cloud, params: SMRFParams | None = None, origin=
     origin : (float, float), optional
         A larger grid's corner (a tiled run's untiled origin).  The grid then starts on the line of
         that grid at or below the data's minimum, so a tile's cells are the untiled run's cells;
-        without it the grid starts at the data's minimum.  Refused with ``terrain_slope`` > 0.
+        without it the grid starts at the data's minimum.  With ``terrain_slope`` > 0 it needs
+        ``terrain_block``, ``terrain_search`` and ``terrain_spacing`` > 0 (the segment blocks start there).
 
     Returns
     -------
     GroundResult
         The ground mask, the provisional DTM as ``surface``, the parameters run (with
-        ``slope_steepness``: the measured slope, see :func:`with_measured_slope`), timings per step and
+        ``slope_steepness``: the measured slope, see :func:`with_measured_slope`; with the segment test
+        and ``terrain_spacing`` 0: the spacing measured, :func:`measured_spacing`), timings per step and
         ``info["object_cells"]`` (and ``info["terrain_points"]``, the points the segment test took back;
         ``info["steepness"]``, the terrain steepness measured).
     """
     params = params or SMRFParams()
     if params.terrain_slope and origin is not None:
-        raise ParameterError("SMRF's terrain-segment test (terrain_slope) judges whole segments, which one tile does not "
-                             "see: run the file untiled, or give terrain_slope 0 (--smrf-terrain-slope 0) for a tiled run")
+        check_tile_safe_segments(params)
     if params.slope_steepness and origin is not None:
         raise ParameterError("SMRF's slope_steepness measures the whole cloud's terrain, which one tile does not see: "
                              "measure it once (curbside.ground.smrf.terrain_steepness) and give the slope, or run untiled")
@@ -239,8 +243,10 @@ def simple_morphological_filter(cloud, params: SMRFParams | None = None, origin=
     need = _largest_slopes(surface, params.cell, params.window)
     extra = {}
     if params.slope_steepness:  # the same surface and openings measure the terrain: no second pass
-        extra["steepness"] = _steepness(surface, known, need, lo, params.cell)
+        extra["steepness"] = _steepness(surface, known, need, lo, params.cell, params.steepness_slope)
         params = with_measured_slope(params, extra["steepness"])
+    if params.terrain_slope and not params.terrain_spacing:  # one spacing, recorded: the run repeats as plain settings
+        params = dataclasses.replace(params, terrain_spacing=measured_spacing(xyz))
     objects = ~known | (need > params.slope)
     t2 = time.perf_counter()
     grid, mask = classify_against_dtm(xyz, surface, known, objects, lo, params, crs)
@@ -252,16 +258,57 @@ def simple_morphological_filter(cloud, params: SMRFParams | None = None, origin=
     extra["object_cells"] = int(objects.sum())
     if params.terrain_slope:
         t4 = time.perf_counter()
-        grid, mask, taken = _terrain_step(xyz, mask, surface, known, need, lo, params, crs)
+        corner = lo if origin is None else origin  # the blocks' grid: the untiled run's, on a tile too
+        grid, mask, taken = _terrain_step(xyz, mask, surface, known, need, lo, params, crs, corner)
         timings["terrain_segments"] = time.perf_counter() - t4
         extra["terrain_points"] = taken
     return GroundResult(mask, "smrf", grid, params, timings, extra)
 
 
-def _terrain_step(xyz, mask, surface, known, need, lo, params: SMRFParams, crs):
+def check_tile_safe_segments(params: SMRFParams, where: str = "SMRF on a tile") -> None:
+    """ParameterError where the terrain-segment test of ``params`` is not bounded (a tile sees whole
+    segments only within blocks, ``terrain_block``, with the nearest ground searched within
+    ``terrain_search``, counted in one ``terrain_spacing`` for every tile).
+
+    Parameters
+    ----------
+    params : SMRFParams
+        Settings with ``terrain_slope`` > 0.
+    where : str
+        What runs it, for the message.
+    """
+    missing = [f"terrain_{k} (--smrf-terrain-{k})" for k in ("block", "search", "spacing")
+               if not getattr(params, f"terrain_{k}")]
+    if missing:
+        raise ParameterError(f"{where}: the terrain-segment test (terrain_slope) runs tile by tile only with its reach "
+                             f"bounded: give {', '.join(missing)} > 0, or terrain_slope 0")
+
+
+def measured_spacing(xyz: np.ndarray) -> float:
+    """The point spacing the terrain-segment test counts in when ``terrain_spacing`` is 0: the median plan
+    distance to the nearest point (:func:`curbside.ground.segments.point_spacing`), to 4 significant digits
+    (the value printed repeats the run exactly; a tiled run measures it once and gives every tile that).
+
+    Parameters
+    ----------
+    xyz : (N, 3) array
+        Points, m.
+
+    Returns
+    -------
+    float
+        The spacing, m.
+    """
+    from .segments import point_spacing
+
+    return float(f"{point_spacing(xyz):.4g}")
+
+
+def _terrain_step(xyz, mask, surface, known, need, lo, params: SMRFParams, crs, corner):
     """Step 6 (``terrain_slope``): the same filter at the steeper slope, its extra ground kept where the
     segment test (:mod:`curbside.ground.segments`) calls it terrain; the DTM redrawn with the cells those
-    points fall in as ground cells.  Returns (DTMGrid, mask, number of points taken back)."""
+    points fall in as ground cells.  ``corner``: the blocks' grid origin.  Returns (DTMGrid, mask, number
+    of points taken back)."""
     from .segments import terrain_segments
 
     steep_objects = ~known | (need > params.terrain_slope)
@@ -269,7 +316,9 @@ def _terrain_step(xyz, mask, surface, known, need, lo, params: SMRFParams, crs):
     if params.refine_neighbours:
         # only the candidates need the steeper run's refinement: ground in both stays out of the test
         steep = refine_ground(xyz, steep, params.refine_neighbours, params.threshold, params.scalar, only=steep & ~mask)
-    taken = terrain_segments(xyz, mask, steep, params.terrain_link, params.terrain_edge, params.terrain_gradient)
+    taken = terrain_segments(xyz, mask, steep, params.terrain_link, params.terrain_edge, params.terrain_gradient,
+                             spacing=params.terrain_spacing, block=params.terrain_block, origin=corner,
+                             search=params.terrain_search)
     if not taken.any():
         grid, _ = provisional_dtm(surface, known, ~known | (need > params.slope), lo, params.cell, crs)
         return grid, mask, 0
@@ -410,16 +459,9 @@ def minimum_surface(xyz: np.ndarray, params: SMRFParams, origin=None):
     return _fill(zmin, known), known, lo
 
 
-#: the slope (the paper's default) of the SMRF run whose DTM measures a cloud's terrain steepness
-STEEPNESS_SLOPE = 0.15
-#: the least slope ``slope_steepness`` gives (a guard for a flat synthetic plane, whose steepness is 0;
-#: below every cloud measured: the AHN tile's 0.025 steepness gives 0.0087 with the airborne factor)
-MIN_MEASURED_SLOPE = 0.005
-
-
 def terrain_steepness(xyz: np.ndarray, params: SMRFParams | None = None) -> float:
     """How steep a cloud's terrain is: the median slope (rise over run) over the cells of the DTM that
-    SMRF draws at the paper's slope 0.15 (:data:`STEEPNESS_SLOPE`), on ``params``' cell, window and
+    SMRF draws at ``params.steepness_slope`` (the paper's slope 0.15), on ``params``' cell, window and
     low-outlier depth.  A measure of the data, made before any setting is chosen: ``slope_steepness``
     scales SMRF's slope by it.
 
@@ -428,7 +470,7 @@ def terrain_steepness(xyz: np.ndarray, params: SMRFParams | None = None) -> floa
     xyz : (N, 3) array
         Points, m.
     params : SMRFParams, optional
-        Gives ``cell``, ``window`` and ``low_outlier_depth``; None takes the paper's.
+        Gives ``cell``, ``window``, ``low_outlier_depth`` and ``steepness_slope``; None takes the paper's.
 
     Returns
     -------
@@ -437,18 +479,19 @@ def terrain_steepness(xyz: np.ndarray, params: SMRFParams | None = None) -> floa
     """
     params = params or SMRFParams()
     surface, known, lo = minimum_surface(coordinates(xyz, "SMRF"), params)
-    return _steepness(surface, known, _largest_slopes(surface, params.cell, params.window), lo, params.cell)
+    need = _largest_slopes(surface, params.cell, params.window)
+    return _steepness(surface, known, need, lo, params.cell, params.steepness_slope)
 
 
-def _steepness(surface, known, need, lo, cell: float) -> float:
+def _steepness(surface, known, need, lo, cell: float, slope: float) -> float:
     """terrain_steepness from SMRF's minimum surface and opening slopes (a run's own, reused)."""
-    _, slope_grid = provisional_dtm(surface, known, ~known | (need > STEEPNESS_SLOPE), lo, cell)
+    _, slope_grid = provisional_dtm(surface, known, ~known | (need > slope), lo, cell)
     return float(np.median(slope_grid.heights))
 
 
 def with_measured_slope(params: SMRFParams, steepness: float) -> SMRFParams:
     """``params`` with ``slope_steepness`` applied: the slope ``slope_steepness * steepness`` to 4
-    significant digits (at least :data:`MIN_MEASURED_SLOPE`), ``slope_steepness`` 0, and the terrain-segment test off (terrain_slope 0)
+    significant digits (at least ``min_measured_slope``), ``slope_steepness`` 0, and the terrain-segment test off (terrain_slope 0)
     where the terrain slope is not steeper than that slope (a steep tile); the result repeats the run
     as plain settings (a tiled run gives every tile the slope measured on the first file).
 
@@ -467,7 +510,7 @@ def with_measured_slope(params: SMRFParams, steepness: float) -> SMRFParams:
     if not params.slope_steepness:
         return params
     # 4 significant digits: the slope printed (curbside ground's parameters line) repeats the run exactly
-    slope = max(float(f"{params.slope_steepness * steepness:.4g}"), MIN_MEASURED_SLOPE)
+    slope = max(float(f"{params.slope_steepness * steepness:.4g}"), params.min_measured_slope)
     terrain = params.terrain_slope if params.terrain_slope > slope else 0.0
     return dataclasses.replace(params, slope=slope, slope_steepness=0.0, terrain_slope=terrain)
 

@@ -11,7 +11,11 @@ stage              parameters                             buffer it declares
 ``ground.smrf``    :class:`curbside.ground.SMRFParams`    2 x window (opening = erosion + dilation)
                    + ``max_hole``                         + 3 cells (low-outlier ring, slope, bilinear)
                                                           + max_hole (the fill under a region without
-                                                          ground reaches across all of it)
+                                                          ground reaches across all of it); with the
+                                                          terrain-segment test + terrain_search + 1
+                                                          cell (its ground search; its segments stay
+                                                          in terrain_block blocks, and tiles are
+                                                          whole blocks: grid_align)
 ``ground.csf``     :class:`curbside.ground.CSFParams`     max(tile_overlap, 20 x cloth_resolution);
                                                           NOT a bound: the cloth is not local (its
                                                           stop is global), so tiled CSF can differ
@@ -94,23 +98,50 @@ class GroundStage:
         """The filter's grid cell, m (SMRF's cell, CSF's cloth resolution)."""
         return float(self.params.cell if self.method == "smrf" else self.params.cloth_resolution)
 
+    def __post_init__(self):
+        if self.method == "smrf" and self.params.terrain_slope:
+            check_segment_blocks(self.params)
+
+    def _segment_reach(self) -> float:
+        """SMRF's terrain-segment test beyond the core: its nearest-ground search, plus a cell (0 without the
+        test).  Its segments add nothing: they stay in their block, and a tile's core is whole blocks."""
+        p = self.params
+        return float(p.terrain_search) + float(p.cell) if self.method == "smrf" and p.terrain_slope else 0.0
+
     def required_buffer(self) -> float:
         """The halo (m) a tile needs so that its core's labels equal the untiled run's."""
         p = self.params
         if self.method == "smrf":
-            return 2.0 * p.window + 3.0 * p.cell + float(self.reach.max_hole)
+            return 2.0 * p.window + 3.0 * p.cell + float(self.reach.max_hole) + self._segment_reach()
         return max(float(p.tile_overlap), 20.0 * float(p.cloth_resolution))
 
+    def point_reach(self):
+        """How far (m) past the core a tile needs whole points (pipeline.run.stage_ring; None: in the whole
+        buffer).  SMRF's grid steps see only the lowest point per cell; its plane refinement fits each ground
+        point to its nearest ground points (2 x window + 3 cells, whole points there), and the segment test
+        takes ground points within terrain_search of the core, refined as well."""
+        p = self.params
+        if self.method != "smrf":
+            return None
+        refine = 2.0 * p.window + 3.0 * p.cell if p.refine_neighbours else 0.0
+        return refine + self._segment_reach()
+
     def reach_reason(self) -> str:
-        """The buffer's terms in words (SMRF: 2 x window + 3 cells + max_hole; CSF: the cloth's reach)."""
+        """The buffer's terms in words (SMRF: 2 x window + 3 cells + max_hole [+ the segment test's search +
+        a cell]; CSF: the cloth's reach)."""
         if self.method == "smrf":
+            test = (f" + terrain_search ({self.params.terrain_search:g} m) + a cell" if self._segment_reach() else "")
             return (f"2 x window ({self.params.window:g} m) + 3 cells of {self.params.cell:g} m + max_hole "
-                    f"({self.reach.max_hole:g} m)")
+                    f"({self.reach.max_hole:g} m){test}")
         return f"the cloth's reach, max(tile_overlap {self.params.tile_overlap:g} m, 20 x cloth_resolution)"
 
     def grid_align(self) -> float:
-        """Tile size and buffer are whole multiples of this (m), so tile grids line up with the untiled grid."""
-        return GRID_BLOCK_CELLS * self.cell
+        """Tile size and buffer are whole multiples of this (m), so tile grids line up with the untiled grid
+        (and, with SMRF's terrain-segment test, a tile's core is whole segment blocks)."""
+        block = GRID_BLOCK_CELLS * self.cell
+        if self.method == "smrf" and self.params.terrain_slope:
+            return max(block, float(self.params.terrain_block))
+        return block
 
     def label(self, cloud, origin) -> np.ndarray:
         """Classification of every point of the buffered tile ``cloud`` (class 2 ground, others kept or 1).
@@ -135,6 +166,26 @@ class GroundStage:
         if self.method == "smrf":
             params.update(dataclasses.asdict(self.reach))
         return {"stage": self.name, "params": params, "buffer_m": self.required_buffer()}
+
+
+def check_segment_blocks(params) -> None:
+    """ParameterError unless SMRF's terrain-segment test of ``params`` is bounded for tiles
+    (curbside.ground.smrf.check_tile_safe_segments) with blocks of a whole number of the 64-cell grid
+    blocks (tiles are whole blocks then: their sizes are multiples of it, from the same origin).
+
+    Parameters
+    ----------
+    params : SMRFParams
+        Settings with ``terrain_slope`` > 0.
+    """
+    from ..ground.smrf import check_tile_safe_segments
+
+    check_tile_safe_segments(params, "stage ground.smrf")
+    unit = GRID_BLOCK_CELLS * params.cell
+    if abs(params.terrain_block / unit - round(params.terrain_block / unit)) > 1e-9:
+        raise ParameterError(f"stage ground.smrf: terrain_block {params.terrain_block:g} m is not a whole number of "
+                             f"{GRID_BLOCK_CELLS} cells ({unit:g} m), so tiles could cut its blocks; give "
+                             f"--smrf-terrain-block {max(round(params.terrain_block / unit), 1) * unit:g}")
 
 
 def ground_classes(previous, mask) -> np.ndarray:
@@ -181,10 +232,13 @@ def _ground_stage(method: str):
         unknown = sorted(set(options) - known)
         if unknown:
             raise ParameterError(f"stage ground.{method} has no option {unknown[0]!r}; its options are {', '.join(sorted(known))}")
-        if method == "smrf" and float(options.get("terrain_slope", 0) or 0) > 0:
-            # the terrain-segment test links points across the whole cloud, which no tile's buffer bounds
-            raise ParameterError("stage ground.smrf: option 'terrain_slope' cannot run tile by tile (its segments "
-                                 "span the cloud); leave it out of the pipeline, or run `curbside ground` on the file untiled")
+        bounds = ("terrain_block", "terrain_search", "terrain_spacing")
+        if method == "smrf" and float(options.get("terrain_slope", 0) or 0) > 0 and \
+                not all(float(options.get(k, 0) or 0) > 0 for k in bounds):
+            # without blocks, a search radius and one spacing the test links points across the whole cloud
+            raise ParameterError("stage ground.smrf: option 'terrain_slope' cannot run tile by tile without "
+                                 f"{', '.join(repr(k) for k in bounds)} > 0 (unbounded, its segments span the "
+                                 "cloud); give them (e.g. 256, 16 and the point spacing in m), or leave terrain_slope out")
         if method == "smrf" and float(options.get("slope_steepness", 0) or 0) > 0:
             # the measured steepness is a property of the whole cloud; a tile's would differ from its neighbour's
             raise ParameterError("stage ground.smrf: option 'slope_steepness' cannot run tile by tile (it measures the "
