@@ -19,7 +19,7 @@ import numpy as np
 
 from ..cloud import Cloud
 from .tileio import take_records
-from .usage import process_usage
+from .usage import process_usage, settle_allocator
 
 CHUNK_POINTS = 1_000_000
 # A chunk meeting at most this many tiles is split with one mask per tile; one meeting more (a long
@@ -294,6 +294,7 @@ def bucket_files(jobs) -> list:
     """:func:`bucket_file` on several files, one after the other: [(result, None) or (None, error)]
     per file, so one unreadable file is still named on its own.  A batch is one task: a small
     file's bucketing takes milliseconds, less than a Dask task's round trip."""
+    settle_allocator()  # in a Dask worker: see there
     out = []
     for job in jobs:
         try:

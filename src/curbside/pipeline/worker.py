@@ -13,7 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .usage import process_usage
+from .usage import process_usage, settle_allocator
 
 
 @dataclass(frozen=True)
@@ -105,6 +105,7 @@ def run_provenance(record: dict | None):
 
 def process_tile(job: TileJob) -> TileOutcome:
     """Run ``job.stage`` on one buffered tile and write the core's labelled points to ``job.output``."""
+    settle_allocator()
     with run_provenance(job.provenance):
         return _process_tile(job)
 
