@@ -50,15 +50,23 @@ def test_reduce_ring_keeps_each_cells_lowest_point_and_every_inner_point():
     outer = ~inner
     kept = np.zeros(n, bool)
     kept[sel] = True
-    for c in np.unique(cells[outer])[:300]:
-        members = outer & (cells == c)
-        assert z[members & kept].min() == z[members].min()
+
+    def cell_minima(mask):
+        order = np.lexsort((z[mask], cells[mask]))
+        c = cells[mask][order]
+        first = np.flatnonzero(np.r_[True, c[1:] != c[:-1]])
+        return c[first], z[mask][order][first]
+
+    # every outer cell, in one sort: its lowest kept point is its lowest point
+    all_cells, all_min = cell_minima(outer)
+    kept_cells, kept_min = cell_minima(outer & kept)
+    assert np.array_equal(all_cells, kept_cells) and np.array_equal(all_min, kept_min)
     assert kept[outer].sum() < 0.35 * outer.sum()
 
 
 def test_smrf_with_a_reduced_ring_equals_the_whole_buffer(tmp_path):
     """A wide buffer (hole term) read whole or as the inner reach + lowest points: same labels everywhere."""
-    cloud = terrain(n_per_m2=3.0, size=(256.0, 192.0), seed=11)
+    cloud = terrain(n_per_m2=1.5, size=(256.0, 192.0), seed=11)  # 1.5 points per 1 m cell: some cells empty
     # a large building across the tile border x = 128 m: its inside is a hole the fill bridges from afar
     xy = cloud.xyz[:, :2] - ORIGIN
     big = (np.abs(xy[:, 0] - 128) < 35) & (np.abs(xy[:, 1] - 96) < 30)

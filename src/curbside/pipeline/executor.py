@@ -33,14 +33,25 @@ class SchedulerUnreachable(CurbsideError):
     """The Dask scheduler named by --scheduler / DASK_SCHEDULER_ADDRESS does not answer."""
 
 
+# Modules the fork server imports once, so that each worker forked from it starts with them (the
+# worker's own imports were most of a worker's start-up; a retried tile's fresh worker paid them
+# again). None of them starts a thread on import.
+FORKSERVER_PRELOAD = ("__main__", "numpy", "numba", "laspy", "curbside.pipeline.worker", "curbside.pipeline.spill",
+                      "curbside.pipeline.tileio", "curbside.pipeline.stages")
+
+
 def worker_pool(workers: int):
     """A process pool whose workers start from a fresh server process, not a fork of this one: a
     fork copies the LAZ codec's and numba's thread pools in whatever state their locks are, and a
-    worker that then reads a LAZ file can hang for ever (seen under pytest). The ride (roads.pool) runs on it too."""
+    worker that then reads a LAZ file can hang for ever (seen under pytest). The server has
+    imported FORKSERVER_PRELOAD before it forks any worker (where this process starts it).
+    The ride (roads.pool) runs on it too."""
     import multiprocessing
     from concurrent.futures import ProcessPoolExecutor
 
-    return ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("forkserver"))
+    context = multiprocessing.get_context("forkserver")
+    context.set_forkserver_preload(list(FORKSERVER_PRELOAD))  # no effect once the server runs
+    return ProcessPoolExecutor(workers, mp_context=context)
 
 
 class InProcess:
