@@ -58,6 +58,14 @@ class RefineInferenceParams:
     65.52 -> 66.87, R40 64.97 -> 66.24. Scored once on the 888 test frames above: pedestrian AP11
     65.59 -> 66.75, R40 66.44 -> 67.62, at IoU 0.5 73.95 -> 75.16; augmented test 54.25 -> 54.87.
     Boxes and cars do not change, only those pedestrians' scores.
+    ``car_fit`` > 0 moves each refined car off the ground hits around it (:mod:`~curbside.detection.learned.free_space`:
+    a car hides the ground under its footprint; a far car's one or two scan lines fix its box along them, not
+    across). Session 19, validation (session 17's rebuild, seed % 20 == 1, 248 frames, where reach 1 m, inset
+    0.3 m and spread 0.1 m were chosen; the packaged weights): car AP11 71.77 -> 72.12, R40 71.45 -> 74.13, car
+    recall at IoU 0.7 0.743 -> 0.775 (inset 0.2 / 0.4: R40 73.98 / 74.04; spread 0.05 / 0.15 / 0.3: 74.00 / 73.97 /
+    73.75; the nearest cheapest offset instead of the mean: 73.89); checked after the choice on seed % 20 in
+    {6, 11, 16} (699 frames): AP11 70.71 -> 71.14, R40 68.46 -> 70.88, recall 0.722 -> 0.744. Pedestrians do not
+    change. About 6 CPU-ms a frame.
     Keeping the pedestrians under crowns as proposals as well (session 17's try) was mixed with it
     (699 frames: AP11 66.87 -> 66.79, R40 66.24 -> 67.20, twice the pedestrian boxes) and is not kept."""
 
@@ -82,6 +90,17 @@ class RefineInferenceParams:
         "help": "a third proposal pass for cars only, the first pass's rules on this finer clustering cell, m "
                 "(two cars side by side that merge on the first pass's 0.5 m grid come apart); 0: off",
         "range": (0.0, 0.5), "strict_lower": False})
+
+    car_fit: float = field(default=1.0, metadata={
+        "help": "each refined car is moved up to this far along and across its heading, to the offset whose footprint "
+                "holds the fewest ground hits and leaves out the fewest of its points, m; 0: off", "range": (0.0, 3.0),
+        "strict_lower": False})
+    car_fit_inset: float = field(default=0.3, metadata={
+        "help": "car_fit counts a ground hit only this far inside the footprint's edges, m", "range": (0.0, 1.0),
+        "strict_lower": False})
+    car_fit_spread: float = field(default=0.1, metadata={
+        "help": "car_fit's new centre is the mean of the cheapest offsets weighted by a Gaussian of this sigma around "
+                "the refined centre, m", "range": (0.01, 3.0)})
 
     def __post_init__(self):
         _params.validate(self)

@@ -45,7 +45,8 @@ four views (as is, mirrored across the proposal's x axis, turned by pi, both: :f
 residuals and logits are averaged, and the pedestrians' footprint is shrunk by ``ped_footprint``; on the
 validation frames AP11 car / pedestrian went from 70.59 / 61.61 to 71.55 / 65.14 with the session-15 weights
 (R40 68.58 / 59.91 -> 71.20 / 64.54), and to 71.73 / 65.31 (R40 73.21 / 64.72) with the packaged ones.
-A pedestrian under a tree crown is scored down (``ped_crown``, ``crown_height``, ``crown_radius``): most of
+Each refined car is then moved off the ground hits around it (``car_fit``, :mod:`.free_space`: validation
+car R40 +2.7, AP11 +0.35, recall at IoU 0.7 +0.03). A pedestrian under a tree crown is scored down (``ped_crown``, ``crown_height``, ``crown_radius``): most of
 the pedestrian boxes on no walker are trunks, and the crop does not reach the crown (validation pedestrian AP11
 +1.4 / +1.5 on two sets of seeds). Refining the refined boxes once more (a cascade with the same weights:
 validation pedestrian AP11 64.82 -> 54.34, cars 71.77 -> 71.39) and fusing overlapping refined cars (their
@@ -64,6 +65,7 @@ import torch.nn as nn
 from ..baseline import BaselineDetector, BaselineParams
 from ..refine_params import VIEWS, RefineInferenceParams
 from .config import CLASS_SIZES, RefineConfig
+from .free_space import fit_cars
 from .ops import nms_per_class
 from .targets import decode_residuals
 
@@ -539,6 +541,9 @@ class PointRCNN(nn.Module):
         if len(boxes) == 0:
             return torch.zeros(0, 7), torch.zeros(0), torch.zeros(0, dtype=torch.long)
         refined, conf = self.refine(pts, ground, boxes, labels, scores, second)
+        inf = self.inference
+        refined = torch.as_tensor(fit_cars(refined.double().numpy(), labels, pts, ground, inf.car_fit, inf.car_fit_inset,
+                                           inf.car_fit_spread), dtype=refined.dtype)
         lab = torch.as_tensor(labels)
         score = torch.sigmoid(conf)
         keep = torch.nonzero(score >= self.cfg.score_threshold).flatten()

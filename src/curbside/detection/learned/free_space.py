@@ -1,0 +1,132 @@
+"""Free-space fit of refined car boxes: move a car's footprint off the ground hits around it.
+
+Seen from a UAV, a car far off nadir is hit on one or two scan lines: its points fix the box along
+those lines, not across them, and the refinement head guesses the rest (session 18, validation: with
+the true centre 71 % of the cars refined below IoU 0.7 would pass). The ground around the car is
+the other half of the evidence: the car hides the ground under its own footprint, so a ground hit
+inside a box says that box is in the wrong place. On validation seeds (seed % 20 == 1, 248 frames)
+the cars refined below IoU 0.7 held 3.8 ground hits a box 0.1 m inside their edges, the truth boxes
+1.1.
+
+:func:`fit_cars` slides each car's footprint (size and heading as refined) over a grid of offsets
+within ``reach`` of the refined centre. An offset costs one per ground hit more than ``inset`` inside
+the footprint and one per object point of the car left outside it (more than 0.1 m); the new centre
+is the Gaussian-weighted (``spread``) mean of the cheapest offsets around the refined centre: a box
+already among the cheapest moves a little toward the middle of the cheap offsets around it, one on
+ground hits to the free space's edge nearest it. On those frames the mean beat the nearest cheapest
+offset (car R40 74.13 against 73.89, AP11 72.12 against 72.03; the refined boxes: 71.45 / 71.77). Turning the footprint as well (+-15 degrees)
+gained nothing on those frames and is not done.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+#: a point lower than this over the ground map is a ground hit; higher, an object point (as the crops' OBJECT_HEIGHT)
+GROUND_TOP = 0.3
+#: ground hits are taken down to this under the ground map, m (lower ones are noise)
+GROUND_BOTTOM = -0.5
+#: a ground hit counts only below the box's bottom plus this, m (a bumper's lowest hits are not ground)
+GROUND_ABOVE_BOTTOM = 0.2
+#: object points of the car: within the refined box grown by this, m, horizontally
+OBJECT_REACH = 0.5
+#: an object point more than this outside the moved footprint costs one, m
+OBJECT_MARGIN = 0.1
+#: the offset grid's step, m
+STEP = 0.05
+
+
+def _box_frame(xy: np.ndarray, box: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    c, s = np.cos(box[6]), np.sin(box[6])
+    d = xy - box[:2]
+    return d[:, 0] * c + d[:, 1] * s, -d[:, 0] * s + d[:, 1] * c
+
+
+def offset_costs(ground_uv: tuple[np.ndarray, np.ndarray], object_uv: tuple[np.ndarray, np.ndarray],
+                 half: tuple[float, float], offsets: np.ndarray, inset: float) -> np.ndarray:
+    """Cost of each footprint offset: ground hits inside it and object points outside it.
+
+    Parameters
+    ----------
+    ground_uv, object_uv : tuple of numpy.ndarray
+        (u, v) coordinates of the ground hits and of the car's object points in the box's frame
+        (u along its heading), m.
+    half : tuple of float
+        The footprint's half length and half width, m.
+    offsets : numpy.ndarray
+        (K,) the offsets tried along each axis, m (the grid is offsets x offsets).
+    inset : float
+        A ground hit counts when it lies more than this inside the footprint's edges, m.
+
+    Returns
+    -------
+    numpy.ndarray
+        (K, K) cost of the footprint moved by (offsets[i], offsets[j]) along (u, v).
+    """
+    def inside(u, v, grow):
+        # containment splits by axis: counts = U^T V over the points
+        uu = (np.abs(u[:, None] - offsets[None]) <= half[0] + grow).astype(np.float64)
+        vv = (np.abs(v[:, None] - offsets[None]) <= half[1] + grow).astype(np.float64)
+        return uu.T @ vv
+
+    return inside(*ground_uv, -inset) + (len(object_uv[0]) - inside(*object_uv, OBJECT_MARGIN))
+
+
+def fit_cars(boxes: np.ndarray, labels: np.ndarray, points: np.ndarray, ground: np.ndarray, reach: float,
+             inset: float, spread: float) -> np.ndarray:
+    """The car boxes of ``boxes`` moved off the ground hits around them (module docstring).
+
+    Parameters
+    ----------
+    boxes : numpy.ndarray
+        (R, 7) refined boxes, x y z length width height yaw, sensor frame.
+    labels : numpy.ndarray
+        (R,) class index (0 car: moved; others kept).
+    points : numpy.ndarray
+        (N, >= 3) the frame's points, sensor frame.
+    ground : numpy.ndarray
+        (N,) the ground height under each point.
+    reach : float
+        The largest offset tried along each box axis, m; 0 returns ``boxes`` unchanged.
+    inset : float
+        A ground hit costs when more than this inside the footprint, m.
+    spread : float
+        Sigma of the Gaussian weight around the refined centre over the cheapest offsets, m.
+
+    Returns
+    -------
+    numpy.ndarray
+        (R, 7) a copy of ``boxes`` with the car centres moved (size, height and heading kept).
+    """
+    from scipy.spatial import cKDTree
+
+    out = np.array(boxes, dtype=np.float64, copy=True)
+    cars = np.flatnonzero(np.asarray(labels) == 0)
+    if reach <= 0 or len(cars) == 0 or len(points) == 0:
+        return out
+    height = points[:, 2] - ground
+    low = (height > GROUND_BOTTOM) & (height <= GROUND_TOP)
+    gnd, obj = points[low, :3], points[height > GROUND_TOP, :3]
+    trees = [cKDTree(p[:, :2]) if len(p) else None for p in (gnd, obj)]
+    offsets = np.arange(-reach, reach + STEP / 2, STEP)
+    du, dv = np.meshgrid(offsets, offsets, indexing="ij")
+    dist = du ** 2 + dv ** 2
+    for k in cars:
+        box = out[k]
+        radius = np.hypot(box[3], box[4]) / 2 + reach + OBJECT_REACH
+        near = [p[t.query_ball_point(box[:2], radius)] if t is not None else np.zeros((0, 3)) for p, t in zip((gnd, obj), trees)]
+        bottom, top = box[2] - box[5] / 2, box[2] + box[5] / 2
+        g = near[0][near[0][:, 2] < bottom + GROUND_ABOVE_BOTTOM]
+        o = near[1][(near[1][:, 2] > bottom + GROUND_TOP) & (near[1][:, 2] < top + GROUND_TOP)]
+        gu, gv = _box_frame(g[:, :2], box)
+        ou, ov = _box_frame(o[:, :2], box)
+        mine = (np.abs(ou) <= box[3] / 2 + OBJECT_REACH) & (np.abs(ov) <= box[4] / 2 + OBJECT_REACH)
+        cost = offset_costs((gu, gv), (ou[mine], ov[mine]), (box[3] / 2, box[4] / 2), offsets, inset)
+        best = cost <= cost.min() + 0.5
+        weight = np.exp(-dist[best] / (2 * spread ** 2))
+        if weight.sum() <= 0:  # far off the refined centre only: the nearest cheapest offset
+            weight = (dist[best] == dist[best].min()).astype(np.float64)
+        u, v = (weight * du[best]).sum() / weight.sum(), (weight * dv[best]).sum() / weight.sum()
+        c, s = np.cos(box[6]), np.sin(box[6])
+        out[k, 0] += u * c - v * s
+        out[k, 1] += u * s + v * c
+    return out
