@@ -180,27 +180,30 @@ PRESETS = {
              "stitch_gap": 150, "stitch_growth": 0.5, "straight_gap": 3.0, "high_score": 0.4, "stitch_tentative": 1,
              "still_gap": 0.5, "gap_clearance": 3.0, "stitch_back": True},
             {"jerk": 16.0, "init_velocity": 15.0, "accel_time": 0.25}),
-    # "uav-pointrcnn": the boxes of today's default `curbside detect FLIGHT OUT --model pointrcnn` (packaged
-    # weights of fa988d2, sha256 98ce8e67..., 4 inference views, pedestrian footprint 0.94, no --car-cell:
-    # its boxes tracked worse on flights 311-314, car MOTA 0.641 -> 0.637) on flights 311-316, 411-416
-    # and 421-426 (18 flights: on the 12 tuning flights alone the descent turned interpolation on, which
-    # filled the gaps between the false pedestrians that flights 421-426 hold many more of), visible truth.
-    # Reproduce it (session 18; DET holds one `curbside detect` output per flight, named as the flight):
+    # "uav-pointrcnn": the boxes of the default `curbside detect FLIGHT OUT --model pointrcnn` at 4bb3ada
+    # (packaged weights sha256 13407794..., 4 inference views, pedestrian footprint 0.94, ped_crown 0.5:
+    # a pedestrian under a tree crown scores half, default since e3460b4; no --car-cell: its boxes tracked
+    # worse on flights 311-314 in session 18) on flights 311-316, 411-416 and 421-426 (18 flights: on the
+    # 12 tuning flights alone session 18's descent turned interpolation on, which filled the gaps between
+    # the false pedestrians that flights 421-426 hold many more of), visible truth.
+    # Reproduce it (session 19; DET holds one `curbside detect` output per flight, named as the flight):
     #   curbside evaluate tracking --uav F/431 --detections DET --tune-on F/31{1..6} F/41{1..6} F/42{1..6} --tune-from uav-pointrcnn
-    # (coordinate descent from session 17's preset over UAV_TUNINGS["uav-pointrcnn"]: objective 0.630 ->
-    # 0.663 on the 18 flights; on the 12 tuning flights car MOTA 0.668 -> 0.661, pedestrian 0.699 -> 0.742).
+    # (coordinate descent from session 17's preset over UAV_TUNINGS["uav-pointrcnn"]: objective 0.632 ->
+    # 0.6645 on the 18 flights; session 18's preset on these boxes 0.657; on the 12 tuning flights car
+    # MOTA 0.661 -> 0.665, pedestrian 0.732 -> 0.731 against session 18's preset).
     # A detector's pedestrian box lies within 0.1 m of the walker (MOTP), its false ones scatter: the
-    # 0.4 m pedestrian gate (0.3 and 0.5 score lower) keeps false boxes from feeding a track; one box
-    # scoring >= 0.8 confirms a track, a box from 0.45 may start one and wait up to 24 frames for it
-    # (min_hits 0: never confirmed by count alone); short-lived tracks, reported only where detected;
-    # stitching keeps the ids of the many tracks a missed detection ends. Scored once on flights 451-456
-    # (`--uav 451..456 --detections DET --config uav-pointrcnn`, UKF): car MOTA 0.664, pedestrian 0.708
-    # (session 17's values: 0.670 / 0.704); 441-446: 0.572 / 0.781 (0.577 / 0.736).
-    "uav-pointrcnn": ({"gate_car": 4.0, "gate_pedestrian": 0.4, "min_hits": 0, "confirm_score": 0.8, "confirm_hits": 1,
-                       "max_age_tentative": 24, "max_age": 12, "output_coast": 0, "birth_score": 0.45,
+    # 0.4 m pedestrian gate keeps false boxes from feeding a track; two boxes scoring >= 0.75 confirm a
+    # track, a box from 0.3 may start one and wait up to 16 frames for them (min_hits 0: never confirmed
+    # by count alone); short-lived tracks, reported only where detected; stitching keeps the ids of the
+    # many tracks a missed detection ends, and takes up to 4 boxes of a never-confirmed track as a
+    # confirmed one's first or last sightings. Session 18's preset (confirm 1 box >= 0.8, birth 0.45, 24
+    # frames, no tentative stitch, jerk 16), on its boxes without ped_crown, scored once on flights
+    # 451-456: car MOTA 0.664, pedestrian 0.708; 441-446: 0.572 / 0.781.
+    "uav-pointrcnn": ({"gate_car": 4.0, "gate_pedestrian": 0.4, "min_hits": 0, "confirm_score": 0.75, "confirm_hits": 2,
+                       "max_age_tentative": 16, "max_age": 12, "output_coast": 0, "birth_score": 0.3,
                        "interpolate": False, "gate_growth": 2.0, "max_gap_fill": 20, "hold_gate": 0.0, "stitch_gap": 100,
-                       "high_score": 0.4, "stitch_back": True},
-                      {"jerk": 16.0, "init_velocity": 15.0, "accel_time": 0.0}),
+                       "high_score": 0.4, "stitch_back": True, "stitch_tentative": 4},
+                      {"jerk": 8.0, "init_velocity": 15.0, "accel_time": 0.0}),
 }
 
 
