@@ -6,12 +6,13 @@ from pathlib import Path
 
 import pytest
 
-# numba writes its on-disk cache without a lock: two pytest-xdist workers compiling the same kernel
-# into a fresh cache at once can load each other's half-written entry and crash (numba issues #4807
-# and #10128). So each worker, and the processes it starts, keeps a cache of its own. It is set here, before any test imports numba.
-_XDIST_WORKER = os.environ.get("PYTEST_XDIST_WORKER")
-if _XDIST_WORKER and "NUMBA_CACHE_DIR" not in os.environ:
-    os.environ["NUMBA_CACHE_DIR"] = str(Path(__file__).resolve().parents[1] / ".numba_cache" / _XDIST_WORKER)
+# The test workers (pytest-xdist) and the processes they start share one numba cache of their own,
+# kept out of the package's __pycache__. curbside.numba_cache locks numba's cache files, and a
+# kernel's top-level compile, per function: a kernel two workers need at once is compiled once and
+# loaded by the other (the road split alone is about 100 s of compiling into an empty cache, which
+# per-worker caches paid once per worker). It is set here, before any test imports numba.
+if os.environ.get("PYTEST_XDIST_WORKER") and "NUMBA_CACHE_DIR" not in os.environ:
+    os.environ["NUMBA_CACHE_DIR"] = str(Path(__file__).resolve().parents[1] / ".numba_cache" / "tests")
 
 SHARED_DATA = Path(os.environ.get("CURBSIDE_SHARED_DATA", Path(__file__).resolve().parents[2] / "shared" / "data"))
 

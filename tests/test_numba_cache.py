@@ -93,3 +93,43 @@ def test_a_lock_that_cannot_be_had_leaves_numba_as_it_was(tmp_path: Path):
     second = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, env=env)
     assert second.returncode == 0, second.stderr[-2000:]
     assert second.stdout.split() == ["5", "1"]  # loaded from the cache, unlocked
+
+
+def _compile_slowly(folder: str, ready, go, queue) -> None:
+    """Compile the kernel, holding numba's save for 2 s, as a long compile would; report the stats."""
+    import numba.core.caching as caching
+
+    save = caching.IndexDataCacheFile.save
+
+    def slow_save(self, key, data):
+        time.sleep(2.0)
+        return save(self, key, data)
+
+    caching.IndexDataCacheFile.save = slow_save
+    sys.path.insert(0, folder)
+    import kernel_under_test
+
+    ready.put(True)
+    go.wait(120)  # both processes imported everything: they reach the compile together
+    kernel_under_test.twice_plus_one(3)
+    stats = kernel_under_test.twice_plus_one.stats
+    queue.put((sum(stats.cache_misses.values()), sum(stats.cache_hits.values())))
+
+
+def test_two_processes_needing_one_kernel_at_once_compile_it_once(tmp_path: Path):
+    """Both processes reach the compile together; the compile lock makes the second wait for the
+    first's save and load it (1 miss + 1 hit), where unlocked both would compile (2 misses)."""
+    (tmp_path / "kernel_under_test.py").write_text(KERNEL)
+    context = get_context("spawn")
+    ready, queue, go = context.Queue(), context.Queue(), context.Event()
+    processes = [context.Process(target=_compile_slowly, args=(str(tmp_path), ready, go, queue)) for _ in range(2)]
+    for process in processes:
+        process.start()
+    for _ in processes:
+        ready.get(timeout=120)
+    go.set()
+    results = [queue.get(timeout=120) for _ in processes]
+    for process in processes:
+        process.join(60)
+        assert process.exitcode == 0
+    assert sorted(results) == [(0, 1), (1, 0)]
