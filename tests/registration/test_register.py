@@ -68,6 +68,15 @@ def test_the_fit_reports_where_its_plan_has_no_evidence(walk):
     assert last_control < 100 and len(spans) == 1
     a, b = spans[0]
     assert last_control + 5 <= a <= last_control + 10 and b == pytest.approx(float(t.max()), abs=1.0)
+    # there the plan is held to the rigid fit (unsupported_prior_xy), not carried level from the last
+    # supported time: its correction is smaller than without that prior
+    import dataclasses
+
+    free = register_scan(cloud, control, dataclasses.replace(FAST, unsupported_prior_xy=0.0), corners=observed)
+    knots = reg.drift.times
+    held, carried = reg.drift.coeffs[:, :2], free.drift.coeffs[:, :2]
+    late = knots > a + 10
+    assert np.abs(held[late]).max() < 0.8 * np.abs(carried[late]).max()
 
 
 def test_json_round_trip_maps_points_the_same(registered, walk):

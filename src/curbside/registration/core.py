@@ -390,6 +390,8 @@ def _plan_options(p) -> dict:
     for plan drift on every knot."""
     prior = {"prior_xy": p.prior_xy, "prior_yaw": float(np.radians(p.prior_yaw_deg))}
     if p.plan_drift:
+        if p.unsupported_prior_xy > 0:
+            prior["unsupported_prior"] = (p.unsupported_prior_xy, float(np.radians(p.unsupported_prior_yaw_deg)))
         return prior
     if p.plan_span_points == 0:
         return {"prior_xy": 1e-5, "prior_yaw": 1e-7}    # plan held to the rigid fit

@@ -473,7 +473,7 @@ def fit_drift(xyz, t, corners, corner_t, targets, sigma_xy: float, sigma_z: floa
               sigma_anchor: float = 0.05, seed: int = 0, plan_per_span: int | None = None,
               plan_min_span: float = 30.0, plan_t=None, plan_w=None, loss: str = "huber",
               huber_k: float = 1.345, sigma_along: float | None = None, smoothness_xy_choices=None,
-              refine_steps: int = 2, control_k: float = 0.0) -> DriftFit:
+              refine_steps: int = 2, control_k: float = 0.0, unsupported_prior=None) -> DriftFit:
     """Fit the drift correction to control points, overlap between passes and smoothness.
 
     Parameters
@@ -525,6 +525,11 @@ def fit_drift(xyz, t, corners, corner_t, targets, sigma_xy: float, sigma_z: floa
         ``refine_steps`` more Gauss-Newton steps are taken with it. None: ``smoothness_xy`` as given.
     control_k : float, optional
         Huber threshold of the control points, in GNSS sigmas of their plan residual (0: least squares).
+    unsupported_prior : (float, float), optional
+        (plan m, heading rad) 1-sigma priors about the rigid fit for the knots of the stretches the
+        fit's own evidence leaves without plan support (:func:`.evidence.unsupported_spans`: no
+        control point, no plan overlap row near), applied after the fit and followed by
+        ``refine_steps`` more steps; None: ``prior_xy`` / ``prior_yaw`` everywhere.
 
     Returns
     -------
@@ -540,12 +545,40 @@ def fit_drift(xyz, t, corners, corner_t, targets, sigma_xy: float, sigma_z: floa
                                     max_flatness, max_rows, sigma_overlap)
     _set_robust(terms, sampler, loss, huber_k, control_k)
     evidence, stats = _iterate(model, terms, sampler, basis, xyz, t, iterations)
+    if unsupported_prior is not None and basis is None:
+        evidence = _hold_unsupported(model, terms, sampler, evidence, xyz, t, corner_t, unsupported_prior,
+                                     refine_steps, stats)
     choice = None
     if smoothness_xy_choices and basis is None and len(corner_t):
         choice = _choose_smoothness(model, evidence, terms, corner_t, min_dt, smoothness_xy_choices)
         if choice is not None and choice.chosen != choice.candidates[0]:
             evidence = _refit_with(choice.chosen, model, terms, sampler, xyz, t, refine_steps, stats)
     return DriftFit(model, evidence, stats, choice)
+
+
+def _hold_unsupported(model, terms: "_DriftTerms", sampler: "_OverlapSampler", evidence, xyz, t, corner_t, prior,
+                      steps: int, stats: list):
+    """Tighter plan priors on the knots of the unsupported stretches, then ``steps`` more steps.
+
+    Where nothing speaks for the plan, the first-difference smoothness carries the correction of
+    the nearest supported time along (level), while the drift there has wandered on; held to the
+    rigid fit (the control points' mean) instead, the error stays near the drift's own size (dev
+    seeds 913 and 914, whose first 30-100 s hold no control point: see :class:`.params.RegistrationParams`).
+    Returns the new evidence (``model`` updated in place, statistics appended to ``stats``)."""
+    from .evidence import unsupported_spans
+
+    spans = unsupported_spans(float(t.min()), float(t.max()), evidence.plan_times, corner_t)
+    if not spans:
+        return evidence
+    knots = model.times
+    inside = np.zeros(len(knots), dtype=bool)
+    for a, b in spans:
+        inside |= (knots >= a) & (knots <= b)
+    terms.prior_xy = np.where(inside, min(prior[0], terms.prior_xy), terms.prior_xy)
+    terms.prior_yaw = np.where(inside, min(prior[1], terms.prior_yaw), terms.prior_yaw)
+    evidence, more = _iterate(model, terms, sampler, None, xyz, t, steps, final_cut=True)
+    stats += more
+    return evidence
 
 
 def _set_robust(terms: "_DriftTerms", sampler: "_OverlapSampler", loss: str, huber_k: float, control_k: float) -> None:
@@ -950,10 +983,12 @@ def _huber_rows(Ak: np.ndarray, bk: np.ndarray, k: float):
 
 def _regulariser(K: int, smoothness, lever, prior_xy, prior_yaw) -> np.ndarray:
     """R^T R of the smoothness rows (second and, weakly, first differences of each component) and
-    of the priors about the rigid fit (plan and heading drift small, height free within 1 m)."""
+    of the priors about the rigid fit (plan and heading drift small, height free within 1 m);
+    ``prior_xy`` and ``prior_yaw`` are one value or one per knot."""
     smooth_z, smooth_xy = smoothness
     scale = np.array([1.0, 1.0, 1.0, lever])
-    out = np.diag(np.tile([1 / prior_xy, 1 / prior_xy, 1.0, 1 / prior_yaw], K) ** 2)
+    px, py = np.broadcast_to(prior_xy, (K,)), np.broadcast_to(prior_yaw, (K,))  # per knot or one for all
+    out = np.diag((np.column_stack([1 / px, 1 / px, np.ones(K), 1 / py]).ravel()) ** 2)
     for order, factor in ((2, 1.0), (1, 20.0)):
         if K <= order:
             continue
