@@ -358,6 +358,10 @@ def run_design(design, args, scans_of, truth, cache) -> dict:
             _dump(args.dump / design, held, scans[held], probas)
         for name, sp in grid.items():
             by_setting[name][held] = score(learned_predictions(model, scans[held], sp, probas), truth[held])
+        # each fold's row as it lands (a run cut short leaves its finished folds in the log)
+        first = next((n for n, sp in grid.items() if sp == SmoothParams()), next(iter(grid)))
+        print(f"  {design} fold {held} done (fit {seconds:.0f} s; {first or 'unsmoothed'}): "
+              + ", ".join(f"{c} {by_setting[first][held][c]:.3f}" for c in COLUMNS), flush=True)
     rows, chosen = choose_per_fold(by_setting)
     stages = params.stages
     print_table(f"learned {params.method}, {stages} stage{'s' if stages > 1 else ''}"
