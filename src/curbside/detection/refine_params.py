@@ -64,8 +64,11 @@ class RefineInferenceParams:
     0.3 m and spread 0.1 m were chosen; the packaged weights): car AP11 71.77 -> 72.12, R40 71.45 -> 74.13, car
     recall at IoU 0.7 0.743 -> 0.775 (inset 0.2 / 0.4: R40 73.98 / 74.04; spread 0.05 / 0.15 / 0.3: 74.00 / 73.97 /
     73.75; the nearest cheapest offset instead of the mean: 73.89); checked after the choice on seed % 20 in
-    {6, 11, 16} (699 frames): AP11 70.71 -> 71.14, R40 68.46 -> 70.88, recall 0.722 -> 0.744. Pedestrians do not
-    change. About 6 CPU-ms a frame.
+    {6, 11, 16} (699 frames): AP11 70.71 -> 71.14, R40 68.46 -> 70.88, recall 0.722 -> 0.744. Scored once on the
+    888 test frames above (commit 62a124c): car AP11 69.24 -> 70.30, R40 67.54 -> 69.52, recall 0.706 -> 0.726;
+    augmented test 62.71 -> 70.12, R40 66.04 -> 68.16 (recall 0.699 -> 0.716 crosses the 0.7 recall point).
+    Pedestrians do not change. On by default: the tracker's ``uav-pointrcnn`` preset was tuned on the boxes
+    without it (``car_fit=0`` gives those).
     Keeping the pedestrians under crowns as proposals as well (session 17's try) was mixed with it
     (699 frames: AP11 66.87 -> 66.79, R40 66.24 -> 67.20, twice the pedestrian boxes) and is not kept."""
 
