@@ -34,6 +34,20 @@ moved between 1.12 and 0.69 with the machine's state, so old and new code are co
         --skip throughput,simulate --work /work/data/s18/scale
     nice -n 10 python benchmarks/scale_bench.py --sheets 21 --tile 512 --methods smrf \
         --skip agreement,throughput,dask,simulate --phases --work /work/data/s18/scale
+
+Session 19 (load 13-20): ``--phases`` on 21 x 21 sheets gave 0.70 M points per CPU-second in one
+process, the LAZ codec 61 % (decode 0.528, encode 0.344 us per point).  Real AHN4 tiles are
+delivered as LAS 1.4 point format 1 with LASzip's point-wise items (POINT10, GPSTIME11, BYTE for
+RIEGL's extra bytes; GeoTiles' lasinfo reports), like this sample, so the layered formats' selective
+decompression (point formats 6-8) does not apply to them.  The Dask jobs' extra CPU was a Dask
+worker's MALLOC_TRIM_THRESHOLD_ (see curbside.pipeline.usage.settle_allocator), the worker's own
+threads (counted in a job's process time) and first-job imports; compared with the code before,
+back to back, on the same warm numba cache:
+
+    PYTHONPATH=TREE nice -n 10 python benchmarks/scale_bench.py --dask-sheets 8 --tile 128 --rounds 1 \
+        --methods smrf --skip agreement,throughput,simulate      # jobs' CPU, Dask: 9.1, 9.0 -> 7.6, 7.0 s
+    # --dask-sheets 12 --rounds 2: Dask 21.2 -> 13.9 s, local 17.1 -> 12.3 s (the fork server's preload),
+    # ratio 1.241 -> 1.128, wall best-of 1.050 -> 0.829, tiles byte-identical (load 16-17)
 """
 from __future__ import annotations
 

@@ -45,7 +45,18 @@ def worker_pool(workers: int):
     fork copies the LAZ codec's and numba's thread pools in whatever state their locks are, and a
     worker that then reads a LAZ file can hang for ever (seen under pytest). The server has
     imported FORKSERVER_PRELOAD before it forks any worker (where this process starts it).
-    The ride (roads.pool) runs on it too."""
+    The ride (roads.pool) runs on it too.
+
+    Parameters
+    ----------
+    workers : int
+        Worker processes.
+
+    Returns
+    -------
+    concurrent.futures.ProcessPoolExecutor
+        The pool (the caller shuts it down).
+    """
     import multiprocessing
     from concurrent.futures import ProcessPoolExecutor
 

@@ -32,6 +32,12 @@ def settle_allocator() -> bool:
     set, 3.10 s in a Dask worker as started, 1.31 s with it unset). A tile's memory is bounded by
     its tile either way. Only Dask's own value is undone; a value the user chose is left alone, and
     so is any system whose C library is not glibc.
+
+    Returns
+    -------
+    bool
+        True where the thresholds were set now; False where there was nothing to undo (no Dask
+        value, not glibc) or it was done before in this process.
     """
     if _SETTLED or os.environ.get("MALLOC_TRIM_THRESHOLD_") != "65536":
         return False
