@@ -687,18 +687,18 @@ def points_near_dtm(xyz, grid: DTMGrid, slope_grid: DTMGrid, threshold: float, s
 
 
 @numba.njit(cache=True)
-def _plane_keep(g, rows, idx, threshold, scalar, keep):
+def _plane_keep(xyz, ground, rows, idx, threshold, scalar, keep):
     """Step 5 per tested point: the least-squares plane z = c0 + c1 dx + c2 dy through its neighbours
-    (idx[:, 1:]; idx[:, 0] is itself), normal equations + 1e-9 I solved with partial pivoting, and the
-    test; writes keep[rows[r]]."""
+    (idx[:, 1:], numbers of ground points, the point xyz[ground[i]]; idx[:, 0] is itself), normal
+    equations + 1e-9 I solved with partial pivoting, and the test; writes keep[rows[r]]."""
     k = idx.shape[1]
     for r in range(rows.shape[0]):
-        q = rows[r]
-        qx, qy, qz = g[q, 0], g[q, 1], g[q, 2]
+        q = ground[rows[r]]
+        qx, qy, qz = xyz[q, 0], xyz[q, 1], xyz[q, 2]
         a = np.zeros((3, 4))
         for m in range(1, k):  # the nearest is the point itself
-            p = idx[r, m]
-            dx, dy, z = g[p, 0] - qx, g[p, 1] - qy, g[p, 2]
+            p = ground[idx[r, m]]
+            dx, dy, z = xyz[p, 0] - qx, xyz[p, 1] - qy, xyz[p, 2]
             a[0, 0] += 1.0; a[0, 1] += dx; a[0, 2] += dy
             a[1, 1] += dx * dx; a[1, 2] += dx * dy; a[2, 2] += dy * dy
             a[0, 3] += z; a[1, 3] += dx * z; a[2, 3] += dy * z
@@ -720,7 +720,7 @@ def _plane_keep(g, rows, idx, threshold, scalar, keep):
         c2 = a[2, 3] / a[2, 2]
         c1 = (a[1, 3] - a[1, 2] * c2) / a[1, 1]
         c0 = (a[0, 3] - a[0, 1] * c1 - a[0, 2] * c2) / a[0, 0]
-        keep[q] = qz - c0 <= threshold + scalar * np.hypot(c1, c2)
+        keep[rows[r]] = qz - c0 <= threshold + scalar * np.hypot(c1, c2)
 
 
 def refine_ground(xyz: np.ndarray, mask: np.ndarray, neighbours: int, threshold: float, scalar: float,
@@ -756,16 +756,17 @@ def refine_ground(xyz: np.ndarray, mask: np.ndarray, neighbours: int, threshold:
     ground = np.flatnonzero(mask)
     if len(ground) <= neighbours + 3:
         return mask
-    g = xyz[ground]
-    tree = cKDTree(g[:, :2])
+    xyz = np.ascontiguousarray(xyz, dtype=np.float64)
+    # the tree holds the ground's plan coordinates only (a copy of the ground's x, y, z beside it cost 24
+    # bytes a ground point: about 100 MiB of a worker's peak on a 512 m AHN tile)
+    tree = cKDTree(xyz[ground, :2])
     keep = np.ones(len(ground), dtype=bool)
     tested = np.arange(len(ground)) if only is None else np.flatnonzero(only[ground])
-    g = np.ascontiguousarray(g, dtype=np.float64)
     for start in range(0, len(tested), chunk):
         rows = tested[start:start + chunk]
-        _, idx = tree.query(g[rows, :2], k=neighbours + 1)
+        _, idx = tree.query(xyz[ground[rows], :2], k=neighbours + 1)
         # the fits in one pass per point: no (chunk, k, 3) temporaries (a third of the peak memory of a tile)
-        _plane_keep(g, rows, np.ascontiguousarray(idx), float(threshold), float(scalar), keep)
+        _plane_keep(xyz, ground, rows, np.ascontiguousarray(idx), float(threshold), float(scalar), keep)
     out = mask.copy()
     out[ground[~keep]] = False
     return out
