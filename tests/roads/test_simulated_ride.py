@@ -22,9 +22,16 @@ def sim_ride(tmp_path_factory):
     return root
 
 
-def test_simulated_ride_frames_and_points(sim_ride, tmp_path):
-    out = tmp_path / "roads"
+@pytest.fixture(scope="module")
+def roads_out(sim_ride, tmp_path_factory):
+    """``curbside roads`` of the ride with its poses on 2 workers (one run serves both tests below)."""
+    out = tmp_path_factory.mktemp("roads") / "w2"
     assert main(["roads", str(sim_ride), str(out), "--poses", str(sim_ride / "poses.csv"), "--workers", "2"]) == 0
+    return out
+
+
+def test_simulated_ride_frames_and_points(sim_ride, roads_out):
+    out = roads_out
     assert main(["evaluate", "roads", str(out), str(sim_ride)]) == 0
     report = json.loads((out / "roads_eval.json").read_text())
     for side in ("left", "right"):
@@ -38,13 +45,10 @@ def test_simulated_ride_frames_and_points(sim_ride, tmp_path):
     assert report["points_in_range"]["road"]["iou"] > 0.7
 
 
-def test_workers_give_the_same_answer(sim_ride, tmp_path):
-    rows = []
-    for workers in ("1", "2"):
-        out = tmp_path / f"w{workers}"
-        assert main(["roads", str(sim_ride), str(out), "--poses", str(sim_ride / "poses.csv"), "--workers", workers]) == 0
-        rows.append((out / "frames.csv").read_text())
-    assert rows[0] == rows[1]
+def test_workers_give_the_same_answer(sim_ride, roads_out, tmp_path):
+    out = tmp_path / "w1"
+    assert main(["roads", str(sim_ride), str(out), "--poses", str(sim_ride / "poses.csv"), "--workers", "1"]) == 0
+    assert (out / "frames.csv").read_text() == (roads_out / "frames.csv").read_text()
 
 
 def test_bad_workers_is_an_error(sim_ride, tmp_path, capsys):

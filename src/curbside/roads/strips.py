@@ -1422,7 +1422,10 @@ def _kerb_edge(low, n_low, high, n_high):
     """Midway between the 95th percentile lateral distance of the ``n_low`` points below a kerb's
     middle height and the 5th of the ``n_high`` at or above it (each ring crosses the step at its own
     place, so the pair brackets the face)."""
-    return 0.5 * (_quantile_sorted(np.sort(low[:n_low]), 0.95) + _quantile_sorted(np.sort(high[:n_high]), 0.05))
+    # sorted by np.argsort, not np.sort: the same values, and the quicksort _sort_by_key compiles anyway
+    # (each of numba's sorts compiles for itself: a second one is about 2 s more of a cold compile)
+    lo, hi = low[:n_low], high[:n_high]
+    return 0.5 * (_quantile_sorted(lo[np.argsort(lo)], 0.95) + _quantile_sorted(hi[np.argsort(hi)], 0.05))
 
 
 @njit(cache=True)
@@ -1461,8 +1464,9 @@ def refine_curbs(starts, order, sorted_h, ad, base, face_k, threshold, width):
             continue
         low = np.empty(b - a)
         high = np.empty(b - a)
-        n_low = 0
-        n_high = 0
+        # int64 from the start: a literal 0 has numba compile _kerb_edge once more, for Literal[int](0)
+        n_low = np.int64(0)
+        n_high = np.int64(0)
         for j in range(a, b):
             if sorted_h[j] < threshold[i]:
                 low[n_low] = ad[order[j]]
@@ -1780,14 +1784,15 @@ def walk_behind_obstacles(labels, valid, level, rough, inten, starts, sorted_h, 
     for side in range(n_side):
         for g in range(S):
             row = labels[side, g]
-            last = -1
+            # int64 from the start: literals have numba compile _predict and _band_reach once more for them
+            last = np.int64(-1)
             for k in range(K):
                 if row[k] == walk:
                     last = k
             if last < 0:
                 continue
             # The run's valid strips inward of its last one, up to the first non-sidewalk strip.
-            nb = 0
+            nb = np.int64(0)
             first = last
             while first > 0 and (row[first - 1] == walk or not valid[side, g, first - 1]):
                 first -= 1
@@ -2247,7 +2252,9 @@ def lower_envelope(s, d, z, frac):
         # Counting sort by key (stable: the indices of one key stay increasing).
         starts, order = bucket_order(key - lo, hi - lo + 1)
     else:
-        order = np.argsort(key, kind="mergesort")  # stable
+        # stable; on float64 copies of the keys (exact below 2**53) to share the one mergesort numba
+        # compiles for the heights below, not compile a second one for int64
+        order = np.argsort(key.astype(np.float64), kind="mergesort")
         ks = key[order]
         m = 1
         for j in range(1, n):
