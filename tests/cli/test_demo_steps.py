@@ -9,18 +9,22 @@ from curbside.cli import demo_aerial, demo_smartphone
 
 
 def test_aerial_step_scores_what_an_independent_detector_run_scores(tmp_path, monkeypatch):
-    monkeypatch.setattr(demo_aerial, "FRAMES", 6)
+    # 3 frames (seed 7: 15 car and 8 pedestrian boxes, tracks of both classes): warm, the step costs ~5 CPU-s
+    # whatever the frame count; from an empty numba cache ~44 CPU-s, the rest compiling the simulator's, the rotated
+    # IoU's and the filters' kernels, which tests/simulate, tests/detection and tests/tracking compile as well
+    monkeypatch.setattr(demo_aerial, "FRAMES", 3)
     lines = demo_aerial.run_demo(tmp_path, 7)
     monitor = tmp_path / "aerial" / "monitor"
     assert (monitor / "trajectories.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     assert (monitor / "tracks.txt").stat().st_size > 0
-    assert len(list((monitor / "detections" / "boxes").glob("*.txt"))) == 6
+    assert len(list((monitor / "detections" / "boxes").glob("*.txt"))) == 3
 
     from curbside.detection.registry import get_detector
     from curbside.evaluation.detection import detection_table, labelled_frames, run_detector
 
     results, _ = run_detector(get_detector(demo_aerial.DETECTOR, None), labelled_frames(tmp_path / "aerial" / "flight"))
     table = detection_table(results)
+    assert table["rows"][0]["tp"] > 0 and table["rows"][1]["tp"] > 0  # both classes found: the figures say something
     ap_line = next(line for line in lines if line.startswith("detection vs simulator truth"))
     car, ped, m = (float(v) for v in re.findall(r"(?:@0\.7|@0\.55|, mAP) (\d+\.\d+)", ap_line))
     assert car == pytest.approx(table["rows"][0]["ap11"], abs=0.006)
