@@ -1,9 +1,10 @@
 #!/usr/bin/env bash
 # The simulated UAV flights the tracking presets are tuned and scored on (issue 13), 100 frames each:
-#   tuning flights 311-316 + 411-416 (--preset uav and uav-pointrcnn were tuned on these only);
-#   flights 421-426 and 431-436 (sessions 15-17 compared presets on them: seen; session 18 also tuned
-#   uav-pointrcnn on 421-426), 441-446 (scored in sessions 17 and 18), 451-456 (made in session 18 with
-#   `bash benchmarks/uav_flights.sh DIR 451 452 453 454 455 456`, scored once at its end). Next unseen: 461-466.
+#   tuning flights 311-316 + 411-416, and 471-482 (made in session 19 as tuning flights: --preset uav
+#   is tuned on all 24; uav-pointrcnn on 311-316, 411-416 and 421-426);
+#   flights 421-426 and 431-436 (sessions 15-17 compared presets on them: seen), 441-446 (scored in
+#   sessions 17-19) and 451-456 (made in session 18, scored then; session 19 looked at their errors):
+#   dev flights; 461-466 (made in session 19, scored once at its end). Next unseen: 491-496.
 # Usage: bash benchmarks/uav_flights.sh OUT_DIR [CURBSIDE] [SEED ...]
 #   (no seeds: the tuning flights and 421-426, 431-436), then e.g.
 #   curbside evaluate tracking --uav OUT_DIR/43{1..6} --config uav
