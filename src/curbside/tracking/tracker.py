@@ -167,7 +167,10 @@ class TrackerParams:
 # compared presets on them) and 431-436 (sessions 16-17) are seen; 441-446 were scored in sessions
 # 17-19 and 451-456 in sessions 18-19 (dev flights: session 19 looked at their errors; quick_mota,
 # session 18's preset -> this one: pedestrian 0.901 -> 0.924 on 441-446, 0.887 -> 0.889 on 451-456; car
-# 0.977 -> 0.977, 0.985 -> 0.985); 461-466 once, at session 19's end, the preset fixed before.
+# 0.977 -> 0.977, 0.985 -> 0.985); 461-466 once, at session 19's end, the preset fixed before
+# (`curbside evaluate tracking --uav 461..466 --config uav`, noise seeds 0-2, UKF, from a git archive of
+# 0066e2f): car MOTA 0.973, pedestrian 0.928 (session 18's preset under the same code: 0.979 / 0.923:
+# the wider hold gate and stitching gate cost cars, FP 22 -> 45; EKF 0.970 / 0.928, KF 0.970 / 0.928).
 # The rosette leaves objects unseen for many frames, hence the long life, the widening gate, the
 # quickly fading acceleration, the hold gate (a pedestrian that stood still while unseen is found where
 # it was), the stitching of a track lost for up to 15 s to the one that starts where it would be and
@@ -198,9 +201,12 @@ PRESETS = {
     # track, a box from 0.3 may start one and wait up to 16 frames for them (min_hits 0: never confirmed
     # by count alone); short-lived tracks, reported only where detected; stitching keeps the ids of the
     # many tracks a missed detection ends, and takes up to 4 boxes of a never-confirmed track as a
-    # confirmed one's first or last sightings. Session 18's preset (confirm 1 box >= 0.8, birth 0.45, 24
-    # frames, no tentative stitch, jerk 16), on its boxes without ped_crown, scored once on flights
-    # 451-456: car MOTA 0.664, pedestrian 0.708; 441-446: 0.572 / 0.781.
+    # confirmed one's first or last sightings. Scored once on flights 461-466 (session 19's end, boxes of
+    # the same detector and options; `--uav 461..466 --detections DET --config uav-pointrcnn`, UKF): car
+    # MOTA 0.582, pedestrian 0.770 (session 18's preset on the same boxes: 0.558 / 0.763; car FN 576 of
+    # 1392 truth boxes, most of them cars the detector missed). Session 18's preset (confirm 1 box >= 0.8,
+    # birth 0.45, 24 frames, no tentative stitch, jerk 16), on its boxes without ped_crown, scored once on
+    # flights 451-456: car MOTA 0.664, pedestrian 0.708; 441-446: 0.572 / 0.781.
     "uav-pointrcnn": ({"gate_car": 4.0, "gate_pedestrian": 0.4, "min_hits": 0, "confirm_score": 0.75, "confirm_hits": 2,
                        "max_age_tentative": 16, "max_age": 12, "output_coast": 0, "birth_score": 0.3,
                        "interpolate": False, "gate_growth": 2.0, "max_gap_fill": 20, "hold_gate": 0.0, "stitch_gap": 100,
