@@ -104,19 +104,21 @@ def fit_cars(boxes: np.ndarray, labels: np.ndarray, points: np.ndarray, ground: 
     if reach <= 0 or len(cars) == 0 or len(points) == 0:
         return out
     height = points[:, 2] - ground
-    low = (height > GROUND_BOTTOM) & (height <= GROUND_TOP)
-    gnd, obj = points[low, :3], points[height > GROUND_TOP, :3]
-    trees = [cKDTree(p[:, :2]) if len(p) else None for p in (gnd, obj)]
+    use = height > GROUND_BOTTOM
+    pts, is_obj = points[use, :3], height[use] > GROUND_TOP
+    # one unbalanced tree over both kinds (the cheaper build; the same neighbours)
+    tree = cKDTree(pts[:, :2], balanced_tree=False, compact_nodes=False)
     offsets = np.arange(-reach, reach + STEP / 2, STEP)
     du, dv = np.meshgrid(offsets, offsets, indexing="ij")
     dist = du ** 2 + dv ** 2
     for k in cars:
         box = out[k]
         radius = np.hypot(box[3], box[4]) / 2 + reach + OBJECT_REACH
-        near = [p[t.query_ball_point(box[:2], radius)] if t is not None else np.zeros((0, 3)) for p, t in zip((gnd, obj), trees)]
+        idx = np.asarray(tree.query_ball_point(box[:2], radius), dtype=np.int64)
+        near, obj = pts[idx], is_obj[idx]
         bottom, top = box[2] - box[5] / 2, box[2] + box[5] / 2
-        g = near[0][near[0][:, 2] < bottom + GROUND_ABOVE_BOTTOM]
-        o = near[1][(near[1][:, 2] > bottom + GROUND_TOP) & (near[1][:, 2] < top + GROUND_TOP)]
+        g = near[~obj & (near[:, 2] < bottom + GROUND_ABOVE_BOTTOM)]
+        o = near[obj & (near[:, 2] > bottom + GROUND_TOP) & (near[:, 2] < top + GROUND_TOP)]
         gu, gv = _box_frame(g[:, :2], box)
         ou, ov = _box_frame(o[:, :2], box)
         mine = (np.abs(ou) <= box[3] / 2 + OBJECT_REACH) & (np.abs(ov) <= box[4] / 2 + OBJECT_REACH)
