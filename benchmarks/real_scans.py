@@ -284,7 +284,8 @@ SEGMENT_CELL = 0.5
 DESIGN_FLAGS = {"sim": "the --sim frames in training", "rel": "the road-relative context columns",
                 "reach": "the ground-connectivity feature columns (FeatureParams.reach)",
                 "noreach": "no ground-connectivity columns",
-                "track": "the height above the driving strip's ground profile (FeatureParams.track)", "seg": "the object-segment context columns (ContextParams.segment_cell)",
+                "track": "the height above the driving strip's ground profile (FeatureParams.track)",
+                "tilt": "the height above a plane fitted to the local ground round the sensor (FeatureParams.tilt)", "seg": "the object-segment context columns (ContextParams.segment_cell)",
                 "noseg": "no object-segment context columns",
                 "smooth": "smoothed labels (semantic.smooth)"}
 
@@ -309,6 +310,8 @@ def _design(design: str, args) -> tuple[ModelParams, bool, bool, ContextParams, 
         fparams = dataclasses.replace(fparams, reach="reach" in flags)
     if "track" in flags:
         fparams = dataclasses.replace(fparams, track=True)
+    if "tilt" in flags:
+        fparams = dataclasses.replace(fparams, tilt=True)
     return params, "sim" in flags, "smooth" in flags, context, fparams
 
 
@@ -368,6 +371,7 @@ def run_design(design, args, scans_of, truth, cache) -> dict:
                 + (f" + road-relative context ({RELATIVE_WINDOWS} cells)" if context.relative_windows else "")
                 + (" + ground-connectivity features (reach)" if fparams.reach else "")
                 + (" + height above the driving strip's profile (track)" if fparams.track else "")
+                + (" + height above the tilted local ground plane (tilt)" if fparams.tilt else "")
                 + (f" + object-segment context ({context.segment_cell:g} m cells)" if context.segment_cell else "")
                 + f" ({len(extra)} simulated frames in "
                 f"training; fit {np.mean(fit_s):.0f} s a fold)"

@@ -189,3 +189,25 @@ def test_the_tracks_bin_count_is_a_feature_parameter():
     np.testing.assert_allclose(out[:, 0], xyz[:, 2] - np.interp(xyz[:, 0], [11.0, 21.0], [-1.6, -1.4]))
     with pytest.raises(Exception, match="track_min_voxels"):
         FeatureParams(track_min_voxels=0)
+
+
+def test_height_above_the_tilted_ground_holds_across_a_tilted_road():
+    """A road tilted 3 % across (y) with a sidewalk 0.12 m above it on each side: above the flat
+    sensor ground the low side's sidewalk sits below the road's far edge on the high side (0.12 -
+    0.2 against +0.15), above the fitted plane both sidewalks sit 0.12 m above the road."""
+    rng = np.random.default_rng(1)
+    xy = np.column_stack([rng.uniform(-20, 20, 60000), rng.uniform(-8, 8, 60000)])
+    z = -1.7 + 0.03 * xy[:, 1] + np.where(np.abs(xy[:, 1]) > 5, 0.12, 0.0)
+    on = FeatureParams(tilt=True)
+    assert feature_names(on)[-1] == "height_above_tilted_ground"
+    feats = compute_features(np.column_stack([xy, z]), None, on)
+    col = {n: k for k, n in enumerate(feats.names)}
+    y = feats.centroids[:, 1]
+    road, low_walk, high_walk = np.abs(y) < 3, y < -5.5, y > 5.5
+    flat = feats.X[:, col["height_above_sensor_ground"]]
+    assert np.median(flat[low_walk]) < np.median(flat[road]) < np.median(flat[high_walk]) - 0.2
+    tilted = feats.X[:, col["height_above_tilted_ground"]]
+    for walk in (low_walk, high_walk):
+        assert np.median(tilted[walk]) - np.median(tilted[road]) == pytest.approx(0.12, abs=0.03)
+    off = compute_features(np.column_stack([xy, z]), None, FeatureParams())
+    np.testing.assert_array_equal(feats.X[:, :len(off.names)], off.X)

@@ -49,6 +49,8 @@ _SCAN_FEATURES = ("height_above_ground", "height_above_wide_ground", "height_abo
                   "range", "intensity_rank", "beyond_first_step", "distance_to_step")
 #: Columns of FeatureParams.track.
 TRACK_FEATURES = ("height_above_track",)
+#: Columns of FeatureParams.tilt.
+TILT_FEATURES = ("height_above_tilted_ground",)
 STEP_HEIGHT = 0.08  # a lowest-surface step this high (over 3 x 3 step cells) is a kerb, a wall foot or an object
 STEP_AZIMUTH_BINS = 360
 # A spinning sensor sees the ground a few metres around itself (KITTI's nearest returns lie 2-4 m out);
@@ -104,6 +106,15 @@ class FeatureParams:
     track_bin: float = field(default=2.0, metadata={"help": "length of the strip's profile bins along x, m", "range": (0.2, 50.0)})
     track_min_voxels: int = field(default=3, metadata={"help": "fewest strip voxels a profile bin needs (fewer: the bin is "
                                                                "left out of the profile)", "range": (1, 1000)})
+    # off by default: not yet scored leave one sequence out (issue 14). On 00 the sidewalk within 10 m that is called
+    # road lies 0.07-0.17 m below the ground under the sensor (the scan tilts across the road), so a flat reference misleads
+    tilt: bool = field(default=False, metadata={"help": "add the height above a plane fitted to the local ground round the "
+                                                       "sensor (its tilt across and along the road included)"})
+    tilt_radius: float = field(default=10.0, metadata={"help": "the plane is fitted to the voxels this near the sensor in "
+                                                               "plan, m", "range": (1.0, 100.0)})
+    tilt_tolerance: float = field(default=0.08, metadata={"help": "a voxel's local ground this far off the plane is left out "
+                                                                  "of the next fit (a kerb, a raised sidewalk), m",
+                                                          "range": (0.005, 1.0)})
 
     def __post_init__(self):
         validate(self)
@@ -124,7 +135,8 @@ def feature_names(params: FeatureParams = FeatureParams()) -> tuple[str, ...]:
     from .reach import REACH_FEATURES
 
     levels = tuple(f"{name}_{params.voxel * 2 ** lv:g}m" for lv in range(params.levels) for name in _LEVEL_FEATURES)
-    return levels + _SCAN_FEATURES + (TRACK_FEATURES if params.track else ()) + (REACH_FEATURES if params.reach else ())
+    return (levels + _SCAN_FEATURES + (TRACK_FEATURES if params.track else ()) + (TILT_FEATURES if params.tilt else ())
+            + (REACH_FEATURES if params.reach else ()))
 
 
 @dataclass
@@ -353,6 +365,45 @@ def track_features(xyz: np.ndarray, ground: np.ndarray, params: FeatureParams) -
     return (xyz[:, 2] - np.interp(xyz[:, 0], centres, profile))[:, None]
 
 
+#: Refits of the tilted plane, each leaving out the voxels off the last one.
+TILT_FITS = 3
+
+
+def tilt_features(xyz: np.ndarray, ground: np.ndarray, params: FeatureParams) -> np.ndarray:
+    """(m, 1) height of each voxel above a plane fitted to the local ground round the sensor.
+
+    The plane starts flat at the median local ground of the voxels within ``tilt_radius`` of the
+    sensor in plan; each of TILT_FITS least-squares fits then takes the voxels whose local ground
+    lies within ``tilt_tolerance`` of the last plane (so a raised sidewalk or a kerb top does not
+    tilt it). With fewer than 10 such voxels the plane stays flat.
+
+    Parameters
+    ----------
+    xyz : (m, 3) array
+        Voxel centroids, sensor at the origin.
+    ground : (m,) array
+        Each voxel's local ground height (its z minus its height above ground).
+    params : FeatureParams
+        ``tilt_radius`` and ``tilt_tolerance``.
+
+    Returns
+    -------
+    (m, 1) float64 array
+    """
+    near = np.hypot(xyz[:, 0], xyz[:, 1]) < params.tilt_radius
+    if not near.any():
+        near = np.ones(len(xyz), dtype=bool)
+    A = np.column_stack([np.ones(int(near.sum())), xyz[near, 0], xyz[near, 1]])
+    b = ground[near]
+    coef = np.array([float(np.median(b)), 0.0, 0.0])
+    for _ in range(TILT_FITS):
+        keep = np.abs(b - A @ coef) < params.tilt_tolerance
+        if keep.sum() < 10:
+            break
+        coef = np.linalg.lstsq(A[keep], b[keep], rcond=None)[0]
+    return (xyz[:, 2] - (coef[0] + coef[1] * xyz[:, 0] + coef[2] * xyz[:, 1]))[:, None]
+
+
 def check_sensor_origin(xyz: np.ndarray) -> None:
     """DataError unless the sensor origin (0, 0) lies inside the scan's plan footprint, within
     MAX_ORIGIN_GAP of its nearest point: range, kerb side and the ground under the sensor read it; and
@@ -434,6 +485,9 @@ def compute_features(xyz, intensity=None, params: FeatureParams = FeatureParams(
     if params.track:
         X[:, col:col + len(TRACK_FEATURES)] = track_features(base, base[:, 2] - scan[:, 0], params)
         col += len(TRACK_FEATURES)
+    if params.tilt:
+        X[:, col:col + len(TILT_FEATURES)] = tilt_features(base, base[:, 2] - scan[:, 0], params)
+        col += len(TILT_FEATURES)
     if params.reach:
         from .reach import reach_features
 
