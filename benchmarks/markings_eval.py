@@ -13,7 +13,13 @@ seeds 31 and 32 (the worn-dash check, ``accept_worn``); report on seeds the tuni
 24 walks with 42 real dashes, and ran 61-69 as dev seeds (64 and 66 looked at closely); session 18 tuned on 61-73
 and 81-104 as dev seeds (their misses looked at one by one: 84, 102, 70, the fused dashes) and scored 105-134 once,
 never generated before (30 walks, 49 real dashes, library 43ad227: missed 3/49 clean, 11/49 perturbed; false patches
-rejected 8/8 and 367/368; nobody looked at their misses): report next on 135 and up, about 1.75 real dashes a walk, so 25 walks or more for 40 dashes).  ``--set NAME=VALUE`` overrides a :class:`MarkingParams` field (e.g. the run
+rejected 8/8 and 367/368; nobody looked at their misses); session 19 tuned on 61-73, 81-108, 117, 120, 128, 129 (45 walks, 78
+real dashes; 105-134 became dev seeds, the misses of 106, 107, 117, 120, 128, 129 looked at one by one) and scored once, from
+a ``git archive`` of dc7b345, 19 walks never run through a markings evaluation before: 135-143 (simulated in session 19 from
+the session-start tree, ca89782, default ``simulate phone``) and 906-915 (session 18's registration walks, the same default
+phone simulation, added with ``--scan``): 34 real dashes, missed 2/34 clean and 2/34 perturbed (5.9 %, 95 % CP 0.7-19.7 %,
+both on the 694 s walk 909); false patches rejected 8/8 and 236/236 (98.4-100 %).  Report next on 144 and up (about 1.75
+real dashes a walk, so 25 walks or more for 40 dashes).  ``--set NAME=VALUE`` overrides a :class:`MarkingParams` field (e.g. the run
 before the fused-dash split: ``--set split_fused=false``; before the worn-dash check:
 ``--set accept_worn=false``; every threshold of the pattern check is a field, and the JSON's
 ``params`` lists them all).  ``--misses`` prints, for each real dash missed, the markings found
