@@ -168,8 +168,10 @@ PARAM_CLASSES = {"csf": CSFParams, "histogram": HistogramParams, "plane": PlaneP
 #: tuned setting is chosen leave-one-out by benchmarks/ground_loo.py --steepness (the slope factor,
 #: terrain slope, gradient and link = edge: 2,058 grid cells, each setting's choice inside its
 #: grid): each sample scored with the settings best on the other four gives a mean total error of
-#: 3.08 % with the bounds (3.15 % unbounded; 3.33 % with link and edge chosen apart on 2, 2.5, 3
-#: spacings; 3.96 % with an absolute slope on that grid, 3.71 % for the slope alone); the values here
+#: 3.08 % with the bounds, and the same run tiled (benchmarks/ground_loo.py --tiled, 256 m tiles:
+#: every point as untiled); 3.30 % with the blocks shifted 128 m (--block-shift 128); 3.15 %
+#: unbounded; 3.33 % with link and edge chosen apart on 2, 2.5, 3 spacings; 3.96 % with an absolute
+#: slope on that grid, 3.71 % for the slope alone.  The values here
 #: are the ones best on all five (2.94 % in-sample, bounded or not).  On the AHN tile in
 #: ../shared/data/ahn: 0.72 % (0.81 % with the previous airborne SMRF, 0.88 % with session 17's
 #: absolute slope 0.05 and the test); nothing was fitted on it, but it has been looked at once for
