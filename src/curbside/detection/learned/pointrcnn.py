@@ -541,13 +541,14 @@ class PointRCNN(nn.Module):
         if len(boxes) == 0:
             return torch.zeros(0, 7), torch.zeros(0), torch.zeros(0, dtype=torch.long)
         refined, conf = self.refine(pts, ground, boxes, labels, scores, second)
-        inf = self.inference
-        refined = torch.as_tensor(fit_cars(refined.double().numpy(), labels, pts, ground, inf.car_fit, inf.car_fit_inset,
-                                           inf.car_fit_spread), dtype=refined.dtype)
         lab = torch.as_tensor(labels)
         score = torch.sigmoid(conf)
         keep = torch.nonzero(score >= self.cfg.score_threshold).flatten()
         refined, score, lab = refined[keep], score[keep], lab[keep]
+        # the fit leaves the scores alone, so only the boxes over the threshold need it (the same boxes as fitting all)
+        inf = self.inference
+        refined = torch.as_tensor(fit_cars(refined.double().numpy(), lab.numpy(), pts, ground, inf.car_fit, inf.car_fit_inset,
+                                           inf.car_fit_spread), dtype=refined.dtype)
         keep = nms_per_class(refined, score, lab, self.cfg.nms_iou)
         refined, score, lab = refined[keep], score[keep], lab[keep]
         return refined, self._crown_scores(refined, score, lab, pts, ground), lab
