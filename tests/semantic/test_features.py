@@ -211,3 +211,19 @@ def test_height_above_the_tilted_ground_holds_across_a_tilted_road():
         assert np.median(tilted[walk]) - np.median(tilted[road]) == pytest.approx(0.12, abs=0.03)
     off = compute_features(np.column_stack([xy, z]), None, FeatureParams())
     np.testing.assert_array_equal(feats.X[:, :len(off.names)], off.X)
+
+
+def test_the_tilted_plane_is_a_least_squares_fit_of_the_near_ground():
+    from curbside.semantic.features import tilt_features
+
+    rng = np.random.default_rng(2)
+    xyz = np.column_stack([rng.uniform(-15, 15, (400, 2)), rng.normal(-1.7, 0.05, 400)])
+    ground = xyz[:, 2] - rng.uniform(0.0, 0.3, 400)
+    near = np.hypot(xyz[:, 0], xyz[:, 1]) < 10.0
+    A = np.column_stack([np.ones(near.sum()), xyz[near, :2]])
+    coef = np.linalg.lstsq(A, ground[near], rcond=None)[0]
+    # a tolerance that keeps every near voxel and one fit: the plain least-squares plane of them
+    out = tilt_features(xyz, ground, FeatureParams(tilt=True, tilt_tolerance=1.0, tilt_fits=1))[:, 0]
+    np.testing.assert_allclose(out, xyz[:, 2] - (coef[0] + xyz[:, :2] @ coef[1:]), atol=1e-9)
+    with pytest.raises(Exception, match="tilt_fits"):
+        FeatureParams(tilt_fits=0)

@@ -115,6 +115,8 @@ class FeatureParams:
     tilt_tolerance: float = field(default=0.08, metadata={"help": "a voxel's local ground this far off the plane is left out "
                                                                   "of the next fit (a kerb, a raised sidewalk), m",
                                                           "range": (0.005, 1.0)})
+    tilt_fits: int = field(default=3, metadata={"help": "least-squares fits of the plane, each to the voxels near the last",
+                                                "range": (1, 20)})
 
     def __post_init__(self):
         validate(self)
@@ -365,15 +367,11 @@ def track_features(xyz: np.ndarray, ground: np.ndarray, params: FeatureParams) -
     return (xyz[:, 2] - np.interp(xyz[:, 0], centres, profile))[:, None]
 
 
-#: Refits of the tilted plane, each leaving out the voxels off the last one.
-TILT_FITS = 3
-
-
 def tilt_features(xyz: np.ndarray, ground: np.ndarray, params: FeatureParams) -> np.ndarray:
     """(m, 1) height of each voxel above a plane fitted to the local ground round the sensor.
 
     The plane starts flat at the median local ground of the voxels within ``tilt_radius`` of the
-    sensor in plan; each of TILT_FITS least-squares fits then takes the voxels whose local ground
+    sensor in plan; each of ``tilt_fits`` least-squares fits then takes the voxels whose local ground
     lies within ``tilt_tolerance`` of the last plane (so a raised sidewalk or a kerb top does not
     tilt it). With fewer than 10 such voxels the plane stays flat.
 
@@ -384,7 +382,7 @@ def tilt_features(xyz: np.ndarray, ground: np.ndarray, params: FeatureParams) ->
     ground : (m,) array
         Each voxel's local ground height (its z minus its height above ground).
     params : FeatureParams
-        ``tilt_radius`` and ``tilt_tolerance``.
+        ``tilt_radius``, ``tilt_tolerance`` and ``tilt_fits``.
 
     Returns
     -------
@@ -396,7 +394,7 @@ def tilt_features(xyz: np.ndarray, ground: np.ndarray, params: FeatureParams) ->
     A = np.column_stack([np.ones(int(near.sum())), xyz[near, 0], xyz[near, 1]])
     b = ground[near]
     coef = np.array([float(np.median(b)), 0.0, 0.0])
-    for _ in range(TILT_FITS):
+    for _ in range(params.tilt_fits):
         keep = np.abs(b - A @ coef) < params.tilt_tolerance
         if keep.sum() < 10:
             break
