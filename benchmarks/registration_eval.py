@@ -26,6 +26,15 @@ tuned the post-foot control points (``pole_feet``) on 1, 2, 12, 21, 61, 64 (and 
 scored once, the defaults and ``--set pole_feet=false`` in one job: RMSE 3D 0.0724 / 0.0203 / 0.0098 /
 0.1258 / 0.0315 / 0.0244 (0.0300 without post feet) / 0.0145 / 0.0421 / 0.0505 / 0.0202 m, mean 0.0411
 (0.0417), none refused; the misses are in plan while the control points' leave-one-out stays at 0.02-0.04.
+Session 19 diagnosed on 906-915 (dev seeds from then on; their misses lie in stretches of the walk
+with no control point and no paint shared with another pass) and tried ``unsupported_prior_xy``
+there (kept, off by default); it reports on seeds 916-925, simulated for it after the simulator's
+lamp-foot fix (f307135) the same way and scored once from a frozen export of 38b06b2, the prior on
+(that tree's default) and ``--set unsupported_prior_xy=0`` (today's default) in one job. Without
+it: RMSE 3D 0.0281 / 0.0211 / 0.0249 / 0.0350 / 0.0232 / 5.33 (921: 4 of 11 control points matched
+in the wrong place, not refused) / 0.1136 / 0.0240 / refused (924: the pattern repeats) / 0.0208 m;
+over the 8 others mean 0.0363, median 0.0244, none at or under 0.02 (with it: mean 0.0369). The
+next fresh seeds are 926 and up.
 """
 from __future__ import annotations
 

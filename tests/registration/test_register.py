@@ -72,9 +72,9 @@ def test_the_fit_reports_where_its_plan_has_no_evidence(walk):
     # supported time: its correction is smaller than without that prior
     import dataclasses
 
-    free = register_scan(cloud, control, dataclasses.replace(FAST, unsupported_prior_xy=0.0), corners=observed)
+    hold = register_scan(cloud, control, dataclasses.replace(FAST, unsupported_prior_xy=0.02), corners=observed)
     knots = reg.drift.times
-    held, carried = reg.drift.coeffs[:, :2], free.drift.coeffs[:, :2]
+    held, carried = hold.drift.coeffs[:, :2], reg.drift.coeffs[:, :2]
     late = knots > a + 10
     assert np.abs(held[late]).max() < 0.8 * np.abs(carried[late]).max()
 
