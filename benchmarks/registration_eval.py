@@ -33,7 +33,7 @@ lamp-foot fix (f307135) the same way and scored once from a frozen export of 38b
 (that tree's default) and ``--set unsupported_prior_xy=0`` (today's default) in one job. Without
 it: RMSE 3D 0.0281 / 0.0211 / 0.0249 / 0.0350 / 0.0232 / 5.33 (921: 4 of 11 control points matched
 in the wrong place, not refused) / 0.1136 / 0.0240 / refused (924: the pattern repeats) / 0.0208 m;
-over the 8 others mean 0.0363, median 0.0244, none at or under 0.02 (with it: mean 0.0369). The
+over the 8 others mean 0.0364, median 0.0245, none at or under 0.02 (with it: mean 0.0369, median 0.0242). The
 next fresh seeds are 926 and up.
 """
 from __future__ import annotations
