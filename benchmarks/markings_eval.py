@@ -18,7 +18,9 @@ real dashes; 105-134 became dev seeds, the misses of 106, 107, 117, 120, 128, 12
 a ``git archive`` of dc7b345, 19 walks never run through a markings evaluation before: 135-143 (simulated in session 19 from
 the session-start tree, ca89782, default ``simulate phone``) and 906-915 (session 18's registration walks, the same default
 phone simulation, added with ``--scan``): 34 real dashes, missed 2/34 clean and 2/34 perturbed (5.9 %, 95 % CP 0.7-19.7 %,
-both on the 694 s walk 909); false patches rejected 8/8 and 236/236 (98.4-100 %).  Report next on 144 and up (about 1.75
+both on the 694 s walk 909); false patches rejected 8/8 and 236/236 (98.4-100 %).  The session-start library (ca89782) on the
+same prepared scans scores every one of the 38 scans identically (same counts, corners and summary): this session's pattern
+changes met none of their cases on these walks.  Report next on 144 and up (about 1.75
 real dashes a walk, so 25 walks or more for 40 dashes).  ``--set NAME=VALUE`` overrides a :class:`MarkingParams` field (e.g. the run
 before the fused-dash split: ``--set split_fused=false``; before the worn-dash check:
 ``--set accept_worn=false``; every threshold of the pattern check is a field, and the JSON's
