@@ -29,6 +29,11 @@ KERNEL = textwrap.dedent("""
 def _compile_one(folder: str, dtype: str, start: float) -> None:
     import numpy as np
 
+    import curbside.numba_cache
+
+    # no waiting for another process's compile of the function, so that all six compile and reach
+    # numba's save together: this test is about the save/load lock
+    curbside.numba_cache.COMPILE_WAIT_S = 0.0
     sys.path.insert(0, folder)
     import kernel_under_test
 
