@@ -153,7 +153,7 @@ def _graded_street(grade=0.03, seed=0):
 def test_height_above_the_track_follows_the_grade():
     xyz = _graded_street()
     on = FeatureParams(track=True)
-    assert feature_names(on) == feature_names(FeatureParams())[:len(feature_names(on)) - 1] + ("height_above_track",)
+    assert feature_names(on) == feature_names(FeatureParams(track=False)) + ("height_above_track",)
     feats = compute_features(xyz, None, on)
     col = {n: k for k, n in enumerate(feats.names)}
     x, y = feats.centroids[:, 0], feats.centroids[:, 1]
@@ -166,7 +166,7 @@ def test_height_above_the_track_follows_the_grade():
     assert road == pytest.approx(0.045, abs=0.03)
     assert np.median(feats.X[far_walk, col["height_above_track"]]) - road == pytest.approx(0.15, abs=0.03)
     # the other columns are those of the features without it
-    off = compute_features(xyz, None, FeatureParams())
+    off = compute_features(xyz, None, FeatureParams(track=False))
     np.testing.assert_array_equal(feats.X[:, :len(off.names)], off.X)
 
 

@@ -98,8 +98,9 @@ class FeatureParams:
                                                                           "is within this of the strip's median, m",
                                                                   "range": (0.0, 1.0)})
 
-    # off by default: not yet scored leave one sequence out (issue 14)
-    track: bool = field(default=False, metadata={"help": "add the height above the ground profile of the sensor's driving "
+    # on by default since session 19: leave one sequence out it raised road IoU 0.757 -> 0.779, sidewalk
+    # 0.481 -> 0.488 and the ten-column mean 0.544 -> 0.550 (benchmarks/real_scans.py --designs rf2_sim_track_smooth)
+    track: bool = field(default=True, metadata={"help": "add the height above the ground profile of the sensor's driving "
                                                         "strip (along x), which follows the road's grade"})
     track_half_width: float = field(default=2.0, metadata={"help": "the driving strip reaches this far either side of the "
                                                                    "sensor's x axis, m", "range": (0.2, 20.0)})
