@@ -204,7 +204,10 @@ PRESETS = {
     # confirmed one's first or last sightings. Scored once on flights 461-466 (session 19's end, boxes of
     # the same detector and options; `--uav 461..466 --detections DET --config uav-pointrcnn`, UKF): car
     # MOTA 0.582, pedestrian 0.770 (session 18's preset on the same boxes: 0.558 / 0.763; car FN 576 of
-    # 1392 truth boxes, most of them cars the detector missed). Session 18's preset (confirm 1 box >= 0.8,
+    # 1392 truth boxes, most of them cars the detector missed). Those boxes were detected at 4bb3ada,
+    # before pointrcnn's car_fit; re-detected at 1c0b227 (car_fit on, today's default) and tracked with
+    # this preset, a second look at 461-466 with the preset fixed: UKF car 0.582, pedestrian 0.770 again
+    # (car FN 569; /work/data/s19/lead/carfit, lead, session 19). Session 18's preset (confirm 1 box >= 0.8,
     # birth 0.45, 24 frames, no tentative stitch, jerk 16), on its boxes without ped_crown, scored once on
     # flights 451-456: car MOTA 0.664, pedestrian 0.708; 441-446: 0.572 / 0.781.
     "uav-pointrcnn": ({"gate_car": 4.0, "gate_pedestrian": 0.4, "min_hits": 0, "confirm_score": 0.75, "confirm_hits": 2,
