@@ -144,3 +144,30 @@ def test_pole_foot_control_points_lie_on_the_post_axis(scene):
         assert np.all(hits.instance == o["instance"])
         radius = 0.3 - hits.distance  # the same from every side: the point is on the axis
         assert np.ptp(radius) < 0.01 and 0.05 < radius.mean() < 0.13
+
+
+def test_a_lamp_seen_by_the_phone_gets_its_control_point_on_the_post(scene, scan):
+    """_control_points itself (what control_points.csv holds): a lamp whose instance the scan saw gets a
+    pole_foot point whose true position lies on the post's axis, not at the lamp's box centre (which
+    also holds the arm)."""
+    import dataclasses
+
+    from curbside.simulate.phone import _control_points
+
+    lamp = next(o for o in scene.objects if o["kind"] == "lamp")
+    cloud = scan.cloud.copy()
+    instance = np.array(cloud["instance"], copy=True)
+    instance[:5] = lamp["instance"]  # as if the phone had hit the lamp five times
+    cloud["instance"] = instance
+    seen = dataclasses.replace(scan, cloud=cloud)
+    feet = [c for c in _control_points(scene, seen, np.random.default_rng(0))
+            if c["kind"] == "pole_foot" and c["feature"] == lamp["instance"]]
+    assert len(feet) == 1
+    x, y = feet[0]["x"] - scan.origin[0], feet[0]["y"] - scan.origin[1]  # scene coordinates
+    assert np.hypot(x - lamp["box"][0], y - lamp["box"][1]) > 0.2  # not the box centre
+    ang = np.linspace(0.0, 2 * np.pi, 8, endpoint=False)
+    dirs = np.c_[np.cos(ang), np.sin(ang), np.zeros(8)]
+    z = float(scene.ground_height(np.array([x]), np.array([y]))[0]) + 0.5
+    hits = scene.raycast(np.c_[x - 0.3 * dirs[:, 0], y - 0.3 * dirs[:, 1], np.full(8, z)], dirs, max_range=1.0)
+    assert np.all(hits.instance == lamp["instance"])
+    assert np.ptp(0.3 - hits.distance) < 0.01  # the same radius from every side: on the axis
