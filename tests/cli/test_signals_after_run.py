@@ -3,6 +3,8 @@ down (the run already whole on disk) prints no traceback and does not turn the e
 import os
 import signal
 
+import pytest
+
 from curbside.cli import main as cli_main
 
 
@@ -42,3 +44,33 @@ def test_a_signal_inside_an_import_while_the_parser_is_built_is_an_interrupt(mon
     assert cli_main.main(["info", "x.laz"]) == 130
     err = capsys.readouterr().err
     assert err.strip() == "curbside: interrupted" and "Traceback" not in err
+
+
+def test_an_interrupt_raised_inside_a_weakref_callback_is_asked_again_outside_it(capsys):
+    """A signal landing in a weakref callback (the import machinery's module locks) raises there, where
+    Python only prints "Exception ignored" and goes on: the run is interrupted 50 ms later anyway, with
+    no traceback printed."""
+    import signal as signals
+    import time
+    import weakref
+
+    from curbside.cli import main as cli_main
+    from curbside.errors import Interrupted
+
+    previous = cli_main._install_signal_handlers()
+    if not previous:
+        pytest.skip("not the main thread: main() leaves signals alone there")
+
+    class Held:
+        pass
+
+    held = Held()
+    ref = weakref.ref(held, lambda _: cli_main._on_signal(signals.SIGINT, None))
+    try:
+        with pytest.raises(Interrupted):
+            del held  # the callback raises; Python reports it as unraisable
+            time.sleep(2.0)  # the interrupt asked again lands here
+    finally:
+        cli_main._restore_signal_handlers(previous)
+    assert ref() is None
+    assert "Traceback" not in capsys.readouterr().err

@@ -90,6 +90,24 @@ def _in_llvm(frame) -> bool:
     return False
 
 
+_UNRAISABLE_BEFORE: list = []  # sys.unraisablehook as it was before the run
+
+
+def _on_unraisable(unraisable) -> None:
+    """An :class:`Interrupted` raised where Python cannot raise it (a weakref callback such as the
+    import machinery's module locks) is only printed as "Exception ignored" and the run goes on: ask
+    again in 50 ms, outside it, and print nothing. Anything else goes to the hook there was."""
+    exc = unraisable.exc_value
+    if isinstance(exc, Interrupted) and _STOPPED_BY and not _FINISHED:
+        import _thread
+        import threading
+
+        _STOPPED_BY.clear()
+        threading.Timer(0.05, _thread.interrupt_main, args=(exc.signum,)).start()
+        return
+    (_UNRAISABLE_BEFORE[0] if _UNRAISABLE_BEFORE else sys.__unraisablehook__)(unraisable)
+
+
 def _install_signal_handlers() -> dict:
     """Route SIGINT and SIGTERM to :func:`_on_signal`; return the handlers they had."""
     import signal
@@ -99,6 +117,9 @@ def _install_signal_handlers() -> dict:
     _FINISHED.clear()
     if threading.current_thread() is not threading.main_thread():
         return {}  # main() called from a thread (a test harness): signals stay as they are
+    if sys.unraisablehook is not _on_unraisable:
+        _UNRAISABLE_BEFORE[:] = [sys.unraisablehook]
+        sys.unraisablehook = _on_unraisable
     return {signum: signal.signal(signum, _on_signal) for signum in (signal.SIGINT, signal.SIGTERM)}
 
 
@@ -107,6 +128,8 @@ def _restore_signal_handlers(previous: dict) -> None:
 
     for signum, handler in previous.items():
         signal.signal(signum, handler)
+    if previous and _UNRAISABLE_BEFORE:
+        sys.unraisablehook = _UNRAISABLE_BEFORE.pop()
 
 
 def _interrupted_exit(command: str) -> int:
