@@ -73,13 +73,19 @@ def _on_signal(signum, frame):
     if _in_llvm(frame):
         # Inside numba's compiler the exception would be raised in a ctypes callback, where ctypes
         # prints it as "Exception ignored" and the run goes on: ask again in 50 ms, outside it.
-        import _thread
-        import threading
-
-        threading.Timer(0.05, _thread.interrupt_main, args=(signum,)).start()
+        _ask_again(signum)
         return
     _STOPPED_BY.append(signum)
     raise Interrupted(signum)
+
+
+def _ask_again(signum: int) -> None:
+    """Deliver ``signum`` to the main thread again in 50 ms, so :func:`_on_signal` raises outside
+    the callback it could not raise from."""
+    import _thread
+    import threading
+
+    threading.Timer(0.05, _thread.interrupt_main, args=(signum,)).start()
 
 
 def _in_llvm(frame) -> bool:
@@ -99,11 +105,8 @@ def _on_unraisable(unraisable) -> None:
     again in 50 ms, outside it, and print nothing. Anything else goes to the hook there was."""
     exc = unraisable.exc_value
     if isinstance(exc, Interrupted) and _STOPPED_BY and not _FINISHED:
-        import _thread
-        import threading
-
         _STOPPED_BY.clear()
-        threading.Timer(0.05, _thread.interrupt_main, args=(exc.signum,)).start()
+        _ask_again(exc.signum)
         return
     (_UNRAISABLE_BEFORE[0] if _UNRAISABLE_BEFORE else sys.__unraisablehook__)(unraisable)
 
