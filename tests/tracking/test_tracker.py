@@ -205,6 +205,10 @@ def test_hold_gate_finds_a_track_that_stopped_unseen(name):
     held = track_frames(_walk_then_stand(), TrackerParams(**params, hold_gate=1.0), fade)
     assert len({r.track_id for r in held}) == 1
     assert [r.frame for r in held] == list(range(15)) + [35, 36, 37, 38]  # the 20-frame gap is longer than max_gap_fill
+    # the pedestrians' own hold gate: on for them alone, or off for them alone
+    alone = track_frames(_walk_then_stand(), TrackerParams(**params, hold_gate_pedestrian=1.0), fade)
+    assert len({r.track_id for r in alone}) == 1
+    assert len({r.track_id for r in track_frames(_walk_then_stand(), TrackerParams(**params, hold_gate=1.0, hold_gate_pedestrian=0.0), fade)}) == 2
     with pytest.raises(ParameterError):
         TrackerParams(hold_gate=-1.0)
 
@@ -229,6 +233,11 @@ def test_stitch_gap_joins_a_track_lost_longer_than_max_age():
     # ... unless the stitching gate grows faster than the tracker's: 2 m + 3 m/s x 1.5 s
     wide = track_frames(_blinking_car(15, offset=6.0), TrackerParams(**params, stitch_gap=20, stitch_growth=3.0))
     assert len({r.track_id for r in wide}) == 1
+    # the pedestrians' own growth leaves a car's alone
+    for ped, ids in ((3.0, 2), (0.0, 1)):
+        car = track_frames(_blinking_car(15, offset=6.0), TrackerParams(**params, stitch_gap=20, stitch_growth=3.0 - ped,
+                                                                        stitch_growth_pedestrian=ped))
+        assert len({r.track_id for r in car}) == ids
 
 
 def _car_with_a_low_score_ghost():
@@ -320,6 +329,53 @@ def test_stitch_takes_the_later_track_back_at_its_velocity():
     assert len({r.track_id for r in track_frames(frames, params)}) == 2
 
 
+def _two_walkers(height_a, height_b, aside=0.0):
+    """Walker a (``height_a`` m tall) seen in frames 0-9 walking 1.5 m/s along x, unseen for 2 s; then walker b
+    (``height_b``) seen in frames 30-39 where a would be (``aside`` m to the side)."""
+    frames = []
+    for k in range(40):
+        height = height_a if k < 10 else height_b
+        box = np.array([[0.15 * k, aside if k >= 30 else 0.0, 0.9, 0.0, 0.5, 0.5, height]])
+        seen = k < 10 or k >= 30
+        frames.append((k, box if seen else box[:0], ["Pedestrian"] if seen else [], [0.9] if seen else []))
+    return frames
+
+
+def test_stitch_size_keeps_two_walkers_of_different_heights_apart():
+    params = dict(min_hits=1, max_age=3, gate_pedestrian=1.0, stitch_gap=30, stitch_growth=0.0, max_gap_fill=0)
+    assert len({r.track_id for r in track_frames(_two_walkers(1.6, 1.9), TrackerParams(**params))}) == 1
+    # 0.3 m taller after 10 boxes each (the filters' height sigma about 0.05 m): another walker
+    sized = TrackerParams(**params, stitch_size=2.0)
+    assert len({r.track_id for r in track_frames(_two_walkers(1.6, 1.9), sized)}) == 2
+    # the same height: the same walker, stitched as before
+    assert len({r.track_id for r in track_frames(_two_walkers(1.7, 1.7), sized)}) == 1
+    # 2 m off where it would be after 2 s: stitched only with the pedestrians' gate growing by 0.75 m/s
+    assert len({r.track_id for r in track_frames(_two_walkers(1.7, 1.7, aside=2.0), sized)}) == 2
+    grown = TrackerParams(**params, stitch_size=2.0, stitch_growth_pedestrian=0.75)
+    assert len({r.track_id for r in track_frames(_two_walkers(1.7, 1.7, aside=2.0), grown)}) == 1
+    with pytest.raises(ParameterError):
+        TrackerParams(stitch_size=-0.1)
+    with pytest.raises(ParameterError):
+        TrackerParams(stitch_growth_pedestrian=-0.5)
+
+
+def test_stitch_size_tolerance_follows_the_size_variances():
+    # 0.1 m apart: within 2 sigma of the difference for variances 0.01 each (one box's), outside for 0.001 each;
+    # track 1 starts 2.1 s after track 0's end exactly where track 0, walking 1.5 m/s along x, would be
+    from curbside.tracking.stitch import TrackEnds, link_tracks
+
+    def ends(var):
+        return TrackEnds(key=np.array([0, 1]), cls=np.zeros(2, np.int64), first=np.array([0, 30]), last=np.array([9, 39]),
+                         first_xy=np.array([[0.0, 0.0], [4.5, 0.0]]), last_xy=np.array([[1.35, 0.0], [5.85, 0.0]]),
+                         last_v=np.array([[1.5, 0.0], [1.5, 0.0]]), confirmed=np.ones(2, bool),
+                         size=np.array([[0.5, 0.5, 1.7], [0.5, 0.5, 1.8]]), size_var=np.full((2, 3), var))
+
+    params = TrackerParams(stitch_gap=30, stitch_size=2.0)
+    assert link_tracks(ends(0.01), np.array([1.0]), np.array([0.0]), params) == {1: 0}
+    assert link_tracks(ends(0.001), np.array([1.0]), np.array([0.0]), params) == {}
+    assert link_tracks(ends(0.001), np.array([1.0]), np.array([0.0]), TrackerParams(stitch_gap=30)) == {1: 0}
+
+
 def test_early_velocity_window_follows_straight_window_and_frame_period():
     # a track detected in frames 0-20 whose velocity is its frame number: its velocity near its start is
     # that of its last detection within straight_window_s of its first (10 frames at 1 s and 10 Hz, 5 at 0.5 s)
@@ -331,7 +387,7 @@ def test_early_velocity_window_follows_straight_window_and_frame_period():
     args = (frame, key, np.ones(n, bool), np.zeros(n, np.int64), np.zeros((n, 7)), vel, np.ones(n, np.int64))
     for window_s, period, expect in ((1.0, 0.1, 10), (0.5, 0.1, 5), (1.0, 0.2, 5), (0.01, 0.1, 1)):
         early = TrackerParams(straight_window_s=window_s, frame_period=period).early_frames
-        assert track_ends(*args, early_frames=early).first_v[0, 0] == expect
+        assert track_ends(*args, tentative=0, early_frames=early).first_v[0, 0] == expect
 
 
 def test_still_gap_fills_a_long_gap_of_a_standing_object_unless_another_track_saw_it():

@@ -475,7 +475,10 @@ UAV_TUNING_GRID = {**TUNING_GRID, "max_age_tentative": (1, 2, 4, 8, 16, 24, 32, 
                    "gate_pedestrian": (0.3, 0.4, 0.5, 0.6, 0.8, 1.0, 1.25, 1.5, 1.75, 2.0, 2.5), "f_jerk": (0.5, 2.0, 4.0, 8.0, 16.0, 32.0, 64.0),
                    "stitch_tentative": (0, 1, 2, 4), "still_gap": (0.0, 0.25, 0.5, 0.75, 1.0),
                    "gap_clearance": (0.0, 2.0, 3.0, 5.0), "stitch_back": (False, True),
-                   "straight_gap_pedestrian": (-1.0, 0.0, 1.0, 2.0, 3.0)}
+                   "straight_gap_pedestrian": (-1.0, 0.0, 1.0, 2.0, 3.0),
+                   "hold_gate_pedestrian": (-1.0, 0.0, 0.5, 1.0, 1.5, 2.0),
+                   "stitch_growth_pedestrian": (-1.0, 0.0, 0.25, 0.5, 0.75, 1.0, 1.25, 1.5, 2.0, 3.0),
+                   "stitch_size": (0.0, 1.0, 1.5, 2.0, 2.5, 3.0, 4.0)}
 
 # The presets' own tunings, `curbside evaluate tracking --uav ... --tune-on FLIGHTS --tune-from NAME`:
 # {name: (start, grid)}, the start a flat configuration (filter fields prefixed f_), the grid a
@@ -492,12 +495,15 @@ _UAV_POINTRCNN_S17 = {"gate_car": 4.0, "gate_pedestrian": 0.8, "min_hits": 0, "c
                       "gate_growth": 2.0, "max_gap_fill": 20, "hold_gate": 0.0, "stitch_gap": 100, "high_score": 0.4,
                       "f_jerk": 8.0, "f_init_velocity": 15.0, "f_accel_time": 0.0}
 UAV_TUNINGS = {
-    "uav": (_UAV_S17, {"stitch_back": (False, True), "stitch_tentative": (0, 1, 2),
+    # (session 20: the pedestrians' own stitching growth and hold gate come before the shared ones, which then
+    # set the cars' alone; the start's -1 means the shared value)
+    "uav": (_UAV_S17, {"stitch_back": (False, True), "stitch_tentative": (0, 1, 2), "stitch_size": (0.0, 1.5, 2.0, 3.0),
                        # a still fill is guarded by gap_clearance (alone each does little or harm: tuned together)
                        "still_gap+gap_clearance": ((0.0, 0.0), (0.25, 3.0), (0.5, 2.0), (0.5, 3.0), (0.5, 5.0), (0.75, 3.0),
                                                    (1.0, 3.0)),
-                       "stitch_growth": (0.25, 0.5, 0.75), "straight_gap": (2.0, 3.0, 4.0),
-                       "straight_gap_pedestrian": (-1.0, 0.0, 1.0, 2.0), "hold_gate": (0.5, 1.0, 1.5),
+                       "stitch_growth_pedestrian": (-1.0, 0.25, 0.75, 1.0), "stitch_growth": (0.25, 0.5, 0.75),
+                       "straight_gap": (2.0, 3.0, 4.0), "straight_gap_pedestrian": (-1.0, 0.0, 1.0, 2.0),
+                       "hold_gate_pedestrian": (-1.0, 0.5, 1.5, 2.0), "hold_gate": (0.5, 1.0, 1.5),
                        "gate_pedestrian": (1.5, 2.0, 2.5)}),
     "uav-pointrcnn": (_UAV_POINTRCNN_S17, {
         "stitch_back": (False, True), "stitch_tentative": (0, 1, 2, 4), "confirm_score": (0.65, 0.7, 0.75, 0.8), "confirm_hits": (1, 2, 3),

@@ -7,8 +7,8 @@ the filters in :mod:`curbside.tracking.filters`. Per frame:
 1. predict every track to the frame time;
 2. cost matrix tracks x detections, bird's-eye centre distance (or 1 - BEV IoU), infinite across
    classes and beyond the class's gate (which widens with ``gate_growth`` while a track coasts;
-   with ``hold_gate`` a detection near where a coasting track was last seen also counts: the
-   object may have stopped while unseen); Hungarian assignment (scipy) on it; with ``high_score``,
+   with ``hold_gate``, or ``hold_gate_pedestrian`` for pedestrians, a detection near where a coasting
+   track was last seen also counts: the object may have stopped while unseen); Hungarian assignment (scipy) on it; with ``high_score``,
    the detections scoring less are matched only to the tracks the others left (ByteTrack's
    two-stage association);
 3. update the matched tracks; unmatched tracks coast (their prediction stands) and are deleted
@@ -20,7 +20,8 @@ the filters in :mod:`curbside.tracking.filters`. Per frame:
    confirmed tracks are reported, and with ``backfill`` a track's tentative frames are reported
    once it is confirmed (offline use), plus up to ``output_coast`` predicted frames after its
    last detection; with ``stitch_gap``, a track lost and found again later keeps its id
-   (:mod:`curbside.tracking.stitch`; its gate may grow at its own ``stitch_growth``). Offline, a
+   (:mod:`curbside.tracking.stitch`; its gate may grow at its own ``stitch_growth``, pedestrians' at
+   ``stitch_growth_pedestrian``, and with ``stitch_size`` the two tracks' sizes must agree). Offline, a
    track's gaps of up to ``max_gap_fill`` frames are interpolated, longer ones too with
    ``straight_gap`` where the speeds around the gap say the object went straight on.
 """
@@ -36,6 +37,7 @@ from .filters import FilterParams, make_filter
 
 PEDESTRIAN_CLASSES = ("Pedestrian", "Person_sitting", "Person")
 _FAR = 1e9
+_SIZE = np.arange(4, 7)  # length, width, height in every filter's state
 
 
 @dataclass(frozen=True)
@@ -54,6 +56,9 @@ class TrackerParams:
     hold_gate: float = field(default=0.0, metadata={"help": "a detection within this distance of where a coasting track was last seen "
                                                            "may also match it (the object stood still while unseen, whatever velocity "
                                                            "the filter extrapolates), m; 0: off", "range": (0.0, 50.0), "strict_lower": False})
+    hold_gate_pedestrian: float = field(default=-1.0, metadata={"help": "hold_gate for pedestrians (who stop and wait more often "
+                                                                       "than cars); -1: hold_gate", "range": (-1.0, 50.0),
+                                                                       "strict_lower": False})
     stitch_gap: int = field(default=0, metadata={"help": "offline: a confirmed track starting at most this many frames after another "
                                                          "of its class ended, where that one would be, takes its id (and the gap is "
                                                          "interpolated like any other); 0: off", "range": (0, 10000), "strict_lower": False})
@@ -61,6 +66,16 @@ class TrackerParams:
                                                                  "second of the gap (how far an unseen object may have walked "
                                                                  "off its course), m/s; -1: gate_growth", "range": (-1.0, 50.0),
                                                                  "strict_lower": False})
+    stitch_growth_pedestrian: float = field(default=-1.0, metadata={"help": "stitch_growth for pedestrians (a walker may turn "
+                                                                           "off its course while unseen, a car seldom); -1: "
+                                                                           "stitch_growth", "range": (-1.0, 50.0),
+                                                                           "strict_lower": False})
+    stitch_size: float = field(default=0.0, metadata={"help": "with stitch_gap: two tracks are stitched only where each of their "
+                                                              "length, width and height (at their last detections) differ by at "
+                                                              "most this many standard deviations of the difference, by the "
+                                                              "filters' size variances there (so that two walkers of different "
+                                                              "heights are not taken for one); 0: off", "range": (0.0, 100.0),
+                                                              "strict_lower": False})
     stitch_tentative: int = field(default=0, metadata={"help": "with stitch_gap: a track never confirmed, of at most this many "
                                                                "detections, may be stitched before a confirmed track's start or "
                                                                "after its end (the object's first or last sightings, too unsure to "
@@ -128,7 +143,8 @@ class TrackerParams:
             raise ParameterError(f"TrackerParams.cost = {self.cost!r}; use distance or iou")
         if self.output_coast > self.max_age:
             raise ParameterError(f"TrackerParams.output_coast = {self.output_coast} is out of range: must be <= max_age ({self.max_age})")
-        for name in ("birth_score_pedestrian", "confirm_score_pedestrian", "stitch_growth", "straight_gap_pedestrian"):
+        for name in ("birth_score_pedestrian", "confirm_score_pedestrian", "stitch_growth", "straight_gap_pedestrian",
+                     "hold_gate_pedestrian", "stitch_growth_pedestrian"):
             if -1.0 < getattr(self, name) < 0.0:
                 raise ParameterError(f"TrackerParams.{name} = {getattr(self, name)} is out of range: -1 (the other setting's value) or >= 0")
 
@@ -137,6 +153,14 @@ class TrackerParams:
         """Frames near a track's start whose last detection gives its early velocity (stitch_back):
         ``straight_window_s`` at ``frame_period``, at least 1."""
         return max(int(round(self.straight_window_s / self.frame_period)), 1)
+
+    def class_gates(self, cls: str) -> tuple[float, float, float]:
+        """(distance gate, hold gate, stitching gate growth) of class ``cls``, the pedestrians' own where set."""
+        stitch_growth = self.gate_growth if self.stitch_growth < 0 else self.stitch_growth
+        if cls in PEDESTRIAN_CLASSES:
+            return (self.gate_pedestrian, self.hold_gate if self.hold_gate_pedestrian < 0 else self.hold_gate_pedestrian,
+                    stitch_growth if self.stitch_growth_pedestrian < 0 else self.stitch_growth_pedestrian)
+        return self.gate_car, self.hold_gate, stitch_growth
 
     def class_scores(self, cls: str) -> tuple[float, float]:
         """(birth score, confirm score) of class ``cls``."""
@@ -275,6 +299,8 @@ class Tracker:
         self.key = np.zeros(0, dtype=np.int64)
         self._class_names: list[str] = []
         self._class_gate: list[float] = []
+        self._class_hold: list[float] = []
+        self._class_stitch_growth: list[float] = []
         self._class_birth: list[float] = []
         self._class_confirm: list[float] = []
         self._next_key = 0
@@ -288,7 +314,10 @@ class Tracker:
         for k, name in enumerate(names):
             if name not in self._class_names:
                 self._class_names.append(name)
-                self._class_gate.append(self.params.gate_pedestrian if name in PEDESTRIAN_CLASSES else self.params.gate_car)
+                gate, hold, stitch_growth = self.params.class_gates(name)
+                self._class_gate.append(gate)
+                self._class_hold.append(hold)
+                self._class_stitch_growth.append(stitch_growth)
                 birth, confirm = self.params.class_scores(name)
                 self._class_birth.append(birth)
                 self._class_confirm.append(confirm)
@@ -301,10 +330,12 @@ class Tracker:
             cost = np.hypot(pred[:, None, 0] - boxes[None, :, 0], pred[:, None, 1] - boxes[None, :, 1])
             # misses: frames missed in a row before this one (0 for a track updated last frame)
             gate = np.asarray(self._class_gate)[self.cls] + self.params.gate_growth * self.params.frame_period * np.maximum(self.misses, 0)
-            if self.params.hold_gate > 0:  # a second hypothesis: it stood still where it was last seen
+            hold = np.asarray(self._class_hold)[self.cls][:, None]
+            if (hold > 0).any():  # a second hypothesis: it stood still where it was last seen
                 held = np.hypot(self.last_seen[:, None, 0] - boxes[None, :, 0], self.last_seen[:, None, 1] - boxes[None, :, 1])
-                # within hold_gate it counts at the extrapolation's gate, so the extrapolation still wins ties
-                cost = np.where(held <= self.params.hold_gate, np.minimum(cost, held * gate[:, None] / self.params.hold_gate), cost)
+                # within the hold gate it counts at the extrapolation's gate, so the extrapolation still wins ties
+                near = (held <= hold) & (hold > 0)
+                cost = np.where(near, np.minimum(cost, held * gate[:, None] / np.where(hold > 0, hold, 1.0)), cost)
         else:
             from .iou import iou_bev
 
@@ -388,7 +419,8 @@ class Tracker:
         # a coasted box carries its track's mean detection score
         score = np.where(matched[report], det_score[report], self.score_sum[report] / np.maximum(self.hits[report], 1))
         self._rows.append((np.full(len(report), frame), self.key[report], self.out_id[report] >= 0, matched[report],
-                           self.cls[report], self.x[report, :7], self.filter.velocity(self.x[report]), score))
+                           self.cls[report], self.x[report, :7], self.filter.velocity(self.x[report]), score,
+                           self.P[report[:, None], _SIZE, _SIZE]))
 
     @property
     def records(self) -> list[TrackRecord]:
@@ -396,17 +428,15 @@ class Tracker:
         ones); with ``interpolate``, the missed frames inside each track too."""
         if not self._rows:
             return []
-        frame, key, confirmed, detected, cls, box, vel, score = (np.concatenate(c) for c in zip(*self._rows))
+        frame, key, confirmed, detected, cls, box, vel, score, size_var = (np.concatenate(c) for c in zip(*self._rows))
         out_id = np.array([self._id_of_key.get(int(k), -1) for k in key], dtype=np.int64)
         p = self.params
         if p.stitch_gap > 0:  # offline: a track lost and found again a few frames on keeps its id
             from .stitch import stitch
 
             names = ("frame", "key", "confirmed", "detected", "cls", "box", "vel", "score", "out_id")
-            cols = stitch(dict(zip(names, (frame, key, confirmed, detected, cls, box, vel, score, out_id))),
-                          np.asarray(self._class_gate), p.stitch_gap, p.gate_growth if p.stitch_growth < 0 else p.stitch_growth,
-                          p.frame_period, bridge=p.interpolate, tentative=p.stitch_tentative, back=p.stitch_back,
-                          early_frames=p.early_frames)
+            cols = stitch({**dict(zip(names, (frame, key, confirmed, detected, cls, box, vel, score, out_id))), "size_var": size_var},
+                          np.asarray(self._class_gate), np.asarray(self._class_stitch_growth), p)
             frame, key, confirmed, detected, cls, box, vel, score, out_id = (cols[n] for n in names)
         if p.interpolate:
             keep = self._interpolate(frame, key, confirmed, detected, cls, box, vel, out_id)
@@ -528,7 +558,8 @@ class Tracker:
         self.key = np.concatenate([self.key, keys])
         # confirmed at birth: every track with min_hits 1, else (with confirm_hits 1) those of a sure detection
         at_birth = (self.params.min_hits == 1) | (sure & (self.params.confirm_hits <= 1))
-        self._rows.append((np.full(n, frame), keys, at_birth, np.ones(n, bool), det_cls, x[:, :7], np.zeros((n, 3)), scores.copy()))
+        self._rows.append((np.full(n, frame), keys, at_birth, np.ones(n, bool), det_cls, x[:, :7], np.zeros((n, 3)), scores.copy(),
+                           P[:, _SIZE, _SIZE]))
         for k in len(self.x) - n + np.flatnonzero(at_birth):
             self.out_id[k] = self._next_id
             self._id_of_key[int(self.key[k])] = self._next_id
