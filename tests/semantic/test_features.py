@@ -227,3 +227,19 @@ def test_the_tilted_plane_is_a_least_squares_fit_of_the_near_ground():
     np.testing.assert_allclose(out, xyz[:, 2] - (coef[0] + xyz[:, :2] @ coef[1:]), atol=1e-9)
     with pytest.raises(Exception, match="tilt_fits"):
         FeatureParams(tilt_fits=0)
+
+
+def test_the_tilted_planes_fewest_voxels_is_a_feature_parameter():
+    from curbside.semantic.features import tilt_features
+
+    # 5 near voxels on a plane tilted 5 % across: too few for the default 10, so the plane stays
+    # flat at their median ground; with tilt_min_voxels 5 it is their plane
+    xyz = np.array([[1.0, -2.0, -1.0], [2.0, 0.0, -1.0], [3.0, 2.0, -1.0], [-1.0, 1.0, -1.0], [0.0, -1.0, -1.0],
+                    [30.0, 0.0, -1.0]])
+    ground = -1.7 + 0.05 * xyz[:, 1]
+    flat = tilt_features(xyz, ground, FeatureParams(tilt=True))[:, 0]
+    np.testing.assert_allclose(flat, xyz[:, 2] - np.median(ground[:5]))
+    fitted = tilt_features(xyz, ground, FeatureParams(tilt=True, tilt_min_voxels=5, tilt_tolerance=0.5))[:, 0]
+    np.testing.assert_allclose(fitted, xyz[:, 2] - ground, atol=1e-9)
+    with pytest.raises(Exception, match="tilt_min_voxels"):
+        FeatureParams(tilt_min_voxels=2)

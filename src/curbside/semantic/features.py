@@ -118,6 +118,9 @@ class FeatureParams:
                                                           "range": (0.005, 1.0)})
     tilt_fits: int = field(default=3, metadata={"help": "least-squares fits of the plane, each to the voxels near the last",
                                                 "range": (1, 20)})
+    tilt_min_voxels: int = field(default=10, metadata={"help": "fewest near voxels within tilt_tolerance of the plane a "
+                                                              "fit needs (fewer: the plane is kept as it is)",
+                                                      "range": (3, 1_000_000)})
 
     def __post_init__(self):
         validate(self)
@@ -374,7 +377,8 @@ def tilt_features(xyz: np.ndarray, ground: np.ndarray, params: FeatureParams) ->
     The plane starts flat at the median local ground of the voxels within ``tilt_radius`` of the
     sensor in plan; each of ``tilt_fits`` least-squares fits then takes the voxels whose local ground
     lies within ``tilt_tolerance`` of the last plane (so a raised sidewalk or a kerb top does not
-    tilt it). With fewer than 10 such voxels the plane stays flat.
+    tilt it). With fewer than ``tilt_min_voxels`` such voxels the plane is kept as it is (flat, if
+    the first fit has too few).
 
     Parameters
     ----------
@@ -383,7 +387,7 @@ def tilt_features(xyz: np.ndarray, ground: np.ndarray, params: FeatureParams) ->
     ground : (m,) array
         Each voxel's local ground height (its z minus its height above ground).
     params : FeatureParams
-        ``tilt_radius``, ``tilt_tolerance`` and ``tilt_fits``.
+        ``tilt_radius``, ``tilt_tolerance``, ``tilt_fits`` and ``tilt_min_voxels``.
 
     Returns
     -------
@@ -397,7 +401,7 @@ def tilt_features(xyz: np.ndarray, ground: np.ndarray, params: FeatureParams) ->
     coef = np.array([float(np.median(b)), 0.0, 0.0])
     for _ in range(params.tilt_fits):
         keep = np.abs(b - A @ coef) < params.tilt_tolerance
-        if keep.sum() < 10:
+        if keep.sum() < params.tilt_min_voxels:
             break
         coef = np.linalg.lstsq(A[keep], b[keep], rcond=None)[0]
     return (xyz[:, 2] - (coef[0] + coef[1] * xyz[:, 0] + coef[2] * xyz[:, 1]))[:, None]
