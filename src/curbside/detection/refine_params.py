@@ -104,6 +104,27 @@ class RefineInferenceParams:
     car_fit_spread: float = field(default=0.1, metadata={
         "help": "car_fit's new centre is the mean of the cheapest offsets weighted by a Gaussian of this sigma around "
                 "the refined centre, m", "range": (0.01, 3.0)})
+    # the rest of car_fit's settings were free_space's module constants until session 20 (same values, same boxes);
+    # session 19 tuned reach, inset and spread only, these were set once by hand
+    car_fit_step: float = field(default=0.05, metadata={
+        "help": "car_fit tries offsets on a grid of this step along and across the heading, m", "range": (0.005, 0.5)})
+    car_fit_slack: int = field(default=0, metadata={
+        "help": "car_fit averages the offsets whose cost (ground hits inside plus car points outside) is at most this "
+                "over the cheapest; 0: the cheapest only", "range": (0, 20), "strict_lower": False})
+    car_fit_ground_top: float = field(default=0.3, metadata={
+        "help": "for car_fit a point up to this above the ground map is a ground hit, higher an object point, m "
+                "(as the crops' object height)", "range": (0.05, 1.0)})
+    car_fit_ground_bottom: float = field(default=-0.5, metadata={
+        "help": "car_fit ignores points further than this below the ground map (noise), m", "range": (-3.0, 0.0)})
+    car_fit_ground_below: float = field(default=0.2, metadata={
+        "help": "car_fit counts a ground hit only below the box's bottom plus this, m (a bumper's lowest hits are not "
+                "ground)", "range": (0.0, 1.0), "strict_lower": False})
+    car_fit_object_reach: float = field(default=0.5, metadata={
+        "help": "car_fit takes as the car's points the object points within the refined box grown by this, m",
+        "range": (0.0, 3.0), "strict_lower": False})
+    car_fit_object_margin: float = field(default=0.1, metadata={
+        "help": "car_fit costs one per car point more than this outside the moved footprint, m", "range": (0.0, 1.0),
+        "strict_lower": False})
 
     def __post_init__(self):
         _params.validate(self)

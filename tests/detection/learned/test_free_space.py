@@ -5,6 +5,7 @@ import numpy as np
 import pytest
 
 from curbside.detection.learned.free_space import fit_cars, offset_costs
+from curbside.detection.refine_params import RefineInferenceParams
 
 GROUND = -50.0
 
@@ -42,7 +43,8 @@ def test_a_car_box_shifted_onto_the_ground_hits_moves_back_over_its_footprint(ya
     shifted[:2] += 0.6 * np.array([-s, c]) + 0.3 * np.array([c, s])  # 0.6 m across, 0.3 m along the heading
     assert _ground_inside(points, shifted, 0.1) > 0
     ped = np.array([12.0, 9.0, GROUND + 0.85, 0.45, 0.45, 1.7, 0.0])
-    out = fit_cars(np.vstack([shifted, ped]), np.array([0, 1]), points, ground, reach=1.0, inset=0.1, spread=0.1)
+    out = fit_cars(np.vstack([shifted, ped]), np.array([0, 1]), points, ground,
+                   RefineInferenceParams(car_fit=1.0, car_fit_inset=0.1, car_fit_spread=0.1))
     # off the ground hits, to the free space's edge nearest the refined centre: across, the first ground row is
     # 1.2 m from the truth's axis (0.2 m grid), so within 0.3 m of it; along, the roof line (+-1.9 m) with the
     # 0.1 m margin leaves +-0.2 m
@@ -57,17 +59,27 @@ def test_a_car_box_that_costs_nothing_stays_near_and_reach_0_is_off():
     points, ground, truth = _scene(0.3)
     # among the cheapest already: it moves toward the middle of the cheap offsets around it, by millimetres here (the
     # grid's edges are not quite symmetric about it)
-    np.testing.assert_allclose(fit_cars(truth[None], np.array([0]), points, ground, 1.0, 0.3, 0.1)[0], truth, atol=0.01)
+    np.testing.assert_allclose(fit_cars(truth[None], np.array([0]), points, ground, RefineInferenceParams())[0], truth, atol=0.01)
     moved = truth + np.array([0.0, 0.6, 0, 0, 0, 0, 0])
-    np.testing.assert_array_equal(fit_cars(moved[None], np.array([0]), points, ground, 0.0, 0.3, 0.1)[0], moved)
+    np.testing.assert_array_equal(fit_cars(moved[None], np.array([0]), points, ground, RefineInferenceParams(car_fit=0.0))[0], moved)
 
 
 def test_offset_costs_count_ground_inside_and_object_points_outside():
     # a 2 x 1 m footprint; one ground hit at u = 0.5 and one object point at u = -1.5
     offsets = np.array([-1.0, 0.0, 1.0])
-    cost = offset_costs((np.array([0.5]), np.array([0.0])), (np.array([-1.5]), np.array([0.0])), (1.0, 0.5), offsets, 0.1)
+    cost = offset_costs((np.array([0.5]), np.array([0.0])), (np.array([-1.5]), np.array([0.0])), (1.0, 0.5), offsets, 0.1, 0.1)
     # centred: the hit is inside (0.5 from the centre, 0.5 from the edge), the point 0.5 outside: 2
     # moved -1 along u: the hit is outside, the point inside: 0; moved +1: the hit inside, the point outside: 2
     np.testing.assert_array_equal(cost[:, 1], [0, 2, 2])
     # moved across by 1 m: both off the footprint's width: the hit costs nothing, the point one
     np.testing.assert_array_equal(cost[:, 0], [1, 1, 1])
+    # with a 0.6 m margin the object point 0.5 m outside the centred footprint is no longer left out
+    wide = offset_costs((np.array([0.5]), np.array([0.0])), (np.array([-1.5]), np.array([0.0])), (1.0, 0.5), offsets, 0.1, 0.6)
+    np.testing.assert_array_equal(wide[:, 1], [0, 1, 2])
+
+
+def test_a_fit_setting_out_of_range_is_refused_by_name():
+    from curbside.errors import ParameterError
+
+    with pytest.raises(ParameterError, match="car_fit_step"):
+        RefineInferenceParams(car_fit_step=0.0)

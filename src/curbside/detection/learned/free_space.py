@@ -9,30 +9,24 @@ the cars refined below IoU 0.7 held 3.8 ground hits a box 0.1 m inside their edg
 1.1.
 
 :func:`fit_cars` slides each car's footprint (size and heading as refined) over a grid of offsets
-within ``reach`` of the refined centre. An offset costs one per ground hit more than ``inset`` inside
-the footprint and one per object point of the car left outside it (more than 0.1 m); the new centre
-is the Gaussian-weighted (``spread``) mean of the cheapest offsets around the refined centre: a box
-already among the cheapest moves a little toward the middle of the cheap offsets around it, one on
-ground hits to the free space's edge nearest it. On those frames the mean beat the nearest cheapest
-offset (car R40 74.13 against 73.89, AP11 72.12 against 72.03; the refined boxes: 71.45 / 71.77). Turning the footprint as well (+-15 degrees)
-gained nothing on those frames and is not done.
+within ``car_fit`` of the refined centre. An offset costs one per ground hit more than ``inset``
+inside the footprint and one per object point of the car left outside it (more than
+``object_margin``, 0.1 m); the new centre is the Gaussian-weighted (``spread``) mean of the cheapest
+offsets around the refined centre: a box already among the cheapest moves a little toward the middle
+of the cheap offsets around it, one on ground hits to the free space's edge nearest it. On those
+frames the mean beat the nearest cheapest offset (car R40 74.13 against 73.89, AP11 72.12 against
+72.03; the refined boxes: 71.45 / 71.77). Turning the footprint as well (+-15 degrees) gained
+nothing on those frames and is not done. Every setting is a ``car_fit*`` field of
+:class:`~curbside.detection.refine_params.RefineInferenceParams`.
 """
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
 
-#: a point lower than this over the ground map is a ground hit; higher, an object point (as the crops' OBJECT_HEIGHT)
-GROUND_TOP = 0.3
-#: ground hits are taken down to this under the ground map, m (lower ones are noise)
-GROUND_BOTTOM = -0.5
-#: a ground hit counts only below the box's bottom plus this, m (a bumper's lowest hits are not ground)
-GROUND_ABOVE_BOTTOM = 0.2
-#: object points of the car: within the refined box grown by this, m, horizontally
-OBJECT_REACH = 0.5
-#: an object point more than this outside the moved footprint costs one, m
-OBJECT_MARGIN = 0.1
-#: the offset grid's step, m
-STEP = 0.05
+if TYPE_CHECKING:
+    from ..refine_params import RefineInferenceParams
 
 
 def _box_frame(xy: np.ndarray, box: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -42,7 +36,7 @@ def _box_frame(xy: np.ndarray, box: np.ndarray) -> tuple[np.ndarray, np.ndarray]
 
 
 def offset_costs(ground_uv: tuple[np.ndarray, np.ndarray], object_uv: tuple[np.ndarray, np.ndarray],
-                 half: tuple[float, float], offsets: np.ndarray, inset: float) -> np.ndarray:
+                 half: tuple[float, float], offsets: np.ndarray, inset: float, margin: float) -> np.ndarray:
     """Cost of each footprint offset: ground hits inside it and object points outside it.
 
     Parameters
@@ -56,6 +50,8 @@ def offset_costs(ground_uv: tuple[np.ndarray, np.ndarray], object_uv: tuple[np.n
         (K,) the offsets tried along each axis, m (the grid is offsets x offsets).
     inset : float
         A ground hit counts when it lies more than this inside the footprint's edges, m.
+    margin : float
+        An object point counts when it lies more than this outside the footprint's edges, m.
 
     Returns
     -------
@@ -68,11 +64,11 @@ def offset_costs(ground_uv: tuple[np.ndarray, np.ndarray], object_uv: tuple[np.n
         vv = (np.abs(v[:, None] - offsets[None]) <= half[1] + grow).astype(np.float64)
         return uu.T @ vv
 
-    return inside(*ground_uv, -inset) + (len(object_uv[0]) - inside(*object_uv, OBJECT_MARGIN))
+    return inside(*ground_uv, -inset) + (len(object_uv[0]) - inside(*object_uv, margin))
 
 
-def fit_cars(boxes: np.ndarray, labels: np.ndarray, points: np.ndarray, ground: np.ndarray, reach: float,
-             inset: float, spread: float) -> np.ndarray:
+def fit_cars(boxes: np.ndarray, labels: np.ndarray, points: np.ndarray, ground: np.ndarray,
+             params: RefineInferenceParams) -> np.ndarray:
     """The car boxes of ``boxes`` moved off the ground hits around them (module docstring).
 
     Parameters
@@ -85,12 +81,10 @@ def fit_cars(boxes: np.ndarray, labels: np.ndarray, points: np.ndarray, ground: 
         (N, >= 3) the frame's points, sensor frame.
     ground : numpy.ndarray
         (N,) the ground height under each point.
-    reach : float
-        The largest offset tried along each box axis, m; 0 returns ``boxes`` unchanged.
-    inset : float
-        A ground hit costs when more than this inside the footprint, m.
-    spread : float
-        Sigma of the Gaussian weight around the refined centre over the cheapest offsets, m.
+    params : RefineInferenceParams
+        Its ``car_fit*`` fields: ``car_fit`` the largest offset tried along each box axis, m (0 returns
+        ``boxes`` unchanged), ``car_fit_inset``, ``car_fit_spread`` (the Gaussian's sigma around the
+        refined centre), the grid's step, the cost slack and the height and margin limits.
 
     Returns
     -------
@@ -99,32 +93,37 @@ def fit_cars(boxes: np.ndarray, labels: np.ndarray, points: np.ndarray, ground: 
     """
     from scipy.spatial import cKDTree
 
+    p = params
     out = np.array(boxes, dtype=np.float64, copy=True)
     cars = np.flatnonzero(np.asarray(labels) == 0)
-    if reach <= 0 or len(cars) == 0 or len(points) == 0:
+    if p.car_fit <= 0 or len(cars) == 0 or len(points) == 0:
         return out
     height = points[:, 2] - ground
-    use = height > GROUND_BOTTOM
-    pts, is_obj = points[use, :3], height[use] > GROUND_TOP
+    use = height > p.car_fit_ground_bottom
+    pts, is_obj = points[use, :3], height[use] > p.car_fit_ground_top
     # one unbalanced tree over both kinds (the cheaper build; the same neighbours)
     tree = cKDTree(pts[:, :2], balanced_tree=False, compact_nodes=False)
-    offsets = np.arange(-reach, reach + STEP / 2, STEP)
+    offsets = np.arange(-p.car_fit, p.car_fit + p.car_fit_step / 2, p.car_fit_step)
     du, dv = np.meshgrid(offsets, offsets, indexing="ij")
     dist = du ** 2 + dv ** 2
     for k in cars:
         box = out[k]
-        radius = np.hypot(box[3], box[4]) / 2 + reach + OBJECT_REACH
+        radius = np.hypot(box[3], box[4]) / 2 + p.car_fit + p.car_fit_object_reach
         idx = np.asarray(tree.query_ball_point(box[:2], radius), dtype=np.int64)
         near, obj = pts[idx], is_obj[idx]
         bottom, top = box[2] - box[5] / 2, box[2] + box[5] / 2
-        g = near[~obj & (near[:, 2] < bottom + GROUND_ABOVE_BOTTOM)]
-        o = near[obj & (near[:, 2] > bottom + GROUND_TOP) & (near[:, 2] < top + GROUND_TOP)]
+        g = near[~obj & (near[:, 2] < bottom + p.car_fit_ground_below)]
+        # the car's points: over its bottom by as much as an object point over the ground map
+        o = near[obj & (near[:, 2] > bottom + p.car_fit_ground_top) & (near[:, 2] < top + p.car_fit_ground_top)]
         gu, gv = _box_frame(g[:, :2], box)
         ou, ov = _box_frame(o[:, :2], box)
-        mine = (np.abs(ou) <= box[3] / 2 + OBJECT_REACH) & (np.abs(ov) <= box[4] / 2 + OBJECT_REACH)
-        cost = offset_costs((gu, gv), (ou[mine], ov[mine]), (box[3] / 2, box[4] / 2), offsets, inset)
-        best = cost <= cost.min() + 0.5
-        weight = np.exp(-dist[best] / (2 * spread ** 2))
+        grow = p.car_fit_object_reach
+        mine = (np.abs(ou) <= box[3] / 2 + grow) & (np.abs(ov) <= box[4] / 2 + grow)
+        cost = offset_costs((gu, gv), (ou[mine], ov[mine]), (box[3] / 2, box[4] / 2), offsets, p.car_fit_inset,
+                            p.car_fit_object_margin)
+        # the costs are counts (exact in float64): the 0.5 only keeps the comparison off the integers
+        best = cost <= cost.min() + p.car_fit_slack + 0.5
+        weight = np.exp(-dist[best] / (2 * p.car_fit_spread ** 2))
         if weight.sum() <= 0:  # far off the refined centre only: the nearest cheapest offset
             weight = (dist[best] == dist[best].min()).astype(np.float64)
         u, v = (weight * du[best]).sum() / weight.sum(), (weight * dv[best]).sum() / weight.sum()

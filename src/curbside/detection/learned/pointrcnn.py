@@ -546,9 +546,8 @@ class PointRCNN(nn.Module):
         keep = torch.nonzero(score >= self.cfg.score_threshold).flatten()
         refined, score, lab = refined[keep], score[keep], lab[keep]
         # the fit leaves the scores alone, so only the boxes over the threshold need it (the same boxes as fitting all)
-        inf = self.inference
-        refined = torch.as_tensor(fit_cars(refined.double().numpy(), lab.numpy(), pts, ground, inf.car_fit, inf.car_fit_inset,
-                                           inf.car_fit_spread), dtype=refined.dtype)
+        refined = torch.as_tensor(fit_cars(refined.double().numpy(), lab.numpy(), pts, ground, self.inference),
+                                  dtype=refined.dtype)
         keep = nms_per_class(refined, score, lab, self.cfg.nms_iou)
         refined, score, lab = refined[keep], score[keep], lab[keep]
         return refined, self._crown_scores(refined, score, lab, pts, ground), lab
