@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from curbside.registration.core import corner_observations
-from curbside.registration.drift import _OverlapSampler, fit_drift, robust_scale, robust_weights
+from curbside.registration.drift import PlanPrior, RobustLoss, _OverlapSampler, fit_drift, robust_scale, robust_weights
 
 from . import synthetic as S
 
@@ -63,7 +63,7 @@ def _late_height_error(loss, cloud, true):
     late = t > t.max() / 2 + 1
     assert len(obs) >= 6 and corner_t.max() < t[late].min()   # no control point in the late passes
     fit = fit_drift(xyz, t, obs, corner_t, line, 0.015, 0.02, 2.0, 0.003, smoothness_xy=0.0005, max_pairs=20_000,
-                    max_rows=3000, prior_xy=1e-5, prior_yaw=1e-7, loss=loss)
+                    max_rows=3000, prior=PlanPrior(1e-5, 1e-7), robust=RobustLoss(loss))
     dz = fit.model.correct(xyz[late], t[late])[:, 2] - true[late, 2]
     return float(np.sqrt(np.mean(dz ** 2))), float(np.sqrt(np.mean((xyz[late, 2] - true[late, 2]) ** 2)))
 

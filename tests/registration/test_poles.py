@@ -49,8 +49,12 @@ def test_the_thresholds_are_registration_params():
     p = RegistrationParams()
     assert len(find_pole_feet(xyz, t, dataclasses.replace(p, pole_radius_max=0.03))) == 0  # the post is 0.04
     assert len(find_pole_feet(xyz, t, dataclasses.replace(p, pole_min_points=1000))) == 0  # it has 400 points
+    assert len(find_pole_feet(xyz, t, dataclasses.replace(p, pole_ground_points=10 ** 6))) == 0  # ground too thin
     with pytest.raises(ParameterError, match="pole_radius_min"):
         RegistrationParams(pole_radius_min=0.3)
+    # the one pair that fails, named as the options typed
+    with pytest.raises(ParameterError, match=r"^--pole-band-low 3\.0 must be below --pole-band-high 2\.0 "):
+        RegistrationParams(pole_band_low=3.0)
 
 
 def test_no_post_no_foot():

@@ -1,5 +1,7 @@
 """register_scan on a small synthetic walk with known drift: the drift is undone, residuals and
 leave-one-out residuals are reported, bad control points are refused in one line."""
+import dataclasses
+
 import numpy as np
 import pytest
 
@@ -219,3 +221,51 @@ def test_pairs_and_rigid_fit_are_settled_together():
     T, pairs, rms = refine_assignment(line, gcp, [start], 0.15, 1.0)
     assert len(pairs) == len(line) and np.all(pairs[:, 0] == pairs[:, 1])
     assert rms < 0.01 and np.allclose(T[:3, 3], truth[:3, 3], atol=0.02)
+
+
+def _sites_scan():
+    """A bare 32 m x 6 m scan (no time: one rigid fit) and the corners the markings stage found on
+    it: six dash ends (two corners 0.15 m apart each) whose plan distances all differ."""
+    x, y = np.meshgrid(np.arange(-1.0, 31.0, 0.1), np.arange(-3.0, 3.0, 0.1))
+    cloud = Cloud(np.column_stack([x.ravel(), y.ravel(), np.zeros(x.size)]))
+    sites = [(2.0, -1.5), (7.3, -1.5), (15.1, -1.5), (23.8, -1.5), (4.4, 1.5), (18.6, 1.5)]
+    corners = np.array([(sx, sy + dy, 0.0) for sx, sy in sites for dy in (-0.075, 0.075)])
+    return cloud, corners
+
+
+def _ends(*xy):
+    return np.array([(x, y + dy, 0.0) for x, y in xy for dy in (-0.075, 0.075)])
+
+
+def test_a_few_control_points_matched_in_the_wrong_place_are_refused():
+    # dev walk 921's case: of 11 control points, two dash ends' (4) lie 5.3 m along the line from two
+    # dash ends the scan shows, the other 7 on worn paint the markings stage did not accept; the right
+    # place pairs two (one dash end: no baseline to turn by), the wrong one four: refused, not
+    # registered 5.3 m off
+    cloud, corners = _sites_scan()
+    worn = [(26.0, -1.425, 0.0), (11.0, 1.575, 0.0), (28.5, 1.5, 0.0), (13.9, -1.5, 0.0), (1.0, 1.5, 0.0),
+            (17.0, -1.425, 0.0), (9.0, 1.425, 0.0)]
+    true_local = np.vstack([_ends((7.3, -1.5), (20.4, -1.5)), worn])
+    control = ControlPoints([f"g{i}" for i in range(11)], S.to_national(true_local), "EPSG:7415")
+    with pytest.raises(DataError, match=r"^only 4 of 11 control points match a marking corner or post foot of the "
+                                        r"scan \(--min-matched-share 0\.5\): the match is likely in the wrong place; "
+                                        r"check --crs and the control file"):
+        register_scan(cloud, control, FAST, corners=corners)
+    reg = register_scan(cloud, control, dataclasses.replace(FAST, min_matched_share=0.3), corners=corners)
+    assert np.linalg.norm(reg.transform[:2, 3] - S.to_national([[5.3, 0.0, 0.0]])[0, :2]) < 0.01  # what it held back
+    assert reg.stats["control_inside_scan"] == 10             # (-4.3, 1.5) falls off the scan
+    with pytest.raises(DataError, match=r"only 10 of 11 control points lie inside the scanned area under that match "
+                                        r"\(--min-inside-share 0\.95\): the match is likely in the wrong place"):
+        register_scan(cloud, control, dataclasses.replace(FAST, min_matched_share=0.3, min_inside_share=0.95),
+                      corners=corners)
+
+
+def test_a_match_in_the_right_place_with_many_control_points_on_worn_paint_is_kept():
+    # 7 of 12 on found corners (dev walks 912, 919, 922 matched 0.58 of theirs), 5 on worn paint
+    cloud, corners = _sites_scan()
+    true_local = np.vstack([_ends((2.0, -1.5), (7.3, -1.5), (15.1, -1.5)), [(4.4, 1.425, 0.0)],
+                            _ends((11.0, 1.5), (26.0, -1.5)), [(28.5, 1.5, 0.0)]])
+    control = ControlPoints([f"g{i}" for i in range(12)], S.to_national(true_local), "EPSG:7415")
+    reg = register_scan(cloud, control, FAST, corners=corners)
+    assert reg.summary()["matched"] == 7 and reg.stats["control_inside_scan"] == 12
+    assert np.abs(reg.apply(true_local[:7]) - control.xyz[:7]).max() < 1e-6

@@ -17,7 +17,7 @@ from ..errors import DataError
 from .coarse import Footprint, coarse_match, refine_assignment
 from .control import ControlPoints
 from .datum import check_in_area, national_crs
-from .drift import DriftModel, apply_corrected, corrected_corners, fit_drift
+from .drift import DriftModel, PlanPrior, RobustLoss, apply_corrected, corrected_corners, fit_drift
 from .icp import apply_transform, icp_point_to_point, rigid_fit
 from .params import RegistrationParams
 from .residuals import leave_one_out, residual_table
@@ -262,9 +262,7 @@ def register_scan(cloud, control: ControlPoints, params: RegistrationParams | No
     # the ICP pairs every corner with its nearest control point (both corners of a dash's end with
     # one point): the pairs and the rigid fit are then settled together, one-to-one
     T_rigid, pairs, _ = refine_assignment(obs, g, [coarse.transform, T0], p.coarse_tolerance, p.coarse_tolerance_z)
-    if len(pairs) < 3:
-        raise DataError(f"only {len(pairs)} of {len(control)} control points lie on a marking corner of the scan: "
-                        "registration needs at least 3 usable control points")
+    inside = _check_support(len(pairs), control, footprint.inside(apply_transform(np.linalg.inv(T_rigid), g)), p)
     gi, ci = pairs[:, 0], pairs[:, 1]
     rigid_res = apply_transform(T_rigid, obs[ci]) - g[gi]
     from .residuals import rigid_leave_one_out
@@ -272,7 +270,8 @@ def register_scan(cloud, control: ControlPoints, params: RegistrationParams | No
     rigid_loo = rigid_leave_one_out(obs[ci], g[gi])
     stats = {"corners": int(len(corners)), "corners_seen": int(keep.sum()), "pole_feet": int(len(seen) - len(corners)), "coarse_hypotheses": coarse.hypotheses,
              "corner_times": corner_t[ci].tolist(),
-             "coarse_matched": int(len(coarse.pairs)), "icp": icp_stats.to_json(), "matched": int(len(pairs))}
+             "coarse_matched": int(len(coarse.pairs)), "icp": icp_stats.to_json(), "matched": int(len(pairs)),
+             "control_inside_scan": inside}
     drift = None
     T = T_rigid
     res, loo = rigid_res, rigid_loo
@@ -313,6 +312,35 @@ def _with_pole_feet(cloud, p, observations):
     add_w[:, 0] = 1.0
     return (np.vstack([obs, feet.xyz]), np.concatenate([corner_t, feet.times]), np.concatenate([seen, feet.counts]),
             np.vstack([pass_t, add_t]), np.vstack([pass_w, add_w]))
+
+
+def _check_support(matched: int, control, inside: np.ndarray, p) -> int:
+    """Refuse a rigid fit that too few of the control points support: fewer than 3 pairs, fewer
+    than ``min_matched_share`` of the control points given paired, or fewer than
+    ``min_inside_share`` of them inside the scan's footprint under the fit (``inside``: which are);
+    returns how many are inside.
+
+    A match at the wrong place can still pair a few: dev walk 921 put 4 of its 11 control points,
+    two dash ends, on the corners of two other dash ends 5.3 m off, with 4 of the 11 outside the
+    scanned area (the right place pairs 3: the others lie on worn dashes the markings stage did not
+    accept), and nothing else told. Its leave-one-out (0.090 m) did not set it apart: dev walk 906,
+    matched in the right place, had 0.100."""
+    n, n_in = len(control), int(inside.sum())
+    if matched < 3:
+        raise DataError(f"only {matched} of {n} control points lie on a marking corner of the scan: "
+                        "registration needs at least 3 usable control points")
+    problems = []
+    if matched < p.min_matched_share * n:
+        problems.append(f"only {matched} of {n} control points match a marking corner or post foot of the scan "
+                        f"(--min-matched-share {p.min_matched_share:g})")
+    if n_in < p.min_inside_share * n:
+        problems.append(f"only {n_in} of {n} control points lie inside the scanned area under that match "
+                        f"(--min-inside-share {p.min_inside_share:g})")
+    if problems:
+        raise DataError(" and ".join(problems) + ": the match is likely in the wrong place; check --crs and the "
+                        "control file (drop control points that lie off this scan), and check with `curbside markings "
+                        "SCAN OUT.geojson` that the markings under them are accepted")
+    return n_in
 
 
 def _check_far(coarse, control, p) -> None:
@@ -356,10 +384,9 @@ def _fit_drift(cloud, p, T, corners, corner_t, gcp, anchor=None, plan_t=None, pl
                     p.knot_spacing, p.smoothness, smoothness_xy=p.smoothness_xy, iterations=p.drift_iterations, min_dt=p.min_pass_gap,
                     radius=p.overlap_radius, sigma_overlap=p.overlap_sigma, lift=_lift(cloud, idx, p.colour_lift),
                     max_flatness=p.max_flatness, anchor=anchor,
-                    sigma_anchor=p.national_sigma, seed=p.seed, plan_t=plan_t, plan_w=plan_w, loss=p.robust_loss,
-                    huber_k=p.huber_k, sigma_along=p.corner_sigma_along,
-                    smoothness_xy_choices=p.smoothness_xy_values() if p.plan_drift else None,
-                    control_k=p.control_huber_k, **_plan_options(p))
+                    sigma_anchor=p.national_sigma, seed=p.seed, plan_t=plan_t, plan_w=plan_w,
+                    robust=RobustLoss(p.robust_loss, p.huber_k, p.control_huber_k), sigma_along=p.corner_sigma_along,
+                    smoothness_xy_choices=p.smoothness_xy_values() if p.plan_drift else None, **_plan_options(p))
     res = corrected_corners(T, fit.model, corners, corner_t, plan_t, plan_w) - gcp
     loo = leave_one_out(fit, T, corners, corner_t, gcp, plan_t, plan_w)
     plan = fit.evidence.plan
@@ -388,14 +415,14 @@ def _unsupported(t, plan_times, control_times) -> list:
 def _plan_options(p) -> dict:
     """fit_drift's plan options: coarse plan knots (``plan_span_points``) unless ``plan_drift`` asks
     for plan drift on every knot."""
-    prior = {"prior_xy": p.prior_xy, "prior_yaw": float(np.radians(p.prior_yaw_deg))}
+    prior = PlanPrior(p.prior_xy, float(np.radians(p.prior_yaw_deg)))
     if p.plan_drift:
         if p.unsupported_prior_xy > 0:
-            prior["unsupported_prior"] = (p.unsupported_prior_xy, float(np.radians(p.unsupported_prior_yaw_deg)))
-        return prior
+            prior = PlanPrior(prior.xy, prior.yaw, (p.unsupported_prior_xy, float(np.radians(p.unsupported_prior_yaw_deg))))
+        return {"prior": prior}
     if p.plan_span_points == 0:
-        return {"prior_xy": 1e-5, "prior_yaw": 1e-7}    # plan held to the rigid fit
-    return {**prior, "plan_per_span": p.plan_span_points, "plan_min_span": p.plan_min_span}
+        return {"prior": PlanPrior(1e-5, 1e-7)}    # plan held to the rigid fit
+    return {"prior": prior, "plan_per_span": p.plan_span_points, "plan_min_span": p.plan_min_span}
 
 
 def fit_subsample(cloud, n_fit: int, edge_share: float, seed: int, cell: float = 0.1, contrast: float = 0.25) -> np.ndarray:

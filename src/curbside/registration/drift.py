@@ -314,6 +314,32 @@ class PlanBasis:
         return cls(S, prior, knots)
 
 
+@dataclass(frozen=True)
+class PlanPrior:
+    """1-sigma priors of the plan drift about the rigid fit (the overlap of a flat road says little
+    in plan, and the control points are few): ``xy`` (m) and ``yaw`` (rad) on every knot, and
+    ``unsupported`` (plan m, heading rad) on the knots of the stretches the fit's own evidence
+    leaves without plan support (:func:`.evidence.unsupported_spans`: no control point, no plan
+    overlap row near), applied after the fit and followed by ``refine_steps`` more steps; None:
+    ``xy`` / ``yaw`` everywhere."""
+
+    xy: float = 0.1
+    yaw: float = 0.005
+    unsupported: tuple | None = None
+
+
+@dataclass(frozen=True)
+class RobustLoss:
+    """Robust weights of a drift fit: ``loss`` for the overlap and anchor rows (:func:`robust_weights`),
+    ``huber`` with its threshold at ``huber_k`` robust scales or ``tukey`` with the shrinking
+    cut-off; ``control_k``, the control points' Huber threshold in GNSS sigmas of their plan
+    residual (0: least squares)."""
+
+    loss: str = "huber"
+    huber_k: float = 1.345
+    control_k: float = 0.0
+
+
 @dataclass
 class DriftFit:
     """Result of :func:`fit_drift`: the model, the final linear system and per-iteration statistics."""
@@ -469,11 +495,10 @@ def robust_weights(r: np.ndarray, loss: str, cut: float, huber_k: float, floor: 
 def fit_drift(xyz, t, corners, corner_t, targets, sigma_xy: float, sigma_z: float, knot_spacing: float,
               smoothness: float, smoothness_xy: float | None = None, iterations: int = 6, min_dt: float = 5.0, radius: float = 0.1,
               sigma_overlap: float = 0.01, lever: float = 10.0, max_pairs: int = 150_000, max_rows: int = 40_000, lift=None,
-              prior_xy: float = 0.1, prior_yaw: float = 0.005, max_flatness: float = 0.05, anchor=None,
-              sigma_anchor: float = 0.05, seed: int = 0, plan_per_span: int | None = None,
-              plan_min_span: float = 30.0, plan_t=None, plan_w=None, loss: str = "huber",
-              huber_k: float = 1.345, sigma_along: float | None = None, smoothness_xy_choices=None,
-              refine_steps: int = 2, control_k: float = 0.0, unsupported_prior=None) -> DriftFit:
+              prior: PlanPrior = PlanPrior(), max_flatness: float = 0.05, anchor=None, sigma_anchor: float = 0.05,
+              seed: int = 0, plan_per_span: int | None = None, plan_min_span: float = 30.0, plan_t=None, plan_w=None,
+              robust: RobustLoss = RobustLoss(), sigma_along: float | None = None, smoothness_xy_choices=None,
+              refine_steps: int = 2) -> DriftFit:
     """Fit the drift correction to control points, overlap between passes and smoothness.
 
     Parameters
@@ -504,9 +529,8 @@ def fit_drift(xyz, t, corners, corner_t, targets, sigma_xy: float, sigma_z: floa
         Ground points of a national (ALS) tile mapped into the local frame by the coarse fit: every
         scan point over it is drawn onto its plane (point-to-plane, normals from the tile),
         weighted by ``sigma_anchor`` (m), which fixes the height between control points too.
-    prior_xy, prior_yaw : float
-        1-sigma prior of the plan drift (m) and the heading drift (rad) about the rigid fit: the
-        overlap of a flat road says little in plan, and the control points are few.
+    prior : PlanPrior
+        Priors of the plan and heading drift about the rigid fit (:class:`PlanPrior`).
     plan_per_span, plan_min_span : int or None, float
         Where given, the plan drift is piecewise linear on coarse knots, each span holding this
         many control points and lasting at least ``plan_min_span`` s (:class:`PlanBasis`); with
@@ -514,22 +538,14 @@ def fit_drift(xyz, t, corners, corner_t, targets, sigma_xy: float, sigma_z: floa
     plan_t, plan_w : (K, G) arrays, optional
         Times of the passes that saw each corner and their weights (rows sum to 1): the plan of a
         corner is predicted as their weighted mean (:func:`corrected_corners`).
-    loss, huber_k : str, float
-        Robust weights of the overlap and anchor rows (:func:`robust_weights`): ``huber`` with its
-        threshold at ``huber_k`` robust scales, or ``tukey`` with the shrinking cut-off.
+    robust : RobustLoss
+        Robust weights of the overlap, anchor and control rows (:class:`RobustLoss`).
     sigma_along : float, optional
         Extra error of a corner along its marking (:func:`corner_frames`); None: isotropic weights.
     smoothness_xy_choices : sequence of float, optional
         Other plan smoothness values to try after the fit: the one with the smallest
         leave-one-time-out plan error on the control points wins (:mod:`.smoothing`), and
         ``refine_steps`` more Gauss-Newton steps are taken with it. None: ``smoothness_xy`` as given.
-    control_k : float, optional
-        Huber threshold of the control points, in GNSS sigmas of their plan residual (0: least squares).
-    unsupported_prior : (float, float), optional
-        (plan m, heading rad) 1-sigma priors about the rigid fit for the knots of the stretches the
-        fit's own evidence leaves without plan support (:func:`.evidence.unsupported_spans`: no
-        control point, no plan overlap row near), applied after the fit and followed by
-        ``refine_steps`` more steps; None: ``prior_xy`` / ``prior_yaw`` everywhere.
 
     Returns
     -------
@@ -537,16 +553,16 @@ def fit_drift(xyz, t, corners, corner_t, targets, sigma_xy: float, sigma_z: floa
     """
     t = np.asarray(t, dtype=np.float64)
     model = _zero_model(t, corner_t, knot_spacing)
-    basis, prior_xy, prior_yaw = _plan_basis(model, corner_t, plan_per_span, plan_min_span, prior_xy, prior_yaw)
+    basis, prior_xy, prior_yaw = _plan_basis(model, corner_t, plan_per_span, plan_min_span, prior.xy, prior.yaw)
     terms = _DriftTerms.build(corners, corner_t, targets, sigma_xy, sigma_z, (smoothness, smoothness_xy or smoothness),
                               lever, prior_xy, prior_yaw, basis is not None, plan_t, plan_w, anchor, sigma_anchor,
                               sigma_along)
     sampler = _OverlapSampler.build(xyz, t, lift, np.random.default_rng(seed), min_dt, radius, max_pairs,
                                     max_flatness, max_rows, sigma_overlap)
-    _set_robust(terms, sampler, loss, huber_k, control_k)
+    _set_robust(terms, sampler, robust)
     evidence, stats = _iterate(model, terms, sampler, basis, xyz, t, iterations)
-    if unsupported_prior is not None and basis is None:
-        evidence = _hold_unsupported(model, terms, sampler, evidence, xyz, t, corner_t, unsupported_prior,
+    if prior.unsupported is not None and basis is None:
+        evidence = _hold_unsupported(model, terms, sampler, evidence, xyz, t, corner_t, prior.unsupported,
                                      refine_steps, stats)
     choice = None
     if smoothness_xy_choices and basis is None and len(corner_t):
@@ -581,14 +597,13 @@ def _hold_unsupported(model, terms: "_DriftTerms", sampler: "_OverlapSampler", e
     return evidence
 
 
-def _set_robust(terms: "_DriftTerms", sampler: "_OverlapSampler", loss: str, huber_k: float, control_k: float) -> None:
-    """The robust weights of the overlap, anchor and control rows (:func:`fit_drift`'s ``loss``,
-    ``huber_k`` and ``control_k``)."""
-    if loss not in ("huber", "tukey"):
-        raise ValueError(f"unknown robust loss {loss!r}: huber or tukey")
-    terms.loss = sampler.loss = loss
-    terms.huber_k = sampler.huber_k = huber_k
-    terms.control_k = control_k
+def _set_robust(terms: "_DriftTerms", sampler: "_OverlapSampler", robust: RobustLoss) -> None:
+    """The robust weights of the overlap, anchor and control rows (:func:`fit_drift`'s ``robust``)."""
+    if robust.loss not in ("huber", "tukey"):
+        raise ValueError(f"unknown robust loss {robust.loss!r}: huber or tukey")
+    terms.loss = sampler.loss = robust.loss
+    terms.huber_k = sampler.huber_k = robust.huber_k
+    terms.control_k = robust.control_k
 
 
 def _zero_model(t, corner_t, knot_spacing: float) -> DriftModel:

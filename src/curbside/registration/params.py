@@ -11,6 +11,11 @@ from .. import params as _params
 from ..errors import ParameterError
 
 
+# (lower, upper) field pairs whose lower bound must sit below the upper one
+_ORDERED_PAIRS = (("pole_radius_min", "pole_radius_max"), ("pole_ground_inner", "pole_ground_outer"),
+                  ("pole_band_low", "pole_band_high"))
+
+
 @dataclass(frozen=True)
 class RegistrationParams:
     """Marking corners to GNSS, RANSAC + ICP, drift fitted in time (seed paper 002, section 3.5)."""
@@ -21,6 +26,8 @@ class RegistrationParams:
     ransac_iterations: int = field(default=2000, metadata={"help": "control-point pairs drawn at most by the coarse RANSAC", "range": (1, 10_000_000)})
     icp_distance: float = field(default=0.6, metadata={"help": "correspondence distance of the corner-to-control-point ICP, m", "range": (0, 10.0)})
     far_distance: float = field(default=0.5, metadata={"help": "median plan residual after the coarse fit above which the control points are called off-site (wrong CRS), m", "range": (0, 100.0)})
+    min_matched_share: float = field(default=0.5, metadata={"help": "least share of the control points given that the rigid fit must pair with a marking corner or post foot, else the match is refused as likely in the wrong place (0: off). Chosen on dev walks 1, 2, 12, 21, 61, 64, 906-925: those matched in the right place paired 0.58-1.0 of theirs (912: 34 of 58, 919: 10 of 17, 922: 21 of 36), walk 921 4 of 11 at a place 5.3 m off", "range": (0, 1.0), "strict_lower": False})
+    min_inside_share: float = field(default=0.8, metadata={"help": "least share of the control points given that the rigid fit must put inside the scan's plan footprint (they were measured on what the phone walked past), else the match is refused as likely in the wrong place (0: off). Chosen on the same dev walks: every one matched in the right place put all its control points inside, walk 921 7 of 11", "range": (0, 1.0), "strict_lower": False})
     gnss_sigma_xy: float = field(default=0.015, metadata={"help": "horizontal error of the control points (1 sigma), m (0.0227, the GNSS error and the extracted corners' 0.017 m RMS together, was worse on simulated seeds 1, 2, 21: RMSE 3D 0.0189 / 0.0131 / 0.0380 -> 0.0200 / 0.0154 / 0.0456 m)", "range": (0, 1.0)})
     gnss_sigma_z: float = field(default=0.02, metadata={"help": "vertical error of the control points (1 sigma), m", "range": (0, 1.0)})
     corner_sigma_along: float = field(default=0.0, metadata={"help": "extra error of an extracted corner along its marking (the dash end; across it the edge is sharp), added to the GNSS error there (1 sigma), m; 0 (default): isotropic (simulated seeds 1, 2, 21, RMSE 3D: 0 -> 0.0189 / 0.0131 / 0.0380 m, 0.02 -> 0.0193 / 0.0149 / 0.0400 m, 0.04 worse still on 1 and 2)", "range": (0, 1.0), "strict_lower": False})
@@ -41,6 +48,8 @@ class RegistrationParams:
     pole_radius_max: float = field(default=0.2, metadata={"help": "largest fitted post radius kept (larger: a wall corner, a trunk), m", "range": (0, 10.0)})
     pole_ground_inner: float = field(default=0.03, metadata={"help": "the foot's height is the median ground from this far outside the fitted post, m", "range": (0, 10.0), "strict_lower": False})
     pole_ground_outer: float = field(default=0.25, metadata={"help": "to this far outside it (a kerb half a metre off is not the foot's ground), m", "range": (0, 10.0)})
+    pole_ground_slack: float = field(default=0.03, metadata={"help": "the foot's ground points lie at most this far above the post's lowest point kept (higher: the post's own lowest hits), m", "range": (0, 10.0), "strict_lower": False})
+    pole_ground_points: int = field(default=5, metadata={"help": "fewest ground points about a post that give its foot a height", "range": (1, 1_000_000)})
     drift: bool = field(default=True, metadata={"help": "fit the IMU drift in time (needs gps_time); --no-drift: one rigid transform"})
     knot_spacing: float = field(default=2.0, metadata={"help": "seconds between the knots of the drift correction", "range": (0, 3600.0)})
     smoothness: float = field(default=0.003, metadata={"help": "expected second difference of the drift between knots (1 sigma), m", "range": (0, 10.0)})
@@ -70,10 +79,10 @@ class RegistrationParams:
     def __post_init__(self):
         _params.validate(self)
         self.smoothness_xy_values()
-        if self.pole_radius_min >= self.pole_radius_max or self.pole_ground_inner >= self.pole_ground_outer or self.pole_band_low >= self.pole_band_high:
-            raise ParameterError("RegistrationParams: pole_radius_min, pole_ground_inner and pole_band_low must each be below "
-                                 f"pole_radius_max, pole_ground_outer and pole_band_high (got {self.pole_radius_min}/{self.pole_radius_max}, "
-                                 f"{self.pole_ground_inner}/{self.pole_ground_outer}, {self.pole_band_low}/{self.pole_band_high})")
+        for low, high in _ORDERED_PAIRS:
+            if getattr(self, low) >= getattr(self, high):
+                raise ParameterError(f"--{low.replace('_', '-')} {getattr(self, low)} must be below --{high.replace('_', '-')} "
+                                     f"{getattr(self, high)} (RegistrationParams.{low} < {high})")
         if self.robust_loss not in ("huber", "tukey"):
             raise ParameterError(f"RegistrationParams.robust_loss = {self.robust_loss!r}: must be huber or tukey")
 

@@ -144,6 +144,8 @@ def _foot(xyz, t, centre, near, p):
         if len(ring) < p.pole_ring_points or len(post) < p.pole_min_points:
             continue
         zr = xyz[near[ring], 2]
+        # the ring's lower half is its ground: the median splits the road from what stands on it
+        # (kerb, grass, the post's own hits); not a parameter, pole_band_low is the margin above it
         ground = float(np.median(zr[zr < np.quantile(zr, 0.5)]))
         post = post[(xyz[near[post], 2] > ground + p.pole_band_low) & (xyz[near[post], 2] < ground + p.pole_band_high)]
         if len(post) >= p.pole_min_points and (best is None or len(post) > best[2]):
@@ -157,8 +159,8 @@ def _foot(xyz, t, centre, near, p):
     # the foot's height from the ground right about the post (a kerb half a metre off is not its ground)
     dc = np.hypot(xyz[near[g], 0] - c[0], xyz[near[g], 1] - c[1])
     zr = xyz[near[g], 2][(dc > r + p.pole_ground_inner) & (dc < r + p.pole_ground_outer)]
-    zr = zr[zr < xyz[near[post], 2].min() + 0.03]  # ground, not the post's lowest hits
-    if len(zr) < 5:
+    zr = zr[zr < xyz[near[post], 2].min() + p.pole_ground_slack]  # ground, not the post's lowest hits
+    if len(zr) < p.pole_ground_points:
         return None
     return np.array([c[0], c[1], float(np.median(zr))]), float(np.median(t[near[post]])), n, r
 
