@@ -153,3 +153,26 @@ def test_street_scan_is_georeferenced_and_labelled():
     # thinned to about one point per 5 cm voxel
     key = np.floor((cloud.xyz - cloud.xyz.min(axis=0)) / 0.05).astype(np.int64)
     assert len(np.unique(key, axis=0)) >= 0.95 * len(cloud)
+
+
+def test_the_car_drives_the_carriageway_past_a_parking_lane():
+    from curbside.simulate.params import DriveParams
+
+    street = StreetParams(parking_lane_width=2.2, road_width=6.5, max_grade=0.0, curve_fraction=0.0, junctions_per_km=0.0,
+                          sidewalk_sides="both", curb_height=0.12, parked_per_100m=10.0, pedestrians_per_100m=0.0,
+                          cones_per_100m=0.0, moving_cars_per_100m=0.0, walkers_per_100m=0.0)
+    scene = generate_street(21, 160.0, street)
+    # the right traffic lane's middle, not the parking lane's; the parked cars in the lane are passed, not swerved round
+    car = simulate_ride(scene, 3, DriveParams(ideal=True, noisy_poses=False), n_frames=20)
+    np.testing.assert_allclose(car.offsets, -3.25 / 2, atol=1e-9)
+    bike = simulate_ride(scene, 3, RideParams(ideal=True, noisy_poses=False, position="edge"), n_frames=2)
+    np.testing.assert_allclose(bike.offsets, -(3.25 - 0.8), atol=1e-9)
+    frame = bike.world_frame(1)
+    _, d = scene.station(frame.x, frame.y)
+    ground = frame["instance"] == 0
+    lane = ground & (np.abs(d) > 3.3) & (np.abs(d) < 5.4)
+    assert lane.sum() > 100
+    assert np.all(frame["classification"][lane] == classes.GROUND)
+    carriage = ground & (np.abs(d) < 3.2) & (frame["classification"] != classes.ROAD_MARKING)
+    assert carriage.sum() > 100 and np.all(frame["classification"][carriage] == classes.ROAD)
+

@@ -112,3 +112,45 @@ def test_markings_follow_dutch_dash_pattern():
     edges = [m for m in scene.markings if m["kind"] == "edge"]
     assert edges and all(math.isclose(m["d1"] - m["d0"], 0.15) for m in edges)
     assert all(np.asarray(m["corners"]).shape == (4, 2) for m in scene.markings)
+
+
+PARKING = dict(FLAT, road_width=6.5, parked_per_100m=10.0, pedestrians_per_100m=0.0, cones_per_100m=0.0)
+
+
+@pytest.fixture(scope="module")
+def parking_street():
+    return generate_street(21, 120.0, StreetParams(parking_lane_width=2.2, **PARKING))
+
+
+def test_a_parking_lane_is_other_ground_at_road_height_behind_the_carriageway(parking_street):
+    scene = parking_street
+    assert scene.carriage_half_width == pytest.approx(3.25)
+    assert scene.half_width == pytest.approx(3.25 + 2.2)
+    s = np.full(7, 60.0)
+    d = np.array([-3.0, -3.5, -5.3, -5.6, 3.0, 3.5, 5.3])
+    # the crown's 2 % runs on over the parking lane: no step at the carriageway's edge, the kerb beyond it
+    np.testing.assert_allclose(scene._profile(s, d)[1], [-0.06, -0.07, -0.106, -0.109 + 0.15 + 0.015 * 0.15,
+                                                         -0.06, -0.07, -0.106], atol=1e-9)
+    assert scene.surface_class(s, d).tolist() == [classes.ROAD, classes.GROUND, classes.GROUND, classes.SIDEWALK,
+                                                  classes.ROAD, classes.GROUND, classes.GROUND]
+    xy = scene.to_world(s, d)
+    assert scene.ground_class(xy[:, 0], xy[:, 1]).tolist() == scene.surface_class(s, d).tolist()
+    # rays straight down: the labels of the hits are those classes
+    origins = np.column_stack([xy, scene.surface_height(s, d) + 5.0])
+    hits = scene.raycast(origins, np.tile([0.0, 0.0, -1.0], (7, 1)), max_range=10.0)
+    on_ground = hits.instance == 0
+    assert on_ground.sum() >= 5
+    assert hits.classification[on_ground].tolist() == scene.surface_class(s, d)[on_ground].tolist()
+    # most parked cars stand in the lanes, along the kerbs
+    _, dd = scene.station(*np.array([[o["cx"], o["cy"]] for o in scene.objects_truth() if o["kind"] in ("car", "van")]).T)
+    assert len(dd) >= 5
+    assert np.mean((np.abs(dd) > 3.25) & (np.abs(dd) < 5.45)) >= 0.8
+    assert scene.to_json()["params"]["parking_lane_width"] == 2.2
+
+
+def test_a_street_without_a_parking_lane_keeps_its_scene_json():
+    scene = generate_street(11, 60.0, StreetParams(**FLAT))
+    assert scene.parking_width == 0.0 and scene.carriage_half_width == scene.half_width == 4.0
+    assert "parking_lane_width" not in scene.to_json()["params"]  # scene.json as before the field
+    with pytest.raises(ParameterError, match="parking_lane_width"):
+        StreetParams(parking_lane_width=0.2)

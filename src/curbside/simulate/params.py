@@ -88,6 +88,10 @@ class StreetParams:
     bushes_per_100m: float = declare(None, "bushes and hedges per 100 m", (0.0, 100.0), (3.0, 10.0))
     poles_per_100m: float = declare(None, "lamp posts and sign poles per 100 m", (0.0, 100.0), (3.0, 8.0))
     parked_per_100m: float = declare(None, "parked cars and vans per 100 m", (0.0, 100.0), (1.0, 8.0))
+    # not drawn: unset, a street has none (the default streets stay as they were)
+    parking_lane_width: float = declare(None, "parking lane along each kerb, at road height, labelled other ground "
+                                              "(SemanticKITTI's parking) and taking most parked cars, m (unset: none)",
+                                        (1.0, 5.0))
     pedestrians_per_100m: float = declare(None, "standing pedestrians per 100 m", (0.0, 100.0), (2.0, 8.0))
     cones_per_100m: float = declare(None, "traffic cones per 100 m", (0.0, 100.0), (0.5, 5.0))
     moving_cars_per_100m: float = declare(None, "moving cars per 100 m", (0.0, 20.0), (0.3, 1.2))

@@ -412,10 +412,11 @@ def simulate_ride(scene: Scene, seed: int, params: RideParams | None = None, n_f
     if len(times) == 0:
         raise ParameterError("the ride has no frames; give a longer street or n_frames")
     half = scene.half_width
+    carriage = half - scene.parking_width  # a parking lane is not driven (it is 0 m on most streets)
     if position == "edge":
-        lane = -(half - p.edge_distance)
+        lane = -(carriage - p.edge_distance)
     else:
-        lane = -half / 2
+        lane = -carriage / 2
     wobble = 0.0 if p.ideal else 1.0
     wander = p.lateral_wander * wobble * (0.7 * np.sin(2 * math.pi * times / rng.uniform(8, 20) + ph[2])
                                           + 0.3 * np.sin(2 * math.pi * times / rng.uniform(3, 6) + ph[3]))
@@ -474,6 +475,8 @@ def _avoid_obstacles(scene: Scene, stations, offsets, half, approach: float = 3.
     s_o, d_o = scene.station(centres[:, 0], centres[:, 1])
     reach = np.array([max(o["box"][3], o["box"][4]) / 2 for o in obstacles])
     on_road = np.abs(d_o) - reach < half
+    if scene.parking_width > 0:  # what stands in a parking lane is passed, not swerved round
+        on_road &= np.abs(d_o) < scene.carriage_half_width
     target = offsets.copy()
     hard = offsets.copy()  # the clearance kept in full within 3 m of an obstacle
     for s, d, r in zip(s_o[on_road], d_o[on_road], reach[on_road]):

@@ -7,7 +7,9 @@ reproducible street. Geometry:
 * the **ground** is a height field along the centerline: at station ``s`` and lateral offset ``d``
   (left positive) the height is the centerline height plus the cross-section profile: road with a
   2 % crown crossfall, then per side a sidewalk behind a vertical curb step, a smooth ramp
-  (driveway / curb ramp, no step), a grass verge, or a junction mouth, then terrain;
+  (driveway / curb ramp, no step), a grass verge, or a junction mouth, then terrain; where
+  ``StreetParams.parking_lane_width`` is given, that much of the road's asphalt along each kerb is
+  a parking lane (labelled other ground, as SemanticKITTI labels parking) with most parked cars on it;
 * **objects** are analytic primitives (oriented boxes, vertical cylinders, ellipsoids): buildings,
   walls and fences, trees (trunk + crown), bushes and hedges, poles (lamps, signs), parked cars and
   vans (body box + rounded cabin), standing pedestrians, traffic cones;
@@ -170,6 +172,8 @@ class Scene:
         self.seed = int(seed)
         self.length = float(length)
         self.params = params
+        # StreetParams.parking_lane_width: the outer metres of the road's asphalt on each side, up to the kerb
+        self.parking_width = float(getattr(params, "parking_lane_width", None) or 0.0)
         self.crs = CRS
         self.origin = np.zeros(3)  # coordinates are already RD New
         self._cl = centerline  # (M, 8) x y z s tx ty len grade
@@ -351,7 +355,8 @@ class Scene:
         -------
         (N,) uint8 array
         """
-        return self._profile(s, d)[2].astype(np.uint8)
+        s, _, c = self._profile(s, d)
+        return self._label_parking(s, np.broadcast_to(np.asarray(d, dtype=np.float64), s.shape), c).astype(np.uint8)
 
     def _ground(self, x, y):
         x = np.ascontiguousarray(np.atleast_1d(np.asarray(x, dtype=np.float64)).ravel())
@@ -390,7 +395,29 @@ class Scene:
         -------
         (N,) uint8 array
         """
-        return self._ground(x, y)[1].astype(np.uint8)
+        _, cls, s, d = self._ground(x, y)
+        return self._label_parking(s, d, cls).astype(np.uint8)
+
+    def _label_parking(self, s, d, cls):
+        """``cls`` with the road of the parking lanes (StreetParams.parking_lane_width) as other ground:
+        between the carriageway's edge and the kerb, outside junction mouths; unchanged without them."""
+        if self.parking_width <= 0:
+            return cls
+        s, a = np.asarray(s, dtype=np.float64), np.abs(np.asarray(d, dtype=np.float64))
+        lane = (np.asarray(cls) == classes.ROAD) & (a > self.carriage_half_width) & (a <= self.half_width)
+        if not lane.any():
+            return cls
+        idx = np.flatnonzero(lane)
+        side = np.where(np.asarray(d, dtype=np.float64)[idx] > 0.0, 0, 1)
+        kind = np.empty(len(idx))
+        for k in (0, 1):
+            on = side == k
+            n = int(self._nsec[k])
+            j = np.clip(np.searchsorted(self._sec_s[k, :n], s[idx[on]], side="right") - 1, 0, n - 1)
+            kind[on] = self._sec_v[k, j, 0]
+        out = np.array(cls, copy=True)
+        out[idx[kind != rc.JUNCTION]] = classes.GROUND
+        return out
 
     def _hints(self, xy):
         xy = np.asarray(xy, dtype=np.float64).reshape(-1, 2)
@@ -428,8 +455,13 @@ class Scene:
 
     @property
     def half_width(self) -> float:
-        """Half the road's width, m."""
+        """Half the road's width up to the kerb (the carriageway and a parking lane, where there is one), m."""
         return float(self._sc[rc.SC_HALF_WIDTH])
+
+    @property
+    def carriage_half_width(self) -> float:
+        """Half the carriageway's width (the road without its parking lanes), m."""
+        return self.half_width - self.parking_width
 
     # -- primitives at a time ------------------------------------------------------------------
     def _agent_states(self, time: float) -> np.ndarray:
@@ -551,6 +583,10 @@ class Scene:
                           pf_k, pi_k, grid_meta, cell_start, cell_items, cell_zlo, cell_zhi, pcol_k, MATERIAL_RGB,
                           out_t, out_cls, out_inst, out_mat, out_prim, out_mark, out_normal, out_point, out_color)
         hit = out_t < np.inf
+        if self.parking_width > 0:
+            road = np.flatnonzero(hit & (out_cls == classes.ROAD))
+            s_r, d_r = self.station(out_point[road, 0], out_point[road, 1])
+            out_cls[road] = self._label_parking(s_r, d_r, out_cls[road])
         marking = out_mark
         if len(self._mk_ids):
             has = np.flatnonzero(out_mark >= 0)
@@ -613,7 +649,8 @@ class Scene:
         kinds: dict[str, int] = {}
         for o in self.objects:
             kinds[o["kind"]] = kinds.get(o["kind"], 0) + 1
-        return {"length_m": self.length, "road_width_m": 2 * self.half_width, "objects": len(self.objects),
+        parking = {"parking_lane_width_m": self.parking_width} if self.parking_width else {}
+        return {"length_m": self.length, "road_width_m": 2 * self.carriage_half_width, **parking, "objects": len(self.objects),
                 "primitives": int(self._pf.shape[0]), "agents": len(self.agents),
                 "markings": sum(1 for m in self.markings if m["present"] and m["is_marking"]), "object_kinds": kinds}
 
@@ -621,7 +658,7 @@ class Scene:
         """The scene as a JSON-ready dict (``scene.json``): seed, CRS, parameters, centerline, objects, markings."""
         return {
             "seed": self.seed, "length": self.length, "crs": self.crs, "origin": self.origin.tolist(),
-            "params": dataclasses.asdict(self.params),
+            "params": _params_json(self.params),
             "centerline": np.round(self._cl[:: max(1, len(self._cl) // 2000), [0, 1, 2, 3]], 4).tolist(),
             "sections": {side: self.sections[k] for k, side in enumerate(("left", "right"))},
             "objects": self.objects_truth(),
@@ -630,6 +667,15 @@ class Scene:
                         "height": a.height} for a in self.agents],
             "materials": [{"id": k, "name": m[0], "reflectance": m[1], "rgb": list(m[2])} for k, m in enumerate(MATERIALS)],
         }
+
+
+def _params_json(params) -> dict:
+    """The street parameters of scene.json; an unset parking lane is left out (so scene.json of a
+    street without one is what it was before the field existed)."""
+    out = dataclasses.asdict(params)
+    if out.get("parking_lane_width") is None:
+        out.pop("parking_lane_width", None)
+    return out
 
 
 def _plan_radius(pf: np.ndarray) -> np.ndarray:
@@ -684,7 +730,8 @@ class _Generator:
         self.rng = rng
         self.length = length
         self.p = p
-        self.half = p.road_width / 2
+        self.carriage = p.road_width / 2  # the carriageway's half width: the markings and the traffic keep to it
+        self.half = self.carriage + (p.parking_lane_width or 0.0)  # out to the kerb
         self.next_instance = 1
         self.objects: list[dict] = []
         self.occupied: dict[tuple[int, int], list[tuple[float, float, float]]] = {}
@@ -793,7 +840,7 @@ class _Generator:
     # -- markings -------------------------------------------------------------------------------
     def markings(self, scene: Scene):
         """The painted markings (and white non-marking patches) of ``scene``: dicts with their world corners."""
-        rng, p, L, half = self.rng, self.p, self.length, self.half
+        rng, p, L, half = self.rng, self.p, self.length, self.carriage
         marks = []
 
         def add(kind, s0, s1, d0, d1, is_marking=True, present=True):
@@ -974,7 +1021,8 @@ class _Generator:
             self._pole(scene, s, sign, a, lamp=rng.uniform() < 0.55)
 
     def _place_parked(self, scene: Scene) -> None:
-        """Parked vehicles: on the road where it is wide, else on the verge or a parking strip."""
+        """Parked vehicles: in the parking lanes where the street has them (StreetParams.parking_lane_width),
+        else on the road where it is wide, on the verge or a parking strip."""
         rng, p, L, half = self.rng, self.p, self.length, self.half
         for _ in range(rng.poisson(p.parked_per_100m * L / 100.0)):
             sign = rng.choice([-1.0, 1.0])
@@ -985,7 +1033,9 @@ class _Generator:
             length, width, height = ((rng.uniform(4.8, 6.0), rng.uniform(1.9, 2.1), rng.uniform(1.9, 2.5)) if van else
                                      (rng.uniform(3.8, 4.8), rng.uniform(1.7, 1.9), rng.uniform(1.4, 1.6)))
             sec = self._side_layout(s, sign)
-            if p.road_width >= 7.0 and rng.uniform() < 0.7:
+            if p.parking_lane_width is not None and rng.uniform() < 0.9:
+                a = half - width / 2 - rng.uniform(0.1, 0.3)  # in the parking lane, along the kerb
+            elif p.road_width >= 7.0 and rng.uniform() < 0.7:
                 a = half - width / 2 - rng.uniform(0.15, 0.35)  # on the road, along the edge
             elif sec["kind"] == rc.VERGE:
                 a = half + width / 2 + rng.uniform(0.3, 1.0)  # on the verge
@@ -1189,7 +1239,7 @@ class _Generator:
         agents = []
         n_cars = rng.poisson(p.moving_cars_per_100m * L / 100.0)
         if n_cars:
-            lane = np.full(n_cars, max(half / 2, 1.2))
+            lane = np.full(n_cars, max(self.carriage / 2, 1.2))
             s = rng.uniform(0.0, L, n_cars)
             direction = rng.choice([-1.0, 1.0], n_cars)
             v = rng.uniform(5.0, 15.0, n_cars)
