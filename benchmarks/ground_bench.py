@@ -4,12 +4,18 @@ with OpenMP) on the same inputs, in one run:
 * a VLP-16-like street frame (16 rings x 1800 azimuths, about 28k points, exact truth);
 * an airborne tile of about 1 M points (synthetic terrain, buildings, trees; exact truth);
 * with ``--isprs``: the five ISPRS reference samples in ../shared/data/isprs with one
-  parameter set for all (curbside CSF, the CSF package, curbside SMRF).
+  parameter set for all (curbside CSF, the CSF package, curbside SMRF);
+* with ``--tiled N``: the airborne SMRF default through the tile engine on N x N copies of the AHN tile
+  (benchmarks/scale_bench.py's mosaic), run by this tree and by ``--against REV`` (an export of that
+  commit, the old code) in one run, each in its own process, with plain SMRF (scale_bench's slope 0.1,
+  no refinement, no segment test) through the same engine beside them: M points per CPU-second of every
+  process, the ratio new / old, peak RSS, and whether old and new label every point the same.
 
 Prints both times, the ratio, the label agreement and the ISPRS errors (type I, II, total).
 numba kernels are compiled (and warmed) before timing.  Run:
 
     python benchmarks/ground_bench.py [--isprs] [--tile-size 500] [--repeat 20]
+    OMP_NUM_THREADS=1 nice -n 10 python benchmarks/ground_bench.py --tiled 21 --against REV --work DIR --skip-frames
 """
 from __future__ import annotations
 
@@ -203,6 +209,115 @@ def isprs(csf_params: CSFParams, csf_airborne: CSFParams, smrf_params: SMRFParam
           + "  (CSF paper: 4.39 %, tuned per sample)")
 
 
+TILED_CHILD = r"""
+import json, resource, sys, time
+from pathlib import Path
+from curbside.ground import AIRBORNE_PARAMS, SMRFParams
+from curbside.pipeline import GroundStage, index_inputs
+from curbside.pipeline.run import run_tiled
+from curbside.cli.ground import _first_file_xyz, measured_once
+from curbside.ground.smrf import simple_morphological_filter
+import numpy as np
+
+folder, out, which, tile, workers = sys.argv[1], Path(sys.argv[2]), sys.argv[3], float(sys.argv[4]), int(sys.argv[5])
+first = index_inputs([folder]).files[0]
+xyz = _first_file_xyz(first)
+if which == "default":
+    params, words = measured_once(AIRBORNE_PARAMS["smrf"], xyz)
+else:
+    params, words = SMRFParams(slope=0.1), "plain"
+simple_morphological_filter(xyz, params)  # the kernels compiled before the clock starts
+cpu0 = time.process_time()
+report = run_tiled([folder], GroundStage("smrf", params), out, tile, None, workers, None)
+own = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+peaks = sorted(report.worker_peaks.values(), reverse=True)[:workers]
+cpu = report.process_cpu_seconds or report.cpu_seconds
+print(json.dumps({"points": report.points, "tiles": report.tiles, "buffer": report.buffer, "process_cpu_s": cpu,
+                  "job_cpu_s": report.cpu_seconds, "mib": own + sum(peaks) / 2 ** 20, "failed": len(report.failed),
+                  "words": words}))
+"""
+
+
+def _export(rev: str, folder: Path) -> Path:
+    """``rev`` of this repository's src/ exported into ``folder`` (git archive); returns its src path."""
+    import subprocess
+
+    repo = Path(__file__).resolve().parents[1]
+    folder.mkdir(parents=True, exist_ok=True)
+    archive = subprocess.run(["git", "-C", str(repo), "archive", rev, "src"], check=True, capture_output=True).stdout
+    subprocess.run(["tar", "-x", "-C", str(folder)], input=archive, check=True)
+    return folder / "src"
+
+
+def _tiled_child(src: Path, folder: Path, out: Path, which: str, tile: float, workers: int) -> dict:
+    """One tiled run in a fresh process importing curbside from ``src``; its JSON line as a dict."""
+    import json
+    import shutil
+    import subprocess
+
+    shutil.rmtree(out.with_name(out.name + ".tiles"), ignore_errors=True)
+    out.unlink(missing_ok=True)
+    env = {**os.environ, "PYTHONPATH": str(src)}
+    done = subprocess.run([sys.executable, "-c", TILED_CHILD, str(folder), str(out), which, str(tile), str(workers)],
+                          env=env, check=True, capture_output=True, text=True)
+    return json.loads(done.stdout.strip().splitlines()[-1])
+
+
+def _classes_by_position(path: Path) -> np.ndarray:
+    """The classes of a merged LAZ ordered by the points' integer coordinates (tiles may be merged in any order)."""
+    import laspy
+
+    las = laspy.read(path)
+    keys = (np.asarray(las.Z), np.asarray(las.Y), np.asarray(las.X))
+    if "gps_time" in las.point_format.dimension_names:  # points at one place: the pulse's time orders them
+        keys = (np.asarray(las.gps_time),) + keys
+    order = np.lexsort(keys)
+    return np.asarray(las.classification)[order]
+
+
+def tiled_default(n: int, against: str, work: Path, tile: float, workers: int, runs=("old", "new", "plain")) -> None:
+    """The airborne default tiled, old (``against``) and new (this tree) in one run, with plain SMRF beside them.
+
+    Parameters
+    ----------
+    n : int
+        The mosaic is n x n copies of the AHN tile (43,536 points each).
+    against : str
+        The git revision whose code is the old default.
+    work : pathlib.Path
+        Scratch folder (the mosaic, the export, the outputs).
+    tile : float
+        Tile side, m.
+    workers : int
+        Local worker processes.
+    runs : tuple of str
+        Which of "old", "new" and "plain" to run (the comparisons need their runs).
+    """
+    sys.path.insert(0, str(Path(__file__).resolve().parent))
+    from scale_bench import AHN_TILE, replicate
+
+    folder = replicate(AHN_TILE, work / f"mosaic_{n}", n)[0].parent
+    new_src = Path(__file__).resolve().parents[1] / "src"
+    old_src = _export(against, work / f"export_{against}") if "old" in runs else None
+    wanted, runs = runs, {}
+    for name, src, which in (("old", old_src, "default"), ("new", new_src, "default"), ("plain", new_src, "plain")):
+        if name not in wanted:
+            continue
+        runs[name] = _tiled_child(src, folder, work / f"{name}.laz", which, tile, workers)
+        r = runs[name]
+        print(f"  {name:5s} ({which}, {src}): {r['points']:,} points, {r['tiles']} tiles of {tile:g} m + {r['buffer']:g} m "
+              f"buffer, {workers} workers: {r['process_cpu_s']:.1f} CPU s of every process = "
+              f"{r['points'] / r['process_cpu_s'] / 1e6:.3f} M points per CPU-second; driver + workers peak "
+              f"{r['mib']:.0f} MiB; failed {r['failed']}", flush=True)
+    if not {"old", "new", "plain"} <= set(runs):
+        return
+    same = np.array_equal(_classes_by_position(work / "old.laz"), _classes_by_position(work / "new.laz"))
+    print(f"  airborne default: {runs['old']['words']}")
+    print(f"  new / old speed {runs['old']['process_cpu_s'] / runs['new']['process_cpu_s']:.2f} x; plain SMRF / new "
+          f"{runs['new']['process_cpu_s'] / runs['plain']['process_cpu_s']:.2f} x; old and new labels "
+          f"{'identical on every point' if same else 'DIFFER'} (load average {os.getloadavg()[0]:.1f})")
+
+
 def main(argv=None) -> int:
     """Run the benchmark (frames, an airborne tile, with --isprs the samples).
 
@@ -220,8 +335,20 @@ def main(argv=None) -> int:
     parser.add_argument("--repeat", type=int, default=20, help="timed runs of the frame (median)")
     parser.add_argument("--tile-size", type=float, default=500.0, help="side of the airborne tile, m (4 points/m^2)")
     parser.add_argument("--isprs", action="store_true", help="also score the ISPRS samples")
+    parser.add_argument("--tiled", type=int, metavar="N", help="also run the airborne SMRF default tiled on N x N AHN "
+                                                               "copies, this tree against --against")
+    parser.add_argument("--against", default="HEAD", help="--tiled: the git revision of the old code (default HEAD)")
+    parser.add_argument("--work", type=Path, default=Path("ground_bench_work"), help="--tiled: scratch folder")
+    parser.add_argument("--tile", type=float, default=512.0, help="--tiled: tile side, m")
+    parser.add_argument("--workers", type=int, default=2, help="--tiled: worker processes")
+    parser.add_argument("--runs", default="old,new,plain", help="--tiled: which runs (old, new, plain)")
+    parser.add_argument("--skip-frames", action="store_true", help="skip the CSF frame and airborne-tile comparisons")
     args = parser.parse_args(argv)
     print(f"machine: {platform.processor() or platform.machine()}, {os.cpu_count()} CPUs, python {platform.python_version()}")
+    if args.tiled:
+        tiled_default(args.tiled, args.against, args.work, args.tile, args.workers, tuple(args.runs.split(",")))
+    if args.skip_frames:
+        return 0
     xyz, truth, _ = synthetic_street_frame(0)
     compare("synthetic VLP-16 street canyon frame, paper defaults", xyz, truth, CSFParams(), args.repeat)
     compare("synthetic VLP-16 street canyon frame, street-frame preset", xyz, truth, STREET_FRAME_PARAMS["csf"],

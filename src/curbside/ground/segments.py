@@ -77,11 +77,44 @@ def point_spacing(xyz: np.ndarray) -> float:
     float
         The spacing, m; 1.0 for fewer than two points or no two points apart.
     """
+    return spacing_of(nearest_distances(xyz))
+
+
+def nearest_distances(xyz: np.ndarray) -> np.ndarray:
+    """Each point's plan distance to its nearest other point (m; empty for fewer than two points).
+
+    Parameters
+    ----------
+    xyz : (N, 3) array
+        Points (only x and y are used).
+
+    Returns
+    -------
+    (N,) float array
+        The distances.
+    """
     from scipy.spatial import cKDTree
 
     if len(xyz) < 2:
+        return np.zeros(0)
+    return cKDTree(xyz[:, :2]).query(xyz[:, :2], k=2)[0][:, 1]
+
+
+def spacing_of(dist: np.ndarray) -> float:
+    """:func:`point_spacing` from the nearest distances: their median, that of the positive ones where it is 0.
+
+    Parameters
+    ----------
+    dist : (M,) array
+        Nearest-neighbour plan distances, m.
+
+    Returns
+    -------
+    float
+        The spacing, m; 1.0 without distances or none positive.
+    """
+    if not len(dist):
         return 1.0
-    dist = cKDTree(xyz[:, :2]).query(xyz[:, :2], k=2)[0][:, 1]
     spacing = float(np.median(dist))
     # duplicated plan positions (several returns of one pulse) would give 0: take the positive ones then
     return spacing if spacing > 0 else float(np.median(dist[dist > 0])) if (dist > 0).any() else 1.0
@@ -186,18 +219,6 @@ def terrain_segments(xyz: np.ndarray, ground: np.ndarray, steep_ground: np.ndarr
     return out
 
 
-def _within_reach(xy: np.ndarray, targets: np.ndarray, reach: float) -> np.ndarray:
-    """Which of ``xy`` may lie within ``reach`` of a target: those in a cell of side ``reach`` next to or
-    holding a target's cell (a superset: every point within ``reach`` of a target is among them)."""
-    lo = np.minimum(xy.min(axis=0), targets.min(axis=0))
-    cells = np.floor((targets - lo) / reach).astype(np.int64) + 1  # + 1: the ring below stays >= 0
-    width = int(max(cells[:, 1].max(), np.floor((xy[:, 1].max() - lo[1]) / reach) + 1)) + 2
-    ring = np.array([(dx, dy) for dx in (-1, 0, 1) for dy in (-1, 0, 1)])
-    near = np.unique(((cells[:, None, 0] + ring[None, :, 0]) * width + cells[:, None, 1] + ring[None, :, 1]).ravel())
-    own = np.floor((xy - lo) / reach).astype(np.int64) + 1
-    return np.isin(own[:, 0] * width + own[:, 1], near)
-
-
 def segment_gradients(xyz: np.ndarray, ground: np.ndarray, steep_ground: np.ndarray, link: float, edge: float,
                       spacing: float = 0.0, block: float = 0.0, origin=(0.0, 0.0), search: float = 0.0):
     """The candidate points (``steep_ground & ~ground``) and, per candidate, its segment's gradient
@@ -230,7 +251,7 @@ def segment_gradients(xyz: np.ndarray, ground: np.ndarray, steep_ground: np.ndar
     gradients : (m,) float array
         Each candidate's segment gradient (rise over run; NaN for a segment without ground in reach).
     """
-    from scipy.spatial import cKDTree
+    from .neighbours import PlanNeighbours
 
     candidates = np.flatnonzero(steep_ground & ~ground)
     if not len(candidates) or not ground.any():
@@ -239,13 +260,11 @@ def segment_gradients(xyz: np.ndarray, ground: np.ndarray, steep_ground: np.ndar
     labels = _segments(xyz[candidates, :2], link * spacing, block, origin)
     n_segments = int(labels.max()) + 1
     base = np.flatnonzero(ground)
-    if search > 0:  # only ground within reach of a candidate can answer: a small tree, not the tile's ground
-        base = base[_within_reach(xyz[base, :2], xyz[candidates, :2], search)]
-        if not len(base):
-            return candidates, np.full(len(candidates), np.nan)
-    run, nearest = cKDTree(xyz[base, :2]).query(xyz[candidates, :2], k=1,
-                                                distance_upper_bound=search if search > 0 else np.inf)
-    found = np.isfinite(run)
+    nearest = PlanNeighbours(xyz[base, :2]).query(xyz[candidates, :2], 1)[:, 0]
+    step = xyz[candidates, :2] - xyz[base[nearest], :2]
+    squared = step[:, 0] * step[:, 0] + step[:, 1] * step[:, 1]
+    found = squared < search * search if search > 0 else np.ones(len(candidates), dtype=bool)
+    run = np.where(found, np.sqrt(squared), np.inf)
     rise = np.full(len(candidates), np.nan)
     rise[found] = xyz[candidates[found], 2] - xyz[base[nearest[found]], 2]
     slope = rise / np.maximum(run, MIN_RUN)

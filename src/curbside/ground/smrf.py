@@ -28,7 +28,8 @@ Photogrammetry and Remote Sensing 77, 21-30): the strongest of curbside's filter
    leave-one-out (benchmarks/ground_loo.py --steepness): 3.71 % (slope alone) -> 3.96 % (absolute
    slope with the segment test) -> 3.15 % (the slope factor with it) -> 3.08 % (the same, the
    segment test bounded for tiles).  Tiled runs refuse it; the CLI
-   measures the first file and gives every tile that slope (and that point spacing).
+   measures them once on the mosaic (one file whole; several: a sample of files spread over it, pooled)
+   and gives every tile that slope (and that point spacing).
 
 Defaults are the paper's recommended single parameter set (as in PDAL's ``filters.smrf``).
 """
@@ -304,6 +305,25 @@ def measured_spacing(xyz: np.ndarray) -> float:
     return float(f"{point_spacing(xyz):.4g}")
 
 
+def rounded_spacing(distances: np.ndarray) -> float:
+    """:func:`measured_spacing` from nearest-neighbour distances (:func:`curbside.ground.segments.nearest_distances`,
+    several clouds' pooled): their median, the positive ones where it is 0, to 4 significant digits.
+
+    Parameters
+    ----------
+    distances : (M,) array
+        Plan distances to the nearest point, m.
+
+    Returns
+    -------
+    float
+        The spacing, m (1.0 without distances).
+    """
+    from .segments import spacing_of
+
+    return float(f"{spacing_of(distances):.4g}")
+
+
 def _terrain_step(xyz, mask, surface, known, need, lo, params: SMRFParams, crs, corner):
     """Step 6 (``terrain_slope``): the same filter at the steeper slope, its extra ground kept where the
     segment test (:mod:`curbside.ground.segments`) calls it terrain; the DTM redrawn with the cells those
@@ -477,23 +497,46 @@ def terrain_steepness(xyz: np.ndarray, params: SMRFParams | None = None) -> floa
     float
         The median DTM slope (ISPRS samples 0.045-0.35, the AHN tile in ../shared/data 0.025).
     """
+    return float(np.median(steepness_cells(xyz, params)))
+
+
+def steepness_cells(xyz: np.ndarray, params: SMRFParams | None = None) -> np.ndarray:
+    """The slope of every cell of the DTM :func:`terrain_steepness` takes the median of (so that several
+    clouds, a mosaic's files, pool their cells into one median).
+
+    Parameters
+    ----------
+    xyz : (N, 3) array
+        Points, m.
+    params : SMRFParams, optional
+        As :func:`terrain_steepness`.
+
+    Returns
+    -------
+    (cells,) float array
+        The DTM's slope (rise over run) per cell.
+    """
     params = params or SMRFParams()
     surface, known, lo = minimum_surface(coordinates(xyz, "SMRF"), params)
     need = _largest_slopes(surface, params.cell, params.window)
-    return _steepness(surface, known, need, lo, params.cell, params.steepness_slope)
+    return _steepness_grid(surface, known, need, lo, params.cell, params.steepness_slope).ravel()
+
+
+def _steepness_grid(surface, known, need, lo, cell: float, slope: float) -> np.ndarray:
+    _, slope_grid = provisional_dtm(surface, known, ~known | (need > slope), lo, cell)
+    return slope_grid.heights
 
 
 def _steepness(surface, known, need, lo, cell: float, slope: float) -> float:
     """terrain_steepness from SMRF's minimum surface and opening slopes (a run's own, reused)."""
-    _, slope_grid = provisional_dtm(surface, known, ~known | (need > slope), lo, cell)
-    return float(np.median(slope_grid.heights))
+    return float(np.median(_steepness_grid(surface, known, need, lo, cell, slope)))
 
 
 def with_measured_slope(params: SMRFParams, steepness: float) -> SMRFParams:
     """``params`` with ``slope_steepness`` applied: the slope ``slope_steepness * steepness`` to 4
     significant digits (at least ``min_measured_slope``), ``slope_steepness`` 0, and the terrain-segment test off (terrain_slope 0)
     where the terrain slope is not steeper than that slope (a steep tile); the result repeats the run
-    as plain settings (a tiled run gives every tile the slope measured on the first file).
+    as plain settings (a tiled run gives every tile the slope measured once on the mosaic).
 
     Parameters
     ----------
@@ -726,8 +769,8 @@ def _plane_keep(xyz, ground, rows, idx, threshold, scalar, keep):
 def refine_ground(xyz: np.ndarray, mask: np.ndarray, neighbours: int, threshold: float, scalar: float,
                   chunk: int = 200_000, only: np.ndarray | None = None) -> np.ndarray:
     """Step 5: drop ground points more than ``threshold + scalar * plane slope`` above the least-squares
-    plane through their ``neighbours`` nearest ground points in plan (the point itself left out).
-    Points are only removed, never added.
+    plane through their ``neighbours`` nearest ground points in plan (the point itself left out; found on a
+    grid, :class:`curbside.ground.neighbours.PlanNeighbours`).  Points are only removed, never added.
 
     Parameters
     ----------
@@ -751,22 +794,22 @@ def refine_ground(xyz: np.ndarray, mask: np.ndarray, neighbours: int, threshold:
         ``mask`` with the dropped points False (a new array; ``mask`` itself as given when there
         are too few ground points to fit planes).
     """
-    from scipy.spatial import cKDTree
+    from .neighbours import PlanNeighbours
 
     ground = np.flatnonzero(mask)
     if len(ground) <= neighbours + 3:
         return mask
     xyz = np.ascontiguousarray(xyz, dtype=np.float64)
-    # the tree holds the ground's plan coordinates only (a copy of the ground's x, y, z beside it cost 24
+    # the grid holds the ground's plan coordinates only (a copy of the ground's x, y, z beside it cost 24
     # bytes a ground point: about 100 MiB of a worker's peak on a 512 m AHN tile)
-    tree = cKDTree(xyz[ground, :2])
+    grid = PlanNeighbours(xyz[ground, :2])
     keep = np.ones(len(ground), dtype=bool)
     tested = np.arange(len(ground)) if only is None else np.flatnonzero(only[ground])
     for start in range(0, len(tested), chunk):
         rows = tested[start:start + chunk]
-        _, idx = tree.query(xyz[ground[rows], :2], k=neighbours + 1)
+        idx = grid.query(xyz[ground[rows], :2], neighbours + 1)
         # the fits in one pass per point: no (chunk, k, 3) temporaries (a third of the peak memory of a tile)
-        _plane_keep(xyz, ground, rows, np.ascontiguousarray(idx), float(threshold), float(scalar), keep)
+        _plane_keep(xyz, ground, rows, idx, float(threshold), float(scalar), keep)
     out = mask.copy()
     out[ground[~keep]] = False
     return out
