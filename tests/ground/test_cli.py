@@ -199,3 +199,14 @@ def test_text_output_states_the_method_and_every_parameter_and_they_repeat_the_r
     assert spelled[0].endswith("--smrf-terrain-block 256 --smrf-terrain-search 16")
     assert main(["ground", str(src), str(again), *spelled[0].split()[1:], "-q"]) == 0
     assert np.array_equal(curbside.read(again)["classification"], curbside.read(auto)["classification"])
+
+
+def test_a_street_frame_named_for_points_far_from_the_origin_is_refused(scene_files, tmp_path, capsys):
+    """--data-kind street_frame on points 500 km from (0, 0): the street-frame settings need the sensor at the
+    origin, so one line says where the origin lies and how to go on, exit 2, nothing written."""
+    src, _, _ = scene_files
+    out = tmp_path / "o.laz"
+    assert main(["ground", str(src), str(out), "--data-kind", "street_frame"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.count("\n") == 0 and "--data-kind street_frame names a frame from a sensor at (0, 0, 0)" in err
+    assert "from these points" in err and "leave --data-kind out" in err and not out.exists()

@@ -310,20 +310,45 @@ def test_a_slope_and_a_slope_steepness_given_together_are_refused(mosaic, tmp_pa
 
 
 def test_the_slope_from_the_measured_steepness_is_measured_once_for_every_tile(mosaic, tmp_path, capsys):
-    """--smrf-slope-steepness on a tiled run: the first file's steepness gives one slope for every tile, which
-    the summary states; the tiles then equal the untiled run of that slope."""
-    from curbside.ground.smrf import terrain_steepness
-
-    import re
+    """--smrf-slope-steepness on a tiled run: one slope for every tile, from the median slope over the DTM cells of
+    every sheet (6 sheets of 64 m: all of them, each whole), which the summary states; the tiles then equal the
+    untiled run of that slope."""
+    from curbside.ground.smrf import steepness_cells
 
     sheets, whole, _ = mosaic
     out, plain = tmp_path / "t.laz", tmp_path / "plain.laz"
     assert main(["ground", str(sheets), str(out), "--method", "smrf", "--smrf-slope-steepness", "0.5", "--tile", "64",
                  "--json"]) == 0
     summary = json.loads(capsys.readouterr().out)
-    first = re.search(r"measured on (\S+) for every tile", summary["why"]).group(1)
-    expected = float(f"{0.5 * terrain_steepness(curbside.read(first).xyz):.4g}")
+    cells = np.concatenate([steepness_cells(curbside.read(p).xyz) for p in sorted(sheets.glob("*.laz"))])
+    expected = float(f"{0.5 * np.median(cells):.4g}")
     assert summary["params"]["slope"] == expected and summary["params"]["slope_steepness"] == 0.0
     assert f"slope {expected:.4g} = 0.5 x the measured terrain steepness" in summary["why"]
+    assert "measured on 6 of the 6 files spread over the mosaic" in summary["why"]
     assert main(["ground", str(whole), str(plain), "--method", "smrf", "--smrf-slope", f"{expected:g}", "-q"]) == 0
     assert np.array_equal(by_key(curbside.read(out)), by_key(curbside.read(plain)))
+
+
+def test_a_mosaic_of_flat_and_steep_files_is_measured_on_both(tmp_path, capsys):
+    """Two files of different relief (a flat one, then one climbing 0.3 m a metre): the airborne default tiled measures
+    the slope and the point spacing on both, pooled (the median over both files' DTM cells and points), not on the
+    first file alone, and says on which files."""
+    from curbside.ground.segments import nearest_distances
+    from curbside.ground.smrf import rounded_spacing, steepness_cells
+
+    flat = terrain(n_per_m2=0.5, size=(128.0, 128.0), seed=1)
+    steep = terrain(n_per_m2=1.0, size=(128.0, 128.0), seed=2, origin=(120_128.0, 485_000.0))
+    steep.xyz[:, 2] += 0.3 * (steep.xyz[:, 0] - 120_128.0)
+    folder = tmp_path / "mosaic"
+    folder.mkdir()
+    paths = [curbside.write(flat, folder / "a_flat.laz"), curbside.write(steep, folder / "b_steep.laz")]
+    assert main(["ground", str(folder), str(tmp_path / "t.laz"), "--preset", "airborne", "--tile", "256",
+                 "--json"]) == 0
+    summary = json.loads(capsys.readouterr().out)
+    clouds = [curbside.read(p).xyz for p in paths]
+    cells = [steepness_cells(xyz) for xyz in clouds]
+    pooled = float(f"{0.3536 * np.median(np.concatenate(cells)):.4g}")
+    first_only = float(f"{0.3536 * np.median(cells[0]):.4g}")
+    assert summary["params"]["slope"] == pooled and pooled > 1.5 * first_only  # 0.0453 against 0.0231
+    assert summary["params"]["terrain_spacing"] == rounded_spacing(np.concatenate([nearest_distances(x) for x in clouds]))
+    assert "measured on 2 of the 2 files spread over the mosaic (a_flat.laz, b_steep.laz;" in summary["why"]

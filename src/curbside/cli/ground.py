@@ -14,7 +14,8 @@ tiles with the stage's declared buffer, bounded memory, a local pool or Dask, re
 merged LAS/LAZ (``.copc.laz``: COPC) or, for a folder, one file per tile.  SMRF and CSF declare their
 buffer and run tiled; the other methods have no declared reach and run untiled only.  What SMRF's
 airborne settings measure on the cloud (the slope from the terrain steepness, the terrain-segment
-test's point spacing) a tiled run measures once, on the first file, and gives every tile; the
+test's point spacing) a tiled run measures once and gives every tile: one file whole, as its untiled run
+does; several, on up to 16 files spread over the mosaic (each on its central 256 m), pooled; the
 segment test links points only within blocks of ``terrain_block`` m (tiles are whole blocks) and
 searches ground within ``terrain_search`` m (in the buffer), so a tiled run of one file gives the
 untiled run's labels.  Both paths print the method, why, and every parameter as the options that
@@ -286,6 +287,8 @@ def pick(args, cloud):
     from ..ground import choose_method
 
     kind = resolve(cloud, args.data_kind)
+    if args.data_kind == "street_frame":
+        check_sensor_at_origin(cloud)
     method, params, why = choose_method(kind)
     implied = implied_method(args)
     if implied:
@@ -306,6 +309,26 @@ def pick(args, cloud):
                                  "give --method")
         params = method_params(args, method, why)
     return method, params, f"{why} ({kind.summary()})"
+
+
+def check_sensor_at_origin(cloud) -> None:
+    """DataKindError in one line where ``--data-kind street_frame`` is given for points whose sensor is plainly not at
+    (0, 0, 0): the footprint lies more than datakind.MAX_ORIGIN_GAP m from it (a frame moved by its pose, a tile in
+    national coordinates).  The street-frame settings were chosen on frames around their sensor.
+
+    Parameters
+    ----------
+    cloud : Cloud or (N, 3) array
+        The points.
+    """
+    from ..datakind import MAX_ORIGIN_GAP, STREET_FRAME, DataKindError, describe
+
+    measured = describe(cloud)
+    gap = measured.measures.get("origin_to_footprint_m", 0.0)
+    if measured.kind != STREET_FRAME and gap > MAX_ORIGIN_GAP:
+        raise DataKindError(f"--data-kind street_frame names a frame from a sensor at (0, 0, 0), but (0, 0) lies "
+                            f"{gap:.0f} m from these points ({measured.words}): give the frame in its sensor's "
+                            "coordinates (before a pose moved it), or leave --data-kind out to measure what it is")
 
 
 def run(args) -> int:
@@ -641,14 +664,130 @@ def _pick_tiled(args, catalog):
         raise ParameterError(f"--method {method} has no declared buffer, so it cannot run tile by tile; use --method "
                              f"{' or '.join(TILED_METHODS)}, or run one file untiled (no --tile/--workers/--scheduler)")
     if method == "smrf" and (params.slope_steepness or (params.terrain_slope and not params.terrain_spacing)):
-        # one slope and one point spacing for every tile (a tile's own would differ from its neighbour's): the first file's
-        params, words = measured_once(params, _first_file_xyz(first) if xyz is None else xyz)
-        why = f"{why}; {words}, measured on {first.path} for every tile"
+        # one slope and one point spacing for every tile (a tile's own would differ from its neighbour's)
+        params, words = measured_on_catalog(params, catalog, xyz)
+        why = f"{why}; {words}"
     if method == "smrf" and params.terrain_slope:
         from ..pipeline.stages import check_segment_blocks
 
         check_segment_blocks(params)  # unbounded (--smrf-terrain-block 0 ...): one line before anything is read
     return method, params, why
+
+
+#: A mosaic's slope and point spacing (what SMRF's airborne settings measure) come from at most MEASURE_FILES of its
+#: files spread over its extent (the file nearest the centre of each cell of a 4 x 4 grid over the mosaic's bounds),
+#: each on its central MEASURE_WINDOW m square (a smaller file whole), pooled: the median slope over all their DTM
+#: cells and the median nearest distance over their points (every k-th kept, at most MEASURE_DISTANCES a file), the
+#: medians an untiled run of the merged cloud takes, on a bounded sample of every part of it.  One file is measured
+#: whole, as its untiled run measures it, so that one file tiled gives the untiled labels.  Set by design (a
+#: bounded cost: 16 windows of 256 m, about 1 M points each at AHN's density), not tuned.
+MEASURE_FILES = 16
+MEASURE_WINDOW = 256.0
+MEASURE_DISTANCES = 200_000
+
+
+def measured_on_catalog(params, catalog, first_xyz=None):
+    """SMRF's settings with what it measures made plain (:func:`measured_once`), measured on the catalogue: its
+    one file whole, or a sample of its files (MEASURE_FILES, MEASURE_WINDOW) pooled.
+
+    Parameters
+    ----------
+    params : SMRFParams
+        The settings asked for.
+    catalog : pipeline.index.Catalog
+        The indexed inputs.
+    first_xyz : (N, 3) array, optional
+        The first file's points, where already read.
+
+    Returns
+    -------
+    (SMRFParams, str)
+        The settings every tile runs, and what was measured on which files, in words.
+    """
+    from pathlib import Path
+
+    import numpy as np
+
+    from ..ground.segments import nearest_distances
+    from ..ground.smrf import rounded_spacing, steepness_cells, with_measured_slope
+
+    files = catalog.files
+    if len(files) == 1:
+        params, words = measured_once(params, _first_file_xyz(files[0]) if first_xyz is None else first_xyz)
+        return params, f"{words}, measured on {files[0].path} for every tile"
+    chosen = spread_files(catalog, MEASURE_FILES)
+    cells, distances, points = [], [], 0
+    for f in chosen:
+        xyz = _window_xyz(f, MEASURE_WINDOW)
+        points += len(xyz)
+        if params.slope_steepness and len(xyz) >= 3:
+            cells.append(steepness_cells(xyz, params))
+        if params.terrain_slope and not params.terrain_spacing:
+            d = nearest_distances(xyz)
+            distances.append(d[::max(1, -(-len(d) // MEASURE_DISTANCES))])
+    words = []
+    if params.slope_steepness:
+        steepness = float(np.median(np.concatenate(cells))) if cells else 0.0
+        measured = with_measured_slope(params, steepness)
+        words.append(measured_slope_words(params, measured, steepness))
+        params = measured
+    if params.terrain_slope and not params.terrain_spacing:
+        params = dataclasses.replace(params, terrain_spacing=rounded_spacing(np.concatenate(distances)))
+        words.append(f"point spacing {params.terrain_spacing:g} m (the terrain-segment test's unit)")
+    names = ", ".join(Path(f.path).name for f in chosen[:4]) + (", ..." if len(chosen) > 4 else "")
+    return params, (f"{'; '.join(words)}, measured on {len(chosen)} of the {len(files)} files spread over the mosaic "
+                    f"({names}; {points:,} points, each file's central {MEASURE_WINDOW:g} m at most) for every tile")
+
+
+def spread_files(catalog, count: int) -> list:
+    """At most ``count`` files spread over the catalogue: per cell of a square grid of about ``count`` cells over
+    its bounds, the file whose footprint centre is nearest the cell's centre (each file once, in catalogue order).
+
+    Parameters
+    ----------
+    catalog : pipeline.index.Catalog
+        The indexed inputs.
+    count : int
+        The most files taken (all of them where there are no more).
+
+    Returns
+    -------
+    list of InputFile
+        The files chosen.
+    """
+    import numpy as np
+
+    files = catalog.files
+    if len(files) <= count:
+        return list(files)
+    side = max(int(np.floor(np.sqrt(count))), 1)
+    x0, y0, x1, y1 = catalog.bounds
+    centres = np.array([((f.footprint[0] + f.footprint[2]) / 2, (f.footprint[1] + f.footprint[3]) / 2) for f in files])
+    steps = (np.arange(side) + 0.5) / side
+    targets = np.array([(x0 + (x1 - x0) * a, y0 + (y1 - y0) * b) for a in steps for b in steps])
+    nearest = {int(np.argmin(np.hypot(*(centres - t).T))) for t in targets}
+    return [files[k] for k in sorted(nearest)]
+
+
+def _window_xyz(f, window: float):
+    """The points of input file ``f`` in the ``window`` m square at its footprint's centre (the whole file where it
+    is no larger), read in chunks (only x, y, z kept)."""
+    import numpy as np
+
+    from ..io import iter_chunks
+    from ..params import check_memory
+
+    x0, y0, x1, y1 = f.footprint
+    cx, cy, half = (x0 + x1) / 2, (y0 + y1) / 2, window / 2
+    share = min(1.0, window * window / max((x1 - x0) * (y1 - y0), 1e-9))
+    check_memory(f.point_count * share * 48.0, f"measuring {f.path}'s central {window:g} m",
+                 "give --smrf-slope and --smrf-terrain-spacing")
+    parts = []
+    for c in iter_chunks(f.path, 2_000_000):
+        xyz = np.asarray(c.xyz)
+        inside = (np.abs(xyz[:, 0] - cx) <= half) & (np.abs(xyz[:, 1] - cy) <= half)
+        parts.append(xyz if inside.all() else xyz[inside])
+    return np.concatenate(parts) if parts else np.zeros((0, 3))
 
 
 def measured_once(params, xyz):
@@ -661,7 +800,7 @@ def measured_once(params, xyz):
     params : SMRFParams
         The settings asked for.
     xyz : (N, 3) array
-        The cloud measured (a tiled run's first file).
+        The cloud measured (a tiled run's one file).
 
     Returns
     -------

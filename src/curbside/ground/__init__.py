@@ -73,7 +73,7 @@ def choose_method(kind) -> tuple[str, object, str]:
       paper's defaults (a 1 m cloth follows a street's kerbs and ramps without a sensor model).
 
     A tiled run (``curbside ground --tile``) runs the same settings, with the slope and the segment
-    test's point spacing measured once on the first file: the segments stay in 256 m blocks (tiles
+    test's point spacing measured once on the mosaic (one file whole, or a sample of its files pooled): the segments stay in 256 m blocks (tiles
     are whole blocks) and their ground is searched within 16 m, so one file tiled gets the untiled
     labels.
 

@@ -111,7 +111,7 @@ class SMRFParams:
         "help": "curbside extension: > 0 sets the slope to this times the cloud's measured terrain steepness (the "
                 "median slope of the DTM SMRF draws at the paper's slope 0.15), so steep terrain gets a steeper "
                 "slope; --smrf-slope is then not used (giving it turns this off); 0 = the slope as given; untiled "
-                "runs only (a tiled run measures the first file)", "range": (0, None), "strict_lower": False})
+                "runs only (a tiled run measures it once on the mosaic)", "range": (0, None), "strict_lower": False})
     steepness_slope: float = field(default=0.15, metadata={
         "help": "slope_steepness: the slope of the SMRF run whose DTM measures the terrain steepness (the paper's "
                 "0.15; the airborne factor 0.3536 was tuned against it)", "range": (0, None)})
@@ -135,7 +135,7 @@ class SMRFParams:
         "range": (0, None)})
     terrain_spacing: float = field(default=0.0, metadata={
         "help": "terrain_slope: the point spacing link and edge count in, m; 0 = measured on the cloud (the median "
-                "plan distance to the nearest point; a tiled run measures the first file and gives every tile that)",
+                "plan distance to the nearest point; a tiled run measures it once on the mosaic and gives every tile that)",
         "range": (0, None), "strict_lower": False})
     terrain_block: float = field(default=0.0, metadata={
         "help": "terrain_slope: segments are linked only within square blocks of this side, m, on SMRF's grid from "
