@@ -1,7 +1,7 @@
 """Speed of applying a registration (drift-corrected, per point in time) and of ICP, with peers.
 
     python benchmarks/registration_bench.py [--points 6000000] [--icp-points 100000] [--sim DIR --corners FILE.npy]
-    python benchmarks/registration_bench.py --command DIR [--corners FILE.npy] [--work OUT]
+    python benchmarks/registration_bench.py --command DIR [--corners FILE.npy] [--work OUT] [--baseline SRC]
 
 Applying: curbside's numba kernel (drift removed per point, then the 4x4) against NumPy doing the
 same arithmetic (np.interp per component, then the rotation), and against Open3D's
@@ -14,11 +14,16 @@ GNSS columns as control points; marking corners from ``--corners``, as saved by
 ``benchmarks/registration_eval.py --corner-cache``, so the markings stage is not timed): the fit
 (coarse match, ICP, drift fit on the subsample, leave-one-out) and the application to every
 point, each as points of the scan per second. Reading the file is not timed.
+
+``--command`` with ``--baseline SRC`` (the ``src`` folder of a ``git archive`` export of an earlier
+commit) times that tree too, in a child process on the same files in the same run, prints the
+CPU ratio per stage and overall, and checks that both wrote the same coordinates (np.array_equal).
 """
 from __future__ import annotations
 
 import argparse
 import time
+from pathlib import Path
 
 import numpy as np
 
@@ -122,10 +127,11 @@ def bench_register(sim, corners_file) -> None:
           f"wall, {n / (fit_cpu + apply_cpu) / 1e6:.2f} per CPU second")
 
 
-def bench_command(sim, corners_file, work) -> None:
+def bench_command(sim, corners_file, work, formats=("laz", "las")) -> dict:
     """``curbside register`` as the command runs it, stage by stage: read the scan, find the marking
     corners (or load ``corners_file``), fit, apply to every point, write; once from LAZ to LAZ and
-    once from LAS to LAS. Wall and CPU seconds (all threads) of each stage, and the load average."""
+    once from LAS to LAS. Wall and CPU seconds (all threads) of each stage, and the load average.
+    Returns {format: [(stage, wall s, CPU s), ...]}."""
     import os
 
     import laspy
@@ -140,8 +146,12 @@ def bench_command(sim, corners_file, work) -> None:
         laspy.read(str(sim / "phone.laz")).write(str(las_in))
     gnss = read_control_points(sim / "control_points.csv", columns=("gnss_x", "gnss_y", "gnss_z"))
     control = ControlPoints(gnss.ids, gnss.xyz, gnss.crs)
+    result = {}
     for fmt, src in (("laz", sim / "phone.laz"), ("las", las_in)):
+        if fmt not in formats:
+            continue
         rows, load = [], os.getloadavg()[0]
+        result[fmt] = rows
 
         def stage(name, fn, *args):
             t0, c0 = time.perf_counter(), time.process_time()
@@ -162,11 +172,43 @@ def bench_command(sim, corners_file, work) -> None:
         print(f"register {fmt.upper()} -> {fmt.upper()}, {n:,} points: wall {wall:.1f} s ({n / wall / 1e6:.2f} M points/s), "
               f"CPU {cpu:.1f} s ({n / cpu / 1e6:.2f} M points per CPU second); load {load:.1f} -> {os.getloadavg()[0]:.1f}",
               flush=True)
+    return result
+
+
+def compare_baseline(sim, corners_file, work, baseline, formats) -> None:
+    """The same stages with the tree ``baseline`` (a child process), then this tree, in one run: the
+    CPU ratio per stage and overall (baseline / this), and whether the written coordinates are equal."""
+    import json
+    import os
+    import subprocess
+    import sys
+
+    import curbside
+
+    code = ("import json, sys; from pathlib import Path; import curbside, registration_bench as b; "
+            "a = json.loads(sys.argv[1]); print('package', Path(curbside.__file__).parent); "
+            "r = b.bench_command(Path(a['sim']), Path(a['corners']) if a['corners'] else None, Path(a['work']), "
+            "tuple(a['formats'])); print('RESULT ' + json.dumps(r))")
+    job = json.dumps({"sim": str(sim), "corners": str(corners_file) if corners_file else None,
+                      "work": str(work / "baseline"), "formats": list(formats)})
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(baseline), str(Path(__file__).parent)]))
+    print(f"baseline tree {baseline}:", flush=True)
+    out = subprocess.run([sys.executable, "-c", code, job], env=env, capture_output=True, text=True, check=True).stdout
+    print("\n".join(line for line in out.splitlines() if not line.startswith("RESULT ")), flush=True)
+    old = json.loads(next(line for line in out.splitlines() if line.startswith("RESULT "))[7:])
+    print(f"this tree {Path(curbside.__file__).parent.parent}:", flush=True)
+    new = bench_command(sim, corners_file, work, formats)
+    for fmt in formats:
+        for (name, _, c_old), (_, _, c_new) in zip(old[fmt], new[fmt]):
+            print(f"  {fmt.upper()} {name:28s} CPU {c_old:7.2f} -> {c_new:7.2f} s ({c_old / max(c_new, 1e-9):.2f}x)")
+        total_old, total_new = sum(r[2] for r in old[fmt]), sum(r[2] for r in new[fmt])
+        same = np.array_equal(curbside.read(work / "baseline" / f"registered.{fmt}").xyz,
+                              curbside.read(work / f"registered.{fmt}").xyz)
+        print(f"{fmt.upper()} end to end CPU {total_old:.1f} -> {total_new:.1f} s: {total_old / total_new:.2f}x; "
+              f"written coordinates equal: {same}", flush=True)
 
 
 def main() -> None:
-    from pathlib import Path
-
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--points", type=int, default=6_000_000)
     ap.add_argument("--icp-points", type=int, default=100_000)
@@ -176,9 +218,17 @@ def main() -> None:
                     help="time `curbside register` stage by stage on this `curbside simulate phone` folder (read, "
                          "markings, fit, apply, write; LAZ and LAS), with --corners: the corners loaded, not found")
     ap.add_argument("--work", type=Path, default=Path("/tmp/registration_bench"), help="with --command: output folder")
+    ap.add_argument("--baseline", type=Path, metavar="SRC",
+                    help="with --command: also time the tree whose package folder is SRC (an earlier commit's "
+                         "`git archive` export's src), in the same run, and print the ratio")
+    ap.add_argument("--formats", default="laz,las", help="with --command: laz, las or both (default laz,las)")
     args = ap.parse_args()
     if args.command is not None:
-        bench_command(args.command, args.corners, args.work)
+        formats = tuple(f.strip() for f in args.formats.split(",") if f.strip())
+        if args.baseline is not None:
+            compare_baseline(args.command, args.corners, args.work, args.baseline, formats)
+        else:
+            bench_command(args.command, args.corners, args.work, formats)
         return
     if (args.sim is None) != (args.corners is None):
         ap.error("--sim and --corners go together")

@@ -98,3 +98,14 @@ def test_register_scan_pairs_a_control_point_on_a_post_foot():
     assert with_feet.stats["pole_feet"] == 1
     assert np.isfinite(with_feet.residuals[-1]).all() and np.linalg.norm(with_feet.residuals[-1]) < 0.03
     assert np.isnan(without.residuals[-1]).all()
+
+
+def test_the_dense_and_the_sorted_vertical_test_find_the_same_cells():
+    from curbside.registration.poles import _vertical_keys
+
+    rng = np.random.default_rng(5)
+    key = rng.integers(0, 3000, 20_000)
+    z = rng.normal(0, 0.1, len(key))
+    dense, by_sort = _vertical_keys(key, z, 0.2, 5), _vertical_keys(key, z, 0.2, 5, dense_factor=0)
+    assert len(dense) > 100 and np.array_equal(dense, by_sort)
+    assert np.all(np.diff(dense) > 0)

@@ -76,13 +76,7 @@ def _vertical_columns(xyz, t, ij, p) -> list:
     k = np.floor((t - t.min()) / p.pole_window).astype(np.int64)
     ni, nj = int(ij[:, 0].max()) + 1, int(ij[:, 1].max()) + 1
     key = (k * ni + ij[:, 0]) * nj + ij[:, 1]
-    order = np.argsort(key, kind="stable")
-    key_s = key[order]
-    starts = np.flatnonzero(np.r_[True, key_s[1:] != key_s[:-1]])
-    z = xyz[order, 2]
-    span = np.maximum.reduceat(z, starts) - np.minimum.reduceat(z, starts)
-    count = np.diff(np.r_[starts, len(z)])
-    vertical = key_s[starts][(span >= p.pole_min_height) & (count >= p.pole_cell_points)]
+    vertical = _vertical_keys(key, xyz[:, 2], p.pole_min_height, p.pole_cell_points)
     grid = np.zeros((ni, nj), dtype=bool)
     grid[(vertical // nj) % ni, vertical % nj] = True
     labels, n = ndimage.label(grid, structure=np.ones((3, 3)))
@@ -105,6 +99,31 @@ def _vertical_columns(xyz, t, ij, p) -> list:
         ii, jj = np.nonzero(labels[box] == lab)
         out.append(lo + cell * (np.array([ii.mean() + box[0].start, jj.mean() + box[1].start]) + 0.5))
     return out
+
+
+def _vertical_keys(key, z, min_height: float, min_points: int, dense_factor: float = 1.0) -> np.ndarray:
+    """The (window, cell) keys, ascending, whose points span ``min_height`` or more in z with at
+    least ``min_points`` points.
+
+    Where the keys' range is at most ``dense_factor`` times the points, per-key max, min and count
+    go into dense tables in one pass over the points (no more memory than the sort: 24 bytes a
+    key against 24 a point); else the points are sorted by key (an argsort of every point was most
+    of the post finder's time). The two give the same keys."""
+    n_keys = int(key.max()) + 1
+    if n_keys <= dense_factor * len(key):
+        hi = np.full(n_keys, -np.inf)
+        lo = np.full(n_keys, np.inf)
+        np.maximum.at(hi, key, z)
+        np.minimum.at(lo, key, z)
+        count = np.bincount(key, minlength=n_keys)
+        return np.flatnonzero((hi - lo >= min_height) & (count >= min_points))
+    order = np.argsort(key, kind="stable")
+    key_s = key[order]
+    starts = np.flatnonzero(np.r_[True, key_s[1:] != key_s[:-1]])
+    z = z[order]
+    span = np.maximum.reduceat(z, starts) - np.minimum.reduceat(z, starts)
+    count = np.diff(np.r_[starts, len(z)])
+    return key_s[starts][(span >= min_height) & (count >= min_points)]
 
 
 def _points_near(xyz, ij, lo, columns, p) -> list:
