@@ -4,7 +4,8 @@
 #   is tuned on all 24; uav-pointrcnn on 311-316, 411-416 and 421-426);
 #   flights 421-426 and 431-436 (sessions 15-17 compared presets on them: seen), 441-446 (scored in
 #   sessions 17-19) and 451-456 (made in session 18, scored then; session 19 looked at their errors):
-#   dev flights; 461-466 (made in session 19, scored once at its end). Next unseen: 491-496.
+#   dev flights; 461-466 (made in session 19, scored once at its end); 491-496 (made in session 20 from a
+#   git archive of da91111, scored once at its end: seen). Next unseen: 501-506.
 # Usage: bash benchmarks/uav_flights.sh OUT_DIR [CURBSIDE] [SEED ...]
 #   (no seeds: the tuning flights and 421-426, 431-436), then e.g.
 #   curbside evaluate tracking --uav OUT_DIR/43{1..6} --config uav
