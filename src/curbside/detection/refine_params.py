@@ -46,7 +46,9 @@ class RefineInferenceParams:
     699 frames), checked after the choice, 0.25 m gives car R40 68.46 -> 70.55, AP11 70.71 -> 70.82.
     Scored once on the test frames above: car AP11 69.24 -> 70.03,
     R40 67.54 -> 67.87, pedestrians unchanged; 46.5 -> 53.9 CPU-ms a frame. Off by default: the
-    tracker's ``uav-pointrcnn`` preset was tuned on the boxes without it.
+    tracker's ``uav-pointrcnn`` preset was tuned on the boxes without it. Together with ``car_fit`` (session
+    20, the 248 frames above, ``--detector "cell=pointrcnn,car_cell=0.25"``): car AP11 72.12 -> 72.07, R40
+    74.13 -> 76.04, car recall at IoU 0.7 0.775 -> 0.781; not scored on test.
 
     ``ped_crown`` < 1 lowers the score of a refined pedestrian that stands under a tree crown (a point
     more than ``crown_height`` = 2.5 m over the ground within ``crown_radius`` = 1 m); the crops stop below

@@ -18,6 +18,15 @@ frames the mean beat the nearest cheapest offset (car R40 74.13 against 73.89, A
 72.03; the refined boxes: 71.45 / 71.77). Turning the footprint as well (+-15 degrees) gained
 nothing on those frames and is not done. Every setting is a ``car_fit*`` field of
 :class:`~curbside.detection.refine_params.RefineInferenceParams`.
+
+Session 20, the same 248 frames (car AP11 / R40 / recall at IoU 0.7 72.12 / 74.13 / 0.775 as shipped):
+the hand-set fields are at a local optimum (AP11 / R40: slack 1 71.97 / 73.80; object margin 0.05
+71.98 / 73.86, 0.2 71.96 / 73.79; object reach 0.3 72.09 / 74.09, 0.8 72.04 / 74.03; ground_below 0.1
+or 0.35 the same as 0.2). Not kept: a point low on the car (0.3-0.65 m over the ground map, a side
+face) costing when inside the footprint (72.04 / 74.06); a ground hit costing when its ray from the
+sensor passes through the footprint up to 0.7-0.9 m over the box's bottom, not only where it lands
+(72.15 / 75.81 / 0.777: two more cars, crossing the 0.775 recall slot of R40; on the 699 frames of
+seed % 20 in {6, 11, 16} 71.14 / 70.88 / 0.744 -> 71.15 / 70.87 / 0.746).
 """
 from __future__ import annotations
 
