@@ -185,6 +185,15 @@ class TrackerParams:
 # at 1.0 m (new: session 19's shared 1.5 m cost cars FP 22 -> 45 on flights 461-466), still_gap 0.5 ->
 # 1.0 m, stitch_growth 0.75 -> 0.5 m/s and pedestrian gate 1.5 -> 2.0 m, session 17's and 18's values.
 # The descent left stitch_growth_pedestrian at -1 (the shared growth) and straight_gap_pedestrian at -1.)
+# Session 20's checks, noise seeds 0-2, UKF, `curbside evaluate tracking --uav ... --config uav` from a git
+# archive of f729951, session 19's preset beside it under the same code: dev flights 441-446 + 451-456
+# (looked at, not tuned on) car MOTA 0.982 / pedestrian 0.897 (session 19's 0.982 / 0.904; its preset
+# with stitch_size 2 alone: 0.982 / 0.907, pedestrian FP 192 -> 172); fresh flights 491-496, scored once
+# at session 20's end: car 0.970 / pedestrian 0.955 (session 19's 0.974 / 0.953; car FP 63 -> 83; EKF
+# 0.975 / 0.959, KF 0.973 / 0.959). After that score, one change at a time on session 19's preset (a
+# second look at 491-496, nothing changed after it): the cars' hold gate 1.5 -> 1.0 m alone gives car FP
+# 63 -> 84 (0.974 -> 0.970), so the narrower car hold gate, not a wider one, cost cars here; stitch_size
+# alone: car 0.974, pedestrian 0.953 -> 0.954.
 # Session 18
 # added: a lone unsure box (one detection, too unsure to confirm a track) is taken as the first or last
 # sighting of a confirmed track that starts or ends where it would be (stitch_tentative 1); a long gap
@@ -237,7 +246,9 @@ PRESETS = {
     # this preset, a second look at 461-466 with the preset fixed: UKF car 0.582, pedestrian 0.770 again
     # (car FN 569; /work/data/s19/lead/carfit, lead, session 19). Session 18's preset (confirm 1 box >= 0.8,
     # birth 0.45, 24 frames, no tentative stitch, jerk 16), on its boxes without ped_crown, scored once on
-    # flights 451-456: car MOTA 0.664, pedestrian 0.708; 441-446: 0.572 / 0.781.
+    # flights 451-456: car MOTA 0.664, pedestrian 0.708; 441-446: 0.572 / 0.781. Fresh flights 491-496, scored
+# once at session 20's end (boxes of `curbside detect F --model pointrcnn` from a git archive of da91111,
+# tracked from f729951; this preset unchanged since session 19): UKF car 0.651, pedestrian 0.827.
     "uav-pointrcnn": ({"gate_car": 4.0, "gate_pedestrian": 0.4, "min_hits": 0, "confirm_score": 0.75, "confirm_hits": 2,
                        "max_age_tentative": 16, "max_age": 12, "output_coast": 0, "birth_score": 0.3,
                        "interpolate": False, "gate_growth": 2.0, "max_gap_fill": 20, "hold_gate": 0.0, "stitch_gap": 100,
