@@ -10,8 +10,8 @@ from curbside.markings import MarkingParams
 from curbside.markings.arc import shows_whole_dash
 from curbside.markings.neighbours import _refine, road_heading
 
-THRESHOLDS = ("fused_min_area", "fused_min_stub", "fused_end_reach", "worn_end_slack", "neighbour_worn_bin", "neighbour_wide_ratio",
-              "tie_heading_margin_deg", "min_painted", "core_width", "whole_min_paint", "whole_min_bin",
+THRESHOLDS = ("fused_min_area", "fused_min_stub", "fused_end_reach", "worn_end_slack", "neighbour_wide_ratio",
+              "min_painted", "core_width", "whole_min_paint", "whole_min_bin",
               "neighbour_min_seen", "neighbour_max_bare", "road_heading_reach", "refine_shift", "refine_shift_step",
               "refine_turn_deg", "refine_turn_step_deg")
 

@@ -144,3 +144,23 @@ def test_the_worn_end_slack_decides_which_placed_corners_are_painted():
     assert _placed_worn(m, ORIGIN + 1.3 * u, std, 0.02).painted_corners.tolist() == [False] * 4
     assert _placed_worn(m, ORIGIN + 1.3 * u, std, 0.25).painted_corners.tolist() == [True] * 4
     assert MarkingParams(worn_end_slack=0.25).worn_end_slack == 0.25
+
+
+def _pieces_scene(gap_at=None):
+    """An intact dash 6 m along the line and, 12 m on, a dash worn to 0.07 m pieces every 0.25 m (28 %
+    of it white, no bare stretch over 0.2 m); ``gap_at``: three pieces around that station gone (0.68 m bare)."""
+    xy, z, u, v = road(length=24.0, width=2.0, heading=HEADING)
+    polys = [rect(ORIGIN + 6.0 * u, HEADING, 3.0, 0.15)]
+    for s in np.arange(16.5, 19.5 - 0.07 + 1e-9, 0.25):
+        if gap_at is None or abs(s + 0.035 - gap_at) > 0.3:
+            polys.append(rect(ORIGIN + (s + 0.035) * u, HEADING, 0.07, 0.15))
+    return painted_cloud(xy, z, polys), rect(ORIGIN + 18.0 * u, HEADING, 3.0, 0.15)
+
+
+def test_a_dash_worn_past_worn_min_paint_with_no_bare_stretch_is_accepted_where_the_pattern_predicts_it():
+    cloud, worn = _pieces_scene()
+    (dash,) = _at(extract_markings(cloud), worn, "accepted")
+    assert dash.kind == "dash" and "no bare stretch" in dash.reason
+    # with 0.68 m of it bare in one piece the place is bare road: nothing accepted there
+    cloud, worn = _pieces_scene(gap_at=18.0)
+    assert not _at(extract_markings(cloud), worn, "accepted")

@@ -151,6 +151,47 @@ def paint_profile(raster, white, centre, heading, std, bin_length: float, covere
     return float(seen.mean()), float((painted & seen).sum() / seen.sum()), weakest
 
 
+def longest_bare(raster, white, covered, centre, heading, std) -> float:
+    """Longest stretch along a dash rectangle that the scan covers and shows no paint on, m.
+
+    Alignment-free, unlike the stretches of :func:`paint_profile`: a bare gap that straddles two of
+    them counts at its whole length.  An unscanned column of samples ends a stretch (the scan's
+    edge is no bare road).
+
+    Parameters
+    ----------
+    raster : TopDownRaster
+        The scan's raster.
+    white : (ny, nx) array
+        White mask (nonzero: paint).
+    covered : (ny, nx) bool array
+        Scanned pixels.
+    centre : array (2,)
+        The rectangle's centre, plan x, y.
+    heading : float
+        Its heading, rad.
+    std : MarkingStandard
+        Gives the rectangle's length and width (``dash_length``, ``line_width``).
+
+    Returns
+    -------
+    float
+        Length of the longest run of sample columns (0.05 m apart, across the whole width) that are
+        scanned and hold no white sample, m.
+    """
+    px, inside = rect_samples(raster, centre, heading, std.dash_length, std.line_width)
+    n_along = np.arange(-std.dash_length / 2, std.dash_length / 2 + 1e-9, 0.05).size
+    painted, seen = np.zeros(len(px), dtype=bool), np.zeros(len(px), dtype=bool)
+    painted[inside] = white[px[inside, 1], px[inside, 0]].astype(bool)
+    seen[inside] = covered[px[inside, 1], px[inside, 0]]
+    bare = seen.reshape(-1, n_along).any(axis=0) & ~(painted & seen).reshape(-1, n_along).any(axis=0)
+    run = longest = 0
+    for b in bare:
+        run = run + 1 if b else 0
+        longest = max(longest, run)
+    return 0.05 * longest
+
+
 def shows_whole_dash(share: float, weakest: float, p) -> bool:
     """Whether paint runs along all of a dash rectangle: ``p.whole_min_paint`` of it white and every
     stretch ``p.whole_min_bin`` white, or a worn dash's profile (``p.worn_min_paint``,

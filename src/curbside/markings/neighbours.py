@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .arc import arc_poses, paint_profile, rect_samples, shows_whole_dash
+from .arc import arc_poses, longest_bare, paint_profile, rect_samples, shows_whole_dash
 
 
 def on_line(centre, lines, std) -> bool:
@@ -85,9 +85,10 @@ def _straight_place(raster, covered, white, centre, heading, std, p, worn=True) 
 
     ``scanned`` is True over ``min_coverage`` of it scanned (or over ``neighbour_min_seen`` with at
     most ``neighbour_max_bare`` of the scanned part white); None where it is scanned, shows no dash,
-    but holds more than ``neighbour_max_bare`` white along its whole length (every
-    ``worn_bin_length`` stretch at least ``neighbour_worn_bin``: with ``accept_worn``, a dash worn
-    past ``worn_min_paint`` is no bare road, so no evidence either way); False elsewhere.  Paint is over ``whole_min_paint``
+    but holds more than ``neighbour_max_bare`` white along its whole length (no scanned stretch
+    longer than ``worn_bin_length`` bare, :func:`~curbside.markings.arc.longest_bare`: with
+    ``accept_worn``, a dash worn past ``worn_min_paint`` is no bare road, so no evidence either
+    way); False elsewhere.  Paint is over ``whole_min_paint``
     of it white or a worn dash's profile, confined to a line: a rectangle three line widths wide is
     at most ``neighbour_wide_ratio`` times as white (a wider patch over the place is no dash).  No
     paint without a white mask."""
@@ -109,10 +110,9 @@ def _straight_place(raster, covered, white, centre, heading, std, p, worn=True) 
     # would show paint on it (as a partly seen one counts for the pattern, :func:`painted_pose`)
     bare = bool(on.any()) and float(paint[on].mean()) <= p.neighbour_max_bare
     scanned = share >= p.min_coverage or (share >= p.neighbour_min_seen and bare)
-    if scanned and not bare and not painted and p.accept_worn:
-        _, _, weakest = paint_profile(raster, white, centre, heading, std, p.worn_bin_length)
-        if weakest >= p.neighbour_worn_bin:
-            scanned = None
+    if scanned and not bare and not painted and p.accept_worn and (
+            longest_bare(raster, white, covered, centre, heading, std) <= p.worn_bin_length + 1e-9):
+        scanned = None
     return scanned, painted
 
 

@@ -78,8 +78,9 @@ class MarkingParams:
     split_fused: bool = _f(True, "split a dash from a wider marking it touches (a zebra bar): the standard's dash "
                                  "rectangle from the free end of the line-wide stub (markings.fused)")
     accept_worn: bool = _f(True, "accept a dash the pattern predicts where worn paint runs along all of its rectangle "
-                                 "(worn_min_paint of it white, every worn_bin_length stretch at least worn_min_bin, "
-                                 "not on a solid line); such a place is no evidence against its neighbours' pattern")
+                                 "(worn_min_paint of it white, every worn_bin_length stretch at least worn_min_bin; or over "
+                                 "neighbour_max_bare white with no stretch longer than worn_bin_length bare; not on a "
+                                 "solid line); such a place is no evidence against its neighbours' pattern")
     # a worn dash keeps about (1 - wear) of its paint in patches (the simulator wears 0.2-0.7 off); bare road
     # and the gaps between other markings show none: set from the one worn miss of seeds 1-3, 11-21, 31, 32
     # (0.70 white, weakest stretch 0.50) and the simulator's wear range, not from the report seeds
@@ -87,14 +88,12 @@ class MarkingParams:
     worn_min_bin: float = _f(0.15, "worn dash: white share every worn_bin_length stretch along it must reach (a dash "
                                    "line across bars with gaps between them, or a lone patch, leaves bare stretches)",
                              (0, 1.0))
-    worn_bin_length: float = _f(0.3, "worn dash: length of the stretches checked along it, m", (0, 3.0))
+    worn_bin_length: float = _f(0.3, "worn dash: length of the stretches checked along it, m (a neighbour place "
+                                     "over neighbour_max_bare white with no bare stretch longer than this is a worn "
+                                     "dash, no bare road)", (0, 3.0))
     worn_end_slack: float = _f(0.02, "a worn dash placed by the pattern: an end of its standard rectangle at most this "
                                      "far past the worn paint's own end is still a painted corner, m (one pixel)",
                                (0, 1.0), strict_lower=False)
-    tie_heading_margin_deg: float = _f(1.0, "two dash lines in conflict that the scan's evidence ties: the one whose "
-                                            "dashes turn more than this further from the road's heading (the accepted "
-                                            "solid line beside each, road_heading_reach) than the other's is refused, "
-                                            "degrees", (0, 45.0))
     min_coverage: float = _f(0.8, "a missing dash is predicted only where the scan covers this share of it",
                              (0, 1.0))
     # The thresholds below were set on dev seeds 1-3, 11-21, 61-69 (sessions 15-17): the fused split, and the
@@ -121,10 +120,6 @@ class MarkingParams:
                                    (0, 1.0))
     neighbour_max_bare: float = _f(0.1, "a partly scanned neighbour place shows no dash where at most this share of "
                                         "its scanned part is white", (0, 1.0), strict_lower=False)
-    neighbour_worn_bin: float = _f(0.05, "a scanned neighbour place that shows no dash but more than "
-                                         "neighbour_max_bare white, at least this share white in every "
-                                         "worn_bin_length stretch (a dash worn past worn_min_paint), is evidence "
-                                         "neither way", (0, 1.0))
     neighbour_wide_ratio: float = _f(0.6, "paint at a neighbour place shows a dash only where a rectangle three line "
                                           "widths wide is at most this times as white as the line's (a wider patch "
                                           "is no dash)", (0, 1.0))

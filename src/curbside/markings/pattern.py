@@ -124,8 +124,7 @@ def conflicts(a: Candidate, b: Candidate, std: MarkingStandard, p: MarkingParams
     return parallel and abs(across) < p.lane_separation and abs(along) < 2 * std.period
 
 
-def validate_dashes(dashes: list[Candidate], std: MarkingStandard, p: MarkingParams, neighbours=None,
-                    alignment=None):
+def validate_dashes(dashes: list[Candidate], std: MarkingStandard, p: MarkingParams, neighbours=None):
     """Per dash: (accepted, reason), and the dash lines (lists of indices) whose dashes were accepted.
 
     In a conflict (a dash beside another line, off its pattern) the dash of the longer line wins.
@@ -133,10 +132,7 @@ def validate_dashes(dashes: list[Candidate], std: MarkingStandard, p: MarkingPar
     that ties, the one it confirms more: ``neighbours(i)`` gives (empty, seen) for dash ``i``, how
     many of the places one period before and after it the scan covers and shows no dash on, and how
     many show one (also where the scan saw only part of the place: a real line's next dash cut by
-    the scan's end, against bare road beside it).  Where that ties too, the line whose least
-    parallel dash turns more than ``tie_heading_margin_deg`` further from the road's heading
-    (``alignment``) loses: dash lines run parallel to the edge lines, a false dash-shaped patch need
-    not.  A tie on all of these rejects both.
+    the scan's end, against bare road beside it).  A tie on both rejects both.
 
     Parameters
     ----------
@@ -148,9 +144,6 @@ def validate_dashes(dashes: list[Candidate], std: MarkingStandard, p: MarkingPar
         Tolerances of the pattern check.
     neighbours : callable, optional
         ``neighbours(i) -> (int, int)`` as above; None breaks no tie.
-    alignment : callable, optional
-        ``alignment(i) -> float``, the angle between dash ``i`` and the road's heading at it, rad (0
-        where unknown); None breaks no tie.
 
     Returns
     -------
@@ -167,15 +160,6 @@ def validate_dashes(dashes: list[Candidate], std: MarkingStandard, p: MarkingPar
             return 0, 0
         counts = [neighbours(i) for i in group]
         return sum(e for e, _ in counts), sum(s for _, s in counts)
-
-    def less_parallel(gi, gj):
-        # +1 where group gi's dashes turn more than the margin further from the road than gj's, -1
-        # the reverse, 0 where neither (or no alignment is given)
-        if alignment is None:
-            return 0
-        ai, aj = max(alignment(k) for k in gi), max(alignment(k) for k in gj)
-        margin = np.radians(p.tie_heading_margin_deg)
-        return 1 if ai > aj + margin else -1 if aj > ai + margin else 0
 
     verdict = [(True, "")] * len(dashes)
     for i, a in enumerate(dashes):
@@ -194,12 +178,7 @@ def validate_dashes(dashes: list[Candidate], std: MarkingStandard, p: MarkingPar
                         verdict[i] = (False, "off the pattern: the scan shows a dash one period from the dash beside "
                                              "it, none from this one")
                     elif ei == ej and si == sj:
-                        turn = less_parallel(gi, gj)
-                        if turn > 0:
-                            verdict[i] = (False, "off the pattern: it runs less parallel to the road's edge lines "
-                                                 "than the dash line beside it")
-                        elif turn == 0:
-                            verdict[i] = (False, "ambiguous: another dash off its pattern lies beside it")
+                        verdict[i] = (False, "ambiguous: another dash off its pattern lies beside it")
     accepted_lines = [g for g in groups if all(verdict[i][0] for i in g)]
     return verdict, accepted_lines
 

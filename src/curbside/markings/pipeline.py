@@ -9,8 +9,8 @@ import numpy as np
 from ..errors import DataError
 from .pattern import predict_missing, shape_class, validate_dashes, zebra_rows
 from .extract import Candidate, find_candidates, white_mask_rgb
-from .arc import paint_profile, rect_samples
-from .neighbours import neighbour_evidence, on_line, painted_pose, road_heading
+from .arc import longest_bare, paint_profile, rect_samples
+from .neighbours import neighbour_evidence, on_line, painted_pose
 from .params import MarkingParams
 from .raster import TopDownRaster, rasterize
 from .result import Marking, MarkingResult
@@ -240,7 +240,7 @@ def classify_candidates(cands: list[Candidate], raster, covered, p: MarkingParam
     bars = [(cands[i].centre, cands[i].heading, cands[i].length, cands[i].width)
             for k, i in enumerate(zebra_idx) if zebra_ok[k]]
     evidence = neighbour_evidence(dashes, cands, raster, covered, std, p, white, solids, bars)
-    verdict, lines = validate_dashes(dashes, std, p, evidence, _road_alignment(dashes, solids, p))
+    verdict, lines = validate_dashes(dashes, std, p, evidence)
     for g in [g for g in lines if len(g) == 1 and evidence(g[0])[0] > evidence(g[0])[1]]:
         # a dash without a partner where the scan covers a place its pattern needs one and shows
         # none, and no other place one period away shows one
@@ -265,23 +265,14 @@ def classify_candidates(cands: list[Candidate], raster, covered, p: MarkingParam
     return out
 
 
-def _road_alignment(dashes, solids, p: MarkingParams):
-    """A function of dash index: the angle between the dash and the road's heading at it (the accepted
-    solid line beside it, :func:`~curbside.markings.neighbours.road_heading`), rad; 0 where no solid
-    line gives the road's heading.  Dash lines run parallel to the edge lines."""
-    def alignment(i):
-        d = dashes[i]
-        road = road_heading(d.centre, solids, p.road_heading_reach)
-        return 0.0 if road is None else abs(float((d.heading - road + np.pi / 2) % np.pi - np.pi / 2))
-    return alignment
-
-
 def _pattern_paint(raster, white, centre, heading, std, p: MarkingParams, solids=()) -> str | None:
     """Why a dash the pattern predicts at (``centre``, ``heading``) is painted, or None where it
     is not: paint over ``min_painted`` of its rectangle's core (``core_width`` of the line) (``split_fused``: a zebra bar or a white patch
     painted over it, its stub too short for :mod:`.fused` to split), or worn paint (``accept_worn``):
-    patchy white, but along the whole dash, which a dash line crossing the gaps between zebra bars,
-    or bare road, does not show.  Paint on an accepted solid line is no dash of a broken line."""
+    patchy white, but along the whole dash (``worn_min_paint`` white and every ``worn_bin_length``
+    stretch ``worn_min_bin``, or over ``neighbour_max_bare`` white with no stretch longer than
+    ``worn_bin_length`` bare), which a dash line crossing the gaps between zebra bars, or bare road,
+    does not show.  Paint on an accepted solid line is no dash of a broken line."""
     if on_line(centre, solids, std):
         return None
     _, core, _ = paint_profile(raster, white, centre, heading, std, p.worn_bin_length, width=p.core_width * std.line_width)
@@ -290,6 +281,12 @@ def _pattern_paint(raster, white, centre, heading, std, p: MarkingParams, solids
         return "inside another marking's paint, placed by the dash pattern"
     if p.accept_worn and share >= p.worn_min_paint and weakest >= p.worn_min_bin:
         return f"worn paint along the whole dash ({share:.0%} white), placed by the dash pattern"
+    if p.accept_worn and share > p.neighbour_max_bare and longest_bare(
+            raster, white, np.ones(white.shape, bool), centre, heading, std) <= p.worn_bin_length + 1e-9:
+        # worn past worn_min_paint, but no stretch of it bare: the profile that makes a neighbour
+        # place no bare road (neighbours._straight_place)
+        return (f"worn paint along the whole dash ({share:.0%} white, no bare stretch over {p.worn_bin_length:g} m), "
+                "placed by the dash pattern")
     return None
 
 
