@@ -7,6 +7,8 @@ import pytest
 import curbside
 from curbside.cli.main import main
 
+from tests.io.copc_rules import check_copc_file
+
 from .synthetic import national_cloud, scan_cloud
 
 
@@ -25,6 +27,9 @@ def test_harmonise_writes_copc_dtm_and_report(files, capsys):
     assert main(["harmonise", str(scan), str(nat), "--out", str(out), "--no-pictures"]) == 0
     cloud = curbside.read(out / "harmonised.copc.laz")
     assert cloud.crs.to_epsg() == 7415
+    # as PDAL's readers.copc takes it: the 549 first bytes, WKT and extra-bytes records, the hierarchy walk
+    facts = check_copc_file(out / "harmonised.copc.laz", epsg=7415)
+    assert facts["count"] == len(cloud) and facts["legacy_count"] == 0
     for dim in ("source_id", "harmonise_decision", "source_index"):
         assert dim in cloud
     report = json.loads((out / "report.json").read_text())
@@ -36,6 +41,10 @@ def test_harmonise_writes_copc_dtm_and_report(files, capsys):
     from curbside.harmonise.dtm import read_geotiff
 
     dtm = read_geotiff(out / "dtm.tif")
+    import rasterio
+
+    with rasterio.open(out / "dtm.tif") as ds:  # what a GIS sees
+        assert ds.crs.to_epsg() == 7415 and ds.nodata == -9999.0 and ds.profile["tiled"]
     assert dtm.crs.to_epsg() == 7415 and dtm.resolution == 0.5
     dev = np.abs(dtm.heights[dtm.valid()] - 0.5)  # the street is flat at 0.5 m; the ALS noise is 2 cm
     assert np.median(dev) < 0.02 and dev.max() < 0.2

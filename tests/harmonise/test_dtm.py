@@ -139,3 +139,28 @@ def test_local_tin_fill_equals_the_triangulation_of_every_centroid(seed, monkeyp
     np.testing.assert_allclose(got[filled], want[filled], rtol=0, atol=1e-12)  # the same triangles, rounding aside
     assert sum(asked) - left_to_whole == filled.sum()  # the reference: all of them through the whole TIN
     assert left_to_whole < 0.02 * filled.sum()  # the local rounds answered (nearly) every fill pixel
+
+
+def test_a_big_dtm_has_overviews_that_respect_nodata(tmp_path):
+    """rasterio (and QGIS, GDAL) open a DTM larger than one block with its overviews: tiled 256 x 256,
+    the CRS and nodata kept, each overview pixel the mean of the heights below it, nodata only where
+    every pixel below it is nodata."""
+    import rasterio
+
+    from curbside.harmonise.dtm import Raster
+
+    rows, cols = np.mgrid[0:600, 0:700].astype(np.float32)
+    heights = 2.0 + 0.01 * cols + 0.02 * rows
+    heights[:, :300] = -9999.0  # the left part is empty
+    heights[100, 301] = -9999.0  # one hole in the data
+    path = write_geotiff(Raster(heights, 121000.0, 487300.0, 0.5, "EPSG:7415"), tmp_path / "big.tif")
+    with rasterio.open(path) as ds:
+        assert ds.crs.to_epsg() == 7415 and ds.nodata == -9999.0 and ds.res == (0.5, 0.5)
+        assert ds.profile["tiled"] and (ds.profile["blockxsize"], ds.profile["blockysize"]) == (256, 256)
+        assert ds.overviews(1)[:2] == [2, 4]
+        half = ds.read(1, out_shape=(300, 350))  # read from the first overview
+    full = heights.reshape(300, 2, 350, 2)
+    right = full[:, :, 150:, :].mean(axis=(1, 3))
+    right[50, 0] = np.mean([v for v in full[50, :, 150, :].ravel() if v != -9999.0])  # the hole: the other 3
+    np.testing.assert_allclose(half[:, 150:], right, rtol=1e-6)
+    assert (half[:, :150] == -9999.0).all()
