@@ -45,6 +45,14 @@ ONE_SOURCE, WON_VOTE = 0, 1
 THIN_LAYER = 1.0  # height of the density-matching cells, m
 
 
+def _take_points(cloud: Cloud, index: np.ndarray) -> Cloud:
+    """``cloud.subset(index)`` for an index array, by ``take``: numpy's fancy indexing of the (n, 3)
+    coordinates took its general path (97 ms for the free points of a 2 M-point phone chunk, ``take``
+    12 ms; the whole chunk 156-190 ms against 99 ms), and this runs on every chunk of the scan."""
+    return Cloud(cloud.xyz.take(index, axis=0), {k: v.take(index, axis=0) for k, v in cloud.columns.items()},
+                 cloud.crs, cloud.meta)
+
+
 class Schema:
     """The output's columns: the union of every source's, plus the provenance columns."""
 
@@ -182,10 +190,10 @@ class VoxelHarmoniser:
         # index arrays, not the masks: Cloud.subset's boolean indexing of the (n, 3) columns was twice
         # as slow (every chunk of the scan passes here)
         held, free = np.flatnonzero(held), np.flatnonzero(~held)
-        part = chunk.subset(held)
+        part = _take_points(chunk, held)
         self._add_evidence(self.scan, part, vid[held])
         self._held.append((part, vid[held], index[held]))
-        return self._emit_scan(chunk.subset(free), index[free], ONE_SOURCE)
+        return self._emit_scan(_take_points(chunk, free), index[free], ONE_SOURCE)
 
     def _emit_scan(self, cloud: Cloud, index: np.ndarray, decision: int) -> Cloud:
         if self.params.match_density and len(cloud):
