@@ -33,8 +33,14 @@ lamp-foot fix (f307135) the same way and scored once from a frozen export of 38b
 (that tree's default) and ``--set unsupported_prior_xy=0`` (today's default) in one job. Without
 it: RMSE 3D 0.0281 / 0.0211 / 0.0249 / 0.0350 / 0.0232 / 5.33 (921: 4 of 11 control points matched
 in the wrong place, not refused) / 0.1136 / 0.0240 / refused (924: the pattern repeats) / 0.0208 m;
-over the 8 others mean 0.0364, median 0.0245, none at or under 0.02 (with it: mean 0.0369, median 0.0242). The
-next fresh seeds are 926 and up.
+over the 8 others mean 0.0364, median 0.0245, none at or under 0.02 (with it: mean 0.0369, median 0.0242).
+Session 20 chose the support check's thresholds (``min_matched_share`` 0.5, ``min_inside_share`` 0.8) on
+dev walks 1, 2, 12, 21, 61, 64 and 906-925 (921 is refused by it now) and reports on seeds 926-935,
+simulated for it from a frozen export of 8552e9f (simulator as f307135) the same way and scored once
+from a frozen export of 0a7ceba: RMSE 3D 0.0194 / 0.0731 / 0.0110 / 0.0127 / 0.0137 / 0.0161 / 0.0114 /
+refused (933: the pattern repeats) / 0.0169 / 0.0253 m; over the 9 registered mean 0.0222, median 0.0161,
+7 at or under 0.02; none registered in the wrong place; leave-one-out against GNSS mean 0.0359
+(0.0261-0.0505), against the truth 0.0201. The next fresh seeds are 936 and up.
 """
 from __future__ import annotations
 
