@@ -107,8 +107,10 @@ class FeatureParams:
     track_bin: float = field(default=2.0, metadata={"help": "length of the strip's profile bins along x, m", "range": (0.2, 50.0)})
     track_min_voxels: int = field(default=3, metadata={"help": "fewest strip voxels a profile bin needs (fewer: the bin is "
                                                                "left out of the profile)", "range": (1, 1000)})
-    # off by default: not yet scored leave one sequence out (issue 14). On 00 the sidewalk within 10 m that is called
-    # road lies 0.07-0.17 m below the ground under the sensor (the scan tilts across the road), so a flat reference misleads
+    # off: aimed at 00, where the sidewalk within 10 m that is called road lies 0.07-0.17 m below the ground under the
+    # sensor (the scan tilts across the road); leave one sequence out (benchmarks/real_scans.py --designs
+    # rf2_sim_tilt_smooth, session 20) it lowered road IoU 0.779 -> 0.769, sidewalk 0.488 -> 0.477 (00's 0.636 -> 0.607)
+    # and the ten-column mean 0.550 -> 0.530
     tilt: bool = field(default=False, metadata={"help": "add the height above a plane fitted to the local ground round the "
                                                        "sensor (its tilt across and along the road included)"})
     tilt_radius: float = field(default=10.0, metadata={"help": "the plane is fitted to the voxels this near the sensor in "
