@@ -79,8 +79,12 @@ def test_ground_auto_picks_smrf_on_a_tile_and_the_street_csf_on_a_frame(tmp_path
     assert np.mean((curbside.read(tmp_path / "f.laz")["classification"] == 2) == truth) > 0.9
 
     # the user's word wins: a named kind, or options that name a method
-    assert main(["ground", str(tmp_path / "tile.laz"), str(tmp_path / "g2.laz"), "--data-kind", "street_frame"]) == 0
-    assert "csf:" in capsys.readouterr().out
+    assert main(["ground", str(tmp_path / "frame.laz"), str(tmp_path / "f2.laz"), "--data-kind", "airborne_tile"]) == 0
+    assert "smrf:" in capsys.readouterr().out
+    # ... but a kind the points cannot be (a street frame's sensor at (0, 0, 0) far off the tile) is one line, exit 2
+    assert main(["ground", str(tmp_path / "tile.laz"), str(tmp_path / "g2.laz"), "--data-kind", "street_frame"]) == 2
+    one_line_error(capsys, "--data-kind street_frame", "sensor")
+    assert not (tmp_path / "g2.laz").exists()
     assert main(["ground", str(tmp_path / "tile.laz"), str(tmp_path / "g3.laz"), "--csf-rigidness", "2"]) == 0
     assert "csf:" in capsys.readouterr().out
     assert main(["ground", str(tmp_path / "tile.laz"), str(tmp_path / "g4.laz"), "--smrf-window", "5",
