@@ -41,7 +41,11 @@ class VoxelGrid:
         xyz = np.asarray(xyz, dtype=np.float64).reshape(-1, 3)
         if len(xyz) == 0:
             raise DataError("cannot anchor a voxel grid on an empty cloud")
-        centre = 0.5 * (xyz.min(axis=0) + xyz.max(axis=0))
+        # column by column: numpy's axis-0 min/max of an (n, 3) array took half of voxel_downsample's
+        # time on 1 M points (52 of 105 ms), 16x the per-column reductions, which give the same values
+        lo = np.array([xyz[:, a].min() for a in range(3)])
+        hi = np.array([xyz[:, a].max() for a in range(3)])
+        centre = 0.5 * (lo + hi)
         return VoxelGrid(float(size), tuple(float(v) for v in np.round(centre / size) * size))
 
     def indices(self, xyz: np.ndarray) -> np.ndarray:
