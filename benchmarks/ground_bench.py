@@ -16,6 +16,12 @@ numba kernels are compiled (and warmed) before timing.  Run:
 
     python benchmarks/ground_bench.py [--isprs] [--tile-size 500] [--repeat 20]
     OMP_NUM_THREADS=1 nice -n 10 python benchmarks/ground_bench.py --tiled 21 --against REV --work DIR --skip-frames
+
+Session 20 (``--tiled 21 --against 8552e9f``, 19,199,376 points, 9 tiles of 512 m, 2 workers, load 9.6-11):
+old 109.0 CPU-s = 0.176 M points per CPU-second of every process, new (the plane refinement's and the
+segment test's neighbours on a grid, ground/neighbours.py) 54.3 CPU-s = 0.354, 2.01 x; plain SMRF
+(slope 0.1, no refinement, no segment test, 192 m buffer) 24.1 CPU-s = 0.795, 2.25 x the new default;
+old and new labels identical on every point.
 """
 from __future__ import annotations
 
@@ -226,14 +232,18 @@ if which == "default":
     params, words = measured_once(AIRBORNE_PARAMS["smrf"], xyz)
 else:
     params, words = SMRFParams(slope=0.1), "plain"
-simple_morphological_filter(xyz, params)  # the kernels compiled before the clock starts
-cpu0 = time.process_time()
+if len(sys.argv) > 6:  # the warm-up process: the kernels compiled into numba's cache (the filter, the engine on one file)
+    simple_morphological_filter(xyz, params)
+    run_tiled([first.path], GroundStage("smrf", params), out.with_name("warm_" + out.name), tile, None, 1, None)
+    print(json.dumps({}))
+    sys.exit(0)
 report = run_tiled([folder], GroundStage("smrf", params), out, tile, None, workers, None)
 own = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
 peaks = sorted(report.worker_peaks.values(), reverse=True)[:workers]
 cpu = report.process_cpu_seconds or report.cpu_seconds
 print(json.dumps({"points": report.points, "tiles": report.tiles, "buffer": report.buffer, "process_cpu_s": cpu,
                   "job_cpu_s": report.cpu_seconds, "mib": own + sum(peaks) / 2 ** 20, "failed": len(report.failed),
+                  "driver_mib": own, "worker_mib": [p / 2 ** 20 for p in peaks],
                   "words": words}))
 """
 
@@ -249,8 +259,9 @@ def _export(rev: str, folder: Path) -> Path:
     return folder / "src"
 
 
-def _tiled_child(src: Path, folder: Path, out: Path, which: str, tile: float, workers: int) -> dict:
-    """One tiled run in a fresh process importing curbside from ``src``; its JSON line as a dict."""
+def _tiled_child(src: Path, folder: Path, out: Path, which: str, tile: float, workers: int, warm: bool = False) -> dict:
+    """One tiled run in a fresh process importing curbside from ``src``; its JSON line as a dict (``warm``: only
+    compile the kernels into numba's cache, so that the timed process and its workers load them)."""
     import json
     import shutil
     import subprocess
@@ -258,7 +269,8 @@ def _tiled_child(src: Path, folder: Path, out: Path, which: str, tile: float, wo
     shutil.rmtree(out.with_name(out.name + ".tiles"), ignore_errors=True)
     out.unlink(missing_ok=True)
     env = {**os.environ, "PYTHONPATH": str(src)}
-    done = subprocess.run([sys.executable, "-c", TILED_CHILD, str(folder), str(out), which, str(tile), str(workers)],
+    argv = [sys.executable, "-c", TILED_CHILD, str(folder), str(out), which, str(tile), str(workers)] + (["warm"] * warm)
+    done = subprocess.run(argv,
                           env=env, check=True, capture_output=True, text=True)
     return json.loads(done.stdout.strip().splitlines()[-1])
 
@@ -303,12 +315,14 @@ def tiled_default(n: int, against: str, work: Path, tile: float, workers: int, r
     for name, src, which in (("old", old_src, "default"), ("new", new_src, "default"), ("plain", new_src, "plain")):
         if name not in wanted:
             continue
+        _tiled_child(src, folder, work / f"{name}.laz", which, tile, workers, warm=True)
         runs[name] = _tiled_child(src, folder, work / f"{name}.laz", which, tile, workers)
         r = runs[name]
         print(f"  {name:5s} ({which}, {src}): {r['points']:,} points, {r['tiles']} tiles of {tile:g} m + {r['buffer']:g} m "
               f"buffer, {workers} workers: {r['process_cpu_s']:.1f} CPU s of every process = "
               f"{r['points'] / r['process_cpu_s'] / 1e6:.3f} M points per CPU-second; driver + workers peak "
-              f"{r['mib']:.0f} MiB; failed {r['failed']}", flush=True)
+              f"{r['mib']:.0f} MiB (driver {r['driver_mib']:.0f}, workers "
+              f"{', '.join(f'{w:.0f}' for w in r['worker_mib'])}); failed {r['failed']}", flush=True)
     if not {"old", "new", "plain"} <= set(runs):
         return
     same = np.array_equal(_classes_by_position(work / "old.laz"), _classes_by_position(work / "new.laz"))

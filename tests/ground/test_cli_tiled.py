@@ -269,6 +269,7 @@ def test_a_mosaic_tiled_with_the_segment_test_repeats_as_the_untiled_run_of_its_
     (["--smrf-terrain-search", "0"], "give terrain_search (--smrf-terrain-search) > 0"),
     (["--smrf-terrain-block", "100"], "terrain_block 100 m is not a whole number of 64 cells (64 m)"),
     (["--smrf-slope", "0.5"], "--smrf-slope 0.5 is not below the terrain-segment slope 0.4 of preset 'airborne'"),
+    (["--smrf-terrain-block", "1e12"], "terrain_block 1e+12 m is larger than the largest tile (100000 m)"),
 ])
 def test_a_tiled_run_refuses_an_unbounded_segment_test_in_one_line(embankment, tmp_path, extra, message, capsys):
     src = embankment[0]
@@ -352,3 +353,19 @@ def test_a_mosaic_of_flat_and_steep_files_is_measured_on_both(tmp_path, capsys):
     assert summary["params"]["slope"] == pooled and pooled > 1.5 * first_only  # 0.0453 against 0.0231
     assert summary["params"]["terrain_spacing"] == rounded_spacing(np.concatenate([nearest_distances(x) for x in clouds]))
     assert "measured on 2 of the 2 files spread over the mosaic (a_flat.laz, b_steep.laz;" in summary["why"]
+
+
+def test_an_absurd_segment_link_is_refused_in_one_line_before_it_exhausts_memory(embankment, tmp_path, capsys):
+    """--smrf-terrain-link 1e9 would link every candidate with every other (the pairs held at once): the test counts
+    a sample's neighbours first and refuses the run, naming the option."""
+    from curbside.params import set_memory_limit
+
+    out = tmp_path / "o.laz"
+    try:  # the small file's candidates need less than the default limit
+        assert main(["ground", str(embankment[0]), str(out), "--preset", "airborne", "--smrf-terrain-link", "1e9",
+                     "--max-memory", "6M"]) == 2
+    finally:
+        set_memory_limit(None)  # the limit is the process's: later tests in this worker get the default again
+    err = capsys.readouterr().err.strip()
+    assert err.count("\n") == 0 and "the terrain-segment test: linking" in err and "--smrf-terrain-link" in err
+    assert not out.exists()

@@ -97,29 +97,63 @@ def _knn(x, y, start, order, x0, y0, cell, nx, ny, qx, qy, k, out):
             out[j, t] = best_i[t]
 
 
+@numba.njit(cache=True)
+def _bounds(xyz, rows):
+    x0 = x1 = xyz[rows[0], 0]
+    y0 = y1 = xyz[rows[0], 1]
+    for r in rows:
+        x, y = xyz[r, 0], xyz[r, 1]
+        x0, x1, y0, y1 = min(x0, x), max(x1, x), min(y0, y), max(y1, y)
+    return x0, y0, x1, y1
+
+
+@numba.njit(cache=True)
+def _cells(xyz, rows, x0, y0, cell, nx, ny):
+    """Each point's cell (row * nx + column, int32), as :func:`_knn` finds a query's."""
+    out = np.empty(len(rows), dtype=np.int32)
+    for t in range(len(rows)):
+        cx = min(max(int(np.floor((xyz[rows[t], 0] - x0) / cell)), 0), nx - 1)
+        cy = min(max(int(np.floor((xyz[rows[t], 1] - y0) / cell)), 0), ny - 1)
+        out[t] = cy * nx + cx
+    return out
+
+
+@numba.njit(cache=True)
+def _gather(xyz, rows, order, column):
+    out = np.empty(len(order))
+    for t in range(len(order)):
+        out[t] = xyz[rows[order[t]], column]
+    return out
+
+
 class PlanNeighbours:
-    """The points of ``xy`` on a grid, to ask for the k nearest of any point inside their bounds.
+    """The points ``xyz[rows]`` on a grid, to ask for the k nearest in plan of any point.
 
     Parameters
     ----------
-    xy : (N, 2) array
-        Plan coordinates, m.
+    xyz : (N, 2) or (N, 3) array
+        Coordinates, m (only x and y are used).
+    rows : (M,) int array, optional
+        The points taken (default all); the answers number them 0 .. M - 1.  No copy of their coordinates is
+        made but the grid's own (16 bytes a point, plus 8 for their order: a 512 m AHN tile's 4 M ground
+        points).
     """
 
-    def __init__(self, xy: np.ndarray):
-        xy = np.asarray(xy, dtype=np.float64)
-        self.x, self.y = np.ascontiguousarray(xy[:, 0]), np.ascontiguousarray(xy[:, 1])
-        n = len(xy)
-        self.x0, self.y0 = float(self.x.min()), float(self.y.min())
-        width, height = float(self.x.max()) - self.x0, float(self.y.max()) - self.y0
-        cell = float(np.sqrt(max(width * height, 1e-12) * CELL_POINTS / max(n, 1)))
+    def __init__(self, xyz: np.ndarray, rows: np.ndarray | None = None):
+        xyz = np.ascontiguousarray(xyz, dtype=np.float64)
+        rows = np.arange(len(xyz)) if rows is None else np.ascontiguousarray(rows, dtype=np.int64)
+        x0, y0, x1, y1 = _bounds(xyz, rows) if len(rows) else (0.0, 0.0, 0.0, 0.0)
+        self.x0, self.y0 = float(x0), float(y0)
+        width, height = float(x1) - self.x0, float(y1) - self.y0
+        cell = float(np.sqrt(max(width * height, 1e-12) * CELL_POINTS / max(len(rows), 1)))
         cell = max(cell, (max(width, height) + 1e-9) / 4096.0, 1e-6)  # at most 4096 cells a side
         self.cell = cell
         self.nx, self.ny = int(width / cell) + 1, int(height / cell) + 1
-        cells = (np.minimum((self.y - self.y0) / cell, self.ny - 1).astype(np.int64) * self.nx
-                 + np.minimum((self.x - self.x0) / cell, self.nx - 1).astype(np.int64))
+        cells = _cells(xyz, rows, self.x0, self.y0, cell, self.nx, self.ny)
         self.start, self.order = _count_sort(cells, self.nx * self.ny)
-        self.x, self.y = self.x[self.order], self.y[self.order]  # by cell: a cell's points are read in a row
+        del cells
+        # the coordinates by cell: a cell's points are read in a row
+        self.x, self.y = _gather(xyz, rows, self.order, 0), _gather(xyz, rows, self.order, 1)
 
     def query(self, qxy: np.ndarray, k: int) -> np.ndarray:
         """The ``k`` nearest points to each query, nearest first (at one distance, by number).

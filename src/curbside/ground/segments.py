@@ -149,7 +149,17 @@ def _segments(xy: np.ndarray, radius: float, block: float = 0.0, origin=(0.0, 0.
     from scipy.sparse.csgraph import connected_components
     from scipy.spatial import cKDTree
 
-    pairs = cKDTree(xy).query_pairs(radius, output_type="ndarray")
+    from ..params import check_memory
+
+    tree = cKDTree(xy)
+    # the pairs are held at once (16 bytes each, twice over with the block test and the graph): count a
+    # sample's neighbours first, so an absurd link is one line, not an exhausted memory
+    sample = xy[::max(1, len(xy) // 500)]
+    per_point = float(tree.query_ball_point(sample, radius, return_length=True).mean()) if len(sample) else 0.0
+    check_memory(len(xy) * per_point * 24.0, f"the terrain-segment test: linking {len(xy):,} points within {radius:g} m "
+                 f"(about {per_point:,.0f} each)", "give a smaller --smrf-terrain-link or --smrf-terrain-spacing "
+                 "(the airborne preset: 4 spacings of the measured spacing)")
+    pairs = tree.query_pairs(radius, output_type="ndarray")
     if block > 0 and len(pairs):
         blocks = block_of(xy, block, origin)
         pairs = pairs[blocks[pairs[:, 0]] == blocks[pairs[:, 1]]]
@@ -260,7 +270,7 @@ def segment_gradients(xyz: np.ndarray, ground: np.ndarray, steep_ground: np.ndar
     labels = _segments(xyz[candidates, :2], link * spacing, block, origin)
     n_segments = int(labels.max()) + 1
     base = np.flatnonzero(ground)
-    nearest = PlanNeighbours(xyz[base, :2]).query(xyz[candidates, :2], 1)[:, 0]
+    nearest = PlanNeighbours(xyz, base).query(xyz[candidates, :2], 1)[:, 0]
     step = xyz[candidates, :2] - xyz[base[nearest], :2]
     squared = step[:, 0] * step[:, 0] + step[:, 1] * step[:, 1]
     found = squared < search * search if search > 0 else np.ones(len(candidates), dtype=bool)

@@ -800,13 +800,13 @@ def refine_ground(xyz: np.ndarray, mask: np.ndarray, neighbours: int, threshold:
     if len(ground) <= neighbours + 3:
         return mask
     xyz = np.ascontiguousarray(xyz, dtype=np.float64)
-    # the grid holds the ground's plan coordinates only (a copy of the ground's x, y, z beside it cost 24
-    # bytes a ground point: about 100 MiB of a worker's peak on a 512 m AHN tile)
-    grid = PlanNeighbours(xyz[ground, :2])
+    # the grid holds the ground's plan coordinates only, read through the indices (a copy of the ground's
+    # x, y, z beside it cost 24 bytes a ground point: about 100 MiB of a worker's peak on a 512 m AHN tile)
+    grid = PlanNeighbours(xyz, ground)
     keep = np.ones(len(ground), dtype=bool)
-    tested = np.arange(len(ground)) if only is None else np.flatnonzero(only[ground])
-    for start in range(0, len(tested), chunk):
-        rows = tested[start:start + chunk]
+    tested = None if only is None else np.flatnonzero(only[ground])  # None: every ground point
+    for start in range(0, len(ground) if tested is None else len(tested), chunk):
+        rows = np.arange(start, min(start + chunk, len(ground))) if tested is None else tested[start:start + chunk]
         idx = grid.query(xyz[ground[rows], :2], neighbours + 1)
         # the fits in one pass per point: no (chunk, k, 3) temporaries (a third of the peak memory of a tile)
         _plane_keep(xyz, ground, rows, idx, float(threshold), float(scalar), keep)

@@ -180,7 +180,13 @@ def check_segment_blocks(params) -> None:
     """
     from ..ground.smrf import check_tile_safe_segments
 
+    from .tiles import MAX_TILING_M
+
     check_tile_safe_segments(params, "stage ground.smrf")
+    if params.terrain_block > MAX_TILING_M:  # a tile is whole blocks: no tile could hold one
+        raise ParameterError(f"stage ground.smrf: terrain_block {params.terrain_block:g} m is larger than the largest "
+                             f"tile ({MAX_TILING_M:g} m), and a tile is whole blocks; give --smrf-terrain-block "
+                             f"{MAX_TILING_M:g} or less (the airborne preset: 256)")
     unit = GRID_BLOCK_CELLS * params.cell
     if abs(params.terrain_block / unit - round(params.terrain_block / unit)) > 1e-9:
         raise ParameterError(f"stage ground.smrf: terrain_block {params.terrain_block:g} m is not a whole number of "
