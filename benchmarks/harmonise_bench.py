@@ -20,6 +20,21 @@
    point-to-plane ICP (100 k points, normals given): curbside against Open3D on the same arrays.
 
 The machine is shared: wall times swing with the load, CPU times less; both are printed.
+
+Session 20 (tree 8552e9f, seed 901's scan replicated to 100 M points, load 12-13): 154.0 CPU-s in the
+harmonising process plus 32.9 in the LAZ decoder child = 0.54 M points per CPU-second, peak RSS 1.75
+GiB, 30.7 of the 188 CPU-s in the kernel (2.4 M page faults). Per thread (sampled from /proc) and per
+function (thread_time): main 73.6 s, of it the COPC octree kernel 37.0 (26.5 ns per point and level, 9.5
+levels per point in a 2.8 M-point spill cell), spilling 13.4, gathers 7.0, packing 6.7; the lazrs
+compressor's threads 42.0; the vote thread 36.7 (push_scan 16.8, DTM 4.0, unpacking 3.6); decoder 32.9.
+The codec alone, one thread on the same records (/work/data/s20/io/codec7.py): decode 0.23 + encode
+0.25 us per point = 2.1 M points per CPU-second, 4.2 M points/s on 2 cores, so 2 M points/s is not held
+back by the codec here: the rest costs about 1.1 us per point. Peers (``--skip harmonise no_copc
+laz_copy register``, OMP_NUM_THREADS=1, load 6.3, after 83e3a2a), CPU s curbside / Open3D: voxel grid
+0.053 / 0.065 (0.81; 0.129 / 0.080 in a run at load 8-10 before the grid anchor took its min/max by column),
+statistical outlier filter 8.36 / 9.21 (0.91), point-to-plane ICP 0.483 / 0.413 (1.17). End to end at
+01b08d5 (load 9.8 -> 5.5): 135.1 CPU-s = 0.74 M points per CPU-second, peak RSS 1.78 GiB, the product
+identical to 8552e9f's (``--compare``: records in file order, DTM).
 """
 from __future__ import annotations
 
@@ -297,8 +312,9 @@ def peers(xyz: np.ndarray) -> list[dict]:
 
 
 def _row(name, w_ours, c_ours, w_o3d, c_o3d, note) -> dict:
+    # the CPU ratio is the figure a shared machine does not move much (the wall ratio is mostly queueing there)
     return {"task": name, "curbside_wall_s": w_ours, "curbside_cpu_s": c_ours, "open3d_wall_s": w_o3d,
-            "open3d_cpu_s": c_o3d, "ratio_wall": w_ours / w_o3d, "note": note}
+            "open3d_cpu_s": c_o3d, "ratio_wall": w_ours / w_o3d, "ratio_cpu": c_ours / c_o3d, "note": note}
 
 
 def main(argv=None) -> int:
@@ -373,7 +389,8 @@ def main(argv=None) -> int:
         rows = peers(curbside.read(base).xyz)
         for row in rows:
             print(f"{row['task']}: curbside {row['curbside_wall_s']:.3f} s (CPU {row['curbside_cpu_s']:.3f}), Open3D "
-                  f"{row['open3d_wall_s']:.3f} s (CPU {row['open3d_cpu_s']:.3f}), ratio {row['ratio_wall']:.2f}; {row['note']}")
+                  f"{row['open3d_wall_s']:.3f} s (CPU {row['open3d_cpu_s']:.3f}), ratio curbside/Open3D wall {row['ratio_wall']:.2f}, "
+                  f"CPU {row['ratio_cpu']:.2f}; {row['note']}")
         report["peers"] = rows
     (args.work / "harmonise_bench.json").write_text(json.dumps(report, indent=1, default=str))
     print(f"machine: {report['machine']}; report {args.work / 'harmonise_bench.json'}")
