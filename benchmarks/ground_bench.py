@@ -21,7 +21,10 @@ Session 20 (``--tiled 21 --against 8552e9f``, 19,199,376 points, 9 tiles of 512 
 old 109.0 CPU-s = 0.176 M points per CPU-second of every process, new (the plane refinement's and the
 segment test's neighbours on a grid, ground/neighbours.py) 54.3 CPU-s = 0.354, 2.01 x; plain SMRF
 (slope 0.1, no refinement, no segment test, 192 m buffer) 24.1 CPU-s = 0.795, 2.25 x the new default;
-old and new labels identical on every point.
+old and new labels identical on every point.  Rerun on 90614fc (the grid read through indices; load 5.5-6.4):
+old 77.1 CPU-s = 0.249, new 42.0 = 0.457, 1.84 x; plain 17.3 = 1.108, 2.42 x the new default; peak driver +
+workers old 1835 MiB, new 1663; labels identical on every point.  ``--tiled 34 --runs new`` (50,327,616 points,
+16 tiles): 104.9 CPU-s = 0.480, peak 1760 MiB (driver 205, workers 781, 774).
 """
 from __future__ import annotations
 

@@ -355,17 +355,25 @@ def test_a_mosaic_of_flat_and_steep_files_is_measured_on_both(tmp_path, capsys):
     assert "measured on 2 of the 2 files spread over the mosaic (a_flat.laz, b_steep.laz;" in summary["why"]
 
 
-def test_an_absurd_segment_link_is_refused_in_one_line_before_it_exhausts_memory(embankment, tmp_path, capsys):
-    """--smrf-terrain-link 1e9 would link every candidate with every other (the pairs held at once): the test counts
-    a sample's neighbours first and refuses the run, naming the option."""
+def test_an_absurd_segment_link_is_refused_in_one_line(embankment, tmp_path, capsys):
+    """--smrf-terrain-link 1e9 would link every candidate with every other: one line naming the range, exit 2."""
+    out = tmp_path / "o.laz"
+    assert main(["ground", str(embankment[0]), str(out), "--preset", "airborne", "--smrf-terrain-link", "1e9"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.count("\n") == 0 and "--smrf-terrain-link 1000000000.0 is out of range: must be > 0 and <= 64" in err and not out.exists()
+
+
+def test_the_segment_links_are_counted_before_they_are_held():
+    """A link radius whose pairs would pass the memory limit is refused before query_pairs holds them."""
+    from curbside.errors import RunBudgetError
+    from curbside.ground.segments import _segments
     from curbside.params import set_memory_limit
 
-    out = tmp_path / "o.laz"
-    try:  # the small file's candidates need less than the default limit
-        assert main(["ground", str(embankment[0]), str(out), "--preset", "airborne", "--smrf-terrain-link", "1e9",
-                     "--max-memory", "6M"]) == 2
+    xy = np.random.default_rng(0).uniform(0, 100, (3000, 2))
+    assert _segments(xy, 2.0).max() > 0  # a sensible radius runs
+    set_memory_limit(2 ** 20)
+    try:
+        with pytest.raises(RunBudgetError, match="the terrain-segment test: linking 3,000 points within 500 m"):
+            _segments(xy, 500.0)
     finally:
         set_memory_limit(None)  # the limit is the process's: later tests in this worker get the default again
-    err = capsys.readouterr().err.strip()
-    assert err.count("\n") == 0 and "the terrain-segment test: linking" in err and "--smrf-terrain-link" in err
-    assert not out.exists()

@@ -127,8 +127,9 @@ class SMRFParams:
         "help": "terrain_slope: a segment is terrain when the median rise over run from its edge points to the "
                 "nearest ground point is at most this", "range": (0, None)})
     terrain_link: float = field(default=2.5, metadata={
-        "help": "terrain_slope: points within this many point spacings of each other in plan share a segment",
-        "range": (0, None)})
+        "help": "terrain_slope: points within this many point spacings of each other in plan share a segment (at most "
+                "64: every point links with about 3 x link^2 others, all held at once)",
+        "range": (0, 64)})
     terrain_edge: float = field(default=2.5, metadata={
         "help": "terrain_slope: a segment's edge points lie within this many point spacings of its closest approach "
                 "to the ground",
