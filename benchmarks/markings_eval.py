@@ -20,8 +20,15 @@ the session-start tree, ca89782, default ``simulate phone``) and 906-915 (sessio
 phone simulation, added with ``--scan``): 34 real dashes, missed 2/34 clean and 2/34 perturbed (5.9 %, 95 % CP 0.7-19.7 %,
 both on the 694 s walk 909); false patches rejected 8/8 and 236/236 (98.4-100 %).  The session-start library (ca89782) on the
 same prepared scans scores every one of the 38 scans identically (same counts, corners and summary): this session's pattern
-changes met none of their cases on these walks.  Report next on 144 and up (about 1.75
-real dashes a walk, so 25 walks or more for 40 dashes).  ``--set NAME=VALUE`` overrides a :class:`MarkingParams` field (e.g. the run
+changes met none of their cases on these walks.  Session 20 decided dc7b345's four rules on all 96 dev walks (61-73,
+81-143, 906-925; 166 real dashes; candidates re-extracted with 8552e9f's extraction) and scored once, from a
+``git archive`` of fcf8efa, 20 walks nobody had run a markings evaluation on: 144-153 (simulated in session 20 from
+8552e9f, default ``simulate phone``) and 926-935 (session 20's registration walks, same commit and defaults, added with
+``--scan``): 33 real dashes, missed 3/33 clean (9.1 %, 95 % CP 1.9-24.3 %) and 9/33 perturbed (27.3 %, 13.3-45.5 %);
+false patches rejected 5/5 and 241/245 (95.9-99.6 %).  The session-19 start library (ca89782) on the same prepared
+scans: missed 1/33 and 9/33, false patches 5/5 and 241/245; its one clean gain is walk 934, whose dash inside a zebra
+bar the bar-arc rule (dc7b345) turns into bare road against its neighbour (looked at after the score; nothing
+changed).  Report next on 154 and up and 936 and up (about 1.65 real dashes a walk).  ``--set NAME=VALUE`` overrides a :class:`MarkingParams` field (e.g. the run
 before the fused-dash split: ``--set split_fused=false``; before the worn-dash check:
 ``--set accept_worn=false``; every threshold of the pattern check is a field, and the JSON's
 ``params`` lists them all).  ``--misses`` prints, for each real dash missed, the markings found
