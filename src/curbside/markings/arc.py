@@ -128,19 +128,13 @@ def paint_profile(raster, white, centre, heading, std, bin_length: float, covere
     weakest : float
         Lowest white share of the stretches at least half scanned (0 where none is).
     """
-    px, inside = rect_samples(raster, centre, heading, std.dash_length, std.line_width if width is None else width)
-    if not len(px):
+    painted, seen, n_along = _rect_paint(raster, white, covered, centre, heading, std,
+                                         std.line_width if width is None else width)
+    if not len(painted):
         return 0.0, 0.0, 0.0
-    painted = np.zeros(len(px), dtype=bool)
-    painted[inside] = white[px[inside, 1], px[inside, 0]].astype(bool)
-    seen = np.ones(len(px), dtype=bool) if covered is None else np.zeros(len(px), dtype=bool)
-    if covered is not None:
-        seen[inside] = covered[px[inside, 1], px[inside, 0]]
-    # rect_samples lays its samples (a 0.05 m grid) row by row across the dash, each row along all of it
-    n_along = np.arange(-std.dash_length / 2, std.dash_length / 2 + 1e-9, 0.05).size
     n_bins = max(1, int(round(std.dash_length / bin_length))) if bin_length > 0 else 1
     column_bin = np.minimum(np.arange(n_along) * n_bins // n_along, n_bins - 1)
-    bins = np.tile(column_bin, len(px) // n_along)
+    bins = np.tile(column_bin, len(painted) // n_along)
     n_seen = np.bincount(bins, weights=seen, minlength=n_bins)
     n_all = np.bincount(bins, minlength=n_bins)
     n_white = np.bincount(bins, weights=painted & seen, minlength=n_bins)
@@ -149,6 +143,20 @@ def paint_profile(raster, white, centre, heading, std, bin_length: float, covere
     judged = n_seen >= 0.5 * n_all
     weakest = float((n_white[judged] / n_seen[judged]).min()) if judged.any() else 0.0
     return float(seen.mean()), float((painted & seen).sum() / seen.sum()), weakest
+
+
+def _rect_paint(raster, white, covered, centre, heading, std, width):
+    """(painted, seen, n_along) of a dash rectangle's samples: which are white and which scanned
+    (every one where ``covered`` is None; off the raster: neither), and how many lie along it.
+    rect_samples lays its samples (a 0.05 m grid) row by row across the dash, each row along all of it."""
+    px, inside = rect_samples(raster, centre, heading, std.dash_length, width)
+    painted = np.zeros(len(px), dtype=bool)
+    painted[inside] = white[px[inside, 1], px[inside, 0]].astype(bool)
+    seen = np.ones(len(px), dtype=bool) if covered is None else np.zeros(len(px), dtype=bool)
+    if covered is not None:
+        seen[inside] = covered[px[inside, 1], px[inside, 0]]
+    n_along = np.arange(-std.dash_length / 2, std.dash_length / 2 + 1e-9, 0.05).size
+    return painted, seen, n_along
 
 
 def longest_bare(raster, white, covered, centre, heading, std) -> float:
@@ -179,11 +187,7 @@ def longest_bare(raster, white, covered, centre, heading, std) -> float:
         Length of the longest run of sample columns (0.05 m apart, across the whole width) that are
         scanned and hold no white sample, m.
     """
-    px, inside = rect_samples(raster, centre, heading, std.dash_length, std.line_width)
-    n_along = np.arange(-std.dash_length / 2, std.dash_length / 2 + 1e-9, 0.05).size
-    painted, seen = np.zeros(len(px), dtype=bool), np.zeros(len(px), dtype=bool)
-    painted[inside] = white[px[inside, 1], px[inside, 0]].astype(bool)
-    seen[inside] = covered[px[inside, 1], px[inside, 0]]
+    painted, seen, n_along = _rect_paint(raster, white, covered, centre, heading, std, std.line_width)
     bare = seen.reshape(-1, n_along).any(axis=0) & ~(painted & seen).reshape(-1, n_along).any(axis=0)
     run = longest = 0
     for b in bare:
