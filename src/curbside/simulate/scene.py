@@ -550,18 +550,7 @@ class Scene:
                               (pf[:, 2] + rad >= lo[1]) & (pf[:, 2] - rad <= hi[1]))
         pf_k = np.ascontiguousarray(pf[keep])
         pi_k = np.ascontiguousarray(pi[keep])
-        if len(keep):
-            gx0 = max(lo[0], float((pf_k[:, 1] - rad[keep]).min())) - 1e-3
-            gy0 = max(lo[1], float((pf_k[:, 2] - rad[keep]).min())) - 1e-3
-            gx1 = min(hi[0], float((pf_k[:, 1] + rad[keep]).max())) + 1e-3
-            gy1 = min(hi[1], float((pf_k[:, 2] + rad[keep]).max())) + 1e-3
-            while ((gx1 - gx0) / cell) * ((gy1 - gy0) / cell) > 2e6:
-                cell *= 2
-            nx = max(1, int(math.ceil((gx1 - gx0) / cell)))
-            ny = max(1, int(math.ceil((gy1 - gy0) / cell)))
-        else:
-            gx0 = gy0 = 0.0
-            nx = ny = 1
+        gx0, gy0, cell, nx, ny = _grid_extent(pf_k, rad[keep], lo, hi, cell)
         z_top = float((pf_k[:, 3] + pf_k[:, 6]).max()) if len(keep) else -np.inf
         grid_meta = np.array([gx0, gy0, cell, nx, ny, z_top], dtype=np.float64)
         cell_start, cell_items, cell_zlo, cell_zhi = raycast.build_grid(pf_k, gx0, gy0, cell, nx, ny)
@@ -583,15 +572,19 @@ class Scene:
                           pf_k, pi_k, grid_meta, cell_start, cell_items, cell_zlo, cell_zhi, pcol_k, MATERIAL_RGB,
                           out_t, out_cls, out_inst, out_mat, out_prim, out_mark, out_normal, out_point, out_color)
         hit = out_t < np.inf
-        if self.parking_width > 0:
-            road = np.flatnonzero(hit & (out_cls == classes.ROAD))
-            s_r, d_r = self.station(out_point[road, 0], out_point[road, 1])
-            out_cls[road] = self._label_parking(s_r, d_r, out_cls[road])
+        self._parking_hits(out_cls, out_point, hit)
         marking = out_mark
         if len(self._mk_ids):
             has = np.flatnonzero(out_mark >= 0)
             marking[has] = self._mk_ids[out_mark[has]]
         return RayHits(out_t, out_point, out_cls, out_inst, out_mat, out_color, hit, out_normal, marking)
+
+    def _parking_hits(self, cls, point, hit):
+        """Relabel in place the road hits on a parking lane as other ground (none without a lane)."""
+        if self.parking_width > 0:
+            road = np.flatnonzero(hit & (cls == classes.ROAD))
+            s, d = self.station(point[road, 0], point[road, 1])
+            cls[road] = self._label_parking(s, d, cls[road])
 
     def _local_scalars(self, lo, hi, reach):
         """Street scalars with the ground height band narrowed to what rays from [lo, hi] can reach.
@@ -676,6 +669,20 @@ def _params_json(params) -> dict:
     if out.get("parking_lane_width") is None:
         out.pop("parking_lane_width", None)
     return out
+
+
+def _grid_extent(pf, rad, lo, hi, cell):
+    """(x0, y0, cell, nx, ny) of the plan grid over primitives ``pf`` (plan radii ``rad``) within
+    the rays' reach [lo, hi]; the cell is doubled while the grid would exceed 2 million cells."""
+    if not len(pf):
+        return 0.0, 0.0, cell, 1, 1
+    gx0 = max(lo[0], float((pf[:, 1] - rad).min())) - 1e-3
+    gy0 = max(lo[1], float((pf[:, 2] - rad).min())) - 1e-3
+    gx1 = min(hi[0], float((pf[:, 1] + rad).max())) + 1e-3
+    gy1 = min(hi[1], float((pf[:, 2] + rad).max())) + 1e-3
+    while ((gx1 - gx0) / cell) * ((gy1 - gy0) / cell) > 2e6:
+        cell *= 2
+    return gx0, gy0, cell, max(1, int(math.ceil((gx1 - gx0) / cell))), max(1, int(math.ceil((gy1 - gy0) / cell)))
 
 
 def _plan_radius(pf: np.ndarray) -> np.ndarray:
