@@ -56,7 +56,7 @@ def add_parser(sub) -> None:
                         "(kitti, uav; default: the declared, KITTI-tuned ones)")
     parser.add_argument("--tune-on", metavar="DIR", nargs="+", help="--uav: also tune on these flights (other seeds) and score with that")
     parser.add_argument("--tune-from", metavar="NAME", help="--uav --tune-on: start the tuning from this preset's recorded start "
-                        "and search its grid (uav, uav-pointrcnn: evaluation.tracking.UAV_TUNINGS; reproduces the preset); "
+                        "and search its grid (uav, uav-pointrcnn: evaluation.tracking.UAV_TUNINGS; reproduces the preset; uav-s20: session 20's retune, not shipped); "
                         "default: from --config over the whole UAV grid")
     parser.add_argument("--truth", dest="truth_kind", choices=("visible", "filled"), default=None,
                         help="--uav (or a UAV folder as TRUTH): visible = the boxes seen by at least --min-points points must be "

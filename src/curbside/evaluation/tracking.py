@@ -495,16 +495,23 @@ _UAV_POINTRCNN_S17 = {"gate_car": 4.0, "gate_pedestrian": 0.8, "min_hits": 0, "c
                       "gate_growth": 2.0, "max_gap_fill": 20, "hold_gate": 0.0, "stitch_gap": 100, "high_score": 0.4,
                       "f_jerk": 8.0, "f_init_velocity": 15.0, "f_accel_time": 0.0}
 UAV_TUNINGS = {
-    # (session 20: the pedestrians' own stitching growth and hold gate come before the shared ones, which then
-    # set the cars' alone; the start's -1 means the shared value)
-    "uav": (_UAV_S17, {"stitch_back": (False, True), "stitch_tentative": (0, 1, 2), "stitch_size": (0.0, 1.5, 2.0, 3.0),
+    "uav": (_UAV_S17, {"stitch_back": (False, True), "stitch_tentative": (0, 1, 2),
                        # a still fill is guarded by gap_clearance (alone each does little or harm: tuned together)
                        "still_gap+gap_clearance": ((0.0, 0.0), (0.25, 3.0), (0.5, 2.0), (0.5, 3.0), (0.5, 5.0), (0.75, 3.0),
                                                    (1.0, 3.0)),
-                       "stitch_growth_pedestrian": (-1.0, 0.25, 0.75, 1.0), "stitch_growth": (0.25, 0.5, 0.75),
-                       "straight_gap": (2.0, 3.0, 4.0), "straight_gap_pedestrian": (-1.0, 0.0, 1.0, 2.0),
-                       "hold_gate_pedestrian": (-1.0, 0.5, 1.5, 2.0), "hold_gate": (0.5, 1.0, 1.5),
+                       "stitch_growth": (0.25, 0.5, 0.75), "straight_gap": (2.0, 3.0, 4.0),
+                       "straight_gap_pedestrian": (-1.0, 0.0, 1.0, 2.0), "hold_gate": (0.5, 1.0, 1.5),
                        "gate_pedestrian": (1.5, 2.0, 2.5)}),
+    # session 20's retune with its three options, not shipped (it lost on the held-out flights: see
+    # tracking.tracker.PRESETS): the pedestrians' own stitching growth and hold gate come before the
+    # shared ones, which then set the cars' alone; the start's -1 means the shared value
+    "uav-s20": (_UAV_S17, {"stitch_back": (False, True), "stitch_tentative": (0, 1, 2), "stitch_size": (0.0, 1.5, 2.0, 3.0),
+                           "still_gap+gap_clearance": ((0.0, 0.0), (0.25, 3.0), (0.5, 2.0), (0.5, 3.0), (0.5, 5.0),
+                                                       (0.75, 3.0), (1.0, 3.0)),
+                           "stitch_growth_pedestrian": (-1.0, 0.25, 0.75, 1.0), "stitch_growth": (0.25, 0.5, 0.75),
+                           "straight_gap": (2.0, 3.0, 4.0), "straight_gap_pedestrian": (-1.0, 0.0, 1.0, 2.0),
+                           "hold_gate_pedestrian": (-1.0, 0.5, 1.5, 2.0), "hold_gate": (0.5, 1.0, 1.5),
+                           "gate_pedestrian": (1.5, 2.0, 2.5)}),
     "uav-pointrcnn": (_UAV_POINTRCNN_S17, {
         "stitch_back": (False, True), "stitch_tentative": (0, 1, 2, 4), "confirm_score": (0.65, 0.7, 0.75, 0.8), "confirm_hits": (1, 2, 3),
         "birth_score": (0.2, 0.3, 0.45), "birth_score_pedestrian": (-1.0, 0.45, 0.65), "max_age_tentative": (16, 24, 32),

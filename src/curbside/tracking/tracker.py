@@ -174,30 +174,36 @@ class TrackerParams:
 # {FilterParams field: value})}. "uav": tuned on simulated flights 311-316, 411-416 and 471-482 under
 # the issue's noise protocol, in the world frame, scored against the visible truth (the boxes a scan
 # shows required, the seed paper's labels). The flights: benchmarks/uav_flights.sh (`curbside simulate
-# uav --seed N --frames 100`, the other options at their defaults). Reproduce it (session 20; X holds
-# flights 471-482, made in session 19 as tuning flights only):
+# uav --seed N --frames 100`, the other options at their defaults). The shipped preset is session 19's;
+# reproduce it (X holds flights 471-482, made in session 19 as tuning flights only):
 #   curbside evaluate tracking --uav F/421 --seeds 0 --tune-on F/31{1..6} F/41{1..6} X/47{1..9} X/48{0..2} --tune-seeds 0 1 2 --tune-from uav
 # (coordinate descent from session 17's preset over the grid UAV_TUNINGS["uav"] of
 # curbside.evaluation.tracking; objective, the mean of car and pedestrian MOTA on the 24 flights, noise
-# seeds 0-2, quick_mota: session 19's preset 0.9609 -> 0.9619 (330 CPU-s at load 11-12). Against session
-# 19's preset its changes are: stitch_size 2 sigmas (new: a stitch needs the two tracks' sizes to agree,
+# seeds 0-2, quick_mota: session 18's preset 0.9598 -> 0.9609; its changes: pedestrian gate 2.0 -> 1.5
+# m, hold_gate 1.0 -> 1.5 m, stitch_growth 0.5 -> 0.75 m/s.)
+# Session 20's retune, NOT shipped (the lead's decision: it lost on the held-out checks, below):
+# `--tune-from uav-s20` (the grid with the three options of session 20) moved the objective 0.9609 ->
+# 0.9619 (330 CPU-s at load 11-12) with these changes against session 19's preset: stitch_size 2 sigmas (new: a stitch needs the two tracks' sizes to agree,
 # 0.9564 -> 0.9572 where the descent took it), the pedestrians' own hold gate 1.5 m with the cars' back
 # at 1.0 m (new: session 19's shared 1.5 m cost cars FP 22 -> 45 on flights 461-466), still_gap 0.5 ->
 # 1.0 m, stitch_growth 0.75 -> 0.5 m/s and pedestrian gate 1.5 -> 2.0 m, session 17's and 18's values.
 # The descent left stitch_growth_pedestrian at -1 (the shared growth) and straight_gap_pedestrian at -1.)
-# Session 20's checks, noise seeds 0-2, UKF, `curbside evaluate tracking --uav ... --config uav` from a git
-# archive of f729951, session 19's preset beside it under the same code: dev flights 441-446 + 451-456
+# Session 20's checks of that retune, noise seeds 0-2, UKF, `curbside evaluate tracking --uav ... --config uav` from a
+# git archive of f729951, session 19's preset (shipped) beside it under the same code: dev flights 441-446 + 451-456
 # (looked at, not tuned on) car MOTA 0.982 / pedestrian 0.897 (session 19's 0.982 / 0.904; its preset
 # with stitch_size 2 alone: 0.982 / 0.907, pedestrian FP 192 -> 172); fresh flights 491-496, scored once
 # at session 20's end: car 0.970 / pedestrian 0.955 (session 19's 0.974 / 0.953; car FP 63 -> 83; EKF
 # 0.975 / 0.959, KF 0.973 / 0.959). After that score, one change at a time on session 19's preset (a
 # second look at 491-496, nothing changed after it): the cars' hold gate 1.5 -> 1.0 m alone gives car FP
 # 63 -> 84 (0.974 -> 0.970), so the narrower car hold gate, not a wider one, cost cars here; stitch_size
-# alone: car 0.974, pedestrian 0.953 -> 0.954.
+# alone: car 0.974, pedestrian 0.953 -> 0.954. The retune lost 3 of the 4 held-out figures (dev pedestrian
+# 0.904 -> 0.897, fresh car 0.974 -> 0.970) for +0.001 on its tuning flights, so session 19's values stay;
+# stitch_size 2 on them (dev +0.003 pedestrian) is the candidate to decide on the tuning flights and score
+# on unseen flights 501-506.
 # Session 18
 # added: a lone unsure box (one detection, too unsure to confirm a track) is taken as the first or last
 # sighting of a confirmed track that starts or ends where it would be (stitch_tentative 1); a long gap
-# whose two ends lie within still_gap (now 1.0 m) is filled (the object stood still: parked cars, waiting pedestrians),
+# whose two ends lie within still_gap (0.5 m) is filled (the object stood still: parked cars, waiting pedestrians),
 # unless another track saw the object within 3 m of the fill meanwhile (gap_clearance: it had walked
 # off and back); the stitch's backward hypothesis (stitch_back; the 24-flight tuning keeps it, and it
 # gains car MOTA on 441-446 and 451-456 too). Looks each flight set has had: 421-426 (sessions 15-17
@@ -217,10 +223,10 @@ class TrackerParams:
 # (two-stage association).
 PRESETS = {
     "kitti": ({}, {}),
-    "uav": ({"gate_car": 4.0, "gate_pedestrian": 2.0, "min_hits": 2, "confirm_score": 0.6, "max_age_tentative": 8, "max_age": 100,
-             "output_coast": 0, "birth_score": 0.3, "interpolate": True, "gate_growth": 0.25, "max_gap_fill": 20, "hold_gate": 1.0,
-             "hold_gate_pedestrian": 1.5, "stitch_gap": 150, "stitch_growth": 0.5, "straight_gap": 3.0, "high_score": 0.4,
-             "stitch_tentative": 1, "still_gap": 1.0, "gap_clearance": 3.0, "stitch_back": True, "stitch_size": 2.0},
+    "uav": ({"gate_car": 4.0, "gate_pedestrian": 1.5, "min_hits": 2, "confirm_score": 0.6, "max_age_tentative": 8, "max_age": 100,
+             "output_coast": 0, "birth_score": 0.3, "interpolate": True, "gate_growth": 0.25, "max_gap_fill": 20, "hold_gate": 1.5,
+             "stitch_gap": 150, "stitch_growth": 0.75, "straight_gap": 3.0, "high_score": 0.4, "stitch_tentative": 1,
+             "still_gap": 0.5, "gap_clearance": 3.0, "stitch_back": True},
             {"jerk": 16.0, "init_velocity": 15.0, "accel_time": 0.25}),
     # "uav-pointrcnn": the boxes of the default `curbside detect FLIGHT OUT --model pointrcnn` at 4bb3ada
     # (packaged weights sha256 13407794..., 4 inference views, pedestrian footprint 0.94, ped_crown 0.5:
