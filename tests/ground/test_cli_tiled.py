@@ -377,3 +377,47 @@ def test_the_segment_links_are_counted_before_they_are_held():
             _segments(xy, 500.0)
     finally:
         set_memory_limit(None)  # the limit is the process's: later tests in this worker get the default again
+
+
+def _corner_sheet(seed: int, origin, points: int):
+    """A 600 m sheet whose points lie in one 48 m corner (a sheet flown at its edge only), plus one point at the
+    far corner that stretches its footprint: its central 256 m window is empty."""
+    from curbside.cloud import Cloud
+
+    patch = terrain(n_per_m2=points / 48.0 ** 2, size=(48.0, 48.0), seed=seed, origin=origin)
+    far = np.array([[origin[0] + 600.0, origin[1] + 600.0, 0.0]])
+    n = len(patch.xyz) + 1
+    return Cloud(np.vstack([patch.xyz, far]), {"classification": np.zeros(n, np.uint8),
+                                               "gps_time": np.arange(n, dtype=np.float64)}, crs=patch.crs), patch.xyz
+
+
+def test_sheets_covered_at_their_edge_only_are_measured_on_their_points_not_on_the_empty_centre(tmp_path, capsys):
+    """Review MEDIUM (c2acc65): two sheets whose central windows hold no point measured steepness 0 and a 1 m
+    spacing and labelled everything ground; the window is laid again on the points, and a mosaic with nothing to
+    measure is one line, exit 2."""
+    from curbside.ground.segments import nearest_distances
+    from curbside.ground.smrf import rounded_spacing
+
+    folder = tmp_path / "edge"
+    folder.mkdir()
+    patches = []
+    for k, origin in enumerate([(120_000.0, 485_000.0), (120_700.0, 485_000.0)]):
+        sheet, patch = _corner_sheet(k, origin, 6000)
+        curbside.write(sheet, folder / f"s{k}.laz")
+        patches.append(patch)
+    assert main(["ground", str(folder), str(tmp_path / "t.laz"), "--method", "smrf", "--preset", "airborne", "--tile", "512",
+                 "--json"]) == 0
+    summary = json.loads(capsys.readouterr().out)
+    assert summary["params"]["terrain_spacing"] == rounded_spacing(np.concatenate([nearest_distances(p) for p in patches]))
+    assert summary["params"]["terrain_spacing"] < 1.0 and summary["params"]["slope"] > 0.005
+
+    sparse = tmp_path / "sparse"
+    sparse.mkdir()
+    for k in range(2):
+        sheet, _ = _corner_sheet(k, (120_000.0 + 700 * k, 485_000.0), 1)
+        curbside.write(sheet, sparse / f"s{k}.laz")
+    out = tmp_path / "s.laz"
+    assert main(["ground", str(sparse), str(out), "--method", "smrf", "--preset", "airborne", "--tile", "512"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.count("\n") == 0 and "too few to measure: give --smrf-slope and --smrf-terrain-spacing" in err
+    assert not out.exists()

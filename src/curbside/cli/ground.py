@@ -684,6 +684,9 @@ def _pick_tiled(args, catalog):
 MEASURE_FILES = 16
 MEASURE_WINDOW = 256.0
 MEASURE_DISTANCES = 200_000
+#: a central window with fewer points (a file flown or cut at its edge only, e.g. a coastal sheet) is laid
+#: again on the file's points instead (centred on one of them, near their median), so it measures data, not a gap
+MEASURE_MIN_POINTS = 1000
 
 
 def measured_on_catalog(params, catalog, first_xyz=None):
@@ -725,9 +728,15 @@ def measured_on_catalog(params, catalog, first_xyz=None):
         if params.terrain_slope and not params.terrain_spacing:
             d = nearest_distances(xyz)
             distances.append(d[::max(1, -(-len(d) // MEASURE_DISTANCES))])
+    if (params.slope_steepness and not cells) or (params.terrain_slope and not params.terrain_spacing and not distances):
+        from ..errors import DataError
+
+        raise DataError(f"the {len(chosen)} files measured for the mosaic's slope and point spacing hold {points} points "
+                        f"in their {MEASURE_WINDOW:g} m windows, too few to measure: give --smrf-slope and "
+                        f"--smrf-terrain-spacing (or check the inputs' point counts)")
     words = []
     if params.slope_steepness:
-        steepness = float(np.median(np.concatenate(cells))) if cells else 0.0
+        steepness = float(np.median(np.concatenate(cells)))
         measured = with_measured_slope(params, steepness)
         words.append(measured_slope_words(params, measured, steepness))
         params = measured
@@ -771,20 +780,34 @@ def spread_files(catalog, count: int) -> list:
 
 def _window_xyz(f, window: float):
     """The points of input file ``f`` in the ``window`` m square at its footprint's centre (the whole file where it
-    is no larger), read in chunks (only x, y, z kept)."""
+    is no larger), read in chunks (only x, y, z kept); where that square holds fewer than MEASURE_MIN_POINTS
+    points, the square centred on the file's point nearest the median of a sample of its points instead."""
     import numpy as np
 
-    from ..io import iter_chunks
     from ..params import check_memory
 
     x0, y0, x1, y1 = f.footprint
-    cx, cy, half = (x0 + x1) / 2, (y0 + y1) / 2, window / 2
     share = min(1.0, window * window / max((x1 - x0) * (y1 - y0), 1e-9))
     check_memory(f.point_count * share * 48.0, f"measuring {f.path}'s central {window:g} m",
                  "give --smrf-slope and --smrf-terrain-spacing")
+    xyz = _square_xyz(f.path, (x0 + x1) / 2, (y0 + y1) / 2, window / 2)
+    if len(xyz) < MEASURE_MIN_POINTS < f.point_count:
+        sample = _square_xyz(f.path, 0.0, 0.0, np.inf, stride=max(1, f.point_count // 100_000))
+        if len(sample):
+            near = np.argmin(np.hypot(*(sample[:, :2] - np.median(sample[:, :2], axis=0)).T))
+            xyz = _square_xyz(f.path, sample[near, 0], sample[near, 1], window / 2)
+    return xyz
+
+
+def _square_xyz(path, cx: float, cy: float, half: float, stride: int = 1):
+    """The points of ``path`` (every ``stride``-th of each chunk) within ``half`` m of (cx, cy) in x and y."""
+    import numpy as np
+
+    from ..io import iter_chunks
+
     parts = []
-    for c in iter_chunks(f.path, 2_000_000):
-        xyz = np.asarray(c.xyz)
+    for c in iter_chunks(path, 2_000_000):
+        xyz = np.asarray(c.xyz)[::stride]
         inside = (np.abs(xyz[:, 0] - cx) <= half) & (np.abs(xyz[:, 1] - cy) <= half)
         parts.append(xyz if inside.all() else xyz[inside])
     return np.concatenate(parts) if parts else np.zeros((0, 3))
