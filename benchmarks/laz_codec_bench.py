@@ -11,9 +11,11 @@ LASzip's own library (``pip install laszip``, the codec PDAL uses) when it is in
 
     python benchmarks/laz_codec_bench.py [--rounds 60] [--file F.laz]
 
-Session 20, quiet machine (load < 4): lazrs decode 0.57-0.59 + encode 0.38-0.43 us per point -> 1.95-2.11
-M points/s on 2 cores; lazrs parallel 2.01; LASzip 1.75.  The tile engine reaches 1.39 M points/s with
-SMRF between the two on 201 M points (benchmarks/scale_bench.py --sheets 68 --tile 512 --workers 2 --merged).
+Session 20, load < 3 both times, two states of this VM about 2x apart in speed: at 01:30 UTC lazrs decode
+0.57-0.59 + encode 0.38-0.43 us per point -> 1.95-2.11 M points/s on 2 cores (LASzip 1.75); at 03:52-03:55
+decode 0.32-0.43 + encode 0.19-0.21 -> 3.2-3.9 M points/s (LASzip 3.34).  The tile engine, SMRF between
+the two, reached 1.39 and 2.12 M points/s on 201 M points in those two states (benchmarks/scale_bench.py
+--sheets 68 --tile 512 --workers 2 --merged --methods smrf --skip agreement,dask,simulate).
 """
 from __future__ import annotations
 
