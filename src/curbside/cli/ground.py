@@ -712,7 +712,7 @@ def measured_on_catalog(params, catalog, first_xyz=None):
     import numpy as np
 
     from ..ground.segments import nearest_distances
-    from ..ground.smrf import rounded_spacing, steepness_cells, with_measured_slope
+    from ..ground.smrf import rounded_spacing, steepness_cells
 
     files = catalog.files
     if len(files) == 1:
@@ -734,17 +734,10 @@ def measured_on_catalog(params, catalog, first_xyz=None):
         raise DataError(f"the {len(chosen)} files measured for the mosaic's slope and point spacing hold {points} points "
                         f"in their {MEASURE_WINDOW:g} m windows, too few to measure: give --smrf-slope and "
                         f"--smrf-terrain-spacing (or check the inputs' point counts)")
-    words = []
-    if params.slope_steepness:
-        steepness = float(np.median(np.concatenate(cells)))
-        measured = with_measured_slope(params, steepness)
-        words.append(measured_slope_words(params, measured, steepness))
-        params = measured
-    if params.terrain_slope and not params.terrain_spacing:
-        params = dataclasses.replace(params, terrain_spacing=rounded_spacing(np.concatenate(distances)))
-        words.append(f"point spacing {params.terrain_spacing:g} m (the terrain-segment test's unit)")
+    params, words = _with_measures(params, lambda: float(np.median(np.concatenate(cells))),
+                                   lambda: rounded_spacing(np.concatenate(distances)))
     names = ", ".join(Path(f.path).name for f in chosen[:4]) + (", ..." if len(chosen) > 4 else "")
-    return params, (f"{'; '.join(words)}, measured on {len(chosen)} of the {len(files)} files spread over the mosaic "
+    return params, (f"{words}, measured on {len(chosen)} of the {len(files)} files spread over the mosaic "
                     f"({names}; {points:,} points, each file's central {MEASURE_WINDOW:g} m at most) for every tile")
 
 
@@ -830,16 +823,25 @@ def measured_once(params, xyz):
     (SMRFParams, str)
         The settings every tile runs, and what was measured in words.
     """
-    from ..ground.smrf import measured_spacing, terrain_steepness, with_measured_slope
+    from ..ground.smrf import measured_spacing, terrain_steepness
+
+    return _with_measures(params, lambda: terrain_steepness(xyz, params), lambda: measured_spacing(xyz))
+
+
+def _with_measures(params, steepness, spacing):
+    """(params, words) with the slope from ``slope_steepness`` x ``steepness()`` and the terrain-segment test's
+    ``spacing()`` applied where ``params`` asks for them (each measured only then), the one place both the
+    one-cloud and the mosaic measurement turn what they measured into settings."""
+    from ..ground.smrf import with_measured_slope
 
     words = []
     if params.slope_steepness:
-        steepness = terrain_steepness(xyz, params)
-        measured = with_measured_slope(params, steepness)
-        words.append(measured_slope_words(params, measured, steepness))
+        measured_steepness = steepness()
+        measured = with_measured_slope(params, measured_steepness)
+        words.append(measured_slope_words(params, measured, measured_steepness))
         params = measured
     if params.terrain_slope and not params.terrain_spacing:
-        params = dataclasses.replace(params, terrain_spacing=measured_spacing(xyz))
+        params = dataclasses.replace(params, terrain_spacing=spacing())
         words.append(f"point spacing {params.terrain_spacing:g} m (the terrain-segment test's unit)")
     return params, "; ".join(words)
 
