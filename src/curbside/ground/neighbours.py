@@ -161,7 +161,9 @@ class PlanNeighbours:
         Parameters
         ----------
         qxy : (Q, 2) array
-            Query points inside the points' bounds, m.
+            Query points, m.  One outside the points' bounds (the segment test's candidates may lie beyond
+            the ground's) is searched from the nearest border cell; the rings' bound still holds there, since
+            every cell of ring r + 1 lies at least r cells beyond that border cell.
         k : int
             Neighbours asked for (at most the number of points).
 
